@@ -1,0 +1,7 @@
+"""The `vilam-viz` command: importing this package registers every subcommand on `app`."""
+
+# One module per subcommand; each registers itself on `app` when imported.
+from vilam_viz.cli import config_cmd  # noqa: F401  (vilam-viz config)
+from vilam_viz.cli.app import app, main
+
+__all__ = ["app", "main"]

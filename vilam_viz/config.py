@@ -1,0 +1,144 @@
+"""Typed configs over YAML presets: strict pydantic models, `--set a.b=value` overrides, resolved dumps.
+
+Every subsystem keeps its own config model beside its code (for example `planning/config.py`);
+a subcommand composes the ones it needs into one root model and loads it with `load_config`.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from vilam_viz.errors import ConfigError
+
+CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class StrictModel(BaseModel):
+    """Base of every config section: unknown keys are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping, translating I/O and syntax errors into a one-line ConfigError."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read config ({err.strerror or err})") from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}: invalid YAML{where}") from err
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def _deep_merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def parse_overrides(sets: Sequence[str]) -> dict[str, Any]:
+    """Turn `["planner.v_max=0.8", "vlm.model=gpt-4o"]` into a nested dict; values parse as YAML."""
+    tree: dict[str, Any] = {}
+    for item in sets:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ConfigError(f"--set {item!r}: expected KEY.PATH=VALUE")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError as err:
+            raise ConfigError(f"--set {item!r}: value is not valid YAML") from err
+        node = tree
+        parts = key.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {item!r}: {part!r} is set both as a value and a section")
+            node = child
+        node[parts[-1]] = value
+    return tree
+
+
+def _format_validation(err: ValidationError, source: str) -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"]) or "<root>"
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        return f"{source}: unknown key {loc!r}"
+    got = first.get("input")
+    got_txt = "" if isinstance(got, dict) else f" (got {got!r})"
+    more = f" (+{len(err.errors()) - 1} more)" if len(err.errors()) > 1 else ""
+    return f"{source}: {loc}: {first['msg']}{got_txt}{more}"
+
+
+def validate_config(cls: type[M], data: Mapping[str, Any], source: str) -> M:
+    """Validate a mapping against a config model, raising a one-line ConfigError naming the key."""
+    try:
+        return cls.model_validate(dict(data))
+    except ValidationError as err:
+        raise ConfigError(_format_validation(err, source)) from err
+
+
+def load_config(
+    cls: type[M],
+    config: Path | None = None,
+    sets: Sequence[str] = (),
+    preset: Path | None = None,
+) -> M:
+    """Build a config: model defaults < `preset` < `config` file < `--set` overrides.
+
+    Errors name the file (or `--set`) that introduced the bad key, so each layer is validated
+    on its own before the merge.
+    """
+    data: dict[str, Any] = {}
+    for layer in (preset, config):
+        if layer is None:
+            continue
+        layer_data = read_yaml(layer)
+        validate_config(cls, _deep_merge(data, layer_data), str(layer))
+        data = _deep_merge(data, layer_data)
+    if sets:
+        over = parse_overrides(sets)
+        validate_config(cls, _deep_merge(data, over), "--set " + " ".join(sets))
+        data = _deep_merge(data, over)
+    return validate_config(cls, data, str(config or preset or "<defaults>"))
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write a text file under a temporary name in the same folder and rename it into place."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def dump_config(cfg: BaseModel, path: Path) -> None:
+    """Write the fully resolved config next to a run's outputs (atomically)."""
+    atomic_write_text(path, yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))

@@ -1,0 +1,1 @@
+"""figures stage (see DESIGN.md data flow)."""

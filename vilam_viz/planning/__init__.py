@@ -1,0 +1,1 @@
+"""planning stage (see DESIGN.md data flow)."""

@@ -1,0 +1,59 @@
+"""The Frame: everything known at one camera image, aligned to its timestamp."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
+
+
+@dataclass
+class LazyImage:
+    """An image kept in its recorded encoding and decoded to RGB uint8 (H×W×3) on first use.
+
+    `encoded` holds JPEG/PNG bytes for CompressedImage (so Rerun can log them unchanged);
+    raw Image messages arrive already decoded in `_rgb`.
+    """
+
+    encoded: bytes | None = None
+    format: Literal["jpeg", "png", "raw"] = "jpeg"
+    _rgb: np.ndarray | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_rgb(cls, rgb: np.ndarray) -> LazyImage:
+        return cls(encoded=None, format="raw", _rgb=np.ascontiguousarray(rgb, dtype=np.uint8))
+
+    def rgb(self) -> np.ndarray:
+        if self._rgb is None:
+            if self.encoded is None:
+                raise ValueError("LazyImage has neither bytes nor pixels")
+            buf = np.frombuffer(self.encoded, dtype=np.uint8)
+            bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise ValueError(f"cannot decode {self.format} image ({len(self.encoded)} bytes)")
+            self._rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return self._rgb
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame with the robot state and the human's command aligned to it."""
+
+    index: int  # 0-based position in the stream
+    stamp_ns: int  # the image's time (header stamp when sane, else log time)
+    image: LazyImage
+    camera: CameraModel | None = None
+    pose: Pose2D | None = None  # odometry pose, interpolated to stamp_ns
+    velocity: Twist2D | None = None  # odometry twist, interpolated
+    command: Twist2D | None = None  # the human command held at stamp_ns
+    command_stale: bool = True  # True when there is no command or it is older than the limit
+    scan: LaserScan2D | None = None
+    goal: Pose2D | None = None
+    ground_truth: GroundTruth | None = None  # only in synthetic recordings
+    recording_id: str = ""  # stable id of the source recording (used as cache key)

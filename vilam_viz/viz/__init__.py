@@ -1,0 +1,1 @@
+"""viz stage (see DESIGN.md data flow)."""

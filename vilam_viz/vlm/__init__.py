@@ -1,0 +1,1 @@
+"""vlm stage (see DESIGN.md data flow)."""
