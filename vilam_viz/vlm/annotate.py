@@ -1,0 +1,392 @@
+"""Annotating recordings: pick frames on a time grid, ask the oracle or the VLM about each one
+not yet in the cache, and append every answer (or failure) to the JSONL cache.
+
+Resumable and idempotent: a key (recording_id, stamp_ns, prompt_version, model) with a
+successful line is never asked again, and one whose counted failures reached
+`openai.max_answer_attempts` is given up. Frames stream through a bounded window of in-flight
+requests, so memory stays flat however long the recording.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import cv2
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.errors import VlmError
+from vilam_viz.recording.frame import Frame
+from vilam_viz.vlm.cache import TRANSPORT_KINDS, Annotation, AnnotationCache, AnnotationKey
+from vilam_viz.vlm.client import ChatClient, RequestRejected, TransportFailure
+from vilam_viz.vlm.config import VlmConfig, settings_id
+from vilam_viz.vlm.frontiers import draw_frontiers
+from vilam_viz.vlm.oracle import ORACLE_PROMPT_VERSION, oracle_scores
+from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, parse_answer
+
+log = logging.getLogger(__name__)
+
+
+class Annotator(Protocol):
+    """One source of frontier scores: the ground-truth oracle or a VLM endpoint."""
+
+    source: str
+    model: str
+    prompt_version: str
+    settings: str
+    concurrency: int
+    max_attempts: int
+    abort_after: int
+
+    def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
+        """One try at a frame; per-frame failures come back as ok=False, fatal ones raise."""
+        ...
+
+
+def _record(a: Annotator, recording_id: str, frame: Frame, attempt: int, **kw: Any) -> Annotation:
+    return Annotation(
+        recording_id=recording_id,
+        stamp_ns=frame.stamp_ns,
+        prompt_version=a.prompt_version,
+        model=a.model,
+        source="oracle" if a.source == "oracle" else "openai",
+        attempt=attempt,
+        settings=a.settings,
+        **kw,
+    )
+
+
+class OracleAnnotator:
+    """Ground-truth oracle (a stand-in for the VLM; synthetic recordings only)."""
+
+    source = "oracle"
+    concurrency = 1  # microseconds per frame: threads would only add overhead
+    max_attempts = 1
+    abort_after = 1
+
+    def __init__(self, cfg: VlmConfig) -> None:
+        self.cfg = cfg
+        self.model = cfg.oracle.model
+        self.prompt_version = ORACLE_PROMPT_VERSION
+        self.settings = settings_id(cfg.frontiers, cfg.oracle)
+
+    def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
+        if frame.ground_truth is None:
+            raise VlmError(
+                f"recording {recording_id!r}: frame at {frame.stamp_ns} ns has no ground truth; "
+                "the oracle works only on synthetic recordings (use --vlm openai for real ones)"
+            )
+        t0 = time.perf_counter()
+        scores = oracle_scores(frame.ground_truth, self.cfg.frontiers, self.cfg.oracle)
+        return _record(
+            self,
+            recording_id,
+            frame,
+            attempt,
+            ok=True,
+            scores=scores,
+            reasoning=(
+                f"ground-truth oracle (not a VLM): {len(frame.ground_truth.people)} people, "
+                f"constant-velocity prediction over {self.cfg.frontiers.horizon_s:g} s"
+            ),
+            latency_s=time.perf_counter() - t0,
+        )
+
+
+class OpenAIAnnotator:
+    """A real VLM behind an OpenAI-compatible chat-completions endpoint."""
+
+    source = "openai"
+
+    def __init__(self, cfg: VlmConfig, client: ChatClient | None = None) -> None:
+        self.cfg = cfg
+        o = cfg.openai
+        self.prompt = Prompt.load(o.prompt)
+        self.model = o.model
+        self.prompt_version = self.prompt.version
+        self.settings = settings_id(cfg.frontiers, extra=self.prompt.sha)
+        self.concurrency = o.concurrency
+        self.max_attempts = o.max_answer_attempts
+        self.abort_after = o.abort_after_failures
+        self.client = client if client is not None else ChatClient(o)
+        self._warned_camera = False
+
+    def camera_for(self, frame: Frame, rgb: np.ndarray) -> CameraModel:
+        """The frame's camera, or the configured one scaled to the image when there is none."""
+        h, w = rgb.shape[:2]
+        cam = frame.camera
+        if cam is None:
+            if not self._warned_camera:
+                log.warning("no CameraInfo in the recording; using the configured camera model")
+                self._warned_camera = True
+            cam = CameraModel.from_config(self.cfg.camera)
+        return cam if (cam.width, cam.height) == (w, h) else cam.scaled(w, h)
+
+    def marked_jpeg(self, frame: Frame) -> bytes:
+        """The image with the frontiers drawn, downscaled to `openai.image_width`, as JPEG."""
+        rgb = frame.image.rgb()
+        marked = draw_frontiers(rgb, self.camera_for(frame, rgb), self.cfg.frontiers)
+        w_max = self.cfg.openai.image_width
+        if marked.shape[1] > w_max:
+            h = round(marked.shape[0] * w_max / marked.shape[1])
+            marked = cv2.resize(marked, (w_max, h), interpolation=cv2.INTER_AREA)
+        ok, buf = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(marked, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, self.cfg.openai.jpeg_quality],
+        )
+        if not ok:
+            raise VlmError(f"cannot encode frame {frame.stamp_ns} as JPEG")
+        return buf.tobytes()
+
+    def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
+        def rec(**kw: Any) -> Annotation:
+            return _record(self, recording_id, frame, attempt, **kw)
+
+        try:
+            jpeg = self.marked_jpeg(frame)
+        except ValueError as err:  # an undecodable image in the recording: this frame fails
+            return rec(ok=False, error_kind="bad_image", error=str(err))
+        messages = build_messages(self.prompt, self.cfg.frontiers, jpeg, self.cfg.openai.detail)
+        try:
+            reply = self.client.complete(messages)
+        except (TransportFailure, RequestRejected) as err:
+            kind = "transport" if isinstance(err, TransportFailure) else "bad_request"
+            return rec(
+                ok=False,
+                error_kind=kind,
+                error=str(err),
+                requests=err.requests,
+                latency_s=err.latency_s,
+            )
+        timing = {"requests": reply.requests, "latency_s": reply.latency_s}
+        if reply.refusal:
+            return rec(
+                ok=False,
+                error_kind="refusal",
+                error="the model refused",
+                text=reply.refusal,
+                **timing,
+            )
+        try:
+            parsed = parse_answer(reply.text)
+        except AnswerError as err:
+            kind = "truncated" if reply.finish_reason == "length" else err.kind
+            return rec(ok=False, error_kind=kind, error=str(err), text=reply.text, **timing)
+        return rec(ok=True, scores=parsed.scores, reasoning=parsed.reasoning, **timing)
+
+
+def make_annotator(cfg: VlmConfig) -> Annotator:
+    """The annotator `cfg.backend` names."""
+    if cfg.backend == "oracle":
+        return OracleAnnotator(cfg)
+    return OpenAIAnnotator(cfg)
+
+
+def select_frames(frames: Iterable[Frame], every_s: float) -> Iterator[Frame]:
+    """The first frame in each `every_s` bin after the first frame's time (a drift-free grid)."""
+    every_ns = round(every_s * 1e9)
+    t0: int | None = None
+    last_bin = -1
+    for frame in frames:
+        if t0 is None:
+            t0 = frame.stamp_ns
+        b = (frame.stamp_ns - t0) // every_ns
+        if b > last_bin:
+            last_bin = b
+            yield frame
+
+
+@dataclass
+class AnnotateStats:
+    """Counts for the progress bar and the final summary."""
+
+    selected: int = 0  # frames on the time grid
+    cached: int = 0  # already done in the cache (skipped)
+    done: int = 0  # answered successfully in this run
+    failed: int = 0  # given up in this run (attempt limit or transport)
+    failed_attempts: int = 0  # failure lines written in this run
+    requests: int = 0
+    started: float = field(default_factory=time.perf_counter)
+    expected: int | None = None  # estimated frames on the grid, when the recording says
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.perf_counter() - self.started
+
+    @property
+    def remaining(self) -> int | None:
+        if self.expected is None:
+            return None
+        return max(0, self.expected - self.cached - self.done - self.failed)
+
+
+ProgressFn = Callable[[AnnotateStats], None]
+
+
+def check_settings(cache: AnnotationCache, annotator: Annotator) -> None:
+    """Refuse to mix annotations made with other frontier geometry, horizon, oracle or prompt."""
+    other = cache.settings_for(annotator.model, annotator.prompt_version) - {annotator.settings}
+    if other:
+        raise VlmError(
+            f"{cache.path}: holds {annotator.model}/{annotator.prompt_version} annotations made "
+            f"with other settings ({', '.join(sorted(other))} vs {annotator.settings}: frontier "
+            "geometry, horizon, oracle or prompt text changed); write them to another --out"
+        )
+
+
+def annotate_frames(
+    frames: Iterable[Frame],
+    recording_id: str,
+    annotator: Annotator,
+    cache: AnnotationCache,
+    every_s: float,
+    stats: AnnotateStats | None = None,
+    on_progress: ProgressFn | None = None,
+) -> AnnotateStats:
+    """Annotate the frames of one recording on the `every_s` grid that the cache lacks."""
+    stats = stats or AnnotateStats()
+    check_settings(cache, annotator)
+    consecutive_transport = 0
+    last_transport = ""
+
+    def key_of(frame: Frame) -> AnnotationKey:
+        return AnnotationKey(
+            recording_id, frame.stamp_ns, annotator.prompt_version, annotator.model
+        )
+
+    def work(frame: Frame) -> list[Annotation]:
+        """Up to the remaining attempts for one frame; each attempt's line is appended."""
+        recs: list[Annotation] = []
+        for attempt in range(cache.failures(key_of(frame)) + 1, annotator.max_attempts + 1):
+            rec = annotator.attempt(frame, recording_id, attempt)
+            cache.append(rec)
+            recs.append(rec)
+            if rec.ok or rec.error_kind in TRANSPORT_KINDS:
+                break
+        return recs
+
+    def settle(recs: list[Annotation]) -> None:
+        """Count one frame's outcome (main thread only, so the counters need no lock)."""
+        nonlocal consecutive_transport, last_transport
+        stats.requests += sum(r.requests for r in recs)
+        stats.failed_attempts += sum(not r.ok for r in recs)
+        rec = recs[-1]
+        if rec.ok:
+            stats.done += 1
+            consecutive_transport = 0
+        else:
+            stats.failed += 1
+            if rec.error_kind in TRANSPORT_KINDS:
+                consecutive_transport += 1
+                last_transport = rec.error or ""
+            else:
+                consecutive_transport = 0
+        if on_progress:
+            on_progress(stats)
+
+    def pending() -> Iterator[Frame]:
+        for frame in select_frames(frames, every_s):
+            stats.selected += 1
+            key = key_of(frame)
+            if cache.get(key) is not None or cache.failures(key) >= annotator.max_attempts:
+                stats.cached += 1
+                if on_progress:
+                    on_progress(stats)
+                continue
+            yield frame
+
+    def breaker() -> None:
+        if consecutive_transport >= annotator.abort_after:
+            raise VlmError(
+                f"{consecutive_transport} frames in a row failed to reach the endpoint "
+                f"(last: {last_transport}); {cache.n_ok} annotations are kept in {cache.path}, "
+                "run again to resume"
+            )
+
+    if annotator.concurrency <= 1:
+        for frame in pending():
+            settle(work(frame))
+            breaker()
+        return stats
+
+    window = 2 * annotator.concurrency
+    pool = ThreadPoolExecutor(annotator.concurrency, thread_name_prefix="vlm")
+    in_flight: set[Future[list[Annotation]]] = set()
+    try:
+        for frame in pending():
+            while len(in_flight) >= window:
+                finished, in_flight = _drain(in_flight, FIRST_COMPLETED)
+                for fut in finished:
+                    settle(fut.result())
+                breaker()
+            in_flight.add(pool.submit(work, frame))
+        while in_flight:
+            finished, in_flight = _drain(in_flight, FIRST_COMPLETED)
+            for fut in finished:
+                settle(fut.result())
+        breaker()
+    finally:
+        for fut in in_flight:
+            fut.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)
+    return stats
+
+
+def _drain(
+    futs: set[Future[list[Annotation]]], how: str
+) -> tuple[set[Future[list[Annotation]]], set[Future[list[Annotation]]]]:
+    done, rest = wait(futs, return_when=how)
+    return set(done), set(rest)
+
+
+def expected_frames(duration_s: float | None, every_s: float) -> int | None:
+    """Frames the grid will pick from a recording of this duration (None when unknown)."""
+    if duration_s is None or duration_s < 0:
+        return None
+    return math.floor(duration_s / every_s + 1e-9) + 1
+
+
+def annotate_recordings(
+    paths: Sequence[Path],
+    cfg: VlmConfig,
+    out: Path,
+    on_progress: ProgressFn | None = None,
+    on_start: Callable[[AnnotateStats], None] | None = None,
+) -> AnnotateStats:
+    """Annotate each recording into the cache at `out` with the configured backend."""
+    from vilam_viz.recording import open_recording
+
+    annotator = make_annotator(cfg)
+    stats = AnnotateStats(expected=0)
+    with AnnotationCache(out) as cache:
+        check_settings(cache, annotator)
+        for path in paths:
+            with open_recording(Path(path)) as rec:
+                duration = getattr(rec.info, "duration", None)
+                n = expected_frames(float(duration) if duration is not None else None, cfg.every_s)
+                stats.expected = None if n is None or stats.expected is None else stats.expected + n
+                if on_start:
+                    on_start(stats)
+                frames = iter(rec.frames())
+                first = next(frames, None)
+                if first is None:
+                    log.warning("%s: no camera frames", path)
+                    continue
+                rid = first.recording_id or Path(path).name
+                annotate_frames(
+                    _chain(first, frames), rid, annotator, cache, cfg.every_s, stats, on_progress
+                )
+    return stats
+
+
+def _chain(first: Frame, rest: Iterator[Frame]) -> Iterator[Frame]:
+    yield first
+    yield from rest

@@ -1,0 +1,137 @@
+"""Config models of the VLM stage: frontier geometry, A_vlm maps, the ground-truth oracle, the
+OpenAI-compatible client, and the `annotate` run that ties them together."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from vilam_viz.camera import CameraConfig
+from vilam_viz.config import StrictModel
+
+Backend = Literal["oracle", "openai"]
+
+
+class FrontierConfig(StrictModel):
+    """Three ground rectangles ahead of the robot (robot frame, REP-103: x forward, y left).
+
+    The centre frontier spans |y| <= center_width/2; the left and right ones lie beside it,
+    each side_width wide; all three run from `near` to `far` metres ahead of the robot origin.
+    """
+
+    near: float = Field(1.5, gt=0, description="near edge of every frontier, m ahead of the robot")
+    far: float = Field(5.0, gt=0, description="far edge of every frontier, m ahead of the robot")
+    center_width: float = Field(1.2, gt=0, description="width of the centre frontier, m")
+    side_width: float = Field(2.0, gt=0, description="width of the left and right frontiers, m")
+    horizon_s: float = Field(
+        3.0,
+        gt=0,
+        description="'becomes crowded within' this many seconds (told to the VLM, used by the oracle)",
+    )
+
+    @model_validator(mode="after")
+    def _far_beyond_near(self) -> FrontierConfig:
+        if self.far <= self.near:
+            raise ValueError(f"far ({self.far}) must be greater than near ({self.near})")
+        return self
+
+
+class MapConfig(StrictModel):
+    """How frontier scores become the A_vlm attention map."""
+
+    sigma_frac: float = Field(
+        0.03,
+        ge=0,
+        description="Gaussian smoothing sigma as a fraction of the image width (0 = no smoothing)",
+    )
+
+
+class OracleConfig(StrictModel):
+    """Ground-truth oracle standing in for the VLM on synthetic recordings."""
+
+    model: str = Field(
+        "oracle-gt-v1", description="name recorded as the 'model' of oracle annotations"
+    )
+    dt_s: float = Field(0.1, gt=0, description="prediction step, s")
+    margin: float = Field(
+        0.3,
+        ge=0,
+        description="personal-space margin beyond a person's radius over which occupancy fades to 0, m",
+    )
+    discount_at_horizon: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="weight of an occupancy predicted at the horizon (1 now, linear in between)",
+    )
+
+
+class OpenAIConfig(StrictModel):
+    """An OpenAI-compatible chat-completions endpoint (OpenAI, vLLM, Ollama, llama.cpp server)."""
+
+    base_url: str = Field("https://api.openai.com/v1", description="endpoint base URL (…/v1)")
+    model: str = Field("gpt-4o", description="model name sent with each request")
+    prompt: str = Field(
+        "frontier_cot_v1",
+        description="prompt version: a file vilam_viz/vlm/prompts/NAME.txt, or a path to a .txt file",
+    )
+    api_key_env: str = Field(
+        "OPENAI_API_KEY", description="environment variable holding the API key (never written out)"
+    )
+    concurrency: int = Field(4, ge=1, le=256, description="requests in flight at once")
+    rate_limit_per_s: float = Field(
+        0.0, ge=0, description="at most this many requests per second (0 = unlimited)"
+    )
+    timeout_s: float = Field(60.0, gt=0, description="per-request timeout, s")
+    max_retries: int = Field(
+        4, ge=0, description="retries of one request on 429, 5xx, timeouts and connection errors"
+    )
+    backoff_s: float = Field(1.0, ge=0, description="first retry delay, doubled on each retry, s")
+    backoff_max_s: float = Field(
+        30.0, ge=0, description="cap on one retry delay (and Retry-After), s"
+    )
+    max_answer_attempts: int = Field(
+        3, ge=1, description="tries per frame when answers are malformed or refused"
+    )
+    abort_after_failures: int = Field(
+        20,
+        ge=1,
+        description="stop the run after this many frames in a row fail on transport (endpoint down)",
+    )
+    max_tokens: int = Field(600, gt=0, description="completion token limit")
+    temperature: float = Field(0.0, ge=0, le=2, description="sampling temperature")
+    json_mode: bool = Field(
+        False, description="send response_format=json_object (only for servers that support it)"
+    )
+    image_width: int = Field(
+        640, gt=0, description="images wider than this are downscaled before sending, px"
+    )
+    jpeg_quality: int = Field(90, ge=10, le=100, description="JPEG quality of the image sent")
+    detail: Literal["low", "high", "auto"] = Field("auto", description="image detail hint")
+
+
+class VlmConfig(StrictModel):
+    """Root config of `vilam-viz annotate` (presets in configs/vlm/)."""
+
+    backend: Backend = Field(
+        "oracle", description="oracle (ground truth, synthetic only) or openai"
+    )
+    every_s: float = Field(0.25, gt=0, description="annotate one frame every this many seconds")
+    frontiers: FrontierConfig = Field(default_factory=FrontierConfig)
+    map: MapConfig = Field(default_factory=MapConfig)
+    oracle: OracleConfig = Field(default_factory=OracleConfig)
+    openai: OpenAIConfig = Field(default_factory=OpenAIConfig)
+    camera: CameraConfig = Field(
+        default_factory=CameraConfig,
+        description="camera used only when a recording has no CameraInfo (scaled to the image)",
+    )
+
+
+def settings_id(*sections: StrictModel, extra: str = "") -> str:
+    """Short stable hash of config sections (and `extra`, e.g. a prompt's hash) whose change
+    invalidates cached annotations."""
+    blob = json.dumps([[s.model_dump(mode="json") for s in sections], extra], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]

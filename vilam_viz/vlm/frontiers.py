@@ -1,0 +1,156 @@
+"""The three navigation frontiers: ground rectangles in the robot frame, their image regions
+through the shared camera model, and the marked image shown to the VLM.
+
+Colours and labels are constants, not config: the prompt text names them, so changing them is a
+new prompt version.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.errors import VlmError
+from vilam_viz.vlm.config import FrontierConfig
+
+FRONTIER_NAMES: tuple[str, str, str] = ("left", "center", "right")
+# RGB colours the prompt refers to by name.
+FRONTIER_COLORS: dict[str, tuple[int, int, int]] = {
+    "left": (255, 40, 40),  # red
+    "center": (40, 220, 40),  # green
+    "right": (40, 110, 255),  # blue
+}
+FRONTIER_LABELS: dict[str, str] = {"left": "LEFT", "center": "CENTER", "right": "RIGHT"}
+
+
+class FrontierScores(NamedTuple):
+    """P(f): the likelihood that each frontier becomes crowded, each in [0, 1]."""
+
+    left: float
+    center: float
+    right: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"left": self.left, "center": self.center, "right": self.right}
+
+
+@dataclass(frozen=True)
+class Frontier:
+    """One frontier: an axis-aligned ground rectangle x in [x0, x1), y in [y0, y1) (robot frame)."""
+
+    name: str
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+
+    @property
+    def corners(self) -> np.ndarray:
+        """(4, 2) ground corners, counter-clockwise seen from above: near-right, far-right, far-left, near-left."""
+        return np.array(
+            [[self.x0, self.y0], [self.x1, self.y0], [self.x1, self.y1], [self.x0, self.y1]]
+        )
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """Boolean mask of (..., 2) ground points inside the rectangle (half-open edges)."""
+        x, y = xy[..., 0], xy[..., 1]
+        return (x >= self.x0) & (x < self.x1) & (y >= self.y0) & (y < self.y1)
+
+
+def frontiers(cfg: FrontierConfig) -> tuple[Frontier, Frontier, Frontier]:
+    """Left, centre and right rectangles, side by side, from `near` to `far` ahead of the robot."""
+    hc = cfg.center_width / 2.0
+    return (
+        Frontier("left", cfg.near, cfg.far, hc, hc + cfg.side_width),
+        Frontier("center", cfg.near, cfg.far, -hc, hc),
+        Frontier("right", cfg.near, cfg.far, -hc - cfg.side_width, -hc),
+    )
+
+
+def _check_in_front(camera: CameraModel, cfg: FrontierConfig) -> None:
+    """Every corner must lie in front of the camera, else its projection is meaningless."""
+    half = cfg.center_width / 2 + cfg.side_width
+    corners = np.array([[x, y, 0.0] for x in (cfg.near, cfg.far) for y in (-half, half)])
+    depth = camera.robot_to_camera(corners)[:, 2]
+    if np.any(depth <= 1e-2):
+        raise VlmError(
+            f"frontiers.near={cfg.near} m is not in front of the camera "
+            f"(camera at x={camera.t[0]:.2f} m); increase frontiers.near"
+        )
+
+
+def project_frontiers(camera: CameraModel, cfg: FrontierConfig) -> dict[str, np.ndarray]:
+    """Pixel quadrilaterals (4, 2) of each frontier's ground corners (may extend past the image)."""
+    _check_in_front(camera, cfg)
+    return {f.name: camera.project_ground(f.corners)[0] for f in frontiers(cfg)}
+
+
+def frontier_masks(camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
+    """(3, H, W) bool: which pixel centres see each frontier's ground (left, centre, right).
+
+    Computed by back-projecting every pixel onto the ground with the camera model, so masks are
+    exact per pixel and agree with `project_frontiers` up to the pixel grid. Cached per camera
+    and geometry (a recording has one camera), and returned read-only.
+    """
+    key = (
+        camera.width,
+        camera.height,
+        camera.K.tobytes(),
+        camera.R.tobytes(),
+        camera.t.tobytes(),
+        cfg.model_dump_json(),
+    )
+    masks = _MASKS.get(key)
+    if masks is None:
+        _check_in_front(camera, cfg)
+        v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
+        xy, below = camera.pixels_to_ground(np.stack([u, v], axis=-1))  # (H, W, 2), (H, W)
+        masks = np.stack([f.contains(xy) & below for f in frontiers(cfg)])  # (3, H, W)
+        masks.flags.writeable = False
+        if len(_MASKS) >= 16:
+            _MASKS.pop(next(iter(_MASKS)))
+        _MASKS[key] = masks
+    return masks
+
+
+_MASKS: dict[tuple[object, ...], np.ndarray] = {}
+
+
+def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
+    """A copy of `rgb` with each frontier outlined, lightly filled and labelled in its colour."""
+    if rgb.shape[:2] != (camera.height, camera.width):
+        raise VlmError(
+            f"image is {rgb.shape[1]}x{rgb.shape[0]} but the camera model is "
+            f"{camera.width}x{camera.height}"
+        )
+    quads = project_frontiers(camera, cfg)
+    masks = frontier_masks(camera, cfg)
+    base = np.ascontiguousarray(rgb, dtype=np.uint8)
+    fill = base.copy()
+    # cv2 wants int32 vertices; clip far-off corners so the fixed-point maths cannot overflow.
+    lim = 8 * max(camera.width, camera.height)
+    polys = {n: np.clip(np.round(q), -lim, lim).astype(np.int32) for n, q in quads.items()}
+    for name in FRONTIER_NAMES:
+        cv2.fillPoly(fill, [polys[name]], FRONTIER_COLORS[name])
+    out: np.ndarray = cv2.addWeighted(fill, 0.18, base, 0.82, 0.0)
+    thick = max(2, round(camera.width / 213))
+    for name in FRONTIER_NAMES:
+        cv2.polylines(out, [polys[name]], True, FRONTIER_COLORS[name], thick, cv2.LINE_AA)
+    scale = 0.9 * camera.width / 640
+    for i, name in enumerate(FRONTIER_NAMES):
+        vs, us = np.nonzero(masks[i])
+        if len(us) == 0:
+            continue  # frontier not visible in this image
+        text = FRONTIER_LABELS[name]
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
+        cu = int(np.clip(np.median(us) - tw / 2, 0, camera.width - tw))
+        cv_ = int(np.clip(np.median(vs) + th / 2, th, camera.height - 1))
+        cv2.putText(out, text, (cu, cv_), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2)
+        cv2.putText(
+            out, text, (cu, cv_), cv2.FONT_HERSHEY_SIMPLEX, scale, FRONTIER_COLORS[name], thick
+        )
+    return out
