@@ -1,0 +1,66 @@
+"""The vectorised discrete Fréchet distance against similaritymeasures' reference loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import similaritymeasures
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from vilam_viz.metrics.frechet import discrete_frechet, discrete_frechet_batch
+
+coords = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False, width=64)
+
+
+def curve(max_len: int = 40, dim: int = 2) -> st.SearchStrategy[np.ndarray]:
+    return st.integers(1, max_len).flatmap(lambda n: arrays(np.float64, (n, dim), elements=coords))
+
+
+@settings(max_examples=150, deadline=None)
+@given(curve(), curve())
+def test_matches_similaritymeasures_on_random_curves(p: np.ndarray, q: np.ndarray) -> None:
+    assert discrete_frechet(p, q) == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(curve(25, 3), curve(25, 3))
+def test_matches_in_three_dimensions_and_is_symmetric(p: np.ndarray, q: np.ndarray) -> None:
+    ref = similaritymeasures.frechet_dist(p, q)
+    assert discrete_frechet(p, q) == pytest.approx(ref, abs=1e-9)
+    assert discrete_frechet(q, p) == pytest.approx(ref, abs=1e-9)
+
+
+def test_long_random_walks_match() -> None:
+    rng = np.random.default_rng(3)
+    p = np.cumsum(rng.normal(size=(300, 2)), axis=0)
+    q = np.cumsum(rng.normal(size=(220, 2)), axis=0)
+    assert discrete_frechet(p, q) == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)
+
+
+def test_known_values() -> None:
+    line = np.stack([np.linspace(0, 1, 11), np.zeros(11)], axis=1)
+    assert discrete_frechet(line, line) == 0.0
+    assert discrete_frechet(line, line + (0.0, 0.3)) == pytest.approx(0.3)
+    # a single point against a curve: the farthest point of the curve
+    assert discrete_frechet(np.zeros((1, 2)), line) == pytest.approx(1.0)
+
+
+def test_batch_equals_single_calls() -> None:
+    rng = np.random.default_rng(0)
+    curves = rng.normal(size=(7, 15, 2))
+    ref = rng.normal(size=(11, 2))
+    got = discrete_frechet_batch(curves, ref)
+    want = [similaritymeasures.frechet_dist(c, ref) for c in curves]
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    per_curve_refs = rng.normal(size=(7, 9, 2))
+    got2 = discrete_frechet_batch(curves, per_curve_refs)
+    np.testing.assert_allclose(got2, [discrete_frechet(c, r) for c, r in zip(curves, per_curve_refs, strict=True)])
+
+
+def test_bad_shapes_are_rejected() -> None:
+    with pytest.raises(ValueError, match="at least one point"):
+        discrete_frechet(np.zeros((0, 2)), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="matching"):
+        discrete_frechet(np.zeros((3, 2)), np.zeros((3, 3)))

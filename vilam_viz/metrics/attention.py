@@ -1,0 +1,160 @@
+"""Agreement between attention maps: cosine similarity, SSIM and the signed difference map.
+
+Maps are float h×w in [0, 1]; two maps of different resolutions are compared after bilinear
+resizing to the larger one (or to an explicit `shape`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "AttentionAgreement",
+    "agreement",
+    "attention_cosine",
+    "common_shape",
+    "difference_map",
+    "gaussian_filter",
+    "missed_attention",
+    "resize_map",
+    "ssim",
+]
+
+
+def resize_map(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear resize of a 2-D map to `shape` (h, w) as float64 (no-op when already that size)."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2:
+        raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
+    if a.shape == tuple(shape):
+        return a
+    return cv2.resize(a, (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_LINEAR)
+
+
+def common_shape(a: np.ndarray, b: np.ndarray) -> tuple[int, int]:
+    """The larger of the two map shapes (by pixel count), where both are compared."""
+    sa, sb = np.shape(a), np.shape(b)
+    return (int(sa[0]), int(sa[1])) if sa[0] * sa[1] >= sb[0] * sb[1] else (int(sb[0]), int(sb[1]))
+
+
+def _pair(
+    a: np.ndarray, b: np.ndarray, shape: tuple[int, int] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    shape = shape or common_shape(a, b)
+    return resize_map(a, shape), resize_map(b, shape)
+
+
+def attention_cosine(a: np.ndarray, b: np.ndarray, shape: tuple[int, int] | None = None) -> float:
+    """Cosine similarity of the flattened maps (1 identical direction, 0 orthogonal).
+
+    This is the similarity the paper's distillation loss uses (L_s = 1 - cos). Two all-zero maps
+    count as identical (1.0); one all-zero map against a non-zero one as 0.0.
+    """
+    x, y = _pair(a, b, shape)
+    x, y = x.ravel(), y.ravel()
+    nx, ny = float(np.linalg.norm(x)), float(np.linalg.norm(y))
+    if nx == 0.0 or ny == 0.0:
+        return 1.0 if nx == ny else 0.0
+    return float(np.dot(x, y) / (nx * ny))
+
+
+def _gaussian_kernel(sigma: float, truncate: float) -> np.ndarray:
+    radius = int(truncate * sigma + 0.5)
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    return k / k.sum()
+
+
+def gaussian_filter(a: np.ndarray, sigma: float = 1.5, truncate: float = 3.5) -> np.ndarray:
+    """Separable Gaussian blur with symmetric (edge-repeating) reflection at the borders.
+
+    Same definition as `scipy.ndimage.gaussian_filter(mode="reflect")`; written in numpy because
+    scipy is not a declared dependency and cv2's border handling is undefined for maps smaller
+    than the kernel (attention maps can be a few pixels wide). With the defaults the kernel has
+    11 taps, the window of Wang et al. (2004).
+    """
+    k = _gaussian_kernel(sigma, truncate)
+    r = len(k) // 2
+    out = np.asarray(a, dtype=np.float64)
+    for axis in (0, 1):
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (r, r)
+        padded = np.pad(out, pad, mode="symmetric")
+        windows = np.lib.stride_tricks.sliding_window_view(padded, len(k), axis=axis)
+        out = windows @ k
+    return out
+
+
+def ssim(
+    a: np.ndarray,
+    b: np.ndarray,
+    *,
+    data_range: float = 1.0,
+    sigma: float = 1.5,
+    k1: float = 0.01,
+    k2: float = 0.03,
+    shape: tuple[int, int] | None = None,
+) -> float:
+    """Mean structural similarity (Wang, Bovik, Sheikh & Simoncelli 2004) of two maps.
+
+    Gaussian-weighted local statistics (σ = 1.5, 11×11 window), C1 = (k1·L)², C2 = (k2·L)²,
+    L = `data_range`; covariances use the population normalisation of the paper. The SSIM map is
+    averaged over every pixel (borders reflected rather than cropped, so maps smaller than the
+    window still get a value).
+    """
+    x, y = _pair(a, b, shape)
+    c1 = (k1 * data_range) ** 2
+    c2 = (k2 * data_range) ** 2
+    mx, my = gaussian_filter(x, sigma), gaussian_filter(y, sigma)
+    sxx = gaussian_filter(x * x, sigma) - mx * mx
+    syy = gaussian_filter(y * y, sigma) - my * my
+    sxy = gaussian_filter(x * y, sigma) - mx * my
+    num = (2 * mx * my + c1) * (2 * sxy + c2)
+    den = (mx * mx + my * my + c1) * (sxx + syy + c2)
+    return float(np.mean(num / den))
+
+
+def difference_map(
+    a: np.ndarray, b: np.ndarray, shape: tuple[int, int] | None = None
+) -> np.ndarray:
+    """Signed difference a - b (float32 in [-1, 1] for maps in [0, 1]) at the common shape."""
+    x, y = _pair(a, b, shape)
+    return (x - y).astype(np.float32)
+
+
+def missed_attention(
+    student: np.ndarray, target: np.ndarray, shape: tuple[int, int] | None = None
+) -> float:
+    """Share of the target's attention mass the student does not cover: Σ max(t - s, 0) / Σ t.
+
+    0 when the student attends at least as strongly everywhere the target does, 1 when it sees
+    none of it; 0 for an all-zero target. Used to bookmark frames where the student missed what
+    the VLM target saw.
+    """
+    s, t = _pair(student, target, shape)
+    total = float(np.sum(t))
+    if total <= 0.0:
+        return 0.0
+    return float(np.sum(np.clip(t - s, 0.0, None)) / total)
+
+
+@dataclass(frozen=True)
+class AttentionAgreement:
+    cosine: float
+    ssim: float
+    missed: float  # missed_attention(a -> b): how much of b's attention a lacks
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def agreement(
+    a: np.ndarray, b: np.ndarray, shape: tuple[int, int] | None = None
+) -> AttentionAgreement:
+    """Cosine, SSIM and missed mass of map `a` (e.g. the student) against `b` (e.g. the target)."""
+    shape = shape or common_shape(a, b)
+    x, y = resize_map(a, shape), resize_map(b, shape)
+    return AttentionAgreement(attention_cosine(x, y), ssim(x, y), missed_attention(x, y))
