@@ -1,0 +1,79 @@
+"""How a recording is read: topic-role overrides, the Joy axis mapping, alignment limits, camera mount."""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import Field
+
+from vilam_viz.camera import CameraConfig
+from vilam_viz.config import StrictModel
+from vilam_viz.recording.topics import Role
+
+
+class TopicOverrides(StrictModel):
+    """Topic to use for each role; unset roles are detected from names and types."""
+
+    image: str | None = Field(None, description="colour camera topic (CompressedImage or Image)")
+    camera_info: str | None = Field(None, description="CameraInfo of that camera")
+    odometry: str | None = Field(None, description="Odometry topic for pose and velocity")
+    command: str | None = Field(None, description="human command: Twist, TwistStamped or Joy")
+    scan: str | None = Field(None, description="2D LiDAR LaserScan topic")
+    imu: str | None = Field(None, description="Imu topic")
+    goal: str | None = Field(None, description="goal PoseStamped topic")
+    ground_truth: str | None = Field(
+        None, description="simulator ground truth (std_msgs/String JSON)"
+    )
+
+
+class JoyMapping(StrictModel):
+    """Joystick axes to (v, ω); the defaults are SCAND's: v = −1.6·axes[4], ω = −(π/2)·axes[0]."""
+
+    v_axis: int = Field(4, ge=0, description="Joy axis index driving forward speed")
+    v_scale: float = Field(-1.6, description="m/s per unit of the speed axis")
+    w_axis: int = Field(0, ge=0, description="Joy axis index driving turn rate")
+    w_scale: float = Field(-math.pi / 2, description="rad/s per unit of the turn axis")
+    deadman_button: int | None = Field(
+        None, ge=0, description="button that must be held for a non-zero command (None: none)"
+    )
+
+
+class RecordingConfig(StrictModel):
+    """Reading a recording into a Frame stream aligned to the colour camera."""
+
+    topics: TopicOverrides = Field(default_factory=TopicOverrides)
+    disabled_roles: list[Role] = Field(
+        default_factory=list, description="roles never filled, even when a topic matches"
+    )
+    required_roles: list[Role] = Field(
+        default_factory=lambda: list[Role](["image"]),
+        description="roles frames() needs; a recording without them is a RecordingError",
+    )
+    joy: JoyMapping = Field(default_factory=JoyMapping)
+    command_stale_s: float = Field(
+        0.5, gt=0, description="a held command older than this is marked stale, s"
+    )
+    odom_max_gap_s: float = Field(
+        0.5, gt=0, description="interpolate pose only between odometry samples this close, s"
+    )
+    odom_nearest_s: float = Field(
+        0.05, ge=0, description="otherwise use the nearest odometry sample within this, s"
+    )
+    scan_window_s: float | None = Field(
+        None, gt=0, description="nearest scan within this, s (None: one scan period)"
+    )
+    ground_truth_window_s: float = Field(
+        0.05, ge=0, description="nearest ground-truth record within this, s"
+    )
+    stamp_tolerance_s: float = Field(
+        1.0,
+        gt=0,
+        description="header stamps further than this from the usual log delay are ignored, s",
+    )
+    reorder_slack_s: float = Field(
+        0.25, ge=0, description="how long past a frame to wait for late messages, s"
+    )
+    camera: CameraConfig = Field(
+        default_factory=CameraConfig,
+        description="camera mount (always) and intrinsics (when there is no CameraInfo)",
+    )

@@ -1,0 +1,524 @@
+"""`open_recording`: a recording's topics, roles and clocks, and a lazy Frame stream aligned to the camera.
+
+The stream is one pass over the role topics in log-time order (a streaming merge): each image
+waits in a short queue until messages up to `reorder_slack_s` plus the largest alignment window
+past its time have been seen, then its pose is interpolated, its command held and its scan,
+ground truth and camera attached. Only that window is kept in memory, so memory is flat in the
+length of the recording (nothing is indexed up front, not even odometry).
+"""
+
+from __future__ import annotations
+
+import bisect
+import hashlib
+import logging
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.errors import RecordingError
+from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.recording import convert
+from vilam_viz.recording.config import RecordingConfig
+from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
+from vilam_viz.recording.frame import Frame, LazyImage
+from vilam_viz.recording.roles import RoleChoice, detect_roles
+from vilam_viz.recording.sources import Source, open_source
+from vilam_viz.recording.topics import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
+from vilam_viz.types import Pose2D, Twist2D
+
+log = logging.getLogger(__name__)
+
+HEADERLESS = {TWIST, "std_msgs/msg/String"}
+PRESCAN = 30  # messages per role topic used to judge its header stamps
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    name: str
+    msgtype: str
+    count: int | None  # what the index or metadata claims
+    rate_hz: float | None
+
+
+@dataclass(frozen=True)
+class ClockChoice:
+    """Which time a role topic is aligned on, and why."""
+
+    clock: str  # "header" or "log"
+    reason: str
+    offset_ns: int  # median log time minus header stamp over the first messages (0 if no header)
+
+
+@dataclass
+class RecordingInfo:
+    """What a recording holds and how it will be read (`vilam-viz inspect` prints this)."""
+
+    path: Path
+    format: str
+    start_ns: int
+    end_ns: int
+    message_count: int | None
+    topics: dict[str, TopicSummary]
+    roles: dict[Role, RoleChoice]
+    rejected: dict[str, str]  # image topics not used as the colour camera, and why
+    clocks: dict[str, ClockChoice]
+    recording_id: str
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        return max(self.end_ns - self.start_ns, 0) / 1e9
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path),
+            "format": self.format,
+            "recording_id": self.recording_id,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": round(self.duration_s, 6),
+            "message_count": self.message_count,
+            "topics": [
+                {"name": t.name, "type": t.msgtype, "count": t.count, "rate_hz": t.rate_hz}
+                for t in self.topics.values()
+            ],
+            "roles": {
+                r: {"topic": c.topic, "type": c.msgtype, "reason": c.reason}
+                for r, c in self.roles.items()
+            },
+            "rejected_image_topics": dict(self.rejected),
+            "clocks": {
+                t: {"clock": c.clock, "reason": c.reason, "offset_ns": c.offset_ns}
+                for t, c in self.clocks.items()
+            },
+            "problems": list(self.problems),
+        }
+
+
+def recording_id(paths: Sequence[Path]) -> str:
+    """Stable id from the storage files' names, sizes and first/last 64 KiB (cheap, content-based)."""
+    h = hashlib.sha256()
+    for p in paths:
+        size = p.stat().st_size
+        h.update(f"{p.name}:{size}:".encode())
+        with p.open("rb") as fh:
+            h.update(fh.read(65536))
+            if size > 65536:
+                fh.seek(max(size - 65536, 65536))
+                h.update(fh.read(65536))
+    return h.hexdigest()[:16]
+
+
+def _interp_angle(a: float, b: float, f: float) -> float:
+    d = math.atan2(math.sin(b - a), math.cos(b - a))
+    return math.atan2(math.sin(a + f * d), math.cos(a + f * d))
+
+
+class _Series:
+    """Time-ordered samples of one role with bounded history (pruned as frames are emitted)."""
+
+    __slots__ = ("times", "values")
+
+    def __init__(self) -> None:
+        self.times: list[int] = []
+        self.values: list[Any] = []
+
+    def add(self, t: int, value: Any) -> None:
+        if self.times and t < self.times[-1]:  # late arrival: keep the list sorted
+            i = bisect.bisect_right(self.times, t)
+            self.times.insert(i, t)
+            self.values.insert(i, value)
+        else:
+            self.times.append(t)
+            self.values.append(value)
+
+    def prune(self, t_min: int) -> None:
+        """Drop samples before t_min but keep the last one at or before it (a left bracket)."""
+        i = bisect.bisect_right(self.times, t_min) - 1
+        if i > 0:
+            del self.times[:i]
+            del self.values[:i]
+
+    def at_or_before(self, t: int) -> tuple[int, Any] | None:
+        i = bisect.bisect_right(self.times, t) - 1
+        return (self.times[i], self.values[i]) if i >= 0 else None
+
+    def nearest(self, t: int, window_ns: int) -> tuple[int, Any] | None:
+        i = bisect.bisect_left(self.times, t)
+        best = None
+        for j in (i - 1, i):
+            if 0 <= j < len(self.times):
+                d = abs(self.times[j] - t)
+                if d <= window_ns and (best is None or d < best[0]):
+                    best = (d, j)
+        return None if best is None else (self.times[best[1]], self.values[best[1]])
+
+    def bracket(self, t: int) -> tuple[tuple[int, Any] | None, tuple[int, Any] | None]:
+        i = bisect.bisect_right(self.times, t)
+        a = (self.times[i - 1], self.values[i - 1]) if i > 0 else None
+        b = (self.times[i], self.values[i]) if i < len(self.times) else None
+        return a, b
+
+
+class Recording:
+    """An opened recording: `info` and a lazy `frames()` stream. Use as a context manager."""
+
+    def __init__(
+        self, path: Path | str | Sequence[Path | str], config: RecordingConfig | None = None
+    ):
+        self.config = config or RecordingConfig()
+        self.source: Source = open_source(path)
+        try:
+            self.info = self._describe()
+        except BaseException:
+            self.source.close()
+            raise
+        self.stream_problems: list[str] = []
+
+    # -- description ---------------------------------------------------------------------
+
+    def _describe(self) -> RecordingInfo:
+        src = self.source
+        name = str(src.path)
+        not_colour = self._not_colour_images()
+        roles, rejected = detect_roles(src.topics, self.config, name, not_colour)
+        dur = max(src.end_ns - src.start_ns, 0) / 1e9
+        topics = {}
+        for t, meta in sorted(src.topics.items()):
+            rate = (meta.count - 1) / dur if meta.count and meta.count > 1 and dur > 0 else None
+            topics[t] = TopicSummary(
+                t, meta.msgtype, meta.count, None if rate is None else round(rate, 3)
+            )
+        problems: list[str] = []
+        for t, meta in src.topics.items():
+            if not meta.decodable:
+                problems.append(f"{t}: no usable message definition for {meta.msgtype}")
+        clocks = self._choose_clocks(roles, problems)
+        try:
+            rid = recording_id(src.paths)
+        except OSError as err:
+            raise RecordingError(f"{name}: cannot read ({err.strerror or err})") from err
+        return RecordingInfo(
+            path=src.path,
+            format=src.format,
+            start_ns=src.start_ns,
+            end_ns=src.end_ns,
+            message_count=src.message_count,
+            topics=topics,
+            roles=roles,
+            rejected=rejected,
+            clocks=clocks,
+            recording_id=rid,
+            problems=problems,
+        )
+
+    def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:
+        """The first n messages of a topic, deserialized (for judging content and clocks)."""
+        dec = self.source.decoder(topic)
+        out = []
+        gen = self.source.messages([topic])
+        try:
+            for _, t, raw in gen:
+                try:
+                    out.append((t, dec(raw)))
+                except LIBRARY_ERRORS as err:
+                    raise to_recording_error(
+                        self.source.path, err, f"cannot decode {topic} at log time {t}:"
+                    ) from err
+                if len(out) >= n:
+                    break
+        finally:
+            gen.close()
+        return out
+
+    def _not_colour_images(self) -> dict[str, str]:
+        """Image topics whose first message says depth or mono (by format or encoding)."""
+        out: dict[str, str] = {}
+        for name, meta in self.source.topics.items():
+            if (
+                meta.msgtype not in (COMPRESSED_IMAGE, IMAGE)
+                or not meta.decodable
+                or not meta.count
+            ):
+                continue
+            first = self._first(name, 1)
+            if not first:
+                continue
+            msg = first[0][1]
+            if meta.msgtype == COMPRESSED_IMAGE:
+                ok, why = convert.compressed_is_colour(str(msg.format))
+            else:
+                ok, why = (
+                    str(msg.encoding).lower() not in convert.NOT_COLOUR_ENCODINGS,
+                    str(msg.encoding),
+                )
+            if not ok:
+                out[name] = why
+        return out
+
+    def _choose_clocks(
+        self, roles: dict[Role, RoleChoice], problems: list[str]
+    ) -> dict[str, ClockChoice]:
+        """Header stamp where present, non-zero, monotonic and consistent with log time; else log time."""
+        tol = int(self.config.stamp_tolerance_s * 1e9)
+        clocks: dict[str, ClockChoice] = {}
+        for role, choice in roles.items():
+            topic = choice.topic
+            if choice.msgtype in HEADERLESS:
+                clocks[topic] = ClockChoice("log", f"{choice.msgtype} has no header", 0)
+                continue
+            sample = self._first(topic, PRESCAN)
+            if not sample:
+                clocks[topic] = ClockChoice("log", "no messages", 0)
+                continue
+            logs = np.array([t for t, _ in sample], dtype=np.int64)
+            stamps = np.array([convert.header_stamp_ns(m) or 0 for _, m in sample], dtype=np.int64)
+            offsets = logs - stamps
+            med = int(np.median(offsets))
+            if (stamps == 0).any():
+                why = "header stamps are zero"
+            elif len(stamps) > 1 and (np.diff(stamps) < 0).any() and role != "camera_info":
+                why = "header stamps go backwards"
+            elif (np.abs(offsets - med) > tol).mean() > 0.1:
+                why = (
+                    f"header stamps stray more than {self.config.stamp_tolerance_s} s from log time"
+                )
+            else:
+                clocks[topic] = ClockChoice(
+                    "header", f"header stamps sane (log − stamp ≈ {med / 1e6:.1f} ms)", med
+                )
+                continue
+            clocks[topic] = ClockChoice("log", why, med)
+            problems.append(f"{topic}: {why}; aligned on log time")
+        image = roles.get("image")
+        if image is not None and clocks[image.topic].clock == "log":
+            # do not mix clocks: with an image on log time, every topic is aligned on log time
+            for topic, c in list(clocks.items()):
+                if c.clock == "header":
+                    clocks[topic] = ClockChoice(
+                        "log", "the camera is aligned on log time", c.offset_ns
+                    )
+        return clocks
+
+    # -- the Frame stream ----------------------------------------------------------------
+
+    def frames(self) -> Iterator[Frame]:
+        """Lazy Frames, one per colour image, with odometry, command, scan, goal and ground truth aligned."""
+        info, cfg = self.info, self.config
+        missing = [r for r in cfg.required_roles if r not in info.roles]
+        if missing:
+            found = (
+                ", ".join(f"{t} ({m.msgtype})" for t, m in sorted(info.topics.items())[:12])
+                or "none"
+            )
+            rej = f"; not used as colour camera: {info.rejected}" if info.rejected else ""
+            raise RecordingError(
+                f"{info.path}: no {' / '.join(_role_text(r) for r in missing)} topic; "
+                f"topics: {found}{rej}"
+            )
+        return self._stream()
+
+    def _stream(self) -> Iterator[Frame]:
+        info, cfg, src = self.info, self.config, self.source
+        roles = {r: c for r, c in info.roles.items() if r != "imu"}
+        topic_role = {c.topic: r for r, c in roles.items()}
+        decoders = {t: src.decoder(t) for t in topic_role}
+        types = {t: roles[r].msgtype for t, r in topic_role.items()}
+        image_topic = roles["image"].topic
+        cam_offset = (
+            info.clocks[image_topic].offset_ns if info.clocks[image_topic].clock == "header" else 0
+        )
+        tol = int(cfg.stamp_tolerance_s * 1e9)
+        use_header = {t: info.clocks[t].clock == "header" for t in topic_role}
+        offsets = {t: info.clocks[t].offset_ns for t in topic_role}
+        s = 1_000_000_000
+
+        scan_win = cfg.scan_window_s
+        if scan_win is None and "scan" in roles:
+            rate = info.topics[roles["scan"].topic].rate_hz
+            scan_win = 1.0 / rate if rate else 0.1
+        scan_win_ns = int((scan_win or 0.0) * s)
+        gt_win_ns = int(cfg.ground_truth_window_s * s)
+        gap_ns = int(cfg.odom_max_gap_s * s)
+        near_ns = int(cfg.odom_nearest_s * s)
+        stale_ns = int(cfg.command_stale_s * s)
+        horizon = int(cfg.reorder_slack_s * s) + max(gap_ns, scan_win_ns, gt_win_ns)
+        keep = max(gap_ns, scan_win_ns, gt_win_ns, stale_ns)
+
+        series: dict[Role, _Series] = {r: _Series() for r in roles if r != "image"}
+        pending: list[tuple[int, LazyImage]] = []
+        camera: CameraModel | None = None
+        last_ci: tuple[Any, ...] | None = None
+        fallback_camera = CameraModel.from_config(cfg.camera)
+        stamp_fallbacks: dict[str, int] = {}
+        bad_commands = 0
+        index = 0
+
+        def when(topic: str, log_t: int, msg: Any) -> int:
+            if use_header[topic]:
+                st = convert.header_stamp_ns(msg)
+                if st and abs((log_t - st) - offsets[topic]) <= tol:
+                    return st
+                stamp_fallbacks[topic] = stamp_fallbacks.get(topic, 0) + 1
+            return log_t - cam_offset  # log time, moved onto the camera's header clock
+
+        def emit(t: int, image: LazyImage) -> Frame:
+            pose = vel = None
+            if "odometry" in series:
+                a, b = series["odometry"].bracket(t)
+                if a is not None and a[0] == t:
+                    pose, vel = a[1]
+                elif a is not None and b is not None and b[0] - a[0] <= gap_ns:
+                    f = (t - a[0]) / (b[0] - a[0])
+                    (pa, va), (pb, vb) = a[1], b[1]
+                    pose = Pose2D(
+                        pa.x + f * (pb.x - pa.x),
+                        pa.y + f * (pb.y - pa.y),
+                        _interp_angle(pa.yaw, pb.yaw, f),
+                    )
+                    vel = Twist2D(va.v + f * (vb.v - va.v), va.w + f * (vb.w - va.w))
+                else:
+                    near = series["odometry"].nearest(t, near_ns)
+                    if near is not None:
+                        pose, vel = near[1]
+            cmd, stale = None, True
+            if "command" in series:
+                held = series["command"].at_or_before(t)
+                if held is not None:
+                    cmd, stale = held[1], (t - held[0]) > stale_ns
+            scan_v = None
+            if "scan" in series:
+                hit = series["scan"].nearest(t, scan_win_ns)
+                scan_v = None if hit is None else hit[1]
+            goal = None
+            if "goal" in series:
+                g = series["goal"].at_or_before(t)
+                goal = None if g is None else g[1]
+            gt = None
+            if "ground_truth" in series:
+                hit = series["ground_truth"].nearest(t, gt_win_ns)
+                gt = None if hit is None else hit[1]
+            return Frame(
+                index=index,
+                stamp_ns=t,
+                image=image,
+                camera=camera or fallback_camera,
+                pose=pose,
+                velocity=vel,
+                command=cmd,
+                command_stale=stale,
+                scan=scan_v,
+                goal=goal,
+                ground_truth=gt,
+                recording_id=info.recording_id,
+            )
+
+        role_topics = list(topic_role)
+        for topic, log_t, raw in src.messages(role_topics):
+            role = topic_role[topic]
+            try:
+                msg = decoders[topic](raw)
+                t = when(topic, log_t, msg)
+                if role == "image":
+                    img = (
+                        convert.compressed_image(msg)
+                        if types[topic] == COMPRESSED_IMAGE
+                        else convert.raw_image(msg)
+                    )
+                    pending.append((t, img))
+                elif role == "odometry":
+                    series[role].add(t, convert.odometry(msg))
+                elif role == "command":
+                    c = convert.command(msg, types[topic], cfg.joy)
+                    if c is None:
+                        bad_commands += 1
+                    else:
+                        series[role].add(t, c)
+                elif role == "scan":
+                    series[role].add(t, convert.scan(msg, t))
+                elif role == "goal":
+                    series[role].add(t, convert.pose_stamped(msg))
+                elif role == "ground_truth":
+                    series[role].add(t, GroundTruth.from_json(msg.data))
+                elif role == "camera_info" and types[topic] == CAMERA_INFO:
+                    K = msg.K if hasattr(msg, "K") else msg.k
+                    key = (msg.width, msg.height, np.asarray(K).tobytes())
+                    if key != last_ci:
+                        last_ci = key
+                        camera = convert.camera_info(msg, cfg.camera) or camera
+            except LIBRARY_ERRORS as err:
+                raise to_recording_error(
+                    src.path, err, f"cannot decode {topic} at log time {log_t}:"
+                ) from err
+            now = log_t - cam_offset
+            while pending and now - pending[0][0] >= horizon:
+                t0, img0 = pending.pop(0)
+                yield emit(t0, img0)
+                index += 1
+            t_min = (pending[0][0] if pending else now) - keep
+            for ser in series.values():
+                if len(ser.times) > 2:
+                    ser.prune(t_min)
+        while pending:
+            t0, img0 = pending.pop(0)
+            yield emit(t0, img0)
+            index += 1
+        for topic, n in stamp_fallbacks.items():
+            self.stream_problems.append(
+                f"{topic}: {n} messages had unusable header stamps; used log time"
+            )
+        if bad_commands:
+            self.stream_problems.append(
+                f"{roles['command'].topic}: {bad_commands} Joy messages had too few axes for joy.*"
+            )
+        for p in self.stream_problems:
+            log.warning("%s: %s", info.path, p)
+
+    # -- lifecycle -----------------------------------------------------------------------
+
+    def close(self) -> None:
+        self.source.close()
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+_ROLE_TEXT = {
+    "image": "colour camera image",
+    "camera_info": "CameraInfo",
+    "odometry": "odometry",
+    "command": "human command",
+    "scan": "2D LiDAR scan",
+    "imu": "IMU",
+    "goal": "goal",
+    "ground_truth": "ground-truth",
+}
+
+
+def _role_text(role: str) -> str:
+    return f"{_ROLE_TEXT.get(role, role)} ({role})"
+
+
+def open_recording(
+    path: Path | str | Sequence[Path | str], config: RecordingConfig | None = None
+) -> Recording:
+    """Open a .bag (or a list of split .bag files), a rosbag2 folder, or a bare .mcap/.db3."""
+    return Recording(path, config)
+
+
+__all__ = ["ROLES", "ClockChoice", "Recording", "RecordingInfo", "TopicSummary", "open_recording"]

@@ -1,0 +1,184 @@
+"""Which topic plays which role: known robot names first (Husky ROS 1, Clearpath ROS 2, RealSense,
+SCAND Jackal and Spot), then any topic of the right type; each choice keeps the reason it was made.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from vilam_viz.errors import RecordingError
+from vilam_viz.recording.config import RecordingConfig
+from vilam_viz.recording.sources import TopicMeta
+from vilam_viz.recording.topics import GROUND_TRUTH_TOPIC, ROLE_TYPES, ROLES, Role
+
+NS = r"(?:/[A-Za-z0-9_]+)?"  # an optional robot namespace, e.g. Clearpath's /a200_0000
+
+# (pattern, score, what it is) per role; the first matching pattern gives the topic its score.
+KNOWN: dict[Role, list[tuple[str, int, str]]] = {
+    "image": [
+        (rf"{NS}/camera/color/image_raw(/compressed)?", 100, "RealSense colour stream"),
+        (
+            rf"{NS}/camera/camera/color/image_raw(/compressed)?",
+            100,
+            "RealSense (ROS 2 4.5x) colour stream",
+        ),
+        (
+            rf"{NS}/sensors/camera_\d+/color/image(_raw)?(/compressed)?",
+            100,
+            "Clearpath ROS 2 camera",
+        ),
+        (r"/camera/rgb/image_raw(/compressed)?", 95, "SCAND Jackal Kinect RGB"),
+        (r"/image_raw(/compressed)?", 90, "SCAND Spot front RGB"),
+        (r"/left/image_color(/compressed)?", 60, "stereo left colour"),
+        (r".*(colou?r|rgb).*", 50, "name says colour/RGB"),
+        (r".*", 10, "matched by type only"),
+    ],
+    "camera_info": [(r".*", 10, "matched by type")],  # chosen by closeness to the image topic
+    "odometry": [
+        (r"/(husky|jackal)_velocity_controller/odom", 100, "Husky/Jackal wheel odometry (ROS 1)"),
+        (rf"{NS}/platform/odom", 95, "Clearpath ROS 2 wheel odometry"),
+        (r"/odometry/filtered", 90, "robot_localization EKF odometry"),
+        (rf"{NS}/platform/odom(/filtered|_filtered)", 90, "Clearpath ROS 2 filtered odometry"),
+        (r"/spot/odometry", 85, "Spot odometry"),
+        (rf"{NS}/odom", 80, "conventional /odom"),
+        (r".*odom.*", 50, "name says odometry"),
+        (r".*", 10, "matched by type only"),
+    ],
+    "command": [
+        (rf"{NS}/joy_teleop/cmd_vel", 100, "teleop joystick command (Husky/Clearpath)"),
+        (rf"{NS}/bluetooth_teleop/cmd_vel", 95, "teleop joystick command"),
+        (r"/bluetooth_teleop/joy", 90, "SCAND Jackal joystick (Joy, mapped by joy.* config)"),
+        (r"/joystick", 90, "SCAND Spot joystick (Joy, mapped by joy.* config)"),
+        (rf"{NS}/joy_teleop/joy", 85, "teleop joystick (Joy, mapped by joy.* config)"),
+        (rf"{NS}/cmd_vel", 60, "velocity command (may include autonomy)"),
+        (rf"{NS}/platform/cmd_vel", 55, "Clearpath platform command (may include autonomy)"),
+        (r"/(husky|jackal)_velocity_controller/cmd_vel", 50, "controller input (mux output)"),
+        (r"/navigation/cmd_vel", 40, "navigation stack command"),
+        (r".*(teleop|joy).*", 45, "name says teleop/joystick"),
+        (r".*cmd_vel.*", 30, "name says cmd_vel"),
+        (r".*", 10, "matched by type only"),
+    ],
+    "scan": [
+        (r"/front/scan", 100, "Husky front LiDAR"),
+        (rf"{NS}/sensors/lidar2d_\d+/scan", 100, "Clearpath ROS 2 2D LiDAR"),
+        (rf"{NS}/scan", 90, "conventional /scan"),
+        (r"/velodyne_2dscan", 85, "SCAND Jackal 2D scan from the Velodyne"),
+        (r".*scan.*", 50, "name says scan"),
+        (r".*", 10, "matched by type only"),
+    ],
+    "imu": [
+        (rf"{NS}/imu/data", 100, "conventional IMU"),
+        (rf"{NS}/sensors/imu_\d+/data", 100, "Clearpath ROS 2 IMU"),
+        (rf"{NS}/imu/data_raw", 80, "raw IMU"),
+        (r".*imu.*", 50, "name says IMU"),
+        (r".*", 10, "matched by type only"),
+    ],
+    "goal": [
+        (r"/move_base_simple/goal", 100, "move_base goal (ROS 1)"),
+        (rf"{NS}/goal_pose", 100, "Nav2 goal (ROS 2)"),
+        (r".*goal.*", 50, "name says goal"),
+    ],
+    "ground_truth": [(re.escape(GROUND_TRUTH_TOPIC), 100, "the simulator's ground-truth topic")],
+}
+
+# Never the colour camera: depth, infrared, mono, fisheye (T265), disparity, thermal.
+NOT_COLOUR = re.compile(
+    r"(depth|infra|(^|[/_])ir([/_]|$)|mono|fisheye|disparity|thermal|compresseddepth|confidence)",
+    re.IGNORECASE,
+)
+
+
+@dataclass(frozen=True)
+class RoleChoice:
+    role: Role
+    topic: str
+    msgtype: str
+    reason: str
+
+
+def _match(role: Role, name: str) -> tuple[int, str] | None:
+    for pattern, score, why in KNOWN[role]:
+        if re.fullmatch(pattern, name):
+            return score, why
+    return None
+
+
+def _shared_prefix(a: str, b: str) -> int:
+    pa, pb = a.strip("/").split("/"), b.strip("/").split("/")
+    n = 0
+    for x, y in zip(pa, pb, strict=False):
+        if x != y:
+            break
+        n += 1
+    return n
+
+
+def detect_roles(
+    topics: Mapping[str, TopicMeta],
+    cfg: RecordingConfig,
+    source_name: str,
+    not_colour: Mapping[str, str] | None = None,
+) -> tuple[dict[Role, RoleChoice], dict[str, str]]:
+    """Choose a topic per role. Returns the choices and the image candidates rejected, with why.
+
+    `not_colour` lists image topics found by content to be depth or mono (their encoding).
+    """
+    chosen: dict[Role, RoleChoice] = {}
+    rejected: dict[str, str] = {}
+    overrides = cfg.topics.model_dump()
+    for role in ROLES:
+        if role in cfg.disabled_roles:
+            continue
+        want = overrides.get(role)
+        if want:
+            meta = topics.get(want)
+            if meta is None:
+                raise RecordingError(
+                    f"{source_name}: configured topic for {role}, {want!r}, is not in the recording; "
+                    f"topics are {sorted(topics)}"
+                )
+            if meta.msgtype not in ROLE_TYPES[role]:
+                raise RecordingError(
+                    f"{source_name}: configured {role} topic {want} is {meta.msgtype}, "
+                    f"expected one of {list(ROLE_TYPES[role])}"
+                )
+            chosen[role] = RoleChoice(role, want, meta.msgtype, f"set in config (topics.{role})")
+            continue
+        cands: list[tuple[tuple[int, int, int, str], str, str]] = []
+        for name, meta in topics.items():
+            if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
+                continue
+            if role == "image":
+                if NOT_COLOUR.search(name):
+                    rejected[name] = "name says depth/infrared/mono/fisheye"
+                    continue
+                if not_colour and name in not_colour:
+                    rejected[name] = f"content is not colour ({not_colour[name]})"
+                    continue
+            hit = _match(role, name)
+            if hit is None:
+                continue
+            score, why = hit
+            bonus = 0
+            if role == "image" and meta.msgtype.endswith("CompressedImage"):
+                bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
+            if role == "camera_info" and "image" in chosen:
+                shared = _shared_prefix(name, chosen["image"].topic)
+                if shared == 0:
+                    continue  # a CameraInfo of another camera
+                score = 10 + shared
+                why = f"beside the image topic ({shared} shared name levels)"
+            if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
+                score = 5  # an unknown Joy is less likely the command than an unknown Twist
+            key = (score, bonus, meta.count or 0, name)
+            cands.append((key, name, why))
+        if not cands:
+            continue
+        cands.sort(reverse=True)
+        (score, _bonus, _count, _), name, why = cands[0]
+        others = len(cands) - 1
+        reason = why + (f"; preferred over {others} other candidate(s)" if others else "")
+        chosen[role] = RoleChoice(role, name, topics[name].msgtype, reason)
+    return chosen, rejected

@@ -1,0 +1,452 @@
+"""Raw message sources behind one small interface: rosbags AnyReader, and an mcap-library adapter.
+
+AnyReader covers ROS 1 bags (one or several), rosbag2 folders (sqlite3 and mcap) and bare
+.db3/.mcap files with the ROS 2 profile. It cannot read ROS 1 messages inside MCAP (profile
+'ros1') or profile-'' files, so those go through `mcap.reader` for the raw bytes and a rosbags
+typestore built from the file's schemas to deserialize (bags.md §2 and §7). Definitions missing
+from a file are filled from the matching stock typestore (ROS 1 Noetic or ROS 2 Humble).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Collection, Generator, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Channel, Schema
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from vilam_viz.errors import RecordingError
+from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
+from vilam_viz.recording.topics import normalize_msgtype
+
+log = logging.getLogger(__name__)
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+STORAGE_SUFFIXES = {".bag", ".mcap", ".db3"}
+
+Decoder = Callable[[bytes | memoryview], Any]
+RawMessage = tuple[str, int, bytes | memoryview]  # topic, log time ns, serialized bytes
+
+
+@dataclass(frozen=True)
+class TopicMeta:
+    """One topic as the file's index or metadata describes it."""
+
+    name: str
+    msgtype: str  # ROS 2 style name (`sensor_msgs/msg/Image`); schema name for non-ROS encodings
+    count: int | None  # message count the index/metadata claims (None: no index)
+    encoding: str  # "ros1", "cdr", or the file's own encoding name
+    decodable: bool  # a definition for msgtype is known
+
+
+def default_typestore(ros1: bool) -> Typestore:
+    """Stock types for filling definitions a file lacks; Noetic has no tf2_msgs, so add TFMessage."""
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(
+        get_types_from_msg(
+            "geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage"
+        )
+    )
+    return ts
+
+
+def fill_missing(ts: Typestore, default: Typestore) -> None:
+    """Register every type of `default` that `ts` does not define (file definitions win)."""
+    missing = {k: v for k, v in default.fielddefs.items() if k not in ts.fielddefs}
+    if missing:
+        ts.register(missing)
+
+
+def _decompress_if_zstd(raw: bytes | memoryview) -> bytes | memoryview:
+    # rosbag2 per-message compression without metadata.yaml: CDR starts 00 01/00 00, never zstd's magic
+    if bytes(raw[:4]) == ZSTD_MAGIC:
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(bytes(raw))
+    return raw
+
+
+class Source:
+    """Interface of a raw message source. `messages` yields in (approximately) log-time order."""
+
+    path: Path  # what the user opened (file or folder; the first file of a list)
+    paths: list[Path]  # storage files, for the recording id
+    format: str
+    topics: dict[str, TopicMeta]
+    start_ns: int
+    end_ns: int  # last log time (inclusive)
+
+    def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        raise NotImplementedError
+
+    def decoder(self, topic: str) -> Decoder:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def message_count(self) -> int | None:
+        counts = [t.count for t in self.topics.values()]
+        return None if any(c is None for c in counts) else sum(c or 0 for c in counts)
+
+
+class AnySource(Source):
+    """rosbags AnyReader over ROS 1 bags, rosbag2 folders and bare ROS 2 .mcap/.db3 files."""
+
+    def __init__(self, paths: Sequence[Path], display: Path, fmt: str) -> None:
+        self.path = display
+        self.format = fmt
+        self._ros1 = all(p.suffix == ".bag" for p in paths)
+        default = default_typestore(self._ros1)
+        try:
+            self.reader = AnyReader(list(paths), default_typestore=default)
+            self.reader.open()
+        except LIBRARY_ERRORS as err:
+            raise to_recording_error(display, err) from err
+        try:
+            ts = self.reader.typestore
+            fill_missing(ts, default)
+            self.paths = self._storage_files(paths)
+            self._conns: dict[str, list[Any]] = {}
+            for c in self.reader.connections:
+                self._conns.setdefault(c.topic, []).append(c)
+            self.topics = {}
+            for name, info in self.reader.topics.items():
+                types = {normalize_msgtype(c.msgtype) for c in info.connections}
+                msgtype = types.pop() if len(types) == 1 else "mixed:" + ",".join(sorted(types))
+                self.topics[name] = TopicMeta(
+                    name,
+                    msgtype,
+                    int(info.msgcount),
+                    "ros1" if self._ros1 else "cdr",
+                    msgtype in ts.fielddefs,
+                )
+            count = self.reader.message_count
+            self.start_ns = int(self.reader.start_time) if count else 0
+            self.end_ns = max(int(self.reader.end_time) - 1, self.start_ns) if count else 0
+        except LIBRARY_ERRORS as err:
+            self.close()
+            raise to_recording_error(display, err) from err
+
+    @staticmethod
+    def _storage_files(paths: Sequence[Path]) -> list[Path]:
+        out: list[Path] = []
+        for p in paths:
+            if p.is_dir():
+                out += sorted(x for x in p.iterdir() if x.suffix in STORAGE_SUFFIXES)
+            else:
+                out.append(p)
+        return out
+
+    def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        conns = [c for t in topics for c in self._conns.get(t, [])]
+        if not conns:  # AnyReader yields EVERYTHING for an empty connection list
+            return
+        try:
+            for conn, t, raw in self.reader.messages(connections=conns):
+                yield conn.topic, t, raw
+        except LIBRARY_ERRORS as err:
+            raise to_recording_error(self.path, err, "while reading messages:") from err
+
+    def decoder(self, topic: str) -> Decoder:
+        meta = self.topics[topic]
+        ts = self.reader.typestore
+        typ = meta.msgtype
+        if typ not in ts.fielddefs:
+            raise RecordingError(f"{self.path}: no message definition for {typ} on {topic}")
+        if self._ros1:
+            ros1 = ts.deserialize_ros1
+            return lambda raw: ros1(raw, typ)
+        cdr = ts.deserialize_cdr
+        return lambda raw: cdr(_decompress_if_zstd(raw), typ)
+
+    def close(self) -> None:
+        reader = getattr(self, "reader", None)
+        if reader is not None and reader.stack is not None:
+            reader.close()
+
+
+class McapSource(Source):
+    """MCAP read with the mcap library (ROS 1 profile, profile '', odd layouts rosbags rejects).
+
+    The seeking reader is used when the file's summary allows it; mcap 1.6 fails on some valid
+    layouts (a chunk index without channels in the summary), so it falls back to a full
+    non-seeking read, in file order, for those.
+    """
+
+    def __init__(self, path: Path, profile: str) -> None:
+        self.path = path
+        self.paths = [path]
+        self.profile = profile
+        self.format = f"mcap (profile {profile!r}, read with the mcap library)"
+        self._fh: IO[bytes] = path.open("rb")
+        self._seekable = True
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        counts: dict[int, int] | None = None
+        start = end = 0
+        try:
+            try:
+                summary = make_reader(self._fh).get_summary()
+            except LIBRARY_ERRORS as err:
+                log.debug("%s: no usable summary (%s); scanning the file", path, err)
+                summary = None
+            if summary is not None and summary.channels:
+                self._schemas = dict(summary.schemas)
+                self._channels = dict(summary.channels)
+                if summary.statistics is not None:
+                    counts = dict(summary.statistics.channel_message_counts)
+                    start = summary.statistics.message_start_time
+                    end = summary.statistics.message_end_time
+                self._check_seekable_iteration()
+            else:
+                self._seekable = summary is not None and not summary.chunk_indexes
+                if summary is not None:
+                    self._schemas = dict(summary.schemas)
+            if counts is None:
+                counts, start, end = self._scan()
+                self._claimed = False
+            else:
+                self._claimed = True
+        except LIBRARY_ERRORS as err:
+            self._fh.close()
+            raise to_recording_error(path, err) from err
+        self.start_ns, self.end_ns = int(start), int(end)
+        self._typestores = {True: default_typestore(True), False: default_typestore(False)}
+        self._msgtypes: dict[int, tuple[str, str, bool]] = {}
+        for cid, ch in self._channels.items():
+            self._msgtypes[cid] = self._register(ch)
+        self.topics = {}
+        for cid, ch in sorted(self._channels.items()):
+            msgtype, enc, ok = self._msgtypes[cid]
+            prev = self.topics.get(ch.topic)
+            n = counts.get(cid, 0)
+            if prev is not None:
+                n += prev.count or 0
+            self.topics[ch.topic] = TopicMeta(ch.topic, msgtype, n, enc, ok)
+
+    def _check_seekable_iteration(self) -> None:
+        """Try the seeking reader on one message; fall back to non-seeking if it trips."""
+        self._fh.seek(0)
+        try:
+            for _ in make_reader(self._fh).iter_messages(log_time_order=True):
+                break
+        except LIBRARY_ERRORS as err:
+            log.debug("%s: seeking read failed (%s); using a non-seeking read", self.path, err)
+            self._seekable = False
+
+    def _scan(self) -> tuple[dict[int, int], int, int]:
+        """One non-seeking pass: channels, schemas and counts of a file without a usable summary."""
+        self._fh.seek(0)
+        counts: dict[int, int] = {}
+        start, end = 2**63 - 1, 0
+        rd = NonSeekingReader(self._fh)
+        for schema, channel, message in rd.iter_messages(log_time_order=False):
+            self._channels.setdefault(channel.id, channel)
+            if schema is not None:
+                self._schemas.setdefault(schema.id, schema)
+            counts[channel.id] = counts.get(channel.id, 0) + 1
+            start, end = min(start, message.log_time), max(end, message.log_time)
+        self._seekable = False
+        return counts, (start if counts else 0), end
+
+    def _register(self, ch: Channel) -> tuple[str, str, bool]:
+        """(msgtype, encoding, decodable) for a channel; registers its schema in a typestore."""
+        schema = self._schemas.get(ch.schema_id)
+        enc = ch.message_encoding
+        if schema is None:
+            return f"(schemaless, {enc})", enc, False
+        msgtype = normalize_msgtype(schema.name)
+        ros1 = enc == "ros1"
+        if enc not in {"ros1", "cdr"}:
+            return f"{schema.name} ({schema.encoding}/{enc})", enc, False
+        ts = self._typestores[ros1]
+        text = schema.data.decode("utf-8", errors="replace")
+        try:
+            if schema.encoding in {"ros1msg", "ros2msg"}:
+                types = get_types_from_msg(text, msgtype)
+            elif schema.encoding == "ros2idl":
+                types = get_types_from_idl(text)
+            else:
+                types = {}
+            new = {k: v for k, v in types.items() if k not in ts.fielddefs}
+            if new:
+                ts.register(new)
+        except LIBRARY_ERRORS as err:
+            log.warning("%s: cannot parse the schema of %s (%s)", self.path, ch.topic, err)
+        return msgtype, enc, msgtype in ts.fielddefs
+
+    def _iter(self, topics: Collection[str]) -> Iterator[tuple[Any, Any, Any]]:
+        self._fh.seek(0)
+        if self._seekable:
+            yield from make_reader(self._fh).iter_messages(topics=list(topics), log_time_order=True)
+        else:
+            yield from NonSeekingReader(self._fh).iter_messages(
+                topics=list(topics), log_time_order=False
+            )
+
+    def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        if not topics:
+            return
+        try:
+            for _schema, channel, message in self._iter(topics):
+                yield channel.topic, message.log_time, message.data
+        except LIBRARY_ERRORS as err:
+            raise to_recording_error(self.path, err, "while reading messages:") from err
+
+    def publish_times(self, topics: Collection[str]) -> Iterator[tuple[str, int, int]]:
+        """(topic, log time, publish time): MCAP keeps the sender's time, AnyReader does not."""
+        for _schema, channel, message in self._iter(topics):
+            yield channel.topic, message.log_time, message.publish_time
+
+    def decoder(self, topic: str) -> Decoder:
+        meta = self.topics[topic]
+        if not meta.decodable:
+            raise RecordingError(
+                f"{self.path}: cannot decode {topic} ({meta.msgtype}, encoding {meta.encoding!r})"
+            )
+        ts = self._typestores[meta.encoding == "ros1"]
+        typ = meta.msgtype
+        if meta.encoding == "ros1":
+            ros1 = ts.deserialize_ros1
+            return lambda raw: ros1(raw, typ)
+        cdr = ts.deserialize_cdr
+        return lambda raw: cdr(raw, typ)
+
+    @property
+    def claimed(self) -> bool:
+        """True when counts come from the file's statistics, False when counted by a scan."""
+        return self._claimed
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def sniff(path: Path) -> bytes:
+    with path.open("rb") as fh:
+        return fh.read(16)
+
+
+def mcap_profile(path: Path) -> str:
+    """The profile string from an MCAP Header record (right after the magic)."""
+    with path.open("rb") as fh:
+        head = fh.read(8 + 1 + 8 + 4 + 256)
+    if len(head) < 21 or head[8] != 0x01:
+        return ""
+    n = int.from_bytes(head[17:21], "little")
+    return head[21 : 21 + n].decode("utf-8", errors="replace")
+
+
+def open_source(path: Path | str | Sequence[Path | str]) -> Source:
+    """Open whatever the user pointed at; a RecordingError names the file and the problem."""
+    if isinstance(path, str | Path):
+        return _open_one(Path(path))
+    paths = [Path(p) for p in path]
+    if not paths:
+        raise RecordingError("no recording given (empty list of paths)")
+    if len(paths) == 1:
+        return _open_one(paths[0])
+    for p in paths:
+        _check_exists(p)
+        if p.suffix != ".bag" or p.is_dir():
+            raise RecordingError(f"{p}: only ROS 1 .bag files can be opened together as one run")
+        _check_ros1(p)
+    return AnySource(paths, paths[0], f"ros1 bag ({len(paths)} files merged by time)")
+
+
+def _check_exists(p: Path) -> None:
+    if not p.exists():
+        raise RecordingError(f"{p}: no such file or folder")
+    if p.is_file() and p.stat().st_size == 0:
+        raise RecordingError(f"{p}: empty file")
+
+
+def _check_ros1(p: Path) -> None:
+    head = sniff(p)
+    if head.startswith(b"#ROSBAG V"):
+        if not head.startswith(ROS1_MAGIC):
+            raise RecordingError(
+                f"{p}: ROS 1 bag format {head[9:12].decode(errors='replace')} is not supported (need 2.0)"
+            )
+        return
+    raise RecordingError(
+        f"{p}: not a ROS 1 bag (unrecognised content: garbage or another file type)"
+    )
+
+
+def _open_one(p: Path) -> Source:
+    _check_exists(p)
+    if p.is_dir():
+        meta = p / "metadata.yaml"
+        if not meta.exists():
+            inside = sorted(x.name for x in p.iterdir() if x.suffix in STORAGE_SUFFIXES)[:5]
+            extra = f"; open one of its files directly: {', '.join(inside)}" if inside else ""
+            raise RecordingError(
+                f"{p}: folder has no metadata.yaml, so it is not a rosbag2 recording{extra}"
+            )
+        storage, files = _rosbag2_metadata(meta)
+        missing = [f for f in files if not (p / f).exists()]
+        if missing:
+            raise RecordingError(
+                f"{p}: metadata.yaml lists {len(missing)} of {len(files)} storage files that do not "
+                f"exist (first: {missing[0]})"
+            )
+        return AnySource([p], p, f"rosbag2 folder ({storage})")
+    head = sniff(p)
+    suffix = p.suffix.lower()
+    if head.startswith(MCAP_MAGIC):
+        profile = mcap_profile(p)
+        if profile == "ros2" and suffix == ".mcap":
+            return AnySource([p], p, "mcap (ros2 profile)")
+        return McapSource(p, profile)
+    if suffix == ".bag" or head.startswith(b"#ROSBAG"):
+        _check_ros1(p)
+        if suffix != ".bag":
+            raise RecordingError(f"{p}: this is a ROS 1 bag; give it a .bag suffix to open it")
+        return AnySource([p], p, "ros1 bag")
+    if head.startswith(SQLITE_MAGIC):
+        if suffix != ".db3":
+            raise RecordingError(
+                f"{p}: this is a sqlite3 rosbag2 file; give it a .db3 suffix to open it"
+            )
+        return AnySource([p], p, "sqlite3 (.db3 without metadata.yaml)")
+    if head.startswith(ZSTD_MAGIC):
+        raise RecordingError(
+            f"{p}: zstd-compressed storage file; decompress it first (zstd -d {p.name})"
+        )
+    if suffix in {".mcap", ".db3"}:
+        raise RecordingError(
+            f"{p}: not a {suffix[1:]} file (unrecognised content: garbage or another file type)"
+        )
+    raise RecordingError(
+        f"{p}: unrecognised recording format (expected .bag, .mcap, .db3 or a rosbag2 folder)"
+    )
+
+
+def _rosbag2_metadata(meta: Path) -> tuple[str, list[str]]:
+    """(storage identifier, relative file paths) from a rosbag2 metadata.yaml."""
+    import yaml
+
+    try:
+        info = (yaml.safe_load(meta.read_text(encoding="utf-8")) or {})[
+            "rosbag2_bagfile_information"
+        ]
+        return str(info["storage_identifier"]), [
+            str(f) for f in info.get("relative_file_paths") or []
+        ]
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
+        raise RecordingError(
+            f"{meta}: unreadable rosbag2 metadata ({type(err).__name__}: {err})"
+        ) from err
