@@ -7,6 +7,7 @@ every boundary and classifies the message into what a user can act on.
 
 from __future__ import annotations
 
+import re
 import sqlite3
 import struct
 from pathlib import Path
@@ -52,6 +53,7 @@ SALVAGE_HINT = "recover the readable part with `vilam-viz inspect {path} --salva
 def classify(err: BaseException) -> str:
     """A short, actionable description of what is wrong with the file."""
     text = str(err.args[0]) if err.args else str(err)
+    text = re.sub(r"\('(.*)',\)", r"\1", text)  # rosbags re-wraps args: "x: ('inner',)"
     low = text.lower()
     name = type(err).__name__
     if "seems to be empty" in low or (name == "EndOfFile" and "empty" in low):

@@ -1,0 +1,248 @@
+"""What `vilam-viz inspect` reports: the recording's description, time gaps on role topics, and
+`--verify`: every message read and decoded, compared with what the index or metadata claims.
+
+For rosbag2 folders the storage files are also counted directly (sqlite3 tables, MCAP records),
+because a metadata.yaml that disagrees with its storage (renamed topic, wrong type) makes
+rosbags yield nothing for those messages without an error.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vilam_viz.errors import RecordingError
+from vilam_viz.recording.damage import LIBRARY_ERRORS
+from vilam_viz.recording.reader import Recording, RecordingInfo
+from vilam_viz.recording.sources import AnySource, McapSource
+from vilam_viz.recording.topics import normalize_msgtype
+
+
+@dataclass
+class TopicVerify:
+    topic: str
+    claimed: int | None
+    read: int
+    decode_errors: int = 0
+    first_error: str = ""
+    storage: int | None = None  # counted straight from the storage files (rosbag2 folders)
+    storage_type: str | None = None
+
+
+@dataclass
+class InspectReport:
+    info: RecordingInfo
+    gaps: list[str] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    verify: list[TopicVerify] | None = None
+    verify_ok: bool | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d = self.info.to_dict()
+        d["gaps"] = list(self.gaps)
+        d["problems"] = list(self.problems)
+        d["notes"] = list(self.notes)
+        if self.verify is not None:
+            d["verify"] = {
+                "ok": self.verify_ok,
+                "topics": [v.__dict__ for v in self.verify],
+            }
+        return d
+
+
+def _gaps(rec: Recording) -> list[str]:
+    """Gaps in role topics: spacing over 5x the topic's median period and at least 0.5 s."""
+    roles = {c.topic: r for r, c in rec.info.roles.items() if r not in ("goal", "ground_truth")}
+    times: dict[str, list[int]] = {t: [] for t in roles}
+    for topic, t, _raw in rec.source.messages(list(roles)):
+        times[topic].append(t)
+    out: list[str] = []
+    t0 = rec.info.start_ns
+    for topic, ts in times.items():
+        if len(ts) < 3:
+            continue
+        arr = np.sort(np.asarray(ts, dtype=np.int64))
+        d = np.diff(arr)
+        med = float(np.median(d))
+        limit = max(5 * med, 0.5e9)
+        big = np.nonzero(d > limit)[0]
+        for i in big[:3]:
+            out.append(
+                f"{topic} ({roles[topic]}): no message for {d[i] / 1e9:.2f} s "
+                f"after t = {(arr[i] - t0) / 1e9:.2f} s (usual spacing {med / 1e6:.1f} ms)"
+            )
+        if len(big) > 3:
+            out.append(f"{topic} ({roles[topic]}): {len(big) - 3} more gaps like these")
+    return out
+
+
+def _storage_counts(rec: Recording) -> dict[str, tuple[int, str]] | None:
+    """Per-topic (count, type) read straight from a rosbag2 folder's storage files."""
+    src = rec.source
+    if not isinstance(src, AnySource) or not src.path.is_dir():
+        return None
+    counts: dict[str, tuple[int, str]] = {}
+    for f in src.paths:
+        if f.suffix == ".db3":
+            con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+            try:
+                rows = con.execute(
+                    "SELECT topics.name, topics.type, COUNT(messages.id) FROM topics "
+                    "LEFT JOIN messages ON messages.topic_id = topics.id GROUP BY topics.id"
+                ).fetchall()
+            finally:
+                con.close()
+            for name, typ, n in rows:
+                prev = counts.get(name, (0, ""))
+                counts[name] = (prev[0] + int(n), normalize_msgtype(typ))
+        elif f.suffix == ".mcap":
+            from mcap.reader import NonSeekingReader
+
+            with f.open("rb") as fh:
+                for schema, channel, _msg in NonSeekingReader(fh).iter_messages(
+                    log_time_order=False
+                ):
+                    prev = counts.get(channel.topic, (0, ""))
+                    typ = normalize_msgtype(schema.name) if schema is not None else ""
+                    counts[channel.topic] = (prev[0] + 1, typ)
+    return counts
+
+
+def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
+    """Read and decode every message; compare with the claimed and the storage counts."""
+    src = rec.source
+    problems: list[str] = []
+    results = {t: TopicVerify(t, m.count, 0) for t, m in src.topics.items()}
+    decoders = {}
+    for t, m in src.topics.items():
+        if m.decodable:
+            decoders[t] = src.decoder(t)
+    try:
+        for topic, t_log, raw in src.messages(list(src.topics)):
+            v = results[topic]
+            v.read += 1
+            dec = decoders.get(topic)
+            if dec is None:
+                continue
+            try:
+                dec(raw)
+            except LIBRARY_ERRORS as err:
+                v.decode_errors += 1
+                if not v.first_error:
+                    v.first_error = f"at log time {t_log}: {type(err).__name__}: {err}"
+    except RecordingError as err:
+        total = sum(v.read for v in results.values())
+        problems.append(f"reading stopped after {total} messages: {err}")
+    try:
+        storage = _storage_counts(rec)
+    except LIBRARY_ERRORS as err:
+        storage = None
+        problems.append(f"cannot count the storage files directly: {type(err).__name__}: {err}")
+    if storage is not None:
+        for name, (n, typ) in storage.items():
+            if name not in results:
+                results[name] = TopicVerify(name, None, 0)
+                problems.append(
+                    f"{name}: {n} messages in storage, but metadata.yaml does not list the topic "
+                    "(rosbags yields none of them)"
+                )
+            v = results[name]
+            v.storage, v.storage_type = n, typ
+            meta = src.topics.get(name)
+            if meta is not None and typ and meta.msgtype != typ:
+                problems.append(
+                    f"{name}: metadata.yaml says {meta.msgtype}, storage holds {typ} "
+                    f"(rosbags yields {v.read} of {n})"
+                )
+        for name, v in results.items():
+            if name not in storage and v.claimed:
+                problems.append(
+                    f"{name}: metadata.yaml claims {v.claimed} messages, storage has none"
+                )
+    for v in results.values():
+        if v.claimed is not None and v.read != v.claimed:
+            problems.append(
+                f"{v.topic}: the index/metadata claims {v.claimed} messages, read {v.read}"
+            )
+        if (
+            v.storage is not None
+            and v.read != v.storage
+            and not any(v.topic in p for p in problems)
+        ):
+            problems.append(
+                f"{v.topic}: storage holds {v.storage} messages, rosbags yields {v.read}"
+            )
+        if v.decode_errors:
+            problems.append(
+                f"{v.topic}: {v.decode_errors} messages do not decode ({v.first_error})"
+            )
+    return sorted(results.values(), key=lambda v: v.topic), problems
+
+
+def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
+    report = InspectReport(rec.info, problems=list(rec.info.problems))
+    if not rec.info.roles.get("image"):
+        report.notes.append("no colour camera topic: this recording gives no Frames")
+    if isinstance(rec.source, McapSource) and not rec.source.claimed:
+        report.notes.append("the MCAP has no usable statistics; counts were taken by scanning it")
+    try:
+        report.gaps = _gaps(rec)
+    except RecordingError as err:
+        report.problems.append(str(err))
+    if do_verify:
+        report.verify, found = verify(rec)
+        report.problems += found
+        report.verify_ok = not found
+    return report
+
+
+def format_report(report: InspectReport) -> str:
+    """Plain-text report for people (the CLI prints it; --json prints to_dict instead)."""
+    info = report.info
+    lines = [
+        f"recording: {info.path}",
+        f"format:    {info.format}",
+        f"id:        {info.recording_id}",
+        f"duration:  {info.duration_s:.3f} s   messages: {info.message_count if info.message_count is not None else 'unknown'}",
+        "topics:",
+    ]
+    width = max((len(t) for t in info.topics), default=10)
+    for t in info.topics.values():
+        rate = f"{t.rate_hz:.2f} Hz" if t.rate_hz else "-"
+        count = "?" if t.count is None else str(t.count)
+        lines.append(f"  {t.name:<{width}}  {t.msgtype:<40} {count:>8}  {rate}")
+    lines.append("roles:")
+    if not info.roles:
+        lines.append("  (none)")
+    for role, c in info.roles.items():
+        clock = info.clocks.get(c.topic)
+        ctext = f"; {clock.clock} time ({clock.reason})" if clock else ""
+        lines.append(f"  {role:<12} {c.topic}  [{c.reason}{ctext}]")
+    for name, why in info.rejected.items():
+        lines.append(f"  not the colour camera: {name} ({why})")
+    if report.gaps:
+        lines.append("gaps:")
+        lines += [f"  {g}" for g in report.gaps]
+    if report.verify is not None:
+        lines.append(
+            "verify: "
+            + (
+                "OK: every message read, counts as claimed, no decode errors"
+                if report.verify_ok
+                else "PROBLEMS"
+            )
+        )
+        for v in report.verify:
+            extra = f" storage={v.storage}" if v.storage is not None else ""
+            bad = f" decode_errors={v.decode_errors}" if v.decode_errors else ""
+            lines.append(f"  {v.topic}: claimed={v.claimed} read={v.read}{extra}{bad}")
+    lines.append("problems:" if report.problems else "problems: none found")
+    lines += [f"  {p}" for p in report.problems]
+    if report.notes:
+        lines.append("notes:")
+        lines += [f"  {n}" for n in report.notes]
+    return "\n".join(lines)
