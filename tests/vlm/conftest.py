@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -43,6 +43,12 @@ def make_frames(
             )
         )
     return frames
+
+
+@pytest.fixture
+def frames() -> Callable[..., list[Frame]]:
+    """`make_frames` as a fixture (test modules cannot import conftest in importlib mode)."""
+    return make_frames
 
 
 @pytest.fixture

@@ -57,7 +57,7 @@ def test_resampled_to_model_resolution() -> None:
     a = vlm_map(CAM, FrontierScores(0.2, 0.9, 0.5), FR, MapConfig())
     small = resample_map(a, (98, 126))
     assert small.shape == (98, 126) and small.dtype == np.float32
-    assert 0.0 <= small.min() and small.max() <= 1.0
+    assert small.min() >= 0.0 and small.max() <= 1.0
     # area averaging keeps the mean (up to edge effects of the integer scale)
     assert small.mean() == pytest.approx(a.mean(), rel=0.02)
     same = vlm_map_at(CAM, FrontierScores(0.2, 0.9, 0.5), FR, MapConfig(), (98, 126))

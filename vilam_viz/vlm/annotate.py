@@ -93,11 +93,15 @@ class OracleAnnotator:
             ok=True,
             scores=scores,
             reasoning=(
-                f"ground-truth oracle (not a VLM): {len(frame.ground_truth.people)} people, "
+                f"ground-truth oracle (not a VLM): {_people(len(frame.ground_truth.people))}, "
                 f"constant-velocity prediction over {self.cfg.frontiers.horizon_s:g} s"
             ),
             latency_s=time.perf_counter() - t0,
         )
+
+
+def _people(n: int) -> str:
+    return f"{n} person" if n == 1 else f"{n} people"
 
 
 class OpenAIAnnotator:
@@ -119,14 +123,14 @@ class OpenAIAnnotator:
         self._warned_camera = False
 
     def camera_for(self, frame: Frame, rgb: np.ndarray) -> CameraModel:
-        """The frame's camera, or the configured one scaled to the image when there is none."""
+        """The frame's camera (recordings always set one), scaled to the image if it differs."""
         h, w = rgb.shape[:2]
         cam = frame.camera
         if cam is None:
             if not self._warned_camera:
-                log.warning("no CameraInfo in the recording; using the configured camera model")
+                log.warning("frame without a camera model; using recording.camera from config")
                 self._warned_camera = True
-            cam = CameraModel.from_config(self.cfg.camera)
+            cam = CameraModel.from_config(self.cfg.recording.camera)
         return cam if (cam.width, cam.height) == (w, h) else cam.scaled(w, h)
 
     def marked_jpeg(self, frame: Frame) -> bytes:
@@ -347,11 +351,9 @@ def _drain(
     return set(done), set(rest)
 
 
-def expected_frames(duration_s: float | None, every_s: float) -> int | None:
-    """Frames the grid will pick from a recording of this duration (None when unknown)."""
-    if duration_s is None or duration_s < 0:
-        return None
-    return math.floor(duration_s / every_s + 1e-9) + 1
+def expected_frames(duration_s: float, every_s: float) -> int:
+    """About how many frames the grid picks from a recording this long (for the progress bar)."""
+    return math.floor(max(duration_s, 0.0) / every_s + 1e-9) + 1
 
 
 def annotate_recordings(
@@ -359,34 +361,37 @@ def annotate_recordings(
     cfg: VlmConfig,
     out: Path,
     on_progress: ProgressFn | None = None,
-    on_start: Callable[[AnnotateStats], None] | None = None,
+    annotator: Annotator | None = None,
 ) -> AnnotateStats:
     """Annotate each recording into the cache at `out` with the configured backend."""
     from vilam_viz.recording import open_recording
 
-    annotator = make_annotator(cfg)
-    stats = AnnotateStats(expected=0)
-    with AnnotationCache(out) as cache:
-        check_settings(cache, annotator)
-        for path in paths:
-            with open_recording(Path(path)) as rec:
-                duration = getattr(rec.info, "duration", None)
-                n = expected_frames(float(duration) if duration is not None else None, cfg.every_s)
-                stats.expected = None if n is None or stats.expected is None else stats.expected + n
-                if on_start:
-                    on_start(stats)
-                frames = iter(rec.frames())
-                first = next(frames, None)
-                if first is None:
-                    log.warning("%s: no camera frames", path)
-                    continue
-                rid = first.recording_id or Path(path).name
+    annotator = annotator or make_annotator(cfg)
+    recordings = [open_recording(Path(p), cfg.recording) for p in paths]
+    try:
+        if annotator.source == "oracle":
+            for rec in recordings:
+                if "ground_truth" not in rec.info.roles:
+                    raise VlmError(
+                        f"{rec.info.path}: no ground-truth topic; the oracle (a stand-in for the "
+                        "VLM) works only on synthetic recordings, use --vlm openai for real ones"
+                    )
+        stats = AnnotateStats(
+            expected=sum(expected_frames(r.info.duration_s, cfg.every_s) for r in recordings)
+        )
+        with AnnotationCache(out) as cache:
+            check_settings(cache, annotator)
+            for rec in recordings:
                 annotate_frames(
-                    _chain(first, frames), rid, annotator, cache, cfg.every_s, stats, on_progress
+                    rec.frames(),
+                    rec.info.recording_id,
+                    annotator,
+                    cache,
+                    cfg.every_s,
+                    stats,
+                    on_progress,
                 )
+    finally:
+        for rec in recordings:
+            rec.close()
     return stats
-
-
-def _chain(first: Frame, rest: Iterator[Frame]) -> Iterator[Frame]:
-    yield first
-    yield from rest

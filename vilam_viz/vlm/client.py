@@ -178,8 +178,8 @@ class ChatClient:
                     ) from err
                 last = _status_text(err)
                 retry_after = _retry_after(err)
-            except openai.APIError as err:  # an unparseable 200 body and the like
-                last = f"bad response: {err}"
+            except (openai.APIError, ValueError) as err:  # e.g. a 200 whose body is not JSON
+                last = f"bad response: {type(err).__name__}: {err}"
             else:
                 choice = resp.choices[0] if resp.choices else None
                 msg = choice.message if choice is not None else None

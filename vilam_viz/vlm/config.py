@@ -9,8 +9,8 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from vilam_viz.camera import CameraConfig
 from vilam_viz.config import StrictModel
+from vilam_viz.recording.config import RecordingConfig
 
 Backend = Literal["oracle", "openai"]
 
@@ -124,9 +124,9 @@ class VlmConfig(StrictModel):
     map: MapConfig = Field(default_factory=MapConfig)
     oracle: OracleConfig = Field(default_factory=OracleConfig)
     openai: OpenAIConfig = Field(default_factory=OpenAIConfig)
-    camera: CameraConfig = Field(
-        default_factory=CameraConfig,
-        description="camera used only when a recording has no CameraInfo (scaled to the image)",
+    recording: RecordingConfig = Field(
+        default_factory=RecordingConfig,
+        description="how recordings are read (topics, and the camera used when there is no CameraInfo)",
     )
 
 

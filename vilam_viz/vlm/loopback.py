@@ -45,7 +45,7 @@ class Reply:
 @dataclass
 class SeenRequest:
     path: str
-    headers: dict[str, str]
+    headers: dict[str, str]  # names lower-cased
     body: dict[str, Any]
     received: float
 
@@ -110,7 +110,8 @@ class ChatServer:
         with self._lock:
             self.count += 1
             if self.record:
-                self.requests.append(SeenRequest(h.path, dict(h.headers), body, time.time()))
+                headers = {k.lower(): v for k, v in h.headers.items()}
+                self.requests.append(SeenRequest(h.path, headers, body, time.time()))
         if h.path.rstrip("/") != "/v1/chat/completions":
             reply = Reply(status=404, content=None)
         else:
@@ -157,7 +158,9 @@ class ChatServer:
             pass  # the client gave up (its timeout): nothing to answer
 
     def start(self) -> ChatServer:
-        self._thread = threading.Thread(target=self._httpd.serve_forever, daemon=True)
+        self._thread = threading.Thread(
+            target=self._httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True
+        )
         self._thread.start()
         return self
 

@@ -1,0 +1,158 @@
+"""`vilam-viz annotate` on real recordings written by the recording writer: the oracle, the
+real client against a loopback server, SIGKILL halfway and resume, and bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from vilam_viz.recording import open_recording, write_frames
+from vilam_viz.recording.frame import Frame
+from vilam_viz.vlm.cache import AnnotationStore
+from vilam_viz.vlm.loopback import ChatServer
+
+ROOT = Path(__file__).resolve().parents[2]
+KEY = "sk-loopback-SECRET-kill-test-987654"
+
+
+def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "vilam_viz", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def _lines(path: Path) -> list[dict[str, object]]:
+    return [json.loads(x) for x in path.read_bytes().splitlines()]
+
+
+@pytest.fixture
+def bag(tmp_path: Path, frames: Callable[..., list[Frame]]) -> Path:
+    return write_frames(tmp_path / "run.bag", frames(30, dt_s=0.1), "ros1")
+
+
+def test_oracle_annotates_a_recording_and_resumes(
+    bag: Path, tmp_path: Path, cli: Callable[..., subprocess.CompletedProcess[str]]
+) -> None:
+    out = tmp_path / "ann.jsonl"
+    r = cli("annotate", str(bag), "--out", str(out), "--every", "0.25s")
+    assert r.returncode == 0, r.stderr
+    assert "oracle" in r.stdout and "not a VLM" in r.stdout
+    lines = _lines(out)
+    with open_recording(bag) as rec:
+        rid = rec.info.recording_id
+        stamps = [f.stamp_ns for f in rec.frames()]
+    t0 = stamps[0]
+    expected = sorted(
+        {
+            min(s for s in stamps if (s - t0) // 250_000_000 == b)
+            for b in {(s - t0) // 250_000_000 for s in stamps}
+        }
+    )
+    assert [x["stamp_ns"] for x in lines] == expected
+    assert all(x["ok"] and x["model"] == "oracle-gt-v1" and x["source"] == "oracle" for x in lines)
+    assert all(x["recording_id"] == rid for x in lines)
+    assert (tmp_path / "ann.config.yaml").exists()
+    before = out.read_bytes()
+    r = cli("annotate", str(bag), "--out", str(out), "--every", "250ms")
+    assert r.returncode == 0, r.stderr
+    assert f"0 annotated, 0 failed (0 failed attempts), {len(expected)} already cached" in r.stdout
+    assert out.read_bytes() == before
+    # the API: the annotation held at a time between two annotated frames, with its age
+    held = AnnotationStore.load(out).lookup(rid, expected[1] + 10_000_000)
+    assert held is not None and held.annotation.stamp_ns == expected[1]
+    assert held.age_ns == 10_000_000
+
+
+def test_kill_halfway_then_resume_annotates_each_frame_once(
+    tmp_path: Path, frames: Callable[..., list[Frame]]
+) -> None:
+    bag = write_frames(tmp_path / "run.bag", frames(60, dt_s=0.1), "ros1")
+    out = tmp_path / "ann.jsonl"
+    args = ["annotate", str(bag), "--out", str(out), "--every", "0.1s", "--vlm", "openai"]
+    with ChatServer(delay_s=0.05) as srv:
+        sets = [
+            "--set",
+            f"openai.base_url={srv.url}",
+            "--set",
+            "openai.model=loopback-vlm",
+            "--set",
+            "openai.concurrency=4",
+        ]
+        proc = _cli(*args, *sets, env={"OPENAI_API_KEY": KEY})
+        deadline = time.monotonic() + 60
+        while srv.count < 24 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert proc.poll() is None, proc.communicate()
+        os.kill(proc.pid, signal.SIGKILL)
+        out1, err1 = proc.communicate()
+        assert proc.returncode == -signal.SIGKILL
+        first = _lines(out)  # only complete lines, whatever instant the kill hit
+        assert out.read_bytes().endswith(b"\n")
+        assert 0 < len(first) < 60
+        asked_before = srv.count
+        # a kill can also land mid-write on other filesystems: simulate a torn last line
+        with out.open("ab") as fh:
+            fh.write(b'{"schema":1,"recording_id":"x","stamp')
+        proc = _cli(*args, *sets, env={"OPENAI_API_KEY": KEY})
+        out2, err2 = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err2
+    lines = _lines(out)
+    counts = Counter(x["stamp_ns"] for x in lines if x["ok"])
+    assert len(counts) == 60 and set(counts.values()) == {1}  # every frame exactly once
+    assert len(lines) == 60  # nothing re-asked, no duplicate, the torn line gone
+    assert srv.count - asked_before == 60 - len(first)
+    assert f"{len(first)} already cached" in out2
+    for f in tmp_path.rglob("*"):
+        if f.is_file():
+            assert KEY.encode() not in f.read_bytes(), f
+    for text in (out1, err1, out2, err2):
+        assert KEY not in text
+
+
+def test_oracle_refuses_a_recording_without_ground_truth(
+    tmp_path: Path,
+    frames: Callable[..., list[Frame]],
+    cli: Callable[..., subprocess.CompletedProcess[str]],
+) -> None:
+    bag = write_frames(
+        tmp_path / "real.bag", [replace(f, ground_truth=None) for f in frames(5)], "ros1"
+    )
+    r = cli("annotate", str(bag), "--out", str(tmp_path / "a.jsonl"))
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "no ground-truth topic" in r.stderr
+    assert str(bag) in r.stderr and "--vlm openai" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--every", "soon"], "--every 'soon'"),
+        (["--vlm", "gpt"], "--vlm 'gpt'"),
+        (["--set", "frontiers.far=0.5"], "far (0.5) must be greater than near"),
+    ],
+)
+def test_bad_options_are_one_line_errors(
+    bag: Path,
+    tmp_path: Path,
+    cli: Callable[..., subprocess.CompletedProcess[str]],
+    extra: list[str],
+    message: str,
+) -> None:
+    r = cli("annotate", str(bag), "--out", str(tmp_path / "a.jsonl"), *extra)
+    assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    assert not (tmp_path / "a.jsonl").exists()

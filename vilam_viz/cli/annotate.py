@@ -1,0 +1,115 @@
+"""`vilam-viz annotate`: frontier crowding scores for recordings, from the ground-truth oracle
+(synthetic recordings) or a real VLM endpoint, appended to a resumable JSONL cache."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.config import CONFIGS_DIR, dump_config, load_config
+from vilam_viz.errors import ConfigError
+
+BACKENDS = ("oracle", "openai")
+
+
+def parse_duration(text: str) -> float:
+    """'0.25s', '250ms' or '0.25' (seconds) to seconds."""
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e-?[0-9]+)?)\s*(ms|s)?\s*", text)
+    if not m or float(m.group(1)) <= 0:
+        raise ConfigError(f"--every {text!r}: expected a positive duration like 0.25s or 250ms")
+    value = float(m.group(1))
+    return value / 1000.0 if m.group(2) == "ms" else value
+
+
+@app.command("annotate")
+def annotate_cmd(
+    recordings: Annotated[
+        list[Path], typer.Argument(help="Recordings (.bag, rosbag2 folder, .mcap, .db3).")
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Annotation cache (JSONL, appended to).")
+    ] = Path("annotations.jsonl"),
+    every: Annotated[
+        str | None, typer.Option("--every", help="Annotate one frame per period, e.g. 0.25s.")
+    ] = None,
+    vlm: Annotated[
+        str,
+        typer.Option(
+            "--vlm",
+            help="oracle: ground-truth stand-in for the VLM (synthetic recordings only); "
+            "openai: a real OpenAI-compatible endpoint (preset configs/vlm/openai.yaml).",
+        ),
+    ] = "oracle",
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Score the left/centre/right frontiers of RECORDING... every --every seconds into --out.
+
+    Resumes: frames already in the cache (same recording, time, prompt version and model) are
+    not asked again. The API key (env OPENAI_API_KEY) is never written anywhere.
+    """
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from vilam_viz.vlm.annotate import AnnotateStats, annotate_recordings, make_annotator
+    from vilam_viz.vlm.config import VlmConfig
+
+    if vlm not in BACKENDS:
+        raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(BACKENDS)}")
+    cfg = load_config(VlmConfig, config, set_ or [], preset=CONFIGS_DIR / "vlm" / f"{vlm}.yaml")
+    if every is not None:
+        cfg.every_s = parse_duration(every)
+    for p in recordings:
+        if not p.exists():
+            raise ConfigError(f"{p}: no such recording")
+    annotator = make_annotator(cfg)
+    what = (
+        f"ground-truth oracle {annotator.model} (a stand-in for the VLM, not a VLM)"
+        if annotator.source == "oracle"
+        else f"VLM {annotator.model} at {cfg.openai.base_url}, prompt {annotator.prompt_version}"
+    )
+    dump_config(cfg, out.with_name(out.stem + ".config.yaml"))
+
+    console = Console(stderr=True)
+    columns = (
+        TextColumn("[bold]annotate"),
+        BarColumn(),
+        TextColumn("{task.fields[counts]}"),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+    )
+    # started on the first update, so an error found while opening the recordings is one line
+    progress = Progress(*columns, console=console)
+    task = progress.add_task("annotate", total=None, counts="", rate="")
+
+    def show(s: AnnotateStats) -> None:
+        if not progress.live.is_started:
+            progress.start()
+        handled = s.cached + s.done + s.failed
+        total = max(s.expected or 0, handled)
+        asked = s.done + s.failed
+        dt = max(s.elapsed_s, 1e-9)
+        progress.update(
+            task,
+            total=total,
+            completed=handled,
+            counts=f"done {s.done} · failed {s.failed} · cached {s.cached} · "
+            f"remaining {total - handled}",
+            rate=f"{asked / dt:.1f} ann/s · {s.requests / dt:.1f} req/s",
+        )
+
+    try:
+        stats = annotate_recordings(recordings, cfg, out, on_progress=show, annotator=annotator)
+        show(stats)
+    finally:
+        if progress.live.is_started:
+            progress.stop()
+    typer.echo(
+        f"{what}: {stats.done} annotated, {stats.failed} failed ({stats.failed_attempts} failed "
+        f"attempts), {stats.cached} already cached, {stats.requests} requests in "
+        f"{stats.elapsed_s:.1f} s -> {out}"
+    )
