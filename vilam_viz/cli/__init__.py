@@ -2,7 +2,6 @@
 
 # One module per subcommand; each registers itself on `app` when imported.
 from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
-from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
 from vilam_viz.cli import config_cmd  # noqa: F401  (vilam-viz config)
 from vilam_viz.cli import inspect  # noqa: F401  (vilam-viz inspect)
 from vilam_viz.cli.app import app, main
