@@ -30,7 +30,7 @@ def make_frames(
     base = (np.arange(w, dtype=np.uint8)[None, :, None] * 3).repeat(h, 0).repeat(3, 2)
     for i in range(n):
         t = T0 + i * DT
-        rgb = (base + 10 * i).astype(np.uint8)
+        rgb = (base + 10 * (i % 25)).astype(np.uint8)
         yield Frame(
             index=i,
             stamp_ns=t,

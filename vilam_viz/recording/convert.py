@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -93,9 +93,10 @@ def compressed_is_colour(fmt: str) -> tuple[bool, str]:
     return enc not in NOT_COLOUR_ENCODINGS, fmt
 
 
-def compressed_image(msg: Any) -> LazyImage:
+def compressed_image(msg: Any, origin: str = "") -> LazyImage:
     fmt = str(msg.format).lower()
-    return LazyImage(encoded=msg.data.tobytes(), format="png" if "png" in fmt else "jpeg")
+    kind: Literal["png", "jpeg"] = "png" if "png" in fmt else "jpeg"
+    return LazyImage(encoded=msg.data.tobytes(), format=kind, origin=origin)
 
 
 def raw_image(msg: Any) -> LazyImage:

@@ -9,8 +9,13 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
+
+
+class ImageDecodeError(RecordingError, ValueError):
+    """Recorded image bytes that do not decode (still a ValueError for older callers)."""
 
 
 @dataclass
@@ -24,6 +29,7 @@ class LazyImage:
     encoded: bytes | None = None
     format: Literal["jpeg", "png", "raw"] = "jpeg"
     _rgb: np.ndarray | None = field(default=None, repr=False)
+    origin: str = ""  # where the bytes came from (file, topic, time), for error messages
 
     @classmethod
     def from_rgb(cls, rgb: np.ndarray) -> LazyImage:
@@ -32,11 +38,14 @@ class LazyImage:
     def rgb(self) -> np.ndarray:
         if self._rgb is None:
             if self.encoded is None:
-                raise ValueError("LazyImage has neither bytes nor pixels")
+                raise ImageDecodeError("LazyImage has neither bytes nor pixels")
             buf = np.frombuffer(self.encoded, dtype=np.uint8)
             bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
             if bgr is None:
-                raise ValueError(f"cannot decode {self.format} image ({len(self.encoded)} bytes)")
+                where = f"{self.origin}: " if self.origin else ""
+                raise ImageDecodeError(
+                    f"{where}cannot decode {self.format} image ({len(self.encoded)} bytes)"
+                )
             self._rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         return self._rgb
 

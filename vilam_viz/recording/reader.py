@@ -428,7 +428,7 @@ class Recording:
                 t = when(topic, log_t, msg)
                 if role == "image":
                     img = (
-                        convert.compressed_image(msg)
+                        convert.compressed_image(msg, f"{src.path} {topic} at log time {log_t}")
                         if types[topic] == COMPRESSED_IMAGE
                         else convert.raw_image(msg)
                     )
