@@ -2,9 +2,11 @@
 training use.
 
 One line per answer, keyed by (recording_id, stamp_ns, prompt_version, model). Each line is
-written with a single `os.write` of the complete line on an O_APPEND descriptor and fsync'd, so a
-killed run leaves at worst one truncated last line: readers ignore it, and the writer truncates it
-away before appending. Failures are lines too (with the answer text), so nothing is asked twice
+written with a single `os.write` of the complete line on an O_APPEND descriptor, so a killed
+process never leaves half a line in the page cache; data is fsync'd at most every
+`fsync_every_s` and on close (for power loss; fsync per line would cap the rate at a few hundred
+lines/s). Should a torn last line appear anyway (power loss, a full disk), readers ignore it and
+the writer truncates it away before appending. Failures are lines too (with the answer text), so nothing is asked twice
 without a trace. The API key is never part of a record.
 """
 
@@ -132,9 +134,10 @@ class AnnotationCache:
     line left by a killed run. Thread-safe: workers append concurrently.
     """
 
-    def __init__(self, path: Path, fsync: bool = True) -> None:
+    def __init__(self, path: Path, fsync_every_s: float | None = 1.0) -> None:
         self.path = Path(path)
-        self.fsync = fsync
+        self.fsync_every_s = fsync_every_s  # None: never fsync (the OS flushes eventually)
+        self._last_sync = time.monotonic()
         self._lock = threading.Lock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -175,15 +178,17 @@ class AnnotationCache:
             self._failures[rec.key] += 1
 
     def append(self, rec: Annotation) -> None:
-        """Write one complete line (single os.write on O_APPEND, then fsync) and index it."""
+        """Write one complete line (a single os.write on O_APPEND) and index it."""
         line = rec.to_line()
         with self._lock:
             view = memoryview(line)
             while view:  # a regular file writes it all at once; loop only for a short write
                 n = os.write(self._fd, view)
                 view = view[n:]
-            if self.fsync:
+            now = time.monotonic()
+            if self.fsync_every_s is not None and now - self._last_sync >= self.fsync_every_s:
                 os.fsync(self._fd)
+                self._last_sync = now
             self._index(rec)
 
     def get(self, key: AnnotationKey) -> Annotation | None:
@@ -204,6 +209,8 @@ class AnnotationCache:
 
     def close(self) -> None:
         if self._fd >= 0:
+            if self.fsync_every_s is not None:
+                os.fsync(self._fd)
             os.close(self._fd)  # releases the lock
             self._fd = -1
 

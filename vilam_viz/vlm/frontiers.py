@@ -89,14 +89,8 @@ def project_frontiers(camera: CameraModel, cfg: FrontierConfig) -> dict[str, np.
     return {f.name: camera.project_ground(f.corners)[0] for f in frontiers(cfg)}
 
 
-def frontier_masks(camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
-    """(3, H, W) bool: which pixel centres see each frontier's ground (left, centre, right).
-
-    Computed by back-projecting every pixel onto the ground with the camera model, so masks are
-    exact per pixel and agree with `project_frontiers` up to the pixel grid. Cached per camera
-    and geometry (a recording has one camera), and returned read-only.
-    """
-    key = (
+def _camera_key(camera: CameraModel, cfg: FrontierConfig) -> tuple[object, ...]:
+    return (
         camera.width,
         camera.height,
         camera.K.tobytes(),
@@ -104,20 +98,46 @@ def frontier_masks(camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
         camera.t.tobytes(),
         cfg.model_dump_json(),
     )
-    masks = _MASKS.get(key)
-    if masks is None:
+
+
+@dataclass(frozen=True)
+class _Regions:
+    masks: np.ndarray  # (3, H, W) bool, read-only
+    anchors: tuple[tuple[float, float] | None, ...]  # median (u, v) of each visible region
+
+
+def _regions(camera: CameraModel, cfg: FrontierConfig) -> _Regions:
+    """Masks and label anchors for one camera and geometry, cached (a recording has one camera)."""
+    key = _camera_key(camera, cfg)
+    reg = _CACHE.get(key)
+    if reg is None:
         _check_in_front(camera, cfg)
         v, u = np.mgrid[0 : camera.height, 0 : camera.width].astype(np.float64)
         xy, below = camera.pixels_to_ground(np.stack([u, v], axis=-1))  # (H, W, 2), (H, W)
         masks = np.stack([f.contains(xy) & below for f in frontiers(cfg)])  # (3, H, W)
         masks.flags.writeable = False
-        if len(_MASKS) >= 16:
-            _MASKS.pop(next(iter(_MASKS)))
-        _MASKS[key] = masks
-    return masks
+        anchors = []
+        for m in masks:
+            vs, us = np.nonzero(m)
+            anchors.append((float(np.median(us)), float(np.median(vs))) if len(us) else None)
+        reg = _Regions(masks, tuple(anchors))
+        if len(_CACHE) >= 16:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = reg
+    return reg
 
 
-_MASKS: dict[tuple[object, ...], np.ndarray] = {}
+_CACHE: dict[tuple[object, ...], _Regions] = {}
+
+
+def frontier_masks(camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
+    """(3, H, W) bool, read-only: which pixel centres see each frontier's ground (left, centre,
+    right).
+
+    Computed by back-projecting every pixel onto the ground with the camera model, so masks are
+    exact per pixel and agree with `project_frontiers` up to the pixel grid.
+    """
+    return _regions(camera, cfg).masks
 
 
 def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) -> np.ndarray:
@@ -128,7 +148,7 @@ def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) ->
             f"{camera.width}x{camera.height}"
         )
     quads = project_frontiers(camera, cfg)
-    masks = frontier_masks(camera, cfg)
+    anchors = _regions(camera, cfg).anchors
     base = np.ascontiguousarray(rgb, dtype=np.uint8)
     fill = base.copy()
     # cv2 wants int32 vertices; clip far-off corners so the fixed-point maths cannot overflow.
@@ -141,14 +161,13 @@ def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) ->
     for name in FRONTIER_NAMES:
         cv2.polylines(out, [polys[name]], True, FRONTIER_COLORS[name], thick, cv2.LINE_AA)
     scale = 0.9 * camera.width / 640
-    for i, name in enumerate(FRONTIER_NAMES):
-        vs, us = np.nonzero(masks[i])
-        if len(us) == 0:
+    for name, anchor in zip(FRONTIER_NAMES, anchors, strict=True):
+        if anchor is None:
             continue  # frontier not visible in this image
         text = FRONTIER_LABELS[name]
         (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thick)
-        cu = int(np.clip(np.median(us) - tw / 2, 0, camera.width - tw))
-        cv_ = int(np.clip(np.median(vs) + th / 2, th, camera.height - 1))
+        cu = int(np.clip(anchor[0] - tw / 2, 0, camera.width - tw))
+        cv_ = int(np.clip(anchor[1] + th / 2, th, camera.height - 1))
         cv2.putText(out, text, (cu, cv_), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2)
         cv2.putText(
             out, text, (cu, cv_), cv2.FONT_HERSHEY_SIMPLEX, scale, FRONTIER_COLORS[name], thick
