@@ -156,3 +156,27 @@ def test_bad_options_are_one_line_errors(
     r = cli("annotate", str(bag), "--out", str(tmp_path / "a.jsonl"), *extra)
     assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
     assert not (tmp_path / "a.jsonl").exists()
+
+
+def test_openai_without_a_key_says_which_variable(bag: Path, tmp_path: Path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vilam_viz",
+            "annotate",
+            str(bag),
+            "--vlm",
+            "openai",
+            "--out",
+            str(tmp_path / "a.jsonl"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert r.returncode == 2 and "set the OPENAI_API_KEY environment variable" in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "a.jsonl").exists()

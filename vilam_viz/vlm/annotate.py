@@ -196,7 +196,7 @@ def make_annotator(cfg: VlmConfig) -> Annotator:
 
 def select_frames(frames: Iterable[Frame], every_s: float) -> Iterator[Frame]:
     """The first frame in each `every_s` bin after the first frame's time (a drift-free grid)."""
-    every_ns = round(every_s * 1e9)
+    every_ns = max(1, round(every_s * 1e9))
     t0: int | None = None
     last_bin = -1
     for frame in frames:
