@@ -20,9 +20,8 @@ from tests.recording.direct import (
     husky_ros1,
     scand_jackal,
 )
-from tests.recording.synth import DT
+from tests.recording.synth import DT, make_frames, pose_at
 from tests.recording.synth import T0 as S0
-from tests.recording.synth import make_frames, pose_at
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording import RecordingConfig, RecordingWriter, open_recording, write_frames
 from vilam_viz.types import Pose2D, Twist2D

@@ -141,3 +141,28 @@ def test_twist_stamped_and_topic_override(tmp_path: Path) -> None:
         m = r.deserialize(raw, conn.msgtype)
         assert (m.twist.linear.x, m.twist.angular.z) == pytest.approx((0.7, -0.3))
         assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == t == T0
+
+
+@pytest.mark.parametrize(
+    ("fmt", "name", "compression"),
+    [
+        ("ros1", "c.bag", "lz4"),
+        ("ros1", "c.bag", "bz2"),
+        ("ros2-mcap", "c", "zstd"),
+        ("ros2-sqlite3", "c.db3", "zstd"),
+    ],
+)
+def test_compressed_output_reads_back(
+    tmp_path: Path, fmt: str, name: str, compression: str
+) -> None:
+    from vilam_viz.recording import open_recording
+
+    src = list(make_frames(5))
+    out = write_frames(tmp_path / name, src, fmt, compression=compression)  # type: ignore[arg-type]
+    with open_recording(out) as rec:
+        got = list(rec.frames())
+    assert len(got) == 5
+    for g, f in zip(got, src, strict=True):
+        assert g.pose == pytest.approx(f.pose)
+    with pytest.raises(RecordingError, match="not available"):
+        RecordingWriter(tmp_path / "x.bag", "ros1", compression="zstd")

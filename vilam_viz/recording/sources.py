@@ -392,7 +392,12 @@ def _open_one(p: Path) -> Source:
         meta = p / "metadata.yaml"
         if not meta.exists():
             inside = sorted(x.name for x in p.iterdir() if x.suffix in STORAGE_SUFFIXES)[:5]
+            packed = sorted(x.name for x in p.iterdir() if x.suffix == ".zstd")[:3]
             extra = f"; open one of its files directly: {', '.join(inside)}" if inside else ""
+            if packed and not inside:
+                extra = (
+                    f"; its files are zstd-compressed ({', '.join(packed)}): decompress them first"
+                )
             raise RecordingError(
                 f"{p}: folder has no metadata.yaml, so it is not a rosbag2 recording{extra}"
             )

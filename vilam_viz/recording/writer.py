@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from rosbags.interfaces import Connection, Nodetype
 from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
@@ -140,6 +140,8 @@ class RecordingWriter:
         jpeg_quality: int = 90,
         overwrite: bool = True,
         frame_ids: Mapping[str, str] | None = None,
+        compression: Literal["none", "lz4", "bz2", "zstd"] = "none",
+        chunk_bytes: int | None = None,
     ) -> None:
         self.path = Path(path)
         if fmt not in FORMATS:
@@ -174,6 +176,14 @@ class RecordingWriter:
                 f"{self.path}: a ros2-sqlite3 recording is a folder or a .db3 file"
             )
         self._bare = fmt != "ros1" and suffix in {".mcap", ".db3"}
+        allowed = {"none", "lz4", "bz2"} if fmt == "ros1" else {"none", "zstd"}
+        if compression not in allowed:
+            raise RecordingError(
+                f"{self.path}: compression {compression!r} is not available for {fmt}; "
+                f"choose from {sorted(allowed)}"
+            )
+        self.compression = compression
+        self.chunk_bytes = chunk_bytes
         self.ts = _typestore(fmt)
         self._ros1 = fmt == "ros1"
         self._writer: Writer1 | Writer2 | None = None
@@ -200,10 +210,23 @@ class RecordingWriter:
             ) from err
         inner = self._tmpdir / (self.path.stem if self._bare else self.path.name)
         if self._ros1:
-            self._writer = Writer1(inner)
+            w1 = Writer1(inner)
+            if self.compression != "none":
+                w1.set_compression(Writer1.CompressionFormat[self.compression.upper()])
+            if self.chunk_bytes:
+                w1.chunk_threshold = int(self.chunk_bytes)
+            self._writer = w1
         else:
             plugin = StoragePlugin.MCAP if self.fmt == "ros2-mcap" else StoragePlugin.SQLITE3
-            self._writer = Writer2(inner, version=9, storage_plugin=plugin)
+            w2 = Writer2(inner, version=9, storage_plugin=plugin)
+            if self.compression == "zstd":
+                mode = (
+                    CompressionMode.STORAGE
+                    if plugin == StoragePlugin.MCAP
+                    else CompressionMode.MESSAGE
+                )
+                w2.set_compression(mode, CompressionFormat.ZSTD)
+            self._writer = w2
         self._inner = inner
         self._writer.open()
         return self
