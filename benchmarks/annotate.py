@@ -129,22 +129,27 @@ def oracle_frames(n: int) -> tuple[list[Frame], str]:
     """Frames of a generated recording when the simulator is available, else hand-made ones."""
     try:
         from vilam_viz.recording import open_recording
-        from vilam_viz.sim import generate_recording  # type: ignore[attr-defined]
+        from vilam_viz.sim import generate_recording
     except ImportError:
         return jpeg_frames(n), f"{n} hand-made frames with 8 people each (simulator not available)"
     with tempfile.TemporaryDirectory() as d:
-        path = generate_recording(1, 0, Path(d) / "bench.bag", duration_s=n * 0.25 + 1)
+        path = generate_recording(4, 0, Path(d) / "bench.bag")  # until the goal or the time-out
         with open_recording(path) as rec:
             frames = [f for f in rec.frames() if f.ground_truth is not None]
-    return frames, f"{len(frames)} frames of a generated recording (scenario 1, seed 0)"
+    people = np.mean([len(f.ground_truth.people) for f in frames if f.ground_truth])
+    return frames, (
+        f"{len(frames)} frames of a generated recording, scenario 4 seed 0, "
+        f"{people:.1f} people per frame on average"
+    )
 
 
 def bench_oracle(n: int, tmp: Path) -> None:
     frames, what = oracle_frames(n)
     annotator = OracleAnnotator(VlmConfig())
+    gts = [f.ground_truth for f in frames if f.ground_truth is not None]
     t0 = time.perf_counter()
-    for f in frames:
-        oracle_scores(f.ground_truth, annotator.cfg.frontiers, annotator.cfg.oracle)  # type: ignore[arg-type]
+    for gt in gts:
+        oracle_scores(gt, annotator.cfg.frontiers, annotator.cfg.oracle)
     dt = time.perf_counter() - t0
     print(f"oracle scores only:                  {len(frames) / dt:8.0f} frames/s   [{what}]")
     for every in (1.0, 0.0):

@@ -180,3 +180,54 @@ def test_openai_without_a_key_says_which_variable(bag: Path, tmp_path: Path) -> 
     )
     assert r.returncode == 2 and "set the OPENAI_API_KEY environment variable" in r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "a.jsonl").exists()
+
+
+def _sim() -> Callable[..., Path]:
+    import vilam_viz.sim as sim
+
+    gen = getattr(sim, "generate_recording", None)
+    if gen is None:  # pragma: no cover - only while the simulator is being built
+        pytest.skip("vilam_viz.sim.generate_recording not available")
+    return gen  # type: ignore[no-any-return]
+
+
+@pytest.mark.slow
+def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
+    tmp_path: Path, cli: Callable[..., subprocess.CompletedProcess[str]]
+) -> None:
+    """Scenario 1: a person crosses the path from the left. From the simulation's actual future
+    (not the oracle's constant-velocity guess), find when the person first steps into a frontier;
+    one second before, the oracle must already rank that frontier highest."""
+    import numpy as np
+
+    from vilam_viz.vlm.config import VlmConfig
+    from vilam_viz.vlm.frontiers import FRONTIER_NAMES, frontiers
+    from vilam_viz.vlm.oracle import people_in_robot_frame
+
+    bag = _sim()(1, 0, tmp_path / "s1.bag", duration_s=10.0)
+    out = tmp_path / "ann.jsonl"
+    r = cli("annotate", str(bag), "--out", str(out), "--every", "0.1s")
+    assert r.returncode == 0, r.stderr
+    with open_recording(bag) as rec:
+        gts = [(f.stamp_ns, f.ground_truth) for f in rec.frames() if f.ground_truth is not None]
+        rid = rec.info.recording_id
+    rects = frontiers(VlmConfig().frontiers)
+    entered: tuple[int, str] | None = None
+    for t, gt in gts:
+        pos, _, rad = people_in_robot_frame(gt)
+        for f in rects:  # disc touches the rectangle
+            dx = np.maximum(np.maximum(f.x0 - pos[:, 0], pos[:, 0] - f.x1), 0)
+            dy = np.maximum(np.maximum(f.y0 - pos[:, 1], pos[:, 1] - f.y1), 0)
+            if np.any(np.hypot(dx, dy) <= rad):
+                entered = (t, f.name)
+                break
+        if entered:
+            break
+    assert entered is not None, "the person never reached a frontier in 10 s"
+    t_in, name = entered
+    held = AnnotationStore.load(out).lookup(rid, t_in - 1_000_000_000, model="oracle-gt-v1")
+    assert held is not None and held.age_ns < 150_000_000
+    scores = held.annotation.scores
+    assert scores is not None
+    best = FRONTIER_NAMES[int(np.argmax(scores))]
+    assert best == name and max(scores) > 0.3, (entered, scores)
