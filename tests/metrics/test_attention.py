@@ -40,7 +40,9 @@ def test_ssim_with_a_one_tap_window_by_hand() -> None:
     # σ small enough for a 1-tap kernel: local means are the pixels, local (co)variances are zero
     a = np.array([[0.0, 1.0], [0.5, 0.25]])
     b = np.array([[1.0, 1.0], [0.5, 0.75]])
-    per_pixel = [(2 * x * y + C1) / (x * x + y * y + C1) for x, y in zip(a.ravel(), b.ravel(), strict=True)]
+    per_pixel = [
+        (2 * x * y + C1) / (x * x + y * y + C1) for x, y in zip(a.ravel(), b.ravel(), strict=True)
+    ]
     assert ssim(a, b, sigma=0.1) == pytest.approx(np.mean(per_pixel), rel=1e-12)
 
 
@@ -59,8 +61,18 @@ def _ssim_by_loops(a: np.ndarray, b: np.ndarray, sigma: float = 1.5) -> float:
     h, w = a.shape
     vals = []
     for i, j in itertools.product(range(h), range(w)):
-        xs = np.array([[a[_reflect(i + u, h), _reflect(j + v, w)] for v in range(-r, r + 1)] for u in range(-r, r + 1)])
-        ys = np.array([[b[_reflect(i + u, h), _reflect(j + v, w)] for v in range(-r, r + 1)] for u in range(-r, r + 1)])
+        xs = np.array(
+            [
+                [a[_reflect(i + u, h), _reflect(j + v, w)] for v in range(-r, r + 1)]
+                for u in range(-r, r + 1)
+            ]
+        )
+        ys = np.array(
+            [
+                [b[_reflect(i + u, h), _reflect(j + v, w)] for v in range(-r, r + 1)]
+                for u in range(-r, r + 1)
+            ]
+        )
         mx, my = np.sum(w2 * xs), np.sum(w2 * ys)
         vx, vy = np.sum(w2 * (xs - mx) ** 2), np.sum(w2 * (ys - my) ** 2)
         cxy = np.sum(w2 * (xs - mx) * (ys - my))

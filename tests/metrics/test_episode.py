@@ -35,7 +35,9 @@ def test_success_time_length_and_frechet() -> None:
     assert m.time_to_goal_s == pytest.approx(9.5)  # within 0.5 m of the goal at x = 9.5
     assert m.duration_s == pytest.approx(9.5)
     assert m.path_length == pytest.approx(9.5)
-    assert m.frechet_to_expert == pytest.approx(np.hypot(0.5, 0.4), abs=1e-9)  # the unfinished 0.5 m
+    assert m.frechet_to_expert == pytest.approx(
+        np.hypot(0.5, 0.4), abs=1e-9
+    )  # the unfinished 0.5 m
     assert m.collisions == {} and m.min_person_distance is None
 
 
@@ -53,8 +55,12 @@ def test_collision_ends_the_episode_and_is_counted_by_kind() -> None:
 
 def test_frozen_and_timeout() -> None:
     t = np.arange(0, 20, DT)
-    stuck = np.stack([np.minimum(t, 4.0), np.zeros_like(t), np.zeros_like(t)], axis=1)  # stops at 4 m
-    frozen = episode_metrics(EpisodeTrace(times_s=t, poses=stuck, goal_xy=(10.0, 0.0), time_limit_s=20.0))
+    stuck = np.stack(
+        [np.minimum(t, 4.0), np.zeros_like(t), np.zeros_like(t)], axis=1
+    )  # stops at 4 m
+    frozen = episode_metrics(
+        EpisodeTrace(times_s=t, poses=stuck, goal_xy=(10.0, 0.0), time_limit_s=20.0)
+    )
     assert frozen.outcome == "frozen" and not frozen.success
     moving = episode_metrics(straight(0.2, 20.0))
     assert moving.outcome == "timeout" and moving.duration_s == pytest.approx(20.0)
@@ -141,7 +147,9 @@ def test_aggregate_includes_failed_trials_like_the_paper() -> None:
     assert a["collisions"] == {"person": 0, "obstacle": 0, "curb": 1}
     assert a["outcomes"]["collision"] == 1 and a["n_trials"] == 3
     assert aggregate_episodes(eps, failed_time="exclude")["time_to_goal_s"] == pytest.approx(14.25)
-    assert aggregate_episodes(eps, failed_time="time_limit")["time_to_goal_s"] == pytest.approx((9.5 + 19.0 + 60.0) / 3)
+    assert aggregate_episodes(eps, failed_time="time_limit")["time_to_goal_s"] == pytest.approx(
+        (9.5 + 19.0 + 60.0) / 3
+    )
     json.dumps(a, allow_nan=False)
 
 

@@ -42,7 +42,7 @@ def test_long_random_walks_match() -> None:
 def test_known_values() -> None:
     line = np.stack([np.linspace(0, 1, 11), np.zeros(11)], axis=1)
     assert discrete_frechet(line, line) == 0.0
-    assert discrete_frechet(line, line + (0.0, 0.3)) == pytest.approx(0.3)
+    assert discrete_frechet(line, line + np.array([0.0, 0.3])) == pytest.approx(0.3)
     # a single point against a curve: the farthest point of the curve
     assert discrete_frechet(np.zeros((1, 2)), line) == pytest.approx(1.0)
 
@@ -56,7 +56,9 @@ def test_batch_equals_single_calls() -> None:
     np.testing.assert_allclose(got, want, atol=1e-9)
     per_curve_refs = rng.normal(size=(7, 9, 2))
     got2 = discrete_frechet_batch(curves, per_curve_refs)
-    np.testing.assert_allclose(got2, [discrete_frechet(c, r) for c, r in zip(curves, per_curve_refs, strict=True)])
+    np.testing.assert_allclose(
+        got2, [discrete_frechet(c, r) for c, r in zip(curves, per_curve_refs, strict=True)]
+    )
 
 
 def test_bad_shapes_are_rejected() -> None:

@@ -16,7 +16,10 @@ def table() -> FrameTable:
     t = FrameTable()
     rng = np.random.default_rng(0)
     for i in range(50):
-        vals: dict[str, float | None] = {"vilam/dw": float(rng.random()), "agreement/vilam_vlm/ssim": float(rng.random())}
+        vals: dict[str, float | None] = {
+            "vilam/dw": float(rng.random()),
+            "agreement/vilam_vlm/ssim": float(rng.random()),
+        }
         if i >= 10:
             vals["late"] = float(i)
         if i == 7:
@@ -51,7 +54,9 @@ def test_rows_set_and_bookmarks() -> None:
     assert rows[3]["frechet/vilam"] == 2.5 and rows[4]["frechet/vilam"] is None
     with pytest.raises(KeyError):
         t.set(999, "x", 1.0)
-    marks = t.bookmarks([("frechet/vilam", "far_from_human", 1.0), ("vilam/dw", "command_disagreement", None)], k=2)
+    marks = t.bookmarks(
+        [("frechet/vilam", "far_from_human", 1.0), ("vilam/dw", "command_disagreement", None)], k=2
+    )
     kinds = [(b.kind, b.frame) for b in marks]
     assert ("far_from_human", 3) in kinds and ("far_from_human", 5) not in kinds  # below threshold
     assert sum(b.kind == "command_disagreement" for b in marks) == 2
@@ -63,7 +68,11 @@ def test_rows_set_and_bookmarks() -> None:
 def test_empty_and_json_safe() -> None:
     s = summarize_series(np.array([np.nan]), np.array([0]), np.array([0]))
     assert s["mean"] is None and s["worst"] == []
-    assert json_safe({"a": np.float32(np.inf), "b": np.arange(2), "c": np.bool_(True)}) == {"a": None, "b": [0, 1], "c": True}
+    assert json_safe({"a": np.float32(np.inf), "b": np.arange(2), "c": np.bool_(True)}) == {
+        "a": None,
+        "b": [0, 1],
+        "c": True,
+    }
     assert worse_direction("x/cosine") == "low" and worse_direction("x/dv") == "high"
     assert worse_direction("x/dv", {"x/dv": "low"}) == "low"
 

@@ -58,7 +58,9 @@ def test_human_future_path_is_the_arc_in_the_robot_frame() -> None:
     np.testing.assert_allclose(human, unicycle_rollout(times, V, W), atol=2e-3)
     # the same rollout scores ~0, a rollout shifted 0.25 m sideways scores 0.25
     assert rollout_frechet(unicycle_rollout(times, V, W), human) < 2e-3
-    assert rollout_frechet(unicycle_rollout(times, V, W) + (0, 0.25), human) == pytest.approx(0.25, abs=3e-3)
+    assert rollout_frechet(
+        unicycle_rollout(times, V, W) + np.array([0.0, 0.25]), human
+    ) == pytest.approx(0.25, abs=3e-3)
 
 
 def test_future_is_cut_at_the_end_of_the_recording() -> None:
@@ -90,7 +92,12 @@ def test_streaming_queue_matches_batch_and_keeps_memory_flat() -> None:
     max_poses = 0
     for i, (s, p) in enumerate(zip(stamps, poses, strict=True)):
         q.push_pose(int(s), p)
-        q.push_rollouts(i, int(s), {"a": unicycle_rollout(times, V, W), "b": unicycle_rollout(times, V, 0.1)}, times)
+        q.push_rollouts(
+            i,
+            int(s),
+            {"a": unicycle_rollout(times, V, W), "b": unicycle_rollout(times, V, 0.1)},
+            times,
+        )
         results += q.pop_ready()
         max_poses = max(max_poses, len(q._stamps))
     n_ready = len(results)
@@ -100,8 +107,12 @@ def test_streaming_queue_matches_batch_and_keeps_memory_flat() -> None:
     assert max_poses <= 23  # a horizon's worth of poses, not the whole recording
     for r in results[::37]:
         human = human_future_path(stamps, poses, r.stamp_ns, times)
-        assert r.frechet["a"] == pytest.approx(rollout_frechet(unicycle_rollout(times, V, W), human))
-        assert r.frechet["b"] == pytest.approx(rollout_frechet(unicycle_rollout(times, V, 0.1), human))
+        assert r.frechet["a"] == pytest.approx(
+            rollout_frechet(unicycle_rollout(times, V, W), human)
+        )
+        assert r.frechet["b"] == pytest.approx(
+            rollout_frechet(unicycle_rollout(times, V, 0.1), human)
+        )
     assert results[0].horizon_s == pytest.approx(2.0)
     assert results[-5].horizon_s == pytest.approx(0.4)
     assert np.isnan(results[-1].frechet["a"])

@@ -1,0 +1,51 @@
+"""Read-back helpers for tests: what a `.rrd` holds per entity, through `rerun.chunk.RrdReader`."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+from rerun.chunk import RrdReader
+
+RERUN = Path(sys.executable).parent / "rerun"
+
+
+def verify(path: Path) -> subprocess.CompletedProcess[str]:
+    """`rerun rrd verify FILE` (exit code 0 when the file is complete and valid)."""
+    return subprocess.run(
+        [str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
+    )
+
+
+def rows(path: Path, entity: str, *, static: bool = False) -> dict[str, list[Any]]:
+    """Every row logged to `entity` (temporal, or static), sorted by frame: {'frame': [...],
+    'ros_time': [...] (int ns), '<Archetype:field>': [...]}."""
+    store = RrdReader(str(path)).store()
+    records: list[dict[str, Any]] = []
+    for chunk in store.stream().filter(content=entity, is_static=static).to_chunks():
+        rb = chunk.to_record_batch()
+        if rb.schema.metadata[b"rerun:entity_path"].decode() != entity:
+            continue
+        cols = {}
+        for name in rb.schema.names:
+            if name.startswith("rerun.controls"):
+                continue
+            col = rb.column(name)
+            if pa.types.is_timestamp(col.type):
+                col = col.cast(pa.int64())
+            cols[name] = col.to_pylist()
+        records += [{k: v[i] for k, v in cols.items()} for i in range(rb.num_rows)]
+    records.sort(key=lambda r: r.get("frame", 0))
+    names = sorted({k for r in records for k in r})
+    return {k: [r.get(k) for r in records] for k in names}
+
+
+def entity_paths(path: Path) -> set[str]:
+    return set(RrdReader(str(path)).store().schema().entity_paths())
+
+
+def timelines(path: Path) -> set[str]:
+    return {c.name for c in RrdReader(str(path)).store().schema().index_columns()}

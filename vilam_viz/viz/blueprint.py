@@ -1,0 +1,114 @@
+"""The viewer layout, built in one function from what the run contains, embedded in the file.
+
+Three camera views side by side (one attention map and one planner's candidates each, over the
+same image), a top-down world view, time series (v, ω, errors against the human, attention
+agreement, cost terms, latency) and text panels (summary, bookmarks). Ablation runs logged under
+`/runs/<variant>/` get one camera row each and share the other panels, on one timeline.
+"""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+from vilam_viz.figures.style import map_label, method_label
+from vilam_viz.viz.inputs import CameraPanel, RunContents
+from vilam_viz.viz.paths import FRAME_TIMELINE, EntityPaths
+
+__all__ = ["build_blueprint", "camera_view"]
+
+
+def camera_view(
+    paths: EntityPaths, panel: CameraPanel, name: str | None = None
+) -> rrb.Spatial2DView:
+    """The image with one map and one planner's candidates (plus the human's future path)."""
+    contents = [
+        f"+ {paths.camera_image}",
+        f"+ {paths.attention(panel.map_key)}",
+        f"+ {paths.camera_human_future}",
+    ]
+    if panel.method is not None:
+        contents.append(f"+ {paths.camera_plan(panel.method)}/**")
+    title = panel.title or (
+        f"{map_label(panel.map_key)} · {method_label(panel.method)}"
+        if panel.method
+        else map_label(panel.map_key)
+    )
+    return rrb.Spatial2DView(name=name or title, origin=paths.camera, contents=contents)
+
+
+def _series(name: str, plots: list[str]) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {p}/**" for p in plots])
+
+
+def build_blueprint(contents: RunContents) -> rrb.Blueprint:
+    """The default layout for a run (or an ablation set) described by `contents`."""
+    variants: list[str | None] = [*contents.variants] or [None]
+    all_paths = [(v, EntityPaths.for_variant(v)) for v in variants]
+
+    rows: list[rrb.Container] = []
+    camera_rows: list[rrb.Container] = []
+    for variant, paths in all_paths:
+        views = [
+            camera_view(
+                paths,
+                panel,
+                f"{variant}: {panel.title or map_label(panel.map_key)}" if variant else None,
+            )
+            for panel in contents.panels
+        ]
+        if views:
+            camera_rows.append(rrb.Horizontal(*views, name=variant or "camera"))
+    if len(camera_rows) > 2:
+        rows.append(rrb.Tabs(*camera_rows, name="camera"))
+    elif camera_rows:
+        rows.extend(camera_rows)
+
+    lower: list[rrb.Container | rrb.View] = []
+    if contents.has_world:
+        eye = None
+        if contents.world_center is not None:
+            cx, cy = contents.world_center
+            eye = rrb.EyeControls3D(
+                position=[cx, cy, contents.world_height],
+                look_target=[cx, cy, 0.0],
+                eye_up=[1.0, 0.0, 0.0],
+            )
+        lower.append(
+            rrb.Spatial3DView(
+                name="top-down",
+                origin="/",
+                contents=[f"+ {p.world}/**" for _, p in all_paths],
+                eye_controls=eye,
+            )
+        )
+    plots = [p.plots for _, p in all_paths]
+    lower.append(
+        rrb.Vertical(
+            _series("v (m/s)", [f"{p}/v" for p in plots]),
+            _series("ω (rad/s)", [f"{p}/w" for p in plots]),
+        )
+    )
+    lower.append(
+        rrb.Tabs(
+            _series("error vs human", [f"{p}/error" for p in plots]),
+            _series("attention agreement", [f"{p}/agreement" for p in plots]),
+            _series("cost of chosen", [f"{p}/cost" for p in plots]),
+            _series("latency (ms)", [f"{p}/latency" for p in plots]),
+        )
+    )
+    texts: list[rrb.View] = []
+    for variant, paths in all_paths:
+        suffix = f" ({variant})" if variant else ""
+        texts.append(rrb.TextDocumentView(name=f"summary{suffix}", origin=paths.summary))
+        texts.append(rrb.TextLogView(name=f"bookmarks{suffix}", origin=paths.bookmarks))
+    lower.append(rrb.Tabs(*texts))
+    shares = ([3] if contents.has_world else []) + [3, 3, 2]
+    rows.append(rrb.Horizontal(*lower, column_shares=shares))
+
+    row_shares = [3] * (len(rows) - 1) + [2]
+    return rrb.Blueprint(
+        rrb.Vertical(*rows, row_shares=row_shares) if len(rows) > 1 else rows[0],
+        rrb.TimePanel(timeline=FRAME_TIMELINE),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+    )

@@ -1,0 +1,247 @@
+"""Logging of the camera panel: the image, attention heat maps and projected candidates.
+
+Functions take a `rr.RecordingStream`, an entity path (see `paths.EntityPaths`) and plain arrays;
+they compute nothing the planner or the models should compute. Anything not present at a frame
+is cleared, so the viewer never shows a stale map or plan from an earlier frame.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import rerun as rr
+
+from vilam_viz.viz.inputs import CandidateSet
+
+__all__ = [
+    "DRAW_ORDER",
+    "candidate_colors",
+    "decimate_indices",
+    "encode_jpeg",
+    "jet_rgba",
+    "log_attention_overlay",
+    "log_camera_image",
+    "log_candidates_2d",
+    "log_polyline_2d",
+    "split_valid_runs",
+]
+
+DRAW_ORDER = {"image": 0.0, "attention": 1.0, "candidates": 10.0, "human": 12.0, "chosen": 15.0}
+INADMISSIBLE_RGBA = (130, 130, 130, 70)
+CHOSEN_RGBA = (255, 40, 220, 255)
+HUMAN_RGBA = (0, 230, 255, 255)
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
+    """JPEG bytes of an RGB uint8 image (OpenCV encodes BGR: converted here)."""
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(np.ascontiguousarray(rgb, dtype=np.uint8), cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, int(quality)],
+    )
+    if not ok:
+        raise ValueError(f"cannot JPEG-encode an image of shape {np.shape(rgb)}")
+    return bytes(buf)
+
+
+def _media_type(data: bytes) -> str:
+    if data[:3] == b"\xff\xd8\xff":
+        return "image/jpeg"
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "image/png"
+    raise ValueError("encoded image is neither JPEG nor PNG")
+
+
+def log_camera_image(
+    rec: rr.RecordingStream, entity: str, image: bytes | np.ndarray, *, jpeg_quality: int = 85
+) -> None:
+    """Log the camera frame: recorded JPEG/PNG bytes as they are, or RGB (H×W×3) as a JPEG."""
+    data = image if isinstance(image, bytes | bytearray) else encode_jpeg(image, jpeg_quality)
+    rec.log(
+        entity,
+        rr.EncodedImage(
+            contents=bytes(data),
+            media_type=_media_type(bytes(data)),
+            draw_order=DRAW_ORDER["image"],
+        ),
+    )
+
+
+def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) -> np.ndarray:
+    """Jet colours with per-pixel alpha = alpha_max · a^gamma, so cold regions stay see-through.
+
+    The viewer has no Jet colormap, so colours are made here (OpenCV's Jet, BGR -> RGB).
+    """
+    a = np.clip(np.nan_to_num(np.asarray(amap, dtype=np.float32)), 0.0, 1.0)
+    if a.ndim != 2:
+        raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
+    u8 = np.round(a * 255).astype(np.uint8)
+    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
+    alpha = np.round(255 * alpha_max * np.power(a, gamma)).astype(np.uint8)
+    return np.dstack([rgb, alpha])
+
+
+def log_attention_overlay(
+    rec: rr.RecordingStream,
+    entity: str,
+    amap: np.ndarray | None,
+    image_size: tuple[int, int],
+    *,
+    alpha_max: float = 0.6,
+    gamma: float = 1.0,
+    stale: bool = False,
+    max_side: int = 48,
+) -> None:
+    """Log a map at low resolution as RGBA, scaled up to `image_size` (W, H) in the viewer.
+
+    The verified recipe for Rerun 0.41: low-res RGBA + Transform3D scale on the same entity +
+    linear magnification + opacity 0.99 (opacity 1 would hide the image underneath). Maps larger
+    than `max_side` pixels on their long side (e.g. A_vlm at image size) are area-averaged down
+    first. A stale map (a VLM target held between annotations) is drawn at half the alpha.
+    None clears the entity.
+    """
+    if amap is None:
+        rec.log(entity, rr.Clear(recursive=False))
+        return
+    a = np.asarray(amap, dtype=np.float32)
+    if a.ndim == 2 and max(a.shape) > max_side:
+        f = max_side / max(a.shape)
+        size = (max(1, round(a.shape[1] * f)), max(1, round(a.shape[0] * f)))
+        a = np.asarray(cv2.resize(a, size, interpolation=cv2.INTER_AREA), dtype=np.float32)
+    rgba = jet_rgba(a, alpha_max=alpha_max * (0.5 if stale else 1.0), gamma=gamma)
+    h, w = rgba.shape[:2]
+    width, height = image_size
+    rec.log(
+        entity,
+        rr.Image(
+            rgba,
+            color_model="RGBA",
+            opacity=0.99,
+            draw_order=DRAW_ORDER["attention"],
+            magnification_filter="Linear",
+        ),
+        rr.Transform3D(scale=[width / w, height / h, 1.0]),
+    )
+
+
+def candidate_colors(cost: np.ndarray, admissible: np.ndarray, alpha: int = 210) -> np.ndarray:
+    """(N, 4) uint8: admissible candidates from green (lowest total cost) through yellow to red
+    (highest); inadmissible ones a faint grey."""
+    cost = np.asarray(cost, dtype=np.float64)
+    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
+    out = np.tile(np.array(INADMISSIBLE_RGBA, dtype=np.uint8), (len(cost), 1))
+    if adm.any():
+        c = cost[adm]
+        span = float(c.max() - c.min())
+        u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
+        r = np.clip(2.0 * u, 0.0, 1.0)
+        g = np.clip(2.0 * (1.0 - u), 0.0, 1.0)
+        out[adm, 0] = np.round(255 * r)
+        out[adm, 1] = np.round(220 * g)
+        out[adm, 2] = 40
+        out[adm, 3] = alpha
+    return out
+
+
+def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
+    """Indices of at most `max_points` samples along a T-point rollout, first and last kept."""
+    if max_points is None or t <= max_points:
+        return np.arange(t)
+    if max_points < 2:
+        raise ValueError("max_points must be at least 2")
+    return np.unique(np.round(np.linspace(0, t - 1, max_points)).astype(np.int64))
+
+
+def split_valid_runs(
+    points: np.ndarray, valid: np.ndarray, min_len: int = 2
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Cut each of N polylines (N, T, D) into its runs of consecutive valid points.
+
+    Returns the runs (each (L, D), L >= min_len) and, for each, the index of its polyline, so a
+    candidate that leaves the image and comes back is drawn as two strips, never a false chord.
+    """
+    pts = np.asarray(points)
+    v = np.asarray(valid, dtype=bool)
+    n, t = v.shape
+    if v.all():
+        return (list(pts) if t >= min_len else []), (
+            np.arange(n) if t >= min_len else np.zeros(0, np.int64)
+        )
+    starts = v.copy()
+    starts[:, 1:] &= ~v[:, :-1]  # a valid point after an invalid one (or at t = 0) opens a run
+    if not starts.any():
+        return [], np.zeros(0, np.int64)
+    run_of = np.cumsum(starts.ravel()) - 1  # run id of every point (meaningful where valid)
+    flat_v = v.ravel()
+    ids = run_of[flat_v]
+    lengths = np.bincount(ids, minlength=int(starts.sum()))
+    owners = np.repeat(np.arange(n), t)[starts.ravel()]
+    runs = np.split(pts.reshape(n * t, -1)[flat_v], np.cumsum(lengths)[:-1])
+    keep = lengths >= min_len
+    return [r for r, k in zip(runs, keep, strict=True) if k], owners[keep]
+
+
+def log_candidates_2d(
+    rec: rr.RecordingStream,
+    base: str,
+    candidates: CandidateSet | None,
+    *,
+    max_points: int | None = None,
+    radius: float = 1.0,
+    chosen_radius: float = 3.0,
+) -> None:
+    """Projected candidates: admissible ones at `base/candidates` coloured by total cost (input
+    order kept), inadmissible ones dimmed at `base/inadmissible` (drawn underneath), the chosen
+    one at `base/chosen`. `max_points` thins each rollout for display (None: every point).
+    None clears all three; no chosen candidate clears `base/chosen`."""
+    if candidates is None:
+        rec.log(base, rr.Clear(recursive=True))
+        return
+    idx = decimate_indices(candidates.pixels.shape[1], max_points)
+    strips, owners = split_valid_runs(candidates.pixels[:, idx], candidates.valid[:, idx])
+    colors = candidate_colors(candidates.cost, candidates.admissible)[owners]
+    adm = candidates.admissible[owners]
+    for name, sel, order in (
+        ("candidates", adm, DRAW_ORDER["candidates"]),
+        ("inadmissible", ~adm, DRAW_ORDER["candidates"] - 1.0),
+    ):
+        rec.log(
+            f"{base}/{name}",
+            rr.LineStrips2D(
+                [s for s, k in zip(strips, sel, strict=True) if k],
+                colors=colors[sel],
+                radii=radius,
+                draw_order=order,
+            ),
+        )
+    if candidates.chosen is None:
+        rec.log(f"{base}/chosen", rr.Clear(recursive=False))
+        return
+    c = candidates.chosen
+    chosen, _ = split_valid_runs(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
+    rec.log(
+        f"{base}/chosen",
+        rr.LineStrips2D(
+            chosen, colors=CHOSEN_RGBA, radii=chosen_radius, draw_order=DRAW_ORDER["chosen"]
+        ),
+    )
+
+
+def log_polyline_2d(
+    rec: rr.RecordingStream,
+    entity: str,
+    pixels: np.ndarray | None,
+    valid: np.ndarray | None = None,
+    *,
+    color: tuple[int, ...] = HUMAN_RGBA,
+    radius: float = 2.5,
+    draw_order: float = DRAW_ORDER["human"],
+) -> None:
+    """A projected path (M, 2) such as the human's future path; invalid points split the line."""
+    if pixels is None or len(pixels) == 0:
+        rec.log(entity, rr.Clear(recursive=False))
+        return
+    px = np.asarray(pixels, dtype=np.float32)[None]
+    ok = np.ones(px.shape[:2], dtype=bool) if valid is None else np.asarray(valid, dtype=bool)[None]
+    strips, _ = split_valid_runs(px, ok)
+    rec.log(entity, rr.LineStrips2D(strips, colors=color, radii=radius, draw_order=draw_order))

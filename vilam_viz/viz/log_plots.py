@@ -1,0 +1,134 @@
+"""Logging of time series: commands, cost terms, open-loop errors, attention agreement, latency.
+
+One entity per series (a scalar per frame); the static `SeriesLines` styling (name, colour) of
+every series is logged once, up front, from the run's `RunContents`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import rerun as rr
+
+from vilam_viz.figures.style import method_color, method_label
+from vilam_viz.types import Twist2D
+from vilam_viz.viz.inputs import RunContents
+from vilam_viz.viz.paths import EntityPaths
+
+__all__ = [
+    "log_agreement",
+    "log_commands",
+    "log_cost_terms",
+    "log_errors",
+    "log_latency",
+    "log_scalar",
+    "log_series_styles",
+]
+
+_TERM_COLORS = [(90, 200, 255), (255, 120, 80), (170, 230, 90), (230, 200, 60), (200, 140, 255)]
+_PAIR_COLORS = [
+    (90, 200, 255),
+    (30, 120, 200),
+    (255, 180, 60),
+    (200, 110, 20),
+    (170, 230, 90),
+    (90, 160, 40),
+    (255, 110, 160),
+    (190, 60, 110),
+]
+
+
+def log_scalar(rec: rr.RecordingStream, entity: str, value: float | None) -> bool:
+    """Log one value; None or NaN logs nothing (a gap in the plot). Returns whether it logged."""
+    if value is None or not math.isfinite(float(value)):
+        return False
+    rec.log(entity, rr.Scalars(float(value)))
+    return True
+
+
+def log_commands(
+    rec: rr.RecordingStream,
+    paths: EntityPaths,
+    commands: Mapping[str, Twist2D | Sequence[float] | None],
+    human: Twist2D | Sequence[float] | None = None,
+) -> None:
+    """v and ω of each method's command (and the human's) at /plots/{v,w}/<method>."""
+    items = dict(commands)
+    if human is not None:
+        items["human"] = human
+    for name, cmd in items.items():
+        if cmd is None:
+            continue
+        v, w = (float(x) for x in cmd)
+        log_scalar(rec, paths.plot_v(name), v)
+        log_scalar(rec, paths.plot_w(name), w)
+
+
+def log_cost_terms(
+    rec: rr.RecordingStream, paths: EntityPaths, method: str, terms: Mapping[str, float | None]
+) -> None:
+    """The chosen candidate's cost terms (e.g. goal, social, total) for one method."""
+    for term, value in terms.items():
+        log_scalar(rec, paths.plot_cost(method, term), value)
+
+
+def log_errors(
+    rec: rr.RecordingStream, paths: EntityPaths, method: str, errors: Mapping[str, float | None]
+) -> None:
+    """Open-loop errors against the human (dv, dw, frechet) for one method."""
+    for metric, value in errors.items():
+        log_scalar(rec, paths.plot_error(method, metric), value)
+
+
+def log_agreement(
+    rec: rr.RecordingStream, paths: EntityPaths, pair: str, measures: Mapping[str, float | None]
+) -> None:
+    """Attention agreement of one pair of maps (e.g. 'vilam_vs_vlm': cosine, ssim, missed)."""
+    for measure, value in measures.items():
+        log_scalar(rec, paths.plot_agreement(pair, measure), value)
+
+
+def log_latency(
+    rec: rr.RecordingStream, paths: EntityPaths, latencies_ms: Mapping[str, float | None]
+) -> None:
+    for stage, value in latencies_ms.items():
+        log_scalar(rec, paths.plot_latency(stage), value)
+
+
+def _style(
+    rec: rr.RecordingStream, entity: str, name: str, color: tuple[int, int, int], width: float = 1.5
+) -> None:
+    rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+
+
+def log_series_styles(rec: rr.RecordingStream, paths: EntityPaths, contents: RunContents) -> None:
+    """Static names and colours for every series the run will log (call once at the start)."""
+    series = [*contents.methods, *(["human"] if contents.has_human else [])]
+    for name in series:
+        width = 2.5 if name == "human" else 1.5
+        _style(rec, paths.plot_v(name), method_label(name), method_color(name), width)
+        _style(rec, paths.plot_w(name), method_label(name), method_color(name), width)
+    for method in contents.methods:
+        for i, term in enumerate(contents.cost_terms):
+            _style(
+                rec,
+                paths.plot_cost(method, term),
+                f"{method} {term}",
+                _TERM_COLORS[i % len(_TERM_COLORS)],
+            )
+        for metric in contents.error_metrics:
+            _style(
+                rec,
+                paths.plot_error(method, metric),
+                f"{method_label(method)} {metric}",
+                method_color(method),
+            )
+    k = 0
+    for pair in contents.agreement_pairs:
+        for measure in contents.agreement_measures:
+            color = _PAIR_COLORS[k % len(_PAIR_COLORS)]
+            _style(rec, paths.plot_agreement(pair, measure), f"{pair} {measure}", color)
+            k += 1
+    for i, stage in enumerate(contents.latency_stages):
+        _style(rec, paths.plot_latency(stage), f"{stage} ms", _TERM_COLORS[i % len(_TERM_COLORS)])

@@ -1,0 +1,265 @@
+"""Logging of the top-down world view: robot pose and paths, candidates, scan, ground truth.
+
+The robot's pose is a Transform3D on `/world/robot`; the scan, the candidates and the human's
+future path are logged under it in the robot frame (x forward, y left) exactly as the planner and
+metrics produce them, and the viewer places them in the world frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+
+from vilam_viz.groundtruth import ObstacleGT, PersonGT
+from vilam_viz.types import Pose2D
+from vilam_viz.viz.inputs import CandidateSet
+from vilam_viz.viz.log_camera import (
+    CHOSEN_RGBA,
+    HUMAN_RGBA,
+    candidate_colors,
+    decimate_indices,
+)
+
+__all__ = [
+    "OBSTACLE_COLORS",
+    "PathTrail",
+    "log_candidates_3d",
+    "log_goal",
+    "log_obstacles",
+    "log_people",
+    "log_polyline_3d",
+    "log_robot_body",
+    "log_robot_pose",
+    "log_scan",
+    "log_world_axes",
+    "thin_candidates",
+]
+
+Z_GROUND = 0.02  # lift lines a little above the ground grid
+OBSTACLE_COLORS: dict[str, tuple[int, int, int]] = {
+    "curb": (255, 170, 0),
+    "fence": (200, 120, 60),
+    "wall": (170, 170, 170),
+}
+PERSON_COLORS: dict[str, tuple[int, int, int]] = {
+    "walking": (255, 80, 80),
+    "standing": (255, 140, 100),
+    "sitting": (220, 100, 180),
+}
+
+
+def _xyz(xy: np.ndarray, z: float = Z_GROUND) -> np.ndarray:
+    p = np.asarray(xy, dtype=np.float32)
+    return np.concatenate([p[..., :2], np.full((*p.shape[:-1], 1), z, dtype=np.float32)], axis=-1)
+
+
+def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
+    """Static: the world is right-handed with z up (REP-103)."""
+    rec.log(entity, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+
+def log_robot_pose(rec: rr.RecordingStream, entity: str, pose: Pose2D | Sequence[float]) -> None:
+    x, y, yaw = (float(v) for v in pose)
+    rec.log(
+        entity,
+        rr.Transform3D(
+            translation=[x, y, 0.0],
+            rotation=rr.RotationAxisAngle(axis=[0.0, 0.0, 1.0], radians=yaw),
+        ),
+    )
+
+
+def log_robot_body(rec: rr.RecordingStream, entity: str, length: float, width: float) -> None:
+    """Static: the robot's rectangular footprint, centred on its origin."""
+    rec.log(
+        entity,
+        rr.Boxes3D(
+            half_sizes=[[length / 2, width / 2, 0.2]],
+            centers=[[0.0, 0.0, 0.2]],
+            colors=[(90, 160, 255, 255)],
+        ),
+        static=True,
+    )
+
+
+def log_scan(
+    rec: rr.RecordingStream,
+    entity: str,
+    points_xy: np.ndarray | None,
+    *,
+    max_points: int | None = None,
+) -> None:
+    """LiDAR returns (M, 2) in the robot frame; `max_points` keeps every k-th for size."""
+    if points_xy is None:
+        rec.log(entity, rr.Clear(recursive=False))
+        return
+    pts = np.asarray(points_xy, dtype=np.float32).reshape(-1, 2)
+    if max_points is not None and len(pts) > max_points:
+        pts = pts[:: int(np.ceil(len(pts) / max_points))]
+    rec.log(entity, rr.Points3D(_xyz(pts, 0.15), radii=0.04, colors=[(255, 255, 120, 255)]))
+
+
+def thin_candidates(n: int, max_candidates: int | None, keep: int | None = None) -> np.ndarray:
+    """Evenly spaced indices of at most `max_candidates` of n candidates, `keep` always included."""
+    if max_candidates is None or n <= max_candidates:
+        return np.arange(n)
+    idx = np.round(np.linspace(0, n - 1, max_candidates)).astype(np.int64)
+    if keep is not None:
+        idx = np.append(idx, keep)
+    return np.unique(idx)
+
+
+def log_candidates_3d(
+    rec: rr.RecordingStream,
+    base: str,
+    candidates: CandidateSet | None,
+    *,
+    max_points: int | None = None,
+    max_candidates: int | None = None,
+    show_all: bool = True,
+    radius: float = 0.01,
+    chosen_radius: float = 0.04,
+    chosen_color: tuple[int, ...] = CHOSEN_RGBA,
+) -> None:
+    """Robot-frame rollouts at `base/candidates` (coloured like the camera view, inadmissible
+    dimmed) and the chosen one at `base/chosen` in `chosen_color`.
+
+    The fan of every candidate is the largest thing in a frame (N·T·12 bytes); `max_points`
+    thins each rollout, `max_candidates` keeps evenly spaced candidates, `show_all=False` logs
+    only the chosen one (e.g. for all methods but one). Clears when there is nothing to draw.
+    """
+    if candidates is None or candidates.trajectories is None:
+        rec.log(base, rr.Clear(recursive=True))
+        return
+    traj = candidates.trajectories
+    if show_all:
+        idx = decimate_indices(traj.shape[1], max_points)
+        keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
+        colors = candidate_colors(candidates.cost, candidates.admissible)
+        rec.log(
+            f"{base}/candidates",
+            rr.LineStrips3D(_xyz(traj[keep][:, idx]), colors=colors[keep], radii=radius),
+        )
+    else:
+        rec.log(f"{base}/candidates", rr.Clear(recursive=False))
+    if candidates.chosen is None:
+        rec.log(f"{base}/chosen", rr.Clear(recursive=False))
+    else:
+        rec.log(
+            f"{base}/chosen",
+            rr.LineStrips3D(
+                _xyz(traj[candidates.chosen])[None], colors=chosen_color, radii=chosen_radius
+            ),
+        )
+
+
+def log_polyline_3d(
+    rec: rr.RecordingStream,
+    entity: str,
+    xy: np.ndarray | None,
+    *,
+    color: tuple[int, ...] = HUMAN_RGBA,
+    radius: float = 0.03,
+    static: bool = False,
+) -> None:
+    """A path (M, 2) on the ground plane (world frame, or robot frame under /world/robot)."""
+    if xy is None or len(xy) < 2:
+        rec.log(entity, rr.Clear(recursive=False), static=static)
+        return
+    rec.log(entity, rr.LineStrips3D([_xyz(xy)], colors=color, radii=radius), static=static)
+
+
+def log_people(rec: rr.RecordingStream, entity: str, people: Sequence[PersonGT]) -> None:
+    """Ground-truth people as discs of their radius, with velocity arrows at `entity/velocity`."""
+    if not people:
+        rec.log(entity, rr.Clear(recursive=True))
+        return
+    xy = np.array([(p.x, p.y) for p in people], dtype=np.float32)
+    vel = np.array([(p.vx, p.vy, 0.0) for p in people], dtype=np.float32)
+    rec.log(
+        entity,
+        rr.Points3D(
+            _xyz(xy, 0.9),
+            radii=[p.radius for p in people],
+            colors=[PERSON_COLORS.get(p.state, (255, 80, 80)) for p in people],
+            labels=[f"{p.id} {p.state}" for p in people],
+            show_labels=False,
+        ),
+    )
+    rec.log(
+        f"{entity}/velocity",
+        rr.Arrows3D(origins=_xyz(xy, 0.9), vectors=vel, radii=0.03, colors=[(255, 80, 80)]),
+    )
+
+
+def log_obstacles(
+    rec: rr.RecordingStream, entity: str, obstacles: Sequence[ObstacleGT], *, static: bool = True
+) -> None:
+    """Ground-truth obstacle footprints as closed outlines, coloured by kind (curbs stand out)."""
+    if not obstacles:
+        rec.log(entity, rr.Clear(recursive=False), static=static)
+        return
+    strips = [_xyz(np.array([*o.polygon, o.polygon[0]], dtype=np.float32), 0.05) for o in obstacles]
+    rec.log(
+        entity,
+        rr.LineStrips3D(
+            strips,
+            colors=[OBSTACLE_COLORS.get(o.kind, (200, 200, 200)) for o in obstacles],
+            radii=0.03,
+            labels=[o.kind for o in obstacles],
+            show_labels=False,
+        ),
+        static=static,
+    )
+
+
+def log_goal(
+    rec: rr.RecordingStream, entity: str, goal_xy: Sequence[float] | None, *, static: bool = False
+) -> None:
+    if goal_xy is None:
+        rec.log(entity, rr.Clear(recursive=False), static=static)
+        return
+    rec.log(
+        entity,
+        rr.Points3D(
+            [[float(goal_xy[0]), float(goal_xy[1]), 0.1]],
+            radii=0.25,
+            colors=[(255, 215, 0)],
+            labels=["goal"],
+        ),
+        static=static,
+    )
+
+
+class PathTrail:
+    """The path driven so far, kept at `min_step` spacing (the newest point always included).
+
+    Logged as one growing strip per frame; consecutive rows share their prefix, which the file's
+    chunk compression stores cheaply, and spacing bounds the point count by path length.
+    """
+
+    def __init__(self, min_step: float = 0.1) -> None:
+        self.min_step = float(min_step)
+        self._kept: list[tuple[float, float]] = []
+        self._head: tuple[float, float] | None = None
+
+    def add(self, x: float, y: float) -> None:
+        p = (float(x), float(y))
+        if (
+            not self._kept
+            or np.hypot(p[0] - self._kept[-1][0], p[1] - self._kept[-1][1]) >= self.min_step
+        ):
+            self._kept.append(p)
+            self._head = None
+        else:
+            self._head = p
+
+    @property
+    def points(self) -> np.ndarray:
+        pts = self._kept + ([self._head] if self._head is not None else [])
+        return np.array(pts, dtype=np.float64).reshape(-1, 2)
+
+    def __len__(self) -> int:
+        return len(self._kept) + (self._head is not None)

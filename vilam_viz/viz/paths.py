@@ -1,0 +1,160 @@
+"""Every entity path the recordings use, in one place (the viewer layout and tests rely on them).
+
+Layout (all under an optional `/runs/<variant>` prefix so ablations share one timeline):
+
+    /camera/image                          camera frame (JPEG), logged once per frame
+    /camera/attention/<map>                low-res Jet RGBA heat map (teacher, vlm, vilam, ...)
+    /camera/plan/<method>/candidates       projected DWA candidates, coloured by total cost
+    /camera/plan/<method>/chosen           the chosen candidate, highlighted
+    /camera/human_future                   the human's actual path over the horizon, projected
+    /world/robot                           robot pose (Transform3D); children in the robot frame:
+    /world/robot/body, /scan, /plan/<method>/{candidates,chosen}, /human_future
+    /world/path/<name>                     driven paths in the world frame (human, or a method)
+    /world/people, /world/obstacles, /world/goal   ground truth (synthetic runs)
+    /plots/v/<series>, /plots/w/<series>   commands of each method and the human
+    /plots/cost/<method>/<term>            cost terms of the chosen candidate
+    /plots/error/<method>/<metric>         |Δv|, |Δω|, Fréchet against the human
+    /plots/agreement/<pair>/<measure>      cosine, SSIM, missed mass between maps
+    /plots/latency/<stage>                 per-stage latency, ms
+    /summary                               the run's summary (Markdown)
+    /bookmarks                             failure bookmarks (text log)
+
+The three camera views share one logged image and differ only in which map and which planner's
+candidates they include (blueprint contents), so the JPEG is stored once per frame, not three times.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+__all__ = ["FRAME_TIMELINE", "ROS_TIME_TIMELINE", "EntityPaths", "check_name", "variant_prefix"]
+
+FRAME_TIMELINE = "frame"  # sequence: the frame index
+ROS_TIME_TIMELINE = "ros_time"  # timestamp: the frame's stamp in ns
+
+_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_name(name: str) -> str:
+    """An entity-path part must be a plain name (letters, digits, _ . -); returns it."""
+    if not _NAME.match(name):
+        raise ValueError(f"{name!r} is not a valid entity name (use letters, digits, _ . -)")
+    return name
+
+
+def variant_prefix(variant: str) -> str:
+    """The prefix for one run of an ablation: `/runs/<variant>`."""
+    return f"/runs/{check_name(variant)}"
+
+
+@dataclass(frozen=True)
+class EntityPaths:
+    """Entity paths of one run, under `prefix` ('' or '/runs/<variant>')."""
+
+    prefix: str = ""
+
+    def __post_init__(self) -> None:
+        p = self.prefix.rstrip("/")
+        if p and not p.startswith("/"):
+            p = "/" + p
+        for part in p.split("/")[1:]:
+            check_name(part)
+        object.__setattr__(self, "prefix", p)
+
+    @classmethod
+    def for_variant(cls, variant: str | None) -> EntityPaths:
+        return cls(variant_prefix(variant) if variant else "")
+
+    def _p(self, *parts: str) -> str:
+        return "/".join([self.prefix, *(check_name(p) for p in parts)])
+
+    # camera
+    @property
+    def camera(self) -> str:
+        return self._p("camera")
+
+    @property
+    def camera_image(self) -> str:
+        return self._p("camera", "image")
+
+    def attention(self, map_key: str) -> str:
+        return self._p("camera", "attention", map_key)
+
+    def camera_plan(self, method: str) -> str:
+        return self._p("camera", "plan", method)
+
+    @property
+    def camera_human_future(self) -> str:
+        return self._p("camera", "human_future")
+
+    # world (top-down)
+    @property
+    def world(self) -> str:
+        return self._p("world")
+
+    @property
+    def robot(self) -> str:
+        return self._p("world", "robot")
+
+    @property
+    def robot_body(self) -> str:
+        return self._p("world", "robot", "body")
+
+    @property
+    def scan(self) -> str:
+        return self._p("world", "robot", "scan")
+
+    def world_plan(self, method: str) -> str:
+        return self._p("world", "robot", "plan", method)
+
+    @property
+    def world_human_future(self) -> str:
+        return self._p("world", "robot", "human_future")
+
+    def world_path(self, name: str) -> str:
+        return self._p("world", "path", name)
+
+    @property
+    def people(self) -> str:
+        return self._p("world", "people")
+
+    @property
+    def obstacles(self) -> str:
+        return self._p("world", "obstacles")
+
+    @property
+    def goal(self) -> str:
+        return self._p("world", "goal")
+
+    # plots
+    @property
+    def plots(self) -> str:
+        return self._p("plots")
+
+    def plot_v(self, series: str) -> str:
+        return self._p("plots", "v", series)
+
+    def plot_w(self, series: str) -> str:
+        return self._p("plots", "w", series)
+
+    def plot_cost(self, method: str, term: str) -> str:
+        return self._p("plots", "cost", method, term)
+
+    def plot_error(self, method: str, metric: str) -> str:
+        return self._p("plots", "error", method, metric)
+
+    def plot_agreement(self, pair: str, measure: str) -> str:
+        return self._p("plots", "agreement", pair, measure)
+
+    def plot_latency(self, stage: str) -> str:
+        return self._p("plots", "latency", stage)
+
+    # text
+    @property
+    def summary(self) -> str:
+        return self._p("summary")
+
+    @property
+    def bookmarks(self) -> str:
+        return self._p("bookmarks")
