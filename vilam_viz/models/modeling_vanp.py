@@ -1,0 +1,307 @@
+"""VANP (Nazeri et al., IROS 2024): ResNet frame encoder + visual-history Transformer, and its maps.
+
+Follows github.com/mhnazeri/VANP `model/pretext_model.py` and `model/autoencoder.py`. Submodule
+names equal the keys of VANP's checkpoints (`visual_encoder`, `img_compressor`,
+`transformer_encoder`, `action_encoder`, `action_compressor`) so its `.pth` state dicts load
+unchanged. Additions: `map_head` (history-conditioned channel weights, zero-initialised so the
+history map starts equal to VANP's map) and normalisation buffers.
+
+Inputs are RGB float images in [0, 1], (B, 3, H, W) at `config.image_size`; the model applies
+the ImageNet normalisation VANP's dataloader applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vilam_viz.errors import ModelError
+from vilam_viz.models.attention import channel_mean_map, normalize_maps
+from vilam_viz.models.configuration_vanp import VanpConfig
+from vilam_viz.models.resnet import ResNet
+
+
+class PositionalEncoding(nn.Module):
+    """Learned positional encoding added to the token sequence (VANP's `PositionalEncoding`)."""
+
+    def __init__(self, d_model: int, max_len: int) -> None:
+        super().__init__()
+        self.positional_encoding = nn.Parameter(torch.randn(1, max_len, d_model))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.positional_encoding
+
+
+class EncoderLayer(nn.Module):
+    """Norm-first Transformer encoder layer with `nn.TransformerEncoderLayer`'s parameter names.
+
+    Written out because torch's layer takes a fused "fast path" in eval mode that reads
+    `linear1.weight`, `self_attn.in_proj_weight`, ... directly and so silently skips LoRA
+    adapters wrapped around those modules (measured with peft 0.22: the unmerged student then
+    computes the teacher's output). This forward always calls the submodules.
+    """
+
+    def __init__(self, d_model: int, nhead: int, dim_feedforward: int, dropout: float) -> None:
+        super().__init__()
+        self.self_attn = nn.MultiheadAttention(d_model, nhead, dropout=dropout, batch_first=True)
+        self.linear1 = nn.Linear(d_model, dim_feedforward)
+        self.dropout = nn.Dropout(dropout)
+        self.linear2 = nn.Linear(dim_feedforward, d_model)
+        self.norm1 = nn.LayerNorm(d_model, eps=1e-5)
+        self.norm2 = nn.LayerNorm(d_model, eps=1e-5)
+        self.dropout1 = nn.Dropout(dropout)
+        self.dropout2 = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.norm1(x)
+        x = x + self.dropout1(self.self_attn(h, h, h, need_weights=False)[0])
+        h = self.norm2(x)
+        return x + self.dropout2(self.linear2(self.dropout(F.gelu(self.linear1(h)))))
+
+
+class TransformerEncoder(nn.Module):
+    """A stack of `EncoderLayer`s keyed `layers.N.*` like `nn.TransformerEncoder` (no final norm)."""
+
+    def __init__(
+        self, d_model: int, nhead: int, dim_feedforward: int, num_layers: int, dropout: float
+    ) -> None:
+        super().__init__()
+        self.layers = nn.ModuleList(
+            EncoderLayer(d_model, nhead, dim_feedforward, dropout) for _ in range(num_layers)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self.layers:
+            x = layer(x)
+        return x
+
+
+class PatchEmbedding(nn.Module):
+    """Per-step Linear + LayerNorm embedding of future actions (VANP's `PatchEmbedding`)."""
+
+    def __init__(self, d_model: int, n_action: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(n_action, d_model)
+        self.ln = nn.LayerNorm(d_model)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.ln(self.linear(x))  # (B, T, A) -> (B, T, d_model); VANP loops over T
+
+
+class RegressionHead(nn.Module):
+    """VANP's action reconstruction head (saved in its checkpoints, unused by the pretext loss)."""
+
+    def __init__(self, d_model: int, d_hidden: int, n_out: int) -> None:
+        super().__init__()
+        self.linear1 = nn.Linear(d_model, d_hidden)
+        self.activation = nn.LeakyReLU()
+        self.linear2 = nn.Linear(d_hidden, n_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear2(self.activation(self.linear1(x)))
+
+
+class ActionEncoder(nn.Module):
+    """VANP's future-action Transformer: [CLS, T action tokens, registers] -> LayerNorm(CLS)."""
+
+    def __init__(self, config: VanpConfig) -> None:
+        super().__init__()
+        a = config.action
+        self.d_model = a.d_model
+        self.transformer_encoder = TransformerEncoder(
+            a.d_model, a.nhead, a.dim_feedforward, a.num_layers, a.dropout
+        )
+        self.patch_embedding = PatchEmbedding(a.d_model, a.action_size)
+        self.positional_encoding = PositionalEncoding(a.d_model, a.pred_len + 1 + a.n_registers)
+        self.regression_head = RegressionHead(
+            a.d_model, a.dim_feedforward, a.pred_len * a.action_size
+        )
+        self.cls_token_emb = nn.Parameter(torch.randn(1, 1, a.d_model))
+        self.reg_token_emb = nn.Parameter(torch.randn(1, a.n_registers, a.d_model))
+        self.ln = nn.LayerNorm([a.d_model])
+
+    def forward(self, actions: torch.Tensor) -> torch.Tensor:
+        """(B, T, A) future positions -> (B, d_model) action embedding."""
+        b = actions.shape[0]
+        x = self.patch_embedding(actions)  # (B, T, d)
+        x = torch.cat(
+            [self.cls_token_emb.expand(b, -1, -1), x, self.reg_token_emb.expand(b, -1, -1)], dim=1
+        )  # (B, 1 + T + R, d)
+        x = self.transformer_encoder(self.positional_encoding(x))
+        return self.ln(x[:, 0])
+
+
+class Projector(nn.Module):
+    """VANP's VICReg projector: (Linear-BN-ReLU) × 2 -> Linear, shared by all three branches."""
+
+    def __init__(self, in_dim: int, hidden_dim: int, out_dim: int) -> None:
+        super().__init__()
+        self.layer1 = nn.Sequential(
+            nn.Linear(in_dim, hidden_dim, bias=False),
+            nn.BatchNorm1d(hidden_dim),
+            nn.ReLU(inplace=True),
+        )
+        self.layer2 = nn.Sequential(
+            nn.Linear(hidden_dim, hidden_dim, bias=False),
+            nn.BatchNorm1d(hidden_dim),
+            nn.ReLU(inplace=True),
+        )
+        self.layer3 = nn.Sequential(nn.Linear(hidden_dim, out_dim, bias=False))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.layer3(self.layer2(self.layer1(x)))
+
+
+@dataclass(frozen=True)
+class AttentionMaps:
+    """Maps for the newest frame of each sequence, float32 (B, h, w) in [0, 1], and the CLS."""
+
+    vanp: torch.Tensor
+    history: torch.Tensor
+    cls: torch.Tensor  # (B, feature_size) history embedding
+
+    def select(self, kind: str) -> torch.Tensor:
+        if kind == "vanp":
+            return self.vanp
+        if kind == "history":
+            return self.history
+        raise ModelError(f"unknown attention map {kind!r}; choose 'vanp' or 'history'")
+
+
+@dataclass(frozen=True)
+class PretextOutput:
+    """Projected embeddings of the three VICReg branches, each (B, projector.out_dim)."""
+
+    history_z: torch.Tensor
+    goal_z: torch.Tensor
+    action_z: torch.Tensor
+
+
+def native_map_size(config: VanpConfig) -> tuple[int, int]:
+    """(h, w) of layer4's output for the configured input (98×126 -> 4×4), by conv arithmetic."""
+
+    def down(n: int, k: int, s: int, p: int) -> int:
+        return (n + 2 * p - k) // s + 1
+
+    h, w = config.image_size
+    h, w = down(h, 7, 2, 3), down(w, 7, 2, 3)  # conv1
+    h, w = down(h, 3, 2, 1), down(w, 3, 2, 1)  # maxpool
+    for _ in range(3):  # layer2..layer4 start with a stride-2 convolution
+        h, w = down(h, 3, 2, 1), down(w, 3, 2, 1)
+    return h, w
+
+
+class VanpModel(nn.Module):
+    """VANP's pretext model plus map extraction; the teacher, and the base of the student."""
+
+    pixel_mean: torch.Tensor
+    pixel_std: torch.Tensor
+
+    def __init__(self, config: VanpConfig) -> None:
+        super().__init__()
+        self.cfg = config  # not `config`: peft reads `model.config` as a transformers config
+        gen_state = torch.random.get_rng_state()
+        torch.manual_seed(config.seed)  # reproducible init, also for what a VANP file lacks
+        try:
+            b, h, d = config.backbone, config.history, config.feature_size
+            self.visual_encoder = ResNet(b.depth, b.width, None, b.zero_init_residual)
+            c = self.visual_encoder.out_channels
+            self.img_compressor = nn.Sequential(nn.Linear(c, d), nn.LeakyReLU())
+            self.transformer_encoder = TransformerEncoder(
+                d, h.nhead, h.dim_feedforward, h.num_layers, h.dropout
+            )
+            self.positional_encoding = PositionalEncoding(d, config.obs_len + 1 + h.n_registers)
+            self.ctx_token_emb = nn.Parameter(torch.randn(1, 1, d))
+            self.reg_token_emb = nn.Parameter(torch.randn(1, h.n_registers, d))
+            self.action_encoder = ActionEncoder(config)
+            self.action_compressor = nn.Sequential(
+                nn.Linear(config.action.d_model, d), nn.LeakyReLU()
+            )
+            self.projector = Projector(d, config.projector.hidden_dim, config.projector.out_dim)
+            self.map_head = nn.Linear(d, c)
+            nn.init.zeros_(
+                self.map_head.weight
+            )  # 2·sigmoid(0) = 1: every channel weight starts at 1
+            nn.init.zeros_(self.map_head.bias)
+        finally:
+            torch.random.set_rng_state(gen_state)
+        mean = torch.tensor(config.mean, dtype=torch.float32).view(1, 3, 1, 1)
+        std = torch.tensor(config.std, dtype=torch.float32).view(1, 3, 1, 1)
+        self.register_buffer("pixel_mean", mean, persistent=False)
+        self.register_buffer("pixel_std", std, persistent=False)
+
+    @property
+    def feature_channels(self) -> int:
+        """Channels of layer4's output (2048 for ResNet-50)."""
+        return self.visual_encoder.out_channels
+
+    def normalize(self, images: torch.Tensor) -> torch.Tensor:
+        """RGB in [0, 1] -> ImageNet-normalised network input (VANP's `transforms.Normalize`)."""
+        return (images - self.pixel_mean.to(images.dtype)) / self.pixel_std.to(images.dtype)
+
+    def frame_features(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) RGB in [0, 1] -> layer4 output (B, C, h, w)."""
+        return self.visual_encoder.forward_features(self.normalize(images))
+
+    def embed(self, features: torch.Tensor) -> torch.Tensor:
+        """layer4 output (B, C, h, w) -> frame embedding (B, feature_size): pool, compress."""
+        return self.img_compressor(self.visual_encoder.pool(features))
+
+    def encode_history(self, embeddings: torch.Tensor) -> torch.Tensor:
+        """(B, n, feature_size) frame embeddings, oldest first -> CLS output (B, feature_size)."""
+        b, n, _ = embeddings.shape
+        if n != self.cfg.obs_len:
+            raise ModelError(
+                f"history has {n} frames, the model expects obs_len={self.cfg.obs_len}"
+            )
+        tokens = torch.cat(
+            [
+                self.ctx_token_emb.expand(b, -1, -1),
+                embeddings,
+                self.reg_token_emb.expand(b, -1, -1),
+            ],
+            dim=1,
+        )  # (B, 1 + n + R, d)
+        return self.transformer_encoder(self.positional_encoding(tokens))[:, 0]
+
+    def channel_weights(self, cls: torch.Tensor) -> torch.Tensor:
+        """History-conditioned channel weights in (0, 2), exactly 1 at initialisation: (B, C)."""
+        return 2.0 * torch.sigmoid(self.map_head(cls))
+
+    def vanp_map(self, features: torch.Tensor) -> torch.Tensor:
+        """VANP's map: channel mean of layer4's output, min-max normalised: (B, h, w) float32."""
+        return normalize_maps(channel_mean_map(features))
+
+    def history_map(self, features: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """Channel mean of layer4's output weighted by `channel_weights(cls)`: (B, h, w) float32."""
+        return normalize_maps(channel_mean_map(features, self.channel_weights(cls)))
+
+    def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
+        """(B, n, 3, H, W) image histories, oldest first -> maps of the newest frame and the CLS."""
+        b, n = frames.shape[:2]
+        feats = self.frame_features(frames.flatten(0, 1))  # (B*n, C, h, w)
+        emb = self.embed(feats).view(b, n, -1)  # (B, n, d)
+        cls = self.encode_history(emb)
+        newest = feats.view(b, n, *feats.shape[1:])[:, -1]  # (B, C, h, w)
+        return AttentionMaps(self.vanp_map(newest), self.history_map(newest, cls), cls)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, n, 3, H, W) -> the configured default map (B, h, w)."""
+        return self.attention_maps(frames).select(self.cfg.attention)
+
+    def pretext(
+        self, past: torch.Tensor, goal: torch.Tensor, actions: torch.Tensor
+    ) -> PretextOutput:
+        """VANP's pretext forward: past (B, n, 3, H, W), goal (B, 3, H, W), actions (B, T, A)."""
+        b, n = past.shape[:2]
+        feats = self.frame_features(torch.cat([past.flatten(0, 1), goal], dim=0))  # (B*n + B, ...)
+        emb = self.embed(feats)  # (B*n + B, d)
+        cls = self.encode_history(emb[: b * n].view(b, n, -1))
+        goal_emb = emb[b * n :]
+        action_emb = self.action_compressor(self.action_encoder(actions))
+        return PretextOutput(
+            self.projector(cls), self.projector(goal_emb), self.projector(action_emb)
+        )

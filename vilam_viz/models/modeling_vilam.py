@@ -1,0 +1,219 @@
+"""ViLAM's student: a frozen copy of the VANP teacher with LoRA adapters (via peft).
+
+peft (0.22) wraps plain `nn.Conv2d`, `nn.Linear` and `nn.MultiheadAttention` cleanly, merges
+and unmerges, and starts with B = 0, so the student's maps equal the teacher's until trained.
+Its one trap, torch's fused Transformer fast path bypassing adapters in eval mode, is avoided
+by `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s).
+
+Adapters are saved apart from the base (`adapters.safetensors` + `adapter_config.yaml`,
+bound to the base by a fingerprint) or merged into a plain VanpModel checkpoint.
+"""
+
+from __future__ import annotations
+
+import copy
+import fnmatch
+import hashlib
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import torch
+import yaml
+from torch import nn
+
+from vilam_viz.config import validate_config
+from vilam_viz.errors import ConfigError, ModelError
+from vilam_viz.models.checkpoint import (
+    _atomic_dir_write,
+    check_state_dict,
+    read_safetensors,
+    save_checkpoint,
+)
+from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig, VanpPreset
+from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel
+
+if TYPE_CHECKING:
+    from peft import PeftModel
+
+ADAPTER_FORMAT = "vilam-viz/vilam-adapters"
+ADAPTERS_NAME = "adapters.safetensors"
+ADAPTER_CONFIG_NAME = "adapter_config.yaml"
+
+
+def lora_target_names(model: VanpModel, config: StudentConfig) -> list[str]:
+    """Full module names that get adapters: backbone Conv2d and history-Transformer
+    MultiheadAttention/Linear matching the config's fnmatch patterns (never the action encoder)."""
+    names: list[str] = []
+    for patterns, prefix, root, kinds in (
+        (config.backbone_targets, "visual_encoder", model.visual_encoder, (nn.Conv2d,)),
+        (
+            config.transformer_targets,
+            "transformer_encoder",
+            model.transformer_encoder,
+            (nn.MultiheadAttention, nn.Linear),
+        ),
+    ):
+        inside_mha = {
+            f"{n}.{c}"
+            for n, m in root.named_modules()
+            if isinstance(m, nn.MultiheadAttention)
+            for c, _ in m.named_modules()
+            if c
+        }  # MHA's out_proj is not called as a module: an adapter there would be ignored
+        candidates = [
+            n for n, m in root.named_modules() if isinstance(m, kinds) and n not in inside_mha
+        ]
+        for pat in patterns:
+            hits = [n for n in candidates if fnmatch.fnmatchcase(n, pat)]
+            if not hits:
+                raise ModelError(
+                    f"student {prefix} target {pat!r} matches no module; e.g. {candidates[:4]!r}"
+                )
+        names.extend(
+            f"{prefix}.{n}" for n in candidates if any(fnmatch.fnmatchcase(n, p) for p in patterns)
+        )
+    return names
+
+
+def fingerprint(model: nn.Module) -> str:
+    """sha256 over the model's state dict (keys, shapes, float32 values): binds adapters to a base."""
+    h = hashlib.sha256()
+    for key, value in model.state_dict().items():
+        t = value.detach().cpu()
+        h.update(key.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update((t.float() if t.is_floating_point() else t).contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+class VilamStudent(nn.Module):
+    """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured) train."""
+
+    def __init__(self, teacher: VanpModel, config: StudentConfig | None = None) -> None:
+        super().__init__()
+        from peft import LoraConfig, get_peft_model
+
+        self.student_config = config or StudentConfig()
+        self.base_fingerprint = fingerprint(teacher)
+        base = copy.deepcopy(teacher)
+        base.requires_grad_(False)
+        targets = lora_target_names(base, self.student_config)
+        lora = LoraConfig(
+            r=self.student_config.rank,
+            lora_alpha=self.student_config.alpha,  # type: ignore[arg-type]
+            lora_dropout=self.student_config.dropout,
+            # a full-match regex: a plain name list would also match by suffix (action_encoder)
+            target_modules="^(" + "|".join(re.escape(n) for n in targets) + ")$",
+            modules_to_save=["map_head"] if self.student_config.train_map_head else None,
+            init_lora_weights=True,
+        )
+        self.peft: PeftModel = get_peft_model(base, lora)
+        self.target_names = targets
+
+    @property
+    def model(self) -> VanpModel:
+        """The adapted VanpModel (its adapted layers are peft wrappers)."""
+        inner = self.peft.base_model.model
+        assert isinstance(inner, VanpModel)
+        return inner
+
+    @property
+    def cfg(self) -> VanpConfig:
+        """The architecture config (the teacher's)."""
+        return self.model.cfg
+
+    def train(self, mode: bool = True) -> VilamStudent:
+        """Train mode for adapters and dropout; frozen BatchNorm layers stay in eval mode so the
+        teacher's running statistics are never updated (they are part of the frozen base)."""
+        super().train(mode)
+        for m in self.model.modules():
+            if isinstance(m, nn.modules.batchnorm._BatchNorm) and not any(
+                p.requires_grad for p in m.parameters()
+            ):
+                m.eval()
+        return self
+
+    def trainable_parameters(self) -> dict[str, nn.Parameter]:
+        return {n: p for n, p in self.named_parameters() if p.requires_grad}
+
+    def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
+        return self.model.attention_maps(frames)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        return self.model(frames)
+
+    def adapter_state_dict(self) -> dict[str, torch.Tensor]:
+        """Only the adapter (and new-head) tensors, keyed as peft saves them."""
+        from peft import get_peft_model_state_dict
+
+        return {
+            k: v.detach().cpu().contiguous().clone()
+            for k, v in get_peft_model_state_dict(self.peft).items()
+        }
+
+    def save_adapters(self, out_dir: Path) -> Path:
+        """Write adapters.safetensors + adapter_config.yaml (student and model config) atomically."""
+        from safetensors.torch import save
+
+        out_dir = Path(out_dir)
+        meta = {"format": ADAPTER_FORMAT, "base_fingerprint": self.base_fingerprint}
+        cfg = {
+            "student": self.student_config.model_dump(mode="json"),
+            "model": self.cfg.model_dump(mode="json"),
+            "base_fingerprint": self.base_fingerprint,
+        }
+        _atomic_dir_write(
+            out_dir,
+            {
+                ADAPTERS_NAME: save(self.adapter_state_dict(), metadata=meta),
+                ADAPTER_CONFIG_NAME: yaml.safe_dump(cfg, sort_keys=False).encode(),
+            },
+        )
+        return out_dir
+
+    def merged(self) -> VanpModel:
+        """A plain VanpModel with the adapters folded into the weights (for deployment)."""
+        merged = copy.deepcopy(self.peft).merge_and_unload()
+        assert isinstance(merged, VanpModel)
+        merged.requires_grad_(False)
+        return merged.eval()
+
+    def save_merged(self, out_dir: Path, preset: VanpPreset | None = None) -> Path:
+        """Save the merged student as an ordinary project checkpoint."""
+        return save_checkpoint(
+            self.merged(), out_dir, preset=preset, metadata={"source": "vilam-student-merged"}
+        )
+
+
+def load_student(
+    teacher: VanpModel, adapters: Path, *, allow_base_mismatch: bool = False
+) -> VilamStudent:
+    """Rebuild a student from `teacher` and a directory written by `save_adapters`."""
+    adapters = Path(adapters)
+    cfg_path = adapters / ADAPTER_CONFIG_NAME
+    try:
+        raw: Any = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as err:
+        raise ModelError(f"{cfg_path}: unreadable adapter config ({err})") from err
+    if not isinstance(raw, dict) or "student" not in raw:
+        raise ModelError(f"{cfg_path}: not an adapter config (no 'student' section)")
+    try:
+        student_cfg = validate_config(StudentConfig, raw["student"], str(cfg_path))
+    except ConfigError as err:
+        raise ModelError(str(err)) from err
+    tensors, meta = read_safetensors(adapters / ADAPTERS_NAME)
+    if meta.get("format") != ADAPTER_FORMAT:
+        raise ModelError(f"{adapters / ADAPTERS_NAME}: not a {ADAPTER_FORMAT} file")
+    student = VilamStudent(teacher, student_cfg)
+    stored = meta.get("base_fingerprint", "")
+    if stored != student.base_fingerprint and not allow_base_mismatch:
+        raise ModelError(
+            f"{adapters}: adapters were trained on base {stored[:12]}, this teacher is "
+            f"{student.base_fingerprint[:12]}"
+        )
+    from peft import set_peft_model_state_dict
+
+    check_state_dict(student.adapter_state_dict(), tensors, str(adapters / ADAPTERS_NAME))
+    set_peft_model_state_dict(student.peft, tensors)
+    return student

@@ -1,0 +1,258 @@
+"""Streaming inference: maps for each new camera frame, one backbone pass per frame and model.
+
+A per-recording cache keeps each frame's embedding, so the history Transformer's n inputs
+(sampled at `history_rate_hz` from a camera stream of any rate) cost nothing to rebuild.
+Several models (teacher and merged student) can share one stream: the leading ResNet stages
+whose weights are identical in all of them (the student adapts only later stages by
+default) run once.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from collections import OrderedDict
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+from vilam_viz.errors import ModelError
+from vilam_viz.models.configuration_vanp import InferenceConfig
+from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.models.modeling_vilam import VilamStudent
+from vilam_viz.models.preprocess import prepare
+from vilam_viz.models.resnet import ResNet
+
+log = logging.getLogger(__name__)
+
+STAGES = ("stem", "layer1", "layer2", "layer3", "layer4")
+_STAGE_PREFIXES = {
+    "stem": ("conv1.", "bn1."),
+    "layer1": ("layer1.",),
+    "layer2": ("layer2.",),
+    "layer3": ("layer3.",),
+    "layer4": ("layer4.",),
+}
+
+
+class _ImageLike(Protocol):
+    def rgb(self) -> np.ndarray: ...
+
+
+class FrameLike(Protocol):
+    """What `step_frame` needs from a `vilam_viz.recording.Frame` (models never import recording)."""
+
+    @property
+    def stamp_ns(self) -> int: ...
+    @property
+    def recording_id(self) -> str: ...
+    @property
+    def image(self) -> _ImageLike: ...
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    """One model's maps for the newest frame, float32 h×w in [0, 1] at native resolution."""
+
+    map: np.ndarray  # the model's configured default (`attention`: vanp or history)
+    vanp_map: np.ndarray
+    history_map: np.ndarray
+    history_stamps_ns: tuple[int, ...]  # the frames the history encoder saw, oldest first
+    backbone_passes: int  # full-backbone image passes this step cost this model
+
+
+@dataclass
+class _RecordingCache:
+    stamps: list[int] = field(default_factory=list)
+    embeddings: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+    images: list[torch.Tensor] = field(default_factory=list)  # only without the feature cache
+
+
+def _stage_state(resnet: nn.Module, stage: str) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in resnet.state_dict().items() if k.startswith(_STAGE_PREFIXES[stage])}
+
+
+def shared_stage_count(models: list[VanpModel]) -> int:
+    """How many leading ResNet stages have identical weights in every model (0..5)."""
+    if len(models) < 2:
+        return 0
+    ref = models[0].visual_encoder
+    count = 0
+    for stage in STAGES:
+        a = _stage_state(ref, stage)
+        for m in models[1:]:
+            b = _stage_state(m.visual_encoder, stage)
+            if a.keys() != b.keys() or not all(torch.equal(a[k], b[k]) for k in a):
+                return count
+        count += 1
+    return count
+
+
+def _run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+    for stage in STAGES[start:stop]:
+        x = resnet.stem(x) if stage == "stem" else getattr(resnet, stage)(x)
+    return x
+
+
+def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> np.ndarray:
+    """Indices into `stamps` (ascending, all <= now) nearest to now - k/rate, k = n-1..0.
+
+    Before the stream holds n/rate seconds, the oldest frame repeats (VANP has no such
+    samples; repeating is the least surprising padding).
+    """
+    period_ns = 1e9 / rate_hz
+    targets = now_ns - period_ns * np.arange(n - 1, -1, -1, dtype=np.float64)  # (n,) oldest first
+    return np.abs(stamps[None, :].astype(np.float64) - targets[:, None]).argmin(axis=1)
+
+
+class StreamingAttention:
+    """Feeds camera frames one at a time to one or more models and returns their maps.
+
+    `models` maps a name to a VanpModel or VilamStudent (a student is merged for inference).
+    `use_cache=False` recomputes every history frame's features each step (the baseline the
+    cache is measured against in benchmarks/models.py).
+    """
+
+    def __init__(
+        self,
+        models: Mapping[str, VanpModel | VilamStudent] | VanpModel | VilamStudent,
+        *,
+        use_cache: bool = True,
+        inference: InferenceConfig | None = None,
+        max_recordings: int = 4,
+    ) -> None:
+        if isinstance(models, VanpModel | VilamStudent):
+            models = {"model": models}
+        if not models:
+            raise ModelError("StreamingAttention needs at least one model")
+        plain = {
+            name: m.merged() if isinstance(m, VilamStudent) else m for name, m in models.items()
+        }
+        first = next(iter(plain.values())).cfg
+        for name, m in plain.items():
+            c = m.cfg
+            if (c.image_size, c.obs_len, c.history_rate_hz) != (
+                first.image_size,
+                first.obs_len,
+                first.history_rate_hz,
+            ):
+                raise ModelError(
+                    f"model {name!r} differs from the first in image size, obs_len or history rate"
+                )
+        self.cfg = first
+        self.inference = inference or first.inference
+        self.use_cache = use_cache
+        self.max_recordings = max_recordings
+        self.shared_stages = shared_stage_count(list(plain.values()))
+        self._dtype = torch.bfloat16 if self.inference.precision == "bfloat16" else torch.float32
+        self.models: dict[str, VanpModel] = {}
+        for name, m in plain.items():
+            run = copy.deepcopy(m).eval().to(self._dtype)
+            if self.inference.channels_last:
+                run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            run.requires_grad_(False)
+            self.models[name] = run
+        self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
+        log.info(
+            "streaming %s: %d shared ResNet stages, cache %s, %s",
+            ", ".join(self.models),
+            self.shared_stages,
+            "on" if use_cache else "off",
+            self.inference.precision,
+        )
+
+    def reset(self, recording_id: str | None = None) -> None:
+        """Forget the cached history of one recording (or of all)."""
+        if recording_id is None:
+            self._caches.clear()
+        else:
+            self._caches.pop(recording_id, None)
+
+    def _cache_for(self, recording_id: str, stamp_ns: int) -> _RecordingCache:
+        cache = self._caches.get(recording_id)
+        if cache is not None and cache.stamps and stamp_ns < cache.stamps[-1]:
+            log.debug("recording %r went back in time; history cache reset", recording_id)
+            cache = None
+        if cache is None:
+            cache = _RecordingCache(embeddings={n: [] for n in self.models})
+            self._caches[recording_id] = cache
+            while len(self._caches) > self.max_recordings:
+                self._caches.popitem(last=False)
+        self._caches.move_to_end(recording_id)
+        return cache
+
+    def _prune(self, cache: _RecordingCache, now_ns: int) -> None:
+        """Drop frames older than the history window plus one period of slack."""
+        keep_ns = (self.cfg.obs_len / self.cfg.history_rate_hz) * 1e9
+        drop = 0
+        while drop < len(cache.stamps) - 1 and cache.stamps[drop] < now_ns - keep_ns:
+            drop += 1
+        if drop:
+            del cache.stamps[:drop]
+            del cache.images[: min(drop, len(cache.images))]
+            for embs in cache.embeddings.values():
+                del embs[:drop]
+
+    def _features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """layer4 features per model for a batch, running the shared stages once."""
+        names = list(self.models)
+        first = self.models[names[0]]
+        shared = _run_stages(first.visual_encoder, first.normalize(x), 0, self.shared_stages)
+        return {
+            n: _run_stages(
+                self.models[n].visual_encoder,
+                shared if self.shared_stages else self.models[n].normalize(x),
+                self.shared_stages,
+                len(STAGES),
+            )
+            for n in names
+        }
+
+    def step(
+        self, rgb: np.ndarray, stamp_ns: int, recording_id: str = ""
+    ) -> dict[str, StreamResult]:
+        """Maps for a new frame (RGB uint8 H×W×3 at any size) of `recording_id` at `stamp_ns`."""
+        cfg = self.cfg
+        x = prepare(rgb, cfg.image_size).to(self._dtype)
+        if self.inference.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        cache = self._cache_for(recording_id, int(stamp_ns))
+        now = int(stamp_ns)
+        with torch.inference_mode():
+            cache.stamps.append(now)
+            if self.use_cache:
+                feats = self._features(x)  # the one backbone pass this frame costs
+                for n, f in feats.items():
+                    cache.embeddings[n].append(self.models[n].embed(f)[0])
+            else:
+                cache.images.append(x[0])
+            self._prune(cache, now)
+            sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+            if not self.use_cache:  # the baseline: every history frame through the backbone again
+                hist_feats = self._features(torch.stack([cache.images[i] for i in sel]))
+                feats = {n: f[-1:] for n, f in hist_feats.items()}  # sel ends with the newest
+            out: dict[str, StreamResult] = {}
+            for n, model in self.models.items():
+                if self.use_cache:
+                    hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
+                else:
+                    hist = model.embed(hist_feats[n])[None]
+                cls = model.encode_history(hist)
+                vanp = model.vanp_map(feats[n])[0].numpy()
+                hmap = model.history_map(feats[n], cls)[0].numpy()
+                out[n] = StreamResult(
+                    map=hmap if model.cfg.attention == "history" else vanp,
+                    vanp_map=vanp,
+                    history_map=hmap,
+                    history_stamps_ns=tuple(cache.stamps[i] for i in sel),
+                    backbone_passes=1 if self.use_cache else cfg.obs_len,
+                )
+        return out
+
+    def step_frame(self, frame: FrameLike) -> dict[str, StreamResult]:
+        """`step` for a recording Frame (decodes its image once)."""
+        return self.step(frame.image.rgb(), frame.stamp_ns, frame.recording_id)

@@ -1,0 +1,352 @@
+"""VANP's pretext training: VICReg between the history CLS and the goal image / future actions.
+
+loss = goal_weight · VICReg(P(cls), P(goal)) + (1 − goal_weight) · VICReg(P(cls), P(actions))
+with one shared projector P, AdamW and gradient clipping (VANP train_pretext.py). A run
+directory holds the resolved `config.yaml`, `metrics.csv` / `metrics.json` (per epoch) and
+`steps.csv` (per step), `checkpoints/epoch-NNNN/` (model, optimizer, state; the last few
+kept) and `model/` (the latest model). Sample order, augmentation and dropout are seeded per
+epoch, so a resumed run continues exactly as an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from vilam_viz.config import atomic_write_text, dump_config, read_yaml
+from vilam_viz.errors import ModelError, TrainError
+from vilam_viz.models.checkpoint import load_checkpoint, load_model, save_checkpoint
+from vilam_viz.models.configuration_vanp import VanpPreset
+from vilam_viz.models.factory import build_model
+from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.train.datasets import PretextSamples, RecordingFrames, augment
+from vilam_viz.train.vicreg import vicreg_loss
+
+log = logging.getLogger(__name__)
+
+METRIC_KEYS = (
+    "loss",
+    "goal_vicreg",
+    "goal_sim",
+    "goal_std",
+    "goal_cov",
+    "action_vicreg",
+    "action_sim",
+    "action_std",
+    "action_cov",
+)
+
+StepCallback = Callable[[int, dict[str, float]], None]
+EpochCallback = Callable[[int, dict[str, float]], None]
+
+
+@dataclass
+class PretrainResult:
+    """Where the run lives and what it did."""
+
+    run_dir: Path
+    model_dir: Path
+    samples: int
+    epochs_done: int
+    resumed_from: int  # epoch the run continued after (0 = fresh)
+    history: list[dict[str, float]] = field(default_factory=list)  # per-epoch means
+
+
+def _epoch_dir(run_dir: Path, epoch: int) -> Path:
+    return run_dir / "checkpoints" / f"epoch-{epoch:04d}"
+
+
+def latest_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
+    """(epoch, dir) of the newest complete epoch checkpoint in a run directory."""
+    root = run_dir / "checkpoints"
+    if not root.is_dir():
+        return None
+    done = []
+    for d in root.iterdir():
+        if d.is_dir() and d.name.startswith("epoch-") and (d / "state.json").is_file():
+            try:
+                done.append((int(d.name.removeprefix("epoch-")), d))
+            except ValueError:
+                continue
+    return max(done) if done else None
+
+
+def _write_csv(path: Path, rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(keys), extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(path, buf.getvalue())
+
+
+def _read_rows(path: Path) -> list[dict[str, float]]:
+    if not path.is_file():
+        return []
+    with path.open(encoding="utf-8") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _atomic_torch_save(obj: Any, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _check_resumable(run_dir: Path, preset: VanpPreset) -> None:
+    """A run may continue with other training settings (more epochs), not another model."""
+    stored_path = run_dir / "config.yaml"
+    if not stored_path.is_file():
+        return
+    stored = read_yaml(stored_path).get("model")
+    if stored != preset.model.model_dump(mode="json"):
+        raise TrainError(
+            f"{stored_path}: the run was started with another model config; use a new --out "
+            "or the same model settings to resume"
+        )
+
+
+def _make_optimizer(model: VanpModel, preset: VanpPreset) -> torch.optim.AdamW:
+    p = preset.pretrain
+    if p.freeze_backbone:
+        model.visual_encoder.requires_grad_(False)
+    model.map_head.requires_grad_(
+        False
+    )  # not part of the pretext loss; keeps the history map = VANP's
+    params = [q for q in model.parameters() if q.requires_grad]
+    return torch.optim.AdamW(params, lr=p.lr, betas=p.betas, eps=p.eps, weight_decay=p.weight_decay)
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[bold]pretrain[/] epoch {task.fields[epoch]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[terms]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        disable=not enabled,
+        transient=False,
+    )
+
+
+def pretrain(
+    preset: VanpPreset,
+    recordings: Sequence[RecordingFrames],
+    run_dir: Path,
+    *,
+    resume: bool = True,
+    init: Path | None = None,
+    progress: bool = True,
+    on_step: StepCallback | None = None,
+    on_epoch: EpochCallback | None = None,
+) -> PretrainResult:
+    """Train (or continue training) a VANP model on `recordings`; returns the run's summary.
+
+    `init` starts a fresh run from a checkpoint (a VANP .pth or a project checkpoint).
+    `on_step` / `on_epoch` receive the loss terms (the viz stage's curve sink plugs in here).
+    """
+    run_dir = Path(run_dir)
+    p, mcfg = preset.pretrain, preset.model
+    samples = PretextSamples(
+        recordings,
+        obs_len=mcfg.obs_len,
+        pred_len=mcfg.action.pred_len,
+        goal_future_index=p.goal_future_index,
+        rate_hz=p.sample_rate_hz,
+        min_future_motion_m=p.min_future_motion_m,
+    )
+    n = len(samples)
+    if n < 2:
+        frames = sum(len(r) for r in recordings)
+        raise TrainError(
+            f"only {n} pretext samples from {len(recordings)} recording(s) ({frames} frames at "
+            f"{p.sample_rate_hz:g} Hz); each needs {mcfg.obs_len + mcfg.action.pred_len} "
+            "consecutive frames with odometry"
+        )
+    batch = min(p.batch_size, n)
+    steps_per_epoch = n // batch
+
+    last = latest_checkpoint(run_dir)
+    if last is not None and not resume:
+        raise TrainError(
+            f"{run_dir}: already holds checkpoints (epoch {last[0]}); resume it or choose another --out"
+        )
+    if last is not None:
+        _check_resumable(run_dir, preset)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dump_config(preset, run_dir / "config.yaml")
+
+    if last is not None:
+        start_epoch, ckpt = last
+        try:
+            model, _ = load_checkpoint(ckpt, mcfg)
+        except ModelError as err:
+            raise TrainError(f"{ckpt}: cannot resume ({err})") from err
+        state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
+        step = int(state["step"])
+        optimizer = _make_optimizer(model, preset)
+        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        log.info("resuming %s after epoch %d", run_dir, start_epoch)
+    else:
+        start_epoch, step = 0, 0
+        if init is not None:
+            model, report = load_model(init, mcfg)
+            log.info("initialised from %s", report.summary())
+        else:
+            model = build_model(mcfg)
+        optimizer = _make_optimizer(model, preset)
+    history = _read_rows(run_dir / "metrics.csv")[:start_epoch]
+    step_rows = [r for r in _read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
+    trainable = [q for q in model.parameters() if q.requires_grad]
+
+    with _progress(progress) as bar:
+        task = bar.add_task(
+            "pretrain",
+            total=(p.epochs - start_epoch) * steps_per_epoch,
+            epoch=f"{start_epoch + 1}/{p.epochs}",
+            terms="",
+        )
+        for epoch in range(start_epoch + 1, p.epochs + 1):
+            torch.manual_seed(p.seed * 1000 + epoch)  # dropout
+            gen = torch.Generator().manual_seed(p.seed * 1000 + epoch)  # augmentation
+            order = np.random.default_rng(p.seed * 1000 + epoch).permutation(n)
+            model.train()
+            sums = dict.fromkeys(METRIC_KEYS, 0.0)
+            for b in range(steps_per_epoch):
+                data = samples.batch(order[b * batch : (b + 1) * batch])
+                past, goal = data.past, data.goal
+                if p.augment.enabled:
+                    bsz, hist = past.shape[:2]
+                    flat = augment(torch.cat([past.flatten(0, 1), goal]), p.augment, gen)
+                    past, goal = flat[: bsz * hist].view_as(past), flat[bsz * hist :]
+                out = model.pretext(past, goal, data.actions)
+                g = vicreg_loss(out.history_z, out.goal_z, p.sim_coeff, p.std_coeff, p.cov_coeff)
+                a = vicreg_loss(out.history_z, out.action_z, p.sim_coeff, p.std_coeff, p.cov_coeff)
+                loss = p.goal_weight * g.total + (1.0 - p.goal_weight) * a.total
+                if not torch.isfinite(loss):
+                    raise TrainError(f"loss became {loss.item()} at epoch {epoch}, step {step + 1}")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if p.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(trainable, p.grad_clip)
+                optimizer.step()
+                step += 1
+                terms = {
+                    "loss": loss.item(),
+                    "goal_vicreg": g.total.item(),
+                    "goal_sim": g.sim.item(),
+                    "goal_std": g.std.item(),
+                    "goal_cov": g.cov.item(),
+                    "action_vicreg": a.total.item(),
+                    "action_sim": a.sim.item(),
+                    "action_std": a.std.item(),
+                    "action_cov": a.cov.item(),
+                }
+                for k, v in terms.items():
+                    sums[k] += v
+                step_rows.append({"epoch": epoch, "step": step, **terms})
+                if on_step is not None:
+                    on_step(step, terms)
+                bar.update(
+                    task,
+                    advance=1,
+                    epoch=f"{epoch}/{p.epochs}",
+                    terms=f"loss {terms['loss']:.2f} goal {terms['goal_vicreg']:.2f} "
+                    f"action {terms['action_vicreg']:.2f}",
+                )
+            means = {k: v / steps_per_epoch for k, v in sums.items()}
+            history.append({"epoch": epoch, "step": step, **means})
+            _save_epoch(run_dir, model, optimizer, preset, epoch, step, history, step_rows)
+            log.info(
+                "epoch %d/%d: %s",
+                epoch,
+                p.epochs,
+                " ".join(f"{k}={v:.4g}" for k, v in means.items()),
+            )
+            if on_epoch is not None:
+                on_epoch(epoch, means)
+    if last is not None and start_epoch >= p.epochs:
+        log.info("%s: already trained for %d epochs", run_dir, start_epoch)
+    model_dir = run_dir / "model"
+    if not (model_dir / "model.safetensors").is_file():  # a run completed before this call
+        save_checkpoint(
+            model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
+        )
+    return PretrainResult(run_dir, model_dir, n, max(p.epochs, start_epoch), start_epoch, history)
+
+
+def _save_epoch(
+    run_dir: Path,
+    model: VanpModel,
+    optimizer: torch.optim.Optimizer,
+    preset: VanpPreset,
+    epoch: int,
+    step: int,
+    history: list[dict[str, float]],
+    step_rows: list[dict[str, float]],
+) -> None:
+    """Write the epoch checkpoint, curves and latest model; prune old checkpoints."""
+    keys = ("epoch", "step", *METRIC_KEYS)
+    _write_csv(run_dir / "metrics.csv", history, keys)
+    _write_csv(run_dir / "steps.csv", step_rows, keys)
+    atomic_write_text(run_dir / "metrics.json", json.dumps({"epochs": history}, indent=1))
+    ckpt = _epoch_dir(run_dir, epoch)
+    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    meta = {"epoch": str(epoch), "step": str(step), "source": "vilam-viz pretrain"}
+    save_checkpoint(model, tmp, preset=preset, metadata=meta)
+    _atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
+    atomic_write_text(tmp / "state.json", json.dumps({"epoch": epoch, "step": step}))
+    shutil.rmtree(ckpt, ignore_errors=True)
+    os.replace(tmp, ckpt)  # the epoch appears complete or not at all
+    save_checkpoint(model, run_dir / "model", preset=preset, metadata=meta)
+    done = sorted(
+        int(d.name.removeprefix("epoch-"))
+        for d in (run_dir / "checkpoints").iterdir()
+        if d.name.startswith("epoch-")
+    )
+    for old in done[: -preset.pretrain.keep_checkpoints]:
+        shutil.rmtree(_epoch_dir(run_dir, old), ignore_errors=True)
+
+
+def export_model(model_dir: Path, out_dir: Path, *, half: bool = False) -> Path:
+    """Copy a trained model to `out_dir` (optionally stored as float16 to keep it small)."""
+    model, _ = load_checkpoint(model_dir)
+    preset_path = Path(model_dir) / "config.yaml"
+    preset = VanpPreset.model_validate(yaml.safe_load(preset_path.read_text(encoding="utf-8")))
+    return save_checkpoint(
+        model,
+        out_dir,
+        preset=preset,
+        metadata={
+            "source": f"vilam-viz pretrain ({model_dir})",
+            "stored_dtype": "float16" if half else "float32",
+        },
+        dtype=torch.float16 if half else None,
+    )
