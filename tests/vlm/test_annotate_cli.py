@@ -36,6 +36,16 @@ def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]
     )
 
 
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run the CLI entry point in-process (for quick error-path checks): (rc, stdout, stderr)."""
+    from vilam_viz.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(list(args))
+    out, err = capsys.readouterr()
+    return int(info.value.code or 0), out, err
+
+
 def _lines(path: Path) -> list[dict[str, object]]:
     return [json.loads(x) for x in path.read_bytes().splitlines()]
 
@@ -46,7 +56,10 @@ def bag(tmp_path: Path, frames: Callable[..., list[Frame]]) -> Path:
 
 
 def test_oracle_annotates_a_recording_and_resumes(
-    bag: Path, tmp_path: Path, cli: Callable[..., subprocess.CompletedProcess[str]]
+    bag: Path,
+    tmp_path: Path,
+    cli: Callable[..., subprocess.CompletedProcess[str]],
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     out = tmp_path / "ann.jsonl"
     r = cli("annotate", str(bag), "--out", str(out), "--every", "0.25s")
@@ -68,9 +81,9 @@ def test_oracle_annotates_a_recording_and_resumes(
     assert all(x["recording_id"] == rid for x in lines)
     assert (tmp_path / "ann.config.yaml").exists()
     before = out.read_bytes()
-    r = cli("annotate", str(bag), "--out", str(out), "--every", "250ms")
-    assert r.returncode == 0, r.stderr
-    assert f"0 annotated, 0 failed (0 failed attempts), {len(expected)} already cached" in r.stdout
+    rc, stdout, err = _main(capsys, "annotate", str(bag), "--out", str(out), "--every", "250ms")
+    assert rc == 0, err
+    assert f"0 annotated, 0 failed (0 failed attempts), {len(expected)} already cached" in stdout
     assert out.read_bytes() == before
     # the API: the annotation held at a time between two annotated frames, with its age
     held = AnnotationStore.load(out).lookup(rid, expected[1] + 10_000_000)
@@ -125,17 +138,15 @@ def test_kill_halfway_then_resume_annotates_each_frame_once(
 
 
 def test_oracle_refuses_a_recording_without_ground_truth(
-    tmp_path: Path,
-    frames: Callable[..., list[Frame]],
-    cli: Callable[..., subprocess.CompletedProcess[str]],
+    tmp_path: Path, frames: Callable[..., list[Frame]], capsys: pytest.CaptureFixture[str]
 ) -> None:
     bag = write_frames(
         tmp_path / "real.bag", [replace(f, ground_truth=None) for f in frames(5)], "ros1"
     )
-    r = cli("annotate", str(bag), "--out", str(tmp_path / "a.jsonl"))
-    assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "no ground-truth topic" in r.stderr
-    assert str(bag) in r.stderr and "--vlm openai" in r.stderr
+    rc, _, err = _main(capsys, "annotate", str(bag), "--out", str(tmp_path / "a.jsonl"))
+    assert rc == 2
+    assert err.count("\n") == 1 and "no ground-truth topic" in err
+    assert str(bag) in err and "--vlm openai" in err
 
 
 @pytest.mark.parametrize(
@@ -147,39 +158,21 @@ def test_oracle_refuses_a_recording_without_ground_truth(
     ],
 )
 def test_bad_options_are_one_line_errors(
-    bag: Path,
-    tmp_path: Path,
-    cli: Callable[..., subprocess.CompletedProcess[str]],
-    extra: list[str],
-    message: str,
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], message: str
 ) -> None:
-    r = cli("annotate", str(bag), "--out", str(tmp_path / "a.jsonl"), *extra)
-    assert r.returncode == 2 and message in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    rc, _, err = _main(capsys, "annotate", str(bag), "--out", str(tmp_path / "a.jsonl"), *extra)
+    assert rc == 2 and message in err and err.count("\n") == 1, err
     assert not (tmp_path / "a.jsonl").exists()
 
 
-def test_openai_without_a_key_says_which_variable(bag: Path, tmp_path: Path) -> None:
-    env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "vilam_viz",
-            "annotate",
-            str(bag),
-            "--vlm",
-            "openai",
-            "--out",
-            str(tmp_path / "a.jsonl"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
-    assert r.returncode == 2 and "set the OPENAI_API_KEY environment variable" in r.stderr
-    assert r.stderr.count("\n") == 1 and not (tmp_path / "a.jsonl").exists()
+def test_openai_without_a_key_says_which_variable(
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    args = ["annotate", str(bag), "--vlm", "openai", "--out", str(tmp_path / "a.jsonl")]
+    rc, _, err = _main(capsys, *args)
+    assert rc == 2 and "set the OPENAI_API_KEY environment variable" in err
+    assert err.count("\n") == 1 and not (tmp_path / "a.jsonl").exists()
 
 
 def _sim() -> Callable[..., Path]:
@@ -191,9 +184,8 @@ def _sim() -> Callable[..., Path]:
     return gen  # type: ignore[no-any-return]
 
 
-@pytest.mark.slow
 def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
-    tmp_path: Path, cli: Callable[..., subprocess.CompletedProcess[str]]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Scenario 1: a person crosses the path from the left. From the simulation's actual future
     (not the oracle's constant-velocity guess), find when the person first steps into a frontier;
@@ -206,8 +198,8 @@ def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
 
     bag = _sim()(1, 0, tmp_path / "s1.bag", duration_s=10.0)
     out = tmp_path / "ann.jsonl"
-    r = cli("annotate", str(bag), "--out", str(out), "--every", "0.1s")
-    assert r.returncode == 0, r.stderr
+    rc, _, err = _main(capsys, "annotate", str(bag), "--out", str(out), "--every", "0.1s")
+    assert rc == 0, err
     with open_recording(bag) as rec:
         gts = [(f.stamp_ns, f.ground_truth) for f in rec.frames() if f.ground_truth is not None]
         rid = rec.info.recording_id
