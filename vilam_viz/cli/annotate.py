@@ -104,6 +104,7 @@ def annotate_cmd(
 
     try:
         stats = annotate_recordings(recordings, cfg, out, on_progress=show, annotator=annotator)
+        stats.expected = stats.cached + stats.done + stats.failed  # the estimate, now exact
         show(stats)
     finally:
         if progress.live.is_started:
