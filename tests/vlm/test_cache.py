@@ -108,3 +108,12 @@ def test_lookup_asks_to_choose_between_sources(tmp_path: Path) -> None:
 def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(VlmError, match="no such annotation file"):
         AnnotationStore.load(tmp_path / "nope.jsonl")
+
+
+def test_a_foreign_line_in_the_middle_is_skipped(tmp_path: Path) -> None:
+    path = tmp_path / "a.jsonl"
+    path.write_bytes(
+        _ok(10).to_line() + b"not json at all\n" + b'{"schema": 1}\n' + _ok(20).to_line()
+    )
+    with AnnotationCache(path) as c:
+        assert c.bad_lines == 2 and c.n_ok == 2 and not c.repaired_tail
