@@ -1,1 +1,21 @@
-"""sim stage (see DESIGN.md data flow)."""
+"""The synthetic Husky world: the paper's four test scenarios as recordings and as a closed-loop simulator.
+
+Everything here is synthetic: the world, the people, the camera and LiDAR, and an expert driver
+that stands in for the human teleoperator.
+"""
+
+from vilam_viz.sim.config import ScenarioConfig, load_scenario
+from vilam_viz.sim.env import SimEnv, StepInfo
+from vilam_viz.sim.generate import generate_recording, preview_sheet
+from vilam_viz.sim.world import World, build_world
+
+__all__ = [
+    "ScenarioConfig",
+    "SimEnv",
+    "StepInfo",
+    "World",
+    "build_world",
+    "generate_recording",
+    "load_scenario",
+    "preview_sheet",
+]

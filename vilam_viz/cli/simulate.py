@@ -1,0 +1,82 @@
+"""`vilam-viz simulate`: write a synthetic, expert-driven recording of one scenario trial, or a preview sheet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.errors import SimError
+
+
+@app.command("simulate")
+def simulate_cmd(
+    scenario: Annotated[
+        str,
+        typer.Option(
+            "--scenario",
+            help="Scenario 1-4 (configs/scenarios/scenarioN.yaml), a preset name or a YAML path.",
+        ),
+    ] = "1",
+    seed: Annotated[
+        int,
+        typer.Option(
+            "--seed",
+            "--trial",
+            help="Trial index: start, goal, timing and people are drawn from it.",
+        ),
+    ] = 0,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", "-o", help="Recording to write (.bag, .mcap, .db3 or a rosbag2 folder)."
+        ),
+    ] = None,
+    fmt: Annotated[
+        str | None,
+        typer.Option(
+            "--format",
+            help="ros1|ros2-mcap|ros2-sqlite3 (or bag|mcap|db3); default from --out's extension.",
+        ),
+    ] = None,
+    duration: Annotated[
+        float | None,
+        typer.Option("--duration", help="Stop after this many seconds (default: at the goal)."),
+    ] = None,
+    preview: Annotated[
+        Path | None,
+        typer.Option(
+            "--preview", help="Also write a PNG contact sheet: one frame of each scenario."
+        ),
+    ] = None,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Drive a synthetic scenario trial with the expert driver (standing in for the human teleoperator)."""
+    from vilam_viz.sim.config import load_scenario
+    from vilam_viz.sim.generate import (
+        generate_recording,
+        preview_sheet,
+        resolve_format,
+        write_resolved,
+    )
+
+    if out is None and preview is None:
+        raise SimError("simulate: give --out PATH (a recording) and/or --preview PNG")
+    sets = list(set_ or [])
+    if out is not None:
+        cfg = load_scenario(scenario, sets, config)
+        wfmt = resolve_format(fmt, out)
+        path = generate_recording(cfg, seed, out, wfmt, duration, progress=True)
+        resolved = path.with_name(path.name + ".scenario.yaml")
+        write_resolved(
+            resolved, cfg, seed, {"format": wfmt, "duration_s": duration, "recording": path.name}
+        )
+        typer.echo(
+            f"wrote {path} (synthetic {cfg.name}, seed {seed}, expert driver as the human) and {resolved.name}"
+        )
+    if preview is not None:
+        sheet = preview_sheet(preview, seed=seed, sets=sets)
+        typer.echo(f"wrote {sheet} (synthetic scenarios 1-4, seed {seed})")

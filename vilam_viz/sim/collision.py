@@ -1,0 +1,74 @@
+"""Exact collision tests of the robot's rectangular footprint against convex footprints and people's discs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vilam_viz.types import Pose2D
+
+
+def footprint(pose: Pose2D, length: float, width: float) -> np.ndarray:
+    """(4, 2) CCW corners of the robot footprint (centred on the robot origin) in the world."""
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    hl, hw = 0.5 * length, 0.5 * width
+    local = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])
+    return local @ np.array([[c, s], [-s, c]]) + np.array([pose.x, pose.y])
+
+
+def _axes(poly: np.ndarray) -> np.ndarray:
+    e = np.roll(poly, -1, axis=0) - poly
+    n = np.column_stack([-e[:, 1], e[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test for two convex polygons (touching counts as overlap)."""
+    for axes in (_axes(a), _axes(b)):
+        pa, pb = a @ axes.T, b @ axes.T  # (Ka, N), (Kb, N)
+        if np.any((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))):
+            return False
+    return True
+
+
+def rect_circle_distance(
+    pose: Pose2D, length: float, width: float, centres: np.ndarray
+) -> np.ndarray:
+    """Distance from each centre (N, 2) to the robot rectangle (0 inside)."""
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    d = np.asarray(centres, dtype=np.float64).reshape(-1, 2) - np.array([pose.x, pose.y])
+    lx = d[:, 0] * c + d[:, 1] * s
+    ly = -d[:, 0] * s + d[:, 1] * c
+    ex = np.maximum(np.abs(lx) - 0.5 * length, 0.0)
+    ey = np.maximum(np.abs(ly) - 0.5 * width, 0.0)
+    return np.hypot(ex, ey)
+
+
+class StaticCollider:
+    """Broad phase (bounding circles) plus the exact SAT test, over a fixed set of convex footprints."""
+
+    def __init__(self, polygons: list[np.ndarray], kinds: list[str]) -> None:
+        self.polygons = [np.asarray(p, dtype=np.float64) for p in polygons]
+        self.kinds = kinds
+        self.centres = np.array([p.mean(axis=0) for p in self.polygons]).reshape(-1, 2)
+        self.radii = np.array(
+            [np.linalg.norm(p - p.mean(axis=0), axis=1).max() for p in self.polygons]
+        ).reshape(-1)
+
+    def hit(self, pose: Pose2D, length: float, width: float) -> str | None:
+        """The kind of the first footprint the robot overlaps ("curb" or "obstacle"), or None."""
+        if not len(self.polygons):
+            return None
+        rr = 0.5 * math.hypot(length, width)
+        near = np.hypot(self.centres[:, 0] - pose.x, self.centres[:, 1] - pose.y) <= self.radii + rr
+        if not near.any():
+            return None
+        fp = footprint(pose, length, width)
+        found: str | None = None
+        for i in np.flatnonzero(near):
+            if convex_overlap(fp, self.polygons[i]):
+                if self.kinds[i] != "curb":
+                    return "obstacle"
+                found = "curb"
+        return found

@@ -1,0 +1,185 @@
+"""Expert-driven synthetic recordings (through the shared `RecordingWriter`) and the preview contact sheet.
+
+A recording holds what a real Husky run holds (compressed colour image + CameraInfo at the camera
+rate, odometry and IMU at the odometry rate, the teleop command, LaserScan, the goal) plus the
+simulator's ground truth per frame. The "human" command is the expert driver's. Everything is a
+function of (scenario config, seed), so the same inputs give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from vilam_viz.config import atomic_write_text
+from vilam_viz.errors import SimError
+from vilam_viz.recording.writer import FORMATS, RecordingWriter, WriteFormat
+from vilam_viz.sim.config import ScenarioConfig
+from vilam_viz.sim.env import SimEnv, StepInfo
+from vilam_viz.sim.render import SceneState
+
+log = logging.getLogger(__name__)
+
+FORMAT_ALIASES: dict[str, WriteFormat] = {
+    "ros1": "ros1",
+    "bag": "ros1",
+    "ros2-mcap": "ros2-mcap",
+    "mcap": "ros2-mcap",
+    "ros2-sqlite3": "ros2-sqlite3",
+    "db3": "ros2-sqlite3",
+    "sqlite3": "ros2-sqlite3",
+}
+
+
+def resolve_format(fmt: str | None, out: Path) -> WriteFormat:
+    """A writer format from a name or alias (bag, mcap, db3), or from the output's extension."""
+    if fmt is None:
+        suffix = Path(out).suffix.lower()
+        return {".bag": "ros1", ".db3": "ros2-sqlite3"}.get(suffix, "ros2-mcap")  # type: ignore[return-value]
+    key = fmt.lower()
+    if key not in FORMAT_ALIASES:
+        raise SimError(f"unknown recording format {fmt!r}; choose from {sorted(FORMAT_ALIASES)}")
+    return FORMAT_ALIASES[key]
+
+
+def generate_recording(
+    scenario: int | str | Path | ScenarioConfig,
+    seed: int,
+    out: Path,
+    fmt: str = "ros1",
+    duration_s: float | None = None,
+    *,
+    sets: list[str] | tuple[str, ...] = (),
+    config: Path | None = None,
+    progress: bool = False,
+) -> Path:
+    """Drive trial `seed` of `scenario` with the expert and write it to `out`; returns the path.
+
+    Stops at the goal (or collision, freezing, time-out), or after `duration_s` seconds.
+    """
+    out = Path(out)
+    wfmt = resolve_format(fmt, out)
+    if wfmt not in FORMATS:
+        raise SimError(f"{out}: unsupported format {fmt!r}")
+    env = SimEnv(scenario, seed, render=True, scan=True, sets=sets, config=config)
+    cfg = env.cfg
+    limit = cfg.timeout_s if duration_s is None else float(duration_s)
+    if limit <= 0:
+        raise SimError(f"{out}: duration must be > 0 s (got {duration_s})")
+    n_frames = math.floor(limit * cfg.rates.camera_hz + 1e-9) + 1
+    obs = env.reset()
+    info: StepInfo | None = None
+    bar: Any = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(transient=True)
+        bar.start()
+        task = bar.add_task(f"{cfg.name} seed {seed}", total=n_frames)
+    try:
+        with RecordingWriter(out, wfmt, jpeg_quality=cfg.rates.jpeg_quality) as w:
+            w.write_imu(obs.stamp_ns, 0.0, 0.0, obs.pose.yaw if obs.pose else 0.0)
+            for _ in range(n_frames):
+                cmd = env.expert_command()
+                w.write_frame(dataclasses.replace(obs, command=cmd, command_stale=False))
+                if bar is not None:
+                    bar.advance(task)
+                if env.done:
+                    break
+                obs, _, info = env.step(cmd)
+                for s in info.odometry:
+                    if s.stamp_ns != obs.stamp_ns:
+                        w.write_odometry(s.stamp_ns, s.pose, s.twist)
+                    w.write_imu(s.stamp_ns, s.twist.w, s.accel, s.pose.yaw)
+    finally:
+        if bar is not None:
+            bar.stop()
+    outcome = info.outcome if info is not None else "running"
+    log.info(
+        "synthetic recording %s: %s seed %d, %.1f s, outcome %s",
+        out,
+        cfg.name,
+        seed,
+        env.t,
+        outcome,
+    )
+    return out
+
+
+def write_resolved(path: Path, cfg: ScenarioConfig, seed: int, extra: dict[str, Any]) -> None:
+    """The fully resolved scenario config and seed beside a run's outputs."""
+    doc = {"synthetic": True, "seed": int(seed), **extra, "scenario": cfg.model_dump(mode="json")}
+    atomic_write_text(path, yaml.safe_dump(doc, sort_keys=False))
+
+
+def _interest(env: SimEnv) -> float:
+    """How good a preview the current view makes: people in view at a comfortable distance."""
+    cam = env.camera
+    pose = env.pose
+    score = 0.0
+    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+    for i in np.flatnonzero(env.crowd.present):
+        dx, dy = env.crowd.pos[i, 0] - pose.x, env.crowd.pos[i, 1] - pose.y
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        top = env.crowd.inits[i].height + 0.15
+        _, ok = cam.project(np.array([[lx, ly, 0.0], [lx, ly, 1.0], [lx, ly, top]]))
+        dist = float(np.hypot(dx, dy))
+        if dist > 12.0 or not (ok[0] and ok[1]):
+            continue
+        # a whole figure counts double; nearer is better
+        score += (2.0 if ok[2] else 1.0) + 0.5 * (12.0 - dist) / 9.0
+    return score
+
+
+def preview_scene(
+    scenario: int | str | Path, seed: int = 0, sets: list[str] | tuple[str, ...] = ()
+) -> tuple[SimEnv, SceneState]:
+    """Drive a trial with the expert and keep the moment that shows the most people in view."""
+    env = SimEnv(scenario, seed, render=True, scan=False, sets=sets)
+    best, best_scene = -1.0, env.scene_state()
+    while not env.done and env.t < 15.0:
+        score = _interest(env)
+        if score > best + 1e-9:
+            best, best_scene = score, env.scene_state()
+        env.step(env.expert_command())
+    return env, best_scene
+
+
+def preview_sheet(
+    out: Path,
+    scenarios: tuple[int, ...] = (1, 2, 3, 4),
+    seed: int = 0,
+    sets: list[str] | tuple[str, ...] = (),
+) -> Path:
+    """A PNG contact sheet with one rendered frame of each scenario, labelled."""
+    tiles = []
+    for sc in scenarios:
+        env, scene = preview_scene(sc, seed, sets)
+        img = env.renderer.render(scene)
+        bgr = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+        label = f"{env.cfg.name} seed {seed}  t={scene.t:.1f}s  (synthetic)"
+        cv2.rectangle(bgr, (0, 0), (bgr.shape[1], 26), (0, 0, 0), -1)
+        cv2.putText(
+            bgr, label, (8, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA
+        )
+        tiles.append(bgr)
+    while len(tiles) % 2:
+        tiles.append(np.zeros_like(tiles[0]))
+    rows = [np.hstack(tiles[i : i + 2]) for i in range(0, len(tiles), 2)]
+    sheet = np.vstack(rows)
+    ok, buf = cv2.imencode(".png", sheet)
+    if not ok:
+        raise SimError(f"{out}: cannot encode the preview PNG")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_bytes(buf.tobytes())
+    tmp.replace(out)
+    return out

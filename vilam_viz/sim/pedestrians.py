@@ -1,0 +1,280 @@
+"""Pedestrians: a social-force crowd (Helbing & Molnar 1995) that walks to its goals and reacts to the robot.
+
+Walkers are pulled towards their next waypoint at their preferred speed and pushed by each
+other (anisotropic: what is ahead matters more), by static obstacles (not curbs, which people
+step over) and by the robot, including where the robot will be a moment from now, so they
+step aside. Standing and sitting people stay put. All people are updated together as arrays.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from vilam_viz.groundtruth import PersonGT
+from vilam_viz.sim.config import CrowdConfig
+from vilam_viz.sim.navgrid import NavField, build_field
+from vilam_viz.sim.world import PersonInit
+
+WALKING, STANDING, SITTING, GONE = 0, 1, 2, 3
+_STATE_NAMES = {WALKING: "walking", STANDING: "standing", SITTING: "sitting"}
+STRIDE_M = 1.3  # distance per full gait cycle
+
+
+def _segments_from_polygons(polys: list[np.ndarray]) -> np.ndarray:
+    segs = [np.column_stack([p, np.roll(p, -1, axis=0)]) for p in polys]
+    return np.concatenate(segs) if segs else np.zeros((0, 4))
+
+
+def nearest_on_segments(pts: np.ndarray, segs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For (P, 2) points and (S, 4) segments: (P, S, 2) nearest points and (P, S) distances."""
+    ax, ay = segs[None, :, 0], segs[None, :, 1]
+    ex, ey = segs[None, :, 2] - ax, segs[None, :, 3] - ay
+    px, py = pts[:, 0, None], pts[:, 1, None]
+    t = np.clip(((px - ax) * ex + (py - ay) * ey) / np.maximum(ex * ex + ey * ey, 1e-12), 0.0, 1.0)
+    qx, qy = ax + t * ex, ay + t * ey
+    d = np.sqrt((px - qx) ** 2 + (py - qy) ** 2)
+    return np.stack([qx, qy], axis=-1), d
+
+
+class Crowd:
+    """The true state of every person; `step` advances it, `predict` rolls a copy forward."""
+
+    def __init__(
+        self,
+        people: list[PersonInit],
+        cfg: CrowdConfig,
+        obstacle_polygons: list[np.ndarray],
+        bounds: tuple[float, float, float, float] | None = None,
+        field_cache: dict[tuple[float, float], NavField] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.inits = people
+        n = len(people)
+        self.n = n
+        segs = _segments_from_polygons(obstacle_polygons)
+        if n and len(segs):  # keep segments near where people walk (their paths' box + 3 m)
+            allp = np.concatenate([p.path for p in people])
+            lo, hi = allp.min(axis=0) - 3.0, allp.max(axis=0) + 3.0
+            smin, smax = np.minimum(segs[:, :2], segs[:, 2:]), np.maximum(segs[:, :2], segs[:, 2:])
+            segs = segs[np.all((smax >= lo) & (smin <= hi), axis=1)]
+        self.segments = segs
+        nmax = max([len(p.path) for p in people] or [1])
+        self.paths = np.zeros((n, nmax, 2))
+        self.path_len = np.zeros(n, dtype=np.int64)
+        for i, p in enumerate(people):
+            self.paths[i, : len(p.path)] = p.path
+            self.paths[i, len(p.path) :] = p.path[-1]
+            self.path_len[i] = len(p.path)
+        self.kind = np.array(
+            [
+                {"walking": WALKING, "standing": STANDING, "sitting": SITTING}[p.state]
+                for p in people
+            ],
+            dtype=np.int64,
+        )
+        self.v0 = np.array([p.speed for p in people], dtype=np.float64)
+        self.delay = np.array([p.start_delay_s for p in people], dtype=np.float64)
+        self.radius = np.full(n, cfg.radius)
+        self.at_goal = [p.at_goal for p in people]
+        self.pos = self.paths[:, 0].copy()
+        self.vel = np.zeros((n, 2))
+        self.target = np.minimum(1, self.path_len - 1)
+        self.direction = np.ones(n, dtype=np.int64)
+        self.mode = np.where(self.kind == WALKING, STANDING, self.kind)
+        heading = np.array([p.yaw for p in people], dtype=np.float64)
+        walk = (self.kind == WALKING) & (self.path_len > 1)
+        d = self.paths[np.arange(n), self.target] - self.pos
+        heading = np.where(walk, np.arctan2(d[:, 1], d[:, 0]), heading)
+        self.heading = heading
+        self.phase = np.zeros(n)
+        self.t = 0.0
+        self._waiting = (self.kind == WALKING) & (self.path_len > 1)
+        self._next_start = (
+            float(self.delay[self._waiting].min()) if self._waiting.any() else math.inf
+        )
+        self.fields = self._route_fields(
+            obstacle_polygons, bounds, {} if field_cache is None else field_cache
+        )
+
+    def _route_fields(
+        self,
+        polygons: list[np.ndarray],
+        bounds: tuple[float, float, float, float] | None,
+        cache: dict[tuple[float, float], NavField],
+    ) -> dict[tuple[int, int], NavField]:
+        """One navigation function per walker waypoint, so people walk round what is in their way."""
+        out: dict[tuple[int, int], NavField] = {}
+        walkers = [i for i in range(self.n) if self.kind[i] == WALKING and self.path_len[i] > 1]
+        if not walkers:
+            return out
+        pts = np.concatenate([self.paths[i, : self.path_len[i]] for i in walkers])
+        lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
+        if bounds is not None:
+            lo = np.minimum(lo, [bounds[0], bounds[2]])
+            hi = np.maximum(hi, [bounds[1], bounds[3]])
+        grid = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+        for i in walkers:
+            for k in range(self.path_len[i]):
+                if k == 0 and self.at_goal[i] != "return":
+                    continue
+                key = (round(float(self.paths[i, k, 0]), 3), round(float(self.paths[i, k, 1]), 3))
+                if key not in cache:
+                    cache[key] = build_field(
+                        polygons,
+                        grid,
+                        key,
+                        0.15,
+                        self.cfg.radius + 0.05,
+                        soft=0.3,
+                        soft_weight=1.5,
+                        name="pedestrian route",
+                    )
+                out[(i, k)] = cache[key]
+        return out
+
+    def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Unit directions towards each walker's next waypoint, along its route field when far."""
+        goal = self.paths[wi, self.target[wi]]
+        gx, gy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
+        dist_goal = np.maximum(np.sqrt(gx * gx + gy * gy), 1e-9)
+        e = np.column_stack([gx / dist_goal, gy / dist_goal])
+        for n, i in enumerate(wi):
+            field = self.fields.get((int(i), int(self.target[i])))
+            if field is not None and dist_goal[n] > 1.0:
+                d = field.direction(pos[n : n + 1])[0]
+                norm = math.hypot(float(d[0]), float(d[1]))
+                if norm > 0.5:
+                    e[n] = d / norm
+        return e
+
+    def copy(self) -> Crowd:
+        new = copy.copy(self)
+        for name in ("pos", "vel", "target", "direction", "mode", "heading", "phase", "_waiting"):
+            setattr(new, name, getattr(self, name).copy())
+        return new
+
+    @property
+    def present(self) -> np.ndarray:
+        return self.mode != GONE
+
+    def step(self, dt: float, robot_xy: np.ndarray, robot_vel: np.ndarray) -> None:
+        """Advance dt seconds with the robot at robot_xy moving at robot_vel (world m/s)."""
+        self.t += dt
+        c = self.cfg
+        if self.t >= self._next_start:  # someone's start delay ran out
+            start = self._waiting & (self.t >= self.delay)
+            self.mode[start] = WALKING
+            self._waiting &= ~start
+            later = self.delay[self._waiting]
+            self._next_start = float(later.min()) if len(later) else math.inf
+        wi = np.flatnonzero(self.mode == WALKING)
+        if not len(wi):
+            self.vel[:] = 0.0
+            return
+        pos = self.pos[wi]
+        vel = self.vel[wi]
+        r = self.radius[wi]
+        e = self._desired_directions(wi, pos)
+        force = (self.v0[wi, None] * e - vel) / c.tau
+        lam = c.anisotropy
+        # other people: anisotropic exponential repulsion
+        others = np.flatnonzero(self.present)
+        if len(others) > 1:
+            d = pos[:, None, :] - self.pos[None, others, :]  # (W, O, 2)
+            dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+            dist = np.where(wi[:, None] == others[None, :], np.inf, dist)
+            n_ij = d / np.maximum(dist, 1e-9)[..., None]
+            cos_phi = -(n_ij[..., 0] * e[:, None, 0] + n_ij[..., 1] * e[:, None, 1])
+            mag = c.a_person * np.exp((r[:, None] + self.radius[None, others] - dist) / c.b_person)
+            mag *= lam + (1 - lam) * 0.5 * (1 + cos_phi)
+            force += (mag[..., None] * n_ij).sum(axis=1)
+        # static obstacles (only segments within reach)
+        if len(self.segments):
+            q, dq = nearest_on_segments(pos, self.segments)
+            nq = (pos[:, None, :] - q) / np.maximum(dq, 1e-9)[..., None]
+            mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
+            force += (mag_o[..., None] * nq).sum(axis=1)
+        # the robot, now and where it will be in a second
+        for lead, wgt in ((0.0, 1.0), (1.0, 0.6)):
+            rx = robot_xy[0] + lead * robot_vel[0]
+            ry = robot_xy[1] + lead * robot_vel[1]
+            dx, dy = pos[:, 0] - rx, pos[:, 1] - ry
+            distr = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9)
+            nx, ny = dx / distr, dy / distr
+            cos_r = -(nx * e[:, 0] + ny * e[:, 1])
+            mag_r = wgt * c.a_robot * np.exp((r + c.robot_radius - distr) / c.b_robot)
+            mag_r *= lam + (1 - lam) * 0.5 * (1 + cos_r)
+            force[:, 0] += mag_r * nx
+            force[:, 1] += mag_r * ny
+        vel = vel + dt * force
+        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
+        cap = c.max_speed_factor * self.v0[wi]
+        vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
+        speed = np.minimum(speed, cap)
+        self.vel[:] = 0.0
+        self.vel[wi] = vel
+        self.pos[wi] = pos + dt * vel
+        self.phase[wi] += 2 * math.pi * speed * dt / STRIDE_M
+        want = np.arctan2(vel[:, 1], vel[:, 0])
+        head = self.heading[wi]
+        diff = (want - head + math.pi) % (2 * math.pi) - math.pi
+        self.heading[wi] = np.where(speed > 0.08, head + diff * min(1.0, dt / 0.3), head)
+        self._advance_waypoints(wi)
+
+    def _advance_waypoints(self, wi: np.ndarray) -> None:
+        d = self.paths[wi, self.target[wi]] - self.pos[wi]
+        reached = wi[d[:, 0] ** 2 + d[:, 1] ** 2 < self.cfg.waypoint_tolerance**2]
+        for i in reached:
+            last = self.target[i] == (self.path_len[i] - 1 if self.direction[i] > 0 else 0)
+            if not last:
+                self.target[i] += self.direction[i]
+                continue
+            policy = self.at_goal[i]
+            if policy == "return" and self.path_len[i] > 1:
+                self.direction[i] = -self.direction[i]
+                self.target[i] += self.direction[i]
+            elif policy == "vanish":
+                self.mode[i] = GONE
+                self.vel[i] = 0.0
+                self.pos[i] = (1e6, 1e6)
+            else:
+                self.mode[i] = STANDING
+                self.direction[i] = 0
+                self.vel[i] = 0.0
+
+    def predict(self, robot_path: np.ndarray, dt: float) -> np.ndarray:
+        """(T, P, 2) future positions over T steps of dt, the robot following robot_path (T, 2).
+
+        This is the "true future" the expert plans against: the same model the world runs,
+        integrated ahead (people who react to the robot react to its intended path).
+        """
+        sim = self.copy()
+        out = np.empty((len(robot_path), self.n, 2))
+        prev = robot_path[0]
+        for k, rp in enumerate(robot_path):
+            rv = (rp - prev) / dt
+            sim.step(dt, rp, rv)
+            prev = rp
+            out[k] = sim.pos
+        return out
+
+    def ground_truth(self) -> list[PersonGT]:
+        out = []
+        for i in range(self.n):
+            if self.mode[i] == GONE:
+                continue
+            out.append(
+                PersonGT(
+                    id=int(self.inits[i].id),
+                    x=round(float(self.pos[i, 0]), 4),
+                    y=round(float(self.pos[i, 1]), 4),
+                    vx=round(float(self.vel[i, 0]), 4),
+                    vy=round(float(self.vel[i, 1]), 4),
+                    radius=float(self.radius[i]),
+                    state=_STATE_NAMES[int(self.mode[i])],  # type: ignore[arg-type]
+                )
+            )
+        return out

@@ -1,0 +1,412 @@
+"""3D parts the world is built from (convex extrusions and flat panels) and the static obstacle builders.
+
+A `Part` is a convex solid between two rings of K vertices (a box, a tapered limb, a cylinder as
+a K-gon) or a double-sided flat quad (a fence picket, a window). Obstacles are lists of parts plus
+their true footprint (for ground truth and collisions); the LiDAR sees whatever part crosses its
+scan plane, so a 0.12 m curb is invisible to a 0.35 m scan while a fence rail is not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vilam_viz.groundtruth import ObstacleKind
+
+_COLOURS: dict[str, tuple[int, int, int]] = {
+    "box": (168, 122, 72),
+    "fence": (70, 92, 78),
+    "pillar": (178, 172, 160),
+    "chair": (150, 96, 52),
+    "table": (205, 200, 190),
+    "curb": (196, 194, 186),
+    "wall": (190, 150, 120),
+    "tree": (96, 70, 48),
+    "lamp": (60, 62, 66),
+    "bench": (120, 84, 50),
+}
+# (length, width, height) defaults per kind
+_SIZES: dict[str, tuple[float, float, float]] = {
+    "box": (0.8, 0.6, 0.7),
+    "fence": (4.0, 0.05, 1.05),
+    "pillar": (0.5, 0.5, 2.8),
+    "fence_pillar": (1.8, 0.5, 2.8),
+    "chair": (0.46, 0.46, 0.9),
+    "table": (0.8, 0.8, 0.74),
+    "curb": (3.0, 0.3, 0.12),
+    "wall": (12.0, 8.0, 9.0),
+    "tree": (0.3, 0.3, 4.5),
+    "lamp": (0.14, 0.14, 4.2),
+    "bench": (1.6, 0.5, 0.85),
+}
+
+
+def default_size(kind: str) -> tuple[float, float, float]:
+    return _SIZES[kind]
+
+
+def default_colour(kind: str) -> tuple[int, int, int]:
+    return _COLOURS.get(kind, (150, 150, 150))
+
+
+@dataclass(frozen=True)
+class Part:
+    """A convex solid between ring `rings[0]` (K, 3) and ring `rings[1]`, or a flat panel (K = 2)."""
+
+    rings: np.ndarray  # (2, K, 3) world coordinates
+    colour: tuple[float, float, float]
+    panel: bool = False  # double-sided quad between two 2-point rings
+    sides: tuple[bool, ...] | None = None  # which side faces to draw (None: all)
+    caps: tuple[bool, bool] = (True, True)  # draw ring 0 / ring 1 caps
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.rings.reshape(-1, 3).mean(axis=0)
+
+
+def rect(cx: float, cy: float, yaw: float, length: float, width: float) -> np.ndarray:
+    """(4, 2) counter-clockwise corners of a rectangle centred at (cx, cy), `length` along yaw."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = 0.5 * length, 0.5 * width
+    local = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])
+    return local @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
+
+
+def ngon(cx: float, cy: float, radius: float, k: int = 10) -> np.ndarray:
+    """(k, 2) counter-clockwise regular polygon (a cylinder's cross-section)."""
+    a = np.arange(k) * (2 * math.pi / k)
+    return np.stack([cx + radius * np.cos(a), cy + radius * np.sin(a)], axis=-1)
+
+
+def prism(poly: np.ndarray, z0: float, z1: float, colour: tuple[float, float, float]) -> Part:
+    """A vertical extrusion of a convex CCW polygon between heights z0 and z1."""
+    poly = np.asarray(poly, dtype=np.float64)
+    k = len(poly)
+    bottom = np.column_stack([poly, np.full(k, z0)])
+    top = np.column_stack([poly, np.full(k, z1)])
+    return Part(np.stack([bottom, top]), colour, caps=(z0 > 0.005, True))
+
+
+def box(
+    cx: float,
+    cy: float,
+    yaw: float,
+    length: float,
+    width: float,
+    z0: float,
+    z1: float,
+    colour: tuple[float, float, float],
+    split: float = 0.0,
+) -> list[Part]:
+    """A box as one part, or as pieces of at most `split` m along its length (for depth sorting).
+
+    Long flat things (curbs, rails, walls) are split so the painter's sort stays right when a
+    person stands beside them; the pieces hide the faces between them.
+    """
+    n = max(1, math.ceil(length / split)) if split > 0 else 1
+    if n == 1:
+        return [prism(rect(cx, cy, yaw, length, width), z0, z1, colour)]
+    c, s = math.cos(yaw), math.sin(yaw)
+    piece = length / n
+    parts = []
+    for i in range(n):
+        off = -0.5 * length + (i + 0.5) * piece
+        p = prism(rect(cx + c * off, cy + s * off, yaw, piece, width), z0, z1, colour)
+        # ring order: 0 = -width side, 1 = +length end, 2 = +width side, 3 = -length end
+        sides = (True, i == n - 1, True, i == 0)
+        parts.append(Part(p.rings, colour, sides=sides, caps=p.caps))
+    return parts
+
+
+def panel(
+    p0: tuple[float, float],
+    p1: tuple[float, float],
+    z0: float,
+    z1: float,
+    colour: tuple[float, float, float],
+) -> Part:
+    """A double-sided vertical quad from p0 to p1 (a picket, a window, a sign)."""
+    bottom = np.array([[p0[0], p0[1], z0], [p1[0], p1[1], z0]])
+    top = np.array([[p0[0], p0[1], z1], [p1[0], p1[1], z1]])
+    return Part(np.stack([bottom, top]), colour, panel=True, caps=(False, False))
+
+
+def _shade(colour: tuple[int, int, int], f: float) -> tuple[float, float, float]:
+    return (colour[0] * f, colour[1] * f, colour[2] * f)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static obstacle: ground-truth footprint (convex, CCW), height and the parts drawn for it."""
+
+    id: int
+    kind: ObstacleKind
+    polygon: np.ndarray  # (K, 2) footprint, world frame, CCW
+    height: float
+    parts: list[Part] = field(default_factory=list)
+
+    @property
+    def collision_kind(self) -> str:
+        return "curb" if self.kind == "curb" else "obstacle"
+
+
+def lidar_segments(parts: list[Part], height: float) -> np.ndarray:
+    """(S, 4) x0 y0 x1 y1 segments where the solid parts cross the scan plane at `height`."""
+    segs = []
+    for p in parts:
+        if p.panel:
+            continue
+        z0, z1 = p.rings[0, :, 2], p.rings[1, :, 2]
+        lo, hi = min(z0.min(), z1.min()), max(z0.max(), z1.max())
+        if not (lo <= height <= hi) or np.ptp(z1 - z0) > 1e-6 or abs(z1[0] - z0[0]) < 1e-9:
+            continue  # only vertical extrusions are sliced (figures are handled as circles)
+        t = (height - z0[0]) / (z1[0] - z0[0])
+        ring = p.rings[0, :, :2] + t * (p.rings[1, :, :2] - p.rings[0, :, :2])
+        segs.append(np.column_stack([ring, np.roll(ring, -1, axis=0)]))
+    return np.concatenate(segs) if segs else np.zeros((0, 4))
+
+
+def build_obstacle(
+    oid: int,
+    kind: str,
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    height: float,
+    colour: tuple[int, int, int],
+) -> list[Obstacle]:
+    """The obstacle(s) of a spec kind; `fence_pillar` yields a pillar and the four fences around it."""
+    col = colour
+    if kind == "box":
+        parts = box(x, y, yaw, length, width, 0.0, height, col)
+        return [Obstacle(oid, "box", rect(x, y, yaw, length, width), height, parts)]
+    if kind == "curb":
+        parts = box(x, y, yaw, length, width, 0.0, height, col, split=1.0)
+        return [Obstacle(oid, "curb", rect(x, y, yaw, length, width), height, parts)]
+    if kind == "wall":
+        parts = _building(x, y, yaw, length, width, height, col)
+        return [Obstacle(oid, "wall", rect(x, y, yaw, length, width), height, parts)]
+    if kind == "pillar":
+        poly = ngon(x, y, 0.5 * length, 12)
+        parts = [
+            prism(poly, 0.0, height, col),
+            prism(ngon(x, y, 0.5 * length + 0.04, 12), 0.0, 0.12, _shade(col, 0.85)),
+        ]
+        return [Obstacle(oid, "pillar", poly, height, parts)]
+    if kind == "fence":
+        return [
+            Obstacle(
+                oid,
+                "fence",
+                rect(x, y, yaw, length, max(width, 0.05)),
+                height,
+                _fence(x, y, yaw, length, height, col),
+            )
+        ]
+    if kind == "fence_pillar":
+        pil = build_obstacle(
+            oid, "pillar", x, y, yaw, width, width, height, default_colour("pillar")
+        )
+        out = list(pil)
+        fc = default_colour("fence")
+        half = 0.5 * length
+        c, s = math.cos(yaw), math.sin(yaw)
+        for i, (ox, oy, fy) in enumerate(
+            [(0, -half, 0.0), (half, 0, 0.5 * math.pi), (0, half, 0.0), (-half, 0, 0.5 * math.pi)]
+        ):
+            fx, fyy = x + c * ox - s * oy, y + s * ox + c * oy
+            poly = rect(fx, fyy, yaw + fy, length + 0.05, 0.05)
+            parts = _fence(fx, fyy, yaw + fy, length, 1.0, fc)
+            out.append(Obstacle(oid + 1 + i, "fence", poly, 1.0, parts))
+        return out
+    if kind == "chair":
+        return [
+            Obstacle(
+                oid,
+                "chair",
+                rect(x, y, yaw, length, width),
+                height,
+                _chair(x, y, yaw, length, width, height, col),
+            )
+        ]
+    if kind == "table":
+        return [
+            Obstacle(
+                oid,
+                "table",
+                rect(x, y, yaw, length, width),
+                height,
+                _table(x, y, yaw, length, width, height, col),
+            )
+        ]
+    if kind == "bench":
+        return [
+            Obstacle(
+                oid,
+                "box",
+                rect(x, y, yaw, length, width),
+                height,
+                _bench(x, y, yaw, length, width, height, col),
+            )
+        ]
+    if kind == "tree":
+        r = 0.5 * length
+        poly = ngon(x, y, r, 8)
+        leaf = (62.0, 112.0, 48.0)
+        parts = [
+            prism(poly, 0.0, 0.62 * height, col),
+            Part(
+                np.stack([_ring3(x, y, 1.1, 0.45 * height, 9), _ring3(x, y, 1.5, 0.7 * height, 9)]),
+                leaf,
+            ),
+            Part(
+                np.stack([_ring3(x, y, 1.5, 0.7 * height, 9), _ring3(x, y, 0.55, height, 9)]),
+                _shade((62, 112, 48), 1.08),
+            ),
+        ]
+        return [Obstacle(oid, "pillar", poly, height, parts)]
+    if kind == "lamp":
+        poly = ngon(x, y, 0.5 * length, 8)
+        c, s = math.cos(yaw), math.sin(yaw)
+        head = box(x + 0.35 * c, y + 0.35 * s, yaw, 0.7, 0.16, height - 0.12, height, col)
+        parts = [prism(poly, 0.0, height, col), *head]
+        return [Obstacle(oid, "post", poly, height, parts)]
+    raise ValueError(f"unknown obstacle kind {kind!r}")
+
+
+def _ring3(x: float, y: float, r: float, z: float, k: int) -> np.ndarray:
+    return np.column_stack([ngon(x, y, r, k), np.full(k, z)])
+
+
+def _local(x: float, y: float, yaw: float, lx: float, ly: float) -> tuple[float, float]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return x + c * lx - s * ly, y + s * lx + c * ly
+
+
+def _fence(
+    x: float, y: float, yaw: float, length: float, height: float, col: tuple[int, int, int]
+) -> list[Part]:
+    """Posts every <= 2 m, three rails (one in the LiDAR plane) and thin pickets between them."""
+    parts: list[Part] = []
+    n_posts = max(2, math.ceil(length / 2.0) + 1)
+    post_col = _shade(col, 0.8)
+    for i in range(n_posts):
+        lx = -0.5 * length + i * length / (n_posts - 1)
+        px, py = _local(x, y, yaw, lx, 0.0)
+        parts += box(px, py, yaw, 0.07, 0.07, 0.0, height + 0.05, post_col)
+    for z0, z1 in ((0.06, 0.12), (0.30, 0.40), (height - 0.06, height)):
+        parts += box(x, y, yaw, length, 0.04, z0, z1, col, split=1.2)
+    n_pick = max(1, int(length / 0.13))
+    for i in range(n_pick):
+        lx = -0.5 * length + (i + 0.5) * length / n_pick
+        a = _local(x, y, yaw, lx - 0.012, 0.0)
+        b = _local(x, y, yaw, lx + 0.012, 0.0)
+        parts.append(panel(a, b, 0.12, height - 0.06, _shade(col, 0.92)))
+    return parts
+
+
+def _legs(
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    z1: float,
+    t: float,
+    col: tuple[float, float, float],
+) -> list[Part]:
+    out: list[Part] = []
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            lx, ly = sx * (0.5 * length - t), sy * (0.5 * width - t)
+            px, py = _local(x, y, yaw, lx, ly)
+            out += box(px, py, yaw, t, t, 0.0, z1, col)
+    return out
+
+
+def _chair(
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    height: float,
+    col: tuple[int, int, int],
+) -> list[Part]:
+    """A chair facing +yaw: four legs, a seat at 0.45 m and a backrest at the rear edge."""
+    seat = 0.45
+    parts = _legs(x, y, yaw, length, width, seat - 0.04, 0.04, _shade(col, 0.7))
+    parts += box(x, y, yaw, length, width, seat - 0.04, seat, col)
+    bx, by = _local(x, y, yaw, -0.5 * length + 0.025, 0.0)
+    parts += box(bx, by, yaw, 0.05, width, seat, height, col)
+    return parts
+
+
+def _table(
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    height: float,
+    col: tuple[int, int, int],
+) -> list[Part]:
+    parts = _legs(x, y, yaw, length, width, height - 0.04, 0.05, (90.0, 90.0, 95.0))
+    parts += box(x, y, yaw, length, width, height - 0.04, height, col)
+    return parts
+
+
+def _bench(
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    height: float,
+    col: tuple[int, int, int],
+) -> list[Part]:
+    parts: list[Part] = []
+    for sx in (-1, 1):
+        px, py = _local(x, y, yaw, sx * (0.5 * length - 0.1), 0.0)
+        parts += box(px, py, yaw, 0.06, width * 0.9, 0.0, 0.42, (70.0, 70.0, 74.0))
+    parts += box(x, y, yaw, length, width, 0.42, 0.47, col)
+    bx, by = _local(x, y, yaw, 0.0, -0.5 * width + 0.03)
+    parts += box(bx, by, yaw, length, 0.05, 0.55, height, col)
+    return parts
+
+
+def _building(
+    x: float,
+    y: float,
+    yaw: float,
+    length: float,
+    width: float,
+    height: float,
+    col: tuple[int, int, int],
+) -> list[Part]:
+    """A facade block with a darker ground floor and rows of windows on its four sides."""
+    parts = box(x, y, yaw, length, width, 0.0, 3.2, _shade(col, 0.75), split=3.0)
+    parts += box(x, y, yaw, length, width, 3.2, height, col, split=3.0)
+    glass = (70.0, 88.0, 108.0)
+    for side in range(4):
+        along = length if side % 2 == 0 else width
+        off = (0.5 * width if side % 2 == 0 else 0.5 * length) + 0.03
+        n = max(1, int(along / 2.2))
+        for i in range(n):
+            la = -0.5 * along + (i + 0.5) * along / n
+            for z0 in np.arange(3.8, height - 1.2, 2.6):
+                if side == 0:
+                    a, b = (la - 0.55, -off), (la + 0.55, -off)
+                elif side == 2:
+                    a, b = (la + 0.55, off), (la - 0.55, off)
+                elif side == 1:
+                    a, b = (off, la - 0.55), (off, la + 0.55)
+                else:
+                    a, b = (-off, la + 0.55), (-off, la - 0.55)
+                pa, pb = _local(x, y, yaw, *a), _local(x, y, yaw, *b)
+                parts.append(panel(pa, pb, float(z0), float(z0) + 1.4, glass))
+    return parts
