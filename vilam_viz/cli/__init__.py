@@ -5,6 +5,7 @@ from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
 from vilam_viz.cli import config_cmd  # noqa: F401  (vilam-viz config)
 from vilam_viz.cli import inspect  # noqa: F401  (vilam-viz inspect)
 from vilam_viz.cli import pretrain  # noqa: F401  (vilam-viz pretrain)
+from vilam_viz.cli import simulate  # noqa: F401  (vilam-viz simulate)
 from vilam_viz.cli.app import app, main
 
 __all__ = ["app", "main"]
