@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import zlib
 
+import cv2
+import numpy as np
+
 # Methods of the paper's table plus the human; RGB 0-255.
 METHOD_COLORS: dict[str, tuple[int, int, int]] = {
     "human": (240, 240, 240),
@@ -57,3 +60,28 @@ def method_label(name: str) -> str:
 
 def map_label(key: str) -> str:
     return MAP_LABELS.get(key, key)
+
+
+def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) -> np.ndarray:
+    """Jet colours with per-pixel alpha = alpha_max · a^gamma, so cold regions stay see-through.
+
+    (h, w) map in [0, 1] -> (h, w, 4) uint8 RGBA. Rerun's viewer has no Jet colormap, so the
+    recordings and the figures both colour maps here (OpenCV's Jet, BGR -> RGB).
+    """
+    a = np.clip(np.nan_to_num(np.asarray(amap, dtype=np.float32)), 0.0, 1.0)
+    if a.ndim != 2:
+        raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
+    u8 = np.round(a * 255).astype(np.uint8)
+    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
+    alpha = np.round(255 * alpha_max * np.power(a, gamma)).astype(np.uint8)
+    return np.dstack([rgb, alpha])
+
+
+def overlay_rgb(image: np.ndarray, amap: np.ndarray, *, alpha_max: float = 0.6) -> np.ndarray:
+    """The image with the map (bilinear to image size) alpha-blended on top in Jet colours."""
+    img = np.asarray(image, dtype=np.float32)
+    h, w = img.shape[:2]
+    a = cv2.resize(np.asarray(amap, dtype=np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    rgba = jet_rgba(a, alpha_max=alpha_max).astype(np.float32)
+    alpha = rgba[..., 3:] / 255.0
+    return np.round(img * (1 - alpha) + rgba[..., :3] * alpha).astype(np.uint8)

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
+from vilam_viz.figures.style import jet_rgba
 from vilam_viz.viz.inputs import CandidateSet
 
 __all__ = [
@@ -65,20 +66,6 @@ def log_camera_image(
             draw_order=DRAW_ORDER["image"],
         ),
     )
-
-
-def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) -> np.ndarray:
-    """Jet colours with per-pixel alpha = alpha_max · a^gamma, so cold regions stay see-through.
-
-    The viewer has no Jet colormap, so colours are made here (OpenCV's Jet, BGR -> RGB).
-    """
-    a = np.clip(np.nan_to_num(np.asarray(amap, dtype=np.float32)), 0.0, 1.0)
-    if a.ndim != 2:
-        raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
-    u8 = np.round(a * 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
-    alpha = np.round(255 * alpha_max * np.power(a, gamma)).astype(np.uint8)
-    return np.dstack([rgb, alpha])
 
 
 def log_attention_overlay(
