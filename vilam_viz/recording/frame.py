@@ -13,6 +13,8 @@ from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
 
+_IMREAD_RGB: int | None = getattr(cv2, "IMREAD_COLOR_RGB", None)
+
 
 class ImageDecodeError(RecordingError, ValueError):
     """Recorded image bytes that do not decode (still a ValueError for older callers)."""
@@ -40,13 +42,17 @@ class LazyImage:
             if self.encoded is None:
                 raise ImageDecodeError("LazyImage has neither bytes nor pixels")
             buf = np.frombuffer(self.encoded, dtype=np.uint8)
-            bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-            if bgr is None:
+            if _IMREAD_RGB is not None:  # OpenCV >= 4.10 decodes straight to RGB (no extra pass)
+                rgb = cv2.imdecode(buf, _IMREAD_RGB)
+            else:  # pragma: no cover - older OpenCV
+                bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+                rgb = None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            if rgb is None:
                 where = f"{self.origin}: " if self.origin else ""
                 raise ImageDecodeError(
                     f"{where}cannot decode {self.format} image ({len(self.encoded)} bytes)"
                 )
-            self._rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            self._rgb = rgb
         return self._rgb
 
 

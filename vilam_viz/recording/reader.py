@@ -30,7 +30,7 @@ from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.recording.roles import RoleChoice, detect_roles
 from vilam_viz.recording.sources import Source, open_source
-from vilam_viz.recording.topics import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
+from vilam_viz.recording.topics import COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
 from vilam_viz.types import Pose2D, Twist2D
 
 log = logging.getLogger(__name__)
@@ -355,7 +355,7 @@ class Recording:
         series: dict[Role, _Series] = {r: _Series() for r in roles if r != "image"}
         pending: list[tuple[int, LazyImage]] = []
         camera: CameraModel | None = None
-        last_ci: tuple[Any, ...] | None = None
+        last_ci: bytes | None = None
         fallback_camera = CameraModel.from_config(cfg.camera)
         stamp_fallbacks: dict[str, int] = {}
         bad_commands = 0
@@ -423,6 +423,13 @@ class Recording:
         role_topics = list(topic_role)
         for topic, log_t, raw in src.messages(role_topics):
             role = topic_role[topic]
+            if role == "camera_info":
+                # CameraInfo repeats: bytes after seq/stamp (12 bytes in ROS 1 and CDR) unchanged
+                # means the same calibration, so skip decoding it again
+                key = bytes(raw[12:])
+                if key == last_ci:
+                    continue
+                last_ci = key
             try:
                 msg = decoders[topic](raw)
                 t = when(topic, log_t, msg)
@@ -447,12 +454,8 @@ class Recording:
                     series[role].add(t, convert.pose_stamped(msg))
                 elif role == "ground_truth":
                     series[role].add(t, GroundTruth.from_json(msg.data))
-                elif role == "camera_info" and types[topic] == CAMERA_INFO:
-                    K = msg.K if hasattr(msg, "K") else msg.k
-                    key = (msg.width, msg.height, np.asarray(K).tobytes())
-                    if key != last_ci:
-                        last_ci = key
-                        camera = convert.camera_info(msg, cfg.camera) or camera
+                elif role == "camera_info":
+                    camera = convert.camera_info(msg, cfg.camera) or camera
             except LIBRARY_ERRORS as err:
                 raise to_recording_error(
                     src.path, err, f"cannot decode {topic} at log time {log_t}:"

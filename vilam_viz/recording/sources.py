@@ -61,11 +61,32 @@ def default_typestore(ros1: bool) -> Typestore:
     return ts
 
 
-def fill_missing(ts: Typestore, default: Typestore) -> None:
-    """Register every type of `default` that `ts` does not define (file definitions win)."""
-    missing = {k: v for k, v in default.fielddefs.items() if k not in ts.fielddefs}
+def fill_missing(ts: Typestore, default: Typestore, msgtypes: Collection[str]) -> None:
+    """Register, from `default`, the types in `msgtypes` (and what they use) that `ts` lacks.
+
+    File definitions win; only what is needed is registered (registering a whole store costs
+    about 0.2 s of class generation)."""
+    missing: dict[str, Any] = {}
+    todo = [normalize_msgtype(t) for t in msgtypes]
+    while todo:
+        name = todo.pop()
+        if name in missing or name in ts.fielddefs or name not in default.fielddefs:
+            continue
+        missing[name] = default.fielddefs[name]
+        for _field, (kind, sub) in missing[name][1]:
+            todo += _referenced(kind, sub)
     if missing:
         ts.register(missing)
+
+
+def _referenced(kind: int, sub: Any) -> list[str]:
+    """Type names a field refers to (NAME, or ARRAY/SEQUENCE of NAME)."""
+    if kind == 2:  # Nodetype.NAME
+        return [sub]
+    if kind in (3, 4):  # ARRAY, SEQUENCE: ((kind, sub), length)
+        (ekind, esub), _n = sub
+        return _referenced(ekind, esub)
+    return []
 
 
 def _decompress_if_zstd(raw: bytes | memoryview) -> bytes | memoryview:
@@ -117,7 +138,7 @@ class AnySource(Source):
             raise to_recording_error(display, err) from err
         try:
             ts = self.reader.typestore
-            fill_missing(ts, default)
+            fill_missing(ts, default, [c.msgtype for c in self.reader.connections])
             self.paths = self._storage_files(paths)
             self._conns: dict[str, list[Any]] = {}
             for c in self.reader.connections:
