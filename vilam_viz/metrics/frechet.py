@@ -38,23 +38,27 @@ def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndar
     p, q = _as_curves(curves, reference)
     b, n, _ = p.shape
     m = q.shape[1]
-    q_rev = q[:, ::-1]  # cell (i, k - i) uses q_rev[m - 1 - k + i]: contiguous and ascending in i
-    # Diagonal k is stored in a length-(n + 1) row, row[i + 1] = ca[i, k - i]; row[0] and every
-    # entry outside the diagonal's valid range stay +inf so that out-of-range neighbours never win.
-    prev2 = np.full((b, n + 1), np.inf)
-    prev1 = np.full((b, n + 1), np.inf)
+    q_rev = q[:, ::-1]  # cell (i, k - i) is (i, m - 1 - k + i) here: a diagonal, ascending in i
+    # Diagonal k is stored in a length-(n + 2) row, row[i + 1] = ca[i, k - i]. Entries just
+    # outside the diagonal's range are +inf, so out-of-range neighbours never win the min;
+    # row[0] stays +inf for good.
+    prev2 = np.full((b, n + 2), np.inf)
+    prev1 = np.full((b, n + 2), np.inf)
     prev1[:, 1] = np.sqrt(np.sum((p[:, 0] - q[:, 0]) ** 2, axis=-1))
+    best = np.empty((b, n))
     for k in range(1, n + m - 1):
         lo = max(0, k - (m - 1))
         hi = min(k, n - 1)
-        diff = p[:, lo : hi + 1] - q_rev[:, m - 1 - k + lo : m - k + hi]
-        dist = np.sqrt(np.einsum("bid,bid->bi", diff, diff))
+        d = p[:, lo : hi + 1] - q_rev[:, m - 1 - k + lo : m - k + hi]
+        dist = np.sqrt(np.einsum("bid,bid->bi", d, d))
+        out = best[:, : hi + 1 - lo]
         # neighbours of (i, j): (i-1, j) and (i, j-1) on diagonal k-1, (i-1, j-1) on k-2
-        best = np.minimum(prev1[:, lo : hi + 1], prev1[:, lo + 1 : hi + 2])
-        np.minimum(best, prev2[:, lo : hi + 1], out=best)
-        cur = prev2  # recycle the oldest row
-        cur.fill(np.inf)
-        np.maximum(best, dist, out=cur[:, lo + 1 : hi + 2])
+        np.minimum(prev1[:, lo : hi + 1], prev1[:, lo + 1 : hi + 2], out=out)
+        np.minimum(out, prev2[:, lo : hi + 1], out=out)
+        cur = prev2  # recycle the oldest row; only the cells next to the new range need resetting
+        np.maximum(out, dist, out=cur[:, lo + 1 : hi + 2])
+        cur[:, lo] = np.inf
+        cur[:, hi + 2] = np.inf
         prev2, prev1 = prev1, cur
     return prev1[:, n].copy()
 
