@@ -13,6 +13,7 @@ from vilam_viz.metrics.attention import (
     difference_map,
     gaussian_filter,
     missed_attention,
+    pairwise_agreement,
     ssim,
 )
 
@@ -127,3 +128,15 @@ def test_difference_and_missed_attention() -> None:
     assert missed_attention(student, np.zeros((2, 2))) == 0.0
     ag = agreement(student, target)
     assert set(ag.to_dict()) == {"cosine", "ssim", "missed"}
+
+
+def test_pairwise_agreement_keys_match_the_recording_paths() -> None:
+    rng = np.random.default_rng(4)
+    maps = {"vilam": rng.random((4, 4)), "teacher": rng.random((4, 4)), "vlm": None}
+    got = pairwise_agreement(maps)
+    assert got["vilam_vs_teacher/ssim"] == pytest.approx(ssim(maps["vilam"], maps["teacher"]))
+    assert got["vilam_vs_teacher/cosine"] == pytest.approx(
+        attention_cosine(maps["vilam"], maps["teacher"])
+    )
+    assert got["vilam_vs_vlm/cosine"] is None and got["teacher_vs_vlm/missed"] is None
+    assert len(got) == 9

@@ -10,6 +10,7 @@ from vilam_viz.metrics.attention import (
     attention_cosine,
     difference_map,
     missed_attention,
+    pairwise_agreement,
     ssim,
 )
 from vilam_viz.metrics.config import EpisodeMetricsConfig, MetricsConfig
@@ -53,6 +54,7 @@ __all__ = [
     "human_future_path",
     "json_safe",
     "missed_attention",
+    "pairwise_agreement",
     "path_length",
     "rollout_frechet",
     "ssim",

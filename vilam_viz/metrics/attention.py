@@ -6,6 +6,7 @@ resizing to the larger one (or to an explicit `shape`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -19,6 +20,7 @@ __all__ = [
     "difference_map",
     "gaussian_filter",
     "missed_attention",
+    "pairwise_agreement",
     "resize_map",
     "ssim",
 ]
@@ -158,3 +160,19 @@ def agreement(
     shape = shape or common_shape(a, b)
     x, y = resize_map(a, shape), resize_map(b, shape)
     return AttentionAgreement(attention_cosine(x, y), ssim(x, y), missed_attention(x, y))
+
+
+def pairwise_agreement(
+    maps: Mapping[str, np.ndarray | None],
+    pairs: Sequence[tuple[str, str]] = (("vilam", "vlm"), ("vilam", "teacher"), ("teacher", "vlm")),
+) -> dict[str, float | None]:
+    """Agreement of each (a, b) pair of named maps, keyed '<a>_vs_<b>/<measure>' (cosine, ssim,
+    missed) to match the recordings' /plots/agreement/<pair>/<measure>; None where a map is
+    missing at this frame."""
+    out: dict[str, float | None] = {}
+    for a, b in pairs:
+        ma, mb = maps.get(a), maps.get(b)
+        ag = agreement(ma, mb) if ma is not None and mb is not None else None
+        for measure in ("cosine", "ssim", "missed"):
+            out[f"{a}_vs_{b}/{measure}"] = None if ag is None else getattr(ag, measure)
+    return out
