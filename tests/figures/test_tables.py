@@ -61,7 +61,8 @@ def test_markdown() -> None:
         == "| Scenario | Method | Success Rate (%) ↑ | Time to Goal (s) ↓ | Fréchet Distance (m) ↓ |"
     )
     assert lines[2] == "| Scen. 1 | DWA (LiDAR) | 80 | 13.6 | 1.631 |"
-    assert lines[6] == "|  | ViLAM | **100** | **12.2** | **0.431** |"  # group named on its first row only
+    # the group is named on its first row only
+    assert lines[6] == "|  | ViLAM | **100** | **12.2** | **0.431** |"
     assert "| Scen. 2 | DWA (LiDAR) | 20 | **14.2** | 1.219 |" in lines
 
 
