@@ -175,15 +175,6 @@ def test_openai_without_a_key_says_which_variable(
     assert err.count("\n") == 1 and not (tmp_path / "a.jsonl").exists()
 
 
-def _sim() -> Callable[..., Path]:
-    import vilam_viz.sim as sim
-
-    gen = getattr(sim, "generate_recording", None)
-    if gen is None:  # pragma: no cover - only while the simulator is being built
-        pytest.skip("vilam_viz.sim.generate_recording not available")
-    return gen  # type: ignore[no-any-return]
-
-
 def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -192,11 +183,12 @@ def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
     one second before, the oracle must already rank that frontier highest."""
     import numpy as np
 
+    from vilam_viz.sim import generate_recording
     from vilam_viz.vlm.config import VlmConfig
     from vilam_viz.vlm.frontiers import FRONTIER_NAMES, frontiers
     from vilam_viz.vlm.oracle import people_in_robot_frame
 
-    bag = _sim()(1, 0, tmp_path / "s1.bag", duration_s=10.0)
+    bag = generate_recording(1, 0, tmp_path / "s1.bag", duration_s=10.0)
     out = tmp_path / "ann.jsonl"
     rc, _, err = _main(capsys, "annotate", str(bag), "--out", str(out), "--every", "0.1s")
     assert rc == 0, err
