@@ -1,0 +1,285 @@
+"""LiDAR admissibility: which rollout poses put a scan point inside the (inflated) footprint.
+
+The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
+pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
+distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
+job) decides almost every pose from a handful of look-ups: a point nearer than the inscribed
+discs means a hit, no point within the covering discs means free. Only the thin band in between,
+and only before a candidate's first certain hit, gets the exact test, so the answer is exactly
+the rectangle test's while the cost stays near the grid's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import cv2
+import numpy as np
+
+from vilam_viz.errors import PlanningError
+from vilam_viz.robot import RobotConfig
+
+_MAX_GRID_CELLS = 4_000_000
+_HALF_DIAG = float(np.sqrt(0.5))  # a point's snap to its cell centre, in cells
+_F32_SLACK = 1e-6  # relative rounding of the float32 distance transform (far above float32 eps)
+_EXACT_CHUNK = 128  # consecutive poses per exact-test chunk (nearby, so few points each)
+
+
+@dataclass(frozen=True)
+class DistanceGrid:
+    """Distance from each cell centre to the nearest occupied cell centre, over an xy box.
+
+    Cell (r, c) has its centre at origin + (c, r)·resolution (rows along y). For any position c in
+    the box, `nearest(c)` is within `error_bound` of the true distance to the nearest point: both
+    c and each point move at most resolution/√2 when snapped to their cell centre.
+    """
+
+    distance: np.ndarray  # (rows, cols) float32, m; inf where the grid holds no point
+    origin: np.ndarray  # (2,) xy of cell (0, 0)'s centre, m
+    resolution: float
+
+    @classmethod
+    def build(
+        cls, points: np.ndarray, lo: np.ndarray, hi: np.ndarray, resolution: float
+    ) -> DistanceGrid:
+        """Rasterise (M, 2) points into the box [lo, hi] and take the exact Euclidean transform."""
+        lo = np.asarray(lo, dtype=np.float64)
+        n_cells = np.maximum(np.ceil((np.asarray(hi) - lo) / resolution).astype(int) + 1, 2)
+        cols, rows = int(n_cells[0]), int(n_cells[1])
+        if rows * cols > _MAX_GRID_CELLS:
+            raise PlanningError(
+                f"LiDAR distance grid of {rows}×{cols} cells at {resolution} m is too large; "
+                "raise planner.grid_resolution_m or shorten the horizon"
+            )
+        idx = np.rint((points - lo) / resolution).astype(np.int64)
+        keep = (idx[:, 0] >= 0) & (idx[:, 0] < cols) & (idx[:, 1] >= 0) & (idx[:, 1] < rows)
+        dist: np.ndarray
+        if not keep.any():
+            dist = np.full((rows, cols), np.inf, dtype=np.float32)
+            return cls(dist, lo, float(resolution))
+        free = np.full((rows, cols), 255, dtype=np.uint8)
+        free[idx[keep, 1], idx[keep, 0]] = 0
+        pixels = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # float32
+        dist = np.multiply(pixels, np.float32(resolution))
+        return cls(dist, lo, float(resolution))
+
+    @property
+    def _rounding(self) -> float:
+        """Float32 rounding slack for any finite distance in the grid (at most its diagonal)."""
+        rows, cols = self.distance.shape
+        return _F32_SLACK * self.resolution * float(np.hypot(rows, cols))
+
+    @property
+    def error_bound(self) -> float:
+        """Bound on |nearest(c) − true distance| for any position c inside the box."""
+        return self.resolution * np.sqrt(2.0) + self._rounding
+
+    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest-cell distance at positions inside the box, and its error bound there.
+
+        The true distance to the nearest point differs by at most the query's own snap to
+        the cell centre plus half a cell diagonal (the points' snap).
+        """
+        cols = self.distance.shape[1]
+        fx = (x - self.origin[0]) / self.resolution
+        fy = (y - self.origin[1]) / self.resolution
+        cx, cy = np.rint(fx), np.rint(fy)
+        d = self.distance.ravel()[(cy * cols + cx).astype(np.int64)]
+        ex, ey = fx - cx, fy - cy
+        snap = np.sqrt(ex * ex + ey * ey)  # np.hypot is several times slower here
+        return d, self.resolution * (snap + _HALF_DIAG) + self._rounding
+
+    def bounds(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds on the true distance from positions (inside the box) to the
+        nearest point."""
+        d, slack = self.lookup(x, y)
+        return d - slack, d + slack
+
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fractional (column, row) of positions, clipped to the box."""
+        rows, cols = self.distance.shape
+        fx = np.clip((x - self.origin[0]) / self.resolution, 0.0, cols - 1.0)
+        fy = np.clip((y - self.origin[1]) / self.resolution, 0.0, rows - 1.0)
+        return fx, fy
+
+    def nearest(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance at the nearest cell centre of each position (positions clipped to the box)."""
+        fx, fy = self._cells(x, y)
+        cols = self.distance.shape[1]
+        return self.distance.ravel()[
+            np.rint(fy).astype(np.int64) * cols + np.rint(fx).astype(np.int64)
+        ]
+
+    def bilinear(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear interpolation of the distance at positions (clipped to the box), m."""
+        rows, cols = self.distance.shape
+        fx, fy = self._cells(x, y)
+        c0 = np.minimum(fx.astype(np.int64), cols - 2)  # floor: fx >= 0
+        r0 = np.minimum(fy.astype(np.int64), rows - 2)
+        ax, ay = fx - c0, fy - r0
+        d = self.distance.ravel()
+        i = r0 * cols + c0
+        top = (1.0 - ax) * d[i] + ax * d[i + 1]
+        bottom = (1.0 - ax) * d[i + cols] + ax * d[i + cols + 1]
+        out: np.ndarray = (1.0 - ay) * top + ay * bottom
+        return out
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The robot's rectangle (centred on its origin) with a margin, and the discs that bound it.
+
+    Covering discs (one per cell of a `cells` grid over the rectangle) contain it: no scan point
+    within any of them means free. Inscribed discs on the long axis lie inside it: a point in one
+    of them is a hit.
+    """
+
+    half_length: float  # along robot x, m
+    half_width: float  # along robot y, m
+    cells: tuple[int, int] = (4, 2)  # covering discs along x and across y
+
+    @classmethod
+    def from_robot(cls, robot: RobotConfig, margin: float) -> Footprint:
+        return cls(0.5 * robot.length + margin, 0.5 * robot.width + margin)
+
+    def covering_discs(self) -> tuple[np.ndarray, float]:
+        """(k, 2) body-frame centres and the radius of discs whose union holds the rectangle."""
+        return self._covering
+
+    @cached_property
+    def _covering(self) -> tuple[np.ndarray, float]:
+        nx, ny = self.cells
+        hx, hy = self.half_length / nx, self.half_width / ny
+        cx = -self.half_length + hx * (2 * np.arange(nx) + 1)
+        cy = -self.half_width + hy * (2 * np.arange(ny) + 1)
+        centres = np.stack(np.meshgrid(cx, cy, indexing="ij"), axis=-1).reshape(-1, 2)
+        return centres, float(np.hypot(hx, hy))
+
+    def inscribed_discs(self) -> tuple[np.ndarray, float]:
+        """(k, 2) body-frame centres and the radius of discs that lie inside the rectangle."""
+        return self._inscribed
+
+    @cached_property
+    def _inscribed(self) -> tuple[np.ndarray, float]:
+        r = min(self.half_length, self.half_width)
+        span = max(self.half_length, self.half_width) - r
+        s = np.array([-span, 0.0, span]) if span > 0 else np.zeros(1)
+        z = np.zeros_like(s)
+        centres = np.stack([s, z] if self.half_length >= self.half_width else [z, s], axis=-1)
+        return centres, r
+
+    @property
+    def half_diagonal(self) -> float:
+        """Radius of the circle about the origin that holds the rectangle, m."""
+        return float(np.hypot(self.half_length, self.half_width))
+
+    @cached_property
+    def extent(self) -> float:
+        """Largest distance from the robot origin that any bounding disc reaches, m."""
+        centres, r = self.covering_discs()
+        return max(float(np.max(np.hypot(centres[:, 0], centres[:, 1])) + r), self.half_diagonal)
+
+    def contains(self, local_xy: np.ndarray) -> np.ndarray:
+        """(...,) whether (..., 2) points in the robot's own frame lie in the closed rectangle."""
+        return (np.abs(local_xy[..., 0]) <= self.half_length) & (
+            np.abs(local_xy[..., 1]) <= self.half_width
+        )
+
+
+def _exact_hits(
+    x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, points: np.ndarray, fp: Footprint
+) -> np.ndarray:
+    """(P,) whether any of (M, 2) points lies in the footprint at each pose (x, y, cos, sin).
+
+    Poses are sorted into metre cells and tested in chunks of neighbours, so each chunk only
+    meets the points inside its own bounding box widened by the footprint's half-diagonal.
+    A point is inside when its body-frame coordinates, lx = c·px + s·py − (c·x + s·y) and
+    ly = c·py − s·px − (c·y − s·x), are within the half extents: two small matrix products.
+    """
+    p = len(x)
+    out = np.zeros(p, dtype=bool)
+    if len(points) == 0 or p == 0:
+        return out
+    order = np.argsort(np.floor(y) * 1e4 + np.floor(x), kind="stable")
+    xs, ys, cs, ss = x[order], y[order], c[order], s[order]
+    rot_x = np.stack([cs, ss], axis=1)  # (P, 2) rows give lx + (c·x + s·y)
+    rot_y = np.stack([-ss, cs], axis=1)
+    ax = (cs * xs + ss * ys)[:, None]
+    ay = (cs * ys - ss * xs)[:, None]
+    a, b = fp.half_length, fp.half_width
+    ax_lo, ax_hi, ay_lo, ay_hi = ax - a, ax + a, ay - b, ay + b
+    starts = np.arange(0, p, _EXACT_CHUNK)
+    reach = fp.half_diagonal
+    x_lo, x_hi = np.minimum.reduceat(xs, starts) - reach, np.maximum.reduceat(xs, starts) + reach
+    y_lo, y_hi = np.minimum.reduceat(ys, starts) - reach, np.maximum.reduceat(ys, starts) + reach
+    px, py = points[:, 0], points[:, 1]
+    hit = np.zeros(p, dtype=bool)
+    for j, i in enumerate(starts):  # chunks of nearby poses, not a per-candidate loop
+        keep = (px >= x_lo[j]) & (px <= x_hi[j]) & (py >= y_lo[j]) & (py <= y_hi[j])
+        if not keep.any():
+            continue
+        near = points[keep].T  # (2, M')
+        sl = slice(i, i + _EXACT_CHUNK)
+        lx, ly = rot_x[sl] @ near, rot_y[sl] @ near  # (P', M')
+        inside = (lx >= ax_lo[sl]) & (lx <= ax_hi[sl]) & (ly >= ay_lo[sl]) & (ly <= ay_hi[sl])
+        hit[sl] = inside.any(axis=1)
+    out[order] = hit
+    return out
+
+
+def first_hits(
+    x: np.ndarray,
+    y: np.ndarray,
+    cos_yaw: np.ndarray,
+    sin_yaw: np.ndarray,
+    fp: Footprint,
+    grid: DistanceGrid,
+    points: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) index of the first rollout pose whose footprint holds a scan point (T when none),
+    and the (N, T) grid distance at each pose centre (its nearest cell; the clearance term).
+
+    Poses are (N, T) arrays. `grid` must be built from `points` over a box holding every pose
+    with `fp.extent` plus the grid's error bound to spare, so no point that matters lies outside.
+    Level 1 looks up the pose centre alone (decides open space and deep contact), level 2 the
+    bounding discs of the poses left, and the exact test takes the rest before each
+    candidate's first certain hit.
+    """
+    n, t = x.shape
+    xf, yf, cf, sf = x.ravel(), y.ravel(), cos_yaw.ravel(), sin_yaw.ravel()
+    r_in = min(fp.half_length, fp.half_width)
+    centre, slack = grid.lookup(xf, yf)
+    lo, hi = centre - slack, centre + slack
+    sure_hit = hi < r_in
+    sure_free = lo > fp.half_diagonal
+    rest = np.flatnonzero(~sure_hit & ~sure_free)
+    if rest.size:
+        xr, yr, cr, sr = xf[rest], yf[rest], cf[rest], sf[rest]
+        centres, r_cov = fp.covering_discs()
+        ox, oy = centres[:, 0:1], centres[:, 1:2]  # (k, 1)
+        lo_k, _ = grid.bounds(xr + cr * ox - sr * oy, yr + sr * ox + cr * oy)  # (k, P')
+        inner, _ = fp.inscribed_discs()
+        ix, iy = inner[:, 0:1], inner[:, 1:2]
+        _, hi_j = grid.bounds(xr + cr * ix - sr * iy, yr + sr * ix + cr * iy)
+        sure_hit[rest] = hi_j.min(axis=0) < r_in
+        sure_free[rest] = lo_k.min(axis=0) > r_cov
+    hit2 = sure_hit.reshape(n, t)
+    first_sure = np.where(hit2.any(axis=1), hit2.argmax(axis=1), t)  # (N,)
+    # Undecided poses need the exact test, but only before the candidate's first certain hit.
+    before = (np.arange(t)[None, :] < first_sure[:, None]).ravel()
+    need = ~sure_hit & ~sure_free & before
+    idx = np.flatnonzero(need)
+    if idx.size == 0:
+        return first_sure, centre.reshape(n, t)
+    hit = sure_hit.copy()
+    hit[idx] = _exact_hits(xf[idx], yf[idx], cf[idx], sf[idx], points, fp)
+    hit2 = hit.reshape(n, t)
+    return np.where(hit2.any(axis=1), hit2.argmax(axis=1), t), centre.reshape(n, t)
+
+
+def grid_box(x: np.ndarray, y: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:
+    """xy box around every rollout pose (and the start) widened by `pad` on each side."""
+    lo = np.array([min(x.min(), 0.0), min(y.min(), 0.0)]) - pad
+    hi = np.array([max(x.max(), 0.0), max(y.max(), 0.0)]) + pad
+    return lo, hi

@@ -1,0 +1,143 @@
+"""Per-candidate cost terms: goal progress, the ViLAM social cost, and DWA's clearance and speed.
+
+Every term is an (N,) array, normalised to roughly [0, 1] with lower meaning better, so that the
+β weights of J = Σ β·cost compare like with like.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.errors import PlanningError
+from vilam_viz.planning.config import SocialCostConfig
+
+# Same depth threshold as CameraModel.project: points nearer the camera plane have no pixel.
+MIN_DEPTH_M = 1e-2
+
+
+def goal_in_robot_frame(goal_xy: Sequence[float] | np.ndarray, pose: Sequence[float]) -> np.ndarray:
+    """A world/odometry-frame goal (x, y) as seen from the robot at `pose` (x, y, yaw): (2,)."""
+    gx, gy = float(goal_xy[0]), float(goal_xy[1])
+    px, py, yaw = (float(p) for p in pose)
+    dx, dy = gx - px, gy - py
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+
+def goal_costs(
+    ends: np.ndarray, goal: np.ndarray, reach_m: float, heading_weight: float
+) -> dict[str, np.ndarray]:
+    """Progress to `goal` (robot frame) from (N, 3) end poses: distance, heading and their mix.
+
+    goal_distance = (d_end − d_now + reach) / (2·reach), so 0 is the most progress any sample could
+    make in the horizon and 1 the most regress (reach = fastest speed × horizon, fixed by config so
+    the scale does not drift with the window). goal_heading = |bearing to goal − yaw| / π at the
+    end pose (0 once the end pose is on the goal). goal = (1 − h)·distance + h·heading.
+    """
+    d_now = float(np.hypot(goal[0], goal[1]))
+    dx, dy = goal[0] - ends[:, 0], goal[1] - ends[:, 1]
+    d_end = np.hypot(dx, dy)
+    dist = np.clip((d_end - d_now + reach_m) / (2.0 * reach_m), 0.0, 1.0)
+    err = np.arctan2(dy, dx) - ends[:, 2]
+    err = np.abs((err + np.pi) % (2.0 * np.pi) - np.pi) / np.pi
+    heading = np.where(d_end > 1e-9, err, 0.0)
+    goal_cost = (1.0 - heading_weight) * dist + heading_weight * heading
+    return {"goal": goal_cost, "goal_distance": dist, "goal_heading": heading}
+
+
+def velocity_cost(samples: np.ndarray, v_max: float) -> np.ndarray:
+    """Classical DWA speed term as a cost: 1 − v/v_max (reversing costs more than standing)."""
+    out: np.ndarray = 1.0 - samples[:, 0] / v_max
+    return out
+
+
+def clearance_cost(clearance_m: np.ndarray, cap_m: float) -> np.ndarray:
+    """Classical DWA clearance term as a cost: 1 − min(clearance, cap)/cap."""
+    out: np.ndarray = 1.0 - np.minimum(clearance_m, cap_m) / cap_m
+    return out
+
+
+def project_rollouts(
+    x: np.ndarray, y: np.ndarray, camera: CameraModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ground points (robot frame, any equal shapes) to image pixels via `camera`'s homography.
+
+    Returns u, v and the in_front and in_image masks; in_image equals `camera.project_ground`'s
+    validity. The homography's third row is the optical depth, which tells points behind the
+    camera apart; those get u = v = 0 here (mask them, or see `PlanResult.pixels` for NaN).
+    """
+    H = camera.ground_homography
+    z = H[2, 0] * x + H[2, 1] * y + H[2, 2]
+    in_front = z > MIN_DEPTH_M
+    inv_z = np.divide(1.0, z, out=np.zeros_like(z), where=in_front)
+    u = (H[0, 0] * x + H[0, 1] * y + H[0, 2]) * inv_z
+    v = (H[1, 0] * x + H[1, 1] * y + H[1, 2]) * inv_z
+    in_image = in_front & (u >= 0) & (u <= camera.width - 1) & (v >= 0) & (v <= camera.height - 1)
+    return u, v, in_front, in_image
+
+
+def sample_bilinear(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear values of an (h, w) map at pixel coordinates u (column), v (row), pixel centres at
+    integers, clamped to the border (edge replication, as an upsampled map would show)."""
+    if min(image.shape) < 2:  # one row or column: replicate it so that every cell has a neighbour
+        image = np.pad(image, ((0, image.shape[0] < 2), (0, image.shape[1] < 2)), mode="edge")
+    h, w = image.shape
+    u = np.clip(u, 0.0, w - 1.0)
+    v = np.clip(v, 0.0, h - 1.0)
+    j0 = np.minimum(u.astype(np.int64), w - 2)  # floor, as u >= 0; keep a right neighbour
+    i0 = np.minimum(v.astype(np.int64), h - 2)
+    au, av = u - j0, v - i0
+    flat = image.ravel()
+    k = i0 * w + j0
+    v00, v01, v10, v11 = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
+    top = v00 + au * (v01 - v00)  # lerp: equal neighbours give their value exactly
+    bottom = v10 + au * (v11 - v10)
+    out: np.ndarray = top + av * (bottom - top)
+    return out
+
+
+def social_cost(
+    attention: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    in_front: np.ndarray,
+    in_image: np.ndarray,
+    image_size: tuple[int, int],
+    cfg: SocialCostConfig,
+) -> np.ndarray:
+    """soc(v, ω) = max of the attention map along each projected (N, T) rollout (paper's soc).
+
+    u, v are finite pixels of an image of (width, height) = `image_size` (any value where the
+    point is behind the camera); the map may be at the model's
+    native resolution and is addressed with the same pixel-centre scaling as
+    `CameraModel.scaled`. Points outside the image or behind the camera follow `cfg`.
+    """
+    if attention.ndim != 2 or attention.size == 0:
+        raise PlanningError(
+            f"attention map must be a non-empty 2-D array, got shape {attention.shape}"
+        )
+    if not np.issubdtype(attention.dtype, np.floating):  # uint8/bool maps: no wrap-around in lerp
+        attention = attention.astype(np.float32)
+    h, w = attention.shape
+    width, height = image_size
+    sx, sy = w / width, h / height
+    values = sample_bilinear(attention, u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
+    use = in_front & in_image
+    outside = in_front & ~in_image
+    if cfg.outside_image == "clamp":
+        use = in_front
+    elif cfg.outside_image == "fill":
+        values = np.where(outside, cfg.fill_value, values)
+        use = in_front
+    if cfg.behind_camera == "fill":
+        values = np.where(in_front, values, cfg.fill_value)
+        use = use | ~in_front
+    masked = np.where(use, values, -np.inf)
+    soc = masked.max(axis=1)
+    if np.isnan(soc).any() or np.isposinf(soc).any():
+        raise PlanningError("attention map holds NaN or infinite values along the rollouts")
+    out: np.ndarray = np.where(soc > -np.inf, soc, cfg.unseen_soc)
+    return out

@@ -1,0 +1,268 @@
+"""The socially aware Dynamic Window Approach: every candidate as arrays, every term kept.
+
+Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = β·costs over V_r, where V_r is
+the dynamic window minus candidates whose footprint meets a LiDAR point, or that could not stop
+before doing so, and soc(v, ω) is the maximum of the attention map along the rollout projected
+into the image through the ground homography. Returns a `PlanResult`; logs nothing.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.errors import PlanningError
+from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
+from vilam_viz.planning.config import PlannerConfig
+from vilam_viz.planning.costs import (
+    clearance_cost,
+    goal_costs,
+    project_rollouts,
+    social_cost,
+    velocity_cost,
+)
+from vilam_viz.planning.rollout import rollout_parts, rollout_times
+from vilam_viz.planning.window import dynamic_window, sample_window
+from vilam_viz.types import LaserScan2D, Twist2D
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """One planning step: all candidates with their rollouts, pixels, costs and the choice.
+
+    Arrays are read-only. Index i runs over candidates in `samples` order (v-major grid).
+    """
+
+    method: str
+    samples: np.ndarray  # (N, 2) candidate (v, ω)
+    times: np.ndarray  # (T,) rollout times, s
+    trajectories: np.ndarray  # (N, T, 3) robot-frame x, y, yaw at the planning instant
+    pixels: np.ndarray  # (N, T, 2) image pixels (u, v); NaN behind the camera or without camera
+    pixels_valid: np.ndarray  # (N, T) in front of the camera and inside the image
+    pixels_in_front: np.ndarray  # (N, T) in front of the camera (outside the image possible)
+    costs: dict[str, np.ndarray]  # name -> (N,): goal, goal_distance, goal_heading, velocity,
+    #                                clearance, and soc when an attention map was given
+    weights: dict[str, float]  # the β of every term in `total`
+    total: np.ndarray  # (N,) J = Σ β·cost (also for inadmissible candidates)
+    admissible: np.ndarray  # (N,) bool, the set V_r
+    hit_step: np.ndarray  # (N,) int, first rollout pose touching a LiDAR point, -1 for none
+    clearance_m: np.ndarray  # (N,) nearest LiDAR point to the path's centre line, capped at
+    #                          clearance_cap_m (the cap also without a scan), m
+    chosen: int  # index of the chosen candidate, -1 when none is admissible
+    command: Twist2D  # the chosen (v, ω), or a stop within the deceleration limits
+    reason: str  # why no candidate was admissible; "" when one was chosen
+    window: tuple[float, float, float, float]  # (v_lo, v_hi, w_lo, w_hi)
+    plan_time_s: float = field(default=0.0)
+
+    @property
+    def ok(self) -> bool:
+        """Whether an admissible candidate was chosen."""
+        return self.chosen >= 0
+
+    @property
+    def chosen_trajectory(self) -> np.ndarray | None:
+        """(T, 3) rollout of the chosen candidate, or None."""
+        return self.trajectories[self.chosen] if self.ok else None
+
+
+def scan_points(scan: LaserScan2D | npt.ArrayLike | None) -> np.ndarray:
+    """(M, 2) robot-frame points from a scan (whose frame is the robot's) or an (M, 2) array."""
+    if scan is None:
+        return np.zeros((0, 2))
+    if isinstance(scan, LaserScan2D):
+        return scan.points()  # finite returns within the scan's range limits
+    pts = np.asarray(scan, dtype=np.float64)
+    if pts.size == 0:
+        return np.zeros((0, 2))
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise PlanningError(f"scan points must have shape (M, 2), got {pts.shape}")
+    return pts[np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])]
+
+
+def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
+    """The command that slows toward (0, 0) as fast as the limits allow in one period."""
+    dv = cfg.robot.a_max * cfg.control_period_s
+    dw = cfg.robot.alpha_max * cfg.control_period_s
+    v, w = float(current.v), float(current.w)
+    return Twist2D(
+        float(np.sign(v) * max(abs(v) - dv, 0.0)), float(np.sign(w) * max(abs(w) - dw, 0.0))
+    )
+
+
+class DwaPlanner:
+    """Vectorised DWA over a (v, ω) grid; configured once, called once per frame with `plan`."""
+
+    def __init__(self, config: PlannerConfig | None = None) -> None:
+        self.config = config or PlannerConfig()
+        self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
+        self.times = _frozen(rollout_times(self.config.horizon_s, self.config.steps))
+        r = self.config.robot
+        self._reach_m = max(r.v_max, -r.v_min) * self.config.horizon_s
+        h = self.config.collision_horizon_s
+        self._collision_steps = (
+            self.config.steps if h is None else int(np.sum(self.times <= h + 1e-9))
+        )
+
+    def plan(
+        self,
+        goal: npt.ArrayLike,
+        velocity: Twist2D,
+        *,
+        attention: npt.ArrayLike | None = None,
+        camera: CameraModel | None = None,
+        scan: LaserScan2D | npt.ArrayLike | None = None,
+    ) -> PlanResult:
+        """Choose (v, ω) toward `goal` (robot frame, m) from the current `velocity`.
+
+        `attention` is an h×w map in [0, 1] at any resolution of `camera`'s image; `scan` gives
+        obstacles (a LaserScan2D in the robot frame, or (M, 2) points). Raises PlanningError for
+        inputs the configured weights cannot use (e.g. a soc weight without a map or camera).
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        goal_xy = np.asarray(goal, dtype=np.float64).reshape(-1)
+        if goal_xy.shape != (2,) or not np.all(np.isfinite(goal_xy)):
+            raise PlanningError(f"goal must be a finite robot-frame (x, y), got {goal!r}")
+        weights = cfg.weights.active()
+        if "soc" in weights and (attention is None or camera is None):
+            missing = "attention map" if attention is None else "camera model"
+            raise PlanningError(f"planner {cfg.name!r} weights soc but no {missing} was given")
+
+        current = Twist2D(float(velocity.v), float(velocity.w))
+        if not (np.isfinite(current.v) and np.isfinite(current.w)):
+            raise PlanningError(f"current velocity must be finite, got {velocity!r}")
+        window = dynamic_window(current, cfg.robot, cfg.control_period_s)
+        samples = sample_window(window, current, cfg.v_samples, cfg.w_samples)  # (N, 2)
+        x, y, yaw, cos_yaw, sin_yaw = rollout_parts(samples, self.times)  # each (N, T)
+        n, t = x.shape
+
+        # V_r: the LiDAR footprint test and the classical braking test.
+        points = scan_points(scan)
+        hit = np.full(n, t)
+        clearance = np.full(n, cfg.clearance_cap_m)
+        if len(points):
+            fp = self.footprint
+            res = cfg.grid_resolution_m
+            pad = max(fp.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m) + res
+            lo, hi = grid_box(x, y, pad)
+            grid = DistanceGrid.build(points, lo, hi, res)
+            hit, centre_dist = first_hits(x, y, cos_yaw, sin_yaw, fp, grid, points)
+            clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
+        collides = hit < self._collision_steps
+        # Room to brake: arc length and turn to the last pose before the hit (t = 0 for the first).
+        t_free = np.where(hit > 0, self.times[np.maximum(hit - 1, 0)], 0.0)
+        no_hit = hit >= t
+        s_free = np.where(no_hit, np.inf, np.abs(samples[:, 0]) * t_free)
+        a_free = np.where(no_hit, np.inf, np.abs(samples[:, 1]) * t_free)
+        can_stop = (samples[:, 0] ** 2 <= 2.0 * cfg.robot.a_max * s_free) & (
+            samples[:, 1] ** 2 <= 2.0 * cfg.robot.alpha_max * a_free
+        )
+        admissible = ~collides & can_stop
+
+        # Cost terms.
+        ends = np.stack([x[:, -1], y[:, -1], yaw[:, -1]], axis=-1)
+        costs = goal_costs(ends, goal_xy, self._reach_m, cfg.goal_heading_weight)
+        costs["velocity"] = velocity_cost(samples, cfg.robot.v_max)
+        costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
+        if camera is not None:
+            u, v, in_front, in_image = project_rollouts(x, y, camera)
+        else:
+            u = v = np.full((n, t), np.nan)
+            in_front = in_image = np.zeros((n, t), dtype=bool)
+        if attention is not None:
+            if camera is None:
+                raise PlanningError("an attention map needs a camera model to be looked up")
+            costs["soc"] = social_cost(
+                np.asarray(attention),
+                u,
+                v,
+                in_front,
+                in_image,
+                (camera.width, camera.height),
+                cfg.social,
+            )
+        total = np.zeros(n)
+        for name, beta in weights.items():
+            total = total + beta * costs[name]
+
+        if admissible.any():
+            chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
+            command = Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1]))
+            reason = ""
+        else:
+            chosen = -1
+            command = braking_stop(current, cfg)
+            reason = self._reason(points, collides, can_stop)
+
+        return PlanResult(
+            method=cfg.name,
+            samples=_frozen(samples),
+            times=self.times,
+            trajectories=_frozen(np.stack([x, y, yaw], axis=-1)),
+            pixels=_frozen(np.where(in_front[..., None], np.stack([u, v], axis=-1), np.nan)),
+            pixels_valid=_frozen(in_image),
+            pixels_in_front=_frozen(in_front),
+            costs={k: _frozen(v) for k, v in costs.items()},
+            weights=weights,
+            total=_frozen(total),
+            admissible=_frozen(admissible),
+            hit_step=_frozen(np.where(hit < t, hit, -1)),
+            clearance_m=_frozen(clearance),
+            chosen=chosen,
+            command=command,
+            reason=reason,
+            window=window,
+            plan_time_s=time.perf_counter() - t0,
+        )
+
+    def _reason(self, points: np.ndarray, collides: np.ndarray, can_stop: np.ndarray) -> str:
+        n = len(collides)
+        h = self.times[self._collision_steps - 1] if self._collision_steps else 0.0
+        parts = [f"no admissible (v, ω) among {n} samples"]
+        n_coll = int(collides.sum())
+        if n_coll:
+            parts.append(f"{n_coll} meet a LiDAR point within {h:.2f} s")
+        n_brake = int((~collides & ~can_stop).sum())
+        if n_brake:
+            parts.append(f"{n_brake} cannot brake before a LiDAR point")
+        if len(points):
+            nearest = float(np.min(np.hypot(points[:, 0], points[:, 1])))
+            parts.append(f"nearest point {nearest:.2f} m from the robot origin")
+            if self.footprint.contains(points).any():
+                parts.append("a point is inside the footprint now")
+        return "; ".join(parts) + "; stopping"
+
+
+def planner_presets() -> dict[str, Path]:
+    """Preset name -> YAML path for every `configs/planner/*.yaml`."""
+    from vilam_viz.config import CONFIGS_DIR
+
+    return {p.stem: p for p in sorted((CONFIGS_DIR / "planner").glob("*.yaml"))}
+
+
+def make_planner(
+    method: str | Path | PlannerConfig, sets: tuple[str, ...] | list[str] = ()
+) -> DwaPlanner:
+    """A planner from a preset name (`dwa_lidar`, `social`), a YAML file, or a config object."""
+    from vilam_viz.config import load_config
+
+    if isinstance(method, PlannerConfig):
+        if sets:
+            raise PlanningError("make_planner: --set overrides need a preset name or a YAML path")
+        return DwaPlanner(method)
+    if isinstance(method, Path):
+        return DwaPlanner(load_config(PlannerConfig, method, list(sets)))
+    presets = planner_presets()
+    if method not in presets:
+        raise PlanningError(f"unknown planner {method!r}; choose from {sorted(presets)}")
+    return DwaPlanner(load_config(PlannerConfig, None, list(sets), preset=presets[method]))

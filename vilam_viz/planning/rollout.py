@@ -1,0 +1,47 @@
+"""Exact unicycle arcs for every (v, ω) sample at once, in the robot frame at the planning instant."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rollout_times(horizon_s: float, steps: int) -> np.ndarray:
+    """(T,) times of the rollout poses: t_k = k·horizon/steps, k = 1..steps (the start excluded)."""
+    return horizon_s * np.arange(1, steps + 1, dtype=np.float64) / steps
+
+
+def rollout_parts(
+    samples: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(N, 2) constant (v, ω) and (T,) times to (N, T) x, y, yaw, cos(yaw), sin(yaw).
+
+    Closed form of ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω from the origin: the chord to the pose at
+    time t has length v·t·sin(a/2)/(a/2) and direction a/2, with a = ωt the heading. Written so,
+    ω → 0 (a straight line) is exact rather than a special case with its own formula, and the
+    heading's cosine and sine follow from the half angle without more trigonometry.
+    """
+    v = samples[:, 0:1]  # (N, 1)
+    # The heading ωt depends on ω alone, and a (v, ω) grid holds few distinct ω: take the
+    # trigonometry once per distinct ω and spread it over the candidates.
+    w_unique, which = np.unique(samples[:, 1], return_inverse=True)
+    half_u = 0.5 * w_unique[:, None] * times[None, :]  # (W, T)
+    sh_u, ch_u = np.sin(half_u), np.cos(half_u)
+    q_u = np.divide(sh_u, half_u, out=np.ones_like(half_u), where=half_u != 0.0)  # sin(h)/h
+    sh, ch, q = sh_u[which], ch_u[which], q_u[which]  # (N, T)
+    a = 2.0 * half_u[which]
+    chord = (v * times[None, :]) * q
+    x, y = chord * ch, chord * sh
+    cos_a = 1.0 - 2.0 * sh * sh
+    sin_a = 2.0 * sh * ch
+    return x, y, a, cos_a, sin_a
+
+
+def rollout(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(N, 2) constant (v, ω) and (T,) times to (N, T, 3) poses (x, y, yaw) from the origin."""
+    x, y, a, _, _ = rollout_parts(samples, times)
+    return np.stack([x, y, a], axis=-1)
+
+
+def arc_lengths(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(N, T) distance travelled along each arc by each time, m."""
+    return np.abs(samples[:, 0:1]) * times[None, :]
