@@ -319,3 +319,28 @@ def test_frames_is_lazy(tmp_path: Path) -> None:
         assert first.index == 0
         assert len(seen) < 30 * 7 / 2
         gen.close()
+
+
+def test_inspect_reports_gaps_and_rates(tmp_path: Path) -> None:
+    from vilam_viz.recording.report import format_report, inspect_recording
+
+    path = tmp_path / "gappy.bag"
+    img = next(make_frames(1)).image
+    with RecordingWriter(path) as w:
+        for i in range(40):
+            if 10 <= i < 25:  # the camera drops out for 1.5 s
+                continue
+            w.write_image(S0 + i * DT, img)
+        for k in range(80):
+            w.write_odometry(S0 + k * 50 * MS, Pose2D(0, 0, 0))
+    with open_recording(path) as rec:
+        report = inspect_recording(rec)
+    assert len(report.gaps) == 1
+    assert report.gaps[0].startswith(
+        "/camera/color/image_raw/compressed (image): no message for 1.60 s after t = 0.90 s"
+    )
+    assert rec.info.topics["/husky_velocity_controller/odom"].rate_hz == pytest.approx(
+        79 / 3.95, rel=1e-3
+    )
+    text = format_report(report)
+    assert "odometry     /husky_velocity_controller/odom" in text and "gaps:" in text
