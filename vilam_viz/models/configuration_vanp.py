@@ -113,6 +113,10 @@ class VanpConfig(StrictModel):
         description="Default map: 'vanp' = channel mean of layer4's output for the newest frame; 'history' = the same features weighted by channels from the history CLS.",
     )
     inference: InferenceConfig = Field(default_factory=InferenceConfig)
+    use_history: bool = Field(
+        True,
+        description="False: the history encoder sees the newest frame n times instead of the past n frames (ViLAM's 'without image sequence' ablation; same weights).",
+    )
     seed: int = Field(
         0,
         description="Seed for weight initialisation (and for parameters a VANP checkpoint lacks).",
@@ -155,6 +159,14 @@ class StudentConfig(StrictModel):
     train_map_head: bool = Field(
         True,
         description="Also train the history-conditioned map's channel-weight head (the student's new head).",
+    )
+    attention: Literal["vanp", "history"] | None = Field(
+        None,
+        description="The student's default map (model.attention of the student); None = the teacher's.",
+    )
+    use_history: bool | None = Field(
+        None,
+        description="model.use_history of the student (False = current frame only, the 'without image sequence' ablation); None = the teacher's.",
     )
 
 

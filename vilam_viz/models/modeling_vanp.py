@@ -282,10 +282,12 @@ class VanpModel(nn.Module):
     def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
         """(B, n, 3, H, W) image histories, oldest first -> maps of the newest frame and the CLS."""
         b, n = frames.shape[:2]
-        feats = self.frame_features(frames.flatten(0, 1))  # (B*n, C, h, w)
-        emb = self.embed(feats).view(b, n, -1)  # (B, n, d)
+        if not self.cfg.use_history:  # the ablation: only the newest frame, repeated n times
+            frames = frames[:, -1:]
+        feats = self.frame_features(frames.flatten(0, 1))  # (B*n, C, h, w) or (B, C, h, w)
+        emb = self.embed(feats).view(b, frames.shape[1], -1).expand(b, n, -1)  # (B, n, d)
         cls = self.encode_history(emb)
-        newest = feats.view(b, n, *feats.shape[1:])[:, -1]  # (B, C, h, w)
+        newest = feats.view(b, frames.shape[1], *feats.shape[1:])[:, -1]  # (B, C, h, w)
         return AttentionMaps(self.vanp_map(newest), self.history_map(newest, cls), cls)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:

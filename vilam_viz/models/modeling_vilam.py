@@ -98,6 +98,14 @@ class VilamStudent(nn.Module):
         self.base_fingerprint = fingerprint(teacher)
         base = copy.deepcopy(teacher)
         base.requires_grad_(False)
+        sc = self.student_config
+        overrides = {
+            k: v
+            for k, v in (("attention", sc.attention), ("use_history", sc.use_history))
+            if v is not None
+        }
+        if overrides:  # the student's own map kind / history mode (its weights stay the teacher's)
+            base.cfg = base.cfg.model_copy(update=overrides)
         targets = lora_target_names(base, self.student_config)
         lora = LoraConfig(
             r=self.student_config.rank,

@@ -241,6 +241,8 @@ class StreamingAttention:
                     hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
                 else:
                     hist = model.embed(hist_feats[n])[None]
+                if not model.cfg.use_history:  # the ablation: the newest frame n times
+                    hist = hist[:, -1:].expand_as(hist)
                 cls = model.encode_history(hist)
                 vanp = model.vanp_map(feats[n])[0].numpy()
                 hmap = model.history_map(feats[n], cls)[0].numpy()
