@@ -34,19 +34,18 @@ def test_grid_distance_within_its_bound() -> None:
     grid = DistanceGrid.build(pts, np.array([-3.0, -3.0]), np.array([3.0, 3.0]), 0.05)
     q = rng.uniform(-2.5, 2.5, (2000, 2))
     true = np.min(np.linalg.norm(q[:, None] - pts[None], axis=-1), axis=1)
-    err = np.abs(grid.nearest(q[:, 0], q[:, 1]) - true)
+    err = np.abs(grid.lookup(q[:, 0], q[:, 1])[0] - true)
     assert err.max() <= grid.error_bound
     assert err.max() > 0.2 * grid.error_bound  # the bound is not vacuously loose
     lo, hi = grid.bounds(q[:, 0], q[:, 1])
     assert np.all(lo <= true) and np.all(true <= hi)
     assert np.all(hi - lo <= 2 * grid.error_bound)
-    # Bilinear clearance look-ups stay close to the true distance too.
-    assert np.abs(grid.bilinear(q[:, 0], q[:, 1]) - true).max() <= 2 * grid.error_bound
 
 
 def test_empty_grid_is_infinitely_far() -> None:
     grid = DistanceGrid.build(np.zeros((0, 2)), np.array([0.0, 0.0]), np.array([1.0, 1.0]), 0.1)
-    assert np.isinf(grid.nearest(np.array([0.5]), np.array([0.5]))).all()
+    lo, hi = grid.bounds(np.array([0.5]), np.array([0.5]))
+    assert np.isinf(lo).all() and np.isinf(hi).all()
 
 
 def test_discs_bound_the_rectangle() -> None:

@@ -5,8 +5,13 @@
 """
 
 from vilam_viz.planning.config import CostWeights, PlannerConfig, SocialCostConfig
-from vilam_viz.planning.costs import goal_in_robot_frame
-from vilam_viz.planning.dwa import DwaPlanner, PlanResult, make_planner, planner_presets
+from vilam_viz.planning.dwa import (
+    DwaPlanner,
+    PlanResult,
+    goal_in_robot_frame,
+    make_planner,
+    planner_presets,
+)
 
 __all__ = [
     "CostWeights",

@@ -3,10 +3,11 @@
 The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
 pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
 distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
-job) decides almost every pose from a handful of look-ups: a point nearer than the inscribed
-discs means a hit, no point within the covering discs means free. Only the thin band in between,
-and only before a candidate's first certain hit, gets the exact test, so the answer is exactly
-the rectangle test's while the cost stays near the grid's.
+job) decides almost every pose from a few look-ups with rigorous error bounds: first the pose centre
+alone (open space, deep contact), then discs inscribed in the rectangle (a point in one is a hit)
+and discs covering it (no point in any is free). Only the thin band in between, and only before
+a candidate's first certain hit, gets the exact test, so the answer is exactly the rectangle
+test's at any grid resolution while the cost stays near the grid's.
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ _EXACT_CHUNK = 128  # consecutive poses per exact-test chunk (nearby, so few poi
 class DistanceGrid:
     """Distance from each cell centre to the nearest occupied cell centre, over an xy box.
 
-    Cell (r, c) has its centre at origin + (c, r)·resolution (rows along y). For any position c in
-    the box, `nearest(c)` is within `error_bound` of the true distance to the nearest point: both
-    c and each point move at most resolution/√2 when snapped to their cell centre.
+    Cell (r, c) has its centre at origin + (c, r)·resolution (rows along y). For any position p in
+    the box, the value at its nearest cell is within `error_bound` of the true distance to the
+    nearest point: both p and each point move at most resolution/√2 when snapped to a centre.
+    Look-ups assume positions inside the box (the planner builds the box around its rollouts).
     """
 
     distance: np.ndarray  # (rows, cols) float32, m; inf where the grid holds no point
@@ -72,7 +74,7 @@ class DistanceGrid:
 
     @property
     def error_bound(self) -> float:
-        """Bound on |nearest(c) − true distance| for any position c inside the box."""
+        """Bound on |nearest-cell value − true distance| for any position inside the box."""
         return self.resolution * np.sqrt(2.0) + self._rounding
 
     def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -95,35 +97,6 @@ class DistanceGrid:
         nearest point."""
         d, slack = self.lookup(x, y)
         return d - slack, d + slack
-
-    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Fractional (column, row) of positions, clipped to the box."""
-        rows, cols = self.distance.shape
-        fx = np.clip((x - self.origin[0]) / self.resolution, 0.0, cols - 1.0)
-        fy = np.clip((y - self.origin[1]) / self.resolution, 0.0, rows - 1.0)
-        return fx, fy
-
-    def nearest(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Distance at the nearest cell centre of each position (positions clipped to the box)."""
-        fx, fy = self._cells(x, y)
-        cols = self.distance.shape[1]
-        return self.distance.ravel()[
-            np.rint(fy).astype(np.int64) * cols + np.rint(fx).astype(np.int64)
-        ]
-
-    def bilinear(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Bilinear interpolation of the distance at positions (clipped to the box), m."""
-        rows, cols = self.distance.shape
-        fx, fy = self._cells(x, y)
-        c0 = np.minimum(fx.astype(np.int64), cols - 2)  # floor: fx >= 0
-        r0 = np.minimum(fy.astype(np.int64), rows - 2)
-        ax, ay = fx - c0, fy - r0
-        d = self.distance.ravel()
-        i = r0 * cols + c0
-        top = (1.0 - ax) * d[i] + ax * d[i + 1]
-        bottom = (1.0 - ax) * d[i + cols] + ax * d[i + cols + 1]
-        out: np.ndarray = (1.0 - ay) * top + ay * bottom
-        return out
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,6 @@ Every term is an (N,) array, normalised to roughly [0, 1] with lower meaning bet
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -16,15 +14,6 @@ from vilam_viz.planning.config import SocialCostConfig
 
 # Same depth threshold as CameraModel.project: points nearer the camera plane have no pixel.
 MIN_DEPTH_M = 1e-2
-
-
-def goal_in_robot_frame(goal_xy: Sequence[float] | np.ndarray, pose: Sequence[float]) -> np.ndarray:
-    """A world/odometry-frame goal (x, y) as seen from the robot at `pose` (x, y, yaw): (2,)."""
-    gx, gy = float(goal_xy[0]), float(goal_xy[1])
-    px, py, yaw = (float(p) for p in pose)
-    dx, dy = gx - px, gy - py
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([c * dx + s * dy, -s * dx + c * dy])
 
 
 def goal_costs(

@@ -9,6 +9,7 @@ into the image through the ground homography. Returns a `PlanResult`; logs nothi
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -87,6 +88,15 @@ def scan_points(scan: LaserScan2D | npt.ArrayLike | None) -> np.ndarray:
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise PlanningError(f"scan points must have shape (M, 2), got {pts.shape}")
     return pts[np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])]
+
+
+def goal_in_robot_frame(goal_xy: Sequence[float] | np.ndarray, pose: Sequence[float]) -> np.ndarray:
+    """A world/odometry-frame goal (x, y) as seen from the robot at `pose` (x, y, yaw): (2,)."""
+    gx, gy = float(goal_xy[0]), float(goal_xy[1])
+    px, py, yaw = (float(p) for p in pose)
+    dx, dy = gx - px, gy - py
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([c * dx + s * dy, -s * dx + c * dy])
 
 
 def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
