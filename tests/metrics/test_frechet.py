@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from vilam_viz.metrics import frechet as frechet_module
 from vilam_viz.metrics.frechet import discrete_frechet, discrete_frechet_batch
 
 coords = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False, width=64)
@@ -66,3 +67,16 @@ def test_bad_shapes_are_rejected() -> None:
         discrete_frechet(np.zeros((0, 2)), np.zeros((3, 2)))
     with pytest.raises(ValueError, match="matching"):
         discrete_frechet(np.zeros((3, 2)), np.zeros((3, 3)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(curve(30), curve(30))
+def test_both_code_paths_agree(p: np.ndarray, q: np.ndarray) -> None:
+    skewed = discrete_frechet(p, q)
+    old = frechet_module.SKEWED_LIMIT
+    frechet_module.SKEWED_LIMIT = 0  # force the per-diagonal distances of long curves
+    try:
+        streamed = discrete_frechet(p, q)
+    finally:
+        frechet_module.SKEWED_LIMIT = old
+    assert streamed == skewed == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)

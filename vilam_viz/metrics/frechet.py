@@ -12,6 +12,7 @@ rollout against the human's path).
 from __future__ import annotations
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 __all__ = ["discrete_frechet", "discrete_frechet_batch"]
 
@@ -30,6 +31,27 @@ def _as_curves(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p, q
 
 
+# Below this many cells (B·(n+m-1)·n) all distances are computed up front, laid out so that
+# each anti-diagonal is contiguous; the loop then does three ufunc calls per diagonal. Larger
+# inputs compute each diagonal's distances inside the loop (flat memory, better cache use).
+SKEWED_LIMIT = 1 << 20
+
+
+def _skewed_distances(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(B, n+m-1, n) with [b, k, i] = |p[b, i] - q[b, k - i]| (+inf where k - i is out of range)."""
+    b, n, dim = p.shape
+    m = q.shape[1]
+    sq = np.zeros((b, n, m))
+    for a in range(dim):
+        sq += (p[:, :, None, a] - q[:, None, :, a]) ** 2
+    skewed = np.full((b, n + m - 1, n), np.inf)
+    it = skewed.itemsize
+    # view[b, i, j] is skewed[b, i + j, i]: element offset (i + j)·n + i = i·(n + 1) + j·n
+    view = as_strided(skewed, shape=(b, n, m), strides=(skewed.strides[0], (n + 1) * it, n * it))
+    view[...] = np.sqrt(sq)
+    return skewed
+
+
 def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Discrete Fréchet distance (Euclidean) of each curve in `curves` (B, n, d) to `reference`.
 
@@ -38,7 +60,8 @@ def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndar
     p, q = _as_curves(curves, reference)
     b, n, _ = p.shape
     m = q.shape[1]
-    q_rev = q[:, ::-1]  # cell (i, k - i) is (i, m - 1 - k + i) here: a diagonal, ascending in i
+    skewed = _skewed_distances(p, q) if b * (n + m - 1) * n <= SKEWED_LIMIT else None
+    q_rev = q[:, ::-1]  # cell (i, k - i) is (i, m - 1 - k + i) here: contiguous, ascending in i
     # Diagonal k is stored in a length-(n + 2) row, row[i + 1] = ca[i, k - i]. Entries just
     # outside the diagonal's range are +inf, so out-of-range neighbours never win the min;
     # row[0] stays +inf for good.
@@ -49,8 +72,11 @@ def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndar
     for k in range(1, n + m - 1):
         lo = max(0, k - (m - 1))
         hi = min(k, n - 1)
-        d = p[:, lo : hi + 1] - q_rev[:, m - 1 - k + lo : m - k + hi]
-        dist = np.sqrt(np.einsum("bid,bid->bi", d, d))
+        if skewed is not None:
+            dist = skewed[:, k, lo : hi + 1]
+        else:
+            d = p[:, lo : hi + 1] - q_rev[:, m - 1 - k + lo : m - k + hi]
+            dist = np.sqrt(np.einsum("bid,bid->bi", d, d))
         out = best[:, : hi + 1 - lo]
         # neighbours of (i, j): (i-1, j) and (i, j-1) on diagonal k-1, (i-1, j-1) on k-2
         np.minimum(prev1[:, lo : hi + 1], prev1[:, lo + 1 : hi + 2], out=out)
