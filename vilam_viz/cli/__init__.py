@@ -1,4 +1,5 @@
 """The `vilam-viz` command: importing this package registers every subcommand on `app`."""
+# ruff: noqa: I001  (one import line per subcommand, kept apart so parallel edits do not collide)
 
 # One module per subcommand; each registers itself on `app` when imported.
 from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
