@@ -8,7 +8,7 @@ The camera image is a synthetic 640×480 render-like frame (flat-shaded ground, 
 sensor noise); its JPEG size is printed separately because it depends on the scene. Goal: the
 camera budget under 40 KB/frame.
 
-    .venv/bin/python benchmarks/viz_size.py [--frames 300] [--max-points 8]
+    .venv/bin/python benchmarks/viz_size.py [--frames 300] [--max-points 8] [--recording BAG]
 """
 
 from __future__ import annotations
@@ -81,7 +81,15 @@ def smooth_map(rng: np.random.Generator, shape: tuple[int, int], k: int) -> np.n
     return (a / a.max()).astype(np.float32)
 
 
-def make_frames(n: int, seed: int = 0) -> list[dict]:
+def recording_jpegs(path: Path) -> list[bytes]:
+    """The camera frames of a recording as recorded (JPEG bytes, logged without re-encoding)."""
+    from vilam_viz.recording import open_recording
+
+    with open_recording(path) as rec:
+        return [f.image.encoded for f in rec.frames() if f.image.encoded]
+
+
+def make_frames(n: int, seed: int = 0, jpegs: list[bytes] | None = None) -> list[dict]:
     rng = np.random.default_rng(seed)
     cam = CameraModel.from_config(CameraConfig())
     social = make_planner("social")
@@ -106,9 +114,10 @@ def make_frames(n: int, seed: int = 0) -> list[dict]:
             for key, m in PANEL_METHODS.items()
         }
         plans["dwa_lidar"] = lidar.plan((8.0, 0.5), vel, scan=scan)
+        image = jpegs[k % len(jpegs)] if jpegs else encode_jpeg(synthetic_image(rng, k))
         frames.append(
             {
-                "image": encode_jpeg(synthetic_image(rng, k)),
+                "image": image,
                 "maps": maps,
                 "plans": plans,
                 "scan": scan,
@@ -186,16 +195,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--max-points", type=int, default=8)
+    ap.add_argument("--recording", type=Path, help="take the camera JPEGs from this recording")
     args = ap.parse_args()
     t0 = time.perf_counter()
-    frames = make_frames(args.frames)
+    jpegs = recording_jpegs(args.recording) if args.recording else None
+    frames = make_frames(args.frames, jpegs=jpegs)
     print(
         f"prepared {args.frames} frames (4 real DWA plans each) in {time.perf_counter() - t0:.1f} s"
     )
     plan = frames[0]["plans"]["vilam"]
     print(f"candidates per planner: N = {plan.pixels.shape[0]}, T = {plan.pixels.shape[1]}")
     jpeg_kb = np.mean([len(f["image"]) for f in frames]) / 1024
-    print(f"camera JPEG (synthetic 640x480, q85): {jpeg_kb:.1f} KB/frame")
+    source = (
+        f"{args.recording}, as recorded" if jpegs else "synthetic 640x480 with sensor noise, q85"
+    )
+    print(f"camera JPEG ({source}): {jpeg_kb:.1f} KB/frame")
     with tempfile.TemporaryDirectory() as d:
         rows = [
             ("camera budget, every rollout point", False, None, False),
