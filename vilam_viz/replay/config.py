@@ -1,0 +1,356 @@
+"""Configuration of a replay: the stage configs it composes (recording, models, VLM target,
+planners, metrics) plus how methods are wired, what the `.rrd` holds and what export keeps.
+
+Presets: `configs/replay.yaml` (the project default) and `configs/demo.yaml` (the embedded
+default `vilam-viz demo` runs). Relative paths in a config are taken from the working directory
+when they exist there, else from the project root (so the shipped presets work from anywhere).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from vilam_viz.config import CONFIGS_DIR, StrictModel, load_config
+from vilam_viz.metrics.config import MetricsConfig
+from vilam_viz.planning.config import PlannerConfig
+from vilam_viz.recording.config import RecordingConfig
+from vilam_viz.vlm.config import FrontierConfig, MapConfig, OracleConfig
+
+__all__ = [
+    "DEMO_PRESET",
+    "PROJECT_ROOT",
+    "REPLAY_PRESET",
+    "BookmarkConfig",
+    "ExportConfig",
+    "GoalConfig",
+    "MethodSpec",
+    "MethodsConfig",
+    "ModelsConfig",
+    "ReplayConfig",
+    "RerunConfig",
+    "StudentSpec",
+    "TeacherSpec",
+    "VlmTargetConfig",
+    "resolve_path",
+]
+
+PROJECT_ROOT = CONFIGS_DIR.parent
+REPLAY_PRESET = CONFIGS_DIR / "replay.yaml"
+DEMO_PRESET = CONFIGS_DIR / "demo.yaml"
+SMALL_MODELS_PRESET = CONFIGS_DIR / "models" / "vanp_small.yaml"
+
+# Map keys every stack knows besides the students: the teacher's map and the VLM target.
+TEACHER_MAP = "teacher"
+VLM_MAP = "vlm"
+
+
+def resolve_path(path: Path | None) -> Path | None:
+    """A config path as given when it exists (relative to the working directory), else
+    relative to the project root; None stays None."""
+    if path is None:
+        return None
+    p = Path(path).expanduser()
+    if p.is_absolute() or p.exists():
+        return p
+    alt = PROJECT_ROOT / p
+    return alt if alt.exists() else p
+
+
+def _planner_preset(name: str) -> PlannerConfig:
+    return load_config(PlannerConfig, preset=CONFIGS_DIR / "planner" / f"{name}.yaml")
+
+
+class TeacherSpec(StrictModel):
+    """Where the teacher (VANP) comes from."""
+
+    checkpoint: Path | None = Field(
+        None,
+        description="teacher checkpoint: a VANP .pth, a project checkpoint folder or .safetensors; "
+        "None = randomly initialised from `preset` (a stand-in, said so in the run's notes)",
+    )
+    preset: Path = Field(
+        SMALL_MODELS_PRESET,
+        description="models preset (configs/models/*.yaml) giving the architecture when the "
+        "checkpoint carries none, or for a random teacher",
+    )
+    map: Literal["default", "vanp", "history"] = Field(
+        "default",
+        description="which of the model's maps is the teacher map ('default': the model's "
+        "configured `attention`)",
+    )
+
+
+class StudentSpec(StrictModel):
+    """One ViLAM student: LoRA adapters over the teacher, or a merged checkpoint."""
+
+    adapters: Path | None = Field(
+        None, description="adapter folder written by `vilam-viz distill` (adapters.safetensors)"
+    )
+    checkpoint: Path | None = Field(
+        None, description="a merged student saved as an ordinary project checkpoint"
+    )
+    use_history: bool | None = Field(
+        None,
+        description="for an untrained stand-in student (no adapters/checkpoint): False = current "
+        "frame only (the 'without image sequence' ablation); None = the teacher's",
+    )
+    map: Literal["default", "vanp", "history"] = Field(
+        "default", description="which of the student's maps is used ('default': its `attention`)"
+    )
+
+    @model_validator(mode="after")
+    def _one_source(self) -> StudentSpec:
+        if self.adapters is not None and self.checkpoint is not None:
+            raise ValueError("give a student either adapters or checkpoint, not both")
+        return self
+
+
+class ModelsConfig(StrictModel):
+    """The teacher and the named students; a student's name is its map key and method name."""
+
+    teacher: TeacherSpec = Field(default_factory=TeacherSpec)
+    students: dict[str, StudentSpec] = Field(
+        default_factory=lambda: {
+            "vilam": StudentSpec(),
+            "vilam_no_history": StudentSpec(use_history=False),
+        },
+        description="name -> student; untrained stand-ins (no adapters) have the teacher's maps",
+    )
+    torch_threads: int | None = Field(
+        1,
+        ge=1,
+        description="torch intra-op threads (1 measured fastest for the small models on a busy "
+        "2-core machine; None = torch's default)",
+    )
+    use_cache: bool = Field(
+        True, description="reuse each frame's backbone features across the history window"
+    )
+
+
+class VlmTargetConfig(StrictModel):
+    """Where the VLM target A_vlm comes from at each frame."""
+
+    source: Literal["auto", "oracle", "cache", "none"] = Field(
+        "auto",
+        description="'cache': an annotation file (`vilam-viz annotate`); 'oracle': the "
+        "ground-truth oracle on synthetic recordings (a stand-in for the VLM, not a VLM); "
+        "'auto': the cache when `annotations` is set, else the oracle when frames carry ground "
+        "truth, else none",
+    )
+    annotations: Path | None = Field(None, description="annotation cache (JSONL) for 'cache'")
+    model: str | None = Field(
+        None, description="which model's annotations to use when the cache holds several"
+    )
+    prompt_version: str | None = Field(None, description="which prompt version, likewise")
+    every_s: float = Field(
+        0.25,
+        gt=0,
+        description="oracle: score one frame per this period (as `annotate --every`), held between",
+    )
+    max_age_s: float = Field(
+        0.5, gt=0, description="a held annotation older than this is marked stale, s"
+    )
+    map_scale: float = Field(
+        0.25,
+        gt=0,
+        le=1,
+        description="A_vlm is computed at this fraction of the camera resolution (it is smooth: "
+        "sigma is 3 % of the width); 1 = full resolution",
+    )
+    frontiers: FrontierConfig = Field(default_factory=FrontierConfig)
+    map: MapConfig = Field(default_factory=MapConfig)
+    oracle: OracleConfig = Field(default_factory=OracleConfig)
+
+
+class MethodSpec(StrictModel):
+    """A method of the paper's table: a planner preset and the map it uses as social cost."""
+
+    planner: str = Field(..., description="key into `planners`")
+    map: str | None = Field(
+        None, description="map key ('teacher', 'vlm' or a student's name); None = LiDAR only"
+    )
+
+
+def _default_method_specs() -> dict[str, MethodSpec]:
+    return {
+        "dwa_lidar": MethodSpec(planner="dwa_lidar", map=None),
+        "vlm_online": MethodSpec(planner="social", map=VLM_MAP),
+        "vanp": MethodSpec(planner="social", map=TEACHER_MAP),
+        "vilam": MethodSpec(planner="social", map="vilam"),
+        "vilam_no_history": MethodSpec(planner="social", map="vilam_no_history"),
+    }
+
+
+class MethodsConfig(StrictModel):
+    """Which methods run and how each is built (the replay and the closed-loop evaluation)."""
+
+    run: list[str] = Field(
+        default_factory=lambda: ["dwa_lidar", "vlm_online", "vanp", "vilam"],
+        description="methods planned at every frame",
+    )
+    specs: dict[str, MethodSpec] = Field(
+        default_factory=_default_method_specs, description="method name -> planner and map"
+    )
+    planners: dict[str, PlannerConfig] = Field(
+        default_factory=lambda: {
+            "dwa_lidar": _planner_preset("dwa_lidar"),
+            "social": _planner_preset("social"),
+        },
+        description="planner configs by key (defaults: configs/planner/*.yaml)",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> MethodsConfig:
+        for name in self.run:
+            if name not in self.specs:
+                raise ValueError(f"method {name!r} has no spec; known: {sorted(self.specs)}")
+        for name, spec in self.specs.items():
+            if spec.planner not in self.planners:
+                raise ValueError(
+                    f"method {name!r}: planner {spec.planner!r} not in {sorted(self.planners)}"
+                )
+        return self
+
+
+class GoalConfig(StrictModel):
+    """The goal the planners steer to at each frame (robot frame)."""
+
+    source: Literal["auto", "recorded", "future"] = Field(
+        "auto",
+        description="'recorded': the recording's goal topic; 'future': where the recorded robot "
+        "was `future_s` later (for recordings without a goal); 'auto': recorded when present",
+    )
+    future_s: float = Field(5.0, gt=0, description="look-ahead of the 'future' goal, s")
+    fallback_distance: float = Field(
+        3.0,
+        gt=0,
+        description="without a goal or odometry, steer to this point straight ahead, m",
+    )
+
+
+class BookmarkConfig(StrictModel):
+    """Which frames are listed as failure bookmarks."""
+
+    per_kind: int = Field(3, ge=0, description="worst frames listed per method and kind")
+    missed_threshold: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="'student missed what the VLM saw': share of A_vlm's mass the student "
+        "lacks above this",
+    )
+    min_target_mass: float = Field(
+        0.05,
+        ge=0,
+        description="ignore frames whose VLM target is (almost) empty: max A_vlm below this",
+    )
+    command_threshold: float = Field(
+        0.2,
+        ge=0,
+        description="'largest command disagreement': |Δv| + |Δω| above this (m/s + rad/s)",
+    )
+
+
+class RerunConfig(StrictModel):
+    """What the `.rrd` holds and how compactly."""
+
+    enabled: bool = Field(True, description="write replay.rrd (False: metrics and figures only)")
+    image: Literal["recorded", "jpeg"] = Field(
+        "recorded",
+        description="'recorded': the recording's own JPEG bytes (no re-encoding); 'jpeg': "
+        "re-encode at `image_scale` and `jpeg_quality` (smaller files)",
+    )
+    image_scale: float = Field(
+        1.0, gt=0, le=1, description="'jpeg': image size relative to the camera's"
+    )
+    jpeg_quality: int = Field(75, ge=10, le=100, description="'jpeg': JPEG quality")
+    panels: list[tuple[str, str | None]] = Field(
+        default_factory=lambda: list[tuple[str, str | None]](
+            [("teacher", "vanp"), ("vlm", "vlm_online"), ("vilam", "vilam")]
+        ),
+        description="camera views side by side: (map key, method whose candidates are drawn)",
+    )
+    max_candidates: int | None = Field(
+        63, ge=2, description="candidates drawn per camera view, evenly spaced (None: all)"
+    )
+    candidate_points: int | None = Field(
+        10, ge=2, description="points per drawn candidate (None: every rollout pose)"
+    )
+    world_candidates_method: str | None = Field(
+        "vilam",
+        description="method whose candidate fan is drawn top-down (others: chosen only)",
+    )
+    world_max_candidates: int | None = Field(
+        40, ge=2, description="candidates drawn top-down (None: all)"
+    )
+    scan_points: int | None = Field(
+        270, ge=1, description="LiDAR returns drawn per frame (None: all)"
+    )
+    alpha_max: float = Field(0.6, gt=0, le=1, description="heat-map opacity at A = 1")
+    trail_step_m: float = Field(0.1, gt=0, description="spacing of the driven-path trail, m")
+
+
+class ExportConfig(StrictModel):
+    """What the run directory keeps so `vilam-viz export` needs no models."""
+
+    keyframe_every_s: float = Field(
+        0.5, gt=0, description="keep the image and every map once per this period, s"
+    )
+    rollout_points: int = Field(
+        10, ge=2, description="points kept of each method's chosen rollout per frame"
+    )
+
+
+class ReplayConfig(StrictModel):
+    """Root of `configs/replay.yaml`: one open-loop replay of a recording."""
+
+    name: str = Field("replay", description="run label (shown in the viewer and metrics.json)")
+    recording: RecordingConfig = Field(default_factory=RecordingConfig)
+    models: ModelsConfig = Field(default_factory=ModelsConfig)
+    vlm: VlmTargetConfig = Field(default_factory=VlmTargetConfig)
+    methods: MethodsConfig = Field(default_factory=MethodsConfig)
+    variants: dict[str, dict[str, str]] = Field(
+        default_factory=lambda: {"full": {}, "no_history": {"vilam": "vilam_no_history"}},
+        description="ablation variants: name -> {method shown as: method computed}; a variant's "
+        "run is logged under /runs/<name>/ on the shared timeline",
+    )
+    run_variants: list[str] = Field(
+        default_factory=list,
+        description="variants to log (--variants); empty = one run without a prefix",
+    )
+    goal: GoalConfig = Field(default_factory=GoalConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    bookmarks: BookmarkConfig = Field(default_factory=BookmarkConfig)
+    rerun: RerunConfig = Field(default_factory=RerunConfig)
+    export: ExportConfig = Field(default_factory=ExportConfig)
+    max_frames: int | None = Field(None, ge=1, description="stop after this many frames")
+    agreement_pairs: list[tuple[str, str]] = Field(
+        default_factory=lambda: [("vilam", "vlm"), ("vilam", "teacher"), ("teacher", "vlm")],
+        description="attention agreement pairs (student vs VLM target, vs teacher, ...)",
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> ReplayConfig:
+        for v in self.run_variants:
+            if v not in self.variants:
+                raise ValueError(f"variant {v!r} is not defined; known: {sorted(self.variants)}")
+        known = set(self.methods.specs)
+        for v, subs in self.variants.items():
+            for shown, computed in subs.items():
+                if computed not in known:
+                    raise ValueError(f"variant {v!r}: method {computed!r} has no spec")
+                if shown not in known:
+                    raise ValueError(f"variant {v!r}: method {shown!r} has no spec")
+        return self
+
+    def computed_methods(self) -> list[str]:
+        """Every method planned per frame: `methods.run` plus what the variants substitute."""
+        out = list(self.methods.run)
+        for v in self.run_variants:
+            for shown, computed in self.variants[v].items():
+                if shown in out and computed not in out:
+                    out.append(computed)
+        return out
