@@ -34,3 +34,20 @@ format: install
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache
+
+# The sample teacher (models): synthetic recordings of the four scenarios (trials 100-103, kept
+# apart from the low trial numbers the demo and evaluation use), then `vilam-viz pretrain` with
+# the small preset; the result is committed under recordings/models/sample_teacher/.
+SAMPLE_TEACHER_DIR ?= runs/sample-teacher
+SAMPLE_TEACHER_TRIALS ?= 100 101 102 103
+.PHONY: sample-teacher
+sample-teacher: install
+	mkdir -p $(SAMPLE_TEACHER_DIR)/recordings
+	for s in 1 2 3 4; do for t in $(SAMPLE_TEACHER_TRIALS); do \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
+	    --out $(SAMPLE_TEACHER_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
+	done; done
+	rm -rf $(SAMPLE_TEACHER_DIR)/run
+	$(BIN)/vilam-viz pretrain --config configs/models/vanp_small.yaml --no-resume \
+	  $(SAMPLE_TEACHER_DIR)/recordings/*.bag --out $(SAMPLE_TEACHER_DIR)/run \
+	  --export recordings/models/sample_teacher --export-half

@@ -141,3 +141,21 @@ def test_native_map_size_matches_the_network(tiny_config, hw) -> None:
     with torch.no_grad():
         feats = VanpModel(cfg).eval().frame_features(torch.rand(1, 3, *hw))
     assert tuple(feats.shape[-2:]) == native_map_size(cfg)
+
+
+def test_without_history_ablation_sees_only_the_newest_frame(tiny_config) -> None:
+    cfg = tiny_config.model_copy(update={"use_history": False})
+    model = VanpModel(cfg).eval()
+    with torch.no_grad():
+        model.map_head.weight.normal_(0, 0.5)  # make the history map depend on the CLS
+    stream = StreamingAttention(model)
+    images, stamps = _images(10, seed=4), _stamps(10)
+    for img, t in zip(images, stamps, strict=True):
+        res = stream.step(img, t)["model"]
+    newest = prepare(images[-1], cfg.image_size)
+    with torch.no_grad():
+        repeated = model.attention_maps(newest[None].expand(1, cfg.obs_len, -1, -1, -1))
+        other_past = torch.cat([prepare(images[0], cfg.image_size)] * (cfg.obs_len - 1) + [newest])
+        same = model.attention_maps(other_past[None])
+    np.testing.assert_allclose(res.history_map, repeated.history[0].numpy(), rtol=1e-5, atol=1e-6)
+    assert torch.equal(same.history, repeated.history)  # the past frames do not matter

@@ -253,3 +253,68 @@ def test_too_few_frames_is_a_clear_error(tmp_path, tiny_config) -> None:
             tmp_path / "r",
             progress=False,
         )
+
+
+def _write_bag(path, seconds: float, hz: float, seed: int):
+    from vilam_viz.recording import write_frames
+
+    poses = _trajectory(int(seconds * hz), hz, seed)
+    frames = [
+        Frame(
+            index=i,
+            stamp_ns=10**9 + round(i * 1e9 / hz),
+            image=LazyImage.from_rgb(_render(p, 60, 80)),
+            pose=Pose2D(*p),
+        )
+        for i, p in enumerate(poses)
+    ]
+    return write_frames(path, frames, "ros1")
+
+
+@pytest.mark.slow
+def test_pretrain_cli_on_a_bag_then_resume(tmp_path, cli, monkeypatch) -> None:
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    bag = _write_bag(tmp_path / "drive.bag", seconds=10.0, hz=8.0, seed=4)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(
+        f"""
+model:
+  image_height: {TRAIN_HW[0]}
+  image_width: {TRAIN_HW[1]}
+  feature_size: 32
+  backbone: {{depth: 18, width: 8}}
+  history: {{nhead: 2, dim_feedforward: 64, num_layers: 1}}
+  action: {{d_model: 16, nhead: 2, dim_feedforward: 32, num_layers: 1}}
+  projector: {{hidden_dim: 64, out_dim: 64}}
+pretrain: {{epochs: 1, batch_size: 8}}
+"""
+    )
+    run = tmp_path / "run"
+    first = cli("pretrain", "--config", str(cfg), str(bag), "--out", str(run))
+    assert first.returncode == 0, first.stderr
+    assert "pretrained 1 epochs (from scratch) on 15 samples from 1 recording(s)" in first.stderr
+    assert (run / "model" / "model.safetensors").is_file() and (run / "config.yaml").is_file()
+    assert len((run / "metrics.csv").read_text().splitlines()) == 2
+    again = cli(
+        "pretrain",
+        "--config",
+        str(cfg),
+        "--set",
+        "pretrain.epochs=2",
+        str(bag),
+        "--out",
+        str(run),
+        "--export",
+        str(tmp_path / "export"),
+        "--export-half",
+    )
+    assert again.returncode == 0, again.stderr
+    assert "pretrained 2 epochs (after epoch 1)" in again.stderr
+    exported, _ = load_checkpoint(tmp_path / "export")
+    assert exported.cfg.image_size == TRAIN_HW
+    bad = tmp_path / "broken.bag"
+    bad.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
+    fail = cli("pretrain", "--config", str(cfg), str(bad), "--out", str(tmp_path / "r2"))
+    assert fail.returncode == 2
+    lines = fail.stderr.strip().splitlines()
+    assert lines[-1].startswith("vilam-viz: error: ") and "broken.bag" in lines[-1]

@@ -181,15 +181,24 @@ def load_vanp_checkpoint(
     return model.eval(), report
 
 
+def default_file_mode() -> int:
+    """0o666 minus the umask: what `open()` would give (mkstemp's files are 0o600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _atomic_dir_write(out_dir: Path, files: dict[str, bytes]) -> None:
     """Write each file under a temporary name in `out_dir`, then rename it into place."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    mode = default_file_mode()
     tmps: list[tuple[str, Path]] = []
     try:
         for name, payload in files.items():
             fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out_dir)
             with os.fdopen(fd, "wb") as fh:
                 fh.write(payload)
+            os.chmod(tmp_name, mode)
             tmps.append((name, Path(tmp_name)))
         for name, tmp in tmps:
             os.replace(tmp, out_dir / name)

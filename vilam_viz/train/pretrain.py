@@ -28,7 +28,12 @@ import yaml
 
 from vilam_viz.config import atomic_write_text, dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
-from vilam_viz.models.checkpoint import load_checkpoint, load_model, save_checkpoint
+from vilam_viz.models.checkpoint import (
+    default_file_mode,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+)
 from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
@@ -104,6 +109,7 @@ def _atomic_torch_save(obj: Any, path: Path) -> None:
     os.close(fd)
     try:
         torch.save(obj, tmp)
+        os.chmod(tmp, default_file_mode())
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)

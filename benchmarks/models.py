@@ -1,0 +1,178 @@
+"""Streaming teacher + student attention maps on this CPU: latency, frames/s, cache speed-up.
+
+For the paper configuration (ResNet-50, 98×126, n = 6; random weights: timing does not depend
+on their values) and the sample configuration (the committed sample teacher when present),
+frames of a 640×480, 15 Hz camera stream are fed one at a time through `StreamingAttention`:
+
+* teacher alone; teacher + merged LoRA student sharing the unadapted ResNet stages (the
+  default student adapts layer4 + the history Transformer); the same two run separately;
+* the same with bfloat16 / channels-last inference;
+* the feature-cache baseline: every history frame through the backbone again each step.
+
+Goal (issue 4): >= 20 Hz teacher + student, paper configuration, on 2 CPU cores (the paper:
+20 Hz on an i9 + RTX 2080). The machine may be shared: figures are then depressed.
+
+    .venv/bin/python benchmarks/models.py [--frames 40] [--warmup 8] [--threads 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vilam_viz.models import (
+    PAPER_PRESET,
+    SMALL_PRESET,
+    StreamingAttention,
+    VanpModel,
+    VilamStudent,
+    build_model,
+    load_checkpoint,
+    load_preset,
+)
+from vilam_viz.models.configuration_vanp import InferenceConfig, VanpPreset
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE_TEACHER = ROOT / "recordings" / "models" / "sample_teacher"
+CAMERA_HZ = 15.0
+
+
+def camera_frames(n: int, seed: int = 0) -> list[np.ndarray]:
+    """Smoothly changing 640×480 RGB frames (a moving pattern plus noise)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:480, 0:640].astype(np.float32)
+    out = []
+    for i in range(n):
+        base = 127 + 60 * np.sin(xx / 40 + i / 5) + 40 * np.cos(yy / 30 - i / 7)
+        img = np.stack([base, base[::-1], base[:, ::-1]], -1) + rng.normal(0, 10, (480, 640, 3))
+        out.append(np.clip(img, 0, 255).astype(np.uint8))
+    return out
+
+
+def student_of(
+    teacher: VanpModel, preset: VanpPreset, targets: list[str] | None = None
+) -> VilamStudent:
+    """A student with non-zero adapters (so its merged weights differ from the teacher's)."""
+    cfg = (
+        preset.student
+        if targets is None
+        else preset.student.model_copy(update={"backbone_targets": targets})
+    )
+    student = VilamStudent(teacher, cfg).eval()
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for name, p in student.trainable_parameters().items():
+            if "lora_B" in name:
+                p.copy_(torch.randn(p.shape, generator=g) * 0.01)
+    return student
+
+
+def run_stream(
+    streams: list[StreamingAttention], frames: list[np.ndarray], warmup: int
+) -> np.ndarray:
+    """Per-frame wall time (s) of feeding every stream one frame, after `warmup` frames."""
+    times = []
+    for i, img in enumerate(frames):
+        t_ns = 10**9 + round(i * 1e9 / CAMERA_HZ)
+        t0 = time.perf_counter()
+        for s in streams:
+            s.step(img, t_ns, "bench")
+        if i >= warmup:
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times)
+
+
+def fmt(label: str, times: np.ndarray, base: float | None = None) -> str:
+    med, p90 = np.median(times) * 1e3, np.percentile(times, 90) * 1e3
+    line = f"  {label:<52} {med:7.1f} ms median  {p90:7.1f} ms p90  {1.0 / np.median(times):6.1f} frames/s"
+    if base is not None:
+        line += f"  ({base / np.median(times):.2f}× vs recompute)"
+    return line
+
+
+def bench_config(
+    name: str, preset: VanpPreset, teacher: VanpModel, frames: list[np.ndarray], warmup: int
+) -> None:
+    cfg = teacher.cfg
+    print(
+        f"\n{name}: ResNet-{cfg.backbone.depth} width {cfg.backbone.width}, {cfg.image_height}×{cfg.image_width}, "
+        f"n = {cfg.obs_len} at {cfg.history_rate_hz:g} Hz from a {CAMERA_HZ:g} Hz camera; "
+        f"student LoRA r={preset.student.rank} on {preset.student.backbone_targets} + Transformer"
+    )
+    student = student_of(teacher, preset)
+    fp32 = InferenceConfig(precision="float32", channels_last=True)
+    bf16 = InferenceConfig(precision="bfloat16", channels_last=True)
+    rows: list[tuple[str, list[StreamingAttention]]] = [
+        ("teacher alone (fp32, cache)", [StreamingAttention(teacher, inference=fp32)]),
+        (
+            "teacher + student, shared trunk (fp32, cache)",
+            [StreamingAttention({"teacher": teacher, "student": student}, inference=fp32)],
+        ),
+        (
+            "teacher + student, separate (fp32, cache)",
+            [
+                StreamingAttention(teacher, inference=fp32),
+                StreamingAttention(student, inference=fp32),
+            ],
+        ),
+        (
+            "teacher + student, shared trunk (bf16, cache)",
+            [StreamingAttention({"teacher": teacher, "student": student}, inference=bf16)],
+        ),
+    ]
+    recompute = [
+        StreamingAttention(
+            {"teacher": teacher, "student": student}, inference=fp32, use_cache=False
+        )
+    ]
+    shared = rows[1][1][0].shared_stages
+    print(f"  (shared ResNet stages with the default student: {shared} of 5)")
+    base = float(np.median(run_stream(recompute, frames, warmup)))
+    for label, streams in rows:
+        times = run_stream(streams, frames, warmup)
+        print(fmt(label, times, base if "shared trunk (fp32" in label else None))
+    print(fmt("teacher + student, shared trunk, RECOMPUTE history (fp32)", np.asarray([base])))
+    every = student_of(teacher, preset, targets=["*"])
+    t_all = run_stream(
+        [StreamingAttention({"teacher": teacher, "student": every}, inference=fp32)], frames, warmup
+    )
+    print(fmt("teacher + student adapting every conv (fp32, cache)", t_all))
+    a = rows[1][1][0].step(frames[-1], 10**12, "cmp")
+    b = rows[3][1][0].step(frames[-1], 10**12, "cmp")
+    diff = max(float(np.abs(a[k].map - b[k].map).max()) for k in a)
+    print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=40, help="Frames timed per variant.")
+    ap.add_argument("--warmup", type=int, default=8, help="Frames run before timing.")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads (the target: 2 cores).")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    print(
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs visible; "
+        f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures)"
+    )
+    frames = camera_frames(args.frames + args.warmup)
+
+    paper = load_preset(preset=PAPER_PRESET)
+    bench_config("paper configuration", paper, build_model(paper.model).eval(), frames, args.warmup)
+
+    small = load_preset(preset=SMALL_PRESET)
+    if (SAMPLE_TEACHER / "model.safetensors").is_file():
+        teacher, _ = load_checkpoint(SAMPLE_TEACHER)
+        label = f"sample configuration ({SAMPLE_TEACHER.relative_to(ROOT)})"
+    else:
+        teacher, label = build_model(small.model).eval(), "sample configuration (random weights)"
+    bench_config(label, small, teacher, frames, args.warmup)
+    print("\ngoal: teacher + student >= 20 frames/s in the paper configuration on 2 cores")
+
+
+if __name__ == "__main__":
+    main()
