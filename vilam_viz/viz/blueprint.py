@@ -108,7 +108,7 @@ def build_blueprint(contents: RunContents) -> rrb.Blueprint:
     row_shares = [3] * (len(rows) - 1) + [2]
     return rrb.Blueprint(
         rrb.Vertical(*rows, row_shares=row_shares) if len(rows) > 1 else rows[0],
-        rrb.TimePanel(timeline=FRAME_TIMELINE),
+        rrb.TimePanel(timeline=FRAME_TIMELINE, state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
     )
