@@ -7,6 +7,9 @@ from typing import Literal
 from pydantic import Field
 
 from vilam_viz.config import StrictModel
+from vilam_viz.robot import RobotConfig
+
+_ROBOT = RobotConfig()
 
 
 class EpisodeMetricsConfig(StrictModel):
@@ -42,9 +45,11 @@ class EpisodeMetricsConfig(StrictModel):
         description="'clearance': from the robot's rectangular footprint to the person's body circle; 'centre': between centres",
     )
     robot_length: float = Field(
-        0.99, gt=0, description="footprint length along x for 'clearance', m"
+        _ROBOT.length, gt=0, description="footprint length along x for 'clearance', m"
     )
-    robot_width: float = Field(0.67, gt=0, description="footprint width along y for 'clearance', m")
+    robot_width: float = Field(
+        _ROBOT.width, gt=0, description="footprint width along y for 'clearance', m"
+    )
     frechet_resample: float = Field(
         0.05,
         ge=0,
