@@ -205,6 +205,13 @@ class DwaPlanner:
         for name, beta in weights.items():
             total = total + beta * costs[name]
 
+        # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly, or a
+        # broadcast np.where there, costs several times more.
+        nan = np.nan
+        pixels = np.moveaxis(
+            np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
+        )
+
         if admissible.any():
             chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
             command = Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1]))
@@ -218,8 +225,8 @@ class DwaPlanner:
             method=cfg.name,
             samples=_frozen(samples),
             times=self.times,
-            trajectories=_frozen(np.stack([x, y, yaw], axis=-1)),
-            pixels=_frozen(np.where(in_front[..., None], np.stack([u, v], axis=-1), np.nan)),
+            trajectories=_frozen(np.moveaxis(np.stack([x, y, yaw]), 0, -1)),
+            pixels=_frozen(pixels),
             pixels_valid=_frozen(in_image),
             pixels_in_front=_frozen(in_front),
             costs={k: _frozen(v) for k, v in costs.items()},

@@ -40,8 +40,3 @@ def rollout(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
     """(N, 2) constant (v, ω) and (T,) times to (N, T, 3) poses (x, y, yaw) from the origin."""
     x, y, a, _, _ = rollout_parts(samples, times)
     return np.stack([x, y, a], axis=-1)
-
-
-def arc_lengths(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """(N, T) distance travelled along each arc by each time, m."""
-    return np.abs(samples[:, 0:1]) * times[None, :]
