@@ -51,3 +51,10 @@ sample-teacher: install
 	$(BIN)/vilam-viz pretrain --config configs/models/vanp_small.yaml --no-resume \
 	  $(SAMPLE_TEACHER_DIR)/recordings/*.bag --out $(SAMPLE_TEACHER_DIR)/run \
 	  --export recordings/models/sample_teacher --export-half
+
+# The committed synthetic sample recording (scenario 2, trial 0, 15 s; expert driver as the human).
+SAMPLE_RECORDING := recordings/sample/scenario2_seed0.bag
+.PHONY: sample-recording
+sample-recording: install
+	$(BIN)/vilam-viz simulate --scenario 2 --seed 0 --duration 15 --out $(SAMPLE_RECORDING) \
+		--set rates.jpeg_quality=60 --set rates.odom_hz=30

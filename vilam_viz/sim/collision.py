@@ -25,11 +25,7 @@ def _axes(poly: np.ndarray) -> np.ndarray:
 
 def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     """Separating-axis test for two convex polygons (touching counts as overlap)."""
-    for axes in (_axes(a), _axes(b)):
-        pa, pb = a @ axes.T, b @ axes.T  # (Ka, N), (Kb, N)
-        if np.any((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))):
-            return False
-    return True
+    return not (_separated(a, b, _axes(a)) or _separated(a, b, _axes(b)))
 
 
 def rect_circle_distance(
@@ -46,29 +42,36 @@ def rect_circle_distance(
 
 
 class StaticCollider:
-    """Broad phase (bounding circles) plus the exact SAT test, over a fixed set of convex footprints."""
+    """Broad phase (axis-aligned boxes) plus the exact SAT test, over a fixed set of convex footprints."""
 
     def __init__(self, polygons: list[np.ndarray], kinds: list[str]) -> None:
         self.polygons = [np.asarray(p, dtype=np.float64) for p in polygons]
         self.kinds = kinds
-        self.centres = np.array([p.mean(axis=0) for p in self.polygons]).reshape(-1, 2)
-        self.radii = np.array(
-            [np.linalg.norm(p - p.mean(axis=0), axis=1).max() for p in self.polygons]
-        ).reshape(-1)
+        self.axes = [_axes(p) for p in self.polygons]
+        self.lo = np.array([p.min(axis=0) for p in self.polygons]).reshape(-1, 2)
+        self.hi = np.array([p.max(axis=0) for p in self.polygons]).reshape(-1, 2)
 
     def hit(self, pose: Pose2D, length: float, width: float) -> str | None:
         """The kind of the first footprint the robot overlaps ("curb" or "obstacle"), or None."""
         if not len(self.polygons):
             return None
-        rr = 0.5 * math.hypot(length, width)
-        near = np.hypot(self.centres[:, 0] - pose.x, self.centres[:, 1] - pose.y) <= self.radii + rr
+        fp = footprint(pose, length, width)
+        flo, fhi = fp.min(axis=0), fp.max(axis=0)
+        near = np.all((self.lo <= fhi) & (self.hi >= flo), axis=1)
         if not near.any():
             return None
-        fp = footprint(pose, length, width)
+        fax = _axes(fp)
         found: str | None = None
         for i in np.flatnonzero(near):
-            if convex_overlap(fp, self.polygons[i]):
-                if self.kinds[i] != "curb":
-                    return "obstacle"
-                found = "curb"
+            poly = self.polygons[i]
+            if _separated(fp, poly, fax) or _separated(fp, poly, self.axes[i]):
+                continue
+            if self.kinds[i] != "curb":
+                return "obstacle"
+            found = "curb"
         return found
+
+
+def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> bool:
+    pa, pb = a @ axes.T, b @ axes.T
+    return bool(np.any((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))))

@@ -111,7 +111,16 @@ class CrowdConfig(StrictModel):
     b_robot: float = Field(0.45, gt=0, description="robot repulsion range, m")
     robot_radius: float = Field(0.55, gt=0, description="radius people keep from the robot, m")
     anisotropy: float = Field(0.35, ge=0, le=1, description="weight of forces from behind (lambda)")
+    keep_right: float = Field(
+        0.6,
+        ge=0,
+        description="sideways share, to the walker's right, of the push from someone ahead",
+    )
     max_speed_factor: float = Field(1.3, gt=1, description="cap on speed relative to preferred")
+    stuck_s: float = Field(
+        1.0, gt=0, description="held up this long, a walker detours away from the robot, s"
+    )
+    detour_s: float = Field(2.5, gt=0, description="how long such a detour lasts, s")
     waypoint_tolerance: float = Field(
         0.4, gt=0, description="distance at which a waypoint is reached, m"
     )
@@ -190,8 +199,11 @@ class ExpertConfig(StrictModel):
     v_pref: float = Field(0.8, gt=0, description="preferred cruising speed, m/s")
     horizon_s: float = Field(3.0, gt=0, description="look-ahead of each candidate, s")
     dt: float = Field(0.2, gt=0, description="time step of the look-ahead, s")
-    n_v: int = Field(9, ge=2, description="speed samples")
-    n_w: int = Field(17, ge=3, description="yaw-rate samples")
+    n_v: int = Field(7, ge=2, description="speed samples")
+    n_w: int = Field(15, ge=3, description="yaw-rate samples")
+    replan_s: float = Field(
+        0.2, gt=0, description="how often the expert re-plans (a person's reaction time), s"
+    )
     w_max: float = Field(1.2, gt=0, description="largest yaw rate the expert uses, rad/s")
     grid_m: float = Field(0.1, gt=0, description="navigation grid cell size, m")
     clearance: float = Field(0.12, ge=0, description="hard margin to static obstacles, m")

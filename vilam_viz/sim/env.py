@@ -124,7 +124,6 @@ class SimEnv:
         rates = self.cfg.rates
         self.step_ns = round(1e9 / rates.camera_hz)
         self.substeps = max(1, round(rates.odom_hz / rates.camera_hz))
-        self.sub_ns = self.step_ns // self.substeps
         self.dt = self.step_ns / 1e9
         self.camera = CameraModel.from_config(self.cfg.camera)
         self._renderer: Renderer | None = None
@@ -142,7 +141,7 @@ class SimEnv:
             self._expert = None
             walls = [o.polygon for o in self.world.obstacles if o.kind != "curb"]
             self._walls = walls
-            self._route_cache: dict[tuple[float, float], NavField] = {}
+            self._route_cache: dict[Any, NavField] = {}
             self.collider = StaticCollider(
                 [o.polygon for o in self.world.obstacles], [o.kind for o in self.world.obstacles]
             )
@@ -188,6 +187,12 @@ class SimEnv:
             self._renderer = Renderer(self.world, self.camera)
         return self._renderer
 
+    def _renderer_for(self, world: World) -> Renderer:
+        """The renderer of `world` (built on first use; a frame kept past a reset still renders its own trial)."""
+        if world is self.world:
+            return self.renderer
+        return Renderer(world, self.camera)
+
     @property
     def expert(self) -> Expert:
         if self._expert is None:
@@ -204,9 +209,10 @@ class SimEnv:
             raise SimError("step() after the episode ended; call reset()")
         r = self.cfg.robot
         self.command = Twist2D(float(cmd.v), float(cmd.w))
-        v_cmd = float(np.clip(cmd.v, r.v_min, r.v_max))
-        w_cmd = float(np.clip(cmd.w, -r.w_max, r.w_max))
-        sub_dt = self.sub_ns / 1e9
+        v_cmd = max(r.v_min, min(r.v_max, float(cmd.v)))
+        w_cmd = _clip(float(cmd.w), r.w_max)
+        sub_dt = self.dt / self.substeps
+        step_start = T0_NS + self.index * self.step_ns
         odom: list[OdomSample] = []
         min_person = math.inf
         # people move at the control rate; collisions are checked at every odometry substep
@@ -219,13 +225,11 @@ class SimEnv:
         p_after = self.crowd.pos
         for k in range(self.substeps):
             v0 = self.twist.v
-            v = v0 + float(np.clip(v_cmd - v0, -r.a_max * sub_dt, r.a_max * sub_dt))
-            w = self.twist.w + float(
-                np.clip(w_cmd - self.twist.w, -r.alpha_max * sub_dt, r.alpha_max * sub_dt)
-            )
+            v = v0 + _clip(v_cmd - v0, r.a_max * sub_dt)
+            w = self.twist.w + _clip(w_cmd - self.twist.w, r.alpha_max * sub_dt)
             self.pose = _integrate(self.pose, v, w, sub_dt)
             self.twist = Twist2D(v, w)
-            self.stamp_ns += self.sub_ns
+            self.stamp_ns = step_start + (k + 1) * self.step_ns // self.substeps
             odom.append(OdomSample(self.stamp_ns, self.pose, self.twist, (v - v0) / sub_dt))
             f = (k + 1) / self.substeps
             hit, dmin = self._collision(p_before + f * (p_after - p_before))
@@ -233,9 +237,6 @@ class SimEnv:
             if hit is not None:
                 self.collision = hit
                 break
-        self.stamp_ns = (
-            T0_NS + (self.index + 1) * self.step_ns if self.collision is None else self.stamp_ns
-        )
         self.index += 1
         d_goal = self.distance_to_goal
         goal = self.collision is None and d_goal <= self.cfg.goal_tolerance
@@ -315,8 +316,8 @@ class SimEnv:
     def observation(self) -> Frame:
         image = RenderedImage(format="raw")
         if self.render_enabled:
-            renderer, scene = self.renderer, self.scene_state()
-            image.source = lambda: renderer.render(scene)
+            world, scene = self.world, self.scene_state()
+            image.source = lambda: self._renderer_for(world).render(scene)
         scan = None
         if self.scan_enabled:
             present = self.crowd.present
@@ -336,6 +337,10 @@ class SimEnv:
             ground_truth=self.ground_truth(),
             recording_id=f"sim:{self.cfg.name}:seed{self.seed}",
         )
+
+
+def _clip(x: float, limit: float) -> float:
+    return max(-limit, min(limit, x))
 
 
 def _integrate(p: Pose2D, v: float, w: float, dt: float) -> Pose2D:

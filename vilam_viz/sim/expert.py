@@ -59,11 +59,14 @@ class Expert:
         self.prev = Twist2D(0.0, 0.0)
         self.plan_xy: np.ndarray | None = None
         self._pred: tuple[float, np.ndarray] | None = None
+        self.replan_every = max(1, round(cfg.replan_s / control_dt))
+        self._since_plan = 0
 
     def reset(self) -> None:
         self.prev = Twist2D(0.0, 0.0)
         self.plan_xy = None
         self._pred = None
+        self._since_plan = 0
 
     def _predict(self, crowd: Crowd, plan: np.ndarray) -> np.ndarray:
         """The crowd's true future on the look-ahead grid, re-integrated every `dt` of sim time.
@@ -108,7 +111,15 @@ class Expert:
         return poses, vels
 
     def command(self, pose: Pose2D, twist: Twist2D, crowd: Crowd) -> Twist2D:
-        """The expert's command for the robot at `pose` moving at `twist`, with the crowd's true state."""
+        """The expert's command for the robot at `pose` moving at `twist`, with the crowd's true state.
+
+        It re-plans every `replan_s` (as a person reacts, not every control tick) and in between
+        keeps ramping towards the (v, w) it chose.
+        """
+        if self._since_plan + 1 < self.replan_every and self.plan_xy is not None:
+            self._since_plan += 1
+            return self._ramp(twist, self.prev)
+        self._since_plan = 0
         cfg = self.cfg
         poses, _vels = self._rollout(pose, twist.v, twist.w)
         c, n = poses.shape[:2]
@@ -163,13 +174,20 @@ class Expert:
             (self.cand[:, 0] - self.prev.v) ** 2 + 0.3 * (self.cand[:, 1] - self.prev.w) ** 2
         )
         cost += 0.05 * np.abs(self.cand[:, 1])
+        # a driver who has stopped for someone waits facing the way, rather than spinning away
+        cost += 0.4 * np.abs(self.cand[:, 1]) * (self.cand[:, 0] < 0.05) * near_goal
         best = int(np.argmin(cost))
         target = self.cand[best]
         self.plan_xy = poses[best, :, :2]
-        dt = self.control_dt
-        v = twist.v + float(np.clip(target[0] - twist.v, -self.a * dt, self.a * dt))
-        w = twist.w + float(np.clip(target[1] - twist.w, -self.alpha * dt, self.alpha * dt))
         self.prev = Twist2D(float(target[0]), float(target[1]))
+        return self._ramp(twist, self.prev)
+
+    def _ramp(self, twist: Twist2D, target: Twist2D) -> Twist2D:
+        """One control period of gentle acceleration from `twist` towards `target`."""
+        dt = self.control_dt
+        dv = max(-self.a * dt, min(self.a * dt, target.v - twist.v))
+        dw = max(-self.alpha * dt, min(self.alpha * dt, target.w - twist.w))
+        v, w = twist.v + dv, twist.w + dw
         return Twist2D(v, w)
 
     def _people_cost(

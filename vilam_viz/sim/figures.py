@@ -57,6 +57,20 @@ def random_appearance(rng: np.random.Generator) -> Appearance:
     )
 
 
+_CORNERS = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+
+
+def _cross(
+    a: tuple[float, float, float], b: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _unit(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    n = max(math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), 1e-9)
+    return (a[0] / n, a[1] / n, a[2] / n)
+
+
 def _limb(
     p0: np.ndarray,
     p1: np.ndarray,
@@ -67,20 +81,14 @@ def _limb(
     depth: float = 1.0,
 ) -> Part:
     """A tapered box-section limb from p0 to p1: widths w0, w1 along `side`, times `depth` across it."""
-    axis = p1 - p0
-    axis = axis / max(float(np.linalg.norm(axis)), 1e-9)
-    other = np.cross(axis, side)
-    other = other / max(float(np.linalg.norm(other)), 1e-9)
-    side = np.cross(other, axis)
-    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
-
-    def ring(c: np.ndarray, w: float) -> np.ndarray:
-        return c + 0.5 * w * (corners[:, :1] * side + depth * corners[:, 1:] * other)
-
-    return Part(
-        np.stack([ring(p0, w0), ring(p1, w1)]),
-        (float(colour[0]), float(colour[1]), float(colour[2])),
-    )
+    # plain-float vector algebra: this runs for every limb of every person in every frame
+    axis = _unit((float(p1[0] - p0[0]), float(p1[1] - p0[1]), float(p1[2] - p0[2])))
+    other = _unit(_cross(axis, (float(side[0]), float(side[1]), float(side[2]))))
+    across = _cross(other, axis)
+    basis = np.array([across, [depth * o for o in other]])  # (2, 3)
+    offs = _CORNERS @ basis  # (4, 3) corner directions
+    rings = np.stack([p0 + 0.5 * w0 * offs, p1 + 0.5 * w1 * offs])
+    return Part(rings, (float(colour[0]), float(colour[1]), float(colour[2])))
 
 
 def figure_parts(

@@ -86,12 +86,12 @@ def generate_recording(
     try:
         with RecordingWriter(out, wfmt, jpeg_quality=cfg.rates.jpeg_quality) as w:
             w.write_imu(obs.stamp_ns, 0.0, 0.0, obs.pose.yaw if obs.pose else 0.0)
-            for _ in range(n_frames):
+            for k in range(n_frames):
                 cmd = env.expert_command()
                 w.write_frame(dataclasses.replace(obs, command=cmd, command_stale=False))
                 if bar is not None:
                     bar.advance(task)
-                if env.done:
+                if env.done or k == n_frames - 1:
                     break
                 obs, _, info = env.step(cmd)
                 for s in info.odometry:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ class Crowd:
         cfg: CrowdConfig,
         obstacle_polygons: list[np.ndarray],
         bounds: tuple[float, float, float, float] | None = None,
-        field_cache: dict[tuple[float, float], NavField] | None = None,
+        field_cache: dict[Any, NavField] | None = None,
     ) -> None:
         self.cfg = cfg
         self.inits = people
@@ -91,19 +92,62 @@ class Crowd:
         self.heading = heading
         self.phase = np.zeros(n)
         self.t = 0.0
+        self._slow = np.zeros(n)
+        self._detour_until = np.full(n, -1.0)
+        self._detour_sign = np.zeros(n)
         self._waiting = (self.kind == WALKING) & (self.path_len > 1)
         self._next_start = (
             float(self.delay[self._waiting].min()) if self._waiting.any() else math.inf
         )
-        self.fields = self._route_fields(
+        fields = self._route_fields(
             obstacle_polygons, bounds, {} if field_cache is None else field_cache
         )
+        self.fields = fields
+        # all route fields share one grid: stack them so every walker is looked up at once
+        self._field_of = np.full((n, max(nmax, 1)), -1, dtype=np.int64)
+        uniq: list[NavField] = []
+        for (i, k), f in fields.items():
+            if not any(f is u for u in uniq):
+                uniq.append(f)
+            self._field_of[i, k] = next(j for j, u in enumerate(uniq) if u is f)
+        if uniq:
+            self._gx = np.stack([f.gx for f in uniq])
+            self._gy = np.stack([f.gy for f in uniq])
+            self._grid = (uniq[0].x0, uniq[0].y0, uniq[0].cell)
+
+    def _detour(
+        self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, robot_xy: np.ndarray, dt: float
+    ) -> np.ndarray:
+        """Break the social-force deadlock with a robot in the way: a walker held up for over
+        `stuck_s` turns its desired direction away from the robot for `detour_s`."""
+        c = self.cfg
+        speed = np.sqrt(self.vel[wi, 0] ** 2 + self.vel[wi, 1] ** 2)
+        slow = speed < 0.15
+        self._slow[wi] = np.where(slow, self._slow[wi] + dt, 0.0)
+        start = (self._slow[wi] > c.stuck_s) & (self._detour_until[wi] < self.t)
+        if start.any():
+            rel = np.asarray(robot_xy)[None, :] - pos[start]
+            cross = e[start, 0] * rel[:, 1] - e[start, 1] * rel[:, 0]  # > 0: robot on the left
+            idx = wi[start]
+            self._detour_sign[idx] = np.where(
+                cross > 0, -1.0, 1.0
+            )  # turn right / left, away from it
+            self._detour_until[idx] = self.t + c.detour_s
+            self._slow[idx] = 0.0
+        on = self._detour_until[wi] >= self.t
+        if on.any():
+            a = self._detour_sign[wi[on]] * math.radians(70.0)
+            ca, sa = np.cos(a), np.sin(a)
+            ex, ey = e[on, 0], e[on, 1]
+            e = e.copy()
+            e[on] = np.column_stack([ca * ex - sa * ey, sa * ex + ca * ey])
+        return e
 
     def _route_fields(
         self,
         polygons: list[np.ndarray],
         bounds: tuple[float, float, float, float] | None,
-        cache: dict[tuple[float, float], NavField],
+        cache: dict[Any, NavField],
     ) -> dict[tuple[int, int], NavField]:
         """One navigation function per walker waypoint, so people walk round what is in their way."""
         out: dict[tuple[int, int], NavField] = {}
@@ -120,12 +164,13 @@ class Crowd:
             for k in range(self.path_len[i]):
                 if k == 0 and self.at_goal[i] != "return":
                     continue
-                key = (round(float(self.paths[i, k, 0]), 3), round(float(self.paths[i, k, 1]), 3))
+                pt = (round(float(self.paths[i, k, 0]), 3), round(float(self.paths[i, k, 1]), 3))
+                key = (pt, grid)
                 if key not in cache:
                     cache[key] = build_field(
                         polygons,
                         grid,
-                        key,
+                        pt,
                         0.15,
                         self.cfg.radius + 0.05,
                         soft=0.3,
@@ -141,18 +186,37 @@ class Crowd:
         gx, gy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
         dist_goal = np.maximum(np.sqrt(gx * gx + gy * gy), 1e-9)
         e = np.column_stack([gx / dist_goal, gy / dist_goal])
-        for n, i in enumerate(wi):
-            field = self.fields.get((int(i), int(self.target[i])))
-            if field is not None and dist_goal[n] > 1.0:
-                d = field.direction(pos[n : n + 1])[0]
-                norm = math.hypot(float(d[0]), float(d[1]))
-                if norm > 0.5:
-                    e[n] = d / norm
+        fi = self._field_of[wi, self.target[wi]]
+        use = (fi >= 0) & (dist_goal > 1.0)
+        if use.any():
+            x0, y0, cell = self._grid
+            f = fi[use]
+            h, w = self._gx.shape[1:]
+            j = np.clip(np.round((pos[use, 0] - x0) / cell).astype(np.int64), 0, w - 1)
+            i = np.clip(np.round((pos[use, 1] - y0) / cell).astype(np.int64), 0, h - 1)
+            d = np.column_stack([self._gx[f, i, j], self._gy[f, i, j]])
+            norm = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+            ok = norm > 0.5
+            sub = e[use]
+            sub[ok] = d[ok] / norm[ok, None]
+            e[use] = sub
         return e
 
     def copy(self) -> Crowd:
         new = copy.copy(self)
-        for name in ("pos", "vel", "target", "direction", "mode", "heading", "phase", "_waiting"):
+        for name in (
+            "pos",
+            "vel",
+            "target",
+            "direction",
+            "mode",
+            "heading",
+            "phase",
+            "_waiting",
+            "_slow",
+            "_detour_until",
+            "_detour_sign",
+        ):
             setattr(new, name, getattr(self, name).copy())
         return new
 
@@ -178,6 +242,7 @@ class Crowd:
         vel = self.vel[wi]
         r = self.radius[wi]
         e = self._desired_directions(wi, pos)
+        e = self._detour(wi, pos, e, robot_xy, dt)
         force = (self.v0[wi, None] * e - vel) / c.tau
         lam = c.anisotropy
         # other people: anisotropic exponential repulsion
@@ -191,6 +256,10 @@ class Crowd:
             mag = c.a_person * np.exp((r[:, None] + self.radius[None, others] - dist) / c.b_person)
             mag *= lam + (1 - lam) * 0.5 * (1 + cos_phi)
             force += (mag[..., None] * n_ij).sum(axis=1)
+            # keep right: someone ahead also pushes the walker towards its own right
+            side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
+            force[:, 0] += side * e[:, 1]
+            force[:, 1] -= side * e[:, 0]
         # static obstacles (only segments within reach)
         if len(self.segments):
             q, dq = nearest_on_segments(pos, self.segments)
@@ -207,8 +276,9 @@ class Crowd:
             cos_r = -(nx * e[:, 0] + ny * e[:, 1])
             mag_r = wgt * c.a_robot * np.exp((r + c.robot_radius - distr) / c.b_robot)
             mag_r *= lam + (1 - lam) * 0.5 * (1 + cos_r)
-            force[:, 0] += mag_r * nx
-            force[:, 1] += mag_r * ny
+            side_r = mag_r * np.maximum(cos_r, 0.0) * c.keep_right
+            force[:, 0] += mag_r * nx + side_r * e[:, 1]
+            force[:, 1] += mag_r * ny - side_r * e[:, 0]
         vel = vel + dt * force
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
         cap = c.max_speed_factor * self.v0[wi]

@@ -4,7 +4,7 @@ Ground: the top-down texture is mapped into the image by the ground-plane homogr
 (`cv2.warpPerspective`, one call per band of rows, each band sampling the mip level that matches
 its distance so far ground does not alias), then hazed towards the horizon and darkened by cast
 and moving shadows. Objects: every part's faces are transformed, back-face culled, clipped at
-the near plane and drawn far-to-near as shaded polygons (`cv2.fillPoly`); heads are discs.
+the near plane and drawn far-to-near as shaded convex polygons (`cv2.fillConvexPoly`); heads are discs.
 Last, the light: brightness, gamma, colour cast and low-light noise. Uses the shared
 `CameraModel`; there is no second camera model here.
 """
@@ -28,6 +28,9 @@ NEAR = 0.05  # near clipping plane, m
 KMAX = 12  # vertices per face after padding
 _SHIFT = 3  # fixed-point bits for sub-pixel polygon edges
 _SCALE = float(1 << _SHIFT)
+_CIRCLE6 = np.stack(
+    [np.cos(np.arange(6) * math.pi / 3), np.sin(np.arange(6) * math.pi / 3)], axis=-1
+)
 
 
 @dataclass(frozen=True)
@@ -305,6 +308,8 @@ class Renderer:
                     continue
                 polys.append(_shadow_polygon(p.rings.reshape(-1, 3), light.sun))
         self.static_shadows = polys
+        self._static_shadow_pts = np.concatenate(polys) if polys else np.zeros((0, 2))
+        self._static_shadow_counts = np.array([len(p) for p in polys], dtype=np.int64)
         self.shadow_value = round(255 * (1.0 - 0.75 * (1.0 - light.ambient)))
         sc = self.world.config.lighting.shadows
         self.moving: tuple[np.ndarray, float] | None = None
@@ -379,34 +384,45 @@ class Renderer:
         m, c = self.camera_pose(scene.pose)
         fwd = m[:2, 2] / max(float(np.linalg.norm(m[:2, 2])), 1e-9)
         off = float(fwd @ c[:2]) + 0.3
-        polys = list(self.static_shadows)
         sun = self.light.sun
+        polys = [self._static_shadow_pts]
+        counts = [self._static_shadow_counts]
         for p in scene.people:
-            ring = np.array(
-                [
-                    [p.x + 0.2 * math.cos(a), p.y + 0.2 * math.sin(a), 0.0]
-                    for a in np.linspace(0, 2 * math.pi, 7)[:-1]
-                ]
+            ring = np.column_stack(
+                [p.x + 0.2 * _CIRCLE6[:, 0], p.y + 0.2 * _CIRCLE6[:, 1], np.zeros(6)]
             )
             top = ring.copy()
             top[:, 2] = 0.85 * p.height
-            polys.append(_shadow_polygon(np.concatenate([ring, top]), sun))
+            hull = _shadow_polygon(np.concatenate([ring, top]), sun)
+            polys.append(hull)
+            counts.append(np.array([len(hull)]))
+        pts = np.concatenate(polys)
+        cnt = np.concatenate(counts).astype(np.int64)
+        if not len(cnt):
+            return
+        starts = np.concatenate([[0], np.cumsum(cnt)[:-1]])
         shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]]) @ hw
-        draw = []
+        dpt = pts @ fwd
+        dmin, dmax = np.minimum.reduceat(dpt, starts), np.maximum.reduceat(dpt, starts)
         maxd = self.rcfg.max_distance_m
-        for poly in polys:
-            dpt = poly @ fwd
-            if dpt.max() < off or (dpt.min() - off) > maxd:
-                continue
-            if dpt.min() < off:
-                poly = _clip_halfplane(poly, fwd, off)
-                if len(poly) < 3:
+        keep = np.flatnonzero((dmax >= off) & (dmin - off <= maxd))
+        q = np.column_stack([pts, np.ones(len(pts))]) @ shift.T
+        front = q[:, 2] > 1e-9
+        uv = q[:, :2] / np.where(front, q[:, 2], 1.0)[:, None]
+        ipts = np.round(np.clip(uv, -8 * w, 8 * w) * _SCALE).astype(np.int32)
+        for k in keep:
+            a, n = starts[k], cnt[k]
+            if dmin[k] >= off:
+                poly_i = ipts[a : a + n]
+            else:
+                clipped = _clip_halfplane(pts[a : a + n], fwd, off)
+                if len(clipped) < 3:
                     continue
-            q = np.column_stack([poly, np.ones(len(poly))]) @ shift.T
-            uv = q[:, :2] / q[:, 2:3]
-            draw.append(np.round(uv * _SCALE).astype(np.int32))
-        if draw:
-            cv2.fillPoly(mask, draw, self.shadow_value, cv2.LINE_AA, _SHIFT)
+                qc = np.column_stack([clipped, np.ones(len(clipped))]) @ shift.T
+                poly_i = np.round(np.clip(qc[:, :2] / qc[:, 2:3], -8 * w, 8 * w) * _SCALE).astype(
+                    np.int32
+                )
+            cv2.fillConvexPoly(mask, poly_i, self.shadow_value, cv2.LINE_AA, _SHIFT)
         if self.moving is not None:
             tex, _ = self.moving
             hs = shift @ np.linalg.inv(self._moving_shadow_homography(scene))
@@ -499,7 +515,7 @@ class Renderer:
                     [fx * poly[:, 0] / poly[:, 2] + cx, fy * poly[:, 1] / poly[:, 2] + cy], axis=-1
                 )
                 pts = np.round(np.clip(uv, -4 * w, 5 * w) * _SCALE).astype(np.int32)
-            cv2.fillPoly(img, [pts], cols[o], lt, _SHIFT)
+            cv2.fillConvexPoly(img, pts, cols[o], lt, _SHIFT)
 
     def _draw_head(
         self,

@@ -1,0 +1,70 @@
+"""`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import pytest
+import yaml
+
+from vilam_viz.recording import open_recording
+
+
+def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
+    out = tmp_path / "s2_t1.mcap"
+    res = cli(
+        "simulate",
+        "--scenario",
+        "2",
+        "--trial",
+        "1",
+        "--out",
+        str(out),
+        "--duration",
+        "1",
+        "--set",
+        "rates.odom_hz=30",
+    )
+    assert res.returncode == 0, res.stderr
+    assert "synthetic" in res.stdout
+    with open_recording(out) as rec:
+        assert len(list(rec.frames())) == 11
+        assert rec.info.topics["/husky_velocity_controller/odom"].count == 31
+    resolved = yaml.safe_load((tmp_path / "s2_t1.mcap.scenario.yaml").read_text())
+    assert resolved["seed"] == 1 and resolved["synthetic"] is True
+    assert resolved["scenario"]["rates"]["odom_hz"] == 30
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--scenario", "9"], "scenario9"),
+        (["--scenario", "1", "--format", "tar"], "unknown recording format"),
+        (["--scenario", "1", "--set", "lighting.gama=2"], "unknown key"),
+        (["--scenario", "1", "--duration", "-1"], "duration"),
+    ],
+)
+def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], needle: str) -> None:
+    out = tmp_path / "x.bag"
+    res = cli("simulate", *args, "--out", str(out))
+    assert res.returncode == 2
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_simulate_needs_an_output(cli) -> None:
+    res = cli("simulate", "--scenario", "1")
+    assert res.returncode == 2 and "--out" in res.stderr
+
+
+@pytest.mark.slow
+def test_preview_contact_sheet(cli, tmp_path: Path) -> None:
+    sheet = tmp_path / "sheet.png"
+    res = cli("simulate", "--preview", str(sheet))
+    assert res.returncode == 0, res.stderr
+    img = cv2.imread(str(sheet))
+    assert img is not None and img.shape == (960, 1280, 3)
+    tiles = [img[:480, :640], img[:480, 640:], img[480:, :640], img[480:, 640:]]
+    assert all(t[40:].std() > 15 for t in tiles)  # four rendered scenes, not blanks

@@ -1,0 +1,70 @@
+"""Synthetic recordings: byte-identical per seed, read back through open_recording like a real Husky run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vilam_viz.errors import SimError
+from vilam_viz.recording import open_recording
+from vilam_viz.sim import generate_recording
+from vilam_viz.sim.env import SimEnv
+
+
+def test_same_seed_gives_byte_identical_recordings(tmp_path: Path) -> None:
+    a = generate_recording(1, 3, tmp_path / "a.bag", duration_s=1.5)
+    b = generate_recording(1, 3, tmp_path / "b.bag", duration_s=1.5)
+    c = generate_recording(1, 4, tmp_path / "c.bag", duration_s=1.5)
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+
+
+def test_recording_reads_back_with_husky_topics(tmp_path: Path) -> None:
+    path = generate_recording(3, 1, tmp_path / "s3.bag", "ros1", duration_s=2.0)
+    with open_recording(path) as rec:
+        info = rec.info
+        frames = list(rec.frames())
+    counts = {t.name: t.count for t in info.topics.values()}
+    assert counts["/camera/color/image_raw/compressed"] == 21  # 10 Hz, 0..2 s inclusive
+    assert counts["/husky_velocity_controller/odom"] == 101  # 50 Hz
+    assert counts["/front/scan"] == 21 and counts["/vilam/ground_truth"] == 21
+    assert counts["/joy_teleop/cmd_vel"] == 21 and counts["/imu/data"] == 101
+    assert counts["/move_base_simple/goal"] == 1 and counts["/camera/color/camera_info"] == 21
+    assert len(frames) == 21
+    # the recorded "human" command is the expert's, replayed here from the same trial
+    env = SimEnv(3, 1, render=False, scan=False)
+    for fr in frames[:8]:
+        cmd = env.expert_command()
+        assert (
+            fr.command is not None
+            and fr.command.v == pytest.approx(cmd.v)
+            and fr.command.w == pytest.approx(cmd.w)
+        )
+        assert fr.pose is not None and fr.pose.x == pytest.approx(env.pose.x, abs=1e-6)
+        env.step(cmd)
+    gt = frames[-1].ground_truth
+    assert gt is not None and gt.scenario == "scenario3"
+    states = {p.state for p in gt.people}
+    assert {"sitting", "walking"} <= states | {"walking"} and "sitting" in states
+    assert {"pillar", "fence", "chair", "table"} <= {o.kind for o in gt.obstacles}
+    img = frames[5].image.rgb()
+    assert img.shape == (480, 640, 3) and img.std() > 10
+    assert frames[5].scan is not None and np.isfinite(frames[5].scan.ranges).any()
+
+
+def test_mcap_and_duration(tmp_path: Path) -> None:
+    path = generate_recording(4, 0, tmp_path / "s4.mcap", "ros2-mcap", duration_s=0.5)
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+    assert len(frames) == 6
+    assert frames[-1].stamp_ns - frames[0].stamp_ns == 500_000_000
+
+
+def test_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(SimError, match="format"):
+        generate_recording(1, 0, tmp_path / "x.bag", "tarball", duration_s=1.0)
+    with pytest.raises(SimError, match="duration"):
+        generate_recording(1, 0, tmp_path / "x.bag", duration_s=0.0)
+    assert not (tmp_path / "x.bag").exists()
