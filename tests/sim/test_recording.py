@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from vilam_viz.errors import SimError
 from vilam_viz.recording import open_recording
@@ -68,3 +69,18 @@ def test_bad_arguments(tmp_path: Path) -> None:
     with pytest.raises(SimError, match="duration"):
         generate_recording(1, 0, tmp_path / "x.bag", duration_s=0.0)
     assert not (tmp_path / "x.bag").exists()
+
+
+def test_committed_sample_recording() -> None:
+    root = Path(__file__).resolve().parents[2] / "recordings" / "sample"
+    bag = root / "scenario2_seed0.bag"
+    assert bag.exists() and bag.stat().st_size <= 4_000_000
+    with open_recording(bag) as rec:
+        frames = list(rec.frames())
+    assert len(frames) == 151  # 15 s at 10 Hz
+    assert all(f.ground_truth is not None and f.command is not None for f in frames)
+    assert {o.kind for o in frames[0].ground_truth.obstacles} >= {"fence", "curb"}
+    made = yaml.safe_load((root / "scenario2_seed0.bag.scenario.yaml").read_text())
+    assert (
+        made["synthetic"] is True and made["seed"] == 0 and made["scenario"]["name"] == "scenario2"
+    )
