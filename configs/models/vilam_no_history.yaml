@@ -1,0 +1,27 @@
+# ViLAM "without image sequence" (the paper's ablation): vilam_small.yaml with the student fed the
+# current frame only, in training and at inference (model.use_history = false). Everything else
+# equals vilam_small.yaml, so the two differ only in what the history encoder sees.
+# `make sample-student` trains recordings/models/sample_student_no_history/ with it.
+student:
+  rank: 4
+  alpha: 8.0
+  dropout: 0.05
+  backbone_targets: ["layer4.*"]        # the last stage, where the map is read
+  transformer_targets: ["layers.*.self_attn", "layers.*.linear1", "layers.*.linear2"]
+  train_map_head: true                  # the history-conditioned channel weights (new head)
+  attention: history                    # A_vilam = layer4 channel mean weighted by the history CLS
+  use_history: false                    # the ablation: the newest frame only (repeated n times)
+distill:
+  lambda_vlm: 0.5
+  similarity: cosine                    # L_s = 1 - cos (the paper's definition); or ssim
+  epochs: 12
+  batch_size: 32
+  lr: 0.002
+  weight_decay: 0.01
+  grad_clip: 1.0
+  schedule: cosine
+  warmup_steps: 10
+  val_fraction: 0.25
+  cache_frozen: true
+  keep_checkpoints: 2
+  seed: 0

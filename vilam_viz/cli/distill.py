@@ -1,0 +1,166 @@
+"""`vilam-viz distill`: train a ViLAM student toward the teacher's and the VLM's attention maps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.errors import ConfigError
+
+
+def _describe_sources(sources: list[tuple[str, str]]) -> str:
+    parts = [
+        f"ground-truth oracle {m} (a stand-in for the VLM, not a VLM)"
+        if s == "oracle"
+        else f"VLM {m}"
+        for s, m in sources
+    ]
+    return ", ".join(parts) or "none"
+
+
+@app.command("distill")
+def distill_cmd(
+    recordings: Annotated[
+        list[Path],
+        typer.Argument(help="Annotated recordings (.bag, rosbag2 folder, .mcap, .db3)."),
+    ],
+    teacher: Annotated[
+        Path,
+        typer.Option(
+            "--teacher", "-t", help="Teacher checkpoint: a project checkpoint dir or a VANP .pth."
+        ),
+    ],
+    annotations: Annotated[
+        Path,
+        typer.Option(
+            "--annotations", "-a", help="Annotation cache written by `vilam-viz annotate`."
+        ),
+    ],
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Run directory (checkpoints, curves, best/).")
+    ],
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume/--no-resume", help="Continue the run in --out if it has checkpoints."
+        ),
+    ] = True,
+    export: Annotated[
+        Path | None,
+        typer.Option(
+            "--export",
+            help="Also copy the best student (adapters + config) and its validation figures here.",
+        ),
+    ] = None,
+    merged: Annotated[
+        bool,
+        typer.Option(
+            "--merged/--no-merged",
+            help="Also write the best student merged into a plain checkpoint (--out/merged).",
+        ),
+    ] = True,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Distil a LoRA student of --teacher on RECORDING... and their --annotations
+    (preset: configs/models/vilam_paper.yaml; --config configs/models/vilam_small.yaml for the
+    CPU sample, configs/models/vilam_no_history.yaml for the ablation without image history)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+
+    from vilam_viz.config import load_config
+    from vilam_viz.models.factory import load_teacher
+    from vilam_viz.models.modeling_vanp import native_map_size
+    from vilam_viz.train.distill import distill, export_student, write_merged
+    from vilam_viz.train.distill_config import PAPER_PRESET, DistillPreset
+    from vilam_viz.train.distill_data import (
+        DistillSamples,
+        load_distill_recording,
+        vlm_config_for,
+    )
+    from vilam_viz.vlm.cache import AnnotationStore
+
+    preset = load_config(DistillPreset, config, set_ or [], preset=PAPER_PRESET)
+    for p in recordings:
+        if not p.exists():
+            raise ConfigError(f"{p}: no such recording")
+    if not annotations.is_file():
+        raise ConfigError(f"{annotations}: no such annotation file")
+    console = Console(stderr=True)
+    model, report = load_teacher(teacher, preset.model)
+    console.print(f"teacher: {report.summary()}")
+    vlm_cfg, vlm_src = vlm_config_for(annotations, preset.distill.vlm_config)
+    store = AnnotationStore.load(annotations)
+    cfg = model.cfg
+    loaded = []
+    with Progress(
+        TextColumn("[bold]read[/] {task.fields[name]}"),
+        BarColumn(),
+        TextColumn("{task.completed} frames"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as bar:
+        for path in recordings:
+            task = bar.add_task("read", total=None, name=path.name)
+
+            def tick(task: TaskID = task) -> None:
+                bar.advance(task)
+
+            loaded.append(
+                load_distill_recording(
+                    path,
+                    store,
+                    image_size=cfg.image_size,
+                    map_size=native_map_size(cfg),
+                    obs_len=cfg.obs_len,
+                    history_rate_hz=cfg.history_rate_hz,
+                    vlm=vlm_cfg,
+                    model=preset.distill.annotation_model,
+                    prompt_version=preset.distill.prompt_version,
+                    on_frame=tick,
+                )
+            )
+    samples = DistillSamples.join(loaded)
+    c = samples.counts
+    console.print(
+        f"{c['samples']} samples from {c['recordings']} recording(s); "
+        f"{c['skipped_no_annotation']} of {c['frames']} frames skipped (no annotation at their "
+        f"stamp), {c['skipped_bad_image']} skipped (undecodable image), "
+        f"{c['unmatched_annotations']} annotations matched no frame"
+    )
+    console.print(
+        f"A_vlm from: {_describe_sources(samples.annotation_sources)}; frontiers from {vlm_src}"
+    )
+    result = distill(
+        preset,
+        model,
+        samples,
+        out,
+        sources=[str(p) for p in recordings],
+        resume=resume,
+        provenance={
+            "teacher": str(teacher),
+            "annotations": str(annotations),
+            "vlm_config": str(vlm_src),
+            "recordings": [str(p) for p in recordings],
+        },
+    )
+    best = result.history[result.best_epoch]
+    ref = result.history[0]
+    where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
+    console.print(
+        f"distilled {result.epochs_done} epochs ({where}) on {result.samples['train']} samples, "
+        f"validated on {result.samples['validation']}; best epoch {result.best_epoch}"
+    )
+    console.print(
+        f"held-out cosine: student↔A_vlm {best['cos_vilam_vlm']:.3f} (teacher↔A_vlm "
+        f"{ref['cos_pretrained_vlm']:.3f}), student↔teacher {best['cos_vilam_pretrained']:.3f}"
+    )
+    console.print(f"student adapters: {result.best_dir}  curves: {out / 'metrics.csv'}")
+    if merged:
+        console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
+    if export is not None:
+        console.print(f"exported: {export_student(out, export)}")

@@ -1,0 +1,557 @@
+"""ViLAM distillation: train the LoRA student's map toward the frozen teacher's and the VLM's.
+
+L = (1 − λ)·L_s(A_vilam, A_pretrained) + λ·L_s(A_vilam, A_vlm) (`losses.distillation_loss`);
+only the adapters and the student's new head train (AdamW, warm-up + cosine schedule). What
+is frozen is computed once: the teacher's map of every sample, and the student's ResNet stages
+before its first adapter (identical to the teacher's, BatchNorm in eval mode), so each step
+runs only the adapted stages and the history Transformer. The run directory holds the
+resolved `config.yaml`, `metrics.csv`/`metrics.json` (per epoch, epoch 0 = before training),
+`steps.csv`, `checkpoints/epoch-NNNN/` (adapters, optimizer, scheduler, state; the last few
+kept), `best/` (the adapters of the best validation loss) and `summary.json`. Sample order
+and dropout are seeded per epoch, so a resumed run continues as an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from vilam_viz.config import atomic_write_text, dump_config, read_yaml
+from vilam_viz.errors import ModelError, TrainError
+from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, native_map_size
+from vilam_viz.models.modeling_vilam import VilamStudent, load_student
+from vilam_viz.models.streaming import STAGES, _run_stages
+from vilam_viz.train.distill_config import DistillPreset
+from vilam_viz.train.distill_data import DistillSamples, split_by_recording
+from vilam_viz.train.losses import cosine_similarity, distillation_loss, ssim
+from vilam_viz.train.pretrain import _atomic_torch_save, _read_rows, _write_csv, latest_checkpoint
+
+log = logging.getLogger(__name__)
+
+TRAIN_KEYS = ("lr", "train_loss", "train_teacher", "train_vlm")
+VAL_KEYS = (
+    "val_loss",
+    "val_teacher",
+    "val_vlm",
+    "cos_vilam_vlm",
+    "cos_vilam_pretrained",
+    "cos_pretrained_vlm",
+    "ssim_vilam_vlm",
+    "ssim_vilam_pretrained",
+    "ssim_pretrained_vlm",
+)
+EPOCH_KEYS = ("epoch", "step", *TRAIN_KEYS, *VAL_KEYS)
+STEP_KEYS = ("epoch", "step", "lr", "loss", "teacher", "vlm")
+
+EpochCallback = Callable[[int, dict[str, float]], None]
+
+
+def first_adapted_stage(student: VilamStudent) -> int:
+    """Index into STAGES of the first ResNet stage holding an adapter (len(STAGES) if none)."""
+    stages = []
+    for name in student.target_names:
+        if not name.startswith("visual_encoder."):
+            continue
+        top = name.split(".")[1]
+        stages.append(STAGES.index(top) if top in STAGES else 0)  # conv1/bn1 are the stem
+    return min(stages, default=len(STAGES))
+
+
+def _to_float(images: torch.Tensor) -> torch.Tensor:
+    """uint8 (..., H, W, 3) -> float (..., 3, H, W) in [0, 1]."""
+    return images.movedim(-1, -3).float().div_(255.0)
+
+
+def stage_inputs(
+    model: VanpModel, images: torch.Tensor, start: int, batch: int = 64
+) -> torch.Tensor:
+    """The input of stage `start` for every frame (F, H, W, 3) uint8: computed once, no grad.
+
+    `start` = 0 keeps the images themselves (uint8; normalised per step)."""
+    if start == 0:
+        return images
+    out = []
+    with torch.no_grad():
+        for i in range(0, images.shape[0], batch):
+            x = model.normalize(_to_float(images[i : i + batch]))
+            out.append(_run_stages(model.visual_encoder, x, 0, start))
+    return torch.cat(out)
+
+
+def maps_from_stage(model: VanpModel, x: torch.Tensor, start: int) -> AttentionMaps:
+    """Maps of the newest frame from stage-`start` inputs (B, m, ...), m = obs_len or 1.
+
+    The same computation as `VanpModel.attention_maps` (tests check it), entered after the
+    frozen stages; m = 1 is the current-frame-only ablation (its embedding repeated n times).
+    """
+    b, m = x.shape[:2]
+    flat = x.flatten(0, 1)
+    if start == 0:
+        flat = model.normalize(_to_float(flat))
+    feats = _run_stages(model.visual_encoder, flat, start, len(STAGES))  # (B*m, C, h, w)
+    emb = model.embed(feats).view(b, m, -1).expand(b, model.cfg.obs_len, -1)  # (B, n, d)
+    cls = model.encode_history(emb)
+    newest = feats.view(b, m, *feats.shape[1:])[:, -1]  # (B, C, h, w)
+    return AttentionMaps(model.vanp_map(newest), model.history_map(newest, cls), cls)
+
+
+@dataclass
+class Prepared:
+    """Everything frozen, computed once: stage inputs per frame, teacher maps, VLM maps."""
+
+    start: int
+    inputs: torch.Tensor  # (F, ...) stage-`start` inputs (uint8 images when start = 0)
+    history: torch.Tensor  # (S, n) int64 into inputs
+    a_pretrained: torch.Tensor  # (S, h, w)
+    a_vlm: torch.Tensor  # (S, h, w)
+
+    def batch_inputs(self, idx: torch.Tensor, use_history: bool) -> torch.Tensor:
+        """(B, n, ...) history inputs, or (B, 1, ...) of the newest frame without history."""
+        hist = self.history[idx]
+        return self.inputs[hist if use_history else hist[:, -1:]]
+
+
+def prepare(
+    teacher: VanpModel,
+    student: VilamStudent,
+    samples: DistillSamples,
+    *,
+    cache_frozen: bool = True,
+    batch: int = 32,
+) -> Prepared:
+    """Compute the teacher's map of every sample and the student's frozen-stage inputs."""
+    start = first_adapted_stage(student) if cache_frozen else 0
+    student.eval()
+    inputs = stage_inputs(student.model, samples.images, start)
+    # the teacher's stages before `start` are the student's (frozen copies): share the inputs
+    a_pre = []
+    with torch.no_grad():
+        for i in range(0, len(samples), batch):
+            x = inputs[samples.history[i : i + batch]]
+            a_pre.append(maps_from_stage(teacher, x, start).select(teacher.cfg.attention))
+    h, w = native_map_size(teacher.cfg)
+    a_pretrained = torch.cat(a_pre) if a_pre else torch.zeros(0, h, w)
+    if tuple(samples.a_vlm.shape[1:]) != (h, w) and len(samples):
+        raise TrainError(
+            f"A_vlm maps are {tuple(samples.a_vlm.shape[1:])}, the model's maps {(h, w)}"
+        )
+    return Prepared(start, inputs, samples.history, a_pretrained, samples.a_vlm)
+
+
+def student_maps(student: VilamStudent, prep: Prepared, idx: torch.Tensor) -> torch.Tensor:
+    """A_vilam (the student's configured map) for samples `idx`: (B, h, w)."""
+    cfg = student.cfg
+    x = prep.batch_inputs(idx, cfg.use_history)
+    return maps_from_stage(student.model, x, prep.start).select(cfg.attention)
+
+
+def _nanmean(x: torch.Tensor) -> float:
+    return float(x.mean()) if x.numel() else float("nan")
+
+
+def validate(
+    student: VilamStudent, prep: Prepared, idx: np.ndarray, preset: DistillPreset
+) -> dict[str, float]:
+    """Validation figures on samples `idx` (eval mode): the loss terms, and cosine and SSIM of
+    A_vilam to A_vlm and to A_pretrained, with the teacher's A_pretrained-to-A_vlm as the
+    reference line. Agreement with A_vlm is averaged over samples whose A_vlm is not all zero
+    (an empty scene's map has no direction); the loss terms over all samples."""
+    d = preset.distill
+    if len(idx) == 0:
+        return {k: float("nan") for k in VAL_KEYS}
+    was_training = student.training
+    student.eval()
+    maps = []
+    with torch.no_grad():
+        t = torch.as_tensor(idx)
+        for i in range(0, len(t), 64):
+            maps.append(student_maps(student, prep, t[i : i + 64]))
+    student.train(was_training)
+    a = torch.cat(maps).double()
+    pre, vlm = prep.a_pretrained[idx].double(), prep.a_vlm[idx].double()
+    loss = distillation_loss(a, pre, vlm, d.lambda_vlm, d.similarity, ssim_sigma=d.ssim_sigma)
+    has = vlm.flatten(1).amax(1) > 0
+    return {
+        "val_loss": float(loss.total),
+        "val_teacher": float(loss.teacher),
+        "val_vlm": float(loss.vlm),
+        "cos_vilam_vlm": _nanmean(cosine_similarity(a[has], vlm[has])),
+        "cos_vilam_pretrained": _nanmean(cosine_similarity(a, pre)),
+        "cos_pretrained_vlm": _nanmean(cosine_similarity(pre[has], vlm[has])),
+        "ssim_vilam_vlm": _nanmean(ssim(a[has], vlm[has])),
+        "ssim_vilam_pretrained": _nanmean(ssim(a, pre)),
+        "ssim_pretrained_vlm": _nanmean(ssim(pre[has], vlm[has])),
+    }
+
+
+def _lr_lambda(preset: DistillPreset, total_steps: int) -> Callable[[int], float]:
+    d = preset.distill
+
+    def f(step: int) -> float:
+        if d.warmup_steps and step < d.warmup_steps:
+            return (step + 1) / d.warmup_steps
+        if d.schedule == "constant":
+            return 1.0
+        span = max(1, total_steps - d.warmup_steps)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, (step - d.warmup_steps) / span)))
+
+    return f
+
+
+def _optimizer(
+    student: VilamStudent, preset: DistillPreset, total_steps: int
+) -> tuple[torch.optim.AdamW, torch.optim.lr_scheduler.LambdaLR]:
+    d = preset.distill
+    params = list(student.trainable_parameters().values())
+    opt = torch.optim.AdamW(params, lr=d.lr, betas=d.betas, eps=d.eps, weight_decay=d.weight_decay)
+    return opt, torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(preset, total_steps))
+
+
+@dataclass
+class DistillResult:
+    """Where the run lives and what it did."""
+
+    run_dir: Path
+    best_dir: Path
+    best_epoch: int
+    samples: dict[str, int]  # train / validation sample counts
+    epochs_done: int
+    resumed_from: int
+    history: list[dict[str, float]] = field(default_factory=list)  # per epoch, 0 = before
+
+
+def _epoch_dir(run_dir: Path, epoch: int) -> Path:
+    return run_dir / "checkpoints" / f"epoch-{epoch:04d}"
+
+
+def _check_resumable(run_dir: Path, preset: DistillPreset, fingerprint: str) -> None:
+    """A run may continue with other training settings (more epochs), not another student."""
+    stored = read_yaml(run_dir / "config.yaml") if (run_dir / "config.yaml").is_file() else {}
+    if stored.get("student") != preset.student.model_dump(mode="json"):
+        raise TrainError(
+            f"{run_dir / 'config.yaml'}: the run was started with another student config; "
+            "use a new --out or the same student settings to resume"
+        )
+    summary = run_dir / "summary.json"
+    if summary.is_file():
+        base = json.loads(summary.read_text(encoding="utf-8")).get("teacher_fingerprint")
+        if base and base != fingerprint:
+            raise TrainError(f"{run_dir}: the run was started from another teacher")
+
+
+def _selected(recording: np.ndarray, ks: list[int]) -> np.ndarray:
+    return np.flatnonzero(np.isin(recording, ks))
+
+
+def distill(
+    preset: DistillPreset,
+    teacher: VanpModel,
+    samples: DistillSamples,
+    run_dir: Path,
+    *,
+    sources: list[str] | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    on_epoch: EpochCallback | None = None,
+    provenance: dict[str, Any] | None = None,
+) -> DistillResult:
+    """Distil a student of `teacher` on `samples` (or continue the run in `run_dir`)."""
+    run_dir = Path(run_dir)
+    d = preset.distill
+    teacher = teacher.eval().requires_grad_(False)
+    torch.manual_seed(d.seed)  # LoRA's A matrices are drawn at random (B = 0): reproducible runs
+    fresh = VilamStudent(teacher, preset.student)
+    if len(samples) == 0:
+        raise TrainError(
+            f"no samples: none of the {samples.counts.get('frames', 0)} frames of "
+            f"{samples.counts.get('recordings', 0)} recording(s) has an annotation at its stamp"
+        )
+    srcs = sources or samples.recording_ids
+    train_rec, val_rec = split_by_recording(
+        samples.recording_ids, srcs, d.val_fraction, d.val_recordings, d.seed
+    )
+    train_idx = _selected(samples.recording, train_rec)
+    val_idx = _selected(samples.recording, val_rec)
+    if len(train_idx) == 0:
+        raise TrainError("the training recordings hold no annotated frames")
+    if not val_rec:
+        log.warning("no held-out recording: best-on-validation falls back to the training loss")
+    batch = min(d.batch_size, len(train_idx))
+    steps_per_epoch = math.ceil(len(train_idx) / batch)
+    total_steps = d.epochs * steps_per_epoch
+
+    last = latest_checkpoint(run_dir)
+    if last is not None and not resume:
+        raise TrainError(
+            f"{run_dir}: already holds checkpoints (epoch {last[0]}); resume it or choose another --out"
+        )
+    if last is not None:
+        _check_resumable(run_dir, preset, fresh.base_fingerprint)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dump_config(preset, run_dir / "config.yaml")
+
+    prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen)
+    if last is not None:
+        start_epoch, ckpt = last
+        try:
+            student = load_student(teacher, ckpt / "adapters")
+        except ModelError as err:
+            raise TrainError(f"{ckpt}: cannot resume ({err})") from err
+        state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
+        step, best_epoch, best = int(state["step"]), int(state["best_epoch"]), float(state["best"])
+        optimizer, scheduler = _optimizer(student, preset, total_steps)
+        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        scheduler.load_state_dict(torch.load(ckpt / "scheduler.pt", weights_only=True))
+        log.info("resuming %s after epoch %d", run_dir, start_epoch)
+    else:
+        student, start_epoch, step, best_epoch, best = fresh, 0, 0, 0, math.inf
+        optimizer, scheduler = _optimizer(student, preset, total_steps)
+    trainable = list(student.trainable_parameters().values())
+    history = _read_rows(run_dir / "metrics.csv")[: start_epoch + 1]
+    step_rows = [r for r in _read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
+    counts = {"train": len(train_idx), "validation": len(val_idx)}
+    summary_base = {
+        "teacher_fingerprint": fresh.base_fingerprint,
+        "train_recordings": [samples.recording_ids[k] for k in train_rec],
+        "validation_recordings": [samples.recording_ids[k] for k in val_rec],
+        "samples": counts,
+        "data": samples.counts,
+        "annotation_sources": [list(s) for s in samples.annotation_sources],
+        **(provenance or {}),
+    }
+    if start_epoch == 0:  # epoch 0: the untrained student (equal to the teacher's map)
+        row = _full_row({"epoch": 0.0, "step": 0.0, **validate(student, prep, val_idx, preset)})
+        history = [row]
+        if not val_rec:
+            best = math.inf
+        else:
+            best, best_epoch = row["val_loss"], 0
+        student.save_adapters(run_dir / "best")
+
+    with _progress(progress) as bar:
+        task = bar.add_task(
+            "distill",
+            total=(d.epochs - start_epoch) * steps_per_epoch if d.epochs > start_epoch else 0,
+            epoch=f"{start_epoch + 1}/{d.epochs}",
+            terms="",
+        )
+        for epoch in range(start_epoch + 1, d.epochs + 1):
+            torch.manual_seed(d.seed * 1000 + epoch)  # dropout
+            order = train_idx[
+                np.random.default_rng(d.seed * 1000 + epoch).permutation(len(train_idx))
+            ]
+            student.train()
+            sums = dict.fromkeys(("train_loss", "train_teacher", "train_vlm"), 0.0)
+            for b in range(steps_per_epoch):
+                idx = torch.as_tensor(order[b * batch : (b + 1) * batch])
+                a = student_maps(student, prep, idx)
+                loss = distillation_loss(
+                    a,
+                    prep.a_pretrained[idx],
+                    prep.a_vlm[idx],
+                    d.lambda_vlm,
+                    d.similarity,
+                    ssim_sigma=d.ssim_sigma,
+                )
+                if not torch.isfinite(loss.total):
+                    raise TrainError(
+                        f"loss became {loss.total.item()} at epoch {epoch}, step {step + 1}"
+                    )
+                optimizer.zero_grad(set_to_none=True)
+                loss.total.backward()
+                if d.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(trainable, d.grad_clip)
+                lr = optimizer.param_groups[0]["lr"]
+                optimizer.step()
+                scheduler.step()
+                step += 1
+                terms = {
+                    "loss": loss.total.item(),
+                    "teacher": loss.teacher.item(),
+                    "vlm": loss.vlm.item(),
+                }
+                sums["train_loss"] += terms["loss"]
+                sums["train_teacher"] += terms["teacher"]
+                sums["train_vlm"] += terms["vlm"]
+                step_rows.append({"epoch": epoch, "step": step, "lr": lr, **terms})
+                bar.update(
+                    task,
+                    advance=1,
+                    epoch=f"{epoch}/{d.epochs}",
+                    terms=f"loss {terms['loss']:.3f} = {1 - d.lambda_vlm:g}·teacher "
+                    f"{terms['teacher']:.3f} + {d.lambda_vlm:g}·vlm {terms['vlm']:.3f}",
+                )
+            row = _full_row(
+                {
+                    "epoch": float(epoch),
+                    "step": float(step),
+                    "lr": optimizer.param_groups[0]["lr"],
+                    **{k: v / steps_per_epoch for k, v in sums.items()},
+                    **validate(student, prep, val_idx, preset),
+                }
+            )
+            history.append(row)
+            score = row["val_loss"] if val_rec else row["train_loss"]
+            if score < best:
+                best, best_epoch = score, epoch
+                student.save_adapters(run_dir / "best")
+            _save_epoch(
+                run_dir,
+                student,
+                optimizer,
+                scheduler,
+                preset,
+                epoch,
+                step,
+                best,
+                best_epoch,
+                history,
+                step_rows,
+            )
+            log.info(
+                "epoch %d/%d: %s", epoch, d.epochs, " ".join(f"{k}={v:.4g}" for k, v in row.items())
+            )
+            if on_epoch is not None:
+                on_epoch(epoch, row)
+    _write_history(run_dir, history, step_rows)
+    summary = {
+        **summary_base,
+        "best_epoch": best_epoch,
+        "best": history[best_epoch] if best_epoch < len(history) else None,
+        "epochs": max(d.epochs, start_epoch),
+    }
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=_json))
+    return DistillResult(
+        run_dir,
+        run_dir / "best",
+        best_epoch,
+        counts,
+        max(d.epochs, start_epoch),
+        start_epoch,
+        history,
+    )
+
+
+def _full_row(row: dict[str, float]) -> dict[str, float]:
+    """Every epoch key present (NaN where a figure does not apply, e.g. no training at epoch 0)."""
+    return {k: float(row.get(k, math.nan)) for k in EPOCH_KEYS}
+
+
+def _json(value: Any) -> Any:
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    return str(value)
+
+
+def _write_history(
+    run_dir: Path, history: list[dict[str, float]], step_rows: list[dict[str, float]]
+) -> None:
+    def counters(rows: list[dict[str, float]]) -> list[dict[str, Any]]:
+        return [{**r, "epoch": int(r["epoch"]), "step": int(r["step"])} for r in rows]
+
+    _write_csv(run_dir / "metrics.csv", counters(history), EPOCH_KEYS)
+    _write_csv(run_dir / "steps.csv", counters(step_rows), STEP_KEYS)
+    clean = [
+        {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
+        for r in counters(history)
+    ]
+    atomic_write_text(run_dir / "metrics.json", json.dumps({"epochs": clean}, indent=1))
+
+
+def _save_epoch(
+    run_dir: Path,
+    student: VilamStudent,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    preset: DistillPreset,
+    epoch: int,
+    step: int,
+    best: float,
+    best_epoch: int,
+    history: list[dict[str, float]],
+    step_rows: list[dict[str, float]],
+) -> None:
+    """Write the epoch checkpoint and curves; prune old checkpoints. The epoch directory
+    appears complete or not at all (written under a temporary name, then renamed)."""
+    _write_history(run_dir, history, step_rows)
+    ckpt = _epoch_dir(run_dir, epoch)
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    student.save_adapters(tmp / "adapters")
+    _atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
+    _atomic_torch_save(scheduler.state_dict(), tmp / "scheduler.pt")
+    state = {"epoch": epoch, "step": step, "best": best, "best_epoch": best_epoch}
+    atomic_write_text(tmp / "state.json", json.dumps(state))
+    shutil.rmtree(ckpt, ignore_errors=True)
+    os.replace(tmp, ckpt)
+    done = sorted(
+        int(p.name.removeprefix("epoch-"))
+        for p in (run_dir / "checkpoints").iterdir()
+        if p.name.startswith("epoch-")
+    )
+    for old in done[: -preset.distill.keep_checkpoints]:
+        shutil.rmtree(_epoch_dir(run_dir, old), ignore_errors=True)
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[bold]distill[/] epoch {task.fields[epoch]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[terms]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        disable=not enabled,
+    )
+
+
+EXPORT_FILES = ("config.yaml", "metrics.csv", "metrics.json", "summary.json")
+
+
+def export_student(run_dir: Path, dest: Path) -> Path:
+    """Copy the best student (adapters.safetensors + adapter_config.yaml) and the run's config,
+    validation figures and summary to `dest`, replacing it whole (temp dir, then rename)."""
+    run_dir, dest = Path(run_dir), Path(dest)
+    best = run_dir / "best"
+    if not (best / "adapters.safetensors").is_file():
+        raise TrainError(f"{best}: no trained student to export")
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(best, tmp)
+    for name in EXPORT_FILES:
+        if (run_dir / name).is_file():
+            shutil.copy2(run_dir / name, tmp / name)
+    old = dest.with_name(f".{dest.name}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        os.replace(dest, old)
+    os.replace(tmp, dest)
+    shutil.rmtree(old, ignore_errors=True)
+    return dest
+
+
+def write_merged(teacher: VanpModel, adapters: Path, out_dir: Path) -> Path:
+    """The student of `adapters` merged into a plain checkpoint (its map kind and history mode
+    in its config.yaml), loadable by `models.load_checkpoint` and `StreamingAttention`."""
+    return load_student(teacher, adapters).save_merged(out_dir)
