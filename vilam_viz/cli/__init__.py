@@ -4,6 +4,7 @@
 # One module per subcommand; each registers itself on `app` when imported.
 from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
 from vilam_viz.cli import config_cmd  # noqa: F401  (vilam-viz config)
+from vilam_viz.cli import distill  # noqa: F401  (vilam-viz distill)
 from vilam_viz.cli import inspect  # noqa: F401  (vilam-viz inspect)
 from vilam_viz.cli import pretrain  # noqa: F401  (vilam-viz pretrain)
 from vilam_viz.cli import simulate  # noqa: F401  (vilam-viz simulate)
