@@ -8,10 +8,11 @@ when they exist there, else from the project root (so the shipped presets work f
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import BaseModel, Field, model_validator
 
 from vilam_viz.config import CONFIGS_DIR, StrictModel, load_config
 from vilam_viz.metrics.config import MetricsConfig
@@ -63,6 +64,34 @@ def _planner_preset(name: str) -> PlannerConfig:
     return load_config(PlannerConfig, preset=CONFIGS_DIR / "planner" / f"{name}.yaml")
 
 
+def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in update.items():
+        out[k] = (
+            _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        )
+    return out
+
+
+def _dump(value: Any) -> Any:
+    return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+
+
+def _layer_entries(data: Any, key: str, defaults: Mapping[str, Any]) -> Any:
+    """A dict-valued field given partially (`--set models.students.vilam.adapters=X`) is layered
+    over its defaults entry by entry, instead of replacing the whole dict."""
+    if not isinstance(data, Mapping) or key not in data or not isinstance(data[key], Mapping):
+        return data
+    merged = {k: _dump(v) for k, v in defaults.items()}
+    for name, entry in data[key].items():
+        entry = _dump(entry)
+        if isinstance(entry, Mapping) and isinstance(merged.get(name), Mapping):
+            merged[name] = _merge(merged[name], entry)
+        else:
+            merged[name] = entry
+    return {**data, key: merged}
+
+
 class TeacherSpec(StrictModel):
     """Where the teacher (VANP) comes from."""
 
@@ -108,15 +137,16 @@ class StudentSpec(StrictModel):
         return self
 
 
+def _default_students() -> dict[str, StudentSpec]:
+    return {"vilam": StudentSpec(), "vilam_no_history": StudentSpec(use_history=False)}
+
+
 class ModelsConfig(StrictModel):
     """The teacher and the named students; a student's name is its map key and method name."""
 
     teacher: TeacherSpec = Field(default_factory=TeacherSpec)
     students: dict[str, StudentSpec] = Field(
-        default_factory=lambda: {
-            "vilam": StudentSpec(),
-            "vilam_no_history": StudentSpec(use_history=False),
-        },
+        default_factory=lambda: _default_students(),
         description="name -> student; untrained stand-ins (no adapters) have the teacher's maps",
     )
     torch_threads: int | None = Field(
@@ -128,6 +158,11 @@ class ModelsConfig(StrictModel):
     use_cache: bool = Field(
         True, description="reuse each frame's backbone features across the history window"
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _layer_students(cls, data: Any) -> Any:
+        return _layer_entries(data, "students", _default_students())
 
 
 class VlmTargetConfig(StrictModel):
@@ -184,6 +219,10 @@ def _default_method_specs() -> dict[str, MethodSpec]:
     }
 
 
+def _default_planners() -> dict[str, PlannerConfig]:
+    return {"dwa_lidar": _planner_preset("dwa_lidar"), "social": _planner_preset("social")}
+
+
 class MethodsConfig(StrictModel):
     """Which methods run and how each is built (the replay and the closed-loop evaluation)."""
 
@@ -195,12 +234,22 @@ class MethodsConfig(StrictModel):
         default_factory=_default_method_specs, description="method name -> planner and map"
     )
     planners: dict[str, PlannerConfig] = Field(
-        default_factory=lambda: {
-            "dwa_lidar": _planner_preset("dwa_lidar"),
-            "social": _planner_preset("social"),
-        },
-        description="planner configs by key (defaults: configs/planner/*.yaml)",
+        default_factory=lambda: _default_planners(),
+        description="planner configs by key; an entry named like a preset in configs/planner/ is "
+        "layered over that preset",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _layer(cls, data: Any) -> Any:
+        data = _layer_entries(data, "specs", _default_method_specs())
+        if isinstance(data, Mapping) and isinstance(data.get("planners"), Mapping):
+            presets = _default_planners()
+            for name in data["planners"]:
+                if name not in presets and (CONFIGS_DIR / "planner" / f"{name}.yaml").exists():
+                    presets[name] = _planner_preset(name)
+            data = _layer_entries(data, "planners", presets)
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> MethodsConfig:
@@ -290,6 +339,19 @@ class RerunConfig(StrictModel):
         270, ge=1, description="LiDAR returns drawn per frame (None: all)"
     )
     alpha_max: float = Field(0.6, gt=0, le=1, description="heat-map opacity at A = 1")
+    map_display_side: int = Field(
+        48,
+        ge=8,
+        description="maps smaller than this (the models' native 4×4) are upsampled bilinearly "
+        "to it on their long side before logging, as the planner looks them up (the viewer "
+        "shows a 4×4 texture barely at all)",
+    )
+    human_future_s: float = Field(
+        6.0,
+        gt=0,
+        description="the human's future path drawn over this horizon (longer than the planner's "
+        "so a slow human's path reaches the ground the camera sees); Fréchet uses the planner's",
+    )
     trail_step_m: float = Field(0.1, gt=0, description="spacing of the driven-path trail, m")
 
 
@@ -304,6 +366,10 @@ class ExportConfig(StrictModel):
     )
 
 
+def _default_variants() -> dict[str, dict[str, str]]:
+    return {"full": {}, "no_history": {"vilam": "vilam_no_history"}}
+
+
 class ReplayConfig(StrictModel):
     """Root of `configs/replay.yaml`: one open-loop replay of a recording."""
 
@@ -313,7 +379,7 @@ class ReplayConfig(StrictModel):
     vlm: VlmTargetConfig = Field(default_factory=VlmTargetConfig)
     methods: MethodsConfig = Field(default_factory=MethodsConfig)
     variants: dict[str, dict[str, str]] = Field(
-        default_factory=lambda: {"full": {}, "no_history": {"vilam": "vilam_no_history"}},
+        default_factory=lambda: _default_variants(),
         description="ablation variants: name -> {method shown as: method computed}; a variant's "
         "run is logged under /runs/<name>/ on the shared timeline",
     )
@@ -331,6 +397,13 @@ class ReplayConfig(StrictModel):
         default_factory=lambda: [("vilam", "vlm"), ("vilam", "teacher"), ("teacher", "vlm")],
         description="attention agreement pairs (student vs VLM target, vs teacher, ...)",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _layer_variants(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and isinstance(data.get("variants"), Mapping):
+            return {**data, "variants": {**_default_variants(), **data["variants"]}}
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> ReplayConfig:

@@ -1,0 +1,188 @@
+"""`vilam-viz replay`: a recording through the teacher, the VLM target, the students and a planner
+per method, into a run directory with `replay.rrd`, `metrics.json` and the resolved config."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from vilam_viz.replay.config import ReplayConfig
+    from vilam_viz.replay.results import RunSummary
+
+VLM_CHOICES = ("auto", "oracle", "cache", "none")
+
+
+def apply_options(
+    cfg: ReplayConfig,
+    *,
+    variants: str | None = None,
+    vlm: str | None = None,
+    annotations: Path | None = None,
+    teacher: Path | None = None,
+    student: Path | None = None,
+    max_frames: int | None = None,
+    no_rrd: bool = False,
+) -> ReplayConfig:
+    """Command-line options over the loaded config (validated like `--set`)."""
+    from vilam_viz.config import validate_config
+    from vilam_viz.replay.config import ReplayConfig
+
+    data = cfg.model_dump()
+    if variants is not None:
+        data["run_variants"] = [v.strip() for v in variants.split(",") if v.strip()]
+    if vlm is not None:
+        if vlm not in VLM_CHOICES:
+            raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(VLM_CHOICES)}")
+        data["vlm"]["source"] = vlm
+    if annotations is not None:
+        data["vlm"]["annotations"] = annotations
+        if vlm is None:
+            data["vlm"]["source"] = "cache"
+    if teacher is not None:
+        data["models"]["teacher"]["checkpoint"] = teacher
+    if student is not None:
+        key = "checkpoint" if (student / "model.safetensors").exists() else "adapters"
+        data["models"]["students"]["vilam"] = {"adapters": None, "checkpoint": None, key: student}
+    if max_frames is not None:
+        data["max_frames"] = max_frames
+    if no_rrd:
+        data["rerun"]["enabled"] = False
+    return validate_config(ReplayConfig, data, "command-line options")
+
+
+def run_with_progress(recording: Path, cfg: ReplayConfig, out: Path) -> RunSummary:
+    """`replay_recording` with a rich progress bar (frames, frames/s) on stderr."""
+    import time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from vilam_viz.replay.results import FrameResult
+    from vilam_viz.replay.run import ReplayStart, replay_recording
+
+    console = Console(stderr=True)
+    progress = Progress(
+        TextColumn("[bold]replay"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeElapsedColumn(),
+        console=console,
+    )
+    task = progress.add_task("replay", total=None, rate="")
+    state = {"t0": time.perf_counter(), "n": 0}
+
+    def start(s: ReplayStart) -> None:
+        for note in s.info.notes:
+            console.print(f"[dim]{note}[/dim]")
+        total = s.expected_frames
+        if cfg.max_frames is not None and total is not None:
+            total = min(total, cfg.max_frames)
+        progress.update(task, total=total)
+        progress.start()
+        state["t0"] = time.perf_counter()
+
+    def frame(_: FrameResult) -> None:
+        state["n"] += 1
+        dt = max(time.perf_counter() - state["t0"], 1e-9)
+        progress.update(task, completed=state["n"], rate=f"{state['n'] / dt:.1f} frames/s")
+
+    try:
+        return replay_recording(recording, cfg, out, on_start=start, on_frame=frame)
+    finally:
+        if progress.live.is_started:
+            progress.stop()
+
+
+def report(summary: RunSummary, out: Path) -> None:
+    """Where the outputs are, how to open them, and the first bookmarks."""
+    typer.echo(
+        f"replay {summary.status}: {summary.frames} frames ({summary.duration_s:.1f} s of "
+        f"recording) in {summary.wall_s:.1f} s, {summary.fps:.1f} frames/s"
+    )
+    typer.echo(f"  run directory: {out}/  (config.yaml, metrics.json, frames.jsonl, keyframes/)")
+    rrd = summary.paths.get("rrd")
+    if rrd:
+        typer.echo(f"  recording:     {rrd}")
+        typer.echo(f"  open it with:  rerun {rrd}")
+    if summary.bookmarks:
+        typer.echo(
+            f"  {len(summary.bookmarks)} failure bookmarks (metrics.json 'bookmarks'), e.g.:"
+        )
+        for b in summary.bookmarks[:5]:
+            typer.echo(f"    frame {b.frame:5d}  t = {b.time_s:7.2f} s  {b.kind}: {b.metric}")
+
+
+@app.command("replay")
+def replay_cmd(
+    recording: Annotated[
+        Path, typer.Argument(help="Recording (.bag, rosbag2 folder, .mcap, .db3).")
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Run directory (default: runs/<recording name>/)."),
+    ] = None,
+    variants: Annotated[
+        str | None,
+        typer.Option(
+            "--variants",
+            help="Ablations on one shared timeline under /runs/<variant>/, e.g. full,no_history.",
+        ),
+    ] = None,
+    vlm: Annotated[
+        str | None,
+        typer.Option(
+            "--vlm",
+            help="VLM target: oracle (ground truth, synthetic recordings only: a stand-in, not a "
+            "VLM), cache (--annotations FILE), none, or auto.",
+        ),
+    ] = None,
+    annotations: Annotated[
+        Path | None,
+        typer.Option("--annotations", help="Annotation cache from `vilam-viz annotate`."),
+    ] = None,
+    teacher: Annotated[
+        Path | None,
+        typer.Option("--teacher", help="Teacher checkpoint (VANP .pth or project dir)."),
+    ] = None,
+    student: Annotated[
+        Path | None,
+        typer.Option("--student", help="ViLAM student (adapter dir or merged checkpoint)."),
+    ] = None,
+    max_frames: Annotated[
+        int | None, typer.Option("--max-frames", help="Stop after this many frames.")
+    ] = None,
+    no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Skip the Rerun recording.")] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Replay RECORDING: per frame the teacher map, the VLM target, the student map(s), a plan
+    per method and the metrics against the human; writes replay.rrd, metrics.json, config.yaml.
+
+    Ctrl-C stops early and keeps everything replayed so far (valid .rrd, metrics.json).
+    """
+    from vilam_viz.config import load_config
+    from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
+
+    cfg = load_config(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
+    cfg = apply_options(
+        cfg,
+        variants=variants,
+        vlm=vlm,
+        annotations=annotations,
+        teacher=teacher,
+        student=student,
+        max_frames=max_frames,
+        no_rrd=no_rrd,
+    )
+    out = out or Path("runs") / recording.name.split(".")[0]
+    summary = run_with_progress(recording, cfg, out)
+    report(summary, out)
+    if summary.status == "interrupted":
+        raise typer.Exit(130)

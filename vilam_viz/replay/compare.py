@@ -1,0 +1,75 @@
+"""Rows for `vilam-viz compare`: each run's per-method summary and attention agreement."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from vilam_viz.replay.export import load_metrics, metrics_rows
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from vilam_viz.figures.tables import MetricsTable
+
+__all__ = ["agreement_rows", "rich_table", "run_label", "run_rows"]
+
+
+def run_label(run_dir: Path, metrics: dict[str, Any]) -> str:
+    status = metrics.get("status", "?")
+    extra = "" if status == "complete" else f", {status}"
+    return f"{Path(run_dir).name} ({metrics.get('frames', 0)} frames{extra})"
+
+
+def run_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """One row per (run, method), keyed like `export.TABLE_COLUMNS`."""
+    out = []
+    for d in run_dirs:
+        m = load_metrics(d)
+        label = run_label(d, m)
+        out += [{"run": label, **row} for row in metrics_rows(m)]
+    return out
+
+
+def agreement_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """One row per (run, map pair): mean cosine, SSIM and missed mass."""
+    out = []
+    for d in run_dirs:
+        m = load_metrics(d)
+        label = run_label(d, m)
+        pairs: dict[str, dict[str, Any]] = {}
+        for key, s in m["summary"].items():
+            parts = key.split("/")
+            if len(parts) == 3 and parts[0] == "agreement":
+                pairs.setdefault(parts[1], {"run": label, "pair": parts[1]})[parts[2]] = s.get(
+                    "mean"
+                )
+        out += list(pairs.values())
+    return out
+
+
+def rich_table(table: MetricsTable, title: str) -> Table:
+    """A MetricsTable as a rich Table for the terminal (best values bold)."""
+    from rich.table import Table
+
+    best = table.best()
+    t = Table(title=title)
+    if table.group_key:
+        t.add_column(table.group_header)
+    t.add_column(table.row_header)
+    for c in table.columns:
+        t.add_column(c.label, justify="right")
+    last = None
+    for i, r in enumerate(table.rows):
+        cells = []
+        if table.group_key:
+            g = str(r.get(table.group_key, ""))
+            cells.append(g if g != last else "")
+            last = g
+        cells.append(table.label(r))
+        for c in table.columns:
+            text = table.text(r, c)
+            cells.append(f"[bold]{text}[/bold]" if (i, c.key) in best else text)
+        t.add_row(*cells)
+    return t

@@ -1,0 +1,284 @@
+"""Figures and tables from a finished (or interrupted) run directory, without running models.
+
+Reads `metrics.json`, `frames.jsonl`, `world.json` and `keyframes/` (what `RunRecorder` keeps)
+and draws with `vilam_viz.figures`: the attention comparison grid (image, teacher, VLM target,
+students at chosen frames, like the paper's attention figure), the top-down trajectories of each
+method against the human, v/ω over time, and the metrics table as Markdown, CSV and LaTeX.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from vilam_viz.config import StrictModel
+from vilam_viz.errors import ReplayError
+from vilam_viz.groundtruth import ObstacleGT
+from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.replay.results import (
+    METRICS_NAME,
+    WORLD_NAME,
+    keyframe_indices,
+    read_frames,
+    read_keyframe,
+)
+
+__all__ = [
+    "ExportResult",
+    "FigureConfig",
+    "export_run",
+    "load_metrics",
+    "metrics_rows",
+    "pick_frames",
+]
+
+log = logging.getLogger(__name__)
+
+FIGURES_DIR = "figures"
+TABLE_COLUMNS = (
+    # key, label, higher is better, format
+    ("dv", "abs Δv (m/s) ↓", False, "{:.3f}"),
+    ("dw", "abs Δω (rad/s) ↓", False, "{:.3f}"),
+    ("frechet", "Fréchet (m) ↓", False, "{:.3f}"),
+    ("frechet_median", "Fréchet median (m) ↓", False, "{:.3f}"),
+    ("admissible", "admissible (%) ↑", True, "{:.0f}"),
+)
+
+
+class FigureConfig(StrictModel):
+    """Options of `vilam-viz export` (--config / --set)."""
+
+    formats: list[Literal["png", "pdf", "svg"]] = Field(
+        default_factory=lambda: list[Literal["png", "pdf", "svg"]](["png", "pdf"]),
+        description="figure file formats",
+    )
+    grid_frames: int = Field(4, ge=1, description="frames in the attention grid without --frames")
+    rollout_every_s: float = Field(
+        1.0, gt=0, description="trajectories: draw each method's chosen rollout once per period, s"
+    )
+    obstacle_margin_m: float = Field(
+        4.0, ge=0, description="trajectories: draw obstacles within this of the paths, m"
+    )
+
+
+@dataclass
+class ExportResult:
+    paths: list[Path] = field(default_factory=list)
+    frames: list[int] = field(default_factory=list)  # the frames in the attention grid
+    notes: list[str] = field(default_factory=list)
+
+
+def load_metrics(run_dir: Path) -> dict[str, Any]:
+    """A run's metrics.json (ReplayError naming the file when missing or unreadable)."""
+    path = Path(run_dir) / METRICS_NAME
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ReplayError(f"{path}: not a replay run directory (no {METRICS_NAME})") from err
+    except (OSError, ValueError) as err:
+        raise ReplayError(f"{path}: unreadable metrics ({err})") from err
+    if not isinstance(data, dict) or "summary" not in data:
+        raise ReplayError(f"{path}: not a vilam-viz replay metrics file")
+    return data
+
+
+def _mean(summary: dict[str, Any], key: str, stat: str = "mean") -> float | None:
+    s = summary.get(key)
+    return None if s is None else s.get(stat)
+
+
+def metrics_rows(metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """One row per method: mean |Δv|, |Δω|, Fréchet (mean and median), admissible share (%)."""
+    s = metrics["summary"]
+    rows = []
+    for m in metrics.get("methods", []):
+        adm = _mean(s, f"{m}/admissible")
+        rows.append(
+            {
+                "method": m,
+                "dv": _mean(s, f"{m}/dv"),
+                "dw": _mean(s, f"{m}/dw"),
+                "frechet": _mean(s, f"{m}/frechet"),
+                "frechet_median": _mean(s, f"{m}/frechet", "median"),
+                "admissible": None if adm is None else 100.0 * adm,
+            }
+        )
+    return rows
+
+
+def pick_frames(
+    requested: Sequence[int] | None, keyframes: Sequence[int], n_default: int = 4
+) -> tuple[list[int], list[str]]:
+    """Keyframes for the attention grid: the nearest stored one to each requested frame (said
+    so when it differs), or `n_default` evenly spaced ones."""
+    if not keyframes:
+        return [], ["no keyframes stored in this run; attention grid skipped"]
+    keys = np.asarray(sorted(keyframes))
+    notes: list[str] = []
+    if not requested:
+        idx = np.unique(np.round(np.linspace(0, len(keys) - 1, min(n_default, len(keys)))))
+        return [int(keys[int(i)]) for i in idx], notes
+    out = []
+    for f in requested:
+        k = int(keys[int(np.argmin(np.abs(keys - f)))])
+        if k != f:
+            notes.append(f"frame {f}: no keyframe stored; using the nearest, frame {k}")
+        if k not in out:
+            out.append(k)
+    return out, notes
+
+
+def _world(run_dir: Path) -> dict[str, Any]:
+    path = run_dir / WORLD_NAME
+    if not path.exists():
+        return {}
+    try:
+        data: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        log.warning("%s: unreadable; trajectories drawn without obstacles", path)
+        return {}
+    return data
+
+
+def export_run(
+    run_dir: Path,
+    frames: Sequence[int] | None = None,
+    *,
+    out_dir: Path | None = None,
+    cfg: FigureConfig | None = None,
+) -> ExportResult:
+    """Write `figures/` in `run_dir` (or `out_dir`): attention_grid, trajectories, velocities
+    (PNG + PDF) and metrics_table (.md, .csv, .tex)."""
+    from vilam_viz.figures.plots import attention_grid, trajectory_figure, velocity_figure
+    from vilam_viz.figures.tables import MetricColumn, MetricsTable, write_tables
+
+    cfg = cfg or FigureConfig()
+    formats, rollout_every_s, obstacle_margin_m = (
+        cfg.formats,
+        cfg.rollout_every_s,
+        cfg.obstacle_margin_m,
+    )
+    run_dir = Path(run_dir)
+    metrics = load_metrics(run_dir)
+    out = Path(out_dir) if out_dir is not None else run_dir / FIGURES_DIR
+    res = ExportResult()
+    name = metrics.get("name", run_dir.name)
+    methods: list[str] = list(metrics.get("methods", []))
+
+    try:
+        lines = read_frames(run_dir)
+    except FileNotFoundError:
+        lines = []
+        res.notes.append("no frames.jsonl: trajectory and velocity figures skipped")
+    times_of = {ln["frame"]: ln["time_s"] for ln in lines}
+
+    # attention grid ---------------------------------------------------------------------
+    picked, notes = pick_frames(frames, keyframe_indices(run_dir), cfg.grid_frames)
+    res.notes += notes
+    if picked:
+        images, rows, titles = [], [], []
+        for f in picked:
+            img, maps, stale = read_keyframe(run_dir, f)
+            images.append(img)
+            rows.append(maps)
+            t = times_of.get(f)
+            when = f"t = {t:.1f} s" if t is not None else ""
+            titles.append(f"frame {f} {when}" + (" (VLM stale)" if stale else ""))
+        students = {k for m in rows for k in m} - {TEACHER_MAP, VLM_MAP}
+        keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
+        keys = [k for k in keys if any(k in m for m in rows)]
+        grid = {k: [m.get(k) for m in rows] for k in keys}
+        res.paths += attention_grid(
+            images, grid, out / "attention_grid", row_titles=titles, formats=formats
+        )
+        res.frames = picked
+
+    # trajectories and commands ------------------------------------------------------------
+    if lines:
+        world = _world(run_dir)
+        obstacles = [
+            ObstacleGT(o["id"], o["kind"], [tuple(p) for p in o["polygon"]], 0.0)
+            for o in world.get("obstacles", [])
+        ]
+        human = np.array([ln["pose"][:2] for ln in lines if ln.get("pose")], dtype=np.float64)
+        paths: dict[str, np.ndarray] = {}
+        t0 = lines[0]["time_s"]
+        every = max(1, round(rollout_every_s / max(_period(lines), 1e-6)))
+        for m in methods:
+            segs = []
+            for ln in lines[::every]:
+                mm = (ln.get("methods") or {}).get(m)
+                if mm and mm.get("rollout"):
+                    segs.append(np.asarray(mm["rollout"], dtype=np.float64))
+                    segs.append(np.full((1, 2), np.nan))
+            if segs:
+                paths[m] = np.concatenate(segs)
+        drawn = [p for p in [human, *paths.values()] if len(p)]
+        if drawn:  # only the obstacles near what was driven (scenery far away shrinks the plot)
+            pts = np.concatenate(drawn)
+            pts = pts[np.isfinite(pts).all(axis=1)]
+            lo, hi = pts.min(axis=0) - obstacle_margin_m, pts.max(axis=0) + obstacle_margin_m
+            obstacles = [
+                o
+                for o in obstacles
+                if np.any(
+                    np.all((np.asarray(o.polygon) >= lo) & (np.asarray(o.polygon) <= hi), axis=1)
+                )
+            ]
+        people: dict[str, list[tuple[float, float]]] = {}
+        for ln in lines:
+            for pid, x, y in ln.get("people") or []:
+                people.setdefault(str(pid), []).append((x, y))
+        res.paths += trajectory_figure(
+            paths,
+            out / "trajectories",
+            human=human if len(human) else None,
+            obstacles=obstacles,
+            people={k: np.asarray(v) for k, v in people.items()} or None,
+            goal=world.get("goal_world"),
+            title=f"{name}: chosen rollouts every {rollout_every_s:g} s vs the human's path",
+            formats=formats,
+        )
+        times = np.array([ln["time_s"] - t0 for ln in lines])
+        commands = {}
+        for m in methods:
+            c = np.full((len(lines), 2), np.nan)
+            for i, ln in enumerate(lines):
+                mm = (ln.get("methods") or {}).get(m)
+                if mm:
+                    c[i] = mm["command"]
+            commands[m] = c
+        hum = np.array(
+            [ln["human"] if ln.get("human") else [np.nan, np.nan] for ln in lines], dtype=np.float64
+        )
+        res.paths += velocity_figure(
+            times,
+            commands,
+            out / "velocities",
+            human=hum if np.isfinite(hum).any() else None,
+            title=f"{name}: commands of each method vs the human's",
+            formats=formats,
+        )
+
+    # table ------------------------------------------------------------------------------
+    cols = [MetricColumn(k, label, hib, fmt) for k, label, hib, fmt in TABLE_COLUMNS]
+    table = MetricsTable(metrics_rows(metrics), cols, group_key=None)
+    caption = (
+        f"Open-loop replay of {Path(str(metrics.get('recording', ''))).name}: mean per-frame "
+        "errors of each method's command and chosen rollout against the human's"
+    )
+    res.paths += write_tables(table, out / "metrics_table", caption=caption)
+    return res
+
+
+def _period(lines: list[dict[str, Any]]) -> float:
+    if len(lines) < 2:
+        return 0.1
+    return float(np.median(np.diff([ln["time_s"] for ln in lines])))

@@ -1,0 +1,427 @@
+"""Glue from replay results to the viz stage's log functions: one `.rrd` per run.
+
+The only replay module that imports Rerun (through `vilam_viz.viz`). Each ablation variant is
+logged under `/runs/<variant>/` in the same file (one recording, one shared timeline); its
+methods are named as shown (e.g. the no-history student appears as `vilam` in the variant
+`no_history`), and the methods every variant shares are computed once and logged in each.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from vilam_viz.metrics import Bookmark, to_world_frame
+from vilam_viz.planning import PlanResult
+from vilam_viz.replay.config import VLM_MAP, ReplayConfig
+from vilam_viz.replay.results import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.viz import (
+    FRAME_TIMELINE,
+    ROS_TIME_TIMELINE,
+    CameraPanel,
+    CandidateSet,
+    EntityPaths,
+    PathTrail,
+    RrdSink,
+    RunContents,
+    build_blueprint,
+    encode_jpeg,
+    log_attention_overlay,
+    log_bookmark,
+    log_bookmarks,
+    log_camera_image,
+    log_candidates_2d,
+    log_candidates_3d,
+    log_goal,
+    log_obstacles,
+    log_people,
+    log_polyline_2d,
+    log_polyline_3d,
+    log_robot_body,
+    log_robot_pose,
+    log_scan,
+    log_series_styles,
+    log_summary,
+    log_world_axes,
+    summary_markdown,
+)
+from vilam_viz.viz.log_world import thin_candidates
+
+__all__ = ["RRD_NAME", "RerunSink", "display_map", "thin_plan"]
+
+RRD_NAME = "replay.rrd"
+COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
+MEASURES = ("cosine", "ssim", "missed")
+LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "frame")
+
+
+def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
+    """A plan's candidates as a CandidateSet, at most `max_candidates` evenly spaced ones (the
+    chosen one always kept), for drawing: the full fan is the largest thing in a frame."""
+    full = CandidateSet(
+        pixels=plan.pixels,
+        valid=plan.pixels_valid,
+        cost=plan.total,
+        admissible=plan.admissible,
+        chosen=plan.chosen,
+        trajectories=plan.trajectories,
+    )
+    idx = thin_candidates(len(full), max_candidates, full.chosen)
+    if len(idx) == len(full):
+        return full
+    chosen = None if full.chosen is None else int(np.searchsorted(idx, full.chosen))
+    return CandidateSet(
+        pixels=full.pixels[idx],
+        valid=full.valid[idx],
+        cost=full.cost[idx],
+        admissible=full.admissible[idx],
+        chosen=chosen,
+        trajectories=None if full.trajectories is None else full.trajectories[idx],
+    )
+
+
+class _ScalarBatch:
+    """Time series sent as columns: one `send_columns` per series every `every` frames.
+
+    The viz stage's `log_scalar` is one `rec.log` per value; with ~60 series per frame its
+    per-call cost (0.3-0.5 ms measured here) was the largest part of the replay's logging. Same
+    entities (`EntityPaths.plot_*`) and timelines; None/NaN values are skipped (a gap).
+    """
+
+    def __init__(self, rec: rr.RecordingStream, every: int = 100) -> None:
+        self.rec = rec
+        self.every = every
+        self._frames: list[int] = []
+        self._stamps: list[int] = []
+        self._values: dict[str, list[tuple[int, float]]] = {}
+
+    def time(self, frame: int, stamp_ns: int) -> None:
+        if len(self._frames) >= self.every:
+            self.flush()
+        self._frames.append(int(frame))
+        self._stamps.append(int(stamp_ns))
+
+    def add(self, entity: str, value: float | None) -> None:
+        if value is None or not math.isfinite(value):
+            return
+        self._values.setdefault(entity, []).append((len(self._frames) - 1, float(value)))
+
+    def flush(self) -> None:
+        frames = np.asarray(self._frames, dtype=np.int64)
+        stamps = np.asarray(self._stamps, dtype=np.int64).astype("datetime64[ns]")
+        for entity, items in self._values.items():
+            idx = np.fromiter((i for i, _ in items), dtype=np.int64, count=len(items))
+            vals = np.fromiter((v for _, v in items), dtype=np.float64, count=len(items))
+            self.rec.send_columns(
+                entity,
+                indexes=[
+                    rr.TimeColumn(FRAME_TIMELINE, sequence=frames[idx]),
+                    rr.TimeColumn(ROS_TIME_TIMELINE, timestamp=stamps[idx]),
+                ],
+                columns=rr.Scalars.columns(scalars=vals),
+            )
+        self._frames, self._stamps, self._values = [], [], {}
+
+
+def display_map(
+    amap: np.ndarray | None, image_size: tuple[int, int], side: int
+) -> np.ndarray | None:
+    """A map smaller than `side` upsampled bilinearly (pixel centres aligned, as the planner's
+    lookup and `CameraModel.scaled` do) to `side` pixels on the image's long side."""
+    if amap is None or max(amap.shape) >= side:
+        return amap
+    w, h = image_size
+    size = (side, max(2, round(side * h / w))) if w >= h else (max(2, round(side * w / h)), side)
+    import cv2
+
+    return np.asarray(
+        cv2.resize(np.asarray(amap, np.float32), size, interpolation=cv2.INTER_LINEAR)
+    )
+
+
+class _Variant:
+    """One logged run inside the file: its entity paths and shown -> computed method names."""
+
+    def __init__(self, name: str | None, subs: Mapping[str, str], trail_step: float) -> None:
+        self.name = name
+        self.paths = EntityPaths.for_variant(name)
+        self.subs = dict(subs)
+        self.trail = PathTrail(trail_step)
+
+    def computed(self, shown: str) -> str:
+        return self.subs.get(shown, shown)
+
+
+class RerunSink:
+    """Logs every FrameResult to one `.rrd` (embedded blueprint, atomic, Ctrl-C safe)."""
+
+    def __init__(self, path: Path, cfg: ReplayConfig) -> None:
+        self.path = Path(path)
+        self.cfg = cfg
+        self.rcfg = cfg.rerun
+        self.sink: RrdSink | None = None
+        self.variants: list[_Variant] = []
+        self.contents: RunContents | None = None
+        self.info: RunInfo | None = None
+        self.series: _ScalarBatch | None = None
+        self._obstacles_logged = False
+        self._image_scale_logged = False
+        self._xy_min = np.full(2, np.inf)
+        self._xy_max = np.full(2, -np.inf)
+
+    # setup ----------------------------------------------------------------------------------
+    def _contents(
+        self, info: RunInfo, center: tuple[float, float] | None, height: float
+    ) -> RunContents:
+        shown = list(self.cfg.methods.run)
+        maps = set(info.maps)
+        panels = [
+            CameraPanel(k, m if m in shown else None)
+            for k, m in self.rcfg.panels
+            if k in maps or any(k in v for v in info.variants.values())
+        ]
+        pairs = [f"{a}_vs_{b}" for a, b in self.cfg.agreement_pairs if a in maps and b in maps]
+        return RunContents(
+            panels=panels,
+            methods=shown,
+            has_human=True,
+            cost_terms=COST_TERMS,
+            agreement_pairs=pairs,
+            agreement_measures=MEASURES,
+            error_metrics=("dv", "dw", "frechet"),
+            latency_stages=LATENCY_STAGES,
+            has_world=True,
+            variants=list(self.cfg.run_variants),
+            world_center=center,
+            world_height=height,
+        )
+
+    def open(self, info: RunInfo) -> None:
+        self.info = info
+        names: list[str | None] = list(self.cfg.run_variants) or [None]
+        self.variants = [
+            _Variant(v, self.cfg.variants[v] if v else {}, self.rcfg.trail_step_m) for v in names
+        ]
+        self.contents = self._contents(info, None, 25.0)
+        rec_id = (
+            info.recording_id if self.cfg.run_variants else f"{info.recording_id}-{self.cfg.name}"
+        )
+        self.sink = RrdSink(
+            self.path,
+            recording_id=rec_id,
+            recording_name=f"{self.cfg.name}: {Path(info.recording).name}",
+            blueprint=build_blueprint(self.contents),
+        )
+        self.sink.open()
+        rec = self.sink.rec
+        self.series = _ScalarBatch(rec)
+        log_world_axes(rec)
+        robot = self.cfg.methods.planners[next(iter(self.cfg.methods.planners))].robot
+        text = summary_markdown({}, title=f"{self.cfg.name}: replaying…", notes=list(info.notes))
+        for var in self.variants:
+            log_robot_body(rec, var.paths.robot_body, robot.length, robot.width)
+            log_series_styles(rec, var.paths, self.contents)
+            log_summary(rec, var.paths.summary, text)
+
+    # per frame ------------------------------------------------------------------------------
+    def _image(self, r: FrameResult) -> bytes | np.ndarray:
+        img = r.frame.image
+        if self.rcfg.image == "recorded" and img.encoded is not None and img.format == "jpeg":
+            return img.encoded
+        rgb = img.rgb()
+        s = self.rcfg.image_scale
+        if s < 1.0:
+            import cv2
+
+            size = (max(1, round(rgb.shape[1] * s)), max(1, round(rgb.shape[0] * s)))
+            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        return encode_jpeg(rgb, self.rcfg.jpeg_quality)
+
+    def write(self, r: FrameResult) -> None:
+        assert self.sink is not None
+        sink, rec, rc = self.sink, self.sink.rec, self.rcfg
+        sink.set_time(r.index, r.stamp_ns)
+        assert self.series is not None
+        series = self.series
+        series.time(r.index, r.stamp_ns)
+        image = self._image(r)
+        if not self._image_scale_logged and self.rcfg.image == "jpeg" and self.rcfg.image_scale < 1:
+            import rerun as rr
+
+            s = 1.0 / self.rcfg.image_scale
+            for var in self.variants:  # the small image is scaled up to the camera's pixels
+                rec.log(var.paths.camera_image, rr.Transform3D(scale=[s, s, 1.0]), static=True)
+        self._image_scale_logged = True
+        size = r.image_size
+        step = r.step
+        plans = step.plans
+        gt = r.frame.ground_truth
+        world_goal = None
+        if r.frame.goal is not None:
+            world_goal = (r.frame.goal.x, r.frame.goal.y)
+        elif r.pose is not None:
+            world_goal = tuple(to_world_frame(r.goal, r.pose))
+        scan_pts = r.frame.scan.points() if r.frame.scan is not None else None
+        uv = valid = None
+        if len(r.human_future):
+            uv, valid = r.camera.project_ground(r.human_future)
+        if r.pose is not None:
+            self._xy_min = np.minimum(self._xy_min, r.pose[:2])
+            self._xy_max = np.maximum(self._xy_max, r.pose[:2])
+        if gt is not None and gt.obstacles and not self._obstacles_logged:
+            for var in self.variants:
+                log_obstacles(rec, var.paths.obstacles, gt.obstacles)
+            self._obstacles_logged = True
+
+        for var in self.variants:
+            p = var.paths
+            log_camera_image(rec, p.camera_image, image)
+            assert self.contents is not None
+            for panel in self.contents.panels:
+                key = var.computed(panel.map_key)
+                if key == VLM_MAP:
+                    vlm = step.vlm
+                    if sink.changed(
+                        p.attention(key), None if vlm is None else (vlm.scores, vlm.stale)
+                    ):
+                        log_attention_overlay(
+                            rec,
+                            p.attention(panel.map_key),
+                            None if vlm is None else vlm.map,
+                            size,
+                            alpha_max=rc.alpha_max,
+                            stale=bool(vlm is not None and vlm.stale),
+                        )
+                else:
+                    log_attention_overlay(
+                        rec,
+                        p.attention(panel.map_key),
+                        step.maps.get(key),
+                        size,
+                        alpha_max=rc.alpha_max,
+                    )
+                if panel.method is not None:
+                    plan = plans.get(var.computed(panel.method))
+                    log_candidates_2d(
+                        rec,
+                        p.camera_plan(panel.method),
+                        None if plan is None else thin_plan(plan, rc.max_candidates),
+                        max_points=rc.candidate_points,
+                    )
+            log_polyline_2d(rec, p.camera_human_future, uv, valid)
+
+            # top-down
+            if r.pose is not None:
+                log_robot_pose(rec, p.robot, r.pose)
+                var.trail.add(r.pose.x, r.pose.y)
+                log_polyline_3d(rec, p.world_path("human"), var.trail.points)
+            log_scan(rec, p.scan, scan_pts, max_points=rc.scan_points)
+            log_polyline_3d(rec, p.world_human_future, r.human_future)
+            if gt is not None:
+                log_people(rec, p.people, gt.people)
+            if world_goal is not None and sink.changed(p.goal, np.round(world_goal, 2)):
+                log_goal(rec, p.goal, world_goal)
+            for shown in self.contents.methods:
+                comp = var.computed(shown)
+                plan = plans.get(comp)
+                mf = r.methods.get(comp)
+                base = p.world_plan(shown)
+                if plan is None or mf is None:
+                    log_candidates_3d(rec, base, None)
+                    continue
+                log_candidates_3d(
+                    rec,
+                    base,
+                    thin_plan(plan, rc.world_max_candidates),
+                    max_points=rc.candidate_points,
+                    show_all=shown == rc.world_candidates_method,
+                )
+                series.add(p.plot_v(shown), mf.command.v)
+                series.add(p.plot_w(shown), mf.command.w)
+                for t in COST_TERMS:
+                    series.add(p.plot_cost(shown, t), mf.terms.get(t))
+                series.add(p.plot_error(shown, "dv"), mf.dv)
+                series.add(p.plot_error(shown, "dw"), mf.dw)
+                series.add(p.plot_error(shown, "frechet"), mf.frechet)
+            if r.human is not None:
+                series.add(p.plot_v("human"), r.human.v)
+                series.add(p.plot_w("human"), r.human.w)
+            for pair in self.contents.agreement_pairs:
+                a, b = pair.split("_vs_")
+                key = f"agreement/{var.computed(a)}_vs_{var.computed(b)}"
+                for m in MEASURES:
+                    series.add(p.plot_agreement(pair, m), r.columns.get(f"{key}/{m}"))
+            for stage in LATENCY_STAGES:
+                series.add(p.plot_latency(stage), r.columns.get(f"latency/{stage}"))
+            for kind, text in r.events:
+                method = text.split(":", 1)[0]
+                if method in {var.computed(m) for m in self.contents.methods}:
+                    log_bookmark(rec, p.bookmarks, f"{kind}: {text}")
+
+    # end ------------------------------------------------------------------------------------
+    def _variant_marks(self, var: _Variant, marks: list[Bookmark]) -> list[Bookmark]:
+        assert self.contents is not None
+        mine = {var.computed(m) for m in self.contents.methods} | {
+            var.computed(k) for k in (panel.map_key for panel in self.contents.panels)
+        }
+        return [b for b in marks if b.metric.split("/", 1)[0] in mine]
+
+    def _summary_text(self, var: _Variant, summary: RunSummary) -> str:
+        assert self.contents is not None and self.info is not None
+        keep: dict[str, dict[str, object]] = {}
+        for shown in self.contents.methods:
+            comp = var.computed(shown)
+            for metric in ("dv", "dw", "frechet"):
+                s = summary.summary.get(f"{comp}/{metric}")
+                if s is not None:
+                    label = shown if comp == shown else f"{shown} (= {comp})"
+                    keep[f"{label} {metric}"] = s
+        for pair in self.contents.agreement_pairs:
+            a, b = pair.split("_vs_")
+            for m in ("cosine", "ssim"):
+                s = summary.summary.get(f"agreement/{var.computed(a)}_vs_{var.computed(b)}/{m}")
+                if s is not None:
+                    keep[f"{pair} {m}"] = s
+        for stage in ("models", "plan", "total"):
+            s = summary.summary.get(f"latency/{stage}")
+            if s is not None:
+                keep[f"latency {stage} (ms)"] = s
+        title = f"{self.cfg.name}" + (f" / {var.name}" if var.name else "")
+        notes = [
+            f"status: {summary.status}, {summary.frames} frames, {summary.duration_s:.1f} s of "
+            f"recording, {summary.fps:.1f} frames/s",
+            *self.info.notes,
+            "bookmarks: see the bookmarks tab (and metrics.json)",
+        ]
+        return summary_markdown(keep, title=title, notes=notes)
+
+    def close(self, status: RunStatus, summary: RunSummary) -> None:
+        if self.sink is None:
+            return
+        sink, rec = self.sink, self.sink.rec
+        if self.series is not None:
+            self.series.flush()
+        if self.contents is not None and np.all(np.isfinite(self._xy_min)):
+            c = (self._xy_min + self._xy_max) / 2
+            extent = float(np.max(self._xy_max - self._xy_min)) + 8.0
+            bp = build_blueprint(
+                self._contents(self.info, (float(c[0]), float(c[1])), max(10.0, 1.2 * extent))  # type: ignore[arg-type]
+            )
+            sink.send_blueprint(bp)
+        for var in self.variants:
+            if status != "complete" and sink.last_frame is not None:
+                log_bookmark(
+                    rec,
+                    var.paths.bookmarks,
+                    f"run {status} after frame {sink.last_frame}",
+                    level="ERROR",
+                )
+            log_bookmarks(rec, var.paths.bookmarks, self._variant_marks(var, summary.bookmarks))
+            log_summary(rec, var.paths.summary, self._summary_text(var, summary))
+        final = sink.close(status)
+        summary.paths["rrd"] = str(final)
+        self.sink = None

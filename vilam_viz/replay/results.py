@@ -1,0 +1,419 @@
+"""Per-frame results of a replay, and the run directory's record of them.
+
+`FrameResult` is what the engine hands to every sink at each frame. `RunRecorder` is the sink
+that keeps what `metrics.json` and `vilam-viz export` need, with flat memory: one line per frame
+in `frames.jsonl` (scalars, commands, chosen rollouts in the world frame, people), the image and
+every map once per `export.keyframe_every_s` in `keyframes/`, the world's static ground truth in
+`world.json`, and at the end `metrics.json` (summaries with mean, median and worst frames, and
+the failure bookmarks). Every file is written under a temporary name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.config import atomic_write_text
+from vilam_viz.metrics import Bookmark, FrameTable, json_safe
+from vilam_viz.recording.frame import Frame
+from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.methods import StepResult
+from vilam_viz.types import Pose2D, Twist2D
+
+__all__ = [
+    "FRAMES_NAME",
+    "KEYFRAMES_DIR",
+    "METRICS_NAME",
+    "WORLD_NAME",
+    "FrameResult",
+    "MethodFrame",
+    "RunInfo",
+    "RunRecorder",
+    "RunStatus",
+    "RunSummary",
+    "keyframe_indices",
+    "read_frames",
+    "read_keyframe",
+]
+
+log = logging.getLogger(__name__)
+
+METRICS_NAME = "metrics.json"
+FRAMES_NAME = "frames.jsonl"
+WORLD_NAME = "world.json"
+KEYFRAMES_DIR = "keyframes"
+FORMAT = "vilam-viz/replay-run"
+FORMAT_VERSION = 1
+
+RunStatus = Literal["complete", "interrupted", "failed"]
+
+
+@dataclass(frozen=True)
+class MethodFrame:
+    """One method at one frame: its command, the chosen candidate and how it compares."""
+
+    command: Twist2D
+    chosen: int  # -1: no admissible candidate (the command is a braking stop)
+    rollout: np.ndarray | None  # (T, 3) robot-frame chosen rollout, None without a choice
+    times: np.ndarray  # (T,) rollout times, s
+    terms: dict[str, float]  # cost terms of the chosen candidate (β-weighted names) + total
+    admissible: float  # share of admissible candidates
+    dv: float | None  # |Δv| against the human's command
+    dw: float | None  # |Δω|
+    frechet: float | None  # chosen rollout vs the human's actual path over the same horizon
+
+
+@dataclass
+class FrameResult:
+    """Everything computed at one frame (what sinks log or store)."""
+
+    index: int
+    stamp_ns: int
+    time_s: float  # since the first replayed frame
+    frame: Frame  # for the recorded image bytes, scan and ground truth
+    camera: CameraModel
+    pose: Pose2D | None
+    human: Twist2D | None  # the human's (teleop) command held at this frame
+    human_future: np.ndarray  # (M, 2) where the recorded robot went next (robot frame), over
+    #                           rerun.human_future_s for display; Fréchet uses each plan's times
+    human_future_times: np.ndarray  # (M,) s after this frame
+    goal: np.ndarray  # (2,) the planners' goal, robot frame
+    goal_source: str  # "recorded", "future" or "ahead"
+    step: StepResult
+    methods: dict[str, MethodFrame | None]  # None: the method's map was unavailable
+    columns: dict[str, float | None]  # the flat per-frame metrics (metrics.json's keys)
+    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, text) live bookmarks
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(W, H) of the camera image."""
+        return (self.camera.width, self.camera.height)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What a run is, known before its first frame."""
+
+    name: str
+    recording: str
+    recording_id: str
+    methods: Sequence[str]  # computed methods
+    maps: Sequence[str]
+    variants: Mapping[str, Mapping[str, str]]  # variant -> {shown method: computed method}
+    notes: Sequence[str]  # what is real and what is a stand-in
+    vlm_source: str
+    has_ground_truth: bool
+    config: ReplayConfig
+
+
+@dataclass
+class RunSummary:
+    """How a run ended, with its summaries and bookmarks (what `metrics.json` holds)."""
+
+    status: RunStatus
+    frames: int
+    duration_s: float  # recording time covered
+    wall_s: float
+    summary: dict[str, dict[str, Any]]
+    bookmarks: list[Bookmark]
+    paths: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.wall_s if self.wall_s > 0 else 0.0
+
+    def mean(self, column: str) -> float | None:
+        s = self.summary.get(column)
+        return None if s is None else s.get("mean")
+
+
+def _round(a: Any, nd: int = 3) -> Any:
+    return json_safe(np.round(np.asarray(a, dtype=np.float64), nd))
+
+
+def keyframe_name(index: int) -> str:
+    return f"{index:06d}"
+
+
+class RunRecorder:
+    """Writes the run directory's per-frame record and, at `finish`, `metrics.json`."""
+
+    def __init__(self, out_dir: Path, cfg: ReplayConfig) -> None:
+        self.out_dir = Path(out_dir)
+        self.cfg = cfg
+        self.table = FrameTable()
+        self.info: RunInfo | None = None
+        self._fh: io.TextIOWrapper | None = None
+        self._tmp = self.out_dir / f".{FRAMES_NAME}.{os.getpid()}.tmp"
+        self._last_key_ns: int | None = None
+        self._inadmissible_since: dict[str, tuple[int, int]] = {}
+        self.inadmissible_runs: list[Bookmark] = []
+        self._world_written = False
+        self._t0 = time.perf_counter()
+        self._first_ns: int | None = None
+        self._last_ns: int | None = None
+        self.keyframes: list[int] = []
+
+    def open(self, info: RunInfo) -> None:
+        self.info = info
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / KEYFRAMES_DIR).mkdir(exist_ok=True)
+        self._fh = open(self._tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed in finish)
+        self._t0 = time.perf_counter()
+
+    # per frame ------------------------------------------------------------------------------
+    def write(self, r: FrameResult) -> None:
+        assert self._fh is not None, "RunRecorder.open was not called"
+        if self._first_ns is None:
+            self._first_ns = r.stamp_ns
+        self._last_ns = r.stamp_ns
+        self.table.add(r.index, r.stamp_ns, r.columns)
+        self._track_inadmissible(r)
+        if not self._world_written:
+            self._write_world(r)
+        if self._last_key_ns is None or r.stamp_ns - self._last_key_ns >= round(
+            self.cfg.export.keyframe_every_s * 1e9
+        ):
+            self._write_keyframe(r)
+            self._last_key_ns = r.stamp_ns
+        self._fh.write(json.dumps(self._line(r), separators=(",", ":")) + "\n")
+
+    def _line(self, r: FrameResult) -> dict[str, Any]:
+        k = self.cfg.export.rollout_points
+        methods: dict[str, Any] = {}
+        for m, mf in r.methods.items():
+            if mf is None:
+                methods[m] = None
+                continue
+            world = None
+            if mf.rollout is not None and r.pose is not None:
+                from vilam_viz.metrics import to_world_frame
+
+                idx = np.unique(np.round(np.linspace(0, len(mf.rollout) - 1, k)).astype(int))
+                world = _round(to_world_frame(mf.rollout[idx, :2], r.pose))
+            methods[m] = {"command": _round(mf.command, 4), "chosen": mf.chosen, "rollout": world}
+        gt = r.frame.ground_truth
+        vlm = r.step.vlm
+        return {
+            "frame": r.index,
+            "stamp_ns": r.stamp_ns,
+            "time_s": round(r.time_s, 6),
+            "pose": None if r.pose is None else _round(r.pose, 4),
+            "human": None if r.human is None else _round(r.human, 4),
+            "goal": _round(r.goal, 3),
+            "goal_source": r.goal_source,
+            "methods": methods,
+            "vlm": None
+            if vlm is None
+            else {
+                "scores": _round(vlm.scores, 4),
+                "age_s": round(vlm.age_s, 4),
+                "stale": vlm.stale,
+            },
+            "people": None
+            if gt is None
+            else [[p.id, round(p.x, 3), round(p.y, 3)] for p in gt.people],
+            "metrics": json_safe(r.columns),
+        }
+
+    def _track_inadmissible(self, r: FrameResult) -> None:
+        """Runs of frames where a method had no admissible candidate (bookmarked at their start)."""
+        for m, mf in r.methods.items():
+            none = mf is not None and mf.chosen < 0
+            if none and m not in self._inadmissible_since:
+                self._inadmissible_since[m] = (r.index, r.stamp_ns)
+            elif not none and m in self._inadmissible_since:
+                self._close_inadmissible(m, r.index - 1)
+        self._last_index = r.index
+
+    def _close_inadmissible(self, method: str, last: int) -> None:
+        start, stamp = self._inadmissible_since.pop(method)
+        t0 = self._first_ns or stamp
+        n = last - start + 1
+        self.inadmissible_runs.append(
+            Bookmark(
+                frame=start,
+                stamp_ns=stamp,
+                time_s=(stamp - t0) * 1e-9,
+                kind="all_inadmissible",
+                metric=f"{method}/admissible",
+                value=float(n),
+                text=f"all_inadmissible: every {method} candidate inadmissible for {n} frame(s) "
+                f"from frame {start} (t = {(stamp - t0) * 1e-9:.2f} s)",
+            )
+        )
+
+    def _write_world(self, r: FrameResult) -> None:
+        gt = r.frame.ground_truth
+        cam = r.camera
+        world = {
+            "format": FORMAT,
+            "camera": {
+                "width": cam.width,
+                "height": cam.height,
+                "K": cam.K.tolist(),
+                "R": cam.R.tolist(),
+                "t": cam.t.tolist(),
+            },
+            "goal_world": None
+            if r.frame.goal is None
+            else [round(r.frame.goal.x, 4), round(r.frame.goal.y, 4)],
+            "obstacles": []
+            if gt is None
+            else [
+                {"id": o.id, "kind": o.kind, "polygon": [list(p) for p in o.polygon]}
+                for o in gt.obstacles
+            ],
+            "scenario": None if gt is None else gt.scenario,
+        }
+        atomic_write_text(self.out_dir / WORLD_NAME, json.dumps(json_safe(world), indent=1))
+        self._world_written = True
+
+    def _write_keyframe(self, r: FrameResult) -> None:
+        """The recorded image (its own bytes, or a JPEG of the pixels) and every map."""
+        from vilam_viz.figures.io import atomic_write_bytes
+
+        base = self.out_dir / KEYFRAMES_DIR / keyframe_name(r.index)
+        img = r.frame.image
+        data = img.encoded if img.encoded is not None and img.format == "jpeg" else None
+        if data is None:
+            import cv2
+
+            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img.rgb(), cv2.COLOR_RGB2BGR))
+            data = bytes(buf) if ok else b""
+        atomic_write_bytes(base.with_suffix(".jpg"), bytes(data))
+        arrays: dict[str, np.ndarray] = {
+            "frame": np.array(r.index),
+            "stamp_ns": np.array(r.stamp_ns),
+        }
+        arrays.update({f"map_{k}": np.asarray(v, dtype=np.float32) for k, v in r.step.maps.items()})
+        if r.step.vlm is not None:
+            arrays["vlm_image"] = np.asarray(r.step.vlm.map, dtype=np.float32)
+            arrays["vlm_stale"] = np.array(r.step.vlm.stale)
+        buf_np = io.BytesIO()
+        np.savez_compressed(buf_np, **arrays)  # type: ignore[arg-type]
+        atomic_write_bytes(base.with_suffix(".npz"), buf_np.getvalue())
+        self.keyframes.append(r.index)
+
+    # end ------------------------------------------------------------------------------------
+    def bookmarks(self) -> list[Bookmark]:
+        """Worst frames per method and kind (command disagreement, student missed the VLM
+        target) plus the starts of all-inadmissible runs, in frame order."""
+        cfg = self.cfg.bookmarks
+        specs: list[tuple[str, str, float | None]] = []
+        for name in self.table.names:
+            if name.endswith("/cmd_error"):
+                specs.append((name, "command_disagreement", cfg.command_threshold))
+            elif name.endswith("/missed_vlm"):
+                specs.append((name, "student_missed_target", cfg.missed_threshold))
+        marks = self.table.bookmarks(specs, k=cfg.per_kind)
+        return sorted([*marks, *self.inadmissible_runs], key=lambda b: (b.frame, b.kind))
+
+    def finish(self, status: RunStatus) -> RunSummary:
+        """Close frames.jsonl, write metrics.json; returns the summary (also on interruption)."""
+        for m in list(self._inadmissible_since):
+            self._close_inadmissible(m, getattr(self, "_last_index", 0))
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+            os.replace(self._tmp, self.out_dir / FRAMES_NAME)
+        wall = time.perf_counter() - self._t0
+        summary = self.table.summarize(
+            k=self.cfg.metrics.worst_k,
+            worse={n: "low" for n in self.table.names if n.endswith("/admissible")},
+        )
+        marks = self.bookmarks()
+        duration = (
+            0.0
+            if self._first_ns is None or self._last_ns is None
+            else (self._last_ns - self._first_ns) * 1e-9
+        )
+        result = RunSummary(
+            status=status,
+            frames=len(self.table),
+            duration_s=duration,
+            wall_s=wall,
+            summary=summary,
+            bookmarks=marks,
+        )
+        self.write_metrics(result)
+        return result
+
+    def write_metrics(self, result: RunSummary) -> None:
+        info = self.info
+        doc: dict[str, Any] = {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "name": self.cfg.name,
+            "status": result.status,
+            "recording": None if info is None else info.recording,
+            "recording_id": None if info is None else info.recording_id,
+            "frames": result.frames,
+            "duration_s": result.duration_s,
+            "wall_s": result.wall_s,
+            "frames_per_s": result.fps,
+            "methods": [] if info is None else list(info.methods),
+            "maps": [] if info is None else list(info.maps),
+            "variants": {} if info is None else {k: dict(v) for k, v in info.variants.items()},
+            "vlm_source": None if info is None else info.vlm_source,
+            "notes": [] if info is None else list(info.notes),
+            "summary": result.summary,
+            "bookmarks": [b.to_dict() for b in result.bookmarks],
+            "keyframes": self.keyframes,
+            "files": dict(result.paths),
+        }
+        atomic_write_text(
+            self.out_dir / METRICS_NAME, json.dumps(json_safe(doc), indent=1, allow_nan=False)
+        )
+
+
+# -- reading a run back (export, compare) ---------------------------------------------------
+
+
+def read_frames(run_dir: Path) -> list[dict[str, Any]]:
+    """Every line of `frames.jsonl` (a line cut by a crash is skipped)."""
+    path = Path(run_dir) / FRAMES_NAME
+    out = []
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                log.warning("%s: skipped an unreadable line", path)
+    return out
+
+
+def keyframe_indices(run_dir: Path) -> list[int]:
+    d = Path(run_dir) / KEYFRAMES_DIR
+    return sorted(int(p.stem) for p in d.glob("*.npz") if p.stem.isdigit())
+
+
+def read_keyframe(run_dir: Path, index: int) -> tuple[np.ndarray, dict[str, np.ndarray], bool]:
+    """(RGB image, maps by key with 'vlm' at image scale where present, VLM target stale)."""
+    import cv2
+
+    base = Path(run_dir) / KEYFRAMES_DIR / keyframe_name(index)
+    bgr = cv2.imread(str(base.with_suffix(".jpg")), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise OSError(f"{base.with_suffix('.jpg')}: unreadable keyframe image")
+    with np.load(base.with_suffix(".npz")) as z:
+        maps = {k[4:]: z[k] for k in z.files if k.startswith("map_")}
+        if "vlm_image" in z.files:
+            maps["vlm"] = z["vlm_image"]
+        stale = bool(z["vlm_stale"]) if "vlm_stale" in z.files else False
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), maps, stale
+
+
+def finite_or_none(v: float | None) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
