@@ -331,11 +331,14 @@ def _load_student(name: str, teacher: VanpModel, cfg: ModelsConfig) -> tuple[Van
 
 
 def build_attention(
-    cfg: ModelsConfig, students: Sequence[str]
+    cfg: ModelsConfig, students: Sequence[str], *, include_teacher: bool = True
 ) -> tuple[StreamingAttention, dict[str, MapKind], list[str]]:
     """The teacher and the named students in one streaming wrapper (shared ResNet stages run
     once, one backbone pass per frame thanks to the feature cache), which map each provides,
-    and a note per model saying what it is."""
+    and a note per model saying what it is.
+
+    `include_teacher=False` (students only; the teacher is still loaded, as their base) leaves
+    the teacher out of the stream, so a closed-loop episode of one student runs one model."""
     import torch
 
     from vilam_viz.models import StreamingAttention
@@ -352,6 +355,8 @@ def build_attention(
         models[name], note = _load_student(name, teacher, cfg)
         kinds[name] = cfg.students[name].map
         notes.append(note)
+    if not include_teacher and students:
+        del models[TEACHER_MAP], kinds[TEACHER_MAP]
     return StreamingAttention(models, use_cache=cfg.use_cache), kinds, notes
 
 
@@ -413,12 +418,15 @@ class MethodStack:
         extra_maps: Sequence[str] = (),
         vlm_source: Literal["oracle", "cache", "none"] | None = None,
         vlm_latency_s: float = 0.0,
+        needed_maps_only: bool = False,
     ) -> MethodStack:
         """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
         the teacher and students shown in the viewer even without a planner).
 
         `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
-        whether the frames carry ground truth: `resolve_vlm_source`).
+        whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs
+        only the models whose maps the methods use (closed-loop evaluation: a student's episode
+        does not run the teacher too).
         """
         run = list(methods.run if run is None else run)
         unknown = [m for m in run if m not in methods.specs]
@@ -431,7 +439,9 @@ class MethodStack:
         attention: StreamingAttention | None = None
         kinds: dict[str, MapKind] = {}
         if students or TEACHER_MAP in keys:
-            attention, kinds, notes = build_attention(models, students)
+            attention, kinds, notes = build_attention(
+                models, students, include_teacher=not needed_maps_only or TEACHER_MAP in keys
+            )
         source = vlm_source or vlm.source
         provider = None
         if source == "auto":
@@ -464,6 +474,12 @@ class MethodStack:
     @property
     def methods(self) -> list[str]:
         return list(self.planners)
+
+    @property
+    def needs_image(self) -> bool:
+        """Whether a step reads the observation's pixels (only the models do; the VLM oracle reads
+        ground truth and the planners only the camera model), so a caller can skip rendering."""
+        return self.attention is not None
 
     @property
     def map_keys(self) -> list[str]:
