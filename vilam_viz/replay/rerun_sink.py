@@ -413,7 +413,8 @@ class RerunSink:
             )
             sink.send_blueprint(bp)
         for var in self.variants:
-            if status != "complete" and sink.last_frame is not None:
+            if status != "complete" and sink.last_frame is not None and var.name:
+                # (RrdSink notes it at the top-level /bookmarks, outside the variants' views)
                 log_bookmark(
                     rec,
                     var.paths.bookmarks,

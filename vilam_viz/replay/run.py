@@ -63,10 +63,10 @@ def replay_recording(
     if not recording.exists():
         raise ReplayError(f"{recording}: no such recording")
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(cfg, out_dir / CONFIG_NAME)
     with open_recording(recording, cfg.recording) as rec:
         first, frames = require_frames(recording, rec.frames())
+        out_dir.mkdir(parents=True, exist_ok=True)  # only once the recording reads
+        dump_config(cfg, out_dir / CONFIG_NAME)
         has_gt = first.ground_truth is not None
         source = resolve_vlm_source(cfg.vlm, has_gt)
         notes: list[str] = []

@@ -1,0 +1,107 @@
+"""Inputs shared by the replay and CLI tests: a short synthetic recording and tiny models.
+
+The recording is written once per test session (under pytest's session base folder) by the
+project's own simulator and RecordingWriter; the models are a tiny VANP (random weights) with
+untrained students, so a replay of the whole recording takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from vilam_viz.config import validate_config
+from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.sim import generate_recording
+from vilam_viz.sim.config import ScenarioConfig
+
+DURATION_S = 4.0  # 41 frames at 10 Hz
+
+TINY_MODEL = {
+    "model": {
+        "backbone": {"depth": 18, "width": 8, "zero_init_residual": False},
+        "feature_size": 32,
+        "history": {"nhead": 2, "dim_feedforward": 64, "num_layers": 1, "dropout": 0.0},
+        "action": {"d_model": 16, "nhead": 2, "dim_feedforward": 32, "num_layers": 1},
+        "projector": {"hidden_dim": 32, "out_dim": 32},
+        "inference": {"precision": "float32", "channels_last": False},
+    }
+}
+
+
+def crossing_world() -> ScenarioConfig:
+    """A paved square: the robot at the origin facing +x, the goal 10 m ahead, a crate beside
+    the path and one person crossing 5 m ahead from the left right away."""
+    return ScenarioConfig.model_validate(
+        {
+            "name": "replaytest",
+            "bounds": (-3.0, 14.0, -6.0, 6.0),
+            "start": {"x": 0.0, "y": 0.0, "yaw": 0.0},
+            "goal": {"x": 10.0, "y": 0.0},
+            "ground_default": "paving",
+            "obstacles": [{"kind": "box", "x": 4.0, "y": -1.6}],
+            "people": [
+                {
+                    "state": "walking",
+                    "path": [{"x": 5.0, "y": 3.5}, {"x": 5.0, "y": -5.0}],
+                    "speed": 1.0,
+                    "start_delay_s": 0.0,
+                }
+            ],
+            "lidar": {"noise_std": 0.0},
+        }
+    )
+
+
+def short_recording(base: Path) -> Path:
+    """The 4 s crossing recording (ROS 1 bag), generated once into `base`."""
+    path = Path(base) / "replay_crossing.bag"
+    if not path.exists():
+        generate_recording(crossing_world(), 0, path, "ros1", duration_s=DURATION_S)
+    return path
+
+
+def tiny_preset(base: Path) -> Path:
+    path = Path(base) / "tiny_models.yaml"
+    if not path.exists():
+        path.write_text(yaml.safe_dump(TINY_MODEL), encoding="utf-8")
+    return path
+
+
+def tiny_config(base: Path, **over: Any) -> ReplayConfig:
+    """A ReplayConfig with the tiny random teacher and untrained students (stand-ins)."""
+    data: dict[str, Any] = {
+        "name": "test",
+        "models": {"teacher": {"preset": str(tiny_preset(base))}},
+        "vlm": {"source": "oracle", "every_s": 0.25, "max_age_s": 0.15},
+    }
+    for k, v in over.items():
+        data[k] = v
+    return validate_config(ReplayConfig, data, "test config")
+
+
+def tiny_config_file(base: Path, **over: Any) -> Path:
+    """The same as a YAML file for the CLI."""
+    path = Path(base) / "tiny_replay.yaml"
+    path.write_text(
+        yaml.safe_dump(tiny_config(base, **over).model_dump(mode="json")), encoding="utf-8"
+    )
+    return path
+
+
+def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """`vilam-viz ARGS` in a subprocess, as a user runs it (one torch thread: tiny models)."""
+    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "vilam_viz", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=Path(__file__).resolve().parents[2],
+    )

@@ -1,0 +1,242 @@
+"""The replay's .rrd read back: entities per frame, candidates at the camera's pixels, ablations
+on one timeline, an interrupted run still a valid file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from tests.replay.conftest import Run
+from tests.replay.fixtures import DURATION_S, tiny_config
+from tests.viz.rrd import entity_paths, rows, verify
+from vilam_viz.replay.rerun_sink import thin_plan
+from vilam_viz.replay.run import replay_recording
+from vilam_viz.viz.log_camera import decimate_indices
+
+N_FRAMES = round(DURATION_S * 10) + 1
+
+
+def _temporal(r: dict[str, list], component: str) -> list:
+    """The values of `component` per logged row (None where the row was a Clear)."""
+    return r.get(component, [None] * len(r.get("frame", [])))
+
+
+def test_rrd_is_valid_and_complete(single_run: Run) -> None:
+    rrd = single_run.out / "replay.rrd"
+    assert single_run.summary.status == "complete"
+    assert single_run.summary.frames == N_FRAMES
+    assert verify(rrd).returncode == 0, verify(rrd).stderr
+    reader = RrdReader(str(rrd))
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) >= 1  # the layout is embedded (re-sent at the end, centred)
+
+
+@pytest.mark.parametrize(
+    "entity",
+    [
+        "/camera/image",
+        "/camera/attention/teacher",
+        "/camera/attention/vilam",
+        "/camera/human_future",
+        "/camera/plan/vanp/candidates",
+        "/camera/plan/vanp/chosen",
+        "/camera/plan/vlm_online/candidates",
+        "/camera/plan/vilam/candidates",
+        "/camera/plan/vilam/inadmissible",
+        "/world/robot",
+        "/world/robot/scan",
+        "/world/robot/plan/vilam/candidates",
+        "/world/robot/plan/dwa_lidar/chosen",
+        "/world/robot/human_future",
+        "/world/people",
+        "/world/path/human",
+    ],
+)
+def test_one_row_per_replayed_frame(single_run: Run, entity: str) -> None:
+    r = rows(single_run.out / "replay.rrd", entity)
+    assert r["frame"] == list(range(N_FRAMES)), entity
+
+
+def test_series_have_a_value_per_frame(single_run: Run) -> None:
+    rrd = single_run.out / "replay.rrd"
+    for entity in (
+        "/plots/v/vilam",
+        "/plots/w/human",
+        "/plots/latency/models",
+        "/plots/cost/vanp/soc",
+    ):
+        r = rows(rrd, entity)
+        assert r["frame"] == list(range(N_FRAMES)), entity
+    # logged values are the per-frame results
+    v = rows(rrd, "/plots/v/dwa_lidar")["Scalars:scalars"]
+    want = [res.methods["dwa_lidar"].command.v for res in single_run.results]
+    np.testing.assert_allclose(np.ravel(v), want)
+    agree = rows(rrd, "/plots/agreement/vilam_vs_vlm/cosine")["Scalars:scalars"]
+    cols = [res.columns["agreement/vilam_vs_vlm/cosine"] for res in single_run.results]
+    np.testing.assert_allclose(np.ravel(agree), [c for c in cols if c is not None])
+
+
+def test_vlm_target_logged_when_it_changes_and_marked_stale(single_run: Run) -> None:
+    """Held between annotations: logged again only when the scores or the stale flag change."""
+    r = rows(single_run.out / "replay.rrd", "/camera/attention/vlm")
+    held = [(res.step.vlm.scores, res.step.vlm.stale) for res in single_run.results]
+    changes = [i for i, h in enumerate(held) if i == 0 or h != held[i - 1]]
+    assert r["frame"] == changes
+    stale = [res.step.vlm.stale for res in single_run.results]
+    assert any(stale) and not all(stale)  # every_s 0.25 > max_age_s 0.15 in the test config
+    ages = [res.step.vlm.age_s for res in single_run.results]
+    assert max(ages) < 0.25 + 1e-6 and min(ages) == 0.0
+    # a stale map is drawn at half the alpha (alpha_max 0.6 -> at most 0.3 · 255)
+    alpha = {
+        f: int(np.asarray(img).reshape(-1, 4)[:, 3].max())
+        for f, img in zip(r["frame"], r["Image:buffer"], strict=True)
+    }
+    assert all(a <= 77 for f, a in alpha.items() if stale[f])
+    assert any(a > 77 for f, a in alpha.items() if not stale[f])
+
+
+def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
+    """A plan's drawn candidates and chosen path are its rollouts projected by the camera model."""
+    rrd = single_run.out / "replay.rrd"
+    cand = rows(rrd, "/camera/plan/vanp/candidates")
+    chosen = rows(rrd, "/camera/plan/vanp/chosen")
+    cfg = tiny_config(single_run.out.parent)
+    checked = 0
+    for f in (10, 25, 40):
+        res = single_run.results[f]
+        plan = res.step.plans["vanp"]
+        assert plan is not None and plan.chosen >= 0
+        cam = res.camera
+        # the chosen strip: every rollout pose the camera sees, in order
+        uv, valid = cam.project_ground(plan.trajectories[plan.chosen][:, :2])
+        got = np.concatenate([np.asarray(s) for s in chosen["LineStrips2D:strips"][f]])
+        np.testing.assert_allclose(got, uv[valid], atol=1e-3)
+        # the admissible fan: each drawn point is a projected pose of the thinned candidates
+        thin = thin_plan(plan, cfg.rerun.max_candidates)
+        idx = decimate_indices(thin.pixels.shape[1], cfg.rerun.candidate_points)
+        adm = thin.admissible
+        assert thin.trajectories is not None
+        xy = thin.trajectories[adm][:, idx, :2].reshape(-1, 2)
+        uv_all, ok = cam.project_ground(xy)
+        expected = uv_all[ok]
+        drawn = np.concatenate([np.asarray(s) for s in cand["LineStrips2D:strips"][f]])
+        # runs of a single visible pose are not drawn (a strip needs two points)
+        assert 0.8 * len(expected) <= len(drawn) <= len(expected)
+        d = np.min(np.linalg.norm(drawn[:, None, :] - expected[None, :, :], axis=-1), axis=1)
+        assert d.max() < 1e-3
+        assert ((drawn >= 0) & (drawn <= [cam.width - 1, cam.height - 1])).all()
+        checked += 1
+    assert checked == 3
+
+
+def test_top_down_has_ground_truth_and_the_scan(single_run: Run) -> None:
+    rrd = single_run.out / "replay.rrd"
+    paths = entity_paths(rrd)
+    assert {
+        "/world/obstacles",
+        "/world/goal",
+        "/world/robot/body",
+        "/summary",
+        "/bookmarks",
+    } <= paths
+    people = rows(rrd, "/world/people")["Points3D:positions"]
+    gt0 = single_run.results[0].frame.ground_truth
+    assert gt0 is not None
+    np.testing.assert_allclose(
+        np.asarray(people[0])[0][:2], [gt0.people[0].x, gt0.people[0].y], atol=1e-4
+    )
+    scan = rows(rrd, "/world/robot/scan")["Points3D:positions"]
+    for f in (0, 20):
+        scan_f = single_run.results[f].frame.scan
+        assert scan_f is not None
+        pts = scan_f.points()
+        pts = pts[:: int(np.ceil(len(pts) / 270))]
+        np.testing.assert_allclose(np.asarray(scan[f])[:, :2], pts, atol=1e-4)
+
+
+def test_summary_panel_and_bookmarks(single_run: Run) -> None:
+    rrd = single_run.out / "replay.rrd"
+    doc = rows(rrd, "/summary", static=True)["TextDocument:text"][-1][0]  # the last one wins
+    assert "status: complete, 41 frames" in doc
+    assert "ORACLE" in doc and "RANDOM" in doc and "UNTRAINED" in doc  # stand-ins said so
+    marks = rows(rrd, "/bookmarks")
+    metrics = json.loads((single_run.out / "metrics.json").read_text())
+    listed = {(b["frame"], b["text"]) for b in metrics["bookmarks"]}
+    logged = {(f, t[0]) for f, t in zip(marks["frame"], marks["TextLog:text"], strict=True)}
+    assert listed and listed <= logged
+
+
+def test_variants_share_one_recording_and_timeline(variant_run: Run) -> None:
+    rrd = variant_run.out / "replay.rrd"
+    assert verify(rrd).returncode == 0
+    reader = RrdReader(str(rrd))
+    assert len(reader.recordings()) == 1
+    for v in ("full", "no_history"):
+        r = rows(rrd, f"/runs/{v}/camera/image")
+        assert r["frame"] == list(range(12))
+        assert rows(rrd, f"/runs/{v}/plots/v/vilam")["frame"] == list(range(12))
+    # the no_history run shows the ablation's plan under the name 'vilam'
+    v_nh = np.ravel(rows(rrd, "/runs/no_history/plots/v/vilam")["Scalars:scalars"])
+    want = [res.methods["vilam_no_history"].command.v for res in variant_run.results]
+    np.testing.assert_allclose(v_nh, want)
+    metrics = json.loads((variant_run.out / "metrics.json").read_text())
+    assert metrics["variants"] == {"full": {}, "no_history": {"vilam": "vilam_no_history"}}
+    assert "vilam_no_history/frechet" in metrics["summary"]
+
+
+class _CtrlC:
+    """Raises `exc` from the per-frame callback once `n` frames are done (a Ctrl-C or a crash
+    in the middle of a replay)."""
+
+    def __init__(self, n: int, exc: BaseException) -> None:
+        self.n, self.exc, self.seen = n, exc, 0
+
+    def __call__(self, _result: object) -> None:
+        self.seen += 1
+        if self.seen == self.n:
+            raise self.exc
+
+
+def test_interrupted_replay_leaves_a_valid_file(recording: Path, tmp_path: Path) -> None:
+    """KeyboardInterrupt after 7 frames: a verified .rrd and the metrics of those 7 frames."""
+    out = tmp_path / "run"
+    summary = replay_recording(
+        recording, tiny_config(tmp_path), out, on_frame=_CtrlC(7, KeyboardInterrupt())
+    )
+    assert summary.status == "interrupted" and summary.frames == 7
+    rrd = out / "replay.rrd"
+    assert rrd.exists() and not (out / "replay.incomplete.rrd").exists()
+    res = verify(rrd)
+    assert res.returncode == 0, res.stderr
+    assert rows(rrd, "/camera/image")["frame"] == list(range(7))
+    assert rows(rrd, "/plots/v/vilam")["frame"] == list(range(7))  # batched series flushed
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and metrics["frames"] == 7
+    assert len((out / "frames.jsonl").read_text().splitlines()) == 7
+    texts = [t[0] for t in rows(rrd, "/bookmarks")["TextLog:text"]]
+    assert texts.count("run interrupted after frame 6") == 1
+
+
+def test_failed_replay_keeps_the_partial_file_aside(recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    (out).mkdir()
+    (out / "replay.rrd").write_bytes(b"an earlier run")
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        replay_recording(
+            recording, tiny_config(tmp_path), out, on_frame=_CtrlC(5, RuntimeError("disk on fire"))
+        )
+    assert (out / "replay.rrd").read_bytes() == b"an earlier run"  # never overwritten by a crash
+    partial = out / "replay.incomplete.rrd"
+    assert verify(partial).returncode == 0
+    assert rows(partial, "/camera/image")["frame"] == list(range(5))
+    assert json.loads((out / "metrics.json").read_text())["status"] == "failed"
+
+
+def test_rrd_size_per_frame(single_run: Run) -> None:
+    """The file stays compact (the benchmark prints the figure; this only guards a blow-up)."""
+    kb = (single_run.out / "replay.rrd").stat().st_size / 1024 / N_FRAMES
+    assert kb < 120, f"{kb:.1f} KB/frame"
