@@ -92,9 +92,11 @@ def trajectory_figure(
     goal: Sequence[float] | None = None,
     title: str = "",
     formats: Sequence[str] = ("png", "pdf"),
+    human_label: str | None = None,
 ) -> list[Path]:
     """Top-down world view (x right, y up, metres): each method's driven path (K, 2), the
-    human's path, obstacle footprints by kind, people's tracks and the goal."""
+    human's path, obstacle footprints by kind, people's tracks and the goal. `human_label`
+    names the reference path (default: the recorded human; e.g. the simulator's expert)."""
     fig = _figure(6.0, 5.0)
     ax = fig.add_subplot(1, 1, 1)
     for o in obstacles:
@@ -116,7 +118,14 @@ def trajectory_figure(
         ax.annotate(str(pid), (float(t[-1, 0]), float(t[-1, 1])), fontsize=6)
     if human is not None and len(human):
         h = np.asarray(human)
-        ax.plot(h[:, 0], h[:, 1], "--", color=HUMAN_COLOR, lw=2.0, label=method_label("human"))
+        ax.plot(
+            h[:, 0],
+            h[:, 1],
+            "--",
+            color=HUMAN_COLOR,
+            lw=2.0,
+            label=human_label or method_label("human"),
+        )
     for name, xy in paths.items():
         p = np.asarray(xy)
         if len(p):
