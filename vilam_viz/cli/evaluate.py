@@ -1,0 +1,179 @@
+"""`vilam-viz evaluate`: the paper's table in closed loop on the simulated scenarios (episodes in
+parallel processes, resumable), into a folder with the tables, episodes.jsonl, figures and .rrd."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from vilam_viz.evaluate.config import EvaluateConfig
+    from vilam_viz.evaluate.schedule import EvalSummary
+
+
+def _ints(text: str, option: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError as err:
+        raise ConfigError(
+            f"{option} {text!r}: expected comma-separated numbers, e.g. 1,2,3,4"
+        ) from err
+
+
+def apply_options(
+    cfg: EvaluateConfig,
+    *,
+    scenarios: str | None = None,
+    trials: int | None = None,
+    methods: str | None = None,
+    workers: int | None = None,
+    time_limit: float | None = None,
+    no_rrd: bool = False,
+) -> EvaluateConfig:
+    """Command-line options over the loaded config (validated like `--set`)."""
+    from vilam_viz.config import validate_config
+    from vilam_viz.evaluate.config import EvaluateConfig
+
+    data = cfg.model_dump()
+    if scenarios is not None:
+        data["scenarios"] = _ints(scenarios, "--scenarios")
+    if trials is not None:
+        data["trials"] = trials
+    if methods is not None:
+        data["methods"]["run"] = [m.strip() for m in methods.split(",") if m.strip()]
+    if workers is not None:
+        data["workers"] = workers
+    if time_limit is not None:
+        data["time_limit_s"] = time_limit
+    if no_rrd:
+        data["rerun"]["enabled"] = False
+    return validate_config(EvaluateConfig, data, "command-line options")
+
+
+def run_with_progress(cfg: EvaluateConfig, out: Path) -> EvalSummary:
+    """`run_evaluation` with a rich progress bar (episodes) and one line per finished episode."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from vilam_viz.evaluate.schedule import run_evaluation
+
+    console = Console(stderr=True)
+    progress = Progress(
+        TextColumn("[bold]evaluate"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+    )
+    task = progress.add_task("episodes", total=None)
+
+    def start(total: int, done: int) -> None:
+        if done:
+            console.print(f"[dim]resuming: {done} of {total} episodes already done[/dim]")
+        progress.update(task, total=total, completed=done)
+        progress.start()
+
+    def episode(rec: dict) -> None:
+        progress.advance(task)
+        m = rec.get("metrics") or {}
+        if rec.get("status") == "ok":
+            t = m.get("time_to_goal_s") or m.get("duration_s") or 0.0
+            progress.console.print(
+                f"[dim]{rec['id']:28s} {m.get('outcome', '?'):9s} {t:5.1f} s  "
+                f"{rec.get('steps_per_s', 0):5.1f} steps/s[/dim]"
+            )
+        else:
+            progress.console.print(
+                f"[red]{rec['id']}: {rec.get('status')}: {rec.get('error')}[/red]"
+            )
+
+    try:
+        return run_evaluation(cfg, out, on_start=start, on_episode=episode)
+    finally:
+        if progress.live.is_started:
+            progress.stop()
+
+
+def report(summary: EvalSummary) -> None:
+    out = summary.out
+    typer.echo(
+        f"evaluate ({summary.label} grid): {summary.planned} episodes, {summary.reused} reused, "
+        f"{summary.ran} run in {summary.wall_s:.1f} s"
+    )
+    if summary.killed_before:
+        typer.echo(f"  killed in an earlier run, run again: {', '.join(summary.killed_before)}")
+    if summary.crashed:
+        typer.echo(f"  CRASHED: {', '.join(summary.crashed)} (error in episodes/<id>.json)")
+    if summary.killed:
+        typer.echo(f"  KILLED: {', '.join(summary.killed)} (re-run to retry)")
+    typer.echo(f"  table:    {out / 'table.md'} (.csv, .tex; details.md: collisions, proxemics)")
+    typer.echo(f"  episodes: {out / 'episodes.jsonl'}")
+    if "figures" in summary.paths:
+        typer.echo(f"  figures:  {out / 'figures'}/scenario<N>.png")
+    if "rrd" in summary.paths:
+        typer.echo(
+            f"  watch one: rerun {out / 'rrd'}/s2_t00_dwa_lidar.rrd   all methods of a trial: "
+            f"rerun {out / 'rrd'}/s2_t00_*.rrd {out / 'rrd'}/s2_t00.rbl"
+        )
+    md = out / "table.md"
+    if md.exists():
+        typer.echo("")
+        typer.echo(md.read_text(encoding="utf-8"))
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Output folder (re-running it resumes).")
+    ] = Path("runs/eval"),
+    scenarios: Annotated[
+        str | None, typer.Option("--scenarios", help="Scenario numbers, e.g. 1,2,3,4.")
+    ] = None,
+    trials: Annotated[int | None, typer.Option("--trials", help="Trials per scenario.")] = None,
+    methods: Annotated[
+        str | None,
+        typer.Option(
+            "--methods",
+            help="Methods, e.g. dwa_lidar,vlm_online,vanp,vilam_no_history,vilam (vlm_online: "
+            "the ground-truth oracle standing in for an online VLM such as CoNVOI).",
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", "-j", help="Episodes in parallel processes.")
+    ] = None,
+    time_limit: Annotated[
+        float | None,
+        typer.Option("--time-limit", help="Episode time limit, s (default: the scenario's)."),
+    ] = None,
+    no_rrd: Annotated[
+        bool, typer.Option("--no-rrd", help="Skip the per-episode .rrd files.")
+    ] = False,
+    config: ConfigOpt = None,
+    set_: SetOpt = None,
+) -> None:
+    """Closed-loop evaluation on the simulated scenarios: every (scenario, trial, method) runs
+    SimEnv until goal, collision, freezing or the time limit; writes table.md/.csv/.tex (the
+    paper's layout), episodes.jsonl, figures/ and rrd/. Re-running resumes missing episodes.
+    """
+    from vilam_viz.config import load_config
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+
+    cfg = load_config(EvaluateConfig, config, set_ or [], preset=EVALUATE_PRESET)
+    cfg = apply_options(
+        cfg,
+        scenarios=scenarios,
+        trials=trials,
+        methods=methods,
+        workers=workers,
+        time_limit=time_limit,
+        no_rrd=no_rrd,
+    )
+    summary = run_with_progress(cfg, out)
+    report(summary)
+    if summary.crashed or summary.killed:
+        raise typer.Exit(1)

@@ -1,0 +1,187 @@
+"""Configuration of a closed-loop evaluation: which scenarios, trials and methods, how each
+episode runs (control rate, time limit, the online-VLM stand-in's query rate and latency), how
+it is judged, and what its `.rrd` holds.
+
+It composes the replay's stage configs (`models`, `vlm`, `methods`) so a method is built exactly
+as in `vilam-viz replay`. Preset: `configs/evaluate.yaml`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+
+from vilam_viz.config import CONFIGS_DIR, StrictModel
+from vilam_viz.metrics.config import EpisodeMetricsConfig
+from vilam_viz.replay.config import MethodsConfig, ModelsConfig, VlmTargetConfig
+
+__all__ = [
+    "EVALUATE_PRESET",
+    "PAPER_METHODS",
+    "EvalFiguresConfig",
+    "EvalRerunConfig",
+    "EvaluateConfig",
+    "VlmOnlineConfig",
+]
+
+EVALUATE_PRESET = CONFIGS_DIR / "evaluate.yaml"
+PAPER_METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
+
+# Fields that only choose which episodes run or how the table is drawn; every other field can
+# change an episode's result, so it goes into the hash that guards resuming.
+_SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures")
+
+
+class VlmOnlineConfig(StrictModel):
+    """`vlm_online`: the VLM target used directly as the cost map, as an online VLM (CoNVOI)
+    would give it. In simulation its scores come from the ground-truth ORACLE (a stand-in for
+    the VLM, not a VLM); the query rate and the answer latency are what make it 'online'."""
+
+    query_period_s: float = Field(
+        2.0,
+        gt=0,
+        description="one VLM query per this period (CoNVOI-like: a GPT-4-class model queried "
+        "over the internet, the next query once the previous answer is in), s",
+    )
+    latency_s: float = Field(
+        2.0,
+        ge=0,
+        description="time from a query's frame until its answer can be used; until the first "
+        "answer the robot waits (commands a stop), s",
+    )
+
+
+class EvalRerunConfig(StrictModel):
+    """What each episode's `.rrd` holds (one file per episode; see `evaluate.rrd`)."""
+
+    enabled: bool = Field(True, description="write rrd/<episode>.rrd for every episode")
+    image_every: int = Field(
+        3,
+        ge=1,
+        description="log the camera image and attention map every n-th control step (the "
+        "candidates, poses, people and plots every step)",
+    )
+    image_scale: float = Field(0.5, gt=0, le=1, description="logged image size vs the camera's")
+    jpeg_quality: int = Field(60, ge=10, le=100, description="JPEG quality of logged images")
+    render_blind: bool = Field(
+        False,
+        description="also render camera images for methods that do not look at them (dwa_lidar, "
+        "vlm_online with the oracle): costs ~15 ms per logged frame",
+    )
+    max_candidates: int = Field(31, ge=2, description="candidates drawn per step (evenly spaced)")
+    candidate_points: int = Field(8, ge=2, description="points per drawn candidate")
+    scan_points: int = Field(180, ge=1, description="LiDAR returns drawn per step")
+    trail_every: int = Field(5, ge=1, description="re-log the driven path every n steps")
+
+
+class EvalFiguresConfig(StrictModel):
+    """The trajectory figures (one per scenario; all methods and the expert 'human' path)."""
+
+    formats: list[str] = Field(default_factory=lambda: ["png", "pdf"])
+    trial: int | None = Field(
+        None, ge=0, description="trial shown in figures/scenario<N>.*; None = the first trial"
+    )
+    all_trials: bool = Field(
+        True, description="also draw figures/trials/scenario<N>_trial<K>.png for every trial"
+    )
+
+
+def _eval_methods() -> MethodsConfig:
+    return MethodsConfig(run=list(PAPER_METHODS))
+
+
+class EvaluateConfig(StrictModel):
+    """Root of `configs/evaluate.yaml`: the closed-loop evaluation grid and how each cell runs."""
+
+    name: str = Field("eval", description="run label (table caption, episode records)")
+    scenarios: list[int] = Field(
+        default_factory=lambda: [1, 2, 3, 4],
+        description="scenario numbers (configs/scenarios/scenario<N>.yaml)",
+    )
+    trials: int = Field(10, ge=1, description="trials per scenario (the paper runs 10)")
+    first_seed: int = Field(
+        0,
+        ge=0,
+        description="trial k runs the scenario's seed first_seed + k (seeds 0-9: the "
+        "scenario presets' ten trials)",
+    )
+    workers: int = Field(1, ge=1, description="episodes run in parallel processes")
+    control_hz: float = Field(
+        10.0,
+        gt=0,
+        description="planner rate; must divide the camera rate (10 Hz: one plan per camera frame, "
+        "the fastest the maps can change); the planners' control_period_s is set to 1/control_hz",
+    )
+    time_limit_s: float | None = Field(
+        None, gt=0, description="episode time limit; None = the scenario's timeout_s"
+    )
+    scenario_sets: list[str] = Field(
+        default_factory=list,
+        description="--set overrides applied to every scenario (e.g. 'goal.x=9.0'), for "
+        "constructed situations",
+    )
+    models: ModelsConfig = Field(default_factory=ModelsConfig)
+    vlm: VlmTargetConfig = Field(
+        default_factory=lambda: VlmTargetConfig(source="oracle"),
+        description="the VLM target; in closed loop always the ground-truth oracle (a stand-in)",
+    )
+    vlm_online: VlmOnlineConfig = Field(default_factory=VlmOnlineConfig)
+    methods: MethodsConfig = Field(
+        default_factory=_eval_methods, description="methods.run = the methods evaluated"
+    )
+    metrics: EpisodeMetricsConfig = Field(default_factory=EpisodeMetricsConfig)
+    rerun: EvalRerunConfig = Field(default_factory=EvalRerunConfig)
+    figures: EvalFiguresConfig = Field(default_factory=EvalFiguresConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _methods_default(cls, data: Any) -> Any:
+        # MethodsConfig's own default `run` is the replay's four methods; evaluation runs five
+        if isinstance(data, dict) and isinstance(data.get("methods"), dict):
+            m = data["methods"]
+            if "run" not in m:
+                data = {**data, "methods": {**m, "run": list(PAPER_METHODS)}}
+        return data
+
+    @model_validator(mode="after")
+    def _check(self) -> EvaluateConfig:
+        if self.vlm.source not in ("oracle", "auto"):
+            raise ValueError(
+                f"vlm.source={self.vlm.source!r}: closed-loop episodes have no recorded frames to "
+                "annotate, so the VLM target is the ground-truth oracle (set vlm.source=oracle)"
+            )
+        if self.vlm.source == "auto":
+            # (object.__setattr__: assignment would re-run this validator)
+            object.__setattr__(self, "vlm", self.vlm.model_copy(update={"source": "oracle"}))
+        period = 1.0 / self.control_hz
+        for name, p in self.methods.planners.items():
+            if abs(p.control_period_s - period) > 1e-9:
+                self.methods.planners[name] = p.model_copy(update={"control_period_s": period})
+        if len(set(self.scenarios)) != len(self.scenarios):
+            raise ValueError(f"scenarios {self.scenarios} repeat a scenario")
+        return self
+
+    def episode_config(self) -> dict[str, Any]:
+        """The part of the config an episode's result depends on (JSON-ready)."""
+        data = self.model_dump(mode="json")
+        for k in _SELECTION_FIELDS:
+            data.pop(k, None)
+        data["methods"].pop("run", None)
+        return data
+
+    def episode_hash(self) -> str:
+        """Short digest of `episode_config`: records made under another config are not reused."""
+        text = json.dumps(self.episode_config(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    def run_label(self) -> Literal["full", "reduced"]:
+        """'full' for the paper's grid (4 scenarios × 10 trials × 5 methods), else 'reduced'."""
+        full = (
+            sorted(self.scenarios) == [1, 2, 3, 4]
+            and self.trials >= 10
+            and set(PAPER_METHODS) <= set(self.methods.run)
+        )
+        return "full" if full else "reduced"

@@ -1,0 +1,352 @@
+"""One closed-loop episode, the evaluation's unit of work, and the expert reference of its trial.
+
+`run_episode(cfg, spec, out)` is a plain function of (resolved config, scenario, trial, method,
+seed): it runs `SimEnv` in closed loop (render → maps → planner → command → step) until the
+goal, a collision, freezing or the time limit, judges it with `metrics.episode_metrics` against
+the expert ("human") path of the same trial, and writes `episodes/<id>.json` atomically (plus
+`rrd/<id>.rrd`). Running it again gives the same record, so a scheduler may re-run it freely.
+
+The expert is the simulator's driver that stands in for the human teleoperator (it knows every
+pedestrian's future and every curb); its path, per (scenario, trial), is cached in `expert/`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vilam_viz.config import atomic_write_text
+from vilam_viz.errors import EvalError
+from vilam_viz.evaluate.config import EvaluateConfig
+from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.metrics import EpisodeMetrics, EpisodeTrace, episode_metrics
+from vilam_viz.replay.config import VLM_MAP
+
+__all__ = [
+    "EpisodeSpec",
+    "expert_file",
+    "load_record",
+    "record_file",
+    "run_episode",
+    "run_expert",
+    "started_file",
+]
+
+log = logging.getLogger(__name__)
+
+STATUS_OK = "ok"
+STATUS_CRASHED = "crashed"
+STATUS_KILLED = "killed"
+
+# The models' maps are the only input that needs pixels; the oracle reads ground truth.
+_EMPTY_RGB = np.zeros((0, 0, 3), dtype=np.uint8)
+
+
+@dataclass(frozen=True, order=True)
+class EpisodeSpec:
+    """Which episode: scenario number, trial index, method, and the simulator seed of the trial."""
+
+    scenario: int
+    trial: int
+    method: str
+    seed: int
+
+    @property
+    def trial_id(self) -> str:
+        return f"s{self.scenario}_t{self.trial:02d}"
+
+    @property
+    def id(self) -> str:
+        return f"{self.trial_id}_{self.method}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def record_file(out: Path, spec: EpisodeSpec) -> Path:
+    return Path(out) / "episodes" / f"{spec.id}.json"
+
+
+def started_file(out: Path, spec: EpisodeSpec) -> Path:
+    """Marker written when an episode starts and removed when its record is written: one left
+    behind means the process running it was killed."""
+    return Path(out) / "episodes" / f"{spec.id}.started"
+
+
+def expert_file(out: Path, scenario: int, trial: int) -> Path:
+    return Path(out) / "expert" / f"s{scenario}_t{trial:02d}.json"
+
+
+def load_record(path: Path) -> dict[str, Any] | None:
+    """A record file, or None when it is missing or unreadable (then the episode runs again)."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
+
+
+def scenario_sets(cfg: EvaluateConfig) -> list[str]:
+    sets = list(cfg.scenario_sets)
+    if cfg.time_limit_s is not None:
+        sets.append(f"timeout_s={cfg.time_limit_s}")
+    return sets
+
+
+def _xy(poses: np.ndarray) -> list[list[float]]:
+    return np.round(np.asarray(poses)[:, :2], 3).tolist()
+
+
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _metrics_dict(m: EpisodeMetrics) -> dict[str, Any]:
+    d = m.to_dict()
+    for k, v in d.items():
+        if isinstance(v, float) and not math.isfinite(v):
+            d[k] = None
+    return d
+
+
+# -- the expert reference ---------------------------------------------------------------------
+
+
+def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: Path) -> dict:
+    """The expert's ("human") episode of a trial, cached in `expert/`: path, outcome, the world's
+    obstacles and goal (for figures) and people tracks; computed when missing."""
+    path = expert_file(out, scenario, trial)
+    cached = load_record(path)
+    if cached is not None and cached.get("config_hash") == cfg.episode_hash():
+        return cached
+    from vilam_viz.sim import SimEnv
+
+    t0 = time.perf_counter()
+    env = SimEnv(scenario, seed, render=False, scan=False, sets=scenario_sets(cfg))
+    frame = env.reset()
+    gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
+    done = False
+    info = None
+    while not done:
+        frame, done, info = env.step(env.expert_command())
+        gts.append(frame.ground_truth)  # type: ignore[arg-type]
+    assert info is not None
+    trace = EpisodeTrace.from_ground_truth(
+        gts, time_limit_s=env.cfg.timeout_s, reached_goal=info.goal_reached
+    )
+    m = episode_metrics(trace, None, cfg.metrics)
+    people: dict[str, list[list[float]]] = {}
+    for g in gts[::5]:
+        for p in g.people:
+            people.setdefault(str(p.id), []).append([round(p.x, 3), round(p.y, 3)])
+    rec = {
+        "scenario": scenario,
+        "trial": trial,
+        "seed": seed,
+        "config_hash": cfg.episode_hash(),
+        "outcome": info.outcome,
+        "metrics": _metrics_dict(m),
+        "goal": list(env.world.goal),
+        "start": list(env.world.start),
+        "bounds": list(env.cfg.bounds),
+        "obstacles": [dataclasses.asdict(o) for o in env.world.obstacles_gt()],
+        "people": people,
+        "path": _xy(trace.poses),
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+    write_json(path, rec)
+    return rec
+
+
+# -- the stacks (one per method, cached per process) -------------------------------------------
+
+_STACKS: dict[tuple[str, str], Any] = {}
+
+
+def method_stack(cfg: EvaluateConfig, method: str) -> Any:
+    """The `replay.methods.MethodStack` of one method (models loaded once per process)."""
+    from vilam_viz.replay.methods import MethodStack
+
+    key = (cfg.episode_hash(), method)
+    stack = _STACKS.get(key)
+    if stack is None:
+        if method not in cfg.methods.specs:
+            raise EvalError(f"unknown method {method!r}; choose from {sorted(cfg.methods.specs)}")
+        uses_vlm = cfg.methods.specs[method].map == VLM_MAP
+        vlm = cfg.vlm.model_copy(update={"every_s": cfg.vlm_online.query_period_s})
+        stack = MethodStack.from_config(
+            cfg.models,
+            vlm,
+            cfg.methods,
+            [method],
+            vlm_source="oracle" if uses_vlm else "none",
+            vlm_latency_s=cfg.vlm_online.latency_s if uses_vlm else 0.0,
+            needed_maps_only=True,
+        )
+        _STACKS[key] = stack
+    return stack
+
+
+# -- one episode ---------------------------------------------------------------------------------
+
+
+def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+    """Run one episode and write its record (status 'ok', or 'crashed' with the error)."""
+    out = Path(out)
+    marker = started_file(out, spec)
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(marker, json.dumps({"pid": os.getpid(), "started": time.time()}) + "\n")
+    t0 = time.perf_counter()
+    base = {
+        **spec.to_dict(),
+        "id": spec.id,
+        "config_hash": cfg.episode_hash(),
+    }
+    try:
+        rec = {**base, **_closed_loop(cfg, spec, out)}
+    except KeyboardInterrupt:
+        raise
+    except Exception as err:  # reported per episode; the evaluation goes on with the others
+        log.error("episode %s crashed: %s", spec.id, err)
+        rec = {
+            **base,
+            "status": STATUS_CRASHED,
+            "error": f"{type(err).__name__}: {err}",
+            "traceback": traceback.format_exc(limit=8)[-4000:],
+            "wall_s": round(time.perf_counter() - t0, 3),
+        }
+    write_json(record_file(out, spec), rec)
+    marker.unlink(missing_ok=True)
+    return rec
+
+
+def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+    from vilam_viz.replay.methods import Observation, recorded_goal
+    from vilam_viz.sim import SimEnv
+    from vilam_viz.types import Twist2D
+
+    t_start = time.perf_counter()
+    expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
+    stack = method_stack(cfg, spec.method)
+    env = SimEnv(spec.scenario, spec.seed, render=True, sets=scenario_sets(cfg))
+    every = env.cfg.rates.camera_hz / cfg.control_hz
+    if abs(every - round(every)) > 1e-6 or round(every) < 1:
+        raise EvalError(
+            f"control_hz={cfg.control_hz} must divide the camera rate {env.cfg.rates.camera_hz} Hz"
+        )
+    every_n = round(every)
+    map_key = cfg.methods.specs[spec.method].map
+    sink = None
+    if cfg.rerun.enabled:
+        from vilam_viz.evaluate.rrd import EpisodeRrd
+
+        sink = EpisodeRrd(
+            Path(out) / "rrd" / f"{spec.id}.rrd",
+            cfg.rerun,
+            spec,
+            map_key=map_key,
+            robot=env.cfg.robot,
+            expert_xy=np.asarray(expert["path"]),
+            goal=(float(env.world.goal[0]), float(env.world.goal[1])),
+            obstacles=env.world.obstacles_gt(),
+            camera=env.camera,
+            images=stack.needs_image or cfg.rerun.render_blind,
+        )
+        sink.open()
+
+    frame = env.reset()
+    stack.reset()
+    stop = Twist2D(0.0, 0.0)
+    cmd = stop
+    gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
+    lat_sum: dict[str, float] = {}
+    n_plans = no_plan = 0
+    k = 0
+    done = False
+    info = None
+    status = "failed"
+    try:
+        while not done:
+            plan = None
+            step = None
+            log_image = sink is not None and sink.logs_image(k)
+            rgb = (
+                frame.image.rgb()
+                if stack.needs_image or (log_image and sink is not None and sink.images)
+                else _EMPTY_RGB
+            )
+            if k % every_n == 0:
+                goal = recorded_goal(frame)
+                assert goal is not None
+                obs = Observation(
+                    stamp_ns=frame.stamp_ns,
+                    rgb=rgb,
+                    camera=env.camera,
+                    goal=goal,
+                    velocity=frame.velocity or stop,
+                    scan=frame.scan,
+                    ground_truth=frame.ground_truth,
+                    recording_id=spec.id,
+                )
+                step = stack.step(obs)
+                plan = step.plans[spec.method]
+                n_plans += 1
+                for key, v in step.latency_ms.items():
+                    lat_sum[key] = lat_sum.get(key, 0.0) + v
+                if plan is None:
+                    no_plan += 1
+                cmd = plan.command if plan is not None else stop
+            if sink is not None:
+                sink.step(k, frame, step, plan, cmd, rgb if rgb.size else None)
+            frame, done, info = env.step(cmd)
+            gts.append(frame.ground_truth)  # type: ignore[arg-type]
+            k += 1
+        status = "complete"
+    finally:
+        if sink is not None:
+            sink.final(k, frame, info)
+            if status != "complete":
+                sink.close("failed", None)
+    assert info is not None
+    trace = EpisodeTrace.from_ground_truth(
+        gts, time_limit_s=env.cfg.timeout_s, reached_goal=info.goal_reached
+    )
+    m = episode_metrics(trace, np.asarray(expert["path"]), cfg.metrics)
+    # The simulator ended the episode and says why; metrics' own freeze test (displacement in
+    # its window) can label the same failure 'timeout', so the simulator's word is kept.
+    if not m.success and m.outcome != "collision" and info.outcome in ("frozen", "timeout"):
+        m = dataclasses.replace(m, outcome="frozen" if info.outcome == "frozen" else "timeout")
+    wall = time.perf_counter() - t_start
+    rrd = None
+    if sink is not None:
+        rrd = sink.close("complete", m)
+    return {
+        "status": STATUS_OK,
+        "sim_outcome": info.outcome,
+        "metrics": _metrics_dict(m),
+        "steps": k,
+        "plans": n_plans,
+        "no_plan_steps": no_plan,
+        "wall_s": round(wall, 3),
+        "steps_per_s": round(k / max(wall, 1e-9), 2),
+        "latency_ms": {key: round(v / max(n_plans, 1), 3) for key, v in lat_sum.items()},
+        "expert_outcome": expert["outcome"],
+        "final_distance_to_goal": _finite(info.distance_to_goal),
+        "rrd": None if rrd is None else os.path.relpath(rrd, out),
+        "notes": list(stack.notes),
+        "path": _xy(trace.poses),
+    }

@@ -1,0 +1,233 @@
+"""Running the grid: which episodes are missing, a process pool over them, resume, kill reports.
+
+Each episode writes its own record (`episodes/<id>.json`, atomically), so resuming is reading the
+folder: records made under the same episode config are kept, everything else runs. A process
+killed mid-episode leaves its `<id>.started` marker and no record; the scheduler reports that
+episode as killed (a record with status 'killed', retried by the next run). A pool whose worker
+dies is rebuilt for the remaining episodes. `concurrent.futures` does the pooling; a Ray or
+other distributed executor could run the same unit (`run_episode`) unchanged.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vilam_viz.config import dump_config
+from vilam_viz.errors import EvalError
+from vilam_viz.evaluate.config import EvaluateConfig
+from vilam_viz.evaluate.episode import (
+    STATUS_KILLED,
+    STATUS_OK,
+    EpisodeSpec,
+    expert_file,
+    load_record,
+    record_file,
+    run_episode,
+    run_expert,
+    started_file,
+    write_json,
+)
+
+__all__ = ["EvalSummary", "finished_records", "plan_episodes", "run_evaluation"]
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class EvalSummary:
+    """What one `run_evaluation` call did."""
+
+    out: Path
+    planned: int
+    reused: int = 0
+    ran: int = 0
+    crashed: list[str] = field(default_factory=list)
+    killed: list[str] = field(default_factory=list)
+    killed_before: list[str] = field(default_factory=list)  # markers left by an earlier run
+    wall_s: float = 0.0
+    paths: dict[str, str] = field(default_factory=dict)
+    label: str = "reduced"
+
+
+def plan_episodes(cfg: EvaluateConfig) -> list[EpisodeSpec]:
+    """Every (scenario, trial, method) of the grid; trial k uses seed first_seed + k."""
+    return [
+        EpisodeSpec(sc, t, m, cfg.first_seed + t)
+        for t in range(cfg.trials)
+        for sc in cfg.scenarios
+        for m in cfg.methods.run
+    ]
+
+
+def finished_records(
+    cfg: EvaluateConfig, out: Path, specs: list[EpisodeSpec]
+) -> dict[str, dict[str, Any]]:
+    """Records of `specs` that are done under this config (status ok), by episode id."""
+    h = cfg.episode_hash()
+    done = {}
+    for s in specs:
+        r = load_record(record_file(out, s))
+        if r is not None and r.get("status") == STATUS_OK and r.get("config_hash") == h:
+            done[s.id] = r
+    return done
+
+
+def _check_out(cfg: EvaluateConfig, out: Path) -> None:
+    """Refuse a folder holding episodes of another episode config (they would mix in the table)."""
+    h = cfg.episode_hash()
+    folder = out / "episodes"
+    if not folder.is_dir():
+        return
+    for p in sorted(folder.glob("*.json")):
+        r = load_record(p)
+        if r is not None and r.get("config_hash") not in (None, h):
+            raise EvalError(
+                f"{p}: made under another episode config (hash {r.get('config_hash')}, now {h}); "
+                "use a new --out, or remove that folder's episodes/ to start over"
+            )
+
+
+def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict[str, Any]:
+    rec = {
+        **spec.to_dict(),
+        "id": spec.id,
+        "config_hash": cfg.episode_hash(),
+        "status": STATUS_KILLED,
+        "error": why,
+    }
+    write_json(record_file(out, spec), rec)
+    started_file(out, spec).unlink(missing_ok=True)
+    return rec
+
+
+def _init_worker() -> None:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _expert_job(cfg: EvaluateConfig, sc: int, trial: int, seed: int, out: Path) -> None:
+    run_expert(cfg, sc, trial, seed, out)
+
+
+def _run_pool(
+    cfg: EvaluateConfig,
+    out: Path,
+    todo: list[EpisodeSpec],
+    summary: EvalSummary,
+    on_episode: ProgressFn | None,
+) -> None:
+    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch/rerun/rich state
+    remaining = list(todo)
+    experts_done = False
+    while remaining:
+        started_at = time.time()
+        broken = False
+        with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_init_worker) as pool:
+            if not experts_done:  # each trial's expert once, before the episodes that use it
+                jobs = {
+                    (s.scenario, s.trial, s.seed)
+                    for s in remaining
+                    if load_record(expert_file(out, s.scenario, s.trial)) is None
+                }
+                try:
+                    for f in as_completed([pool.submit(_expert_job, cfg, *j, out) for j in jobs]):
+                        f.result()
+                except BrokenProcessPool:
+                    broken = True
+                experts_done = True
+            futs: dict[Future[dict[str, Any]], EpisodeSpec] = {}
+            if not broken:
+                futs = {pool.submit(run_episode, cfg, s, out): s for s in remaining}
+            try:
+                for fut in as_completed(futs):
+                    spec = futs[fut]
+                    try:
+                        rec = fut.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        break
+                    remaining.remove(spec)
+                    _count(summary, rec)
+                    if on_episode is not None:
+                        on_episode(rec)
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+        if not broken:
+            break
+        # A worker died (killed, out of memory). The episodes it was running left markers.
+        hit = [
+            s
+            for s in remaining
+            if started_file(out, s).exists()
+            and started_file(out, s).stat().st_mtime >= started_at - 1
+        ]
+        for s in hit:
+            rec = _killed(cfg, out, s, "the worker process running it died (killed)")
+            remaining.remove(s)
+            summary.killed.append(s.id)
+            log.error("episode %s: worker process died; reported as killed", s.id)
+            if on_episode is not None:
+                on_episode(rec)
+        if not hit:
+            raise EvalError(f"{out}: the worker pool broke and no episode was in progress")
+
+
+def _count(summary: EvalSummary, rec: dict[str, Any]) -> None:
+    summary.ran += 1
+    if rec.get("status") != STATUS_OK:
+        summary.crashed.append(str(rec.get("id")))
+
+
+def run_evaluation(
+    cfg: EvaluateConfig,
+    out: Path,
+    *,
+    on_start: Callable[[int, int], None] | None = None,
+    on_episode: ProgressFn | None = None,
+    write_outputs: bool = True,
+) -> EvalSummary:
+    """Run every missing episode of the grid into `out`, then write the tables and figures.
+
+    `on_start(total, already_done)` and `on_episode(record)` report progress.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_out(cfg, out)
+    dump_config(cfg, out / "config.yaml")
+    t0 = time.perf_counter()
+    specs = plan_episodes(cfg)
+    done = finished_records(cfg, out, specs)
+    todo = [s for s in specs if s.id not in done]
+    summary = EvalSummary(out=out, planned=len(specs), reused=len(done), label=cfg.run_label())
+    for s in todo:
+        if started_file(out, s).exists():
+            summary.killed_before.append(s.id)
+            log.warning("episode %s was killed in an earlier run; running it again", s.id)
+    if on_start is not None:
+        on_start(len(specs), len(done))
+    try:
+        if cfg.workers == 1 or len(todo) <= 1:
+            for s in todo:
+                rec = run_episode(cfg, s, out)
+                _count(summary, rec)
+                if on_episode is not None:
+                    on_episode(rec)
+        else:
+            _run_pool(cfg, out, todo, summary, on_episode)
+    finally:
+        summary.wall_s = time.perf_counter() - t0
+        if write_outputs:
+            from vilam_viz.evaluate.report import write_report
+
+            summary.paths = write_report(cfg, out, specs)
+    return summary
