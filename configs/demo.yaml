@@ -21,4 +21,4 @@ rerun:
   # two variants each log the camera image: re-encode it at 3/4 size to keep the file small
   image: jpeg
   image_scale: 0.75
-  jpeg_quality: 70
+  jpeg_quality: 65

@@ -29,5 +29,6 @@ rerun:
   max_candidates: 63
   candidate_points: 10
   world_candidates_method: vilam
+  world_max_candidates: 24
 export:
   keyframe_every_s: 0.5

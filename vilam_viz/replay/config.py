@@ -333,7 +333,7 @@ class RerunConfig(StrictModel):
         description="method whose candidate fan is drawn top-down (others: chosen only)",
     )
     world_max_candidates: int | None = Field(
-        40, ge=2, description="candidates drawn top-down (None: all)"
+        24, ge=2, description="candidates drawn top-down (None: all)"
     )
     scan_points: int | None = Field(
         270, ge=1, description="LiDAR returns drawn per frame (None: all)"

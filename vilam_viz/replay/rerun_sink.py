@@ -3,7 +3,9 @@
 The only replay module that imports Rerun (through `vilam_viz.viz`). Each ablation variant is
 logged under `/runs/<variant>/` in the same file (one recording, one shared timeline); its
 methods are named as shown (e.g. the no-history student appears as `vilam` in the variant
-`no_history`), and the methods every variant shares are computed once and logged in each.
+`no_history`), and the methods every variant shares are computed once and logged in each. The
+scene itself (scan, people, obstacles, goal, the human's path) is logged once, with the first
+variant, since every variant's top-down view is the same shared 3D view.
 """
 
 from __future__ import annotations
@@ -273,8 +275,7 @@ class RerunSink:
             self._xy_min = np.minimum(self._xy_min, r.pose[:2])
             self._xy_max = np.maximum(self._xy_max, r.pose[:2])
         if gt is not None and gt.obstacles and not self._obstacles_logged:
-            for var in self.variants:
-                log_obstacles(rec, var.paths.obstacles, gt.obstacles)
+            log_obstacles(rec, self.variants[0].paths.obstacles, gt.obstacles)
             self._obstacles_logged = True
 
         for var in self.variants:
@@ -314,17 +315,19 @@ class RerunSink:
                     )
             log_polyline_2d(rec, p.camera_human_future, uv, valid)
 
-            # top-down
+            # top-down: the scene once (the first variant's); every variant's robot and plans
             if r.pose is not None:
                 log_robot_pose(rec, p.robot, r.pose)
-                var.trail.add(r.pose.x, r.pose.y)
-                log_polyline_3d(rec, p.world_path("human"), var.trail.points)
-            log_scan(rec, p.scan, scan_pts, max_points=rc.scan_points)
-            log_polyline_3d(rec, p.world_human_future, r.human_future)
-            if gt is not None:
-                log_people(rec, p.people, gt.people)
-            if world_goal is not None and sink.changed(p.goal, np.round(world_goal, 2)):
-                log_goal(rec, p.goal, world_goal)
+            if var is self.variants[0]:
+                if r.pose is not None:
+                    var.trail.add(r.pose.x, r.pose.y)
+                    log_polyline_3d(rec, p.world_path("human"), var.trail.points)
+                log_scan(rec, p.scan, scan_pts, max_points=rc.scan_points)
+                log_polyline_3d(rec, p.world_human_future, r.human_future)
+                if gt is not None:
+                    log_people(rec, p.people, gt.people)
+                if world_goal is not None and sink.changed(p.goal, np.round(world_goal, 2)):
+                    log_goal(rec, p.goal, world_goal)
             for shown in self.contents.methods:
                 comp = var.computed(shown)
                 plan = plans.get(comp)

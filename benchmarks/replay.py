@@ -1,0 +1,174 @@
+"""Replay benchmark: end-to-end frames/s with and without Rerun logging, .rrd size per frame,
+and peak memory for a recording twice as long (each run in a fresh process).
+
+    .venv/bin/python benchmarks/replay.py            # the sample recording + sample models
+    .venv/bin/python benchmarks/replay.py --profile  # cProfile of one run (top functions)
+
+Models: the committed sample teacher and students when present, else stand-ins (printed).
+The configuration is the default replay: three maps (teacher, VLM target, student) and four
+planners (DWA-LiDAR, VLM online, VANP, ViLAM), plus the demo's two-variant setting. Goals: at
+least 15 frames/s end to end on 2 cores, under 40 KB per frame, flat memory. The machine may be
+shared: the load average is printed, and frames per CPU-second beside frames per wall-second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLE = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
+GOAL_FPS = 15.0
+GOAL_KB = 40.0
+
+
+def child(recording: Path, out: Path, rerun: bool, variants: bool, profile: bool) -> None:
+    """One replay in this process; prints a JSON line of its figures."""
+    sys.path.insert(0, str(ROOT))
+    from vilam_viz.cli.demo import fall_back_to_standins
+    from vilam_viz.config import load_config
+    from vilam_viz.replay.config import DEMO_PRESET, ReplayConfig
+    from vilam_viz.replay.run import replay_recording
+
+    sets = ["run_variants=[]"] if not variants else []
+    if not rerun:
+        sets.append("rerun.enabled=false")
+    if not variants:  # the default replay's image handling (the recording's own JPEG bytes)
+        sets.append("rerun.image=recorded")
+    cfg = load_config(ReplayConfig, None, sets, preset=DEMO_PRESET)
+    cfg, warnings = fall_back_to_standins(cfg)
+    state: dict[str, float] = {}
+
+    def first(_: object) -> None:
+        if "t0" not in state:  # time from the first frame: model loading is not replay speed
+            state["t0"], state["c0"] = time.perf_counter(), time.process_time()
+
+    prof = None
+    if profile:
+        import cProfile
+
+        prof = cProfile.Profile()
+        prof.enable()
+    summary = replay_recording(recording, cfg, out, on_frame=first)
+    wall = time.perf_counter() - state["t0"]
+    cpu = time.process_time() - state["c0"]
+    if prof is not None:
+        import pstats
+
+        prof.disable()
+        pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(25)
+    rrd = out / "replay.rrd"
+    n = summary.frames - 1  # frames after the first
+    print(
+        json.dumps(
+            {
+                "frames": summary.frames,
+                "fps_wall": n / wall,
+                "fps_cpu": n / cpu,
+                "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0,
+                "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                "stages_ms": {
+                    k.removeprefix("latency/"): round(v["mean"], 2)
+                    for k, v in summary.summary.items()
+                    if k.startswith("latency/") and "/plan/" not in k and v.get("mean") is not None
+                },
+                "standins": warnings,
+            }
+        )
+    )
+
+
+def run_child(
+    recording: Path, rerun: bool, variants: bool = False, profile: bool = False
+) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, __file__, "--child", str(recording), str(Path(tmp) / "run")]
+        cmd += ["--rerun" if rerun else "--no-rerun"]
+        cmd += ["--variants"] if variants else []
+        cmd += ["--profile"] if profile else []
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if res.returncode != 0:
+            raise SystemExit(f"child failed:\n{res.stderr[-3000:]}")
+        if profile:
+            print(res.stderr[-6000:])
+        return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def long_recording(tmp: Path, duration_s: float) -> Path:
+    """The sample's scenario and seed, `duration_s` long (the simulator, deterministic)."""
+    sys.path.insert(0, str(ROOT))
+    from vilam_viz.sim import generate_recording
+
+    path = tmp / f"scenario2_seed0_{duration_s:g}s.bag"
+    sets = ["rates.jpeg_quality=60", "rates.odom_hz=30"]  # as the sample (recordings/README.md)
+    return generate_recording(2, 0, path, "ros1", duration_s=duration_s, sets=sets)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", nargs=2, metavar=("RECORDING", "OUT"))
+    ap.add_argument("--rerun", dest="rerun", action="store_true", default=True)
+    ap.add_argument("--no-rerun", dest="rerun", action="store_false")
+    ap.add_argument("--variants", action="store_true")
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--repeats", type=int, default=2, help="runs per setting (best is printed)")
+    args = ap.parse_args()
+    if args.child:
+        child(Path(args.child[0]), Path(args.child[1]), args.rerun, args.variants, args.profile)
+        return
+    if args.profile:
+        run_child(SAMPLE, True, profile=True)
+        return
+
+    print(f"# replay benchmark on {os.cpu_count()} CPUs; load average {os.getloadavg()}")
+    print(f"# recording: {SAMPLE.relative_to(ROOT)} (synthetic, 15 s at 10 Hz)")
+
+    def best(rerun: bool, variants: bool = False, rec: Path = SAMPLE) -> dict[str, Any]:
+        runs = [run_child(rec, rerun, variants) for _ in range(args.repeats)]
+        return max(runs, key=lambda r: r["fps_wall"])
+
+    with_rr = best(True)
+    without = best(False)
+    demo = best(True, True)
+    for note in with_rr["standins"]:
+        print(f"# stand-in: {note}")
+    print("\nsetting                                  frames/s (wall)  frames/CPU-s   KB/frame")
+    for name, r in (
+        ("3 maps, 4 planners, no Rerun logging", without),
+        ("3 maps, 4 planners, Rerun .rrd", with_rr),
+        ("demo: 2 variants (4 maps, 5 planners)", demo),
+    ):
+        kb = r["rrd_bytes"] / 1024 / r["frames"] if r["rrd_bytes"] else float("nan")
+        print(f"{name:40s} {r['fps_wall']:15.1f} {r['fps_cpu']:14.1f} {kb:10.1f}")
+    print(
+        f"\nRerun logging costs {without['fps_wall'] / with_rr['fps_wall']:.2f}x in wall time; "
+        f"end-to-end {with_rr['fps_wall'] / GOAL_FPS:.2f}x the {GOAL_FPS:g} frames/s goal "
+        f"({with_rr['fps_cpu'] / GOAL_FPS:.2f}x per CPU-second); "
+        f"{with_rr['rrd_bytes'] / 1024 / with_rr['frames'] / GOAL_KB:.2f}x the {GOAL_KB:g} KB/frame budget"
+    )
+    print("mean per-frame stage latency (ms, with Rerun):", with_rr["stages_ms"])
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        one = long_recording(Path(tmp), 15.0)
+        two = long_recording(Path(tmp), 30.0)  # the expert may reach the goal a little sooner
+        gen = time.perf_counter() - t0
+        a = run_child(one, True)
+        b = run_child(two, True)
+    print(f"\npeak RSS (fresh process each; recordings generated in {gen:.0f} s):")
+    print(f"  15 s ({a['frames']} frames): {a['rss_kb'] / 1024:.0f} MB")
+    print(
+        f"  30 s ({b['frames']} frames): {b['rss_kb'] / 1024:.0f} MB  (ratio {b['rss_kb'] / a['rss_kb']:.2f}; flat = 1.0)"
+    )
+
+
+if __name__ == "__main__":
+    main()
