@@ -240,3 +240,71 @@ def test_rrd_size_per_frame(single_run: Run) -> None:
     """The file stays compact (the benchmark prints the figure; this only guards a blow-up)."""
     kb = (single_run.out / "replay.rrd").stat().st_size / 1024 / N_FRAMES
     assert kb < 120, f"{kb:.1f} KB/frame"
+
+
+def _boxed_in_frames(n: int) -> list:
+    """Hand-made frames: the robot creeping forward; from frame 3 to 5 a wall of LiDAR returns
+    surrounds it 0.45 m away, so every candidate of every planner is inadmissible."""
+    from vilam_viz.camera import CameraConfig, CameraModel
+    from vilam_viz.recording.frame import Frame, LazyImage
+    from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
+
+    cam = CameraModel.from_config(CameraConfig())
+    rng = np.random.default_rng(0)
+    frames = []
+    for i in range(n):
+        ranges = np.full(360, 0.45 if 3 <= i <= 5 else 8.0, dtype=np.float32)
+        scan = LaserScan2D(i * 100_000_000, ranges, -np.pi, 2 * np.pi / 360, 0.05, 20.0)
+        frames.append(
+            Frame(
+                index=i,
+                stamp_ns=i * 100_000_000,
+                image=LazyImage.from_rgb(rng.integers(0, 255, (480, 640, 3), np.uint8)),
+                camera=cam,
+                pose=Pose2D(0.05 * i, 0.0, 0.0),
+                velocity=Twist2D(0.5, 0.0),
+                command=Twist2D(0.5, 0.0),
+                command_stale=False,
+                scan=scan,
+                goal=Pose2D(10.0, 0.0, 0.0),
+                recording_id="boxed",
+            )
+        )
+    return frames
+
+
+def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) -> None:
+    from vilam_viz.replay.engine import ReplayEngine, run_replay
+    from vilam_viz.replay.methods import MethodStack
+    from vilam_viz.replay.rerun_sink import RerunSink
+    from vilam_viz.replay.results import RunInfo, RunRecorder
+
+    cfg = tiny_config(tmp_path, vlm={"source": "none"}, methods={"run": ["dwa_lidar", "vanp"]})
+    stack = MethodStack.from_config(
+        cfg.models, cfg.vlm, cfg.methods, extra_maps=["vilam"], vlm_source="none"
+    )
+    info = RunInfo(
+        "boxed", "hand-made", "boxed", stack.methods, stack.map_keys, {}, [], "none", False, cfg
+    )
+    out = tmp_path / "run"
+    summary = run_replay(
+        _boxed_in_frames(9),
+        ReplayEngine(cfg, stack),
+        RunRecorder(out, cfg),
+        info,
+        [RerunSink(out / "replay.rrd", cfg)],
+    )
+    assert summary.frames == 9
+    marks = [b for b in summary.bookmarks if b.kind == "all_inadmissible"]
+    assert {(b.metric, b.frame, b.value) for b in marks} == {
+        ("dwa_lidar/admissible", 3, 3.0),
+        ("vanp/admissible", 3, 3.0),
+    }
+    listed = json.loads((out / "metrics.json").read_text())["bookmarks"]
+    assert sum(b["kind"] == "all_inadmissible" for b in listed) == 2
+    logged = rows(out / "replay.rrd", "/bookmarks")
+    live = [(f, t[0]) for f, t in zip(logged["frame"], logged["TextLog:text"], strict=True)]
+    assert [f for f, t in live if t.startswith("all_inadmissible: vanp:")] == [3, 4, 5]
+    assert any("LiDAR" in t for _, t in live)  # the planner's reason is kept
+    # no VLM target: vlm_online is not in the methods; the image panel for it has no map
+    assert "/camera/attention/vlm" not in entity_paths(out / "replay.rrd")

@@ -12,6 +12,7 @@ from vilam_viz.cli.app import ConfigOpt, SetOpt, app
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
+    from vilam_viz.metrics import Bookmark
     from vilam_viz.replay.config import ReplayConfig
     from vilam_viz.replay.results import RunSummary
 
@@ -112,11 +113,21 @@ def report(summary: RunSummary, out: Path) -> None:
         typer.echo(f"  recording:     {rrd}")
         typer.echo(f"  open it with:  rerun {rrd}")
     if summary.bookmarks:
+        # the worst frame of each kind and metric (metrics.json lists them all)
+        worst: dict[tuple[str, str], Bookmark] = {}
+        for b in summary.bookmarks:
+            key = (b.kind, b.metric)
+            if key not in worst or (b.value or 0.0) > (worst[key].value or 0.0):
+                worst[key] = b
         typer.echo(
-            f"  {len(summary.bookmarks)} failure bookmarks (metrics.json 'bookmarks'), e.g.:"
+            f"  {len(summary.bookmarks)} failure bookmarks (all in metrics.json 'bookmarks'); "
+            "the worst of each kind:"
         )
-        for b in summary.bookmarks[:5]:
-            typer.echo(f"    frame {b.frame:5d}  t = {b.time_s:7.2f} s  {b.kind}: {b.metric}")
+        for b in sorted(worst.values(), key=lambda b: b.frame)[:12]:
+            value = "" if b.value is None else f" = {b.value:.3g}"
+            typer.echo(
+                f"    frame {b.frame:5d}  t = {b.time_s:7.2f} s  {b.kind}: {b.metric}{value}"
+            )
 
 
 @app.command("replay")
