@@ -77,3 +77,27 @@ def test_compare_rows_per_run_and_method(single_run: Run, variant_run: Run) -> N
     agree = agreement_rows([single_run.out])
     assert {a["pair"] for a in agree} == {"vilam_vs_vlm", "vilam_vs_teacher", "teacher_vs_vlm"}
     assert all(0 <= a["cosine"] <= 1 for a in agree)
+
+
+def _has_vulkan() -> bool:
+    dirs = [Path("/usr/share/vulkan/icd.d"), Path("/etc/vulkan/icd.d")]
+    return any(d.is_dir() and any(d.glob("*.json")) for d in dirs)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _has_vulkan(), reason="no Vulkan driver for the headless Rerun viewer")
+def test_viewer_screenshot_of_a_frame(single_run: Run, tmp_path: Path) -> None:
+    from vilam_viz.replay.screenshot import viewer_screenshot
+
+    png = viewer_screenshot(single_run.out / "replay.rrd", tmp_path / "shot.png", 20, settle_s=2.0)
+    data = png.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    width = int.from_bytes(data[16:20], "big")
+    assert width >= 1000 and len(data) > 100_000  # a rendered viewer, not an empty window
+
+
+def test_screenshot_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
+    from vilam_viz.replay.screenshot import viewer_screenshot
+
+    with pytest.raises(ReplayError, match="no such recording"):
+        viewer_screenshot(tmp_path / "none.rrd", tmp_path / "x.png", 0)

@@ -34,6 +34,13 @@ def export_cmd(
     out: Annotated[
         Path | None, typer.Option("--out", "-o", help="Figure folder (default: RUN_DIR/figures).")
     ] = None,
+    screenshot: Annotated[
+        int | None,
+        typer.Option(
+            "--screenshot",
+            help="Also a PNG of the Rerun viewer at this frame (needs a Vulkan driver).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -48,3 +55,16 @@ def export_cmd(
         typer.echo(f"note: {note}", err=True)
     for p in res.paths:
         typer.echo(str(p))
+    if screenshot is not None:
+        from vilam_viz.errors import ReplayError
+        from vilam_viz.replay.screenshot import viewer_screenshot
+
+        folder = out or run_dir / "figures"
+        try:
+            png = viewer_screenshot(
+                run_dir / "replay.rrd", folder / f"viewer_frame_{screenshot}.png", screenshot
+            )
+        except ReplayError as err:
+            typer.echo(f"note: screenshot skipped: {err}", err=True)
+        else:
+            typer.echo(str(png))
