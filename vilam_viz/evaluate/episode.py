@@ -270,6 +270,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
 
     frame = env.reset()
     stack.reset()
+    t_loop = time.perf_counter()
     stop = Twist2D(0.0, 0.0)
     cmd = stop
     gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
@@ -330,6 +331,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
     # its window) can label the same failure 'timeout', so the simulator's word is kept.
     if not m.success and m.outcome != "collision" and info.outcome in ("frozen", "timeout"):
         m = dataclasses.replace(m, outcome="frozen" if info.outcome == "frozen" else "timeout")
+    loop_s = time.perf_counter() - t_loop
     wall = time.perf_counter() - t_start
     rrd = None
     if sink is not None:
@@ -342,7 +344,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         "plans": n_plans,
         "no_plan_steps": no_plan,
         "wall_s": round(wall, 3),
-        "steps_per_s": round(k / max(wall, 1e-9), 2),
+        "steps_per_s": round(k / max(loop_s, 1e-9), 2),  # the closed loop only (no setup)
         "latency_ms": {key: round(v / max(n_plans, 1), 3) for key, v in lat_sum.items()},
         "expert_outcome": expert["outcome"],
         "final_distance_to_goal": _finite(info.distance_to_goal),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import signal
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -147,6 +148,7 @@ def _run_pool(
             futs: dict[Future[dict[str, Any]], EpisodeSpec] = {}
             if not broken:
                 futs = {pool.submit(run_episode, cfg, s, out): s for s in remaining}
+            procs: dict[int, Any] = {}
             try:
                 for fut in as_completed(futs):
                     spec = futs[fut]
@@ -154,6 +156,8 @@ def _run_pool(
                         rec = fut.result()
                     except BrokenProcessPool:
                         broken = True
+                        # (private, read-only: which worker died, which the pool then stopped)
+                        procs = dict(getattr(pool, "_processes", None) or {})
                         break
                     remaining.remove(spec)
                     _count(summary, rec)
@@ -164,13 +168,20 @@ def _run_pool(
                 raise
         if not broken:
             break
-        # A worker died (killed, out of memory). The episodes it was running left markers.
-        hit = [
+        # A worker died (killed, out of memory, crashed). The episodes in flight left markers;
+        # the one whose worker died is reported killed, the others (their workers stopped by the
+        # broken pool: SIGTERM) run again in a new pool.
+        in_flight = [
             s
             for s in remaining
             if started_file(out, s).exists()
             and started_file(out, s).stat().st_mtime >= started_at - 1
         ]
+        stopped = {pid for pid, p in procs.items() if p.exitcode == -signal.SIGTERM}
+        hit = [s for s in in_flight if _marker_pid(out, s) not in stopped]
+        for s in in_flight:
+            if s not in hit:
+                started_file(out, s).unlink(missing_ok=True)
         for s in hit:
             rec = _killed(cfg, out, s, "the worker process running it died (killed)")
             remaining.remove(s)
@@ -178,8 +189,13 @@ def _run_pool(
             log.error("episode %s: worker process died; reported as killed", s.id)
             if on_episode is not None:
                 on_episode(rec)
-        if not hit:
+        if not in_flight:
             raise EvalError(f"{out}: the worker pool broke and no episode was in progress")
+
+
+def _marker_pid(out: Path, spec: EpisodeSpec) -> int | None:
+    r = load_record(started_file(out, spec))
+    return None if r is None else r.get("pid")
 
 
 def _count(summary: EvalSummary, rec: dict[str, Any]) -> None:

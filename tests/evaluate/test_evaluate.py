@@ -1,0 +1,273 @@
+"""Closed-loop evaluation end to end: real SimEnv, real planner, real torch models (the small
+VANP preset with random weights and untrained stand-in students, so the test needs no trained
+checkpoint), real `.rrd` files read back, real subprocesses killed with SIGKILL."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT
+from tests.viz.rrd import entity_paths, rows, verify
+from vilam_viz.errors import EvalError
+from vilam_viz.evaluate import EpisodeSpec, EvaluateConfig, run_episode, run_evaluation
+from vilam_viz.evaluate.report import read_jsonl, table_rows
+from vilam_viz.metrics import EpisodeMetrics, aggregate_episodes
+
+# Stand-in models: the small preset with random weights (teacher) and untrained students.
+TINY_MODELS = [
+    "--set",
+    "models.teacher.checkpoint=null",
+    "--set",
+    "models.students.vilam.adapters=null",
+    "--set",
+    "models.students.vilam_no_history.adapters=null",
+]
+
+
+def _tiny(**kw: object) -> EvaluateConfig:
+    base: dict[str, object] = {
+        "scenarios": [2],
+        "trials": 1,
+        "methods": {"run": ["dwa_lidar"]},
+        "rerun": {"enabled": False},
+        "figures": {"formats": ["png"], "all_trials": False},
+    }
+    return EvaluateConfig.model_validate({**base, **kw})
+
+
+def _evaluate(out: Path, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "vilam_viz", "evaluate", "--out", str(out), *TINY_MODELS, *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+        start_new_session=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+    """`vilam-viz evaluate` on scenario 2: two trials × dwa_lidar and vilam, 8 s episodes."""
+    out = tmp_path_factory.mktemp("eval") / "run"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vilam_viz",
+            "evaluate",
+            "--scenarios",
+            "2",
+            "--trials",
+            "2",
+            "--methods",
+            "dwa_lidar,vilam",
+            "--time-limit",
+            "8",
+            "--out",
+            str(out),
+            *TINY_MODELS,
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    return out, proc
+
+
+@pytest.mark.slow
+def test_two_trials_two_methods_write_every_output(small_run) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    for name in ("table.md", "table.csv", "table.tex", "details.md", "episodes.jsonl"):
+        assert (out / name).stat().st_size > 0, name
+    recs = read_jsonl(out / "episodes.jsonl")
+    assert sorted(r["id"] for r in recs) == [
+        "s2_t00_dwa_lidar",
+        "s2_t00_vilam",
+        "s2_t01_dwa_lidar",
+        "s2_t01_vilam",
+    ]
+    assert all(r["status"] == "ok" for r in recs)
+    for r in recs:  # every episode ended for a reason the simulator gave, within the limit
+        assert r["sim_outcome"] in ("goal", "frozen", "timeout") or r["sim_outcome"].startswith(
+            "collision:"
+        )
+        assert r["metrics"]["duration_s"] <= 8.0 + 1e-6
+        assert r["metrics"]["frechet_to_expert"] is not None
+    md = (out / "table.md").read_text()
+    assert "Scen. 2" in md and "DWA (LiDAR only)" in md and "ViLAM" in md
+    assert "**" in md  # best values bold
+    tex = (out / "table.tex").read_text()
+    assert r"\multirow{2}{*}{Scen. 2}" in tex and r"\textbf{" in tex
+    assert (out / "figures" / "scenario2.png").stat().st_size > 10_000
+    assert (out / "config.yaml").exists()
+    # one .rrd per episode, valid, holding its method under /runs/<method>/ on the frame timeline
+    for r in recs:
+        rrd = out / r["rrd"]
+        assert verify(rrd).returncode == 0, rrd
+        paths = entity_paths(rrd)
+        assert f"/runs/{r['method']}/world/robot" in paths
+        poses = rows(rrd, f"/runs/{r['method']}/world/robot")
+        assert len(poses["frame"]) == r["steps"] + 1  # every step and the final state
+    vilam = out / "rrd" / "s2_t00_vilam.rrd"
+    assert "/runs/vilam/camera/image" in entity_paths(vilam)
+    assert "/runs/vilam/camera/attention/map" in entity_paths(vilam)
+    # the LiDAR-only method looks at no image, so none is rendered or logged
+    assert "/runs/dwa_lidar/camera/image" not in entity_paths(out / "rrd" / "s2_t00_dwa_lidar.rrd")
+    assert (out / "rrd" / "s2_t00.rbl").exists()
+    # a second run resumes: nothing to do, the same table
+    before = (out / "table.csv").read_text()
+    again = subprocess.run(
+        [sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", "2", "--trials", "2",
+         "--methods", "dwa_lidar,vilam", "--time-limit", "8", "--out", str(out), *TINY_MODELS],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "4 reused, 0 run" in again.stdout
+    assert (out / "table.csv").read_text() == before
+
+
+@pytest.mark.slow
+def test_table_recomputes_from_episodes_jsonl(small_run) -> None:
+    out, proc = small_run
+    assert proc.returncode == 0, proc.stderr
+    recs = read_jsonl(out / "episodes.jsonl")
+    with open(out / "table.csv", newline="") as fh:
+        table = {(r["scenario"], r["method"]): r for r in csv.DictReader(fh)}
+    assert set(table) == {("Scen. 2", "dwa_lidar"), ("Scen. 2", "vilam")}
+    for (_, method), row in table.items():
+        eps = [EpisodeMetrics.from_dict(r["metrics"]) for r in recs if r["method"] == method]
+        assert len(eps) == 2
+        agg = aggregate_episodes(eps)
+        # the paper's averaging: all trials, failed ones with their duration
+        assert float(row["success_rate"]) == pytest.approx(agg["success_rate"])
+        assert float(row["time_to_goal_s"]) == pytest.approx(sum(e.duration_s for e in eps) / 2)
+        assert float(row["frechet"]) == pytest.approx(
+            sum(e.frechet_to_expert for e in eps if e.frechet_to_expert is not None) / 2
+        )
+    # and the summary rows are the same function of the same records
+    summary = json.loads((out / "summary.json").read_text())
+    again = table_rows(recs, [2], ["dwa_lidar", "vilam"])
+    assert json.loads(json.dumps(again)) == summary["rows"]
+
+
+def test_dwa_lidar_drives_into_the_curb_and_it_is_recorded_as_a_curb_collision(
+    tmp_path: Path,
+) -> None:
+    """Scenario 2 with the goal straight behind the low curb and nobody around: the curb lies
+    below the LiDAR plane, so LiDAR-only DWA sees a free path and drives into it; the expert,
+    who knows the curb, drives around."""
+    cfg = _tiny(
+        time_limit_s=30.0,
+        scenario_sets=[
+            "start.y=1.0",
+            "start.yaw=0.0",
+            "goal.x=9.0",
+            "goal.y=1.0",
+            "people=[]",
+        ],
+    )
+    rec = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path)
+    assert rec["status"] == "ok", rec.get("error")
+    m = rec["metrics"]
+    assert rec["sim_outcome"] == "collision:curb"
+    assert m["outcome"] == "collision" and not m["success"]
+    assert m["first_collision"] == "curb"
+    assert m["collisions"] == {"curb": 1}
+    expert = json.loads((tmp_path / "expert" / "s2_t00.json").read_text())
+    assert expert["outcome"] == "goal"  # the same world is drivable by someone who sees curbs
+    on_disk = json.loads((tmp_path / "episodes" / "s2_t00_dwa_lidar.json").read_text())
+    assert on_disk["metrics"] == m
+
+
+def test_crashed_episode_is_reported_and_the_rest_runs(tmp_path: Path) -> None:
+    cfg = _tiny(trials=2, scenario_sets=["start.y=2.45"])  # the robot starts inside the fence
+    summary = run_evaluation(cfg, tmp_path)
+    assert sorted(summary.crashed) == ["s2_t00_dwa_lidar", "s2_t01_dwa_lidar"]
+    rec = json.loads((tmp_path / "episodes" / "s2_t00_dwa_lidar.json").read_text())
+    assert rec["status"] == "crashed" and "starts inside" in rec["error"]
+    assert "0 of 2 trials finished (2 crashed or killed" in (tmp_path / "table.md").read_text()
+
+
+def test_other_config_in_the_folder_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "episodes").mkdir()
+    (tmp_path / "episodes" / "s2_t00_dwa_lidar.json").write_text(
+        json.dumps({"id": "s2_t00_dwa_lidar", "status": "ok", "config_hash": "0123456789ab"})
+    )
+    with pytest.raises(EvalError, match="another episode config"):
+        run_evaluation(_tiny(), tmp_path)
+
+
+def _wait_for(pred, proc: subprocess.Popen[str], timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while not pred():
+        if proc.poll() is not None:
+            raise AssertionError(f"evaluate ended early: {proc.communicate()}")
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError("timed out waiting")
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_does_not_repeat_finished_episodes(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["--scenarios", "2", "--trials", "4", "--methods", "dwa_lidar", "--time-limit", "6",
+            "--no-rrd"]  # fmt: skip
+    proc = _evaluate(out, *args)
+    episodes = out / "episodes"
+    _wait_for(lambda: len(list(episodes.glob("*.json"))) >= 2, proc)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    finished = {p.name: p.read_bytes() for p in episodes.glob("*.json")}
+    markers = [p.stem for p in episodes.glob("*.started")]
+    assert 2 <= len(finished) < 4
+    again = _evaluate(out, *args)
+    stdout, stderr = again.communicate(timeout=300)
+    assert again.returncode == 0, stderr
+    assert f"{len(finished)} reused, {4 - len(finished)} run" in stdout
+    for name, data in finished.items():  # byte-identical: not run again
+        assert (episodes / name).read_bytes() == data
+    for m in markers:  # the episode the kill interrupted is reported, then run again
+        assert m in stdout
+    recs = read_jsonl(out / "episodes.jsonl")
+    assert len(recs) == 4 and all(r["status"] == "ok" for r in recs)
+    assert not list(episodes.glob("*.started"))
+
+
+@pytest.mark.slow
+def test_killed_worker_is_reported_as_killed_and_retried(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["--scenarios", "1", "--trials", "2", "--methods", "dwa_lidar", "--time-limit", "12",
+            "--workers", "2", "--no-rrd"]  # fmt: skip
+    proc = _evaluate(out, *args)
+    episodes = out / "episodes"
+    _wait_for(lambda: any(episodes.glob("*.started")), proc)
+    marker = next(episodes.glob("*.started"))
+    victim = marker.stem
+    pid = json.loads(marker.read_text())["pid"]
+    assert pid != proc.pid  # a pool worker, not the scheduler
+    os.kill(pid, signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 1, stderr
+    assert f"KILLED: {victim}" in stdout
+    rec = json.loads((episodes / f"{victim}.json").read_text())
+    assert rec["status"] == "killed"
+    summary = json.loads((out / "summary.json").read_text())
+    assert victim in summary["episodes_killed"]
+    again = _evaluate(out, *args)
+    stdout, stderr = again.communicate(timeout=300)
+    assert again.returncode == 0, stderr
+    assert json.loads((episodes / f"{victim}.json").read_text())["status"] == "ok"
