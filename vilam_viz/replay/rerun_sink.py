@@ -179,7 +179,7 @@ class RerunSink:
     def _contents(
         self, info: RunInfo, center: tuple[float, float] | None, height: float
     ) -> RunContents:
-        shown = list(self.cfg.methods.run)
+        shown = [m for m in self.cfg.methods.run if m in info.methods]  # (vlm_online needs a VLM)
         maps = set(info.maps)
         panels = [
             CameraPanel(k, m if m in shown else None)

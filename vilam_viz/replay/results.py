@@ -13,7 +13,6 @@ from __future__ import annotations
 import io
 import json
 import logging
-import math
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -25,7 +24,7 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.config import atomic_write_text
-from vilam_viz.metrics import Bookmark, FrameTable, json_safe
+from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.methods import StepResult
@@ -158,6 +157,7 @@ class RunRecorder:
         self._tmp = self.out_dir / f".{FRAMES_NAME}.{os.getpid()}.tmp"
         self._last_key_ns: int | None = None
         self._inadmissible_since: dict[str, tuple[int, int]] = {}
+        self._last_index = 0
         self.inadmissible_runs: list[Bookmark] = []
         self._world_written = False
         self._t0 = time.perf_counter()
@@ -198,8 +198,6 @@ class RunRecorder:
                 continue
             world = None
             if mf.rollout is not None and r.pose is not None:
-                from vilam_viz.metrics import to_world_frame
-
                 idx = np.unique(np.round(np.linspace(0, len(mf.rollout) - 1, k)).astype(int))
                 world = _round(to_world_frame(mf.rollout[idx, :2], r.pose))
             methods[m] = {"command": _round(mf.command, 4), "chosen": mf.chosen, "rollout": world}
@@ -323,7 +321,7 @@ class RunRecorder:
     def finish(self, status: RunStatus) -> RunSummary:
         """Close frames.jsonl, write metrics.json; returns the summary (also on interruption)."""
         for m in list(self._inadmissible_since):
-            self._close_inadmissible(m, getattr(self, "_last_index", 0))
+            self._close_inadmissible(m, self._last_index)
         if self._fh is not None:
             self._fh.close()
             self._fh = None
@@ -413,7 +411,3 @@ def read_keyframe(run_dir: Path, index: int) -> tuple[np.ndarray, dict[str, np.n
             maps["vlm"] = z["vlm_image"]
         stale = bool(z["vlm_stale"]) if "vlm_stale" in z.files else False
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), maps, stale
-
-
-def finite_or_none(v: float | None) -> float | None:
-    return None if v is None or not math.isfinite(v) else float(v)
