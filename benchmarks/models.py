@@ -17,8 +17,13 @@ Goal (issue 4): >= 20 Hz teacher + student, paper configuration, on 2 CPU cores 
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# OpenMP threads spin while waiting; on a shared machine that costs several-fold (measured), so
+# sleep unless the caller set a policy (OMP_WAIT_POLICY=ACTIVE ... to compare). Before torch.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse
 import time
 from pathlib import Path
 
@@ -156,7 +161,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, {os.cpu_count()} CPUs visible; "
+        f"torch {torch.__version__}, {torch.get_num_threads()} threads "
+        f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}), {os.cpu_count()} CPUs visible; "
         f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures)"
     )
     frames = camera_frames(args.frames + args.warmup)

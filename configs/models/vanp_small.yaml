@@ -1,7 +1,10 @@
 # A CPU-sized VANP for the embedded default: ResNet-18 layout at a quarter of the width
 # (16-32-64-128 channels), 128-d history Transformer with 2 layers; same input size, history
-# length and rate, loss and optimiser as the paper preset. The sample teacher in
-# recordings/models/sample_teacher/ is this preset trained by `make sample-teacher`.
+# length and rate, loss form and optimiser as the paper preset. VICReg coefficients are
+# VICReg's own (25/25/1), not VANP's 25/0.5/25: with VANP's, the pretext loss fell by collapsing
+# the embeddings to a constant on the simulator's recordings (variance term 1.96 of at most 2
+# after 3 epochs). The sample teacher in recordings/models/sample_teacher/ is this preset
+# trained by `make sample-teacher`.
 model:
   type: vanp
   image_height: 98
@@ -25,15 +28,15 @@ student:
   transformer_targets: ["layers.*.self_attn", "layers.*.linear1", "layers.*.linear2"]
   train_map_head: true
 pretrain:
-  epochs: 8
+  epochs: 6
   batch_size: 32
   lr: 0.001
   weight_decay: 0.03
   grad_clip: 1.0
   goal_weight: 0.7
   sim_coeff: 25.0
-  std_coeff: 0.5
-  cov_coeff: 25.0
+  std_coeff: 25.0
+  cov_coeff: 1.0
   sample_rate_hz: 4.0
   goal_future_index: 12
   freeze_backbone: false

@@ -23,5 +23,6 @@ distill:
   warmup_steps: 10
   val_fraction: 0.25
   cache_frozen: true
+  threads: 1                            # on the shared 2-core machine 1 thread beat 2 (benchmarks/distill.py)
   keep_checkpoints: 2
   seed: 0

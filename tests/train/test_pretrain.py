@@ -15,7 +15,7 @@ from vilam_viz.models.checkpoint import load_checkpoint
 from vilam_viz.models.configuration_vanp import PretrainConfig, VanpPreset
 from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.train.datasets import PretextSamples, RecordingFrames, frames_at_rate, to_robot_frame
-from vilam_viz.train.pretrain import pretrain
+from vilam_viz.train.pretrain import collapse_message, pretrain
 from vilam_viz.train.vicreg import vicreg_loss
 from vilam_viz.types import Pose2D
 
@@ -170,22 +170,25 @@ def test_frames_at_rate_keeps_4hz_and_decodes_only_those() -> None:
 
 
 def test_short_pretraining_lowers_the_vicreg_loss(tmp_path, tiny_config) -> None:
+    """With VICReg's own coefficients (the small preset's) the loss falls while the embeddings
+    spread out; VANP's 25/0.5/25 also lower it, but by collapsing (see the next test)."""
     recs = [_recording(40, seed=s, hw=TRAIN_HW) for s in (1, 2)]
-    preset = _preset(tiny_config, epochs=3, batch_size=10)
+    coef = {"sim_coeff": 25.0, "std_coeff": 25.0, "cov_coeff": 1.0}
+    preset = _preset(tiny_config, epochs=3, batch_size=10, lr=5e-3, **coef)
     samples = PretextSamples(recs, obs_len=6, pred_len=20, goal_future_index=12, rate_hz=4.0)
     fixed = samples.batch(np.arange(len(samples)))
 
-    def loss_of(model) -> float:
+    def terms_of(model) -> tuple[float, float]:
         model.train()  # batch statistics, as during training; dropout is 0 in this config
         with torch.no_grad():
             out = model.pretext(fixed.past, fixed.goal, fixed.actions)
-            g = vicreg_loss(out.history_z, out.goal_z)
-            a = vicreg_loss(out.history_z, out.action_z)
-        return float(0.7 * g.total + 0.3 * a.total)
+            g = vicreg_loss(out.history_z, out.goal_z, **coef)
+            a = vicreg_loss(out.history_z, out.action_z, **coef)
+        return float(0.7 * g.total + 0.3 * a.total), float(g.std)
 
     from vilam_viz.models.modeling_vanp import VanpModel
 
-    before = loss_of(VanpModel(tiny_config))
+    before, std_before = terms_of(VanpModel(tiny_config))
     steps: list[float] = []
     result = pretrain(
         preset,
@@ -195,8 +198,9 @@ def test_short_pretraining_lowers_the_vicreg_loss(tmp_path, tiny_config) -> None
         on_step=lambda _s, t: steps.append(t["loss"]),
     )
     trained, _ = load_checkpoint(result.model_dir)
-    after = loss_of(trained)
-    assert after < 0.8 * before, (before, after)
+    after, std_after = terms_of(trained)
+    assert after < 0.97 * before, (before, after)
+    assert std_after < std_before  # more variance, not a collapse
     assert len(steps) == 3 * (len(samples) // 10) and np.mean(steps[-3:]) < np.mean(steps[:3])
     rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith(
@@ -209,6 +213,14 @@ def test_short_pretraining_lowers_the_vicreg_loss(tmp_path, tiny_config) -> None
     with torch.no_grad():  # the pretext loss never touches the map head: history map = VANP map
         maps = trained.eval().attention_maps(fixed.past[:2])
     assert torch.equal(maps.history, maps.vanp)
+
+
+def test_collapse_is_reported() -> None:
+    healthy = {"goal_std": 1.2, "action_std": 1.1}
+    collapsed = {"goal_std": 1.96, "action_std": 1.95}
+    assert collapse_message(healthy, 0.5) is None
+    msg = collapse_message(collapsed, 0.5)
+    assert msg is not None and "collapsed" in msg and "costs only 1.00" in msg
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path, tiny_config) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -46,6 +47,9 @@ def pretrain_cmd(
 ) -> None:
     """Pretrain a VANP teacher on RECORDING... (preset: configs/models/vanp_paper.yaml;
     use --config configs/models/vanp_small.yaml for the CPU-sized model)."""
+    # OpenMP threads spin while they wait; on a shared 2-core machine that made a training step
+    # 3-5x slower than sleeping (measured). Must be set before torch loads; the user's wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 

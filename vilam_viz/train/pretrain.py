@@ -128,6 +128,22 @@ def _check_resumable(run_dir: Path, preset: VanpPreset) -> None:
         )
 
 
+def collapse_message(means: dict[str, float], std_coeff: float) -> str | None:
+    """A warning when VICReg's variance term nears its maximum of 2 (a constant embedding).
+
+    With VANP's published coefficients (sim 25, std 0.5, cov 25) a constant embedding costs
+    only 0.5 · 2 = 1.0, so the pretext loss can fall by collapsing (measured on the simulator's
+    recordings: the variance term reached 1.96 within 3 epochs)."""
+    worst = max(means["goal_std"], means["action_std"])
+    if worst <= 1.9:
+        return None
+    return (
+        f"VICReg variance term {worst:.2f} (at most 2): the embeddings have collapsed to a "
+        f"constant, which costs only {2 * std_coeff:.2f} with pretrain.std_coeff={std_coeff:g}; "
+        "raise it (VICReg's own coefficients are sim 25, std 25, cov 1)"
+    )
+
+
 def _make_optimizer(model: VanpModel, preset: VanpPreset) -> torch.optim.AdamW:
     p = preset.pretrain
     if p.freeze_backbone:
@@ -230,6 +246,7 @@ def pretrain(
     history = _read_rows(run_dir / "metrics.csv")[:start_epoch]
     step_rows = [r for r in _read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
     trainable = [q for q in model.parameters() if q.requires_grad]
+    warned = False
 
     with _progress(progress) as bar:
         task = bar.add_task(
@@ -295,6 +312,10 @@ def pretrain(
                 p.epochs,
                 " ".join(f"{k}={v:.4g}" for k, v in means.items()),
             )
+            warning = collapse_message(means, p.std_coeff)
+            if warning is not None and not warned:
+                log.warning("%s: epoch %d: %s", run_dir, epoch, warning)
+                warned = True
             if on_epoch is not None:
                 on_epoch(epoch, means)
     if last is not None and start_epoch >= p.epochs:
