@@ -58,3 +58,40 @@ SAMPLE_RECORDING := recordings/sample/scenario2_seed0.bag
 sample-recording: install
 	$(BIN)/vilam-viz simulate --scenario 2 --seed 0 --duration 15 --out $(SAMPLE_RECORDING) \
 		--set rates.jpeg_quality=60 --set rates.odom_hz=30
+
+# The sample students (train): synthetic recordings of the four scenarios (trials 200-202, apart
+# from the teacher's 100-103 and the low trial numbers the demo and evaluation use), annotated by
+# the ground-truth ORACLE (a stand-in for the VLM), then `vilam-viz distill` from the committed
+# sample teacher with and without image history; trial 202 of each scenario is held out.
+# Committed under recordings/models/sample_student/ and sample_student_no_history/.
+SAMPLE_STUDENT_DIR ?= runs/sample-student
+SAMPLE_STUDENT_TRIALS ?= 200 201 202
+SAMPLE_STUDENT_VAL ?= [scenario1-trial202,scenario2-trial202,scenario3-trial202,scenario4-trial202]
+.PHONY: sample-student
+sample-student: install
+	mkdir -p $(SAMPLE_STUDENT_DIR)/recordings
+	for s in 1 2 3 4; do for t in $(SAMPLE_STUDENT_TRIALS); do \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
+	    --out $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
+	done; done
+	rm -f $(SAMPLE_STUDENT_DIR)/annotations.jsonl
+	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag --vlm oracle --every 0.25s \
+	  --out $(SAMPLE_STUDENT_DIR)/annotations.jsonl
+	for v in small:sample_student no_history:sample_student_no_history; do \
+	  rm -rf $(SAMPLE_STUDENT_DIR)/$${v#*:}; \
+	  $(BIN)/vilam-viz distill --config configs/models/vilam_$${v%%:*}.yaml --no-resume --no-merged \
+	    --teacher recordings/models/sample_teacher \
+	    --annotations $(SAMPLE_STUDENT_DIR)/annotations.jsonl $(SAMPLE_STUDENT_DIR)/recordings/*.bag \
+	    --set 'distill.val_recordings=$(SAMPLE_STUDENT_VAL)' \
+	    --out $(SAMPLE_STUDENT_DIR)/$${v#*:} --export recordings/models/$${v#*:} || exit 1; \
+	done
+
+# The README's closed-loop table (evaluate): 4 simulated scenarios × 10 trials × 5 methods with the
+# sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
+EVAL_OUT ?= runs/eval_full
+EVAL_WORKERS ?= 2
+.PHONY: eval-table
+eval-table: install
+	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials 10 \
+	  --methods dwa_lidar,vlm_online,vanp,vilam_no_history,vilam --workers $(EVAL_WORKERS) \
+	  --out $(EVAL_OUT)

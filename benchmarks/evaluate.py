@@ -1,0 +1,154 @@
+"""Closed-loop evaluation benchmark: steps/s per method, and the wall time of a small table with
+1 and 2 workers (each in fresh processes), plus an estimate for the full paper grid.
+
+    .venv/bin/python benchmarks/evaluate.py                    # sample models when present
+    .venv/bin/python benchmarks/evaluate.py --episodes runs/eval_full/episodes.jsonl
+        # also: the full grid's wall time estimated from that run's episode lengths
+
+Steps/s: one episode per method (scenario 2, trial 0, 10 s limit = 100 control steps at 10 Hz),
+.rrd logging on, models loaded beforehand (loading is not loop speed). Small table: scenario 2 ×
+2 trials × 5 methods, 10 s limit (20 episodes), fresh output folder each time. Models: the
+committed sample teacher and students when present, else random/untrained stand-ins (printed).
+The machine may be shared: the load average is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
+
+
+def _sets() -> tuple[list[str], list[str]]:
+    """--set overrides replacing sample models that are not in this checkout by stand-ins."""
+    sys.path.insert(0, str(ROOT))
+    from vilam_viz.config import load_config
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+    from vilam_viz.replay.config import resolve_path
+
+    cfg = load_config(EvaluateConfig, None, [], preset=EVALUATE_PRESET)
+    sets, notes = [], []
+    p = resolve_path(cfg.models.teacher.checkpoint)
+    if p is not None and not p.exists():
+        sets.append("models.teacher.checkpoint=null")
+        notes.append(f"sample teacher {p} missing: RANDOM teacher (same architecture)")
+    for name, spec in cfg.models.students.items():
+        q = resolve_path(spec.adapters)
+        if q is not None and not q.exists():
+            sets.append(f"models.students.{name}.adapters=null")
+            notes.append(f"sample student {q} missing: {name} is an UNTRAINED stand-in")
+    return sets, notes
+
+
+def child_steps(sets: list[str]) -> None:
+    """Steps/s of one episode per method in this process; prints one JSON line."""
+    sys.path.insert(0, str(ROOT))
+    from vilam_viz.config import load_config
+    from vilam_viz.evaluate import EpisodeSpec, run_episode
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+    from vilam_viz.evaluate.episode import method_stack, run_expert
+
+    cfg = load_config(EvaluateConfig, None, [*sets, "time_limit_s=10.0"], preset=EVALUATE_PRESET)
+    out = Path(tempfile.mkdtemp(prefix="bench-eval-"))
+    run_expert(cfg, 2, 0, 0, out)
+    res = {}
+    for m in METHODS:
+        method_stack(cfg, m)  # load the models first
+        rec = run_episode(cfg, EpisodeSpec(2, 0, m, 0), out)
+        size = (out / rec["rrd"]).stat().st_size if rec.get("rrd") else 0
+        res[m] = {
+            "steps": rec["steps"],
+            "steps_per_s": rec["steps_per_s"],
+            "outcome": rec["metrics"]["outcome"],
+            "latency_ms": rec["latency_ms"],
+            "rrd_kb_per_step": size / 1024 / max(rec["steps"], 1),
+        }
+    print(json.dumps(res))
+
+
+def table_wall(sets: list[str], workers: int) -> float:
+    with tempfile.TemporaryDirectory(prefix="bench-eval-table-") as d:
+        cmd = [
+            sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", "2", "--trials", "2",
+            "--methods", ",".join(METHODS), "--time-limit", "10", "--workers", str(workers),
+            "--out", str(Path(d) / "run"),
+        ]  # fmt: skip
+        for s in sets:
+            cmd += ["--set", s]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(f"evaluate failed: {proc.stderr[-2000:]}")
+        return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--episodes", type=Path, help="episodes.jsonl of a run: full-grid estimate")
+    ap.add_argument("--no-table", action="store_true", help="steps/s only")
+    args, rest = ap.parse_known_args()
+    if args.child:
+        child_steps(rest)
+        return
+    sets, notes = _sets()
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
+    for n in notes:
+        print(f"  NOTE: {n}")
+    proc = subprocess.run(
+        [sys.executable, __file__, "--child", *sets], capture_output=True, text=True, cwd=ROOT
+    )
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr[-3000:])
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    base = res["dwa_lidar"]["steps_per_s"]
+    print("\nclosed-loop steps/s (scenario 2, trial 0, 10 s limit; .rrd on; 1 process)")
+    print(f"{'method':18s} {'steps':>5s} {'steps/s':>8s} {'vs dwa':>7s} {'models ms':>9s} "
+          f"{'plan ms':>8s} {'rrd KB/step':>11s}  outcome")  # fmt: skip
+    for m, r in res.items():
+        lat = r["latency_ms"]
+        print(
+            f"{m:18s} {r['steps']:5d} {r['steps_per_s']:8.1f} {r['steps_per_s'] / base:6.2f}x "
+            f"{lat.get('models', 0.0):9.1f} {lat.get('plan', 0.0):8.1f} "
+            f"{r['rrd_kb_per_step']:11.1f}  {r['outcome']}"
+        )
+    if args.episodes is not None:
+        from collections import defaultdict
+
+        steps: dict[str, list[int]] = defaultdict(list)
+        for line in args.episodes.read_text().splitlines():
+            r = json.loads(line)
+            if r.get("status") == "ok":
+                steps[r["method"]].append(r["steps"])
+        total = 0.0
+        print(f"\nfull grid estimate from {args.episodes} (mean steps per episode × 40 episodes)")
+        for m in METHODS:
+            if steps.get(m):
+                mean = sum(steps[m]) / len(steps[m])
+                t = 40 * mean / res[m]["steps_per_s"]
+                total += t
+                print(f"  {m:18s} mean {mean:6.1f} steps -> {t / 60:5.1f} min in 1 process")
+        print(f"  total {total / 60:.1f} min in 1 process (CPU-bound: ≈ half with 2 free cores)")
+    if args.no_table:
+        return
+    print(
+        "\nsmall table: scenario 2 × 2 trials × 5 methods, 10 s limit (20 episodes), fresh folder"
+    )
+    w1 = table_wall(sets, 1)
+    print(f"  1 worker : {w1:6.1f} s")
+    w2 = table_wall(sets, 2)
+    print(f"  2 workers: {w2:6.1f} s   speed-up {w1 / w2:.2f}x (load average now "
+          f"{os.getloadavg()[0]:.2f})")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
