@@ -59,7 +59,12 @@ class FigureConfig(StrictModel):
         default_factory=lambda: list[Literal["png", "pdf", "svg"]](["png", "pdf"]),
         description="figure file formats",
     )
-    grid_frames: int = Field(4, ge=1, description="frames in the attention grid without --frames")
+    grid_frames: int = Field(
+        4,
+        ge=1,
+        description="frames in the attention grid without --frames: up to half where the student "
+        "missed most of the VLM target (bookmarks), the rest spread over the run",
+    )
     rollout_every_s: float = Field(
         1.0, gt=0, description="trajectories: draw each method's chosen rollout once per period, s"
     )
@@ -180,7 +185,25 @@ def export_run(
     times_of = {ln["frame"]: ln["time_s"] for ln in lines}
 
     # attention grid ---------------------------------------------------------------------
-    picked, notes = pick_frames(frames, keyframe_indices(run_dir), cfg.grid_frames)
+    stored = keyframe_indices(run_dir)
+    if not frames and stored:
+        # by default, frames where the VLM target saw most that the student missed, then spread
+        missed = sorted(
+            (b for b in metrics.get("bookmarks", []) if b.get("kind") == "student_missed_target"),
+            key=lambda b: -(b.get("value") or 0.0),
+        )
+        want: list[int] = []
+        spread = max(1, len(stored) // (2 * cfg.grid_frames)) * (
+            stored[1] - stored[0] if len(stored) > 1 else 1
+        )
+        for k in pick_frames([int(b["frame"]) for b in missed], stored)[0]:
+            if len(want) < cfg.grid_frames // 2 and all(abs(k - w) >= spread for w in want):
+                want.append(k)
+        for k in pick_frames(None, stored, cfg.grid_frames + len(want))[0]:
+            if len(want) < cfg.grid_frames and all(abs(k - w) >= spread for w in want):
+                want.append(k)
+        frames = sorted(want)
+    picked, notes = pick_frames(frames, stored, cfg.grid_frames)
     res.notes += notes
     if picked:
         images, rows, titles = [], [], []
@@ -190,7 +213,7 @@ def export_run(
             rows.append(maps)
             t = times_of.get(f)
             when = f"t = {t:.1f} s" if t is not None else ""
-            titles.append(f"frame {f} {when}" + (" (VLM stale)" if stale else ""))
+            titles.append(f"frame {f} · {when}" + (" (VLM stale)" if stale else ""))
         students = {k for m in rows for k in m} - {TEACHER_MAP, VLM_MAP}
         keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
         keys = [k for k in keys if any(k in m for m in rows)]
