@@ -266,7 +266,28 @@ def distill(
     provenance: dict[str, Any] | None = None,
 ) -> DistillResult:
     """Distil a student of `teacher` on `samples` (or continue the run in `run_dir`)."""
-    run_dir = Path(run_dir)
+    threads = torch.get_num_threads()
+    if preset.distill.threads is not None:
+        torch.set_num_threads(preset.distill.threads)
+    try:
+        return _distill(
+            preset, teacher, samples, Path(run_dir), sources, resume, progress, on_epoch, provenance
+        )
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _distill(
+    preset: DistillPreset,
+    teacher: VanpModel,
+    samples: DistillSamples,
+    run_dir: Path,
+    sources: list[str] | None,
+    resume: bool,
+    progress: bool,
+    on_epoch: EpochCallback | None,
+    provenance: dict[str, Any] | None,
+) -> DistillResult:
     d = preset.distill
     teacher = teacher.eval().requires_grad_(False)
     torch.manual_seed(d.seed)  # LoRA's A matrices are drawn at random (B = 0): reproducible runs

@@ -74,6 +74,11 @@ class DistillConfig(StrictModel):
         True,
         description="Precompute what is frozen once (teacher maps; the student's ResNet stages before its first adapter); False runs the whole student on images every step.",
     )
+    threads: int | None = Field(
+        None,
+        ge=1,
+        description="torch CPU threads while training (None = torch's default); on a shared machine 1 can be far faster than 2 (benchmarks/distill.py).",
+    )
     keep_checkpoints: int = Field(
         2, ge=1, description="Epoch checkpoints kept in the run directory (older ones deleted)."
     )
