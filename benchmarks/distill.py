@@ -13,8 +13,13 @@ of the later epochs. The machine may be shared with other jobs: figures are then
 
 from __future__ import annotations
 
-import argparse
 import os
+
+# OpenMP threads spin while waiting; on a shared machine that costs several-fold, so sleep unless
+# the caller set a policy (OMP_WAIT_POLICY=ACTIVE ... to compare). Before torch loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse
 import tempfile
 import time
 from pathlib import Path
@@ -102,7 +107,8 @@ def main() -> None:
     print(
         f"teacher: {what}; ResNet-{cfg.backbone.depth} width {cfg.backbone.width}, "
         f"{cfg.image_height}x{cfg.image_width}, n = {cfg.obs_len}; {args.samples} synthetic "
-        f"samples, batch from the preset; {os.cpu_count()} CPUs (shared machine: figures may be "
+        f"samples, batch from the preset; OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']}, "
+        f"{os.cpu_count()} CPUs (shared machine: figures may be "
         "depressed by other jobs)"
     )
     rows = [

@@ -290,6 +290,7 @@ def test_short_run_moves_toward_the_vlm_and_keeps_the_base_frozen(
     assert best["cos_vilam_vlm"] > first["cos_pretrained_vlm"] + 0.02
     assert best["cos_vilam_pretrained"] > 0.8  # still close to the teacher
     assert best["train_loss"] < result.history[1]["train_loss"]
+    assert 0.0 < best["cos_history_vs_current"] <= 1.0 + 1e-9  # what the history changes
     # base weights bit-identical: the teacher, and the student's frozen base
     after = teacher.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
@@ -388,6 +389,8 @@ def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: P
     assert merged.cfg.use_history is False and merged.cfg.attention == "history"
     assert (tmp_path / "export" / "adapters.safetensors").is_file()
     summary = json.loads((tmp_path / "export" / "summary.json").read_text())
+    rows = json.loads((tmp_path / "export" / "metrics.json").read_text())["epochs"]
+    assert [r["cos_history_vs_current"] for r in rows] == [1.0, 1.0]  # current frame only
     assert len(summary["validation_recordings"]) == 1
 
 

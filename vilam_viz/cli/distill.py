@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -68,6 +69,9 @@ def distill_cmd(
     """Distil a LoRA student of --teacher on RECORDING... and their --annotations
     (preset: configs/models/vilam_paper.yaml; --config configs/models/vilam_small.yaml for the
     CPU sample, configs/models/vilam_no_history.yaml for the ablation without image history)."""
+    # OpenMP threads spin while they wait, which costs several-fold on a shared machine (as for
+    # `vilam-viz pretrain`). Must be set before torch loads; the user's setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 

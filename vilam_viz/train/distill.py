@@ -49,6 +49,7 @@ VAL_KEYS = (
     "ssim_vilam_vlm",
     "ssim_vilam_pretrained",
     "ssim_pretrained_vlm",
+    "cos_history_vs_current",
 )
 EPOCH_KEYS = ("epoch", "step", *TRAIN_KEYS, *VAL_KEYS)
 STEP_KEYS = ("epoch", "step", "lr", "loss", "teacher", "vlm")
@@ -148,10 +149,13 @@ def prepare(
     return Prepared(start, inputs, samples.history, a_pretrained, samples.a_vlm)
 
 
-def student_maps(student: VilamStudent, prep: Prepared, idx: torch.Tensor) -> torch.Tensor:
-    """A_vilam (the student's configured map) for samples `idx`: (B, h, w)."""
+def student_maps(
+    student: VilamStudent, prep: Prepared, idx: torch.Tensor, use_history: bool | None = None
+) -> torch.Tensor:
+    """A_vilam (the student's configured map) for samples `idx`: (B, h, w); `use_history`
+    overrides the student's own setting (False = the current frame only)."""
     cfg = student.cfg
-    x = prep.batch_inputs(idx, cfg.use_history)
+    x = prep.batch_inputs(idx, cfg.use_history if use_history is None else use_history)
     return maps_from_stage(student.model, x, prep.start).select(cfg.attention)
 
 
@@ -165,19 +169,24 @@ def validate(
     """Validation figures on samples `idx` (eval mode): the loss terms, and cosine and SSIM of
     A_vilam to A_vlm and to A_pretrained, with the teacher's A_pretrained-to-A_vlm as the
     reference line. Agreement with A_vlm is averaged over samples whose A_vlm is not all zero
-    (an empty scene's map has no direction); the loss terms over all samples."""
+    (an empty scene's map has no direction); the loss terms over all samples.
+    `cos_history_vs_current` measures what the image history changes: the cosine between the
+    student's map from its history and from the current frame only (1 without history)."""
     d = preset.distill
     if len(idx) == 0:
         return {k: float("nan") for k in VAL_KEYS}
     was_training = student.training
     student.eval()
-    maps = []
+    maps, current = [], []
     with torch.no_grad():
         t = torch.as_tensor(idx)
         for i in range(0, len(t), 64):
             maps.append(student_maps(student, prep, t[i : i + 64]))
+            if student.cfg.use_history:
+                current.append(student_maps(student, prep, t[i : i + 64], use_history=False))
     student.train(was_training)
     a = torch.cat(maps).double()
+    now = torch.cat(current).double() if current else a
     pre, vlm = prep.a_pretrained[idx].double(), prep.a_vlm[idx].double()
     loss = distillation_loss(a, pre, vlm, d.lambda_vlm, d.similarity, ssim_sigma=d.ssim_sigma)
     has = vlm.flatten(1).amax(1) > 0
@@ -191,6 +200,7 @@ def validate(
         "ssim_vilam_vlm": _nanmean(ssim(a[has], vlm[has])),
         "ssim_vilam_pretrained": _nanmean(ssim(a, pre)),
         "ssim_pretrained_vlm": _nanmean(ssim(pre[has], vlm[has])),
+        "cos_history_vs_current": _nanmean(cosine_similarity(a, now)),
     }
 
 
