@@ -9,21 +9,22 @@ frames of a 640×480, 15 Hz camera stream are fed one at a time through `Streami
 * the same with bfloat16 / channels-last inference;
 * the feature-cache baseline: every history frame through the backbone again each step.
 
+Each line gives wall time per frame (median, p90), frames/s, and the process CPU time per
+frame (all threads): on a loaded machine the wall time includes waiting for a core, the CPU
+time is what the work itself costs.
+
 Goal (issue 4): >= 20 Hz teacher + student, paper configuration, on 2 CPU cores (the paper:
-20 Hz on an i9 + RTX 2080). The machine may be shared: figures are then depressed.
+20 Hz on an i9 + RTX 2080). The machine may be shared: figures are then depressed. OpenMP's
+default spin-waiting is fastest when both cores are free and far slower when another process
+wants them; OMP_WAIT_POLICY=PASSIVE trades the one for the other (see README, Benchmarks).
 
     .venv/bin/python benchmarks/models.py [--frames 40] [--warmup 8] [--threads 2]
 """
 
 from __future__ import annotations
 
-import os
-
-# OpenMP threads spin while waiting; on a shared machine that costs several-fold (measured), so
-# sleep unless the caller set a policy (OMP_WAIT_POLICY=ACTIVE ... to compare). Before torch.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -77,26 +78,33 @@ def student_of(
     return student
 
 
-def run_stream(
-    streams: list[StreamingAttention], frames: list[np.ndarray], warmup: int
-) -> np.ndarray:
-    """Per-frame wall time (s) of feeding every stream one frame, after `warmup` frames."""
-    times = []
+def run_interleaved(
+    variants: list[tuple[str, list[StreamingAttention]]], frames: list[np.ndarray], warmup: int
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per-frame wall and process-CPU time (s) of each variant, interleaved frame by frame so
+    that load from other users of the machine falls on all variants alike."""
+    times: dict[str, tuple[list[float], list[float]]] = {label: ([], []) for label, _ in variants}
     for i, img in enumerate(frames):
         t_ns = 10**9 + round(i * 1e9 / CAMERA_HZ)
-        t0 = time.perf_counter()
-        for s in streams:
-            s.step(img, t_ns, "bench")
-        if i >= warmup:
-            times.append(time.perf_counter() - t0)
-    return np.asarray(times)
+        for label, streams in variants:
+            t0, c0 = time.perf_counter(), time.process_time()
+            for s in streams:
+                s.step(img, t_ns, "bench")
+            if i >= warmup:
+                times[label][0].append(time.perf_counter() - t0)
+                times[label][1].append(time.process_time() - c0)
+    return {k: (np.asarray(w), np.asarray(c)) for k, (w, c) in times.items()}
 
 
-def fmt(label: str, times: np.ndarray, base: float | None = None) -> str:
-    med, p90 = np.median(times) * 1e3, np.percentile(times, 90) * 1e3
-    line = f"  {label:<52} {med:7.1f} ms median  {p90:7.1f} ms p90  {1.0 / np.median(times):6.1f} frames/s"
+def fmt(label: str, wall_cpu: tuple[np.ndarray, np.ndarray], base: float | None = None) -> str:
+    wall, cpu = wall_cpu
+    med, p90 = np.median(wall) * 1e3, np.percentile(wall, 90) * 1e3
+    line = (
+        f"  {label:<50} {med:7.1f} ms median {p90:7.1f} ms p90 {1.0 / np.median(wall):6.1f} "
+        f"frames/s | cpu {np.median(cpu) * 1e3:6.1f} ms"
+    )
     if base is not None:
-        line += f"  ({base / np.median(times):.2f}× vs recompute)"
+        line += f"  ({base / np.median(wall):.2f}× vs recompute)"
     return line
 
 
@@ -105,50 +113,45 @@ def bench_config(
 ) -> None:
     cfg = teacher.cfg
     print(
-        f"\n{name}: ResNet-{cfg.backbone.depth} width {cfg.backbone.width}, {cfg.image_height}×{cfg.image_width}, "
-        f"n = {cfg.obs_len} at {cfg.history_rate_hz:g} Hz from a {CAMERA_HZ:g} Hz camera; "
-        f"student LoRA r={preset.student.rank} on {preset.student.backbone_targets} + Transformer"
+        f"\n{name}: ResNet-{cfg.backbone.depth} width {cfg.backbone.width}, "
+        f"{cfg.image_height}×{cfg.image_width}, n = {cfg.obs_len} at {cfg.history_rate_hz:g} Hz "
+        f"from a {CAMERA_HZ:g} Hz camera; student LoRA r={preset.student.rank} on "
+        f"{preset.student.backbone_targets} + Transformer"
     )
     student = student_of(teacher, preset)
+    every = student_of(teacher, preset, targets=["*"])
     fp32 = InferenceConfig(precision="float32", channels_last=True)
     bf16 = InferenceConfig(precision="bfloat16", channels_last=True)
-    rows: list[tuple[str, list[StreamingAttention]]] = [
-        ("teacher alone (fp32, cache)", [StreamingAttention(teacher, inference=fp32)]),
+    pair = {"teacher": teacher, "student": student}
+    variants: list[tuple[str, list[StreamingAttention]]] = [
+        ("teacher alone (fp32)", [StreamingAttention(teacher, inference=fp32)]),
+        ("teacher + student, shared trunk (fp32)", [StreamingAttention(pair, inference=fp32)]),
         (
-            "teacher + student, shared trunk (fp32, cache)",
-            [StreamingAttention({"teacher": teacher, "student": student}, inference=fp32)],
-        ),
-        (
-            "teacher + student, separate (fp32, cache)",
+            "teacher + student, separate (fp32)",
             [
                 StreamingAttention(teacher, inference=fp32),
                 StreamingAttention(student, inference=fp32),
             ],
         ),
+        ("teacher + student, shared trunk (bf16)", [StreamingAttention(pair, inference=bf16)]),
         (
-            "teacher + student, shared trunk (bf16, cache)",
-            [StreamingAttention({"teacher": teacher, "student": student}, inference=bf16)],
+            "teacher + student adapting every conv (fp32)",
+            [StreamingAttention({"teacher": teacher, "student": every}, inference=fp32)],
+        ),
+        (
+            "teacher + student, shared, RECOMPUTE history (fp32)",
+            [StreamingAttention(pair, inference=fp32, use_cache=False)],
         ),
     ]
-    recompute = [
-        StreamingAttention(
-            {"teacher": teacher, "student": student}, inference=fp32, use_cache=False
-        )
-    ]
-    shared = rows[1][1][0].shared_stages
-    print(f"  (shared ResNet stages with the default student: {shared} of 5)")
-    base = float(np.median(run_stream(recompute, frames, warmup)))
-    for label, streams in rows:
-        times = run_stream(streams, frames, warmup)
-        print(fmt(label, times, base if "shared trunk (fp32" in label else None))
-    print(fmt("teacher + student, shared trunk, RECOMPUTE history (fp32)", np.asarray([base])))
-    every = student_of(teacher, preset, targets=["*"])
-    t_all = run_stream(
-        [StreamingAttention({"teacher": teacher, "student": every}, inference=fp32)], frames, warmup
+    print(
+        f"  (ResNet stages shared with the default student: {variants[1][1][0].shared_stages} of 5)"
     )
-    print(fmt("teacher + student adapting every conv (fp32, cache)", t_all))
-    a = rows[1][1][0].step(frames[-1], 10**12, "cmp")
-    b = rows[3][1][0].step(frames[-1], 10**12, "cmp")
+    times = run_interleaved(variants, frames, warmup)
+    base = float(np.median(times["teacher + student, shared, RECOMPUTE history (fp32)"][0]))
+    for label, _ in variants:
+        print(fmt(label, times[label], base if label.endswith("shared trunk (fp32)") else None))
+    a = variants[1][1][0].step(frames[-1], 10**12, "cmp")
+    b = variants[3][1][0].step(frames[-1], 10**12, "cmp")
     diff = max(float(np.abs(a[k].map - b[k].map).max()) for k in a)
     print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
 
@@ -162,7 +165,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads "
-        f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}), {os.cpu_count()} CPUs visible; "
+        f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
+        f"{os.cpu_count()} CPUs visible; "
         f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures)"
     )
     frames = camera_frames(args.frames + args.warmup)

@@ -233,7 +233,10 @@ class StreamingAttention:
             self._prune(cache, now)
             sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
             if not self.use_cache:  # the baseline: every history frame through the backbone again
-                hist_feats = self._features(torch.stack([cache.images[i] for i in sel]))
+                stacked = torch.stack([cache.images[i] for i in sel])
+                if self.inference.channels_last:
+                    stacked = stacked.contiguous(memory_format=torch.channels_last)
+                hist_feats = self._features(stacked)
                 feats = {n: f[-1:] for n, f in hist_feats.items()}  # sel ends with the newest
             out: dict[str, StreamResult] = {}
             for n, model in self.models.items():
