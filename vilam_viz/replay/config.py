@@ -307,6 +307,10 @@ class RerunConfig(StrictModel):
     """What the `.rrd` holds and how compactly."""
 
     enabled: bool = Field(True, description="write replay.rrd (False: metrics and figures only)")
+    threaded: bool = Field(
+        True,
+        description="log in a worker thread, overlapping the next frame's models and planners",
+    )
     image: Literal["recorded", "jpeg"] = Field(
         "recorded",
         description="'recorded': the recording's own JPEG bytes (no re-encoding); 'jpeg': "

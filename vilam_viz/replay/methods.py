@@ -303,7 +303,10 @@ def _load_teacher(cfg: ModelsConfig) -> tuple[VanpModel, str]:
         raise ReplayError(f"{ckpt}: teacher checkpoint not found")
     foreign = ckpt.suffix in (".pth", ".pt", ".ckpt")
     model, report = load_teacher(ckpt, preset.model if foreign else None)
-    return model, f"teacher: {report.summary()}"
+    if foreign or report.initialised:  # what a VANP file lacked matters; say it in full
+        return model, f"teacher: {report.summary()}"
+    epoch = next((x for x in report.loaded if x.startswith("epoch")), "")
+    return model, f"teacher: {ckpt} ({report.kind}{', ' + epoch if epoch else ''})"
 
 
 def _load_student(name: str, teacher: VanpModel, cfg: ModelsConfig) -> tuple[VanpModel, str]:

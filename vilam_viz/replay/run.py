@@ -16,7 +16,13 @@ from vilam_viz.errors import ReplayError
 from vilam_viz.recording import open_recording
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
-from vilam_viz.replay.engine import ReplayEngine, ResultSink, require_frames, run_replay
+from vilam_viz.replay.engine import (
+    ReplayEngine,
+    ResultSink,
+    ThreadedSink,
+    require_frames,
+    run_replay,
+)
 from vilam_viz.replay.methods import MethodStack, resolve_vlm_source
 from vilam_viz.replay.results import FrameResult, RunInfo, RunRecorder, RunSummary
 
@@ -118,7 +124,8 @@ def replay_recording(
         if cfg.rerun.enabled:
             from vilam_viz.replay.rerun_sink import RRD_NAME, RerunSink
 
-            sinks.append(RerunSink(out_dir / RRD_NAME, cfg))
+            rerun_sink: ResultSink = RerunSink(out_dir / RRD_NAME, cfg)
+            sinks.append(ThreadedSink(rerun_sink) if cfg.rerun.threaded else rerun_sink)
         engine = ReplayEngine(cfg, stack)
         recorder = RunRecorder(out_dir, cfg)
         stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
