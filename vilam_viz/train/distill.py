@@ -275,7 +275,12 @@ def distill(
     on_epoch: EpochCallback | None = None,
     provenance: dict[str, Any] | None = None,
 ) -> DistillResult:
-    """Distil a student of `teacher` on `samples` (or continue the run in `run_dir`)."""
+    """Distil a student of `teacher` on `samples` (or continue the run in `run_dir`).
+
+    `sources` are the recordings' file paths (in `samples.recording_ids` order), so
+    `distill.val_recordings` may name files; `on_epoch` receives each epoch's figures (a curve
+    sink plugs in here); `provenance` is stored in `summary.json`.
+    """
     threads = torch.get_num_threads()
     if preset.distill.threads is not None:
         torch.set_num_threads(preset.distill.threads)
@@ -299,9 +304,6 @@ def _distill(
     provenance: dict[str, Any] | None,
 ) -> DistillResult:
     d = preset.distill
-    teacher = teacher.eval().requires_grad_(False)
-    torch.manual_seed(d.seed)  # LoRA's A matrices are drawn at random (B = 0): reproducible runs
-    fresh = VilamStudent(teacher, preset.student)
     if len(samples) == 0:
         raise TrainError(
             f"no samples: none of the {samples.counts.get('frames', 0)} frames of "
@@ -315,6 +317,11 @@ def _distill(
     val_idx = _selected(samples.recording, val_rec)
     if len(train_idx) == 0:
         raise TrainError("the training recordings hold no annotated frames")
+    if val_rec and len(val_idx) == 0:
+        raise TrainError("the held-out recordings hold no annotated frames")
+    teacher = teacher.eval().requires_grad_(False)
+    torch.manual_seed(d.seed)  # LoRA's A matrices are drawn at random (B = 0): reproducible runs
+    fresh = VilamStudent(teacher, preset.student)
     if not val_rec:
         log.warning("no held-out recording: best-on-validation falls back to the training loss")
     batch = min(d.batch_size, len(train_idx))
@@ -339,7 +346,8 @@ def _distill(
         except ModelError as err:
             raise TrainError(f"{ckpt}: cannot resume ({err})") from err
         state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
-        step, best_epoch, best = int(state["step"]), int(state["best_epoch"]), float(state["best"])
+        step, best_epoch = int(state["step"]), int(state["best_epoch"])
+        best = math.inf if state["best"] is None else float(state["best"])
         optimizer, scheduler = _optimizer(student, preset, total_steps)
         optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
         scheduler.load_state_dict(torch.load(ckpt / "scheduler.pt", weights_only=True))
@@ -458,10 +466,10 @@ def _distill(
     summary = {
         **summary_base,
         "best_epoch": best_epoch,
-        "best": history[best_epoch] if best_epoch < len(history) else None,
+        "best": _clean(history[best_epoch]) if best_epoch < len(history) else None,
         "epochs": max(d.epochs, start_epoch),
     }
-    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=_json))
+    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=str))
     return DistillResult(
         run_dir,
         run_dir / "best",
@@ -478,10 +486,9 @@ def _full_row(row: dict[str, float]) -> dict[str, float]:
     return {k: float(row.get(k, math.nan)) for k in EPOCH_KEYS}
 
 
-def _json(value: Any) -> Any:
-    if isinstance(value, float) and math.isnan(value):
-        return None
-    return str(value)
+def _clean(row: dict[str, Any]) -> dict[str, Any]:
+    """NaN (a figure that does not apply) as null, so the JSON files stay standard JSON."""
+    return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in row.items()}
 
 
 def _write_history(
@@ -492,10 +499,7 @@ def _write_history(
 
     _write_csv(run_dir / "metrics.csv", counters(history), EPOCH_KEYS)
     _write_csv(run_dir / "steps.csv", counters(step_rows), STEP_KEYS)
-    clean = [
-        {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()}
-        for r in counters(history)
-    ]
+    clean = [_clean(r) for r in counters(history)]
     atomic_write_text(run_dir / "metrics.json", json.dumps({"epochs": clean}, indent=1))
 
 
@@ -522,7 +526,8 @@ def _save_epoch(
     student.save_adapters(tmp / "adapters")
     _atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
     _atomic_torch_save(scheduler.state_dict(), tmp / "scheduler.pt")
-    state = {"epoch": epoch, "step": step, "best": best, "best_epoch": best_epoch}
+    state = {"epoch": epoch, "step": step, "best": best if math.isfinite(best) else None}
+    state["best_epoch"] = best_epoch
     atomic_write_text(tmp / "state.json", json.dumps(state))
     shutil.rmtree(ckpt, ignore_errors=True)
     os.replace(tmp, ckpt)
