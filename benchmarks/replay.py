@@ -164,9 +164,10 @@ def main() -> None:
         a = run_child(one, True)
         b = run_child(two, True)
     print(f"\npeak RSS (fresh process each; recordings generated in {gen:.0f} s):")
-    print(f"  15 s ({a['frames']} frames): {a['rss_kb'] / 1024:.0f} MB")
+    print(f"  {a['frames']:4d} frames: {a['rss_kb'] / 1024:.0f} MB")
     print(
-        f"  30 s ({b['frames']} frames): {b['rss_kb'] / 1024:.0f} MB  (ratio {b['rss_kb'] / a['rss_kb']:.2f}; flat = 1.0)"
+        f"  {b['frames']:4d} frames: {b['rss_kb'] / 1024:.0f} MB  (x{b['frames'] / a['frames']:.2f} "
+        f"the frames, x{b['rss_kb'] / a['rss_kb']:.2f} the memory; flat = 1.0)"
     )
 
 

@@ -3,12 +3,16 @@
 name: replay
 models:
   teacher:
-    checkpoint: null              # VANP .pth or project checkpoint; null = RANDOM weights (a stand-in)
+    # VANP .pth or project checkpoint; null = RANDOM weights. The default is the project's small
+    # teacher pretrained on SYNTHETIC scenarios (make sample-teacher), not VANP's own weights.
+    checkpoint: recordings/models/sample_teacher
     preset: configs/models/vanp_small.yaml
     map: default                  # the model's `attention` (VANP: channel mean of layer4)
-  students:                       # name = map key = method name
-    vilam: {adapters: null}       # no adapters: an UNTRAINED stand-in (the teacher's weights)
-    vilam_no_history: {adapters: null, use_history: false}
+  students:                       # name = map key = method name; adapters: null = an UNTRAINED
+    #                               stand-in (the teacher's weights). Defaults: the sample students
+    #                               distilled toward the ground-truth ORACLE (make sample-student)
+    vilam: {adapters: recordings/models/sample_student}
+    vilam_no_history: {adapters: recordings/models/sample_student_no_history, use_history: false}
   torch_threads: 1
 vlm:
   source: auto                    # cache (annotations) > oracle (synthetic ground truth) > none
@@ -26,7 +30,7 @@ goal:
 rerun:
   image: recorded                 # log the recording's own JPEG bytes (no re-encoding)
   panels: [[teacher, vanp], [vlm, vlm_online], [vilam, vilam]]
-  max_candidates: 63
+  max_candidates: 48
   candidate_points: 10
   world_candidates_method: vilam
   world_max_candidates: 24

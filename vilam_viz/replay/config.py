@@ -327,7 +327,7 @@ class RerunConfig(StrictModel):
         description="camera views side by side: (map key, method whose candidates are drawn)",
     )
     max_candidates: int | None = Field(
-        63, ge=2, description="candidates drawn per camera view, evenly spaced (None: all)"
+        48, ge=2, description="candidates drawn per camera view, evenly spaced (None: all)"
     )
     candidate_points: int | None = Field(
         10, ge=2, description="points per drawn candidate (None: every rollout pose)"
