@@ -271,3 +271,25 @@ def test_killed_worker_is_reported_as_killed_and_retried(tmp_path: Path) -> None
     stdout, stderr = again.communicate(timeout=300)
     assert again.returncode == 0, stderr
     assert json.loads((episodes / f"{victim}.json").read_text())["status"] == "ok"
+
+
+def test_a_record_whose_model_files_changed_runs_again(tmp_path: Path) -> None:
+    """The episode hash covers config values (checkpoint paths); the record also carries a digest
+    of the files behind them, so retraining a model at the same path re-runs its episodes."""
+    from vilam_viz.evaluate.episode import models_digest
+    from vilam_viz.evaluate.schedule import finished_records, plan_episodes
+
+    ckpt = tmp_path / "teacher.safetensors"
+    ckpt.write_bytes(b"weights v1")
+    cfg = _tiny(methods={"run": ["dwa_lidar", "vanp"]}, models={"teacher": {"checkpoint": ckpt}})
+    specs = plan_episodes(cfg)
+    assert models_digest(cfg, "dwa_lidar") == ""  # no model behind a LiDAR-only method
+    for s in specs:
+        rec = {**s.to_dict(), "id": s.id, "status": "ok", "config_hash": cfg.episode_hash(),
+               "models_digest": models_digest(cfg, s.method)}  # fmt: skip
+        (tmp_path / "episodes").mkdir(exist_ok=True)
+        (tmp_path / "episodes" / f"{s.id}.json").write_text(json.dumps(rec))
+    assert set(finished_records(cfg, tmp_path, specs)) == {"s2_t00_dwa_lidar", "s2_t00_vanp"}
+    time.sleep(0.01)
+    ckpt.write_bytes(b"weights v2, retrained")
+    assert set(finished_records(cfg, tmp_path, specs)) == {"s2_t00_dwa_lidar"}

@@ -13,6 +13,7 @@ pedestrian's future and every curb); its path, per (scenario, trial), is cached 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -36,6 +37,7 @@ __all__ = [
     "EpisodeSpec",
     "expert_file",
     "load_record",
+    "models_digest",
     "record_file",
     "run_episode",
     "run_expert",
@@ -172,6 +174,61 @@ def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: P
     return rec
 
 
+# -- the model files behind a method ------------------------------------------------------------
+
+_WEIGHT_SUFFIXES = (".safetensors", ".pth", ".pt", ".ckpt", ".yaml", ".json")
+_SKIP_NAMES = ("metrics.json", "summary.json")  # training logs beside the weights
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
+def _one_file(p: Path) -> str:
+    st = p.stat()
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)  # a rewritten file is hashed again
+    if key not in _DIGESTS:
+        _DIGESTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return _DIGESTS[key]
+
+
+def _file_digest(path: Path) -> str:
+    """sha256 of a checkpoint file, or of a checkpoint folder's weight and config files."""
+    if path.is_file():
+        files = [path]
+    else:
+        files = sorted(
+            p
+            for p in path.rglob("*")
+            if p.is_file() and p.suffix in _WEIGHT_SUFFIXES and p.name not in _SKIP_NAMES
+        )
+    h = hashlib.sha256()
+    for p in files:
+        h.update(f"{p.name}:{_one_file(p)};".encode())
+    return h.hexdigest()[:16]
+
+
+def models_digest(cfg: EvaluateConfig, method: str) -> str:
+    """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods).
+
+    The episode hash covers config values (checkpoint paths), not the files behind them; a
+    record whose models changed since (a retrained student at the same path) is run again.
+    """
+    from vilam_viz.replay.config import TEACHER_MAP, resolve_path
+
+    spec = cfg.methods.specs.get(method)
+    if spec is None or spec.map is None or spec.map == VLM_MAP:
+        return ""
+    paths = [cfg.models.teacher.checkpoint]
+    if spec.map != TEACHER_MAP and spec.map in cfg.models.students:
+        st = cfg.models.students[spec.map]
+        paths += [st.adapters, st.checkpoint]
+    parts = []
+    for p in paths:
+        q = resolve_path(p)
+        parts.append(
+            "random-or-stand-in" if q is None else (_file_digest(q) if q.exists() else "missing")
+        )
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
+
 # -- the stacks (one per method, cached per process) -------------------------------------------
 
 _STACKS: dict[tuple[str, str], Any] = {}
@@ -215,6 +272,7 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
         **spec.to_dict(),
         "id": spec.id,
         "config_hash": cfg.episode_hash(),
+        "models_digest": models_digest(cfg, spec.method),
     }
     try:
         rec = {**base, **_closed_loop(cfg, spec, out)}

@@ -30,6 +30,7 @@ from vilam_viz.evaluate.episode import (
     EpisodeSpec,
     expert_file,
     load_record,
+    models_digest,
     record_file,
     run_episode,
     run_expert,
@@ -75,11 +76,17 @@ def finished_records(
 ) -> dict[str, dict[str, Any]]:
     """Records of `specs` that are done under this config (status ok), by episode id."""
     h = cfg.episode_hash()
+    digests = {m: models_digest(cfg, m) for m in {s.method for s in specs}}
     done = {}
     for s in specs:
         r = load_record(record_file(out, s))
-        if r is not None and r.get("status") == STATUS_OK and r.get("config_hash") == h:
-            done[s.id] = r
+        if r is None or r.get("status") != STATUS_OK or r.get("config_hash") != h:
+            continue
+        # (a record from before model digests were recorded has none: it is kept)
+        if r.get("models_digest", digests[s.method]) != digests[s.method]:
+            log.warning("episode %s: its model files changed since; running it again", s.id)
+            continue
+        done[s.id] = r
     return done
 
 
