@@ -411,12 +411,12 @@ def test_cli_missing_annotations_is_one_line(data: dict[str, object], tmp_path: 
 
 
 @pytest.mark.parametrize("name", ["vilam_paper", "vilam_small", "vilam_no_history"])
-def test_presets_load_and_build_their_student(name: str, teacher: VanpModel) -> None:
+def test_presets_load_and_build_their_student(name: str) -> None:
     """Each preset validates and its adapter targets exist in the VANP architecture."""
     from vilam_viz.config import CONFIGS_DIR, load_config
 
     p = load_config(DistillPreset, CONFIGS_DIR / "models" / f"{name}.yaml")
-    student = VilamStudent(teacher, p.student)
+    student = VilamStudent(VanpModel(tiny_config()), p.student)
     assert student.cfg.attention == "history"
     assert student.cfg.use_history is (name != "vilam_no_history")
     assert first_adapted_stage(student) == 4
