@@ -144,7 +144,8 @@ def bench_config(
         ),
     ]
     print(
-        f"  (ResNet stages shared with the default student: {variants[1][1][0].shared_stages} of 5)"
+        f"  (ResNet units shared with the default student: {variants[1][1][0].shared_units} of "
+        f"{variants[1][1][0].n_units}, stem + blocks)"
     )
     times = run_interleaved(variants, frames, warmup)
     base = float(np.median(times["teacher + student, shared, RECOMPUTE history (fp32)"][0]))

@@ -100,7 +100,7 @@ def test_teacher_and_merged_student_share_the_unadapted_trunk(
             if "lora_B" in n:
                 p.normal_(0, 0.3)
     pair = StreamingAttention({"teacher": teacher, "student": student})
-    assert pair.shared_stages == 4  # stem..layer3 shared; the student adapts layer4 only
+    assert pair.shared_units == 1 + 2 + 2 + 2  # stem..layer3 (2 blocks each); layer4 adapted
     alone_t, alone_s = StreamingAttention(teacher), StreamingAttention(student.merged())
     for img, t in zip(_images(8, seed=2), _stamps(8), strict=True):
         both = pair.step(img, t)
@@ -159,3 +159,21 @@ def test_without_history_ablation_sees_only_the_newest_frame(tiny_config) -> Non
         same = model.attention_maps(other_past[None])
     np.testing.assert_allclose(res.history_map, repeated.history[0].numpy(), rtol=1e-5, atol=1e-6)
     assert torch.equal(same.history, repeated.history)  # the past frames do not matter
+
+
+def test_sharing_goes_down_to_single_blocks(tiny_config) -> None:
+    from vilam_viz.models.configuration_vanp import StudentConfig
+
+    teacher = VanpModel(tiny_config).eval()
+    last_block = StudentConfig(rank=2, alpha=4.0, backbone_targets=["layer4.1.*"])
+    student = VilamStudent(teacher, last_block).eval()
+    with torch.no_grad():
+        for n, p in student.trainable_parameters().items():
+            if "lora_B" in n:
+                p.normal_(0, 0.3)
+    pair = StreamingAttention({"teacher": teacher, "student": student})
+    assert pair.shared_units == 8  # everything up to layer4.1
+    alone = StreamingAttention(student.merged())
+    for img, t in zip(_images(3, seed=5), _stamps(3), strict=True):
+        both, ref = pair.step(img, t), alone.step(img, t)["model"]
+    np.testing.assert_allclose(both["student"].history_map, ref.history_map, atol=1e-6)

@@ -2,9 +2,9 @@
 
 A per-recording cache keeps each frame's embedding, so the history Transformer's n inputs
 (sampled at `history_rate_hz` from a camera stream of any rate) cost nothing to rebuild.
-Several models (teacher and merged student) can share one stream: the leading ResNet stages
-whose weights are identical in all of them (the student adapts only later stages by
-default) run once.
+Several models (teacher and merged student) can share one stream: the leading ResNet units
+(the stem, then each residual block) whose weights are identical in all of them run once (the
+student adapts only layer4 by default, so stem to layer3 are shared).
 """
 
 from __future__ import annotations
@@ -30,13 +30,6 @@ from vilam_viz.models.resnet import ResNet
 log = logging.getLogger(__name__)
 
 STAGES = ("stem", "layer1", "layer2", "layer3", "layer4")
-_STAGE_PREFIXES = {
-    "stem": ("conv1.", "bn1."),
-    "layer1": ("layer1.",),
-    "layer2": ("layer2.",),
-    "layer3": ("layer3.",),
-    "layer4": ("layer4.",),
-}
 
 
 class _ImageLike(Protocol):
@@ -72,30 +65,44 @@ class _RecordingCache:
     images: list[torch.Tensor] = field(default_factory=list)  # only without the feature cache
 
 
-def _stage_state(resnet: nn.Module, stage: str) -> dict[str, torch.Tensor]:
-    return {k: v for k, v in resnet.state_dict().items() if k.startswith(_STAGE_PREFIXES[stage])}
+def _units(resnet: ResNet) -> list[tuple[tuple[str, ...], nn.Module | None]]:
+    """The ResNet as a chain of units: the stem (None: `resnet.stem`), then every block."""
+    units: list[tuple[tuple[str, ...], nn.Module | None]] = [(("conv1.", "bn1."), None)]
+    for stage in STAGES[1:]:
+        layer = getattr(resnet, stage)
+        units.extend(((f"{stage}.{i}.",), block) for i, block in enumerate(layer))
+    return units
 
 
-def shared_stage_count(models: list[VanpModel]) -> int:
-    """How many leading ResNet stages have identical weights in every model (0..5)."""
+def shared_unit_count(models: list[VanpModel]) -> int:
+    """How many leading ResNet units (stem, then blocks) have identical weights in every model."""
     if len(models) < 2:
         return 0
-    ref = models[0].visual_encoder
-    count = 0
-    for stage in STAGES:
-        a = _stage_state(ref, stage)
-        for m in models[1:]:
-            b = _stage_state(m.visual_encoder, stage)
+    states = [m.visual_encoder.state_dict() for m in models]
+    units = _units(models[0].visual_encoder)
+    for count, (prefixes, _) in enumerate(units):
+        a = {k: v for k, v in states[0].items() if k.startswith(prefixes)}
+        for other in states[1:]:
+            b = {k: v for k, v in other.items() if k.startswith(prefixes)}
             if a.keys() != b.keys() or not all(torch.equal(a[k], b[k]) for k in a):
                 return count
-        count += 1
-    return count
+    return len(units)
 
 
-def _run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+def _run_units(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+    for _, block in _units(resnet)[start:stop]:
+        x = resnet.stem(x) if block is None else block(x)
+    return x
+
+
+def run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+    """Run ResNet stages STAGES[start:stop] (0 = stem ... 4 = layer4) on `x`."""
     for stage in STAGES[start:stop]:
         x = resnet.stem(x) if stage == "stem" else getattr(resnet, stage)(x)
     return x
+
+
+_run_stages = run_stages  # the name train/distill.py imports
 
 
 def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> np.ndarray:
@@ -147,7 +154,8 @@ class StreamingAttention:
         self.inference = inference or first.inference
         self.use_cache = use_cache
         self.max_recordings = max_recordings
-        self.shared_stages = shared_stage_count(list(plain.values()))
+        self.shared_units = shared_unit_count(list(plain.values()))  # stem = 1, then blocks
+        n_units = len(_units(next(iter(plain.values())).visual_encoder))
         self._dtype = torch.bfloat16 if self.inference.precision == "bfloat16" else torch.float32
         self.models: dict[str, VanpModel] = {}
         for name, m in plain.items():
@@ -156,11 +164,13 @@ class StreamingAttention:
                 run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
             run.requires_grad_(False)
             self.models[name] = run
+        self.n_units = n_units
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
         log.info(
-            "streaming %s: %d shared ResNet stages, cache %s, %s",
+            "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s",
             ", ".join(self.models),
-            self.shared_stages,
+            self.shared_units,
+            n_units,
             "on" if use_cache else "off",
             self.inference.precision,
         )
@@ -201,13 +211,14 @@ class StreamingAttention:
         """layer4 features per model for a batch, running the shared stages once."""
         names = list(self.models)
         first = self.models[names[0]]
-        shared = _run_stages(first.visual_encoder, first.normalize(x), 0, self.shared_stages)
+        k = self.shared_units
+        shared = _run_units(first.visual_encoder, first.normalize(x), 0, k)
         return {
-            n: _run_stages(
+            n: _run_units(
                 self.models[n].visual_encoder,
-                shared if self.shared_stages else self.models[n].normalize(x),
-                self.shared_stages,
-                len(STAGES),
+                shared if k else self.models[n].normalize(x),
+                k,
+                self.n_units,
             )
             for n in names
         }
