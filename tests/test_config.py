@@ -76,3 +76,20 @@ def test_cli_config_errors_exit_2(cli, tmp_path: Path) -> None:
     assert "Traceback" not in r.stderr
     r = cli("config", "--set", "pitch=0.3")
     assert r.returncode == 0 and "pitch: 0.3" in r.stdout
+
+
+def test_atomic_writes_get_normal_permissions(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    from vilam_viz.config import atomic_write_bytes, atomic_write_text
+
+    umask = os.umask(0)
+    os.umask(umask)
+    for path, write in (
+        (tmp_path / "a.txt", atomic_write_text),
+        (tmp_path / "b.bin", atomic_write_bytes),
+    ):
+        write(path, "x" if path.suffix == ".txt" else b"x")  # type: ignore[operator]
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.bin"]  # no temp files left
