@@ -6,6 +6,7 @@ frames of a 640×480, 15 Hz camera stream are fed one at a time through `Streami
 
 * teacher alone; teacher + merged LoRA student sharing the unadapted ResNet stages (the
   default student adapts layer4 + the history Transformer); the same two run separately;
+  students adapting every convolution, or only layer4's last block;
 * the same with bfloat16 / channels-last inference;
 * the feature-cache baseline: every history frame through the backbone again each step.
 
@@ -42,6 +43,7 @@ from vilam_viz.models import (
     load_preset,
 )
 from vilam_viz.models.configuration_vanp import InferenceConfig, VanpPreset
+from vilam_viz.models.streaming import resolve_precision
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_TEACHER = ROOT / "recordings" / "models" / "sample_teacher"
@@ -100,7 +102,7 @@ def fmt(label: str, wall_cpu: tuple[np.ndarray, np.ndarray], base: float | None 
     wall, cpu = wall_cpu
     med, p90 = np.median(wall) * 1e3, np.percentile(wall, 90) * 1e3
     line = (
-        f"  {label:<50} {med:7.1f} ms median {p90:7.1f} ms p90 {1.0 / np.median(wall):6.1f} "
+        f"  {label:<54} {med:7.1f} ms median {p90:7.1f} ms p90 {1.0 / np.median(wall):6.1f} "
         f"frames/s | cpu {np.median(cpu) * 1e3:6.1f} ms"
     )
     if base is not None:
@@ -120,6 +122,9 @@ def bench_config(
     )
     student = student_of(teacher, preset)
     every = student_of(teacher, preset, targets=["*"])
+    last_block = student_of(
+        teacher, preset, targets=[f"layer4.{len(teacher.visual_encoder.layer4) - 1}.*"]
+    )
     fp32 = InferenceConfig(precision="float32", channels_last=True)
     bf16 = InferenceConfig(precision="bfloat16", channels_last=True)
     pair = {"teacher": teacher, "student": student}
@@ -139,6 +144,10 @@ def bench_config(
             [StreamingAttention({"teacher": teacher, "student": every}, inference=fp32)],
         ),
         (
+            "teacher + student adapting layer4's last block (fp32)",
+            [StreamingAttention({"teacher": teacher, "student": last_block}, inference=fp32)],
+        ),
+        (
             "teacher + student, shared, RECOMPUTE history (fp32)",
             [StreamingAttention(pair, inference=fp32, use_cache=False)],
         ),
@@ -152,7 +161,7 @@ def bench_config(
     for label, _ in variants:
         print(fmt(label, times[label], base if label.endswith("shared trunk (fp32)") else None))
     a = variants[1][1][0].step(frames[-1], 10**12, "cmp")
-    b = variants[3][1][0].step(frames[-1], 10**12, "cmp")
+    b = variants[3][1][0].step(frames[-1], 10**12, "cmp")  # the bf16 pair
     diff = max(float(np.abs(a[k].map - b[k].map).max()) for k in a)
     print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
 
@@ -162,26 +171,36 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40, help="Frames timed per variant.")
     ap.add_argument("--warmup", type=int, default=8, help="Frames run before timing.")
     ap.add_argument("--threads", type=int, default=2, help="torch threads (the target: 2 cores).")
+    ap.add_argument(
+        "--which",
+        choices=("both", "paper", "sample"),
+        default="both",
+        help="Configurations to run.",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads "
         f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
         f"{os.cpu_count()} CPUs visible; "
-        f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures)"
+        f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures); "
+        f"inference precision 'auto' means {resolve_precision('auto')} on this CPU"
     )
     frames = camera_frames(args.frames + args.warmup)
 
-    paper = load_preset(preset=PAPER_PRESET)
-    bench_config("paper configuration", paper, build_model(paper.model).eval(), frames, args.warmup)
-
-    small = load_preset(preset=SMALL_PRESET)
-    if (SAMPLE_TEACHER / "model.safetensors").is_file():
-        teacher, _ = load_checkpoint(SAMPLE_TEACHER)
-        label = f"sample configuration ({SAMPLE_TEACHER.relative_to(ROOT)})"
-    else:
-        teacher, label = build_model(small.model).eval(), "sample configuration (random weights)"
-    bench_config(label, small, teacher, frames, args.warmup)
+    if args.which in ("both", "paper"):
+        paper = load_preset(preset=PAPER_PRESET)
+        teacher = build_model(paper.model).eval()
+        bench_config("paper configuration", paper, teacher, frames, args.warmup)
+    if args.which in ("both", "sample"):
+        small = load_preset(preset=SMALL_PRESET)
+        if (SAMPLE_TEACHER / "model.safetensors").is_file():
+            teacher, _ = load_checkpoint(SAMPLE_TEACHER)
+            label = f"sample configuration ({SAMPLE_TEACHER.relative_to(ROOT)})"
+        else:
+            teacher = build_model(small.model).eval()
+            label = "sample configuration (random weights)"
+        bench_config(label, small, teacher, frames, args.warmup)
     print("\ngoal: teacher + student >= 20 frames/s in the paper configuration on 2 cores")
 
 

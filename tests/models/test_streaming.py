@@ -177,3 +177,12 @@ def test_sharing_goes_down_to_single_blocks(tiny_config) -> None:
     for img, t in zip(_images(3, seed=5), _stamps(3), strict=True):
         both, ref = pair.step(img, t), alone.step(img, t)["model"]
     np.testing.assert_allclose(both["student"].history_map, ref.history_map, atol=1e-6)
+
+
+def test_auto_precision_follows_the_cpu_flags() -> None:
+    from vilam_viz.models.streaming import cpu_has_native_bf16
+
+    assert cpu_has_native_bf16("processor : 0\nflags : fpu sse avx2 avx512f amx_bf16 amx_tile\n")
+    assert cpu_has_native_bf16("flags\t\t: fpu avx512_bf16\n")
+    assert not cpu_has_native_bf16("flags : fpu sse avx2 avx512f\n")
+    assert not cpu_has_native_bf16("")

@@ -74,9 +74,9 @@ class ProjectorConfig(StrictModel):
 class InferenceConfig(StrictModel):
     """How the model runs when producing maps (does not change the weights)."""
 
-    precision: Literal["float32", "bfloat16"] = Field(
+    precision: Literal["float32", "bfloat16", "auto"] = Field(
         "float32",
-        description="Arithmetic for streaming inference; bfloat16 is faster on CPUs with AMX/AVX512-BF16 but maps differ by ~1e-2.",
+        description="Arithmetic for streaming inference: bfloat16 is faster on CPUs with native bf16 (AMX/AVX512-BF16) and changes maps by ~1e-2; auto = bfloat16 on such CPUs, else float32.",
     )
     channels_last: bool = Field(
         True, description="Run convolutions in channels-last memory format."

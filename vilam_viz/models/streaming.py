@@ -14,6 +14,7 @@ import logging
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -105,6 +106,27 @@ def run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.
 _run_stages = run_stages  # the name train/distill.py imports
 
 
+def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool:
+    """Whether the CPU computes bfloat16 natively (AMX-BF16 or AVX512-BF16 in /proc/cpuinfo);
+    elsewhere bfloat16 is emulated and slower than float32."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            return False
+    flags = next(
+        (ln.split(":", 1)[1].split() for ln in cpuinfo.splitlines() if ln.startswith("flags")), []
+    )
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_precision(precision: str) -> str:
+    """`auto` -> bfloat16 on CPUs with native bf16, else float32; others unchanged."""
+    if precision == "auto":
+        return "bfloat16" if cpu_has_native_bf16() else "float32"
+    return precision
+
+
 def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> np.ndarray:
     """Indices into `stamps` (ascending, all <= now) nearest to now - k/rate, k = n-1..0.
 
@@ -156,7 +178,8 @@ class StreamingAttention:
         self.max_recordings = max_recordings
         self.shared_units = shared_unit_count(list(plain.values()))  # stem = 1, then blocks
         n_units = len(_units(next(iter(plain.values())).visual_encoder))
-        self._dtype = torch.bfloat16 if self.inference.precision == "bfloat16" else torch.float32
+        self.precision = resolve_precision(self.inference.precision)
+        self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
         self.models: dict[str, VanpModel] = {}
         for name, m in plain.items():
             run = copy.deepcopy(m).eval().to(self._dtype)
@@ -172,7 +195,7 @@ class StreamingAttention:
             self.shared_units,
             n_units,
             "on" if use_cache else "off",
-            self.inference.precision,
+            self.precision,
         )
 
     def reset(self, recording_id: str | None = None) -> None:
