@@ -9,6 +9,7 @@ scan plane, so a 0.12 m curb is invisible to a 0.35 m scan while a fence rail is
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -223,36 +224,10 @@ def build_obstacle(
             parts = _fence(fx, fyy, yaw + fy, length, 1.0, fc)
             out.append(Obstacle(oid + 1 + i, "fence", poly, 1.0, parts))
         return out
-    if kind == "chair":
-        return [
-            Obstacle(
-                oid,
-                "chair",
-                rect(x, y, yaw, length, width),
-                height,
-                _chair(x, y, yaw, length, width, height, col),
-            )
-        ]
-    if kind == "table":
-        return [
-            Obstacle(
-                oid,
-                "table",
-                rect(x, y, yaw, length, width),
-                height,
-                _table(x, y, yaw, length, width, height, col),
-            )
-        ]
-    if kind == "bench":
-        return [
-            Obstacle(
-                oid,
-                "box",
-                rect(x, y, yaw, length, width),
-                height,
-                _bench(x, y, yaw, length, width, height, col),
-            )
-        ]
+    if kind in _FURNITURE:
+        gt_kind, build = _FURNITURE[kind]
+        parts = build(x, y, yaw, length, width, height, col)
+        return [Obstacle(oid, gt_kind, rect(x, y, yaw, length, width), height, parts)]
     if kind == "tree":
         r = 0.5 * length
         poly = ngon(x, y, r, 8)
@@ -410,3 +385,11 @@ def _building(
                 pa, pb = _local(x, y, yaw, *a), _local(x, y, yaw, *b)
                 parts.append(panel(pa, pb, float(z0), float(z0) + 1.4, glass))
     return parts
+
+
+# Furniture built from a footprint box: requested kind -> (ground-truth kind, part builder).
+_FURNITURE: dict[str, tuple[ObstacleKind, Callable[..., list[Part]]]] = {
+    "chair": ("chair", _chair),
+    "table": ("table", _table),
+    "bench": ("box", _bench),
+}
