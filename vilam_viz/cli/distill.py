@@ -73,8 +73,8 @@ def distill_cmd(
     # `vilam-viz pretrain`). Must be set before torch loads; the user's setting wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
+    from vilam_viz.cli.progress import load_each_with_progress
     from vilam_viz.config import load_config
     from vilam_viz.models.factory import load_teacher
     from vilam_viz.models.modeling_vanp import native_map_size
@@ -99,34 +99,23 @@ def distill_cmd(
     vlm_cfg, vlm_src = vlm_config_for(annotations, preset.distill.vlm_config)
     store = AnnotationStore.load(annotations)
     cfg = model.cfg
-    loaded = []
-    with Progress(
-        TextColumn("[bold]read[/] {task.fields[name]}"),
-        BarColumn(),
-        TextColumn("{task.completed} frames"),
-        TimeElapsedColumn(),
-        console=console,
-    ) as bar:
-        for path in recordings:
-            task = bar.add_task("read", total=None, name=path.name)
-
-            def tick(task: TaskID = task) -> None:
-                bar.advance(task)
-
-            loaded.append(
-                load_distill_recording(
-                    path,
-                    store,
-                    image_size=cfg.image_size,
-                    map_size=native_map_size(cfg),
-                    obs_len=cfg.obs_len,
-                    history_rate_hz=cfg.history_rate_hz,
-                    vlm=vlm_cfg,
-                    model=preset.distill.annotation_model,
-                    prompt_version=preset.distill.prompt_version,
-                    on_frame=tick,
-                )
-            )
+    loaded = load_each_with_progress(
+        recordings,
+        "read",
+        lambda path, tick: load_distill_recording(
+            path,
+            store,
+            image_size=cfg.image_size,
+            map_size=native_map_size(cfg),
+            obs_len=cfg.obs_len,
+            history_rate_hz=cfg.history_rate_hz,
+            vlm=vlm_cfg,
+            model=preset.distill.annotation_model,
+            prompt_version=preset.distill.prompt_version,
+            on_frame=tick,
+        ),
+        console,
+    )
     samples = DistillSamples.join(loaded)
     c = samples.counts
     console.print(

@@ -52,8 +52,8 @@ def pretrain_cmd(
     # set before torch loads; a policy the user set wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
+    from vilam_viz.cli.progress import load_each_with_progress
     from vilam_viz.models.configuration_vanp import PAPER_PRESET
     from vilam_viz.models.factory import load_preset
     from vilam_viz.train.datasets import load_recording_frames
@@ -64,29 +64,18 @@ def pretrain_cmd(
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
     console = Console(stderr=True)
-    frames = []
-    with Progress(
-        TextColumn("[bold]decode[/] {task.fields[name]}"),
-        BarColumn(),
-        TextColumn("{task.completed} frames read"),
-        TimeElapsedColumn(),
-        console=console,
-    ) as bar:
-        for path in recordings:
-            task = bar.add_task("decode", total=None, name=path.name)
-
-            def tick(task: TaskID = task) -> None:
-                bar.advance(task)
-
-            frames.append(
-                load_recording_frames(
-                    path,
-                    preset.pretrain.sample_rate_hz,
-                    preset.model.image_size,
-                    cache_dir=out / "frame_cache",
-                    on_frame=tick,
-                )
-            )
+    frames = load_each_with_progress(
+        recordings,
+        "decode",
+        lambda path, tick: load_recording_frames(
+            path,
+            preset.pretrain.sample_rate_hz,
+            preset.model.image_size,
+            cache_dir=out / "frame_cache",
+            on_frame=tick,
+        ),
+        console,
+    )
     result = pretrain(preset, frames, out, resume=resume, init=init, progress=True)
     last = result.history[-1] if result.history else None
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
