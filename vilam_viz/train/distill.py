@@ -35,6 +35,7 @@ from vilam_viz.train.distill_config import DistillPreset
 from vilam_viz.train.distill_data import DistillSamples, split_by_recording
 from vilam_viz.train.losses import cosine_similarity, distillation_loss, ssim
 from vilam_viz.train.pretrain import _atomic_torch_save, _read_rows, _write_csv, latest_checkpoint
+from vilam_viz.train.progress import epoch_progress
 
 log = logging.getLogger(__name__)
 
@@ -377,7 +378,7 @@ def _distill(
             best, best_epoch = row["val_loss"], 0
         student.save_adapters(run_dir / "best")
 
-    with _progress(progress) as bar:
+    with epoch_progress("distill", progress) as bar:
         task = bar.add_task(
             "distill",
             total=(d.epochs - start_epoch) * steps_per_epoch if d.epochs > start_epoch else 0,
@@ -538,27 +539,6 @@ def _save_epoch(
     )
     for old in done[: -preset.distill.keep_checkpoints]:
         shutil.rmtree(_epoch_dir(run_dir, old), ignore_errors=True)
-
-
-def _progress(enabled: bool) -> Any:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    return Progress(
-        TextColumn("[bold]distill[/] epoch {task.fields[epoch]}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[terms]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not enabled,
-    )
 
 
 EXPORT_FILES = ("config.yaml", "metrics.csv", "metrics.json", "summary.json")

@@ -38,6 +38,7 @@ from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.train.datasets import PretextSamples, RecordingFrames, augment
+from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.vicreg import vicreg_loss
 
 log = logging.getLogger(__name__)
@@ -155,28 +156,6 @@ def _make_optimizer(model: VanpModel, preset: VanpPreset) -> torch.optim.AdamW:
     return torch.optim.AdamW(params, lr=p.lr, betas=p.betas, eps=p.eps, weight_decay=p.weight_decay)
 
 
-def _progress(enabled: bool) -> Any:
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    return Progress(
-        TextColumn("[bold]pretrain[/] epoch {task.fields[epoch]}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[terms]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        disable=not enabled,
-        transient=False,
-    )
-
-
 def pretrain(
     preset: VanpPreset,
     recordings: Sequence[RecordingFrames],
@@ -248,7 +227,7 @@ def pretrain(
     trainable = [q for q in model.parameters() if q.requires_grad]
     warned = False
 
-    with _progress(progress) as bar:
+    with epoch_progress("pretrain", progress) as bar:
         task = bar.add_task(
             "pretrain",
             total=(p.epochs - start_epoch) * steps_per_epoch,
