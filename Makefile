@@ -5,14 +5,14 @@ TORCH_VERSION ?= 2.13.0
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-$(TORCH_VERSION)
 
-.PHONY: install demo test lint format bench clean
+.PHONY: install demo test lint format bench clean docs docs-serve docs-figures
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: an unpinned torch pulls a multi-GB CUDA build on this machine class
 	$(BIN)/python -m pip install -q torch==$(TORCH_VERSION)
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[dev,docs]'
 	touch $@
 
 install: $(STAMP)
@@ -33,7 +33,23 @@ format: install
 	$(BIN)/ruff check --fix vilam_viz tests benchmarks
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) runs site .pytest_cache .mypy_cache .ruff_cache
+
+# The manual (docs/, mkdocs.yml): built strictly, so a warning, a broken link or anchor fails.
+export NO_MKDOCS_2_WARNING := 1
+docs: install
+	$(BIN)/mkdocs build --strict --site-dir site
+
+docs-serve: install
+	$(BIN)/mkdocs serve
+
+# The manual's pictures, made by the project's own commands: the demo run and its attention grid,
+# and the Rerun viewer at frame 55 where a Vulkan driver is present (else the committed one stays).
+DOCS_FIG_RUN ?= runs/docs-figures
+docs-figures: install
+	$(BIN)/vilam-viz demo --out $(DOCS_FIG_RUN)
+	$(BIN)/vilam-viz export $(DOCS_FIG_RUN) --screenshot 55 --out $(DOCS_FIG_RUN)/figures
+	$(BIN)/python docs/hooks/figures.py $(DOCS_FIG_RUN)/figures docs
 
 # The sample teacher (models): synthetic recordings of the four scenarios (trials 100-103, kept
 # apart from the low trial numbers the demo and evaluation use), then `vilam-viz pretrain` with
