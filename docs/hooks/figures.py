@@ -12,7 +12,10 @@ from pathlib import Path
 
 import cv2
 
-FIGURES = {"attention_grid.png": "demo_attention_grid.jpg", "viewer_frame_55.png": "replay_demo.jpg"}
+FIGURES = {
+    "attention_grid.png": "demo_attention_grid.jpg",
+    "viewer_frame_55.png": "replay_demo.jpg",
+}
 OPTIONAL = {"viewer_frame_55.png"}
 
 
@@ -22,7 +25,9 @@ def main(figures: Path, docs: Path) -> int:
         image = cv2.imread(str(figures / src))
         if image is None:
             if src in OPTIONAL:
-                print(f"docs-figures: {figures / src} not made (no Vulkan driver?); kept docs/{dst}")
+                print(
+                    f"docs-figures: {figures / src} not made (no Vulkan driver?); kept docs/{dst}"
+                )
                 continue
             print(f"docs-figures: error: {figures / src}: missing or unreadable", file=sys.stderr)
             return 2

@@ -14,7 +14,9 @@ from typing import Any
 
 from mkdocs.structure.files import File, Files
 
-ROOT = Path(__file__).resolve().parents[2]
+import vilam_viz
+
+ROOT = Path(vilam_viz.__file__).resolve().parent.parent  # the package, wherever the docs are built
 
 # Data-flow order of the subcommands (unknown ones follow, alphabetically).
 CLI_ORDER = [
@@ -100,7 +102,11 @@ def _public_modules(package: str) -> list[str]:
     mods = []
     for info in pkgutil.iter_modules([str(path)]):
         if not info.name.startswith("_"):
-            mods += _public_modules(f"{package}.{info.name}") if info.ispkg else [f"{package}.{info.name}"]
+            mods += (
+                _public_modules(f"{package}.{info.name}")
+                if info.ispkg
+                else [f"{package}.{info.name}"]
+            )
     return mods
 
 
