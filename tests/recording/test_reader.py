@@ -26,6 +26,11 @@ from vilam_viz.errors import RecordingError
 from vilam_viz.recording import RecordingConfig, RecordingWriter, open_recording, write_frames
 from vilam_viz.types import Pose2D, Twist2D
 
+# The 64×48 test images carry no CameraInfo: a camera of their size is configured (else refused).
+SMALL = RecordingConfig.model_validate(
+    {"camera": {"width": 64, "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}}
+)
+
 
 def expected_odom(odom: list[tuple[int, float, float, float, float, float]], t: int) -> list[float]:
     """Linear interpolation of the written odometry at t (yaw stays small here, so no wrap)."""
@@ -88,7 +93,7 @@ def test_interpolation_and_command_hold(tmp_path: Path) -> None:
             w.write_odometry(t, Pose2D(1.0 * k, -0.5 * k, 0.2 * k), Twist2D(0.1 * k, 0.0))
         for k in range(4):  # commands at 0, 0.1, 0.2, 0.3 s
             w.write_command(S0 + k * DT, Twist2D(0.5, 0.1 * k))
-    with open_recording(path) as rec:
+    with open_recording(path, SMALL) as rec:
         frames = list(rec.frames())
     assert len(frames) == 20
     for f in frames:
@@ -114,11 +119,11 @@ def test_odometry_gap_gives_no_pose(tmp_path: Path) -> None:
             w.write_image(S0 + i * DT, img)
         w.write_odometry(S0, Pose2D(0, 0, 0))
         w.write_odometry(S0 + 1_000_000_000, Pose2D(1, 0, 0))  # 1 s apart > odom_max_gap_s
-    with open_recording(path) as rec:
+    with open_recording(path, SMALL) as rec:
         frames = list(rec.frames())
     assert frames[0].pose == Pose2D(0, 0, 0) and frames[10].pose == Pose2D(1, 0, 0)
     assert all(f.pose is None for f in frames[1:10])
-    cfg = RecordingConfig(odom_max_gap_s=1.5)
+    cfg = SMALL.model_copy(update={"odom_max_gap_s": 1.5})
     with open_recording(path, cfg) as rec:
         assert next(f for f in rec.frames() if f.index == 5).pose == pytest.approx(
             Pose2D(0.5, 0, 0)
@@ -185,7 +190,7 @@ def test_clearpath_ros2_direct(tmp_path: Path, storage: StoragePlugin) -> None:
 
 def test_scand_jackal_joy_mapping(tmp_path: Path) -> None:
     w = scand_jackal(tmp_path / "jackal.bag")
-    with open_recording(w.path) as rec:
+    with open_recording(w.path, SMALL) as rec:
         roles = {r: c.topic for r, c in rec.info.roles.items()}
         assert roles["image"] == "/camera/rgb/image_raw/compressed"
         assert roles["command"] == "/bluetooth_teleop/joy"  # the human, not /navigation/cmd_vel
@@ -204,7 +209,9 @@ def test_scand_jackal_joy_mapping(tmp_path: Path) -> None:
         assert f.command == pytest.approx(Twist2D(float(v), float(wz)), rel=1e-6)
         checked += 1
     assert checked >= len(frames) - 1
-    cfg = RecordingConfig.model_validate({"joy": {"v_axis": 1, "v_scale": 2.0}})
+    cfg = RecordingConfig.model_validate(
+        {"joy": {"v_axis": 1, "v_scale": 2.0}, "camera": SMALL.camera.model_dump()}
+    )
     with open_recording(w.path, cfg) as rec:
         assert all(f.command is None or f.command.v == 0.0 for f in rec.frames())  # axis 1 is 0
 
@@ -246,9 +253,10 @@ def test_overrides_disabled_and_required_roles(tmp_path: Path) -> None:
     cfg = RecordingConfig.model_validate(
         {"topics": {"command": "/cmd_vel"}, "disabled_roles": ["scan"]}
     )
+    cfg.camera = SMALL.camera
     with open_recording(w.path, cfg) as rec:
         assert rec.info.roles["command"].topic == "/cmd_vel"
-        assert rec.info.roles["command"].reason == "set in config (topics.command)"
+        assert rec.info.roles["command"].reason == "set in config (recording.topics.command)"
         assert "scan" not in rec.info.roles
         f = list(rec.frames())[-1]
         assert f.command == Twist2D(9.0, 9.0) and f.scan is None
@@ -277,14 +285,16 @@ def test_raw_images_and_depth_by_content(tmp_path: Path) -> None:
             t = T0 + k * 100 * MS
             w.put("/front_cam/image", "sensor_msgs/msg/Image", t, m.image(t, "16UC1"))
             w.put("/cam/image_raw", "sensor_msgs/msg/Image", t, m.image(t, "bgr8"))
-    with open_recording(path) as rec:
+    with open_recording(path, SMALL) as rec:
         assert rec.info.roles["image"].topic == "/cam/image_raw"
         assert "16UC1" in rec.info.rejected["/front_cam/image"]
         frames = list(rec.frames())
     assert len(frames) == 3
     raw = (np.arange(48 * 64 * 3) % 251).astype(np.uint8).reshape(48, 64, 3)
     assert np.array_equal(frames[0].image.rgb(), raw[:, :, ::-1])  # BGR -> RGB
-    assert frames[0].camera is not None  # from config when there is no CameraInfo
+    # no CameraInfo: the configured camera, because its size is the image's
+    assert rec.info.camera is not None and rec.info.camera.source == "config"
+    assert frames[0].camera is not None and frames[0].camera.width == 64
 
 
 def test_zero_header_stamps_fall_back_to_log_time(tmp_path: Path) -> None:
@@ -295,7 +305,7 @@ def test_zero_header_stamps_fall_back_to_log_time(tmp_path: Path) -> None:
             t = T0 + k * 100 * MS
             msg = m.jpeg(0, 10 * k)  # stamp 0, as some drivers publish
             w.put("/camera/color/image_raw/compressed", "sensor_msgs/msg/CompressedImage", t, msg)
-    with open_recording(path) as rec:
+    with open_recording(path, SMALL) as rec:
         clock = rec.info.clocks["/camera/color/image_raw/compressed"]
         assert clock.clock == "log" and "zero" in clock.reason
         assert [f.stamp_ns for f in rec.frames()] == [T0 + k * 100 * MS for k in range(5)]

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from vilam_viz.camera import CameraConfig
 from vilam_viz.config import StrictModel
@@ -75,5 +77,22 @@ class RecordingConfig(StrictModel):
     )
     camera: CameraConfig = Field(
         default_factory=CameraConfig,
-        description="camera mount (always) and intrinsics (when there is no CameraInfo)",
+        description="camera mount (always) and intrinsics (only when there is no CameraInfo and "
+        "the image has this size); a path to a camera YAML is read in its place",
     )
+    require_camera: bool = Field(
+        True,
+        description="refuse frames whose intrinsics are unknown (no CameraInfo and an image size "
+        "other than camera.width × camera.height) rather than guess them",
+    )
+
+    @field_validator("camera", mode="before")
+    @classmethod
+    def _camera_file(cls, value: Any) -> Any:
+        """`camera: my_camera.yaml` (or `--set recording.camera=FILE`) reads that camera YAML."""
+        if isinstance(value, str | Path):
+            from vilam_viz.config import read_yaml
+
+            data = read_yaml(Path(value))
+            return data.get("camera", data) if isinstance(data.get("camera"), dict) else data
+        return value

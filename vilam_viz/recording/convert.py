@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
-import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraConfig, CameraModel
+from vilam_viz.recording import images
 from vilam_viz.recording.config import JoyMapping
 from vilam_viz.recording.frame import LazyImage
 from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
-
-NOT_COLOUR_ENCODINGS = {"mono8", "mono16", "8uc1", "16uc1", "16sc1", "32fc1", "64fc1"}
 
 
 def header_stamp_ns(msg: Any) -> int | None:
@@ -84,58 +82,13 @@ def camera_info(msg: Any, mount: CameraConfig) -> CameraModel | None:
     return CameraModel(model.width, model.height, model.K, model.R, model.t, np.asarray(D, float))
 
 
-def compressed_is_colour(fmt: str) -> tuple[bool, str]:
-    """From `format` ("rgb8; jpeg compressed bgr8", "16UC1; compressedDepth png"): colour or not."""
-    f = fmt.strip().lower()
-    if "compresseddepth" in f:
-        return False, fmt
-    enc = f.split(";")[0].strip() if ";" in f else ""
-    return enc not in NOT_COLOUR_ENCODINGS, fmt
-
-
 def compressed_image(msg: Any, origin: str = "") -> LazyImage:
-    fmt = str(msg.format).lower()
-    kind: Literal["png", "jpeg"] = "png" if "png" in fmt else "jpeg"
-    return LazyImage(encoded=msg.data.tobytes(), format=kind, origin=origin)
+    """CompressedImage to a LazyImage holding its bytes (kind from the magic bytes, then `format`)."""
+    data = msg.data.tobytes() if hasattr(msg.data, "tobytes") else bytes(msg.data)
+    kind, offset = images.compressed_kind(str(msg.format), data, origin)
+    return LazyImage(encoded=data, format=kind, origin=origin, offset=offset)
 
 
-def raw_image(msg: Any) -> LazyImage:
-    """sensor_msgs/Image to RGB uint8 (vectorised; row padding and 16-bit endianness handled)."""
-    enc = str(msg.encoding).lower()
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.asarray(msg.data, dtype=np.uint8)
-    if h * step > data.size:
-        raise ValueError(f"Image data is {data.size} bytes, expected {h * step} ({h}x{step})")
-    rows = data[: h * step].reshape(h, step)
-    if enc in {"rgb8", "bgr8", "8uc3", "rgba8", "bgra8", "8uc4"}:
-        ch = 4 if enc in {"rgba8", "bgra8", "8uc4"} else 3
-        px = rows[:, : w * ch].reshape(h, w, ch)
-        code = {
-            "rgb8": None,
-            "bgr8": cv2.COLOR_BGR2RGB,
-            "8uc3": cv2.COLOR_BGR2RGB,
-            "rgba8": cv2.COLOR_RGBA2RGB,
-            "bgra8": cv2.COLOR_BGRA2RGB,
-            "8uc4": cv2.COLOR_BGRA2RGB,
-        }[enc]
-        rgb = px.copy() if code is None else cv2.cvtColor(px, code)
-    elif enc in {"mono8", "8uc1"}:
-        rgb = np.repeat(rows[:, :w, None], 3, axis=2)
-    elif enc in {"mono16", "16uc1"}:
-        dt = ">u2" if int(msg.is_bigendian) else "<u2"
-        v = rows[:, : w * 2].copy().view(dt).reshape(h, w)
-        rgb = np.repeat((v >> 8).astype(np.uint8)[:, :, None], 3, axis=2)
-    elif enc.startswith("bayer_") and enc.endswith("8"):
-        code = {
-            "bayer_rggb8": cv2.COLOR_BayerBG2RGB,
-            "bayer_bggr8": cv2.COLOR_BayerRG2RGB,
-            "bayer_gbrg8": cv2.COLOR_BayerGR2RGB,
-            "bayer_grbg8": cv2.COLOR_BayerGB2RGB,
-        }[enc]
-        rgb = cv2.cvtColor(np.ascontiguousarray(rows[:, :w]), code)
-    elif enc in {"yuv422", "uyvy", "yuv422_yuy2", "yuyv"}:
-        code = cv2.COLOR_YUV2RGB_UYVY if enc in {"yuv422", "uyvy"} else cv2.COLOR_YUV2RGB_YUYV
-        rgb = cv2.cvtColor(np.ascontiguousarray(rows[:, : w * 2].reshape(h, w, 2)), code)
-    else:
-        raise ValueError(f"unsupported Image encoding {msg.encoding!r}")
-    return LazyImage.from_rgb(rgb)
+def raw_image(msg: Any, origin: str = "") -> LazyImage:
+    """sensor_msgs/Image to RGB uint8 now (vectorised); failures name `origin`."""
+    return LazyImage.from_rgb(images.raw_to_rgb(msg, origin))

@@ -5,54 +5,41 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
-from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.recording.images import ImageDecodeError, decode_compressed
 from vilam_viz.types import LaserScan2D, Pose2D, Twist2D
 
-_IMREAD_RGB: int | None = getattr(cv2, "IMREAD_COLOR_RGB", None)
-
-
-class ImageDecodeError(RecordingError, ValueError):
-    """Recorded image bytes that do not decode (still a ValueError for older callers)."""
+__all__ = ["Frame", "ImageDecodeError", "LazyImage"]
 
 
 @dataclass
 class LazyImage:
     """An image kept in its recorded encoding and decoded to RGB uint8 (H×W×3) on first use.
 
-    `encoded` holds JPEG/PNG bytes for CompressedImage (so Rerun can log them unchanged);
-    raw Image messages arrive already decoded in `_rgb`.
+    `encoded` holds JPEG/PNG/QOI/WebP bytes for CompressedImage (so Rerun can log JPEG
+    unchanged); raw Image messages arrive already decoded in `_rgb`.
     """
 
     encoded: bytes | None = None
-    format: Literal["jpeg", "png", "raw"] = "jpeg"
+    format: Literal["jpeg", "png", "qoi", "webp", "raw"] = "jpeg"
     _rgb: np.ndarray | None = field(default=None, repr=False)
     origin: str = ""  # where the bytes came from (file, topic, time), for error messages
+    offset: int = 0  # where the image starts in `encoded` (compressedDepth has a 12-byte header)
 
     @classmethod
     def from_rgb(cls, rgb: np.ndarray) -> LazyImage:
         return cls(encoded=None, format="raw", _rgb=np.ascontiguousarray(rgb, dtype=np.uint8))
 
     def rgb(self) -> np.ndarray:
+        """RGB uint8 H×W×3; an ImageDecodeError (a RecordingError) names file, topic and time."""
         if self._rgb is None:
-            if self.encoded is None:
-                raise ImageDecodeError("LazyImage has neither bytes nor pixels")
-            buf = np.frombuffer(self.encoded, dtype=np.uint8)
-            if _IMREAD_RGB is not None:  # OpenCV >= 4.10 decodes straight to RGB (no extra pass)
-                rgb = cv2.imdecode(buf, _IMREAD_RGB)
-            else:  # pragma: no cover - older OpenCV
-                bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
-                rgb = None if bgr is None else cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-            if rgb is None:
+            if self.encoded is None or self.format == "raw":
                 where = f"{self.origin}: " if self.origin else ""
-                raise ImageDecodeError(
-                    f"{where}cannot decode {self.format} image ({len(self.encoded)} bytes)"
-                )
-            self._rgb = rgb
+                raise ImageDecodeError(f"{where}LazyImage has neither bytes nor pixels")
+            self._rgb = decode_compressed(self.encoded, self.format, self.origin, self.offset)
         return self._rgb
 
 

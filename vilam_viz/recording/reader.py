@@ -28,6 +28,8 @@ from vilam_viz.recording import convert
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
+from vilam_viz.recording.images import ImageProbe
+from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
 from vilam_viz.recording.sources import Source, open_source
 from vilam_viz.recording.topics import COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
@@ -71,6 +73,8 @@ class RecordingInfo:
     clocks: dict[str, ClockChoice]
     recording_id: str
     problems: list[str] = field(default_factory=list)
+    images: dict[str, ImageProbe] = field(default_factory=dict)  # first message of each image topic
+    camera: CameraChoice | None = None  # where the intrinsics come from (None: no image role)
 
     @property
     def duration_s(self) -> float:
@@ -99,6 +103,8 @@ class RecordingInfo:
                 for t, c in self.clocks.items()
             },
             "problems": list(self.problems),
+            "images": {t: p.to_dict() for t, p in self.images.items()},
+            "camera": None if self.camera is None else self.camera.to_dict(),
         }
 
 
@@ -187,8 +193,8 @@ class Recording:
     def _describe(self) -> RecordingInfo:
         src = self.source
         name = str(src.path)
-        not_colour = self._not_colour_images()
-        roles, rejected = detect_roles(src.topics, self.config, name, not_colour)
+        images = self._probe_images()
+        roles, rejected = detect_roles(src.topics, self.config, name, images)
         dur = max(src.end_ns - src.start_ns, 0) / 1e9
         topics = {}
         for t, meta in sorted(src.topics.items()):
@@ -201,6 +207,21 @@ class Recording:
             if not meta.decodable:
                 problems.append(f"{t}: no usable message definition for {meta.msgtype}")
         clocks = self._choose_clocks(roles, problems)
+        camera = None
+        if "image" in roles:
+            info_msgs = (
+                [m for _, m in self._first(roles["camera_info"].topic, PRESCAN)]
+                if "camera_info" in roles
+                else []
+            )
+            camera = choose_camera(
+                name,
+                images.get(roles["image"].topic),
+                roles.get("camera_info"),
+                info_msgs,
+                self.config.camera,
+            )
+            problems += camera.problems
         try:
             rid = recording_id(src.paths)
         except OSError as err:
@@ -217,6 +238,8 @@ class Recording:
             clocks=clocks,
             recording_id=rid,
             problems=problems,
+            images=images,
+            camera=camera,
         )
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:
@@ -238,29 +261,23 @@ class Recording:
             gen.close()
         return out
 
-    def _not_colour_images(self) -> dict[str, str]:
-        """Image topics whose first message says depth or mono (by format or encoding)."""
-        out: dict[str, str] = {}
+    def _probe_images(self) -> dict[str, ImageProbe]:
+        """Size, encoding and colour of the first message of every image topic."""
+        out: dict[str, ImageProbe] = {}
         for name, meta in self.source.topics.items():
-            if (
-                meta.msgtype not in (COMPRESSED_IMAGE, IMAGE)
-                or not meta.decodable
-                or not meta.count
-            ):
+            if meta.msgtype not in (COMPRESSED_IMAGE, IMAGE) or not meta.decodable:
                 continue
-            first = self._first(name, 1)
-            if not first:
+            if meta.count == 0:
                 continue
-            msg = first[0][1]
-            if meta.msgtype == COMPRESSED_IMAGE:
-                ok, why = convert.compressed_is_colour(str(msg.format))
-            else:
-                ok, why = (
-                    str(msg.encoding).lower() not in convert.NOT_COLOUR_ENCODINGS,
-                    str(msg.encoding),
-                )
-            if not ok:
-                out[name] = why
+            try:
+                first = self._first(name, 1)
+            except RecordingError as err:
+                out[name] = ImageProbe(name, meta.msgtype, "", None, 0, 0, False, str(err))
+                continue
+            if first:
+                t, msg = first[0]
+                origin = f"{self.source.path} {name} at log time {t}"
+                out[name] = probe_image(name, meta.msgtype, msg, origin)
         return out
 
     def _choose_clocks(
@@ -323,6 +340,8 @@ class Recording:
                 f"{info.path}: no {' / '.join(_role_text(r) for r in missing)} topic; "
                 f"topics: {found}{rej}"
             )
+        if cfg.require_camera and info.camera is not None and info.camera.model is None:
+            raise RecordingError(info.camera.refusal)
         return self._stream()
 
     def _stream(self) -> Iterator[Frame]:
@@ -354,9 +373,10 @@ class Recording:
 
         series: dict[Role, _Series] = {r: _Series() for r in roles if r != "image"}
         pending: list[tuple[int, LazyImage]] = []
-        camera: CameraModel | None = None
+        camera: CameraModel | None = None if info.camera is None else info.camera.model
+        probe = info.images.get(image_topic)
+        image_size = (probe.width, probe.height) if probe is not None and probe.width else None
         last_ci: bytes | None = None
-        fallback_camera = CameraModel.from_config(cfg.camera)
         stamp_fallbacks: dict[str, int] = {}
         bad_commands = 0
         index = 0
@@ -368,6 +388,12 @@ class Recording:
                     return st
                 stamp_fallbacks[topic] = stamp_fallbacks.get(topic, 0) + 1
             return log_t - cam_offset  # log time, moved onto the camera's header clock
+
+        def frame_camera(image: LazyImage) -> CameraModel | None:
+            rgb = image._rgb  # raw images are decoded already; compressed keep the probed size
+            if camera is None or rgb is None:
+                return camera
+            return camera_for_image(camera, rgb.shape[1], rgb.shape[0])
 
         def emit(t: int, image: LazyImage) -> Frame:
             pose = vel = None
@@ -409,7 +435,7 @@ class Recording:
                 index=index,
                 stamp_ns=t,
                 image=image,
-                camera=camera or fallback_camera,
+                camera=frame_camera(image),
                 pose=pose,
                 velocity=vel,
                 command=cmd,
@@ -434,10 +460,11 @@ class Recording:
                 msg = decoders[topic](raw)
                 t = when(topic, log_t, msg)
                 if role == "image":
+                    origin = f"{src.path} {topic} at log time {log_t}"
                     img = (
-                        convert.compressed_image(msg, f"{src.path} {topic} at log time {log_t}")
+                        convert.compressed_image(msg, origin)
                         if types[topic] == COMPRESSED_IMAGE
-                        else convert.raw_image(msg)
+                        else convert.raw_image(msg, origin)
                     )
                     pending.append((t, img))
                 elif role == "odometry":
@@ -455,7 +482,9 @@ class Recording:
                 elif role == "ground_truth":
                     series[role].add(t, GroundTruth.from_json(msg.data))
                 elif role == "camera_info":
-                    camera = convert.camera_info(msg, cfg.camera) or camera
+                    new_cam = convert.camera_info(msg, cfg.camera)
+                    if new_cam is not None:  # a recalibration: keep it at the image's size
+                        camera = camera_for_image(new_cam, *image_size) if image_size else new_cam
             except LIBRARY_ERRORS as err:
                 raise to_recording_error(
                     src.path, err, f"cannot decode {topic} at log time {log_t}:"

@@ -40,6 +40,7 @@ class InspectReport:
     notes: list[str] = field(default_factory=list)
     verify: list[TopicVerify] | None = None
     verify_ok: bool | None = None
+    images: Any = None  # probe.ImageCheck under --verify: colour images decoded
 
     def to_dict(self) -> dict[str, Any]:
         d = self.info.to_dict()
@@ -51,6 +52,8 @@ class InspectReport:
                 "ok": self.verify_ok,
                 "topics": [v.__dict__ for v in self.verify],
             }
+            if self.images is not None:
+                d["verify"]["images"] = self.images.to_dict()
         return d
 
 
@@ -195,6 +198,12 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
         report.problems.append(str(err))
     if do_verify:
         report.verify, found = verify(rec)
+        image = rec.info.roles.get("image")
+        if image is not None:  # the pixels too: first image and a sample (issue 13)
+            from vilam_viz.recording.probe import check_images
+
+            report.images = check_images(rec.source, image.topic, image.msgtype)
+            found += report.images.problems
         report.problems += found
         report.verify_ok = not found
     return report
@@ -224,6 +233,7 @@ def format_report(report: InspectReport) -> str:
         lines.append(f"  {role:<12} {c.topic}  [{c.reason}{ctext}]")
     for name, why in info.rejected.items():
         lines.append(f"  not the colour camera: {name} ({why})")
+    lines += _camera_lines(info)
     if report.gaps:
         lines.append("gaps:")
         lines += [f"  {g}" for g in report.gaps]
@@ -240,9 +250,31 @@ def format_report(report: InspectReport) -> str:
             extra = f" storage={v.storage}" if v.storage is not None else ""
             bad = f" decode_errors={v.decode_errors}" if v.decode_errors else ""
             lines.append(f"  {v.topic}: claimed={v.claimed} read={v.read}{extra}{bad}")
+        if report.images is not None:
+            im = report.images
+            lines.append(
+                f"  images: decoded {im.decoded} of {im.of} on {im.topic} (the first and a sample)"
+            )
     lines.append("problems:" if report.problems else "problems: none found")
     lines += [f"  {p}" for p in report.problems]
     if report.notes:
         lines.append("notes:")
         lines += [f"  {n}" for n in report.notes]
     return "\n".join(lines)
+
+
+def _camera_lines(info: RecordingInfo) -> list[str]:
+    """Image size and encoding of the colour camera, and where its intrinsics come from."""
+    image = info.roles.get("image")
+    if image is None:
+        return []
+    probe = info.images.get(image.topic)
+    out = []
+    if probe is not None:
+        out.append(
+            f"image:     {probe.size_text}, {probe.kind or 'undecodable'} ({probe.encoding})"
+        )
+    if info.camera is not None:
+        present = "present" if "camera_info" in info.roles else "absent"
+        out.append(f"camera:    CameraInfo {present}; {info.camera.text}")
+    return out

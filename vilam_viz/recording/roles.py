@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording.config import RecordingConfig
+from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.sources import TopicMeta
 from vilam_viz.recording.topics import GROUND_TRUTH_TOPIC, ROLE_TYPES, ROLES, Role
 
@@ -119,12 +120,14 @@ def detect_roles(
     topics: Mapping[str, TopicMeta],
     cfg: RecordingConfig,
     source_name: str,
-    not_colour: Mapping[str, str] | None = None,
+    images: Mapping[str, ImageProbe] | None = None,
 ) -> tuple[dict[Role, RoleChoice], dict[str, str]]:
     """Choose a topic per role. Returns the choices and the image candidates rejected, with why.
 
-    `not_colour` lists image topics found by content to be depth or mono (their encoding).
+    `images` holds what each image topic's first message showed (size, colour); the colour
+    camera is the largest colour stream, then the best-known name.
     """
+    images = images or {}
     chosen: dict[Role, RoleChoice] = {}
     rejected: dict[str, str] = {}
     overrides = cfg.topics.model_dump()
@@ -144,26 +147,34 @@ def detect_roles(
                     f"{source_name}: configured {role} topic {want} is {meta.msgtype}, "
                     f"expected one of {list(ROLE_TYPES[role])}"
                 )
-            chosen[role] = RoleChoice(role, want, meta.msgtype, f"set in config (topics.{role})")
+            chosen[role] = RoleChoice(
+                role, want, meta.msgtype, f"set in config (recording.topics.{role})"
+            )
             continue
         cands: list[tuple[tuple[int, int, int, str], str, str]] = []
         for name, meta in topics.items():
             if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
                 continue
+            area = 0
             if role == "image":
+                probe = images.get(name)
                 if NOT_COLOUR.search(name):
                     rejected[name] = "name says depth/infrared/mono/fisheye"
                     continue
-                if not_colour and name in not_colour:
-                    rejected[name] = f"content is not colour ({not_colour[name]})"
+                if probe is not None and probe.why_not:
+                    rejected[name] = f"content: {probe.why_not}"
                     continue
+                area = probe.width * probe.height if probe is not None else 0
             hit = _match(role, name)
             if hit is None:
                 continue
             score, why = hit
             bonus = 0
-            if role == "image" and meta.msgtype.endswith("CompressedImage"):
-                bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
+            if role == "image":
+                if probe is not None and probe.width:
+                    why = f"{probe.size_text} {probe.kind}; {why}"
+                if meta.msgtype.endswith("CompressedImage"):
+                    bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
             if role == "camera_info" and "image" in chosen:
                 shared = _shared_prefix(name, chosen["image"].topic)
                 if shared == 0:
@@ -172,13 +183,24 @@ def detect_roles(
                 why = f"beside the image topic ({shared} shared name levels)"
             if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
                 score = 5  # an unknown Joy is less likely the command than an unknown Twist
-            key = (score, bonus, meta.count or 0, name)
+            key = (area, score, bonus, meta.count or 0, name)
             cands.append((key, name, why))
         if not cands:
             continue
         cands.sort(reverse=True)
-        (score, _bonus, _count, _), name, why = cands[0]
-        others = len(cands) - 1
-        reason = why + (f"; preferred over {others} other candidate(s)" if others else "")
+        key, name, why = cands[0]
+        others = cands[1:]
+        reason = why
+        if role == "image" and others:
+            lost = ", ".join(
+                f"{n} ({images[n].size_text})" if n in images else n for _, n, _ in others[:3]
+            )
+            more = f" and {len(others) - 3} more" if len(others) > 3 else ""
+            if all(k[0] < key[0] for k, _, _ in others):
+                reason = f"largest colour stream ({why}); preferred over {lost}{more}"
+            else:
+                reason = f"{why}; preferred over {lost}{more} (as large: compressed or better name)"
+        elif others:
+            reason = why + f"; preferred over {len(others)} other candidate(s)"
         chosen[role] = RoleChoice(role, name, topics[name].msgtype, reason)
     return chosen, rejected
