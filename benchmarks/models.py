@@ -17,7 +17,7 @@ time is what the work itself costs.
 Goal (issue 4): >= 20 Hz teacher + student, paper configuration, on 2 CPU cores (the paper:
 20 Hz on an i9 + RTX 2080). The machine may be shared: figures are then depressed. OpenMP's
 default spin-waiting is fastest when both cores are free and far slower when another process
-wants them; OMP_WAIT_POLICY=PASSIVE trades the one for the other (see README, Benchmarks).
+wants them; OMP_WAIT_POLICY=PASSIVE trades the one for the other (see docs/benchmarks.md).
 
     .venv/bin/python benchmarks/models.py [--frames 40] [--warmup 8] [--threads 2]
 """

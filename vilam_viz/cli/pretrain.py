@@ -48,7 +48,7 @@ def pretrain_cmd(
     """Pretrain a VANP teacher on RECORDING... (preset: configs/models/vanp_paper.yaml;
     use --config configs/models/vanp_small.yaml for the CPU-sized model)."""
     # OpenMP threads spin while they wait; on a shared 2-core machine that made a training step
-    # 3-5x slower than sleeping, at ~30% cost when idle (measured; README, Benchmarks). Must be
+    # 3-5x slower than sleeping, at ~30% cost when idle (measured; docs/benchmarks.md). Must be
     # set before torch loads; a policy the user set wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console

@@ -4,7 +4,7 @@ A preset (`configs/models/vilam_*.yaml`) holds `student` (LoRA and the student's
 `models.StudentConfig`), `distill` (loss, optimiser, schedule, split, data) and optionally
 `model` (the architecture, needed only for a VANP `.pth` teacher; project checkpoints carry
 their own). The paper gives λ, the LoRA rank and targets, and the schedule no values: the
-README's method section says what was chosen and why.
+method section of docs/distillation.md says what was chosen and why.
 """
 
 from __future__ import annotations
