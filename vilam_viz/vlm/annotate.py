@@ -29,7 +29,7 @@ from vilam_viz.vlm.client import ChatClient, RequestRejected, TransportFailure
 from vilam_viz.vlm.config import VlmConfig, settings_id
 from vilam_viz.vlm.frontiers import draw_frontiers
 from vilam_viz.vlm.oracle import ORACLE_PROMPT_VERSION, oracle_scores
-from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, parse_answer
+from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, excerpt, parse_answer
 
 log = logging.getLogger(__name__)
 
@@ -152,6 +152,12 @@ class OpenAIAnnotator:
 
     def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
         def rec(**kw: Any) -> Annotation:
+            # whatever the server sent is stored only as a bounded excerpt without secrets
+            for k in ("error", "text"):
+                if isinstance(kw.get(k), str):
+                    kw[k] = self.client.redact(excerpt(kw[k]) or "")
+            if isinstance(kw.get("reasoning"), str):
+                kw["reasoning"] = self.client.redact(kw["reasoning"])
             return _record(self, recording_id, frame, attempt, **kw)
 
         try:
@@ -180,7 +186,7 @@ class OpenAIAnnotator:
                 **timing,
             )
         try:
-            parsed = parse_answer(reply.text)
+            parsed = parse_answer(reply.content)
         except AnswerError as err:
             kind = "truncated" if reply.finish_reason == "length" else err.kind
             return rec(ok=False, error_kind=kind, error=str(err), text=reply.text, **timing)

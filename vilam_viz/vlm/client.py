@@ -7,28 +7,41 @@ the "endpoint down" breaker can count them. Retried: 408, 409, 429, 5xx, timeout
 errors (exponential backoff with jitter, honouring Retry-After up to `backoff_max_s`). Fatal for
 the run: 401, 403, 404 (a wrong key, model or URL would fail every frame). Other 4xx are a
 failure of this frame only.
+
+Every answer is untrusted. `timeout_s` is a deadline for the whole HTTP exchange (connect to the
+last body byte: each socket read is clamped to the time left, so a trickled body cannot hold a
+request), bodies are capped at `MAX_BODY_BYTES` and asked for uncompressed, the JSON is parsed
+here (any shape that is not a chat completion is a short "bad response" reason, retried like a
+transport failure), and every error text has the API key and any Authorization value redacted.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import random
+import re
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import httpcore2
+import httpx2
 import openai
 
 from vilam_viz.errors import VlmError
 from vilam_viz.vlm.config import OpenAIConfig
+from vilam_viz.vlm.prompt import AnswerError, answer_text, excerpt
 
 log = logging.getLogger(__name__)
 
 RETRY_STATUS = frozenset({408, 409, 429})
 FATAL_STATUS = frozenset({401, 403, 404})
+# a chat completion of `max_tokens` tokens is a few KB; anything this large is not an answer
+MAX_BODY_BYTES = 1 << 20
 
 
 class RateLimiter:
@@ -53,13 +66,21 @@ class RateLimiter:
 
 @dataclass(frozen=True)
 class ChatReply:
-    """What one successful HTTP exchange returned."""
+    """What one successful HTTP exchange returned (`content` as the server sent it)."""
 
-    text: str | None
+    content: object
     refusal: str | None
     finish_reason: str | None
     requests: int
     latency_s: float
+
+    @property
+    def text(self) -> str | None:
+        """The content as text for the record: the text itself, or an excerpt of its JSON."""
+        try:
+            return answer_text(self.content)
+        except AnswerError:
+            return excerpt(json.dumps(self.content, default=str))
 
 
 class TransportFailure(Exception):
@@ -98,9 +119,195 @@ def resolve_api_key(cfg: OpenAIConfig) -> str:
     return "no-key"
 
 
+class BadResponse(ValueError):
+    """A 200 answer whose body is not a chat completion; the message is a short reason."""
+
+
+class BodyTooLarge(httpx2.ReadError):
+    """The server sent more than MAX_BODY_BYTES (reading stopped there)."""
+
+
+class CompressedBody(httpx2.ReadError):
+    """The server compressed the body although `Accept-Encoding: identity` was asked."""
+
+
+_DEADLINE = threading.local()  # monotonic deadline of the request this thread is sending
+
+
+def _clamp(timeout: float | None, exc: type[Exception]) -> float | None:
+    deadline: float | None = getattr(_DEADLINE, "t", None)
+    if deadline is None:
+        return timeout
+    left = deadline - time.monotonic()
+    if left <= 0:
+        raise exc("request deadline passed")
+    return left if timeout is None else min(timeout, left)
+
+
+class _DeadlineStream(httpcore2.NetworkStream):
+    """A socket stream whose every read and write ends by the request's deadline."""
+
+    def __init__(self, inner: httpcore2.NetworkStream) -> None:
+        self._inner = inner
+
+    def read(self, max_bytes: int, timeout: float | None = None) -> bytes:
+        return self._inner.read(max_bytes, _clamp(timeout, httpcore2.ReadTimeout))
+
+    def write(self, buffer: bytes, timeout: float | None = None) -> None:
+        self._inner.write(buffer, _clamp(timeout, httpcore2.WriteTimeout))
+
+    def close(self) -> None:
+        self._inner.close()
+
+    def start_tls(
+        self, ssl_context: Any, server_hostname: str | None = None, timeout: float | None = None
+    ) -> httpcore2.NetworkStream:
+        t = _clamp(timeout, httpcore2.ConnectTimeout)
+        return _DeadlineStream(self._inner.start_tls(ssl_context, server_hostname, t))
+
+    def get_extra_info(self, info: str) -> Any:
+        return self._inner.get_extra_info(info)
+
+
+class _DeadlineBackend(httpcore2.NetworkBackend):
+    def __init__(self) -> None:
+        self._inner = httpcore2.SyncBackend()
+
+    def connect_tcp(
+        self,
+        host: str,
+        port: int,
+        timeout: float | None = None,
+        local_address: str | None = None,
+        socket_options: Any = None,
+    ) -> httpcore2.NetworkStream:
+        t = _clamp(timeout, httpcore2.ConnectTimeout)
+        return _DeadlineStream(
+            self._inner.connect_tcp(host, port, t, local_address, socket_options)
+        )
+
+    def sleep(self, seconds: float) -> None:
+        self._inner.sleep(seconds)
+
+
+class _CappedStream(httpx2.SyncByteStream):
+    def __init__(self, inner: httpx2.SyncByteStream, limit: int) -> None:
+        self._inner = inner
+        self._limit = limit
+
+    def __iter__(self) -> Iterator[bytes]:
+        n = 0
+        for chunk in self._inner:
+            n += len(chunk)
+            if n > self._limit:
+                raise BodyTooLarge(f"response body over {self._limit:,} bytes (stopped reading)")
+            yield chunk
+
+    def close(self) -> None:
+        self._inner.close()
+
+
+class GuardedTransport(httpx2.HTTPTransport):
+    """HTTP transport with a whole-request deadline, a body size cap and no compression."""
+
+    def __init__(self, timeout_s: float, max_body_bytes: int = MAX_BODY_BYTES) -> None:
+        super().__init__()
+        self.timeout_s = timeout_s
+        self.max_body_bytes = max_body_bytes
+        # the same pool httpx builds, with sockets whose reads and writes end by the deadline
+        self._pool = httpcore2.ConnectionPool(
+            ssl_context=httpx2.create_ssl_context(),
+            max_connections=1000,
+            max_keepalive_connections=100,
+            network_backend=_DeadlineBackend(),
+        )
+
+    def handle_request(self, request: httpx2.Request) -> httpx2.Response:
+        _DEADLINE.t = time.monotonic() + self.timeout_s  # read in this thread until the body ends
+        request.headers["Accept-Encoding"] = "identity"  # so the size cap is on what we hold
+        resp = super().handle_request(request)
+        encoding = resp.headers.get("content-encoding", "identity").strip().lower()
+        if encoding not in ("", "identity"):
+            resp.close()
+            raise CompressedBody(f"response body is compressed ({encoding}) though not asked")
+        assert isinstance(resp.stream, httpx2.SyncByteStream)
+        return httpx2.Response(
+            status_code=resp.status_code,
+            headers=resp.headers,
+            stream=_CappedStream(resp.stream, self.max_body_bytes),
+            extensions=resp.extensions,
+        )
+
+
+def _kind(value: object) -> str:
+    names = {
+        dict: "an object",
+        list: "a list",
+        str: "a string",
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+    }
+    if value is None:
+        return "null"
+    return names.get(type(value), f"a {type(value).__name__}")
+
+
+def parse_completion(body: bytes) -> tuple[object, str | None, str | None]:
+    """(content, refusal, finish_reason) of the first choice of a chat-completion body.
+
+    Raises BadResponse with a short reason for anything that is not one (not JSON, nested past
+    the parser's depth, a list or null, `choices` or `message` of the wrong type).
+    """
+    try:
+        data = json.loads(body)
+    except RecursionError:
+        raise BadResponse("body is nested too deep to parse") from None
+    except ValueError as err:  # also UnicodeDecodeError
+        raise BadResponse(f"body is not JSON ({type(err).__name__}): {excerpt(body)}") from None
+    if not isinstance(data, dict):
+        raise BadResponse(f"body is {_kind(data)}, not a chat completion object")
+    choices = data.get("choices")
+    if not isinstance(choices, list):
+        raise BadResponse(f"'choices' is {_kind(choices)}, not a list")
+    if not choices:
+        return None, None, None
+    choice = choices[0]
+    if not isinstance(choice, dict):
+        raise BadResponse(f"'choices[0]' is {_kind(choice)}, not an object")
+    message = choice.get("message")
+    if not isinstance(message, dict):
+        raise BadResponse(f"'choices[0].message' is {_kind(message)}, not an object")
+    refusal = message.get("refusal")
+    finish = choice.get("finish_reason")
+    return (
+        message.get("content"),
+        excerpt(refusal) if isinstance(refusal, str) and refusal else None,
+        finish if isinstance(finish, str) else None,
+    )
+
+
+_AUTH_VALUE = re.compile(
+    r"(?i)(authorization[\"']?\s*[:=]\s*[\"']?)(bearer\s+|basic\s+)?[^\s\"',;}]+"
+)
+_BEARER = re.compile(r"(?i)\b(bearer\s+)[A-Za-z0-9._~+/=-]+")
+
+
+def redact(text: str, secrets: tuple[str, ...] = ()) -> str:
+    """`text` with each secret, every Authorization value and every bearer token replaced."""
+    for secret in secrets:
+        if len(secret) >= 4:
+            text = text.replace(secret, "[redacted]")
+    text = _AUTH_VALUE.sub(lambda m: f"{m.group(1)}{m.group(2) or ''}[redacted]", text)
+    return _BEARER.sub(r"\1[redacted]", text)
+
+
 def _status_text(err: openai.APIStatusError) -> str:
-    body = err.response.text[:300] if err.response is not None else ""
-    return f"HTTP {err.status_code}: {body}".strip()
+    try:
+        body = err.response.text if err.response is not None else ""
+    except (httpx2.HTTPError, ValueError):  # an error body we could not read or decode
+        body = ""
+    return f"HTTP {err.status_code}: {excerpt(body, 300)}".strip()
 
 
 def _retry_after(err: openai.APIStatusError) -> float | None:
@@ -123,12 +330,19 @@ class ChatClient:
         self.cfg = cfg
         self._sleep = sleep
         self.limiter = RateLimiter(cfg.rate_limit_per_s)
+        key = api_key if api_key is not None else resolve_api_key(cfg)
+        self._secrets = (key,)
         self._client = openai.OpenAI(
             base_url=cfg.base_url,
-            api_key=api_key if api_key is not None else resolve_api_key(cfg),
+            api_key=key,
             timeout=cfg.timeout_s,
             max_retries=0,
+            http_client=openai.DefaultHttpxClient(transport=GuardedTransport(cfg.timeout_s)),
         )
+
+    def redact(self, text: str) -> str:
+        """`text` without the API key or any Authorization value (for every stored error)."""
+        return redact(text, self._secrets)
 
     def _delay(self, retry: int, retry_after: float | None) -> float:
         base = self.cfg.backoff_s * (2.0**retry)
@@ -150,17 +364,22 @@ class ChatClient:
             self.limiter.acquire()
             retry_after: float | None = None
             try:
-                resp = self._client.chat.completions.create(
+                raw = self._client.chat.completions.with_raw_response.create(
                     model=cfg.model,
                     messages=messages,  # type: ignore[arg-type]
                     max_tokens=cfg.max_tokens,
                     temperature=cfg.temperature,
                     **extra,
                 )
+                content, refusal, finish = parse_completion(raw.http_response.content)
             except openai.APITimeoutError:
-                last = f"timeout after {cfg.timeout_s:g} s"
+                last = f"timeout after {cfg.timeout_s:g} s (deadline for the whole request)"
             except openai.APIConnectionError as err:
-                last = f"connection error: {err}"
+                cause = err.__cause__
+                if isinstance(cause, BodyTooLarge | CompressedBody):
+                    last = f"bad response: {cause}"
+                else:
+                    last = f"connection error: {err}" + (f" ({cause})" if cause else "")
             except openai.APIStatusError as err:
                 status = err.status_code
                 if status in FATAL_STATUS:
@@ -170,26 +389,31 @@ class ChatClient:
                         404: "check openai.model and openai.base_url",
                     }[status]
                     raise VlmError(
-                        f"{cfg.base_url}: {_status_text(err)} for model {cfg.model!r} ({hint})"
+                        self.redact(
+                            f"{cfg.base_url}: {_status_text(err)} for model {cfg.model!r} ({hint})"
+                        )
                     ) from err
                 if status not in RETRY_STATUS and status < 500:
                     raise RequestRejected(
-                        _status_text(err), attempt + 1, time.perf_counter() - t0
+                        self.redact(_status_text(err)), attempt + 1, time.perf_counter() - t0
                     ) from err
                 last = _status_text(err)
                 retry_after = _retry_after(err)
-            except (openai.APIError, ValueError) as err:  # e.g. a 200 whose body is not JSON
-                last = f"bad response: {type(err).__name__}: {err}"
+            except BadResponse as err:
+                last = f"bad response: {err}"
+            except (openai.APIError, ValueError, RecursionError) as err:
+                last = f"bad response: {type(err).__name__}: {excerpt(str(err), 200)}"
             else:
-                choice = resp.choices[0] if resp.choices else None
-                msg = choice.message if choice is not None else None
                 return ChatReply(
-                    text=msg.content if msg is not None else None,
-                    refusal=getattr(msg, "refusal", None) if msg is not None else None,
-                    finish_reason=choice.finish_reason if choice is not None else None,
+                    content=content,
+                    refusal=refusal,
+                    finish_reason=finish,
                     requests=attempt + 1,
                     latency_s=time.perf_counter() - t0,
                 )
+            finally:
+                _DEADLINE.t = None
+            last = self.redact(last)
             if attempt < cfg.max_retries:
                 delay = self._delay(attempt, retry_after)
                 log.warning(

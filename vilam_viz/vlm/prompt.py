@@ -89,6 +89,25 @@ def build_messages(
     return messages
 
 
+MAX_ANSWER_CHARS = 65_536  # a frontier answer is a few hundred characters
+MAX_ANSWER_DEPTH = 32  # brackets; the answer object needs 2
+EXCERPT_CHARS = 500
+
+
+def excerpt(text: str | bytes | None, limit: int = EXCERPT_CHARS) -> str | None:
+    """At most `limit` characters of `text` (bytes decoded leniently), saying how much was cut."""
+    if text is None:
+        return None
+    if isinstance(text, bytes):
+        cut = len(text) > limit * 4
+        text = text[: limit * 4].decode("utf-8", "replace")
+        if cut:
+            text += " …"
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]} … [{len(text) - limit:,} more characters]"
+
+
 class AnswerError(ValueError):
     """An answer that is not a valid frontier score object; `kind` says how it failed."""
 
@@ -103,6 +122,21 @@ class ParsedAnswer:
     reasoning: str
 
 
+def _nesting(text: str) -> int:
+    """The deepest bracket nesting in `text`, counting brackets inside strings too."""
+    depth = deepest = 0
+    for m in _BRACKETS.finditer(text):
+        if m.group() in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        else:
+            depth = max(0, depth - 1)
+    return deepest
+
+
+_BRACKETS = re.compile(r"[\[\]{}]")
+
+
 def _json_objects(text: str) -> list[dict[str, Any]]:
     """Every JSON object that starts at some '{' in `text` (outermost first by position)."""
     dec = json.JSONDecoder()
@@ -111,7 +145,7 @@ def _json_objects(text: str) -> list[dict[str, Any]]:
     while pos != -1:
         try:
             obj, end = dec.raw_decode(text, pos)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             pos = text.find("{", pos + 1)
             continue
         if isinstance(obj, dict):
@@ -120,14 +154,42 @@ def _json_objects(text: str) -> list[dict[str, Any]]:
     return found
 
 
-def parse_answer(text: str | None) -> ParsedAnswer:
+def answer_text(content: object) -> str | None:
+    """The text of a message's `content`: a string, or the text parts of a list of parts.
+
+    Raises AnswerError for any other shape (a number, an object, a list of non-parts).
+    """
+    if content is None or isinstance(content, str):
+        return content
+    if isinstance(content, list):
+        texts = [
+            p if isinstance(p, str) else p["text"]
+            for p in content
+            if isinstance(p, str) or (isinstance(p, dict) and isinstance(p.get("text"), str))
+        ]
+        if texts or not content:
+            return "".join(texts)
+        kinds = sorted({type(p).__name__ for p in content})
+        raise AnswerError("malformed", f"the answer is a list of {'/'.join(kinds)}, not text")
+    raise AnswerError("malformed", f"the answer is a {type(content).__name__}, not text")
+
+
+def parse_answer(content: object) -> ParsedAnswer:
     """Validate an answer: a JSON object with numeric left/center/right in [0, 1] (+ reasoning).
 
-    Text around the object (a model that reasons before answering, or a ```json fence) is kept
-    as reasoning; the last object holding all three keys wins. Raises AnswerError otherwise.
+    `content` is the message content as sent (text, or a list of text parts). Text around the
+    object (a model that reasons before answering, or a ```json fence) is kept as reasoning; the
+    last object holding all three keys wins. Size and nesting are bounded. Raises AnswerError.
     """
+    text = answer_text(content)
     if text is None or not text.strip():
         raise AnswerError("empty", "empty answer")
+    if len(text) > MAX_ANSWER_CHARS:
+        raise AnswerError(
+            "malformed", f"answer is {len(text):,} characters, over the {MAX_ANSWER_CHARS:,} limit"
+        )
+    if _nesting(text) > MAX_ANSWER_DEPTH:
+        raise AnswerError("malformed", f"answer nests brackets deeper than {MAX_ANSWER_DEPTH}")
     objs = [o for o in _json_objects(text) if all(k in o for k in FRONTIER_NAMES)]
     if not objs:
         raise AnswerError(
@@ -138,7 +200,7 @@ def parse_answer(text: str | None) -> ParsedAnswer:
     for k in FRONTIER_NAMES:
         v = obj[k]
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise AnswerError("malformed", f"{k!r} is {v!r}, not a number")
+            raise AnswerError("malformed", f"{k!r} is {excerpt(repr(v), 80)}, not a number")
         if not 0.0 <= v <= 1.0:
             raise AnswerError("out_of_range", f"{k!r} is {v!r}, outside [0, 1]")
         values.append(float(v))
