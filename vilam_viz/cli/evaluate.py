@@ -14,6 +14,7 @@ from vilam_viz.errors import ConfigError
 if TYPE_CHECKING:
     from vilam_viz.evaluate.config import EvaluateConfig
     from vilam_viz.evaluate.schedule import EvalSummary
+    from vilam_viz.executors import ExecutorSpec
 
 
 def _ints(text: str, option: str) -> list[int]:
@@ -55,7 +56,9 @@ def apply_options(
     return validate_config(EvaluateConfig, data, "command-line options")
 
 
-def run_with_progress(cfg: EvaluateConfig, out: Path) -> EvalSummary:
+def run_with_progress(
+    cfg: EvaluateConfig, out: Path, executor: ExecutorSpec | None = None
+) -> EvalSummary:
     """`run_evaluation` with a rich progress bar (episodes) and one line per finished episode."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -93,13 +96,32 @@ def run_with_progress(cfg: EvaluateConfig, out: Path) -> EvalSummary:
             )
 
     try:
-        return run_evaluation(cfg, out, on_start=start, on_episode=episode)
+        return run_evaluation(cfg, out, on_start=start, on_episode=episode, executor=executor)
     finally:
         if progress.live.is_started:
             progress.stop()
 
 
-def report(summary: EvalSummary) -> None:
+def watch_hint(cfg: EvaluateConfig, out: Path) -> str | None:
+    """'rerun …' lines naming an .rrd of this grid that exists (the first in plan order) and,
+    when its trial's blueprint exists, all methods of that trial; None when there is none."""
+    from vilam_viz.evaluate.episode import load_record, record_file
+    from vilam_viz.evaluate.schedule import plan_episodes
+
+    for spec in plan_episodes(cfg):
+        rec = load_record(record_file(out, spec))
+        rrd = out / str(rec.get("rrd")) if rec and rec.get("rrd") else None
+        if rrd is None or not rrd.is_file():
+            continue
+        hint = f"  watch one: rerun {rrd}"
+        rbl = out / "rrd" / f"{spec.trial_id}.rbl"
+        if rbl.is_file():
+            hint += f"   all methods of a trial: rerun {out / 'rrd'}/{spec.trial_id}_*.rrd {rbl}"
+        return hint
+    return None
+
+
+def report(summary: EvalSummary, cfg: EvaluateConfig | None = None) -> None:
     out = summary.out
     typer.echo(
         f"evaluate ({summary.label} grid): {summary.planned} episodes, {summary.reused} reused, "
@@ -115,11 +137,9 @@ def report(summary: EvalSummary) -> None:
     typer.echo(f"  episodes: {out / 'episodes.jsonl'}")
     if "figures" in summary.paths:
         typer.echo(f"  figures:  {out / 'figures'}/scenario<N>.png")
-    if "rrd" in summary.paths:
-        typer.echo(
-            f"  watch one: rerun {out / 'rrd'}/s2_t00_dwa_lidar.rrd   all methods of a trial: "
-            f"rerun {out / 'rrd'}/s2_t00_*.rrd {out / 'rrd'}/s2_t00.rbl"
-        )
+    hint = watch_hint(cfg, out) if cfg is not None and "rrd" in summary.paths else None
+    if hint is not None:
+        typer.echo(hint)
     md = out / "table.md"
     if md.exists():
         typer.echo("")
@@ -144,7 +164,26 @@ def evaluate_cmd(
         ),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option("--workers", "-j", help="Episodes in parallel processes.")
+        int | None,
+        typer.Option(
+            "--workers", "-j", help="Episodes in parallel (processes, or a local Ray's CPUs)."
+        ),
+    ] = None,
+    executor: Annotated[
+        str | None,
+        typer.Option(
+            "--executor",
+            help="local | processes | ray (default: local for 1 worker, else processes; "
+            "ray needs the optional extra vilam-viz[ray]).",
+        ),
+    ] = None,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address",
+            help="Ray cluster for --executor ray (HEAD:6379; default: env RAY_ADDRESS, else a "
+            "local instance with --workers CPUs).",
+        ),
     ] = None,
     time_limit: Annotated[
         float | None,
@@ -162,6 +201,7 @@ def evaluate_cmd(
     """
     from vilam_viz.config import load_config
     from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+    from vilam_viz.executors import ExecutorSpec
 
     cfg = load_config(EvaluateConfig, config, set_ or [], preset=EVALUATE_PRESET)
     cfg = apply_options(
@@ -173,7 +213,8 @@ def evaluate_cmd(
         time_limit=time_limit,
         no_rrd=no_rrd,
     )
-    summary = run_with_progress(cfg, out)
-    report(summary)
+    spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
+    summary = run_with_progress(cfg, out, spec)
+    report(summary, cfg)
     if summary.crashed or summary.killed:
         raise typer.Exit(1)

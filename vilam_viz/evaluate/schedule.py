@@ -4,15 +4,22 @@ Each episode writes its own record (`episodes/<id>.json`, atomically), so resumi
 folder: records made under the same episode config are kept, everything else runs. A process
 killed mid-episode leaves its `<id>.started` marker and no record; the scheduler reports that
 episode as killed (a record with status 'killed', retried by the next run). A pool whose worker
-dies is rebuilt for the remaining episodes. `concurrent.futures` does the pooling; a Ray or
-other distributed executor could run the same unit (`run_episode`) unchanged.
+dies is rebuilt for the remaining episodes. `concurrent.futures` does the pooling; on Ray
+(`executor.kind == "ray"`) the same unit runs in a scratch folder on the worker's node and its
+files come back to be written here, so the cluster needs no shared file system. Pool workers die
+with the command (parent-death signal and a watchdog); one run at a time holds `out/.lock`, and
+temporary files a killed run left behind are removed when the next run starts.
 """
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import multiprocessing as mp
+import os
+import shutil
 import signal
+import tempfile
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -21,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vilam_viz.config import dump_config
+from vilam_viz.config import atomic_write_bytes, dump_config
 from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import (
@@ -37,8 +44,17 @@ from vilam_viz.evaluate.episode import (
     started_file,
     write_json,
 )
+from vilam_viz.executors import ExecutorSpec, WorkerDied, die_with_parent, ray_map, ray_session
 
-__all__ = ["EvalSummary", "finished_records", "plan_episodes", "run_evaluation"]
+__all__ = [
+    "EvalSummary",
+    "finished_records",
+    "plan_episodes",
+    "remote_episode",
+    "remote_expert",
+    "remove_leftovers",
+    "run_evaluation",
+]
 
 log = logging.getLogger(__name__)
 
@@ -118,7 +134,8 @@ def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict
     return rec
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int) -> None:
+    die_with_parent(parent_pid)  # a kill -9 of the command must not leave workers running
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
@@ -139,7 +156,9 @@ def _run_pool(
     while remaining:
         started_at = time.time()
         broken = False
-        with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(
+            cfg.workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
+        ) as pool:
             if not experts_done:  # each trial's expert once, before the episodes that use it
                 jobs = {
                     (s.scenario, s.trial, s.seed)
@@ -200,6 +219,111 @@ def _run_pool(
             raise EvalError(f"{out}: the worker pool broke and no episode was in progress")
 
 
+# -- Ray: the unit runs in a scratch folder on the worker's node; its files come back ----------
+
+
+def _scratch_files(scratch: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(scratch).as_posix(): p.read_bytes()
+        for p in sorted(scratch.rglob("*"))
+        if p.is_file() and not p.name.startswith(".") and p.suffix != ".started"
+    }
+
+
+def remote_expert(cfg: EvaluateConfig, sc: int, trial: int, seed: int) -> dict[str, bytes]:
+    """`run_expert` in a scratch folder; returns its files (relative path -> bytes)."""
+    with tempfile.TemporaryDirectory(prefix="vilam-expert-") as d:
+        run_expert(cfg, sc, trial, seed, Path(d))
+        return _scratch_files(Path(d))
+
+
+def remote_episode(
+    cfg: EvaluateConfig, spec: EpisodeSpec, expert: bytes | None
+) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """`run_episode` in a scratch folder holding the trial's expert record; returns the record
+    and the files it wrote (the record itself and the .rrd), relative to the folder."""
+    with tempfile.TemporaryDirectory(prefix="vilam-episode-") as d:
+        scratch = Path(d)
+        if expert is not None:
+            atomic_write_bytes(expert_file(scratch, spec.scenario, spec.trial), expert)
+        rec = run_episode(cfg, spec, scratch)
+        files = _scratch_files(scratch)
+        files.pop(expert_file(Path("."), spec.scenario, spec.trial).as_posix(), None)
+        return rec, files
+
+
+def _write_back(out: Path, files: dict[str, bytes]) -> None:
+    for rel, data in files.items():
+        atomic_write_bytes(out / rel, data)
+
+
+def _run_ray(
+    cfg: EvaluateConfig,
+    out: Path,
+    todo: list[EpisodeSpec],
+    summary: EvalSummary,
+    on_episode: ProgressFn | None,
+    executor: ExecutorSpec,
+) -> None:
+    with ray_session(executor) as ray:
+        jobs = sorted(
+            {
+                (s.scenario, s.trial, s.seed)
+                for s in todo
+                if load_record(expert_file(out, s.scenario, s.trial)) is None
+            }
+        )
+        for _, files in ray_map(ray, remote_expert, [(cfg, *j) for j in jobs]):
+            if isinstance(files, WorkerDied):
+                raise EvalError(f"{out}: a Ray worker died computing an expert path ({files})")
+            _write_back(out, files)
+        calls = []
+        for s in todo:
+            ef = expert_file(out, s.scenario, s.trial)
+            calls.append((cfg, s, ef.read_bytes() if ef.is_file() else None))
+        for i, result in ray_map(ray, remote_episode, calls):
+            spec = todo[i]
+            if isinstance(result, WorkerDied):
+                rec = _killed(cfg, out, spec, f"the Ray worker running it died ({result})")
+                summary.killed.append(spec.id)
+                log.error("episode %s: Ray worker died; reported as killed", spec.id)
+            else:
+                rec, files = result
+                _write_back(out, files)
+                _count(summary, rec)
+            if on_episode is not None:
+                on_episode(rec)
+
+
+# -- one run at a time per folder; what a killed run left behind -----------------------------
+
+
+def _lock(out: Path) -> int:
+    """Hold `out/.lock` for the run (released when the process ends, however it ends)."""
+    fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        raise EvalError(f"{out}: another evaluate run is writing this folder") from err
+    return fd
+
+
+def remove_leftovers(out: Path) -> list[Path]:
+    """Delete the temporary files (`.<name>.*.tmp`) a killed run left in `out`; call it only
+    while holding the folder's lock. Returns what was removed."""
+    gone = []
+    for p in sorted(out.rglob(".*.tmp")):
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        gone.append(p)
+    if gone:
+        log.warning("%s: removed %d temporary file(s) left by an interrupted run", out, len(gone))
+    return gone
+
+
 def _marker_pid(out: Path, spec: EpisodeSpec) -> int | None:
     r = load_record(started_file(out, spec))
     return None if r is None else r.get("pid")
@@ -218,14 +342,34 @@ def run_evaluation(
     on_start: Callable[[int, int], None] | None = None,
     on_episode: ProgressFn | None = None,
     write_outputs: bool = True,
+    executor: ExecutorSpec | None = None,
 ) -> EvalSummary:
     """Run every missing episode of the grid into `out`, then write the tables and figures.
 
-    `on_start(total, already_done)` and `on_episode(record)` report progress.
+    `executor` says where episodes run (default: this process for `cfg.workers` = 1, else a
+    pool of that many processes); `on_start(total, already_done)` and `on_episode(record)`
+    report progress.
     """
     out = Path(out)
+    executor = executor or ExecutorSpec.resolve(None, cfg.workers)
     out.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out)
+    try:
+        return _run_locked(cfg, out, on_start, on_episode, write_outputs, executor)
+    finally:
+        os.close(lock)
+
+
+def _run_locked(
+    cfg: EvaluateConfig,
+    out: Path,
+    on_start: Callable[[int, int], None] | None,
+    on_episode: ProgressFn | None,
+    write_outputs: bool,
+    executor: ExecutorSpec,
+) -> EvalSummary:
     _check_out(cfg, out)
+    remove_leftovers(out)
     dump_config(cfg, out / "config.yaml")
     t0 = time.perf_counter()
     specs = plan_episodes(cfg)
@@ -239,14 +383,19 @@ def run_evaluation(
     if on_start is not None:
         on_start(len(specs), len(done))
     try:
-        if cfg.workers == 1 or len(todo) <= 1:
+        if executor.kind == "ray" and todo:
+            _run_ray(cfg, out, todo, summary, on_episode, executor)
+        elif executor.kind == "local" or executor.workers == 1 or len(todo) <= 1:
             for s in todo:
                 rec = run_episode(cfg, s, out)
                 _count(summary, rec)
                 if on_episode is not None:
                     on_episode(rec)
         else:
-            _run_pool(cfg, out, todo, summary, on_episode)
+            pool_cfg = cfg
+            if cfg.workers != executor.workers:
+                pool_cfg = cfg.model_copy(update={"workers": executor.workers})
+            _run_pool(pool_cfg, out, todo, summary, on_episode)
     finally:
         summary.wall_s = time.perf_counter() - t0
         if write_outputs:

@@ -1,0 +1,171 @@
+"""Where units of work run: in this process, in a pool of local processes, or on a Ray cluster.
+
+The units (one episode, one recording) are plain functions of picklable arguments; this module
+only decides where they run and turns a worker that died into `WorkerDied`, so each caller keeps
+its own resume and kill reports. Ray is an optional extra (`pip install 'vilam-viz[ray]'`):
+`--executor ray` connects to `--ray-address` (or `RAY_ADDRESS`), or starts a local instance
+with `--workers` CPUs. Worker processes are reused between tasks, so a per-process model cache
+(`evaluate.episode.method_stack`, the annotators here) loads each model once per worker.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from vilam_viz.errors import ConfigError
+
+__all__ = [
+    "EXECUTORS",
+    "ExecutorSpec",
+    "WorkerDied",
+    "die_with_parent",
+    "import_ray",
+    "ray_map",
+    "ray_session",
+]
+
+log = logging.getLogger(__name__)
+
+EXECUTORS = ("local", "processes", "ray")
+ExecutorKind = Literal["local", "processes", "ray"]
+RAY_HINT = "pip install 'vilam-viz[ray]'"
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+class WorkerDied(Exception):
+    """The process running a task died (killed, out of memory) before it returned."""
+
+
+@dataclass(frozen=True)
+class ExecutorSpec:
+    """Which executor, how many workers (CPUs of a local Ray instance), which Ray cluster."""
+
+    kind: ExecutorKind = "local"
+    workers: int = 1
+    ray_address: str | None = None
+
+    @classmethod
+    def resolve(
+        cls, kind: str | None, workers: int = 1, ray_address: str | None = None
+    ) -> ExecutorSpec:
+        """The spec a command line asks for; no `kind` means local for 1 worker, else processes.
+
+        `ray_address` (or the `RAY_ADDRESS` environment variable) implies Ray."""
+        address = ray_address or None
+        if kind is None:
+            kind = "ray" if address else ("local" if workers <= 1 else "processes")
+        if kind not in EXECUTORS:
+            raise ConfigError(f"--executor {kind!r}: choose one of {', '.join(EXECUTORS)}")
+        if address and kind != "ray":
+            raise ConfigError(f"--ray-address {address!r} needs --executor ray (got {kind!r})")
+        if kind == "ray" and address is None:
+            address = os.environ.get("RAY_ADDRESS") or None
+        if workers < 1:
+            raise ConfigError(f"--workers {workers}: must be at least 1")
+        return cls(kind, workers, address)  # type: ignore[arg-type]
+
+    def describe(self) -> str:
+        if self.kind == "ray":
+            where = self.ray_address or f"a local instance with {self.workers} CPUs"
+            return f"Ray ({where})"
+        return "this process" if self.kind == "local" else f"{self.workers} processes"
+
+
+def import_ray() -> Any:
+    """The `ray` module, or a ConfigError saying how to install it."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ConfigError(f"--executor ray needs Ray, an optional extra: {RAY_HINT}") from err
+    return ray
+
+
+@contextlib.contextmanager
+def ray_session(spec: ExecutorSpec) -> Iterator[Any]:
+    """Ray connected for the block: an already initialised session (tests, notebooks) is used as
+    is; otherwise connect to `spec.ray_address`, or start a local instance (shut down after)."""
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+    if spec.ray_address:
+        kw = {"address": spec.ray_address, "log_to_driver": False}
+    else:
+        kw["num_cpus"] = spec.workers
+    try:
+        ray.init(**kw)
+    except Exception as err:  # Ray's own ConnectionError, RuntimeError, ...
+        where = spec.ray_address or "a local instance"
+        raise ConfigError(f"--executor ray: cannot start or reach {where} ({err})") from err
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _worker_died_types(ray: Any) -> tuple[type[BaseException], ...]:
+    ex = ray.exceptions
+    names = ("WorkerCrashedError", "RayActorError", "NodeDiedError", "OwnerDiedError")
+    return tuple(getattr(ex, n) for n in names if hasattr(ex, n))
+
+
+def ray_map(
+    ray: Any,
+    fn: Callable[..., Any],
+    calls: Sequence[tuple[Any, ...]],
+    *,
+    num_cpus: float = 1.0,
+) -> Iterator[tuple[int, Any]]:
+    """Run `fn(*args)` for every args tuple on Ray; yields (index, result) in completion order.
+
+    The result is `WorkerDied` when the worker process died (tasks are not retried: the caller
+    reports it, as the process pool does); an exception inside `fn` is raised here as itself."""
+    remote = ray.remote(num_cpus=num_cpus, max_retries=0)(fn)
+    refs = {remote.remote(*args): i for i, args in enumerate(calls)}
+    died = _worker_died_types(ray)
+    pending = list(refs)
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            ref = ready[0]
+            try:
+                result = ray.get(ref)
+            except died as err:
+                result = WorkerDied(str(err).splitlines()[0] if str(err) else type(err).__name__)
+            except ray.exceptions.RayTaskError as err:
+                raise err.as_instanceof_cause() from None
+            yield refs[ref], result
+    finally:
+        for ref in pending:  # an error or an interrupt: do not leave work queued on the cluster
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+
+
+def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Make this worker process exit when `parent_pid` dies (a kill -9 of the command).
+
+    On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG); a watchdog thread polling the
+    parent pid backs it up everywhere (and covers a parent that died before the prctl call)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
