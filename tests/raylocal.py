@@ -22,8 +22,9 @@ class LocalRay:
 
 
 @contextlib.contextmanager
-def local_ray() -> Iterator[LocalRay]:
-    """`ray.init(num_cpus=2, include_dashboard=False)` for the block; everything removed after."""
+def local_ray(env: dict[str, str] | None = None) -> Iterator[LocalRay]:
+    """`ray.init(num_cpus=2, include_dashboard=False)` for the block (`env`: more environment
+    variables for the workers); everything removed after."""
     ray = pytest.importorskip("ray", reason="the ray extra: pip install 'vilam-viz[ray]'")
     # short: Ray's socket paths under _temp_dir must stay below the 107-byte limit
     root = Path(tempfile.mkdtemp(prefix="vr", dir="/tmp"))
@@ -37,7 +38,7 @@ def local_ray() -> Iterator[LocalRay]:
             include_dashboard=False,
             log_to_driver=False,
             _temp_dir=str(root / "t"),
-            runtime_env={"env_vars": {"TMPDIR": str(scratch)}},
+            runtime_env={"env_vars": {"TMPDIR": str(scratch), **(env or {})}},
         )
         try:
             yield LocalRay(ray, scratch)

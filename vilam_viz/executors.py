@@ -13,11 +13,14 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import multiprocessing as mp
 import os
 import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -31,6 +34,7 @@ __all__ = [
     "import_ray",
     "ray_map",
     "ray_session",
+    "run_tasks",
 ]
 
 log = logging.getLogger(__name__)
@@ -143,6 +147,9 @@ def ray_map(
             except died as err:
                 result = WorkerDied(str(err).splitlines()[0] if str(err) else type(err).__name__)
             except ray.exceptions.RayTaskError as err:
+                cause = getattr(err, "cause", None)  # the task's own exception, as raised there
+                if isinstance(cause, Exception):
+                    raise cause from None
                 raise err.as_instanceof_cause() from None
             yield refs[ref], result
     finally:
@@ -169,3 +176,37 @@ def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
                 os._exit(1)
 
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def run_tasks(
+    spec: ExecutorSpec, fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]]
+) -> Iterator[tuple[int, Any]]:
+    """`fn(*args)` for every args tuple where `spec` says; yields (index, result) as each ends
+    (in order when local). A dead worker's result is `WorkerDied`; `fn`'s errors are raised.
+    Closing the iterator early cancels what has not started."""
+    if spec.kind == "ray":
+        with ray_session(spec) as ray:
+            yield from ray_map(ray, fn, calls)
+        return
+    if spec.kind == "local" or spec.workers == 1 or len(calls) <= 1:
+        for i, args in enumerate(calls):
+            yield i, fn(*args)
+        return
+    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch/rerun/rich state
+    with ProcessPoolExecutor(
+        min(spec.workers, len(calls)),
+        mp_context=ctx,
+        initializer=die_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
+        futs = {pool.submit(fn, *args): i for i, args in enumerate(calls)}
+        try:
+            for fut in as_completed(futs):
+                try:
+                    result = fut.result()
+                except BrokenProcessPool as err:
+                    result = WorkerDied(str(err) or "a worker process died")
+                yield futs[fut], result
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app
-from vilam_viz.config import CONFIGS_DIR, dump_config, load_config
+from vilam_viz.config import CONFIGS_DIR, dump_config
 from vilam_viz.errors import ConfigError
 
 BACKENDS = ("oracle", "openai")
@@ -44,23 +44,52 @@ def annotate_cmd(
             "openai: a real OpenAI-compatible endpoint (preset configs/vlm/openai.yaml).",
         ),
     ] = "oracle",
+    executor: Annotated[
+        str | None,
+        typer.Option(
+            "--executor",
+            help="local | processes | ray: where the recordings are annotated, one task each "
+            "(default: local; ray needs the optional extra vilam-viz[ray]).",
+        ),
+    ] = None,
+    workers: Annotated[
+        int, typer.Option("--workers", "-j", help="Processes (or a local Ray's CPUs).")
+    ] = 1,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address",
+            help="Ray cluster for --executor ray (default: env RAY_ADDRESS, else local).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
     """Score the left/centre/right frontiers of RECORDING... every --every seconds into --out.
 
     Resumes: frames already in the cache (same recording, time, prompt version and model) are
-    not asked again. The API key (env OPENAI_API_KEY) is never written anywhere.
+    not asked again. The API key (env OPENAI_API_KEY) is never written anywhere. With
+    --executor processes|ray each recording is a task; this process writes the cache.
     """
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from vilam_viz.executors import ExecutorSpec
     from vilam_viz.vlm.annotate import AnnotateStats, annotate_recordings, make_annotator
     from vilam_viz.vlm.config import VlmConfig
 
+    spec = ExecutorSpec.resolve(
+        executor or ("ray" if ray_address else "local"), workers, ray_address
+    )
+
     if vlm not in BACKENDS:
         raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(BACKENDS)}")
-    cfg = load_config(VlmConfig, config, set_ or [], preset=CONFIGS_DIR / "vlm" / f"{vlm}.yaml")
+    from vilam_viz.recording.options import load_with_recording
+
+    # one recording config: a configs/recording/X.yaml --config is read as the recording section
+    cfg = load_with_recording(
+        VlmConfig, config, set_ or [], preset=CONFIGS_DIR / "vlm" / f"{vlm}.yaml"
+    )
     if every is not None:
         cfg.every_s = parse_duration(every)
     for p in recordings:
@@ -103,7 +132,9 @@ def annotate_cmd(
         )
 
     try:
-        stats = annotate_recordings(recordings, cfg, out, on_progress=show, annotator=annotator)
+        stats = annotate_recordings(
+            recordings, cfg, out, on_progress=show, annotator=annotator, executor=spec
+        )
         stats.expected = stats.cached + stats.done + stats.failed  # the estimate, now exact
         show(stats)
     finally:

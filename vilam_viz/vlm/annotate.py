@@ -4,7 +4,9 @@ not yet in the cache, and append every answer (or failure) to the JSONL cache.
 Resumable and idempotent: a key (recording_id, stamp_ns, prompt_version, model) with a
 successful line is never asked again, and one whose counted failures reached
 `openai.max_answer_attempts` is given up. Frames stream through a bounded window of in-flight
-requests, so memory stays flat however long the recording.
+requests, so memory stays flat however long the recording. With another executor (processes,
+Ray) each recording is a task: it sees what the cache held for it, and its lines come back to
+this process, the cache's one writer, which appends them once, in the recordings' order.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
-from vilam_viz.errors import VlmError
+from vilam_viz.errors import VilamError, VlmError
+from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
 from vilam_viz.recording.frame import Frame
 from vilam_viz.vlm.cache import TRANSPORT_KINDS, Annotation, AnnotationCache, AnnotationKey
 from vilam_viz.vlm.client import ChatClient, RequestRejected, TransportFailure
@@ -32,6 +35,19 @@ from vilam_viz.vlm.oracle import ORACLE_PROMPT_VERSION, oracle_scores
 from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, excerpt, parse_answer
 
 log = logging.getLogger(__name__)
+
+
+class CacheView(Protocol):
+    """What `annotate_frames` needs of a cache: the writer's `AnnotationCache` or a task's view."""
+
+    path: Path
+
+    def get(self, key: AnnotationKey) -> Annotation | None: ...
+    def failures(self, key: AnnotationKey) -> int: ...
+    def settings_for(self, model: str, prompt_version: str) -> set[str]: ...
+    def append(self, rec: Annotation) -> None: ...
+    @property
+    def n_ok(self) -> int: ...
 
 
 class Annotator(Protocol):
@@ -241,7 +257,7 @@ class AnnotateStats:
 ProgressFn = Callable[[AnnotateStats], None]
 
 
-def check_settings(cache: AnnotationCache, annotator: Annotator) -> None:
+def check_settings(cache: CacheView, annotator: Annotator) -> None:
     """Refuse to mix annotations made with other frontier geometry, horizon, oracle or prompt."""
     other = cache.settings_for(annotator.model, annotator.prompt_version) - {annotator.settings}
     if other:
@@ -256,7 +272,7 @@ def annotate_frames(
     frames: Iterable[Frame],
     recording_id: str,
     annotator: Annotator,
-    cache: AnnotationCache,
+    cache: CacheView,
     every_s: float,
     stats: AnnotateStats | None = None,
     on_progress: ProgressFn | None = None,
@@ -368,8 +384,10 @@ def annotate_recordings(
     out: Path,
     on_progress: ProgressFn | None = None,
     annotator: Annotator | None = None,
+    executor: ExecutorSpec | None = None,
 ) -> AnnotateStats:
-    """Annotate each recording into the cache at `out` with the configured backend."""
+    """Annotate each recording into the cache at `out` with the configured backend; `executor`
+    runs the recordings elsewhere (default: one after another in this process)."""
     from vilam_viz.recording import open_recording
 
     annotator = annotator or make_annotator(cfg)
@@ -387,6 +405,10 @@ def annotate_recordings(
         )
         with AnnotationCache(out) as cache:
             check_settings(cache, annotator)
+            if executor is not None and executor.kind != "local" and len(recordings) > 1:
+                ids = [r.info.recording_id for r in recordings]  # (workers open them again)
+                _annotate_tasks(paths, ids, cfg, cache, annotator, stats, on_progress, executor)
+                return stats
             for rec in recordings:
                 annotate_frames(
                     rec.frames(),
@@ -401,3 +423,147 @@ def annotate_recordings(
         for rec in recordings:
             rec.close()
     return stats
+
+
+# -- one recording as a task (processes, Ray) ----------------------------------------------------
+
+
+class TaskCache:
+    """One task's view of the cache: what the writer's cache held for its recording, and the
+    lines this task made (kept here; the writer appends them when the task returns)."""
+
+    def __init__(
+        self,
+        path: Path,
+        ok: dict[AnnotationKey, Annotation],
+        failures: dict[AnnotationKey, int],
+        settings: set[str],
+        model: str,
+        prompt_version: str,
+    ) -> None:
+        self.path = Path(path)
+        self._ok = dict(ok)
+        self._failures = dict(failures)
+        self._settings = {(model, prompt_version): set(settings)}
+        self.records: list[Annotation] = []
+
+    def get(self, key: AnnotationKey) -> Annotation | None:
+        return self._ok.get(key)
+
+    def failures(self, key: AnnotationKey) -> int:
+        return self._failures.get(key, 0)
+
+    def settings_for(self, model: str, prompt_version: str) -> set[str]:
+        return set(self._settings.get((model, prompt_version), set()))
+
+    def append(self, rec: Annotation) -> None:
+        self.records.append(rec)
+        self._settings.setdefault((rec.model, rec.prompt_version), set()).add(rec.settings)
+        if rec.ok:
+            self._ok.setdefault(rec.key, rec)
+        elif rec.error_kind not in TRANSPORT_KINDS:
+            self._failures[rec.key] = self._failures.get(rec.key, 0) + 1
+
+    @property
+    def n_ok(self) -> int:
+        return len(self._ok)
+
+
+@dataclass
+class TaskResult:
+    """What annotating one recording elsewhere gave: its lines, counts, and the error (a
+    `VilamError`'s message) that stopped it, if one did."""
+
+    records: list[Annotation]
+    stats: AnnotateStats
+    error: str | None = None
+
+
+_ANNOTATORS: dict[str, Annotator] = {}
+
+
+def _worker_annotator(cfg: VlmConfig) -> Annotator:
+    """The annotator of `cfg`, built once per worker process (a VLM client, its prompt)."""
+    key = cfg.model_dump_json()
+    if key not in _ANNOTATORS:
+        _ANNOTATORS[key] = make_annotator(cfg)
+    return _ANNOTATORS[key]
+
+
+def annotate_recording_task(path: str, cfg: VlmConfig, view: TaskCache) -> TaskResult:
+    """Annotate one recording into `view` (runs in a worker; the recording is opened there)."""
+    from vilam_viz.recording import open_recording
+
+    stats = AnnotateStats()
+    try:
+        annotator = _worker_annotator(cfg)
+        with open_recording(Path(path), cfg.recording) as rec:
+            annotate_frames(
+                rec.frames(), rec.info.recording_id, annotator, view, cfg.every_s, stats
+            )
+    except VilamError as err:  # the lines made before it are kept
+        return TaskResult(view.records, stats, str(err))
+    return TaskResult(view.records, stats)
+
+
+_COUNTS = ("selected", "cached", "done", "failed", "failed_attempts", "requests")
+
+
+def _annotate_tasks(
+    paths: Sequence[Path],
+    ids: list[str],
+    cfg: VlmConfig,
+    cache: AnnotationCache,
+    annotator: Annotator,
+    stats: AnnotateStats,
+    on_progress: ProgressFn | None,
+    executor: ExecutorSpec,
+) -> None:
+    settings = cache.settings_for(annotator.model, annotator.prompt_version)
+    calls = []
+    for p, rid in zip(paths, ids, strict=True):
+        ok, failed = cache.entries(rid)
+        view = TaskCache(
+            cache.path, ok, failed, settings, annotator.model, annotator.prompt_version
+        )
+        calls.append((str(p), cfg, view))
+    done: dict[int, TaskResult | None] = {}
+    next_i = 0
+    errors: list[str] = []
+    died: list[str] = []
+
+    def commit(i: int) -> None:
+        res = done.pop(i)
+        if res is None:
+            return
+        for rec in res.records:  # the one writer: each line once
+            cache.append(rec)
+        for k in _COUNTS:
+            setattr(stats, k, getattr(stats, k) + getattr(res.stats, k))
+        if res.error is not None:
+            errors.append(f"{paths[i]}: {res.error}")
+        if on_progress is not None:
+            on_progress(stats)
+
+    try:
+        for i, res in run_tasks(executor, annotate_recording_task, calls):
+            if isinstance(res, WorkerDied):
+                died.append(str(paths[i]))
+                log.error("%s: the worker annotating it died (%s)", paths[i], res)
+                res = None
+            done[i] = res
+            while next_i in done:  # lines in the recordings' order, as the local run writes
+                commit(next_i)
+                next_i += 1
+            if errors:
+                break
+    finally:  # work that finished is kept, in order, whatever stopped the run
+        for i in sorted(done):
+            commit(i)
+    if errors:
+        raise VlmError(errors[0])
+    if died:
+        raise VlmError(
+            f"{', '.join(died)}: the worker annotating it died; the other recordings' "
+            f"annotations are kept in {cache.path}, run again to resume"
+        )

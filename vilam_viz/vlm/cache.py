@@ -207,6 +207,15 @@ class AnnotationCache:
     def n_ok(self) -> int:
         return len(self._ok)
 
+    def entries(
+        self, recording_id: str
+    ) -> tuple[dict[AnnotationKey, Annotation], dict[AnnotationKey, int]]:
+        """One recording's successful annotations and counted failures (what a worker that
+        annotates it elsewhere needs to skip the frames already done)."""
+        ok = {k: a for k, a in self._ok.items() if k.recording_id == recording_id}
+        failed = {k: n for k, n in self._failures.items() if k.recording_id == recording_id}
+        return ok, failed
+
     def close(self) -> None:
         if self._fd >= 0:
             if self.fsync_every_s is not None:
