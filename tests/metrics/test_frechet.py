@@ -1,4 +1,7 @@
-"""The vectorised discrete Fréchet distance against similaritymeasures' reference loop."""
+"""The vectorised discrete Fréchet distance against similaritymeasures' reference loop.
+
+Values must be equal, not close: the DP only selects among the same Euclidean distances.
+"""
 
 from __future__ import annotations
 
@@ -22,22 +25,41 @@ def curve(max_len: int = 40, dim: int = 2) -> st.SearchStrategy[np.ndarray]:
 @settings(max_examples=150, deadline=None)
 @given(curve(), curve())
 def test_matches_similaritymeasures_on_random_curves(p: np.ndarray, q: np.ndarray) -> None:
-    assert discrete_frechet(p, q) == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)
+    assert discrete_frechet(p, q) == similaritymeasures.frechet_dist(p, q)
 
 
 @settings(max_examples=30, deadline=None)
 @given(curve(25, 3), curve(25, 3))
 def test_matches_in_three_dimensions_and_is_symmetric(p: np.ndarray, q: np.ndarray) -> None:
     ref = similaritymeasures.frechet_dist(p, q)
-    assert discrete_frechet(p, q) == pytest.approx(ref, abs=1e-9)
-    assert discrete_frechet(q, p) == pytest.approx(ref, abs=1e-9)
+    assert discrete_frechet(p, q) == ref
+    assert discrete_frechet(q, p) == ref
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 30).flatmap(lambda n: arrays(np.float64, (n, 2), elements=st.integers(-3, 3))),
+    st.integers(1, 30).flatmap(lambda n: arrays(np.float64, (n, 2), elements=st.integers(-3, 3))),
+)
+def test_many_equal_distances_match(p: np.ndarray, q: np.ndarray) -> None:
+    # integer points on a small grid: ties everywhere, and both parities of n + m - 1
+    assert discrete_frechet(p, q) == similaritymeasures.frechet_dist(p, q)
+    batch = discrete_frechet_batch(np.stack([p, p + 1.0]), q)
+    assert batch.tolist() == [
+        similaritymeasures.frechet_dist(p, q),
+        similaritymeasures.frechet_dist(p + 1.0, q),
+    ]
 
 
 def test_long_random_walks_match() -> None:
     rng = np.random.default_rng(3)
     p = np.cumsum(rng.normal(size=(300, 2)), axis=0)
     q = np.cumsum(rng.normal(size=(220, 2)), axis=0)
-    assert discrete_frechet(p, q) == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)
+    assert discrete_frechet(p, q) == similaritymeasures.frechet_dist(p, q)
+    # long enough that the distances are computed in several blocks of diagonals
+    long_p = np.cumsum(rng.normal(size=(1000, 2)), axis=0)
+    long_q = np.cumsum(rng.normal(size=(700, 2)), axis=0)
+    assert discrete_frechet(long_p, long_q) == similaritymeasures.frechet_dist(long_p, long_q)
 
 
 def test_known_values() -> None:
@@ -54,12 +76,15 @@ def test_batch_equals_single_calls() -> None:
     ref = rng.normal(size=(11, 2))
     got = discrete_frechet_batch(curves, ref)
     want = [similaritymeasures.frechet_dist(c, ref) for c in curves]
-    np.testing.assert_allclose(got, want, atol=1e-9)
+    assert got.tolist() == want
     per_curve_refs = rng.normal(size=(7, 9, 2))
     got2 = discrete_frechet_batch(curves, per_curve_refs)
-    np.testing.assert_allclose(
-        got2, [discrete_frechet(c, r) for c, r in zip(curves, per_curve_refs, strict=True)]
-    )
+    assert got2.tolist() == [
+        similaritymeasures.frechet_dist(c, r) for c, r in zip(curves, per_curve_refs, strict=True)
+    ]
+    # curves longer than the reference (the shorter side spans the diagonals)
+    got3 = discrete_frechet_batch(curves, ref[:4])
+    assert got3.tolist() == [similaritymeasures.frechet_dist(c, ref[:4]) for c in curves]
 
 
 def test_bad_shapes_are_rejected() -> None:
@@ -71,12 +96,15 @@ def test_bad_shapes_are_rejected() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(curve(30), curve(30))
-def test_both_code_paths_agree(p: np.ndarray, q: np.ndarray) -> None:
-    skewed = discrete_frechet(p, q)
-    old = frechet_module.SKEWED_LIMIT
-    frechet_module.SKEWED_LIMIT = 0  # force the per-diagonal distances of long curves
+def test_block_sizes_agree(p: np.ndarray, q: np.ndarray) -> None:
+    whole = discrete_frechet(p, q)
+    old = frechet_module.CHUNK_CELLS
+    frechet_module.CHUNK_CELLS = 1  # one diagonal's distances per block: every block boundary
     try:
-        streamed = discrete_frechet(p, q)
+        one_by_one = discrete_frechet(p, q)
+        batched = discrete_frechet_batch(np.stack([p, p]), q)
     finally:
-        frechet_module.SKEWED_LIMIT = old
-    assert streamed == skewed == pytest.approx(similaritymeasures.frechet_dist(p, q), abs=1e-9)
+        frechet_module.CHUNK_CELLS = old
+    ref = similaritymeasures.frechet_dist(p, q)
+    assert one_by_one == whole == ref
+    assert batched.tolist() == [ref, ref]

@@ -1,20 +1,41 @@
 """Exact discrete Fréchet distance (Eiter & Mannila 1994), vectorised along anti-diagonals.
 
-`similaritymeasures.frechet_dist` computes the same dynamic programme with an O(n·m) pure-Python
-double loop (about 1 s for two 1000-point curves on this machine class). Every cell of one
-anti-diagonal i + j = k depends only on the two previous anti-diagonals, so a whole diagonal is a
-handful of numpy operations: n + m - 1 vectorised steps instead of n·m Python steps, same result
-(only max/min of the same Euclidean distances, so it agrees to floating-point rounding of the
-distances). A batch axis lets one call score many curves against one reference (every candidate
-rollout against the human's path).
+`similaritymeasures.frechet_dist` runs the same dynamic programme as an O(n·m) pure-Python double
+loop (1.4-3 s for two 1,000-point curves on this machine class). Every cell of an anti-diagonal
+i + j = k depends only on the two previous anti-diagonals, so one diagonal is three numpy calls,
+and the Python loop runs once per diagonal, not once per cell. What keeps those calls few and cheap:
+
+- meet in the middle: the DP runs forward from (0, 0) and, on the reversed curves, backward from
+  (n-1, m-1), each over half of the n + m - 1 diagonals, both in the same numpy calls; the answer
+  is the best crossing of the middle (every monotone path crosses it at one of a few cell pairs);
+- all problems (forward, backward, every curve of a batch) share one 1-D row per diagonal,
+  separated by a row of infinite distance, so the batch costs no extra calls;
+- the DP runs on squared distances and takes one square root at the end. Only max and min touch
+  the values and `sqrt` is monotone, so the result is bit-identical to the DP on distances, and to
+  `similaritymeasures` (whose `cdist` squares and sums coordinate differences in the same order);
+- cell (i, j) lives at flat position c + i - j, split by parity into two arrays: a diagonal fills
+  one contiguous slice, its neighbours (i-1, j) and (i, j-1) lie in the other array, (i-1, j-1) is
+  the old value in the slot being written, and slots never written hold +inf ("outside");
+- distances are computed for blocks of diagonals at once (sliding windows over the reversed,
+  inf-padded reference), few numpy calls on a block that stays in cache.
+
+Plain numpy was chosen over a compiled kernel (numba, Cython): it is well above the 100× goal at
+1,000-2,000 points (benchmarks/frechet.py), needs no compiler or LLVM wheel at install and no JIT
+warm-up on a CLI's first call. A batch axis scores many curves against one reference in one call
+(every candidate rollout against the human's path).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
+from numpy.lib.stride_tricks import sliding_window_view
 
 __all__ = ["discrete_frechet", "discrete_frechet_batch"]
+
+# Distances are computed for about this many cells (problems × diagonals × points) at a time.
+CHUNK_CELLS = 1 << 16
 
 
 def _as_curves(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -31,25 +52,97 @@ def _as_curves(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p, q
 
 
-# Below this many cells (B·(n+m-1)·n) all distances are computed up front, laid out so that
-# each anti-diagonal is contiguous; the loop then does three ufunc calls per diagonal. Larger
-# inputs compute each diagonal's distances inside the loop (flat memory, better cache use).
-SKEWED_LIMIT = 1 << 20
+def _last_two_diagonals(p: np.ndarray, q: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Squared DP of each p[b] (J, n, d) against q[b] (J, m, d), n <= m, over diagonals < steps.
 
-
-def _skewed_distances(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """(B, n+m-1, n) with [b, k, i] = |p[b, i] - q[b, k - i]| (+inf where k - i is out of range)."""
-    b, n, dim = p.shape
+    Returns the values on diagonals steps-1 and steps-2, (J, n) each (index i), +inf outside.
+    """
+    n_prob, n, dim = p.shape
     m = q.shape[1]
-    sq = np.zeros((b, n, m))
+    n_diag = n + m - 1
+    # Problem b's cell i is virtual row I = b·(n + 1) + i of one long row; virtual row n of each
+    # problem has infinite distance (its values stay +inf), so no problem's neighbours reach into
+    # the next problem's cells.
+    width = n + 1
+    row_len = n_prob * width
+    wins, pcs = [], []
     for a in range(dim):
-        sq += (p[:, :, None, a] - q[:, None, :, a]) ** 2
-    skewed = np.full((b, n + m - 1, n), np.inf)
-    it = skewed.itemsize
-    # view[b, i, j] is skewed[b, i + j, i]: element offset (i + j)·n + i = i·(n + 1) + j·n
-    view = as_strided(skewed, shape=(b, n, m), strides=(skewed.strides[0], (n + 1) * it, n * it))
-    view[...] = np.sqrt(sq)
-    return skewed
+        col = np.full((n_prob, 2 * n - 2 + m), np.inf)
+        col[:, n - 1 : n - 1 + m] = q[:, ::-1, a]
+        # wins[a][n_diag - 1 - k, b, i] = q[b, k - i, a] (+inf where k - i is out of range)
+        wins.append(sliding_window_view(col, n, axis=1).transpose(1, 0, 2))
+        pcs.append(np.ascontiguousarray(p[:, :, a]))  # (J, n)
+    # virtual cell (I, j) at flat position base + I - j: diagonal k starts at base - k
+    base = steps + 1
+    half = (base + 2 * row_len + 4) // 2
+    store = (np.full(half, np.inf), np.full(half, np.inf))  # positions by parity
+    chunk = max(1, min(steps, CHUNK_CELLS // row_len))
+    block = np.full((chunk, n_prob, width), np.inf)  # [k - k0, b, i] = |p_i - q_(k-i)|²
+    scratch = np.empty((chunk, n_prob, n))
+    flat = block.reshape(chunk, row_len)
+    for k0 in range(0, steps, chunk):
+        k1 = min(steps, k0 + chunk)
+        clo = max(0, k0 - (m - 1))  # the columns (i) any diagonal of this block uses
+        chi = min(k1 - 1, n - 1) + 1
+        blk = block[: k1 - k0]
+        blk[..., :clo] = np.inf
+        blk[..., chi:] = np.inf
+        sq = blk[..., clo:chi]
+        rev = slice(n_diag - k1, n_diag - k0)
+        np.subtract(wins[0][rev, :, clo:chi][::-1], pcs[0][:, clo:chi], out=sq)
+        np.multiply(sq, sq, out=sq)
+        if dim > 1:
+            tmp = scratch[: k1 - k0, :, clo:chi]
+            for a in range(1, dim):
+                np.subtract(wins[a][rev, :, clo:chi][::-1], pcs[a][:, clo:chi], out=tmp)
+                np.multiply(tmp, tmp, out=tmp)
+                np.add(sq, tmp, out=sq)
+        s = base - k0
+        for t in range(k1 - k0):
+            a = s >> 1
+            e = (s - 1) >> 1  # (i-1, j) sits at position - 1, (i, j-1) at position + 1
+            cur = store[s & 1][a : a + row_len]
+            nbr = store[1 - (s & 1)]
+            np.minimum(cur, nbr[e : e + row_len], out=cur)  # cur held (i-1, j-1)
+            np.minimum(cur, nbr[e + 1 : e + 1 + row_len], out=cur)
+            np.maximum(cur, flat[t], out=cur)
+            if s == base:  # diagonal 0: each problem starts at its own first distance
+                cur[::width] = flat[0, ::width]
+            s -= 1
+    s = base - (steps - 1)
+    last = store[s & 1][s >> 1 : (s >> 1) + row_len].reshape(n_prob, width)[:, :n]
+    s += 1
+    prev = store[s & 1][s >> 1 : (s >> 1) + row_len].reshape(n_prob, width)[:, :n]
+    return last, prev
+
+
+def _squared_frechet(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Squared discrete Fréchet distance of p (B, n, d) to q (B, m, d) with n <= m; returns (B,)."""
+    b, n, _ = p.shape
+    n_diag = n + q.shape[1] - 1
+    steps = (n_diag + 1) // 2
+    # forward problems, then the same on reversed curves (value from a cell to the end)
+    last, prev = _last_two_diagonals(
+        np.concatenate([p, p[:, ::-1]]), np.concatenate([q, q[:, ::-1]]), steps
+    )
+    # with c = steps - 1, forward holds diagonals c and c - 1; reversed cell i is forward n-1-i
+    f1, f0 = last[:b], prev[:b]
+    r1, r0 = last[b:, ::-1], prev[b:, ::-1]  # backward values on diagonals n_diag-1-c, n_diag-c
+
+    def next_i(x: np.ndarray) -> np.ndarray:  # x[:, i + 1], +inf past the end
+        return np.concatenate([x[:, 1:], np.full((b, 1), np.inf)], axis=1)
+
+    if n_diag == 2 * steps - 1:
+        # both hold diagonal c: a path visits it at some cell, or jumps over it from c-1 to c+1
+        visit = np.maximum(f1, r1).min(axis=1)
+        jump = np.maximum(f0, next_i(r0)).min(axis=1)
+    else:
+        # backward holds c + 1 and c + 2: a path leaves diagonal c by (1, 0), (0, 1) or (1, 1),
+        # or jumps from c - 1 to c + 1
+        after = np.minimum(np.minimum(next_i(r1), r1), next_i(r0))
+        visit = np.maximum(f1, after).min(axis=1)
+        jump = np.maximum(f0, next_i(r1)).min(axis=1)
+    return np.minimum(visit, jump)
 
 
 def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -58,35 +151,9 @@ def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndar
     `reference` is (m, d), shared by all curves, or (B, m, d), one per curve. Returns (B,) float64.
     """
     p, q = _as_curves(curves, reference)
-    b, n, _ = p.shape
-    m = q.shape[1]
-    skewed = _skewed_distances(p, q) if b * (n + m - 1) * n <= SKEWED_LIMIT else None
-    q_rev = q[:, ::-1]  # cell (i, k - i) is (i, m - 1 - k + i) here: contiguous, ascending in i
-    # Diagonal k is stored in a length-(n + 2) row, row[i + 1] = ca[i, k - i]. Entries just
-    # outside the diagonal's range are +inf, so out-of-range neighbours never win the min;
-    # row[0] stays +inf for good.
-    prev2 = np.full((b, n + 2), np.inf)
-    prev1 = np.full((b, n + 2), np.inf)
-    prev1[:, 1] = np.sqrt(np.sum((p[:, 0] - q[:, 0]) ** 2, axis=-1))
-    best = np.empty((b, n))
-    for k in range(1, n + m - 1):
-        lo = max(0, k - (m - 1))
-        hi = min(k, n - 1)
-        if skewed is not None:
-            dist = skewed[:, k, lo : hi + 1]
-        else:
-            d = p[:, lo : hi + 1] - q_rev[:, m - 1 - k + lo : m - k + hi]
-            dist = np.sqrt(np.einsum("bid,bid->bi", d, d))
-        out = best[:, : hi + 1 - lo]
-        # neighbours of (i, j): (i-1, j) and (i, j-1) on diagonal k-1, (i-1, j-1) on k-2
-        np.minimum(prev1[:, lo : hi + 1], prev1[:, lo + 1 : hi + 2], out=out)
-        np.minimum(out, prev2[:, lo : hi + 1], out=out)
-        cur = prev2  # recycle the oldest row; only the cells next to the new range need resetting
-        np.maximum(out, dist, out=cur[:, lo + 1 : hi + 2])
-        cur[:, lo] = np.inf
-        cur[:, hi + 2] = np.inf
-        prev2, prev1 = prev1, cur
-    return prev1[:, n].copy()
+    if p.shape[1] > q.shape[1]:  # the DP is symmetric; the shorter curve spans the diagonals
+        p, q = q, p
+    return np.sqrt(_squared_frechet(p, q))
 
 
 def discrete_frechet(p: np.ndarray, q: np.ndarray) -> float:
@@ -95,4 +162,7 @@ def discrete_frechet(p: np.ndarray, q: np.ndarray) -> float:
     q = np.asarray(q, dtype=np.float64)
     if p.ndim != 2 or q.ndim != 2:
         raise ValueError(f"curves must be (n, d) arrays; got shapes {p.shape} and {q.shape}")
-    return float(discrete_frechet_batch(p[None], q[None])[0])
+    pb, qb = _as_curves(p[None], q[None])
+    if pb.shape[1] > qb.shape[1]:
+        pb, qb = qb, pb
+    return math.sqrt(float(_squared_frechet(pb, qb)[0]))
