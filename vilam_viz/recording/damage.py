@@ -11,6 +11,7 @@ import re
 import sqlite3
 import struct
 from pathlib import Path
+from typing import BinaryIO
 
 from mcap.exceptions import McapError
 from rosbags.highlevel import AnyReaderError
@@ -90,8 +91,193 @@ def classify(err: BaseException) -> str:
 def to_recording_error(path: Path | str, err: BaseException, when: str = "") -> RecordingError:
     """RecordingError naming the file, what went wrong and, for damaged files, how to salvage."""
     what = classify(err)
+    p = Path(path)
+    if p.suffix in (".bag", ".mcap") and p.is_file():  # say where the file is broken, if known
+        found = [x for x in structure_problems(p) if x.startswith("impossible length")]
+        if found:
+            what += f" ({found[0]})"
     hint = ""
     if what.startswith(("truncated", "bag is not indexed")):
         hint = "; " + SALVAGE_HINT.format(path=path)
     where = f" {when}" if when else ""
     return RecordingError(f"{path}:{where} {what}{hint}")
+
+
+# -- structure checks for `inspect`: what the index-driven readers never look at ----------------
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_ROS1_CHUNK, _ROS1_CHUNK_INFO, _ROS1_BAG_HEADER = 0x05, 0x06, 0x03
+_MCAP_FOOTER, _MCAP_CHUNK, _MCAP_CHUNK_INDEX = 0x02, 0x06, 0x08
+_MAX_LISTED = 3  # problems of one kind listed one by one; the rest are counted
+
+
+def structure_problems(path: Path) -> list[str]:
+    """Impossible record lengths, chunks the index does not list (data appended after the
+    index) and trailing bytes, from a walk over every top-level record of a .bag or .mcap."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(ROS1_MAGIC))
+            if head == ROS1_MAGIC:
+                return _ros1_structure(path, f)
+            if head[: len(MCAP_MAGIC)] == MCAP_MAGIC:
+                return _mcap_structure(path, f)
+    except OSError as err:
+        return [f"cannot read the file's structure ({err.strerror or err})"]
+    except (struct.error, ValueError) as err:  # a walk bug must not hide the real problem
+        return [f"cannot walk the file's records ({err})"]
+    return []
+
+
+def _ros1_fields(header: bytes) -> dict[str, bytes] | None:
+    """name=value fields of a ROS 1 record header; None when a field length is impossible."""
+    fields: dict[str, bytes] = {}
+    i = 0
+    while i < len(header):
+        if i + 4 > len(header):
+            return None
+        (n,) = struct.unpack_from("<I", header, i)
+        i += 4
+        if n > len(header) - i:
+            return None
+        name, sep, value = header[i : i + n].partition(b"=")
+        if not sep:
+            return None
+        fields[name.decode("latin-1")] = value
+        i += n
+    return fields
+
+
+def _ros1_structure(path: Path, f: BinaryIO) -> list[str]:
+    size = path.stat().st_size
+    problems: list[str] = []
+    chunks: list[tuple[int, int]] = []  # (position, data length)
+    listed: set[int] = set()
+    index_pos = 0
+    pos = len(ROS1_MAGIC)
+    while pos < size:
+        f.seek(pos)
+        raw = f.read(4)
+        if len(raw) < 4:
+            problems.append(f"{size - pos} stray bytes at the end of the file (byte {pos})")
+            break
+        (hlen,) = struct.unpack("<I", raw)
+        if hlen > size - pos - 8:
+            problems.append(
+                f"impossible length: the record at byte {pos} claims a {hlen:,}-byte header, "
+                f"{size - pos - 4:,} bytes remain (the file is damaged from there)"
+            )
+            break
+        fields = _ros1_fields(f.read(hlen))
+        (dlen,) = struct.unpack("<I", f.read(4))
+        if fields is None or "op" not in fields:
+            problems.append(f"the record at byte {pos} has a damaged header")
+            break
+        if dlen > size - pos - 8 - hlen:
+            problems.append(
+                f"impossible length: the record at byte {pos} claims {dlen:,} bytes of data, "
+                f"{size - pos - 8 - hlen:,} bytes remain (the file is damaged from there)"
+            )
+            break
+        op = fields["op"][:1]
+        if op == bytes([_ROS1_BAG_HEADER]) and len(fields.get("index_pos", b"")) == 8:
+            (index_pos,) = struct.unpack("<Q", fields["index_pos"])
+        elif op == bytes([_ROS1_CHUNK]):
+            chunks.append((pos, dlen))
+            if fields.get("compression") == b"none" and len(problems) < 2 * _MAX_LISTED:
+                problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
+        elif op == bytes([_ROS1_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
+            listed.add(struct.unpack("<Q", fields["chunk_pos"])[0])
+        pos += 8 + hlen + dlen
+    if index_pos == 0:  # unindexed: the reader says so and salvage recovers it
+        return problems
+    if index_pos > size:
+        problems.append(f"the bag header puts the index at byte {index_pos:,}, past the end")
+    unlisted = [(p, n) for p, n in chunks if p not in listed]
+    for p, n in unlisted[:_MAX_LISTED]:
+        where = "after the index" if p > index_pos else "not in the index"
+        problems.append(
+            f"data past the index: a chunk at byte {p:,} ({n:,} bytes) is {where}; "
+            "readers skip its messages"
+        )
+    if len(unlisted) > _MAX_LISTED:
+        problems.append(f"{len(unlisted) - _MAX_LISTED} more chunks are not in the index")
+    missing = sorted(listed - {p for p, _ in chunks})
+    if missing:
+        problems.append(
+            f"the index lists {len(missing)} chunk(s) where there is none "
+            f"(first at byte {missing[0]:,})"
+        )
+    return problems
+
+
+def _ros1_chunk_records(data: bytes, base: int) -> list[str]:
+    """Impossible lengths among the records inside one uncompressed chunk."""
+    pos = 0
+    while pos < len(data):
+        if pos + 4 > len(data):
+            return [f"stray bytes at the end of the chunk data at byte {base:,}"]
+        (hlen,) = struct.unpack_from("<I", data, pos)
+        if hlen > len(data) - pos - 8:
+            return [
+                f"impossible length: a message record at byte {base + pos:,} claims a "
+                f"{hlen:,}-byte header, {len(data) - pos - 4:,} bytes remain in its chunk"
+            ]
+        (dlen,) = struct.unpack_from("<I", data, pos + 4 + hlen)
+        if dlen > len(data) - pos - 8 - hlen:
+            return [
+                f"impossible length: a message record at byte {base + pos:,} claims "
+                f"{dlen:,} bytes of data, {len(data) - pos - 8 - hlen:,} remain in its chunk"
+            ]
+        pos += 8 + hlen + dlen
+    return []
+
+
+def _mcap_structure(path: Path, f: BinaryIO) -> list[str]:
+    size = path.stat().st_size
+    problems: list[str] = []
+    chunks: list[tuple[int, int]] = []
+    listed: set[int] = set()
+    footer = False
+    pos = len(MCAP_MAGIC)
+    while pos < size:
+        f.seek(pos)
+        raw = f.read(9)
+        if len(raw) < 9:
+            problems.append(f"{size - pos} stray bytes at the end of the file (byte {pos})")
+            break
+        op, length = raw[0], struct.unpack_from("<Q", raw, 1)[0]
+        if length > size - pos - 9:
+            problems.append(
+                f"impossible length: the record at byte {pos} (opcode 0x{op:02x}) claims "
+                f"{length:,} bytes, {size - pos - 9:,} remain (the file is damaged from there)"
+            )
+            break
+        if op == _MCAP_CHUNK:
+            chunks.append((pos, length))
+        elif op == _MCAP_CHUNK_INDEX and length >= 24:
+            listed.add(struct.unpack("<Q", f.read(24)[16:24])[0])
+        pos += 9 + length
+        if op == _MCAP_FOOTER:
+            footer = True
+            f.seek(pos)
+            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                problems.append(f"no end magic after the footer (byte {pos:,})")
+            elif size > pos + len(MCAP_MAGIC):
+                problems.append(
+                    f"data past the end: {size - pos - len(MCAP_MAGIC):,} bytes after the "
+                    "closing magic; readers skip them"
+                )
+            break
+    if not footer:
+        return problems  # a truncated MCAP: the reader reports it, salvage recovers it
+    if listed:
+        unlisted = [(p, n) for p, n in chunks if p not in listed]
+        for p, n in unlisted[:_MAX_LISTED]:
+            problems.append(
+                f"data past the index: a chunk at byte {p:,} ({n:,} bytes) is not in the "
+                "summary's chunk index; indexed readers skip its messages"
+            )
+        if len(unlisted) > _MAX_LISTED:
+            problems.append(f"{len(unlisted) - _MAX_LISTED} more chunks are not in the index")
+    return problems

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import sqlite3
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording.damage import LIBRARY_ERRORS
-from vilam_viz.recording.reader import Recording, RecordingInfo
+from vilam_viz.recording import convert
+from vilam_viz.recording.damage import LIBRARY_ERRORS, structure_problems
+from vilam_viz.recording.reader import HEADERLESS, Recording, RecordingInfo
 from vilam_viz.recording.sources import AnySource, McapSource
 from vilam_viz.recording.topics import normalize_msgtype
 
@@ -57,15 +59,43 @@ class InspectReport:
         return d
 
 
-def _gaps(rec: Recording) -> list[str]:
+BACKWARDS_S = 0.1  # a step back in time larger than this is reported (not receive jitter)
+
+
+@dataclass
+class _TopicTimes:
+    log: list[int] = field(default_factory=list)  # in the order the file yields them
+    stamp: list[int] = field(default_factory=list)  # header stamps of the same messages (0: none)
+
+
+def _role_times(rec: Recording) -> dict[str, _TopicTimes]:
+    """Log times and header stamps of every message of the role topics, in reading order."""
+    roles = {c.topic: c for r, c in rec.info.roles.items() if r != "goal"}
+    out = {t: _TopicTimes() for t in roles}
+    decoders = {}
+    for name, c in roles.items():
+        meta = rec.source.topics.get(name)
+        if c.msgtype not in HEADERLESS and meta is not None and meta.decodable:
+            decoders[name] = rec.source.decoder(name)
+    for topic, t, raw in rec.source.messages(list(roles)):
+        tt = out[topic]
+        tt.log.append(t)
+        dec = decoders.get(topic)
+        if dec is not None:
+            try:
+                tt.stamp.append(convert.header_stamp_ns(dec(raw)) or 0)
+            except LIBRARY_ERRORS:  # counted by --verify; no stamp to compare here
+                tt.stamp.append(0)
+    return out
+
+
+def _gaps(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
     """Gaps in role topics: spacing over 5x the topic's median period and at least 0.5 s."""
     roles = {c.topic: r for r, c in rec.info.roles.items() if r not in ("goal", "ground_truth")}
-    times: dict[str, list[int]] = {t: [] for t in roles}
-    for topic, t, _raw in rec.source.messages(list(roles)):
-        times[topic].append(t)
     out: list[str] = []
     t0 = rec.info.start_ns
-    for topic, ts in times.items():
+    for topic, role in roles.items():
+        ts = times[topic].log if topic in times else []
         if len(ts) < 3:
             continue
         arr = np.sort(np.asarray(ts, dtype=np.int64))
@@ -75,11 +105,39 @@ def _gaps(rec: Recording) -> list[str]:
         big = np.nonzero(d > limit)[0]
         for i in big[:3]:
             out.append(
-                f"{topic} ({roles[topic]}): no message for {d[i] / 1e9:.2f} s "
+                f"{topic} ({role}): no message for {d[i] / 1e9:.2f} s "
                 f"after t = {(arr[i] - t0) / 1e9:.2f} s (usual spacing {med / 1e6:.1f} ms)"
             )
         if len(big) > 3:
-            out.append(f"{topic} ({roles[topic]}): {len(big) - 3} more gaps like these")
+            out.append(f"{topic} ({role}): {len(big) - 3} more gaps like these")
+    return out
+
+
+def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
+    """Per role topic: log time or header time stepping back more than BACKWARDS_S."""
+    roles = {c.topic: r for r, c in rec.info.roles.items()}
+    out: list[str] = []
+    t0 = rec.info.start_ns
+    limit = int(BACKWARDS_S * 1e9)
+    for topic, tt in times.items():
+        log = np.asarray(tt.log, dtype=np.int64)
+        series = [("log time", log, log)]
+        if tt.stamp and roles.get(topic) != "camera_info":
+            stamp = np.asarray(tt.stamp, dtype=np.int64)
+            keep = stamp != 0
+            series.append(("header time", stamp[keep], log[keep]))
+        for what, ts, at in series:
+            if len(ts) < 2:
+                continue
+            d = np.diff(ts)
+            back = np.nonzero(d < -limit)[0]
+            if not len(back):
+                continue
+            i = int(back[np.argmin(d[back])])
+            out.append(
+                f"{topic} ({roles.get(topic, '?')}): {what} goes back {-d[i] / 1e9:.2f} s "
+                f"at t = {(at[i + 1] - t0) / 1e9:.2f} s ({len(back)} time(s); not monotonic)"
+            )
     return out
 
 
@@ -193,9 +251,14 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
     if isinstance(rec.source, McapSource) and not rec.source.claimed:
         report.notes.append("the MCAP has no usable statistics; counts were taken by scanning it")
     try:
-        report.gaps = _gaps(rec)
+        times = _role_times(rec)
     except RecordingError as err:
         report.problems.append(str(err))
+    else:
+        report.gaps = _gaps(rec, times)
+        report.problems += _backwards(rec, times)
+    for path in getattr(rec.source, "paths", []):
+        report.problems += structure_problems(Path(path))
     if do_verify:
         report.verify, found = verify(rec)
         image = rec.info.roles.get("image")

@@ -1,0 +1,136 @@
+"""Hostile recordings (issue 17): an empty JPEG and a ground-truth record with a flipped byte
+stop the Frame stream with a RecordingError naming file, topic and time; `inspect` reports
+time going backwards, data past the index and impossible lengths under `problems:`."""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import subprocess
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from tests.recording.mutate import (
+    GROUND_TRUTH_TOPIC,
+    IMAGE_TOPIC,
+    ODOM_TOPIC,
+    append_chunk_after_index,
+    empty_image_at,
+    flip_gt_key_at,
+    huge_length,
+    huge_message_length,
+    odom_back_in_time,
+    rewrite_bag,
+)
+from tests.recording.synth import make_frames
+from vilam_viz.errors import RecordingError
+from vilam_viz.groundtruth import GroundTruth, GroundTruthError, PersonGT
+from vilam_viz.recording import open_recording, write_frames
+from vilam_viz.recording.reader import Recording
+from vilam_viz.recording.report import format_report, inspect_recording
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("hostile")
+    return write_frames(d / "good.bag", list(make_frames(30)), chunk_bytes=20_000)
+
+
+def _problems(path: Path) -> list[str]:
+    with Recording(path) as rec:
+        return inspect_recording(rec).problems
+
+
+def _log_time_of(path: Path, topic: str, index: int) -> int:
+    with open_recording(path) as rec:
+        times = [t for tp, t, _ in rec.source.messages([topic]) if tp == topic]
+    return times[index]
+
+
+def test_the_clean_bag_has_no_problems(bag: Path) -> None:
+    assert _problems(bag) == []
+    with open_recording(bag) as rec:
+        assert len(list(rec.frames())) == 30
+
+
+def test_empty_jpeg_names_file_topic_and_time(bag: Path, tmp_path: Path) -> None:
+    bad = rewrite_bag(bag, tmp_path / "empty_jpeg.bag", empty_image_at(12))
+    t = _log_time_of(bad, IMAGE_TOPIC, 12)
+    with open_recording(bad) as rec, pytest.raises(RecordingError) as info:
+        for frame in rec.frames():
+            frame.image.rgb()
+    msg = str(info.value)
+    assert str(bad) in msg and IMAGE_TOPIC in msg and str(t) in msg, msg
+    assert "\n" not in msg
+
+
+@pytest.mark.parametrize("key", ['"radius"', '"people"', '"stamp_ns"', '"state"'])
+def test_flipped_byte_in_a_ground_truth_key_is_a_recording_error(
+    bag: Path, tmp_path: Path, key: str
+) -> None:
+    bad = rewrite_bag(bag, tmp_path / "gt.bag", flip_gt_key_at(7, key))
+    t = _log_time_of(bad, GROUND_TRUTH_TOPIC, 7)
+    with open_recording(bad) as rec, pytest.raises(RecordingError) as info:
+        list(rec.frames())
+    msg = str(info.value)
+    assert str(bad) in msg and GROUND_TRUTH_TOPIC in msg and str(t) in msg, msg
+    assert "damaged keys" in msg
+
+
+def test_ground_truth_any_flipped_byte_parses_or_raises_ground_truth_error() -> None:
+    gt = GroundTruth(5, "s", (0.0, 1.0, 0.5), (1.0, 0.0), None, [PersonGT(1, 1.0, 2.0, 0, 0, 0.3)])
+    text = gt.to_json()
+    assert GroundTruth.from_json(text) == gt
+    # every letter of every key, case flipped (still valid JSON): always caught
+    key_letters = [
+        m.start(1) + k
+        for m in re.finditer(r'"([a-z_]+)":', text)
+        for k in range(len(m.group(1)))
+        if m.group(1)[k] != "_"
+    ]
+    assert len(key_letters) > 40
+    for i in key_letters:
+        with pytest.raises(GroundTruthError, match="damaged keys"):
+            GroundTruth.from_json(text[:i] + text[i].upper() + text[i + 1 :])
+    # any bit of any byte: a parsed record or a GroundTruthError, never another exception
+    raw = text.encode()
+    for i in range(len(raw)):
+        for bit in range(8):
+            flipped = raw[:i] + bytes([raw[i] ^ (1 << bit)]) + raw[i + 1 :]
+            with contextlib.suppress(GroundTruthError):
+                GroundTruth.from_json(flipped.decode("utf-8", "replace"))
+
+
+def test_inspect_reports_odometry_going_back_in_time(bag: Path, tmp_path: Path) -> None:
+    bad = rewrite_bag(bag, tmp_path / "back.bag", odom_back_in_time(20, 5.0))
+    probs = _problems(bad)
+    back = [p for p in probs if ODOM_TOPIC in p and re.search(r"goes back 4\.9\d s", p)]
+    assert back and "header time" in back[0] and "not monotonic" in back[0], probs
+
+
+def test_inspect_reports_a_chunk_appended_after_the_index(bag: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "appended.bag"
+    bad.write_bytes(append_chunk_after_index(bag.read_bytes()))
+    probs = _problems(bad)
+    assert any("data past the index" in p and "after the index" in p for p in probs), probs
+    with Recording(bad) as rec:
+        assert "problems:\n  data past the index" in format_report(inspect_recording(rec))
+
+
+@pytest.mark.parametrize("where", ["chunk", "message"])
+def test_an_impossible_length_field_is_named(
+    bag: Path, tmp_path: Path, cli: Callable[..., subprocess.CompletedProcess[str]], where: str
+) -> None:
+    data = bag.read_bytes()
+    bad = tmp_path / f"huge_{where}.bag"
+    bad.write_bytes(huge_length(data, 1) if where == "chunk" else huge_message_length(data, 1))
+    r = cli("inspect", str(bad))
+    assert "Traceback" not in r.stderr
+    if r.returncode == 0:  # the readers got past it: it is listed under problems
+        assert "impossible length" in r.stdout.split("problems:", 1)[1], r.stdout
+    else:  # the readers stop on it: one line that says where the file is broken
+        assert r.returncode == 2
+        (line,) = r.stderr.strip().splitlines()
+        assert str(bad) in line and "impossible length" in line and "4,294,967,295" in line
