@@ -95,7 +95,7 @@ def test_straight_path_over_a_hot_stripe_costs_the_stripes_value(shape: tuple[in
     A = np.full(shape, 0.2, dtype=np.float32)
     rows = slice(30 * h // 48, 34 * h // 48)  # image rows 300..340: ground about 2.2-2.7 m ahead
     A[rows] = 0.7
-    res = make_planner("social").plan((6.0, 0.0), Twist2D(1.0, 0.0), attention=A, camera=CAM)
+    res = make_planner("social_paper").plan((6.0, 0.0), Twist2D(1.0, 0.0), attention=A, camera=CAM)
     fast, slow = _index(res, 1.0, 0.0), _index(res, 0.7, 0.0)
     # The fast straight path crosses the stripe's image rows; the slow one stops short of them.
     assert np.any((res.pixels[fast, :, 1] > 302) & (res.pixels[fast, :, 1] < 338))
@@ -105,7 +105,7 @@ def test_straight_path_over_a_hot_stripe_costs_the_stripes_value(shape: tuple[in
 
 
 def test_turns_toward_the_goal_on_a_cold_map() -> None:
-    planner = make_planner("social")
+    planner = make_planner("social_paper")
     cold = np.zeros((12, 16), dtype=np.float32)
     left = planner.plan((3.0, 3.0), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
     right = planner.plan((3.0, -3.0), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
@@ -118,7 +118,9 @@ def test_turns_toward_the_goal_on_a_cold_map() -> None:
 def test_turns_away_from_a_hot_region_that_the_lidar_baseline_ignores() -> None:
     A = np.zeros((48, 64), dtype=np.float32)
     A[:, :40] = 1.0  # everything left of and straight ahead of the robot is "crowded"
-    social = make_planner("social").plan((6.0, 0.0), Twist2D(0.8, 0.0), attention=A, camera=CAM)
+    social = make_planner("social_paper").plan(
+        (6.0, 0.0), Twist2D(0.8, 0.0), attention=A, camera=CAM
+    )
     lidar = make_planner("dwa_lidar").plan((6.0, 0.0), Twist2D(0.8, 0.0), camera=CAM)
     assert social.command.w < 0.0  # veers right, into the cold part of the image
     assert social.costs["soc"][social.chosen] == 0.0

@@ -18,6 +18,7 @@ import pytest
 
 from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.planning import DwaPlanner, PlannerConfig
+from vilam_viz.planning.clearance import outline_points
 from vilam_viz.planning.collision import DistanceGrid, Footprint
 from vilam_viz.types import Twist2D
 
@@ -73,7 +74,11 @@ def reference_plan(
     if len(points):
         fp = Footprint.from_robot(robot, cfg.footprint_margin_m)
         cell = cfg.grid_resolution_m
-        pad = max(fp.extent + 2 * cell * math.sqrt(2), cfg.clearance_cap_m) + cell
+        pad = max(fp.extent + 2 * cell * math.sqrt(2), cfg.clearance_cap_m)
+        if cfg.clearance.measure == "footprint":
+            body = math.hypot(0.5 * robot.length, 0.5 * robot.width)
+            pad = max(pad, body + cfg.clearance.inflation_radius_m + 2 * cell * math.sqrt(2))
+        pad += cell
         xs = [p[0] for tr in trajs for p in tr] + [0.0]
         ys = [p[1] for tr in trajs for p in tr] + [0.0]
         lo = np.array([min(xs) - pad, min(ys) - pad])
@@ -103,9 +108,31 @@ def reference_plan(
                 v * v <= 2 * robot.a_max * abs(v) * t_free
                 and w * w <= 2 * robot.alpha_max * abs(w) * t_free
             )
-        # Clearance from the grid (its nearest cell to each pose centre).
+        # Clearance: the grid's nearest cell at points along the body's outline, one cell apart
+        # (footprint; 0 from the first hit on), or at each pose centre (centre). The grid value
+        # itself is checked against brute force in test_collision.py and, for the outline, in
+        # test_social_and_clearance.py.
         clearance = math.inf
-        if grid is not None:
+        pose_d: list[float] = []
+        footprint = cfg.clearance.measure == "footprint"
+        if footprint and grid is not None:
+            cols = grid.distance.shape[1]
+            margin, reach_c = cfg.footprint_margin_m, cfg.clearance.inflation_radius_m
+            outline = outline_points(0.5 * robot.length, 0.5 * robot.width, grid.resolution)
+            for k, (x, y, th) in enumerate(poses):
+                d_pose = reach_c
+                lo_centre, _ = grid.bounds(np.array([x]), np.array([y]))
+                if k >= hit:
+                    d_pose = 0.0  # from the first hit on: contact
+                elif lo_centre[0] < math.hypot(a_len - margin, a_wid - margin) + reach_c:
+                    c, s = math.cos(th), math.sin(th)
+                    for ox, oy in outline:  # else the grid puts every return beyond the radius
+                        col = int(np.rint((x + c * ox - s * oy - grid.origin[0]) / grid.resolution))
+                        row = int(np.rint((y + s * ox + c * oy - grid.origin[1]) / grid.resolution))
+                        d_pose = min(d_pose, float(grid.distance.ravel()[row * cols + col]))
+                pose_d.append(d_pose)
+                clearance = min(clearance, d_pose)
+        elif grid is not None:
             cols = grid.distance.shape[1]
             for x, y, _ in poses:
                 c = int(np.rint((x - grid.origin[0]) / grid.resolution))
@@ -131,12 +158,12 @@ def reference_plan(
         if attention is not None and camera is not None:
             h, w_ = attention.shape
             sx, sy = w_ / camera.width, h / camera.height
-            best = -math.inf
             sc = cfg.social
-            for (u, vv), seen in zip(pix, valid, strict=True):
+            looked: list[tuple[float, float]] = []  # (t, A) of every pose that is looked up
+            for t, (u, vv), seen in zip(times, pix, valid, strict=True):
                 if math.isnan(u):  # behind the camera
                     if sc.behind_camera == "fill":
-                        best = max(best, sc.fill_value)
+                        looked.append((t, sc.fill_value))
                     continue
                 val = _bilinear(attention, (u + 0.5) * sx - 0.5, (vv + 0.5) * sy - 0.5)
                 if not seen:
@@ -144,10 +171,34 @@ def reference_plan(
                         continue
                     if sc.outside_image == "fill":
                         val = sc.fill_value
-                best = max(best, val)
-            soc = best if best > -math.inf else sc.unseen_soc
-        clearance = min(clearance, cfg.clearance_cap_m)
-        clearance_cost = 1 - clearance / cfg.clearance_cap_m
+                looked.append((t, val))
+            horizon = times[-1]
+            if not looked:
+                soc = sc.unseen_soc
+            elif sc.reduce == "max":
+                soc = max(a for _, a in looked)
+            elif sc.reduce == "discounted_max":
+                d = sc.discount_at_horizon
+                soc = max(a * (1 - (1 - d) * t / horizon) for t, a in looked)
+            elif sc.reduce == "mean":
+                soc = sum(a for _, a in looked) / len(looked)
+            elif sc.reduce == "path_integral":
+                soc = min(sum(a * abs(v) * dt for _, a in looked) / reach, 1.0)
+            else:
+                crossings = [t for t, a in looked if a >= sc.threshold]
+                soc = 1 - crossings[0] / horizon if crossings else 0.0
+        if footprint:
+            radius = cfg.clearance.inflation_radius_m
+            clearance = min(clearance, radius)
+            k = cfg.clearance.cost_scaling
+            priced = [math.exp(-k * d) if d < radius else 0.0 for d in pose_d or [clearance]]
+            if cfg.clearance.reduce == "max":
+                clearance_cost = math.exp(-k * clearance) if clearance < radius else 0.0
+            else:
+                clearance_cost = sum(priced) / len(priced)
+        else:
+            clearance = min(clearance, cfg.clearance_cap_m)
+            clearance_cost = 1 - clearance / cfg.clearance_cap_m
         terms = {
             "goal": goal_cost,
             "velocity": 1 - v / robot.v_max,
@@ -229,7 +280,18 @@ def random_config(rng: np.random.Generator) -> PlannerConfig:
                 "clearance": float(rng.uniform(0, 1)),
                 "velocity": float(rng.uniform(0, 1)),
             },
+            "clearance": {
+                "measure": str(rng.choice(["footprint", "centre"])),
+                "inflation_radius_m": float(rng.uniform(0.1, 1.0)),
+                "cost_scaling": float(rng.uniform(0.0, 20.0)),
+                "reduce": str(rng.choice(["max", "mean"])),
+            },
             "social": {
+                "reduce": str(
+                    rng.choice(["max", "discounted_max", "mean", "path_integral", "first_crossing"])
+                ),
+                "discount_at_horizon": float(rng.uniform(0, 1)),
+                "threshold": float(rng.uniform(0.1, 1)),
                 "outside_image": str(rng.choice(["clamp", "ignore", "fill"])),
                 "behind_camera": str(rng.choice(["ignore", "fill"])),
                 "fill_value": float(rng.uniform(0, 1)),

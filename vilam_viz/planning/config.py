@@ -1,17 +1,23 @@
 """Planner configuration: dynamic window, rollout, admissibility, cost terms and their β weights.
 
-Presets live in `configs/planner/*.yaml` (`dwa_lidar`, `social`); every field here is a choice
-the paper leaves open, and the README's planning section gives the reason for each default.
+Presets live in `configs/planner/*.yaml` (`dwa_lidar`, `social`, `social_paper`) and are read
+here (`planner_presets`, `load_planner_config`), so the planner itself (`dwa.py`) does no I/O.
+Every field is a choice the paper leaves open; the docs' planner page gives the reason for each.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Literal
 
 from pydantic import Field, model_validator
 
-from vilam_viz.config import StrictModel
+from vilam_viz.config import CONFIGS_DIR, StrictModel, load_config
+from vilam_viz.errors import PlanningError
 from vilam_viz.robot import RobotConfig
+
+SocialReduce = Literal["max", "discounted_max", "mean", "path_integral", "first_crossing"]
 
 
 class CostWeights(StrictModel):
@@ -20,7 +26,9 @@ class CostWeights(StrictModel):
     goal: float = Field(
         1.0, ge=0, description="β for progress toward the goal (distance + heading)"
     )
-    soc: float = Field(0.0, ge=0, description="β for the social cost: max attention along the path")
+    soc: float = Field(
+        0.0, ge=0, description="β for the social cost (attention along the path, social.reduce)"
+    )
     clearance: float = Field(0.0, ge=0, description="β for the classical LiDAR clearance term")
     velocity: float = Field(0.0, ge=0, description="β for the classical speed term (1 - v/v_max)")
 
@@ -30,7 +38,33 @@ class CostWeights(StrictModel):
 
 
 class SocialCostConfig(StrictModel):
-    """How the rollout is looked up in the attention map (soc = max of A along the projection)."""
+    """How the rollout is looked up in the attention map and reduced to one soc per candidate.
+
+    `reduce` = `max` is the paper's soc (the maximum of A along the projected rollout); the other
+    variants weigh where and when along the rollout the map is hot (see `costs.social_cost`).
+    """
+
+    reduce: SocialReduce = Field(
+        "max",
+        description="max: the paper's soc; discounted_max: max of A·w(t), w falling linearly "
+        "from 1 now to discount_at_horizon; mean: mean of A over the looked-up poses (time-"
+        "weighted: poses are equally spaced in time); path_integral: Σ A·ds / (v_max·horizon) "
+        "(distance-weighted exposure); first_crossing: 1 − t/horizon at the first pose with "
+        "A >= threshold, 0 if none",
+    )
+    discount_at_horizon: float = Field(
+        1.0, ge=0, le=1, description="discounted_max: weight of a pose at the horizon (1 = max)"
+    )
+    threshold: float = Field(
+        0.5, gt=0, le=1, description="first_crossing: the map value that counts as hot"
+    )
+    lookahead_m: float | None = Field(
+        None,
+        gt=0,
+        description="None: the map is read along the rollout itself (the paper); a length: along "
+        "each candidate's arc (same curvature ω/v) out to at least this far, so a slow candidate "
+        "cannot hide a hazard by stopping short of it (times then scale with the path), m",
+    )
 
     outside_image: Literal["clamp", "ignore", "fill"] = Field(
         "clamp",
@@ -43,6 +77,37 @@ class SocialCostConfig(StrictModel):
     fill_value: float = Field(1.0, ge=0, le=1, description="attention given to 'fill' points")
     unseen_soc: float = Field(
         0.0, ge=0, le=1, description="soc of a rollout none of whose points could be looked up"
+    )
+
+
+class ClearanceConfig(StrictModel):
+    """How the clearance term measures and prices the distance to LiDAR returns.
+
+    `footprint` (like nav2's inflation layer): d = the exact distance from the robot's rectangle
+    (no margin) to the nearest return, minimum along the rollout; cost = 1 (lethal) at d = 0,
+    exp(−cost_scaling·d) for 0 < d < inflation_radius_m, 0 beyond. `centre`: the older term,
+    1 − min(d_centre, clearance_cap_m)/clearance_cap_m with d_centre from the pose centre.
+    The footprint cost of a rollout is that of its worst pose (`reduce` = max) or the mean over
+    its poses (`mean`).
+    """
+
+    measure: Literal["footprint", "centre"] = Field(
+        "footprint",
+        description="footprint: distance from the robot's rectangle with an exponential "
+        "comfort cost (nav2-like); centre: distance from the pose centre, linear to the cap",
+    )
+    inflation_radius_m: float = Field(
+        0.5, gt=0, description="footprint: returns farther than this from the body cost nothing, m"
+    )
+    cost_scaling: float = Field(
+        10.0,
+        ge=0,
+        description="footprint: decay rate of exp(−k·d) (nav2's cost_scaling_factor), 1/m",
+    )
+    reduce: Literal["max", "mean"] = Field(
+        "max",
+        description="footprint: the rollout's cost is the worst pose's (max; nav2 DWB's default) "
+        "or the mean over its poses (a path that moves away from an obstacle costs less)",
     )
 
 
@@ -74,7 +139,13 @@ class PlannerConfig(StrictModel):
         description="cell size of the LiDAR distance grid (broad phase and clearance term), m",
     )
     clearance_cap_m: float = Field(
-        1.0, gt=0, description="clearance at or beyond this distance costs nothing, m"
+        1.0,
+        gt=0,
+        description="clearance.measure=centre: clearance at or beyond this distance costs "
+        "nothing, m",
+    )
+    clearance: ClearanceConfig = Field(
+        default_factory=ClearanceConfig, description="how clearance is measured and priced"
     )
     goal_heading_weight: float = Field(
         0.3, ge=0, le=1, description="share of heading error (vs distance) inside the goal cost"
@@ -95,3 +166,19 @@ class PlannerConfig(StrictModel):
     def step_s(self) -> float:
         """Time between rollout poses, s."""
         return self.horizon_s / self.steps
+
+
+def planner_presets() -> dict[str, Path]:
+    """Preset name -> YAML path for every `configs/planner/*.yaml`."""
+    return {p.stem: p for p in sorted((CONFIGS_DIR / "planner").glob("*.yaml"))}
+
+
+def load_planner_config(method: str | Path, sets: Sequence[str] = ()) -> PlannerConfig:
+    """A planner config from a preset name (`dwa_lidar`, `social`, ...) or a YAML file, with
+    `--set`-style overrides."""
+    if isinstance(method, Path):
+        return load_config(PlannerConfig, method, list(sets))
+    presets = planner_presets()
+    if method not in presets:
+        raise PlanningError(f"unknown planner {method!r}; choose from {sorted(presets)}")
+    return load_config(PlannerConfig, None, list(sets), preset=presets[method])

@@ -96,13 +96,22 @@ def social_cost(
     in_image: np.ndarray,
     image_size: tuple[int, int],
     cfg: SocialCostConfig,
+    *,
+    times: np.ndarray | None = None,
+    speeds: np.ndarray | None = None,
+    reach_m: float | None = None,
 ) -> np.ndarray:
-    """soc(v, ω) = max of the attention map along each projected (N, T) rollout (paper's soc).
+    """soc(v, ω): the attention map along each projected (N, T) rollout, reduced per `cfg.reduce`.
 
     u, v are finite pixels of an image of (width, height) = `image_size` (any value where the
     point is behind the camera); the map may be at the model's
     native resolution and is addressed with the same pixel-centre scaling as
-    `CameraModel.scaled`. Points outside the image or behind the camera follow `cfg`.
+    `CameraModel.scaled`. Points outside the image or behind the camera follow `cfg`. Over the
+    looked-up poses k (times t_k, horizon H = t_T): `max` = max A_k (the paper's soc);
+    `discounted_max` = max A_k·(1 − (1 − d)·t_k/H), d = `discount_at_horizon`; `mean` = mean A_k;
+    `path_integral` = Σ A_k·|v|·Δt / reach (Δt the pose spacing, reach = `reach_m`, the fastest
+    speed × H); `first_crossing` = 1 − t_k/H at the first k with A_k >= `threshold`, else 0.
+    The variants after `max` need `times`, and `path_integral` also `speeds` (N,) and `reach_m`.
     """
     if attention.ndim != 2 or attention.size == 0:
         raise PlanningError(
@@ -124,9 +133,34 @@ def social_cost(
     if cfg.behind_camera == "fill":
         values = np.where(in_front, values, cfg.fill_value)
         use = use | ~in_front
-    masked = np.where(use, values, -np.inf)
-    soc = masked.max(axis=1)
-    if np.isnan(soc).any() or np.isposinf(soc).any():
+    if cfg.reduce == "max":  # the paper's soc
+        masked = np.where(use, values, -np.inf)
+        soc = masked.max(axis=1)
+        if np.isnan(soc).any() or np.isposinf(soc).any():
+            raise PlanningError("attention map holds NaN or infinite values along the rollouts")
+        out: np.ndarray = np.where(soc > -np.inf, soc, cfg.unseen_soc)
+        return out
+    if not np.all(np.isfinite(np.where(use, values, 0.0))):
         raise PlanningError("attention map holds NaN or infinite values along the rollouts")
-    out: np.ndarray = np.where(soc > -np.inf, soc, cfg.unseen_soc)
+    if times is None:
+        raise PlanningError(f"social.reduce={cfg.reduce!r} needs the rollout times")
+    seen = use.any(axis=1)
+    frac = np.asarray(times, dtype=np.float64) / float(times[-1])  # t_k / H, (T,)
+    if cfg.reduce == "discounted_max":
+        weight = 1.0 - (1.0 - cfg.discount_at_horizon) * frac
+        soc = np.where(use, values * weight, -np.inf).max(axis=1)
+    elif cfg.reduce == "mean":
+        count = use.sum(axis=1)
+        soc = np.where(use, values, 0.0).sum(axis=1) / np.maximum(count, 1)
+    elif cfg.reduce == "path_integral":
+        if speeds is None or reach_m is None or reach_m <= 0:
+            raise PlanningError("social.reduce='path_integral' needs the speeds and the reach")
+        dt = float(times[-1]) / len(times)
+        exposure = np.where(use, values, 0.0).sum(axis=1) * np.abs(speeds) * dt / reach_m
+        soc = np.minimum(exposure, 1.0)
+    else:  # first_crossing
+        hot = use & (values >= cfg.threshold)
+        first = hot.argmax(axis=1)
+        soc = np.where(hot.any(axis=1), 1.0 - frac[first], 0.0)
+    out = np.where(seen, soc, cfg.unseen_soc)
     return out

@@ -11,13 +11,13 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
+from vilam_viz.planning.clearance import footprint_clearance, inflation_cost
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
 from vilam_viz.planning.costs import (
@@ -57,8 +57,9 @@ class PlanResult:
     total: np.ndarray  # (N,) J = Σ β·cost (also for inadmissible candidates)
     admissible: np.ndarray  # (N,) bool, the set V_r
     hit_step: np.ndarray  # (N,) int, first rollout pose touching a LiDAR point, -1 for none
-    clearance_m: np.ndarray  # (N,) nearest LiDAR point to the path's centre line, capped at
-    #                          clearance_cap_m (the cap also without a scan), m
+    clearance_m: np.ndarray  # (N,) clearance.measure=footprint: nearest LiDAR point to the
+    #   robot's rectangle along the path, capped at clearance.inflation_radius_m; centre: to the
+    #   path's centre line, capped at clearance_cap_m (the cap also without a scan), m
     chosen: int  # index of the chosen candidate, -1 when none is admissible
     command: Twist2D  # the chosen (v, ω), or a stop within the deceleration limits
     reason: str  # why no candidate was admissible; "" when one was chosen
@@ -115,6 +116,7 @@ class DwaPlanner:
     def __init__(self, config: PlannerConfig | None = None) -> None:
         self.config = config or PlannerConfig()
         self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
+        self.body = Footprint.from_robot(self.config.robot, 0.0)  # clearance is from the body
         self.times = _frozen(rollout_times(self.config.horizon_s, self.config.steps))
         r = self.config.robot
         self._reach_m = max(r.v_max, -r.v_min) * self.config.horizon_s
@@ -159,15 +161,26 @@ class DwaPlanner:
         # V_r: the LiDAR footprint test and the classical braking test.
         points = scan_points(scan)
         hit = np.full(n, t)
-        clearance = np.full(n, cfg.clearance_cap_m)
+        by_footprint = cfg.clearance.measure == "footprint"
+        reach = cfg.clearance.inflation_radius_m if by_footprint else cfg.clearance_cap_m
+        clearance = np.full(n, reach)
+        pose_clearance = None
         if len(points):
             fp = self.footprint
             res = cfg.grid_resolution_m
-            pad = max(fp.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m) + res
-            lo, hi = grid_box(x, y, pad)
+            pad = max(fp.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m)
+            if by_footprint:  # every return within `reach` of the body must be in the grid
+                pad = max(pad, self.body.half_diagonal + reach + 2.0 * res * np.sqrt(2.0))
+            lo, hi = grid_box(x, y, pad + res)
             grid = DistanceGrid.build(points, lo, hi, res)
             hit, centre_dist = first_hits(x, y, cos_yaw, sin_yaw, fp, grid, points)
-            clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
+            if by_footprint:
+                pose_clearance = footprint_clearance(
+                    x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach
+                )
+                clearance = pose_clearance.min(axis=1)
+            else:
+                clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
         collides = hit < self._collision_steps
         # Room to brake: arc length and turn to the last pose before the hit (t = 0 for the first).
         t_free = np.where(hit > 0, self.times[np.maximum(hit - 1, 0)], 0.0)
@@ -183,7 +196,19 @@ class DwaPlanner:
         ends = np.stack([x[:, -1], y[:, -1], yaw[:, -1]], axis=-1)
         costs = goal_costs(ends, goal_xy, self._reach_m, cfg.goal_heading_weight)
         costs["velocity"] = velocity_cost(samples, cfg.robot.v_max)
-        costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
+        if by_footprint:
+            cc = cfg.clearance
+            if pose_clearance is None:  # no scan: nothing within the inflation radius
+                costs["clearance"] = np.zeros(n)
+            elif cc.reduce == "max":  # the worst pose: the cost of the smallest clearance
+                costs["clearance"] = inflation_cost(
+                    clearance, cc.inflation_radius_m, cc.cost_scaling
+                )
+            else:  # mean over the poses: moving away from an obstacle lowers it
+                pose_cost = inflation_cost(pose_clearance, cc.inflation_radius_m, cc.cost_scaling)
+                costs["clearance"] = pose_cost.mean(axis=1)
+        else:
+            costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
         if camera is not None:
             u, v, in_front, in_image = project_rollouts(x, y, camera)
         else:
@@ -192,14 +217,24 @@ class DwaPlanner:
         if attention is not None:
             if camera is None:
                 raise PlanningError("an attention map needs a camera model to be looked up")
+            look = (u, v, in_front, in_image)
+            speeds = samples[:, 0]
+            if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
+                grow = np.maximum(
+                    cfg.social.lookahead_m / np.maximum(np.abs(speeds) * cfg.horizon_s, 1e-9), 1.0
+                )
+                grow = np.where(speeds == 0.0, 1.0, grow)  # turning on the spot: no path to extend
+                lx, ly, _, _, _ = rollout_parts(samples * grow[:, None], self.times)
+                look = project_rollouts(lx, ly, camera)
+                speeds = speeds * grow
             costs["soc"] = social_cost(
                 np.asarray(attention),
-                u,
-                v,
-                in_front,
-                in_image,
+                *look,
                 (camera.width, camera.height),
                 cfg.social,
+                times=self.times,
+                speeds=speeds,
+                reach_m=max(self._reach_m, cfg.social.lookahead_m or 0.0),
             )
         total = np.zeros(n)
         for name, beta in weights.items():
@@ -258,28 +293,3 @@ class DwaPlanner:
             if self.footprint.contains(points).any():
                 parts.append("a point is inside the footprint now")
         return "; ".join(parts) + "; stopping"
-
-
-def planner_presets() -> dict[str, Path]:
-    """Preset name -> YAML path for every `configs/planner/*.yaml`."""
-    from vilam_viz.config import CONFIGS_DIR
-
-    return {p.stem: p for p in sorted((CONFIGS_DIR / "planner").glob("*.yaml"))}
-
-
-def make_planner(
-    method: str | Path | PlannerConfig, sets: tuple[str, ...] | list[str] = ()
-) -> DwaPlanner:
-    """A planner from a preset name (`dwa_lidar`, `social`), a YAML file, or a config object."""
-    from vilam_viz.config import load_config
-
-    if isinstance(method, PlannerConfig):
-        if sets:
-            raise PlanningError("make_planner: --set overrides need a preset name or a YAML path")
-        return DwaPlanner(method)
-    if isinstance(method, Path):
-        return DwaPlanner(load_config(PlannerConfig, method, list(sets)))
-    presets = planner_presets()
-    if method not in presets:
-        raise PlanningError(f"unknown planner {method!r}; choose from {sorted(presets)}")
-    return DwaPlanner(load_config(PlannerConfig, None, list(sets), preset=presets[method]))
