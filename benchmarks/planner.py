@@ -1,9 +1,17 @@
-"""One planning step of the socially aware DWA: time on one core and speed-up over a per-candidate loop.
+"""One planning step of the socially aware DWA: time on one core and speed-up over baselines.
 
 Scene: 21 ω × 11 v samples, 30 rollout steps (3 s), a 480 × 640 attention map and a 720-beam
-scan of a corridor with three pedestrians, ray-cast here. The baseline is the plain
-per-candidate Python loop `reference_plan` imported from tests/planning/test_reference_loop.py
-(the test that checks the two agree). Goals (issue 6): under 2 ms per step, at least 50× faster.
+scan of a corridor with three pedestrians, ray-cast here. Baselines:
+
+- the plain per-candidate Python loop `reference_plan` imported from
+  tests/planning/test_reference_loop.py (the test that checks the two agree; issue 6: >= 50×);
+- PythonRobotics' `dwa_control` (AtsushiSakai/PythonRobotics, dynamic_window_approach.py),
+  re-typed below as `pythonrobotics_plan`: the same 231 (v, ω) samples, its `motion` model
+  stepped 30 times per candidate, its goal-angle, speed and 1/r obstacle costs and its circle
+  test (robot_radius 1 m), on its own 15-point obstacle field and on the 720-beam scan, against
+  our `dwa_lidar` step on the same points. Timed interleaved (baseline, then ours, per round).
+  Issue 15's goals: >= 50× on the 15-point field, >= 100× on the scan, and a step with no
+  obstacle (the fixed cost) <= 0.15 ms.
 
     .venv/bin/python benchmarks/planner.py [--repeats 400] [--profile]
 """
@@ -18,6 +26,7 @@ import argparse
 import cProfile
 import functools
 import importlib.util
+import math
 import pstats
 import time
 from collections.abc import Callable
@@ -43,6 +52,97 @@ def load_reference() -> Callable[..., dict[str, Any]]:
     spec.loader.exec_module(mod)
     fn: Callable[..., dict[str, Any]] = mod.reference_plan
     return fn
+
+
+# --- PythonRobotics' DWA, re-typed (MIT licence, AtsushiSakai/PythonRobotics,
+# PathPlanning/DynamicWindowApproach/dynamic_window_approach.py); only the (v, ω) grid is ours.
+PR_DT = 0.1  # its Config.dt, s
+PR_ROBOT_RADIUS = 1.0  # its Config.robot_radius for RobotType.circle, m
+PR_TO_GOAL, PR_SPEED, PR_OBSTACLE = 0.15, 1.0, 1.0  # its cost gains
+PR_MAX_SPEED = 1.0  # its Config.max_speed (the speed cost's reference), m/s
+# its Config.ob: the 15-point obstacle field, world frame; its start pose (0, 0, π/8), goal (10, 10)
+PR_OBSTACLES = np.array(
+    [[-1, -1], [0, 2], [4.0, 2.0], [5.0, 4.0], [5.0, 5.0], [5.0, 6.0], [5.0, 9.0], [8.0, 9.0],
+     [7.0, 9.0], [8.0, 10.0], [9.0, 11.0], [12.0, 13.0], [12.0, 12.0], [15.0, 15.0], [13.0, 13.0]]
+)  # fmt: skip
+PR_START_YAW = np.pi / 8.0
+PR_GOAL = (10.0, 10.0)
+
+
+def _pr_motion(x: np.ndarray, u: list[float], dt: float) -> np.ndarray:
+    x[2] += u[1] * dt
+    x[0] += u[0] * math.cos(x[2]) * dt
+    x[1] += u[0] * math.sin(x[2]) * dt
+    x[3] = u[0]
+    x[4] = u[1]
+    return x
+
+
+def _pr_predict_trajectory(x_init: np.ndarray, v: float, y: float, steps: int) -> np.ndarray:
+    x = np.array(x_init)
+    trajectory = np.array(x)
+    for _ in range(steps):  # its `while time <= predict_time` loop, fixed to our step count
+        x = _pr_motion(x, [v, y], PR_DT)
+        trajectory = np.vstack((trajectory, x))
+    return trajectory
+
+
+def _pr_to_goal_cost(trajectory: np.ndarray, goal: tuple[float, float]) -> float:
+    dx = goal[0] - trajectory[-1, 0]
+    dy = goal[1] - trajectory[-1, 1]
+    error_angle = math.atan2(dy, dx)
+    cost_angle = error_angle - trajectory[-1, 2]
+    return abs(math.atan2(math.sin(cost_angle), math.cos(cost_angle)))
+
+
+def _pr_obstacle_cost(trajectory: np.ndarray, ob: np.ndarray) -> float:
+    dx = trajectory[:, 0] - ob[:, 0][:, None]
+    dy = trajectory[:, 1] - ob[:, 1][:, None]
+    r = np.hypot(dx, dy)
+    if np.array(r <= PR_ROBOT_RADIUS).any():  # its circle test
+        return float("inf")
+    return float(1.0 / np.min(r))
+
+
+def pythonrobotics_plan(
+    x: np.ndarray, samples: np.ndarray, goal: tuple[float, float], ob: np.ndarray, steps: int
+) -> tuple[list[float], np.ndarray]:
+    """Its calc_control_and_trajectory over our (v, ω) samples (its own grid is far denser)."""
+    min_cost, best_u, best_trajectory = float("inf"), [0.0, 0.0], np.array([x])
+    for v, y in samples:
+        trajectory = _pr_predict_trajectory(x, float(v), float(y), steps)
+        to_goal_cost = PR_TO_GOAL * _pr_to_goal_cost(trajectory, goal)
+        speed_cost = PR_SPEED * (PR_MAX_SPEED - trajectory[-1, 3])
+        ob_cost = PR_OBSTACLE * _pr_obstacle_cost(trajectory, ob)
+        final_cost = to_goal_cost + speed_cost + ob_cost
+        if min_cost >= final_cost:
+            min_cost, best_u, best_trajectory = final_cost, [float(v), float(y)], trajectory
+    return best_u, best_trajectory
+
+
+def interleaved(
+    base: Callable[[], object], ours: Callable[[], object], rounds: int, inner: int
+) -> tuple[float, float, float, float]:
+    """Median (baseline wall, ours wall, baseline CPU, ours CPU) s over `rounds` rounds of one
+    baseline call followed by `inner` calls of ours (so both see the same machine load)."""
+    ours()
+    bw, bc, ow, oc = [], [], [], []
+    for _ in range(rounds):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        base()
+        bw.append(time.perf_counter() - w0)
+        bc.append(time.thread_time() - c0)
+        for _ in range(inner):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            ours()
+            ow.append(time.perf_counter() - w0)
+            oc.append(time.thread_time() - c0)
+    return (
+        float(np.median(bw)),
+        float(np.median(ow)),
+        float(np.median(bc)),
+        float(np.median(oc)),
+    )
 
 
 def corridor_scan(n_beams: int = 720) -> LaserScan2D:
@@ -93,8 +193,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=400)
     ap.add_argument("--reference-repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="print where a step's time goes")
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved PythonRobotics rounds")
+    ap.add_argument("--only-pythonrobotics", action="store_true", help="skip the loop baseline")
     args = ap.parse_args()
     cv2.setNumThreads(1)
+    if args.only_pythonrobotics:
+        pythonrobotics_section(args.rounds, 20)
+        return
 
     cam = CameraModel.from_config(CameraConfig())
     scan, attention = corridor_scan(), attention_map()
@@ -144,6 +249,54 @@ def main() -> None:
                 planner.plan(goal, velocity, camera=cam, scan=scan, **kw)
             prof.disable()
             pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+    pythonrobotics_section(args.rounds, 20)
+
+
+def pythonrobotics_section(rounds: int, inner: int) -> None:
+    """Our dwa_lidar step against PythonRobotics' dwa_control on the same samples and points."""
+    planner = make_planner("dwa_lidar")
+    velocity = Twist2D(0.6, 0.1)
+    c, s = np.cos(PR_START_YAW), np.sin(PR_START_YAW)
+    to_robot = np.array([[c, s], [-s, c]])  # world -> robot frame at its start pose
+    goal_r = tuple(to_robot @ np.asarray(PR_GOAL))
+    fields = {
+        "its 15-point field": (PR_OBSTACLES @ to_robot.T, 50.0),
+        "720-beam corridor scan": (corridor_scan().points(), 100.0),
+    }
+    x0 = np.array([0.0, 0.0, 0.0, velocity.v, velocity.w])  # its state, robot frame
+    print(
+        "\nPythonRobotics dwa_control (re-typed, circle test) vs our dwa_lidar step, same "
+        f"samples and points; interleaved, {rounds} rounds x {inner}; {load_line()}"
+    )
+    for label, (points, goal_x) in fields.items():
+        samples = np.asarray(planner.plan(goal_r, velocity, scan=points).samples)
+        steps = planner.config.steps
+        base = functools.partial(pythonrobotics_plan, x0, samples, goal_r, points, steps)
+        ours = functools.partial(planner.plan, goal_r, velocity, scan=points)
+        bw, ow, bc, oc = interleaved(base, ours, rounds, inner)
+        verdict = "met" if bw / ow >= goal_x else "NOT met"
+        print(
+            f"  {label} ({len(points)} points, {len(samples)} samples x {steps} steps): "
+            f"PythonRobotics {bw * 1e3:.1f} ms, ours {ow * 1e3:.3f} ms wall "
+            f"({oc * 1e3:.3f} ms CPU); {bw / ow:.0f}x wall, {bc / oc:.0f}x CPU "
+            f"[goal >= {goal_x:.0f}x: {verdict}]"
+        )
+    # the fixed cost: a step with nothing to avoid
+    empty = np.zeros((0, 2))
+    cam = CameraModel.from_config(CameraConfig())
+    for label, kw in (("no camera", {}), ("with camera (pixels)", {"camera": cam})):
+        step = functools.partial(planner.plan, goal_r, velocity, scan=empty, **kw)
+        wall, cpu = timed(step, 400)
+        verdict = "met" if np.median(cpu) <= 0.15e-3 else "NOT met"
+        print(
+            f"  fixed cost, no obstacle, {label}: wall {_ms(wall)}, CPU {_ms(cpu)} "
+            f"[goal CPU <= 0.15 ms: {verdict}]"
+        )
+    print(f"  {load_line()}")
+
+
+def load_line() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":
