@@ -51,22 +51,31 @@ docs-figures: install
 	$(BIN)/vilam-viz export $(DOCS_FIG_RUN) --screenshot 55 --out $(DOCS_FIG_RUN)/figures
 	$(BIN)/python docs/hooks/figures.py $(DOCS_FIG_RUN)/figures docs
 
-# The sample teacher (models): synthetic recordings of the four scenarios (trials 100-103, kept
+# The sample teacher (models): synthetic recordings of the four scenarios (trials 100-107, kept
 # apart from the low trial numbers the demo and evaluation use), then `vilam-viz pretrain` with
-# the small preset; the result is committed under recordings/models/sample_teacher/.
+# the small preset for SAMPLE_TEACHER_EPOCHS epochs; the result is committed under
+# recordings/models/sample_teacher/ (SAMPLE_TEACHER_EXPORT). Recordings already written are
+# reused (delete SAMPLE_TEACHER_DIR to regenerate them). Prints its wall time (about 40 min on the shared 2-core machine).
 SAMPLE_TEACHER_DIR ?= runs/sample-teacher
-SAMPLE_TEACHER_TRIALS ?= 100 101 102 103
+SAMPLE_TEACHER_TRIALS ?= 100 101 102 103 104 105 106 107
+SAMPLE_TEACHER_EPOCHS ?= 10
+SAMPLE_TEACHER_EXPORT ?= recordings/models/sample_teacher
 .PHONY: sample-teacher
 sample-teacher: install
 	mkdir -p $(SAMPLE_TEACHER_DIR)/recordings
+	date +%s > $(SAMPLE_TEACHER_DIR)/started
 	for s in 1 2 3 4; do for t in $(SAMPLE_TEACHER_TRIALS); do \
+	  test -s $(SAMPLE_TEACHER_DIR)/recordings/scenario$$s-trial$$t.bag.scenario.yaml || \
 	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
 	    --out $(SAMPLE_TEACHER_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
 	done; done
+	@echo "sample-teacher: recordings after $$(( $$(date +%s) - $$(cat $(SAMPLE_TEACHER_DIR)/started) )) s"
 	rm -rf $(SAMPLE_TEACHER_DIR)/run
 	$(BIN)/vilam-viz pretrain --config configs/models/vanp_small.yaml --no-resume \
+	  --set pretrain.epochs=$(SAMPLE_TEACHER_EPOCHS) \
 	  $(SAMPLE_TEACHER_DIR)/recordings/*.bag --out $(SAMPLE_TEACHER_DIR)/run \
-	  --export recordings/models/sample_teacher --export-half
+	  --export $(SAMPLE_TEACHER_EXPORT) --export-half
+	@echo "sample-teacher: took $$(( $$(date +%s) - $$(cat $(SAMPLE_TEACHER_DIR)/started) )) s wall"
 
 # The committed synthetic sample recording (scenario 2, trial 0, 15 s; expert driver as the human).
 SAMPLE_RECORDING := recordings/sample/scenario2_seed0.bag

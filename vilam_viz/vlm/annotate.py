@@ -33,6 +33,7 @@ from vilam_viz.vlm.config import VlmConfig, settings_id
 from vilam_viz.vlm.frontiers import draw_frontiers
 from vilam_viz.vlm.oracle import ORACLE_PROMPT_VERSION, oracle_scores
 from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, excerpt, parse_answer
+from vilam_viz.vlm.scene_oracle import scene_terms
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +101,17 @@ class OracleAnnotator:
                 "the oracle works only on synthetic recordings (use --vlm openai for real ones)"
             )
         t0 = time.perf_counter()
-        scores = oracle_scores(frame.ground_truth, self.cfg.frontiers, self.cfg.oracle)
+        if self.cfg.oracle.model == "oracle-scene-v1":
+            terms = scene_terms(
+                frame.ground_truth, self.cfg.frontiers, self.cfg.oracle, frame.camera
+            )
+            scores, reasoning = terms.scores, terms.describe()
+        else:
+            scores = oracle_scores(frame.ground_truth, self.cfg.frontiers, self.cfg.oracle)
+            reasoning = (
+                f"ground-truth oracle (not a VLM): {_people(len(frame.ground_truth.people))}, "
+                f"constant-velocity prediction over {self.cfg.frontiers.horizon_s:g} s"
+            )
         return _record(
             self,
             recording_id,
@@ -108,10 +119,7 @@ class OracleAnnotator:
             attempt,
             ok=True,
             scores=scores,
-            reasoning=(
-                f"ground-truth oracle (not a VLM): {_people(len(frame.ground_truth.people))}, "
-                f"constant-velocity prediction over {self.cfg.frontiers.horizon_s:g} s"
-            ),
+            reasoning=reasoning,
             latency_s=time.perf_counter() - t0,
         )
 

@@ -49,11 +49,49 @@ class MapConfig(StrictModel):
     )
 
 
+OracleModel = Literal["oracle-gt-v1", "oracle-scene-v1"]
+
+
+class SceneOracleConfig(StrictModel):
+    """`oracle-scene-v1`: term weights and geometry (the rule is in `vlm/scene_oracle.py`)."""
+
+    w_people: float = Field(1.0, ge=0, le=1, description="weight of the people (crowding) term")
+    w_hazard: float = Field(
+        1.0, ge=0, le=1, description="weight of static hazards below the LiDAR plane (curbs, steps)"
+    )
+    w_obstacle: float = Field(
+        1.0, ge=0, le=1, description="weight of obstacles inside or blocking the frontier"
+    )
+    w_dead_end: float = Field(
+        0.7, ge=0, le=1, description="weight of a frontier leading into a visibly enclosed dead end"
+    )
+    hazard_height_m: float = Field(
+        0.35, gt=0, description="obstacles lower than this are hazards (the LiDAR plane), m"
+    )
+    robot_width_m: float = Field(0.67, gt=0, description="robot width a lane must hold, m")
+    comfort_m: float = Field(
+        0.2, ge=0, description="free width wanted each side of the robot for a lane to score 0, m"
+    )
+    lookahead_m: float = Field(
+        3.0,
+        ge=0,
+        description="dead end: how far beyond the frontier's far edge a route must lead, m",
+    )
+    lookahead_side_m: float = Field(
+        1.0,
+        ge=0,
+        description="dead end: lateral extent of the look-ahead box beyond the frontier, m",
+    )
+    cell_m: float = Field(0.05, gt=0, le=0.5, description="ground grid cell, m")
+
+
 class OracleConfig(StrictModel):
     """Ground-truth oracle standing in for the VLM on synthetic recordings."""
 
-    model: str = Field(
-        "oracle-gt-v1", description="name recorded as the 'model' of oracle annotations"
+    model: OracleModel = Field(
+        "oracle-gt-v1",
+        description="which oracle, recorded as the 'model' of its annotations: oracle-gt-v1 "
+        "(people only) or oracle-scene-v1 (people, curbs, obstacles, dead ends; what the camera sees)",
     )
     dt_s: float = Field(0.1, gt=0, description="prediction step, s")
     margin: float = Field(
@@ -67,6 +105,17 @@ class OracleConfig(StrictModel):
         le=1,
         description="weight of an occupancy predicted at the horizon (1 now, linear in between)",
     )
+    scene: SceneOracleConfig = Field(
+        default_factory=SceneOracleConfig, description="oracle-scene-v1 only"
+    )
+
+    def settings(self) -> dict[str, object]:
+        """What an annotation depends on: `scene` only for the scene oracle, so the
+        people-only oracle's cached annotations keep their settings id."""
+        d = self.model_dump(mode="json")
+        if self.model != "oracle-scene-v1":
+            d.pop("scene")
+        return d
 
 
 class OpenAIConfig(StrictModel):
@@ -133,5 +182,8 @@ class VlmConfig(StrictModel):
 def settings_id(*sections: StrictModel, extra: str = "") -> str:
     """Short stable hash of config sections (and `extra`, e.g. a prompt's hash) whose change
     invalidates cached annotations."""
-    blob = json.dumps([[s.model_dump(mode="json") for s in sections], extra], sort_keys=True)
+    dumps = [
+        s.settings() if isinstance(s, OracleConfig) else s.model_dump(mode="json") for s in sections
+    ]
+    blob = json.dumps([dumps, extra], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]

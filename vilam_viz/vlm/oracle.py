@@ -1,4 +1,6 @@
-"""The ground-truth frontier oracle: a stand-in for the VLM on synthetic recordings.
+"""The ground-truth frontier oracle `oracle-gt-v1` (people only): a stand-in for the VLM on
+synthetic recordings. The scene-aware `oracle-scene-v1` (people, curbs, obstacles, dead ends, what
+the camera sees) is `vlm.scene_oracle`; `oracle_scores` serves both by `OracleConfig.model`.
 
 It is NOT a VLM. It reads the simulator's ground truth (people in the world frame with their
 velocities) and scores each frontier by how surely a person will occupy it within the horizon:
@@ -16,11 +18,16 @@ velocities) and scores each frontier by how surely a person will occupy it withi
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontiers
+
+if TYPE_CHECKING:
+    from vilam_viz.camera import CameraModel
 
 ORACLE_PROMPT_VERSION = (
     "none"  # the oracle reads no prompt; kept so oracle and VLM share one cache key
@@ -42,10 +49,30 @@ def people_in_robot_frame(gt: GroundTruth) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def oracle_scores(
-    gt: GroundTruth, frontier_cfg: FrontierConfig, cfg: OracleConfig
+    gt: GroundTruth,
+    frontier_cfg: FrontierConfig,
+    cfg: OracleConfig,
+    camera: CameraModel | None = None,
 ) -> FrontierScores:
-    """P(f) for left, centre and right from ground truth (vectorised over people × times × frontiers)."""
+    """P(f) for left, centre and right from ground truth, by the oracle `cfg.model` names:
+    `oracle-gt-v1` (people only, this module) or `oracle-scene-v1` (`vlm.scene_oracle`; it
+    judges from what `camera` sees, default the simulator's camera)."""
+    if cfg.model == "oracle-scene-v1":
+        from vilam_viz.vlm.scene_oracle import scene_scores
+
+        return scene_scores(gt, frontier_cfg, cfg, camera)
     pos, vel, radius = people_in_robot_frame(gt)
+    return oracle_scores_people(pos, vel, radius, frontier_cfg, cfg)
+
+
+def oracle_scores_people(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    radius: np.ndarray,
+    frontier_cfg: FrontierConfig,
+    cfg: OracleConfig,
+) -> FrontierScores:
+    """`oracle-gt-v1`'s P(f) for robot-frame people (vectorised over people × times × frontiers)."""
     if len(pos) == 0:
         return FrontierScores(0.0, 0.0, 0.0)
     horizon = frontier_cfg.horizon_s
