@@ -78,6 +78,7 @@ def distill_cmd(
     from vilam_viz.config import load_config
     from vilam_viz.models.factory import load_teacher
     from vilam_viz.models.modeling_vanp import native_map_size
+    from vilam_viz.recording.options import take_recording
     from vilam_viz.train.distill import distill, export_student, write_merged
     from vilam_viz.train.distill_config import PAPER_PRESET, DistillPreset
     from vilam_viz.train.distill_data import (
@@ -87,7 +88,10 @@ def distill_cmd(
     )
     from vilam_viz.vlm.cache import AnnotationStore
 
-    preset = load_config(DistillPreset, config, set_ or [], preset=PAPER_PRESET)
+    # the one recording config (--config configs/recording/X.yaml, --set recording.…) over the
+    # one the annotations were made with
+    _, own_config, own_sets = take_recording(config, set_ or [])
+    preset = load_config(DistillPreset, own_config, own_sets, preset=PAPER_PRESET)
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
@@ -97,6 +101,8 @@ def distill_cmd(
     model, report = load_teacher(teacher, preset.model)
     console.print(f"teacher: {report.summary()}")
     vlm_cfg, vlm_src = vlm_config_for(annotations, preset.distill.vlm_config)
+    rcfg, _, _ = take_recording(config, set_ or [], base=vlm_cfg.recording)
+    vlm_cfg = vlm_cfg.model_copy(update={"recording": rcfg})
     store = AnnotationStore.load(annotations)
     cfg = model.cfg
     loaded = load_each_with_progress(

@@ -10,9 +10,6 @@ from typing import Annotated
 import typer
 
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app
-from vilam_viz.config import CONFIGS_DIR, load_config
-
-PRESET = CONFIGS_DIR / "recording" / "default.yaml"
 
 
 @app.command("inspect")
@@ -35,14 +32,12 @@ def inspect_cmd(
     set_: SetOpt = None,
 ) -> None:
     """Describe a recording: format, duration, topics, roles chosen and why, gaps and problems."""
-    from vilam_viz.recording.config import RecordingConfig
+    from vilam_viz.recording.options import RECORDING_PRESET, RecordingRoot, load_with_recording
     from vilam_viz.recording.reader import Recording
     from vilam_viz.recording.report import format_report, inspect_recording
     from vilam_viz.recording.salvage import salvage
 
-    cfg = load_config(
-        RecordingConfig, config, set_ or [], preset=PRESET if PRESET.exists() else None
-    )
+    cfg = load_with_recording(RecordingRoot, config, set_ or [], preset=RECORDING_PRESET).recording
     salvaged = None
     if salvage_out is not None:
         salvaged = salvage(path, salvage_out)

@@ -56,10 +56,13 @@ def pretrain_cmd(
     from vilam_viz.cli.progress import load_each_with_progress
     from vilam_viz.models.configuration_vanp import PAPER_PRESET
     from vilam_viz.models.factory import load_preset
+    from vilam_viz.recording.options import take_recording
     from vilam_viz.train.datasets import load_recording_frames
     from vilam_viz.train.pretrain import export_model, pretrain
 
-    preset = load_preset(config, set_ or [], preset=PAPER_PRESET)
+    # the one recording config (--config configs/recording/X.yaml, --set recording.…)
+    rcfg, config, sets = take_recording(config, set_ or [])
+    preset = load_preset(config, sets, preset=PAPER_PRESET)
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
@@ -73,6 +76,7 @@ def pretrain_cmd(
             preset.model.image_size,
             cache_dir=out / "frame_cache",
             on_frame=tick,
+            recording=rcfg,
         ),
         console,
     )

@@ -178,10 +178,11 @@ def replay_cmd(
 
     Ctrl-C stops early and keeps everything replayed so far (valid .rrd, metrics.json).
     """
-    from vilam_viz.config import load_config
+    from vilam_viz.recording.options import load_with_recording
     from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
 
-    cfg = load_config(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
+    # a recording YAML (configs/recording/X.yaml) is read as the `recording:` section
+    cfg = load_with_recording(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
     cfg = apply_options(
         cfg,
         variants=variants,

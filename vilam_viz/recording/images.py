@@ -164,10 +164,10 @@ def decode_compressed(data: bytes, kind: Kind, origin: str = "", offset: int = 0
         if rgb is None:
             raise _fail(origin, f"cannot decode jpeg image ({len(data)} bytes)")
         return rgb
-    px = cv2.imdecode(arr, cv2.IMREAD_UNCHANGED)
-    if px is None:
+    decoded: np.ndarray | None = cv2.imdecode(arr, cv2.IMREAD_UNCHANGED)
+    if decoded is None:
         raise _fail(origin, f"cannot decode {kind} image ({len(data)} bytes)")
-    return _to_rgb8(px, rgb_order=False, origin=origin)
+    return _to_rgb8(decoded, rgb_order=False, origin=origin)
 
 
 def compressed_size(data: bytes, kind: Kind, offset: int = 0) -> tuple[int, int, int] | None:
@@ -218,7 +218,9 @@ def raw_to_rgb(msg: Any, origin: str = "") -> np.ndarray:
     if enc not in SUPPORTED_ENCODINGS:
         raise _fail(
             origin,
-            f"unsupported Image encoding {enc_raw!r} (supported: {', '.join(sorted(SUPPORTED_ENCODINGS))})",
+            f"unsupported Image encoding {enc_raw!r} (supported: rgb8, bgr8, rgba8, bgra8 and "
+            "their 16-bit forms, mono8, mono16, 8UC1-4, 16UC1, 16SC1, 32FC1, bayer_*8/16, "
+            "yuv422/uyvy/yuyv)",
         )
     if h == 0 or w == 0:
         raise _fail(origin, f"empty Image ({w}×{h})")
@@ -229,8 +231,8 @@ def raw_to_rgb(msg: Any, origin: str = "") -> np.ndarray:
     if enc.startswith("bayer_"):
         pattern, bits = enc[6:10], enc[10:]
         if bits == "16":
-            v = _u16(rows, w, 1, big).reshape(h, w)
-            return cv2.cvtColor(_scale_to_u8(v), _BAYER[pattern])
+            b16 = _u16(rows, w, 1, big).reshape(h, w)
+            return cv2.cvtColor(_scale_to_u8(b16), _BAYER[pattern])
         return cv2.cvtColor(np.ascontiguousarray(rows[:, :w]), _BAYER[pattern])
     if enc in {"yuv422", "uyvy", "yuv422_yuy2", "yuyv"}:
         code = cv2.COLOR_YUV2RGB_UYVY if enc in {"yuv422", "uyvy"} else cv2.COLOR_YUV2RGB_YUYV
@@ -243,16 +245,15 @@ def raw_to_rgb(msg: Any, origin: str = "") -> np.ndarray:
     rgb_order = enc.startswith("rgb")
     if enc in {"32fc1", "64fc1"}:
         dt = np.dtype("f4" if enc == "32fc1" else "f8").newbyteorder(">" if big else "<")
-        v = rows[:, : w * dt.itemsize].copy().view(dt).reshape(h, w)
-        return _to_rgb8(v.astype(np.float32), rgb_order=True, origin=origin)
+        f = rows[:, : w * dt.itemsize].copy().view(dt).reshape(h, w)
+        return _to_rgb8(f.astype(np.float32), rgb_order=True, origin=origin)
     if enc == "8sc1":
         return _to_rgb8(rows[:, :w].view(np.int8).astype(np.int16) + 128, True, origin)
     if "16" in enc:
         v = _u16(rows, w, channels, big).reshape(h, w, channels)
         if enc == "16sc1":
             v = (v.view(np.int16).astype(np.int32) + 32768).astype(np.uint16)
-        px = v[:, :, 0] if channels == 1 else v
-        return _to_rgb8(px, rgb_order=rgb_order, origin=origin)
+        return _to_rgb8(v[:, :, 0] if channels == 1 else v, rgb_order=rgb_order, origin=origin)
     px = rows[:, : w * channels].reshape(h, w, channels)
     return _to_rgb8(px if channels > 1 else px[:, :, 0], rgb_order=rgb_order, origin=origin)
 

@@ -340,8 +340,11 @@ class Recording:
                 f"{info.path}: no {' / '.join(_role_text(r) for r in missing)} topic; "
                 f"topics: {found}{rej}"
             )
-        if cfg.require_camera and info.camera is not None and info.camera.model is None:
-            raise RecordingError(info.camera.refusal)
+        probe = info.images.get(info.roles["image"].topic)
+        undecodable = probe is not None and probe.kind is None  # the stream says why, per image
+        cam = info.camera
+        if cfg.require_camera and cam is not None and cam.model is None and not undecodable:
+            raise RecordingError(cam.refusal)
         return self._stream()
 
     def _stream(self) -> Iterator[Frame]:
@@ -485,6 +488,8 @@ class Recording:
                     new_cam = convert.camera_info(msg, cfg.camera)
                     if new_cam is not None:  # a recalibration: keep it at the image's size
                         camera = camera_for_image(new_cam, *image_size) if image_size else new_cam
+            except RecordingError:
+                raise  # already one line naming file, topic and time (images)
             except LIBRARY_ERRORS as err:
                 raise to_recording_error(
                     src.path, err, f"cannot decode {topic} at log time {log_t}:"

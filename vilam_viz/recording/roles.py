@@ -151,7 +151,7 @@ def detect_roles(
                 role, want, meta.msgtype, f"set in config (recording.topics.{role})"
             )
             continue
-        cands: list[tuple[tuple[int, int, int, str], str, str]] = []
+        cands: list[tuple[tuple[int, int, int, int, str], str, str]] = []
         for name, meta in topics.items():
             if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
                 continue

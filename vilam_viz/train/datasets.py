@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from vilam_viz.errors import RecordingError, TrainError
 from vilam_viz.models.configuration_vanp import AugmentConfig
 from vilam_viz.models.preprocess import resize_rgb
+from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.frame import Frame
 
 log = logging.getLogger(__name__)
@@ -107,16 +108,20 @@ def load_recording_frames(
     *,
     cache_dir: Path | None = None,
     on_frame: Callable[[], None] | None = None,
+    recording: RecordingConfig | None = None,
 ) -> RecordingFrames:
     """Open a recording (any supported format) and take its frames at `rate_hz`, decoding once.
 
     With `cache_dir`, the resized frames are stored there and reused on the next run.
+    `recording` is the one recording config (topics, clocks); pretraining uses pixels and
+    odometry only, so an unknown camera is not refused here.
     """
     from safetensors.torch import load_file, save_file
 
     from vilam_viz.recording import open_recording
 
-    with open_recording(path) as rec:
+    rcfg = (recording or RecordingConfig()).model_copy(update={"require_camera": False})
+    with open_recording(path, rcfg) as rec:
         rec_id = rec.info.recording_id
         cached = _cache_path(cache_dir, rec_id, image_size, rate_hz) if cache_dir else None
         if cached is not None and cached.is_file():
