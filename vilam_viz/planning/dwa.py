@@ -27,8 +27,8 @@ from vilam_viz.planning.costs import (
     social_cost,
     velocity_cost,
 )
-from vilam_viz.planning.rollout import rollout_parts, rollout_times
-from vilam_viz.planning.window import dynamic_window, sample_window
+from vilam_viz.planning.rollout import rollout_grid, rollout_parts, rollout_times
+from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
 
@@ -154,18 +154,22 @@ class DwaPlanner:
         if not (np.isfinite(current.v) and np.isfinite(current.w)):
             raise PlanningError(f"current velocity must be finite, got {velocity!r}")
         window = dynamic_window(current, cfg.robot, cfg.control_period_s)
-        samples = sample_window(window, current, cfg.v_samples, cfg.w_samples)  # (N, 2)
-        x, y, yaw, cos_yaw, sin_yaw = rollout_parts(samples, self.times)  # each (N, T)
+        v_axis, w_axis = window_axes(window, current, cfg.v_samples, cfg.w_samples)
+        samples = grid_samples(v_axis, w_axis)  # (N, 2), v-major
+        points = scan_points(scan)
+        # (3, N, T) x, y, yaw; cos/sin (N, T) only when there are LiDAR points to test
+        xyz, cos_yaw, sin_yaw = rollout_grid(v_axis, w_axis, self.times, trig=len(points) > 0)
+        x, y, yaw = xyz
         n, t = x.shape
 
         # V_r: the LiDAR footprint test and the classical braking test.
-        points = scan_points(scan)
         hit = np.full(n, t)
         by_footprint = cfg.clearance.measure == "footprint"
         reach = cfg.clearance.inflation_radius_m if by_footprint else cfg.clearance_cap_m
         clearance = np.full(n, reach)
         pose_clearance = None
         if len(points):
+            assert cos_yaw is not None and sin_yaw is not None
             fp = self.footprint
             res = cfg.grid_resolution_m
             pad = max(fp.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m)
@@ -212,7 +216,7 @@ class DwaPlanner:
         if camera is not None:
             u, v, in_front, in_image = project_rollouts(x, y, camera)
         else:
-            u = v = np.full((n, t), np.nan)
+            u = v = np.zeros((n, t))  # unused: every mask is False
             in_front = in_image = np.zeros((n, t), dtype=bool)
         if attention is not None:
             if camera is None:
@@ -243,9 +247,12 @@ class DwaPlanner:
         # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly, or a
         # broadcast np.where there, costs several times more.
         nan = np.nan
-        pixels = np.moveaxis(
-            np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
-        )
+        if camera is None:  # no pixels at all: skip the masking
+            pixels = np.moveaxis(np.full((2, n, t), nan), 0, -1)
+        else:
+            pixels = np.moveaxis(
+                np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
+            )
 
         if admissible.any():
             chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
@@ -260,7 +267,7 @@ class DwaPlanner:
             method=cfg.name,
             samples=_frozen(samples),
             times=self.times,
-            trajectories=_frozen(np.moveaxis(np.stack([x, y, yaw]), 0, -1)),
+            trajectories=_frozen(np.moveaxis(xyz, 0, -1)),
             pixels=_frozen(pixels),
             pixels_valid=_frozen(in_image),
             pixels_in_front=_frozen(in_front),

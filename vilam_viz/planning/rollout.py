@@ -36,6 +36,35 @@ def rollout_parts(
     return x, y, a, cos_a, sin_a
 
 
+def rollout_grid(
+    v_axis: np.ndarray, w_axis: np.ndarray, times: np.ndarray, trig: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """`rollout_parts` for the v-major grid of (V,) speeds × (W,) turn rates, N = V·W.
+
+    Returns (3, N, T) x, y, yaw in one block (the planner's trajectories are a view of it) and
+    (N, T) cos(yaw), sin(yaw) (None unless `trig`: only the LiDAR tests need them). Same values
+    as `rollout_parts` on the grid's samples, bit for bit (same operations in the same order);
+    the ω-only factors are broadcast instead of gathered.
+    """
+    n_v, n_w, n_t = len(v_axis), len(w_axis), len(times)
+    half = 0.5 * np.asarray(w_axis, dtype=np.float64)[:, None] * times[None, :]  # (W, T)
+    sh, ch = np.sin(half), np.cos(half)
+    q = np.divide(sh, half, out=np.ones_like(half), where=half != 0.0)  # sin(h)/h
+    xyz = np.empty((3, n_v, n_w, n_t))
+    chord = np.multiply.outer(np.asarray(v_axis, dtype=np.float64), times)[:, None, :]  # (V,1,T)
+    chord = chord * q  # (V, W, T)
+    np.multiply(chord, ch, out=xyz[0])
+    np.multiply(chord, sh, out=xyz[1])
+    xyz[2] = 2.0 * half
+    n = n_v * n_w
+    if not trig:
+        return xyz.reshape(3, n, n_t), None, None
+    cs = np.empty((2, n_v, n_w, n_t))
+    cs[0] = 1.0 - 2.0 * sh * sh
+    cs[1] = 2.0 * sh * ch
+    return xyz.reshape(3, n, n_t), cs[0].reshape(n, n_t), cs[1].reshape(n, n_t)
+
+
 def rollout(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
     """(N, 2) constant (v, ω) and (T,) times to (N, T, 3) poses (x, y, yaw) from the origin."""
     x, y, a, _, _ = rollout_parts(samples, times)

@@ -47,13 +47,30 @@ def axis_samples(lo: float, hi: float, n: int, special: tuple[float, ...]) -> np
     return np.array(sorted(grid))
 
 
+def window_axes(
+    window: tuple[float, float, float, float], current: Twist2D, n_v: int, n_w: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (n_v,) speeds and (n_w,) turn rates of the candidate grid (see `sample_window`)."""
+    v_lo, v_hi, w_lo, w_hi = window
+    v = axis_samples(v_lo, v_hi, n_v, (0.0, float(current.v)))
+    w = axis_samples(w_lo, w_hi, n_w, (0.0, float(current.w)))
+    return v, w
+
+
+def grid_samples(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(len(v)·len(w), 2) v-major grid: all ω for the first v, then the next v."""
+    n_v, n_w = len(v), len(w)
+    out = np.empty((n_v * n_w, 2))
+    out[:, 0] = np.repeat(v, n_w)
+    out[:, 1] = np.tile(w, n_v)
+    return out
+
+
 def sample_window(
     window: tuple[float, float, float, float], current: Twist2D, n_v: int, n_w: int
 ) -> np.ndarray:
     """(n_v·n_w, 2) candidate (v, ω): v-major grid including 0 and the current value per axis."""
-    v_lo, v_hi, w_lo, w_hi = window
-    v = axis_samples(v_lo, v_hi, n_v, (0.0, float(current.v)))
-    w = axis_samples(w_lo, w_hi, n_w, (0.0, float(current.w)))
+    v, w = window_axes(window, current, n_v, n_w)
     out = np.empty((n_v * n_w, 2))
     out[:, 0] = np.repeat(v, n_w)  # v-major: all ω for the first v, then the next v
     out[:, 1] = np.tile(w, n_v)
