@@ -134,3 +134,20 @@ def test_an_impossible_length_field_is_named(
         assert r.returncode == 2
         (line,) = r.stderr.strip().splitlines()
         assert str(bad) in line and "impossible length" in line and "4,294,967,295" in line
+
+
+def test_verify_fails_on_damaged_ground_truth_and_data_past_the_index(
+    bag: Path, tmp_path: Path
+) -> None:
+    gt_bad = rewrite_bag(bag, tmp_path / "gt.bag", flip_gt_key_at(20, '"radius"'))
+    with Recording(gt_bad) as rec:
+        report = inspect_recording(rec, do_verify=True)
+    assert report.verify_ok is False
+    assert any(GROUND_TRUTH_TOPIC in p and "1 messages do not decode" in p for p in report.problems)
+    appended = tmp_path / "appended.bag"
+    appended.write_bytes(append_chunk_after_index(bag.read_bytes()))
+    with Recording(appended) as rec:
+        report = inspect_recording(rec, do_verify=True)
+    assert report.verify_ok is False
+    with Recording(bag) as rec:
+        assert inspect_recording(rec, do_verify=True).verify_ok is True

@@ -67,8 +67,12 @@ def classify(err: BaseException) -> str:
         or name in {"RecordLengthLimitExceeded", "EndOfFile"}
         or "malformed" in low
         or "header could not be read" in low
+        or "could not read" in low
+        or "field size is too large" in low
     ):
         return f"truncated or damaged file ({text})"
+    if isinstance(err, AssertionError):  # rosbags asserts on records that contradict each other
+        return "truncated or damaged file (records that contradict each other)"
     if (
         isinstance(err, UnicodeDecodeError)
         or "file magic is invalid" in low
@@ -93,7 +97,11 @@ def to_recording_error(path: Path | str, err: BaseException, when: str = "") -> 
     what = classify(err)
     p = Path(path)
     if p.suffix in (".bag", ".mcap") and p.is_file():  # say where the file is broken, if known
-        found = [x for x in structure_problems(p) if x.startswith("impossible length")]
+        found = [
+            x
+            for x in structure_problems(p)
+            if x.startswith(("impossible length", "the record at byte"))
+        ]
         if found:
             what += f" ({found[0]})"
     hint = ""

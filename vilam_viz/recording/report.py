@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import sqlite3
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from vilam_viz.errors import RecordingError
+from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.recording import convert
 from vilam_viz.recording.damage import LIBRARY_ERRORS, structure_problems
 from vilam_viz.recording.reader import HEADERLESS, Recording, RecordingInfo
@@ -182,6 +182,8 @@ def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
     for t, m in src.topics.items():
         if m.decodable:
             decoders[t] = src.decoder(t)
+    gt = rec.info.roles.get("ground_truth")
+    gt_topic = gt.topic if gt is not None else None
     try:
         for topic, t_log, raw in src.messages(list(src.topics)):
             v = results[topic]
@@ -190,7 +192,9 @@ def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
             if dec is None:
                 continue
             try:
-                dec(raw)
+                msg = dec(raw)
+                if topic == gt_topic:  # the JSON inside too: a damaged record stops a replay
+                    GroundTruth.from_json(msg.data)
             except LIBRARY_ERRORS as err:
                 v.decode_errors += 1
                 if not v.first_error:
@@ -257,8 +261,8 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
     else:
         report.gaps = _gaps(rec, times)
         report.problems += _backwards(rec, times)
-    for path in getattr(rec.source, "paths", []):
-        report.problems += structure_problems(Path(path))
+    structure = [p for path in getattr(rec.source, "paths", []) for p in structure_problems(path)]
+    report.problems += structure
     if do_verify:
         report.verify, found = verify(rec)
         image = rec.info.roles.get("image")
@@ -268,7 +272,7 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
             report.images = check_images(rec.source, image.topic, image.msgtype)
             found += report.images.problems
         report.problems += found
-        report.verify_ok = not found
+        report.verify_ok = not found and not structure  # unindexed or damaged records too
     return report
 
 

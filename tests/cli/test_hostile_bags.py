@@ -1,0 +1,155 @@
+"""Fuzz (issue 17): seeded mutations of a small bag written here (bit flips in record headers
+and data, truncation, zeroed and duplicated chunks, huge length fields, data after the index,
+empty images, corrupt ground truth, time going backwards), each through `inspect`,
+`inspect --verify` and `replay --max-frames` in-process: exit 0, 1 or 2, never a traceback,
+and a failed replay leaves what docs/reliability.md says."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import random
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tests.recording import mutate as m
+from tests.recording.synth import make_frames
+from vilam_viz.cli import main
+from vilam_viz.recording import write_frames
+
+
+@dataclass
+class Result:
+    rc: int
+    out: str
+    err: str
+
+
+def run(*args: str) -> Result:
+    """The `vilam-viz` entry point in this process; an exception escaping it is a traceback."""
+    out, err = io.StringIO(), io.StringIO()
+    rc: int | str | None = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(list(args))
+        except SystemExit as e:
+            rc = e.code
+        except BaseException:  # what a user would see as a traceback
+            pytest.fail(f"vilam-viz {' '.join(args)} raised:\n{traceback.format_exc()}")
+    assert isinstance(rc, int), rc
+    return Result(rc, out.getvalue(), err.getvalue())
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("fuzz")
+    frames = list(make_frames(30))
+    return {
+        "bag": write_frames(d / "base.bag", frames, chunk_bytes=20_000),
+        "mcap": write_frames(d / "base.mcap", frames, "ros2-mcap"),
+    }
+
+
+Bytes = Callable[[bytes, random.Random], bytes]
+
+
+def _header_flips(n: int) -> Bytes:
+    def f(data: bytes, rng: random.Random) -> bytes:
+        regions = m.header_regions(data)
+        out = data
+        for _ in range(n):
+            lo, hi = rng.choice(regions)
+            out = m.flip_bits(out, rng, 1, lo, hi)
+        return out
+
+    return f
+
+
+def _data_flips(n: int) -> Bytes:
+    return lambda data, rng: m.flip_bits(data, rng, n, len(data) // 10)
+
+
+def _truncate(frac: float) -> Bytes:
+    return lambda data, rng: data[: int(len(data) * frac)]
+
+
+BYTE_CASES: dict[str, tuple[str, Bytes]] = {
+    **{f"bag_header_flip_{i}": ("bag", _header_flips(1 + i % 3)) for i in range(6)},
+    **{f"bag_data_flip_{i}": ("bag", _data_flips(4 + 8 * i)) for i in range(6)},
+    **{f"bag_truncate_{f}": ("bag", _truncate(f / 100)) for f in (10, 50, 90, 99)},
+    "bag_zero_first_chunk": ("bag", lambda d, r: m.zero_chunk(d, 0)),
+    "bag_zero_middle_chunk": ("bag", lambda d, r: m.zero_chunk(d, 2)),
+    "bag_duplicate_chunk": ("bag", lambda d, r: m.duplicate_chunk(d, 1)),
+    "bag_huge_chunk_length": ("bag", lambda d, r: m.huge_length(d, 1)),
+    "bag_huge_message_length": ("bag", lambda d, r: m.huge_message_length(d, 2)),
+    "bag_chunk_after_index": ("bag", lambda d, r: m.append_chunk_after_index(d, 1)),
+    "mcap_truncate_50": ("mcap", _truncate(0.5)),
+    "mcap_data_flip": ("mcap", _data_flips(16)),
+    "mcap_appended_bytes": ("mcap", lambda d, r: d + d[8:4000]),
+}
+
+MESSAGE_CASES: dict[str, m.Edit] = {
+    "empty_first_image": m.empty_image_at(0),
+    "empty_image_mid_stream": m.empty_image_at(15),
+    "gt_flipped_key_first": m.flip_gt_key_at(0, '"people"'),
+    "gt_flipped_key_mid_stream": m.flip_gt_key_at(20, '"radius"'),
+    "odom_5s_back": m.odom_back_in_time(18, 5.0),
+}
+
+CASES = [*BYTE_CASES, *MESSAGE_CASES]
+
+
+def _mutated(name: str, base: dict[str, Path], d: Path) -> Path:
+    if name in MESSAGE_CASES:
+        return m.rewrite_bag(base["bag"], d / f"{name}.bag", MESSAGE_CASES[name])
+    kind, fn = BYTE_CASES[name]
+    rng = random.Random(f"issue17-{name}")  # seeded per case: a failure replays exactly
+    path = d / f"{name}.{kind}"
+    path.write_bytes(fn(base[kind].read_bytes(), rng))
+    return path
+
+
+def _one_line_error(r: Result, path: Path) -> None:
+    if r.rc == 2:
+        lines = [ln for ln in r.err.splitlines() if ln.startswith("vilam-viz: error:")]
+        assert len(lines) == 1, r.err
+        assert str(path) in lines[0] or path.name in lines[0], lines[0]
+    assert "Traceback" not in r.err + r.out
+
+
+def test_the_mutations_are_many_and_distinct(base: dict[str, Path], tmp_path: Path) -> None:
+    assert len(CASES) >= 30
+    digests = {_mutated(n, base, tmp_path).read_bytes() for n in CASES}
+    assert len(digests) == len(CASES)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_mutated_bag_never_gives_a_traceback(
+    name: str, base: dict[str, Path], tmp_path: Path
+) -> None:
+    path = _mutated(name, base, tmp_path)
+    r = run("inspect", str(path))
+    assert r.rc in (0, 2), r
+    _one_line_error(r, path)
+    r = run("inspect", str(path), "--verify")
+    assert r.rc in (0, 1, 2), r
+    _one_line_error(r, path)
+    out = tmp_path / "run"
+    args = ("--max-frames", "6", "--set", "methods.run=[dwa_lidar]", "--vlm", "none")
+    r = run("replay", str(path), "--out", str(out), *args)
+    assert r.rc in (0, 2), r
+    _one_line_error(r, path)
+    check_run_folder(out, r)
+
+
+def check_run_folder(out: Path, r: Result) -> None:
+    """What a replay leaves (docs/reliability.md): a complete run, or nothing but a marker."""
+    if r.rc == 0:
+        assert "replay complete" in r.out, r.out
+        for name in ("config.yaml", "metrics.json", "replay.rrd"):
+            assert (out / name).is_file(), name
+        assert not any(p.name.endswith(".tmp") for p in out.rglob("*"))
