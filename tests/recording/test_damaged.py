@@ -67,7 +67,11 @@ DAMAGE = [
     ("garbage.mcap", b"\x00\x13garbage" * 500, "not a mcap file"),
     ("garbage.db3", b"\x00\x13garbage" * 500, "not a db3 file"),
     ("notes.txt", b"hello", "unrecognised recording format"),
-    ("old.bag", b"#ROSBAG V1.2\n" + b"\0" * 100, "ROS 1 bag format 1.2 is not supported"),
+    (
+        "old.bag",
+        b"#ROSBAG V1.2\n" + b"\0" * 100,
+        "ROS 1 bag format V1.2 (written by ROS before 2010); only format V2.0 is read",
+    ),
     ("packed.db3.zstd", b"\x28\xb5\x2f\xfd" + b"\0" * 64, "zstd-compressed storage file"),
 ]
 

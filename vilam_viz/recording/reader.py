@@ -75,6 +75,7 @@ class RecordingInfo:
     problems: list[str] = field(default_factory=list)
     images: dict[str, ImageProbe] = field(default_factory=dict)  # first message of each image topic
     camera: CameraChoice | None = None  # where the intrinsics come from (None: no image role)
+    notes: list[str] = field(default_factory=list)  # topics skipped on purpose (service events)
 
     @property
     def duration_s(self) -> float:
@@ -105,6 +106,7 @@ class RecordingInfo:
             "problems": list(self.problems),
             "images": {t: p.to_dict() for t, p in self.images.items()},
             "camera": None if self.camera is None else self.camera.to_dict(),
+            "notes": list(self.notes),
         }
 
 
@@ -203,8 +205,10 @@ class Recording:
                 t, meta.msgtype, meta.count, None if rate is None else round(rate, 3)
             )
         problems: list[str] = []
+        notes = [f"{t}: {why}" for t, why in src.skipped.items()]
+        problems += src.warnings
         for t, meta in src.topics.items():
-            if not meta.decodable:
+            if not meta.decodable and t not in src.skipped:
                 problems.append(f"{t}: no usable message definition for {meta.msgtype}")
         clocks = self._choose_clocks(roles, problems)
         camera = None
@@ -240,6 +244,7 @@ class Recording:
             problems=problems,
             images=images,
             camera=camera,
+            notes=notes,
         )
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:

@@ -249,7 +249,7 @@ def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
 
 
 def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
-    report = InspectReport(rec.info, problems=list(rec.info.problems))
+    report = InspectReport(rec.info, problems=list(rec.info.problems), notes=list(rec.info.notes))
     if not rec.info.roles.get("image"):
         report.notes.append("no colour camera topic: this recording gives no Frames")
     if isinstance(rec.source, McapSource) and not rec.source.claimed:

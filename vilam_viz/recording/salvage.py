@@ -30,6 +30,8 @@ from vilam_viz.recording.topics import normalize_msgtype
 log = logging.getLogger(__name__)
 
 OP_MSGDATA, OP_BAGHEADER, OP_IDXDATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
+OP_V12_MSGDEF = 1  # format 1.2: the definition record before a topic's first message
+ROS1_V12_MAGIC = b"#ROSBAG V1.2\n"
 
 
 @dataclass
@@ -62,6 +64,10 @@ def salvage(path: Path | str, out: Path | str) -> SalvageResult:
     if dst.exists():  # also refuses writing over the original
         raise RecordingError(f"{dst}: salvage output exists already; choose a new file name")
     head = sniff(src)
+    if head.startswith(ROS1_V12_MAGIC):
+        if dst.suffix != ".bag":
+            raise RecordingError(f"{dst}: converting a ROS 1 bag writes a .bag file")
+        return _atomic(dst, lambda tmp: _convert_ros1_v12(src, tmp, dst))
     if head.startswith(ROS1_MAGIC):
         if dst.suffix != ".bag":
             raise RecordingError(f"{dst}: salvage of a ROS 1 bag writes a .bag file")
@@ -187,6 +193,81 @@ def _ros1_claimed(fh: BinaryIO, size: int) -> int | None:
     return total if seen else None
 
 
+def _complete_msgdef(msgtype: str, msgdef: str, md5sum: str) -> tuple[str, str]:
+    """(definition, md5) with every type it uses written out, so the copy opens anywhere.
+
+    Some recorders store a shallow `message_definition` (no `MSG:` sections); reading such a
+    copy fails with "Type 'std_msgs/msg/Header' is unknown". The missing types come from the
+    stock ROS 1 typestore; the original is kept when the result would not match its md5."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from vilam_viz.recording.sources import default_typestore, fill_missing
+
+    try:
+        ts = get_typestore(Stores.EMPTY)
+        typs = get_types_from_msg(msgdef, msgtype) if msgdef.strip() else {}
+        default = default_typestore(True)
+        merged = dict(typs)
+        todo = list(typs) or [msgtype]
+        while todo:  # what the definitions reference but do not define
+            name = todo.pop()
+            fields = merged.get(name) or default.fielddefs.get(name)
+            if fields is None:
+                continue
+            merged.setdefault(name, fields)
+            for _f, (kind, sub) in fields[1]:
+                todo += [r for r in _refs(kind, sub) if r not in merged]
+        ts.register(merged)
+        fill_missing(ts, default, [msgtype])
+        full, md5 = ts.generate_msgdef(msgtype)
+    except Exception:  # keep what the file had when it cannot be completed
+        return msgdef, md5sum
+    if md5sum and md5 != md5sum:
+        return msgdef, md5sum
+    return full, md5
+
+
+def _refs(kind: int, sub: Any) -> list[str]:
+    if kind == 2:
+        return [sub]
+    if kind in (3, 4):
+        (ekind, esub), _n = sub
+        return _refs(ekind, esub)
+    return []
+
+
+def _ros1_connections(fh: BinaryIO) -> dict[int, dict[str, str]]:
+    """Every connection record readable anywhere in the file: inside chunks and in the index
+    section at the end (a first pass, so messages met before their record are kept)."""
+    conns: dict[int, dict[str, str]] = {}
+
+    def take(fields: dict[str, bytes], data: bytes) -> None:
+        cid = _u32(fields["conn"])
+        c = {k: v.decode("utf-8", "replace") for k, v in _fields(data).items()}
+        c.setdefault("topic", fields.get("topic", b"").decode("utf-8", "replace"))
+        conns.setdefault(cid, c)
+
+    fh.seek(len(ROS1_MAGIC))
+    try:
+        for fields, data, complete in _records(fh):
+            op = _op(fields)
+            if op == OP_CHUNK:
+                inner = _decompress_partial(fields.get("compression", b"none").decode(), data)
+                for f2, d2, ok2 in _records(io.BytesIO(inner)):
+                    if not ok2 or not f2:
+                        break
+                    if _op(f2) == OP_CONNECTION:
+                        take(f2, d2)
+            elif op == OP_CONNECTION and complete:
+                take(fields, data)
+            elif not complete:
+                break
+    except (KeyError, struct.error, ValueError, UnicodeDecodeError, RecordingError):
+        pass  # damaged past here: keep the records found so far
+    fh.seek(len(ROS1_MAGIC))
+    return conns
+
+
 def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     from rosbags.rosbag1 import Writer
 
@@ -198,7 +279,7 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     size = src.stat().st_size
     with src.open("rb") as fh:
         claimed = _ros1_claimed(fh, size)
-        fh.seek(len(ROS1_MAGIC))
+        conns.update(_ros1_connections(fh))
         writer = Writer(tmp)
         writer.open()
         try:
@@ -219,11 +300,15 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                     if cid not in out_conns:
                         c = conns[cid]
                         latching = c.get("latching")
+                        msgtype = normalize_msgtype(c["type"])
+                        msgdef, md5 = _complete_msgdef(
+                            msgtype, c.get("message_definition", ""), c.get("md5sum", "")
+                        )
                         out_conns[cid] = writer.add_connection(
                             c["topic"],
-                            normalize_msgtype(c["type"]),
-                            msgdef=c.get("message_definition", ""),
-                            md5sum=c.get("md5sum", ""),
+                            msgtype,
+                            msgdef=msgdef,
+                            md5sum=md5,
                             callerid=c.get("callerid"),
                             latching=int(latching) if latching and latching.isdigit() else None,
                         )
@@ -265,6 +350,68 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     if lost_conn:
         stopped += f"; {lost_conn} messages skipped (their connection record was lost)"
     return SalvageResult(src, dst, "ros1 bag", recovered, claimed, per_topic, stopped.lstrip("; "))
+
+
+def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
+    """Rewrite a format 1.2 bag (pre-2010 ROS: plain records, a definition record before each
+    topic's first message, no chunks) as a format 2.0 bag; a cut or damaged tail stops it."""
+    from rosbags.rosbag1 import Writer
+
+    defs: dict[str, tuple[str, str, str]] = {}  # topic -> (type, md5, definition)
+    out_conns: dict[str, Any] = {}
+    per_topic: dict[str, int] = {}
+    recovered, stopped = 0, ""
+    size = src.stat().st_size
+    with src.open("rb") as fh:
+        fh.seek(len(ROS1_V12_MAGIC))
+        writer = Writer(tmp)
+        writer.open()
+        try:
+            for fields, data, complete in _records(fh):
+                if not complete:
+                    stopped = f"the file ends inside a record (size {size} bytes)"
+                    break
+                op = _op(fields)
+                topic = fields.get("topic", b"").decode("utf-8", "replace")
+                if op == OP_V12_MSGDEF:
+                    defs[topic] = (
+                        fields.get("type", b"").decode("utf-8", "replace"),
+                        fields.get("md5", b"").decode("ascii", "replace"),
+                        fields.get("def", b"").decode("utf-8", "replace"),
+                    )
+                elif op == OP_MSGDATA:
+                    if topic not in out_conns:
+                        typ, md5, msgdef = defs.get(topic) or (
+                            fields.get("type", b"").decode("utf-8", "replace"),
+                            fields.get("md5", b"").decode("ascii", "replace"),
+                            "",
+                        )
+                        if not typ:
+                            stopped = f"a message on {topic} without its definition record"
+                            break
+                        msgtype = normalize_msgtype(typ)
+                        msgdef, md5 = _complete_msgdef(msgtype, msgdef, md5)
+                        out_conns[topic] = writer.add_connection(
+                            topic, msgtype, msgdef=msgdef, md5sum=md5
+                        )
+                    writer.write(out_conns[topic], _time_ns(fields["time"]), data)
+                    recovered += 1
+                    per_topic[topic] = per_topic.get(topic, 0) + 1
+                elif op in (OP_BAGHEADER, OP_IDXDATA):
+                    continue  # the file header and the 1.2 index: not needed for a copy
+                else:
+                    stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
+                    break
+        except (KeyError, struct.error, ValueError, UnicodeDecodeError) as err:
+            stopped = f"damaged record ({type(err).__name__}: {err})"
+        except BaseException:
+            with contextlib.suppress(Exception):
+                writer.abort()
+            raise
+        writer.close()
+    return SalvageResult(
+        src, dst, "ros1 bag format 1.2, converted to 2.0", recovered, None, per_topic, stopped
+    )
 
 
 # -- MCAP --------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from a file are filled from the matching stock typestore (ROS 1 Noetic or ROS 2 
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable, Collection, Generator, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,6 +108,8 @@ class Source:
     topics: dict[str, TopicMeta]
     start_ns: int
     end_ns: int  # last log time (inclusive)
+    skipped: dict[str, str] = {}  # noqa: RUF012 - topics left undecodable on purpose, and why
+    warnings: list[str] = []  # noqa: RUF012 - definition problems that do not stop reading
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
         raise NotImplementedError
@@ -123,6 +126,114 @@ class Source:
         return None if any(c is None for c in counts) else sum(c or 0 for c in counts)
 
 
+SERVICE_EVENT = re.compile(r"^[^/]+/srv/[^/]+_Event$")
+
+
+class TolerantAnyReader(AnyReader):
+    """AnyReader whose type registration survives real bags' definitions: a connection whose
+    definition does not parse (rosbag2 service events, `…/srv/X_Event`) or names types it does
+    not define (a shallow ROS 1 `message_definition` without its `MSG:` sections) no longer
+    refuses the whole bag. Missing types come from the stock typestore; what still cannot be
+    decoded is listed in `skipped` (topic -> reason) and left undecodable; a digest mismatch is
+    kept as a note in `mismatched` rather than an error."""
+
+    skipped: dict[str, str]
+    mismatched: list[str]
+
+    def _open(self) -> None:
+        from rosbags.interfaces import MessageDefinitionFormat
+
+        for reader in self.readers:
+            assert self.stack is not None
+            self.stack.enter_context(reader)
+        self.skipped, self.mismatched = {}, []
+        connections = [c for r in self.readers for c in r.connections]
+        default = self.default_typestore
+        defined = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
+        typs: dict[str, Any] = {}
+        digests: dict[str, str] = {}
+        if not defined and default is not None:
+            typs.update(default.fielddefs)
+        for c in defined:
+            if SERVICE_EVENT.match(c.msgtype):
+                self.skipped[c.topic] = f"service-event topic ({c.msgtype}); skipped"
+                continue
+            try:
+                if c.msgdef.format == MessageDefinitionFormat.MSG:
+                    found = get_types_from_msg(c.msgdef.data, c.msgtype)
+                else:
+                    sep = "=" * 80 + "\n"
+                    found = {}
+                    data = c.msgdef.data
+                    parts = data.split(sep)[1:] if data.startswith(f"{sep}IDL: ") else [data]
+                    for part in parts:
+                        found.update(
+                            get_types_from_idl(
+                                part.split("\n", 1)[1] if part.startswith("IDL: ") else part
+                            )
+                        )
+            except Exception as err:  # rosbags raises several kinds on definitions it cannot parse
+                self.skipped[c.topic] = (
+                    f"definition of {c.msgtype} does not parse ({type(err).__name__})"
+                )
+                continue
+            typs.update({k: v for k, v in found.items() if k not in typs})
+            if c.digest:
+                digests[c.msgtype] = c.digest
+        if (
+            default is not None
+        ):  # types the definitions use but do not define (shallow ROS 1 msgdefs)
+            todo = [
+                r for v in typs.values() for _f, (kind, sub) in v[1] for r in _referenced(kind, sub)
+            ]
+            while todo:
+                name = todo.pop()
+                if name in typs or name not in default.fielddefs:
+                    continue
+                typs[name] = default.fielddefs[name]
+                todo += [r for _f, (kind, sub) in typs[name][1] for r in _referenced(kind, sub)]
+        unknown = _unresolved(typs)
+        for c in defined:
+            if c.topic not in self.skipped and c.msgtype in unknown:
+                self.skipped[c.topic] = (
+                    f"{c.msgtype} uses types the bag does not define: {unknown[c.msgtype]}"
+                )
+        typestore = get_typestore(Stores.EMPTY)
+        typestore.register({k: v for k, v in typs.items() if k not in unknown})
+        gen = typestore.hash_rihs01 if self.is2 else (lambda x: typestore.generate_msgdef(x)[1])
+        for msgtype, digest in digests.items():
+            if msgtype in unknown or msgtype not in typestore.fielddefs:
+                continue
+            try:
+                have = gen(msgtype)
+            except Exception:  # a hash rosbags cannot compute is not fatal
+                continue
+            if have != digest:
+                self.mismatched.append(f"{msgtype}: definition hash {digest} != {have}")
+        self.connections = connections
+        self.typestore = typestore
+
+
+def _unresolved(typs: dict[str, Any]) -> dict[str, str]:
+    """msgtype -> the first referenced type that is defined nowhere (transitively)."""
+    out: dict[str, str] = {}
+    changed = True
+    while changed:
+        changed = False
+        for name, (_consts, fields) in typs.items():
+            if name in out:
+                continue
+            for _f, (kind, sub) in fields:
+                for ref in _referenced(kind, sub):
+                    if ref not in typs or ref in out:
+                        out[name] = ref if ref not in typs else out[ref]
+                        changed = True
+                        break
+                if name in out:
+                    break
+    return out
+
+
 class AnySource(Source):
     """rosbags AnyReader over ROS 1 bags, rosbag2 folders and bare ROS 2 .mcap/.db3 files."""
 
@@ -132,7 +243,7 @@ class AnySource(Source):
         self._ros1 = all(p.suffix == ".bag" for p in paths)
         default = default_typestore(self._ros1)
         try:
-            self.reader = AnyReader(list(paths), default_typestore=default)
+            self.reader = TolerantAnyReader(list(paths), default_typestore=default)
             self.reader.open()
         except LIBRARY_ERRORS as err:
             raise to_recording_error(display, err) from err
@@ -152,8 +263,10 @@ class AnySource(Source):
                     msgtype,
                     int(info.msgcount),
                     "ros1" if self._ros1 else "cdr",
-                    msgtype in ts.fielddefs,
+                    msgtype in ts.fielddefs and name not in self.reader.skipped,
                 )
+            self.skipped = dict(self.reader.skipped)
+            self.warnings = list(self.reader.mismatched)
             count = self.reader.message_count
             self.start_ns = int(self.reader.start_time) if count else 0
             self.end_ns = max(int(self.reader.end_time) - 1, self.start_ns) if count else 0
@@ -398,8 +511,16 @@ def _check_ros1(p: Path) -> None:
     head = sniff(p)
     if head.startswith(b"#ROSBAG V"):
         if not head.startswith(ROS1_MAGIC):
+            version = head[9:12].decode(errors="replace")
+            how = (
+                f"convert it with `vilam-viz inspect {p} --salvage NEW.bag` (rewrites its "
+                "records as format 2.0) or ROS 1's `rosbag filter IN OUT True`"
+                if version == "1.2"
+                else "convert it with ROS 1's `rosbag filter IN OUT True` (writes format 2.0)"
+            )
             raise RecordingError(
-                f"{p}: ROS 1 bag format {head[9:12].decode(errors='replace')} is not supported (need 2.0)"
+                f"{p}: ROS 1 bag format V{version} (written by ROS before 2010); only format "
+                f"V2.0 is read; {how}"
             )
         return
     raise RecordingError(
