@@ -19,6 +19,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from vilam_viz.errors import ConfigError
 
 CONFIGS_DIR = Path(__file__).resolve().parent.parent / "configs"
+PROJECT_ROOT = CONFIGS_DIR.parent
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -124,6 +125,35 @@ def load_config(
         validate_config(cls, _deep_merge(data, over), "--set " + " ".join(sets))
         data = _deep_merge(data, over)
     return validate_config(cls, data, str(config or preset or "<defaults>"))
+
+
+def resolve_path(path: Path | None) -> Path | None:
+    """A config path as given when it exists (or is absolute), else under the project root."""
+    if path is None:
+        return None
+    p = Path(path).expanduser()
+    if p.is_absolute() or p.exists():
+        return p
+    alt = PROJECT_ROOT / p
+    return alt if alt.exists() else p
+
+
+def layer_entries(data: Any, key: str, defaults: Mapping[str, Any]) -> Any:
+    """Layer a partially given dict-valued field (`--set a.b.c=X`) over its defaults, per entry."""
+    if not isinstance(data, Mapping) or key not in data or not isinstance(data[key], Mapping):
+        return data
+
+    def dump(value: Any) -> Any:
+        return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+
+    merged = {k: dump(v) for k, v in defaults.items()}
+    for name, entry in data[key].items():
+        entry = dump(entry)
+        if isinstance(entry, Mapping) and isinstance(merged.get(name), dict):
+            merged[name] = _deep_merge(merged[name], entry)
+        else:
+            merged[name] = entry
+    return {**data, key: merged}
 
 
 @contextmanager

@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from tests.replay.fixtures import short_recording, tiny_config
-from vilam_viz.replay.results import FrameResult, RunSummary
+from vilam_viz.replay.records import FrameResult, RunSummary
 from vilam_viz.replay.run import replay_recording
+from vilam_viz.viz import replay_sinks
 
 
 @pytest.fixture(autouse=True)
@@ -40,7 +41,9 @@ class Run:
 def _run(recording: Path, out: Path, **over: object) -> Run:
     cfg = tiny_config(out.parent, **over)
     run = Run(out, None)  # type: ignore[arg-type]
-    run.summary = replay_recording(recording, cfg, out, on_frame=run.results.append)
+    run.summary = replay_recording(
+        recording, cfg, out, make_sinks=replay_sinks, on_frame=run.results.append
+    )
     return run
 
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from vilam_viz.recording.frame import Frame, LazyImage
-from vilam_viz.replay.engine import Lookahead, ThreadedSink
+from vilam_viz.replay.engine import Lookahead
+from vilam_viz.replay.sinks import ThreadedSink
 from vilam_viz.types import Pose2D
 
 

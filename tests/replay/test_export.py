@@ -87,7 +87,7 @@ def _has_vulkan() -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not _has_vulkan(), reason="no Vulkan driver for the headless Rerun viewer")
 def test_viewer_screenshot_of_a_frame(single_run: Run, tmp_path: Path) -> None:
-    from vilam_viz.replay.screenshot import viewer_screenshot
+    from vilam_viz.viz.screenshot import viewer_screenshot
 
     png = viewer_screenshot(single_run.out / "replay.rrd", tmp_path / "shot.png", 20, settle_s=2.0)
     data = png.read_bytes()
@@ -97,7 +97,7 @@ def test_viewer_screenshot_of_a_frame(single_run: Run, tmp_path: Path) -> None:
 
 
 def test_screenshot_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
-    from vilam_viz.replay.screenshot import viewer_screenshot
+    from vilam_viz.viz.screenshot import viewer_screenshot
 
     with pytest.raises(ReplayError, match="no such recording"):
         viewer_screenshot(tmp_path / "none.rrd", tmp_path / "x.png", 0)

@@ -14,7 +14,9 @@ from vilam_viz.config import load_config
 from vilam_viz.errors import ReplayError, VlmError
 from vilam_viz.groundtruth import GroundTruth, PersonGT
 from vilam_viz.replay.config import ReplayConfig, VlmTargetConfig
-from vilam_viz.replay.methods import MethodStack, Observation, VlmTargetProvider
+from vilam_viz.replay.observation import Observation
+from vilam_viz.replay.stack import MethodStack
+from vilam_viz.replay.vlm_target import VlmTargetProvider
 from vilam_viz.types import Twist2D
 from vilam_viz.vlm.cache import Annotation, AnnotationCache, AnnotationStore
 from vilam_viz.vlm.frontiers import FrontierScores
@@ -140,7 +142,7 @@ def test_stack_plans_every_method_and_skips_one_without_its_map(tmp_path: Path) 
 def test_untrained_standin_equals_a_real_peft_student(tmp_path: Path) -> None:
     """The stand-in (a copy of the teacher) gives the same maps as make_student() + merge."""
     from vilam_viz.models import StreamingAttention, make_student
-    from vilam_viz.replay.methods import build_attention
+    from vilam_viz.models.factory import build_attention
 
     cfg = tiny_config(tmp_path)
     cfg.models.teacher.map = "history"

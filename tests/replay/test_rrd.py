@@ -13,9 +13,10 @@ from rerun.chunk import RrdReader
 from tests.replay.conftest import Run
 from tests.replay.fixtures import DURATION_S, tiny_config
 from tests.viz.rrd import entity_paths, rows, verify
-from vilam_viz.replay.rerun_sink import thin_plan
 from vilam_viz.replay.run import replay_recording
+from vilam_viz.viz import replay_sinks
 from vilam_viz.viz.log_camera import decimate_indices
+from vilam_viz.viz.rerun_sink import thin_plan
 
 N_FRAMES = round(DURATION_S * 10) + 1
 
@@ -205,7 +206,11 @@ def test_interrupted_replay_leaves_a_valid_file(recording: Path, tmp_path: Path)
     """KeyboardInterrupt after 7 frames: a verified .rrd and the metrics of those 7 frames."""
     out = tmp_path / "run"
     summary = replay_recording(
-        recording, tiny_config(tmp_path), out, on_frame=_CtrlC(7, KeyboardInterrupt())
+        recording,
+        tiny_config(tmp_path),
+        out,
+        make_sinks=replay_sinks,
+        on_frame=_CtrlC(7, KeyboardInterrupt()),
     )
     assert summary.status == "interrupted" and summary.frames == 7
     rrd = out / "replay.rrd"
@@ -227,7 +232,11 @@ def test_failed_replay_keeps_the_partial_file_aside(recording: Path, tmp_path: P
     (out / "replay.rrd").write_bytes(b"an earlier run")
     with pytest.raises(RuntimeError, match="disk on fire"):
         replay_recording(
-            recording, tiny_config(tmp_path), out, on_frame=_CtrlC(5, RuntimeError("disk on fire"))
+            recording,
+            tiny_config(tmp_path),
+            out,
+            make_sinks=replay_sinks,
+            on_frame=_CtrlC(5, RuntimeError("disk on fire")),
         )
     assert (out / "replay.rrd").read_bytes() == b"an earlier run"  # never overwritten by a crash
     partial = out / "replay.incomplete.rrd"
@@ -275,9 +284,10 @@ def _boxed_in_frames(n: int) -> list:
 
 def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) -> None:
     from vilam_viz.replay.engine import ReplayEngine, run_replay
-    from vilam_viz.replay.methods import MethodStack
-    from vilam_viz.replay.rerun_sink import RerunSink
-    from vilam_viz.replay.results import RunInfo, RunRecorder
+    from vilam_viz.replay.records import RunInfo
+    from vilam_viz.replay.results import RunRecorder
+    from vilam_viz.replay.stack import MethodStack
+    from vilam_viz.viz.rerun_sink import RerunSink
 
     cfg = tiny_config(tmp_path, vlm={"source": "none"}, methods={"run": ["dwa_lidar", "vanp"]})
     stack = MethodStack.from_config(

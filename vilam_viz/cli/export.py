@@ -57,7 +57,7 @@ def export_cmd(
         typer.echo(str(p))
     if screenshot is not None:
         from vilam_viz.errors import ReplayError
-        from vilam_viz.replay.screenshot import viewer_screenshot
+        from vilam_viz.viz.screenshot import viewer_screenshot
 
         folder = out or run_dir / "figures"
         try:

@@ -14,7 +14,7 @@ from vilam_viz.errors import ConfigError
 if TYPE_CHECKING:
     from vilam_viz.metrics import Bookmark
     from vilam_viz.replay.config import ReplayConfig
-    from vilam_viz.replay.results import RunSummary
+    from vilam_viz.replay.records import RunSummary
 
 VLM_CHOICES = ("auto", "oracle", "cache", "none")
 
@@ -64,8 +64,9 @@ def run_with_progress(recording: Path, cfg: ReplayConfig, out: Path) -> RunSumma
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from vilam_viz.replay.results import FrameResult
+    from vilam_viz.replay.records import FrameResult
     from vilam_viz.replay.run import ReplayStart, replay_recording
+    from vilam_viz.viz import replay_sinks
 
     console = Console(stderr=True)
     progress = Progress(
@@ -95,7 +96,9 @@ def run_with_progress(recording: Path, cfg: ReplayConfig, out: Path) -> RunSumma
         progress.update(task, completed=state["n"], rate=f"{state['n'] / dt:.1f} frames/s")
 
     try:
-        return replay_recording(recording, cfg, out, on_start=start, on_frame=frame)
+        return replay_recording(
+            recording, cfg, out, make_sinks=replay_sinks, on_start=start, on_frame=frame
+        )
     finally:
         if progress.live.is_started:
             progress.stop()
@@ -178,11 +181,10 @@ def replay_cmd(
 
     Ctrl-C stops early and keeps everything replayed so far (valid .rrd, metrics.json).
     """
-    from vilam_viz.recording.options import load_with_recording
+    from vilam_viz.config import load_config
     from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
 
-    # a recording YAML (configs/recording/X.yaml) is read as the `recording:` section
-    cfg = load_with_recording(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
+    cfg = load_config(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
     cfg = apply_options(
         cfg,
         variants=variants,

@@ -50,9 +50,6 @@ STATUS_OK = "ok"
 STATUS_CRASHED = "crashed"
 STATUS_KILLED = "killed"
 
-# The models' maps are the only input that needs pixels; the oracle reads ground truth.
-_EMPTY_RGB = np.zeros((0, 0, 3), dtype=np.uint8)
-
 
 @dataclass(frozen=True, order=True)
 class EpisodeSpec:
@@ -235,8 +232,8 @@ _STACKS: dict[tuple[str, str], Any] = {}
 
 
 def method_stack(cfg: EvaluateConfig, method: str) -> Any:
-    """The `replay.methods.MethodStack` of one method (models loaded once per process)."""
-    from vilam_viz.replay.methods import MethodStack
+    """The `replay.stack.MethodStack` of one method (models loaded once per process)."""
+    from vilam_viz.replay.stack import MethodStack
 
     key = (cfg.episode_hash(), method)
     stack = _STACKS.get(key)
@@ -293,9 +290,10 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
 
 
 def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
-    from vilam_viz.replay.methods import Observation, recorded_goal
+    from vilam_viz.replay.closed_loop import run_closed_loop
+    from vilam_viz.replay.records import RunInfo, RunSummary
+    from vilam_viz.replay.step import StepSettings
     from vilam_viz.sim import SimEnv
-    from vilam_viz.types import Twist2D
 
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
@@ -306,11 +304,11 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         raise EvalError(
             f"control_hz={cfg.control_hz} must divide the camera rate {env.cfg.rates.camera_hz} Hz"
         )
-    every_n = round(every)
     map_key = cfg.methods.specs[spec.method].map
     sink = None
+    info = None
     if cfg.rerun.enabled:
-        from vilam_viz.evaluate.rrd import EpisodeRrd
+        from vilam_viz.viz import EpisodeRrd
 
         sink = EpisodeRrd(
             Path(out) / "rrd" / f"{spec.id}.rrd",
@@ -324,88 +322,63 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             camera=env.camera,
             images=stack.needs_image or cfg.rerun.render_blind,
         )
-        sink.open()
-
-    frame = env.reset()
-    stack.reset()
-    t_loop = time.perf_counter()
-    stop = Twist2D(0.0, 0.0)
-    cmd = stop
-    gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
-    lat_sum: dict[str, float] = {}
-    n_plans = no_plan = 0
-    k = 0
-    done = False
-    info = None
-    status = "failed"
-    try:
-        while not done:
-            plan = None
-            step = None
-            log_image = sink is not None and sink.logs_image(k)
-            rgb = (
-                frame.image.rgb()
-                if stack.needs_image or (log_image and sink is not None and sink.images)
-                else _EMPTY_RGB
-            )
-            if k % every_n == 0:
-                goal = recorded_goal(frame)
-                assert goal is not None
-                obs = Observation(
-                    stamp_ns=frame.stamp_ns,
-                    rgb=rgb,
-                    camera=env.camera,
-                    goal=goal,
-                    velocity=frame.velocity or stop,
-                    scan=frame.scan,
-                    ground_truth=frame.ground_truth,
-                    recording_id=spec.id,
-                )
-                step = stack.step(obs)
-                plan = step.plans[spec.method]
-                n_plans += 1
-                for key, v in step.latency_ms.items():
-                    lat_sum[key] = lat_sum.get(key, 0.0) + v
-                if plan is None:
-                    no_plan += 1
-                cmd = plan.command if plan is not None else stop
-            if sink is not None:
-                sink.step(k, frame, step, plan, cmd, rgb if rgb.size else None)
-            frame, done, info = env.step(cmd)
-            gts.append(frame.ground_truth)  # type: ignore[arg-type]
-            k += 1
-        status = "complete"
-    finally:
-        if sink is not None:
-            sink.final(k, frame, info)
-            if status != "complete":
-                sink.close("failed", None)
-    assert info is not None
+        info = RunInfo(
+            name=spec.id,
+            recording=f"simulated scenario {spec.scenario}, seed {spec.seed}",
+            recording_id=spec.id,
+            methods=[spec.method],
+            maps=stack.map_keys,
+            variants={},
+            notes=list(stack.notes),
+            vlm_source="oracle" if map_key == VLM_MAP else "none",
+            has_ground_truth=True,
+            config=cfg,
+        )
+    run = run_closed_loop(
+        env,
+        stack,
+        spec.method,
+        StepSettings.for_stack(stack),
+        every_n=round(every),
+        recording_id=spec.id,
+        sink=sink,
+        info=info,
+    )
+    end = run.info
     trace = EpisodeTrace.from_ground_truth(
-        gts, time_limit_s=env.cfg.timeout_s, reached_goal=info.goal_reached
+        run.ground_truth, time_limit_s=env.cfg.timeout_s, reached_goal=end.goal_reached
     )
     m = episode_metrics(trace, np.asarray(expert["path"]), cfg.metrics)
     # The simulator ended the episode and says why; metrics' own freeze test (displacement in
     # its window) can label the same failure 'timeout', so the simulator's word is kept.
-    if not m.success and m.outcome != "collision" and info.outcome in ("frozen", "timeout"):
-        m = dataclasses.replace(m, outcome="frozen" if info.outcome == "frozen" else "timeout")
-    loop_s = time.perf_counter() - t_loop
+    if not m.success and m.outcome != "collision" and end.outcome in ("frozen", "timeout"):
+        m = dataclasses.replace(m, outcome="frozen" if end.outcome == "frozen" else "timeout")
     wall = time.perf_counter() - t_start
+    k, n_plans = run.steps, run.plans
     rrd = None
     if sink is not None:
-        rrd = sink.close("complete", m)
+        summary = RunSummary(
+            status="complete",
+            frames=k,
+            duration_s=m.duration_s,
+            wall_s=wall,
+            summary={"episode": m.to_dict()},
+            bookmarks=[],
+        )
+        sink.close("complete", summary)
+        rrd = summary.paths.get("rrd")
     return {
         "status": STATUS_OK,
-        "sim_outcome": info.outcome,
+        "sim_outcome": end.outcome,
         "metrics": _metrics_dict(m),
         "steps": k,
         "plans": n_plans,
-        "no_plan_steps": no_plan,
+        "no_plan_steps": run.no_plan_steps,
         "wall_s": round(wall, 3),
-        "steps_per_s": round(k / max(loop_s, 1e-9), 2),  # the closed loop only (no setup)
-        "latency_ms": {key: round(v / max(n_plans, 1), 3) for key, v in lat_sum.items()},
+        "steps_per_s": round(k / max(run.loop_s, 1e-9), 2),  # the closed loop only (no setup)
+        "latency_ms": {key: round(v / max(n_plans, 1), 3) for key, v in run.latency_sum_ms.items()},
         "expert_outcome": expert["outcome"],
-        "final_distance_to_goal": _finite(info.distance_to_goal),
+        "final_distance_to_goal": _finite(end.distance_to_goal),
         "rrd": None if rrd is None else os.path.relpath(rrd, out),
         "notes": list(stack.notes),
         "path": _xy(trace.poses),

@@ -277,7 +277,7 @@ def write_report(cfg: EvaluateConfig, out: Path, specs: list[EpisodeSpec]) -> di
     if figs:
         paths["figures"] = str(out / "figures")
     if cfg.rerun.enabled:
-        from vilam_viz.evaluate.rrd import trial_blueprint
+        from vilam_viz.viz import trial_blueprint
 
         for sc in cfg.scenarios:
             for t in sorted({s.trial for s in specs}):

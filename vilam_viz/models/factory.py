@@ -1,18 +1,41 @@
-"""The models' one entry point: build or load a teacher, derive a student, by config."""
+"""The models' one entry point: build or load a teacher, derive students, load what a run names."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import copy
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal, Protocol
 
-from vilam_viz.config import load_config
+from vilam_viz.config import load_config, resolve_path
 from vilam_viz.errors import ModelError
 from vilam_viz.models.checkpoint import LoadReport, load_model
 from vilam_viz.models.configuration_vanp import PAPER_PRESET, StudentConfig, VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
 
+if TYPE_CHECKING:
+    from vilam_viz.models.streaming import StreamingAttention
+
+__all__ = [
+    "TEACHER_MAP",
+    "MapKind",
+    "ModelsSource",
+    "StudentSource",
+    "TeacherSource",
+    "build_attention",
+    "build_model",
+    "load_preset",
+    "load_student_spec",
+    "load_teacher",
+    "load_teacher_spec",
+    "make_student",
+]
+
 MODEL_TYPES: dict[str, type[VanpModel]] = {"vanp": VanpModel}
+TEACHER_MAP = "teacher"  # the teacher's map key (students are keyed by their names)
+
+MapKind = Literal["default", "vanp", "history"]
 
 
 def load_preset(
@@ -52,3 +75,108 @@ def make_student(
     if adapters is not None:
         return load_student(teacher, adapters)
     return VilamStudent(teacher, config)
+
+
+# -- loading what a run's config names (replay.config.ModelsConfig has these fields) ----------
+
+
+class TeacherSource(Protocol):
+    """Where a teacher comes from (`replay.config.TeacherSpec`)."""
+
+    checkpoint: Path | None
+    preset: Path
+    map: MapKind
+
+
+class StudentSource(Protocol):
+    """Where a student comes from (`replay.config.StudentSpec`)."""
+
+    adapters: Path | None
+    checkpoint: Path | None
+    use_history: bool | None
+    map: MapKind
+
+
+class ModelsSource(Protocol):
+    """The teacher and the named students of a run (`replay.config.ModelsConfig`)."""
+
+    @property
+    def teacher(self) -> TeacherSource: ...
+
+    @property
+    def students(self) -> Mapping[str, StudentSource]: ...
+
+    torch_threads: int | None
+    use_cache: bool
+
+
+def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
+    """The teacher a spec names, and a note saying what it is (a random one is a stand-in)."""
+    ckpt = resolve_path(spec.checkpoint)
+    preset_path = resolve_path(spec.preset)
+    assert preset_path is not None
+    preset = load_preset(preset=preset_path)
+    if ckpt is None:
+        model, report = load_teacher(None, preset.model)
+        return model, (
+            f"teacher: RANDOM weights ({preset_path.name}, seed {preset.model.seed}) - a stand-in"
+        )
+    if not ckpt.exists():
+        raise ModelError(f"{ckpt}: teacher checkpoint not found")
+    foreign = ckpt.suffix in (".pth", ".pt", ".ckpt")
+    model, report = load_teacher(ckpt, preset.model if foreign else None)
+    if foreign or report.initialised:  # what a VANP file lacked matters; say it in full
+        return model, f"teacher: {report.summary()}"
+    epoch = next((x for x in report.loaded if x.startswith("epoch")), "")
+    return model, f"teacher: {ckpt} ({report.kind}{', ' + epoch if epoch else ''})"
+
+
+def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tuple[VanpModel, str]:
+    """Student `name` (merged, ready for inference) over `teacher`, and a note saying what it is."""
+    adapters, ckpt = resolve_path(spec.adapters), resolve_path(spec.checkpoint)
+    if adapters is not None:
+        if not adapters.exists():
+            raise ModelError(f"{adapters}: adapters of student {name!r} not found")
+        student = make_student(teacher, adapters=adapters)
+        return student.merged(), f"{name}: LoRA adapters {adapters}"
+    if ckpt is not None:
+        if not ckpt.exists():
+            raise ModelError(f"{ckpt}: checkpoint of student {name!r} not found")
+        model, report = load_teacher(ckpt)
+        return model, f"{name}: merged checkpoint {report.summary()}"
+    # An untrained student's LoRA B matrices are zero, so its merged weights ARE the teacher's;
+    # copying the teacher (with the student's history setting) avoids loading peft for nothing.
+    model = copy.deepcopy(teacher)
+    if spec.use_history is not None:
+        model.cfg = model.cfg.model_copy(update={"use_history": spec.use_history})
+    history = "current frame only" if not model.cfg.use_history else "with history"
+    return model, f"{name}: UNTRAINED stand-in (the teacher's weights, {history})"
+
+
+def build_attention(
+    cfg: ModelsSource, students: Sequence[str], *, include_teacher: bool = True
+) -> tuple[StreamingAttention, dict[str, MapKind], list[str]]:
+    """The teacher and `students` in one streaming wrapper, each one's map kind, a note per model.
+
+    Shared ResNet stages run once per frame; `include_teacher=False` (students only; the teacher
+    is still loaded as their base) leaves the teacher out, so a student's episode runs one model.
+    """
+    import torch
+
+    from vilam_viz.models.streaming import StreamingAttention
+
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(cfg.torch_threads)
+    teacher, note = load_teacher_spec(cfg.teacher)
+    models: dict[str, VanpModel] = {TEACHER_MAP: teacher}
+    kinds: dict[str, MapKind] = {TEACHER_MAP: cfg.teacher.map}
+    notes = [note]
+    for name in students:
+        if name not in cfg.students:
+            raise ModelError(f"no student {name!r} in models.students ({sorted(cfg.students)})")
+        models[name], note = load_student_spec(name, cfg.students[name], teacher)
+        kinds[name] = cfg.students[name].map
+        notes.append(note)
+    if not include_teacher and students:
+        del models[TEACHER_MAP], kinds[TEACHER_MAP]
+    return StreamingAttention(models, use_cache=cfg.use_cache), kinds, notes

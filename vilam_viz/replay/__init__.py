@@ -1,11 +1,20 @@
-"""Replay stage: steps a Frame stream (open loop) through maps and planners and hands per-frame
-results to sinks (metrics/figure data in the run directory, Rerun via `replay.rerun_sink`).
-
-`replay.methods` is the per-method map+planner stack that the closed-loop evaluation reuses.
-Rerun is imported only by `replay.rerun_sink` (DESIGN.md: replay itself does not import viz).
-"""
+"""Replay stage: one step (`step.step_frame`) driven open loop over recordings (`engine`) and closed
+loop over a SimEnv (`closed_loop`); records go to sinks given by the caller (never viz itself)."""
 
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.methods import MethodStack, Observation, StepResult, VlmTarget
+from vilam_viz.replay.observation import Observation
+from vilam_viz.replay.records import FrameResult, MethodFrame, RunInfo, RunSummary
+from vilam_viz.replay.stack import MethodStack, StepResult
+from vilam_viz.replay.vlm_target import VlmTarget
 
-__all__ = ["MethodStack", "Observation", "ReplayConfig", "StepResult", "VlmTarget"]
+__all__ = [
+    "FrameResult",
+    "MethodFrame",
+    "MethodStack",
+    "Observation",
+    "ReplayConfig",
+    "RunInfo",
+    "RunSummary",
+    "StepResult",
+    "VlmTarget",
+]

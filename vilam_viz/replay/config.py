@@ -12,9 +12,16 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import Field, model_validator
 
-from vilam_viz.config import CONFIGS_DIR, StrictModel, load_config
+from vilam_viz.config import (
+    CONFIGS_DIR,
+    PROJECT_ROOT,
+    StrictModel,
+    layer_entries,
+    load_config,
+    resolve_path,
+)
 from vilam_viz.metrics.config import MetricsConfig
 from vilam_viz.planning.config import PlannerConfig
 from vilam_viz.recording.config import RecordingConfig
@@ -38,58 +45,19 @@ __all__ = [
     "resolve_path",
 ]
 
-PROJECT_ROOT = CONFIGS_DIR.parent
 REPLAY_PRESET = CONFIGS_DIR / "replay.yaml"
 DEMO_PRESET = CONFIGS_DIR / "demo.yaml"
+
 SMALL_MODELS_PRESET = CONFIGS_DIR / "models" / "vanp_small.yaml"
 
-# Map keys every stack knows besides the students: the teacher's map and the VLM target.
+# Map keys every stack knows besides the students: the teacher's map and the VLM target
+# (models.factory.TEACHER_MAP is the same key; this module stays free of torch).
 TEACHER_MAP = "teacher"
 VLM_MAP = "vlm"
 
 
-def resolve_path(path: Path | None) -> Path | None:
-    """A config path as given when it exists (relative to the working directory), else
-    relative to the project root; None stays None."""
-    if path is None:
-        return None
-    p = Path(path).expanduser()
-    if p.is_absolute() or p.exists():
-        return p
-    alt = PROJECT_ROOT / p
-    return alt if alt.exists() else p
-
-
 def _planner_preset(name: str) -> PlannerConfig:
     return load_config(PlannerConfig, preset=CONFIGS_DIR / "planner" / f"{name}.yaml")
-
-
-def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in update.items():
-        out[k] = (
-            _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
-        )
-    return out
-
-
-def _dump(value: Any) -> Any:
-    return value.model_dump(mode="json") if isinstance(value, BaseModel) else value
-
-
-def _layer_entries(data: Any, key: str, defaults: Mapping[str, Any]) -> Any:
-    """A dict-valued field given partially (`--set models.students.vilam.adapters=X`) is layered
-    over its defaults entry by entry, instead of replacing the whole dict."""
-    if not isinstance(data, Mapping) or key not in data or not isinstance(data[key], Mapping):
-        return data
-    merged = {k: _dump(v) for k, v in defaults.items()}
-    for name, entry in data[key].items():
-        entry = _dump(entry)
-        if isinstance(entry, Mapping) and isinstance(merged.get(name), Mapping):
-            merged[name] = _merge(merged[name], entry)
-        else:
-            merged[name] = entry
-    return {**data, key: merged}
 
 
 class TeacherSpec(StrictModel):
@@ -162,7 +130,7 @@ class ModelsConfig(StrictModel):
     @model_validator(mode="before")
     @classmethod
     def _layer_students(cls, data: Any) -> Any:
-        return _layer_entries(data, "students", _default_students())
+        return layer_entries(data, "students", _default_students())
 
 
 class VlmTargetConfig(StrictModel):
@@ -242,13 +210,13 @@ class MethodsConfig(StrictModel):
     @model_validator(mode="before")
     @classmethod
     def _layer(cls, data: Any) -> Any:
-        data = _layer_entries(data, "specs", _default_method_specs())
+        data = layer_entries(data, "specs", _default_method_specs())
         if isinstance(data, Mapping) and isinstance(data.get("planners"), Mapping):
             presets = _default_planners()
             for name in data["planners"]:
                 if name not in presets and (CONFIGS_DIR / "planner" / f"{name}.yaml").exists():
                     presets[name] = _planner_preset(name)
-            data = _layer_entries(data, "planners", presets)
+            data = layer_entries(data, "planners", presets)
         return data
 
     @model_validator(mode="after")

@@ -1,59 +1,33 @@
-"""The open-loop replay: a Frame stream through the method stack, per-frame metrics, sinks.
+"""The open-loop driver: a recording's Frame stream through `step.step_frame`, into the sinks.
 
-Streaming with bounded memory: the engine looks ahead only as far as the human's future path
-needs (the planners' horizon, or the look-ahead goal), keeping those few frames' recorded bytes;
-each image is decoded once, when its frame is processed. Ctrl-C (KeyboardInterrupt) ends the
-loop cleanly: what was replayed is summarised and every sink is closed ('interrupted').
-"""
+Memory stays flat: it looks ahead only as far as the human's future path needs (`Lookahead`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
 from vilam_viz.errors import ReplayError
-from vilam_viz.metrics import command_error, human_future_path, pairwise_agreement, rollout_frechet
-from vilam_viz.planning import PlanResult
+from vilam_viz.metrics import human_future_path
 from vilam_viz.recording.frame import Frame
-from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
-from vilam_viz.replay.methods import MethodStack, Observation, recorded_goal
-from vilam_viz.replay.results import (
-    FrameResult,
-    MethodFrame,
-    RunInfo,
-    RunRecorder,
-    RunStatus,
-    RunSummary,
-)
-from vilam_viz.types import Twist2D
+from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.observation import Observation, recorded_goal
+from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.replay.results import RunRecorder
+from vilam_viz.replay.sinks import ResultSink
+from vilam_viz.replay.stack import MethodStack
+from vilam_viz.replay.step import StepSettings, step_frame
 
-__all__ = [
-    "Lookahead",
-    "ReplayEngine",
-    "ResultSink",
-    "ThreadedSink",
-    "agreement_pairs",
-    "run_replay",
-]
+__all__ = ["Lookahead", "ReplayEngine", "agreement_pairs", "require_frames", "run_replay"]
 
 log = logging.getLogger(__name__)
-
-
-class ResultSink(Protocol):
-    """Receives a run's frames (e.g. the Rerun sink); `close` gets the final summary."""
-
-    def open(self, info: RunInfo) -> None: ...
-
-    def write(self, result: FrameResult) -> None: ...
-
-    def close(self, status: RunStatus, summary: RunSummary) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -120,34 +94,6 @@ def agreement_pairs(cfg: ReplayConfig, maps: Sequence[str]) -> list[tuple[str, s
     return [(a, b) for a, b in pairs if a in maps and b in maps]
 
 
-def _method_frame(
-    plan: PlanResult, human: Twist2D | None, future: Callable[[np.ndarray], np.ndarray]
-) -> MethodFrame:
-    ok = plan.chosen >= 0
-    terms = {k: float(plan.costs[k][plan.chosen]) for k in plan.weights} if ok else {}
-    if ok:
-        terms["total"] = float(plan.total[plan.chosen])
-    dv = dw = None
-    if human is not None:
-        dv, dw = command_error(plan.command, human)
-    fr = None
-    if ok:
-        human_xy = future(plan.times)
-        f = rollout_frechet(plan.trajectories[plan.chosen], human_xy) if len(human_xy) else np.nan
-        fr = None if not np.isfinite(f) else float(f)
-    return MethodFrame(
-        command=plan.command,
-        chosen=plan.chosen,
-        rollout=plan.trajectories[plan.chosen] if ok else None,
-        times=plan.times,
-        terms=terms,
-        admissible=float(np.mean(plan.admissible)) if len(plan.admissible) else 0.0,
-        dv=dv,
-        dw=dw,
-        frechet=fr,
-    )
-
-
 class ReplayEngine:
     """Turns a Frame stream into FrameResults: goal, maps, plans and per-frame metrics."""
 
@@ -155,7 +101,6 @@ class ReplayEngine:
         self.cfg = cfg
         self.stack = stack
         self.pairs = agreement_pairs(cfg, stack.map_keys)
-        self.students = [k for k in stack.map_keys if k not in (TEACHER_MAP, VLM_MAP)]
         horizon = max((p.config.horizon_s for p, _ in stack.planners.values()), default=0.0)
         if cfg.goal.source != "recorded":
             horizon = max(horizon, cfg.goal.future_s)
@@ -164,6 +109,12 @@ class ReplayEngine:
         n = max(2, round(cfg.rerun.human_future_s / step_s))
         self.display_times = np.linspace(cfg.rerun.human_future_s / n, cfg.rerun.human_future_s, n)
         self.horizon_ns = round(horizon * 1e9)
+        self.settings = StepSettings.for_stack(
+            stack,
+            self.pairs,
+            min_target_mass=cfg.bookmarks.min_target_mass,
+            display_times=self.display_times,
+        )
         self._t0: int | None = None
         self._warned_goal = False
 
@@ -194,9 +145,8 @@ class ReplayEngine:
         return np.array([g.fallback_distance, 0.0]), "ahead"
 
     def process(self, ahead: Ahead) -> FrameResult:
-        """One frame: maps and plans from the stack, then the metrics against the human."""
+        """One frame: decode, goal, then the shared step (maps, plans, metrics vs the human)."""
         frame = ahead.frame
-        t_start = time.perf_counter()
         if self._t0 is None:
             self._t0 = frame.stamp_ns
         t0 = time.perf_counter()
@@ -206,135 +156,28 @@ class ReplayEngine:
         obs = Observation.from_frame(
             frame, goal, rgb, fallback_distance=self.cfg.goal.fallback_distance
         )
-        step = self.stack.step(obs)
-
-        t_metrics = time.perf_counter()
         have_future = frame.pose is not None and len(ahead.stamps_ns) > 0
-        futures: dict[bytes, np.ndarray] = {}
 
         def future(times: np.ndarray) -> np.ndarray:
-            key = times.tobytes()
-            if key not in futures:
-                futures[key] = (
-                    human_future_path(ahead.stamps_ns, ahead.poses, frame.stamp_ns, times)
-                    if have_future
-                    else np.zeros((0, 2))
-                )
-            return futures[key]
+            if not have_future:
+                return np.zeros((0, 2))
+            return human_future_path(ahead.stamps_ns, ahead.poses, frame.stamp_ns, times)
 
-        human = frame.command
-        methods: dict[str, MethodFrame | None] = {}
-        cols: dict[str, float | None] = {}
-        for m, plan in step.plans.items():
-            mf = None if plan is None else _method_frame(plan, human, future)
-            methods[m] = mf
-            if mf is None:
-                continue
-            cols[f"{m}/dv"] = mf.dv
-            cols[f"{m}/dw"] = mf.dw
-            cols[f"{m}/cmd_error"] = None if mf.dv is None or mf.dw is None else mf.dv + mf.dw
-            cols[f"{m}/frechet"] = mf.frechet
-            cols[f"{m}/admissible"] = mf.admissible
-            for term, cost in mf.terms.items():
-                cols[f"{m}/cost/{term}"] = cost
-        for key, value in pairwise_agreement(step.maps, self.pairs).items():
-            cols[f"agreement/{key}"] = value
-        vlm_native = step.maps.get(VLM_MAP)
-        target_ok = (
-            vlm_native is not None
-            and float(np.max(vlm_native)) >= self.cfg.bookmarks.min_target_mass
-        )
-        for s in self.students:
-            missed = cols.get(f"agreement/{s}_vs_{VLM_MAP}/missed")
-            cols[f"{s}/missed_vlm"] = missed if target_ok else None
-        if step.vlm is not None:
-            cols["vlm/age_s"] = step.vlm.age_s
-        human_future = future(self.display_times)
-        lat = {f"latency/{k}": v for k, v in step.latency_ms.items()}
-        lat["latency/decode"] = t_decode
-        lat["latency/metrics"] = (time.perf_counter() - t_metrics) * 1e3
-        cols.update(lat)
-        events = [
-            ("all_inadmissible", f"{m}: no admissible candidate; {p.reason}")
-            for m, p in step.plans.items()
-            if p is not None and p.chosen < 0
-        ]
-        result = FrameResult(
-            index=frame.index,
-            stamp_ns=frame.stamp_ns,
+        return step_frame(
+            self.stack,
+            obs,
+            frame,
+            self.settings,
             time_s=(frame.stamp_ns - self._t0) * 1e-9,
-            frame=frame,
-            camera=obs.camera,
-            pose=frame.pose,
-            human=human,
-            human_future=human_future,
-            human_future_times=self.display_times[: len(human_future)],
-            goal=goal,
             goal_source=goal_source,
-            step=step,
-            methods=methods,
-            columns=cols,
-            events=events,
+            human=frame.command,
+            future=future,
+            latency_ms={"decode": t_decode},
         )
-        cols["latency/frame"] = (time.perf_counter() - t_start) * 1e3
-        return result
 
     def results(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
         for ahead in Lookahead(frames, self.horizon_ns):
             yield self.process(ahead)
-
-
-class ThreadedSink:
-    """Runs another sink's `write` and `close` in a worker thread, so logging overlaps the next
-    frame's models and planners (torch and the Rerun SDK's native calls release the GIL; on two
-    cores the two then run side by side). `close` also runs there, because Rerun keeps the
-    current time per thread. A bounded queue keeps memory flat; `close` drains it first. An
-    exception in the worker is re-raised in the caller at the next `write` or at `close`.
-    """
-
-    def __init__(self, sink: ResultSink, maxsize: int = 3) -> None:
-        import queue
-        import threading
-
-        self.sink = sink
-        self._q: queue.Queue[tuple[str, object, object]] = queue.Queue(maxsize=maxsize)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="replay-sink", daemon=True)
-
-    def _work(self) -> None:
-        while True:
-            kind, a, b = self._q.get()
-            try:
-                if kind == "write" and self._error is None:
-                    self.sink.write(a)  # type: ignore[arg-type]
-                elif kind == "close":
-                    self.sink.close(a, b)  # type: ignore[arg-type]
-                    return
-            except BaseException as err:
-                self._error = self._error or err
-                if kind == "close":
-                    return
-
-    def _raise(self) -> None:
-        if self._error is not None:
-            err, self._error = self._error, None
-            raise err
-
-    def open(self, info: RunInfo) -> None:
-        self.sink.open(info)
-        self._thread.start()
-
-    def write(self, result: FrameResult) -> None:
-        self._raise()
-        self._q.put(("write", result, None))
-
-    def close(self, status: RunStatus, summary: RunSummary) -> None:
-        if self._thread.is_alive():
-            self._q.put(("close", status, summary))
-            self._thread.join()
-        else:
-            self.sink.close(status, summary)
-        self._raise()
 
 
 def run_replay(
@@ -364,8 +207,12 @@ def run_replay(
             for s in opened:
                 s.write(result)
             log_ms = (time.perf_counter() - t0) * 1e3
-            result.columns["latency/log"] = log_ms
-            result.columns["latency/total"] = (result.columns.get("latency/frame") or 0.0) + log_ms
+            total = (result.columns.get("latency/frame") or 0.0) + log_ms
+            # a new record: the one handed to the sinks (maybe queued to a thread) stays as it was
+            result = dataclasses.replace(
+                result,
+                columns={**result.columns, "latency/log": log_ms, "latency/total": total},
+            )
             recorder.write(result)
             if on_frame is not None:
                 on_frame(result)

@@ -15,32 +15,22 @@ import json
 import logging
 import os
 import time
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from vilam_viz.camera import CameraModel
 from vilam_viz.config import atomic_write_text
 from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
-from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.methods import StepResult
-from vilam_viz.types import Pose2D, Twist2D
+from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 
 __all__ = [
     "FRAMES_NAME",
     "KEYFRAMES_DIR",
     "METRICS_NAME",
     "WORLD_NAME",
-    "FrameResult",
-    "MethodFrame",
-    "RunInfo",
     "RunRecorder",
-    "RunStatus",
-    "RunSummary",
     "keyframe_indices",
     "read_frames",
     "read_keyframe",
@@ -54,87 +44,6 @@ WORLD_NAME = "world.json"
 KEYFRAMES_DIR = "keyframes"
 FORMAT = "vilam-viz/replay-run"
 FORMAT_VERSION = 1
-
-RunStatus = Literal["complete", "interrupted", "failed"]
-
-
-@dataclass(frozen=True)
-class MethodFrame:
-    """One method at one frame: its command, the chosen candidate and how it compares."""
-
-    command: Twist2D
-    chosen: int  # -1: no admissible candidate (the command is a braking stop)
-    rollout: np.ndarray | None  # (T, 3) robot-frame chosen rollout, None without a choice
-    times: np.ndarray  # (T,) rollout times, s
-    terms: dict[str, float]  # cost terms of the chosen candidate (β-weighted names) + total
-    admissible: float  # share of admissible candidates
-    dv: float | None  # |Δv| against the human's command
-    dw: float | None  # |Δω|
-    frechet: float | None  # chosen rollout vs the human's actual path over the same horizon
-
-
-@dataclass
-class FrameResult:
-    """Everything computed at one frame (what sinks log or store)."""
-
-    index: int
-    stamp_ns: int
-    time_s: float  # since the first replayed frame
-    frame: Frame  # for the recorded image bytes, scan and ground truth
-    camera: CameraModel
-    pose: Pose2D | None
-    human: Twist2D | None  # the human's (teleop) command held at this frame
-    human_future: np.ndarray  # (M, 2) where the recorded robot went next (robot frame), over
-    #                           rerun.human_future_s for display; Fréchet uses each plan's times
-    human_future_times: np.ndarray  # (M,) s after this frame
-    goal: np.ndarray  # (2,) the planners' goal, robot frame
-    goal_source: str  # "recorded", "future" or "ahead"
-    step: StepResult
-    methods: dict[str, MethodFrame | None]  # None: the method's map was unavailable
-    columns: dict[str, float | None]  # the flat per-frame metrics (metrics.json's keys)
-    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, text) live bookmarks
-
-    @property
-    def image_size(self) -> tuple[int, int]:
-        """(W, H) of the camera image."""
-        return (self.camera.width, self.camera.height)
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """What a run is, known before its first frame."""
-
-    name: str
-    recording: str
-    recording_id: str
-    methods: Sequence[str]  # computed methods
-    maps: Sequence[str]
-    variants: Mapping[str, Mapping[str, str]]  # variant -> {shown method: computed method}
-    notes: Sequence[str]  # what is real and what is a stand-in
-    vlm_source: str
-    has_ground_truth: bool
-    config: ReplayConfig
-
-
-@dataclass
-class RunSummary:
-    """How a run ended, with its summaries and bookmarks (what `metrics.json` holds)."""
-
-    status: RunStatus
-    frames: int
-    duration_s: float  # recording time covered
-    wall_s: float
-    summary: dict[str, dict[str, Any]]
-    bookmarks: list[Bookmark]
-    paths: dict[str, str] = field(default_factory=dict)
-
-    @property
-    def fps(self) -> float:
-        return self.frames / self.wall_s if self.wall_s > 0 else 0.0
-
-    def mean(self, column: str) -> float | None:
-        s = self.summary.get(column)
-        return None if s is None else s.get("mean")
 
 
 def _round(a: Any, nd: int = 3) -> Any:
@@ -174,7 +83,9 @@ class RunRecorder:
 
     # per frame ------------------------------------------------------------------------------
     def write(self, r: FrameResult) -> None:
+        """Record one open-loop frame (its line, keyframe, world once)."""
         assert self._fh is not None, "RunRecorder.open was not called"
+        assert r.step is not None, "open-loop frames always carry a step"
         if self._first_ns is None:
             self._first_ns = r.stamp_ns
         self._last_ns = r.stamp_ns
@@ -202,6 +113,7 @@ class RunRecorder:
                 world = _round(to_world_frame(mf.rollout[idx, :2], r.pose))
             methods[m] = {"command": _round(mf.command, 4), "chosen": mf.chosen, "rollout": world}
         gt = r.frame.ground_truth
+        assert r.step is not None
         vlm = r.step.vlm
         return {
             "frame": r.index,
@@ -283,6 +195,7 @@ class RunRecorder:
         from vilam_viz.figures.io import atomic_write_bytes
 
         base = self.out_dir / KEYFRAMES_DIR / keyframe_name(r.index)
+        assert r.step is not None
         img = r.frame.image
         data = img.encoded if img.encoded is not None and img.format == "jpeg" else None
         if data is None:

@@ -1,13 +1,10 @@
-"""One replay run end to end: config in, run directory out (`vilam-viz replay` and the demo).
-
-A plain function of (resolved config, recording) that writes its own result files, so a pool of
-processes (or Ray, later) can run recordings in parallel without changes (DESIGN.md, Scale).
-"""
+"""One replay run end to end: (resolved config, recording) in, run directory out; the caller
+gives the sinks (the CLI wires the viz stage's Rerun sink: `viz.replay_sinks`)."""
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,17 +13,17 @@ from vilam_viz.errors import ReplayError
 from vilam_viz.recording import open_recording
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
-from vilam_viz.replay.engine import (
-    ReplayEngine,
-    ResultSink,
-    ThreadedSink,
-    require_frames,
-    run_replay,
-)
-from vilam_viz.replay.methods import MethodStack, resolve_vlm_source
-from vilam_viz.replay.results import FrameResult, RunInfo, RunRecorder, RunSummary
+from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
+from vilam_viz.replay.records import FrameResult, RunInfo, RunSummary
+from vilam_viz.replay.results import RunRecorder
+from vilam_viz.replay.sinks import ResultSink
+from vilam_viz.replay.stack import MethodStack
+from vilam_viz.replay.vlm_target import resolve_vlm_source
 
-__all__ = ["CONFIG_NAME", "ReplayStart", "needed_maps", "replay_recording"]
+__all__ = ["CONFIG_NAME", "MakeSinks", "ReplayStart", "needed_maps", "replay_recording"]
+
+# Builds a run's sinks once its directory exists: (run directory, config) -> sinks.
+MakeSinks = Callable[[Path, ReplayConfig], Sequence[ResultSink]]
 
 log = logging.getLogger(__name__)
 
@@ -58,13 +55,14 @@ def replay_recording(
     out_dir: Path,
     *,
     stack: MethodStack | None = None,
+    make_sinks: MakeSinks | None = None,
     on_start: Callable[[ReplayStart], None] | None = None,
     on_frame: Callable[[FrameResult], None] | None = None,
     wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None = None,
 ) -> RunSummary:
     """Replay `recording` into `out_dir` (config.yaml, metrics.json, frames.jsonl, keyframes/,
-    world.json and, unless `rerun.enabled` is off, replay.rrd). Returns the run's summary; a
-    Ctrl-C ends the run early with status 'interrupted' and every file complete."""
+    world.json, plus what `make_sinks` writes: replay.rrd with `viz.replay_sinks`). Returns the
+    run's summary; a Ctrl-C ends it early with status 'interrupted' and every file complete."""
     recording = Path(recording)
     if not recording.exists():
         raise ReplayError(f"{recording}: no such recording")
@@ -120,12 +118,7 @@ def replay_recording(
         expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
         if on_start is not None:
             on_start(ReplayStart(info, expected))
-        sinks: list[ResultSink] = []
-        if cfg.rerun.enabled:
-            from vilam_viz.replay.rerun_sink import RRD_NAME, RerunSink
-
-            rerun_sink: ResultSink = RerunSink(out_dir / RRD_NAME, cfg)
-            sinks.append(ThreadedSink(rerun_sink) if cfg.rerun.threaded else rerun_sink)
+        sinks = list(make_sinks(out_dir, cfg)) if make_sinks is not None else []
         engine = ReplayEngine(cfg, stack)
         recorder = RunRecorder(out_dir, cfg)
         stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)

@@ -1,10 +1,8 @@
-"""Viz stage: Rerun logging of what the other stages return, the viewer layout, the .rrd sink.
-
-Import this only where Rerun is wanted (the replay/evaluate commands); metrics, planning and
-models never do. Entity paths: `paths.EntityPaths`; one `log_<kind>()` per kind of data.
-"""
+"""Viz stage: all Rerun logging (the sinks both drivers hand their records to), the blueprint,
+entity paths (`paths.EntityPaths`), one `log_<kind>()` per kind of data."""
 
 from vilam_viz.viz.blueprint import build_blueprint, camera_view
+from vilam_viz.viz.episode_rrd import EpisodeRrd, trial_blueprint
 from vilam_viz.viz.inputs import CameraPanel, CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     encode_jpeg,
@@ -37,16 +35,20 @@ from vilam_viz.viz.log_world import (
     log_world_axes,
 )
 from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths, variant_prefix
+from vilam_viz.viz.rerun_sink import RRD_NAME, RerunSink, replay_sinks
 from vilam_viz.viz.sink import APPLICATION_ID, RrdSink, set_frame_time
 
 __all__ = [
     "APPLICATION_ID",
     "FRAME_TIMELINE",
     "ROS_TIME_TIMELINE",
+    "RRD_NAME",
     "CameraPanel",
     "CandidateSet",
     "EntityPaths",
+    "EpisodeRrd",
     "PathTrail",
+    "RerunSink",
     "RrdSink",
     "RunContents",
     "build_blueprint",
@@ -76,7 +78,9 @@ __all__ = [
     "log_series_styles",
     "log_summary",
     "log_world_axes",
+    "replay_sinks",
     "set_frame_time",
     "summary_markdown",
+    "trial_blueprint",
     "variant_prefix",
 ]

@@ -1,10 +1,5 @@
-"""A_vlm: frontier scores P(f) painted into their image regions, smoothed, kept in [0, 1].
-
-Normalisation keeps absolute meaning: regions are disjoint and each P(f) is in [0, 1], and a
-Gaussian blur with replicated borders never leaves the range of its input, so the map is divided
-by max(1, max A) (a no-op unless rounding overshoots) rather than min-max scaled. A scene
-with every P(f) = 0.1 stays a faint map, not a saturated one, and an all-zero map stays zero.
-"""
+"""A_vlm, built by one function for training, replay and evaluation: the frontiers' P(f) painted
+into their image regions, smoothed, in [0, 1] (absolute: divided by max(1, max A), not min-max)."""
 
 from __future__ import annotations
 
@@ -16,19 +11,38 @@ from vilam_viz.vlm.config import FrontierConfig, MapConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontier_masks
 
 
-def paint_scores(masks: np.ndarray, scores: FrontierScores) -> np.ndarray:
-    """(H, W) float32 with each frontier's pixels set to its P(f), zero elsewhere."""
-    p = np.asarray(scores, dtype=np.float32)  # (3,) left, centre, right
-    return np.tensordot(p, masks.astype(np.float32), axes=1)  # (H, W)
+_BASES: dict[tuple[object, ...], np.ndarray] = {}
 
 
-def smooth_and_normalise(painted: np.ndarray, sigma_px: float) -> np.ndarray:
-    """Gaussian-smooth a painted map (replicated borders) and scale it by 1 / max(1, max)."""
-    a: np.ndarray = np.asarray(painted, dtype=np.float32)
-    if sigma_px > 0:
-        a = cv2.GaussianBlur(a, (0, 0), sigmaX=sigma_px, borderType=cv2.BORDER_REPLICATE)
-    a = a / max(1.0, float(a.max(initial=0.0)))
-    return np.clip(a, 0.0, 1.0).astype(np.float32, copy=False)
+def frontier_basis(
+    camera: CameraModel, frontier_cfg: FrontierConfig, map_cfg: MapConfig
+) -> np.ndarray:
+    """(3, H·W) float32: each frontier's mask, Gaussian-blurred (replicated borders), cached."""
+    key = (
+        camera.width,
+        camera.height,
+        camera.K.tobytes(),
+        camera.R.tobytes(),
+        camera.t.tobytes(),
+        frontier_cfg.model_dump_json(),
+        map_cfg.sigma_frac,
+    )
+    basis = _BASES.get(key)
+    if basis is None:
+        masks = frontier_masks(camera, frontier_cfg).astype(np.float32)  # (3, H, W)
+        sigma = map_cfg.sigma_frac * camera.width
+        if sigma > 0:
+            masks = np.stack(
+                [
+                    cv2.GaussianBlur(m, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REPLICATE)
+                    for m in masks
+                ]
+            )
+        basis = masks.reshape(3, -1)
+        if len(_BASES) > 8:
+            _BASES.clear()
+        _BASES[key] = basis
+    return basis
 
 
 def vlm_map(
@@ -37,9 +51,17 @@ def vlm_map(
     frontier_cfg: FrontierConfig,
     map_cfg: MapConfig,
 ) -> np.ndarray:
-    """A_vlm at the camera's image resolution: (H, W) float32 in [0, 1], for display."""
-    painted = paint_scores(frontier_masks(camera, frontier_cfg), scores)
-    return smooth_and_normalise(painted, map_cfg.sigma_frac * camera.width)
+    """A_vlm at the camera's resolution: (H, W) float32 in [0, 1], read-only.
+
+    Computed as Σ P(f)·blur(mask_f) (the blur is linear, so this equals painting then blurring,
+    to float rounding), with the blurred masks cached per camera: ~1 ms instead of ~70 ms.
+    """
+    p = np.asarray(scores, dtype=np.float32)  # (3,) left, centre, right
+    a = (p @ frontier_basis(camera, frontier_cfg, map_cfg)).reshape(camera.height, camera.width)
+    a /= max(1.0, float(a.max(initial=0.0)))
+    out = np.clip(a, 0.0, 1.0, out=a)
+    out.setflags(write=False)
+    return out
 
 
 def resample_map(a: np.ndarray, size: tuple[int, int]) -> np.ndarray:

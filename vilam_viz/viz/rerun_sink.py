@@ -20,40 +20,36 @@ import rerun as rr
 from vilam_viz.metrics import Bookmark, to_world_frame
 from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP, ReplayConfig
-from vilam_viz.replay.results import FrameResult, RunInfo, RunStatus, RunSummary
-from vilam_viz.viz import (
-    FRAME_TIMELINE,
-    ROS_TIME_TIMELINE,
-    CameraPanel,
-    CandidateSet,
-    EntityPaths,
-    PathTrail,
-    RrdSink,
-    RunContents,
-    build_blueprint,
+from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.replay.sinks import ResultSink, ThreadedSink
+from vilam_viz.viz.blueprint import build_blueprint
+from vilam_viz.viz.inputs import CameraPanel, CandidateSet, RunContents
+from vilam_viz.viz.log_camera import (
     encode_jpeg,
     log_attention_overlay,
-    log_bookmark,
-    log_bookmarks,
     log_camera_image,
     log_candidates_2d,
+    log_polyline_2d,
+)
+from vilam_viz.viz.log_plots import log_series_styles
+from vilam_viz.viz.log_text import log_bookmark, log_bookmarks, log_summary, summary_markdown
+from vilam_viz.viz.log_world import (
+    PathTrail,
     log_candidates_3d,
     log_goal,
     log_obstacles,
     log_people,
-    log_polyline_2d,
     log_polyline_3d,
     log_robot_body,
     log_robot_pose,
     log_scan,
-    log_series_styles,
-    log_summary,
     log_world_axes,
-    summary_markdown,
+    thin_candidates,
 )
-from vilam_viz.viz.log_world import thin_candidates
+from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths
+from vilam_viz.viz.sink import RrdSink
 
-__all__ = ["RRD_NAME", "RerunSink", "display_map", "thin_plan"]
+__all__ = ["COST_TERMS", "RRD_NAME", "RerunSink", "display_map", "replay_sinks", "thin_plan"]
 
 RRD_NAME = "replay.rrd"
 COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
@@ -244,7 +240,8 @@ class RerunSink:
         return encode_jpeg(rgb, self.rcfg.jpeg_quality)
 
     def write(self, r: FrameResult) -> None:
-        assert self.sink is not None
+        """Log one open-loop frame in every variant."""
+        assert self.sink is not None and r.step is not None
         sink, rec, rc = self.sink, self.sink.rec, self.rcfg
         sink.set_time(r.index, r.stamp_ns)
         assert self.series is not None
@@ -402,7 +399,8 @@ class RerunSink:
         ]
         return summary_markdown(keep, title=title, notes=notes)
 
-    def close(self, status: RunStatus, summary: RunSummary) -> None:
+    def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Flush the plots, final blueprint, bookmarks and summary; finalise the file."""
         if self.sink is None:
             return
         sink, rec = self.sink, self.sink.rec
@@ -424,8 +422,19 @@ class RerunSink:
                     f"run {status} after frame {sink.last_frame}",
                     level="ERROR",
                 )
-            log_bookmarks(rec, var.paths.bookmarks, self._variant_marks(var, summary.bookmarks))
-            log_summary(rec, var.paths.summary, self._summary_text(var, summary))
+            if summary is not None:
+                marks = self._variant_marks(var, summary.bookmarks)
+                log_bookmarks(rec, var.paths.bookmarks, marks)
+                log_summary(rec, var.paths.summary, self._summary_text(var, summary))
         final = sink.close(status)
-        summary.paths["rrd"] = str(final)
+        if summary is not None:
+            summary.paths["rrd"] = str(final)
         self.sink = None
+
+
+def replay_sinks(out_dir: Path, cfg: ReplayConfig) -> list[ResultSink]:
+    """A replay's Rerun sink (`replay.rrd`, in a worker thread when `rerun.threaded`), if enabled."""
+    if not cfg.rerun.enabled:
+        return []
+    sink = RerunSink(Path(out_dir) / RRD_NAME, cfg)
+    return [ThreadedSink(sink) if cfg.rerun.threaded else sink]

@@ -23,22 +23,20 @@ import rerun as rr
 from vilam_viz.evaluate.config import EvalRerunConfig
 from vilam_viz.figures.style import method_label
 from vilam_viz.groundtruth import ObstacleGT
-from vilam_viz.replay.rerun_sink import display_map, thin_plan
-from vilam_viz.viz import (
-    APPLICATION_ID,
-    FRAME_TIMELINE,
-    ROS_TIME_TIMELINE,
-    CameraPanel,
-    EntityPaths,
-    PathTrail,
-    RrdSink,
-    RunContents,
-    build_blueprint,
+from vilam_viz.replay.closed_loop import END_FAILED, END_GOAL
+from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.viz.blueprint import build_blueprint
+from vilam_viz.viz.inputs import CameraPanel, RunContents
+from vilam_viz.viz.log_camera import (
     encode_jpeg,
     log_attention_overlay,
-    log_bookmark,
     log_camera_image,
     log_candidates_2d,
+)
+from vilam_viz.viz.log_plots import log_series_styles
+from vilam_viz.viz.log_text import log_bookmark, log_summary
+from vilam_viz.viz.log_world import (
+    PathTrail,
     log_candidates_3d,
     log_goal,
     log_obstacles,
@@ -47,20 +45,19 @@ from vilam_viz.viz import (
     log_robot_body,
     log_robot_pose,
     log_scan,
-    log_series_styles,
-    log_summary,
     log_world_axes,
 )
+from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths
+from vilam_viz.viz.rerun_sink import COST_TERMS, display_map, thin_plan
+from vilam_viz.viz.sink import APPLICATION_ID, RrdSink
 
 if TYPE_CHECKING:
     from vilam_viz.camera import CameraModel
     from vilam_viz.evaluate.episode import EpisodeSpec
-    from vilam_viz.metrics import EpisodeMetrics
     from vilam_viz.planning import PlanResult
     from vilam_viz.recording.frame import Frame
-    from vilam_viz.replay.methods import StepResult
+    from vilam_viz.replay.stack import StepResult
     from vilam_viz.robot import RobotConfig
-    from vilam_viz.sim.env import StepInfo
     from vilam_viz.types import Twist2D
 
 __all__ = ["EpisodeRrd", "trial_blueprint"]
@@ -69,7 +66,6 @@ __all__ = ["EpisodeRrd", "trial_blueprint"]
 # entity names so a blueprint for several methods (`/runs/<method>/...`) needs one panel kind.
 MAP_ENTITY = "map"
 PLAN_ENTITY = "planner"
-COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
 LATENCY_STAGES = ("models", "vlm", "plan", "step")
 
 
@@ -153,7 +149,8 @@ class EpisodeRrd:
         start = self.expert_xy[0] if len(self.expert_xy) else (0.0, 0.0)
         self._center, self._height = _eye(start, goal)
 
-    def open(self) -> None:
+    def open(self, info: RunInfo | None = None) -> None:
+        """Start the file: world, static expert path and goal, plot styles."""
         contents = _contents([self.spec.method], self.images, self._center, self._height)
         self.sink = RrdSink(
             self.path,
@@ -203,6 +200,18 @@ class EpisodeRrd:
             log_people(rec, p.people, gt.people)
         if frame.scan is not None:
             log_scan(rec, p.scan, frame.scan.points(), max_points=self.cfg.scan_points)
+
+    def write(self, r: FrameResult) -> None:
+        """Log one closed-loop state (`step_frame`'s record, or the held command between plans)."""
+        ends = [(kind, text) for kind, text in r.events if kind in (END_GOAL, END_FAILED)]
+        if ends:
+            self.final(r.index, r.frame, ends[0], r.columns.get("person_clearance"))
+            return
+        step = r.step
+        plan = None if step is None else step.plans.get(self.spec.method)
+        rgb = r.frame.image.rgb() if self.logs_image(r.index) and self.images else None
+        assert r.applied is not None
+        self.step(r.index, r.frame, step, plan, r.applied, rgb)
 
     def step(
         self,
@@ -266,22 +275,16 @@ class EpisodeRrd:
                 math.hypot(gt.goal[0] - gt.robot[0], gt.goal[1] - gt.robot[1]),
             )
 
-    def final(self, k: int, frame: Frame, info: StepInfo | None) -> None:
+    def final(
+        self, k: int, frame: Frame, end: tuple[str, str], person_clearance: float | None
+    ) -> None:
         """The state the episode ended in, and why it ended (a bookmark at that frame)."""
         if self.sink is None:
             return
         self._world(k, frame)
-        if info is not None:
-            self._add(
-                self.paths.plot_error(PLAN_ENTITY, "person_clearance"), info.min_person_distance
-            )
-            level = "INFO" if info.goal_reached else "ERROR"
-            log_bookmark(
-                self.sink.rec,
-                self.paths.bookmarks,
-                f"{self.spec.method}: episode ended: {info.outcome} at t = {info.t:.1f} s",
-                level=level,
-            )
+        self._add(self.paths.plot_error(PLAN_ENTITY, "person_clearance"), person_clearance)
+        level = "INFO" if end[0] == END_GOAL else "ERROR"
+        log_bookmark(self.sink.rec, self.paths.bookmarks, end[1], level=level)
         log_polyline_3d(
             self.sink.rec,
             self.paths.world_path(self.spec.method),
@@ -308,14 +311,14 @@ class EpisodeRrd:
                 columns=rr.Scalars.columns(scalars=vals[idx]),
             )
 
-    def close(self, status: str, metrics: EpisodeMetrics | None) -> Path | None:
-        """Send the plots and the summary, finalise the file; returns where it is."""
+    def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Send the plots and the summary, finalise the file (its path in `summary.paths`)."""
         if self.sink is None:
-            return None
+            return
         self._send_series()
         lines = [f"# {self.spec.id}: {method_label(self.spec.method)}", ""]
-        if metrics is not None:
-            d: dict[str, Any] = metrics.to_dict()
+        if summary is not None and "episode" in summary.summary:
+            d: dict[str, Any] = dict(summary.summary["episode"])
             lines += ["| metric | value |", "|---|---:|"]
             for key, v in d.items():
                 lines.append(f"| {key} | {v if not isinstance(v, float) else f'{v:.3f}'} |")
@@ -328,4 +331,5 @@ class EpisodeRrd:
         log_summary(self.sink.rec, self.paths.summary, "\n".join(lines) + "\n")
         final = self.sink.close("complete" if status == "complete" else "failed")
         self.sink = None
-        return final
+        if summary is not None:
+            summary.paths["rrd"] = str(final)

@@ -1,0 +1,224 @@
+"""The per-method stacks of the paper's table: every map and every plan for one observation.
+
+Methods (`MethodsConfig.specs`): dwa_lidar (LiDAR only), vlm_online, vanp, vilam, vilam_no_history."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from vilam_viz.errors import ReplayError
+from vilam_viz.planning import DwaPlanner, PlanResult
+from vilam_viz.replay.config import (
+    TEACHER_MAP,
+    VLM_MAP,
+    MethodsConfig,
+    ModelsConfig,
+    VlmTargetConfig,
+    resolve_path,
+)
+from vilam_viz.replay.observation import Observation
+from vilam_viz.replay.vlm_target import VlmTarget, VlmTargetProvider
+
+if TYPE_CHECKING:
+    from vilam_viz.models import StreamingAttention, StreamResult
+    from vilam_viz.models.factory import MapKind
+    from vilam_viz.recording.frame import Frame
+
+__all__ = ["MethodStack", "StepResult"]
+
+log = logging.getLogger(__name__)
+
+
+def _pick(result: StreamResult, kind: MapKind) -> np.ndarray:
+    if kind == "vanp":
+        return result.vanp_map
+    if kind == "history":
+        return result.history_map
+    return result.map
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Every map and every plan at one frame, with per-stage latency."""
+
+    maps: dict[str, np.ndarray]  # map key -> float32 (h, w) in [0, 1] at the models' native
+    #                               size; 'vlm' is A_vlm resampled to that size
+    vlm: VlmTarget | None  # the held VLM target (A_vlm at image size), None when unavailable
+    plans: dict[str, PlanResult | None]  # method -> plan (None: its map was unavailable)
+    latency_ms: dict[str, float]  # 'models', 'vlm', 'plan/<method>', 'plan', 'step'
+    map_size: tuple[int, int] = (0, 0)  # (h, w) of the native maps
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+class MethodStack:
+    """Maps (teacher, students, VLM target) and a planner per method, stepped once per frame."""
+
+    def __init__(
+        self,
+        planners: dict[str, tuple[DwaPlanner, str | None]],
+        *,
+        attention: StreamingAttention | None = None,
+        map_kinds: dict[str, MapKind] | None = None,
+        vlm: VlmTargetProvider | None = None,
+        notes: Sequence[str] = (),
+    ) -> None:
+        self.planners = planners  # method -> (planner, map key or None)
+        self.attention = attention
+        self.map_kinds = dict(map_kinds or {})
+        self.vlm = vlm
+        self.notes = list(notes)
+        for method, (_, key) in planners.items():
+            if key is not None and key != VLM_MAP and key not in self.map_kinds:
+                raise ReplayError(f"method {method!r} needs map {key!r}, which no model gives")
+            if key == VLM_MAP and vlm is None:
+                raise ReplayError(f"method {method!r} needs the VLM target, which is disabled")
+
+    @classmethod
+    def from_config(
+        cls,
+        models: ModelsConfig,
+        vlm: VlmTargetConfig,
+        methods: MethodsConfig,
+        run: Sequence[str] | None = None,
+        *,
+        extra_maps: Sequence[str] = (),
+        vlm_source: Literal["oracle", "cache", "none"] | None = None,
+        vlm_latency_s: float = 0.0,
+        needed_maps_only: bool = False,
+    ) -> MethodStack:
+        """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
+        the teacher and students shown in the viewer even without a planner).
+
+        `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
+        whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs
+        only the models whose maps the methods use (closed-loop evaluation: a student's episode
+        does not run the teacher too).
+        """
+        run = list(methods.run if run is None else run)
+        unknown = [m for m in run if m not in methods.specs]
+        if unknown:
+            raise ReplayError(f"unknown method(s) {unknown}; choose from {sorted(methods.specs)}")
+        keys = {methods.specs[m].map for m in run} | set(extra_maps)
+        keys.discard(None)
+        students = sorted(k for k in keys if k not in (TEACHER_MAP, VLM_MAP) and k is not None)
+        notes: list[str] = []
+        attention: StreamingAttention | None = None
+        kinds: dict[str, MapKind] = {}
+        if students or TEACHER_MAP in keys:
+            from vilam_viz.models.factory import build_attention
+
+            attention, kinds, notes = build_attention(
+                models, students, include_teacher=not needed_maps_only or TEACHER_MAP in keys
+            )
+        source = vlm_source or vlm.source
+        provider = None
+        if source == "auto":
+            raise ReplayError("vlm.source 'auto' must be resolved before building the stack")
+        if source in ("oracle", "cache"):
+            store = None
+            if source == "cache":
+                from vilam_viz.vlm.cache import AnnotationStore
+
+                path = resolve_path(vlm.annotations)
+                if path is None:
+                    raise ReplayError("vlm.source=cache needs vlm.annotations=FILE")
+                store = AnnotationStore.load(path)
+                notes.append(f"VLM target: annotations from {path}")
+            else:
+                notes.append(
+                    f"VLM target: ground-truth ORACLE {vlm.oracle.model} (a stand-in for the "
+                    "VLM, not a VLM; synthetic recordings only)"
+                )
+            provider = VlmTargetProvider(vlm, source, store, latency_s=vlm_latency_s)
+        planners: dict[str, tuple[DwaPlanner, str | None]] = {}
+        built: dict[str, DwaPlanner] = {}
+        for m in run:
+            spec = methods.specs[m]
+            if spec.planner not in built:
+                built[spec.planner] = DwaPlanner(methods.planners[spec.planner])
+            planners[m] = (built[spec.planner], spec.map)
+        return cls(planners, attention=attention, map_kinds=kinds, vlm=provider, notes=notes)
+
+    @property
+    def methods(self) -> list[str]:
+        return list(self.planners)
+
+    @property
+    def needs_image(self) -> bool:
+        """Whether a step reads the observation's pixels (only the models do; the VLM oracle reads
+        ground truth and the planners only the camera model), so a caller can skip rendering."""
+        return self.attention is not None
+
+    @property
+    def map_keys(self) -> list[str]:
+        """Every map a step returns (the VLM target as 'vlm')."""
+        return [*self.map_kinds, *([VLM_MAP] if self.vlm is not None else [])]
+
+    def reset(self) -> None:
+        """Forget image history and the held VLM target (start of a new episode)."""
+        if self.attention is not None:
+            self.attention.reset()
+        if self.vlm is not None:
+            self.vlm.reset()
+
+    def step_frame(self, frame: Frame, goal: np.ndarray | None = None) -> StepResult:
+        """`step` for a Frame (decodes its image once); `goal` defaults to the recorded one."""
+        return self.step(Observation.from_frame(frame, goal))
+
+    def step(self, obs: Observation) -> StepResult:
+        """Maps of every model, the VLM target, and a plan per method for one observation."""
+        t_start = time.perf_counter()
+        lat: dict[str, float] = {}
+        maps: dict[str, np.ndarray] = {}
+        size = (0, 0)
+        if self.attention is not None:
+            t0 = time.perf_counter()
+            out = self.attention.step(obs.rgb, obs.stamp_ns, obs.recording_id)
+            maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
+            size = next(iter(maps.values())).shape
+            lat["models"] = (time.perf_counter() - t0) * 1e3
+        target = None
+        if self.vlm is not None:
+            t0 = time.perf_counter()
+            target = self.vlm.at(obs)
+            if target is not None:
+                if size == (0, 0):
+                    f = 48 / max(target.map.shape)
+                    size = (round(target.map.shape[0] * f), round(target.map.shape[1] * f))
+                maps[VLM_MAP] = target.at((int(size[0]), int(size[1])))
+            lat["vlm"] = (time.perf_counter() - t0) * 1e3
+        plans: dict[str, PlanResult | None] = {}
+        t_plan = time.perf_counter()
+        for method, (planner, key) in self.planners.items():
+            t0 = time.perf_counter()
+            if key is None:
+                plans[method] = planner.plan(
+                    obs.goal, obs.velocity, camera=obs.camera, scan=obs.scan
+                )
+            else:
+                # the planner looks maps up bilinearly at any resolution: native maps as they
+                # are, A_vlm at image size
+                amap = target.map if key == VLM_MAP and target is not None else maps.get(key)
+                plans[method] = (
+                    None
+                    if amap is None
+                    else planner.plan(
+                        obs.goal, obs.velocity, attention=amap, camera=obs.camera, scan=obs.scan
+                    )
+                )
+            lat[f"plan/{method}"] = (time.perf_counter() - t0) * 1e3
+        lat["plan"] = (time.perf_counter() - t_plan) * 1e3
+        lat["step"] = (time.perf_counter() - t_start) * 1e3
+        return StepResult(
+            maps=maps,
+            vlm=target,
+            plans=plans,
+            latency_ms=lat,
+            map_size=(int(size[0]), int(size[1])),
+        )

@@ -1,0 +1,158 @@
+"""The one step both drivers share: observation → maps → plans → the frame's frozen record."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vilam_viz.metrics import command_error, pairwise_agreement, rollout_frechet
+from vilam_viz.planning import PlanResult
+from vilam_viz.recording.frame import Frame
+from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.replay.observation import Observation
+from vilam_viz.replay.records import FrameResult, MethodFrame
+from vilam_viz.replay.stack import MethodStack
+from vilam_viz.types import Twist2D
+
+__all__ = ["HumanFuture", "StepSettings", "method_frame", "no_future", "step_frame"]
+
+# Where the human's robot went at the given times after this frame: (len(times), 2) robot frame.
+HumanFuture = Callable[[np.ndarray], np.ndarray]
+
+
+def no_future(times: np.ndarray) -> np.ndarray:
+    """No human path (closed loop: the robot drives itself)."""
+    return np.zeros((0, 2))
+
+
+@dataclass(frozen=True)
+class StepSettings:
+    """What a step compares: agreement pairs, students judged against A_vlm, display times."""
+
+    pairs: tuple[tuple[str, str], ...] = ()
+    students: tuple[str, ...] = ()
+    min_target_mass: float = 0.0
+    display_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (M,) s, for display
+
+    @classmethod
+    def for_stack(
+        cls,
+        stack: MethodStack,
+        pairs: Sequence[tuple[str, str]] = (),
+        *,
+        min_target_mass: float = 0.0,
+        display_times: np.ndarray | None = None,
+    ) -> StepSettings:
+        """Settings for `stack`'s maps (students are its map keys other than teacher and VLM)."""
+        students = tuple(k for k in stack.map_keys if k not in (TEACHER_MAP, VLM_MAP))
+        times = np.zeros(0) if display_times is None else np.asarray(display_times)
+        return cls(tuple(pairs), students, min_target_mass, times)
+
+
+def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -> MethodFrame:
+    """One method's record at a frame: command, chosen rollout, cost terms, error to the human."""
+    ok = plan.chosen >= 0
+    terms = {k: float(plan.costs[k][plan.chosen]) for k in plan.weights} if ok else {}
+    if ok:
+        terms["total"] = float(plan.total[plan.chosen])
+    dv = dw = None
+    if human is not None:
+        dv, dw = command_error(plan.command, human)
+    fr = None
+    if ok:
+        human_xy = future(plan.times)
+        f = rollout_frechet(plan.trajectories[plan.chosen], human_xy) if len(human_xy) else np.nan
+        fr = None if not np.isfinite(f) else float(f)
+    return MethodFrame(
+        command=plan.command,
+        chosen=plan.chosen,
+        rollout=plan.trajectories[plan.chosen] if ok else None,
+        times=plan.times,
+        terms=terms,
+        admissible=float(np.mean(plan.admissible)) if len(plan.admissible) else 0.0,
+        dv=dv,
+        dw=dw,
+        frechet=fr,
+    )
+
+
+def step_frame(
+    stack: MethodStack,
+    obs: Observation,
+    frame: Frame,
+    settings: StepSettings,
+    *,
+    time_s: float,
+    goal_source: str,
+    human: Twist2D | None = None,
+    future: HumanFuture = no_future,
+    latency_ms: Mapping[str, float] | None = None,
+    applied: Twist2D | None = None,
+) -> FrameResult:
+    """Maps and plans for `obs`, then each method's record and the frame's metric columns."""
+    t_start = time.perf_counter()
+    step = stack.step(obs)
+    t_metrics = time.perf_counter()
+    futures: dict[bytes, np.ndarray] = {}
+
+    def cached_future(times: np.ndarray) -> np.ndarray:
+        key = times.tobytes()
+        if key not in futures:
+            futures[key] = future(times)
+        return futures[key]
+
+    methods: dict[str, MethodFrame | None] = {}
+    cols: dict[str, float | None] = {}
+    for m, plan in step.plans.items():
+        mf = None if plan is None else method_frame(plan, human, cached_future)
+        methods[m] = mf
+        if mf is None:
+            continue
+        cols[f"{m}/dv"] = mf.dv
+        cols[f"{m}/dw"] = mf.dw
+        cols[f"{m}/cmd_error"] = None if mf.dv is None or mf.dw is None else mf.dv + mf.dw
+        cols[f"{m}/frechet"] = mf.frechet
+        cols[f"{m}/admissible"] = mf.admissible
+        for term, cost in mf.terms.items():
+            cols[f"{m}/cost/{term}"] = cost
+    for key, value in pairwise_agreement(step.maps, list(settings.pairs)).items():
+        cols[f"agreement/{key}"] = value
+    vlm_native = step.maps.get(VLM_MAP)
+    target_ok = vlm_native is not None and float(np.max(vlm_native)) >= settings.min_target_mass
+    for s in settings.students:
+        missed = cols.get(f"agreement/{s}_vs_{VLM_MAP}/missed")
+        cols[f"{s}/missed_vlm"] = missed if target_ok else None
+    if step.vlm is not None:
+        cols["vlm/age_s"] = step.vlm.age_s
+    human_future = cached_future(settings.display_times)
+    cols.update({f"latency/{k}": v for k, v in step.latency_ms.items()})
+    cols.update({f"latency/{k}": v for k, v in (latency_ms or {}).items()})
+    cols["latency/metrics"] = (time.perf_counter() - t_metrics) * 1e3
+    events = tuple(
+        ("all_inadmissible", f"{m}: no admissible candidate; {p.reason}")
+        for m, p in step.plans.items()
+        if p is not None and p.chosen < 0
+    )
+    frame_ms = (time.perf_counter() - t_start) * 1e3 + (latency_ms or {}).get("decode", 0.0)
+    cols["latency/frame"] = frame_ms
+    return FrameResult(
+        index=frame.index,
+        stamp_ns=frame.stamp_ns,
+        time_s=time_s,
+        frame=frame,
+        camera=obs.camera,
+        pose=frame.pose,
+        human=human,
+        human_future=human_future,
+        human_future_times=settings.display_times[: len(human_future)],
+        goal=obs.goal,
+        goal_source=goal_source,
+        step=step,
+        methods=methods,
+        columns=cols,
+        events=events,
+        applied=applied,
+    )
