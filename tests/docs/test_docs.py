@@ -240,3 +240,58 @@ def test_quoted_make_targets_exist() -> None:
     assert quoted, "no `make` command quoted"
     missing = sorted(quoted - targets)
     assert not missing, f"make targets quoted in the manual but not in the Makefile: {missing}"
+
+
+# --- files and modules quoted in README.md and docs/*.md -------------------------------------
+
+PACKAGE = ROOT / "vilam_viz"
+STAGES = sorted(p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists())
+ROOTS = ("vilam_viz/", "configs/", "benchmarks/", "tests/", "recordings/", "docs/")
+
+
+def quoted_paths(text: str) -> set[str]:
+    """Repository paths quoted in a page: `configs/x.yaml`, `vilam_viz/a/b.py`, `planning/dwa.py`."""
+    found = set()
+    for m in re.finditer(r"(?<![\w./-])((?:[a-z_]+/)+[\w.{},*-]*)", text):
+        path = m.group(1).rstrip(".,")
+        if re.search(r"--(out|export|salvage)[ =]$", text[max(0, m.start() - 10) : m.start()]):
+            continue  # a file the command writes
+        if path.startswith(ROOTS):
+            found.add(path)
+        elif path.split("/")[0] in STAGES and path.endswith(".py"):
+            found.add(f"vilam_viz/{path}")  # `planning/dwa.py`: a stage's module
+    return found
+
+
+def quoted_imports(text: str) -> set[tuple[str, str]]:
+    """(module, name) of every `from vilam_viz... import a, b` in a page's code."""
+    out = set()
+    for m in re.finditer(r"from (vilam_viz(?:\.\w+)*) import ([\w, ]+)", text):
+        out |= {(m.group(1), name.strip()) for name in m.group(2).split(",") if name.strip()}
+    return out
+
+
+def module_file(module: str) -> Path | None:
+    base = ROOT / module.replace(".", "/")
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.exists():
+            return candidate
+    return None
+
+
+def test_quoted_paths_and_imports_exist() -> None:
+    """A page that names a module, preset or benchmark that moved or went away fails here."""
+    problems = []
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        rel = page.relative_to(ROOT)
+        for path in sorted(quoted_paths(text)):
+            if not re.search(r"[*{}<>]|NAME|NNN", path) and not (ROOT / path).exists():
+                problems.append(f"{rel}: `{path}` does not exist")
+        for module, name in sorted(quoted_imports(text)):
+            file = module_file(module)
+            if file is None:
+                problems.append(f"{rel}: `from {module} import {name}`: no module {module}")
+            elif not re.search(rf"\b{name}\b", file.read_text(encoding="utf-8")):
+                problems.append(f"{rel}: `from {module} import {name}`: {module} has no {name}")
+    assert not problems, "\n".join(problems)
