@@ -80,6 +80,11 @@ class RecordingConfig(StrictModel):
         description="camera mount (always) and intrinsics (only when there is no CameraInfo and "
         "the image has this size); a path to a camera YAML is read in its place",
     )
+    derive_command: bool = Field(
+        True,
+        description="without a command topic, take the human command from the odometry twist "
+        "(what the teleoperated robot did); every run says so in its inputs statement",
+    )
     require_camera: bool = Field(
         True,
         description="refuse frames whose intrinsics are unknown (no CameraInfo and an image size "

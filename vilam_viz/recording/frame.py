@@ -55,6 +55,9 @@ class Frame:
     velocity: Twist2D | None = None  # odometry twist, interpolated
     command: Twist2D | None = None  # the human command held at stamp_ns
     command_stale: bool = True  # True when there is no command or it is older than the limit
+    # where `command` comes from: the command topic, or the odometry twist when there is none
+    # (what the robot did under teleoperation; `recording.derive_command`), or nowhere
+    command_source: Literal["recorded", "odometry", "none"] = "recorded"
     scan: LaserScan2D | None = None
     goal: Pose2D | None = None
     ground_truth: GroundTruth | None = None  # only in synthetic recordings

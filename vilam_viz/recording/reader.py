@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.recording.images import ImageProbe
+from vilam_viz.recording.inputs import InputLine, recording_inputs
 from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
 from vilam_viz.recording.sources import Source, open_source
@@ -76,6 +77,7 @@ class RecordingInfo:
     images: dict[str, ImageProbe] = field(default_factory=dict)  # first message of each image topic
     camera: CameraChoice | None = None  # where the intrinsics come from (None: no image role)
     notes: list[str] = field(default_factory=list)  # topics skipped on purpose (service events)
+    inputs: list[InputLine] = field(default_factory=list)  # found / derived / absent per role
 
     @property
     def duration_s(self) -> float:
@@ -107,6 +109,7 @@ class RecordingInfo:
             "images": {t: p.to_dict() for t, p in self.images.items()},
             "camera": None if self.camera is None else self.camera.to_dict(),
             "notes": list(self.notes),
+            "inputs": [x.to_dict() for x in self.inputs],
         }
 
 
@@ -230,7 +233,7 @@ class Recording:
             rid = recording_id(src.paths)
         except OSError as err:
             raise RecordingError(f"{name}: cannot read ({err.strerror or err})") from err
-        return RecordingInfo(
+        info = RecordingInfo(
             path=src.path,
             format=src.format,
             start_ns=src.start_ns,
@@ -246,6 +249,8 @@ class Recording:
             camera=camera,
             notes=notes,
         )
+        info.inputs = recording_inputs(info, self.config)
+        return info
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:
         """The first n messages of a topic, deserialized (for judging content and clocks)."""
@@ -380,6 +385,7 @@ class Recording:
         keep = max(gap_ns, scan_win_ns, gt_win_ns, stale_ns)
 
         series: dict[Role, _Series] = {r: _Series() for r in roles if r != "image"}
+        derive = cfg.derive_command and "command" not in roles
         pending: list[tuple[int, LazyImage]] = []
         camera: CameraModel | None = None if info.camera is None else info.camera.model
         probe = info.images.get(image_topic)
@@ -423,10 +429,14 @@ class Recording:
                     if near is not None:
                         pose, vel = near[1]
             cmd, stale = None, True
+            cmd_source: Literal["recorded", "odometry", "none"] = "none"
             if "command" in series:
+                cmd_source = "recorded"
                 held = series["command"].at_or_before(t)
                 if held is not None:
                     cmd, stale = held[1], (t - held[0]) > stale_ns
+            elif derive and vel is not None:  # no command topic: what the robot did
+                cmd, stale, cmd_source = vel, False, "odometry"
             scan_v = None
             if "scan" in series:
                 hit = series["scan"].nearest(t, scan_win_ns)
@@ -448,6 +458,7 @@ class Recording:
                 velocity=vel,
                 command=cmd,
                 command_stale=stale,
+                command_source=cmd_source,
                 scan=scan_v,
                 goal=goal,
                 ground_truth=gt,
@@ -522,6 +533,24 @@ class Recording:
             )
         for p in self.stream_problems:
             log.warning("%s: %s", info.path, p)
+
+    def final_pose(self) -> tuple[int, Pose2D] | None:
+        """(time, pose) of the recording's last odometry message, for a goal at the run's end."""
+        odom = self.info.roles.get("odometry")
+        if odom is None:
+            return None
+        last = self.source.last(odom.topic)
+        if last is None:
+            return None
+        _topic, t, raw = last
+        try:
+            msg = self.source.decoder(odom.topic)(raw)
+        except LIBRARY_ERRORS as err:
+            raise to_recording_error(
+                self.source.path, err, f"cannot decode {odom.topic} at log time {t}:"
+            ) from err
+        pose, _vel = convert.odometry(msg)
+        return t, pose
 
     # -- lifecycle -----------------------------------------------------------------------
 

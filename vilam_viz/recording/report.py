@@ -344,4 +344,7 @@ def _camera_lines(info: RecordingInfo) -> list[str]:
     if info.camera is not None:
         present = "present" if "camera_info" in info.roles else "absent"
         out.append(f"camera:    CameraInfo {present}; {info.camera.text}")
+    if info.inputs:  # what a replay of this recording will have, derive, and miss (issue 13)
+        out.append("inputs:")
+        out += [f"  {line.text()}" for line in info.inputs]
     return out

@@ -120,6 +120,14 @@ class Source:
     def close(self) -> None:
         raise NotImplementedError
 
+    def last(self, topic: str) -> RawMessage | None:
+        """The last message of `topic` in log time (a full pass over that topic here)."""
+        out = None
+        for m in self.messages([topic]):
+            if out is None or m[1] >= out[1]:
+                out = m
+        return out
+
     @property
     def message_count(self) -> int | None:
         counts = [t.count for t in self.topics.values()]
@@ -293,6 +301,24 @@ class AnySource(Source):
                 yield conn.topic, t, raw
         except LIBRARY_ERRORS as err:
             raise to_recording_error(self.path, err, "while reading messages:") from err
+
+    def last(self, topic: str) -> RawMessage | None:
+        """The last message of `topic`, reading only the recording's final seconds when it can."""
+        conns = self._conns.get(topic, [])
+        if not conns:
+            return None
+        for window in (5 * 10**9, None):  # the tail first, then everything
+            start = None if window is None else max(self.end_ns - window, self.start_ns)
+            out = None
+            try:
+                for conn, t, raw in self.reader.messages(connections=conns, start=start):
+                    if out is None or t >= out[1]:
+                        out = (conn.topic, t, raw)
+            except LIBRARY_ERRORS as err:
+                raise to_recording_error(self.path, err, "while reading messages:") from err
+            if out is not None:
+                return out
+        return None
 
     def decoder(self, topic: str) -> Decoder:
         meta = self.topics[topic]
