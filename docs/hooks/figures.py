@@ -22,7 +22,7 @@ OPTIONAL = {"viewer_frame_55.png"}
 def main(figures: Path, docs: Path) -> int:
     """Convert each figure to a JPEG in `docs`; 2 when a required one is missing."""
     for src, dst in FIGURES.items():
-        image = cv2.imread(str(figures / src))
+        image = cv2.imread(str(figures / src)) if (figures / src).exists() else None
         if image is None:
             if src in OPTIONAL:
                 print(
@@ -31,7 +31,7 @@ def main(figures: Path, docs: Path) -> int:
                 continue
             print(f"docs-figures: error: {figures / src}: missing or unreadable", file=sys.stderr)
             return 2
-        cv2.imwrite(str(docs / dst), image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        cv2.imwrite(str(docs / dst), image, [cv2.IMWRITE_JPEG_QUALITY, 80])
         print(f"docs-figures: {figures / src} -> {docs / dst} ({image.shape[1]}x{image.shape[0]})")
     return 0
 
