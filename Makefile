@@ -24,13 +24,13 @@ test: install
 	$(BIN)/python -m pytest -q
 
 lint: install
-	$(BIN)/ruff check vilam_viz tests benchmarks
-	$(BIN)/ruff format --check vilam_viz tests benchmarks
+	$(BIN)/ruff check vilam_viz tests benchmarks docs/hooks
+	$(BIN)/ruff format --check vilam_viz tests benchmarks docs/hooks
 	$(BIN)/mypy
 
 format: install
-	$(BIN)/ruff format vilam_viz tests benchmarks
-	$(BIN)/ruff check --fix vilam_viz tests benchmarks
+	$(BIN)/ruff format vilam_viz tests benchmarks docs/hooks
+	$(BIN)/ruff check --fix vilam_viz tests benchmarks docs/hooks
 
 clean:
 	rm -rf $(VENV) runs site .pytest_cache .mypy_cache .ruff_cache
