@@ -16,7 +16,7 @@ openai:
   base_url: https://api.openai.com/v1
   model: gpt-4o
   api_key_env: OPENAI_API_KEY
-  prompt: frontier_cot_v1
+  prompt: frontier_cot_v2    # people, low hazards, obstacles, dead ends (v1: people only)
   concurrency: 4
   rate_limit_per_s: 0        # 0 = unlimited; set it to your account's requests/s
   timeout_s: 60

@@ -71,7 +71,7 @@ def test_valid_answer_is_cached_with_its_reasoning(
     assert len(lines) == 1
     rec = lines[0]
     assert rec["ok"] is True and rec["source"] == "openai" and rec["model"] == "test-vlm"
-    assert rec["prompt_version"] == "frontier_cot_v1" and rec["recording_id"] == "rec-a"
+    assert rec["prompt_version"] == "frontier_cot_v2" and rec["recording_id"] == "rec-a"
     assert rec["scores"] == {"left": 0.1, "center": 0.5, "right": 0.9}
     assert "loopback" in str(rec["reasoning"]) and rec["requests"] == 1
     # what went over the wire: bearer key, model, the marked image as a JPEG data URL

@@ -1,0 +1,117 @@
+"""The attention probe: does a map mark people and hazards at all? From ground truth, the mean map
+value on the pixels of people, on the pixels of curbs/obstacles, and elsewhere.
+
+`scene_labels` paints the simulator's ground truth into the image (people as upright boxes facing
+the camera, every static obstacle within `max_range_m` as its extruded footprint; nearer objects
+over farther ones); `attention_probe` resizes a map bilinearly to the label image (as the planner
+reads it) and averages it per class. A class without pixels in a frame gives NaN.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.metrics.attention import resize_map
+
+__all__ = ["ELSEWHERE", "PEOPLE", "STATIC", "AttentionProbe", "attention_probe", "scene_labels"]
+
+ELSEWHERE, PEOPLE, STATIC = 0, 1, 2  # label values: nothing of interest, a person, a curb/obstacle
+_PERSON_HEIGHT = {"walking": 1.75, "standing": 1.75, "sitting": 1.3}
+
+
+class AttentionProbe(NamedTuple):
+    """Mean map value on people's pixels, on curbs'/obstacles' pixels, and elsewhere (NaN: none)."""
+
+    people: float
+    static: float
+    elsewhere: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"people": self.people, "static": self.static, "elsewhere": self.elsewhere}
+
+
+def attention_probe(attention: np.ndarray, labels: np.ndarray) -> AttentionProbe:
+    """Mean of `attention` (h, w), bilinearly resized to `labels`' shape, over each label class."""
+    a = resize_map(np.asarray(attention, dtype=np.float64), labels.shape[:2])
+
+    def mean(cls: int) -> float:
+        m = labels == cls
+        return float(a[m].mean()) if m.any() else float("nan")
+
+    return AttentionProbe(mean(PEOPLE), mean(STATIC), mean(ELSEWHERE))
+
+
+def _clip_ahead(poly: np.ndarray, x_min: float) -> np.ndarray:
+    """Sutherland-Hodgman clip of a 2-D polygon (K, 2) to the half-plane x >= x_min."""
+    out: list[np.ndarray] = []
+    k = len(poly)
+    for i in range(k):
+        p, q = poly[i], poly[(i + 1) % k]
+        pin, qin = p[0] >= x_min, q[0] >= x_min
+        if pin:
+            out.append(p)
+        if pin != qin:
+            t = (x_min - p[0]) / (q[0] - p[0])
+            out.append(p + t * (q - p))
+    return np.array(out).reshape(-1, 2)
+
+
+def scene_labels(
+    gt: GroundTruth,
+    camera: CameraModel,
+    size: tuple[int, int] | None = None,
+    max_range_m: float = 8.0,
+) -> np.ndarray:
+    """(H, W) uint8 labels (ELSEWHERE / PEOPLE / STATIC) of the camera image at `size` = (h, w)
+    (default the camera's), from ground truth; objects beyond `max_range_m` stay ELSEWHERE."""
+    cam = camera if size is None else camera.scaled(size[1], size[0])
+    labels = np.zeros((cam.height, cam.width), dtype=np.uint8)
+    rx, ry, yaw = gt.robot
+    c, s = np.cos(yaw), np.sin(yaw)
+
+    def to_robot(xy: np.ndarray) -> np.ndarray:
+        d = np.asarray(xy, dtype=np.float64) - [rx, ry]
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+    x_min = float(camera.t[0]) + 0.1  # in front of the camera
+    solids: list[tuple[float, np.ndarray, float, int]] = []  # (distance, footprint, height, label)
+    for ob in gt.obstacles:
+        solids.append((0.0, to_robot(np.asarray(ob.polygon)), float(ob.height), STATIC))
+    for p in gt.people:
+        centre = to_robot(np.array([p.x, p.y]))
+        ray = centre - camera.t[:2]
+        side = np.array([-ray[1], ray[0]]) / max(float(np.hypot(*ray)), 1e-9) * p.radius
+        depth = ray / max(float(np.hypot(*ray)), 1e-9) * p.radius
+        box = np.array([centre - side - depth, centre + side - depth, centre + side + depth,
+                        centre - side + depth])  # fmt: skip
+        solids.append((0.0, box, _PERSON_HEIGHT.get(p.state, 1.75), PEOPLE))
+    drawn: list[tuple[float, np.ndarray, int]] = []
+    for _, foot, height, label in solids:
+        if len(foot) < 2:
+            continue
+        ahead = _clip_ahead(foot, x_min)
+        if len(ahead) < 2:
+            continue
+        dist = float(np.min(np.hypot(ahead[:, 0] - camera.t[0], ahead[:, 1] - camera.t[1])))
+        if dist > max_range_m:
+            continue
+        pts = np.concatenate(
+            [np.column_stack([ahead, np.full(len(ahead), z)]) for z in (0.0, height)]
+        )  # (2K, 3) the extruded footprint
+        pc = cam.robot_to_camera(pts)
+        z = np.maximum(pc[:, 2], 1e-3)
+        uv = np.stack(
+            [cam.K[0, 0] * pc[:, 0] / z + cam.K[0, 2], cam.K[1, 1] * pc[:, 1] / z + cam.K[1, 2]],
+            axis=-1,
+        )
+        drawn.append((dist, uv, label))
+    lim = 8 * max(cam.width, cam.height)
+    for _, uv, label in sorted(drawn, key=lambda d: -d[0]):  # far first, near paints over
+        hull = cv2.convexHull(np.round(np.clip(uv, -lim, lim) * 16).astype(np.int32))
+        cv2.fillConvexPoly(labels, hull, label, lineType=cv2.LINE_8, shift=4)
+    return labels
