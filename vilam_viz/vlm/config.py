@@ -124,7 +124,7 @@ class OpenAIConfig(StrictModel):
     base_url: str = Field("https://api.openai.com/v1", description="endpoint base URL (…/v1)")
     model: str = Field("gpt-4o", description="model name sent with each request")
     prompt: str = Field(
-        "frontier_cot_v1",
+        "frontier_cot_v2",
         description="prompt version: a file vilam_viz/vlm/prompts/NAME.txt, or a path to a .txt file",
     )
     api_key_env: str = Field(
