@@ -30,12 +30,19 @@ from vilam_viz.config import atomic_write_text, dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, native_map_size
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
-from vilam_viz.models.streaming import STAGES, _run_stages
+from vilam_viz.models.streaming import STAGES, run_stages
 from vilam_viz.train.distill_config import DistillPreset
 from vilam_viz.train.distill_data import DistillSamples, split_by_recording
+from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.losses import cosine_similarity, distillation_loss, ssim
-from vilam_viz.train.pretrain import _atomic_torch_save, _read_rows, _write_csv, latest_checkpoint
 from vilam_viz.train.progress import epoch_progress
+from vilam_viz.train.runs import (
+    atomic_torch_save,
+    read_rows,
+    refuse_fresh_over,
+    write_csv,
+    write_epoch,
+)
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +93,7 @@ def stage_inputs(
     with torch.no_grad():
         for i in range(0, images.shape[0], batch):
             x = model.normalize(_to_float(images[i : i + batch]))
-            out.append(_run_stages(model.visual_encoder, x, 0, start))
+            out.append(run_stages(model.visual_encoder, x, 0, start))
     return torch.cat(out)
 
 
@@ -100,11 +107,8 @@ def maps_from_stage(model: VanpModel, x: torch.Tensor, start: int) -> AttentionM
     flat = x.flatten(0, 1)
     if start == 0:
         flat = model.normalize(_to_float(flat))
-    feats = _run_stages(model.visual_encoder, flat, start, len(STAGES))  # (B*m, C, h, w)
-    emb = model.embed(feats).view(b, m, -1).expand(b, model.cfg.obs_len, -1)  # (B, n, d)
-    cls = model.encode_history(emb)
-    newest = feats.view(b, m, *feats.shape[1:])[:, -1]  # (B, C, h, w)
-    return AttentionMaps(model.vanp_map(newest), model.history_map(newest, cls), cls)
+    feats = run_stages(model.visual_encoder, flat, start, len(STAGES))  # (B*m, C, h, w)
+    return model.maps_from_features(feats.view(b, m, *feats.shape[1:]))
 
 
 @dataclass
@@ -116,6 +120,13 @@ class Prepared:
     history: torch.Tensor  # (S, n) int64 into inputs
     a_pretrained: torch.Tensor  # (S, h, w)
     a_vlm: torch.Tensor  # (S, h, w)
+
+    def to(self, device: torch.device) -> Prepared:
+        """The same tensors on `device` (itself when they are there already)."""
+        if device == self.inputs.device:
+            return self
+        t = [x.to(device) for x in (self.inputs, self.history, self.a_pretrained, self.a_vlm)]
+        return Prepared(self.start, *t)
 
     def batch_inputs(self, idx: torch.Tensor, use_history: bool) -> torch.Tensor:
         """(B, n, ...) history inputs, or (B, 1, ...) of the newest frame without history."""
@@ -241,10 +252,6 @@ class DistillResult:
     history: list[dict[str, float]] = field(default_factory=list)  # per epoch, 0 = before
 
 
-def _epoch_dir(run_dir: Path, epoch: int) -> Path:
-    return run_dir / "checkpoints" / f"epoch-{epoch:04d}"
-
-
 def _check_resumable(run_dir: Path, preset: DistillPreset, fingerprint: str) -> None:
     """A run may continue with other training settings (more epochs), not another student."""
     stored = read_yaml(run_dir / "config.yaml") if (run_dir / "config.yaml").is_file() else {}
@@ -280,30 +287,40 @@ def distill(
 
     `sources` are the recordings' file paths (in `samples.recording_ids` order), so
     `distill.val_recordings` may name files; `on_epoch` receives each epoch's figures (a curve
-    sink plugs in here); `provenance` is stored in `summary.json`.
+    sink plugs in here); `provenance` is stored in `summary.json`. Under `torchrun` each rank
+    trains on its share of every batch (DistributedDataParallel) and rank 0 writes the run.
     """
     threads = torch.get_num_threads()
     if preset.distill.threads is not None:
         torch.set_num_threads(preset.distill.threads)
     try:
-        return _distill(
-            preset, teacher, samples, Path(run_dir), sources, resume, progress, on_epoch, provenance
-        )
+        with distributed() as dd:
+            return _distill(
+                preset,
+                teacher,
+                samples,
+                Path(run_dir),
+                sources,
+                resume,
+                progress and dd.main,
+                on_epoch,
+                provenance,
+                dd,
+            )
     finally:
         torch.set_num_threads(threads)
 
 
-def _distill(
-    preset: DistillPreset,
-    teacher: VanpModel,
-    samples: DistillSamples,
-    run_dir: Path,
-    sources: list[str] | None,
-    resume: bool,
-    progress: bool,
-    on_epoch: EpochCallback | None,
-    provenance: dict[str, Any] | None,
-) -> DistillResult:
+@dataclass
+class _Split:
+    train_rec: list[int]
+    val_rec: list[int]
+    train_idx: np.ndarray
+    val_idx: np.ndarray
+
+
+def _split(preset: DistillPreset, samples: DistillSamples, sources: list[str] | None) -> _Split:
+    """Whole recordings to training and held-out, and their samples; refuses empty sets."""
     d = preset.distill
     if len(samples) == 0:
         raise TrainError(
@@ -320,110 +337,152 @@ def _distill(
         raise TrainError("the training recordings hold no annotated frames")
     if val_rec and len(val_idx) == 0:
         raise TrainError("the held-out recordings hold no annotated frames")
+    if not val_rec:
+        log.warning("no held-out recording: best-on-validation falls back to the training loss")
+    return _Split(train_rec, val_rec, train_idx, val_idx)
+
+
+@dataclass
+class _Run:
+    """The training state that a checkpoint holds and an epoch advances."""
+
+    student: VilamStudent
+    optimizer: torch.optim.AdamW
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    start_epoch: int
+    step: int
+    best: float
+    best_epoch: int
+    history: list[dict[str, float]]
+    step_rows: list[dict[str, float]]
+
+
+def _start(
+    preset: DistillPreset,
+    teacher: VanpModel,
+    fresh: VilamStudent,
+    run_dir: Path,
+    last: tuple[int, Path] | None,
+    total_steps: int,
+    dd: Dist,
+) -> _Run:
+    """A fresh run, or the one in the newest complete checkpoint (optimizer and schedule too)."""
+    if last is None:
+        student = fresh.to(dd.device)
+        optimizer, scheduler = _optimizer(student, preset, total_steps)
+        return _Run(student, optimizer, scheduler, 0, 0, math.inf, 0, [], [])
+    start_epoch, ckpt = last
+    try:
+        student = load_student(teacher, ckpt / "adapters").to(dd.device)
+    except ModelError as err:
+        raise TrainError(f"{ckpt}: cannot resume ({err})") from err
+    state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
+    step = int(state["step"])
+    best = math.inf if state["best"] is None else float(state["best"])
+    optimizer, scheduler = _optimizer(student, preset, total_steps)
+    where = {"map_location": dd.device, "weights_only": True}
+    optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", **where))
+    scheduler.load_state_dict(torch.load(ckpt / "scheduler.pt", **where))
+    log.info("resuming %s after epoch %d", run_dir, start_epoch)
+    history = read_rows(run_dir / "metrics.csv")[: start_epoch + 1]
+    step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
+    return _Run(
+        student,
+        optimizer,
+        scheduler,
+        start_epoch,
+        step,
+        best,
+        int(state["best_epoch"]),
+        history,
+        step_rows,
+    )
+
+
+class _StudentMaps(torch.nn.Module):
+    """The student's map from stage inputs, as a module DistributedDataParallel can wrap."""
+
+    def __init__(self, student: VilamStudent, start: int) -> None:
+        super().__init__()
+        self.student = student
+        self.start = start
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return maps_from_stage(self.student.model, x, self.start).select(self.student.cfg.attention)
+
+
+def _distill(
+    preset: DistillPreset,
+    teacher: VanpModel,
+    samples: DistillSamples,
+    run_dir: Path,
+    sources: list[str] | None,
+    resume: bool,
+    progress: bool,
+    on_epoch: EpochCallback | None,
+    provenance: dict[str, Any] | None,
+    dd: Dist,
+) -> DistillResult:
+    d = preset.distill
+    split = _split(preset, samples, sources)
     teacher = teacher.eval().requires_grad_(False)
     torch.manual_seed(d.seed)  # LoRA's A matrices are drawn at random (B = 0): reproducible runs
     fresh = VilamStudent(teacher, preset.student)
-    if not val_rec:
-        log.warning("no held-out recording: best-on-validation falls back to the training loss")
-    batch = min(d.batch_size, len(train_idx))
-    steps_per_epoch = math.ceil(len(train_idx) / batch)
+    batch = min(d.batch_size, len(split.train_idx))
+    steps_per_epoch = math.ceil(len(split.train_idx) / batch)
     total_steps = d.epochs * steps_per_epoch
 
-    last = latest_checkpoint(run_dir)
-    if last is not None and not resume:
-        raise TrainError(
-            f"{run_dir}: already holds checkpoints (epoch {last[0]}); resume it or choose another --out"
-        )
+    last = refuse_fresh_over(run_dir, resume)
     if last is not None:
         _check_resumable(run_dir, preset, fresh.base_fingerprint)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(preset, run_dir / "config.yaml")
-
-    prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen)
-    if last is not None:
-        start_epoch, ckpt = last
-        try:
-            student = load_student(teacher, ckpt / "adapters")
-        except ModelError as err:
-            raise TrainError(f"{ckpt}: cannot resume ({err})") from err
-        state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
-        step, best_epoch = int(state["step"]), int(state["best_epoch"])
-        best = math.inf if state["best"] is None else float(state["best"])
-        optimizer, scheduler = _optimizer(student, preset, total_steps)
-        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
-        scheduler.load_state_dict(torch.load(ckpt / "scheduler.pt", weights_only=True))
-        log.info("resuming %s after epoch %d", run_dir, start_epoch)
-    else:
-        student, start_epoch, step, best_epoch, best = fresh, 0, 0, 0, math.inf
-        optimizer, scheduler = _optimizer(student, preset, total_steps)
-    trainable = list(student.trainable_parameters().values())
-    history = _read_rows(run_dir / "metrics.csv")[: start_epoch + 1]
-    step_rows = [r for r in _read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
-    counts = {"train": len(train_idx), "validation": len(val_idx)}
+    if dd.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        dump_config(preset, run_dir / "config.yaml")
+    prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen).to(dd.device)
+    run = _start(preset, teacher, fresh, run_dir, last, total_steps, dd)
+    counts = {"train": len(split.train_idx), "validation": len(split.val_idx)}
     summary_base = {
         "teacher_fingerprint": fresh.base_fingerprint,
-        "train_recordings": [samples.recording_ids[k] for k in train_rec],
-        "validation_recordings": [samples.recording_ids[k] for k in val_rec],
+        "train_recordings": [samples.recording_ids[k] for k in split.train_rec],
+        "validation_recordings": [samples.recording_ids[k] for k in split.val_rec],
         "samples": counts,
         "data": samples.counts,
         "annotation_sources": [list(s) for s in samples.annotation_sources],
         **(provenance or {}),
     }
-    if start_epoch == 0:  # epoch 0: the untrained student (equal to the teacher's map)
-        row = _full_row({"epoch": 0.0, "step": 0.0, **validate(student, prep, val_idx, preset)})
-        history = [row]
-        if not val_rec:
-            best = math.inf
-        else:
-            best, best_epoch = row["val_loss"], 0
-        student.save_adapters(run_dir / "best")
+    if run.start_epoch == 0:  # epoch 0: the untrained student (equal to the teacher's map)
+        row = _full_row(
+            {"epoch": 0.0, "step": 0.0, **_validate_everywhere(run, prep, split, preset, dd)}
+        )
+        run.history = [row]
+        if split.val_rec:
+            run.best, run.best_epoch = row["val_loss"], 0
+        if dd.main:
+            run.student.save_adapters(run_dir / "best")
+    forward: torch.nn.Module | None = None
+    if dd.enabled:
+        from torch.nn.parallel import DistributedDataParallel
+
+        ids = [dd.device.index] if dd.device.type == "cuda" else None
+        forward = DistributedDataParallel(
+            _StudentMaps(run.student, prep.start),
+            device_ids=ids,
+            find_unused_parameters=True,  # a map kind that leaves the new head unused
+            broadcast_buffers=False,  # BatchNorm is frozen: nothing to keep in step
+        )
 
     with epoch_progress("distill", progress) as bar:
         task = bar.add_task(
             "distill",
-            total=(d.epochs - start_epoch) * steps_per_epoch if d.epochs > start_epoch else 0,
-            epoch=f"{start_epoch + 1}/{d.epochs}",
+            total=(d.epochs - run.start_epoch) * steps_per_epoch
+            if d.epochs > run.start_epoch
+            else 0,
+            epoch=f"{run.start_epoch + 1}/{d.epochs}",
             terms="",
         )
-        for epoch in range(start_epoch + 1, d.epochs + 1):
-            torch.manual_seed(d.seed * 1000 + epoch)  # dropout
-            order = train_idx[
-                np.random.default_rng(d.seed * 1000 + epoch).permutation(len(train_idx))
-            ]
-            student.train()
-            sums = dict.fromkeys(("train_loss", "train_teacher", "train_vlm"), 0.0)
-            for b in range(steps_per_epoch):
-                idx = torch.as_tensor(order[b * batch : (b + 1) * batch])
-                a = student_maps(student, prep, idx)
-                loss = distillation_loss(
-                    a,
-                    prep.a_pretrained[idx],
-                    prep.a_vlm[idx],
-                    d.lambda_vlm,
-                    d.similarity,
-                    ssim_sigma=d.ssim_sigma,
-                )
-                if not torch.isfinite(loss.total):
-                    raise TrainError(
-                        f"loss became {loss.total.item()} at epoch {epoch}, step {step + 1}"
-                    )
-                optimizer.zero_grad(set_to_none=True)
-                loss.total.backward()
-                if d.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(trainable, d.grad_clip)
-                lr = optimizer.param_groups[0]["lr"]
-                optimizer.step()
-                scheduler.step()
-                step += 1
-                terms = {
-                    "loss": loss.total.item(),
-                    "teacher": loss.teacher.item(),
-                    "vlm": loss.vlm.item(),
-                }
-                sums["train_loss"] += terms["loss"]
-                sums["train_teacher"] += terms["teacher"]
-                sums["train_vlm"] += terms["vlm"]
-                step_rows.append({"epoch": epoch, "step": step, "lr": lr, **terms})
+        for epoch in range(run.start_epoch + 1, d.epochs + 1):
+
+            def show(terms: dict[str, float], epoch: int = epoch) -> None:
                 bar.update(
                     task,
                     advance=1,
@@ -431,54 +490,143 @@ def _distill(
                     terms=f"loss {terms['loss']:.3f} = {1 - d.lambda_vlm:g}·teacher "
                     f"{terms['teacher']:.3f} + {d.lambda_vlm:g}·vlm {terms['vlm']:.3f}",
                 )
+
+            means = _train_epoch(
+                run, preset, prep, split.train_idx, batch, epoch, forward, dd, show
+            )
             row = _full_row(
                 {
                     "epoch": float(epoch),
-                    "step": float(step),
-                    "lr": optimizer.param_groups[0]["lr"],
-                    **{k: v / steps_per_epoch for k, v in sums.items()},
-                    **validate(student, prep, val_idx, preset),
+                    "step": float(run.step),
+                    "lr": run.optimizer.param_groups[0]["lr"],
+                    **means,
+                    **_validate_everywhere(run, prep, split, preset, dd),
                 }
             )
-            history.append(row)
-            score = row["val_loss"] if val_rec else row["train_loss"]
-            if score < best:
-                best, best_epoch = score, epoch
-                student.save_adapters(run_dir / "best")
-            _save_epoch(
-                run_dir,
-                student,
-                optimizer,
-                scheduler,
-                preset,
-                epoch,
-                step,
-                best,
-                best_epoch,
-                history,
-                step_rows,
-            )
+            run.history.append(row)
+            score = row["val_loss"] if split.val_rec else row["train_loss"]
+            if score < run.best:
+                run.best, run.best_epoch = score, epoch
+                if dd.main:
+                    run.student.save_adapters(run_dir / "best")
+            if dd.main:
+                _save_epoch(run_dir, run, preset, epoch)
+            dd.barrier()  # every rank sees the checkpoint complete before it goes on
             log.info(
                 "epoch %d/%d: %s", epoch, d.epochs, " ".join(f"{k}={v:.4g}" for k, v in row.items())
             )
             if on_epoch is not None:
                 on_epoch(epoch, row)
-    _write_history(run_dir, history, step_rows)
-    summary = {
-        **summary_base,
-        "best_epoch": best_epoch,
-        "best": _clean(history[best_epoch]) if best_epoch < len(history) else None,
-        "epochs": max(d.epochs, start_epoch),
-    }
-    atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=str))
+    return _finish(run_dir, run, preset, summary_base, counts, dd)
+
+
+def _train_epoch(
+    run: _Run,
+    preset: DistillPreset,
+    prep: Prepared,
+    train_idx: np.ndarray,
+    batch: int,
+    epoch: int,
+    forward: torch.nn.Module | None,
+    dd: Dist,
+    show: Callable[[dict[str, float]], None],
+) -> dict[str, float]:
+    """One epoch over the training samples (each rank its share of every batch); the mean
+    training loss terms over the epoch's steps."""
+    d = preset.distill
+    # dropout: rank 0 draws what one process would; the others their own streams
+    torch.manual_seed(d.seed * 1000 + epoch + 7919 * dd.rank)
+    order = train_idx[np.random.default_rng(d.seed * 1000 + epoch).permutation(len(train_idx))]
+    steps = math.ceil(len(train_idx) / batch)
+    trainable = list(run.student.trainable_parameters().values())
+    run.student.train()
+    sums = dict.fromkeys(("train_loss", "train_teacher", "train_vlm"), 0.0)
+    for b in range(steps):
+        whole = order[b * batch : (b + 1) * batch]
+        if forward is None:
+            idx = torch.as_tensor(whole)
+            a = student_maps(run.student, prep, idx)
+            weight = 1.0
+        else:
+            mine = dd.shard(whole)
+            # a rank left without samples still takes part in the gradient exchange, weight 0
+            idx = torch.as_tensor(mine if len(mine) else whole[:1])
+            a = forward(prep.batch_inputs(idx, run.student.cfg.use_history))
+            weight = len(mine) * dd.world / len(whole)
+        loss = distillation_loss(
+            a,
+            prep.a_pretrained[idx],
+            prep.a_vlm[idx],
+            d.lambda_vlm,
+            d.similarity,
+            ssim_sigma=d.ssim_sigma,
+        )
+        if not torch.isfinite(loss.total):
+            raise TrainError(
+                f"loss became {loss.total.item()} at epoch {epoch}, step {run.step + 1}"
+            )
+        run.optimizer.zero_grad(set_to_none=True)
+        # DDP averages the ranks' gradients: each rank's mean weighted by its share of the batch
+        # gives the gradient of the whole batch's mean
+        (loss.total if forward is None else loss.total * weight).backward()
+        if d.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(trainable, d.grad_clip)
+        lr = run.optimizer.param_groups[0]["lr"]
+        run.optimizer.step()
+        run.scheduler.step()
+        run.step += 1
+        parts = [loss.total.item(), loss.teacher.item(), loss.vlm.item()]
+        if forward is not None:  # the whole batch's means
+            parts = dd.sum([v * weight / dd.world for v in parts])
+        terms = {"loss": parts[0], "teacher": parts[1], "vlm": parts[2]}
+        sums["train_loss"] += terms["loss"]
+        sums["train_teacher"] += terms["teacher"]
+        sums["train_vlm"] += terms["vlm"]
+        run.step_rows.append({"epoch": epoch, "step": run.step, "lr": lr, **terms})
+        show(terms)
+    return {k: v / steps for k, v in sums.items()}
+
+
+def _validate_everywhere(
+    run: _Run, prep: Prepared, split: _Split, preset: DistillPreset, dd: Dist
+) -> dict[str, float]:
+    """`validate` on every rank (the same figures everywhere). Not on rank 0 alone: peft's LoRA
+    on attention re-registers the frozen projection weights when the mode changes, so ranks
+    with different eval/train histories list their parameters in different orders, which
+    DistributedDataParallel's first broadcast would pair wrongly."""
+    del dd  # (the figures are identical on every rank: same weights, same samples)
+    return validate(run.student, prep, split.val_idx, preset)
+
+
+def _finish(
+    run_dir: Path,
+    run: _Run,
+    preset: DistillPreset,
+    summary_base: dict[str, Any],
+    counts: dict[str, int],
+    dd: Dist,
+) -> DistillResult:
+    d = preset.distill
+    if dd.main:
+        _write_history(run_dir, run.history, run.step_rows)
+        summary = {
+            **summary_base,
+            "best_epoch": run.best_epoch,
+            "best": _clean(run.history[run.best_epoch])
+            if run.best_epoch < len(run.history)
+            else None,
+            "epochs": max(d.epochs, run.start_epoch),
+        }
+        atomic_write_text(run_dir / "summary.json", json.dumps(summary, indent=1, default=str))
+    dd.barrier()
     return DistillResult(
         run_dir,
         run_dir / "best",
-        best_epoch,
+        run.best_epoch,
         counts,
-        max(d.epochs, start_epoch),
-        start_epoch,
-        history,
+        max(d.epochs, run.start_epoch),
+        run.start_epoch,
+        run.history,
     )
 
 
@@ -498,47 +646,26 @@ def _write_history(
     def counters(rows: list[dict[str, float]]) -> list[dict[str, Any]]:
         return [{**r, "epoch": int(r["epoch"]), "step": int(r["step"])} for r in rows]
 
-    _write_csv(run_dir / "metrics.csv", counters(history), EPOCH_KEYS)
-    _write_csv(run_dir / "steps.csv", counters(step_rows), STEP_KEYS)
+    write_csv(run_dir / "metrics.csv", counters(history), EPOCH_KEYS)
+    write_csv(run_dir / "steps.csv", counters(step_rows), STEP_KEYS)
     clean = [_clean(r) for r in counters(history)]
     atomic_write_text(run_dir / "metrics.json", json.dumps({"epochs": clean}, indent=1))
 
 
-def _save_epoch(
-    run_dir: Path,
-    student: VilamStudent,
-    optimizer: torch.optim.Optimizer,
-    scheduler: torch.optim.lr_scheduler.LRScheduler,
-    preset: DistillPreset,
-    epoch: int,
-    step: int,
-    best: float,
-    best_epoch: int,
-    history: list[dict[str, float]],
-    step_rows: list[dict[str, float]],
-) -> None:
-    """Write the epoch checkpoint and curves; prune old checkpoints. The epoch directory
-    appears complete or not at all (written under a temporary name, then renamed)."""
-    _write_history(run_dir, history, step_rows)
-    ckpt = _epoch_dir(run_dir, epoch)
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
-    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    student.save_adapters(tmp / "adapters")
-    _atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
-    _atomic_torch_save(scheduler.state_dict(), tmp / "scheduler.pt")
-    state = {"epoch": epoch, "step": step, "best": best if math.isfinite(best) else None}
-    state["best_epoch"] = best_epoch
-    atomic_write_text(tmp / "state.json", json.dumps(state))
-    shutil.rmtree(ckpt, ignore_errors=True)
-    os.replace(tmp, ckpt)
-    done = sorted(
-        int(p.name.removeprefix("epoch-"))
-        for p in (run_dir / "checkpoints").iterdir()
-        if p.name.startswith("epoch-")
-    )
-    for old in done[: -preset.distill.keep_checkpoints]:
-        shutil.rmtree(_epoch_dir(run_dir, old), ignore_errors=True)
+def _save_epoch(run_dir: Path, run: _Run, preset: DistillPreset, epoch: int) -> None:
+    """Write the epoch checkpoint (adapters, optimizer, scheduler, state) and the curves; the
+    epoch directory appears complete or not at all; old checkpoints are pruned."""
+    _write_history(run_dir, run.history, run.step_rows)
+    best = run.best if math.isfinite(run.best) else None
+    state = {"epoch": epoch, "step": run.step, "best": best, "best_epoch": run.best_epoch}
+
+    def fill(tmp: Path) -> None:
+        run.student.save_adapters(tmp / "adapters")
+        atomic_torch_save(run.optimizer.state_dict(), tmp / "optimizer.pt")
+        atomic_torch_save(run.scheduler.state_dict(), tmp / "scheduler.pt")
+        atomic_write_text(tmp / "state.json", json.dumps(state))
+
+    write_epoch(run_dir, epoch, fill, preset.distill.keep_checkpoints)
 
 
 EXPORT_FILES = ("config.yaml", "metrics.csv", "metrics.json", "summary.json")

@@ -10,17 +10,11 @@ epoch, so a resumed run continues exactly as an uninterrupted one would.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import logging
-import os
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -28,17 +22,19 @@ import yaml
 
 from vilam_viz.config import atomic_write_text, dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
-from vilam_viz.models.checkpoint import (
-    default_file_mode,
-    load_checkpoint,
-    load_model,
-    save_checkpoint,
-)
+from vilam_viz.models.checkpoint import load_checkpoint, load_model, save_checkpoint
 from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.train.datasets import PretextSamples, RecordingFrames, augment
 from vilam_viz.train.progress import epoch_progress
+from vilam_viz.train.runs import (
+    atomic_torch_save,
+    read_rows,
+    refuse_fresh_over,
+    write_csv,
+    write_epoch,
+)
 from vilam_viz.train.vicreg import vicreg_loss
 
 log = logging.getLogger(__name__)
@@ -69,51 +65,6 @@ class PretrainResult:
     epochs_done: int
     resumed_from: int  # epoch the run continued after (0 = fresh)
     history: list[dict[str, float]] = field(default_factory=list)  # per-epoch means
-
-
-def _epoch_dir(run_dir: Path, epoch: int) -> Path:
-    return run_dir / "checkpoints" / f"epoch-{epoch:04d}"
-
-
-def latest_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
-    """(epoch, dir) of the newest complete epoch checkpoint in a run directory."""
-    root = run_dir / "checkpoints"
-    if not root.is_dir():
-        return None
-    done = []
-    for d in root.iterdir():
-        if d.is_dir() and d.name.startswith("epoch-") and (d / "state.json").is_file():
-            try:
-                done.append((int(d.name.removeprefix("epoch-")), d))
-            except ValueError:
-                continue
-    return max(done) if done else None
-
-
-def _write_csv(path: Path, rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> None:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(keys), extrasaction="ignore", lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write_text(path, buf.getvalue())
-
-
-def _read_rows(path: Path) -> list[dict[str, float]]:
-    if not path.is_file():
-        return []
-    with path.open(encoding="utf-8") as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
-def _atomic_torch_save(obj: Any, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.chmod(tmp, default_file_mode())
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def _check_resumable(run_dir: Path, preset: VanpPreset) -> None:
@@ -193,11 +144,7 @@ def pretrain(
     batch = min(p.batch_size, n)
     steps_per_epoch = n // batch
 
-    last = latest_checkpoint(run_dir)
-    if last is not None and not resume:
-        raise TrainError(
-            f"{run_dir}: already holds checkpoints (epoch {last[0]}); resume it or choose another --out"
-        )
+    last = refuse_fresh_over(run_dir, resume)
     if last is not None:
         _check_resumable(run_dir, preset)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -222,8 +169,8 @@ def pretrain(
         else:
             model = build_model(mcfg)
         optimizer = _make_optimizer(model, preset)
-    history = _read_rows(run_dir / "metrics.csv")[:start_epoch]
-    step_rows = [r for r in _read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
+    history = read_rows(run_dir / "metrics.csv")[:start_epoch]
+    step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
     trainable = [q for q in model.parameters() if q.requires_grad]
     warned = False
 
@@ -319,26 +266,18 @@ def _save_epoch(
 ) -> None:
     """Write the epoch checkpoint, curves and latest model; prune old checkpoints."""
     keys = ("epoch", "step", *METRIC_KEYS)
-    _write_csv(run_dir / "metrics.csv", history, keys)
-    _write_csv(run_dir / "steps.csv", step_rows, keys)
+    write_csv(run_dir / "metrics.csv", history, keys)
+    write_csv(run_dir / "steps.csv", step_rows, keys)
     atomic_write_text(run_dir / "metrics.json", json.dumps({"epochs": history}, indent=1))
-    ckpt = _epoch_dir(run_dir, epoch)
-    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
     meta = {"epoch": str(epoch), "step": str(step), "source": "vilam-viz pretrain"}
-    save_checkpoint(model, tmp, preset=preset, metadata=meta)
-    _atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
-    atomic_write_text(tmp / "state.json", json.dumps({"epoch": epoch, "step": step}))
-    shutil.rmtree(ckpt, ignore_errors=True)
-    os.replace(tmp, ckpt)  # the epoch appears complete or not at all
+
+    def fill(tmp: Path) -> None:
+        save_checkpoint(model, tmp, preset=preset, metadata=meta)
+        atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
+        atomic_write_text(tmp / "state.json", json.dumps({"epoch": epoch, "step": step}))
+
+    write_epoch(run_dir, epoch, fill, preset.pretrain.keep_checkpoints)
     save_checkpoint(model, run_dir / "model", preset=preset, metadata=meta)
-    done = sorted(
-        int(d.name.removeprefix("epoch-"))
-        for d in (run_dir / "checkpoints").iterdir()
-        if d.name.startswith("epoch-")
-    )
-    for old in done[: -preset.pretrain.keep_checkpoints]:
-        shutil.rmtree(_epoch_dir(run_dir, old), ignore_errors=True)
 
 
 def export_model(model_dir: Path, out_dir: Path, *, half: bool = False) -> Path:
