@@ -124,6 +124,31 @@ def check_state_dict(
         raise ModelError(f"{source}: unexpected key {unexpected[0]}{more}")
 
 
+def vanp_state_for_check(
+    data: Mapping[str, Any], own: Mapping[str, torch.Tensor], source: str
+) -> dict[str, torch.Tensor]:
+    """A VANP `.pth`'s groups as one state dict in the model's key space (its `fc.*` classifier
+    dropped), shape-checked against `own`; ModelError naming the first mismatch."""
+    if "visual_encoder" not in data:
+        raise ModelError(
+            f"{source}: no 'visual_encoder' state dict; top-level keys are {sorted(data)[:12]!r}"
+        )
+    merged: dict[str, torch.Tensor] = {}
+    expected: dict[str, torch.Tensor] = {}
+    for group in VANP_GROUPS:
+        sd = data.get(group)
+        if sd is None:
+            continue
+        if not isinstance(sd, Mapping):
+            raise ModelError(f"{source}: {group!r} is a {type(sd).__name__}, not a state dict")
+        for k, v in sd.items():
+            if not (group == "visual_encoder" and k.startswith("fc.")):
+                merged[f"{group}.{k}"] = v
+        expected.update({k: v for k, v in own.items() if k.startswith(group + ".")})
+    check_state_dict(expected, merged, source)
+    return merged
+
+
 def load_vanp_checkpoint(
     path: Path, config: VanpConfig | None = None
 ) -> tuple[VanpModel, LoadReport]:

@@ -110,8 +110,48 @@ class ModelsSource(Protocol):
     use_cache: bool
 
 
+def teacher_presets() -> list[Path]:
+    """The teacher architectures a VANP `.pth` is matched against (configs/models/vanp_*.yaml)."""
+    from vilam_viz.config import CONFIGS_DIR
+
+    return sorted((CONFIGS_DIR / "models").glob("vanp_*.yaml"))
+
+
+def infer_vanp_preset(ckpt: Path, configured: Path) -> tuple[VanpPreset, Path]:
+    """The preset whose network has a VANP `.pth`'s shapes: the configured one if it fits, else
+    the first of `teacher_presets()` that does; a ModelError naming the mismatch otherwise."""
+    import torch
+
+    from vilam_viz.models.checkpoint import read_pth, vanp_state_for_check
+
+    data = read_pth(ckpt)
+    candidates = [configured] + [p for p in teacher_presets() if p.resolve() != configured.resolve()]
+    first_error = ""
+    for path in candidates:
+        preset = load_preset(preset=path)
+        try:
+            with torch.device("meta"):  # shapes only: nothing is allocated or initialised
+                own = VanpModel(preset.model).state_dict()
+        except Exception:  # a model that cannot be built on the meta device: build it for real
+            own = VanpModel(preset.model).state_dict()
+        try:
+            vanp_state_for_check(data, own, str(ckpt))
+            return preset, path
+        except ModelError as err:
+            first_error = first_error or str(err)
+    names = ", ".join(p.name for p in candidates)
+    raise ModelError(
+        f"{first_error}; none of the teacher presets ({names}) has this checkpoint's shapes: "
+        "write a preset of its architecture (configs/models/vanp_paper.yaml is VANP's) and pass "
+        "--set models.teacher.preset=THAT.yaml"
+    )
+
+
 def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
-    """The teacher a spec names, and a note saying what it is (a random one is a stand-in)."""
+    """The teacher a spec names, and a note saying what it is (a random one is a stand-in).
+
+    A VANP `.pth` carries no config: its architecture is the preset whose shapes it has
+    (`infer_vanp_preset`), which need not be the run's configured preset."""
     ckpt = resolve_path(spec.checkpoint)
     preset_path = resolve_path(spec.preset)
     assert preset_path is not None
@@ -124,9 +164,14 @@ def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
     if not ckpt.exists():
         raise ModelError(f"{ckpt}: teacher checkpoint not found")
     foreign = ckpt.suffix in (".pth", ".pt", ".ckpt")
+    arch = ""
+    if foreign:
+        preset, used = infer_vanp_preset(ckpt, preset_path)
+        if used.resolve() != preset_path.resolve():
+            arch = f"; architecture {used.name}, inferred from the checkpoint's shapes"
     model, report = load_teacher(ckpt, preset.model if foreign else None)
     if foreign or report.initialised:  # what a VANP file lacked matters; say it in full
-        return model, f"teacher: {report.summary()}"
+        return model, f"teacher: {report.summary()}{arch}"
     epoch = next((x for x in report.loaded if x.startswith("epoch")), "")
     return model, f"teacher: {ckpt} ({report.kind}{', ' + epoch if epoch else ''})"
 
@@ -174,7 +219,14 @@ def build_attention(
     for name in students:
         if name not in cfg.students:
             raise ModelError(f"no student {name!r} in models.students ({sorted(cfg.students)})")
-        models[name], note = load_student_spec(name, cfg.students[name], teacher)
+        try:
+            models[name], note = load_student_spec(name, cfg.students[name], teacher)
+        except (ModelError, RuntimeError, ValueError, KeyError) as err:
+            # a student made for another teacher (e.g. the small sample ones beside a real VANP
+            # .pth): left out with a note, and so are the methods using its map
+            why = str(err).splitlines()[0][:200] if str(err) else type(err).__name__
+            notes.append(f"{name}: LEFT OUT, it does not fit this teacher ({why})")
+            continue
         kinds[name] = cfg.students[name].map
         notes.append(note)
     if not include_teacher and students:
