@@ -9,7 +9,8 @@ student:
   backbone_targets: ["layer4.*"]        # the last stage, where the map is read
   transformer_targets: ["layers.*.self_attn", "layers.*.linear1", "layers.*.linear2"]
   train_map_head: true                  # the history-conditioned channel weights (new head)
-  attention: history                    # A_vilam = layer4 channel mean weighted by the history CLS
+  attention: motion                     # A_vilam = the history map + the newest frame's locations
+                                        # attending to every history frame's locations (MotionHead)
   use_history: false                    # the ablation: the newest frame only (repeated n times)
 distill:
   lambda_vlm: 0.5

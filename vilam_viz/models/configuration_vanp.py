@@ -108,9 +108,9 @@ class VanpConfig(StrictModel):
     history: HistoryEncoderConfig = Field(default_factory=HistoryEncoderConfig)
     action: ActionEncoderConfig = Field(default_factory=ActionEncoderConfig)
     projector: ProjectorConfig = Field(default_factory=ProjectorConfig)
-    attention: Literal["vanp", "history"] = Field(
+    attention: Literal["vanp", "history", "motion"] = Field(
         "vanp",
-        description="Default map: 'vanp' = channel mean of layer4's output for the newest frame; 'history' = the same features weighted by channels from the history CLS.",
+        description="Default map: 'vanp' = channel mean of layer4's output for the newest frame; 'history' = the same features weighted by channels from the history CLS; 'motion' = 'history' plus a residual from the newest frame's locations attending to all history frames' locations (students).",
     )
     inference: InferenceConfig = Field(default_factory=InferenceConfig)
     use_history: bool = Field(
@@ -160,7 +160,7 @@ class StudentConfig(StrictModel):
         True,
         description="Also train the history-conditioned map's channel-weight head (the student's new head).",
     )
-    attention: Literal["vanp", "history"] | None = Field(
+    attention: Literal["vanp", "history", "motion"] | None = Field(
         None,
         description="The student's default map (model.attention of the student); None = the teacher's.",
     )

@@ -4,7 +4,8 @@ Follows github.com/mhnazeri/VANP `model/pretext_model.py` and `model/autoencoder
 names equal the keys of VANP's checkpoints (`visual_encoder`, `img_compressor`,
 `transformer_encoder`, `action_encoder`, `action_compressor`) so its `.pth` state dicts load
 unchanged. Additions: `map_head` (history-conditioned channel weights, zero-initialised so the
-history map starts equal to VANP's map) and normalisation buffers.
+history map starts equal to VANP's map), `motion_head` (the student's spatial history path,
+only for `attention: motion`) and normalisation buffers.
 
 Inputs are RGB float images in [0, 1], (B, 3, H, W) at `config.image_size`; the model applies
 the ImageNet normalisation VANP's dataloader applies.
@@ -155,6 +156,38 @@ class Projector(nn.Module):
         return self.layer3(self.layer2(self.layer1(x)))
 
 
+class MotionHead(nn.Module):
+    """The student's spatial history path: each layer4 location of the newest frame attends to
+    every location of the n history frames (learned frame and location embeddings), and a
+    zero-initialised linear read-out adds one value per location to the history map, so motion
+    between frames can shape the map (the pooled CLS alone could not: cos 0.9999 between maps
+    from the real history and from the current frame repeated)."""
+
+    def __init__(self, channels: int, obs_len: int, locations: int, dim: int = 32) -> None:
+        super().__init__()
+        self.dim = dim
+        self.q = nn.Linear(channels, dim)
+        self.k = nn.Linear(channels, dim)
+        self.v = nn.Linear(channels, dim)
+        self.frame_pos = nn.Parameter(0.02 * torch.randn(obs_len, dim))
+        self.loc_pos = nn.Parameter(0.02 * torch.randn(locations, dim))
+        self.out = nn.Sequential(nn.Linear(2 * dim, dim), nn.GELU(), nn.Linear(dim, 1))
+        nn.init.zeros_(self.out[2].weight)  # the map starts equal to the history map
+        nn.init.zeros_(self.out[2].bias)
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:
+        """(B, n, C, h, w) layer4 features of the history, oldest first -> (B, h, w) residual."""
+        b, h, w = feats.shape[0], feats.shape[3], feats.shape[4]
+        tok = feats.flatten(3).transpose(2, 3)  # (B, n, hw, C)
+        pos = self.frame_pos[None, :, None] + self.loc_pos[None, None]  # (1, n, hw, d)
+        k = (self.k(tok) + pos).flatten(1, 2)  # (B, n*hw, d)
+        v = (self.v(tok) + pos).flatten(1, 2)  # (B, n*hw, d)
+        q = self.q(tok[:, -1]) + self.loc_pos[None]  # (B, hw, d) the newest frame
+        att = torch.softmax(q @ k.transpose(1, 2) / self.dim**0.5, dim=-1)  # (B, hw, n*hw)
+        ctx = att @ v  # (B, hw, d)
+        return self.out(torch.cat([ctx, ctx - v[:, -h * w :]], dim=-1)).view(b, h, w)
+
+
 @dataclass(frozen=True)
 class AttentionMaps:
     """Maps for the newest frame of each sequence, float32 (B, h, w) in [0, 1], and the CLS."""
@@ -162,13 +195,18 @@ class AttentionMaps:
     vanp: torch.Tensor
     history: torch.Tensor
     cls: torch.Tensor  # (B, feature_size) history embedding
+    motion: torch.Tensor | None = None  # the spatial-history map (students with a MotionHead)
 
     def select(self, kind: str) -> torch.Tensor:
         if kind == "vanp":
             return self.vanp
         if kind == "history":
             return self.history
-        raise ModelError(f"unknown attention map {kind!r}; choose 'vanp' or 'history'")
+        if kind == "motion":
+            if self.motion is None:
+                raise ModelError("this model has no motion head (attention: motion students only)")
+            return self.motion
+        raise ModelError(f"unknown attention map {kind!r}; choose 'vanp', 'history' or 'motion'")
 
 
 @dataclass(frozen=True)
@@ -226,6 +264,9 @@ class VanpModel(nn.Module):
                 self.map_head.weight
             )  # 2·sigmoid(0) = 1: every channel weight starts at 1
             nn.init.zeros_(self.map_head.bias)
+            self.motion_head: MotionHead | None = None
+            if config.attention == "motion":  # a saved motion student (merged) carries its head
+                self.add_motion_head()
         finally:
             torch.random.set_rng_state(gen_state)
         mean = torch.tensor(config.mean, dtype=torch.float32).view(1, 3, 1, 1)
@@ -279,16 +320,46 @@ class VanpModel(nn.Module):
         """Channel mean of layer4's output weighted by `channel_weights(cls)`: (B, h, w) float32."""
         return normalize_maps(channel_mean_map(features, self.channel_weights(cls)))
 
+    def add_motion_head(self, dim: int = 32) -> MotionHead:
+        """Attach a (zero-output) MotionHead, seeded by `cfg.seed`, for the 'motion' map."""
+        h, w = native_map_size(self.cfg)
+        gen_state = torch.random.get_rng_state()
+        torch.manual_seed(self.cfg.seed + 1)
+        try:
+            self.motion_head = MotionHead(self.feature_channels, self.cfg.obs_len, h * w, dim)
+        finally:
+            torch.random.set_rng_state(gen_state)
+        return self.motion_head
+
+    def motion_map(self, history_feats: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+        """History map of the newest frame plus the MotionHead's residual over all n frames'
+        features (B, n, C, h, w), min-max normalised: (B, h, w) float32."""
+        if self.motion_head is None:
+            raise ModelError("this model has no motion head (attention: motion students only)")
+        newest = history_feats[:, -1]
+        base = channel_mean_map(newest, self.channel_weights(cls)).float()
+        return normalize_maps(base + self.motion_head(history_feats))
+
+    def maps_from_features(self, feats: torch.Tensor) -> AttentionMaps:
+        """Maps from layer4 features (B, m, C, h, w) of the history (m = obs_len) or of the newest
+        frame only (m = 1, the ablation: its embedding and features repeated n times)."""
+        b, m = feats.shape[:2]
+        n = self.cfg.obs_len
+        emb = self.embed(feats.flatten(0, 1)).view(b, m, -1).expand(b, n, -1)  # (B, n, d)
+        cls = self.encode_history(emb)
+        newest = feats[:, -1]  # (B, C, h, w)
+        motion = None
+        if self.motion_head is not None:
+            motion = self.motion_map(feats.expand(b, n, *feats.shape[2:]), cls)
+        return AttentionMaps(self.vanp_map(newest), self.history_map(newest, cls), cls, motion)
+
     def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
         """(B, n, 3, H, W) image histories, oldest first -> maps of the newest frame and the CLS."""
-        b, n = frames.shape[:2]
+        b = frames.shape[0]
         if not self.cfg.use_history:  # the ablation: only the newest frame, repeated n times
             frames = frames[:, -1:]
-        feats = self.frame_features(frames.flatten(0, 1))  # (B*n, C, h, w) or (B, C, h, w)
-        emb = self.embed(feats).view(b, frames.shape[1], -1).expand(b, n, -1)  # (B, n, d)
-        cls = self.encode_history(emb)
-        newest = feats.view(b, frames.shape[1], *feats.shape[1:])[:, -1]  # (B, C, h, w)
-        return AttentionMaps(self.vanp_map(newest), self.history_map(newest, cls), cls)
+        feats = self.frame_features(frames.flatten(0, 1))  # (B*m, C, h, w)
+        return self.maps_from_features(feats.view(b, frames.shape[1], *feats.shape[1:]))
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, n, 3, H, W) -> the configured default map (B, h, w)."""

@@ -88,7 +88,8 @@ def fingerprint(model: nn.Module) -> str:
 
 
 class VilamStudent(nn.Module):
-    """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured) train."""
+    """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, and the
+    `motion_head` of an `attention: motion` student) train."""
 
     def __init__(self, teacher: VanpModel, config: StudentConfig | None = None) -> None:
         super().__init__()
@@ -106,6 +107,11 @@ class VilamStudent(nn.Module):
         }
         if overrides:  # the student's own map kind / history mode (its weights stay the teacher's)
             base.cfg = base.cfg.model_copy(update=overrides)
+        new_heads = ["map_head"] if self.student_config.train_map_head else []
+        if base.cfg.attention == "motion":  # the spatial history path: a new head, trained whole
+            if base.motion_head is None:
+                base.add_motion_head()
+            new_heads.append("motion_head")
         targets = lora_target_names(base, self.student_config)
         lora = LoraConfig(
             r=self.student_config.rank,
@@ -113,7 +119,7 @@ class VilamStudent(nn.Module):
             lora_dropout=self.student_config.dropout,
             # a full-match regex: a plain name list would also match by suffix (action_encoder)
             target_modules="^(" + "|".join(re.escape(n) for n in targets) + ")$",
-            modules_to_save=["map_head"] if self.student_config.train_map_head else None,
+            modules_to_save=new_heads or None,
             init_lora_weights=True,
         )
         self.peft: PeftModel = get_peft_model(base, lora)

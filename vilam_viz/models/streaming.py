@@ -63,6 +63,7 @@ class StreamResult:
 class _RecordingCache:
     stamps: list[int] = field(default_factory=list)
     embeddings: dict[str, list[torch.Tensor]] = field(default_factory=dict)
+    features: dict[str, list[torch.Tensor]] = field(default_factory=dict)  # motion models only
     images: list[torch.Tensor] = field(default_factory=list)  # only without the feature cache
 
 
@@ -211,7 +212,10 @@ class StreamingAttention:
             log.debug("recording %r went back in time; history cache reset", recording_id)
             cache = None
         if cache is None:
-            cache = _RecordingCache(embeddings={n: [] for n in self.models})
+            cache = _RecordingCache(
+                embeddings={n: [] for n in self.models},
+                features={n: [] for n, m in self.models.items() if m.motion_head is not None},
+            )
             self._caches[recording_id] = cache
             while len(self._caches) > self.max_recordings:
                 self._caches.popitem(last=False)
@@ -227,12 +231,14 @@ class StreamingAttention:
         if drop:
             del cache.stamps[:drop]
             del cache.images[: min(drop, len(cache.images))]
-            for embs in cache.embeddings.values():
+            for embs in [*cache.embeddings.values(), *cache.features.values()]:
                 del embs[:drop]
 
     def _features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """layer4 features per model for a batch, running the shared stages once."""
         names = list(self.models)
+        if self._backbone is not None:
+            return {n: f.to(self._dtype) for n, f in zip(names, self._backbone(x), strict=True)}
         first = self.models[names[0]]
         k = self.shared_units
         shared = _run_units(first.visual_encoder, first.normalize(x), 0, k)
@@ -262,6 +268,8 @@ class StreamingAttention:
                 feats = self._features(x)  # the one backbone pass this frame costs
                 for n, f in feats.items():
                     cache.embeddings[n].append(self.models[n].embed(f)[0])
+                    if n in cache.features:  # a motion map needs every history frame's features
+                        cache.features[n].append(f[0])
             else:
                 cache.images.append(x[0])
             self._prune(cache, now)
@@ -283,8 +291,19 @@ class StreamingAttention:
                 cls = model.encode_history(hist)
                 vanp = model.vanp_map(feats[n])[0].numpy()
                 hmap = model.history_map(feats[n], cls)[0].numpy()
+                main = hmap if model.cfg.attention == "history" else vanp
+                if model.motion_head is not None:
+                    if not model.cfg.use_history:
+                        spatial = feats[n][:, None].expand(1, cfg.obs_len, *feats[n].shape[1:])
+                    elif self.use_cache:
+                        spatial = torch.stack([cache.features[n][i] for i in sel])[None]
+                    else:
+                        spatial = hist_feats[n][None]  # (1, n, C, h, w)
+                    motion = model.motion_map(spatial, cls)[0].numpy()
+                    if model.cfg.attention == "motion":
+                        main = motion
                 out[n] = StreamResult(
-                    map=hmap if model.cfg.attention == "history" else vanp,
+                    map=main,
                     vanp_map=vanp,
                     history_map=hmap,
                     history_stamps_ns=tuple(cache.stamps[i] for i in sel),

@@ -1,0 +1,109 @@
+"""The student's spatial history path (`attention: motion`): starts as the history map, can depend
+on motion, streams like the batch path, saves and merges."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from vilam_viz.models.checkpoint import load_checkpoint
+from vilam_viz.models.configuration_vanp import StudentConfig
+from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.models.modeling_vilam import VilamStudent, load_student
+from vilam_viz.models.preprocess import prepare
+from vilam_viz.models.streaming import StreamingAttention
+
+
+def _teacher(cfg) -> VanpModel:
+    return VanpModel(cfg.model_copy(update={"seed": 5})).eval()
+
+
+def _student(cfg, **over: object) -> VilamStudent:
+    sc = StudentConfig(
+        rank=2, alpha=4.0, dropout=0.0, backbone_targets=["layer4.*"], attention="motion", **over
+    )
+    return VilamStudent(_teacher(cfg), sc).eval()
+
+
+def _frames(cfg, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(2, cfg.obs_len, 3, *cfg.image_size, generator=g)
+
+
+def _perturb(student: VilamStudent, seed: int = 0) -> None:
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in student.trainable_parameters().values():
+            p.add_(torch.randn(p.shape, generator=g) * 0.3)
+
+
+def test_motion_map_starts_as_the_history_map_and_its_head_trains(tiny_config) -> None:
+    student = _student(tiny_config)
+    with torch.no_grad():
+        maps = student.attention_maps(_frames(tiny_config))
+    assert maps.motion is not None
+    assert torch.equal(maps.motion, maps.history)  # zero-initialised read-out
+    assert torch.equal(student(_frames(tiny_config)), maps.motion)  # the student's default map
+    trainable = student.trainable_parameters()
+    assert any("motion_head" in n for n in trainable)
+    assert all(
+        ".lora_" in n or "map_head.modules_to_save" in n or "motion_head.modules_to_save" in n
+        for n in trainable
+    )
+
+
+def test_trained_motion_map_depends_on_the_history(tiny_config) -> None:
+    student = _student(tiny_config)
+    _perturb(student, seed=1)
+    frames = _frames(tiny_config, seed=2)
+    repeated = frames[:, -1:].expand_as(frames)  # the current frame n times
+    with torch.no_grad():
+        real, still = student.attention_maps(frames), student.attention_maps(repeated)
+    assert real.motion is not None and still.motion is not None
+    assert (real.motion - still.motion).abs().max() > 1e-3
+    # the no-history ablation of the same student sees only the newest frame
+    ablation = _student(tiny_config, use_history=False)
+    ablation.load_state_dict(student.state_dict())
+    with torch.no_grad():
+        a_real, a_still = ablation.attention_maps(frames), ablation.attention_maps(repeated)
+    assert a_real.motion is not None and a_still.motion is not None
+    assert torch.equal(a_real.motion, a_still.motion)
+
+
+def test_stream_equals_batch_for_a_motion_student(tiny_config) -> None:
+    student = _student(tiny_config)
+    _perturb(student, seed=3)
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 256, (120, 160, 3), dtype=np.uint8) for _ in range(20)]
+    stamps = [10**9 + round(i * 1e9 / 15) for i in range(20)]
+    cached = StreamingAttention(student)
+    plain = StreamingAttention(student, use_cache=False)
+    for img, t in zip(images, stamps, strict=True):
+        a = cached.step(img, t, "r")["model"]
+        b = plain.step(img, t, "r")["model"]
+    np.testing.assert_allclose(a.map, b.map, rtol=1e-5, atol=1e-6)
+    used = [stamps.index(t) for t in a.history_stamps_ns]
+    frames = torch.cat([prepare(images[i], tiny_config.image_size) for i in used])[None]
+    with torch.no_grad():
+        want = student.attention_maps(frames)
+    assert want.motion is not None
+    np.testing.assert_allclose(a.map, want.motion[0].numpy(), rtol=1e-4, atol=1e-5)
+    assert not np.allclose(a.map, a.history_map)  # the stream serves the motion map
+
+
+def test_motion_student_saves_and_merges(tmp_path, tiny_config) -> None:
+    student = _student(tiny_config)
+    _perturb(student, seed=4)
+    frames = _frames(tiny_config, seed=5)
+    with torch.no_grad():
+        want = student.attention_maps(frames).motion
+    teacher = _teacher(tiny_config)
+    again = load_student(teacher, student.save_adapters(tmp_path / "a")).eval()
+    with torch.no_grad():
+        got = again.attention_maps(frames).motion
+    assert want is not None and got is not None and torch.equal(got, want)
+    plain, _ = load_checkpoint(student.save_merged(tmp_path / "m"))
+    with torch.no_grad():
+        merged = plain.attention_maps(frames).motion
+    assert merged is not None
+    torch.testing.assert_close(merged, want, rtol=1e-4, atol=1e-5)
