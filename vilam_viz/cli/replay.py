@@ -57,7 +57,7 @@ def apply_options(
     return validate_config(ReplayConfig, data, "command-line options")
 
 
-def run_with_progress(recording: Path, cfg: ReplayConfig, out: Path) -> RunSummary:
+def run_with_progress(recording: Path | list[Path], cfg: ReplayConfig, out: Path) -> RunSummary:
     """`replay_recording` with a rich progress bar (frames, frames/s) on stderr."""
     import time
 
@@ -135,8 +135,12 @@ def report(summary: RunSummary, out: Path) -> None:
 
 @app.command("replay")
 def replay_cmd(
-    recording: Annotated[
-        Path, typer.Argument(help="Recording (.bag, rosbag2 folder, .mcap, .db3).")
+    recordings: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Recording (.bag, rosbag2 folder, .mcap, .db3); several .bag files are the "
+            "parts of one split recording, merged by time into one run."
+        ),
     ],
     out: Annotated[
         Path | None,
@@ -176,15 +180,18 @@ def replay_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Replay RECORDING: per frame the teacher map, the VLM target, the student map(s), a plan
-    per method and the metrics against the human; writes replay.rrd, metrics.json, config.yaml.
+    """Replay RECORDING (one, or the parts of a split one): per frame the teacher map, the VLM
+    target, the student map(s), a plan per method and the metrics against the human; writes
+    replay.rrd, metrics.json, config.yaml, and states what the recording had, what was derived
+    and what could not be computed (the inputs statement).
 
     Ctrl-C stops early and keeps everything replayed so far (valid .rrd, metrics.json).
     """
-    from vilam_viz.config import load_config
+    from vilam_viz.recording.options import load_with_recording
     from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
 
-    cfg = load_config(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
+    # a recording YAML (configs/recording/X.yaml) is read as the `recording:` section
+    cfg = load_with_recording(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
     cfg = apply_options(
         cfg,
         variants=variants,
@@ -195,7 +202,8 @@ def replay_cmd(
         max_frames=max_frames,
         no_rrd=no_rrd,
     )
-    out = out or Path("runs") / recording.name.split(".")[0]
+    recording: Path | list[Path] = recordings[0] if len(recordings) == 1 else list(recordings)
+    out = out or Path("runs") / recordings[0].name.split(".")[0]
     summary = run_with_progress(recording, cfg, out)
     report(summary, out)
     if summary.status == "interrupted":

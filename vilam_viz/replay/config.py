@@ -235,10 +235,12 @@ class MethodsConfig(StrictModel):
 class GoalConfig(StrictModel):
     """The goal the planners steer to at each frame (robot frame)."""
 
-    source: Literal["auto", "recorded", "future"] = Field(
+    source: Literal["auto", "recorded", "future", "final"] = Field(
         "auto",
         description="'recorded': the recording's goal topic; 'future': where the recorded robot "
-        "was `future_s` later (for recordings without a goal); 'auto': recorded when present",
+        "was `future_s` later (for recordings without a goal); 'final': where the recording's "
+        "odometry ends; 'auto': recorded when present, else 'future'. The run's inputs "
+        "statement says which was used",
     )
     future_s: float = Field(5.0, gt=0, description="look-ahead of the 'future' goal, s")
     fallback_distance: float = Field(

@@ -16,6 +16,7 @@ import numpy as np
 
 from vilam_viz.errors import ReplayError
 from vilam_viz.metrics import human_future_path
+from vilam_viz.planning import goal_in_robot_frame
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.observation import Observation, recorded_goal
@@ -24,6 +25,7 @@ from vilam_viz.replay.results import RunRecorder
 from vilam_viz.replay.sinks import ResultSink
 from vilam_viz.replay.stack import MethodStack
 from vilam_viz.replay.step import StepSettings, step_frame
+from vilam_viz.types import Pose2D
 
 __all__ = ["Lookahead", "ReplayEngine", "agreement_pairs", "require_frames", "run_replay"]
 
@@ -97,9 +99,12 @@ def agreement_pairs(cfg: ReplayConfig, maps: Sequence[str]) -> list[tuple[str, s
 class ReplayEngine:
     """Turns a Frame stream into FrameResults: goal, maps, plans and per-frame metrics."""
 
-    def __init__(self, cfg: ReplayConfig, stack: MethodStack) -> None:
+    def __init__(
+        self, cfg: ReplayConfig, stack: MethodStack, final_pose: Pose2D | None = None
+    ) -> None:
         self.cfg = cfg
         self.stack = stack
+        self.final_pose = final_pose  # where the recording's odometry ends (goal.source final)
         self.pairs = agreement_pairs(cfg, stack.map_keys)
         horizon = max((p.config.horizon_s for p, _ in stack.planners.values()), default=0.0)
         if cfg.goal.source != "recorded":
@@ -120,6 +125,9 @@ class ReplayEngine:
 
     def _goal(self, ahead: Ahead) -> tuple[np.ndarray, str]:
         frame, g = ahead.frame, self.cfg.goal
+        if g.source == "final" and self.final_pose is not None and frame.pose is not None:
+            f = self.final_pose
+            return goal_in_robot_frame((f.x, f.y), frame.pose), "final"
         if g.source in ("auto", "recorded"):
             rec = recorded_goal(frame)
             if rec is not None:

@@ -103,8 +103,12 @@ def metrics_rows(metrics: dict[str, Any]) -> list[dict[str, Any]]:
     """One row per method: mean |Δv|, |Δω|, Fréchet (mean and median), admissible share (%)."""
     s = metrics["summary"]
     rows = []
+    # without a LiDAR the collision check is off: an 'admissible' share would read as a result
+    no_lidar = any(
+        x.get("role") == "scan" and x.get("status") == "absent" for x in metrics.get("inputs", [])
+    )
     for m in metrics.get("methods", []):
-        adm = _mean(s, f"{m}/admissible")
+        adm = None if no_lidar else _mean(s, f"{m}/admissible")
         rows.append(
             {
                 "method": m,

@@ -271,6 +271,7 @@ class RunRecorder:
             "recording": None if info is None else info.recording,
             "recording_id": None if info is None else info.recording_id,
             "frames": result.frames,
+            "inputs": [] if info is None else [dict(x) for x in info.inputs],
             "duration_s": result.duration_s,
             "wall_s": result.wall_s,
             "frames_per_s": result.fps,
