@@ -77,9 +77,9 @@ class RunInfo:
     vlm_source: str
     has_ground_truth: bool
     config: StrictModel  # the run's resolved config (a ReplayConfig, or an EvaluateConfig)
-
     # the inputs statement: per role found / derived / assumed / absent, with what it costs
     inputs: Sequence[Mapping[str, Any]] = ()
+
 
 @dataclass
 class RunSummary:

@@ -116,11 +116,11 @@ class MethodStack:
             attention, kinds, notes = build_attention(
                 models, students, include_teacher=not needed_maps_only or TEACHER_MAP in keys
             )
-        source = vlm_source or vlm.source
             left = [m for m in run if methods.specs[m].map in set(students) - set(kinds)]
             if left:  # their student was left out (made for another teacher): so are they
                 run = [m for m in run if m not in left]
                 notes.append(f"methods left out with their student: {', '.join(left)}")
+        source = vlm_source or vlm.source
         provider = None
         if source == "auto":
             raise ReplayError("vlm.source 'auto' must be resolved before building the stack")
