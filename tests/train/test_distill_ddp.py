@@ -86,3 +86,35 @@ def test_two_gloo_ranks_equal_one_process_and_resume_exactly(tmp_path: Path) -> 
     _close(_adapters(part, 2), _adapters(two, 2), atol=1e-6)
     for a, b in zip(_steps(part), s2, strict=True):
         assert a["step"] == b["step"] and a["loss"] == pytest.approx(b["loss"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_pretraining_on_two_gloo_ranks_writes_once_and_resumes(tmp_path: Path) -> None:
+    """VANP pretraining under torchrun (VICReg over the gathered batch): rank 0 alone writes
+    the run, and a run stopped after epoch 1 resumes to the uninterrupted one."""
+    script = SCRIPT.with_name("ddp_pretrain.py")
+    launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2"]
+
+    def run(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [*launcher, str(script), str(out), *extra],
+            cwd=ROOT, capture_output=True, text=True, timeout=300, env=ENV,
+        )  # fmt: skip
+
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    p = run(whole)
+    assert p.returncode == 0, p.stderr
+    steps = _steps(whole)
+    assert [int(r["epoch"]) for r in steps] == [1] * 8 + [2] * 8  # 64 samples, batches of 8
+    assert all(torch.isfinite(torch.tensor(r["loss"])) for r in steps)
+    assert sorted(q.name for q in (whole / "checkpoints").iterdir()) == ["epoch-0001", "epoch-0002"]
+    assert (whole / "model" / "model.safetensors").is_file() and not list(whole.rglob("*.tmp"))
+    assert run(part, "1").returncode != 0
+    assert not (part / "checkpoints" / "epoch-0002").exists()
+    p = run(part)
+    assert p.returncode == 0, p.stderr
+    a = load_file(str(whole / "model" / "model.safetensors"))
+    b = load_file(str(part / "model" / "model.safetensors"))
+    _close(a, b, atol=1e-5)
+    for x, y in zip(_steps(part), steps, strict=True):
+        assert x["step"] == y["step"] and x["loss"] == pytest.approx(y["loss"], rel=1e-5)

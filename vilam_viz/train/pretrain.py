@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,7 @@ from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.train.datasets import PretextSamples, RecordingFrames, augment
+from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
     atomic_torch_save,
@@ -122,8 +124,53 @@ def pretrain(
 
     `init` starts a fresh run from a checkpoint (a VANP .pth or a project checkpoint).
     `on_step` / `on_epoch` receive the loss terms (the viz stage's curve sink plugs in here).
+    Under `torchrun` each rank takes its share of every batch (DistributedDataParallel) and the
+    VICReg terms see the whole batch (embeddings gathered from every rank); rank 0 writes.
     """
-    run_dir = Path(run_dir)
+    with distributed() as dd:
+        return _pretrain(
+            preset, recordings, Path(run_dir), resume, init, progress and dd.main, on_step,
+            on_epoch, dd,
+        )  # fmt: skip
+
+
+class _Pretext(torch.nn.Module):
+    """`VanpModel.pretext` as a module's forward, for DistributedDataParallel."""
+
+    def __init__(self, model: VanpModel) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(
+        self, past: torch.Tensor, goal: torch.Tensor, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        out = self.model.pretext(past, goal, actions)
+        return out.history_z, out.goal_z, out.action_z
+
+
+def _gathered(z: torch.Tensor, dd: Dist) -> torch.Tensor:
+    """Every rank's rows of `z`, differentiably (VICReg's variance and covariance are batch
+    statistics: each rank computes them over the whole batch)."""
+    if not dd.enabled:
+        return z
+    from torch.distributed.nn.functional import all_gather
+
+    with warnings.catch_warnings():  # (deprecated in favour of a private module; still right)
+        warnings.simplefilter("ignore", FutureWarning)
+        return torch.cat(all_gather(z))
+
+
+def _pretrain(
+    preset: VanpPreset,
+    recordings: Sequence[RecordingFrames],
+    run_dir: Path,
+    resume: bool,
+    init: Path | None,
+    progress: bool,
+    on_step: StepCallback | None,
+    on_epoch: EpochCallback | None,
+    dd: Dist,
+) -> PretrainResult:
     p, mcfg = preset.pretrain, preset.model
     samples = PretextSamples(
         recordings,
@@ -143,12 +190,18 @@ def pretrain(
         )
     batch = min(p.batch_size, n)
     steps_per_epoch = n // batch
+    if batch % dd.world:
+        raise TrainError(
+            f"pretrain.batch_size={batch} must be a multiple of the {dd.world} torchrun processes"
+        )
 
     last = refuse_fresh_over(run_dir, resume)
     if last is not None:
         _check_resumable(run_dir, preset)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    dump_config(preset, run_dir / "config.yaml")
+    if dd.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        dump_config(preset, run_dir / "config.yaml")
+    dd.barrier()
 
     if last is not None:
         start_epoch, ckpt = last
@@ -158,8 +211,10 @@ def pretrain(
             raise TrainError(f"{ckpt}: cannot resume ({err})") from err
         state = json.loads((ckpt / "state.json").read_text(encoding="utf-8"))
         step = int(state["step"])
+        model = model.to(dd.device)
         optimizer = _make_optimizer(model, preset)
-        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", weights_only=True))
+        where = {"map_location": dd.device, "weights_only": True}
+        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", **where))
         log.info("resuming %s after epoch %d", run_dir, start_epoch)
     else:
         start_epoch, step = 0, 0
@@ -168,11 +223,18 @@ def pretrain(
             log.info("initialised from %s", report.summary())
         else:
             model = build_model(mcfg)
+        model = model.to(dd.device)
         optimizer = _make_optimizer(model, preset)
     history = read_rows(run_dir / "metrics.csv")[:start_epoch]
     step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
     trainable = [q for q in model.parameters() if q.requires_grad]
     warned = False
+    forward: torch.nn.Module = _Pretext(model)
+    if dd.enabled:
+        from torch.nn.parallel import DistributedDataParallel
+
+        ids = [dd.device.index] if dd.device.type == "cuda" else None
+        forward = DistributedDataParallel(forward, device_ids=ids, find_unused_parameters=True)
 
     with epoch_progress("pretrain", progress) as bar:
         task = bar.add_task(
@@ -182,21 +244,27 @@ def pretrain(
             terms="",
         )
         for epoch in range(start_epoch + 1, p.epochs + 1):
-            torch.manual_seed(p.seed * 1000 + epoch)  # dropout
-            gen = torch.Generator().manual_seed(p.seed * 1000 + epoch)  # augmentation
+            # dropout and augmentation: rank 0 draws what one process would, the others their own
+            torch.manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
+            gen = torch.Generator().manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
             order = np.random.default_rng(p.seed * 1000 + epoch).permutation(n)
             model.train()
             sums = dict.fromkeys(METRIC_KEYS, 0.0)
             for b in range(steps_per_epoch):
-                data = samples.batch(order[b * batch : (b + 1) * batch])
+                data = samples.batch(dd.shard(order[b * batch : (b + 1) * batch]))
                 past, goal = data.past, data.goal
                 if p.augment.enabled:
                     bsz, hist = past.shape[:2]
                     flat = augment(torch.cat([past.flatten(0, 1), goal]), p.augment, gen)
                     past, goal = flat[: bsz * hist].view_as(past), flat[bsz * hist :]
-                out = model.pretext(past, goal, data.actions)
-                g = vicreg_loss(out.history_z, out.goal_z, p.sim_coeff, p.std_coeff, p.cov_coeff)
-                a = vicreg_loss(out.history_z, out.action_z, p.sim_coeff, p.std_coeff, p.cov_coeff)
+                to = dd.device
+                hz, gz, az = (
+                    _gathered(z, dd) for z in forward(past.to(to), goal.to(to), data.actions.to(to))
+                )
+                # (each rank's loss is the whole batch's; the gather's backward sums the ranks'
+                # gradients and DDP averages them again: together the whole batch's gradient)
+                g = vicreg_loss(hz, gz, p.sim_coeff, p.std_coeff, p.cov_coeff)
+                a = vicreg_loss(hz, az, p.sim_coeff, p.std_coeff, p.cov_coeff)
                 loss = p.goal_weight * g.total + (1.0 - p.goal_weight) * a.total
                 if not torch.isfinite(loss):
                     raise TrainError(f"loss became {loss.item()} at epoch {epoch}, step {step + 1}")
@@ -231,7 +299,9 @@ def pretrain(
                 )
             means = {k: v / steps_per_epoch for k, v in sums.items()}
             history.append({"epoch": epoch, "step": step, **means})
-            _save_epoch(run_dir, model, optimizer, preset, epoch, step, history, step_rows)
+            if dd.main:
+                _save_epoch(run_dir, model, optimizer, preset, epoch, step, history, step_rows)
+            dd.barrier()  # every rank sees the checkpoint complete before it goes on
             log.info(
                 "epoch %d/%d: %s",
                 epoch,
@@ -247,7 +317,7 @@ def pretrain(
     if last is not None and start_epoch >= p.epochs:
         log.info("%s: already trained for %d epochs", run_dir, start_epoch)
     model_dir = run_dir / "model"
-    if not (model_dir / "model.safetensors").is_file():  # a run completed before this call
+    if dd.main and not (model_dir / "model.safetensors").is_file():  # completed before this call
         save_checkpoint(
             model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
         )
