@@ -147,6 +147,8 @@ def distill_cmd(
             "recordings": [str(p) for p in recordings],
         },
     )
+    if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
+        return
     best = result.history[result.best_epoch]
     ref = result.history[0]
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"

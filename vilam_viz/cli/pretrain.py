@@ -81,6 +81,8 @@ def pretrain_cmd(
         console,
     )
     result = pretrain(preset, frames, out, resume=resume, init=init, progress=True)
+    if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
+        return
     last = result.history[-1] if result.history else None
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
     console.print(
