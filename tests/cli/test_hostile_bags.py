@@ -6,42 +6,17 @@ and a failed replay leaves what docs/reliability.md says."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import random
-import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from tests.cli.inproc import Result, run
 from tests.recording import mutate as m
 from tests.recording.synth import make_frames
-from vilam_viz.cli import main
 from vilam_viz.recording import write_frames
-
-
-@dataclass
-class Result:
-    rc: int
-    out: str
-    err: str
-
-
-def run(*args: str) -> Result:
-    """The `vilam-viz` entry point in this process; an exception escaping it is a traceback."""
-    out, err = io.StringIO(), io.StringIO()
-    rc: int | str | None = 0
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            main(list(args))
-        except SystemExit as e:
-            rc = e.code
-        except BaseException:  # what a user would see as a traceback
-            pytest.fail(f"vilam-viz {' '.join(args)} raised:\n{traceback.format_exc()}")
-    assert isinstance(rc, int), rc
-    return Result(rc, out.getvalue(), err.getvalue())
+from vilam_viz.replay.staging import FAILED_NAME, KEPT_ON_FAILURE, failed_dir, staging_dir
 
 
 @pytest.fixture(scope="module")
@@ -147,9 +122,18 @@ def test_mutated_bag_never_gives_a_traceback(
 
 
 def check_run_folder(out: Path, r: Result) -> None:
-    """What a replay leaves (docs/reliability.md): a complete run, or nothing but a marker."""
+    """What a replay leaves (docs/reliability.md): a complete run in `out`, or no `out` and at
+    most `out.failed/` with the partial .rrd, the config and FAILED.txt."""
+    assert not staging_dir(out).exists()
     if r.rc == 0:
         assert "replay complete" in r.out, r.out
-        for name in ("config.yaml", "metrics.json", "replay.rrd"):
+        for name in ("config.yaml", "metrics.json", "replay.rrd", "frames.jsonl"):
             assert (out / name).is_file(), name
         assert not any(p.name.endswith(".tmp") for p in out.rglob("*"))
+        assert not failed_dir(out).exists()
+    else:
+        assert not out.exists()
+        failed = failed_dir(out)
+        if failed.exists():
+            assert {p.name for p in failed.iterdir()} <= set(KEPT_ON_FAILURE)
+            assert (failed / FAILED_NAME).is_file()

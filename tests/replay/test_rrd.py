@@ -238,11 +238,21 @@ def test_failed_replay_keeps_the_partial_file_aside(recording: Path, tmp_path: P
             make_sinks=replay_sinks,
             on_frame=_CtrlC(5, RuntimeError("disk on fire")),
         )
-    assert (out / "replay.rrd").read_bytes() == b"an earlier run"  # never overwritten by a crash
-    partial = out / "replay.incomplete.rrd"
+    # the earlier run is untouched and nothing of the failed one is mixed in (issue 17)
+    assert sorted(p.name for p in out.iterdir()) == ["replay.rrd"]
+    assert (out / "replay.rrd").read_bytes() == b"an earlier run"
+    failed = tmp_path / "run.failed"  # what helps to see the failure, and nothing else
+    assert sorted(p.name for p in failed.iterdir()) == [
+        "FAILED.txt",
+        "config.yaml",
+        "replay.incomplete.rrd",
+    ]
+    partial = failed / "replay.incomplete.rrd"
     assert verify(partial).returncode == 0
     assert rows(partial, "/camera/image")["frame"] == list(range(5))
-    assert json.loads((out / "metrics.json").read_text())["status"] == "failed"
+    assert "FAILED after 5 frames" in (failed / "FAILED.txt").read_text()
+    assert "disk on fire" in (failed / "FAILED.txt").read_text()
+    assert not (tmp_path / "run.partial").exists()
 
 
 def test_rrd_size_per_frame(single_run: Run) -> None:

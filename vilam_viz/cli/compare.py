@@ -27,11 +27,14 @@ def compare_cmd(
     from vilam_viz.figures.tables import MetricColumn, MetricsTable
     from vilam_viz.replay.compare import agreement_rows, run_rows
     from vilam_viz.replay.export import TABLE_COLUMNS
+    from vilam_viz.replay.staging import require_finished
 
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     if config is not None or set_:
         raise ConfigError("compare reads finished runs; --config/--set do not apply")
+    for d in run_dirs:
+        require_finished(d, "compare reads finished runs")
     rows = run_rows(run_dirs)
     cols = [MetricColumn(k, label, hib, f) for k, label, hib, f in TABLE_COLUMNS]
     table = MetricsTable(rows, cols, group_key="run", group_header="Run")

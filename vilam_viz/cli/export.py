@@ -48,7 +48,9 @@ def export_cmd(
     time (PNG + PDF), and the metrics table (Markdown, CSV, LaTeX), from the stored run data."""
     from vilam_viz.config import load_config
     from vilam_viz.replay.export import FigureConfig, export_run
+    from vilam_viz.replay.staging import require_finished
 
+    require_finished(run_dir, "nothing exported")
     cfg = load_config(FigureConfig, config, set_ or [])
     res = export_run(run_dir, parse_frames(frames), out_dir=out, cfg=cfg)
     for note in res.notes:

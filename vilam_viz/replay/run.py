@@ -3,21 +3,24 @@ gives the sinks (the CLI wires the viz stage's Rerun sink: `viz.replay_sinks`)."
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from vilam_viz.config import dump_config
-from vilam_viz.errors import ReplayError
-from vilam_viz.recording import open_recording
+from vilam_viz.config import atomic_write_text, dump_config
+from vilam_viz.errors import ReplayError, VilamError
+from vilam_viz.recording import Recording, open_recording
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
 from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
+from vilam_viz.replay.inputs import config_header, human_note, run_inputs
 from vilam_viz.replay.records import FrameResult, RunInfo, RunSummary
-from vilam_viz.replay.results import RunRecorder
+from vilam_viz.replay.results import METRICS_NAME, RunRecorder
 from vilam_viz.replay.sinks import ResultSink
 from vilam_viz.replay.stack import MethodStack
+from vilam_viz.replay.staging import FAILED_NAME, StagedRun
 from vilam_viz.replay.vlm_target import resolve_vlm_source
 
 __all__ = ["CONFIG_NAME", "MakeSinks", "ReplayStart", "needed_maps", "replay_recording"]
@@ -50,7 +53,7 @@ def needed_maps(cfg: ReplayConfig) -> list[str]:
 
 
 def replay_recording(
-    recording: Path,
+    recording: Path | Sequence[Path],
     cfg: ReplayConfig,
     out_dir: Path,
     *,
@@ -62,68 +65,139 @@ def replay_recording(
 ) -> RunSummary:
     """Replay `recording` into `out_dir` (config.yaml, metrics.json, frames.jsonl, keyframes/,
     world.json, plus what `make_sinks` writes: replay.rrd with `viz.replay_sinks`). Returns the
-    run's summary; a Ctrl-C ends it early with status 'interrupted' and every file complete."""
-    recording = Path(recording)
-    if not recording.exists():
-        raise ReplayError(f"{recording}: no such recording")
-    out_dir = Path(out_dir)
-    with open_recording(recording, cfg.recording) as rec:
-        first, frames = require_frames(recording, rec.frames())
-        out_dir.mkdir(parents=True, exist_ok=True)  # only once the recording reads
-        dump_config(cfg, out_dir / CONFIG_NAME)
-        has_gt = first.ground_truth is not None
-        source = resolve_vlm_source(cfg.vlm, has_gt)
-        notes: list[str] = []
-        methods = cfg.computed_methods()
-        if source == "none":
-            dropped = [m for m in methods if cfg.methods.specs[m].map == VLM_MAP]
-            methods = [m for m in methods if m not in dropped]
-            if dropped:
-                notes.append(
-                    f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
-                )
-        if stack is None:
-            stack = MethodStack.from_config(
-                cfg.models,
-                cfg.vlm,
-                cfg.methods,
-                methods,
-                extra_maps=needed_maps(cfg),
-                vlm_source=source,
+    run's summary; a Ctrl-C ends it early with status 'interrupted' and every file complete.
+
+    The run is staged beside `out_dir` and moved in when it ends (`staging.StagedRun`): a
+    failure before the first frame leaves nothing, a later one only `<out_dir>.failed/`
+    (config.yaml, replay.incomplete.rrd, FAILED.txt); `out_dir` never mixes two runs."""
+    paths = [Path(recording)] if isinstance(recording, str | Path) else [Path(p) for p in recording]
+    for p in paths:
+        if not p.exists():
+            raise ReplayError(f"{p}: no such recording")
+    first_path = paths[0]  # names the run; the parts of a split recording are read as one
+    staged = StagedRun(Path(out_dir))
+    with open_recording(paths if len(paths) > 1 else paths[0], cfg.recording) as rec:
+        first, frames = require_frames(first_path, rec.frames())
+        out_dir = staged.open()  # only once the recording reads
+        done = 0
+
+        def counted(r: FrameResult) -> None:
+            nonlocal done
+            done += 1
+            if on_frame is not None:
+                on_frame(r)
+
+        try:
+            summary = _replay_into(
+                first_path,
+                rec,
+                cfg,
+                out_dir,
+                first,
+                frames,
+                stack,
+                make_sinks,
+                on_start,
+                counted,
+                wrap_frames,
             )
-        human = (
-            "human: the recorded command, here the simulator's EXPERT driver standing in for a "
-            "teleoperator (synthetic recording)"
-            if has_gt
-            else "human: the recorded teleoperation command"
-        )
-        scene = (
-            "recording: SYNTHETIC (the project's simulator)"
-            if has_gt
-            else f"recording: {recording}"
-        )
-        info = RunInfo(
-            name=cfg.name,
-            recording=str(recording),
-            recording_id=rec.info.recording_id,
-            methods=stack.methods,
-            maps=stack.map_keys,
-            variants={v: cfg.variants[v] for v in cfg.run_variants},
-            notes=[scene, human, *stack.notes, *notes],
-            vlm_source=source,
-            has_ground_truth=has_gt,
-            config=cfg,
-        )
-        image_topic = rec.info.roles["image"].topic
-        expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
-        if on_start is not None:
-            on_start(ReplayStart(info, expected))
-        sinks = list(make_sinks(out_dir, cfg)) if make_sinks is not None else []
-        engine = ReplayEngine(cfg, stack)
-        recorder = RunRecorder(out_dir, cfg)
-        stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
-        summary = run_replay(
-            stream, engine, recorder, info, sinks, max_frames=cfg.max_frames, on_frame=on_frame
-        )
-    summary.paths.setdefault("config", str(out_dir / CONFIG_NAME))
+            summary.paths.setdefault("config", str(out_dir / CONFIG_NAME))
+            for k, v in list(summary.paths.items()):
+                summary.paths[k] = staged.path_in_out(v)
+            _rewrite_files(out_dir / METRICS_NAME, summary.paths)
+        except BaseException as err:
+            kept = staged.fail(err, done, first_path)
+            if kept is not None and isinstance(err, VilamError):
+                note = (
+                    f"; the {done} frames before it are kept in {kept}/ (see {FAILED_NAME}), "
+                    f"{staged.out} is unchanged"
+                )
+                try:
+                    wrapped = type(err)(f"{err}{note}")
+                except TypeError:  # an error type with another signature: say it as it is
+                    raise err from None
+                raise wrapped from err
+            raise
+    staged.commit()
     return summary
+
+
+def _rewrite_files(metrics: Path, paths: dict[str, str]) -> None:
+    """metrics.json's `files` as they are once the run is moved into its folder."""
+    if metrics.is_file():
+        doc = json.loads(metrics.read_text(encoding="utf-8"))
+        doc["files"] = dict(paths)
+        atomic_write_text(metrics, json.dumps(doc, indent=1, allow_nan=False))
+
+
+def _replay_into(
+    recording: Path,
+    rec: Recording,
+    cfg: ReplayConfig,
+    out_dir: Path,
+    first: Frame,
+    frames: Iterator[Frame],
+    stack: MethodStack | None,
+    make_sinks: MakeSinks | None,
+    on_start: Callable[[ReplayStart], None] | None,
+    on_frame: Callable[[FrameResult], None],
+    wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
+) -> RunSummary:
+    """The run itself, written into `out_dir` (the staging folder)."""
+    dump_config(cfg, out_dir / CONFIG_NAME)
+    has_gt = first.ground_truth is not None
+    source = resolve_vlm_source(cfg.vlm, has_gt)
+    notes: list[str] = []
+    methods = cfg.computed_methods()
+    if source == "none":
+        dropped = [m for m in methods if cfg.methods.specs[m].map == VLM_MAP]
+        methods = [m for m in methods if m not in dropped]
+        if dropped:
+            notes.append(
+                f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
+            )
+    if stack is None:
+        stack = MethodStack.from_config(
+            cfg.models,
+            cfg.vlm,
+            cfg.methods,
+            methods,
+            extra_maps=needed_maps(cfg),
+            vlm_source=source,
+        )
+    # the inputs statement: what the recording had, what was derived, what cannot be computed
+    final = rec.final_pose() if cfg.goal.source == "final" else None
+    final_pose = None if final is None else final[1]
+    inputs = run_inputs(rec.info, cfg, stack.methods, final_pose)
+    human = human_note(inputs, has_gt)
+    atomic_write_text(
+        out_dir / CONFIG_NAME,
+        config_header(inputs) + (out_dir / CONFIG_NAME).read_text(encoding="utf-8"),
+    )
+    scene = (
+        "recording: SYNTHETIC (the project's simulator)" if has_gt else f"recording: {recording}"
+    )
+    info = RunInfo(
+        name=cfg.name,
+        recording=str(recording),
+        recording_id=rec.info.recording_id,
+        methods=stack.methods,
+        maps=stack.map_keys,
+        variants={v: cfg.variants[v] for v in cfg.run_variants},
+        notes=[scene, human, *stack.notes, *notes, *(f"inputs: {x.text()}" for x in inputs)],
+        vlm_source=source,
+        has_ground_truth=has_gt,
+        config=cfg,
+        inputs=[x.to_dict() for x in inputs],
+    )
+    image_topic = rec.info.roles["image"].topic
+    expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
+    if on_start is not None:
+        on_start(ReplayStart(info, expected))
+    sinks = list(make_sinks(out_dir, cfg)) if make_sinks is not None else []
+    engine = ReplayEngine(cfg, stack, final_pose=final_pose)
+    recorder = RunRecorder(out_dir, cfg)
+    stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
+    return run_replay(
+        stream, engine, recorder, info, sinks, max_frames=cfg.max_frames, on_frame=on_frame
+    )
