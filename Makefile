@@ -55,10 +55,11 @@ docs-figures: install
 # apart from the low trial numbers the demo and evaluation use), then `vilam-viz pretrain` with
 # the small preset for SAMPLE_TEACHER_EPOCHS epochs; the result is committed under
 # recordings/models/sample_teacher/ (SAMPLE_TEACHER_EXPORT). Recordings already written are
-# reused (delete SAMPLE_TEACHER_DIR to regenerate them). Prints its wall time (about 40 min on the shared 2-core machine).
+# reused (delete SAMPLE_TEACHER_DIR to regenerate them). Prints its wall time: about 41 min on the
+# shared 2-core machine under load 9-17 (32 recordings, then 5 epochs of 73 steps; no LR schedule).
 SAMPLE_TEACHER_DIR ?= runs/sample-teacher
 SAMPLE_TEACHER_TRIALS ?= 100 101 102 103 104 105 106 107
-SAMPLE_TEACHER_EPOCHS ?= 10
+SAMPLE_TEACHER_EPOCHS ?= 5
 SAMPLE_TEACHER_EXPORT ?= recordings/models/sample_teacher
 .PHONY: sample-teacher
 sample-teacher: install
@@ -84,32 +85,45 @@ sample-recording: install
 	$(BIN)/vilam-viz simulate --scenario 2 --seed 0 --duration 15 --out $(SAMPLE_RECORDING) \
 		--set rates.jpeg_quality=60 --set rates.odom_hz=30
 
-# The sample students (train): synthetic recordings of the four scenarios (trials 200-202, apart
-# from the teacher's 100-103 and the low trial numbers the demo and evaluation use), annotated by
-# the ground-truth ORACLE (a stand-in for the VLM), then `vilam-viz distill` from the committed
-# sample teacher with and without image history; trial 202 of each scenario is held out.
-# Committed under recordings/models/sample_student/ and sample_student_no_history/.
+# The sample students (train): synthetic recordings of the four scenarios (trials 200-209, apart
+# from the teacher's 100-107 and the low trial numbers the demo and evaluation use), annotated by
+# the scene-aware ORACLE oracle-scene-v1 (people, curbs, obstacles, dead ends; a stand-in for the
+# VLM) and, for the ablation, the people-only oracle-gt-v1; then `vilam-viz distill` from the
+# committed sample teacher: with image history (motion map), without it, and with history toward
+# the people-only target. Trials 208-209 of each scenario are held out. Committed under
+# recordings/models/sample_student/, sample_student_no_history/ and sample_student_people_only/.
+# Recordings and annotations already made are reused (delete SAMPLE_STUDENT_DIR to redo them).
 SAMPLE_STUDENT_DIR ?= runs/sample-student
-SAMPLE_STUDENT_TRIALS ?= 200 201 202
-SAMPLE_STUDENT_VAL ?= [scenario1-trial202,scenario2-trial202,scenario3-trial202,scenario4-trial202]
-.PHONY: sample-student
-sample-student: install
+SAMPLE_STUDENT_TRIALS ?= 200 201 202 203 204 205 206 207 208 209
+SAMPLE_STUDENT_VAL ?= [scenario1-trial208,scenario2-trial208,scenario3-trial208,scenario4-trial208,scenario1-trial209,scenario2-trial209,scenario3-trial209,scenario4-trial209]
+SAMPLE_STUDENT_TEACHER ?= recordings/models/sample_teacher
+SAMPLE_STUDENT_EXPORT ?= recordings/models
+SAMPLE_STUDENT_VARIANTS ?= small:scene:sample_student no_history:scene:sample_student_no_history small:people:sample_student_people_only
+.PHONY: sample-student sample-student-data
+sample-student-data: install
 	mkdir -p $(SAMPLE_STUDENT_DIR)/recordings
+	date +%s > $(SAMPLE_STUDENT_DIR)/started
 	for s in 1 2 3 4; do for t in $(SAMPLE_STUDENT_TRIALS); do \
+	  test -s $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag.scenario.yaml || \
 	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
 	    --out $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
 	done; done
-	rm -f $(SAMPLE_STUDENT_DIR)/annotations.jsonl
 	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag --vlm oracle --every 0.25s \
-	  --out $(SAMPLE_STUDENT_DIR)/annotations.jsonl
-	for v in small:sample_student no_history:sample_student_no_history; do \
-	  rm -rf $(SAMPLE_STUDENT_DIR)/$${v#*:}; \
-	  $(BIN)/vilam-viz distill --config configs/models/vilam_$${v%%:*}.yaml --no-resume --no-merged \
-	    --teacher recordings/models/sample_teacher \
-	    --annotations $(SAMPLE_STUDENT_DIR)/annotations.jsonl $(SAMPLE_STUDENT_DIR)/recordings/*.bag \
+	  --set oracle.model=oracle-scene-v1 --out $(SAMPLE_STUDENT_DIR)/annotations-scene.jsonl
+	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag --vlm oracle --every 0.25s \
+	  --set oracle.model=oracle-gt-v1 --out $(SAMPLE_STUDENT_DIR)/annotations-people.jsonl
+	@echo "sample-student: data after $$(( $$(date +%s) - $$(cat $(SAMPLE_STUDENT_DIR)/started) )) s"
+sample-student: sample-student-data
+	for v in $(SAMPLE_STUDENT_VARIANTS); do \
+	  preset=$${v%%:*}; rest=$${v#*:}; target=$${rest%%:*}; name=$${rest#*:}; \
+	  rm -rf $(SAMPLE_STUDENT_DIR)/$$name; \
+	  $(BIN)/vilam-viz distill --config configs/models/vilam_$$preset.yaml --no-resume --no-merged \
+	    --teacher $(SAMPLE_STUDENT_TEACHER) \
+	    --annotations $(SAMPLE_STUDENT_DIR)/annotations-$$target.jsonl $(SAMPLE_STUDENT_DIR)/recordings/*.bag \
 	    --set 'distill.val_recordings=$(SAMPLE_STUDENT_VAL)' \
-	    --out $(SAMPLE_STUDENT_DIR)/$${v#*:} --export recordings/models/$${v#*:} || exit 1; \
+	    --out $(SAMPLE_STUDENT_DIR)/$$name --export $(SAMPLE_STUDENT_EXPORT)/$$name || exit 1; \
 	done
+	@echo "sample-student: took $$(( $$(date +%s) - $$(cat $(SAMPLE_STUDENT_DIR)/started) )) s wall"
 
 # The README's closed-loop table (evaluate): 4 simulated scenarios × 10 trials × 5 methods with the
 # sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
