@@ -61,7 +61,7 @@ def run_inputs(
                 InputLine(
                     m,
                     "absent",
-                    "LiDAR",
+                    "",
                     NO_LIDAR,
                     ("planned in an empty world; its admissible share is not reported",),
                 )
