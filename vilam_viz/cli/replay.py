@@ -133,6 +133,51 @@ def report(summary: RunSummary, out: Path) -> None:
             )
 
 
+def batch(
+    recordings: list[Path],
+    cfg: ReplayConfig,
+    out: Path,
+    executor: str | None,
+    workers: int,
+    ray_address: str | None,
+) -> None:
+    """`replay --each`: one run per recording where the executor says, a line as each ends,
+    then the combined compare table; exit 1 when a recording failed."""
+    from vilam_viz.executors import ExecutorSpec
+    from vilam_viz.replay.batch import batch_replay, run_names
+    from vilam_viz.viz import replay_sinks
+
+    for p in recordings:
+        if not p.exists():
+            raise ConfigError(f"{p}: no such recording")
+    spec = ExecutorSpec.resolve(
+        executor or ("ray" if ray_address else "local"), workers, ray_address
+    )
+    typer.echo(f"replay --each: {len(recordings)} recordings on {spec.describe()} -> {out}/")
+    width = max(len(n) for n in run_names(recordings))
+
+    def line(name: str, r: dict) -> None:
+        if r.get("status") == "complete":
+            typer.echo(
+                f"  {name:{width}s}  {r['frames']:5d} frames  {r['wall_s']:6.1f} s  "
+                f"{r.get('fps', 0):5.1f} frames/s"
+            )
+        else:
+            typer.echo(f"  {name:{width}s}  {str(r.get('status')).upper()}: {r.get('error', '')}")
+
+    summary = batch_replay(recordings, cfg, out, spec, on_run=line, make_sinks=replay_sinks)
+    typer.echo(
+        f"{len(summary.runs) - len(summary.failed)} of {len(recordings)} recordings replayed in "
+        f"{summary.wall_s:.1f} s; runs in {out}/<name>/, status of each in {out}/batch.json"
+    )
+    if "compare" in summary.paths:
+        typer.echo(f"compare table: {summary.paths['compare']} (.csv beside it)")
+        typer.echo("")
+        typer.echo((out / "compare.md").read_text(encoding="utf-8"))
+    if summary.failed:
+        raise typer.Exit(1)
+
+
 @app.command("replay")
 def replay_cmd(
     recordings: Annotated[
@@ -177,6 +222,32 @@ def replay_cmd(
         int | None, typer.Option("--max-frames", help="Stop after this many frames.")
     ] = None,
     no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Skip the Rerun recording.")] = False,
+    each: Annotated[
+        bool,
+        typer.Option(
+            "--each",
+            help="Batch: every RECORDING is its own run, in --out/<name>/ (default --out "
+            "runs/batch/), plus one combined compare table (compare.md, .csv) and batch.json.",
+        ),
+    ] = False,
+    executor: Annotated[
+        str | None,
+        typer.Option(
+            "--executor",
+            help="With --each: local | processes | ray (default local; ray needs the optional "
+            "extra vilam-viz[ray]).",
+        ),
+    ] = None,
+    workers: Annotated[
+        int, typer.Option("--workers", "-j", help="With --each: processes (or a local Ray's CPUs).")
+    ] = 1,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address",
+            help="With --each --executor ray: the cluster (default: env RAY_ADDRESS, else local).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -202,6 +273,11 @@ def replay_cmd(
         max_frames=max_frames,
         no_rrd=no_rrd,
     )
+    if each:
+        batch(recordings, cfg, out or Path("runs") / "batch", executor, workers, ray_address)
+        return
+    if executor is not None or ray_address is not None or workers != 1:
+        raise ConfigError("--executor, --workers and --ray-address go with --each (a batch)")
     recording: Path | list[Path] = recordings[0] if len(recordings) == 1 else list(recordings)
     out = out or Path("runs") / recordings[0].name.split(".")[0]
     summary = run_with_progress(recording, cfg, out)

@@ -1,0 +1,228 @@
+"""Batch replay: many recordings, one run folder each (`<out>/<recording name>/`, as `vilam-viz
+replay` writes it), run where an executor says (this process, local processes, Ray), then one
+combined `compare` table of all of them (`<out>/compare.md`, `.csv`) and `<out>/batch.json`.
+
+One recording is the unit of work: `replay_task` replays it with the models of a per-process
+cache (loaded once per worker). On Ray it runs in a scratch folder on the worker's node and the
+run folder comes back as files, installed here whole (no shared file system needed). A
+recording that fails is reported in batch.json and the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vilam_viz.config import atomic_write_bytes, atomic_write_text
+from vilam_viz.errors import VilamError
+from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
+from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.run import MakeSinks
+
+__all__ = ["BatchSummary", "batch_replay", "compare_tables", "replay_task", "run_names"]
+
+log = logging.getLogger(__name__)
+
+BATCH_NAME = "batch.json"
+_STACKS: dict[str, Any] = {}
+
+
+def run_names(recordings: Sequence[Path]) -> list[str]:
+    """A run folder name per recording: its name up to the first dot, made unique (-2, -3)."""
+    names: list[str] = []
+    for p in recordings:
+        base = Path(p).name.split(".")[0] or "run"
+        name, k = base, 1
+        while name in names:
+            k += 1
+            name = f"{base}-{k}"
+        names.append(name)
+    return names
+
+
+def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
+    """The recording's MethodStack from this process's cache (built as `replay_recording`
+    would: the VLM source depends on whether the recording has ground truth), reset."""
+    from vilam_viz.recording import open_recording
+    from vilam_viz.replay.config import VLM_MAP
+    from vilam_viz.replay.run import needed_maps
+    from vilam_viz.replay.stack import MethodStack
+    from vilam_viz.replay.vlm_target import resolve_vlm_source
+
+    with open_recording(recording, cfg.recording) as rec:
+        first = next(iter(rec.frames()), None)
+    if first is None:
+        return None  # replay_recording says why
+    source = resolve_vlm_source(cfg.vlm, first.ground_truth is not None)
+    methods = cfg.computed_methods()
+    if source == "none":
+        methods = [m for m in methods if cfg.methods.specs[m].map != VLM_MAP]
+    key = f"{cfg.model_dump_json()}|{source}|{','.join(methods)}"
+    stack = _STACKS.get(key)
+    if stack is None:
+        stack = MethodStack.from_config(
+            cfg.models,
+            cfg.vlm,
+            cfg.methods,
+            methods,
+            extra_maps=needed_maps(cfg),
+            vlm_source=source,
+        )
+        _STACKS[key] = stack
+    stack.reset()
+    return stack
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(root).as_posix(): p.read_bytes()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.name.endswith(".tmp")
+    }
+
+
+def replay_task(
+    recording: str, cfg: ReplayConfig, run_dir: str, ship: bool, make_sinks: MakeSinks | None
+) -> dict[str, Any]:
+    """Replay one recording into `run_dir` (or, with `ship`, into a scratch folder whose files
+    come back in the result under 'files'); never raises for a recording's own problems.
+    `make_sinks` as for `replay_recording` (a module-level function: it travels by name)."""
+    from vilam_viz.replay.run import replay_recording
+
+    path, target = Path(recording), Path(run_dir)
+    scratch = Path(tempfile.mkdtemp(prefix="vilam-replay-")) if ship else None
+    if scratch is not None:
+        target = scratch / target.name
+    t0 = time.perf_counter()
+    try:
+        summary = replay_recording(
+            path, cfg, target, stack=_stack_for(path, cfg), make_sinks=make_sinks
+        )
+        result: dict[str, Any] = {
+            "status": summary.status,
+            "frames": summary.frames,
+            "fps": round(summary.fps, 2),
+        }
+    except VilamError as err:
+        result = {"status": "failed", "error": str(err)}
+    result["wall_s"] = round(time.perf_counter() - t0, 3)
+    if scratch is not None:
+        result["files"] = _files(scratch)
+        shutil.rmtree(scratch, ignore_errors=True)
+    return result
+
+
+def _install(out: Path, files: dict[str, bytes]) -> None:
+    """Each top-level folder of `files` (a run, its `.failed`) put into `out` whole: written
+    beside it under a temporary name, then swapped in for the old one."""
+    tops = sorted({rel.split("/", 1)[0] for rel in files})
+    for top in tops:
+        tmp = out / f".{top}.incoming.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        for rel, data in files.items():
+            if rel.split("/", 1)[0] == top:
+                atomic_write_bytes(tmp / rel.split("/", 1)[1], data)
+        dest, old = out / top, out / f".{top}.old.tmp"
+        shutil.rmtree(old, ignore_errors=True)
+        if dest.exists():
+            os.replace(dest, old)
+        os.replace(tmp, dest)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+@dataclass
+class BatchSummary:
+    """What a batch did: each recording's outcome (by run name) and the files written."""
+
+    out: Path
+    runs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    wall_s: float = 0.0
+    paths: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def failed(self) -> list[str]:
+        return [n for n, r in self.runs.items() if r.get("status") not in ("complete",)]
+
+
+def compare_tables(run_dirs: Sequence[Path]) -> tuple[Any, Any]:
+    """The `vilam-viz compare` tables of `run_dirs`: per-method means, attention agreement."""
+    from vilam_viz.figures.tables import MetricColumn, MetricsTable
+    from vilam_viz.replay.compare import agreement_rows, run_rows
+    from vilam_viz.replay.export import TABLE_COLUMNS
+
+    cols = [MetricColumn(k, label, hib, f) for k, label, hib, f in TABLE_COLUMNS]
+    table = MetricsTable(run_rows(run_dirs), cols, group_key="run", group_header="Run")
+    acols = [
+        MetricColumn("cosine", "cosine ↑", True, "{:.3f}"),
+        MetricColumn("ssim", "SSIM ↑", True, "{:.3f}"),
+        MetricColumn("missed", "missed mass ↓", False, "{:.3f}"),
+    ]
+    agree = MetricsTable(
+        agreement_rows(run_dirs),
+        acols,
+        row_key="pair",
+        group_key="run",
+        row_header="Maps",
+        group_header="Run",
+    )
+    return table, agree
+
+
+def batch_replay(
+    recordings: Sequence[Path],
+    cfg: ReplayConfig,
+    out: Path,
+    executor: ExecutorSpec | None = None,
+    on_run: Callable[[str, dict[str, Any]], None] | None = None,
+    make_sinks: MakeSinks | None = None,
+) -> BatchSummary:
+    """Replay each recording into `out/<name>/`, then write the combined compare table;
+    `make_sinks` adds the Rerun recording (`vilam_viz.viz.replay_sinks`, as the CLI passes)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    executor = executor or ExecutorSpec()
+    names = run_names(recordings)
+    ship = executor.kind == "ray"
+    calls = [
+        (str(p), cfg, str(out / n), ship, make_sinks)
+        for p, n in zip(recordings, names, strict=True)
+    ]
+    summary = BatchSummary(out)
+    t0 = time.perf_counter()
+    try:
+        for i, res in run_tasks(executor, replay_task, calls):
+            if isinstance(res, WorkerDied):
+                res = {"status": "killed", "error": f"the worker replaying it died ({res})"}
+            files = res.pop("files", None)
+            if files:
+                _install(out, files)
+            summary.runs[names[i]] = {"recording": str(recordings[i]), **res}
+            if on_run is not None:
+                on_run(names[i], summary.runs[names[i]])
+    finally:
+        summary.wall_s = time.perf_counter() - t0
+        summary.runs = {n: summary.runs[n] for n in names if n in summary.runs}  # given order
+        summary.paths = _write_outputs(out, summary)
+    return summary
+
+
+def _write_outputs(out: Path, summary: BatchSummary) -> dict[str, str]:
+    runs = summary.runs
+    atomic_write_text(out / BATCH_NAME, json.dumps({"runs": runs}, indent=1) + "\n")
+    paths = {"batch": str(out / BATCH_NAME)}
+    done = [out / n for n, r in runs.items() if r.get("status") == "complete"]
+    if done:
+        table, agree = compare_tables(done)
+        md = table.to_markdown() + ("\n" + agree.to_markdown() if agree.rows else "")
+        atomic_write_text(out / "compare.md", md)
+        atomic_write_text(out / "compare.csv", table.to_csv())
+        paths["compare"] = str(out / "compare.md")
+    return paths
