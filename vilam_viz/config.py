@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -156,6 +156,13 @@ def layer_entries(data: Any, key: str, defaults: Mapping[str, Any]) -> Any:
     return {**data, key: merged}
 
 
+def default_file_mode() -> int:
+    """0o666 minus the umask: what `open()` would give (mkstemp's files are 0o600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 @contextmanager
 def atomic_target(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success give it normal permissions and rename it.
@@ -170,9 +177,7 @@ def atomic_target(path: Path) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file what open() would
+        os.chmod(tmp, default_file_mode())  # mkstemp makes 0600; give the file what open() would
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -188,6 +193,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write a binary file under a temporary name in the same folder and rename it into place."""
     with atomic_target(path) as tmp:
         tmp.write_bytes(data)
+
+
+def atomic_write_files(folder: Path, files: Mapping[str, bytes]) -> None:
+    """Write several files of `folder` atomically: all are written before any is renamed."""
+    with ExitStack() as stack:
+        for name, payload in files.items():
+            stack.enter_context(atomic_target(Path(folder) / name)).write_bytes(payload)
 
 
 def dump_config(cfg: BaseModel, path: Path) -> None:

@@ -170,6 +170,13 @@ def differences(expected: Any, actual: Any, path: str = "", limit: int = 20) -> 
                     out.append(f"{p}/{k}: {'missing' if k not in a else 'unexpected'}")
                 else:
                     walk(e[k], a[k], f"{p}/{k}")
+        elif (
+            isinstance(e, list)
+            and isinstance(a, list)
+            and all(isinstance(x, str) for x in [*e, *a])
+        ):
+            gone, new = sorted(set(e) - set(a)), sorted(set(a) - set(e))
+            out.extend([f"{p}: missing {x}" for x in gone] + [f"{p}: new {x}" for x in new])
         elif isinstance(e, list) and isinstance(a, list):
             if len(e) != len(a):
                 out.append(f"{p}: length {len(e)} != {len(a)}")

@@ -131,7 +131,9 @@ def test_stack_plans_every_method_and_skips_one_without_its_map(tmp_path: Path) 
         for key in ("teacher", "vilam", "vilam_no_history"):
             a = out.maps[key]
             assert (
-                a.dtype == np.float32 and a.shape == out.map_size and 0 <= a.min() <= a.max() <= 1
+                a.dtype == np.float32
+                and a.shape == out.map_size.hw
+                and 0 <= a.min() <= a.max() <= 1
             )
         # untrained students are their teacher (LoRA B = 0) and the default map is VANP's
         np.testing.assert_array_equal(out.maps["vilam"], out.maps["teacher"])

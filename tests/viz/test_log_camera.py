@@ -10,6 +10,7 @@ import pytest
 
 from tests.viz.rrd import rows, verify
 from vilam_viz.camera import CameraConfig, CameraModel
+from vilam_viz.geometry import Size
 from vilam_viz.planning import make_planner
 from vilam_viz.types import Twist2D
 from vilam_viz.viz import (
@@ -59,8 +60,12 @@ def test_a_replayed_sequence_reads_back_frame_by_frame(tmp_path: Path) -> None:
         for k in range(n):
             sink.set_time(k, 10_000 + k)
             log_camera_image(sink.rec, p.camera_image, images[k])
-            log_attention_overlay(sink.rec, p.attention("teacher"), rng.random((4, 4)), (W, H))
-            log_attention_overlay(sink.rec, p.attention("vlm"), rng.random((H, W)), (W, H))
+            log_attention_overlay(
+                sink.rec, p.attention("teacher"), rng.random((4, 4)), Size(width=W, height=H)
+            )
+            log_attention_overlay(
+                sink.rec, p.attention("vlm"), rng.random((H, W)), Size(width=W, height=H)
+            )
             log_candidates_2d(sink.rec, p.camera_plan("vilam"), CandidateSet.from_plan(plans[k]))
             human = plans[k].pixels[0]
             log_polyline_2d(sink.rec, p.camera_human_future, human, plans[k].pixels_valid[0])
@@ -189,7 +194,7 @@ def test_rgb_images_are_encoded_and_missing_maps_cleared(tmp_path: Path) -> None
     with RrdSink(out) as sink:
         sink.set_time(0, 0)
         log_camera_image(sink.rec, "/camera/image", rgb)
-        log_attention_overlay(sink.rec, "/camera/attention/vlm", None, (64, 48))
+        log_attention_overlay(sink.rec, "/camera/attention/vlm", None, Size(width=64, height=48))
     blob = bytes(rows(out, "/camera/image")["EncodedImage:blob"][0][0])
     back = cv2.cvtColor(
         cv2.imdecode(np.frombuffer(blob, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB

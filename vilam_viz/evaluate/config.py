@@ -55,7 +55,7 @@ class VlmOnlineConfig(StrictModel):
 
 
 class EvalRerunConfig(StrictModel):
-    """What each episode's `.rrd` holds (one file per episode; see `evaluate.rrd`)."""
+    """What each episode's `.rrd` holds (one file per episode; see `viz.episode_rrd`)."""
 
     enabled: bool = Field(True, description="write rrd/<episode>.rrd for every episode")
     image_every: int = Field(
@@ -75,6 +75,12 @@ class EvalRerunConfig(StrictModel):
     candidate_points: int = Field(8, ge=2, description="points per drawn candidate")
     scan_points: int = Field(180, ge=1, description="LiDAR returns drawn per step")
     trail_every: int = Field(5, ge=1, description="re-log the driven path every n steps")
+    map_display_side: int = Field(
+        48,
+        ge=8,
+        description="the method's map is logged at this long side (native maps upsampled "
+        "bilinearly, as the planner looks them up; A_vlm area-averaged down)",
+    )
 
 
 class EvalFiguresConfig(StrictModel):

@@ -8,6 +8,8 @@ import zlib
 import cv2
 import numpy as np
 
+from vilam_viz.geometry import Size, resize_map
+
 # Methods of the paper's table plus the human; RGB 0-255.
 METHOD_COLORS: dict[str, tuple[int, int, int]] = {
     "human": (240, 240, 240),
@@ -81,7 +83,7 @@ def overlay_rgb(image: np.ndarray, amap: np.ndarray, *, alpha_max: float = 0.6) 
     """The image with the map (bilinear to image size) alpha-blended on top in Jet colours."""
     img = np.asarray(image, dtype=np.float32)
     h, w = img.shape[:2]
-    a = cv2.resize(np.asarray(amap, dtype=np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    a = resize_map(amap, Size(width=w, height=h), method="linear")
     rgba = jet_rgba(a, alpha_max=alpha_max).astype(np.float32)
     alpha = rgba[..., 3:] / 255.0
     return np.round(img * (1 - alpha) + rgba[..., :3] * alpha).astype(np.uint8)

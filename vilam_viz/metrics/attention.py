@@ -9,8 +9,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
-import cv2
 import numpy as np
+
+from vilam_viz.geometry import Size
+from vilam_viz.geometry import resize_map as resize_geometry_map
 
 __all__ = [
     "AttentionAgreement",
@@ -31,9 +33,8 @@ def resize_map(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     a = np.asarray(a, dtype=np.float64)
     if a.ndim != 2:
         raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
-    if a.shape == tuple(shape):
-        return a
-    return cv2.resize(a, (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_LINEAR)
+    size = Size(width=int(shape[1]), height=int(shape[0]))
+    return resize_geometry_map(a, size, method="linear", dtype=np.float64)
 
 
 def common_shape(a: np.ndarray, b: np.ndarray) -> tuple[int, int]:

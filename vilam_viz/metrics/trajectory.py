@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vilam_viz.geometry import pose_xyyaw, to_robot_frame, to_world_frame
 from vilam_viz.metrics.frechet import discrete_frechet
 from vilam_viz.types import Pose2D, Twist2D
 
@@ -29,27 +30,6 @@ __all__ = [
 ]
 
 PoseLike = Pose2D | Sequence[float] | np.ndarray
-
-
-def _pose(pose: PoseLike) -> tuple[float, float, float]:
-    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
-    return x, y, yaw
-
-
-def to_robot_frame(xy: np.ndarray, pose: PoseLike) -> np.ndarray:
-    """World-frame points (..., 2) expressed in the frame of a robot at `pose` (x fwd, y left)."""
-    x, y, yaw = _pose(pose)
-    d = np.asarray(xy, dtype=np.float64) - (x, y)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
-
-def to_world_frame(xy: np.ndarray, pose: PoseLike) -> np.ndarray:
-    """Robot-frame points (..., 2) of a robot at `pose` expressed in the world frame."""
-    x, y, yaw = _pose(pose)
-    p = np.asarray(xy, dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
 
 
 def interpolate_poses(stamps_ns: np.ndarray, poses: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
@@ -160,7 +140,7 @@ class FutureFrechetQueue:
         if self._stamps and stamp_ns <= self._stamps[-1]:
             return  # duplicate or out-of-order odometry sample: keep the first
         self._stamps.append(int(stamp_ns))
-        self._poses.append(_pose(pose))
+        self._poses.append(pose_xyyaw(pose))
 
     def push_rollouts(
         self,

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,7 +21,8 @@ import numpy as np
 import torch
 import yaml
 
-from vilam_viz.config import validate_config
+from vilam_viz.config import atomic_write_files, validate_config
+from vilam_viz.config import default_file_mode as default_file_mode  # re-export (train.runs)
 from vilam_viz.errors import ConfigError, ModelError
 from vilam_viz.models.configuration_vanp import VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel
@@ -206,32 +205,6 @@ def load_vanp_checkpoint(
     return model.eval(), report
 
 
-def default_file_mode() -> int:
-    """0o666 minus the umask: what `open()` would give (mkstemp's files are 0o600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-def _atomic_dir_write(out_dir: Path, files: dict[str, bytes]) -> None:
-    """Write each file under a temporary name in `out_dir`, then rename it into place."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    mode = default_file_mode()
-    tmps: list[tuple[str, Path]] = []
-    try:
-        for name, payload in files.items():
-            fd, tmp_name = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out_dir)
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(payload)
-            os.chmod(tmp_name, mode)
-            tmps.append((name, Path(tmp_name)))
-        for name, tmp in tmps:
-            os.replace(tmp, out_dir / name)
-    finally:
-        for _, leftover in tmps:
-            leftover.unlink(missing_ok=True)
-
-
 def preset_for(model: VanpModel, preset: VanpPreset | None = None) -> VanpPreset:
     """The preset to store beside a model: `preset` with its model section set to the model's."""
     base = preset or VanpPreset()
@@ -262,7 +235,7 @@ def save_checkpoint(
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, **(metadata or {})}
     cfg = preset_for(model, preset)
     cfg_text = yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
-    _atomic_dir_write(
+    atomic_write_files(
         out_dir, {WEIGHTS_NAME: save(tensors, metadata=meta), CONFIG_NAME: cfg_text.encode()}
     )
     return out_dir

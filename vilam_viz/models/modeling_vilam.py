@@ -22,14 +22,9 @@ import torch
 import yaml
 from torch import nn
 
-from vilam_viz.config import validate_config
+from vilam_viz.config import atomic_write_files, validate_config
 from vilam_viz.errors import ConfigError, ModelError
-from vilam_viz.models.checkpoint import (
-    _atomic_dir_write,
-    check_state_dict,
-    read_safetensors,
-    save_checkpoint,
-)
+from vilam_viz.models.checkpoint import check_state_dict, read_safetensors, save_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel
 
@@ -177,7 +172,7 @@ class VilamStudent(nn.Module):
             "model": self.cfg.model_dump(mode="json"),
             "base_fingerprint": self.base_fingerprint,
         }
-        _atomic_dir_write(
+        atomic_write_files(
             out_dir,
             {
                 ADAPTERS_NAME: save(self.adapter_state_dict(), metadata=meta),

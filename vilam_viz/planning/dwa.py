@@ -17,13 +17,16 @@ import numpy.typing as npt
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
+from vilam_viz.geometry import to_robot_frame
 from vilam_viz.planning.clearance import footprint_clearance, inflation_cost
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
+from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.costs import (
     clearance_cost,
     goal_costs,
     project_rollouts,
+    reduce_social,
     social_cost,
     velocity_cost,
 )
@@ -93,11 +96,7 @@ def scan_points(scan: LaserScan2D | npt.ArrayLike | None) -> np.ndarray:
 
 def goal_in_robot_frame(goal_xy: Sequence[float] | np.ndarray, pose: Sequence[float]) -> np.ndarray:
     """A world/odometry-frame goal (x, y) as seen from the robot at `pose` (x, y, yaw): (2,)."""
-    gx, gy = float(goal_xy[0]), float(goal_xy[1])
-    px, py, yaw = (float(p) for p in pose)
-    dx, dy = gx - px, gy - py
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([c * dx + s * dy, -s * dx + c * dy])
+    return to_robot_frame([float(goal_xy[0]), float(goal_xy[1])], pose)
 
 
 def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
@@ -117,6 +116,8 @@ class DwaPlanner:
         self.config = config or PlannerConfig()
         self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
         self.body = Footprint.from_robot(self.config.robot, 0.0)  # clearance is from the body
+        tau = self.config.social.memory_s
+        self.memory = GroundMemory(tau) if tau is not None else None
         self.times = _frozen(rollout_times(self.config.horizon_s, self.config.steps))
         r = self.config.robot
         self._reach_m = max(r.v_max, -r.v_min) * self.config.horizon_s
@@ -124,6 +125,11 @@ class DwaPlanner:
         self._collision_steps = (
             self.config.steps if h is None else int(np.sum(self.times <= h + 1e-9))
         )
+
+    def reset(self) -> None:
+        """Forget the ground memory of the map (call at the start of each episode or recording)."""
+        if self.memory is not None:
+            self.memory.reset()
 
     def plan(
         self,
@@ -231,15 +237,26 @@ class DwaPlanner:
                 lx, ly, _, _, _ = rollout_parts(samples * grow[:, None], self.times)
                 look = project_rollouts(lx, ly, camera)
                 speeds = speeds * grow
-            costs["soc"] = social_cost(
-                np.asarray(attention),
-                *look,
-                (camera.width, camera.height),
-                cfg.social,
-                times=self.times,
-                speeds=speeds,
-                reach_m=max(self._reach_m, cfg.social.lookahead_m or 0.0),
-            )
+            reach_m = max(self._reach_m, cfg.social.lookahead_m or 0.0)
+            if self.memory is None:
+                costs["soc"] = social_cost(
+                    np.asarray(attention),
+                    *look,
+                    (camera.width, camera.height),
+                    cfg.social,
+                    times=self.times,
+                    speeds=speeds,
+                    reach_m=reach_m,
+                )
+            else:  # the remembered ground map, this frame's map fused in
+                self.memory.update(
+                    np.asarray(attention), camera, current.v, current.w, cfg.control_period_s
+                )
+                px, py = (lx, ly) if cfg.social.lookahead_m is not None else (x, y)
+                values, on_grid = self.memory.lookup(px, py)
+                costs["soc"] = reduce_social(
+                    values, on_grid, cfg.social, times=self.times, speeds=speeds, reach_m=reach_m
+                )
         total = np.zeros(n)
         for name, beta in weights.items():
             total = total + beta * costs[name]

@@ -163,6 +163,12 @@ class VlmTargetConfig(StrictModel):
         description="A_vlm is computed at this fraction of the camera resolution (it is smooth: "
         "sigma is 3 % of the width); 1 = full resolution",
     )
+    native_side: int = Field(
+        48,
+        ge=2,
+        description="long side of the native-size A_vlm (agreement, keyframes) when no model "
+        "sets the map resolution (runs of dwa_lidar and vlm_online only)",
+    )
     frontiers: FrontierConfig = Field(default_factory=FrontierConfig)
     map: MapConfig = Field(default_factory=MapConfig)
     oracle: OracleConfig = Field(default_factory=OracleConfig)
@@ -316,9 +322,8 @@ class RerunConfig(StrictModel):
     map_display_side: int = Field(
         48,
         ge=8,
-        description="maps smaller than this (the models' native 4×4) are upsampled bilinearly "
-        "to it on their long side before logging, as the planner looks them up (the viewer "
-        "shows a 4×4 texture barely at all)",
+        description="maps are logged at most this long side (A_vlm area-averaged down); the "
+        "models' native maps are logged as they are and magnified linearly by the viewer",
     )
     human_future_s: float = Field(
         6.0,

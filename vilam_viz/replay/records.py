@@ -10,6 +10,7 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.config import StrictModel
+from vilam_viz.geometry import Size
 from vilam_viz.metrics import Bookmark
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.stack import StepResult
@@ -58,9 +59,9 @@ class FrameResult:
     applied: Twist2D | None = None  # closed loop: the command sent to the robot at this frame
 
     @property
-    def image_size(self) -> tuple[int, int]:
-        """(W, H) of the camera image."""
-        return (self.camera.width, self.camera.height)
+    def image_size(self) -> Size:
+        """The camera image's size."""
+        return Size(width=self.camera.width, height=self.camera.height)
 
 
 @dataclass(frozen=True)

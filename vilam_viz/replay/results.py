@@ -1,26 +1,19 @@
-"""Per-frame results of a replay, and the run directory's record of them.
-
-`FrameResult` is what the engine hands to every sink at each frame. `RunRecorder` is the sink
-that keeps what `metrics.json` and `vilam-viz export` need, with flat memory: one line per frame
-in `frames.jsonl` (scalars, commands, chosen rollouts in the world frame, people), the image and
-every map once per `export.keyframe_every_s` in `keyframes/`, the world's static ground truth in
-`world.json`, and at the end `metrics.json` (summaries with mean, median and worst frames, and
-the failure bookmarks). Every file is written under a temporary name and renamed when complete.
-"""
+"""The run directory's record of a replay (`RunRecorder`: frames.jsonl, keyframes/, world.json,
+metrics.json, each written under a temporary name and renamed), and reading it back."""
 
 from __future__ import annotations
 
 import io
 import json
 import logging
-import os
 import time
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from vilam_viz.config import atomic_write_text
+from vilam_viz.config import atomic_target, atomic_write_bytes, atomic_write_text
 from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
@@ -63,7 +56,7 @@ class RunRecorder:
         self.table = FrameTable()
         self.info: RunInfo | None = None
         self._fh: io.TextIOWrapper | None = None
-        self._tmp = self.out_dir / f".{FRAMES_NAME}.{os.getpid()}.tmp"
+        self._frames_file = ExitStack()  # frames.jsonl: a temporary file renamed at `finish`
         self._last_key_ns: int | None = None
         self._inadmissible_since: dict[str, tuple[int, int]] = {}
         self._last_index = 0
@@ -78,7 +71,8 @@ class RunRecorder:
         self.info = info
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / KEYFRAMES_DIR).mkdir(exist_ok=True)
-        self._fh = open(self._tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed in finish)
+        tmp = self._frames_file.enter_context(atomic_target(self.out_dir / FRAMES_NAME))
+        self._fh = open(tmp, "w", encoding="utf-8")  # noqa: SIM115 (closed in finish)
         self._t0 = time.perf_counter()
 
     # per frame ------------------------------------------------------------------------------
@@ -192,8 +186,6 @@ class RunRecorder:
 
     def _write_keyframe(self, r: FrameResult) -> None:
         """The recorded image (its own bytes, or a JPEG of the pixels) and every map."""
-        from vilam_viz.figures.io import atomic_write_bytes
-
         base = self.out_dir / KEYFRAMES_DIR / keyframe_name(r.index)
         assert r.step is not None
         img = r.frame.image
@@ -238,7 +230,7 @@ class RunRecorder:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
-            os.replace(self._tmp, self.out_dir / FRAMES_NAME)
+            self._frames_file.close()  # renamed into place (also after a failure: what was seen)
         wall = time.perf_counter() - self._t0
         summary = self.table.summarize(
             k=self.cfg.metrics.worst_k,
@@ -271,7 +263,6 @@ class RunRecorder:
             "recording": None if info is None else info.recording,
             "recording_id": None if info is None else info.recording_id,
             "frames": result.frames,
-            "inputs": [] if info is None else [dict(x) for x in info.inputs],
             "duration_s": result.duration_s,
             "wall_s": result.wall_s,
             "frames_per_s": result.fps,
@@ -280,6 +271,7 @@ class RunRecorder:
             "variants": {} if info is None else {k: dict(v) for k, v in info.variants.items()},
             "vlm_source": None if info is None else info.vlm_source,
             "notes": [] if info is None else list(info.notes),
+            "inputs": [] if info is None else [dict(x) for x in info.inputs],
             "summary": result.summary,
             "bookmarks": [b.to_dict() for b in result.bookmarks],
             "keyframes": self.keyframes,

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from vilam_viz.errors import ReplayError
+from vilam_viz.geometry import Size, fit_long_side
 from vilam_viz.planning import DwaPlanner, PlanResult
 from vilam_viz.replay.config import (
     TEACHER_MAP,
@@ -52,7 +53,7 @@ class StepResult:
     vlm: VlmTarget | None  # the held VLM target (A_vlm at image size), None when unavailable
     plans: dict[str, PlanResult | None]  # method -> plan (None: its map was unavailable)
     latency_ms: dict[str, float]  # 'models', 'vlm', 'plan/<method>', 'plan', 'step'
-    map_size: tuple[int, int] = (0, 0)  # (h, w) of the native maps
+    map_size: Size = field(default_factory=lambda: Size(width=0, height=0))  # native maps
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
@@ -180,22 +181,21 @@ class MethodStack:
         t_start = time.perf_counter()
         lat: dict[str, float] = {}
         maps: dict[str, np.ndarray] = {}
-        size = (0, 0)
+        size = Size(width=0, height=0)
         if self.attention is not None:
             t0 = time.perf_counter()
             out = self.attention.step(obs.rgb, obs.stamp_ns, obs.recording_id)
             maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
-            size = next(iter(maps.values())).shape
+            size = Size.of(next(iter(maps.values())))
             lat["models"] = (time.perf_counter() - t0) * 1e3
         target = None
         if self.vlm is not None:
             t0 = time.perf_counter()
             target = self.vlm.at(obs)
             if target is not None:
-                if size == (0, 0):
-                    f = 48 / max(target.map.shape)
-                    size = (round(target.map.shape[0] * f), round(target.map.shape[1] * f))
-                maps[VLM_MAP] = target.at((int(size[0]), int(size[1])))
+                if size.width == 0:
+                    size = fit_long_side(Size.of(target.map), self.vlm.cfg.native_side)
+                maps[VLM_MAP] = target.at(size)
             lat["vlm"] = (time.perf_counter() - t0) * 1e3
         plans: dict[str, PlanResult | None] = {}
         t_plan = time.perf_counter()
@@ -224,5 +224,5 @@ class MethodStack:
             vlm=target,
             plans=plans,
             latency_ms=lat,
-            map_size=(int(size[0]), int(size[1])),
+            map_size=size,
         )

@@ -10,6 +10,7 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import VlmError
+from vilam_viz.geometry import Size
 from vilam_viz.replay.config import VlmTargetConfig
 from vilam_viz.replay.observation import Observation
 from vilam_viz.vlm.frontiers import FrontierScores
@@ -35,9 +36,9 @@ class VlmTarget:
     model: str  # e.g. "oracle-gt-v1" (the ground-truth oracle, not a VLM) or "gpt-4o"
     reasoning: str = ""
 
-    def at(self, size: tuple[int, int]) -> np.ndarray:
-        """A_vlm resampled to (h, w) by area averaging (the models' native resolution)."""
-        return resample_map(self.map, size)
+    def at(self, size: Size) -> np.ndarray:
+        """A_vlm resampled to `size` by area averaging (the models' native resolution)."""
+        return resample_map(self.map, size.hw)
 
 
 class VlmTargetProvider:

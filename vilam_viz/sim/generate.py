@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import yaml
 
-from vilam_viz.config import atomic_write_text
+from vilam_viz.config import atomic_write_bytes, atomic_write_text
 from vilam_viz.errors import SimError
 from vilam_viz.recording.writer import FORMATS, RecordingWriter, WriteFormat
 from vilam_viz.sim.config import ScenarioConfig
@@ -178,8 +178,5 @@ def preview_sheet(
     if not ok:
         raise SimError(f"{out}: cannot encode the preview PNG")
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(out)
+    atomic_write_bytes(out, buf.tobytes())
     return out

@@ -12,6 +12,7 @@ import numpy as np
 import rerun as rr
 
 from vilam_viz.figures.style import jet_rgba
+from vilam_viz.geometry import Size, fit_long_side, resize_map
 from vilam_viz.viz.inputs import CandidateSet
 
 __all__ = [
@@ -72,14 +73,14 @@ def log_attention_overlay(
     rec: rr.RecordingStream,
     entity: str,
     amap: np.ndarray | None,
-    image_size: tuple[int, int],
+    image_size: Size,
     *,
     alpha_max: float = 0.6,
     gamma: float = 1.0,
     stale: bool = False,
     max_side: int = 48,
 ) -> None:
-    """Log a map at low resolution as RGBA, scaled up to `image_size` (W, H) in the viewer.
+    """Log a map at low resolution as RGBA, scaled up to `image_size` in the viewer.
 
     The verified recipe for Rerun 0.41: low-res RGBA + Transform3D scale on the same entity +
     linear magnification + opacity 0.99 (opacity 1 would hide the image underneath). Maps larger
@@ -92,12 +93,10 @@ def log_attention_overlay(
         return
     a = np.asarray(amap, dtype=np.float32)
     if a.ndim == 2 and max(a.shape) > max_side:
-        f = max_side / max(a.shape)
-        size = (max(1, round(a.shape[1] * f)), max(1, round(a.shape[0] * f)))
-        a = np.asarray(cv2.resize(a, size, interpolation=cv2.INTER_AREA), dtype=np.float32)
+        a = resize_map(a, fit_long_side(Size.of(a), max_side), method="area")
     rgba = jet_rgba(a, alpha_max=alpha_max * (0.5 if stale else 1.0), gamma=gamma)
     h, w = rgba.shape[:2]
-    width, height = image_size
+    width, height = image_size.width, image_size.height
     rec.log(
         entity,
         rr.Image(

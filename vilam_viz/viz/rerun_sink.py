@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from vilam_viz.metrics import Bookmark, to_world_frame
+from vilam_viz.geometry import Size, fit_long_side, resize_map, to_world_frame
+from vilam_viz.metrics import Bookmark
 from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP, ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
@@ -49,12 +50,26 @@ from vilam_viz.viz.log_world import (
 from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths
 from vilam_viz.viz.sink import RrdSink
 
-__all__ = ["COST_TERMS", "RRD_NAME", "RerunSink", "display_map", "replay_sinks", "thin_plan"]
+__all__ = [
+    "COST_TERMS",
+    "LATENCY_STAGES",
+    "MEASURES",
+    "RRD_NAME",
+    "RerunSink",
+    "ScalarColumns",
+    "display_map",
+    "log_image_scale",
+    "replay_sinks",
+    "scaled_jpeg",
+    "thin_plan",
+]
 
 RRD_NAME = "replay.rrd"
+# What both sinks plot, defined once: the cost terms of the chosen candidate, the agreement
+# measures, and the latency stages (`latency/<stage>` in a FrameResult's columns).
 COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
 MEASURES = ("cosine", "ssim", "missed")
-LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "frame")
+LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "step", "frame")
 
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
@@ -82,7 +97,7 @@ def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
     )
 
 
-class _ScalarBatch:
+class ScalarColumns:
     """Time series sent as columns: one `send_columns` per series every `every` frames.
 
     The viz stage's `log_scalar` is one `rec.log` per value; with ~60 series per frame its
@@ -98,17 +113,20 @@ class _ScalarBatch:
         self._values: dict[str, list[tuple[int, float]]] = {}
 
     def time(self, frame: int, stamp_ns: int) -> None:
+        """Start a row: values added next belong to this frame."""
         if len(self._frames) >= self.every:
             self.flush()
         self._frames.append(int(frame))
         self._stamps.append(int(stamp_ns))
 
     def add(self, entity: str, value: float | None) -> None:
+        """A value of `entity` at the current row (None/NaN: a gap)."""
         if value is None or not math.isfinite(value):
             return
         self._values.setdefault(entity, []).append((len(self._frames) - 1, float(value)))
 
     def flush(self) -> None:
+        """Send what was collected, one `send_columns` per series."""
         frames = np.asarray(self._frames, dtype=np.int64)
         stamps = np.asarray(self._stamps, dtype=np.int64).astype("datetime64[ns]")
         for entity, items in self._values.items():
@@ -125,20 +143,28 @@ class _ScalarBatch:
         self._frames, self._stamps, self._values = [], [], {}
 
 
-def display_map(
-    amap: np.ndarray | None, image_size: tuple[int, int], side: int
-) -> np.ndarray | None:
+def scaled_jpeg(rgb: np.ndarray, scale: float, quality: int) -> bytes:
+    """The image shrunk by `scale` (area averaging; 1 keeps it) as JPEG bytes."""
+    if scale < 1.0:
+        import cv2
+
+        size = (max(1, round(rgb.shape[1] * scale)), max(1, round(rgb.shape[0] * scale)))
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    return encode_jpeg(rgb, quality)
+
+
+def log_image_scale(rec: rr.RecordingStream, entity: str, scale: float) -> None:
+    """Static: an image logged at `scale` is drawn at the camera's own pixel size."""
+    s = 1.0 / scale
+    rec.log(entity, rr.Transform3D(scale=[s, s, 1.0]), static=True)
+
+
+def display_map(amap: np.ndarray | None, image_size: Size, side: int) -> np.ndarray | None:
     """A map smaller than `side` upsampled bilinearly (pixel centres aligned, as the planner's
     lookup and `CameraModel.scaled` do) to `side` pixels on the image's long side."""
     if amap is None or max(amap.shape) >= side:
         return amap
-    w, h = image_size
-    size = (side, max(2, round(side * h / w))) if w >= h else (max(2, round(side * w / h)), side)
-    import cv2
-
-    return np.asarray(
-        cv2.resize(np.asarray(amap, np.float32), size, interpolation=cv2.INTER_LINEAR)
-    )
+    return resize_map(amap, fit_long_side(image_size, side, minimum=2), method="linear")
 
 
 class _Variant:
@@ -165,7 +191,7 @@ class RerunSink:
         self.variants: list[_Variant] = []
         self.contents: RunContents | None = None
         self.info: RunInfo | None = None
-        self.series: _ScalarBatch | None = None
+        self.series: ScalarColumns | None = None
         self._obstacles_logged = False
         self._image_scale_logged = False
         self._xy_min = np.full(2, np.inf)
@@ -216,7 +242,7 @@ class RerunSink:
         )
         self.sink.open()
         rec = self.sink.rec
-        self.series = _ScalarBatch(rec)
+        self.series = ScalarColumns(rec)
         log_world_axes(rec)
         robot = self.cfg.methods.planners[next(iter(self.cfg.methods.planners))].robot
         text = summary_markdown({}, title=f"{self.cfg.name}: replaying…", notes=list(info.notes))
@@ -230,14 +256,7 @@ class RerunSink:
         img = r.frame.image
         if self.rcfg.image == "recorded" and img.encoded is not None and img.format == "jpeg":
             return img.encoded
-        rgb = img.rgb()
-        s = self.rcfg.image_scale
-        if s < 1.0:
-            import cv2
-
-            size = (max(1, round(rgb.shape[1] * s)), max(1, round(rgb.shape[0] * s)))
-            rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-        return encode_jpeg(rgb, self.rcfg.jpeg_quality)
+        return scaled_jpeg(img.rgb(), self.rcfg.image_scale, self.rcfg.jpeg_quality)
 
     def write(self, r: FrameResult) -> None:
         """Log one open-loop frame in every variant."""
@@ -249,11 +268,8 @@ class RerunSink:
         series.time(r.index, r.stamp_ns)
         image = self._image(r)
         if not self._image_scale_logged and self.rcfg.image == "jpeg" and self.rcfg.image_scale < 1:
-            import rerun as rr
-
-            s = 1.0 / self.rcfg.image_scale
             for var in self.variants:  # the small image is scaled up to the camera's pixels
-                rec.log(var.paths.camera_image, rr.Transform3D(scale=[s, s, 1.0]), static=True)
+                log_image_scale(rec, var.paths.camera_image, self.rcfg.image_scale)
         self._image_scale_logged = True
         size = r.image_size
         step = r.step
@@ -292,6 +308,7 @@ class RerunSink:
                             None if vlm is None else vlm.map,
                             size,
                             alpha_max=rc.alpha_max,
+                            max_side=rc.map_display_side,
                             stale=bool(vlm is not None and vlm.stale),
                         )
                 else:
@@ -301,6 +318,7 @@ class RerunSink:
                         step.maps.get(key),
                         size,
                         alpha_max=rc.alpha_max,
+                        max_side=rc.map_display_side,
                     )
                 if panel.method is not None:
                     plan = plans.get(var.computed(panel.method))

@@ -29,7 +29,7 @@ def viewer_screenshot(
     rrd: Path, png: Path, frame: int, *, settle_s: float = 3.0, max_size: int = 1920
 ) -> Path:
     """Open `rrd` in a headless viewer, go to `frame` on the frame timeline, save `png`."""
-    from vilam_viz.figures.io import atomic_write_bytes
+    from vilam_viz.config import atomic_write_bytes
 
     try:
         from rerun.experimental import ViewerClient

@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.geometry import Size, resize_map
 from vilam_viz.vlm.config import FrontierConfig, MapConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontier_masks
-
 
 _BASES: dict[tuple[object, ...], np.ndarray] = {}
 
@@ -69,8 +69,7 @@ def resample_map(a: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     h, w = size
     if a.shape == (h, w):
         return np.asarray(a, dtype=np.float32)
-    interp = cv2.INTER_AREA if h <= a.shape[0] and w <= a.shape[1] else cv2.INTER_LINEAR
-    out = cv2.resize(np.asarray(a, dtype=np.float32), (w, h), interpolation=interp)
+    out = resize_map(a, Size(width=w, height=h))  # area averaging when shrinking
     return np.clip(out, 0.0, 1.0).astype(np.float32, copy=False)
 
 

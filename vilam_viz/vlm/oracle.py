@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vilam_viz.geometry import rotate_to_robot, to_robot_frame
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontiers
@@ -39,13 +40,10 @@ def people_in_robot_frame(gt: GroundTruth) -> tuple[np.ndarray, np.ndarray, np.n
     if not gt.people:
         z = np.zeros((0, 2))
         return z, z, np.zeros(0)
-    rx, ry, yaw = gt.robot
     p = np.array([[q.x, q.y] for q in gt.people], dtype=np.float64)
     v = np.array([[q.vx, q.vy] for q in gt.people], dtype=np.float64)
     r = np.array([q.radius for q in gt.people], dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
-    world_to_robot = np.array([[c, s], [-s, c]])  # R(yaw)^T
-    return (p - [rx, ry]) @ world_to_robot.T, v @ world_to_robot.T, r
+    return to_robot_frame(p, gt.robot), rotate_to_robot(v, float(gt.robot[2])), r
 
 
 def oracle_scores(

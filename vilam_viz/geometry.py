@@ -1,0 +1,103 @@
+"""Shared geometry: image/map sizes by name (`Size`), robot/world frame transforms, map resizing."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "PoseLike",
+    "ResizeMethod",
+    "Size",
+    "fit_long_side",
+    "pose_xyyaw",
+    "resize_map",
+    "rotate_to_robot",
+    "to_robot_frame",
+    "to_world_frame",
+]
+
+PoseLike = Sequence[float] | np.ndarray  # (x, y, yaw): a Pose2D, a tuple or a (3,) array
+ResizeMethod = Literal["auto", "linear", "area"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Size:
+    """A width and a height in pixels, always given by name (never a bare `(w, h)` or `(h, w)`)."""
+
+    width: int
+    height: int
+
+    @classmethod
+    def of(cls, array: np.ndarray) -> Size:
+        """The size of an image or map array (rows are the height)."""
+        return cls(width=int(array.shape[1]), height=int(array.shape[0]))
+
+    @property
+    def hw(self) -> tuple[int, int]:
+        """(height, width): numpy's shape order."""
+        return (self.height, self.width)
+
+    @property
+    def wh(self) -> tuple[int, int]:
+        """(width, height): OpenCV's `dsize` order."""
+        return (self.width, self.height)
+
+
+def fit_long_side(size: Size, side: int, *, minimum: int = 1) -> Size:
+    """`size` scaled so that its long side is `side` (aspect kept, each side at least `minimum`)."""
+    f = side / max(size.width, size.height)
+    return Size(
+        width=max(minimum, round(size.width * f)), height=max(minimum, round(size.height * f))
+    )
+
+
+def resize_map(
+    a: np.ndarray,
+    size: Size,
+    *,
+    method: ResizeMethod = "auto",
+    dtype: type[np.floating] = np.float32,
+) -> np.ndarray:
+    """A 2-D map resized to `size` (a no-op at that size): bilinear, area-averaged, or 'auto'
+    (area when shrinking both sides, else bilinear)."""
+    m = np.asarray(a, dtype=dtype)
+    if m.ndim != 2:
+        raise ValueError(f"maps must be 2-D (h, w); got shape {m.shape}")
+    if m.shape == size.hw:
+        return m
+    if method == "auto":
+        method = "area" if size.height <= m.shape[0] and size.width <= m.shape[1] else "linear"
+    interp = cv2.INTER_AREA if method == "area" else cv2.INTER_LINEAR
+    return np.asarray(cv2.resize(m, size.wh, interpolation=interp), dtype=dtype)
+
+
+def pose_xyyaw(pose: PoseLike) -> tuple[float, float, float]:
+    """(x, y, yaw) as floats from a Pose2D, a sequence or a (3,) array."""
+    x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
+    return x, y, yaw
+
+
+def to_robot_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarray:
+    """World-frame points (..., 2) in the frame of a robot at `pose` (REP-103: x fwd, y left)."""
+    x, y, yaw = pose_xyyaw(pose)
+    return rotate_to_robot(np.asarray(xy, dtype=np.float64) - (x, y), yaw)
+
+
+def rotate_to_robot(v: np.ndarray, yaw: float) -> np.ndarray:
+    """World-frame vectors (..., 2) (velocities, directions) in a robot frame of heading `yaw`."""
+    d = np.asarray(v, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def to_world_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarray:
+    """Robot-frame points (..., 2) of a robot at `pose` in the world frame."""
+    x, y, yaw = pose_xyyaw(pose)
+    p = np.asarray(xy, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
