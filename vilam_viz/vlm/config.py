@@ -134,7 +134,11 @@ class OpenAIConfig(StrictModel):
     rate_limit_per_s: float = Field(
         0.0, ge=0, description="at most this many requests per second (0 = unlimited)"
     )
-    timeout_s: float = Field(60.0, gt=0, description="per-request timeout, s")
+    timeout_s: float = Field(
+        60.0,
+        gt=0,
+        description="deadline for each HTTP request as a whole (connect to last body byte), s",
+    )
     max_retries: int = Field(
         4, ge=0, description="retries of one request on 429, 5xx, timeouts and connection errors"
     )
