@@ -1,0 +1,83 @@
+"""Candidates visible at every speed: a slow rollout (0.3 m/s for 3 s) ends before the first
+ground the camera sees (about 1.4 m ahead for the D435i mount), so it would not be drawn at all.
+For display only, each rollout is continued on its own arc (same v and ω) until its path is
+`reach_m` longer than the distance to the first visible ground; the planner's costs are not
+touched. A tight turn (radius under that distance) never reaches the visible ground and stays
+undrawn, which is where it goes. `planned` tells the planner's points from the continuation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+
+
+@dataclass(frozen=True)
+class DisplayRollouts:
+    """Rollouts for drawing: `pixels` (N, T', 2) and `valid` (N, T') as the planner's, plus the
+    continuation; `planned` (N, T') True where a point is the planner's own rollout."""
+
+    pixels: np.ndarray
+    valid: np.ndarray
+    planned: np.ndarray
+    extended: int  # how many candidates were continued
+
+
+def first_visible_ground(camera: CameraModel) -> float:
+    """Distance ahead (robot x, m) of the nearest ground point the image shows, at its centre
+    column; inf when the bottom row sees no ground."""
+    uv = np.array([[camera.width / 2.0, camera.height - 1.0]])
+    xy, below = camera.pixels_to_ground(uv)
+    return float(xy[0, 0]) if bool(below[0]) else float("inf")
+
+
+def extend_to_visible(
+    trajectories: np.ndarray,
+    camera: CameraModel,
+    *,
+    reach_m: float = 1.0,
+    max_steps: int = 2000,
+) -> DisplayRollouts:
+    """Continue each (N, T, 2+) robot-frame rollout (x, y, yaw) along its last step's arc until
+    its path has gone `reach_m` past the first visible ground; project everything."""
+    traj = np.asarray(trajectories, dtype=np.float64)
+    n, t = traj.shape[:2]
+    if n == 0 or t < 3:
+        uv, ok = camera.project_ground(traj[..., :2])
+        return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
+    target = first_visible_ground(camera) + reach_m
+    step = np.linalg.norm(np.diff(traj[:, :, :2], axis=1), axis=2)  # (N, T-1)
+    length = np.linalg.norm(traj[:, 0, :2], axis=1) + step.sum(axis=1)  # from the robot
+    ds = step[:, -1]
+    if traj.shape[2] > 2:
+        yaw = traj[:, :, 2]
+    else:  # heading of each step (x, y only)
+        d = np.diff(traj[:, :, :2], axis=1)
+        yaw = np.arctan2(d[..., 1], d[..., 0])
+    dyaw = np.angle(np.exp(1j * (yaw[:, -1] - yaw[:, -2])))  # turn per step, wrapped
+    # forward progress only: a candidate that stops or turns on the spot is not continued
+    need = np.where(
+        (ds > 1e-6) & np.isfinite(target) & (length < target),
+        np.ceil((target - length) / np.maximum(ds, 1e-9)),
+        0,
+    )
+    k = int(min(max_steps, need.max(initial=0)))
+    if k == 0:
+        uv, ok = camera.project_ground(traj[..., :2])
+        return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
+    j = np.arange(1, k + 1)[None, :]  # (1, K)
+    heading = yaw[:, -1:] + dyaw[:, None] * j  # (N, K) heading after each extra step
+    # mid-point heading of each step integrates the arc exactly for constant v and ω
+    mid = heading - dyaw[:, None] / 2
+    x = traj[:, -1:, 0] + np.cumsum(ds[:, None] * np.cos(mid), axis=1)
+    y = traj[:, -1:, 1] + np.cumsum(ds[:, None] * np.sin(mid), axis=1)
+    keep = j <= need[:, None]  # (N, K) only as far as each candidate needs
+    ext = np.stack([x, y], axis=-1)
+    xy = np.concatenate([traj[:, :, :2], ext], axis=1)
+    uv, ok = camera.project_ground(xy)
+    ok[:, t:] &= keep
+    planned = np.zeros(ok.shape, bool)
+    planned[:, :t] = True
+    return DisplayRollouts(uv, ok, planned, int((need > 0).sum()))
