@@ -166,6 +166,79 @@ def bench_config(
     print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
 
 
+def bench_runtimes(
+    name: str,
+    preset: VanpPreset,
+    teacher: VanpModel,
+    frames: list[np.ndarray],
+    warmup: int,
+    compile_too: bool,
+) -> None:
+    """Teacher + student (shared trunk) streamed with each backbone runtime, side by side."""
+    from vilam_viz.models.runtime import AUTO_ORDER, resolve_runtime, runtime_available
+
+    student = student_of(teacher, preset)
+    pair = {"teacher": teacher, "student": student}
+    fp32 = InferenceConfig(precision="float32", channels_last=True)
+    options: list[tuple[str, InferenceConfig]] = [
+        ("torch float32, channels-last", fp32),
+        (
+            "torch bfloat16 autocast-free, channels-last",
+            fp32.model_copy(update={"precision": "bfloat16"}),
+        ),
+    ]
+    if compile_too:
+        options.append(
+            ("torch.compile float32", fp32.model_copy(update={"runtime": "torch_compile"}))
+        )
+    for rt in ("onnxruntime", "openvino"):
+        if runtime_available(rt):
+            options.append((f"{rt} float32", fp32.model_copy(update={"runtime": rt})))
+        else:
+            print(
+                f"  ({rt} not installed: pip install 'vilam-viz[{'onnx' if rt == 'onnxruntime' else 'openvino'}]')"
+            )
+    if runtime_available("openvino"):
+        options.append(
+            (
+                "openvino bf16 hint",
+                fp32.model_copy(update={"runtime": "openvino", "precision": "bfloat16"}),
+            )
+        )
+    print(
+        f"\n{name}: teacher + student (LoRA on {preset.student.backbone_targets}), shared trunk, "
+        f"one backbone pass per frame, batch 1; {torch.get_num_threads()} threads; "
+        f"auto = {resolve_runtime('auto')} (order {AUTO_ORDER}); load average "
+        + " ".join(f"{x:.2f}" for x in os.getloadavg())
+    )
+    variants = []
+    for label, inf in options:
+        t0 = time.perf_counter()
+        variants.append((label, [StreamingAttention(pair, inference=inf)]))
+        print(f"  built {label} in {time.perf_counter() - t0:.1f} s")
+    times = run_interleaved(variants, frames, warmup)
+    ref = variants[0][1][0].step(frames[-1], 10**12, "cmp")
+    base = float(np.median(times[variants[0][0]][0]))
+    for label, streams in variants:
+        out = streams[0].step(frames[-1], 10**12, "cmp")
+        diff = max(
+            max(
+                float(np.abs(ref[k].map - out[k].map).max()),
+                float(np.abs(ref[k].vanp_map - out[k].vanp_map).max()),
+            )
+            for k in ref
+        )
+        tol = 1e-2 if "bf16" in label or "bfloat16" in label else 1e-4
+        fps = 1.0 / float(np.median(times[label][0]))
+        print(
+            fmt(label, times[label])
+            + f"  {base / np.median(times[label][0]):.2f}x vs torch fp32; maps max|diff| {diff:.1e} "
+            f"(tol {tol:g}: {'ok' if diff <= tol else 'FAIL'}); goal >= 100 frames/s: "
+            f"{'met' if fps >= 100 else 'NOT met'}"
+        )
+    print("  load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40, help="Frames timed per variant.")
@@ -177,6 +250,10 @@ def main() -> None:
         default="both",
         help="Configurations to run.",
     )
+    ap.add_argument(
+        "--runtimes", action="store_true", help="Only the runtime comparison (paper config)."
+    )
+    ap.add_argument("--compile", action="store_true", help="Include torch.compile (slow to build).")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     print(
@@ -187,6 +264,11 @@ def main() -> None:
         f"inference precision 'auto' means {resolve_precision('auto')} on this CPU"
     )
     frames = camera_frames(args.frames + args.warmup)
+    if args.runtimes:
+        paper = load_preset(preset=PAPER_PRESET)
+        teacher = build_model(paper.model).eval()
+        bench_runtimes("paper configuration", paper, teacher, frames, args.warmup, args.compile)
+        return
 
     if args.which in ("both", "paper"):
         paper = load_preset(preset=PAPER_PRESET)

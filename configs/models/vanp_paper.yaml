@@ -14,10 +14,10 @@ model:
            n_registers: 4, pred_len: 20, action_size: 2}
   projector: {hidden_dim: 1024, out_dim: 1024}
   attention: vanp
-  # auto: bfloat16 on CPUs with native bf16 (AMX / AVX512-BF16), float32 elsewhere. On the
-  # 2-core dev machine teacher + student streamed at 18 Hz in float32 and 27 Hz in bfloat16,
-  # maps within 0.015 (benchmarks/models.py); set float32 for bit-exact maps.
-  inference: {precision: auto, channels_last: true}
+  # precision auto: bfloat16 on CPUs with native bf16 (AMX / AVX512-BF16), float32 elsewhere;
+  # set float32 for bit-exact maps. runtime auto: the backbone pass in OpenVINO, else ONNX
+  # Runtime, else torch (whichever extra is installed; docs/models.md has the measurements).
+  inference: {precision: auto, channels_last: true, runtime: auto}
   seed: 0
 student:
   rank: 8

@@ -81,6 +81,10 @@ class InferenceConfig(StrictModel):
     channels_last: bool = Field(
         True, description="Run convolutions in channels-last memory format."
     )
+    runtime: Literal["auto", "torch", "torch_compile", "onnxruntime", "openvino"] = Field(
+        "torch",
+        description="Runtime of the per-frame backbone pass: torch; torch_compile (needs a C compiler); onnxruntime or openvino (optional extras vilam-viz[onnx] / [openvino]); auto = the fastest installed (OpenVINO, then ONNX Runtime, then torch; docs/models.md).",
+    )
 
 
 class VanpConfig(StrictModel):

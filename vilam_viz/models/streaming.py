@@ -27,6 +27,7 @@ from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.preprocess import prepare
 from vilam_viz.models.resnet import ResNet
+from vilam_viz.models.runtime import BackboneFn, BackbonePass, compile_backbone, resolve_runtime
 
 log = logging.getLogger(__name__)
 
@@ -189,14 +190,27 @@ class StreamingAttention:
             run.requires_grad_(False)
             self.models[name] = run
         self.n_units = n_units
+        # the per-frame backbone pass in another runtime (float32 weights exported once)
+        self.runtime = resolve_runtime(self.inference.runtime)
+        self._backbone: BackboneFn | None = None
+        if self.runtime != "torch":
+            own = [copy.deepcopy(m).float() for m in plain.values()]
+            self._backbone = compile_backbone(
+                BackbonePass(own, self.shared_units),
+                self.runtime,
+                torch.rand(1, 3, *first.image_size),
+                precision=self.precision,
+                channels_last=self.inference.channels_last,
+            )
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
         log.info(
-            "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s",
+            "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s, %s",
             ", ".join(self.models),
             self.shared_units,
             n_units,
             "on" if use_cache else "off",
             self.precision,
+            self.runtime,
         )
 
     def reset(self, recording_id: str | None = None) -> None:
