@@ -380,9 +380,12 @@ def _start(
     step = int(state["step"])
     best = math.inf if state["best"] is None else float(state["best"])
     optimizer, scheduler = _optimizer(student, preset, total_steps)
-    where = {"map_location": dd.device, "weights_only": True}
-    optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", **where))
-    scheduler.load_state_dict(torch.load(ckpt / "scheduler.pt", **where))
+    optimizer.load_state_dict(
+        torch.load(ckpt / "optimizer.pt", map_location=dd.device, weights_only=True)
+    )
+    scheduler.load_state_dict(
+        torch.load(ckpt / "scheduler.pt", map_location=dd.device, weights_only=True)
+    )
     log.info("resuming %s after epoch %d", run_dir, start_epoch)
     history = read_rows(run_dir / "metrics.csv")[: start_epoch + 1]
     step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]

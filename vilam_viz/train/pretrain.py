@@ -213,8 +213,9 @@ def _pretrain(
         step = int(state["step"])
         model = model.to(dd.device)
         optimizer = _make_optimizer(model, preset)
-        where = {"map_location": dd.device, "weights_only": True}
-        optimizer.load_state_dict(torch.load(ckpt / "optimizer.pt", **where))
+        optimizer.load_state_dict(
+            torch.load(ckpt / "optimizer.pt", map_location=dd.device, weights_only=True)
+        )
         log.info("resuming %s after epoch %d", run_dir, start_epoch)
     else:
         start_epoch, step = 0, 0

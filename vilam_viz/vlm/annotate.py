@@ -90,7 +90,7 @@ class OracleAnnotator:
 
     def __init__(self, cfg: VlmConfig) -> None:
         self.cfg = cfg
-        self.model = cfg.oracle.model
+        self.model: str = cfg.oracle.model
         self.prompt_version = ORACLE_PROMPT_VERSION
         self.settings = settings_id(cfg.frontiers, cfg.oracle)
 
