@@ -89,3 +89,18 @@ def test_auto_prefers_the_first_installed(monkeypatch) -> None:
     assert resolve_runtime("auto") == "onnxruntime"
     monkeypatch.setattr(runtime_mod, "runtime_available", lambda name: True)
     assert resolve_runtime("auto") == "openvino"
+
+
+def test_models_runtime_reaches_the_stream() -> None:
+    from vilam_viz.models.factory import build_attention
+    from vilam_viz.replay.config import ModelsConfig
+
+    plain, _, _ = build_attention(ModelsConfig(students={}), [])
+    assert plain.runtime == "torch"  # the sample teacher's own setting
+    if not runtime_mod.runtime_available("onnxruntime"):
+        pytest.skip("onnxruntime not installed (optional extra)")
+    fast, _, _ = build_attention(ModelsConfig(students={}, runtime="onnxruntime"), [])
+    assert fast.runtime == "onnxruntime"
+    for img, t in _frames(3, seed=5):
+        a, b = plain.step(img, t), fast.step(img, t)
+    assert max(float(np.abs(a[k].map - b[k].map).max()) for k in a) < 1e-4

@@ -231,4 +231,11 @@ def build_attention(
         notes.append(note)
     if not include_teacher and students:
         del models[TEACHER_MAP], kinds[TEACHER_MAP]
-    return StreamingAttention(models, use_cache=cfg.use_cache), kinds, notes
+    inference = None
+    runtime = getattr(cfg, "runtime", None)  # models.runtime overrides every model's own
+    if runtime is not None:
+        inference = next(iter(models.values())).cfg.inference.model_copy(
+            update={"runtime": runtime}
+        )
+    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference)
+    return stream, kinds, notes

@@ -1,10 +1,5 @@
-"""Configuration of a replay: the stage configs it composes (recording, models, VLM target,
-planners, metrics) plus how methods are wired, what the `.rrd` holds and what export keeps.
-
-Presets: `configs/replay.yaml` (the project default) and `configs/demo.yaml` (the embedded
-default `vilam-viz demo` runs). Relative paths in a config are taken from the working directory
-when they exist there, else from the project root (so the shipped presets work from anywhere).
-"""
+"""Configuration of a replay: the stage configs it composes plus method wiring, `.rrd` and export
+settings (presets: configs/replay.yaml, configs/demo.yaml; relative paths via `resolve_path`)."""
 
 from __future__ import annotations
 
@@ -125,6 +120,12 @@ class ModelsConfig(StrictModel):
     )
     use_cache: bool = Field(
         True, description="reuse each frame's backbone features across the history window"
+    )
+    runtime: Literal["auto", "torch", "torch_compile", "onnxruntime", "openvino"] | None = Field(
+        None,
+        description="runtime of every model's backbone pass (None: each model's own "
+        "inference.runtime, torch for the samples); auto = OpenVINO, else ONNX Runtime, else "
+        "torch, whichever optional extra is installed (maps within 1e-6 of torch float32)",
     )
 
     @model_validator(mode="before")
