@@ -28,6 +28,7 @@ from tests.recording.synth import make_frames
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth, GroundTruthError, PersonGT
 from vilam_viz.recording import open_recording, write_frames
+from vilam_viz.recording.damage import structure_problems
 from vilam_viz.recording.reader import Recording
 from vilam_viz.recording.report import format_report, inspect_recording
 
@@ -151,3 +152,20 @@ def test_verify_fails_on_damaged_ground_truth_and_data_past_the_index(
     assert report.verify_ok is False
     with Recording(bag) as rec:
         assert inspect_recording(rec, do_verify=True).verify_ok is True
+
+
+def test_mcap_structure_walk(tmp_path: Path) -> None:
+    mcap = write_frames(tmp_path / "good.mcap", list(make_frames(30)), "ros2-mcap")
+    assert structure_problems(mcap) == []
+    data = mcap.read_bytes()
+    # the first record after the magic (the header) claims 0xFFFFFFFFFFFF bytes
+    bad = tmp_path / "huge.mcap"
+    bad.write_bytes(data[:9] + (0xFFFFFFFFFFFF).to_bytes(8, "little") + data[17:])
+    (p,) = structure_problems(bad)
+    assert p.startswith("impossible length: the record at byte 8 (opcode 0x01)"), p
+    # bytes after the closing magic
+    tail = tmp_path / "tail.mcap"
+    tail.write_bytes(data + b"appended")
+    assert structure_problems(tail) == [
+        "data past the end: 8 bytes after the closing magic; readers skip them"
+    ]

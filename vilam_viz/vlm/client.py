@@ -80,7 +80,10 @@ class ChatReply:
         try:
             return answer_text(self.content)
         except AnswerError:
-            return excerpt(json.dumps(self.content, default=str))
+            try:
+                return excerpt(json.dumps(self.content, default=str))
+            except (RecursionError, ValueError):
+                return f"<{type(self.content).__name__} nested too deep to show>"
 
 
 class TransportFailure(Exception):
