@@ -28,12 +28,18 @@ def camera_view(
     ]
     if panel.method is not None:
         contents.append(f"+ {paths.camera_plan(panel.method)}/**")
-    title = panel.title or (
-        f"{map_label(panel.map_key)} · {method_label(panel.method)}"
-        if panel.method
-        else map_label(panel.map_key)
+    return rrb.Spatial2DView(
+        name=name or panel_title(panel), origin=paths.camera, contents=contents
     )
-    return rrb.Spatial2DView(name=name or title, origin=paths.camera, contents=contents)
+
+
+def panel_title(panel: CameraPanel) -> str:
+    """What a camera panel shows, said in full: whose map, and which planner's candidates."""
+    if panel.title:
+        return panel.title
+    if panel.method:
+        return f"{map_label(panel.map_key)} map · {method_label(panel.method)} candidates"
+    return f"{map_label(panel.map_key)} map (no candidates)"
 
 
 def _series(name: str, plots: list[str]) -> rrb.TimeSeriesView:
@@ -52,7 +58,7 @@ def build_blueprint(contents: RunContents) -> rrb.Blueprint:
             camera_view(
                 paths,
                 panel,
-                f"{variant}: {panel.title or map_label(panel.map_key)}" if variant else None,
+                f"{variant}: {panel_title(panel)}" if variant else None,
             )
             for panel in contents.panels
         ]
