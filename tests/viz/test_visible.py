@@ -74,3 +74,16 @@ def test_reach_is_measured_from_the_first_visible_ground(pitch: float) -> None:
     # the last drawn point lies at about x_end ahead (within one step)
     xy, _ = cam.pixels_to_ground(d.pixels[0, last][None])
     assert xy[0, 0] == pytest.approx(x_end, abs=0.011)
+
+
+def test_candidate_sets_drawn_from_the_continued_rollouts() -> None:
+    from vilam_viz.viz.inputs import CandidateSet
+    from vilam_viz.viz.visible import visible_candidates
+
+    traj = _arcs([0.2, 0.3], 0.05)
+    uv, ok = CAM.project_ground(traj[..., :2])
+    cs = CandidateSet(uv, ok, np.array([1.0, 2.0]), np.array([True, True]), 1, traj)
+    shown = visible_candidates(cs, CAM)
+    assert shown is not None and shown.valid.any() and not cs.valid.any()
+    assert shown.chosen == 1 and np.array_equal(shown.cost, cs.cost)
+    assert visible_candidates(cs, CAM, reach_m=None) is cs and visible_candidates(cs, None) is cs

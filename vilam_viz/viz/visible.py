@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.viz.inputs import CandidateSet
 
 
 @dataclass(frozen=True)
@@ -81,3 +82,25 @@ def extend_to_visible(
     planned = np.zeros(ok.shape, bool)
     planned[:, :t] = True
     return DisplayRollouts(uv, ok, planned, int((need > 0).sum()))
+
+
+def visible_candidates(
+    candidates: CandidateSet | None, camera: CameraModel | None, reach_m: float | None = 1.0
+) -> CandidateSet | None:
+    """`candidates` with their rollouts continued into view for drawing (see the module
+    docstring); unchanged without a camera, without trajectories, or with `reach_m` None."""
+    if candidates is None or camera is None or reach_m is None:
+        return candidates
+    if candidates.trajectories is None or candidates.trajectories.shape[2] < 2:
+        return candidates
+    shown = extend_to_visible(candidates.trajectories, camera, reach_m=reach_m)
+    if shown.extended == 0:
+        return candidates
+    return CandidateSet(
+        pixels=shown.pixels,
+        valid=shown.valid,
+        cost=candidates.cost,
+        admissible=candidates.admissible,
+        chosen=candidates.chosen,
+        trajectories=candidates.trajectories,
+    )
