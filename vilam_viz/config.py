@@ -1,8 +1,5 @@
-"""Typed configs over YAML presets: strict pydantic models, `--set a.b=value` overrides, resolved dumps.
-
-Every subsystem keeps its own config model beside its code (for example `planning/config.py`);
-a subcommand composes the ones it needs into one root model and loads it with `load_config`.
-"""
+"""Typed configs over YAML presets (strict pydantic models, `--set a.b=value` overrides, resolved
+dumps), config paths (`resolve_path`), and the one home of atomic file writes."""
 
 from __future__ import annotations
 
@@ -108,11 +105,9 @@ def load_config(
     sets: Sequence[str] = (),
     preset: Path | None = None,
 ) -> M:
-    """Build a config: model defaults < `preset` < `config` file < `--set` overrides.
-
-    Errors name the file (or `--set`) that introduced the bad key, so each layer is validated
-    on its own before the merge.
-    """
+    """Build a config: model defaults < `preset` < `config` file < `--set` overrides."""
+    # Errors name the file (or `--set`) that introduced the bad key, so each layer is validated on
+    # its own before the merge.
     data: dict[str, Any] = {}
     for layer in (preset, config):
         if layer is None:
@@ -165,11 +160,9 @@ def default_file_mode() -> int:
 
 @contextmanager
 def atomic_target(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; on success give it normal permissions and rename it.
-
-    The one mechanism every writer of finished files uses, so a crash never leaves a partial
-    file under the final name and nothing already there is lost.
-    """
+    """Yield a temporary path beside `path`; on success give it normal permissions and rename it."""
+    # The one mechanism every writer of finished files uses, so a crash never leaves a partial file
+    # under the final name and nothing already there is lost.
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -1,14 +1,5 @@
-"""One closed-loop episode, the evaluation's unit of work, and the expert reference of its trial.
-
-`run_episode(cfg, spec, out)` is a plain function of (resolved config, scenario, trial, method,
-seed): it runs `SimEnv` in closed loop (render → maps → planner → command → step) until the
-goal, a collision, freezing or the time limit, judges it with `metrics.episode_metrics` against
-the expert ("human") path of the same trial, and writes `episodes/<id>.json` atomically (plus
-`rrd/<id>.rrd`). Running it again gives the same record, so a scheduler may re-run it freely.
-
-The expert is the simulator's driver that stands in for the human teleoperator (it knows every
-pedestrian's future and every curb); its path, per (scenario, trial), is cached in `expert/`.
-"""
+"""One closed-loop episode, the evaluation's unit of work (a plain function of config, scenario,
+trial, method and seed, re-runnable: `run_episode`), and the expert reference of its trial."""
 
 from __future__ import annotations
 
@@ -62,17 +53,21 @@ class EpisodeSpec:
 
     @property
     def trial_id(self) -> str:
+        """`s<N>_t<K>`."""
         return f"s{self.scenario}_t{self.trial:02d}"
 
     @property
     def id(self) -> str:
+        """`s<N>_t<K>_<method>`."""
         return f"{self.trial_id}_{self.method}"
 
     def to_dict(self) -> dict[str, Any]:
+        """The spec as a plain dict."""
         return dataclasses.asdict(self)
 
 
 def record_file(out: Path, spec: EpisodeSpec) -> Path:
+    """`episodes/<id>.json` of an episode."""
     return Path(out) / "episodes" / f"{spec.id}.json"
 
 
@@ -83,6 +78,7 @@ def started_file(out: Path, spec: EpisodeSpec) -> Path:
 
 
 def expert_file(out: Path, scenario: int, trial: int) -> Path:
+    """`expert/s<N>_t<K>.json`: the cached expert run of a trial."""
     return Path(out) / "expert" / f"s{scenario}_t{trial:02d}.json"
 
 
@@ -96,10 +92,12 @@ def load_record(path: Path) -> dict[str, Any] | None:
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write compact JSON atomically (NaN refused)."""
     atomic_write_text(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
 
 
 def scenario_sets(cfg: EvaluateConfig) -> list[str]:
+    """The scenario overrides an episode runs with (the config's, plus the time limit)."""
     sets = list(cfg.scenario_sets)
     if cfg.time_limit_s is not None:
         sets.append(f"timeout_s={cfg.time_limit_s}")
@@ -203,11 +201,9 @@ def _file_digest(path: Path) -> str:
 
 
 def models_digest(cfg: EvaluateConfig, method: str) -> str:
-    """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods).
-
-    The episode hash covers config values (checkpoint paths), not the files behind them; a
-    record whose models changed since (a retrained student at the same path) is run again.
-    """
+    """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods)."""
+    # The episode hash covers config values (checkpoint paths), not the files behind them; a record
+    # whose models changed since (a retrained student at the same path) is run again.
     from vilam_viz.replay.config import TEACHER_MAP, resolve_path
 
     spec = cfg.methods.specs.get(method)

@@ -56,10 +56,8 @@ def build_model(config: VanpConfig) -> VanpModel:
 def load_teacher(
     checkpoint: Path | None, config: VanpConfig | None = None
 ) -> tuple[VanpModel, LoadReport]:
-    """The teacher from a checkpoint (VANP .pth, project dir or .safetensors), eval mode.
-
-    Without a checkpoint the teacher is randomly initialised, and the report says so.
-    """
+    """The teacher from a checkpoint (VANP .pth, project dir or .safetensors), eval mode."""
+    # Without a checkpoint the teacher is randomly initialised, and the report says so.
     if checkpoint is None:
         cfg = config or VanpConfig()
         report = LoadReport(Path("<none>"), "random-init", initialised={"all": f"seed {cfg.seed}"})
@@ -125,7 +123,9 @@ def infer_vanp_preset(ckpt: Path, configured: Path) -> tuple[VanpPreset, Path]:
     from vilam_viz.models.checkpoint import read_pth, vanp_state_for_check
 
     data = read_pth(ckpt)
-    candidates = [configured] + [p for p in teacher_presets() if p.resolve() != configured.resolve()]
+    candidates = [configured] + [
+        p for p in teacher_presets() if p.resolve() != configured.resolve()
+    ]
     first_error = ""
     for path in candidates:
         preset = load_preset(preset=path)
@@ -148,10 +148,9 @@ def infer_vanp_preset(ckpt: Path, configured: Path) -> tuple[VanpPreset, Path]:
 
 
 def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
-    """The teacher a spec names, and a note saying what it is (a random one is a stand-in).
-
-    A VANP `.pth` carries no config: its architecture is the preset whose shapes it has
-    (`infer_vanp_preset`), which need not be the run's configured preset."""
+    """The teacher a spec names, and a note saying what it is (a random one is a stand-in)."""
+    # A VANP `.pth` carries no config: its architecture is the preset whose shapes it has
+    # (`infer_vanp_preset`), which need not be the run's configured preset.
     ckpt = resolve_path(spec.checkpoint)
     preset_path = resolve_path(spec.preset)
     assert preset_path is not None
@@ -201,11 +200,10 @@ def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tup
 def build_attention(
     cfg: ModelsSource, students: Sequence[str], *, include_teacher: bool = True
 ) -> tuple[StreamingAttention, dict[str, MapKind], list[str]]:
-    """The teacher and `students` in one streaming wrapper, each one's map kind, a note per model.
-
-    Shared ResNet stages run once per frame; `include_teacher=False` (students only; the teacher
-    is still loaded as their base) leaves the teacher out, so a student's episode runs one model.
-    """
+    """The teacher and `students` in one streaming wrapper, each one's map kind, a note per
+    model."""
+    # Shared ResNet stages run once per frame; `include_teacher=False` (students only; the teacher
+    # is still loaded as their base) leaves the teacher out, so a student's episode runs one model.
     import torch
 
     from vilam_viz.models.streaming import StreamingAttention

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from vilam_viz.replay.step import StepSettings, step_frame
 from vilam_viz.types import Twist2D
 
 if TYPE_CHECKING:
+    from vilam_viz.camera import CameraModel
     from vilam_viz.recording.frame import Frame
     from vilam_viz.sim.env import SimEnv, StepInfo
 
@@ -45,15 +46,16 @@ class ClosedLoopRun:
     loop_s: float  # wall time of the loop alone
 
 
-def _end_record(k: int, frame: Frame, info: StepInfo, method: str, t0_ns: int) -> FrameResult:
-    kind = END_GOAL if info.goal_reached else END_FAILED
-    text = f"{method}: episode ended: {info.outcome} at t = {info.t:.1f} s"
+def _state_record(
+    k: int, frame: Frame, camera: CameraModel, t0_ns: int, **extra: Any
+) -> FrameResult:
+    """The record of a state without a plan (held command, or the end), `extra` fields set."""
     return FrameResult(
         index=k,
         stamp_ns=frame.stamp_ns,
         time_s=(frame.stamp_ns - t0_ns) * 1e-9,
         frame=frame,
-        camera=frame.camera,  # type: ignore[arg-type]
+        camera=camera,
         pose=frame.pose,
         human=None,
         human_future=np.zeros((0, 2)),
@@ -62,6 +64,21 @@ def _end_record(k: int, frame: Frame, info: StepInfo, method: str, t0_ns: int) -
         goal_source="recorded",
         step=None,
         methods={},
+        columns=extra.pop("columns", {}),
+        **extra,
+    )
+
+
+def _end_record(
+    k: int, frame: Frame, camera: CameraModel, info: StepInfo, method: str, t0_ns: int
+) -> FrameResult:
+    kind = END_GOAL if info.goal_reached else END_FAILED
+    text = f"{method}: episode ended: {info.outcome} at t = {info.t:.1f} s"
+    return _state_record(
+        k,
+        frame,
+        camera,
+        t0_ns,
         columns={"person_clearance": info.min_person_distance},
         events=((kind, text),),
     )
@@ -78,11 +95,8 @@ def run_closed_loop(
     sink: ResultSink | None = None,
     info: RunInfo | None = None,
 ) -> ClosedLoopRun:
-    """Drive `env` with `method`'s plan every `every_n` steps (held in between) until it ends.
-
-    Every state goes to `sink` (opened here with `info`; the caller closes it once it has judged
-    the run; on an exception it is closed here as 'failed'), the end state last.
-    """
+    """Drive `env` with `method`'s plan every `every_n` steps (held between) until it ends; every
+    state goes to `sink` (opened here; closed by the caller once judged, here on an exception)."""
     if sink is not None:
         if info is None:
             raise ReplayError("a closed-loop sink needs the run's info")
@@ -138,7 +152,7 @@ def run_closed_loop(
             k += 1
         assert end is not None
         if sink is not None:
-            sink.write(_end_record(k, frame, end, method, t0_ns))
+            sink.write(_end_record(k, frame, env.camera, end, method, t0_ns))
     except BaseException:
         if sink is not None:
             sink.close("failed", None)
@@ -160,20 +174,4 @@ def _held(
     """The record of state `k`: the step's (with the command applied), or one holding `cmd`."""
     if result is not None:
         return dataclasses.replace(result, index=k, applied=cmd)
-    return FrameResult(
-        index=k,
-        stamp_ns=frame.stamp_ns,
-        time_s=(frame.stamp_ns - t0_ns) * 1e-9,
-        frame=frame,
-        camera=env.camera,
-        pose=frame.pose,
-        human=None,
-        human_future=np.zeros((0, 2)),
-        human_future_times=np.zeros(0),
-        goal=np.zeros(2),
-        goal_source="recorded",
-        step=None,
-        methods={},
-        columns={},
-        applied=cmd,
-    )
+    return _state_record(k, frame, env.camera, t0_ns, applied=cmd)

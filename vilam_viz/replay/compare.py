@@ -17,6 +17,7 @@ __all__ = ["agreement_rows", "rich_table", "run_label", "run_rows"]
 
 
 def run_label(run_dir: Path, metrics: dict[str, Any]) -> str:
+    """'<folder> (<frames> frames[, status])' for a table row."""
     status = metrics.get("status", "?")
     extra = "" if status == "complete" else f", {status}"
     return f"{Path(run_dir).name} ({metrics.get('frames', 0)} frames{extra})"

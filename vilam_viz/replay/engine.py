@@ -1,6 +1,5 @@
-"""The open-loop driver: a recording's Frame stream through `step.step_frame`, into the sinks.
-
-Memory stays flat: it looks ahead only as far as the human's future path needs (`Lookahead`)."""
+"""The open-loop driver: a recording's Frame stream through `step.step_frame` into the sinks, with
+flat memory (it looks ahead only as far as the human's future path needs: `Lookahead`)."""
 
 from __future__ import annotations
 
@@ -42,11 +41,10 @@ class Ahead:
 
 
 class Lookahead:
-    """Yields each frame with the poses of the frames up to `horizon_ns` after it.
+    """Yields each frame with the poses of the frames up to `horizon_ns` after it."""
 
-    Holds only those frames (their recorded bytes; images are decoded later, one at a time),
-    so memory is bounded by the horizon, not the recording.
-    """
+    # Holds only those frames (their recorded bytes; images are decoded later, one at a time), so
+    # memory is bounded by the horizon, not the recording.
 
     def __init__(self, frames: Iterable[Frame], horizon_ns: int) -> None:
         self._it = iter(frames)
@@ -184,6 +182,7 @@ class ReplayEngine:
         )
 
     def results(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
+        """Each frame's record, in order (looking ahead as far as `horizon_ns`)."""
         for ahead in Lookahead(frames, self.horizon_ns):
             yield self.process(ahead)
 
@@ -198,11 +197,9 @@ def run_replay(
     max_frames: int | None = None,
     on_frame: Callable[[FrameResult], None] | None = None,
 ) -> RunSummary:
-    """Replay `frames` into the recorder and sinks; Ctrl-C ends it cleanly ('interrupted').
-
-    Any other exception closes every sink as 'failed' (the Rerun sink keeps what it logged as
-    `*.incomplete.rrd`) and is re-raised.
-    """
+    """Replay `frames` into the recorder and sinks; Ctrl-C ends it cleanly ('interrupted')."""
+    # Any other exception closes every sink as 'failed' (the Rerun sink keeps what it logged as
+    # `*.incomplete.rrd`) and is re-raised.
     recorder.open(info)
     opened: list[ResultSink] = []
     status: RunStatus = "complete"

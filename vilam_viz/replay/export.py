@@ -1,10 +1,5 @@
-"""Figures and tables from a finished (or interrupted) run directory, without running models.
-
-Reads `metrics.json`, `frames.jsonl`, `world.json` and `keyframes/` (what `RunRecorder` keeps)
-and draws with `vilam_viz.figures`: the attention comparison grid (image, teacher, VLM target,
-students at chosen frames, like the paper's attention figure), the top-down trajectories of each
-method against the human, v/ω over time, and the metrics table as Markdown, CSV and LaTeX.
-"""
+"""Figures and tables from a finished (or interrupted) run directory, without running models: the
+attention grid, top-down trajectories, v/ω over time, the metrics table (.md/.csv/.tex)."""
 
 from __future__ import annotations
 

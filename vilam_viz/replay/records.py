@@ -96,8 +96,10 @@ class RunSummary:
 
     @property
     def fps(self) -> float:
+        """Frames per wall-clock second."""
         return self.frames / self.wall_s if self.wall_s > 0 else 0.0
 
     def mean(self, column: str) -> float | None:
+        """The mean of a column's summary (None when absent)."""
         s = self.summary.get(column)
         return None if s is None else s.get("mean")

@@ -44,6 +44,7 @@ def _round(a: Any, nd: int = 3) -> Any:
 
 
 def keyframe_name(index: int) -> str:
+    """A keyframe's file stem (the frame index, zero-padded)."""
     return f"{index:06d}"
 
 
@@ -68,6 +69,7 @@ class RunRecorder:
         self.keyframes: list[int] = []
 
     def open(self, info: RunInfo) -> None:
+        """Start the run directory's record (frames.jsonl under a temporary name, keyframes/)."""
         self.info = info
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / KEYFRAMES_DIR).mkdir(exist_ok=True)
@@ -254,6 +256,7 @@ class RunRecorder:
         return result
 
     def write_metrics(self, result: RunSummary) -> None:
+        """Write metrics.json (atomically) for `result`."""
         info = self.info
         doc: dict[str, Any] = {
             "format": FORMAT,
@@ -299,6 +302,7 @@ def read_frames(run_dir: Path) -> list[dict[str, Any]]:
 
 
 def keyframe_indices(run_dir: Path) -> list[int]:
+    """Frame indices that have a keyframe in `run_dir`."""
     d = Path(run_dir) / KEYFRAMES_DIR
     return sorted(int(p.stem) for p in d.glob("*.npz") if p.stem.isdigit())
 

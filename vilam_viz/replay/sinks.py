@@ -24,11 +24,12 @@ class ResultSink(Protocol):
 
 class ThreadedSink:
     """Runs another sink's `write` and `close` in a worker thread, so logging overlaps the next
-    frame's models and planners (torch and the Rerun SDK's native calls release the GIL; on two
-    cores the two then run side by side). `close` also runs there, because Rerun keeps the
-    current time per thread. A bounded queue keeps memory flat; `close` drains it first. An
-    exception in the worker is re-raised in the caller at the next `write` or at `close`.
-    """
+    frame's models and planners."""
+
+    # Torch and the Rerun SDK's native calls release the GIL: on two cores both run side by side.
+    # `close` also runs there, because Rerun keeps the current time per thread. A bounded queue
+    # keeps memory flat; `close` drains it first. An exception in the worker is re-raised in the
+    # caller at the next `write` or at `close`.
 
     def __init__(self, sink: ResultSink, maxsize: int = 3) -> None:
         import queue
@@ -59,14 +60,17 @@ class ThreadedSink:
             raise err
 
     def open(self, info: RunInfo) -> None:
+        """Open the wrapped sink and start the worker."""
         self.sink.open(info)
         self._thread.start()
 
     def write(self, result: FrameResult) -> None:
+        """Queue a record (re-raises the worker's error, if any)."""
         self._raise()
         self._q.put(("write", result, None))
 
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Drain the queue and close the wrapped sink in the worker."""
         if self._thread.is_alive():
             self._q.put(("close", status, summary))
             self._thread.join()

@@ -1,6 +1,5 @@
-"""The per-method stacks of the paper's table: every map and every plan for one observation.
-
-Methods (`MethodsConfig.specs`): dwa_lidar (LiDAR only), vlm_online, vanp, vilam, vilam_no_history."""
+"""The per-method stacks of the paper's table (dwa_lidar, vlm_online, vanp, vilam,
+vilam_no_history): every map and every plan for one observation."""
 
 from __future__ import annotations
 
@@ -94,13 +93,11 @@ class MethodStack:
         needed_maps_only: bool = False,
     ) -> MethodStack:
         """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
-        the teacher and students shown in the viewer even without a planner).
-
-        `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
-        whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs
-        only the models whose maps the methods use (closed-loop evaluation: a student's episode
-        does not run the teacher too).
-        """
+        the teacher and students shown in the viewer even without a planner)."""
+        # `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
+        # whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs only
+        # the models whose maps the methods use (closed-loop evaluation: a student's episode does
+        # not run the teacher too).
         run = list(methods.run if run is None else run)
         unknown = [m for m in run if m not in methods.specs]
         if unknown:
@@ -152,6 +149,7 @@ class MethodStack:
 
     @property
     def methods(self) -> list[str]:
+        """The methods planned at each step."""
         return list(self.planners)
 
     @property

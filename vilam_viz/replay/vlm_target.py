@@ -42,13 +42,13 @@ class VlmTarget:
 
 
 class VlmTargetProvider:
-    """Gives the VLM target at each frame from the oracle or an annotation cache, held in between.
+    """Gives the VLM target at each frame from the oracle or an annotation cache, held in
+    between."""
 
-    Oracle: one frame per `every_s` (on a grid from the first frame, as `vilam-viz annotate`
-    picks them) is scored from ground truth; with `latency_s` > 0 its answer becomes usable only
-    that much later (an online VLM's delay, for closed-loop runs). Cache: the newest successful
-    annotation at or before the frame (`AnnotationStore.lookup`).
-    """
+    # Oracle: one frame per `every_s` (on a grid from the first frame, as `vilam-viz annotate` picks
+    # them) is scored from ground truth; with `latency_s` > 0 its answer becomes usable only that
+    # much later (an online VLM's delay, for closed-loop runs). Cache: the newest successful
+    # annotation at or before the frame (`AnnotationStore.lookup`).
 
     def __init__(
         self,

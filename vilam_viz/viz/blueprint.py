@@ -1,10 +1,5 @@
-"""The viewer layout, built in one function from what the run contains, embedded in the file.
-
-Three camera views side by side (one attention map and one planner's candidates each, over the
-same image), a top-down world view, time series (v, ω, errors against the human, attention
-agreement, cost terms, latency) and text panels (summary, bookmarks). Ablation runs logged under
-`/runs/<variant>/` get one camera row each and share the other panels, on one timeline.
-"""
+"""The viewer layout, built in one function from what the run contains (camera views, top-down
+world, time series, text; one camera row per `/runs/<variant>/`), embedded in the file."""
 
 from __future__ import annotations
 

@@ -1,8 +1,5 @@
-"""Plain input records for the logging layer: what a planner produced, what a run contains.
-
-They hold arrays only (no planner or model objects), so the planner's `PlanResult` maps onto a
-`CandidateSet` field by field and viz never imports planning internals.
-"""
+"""Plain input records for the logging layer (what a planner produced, what a run contains):
+arrays only, so viz never imports planning internals."""
 
 from __future__ import annotations
 
@@ -18,26 +15,36 @@ __all__ = ["CameraPanel", "CandidateSet", "PlanLike", "RunContents"]
 
 
 class PlanLike(Protocol):
-    """The fields of `planning.PlanResult` that the candidate views draw."""
+    """The fields of `planning.PlanResult` that the candidate views draw (read-only)."""
 
-    pixels: np.ndarray  # (N, T, 2)
-    pixels_valid: np.ndarray  # (N, T)
-    total: np.ndarray  # (N,)
-    admissible: np.ndarray  # (N,)
-    chosen: int  # -1 when none is admissible
-    trajectories: np.ndarray  # (N, T, 3)
+    @property
+    def pixels(self) -> np.ndarray: ...  # (N, T, 2)
+
+    @property
+    def pixels_valid(self) -> np.ndarray: ...  # (N, T)
+
+    @property
+    def total(self) -> np.ndarray: ...  # (N,)
+
+    @property
+    def admissible(self) -> np.ndarray: ...  # (N,)
+
+    @property
+    def chosen(self) -> int: ...  # -1 when none is admissible
+
+    @property
+    def trajectories(self) -> np.ndarray: ...  # (N, T, 3)
 
 
 @dataclass(frozen=True)
 class CandidateSet:
-    """One planner call's candidates.
+    """One planner call's candidates."""
 
-    `pixels` (N, T, 2) projected image coordinates with `valid` (N, T) (in front of the camera
-    and inside the image); `cost` (N,) total cost (inf allowed for inadmissible ones);
-    `admissible` (N,); `chosen` the index of the chosen candidate or None/-1 when none was
-    admissible. `trajectories` (N, T, 2+) are the robot-frame rollouts (x, y[, yaw]) for the
-    top-down view; optional.
-    """
+    # `pixels` (N, T, 2) projected image coordinates with `valid` (N, T) (in front of the camera and
+    # inside the image); `cost` (N,) total cost (inf allowed for inadmissible ones); `admissible`
+    # (N,); `chosen` the index of the chosen candidate or None/-1 when none was admissible.
+    # `trajectories` (N, T, 2+) are the robot-frame rollouts (x, y[, yaw]) for the top-down view;
+    # optional.
 
     pixels: np.ndarray
     valid: np.ndarray
@@ -106,11 +113,10 @@ class CameraPanel:
 
 @dataclass(frozen=True)
 class RunContents:
-    """What a run logs; drives both the blueprint and the static plot styling.
+    """What a run logs; drives both the blueprint and the static plot styling."""
 
-    `variants` lists ablation runs logged under /runs/<variant>/ on one timeline (empty for a
-    single run without a prefix).
-    """
+    # `variants` lists ablation runs logged under /runs/<variant>/ on one timeline (empty for a
+    # single run without a prefix).
 
     panels: Sequence[CameraPanel] = (
         CameraPanel("teacher", "vanp"),

@@ -1,9 +1,5 @@
-"""Logging of the camera panel: the image, attention heat maps and projected candidates.
-
-Functions take a `rr.RecordingStream`, an entity path (see `paths.EntityPaths`) and plain arrays;
-they compute nothing the planner or the models should compute. Anything not present at a frame
-is cleared, so the viewer never shows a stale map or plan from an earlier frame.
-"""
+"""Logging of the camera panel: the image, attention heat maps and projected candidates (what is
+absent at a frame is cleared, so the viewer never shows a stale map or plan)."""
 
 from __future__ import annotations
 
@@ -80,14 +76,12 @@ def log_attention_overlay(
     stale: bool = False,
     max_side: int = 48,
 ) -> None:
-    """Log a map at low resolution as RGBA, scaled up to `image_size` in the viewer.
-
-    The verified recipe for Rerun 0.41: low-res RGBA + Transform3D scale on the same entity +
-    linear magnification + opacity 0.99 (opacity 1 would hide the image underneath). Maps larger
-    than `max_side` pixels on their long side (e.g. A_vlm at image size) are area-averaged down
-    first. A stale map (a VLM target held between annotations) is drawn at half the alpha.
-    None clears the entity.
-    """
+    """Log a map at low resolution as RGBA, scaled up to `image_size` in the viewer."""
+    # The verified recipe for Rerun 0.41: low-res RGBA + Transform3D scale on the same entity +
+    # linear magnification + opacity 0.99 (opacity 1 would hide the image underneath). Maps larger
+    # than `max_side` pixels on their long side (e.g. A_vlm at image size) are area-averaged down
+    # first. A stale map (a VLM target held between annotations) is drawn at half the alpha. None
+    # clears the entity.
     if amap is None:
         rec.log(entity, rr.Clear(recursive=False))
         return
@@ -141,11 +135,9 @@ def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
 def split_valid_runs(
     points: np.ndarray, valid: np.ndarray, min_len: int = 2
 ) -> tuple[list[np.ndarray], np.ndarray]:
-    """Cut each of N polylines (N, T, D) into its runs of consecutive valid points.
-
-    Returns the runs (each (L, D), L >= min_len) and, for each, the index of its polyline, so a
-    candidate that leaves the image and comes back is drawn as two strips, never a false chord.
-    """
+    """Cut each of N polylines (N, T, D) into its runs of consecutive valid points."""
+    # Returns the runs (each (L, D), L >= min_len) and, for each, the index of its polyline, so a
+    # candidate that leaves the image and comes back is drawn as two strips, never a false chord.
     pts = np.asarray(points)
     v = np.asarray(valid, dtype=bool)
     n, t = v.shape
@@ -176,10 +168,11 @@ def log_candidates_2d(
     radius: float = 1.0,
     chosen_radius: float = 3.0,
 ) -> None:
-    """Projected candidates: admissible ones at `base/candidates` coloured by total cost (input
-    order kept), inadmissible ones dimmed at `base/inadmissible` (drawn underneath), the chosen
-    one at `base/chosen`. `max_points` thins each rollout for display (None: every point).
-    None clears all three; no chosen candidate clears `base/chosen`."""
+    """Projected candidates:"""
+    # admissible ones at `base/candidates` coloured by total cost (input order kept), inadmissible
+    # ones dimmed at `base/inadmissible` (drawn underneath), the chosen one at `base/chosen`.
+    # `max_points` thins each rollout for display (None: every point). None clears all three; no
+    # chosen candidate clears `base/chosen`.
     if candidates is None:
         rec.log(base, rr.Clear(recursive=True))
         return

@@ -1,8 +1,5 @@
-"""Logging of time series: commands, cost terms, open-loop errors, attention agreement, latency.
-
-One entity per series (a scalar per frame); the static `SeriesLines` styling (name, colour) of
-every series is logged once, up front, from the run's `RunContents`.
-"""
+"""Logging of time series (commands, cost terms, errors, agreement, latency): one entity per
+series; the static styling of every series is logged once from the run's `RunContents`."""
 
 from __future__ import annotations
 
@@ -92,6 +89,7 @@ def log_agreement(
 def log_latency(
     rec: rr.RecordingStream, paths: EntityPaths, latencies_ms: Mapping[str, float | None]
 ) -> None:
+    """Per-stage latency, ms (None: a gap)."""
     for stage, value in latencies_ms.items():
         log_scalar(rec, paths.plot_latency(stage), value)
 

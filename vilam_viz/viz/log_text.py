@@ -22,10 +22,8 @@ def log_bookmark(rec: rr.RecordingStream, entity: str, text: str, *, level: str 
 def log_bookmarks(
     rec: rr.RecordingStream, entity: str, bookmarks: Sequence[Bookmark], *, level: str = "WARN"
 ) -> None:
-    """Bookmarks found after the fact (worst frames), each at its own frame and time.
-
-    Sent as columns with explicit times, so the stream's current time is left untouched.
-    """
+    """Bookmarks found after the fact (worst frames), each at its own frame and time."""
+    # Sent as columns with explicit times, so the stream's current time is left untouched.
     if not bookmarks:
         return
     frames = np.array([b.frame for b in bookmarks], dtype=np.int64)

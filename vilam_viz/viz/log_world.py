@@ -1,9 +1,5 @@
-"""Logging of the top-down world view: robot pose and paths, candidates, scan, ground truth.
-
-The robot's pose is a Transform3D on `/world/robot`; the scan, the candidates and the human's
-future path are logged under it in the robot frame (x forward, y left) exactly as the planner and
-metrics produce them, and the viewer places them in the world frame.
-"""
+"""Logging of the top-down world view: the robot pose as a Transform3D on `/world/robot`, and the
+scan, candidates and human future under it in the robot frame (x forward, y left)."""
 
 from __future__ import annotations
 
@@ -61,6 +57,7 @@ def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
 
 
 def log_robot_pose(rec: rr.RecordingStream, entity: str, pose: Pose2D | Sequence[float]) -> None:
+    """The robot's pose as the Transform3D of `entity` (its children are in the robot frame)."""
     x, y, yaw = (float(v) for v in pose)
     rec.log(
         entity,
@@ -124,12 +121,10 @@ def log_candidates_3d(
     chosen_color: tuple[int, ...] = CHOSEN_RGBA,
 ) -> None:
     """Robot-frame rollouts at `base/candidates` (coloured like the camera view, inadmissible
-    dimmed) and the chosen one at `base/chosen` in `chosen_color`.
-
-    The fan of every candidate is the largest thing in a frame (N·T·12 bytes); `max_points`
-    thins each rollout, `max_candidates` keeps evenly spaced candidates, `show_all=False` logs
-    only the chosen one (e.g. for all methods but one). Clears when there is nothing to draw.
-    """
+    dimmed) and the chosen one at `base/chosen` in `chosen_color`."""
+    # The fan of every candidate is the largest thing in a frame (N·T·12 bytes); `max_points` thins
+    # each rollout, `max_candidates` keeps evenly spaced candidates, `show_all=False` logs only the
+    # chosen one (e.g. for all methods but one). Clears when there is nothing to draw.
     if candidates is None or candidates.trajectories is None:
         rec.log(base, rr.Clear(recursive=True))
         return
@@ -218,6 +213,7 @@ def log_obstacles(
 def log_goal(
     rec: rr.RecordingStream, entity: str, goal_xy: Sequence[float] | None, *, static: bool = False
 ) -> None:
+    """The goal as a marked point in the world frame."""
     if goal_xy is None:
         rec.log(entity, rr.Clear(recursive=False), static=static)
         return
@@ -234,11 +230,10 @@ def log_goal(
 
 
 class PathTrail:
-    """The path driven so far, kept at `min_step` spacing (the newest point always included).
+    """The path driven so far, kept at `min_step` spacing (the newest point always included)."""
 
-    Logged as one growing strip per frame; consecutive rows share their prefix, which the file's
-    chunk compression stores cheaply, and spacing bounds the point count by path length.
-    """
+    # Logged as one growing strip per frame; consecutive rows share their prefix, which the file's
+    # chunk compression stores cheaply, and spacing bounds the point count by path length.
 
     def __init__(self, min_step: float = 0.1) -> None:
         self.min_step = float(min_step)
@@ -246,6 +241,7 @@ class PathTrail:
         self._head: tuple[float, float] | None = None
 
     def add(self, x: float, y: float) -> None:
+        """Add the newest point (kept when at least `min_step` from the last kept one)."""
         p = (float(x), float(y))
         if (
             not self._kept
@@ -258,6 +254,7 @@ class PathTrail:
 
     @property
     def points(self) -> np.ndarray:
+        """(K, 2) the kept points, the newest included."""
         pts = self._kept + ([self._head] if self._head is not None else [])
         return np.array(pts, dtype=np.float64).reshape(-1, 2)
 

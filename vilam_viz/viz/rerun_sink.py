@@ -1,12 +1,5 @@
-"""Glue from replay results to the viz stage's log functions: one `.rrd` per run.
-
-The only replay module that imports Rerun (through `vilam_viz.viz`). Each ablation variant is
-logged under `/runs/<variant>/` in the same file (one recording, one shared timeline); its
-methods are named as shown (e.g. the no-history student appears as `vilam` in the variant
-`no_history`), and the methods every variant shares are computed once and logged in each. The
-scene itself (scan, people, obstacles, goal, the human's path) is logged once, with the first
-variant, since every variant's top-down view is the same shared 3D view.
-"""
+"""The open-loop `.rrd` sink (`RerunSink`: each ablation variant under `/runs/<variant>/` on one
+timeline, the shared scene logged once) and what both sinks plot (cost terms, latency stages)."""
 
 from __future__ import annotations
 
@@ -75,14 +68,7 @@ LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "step", "frame")
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
     """A plan's candidates as a CandidateSet, at most `max_candidates` evenly spaced ones (the
     chosen one always kept), for drawing: the full fan is the largest thing in a frame."""
-    full = CandidateSet(
-        pixels=plan.pixels,
-        valid=plan.pixels_valid,
-        cost=plan.total,
-        admissible=plan.admissible,
-        chosen=plan.chosen,
-        trajectories=plan.trajectories,
-    )
+    full = CandidateSet.from_plan(plan)
     idx = thin_candidates(len(full), max_candidates, full.chosen)
     if len(idx) == len(full):
         return full
@@ -98,12 +84,11 @@ def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
 
 
 class ScalarColumns:
-    """Time series sent as columns: one `send_columns` per series every `every` frames.
+    """Time series sent as columns: one `send_columns` per series every `every` frames."""
 
-    The viz stage's `log_scalar` is one `rec.log` per value; with ~60 series per frame its
-    per-call cost (0.3-0.5 ms measured here) was the largest part of the replay's logging. Same
-    entities (`EntityPaths.plot_*`) and timelines; None/NaN values are skipped (a gap).
-    """
+    # The viz stage's `log_scalar` is one `rec.log` per value; with ~60 series per frame its
+    # per-call cost (0.3-0.5 ms measured here) was the largest part of the replay's logging. Same
+    # entities (`EntityPaths.plot_*`) and timelines; None/NaN values are skipped (a gap).
 
     def __init__(self, rec: rr.RecordingStream, every: int = 100) -> None:
         self.rec = rec
@@ -177,6 +162,7 @@ class _Variant:
         self.trail = PathTrail(trail_step)
 
     def computed(self, shown: str) -> str:
+        """The computed method (or map) shown as `shown` in this variant."""
         return self.subs.get(shown, shown)
 
 
@@ -225,6 +211,7 @@ class RerunSink:
         )
 
     def open(self, info: RunInfo) -> None:
+        """Start the file: blueprint, robot body, series styles and a first summary per variant."""
         self.info = info
         names: list[str | None] = list(self.cfg.run_variants) or [None]
         self.variants = [

@@ -1,10 +1,5 @@
-"""Optional: a PNG of the Rerun viewer on a chosen frame of a run's `.rrd` (headless).
-
-Needs a Vulkan driver (on a CPU-only Debian machine: `apt-get install mesa-vulkan-drivers
-libvulkan1`, llvmpipe); without one the viewer cannot start and `viewer_screenshot` raises
-ReplayError saying so. Uses rerun-sdk's experimental `ViewerClient` (checked with 0.41); the
-file's embedded layout is applied.
-"""
+"""Optional: a PNG of the Rerun viewer on a chosen frame of a run's `.rrd` (headless, rerun-sdk's
+experimental `ViewerClient`); needs a Vulkan driver (apt-get install mesa-vulkan-drivers)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""`RrdSink`: one `.rrd` file per run, written under a temporary name and renamed when finished.
-
-The file is finalised (footer written, so `rerun rrd verify` passes) on a normal exit and on
-Ctrl-C (KeyboardInterrupt), which keeps what was replayed so far at the final path. Any other
-exception finalises it as `<stem>.incomplete.rrd` and leaves an existing file at the final path
-untouched.
-"""
+"""`RrdSink`: one `.rrd` per run under a temporary name, finalised at the final path on a normal
+exit or Ctrl-C, and as `<stem>.incomplete.rrd` on any other exception (the old file untouched)."""
 
 from __future__ import annotations
 
@@ -35,13 +30,12 @@ def set_frame_time(rec: rr.RecordingStream, frame: int, stamp_ns: int) -> None:
 
 
 class RrdSink:
-    """Owns a `rr.RecordingStream` saving to `path`; use as a context manager.
+    """Owns a `rr.RecordingStream` saving to `path`; use as a context manager."""
 
-    `recording_id` defaults to the file's stem; give several files the same application and
-    recording id (with `/runs/<variant>` prefixes) and the viewer merges them onto one timeline.
-    With `deterministic` the wall-clock `log_time` timeline and the start-time property are not
-    written, so a rerun of the same inputs gives the same data.
-    """
+    # `recording_id` defaults to the file's stem; give several files the same application and
+    # recording id (with `/runs/<variant>` prefixes) and the viewer merges them onto one timeline.
+    # With `deterministic` the wall-clock `log_time` timeline and the start-time property are not
+    # written, so a rerun of the same inputs gives the same data.
 
     def __init__(
         self,
@@ -73,6 +67,7 @@ class RrdSink:
 
     # lifecycle -----------------------------------------------------------------------------
     def open(self) -> RrdSink:
+        """Start the recording stream, saving to the temporary path."""
         if self._rec is not None:
             raise RuntimeError(f"{self.path}: sink already open")
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -98,6 +93,7 @@ class RrdSink:
 
     @property
     def rec(self) -> rr.RecordingStream:
+        """The open recording stream."""
         if self._rec is None:
             raise RuntimeError(f"{self.path}: sink is not open")
         return self._rec
@@ -108,12 +104,10 @@ class RrdSink:
         self.last_frame, self.last_stamp_ns = int(frame), int(stamp_ns)
 
     def changed(self, key: str, *values: object) -> bool:
-        """True when `values` differ from what was last seen under `key` (arrays by content).
-
-        Lets a caller skip re-logging data that is held between updates (a VLM target repeated
-        until the next annotation): the viewer keeps showing the latest value, and the file
-        stores it once.
-        """
+        """True when `values` differ from what was last seen under `key` (arrays by content)."""
+        # Lets a caller skip re-logging data that is held between updates (a VLM target repeated
+        # until the next annotation): the viewer keeps showing the latest value, and the file stores
+        # it once.
         h = hashlib.blake2b(digest_size=16)
         for v in values:
             if isinstance(v, np.ndarray):

@@ -51,11 +51,9 @@ def vlm_map(
     frontier_cfg: FrontierConfig,
     map_cfg: MapConfig,
 ) -> np.ndarray:
-    """A_vlm at the camera's resolution: (H, W) float32 in [0, 1], read-only.
-
-    Computed as Σ P(f)·blur(mask_f) (the blur is linear, so this equals painting then blurring,
-    to float rounding), with the blurred masks cached per camera: ~1 ms instead of ~70 ms.
-    """
+    """A_vlm at the camera's resolution: (H, W) float32 in [0, 1], read-only."""
+    # Computed as Σ P(f)·blur(mask_f) (the blur is linear, so this equals painting then blurring, to
+    # float rounding), with the blurred masks cached per camera: ~1 ms instead of ~70 ms.
     p = np.asarray(scores, dtype=np.float32)  # (3,) left, centre, right
     a = (p @ frontier_basis(camera, frontier_cfg, map_cfg)).reshape(camera.height, camera.width)
     a /= max(1.0, float(a.max(initial=0.0)))
