@@ -30,7 +30,9 @@ GOAL_FPS = 15.0
 GOAL_KB = 40.0
 
 
-def child(recording: Path, out: Path, rerun: bool, variants: bool, profile: bool) -> None:
+def child(
+    recording: Path, out: Path, rerun: bool, variants: bool, profile: bool, runtime: str = ""
+) -> None:
     """One replay in this process; prints a JSON line of its figures."""
     sys.path.insert(0, str(ROOT))
     from vilam_viz.cli.demo import fall_back_to_standins
@@ -43,6 +45,8 @@ def child(recording: Path, out: Path, rerun: bool, variants: bool, profile: bool
         sets.append("rerun.enabled=false")
     if not variants:  # the default replay's image handling (the recording's own JPEG bytes)
         sets.append("rerun.image=recorded")
+    if runtime:  # the models' backbone runtime (models.runtime)
+        sets.append(f"models.runtime={runtime}")
     cfg = load_config(ReplayConfig, None, sets, preset=DEMO_PRESET)
     cfg, warnings = fall_back_to_standins(cfg)
     state: dict[str, float] = {}
@@ -87,13 +91,14 @@ def child(recording: Path, out: Path, rerun: bool, variants: bool, profile: bool
 
 
 def run_child(
-    recording: Path, rerun: bool, variants: bool = False, profile: bool = False
+    recording: Path, rerun: bool, variants: bool = False, profile: bool = False, runtime: str = ""
 ) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, __file__, "--child", str(recording), str(Path(tmp) / "run")]
         cmd += ["--rerun" if rerun else "--no-rerun"]
         cmd += ["--variants"] if variants else []
         cmd += ["--profile"] if profile else []
+        cmd += ["--runtime", runtime] if runtime else []
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if res.returncode != 0:
             raise SystemExit(f"child failed:\n{res.stderr[-3000:]}")
@@ -120,9 +125,38 @@ def main() -> None:
     ap.add_argument("--variants", action="store_true")
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--repeats", type=int, default=2, help="runs per setting (best is printed)")
+    ap.add_argument("--runtime", default="", help="models.runtime for every run (default: none)")
+    ap.add_argument(
+        "--compare-runtime",
+        metavar="NAME",
+        default="",
+        help="only: default models vs models.runtime=NAME, interleaved (3 maps, 4 planners, .rrd)",
+    )
     args = ap.parse_args()
     if args.child:
-        child(Path(args.child[0]), Path(args.child[1]), args.rerun, args.variants, args.profile)
+        child(
+            Path(args.child[0]),
+            Path(args.child[1]),
+            args.rerun,
+            args.variants,
+            args.profile,
+            args.runtime,
+        )
+        return
+    if args.compare_runtime:
+        print(f"# load average {os.getloadavg()}")
+        pairs = [
+            (run_child(SAMPLE, True), run_child(SAMPLE, True, runtime=args.compare_runtime))
+            for _ in range(args.repeats)
+        ]
+        for i, (a, b) in enumerate(pairs):
+            print(
+                f"round {i}: torch {a['fps_wall']:.1f} frames/s ({a['fps_cpu']:.1f}/CPU-s), "
+                f"models.runtime={args.compare_runtime} {b['fps_wall']:.1f} ({b['fps_cpu']:.1f}/CPU-s)"
+                f", {b['fps_wall'] / a['fps_wall']:.2f}x; goal 60 frames/s: "
+                f"{'met' if b['fps_wall'] >= 60 else 'NOT met'}; stages (ms) {b['stages_ms']}"
+            )
+        print(f"# load average {os.getloadavg()}")
         return
     if args.profile:
         run_child(SAMPLE, True, profile=True)
