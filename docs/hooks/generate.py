@@ -151,28 +151,6 @@ def api_index() -> str:
     return "\n".join(lines) + "\n"
 
 
-# Pages another issue is writing right now (issue 14: architecture.md). Until the file exists the
-# nav leaves it out instead of failing the strict build; once it exists it is checked as any page.
-PENDING_PAGES = {"architecture.md"}
-
-
-def _drop_pending(nav: list[Any], docs_dir: Path) -> list[Any]:
-    out: list[Any] = []
-    for item in nav:
-        value = next(iter(item.values())) if isinstance(item, dict) else item
-        if isinstance(value, list):
-            out.append({next(iter(item)): _drop_pending(value, docs_dir)})
-        elif not (value in PENDING_PAGES and not (docs_dir / value).exists()):
-            out.append(item)
-    return out
-
-
-def on_config(config: Any) -> Any:
-    """Leave pending pages out of the nav until they exist."""
-    config["nav"] = _drop_pending(config["nav"], Path(config["docs_dir"]))
-    return config
-
-
 def on_files(files: Files, config: Any) -> Files:
     """Add the generated pages to the site (they exist only in the build, never in git)."""
     generated = {"cli.md": cli_markdown(), "api/index.md": api_index()}
