@@ -12,7 +12,7 @@ import pytest
 from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.planning import DwaPlanner, PlannerConfig, load_planner_config, make_planner
 from vilam_viz.planning.config import SocialCostConfig
-from vilam_viz.planning.costs import social_cost
+from vilam_viz.planning.costs import project_rollouts, social_cost
 from vilam_viz.types import Twist2D
 from vilam_viz.vlm.config import FrontierConfig, MapConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontier_masks
@@ -270,3 +270,48 @@ def test_footprint_clearance_on_random_scans_within_the_grid_bound(seed: int) ->
     np.testing.assert_allclose(res.costs["clearance"], ref["clearance_cost"], atol=1e-7)
     np.testing.assert_allclose(res.total, ref["total"], atol=1e-6)
     assert ref["total"][res.chosen] <= ref["total"][ref["chosen"]] + 1e-9
+
+
+# --- ground memory of the map ----------------------------------------------------------------
+
+
+def test_ground_memory_keeps_a_hazard_where_it_was_after_it_leaves_the_map() -> None:
+    from vilam_viz.planning.memory import GroundMemory
+
+    mem = GroundMemory(tau_s=3.0)
+    hot = np.zeros((CAM.height // 4, CAM.width // 4), dtype=np.float32)
+    _, v, _, _ = project_rollouts(np.array([3.0, 3.5]), np.array([0.0, 0.0]), CAM)
+    rows = slice(int(v[1] / 4), int(np.ceil(v[0] / 4)) + 1)  # image rows of ground 3-3.5 m ahead
+    hot[rows, :] = 1.0
+    mem.update(hot, CAM, 0.0, 0.0, 0.1)
+    before, _ = mem.lookup(np.array([3.25, 1.0]), np.array([0.0, 0.0]))
+    assert before[0] > 0.9 and before[1] == 0.0
+    cold = np.zeros_like(hot)
+    for _ in range(20):  # drive 2 m straight at 1 m/s, the map now cold everywhere
+        mem.update(cold, CAM, 1.0, 0.0, 0.1)
+    after, on_grid = mem.lookup(np.array([1.25, 3.25]), np.array([0.0, 0.0]))
+    assert on_grid.all()
+    assert after[0] == pytest.approx(before[0] * np.exp(-2.0 / 3.0), abs=0.1)  # moved 2 m back
+    assert after[1] < 0.05  # and nothing left where it used to be
+    mem.reset()
+    assert not mem.values.any()
+
+
+def test_planner_with_memory_resets_and_without_it_is_unchanged() -> None:
+    A = _centre_and_left_hot()
+    base = load_planner_config("social", ["social.memory_s=null"])
+    with_memory = load_planner_config("social", ["social.memory_s=3.0"])
+    plain = DwaPlanner(base)
+    assert plain.memory is None
+    a = plain.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
+    b = DwaPlanner(base).plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
+    np.testing.assert_array_equal(a.costs["soc"], b.costs["soc"])
+    remembering = DwaPlanner(with_memory)
+    first = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
+    cold = np.zeros_like(A)
+    later = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
+    assert later.costs["soc"].max() > 0.3  # the hot frontiers are remembered
+    remembering.reset()
+    fresh = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
+    assert np.all(fresh.costs["soc"] == 0.0)
+    assert first.command.w < 0.0

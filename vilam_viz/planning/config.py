@@ -58,6 +58,14 @@ class SocialCostConfig(StrictModel):
     threshold: float = Field(
         0.5, gt=0, le=1, description="first_crossing: the map value that counts as hot"
     )
+    memory_s: float | None = Field(
+        None,
+        gt=0,
+        description="None: each plan reads this frame's map (the paper); τ: the map is also kept "
+        "on a robot-centred ground grid, moved by the odometry twist, faded by exp(−period/τ) "
+        "and fused by maximum, and soc reads that grid (a hazard stays marked after it leaves "
+        "the view), s",
+    )
     lookahead_m: float | None = Field(
         None,
         gt=0,

@@ -113,6 +113,21 @@ def social_cost(
     speed × H); `first_crossing` = 1 − t_k/H at the first k with A_k >= `threshold`, else 0.
     The variants after `max` need `times`, and `path_integral` also `speeds` (N,) and `reach_m`.
     """
+    values, use = lookup_social(attention, u, v, in_front, in_image, image_size, cfg)
+    return reduce_social(values, use, cfg, times=times, speeds=speeds, reach_m=reach_m)
+
+
+def lookup_social(
+    attention: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    in_front: np.ndarray,
+    in_image: np.ndarray,
+    image_size: tuple[int, int],
+    cfg: SocialCostConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, T) map values at the projected points and which of them count, per `cfg`'s
+    outside-image and behind-camera policies (see `social_cost`)."""
     if attention.ndim != 2 or attention.size == 0:
         raise PlanningError(
             f"attention map must be a non-empty 2-D array, got shape {attention.shape}"
@@ -133,6 +148,20 @@ def social_cost(
     if cfg.behind_camera == "fill":
         values = np.where(in_front, values, cfg.fill_value)
         use = use | ~in_front
+    return values, use
+
+
+def reduce_social(
+    values: np.ndarray,
+    use: np.ndarray,
+    cfg: SocialCostConfig,
+    *,
+    times: np.ndarray | None = None,
+    speeds: np.ndarray | None = None,
+    reach_m: float | None = None,
+) -> np.ndarray:
+    """(N,) soc from the (N, T) map values along each path and which of them count (`use`),
+    per `cfg.reduce` (definitions in `social_cost`)."""
     if cfg.reduce == "max":  # the paper's soc
         masked = np.where(use, values, -np.inf)
         soc = masked.max(axis=1)

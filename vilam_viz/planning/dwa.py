@@ -21,15 +21,16 @@ from vilam_viz.geometry import to_robot_frame
 from vilam_viz.planning.clearance import footprint_clearance, inflation_cost
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
-from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.costs import (
     clearance_cost,
     goal_costs,
+    lookup_social,
     project_rollouts,
     reduce_social,
     social_cost,
     velocity_cost,
 )
+from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.rollout import rollout_grid, rollout_parts, rollout_times
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
@@ -228,6 +229,7 @@ class DwaPlanner:
             if camera is None:
                 raise PlanningError("an attention map needs a camera model to be looked up")
             look = (u, v, in_front, in_image)
+            ground = (x, y)  # where the map is read: the rollout, or its arc to the look-ahead
             speeds = samples[:, 0]
             if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
                 grow = np.maximum(
@@ -236,6 +238,7 @@ class DwaPlanner:
                 grow = np.where(speeds == 0.0, 1.0, grow)  # turning on the spot: no path to extend
                 lx, ly, _, _, _ = rollout_parts(samples * grow[:, None], self.times)
                 look = project_rollouts(lx, ly, camera)
+                ground = (lx, ly)
                 speeds = speeds * grow
             reach_m = max(self._reach_m, cfg.social.lookahead_m or 0.0)
             if self.memory is None:
@@ -248,14 +251,21 @@ class DwaPlanner:
                     speeds=speeds,
                     reach_m=reach_m,
                 )
-            else:  # the remembered ground map, this frame's map fused in
-                self.memory.update(
-                    np.asarray(attention), camera, current.v, current.w, cfg.control_period_s
+            else:  # this frame's map, or the remembered ground map where that is higher
+                amap = np.asarray(attention)
+                self.memory.update(amap, camera, current.v, current.w, cfg.control_period_s)
+                values, use = lookup_social(amap, *look, (camera.width, camera.height), cfg.social)
+                remembered, on_grid = self.memory.lookup(*ground)
+                values = np.where(
+                    on_grid, np.maximum(np.where(use, values, 0.0), remembered), values
                 )
-                px, py = (lx, ly) if cfg.social.lookahead_m is not None else (x, y)
-                values, on_grid = self.memory.lookup(px, py)
                 costs["soc"] = reduce_social(
-                    values, on_grid, cfg.social, times=self.times, speeds=speeds, reach_m=reach_m
+                    values,
+                    use | on_grid,
+                    cfg.social,
+                    times=self.times,
+                    speeds=speeds,
+                    reach_m=reach_m,
                 )
         total = np.zeros(n)
         for name, beta in weights.items():

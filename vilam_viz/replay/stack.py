@@ -164,11 +164,14 @@ class MethodStack:
         return [*self.map_kinds, *([VLM_MAP] if self.vlm is not None else [])]
 
     def reset(self) -> None:
-        """Forget image history and the held VLM target (start of a new episode)."""
+        """Forget image history, the held VLM target and the planners' ground memory of the map
+        (start of a new episode)."""
         if self.attention is not None:
             self.attention.reset()
         if self.vlm is not None:
             self.vlm.reset()
+        for planner, _ in self.planners.values():
+            planner.reset()
 
     def step_frame(self, frame: Frame, goal: np.ndarray | None = None) -> StepResult:
         """`step` for a Frame (decodes its image once); `goal` defaults to the recorded one."""

@@ -1,0 +1,113 @@
+"""A short ground memory of the attention map, so that a hazard seen once is not forgotten when
+it leaves the camera's view or the robot-relative frontiers.
+
+A per-frame map only marks what the camera sees now: the ground closer than about 1.4 m is below
+the image, and frontier regions start 1.5 m ahead and move with the robot, so a curb that was hot
+from 5 m away turns cold at 1.2 m and the planner drives into it. The memory keeps the map on a
+robot-centred ground grid: each plan it is moved by the odometry twist over one control period,
+faded by exp(−period/τ), and fused by maximum with the map's values on the ground cells the
+camera sees now. The soc look-up then reads the grid along the candidate's path. With no memory
+(`social.memory_s` = None, the paper) the planner reads the image alone.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from vilam_viz.camera import CameraModel
+from vilam_viz.planning.costs import project_rollouts, sample_bilinear
+
+# Robot-centred grid: x from X_MIN to X_MAX (forward), y from -Y_HALF to Y_HALF, RES_M cells.
+X_MIN, X_MAX, Y_HALF, RES_M = -3.0, 9.0, 6.0, 0.1
+
+
+_PIXELS: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _grid_pixels(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Image pixels (u, v) of every grid cell centre and whether the camera sees that ground
+    (cached per camera model)."""
+    key = camera.ground_homography.tobytes() + bytes(f"{camera.width}x{camera.height}", "ascii")
+    hit = _PIXELS.get(key)
+    if hit is None:
+        if len(_PIXELS) >= 8:
+            _PIXELS.pop(next(iter(_PIXELS)))
+        hit = _PIXELS[key] = _project_grid(camera)
+    return hit
+
+
+def _project_grid(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    xs = X_MIN + RES_M * np.arange(round((X_MAX - X_MIN) / RES_M) + 1)
+    ys = -Y_HALF + RES_M * np.arange(round(2 * Y_HALF / RES_M) + 1)
+    gx, gy = np.meshgrid(xs, ys)  # rows along y, columns along x
+    u, v, _, in_image = project_rollouts(gx, gy, camera)
+    for a in (u, v, in_image):
+        a.setflags(write=False)
+    return u, v, in_image
+
+
+class GroundMemory:
+    """The remembered attention on a robot-centred ground grid (rows y, columns x)."""
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = tau_s
+        rows = round(2 * Y_HALF / RES_M) + 1
+        cols = round((X_MAX - X_MIN) / RES_M) + 1
+        self.values: np.ndarray = np.zeros((rows, cols), dtype=np.float32)
+
+    def reset(self) -> None:
+        """Forget everything (a new episode or recording)."""
+        self.values[:] = 0.0
+
+    def update(
+        self,
+        attention: np.ndarray,
+        camera: CameraModel,
+        v: float,
+        w: float,
+        period_s: float,
+    ) -> None:
+        """Move the grid by the motion (v, ω) over `period_s`, fade it, and fuse today's map in."""
+        if v != 0.0 or w != 0.0:
+            # The robot moved by (dx, dy, dθ); a remembered ground point p (old frame) is at
+            # R(−dθ)·(p − d) in the new frame. As an affine map of grid indices:
+            th = w * period_s
+            half = 0.5 * th
+            chord = v * period_s * (np.sin(half) / half if half != 0.0 else 1.0)
+            dx, dy = chord * np.cos(half), chord * np.sin(half)
+            c, s = np.cos(th), np.sin(th)
+            # new (x, y) = [[c, s], [-s, c]] @ (old − d); col = (x − X_MIN)/RES, row = (y + Y_HALF)/RES
+            a = np.array([[c, s], [-s, c]])
+            off_old = np.array([X_MIN, -Y_HALF])
+            t_new = a @ (off_old - np.array([dx, dy])) - off_old
+            m = np.hstack([a, (t_new / RES_M)[:, None]])  # maps old (col, row) to new
+            moved: np.ndarray = cv2.warpAffine(
+                self.values,
+                m,
+                (self.values.shape[1], self.values.shape[0]),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0.0,
+            )
+            self.values = moved.astype(np.float32, copy=False)
+        if self.tau_s > 0:
+            self.values *= np.float32(np.exp(-period_s / self.tau_s))
+        u, v_px, seen = _grid_pixels(camera)
+        if not np.issubdtype(attention.dtype, np.floating):
+            attention = attention.astype(np.float32)
+        h, w_ = attention.shape
+        sx, sy = w_ / camera.width, h / camera.height
+        now = sample_bilinear(
+            attention, u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
+        )
+        self.values[seen] = np.maximum(self.values[seen], now.astype(np.float32))
+
+    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Remembered values at robot-frame ground points and whether they lie on the grid."""
+        col = (x - X_MIN) / RES_M
+        row = (y + Y_HALF) / RES_M
+        rows, cols = self.values.shape
+        inside = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
+        vals = sample_bilinear(self.values, col, row)
+        return vals, inside
