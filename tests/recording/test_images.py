@@ -332,3 +332,30 @@ def test_no_camera_info_is_refused_unless_the_sizes_match(tmp_path: Path) -> Non
     loose = RecordingConfig(require_camera=False)
     with open_recording(path, loose) as rec:
         assert next(iter(rec.frames())).camera is None
+
+
+def test_real_t265_fisheye_needs_its_own_camera(realbags: Path) -> None:
+    """The issue's case on the real T265 bag: 848×800 mono8 without CameraInfo. Chosen by hand,
+    it is refused (never drawn with the 640×480 preset), and reads once its camera is given."""
+    bag = realbags / "kapture/samples/t265/trimmed_locoffice.bag"
+    with open_recording(bag) as rec, pytest.raises(RecordingError) as err:
+        rec.frames()
+    assert "--set recording.topics.image=TOPIC" in str(err.value)  # how to use it anyway
+    forced = {"topics": {"image": "/camera/fisheye1/image_raw"}}
+    with open_recording(bag, RecordingConfig.model_validate(forced)) as rec:
+        probe = rec.info.images["/camera/fisheye1/image_raw"]
+        assert (probe.width, probe.height, probe.encoding, probe.colour) == (
+            848,
+            800,
+            "mono8",
+            False,
+        )
+        with pytest.raises(
+            RecordingError, match=r"its image is 848×800, not the configured camera's 640×480"
+        ):
+            rec.frames()
+    cam = {"width": 848, "height": 800, "fx": 286.0, "fy": 286.0, "cx": 424.0, "cy": 400.0}
+    with open_recording(bag, RecordingConfig.model_validate({**forced, "camera": cam})) as rec:
+        frames = list(rec.frames())
+    assert len(frames) == 3 and frames[0].image.rgb().shape == (800, 848, 3)
+    assert frames[0].camera is not None and frames[0].camera.width == 848

@@ -96,8 +96,8 @@ class RecordingConfig(StrictModel):
     def _camera_file(cls, value: Any) -> Any:
         """`camera: my_camera.yaml` (or `--set recording.camera=FILE`) reads that camera YAML."""
         if isinstance(value, str | Path):
-            from vilam_viz.config import read_yaml
+            from vilam_viz.config import read_yaml, resolve_path
 
-            data = read_yaml(Path(value))
+            data = read_yaml(resolve_path(Path(value)) or Path(value))
             return data.get("camera", data) if isinstance(data.get("camera"), dict) else data
         return value

@@ -345,7 +345,12 @@ class Recording:
                 ", ".join(f"{t} ({m.msgtype})" for t, m in sorted(info.topics.items())[:12])
                 or "none"
             )
-            rej = f"; not used as colour camera: {info.rejected}" if info.rejected else ""
+            rej = (
+                f"; not used as colour camera: {info.rejected} (to use one anyway: "
+                "--set recording.topics.image=TOPIC)"
+                if info.rejected and "image" in missing
+                else ""
+            )
             raise RecordingError(
                 f"{info.path}: no {' / '.join(_role_text(r) for r in missing)} topic; "
                 f"topics: {found}{rej}"

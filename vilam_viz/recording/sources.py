@@ -429,6 +429,9 @@ class McapSource(Source):
         if schema is None:
             return f"(schemaless, {enc})", enc, False
         msgtype = normalize_msgtype(schema.name)
+        if SERVICE_EVENT.match(msgtype):
+            self.skipped = {**self.skipped, ch.topic: f"service-event topic ({msgtype}); skipped"}
+            return msgtype, enc, False
         ros1 = enc == "ros1"
         if enc not in {"ros1", "cdr"}:
             return f"{schema.name} ({schema.encoding}/{enc})", enc, False
