@@ -71,3 +71,27 @@ def test_config_recording_prints_what_every_command_reads(cli) -> None:  # type:
     }
     r = cli("inspect", "nothing.bag", "--set", "topics.image=/x")
     assert r.returncode == 2 and "recording.topics.image=" in r.stderr
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["inspect"],
+        ["replay", "--no-rrd"],
+        ["annotate", "--out", "{tmp}/a.jsonl"],
+        ["pretrain", "--out", "{tmp}/pt"],
+    ],
+)
+def test_every_bag_reading_command_takes_the_same_spelling(  # type: ignore[no-untyped-def]
+    tmp_path: Path, cli, command: list[str]
+) -> None:
+    from tests.recording.synth import make_frames
+    from vilam_viz.recording import write_frames
+
+    bag = write_frames(tmp_path / "run.bag", list(make_frames(3)))
+    args = [a.format(tmp=tmp_path) for a in command]
+    r = cli(args[0], str(bag), *args[1:], "--set", "recording.topics.image=/no/such/topic")
+    assert r.returncode == 2, r.stderr
+    assert "configured topic for image, '/no/such/topic', is not in the recording" in r.stderr
+    r = cli(args[0], str(bag), *args[1:], "--set", "topics.image=/x")
+    assert r.returncode == 2 and "recording keys are spelled recording.topics.image=" in r.stderr
