@@ -43,13 +43,24 @@ docs: install
 docs-serve: install
 	$(BIN)/mkdocs serve
 
-# The manual's pictures, made by the project's own commands: the demo run and its attention grid,
-# and the Rerun viewer at frame 55 where a Vulkan driver is present (else the committed one stays).
+# The manual's pictures, made by the project's own commands: the demo run and its attention grid;
+# the Rerun viewer at frame 55 where a Vulkan driver is present; the Spot bag's attention grid
+# (docs/recordings.md) where the real recordings lie beside the clone. Pictures that cannot be made
+# here keep their committed version.
 DOCS_FIG_RUN ?= runs/docs-figures
+DOCS_REALBAGS ?= $(or $(VILAM_REALBAGS),../shared/realbags)
+DOCS_SPOT_BAG := $(DOCS_REALBAGS)/cv_image_transport/test/data/compressed.bag
 docs-figures: install
+	rm -rf $(DOCS_FIG_RUN) $(DOCS_FIG_RUN)-spot
 	$(BIN)/vilam-viz demo --out $(DOCS_FIG_RUN)
-	$(BIN)/vilam-viz export $(DOCS_FIG_RUN) --screenshot 55 --out $(DOCS_FIG_RUN)/figures
-	$(BIN)/python docs/hooks/figures.py $(DOCS_FIG_RUN)/figures docs
+	$(BIN)/vilam-viz export $(DOCS_FIG_RUN) --screenshot 55
+	if [ -f $(DOCS_SPOT_BAG) ]; then \
+	  $(BIN)/vilam-viz replay $(DOCS_SPOT_BAG) --out $(DOCS_FIG_RUN)-spot && \
+	  $(BIN)/vilam-viz export $(DOCS_FIG_RUN)-spot || exit 1; fi
+	$(BIN)/python docs/hooks/figures.py \
+	  $(DOCS_FIG_RUN)/figures/attention_grid.png=docs/demo_attention_grid.jpg \
+	  '$(DOCS_FIG_RUN)/figures/viewer_frame_55.png?=docs/replay_demo.jpg' \
+	  '$(DOCS_FIG_RUN)-spot/figures/attention_grid.png?=docs/realbag_spot_grid.jpg'
 
 # The sample teacher (models): synthetic recordings of the four scenarios (trials 100-107, kept
 # apart from the low trial numbers the demo and evaluation use), then `vilam-viz pretrain` with
