@@ -1,7 +1,10 @@
 """Closed-loop evaluation benchmark: steps/s per method, and the wall time of a small table with
-1 and 2 workers (each in fresh processes), plus an estimate for the full paper grid.
+the local executor (1 process), 2 pool processes and Ray (a local instance with 2 CPUs), each
+in fresh processes, plus an estimate for the full paper grid.
 
     .venv/bin/python benchmarks/evaluate.py                    # sample models when present
+    .venv/bin/python benchmarks/evaluate.py --executors local,ray --no-steps
+        # only the small table, with the local executor and with Ray (2 workers)
     .venv/bin/python benchmarks/evaluate.py --episodes runs/eval_full/episodes.jsonl
         # also: the full grid's wall time estimated from that run's episode lengths
 
@@ -74,13 +77,17 @@ def child_steps(sets: list[str]) -> None:
     print(json.dumps(res))
 
 
-def table_wall(sets: list[str], workers: int) -> float:
+def table_wall(sets: list[str], workers: int, executor: str = "auto") -> float:
+    """Wall time of `vilam-viz evaluate` on the small table in a fresh folder (a fresh command:
+    process start, model loading and, for Ray, starting a local instance included)."""
     with tempfile.TemporaryDirectory(prefix="bench-eval-table-") as d:
         cmd = [
             sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", "2", "--trials", "2",
             "--methods", ",".join(METHODS), "--time-limit", "10", "--workers", str(workers),
             "--out", str(Path(d) / "run"),
         ]  # fmt: skip
+        if executor != "auto":
+            cmd += ["--executor", executor]
         for s in sets:
             cmd += ["--set", s]
         t0 = time.perf_counter()
@@ -96,6 +103,12 @@ def main() -> None:
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--episodes", type=Path, help="episodes.jsonl of a run: full-grid estimate")
     ap.add_argument("--no-table", action="store_true", help="steps/s only")
+    ap.add_argument("--no-steps", action="store_true", help="the small table only")
+    ap.add_argument(
+        "--executors",
+        default="local,processes,ray",
+        help="small table with these, comma-separated: local (1 process), processes (2), ray (2)",
+    )
     args, rest = ap.parse_known_args()
     if args.child:
         child_steps(rest)
@@ -104,6 +117,31 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
     for n in notes:
         print(f"  NOTE: {n}")
+    if not args.no_steps:
+        _steps_table(sets, args.episodes)
+    if args.no_table:
+        return
+    print(
+        "\nsmall table: scenario 2 × 2 trials × 5 methods, 10 s limit (20 episodes), fresh folder"
+    )
+    runs = {"local": (1, "local"), "processes": (2, "processes"), "ray": (2, "ray")}
+    first = None
+    for name in [e.strip() for e in args.executors.split(",") if e.strip()]:
+        if name not in runs:
+            raise SystemExit(f"--executors: {name!r} is not one of {', '.join(runs)}")
+        workers, executor = runs[name]
+        before = os.getloadavg()[0]
+        wall = table_wall(sets, workers, executor)
+        first = first or wall
+        label = f"{name} ({workers} {'worker' if workers == 1 else 'workers'})"
+        print(
+            f"  {label:22s} {wall:6.1f} s  {20 / wall:5.3f} episodes/s  vs first "
+            f"{first / wall:4.2f}x  (load average {before:.2f} before, "
+            f"{os.getloadavg()[0]:.2f} after)"
+        )
+
+
+def _steps_table(sets: list[str], episodes: Path | None) -> None:
     proc = subprocess.run(
         [sys.executable, __file__, "--child", *sets], capture_output=True, text=True, cwd=ROOT
     )
@@ -121,16 +159,16 @@ def main() -> None:
             f"{lat.get('models', 0.0):9.1f} {lat.get('plan', 0.0):8.1f} "
             f"{r['rrd_kb_per_step']:11.1f}  {r['outcome']}"
         )
-    if args.episodes is not None:
+    if episodes is not None:
         from collections import defaultdict
 
         steps: dict[str, list[int]] = defaultdict(list)
-        for line in args.episodes.read_text().splitlines():
+        for line in episodes.read_text().splitlines():
             r = json.loads(line)
             if r.get("status") == "ok":
                 steps[r["method"]].append(r["steps"])
         total = 0.0
-        print(f"\nfull grid estimate from {args.episodes} (mean steps per episode × 40 episodes)")
+        print(f"\nfull grid estimate from {episodes} (mean steps per episode × 40 episodes)")
         for m in METHODS:
             if steps.get(m):
                 mean = sum(steps[m]) / len(steps[m])
@@ -138,16 +176,6 @@ def main() -> None:
                 total += t
                 print(f"  {m:18s} mean {mean:6.1f} steps -> {t / 60:5.1f} min in 1 process")
         print(f"  total {total / 60:.1f} min in 1 process (CPU-bound: ≈ half with 2 free cores)")
-    if args.no_table:
-        return
-    print(
-        "\nsmall table: scenario 2 × 2 trials × 5 methods, 10 s limit (20 episodes), fresh folder"
-    )
-    w1 = table_wall(sets, 1)
-    print(f"  1 worker : {w1:6.1f} s")
-    w2 = table_wall(sets, 2)
-    print(f"  2 workers: {w2:6.1f} s   speed-up {w1 / w2:.2f}x (load average now "
-          f"{os.getloadavg()[0]:.2f})")  # fmt: skip
 
 
 if __name__ == "__main__":
