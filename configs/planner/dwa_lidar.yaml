@@ -12,5 +12,5 @@ weights:
 clearance:
   measure: footprint
   inflation_radius_m: 0.5
-  cost_scaling: 5.0
+  cost_scaling: 10.0
   reduce: max

@@ -13,6 +13,7 @@ from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.config import load_config
 from vilam_viz.errors import ReplayError, VlmError
 from vilam_viz.groundtruth import GroundTruth, PersonGT
+from vilam_viz.planning import load_planner_config
 from vilam_viz.replay.config import ReplayConfig, VlmTargetConfig
 from vilam_viz.replay.observation import Observation
 from vilam_viz.replay.stack import MethodStack
@@ -138,7 +139,9 @@ def test_stack_plans_every_method_and_skips_one_without_its_map(tmp_path: Path) 
         # untrained students are their teacher (LoRA B = 0) and the default map is VANP's
         np.testing.assert_array_equal(out.maps["vilam"], out.maps["teacher"])
         assert {"models", "plan", "step", "plan/vanp"} <= set(out.latency_ms)
-    assert out.plans["vanp"].weights["soc"] == 0.5 and "soc" not in out.plans["dwa_lidar"].weights
+    social = load_planner_config("social")  # the preset's β (chosen on training seeds)
+    assert out.plans["vanp"].weights["soc"] == social.weights.soc
+    assert "soc" not in out.plans["dwa_lidar"].weights
 
 
 def test_untrained_standin_equals_a_real_peft_student(tmp_path: Path) -> None:

@@ -251,17 +251,15 @@ class DwaPlanner:
                     speeds=speeds,
                     reach_m=reach_m,
                 )
-            else:  # this frame's map, or the remembered ground map where that is higher
+            else:  # the remembered ground map; ground never seen: this frame's look-up
                 amap = np.asarray(attention)
                 self.memory.update(amap, camera, current.v, current.w, cfg.control_period_s)
                 values, use = lookup_social(amap, *look, (camera.width, camera.height), cfg.social)
-                remembered, on_grid = self.memory.lookup(*ground)
-                values = np.where(
-                    on_grid, np.maximum(np.where(use, values, 0.0), remembered), values
-                )
+                remembered, known = self.memory.lookup(*ground)
+                values = np.where(known, remembered, values)
                 costs["soc"] = reduce_social(
                     values,
-                    use | on_grid,
+                    use | known,
                     cfg.social,
                     times=self.times,
                     speeds=speeds,

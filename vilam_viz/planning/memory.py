@@ -55,10 +55,12 @@ class GroundMemory:
         rows = round(2 * Y_HALF / RES_M) + 1
         cols = round((X_MAX - X_MIN) / RES_M) + 1
         self.values: np.ndarray = np.zeros((rows, cols), dtype=np.float32)
+        self.seen = np.zeros((rows, cols), dtype=np.float32)  # 1 where the camera has seen it
 
     def reset(self) -> None:
         """Forget everything (a new episode or recording)."""
         self.values[:] = 0.0
+        self.seen[:] = 0.0
 
     def update(
         self,
@@ -82,15 +84,17 @@ class GroundMemory:
             off_old = np.array([X_MIN, -Y_HALF])
             t_new = a @ (off_old - np.array([dx, dy])) - off_old
             m = np.hstack([a, (t_new / RES_M)[:, None]])  # maps old (col, row) to new
-            moved: np.ndarray = cv2.warpAffine(
-                self.values,
-                m,
-                (self.values.shape[1], self.values.shape[0]),
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=0.0,
-            )
-            self.values = moved.astype(np.float32, copy=False)
+            size = (self.values.shape[1], self.values.shape[0])
+            for name in ("values", "seen"):
+                moved: np.ndarray = cv2.warpAffine(
+                    getattr(self, name),
+                    m,
+                    size,
+                    flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=0.0,
+                )
+                setattr(self, name, moved.astype(np.float32, copy=False))
         if self.tau_s > 0:
             self.values *= np.float32(np.exp(-period_s / self.tau_s))
         u, v_px, seen = _grid_pixels(camera)
@@ -102,12 +106,15 @@ class GroundMemory:
             attention, u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
         )
         self.values[seen] = np.maximum(self.values[seen], now.astype(np.float32))
+        self.seen[seen] = 1.0
 
     def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Remembered values at robot-frame ground points and whether they lie on the grid."""
+        """Remembered values at robot-frame ground points, and whether each point lies on ground
+        the camera has seen (off the grid or never seen: False)."""
         col = (x - X_MIN) / RES_M
         row = (y + Y_HALF) / RES_M
         rows, cols = self.values.shape
         inside = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
         vals = sample_bilinear(self.values, col, row)
-        return vals, inside
+        known = inside & (sample_bilinear(self.seen, col, row) >= 0.5)
+        return vals, known
