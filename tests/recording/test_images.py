@@ -359,3 +359,30 @@ def test_real_t265_fisheye_needs_its_own_camera(realbags: Path) -> None:
         frames = list(rec.frames())
     assert len(frames) == 3 and frames[0].image.rgb().shape == (800, 848, 3)
     assert frames[0].camera is not None and frames[0].camera.width == 848
+
+
+def test_the_only_top_level_camera_info_is_the_cameras(tmp_path: Path) -> None:
+    """SCAND Spot style: `/image_raw/compressed` with a bare `/camera_info` (no shared prefix)."""
+    K = np.array([30.0, 0, 16, 0, 30.0, 12, 0, 0, 1])
+    jpg = cv2.imencode(".jpg", _scene())[1].tobytes()
+    path = _bag(
+        tmp_path / "spot.bag",
+        {
+            "/image_raw/compressed": (CIMG, [lambda m, t: _compressed(m, t, "jpeg", jpg)]),
+            "/camera_info": (CINFO, [lambda m, t: _info(m, t, W, H, K)]),
+        },
+    )
+    with open_recording(path) as rec:
+        assert rec.info.roles["camera_info"].topic == "/camera_info"
+        assert rec.info.camera is not None and rec.info.camera.source == "camera_info"
+    # with a second CameraInfo elsewhere, a top-level one is no longer assumed to be this camera
+    path = _bag(
+        tmp_path / "two.bag",
+        {
+            "/image_raw/compressed": (CIMG, [lambda m, t: _compressed(m, t, "jpeg", jpg)]),
+            "/camera_info": (CINFO, [lambda m, t: _info(m, t, W, H, K)]),
+            "/depth/camera_info": (CINFO, [lambda m, t: _info(m, t, W, H, K)]),
+        },
+    )
+    with open_recording(path) as rec:
+        assert "camera_info" not in rec.info.roles

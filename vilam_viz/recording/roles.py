@@ -177,10 +177,15 @@ def detect_roles(
                     bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
             if role == "camera_info" and "image" in chosen:
                 shared = _shared_prefix(name, chosen["image"].topic)
-                if shared == 0:
+                infos = [t for t, m in topics.items() if m.msgtype in ROLE_TYPES["camera_info"]]
+                if shared == 0 and not (infos == [name] and name.count("/") == 1):
                     continue  # a CameraInfo of another camera
                 score = 10 + shared
-                why = f"beside the image topic ({shared} shared name levels)"
+                why = (
+                    f"beside the image topic ({shared} shared name levels)"
+                    if shared
+                    else "the recording's only CameraInfo, at the top level (no namespace)"
+                )
             if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
                 score = 5  # an unknown Joy is less likely the command than an unknown Twist
             key = (area, score, bonus, meta.count or 0, name)
