@@ -165,3 +165,11 @@ def test_a_live_replay_into_the_same_folder_is_refused(tmp_path: Path) -> None:
     finally:
         sleeper.kill()
         sleeper.wait()
+
+
+def test_an_out_that_is_a_file_is_one_line(bags: dict[str, Path], tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    out.write_text("not a folder")
+    r = run("replay", str(bags["good"]), "--out", str(out), "--max-frames", "2", *FAST)
+    assert r.rc == 2 and "exists and is not a folder" in r.err and "Traceback" not in r.err
+    assert out.read_text() == "not a folder" and not staging_dir(out).exists()

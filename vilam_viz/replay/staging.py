@@ -14,26 +14,16 @@ import time
 from pathlib import Path
 
 from vilam_viz.errors import ReplayError
+from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, INCOMPLETE_RRD_NAME, REPLAY_RUN_FILES
 
 log = logging.getLogger(__name__)
 
-FAILED_NAME = "FAILED.txt"
 OWNER_NAME = ".owner"  # the staging replay's process id
 # what a replay writes into its run folder: replaced as a set by the next complete run (other
 # files a user keeps in the folder are left alone)
-RUN_FILES = (
-    "config.yaml",
-    "metrics.json",
-    "frames.jsonl",
-    "world.json",
-    "replay.rrd",
-    "replay.incomplete.rrd",
-    "keyframes",
-    "figures",
-    FAILED_NAME,
-)
+RUN_FILES = REPLAY_RUN_FILES
 # what a failed run keeps: its resolved config, the frames logged before the failure, the error
-KEPT_ON_FAILURE = ("config.yaml", "replay.incomplete.rrd", FAILED_NAME)
+KEPT_ON_FAILURE = (CONFIG_NAME, INCOMPLETE_RRD_NAME, FAILED_NAME)
 
 
 def staging_dir(out: Path) -> Path:
@@ -74,6 +64,16 @@ class StagedRun:
 
     def open(self) -> Path:
         """Create the staging folder (removing one a killed replay left behind)."""
+        if self.out.exists() and not self.out.is_dir():
+            raise ReplayError(f"{self.out}: exists and is not a folder; choose another --out")
+        try:
+            return self._open()
+        except OSError as err:
+            raise ReplayError(
+                f"{self.stage}: cannot create the run's staging folder ({err.strerror or err})"
+            ) from err
+
+    def _open(self) -> Path:
         if self.stage.exists():
             try:
                 pid = int((self.stage / OWNER_NAME).read_text().strip())
