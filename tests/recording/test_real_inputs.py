@@ -204,3 +204,23 @@ def test_service_event_topics_are_skipped_with_a_note(
     text = format_report(report)
     assert "service-event topic" in text and text.count("\n") < 40
     shutil.rmtree(path)
+
+
+def test_a_contradictory_index_gives_the_salvage_hint_and_the_copy_opens(tmp_path: Path) -> None:
+    """rosbags asserts (a bare AssertionError) when a chunk's index record disagrees with itself."""
+    from tests.recording.direct import husky_ros1
+
+    w = husky_ros1(tmp_path / "h.bag", seconds=0.5)
+    raw = bytearray(w.path.read_bytes())
+    at = raw.index(b"count=", raw.index(b"op=\x04") - 60) + 6  # the first index-data record
+    raw[at : at + 4] = struct.pack("<I", struct.unpack("<I", raw[at : at + 4])[0] + 1)
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(RecordingError) as err:
+        open_recording(bad)
+    assert str(err.value).startswith(f"{bad}: ") and "AssertionError" not in str(err.value)
+    assert f"vilam-viz inspect {bad} --salvage OUT" in str(err.value)
+    result = salvage(bad, tmp_path / "fixed.bag")
+    assert result.recovered == result.claimed
+    with open_recording(tmp_path / "fixed.bag") as rec:
+        assert len(list(rec.frames())) == len(w.image_times)
