@@ -7,7 +7,7 @@ name: dwa_lidar
 weights:
   goal: 1.0
   soc: 0.0
-  clearance: 0.5
+  clearance: 0.3
   velocity: 0.1
 clearance:
   measure: footprint
