@@ -159,8 +159,26 @@ def reference_plan(
             h, w_ = attention.shape
             sx, sy = w_ / camera.width, h / camera.height
             sc = cfg.social
+            # The map is read along the rollout, or along its arc stretched to the look-ahead.
+            grow = 1.0
+            if sc.lookahead_m is not None and v != 0.0:
+                grow = max(sc.lookahead_m / (abs(v) * cfg.horizon_s), 1.0)
+            v_soc, soc_pix, soc_valid = v * grow, pix, valid
+            if grow != 1.0:
+                soc_pix, soc_valid = [], []
+                for t in times:
+                    th = w * grow * t
+                    if abs(w) < 1e-12:
+                        gx_, gy_ = v_soc * t, 0.0
+                    else:
+                        r = v_soc / (w * grow)
+                        gx_, gy_ = r * math.sin(th), r * (1 - math.cos(th))
+                    uv, ok = camera.project_ground(np.array([gx_, gy_]))
+                    in_front = camera.robot_to_camera(np.array([gx_, gy_, 0.0]))[2] > 1e-2
+                    soc_pix.append(uv if in_front else np.array([np.nan, np.nan]))
+                    soc_valid.append(bool(ok))
             looked: list[tuple[float, float]] = []  # (t, A) of every pose that is looked up
-            for t, (u, vv), seen in zip(times, pix, valid, strict=True):
+            for t, (u, vv), seen in zip(times, soc_pix, soc_valid, strict=True):
                 if math.isnan(u):  # behind the camera
                     if sc.behind_camera == "fill":
                         looked.append((t, sc.fill_value))
@@ -183,7 +201,8 @@ def reference_plan(
             elif sc.reduce == "mean":
                 soc = sum(a for _, a in looked) / len(looked)
             elif sc.reduce == "path_integral":
-                soc = min(sum(a * abs(v) * dt for _, a in looked) / reach, 1.0)
+                soc_reach = max(reach, sc.lookahead_m or 0.0)
+                soc = min(sum(a * abs(v_soc) * dt for _, a in looked) / soc_reach, 1.0)
             else:
                 crossings = [t for t, a in looked if a >= sc.threshold]
                 soc = 1 - crossings[0] / horizon if crossings else 0.0
@@ -292,6 +311,7 @@ def random_config(rng: np.random.Generator) -> PlannerConfig:
                 ),
                 "discount_at_horizon": float(rng.uniform(0, 1)),
                 "threshold": float(rng.uniform(0.1, 1)),
+                "lookahead_m": None if rng.random() < 0.5 else float(rng.uniform(1.0, 5.0)),
                 "outside_image": str(rng.choice(["clamp", "ignore", "fill"])),
                 "behind_camera": str(rng.choice(["ignore", "fill"])),
                 "fill_value": float(rng.uniform(0, 1)),
