@@ -1,18 +1,23 @@
-"""A local Ray instance for tests: 2 CPUs, no dashboard, its files and ~/.ray token in a temporary
-folder, and the workers' TMPDIR (their scratch folders) in a folder the test can look into."""
+"""One local Ray instance for the whole test session: 2 CPUs, no dashboard, its files and the
+~/.ray token in a temporary folder, the workers' TMPDIR (their scratch folders) in a folder the
+tests can look into. Started by the first test that asks, stopped when the session ends
+(starting Ray once saves several seconds per module, and on a loaded machine a second start in
+one process can time out)."""
 
 from __future__ import annotations
 
-import contextlib
+import atexit
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+# a fake key for the annotation tests' loopback server; the tests check it is never written
+TEST_API_KEY = "sk-loopback-SECRET-ray-4242"
 
 
 @dataclass
@@ -21,11 +26,14 @@ class LocalRay:
     scratch: Path  # the workers' TMPDIR
 
 
-@contextlib.contextmanager
-def local_ray(env: dict[str, str] | None = None) -> Iterator[LocalRay]:
-    """`ray.init(num_cpus=2, include_dashboard=False)` for the block (`env`: more environment
-    variables for the workers); everything removed after."""
+_SESSION: list[LocalRay] = []
+
+
+def local_ray() -> LocalRay:
+    """The session's local Ray instance (`ray.init(num_cpus=2, include_dashboard=False)`)."""
     ray = pytest.importorskip("ray", reason="the ray extra: pip install 'vilam-viz[ray]'")
+    if _SESSION:
+        return _SESSION[0]
     # short: Ray's socket paths under _temp_dir must stay below the 107-byte limit
     root = Path(tempfile.mkdtemp(prefix="vr", dir="/tmp"))
     scratch = root / "scratch"
@@ -38,15 +46,18 @@ def local_ray(env: dict[str, str] | None = None) -> Iterator[LocalRay]:
             include_dashboard=False,
             log_to_driver=False,
             _temp_dir=str(root / "t"),
-            runtime_env={"env_vars": {"TMPDIR": str(scratch), **(env or {})}},
+            runtime_env={"env_vars": {"TMPDIR": str(scratch), "OPENAI_API_KEY": TEST_API_KEY}},
         )
-        try:
-            yield LocalRay(ray, scratch)
-        finally:
-            ray.shutdown()
     finally:
         if home is None:
             os.environ.pop("HOME", None)
         else:
             os.environ["HOME"] = home
+
+    def stop() -> None:
+        ray.shutdown()
         shutil.rmtree(root, ignore_errors=True)
+
+    atexit.register(stop)
+    _SESSION.append(LocalRay(ray, scratch))
+    return _SESSION[0]

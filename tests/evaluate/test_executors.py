@@ -8,12 +8,12 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -57,10 +57,9 @@ def _files(out: Path) -> set[str]:
     return {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
 
 
-@pytest.fixture(scope="module")
-def ray_local() -> Iterator[LocalRay]:
-    with local_ray() as r:
-        yield r
+@pytest.fixture
+def ray_local() -> LocalRay:
+    return local_ray()
 
 
 @pytest.mark.slow
@@ -123,6 +122,8 @@ def test_a_killed_ray_worker_is_reported_and_its_episode_re_runs(
     again = run_evaluation(cfg, out, executor=ExecutorSpec("ray", 2))
     assert (again.reused, again.ran, again.killed) == (1, 1, [])
     assert json.loads((out / "episodes" / f"{victim}.json").read_text())["status"] == "ok"
+    # (a killed worker cannot remove its scratch folder: the Ray node's TMPDIR keeps it)
+    shutil.rmtree(marker.parent.parent)
 
 
 def _session(sid: int) -> list[int]:

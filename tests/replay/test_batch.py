@@ -6,7 +6,6 @@ other runs. Real recordings, tiny real torch models (stand-ins), real .rrd read 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -23,10 +22,9 @@ SAMPLE = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
 TIMING = {"wall_s", "frames_per_s", "fps", "latency_ms", "files"}
 
 
-@pytest.fixture(scope="module")
-def ray_local() -> Iterator[LocalRay]:
-    with local_ray() as r:
-        yield r
+@pytest.fixture
+def ray_local() -> LocalRay:
+    return local_ray()
 
 
 def _strip(x: object) -> object:

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from tests.raylocal import LocalRay, local_ray
+from tests.raylocal import TEST_API_KEY, LocalRay, local_ray
 from vilam_viz.executors import ExecutorSpec
 from vilam_viz.recording import write_frames
 from vilam_viz.recording.frame import Frame
@@ -19,14 +19,13 @@ from vilam_viz.vlm.annotate import annotate_recordings
 from vilam_viz.vlm.config import OpenAIConfig, VlmConfig
 from vilam_viz.vlm.loopback import ChatServer
 
-KEY = "sk-loopback-SECRET-ray-4242"
+KEY = TEST_API_KEY  # in the Ray workers' environment
 VARIES = ("created", "latency_s")  # when and how fast an answer came
 
 
-@pytest.fixture(scope="module")
-def ray_local() -> Iterator[LocalRay]:
-    with local_ray(env={"OPENAI_API_KEY": KEY}) as r:
-        yield r
+@pytest.fixture
+def ray_local() -> LocalRay:
+    return local_ray()
 
 
 @pytest.fixture
