@@ -386,7 +386,7 @@ def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: P
     assert "ground-truth oracle oracle-gt-v1 (a stand-in for the VLM, not a VLM)" in err
     assert "held-out cosine" in err
     merged = load_checkpoint(out / "merged")[0]
-    assert merged.cfg.use_history is False and merged.cfg.attention == "history"
+    assert merged.cfg.use_history is False and merged.cfg.attention == "motion"
     assert (tmp_path / "export" / "adapters.safetensors").is_file()
     summary = json.loads((tmp_path / "export" / "summary.json").read_text())
     rows = json.loads((tmp_path / "export" / "metrics.json").read_text())["epochs"]

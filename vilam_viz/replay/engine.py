@@ -117,6 +117,7 @@ class ReplayEngine:
             self.pairs,
             min_target_mass=cfg.bookmarks.min_target_mass,
             display_times=self.display_times,
+            probe=True,
         )
         self._t0: int | None = None
         self._warned_goal = False

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vilam_viz.metrics import command_error, pairwise_agreement, rollout_frechet
+from vilam_viz.metrics.probe import attention_probe, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
@@ -21,6 +22,9 @@ __all__ = ["HumanFuture", "StepSettings", "method_frame", "no_future", "step_fra
 
 # Where the human's robot went at the given times after this frame: (len(times), 2) robot frame.
 HumanFuture = Callable[[np.ndarray], np.ndarray]
+
+
+PROBE_SIZE = (120, 160)  # (h, w) of the ground-truth label image the probe averages over
 
 
 def no_future(times: np.ndarray) -> np.ndarray:
@@ -36,6 +40,7 @@ class StepSettings:
     students: tuple[str, ...] = ()
     min_target_mass: float = 0.0
     display_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (M,) s, for display
+    probe: bool = False  # the attention probe per map from ground truth (replay; ~3 ms a frame)
 
     @classmethod
     def for_stack(
@@ -45,11 +50,12 @@ class StepSettings:
         *,
         min_target_mass: float = 0.0,
         display_times: np.ndarray | None = None,
+        probe: bool = False,
     ) -> StepSettings:
         """Settings for `stack`'s maps (students are its map keys other than teacher and VLM)."""
         students = tuple(k for k in stack.map_keys if k not in (TEACHER_MAP, VLM_MAP))
         times = np.zeros(0) if display_times is None else np.asarray(display_times)
-        return cls(tuple(pairs), students, min_target_mass, times)
+        return cls(tuple(pairs), students, min_target_mass, times, probe)
 
 
 def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -> MethodFrame:
@@ -127,6 +133,14 @@ def step_frame(
         cols[f"{s}/missed_vlm"] = missed if target_ok else None
     if step.vlm is not None:
         cols["vlm/age_s"] = step.vlm.age_s
+    if settings.probe and frame.ground_truth is not None and step.maps:
+        # does a map mark people and curbs/obstacles at all (metrics.probe; NaN: none in view)
+        labels = scene_labels(frame.ground_truth, obs.camera, PROBE_SIZE)
+        for name, a in step.maps.items():
+            if a is None:
+                continue
+            for cls_name, v in attention_probe(a, labels).as_dict().items():
+                cols[f"probe/{name}/{cls_name}"] = v if np.isfinite(v) else None
     human_future = cached_future(settings.display_times)
     cols.update({f"latency/{k}": v for k, v in step.latency_ms.items()})
     cols.update({f"latency/{k}": v for k, v in (latency_ms or {}).items()})
