@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vilam_viz.config import atomic_write_bytes, dump_config
+from vilam_viz.config import atomic_write_bytes
 from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import (
@@ -45,6 +45,7 @@ from vilam_viz.evaluate.episode import (
     write_json,
 )
 from vilam_viz.executors import ExecutorSpec, WorkerDied, die_with_parent, ray_map, ray_session
+from vilam_viz.rundirs import write_config
 
 __all__ = [
     "EvalSummary",
@@ -370,7 +371,7 @@ def _run_locked(
 ) -> EvalSummary:
     _check_out(cfg, out)
     remove_leftovers(out)
-    dump_config(cfg, out / "config.yaml")
+    write_config(cfg, out)
     t0 = time.perf_counter()
     specs = plan_episodes(cfg)
     done = finished_records(cfg, out, specs)

@@ -32,7 +32,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class Ahead:
+class FrameWindow:
     """A frame and the recorded poses from it up to the look-ahead horizon."""
 
     frame: Frame
@@ -61,7 +61,7 @@ class Lookahead:
             except StopIteration:
                 self._done = True
 
-    def __iter__(self) -> Iterator[Ahead]:
+    def __iter__(self) -> Iterator[FrameWindow]:
         while True:
             self._fill()
             if not self._buf:
@@ -74,7 +74,7 @@ class Lookahead:
                     poses.append(tuple(f.pose))
                     last = f.stamp_ns
             self._buf.popleft()
-            yield Ahead(
+            yield FrameWindow(
                 frame,
                 np.asarray(stamps, dtype=np.int64),
                 np.asarray(poses, dtype=np.float64).reshape(-1, 3),
@@ -122,7 +122,7 @@ class ReplayEngine:
         self._t0: int | None = None
         self._warned_goal = False
 
-    def _goal(self, ahead: Ahead) -> tuple[np.ndarray, str]:
+    def _goal(self, ahead: FrameWindow) -> tuple[np.ndarray, str]:
         frame, g = ahead.frame, self.cfg.goal
         if g.source == "final" and self.final_pose is not None and frame.pose is not None:
             f = self.final_pose
@@ -151,7 +151,7 @@ class ReplayEngine:
                 return fut[-1], "future"
         return np.array([g.fallback_distance, 0.0]), "ahead"
 
-    def process(self, ahead: Ahead) -> FrameResult:
+    def process(self, ahead: FrameWindow) -> FrameResult:
         """One frame: decode, goal, then the shared step (maps, plans, metrics vs the human)."""
         frame = ahead.frame
         if self._t0 is None:

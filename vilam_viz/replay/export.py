@@ -17,13 +17,8 @@ from vilam_viz.config import StrictModel
 from vilam_viz.errors import ReplayError
 from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
-from vilam_viz.replay.results import (
-    METRICS_NAME,
-    WORLD_NAME,
-    keyframe_indices,
-    read_frames,
-    read_keyframe,
-)
+from vilam_viz.replay.results import keyframe_indices, read_frames, read_keyframe
+from vilam_viz.rundirs import FIGURES_DIR, METRICS_NAME, WORLD_NAME
 
 __all__ = [
     "ExportResult",
@@ -36,7 +31,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-FIGURES_DIR = "figures"
 TABLE_COLUMNS = (
     # key, label, higher is better, format
     ("dv", "abs Δv (m/s) ↓", False, "{:.3f}"),

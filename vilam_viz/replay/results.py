@@ -17,6 +17,7 @@ from vilam_viz.config import atomic_target, atomic_write_bytes, atomic_write_tex
 from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.rundirs import FRAMES_NAME, KEYFRAMES_DIR, METRICS_NAME, WORLD_NAME
 
 __all__ = [
     "FRAMES_NAME",
@@ -31,10 +32,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-METRICS_NAME = "metrics.json"
-FRAMES_NAME = "frames.jsonl"
-WORLD_NAME = "world.json"
-KEYFRAMES_DIR = "keyframes"
 FORMAT = "vilam-viz/replay-run"
 FORMAT_VERSION = 1
 

@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from vilam_viz.config import atomic_write_text, dump_config
+from vilam_viz.config import atomic_write_text
 from vilam_viz.errors import ReplayError, VilamError
 from vilam_viz.recording import Recording, open_recording
 from vilam_viz.recording.frame import Frame
@@ -17,11 +17,12 @@ from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
 from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
 from vilam_viz.replay.inputs import config_header, human_note, run_inputs
 from vilam_viz.replay.records import FrameResult, RunInfo, RunSummary
-from vilam_viz.replay.results import METRICS_NAME, RunRecorder
+from vilam_viz.replay.results import RunRecorder
 from vilam_viz.replay.sinks import ResultSink
 from vilam_viz.replay.stack import MethodStack
-from vilam_viz.replay.staging import FAILED_NAME, StagedRun
+from vilam_viz.replay.staging import StagedRun
 from vilam_viz.replay.vlm_target import resolve_vlm_source
+from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, METRICS_NAME, write_config
 
 __all__ = ["CONFIG_NAME", "MakeSinks", "ReplayStart", "needed_maps", "replay_recording"]
 
@@ -29,8 +30,6 @@ __all__ = ["CONFIG_NAME", "MakeSinks", "ReplayStart", "needed_maps", "replay_rec
 MakeSinks = Callable[[Path, ReplayConfig], Sequence[ResultSink]]
 
 log = logging.getLogger(__name__)
-
-CONFIG_NAME = "config.yaml"
 
 
 @dataclass(frozen=True)
@@ -144,7 +143,7 @@ def _replay_into(
     wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
 ) -> RunSummary:
     """The run itself, written into `out_dir` (the staging folder)."""
-    dump_config(cfg, out_dir / CONFIG_NAME)
+    write_config(cfg, out_dir)
     has_gt = first.ground_truth is not None
     source = resolve_vlm_source(cfg.vlm, has_gt)
     notes: list[str] = []

@@ -16,6 +16,7 @@ from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP, ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.sinks import ResultSink, ThreadedSink
+from vilam_viz.rundirs import RRD_NAME
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
@@ -57,7 +58,6 @@ __all__ = [
     "thin_plan",
 ]
 
-RRD_NAME = "replay.rrd"
 # What both sinks plot, defined once: the cost terms of the chosen candidate, the agreement
 # measures, and the latency stages (`latency/<stage>` in a FrameResult's columns).
 COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
