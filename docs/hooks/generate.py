@@ -76,11 +76,25 @@ def subcommands() -> list[str]:
 
 def cli_markdown() -> str:
     """The CLI reference page."""
+    import typer
+
+    from vilam_viz.cli import app
+
+    group = typer.main.get_command(app)
     parts = [
         "# CLI reference",
         "",
         "Generated when the docs are built, from each command's own `--help` (nothing here is",
         "copied by hand). What each command is for, with examples, is on its stage's page.",
+        "",
+        "| command | what it does |",
+        "|---|---|",
+    ]
+    for name in subcommands():
+        short = group.commands[name].get_short_help_str(limit=120)  # type: ignore[attr-defined]
+        short = short.replace("|", "\\|")  # a literal | inside a Markdown table cell
+        parts.append(f"| [`vilam-viz {name}`](#vilam-viz-{name}) | {short} |")
+    parts += [
         "",
         "## `vilam-viz`",
         "",
