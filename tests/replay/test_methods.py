@@ -186,7 +186,9 @@ def test_partial_overrides_keep_the_presets() -> None:
     )
     assert cfg.methods.planners["social"].weights.soc == 0.8
     assert cfg.methods.planners["social"].social.outside_image == "clamp"
-    assert cfg.methods.planners["dwa_lidar"].weights.clearance == 0.2  # the other preset kept
+    lidar = load_planner_config("dwa_lidar")  # the other preset kept
+    assert cfg.methods.planners["dwa_lidar"].weights.clearance == lidar.weights.clearance
+    assert cfg.methods.planners["dwa_lidar"] == lidar
     assert set(cfg.models.students) == {"vilam", "vilam_no_history"}
     assert cfg.models.students["vilam_no_history"].use_history is False
     assert set(cfg.variants) == {"full", "no_history", "extra"}
