@@ -27,7 +27,7 @@ from vilam_viz.models.checkpoint import load_checkpoint, load_model, save_checkp
 from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
-from vilam_viz.train.datasets import PretextSamples, RecordingFrames, augment
+from vilam_viz.train.datasets import PretextBatch, PretextSamples, RecordingFrames, augment
 from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
@@ -253,39 +253,9 @@ def _pretrain(
             sums = dict.fromkeys(METRIC_KEYS, 0.0)
             for b in range(steps_per_epoch):
                 data = samples.batch(dd.shard(order[b * batch : (b + 1) * batch]))
-                past, goal = data.past, data.goal
-                if p.augment.enabled:
-                    bsz, hist = past.shape[:2]
-                    flat = augment(torch.cat([past.flatten(0, 1), goal]), p.augment, gen)
-                    past, goal = flat[: bsz * hist].view_as(past), flat[bsz * hist :]
-                to = dd.device
-                hz, gz, az = (
-                    _gathered(z, dd) for z in forward(past.to(to), goal.to(to), data.actions.to(to))
-                )
-                # (each rank's loss is the whole batch's; the gather's backward sums the ranks'
-                # gradients and DDP averages them again: together the whole batch's gradient)
-                g = vicreg_loss(hz, gz, p.sim_coeff, p.std_coeff, p.cov_coeff)
-                a = vicreg_loss(hz, az, p.sim_coeff, p.std_coeff, p.cov_coeff)
-                loss = p.goal_weight * g.total + (1.0 - p.goal_weight) * a.total
-                if not torch.isfinite(loss):
-                    raise TrainError(f"loss became {loss.item()} at epoch {epoch}, step {step + 1}")
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if p.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(trainable, p.grad_clip)
-                optimizer.step()
+                where = f"epoch {epoch}, step {step + 1}"
+                terms = _step(forward, data, preset, gen, optimizer, trainable, dd, where)
                 step += 1
-                terms = {
-                    "loss": loss.item(),
-                    "goal_vicreg": g.total.item(),
-                    "goal_sim": g.sim.item(),
-                    "goal_std": g.std.item(),
-                    "goal_cov": g.cov.item(),
-                    "action_vicreg": a.total.item(),
-                    "action_sim": a.sim.item(),
-                    "action_std": a.std.item(),
-                    "action_cov": a.cov.item(),
-                }
                 for k, v in terms.items():
                     sums[k] += v
                 step_rows.append({"epoch": epoch, "step": step, **terms})
@@ -323,6 +293,50 @@ def _pretrain(
             model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
         )
     return PretrainResult(run_dir, model_dir, n, max(p.epochs, start_epoch), start_epoch, history)
+
+
+def _step(
+    forward: torch.nn.Module,
+    data: PretextBatch,
+    preset: VanpPreset,
+    gen: torch.Generator,
+    optimizer: torch.optim.Optimizer,
+    trainable: list[torch.nn.Parameter],
+    dd: Dist,
+    where: str,
+) -> dict[str, float]:
+    """One optimisation step on this rank's share of a batch; the loss terms of the whole batch."""
+    p = preset.pretrain
+    past, goal = data.past, data.goal
+    if p.augment.enabled:
+        bsz, hist = past.shape[:2]
+        flat = augment(torch.cat([past.flatten(0, 1), goal]), p.augment, gen)
+        past, goal = flat[: bsz * hist].view_as(past), flat[bsz * hist :]
+    to = dd.device
+    hz, gz, az = (_gathered(z, dd) for z in forward(past.to(to), goal.to(to), data.actions.to(to)))
+    # (each rank's loss is the whole batch's; the gather's backward sums the ranks' gradients
+    # and DDP averages them again: together the whole batch's gradient)
+    g = vicreg_loss(hz, gz, p.sim_coeff, p.std_coeff, p.cov_coeff)
+    a = vicreg_loss(hz, az, p.sim_coeff, p.std_coeff, p.cov_coeff)
+    loss = p.goal_weight * g.total + (1.0 - p.goal_weight) * a.total
+    if not torch.isfinite(loss):
+        raise TrainError(f"loss became {loss.item()} at {where}")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if p.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(trainable, p.grad_clip)
+    optimizer.step()
+    return {
+        "loss": loss.item(),
+        "goal_vicreg": g.total.item(),
+        "goal_sim": g.sim.item(),
+        "goal_std": g.std.item(),
+        "goal_cov": g.cov.item(),
+        "action_vicreg": a.total.item(),
+        "action_sim": a.sim.item(),
+        "action_std": a.std.item(),
+        "action_cov": a.cov.item(),
+    }
 
 
 def _save_epoch(
