@@ -8,7 +8,6 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -122,8 +121,8 @@ def test_a_killed_ray_worker_is_reported_and_its_episode_re_runs(
     again = run_evaluation(cfg, out, executor=ExecutorSpec("ray", 2))
     assert (again.reused, again.ran, again.killed) == (1, 1, [])
     assert json.loads((out / "episodes" / f"{victim}.json").read_text())["status"] == "ok"
-    # (a killed worker cannot remove its scratch folder: the Ray node's TMPDIR keeps it)
-    shutil.rmtree(marker.parent.parent)
+    # the killed worker could not remove its scratch folder; the next task on the node did
+    assert not marker.parent.parent.exists()
 
 
 def _session(sid: int) -> list[int]:

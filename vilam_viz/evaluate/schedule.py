@@ -51,6 +51,7 @@ __all__ = [
     "EvalSummary",
     "finished_records",
     "plan_episodes",
+    "remove_dead_scratch",
     "remote_episode",
     "remote_expert",
     "remove_leftovers",
@@ -238,11 +239,37 @@ def remote_expert(cfg: EvaluateConfig, sc: int, trial: int, seed: int) -> dict[s
         return _scratch_files(Path(d))
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def remove_dead_scratch(root: Path | None = None) -> list[Path]:
+    """Scratch folders of episodes whose worker died mid-episode (its marker names a pid that
+    is gone: a killed worker cannot remove its own), from this node's temporary folder."""
+    gone = []
+    for d in Path(root or tempfile.gettempdir()).glob("vilam-episode-*"):
+        for marker in d.glob("episodes/*.started"):
+            pid = (load_record(marker) or {}).get("pid")
+            if isinstance(pid, int) and not _pid_alive(pid):
+                shutil.rmtree(d, ignore_errors=True)
+                gone.append(d)
+                break
+    return gone
+
+
 def remote_episode(
     cfg: EvaluateConfig, spec: EpisodeSpec, expert: bytes | None
 ) -> tuple[dict[str, Any], dict[str, bytes]]:
     """`run_episode` in a scratch folder holding the trial's expert record; returns the record
-    and the files it wrote (the record itself and the .rrd), relative to the folder."""
+    and the files it wrote (the record itself and the .rrd), relative to the folder. Scratch
+    folders that killed workers left on this node are removed first."""
+    remove_dead_scratch()
     with tempfile.TemporaryDirectory(prefix="vilam-episode-") as d:
         scratch = Path(d)
         if expert is not None:
