@@ -51,9 +51,9 @@ __all__ = [
     "EvalSummary",
     "finished_records",
     "plan_episodes",
-    "remove_dead_scratch",
     "remote_episode",
     "remote_expert",
+    "remove_dead_scratch",
     "remove_leftovers",
     "run_evaluation",
 ]
