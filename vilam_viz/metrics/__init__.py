@@ -10,6 +10,7 @@ from vilam_viz.metrics.attention import (
     attention_cosine,
     difference_map,
     missed_attention,
+    pair_key,
     pairwise_agreement,
     ssim,
 )
@@ -54,6 +55,7 @@ __all__ = [
     "human_future_path",
     "json_safe",
     "missed_attention",
+    "pair_key",
     "pairwise_agreement",
     "path_length",
     "rollout_frechet",

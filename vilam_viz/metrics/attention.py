@@ -22,6 +22,7 @@ __all__ = [
     "difference_map",
     "gaussian_filter",
     "missed_attention",
+    "pair_key",
     "pairwise_agreement",
     "resize_map",
     "ssim",
@@ -163,6 +164,11 @@ def agreement(
     return AttentionAgreement(attention_cosine(x, y), ssim(x, y), missed_attention(x, y))
 
 
+def pair_key(a: str, b: str) -> str:
+    """The name of the pair of maps `a`, `b` in columns and entity paths: '<a>_vs_<b>'."""
+    return f"{a}_vs_{b}"
+
+
 def pairwise_agreement(
     maps: Mapping[str, np.ndarray | None],
     pairs: Sequence[tuple[str, str]] = (("vilam", "vlm"), ("vilam", "teacher"), ("teacher", "vlm")),
@@ -175,5 +181,5 @@ def pairwise_agreement(
         ma, mb = maps.get(a), maps.get(b)
         ag = agreement(ma, mb) if ma is not None and mb is not None else None
         for measure in ("cosine", "ssim", "missed"):
-            out[f"{a}_vs_{b}/{measure}"] = None if ag is None else getattr(ag, measure)
+            out[f"{pair_key(a, b)}/{measure}"] = None if ag is None else getattr(ag, measure)
     return out

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vilam_viz.metrics import command_error, pairwise_agreement, rollout_frechet
+from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechet
 from vilam_viz.metrics.probe import attention_probe, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
@@ -129,7 +129,7 @@ def step_frame(
     vlm_native = step.maps.get(VLM_MAP)
     target_ok = vlm_native is not None and float(np.max(vlm_native)) >= settings.min_target_mass
     for s in settings.students:
-        missed = cols.get(f"agreement/{s}_vs_{VLM_MAP}/missed")
+        missed = cols.get(f"agreement/{pair_key(s, VLM_MAP)}/missed")
         cols[f"{s}/missed_vlm"] = missed if target_ok else None
     if step.vlm is not None:
         cols["vlm/age_s"] = step.vlm.age_s

@@ -11,7 +11,7 @@ import numpy as np
 import rerun as rr
 
 from vilam_viz.geometry import Size, fit_long_side, resize_map, to_world_frame
-from vilam_viz.metrics import Bookmark
+from vilam_viz.metrics import Bookmark, pair_key
 from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP, ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
@@ -182,6 +182,7 @@ class RerunSink:
         self._image_scale_logged = False
         self._xy_min = np.full(2, np.inf)
         self._xy_max = np.full(2, -np.inf)
+        self._pair_maps: dict[str, tuple[str, str]] = {}  # 'a_vs_b' -> (a, b)
 
     # setup ----------------------------------------------------------------------------------
     def _contents(
@@ -194,7 +195,10 @@ class RerunSink:
             for k, m in self.rcfg.panels
             if k in maps or any(k in v for v in info.variants.values())
         ]
-        pairs = [f"{a}_vs_{b}" for a, b in self.cfg.agreement_pairs if a in maps and b in maps]
+        self._pair_maps = {
+            pair_key(a, b): (a, b) for a, b in self.cfg.agreement_pairs if a in maps and b in maps
+        }
+        pairs = list(self._pair_maps)
         return RunContents(
             panels=panels,
             methods=shown,
@@ -356,8 +360,8 @@ class RerunSink:
                 series.add(p.plot_v("human"), r.human.v)
                 series.add(p.plot_w("human"), r.human.w)
             for pair in self.contents.agreement_pairs:
-                a, b = pair.split("_vs_")
-                key = f"agreement/{var.computed(a)}_vs_{var.computed(b)}"
+                a, b = self._pair_maps[pair]
+                key = f"agreement/{pair_key(var.computed(a), var.computed(b))}"
                 for m in MEASURES:
                     series.add(p.plot_agreement(pair, m), r.columns.get(f"{key}/{m}"))
             for stage in LATENCY_STAGES:
@@ -386,9 +390,10 @@ class RerunSink:
                     label = shown if comp == shown else f"{shown} (= {comp})"
                     keep[f"{label} {metric}"] = s
         for pair in self.contents.agreement_pairs:
-            a, b = pair.split("_vs_")
+            a, b = self._pair_maps[pair]
             for m in ("cosine", "ssim"):
-                s = summary.summary.get(f"agreement/{var.computed(a)}_vs_{var.computed(b)}/{m}")
+                key = pair_key(var.computed(a), var.computed(b))
+                s = summary.summary.get(f"agreement/{key}/{m}")
                 if s is not None:
                     keep[f"{pair} {m}"] = s
         for stage in ("models", "plan", "total"):
