@@ -84,3 +84,21 @@ def test_a_bad_recording_is_reported_and_the_others_run(tmp_path: Path) -> None:
     assert list(batch["runs"]) == ["broken", "replay_crossing"]
     assert "replay_crossing (3 frames)" in (tmp_path / "out" / "compare.md").read_text()
     assert not (tmp_path / "out" / "broken").exists()
+
+
+def test_batch_options_are_one_line_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from vilam_viz.cli import main
+
+    rec = short_recording(tmp_path)
+    for args, says in (
+        ([str(rec), "--executor", "ray"], "go with --each"),
+        (["--each", str(rec), str(tmp_path / "nope.bag")], "nope.bag: no such recording"),
+        (["--each", str(rec), "--executor", "dask"], "choose one of local, processes, ray"),
+    ):
+        with pytest.raises(SystemExit) as info:
+            main(["replay", *args, "--out", str(tmp_path / "out")])
+        err = capsys.readouterr().err
+        assert info.value.code == 2 and says in err and "Traceback" not in err, (args, err)
+    assert not (tmp_path / "out").exists()
