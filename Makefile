@@ -136,12 +136,23 @@ sample-student: sample-student-data
 	done
 	@echo "sample-student: took $$(( $$(date +%s) - $$(cat $(SAMPLE_STUDENT_DIR)/started) )) s wall"
 
-# The README's closed-loop table (evaluate): 4 simulated scenarios × 10 trials × 5 methods with the
-# sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
+# The attention probe of the sample models on the students' held-out trials (208-209): mean map
+# value on people / curbs+obstacles / elsewhere from ground truth, per model and for both oracles.
+.PHONY: sample-probe
+sample-probe: install
+	$(BIN)/python -m vilam_viz.train.probe --teacher $(SAMPLE_STUDENT_TEACHER) \
+	  --student vilam=$(SAMPLE_STUDENT_EXPORT)/sample_student \
+	  --student vilam_no_history=$(SAMPLE_STUDENT_EXPORT)/sample_student_no_history \
+	  --student vilam_people_only=$(SAMPLE_STUDENT_EXPORT)/sample_student_people_only \
+	  --out $(SAMPLE_STUDENT_DIR)/probe.json $(SAMPLE_STUDENT_DIR)/recordings/scenario?-trial20[89].bag
+
+# The closed-loop table (docs/evaluation.md): 4 simulated scenarios × 10 trials × 5 methods plus
+# two ViLAM rows (people-only target; the paper's soc = max), with the sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
 EVAL_OUT ?= runs/eval_full
 EVAL_WORKERS ?= 2
 .PHONY: eval-table
 eval-table: install
 	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials 10 \
-	  --methods dwa_lidar,vlm_online,vanp,vilam_no_history,vilam --workers $(EVAL_WORKERS) \
+	  --methods dwa_lidar,vlm_online,vanp,vilam_no_history,vilam,vilam_people_only,vilam_paper_soc \
+	  --workers $(EVAL_WORKERS) \
 	  --out $(EVAL_OUT)

@@ -3,9 +3,10 @@
 #              expert driver)
 #   teacher:   the project's small VANP (configs/models/vanp_small.yaml) pretrained on synthetic
 #              scenarios (make sample-teacher) - not VANP's published weights (there are none)
-#   VLM:       the ground-truth ORACLE (reads the simulator's ground truth) - a stand-in, not a VLM
-#   students:  ViLAM distilled from that teacher toward the oracle (make sample-student), and its
-#              ablation without image history
+#   VLM:       the scene-aware ground-truth ORACLE oracle-scene-v1 (people, curbs, obstacles, dead
+#              ends, judged from what the camera sees) - a stand-in, not a VLM
+#   students:  ViLAM distilled from that teacher toward that oracle (make sample-student), and its
+#              ablation without image history; replay logs the attention probe of every map
 # Layered over the ReplayConfig defaults (as configs/replay.yaml is); --config/--set go on top.
 name: demo
 models:
@@ -16,6 +17,7 @@ models:
     vilam_no_history: {adapters: recordings/models/sample_student_no_history, use_history: false}
 vlm:
   source: oracle
+  oracle: {model: oracle-scene-v1}  # the scene-aware oracle the sample students were distilled toward
 run_variants: [full, no_history]
 rerun:
   # two variants each log the camera image: re-encode it at 3/4 size to keep the file small

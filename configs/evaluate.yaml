@@ -1,4 +1,5 @@
-# `vilam-viz evaluate` defaults: the paper's table (4 scenarios × 10 trials × 5 methods) in closed
+# `vilam-viz evaluate` defaults: the paper's table (4 scenarios × 10 trials × 5 methods, plus two
+# rows of ViLAM: toward the people-only target, and with the paper's soc = max) in closed
 # loop on the project's SIMULATED scenarios. Every key is an EvaluateConfig field
 # (vilam_viz/evaluate/config.py); each run writes the resolved config to OUT/config.yaml.
 #   models:     the sample teacher (the project's small VANP pretrained on synthetic scenarios,
@@ -20,14 +21,22 @@ models:
   students:
     vilam: {adapters: recordings/models/sample_student}
     vilam_no_history: {adapters: recordings/models/sample_student_no_history, use_history: false}
+    # the ablation of the target: the same student distilled toward the people-only oracle-gt-v1
+    vilam_people_only: {adapters: recordings/models/sample_student_people_only}
   torch_threads: 1
 vlm:
   source: oracle
+  oracle: {model: oracle-scene-v1}  # vlm_online's target: the scene-aware oracle (issue 12)
 vlm_online:
   query_period_s: 2.0
   latency_s: 2.0
 methods:
-  run: [dwa_lidar, vlm_online, vanp, vilam_no_history, vilam]
+  run: [dwa_lidar, vlm_online, vanp, vilam_no_history, vilam, vilam_people_only, vilam_paper_soc]
+  specs:
+    vilam_people_only: {planner: social, map: vilam_people_only}
+    vilam_paper_soc: {planner: social_paper, map: vilam}   # ViLAM with the paper's soc = max
+  planners:
+    social_paper: {}              # layered over configs/planner/social_paper.yaml
 metrics:
   failed_time: duration           # the paper's caption: averages include failed trials
 rerun:

@@ -19,6 +19,8 @@ vlm:
   annotations: null
   every_s: 0.25                   # oracle: one frame scored per period, held in between
   max_age_s: 0.5                  # a held annotation older than this is drawn and flagged stale
+  oracle: {model: oracle-scene-v1}  # the scene-aware oracle (people, curbs, obstacles, dead ends);
+  #                                   oracle-gt-v1 = people only (the ablation)
 methods:
   run: [dwa_lidar, vlm_online, vanp, vilam]
 variants:                         # --variants full,no_history

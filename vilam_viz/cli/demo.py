@@ -12,6 +12,7 @@ from vilam_viz.cli.app import ConfigOpt, SetOpt, app
 
 if TYPE_CHECKING:
     from vilam_viz.replay.config import ReplayConfig
+    from vilam_viz.replay.records import RunSummary
 
 SAMPLE_RECORDING = Path("recordings/sample/scenario2_seed0.bag")
 
@@ -39,6 +40,22 @@ def fall_back_to_standins(cfg: ReplayConfig) -> tuple[ReplayConfig, list[str]]:
     return cfg, warnings
 
 
+def probe_lines(summary: RunSummary) -> list[str]:
+    """The attention probe of each map, averaged over the run (mean map value on people /
+    curbs+obstacles / elsewhere, from ground truth): does a map mark hazards at all?"""
+    maps = sorted({k.split("/")[1] for k in summary.summary if k.startswith("probe/")})
+    if not maps:
+        return []
+    lines = [
+        "  attention probe (mean map on people / curbs+obstacles / elsewhere, per frame in metrics.json):"
+    ]
+    for m in maps:
+        vals = [summary.mean(f"probe/{m}/{c}") for c in ("people", "static", "elsewhere")]
+        shown = " / ".join("  -  " if v is None else f"{v:.3f}" for v in vals)
+        lines.append(f"    {m:<18} {shown}")
+    return lines
+
+
 @app.command("demo")
 def demo_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="Run directory.")] = Path("runs/demo"),
@@ -48,9 +65,9 @@ def demo_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Replay the sample recording (synthetic) with the sample teacher, the ground-truth oracle
-    (a stand-in for the VLM) and the sample ViLAM student plus its no-history ablation; write the
-    .rrd, metrics.json, config.yaml and figures to runs/demo/."""
+    """Replay the sample recording (synthetic) with the sample teacher, the scene-aware
+    ground-truth oracle (a stand-in for the VLM) and the sample ViLAM student plus its
+    no-history ablation; write the .rrd, metrics.json, config.yaml and figures to runs/demo/."""
     from vilam_viz.cli.replay import report, run_with_progress
     from vilam_viz.config import load_config
     from vilam_viz.errors import ReplayError
@@ -68,6 +85,8 @@ def demo_cmd(
     summary = run_with_progress(rec, cfg, out)
     res = export_run(out)
     report(summary, out)
+    for line in probe_lines(summary):
+        typer.echo(line)
     typer.echo(
         f"  figures:       {out}/figures/ ({len(res.paths)} files: attention_grid, "
         "trajectories, velocities .png/.pdf; metrics_table .md/.csv/.tex)"

@@ -9,7 +9,7 @@ student:
   - layers.*.linear1
   - layers.*.linear2
   train_map_head: true
-  attention: history
+  attention: motion
   use_history: true
 model:
   type: vanp
@@ -48,10 +48,10 @@ model:
   projector:
     hidden_dim: 256
     out_dim: 256
-  attention: history
+  attention: motion
   inference:
     precision: float32
     channels_last: false
   use_history: true
   seed: 0
-base_fingerprint: 095d30a67c476763c564a2e3b4bb35fd9be5c7c6703a9b9d2f288d45f2e221d2
+base_fingerprint: a435dc683b15a5116961b60f6474ab555501ebbae977f3cb8ed6b7f97a9c4c04

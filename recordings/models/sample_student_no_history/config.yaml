@@ -10,7 +10,7 @@ student:
   - layers.*.linear1
   - layers.*.linear2
   train_map_head: true
-  attention: history
+  attention: motion
   use_history: false
 distill:
   lambda_vlm: 0.5
@@ -29,10 +29,14 @@ distill:
   warmup_steps: 10
   val_fraction: 0.25
   val_recordings:
-  - scenario1-trial202
-  - scenario2-trial202
-  - scenario3-trial202
-  - scenario4-trial202
+  - scenario1-trial208
+  - scenario2-trial208
+  - scenario3-trial208
+  - scenario4-trial208
+  - scenario1-trial209
+  - scenario2-trial209
+  - scenario3-trial209
+  - scenario4-trial209
   annotation_model: null
   prompt_version: null
   vlm_config: null

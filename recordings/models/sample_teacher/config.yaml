@@ -55,7 +55,7 @@ student:
   attention: null
   use_history: null
 pretrain:
-  epochs: 6
+  epochs: 10
   batch_size: 32
   lr: 0.001
   betas:
