@@ -10,6 +10,7 @@ import yaml
 from tests.replay.conftest import Run
 from vilam_viz.config import load_config
 from vilam_viz.metrics import command_error, discrete_frechet, human_future_path
+from vilam_viz.planning import load_planner_config
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.results import read_frames, read_keyframe
 
@@ -90,7 +91,8 @@ def test_resolved_config_beside_the_metrics(single_run: Run) -> None:
     cfg = load_config(ReplayConfig, single_run.out / "config.yaml")
     assert cfg.name == "test" and cfg.vlm.source == "oracle"
     raw = yaml.safe_load((single_run.out / "config.yaml").read_text())
-    assert raw["methods"]["planners"]["social"]["weights"]["soc"] == 0.5  # presets resolved
+    social = load_planner_config("social").weights.soc  # presets resolved
+    assert raw["methods"]["planners"]["social"]["weights"]["soc"] == social
 
 
 def test_keyframes_keep_image_and_maps(single_run: Run) -> None:

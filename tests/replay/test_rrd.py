@@ -106,7 +106,7 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
     cand = rows(rrd, "/camera/plan/vanp/candidates")
     chosen = rows(rrd, "/camera/plan/vanp/chosen")
     cfg = tiny_config(single_run.out.parent)
-    checked = 0
+    checked = checked_chosen = 0
     for f in (10, 25, 40):
         res = single_run.results[f]
         plan = res.step.plans["vanp"]
@@ -114,8 +114,12 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
         cam = res.camera
         # the chosen strip: every rollout pose the camera sees, in order
         uv, valid = cam.project_ground(plan.trajectories[plan.chosen][:, :2])
-        got = np.concatenate([np.asarray(s) for s in chosen["LineStrips2D:strips"][f]])
-        np.testing.assert_allclose(got, uv[valid], atol=1e-3)
+        strips = [np.asarray(s) for s in chosen["LineStrips2D:strips"][f]]
+        if valid.sum() < 2:  # a slow or sharply turning choice the camera does not see: no strip
+            assert sum(len(s) for s in strips) == 0
+        else:
+            np.testing.assert_allclose(np.concatenate(strips), uv[valid], atol=1e-3)
+            checked_chosen += 1
         # the admissible fan: each drawn point is a projected pose of the thinned candidates
         thin = thin_plan(plan, cfg.rerun.max_candidates)
         idx = decimate_indices(thin.pixels.shape[1], cfg.rerun.candidate_points)
@@ -131,7 +135,7 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
         assert d.max() < 1e-3
         assert ((drawn >= 0) & (drawn <= [cam.width - 1, cam.height - 1])).all()
         checked += 1
-    assert checked == 3
+    assert checked == 3 and checked_chosen >= 1
 
 
 def test_top_down_has_ground_truth_and_the_scan(single_run: Run) -> None:
