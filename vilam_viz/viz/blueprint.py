@@ -95,6 +95,7 @@ def build_blueprint(contents: RunContents) -> rrb.Blueprint:
             _series("attention agreement", [f"{p}/agreement" for p in plots]),
             _series("cost of chosen", [f"{p}/cost" for p in plots]),
             _series("latency (ms)", [f"{p}/latency" for p in plots]),
+            _series("attention probe", [f"{p}/probe" for p in plots]),
         )
     )
     texts: list[rrb.View] = []

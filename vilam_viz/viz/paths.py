@@ -171,6 +171,10 @@ class EntityPaths:
         """`<prefix>/plots/latency/<stage>`."""
         return self._p("plots", "latency", stage)
 
+    def plot_probe(self, map_name: str, cls: str) -> str:
+        """`<prefix>/plots/probe/<map>/<cls>`: the attention probe (mean map on people, ...)."""
+        return self._p("plots", "probe", map_name, cls)
+
     # text
     @property
     def summary(self) -> str:

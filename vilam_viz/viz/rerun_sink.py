@@ -48,6 +48,7 @@ __all__ = [
     "COST_TERMS",
     "LATENCY_STAGES",
     "MEASURES",
+    "PROBE_CLASSES",
     "RRD_NAME",
     "RerunSink",
     "ScalarColumns",
@@ -63,6 +64,8 @@ __all__ = [
 COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
 MEASURES = ("cosine", "ssim", "missed")
 LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "step", "frame")
+# the attention probe's classes, `probe/<map>/<class>` columns (metrics.probe; replay only)
+PROBE_CLASSES = ("people", "static", "elsewhere")
 
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
@@ -366,6 +369,12 @@ class RerunSink:
                     series.add(p.plot_agreement(pair, m), r.columns.get(f"{key}/{m}"))
             for stage in LATENCY_STAGES:
                 series.add(p.plot_latency(stage), r.columns.get(f"latency/{stage}"))
+            # the probe is per map, not per variant: logged once, under the first variant
+            for name in step.maps if var is self.variants[0] else ():
+                for c in PROBE_CLASSES:
+                    key = f"probe/{name}/{c}"
+                    if key in r.columns:
+                        series.add(p.plot_probe(name, c), r.columns.get(key))
             for kind, text in r.events:
                 method = text.split(":", 1)[0]
                 if method in {var.computed(m) for m in self.contents.methods}:
