@@ -172,8 +172,10 @@ class MotionHead(nn.Module):
         self.frame_pos = nn.Parameter(0.02 * torch.randn(obs_len, dim))
         self.loc_pos = nn.Parameter(0.02 * torch.randn(locations, dim))
         self.out = nn.Sequential(nn.Linear(2 * dim, dim), nn.GELU(), nn.Linear(dim, 1))
-        nn.init.zeros_(self.out[2].weight)  # the map starts equal to the history map
-        nn.init.zeros_(self.out[2].bias)
+        last = self.out[2]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)  # the map starts equal to the history map
+        nn.init.zeros_(last.bias)
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
         """(B, n, C, h, w) layer4 features of the history, oldest first -> (B, h, w) residual."""

@@ -19,14 +19,20 @@ import numpy as np
 
 from vilam_viz.config import atomic_write_text
 from vilam_viz.metrics.probe import attention_probe, scene_labels
-from vilam_viz.models import StreamingAttention, load_student, load_teacher
+from vilam_viz.models import (
+    StreamingAttention,
+    VanpModel,
+    VilamStudent,
+    load_student,
+    load_teacher,
+)
 from vilam_viz.recording import open_recording
-from vilam_viz.vlm.config import FrontierConfig, MapConfig, OracleConfig
+from vilam_viz.vlm.config import FrontierConfig, MapConfig, OracleConfig, OracleModel
 from vilam_viz.vlm.maps import vlm_map
 from vilam_viz.vlm.oracle import oracle_scores
 
 LABEL_SIZE = (120, 160)  # (h, w): a quarter of the 640×480 camera, where labels are painted
-ORACLES = ("oracle-scene-v1", "oracle-gt-v1")
+ORACLES: tuple[OracleModel, ...] = ("oracle-scene-v1", "oracle-gt-v1")
 
 
 def probe_recordings(
@@ -37,7 +43,8 @@ def probe_recordings(
 ) -> dict[str, dict[str, float]]:
     """Mean probe (people, static, elsewhere) and frame count per map over `recordings`."""
     teacher, _ = load_teacher(teacher_dir)
-    models = {"teacher": teacher, **{n: load_student(teacher, p) for n, p in students.items()}}
+    models: dict[str, VanpModel | VilamStudent] = {"teacher": teacher}
+    models.update({n: load_student(teacher, p) for n, p in students.items()})
     fr, mc = FrontierConfig(), MapConfig()
     sums: dict[str, list[list[float]]] = {}
     for path in recordings:
@@ -57,7 +64,7 @@ def probe_recordings(
                 maps = {n: r.map for n, r in res.items()}
                 small = cam.scaled(LABEL_SIZE[1], LABEL_SIZE[0])
                 for oracle in ORACLES:
-                    cfg = OracleConfig(model=oracle)  # type: ignore[arg-type]
+                    cfg = OracleConfig(model=oracle)
                     scores = oracle_scores(frame.ground_truth, fr, cfg, cam)
                     maps[f"A_vlm {oracle}"] = vlm_map(small, scores, fr, mc)
                 for name, a in maps.items():

@@ -332,7 +332,8 @@ def scene_terms(
         target[ii[vis], jj[vis]] = True
 
     people = _visible_people_scores(gt, frontier_cfg, cfg, cam, occlusion)
-    hazard, obstacle = [], []
+    hazard: list[float] = []
+    obstacle: list[float] = []
     rows = lambda f: (xs >= f.x0) & (xs < f.x1)  # noqa: E731
     for f in frontiers(frontier_cfg):
         r, c = rows(f), (ys >= f.y0) & (ys < f.y1)
