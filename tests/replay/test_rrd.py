@@ -17,6 +17,7 @@ from vilam_viz.replay.run import replay_recording
 from vilam_viz.viz import replay_sinks
 from vilam_viz.viz.log_camera import decimate_indices
 from vilam_viz.viz.rerun_sink import thin_plan
+from vilam_viz.viz.visible import extend_to_visible, visible_candidates
 
 N_FRAMES = round(DURATION_S * 10) + 1
 
@@ -106,28 +107,32 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
     cand = rows(rrd, "/camera/plan/vanp/candidates")
     chosen = rows(rrd, "/camera/plan/vanp/chosen")
     cfg = tiny_config(single_run.out.parent)
-    checked = checked_chosen = 0
+    checked = checked_chosen = continued = 0
     for f in (10, 25, 40):
         res = single_run.results[f]
         plan = res.step.plans["vanp"]
         assert plan is not None and plan.chosen >= 0
         cam = res.camera
-        # the chosen strip: every rollout pose the camera sees, in order
-        uv, valid = cam.project_ground(plan.trajectories[plan.chosen][:, :2])
+        # drawn: the thinned candidates, slow ones continued on their arcs into view (issue 13)
+        thin = thin_plan(plan, cfg.rerun.max_candidates)
+        shown = visible_candidates(thin, cam, cfg.rerun.candidates_reach_m)
+        assert shown is not None and shown.chosen is not None and thin.trajectories is not None
+        ext = extend_to_visible(thin.trajectories, cam, reach_m=cfg.rerun.candidates_reach_m or 1.0)
+        continued += int((ext.valid & ~ext.planned).any(axis=1).sum() > 0)
+        # the chosen strip: every pose of it the camera sees, in order
+        c = shown.chosen
         strips = [np.asarray(s) for s in chosen["LineStrips2D:strips"][f]]
-        if valid.sum() < 2:  # a slow or sharply turning choice the camera does not see: no strip
+        if shown.valid[c].sum() < 2:  # a turn too tight to ever reach the visible ground
             assert sum(len(s) for s in strips) == 0
         else:
-            np.testing.assert_allclose(np.concatenate(strips), uv[valid], atol=1e-3)
+            np.testing.assert_allclose(
+                np.concatenate(strips), shown.pixels[c][shown.valid[c]], atol=1e-3
+            )
             checked_chosen += 1
-        # the admissible fan: each drawn point is a projected pose of the thinned candidates
-        thin = thin_plan(plan, cfg.rerun.max_candidates)
-        idx = decimate_indices(thin.pixels.shape[1], cfg.rerun.candidate_points)
-        adm = thin.admissible
-        assert thin.trajectories is not None
-        xy = thin.trajectories[adm][:, idx, :2].reshape(-1, 2)
-        uv_all, ok = cam.project_ground(xy)
-        expected = uv_all[ok]
+        # the admissible fan: each drawn point is a projected pose of the shown candidates
+        idx = decimate_indices(shown.pixels.shape[1], cfg.rerun.candidate_points)
+        adm = shown.admissible
+        expected = shown.pixels[adm][:, idx][shown.valid[adm][:, idx]]
         drawn = np.concatenate([np.asarray(s) for s in cand["LineStrips2D:strips"][f]])
         # runs of a single visible pose are not drawn (a strip needs two points)
         assert 0.8 * len(expected) <= len(drawn) <= len(expected)
@@ -136,6 +141,7 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
         assert ((drawn >= 0) & (drawn <= [cam.width - 1, cam.height - 1])).all()
         checked += 1
     assert checked == 3 and checked_chosen >= 1
+    assert continued >= 1  # some candidate is drawn only thanks to its continuation
 
 
 def test_top_down_has_ground_truth_and_the_scan(single_run: Run) -> None:

@@ -313,6 +313,13 @@ class RerunConfig(StrictModel):
         "vilam",
         description="method whose candidate fan is drawn top-down (others: chosen only)",
     )
+    candidates_reach_m: float | None = Field(
+        1.0,
+        gt=0,
+        description="display only: a rollout that ends before the ground the camera sees (a "
+        "slow candidate) is continued on its own arc until its path is this far past the first "
+        "visible ground (None: draw only the planned rollouts)",
+    )
     world_max_candidates: int | None = Field(
         24, ge=2, description="candidates drawn top-down (None: all)"
     )

@@ -43,6 +43,7 @@ from vilam_viz.viz.log_world import (
 )
 from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths
 from vilam_viz.viz.sink import RrdSink
+from vilam_viz.viz.visible import visible_candidates
 
 __all__ = [
     "COST_TERMS",
@@ -319,7 +320,12 @@ class RerunSink:
                     log_candidates_2d(
                         rec,
                         p.camera_plan(panel.method),
-                        None if plan is None else thin_plan(plan, rc.max_candidates),
+                        # slow rollouts continued into view, for display only (issue 13)
+                        visible_candidates(
+                            None if plan is None else thin_plan(plan, rc.max_candidates),
+                            r.camera,
+                            rc.candidates_reach_m,
+                        ),
                         max_points=rc.candidate_points,
                     )
             log_polyline_2d(rec, p.camera_human_future, uv, valid)
