@@ -417,7 +417,8 @@ def test_presets_load_and_build_their_student(name: str) -> None:
 
     p = load_config(DistillPreset, CONFIGS_DIR / "models" / f"{name}.yaml")
     student = VilamStudent(VanpModel(tiny_config()), p.student)
-    assert student.cfg.attention == "history"
+    # the sample presets use the motion map (issue 12); the paper preset keeps the history map
+    assert student.cfg.attention == ("history" if name == "vilam_paper" else "motion")
     assert student.cfg.use_history is (name != "vilam_no_history")
     assert first_adapted_stage(student) == 4
     assert any(n.startswith("transformer_encoder.") for n in student.target_names)
