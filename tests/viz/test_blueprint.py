@@ -36,7 +36,10 @@ def test_single_run_layout() -> None:
     assert "/camera/attention/teacher" in contents[0] and "/camera/plan/vanp/**" in contents[0]
     assert "/camera/attention/vlm" in contents[1] and "/camera/attention/vilam" in contents[2]
     assert sum(isinstance(v, rrb.Spatial3DView) for v in views) == 1
-    assert sum(isinstance(v, rrb.TimeSeriesView) for v in views) == 6
+    series = [v for v in views if isinstance(v, rrb.TimeSeriesView)]
+    assert len(series) == 7  # v, ω, error, agreement, cost, latency, attention probe
+    probe = next(v for v in series if v.name == "attention probe")
+    assert "/plots/probe/**" in str(probe.contents)
     assert sum(isinstance(v, rrb.TextDocumentView) for v in views) == 1
     assert sum(isinstance(v, rrb.TextLogView) for v in views) == 1
 
