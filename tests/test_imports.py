@@ -48,7 +48,7 @@ FORBIDDEN: dict[str, set[str]] = {
 KNOWN: dict[tuple[str, str], str] = {}
 
 # Import cycles between modules (lazy imports included) found when the test was written; a new
-# one fails. Both are inside one stage and for their owners to untangle.
+# one fails. It is inside one stage and for their owners to untangle.
 KNOWN_MODULE_CYCLES: dict[frozenset[str], str] = {
     frozenset(
         {
@@ -59,7 +59,6 @@ KNOWN_MODULE_CYCLES: dict[frozenset[str], str] = {
             "vilam_viz.recording.reader",
         }
     ): "recording's package init and reader/inputs/probe/convert (issue 13)",
-    frozenset({"vilam_viz.vlm.oracle", "vilam_viz.vlm.scene_oracle"}): "the two oracles (issue 12)",
 }
 
 

@@ -39,7 +39,7 @@ from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig, SceneOracleConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontiers
-from vilam_viz.vlm.oracle import oracle_scores_people, people_in_robot_frame
+from vilam_viz.vlm.people_oracle import oracle_scores_people, people_in_robot_frame
 
 SCENE_ORACLE_MODEL = "oracle-scene-v1"
 _PERSON_HEIGHTS = (0.3, 0.9, 1.5)  # m, sample points on a person (centre and both sides)
