@@ -123,17 +123,19 @@ def check_state_dict(
         raise ModelError(f"{source}: unexpected key {unexpected[0]}{more}")
 
 
-def vanp_state_for_check(
+def _merge_vanp_groups(
     data: Mapping[str, Any], own: Mapping[str, torch.Tensor], source: str
-) -> dict[str, torch.Tensor]:
-    """A VANP `.pth`'s groups as one state dict in the model's key space (its `fc.*` classifier
-    dropped), shape-checked against `own`; ModelError naming the first mismatch."""
+) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], list[str], bool]:
+    """A VANP `.pth`'s groups in the model's key space: (merged, the model's expected keys of those
+    groups, the groups found, whether a `fc.*` classifier was dropped)."""
     if "visual_encoder" not in data:
         raise ModelError(
             f"{source}: no 'visual_encoder' state dict; top-level keys are {sorted(data)[:12]!r}"
         )
     merged: dict[str, torch.Tensor] = {}
     expected: dict[str, torch.Tensor] = {}
+    groups: list[str] = []
+    dropped_fc = False
     for group in VANP_GROUPS:
         sd = data.get(group)
         if sd is None:
@@ -141,9 +143,21 @@ def vanp_state_for_check(
         if not isinstance(sd, Mapping):
             raise ModelError(f"{source}: {group!r} is a {type(sd).__name__}, not a state dict")
         for k, v in sd.items():
-            if not (group == "visual_encoder" and k.startswith("fc.")):
-                merged[f"{group}.{k}"] = v
+            if group == "visual_encoder" and k.startswith("fc."):
+                dropped_fc = True  # a torchvision resnet's classifier; VANP replaces it by Identity
+                continue
+            merged[f"{group}.{k}"] = v
         expected.update({k: v for k, v in own.items() if k.startswith(group + ".")})
+        groups.append(group)
+    return merged, expected, groups, dropped_fc
+
+
+def vanp_state_for_check(
+    data: Mapping[str, Any], own: Mapping[str, torch.Tensor], source: str
+) -> dict[str, torch.Tensor]:
+    """A VANP `.pth`'s groups as one state dict in the model's key space (its `fc.*` classifier
+    dropped), shape-checked against `own`; ModelError naming the first mismatch."""
+    merged, expected, _, _ = _merge_vanp_groups(data, own, source)
     check_state_dict(expected, merged, source)
     return merged
 
@@ -159,29 +173,10 @@ def load_vanp_checkpoint(
     model = VanpModel(config)
     own = model.state_dict()
     report = LoadReport(path, "vanp-pth")
-    if "visual_encoder" not in data:
-        raise ModelError(
-            f"{path}: no 'visual_encoder' state dict; top-level keys are {sorted(data)[:12]!r}"
-        )
-    merged: dict[str, torch.Tensor] = {}
-    expected: dict[str, torch.Tensor] = {}
-    for group in VANP_GROUPS:
-        sd = data.get(group)
-        if sd is None:
-            continue
-        if not isinstance(sd, Mapping):
-            raise ModelError(f"{path}: {group!r} is a {type(sd).__name__}, not a state dict")
-        sd = dict(sd)
-        if group == "visual_encoder":
-            fc = [k for k in sd if k.startswith("fc.")]
-            for k in fc:  # a torchvision resnet's classifier; VANP replaces it by Identity
-                del sd[k]
-            if fc:
-                report.ignored.append("visual_encoder.fc.* (classifier)")
-        for k, v in sd.items():
-            merged[f"{group}.{k}"] = v
-        expected.update({k: v for k, v in own.items() if k.startswith(group + ".")})
-        report.loaded.append(group)
+    merged, expected, groups, dropped_fc = _merge_vanp_groups(data, own, str(path))
+    if dropped_fc:
+        report.ignored.append("visual_encoder.fc.* (classifier)")
+    report.loaded.extend(groups)
     check_state_dict(expected, merged, str(path))
     e2e = data.get("e2e_model")
     cls = e2e.get("controller.ctx_token_emb") if isinstance(e2e, Mapping) else None
