@@ -39,6 +39,7 @@ def child(
     from vilam_viz.config import load_config
     from vilam_viz.replay.config import DEMO_PRESET, ReplayConfig
     from vilam_viz.replay.run import replay_recording
+    from vilam_viz.viz import replay_sinks
 
     sets = ["run_variants=[]"] if not variants else []
     if not rerun:
@@ -61,7 +62,7 @@ def child(
 
         prof = cProfile.Profile()
         prof.enable()
-    summary = replay_recording(recording, cfg, out, on_frame=first)
+    summary = replay_recording(recording, cfg, out, on_frame=first, make_sinks=replay_sinks)
     wall = time.perf_counter() - state["t0"]
     cpu = time.process_time() - state["c0"]
     if prof is not None:

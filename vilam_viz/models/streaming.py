@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -266,63 +266,101 @@ class StreamingAttention:
             for n in names
         }
 
+    def _input(self, rgb: np.ndarray) -> torch.Tensor:
+        """One image as the models' (1, 3, h, w) input (resized, scaled, dtype, layout)."""
+        x = prepare(rgb, self.cfg.image_size).to(self._dtype)
+        if self.inference.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return x
+
     def step(
         self, rgb: np.ndarray, stamp_ns: int, recording_id: str = ""
     ) -> dict[str, StreamResult]:
         """Maps for a new frame (RGB uint8 H×W×3 at any size) of `recording_id` at `stamp_ns`."""
-        cfg = self.cfg
-        x = prepare(rgb, cfg.image_size).to(self._dtype)
-        if self.inference.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
-        cache = self._cache_for(recording_id, int(stamp_ns))
-        now = int(stamp_ns)
+        x = self._input(rgb)
         with torch.inference_mode():
-            cache.stamps.append(now)
+            feats = self._features(x) if self.use_cache else None
+            return self._advance(x, feats, int(stamp_ns), recording_id)
+
+    def step_many(
+        self, rgbs: Sequence[np.ndarray], stamps_ns: Sequence[int], recording_id: str = ""
+    ) -> list[dict[str, StreamResult]]:
+        """`step` for several consecutive frames: one batched backbone pass for all of them, then
+        each frame's history and map heads in order, as `step` would run them."""
+        # The heads see exactly what `step` gives them; the backbone's batched convolutions may
+        # round differently from batch-1 ones in oneDNN (about 1e-6; tests/replay compares).
+        if len(rgbs) != len(stamps_ns):
+            raise ModelError(f"step_many: {len(rgbs)} images but {len(stamps_ns)} stamps")
+        if len(rgbs) <= 1 or not self.use_cache:
+            return [self.step(r, t, recording_id) for r, t in zip(rgbs, stamps_ns, strict=True)]
+        xs = [self._input(r) for r in rgbs]
+        with torch.inference_mode():
+            batch = torch.cat(xs)
+            if self.inference.channels_last:
+                batch = batch.contiguous(memory_format=torch.channels_last)
+            feats = self._features(batch)
+            return [
+                self._advance(x, {n: f[i : i + 1] for n, f in feats.items()}, int(t), recording_id)
+                for i, (x, t) in enumerate(zip(xs, stamps_ns, strict=True))
+            ]
+
+    def _advance(
+        self,
+        x: torch.Tensor,
+        feats: dict[str, torch.Tensor] | None,
+        now: int,
+        recording_id: str,
+    ) -> dict[str, StreamResult]:
+        """Add one frame (its input `x`, its layer4 `feats` with the cache) and compute its maps."""
+        cfg = self.cfg
+        cache = self._cache_for(recording_id, now)
+        cache.stamps.append(now)
+        if self.use_cache:
+            assert feats is not None
+            for n, f in feats.items():
+                cache.embeddings[n].append(self.models[n].embed(f)[0])
+                if n in cache.features:  # a motion map needs every history frame's features
+                    cache.features[n].append(f[0])
+        else:
+            cache.images.append(x[0])
+        self._prune(cache, now)
+        sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+        if not self.use_cache:  # the baseline: every history frame through the backbone again
+            stacked = torch.stack([cache.images[i] for i in sel])
+            if self.inference.channels_last:
+                stacked = stacked.contiguous(memory_format=torch.channels_last)
+            hist_feats = self._features(stacked)
+            feats = {n: f[-1:] for n, f in hist_feats.items()}  # sel ends with the newest
+        assert feats is not None
+        out: dict[str, StreamResult] = {}
+        for n, model in self.models.items():
             if self.use_cache:
-                feats = self._features(x)  # the one backbone pass this frame costs
-                for n, f in feats.items():
-                    cache.embeddings[n].append(self.models[n].embed(f)[0])
-                    if n in cache.features:  # a motion map needs every history frame's features
-                        cache.features[n].append(f[0])
+                hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
             else:
-                cache.images.append(x[0])
-            self._prune(cache, now)
-            sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
-            if not self.use_cache:  # the baseline: every history frame through the backbone again
-                stacked = torch.stack([cache.images[i] for i in sel])
-                if self.inference.channels_last:
-                    stacked = stacked.contiguous(memory_format=torch.channels_last)
-                hist_feats = self._features(stacked)
-                feats = {n: f[-1:] for n, f in hist_feats.items()}  # sel ends with the newest
-            out: dict[str, StreamResult] = {}
-            for n, model in self.models.items():
-                if self.use_cache:
-                    hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
+                hist = model.embed(hist_feats[n])[None]
+            if not model.cfg.use_history:  # the ablation: the newest frame n times
+                hist = hist[:, -1:].expand_as(hist)
+            cls = model.encode_history(hist)
+            vanp = model.vanp_map(feats[n])[0].numpy()
+            hmap = model.history_map(feats[n], cls)[0].numpy()
+            main = hmap if model.cfg.attention == "history" else vanp
+            if model.motion_head is not None:
+                if not model.cfg.use_history:
+                    spatial = feats[n][:, None].expand(1, cfg.obs_len, *feats[n].shape[1:])
+                elif self.use_cache:
+                    spatial = torch.stack([cache.features[n][i] for i in sel])[None]
                 else:
-                    hist = model.embed(hist_feats[n])[None]
-                if not model.cfg.use_history:  # the ablation: the newest frame n times
-                    hist = hist[:, -1:].expand_as(hist)
-                cls = model.encode_history(hist)
-                vanp = model.vanp_map(feats[n])[0].numpy()
-                hmap = model.history_map(feats[n], cls)[0].numpy()
-                main = hmap if model.cfg.attention == "history" else vanp
-                if model.motion_head is not None:
-                    if not model.cfg.use_history:
-                        spatial = feats[n][:, None].expand(1, cfg.obs_len, *feats[n].shape[1:])
-                    elif self.use_cache:
-                        spatial = torch.stack([cache.features[n][i] for i in sel])[None]
-                    else:
-                        spatial = hist_feats[n][None]  # (1, n, C, h, w)
-                    motion = model.motion_map(spatial, cls)[0].numpy()
-                    if model.cfg.attention == "motion":
-                        main = motion
-                out[n] = StreamResult(
-                    map=main,
-                    vanp_map=vanp,
-                    history_map=hmap,
-                    history_stamps_ns=tuple(cache.stamps[i] for i in sel),
-                    backbone_passes=1 if self.use_cache else cfg.obs_len,
-                )
+                    spatial = hist_feats[n][None]  # (1, n, C, h, w)
+                motion = model.motion_map(spatial, cls)[0].numpy()
+                if model.cfg.attention == "motion":
+                    main = motion
+            out[n] = StreamResult(
+                map=main,
+                vanp_map=vanp,
+                history_map=hmap,
+                history_stamps_ns=tuple(cache.stamps[i] for i in sel),
+                backbone_passes=1 if self.use_cache else cfg.obs_len,
+            )
         return out
 
     def step_frame(self, frame: FrameLike) -> dict[str, StreamResult]:

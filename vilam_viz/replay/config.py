@@ -32,6 +32,7 @@ __all__ = [
     "MethodSpec",
     "MethodsConfig",
     "ModelsConfig",
+    "PipelineConfig",
     "ReplayConfig",
     "RerunConfig",
     "StudentSpec",
@@ -353,6 +354,22 @@ class ExportConfig(StrictModel):
     )
 
 
+class PipelineConfig(StrictModel):
+    """How the offline replay overlaps its stages (the per-frame records do not depend on it)."""
+
+    prefetch: bool = Field(
+        True,
+        description="decode, goal, models, VLM target and probe labels in a look-ahead thread, "
+        "overlapping the planners, metrics and file writes of earlier frames",
+    )
+    batch_frames: int = Field(
+        8,
+        ge=1,
+        description="frames per batched backbone pass (with prefetch; 1 = one pass per frame, "
+        "bit-exact to the sequential path; more: equal to float rounding, docs/replay.md)",
+    )
+
+
 def _default_variants() -> dict[str, dict[str, str]]:
     return {"full": {}, "no_history": {"vilam": "vilam_no_history"}}
 
@@ -379,6 +396,7 @@ class ReplayConfig(StrictModel):
     bookmarks: BookmarkConfig = Field(default_factory=BookmarkConfig)
     rerun: RerunConfig = Field(default_factory=RerunConfig)
     export: ExportConfig = Field(default_factory=ExportConfig)
+    pipeline: PipelineConfig = Field(default_factory=PipelineConfig)
     max_frames: int | None = Field(None, ge=1, description="stop after this many frames")
     agreement_pairs: list[tuple[str, str]] = Field(
         default_factory=lambda: [("vilam", "vlm"), ("vilam", "teacher"), ("teacher", "vlm")],

@@ -3,11 +3,14 @@ flat memory (it looks ahead only as far as the human's future path needs: `Looka
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import queue
+import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,11 +25,18 @@ from vilam_viz.replay.observation import Observation, recorded_goal
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.results import RunRecorder
 from vilam_viz.replay.sinks import ResultSink
-from vilam_viz.replay.stack import MethodStack
-from vilam_viz.replay.step import StepSettings, step_frame
+from vilam_viz.replay.stack import MethodStack, Perception
+from vilam_viz.replay.step import StepSettings, probe_labels, step_frame
 from vilam_viz.types import Pose2D
 
-__all__ = ["Lookahead", "ReplayEngine", "agreement_pairs", "require_frames", "run_replay"]
+__all__ = [
+    "Lookahead",
+    "Prepared",
+    "ReplayEngine",
+    "agreement_pairs",
+    "require_frames",
+    "run_replay",
+]
 
 log = logging.getLogger(__name__)
 
@@ -151,8 +161,8 @@ class ReplayEngine:
                 return fut[-1], "future"
         return np.array([g.fallback_distance, 0.0]), "ahead"
 
-    def process(self, ahead: FrameWindow) -> FrameResult:
-        """One frame: decode, goal, then the shared step (maps, plans, metrics vs the human)."""
+    def observe(self, ahead: FrameWindow) -> Prepared:
+        """Decode the frame's image, find its goal, and build the stack's observation."""
         frame = ahead.frame
         if self._t0 is None:
             self._t0 = frame.stamp_ns
@@ -163,6 +173,23 @@ class ReplayEngine:
         obs = Observation.from_frame(
             frame, goal, rgb, fallback_distance=self.cfg.goal.fallback_distance
         )
+        return Prepared(ahead, obs, goal_source, {"decode": t_decode})
+
+    def perceive(self, batch: Sequence[Prepared]) -> list[Prepared]:
+        """`batch` with its maps and VLM targets (one batched backbone pass) and probe labels."""
+        seen = self.stack.perceive_many([p.obs for p in batch])
+        out = []
+        for p, s in zip(batch, seen, strict=True):
+            t0 = time.perf_counter()
+            labels = probe_labels(p.window.frame, p.obs, self.settings)
+            lat = {**p.latency_ms, "labels": (time.perf_counter() - t0) * 1e3}
+            out.append(dataclasses.replace(p, perception=s, labels=labels, latency_ms=lat))
+        return out
+
+    def finish(self, p: Prepared) -> FrameResult:
+        """The frame's record from its observation (perceived or not): plans, metrics."""
+        frame, ahead = p.window.frame, p.window
+        assert self._t0 is not None
         have_future = frame.pose is not None and len(ahead.stamps_ns) > 0
 
         def future(times: np.ndarray) -> np.ndarray:
@@ -172,20 +199,135 @@ class ReplayEngine:
 
         return step_frame(
             self.stack,
-            obs,
+            p.obs,
             frame,
             self.settings,
             time_s=(frame.stamp_ns - self._t0) * 1e-9,
-            goal_source=goal_source,
+            goal_source=p.goal_source,
             human=frame.command,
             future=future,
-            latency_ms={"decode": t_decode},
+            latency_ms=p.latency_ms,
+            perception=p.perception,
+            labels=p.labels,
         )
 
-    def results(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
-        """Each frame's record, in order (looking ahead as far as `horizon_ns`)."""
-        for ahead in Lookahead(frames, self.horizon_ns):
-            yield self.process(ahead)
+    def process(self, ahead: FrameWindow) -> FrameResult:
+        """One frame: decode, goal, then the shared step (maps, plans, metrics vs the human)."""
+        return self.finish(self.observe(ahead))
+
+    def results(
+        self, frames: Iterable[Frame], limit: int | None = None
+    ) -> Generator[FrameResult, None, None]:
+        """Each frame's record, in order (looking ahead as far as `horizon_ns`; at most `limit`).
+
+        With `pipeline.prefetch` a thread decodes and perceives the frames ahead of the one being
+        planned (`pipeline.batch_frames` at a time); close the iterator to stop it."""
+        windows = Lookahead(frames, self.horizon_ns)
+        if not self.cfg.pipeline.prefetch:
+            for n, ahead in enumerate(windows, start=1):
+                yield self.process(ahead)
+                if limit is not None and n >= limit:
+                    return
+            return
+        with _Prefetch(self, windows, self.cfg.pipeline.batch_frames, limit) as ready:
+            for p in ready:
+                yield self.finish(p)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A frame on its way through the engine: its observation, then (ahead) its perception."""
+
+    window: FrameWindow
+    obs: Observation
+    goal_source: str
+    latency_ms: dict[str, float]
+    perception: Perception | None = None
+    labels: np.ndarray | None = None
+
+
+class _Failed:
+    def __init__(self, err: BaseException) -> None:
+        self.err = err
+
+
+_END = object()
+
+
+class _Prefetch:
+    """A thread that observes and perceives frames `batch` at a time into a bounded queue."""
+
+    # Torch, OpenCV and numpy release the GIL in their kernels, so the backbone pass and the JPEG
+    # decode run beside the planners of earlier frames. The queue holds at most two batches, so
+    # memory stays bounded; a failure is handed over in order, after the frames before it.
+
+    def __init__(
+        self, engine: ReplayEngine, windows: Iterable[FrameWindow], batch: int, limit: int | None
+    ) -> None:
+        self.engine, self.windows = engine, windows
+        self.batch, self.limit = max(1, batch), limit
+        self.queue: queue.Queue[object] = queue.Queue(maxsize=2 * self.batch)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="replay-prefetch", daemon=True)
+
+    def __enter__(self) -> Iterator[Prepared]:
+        self.thread.start()
+        return self._items()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        while self.thread.is_alive():
+            with contextlib.suppress(queue.Empty):  # unblock a producer on a full queue
+                self.queue.get(timeout=0.05)
+        self.thread.join()
+
+    def _items(self) -> Iterator[Prepared]:
+        while True:
+            item = self.queue.get()
+            if item is _END:
+                return
+            if isinstance(item, _Failed):
+                raise item.err
+            assert isinstance(item, Prepared)
+            yield item
+
+    def _put(self, item: object) -> bool:
+        while not self.stop.is_set():
+            try:
+                self.queue.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _flush(self, pending: list[Prepared]) -> bool:
+        if not pending:
+            return True
+        done = self.engine.perceive(pending)
+        pending.clear()
+        return all(self._put(p) for p in done)
+
+    def _run(self) -> None:
+        pending: list[Prepared] = []
+        n = 0
+        try:
+            for ahead in self.windows:
+                if self.stop.is_set():
+                    return
+                try:
+                    pending.append(self.engine.observe(ahead))
+                except BaseException:
+                    self._flush(pending)  # the frames before a bad one are replayed first
+                    raise
+                n += 1
+                if len(pending) >= self.batch and not self._flush(pending):
+                    return
+                if self.limit is not None and n >= self.limit:
+                    break
+            if self._flush(pending):
+                self._put(_END)
+        except BaseException as err:
+            self._put(_Failed(err))
 
 
 def run_replay(
@@ -208,22 +350,22 @@ def run_replay(
         for s in sinks:
             s.open(info)
             opened.append(s)
-        for n, result in enumerate(engine.results(frames), start=1):
-            t0 = time.perf_counter()
-            for s in opened:
-                s.write(result)
-            log_ms = (time.perf_counter() - t0) * 1e3
-            total = (result.columns.get("latency/frame") or 0.0) + log_ms
-            # a new record: the one handed to the sinks (maybe queued to a thread) stays as it was
-            result = dataclasses.replace(
-                result,
-                columns={**result.columns, "latency/log": log_ms, "latency/total": total},
-            )
-            recorder.write(result)
-            if on_frame is not None:
-                on_frame(result)
-            if max_frames is not None and n >= max_frames:
-                break
+        results = contextlib.closing(engine.results(frames, max_frames))
+        with results as stream:
+            for result in stream:
+                t0 = time.perf_counter()
+                for s in opened:
+                    s.write(result)
+                log_ms = (time.perf_counter() - t0) * 1e3
+                total = (result.columns.get("latency/frame") or 0.0) + log_ms
+                # a new record: the one handed to the sinks (maybe queued) stays as it was
+                result = dataclasses.replace(
+                    result,
+                    columns={**result.columns, "latency/log": log_ms, "latency/total": total},
+                )
+                recorder.write(result)
+                if on_frame is not None:
+                    on_frame(result)
     except KeyboardInterrupt:
         status = "interrupted"
         log.warning("interrupted: finishing the outputs with what was replayed")

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from vilam_viz.models.factory import MapKind
     from vilam_viz.recording.frame import Frame
 
-__all__ = ["MethodStack", "StepResult"]
+__all__ = ["MethodStack", "Perception", "StepResult"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +41,16 @@ def _pick(result: StreamResult, kind: MapKind) -> np.ndarray:
     if kind == "history":
         return result.history_map
     return result.map
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What an observation gives before planning: every map, the held VLM target, latencies."""
+
+    maps: dict[str, np.ndarray]  # map key -> float32 (h, w) native; 'vlm' resampled to it
+    vlm: VlmTarget | None
+    map_size: Size
+    latency_ms: dict[str, float]  # 'models', 'vlm'
 
 
 @dataclass(frozen=True)
@@ -180,26 +190,65 @@ class MethodStack:
     def step(self, obs: Observation) -> StepResult:
         """Maps of every model, the VLM target, and a plan per method for one observation."""
         t_start = time.perf_counter()
-        lat: dict[str, float] = {}
-        maps: dict[str, np.ndarray] = {}
-        size = Size(width=0, height=0)
-        if self.attention is not None:
+        return self.plan(obs, self.perceive(obs), t_start=t_start)
+
+    def perceive(self, obs: Observation) -> Perception:
+        """The maps of every model and the VLM target for one observation (no planning)."""
+        return self.perceive_many([obs])[0]
+
+    def perceive_many(self, observations: Sequence[Observation]) -> list[Perception]:
+        """`perceive` for consecutive observations of one stream, the models' backbone batched
+        (`StreamingAttention.step_many`); each one's models latency is its share of the batch."""
+        outs: list[dict[str, StreamResult] | None] = [None] * len(observations)
+        model_ms = 0.0
+        if self.attention is not None and observations:
             t0 = time.perf_counter()
-            out = self.attention.step(obs.rgb, obs.stamp_ns, obs.recording_id)
-            maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
-            size = Size.of(next(iter(maps.values())))
-            lat["models"] = (time.perf_counter() - t0) * 1e3
-        target = None
-        if self.vlm is not None:
-            t0 = time.perf_counter()
-            target = self.vlm.at(obs)
-            if target is not None:
-                if size.width == 0:
-                    size = fit_long_side(Size.of(target.map), self.vlm.cfg.native_side)
-                maps[VLM_MAP] = target.at(size)
-            lat["vlm"] = (time.perf_counter() - t0) * 1e3
-        plans: dict[str, PlanResult | None] = {}
+            ids = {o.recording_id for o in observations}
+            if len(ids) == 1:
+                outs = list(
+                    self.attention.step_many(
+                        [o.rgb for o in observations],
+                        [o.stamp_ns for o in observations],
+                        observations[0].recording_id,
+                    )
+                )
+            else:
+                outs = [
+                    self.attention.step(o.rgb, o.stamp_ns, o.recording_id) for o in observations
+                ]
+            model_ms = (time.perf_counter() - t0) * 1e3 / len(observations)
+        result: list[Perception] = []
+        for obs, out in zip(observations, outs, strict=True):
+            lat: dict[str, float] = {}
+            maps: dict[str, np.ndarray] = {}
+            size = Size(width=0, height=0)
+            if out is not None:
+                maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
+                size = Size.of(next(iter(maps.values())))
+                lat["models"] = model_ms
+            target = None
+            if self.vlm is not None:
+                t0 = time.perf_counter()
+                target = self.vlm.at(obs)
+                if target is not None:
+                    if size.width == 0:
+                        size = fit_long_side(Size.of(target.map), self.vlm.cfg.native_side)
+                    maps[VLM_MAP] = target.at(size)
+                lat["vlm"] = (time.perf_counter() - t0) * 1e3
+            result.append(Perception(maps, target, size, lat))
+        return result
+
+    def plan(
+        self, obs: Observation, seen: Perception, *, t_start: float | None = None
+    ) -> StepResult:
+        """A plan per method for `obs` from its perception (`perceive`); `t_start` = when the
+        step began (its 'step' latency), default: now plus the perception's own latency."""
         t_plan = time.perf_counter()
+        if t_start is None:
+            t_start = t_plan - sum(seen.latency_ms.values()) * 1e-3
+        lat = dict(seen.latency_ms)
+        maps, target = dict(seen.maps), seen.vlm
+        plans: dict[str, PlanResult | None] = {}
         for method, (planner, key) in self.planners.items():
             t0 = time.perf_counter()
             if key is None:
@@ -225,5 +274,5 @@ class MethodStack:
             vlm=target,
             plans=plans,
             latency_ms=lat,
-            map_size=size,
+            map_size=seen.map_size,
         )

@@ -15,10 +15,17 @@ from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.replay.observation import Observation
 from vilam_viz.replay.records import FrameResult, MethodFrame
-from vilam_viz.replay.stack import MethodStack
+from vilam_viz.replay.stack import MethodStack, Perception
 from vilam_viz.types import Twist2D
 
-__all__ = ["HumanFuture", "StepSettings", "method_frame", "no_future", "step_frame"]
+__all__ = [
+    "HumanFuture",
+    "StepSettings",
+    "method_frame",
+    "no_future",
+    "probe_labels",
+    "step_frame",
+]
 
 # Where the human's robot went at the given times after this frame: (len(times), 2) robot frame.
 HumanFuture = Callable[[np.ndarray], np.ndarray]
@@ -85,6 +92,13 @@ def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -
     )
 
 
+def probe_labels(frame: Frame, obs: Observation, settings: StepSettings) -> np.ndarray | None:
+    """The ground-truth label image the attention probe averages over (None: no probe here)."""
+    if not settings.probe or frame.ground_truth is None:
+        return None
+    return scene_labels(frame.ground_truth, obs.camera, PROBE_SIZE)
+
+
 def step_frame(
     stack: MethodStack,
     obs: Observation,
@@ -97,10 +111,20 @@ def step_frame(
     future: HumanFuture = no_future,
     latency_ms: Mapping[str, float] | None = None,
     applied: Twist2D | None = None,
+    perception: Perception | None = None,
+    labels: np.ndarray | None = None,
 ) -> FrameResult:
-    """Maps and plans for `obs`, then each method's record and the frame's metric columns."""
+    """Maps and plans for `obs`, then each method's record and the frame's metric columns.
+
+    `perception` (from `stack.perceive_many`, computed ahead) and `labels` (`probe_labels`) are
+    used instead of computing them here; the record is the same either way."""
     t_start = time.perf_counter()
-    step = stack.step(obs)
+    if perception is None:
+        step = stack.step(obs)
+        ahead_ms = 0.0
+    else:
+        step = stack.plan(obs, perception)
+        ahead_ms = sum(perception.latency_ms.values())
     t_metrics = time.perf_counter()
     futures: dict[bytes, np.ndarray] = {}
 
@@ -133,9 +157,10 @@ def step_frame(
         cols[f"{s}/missed_vlm"] = missed if target_ok else None
     if step.vlm is not None:
         cols["vlm/age_s"] = step.vlm.age_s
-    if settings.probe and frame.ground_truth is not None and step.maps:
+    if labels is None and step.maps:
+        labels = probe_labels(frame, obs, settings)
+    if labels is not None and step.maps:
         # does a map mark people and curbs/obstacles at all (metrics.probe; NaN: none in view)
-        labels = scene_labels(frame.ground_truth, obs.camera, PROBE_SIZE)
         for name, a in step.maps.items():
             if a is None:
                 continue
@@ -150,7 +175,8 @@ def step_frame(
         for m, p in step.plans.items()
         if p is not None and p.chosen < 0
     )
-    frame_ms = (time.perf_counter() - t_start) * 1e3 + (latency_ms or {}).get("decode", 0.0)
+    frame_ms = (time.perf_counter() - t_start) * 1e3 + ahead_ms
+    frame_ms += (latency_ms or {}).get("decode", 0.0)
     cols["latency/frame"] = frame_ms
     return FrameResult(
         index=frame.index,

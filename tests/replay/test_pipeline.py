@@ -1,0 +1,112 @@
+"""The overlapped replay (prefetch thread, batched backbone) gives the sequential path's records."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vilam_viz.config import load_config
+from vilam_viz.replay.config import DEMO_PRESET, PROJECT_ROOT, ReplayConfig
+from vilam_viz.replay.records import FrameResult
+from vilam_viz.replay.run import replay_recording
+
+SAMPLE = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
+FRAMES = 40  # five batches of eight, as tests/expectations replays 40 frames
+
+
+def _replay(tmp: Path, *sets: str) -> list[FrameResult]:
+    """The demo's two variants on the sample recording with the sample models, first 40 frames."""
+    cfg = load_config(ReplayConfig, None, [f"max_frames={FRAMES}", *sets], preset=DEMO_PRESET)
+    out: list[FrameResult] = []
+    replay_recording(SAMPLE, cfg, tmp / "run", on_frame=out.append)
+    return out
+
+
+def _columns(r: FrameResult) -> dict[str, float | None]:
+    return {k: v for k, v in r.columns.items() if not k.startswith("latency/")}
+
+
+@pytest.fixture(scope="module")
+def sequential(tmp_path_factory: pytest.TempPathFactory) -> list[FrameResult]:
+    if not SAMPLE.exists():
+        pytest.skip("the sample recording is not in this checkout")
+    return _replay(tmp_path_factory.mktemp("seq"), "pipeline.prefetch=false")
+
+
+def test_prefetch_without_batching_is_bit_identical(
+    sequential: list[FrameResult], tmp_path: Path
+) -> None:
+    got = _replay(tmp_path, "pipeline.prefetch=true", "pipeline.batch_frames=1")
+    assert [r.index for r in got] == [r.index for r in sequential] == list(range(FRAMES))
+    for a, b in zip(sequential, got, strict=True):
+        assert _columns(a) == _columns(b), a.index
+        assert a.step is not None and b.step is not None
+        assert a.step.maps.keys() == b.step.maps.keys()
+        for k in a.step.maps:
+            assert np.array_equal(a.step.maps[k], b.step.maps[k]), (a.index, k)
+        for m, mf in a.methods.items():
+            other = b.methods[m]
+            assert (mf is None) == (other is None)
+            if mf is not None and other is not None:
+                assert (mf.chosen, mf.command) == (other.chosen, other.command), (a.index, m)
+                assert mf.rollout is None or np.array_equal(mf.rollout, other.rollout)
+        assert np.array_equal(a.human_future, b.human_future)
+        assert np.array_equal(a.goal, b.goal) and a.goal_source == b.goal_source
+
+
+def test_batched_backbone_equals_the_sequential_path_to_float_rounding(
+    sequential: list[FrameResult], tmp_path: Path
+) -> None:
+    """The default (batches of 8): same choices and commands, maps and metrics to ~1e-6."""
+    got = _replay(tmp_path, "pipeline.prefetch=true", "pipeline.batch_frames=8")
+    assert [r.index for r in got] == [r.index for r in sequential]
+    for a, b in zip(sequential, got, strict=True):
+        assert a.step is not None and b.step is not None
+        for k in a.step.maps:
+            np.testing.assert_allclose(b.step.maps[k], a.step.maps[k], rtol=0, atol=1e-5)
+        for m, mf in a.methods.items():
+            other = b.methods[m]
+            assert (mf is None) == (other is None)
+            if mf is not None and other is not None:
+                assert (mf.chosen, mf.command) == (other.chosen, other.command), (a.index, m)
+        ca, cb = _columns(a), _columns(b)
+        assert ca.keys() == cb.keys()
+        for k, v in ca.items():
+            w = cb[k]
+            assert (v is None) == (w is None), (a.index, k)
+            if v is not None and w is not None:
+                assert math.isclose(v, w, rel_tol=1e-5, abs_tol=1e-5), (a.index, k, v, w)
+
+
+def test_step_many_equals_step_frame_by_frame() -> None:
+    """One batched backbone pass over 12 frames, then the heads per frame: `step`'s maps and
+    history, also across a recording that goes back in time (its cache is reset)."""
+    if not SAMPLE.exists():
+        pytest.skip("the sample recording is not in this checkout")
+    from vilam_viz.models.factory import build_attention
+    from vilam_viz.recording import open_recording
+
+    cfg = load_config(ReplayConfig, None, [], preset=DEMO_PRESET)
+    with open_recording(SAMPLE, cfg.recording) as rec:
+        frames = [f for _, f in zip(range(12), rec.frames(), strict=False)]
+    rgbs = [f.image.rgb() for f in frames]
+    stamps = [f.stamp_ns for f in frames]
+    stamps = stamps[:8] + [t - stamps[8] + stamps[0] for t in stamps[8:]]  # back in time at 8
+    one, _, _ = build_attention(cfg.models, ["vilam", "vilam_no_history"], include_teacher=True)
+    many, _, _ = build_attention(cfg.models, ["vilam", "vilam_no_history"], include_teacher=True)
+    seq = [one.step(r, t, "rec") for r, t in zip(rgbs, stamps, strict=True)]
+    bat = many.step_many(rgbs[:5], stamps[:5], "rec") + many.step_many(rgbs[5:], stamps[5:], "rec")
+    assert len(bat) == len(seq) == 12
+    for a, b in zip(seq, bat, strict=True):
+        assert a.keys() == b.keys()
+        for n in a:
+            assert a[n].history_stamps_ns == b[n].history_stamps_ns
+            for field in ("map", "vanp_map", "history_map"):
+                x, y = getattr(a[n], field), getattr(b[n], field)
+                np.testing.assert_allclose(y, x, rtol=0, atol=1e-5)
+    assert seq[8]["teacher"].history_stamps_ns == (stamps[8],) * len(
+        seq[8]["teacher"].history_stamps_ns
+    )
