@@ -13,6 +13,9 @@ models:
     #                               distilled toward the ground-truth ORACLE (make sample-student)
     vilam: {adapters: recordings/models/sample_student}
     vilam_no_history: {adapters: recordings/models/sample_student_no_history, use_history: false}
+    # the ablation of the target: the same student distilled toward the people-only oracle-gt-v1
+    # (computed only when a method or variant uses it: --variants full,no_history,people_only)
+    vilam_people_only: {adapters: recordings/models/sample_student_people_only}
   torch_threads: 1
 vlm:
   source: auto                    # cache (annotations) > oracle (synthetic ground truth) > none
@@ -23,9 +26,12 @@ vlm:
   #                                   oracle-gt-v1 = people only (the ablation)
 methods:
   run: [dwa_lidar, vlm_online, vanp, vilam]
-variants:                         # --variants full,no_history
-  full: {}
+  specs:
+    vilam_people_only: {planner: social, map: vilam_people_only}
+variants:                         # --variants full,no_history,people_only (the ablation rows of
+  full: {}                        # `vilam-viz compare` and `export`)
   no_history: {vilam: vilam_no_history}
+  people_only: {vilam: vilam_people_only}
 goal:
   source: auto                    # the recording's goal topic, else where the human was 5 s later
   future_s: 5.0

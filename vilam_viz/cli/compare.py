@@ -22,10 +22,18 @@ def compare_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Print each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share) and attention
-    agreement, best value per run in bold."""
+    """Print each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share), attention
+    agreement and the ablation rows (ViLAM vs its people-only target, vs no image history, with
+    the history-dependence figures), best value per group in bold."""
     from vilam_viz.figures.tables import MetricColumn, MetricsTable
-    from vilam_viz.replay.compare import agreement_rows, run_rows
+    from vilam_viz.replay.compare import (
+        ABLATION_COLUMNS,
+        HISTORY_COLUMNS,
+        ablation_rows,
+        agreement_rows,
+        history_rows,
+        run_rows,
+    )
     from vilam_viz.replay.export import TABLE_COLUMNS
     from vilam_viz.replay.staging import require_finished
 
@@ -47,24 +55,44 @@ def compare_cmd(
     atable = MetricsTable(
         agree, acols, row_key="pair", group_key="run", row_header="Maps", group_header="Run"
     )
+    ablation = MetricsTable(
+        ablation_rows(run_dirs),
+        ABLATION_COLUMNS,
+        row_key="row",
+        group_key="group",
+        row_header="Method",
+        group_header="Run · ablation",
+    )
+    history = MetricsTable(
+        history_rows(run_dirs),
+        HISTORY_COLUMNS,
+        row_key="row",
+        group_key="run",
+        row_header="Student",
+        group_header="Run",
+    )
+    titles = [
+        "Open-loop errors against the human (means per frame)",
+        "Attention agreement (means per frame)",
+        "Ablations: ViLAM vs its people-only target and vs no image history (means per frame)",
+        "History dependence of ViLAM's map",
+    ]
+    shown = [(t, x) for t, x in zip(titles, (table, atable, ablation, history), strict=True)]
+    shown = [(t, x) for i, (t, x) in enumerate(shown) if i == 0 or x.rows]
     if fmt == "markdown":
-        typer.echo(table.to_markdown())
-        if agree:
-            typer.echo(atable.to_markdown())
+        for _, x in shown:
+            typer.echo(x.to_markdown())
     elif fmt == "csv":
-        typer.echo(table.to_csv(), nl=False)
-        if agree:
-            typer.echo(atable.to_csv(), nl=False)
+        for _, x in shown:
+            typer.echo(x.to_csv(), nl=False)
     elif fmt == "latex":
-        typer.echo(table.to_latex())
-        if agree:
-            typer.echo(atable.to_latex())
+        for _, x in shown:
+            typer.echo(x.to_latex())
     else:
         from rich.console import Console
 
         from vilam_viz.replay.compare import rich_table
 
         console = Console()
-        console.print(rich_table(table, "Open-loop errors against the human (means per frame)"))
-        if agree:
-            console.print(rich_table(atable, "Attention agreement (means per frame)"))
+        for t, x in shown:
+            console.print(rich_table(x, t))

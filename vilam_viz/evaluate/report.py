@@ -47,6 +47,8 @@ METHOD_LABELS = {
     "vanp": "VANP (teacher map)",
     "vilam_no_history": "ViLAM w/o image history",
     "vilam": "ViLAM",
+    "vilam_people_only": "ViLAM, people-only target (ablation)",
+    "vilam_paper_soc": "ViLAM, paper's soc = max (ablation)",
 }
 
 DETAIL_COLUMNS: tuple[MetricColumn, ...] = (

@@ -1,4 +1,5 @@
-"""Rows for `vilam-viz compare`: each run's per-method summary and attention agreement."""
+"""Rows for `vilam-viz compare` and `export`: each run's per-method summary, attention agreement,
+and the ablation rows (ViLAM vs its people-only-target and no-history ablations)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from vilam_viz.replay.ablation import (
+    ABLATION_COLUMNS,
+    ABLATIONS,
+    HISTORY_COLUMNS,
+    run_ablation_rows,
+    run_history_rows,
+)
 from vilam_viz.replay.export import load_metrics, metrics_rows
 
 if TYPE_CHECKING:
@@ -13,7 +21,17 @@ if TYPE_CHECKING:
 
     from vilam_viz.figures.tables import MetricsTable
 
-__all__ = ["agreement_rows", "rich_table", "run_label", "run_rows"]
+__all__ = [
+    "ABLATIONS",
+    "ABLATION_COLUMNS",
+    "HISTORY_COLUMNS",
+    "ablation_rows",
+    "agreement_rows",
+    "history_rows",
+    "rich_table",
+    "run_label",
+    "run_rows",
+]
 
 
 def run_label(run_dir: Path, metrics: dict[str, Any]) -> str:
@@ -47,6 +65,24 @@ def agreement_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
                     "mean"
                 )
         out += list(pairs.values())
+    return out
+
+
+def ablation_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """`ablation.run_ablation_rows` of every run, its group named after the run."""
+    out = []
+    for d in run_dirs:
+        m = load_metrics(d)
+        out += run_ablation_rows(d, m, group_prefix=f"{run_label(d, m)} · ")
+    return out
+
+
+def history_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """`ablation.run_history_rows` of every run, each row naming its run."""
+    out = []
+    for d in run_dirs:
+        m = load_metrics(d)
+        out += [{"run": run_label(d, m), **r} for r in run_history_rows(d, m)]
     return out
 
 

@@ -291,6 +291,38 @@ def export_run(
         "errors of each method's command and chosen rollout against the human's"
     )
     res.paths += write_tables(table, out / "metrics_table", caption=caption)
+
+    # the ablation rows: ViLAM vs its people-only target and vs no image history -----------
+    from vilam_viz.replay.ablation import (
+        ABLATION_COLUMNS,
+        HISTORY_COLUMNS,
+        run_ablation_rows,
+        run_history_rows,
+    )
+
+    ablations = run_ablation_rows(run_dir, metrics)
+    if ablations:
+        res.paths += write_tables(
+            MetricsTable(
+                ablations,
+                ABLATION_COLUMNS,
+                row_key="row",
+                group_key="ablation",
+                group_header="Ablation",
+            ),
+            out / "ablation_table",
+            caption=f"{caption}; ViLAM and its ablations, with each map's agreement with A_vlm "
+            "and attention probe (mean map value on people, curbs/obstacles, elsewhere)",
+        )
+    history = run_history_rows(run_dir, metrics)
+    if history:
+        res.paths += write_tables(
+            MetricsTable(history, HISTORY_COLUMNS, row_key="row", group_key=None),
+            out / "history_table",
+            caption="History dependence of ViLAM's map: held-out cos(map from the real history, "
+            "map from the current frame repeated) from its distillation, and on this replay the "
+            "cosine of its map with the no-history ablation's over the keyframes",
+        )
     return res
 
 
