@@ -307,7 +307,7 @@ def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) 
     from vilam_viz.replay.records import RunInfo
     from vilam_viz.replay.results import RunRecorder
     from vilam_viz.replay.stack import MethodStack
-    from vilam_viz.viz.rerun_sink import RerunSink
+    from vilam_viz.viz.replay_view import replay_sink
 
     cfg = tiny_config(tmp_path, vlm={"source": "none"}, methods={"run": ["dwa_lidar", "vanp"]})
     stack = MethodStack.from_config(
@@ -322,7 +322,7 @@ def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) 
         ReplayEngine(cfg, stack),
         RunRecorder(out, cfg),
         info,
-        [RerunSink(out / "replay.rrd", cfg)],
+        [replay_sink(out / "replay.rrd", cfg)],
     )
     assert summary.frames == 9
     marks = [b for b in summary.bookmarks if b.kind == "all_inadmissible"]

@@ -55,7 +55,7 @@ class VlmOnlineConfig(StrictModel):
 
 
 class EvalRerunConfig(StrictModel):
-    """What each episode's `.rrd` holds (one file per episode; see `viz.episode_rrd`)."""
+    """What each episode's `.rrd` holds (one file per episode; see `viz.episode_view`)."""
 
     enabled: bool = Field(True, description="write rrd/<episode>.rrd for every episode")
     image_every: int = Field(

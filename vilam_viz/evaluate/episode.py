@@ -304,10 +304,9 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
     sink = None
     info = None
     if cfg.rerun.enabled:
-        from vilam_viz.viz import EpisodeRrd
+        from vilam_viz.viz import EpisodePart, RerunSink
 
-        sink = EpisodeRrd(
-            Path(out) / "rrd" / f"{spec.id}.rrd",
+        part = EpisodePart(
             cfg.rerun,
             episode_id=spec.id,
             trial_id=spec.trial_id,
@@ -317,9 +316,9 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             expert_xy=np.asarray(expert["path"]),
             goal=(float(env.world.goal[0]), float(env.world.goal[1])),
             obstacles=env.world.obstacles_gt(),
-            camera=env.camera,
             images=stack.needs_image or cfg.rerun.render_blind,
         )
+        sink = RerunSink(Path(out) / "rrd" / f"{spec.id}.rrd", part)
         info = RunInfo(
             name=spec.id,
             recording=f"simulated scenario {spec.scenario}, seed {spec.seed}",

@@ -1,8 +1,8 @@
-"""Viz stage: all Rerun logging (the sinks both drivers hand their records to), the blueprint,
-entity paths (`paths.EntityPaths`), one `log_<kind>()` per kind of data."""
+"""Viz stage: all Rerun logging (`RerunSink`, the one sink both drivers hand their records to),
+the blueprint, entity paths (`paths.EntityPaths`), one `log_<kind>()` per kind of data."""
 
 from vilam_viz.viz.blueprint import build_blueprint, camera_view
-from vilam_viz.viz.episode_rrd import EpisodeRrd, trial_blueprint
+from vilam_viz.viz.episode_view import EpisodePart, trial_blueprint
 from vilam_viz.viz.inputs import CameraPanel, CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     encode_jpeg,
@@ -35,7 +35,8 @@ from vilam_viz.viz.log_world import (
     log_world_axes,
 )
 from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE, EntityPaths, variant_prefix
-from vilam_viz.viz.rerun_sink import RRD_NAME, RerunSink, replay_sinks
+from vilam_viz.viz.replay_view import RRD_NAME, ReplayPart, replay_sink, replay_sinks
+from vilam_viz.viz.rerun_sink import DrawOptions, RerunSink
 from vilam_viz.viz.sink import APPLICATION_ID, RrdSink, set_frame_time
 
 __all__ = [
@@ -45,9 +46,11 @@ __all__ = [
     "RRD_NAME",
     "CameraPanel",
     "CandidateSet",
+    "DrawOptions",
     "EntityPaths",
-    "EpisodeRrd",
+    "EpisodePart",
     "PathTrail",
+    "ReplayPart",
     "RerunSink",
     "RrdSink",
     "RunContents",
@@ -78,6 +81,7 @@ __all__ = [
     "log_series_styles",
     "log_summary",
     "log_world_axes",
+    "replay_sink",
     "replay_sinks",
     "set_frame_time",
     "summary_markdown",
