@@ -47,20 +47,6 @@ FORBIDDEN: dict[str, set[str]] = {
 # on any violation not listed here, and on an entry that no longer occurs.
 KNOWN: dict[tuple[str, str], str] = {}
 
-# Import cycles between modules (lazy imports included) found when the test was written; a new
-# one fails. It is inside one stage and for their owners to untangle.
-KNOWN_MODULE_CYCLES: dict[frozenset[str], str] = {
-    frozenset(
-        {
-            "vilam_viz.recording",
-            "vilam_viz.recording.convert",
-            "vilam_viz.recording.inputs",
-            "vilam_viz.recording.probe",
-            "vilam_viz.recording.reader",
-        }
-    ): "recording's package init and reader/inputs/probe/convert (issue 13)",
-}
-
 
 def _modules() -> Iterator[tuple[str, Path]]:
     for path in sorted(PKG.rglob("*.py")):
@@ -170,9 +156,9 @@ def package_cycles() -> list[list[str]]:
     return cycles
 
 
-def module_cycles() -> list[frozenset[str]]:
+def module_cycles(graph: dict[str, set[str]] | None = None) -> list[frozenset[str]]:
     """Strongly connected sets of modules (Tarjan): modules that import each other, at any depth."""
-    graph = _graph()
+    graph = _graph() if graph is None else graph
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -206,9 +192,14 @@ def module_cycles() -> list[frozenset[str]]:
     return out
 
 
-def test_no_new_import_cycle_between_modules() -> None:
-    new = [sorted(c) for c in module_cycles() if c not in KNOWN_MODULE_CYCLES]
-    assert not new, f"modules that import each other: {new}"
+def test_no_import_cycle_between_modules() -> None:
+    cycles = [sorted(c) for c in module_cycles()]
+    assert not cycles, f"modules that import each other: {cycles}"
+
+
+def test_the_cycle_finder_sees_an_indirect_cycle() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert module_cycles(graph) == [frozenset({"a", "b", "c"})]
 
 
 def test_no_stage_imports_what_the_layer_table_forbids() -> None:

@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
+import vilam_viz.recording.images as images
 from vilam_viz.camera import CameraConfig, CameraModel
-from vilam_viz.recording import images
 from vilam_viz.recording.config import JoyMapping
 from vilam_viz.recording.frame import LazyImage
 from vilam_viz.types import LaserScan2D, Pose2D, Twist2D

@@ -5,12 +5,16 @@ metrics.json, config.yaml and the .rrd summary."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
     from vilam_viz.recording.config import RecordingConfig
-    from vilam_viz.recording.reader import RecordingInfo
+    from vilam_viz.recording.images import ImageProbe
+    from vilam_viz.recording.probe import CameraChoice
+    from vilam_viz.recording.roles import RoleChoice
+    from vilam_viz.recording.topics import Role
 
 Status = Literal["found", "derived", "assumed", "absent"]
 
@@ -59,18 +63,22 @@ class InputLine:
         }
 
 
-def recording_inputs(info: RecordingInfo, cfg: RecordingConfig) -> list[InputLine]:
-    """The statement for what the recording itself gives (replay adds the goal it derives)."""
-    roles = info.roles
+def recording_inputs(
+    roles: Mapping[Role, RoleChoice],
+    images: Mapping[str, ImageProbe],
+    camera: CameraChoice | None,
+    cfg: RecordingConfig,
+) -> list[InputLine]:
+    """The statement for what the recording gives (its roles, image probes and camera source)."""
     out: list[InputLine] = []
     image = roles.get("image")
     if image is None:
         out.append(InputLine("image", "absent", "", "no colour camera topic", ("no frames",)))
     else:
-        probe = info.images.get(image.topic)
+        probe = images.get(image.topic)
         size = f"{probe.size_text} {probe.kind}" if probe is not None else ""
         out.append(InputLine("image", "found", image.topic, size))
-        cam = info.camera
+        cam = camera
         if cam is not None:
             if cam.source == "camera_info":
                 out.append(InputLine("camera", "found", roles["camera_info"].topic, cam.text))

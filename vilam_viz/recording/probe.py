@@ -10,9 +10,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import vilam_viz.recording.convert as convert
+import vilam_viz.recording.images as images
 from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording import convert, images
 from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.roles import RoleChoice
 from vilam_viz.recording.topics import COMPRESSED_IMAGE

@@ -21,10 +21,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+import vilam_viz.recording.convert as convert
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
-from vilam_viz.recording import convert
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
@@ -249,7 +249,7 @@ class Recording:
             camera=camera,
             notes=notes,
         )
-        info.inputs = recording_inputs(info, self.config)
+        info.inputs = recording_inputs(info.roles, info.images, info.camera, self.config)
         return info
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:

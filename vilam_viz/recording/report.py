@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
+import vilam_viz.recording.convert as convert
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
-from vilam_viz.recording import convert
 from vilam_viz.recording.damage import LIBRARY_ERRORS, structure_problems
 from vilam_viz.recording.reader import HEADERLESS, Recording, RecordingInfo
 from vilam_viz.recording.sources import AnySource, McapSource
