@@ -18,6 +18,8 @@ import numpy as np
 
 from vilam_viz.planning.collision import DistanceGrid, Footprint
 
+_EVERY = 5  # outline points per group head (5 measured fastest on the benchmark scenes)
+
 
 @lru_cache(maxsize=8)
 def outline_points(half_length: float, half_width: float, spacing: float) -> np.ndarray:
@@ -39,6 +41,105 @@ def outline_points(half_length: float, half_width: float, spacing: float) -> np.
     return pts
 
 
+@lru_cache(maxsize=8)
+def _outline_groups(
+    half_length: float, half_width: float, spacing: float, every: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The outline split into groups around every `every`-th point of each side (corners
+    included): (S, 2) group heads, (S, m) indices into `outline_points` of each group's
+    members (padded by repeating the head), and the farthest a member lies from its head, m."""
+    ol = outline_points(half_length, half_width, spacing)
+    nx = max(int(np.ceil(2.0 * half_length / spacing)), 1)
+    ny = max(int(np.ceil(2.0 * half_width / spacing)), 1)
+    side, inner = np.arange(nx + 1), np.arange(ny - 1)
+    keep = (side % every == 0) | (side == nx)
+    keep_in = (inner + 1) % every == 0
+    heads = np.flatnonzero(np.concatenate([keep, keep, keep_in, keep_in]))
+    d = np.hypot(*(ol[:, None, :] - ol[heads][None, :, :]).transpose(2, 0, 1))  # (K, S)
+    owner = d.argmin(axis=1)
+    gap = float(d[np.arange(len(ol)), owner].max())
+    members = [np.flatnonzero(owner == j) for j in range(len(heads))]
+    m = max(len(g) for g in members)
+    table = np.array(
+        [np.pad(g, (0, m - len(g)), constant_values=heads[j]) for j, g in enumerate(members)]
+    )
+    sub = ol[heads]
+    for a in (sub, table):
+        a.setflags(write=False)
+    return sub, table, gap
+
+
+def _cell_values(
+    x: np.ndarray,
+    y: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    grid: DistanceGrid,
+) -> np.ndarray:
+    """Grid nearest-cell values (float32) at body-frame offsets (ox, oy) from poses (x, y, c, s),
+    all broadcast together (as DistanceGrid.lookup, without its error terms)."""
+    inv = 1.0 / grid.resolution
+    col = c * ox
+    col -= s * oy
+    col *= inv
+    col += (x - grid.origin[0]) * inv
+    np.rint(col, out=col)
+    row = s * ox
+    row += c * oy
+    row *= inv
+    row += (y - grid.origin[1]) * inv
+    np.rint(row, out=row)
+    row *= grid.distance.shape[1]
+    row += col  # exact in float64: one integer conversion serves both
+    out: np.ndarray = grid.distance.ravel()[row.astype(np.intp)]
+    return out
+
+
+def _outline_below(
+    xf: np.ndarray,
+    yf: np.ndarray,
+    cf: np.ndarray,
+    sf: np.ndarray,
+    idx: np.ndarray,
+    body: Footprint,
+    grid: DistanceGrid,
+    ceiling: np.ndarray | float,
+    group_of: np.ndarray | None = None,
+) -> np.ndarray:
+    """(P,) min(ceiling, the grid's smallest value on the body outline) at the flat poses `idx`.
+
+    `ceiling` is per pose, or per group when `group_of` (P,) names each pose's group: then the
+    ceiling of a group is lowered to the smallest value seen at any pose of the group first (a
+    candidate only needs its poses' minimum). Group heads (every third outline point) are read
+    at every pose; the rest of a head's group only where the head's value, less the group's
+    spread and the grid's error, falls below the ceiling: no skipped point can be lower.
+    """
+    sub, table, gap = _outline_groups(body.half_length, body.half_width, grid.resolution, _EVERY)
+    # (S, P) layouts: reductions over the short outline axis run as elementwise minima.
+    x, y, c, s = xf[idx], yf[idx], cf[idx], sf[idx]
+    heads = _cell_values(x, y, c, s, sub[:, 0:1], sub[:, 1:2], grid)  # (S, P)
+    upper = heads.min(axis=0).astype(np.float64)
+    if group_of is None:
+        top = np.minimum(upper, ceiling)
+        per_pose = top
+    else:
+        best = np.array(ceiling, dtype=np.float64, copy=True)
+        np.minimum.at(best, group_of, upper)
+        per_pose = best[group_of]
+        top = np.minimum(upper, per_pose)
+    slack = gap + grid.resolution * np.sqrt(2.0) + 2.0 * grid._rounding
+    pair = np.flatnonzero(heads < per_pose + slack)  # (head, pose) pairs that may go lower
+    if pair.size:
+        s_i, p_i = np.divmod(pair, len(idx))
+        ol = outline_points(body.half_length, body.half_width, grid.resolution)
+        pts = table[s_i].T  # (m, pairs) outline indices of each pair's group
+        vals = _cell_values(x[p_i], y[p_i], c[p_i], s[p_i], ol[pts, 0], ol[pts, 1], grid)
+        np.minimum.at(top, p_i, vals.min(axis=0).astype(np.float64))
+    return top
+
+
 def footprint_clearance(
     x: np.ndarray,
     y: np.ndarray,
@@ -48,34 +149,52 @@ def footprint_clearance(
     grid: DistanceGrid,
     hit_step: np.ndarray,
     reach: float,
+    centre_lo: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N, T) distance from the `body` rectangle to the nearest return at each rollout pose,
     capped at `reach`, m; 0 from each candidate's `hit_step` on (N,; T = no hit).
 
     Read from `grid` (built around the rollouts with `reach` plus the half-diagonal to spare) at
     outline points one cell apart, so it is within the grid's error bound plus half a cell.
+    Poses that the grid places farther than `reach` plus the half-diagonal from every return
+    are `reach`; the others read only what can lie below the cap (`_outline_below`).
+    `centre_lo` may pass in the flat lower bounds `grid.bounds(x, y)[0]` when already taken.
     """
     n, t = x.shape
-    before = np.arange(t)[None, :] < hit_step[:, None]  # (N, T) poses before the first hit
-    xf, yf = x.ravel(), y.ravel()
-    lo, _ = grid.bounds(xf, yf)
-    near = np.flatnonzero((lo < body.half_diagonal + reach) & before.ravel())
-    d = np.where(before.ravel(), reach, 0.0)
+    before = (np.arange(t)[None, :] < hit_step[:, None]).ravel()  # poses before the first hit
+    xf, yf, cf, sf = x.ravel(), y.ravel(), cos_yaw.ravel(), sin_yaw.ravel()
+    lo = grid.bounds(xf, yf)[0] if centre_lo is None else centre_lo
+    d = np.where(before, reach, 0.0)
+    near = np.flatnonzero((lo < body.half_diagonal + reach) & before)
     if near.size:
-        ol = outline_points(body.half_length, body.half_width, grid.resolution)
-        c, s = cos_yaw.ravel()[near][:, None], sin_yaw.ravel()[near][:, None]
-        ox, oy = ol[None, :, 0], ol[None, :, 1]
-        # Nearest-cell look-up (as DistanceGrid.lookup, without its error terms: not needed here).
-        inv = 1.0 / grid.resolution
-        cx = (xf[near] - grid.origin[0]) * inv
-        cy = (yf[near] - grid.origin[1]) * inv
-        col = np.rint(cx[:, None] + (c * ox - s * oy) * inv).astype(np.int64)
-        row = np.rint(cy[:, None] + (s * ox + c * oy) * inv).astype(np.int64)
-        row *= grid.distance.shape[1]
-        row += col
-        dist = grid.distance.ravel()[row]  # (P', K) float32
-        d[near] = np.minimum(dist.min(axis=1).astype(np.float64), reach)  # the cap exact
+        d[near] = _outline_below(xf, yf, cf, sf, near, body, grid, float(reach))
     out: np.ndarray = d.reshape(n, t)
+    return out
+
+
+def footprint_clearance_min(
+    x: np.ndarray,
+    y: np.ndarray,
+    cos_yaw: np.ndarray,
+    sin_yaw: np.ndarray,
+    body: Footprint,
+    grid: DistanceGrid,
+    hit_step: np.ndarray,
+    reach: float,
+    centre_lo: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N,) `footprint_clearance(...).min(axis=1)`, reading only what can hold each
+    candidate's minimum; candidates that touch a return (`hit_step` < T) are 0."""
+    t = x.shape[1]
+    free = hit_step >= t
+    out = np.where(free, reach, 0.0)
+    xf, yf, cf, sf = x.ravel(), y.ravel(), cos_yaw.ravel(), sin_yaw.ravel()
+    lo = grid.bounds(xf, yf)[0] if centre_lo is None else centre_lo
+    near = np.flatnonzero((lo < body.half_diagonal + reach) & np.repeat(free, t))
+    if near.size:
+        cand = near // t
+        vals = _outline_below(xf, yf, cf, sf, near, body, grid, out, group_of=cand)
+        np.minimum.at(out, cand, vals)
     return out
 
 

@@ -3,11 +3,11 @@
 The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
 pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
 distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
-job) decides almost every pose from a few look-ups with rigorous error bounds: first the pose centre
-alone (open space, deep contact), then discs inscribed in the rectangle (a point in one is a hit)
-and discs covering it (no point in any is free). Only the thin band in between, and only before
-a candidate's first certain hit, gets the exact test, so the answer is exactly the rectangle
-test's at any grid resolution while the cost stays near the grid's.
+job) decides almost every pose from one look-up with rigorous error bounds: the pose centre
+(open space, deep contact). Only the thin band in between, and only before a candidate's first
+certain hit, gets the exact test, so the answer is exactly the rectangle test's at any grid
+resolution while the cost stays near the grid's. (The footprint's covering discs set how far
+the grid reaches, `Footprint.extent`.)
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from vilam_viz.robot import RobotConfig
 _MAX_GRID_CELLS = 4_000_000
 _HALF_DIAG = float(np.sqrt(0.5))  # a point's snap to its cell centre, in cells
 _F32_SLACK = 1e-6  # relative rounding of the float32 distance transform (far above float32 eps)
-_EXACT_CHUNK = 128  # consecutive poses per exact-test chunk (nearby, so few points each)
+_EXACT_CHUNK = 256  # consecutive poses per exact-test chunk (nearby, so few points each)
+_DENSE_PAIRS = 8192  # up to this many pose × point pairs the exact test takes them in one block
 
 
 @dataclass(frozen=True)
@@ -63,8 +64,15 @@ class DistanceGrid:
         free = np.full((rows, cols), 255, dtype=np.uint8)
         free[idx[keep, 1], idx[keep, 0]] = 0
         pixels = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # float32
-        dist = np.multiply(pixels, np.float32(resolution))
-        return cls(dist, lo, float(resolution))
+        # OpenCV's float32 result is a few ulps off sqrt(integer), and not the same ulps from one
+        # call to the next on the same input: square, round to the integer squared cell distance
+        # and take its correctly rounded root, so the grid is exact and deterministic (integers
+        # stay exact in float32 well past any distance the planner reads, ~600 cells).
+        np.multiply(pixels, pixels, out=pixels)
+        np.rint(pixels, out=pixels)
+        np.sqrt(pixels, out=pixels)
+        np.multiply(pixels, np.float32(resolution), out=pixels)
+        return cls(pixels, lo, float(resolution))
 
     @property
     def _rounding(self) -> float:
@@ -174,25 +182,32 @@ def _exact_hits(
     out = np.zeros(p, dtype=bool)
     if len(points) == 0 or p == 0:
         return out
-    order = np.argsort(np.floor(y) * 1e4 + np.floor(x), kind="stable")
-    xs, ys, cs, ss = x[order], y[order], c[order], s[order]
+    a, b = fp.half_length, fp.half_width
+    dense = p * len(points) <= _DENSE_PAIRS  # few pairs: one block of all, no sorting
+    order = None if dense else np.argsort(np.floor(y) * 1e4 + np.floor(x), kind="stable")
+    xs, ys, cs, ss = (x, y, c, s) if order is None else (x[order], y[order], c[order], s[order])
     rot_x = np.stack([cs, ss], axis=1)  # (P, 2) rows give lx + (c·x + s·y)
     rot_y = np.stack([-ss, cs], axis=1)
     ax = (cs * xs + ss * ys)[:, None]
     ay = (cs * ys - ss * xs)[:, None]
-    a, b = fp.half_length, fp.half_width
     ax_lo, ax_hi, ay_lo, ay_hi = ax - a, ax + a, ay - b, ay + b
+    if order is None:
+        near = points.T
+        lx, ly = rot_x @ near, rot_y @ near
+        return ((lx >= ax_lo) & (lx <= ax_hi) & (ly >= ay_lo) & (ly <= ay_hi)).any(axis=1)
     starts = np.arange(0, p, _EXACT_CHUNK)
     reach = fp.half_diagonal
     x_lo, x_hi = np.minimum.reduceat(xs, starts) - reach, np.maximum.reduceat(xs, starts) + reach
     y_lo, y_hi = np.minimum.reduceat(ys, starts) - reach, np.maximum.reduceat(ys, starts) + reach
-    px, py = points[:, 0], points[:, 1]
+    by_x = points[np.argsort(points[:, 0], kind="stable")]  # a chunk's x range is one slice
+    first = np.searchsorted(by_x[:, 0], x_lo, side="left")
+    last = np.searchsorted(by_x[:, 0], x_hi, side="right")
     hit = np.zeros(p, dtype=bool)
     for j, i in enumerate(starts):  # chunks of nearby poses, not a per-candidate loop
-        keep = (px >= x_lo[j]) & (px <= x_hi[j]) & (py >= y_lo[j]) & (py <= y_hi[j])
-        if not keep.any():
+        band = by_x[first[j] : last[j]]
+        near = band[(band[:, 1] >= y_lo[j]) & (band[:, 1] <= y_hi[j])].T  # (2, M')
+        if not near.shape[1]:
             continue
-        near = points[keep].T  # (2, M')
         sl = slice(i, i + _EXACT_CHUNK)
         lx, ly = rot_x[sl] @ near, rot_y[sl] @ near  # (P', M')
         inside = (lx >= ax_lo[sl]) & (lx <= ax_hi[sl]) & (ly >= ay_lo[sl]) & (ly <= ay_hi[sl])
@@ -209,34 +224,24 @@ def first_hits(
     fp: Footprint,
     grid: DistanceGrid,
     points: np.ndarray,
+    centre: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N,) index of the first rollout pose whose footprint holds a scan point (T when none),
     and the (N, T) grid distance at each pose centre (its nearest cell; the clearance term).
+    `centre` may pass in `grid.lookup` of the flattened pose centres when already taken.
 
     Poses are (N, T) arrays. `grid` must be built from `points` over a box holding every pose
     with `fp.extent` plus the grid's error bound to spare, so no point that matters lies outside.
-    Level 1 looks up the pose centre alone (decides open space and deep contact), level 2 the
-    bounding discs of the poses left, and the exact test takes the rest before each
-    candidate's first certain hit.
+    The pose centre's look-up decides open space and deep contact; the exact test takes the
+    rest before each candidate's first certain hit (a second level of bounding-disc look-ups
+    before it measured slower on the benchmark scenes than testing those poses exactly).
     """
     n, t = x.shape
     xf, yf, cf, sf = x.ravel(), y.ravel(), cos_yaw.ravel(), sin_yaw.ravel()
     r_in = min(fp.half_length, fp.half_width)
-    centre, slack = grid.lookup(xf, yf)
-    lo, hi = centre - slack, centre + slack
-    sure_hit = hi < r_in
-    sure_free = lo > fp.half_diagonal
-    rest = np.flatnonzero(~sure_hit & ~sure_free)
-    if rest.size:
-        xr, yr, cr, sr = xf[rest], yf[rest], cf[rest], sf[rest]
-        centres, r_cov = fp.covering_discs()
-        ox, oy = centres[:, 0:1], centres[:, 1:2]  # (k, 1)
-        lo_k, _ = grid.bounds(xr + cr * ox - sr * oy, yr + sr * ox + cr * oy)  # (k, P')
-        inner, _ = fp.inscribed_discs()
-        ix, iy = inner[:, 0:1], inner[:, 1:2]
-        _, hi_j = grid.bounds(xr + cr * ix - sr * iy, yr + sr * ix + cr * iy)
-        sure_hit[rest] = hi_j.min(axis=0) < r_in
-        sure_free[rest] = lo_k.min(axis=0) > r_cov
+    dist, slack = grid.lookup(xf, yf) if centre is None else centre
+    sure_hit = dist + slack < r_in
+    sure_free = dist - slack > fp.half_diagonal
     hit2 = sure_hit.reshape(n, t)
     first_sure = np.where(hit2.any(axis=1), hit2.argmax(axis=1), t)  # (N,)
     # Undecided poses need the exact test, but only before the candidate's first certain hit.
@@ -244,11 +249,11 @@ def first_hits(
     need = ~sure_hit & ~sure_free & before
     idx = np.flatnonzero(need)
     if idx.size == 0:
-        return first_sure, centre.reshape(n, t)
+        return first_sure, dist.reshape(n, t)
     hit = sure_hit.copy()
     hit[idx] = _exact_hits(xf[idx], yf[idx], cf[idx], sf[idx], points, fp)
     hit2 = hit.reshape(n, t)
-    return np.where(hit2.any(axis=1), hit2.argmax(axis=1), t), centre.reshape(n, t)
+    return np.where(hit2.any(axis=1), hit2.argmax(axis=1), t), dist.reshape(n, t)
 
 
 def grid_box(x: np.ndarray, y: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:

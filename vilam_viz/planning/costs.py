@@ -26,12 +26,32 @@ def goal_costs(
     the scale does not drift with the window). goal_heading = |bearing to goal − yaw| / π at the
     end pose (0 once the end pose is on the goal). goal = (1 − h)·distance + h·heading.
     """
-    d_now = float(np.hypot(goal[0], goal[1]))
-    dx, dy = goal[0] - ends[:, 0], goal[1] - ends[:, 1]
+    return end_goal_costs(ends[:, 0], ends[:, 1], ends[:, 2], goal, reach_m, heading_weight)
+
+
+def end_goal_costs(
+    x_end: np.ndarray,
+    y_end: np.ndarray,
+    yaw_end: np.ndarray,
+    goal: np.ndarray,
+    reach_m: float,
+    heading_weight: float,
+) -> dict[str, np.ndarray]:
+    """`goal_costs` from the end poses' (N,) x, y and yaw given apart."""
+    gx, gy = float(goal[0]), float(goal[1])
+    d_now = float(np.hypot(gx, gy))
+    dx, dy = gx - x_end, gy - y_end
     d_end = np.hypot(dx, dy)
-    dist = np.clip((d_end - d_now + reach_m) / (2.0 * reach_m), 0.0, 1.0)
-    err = np.arctan2(dy, dx) - ends[:, 2]
-    err = np.abs((err + np.pi) % (2.0 * np.pi) - np.pi) / np.pi
+    dist = (d_end - d_now + reach_m) / (2.0 * reach_m)
+    np.maximum(dist, 0.0, out=dist)  # clip to [0, 1], in place
+    np.minimum(dist, 1.0, out=dist)
+    err = np.arctan2(dy, dx)
+    err -= yaw_end
+    err += np.pi
+    err %= 2.0 * np.pi
+    err -= np.pi
+    np.abs(err, out=err)
+    err /= np.pi
     heading = np.where(d_end > 1e-9, err, 0.0)
     goal_cost = (1.0 - heading_weight) * dist + heading_weight * heading
     return {"goal": goal_cost, "goal_distance": dist, "goal_heading": heading}

@@ -8,6 +8,7 @@ into the image through the ground homography. Returns a `PlanResult`; logs nothi
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,12 +19,16 @@ import numpy.typing as npt
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
 from vilam_viz.geometry import to_robot_frame
-from vilam_viz.planning.clearance import footprint_clearance, inflation_cost
+from vilam_viz.planning.clearance import (
+    footprint_clearance,
+    footprint_clearance_min,
+    inflation_cost,
+)
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
 from vilam_viz.planning.costs import (
     clearance_cost,
-    goal_costs,
+    end_goal_costs,
     lookup_social,
     project_rollouts,
     reduce_social,
@@ -31,7 +36,7 @@ from vilam_viz.planning.costs import (
     velocity_cost,
 )
 from vilam_viz.planning.memory import GroundMemory
-from vilam_viz.planning.rollout import rollout_grid, rollout_parts, rollout_times
+from vilam_viz.planning.rollout import rollout_grid, rollout_parts, rollout_times, rollout_trig
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
@@ -110,6 +115,20 @@ def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
     )
 
 
+@dataclass
+class _Candidates:
+    """The candidate grid of one current velocity: window, axes, samples and rollouts."""
+
+    window: tuple[float, float, float, float]
+    v_axis: np.ndarray
+    w_axis: np.ndarray
+    samples: np.ndarray  # (N, 2)
+    xyz: np.ndarray  # (3, N, T)
+    trajectories: np.ndarray  # (N, T, 3) view of xyz
+    cos_yaw: np.ndarray | None = None
+    sin_yaw: np.ndarray | None = None
+
+
 class DwaPlanner:
     """Vectorised DWA over a (v, ω) grid; configured once, called once per frame with `plan`."""
 
@@ -126,6 +145,25 @@ class DwaPlanner:
         self._collision_steps = (
             self.config.steps if h is None else int(np.sum(self.times <= h + 1e-9))
         )
+        # Per-config values a step would otherwise recompute (the config is fixed once built).
+        cfg = self.config
+        self._weights = cfg.weights.active()
+        self._by_footprint = cfg.clearance.measure == "footprint"
+        self._clearance_reach = (
+            cfg.clearance.inflation_radius_m if self._by_footprint else cfg.clearance_cap_m
+        )
+        res = cfg.grid_resolution_m
+        pad = max(self.footprint.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m)
+        if self._by_footprint:  # every return within `reach` of the body must be in the grid
+            pad = max(
+                pad, self.body.half_diagonal + self._clearance_reach + 2.0 * res * np.sqrt(2.0)
+            )
+        self._grid_pad = pad + res
+        # time of the last free pose by first-hit index 0..T (0 for a hit at the first pose)
+        self._t_free = np.concatenate([[0.0], self.times])
+        self._brake = (2.0 * r.a_max, 2.0 * r.alpha_max)
+        self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
 
     def reset(self) -> None:
         """Forget the ground memory of the map (call at the start of each episode or recording)."""
@@ -150,68 +188,72 @@ class DwaPlanner:
         t0 = time.perf_counter()
         cfg = self.config
         goal_xy = np.asarray(goal, dtype=np.float64).reshape(-1)
-        if goal_xy.shape != (2,) or not np.all(np.isfinite(goal_xy)):
+        if goal_xy.shape != (2,) or not (math.isfinite(goal_xy[0]) and math.isfinite(goal_xy[1])):
             raise PlanningError(f"goal must be a finite robot-frame (x, y), got {goal!r}")
-        weights = cfg.weights.active()
+        weights = dict(self._weights)
         if "soc" in weights and (attention is None or camera is None):
             missing = "attention map" if attention is None else "camera model"
             raise PlanningError(f"planner {cfg.name!r} weights soc but no {missing} was given")
 
         current = Twist2D(float(velocity.v), float(velocity.w))
-        if not (np.isfinite(current.v) and np.isfinite(current.w)):
+        if not (math.isfinite(current.v) and math.isfinite(current.w)):
             raise PlanningError(f"current velocity must be finite, got {velocity!r}")
-        window = dynamic_window(current, cfg.robot, cfg.control_period_s)
-        v_axis, w_axis = window_axes(window, current, cfg.v_samples, cfg.w_samples)
-        samples = grid_samples(v_axis, w_axis)  # (N, 2), v-major
         points = scan_points(scan)
-        # (3, N, T) x, y, yaw; cos/sin (N, T) only when there are LiDAR points to test
-        xyz, cos_yaw, sin_yaw = rollout_grid(v_axis, w_axis, self.times, trig=len(points) > 0)
+        grid_of = self._candidates(current, trig=len(points) > 0)
+        window, samples, xyz = grid_of.window, grid_of.samples, grid_of.xyz
+        cos_yaw, sin_yaw = grid_of.cos_yaw, grid_of.sin_yaw
         x, y, yaw = xyz
         n, t = x.shape
+        speed, turn = samples[:, 0], samples[:, 1]
 
         # V_r: the LiDAR footprint test and the classical braking test.
-        hit = np.full(n, t)
-        by_footprint = cfg.clearance.measure == "footprint"
-        reach = cfg.clearance.inflation_radius_m if by_footprint else cfg.clearance_cap_m
-        clearance = np.full(n, reach)
+        by_footprint = self._by_footprint
+        reach = self._clearance_reach
         pose_clearance = None
         if len(points):
             assert cos_yaw is not None and sin_yaw is not None
-            fp = self.footprint
-            res = cfg.grid_resolution_m
-            pad = max(fp.extent + 2.0 * res * np.sqrt(2.0), cfg.clearance_cap_m)
-            if by_footprint:  # every return within `reach` of the body must be in the grid
-                pad = max(pad, self.body.half_diagonal + reach + 2.0 * res * np.sqrt(2.0))
-            lo, hi = grid_box(x, y, pad + res)
-            grid = DistanceGrid.build(points, lo, hi, res)
-            hit, centre_dist = first_hits(x, y, cos_yaw, sin_yaw, fp, grid, points)
+            lo, hi = grid_box(x, y, self._grid_pad)
+            grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
+            centre = grid.lookup(x.ravel(), y.ravel())  # shared by both tests
+            hit, centre_dist = first_hits(
+                x, y, cos_yaw, sin_yaw, self.footprint, grid, points, centre=centre
+            )
             if by_footprint:
-                pose_clearance = footprint_clearance(
-                    x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach
-                )
-                clearance = pose_clearance.min(axis=1)
+                centre_lo = centre[0] - centre[1]
+                args = (x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach, centre_lo)
+                if cfg.clearance.reduce == "max":  # only each candidate's smallest is needed
+                    clearance = footprint_clearance_min(*args)
+                else:
+                    pose_clearance = footprint_clearance(*args)
+                    clearance = pose_clearance.min(axis=1)
             else:
                 clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
-        collides = hit < self._collision_steps
-        # Room to brake: arc length and turn to the last pose before the hit (t = 0 for the first).
-        t_free = np.where(hit > 0, self.times[np.maximum(hit - 1, 0)], 0.0)
-        no_hit = hit >= t
-        s_free = np.where(no_hit, np.inf, np.abs(samples[:, 0]) * t_free)
-        a_free = np.where(no_hit, np.inf, np.abs(samples[:, 1]) * t_free)
-        can_stop = (samples[:, 0] ** 2 <= 2.0 * cfg.robot.a_max * s_free) & (
-            samples[:, 1] ** 2 <= 2.0 * cfg.robot.alpha_max * a_free
-        )
-        admissible = ~collides & can_stop
+            collides = hit < self._collision_steps
+            # Room to brake: arc length and turn to the last pose before the hit (t = 0 for
+            # the first); no hit: room without end.
+            t_free = self._t_free[hit]
+            no_hit = hit >= t
+            s_free = np.where(no_hit, np.inf, np.abs(speed) * t_free)
+            a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
+            can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
+            admissible = ~collides & can_stop
+        else:  # nothing to meet: every candidate is free and can stop
+            hit = np.full(n, t)
+            clearance = np.full(n, reach)
+            collides = np.zeros(n, dtype=bool)
+            can_stop = (speed**2 <= self._brake[0] * np.inf) & (turn**2 <= self._brake[1] * np.inf)
+            admissible = can_stop
 
         # Cost terms.
-        ends = np.stack([x[:, -1], y[:, -1], yaw[:, -1]], axis=-1)
-        costs = goal_costs(ends, goal_xy, self._reach_m, cfg.goal_heading_weight)
+        costs = end_goal_costs(
+            x[:, -1], y[:, -1], yaw[:, -1], goal_xy, self._reach_m, cfg.goal_heading_weight
+        )
         costs["velocity"] = velocity_cost(samples, cfg.robot.v_max)
         if by_footprint:
             cc = cfg.clearance
-            if pose_clearance is None:  # no scan: nothing within the inflation radius
+            if not len(points):  # no scan: nothing within the inflation radius
                 costs["clearance"] = np.zeros(n)
-            elif cc.reduce == "max":  # the worst pose: the cost of the smallest clearance
+            elif pose_clearance is None:  # the worst pose: the cost of the smallest clearance
                 costs["clearance"] = inflation_cost(
                     clearance, cc.inflation_radius_m, cc.cost_scaling
                 )
@@ -222,15 +264,16 @@ class DwaPlanner:
             costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
         if camera is not None:
             u, v, in_front, in_image = project_rollouts(x, y, camera)
-        else:
-            u = v = np.zeros((n, t))  # unused: every mask is False
-            in_front = in_image = np.zeros((n, t), dtype=bool)
+        else:  # unused: every mask is False (shared read-only blanks)
+            u = v = np.zeros((n, t))
+            in_front, pixels = self._blanks(n, t)
+            in_image = in_front
         if attention is not None:
             if camera is None:
                 raise PlanningError("an attention map needs a camera model to be looked up")
             look = (u, v, in_front, in_image)
             ground = (x, y)  # where the map is read: the rollout, or its arc to the look-ahead
-            speeds = samples[:, 0]
+            speeds = speed
             if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
                 grow = np.maximum(
                     cfg.social.lookahead_m / np.maximum(np.abs(speeds) * cfg.horizon_s, 1e-9), 1.0
@@ -271,13 +314,14 @@ class DwaPlanner:
 
         # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly, or a
         # broadcast np.where there, costs several times more.
-        nan = np.nan
-        if camera is None:  # no pixels at all: skip the masking
-            pixels = np.moveaxis(np.full((2, n, t), nan), 0, -1)
-        else:
+        if camera is not None:
+            nan = np.nan
             pixels = np.moveaxis(
                 np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
             )
+            pixels.setflags(write=False)
+            in_front.setflags(write=False)
+            in_image.setflags(write=False)
 
         if admissible.any():
             chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
@@ -288,15 +332,17 @@ class DwaPlanner:
             command = braking_stop(current, cfg)
             reason = self._reason(points, collides, can_stop)
 
+        for a in costs.values():
+            a.setflags(write=False)
         return PlanResult(
             method=cfg.name,
-            samples=_frozen(samples),
+            samples=samples,
             times=self.times,
-            trajectories=_frozen(np.moveaxis(xyz, 0, -1)),
-            pixels=_frozen(pixels),
-            pixels_valid=_frozen(in_image),
-            pixels_in_front=_frozen(in_front),
-            costs={k: _frozen(v) for k, v in costs.items()},
+            trajectories=grid_of.trajectories,
+            pixels=pixels,
+            pixels_valid=in_image,
+            pixels_in_front=in_front,
+            costs=costs,
             weights=weights,
             total=_frozen(total),
             admissible=_frozen(admissible),
@@ -308,6 +354,42 @@ class DwaPlanner:
             window=window,
             plan_time_s=time.perf_counter() - t0,
         )
+
+    def _candidates(self, current: Twist2D, trig: bool) -> _Candidates:
+        """The window, samples and rollouts from `current` (read-only), kept for the last few
+        distinct velocities: a robot at rest or holding a limit sees the same window again."""
+        key = (current.v, current.w, math.copysign(1.0, current.v), math.copysign(1.0, current.w))
+        hit = self._grids.get(key)
+        cfg = self.config
+        if hit is None:
+            window = dynamic_window(current, cfg.robot, cfg.control_period_s)
+            v_axis, w_axis = window_axes(window, current, cfg.v_samples, cfg.w_samples)
+            samples = _frozen(grid_samples(v_axis, w_axis))  # (N, 2), v-major
+            # (3, N, T) x, y, yaw; cos/sin (N, T) only when there are LiDAR points to test
+            xyz, cos_yaw, sin_yaw = rollout_grid(v_axis, w_axis, self.times, trig=trig)
+            _frozen(xyz)
+            hit = _Candidates(
+                window, v_axis, w_axis, samples, xyz, _frozen(np.moveaxis(xyz, 0, -1))
+            )
+            if cos_yaw is not None and sin_yaw is not None:
+                hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
+            if len(self._grids) >= 8:
+                self._grids.pop(next(iter(self._grids)))
+            self._grids[key] = hit
+        elif trig and hit.cos_yaw is None:
+            cos_yaw, sin_yaw = rollout_trig(hit.v_axis, hit.w_axis, self.times)
+            hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
+        return hit
+
+    def _blanks(self, n: int, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """Read-only (N, T) False mask and (N, T, 2) NaN pixels for a step without a camera,
+        shared by every such step of this shape."""
+        hit = self._blank.get((n, t))
+        if hit is None:
+            mask = _frozen(np.zeros((n, t), dtype=bool))
+            pixels = _frozen(np.moveaxis(np.full((2, n, t), np.nan), 0, -1))
+            hit = self._blank[(n, t)] = (mask, pixels)
+        return hit
 
     def _reason(self, points: np.ndarray, collides: np.ndarray, can_stop: np.ndarray) -> str:
         n = len(collides)

@@ -59,10 +59,25 @@ def rollout_grid(
     n = n_v * n_w
     if not trig:
         return xyz.reshape(3, n, n_t), None, None
+    cos_yaw, sin_yaw = _spread_trig(sh, ch, n_v)
+    return xyz.reshape(3, n, n_t), cos_yaw, sin_yaw
+
+
+def rollout_trig(
+    v_axis: np.ndarray, w_axis: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, T) cos(yaw), sin(yaw) of `rollout_grid(v_axis, w_axis, times)`, alone."""
+    half = 0.5 * np.asarray(w_axis, dtype=np.float64)[:, None] * times[None, :]  # (W, T)
+    return _spread_trig(np.sin(half), np.cos(half), len(v_axis))
+
+
+def _spread_trig(sh: np.ndarray, ch: np.ndarray, n_v: int) -> tuple[np.ndarray, np.ndarray]:
+    n_w, n_t = sh.shape
     cs = np.empty((2, n_v, n_w, n_t))
     cs[0] = 1.0 - 2.0 * sh * sh
     cs[1] = 2.0 * sh * ch
-    return xyz.reshape(3, n, n_t), cs[0].reshape(n, n_t), cs[1].reshape(n, n_t)
+    n = n_v * n_w
+    return cs[0].reshape(n, n_t), cs[1].reshape(n, n_t)
 
 
 def rollout(samples: np.ndarray, times: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vilam_viz.robot import RobotConfig
@@ -34,17 +36,21 @@ def axis_samples(lo: float, hi: float, n: int, special: tuple[float, ...]) -> np
     """
     step = (hi - lo) / (n - 1) if n > 1 else 0.0
     grid = [lo + i * step for i in range(n - 1)] + [hi] if n > 1 else [0.5 * (lo + hi)]
-    taken: set[int] = set()
+    taken: list[int] = []
     for s in special:
         if not lo <= s <= hi or any(grid[i] == s for i in taken):
             continue
-        free = [i for i in range(n) if i not in taken]
-        if not free:
+        if len(taken) == n:
             break
-        i = min(free, key=lambda j: abs(grid[j] - s))
-        grid[i] = s
-        taken.add(i)
-    return np.array(sorted(grid))
+        best, gap = -1, math.inf
+        for j, g in enumerate(grid):  # the first nearest not yet snapped
+            d = abs(g - s)
+            if d < gap and j not in taken:
+                best, gap = j, d
+        grid[best] = s
+        taken.append(best)
+    grid.sort()
+    return np.array(grid)
 
 
 def window_axes(
@@ -59,11 +65,10 @@ def window_axes(
 
 def grid_samples(v: np.ndarray, w: np.ndarray) -> np.ndarray:
     """(len(v)·len(w), 2) v-major grid: all ω for the first v, then the next v."""
-    n_v, n_w = len(v), len(w)
-    out = np.empty((n_v * n_w, 2))
-    out[:, 0] = np.repeat(v, n_w)
-    out[:, 1] = np.tile(w, n_v)
-    return out
+    out = np.empty((len(v), len(w), 2))
+    out[:, :, 0] = v[:, None]
+    out[:, :, 1] = w[None, :]
+    return out.reshape(-1, 2)
 
 
 def sample_window(

@@ -1,0 +1,149 @@
+"""The planner's shortcuts give exactly what the plain computation gives.
+
+The distance grid is the exact (and repeatable) Euclidean transform; the clearance term's pruned
+outline look-ups equal reading every outline point; both exact-test layouts agree; and a planner
+that reuses its candidate grid for a repeated velocity returns what a fresh one returns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vilam_viz.planning import DwaPlanner, PlannerConfig, make_planner
+from vilam_viz.planning import collision as collision_mod
+from vilam_viz.planning.clearance import (
+    footprint_clearance,
+    footprint_clearance_min,
+    outline_points,
+)
+from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
+from vilam_viz.planning.rollout import rollout_grid, rollout_times
+from vilam_viz.robot import RobotConfig
+from vilam_viz.types import Twist2D
+
+
+def _full_outline(x, y, c, s, body, grid, hit_step, reach, lo):  # type: ignore[no-untyped-def]
+    """Every outline point of every near pose, one pose at a time (no pruning)."""
+    n, t = x.shape
+    out = np.zeros((n, t))
+    ol = outline_points(body.half_length, body.half_width, grid.resolution)
+    cols = grid.distance.shape[1]
+    for i in range(n):
+        for k in range(t):
+            if k >= hit_step[i]:
+                continue
+            if lo[i * t + k] >= body.half_diagonal + reach:
+                out[i, k] = reach
+                continue
+            px = x[i, k] + c[i, k] * ol[:, 0] - s[i, k] * ol[:, 1]
+            py = y[i, k] + s[i, k] * ol[:, 0] + c[i, k] * ol[:, 1]
+            col = np.rint((px - grid.origin[0]) / grid.resolution).astype(int)
+            row = np.rint((py - grid.origin[1]) / grid.resolution).astype(int)
+            out[i, k] = min(float(grid.distance.ravel()[row * cols + col].min()), reach)
+    return out
+
+
+def test_distance_grid_is_the_exact_transform_and_repeatable() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        pts = rng.uniform(-2.0, 2.0, (int(rng.integers(1, 300)), 2))
+        lo, hi, res = np.array([-2.5, -2.5]), np.array([2.5, 2.5]), 0.05
+        grid = DistanceGrid.build(pts, lo, hi, res)
+        again = DistanceGrid.build(pts.copy(), lo, hi, res)
+        np.testing.assert_array_equal(grid.distance, again.distance)
+        rows, cols = grid.distance.shape
+        cells = np.unique(np.rint((pts - lo) / res).astype(int), axis=0)
+        gy, gx = np.mgrid[0:rows, 0:cols]
+        d2 = np.min((gy[..., None] - cells[:, 1]) ** 2 + (gx[..., None] - cells[:, 0]) ** 2, -1)
+        exact = np.sqrt(d2.astype(np.float64)).astype(np.float32) * np.float32(res)
+        np.testing.assert_array_equal(grid.distance, exact)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_pruned_clearance_equals_reading_every_outline_point(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    res = float(rng.choice([0.02, 0.05, 0.1]))
+    body = Footprint.from_robot(RobotConfig(), 0.0)
+    fp = Footprint.from_robot(RobotConfig(), 0.05)
+    n_pts = int(rng.choice([5, 40, 400]))
+    r, a = rng.uniform(0.9, 3.5, n_pts), rng.uniform(-np.pi, np.pi, n_pts)
+    pts = np.stack([r * np.cos(a), r * np.sin(a)], 1)
+    v_axis = np.linspace(0.0, 1.0, 6)
+    w_axis = np.linspace(-1.5, 1.5, 9)
+    xyz, c, s = rollout_grid(v_axis, w_axis, rollout_times(3.0, 20))
+    assert c is not None and s is not None
+    x, y, _ = xyz
+    reach = float(rng.uniform(0.2, 1.0))
+    lo, hi = grid_box(x, y, body.half_diagonal + reach + 4 * res)
+    grid = DistanceGrid.build(pts, lo, hi, res)
+    centre = grid.lookup(x.ravel(), y.ravel())
+    hit, _ = first_hits(x, y, c, s, fp, grid, pts, centre=centre)
+    centre_lo = centre[0] - centre[1]
+    want = _full_outline(x, y, c, s, body, grid, hit, reach, centre_lo)
+    got = footprint_clearance(x, y, c, s, body, grid, hit, reach, centre_lo)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(footprint_clearance(x, y, c, s, body, grid, hit, reach), want)
+    best = footprint_clearance_min(x, y, c, s, body, grid, hit, reach, centre_lo)
+    np.testing.assert_array_equal(best, want.min(axis=1))
+    assert ((want > 0) & (want < reach)).any()  # the scenes are not all free or all touching
+
+
+@pytest.mark.parametrize("dense", [0, 10**9])
+def test_exact_test_layouts_agree(monkeypatch: pytest.MonkeyPatch, dense: int) -> None:
+    """The one-block exact test (few pairs) and the sorted chunks give the same hits."""
+    monkeypatch.setattr(collision_mod, "_DENSE_PAIRS", dense)
+    rng = np.random.default_rng(3)
+    fp = Footprint.from_robot(RobotConfig(), 0.05)
+    p = 2000
+    x, y, yaw = rng.uniform(-4, 4, p), rng.uniform(-4, 4, p), rng.uniform(-np.pi, np.pi, p)
+    pts = rng.uniform(-4.5, 4.5, (60, 2))
+    got = collision_mod._exact_hits(x, y, np.cos(yaw), np.sin(yaw), pts, fp)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    dx, dy = pts[None, :, 0] - x[:, None], pts[None, :, 1] - y[:, None]
+    inside = (np.abs(c * dx + s * dy) <= fp.half_length) & (
+        np.abs(c * dy - s * dx) <= fp.half_width
+    )
+    np.testing.assert_array_equal(got, inside.any(axis=1))
+    assert 0 < got.sum() < p
+
+
+def test_a_repeated_velocity_reuses_the_grid_and_changes_nothing() -> None:
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-3.0, 3.0, (200, 2))
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) > 0.9]
+    cfg = PlannerConfig(weights={"goal": 1.0, "clearance": 0.5, "velocity": 0.1})
+    reused = DwaPlanner(cfg)
+    for vel in (Twist2D(0.0, 0.0), Twist2D(0.5, 0.2), Twist2D(0.0, 0.0), Twist2D(-0.0, 0.0)):
+        for scan in (None, pts, None, pts):  # the trigonometry is added when a scan first needs it
+            a = reused.plan((3.0, 1.0), vel, scan=scan)
+            b = DwaPlanner(cfg).plan((3.0, 1.0), vel, scan=scan)
+            for name in (
+                "samples",
+                "trajectories",
+                "admissible",
+                "hit_step",
+                "clearance_m",
+                "total",
+            ):
+                got, want = getattr(a, name), getattr(b, name)
+                np.testing.assert_array_equal(got, want, err_msg=name)
+                assert np.signbit(got).tolist() == np.signbit(want).tolist(), name
+            assert a.chosen == b.chosen and a.command == b.command
+            assert not a.samples.flags.writeable and not a.trajectories.flags.writeable
+    assert len(reused._grids) == 3  # (0, 0), (0.5, 0.2) and (-0, 0) apart
+
+
+def test_preset_step_equals_a_fresh_planners() -> None:
+    """The dwa_lidar preset on a dense scan: a planner reused over many steps agrees with fresh
+    planners step by step (no state leaks between steps)."""
+    ang = np.linspace(-np.pi, np.pi, 720, endpoint=False)
+    scan = np.stack([2.0 * np.cos(ang), 1.2 * np.sin(ang)], 1)
+    planner = make_planner("dwa_lidar")
+    for k in range(6):
+        vel = Twist2D(0.1 * k, 0.3 - 0.1 * k)
+        a = planner.plan((4.0, 0.5), vel, scan=scan)
+        b = make_planner("dwa_lidar").plan((4.0, 0.5), vel, scan=scan)
+        np.testing.assert_array_equal(a.clearance_m, b.clearance_m)
+        np.testing.assert_array_equal(a.total, b.total)
+        assert a.chosen == b.chosen
