@@ -6,9 +6,12 @@ and peak memory for a recording twice as long (each run in a fresh process).
 
 Models: the committed sample teacher and students when present, else stand-ins (printed).
 The configuration is the default replay: three maps (teacher, VLM target, student) and four
-planners (DWA-LiDAR, VLM online, VANP, ViLAM), plus the demo's two-variant setting. Goals: at
-least 15 frames/s end to end on 2 cores, under 40 KB per frame, flat memory. The machine may be
-shared: the load average is printed, and frames per CPU-second beside frames per wall-second.
+planners (DWA-LiDAR, VLM online, VANP, ViLAM), plus the demo's two-variant setting. Each setting
+runs the sequential path (`pipeline.prefetch=false`) and the default pipeline (prefetch thread,
+batched backbone) interleaved, so both see the same machine. Goals (issue 15): at least 60
+frames/s with `.rrd` and 40 for the demo's two variants on 2 cores, under 40 KB per frame, flat
+memory. The machine may be shared: the load average is printed, and frames per CPU-second
+beside frames per wall-second.
 """
 
 from __future__ import annotations
@@ -26,12 +29,20 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
-GOAL_FPS = 15.0
+GOAL_FPS = 60.0  # 3 maps, 4 planners, .rrd
+GOAL_DEMO_FPS = 40.0  # the demo's two variants
 GOAL_KB = 40.0
+SEQUENTIAL = ["pipeline.prefetch=false"]
 
 
 def child(
-    recording: Path, out: Path, rerun: bool, variants: bool, profile: bool, runtime: str = ""
+    recording: Path,
+    out: Path,
+    rerun: bool,
+    variants: bool,
+    profile: bool,
+    runtime: str = "",
+    extra: list[str] | None = None,
 ) -> None:
     """One replay in this process; prints a JSON line of its figures."""
     sys.path.insert(0, str(ROOT))
@@ -48,6 +59,7 @@ def child(
         sets.append("rerun.image=recorded")
     if runtime:  # the models' backbone runtime (models.runtime)
         sets.append(f"models.runtime={runtime}")
+    sets += extra or []
     cfg = load_config(ReplayConfig, None, sets, preset=DEMO_PRESET)
     cfg, warnings = fall_back_to_standins(cfg)
     state: dict[str, float] = {}
@@ -92,7 +104,12 @@ def child(
 
 
 def run_child(
-    recording: Path, rerun: bool, variants: bool = False, profile: bool = False, runtime: str = ""
+    recording: Path,
+    rerun: bool,
+    variants: bool = False,
+    profile: bool = False,
+    runtime: str = "",
+    sets: list[str] | None = None,
 ) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, __file__, "--child", str(recording), str(Path(tmp) / "run")]
@@ -100,12 +117,22 @@ def run_child(
         cmd += ["--variants"] if variants else []
         cmd += ["--profile"] if profile else []
         cmd += ["--runtime", runtime] if runtime else []
+        cmd += [f"--set={x}" for x in sets or []]
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if res.returncode != 0:
             raise SystemExit(f"child failed:\n{res.stderr[-3000:]}")
         if profile:
             print(res.stderr[-6000:])
         return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _fps(r: dict[str, Any]) -> float:
+    return float(r["fps_wall"])
+
+
+def _load() -> tuple[float, float, float]:
+    one, five, fifteen = os.getloadavg()
+    return round(one, 1), round(five, 1), round(fifteen, 1)
 
 
 def long_recording(tmp: Path, duration_s: float) -> Path:
@@ -127,6 +154,7 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--repeats", type=int, default=2, help="runs per setting (best is printed)")
     ap.add_argument("--runtime", default="", help="models.runtime for every run (default: none)")
+    ap.add_argument("--set", action="append", default=[], help="a config override for the run")
     ap.add_argument(
         "--compare-runtime",
         metavar="NAME",
@@ -142,10 +170,11 @@ def main() -> None:
             args.variants,
             args.profile,
             args.runtime,
+            args.set,
         )
         return
     if args.compare_runtime:
-        print(f"# load average {os.getloadavg()}")
+        print(f"# load average {_load()}")
         pairs = [
             (run_child(SAMPLE, True), run_child(SAMPLE, True, runtime=args.compare_runtime))
             for _ in range(args.repeats)
@@ -157,39 +186,67 @@ def main() -> None:
                 f", {b['fps_wall'] / a['fps_wall']:.2f}x; goal 60 frames/s: "
                 f"{'met' if b['fps_wall'] >= 60 else 'NOT met'}; stages (ms) {b['stages_ms']}"
             )
-        print(f"# load average {os.getloadavg()}")
+        print(f"# load average {_load()}")
         return
     if args.profile:
         run_child(SAMPLE, True, profile=True)
         return
 
-    print(f"# replay benchmark on {os.cpu_count()} CPUs; load average {os.getloadavg()}")
+    print(f"# replay benchmark on {os.cpu_count()} CPUs; load average {_load()}")
     print(f"# recording: {SAMPLE.relative_to(ROOT)} (synthetic, 15 s at 10 Hz)")
 
-    def best(rerun: bool, variants: bool = False, rec: Path = SAMPLE) -> dict[str, Any]:
-        runs = [run_child(rec, rerun, variants) for _ in range(args.repeats)]
-        return max(runs, key=lambda r: r["fps_wall"])
+    def pair(rerun: bool, variants: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Best of `repeats` for the sequential path and the pipeline, run interleaved."""
+        seq, pipe = [], []
+        for _ in range(args.repeats):
+            seq.append(run_child(SAMPLE, rerun, variants, sets=SEQUENTIAL))
+            pipe.append(run_child(SAMPLE, rerun, variants))
+        return max(seq, key=_fps), max(pipe, key=_fps)
 
-    with_rr = best(True)
-    without = best(False)
-    demo = best(True, True)
-    for note in with_rr["standins"]:
-        print(f"# stand-in: {note}")
-    print("\nsetting                                  frames/s (wall)  frames/CPU-s   KB/frame")
-    for name, r in (
-        ("3 maps, 4 planners, no Rerun logging", without),
-        ("3 maps, 4 planners, Rerun .rrd", with_rr),
-        ("demo: 2 variants (4 maps, 5 planners)", demo),
+    rows = []
+    for name, rerun, variants, goal in (
+        ("3 maps, 4 planners, no Rerun logging", False, False, None),
+        ("3 maps, 4 planners, Rerun .rrd", True, False, GOAL_FPS),
+        ("demo: 2 variants (4 maps, 5 planners)", True, True, GOAL_DEMO_FPS),
     ):
-        kb = r["rrd_bytes"] / 1024 / r["frames"] if r["rrd_bytes"] else float("nan")
-        print(f"{name:40s} {r['fps_wall']:15.1f} {r['fps_cpu']:14.1f} {kb:10.1f}")
+        before = _load()
+        seq, pipe = pair(rerun, variants)
+        rows.append((name, seq, pipe, goal, before, _load()))
+    for note in rows[1][2]["standins"]:
+        print(f"# stand-in: {note}")
     print(
-        f"\nRerun logging costs {without['fps_wall'] / with_rr['fps_wall']:.2f}x in wall time; "
-        f"end-to-end {with_rr['fps_wall'] / GOAL_FPS:.2f}x the {GOAL_FPS:g} frames/s goal "
-        f"({with_rr['fps_cpu'] / GOAL_FPS:.2f}x per CPU-second); "
-        f"{with_rr['rrd_bytes'] / 1024 / with_rr['frames'] / GOAL_KB:.2f}x the {GOAL_KB:g} KB/frame budget"
+        "\nsetting                                 path        frames/s (wall)  frames/CPU-s"
+        "  KB/frame  load (1-min, before/after)"
     )
-    print("mean per-frame stage latency (ms, with Rerun):", with_rr["stages_ms"])
+    for name, seq, pipe, _, before, after in rows:
+        for label, r in (("sequential", seq), ("pipeline", pipe)):
+            kb = r["rrd_bytes"] / 1024 / r["frames"] if r["rrd_bytes"] else float("nan")
+            print(
+                f"{name:39s} {label:10s} {r['fps_wall']:16.1f} {r['fps_cpu']:13.1f} {kb:9.1f}"
+                f"  {before[0]:.1f} / {after[0]:.1f}"
+            )
+    print()
+    for name, seq, pipe, goal, _, _ in rows:
+        line = (
+            f"{name}: pipeline {pipe['fps_wall'] / seq['fps_wall']:.2f}x the sequential path "
+            f"wall, {pipe['fps_cpu'] / seq['fps_cpu']:.2f}x per CPU-second"
+        )
+        if goal is not None:
+            met = "met" if pipe["fps_wall"] >= goal else "NOT met"
+            line += (
+                f"; goal {goal:g} frames/s: {met} ({pipe['fps_wall'] / goal:.2f}x wall, "
+                f"{pipe['fps_cpu'] / goal:.2f}x per CPU-second)"
+            )
+        print(line)
+    with_rr, without = rows[1][2], rows[0][2]
+    print(
+        f"Rerun logging costs {without['fps_wall'] / with_rr['fps_wall']:.2f}x in wall time; "
+        f"{with_rr['rrd_bytes'] / 1024 / with_rr['frames'] / GOAL_KB:.2f}x the {GOAL_KB:g} "
+        "KB/frame budget"
+    )
+    print("mean per-frame stage latency (ms, sequential, with Rerun):", rows[1][1]["stages_ms"])
+    print("mean per-frame stage latency (ms, pipeline, with Rerun):  ", with_rr["stages_ms"])
+    print("(pipeline stages overlap in two threads, so they do not add up to the wall time)")
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

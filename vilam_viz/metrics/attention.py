@@ -6,6 +6,7 @@ resizing to the larger one (or to an explicit `shape`).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
@@ -72,24 +73,32 @@ def _gaussian_kernel(sigma: float, truncate: float) -> np.ndarray:
     return k / k.sum()
 
 
+@functools.lru_cache(maxsize=64)
+def _blur_matrix(n: int, sigma: float, truncate: float) -> np.ndarray:
+    """(n, n) matrix of the 1-D blur with symmetric borders: `B @ v` blurs v (read-only)."""
+    k = _gaussian_kernel(sigma, truncate)
+    r = len(k) // 2
+    src = np.pad(np.arange(n), r, mode="symmetric")  # padded position -> source index
+    b = np.zeros((n, n), dtype=np.float64)
+    for i in range(n):
+        np.add.at(b[i], src[i : i + len(k)], k)
+    b.flags.writeable = False
+    return b
+
+
 def gaussian_filter(a: np.ndarray, sigma: float = 1.5, truncate: float = 3.5) -> np.ndarray:
     """Separable Gaussian blur with symmetric (edge-repeating) reflection at the borders.
 
     Same definition as `scipy.ndimage.gaussian_filter(mode="reflect")`; written in numpy because
     scipy is not a declared dependency and cv2's border handling is undefined for maps smaller
     than the kernel (attention maps can be a few pixels wide). With the defaults the kernel has
-    11 taps, the window of Wang et al. (2004).
+    11 taps, the window of Wang et al. (2004). The blur is linear, so it is two small matrix
+    products with the reflected kernel folded in (`_blur_matrix`, cached per size); a stack of
+    maps (..., h, w) is blurred map by map.
     """
-    k = _gaussian_kernel(sigma, truncate)
-    r = len(k) // 2
     out = np.asarray(a, dtype=np.float64)
-    for axis in (0, 1):
-        pad = [(0, 0), (0, 0)]
-        pad[axis] = (r, r)
-        padded = np.pad(out, pad, mode="symmetric")
-        windows = np.lib.stride_tricks.sliding_window_view(padded, len(k), axis=axis)
-        out = windows @ k
-    return out
+    h, w = out.shape[-2:]
+    return _blur_matrix(h, sigma, truncate) @ out @ _blur_matrix(w, sigma, truncate).T
 
 
 def ssim(
@@ -112,10 +121,11 @@ def ssim(
     x, y = _pair(a, b, shape)
     c1 = (k1 * data_range) ** 2
     c2 = (k2 * data_range) ** 2
-    mx, my = gaussian_filter(x, sigma), gaussian_filter(y, sigma)
-    sxx = gaussian_filter(x * x, sigma) - mx * mx
-    syy = gaussian_filter(y * y, sigma) - my * my
-    sxy = gaussian_filter(x * y, sigma) - mx * my
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    mx, my, xx, yy, xy = gaussian_filter(np.stack([x, y, x * x, y * y, x * y]), sigma)
+    sxx = xx - mx * mx
+    syy = yy - my * my
+    sxy = xy - mx * my
     num = (2 * mx * my + c1) * (2 * sxy + c2)
     den = (mx * mx + my * my + c1) * (sxx + syy + c2)
     return float(np.mean(num / den))

@@ -9,6 +9,7 @@ reads it) and averages it per class. A class without pixels in a frame gives NaN
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import cv2
@@ -18,7 +19,15 @@ from vilam_viz.camera import CameraModel
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics.attention import resize_map
 
-__all__ = ["ELSEWHERE", "PEOPLE", "STATIC", "AttentionProbe", "attention_probe", "scene_labels"]
+__all__ = [
+    "ELSEWHERE",
+    "PEOPLE",
+    "STATIC",
+    "AttentionProbe",
+    "ProbeLabels",
+    "attention_probe",
+    "scene_labels",
+]
 
 ELSEWHERE, PEOPLE, STATIC = 0, 1, 2  # label values: nothing of interest, a person, a curb/obstacle
 _PERSON_HEIGHT = {"walking": 1.75, "standing": 1.75, "sitting": 1.3}
@@ -44,6 +53,54 @@ def attention_probe(attention: np.ndarray, labels: np.ndarray) -> AttentionProbe
         return float(a[m].mean()) if m.any() else float("nan")
 
     return AttentionProbe(mean(PEOPLE), mean(STATIC), mean(ELSEWHERE))
+
+
+@functools.lru_cache(maxsize=16)
+def _resize_factors(shape: tuple[int, int], out: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(H, h) and (W, w) matrices with `resize_map(a, out) == Rh @ a @ Rw.T` (bilinear is
+    separable): column i of Rh is the resize of a map whose rows are all row i of the identity."""
+    h, w = shape
+    rh = np.stack([resize_map(np.repeat(e[:, None], w, axis=1), out)[:, 0] for e in np.eye(h)], 1)
+    rw = np.stack([resize_map(np.repeat(e[None, :], h, axis=0), out)[0, :] for e in np.eye(w)], 1)
+    rh.flags.writeable = False
+    rw.flags.writeable = False
+    return rh, rw
+
+
+class ProbeLabels:
+    """A frame's label image and, per map shape, each class's pixel weights on the map's cells.
+
+    `attention_probe` resizes the map to the labels and averages per class; both steps are
+    linear, so for a fixed map shape each class mean is one weighted sum over the map's cells
+    (weights = the class's pixels summed through the resize operator). `probe` gives the same
+    values as `attention_probe(a, labels)` (to float rounding), for microseconds per map.
+    """
+
+    def __init__(self, labels: np.ndarray) -> None:
+        self.labels = labels
+        self._weights: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    def weights(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """(3, h·w) per-class weights (PEOPLE, STATIC, ELSEWHERE) and (3,) pixel counts."""
+        # sum over a class's pixels of (Rh a Rw^T) = sum over cells of (Rh^T mask Rw) * a
+        shape = (int(shape[0]), int(shape[1]))
+        got = self._weights.get(shape)
+        if got is None:
+            rh, rw = _resize_factors(shape, self.labels.shape[:2])
+            masks = np.stack([self.labels == c for c in (PEOPLE, STATIC, ELSEWHERE)])
+            masks = masks.astype(np.float64)  # (3, H, W)
+            w = np.stack([rh.T @ m @ rw for m in masks]).reshape(3, -1)  # (3, h·w)
+            got = (w, masks.sum(axis=(1, 2)))
+            self._weights[shape] = got
+        return got
+
+    def probe(self, attention: np.ndarray) -> AttentionProbe:
+        """`attention_probe(attention, self.labels)`, from the cached weights."""
+        a = np.asarray(attention, dtype=np.float64)
+        w, n = self.weights(a.shape[:2])
+        sums = w @ a.ravel()
+        means = [float(s / c) if c > 0 else float("nan") for s, c in zip(sums, n, strict=True)]
+        return AttentionProbe(*means)
 
 
 def _clip_ahead(poly: np.ndarray, x_min: float) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 
 from vilam_viz.errors import ReplayError
 from vilam_viz.metrics import human_future_path
+from vilam_viz.metrics.probe import ProbeLabels
 from vilam_viz.planning import goal_in_robot_frame
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
@@ -181,7 +182,7 @@ class ReplayEngine:
         out = []
         for p, s in zip(batch, seen, strict=True):
             t0 = time.perf_counter()
-            labels = probe_labels(p.window.frame, p.obs, self.settings)
+            labels = probe_labels(p.window.frame, p.obs, self.settings, s.map_size.hw)
             lat = {**p.latency_ms, "labels": (time.perf_counter() - t0) * 1e3}
             out.append(dataclasses.replace(p, perception=s, labels=labels, latency_ms=lat))
         return out
@@ -243,7 +244,7 @@ class Prepared:
     goal_source: str
     latency_ms: dict[str, float]
     perception: Perception | None = None
-    labels: np.ndarray | None = None
+    labels: ProbeLabels | None = None
 
 
 class _Failed:

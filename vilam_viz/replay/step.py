@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechet
-from vilam_viz.metrics.probe import attention_probe, scene_labels
+from vilam_viz.metrics.probe import ProbeLabels, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
@@ -92,11 +92,20 @@ def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -
     )
 
 
-def probe_labels(frame: Frame, obs: Observation, settings: StepSettings) -> np.ndarray | None:
-    """The ground-truth label image the attention probe averages over (None: no probe here)."""
+def probe_labels(
+    frame: Frame,
+    obs: Observation,
+    settings: StepSettings,
+    map_shape: tuple[int, int] | None = None,
+) -> ProbeLabels | None:
+    """The ground-truth labels the attention probe averages over (None: no probe here), with
+    the class weights for maps of `map_shape` computed now (else when first needed)."""
     if not settings.probe or frame.ground_truth is None:
         return None
-    return scene_labels(frame.ground_truth, obs.camera, PROBE_SIZE)
+    labels = ProbeLabels(scene_labels(frame.ground_truth, obs.camera, PROBE_SIZE))
+    if map_shape is not None and map_shape[0] > 0 and map_shape[1] > 0:
+        labels.weights(map_shape)
+    return labels
 
 
 def step_frame(
@@ -112,7 +121,7 @@ def step_frame(
     latency_ms: Mapping[str, float] | None = None,
     applied: Twist2D | None = None,
     perception: Perception | None = None,
-    labels: np.ndarray | None = None,
+    labels: ProbeLabels | None = None,
 ) -> FrameResult:
     """Maps and plans for `obs`, then each method's record and the frame's metric columns.
 
@@ -164,7 +173,7 @@ def step_frame(
         for name, a in step.maps.items():
             if a is None:
                 continue
-            for cls_name, v in attention_probe(a, labels).as_dict().items():
+            for cls_name, v in labels.probe(a).as_dict().items():
                 cols[f"probe/{name}/{cls_name}"] = v if np.isfinite(v) else None
     human_future = cached_future(settings.display_times)
     cols.update({f"latency/{k}": v for k, v in step.latency_ms.items()})
