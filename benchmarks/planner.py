@@ -274,25 +274,40 @@ def pythonrobotics_section(rounds: int, inner: int) -> None:
         base = functools.partial(pythonrobotics_plan, x0, samples, goal_r, points, steps)
         ours = functools.partial(planner.plan, goal_r, velocity, scan=points)
         bw, ow, bc, oc = interleaved(base, ours, rounds, inner)
-        verdict = "met" if bw / ow >= goal_x else "NOT met"
+        # the verdict on CPU time: a long baseline call is preempted more often than a short
+        # one on a loaded machine, which inflates the wall ratio
+        verdict = "met" if bc / oc >= goal_x else "NOT met"
         print(
             f"  {label} ({len(points)} points, {len(samples)} samples x {steps} steps): "
-            f"PythonRobotics {bw * 1e3:.1f} ms, ours {ow * 1e3:.3f} ms wall "
-            f"({oc * 1e3:.3f} ms CPU); {bw / ow:.0f}x wall, {bc / oc:.0f}x CPU "
-            f"[goal >= {goal_x:.0f}x: {verdict}]"
+            f"PythonRobotics {bw * 1e3:.1f} ms wall ({bc * 1e3:.1f} ms CPU), ours "
+            f"{ow * 1e3:.3f} ms wall ({oc * 1e3:.3f} ms CPU); {bw / ow:.0f}x wall, "
+            f"{bc / oc:.0f}x CPU [goal >= {goal_x:.0f}x CPU: {verdict}]"
         )
-    # the fixed cost: a step with nothing to avoid
+    # the fixed cost: a step with nothing to avoid, from the same current velocity each step
+    # (the planner reuses its candidate grid and rollouts) and from a new one each step
     empty = np.zeros((0, 2))
     cam = CameraModel.from_config(CameraConfig())
+    fresh = [Twist2D(0.6 + 1e-4 * i, 0.1 - 1e-4 * i) for i in range(4000)]
     for label, kw in (("no camera", {}), ("with camera (pixels)", {"camera": cam})):
-        step = functools.partial(planner.plan, goal_r, velocity, scan=empty, **kw)
-        wall, cpu = timed(step, 400)
-        verdict = "met" if np.median(cpu) <= 0.15e-3 else "NOT met"
-        print(
-            f"  fixed cost, no obstacle, {label}: wall {_ms(wall)}, CPU {_ms(cpu)} "
-            f"[goal CPU <= 0.15 ms: {verdict}]"
-        )
+        for how in ("same velocity", "new velocity each step"):
+            if how == "same velocity":
+                step = functools.partial(planner.plan, goal_r, velocity, scan=empty, **kw)
+            else:
+                step = functools.partial(_new_velocity_step, planner, goal_r, iter(fresh), kw)
+            wall, cpu = timed(step, 400)
+            verdict = "met" if np.median(cpu) <= 0.15e-3 else "NOT met"
+            print(
+                f"  fixed cost, no obstacle, {label}, {how}: wall {_ms(wall)}, CPU {_ms(cpu)} "
+                f"[goal CPU <= 0.15 ms: {verdict}]"
+            )
     print(f"  {load_line()}")
+
+
+def _new_velocity_step(
+    planner: Any, goal: tuple[float, ...], velocities: Any, kw: dict[str, Any]
+) -> object:
+    """One step from the next current velocity (a new candidate grid each time)."""
+    return planner.plan(goal, next(velocities), scan=np.zeros((0, 2)), **kw)
 
 
 def load_line() -> str:

@@ -127,6 +127,26 @@ class _Candidates:
     trajectories: np.ndarray  # (N, T, 3) view of xyz
     cos_yaw: np.ndarray | None = None
     sin_yaw: np.ndarray | None = None
+    _views: dict[bytes, tuple[np.ndarray, ...]] = field(default_factory=dict)
+
+    def projected(self, camera: CameraModel) -> tuple[np.ndarray, ...]:
+        """Read-only u, v, in_front, in_image (N, T) and pixels (N, T, 2; NaN behind the
+        camera) of the rollouts in `camera`'s image, kept per camera."""
+        key = camera.ground_homography.tobytes() + f"{camera.width}x{camera.height}".encode()
+        hit = self._views.get(key)
+        if hit is None:
+            u, v, in_front, in_image = project_rollouts(self.xyz[0], self.xyz[1], camera)
+            # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly,
+            # or a broadcast np.where there, costs several times more.
+            nan = np.nan
+            pixels = np.moveaxis(
+                np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
+            )
+            hit = tuple(_frozen(a) for a in (u, v, in_front, in_image, pixels))
+            if len(self._views) >= 2:
+                self._views.pop(next(iter(self._views)))
+            self._views[key] = hit
+        return hit
 
 
 class DwaPlanner:
@@ -263,7 +283,7 @@ class DwaPlanner:
         else:
             costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
         if camera is not None:
-            u, v, in_front, in_image = project_rollouts(x, y, camera)
+            u, v, in_front, in_image, pixels = grid_of.projected(camera)
         else:  # unused: every mask is False (shared read-only blanks)
             u = v = np.zeros((n, t))
             in_front, pixels = self._blanks(n, t)
@@ -311,17 +331,6 @@ class DwaPlanner:
         total = np.zeros(n)
         for name, beta in weights.items():
             total = total + beta * costs[name]
-
-        # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly, or a
-        # broadcast np.where there, costs several times more.
-        if camera is not None:
-            nan = np.nan
-            pixels = np.moveaxis(
-                np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
-            )
-            pixels.setflags(write=False)
-            in_front.setflags(write=False)
-            in_image.setflags(write=False)
 
         if admissible.any():
             chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
