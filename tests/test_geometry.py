@@ -1,4 +1,4 @@
-"""The shared geometry: named sizes, frame transforms, map resizing; and the atomic folder writer."""
+"""The shared geometry: named sizes, frame transforms, map resizing; and the atomic writers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vilam_viz.config import atomic_write_files
+from vilam_viz.config import atomic_folder, atomic_write_files
 from vilam_viz.geometry import (
     Size,
     fit_long_side,
@@ -66,3 +66,20 @@ def test_atomic_write_files_renames_all_or_none(tmp_path: Path) -> None:
     # the failed write renamed nothing: the old files stand, no temporary file is left
     names = {p.name: p.read_bytes() for p in folder.iterdir() if p.name != "sub"}
     assert names == {"a.bin": b"1", "b.txt": b"2"}
+
+
+def test_atomic_folder_replaces_the_folder_whole_or_not_at_all(tmp_path: Path) -> None:
+    dest = tmp_path / "export"
+    with atomic_folder(dest) as tmp:
+        (tmp / "a.txt").write_text("1")
+    (dest / "kept-by-nobody.txt").write_text("x")
+    with atomic_folder(dest) as tmp:
+        (tmp / "b.txt").write_text("2")
+    assert sorted(p.name for p in dest.iterdir()) == ["b.txt"]  # the old folder is gone whole
+
+    with pytest.raises(RuntimeError), atomic_folder(dest) as tmp:
+        (tmp / "c.txt").write_text("3")
+        raise RuntimeError("a writer failed half way")
+    # the failed write left the previous folder as it was and no temporary folder beside it
+    assert sorted(p.name for p in dest.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["export"]

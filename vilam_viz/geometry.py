@@ -18,6 +18,7 @@ __all__ = [
     "resize_map",
     "rotate_to_robot",
     "to_robot_frame",
+    "to_robot_frames",
     "to_world_frame",
 ]
 
@@ -86,6 +87,19 @@ def to_robot_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarr
     """World-frame points (..., 2) in the frame of a robot at `pose` (REP-103: x fwd, y left)."""
     x, y, yaw = pose_xyyaw(pose)
     return rotate_to_robot(np.asarray(xy, dtype=np.float64) - (x, y), yaw)
+
+
+def to_robot_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """World-frame points (..., T, 2), each row in the robot frame of its pose (..., 3)."""
+    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    d = points - poses[..., None, :2]
+    return np.stack(
+        [
+            d[..., 0] * c[..., None] + d[..., 1] * s[..., None],
+            -d[..., 0] * s[..., None] + d[..., 1] * c[..., None],
+        ],
+        axis=-1,
+    )
 
 
 def rotate_to_robot(v: np.ndarray, yaw: float) -> np.ndarray:

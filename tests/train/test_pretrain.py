@@ -11,10 +11,11 @@ import pytest
 import torch
 
 from vilam_viz.errors import TrainError
+from vilam_viz.geometry import to_robot_frames
 from vilam_viz.models.checkpoint import load_checkpoint
 from vilam_viz.models.configuration_vanp import PretrainConfig, VanpPreset
 from vilam_viz.recording.frame import Frame, LazyImage
-from vilam_viz.train.datasets import PretextSamples, RecordingFrames, frames_at_rate, to_robot_frame
+from vilam_viz.train.datasets import PretextSamples, RecordingFrames, frames_at_rate
 from vilam_viz.train.pretrain import collapse_message, pretrain
 from vilam_viz.train.vicreg import vicreg_loss
 from vilam_viz.types import Pose2D
@@ -119,7 +120,7 @@ def test_future_positions_are_in_the_robot_frame() -> None:
     pose = np.array([1.0, 2.0, math.pi / 2])  # facing +y
     pts = np.array([[[1.0, 3.0], [0.0, 2.0]]])  # one metre ahead, one metre to the world's -x
     np.testing.assert_allclose(
-        to_robot_frame(pts, pose[None]), [[[1.0, 0.0], [0.0, 1.0]]], atol=1e-12
+        to_robot_frames(pts, pose[None]), [[[1.0, 0.0], [0.0, 1.0]]], atol=1e-12
     )
 
 
@@ -138,7 +139,7 @@ def test_samples_windows_goal_and_gaps() -> None:
         b.goal[0], rec.images[5 + 13].permute(2, 0, 1).float() / 255
     )  # future_frames[12]
     assert torch.equal(b.past[1, -1], rec.images[9].permute(2, 0, 1).float() / 255)
-    want = to_robot_frame(rec.poses[10:30, :2][None], rec.poses[9][None])[0]
+    want = to_robot_frames(rec.poses[10:30, :2][None], rec.poses[9][None])[0]
     np.testing.assert_allclose(b.actions[1].numpy(), want, rtol=1e-5, atol=1e-5)
     assert (b.actions[:, :, 0] > 0).all()  # driving forwards
 

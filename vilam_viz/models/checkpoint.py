@@ -22,7 +22,6 @@ import torch
 import yaml
 
 from vilam_viz.config import atomic_write_files, validate_config
-from vilam_viz.config import default_file_mode as default_file_mode  # re-export (train.runs)
 from vilam_viz.errors import ConfigError, ModelError
 from vilam_viz.models.configuration_vanp import VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel

@@ -18,7 +18,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from vilam_viz.config import atomic_target
 from vilam_viz.errors import RecordingError, TrainError
+from vilam_viz.geometry import to_robot_frames
 from vilam_viz.models.configuration_vanp import AugmentConfig
 from vilam_viz.models.preprocess import resize_rgb
 from vilam_viz.recording.config import RecordingConfig
@@ -142,32 +144,17 @@ def load_recording_frames(
     if len(frames) == 0:
         raise RecordingError(f"{path}: no camera frames with odometry; pretraining needs both")
     if cached is not None:
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cached.with_name(f".{cached.name}.tmp")
-        save_file(
-            {
-                "images": frames.images.contiguous(),
-                "poses": torch.from_numpy(frames.poses),
-                "stamps_ns": torch.from_numpy(frames.stamps_ns),
-            },
-            str(tmp),
-            metadata={"format": CACHE_FORMAT, "source": str(path)},
-        )
-        tmp.replace(cached)
+        with atomic_target(cached) as tmp:
+            save_file(
+                {
+                    "images": frames.images.contiguous(),
+                    "poses": torch.from_numpy(frames.poses),
+                    "stamps_ns": torch.from_numpy(frames.stamps_ns),
+                },
+                str(tmp),
+                metadata={"format": CACHE_FORMAT, "source": str(path)},
+            )
     return frames
-
-
-def to_robot_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(..., T, 2) odometry-frame xy -> the robot frame of `pose` (..., 3): (p - p0) · R(yaw)."""
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    d = points - pose[..., None, :2]
-    return np.stack(
-        [
-            d[..., 0] * c[..., None] + d[..., 1] * s[..., None],
-            -d[..., 0] * s[..., None] + d[..., 1] * c[..., None],
-        ],
-        axis=-1,
-    )
 
 
 @dataclass
@@ -213,7 +200,7 @@ class PretextSamples:
             ok = gap_cum[start + span - 1] - gap_cum[start] == 0  # no gap inside the window
             now = start + obs_len - 1
             future = now[:, None] + np.arange(1, pred_len + 1)  # (S, T)
-            xy = to_robot_frame(rec.poses[future, :2], rec.poses[now])  # (S, T, 2)
+            xy = to_robot_frames(rec.poses[future, :2], rec.poses[now])  # (S, T, 2)
             path = np.linalg.norm(
                 np.diff(np.concatenate([np.zeros_like(xy[:, :1]), xy], 1), axis=1), axis=-1
             ).sum(1)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from vilam_viz.config import atomic_write_text, dump_config, read_yaml
+from vilam_viz.config import atomic_folder, atomic_write_text, dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, native_map_size
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
@@ -681,19 +680,11 @@ def export_student(run_dir: Path, dest: Path) -> Path:
     best = run_dir / "best"
     if not (best / "adapters.safetensors").is_file():
         raise TrainError(f"{best}: no trained student to export")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(f".{dest.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(best, tmp)
-    for name in EXPORT_FILES:
-        if (run_dir / name).is_file():
-            shutil.copy2(run_dir / name, tmp / name)
-    old = dest.with_name(f".{dest.name}.old")
-    shutil.rmtree(old, ignore_errors=True)
-    if dest.exists():
-        os.replace(dest, old)
-    os.replace(tmp, dest)
-    shutil.rmtree(old, ignore_errors=True)
+    with atomic_folder(dest) as tmp:
+        shutil.copytree(best, tmp, dirs_exist_ok=True)
+        for name in EXPORT_FILES:
+            if (run_dir / name).is_file():
+                shutil.copy2(run_dir / name, tmp / name)
     return dest
 
 

@@ -6,18 +6,15 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from vilam_viz.config import atomic_write_text
+from vilam_viz.config import atomic_folder, atomic_target, atomic_write_text
 from vilam_viz.errors import TrainError
-from vilam_viz.models.checkpoint import default_file_mode
 
 __all__ = [
     "atomic_torch_save",
@@ -76,27 +73,16 @@ def read_rows(path: Path) -> list[dict[str, float]]:
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
     """`torch.save` under a temporary name, renamed when complete."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_target(Path(path)) as tmp:
         torch.save(obj, tmp)
-        os.chmod(tmp, default_file_mode())
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def write_epoch(run_dir: Path, epoch: int, fill: Callable[[Path], None], keep: int) -> Path:
     """`fill(folder)` writes an epoch's files (ending with state.json) into a temporary folder,
     which is then renamed to `checkpoints/epoch-NNNN`; all but the newest `keep` are removed."""
     ckpt = epoch_dir(run_dir, epoch)
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
-    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    fill(tmp)
-    shutil.rmtree(ckpt, ignore_errors=True)
-    os.replace(tmp, ckpt)  # the epoch appears complete or not at all
+    with atomic_folder(ckpt) as tmp:  # the epoch appears complete or not at all
+        fill(tmp)
     done = sorted(
         int(d.name.removeprefix("epoch-"))
         for d in ckpt.parent.iterdir()
