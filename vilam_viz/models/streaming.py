@@ -105,9 +105,6 @@ def run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.
     return x
 
 
-_run_stages = run_stages  # the name train/distill.py imports
-
-
 def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool:
     """Whether the CPU computes bfloat16 natively (AMX-BF16 or AVX512-BF16 in /proc/cpuinfo);
     elsewhere bfloat16 is emulated and slower than float32."""
