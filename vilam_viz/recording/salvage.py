@@ -268,24 +268,54 @@ def _ros1_connections(fh: BinaryIO) -> dict[int, dict[str, str]]:
     return conns
 
 
-def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
+@dataclass
+class _Copy:
+    """A ROS 1 copy being written: its writer, what it holds so far, and why it stopped."""
+
+    writer: Any
+    recovered: int = 0
+    per_topic: dict[str, int] = field(default_factory=dict)
+    stopped: str = ""
+
+    def count(self, topic: str) -> None:
+        """One more message copied on `topic`."""
+        self.recovered += 1
+        self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
+
+
+@contextlib.contextmanager
+def _copying(tmp: Path) -> Iterator[_Copy]:
+    """A format 2.0 bag written at `tmp` while the caller walks the records: a damaged record
+    ends the walk (noted in `stopped`) and the copy is closed; any other error aborts it."""
     from rosbags.rosbag1 import Writer
 
+    writer = Writer(tmp)
+    writer.open()
+    copy = _Copy(writer)
+    try:
+        yield copy
+    except (KeyError, struct.error, ValueError, UnicodeDecodeError) as err:
+        copy.stopped = f"damaged record ({type(err).__name__}: {err})"
+    except BaseException:
+        with contextlib.suppress(Exception):
+            writer.abort()
+        raise
+    writer.close()
+
+
+def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     conns: dict[int, dict[str, str]] = {}
     out_conns: dict[int, Any] = {}
-    per_topic: dict[str, int] = {}
-    recovered, lost_conn = 0, 0
-    stopped = ""
+    lost_conn = 0
     size = src.stat().st_size
     with src.open("rb") as fh:
         claimed = _ros1_claimed(fh, size)
         conns.update(_ros1_connections(fh))
-        writer = Writer(tmp)
-        writer.open()
-        try:
+        with _copying(tmp) as w:
+            writer = w.writer
 
             def handle(fields: dict[str, bytes], data: bytes) -> None:
-                nonlocal recovered, lost_conn
+                nonlocal lost_conn
                 op = _op(fields)
                 if op == OP_CONNECTION:
                     cid = _u32(fields["conn"])
@@ -313,9 +343,7 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                             latching=int(latching) if latching and latching.isdigit() else None,
                         )
                     writer.write(out_conns[cid], _time_ns(fields["time"]), data)
-                    recovered += 1
-                    topic = conns[cid]["topic"]
-                    per_topic[topic] = per_topic.get(topic, 0) + 1
+                    w.count(conns[cid]["topic"])
 
             for fields, data, complete in _records(fh):
                 op = _op(fields)
@@ -324,52 +352,43 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                     inner = _decompress_partial(kind, data)
                     for f2, d2, ok2 in _records(io.BytesIO(inner)):
                         if not ok2 or not f2:
-                            stopped = f"a message cut off inside the chunk at byte {fh.tell()}"
+                            w.stopped = f"a message cut off inside the chunk at byte {fh.tell()}"
                             break
                         handle(f2, d2)
                     if not complete:
-                        stopped = stopped or f"the file ends inside a chunk (size {size} bytes)"
+                        w.stopped = w.stopped or f"the file ends inside a chunk (size {size} bytes)"
                         break
                 elif op in (OP_CONNECTION, OP_MSGDATA) and complete:
                     handle(fields, data)
                 elif op in (OP_BAGHEADER, OP_IDXDATA, OP_CHUNK_INFO):
                     continue
                 elif not complete:
-                    stopped = f"the file ends inside a record (size {size} bytes)"
+                    w.stopped = f"the file ends inside a record (size {size} bytes)"
                     break
                 else:
-                    stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
+                    w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
                     break
-        except (KeyError, struct.error, ValueError, UnicodeDecodeError) as err:
-            stopped = f"damaged record ({type(err).__name__}: {err})"
-        except BaseException:
-            with contextlib.suppress(Exception):
-                writer.abort()
-            raise
-        writer.close()
+    stopped = w.stopped
     if lost_conn:
         stopped += f"; {lost_conn} messages skipped (their connection record was lost)"
-    return SalvageResult(src, dst, "ros1 bag", recovered, claimed, per_topic, stopped.lstrip("; "))
+    return SalvageResult(
+        src, dst, "ros1 bag", w.recovered, claimed, w.per_topic, stopped.lstrip("; ")
+    )
 
 
 def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     """Rewrite a format 1.2 bag (pre-2010 ROS: plain records, a definition record before each
     topic's first message, no chunks) as a format 2.0 bag; a cut or damaged tail stops it."""
-    from rosbags.rosbag1 import Writer
-
     defs: dict[str, tuple[str, str, str]] = {}  # topic -> (type, md5, definition)
     out_conns: dict[str, Any] = {}
-    per_topic: dict[str, int] = {}
-    recovered, stopped = 0, ""
     size = src.stat().st_size
     with src.open("rb") as fh:
         fh.seek(len(ROS1_V12_MAGIC))
-        writer = Writer(tmp)
-        writer.open()
-        try:
+        with _copying(tmp) as w:
+            writer = w.writer
             for fields, data, complete in _records(fh):
                 if not complete:
-                    stopped = f"the file ends inside a record (size {size} bytes)"
+                    w.stopped = f"the file ends inside a record (size {size} bytes)"
                     break
                 op = _op(fields)
                 topic = fields.get("topic", b"").decode("utf-8", "replace")
@@ -387,7 +406,7 @@ def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                             "",
                         )
                         if not typ:
-                            stopped = f"a message on {topic} without its definition record"
+                            w.stopped = f"a message on {topic} without its definition record"
                             break
                         msgtype = normalize_msgtype(typ)
                         msgdef, md5 = _complete_msgdef(msgtype, msgdef, md5)
@@ -395,22 +414,14 @@ def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                             topic, msgtype, msgdef=msgdef, md5sum=md5
                         )
                     writer.write(out_conns[topic], _time_ns(fields["time"]), data)
-                    recovered += 1
-                    per_topic[topic] = per_topic.get(topic, 0) + 1
+                    w.count(topic)
                 elif op in (OP_BAGHEADER, OP_IDXDATA):
                     continue  # the file header and the 1.2 index: not needed for a copy
                 else:
-                    stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
+                    w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
                     break
-        except (KeyError, struct.error, ValueError, UnicodeDecodeError) as err:
-            stopped = f"damaged record ({type(err).__name__}: {err})"
-        except BaseException:
-            with contextlib.suppress(Exception):
-                writer.abort()
-            raise
-        writer.close()
     return SalvageResult(
-        src, dst, "ros1 bag format 1.2, converted to 2.0", recovered, None, per_topic, stopped
+        src, dst, "ros1 bag format 1.2, converted to 2.0", w.recovered, None, w.per_topic, w.stopped
     )
 
 
