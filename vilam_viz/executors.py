@@ -59,14 +59,19 @@ class ExecutorSpec:
 
     @classmethod
     def resolve(
-        cls, kind: str | None, workers: int = 1, ray_address: str | None = None
+        cls,
+        kind: str | None,
+        workers: int = 1,
+        ray_address: str | None = None,
+        *,
+        default: str | None = None,
     ) -> ExecutorSpec:
-        """The spec a command line asks for; no `kind` means local for 1 worker, else processes.
-
-        `ray_address` (or the `RAY_ADDRESS` environment variable) implies Ray."""
+        """The spec a command line asks for; no `kind` means `default` (None: local for 1 worker,
+        else processes), and Ray when `ray_address` is given."""
         address = ray_address or None
         if kind is None:
-            kind = "ray" if address else ("local" if workers <= 1 else "processes")
+            fallback = default or ("local" if workers <= 1 else "processes")
+            kind = "ray" if address else fallback
         if kind not in EXECUTORS:
             raise ConfigError(f"--executor {kind!r}: choose one of {', '.join(EXECUTORS)}")
         if address and kind != "ray":

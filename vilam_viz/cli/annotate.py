@@ -9,7 +9,14 @@ from typing import Annotated
 
 import typer
 
-from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.cli.app import (
+    ConfigOpt,
+    SetOpt,
+    app,
+    executor_option,
+    ray_address_option,
+    workers_option,
+)
 from vilam_viz.config import CONFIGS_DIR, dump_config
 from vilam_viz.errors import ConfigError
 
@@ -45,23 +52,10 @@ def annotate_cmd(
         ),
     ] = "oracle",
     executor: Annotated[
-        str | None,
-        typer.Option(
-            "--executor",
-            help="local | processes | ray: where the recordings are annotated, one task each "
-            "(default: local; ray needs the optional extra vilam-viz[ray]).",
-        ),
+        str | None, executor_option("Where the recordings are annotated, one task each: ")
     ] = None,
-    workers: Annotated[
-        int, typer.Option("--workers", "-j", help="Processes (or a local Ray's CPUs).")
-    ] = 1,
-    ray_address: Annotated[
-        str | None,
-        typer.Option(
-            "--ray-address",
-            help="Ray cluster for --executor ray (default: env RAY_ADDRESS, else local).",
-        ),
-    ] = None,
+    workers: Annotated[int, workers_option("Processes (or a local Ray's CPUs).")] = 1,
+    ray_address: Annotated[str | None, ray_address_option()] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -78,9 +72,7 @@ def annotate_cmd(
     from vilam_viz.vlm.annotate import AnnotateStats, annotate_recordings, make_annotator
     from vilam_viz.vlm.config import VlmConfig
 
-    spec = ExecutorSpec.resolve(
-        executor or ("ray" if ray_address else "local"), workers, ray_address
-    )
+    spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
 
     if vlm not in BACKENDS:
         raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(BACKENDS)}")

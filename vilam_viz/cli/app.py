@@ -11,7 +11,7 @@ import os
 import sys
 import traceback
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -42,6 +42,29 @@ SetOpt = Annotated[
         "--set", "-s", help="Override one value, e.g. --set planner.v_max=0.8 (repeatable)."
     ),
 ]
+
+
+def executor_option(scope: str = "", default: str = "local") -> Any:
+    """The `--executor` option of a command that runs tasks (`scope`: when it applies)."""
+    return typer.Option(
+        "--executor",
+        help=f"{scope}local | processes | ray (default: {default}; ray needs the optional extra "
+        "vilam-viz\\[ray]).",
+    )
+
+
+def workers_option(help: str) -> Any:
+    """The `--workers`/`-j` option (`help`: what runs in parallel)."""
+    return typer.Option("--workers", "-j", help=help)
+
+
+def ray_address_option(scope: str = "") -> Any:
+    """The `--ray-address` option (`scope`: when it applies)."""
+    return typer.Option(
+        "--ray-address",
+        help=f"{scope}Ray cluster for --executor ray (HEAD:6379; default: env RAY_ADDRESS, else "
+        "a local instance with --workers CPUs).",
+    )
 
 
 @app.callback()

@@ -8,7 +8,14 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.cli.app import (
+    ConfigOpt,
+    SetOpt,
+    app,
+    executor_option,
+    ray_address_option,
+    workers_option,
+)
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -164,27 +171,12 @@ def evaluate_cmd(
         ),
     ] = None,
     workers: Annotated[
-        int | None,
-        typer.Option(
-            "--workers", "-j", help="Episodes in parallel (processes, or a local Ray's CPUs)."
-        ),
+        int | None, workers_option("Episodes in parallel (processes, or a local Ray's CPUs).")
     ] = None,
     executor: Annotated[
-        str | None,
-        typer.Option(
-            "--executor",
-            help="local | processes | ray (default: local for 1 worker, else processes; "
-            "ray needs the optional extra vilam-viz[ray]).",
-        ),
+        str | None, executor_option(default="local for 1 worker, else processes")
     ] = None,
-    ray_address: Annotated[
-        str | None,
-        typer.Option(
-            "--ray-address",
-            help="Ray cluster for --executor ray (HEAD:6379; default: env RAY_ADDRESS, else a "
-            "local instance with --workers CPUs).",
-        ),
-    ] = None,
+    ray_address: Annotated[str | None, ray_address_option()] = None,
     time_limit: Annotated[
         float | None,
         typer.Option("--time-limit", help="Episode time limit, s (default: the scenario's)."),

@@ -8,7 +8,14 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from vilam_viz.cli.app import ConfigOpt, SetOpt, app
+from vilam_viz.cli.app import (
+    ConfigOpt,
+    SetOpt,
+    app,
+    executor_option,
+    ray_address_option,
+    workers_option,
+)
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -150,9 +157,7 @@ def batch(
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
-    spec = ExecutorSpec.resolve(
-        executor or ("ray" if ray_address else "local"), workers, ray_address
-    )
+    spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
     typer.echo(f"replay --each: {len(recordings)} recordings on {spec.describe()} -> {out}/")
     width = max(len(n) for n in run_names(recordings))
 
@@ -230,24 +235,9 @@ def replay_cmd(
             "runs/batch/), plus one combined compare table (compare.md, .csv) and batch.json.",
         ),
     ] = False,
-    executor: Annotated[
-        str | None,
-        typer.Option(
-            "--executor",
-            help="With --each: local | processes | ray (default local; ray needs the optional "
-            "extra vilam-viz[ray]).",
-        ),
-    ] = None,
-    workers: Annotated[
-        int, typer.Option("--workers", "-j", help="With --each: processes (or a local Ray's CPUs).")
-    ] = 1,
-    ray_address: Annotated[
-        str | None,
-        typer.Option(
-            "--ray-address",
-            help="With --each --executor ray: the cluster (default: env RAY_ADDRESS, else local).",
-        ),
-    ] = None,
+    executor: Annotated[str | None, executor_option("With --each: ")] = None,
+    workers: Annotated[int, workers_option("With --each: processes (or a local Ray's CPUs).")] = 1,
+    ray_address: Annotated[str | None, ray_address_option("With --each: ")] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
