@@ -44,3 +44,6 @@ rerun:
   world_max_candidates: 24
 export:
   keyframe_every_s: 0.5
+pipeline:                         # how the offline replay overlaps its stages (docs/replay.md)
+  prefetch: true                  # decode, goal, models, VLM target ahead in a thread; false = sequential
+  batch_frames: 8                 # frames per batched backbone pass; 1 = bit-exact to sequential
