@@ -52,30 +52,17 @@ def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
     """The recording's MethodStack from this process's cache (built as `replay_recording`
     would: the VLM source depends on whether the recording has ground truth), reset."""
     from vilam_viz.recording import open_recording
-    from vilam_viz.replay.config import VLM_MAP
-    from vilam_viz.replay.run import needed_maps
-    from vilam_viz.replay.stack import MethodStack
-    from vilam_viz.replay.vlm_target import resolve_vlm_source
+    from vilam_viz.replay.run import build_stack, run_methods
 
     with open_recording(recording, cfg.recording) as rec:
         first = next(iter(rec.frames()), None)
     if first is None:
         return None  # replay_recording says why
-    source = resolve_vlm_source(cfg.vlm, first.ground_truth is not None)
-    methods = cfg.computed_methods()
-    if source == "none":
-        methods = [m for m in methods if cfg.methods.specs[m].map != VLM_MAP]
+    source, methods, _ = run_methods(cfg, first.ground_truth is not None)
     key = f"{cfg.model_dump_json()}|{source}|{','.join(methods)}"
     stack = _STACKS.get(key)
     if stack is None:
-        stack = MethodStack.from_config(
-            cfg.models,
-            cfg.vlm,
-            cfg.methods,
-            methods,
-            extra_maps=needed_maps(cfg),
-            vlm_source=source,
-        )
+        stack = build_stack(cfg, source, methods)
         _STACKS[key] = stack
     stack.reset()
     return stack

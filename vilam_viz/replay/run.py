@@ -21,10 +21,18 @@ from vilam_viz.replay.results import RunRecorder
 from vilam_viz.replay.sinks import ResultSink
 from vilam_viz.replay.stack import MethodStack
 from vilam_viz.replay.staging import StagedRun
-from vilam_viz.replay.vlm_target import resolve_vlm_source
+from vilam_viz.replay.vlm_target import VlmSource, resolve_vlm_source
 from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, METRICS_NAME, write_config
 
-__all__ = ["CONFIG_NAME", "MakeSinks", "ReplayStart", "needed_maps", "replay_recording"]
+__all__ = [
+    "CONFIG_NAME",
+    "MakeSinks",
+    "ReplayStart",
+    "build_stack",
+    "needed_maps",
+    "replay_recording",
+    "run_methods",
+]
 
 # Builds a run's sinks once its directory exists: (run directory, config) -> sinks.
 MakeSinks = Callable[[Path, ReplayConfig], Sequence[ResultSink]]
@@ -49,6 +57,32 @@ def needed_maps(cfg: ReplayConfig) -> list[str]:
     keys += [k for pair in cfg.agreement_pairs for k in pair]
     students = set(cfg.models.students)
     return sorted({k for k in keys if k in students or k == TEACHER_MAP})
+
+
+def run_methods(
+    cfg: ReplayConfig, has_ground_truth: bool
+) -> tuple[VlmSource, list[str], list[str]]:
+    """(VLM source, computed methods, methods dropped): without a VLM target (no annotations,
+    no ground truth) the methods that plan on it are not run."""
+    source = resolve_vlm_source(cfg.vlm, has_ground_truth)
+    methods = cfg.computed_methods()
+    dropped = []
+    if source == "none":
+        dropped = [m for m in methods if cfg.methods.specs[m].map == VLM_MAP]
+        methods = [m for m in methods if m not in dropped]
+    return source, methods, dropped
+
+
+def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
+    """The maps and planners of a replay computing `methods` with VLM source `source`."""
+    return MethodStack.from_config(
+        cfg.models,
+        cfg.vlm,
+        cfg.methods,
+        list(methods),
+        extra_maps=needed_maps(cfg),
+        vlm_source=source,
+    )
 
 
 def replay_recording(
@@ -145,25 +179,14 @@ def _replay_into(
     """The run itself, written into `out_dir` (the staging folder)."""
     write_config(cfg, out_dir)
     has_gt = first.ground_truth is not None
-    source = resolve_vlm_source(cfg.vlm, has_gt)
+    source, methods, dropped = run_methods(cfg, has_gt)
     notes: list[str] = []
-    methods = cfg.computed_methods()
-    if source == "none":
-        dropped = [m for m in methods if cfg.methods.specs[m].map == VLM_MAP]
-        methods = [m for m in methods if m not in dropped]
-        if dropped:
-            notes.append(
-                f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
-            )
-    if stack is None:
-        stack = MethodStack.from_config(
-            cfg.models,
-            cfg.vlm,
-            cfg.methods,
-            methods,
-            extra_maps=needed_maps(cfg),
-            vlm_source=source,
+    if dropped:
+        notes.append(
+            f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
         )
+    if stack is None:
+        stack = build_stack(cfg, source, methods)
     # the inputs statement: what the recording had, what was derived, what cannot be computed
     final = rec.final_pose() if cfg.goal.source == "final" else None
     final_pose = None if final is None else final[1]

@@ -19,7 +19,9 @@ from vilam_viz.vlm.maps import resample_map, vlm_map
 if TYPE_CHECKING:
     from vilam_viz.vlm.cache import AnnotationStore
 
-__all__ = ["VlmTarget", "VlmTargetProvider", "resolve_vlm_source"]
+__all__ = ["VlmSource", "VlmTarget", "VlmTargetProvider", "resolve_vlm_source"]
+
+VlmSource = Literal["oracle", "cache", "none"]  # where a run's VLM target comes from
 
 
 @dataclass(frozen=True)
@@ -155,9 +157,7 @@ class VlmTargetProvider:
         )
 
 
-def resolve_vlm_source(
-    cfg: VlmTargetConfig, has_ground_truth: bool
-) -> Literal["oracle", "cache", "none"]:
+def resolve_vlm_source(cfg: VlmTargetConfig, has_ground_truth: bool) -> VlmSource:
     """'auto' -> the cache when annotations are configured, else the oracle on synthetic frames
     (with ground truth), else none."""
     if cfg.source != "auto":
