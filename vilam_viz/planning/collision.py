@@ -74,7 +74,7 @@ class DistanceGrid:
         np.multiply(pixels, np.float32(resolution), out=pixels)
         return cls(pixels, lo, float(resolution))
 
-    @property
+    @cached_property
     def _rounding(self) -> float:
         """Float32 rounding slack for any finite distance in the grid (at most its diagonal)."""
         rows, cols = self.distance.shape
@@ -150,7 +150,7 @@ class Footprint:
         centres = np.stack([s, z] if self.half_length >= self.half_width else [z, s], axis=-1)
         return centres, r
 
-    @property
+    @cached_property
     def half_diagonal(self) -> float:
         """Radius of the circle about the origin that holds the rectangle, m."""
         return float(np.hypot(self.half_length, self.half_width))

@@ -128,6 +128,14 @@ class _Candidates:
     cos_yaw: np.ndarray | None = None
     sin_yaw: np.ndarray | None = None
     _views: dict[bytes, tuple[np.ndarray, ...]] = field(default_factory=dict)
+    _extent: tuple[np.ndarray, np.ndarray] | None = None
+
+    def box(self, pad: float) -> tuple[np.ndarray, np.ndarray]:
+        """`grid_box` of the rollouts widened by `pad` (their extent kept)."""
+        if self._extent is None:
+            self._extent = grid_box(self.xyz[0], self.xyz[1], 0.0)
+        lo, hi = self._extent
+        return lo - pad, hi + pad
 
     def projected(self, camera: CameraModel) -> tuple[np.ndarray, ...]:
         """Read-only u, v, in_front, in_image (N, T) and pixels (N, T, 2; NaN behind the
@@ -232,7 +240,7 @@ class DwaPlanner:
         pose_clearance = None
         if len(points):
             assert cos_yaw is not None and sin_yaw is not None
-            lo, hi = grid_box(x, y, self._grid_pad)
+            lo, hi = grid_of.box(self._grid_pad)
             grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
             centre = grid.lookup(x.ravel(), y.ravel())  # shared by both tests
             hit, centre_dist = first_hits(
