@@ -91,17 +91,43 @@ def project_rollouts(
 def sample_bilinear(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear values of an (h, w) map at pixel coordinates u (column), v (row), pixel centres at
     integers, clamped to the border (edge replication, as an upsampled map would show)."""
-    if min(image.shape) < 2:  # one row or column: replicate it so that every cell has a neighbour
-        image = np.pad(image, ((0, image.shape[0] < 2), (0, image.shape[1] < 2)), mode="edge")
-    h, w = image.shape
-    u = np.clip(u, 0.0, w - 1.0)
-    v = np.clip(v, 0.0, h - 1.0)
+    return sample_bilinear_many((image,), u, v)[0]
+
+
+def sample_bilinear_many(
+    images: tuple[np.ndarray, ...], u: np.ndarray, v: np.ndarray
+) -> list[np.ndarray]:
+    """`sample_bilinear` of several maps of one shape at the same coordinates (the index and
+    weight arithmetic done once)."""
+    if min(images[0].shape) < 2:  # one row or column: replicate it so every cell has a neighbour
+        pad = ((0, images[0].shape[0] < 2), (0, images[0].shape[1] < 2))
+        images = tuple(np.pad(im, pad, mode="edge") for im in images)
+    weights = bilinear_weights(images[0].shape, u, v)
+    return [sample_with(im, weights) for im in images]
+
+
+BilinearWeights = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def bilinear_weights(shape: tuple[int, ...], u: np.ndarray, v: np.ndarray) -> BilinearWeights:
+    """Flat neighbour indices and weights of `sample_bilinear` on an (h, w) map (h, w >= 2) at
+    pixel coordinates u, v, to sample several maps (or one map many times) at the same places."""
+    h, w = shape
+    u = np.minimum(np.maximum(u, 0.0), w - 1.0)  # np.clip, without its call overhead
+    v = np.minimum(np.maximum(v, 0.0), h - 1.0)
     j0 = np.minimum(u.astype(np.int64), w - 2)  # floor, as u >= 0; keep a right neighbour
     i0 = np.minimum(v.astype(np.int64), h - 2)
     au, av = u - j0, v - i0
-    flat = image.ravel()
     k = i0 * w + j0
-    v00, v01, v10, v11 = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
+    kw = k + w
+    return k, k + 1, kw, kw + 1, au, av
+
+
+def sample_with(image: np.ndarray, weights: BilinearWeights) -> np.ndarray:
+    """`sample_bilinear` of `image` with precomputed `bilinear_weights`."""
+    k, k1, kw, kw1, au, av = weights
+    flat = image.ravel()
+    v00, v01, v10, v11 = flat[k], flat[k1], flat[kw], flat[kw1]
     top = v00 + au * (v01 - v00)  # lerp: equal neighbours give their value exactly
     bottom = v10 + au * (v11 - v10)
     out: np.ndarray = top + av * (bottom - top)

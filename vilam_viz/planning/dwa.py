@@ -36,7 +36,7 @@ from vilam_viz.planning.costs import (
     velocity_cost,
 )
 from vilam_viz.planning.memory import GroundMemory
-from vilam_viz.planning.rollout import rollout_grid, rollout_parts, rollout_times, rollout_trig
+from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig, rollout_xy
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
@@ -307,7 +307,7 @@ class DwaPlanner:
                     cfg.social.lookahead_m / np.maximum(np.abs(speeds) * cfg.horizon_s, 1e-9), 1.0
                 )
                 grow = np.where(speeds == 0.0, 1.0, grow)  # turning on the spot: no path to extend
-                lx, ly, _, _, _ = rollout_parts(samples * grow[:, None], self.times)
+                lx, ly = rollout_xy(samples * grow[:, None], self.times)
                 look = project_rollouts(lx, ly, camera)
                 ground = (lx, ly)
                 speeds = speeds * grow

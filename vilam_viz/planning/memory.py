@@ -16,7 +16,13 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
-from vilam_viz.planning.costs import project_rollouts, sample_bilinear
+from vilam_viz.planning.costs import (
+    BilinearWeights,
+    bilinear_weights,
+    project_rollouts,
+    sample_bilinear_many,
+    sample_with,
+)
 
 # Robot-centred grid: x from X_MIN to X_MAX (forward), y from -Y_HALF to Y_HALF, RES_M cells.
 X_MIN, X_MAX, Y_HALF, RES_M = -3.0, 9.0, 6.0, 0.1
@@ -25,15 +31,44 @@ X_MIN, X_MAX, Y_HALF, RES_M = -3.0, 9.0, 6.0, 0.1
 _PIXELS: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
+def _camera_key(camera: CameraModel) -> bytes:
+    return camera.ground_homography.tobytes() + bytes(f"{camera.width}x{camera.height}", "ascii")
+
+
 def _grid_pixels(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Image pixels (u, v) of every grid cell centre and whether the camera sees that ground
     (cached per camera model)."""
-    key = camera.ground_homography.tobytes() + bytes(f"{camera.width}x{camera.height}", "ascii")
+    key = _camera_key(camera)
     hit = _PIXELS.get(key)
     if hit is None:
         if len(_PIXELS) >= 8:
             _PIXELS.pop(next(iter(_PIXELS)))
         hit = _PIXELS[key] = _project_grid(camera)
+    return hit
+
+
+_WEIGHTS: dict[tuple[bytes, tuple[int, ...]], tuple[np.ndarray, BilinearWeights]] = {}
+
+
+def _seen_weights(
+    camera: CameraModel, shape: tuple[int, ...]
+) -> tuple[np.ndarray, BilinearWeights]:
+    """Flat indices of the grid cells the camera sees and the bilinear weights that read an
+    (h, w) map of the camera's image at them (a map with one row or column is read edge-padded
+    to two, as `sample_bilinear` does); cached per camera and shape."""
+    key = (_camera_key(camera), tuple(shape))
+    hit = _WEIGHTS.get(key)
+    if hit is None:
+        u, v_px, seen = _grid_pixels(camera)
+        h, w = shape
+        sx, sy = w / camera.width, h / camera.height
+        us, vs = u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
+        if len(_WEIGHTS) >= 8:
+            _WEIGHTS.pop(next(iter(_WEIGHTS)))
+        weights = bilinear_weights((max(h, 2), max(w, 2)), us, vs)
+        for a in weights:
+            a.setflags(write=False)
+        hit = _WEIGHTS[key] = (np.flatnonzero(seen), weights)
     return hit
 
 
@@ -97,16 +132,16 @@ class GroundMemory:
                 setattr(self, name, moved.astype(np.float32, copy=False))
         if self.tau_s > 0:
             self.values *= np.float32(np.exp(-period_s / self.tau_s))
-        u, v_px, seen = _grid_pixels(camera)
         if not np.issubdtype(attention.dtype, np.floating):
             attention = attention.astype(np.float32)
-        h, w_ = attention.shape
-        sx, sy = w_ / camera.width, h / camera.height
-        now = sample_bilinear(
-            attention, u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
-        )
-        self.values[seen] = np.maximum(self.values[seen], now.astype(np.float32))
-        self.seen[seen] = 1.0
+        cells, weights = _seen_weights(camera, attention.shape)
+        if min(attention.shape) < 2:  # as sample_bilinear: replicate a single row or column
+            pad = ((0, attention.shape[0] < 2), (0, attention.shape[1] < 2))
+            attention = np.pad(attention, pad, mode="edge")
+        now = sample_with(attention, weights)
+        values, seen = self.values.reshape(-1), self.seen.reshape(-1)  # views
+        values[cells] = np.maximum(values[cells], now.astype(np.float32))
+        seen[cells] = 1.0
 
     def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Remembered values at robot-frame ground points, and whether each point lies on ground
@@ -115,6 +150,6 @@ class GroundMemory:
         row = (y + Y_HALF) / RES_M
         rows, cols = self.values.shape
         inside = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
-        vals = sample_bilinear(self.values, col, row)
-        known = inside & (sample_bilinear(self.seen, col, row) >= 0.5)
+        vals, seen = sample_bilinear_many((self.values, self.seen), col, row)
+        known = inside & (seen >= 0.5)
         return vals, known

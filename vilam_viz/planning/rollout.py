@@ -10,6 +10,17 @@ def rollout_times(horizon_s: float, steps: int) -> np.ndarray:
     return horizon_s * np.arange(1, steps + 1, dtype=np.float64) / steps
 
 
+def rollout_xy(samples: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, T) x, y of `rollout_parts` alone (same operations, bit for bit)."""
+    v = samples[:, 0:1]
+    w_unique, which = np.unique(samples[:, 1], return_inverse=True)
+    half_u = 0.5 * w_unique[:, None] * times[None, :]  # (W, T)
+    sh_u, ch_u = np.sin(half_u), np.cos(half_u)
+    q_u = np.divide(sh_u, half_u, out=np.ones_like(half_u), where=half_u != 0.0)  # sin(h)/h
+    chord = (v * times[None, :]) * q_u[which]
+    return chord * ch_u[which], chord * sh_u[which]
+
+
 def rollout_parts(
     samples: np.ndarray, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
