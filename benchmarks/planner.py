@@ -11,7 +11,10 @@ scan of a corridor with three pedestrians, ray-cast here. Baselines:
   test (robot_radius 1 m), on its own 15-point obstacle field and on the 720-beam scan, against
   our `dwa_lidar` step on the same points. Timed interleaved (baseline, then ours, per round).
   Issue 15's goals: >= 50× on the 15-point field, >= 100× on the scan, and a step with no
-  obstacle (the fixed cost) <= 0.15 ms.
+  obstacle (the fixed cost) <= 0.15 ms, judged on CPU time. Ours is timed from the same current
+  velocity each step (the planner then reuses its candidate grid and rollouts) and from a new
+  one each step (nothing reused: what a replay with changing odometry pays). The loop
+  comparison above repeats one velocity.
 
     .venv/bin/python benchmarks/planner.py [--repeats 400] [--profile]
 """
@@ -272,17 +275,26 @@ def pythonrobotics_section(rounds: int, inner: int) -> None:
         samples = np.asarray(planner.plan(goal_r, velocity, scan=points).samples)
         steps = planner.config.steps
         base = functools.partial(pythonrobotics_plan, x0, samples, goal_r, points, steps)
-        ours = functools.partial(planner.plan, goal_r, velocity, scan=points)
-        bw, ow, bc, oc = interleaved(base, ours, rounds, inner)
-        # the verdict on CPU time: a long baseline call is preempted more often than a short
-        # one on a loaded machine, which inflates the wall ratio
-        verdict = "met" if bc / oc >= goal_x else "NOT met"
+        # ours from the same velocity each step (the planner reuses its candidate grid and
+        # rollouts, as PythonRobotics cannot), and from a new one each step (1e-4 m/s and
+        # rad/s apart: the same amount of work, nothing reused)
+        reuse = functools.partial(planner.plan, goal_r, velocity, scan=points)
+        fresh = iter([Twist2D(velocity.v + 1e-4 * i, velocity.w - 1e-4 * i) for i in range(10**5)])
+        anew = functools.partial(_new_velocity_step, planner, goal_r, fresh, {}, points)
         print(
-            f"  {label} ({len(points)} points, {len(samples)} samples x {steps} steps): "
-            f"PythonRobotics {bw * 1e3:.1f} ms wall ({bc * 1e3:.1f} ms CPU), ours "
-            f"{ow * 1e3:.3f} ms wall ({oc * 1e3:.3f} ms CPU); {bw / ow:.0f}x wall, "
-            f"{bc / oc:.0f}x CPU [goal >= {goal_x:.0f}x CPU: {verdict}]"
+            f"  {label} ({len(points)} points, {len(samples)} samples x {steps} steps), "
+            f"PythonRobotics vs ours:"
         )
+        for how, ours in (("same velocity", reuse), ("new velocity each step", anew)):
+            bw, ow, bc, oc = interleaved(base, ours, rounds, inner)
+            # the verdict on CPU time: a long baseline call is preempted more often than a
+            # short one on a loaded machine, which inflates the wall ratio
+            verdict = "met" if bc / oc >= goal_x else "NOT met"
+            print(
+                f"    {how}: PythonRobotics {bw * 1e3:.1f} ms wall ({bc * 1e3:.1f} ms CPU), "
+                f"ours {ow * 1e3:.3f} ms wall ({oc * 1e3:.3f} ms CPU); {bw / ow:.0f}x wall, "
+                f"{bc / oc:.0f}x CPU [goal >= {goal_x:.0f}x CPU: {verdict}]"
+            )
     # the fixed cost: a step with nothing to avoid, from the same current velocity each step
     # (the planner reuses its candidate grid and rollouts) and from a new one each step
     empty = np.zeros((0, 2))
@@ -304,10 +316,16 @@ def pythonrobotics_section(rounds: int, inner: int) -> None:
 
 
 def _new_velocity_step(
-    planner: Any, goal: tuple[float, ...], velocities: Any, kw: dict[str, Any]
+    planner: Any,
+    goal: tuple[float, ...],
+    velocities: Any,
+    kw: dict[str, Any],
+    scan: np.ndarray | None = None,
 ) -> object:
     """One step from the next current velocity (a new candidate grid each time)."""
-    return planner.plan(goal, next(velocities), scan=np.zeros((0, 2)), **kw)
+    return planner.plan(
+        goal, next(velocities), scan=np.zeros((0, 2)) if scan is None else scan, **kw
+    )
 
 
 def load_line() -> str:
