@@ -1,10 +1,9 @@
-"""Pinhole camera on the robot: intrinsics, mount pose, projection and the ground-plane homography.
+"""Pinhole camera on the robot: intrinsics, mount pose, projection and the ground-plane homography."""
 
-Shared by recording (CameraInfo), sim (rendering), vlm (frontiers) and planning (projecting
-rollouts), so it lives outside all of them and depends on numpy only. Conventions (REP-103):
-robot frame x forward, y left, z up; camera optical frame z forward, x right, y down. Lens
-distortion is ignored (rectified images are assumed); CameraInfo's `D` is kept but unused.
-"""
+# Shared by recording (CameraInfo), sim (rendering), vlm (frontiers) and planning (projecting
+# rollouts), so it lives outside all of them and depends on numpy only. Conventions (REP-103): robot
+# frame x forward, y left, z up; camera optical frame z forward, x right, y down. Lens distortion is
+# ignored (rectified images are assumed); CameraInfo's `D` is kept but unused.
 
 from __future__ import annotations
 

@@ -1,12 +1,11 @@
-"""Where units of work run: in this process, in a pool of local processes, or on a Ray cluster.
+"""Where units of work run: in this process, in a pool of local processes, or on a Ray cluster."""
 
-The units (one episode, one recording) are plain functions of picklable arguments; this module
-only decides where they run and turns a worker that died into `WorkerDied`, so each caller keeps
-its own resume and kill reports. Ray is an optional extra (`pip install 'vilam-viz[ray]'`):
-`--executor ray` connects to `--ray-address` (or `RAY_ADDRESS`), or starts a local instance
-with `--workers` CPUs. Worker processes are reused between tasks, so a per-process model cache
-(`evaluate.episode.method_stack`, the annotators here) loads each model once per worker.
-"""
+# The units (one episode, one recording) are plain functions of picklable arguments; this module
+# only decides where they run and turns a worker that died into `WorkerDied`, so each caller keeps
+# its own resume and kill reports. Ray is an optional extra (`pip install 'vilam-viz[ray]'`):
+# `--executor ray` connects to `--ray-address` (or `RAY_ADDRESS`), or starts a local instance with
+# `--workers` CPUs. Worker processes are reused between tasks, so a per-process model cache
+# (`evaluate.episode.method_stack`, the annotators here) loads each model once per worker.
 
 from __future__ import annotations
 

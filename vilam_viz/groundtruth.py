@@ -1,8 +1,7 @@
-"""The simulator's ground-truth record, written to recordings on `GROUND_TRUTH_TOPIC` as JSON.
+"""The simulator's ground-truth record, written to recordings on `GROUND_TRUTH_TOPIC` as JSON."""
 
-Neutral ground between sim (writes it), recording (reads it into Frames) and the VLM oracle,
-metrics and viz (consume it). Only synthetic recordings carry it.
-"""
+# Neutral ground between sim (writes it), recording (reads it into Frames) and the VLM oracle,
+# metrics and viz (consume it). Only synthetic recordings carry it.
 
 from __future__ import annotations
 

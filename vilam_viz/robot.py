@@ -1,9 +1,8 @@
-"""The robot's kinematic limits and footprint, shared by the simulator and the planner.
+"""The robot's kinematic limits and footprint, shared by the simulator and the planner."""
 
-Defaults are a Clearpath Husky A200 (husky_control's controller config): |v| <= 1.0 m/s,
-|w| <= 2.0 rad/s, linear acceleration 3.0 m/s^2, angular acceleration 6.0 rad/s^2, footprint
-0.99 x 0.67 m.
-"""
+# Defaults are a Clearpath Husky A200 (husky_control's controller config): |v| <= 1.0 m/s, |w| <=
+# 2.0 rad/s, linear acceleration 3.0 m/s^2, angular acceleration 6.0 rad/s^2, footprint 0.99 x 0.67
+# m.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""The `vilam-viz` typer application, its shared options, and the error boundary.
+"""The `vilam-viz` typer application, its shared options, and the error boundary."""
 
-Subcommands live one per module in this package and register on `app`; heavy imports
-(torch, peft, rerun) happen inside the command functions so `--help` stays fast.
-"""
+# Subcommands live one per module in this package and register on `app`; heavy imports (torch, peft,
+# rerun) happen inside the command functions so `--help` stays fast.
 
 from __future__ import annotations
 

@@ -1,11 +1,10 @@
-"""Evaluate stage: the paper's table in closed loop on the simulator.
+"""Evaluate stage: the paper's table in closed loop on the simulator."""
 
-A new stage folder rather than more of `replay/`: evaluation composes the simulator, the replay's
-per-method stacks (`replay.methods`, so a method means the same in both), the metrics, the
-figures and the Rerun viewer files, and it schedules its unit of work, one episode = (resolved
-config, scenario, trial, method, seed), over a process pool with resume. `replay/` must not import
-viz; this stage writes `.rrd` files (only `evaluate.rrd` imports Rerun).
-"""
+# A new stage folder rather than more of `replay/`: evaluation composes the simulator, the replay's
+# per-method stacks (`replay.methods`, so a method means the same in both), the metrics, the figures
+# and the Rerun viewer files, and it schedules its unit of work, one episode = (resolved config,
+# scenario, trial, method, seed), over a process pool with resume. `replay/` must not import viz;
+# this stage writes `.rrd` files (only `evaluate.rrd` imports Rerun).
 
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import EpisodeSpec, run_episode

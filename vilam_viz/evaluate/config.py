@@ -1,10 +1,12 @@
-"""Configuration of a closed-loop evaluation: which scenarios, trials and methods, how each
-episode runs (control rate, time limit, the online-VLM stand-in's query rate and latency), how
-it is judged, and what its `.rrd` holds.
+"""Configuration of a closed-loop evaluation: scenarios, trials, methods, how each episode runs and
+is judged, and what its `.rrd` holds."""
 
-It composes the replay's stage configs (`models`, `vlm`, `methods`) so a method is built exactly
-as in `vilam-viz replay`. Preset: `configs/evaluate.yaml`.
-"""
+# Configuration of a closed-loop evaluation: which scenarios, trials and methods, how each episode
+# runs (control rate, time limit, the online-VLM stand-in's query rate and latency), how it is
+# judged, and what its `.rrd` holds.
+#
+# It composes the replay's stage configs (`models`, `vlm`, `methods`) so a method is built exactly
+# as in `vilam-viz replay`. Preset: `configs/evaluate.yaml`.
 
 from __future__ import annotations
 

@@ -1,11 +1,13 @@
-"""The evaluation's outputs, rebuilt from the per-episode records each time: `episodes.jsonl`,
-`table.{md,csv,tex}` (the paper's layout: scenario rows × method, best bold), `details.{md,csv,
-tex}` (collisions by kind, path length, proxemics, jerk), `summary.json`, a trajectory figure
-per scenario (all methods and the expert "human" path) and one `.rbl` layout per trial.
+"""The evaluation's outputs (table, details, summary, figures), rebuilt from the per-episode records
+each time."""
 
-Every number comes from `metrics.aggregate_episodes` over the records, so the table recomputes
-from `episodes.jsonl` alone (the tests do exactly that).
-"""
+# The evaluation's outputs, rebuilt from the per-episode records each time: `episodes.jsonl`,
+# `table.{md,csv,tex}` (the paper's layout: scenario rows × method, best bold), `details.{md,csv,
+# tex}` (collisions by kind, path length, proxemics, jerk), `summary.json`, a trajectory figure per
+# scenario (all methods and the expert "human" path) and one `.rbl` layout per trial.
+#
+# Every number comes from `metrics.aggregate_episodes` over the records, so the table recomputes
+# from `episodes.jsonl` alone (the tests do exactly that).
 
 from __future__ import annotations
 

@@ -1,15 +1,14 @@
-"""Running the grid: which episodes are missing, a process pool over them, resume, kill reports.
+"""Running the grid: which episodes are missing, a process pool over them, resume, kill reports."""
 
-Each episode writes its own record (`episodes/<id>.json`, atomically), so resuming is reading the
-folder: records made under the same episode config are kept, everything else runs. A process
-killed mid-episode leaves its `<id>.started` marker and no record; the scheduler reports that
-episode as killed (a record with status 'killed', retried by the next run). A pool whose worker
-dies is rebuilt for the remaining episodes. `concurrent.futures` does the pooling; on Ray
-(`executor.kind == "ray"`) the same unit runs in a scratch folder on the worker's node and its
-files come back to be written here, so the cluster needs no shared file system. Pool workers die
-with the command (parent-death signal and a watchdog); one run at a time holds `out/.lock`, and
-temporary files a killed run left behind are removed when the next run starts.
-"""
+# Each episode writes its own record (`episodes/<id>.json`, atomically), so resuming is reading the
+# folder: records made under the same episode config are kept, everything else runs. A process
+# killed mid-episode leaves its `<id>.started` marker and no record; the scheduler reports that
+# episode as killed (a record with status 'killed', retried by the next run). A pool whose worker
+# dies is rebuilt for the remaining episodes. `concurrent.futures` does the pooling; on Ray
+# (`executor.kind == "ray"`) the same unit runs in a scratch folder on the worker's node and its
+# files come back to be written here, so the cluster needs no shared file system. Pool workers die
+# with the command (parent-death signal and a watchdog); one run at a time holds `out/.lock`, and
+# temporary files a killed run left behind are removed when the next run starts.
 
 from __future__ import annotations
 

@@ -1,9 +1,11 @@
-"""Matplotlib figures from plain arrays: the attention comparison grid (as in the paper's
-attention figure), top-down trajectories of each method against the human, v/ω over time.
+"""Matplotlib figures from plain arrays: the attention comparison grid, top-down trajectories
+against the human, v/ω over time."""
 
-Uses `matplotlib.figure.Figure` with the Agg canvas directly (no pyplot, no global backend
-switch), so it runs headless and does not disturb an interactive session.
-"""
+# Matplotlib figures from plain arrays: the attention comparison grid (as in the paper's attention
+# figure), top-down trajectories of each method against the human, v/ω over time.
+#
+# Uses `matplotlib.figure.Figure` with the Agg canvas directly (no pyplot, no global backend
+# switch), so it runs headless and does not disturb an interactive session.
 
 from __future__ import annotations
 

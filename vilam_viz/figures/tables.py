@@ -1,9 +1,11 @@
-"""The metrics table in the paper's layout (group rows × methods, best value bold) as Markdown,
-CSV and LaTeX, from plain row dicts (e.g. `metrics.aggregate_episodes` per scenario and method).
+"""The metrics table in the paper's layout (group rows × methods, best value bold) as Markdown, CSV
+and LaTeX."""
 
-"Best" is judged on the values as printed (rounded to the column's format), so two entries
-that read the same are both bold; missing values (None/NaN) print as a dash and are never best.
-"""
+# The metrics table in the paper's layout (group rows × methods, best value bold) as Markdown, CSV
+# and LaTeX, from plain row dicts (e.g. `metrics.aggregate_episodes` per scenario and method).
+#
+# "Best" is judged on the values as printed (rounded to the column's format), so two entries that
+# read the same are both bold; missing values (None/NaN) print as a dash and are never best.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""Agreement between attention maps: cosine similarity, SSIM and the signed difference map.
+"""Agreement between attention maps: cosine similarity, SSIM and the signed difference map."""
 
-Maps are float h×w in [0, 1]; two maps of different resolutions are compared after bilinear
-resizing to the larger one (or to an explicit `shape`).
-"""
+# Maps are float h×w in [0, 1]; two maps of different resolutions are compared after bilinear
+# resizing to the larger one (or to an explicit `shape`).
 
 from __future__ import annotations
 

@@ -1,13 +1,15 @@
-"""Closed-loop episode metrics (success, time to goal, Fréchet to the expert, proxemics, jerk)
-and their average over trials the way the paper's table averages them.
+"""Closed-loop episode metrics (success, time to goal, Fréchet to the expert, proxemics, jerk) and
+their average over trials."""
 
-The paper defines time to goal over successful trials (Sec. "Evaluation Metrics") but its table
-caption says every metric is averaged over successful and unsuccessful trials alike. We follow
-the caption by default: a failed trial contributes the time until it ended (collision, freezing or
-time limit), which is why a method that crashes early can show a short time to goal, as DWA does
-in the paper's scenarios 2-4. `failed_time` switches to a time-limit penalty or to successful
-trials only, and the aggregate always also reports the successful-trials-only mean.
-"""
+# Closed-loop episode metrics (success, time to goal, Fréchet to the expert, proxemics, jerk) and
+# their average over trials the way the paper's table averages them.
+#
+# The paper defines time to goal over successful trials (Sec. "Evaluation Metrics") but its table
+# caption says every metric is averaged over successful and unsuccessful trials alike. We follow the
+# caption by default: a failed trial contributes the time until it ended (collision, freezing or
+# time limit), which is why a method that crashes early can show a short time to goal, as DWA does
+# in the paper's scenarios 2-4. `failed_time` switches to a time-limit penalty or to successful
+# trials only, and the aggregate always also reports the successful-trials-only mean.
 
 from __future__ import annotations
 

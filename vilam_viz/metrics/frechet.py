@@ -1,29 +1,28 @@
-"""Exact discrete Fréchet distance (Eiter & Mannila 1994), vectorised along anti-diagonals.
+"""Exact discrete Fréchet distance (Eiter & Mannila 1994), vectorised along anti-diagonals."""
 
-`similaritymeasures.frechet_dist` runs the same dynamic programme as an O(n·m) pure-Python double
-loop (1.4-3 s for two 1,000-point curves on this machine class). Every cell of an anti-diagonal
-i + j = k depends only on the two previous anti-diagonals, so one diagonal is three numpy calls,
-and the Python loop runs once per diagonal, not once per cell. What keeps those calls few and cheap:
-
-- meet in the middle: the DP runs forward from (0, 0) and, on the reversed curves, backward from
-  (n-1, m-1), each over half of the n + m - 1 diagonals, both in the same numpy calls; the answer
-  is the best crossing of the middle (every monotone path crosses it at one of a few cell pairs);
-- all problems (forward, backward, every curve of a batch) share one 1-D row per diagonal,
-  separated by a row of infinite distance, so the batch costs no extra calls;
-- the DP runs on squared distances and takes one square root at the end. Only max and min touch
-  the values and `sqrt` is monotone, so the result is bit-identical to the DP on distances, and to
-  `similaritymeasures` (whose `cdist` squares and sums coordinate differences in the same order);
-- cell (i, j) lives at flat position c + i - j, split by parity into two arrays: a diagonal fills
-  one contiguous slice, its neighbours (i-1, j) and (i, j-1) lie in the other array, (i-1, j-1) is
-  the old value in the slot being written, and slots never written hold +inf ("outside");
-- distances are computed for blocks of diagonals at once (sliding windows over the reversed,
-  inf-padded reference), few numpy calls on a block that stays in cache.
-
-Plain numpy was chosen over a compiled kernel (numba, Cython): it is well above the 100× goal at
-1,000-2,000 points (benchmarks/frechet.py), needs no compiler or LLVM wheel at install and no JIT
-warm-up on a CLI's first call. A batch axis scores many curves against one reference in one call
-(every candidate rollout against the human's path).
-"""
+# `similaritymeasures.frechet_dist` runs the same dynamic programme as an O(n·m) pure-Python double
+# loop (1.4-3 s for two 1,000-point curves on this machine class). Every cell of an anti-diagonal i
+# + j = k depends only on the two previous anti-diagonals, so one diagonal is three numpy calls, and
+# the Python loop runs once per diagonal, not once per cell. What keeps those calls few and cheap:
+#
+# - meet in the middle: the DP runs forward from (0, 0) and, on the reversed curves, backward from
+#   (n-1, m-1), each over half of the n + m - 1 diagonals, both in the same numpy calls; the answer
+#   is the best crossing of the middle (every monotone path crosses it at one of a few cell pairs);
+# - all problems (forward, backward, every curve of a batch) share one 1-D row per diagonal,
+#   separated by a row of infinite distance, so the batch costs no extra calls;
+# - the DP runs on squared distances and takes one square root at the end. Only max and min touch
+#   the values and `sqrt` is monotone, so the result is bit-identical to the DP on distances, and to
+#   `similaritymeasures` (whose `cdist` squares and sums coordinate differences in the same order);
+# - cell (i, j) lives at flat position c + i - j, split by parity into two arrays: a diagonal fills
+#   one contiguous slice, its neighbours (i-1, j) and (i, j-1) lie in the other array, (i-1, j-1) is
+#   the old value in the slot being written, and slots never written hold +inf ("outside");
+# - distances are computed for blocks of diagonals at once (sliding windows over the reversed,
+#   inf-padded reference), few numpy calls on a block that stays in cache.
+#
+# Plain numpy was chosen over a compiled kernel (numba, Cython): it is well above the 100× goal at
+# 1,000-2,000 points (benchmarks/frechet.py), needs no compiler or LLVM wheel at install and no JIT
+# warm-up on a CLI's first call. A batch axis scores many curves against one reference in one call
+# (every candidate rollout against the human's path).
 
 from __future__ import annotations
 

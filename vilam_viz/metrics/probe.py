@@ -1,11 +1,13 @@
-"""The attention probe: does a map mark people and hazards at all? From ground truth, the mean map
-value on the pixels of people, on the pixels of curbs/obstacles, and elsewhere.
+"""The attention probe: does a map mark people and hazards at all (its mean value on people, on
+curbs/obstacles, elsewhere)?"""
 
-`scene_labels` paints the simulator's ground truth into the image (people as upright boxes facing
-the camera, every static obstacle within `max_range_m` as its extruded footprint; nearer objects
-over farther ones); `attention_probe` resizes a map bilinearly to the label image (as the planner
-reads it) and averages it per class. A class without pixels in a frame gives NaN.
-"""
+# The attention probe: does a map mark people and hazards at all? From ground truth, the mean map
+# value on the pixels of people, on the pixels of curbs/obstacles, and elsewhere.
+#
+# `scene_labels` paints the simulator's ground truth into the image (people as upright boxes facing
+# the camera, every static obstacle within `max_range_m` as its extruded footprint; nearer objects
+# over farther ones); `attention_probe` resizes a map bilinearly to the label image (as the planner
+# reads it) and averages it per class. A class without pixels in a frame gives NaN.
 
 from __future__ import annotations
 

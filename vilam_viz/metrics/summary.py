@@ -1,9 +1,8 @@
-"""Per-frame metric tables and their JSON-ready summaries (mean, median, worst frames, bookmarks).
+"""Per-frame metric tables and their JSON-ready summaries (mean, median, worst frames, bookmarks)."""
 
-A replay adds one row per frame (`FrameTable.add`); `summarize()` gives for each column the mean,
-median, extremes and the k worst frames with frame index and time, so `metrics.json` can list
-where to jump in the viewer. Missing values (None/NaN) are skipped and counted.
-"""
+# A replay adds one row per frame (`FrameTable.add`); `summarize()` gives for each column the mean,
+# median, extremes and the k worst frames with frame index and time, so `metrics.json` can list
+# where to jump in the viewer. Missing values (None/NaN) are skipped and counted.
 
 from __future__ import annotations
 

@@ -1,9 +1,8 @@
-"""Open-loop trajectory metrics: command errors against the human and rollout-vs-human Fréchet.
+"""Open-loop trajectory metrics: command errors against the human and rollout-vs-human Fréchet."""
 
-The human's "future path" at time t is where the recorded robot actually went over the planner's
-horizon, expressed in the robot frame at t (x forward, y left), sampled at the same times as the
-planner's rollout so both curves cover the same stretch of time.
-"""
+# The human's "future path" at time t is where the recorded robot actually went over the planner's
+# horizon, expressed in the robot frame at t (x forward, y left), sampled at the same times as the
+# planner's rollout so both curves cover the same stretch of time.
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""Attention maps from a ResNet's last stage: VANP's channel mean, normalisation, upsampling, hooks.
+"""Attention maps from a ResNet's last stage: VANP's channel mean, normalisation, upsampling, hooks."""
 
-VANP (train_pretext.py) hooks `layer4[-1].relu`, upsamples the 2048-channel activation
-bicubically and takes the channel mean; it never normalises (matplotlib min-max scales the
-overlay). Here the mean is taken first (the mean commutes with the linear upsampling) and each
-map is min-max normalised to [0, 1], which is exactly what VANP's figures display.
-"""
+# VANP (train_pretext.py) hooks `layer4[-1].relu`, upsamples the 2048-channel activation bicubically
+# and takes the channel mean; it never normalises (matplotlib min-max scales the overlay). Here the
+# mean is taken first (the mean commutes with the linear upsampling) and each map is min-max
+# normalised to [0, 1], which is exactly what VANP's figures display.
 
 from __future__ import annotations
 

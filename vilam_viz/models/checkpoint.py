@@ -1,12 +1,12 @@
-"""Checkpoint I/O: VANP's own `.pth` dicts (read safely) and the project's safetensors + config.yaml.
+"""Checkpoint I/O: VANP's own `.pth` dicts (read safely) and the project's safetensors +
+config.yaml."""
 
-VANP saves `torch.save(dict)` with `visual_encoder`, `transformer_encoder`, `img_compressor`,
-`action_encoder`, `action_compressor` state dicts plus bookkeeping (losses as numpy floats,
-optimizer state, the downstream `e2e_model`). It does not save the history encoder's CLS
-token, register tokens or positional encoding; the loader reports what it had to initialise.
-Foreign files are read with `torch.load(weights_only=True)` and a small numpy allow-list,
-never by unpickling arbitrary objects.
-"""
+# VANP saves `torch.save(dict)` with `visual_encoder`, `transformer_encoder`, `img_compressor`,
+# `action_encoder`, `action_compressor` state dicts plus bookkeeping (losses as numpy floats,
+# optimizer state, the downstream `e2e_model`). It does not save the history encoder's CLS token,
+# register tokens or positional encoding; the loader reports what it had to initialise. Foreign
+# files are read with `torch.load(weights_only=True)` and a small numpy allow-list, never by
+# unpickling arbitrary objects.
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""Configuration of the VANP teacher, its LoRA student and VANP's pretext training (one preset).
+"""Configuration of the VANP teacher, its LoRA student and VANP's pretext training (one preset)."""
 
-Defaults are VANP's published sizes (Nazeri et al., IROS 2024; github.com/mhnazeri/VANP,
-`conf/config_pretext.yaml` and `model/pretext_model.py`). A preset YAML
-(`configs/models/*.yaml`) holds three sections: `model`, `student` and `pretrain`; like
-LeRobot's policy configs, the training hyper-parameters travel with the model they train.
-"""
+# Defaults are VANP's published sizes (Nazeri et al., IROS 2024; github.com/mhnazeri/VANP,
+# `conf/config_pretext.yaml` and `model/pretext_model.py`). A preset YAML (`configs/models/*.yaml`)
+# holds three sections: `model`, `student` and `pretrain`; like LeRobot's policy configs, the
+# training hyper-parameters travel with the model they train.
 
 from __future__ import annotations
 

@@ -1,15 +1,14 @@
-"""VANP (Nazeri et al., IROS 2024): ResNet frame encoder + visual-history Transformer, and its maps.
+"""VANP (Nazeri et al., IROS 2024): ResNet frame encoder + visual-history Transformer, and its maps."""
 
-Follows github.com/mhnazeri/VANP `model/pretext_model.py` and `model/autoencoder.py`. Submodule
-names equal the keys of VANP's checkpoints (`visual_encoder`, `img_compressor`,
-`transformer_encoder`, `action_encoder`, `action_compressor`) so its `.pth` state dicts load
-unchanged. Additions: `map_head` (history-conditioned channel weights, zero-initialised so the
-history map starts equal to VANP's map), `motion_head` (the student's spatial history path,
-only for `attention: motion`) and normalisation buffers.
-
-Inputs are RGB float images in [0, 1], (B, 3, H, W) at `config.image_size`; the model applies
-the ImageNet normalisation VANP's dataloader applies.
-"""
+# Follows github.com/mhnazeri/VANP `model/pretext_model.py` and `model/autoencoder.py`. Submodule
+# names equal the keys of VANP's checkpoints (`visual_encoder`, `img_compressor`,
+# `transformer_encoder`, `action_encoder`, `action_compressor`) so its `.pth` state dicts load
+# unchanged. Additions: `map_head` (history-conditioned channel weights, zero-initialised so the
+# history map starts equal to VANP's map), `motion_head` (the student's spatial history path, only
+# for `attention: motion`) and normalisation buffers.
+#
+# Inputs are RGB float images in [0, 1], (B, 3, H, W) at `config.image_size`; the model applies the
+# ImageNet normalisation VANP's dataloader applies.
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
-"""ViLAM's student: a frozen copy of the VANP teacher with LoRA adapters (via peft).
+"""ViLAM's student: a frozen copy of the VANP teacher with LoRA adapters (via peft)."""
 
-peft (0.22) wraps plain `nn.Conv2d`, `nn.Linear` and `nn.MultiheadAttention` cleanly, merges
-and unmerges, and starts with B = 0, so the student's maps equal the teacher's until trained.
-Its one trap, torch's fused Transformer fast path bypassing adapters in eval mode, is avoided
-by `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s).
-
-Adapters are saved apart from the base (`adapters.safetensors` + `adapter_config.yaml`,
-bound to the base by a fingerprint) or merged into a plain VanpModel checkpoint.
-"""
+# peft (0.22) wraps plain `nn.Conv2d`, `nn.Linear` and `nn.MultiheadAttention` cleanly, merges and
+# unmerges, and starts with B = 0, so the student's maps equal the teacher's until trained. Its one
+# trap, torch's fused Transformer fast path bypassing adapters in eval mode, is avoided by
+# `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s).
+#
+# Adapters are saved apart from the base (`adapters.safetensors` + `adapter_config.yaml`, bound to
+# the base by a fingerprint) or merged into a plain VanpModel checkpoint.
 
 from __future__ import annotations
 

@@ -1,9 +1,8 @@
-"""Camera images -> network input: resize to the model's H×W and scale to [0, 1].
+"""Camera images -> network input: resize to the model's H×W and scale to [0, 1]."""
 
-VANP's parser centre-crops to 4:3 and resizes to 320×240 before its dataloader resizes to
-98×126; here the whole frame is resized directly (identical for 4:3 cameras such as the
-RealSense at 640×480), so map pixels line up with the full camera image.
-"""
+# VANP's parser centre-crops to 4:3 and resizes to 320×240 before its dataloader resizes to 98×126;
+# here the whole frame is resized directly (identical for 4:3 cameras such as the RealSense at
+# 640×480), so map pixels line up with the full camera image.
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""ResNet in plain torch with torchvision's exact module and parameter names (He et al., 2016).
+"""ResNet in plain torch with torchvision's exact module and parameter names (He et al., 2016)."""
 
-Written here because torchvision cannot be imported on the target machines; the names match
-`torchvision.models.resnet` (v1.5: stride on the 3×3 convolution) so a torchvision `resnet50`
-state dict, or VANP's `visual_encoder`, loads with `strict=True`. `width` scales every stage
-(64 = torchvision); `num_classes=None` drops `fc` as VANP does (`fc = Identity`).
-"""
+# Written here because torchvision cannot be imported on the target machines; the names match
+# `torchvision.models.resnet` (v1.5: stride on the 3×3 convolution) so a torchvision `resnet50`
+# state dict, or VANP's `visual_encoder`, loads with `strict=True`. `width` scales every stage (64 =
+# torchvision); `num_classes=None` drops `fc` as VANP does (`fc = Identity`).
 
 from __future__ import annotations
 

@@ -1,14 +1,13 @@
-"""Runtimes for the per-frame backbone pass: torch, torch.compile, ONNX Runtime or OpenVINO.
+"""Runtimes for the per-frame backbone pass: torch, torch.compile, ONNX Runtime or OpenVINO."""
 
-Streaming spends almost all of a frame in the ResNet convolutions (the history Transformer and
-the maps are small). `BackbonePass` is that work for one or more models as one module (the
-shared leading units once, then each model's own units), whatever stages the models adapt;
-`compile_backbone` hands it to a runtime and returns a function from a float32 (B, 3, H, W)
-batch in [0, 1] to each model's layer4 output. ONNX Runtime and OpenVINO are optional extras
-(`pip install 'vilam-viz[onnx]'`, `'vilam-viz[openvino]'`); `auto` takes the fastest one that
-is installed, in the order measured by benchmarks/models.py (docs/models.md says why), and
-falls back to torch when neither is.
-"""
+# Streaming spends almost all of a frame in the ResNet convolutions (the history Transformer and the
+# maps are small). `BackbonePass` is that work for one or more models as one module (the shared
+# leading units once, then each model's own units), whatever stages the models adapt;
+# `compile_backbone` hands it to a runtime and returns a function from a float32 (B, 3, H, W) batch
+# in [0, 1] to each model's layer4 output. ONNX Runtime and OpenVINO are optional extras (`pip
+# install 'vilam-viz[onnx]'`, `'vilam-viz[openvino]'`); `auto` takes the fastest one that is
+# installed, in the order measured by benchmarks/models.py (docs/models.md says why), and falls back
+# to torch when neither is.
 
 from __future__ import annotations
 

@@ -1,11 +1,10 @@
-"""Streaming inference: maps for each new camera frame, one backbone pass per frame and model.
+"""Streaming inference: maps for each new camera frame, one backbone pass per frame and model."""
 
-A per-recording cache keeps each frame's embedding, so the history Transformer's n inputs
-(sampled at `history_rate_hz` from a camera stream of any rate) cost nothing to rebuild.
-Several models (teacher and merged student) can share one stream: the leading ResNet units
-(the stem, then each residual block) whose weights are identical in all of them run once (the
-student adapts only layer4 by default, so stem to layer3 are shared).
-"""
+# A per-recording cache keeps each frame's embedding, so the history Transformer's n inputs (sampled
+# at `history_rate_hz` from a camera stream of any rate) cost nothing to rebuild. Several models
+# (teacher and merged student) can share one stream: the leading ResNet units (the stem, then each
+# residual block) whose weights are identical in all of them run once (the student adapts only
+# layer4 by default, so stem to layer3 are shared).
 
 from __future__ import annotations
 

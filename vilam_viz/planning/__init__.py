@@ -1,9 +1,8 @@
-"""Planning stage: the socially aware DWA (numpy only; no rerun, no torch).
+"""Planning stage: the socially aware DWA (numpy only; no rerun, no torch)."""
 
-`make_planner("social").plan(goal, velocity, attention=A, camera=cam, scan=scan)` returns a
-`PlanResult` holding every candidate, its rollout, pixels and costs, and the chosen command.
-`dwa.py` is the pure planner (no I/O); presets are read by `config.load_planner_config`.
-"""
+# `make_planner("social").plan(goal, velocity, attention=A, camera=cam, scan=scan)` returns a
+# `PlanResult` holding every candidate, its rollout, pixels and costs, and the chosen command.
+# `dwa.py` is the pure planner (no I/O); presets are read by `config.load_planner_config`.
 
 from __future__ import annotations
 

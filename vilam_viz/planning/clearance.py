@@ -1,14 +1,16 @@
-"""Clearance from the robot's footprint: the distance from its rectangle to the nearest LiDAR
-return at every rollout pose, and the nav2-like comfort cost of it.
+"""Clearance from the robot's footprint to the nearest LiDAR return at every rollout pose, and the
+nav2-like comfort cost of it."""
 
-nav2's inflation layer prices a costmap cell by its distance to the nearest obstacle: lethal
-where the footprint would touch it, then exp(−k·d) out to the inflation radius; its footprint
-critic takes the worst cell along the footprint's outline. Here the same is done on the scan's
-distance grid (the one the collision test builds): the distance at points spaced one grid cell
-apart along the body's outline, minimum over the outline. Poses that the grid already places
-farther than the inflation radius (plus the half-diagonal) from every return are not looked at,
-and poses from a candidate's first LiDAR hit on count as contact (0).
-"""
+# Clearance from the robot's footprint: the distance from its rectangle to the nearest LiDAR return
+# at every rollout pose, and the nav2-like comfort cost of it.
+#
+# nav2's inflation layer prices a costmap cell by its distance to the nearest obstacle: lethal where
+# the footprint would touch it, then exp(−k·d) out to the inflation radius; its footprint critic
+# takes the worst cell along the footprint's outline. Here the same is done on the scan's distance
+# grid (the one the collision test builds): the distance at points spaced one grid cell apart along
+# the body's outline, minimum over the outline. Poses that the grid already places farther than the
+# inflation radius (plus the half-diagonal) from every return are not looked at, and poses from a
+# candidate's first LiDAR hit on count as contact (0).
 
 from __future__ import annotations
 

@@ -1,14 +1,13 @@
-"""LiDAR admissibility: which rollout poses put a scan point inside the (inflated) footprint.
+"""LiDAR admissibility: which rollout poses put a scan point inside the (inflated) footprint."""
 
-The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
-pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
-distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
-job) decides almost every pose from one look-up with rigorous error bounds: the pose centre
-(open space, deep contact). Only the thin band in between, and only before a candidate's first
-certain hit, gets the exact test, so the answer is exactly the rectangle test's at any grid
-resolution while the cost stays near the grid's. (The footprint's covering discs set how far
-the grid reaches, `Footprint.extent`.)
-"""
+# The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
+# pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
+# distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
+# job) decides almost every pose from one look-up with rigorous error bounds: the pose centre (open
+# space, deep contact). Only the thin band in between, and only before a candidate's first certain
+# hit, gets the exact test, so the answer is exactly the rectangle test's at any grid resolution
+# while the cost stays near the grid's. (The footprint's covering discs set how far the grid
+# reaches, `Footprint.extent`.)
 
 from __future__ import annotations
 

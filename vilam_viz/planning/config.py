@@ -1,9 +1,8 @@
-"""Planner configuration: dynamic window, rollout, admissibility, cost terms and their β weights.
+"""Planner configuration: dynamic window, rollout, admissibility, cost terms and their β weights."""
 
-Presets live in `configs/planner/*.yaml` (`dwa_lidar`, `social`, `social_paper`) and are read
-here (`planner_presets`, `load_planner_config`), so the planner itself (`dwa.py`) does no I/O.
-Every field is a choice the paper leaves open; the docs' planner page gives the reason for each.
-"""
+# Presets live in `configs/planner/*.yaml` (`dwa_lidar`, `social`, `social_paper`) and are read here
+# (`planner_presets`, `load_planner_config`), so the planner itself (`dwa.py`) does no I/O. Every
+# field is a choice the paper leaves open; the docs' planner page gives the reason for each.
 
 from __future__ import annotations
 

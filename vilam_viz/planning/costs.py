@@ -1,8 +1,7 @@
-"""Per-candidate cost terms: goal progress, the ViLAM social cost, and DWA's clearance and speed.
+"""Per-candidate cost terms: goal progress, the ViLAM social cost, and DWA's clearance and speed."""
 
-Every term is an (N,) array, normalised to roughly [0, 1] with lower meaning better, so that the
-β weights of J = Σ β·cost compare like with like.
-"""
+# Every term is an (N,) array, normalised to roughly [0, 1] with lower meaning better, so that the β
+# weights of J = Σ β·cost compare like with like.
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""The socially aware Dynamic Window Approach: every candidate as arrays, every term kept.
+"""The socially aware Dynamic Window Approach: every candidate as arrays, every term kept."""
 
-Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = β·costs over V_r, where V_r is
-the dynamic window minus candidates whose footprint meets a LiDAR point, or that could not stop
-before doing so, and soc(v, ω) is the maximum of the attention map along the rollout projected
-into the image through the ground homography. Returns a `PlanResult`; logs nothing.
-"""
+# Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = β·costs over V_r, where V_r is
+# the dynamic window minus candidates whose footprint meets a LiDAR point, or that could not stop
+# before doing so, and soc(v, ω) is the maximum of the attention map along the rollout projected
+# into the image through the ground homography. Returns a `PlanResult`; logs nothing.
 
 from __future__ import annotations
 

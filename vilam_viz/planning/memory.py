@@ -1,14 +1,16 @@
-"""A short ground memory of the attention map, so that a hazard seen once is not forgotten when
-it leaves the camera's view or the robot-relative frontiers.
+"""A short ground memory of the attention map, so that a hazard seen once is not forgotten when it
+leaves the camera's view."""
 
-A per-frame map only marks what the camera sees now: the ground closer than about 1.4 m is below
-the image, and frontier regions start 1.5 m ahead and move with the robot, so a curb that was hot
-from 5 m away turns cold at 1.2 m and the planner drives into it. The memory keeps the map on a
-robot-centred ground grid: each plan it is moved by the odometry twist over one control period,
-faded by exp(−period/τ), and fused by maximum with the map's values on the ground cells the
-camera sees now. The soc look-up then reads the grid along the candidate's path. With no memory
-(`social.memory_s` = None, the paper) the planner reads the image alone.
-"""
+# A short ground memory of the attention map, so that a hazard seen once is not forgotten when it
+# leaves the camera's view or the robot-relative frontiers.
+#
+# A per-frame map only marks what the camera sees now: the ground closer than about 1.4 m is below
+# the image, and frontier regions start 1.5 m ahead and move with the robot, so a curb that was hot
+# from 5 m away turns cold at 1.2 m and the planner drives into it. The memory keeps the map on a
+# robot-centred ground grid: each plan it is moved by the odometry twist over one control period,
+# faded by exp(−period/τ), and fused by maximum with the map's values on the ground cells the camera
+# sees now. The soc look-up then reads the grid along the candidate's path. With no memory
+# (`social.memory_s` = None, the paper) the planner reads the image alone.
 
 from __future__ import annotations
 

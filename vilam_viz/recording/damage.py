@@ -1,9 +1,9 @@
-"""Turn the many exceptions rosbags, mcap and sqlite raise on bad files into one-line RecordingErrors.
+"""Turn the many exceptions rosbags, mcap and sqlite raise on bad files into one-line
+RecordingErrors."""
 
-The libraries leak unwrapped KeyError, UnicodeDecodeError, OverflowError, struct.error and sqlite
-errors on damaged input (see the verified notes, bags.md §3), so the reader catches this tuple at
-every boundary and classifies the message into what a user can act on.
-"""
+# The libraries leak unwrapped KeyError, UnicodeDecodeError, OverflowError, struct.error and sqlite
+# errors on damaged input (see the verified notes, bags.md §3), so the reader catches this tuple at
+# every boundary and classifies the message into what a user can act on.
 
 from __future__ import annotations
 

@@ -1,9 +1,10 @@
-"""Image payloads of real bags to RGB uint8: CompressedImage (JPEG, PNG, QOI, WebP, compressedDepth
-PNG) and raw sensor_msgs/Image (rgb/bgr/rgba/bgra 8 and 16 bit, mono8/16, 16UC1, 32FC1, Bayer,
-YUV 4:2:2). 16-bit and float images are scaled to 0–255 for display (robust min–max, zeros being
-"no data" in depth images). Every failure is an ImageDecodeError (a RecordingError) that names
-where the image came from (file, topic, time) and what is wrong, in one line.
-"""
+"""Image payloads of real bags (CompressedImage and raw sensor_msgs/Image encodings) to RGB uint8."""
+
+# Image payloads of real bags to RGB uint8: CompressedImage (JPEG, PNG, QOI, WebP, compressedDepth
+# PNG) and raw sensor_msgs/Image (rgb/bgr/rgba/bgra 8 and 16 bit, mono8/16, 16UC1, 32FC1, Bayer, YUV
+# 4:2:2). 16-bit and float images are scaled to 0–255 for display (robust min–max, zeros being "no
+# data" in depth images). Every failure is an ImageDecodeError (a RecordingError) that names where
+# the image came from (file, topic, time) and what is wrong, in one line.
 
 from __future__ import annotations
 

@@ -1,7 +1,10 @@
-"""The inputs statement: for each role a recording can fill, whether it was found (which topic),
-derived (from what), assumed or absent, and what cannot be computed without it. `inspect`
-prints it; replay adds what it derives itself (the goal) and writes it to the console,
-metrics.json, config.yaml and the .rrd summary."""
+"""The inputs statement: for each role a recording can fill, whether it was found, derived, assumed
+or absent, and what it costs."""
+
+# The inputs statement: for each role a recording can fill, whether it was found (which topic),
+# derived (from what), assumed or absent, and what cannot be computed without it. `inspect` prints
+# it; replay adds what it derives itself (the goal) and writes it to the console, metrics.json,
+# config.yaml and the .rrd summary.
 
 from __future__ import annotations
 

@@ -1,11 +1,13 @@
-"""One recording config for every command that reads bags: the same `recording:` section, the
-same `--config configs/recording/X.yaml` and `--set recording.KEY=VALUE` spelling everywhere.
+"""One recording config for every command that reads bags: the same `recording:` section and
+`--config`/`--set` spelling."""
 
-A recording YAML is either nested (`recording: {topics: …}`, as in configs/recording/) or flat
-(its keys are RecordingConfig's); both are read as the `recording` section. `--set recording=FILE`
-layers such a file over the command's own config, so a model preset and a recording config can
-be given together. A `--set topics.image=…` (the section name forgotten) is refused with a hint.
-"""
+# One recording config for every command that reads bags: the same `recording:` section, the same
+# `--config configs/recording/X.yaml` and `--set recording.KEY=VALUE` spelling everywhere.
+#
+# A recording YAML is either nested (`recording: {topics: …}`, as in configs/recording/) or flat
+# (its keys are RecordingConfig's); both are read as the `recording` section. `--set recording=FILE`
+# layers such a file over the command's own config, so a model preset and a recording config can be
+# given together. A `--set topics.image=…` (the section name forgotten) is refused with a hint.
 
 from __future__ import annotations
 

@@ -1,8 +1,10 @@
-"""What the first messages of a recording say about its camera: each image topic's size, encoding
-and colour, and where the intrinsics come from (CameraInfo, rescaled to the image when the sizes
-differ; else the configured camera only when its size is the image's; else a refusal that says
-how to pass one). Never a silent wrong camera.
-"""
+"""What a recording's first messages say about its camera: each image topic's size, encoding and
+colour, and where the intrinsics come from."""
+
+# What the first messages of a recording say about its camera: each image topic's size, encoding and
+# colour, and where the intrinsics come from (CameraInfo, rescaled to the image when the sizes
+# differ; else the configured camera only when its size is the image's; else a refusal that says how
+# to pass one). Never a silent wrong camera.
 
 from __future__ import annotations
 

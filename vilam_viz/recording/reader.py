@@ -1,11 +1,11 @@
-"""`open_recording`: a recording's topics, roles and clocks, and a lazy Frame stream aligned to the camera.
+"""`open_recording`: a recording's topics, roles and clocks, and a lazy Frame stream aligned to the
+camera."""
 
-The stream is one pass over the role topics in log-time order (a streaming merge): each image
-waits in a short queue until messages up to `reorder_slack_s` plus the largest alignment window
-past its time have been seen, then its pose is interpolated, its command held and its scan,
-ground truth and camera attached. Only that window is kept in memory, so memory is flat in the
-length of the recording (nothing is indexed up front, not even odometry).
-"""
+# The stream is one pass over the role topics in log-time order (a streaming merge): each image
+# waits in a short queue until messages up to `reorder_slack_s` plus the largest alignment window
+# past its time have been seen, then its pose is interpolated, its command held and its scan, ground
+# truth and camera attached. Only that window is kept in memory, so memory is flat in the length of
+# the recording (nothing is indexed up front, not even odometry).
 
 from __future__ import annotations
 

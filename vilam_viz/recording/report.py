@@ -1,10 +1,12 @@
-"""What `vilam-viz inspect` reports: the recording's description, time gaps on role topics, and
-`--verify`: every message read and decoded, compared with what the index or metadata claims.
+"""What `vilam-viz inspect` reports: the recording's description, time gaps on role topics, and the
+`--verify` read of every message."""
 
-For rosbag2 folders the storage files are also counted directly (sqlite3 tables, MCAP records),
-because a metadata.yaml that disagrees with its storage (renamed topic, wrong type) makes
-rosbags yield nothing for those messages without an error.
-"""
+# What `vilam-viz inspect` reports: the recording's description, time gaps on role topics, and
+# `--verify`: every message read and decoded, compared with what the index or metadata claims.
+#
+# For rosbag2 folders the storage files are also counted directly (sqlite3 tables, MCAP records),
+# because a metadata.yaml that disagrees with its storage (renamed topic, wrong type) makes rosbags
+# yield nothing for those messages without an error.
 
 from __future__ import annotations
 

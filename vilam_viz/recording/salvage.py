@@ -1,11 +1,10 @@
-"""Recover the readable prefix of a truncated or unindexed ROS 1 bag or MCAP into a new file.
+"""Recover the readable prefix of a truncated or unindexed ROS 1 bag or MCAP into a new file."""
 
-rosbags has no reindex (bags.md §4), so ROS 1 bags are scanned record by record here: chunks
-are decompressed (none/bz2/lz4, a cut last chunk incrementally) and every complete message is
-rewritten with rosbags' Writer. MCAP goes through mcap's NonSeekingReader, which yields messages
-up to the damage, into mcap's Writer. The original is only ever opened for reading; the output
-is written under a temporary name and renamed when complete.
-"""
+# rosbags has no reindex (bags.md §4), so ROS 1 bags are scanned record by record here: chunks are
+# decompressed (none/bz2/lz4, a cut last chunk incrementally) and every complete message is
+# rewritten with rosbags' Writer. MCAP goes through mcap's NonSeekingReader, which yields messages
+# up to the damage, into mcap's Writer. The original is only ever opened for reading; the output is
+# written under a temporary name and renamed when complete.
 
 from __future__ import annotations
 

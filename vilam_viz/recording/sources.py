@@ -1,11 +1,10 @@
-"""Raw message sources behind one small interface: rosbags AnyReader, and an mcap-library adapter.
+"""Raw message sources behind one small interface: rosbags AnyReader, and an mcap-library adapter."""
 
-AnyReader covers ROS 1 bags (one or several), rosbag2 folders (sqlite3 and mcap) and bare
-.db3/.mcap files with the ROS 2 profile. It cannot read ROS 1 messages inside MCAP (profile
-'ros1') or profile-'' files, so those go through `mcap.reader` for the raw bytes and a rosbags
-typestore built from the file's schemas to deserialize (bags.md §2 and §7). Definitions missing
-from a file are filled from the matching stock typestore (ROS 1 Noetic or ROS 2 Humble).
-"""
+# AnyReader covers ROS 1 bags (one or several), rosbag2 folders (sqlite3 and mcap) and bare
+# .db3/.mcap files with the ROS 2 profile. It cannot read ROS 1 messages inside MCAP (profile
+# 'ros1') or profile-'' files, so those go through `mcap.reader` for the raw bytes and a rosbags
+# typestore built from the file's schemas to deserialize (bags.md §2 and §7). Definitions missing
+# from a file are filled from the matching stock typestore (ROS 1 Noetic or ROS 2 Humble).
 
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
-"""Write Frames and raw messages to a ROS 1 bag, a rosbag2 (mcap or sqlite3) folder, or a bare .mcap/.db3.
+"""Write Frames and raw messages to a ROS 1 bag, a rosbag2 (mcap or sqlite3) folder, or a bare
+.mcap/.db3."""
 
-The simulator and the tests use this. Output is atomic (built in a hidden temporary folder beside
-the target and renamed into place on a clean close; an exception leaves any earlier file intact)
-and deterministic: the same calls give byte-identical files, because every timestamp written is
-a message time and nothing depends on the wall clock.
-"""
+# The simulator and the tests use this. Output is atomic (built in a hidden temporary folder beside
+# the target and renamed into place on a clean close; an exception leaves any earlier file intact)
+# and deterministic: the same calls give byte-identical files, because every timestamp written is a
+# message time and nothing depends on the wall clock.
 
 from __future__ import annotations
 

@@ -1,12 +1,14 @@
-"""Batch replay: many recordings, one run folder each (`<out>/<recording name>/`, as `vilam-viz
-replay` writes it), run where an executor says (this process, local processes, Ray), then one
-combined `compare` table of all of them (`<out>/compare.md`, `.csv`) and `<out>/batch.json`.
+"""Batch replay: many recordings, one run folder each, run where an executor says, then one combined
+`compare` table and `batch.json`."""
 
-One recording is the unit of work: `replay_task` replays it with the models of a per-process
-cache (loaded once per worker). On Ray it runs in a scratch folder on the worker's node and the
-run folder comes back as files, installed here whole (no shared file system needed). A
-recording that fails is reported in batch.json and the others go on.
-"""
+# Batch replay: many recordings, one run folder each (`<out>/<recording name>/`, as `vilam-viz
+# replay` writes it), run where an executor says (this process, local processes, Ray), then one
+# combined `compare` table of all of them (`<out>/compare.md`, `.csv`) and `<out>/batch.json`.
+#
+# One recording is the unit of work: `replay_task` replays it with the models of a per-process cache
+# (loaded once per worker). On Ray it runs in a scratch folder on the worker's node and the run
+# folder comes back as files, installed here whole (no shared file system needed). A recording that
+# fails is reported in batch.json and the others go on.
 
 from __future__ import annotations
 

@@ -1,6 +1,9 @@
-"""A replay's inputs statement: the recording's roles (found / derived / assumed / absent, see
-`recording.inputs`) with the goal this run steers to and what each planner lacks, as lines for
-the console, metrics.json, config.yaml and the .rrd summary."""
+"""A replay's inputs statement: the recording's roles, the goal this run steers to and what each
+planner lacks."""
+
+# A replay's inputs statement: the recording's roles (found / derived / assumed / absent, see
+# `recording.inputs`) with the goal this run steers to and what each planner lacks, as lines for the
+# console, metrics.json, config.yaml and the .rrd summary.
 
 from __future__ import annotations
 

@@ -1,8 +1,11 @@
-"""A replay's run folder is written as a whole or not at all: the run is staged in
-`<out>.partial/` beside it and then moved into `<out>/` (complete, or stopped with Ctrl-C),
-kept as `<out>.failed/` holding only what helps to see the failure (a failure after the first
-frame), or removed (a failure before it). So `<out>/` never mixes two runs, and an earlier run
-there survives any failed or killed rerun."""
+"""A replay's run folder written as a whole or not at all (staged in `<out>.partial/`, kept as
+`<out>.failed/` on a failure)."""
+
+# A replay's run folder is written as a whole or not at all: the run is staged in `<out>.partial/`
+# beside it and then moved into `<out>/` (complete, or stopped with Ctrl-C), kept as `<out>.failed/`
+# holding only what helps to see the failure (a failure after the first frame), or removed (a
+# failure before it). So `<out>/` never mixes two runs, and an earlier run there survives any failed
+# or killed rerun.
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
-"""The synthetic Husky world: the paper's four test scenarios as recordings and as a closed-loop simulator.
+"""The synthetic Husky world: the paper's four test scenarios as recordings and as a closed-loop
+simulator."""
 
-Everything here is synthetic: the world, the people, the camera and LiDAR, and an expert driver
-that stands in for the human teleoperator.
-"""
+# Everything here is synthetic: the world, the people, the camera and LiDAR, and an expert driver
+# that stands in for the human teleoperator.
 
 from vilam_viz.sim.config import ScenarioConfig, load_scenario
 from vilam_viz.sim.env import SimEnv, StepInfo

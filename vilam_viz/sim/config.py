@@ -1,9 +1,9 @@
-"""Scenario configs: the world, its people, the light, the sensors and the expert, as typed YAML presets.
+"""Scenario configs: the world, its people, the light, the sensors and the expert, as typed YAML
+presets."""
 
-A value written as `[lo, hi]` is drawn uniformly per seed (trial), so one preset gives the paper's
-ten trials of a scenario with varied start, goal, timing and people; a plain number is fixed.
-Presets live in `configs/scenarios/scenario{1,2,3,4}.yaml`.
-"""
+# A value written as `[lo, hi]` is drawn uniformly per seed (trial), so one preset gives the paper's
+# ten trials of a scenario with varied start, goal, timing and people; a plain number is fixed.
+# Presets live in `configs/scenarios/scenario{1,2,3,4}.yaml`.
 
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
-"""`SimEnv`: the closed-loop synthetic world. `reset()` gives an observation, `step(Twist2D)` moves it on.
+"""`SimEnv`: the closed-loop synthetic world; `reset()` gives an observation, `step(Twist2D)` moves
+it on."""
 
-One step is one camera period (10 Hz by default), integrated in odometry-rate substeps: the
-Husky's unicycle with velocity and acceleration limits, the crowd, and the exact footprint
-collision test after every substep. Observations are `Frame`s whose image renders only when
-someone asks for its pixels, so a LiDAR-only planner runs without paying for rendering.
-"""
+# One step is one camera period (10 Hz by default), integrated in odometry-rate substeps: the
+# Husky's unicycle with velocity and acceleration limits, the crowd, and the exact footprint
+# collision test after every substep. Observations are `Frame`s whose image renders only when
+# someone asks for its pixels, so a LiDAR-only planner runs without paying for rendering.
 
 from __future__ import annotations
 

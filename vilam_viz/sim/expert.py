@@ -1,13 +1,13 @@
-"""The expert driver, standing in for the human teleoperator: a sampling planner over the true future.
+"""The expert driver, standing in for the human teleoperator: a sampling planner over the true
+future."""
 
-It knows what a human driver sees and more: every obstacle and curb (a navigation function,
-Dijkstra over an inflated grid, gives the remaining path length from anywhere, so static
-geometry never traps it), and every pedestrian's true future (the crowd model rolled ahead).
-Each control step it rolls out a grid of (v, w) commands with gentle acceleration, rejects
-those that touch anything, and scores the rest on remaining path, heading, personal space
-(longer in front of walkers, so it passes behind crossing people or waits), passing oncoming
-people on its right, clearance and smoothness. Its commands are the recordings' "human" commands.
-"""
+# It knows what a human driver sees and more: every obstacle and curb (a navigation function,
+# Dijkstra over an inflated grid, gives the remaining path length from anywhere, so static geometry
+# never traps it), and every pedestrian's true future (the crowd model rolled ahead). Each control
+# step it rolls out a grid of (v, w) commands with gentle acceleration, rejects those that touch
+# anything, and scores the rest on remaining path, heading, personal space (longer in front of
+# walkers, so it passes behind crossing people or waits), passing oncoming people on its right,
+# clearance and smoothness. Its commands are the recordings' "human" commands.
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
-"""Person figures: an upright body (legs, torso, arms) and a head, posed for walking, standing or sitting.
+"""Person figures: an upright body (legs, torso, arms) and a head, posed for walking, standing or
+sitting."""
 
-Built per rendered frame from a person's true position, heading and gait phase, in world
-coordinates, as the same convex `Part`s the static world uses; heads are spheres drawn as discs.
-"""
+# Built per rendered frame from a person's true position, heading and gait phase, in world
+# coordinates, as the same convex `Part`s the static world uses; heads are spheres drawn as discs.
 
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
-"""Expert-driven synthetic recordings (through the shared `RecordingWriter`) and the preview contact sheet.
+"""Expert-driven synthetic recordings (through the shared `RecordingWriter`) and the preview contact
+sheet."""
 
-A recording holds what a real Husky run holds (compressed colour image + CameraInfo at the camera
-rate, odometry and IMU at the odometry rate, the teleop command, LaserScan, the goal) plus the
-simulator's ground truth per frame. The "human" command is the expert driver's. Everything is a
-function of (scenario config, seed), so the same inputs give byte-identical files.
-"""
+# A recording holds what a real Husky run holds (compressed colour image + CameraInfo at the camera
+# rate, odometry and IMU at the odometry rate, the teleop command, LaserScan, the goal) plus the
+# simulator's ground truth per frame. The "human" command is the expert driver's. Everything is a
+# function of (scenario config, seed), so the same inputs give byte-identical files.
 
 from __future__ import annotations
 

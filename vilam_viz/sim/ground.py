@@ -1,9 +1,9 @@
-"""Procedural ground textures in world coordinates (asphalt, paving slabs, grass, tiles) and their mip levels.
+"""Procedural ground textures in world coordinates (asphalt, paving slabs, grass, tiles) and their
+mip levels."""
 
-The texture is a top-down image of the ground; the renderer maps it into the camera by the
-ground-plane homography. Textures depend only on the bands and extent (fixed noise seed), so
-they are cached and shared between environments of the same scenario.
-"""
+# The texture is a top-down image of the ground; the renderer maps it into the camera by the
+# ground-plane homography. Textures depend only on the bands and extent (fixed noise seed), so they
+# are cached and shared between environments of the same scenario.
 
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
-"""A planar 2D LiDAR: vectorised ray casting against the scan-plane slice of the world and people's legs.
+"""A planar 2D LiDAR: vectorised ray casting against the scan-plane slice of the world and people's
+legs."""
 
-The scan plane sits `height` above the ground (0.35 m on the Husky), so it sees what crosses
-that plane (fence rails and posts, chair and table legs, walls, people) and never a low curb:
-the blind spot the paper blames for LiDAR-only DWA's curb collisions.
-"""
+# The scan plane sits `height` above the ground (0.35 m on the Husky), so it sees what crosses that
+# plane (fence rails and posts, chair and table legs, walls, people) and never a low curb: the blind
+# spot the paper blames for LiDAR-only DWA's curb collisions.
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
-"""Navigation functions on a grid: shortest free-space distance to a goal, and the way downhill.
+"""Navigation functions on a grid: shortest free-space distance to a goal, and the way downhill."""
 
-Both the expert driver (for the robot, inflated by its half-width) and the pedestrians (inflated
-by a body radius) use one so that static geometry never traps them in a local minimum, which a
-straight pull towards the goal would (a fence ring across the line to the goal, a table group).
-Dijkstra runs on an 8-connected grid with scipy's csgraph.
-"""
+# Both the expert driver (for the robot, inflated by its half-width) and the pedestrians (inflated
+# by a body radius) use one so that static geometry never traps them in a local minimum, which a
+# straight pull towards the goal would (a fence ring across the line to the goal, a table group).
+# Dijkstra runs on an 8-connected grid with scipy's csgraph.
 
 from __future__ import annotations
 

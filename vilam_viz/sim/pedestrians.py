@@ -1,10 +1,10 @@
-"""Pedestrians: a social-force crowd (Helbing & Molnar 1995) that walks to its goals and reacts to the robot.
+"""Pedestrians: a social-force crowd (Helbing & Molnar 1995) that walks to its goals and reacts to
+the robot."""
 
-Walkers are pulled towards their next waypoint at their preferred speed and pushed by each
-other (anisotropic: what is ahead matters more), by static obstacles (not curbs, which people
-step over) and by the robot, including where the robot will be a moment from now, so they
-step aside. Standing and sitting people stay put. All people are updated together as arrays.
-"""
+# Walkers are pulled towards their next waypoint at their preferred speed and pushed by each other
+# (anisotropic: what is ahead matters more), by static obstacles (not curbs, which people step over)
+# and by the robot, including where the robot will be a moment from now, so they step aside.
+# Standing and sitting people stay put. All people are updated together as arrays.
 
 from __future__ import annotations
 

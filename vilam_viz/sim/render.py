@@ -1,13 +1,13 @@
-"""The camera renderer: a real pinhole projection of the world into 640×480 RGB, vectorised with numpy/OpenCV.
+"""The camera renderer: a real pinhole projection of the world into 640×480 RGB, vectorised with
+numpy/OpenCV."""
 
-Ground: the top-down texture is mapped into the image by the ground-plane homography
-(`cv2.warpPerspective`, one call per band of rows, each band sampling the mip level that matches
-its distance so far ground does not alias), then hazed towards the horizon and darkened by cast
-and moving shadows. Objects: every part's faces are transformed, back-face culled, clipped at
-the near plane and drawn far-to-near as shaded convex polygons (`cv2.fillConvexPoly`); heads are discs.
-Last, the light: brightness, gamma, colour cast and low-light noise. Uses the shared
-`CameraModel`; there is no second camera model here.
-"""
+# Ground: the top-down texture is mapped into the image by the ground-plane homography
+# (`cv2.warpPerspective`, one call per band of rows, each band sampling the mip level that matches
+# its distance so far ground does not alias), then hazed towards the horizon and darkened by cast
+# and moving shadows. Objects: every part's faces are transformed, back-face culled, clipped at the
+# near plane and drawn far-to-near as shaded convex polygons (`cv2.fillConvexPoly`); heads are
+# discs. Last, the light: brightness, gamma, colour cast and low-light noise. Uses the shared
+# `CameraModel`; there is no second camera model here.
 
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
-"""3D parts the world is built from (convex extrusions and flat panels) and the static obstacle builders.
+"""3D parts the world is built from (convex extrusions and flat panels) and the static obstacle
+builders."""
 
-A `Part` is a convex solid between two rings of K vertices (a box, a tapered limb, a cylinder as
-a K-gon) or a double-sided flat quad (a fence picket, a window). Obstacles are lists of parts plus
-their true footprint (for ground truth and collisions); the LiDAR sees whatever part crosses its
-scan plane, so a 0.12 m curb is invisible to a 0.35 m scan while a fence rail is not.
-"""
+# A `Part` is a convex solid between two rings of K vertices (a box, a tapered limb, a cylinder as a
+# K-gon) or a double-sided flat quad (a fence picket, a window). Obstacles are lists of parts plus
+# their true footprint (for ground truth and collisions); the LiDAR sees whatever part crosses its
+# scan plane, so a 0.12 m curb is invisible to a 0.35 m scan while a fence rail is not.
 
 from __future__ import annotations
 

@@ -1,8 +1,7 @@
-"""The static world of one trial: a scenario config with every `[lo, hi]` drawn for a seed.
+"""The static world of one trial: a scenario config with every `[lo, hi]` drawn for a seed."""
 
-`build_world(cfg, seed)` is the only place randomness enters a trial's layout, so the same
-(scenario, seed) always gives the same obstacles, people, start, goal and light.
-"""
+# `build_world(cfg, seed)` is the only place randomness enters a trial's layout, so the same
+# (scenario, seed) always gives the same obstacles, people, start, goal and light.
 
 from __future__ import annotations
 

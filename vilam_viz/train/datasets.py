@@ -1,10 +1,9 @@
-"""Pretext samples from recordings: n past frames, 20 future xy positions, the goal frame.
+"""Pretext samples from recordings: n past frames, 20 future xy positions, the goal frame."""
 
-Frames are taken at VANP's 4 Hz (the first camera frame at or after each 0.25 s instant) and
-each kept image is decoded and resized once per recording (optionally cached on disk as
-safetensors), as VANP's parser does before training. A sample's positions are in the newest
-frame's robot frame: `(p - p_now) · R(yaw_now)` (VANP's dataloader).
-"""
+# Frames are taken at VANP's 4 Hz (the first camera frame at or after each 0.25 s instant) and each
+# kept image is decoded and resized once per recording (optionally cached on disk as safetensors),
+# as VANP's parser does before training. A sample's positions are in the newest frame's robot frame:
+# `(p - p_now) · R(yaw_now)` (VANP's dataloader).
 
 from __future__ import annotations
 

@@ -1,15 +1,14 @@
-"""ViLAM distillation: train the LoRA student's map toward the frozen teacher's and the VLM's.
+"""ViLAM distillation: train the LoRA student's map toward the frozen teacher's and the VLM's."""
 
-L = (1 − λ)·L_s(A_vilam, A_pretrained) + λ·L_s(A_vilam, A_vlm) (`losses.distillation_loss`);
-only the adapters and the student's new head train (AdamW, warm-up + cosine schedule). What
-is frozen is computed once: the teacher's map of every sample, and the student's ResNet stages
-before its first adapter (identical to the teacher's, BatchNorm in eval mode), so each step
-runs only the adapted stages and the history Transformer. The run directory holds the
-resolved `config.yaml`, `metrics.csv`/`metrics.json` (per epoch, epoch 0 = before training),
-`steps.csv`, `checkpoints/epoch-NNNN/` (adapters, optimizer, scheduler, state; the last few
-kept), `best/` (the adapters of the best validation loss) and `summary.json`. Sample order
-and dropout are seeded per epoch, so a resumed run continues as an uninterrupted one would.
-"""
+# L = (1 − λ)·L_s(A_vilam, A_pretrained) + λ·L_s(A_vilam, A_vlm) (`losses.distillation_loss`); only
+# the adapters and the student's new head train (AdamW, warm-up + cosine schedule). What is frozen
+# is computed once: the teacher's map of every sample, and the student's ResNet stages before its
+# first adapter (identical to the teacher's, BatchNorm in eval mode), so each step runs only the
+# adapted stages and the history Transformer. The run directory holds the resolved `config.yaml`,
+# `metrics.csv`/`metrics.json` (per epoch, epoch 0 = before training), `steps.csv`,
+# `checkpoints/epoch-NNNN/` (adapters, optimizer, scheduler, state; the last few kept), `best/` (the
+# adapters of the best validation loss) and `summary.json`. Sample order and dropout are seeded per
+# epoch, so a resumed run continues as an uninterrupted one would.
 
 from __future__ import annotations
 

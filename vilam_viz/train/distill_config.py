@@ -1,11 +1,10 @@
-"""Configuration of ViLAM distillation: the student's adapters and the training run (one preset).
+"""Configuration of ViLAM distillation: the student's adapters and the training run (one preset)."""
 
-A preset (`configs/models/vilam_*.yaml`) holds `student` (LoRA and the student's map, as
-`models.StudentConfig`), `distill` (loss, optimiser, schedule, split, data) and optionally
-`model` (the architecture, needed only for a VANP `.pth` teacher; project checkpoints carry
-their own). The paper gives λ, the LoRA rank and targets, and the schedule no values: the
-method section of docs/distillation.md says what was chosen and why.
-"""
+# A preset (`configs/models/vilam_*.yaml`) holds `student` (LoRA and the student's map, as
+# `models.StudentConfig`), `distill` (loss, optimiser, schedule, split, data) and optionally `model`
+# (the architecture, needed only for a VANP `.pth` teacher; project checkpoints carry their own).
+# The paper gives λ, the LoRA rank and targets, and the schedule no values: the method section of
+# docs/distillation.md says what was chosen and why.
 
 from __future__ import annotations
 

@@ -1,12 +1,11 @@
-"""Distillation samples: image histories from recordings joined to VLM annotations, with A_vlm.
+"""Distillation samples: image histories from recordings joined to VLM annotations, with A_vlm."""
 
-A sample is an annotated camera frame (joined exactly by (recording_id, stamp_ns), the key
-`vilam-viz annotate` writes) with the n history frames StreamingAttention would feed the
-model at that frame at inference (same window and `select_history`), so training and replay
-see the same inputs. Its A_vlm is the annotation's P(f) painted into the frontier regions
-through the frame's camera (`vlm.maps.vlm_map_at`) at the model's map resolution. Only the
-frames some sample needs are decoded, once, and resized to the model's input size.
-"""
+# A sample is an annotated camera frame (joined exactly by (recording_id, stamp_ns), the key
+# `vilam-viz annotate` writes) with the n history frames StreamingAttention would feed the model at
+# that frame at inference (same window and `select_history`), so training and replay see the same
+# inputs. Its A_vlm is the annotation's P(f) painted into the frontier regions through the frame's
+# camera (`vlm.maps.vlm_map_at`) at the model's map resolution. Only the frames some sample needs
+# are decoded, once, and resized to the model's input size.
 
 from __future__ import annotations
 

@@ -1,7 +1,10 @@
-"""torchrun support for training: the process group (gloo on CPU, nccl on GPUs) set up from the
-environment torchrun gives (RANK, WORLD_SIZE, LOCAL_RANK), each rank's share of a global batch,
-and the collectives the training loops need. One process (no torchrun) is the default and
-touches none of `torch.distributed`."""
+"""torchrun support for training: the process group, each rank's share of a global batch, and the
+collectives the loops need."""
+
+# torchrun support for training: the process group (gloo on CPU, nccl on GPUs) set up from the
+# environment torchrun gives (RANK, WORLD_SIZE, LOCAL_RANK), each rank's share of a global batch,
+# and the collectives the training loops need. One process (no torchrun) is the default and touches
+# none of `torch.distributed`.
 
 from __future__ import annotations
 

@@ -1,11 +1,14 @@
-"""ViLAM's attention-distillation loss (torch): L = (1 − λ)·L_s(A_vilam, A_pretrained) + λ·L_s(A_vilam, A_vlm).
+"""ViLAM's attention-distillation loss (torch): L = (1 − λ)·L_s(A_vilam, A_pretrained) +
+λ·L_s(A_vilam, A_vlm)."""
 
-The paper names L_s "SSIM" but defines it as the cosine similarity of the flattened maps, so the
-default is L_s = 1 − cos; a true SSIM (Wang et al. 2004, the definition `metrics.attention.ssim`
-uses: Gaussian window σ = 1.5 with 11 taps, symmetric borders, C1 = (0.01 L)², C2 = (0.03 L)²)
-is the option `similarity: ssim`, giving L_s = 1 − SSIM. The metrics module is numpy; these are
-its differentiable torch twins (tests check they agree).
-"""
+# ViLAM's attention-distillation loss (torch): L = (1 − λ)·L_s(A_vilam, A_pretrained) +
+# λ·L_s(A_vilam, A_vlm).
+#
+# The paper names L_s "SSIM" but defines it as the cosine similarity of the flattened maps, so the
+# default is L_s = 1 − cos; a true SSIM (Wang et al. 2004, the definition `metrics.attention.ssim`
+# uses: Gaussian window σ = 1.5 with 11 taps, symmetric borders, C1 = (0.01 L)², C2 = (0.03 L)²) is
+# the option `similarity: ssim`, giving L_s = 1 − SSIM. The metrics module is numpy; these are its
+# differentiable torch twins (tests check they agree).
 
 from __future__ import annotations
 

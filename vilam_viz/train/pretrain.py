@@ -1,12 +1,11 @@
-"""VANP's pretext training: VICReg between the history CLS and the goal image / future actions.
+"""VANP's pretext training: VICReg between the history CLS and the goal image / future actions."""
 
-loss = goal_weight · VICReg(P(cls), P(goal)) + (1 − goal_weight) · VICReg(P(cls), P(actions))
-with one shared projector P, AdamW and gradient clipping (VANP train_pretext.py). A run
-directory holds the resolved `config.yaml`, `metrics.csv` / `metrics.json` (per epoch) and
-`steps.csv` (per step), `checkpoints/epoch-NNNN/` (model, optimizer, state; the last few
-kept) and `model/` (the latest model). Sample order, augmentation and dropout are seeded per
-epoch, so a resumed run continues exactly as an uninterrupted one would.
-"""
+# loss = goal_weight · VICReg(P(cls), P(goal)) + (1 − goal_weight) · VICReg(P(cls), P(actions)) with
+# one shared projector P, AdamW and gradient clipping (VANP train_pretext.py). A run directory holds
+# the resolved `config.yaml`, `metrics.csv` / `metrics.json` (per epoch) and `steps.csv` (per step),
+# `checkpoints/epoch-NNNN/` (model, optimizer, state; the last few kept) and `model/` (the latest
+# model). Sample order, augmentation and dropout are seeded per epoch, so a resumed run continues
+# exactly as an uninterrupted one would.
 
 from __future__ import annotations
 

@@ -1,10 +1,12 @@
 """The attention probe per model on held-out synthetic recordings: does a map mark people and
-curbs/obstacles at all? Streams each recording through the teacher and the students (as replay
-does) and scores every `every_s` the mean map value on people / curbs+obstacles / elsewhere
-(`metrics.probe`), for each model's map and for the oracle targets' A_vlm.
+curbs/obstacles at all?"""
 
-    python -m vilam_viz.train.probe --teacher DIR --student NAME=DIR ... --out probe.json REC...
-"""
+# The attention probe per model on held-out synthetic recordings: does a map mark people and
+# curbs/obstacles at all? Streams each recording through the teacher and the students (as replay
+# does) and scores every `every_s` the mean map value on people / curbs+obstacles / elsewhere
+# (`metrics.probe`), for each model's map and for the oracle targets' A_vlm.
+#
+#     python -m vilam_viz.train.probe --teacher DIR --student NAME=DIR ... --out probe.json REC...
 
 from __future__ import annotations
 

@@ -1,6 +1,9 @@
-"""A training run directory, shared by pretraining and distillation: epoch checkpoints written
-whole or not at all, the newest complete one found for resume, the last few kept, and the
-per-epoch and per-step curves as CSV. Under torchrun only rank 0 calls the writers."""
+"""A training run directory: epoch checkpoints written whole or not at all, resume from the newest,
+curves as CSV."""
+
+# A training run directory, shared by pretraining and distillation: epoch checkpoints written whole
+# or not at all, the newest complete one found for resume, the last few kept, and the per-epoch and
+# per-step curves as CSV. Under torchrun only rank 0 calls the writers.
 
 from __future__ import annotations
 

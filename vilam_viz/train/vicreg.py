@@ -1,9 +1,8 @@
-"""VICReg loss (Bardes et al., ICLR 2022) exactly as VANP computes it (VANP/utils/loss.py).
+"""VICReg loss (Bardes et al., ICLR 2022) exactly as VANP computes it (VANP/utils/loss.py)."""
 
-Invariance = MSE(z1, z2); variance = hinge on each dimension's std at 1 (sqrt(var + 1e-4)),
-summed over both branches; covariance = squared off-diagonal covariances / dim, summed over
-both branches. Terms are returned unweighted so training curves show each one.
-"""
+# Invariance = MSE(z1, z2); variance = hinge on each dimension's std at 1 (sqrt(var + 1e-4)), summed
+# over both branches; covariance = squared off-diagonal covariances / dim, summed over both
+# branches. Terms are returned unweighted so training curves show each one.
 
 from __future__ import annotations
 

@@ -1,9 +1,12 @@
-"""Candidates visible at every speed: a slow rollout (0.3 m/s for 3 s) ends before the first
-ground the camera sees (about 1.4 m ahead for the D435i mount), so it would not be drawn at all.
-For display only, each rollout is continued on its own arc (same v and ω) until its path is
-`reach_m` longer than the distance to the first visible ground; the planner's costs are not
-touched. A tight turn (radius under that distance) never reaches the visible ground and stays
-undrawn, which is where it goes. `planned` tells the planner's points from the continuation."""
+"""Candidates visible at every speed: for display only, each rollout continued on its own arc until
+the camera sees it."""
+
+# Candidates visible at every speed: a slow rollout (0.3 m/s for 3 s) ends before the first ground
+# the camera sees (about 1.4 m ahead for the D435i mount), so it would not be drawn at all. For
+# display only, each rollout is continued on its own arc (same v and ω) until its path is `reach_m`
+# longer than the distance to the first visible ground; the planner's costs are not touched. A tight
+# turn (radius under that distance) never reaches the visible ground and stays undrawn, which is
+# where it goes. `planned` tells the planner's points from the continuation.
 
 from __future__ import annotations
 

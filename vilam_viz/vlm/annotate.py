@@ -1,13 +1,15 @@
-"""Annotating recordings: pick frames on a time grid, ask the oracle or the VLM about each one
-not yet in the cache, and append every answer (or failure) to the JSONL cache.
+"""Annotating recordings: frames on a time grid, the oracle or the VLM asked about each one not yet
+cached, every answer appended."""
 
-Resumable and idempotent: a key (recording_id, stamp_ns, prompt_version, model) with a
-successful line is never asked again, and one whose counted failures reached
-`openai.max_answer_attempts` is given up. Frames stream through a bounded window of in-flight
-requests, so memory stays flat however long the recording. With another executor (processes,
-Ray) each recording is a task: it sees what the cache held for it, and its lines come back to
-this process, the cache's one writer, which appends them once, in the recordings' order.
-"""
+# Annotating recordings: pick frames on a time grid, ask the oracle or the VLM about each one not
+# yet in the cache, and append every answer (or failure) to the JSONL cache.
+#
+# Resumable and idempotent: a key (recording_id, stamp_ns, prompt_version, model) with a successful
+# line is never asked again, and one whose counted failures reached `openai.max_answer_attempts` is
+# given up. Frames stream through a bounded window of in-flight requests, so memory stays flat
+# however long the recording. With another executor (processes, Ray) each recording is a task: it
+# sees what the cache held for it, and its lines come back to this process, the cache's one writer,
+# which appends them once, in the recordings' order.
 
 from __future__ import annotations
 

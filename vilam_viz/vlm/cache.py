@@ -1,14 +1,13 @@
 """The append-only annotation cache (JSON Lines) and the held-annotation lookup that replay and
-training use.
+training use."""
 
-One line per answer, keyed by (recording_id, stamp_ns, prompt_version, model). Each line is
-written with a single `os.write` of the complete line on an O_APPEND descriptor, so a killed
-process never leaves half a line in the page cache; data is fsync'd at most every
-`fsync_every_s` and on close (for power loss; fsync per line would cap the rate at a few hundred
-lines/s). Should a torn last line appear anyway (power loss, a full disk), readers ignore it and
-the writer truncates it away before appending. Failures are lines too (with the answer text), so nothing is asked twice
-without a trace. The API key is never part of a record.
-"""
+# One line per answer, keyed by (recording_id, stamp_ns, prompt_version, model). Each line is
+# written with a single `os.write` of the complete line on an O_APPEND descriptor, so a killed
+# process never leaves half a line in the page cache; data is fsync'd at most every `fsync_every_s`
+# and on close (for power loss; fsync per line would cap the rate at a few hundred lines/s). Should
+# a torn last line appear anyway (power loss, a full disk), readers ignore it and the writer
+# truncates it away before appending. Failures are lines too (with the answer text), so nothing is
+# asked twice without a trace. The API key is never part of a record.
 
 from __future__ import annotations
 

@@ -1,19 +1,18 @@
-"""The OpenAI-compatible chat-completions client: official `openai` package, our own retry loop.
+"""The OpenAI-compatible chat-completions client: official `openai` package, our own retry loop."""
 
-The `openai` client is built with `max_retries=0` and retries happen here instead, because the
-run needs to see each attempt: the rate limiter counts every request, each retry is logged with
-its cause and delay, the number of requests is recorded with the annotation, and the tests and
-the "endpoint down" breaker can count them. Retried: 408, 409, 429, 5xx, timeouts and connection
-errors (exponential backoff with jitter, honouring Retry-After up to `backoff_max_s`). Fatal for
-the run: 401, 403, 404 (a wrong key, model or URL would fail every frame). Other 4xx are a
-failure of this frame only.
-
-Every answer is untrusted. `timeout_s` is a deadline for the whole HTTP exchange (connect to the
-last body byte: each socket read is clamped to the time left, so a trickled body cannot hold a
-request), bodies are capped at `MAX_BODY_BYTES` and asked for uncompressed, the JSON is parsed
-here (any shape that is not a chat completion is a short "bad response" reason, retried like a
-transport failure), and every error text has the API key and any Authorization value redacted.
-"""
+# The `openai` client is built with `max_retries=0` and retries happen here instead, because the run
+# needs to see each attempt: the rate limiter counts every request, each retry is logged with its
+# cause and delay, the number of requests is recorded with the annotation, and the tests and the
+# "endpoint down" breaker can count them. Retried: 408, 409, 429, 5xx, timeouts and connection
+# errors (exponential backoff with jitter, honouring Retry-After up to `backoff_max_s`). Fatal for
+# the run: 401, 403, 404 (a wrong key, model or URL would fail every frame). Other 4xx are a failure
+# of this frame only.
+#
+# Every answer is untrusted. `timeout_s` is a deadline for the whole HTTP exchange (connect to the
+# last body byte: each socket read is clamped to the time left, so a trickled body cannot hold a
+# request), bodies are capped at `MAX_BODY_BYTES` and asked for uncompressed, the JSON is parsed
+# here (any shape that is not a chat completion is a short "bad response" reason, retried like a
+# transport failure), and every error text has the API key and any Authorization value redacted.
 
 from __future__ import annotations
 

@@ -1,9 +1,11 @@
-"""The three navigation frontiers: ground rectangles in the robot frame, their image regions
-through the shared camera model, and the marked image shown to the VLM.
+"""The three navigation frontiers: ground rectangles in the robot frame, their image regions, and
+the marked image shown to the VLM."""
 
-Colours and labels are constants, not config: the prompt text names them, so changing them is a
-new prompt version.
-"""
+# The three navigation frontiers: ground rectangles in the robot frame, their image regions through
+# the shared camera model, and the marked image shown to the VLM.
+#
+# Colours and labels are constants, not config: the prompt text names them, so changing them is a
+# new prompt version.
 
 from __future__ import annotations
 

@@ -1,11 +1,10 @@
-"""A scripted OpenAI-compatible chat-completions server on loopback, for tests and benchmarks.
+"""A scripted OpenAI-compatible chat-completions server on loopback, for tests and benchmarks."""
 
-It speaks enough of the protocol (`POST /v1/chat/completions`, JSON in and out, error bodies,
-Retry-After) for the official `openai` client, and plays a script of replies: valid answers,
-malformed ones, refusals, error statuses and slow answers. Requests are recorded for assertions.
-Run it stand-alone with `python -m vilam_viz.vlm.loopback --delay 0.05` (prints its URL), e.g.
-to dry-run `vilam-viz annotate --vlm openai` without a real endpoint.
-"""
+# It speaks enough of the protocol (`POST /v1/chat/completions`, JSON in and out, error bodies,
+# Retry-After) for the official `openai` client, and plays a script of replies: valid answers,
+# malformed ones, refusals, error statuses and slow answers. Requests are recorded for assertions.
+# Run it stand-alone with `python -m vilam_viz.vlm.loopback --delay 0.05` (prints its URL), e.g. to
+# dry-run `vilam-viz annotate --vlm openai` without a real endpoint.
 
 from __future__ import annotations
 

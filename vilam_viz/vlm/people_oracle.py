@@ -1,19 +1,21 @@
 """The people-only ground-truth frontier oracle `oracle-gt-v1`: a stand-in for the VLM on synthetic
-recordings (`vlm.oracle.oracle_scores` dispatches to it or to `vlm.scene_oracle`).
+recordings."""
 
-It is NOT a VLM. It reads the simulator's ground truth (people in the world frame with their
-velocities) and scores each frontier by how surely a person will occupy it within the horizon:
-
-- each person moves at constant velocity; positions are sampled every `dt_s` from now to the
-  horizon; the frontiers stay where they are now on the ground (fixed in the current robot frame,
-  since the question is about the ground the camera sees now);
-- occupancy of person i at time τ is 1 when their disc (radius r_i) touches the rectangle and
-  fades linearly to 0 over `margin` metres beyond it (personal space);
-- that occupancy is weighted by a confidence falling linearly from 1 now to
-  `discount_at_horizon` at the horizon (constant-velocity prediction grows less certain);
-- p_i = the maximum weighted occupancy over the horizon; P(f) = 1 − Π_i (1 − p_i), a noisy-OR,
-  so two people who each might arrive make a frontier more likely crowded than one.
-"""
+# The people-only ground-truth frontier oracle `oracle-gt-v1`: a stand-in for the VLM on synthetic
+# recordings (`vlm.oracle.oracle_scores` dispatches to it or to `vlm.scene_oracle`).
+#
+# It is NOT a VLM. It reads the simulator's ground truth (people in the world frame with their
+# velocities) and scores each frontier by how surely a person will occupy it within the horizon:
+#
+# - each person moves at constant velocity; positions are sampled every `dt_s` from now to the
+#   horizon; the frontiers stay where they are now on the ground (fixed in the current robot frame,
+#   since the question is about the ground the camera sees now);
+# - occupancy of person i at time τ is 1 when their disc (radius r_i) touches the rectangle and
+#   fades linearly to 0 over `margin` metres beyond it (personal space);
+# - that occupancy is weighted by a confidence falling linearly from 1 now to
+#   `discount_at_horizon` at the horizon (constant-velocity prediction grows less certain);
+# - p_i = the maximum weighted occupancy over the horizon; P(f) = 1 − Π_i (1 − p_i), a noisy-OR,
+#   so two people who each might arrive make a frontier more likely crowded than one.
 
 from __future__ import annotations
 

@@ -1,31 +1,31 @@
-"""The scene-aware frontier oracle `oracle-scene-v1`: a stand-in for the VLM on synthetic recordings.
+"""The scene-aware frontier oracle `oracle-scene-v1`: a stand-in for the VLM on synthetic
+recordings."""
 
-It is NOT a VLM. From the simulator's ground truth it scores, per frontier, the likelihood that
-driving into it is unsafe or will be crowded, judged only from what the camera sees at that frame:
-an obstacle cell or a person counts only if some sample point of it projects into the image and
-the ray from the camera to it is not blocked by a taller static obstacle (people do not occlude).
-Four terms, each in [0, 1]:
-
-- people t_p: today's crowding term (`oracle-gt-v1`, constant-velocity people over the horizon)
-  over the visible people only;
-- hazard t_h: static hazards below the LiDAR plane (height < `hazard_height_m`: curbs, steps);
-- obstacle t_o: every other static obstacle inside the frontier (fences, furniture, pillars);
-- dead end t_d: 1 when no robot-sized route leads from the frontier's near edge through the
-  frontier and out of the `lookahead_m` beyond it, past the visible obstacles (0 otherwise).
-
-t_h and t_o measure *passage*, not presence: g = the widest straight lane (along the robot's x)
-through the frontier, from `near` to `far`, that no visible cell of that class touches; the term
-is 1 for g <= robot width, 0 for g >= robot width + 2 * comfort, linear between. So a curb across
-a frontier scores 1, while a kerb running along its edge leaves a wide lane and scores 0.
-
-Combination (noisy-OR, as `oracle-gt-v1` combines people): P(f) = 1 - prod_k (1 - w_k * t_k).
-The paper asks the VLM, with chain of thought over "the image, social context, and visible
-pedestrians", how likely each frontier is to become crowded, and credits the VLM for seeing the
-low curb of its scenario 2 and the nested fence of scenario 3; a VLM asked whether a region is
-unsafe to drive into treats each of these cues as sufficient on its own, hence an OR of
-independent cues with a weight w_k for how surely the cue alone makes the region bad. The dead
-end weighs less by default (0.7): it is inferred about ground beyond the frontier.
-"""
+# It is NOT a VLM. From the simulator's ground truth it scores, per frontier, the likelihood that
+# driving into it is unsafe or will be crowded, judged only from what the camera sees at that frame:
+# an obstacle cell or a person counts only if some sample point of it projects into the image and
+# the ray from the camera to it is not blocked by a taller static obstacle (people do not occlude).
+# Four terms, each in [0, 1]:
+#
+# - people t_p: today's crowding term (`oracle-gt-v1`, constant-velocity people over the horizon)
+#   over the visible people only;
+# - hazard t_h: static hazards below the LiDAR plane (height < `hazard_height_m`: curbs, steps);
+# - obstacle t_o: every other static obstacle inside the frontier (fences, furniture, pillars);
+# - dead end t_d: 1 when no robot-sized route leads from the frontier's near edge through the
+#   frontier and out of the `lookahead_m` beyond it, past the visible obstacles (0 otherwise).
+#
+# t_h and t_o measure *passage*, not presence: g = the widest straight lane (along the robot's x)
+# through the frontier, from `near` to `far`, that no visible cell of that class touches; the term
+# is 1 for g <= robot width, 0 for g >= robot width + 2 * comfort, linear between. So a curb across
+# a frontier scores 1, while a kerb running along its edge leaves a wide lane and scores 0.
+#
+# Combination (noisy-OR, as `oracle-gt-v1` combines people): P(f) = 1 - prod_k (1 - w_k * t_k). The
+# paper asks the VLM, with chain of thought over "the image, social context, and visible
+# pedestrians", how likely each frontier is to become crowded, and credits the VLM for seeing the
+# low curb of its scenario 2 and the nested fence of scenario 3; a VLM asked whether a region is
+# unsafe to drive into treats each of these cues as sufficient on its own, hence an OR of
+# independent cues with a weight w_k for how surely the cue alone makes the region bad. The dead end
+# weighs less by default (0.7): it is inferred about ground beyond the frontier.
 
 from __future__ import annotations
 
