@@ -76,7 +76,8 @@ def child(
         prof.enable()
     summary = replay_recording(recording, cfg, out, on_frame=first, make_sinks=replay_sinks)
     wall = time.perf_counter() - state["t0"]
-    cpu = time.process_time() - state["c0"]
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the sink process (joined at close)
+    cpu = time.process_time() - state["c0"] + kids.ru_utime + kids.ru_stime
     if prof is not None:
         import pstats
 
@@ -92,6 +93,7 @@ def child(
                 "fps_cpu": n / cpu,
                 "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0,
                 "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                "rss_children_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
                 "stages_ms": {
                     k.removeprefix("latency/"): round(v["mean"], 2)
                     for k, v in summary.summary.items()
@@ -128,6 +130,11 @@ def run_child(
 
 def _fps(r: dict[str, Any]) -> float:
     return float(r["fps_wall"])
+
+
+def _kid(r: dict[str, Any]) -> str:
+    kb = r.get("rss_children_kb", 0)
+    return f" (+ sink process {kb / 1024:.0f} MB)" if kb else ""
 
 
 def _load() -> tuple[float, float, float]:
@@ -256,9 +263,10 @@ def main() -> None:
         a = run_child(one, True)
         b = run_child(two, True)
     print(f"\npeak RSS (fresh process each; recordings generated in {gen:.0f} s):")
-    print(f"  {a['frames']:4d} frames: {a['rss_kb'] / 1024:.0f} MB")
+    print(f"  {a['frames']:4d} frames: {a['rss_kb'] / 1024:.0f} MB{_kid(a)}")
     print(
-        f"  {b['frames']:4d} frames: {b['rss_kb'] / 1024:.0f} MB  (x{b['frames'] / a['frames']:.2f} "
+        f"  {b['frames']:4d} frames: {b['rss_kb'] / 1024:.0f} MB{_kid(b)}  "
+        f"(x{b['frames'] / a['frames']:.2f} "
         f"the frames, x{b['rss_kb'] / a['rss_kb']:.2f} the memory; flat = 1.0)"
     )
 

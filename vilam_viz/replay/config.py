@@ -368,6 +368,11 @@ class PipelineConfig(StrictModel):
         description="frames per batched backbone pass (with prefetch; 1 = one pass per frame, "
         "bit-exact to the sequential path; more: equal to float rounding, docs/replay.md)",
     )
+    sink_process: bool = Field(
+        True,
+        description="run the Rerun sink (`make_sinks`) in a child process beside the replay, "
+        "so logging does not share the replay's GIL (false: in this process)",
+    )
 
 
 def _default_variants() -> dict[str, dict[str, str]]:

@@ -18,7 +18,7 @@ from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
 from vilam_viz.replay.inputs import config_header, human_note, run_inputs
 from vilam_viz.replay.records import FrameResult, RunInfo, RunSummary
 from vilam_viz.replay.results import RunRecorder
-from vilam_viz.replay.sinks import ResultSink
+from vilam_viz.replay.sinks import ProcessSink, ResultSink
 from vilam_viz.replay.stack import MethodStack
 from vilam_viz.replay.staging import StagedRun
 from vilam_viz.replay.vlm_target import VlmSource, resolve_vlm_source
@@ -216,7 +216,12 @@ def _replay_into(
     expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
     if on_start is not None:
         on_start(ReplayStart(info, expected))
-    sinks = list(make_sinks(out_dir, cfg)) if make_sinks is not None else []
+    sinks: list[ResultSink] = []
+    if make_sinks is not None:
+        if cfg.pipeline.sink_process and cfg.rerun.enabled and ProcessSink.usable(make_sinks):
+            sinks = [ProcessSink(make_sinks, out_dir, cfg)]  # logging on its own core
+        else:
+            sinks = list(make_sinks(out_dir, cfg))
     engine = ReplayEngine(cfg, stack, final_pose=final_pose)
     recorder = RunRecorder(out_dir, cfg)
     stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)

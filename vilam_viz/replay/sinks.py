@@ -1,12 +1,21 @@
-"""Where a driver hands its frames: the sink protocol, and a wrapper that logs in a worker thread."""
+"""Where a driver hands its frames: the sink protocol, and wrappers that log in a worker thread
+or in a child process."""
 
 from __future__ import annotations
 
-from typing import Protocol
+import contextlib
+import os
+import pickle
+import signal
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, Protocol
 
+from vilam_viz.errors import ReplayError
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 
-__all__ = ["ResultSink", "ThreadedSink"]
+__all__ = ["ProcessSink", "ResultSink", "SinkFactory", "ThreadedSink"]
 
 
 class ResultSink(Protocol):
@@ -77,3 +86,180 @@ class ThreadedSink:
         else:
             self.sink.close(status, summary)
         self._raise()
+
+
+# Builds a run's sinks in the sink process: (run directory, config) -> sinks (picklable by name).
+SinkFactory = Callable[[Path, Any], Sequence[ResultSink]]
+
+
+class ProcessSink:
+    """Runs the sinks `make_sinks(out_dir, cfg)` builds in a child process, so their logging
+    runs beside the replay on its own core (no shared GIL); records are sent pickled, in order."""
+
+    # A bounded queue keeps memory flat (the child imports its modules while the first frames
+    # queue). The child is started with Ctrl-C ignored (a terminal sends it to the whole process
+    # group): the replay closes it with 'interrupted' like any sink. It exits by itself when the
+    # replay is killed. `close` waits for it and copies the paths its sinks put in the summary
+    # (the `.rrd`); an exception in the child is re-raised in the caller at the next `write` or
+    # at `close`.
+
+    def __init__(self, make_sinks: SinkFactory, out_dir: Path, cfg: Any, maxsize: int = 32) -> None:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        with _sigint_ignored():  # inherited through exec by the child (and the resource tracker)
+            self._q: Any = ctx.Queue(maxsize)
+            self._back: Any = ctx.Queue()
+            self._proc = ctx.Process(
+                target=_sink_process,
+                args=(make_sinks, str(out_dir), cfg, self._q, self._back, os.getpid()),
+                name="replay-sink",
+                daemon=True,
+            )
+            self._proc.start()
+        self._q.cancel_join_thread()  # never hang at exit on a child that is gone
+        self._closed = False
+
+    @staticmethod
+    def usable(make_sinks: object) -> bool:
+        """Whether `make_sinks` can travel to a child process (a module-level function)."""
+        try:
+            pickle.dumps(make_sinks)
+        except Exception:
+            return False
+        return True
+
+    def _poll(self) -> None:
+        import queue
+
+        try:
+            kind, payload = self._back.get_nowait()
+        except queue.Empty:
+            return
+        if kind == "error":
+            raise payload
+
+    def _put(self, item: tuple[str, object, object]) -> None:
+        import queue
+
+        while True:
+            if not self._proc.is_alive():
+                self._poll()
+                code = self._proc.exitcode
+                raise ReplayError(f"the sink process ended (exit code {code})")
+            try:
+                self._q.put(item, timeout=1.0)
+                return
+            except queue.Full:
+                continue
+
+    def open(self, info: RunInfo) -> None:
+        """Open the child's sinks (their errors come back at the next `write` or `close`)."""
+        self._put(("open", info, None))
+
+    def write(self, result: FrameResult) -> None:
+        """Queue a record for the child (re-raises its error, if any)."""
+        self._poll()
+        self._put(("write", result, None))
+
+    def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Close the child's sinks, wait for it, and take back the paths they reported."""
+        import queue
+
+        if self._closed:
+            return
+        self._closed = True
+        error: BaseException | None = None
+        if self._proc.is_alive():
+            self._put(("close", status, summary))
+            while True:
+                try:
+                    kind, payload = self._back.get(timeout=1.0)
+                except queue.Empty:
+                    if not self._proc.is_alive():
+                        error = ReplayError(f"the sink process ended ({self._proc.exitcode})")
+                        break
+                    continue
+                if kind == "error":
+                    error = error or payload
+                    continue
+                if summary is not None:
+                    summary.paths.update(payload)
+                break
+        self._proc.join(30)
+        if error is not None:
+            raise error
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while the block runs (in the main thread; elsewhere unchanged)."""
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread: signals are not ours to change
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit the child when the replay that started it is gone (killed: nobody will close it)."""
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(3)
+
+
+def _portable(err: BaseException) -> BaseException:
+    """`err` if it pickles, else a ReplayError that says what it was."""
+    try:
+        pickle.loads(pickle.dumps(err))
+    except Exception:
+        return ReplayError(f"sink process: {type(err).__name__}: {err}")
+    return err
+
+
+def _sink_process(
+    make_sinks: SinkFactory, out_dir: str, cfg: Any, q: Any, back: Any, parent: int
+) -> None:
+    """The child: build the sinks, then open / write / close them as the parent asks."""
+    import queue
+    import threading
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    opened: list[ResultSink] = []
+    failed = False
+    try:
+        sinks = list(make_sinks(Path(out_dir), cfg))
+    except BaseException as err:
+        back.put(("error", _portable(err)))
+        sinks, failed = [], True
+    while True:
+        try:
+            kind, a, b = q.get(timeout=1.0)
+        except queue.Empty:
+            continue
+        except (EOFError, OSError):  # the replay's end of the queue is gone
+            return
+        try:
+            if kind == "open" and not failed:
+                for s in sinks:
+                    s.open(a)
+                    opened.append(s)
+            elif kind == "write" and not failed:
+                for s in opened:
+                    s.write(a)
+            elif kind == "close":
+                for s in opened:
+                    s.close(a, b)
+                back.put(("closed", dict(b.paths) if b is not None else {}))
+                return
+        except BaseException as err:
+            failed = True
+            back.put(("error", _portable(err)))
+            if kind == "close":
+                back.put(("closed", dict(b.paths) if b is not None else {}))
+                return
