@@ -57,6 +57,7 @@ class CameraModel:
 
     @classmethod
     def from_config(cls, cfg: CameraConfig) -> CameraModel:
+        """The camera a `CameraConfig` describes (intrinsics and mount)."""
         K = np.array([[cfg.fx, 0.0, cfg.cx], [0.0, cfg.fy, cfg.cy], [0.0, 0.0, 1.0]])
         return cls.from_intrinsics(cfg.width, cfg.height, K, cfg)
 

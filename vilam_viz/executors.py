@@ -82,6 +82,7 @@ class ExecutorSpec:
         return cls(kind, workers, address)  # type: ignore[arg-type]
 
     def describe(self) -> str:
+        """Where the tasks run, in words (for the console)."""
         if self.kind == "ray":
             where = self.ray_address or f"a local instance with {self.workers} CPUs"
             return f"Ray ({where})"

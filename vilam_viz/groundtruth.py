@@ -48,6 +48,7 @@ class GroundTruth:
     collision: str | None = None  # None, or "person" / "obstacle" / "curb"
 
     def to_json(self) -> str:
+        """The record as compact JSON (the ground-truth topic's payload)."""
         return json.dumps(asdict(self), separators=(",", ":"))
 
     @classmethod

@@ -36,6 +36,7 @@ class LaserScan2D:
 
     @property
     def angles(self) -> np.ndarray:
+        """(N,) the angle of each range, rad."""
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
 
     def points(self) -> np.ndarray:

@@ -129,6 +129,7 @@ def watch_hint(cfg: EvaluateConfig, out: Path) -> str | None:
 
 
 def report(summary: EvalSummary, cfg: EvaluateConfig | None = None) -> None:
+    """Print where an evaluation's outputs are and its table."""
     out = summary.out
     typer.echo(
         f"evaluate ({summary.label} grid): {summary.planned} episodes, {summary.reused} reused, "

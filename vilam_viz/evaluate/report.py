@@ -71,6 +71,7 @@ _JSONL_DROP = ("path", "traceback", "notes")
 
 
 def scenario_label(sc: int) -> str:
+    """The row label of scenario `sc` in the tables ('Scen. N')."""
     return f"Scen. {sc}"
 
 

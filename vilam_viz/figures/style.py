@@ -57,10 +57,12 @@ def method_color(name: str) -> tuple[int, int, int]:
 
 
 def method_label(name: str) -> str:
+    """A method's name as figures and tables show it (its key when it has no label)."""
     return METHOD_LABELS.get(name, name)
 
 
 def map_label(key: str) -> str:
+    """A map's name as figures show it (its key when it has no label)."""
     return MAP_LABELS.get(key, key)
 
 

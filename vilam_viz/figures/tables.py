@@ -97,10 +97,12 @@ class MetricsTable:
             self._groups.setdefault(r.get(group_key) if group_key else None, []).append(i)
 
     def label(self, row: Mapping[str, Any]) -> str:
+        """A row's label (its `row_key` value)."""
         name = str(row.get(self.row_key, ""))
         return self.labels.get(name, method_label(name))
 
     def text(self, row: Mapping[str, Any], col: MetricColumn) -> str:
+        """A cell as text: the value of `col` in `row`, formatted."""
         v = _number(row.get(col.key))
         return "–" if v is None else col.fmt.format(v)
 
@@ -122,6 +124,7 @@ class MetricsTable:
         return out
 
     def to_markdown(self) -> str:
+        """The table as Markdown, the best value of each column bold."""
         best = self.best()
         head = (
             ([self.group_header] if self.group_key else [])

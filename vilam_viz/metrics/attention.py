@@ -161,6 +161,7 @@ class AttentionAgreement:
     missed: float  # missed_attention(a -> b): how much of b's attention a lacks
 
     def to_dict(self) -> dict[str, float]:
+        """The measures by name."""
         return asdict(self)
 
 

@@ -114,10 +114,12 @@ class EpisodeMetrics:
     time_limit_s: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        """The metrics by name (an episode record's fields)."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> EpisodeMetrics:
+        """The metrics from a record's fields (unknown keys ignored)."""
         return cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d})
 
 

@@ -43,6 +43,7 @@ class AttentionProbe(NamedTuple):
     elsewhere: float
 
     def as_dict(self) -> dict[str, float]:
+        """The three class means by name (people, static, elsewhere)."""
         return {"people": self.people, "static": self.static, "elsewhere": self.elsewhere}
 
 

@@ -69,6 +69,7 @@ class Bookmark:
     text: str
 
     def to_dict(self) -> dict[str, Any]:
+        """The bookmark as JSON-ready values."""
         return dict(json_safe(self))
 
 
@@ -161,12 +162,15 @@ class FrameTable:
 
     @property
     def names(self) -> list[str]:
+        """The column names, in the order they were first added."""
         return list(self._cols)
 
     def column(self, name: str) -> np.ndarray:
+        """One column as float64 (NaN where a frame had no value)."""
         return np.asarray(self._cols[name], dtype=np.float64)
 
     def columns(self) -> dict[str, np.ndarray]:
+        """Every column by name."""
         return {k: self.column(k) for k in self._cols}
 
     def rows(self) -> Iterable[dict[str, Any]]:

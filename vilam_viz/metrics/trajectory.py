@@ -136,6 +136,7 @@ class FutureFrechetQueue:
     _pending: deque[_Pending] = field(default_factory=deque)
 
     def push_pose(self, stamp_ns: int, pose: PoseLike) -> None:
+        """Add the pose at `stamp_ns` (stamps must increase)."""
         if self._stamps and stamp_ns <= self._stamps[-1]:
             return  # duplicate or out-of-order odometry sample: keep the first
         self._stamps.append(int(stamp_ns))

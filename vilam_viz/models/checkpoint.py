@@ -56,6 +56,7 @@ class LoadReport:
     ignored: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
+        """What was loaded from where, in one line."""
         parts = [f"{self.source}: {self.kind}, loaded {', '.join(self.loaded) or 'nothing'}"]
         if self.initialised:
             parts.append(

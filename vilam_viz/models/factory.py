@@ -99,10 +99,12 @@ class ModelsSource(Protocol):
     """The teacher and the named students of a run (`replay.config.ModelsConfig`)."""
 
     @property
-    def teacher(self) -> TeacherSource: ...
+    def teacher(self) -> TeacherSource:
+        """Where the teacher comes from."""
 
     @property
-    def students(self) -> Mapping[str, StudentSource]: ...
+    def students(self) -> Mapping[str, StudentSource]:
+        """Where each student comes from, by name."""
 
     torch_threads: int | None
     use_cache: bool

@@ -32,6 +32,7 @@ class PositionalEncoding(nn.Module):
         self.positional_encoding = nn.Parameter(torch.randn(1, max_len, d_model))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, T, d_model) plus the learned positional encoding."""
         return x + self.positional_encoding
 
 
@@ -56,6 +57,7 @@ class EncoderLayer(nn.Module):
         self.dropout2 = nn.Dropout(dropout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """One norm-first Transformer encoder layer: (B, T, d_model) -> (B, T, d_model)."""
         h = self.norm1(x)
         x = x + self.dropout1(self.self_attn(h, h, h, need_weights=False)[0])
         h = self.norm2(x)
@@ -74,6 +76,7 @@ class TransformerEncoder(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The layers in turn: (B, T, d_model) -> (B, T, d_model)."""
         for layer in self.layers:
             x = layer(x)
         return x
@@ -88,6 +91,7 @@ class PatchEmbedding(nn.Module):
         self.ln = nn.LayerNorm(d_model)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, T, A) actions -> (B, T, d_model) tokens."""
         return self.ln(self.linear(x))  # (B, T, A) -> (B, T, d_model); VANP loops over T
 
 
@@ -101,6 +105,7 @@ class RegressionHead(nn.Module):
         self.linear2 = nn.Linear(d_hidden, n_out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Two linear layers with the activation between them."""
         return self.linear2(self.activation(self.linear1(x)))
 
 
@@ -152,6 +157,7 @@ class Projector(nn.Module):
         self.layer3 = nn.Sequential(nn.Linear(hidden_dim, out_dim, bias=False))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The three projector layers: embedding -> VICReg space."""
         return self.layer3(self.layer2(self.layer1(x)))
 
 
@@ -199,6 +205,7 @@ class AttentionMaps:
     motion: torch.Tensor | None = None  # the spatial-history map (students with a MotionHead)
 
     def select(self, kind: str) -> torch.Tensor:
+        """The maps of `kind`: 'vanp', 'history' or 'motion' (motion students only)."""
         if kind == "vanp":
             return self.vanp
         if kind == "history":

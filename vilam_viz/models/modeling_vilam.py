@@ -143,12 +143,15 @@ class VilamStudent(nn.Module):
         return self
 
     def trainable_parameters(self) -> dict[str, nn.Parameter]:
+        """The parameters training updates (the LoRA adapters), by name."""
         return {n: p for n, p in self.named_parameters() if p.requires_grad}
 
     def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
+        """The student's attention maps for (B, n, 3, H, W) frames."""
         return self.model.attention_maps(frames)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        """The adapted model's output for (B, n, 3, H, W) frames."""
         return self.model(frames)
 
     def adapter_state_dict(self) -> dict[str, torch.Tensor]:

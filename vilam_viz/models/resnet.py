@@ -52,6 +52,7 @@ class BasicBlock(nn.Module):
         self.stride = stride
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Two 3×3 convolutions plus the (downsampled) identity."""
         identity = x if self.downsample is None else self.downsample(x)
         out = self.relu(self.bn1(self.conv1(x)))
         out = self.bn2(self.conv2(out))
@@ -83,6 +84,7 @@ class Bottleneck(nn.Module):
         self.stride = stride
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """1×1, 3×3, 1×1 convolutions plus the (downsampled) identity."""
         identity = x if self.downsample is None else self.downsample(x)
         out = self.relu(self.bn1(self.conv1(x)))
         out = self.relu(self.bn2(self.conv2(out)))
@@ -182,4 +184,5 @@ class ResNet(nn.Module):
         return self.fc(torch.flatten(self.avgpool(features), 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, C) pooled features (no classifier)."""
         return self.pool(self.forward_features(x))

@@ -102,6 +102,7 @@ class BackbonePass(nn.Module):
             self.add_module(f"head{i}", head)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Normalised (B, 3, H, W) images through the backbone: the tensors the maps need."""
         x = (x - self.mean.to(x.dtype)) / self.std.to(x.dtype)
         for unit in self.trunk:
             x = unit(x)

@@ -41,11 +41,16 @@ class FrameLike(Protocol):
     """What `step_frame` needs from a `vilam_viz.recording.Frame` (models never import recording)."""
 
     @property
-    def stamp_ns(self) -> int: ...
+    def stamp_ns(self) -> int:
+        """The frame's time, ns."""
+
     @property
-    def recording_id(self) -> str: ...
+    def recording_id(self) -> str:
+        """The recording the frame belongs to."""
+
     @property
-    def image(self) -> _ImageLike: ...
+    def image(self) -> _ImageLike:
+        """The frame's image (decoded on demand)."""
 
 
 @dataclass(frozen=True)

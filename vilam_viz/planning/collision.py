@@ -121,6 +121,7 @@ class Footprint:
 
     @classmethod
     def from_robot(cls, robot: RobotConfig, margin: float) -> Footprint:
+        """The robot's rectangle grown by `margin` on every side."""
         return cls(0.5 * robot.length + margin, 0.5 * robot.width + margin)
 
     def covering_discs(self) -> tuple[np.ndarray, float]:

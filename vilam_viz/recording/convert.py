@@ -24,10 +24,12 @@ def header_stamp_ns(msg: Any) -> int | None:
 
 
 def yaw_of(q: Any) -> float:
+    """The yaw (rad) of a quaternion message."""
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def odometry(msg: Any) -> tuple[Pose2D, Twist2D]:
+    """An Odometry message's planar pose and twist."""
     p = msg.pose.pose
     tw = msg.twist.twist
     return (
@@ -53,6 +55,7 @@ def command(msg: Any, msgtype: str, joy: JoyMapping) -> Twist2D | None:
 
 
 def scan(msg: Any, stamp_ns: int) -> LaserScan2D:
+    """A LaserScan message as a `LaserScan2D` stamped `stamp_ns`."""
     return LaserScan2D(
         stamp_ns=stamp_ns,
         ranges=np.array(msg.ranges, dtype=np.float32),
@@ -64,6 +67,7 @@ def scan(msg: Any, stamp_ns: int) -> LaserScan2D:
 
 
 def pose_stamped(msg: Any) -> Pose2D:
+    """A PoseStamped message's planar pose."""
     p = msg.pose
     return Pose2D(float(p.position.x), float(p.position.y), yaw_of(p.orientation))
 

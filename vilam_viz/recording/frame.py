@@ -31,6 +31,7 @@ class LazyImage:
 
     @classmethod
     def from_rgb(cls, rgb: np.ndarray) -> LazyImage:
+        """An image that already holds its RGB pixels (no encoded bytes)."""
         return cls(encoded=None, format="raw", _rgb=np.ascontiguousarray(rgb, dtype=np.uint8))
 
     def rgb(self) -> np.ndarray:

@@ -84,9 +84,11 @@ class ImageProbe:
 
     @property
     def size_text(self) -> str:
+        """'W×H' (or 'unknown size')."""
         return f"{self.width}×{self.height}" if self.width else "unknown size"
 
     def to_dict(self) -> dict[str, Any]:
+        """The probe as JSON-ready values."""
         return {
             "msgtype": self.msgtype,
             "encoding": self.encoding,

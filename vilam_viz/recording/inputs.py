@@ -51,12 +51,14 @@ class InputLine:
     costs: tuple[str, ...] = field(default_factory=tuple)
 
     def text(self) -> str:
+        """The line as the console shows it."""
         src = f" {self.source}" if self.source else ""
         detail = f" ({self.detail})" if self.detail else ""
         cost = f": {'; '.join(self.costs)}" if self.costs else ""
         return f"{self.role}: {self.status}{src}{detail}{cost}"
 
     def to_dict(self) -> dict[str, Any]:
+        """The line as JSON-ready values."""
         return {
             "role": self.role,
             "status": self.status,

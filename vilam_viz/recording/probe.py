@@ -73,6 +73,7 @@ class CameraChoice:
     info_size: tuple[int, int] | None = None  # CameraInfo's own width, height
 
     def to_dict(self) -> dict[str, Any]:
+        """The choice as JSON-ready values."""
         m = self.model
         return {
             "source": self.source,
@@ -164,6 +165,7 @@ class ImageCheck:
     problems: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
+        """The check as JSON-ready values."""
         return {
             "topic": self.topic,
             "decoded": self.decoded,

@@ -81,9 +81,11 @@ class RecordingInfo:
 
     @property
     def duration_s(self) -> float:
+        """Time from the first to the last message, s."""
         return max(self.end_ns - self.start_ns, 0) / 1e9
 
     def to_dict(self) -> dict[str, Any]:
+        """The description as JSON-ready values (what `inspect --json` prints)."""
         return {
             "path": str(self.path),
             "format": self.format,
@@ -560,6 +562,7 @@ class Recording:
     # -- lifecycle -----------------------------------------------------------------------
 
     def close(self) -> None:
+        """Close the underlying file(s)."""
         self.source.close()
 
     def __enter__(self) -> Recording:

@@ -47,6 +47,7 @@ class InspectReport:
     images: Any = None  # probe.ImageCheck under --verify: colour images decoded
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as JSON-ready values."""
         d = self.info.to_dict()
         d["gaps"] = list(self.gaps)
         d["problems"] = list(self.problems)
@@ -251,6 +252,7 @@ def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
 
 
 def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
+    """The inspect report of an open recording (`do_verify`: read and decode every message)."""
     report = InspectReport(rec.info, problems=list(rec.info.problems), notes=list(rec.info.notes))
     if not rec.info.roles.get("image"):
         report.notes.append("no colour camera topic: this recording gives no Frames")

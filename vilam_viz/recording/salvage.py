@@ -46,6 +46,7 @@ class SalvageResult:
     stopped: str = ""  # why reading stopped before the end, if it did
 
     def summary(self) -> str:
+        """What was recovered, in one line."""
         claim = (
             "the file's index is lost, so it claims no count"
             if self.claimed is None

@@ -111,12 +111,15 @@ class Source:
     warnings: list[str] = []  # noqa: RUF012 - definition problems that do not stop reading
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        """The raw messages of `topics`, in log-time order."""
         raise NotImplementedError
 
     def decoder(self, topic: str) -> Decoder:
+        """The function that deserializes `topic`'s raw messages."""
         raise NotImplementedError
 
     def close(self) -> None:
+        """Close the file(s)."""
         raise NotImplementedError
 
     def last(self, topic: str) -> RawMessage | None:
@@ -129,6 +132,7 @@ class Source:
 
     @property
     def message_count(self) -> int | None:
+        """The messages the index or metadata claims, over all topics (None: unknown)."""
         counts = [t.count for t in self.topics.values()]
         return None if any(c is None for c in counts) else sum(c or 0 for c in counts)
 
@@ -292,6 +296,7 @@ class AnySource(Source):
         return out
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        """The raw messages of `topics`, in log-time order."""
         conns = [c for t in topics for c in self._conns.get(t, [])]
         if not conns:  # AnyReader yields EVERYTHING for an empty connection list
             return
@@ -320,6 +325,7 @@ class AnySource(Source):
         return None
 
     def decoder(self, topic: str) -> Decoder:
+        """The function that deserializes `topic`'s raw messages."""
         meta = self.topics[topic]
         ts = self.reader.typestore
         typ = meta.msgtype
@@ -332,6 +338,7 @@ class AnySource(Source):
         return lambda raw: cdr(_decompress_if_zstd(raw), typ)
 
     def close(self) -> None:
+        """Close the rosbags reader."""
         reader = getattr(self, "reader", None)
         if reader is not None and reader.stack is not None:
             reader.close()
@@ -460,6 +467,7 @@ class McapSource(Source):
             )
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
+        """The raw messages of `topics`, in log-time order."""
         if not topics:
             return
         try:
@@ -474,6 +482,7 @@ class McapSource(Source):
             yield channel.topic, message.log_time, message.publish_time
 
     def decoder(self, topic: str) -> Decoder:
+        """The function that deserializes `topic`'s raw messages."""
         meta = self.topics[topic]
         if not meta.decodable:
             raise RecordingError(
@@ -493,10 +502,12 @@ class McapSource(Source):
         return self._claimed
 
     def close(self) -> None:
+        """Close the file."""
         self._fh.close()
 
 
 def sniff(path: Path) -> bytes:
+    """The first bytes of a file (its magic number)."""
     with path.open("rb") as fh:
         return fh.read(16)
 

@@ -196,6 +196,7 @@ class RecordingWriter:
     # -- lifecycle -------------------------------------------------------------------------
 
     def open(self) -> RecordingWriter:
+        """Start writing (to a temporary name, renamed into place on close)."""
         parent = self.path.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
@@ -340,6 +341,7 @@ class RecordingWriter:
         self.write_message(topic, COMPRESSED_IMAGE, t_ns, msg)
 
     def write_camera_info(self, t_ns: int, camera: Any) -> None:
+        """A CameraInfo message for `camera` at `t_ns`."""
         topic = self.topics["camera_info"]
         K = np.asarray(camera.K, dtype=np.float64).reshape(3, 3)
         P = np.zeros((3, 4))
@@ -357,6 +359,7 @@ class RecordingWriter:
         self.write_message(topic, CAMERA_INFO, t_ns, msg)
 
     def write_odometry(self, t_ns: int, pose: Pose2D, twist: Twist2D | None = None) -> None:
+        """An Odometry message (pose, and twist if given) at `t_ns`."""
         topic = self.topics["odometry"]
         tw = twist or Twist2D(0.0, 0.0)
         msg = {
@@ -380,6 +383,7 @@ class RecordingWriter:
             self.write_message(topic, TWIST, t_ns, body)
 
     def write_scan(self, scan: LaserScan2D) -> None:
+        """A LaserScan message at the scan's own stamp."""
         topic = self.topics["scan"]
         ranges = np.asarray(scan.ranges, dtype=np.float32)
         msg = {
@@ -394,6 +398,7 @@ class RecordingWriter:
         self.write_message(topic, LASER_SCAN, scan.stamp_ns, msg)
 
     def write_imu(self, t_ns: int, yaw_rate: float, accel_x: float = 0.0, yaw: float = 0.0) -> None:
+        """An Imu message (yaw, yaw rate, forward acceleration) at `t_ns`."""
         topic = self.topics["imu"]
         msg = {
             "header": self._header(topic, t_ns, self.frame_ids["imu"]),
@@ -404,6 +409,7 @@ class RecordingWriter:
         self.write_message(topic, IMU, t_ns, msg)
 
     def write_goal(self, t_ns: int, goal: Pose2D) -> None:
+        """A goal PoseStamped at `t_ns`."""
         topic = self.topics["goal"]
         msg = {
             "header": self._header(topic, t_ns, self.frame_ids["odom"]),
@@ -413,6 +419,7 @@ class RecordingWriter:
         self._last_goal = goal
 
     def write_ground_truth(self, gt: GroundTruth, t_ns: int | None = None) -> None:
+        """The ground-truth record at `t_ns` (default: its own stamp)."""
         self.write_message(
             self.topics["ground_truth"],
             STRING,

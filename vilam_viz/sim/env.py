@@ -41,6 +41,7 @@ class RenderedImage(LazyImage):
     source: Callable[[], np.ndarray] | None = field(default=None, repr=False)
 
     def rgb(self) -> np.ndarray:
+        """The pixels, rendered on first use."""
         if self._rgb is None and self.encoded is None:
             if self.source is None:
                 raise SimError("this SimEnv was created with render=False: frames have no image")
@@ -74,10 +75,12 @@ class StepInfo:
 
     @property
     def done(self) -> bool:
+        """Whether the episode has ended (collision, goal, timeout or freezing)."""
         return self.collision is not None or self.goal_reached or self.timeout or self.frozen
 
     @property
     def outcome(self) -> str:
+        """How the episode stands: 'collision:<kind>', 'goal', 'frozen', 'timeout' or 'running'."""
         if self.collision:
             return f"collision:{self.collision}"
         if self.goal_reached:
@@ -89,6 +92,7 @@ class StepInfo:
         return "running"
 
     def to_dict(self) -> dict[str, Any]:
+        """The step's outcome as JSON-ready values."""
         return {
             "t": self.t,
             "collision": self.collision,
@@ -170,19 +174,23 @@ class SimEnv:
 
     @property
     def t(self) -> float:
+        """Time since the episode started, s."""
         return (self.stamp_ns - T0_NS) / 1e9
 
     @property
     def goal(self) -> Pose2D:
+        """The goal as a pose (heading 0)."""
         gx, gy = self.world.goal
         return Pose2D(gx, gy, math.atan2(gy - self.world.start.y, gx - self.world.start.x))
 
     @property
     def distance_to_goal(self) -> float:
+        """Straight-line distance from the robot to the goal, m."""
         return math.hypot(self.world.goal[0] - self.pose.x, self.world.goal[1] - self.pose.y)
 
     @property
     def renderer(self) -> Renderer:
+        """The camera renderer (made on first use)."""
         if self._renderer is None:
             self._renderer = Renderer(self.world, self.camera)
         return self._renderer
@@ -195,6 +203,7 @@ class SimEnv:
 
     @property
     def expert(self) -> Expert:
+        """The expert driver of this trial (made on first use)."""
         if self._expert is None:
             self._expert = Expert(self.world, self.cfg.robot, self.cfg.expert, self.dt)
         return self._expert
@@ -282,6 +291,7 @@ class SimEnv:
     # -- observation ------------------------------------------------------------------------
 
     def ground_truth(self) -> GroundTruth:
+        """The world's true state now (robot, people, obstacles, goal)."""
         return GroundTruth(
             stamp_ns=self.stamp_ns,
             scenario=self.cfg.name,
@@ -314,6 +324,7 @@ class SimEnv:
         return SceneState(self.t, self.pose, people, self.index)
 
     def observation(self) -> Frame:
+        """The current observation as a Frame (the image renders when asked for)."""
         image = RenderedImage(format="raw")
         if self.render_enabled:
             world, scene = self.world, self.scene_state()

@@ -63,6 +63,7 @@ class Expert:
         self._since_plan = 0
 
     def reset(self) -> None:
+        """Forget the previous command (a new episode)."""
         self.prev = Twist2D(0.0, 0.0)
         self.plan_xy = None
         self._pred = None

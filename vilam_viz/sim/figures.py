@@ -49,6 +49,7 @@ class Head:
 
 
 def random_appearance(rng: np.random.Generator) -> Appearance:
+    """A person's colours and proportions drawn from `rng`."""
     return Appearance(
         SHIRTS[int(rng.integers(len(SHIRTS)))],
         PANTS[int(rng.integers(len(PANTS)))],

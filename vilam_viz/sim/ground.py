@@ -67,6 +67,7 @@ class GroundTexture:
 
 
 def make_levels(base: np.ndarray, x0: float, y1: float, res: float, n: int) -> GroundTexture:
+    """A texture with `n` mip levels, each half the previous one's resolution."""
     levels = [base]
     for _ in range(n - 1):
         levels.append(cv2.pyrDown(levels[-1]))

@@ -80,6 +80,7 @@ class Lidar:
         rng: np.random.Generator | None = None,
         extra_circles: np.ndarray | None = None,
     ) -> LaserScan2D:
+        """One scan from `pose` against the world, the people's legs and `extra_circles`."""
         c = self.cfg
         circles = (
             np.column_stack([people_xy, np.full(len(people_xy), LEG_RADIUS)])

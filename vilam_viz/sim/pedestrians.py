@@ -203,6 +203,7 @@ class Crowd:
         return e
 
     def copy(self) -> Crowd:
+        """An independent copy of the crowd's state."""
         new = copy.copy(self)
         for name in (
             "pos",
@@ -222,6 +223,7 @@ class Crowd:
 
     @property
     def present(self) -> np.ndarray:
+        """(N,) bool: the people still in the world."""
         return self.mode != GONE
 
     def step(self, dt: float, robot_xy: np.ndarray, robot_vel: np.ndarray) -> None:
@@ -332,6 +334,7 @@ class Crowd:
         return out
 
     def ground_truth(self) -> list[PersonGT]:
+        """The people present, as ground-truth records."""
         out = []
         for i in range(self.n):
             if self.mode[i] == GONE:

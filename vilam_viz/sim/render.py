@@ -69,6 +69,7 @@ class Faces:
 
     @staticmethod
     def empty() -> Faces:
+        """No faces."""
         return Faces(
             np.zeros((0, KMAX, 3)),
             np.zeros((0, 3)),
@@ -79,6 +80,7 @@ class Faces:
 
     @staticmethod
     def concat(items: list[Faces]) -> Faces:
+        """The faces of all `items` in one set."""
         items = [f for f in items if len(f.verts)]
         if not items:
             return Faces.empty()

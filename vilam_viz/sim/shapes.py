@@ -45,10 +45,12 @@ _SIZES: dict[str, tuple[float, float, float]] = {
 
 
 def default_size(kind: str) -> tuple[float, float, float]:
+    """The default (length, width, height) of an obstacle kind, m."""
     return _SIZES[kind]
 
 
 def default_colour(kind: str) -> tuple[int, int, int]:
+    """The default RGB colour of an obstacle kind."""
     return _COLOURS.get(kind, (150, 150, 150))
 
 
@@ -64,6 +66,7 @@ class Part:
 
     @property
     def centroid(self) -> np.ndarray:
+        """The mean of the part's vertices."""
         return self.rings.reshape(-1, 3).mean(axis=0)
 
 
@@ -150,6 +153,7 @@ class Obstacle:
 
     @property
     def collision_kind(self) -> str:
+        """'curb' for a curb, else 'obstacle' (how a collision with it is counted)."""
         return "curb" if self.kind == "curb" else "obstacle"
 
 

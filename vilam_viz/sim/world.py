@@ -55,6 +55,7 @@ class Lighting:
     ambient: float
 
     def brightness_at(self, t: float) -> float:
+        """The brightness at time `t` (s), varying sinusoidally when `amplitude` > 0."""
         if self.amplitude <= 0:
             return self.brightness
         return self.brightness * (
@@ -78,9 +79,11 @@ class World:
 
     @property
     def name(self) -> str:
+        """The scenario's name."""
         return self.config.name
 
     def obstacles_gt(self) -> list[ObstacleGT]:
+        """The static obstacles as ground-truth records."""
         return [
             ObstacleGT(
                 id=o.id,

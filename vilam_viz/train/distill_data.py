@@ -192,6 +192,7 @@ class DistillSamples:
 
     @classmethod
     def join(cls, recordings: Sequence[DistillRecording]) -> DistillSamples:
+        """The samples of several recordings as one set."""
         ids = [r.recording_id for r in recordings]
         dup = {i for i in ids if ids.count(i) > 1}
         if dup:

@@ -36,6 +36,7 @@ class Dist:
 
     @property
     def enabled(self) -> bool:
+        """Whether more than one process trains."""
         return self.world > 1
 
     @property
@@ -48,6 +49,7 @@ class Dist:
         return idx[self.rank :: self.world]
 
     def barrier(self) -> None:
+        """Wait for every rank (a no-op in one process)."""
         if self.enabled:
             dist.barrier()
 

@@ -31,6 +31,7 @@ __all__ = [
 
 
 def epoch_dir(run_dir: Path, epoch: int) -> Path:
+    """The folder of epoch `epoch`'s checkpoint (`checkpoints/epoch-NNNN`)."""
     return Path(run_dir) / "checkpoints" / f"epoch-{epoch:04d}"
 
 
@@ -60,6 +61,7 @@ def refuse_fresh_over(run_dir: Path, resume: bool) -> tuple[int, Path] | None:
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> None:
+    """Write `rows` (the `keys` columns) as CSV, atomically."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(keys), extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
@@ -68,6 +70,7 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]], keys: Sequence[str]) -
 
 
 def read_rows(path: Path) -> list[dict[str, float]]:
+    """The rows of a CSV of numbers (empty when the file is missing)."""
     if not Path(path).is_file():
         return []
     with Path(path).open(encoding="utf-8") as fh:

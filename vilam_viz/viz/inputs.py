@@ -18,22 +18,28 @@ class PlanLike(Protocol):
     """The fields of `planning.PlanResult` that the candidate views draw (read-only)."""
 
     @property
-    def pixels(self) -> np.ndarray: ...  # (N, T, 2)
+    def pixels(self) -> np.ndarray:
+        """(N, T, 2) projected image coordinates of every candidate's rollout."""
 
     @property
-    def pixels_valid(self) -> np.ndarray: ...  # (N, T)
+    def pixels_valid(self) -> np.ndarray:
+        """(N, T) whether each projected point is in front of the camera and in the image."""
 
     @property
-    def total(self) -> np.ndarray: ...  # (N,)
+    def total(self) -> np.ndarray:
+        """(N,) total cost of each candidate."""
 
     @property
-    def admissible(self) -> np.ndarray: ...  # (N,)
+    def admissible(self) -> np.ndarray:
+        """(N,) whether each candidate is admissible."""
 
     @property
-    def chosen(self) -> int: ...  # -1 when none is admissible
+    def chosen(self) -> int:
+        """The chosen candidate's index (-1 when none is admissible)."""
 
     @property
-    def trajectories(self) -> np.ndarray: ...  # (N, T, 3)
+    def trajectories(self) -> np.ndarray:
+        """(N, T, 3) robot-frame rollouts (x, y, yaw)."""
 
 
 @dataclass(frozen=True)

@@ -45,12 +45,21 @@ class CacheView(Protocol):
 
     path: Path
 
-    def get(self, key: AnnotationKey) -> Annotation | None: ...
-    def failures(self, key: AnnotationKey) -> int: ...
-    def settings_for(self, model: str, prompt_version: str) -> set[str]: ...
-    def append(self, rec: Annotation) -> None: ...
+    def get(self, key: AnnotationKey) -> Annotation | None:
+        """The successful annotation under `key`, if any."""
+
+    def failures(self, key: AnnotationKey) -> int:
+        """How many attempts under `key` failed."""
+
+    def settings_for(self, model: str, prompt_version: str) -> set[str]:
+        """The settings annotations of `model` and `prompt_version` were made with."""
+
+    def append(self, rec: Annotation) -> None:
+        """Add an annotation (or failure) record."""
+
     @property
-    def n_ok(self) -> int: ...
+    def n_ok(self) -> int:
+        """How many successful annotations it holds."""
 
 
 class Annotator(Protocol):
@@ -97,6 +106,7 @@ class OracleAnnotator:
         self.settings = settings_id(cfg.frontiers, cfg.oracle)
 
     def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
+        """The oracle's annotation of `frame` (it needs the frame's ground truth)."""
         if frame.ground_truth is None:
             raise VlmError(
                 f"recording {recording_id!r}: frame at {frame.stamp_ns} ns has no ground truth; "
@@ -177,6 +187,8 @@ class OpenAIAnnotator:
         return buf.tobytes()
 
     def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
+        """Ask the VLM about `frame`; the answer, or the failure, as a record."""
+
         def rec(**kw: Any) -> Annotation:
             # whatever the server sent is stored only as a bounded excerpt without secrets
             for k in ("error", "text"):
@@ -255,10 +267,12 @@ class AnnotateStats:
 
     @property
     def elapsed_s(self) -> float:
+        """Wall time since annotating started, s."""
         return time.perf_counter() - self.started
 
     @property
     def remaining(self) -> int | None:
+        """Frames still to annotate (None: unknown)."""
         if self.expected is None:
             return None
         return max(0, self.expected - self.cached - self.done - self.failed)
@@ -458,15 +472,19 @@ class TaskCache:
         self.records: list[Annotation] = []
 
     def get(self, key: AnnotationKey) -> Annotation | None:
+        """The successful annotation under `key`, if any."""
         return self._ok.get(key)
 
     def failures(self, key: AnnotationKey) -> int:
+        """How many attempts under `key` failed."""
         return self._failures.get(key, 0)
 
     def settings_for(self, model: str, prompt_version: str) -> set[str]:
+        """The settings annotations of `model` and `prompt_version` were made with."""
         return set(self._settings.get((model, prompt_version), set()))
 
     def append(self, rec: Annotation) -> None:
+        """Add an annotation (or failure) record."""
         self.records.append(rec)
         self._settings.setdefault((rec.model, rec.prompt_version), set()).add(rec.settings)
         if rec.ok:
@@ -476,6 +494,7 @@ class TaskCache:
 
     @property
     def n_ok(self) -> int:
+        """How many successful annotations it holds."""
         return len(self._ok)
 
 

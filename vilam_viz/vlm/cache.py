@@ -65,9 +65,11 @@ class Annotation:
 
     @property
     def key(self) -> AnnotationKey:
+        """What identifies the annotation (recording, time, prompt version, model)."""
         return AnnotationKey(self.recording_id, self.stamp_ns, self.prompt_version, self.model)
 
     def to_line(self) -> bytes:
+        """The record as one JSON line of the cache."""
         d: dict[str, Any] = {"schema": SCHEMA, **asdict(self)}
         d["scores"] = self.scores.as_dict() if self.scores is not None else None
         # ensure_ascii: no raw U+2028 or other line separators can split a record
@@ -75,6 +77,7 @@ class Annotation:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Annotation:
+        """A record from one parsed cache line."""
         s = d.get("scores")
         return cls(
             recording_id=str(d["recording_id"]),
@@ -204,6 +207,7 @@ class AnnotationCache:
 
     @property
     def n_ok(self) -> int:
+        """How many successful annotations the cache holds."""
         return len(self._ok)
 
     def entries(
@@ -216,6 +220,7 @@ class AnnotationCache:
         return ok, failed
 
     def close(self) -> None:
+        """Release the cache file."""
         if self._fd >= 0:
             if self.fsync_every_s is not None:
                 os.fsync(self._fd)
@@ -238,9 +243,11 @@ class HeldAnnotation:
 
     @property
     def age_s(self) -> float:
+        """How old the held annotation is, s."""
         return self.age_ns * 1e-9
 
     def is_stale(self, max_age_s: float) -> bool:
+        """Whether it is older than `max_age_s`."""
         return self.age_s > max_age_s
 
 

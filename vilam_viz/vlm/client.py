@@ -53,6 +53,7 @@ class RateLimiter:
         self._lock = threading.Lock()
 
     def acquire(self) -> None:
+        """Wait until the next request may go."""
         if self.interval == 0.0:
             return
         with self._lock:
@@ -225,6 +226,7 @@ class GuardedTransport(httpx2.HTTPTransport):
         )
 
     def handle_request(self, request: httpx2.Request) -> httpx2.Response:
+        """Send `request`, its whole response bounded by the timeout."""
         _DEADLINE.t = time.monotonic() + self.timeout_s  # read in this thread until the body ends
         request.headers["Accept-Encoding"] = "identity"  # so the size cap is on what we hold
         resp = super().handle_request(request)
@@ -434,4 +436,5 @@ class ChatClient:
         )
 
     def close(self) -> None:
+        """Close the HTTP client."""
         self._client.close()

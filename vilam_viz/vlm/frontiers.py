@@ -37,6 +37,7 @@ class FrontierScores(NamedTuple):
     right: float
 
     def as_dict(self) -> dict[str, float]:
+        """The three scores by frontier name."""
         return {"left": self.left, "center": self.center, "right": self.right}
 
 

@@ -86,10 +86,12 @@ class ChatServer:
 
     @property
     def url(self) -> str:
+        """The server's base URL."""
         host, port = self._httpd.server_address[:2]
         return f"http://{host!s}:{port}/v1"
 
     def push(self, *replies: Reply) -> None:
+        """Queue `replies` for the next requests, in order."""
         with self._lock:
             self.script.extend(replies)
 
@@ -157,6 +159,7 @@ class ChatServer:
             pass  # the client gave up (its timeout): nothing to answer
 
     def start(self) -> ChatServer:
+        """Serve in a background thread."""
         self._thread = threading.Thread(
             target=self._httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True
         )
@@ -164,6 +167,7 @@ class ChatServer:
         return self
 
     def stop(self) -> None:
+        """Stop serving and close the socket."""
         self._httpd.shutdown()
         self._httpd.server_close()
 
@@ -175,6 +179,7 @@ class ChatServer:
 
 
 def main() -> None:
+    """Run the server from the command line (for benchmarks)."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--delay", type=float, default=0.0, help="seconds before every answer")
     args = ap.parse_args()
