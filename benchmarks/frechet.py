@@ -4,7 +4,7 @@ the baseline `similaritymeasures.frechet_dist` (pure-Python O(n·m) loop), same 
 Timing is interleaved: each round runs the baseline once and ours `--inner` times right after it,
 so both see the same machine load; the ratio is the median over rounds of baseline / our median.
 Wall-clock and CPU-time (process_time) ratios are both printed, with the load average, the goal
-(issue 15: >= 100x at 1,000 and 2,000 points) and whether the values are bit-identical.
+(issue 15: >= 100x at 1,000 and 2,000 points, judged on CPU time) and whether the values are bit-identical.
 
     .venv/bin/python benchmarks/frechet.py [--sizes 100,1000,2000] [--rounds 3]
 """
@@ -86,9 +86,11 @@ def main() -> None:
         )
         goal = ""
         if n in GOAL_SIZES:
-            ok = r["wall_x"] >= GOAL and bool(r["identical"])
+            # judged on CPU time: a seconds-long baseline call is preempted more than ours on
+            # a loaded machine, which inflates the wall ratio
+            ok = r["cpu_x"] >= GOAL and bool(r["identical"])
             met.append(ok)
-            goal = f">= {GOAL:.0f}x: {'met' if ok else 'NOT met'}"
+            goal = f">= {GOAL:.0f}x CPU: {'met' if ok else 'NOT met'}"
         print(
             f"{n:7d} {r['ref_s']:21.4f} {r['new_s']:12.5f} {r['wall_x']:7.0f}x "
             f"{r['cpu_x']:7.0f}x {'yes' if r['identical'] else 'NO':>9s}  {goal}"
@@ -110,7 +112,8 @@ def main() -> None:
     print(f"end: {load()} (2-core machine shared with other work: wall figures include its load)")
     if met:
         print(
-            f"goal (>= {GOAL:.0f}x at {', '.join(map(str, GOAL_SIZES))} points, bit-identical): "
+            f"goal (>= {GOAL:.0f}x CPU time at {', '.join(map(str, GOAL_SIZES))} points, "
+            "bit-identical): "
             f"{'met' if all(met) else 'NOT met'}"
         )
 
