@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 import tempfile
 import time
@@ -23,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vilam_viz.config import atomic_write_bytes, atomic_write_text
+from vilam_viz.config import atomic_folder, atomic_write_bytes, atomic_write_text
 from vilam_viz.errors import VilamError
 from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
 from vilam_viz.replay.config import ReplayConfig
@@ -114,17 +113,10 @@ def _install(out: Path, files: dict[str, bytes]) -> None:
     beside it under a temporary name, then swapped in for the old one."""
     tops = sorted({rel.split("/", 1)[0] for rel in files})
     for top in tops:
-        tmp = out / f".{top}.incoming.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        for rel, data in files.items():
-            if rel.split("/", 1)[0] == top:
-                atomic_write_bytes(tmp / rel.split("/", 1)[1], data)
-        dest, old = out / top, out / f".{top}.old.tmp"
-        shutil.rmtree(old, ignore_errors=True)
-        if dest.exists():
-            os.replace(dest, old)
-        os.replace(tmp, dest)
-        shutil.rmtree(old, ignore_errors=True)
+        with atomic_folder(out / top) as tmp:
+            for rel, data in files.items():
+                if rel.split("/", 1)[0] == top:
+                    atomic_write_bytes(tmp / rel.split("/", 1)[1], data)
 
 
 @dataclass
