@@ -62,10 +62,17 @@ def rollout_grid(
     sh, ch = np.sin(half), np.cos(half)
     q = np.divide(sh, half, out=np.ones_like(half), where=half != 0.0)  # sin(h)/h
     xyz = np.empty((3, n_v, n_w, n_t))
-    chord = np.multiply.outer(np.asarray(v_axis, dtype=np.float64), times)[:, None, :]  # (V,1,T)
-    chord = chord * q  # (V, W, T)
-    np.multiply(chord, ch, out=xyz[0])
-    np.multiply(chord, sh, out=xyz[1])
+    # Spread each factor to (V, W, T) by assignment, then multiply flat: a broadcasting multiply
+    # over the short T axis costs about four times as much (the same products, bit for bit).
+    chord = np.empty((n_v, n_w, n_t))
+    chord[...] = np.multiply.outer(np.asarray(v_axis, dtype=np.float64), times)[:, None, :]
+    factor = np.empty((n_v, n_w, n_t))
+    factor[...] = q
+    chord *= factor  # (V, W, T)
+    factor[...] = ch
+    np.multiply(chord, factor, out=xyz[0])
+    factor[...] = sh
+    np.multiply(chord, factor, out=xyz[1])
     xyz[2] = 2.0 * half
     n = n_v * n_w
     if not trig:
