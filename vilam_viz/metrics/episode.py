@@ -19,6 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from vilam_viz.geometry import to_robot_frames
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics.config import EpisodeMetricsConfig
 from vilam_viz.metrics.frechet import discrete_frechet
@@ -151,8 +152,7 @@ def person_clearance(
     if cfg.person_distance == "centre":
         dist = np.linalg.norm(d, axis=-1)
     else:
-        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
-        local = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+        local = to_robot_frames(people[..., :2], poses)  # (K, P, 2) in each pose's frame
         q = np.abs(local) - (0.5 * cfg.robot_length, 0.5 * cfg.robot_width)
         outside = np.linalg.norm(np.clip(q, 0.0, None), axis=-1)
         inside = np.minimum(np.max(q, axis=-1), 0.0)

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.geometry import to_robot_frame
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics.attention import resize_map
 
@@ -131,19 +132,14 @@ def scene_labels(
     (default the camera's), from ground truth; objects beyond `max_range_m` stay ELSEWHERE."""
     cam = camera if size is None else camera.scaled(size[1], size[0])
     labels = np.zeros((cam.height, cam.width), dtype=np.uint8)
-    rx, ry, yaw = gt.robot
-    c, s = np.cos(yaw), np.sin(yaw)
-
-    def to_robot(xy: np.ndarray) -> np.ndarray:
-        d = np.asarray(xy, dtype=np.float64) - [rx, ry]
-        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
     x_min = float(camera.t[0]) + 0.1  # in front of the camera
     solids: list[tuple[float, np.ndarray, float, int]] = []  # (distance, footprint, height, label)
     for ob in gt.obstacles:
-        solids.append((0.0, to_robot(np.asarray(ob.polygon)), float(ob.height), STATIC))
+        solids.append(
+            (0.0, to_robot_frame(np.asarray(ob.polygon), gt.robot), float(ob.height), STATIC)
+        )
     for p in gt.people:
-        centre = to_robot(np.array([p.x, p.y]))
+        centre = to_robot_frame(np.array([p.x, p.y]), gt.robot)
         ray = centre - camera.t[:2]
         side = np.array([-ray[1], ray[0]]) / max(float(np.hypot(*ray)), 1e-9) * p.radius
         depth = ray / max(float(np.hypot(*ray)), 1e-9) * p.radius

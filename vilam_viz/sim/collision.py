@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from vilam_viz.geometry import to_robot_frame
 from vilam_viz.types import Pose2D
 
 
@@ -32,10 +33,8 @@ def rect_circle_distance(
     pose: Pose2D, length: float, width: float, centres: np.ndarray
 ) -> np.ndarray:
     """Distance from each centre (N, 2) to the robot rectangle (0 inside)."""
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    d = np.asarray(centres, dtype=np.float64).reshape(-1, 2) - np.array([pose.x, pose.y])
-    lx = d[:, 0] * c + d[:, 1] * s
-    ly = -d[:, 0] * s + d[:, 1] * c
+    local = to_robot_frame(np.asarray(centres, dtype=np.float64).reshape(-1, 2), pose)
+    lx, ly = local[:, 0], local[:, 1]
     ex = np.maximum(np.abs(lx) - 0.5 * length, 0.0)
     ey = np.maximum(np.abs(ly) - 0.5 * width, 0.0)
     return np.hypot(ex, ey)

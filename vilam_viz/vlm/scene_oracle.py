@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraConfig, CameraModel
+from vilam_viz.geometry import to_robot_frame
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig, SceneOracleConfig
 from vilam_viz.vlm.frontiers import FrontierScores, frontiers
@@ -106,13 +107,6 @@ def _grid(fr: FrontierConfig, sc: SceneOracleConfig) -> _Grid:
     rows = int(np.ceil(x1 / sc.cell_m))
     cols = int(np.ceil(2 * half / sc.cell_m))
     return _Grid(0.0, -half, sc.cell_m, rows, cols)
-
-
-def _to_robot(gt: GroundTruth, pts: np.ndarray) -> np.ndarray:
-    rx, ry, yaw = gt.robot
-    c, s = np.cos(yaw), np.sin(yaw)
-    d = np.asarray(pts, dtype=np.float64) - [rx, ry]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
 def _rasterise(grid: _Grid, poly_xy: np.ndarray) -> np.ndarray:
@@ -302,7 +296,7 @@ def scene_terms(
     masks: list[np.ndarray] = []
     heights: list[float] = []
     for ob in gt.obstacles:
-        poly = _to_robot(gt, np.asarray(ob.polygon, dtype=np.float64))
+        poly = to_robot_frame(np.asarray(ob.polygon, dtype=np.float64), gt.robot)
         if poly.shape[0] < 2:
             continue
         m = _rasterise(grid, poly)
