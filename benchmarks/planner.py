@@ -221,6 +221,7 @@ def main() -> None:
 
     for name in ("social", "dwa_lidar"):
         planner = make_planner(name)
+        planner.share_lidar = False  # time the work, not a reuse of the last identical scan
         cfg = planner.config
         kw = {"attention": attention} if name == "social" else {}
         res = planner.plan(goal, velocity, camera=cam, scan=scan, **kw)
@@ -253,11 +254,39 @@ def main() -> None:
             prof.disable()
             pstats.Stats(prof).sort_stats("tottime").print_stats(12)
     pythonrobotics_section(args.rounds, 20)
+    replay_frame_section(cam, scan, attention, goal)
+
+
+def replay_frame_section(
+    cam: CameraModel, scan: LaserScan2D, attention: np.ndarray, goal: tuple[float, float]
+) -> None:
+    """A replay frame's planning as `MethodStack` does it (dwa_lidar, then one `social` planner
+    for three maps), a new velocity each frame, with and without sharing the LiDAR work."""
+    maps = [attention, attention[::-1].copy(), attention[:, ::-1].copy()]
+    out = {}
+    for share in (False, True):
+        dwa, social = make_planner("dwa_lidar"), make_planner("social")
+        dwa.share_lidar = social.share_lidar = share
+        vels = iter([Twist2D(0.6 + 1e-4 * i, 0.1) for i in range(10**4)])
+
+        def frame(dwa: Any = dwa, social: Any = social, vels: Any = vels) -> None:
+            vel = next(vels)
+            dwa.plan(goal, vel, camera=cam, scan=scan)
+            for amap in maps:
+                social.plan(goal, vel, attention=amap, camera=cam, scan=scan)
+
+        out[share] = timed(frame, 100)
+    print(
+        "\nreplay frame (dwa_lidar + social for 3 maps, one scan, a new velocity each frame): "
+        f"CPU median {np.median(out[False][1]) * 1e3:.2f} ms computing each planner's LiDAR "
+        f"test, {np.median(out[True][1]) * 1e3:.2f} ms sharing it; {load_line()}"
+    )
 
 
 def pythonrobotics_section(rounds: int, inner: int) -> None:
     """Our dwa_lidar step against PythonRobotics' dwa_control on the same samples and points."""
     planner = make_planner("dwa_lidar")
+    planner.share_lidar = False  # time the work, not a reuse of the last identical scan
     velocity = Twist2D(0.6, 0.1)
     c, s = np.cos(PR_START_YAW), np.sin(PR_START_YAW)
     to_robot = np.array([[c, s], [-s, c]])  # world -> robot frame at its start pose

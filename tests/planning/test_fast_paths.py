@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.planning import DwaPlanner, PlannerConfig, make_planner
 from vilam_viz.planning import collision as collision_mod
 from vilam_viz.planning.clearance import (
@@ -21,6 +22,8 @@ from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, gr
 from vilam_viz.planning.rollout import rollout_grid, rollout_times
 from vilam_viz.robot import RobotConfig
 from vilam_viz.types import Twist2D
+
+CAM = CameraModel.from_config(CameraConfig())
 
 
 def _full_outline(x, y, c, s, body, grid, hit_step, reach, lo):  # type: ignore[no-untyped-def]
@@ -117,7 +120,9 @@ def test_a_repeated_velocity_reuses_the_grid_and_changes_nothing() -> None:
     for vel in (Twist2D(0.0, 0.0), Twist2D(0.5, 0.2), Twist2D(0.0, 0.0), Twist2D(-0.0, 0.0)):
         for scan in (None, pts, None, pts):  # the trigonometry is added when a scan first needs it
             a = reused.plan((3.0, 1.0), vel, scan=scan)
-            b = DwaPlanner(cfg).plan((3.0, 1.0), vel, scan=scan)
+            fresh = DwaPlanner(cfg)
+            fresh.share_lidar = False  # computes everything itself
+            b = fresh.plan((3.0, 1.0), vel, scan=scan)
             for name in (
                 "samples",
                 "trajectories",
@@ -134,16 +139,29 @@ def test_a_repeated_velocity_reuses_the_grid_and_changes_nothing() -> None:
     assert len(reused._grids) == 3  # (0, 0), (0.5, 0.2) and (-0, 0) apart
 
 
-def test_preset_step_equals_a_fresh_planners() -> None:
-    """The dwa_lidar preset on a dense scan: a planner reused over many steps agrees with fresh
-    planners step by step (no state leaks between steps)."""
+@pytest.mark.parametrize("reduce", ["max", "mean"])
+def test_planners_sharing_a_scan_equal_planners_that_do_not(reduce: str) -> None:
+    """A replay's planners on one frame (presets of one robot, the same scan and velocity) reuse
+    each other's LiDAR results; each gets what it computes alone, step after step."""
     ang = np.linspace(-np.pi, np.pi, 720, endpoint=False)
     scan = np.stack([2.0 * np.cos(ang), 1.2 * np.sin(ang)], 1)
-    planner = make_planner("dwa_lidar")
-    for k in range(6):
+    sets = [f"clearance.reduce={reduce}"]
+    names = ("dwa_lidar", "social_paper", "dwa_lidar")  # the last reuses the first's results
+    shared = [make_planner(n, sets) for n in names]
+    alone = [make_planner(n, sets) for n in names]
+    for p in alone:
+        p.share_lidar = False
+    for k in range(4):
         vel = Twist2D(0.1 * k, 0.3 - 0.1 * k)
-        a = planner.plan((4.0, 0.5), vel, scan=scan)
-        b = make_planner("dwa_lidar").plan((4.0, 0.5), vel, scan=scan)
-        np.testing.assert_array_equal(a.clearance_m, b.clearance_m)
-        np.testing.assert_array_equal(a.total, b.total)
-        assert a.chosen == b.chosen
+        for a_p, b_p in zip(shared, alone, strict=True):
+            kw = (
+                {} if a_p.config.weights.soc == 0 else {"attention": np.ones((4, 4)), "camera": CAM}
+            )
+            a = a_p.plan((4.0, 0.5), vel, scan=scan, **kw)
+            b = b_p.plan((4.0, 0.5), vel, scan=scan, **kw)
+            for name in ("hit_step", "admissible", "clearance_m", "total"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+            for name in b.costs:
+                np.testing.assert_array_equal(a.costs[name], b.costs[name], err_msg=name)
+            assert a.chosen == b.chosen
+        assert (a.hit_step >= 0).any() and (a.clearance_m < 0.5).any()

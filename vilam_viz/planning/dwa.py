@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -38,6 +39,11 @@ from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig, rollout_xy
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
+
+# LiDAR results of recent (geometry, velocity, scan) triples, shared by the planners of a process
+_LIDAR: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
+_LIDAR_LOCK = threading.Lock()
+_LIDAR_KEEP = 8
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -118,6 +124,7 @@ def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
 class _Candidates:
     """The candidate grid of one current velocity: window, axes, samples and rollouts."""
 
+    key: tuple[float, float, float, float]  # the current velocity (v, ω and their signs)
     window: tuple[float, float, float, float]
     v_axis: np.ndarray
     w_axis: np.ndarray
@@ -191,6 +198,24 @@ class DwaPlanner:
         self._brake = (2.0 * r.a_max, 2.0 * r.alpha_max)
         self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
+        # reuse the LiDAR results of an identical (geometry, velocity, scan) planned just before
+        # by any planner of this process (False: always compute; benchmarks time the work)
+        self.share_lidar = True
+        # what the candidates' rollouts and LiDAR results depend on besides velocity and scan
+        self._lidar_sig = cfg.model_dump_json(
+            include={
+                "robot",
+                "control_period_s",
+                "v_samples",
+                "w_samples",
+                "horizon_s",
+                "steps",
+                "footprint_margin_m",
+                "grid_resolution_m",
+                "clearance_cap_m",
+                "clearance",
+            }
+        )
 
     def reset(self) -> None:
         """Forget the ground memory of the map (call at the start of each episode or recording)."""
@@ -228,7 +253,6 @@ class DwaPlanner:
         points = scan_points(scan)
         grid_of = self._candidates(current, trig=len(points) > 0)
         window, samples, xyz = grid_of.window, grid_of.samples, grid_of.xyz
-        cos_yaw, sin_yaw = grid_of.cos_yaw, grid_of.sin_yaw
         x, y, yaw = xyz
         n, t = x.shape
         speed, turn = samples[:, 0], samples[:, 1]
@@ -238,23 +262,7 @@ class DwaPlanner:
         reach = self._clearance_reach
         pose_clearance = None
         if len(points):
-            assert cos_yaw is not None and sin_yaw is not None
-            lo, hi = grid_of.box(self._grid_pad)
-            grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
-            centre = grid.lookup(x.ravel(), y.ravel())  # shared by both tests
-            hit, centre_dist = first_hits(
-                x, y, cos_yaw, sin_yaw, self.footprint, grid, points, centre=centre
-            )
-            if by_footprint:
-                centre_lo = centre[0] - centre[1]
-                args = (x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach, centre_lo)
-                if cfg.clearance.reduce == "max":  # only each candidate's smallest is needed
-                    clearance = footprint_clearance_min(*args)
-                else:
-                    pose_clearance = footprint_clearance(*args)
-                    clearance = pose_clearance.min(axis=1)
-            else:
-                clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
+            hit, clearance, pose_clearance = self._lidar(grid_of, points)
             collides = hit < self._collision_steps
             # Room to brake: arc length and turn to the last pose before the hit (t = 0 for
             # the first); no hit: room without end.
@@ -371,6 +379,52 @@ class DwaPlanner:
             plan_time_s=time.perf_counter() - t0,
         )
 
+    def _lidar(
+        self, grid_of: _Candidates, points: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """First hits (N,), clearance (N,) and, for clearance.reduce=mean, the (N, T) pose
+        clearances of the candidates against `points`.
+
+        Kept (read-only) for the last few (geometry, velocity, scan) triples in this process:
+        planners of one robot on one frame (a replay's methods) share the work. The key holds
+        everything the result depends on, and the result is deterministic, so a reuse returns
+        exactly what a fresh computation would.
+        """
+        key = (self._lidar_sig, grid_of.key, points.shape, points.tobytes())
+        hit_ = _LIDAR.get(key) if self.share_lidar else None
+        if hit_ is not None:
+            return hit_
+        cfg = self.config
+        x, y = grid_of.xyz[0], grid_of.xyz[1]
+        cos_yaw, sin_yaw = grid_of.cos_yaw, grid_of.sin_yaw
+        assert cos_yaw is not None and sin_yaw is not None
+        lo, hi = grid_of.box(self._grid_pad)
+        grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
+        centre = grid.lookup(x.ravel(), y.ravel())  # shared by both tests
+        hit, centre_dist = first_hits(
+            x, y, cos_yaw, sin_yaw, self.footprint, grid, points, centre=centre
+        )
+        pose_clearance = None
+        reach = self._clearance_reach
+        if self._by_footprint:
+            centre_lo = centre[0] - centre[1]
+            args = (x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach, centre_lo)
+            if cfg.clearance.reduce == "max":  # only each candidate's smallest is needed
+                clearance = footprint_clearance_min(*args)
+            else:
+                pose_clearance = _frozen(footprint_clearance(*args))
+                clearance = pose_clearance.min(axis=1)
+        else:
+            clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
+        out = (_frozen(hit), _frozen(clearance), pose_clearance)
+        if not self.share_lidar:
+            return out
+        with _LIDAR_LOCK:
+            if len(_LIDAR) >= _LIDAR_KEEP:
+                _LIDAR.pop(next(iter(_LIDAR)), None)
+            _LIDAR[key] = out
+        return out
+
     def _candidates(self, current: Twist2D, trig: bool) -> _Candidates:
         """The window, samples and rollouts from `current` (read-only), kept for the last few
         distinct velocities: a robot at rest or holding a limit sees the same window again."""
@@ -385,7 +439,7 @@ class DwaPlanner:
             xyz, cos_yaw, sin_yaw = rollout_grid(v_axis, w_axis, self.times, trig=trig)
             _frozen(xyz)
             hit = _Candidates(
-                window, v_axis, w_axis, samples, xyz, _frozen(np.moveaxis(xyz, 0, -1))
+                key, window, v_axis, w_axis, samples, xyz, _frozen(np.moveaxis(xyz, 0, -1))
             )
             if cos_yaw is not None and sin_yaw is not None:
                 hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
