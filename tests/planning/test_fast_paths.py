@@ -165,3 +165,26 @@ def test_planners_sharing_a_scan_equal_planners_that_do_not(reduce: str) -> None
                 np.testing.assert_array_equal(a.costs[name], b.costs[name], err_msg=name)
             assert a.chosen == b.chosen
         assert (a.hit_step >= 0).any() and (a.clearance_m < 0.5).any()
+
+
+def test_social_preset_with_reuse_equals_recomputing_every_step() -> None:
+    """The `social` preset (look-ahead arcs, ground memory) over a sequence with repeated
+    velocities and several maps a frame: reusing the candidate grid, its pixels and look-ahead
+    arcs changes nothing against a twin planner that rebuilds them every step."""
+    rng = np.random.default_rng(5)
+    ang = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    scan = np.stack([3.0 * np.cos(ang), 1.5 * np.sin(ang)], 1)
+    maps = [rng.random((24, 32)).astype(np.float32) for _ in range(3)]
+    reused, rebuilt = make_planner("social"), make_planner("social")
+    rebuilt.share_lidar = False
+    for k in range(5):
+        vel = Twist2D(0.5, 0.1) if k % 2 else Twist2D(0.3 + 0.05 * k, -0.2)
+        for amap in maps:
+            rebuilt._grids.clear()
+            a = reused.plan((5.0, 0.5), vel, attention=amap, camera=CAM, scan=scan)
+            b = rebuilt.plan((5.0, 0.5), vel, attention=amap, camera=CAM, scan=scan)
+            np.testing.assert_array_equal(a.costs["soc"], b.costs["soc"])
+            np.testing.assert_array_equal(a.total, b.total)
+            np.testing.assert_array_equal(a.pixels, b.pixels)
+            assert a.chosen == b.chosen
+    assert len(reused._grids) == 4  # four distinct velocities over the five steps

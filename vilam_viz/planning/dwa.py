@@ -46,6 +46,10 @@ _LIDAR_LOCK = threading.Lock()
 _LIDAR_KEEP = 8
 
 
+def _camera_key(camera: CameraModel) -> bytes:
+    return camera.ground_homography.tobytes() + f"{camera.width}x{camera.height}".encode()
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
@@ -120,6 +124,9 @@ def braking_stop(current: Twist2D, cfg: PlannerConfig) -> Twist2D:
     )
 
 
+_Pixels = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # u, v, in_front, in_image
+
+
 @dataclass
 class _Candidates:
     """The candidate grid of one current velocity: window, axes, samples and rollouts."""
@@ -135,6 +142,29 @@ class _Candidates:
     sin_yaw: np.ndarray | None = None
     _views: dict[bytes, tuple[np.ndarray, ...]] = field(default_factory=dict)
     _extent: tuple[np.ndarray, np.ndarray] | None = None
+    _arcs: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]] = field(
+        default_factory=dict
+    )
+
+    def lookahead(
+        self, lookahead_m: float, horizon_s: float, times: np.ndarray, camera: CameraModel
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]:
+        """Each candidate's arc (same curvature) stretched to at least `lookahead_m`: (N, T)
+        x, y, the (N,) stretched speeds and the arc's u, v, in_front, in_image in `camera`'s
+        image (read-only; kept per look-ahead and camera)."""
+        key = (lookahead_m, horizon_s, _camera_key(camera))
+        hit = self._arcs.get(key)
+        if hit is None:
+            speeds = self.samples[:, 0]
+            grow = np.maximum(lookahead_m / np.maximum(np.abs(speeds) * horizon_s, 1e-9), 1.0)
+            grow = np.where(speeds == 0.0, 1.0, grow)  # turning on the spot: no path to extend
+            lx, ly = rollout_xy(self.samples * grow[:, None], times)
+            pu, pv, front, inside = project_rollouts(lx, ly, camera)
+            look = (_frozen(pu), _frozen(pv), _frozen(front), _frozen(inside))
+            if len(self._arcs) >= 2:
+                self._arcs.pop(next(iter(self._arcs)))
+            hit = self._arcs[key] = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
+        return hit
 
     def box(self, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """`grid_box` of the rollouts widened by `pad` (their extent kept)."""
@@ -146,7 +176,7 @@ class _Candidates:
     def projected(self, camera: CameraModel) -> tuple[np.ndarray, ...]:
         """Read-only u, v, in_front, in_image (N, T) and pixels (N, T, 2; NaN behind the
         camera) of the rollouts in `camera`'s image, kept per camera."""
-        key = camera.ground_homography.tobytes() + f"{camera.width}x{camera.height}".encode()
+        key = _camera_key(camera)
         hit = self._views.get(key)
         if hit is None:
             u, v, in_front, in_image = project_rollouts(self.xyz[0], self.xyz[1], camera)
@@ -310,14 +340,10 @@ class DwaPlanner:
             ground = (x, y)  # where the map is read: the rollout, or its arc to the look-ahead
             speeds = speed
             if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
-                grow = np.maximum(
-                    cfg.social.lookahead_m / np.maximum(np.abs(speeds) * cfg.horizon_s, 1e-9), 1.0
+                lx, ly, speeds, look = grid_of.lookahead(
+                    cfg.social.lookahead_m, cfg.horizon_s, self.times, camera
                 )
-                grow = np.where(speeds == 0.0, 1.0, grow)  # turning on the spot: no path to extend
-                lx, ly = rollout_xy(samples * grow[:, None], self.times)
-                look = project_rollouts(lx, ly, camera)
                 ground = (lx, ly)
-                speeds = speeds * grow
             reach_m = max(self._reach_m, cfg.social.lookahead_m or 0.0)
             if self.memory is None:
                 costs["soc"] = social_cost(
