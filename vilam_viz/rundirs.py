@@ -1,4 +1,4 @@
-"""What a run directory holds, by name, in one place (replay, evaluate and their readers), and
+"""What a run directory holds, by name, in one place (replay, evaluate, training and readers), and
 writing its resolved config; a replay folder's staging on failure is `replay.staging`."""
 
 from __future__ import annotations

@@ -24,11 +24,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from vilam_viz.config import atomic_folder, atomic_write_text, dump_config, read_yaml
+from vilam_viz.config import atomic_folder, atomic_write_text
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, native_map_size
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
 from vilam_viz.models.streaming import STAGES, run_stages
+from vilam_viz.rundirs import write_config
 from vilam_viz.train.distill_config import DistillPreset
 from vilam_viz.train.distill_data import DistillSamples, split_by_recording
 from vilam_viz.train.distributed import Dist, distributed
@@ -36,6 +37,7 @@ from vilam_viz.train.losses import cosine_similarity, distillation_loss, ssim
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
     atomic_torch_save,
+    check_resumable,
     read_rows,
     refuse_fresh_over,
     write_csv,
@@ -252,12 +254,7 @@ class DistillResult:
 
 def _check_resumable(run_dir: Path, preset: DistillPreset, fingerprint: str) -> None:
     """A run may continue with other training settings (more epochs), not another student."""
-    stored = read_yaml(run_dir / "config.yaml") if (run_dir / "config.yaml").is_file() else {}
-    if stored.get("student") != preset.student.model_dump(mode="json"):
-        raise TrainError(
-            f"{run_dir / 'config.yaml'}: the run was started with another student config; "
-            "use a new --out or the same student settings to resume"
-        )
+    check_resumable(run_dir, "student", preset.student, missing_ok=False)
     summary = run_dir / "summary.json"
     if summary.is_file():
         base = json.loads(summary.read_text(encoding="utf-8")).get("teacher_fingerprint")
@@ -438,7 +435,7 @@ def _distill(
         _check_resumable(run_dir, preset, fresh.base_fingerprint)
     if dd.main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        dump_config(preset, run_dir / "config.yaml")
+        write_config(preset, run_dir)
     prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen).to(dd.device)
     run = _start(preset, teacher, fresh, run_dir, last, total_steps, dd)
     counts = {"train": len(split.train_idx), "validation": len(split.val_idx)}

@@ -20,17 +20,19 @@ import numpy as np
 import torch
 import yaml
 
-from vilam_viz.config import atomic_write_text, dump_config, read_yaml
+from vilam_viz.config import atomic_write_text
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, load_model, save_checkpoint
 from vilam_viz.models.configuration_vanp import VanpPreset
 from vilam_viz.models.factory import build_model
 from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.rundirs import write_config
 from vilam_viz.train.datasets import PretextBatch, PretextSamples, RecordingFrames, augment
 from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
     atomic_torch_save,
+    check_resumable,
     read_rows,
     refuse_fresh_over,
     write_csv,
@@ -66,19 +68,6 @@ class PretrainResult:
     epochs_done: int
     resumed_from: int  # epoch the run continued after (0 = fresh)
     history: list[dict[str, float]] = field(default_factory=list)  # per-epoch means
-
-
-def _check_resumable(run_dir: Path, preset: VanpPreset) -> None:
-    """A run may continue with other training settings (more epochs), not another model."""
-    stored_path = run_dir / "config.yaml"
-    if not stored_path.is_file():
-        return
-    stored = read_yaml(stored_path).get("model")
-    if stored != preset.model.model_dump(mode="json"):
-        raise TrainError(
-            f"{stored_path}: the run was started with another model config; use a new --out "
-            "or the same model settings to resume"
-        )
 
 
 def collapse_message(means: dict[str, float], std_coeff: float) -> str | None:
@@ -196,10 +185,10 @@ def _pretrain(
 
     last = refuse_fresh_over(run_dir, resume)
     if last is not None:
-        _check_resumable(run_dir, preset)
+        check_resumable(run_dir, "model", preset.model, missing_ok=True)
     if dd.main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        dump_config(preset, run_dir / "config.yaml")
+        write_config(preset, run_dir)
     dd.barrier()
 
     if last is not None:

@@ -15,12 +15,15 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from pydantic import BaseModel
 
-from vilam_viz.config import atomic_folder, atomic_target, atomic_write_text
+from vilam_viz.config import atomic_folder, atomic_target, atomic_write_text, read_yaml
 from vilam_viz.errors import TrainError
+from vilam_viz.rundirs import CONFIG_NAME
 
 __all__ = [
     "atomic_torch_save",
+    "check_resumable",
     "epoch_dir",
     "latest_checkpoint",
     "read_rows",
@@ -28,6 +31,20 @@ __all__ = [
     "write_csv",
     "write_epoch",
 ]
+
+
+def check_resumable(run_dir: Path, section: str, current: BaseModel, *, missing_ok: bool) -> None:
+    """Refuse to resume a run started with another `section` of its config (e.g. 'model');
+    other training settings (more epochs) may change. `missing_ok`: no stored config is fine."""
+    stored_path = Path(run_dir) / CONFIG_NAME
+    if missing_ok and not stored_path.is_file():
+        return
+    stored = read_yaml(stored_path) if stored_path.is_file() else {}
+    if stored.get(section) != current.model_dump(mode="json"):
+        raise TrainError(
+            f"{stored_path}: the run was started with another {section} config; use a new --out "
+            f"or the same {section} settings to resume"
+        )
 
 
 def epoch_dir(run_dir: Path, epoch: int) -> Path:
