@@ -8,7 +8,8 @@ Models: the committed sample teacher and students when present, else stand-ins (
 The configuration is the default replay: three maps (teacher, VLM target, student) and four
 planners (DWA-LiDAR, VLM online, VANP, ViLAM), plus the demo's two-variant setting. Each setting
 runs the sequential path (`pipeline.prefetch=false`) and the default pipeline (prefetch thread,
-batched backbone) interleaved, so both see the same machine. Goals (issue 15): at least 60
+batched backbone) interleaved, so both see the same machine; `--sink-process` adds the pipeline
+with the Rerun sink in a child process (`pipeline.sink_process=true`). Goals (issue 15): at least 60
 frames/s with `.rrd` and 40 for the demo's two variants on 2 cores, under 40 KB per frame, flat
 memory. The machine may be shared: the load average is printed, and frames per CPU-second
 beside frames per wall-second.
@@ -32,7 +33,8 @@ SAMPLE = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
 GOAL_FPS = 60.0  # 3 maps, 4 planners, .rrd
 GOAL_DEMO_FPS = 40.0  # the demo's two variants
 GOAL_KB = 40.0
-SEQUENTIAL = ["pipeline.prefetch=false"]
+SEQUENTIAL = ["pipeline.prefetch=false", "pipeline.sink_process=false"]  # as before issue 15
+SINK_PROCESS = ["pipeline.sink_process=true"]
 
 
 def child(
@@ -163,6 +165,11 @@ def main() -> None:
     ap.add_argument("--runtime", default="", help="models.runtime for every run (default: none)")
     ap.add_argument("--set", action="append", default=[], help="a config override for the run")
     ap.add_argument(
+        "--sink-process",
+        action="store_true",
+        help="also time the pipeline with the Rerun sink in a child process (.rrd settings)",
+    )
+    ap.add_argument(
         "--compare-runtime",
         metavar="NAME",
         default="",
@@ -202,13 +209,19 @@ def main() -> None:
     print(f"# replay benchmark on {os.cpu_count()} CPUs; load average {_load()}")
     print(f"# recording: {SAMPLE.relative_to(ROOT)} (synthetic, 15 s at 10 Hz)")
 
-    def pair(rerun: bool, variants: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
-        """Best of `repeats` for the sequential path and the pipeline, run interleaved."""
-        seq, pipe = [], []
+    def modes(rerun: bool) -> list[tuple[str, list[str]]]:
+        out = [("sequential", SEQUENTIAL), ("pipeline", [])]
+        if args.sink_process and rerun:
+            out.append(("+sink proc", SINK_PROCESS))
+        return out
+
+    def measure(rerun: bool, variants: bool = False) -> dict[str, list[dict[str, Any]]]:
+        """`repeats` runs of each path, interleaved (best first)."""
+        runs: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in modes(rerun)}
         for _ in range(args.repeats):
-            seq.append(run_child(SAMPLE, rerun, variants, sets=SEQUENTIAL))
-            pipe.append(run_child(SAMPLE, rerun, variants))
-        return max(seq, key=_fps), max(pipe, key=_fps)
+            for label, sets in modes(rerun):
+                runs[label].append(run_child(SAMPLE, rerun, variants, sets=sets))
+        return {k: sorted(v, key=_fps, reverse=True) for k, v in runs.items()}
 
     rows = []
     for name, rerun, variants, goal in (
@@ -217,23 +230,26 @@ def main() -> None:
         ("demo: 2 variants (4 maps, 5 planners)", True, True, GOAL_DEMO_FPS),
     ):
         before = _load()
-        seq, pipe = pair(rerun, variants)
-        rows.append((name, seq, pipe, goal, before, _load()))
-    for note in rows[1][2]["standins"]:
+        got = measure(rerun, variants)
+        rows.append((name, got, goal, before, _load()))
+    for note in rows[1][1]["pipeline"][0]["standins"]:
         print(f"# stand-in: {note}")
     print(
         "\nsetting                                 path        frames/s (wall)  frames/CPU-s"
-        "  KB/frame  load (1-min, before/after)"
+        "  KB/frame  load (1-min, before/after)  every run (wall)"
     )
-    for name, seq, pipe, _, before, after in rows:
-        for label, r in (("sequential", seq), ("pipeline", pipe)):
+    for name, got, _, before, after in rows:
+        for label, runs in got.items():
+            r = runs[0]
             kb = r["rrd_bytes"] / 1024 / r["frames"] if r["rrd_bytes"] else float("nan")
+            every = " ".join(f"{x['fps_wall']:.1f}" for x in runs)
             print(
                 f"{name:39s} {label:10s} {r['fps_wall']:16.1f} {r['fps_cpu']:13.1f} {kb:9.1f}"
-                f"  {before[0]:.1f} / {after[0]:.1f}"
+                f"  {before[0]:5.1f} / {after[0]:<5.1f}              {every}"
             )
     print()
-    for name, seq, pipe, goal, _, _ in rows:
+    for name, got, goal, _, _ in rows:
+        seq, pipe = got["sequential"][0], got["pipeline"][0]
         line = (
             f"{name}: pipeline {pipe['fps_wall'] / seq['fps_wall']:.2f}x the sequential path "
             f"wall, {pipe['fps_cpu'] / seq['fps_cpu']:.2f}x per CPU-second"
@@ -245,13 +261,14 @@ def main() -> None:
                 f"{pipe['fps_cpu'] / goal:.2f}x per CPU-second)"
             )
         print(line)
-    with_rr, without = rows[1][2], rows[0][2]
+    without, with_rr = rows[0][1]["pipeline"][0], rows[1][1]["pipeline"][0]
     print(
         f"Rerun logging costs {without['fps_wall'] / with_rr['fps_wall']:.2f}x in wall time; "
         f"{with_rr['rrd_bytes'] / 1024 / with_rr['frames'] / GOAL_KB:.2f}x the {GOAL_KB:g} "
         "KB/frame budget"
     )
-    print("mean per-frame stage latency (ms, sequential, with Rerun):", rows[1][1]["stages_ms"])
+    seq_rr = rows[1][1]["sequential"][0]
+    print("mean per-frame stage latency (ms, sequential, with Rerun):", seq_rr["stages_ms"])
     print("mean per-frame stage latency (ms, pipeline, with Rerun):  ", with_rr["stages_ms"])
     print("(pipeline stages overlap in two threads, so they do not add up to the wall time)")
 

@@ -47,7 +47,7 @@ def test_the_child_writes_every_frame_and_its_paths_come_back(
     recording: Path, tmp_path: Path
 ) -> None:
     assert ProcessSink.usable(tally_sinks) and not ProcessSink.usable(lambda o, c: [])
-    cfg = tiny_config(tmp_path, max_frames=6)
+    cfg = tiny_config(tmp_path, max_frames=6, pipeline={"sink_process": True})
     summary = replay_recording(recording, cfg, tmp_path / "run", make_sinks=tally_sinks)
     tally = Path(summary.paths["tally"])
     assert tally == tmp_path / "run" / "frames.txt"  # moved in with the run folder
@@ -57,7 +57,7 @@ def test_the_child_writes_every_frame_and_its_paths_come_back(
 
 
 def test_an_error_in_the_child_fails_the_replay(recording: Path, tmp_path: Path) -> None:
-    cfg = tiny_config(tmp_path, max_frames=30)
+    cfg = tiny_config(tmp_path, max_frames=30, pipeline={"sink_process": True})
     with pytest.raises(ReplayError, match="frame 3 refused"):
         replay_recording(recording, cfg, tmp_path / "run", make_sinks=failing_sinks)
     assert not (tmp_path / "run").exists()

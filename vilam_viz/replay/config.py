@@ -369,9 +369,10 @@ class PipelineConfig(StrictModel):
         "bit-exact to the sequential path; more: equal to float rounding, docs/replay.md)",
     )
     sink_process: bool = Field(
-        True,
+        False,
         description="run the Rerun sink (`make_sinks`) in a child process beside the replay, "
-        "so logging does not share the replay's GIL (false: in this process)",
+        "so logging does not share the replay's GIL; costs ~0.5 GB and a start-up, and gained "
+        "nothing measurable on the shared 2-core machine (docs/benchmarks.md), so off",
     )
 
 
