@@ -164,24 +164,26 @@ def display_map(amap: np.ndarray | None, image_size: Size, side: int) -> np.ndar
     return resize_map(amap, fit_long_side(image_size, side, minimum=2), method="linear")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class DrawOptions:
     """How much of each record a file draws (a driver's rerun config, as its part reads it)."""
 
+    # sizes and limits: always the driver's config values (no second default here)
+    image_scale: float
+    jpeg_quality: int
+    map_display_side: int
+    max_candidates: int | None  # per camera view
+    world_max_candidates: int | None  # top-down
+    candidate_points: int | None
+    scan_points: int | None
+    # what is drawn, and how
     images: bool = True  # the camera image, maps and projected candidates at all
     image: Literal["recorded", "jpeg"] = "jpeg"  # the recording's own JPEG bytes, or re-encoded
     image_every: int = 1  # the camera image, maps and projected candidates every n-th record
-    image_scale: float = 1.0
-    jpeg_quality: int = 75
     alpha_max: float = 0.6
-    map_display_side: int = 48
     upsample_maps: bool = False  # native maps upsampled to map_display_side before logging
-    max_candidates: int | None = 48  # per camera view
-    world_max_candidates: int | None = 24  # top-down
     world_candidates_method: str | None = None  # whose whole fan is drawn top-down
-    candidate_points: int | None = 10
     candidates_reach_m: float | None = None  # display only: rollouts continued into view
-    scan_points: int | None = None
     commands: Literal["planned", "applied"] = "planned"  # the plotted v, ω per method
     # the plotted cost terms of the chosen candidate: those J weighs (the record's), or every
     # term the planner computed (an inactive term plotted too)
