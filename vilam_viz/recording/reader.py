@@ -134,7 +134,7 @@ def _interp_angle(a: float, b: float, f: float) -> float:
     return math.atan2(math.sin(a + f * d), math.cos(a + f * d))
 
 
-class _Series:
+class _RoleSamples:
     """Time-ordered samples of one role with bounded history (pruned as frames are emitted)."""
 
     __slots__ = ("times", "values")
@@ -391,7 +391,7 @@ class Recording:
         horizon = int(cfg.reorder_slack_s * s) + max(gap_ns, scan_win_ns, gt_win_ns)
         keep = max(gap_ns, scan_win_ns, gt_win_ns, stale_ns)
 
-        series: dict[Role, _Series] = {r: _Series() for r in roles if r != "image"}
+        series: dict[Role, _RoleSamples] = {r: _RoleSamples() for r in roles if r != "image"}
         derive = cfg.derive_command and "command" not in roles
         pending: list[tuple[int, LazyImage]] = []
         camera: CameraModel | None = None if info.camera is None else info.camera.model
