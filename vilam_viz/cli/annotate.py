@@ -9,14 +9,7 @@ from typing import Annotated
 
 import typer
 
-from vilam_viz.cli.app import (
-    ConfigOpt,
-    SetOpt,
-    app,
-    executor_option,
-    ray_address_option,
-    workers_option,
-)
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_opt, workers_opt
 from vilam_viz.config import CONFIGS_DIR, dump_config
 from vilam_viz.errors import ConfigError
 
@@ -52,10 +45,10 @@ def annotate_cmd(
         ),
     ] = "oracle",
     executor: Annotated[
-        str | None, executor_option("Where the recordings are annotated, one task each: ")
+        str | None, executor_opt("Where the recordings are annotated, one task each: ")
     ] = None,
-    workers: Annotated[int, workers_option("Processes (or a local Ray's CPUs).")] = 1,
-    ray_address: Annotated[str | None, ray_address_option()] = None,
+    workers: Annotated[int, workers_opt("Processes (or a local Ray's CPUs).")] = 1,
+    ray_address: Annotated[str | None, ray_address_opt()] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:

@@ -43,7 +43,7 @@ SetOpt = Annotated[
 ]
 
 
-def executor_option(scope: str = "", default: str = "local") -> Any:
+def executor_opt(scope: str = "", default: str = "local") -> Any:
     """The `--executor` option of a command that runs tasks (`scope`: when it applies)."""
     return typer.Option(
         "--executor",
@@ -52,12 +52,12 @@ def executor_option(scope: str = "", default: str = "local") -> Any:
     )
 
 
-def workers_option(help: str) -> Any:
+def workers_opt(help: str) -> Any:
     """The `--workers`/`-j` option (`help`: what runs in parallel)."""
     return typer.Option("--workers", "-j", help=help)
 
 
-def ray_address_option(scope: str = "") -> Any:
+def ray_address_opt(scope: str = "") -> Any:
     """The `--ray-address` option (`scope`: when it applies)."""
     return typer.Option(
         "--ray-address",

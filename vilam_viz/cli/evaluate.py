@@ -8,14 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from vilam_viz.cli.app import (
-    ConfigOpt,
-    SetOpt,
-    app,
-    executor_option,
-    ray_address_option,
-    workers_option,
-)
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_opt, workers_opt
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -172,12 +165,12 @@ def evaluate_cmd(
         ),
     ] = None,
     workers: Annotated[
-        int | None, workers_option("Episodes in parallel (processes, or a local Ray's CPUs).")
+        int | None, workers_opt("Episodes in parallel (processes, or a local Ray's CPUs).")
     ] = None,
     executor: Annotated[
-        str | None, executor_option(default="local for 1 worker, else processes")
+        str | None, executor_opt(default="local for 1 worker, else processes")
     ] = None,
-    ray_address: Annotated[str | None, ray_address_option()] = None,
+    ray_address: Annotated[str | None, ray_address_opt()] = None,
     time_limit: Annotated[
         float | None,
         typer.Option("--time-limit", help="Episode time limit, s (default: the scenario's)."),

@@ -8,14 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from vilam_viz.cli.app import (
-    ConfigOpt,
-    SetOpt,
-    app,
-    executor_option,
-    ray_address_option,
-    workers_option,
-)
+from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_opt, workers_opt
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -235,9 +228,9 @@ def replay_cmd(
             "runs/batch/), plus one combined compare table (compare.md, .csv) and batch.json.",
         ),
     ] = False,
-    executor: Annotated[str | None, executor_option("With --each: ")] = None,
-    workers: Annotated[int, workers_option("With --each: processes (or a local Ray's CPUs).")] = 1,
-    ray_address: Annotated[str | None, ray_address_option("With --each: ")] = None,
+    executor: Annotated[str | None, executor_opt("With --each: ")] = None,
+    workers: Annotated[int, workers_opt("With --each: processes (or a local Ray's CPUs).")] = 1,
+    ray_address: Annotated[str | None, ray_address_opt("With --each: ")] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
