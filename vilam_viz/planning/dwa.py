@@ -183,8 +183,8 @@ class _Candidates:
             # (N, T, 2) as a view of two contiguous planes: stacking on the last axis directly,
             # or a broadcast np.where there, costs several times more.
             nan = np.nan
-            pixels = np.moveaxis(
-                np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]), 0, -1
+            pixels = np.stack([np.where(in_front, u, nan), np.where(in_front, v, nan)]).transpose(
+                1, 2, 0
             )
             hit = tuple(_frozen(a) for a in (u, v, in_front, in_image, pixels))
             if len(self._views) >= 2:
@@ -465,7 +465,7 @@ class DwaPlanner:
             xyz, cos_yaw, sin_yaw = rollout_grid(v_axis, w_axis, self.times, trig=trig)
             _frozen(xyz)
             hit = _Candidates(
-                key, window, v_axis, w_axis, samples, xyz, _frozen(np.moveaxis(xyz, 0, -1))
+                key, window, v_axis, w_axis, samples, xyz, _frozen(xyz.transpose(1, 2, 0))
             )
             if cos_yaw is not None and sin_yaw is not None:
                 hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
@@ -483,7 +483,7 @@ class DwaPlanner:
         hit = self._blank.get((n, t))
         if hit is None:
             mask = _frozen(np.zeros((n, t), dtype=bool))
-            pixels = _frozen(np.moveaxis(np.full((2, n, t), np.nan), 0, -1))
+            pixels = _frozen(np.full((2, n, t), np.nan).transpose(1, 2, 0))
             hit = self._blank[(n, t)] = (mask, pixels)
         return hit
 
