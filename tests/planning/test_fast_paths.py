@@ -1,9 +1,5 @@
-"""The planner's shortcuts give exactly what the plain computation gives.
-
-The distance grid is the exact (and repeatable) Euclidean transform; the clearance term's pruned
-outline look-ups equal reading every outline point; both exact-test layouts agree; and a planner
-that reuses its candidate grid for a repeated velocity returns what a fresh one returns.
-"""
+"""The planner's shortcuts equal the plain computation: exact grid, pruned outline reads, both
+exact-test layouts, reused candidate grids and LiDAR results shared between planners."""
 
 from __future__ import annotations
 
