@@ -148,13 +148,12 @@ class MethodStack:
                     "VLM, not a VLM; synthetic recordings only)"
                 )
             provider = VlmTargetProvider(vlm, source, store, latency_s=vlm_latency_s)
-        planners: dict[str, tuple[DwaPlanner, str | None]] = {}
-        built: dict[str, DwaPlanner] = {}
-        for m in run:
-            spec = methods.specs[m]
-            if spec.planner not in built:
-                built[spec.planner] = DwaPlanner(methods.planners[spec.planner])
-            planners[m] = (built[spec.planner], spec.map)
+        # one planner per method, never shared: a planner keeps state (the ground memory of the
+        # map), and methods sharing a preset would otherwise fuse each other's maps into it
+        planners = {
+            m: (DwaPlanner(methods.planners[methods.specs[m].planner]), methods.specs[m].map)
+            for m in run
+        }
         return cls(planners, attention=attention, map_kinds=kinds, vlm=provider, notes=notes)
 
     @property
