@@ -52,7 +52,9 @@ def test_prefetch_without_batching_is_bit_identical(
             assert (mf is None) == (other is None)
             if mf is not None and other is not None:
                 assert (mf.chosen, mf.command) == (other.chosen, other.command), (a.index, m)
-                assert mf.rollout is None or np.array_equal(mf.rollout, other.rollout)
+                assert (mf.rollout is None) == (other.rollout is None)
+                if mf.rollout is not None and other.rollout is not None:
+                    assert np.array_equal(mf.rollout, other.rollout)
         assert np.array_equal(a.human_future, b.human_future)
         assert np.array_equal(a.goal, b.goal) and a.goal_source == b.goal_source
 
