@@ -300,10 +300,61 @@ class StreamingAttention:
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats = self._features(batch)
-            return [
-                self._advance(x, {n: f[i : i + 1] for n, f in feats.items()}, int(t), recording_id)
-                for i, (x, t) in enumerate(zip(xs, stamps_ns, strict=True))
-            ]
+            return self._advance_many(feats, [int(t) for t in stamps_ns], recording_id)
+
+    def _advance_many(
+        self, feats: dict[str, torch.Tensor], stamps: list[int], recording_id: str
+    ) -> list[dict[str, StreamResult]]:
+        """`_advance` for B consecutive frames with batched heads: the cache is updated and each
+        frame's history selected in order, then the history Transformer and the map heads run
+        once on the B histories (equal to frame by frame to float rounding)."""
+        cfg = self.cfg
+        names = list(self.models)
+        embs = {n: self.models[n].embed(f) for n, f in feats.items()}  # (B, d)
+        hists: dict[str, list[torch.Tensor]] = {n: [] for n in names}
+        spatials: dict[str, list[torch.Tensor]] = {n: [] for n in names}
+        chosen: list[tuple[int, ...]] = []
+        for i, now in enumerate(stamps):
+            cache = self._cache_for(recording_id, now)
+            cache.stamps.append(now)
+            for n in names:
+                cache.embeddings[n].append(embs[n][i])
+                if n in cache.features:
+                    cache.features[n].append(feats[n][i])
+            self._prune(cache, now)
+            sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+            chosen.append(tuple(cache.stamps[j] for j in sel))
+            for n in names:
+                hists[n].append(torch.stack([cache.embeddings[n][j] for j in sel]))
+                if n in cache.features and self.models[n].cfg.use_history:
+                    spatials[n].append(torch.stack([cache.features[n][j] for j in sel]))
+        out: list[dict[str, StreamResult]] = [{} for _ in stamps]
+        for n, model in self.models.items():
+            f = feats[n]
+            hist = torch.stack(hists[n])  # (B, n, d)
+            if not model.cfg.use_history:  # the ablation: the newest frame n times
+                hist = hist[:, -1:].expand_as(hist)
+            cls = model.encode_history(hist)
+            vanp = model.vanp_map(f).numpy()
+            hmap = model.history_map(f, cls).numpy()
+            main = hmap if model.cfg.attention == "history" else vanp
+            if model.motion_head is not None:
+                if not model.cfg.use_history:
+                    spatial = f[:, None].expand(f.shape[0], cfg.obs_len, *f.shape[1:])
+                else:
+                    spatial = torch.stack(spatials[n])  # (B, n, C, h, w)
+                motion = model.motion_map(spatial, cls).numpy()
+                if model.cfg.attention == "motion":
+                    main = motion
+            for i in range(len(stamps)):
+                out[i][n] = StreamResult(
+                    map=main[i],
+                    vanp_map=vanp[i],
+                    history_map=hmap[i],
+                    history_stamps_ns=chosen[i],
+                    backbone_passes=1,
+                )
+        return out
 
     def _advance(
         self,
