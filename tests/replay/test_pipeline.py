@@ -112,3 +112,25 @@ def test_step_many_equals_step_frame_by_frame() -> None:
     assert seq[8]["teacher"].history_stamps_ns == (stamps[8],) * len(
         seq[8]["teacher"].history_stamps_ns
     )
+
+
+def test_a_read_failure_keeps_the_frames_the_sequential_path_keeps(tmp_path: Path) -> None:
+    """A damaged message at frame 100: the pipeline hands over every frame observed before the
+    failure (none left in a half-filled batch), as many as the sequential path replays."""
+    from tests.recording import mutate as m
+    from tests.recording.synth import make_frames
+    from tests.replay.fixtures import tiny_config
+    from vilam_viz.errors import RecordingError
+    from vilam_viz.recording import write_frames
+
+    good = write_frames(tmp_path / "good.bag", list(make_frames(120)), chunk_bytes=50_000)
+    bad = m.rewrite_bag(good, tmp_path / "mid.bag", m.flip_gt_key_at(100, '"radius"'))
+    kept: dict[str, list] = {}
+    for name, pipeline in (("seq", {"prefetch": False}), ("pipe", {"batch_frames": 8})):
+        cfg = tiny_config(tmp_path, pipeline=pipeline, rerun={"enabled": False})
+        kept[name] = []
+        with pytest.raises(RecordingError, match="damaged keys"):
+            replay_recording(bad, cfg, tmp_path / name, on_frame=kept[name].append)
+        kept[name] = [r.index for r in kept[name]]
+    assert 0 < len(kept["seq"]) < 100
+    assert kept["pipe"] == kept["seq"] == list(range(len(kept["seq"])))

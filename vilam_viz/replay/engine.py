@@ -304,9 +304,9 @@ class _Prefetch:
     def _flush(self, pending: list[Prepared]) -> bool:
         if not pending:
             return True
-        done = self.engine.perceive(pending)
-        pending.clear()
-        return all(self._put(p) for p in done)
+        batch = list(pending)
+        pending.clear()  # perceived at most once, even if perceiving fails
+        return all(self._put(p) for p in self.engine.perceive(batch))
 
     def _run(self) -> None:
         pending: list[Prepared] = []
@@ -315,11 +315,7 @@ class _Prefetch:
             for ahead in self.windows:
                 if self.stop.is_set():
                     return
-                try:
-                    pending.append(self.engine.observe(ahead))
-                except BaseException:
-                    self._flush(pending)  # the frames before a bad one are replayed first
-                    raise
+                pending.append(self.engine.observe(ahead))  # (a failure: see below)
                 n += 1
                 if len(pending) >= self.batch and not self._flush(pending):
                     return
@@ -328,6 +324,8 @@ class _Prefetch:
             if self._flush(pending):
                 self._put(_END)
         except BaseException as err:
+            with contextlib.suppress(BaseException):  # (the first error is the one to report)
+                self._flush(pending)  # the frames observed before a read error come first
             self._put(_Failed(err))
 
 
