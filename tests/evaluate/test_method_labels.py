@@ -16,3 +16,16 @@ def test_every_preset_method_is_labelled_in_the_table() -> None:
     for m in cfg.methods.run:
         assert f"| {METHOD_LABELS[m]} |" in md
     assert len(set(METHOD_LABELS.values())) == len(METHOD_LABELS)  # no two rows read the same
+
+
+def test_every_preset_method_and_map_has_a_figure_label() -> None:
+    """Figures and the viewer's panel titles (figures.style) name every method and student map."""
+    from vilam_viz.figures.style import map_label, method_label
+    from vilam_viz.replay.config import ReplayConfig
+
+    cfg = load_config(EvaluateConfig, preset=EVALUATE_PRESET)
+    for m in cfg.methods.run:
+        assert method_label(m) != m, m
+    replay = load_config(ReplayConfig, None, [])
+    for name in replay.models.students:
+        assert map_label(name) != name, name

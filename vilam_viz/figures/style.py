@@ -30,12 +30,16 @@ METHOD_LABELS: dict[str, str] = {
     "teacher": "teacher (VANP)",
     "vilam_no_history": "ViLAM w/o history",
     "vilam": "ViLAM",
+    "vilam_people_only": "ViLAM, people-only target",
+    "vilam_paper_soc": "ViLAM, paper's soc = max",
 }
 # Attention-map keys and their panel titles.
 MAP_LABELS: dict[str, str] = {
     "teacher": "teacher (VANP)",
     "vlm": "VLM target",
     "vilam": "distilled (ViLAM)",
+    "vilam_no_history": "distilled w/o history",
+    "vilam_people_only": "distilled, people-only target",
 }
 
 _PALETTE = [
