@@ -112,7 +112,7 @@ def maps_from_stage(model: VanpModel, x: torch.Tensor, start: int) -> AttentionM
 
 
 @dataclass
-class Prepared:
+class FrozenTargets:
     """Everything frozen, computed once: stage inputs per frame, teacher maps, VLM maps."""
 
     start: int
@@ -121,12 +121,12 @@ class Prepared:
     a_pretrained: torch.Tensor  # (S, h, w)
     a_vlm: torch.Tensor  # (S, h, w)
 
-    def to(self, device: torch.device) -> Prepared:
+    def to(self, device: torch.device) -> FrozenTargets:
         """The same tensors on `device` (itself when they are there already)."""
         if device == self.inputs.device:
             return self
         t = [x.to(device) for x in (self.inputs, self.history, self.a_pretrained, self.a_vlm)]
-        return Prepared(self.start, *t)
+        return FrozenTargets(self.start, *t)
 
     def batch_inputs(self, idx: torch.Tensor, use_history: bool) -> torch.Tensor:
         """(B, n, ...) history inputs, or (B, 1, ...) of the newest frame without history."""
@@ -141,7 +141,7 @@ def prepare(
     *,
     cache_frozen: bool = True,
     batch: int = 32,
-) -> Prepared:
+) -> FrozenTargets:
     """Compute the teacher's map of every sample and the student's frozen-stage inputs."""
     start = first_adapted_stage(student) if cache_frozen else 0
     student.eval()
@@ -158,11 +158,11 @@ def prepare(
         raise TrainError(
             f"A_vlm maps are {tuple(samples.a_vlm.shape[1:])}, the model's maps {(h, w)}"
         )
-    return Prepared(start, inputs, samples.history, a_pretrained, samples.a_vlm)
+    return FrozenTargets(start, inputs, samples.history, a_pretrained, samples.a_vlm)
 
 
 def student_maps(
-    student: VilamStudent, prep: Prepared, idx: torch.Tensor, use_history: bool | None = None
+    student: VilamStudent, prep: FrozenTargets, idx: torch.Tensor, use_history: bool | None = None
 ) -> torch.Tensor:
     """A_vilam (the student's configured map) for samples `idx`: (B, h, w); `use_history`
     overrides the student's own setting (False = the current frame only)."""
@@ -176,7 +176,7 @@ def _nanmean(x: torch.Tensor) -> float:
 
 
 def validate(
-    student: VilamStudent, prep: Prepared, idx: np.ndarray, preset: DistillPreset
+    student: VilamStudent, prep: FrozenTargets, idx: np.ndarray, preset: DistillPreset
 ) -> dict[str, float]:
     """Validation figures on samples `idx` (eval mode): the loss terms, and cosine and SSIM of
     A_vilam to A_vlm and to A_pretrained, with the teacher's A_pretrained-to-A_vlm as the
@@ -521,7 +521,7 @@ def _distill(
 def _train_epoch(
     run: _Run,
     preset: DistillPreset,
-    prep: Prepared,
+    prep: FrozenTargets,
     train_idx: np.ndarray,
     batch: int,
     epoch: int,
@@ -586,7 +586,7 @@ def _train_epoch(
 
 
 def _validate_everywhere(
-    run: _Run, prep: Prepared, split: _Split, preset: DistillPreset, dd: Dist
+    run: _Run, prep: FrozenTargets, split: _Split, preset: DistillPreset, dd: Dist
 ) -> dict[str, float]:
     """`validate` on every rank (the same figures everywhere). Not on rank 0 alone: peft's LoRA
     on attention re-registers the frozen projection weights when the mode changes, so ranks
