@@ -31,8 +31,8 @@ from vilam_viz.replay.step import StepSettings, probe_labels, step_frame
 from vilam_viz.types import Pose2D
 
 __all__ = [
+    "InFlightFrame",
     "Lookahead",
-    "Prepared",
     "ReplayEngine",
     "agreement_pairs",
     "require_frames",
@@ -162,7 +162,7 @@ class ReplayEngine:
                 return fut[-1], "future"
         return np.array([g.fallback_distance, 0.0]), "ahead"
 
-    def observe(self, ahead: FrameWindow) -> Prepared:
+    def observe(self, ahead: FrameWindow) -> InFlightFrame:
         """Decode the frame's image, find its goal, and build the stack's observation."""
         frame = ahead.frame
         if self._t0 is None:
@@ -174,9 +174,9 @@ class ReplayEngine:
         obs = Observation.from_frame(
             frame, goal, rgb, fallback_distance=self.cfg.goal.fallback_distance
         )
-        return Prepared(ahead, obs, goal_source, {"decode": t_decode})
+        return InFlightFrame(ahead, obs, goal_source, {"decode": t_decode})
 
-    def perceive(self, batch: Sequence[Prepared]) -> list[Prepared]:
+    def perceive(self, batch: Sequence[InFlightFrame]) -> list[InFlightFrame]:
         """`batch` with its maps and VLM targets (one batched backbone pass) and probe labels."""
         seen = self.stack.perceive_many([p.obs for p in batch])
         out = []
@@ -187,7 +187,7 @@ class ReplayEngine:
             out.append(dataclasses.replace(p, perception=s, labels=labels, latency_ms=lat))
         return out
 
-    def finish(self, p: Prepared) -> FrameResult:
+    def finish(self, p: InFlightFrame) -> FrameResult:
         """The frame's record from its observation (perceived or not): plans, metrics."""
         frame, ahead = p.window.frame, p.window
         assert self._t0 is not None
@@ -236,7 +236,7 @@ class ReplayEngine:
 
 
 @dataclass(frozen=True)
-class Prepared:
+class InFlightFrame:
     """A frame on its way through the engine: its observation, then (ahead) its perception."""
 
     window: FrameWindow
@@ -271,7 +271,7 @@ class _Prefetch:
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="replay-prefetch", daemon=True)
 
-    def __enter__(self) -> Iterator[Prepared]:
+    def __enter__(self) -> Iterator[InFlightFrame]:
         self.thread.start()
         return self._items()
 
@@ -282,14 +282,14 @@ class _Prefetch:
                 self.queue.get(timeout=0.05)
         self.thread.join()
 
-    def _items(self) -> Iterator[Prepared]:
+    def _items(self) -> Iterator[InFlightFrame]:
         while True:
             item = self.queue.get()
             if item is _END:
                 return
             if isinstance(item, _Failed):
                 raise item.err
-            assert isinstance(item, Prepared)
+            assert isinstance(item, InFlightFrame)
             yield item
 
     def _put(self, item: object) -> bool:
@@ -301,7 +301,7 @@ class _Prefetch:
                 continue
         return False
 
-    def _flush(self, pending: list[Prepared]) -> bool:
+    def _flush(self, pending: list[InFlightFrame]) -> bool:
         if not pending:
             return True
         batch = list(pending)
@@ -309,7 +309,7 @@ class _Prefetch:
         return all(self._put(p) for p in self.engine.perceive(batch))
 
     def _run(self) -> None:
-        pending: list[Prepared] = []
+        pending: list[InFlightFrame] = []
         n = 0
         try:
             for ahead in self.windows:
