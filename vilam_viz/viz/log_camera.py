@@ -3,8 +3,11 @@ absent at a frame is cleared, so the viewer never shows a stale map or plan)."""
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from vilam_viz.figures.style import jet_rgba
@@ -22,12 +25,16 @@ __all__ = [
     "log_candidates_2d",
     "log_polyline_2d",
     "split_valid_runs",
+    "strips_2d",
+    "valid_run_arrays",
 ]
 
 DRAW_ORDER = {"image": 0.0, "attention": 1.0, "candidates": 10.0, "human": 12.0, "chosen": 15.0}
 INADMISSIBLE_RGBA = (130, 130, 130, 70)
 CHOSEN_RGBA = (255, 40, 220, 255)
 HUMAN_RGBA = (0, 230, 255, 255)
+_STRIP2D = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[2]>
+_VEC2 = _STRIP2D.value_type
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
@@ -132,31 +139,61 @@ def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
     return np.unique(np.round(np.linspace(0, t - 1, max_points)).astype(np.int64))
 
 
+def valid_run_arrays(
+    points: np.ndarray, valid: np.ndarray, min_len: int = 2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The runs of `split_valid_runs` as arrays: points (P, D), offsets (R + 1,), owners (R,)."""
+    # Run r is points[offsets[r]:offsets[r + 1]], in the order of `split_valid_runs`; no Python
+    # loop over candidates or runs (the replay draws ~150 strips a frame).
+    pts = np.asarray(points)
+    v = np.asarray(valid, dtype=bool)
+    n, t = v.shape
+    flat = pts.reshape(n * t, -1)
+    if v.all():
+        if t < min_len:
+            return flat[:0], np.zeros(1, np.int64), np.zeros(0, np.int64)
+        return flat, np.arange(0, n * t + 1, t, dtype=np.int64), np.arange(n)
+    starts = v.copy()
+    starts[:, 1:] &= ~v[:, :-1]  # a valid point after an invalid one (or at t = 0) opens a run
+    flat_s = starts.ravel()
+    n_runs = int(flat_s.sum())
+    if n_runs == 0:
+        return flat[:0], np.zeros(1, np.int64), np.zeros(0, np.int64)
+    flat_v = v.ravel()
+    ids = (np.cumsum(flat_s) - 1)[flat_v]  # run id of every valid point
+    lengths = np.bincount(ids, minlength=n_runs)
+    owners = np.nonzero(flat_s)[0] // t
+    keep = lengths >= min_len
+    kept = flat[flat_v][keep[ids]]
+    offsets = np.zeros(int(keep.sum()) + 1, np.int64)
+    np.cumsum(lengths[keep], out=offsets[1:])
+    return kept, offsets, owners[keep]
+
+
 def split_valid_runs(
     points: np.ndarray, valid: np.ndarray, min_len: int = 2
 ) -> tuple[list[np.ndarray], np.ndarray]:
     """Cut each of N polylines (N, T, D) into its runs of consecutive valid points."""
     # Returns the runs (each (L, D), L >= min_len) and, for each, the index of its polyline, so a
     # candidate that leaves the image and comes back is drawn as two strips, never a false chord.
-    pts = np.asarray(points)
-    v = np.asarray(valid, dtype=bool)
-    n, t = v.shape
-    if v.all():
-        return (list(pts) if t >= min_len else []), (
-            np.arange(n) if t >= min_len else np.zeros(0, np.int64)
-        )
-    starts = v.copy()
-    starts[:, 1:] &= ~v[:, :-1]  # a valid point after an invalid one (or at t = 0) opens a run
-    if not starts.any():
-        return [], np.zeros(0, np.int64)
-    run_of = np.cumsum(starts.ravel()) - 1  # run id of every point (meaningful where valid)
-    flat_v = v.ravel()
-    ids = run_of[flat_v]
-    lengths = np.bincount(ids, minlength=int(starts.sum()))
-    owners = np.repeat(np.arange(n), t)[starts.ravel()]
-    runs = np.split(pts.reshape(n * t, -1)[flat_v], np.cumsum(lengths)[:-1])
-    keep = lengths >= min_len
-    return [r for r, k in zip(runs, keep, strict=True) if k], owners[keep]
+    pts, offsets, owners = valid_run_arrays(points, valid, min_len)
+    return [pts[a:b] for a, b in itertools.pairwise(offsets.tolist())], owners
+
+
+def strips_2d(
+    points: np.ndarray, offsets: np.ndarray, select: np.ndarray | None = None
+) -> pa.Array:
+    """Runs (`valid_run_arrays`) as one Arrow LineStrip2D array (those `select`ed), built in
+    one step instead of one conversion per strip."""
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 2)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    if select is not None:
+        lengths = np.diff(offsets)[select]
+        pts = pts[np.repeat(select, np.diff(offsets))]
+        offsets = np.zeros(len(lengths) + 1, np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(pts.ravel(), pa.float32()), type=_VEC2)
+    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), inner, type=_STRIP2D)
 
 
 def log_candidates_2d(
@@ -177,7 +214,7 @@ def log_candidates_2d(
         rec.log(base, rr.Clear(recursive=True))
         return
     idx = decimate_indices(candidates.pixels.shape[1], max_points)
-    strips, owners = split_valid_runs(candidates.pixels[:, idx], candidates.valid[:, idx])
+    pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
     colors = candidate_colors(candidates.cost, candidates.admissible)[owners]
     adm = candidates.admissible[owners]
     for name, sel, order in (
@@ -187,21 +224,21 @@ def log_candidates_2d(
         rec.log(
             f"{base}/{name}",
             rr.LineStrips2D(
-                [s for s, k in zip(strips, sel, strict=True) if k],
-                colors=colors[sel],
-                radii=radius,
-                draw_order=order,
+                strips_2d(pts, offsets, sel), colors=colors[sel], radii=radius, draw_order=order
             ),
         )
     if candidates.chosen is None:
         rec.log(f"{base}/chosen", rr.Clear(recursive=False))
         return
     c = candidates.chosen
-    chosen, _ = split_valid_runs(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
+    chosen = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
     rec.log(
         f"{base}/chosen",
         rr.LineStrips2D(
-            chosen, colors=CHOSEN_RGBA, radii=chosen_radius, draw_order=DRAW_ORDER["chosen"]
+            strips_2d(*chosen[:2]),
+            colors=CHOSEN_RGBA,
+            radii=chosen_radius,
+            draw_order=DRAW_ORDER["chosen"],
         ),
     )
 
@@ -222,5 +259,8 @@ def log_polyline_2d(
         return
     px = np.asarray(pixels, dtype=np.float32)[None]
     ok = np.ones(px.shape[:2], dtype=bool) if valid is None else np.asarray(valid, dtype=bool)[None]
-    strips, _ = split_valid_runs(px, ok)
-    rec.log(entity, rr.LineStrips2D(strips, colors=color, radii=radius, draw_order=draw_order))
+    pts, offsets, _ = valid_run_arrays(px, ok)
+    rec.log(
+        entity,
+        rr.LineStrips2D(strips_2d(pts, offsets), colors=color, radii=radius, draw_order=draw_order),
+    )
