@@ -386,6 +386,7 @@ class RerunSink:
                         None if plan is None else thin_plan(plan, o.max_candidates),
                         r.camera,
                         o.candidates_reach_m,
+                        drawn_points=o.candidate_points,
                     ),
                     max_points=o.candidate_points,
                 )

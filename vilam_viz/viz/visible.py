@@ -16,6 +16,7 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.viz.inputs import CandidateSet
+from vilam_viz.viz.log_camera import decimate_indices
 
 
 @dataclass(frozen=True)
@@ -37,21 +38,55 @@ def first_visible_ground(camera: CameraModel) -> float:
     return float(xy[0, 0]) if bool(below[0]) else float("inf")
 
 
+_FIRST_VISIBLE: dict[int, tuple[CameraModel, float]] = {}  # id -> (camera, distance), a few
+
+
+def _first_visible_cached(camera: CameraModel) -> float:
+    """`first_visible_ground`, computed once per camera object (a replay has one or two)."""
+    hit = _FIRST_VISIBLE.get(id(camera))
+    if hit is not None and hit[0] is camera:
+        return hit[1]
+    if len(_FIRST_VISIBLE) > 16:
+        _FIRST_VISIBLE.clear()
+    d = first_visible_ground(camera)
+    _FIRST_VISIBLE[id(camera)] = (camera, d)
+    return d
+
+
+def _project(
+    camera: CameraModel, xy: np.ndarray, max_points: int | None, full_row: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Project (N, T, 2) ground points: all, or only the `max_points`-thinned columns
+    (`decimate_indices`) and every column of `full_row` (elsewhere 0 and not valid)."""
+    if max_points is None or xy.shape[1] <= max_points:
+        return camera.project_ground(xy)
+    uv = np.zeros(xy.shape, np.float64)
+    ok = np.zeros(xy.shape[:2], bool)
+    cols = decimate_indices(xy.shape[1], max_points)
+    uv[:, cols], ok[:, cols] = camera.project_ground(xy[:, cols])
+    if full_row is not None:
+        uv[full_row], ok[full_row] = camera.project_ground(xy[full_row])
+    return uv, ok
+
+
 def extend_to_visible(
     trajectories: np.ndarray,
     camera: CameraModel,
     *,
     reach_m: float = 1.0,
     max_steps: int = 2000,
+    max_points: int | None = None,
+    full_row: int | None = None,
 ) -> DisplayRollouts:
     """Continue each (N, T, 2+) robot-frame rollout (x, y, yaw) along its last step's arc until
-    its path has gone `reach_m` past the first visible ground; project everything."""
+    its path has gone `reach_m` past the first visible ground; project everything (or only what
+    is drawn: the `max_points`-thinned columns and all of `full_row`, the chosen one)."""
     traj = np.asarray(trajectories, dtype=np.float64)
     n, t = traj.shape[:2]
     if n == 0 or t < 3:
-        uv, ok = camera.project_ground(traj[..., :2])
+        uv, ok = _project(camera, traj[..., :2], max_points, full_row)
         return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
-    target = first_visible_ground(camera) + reach_m
+    target = _first_visible_cached(camera) + reach_m
     step = np.linalg.norm(np.diff(traj[:, :, :2], axis=1), axis=2)  # (N, T-1)
     length = np.linalg.norm(traj[:, 0, :2], axis=1) + step.sum(axis=1)  # from the robot
     ds = step[:, -1]
@@ -69,7 +104,7 @@ def extend_to_visible(
     )
     k = int(min(max_steps, need.max(initial=0)))
     if k == 0:
-        uv, ok = camera.project_ground(traj[..., :2])
+        uv, ok = _project(camera, traj[..., :2], max_points, full_row)
         return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
     j = np.arange(1, k + 1)[None, :]  # (1, K)
     heading = yaw[:, -1:] + dyaw[:, None] * j  # (N, K) heading after each extra step
@@ -80,7 +115,7 @@ def extend_to_visible(
     keep = j <= need[:, None]  # (N, K) only as far as each candidate needs
     ext = np.stack([x, y], axis=-1)
     xy = np.concatenate([traj[:, :, :2], ext], axis=1)
-    uv, ok = camera.project_ground(xy)
+    uv, ok = _project(camera, xy, max_points, full_row)
     ok[:, t:] &= keep
     planned = np.zeros(ok.shape, bool)
     planned[:, :t] = True
@@ -88,15 +123,28 @@ def extend_to_visible(
 
 
 def visible_candidates(
-    candidates: CandidateSet | None, camera: CameraModel | None, reach_m: float | None = 1.0
+    candidates: CandidateSet | None,
+    camera: CameraModel | None,
+    reach_m: float | None = 1.0,
+    *,
+    drawn_points: int | None = None,
 ) -> CandidateSet | None:
     """`candidates` with their rollouts continued into view for drawing (see the module
     docstring); unchanged without a camera, without trajectories, or with `reach_m` None."""
+    # `drawn_points`: the `max_points` that `log_candidates_2d` will thin to; a continued set then
+    # holds pixels only where it draws (those columns, the chosen candidate in full), the rest
+    # not valid, which saves projecting the continuation's hundreds of poses nobody sees.
     if candidates is None or camera is None or reach_m is None:
         return candidates
     if candidates.trajectories is None or candidates.trajectories.shape[2] < 2:
         return candidates
-    shown = extend_to_visible(candidates.trajectories, camera, reach_m=reach_m)
+    shown = extend_to_visible(
+        candidates.trajectories,
+        camera,
+        reach_m=reach_m,
+        max_points=drawn_points,
+        full_row=candidates.chosen,
+    )
     if shown.extended == 0:
         return candidates
     return CandidateSet(
