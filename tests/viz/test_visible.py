@@ -3,6 +3,8 @@ the camera sees is continued on its own arc, for display, until the camera sees 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,39 @@ def test_candidate_sets_drawn_from_the_continued_rollouts() -> None:
     assert shown is not None and shown.valid.any() and not cs.valid.any()
     assert shown.chosen == 1 and np.array_equal(shown.cost, cs.cost)
     assert visible_candidates(cs, CAM, reach_m=None) is cs and visible_candidates(cs, None) is cs
+
+
+def test_drawn_points_project_only_what_is_drawn_and_draw_the_same(tmp_path: Path) -> None:
+    """`drawn_points` (the sink's): the same strips as projecting every continued pose."""
+    from tests.viz.rrd import rows
+    from vilam_viz.viz.inputs import CandidateSet
+    from vilam_viz.viz.log_camera import decimate_indices, log_candidates_2d
+    from vilam_viz.viz.sink import RrdSink
+    from vilam_viz.viz.visible import visible_candidates
+
+    traj = np.concatenate([_arcs([0.2, 0.3, 0.5, 1.0], 0.05), _arcs([0.4, 0.6], -0.3)])
+    uv, ok = CAM.project_ground(traj[..., :2])
+    cost, adm = np.arange(6.0), np.array([True, True, False, True, True, True])
+    cs = CandidateSet(uv, ok, cost, adm, 1, traj)
+    full = visible_candidates(cs, CAM)
+    part = visible_candidates(cs, CAM, drawn_points=20)
+    assert full is not None and part is not None and full.pixels.shape == part.pixels.shape
+    idx = decimate_indices(full.pixels.shape[1], 20)
+    assert full.pixels.shape[1] > 20 and part.valid.sum() < full.valid.sum()  # fewer projected
+    np.testing.assert_array_equal(part.valid[:, idx], full.valid[:, idx])
+    np.testing.assert_array_equal(part.pixels[:, idx], full.pixels[:, idx])
+    np.testing.assert_array_equal(part.pixels[1], full.pixels[1])  # the chosen one: every pose
+    np.testing.assert_array_equal(part.valid[1], full.valid[1])
+    outs = []
+    for name, shown in (("full", full), ("part", part)):
+        out = tmp_path / f"{name}.rrd"
+        with RrdSink(out) as sink:
+            sink.set_time(0, 0)
+            log_candidates_2d(sink.rec, "/camera/plan/m", shown, max_points=20)
+        outs.append(out)
+    drawn = {}
+    for leaf in ("candidates", "inadmissible", "chosen"):
+        a, b = (rows(o, f"/camera/plan/m/{leaf}")["LineStrips2D:strips"] for o in outs)
+        assert a == b
+        drawn[leaf] = len(a[0])
+    assert drawn["candidates"] >= 3 and drawn["chosen"] == 1, drawn
