@@ -70,18 +70,20 @@ PROBE_CLASSES = ("people", "static", "elsewhere")
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
     """A plan's candidates, at most `max_candidates` evenly spaced ones (the chosen one kept)."""
-    full = CandidateSet.from_plan(plan)
-    idx = thin_candidates(len(full), max_candidates, full.chosen)
-    if len(idx) == len(full):
-        return full
-    chosen = None if full.chosen is None else int(np.searchsorted(idx, full.chosen))
+    # the plan's arrays are indexed before the CandidateSet converts them (float32 pixels and
+    # rollouts of the kept candidates only; the values are those of converting all, then indexing)
+    n = len(plan.total)
+    chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
+    idx = thin_candidates(n, max_candidates, chosen)
+    if len(idx) == n:
+        return CandidateSet.from_plan(plan)
     return CandidateSet(
-        pixels=full.pixels[idx],
-        valid=full.valid[idx],
-        cost=full.cost[idx],
-        admissible=full.admissible[idx],
-        chosen=chosen,
-        trajectories=None if full.trajectories is None else full.trajectories[idx],
+        pixels=np.asarray(plan.pixels)[idx],
+        valid=np.asarray(plan.pixels_valid)[idx],
+        cost=np.asarray(plan.total)[idx],
+        admissible=np.asarray(plan.admissible)[idx],
+        chosen=None if chosen is None else int(np.searchsorted(idx, chosen)),
+        trajectories=None if plan.trajectories is None else np.asarray(plan.trajectories)[idx],
     )
 
 
