@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from vilam_viz.groundtruth import ObstacleGT, PersonGT
@@ -39,6 +40,8 @@ OBSTACLE_COLORS: dict[str, tuple[int, int, int]] = {
     "fence": (200, 120, 60),
     "wall": (170, 170, 170),
 }
+_STRIP3D = rr.components.LineStrip3DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[3]>
+_VEC3 = _STRIP3D.value_type
 PERSON_COLORS: dict[str, tuple[int, int, int]] = {
     "walking": (255, 80, 80),
     "standing": (255, 140, 100),
@@ -49,6 +52,16 @@ PERSON_COLORS: dict[str, tuple[int, int, int]] = {
 def _xyz(xy: np.ndarray, z: float = Z_GROUND) -> np.ndarray:
     p = np.asarray(xy, dtype=np.float32)
     return np.concatenate([p[..., :2], np.full((*p.shape[:-1], 1), z, dtype=np.float32)], axis=-1)
+
+
+def _strips_3d(xyz: np.ndarray) -> pa.Array:
+    """(N, T, 3) float32 as one Arrow LineStrip3D array (N strips of T points) in one step."""
+    n, t = xyz.shape[:2]
+    inner = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(xyz, dtype=np.float32).ravel(), pa.float32()), type=_VEC3
+    )
+    offsets = pa.array(np.arange(0, n * t + 1, t, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, inner, type=_STRIP3D)
 
 
 def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
@@ -135,7 +148,9 @@ def log_candidates_3d(
         colors = candidate_colors(candidates.cost, candidates.admissible)
         rec.log(
             f"{base}/candidates",
-            rr.LineStrips3D(_xyz(traj[keep][:, idx]), colors=colors[keep], radii=radius),
+            rr.LineStrips3D(
+                _strips_3d(_xyz(traj[keep][:, idx])), colors=colors[keep], radii=radius
+            ),
         )
     else:
         rec.log(f"{base}/candidates", rr.Clear(recursive=False))
@@ -145,7 +160,9 @@ def log_candidates_3d(
         rec.log(
             f"{base}/chosen",
             rr.LineStrips3D(
-                _xyz(traj[candidates.chosen])[None], colors=chosen_color, radii=chosen_radius
+                _strips_3d(_xyz(traj[candidates.chosen])[None]),
+                colors=chosen_color,
+                radii=chosen_radius,
             ),
         )
 
