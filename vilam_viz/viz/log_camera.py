@@ -3,6 +3,7 @@ absent at a frame is cleared, so the viewer never shows a stale map or plan)."""
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import cv2
@@ -132,11 +133,20 @@ def candidate_colors(cost: np.ndarray, admissible: np.ndarray, alpha: int = 210)
 
 def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
     """Indices of at most `max_points` samples along a T-point rollout, first and last kept."""
-    if max_points is None or t <= max_points:
-        return np.arange(t)
-    if max_points < 2:
+    if max_points is not None and t > max_points and max_points < 2:
         raise ValueError("max_points must be at least 2")
-    return np.unique(np.round(np.linspace(0, t - 1, max_points)).astype(np.int64))
+    return _decimate_indices(int(t), max_points)
+
+
+@functools.lru_cache(maxsize=256)
+def _decimate_indices(t: int, max_points: int | None) -> np.ndarray:
+    # the same few (T, max_points) every frame: computed once, shared read-only
+    if max_points is None or t <= max_points:
+        idx = np.arange(t)
+    else:
+        idx = np.unique(np.round(np.linspace(0, t - 1, max_points)).astype(np.int64))
+    idx.setflags(write=False)
+    return idx
 
 
 def valid_run_arrays(
