@@ -3,6 +3,7 @@ writing its resolved config; a replay folder's staging on failure is `replay.sta
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pydantic import BaseModel
@@ -20,6 +21,7 @@ __all__ = [
     "REPLAY_RUN_FILES",
     "RRD_NAME",
     "WORLD_NAME",
+    "pid_alive",
     "write_config",
 ]
 
@@ -52,3 +54,14 @@ def write_config(cfg: BaseModel, run_dir: Path) -> Path:
     path = Path(run_dir) / CONFIG_NAME
     dump_config(cfg, path)
     return path
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process `pid` still runs (a run folder's owner or a started episode's worker)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True

@@ -35,6 +35,7 @@ def test_a_method_plans_the_same_with_or_without_another_on_the_same_preset(
     alone = _replay(tmp_path / "alone", "[vilam]")
     both = _replay(tmp_path / "both", "[vanp,vilam]")
     assert len(alone) == len(both) == FRAMES
+    compared = 0
     for a, b in zip(alone, both, strict=True):
         ma, mb = a.methods["vilam"], b.methods["vilam"]
         assert (ma is None) == (mb is None)
@@ -46,3 +47,5 @@ def test_a_method_plans_the_same_with_or_without_another_on_the_same_preset(
         assert costs == {k: b.columns[k] for k in costs}, a.index
         if ma.rollout is not None and mb.rollout is not None:
             assert np.array_equal(ma.rollout, mb.rollout)
+        compared += 1
+    assert compared > FRAMES // 2  # vilam planned on most frames, so the comparison means something

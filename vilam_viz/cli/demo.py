@@ -43,6 +43,8 @@ def fall_back_to_standins(cfg: ReplayConfig) -> tuple[ReplayConfig, list[str]]:
 def probe_lines(summary: RunSummary) -> list[str]:
     """The attention probe of each map, averaged over the run (mean map value on people /
     curbs+obstacles / elsewhere, from ground truth): does a map mark hazards at all?"""
+    from vilam_viz.metrics.probe import PROBE_CLASSES
+
     maps = sorted({k.split("/")[1] for k in summary.summary if k.startswith("probe/")})
     if not maps:
         return []
@@ -50,7 +52,7 @@ def probe_lines(summary: RunSummary) -> list[str]:
         "  attention probe (mean map on people / curbs+obstacles / elsewhere, per frame in metrics.json):"
     ]
     for m in maps:
-        vals = [summary.mean(f"probe/{m}/{c}") for c in ("people", "static", "elsewhere")]
+        vals = [summary.mean(f"probe/{m}/{c}") for c in PROBE_CLASSES]
         shown = " / ".join("  -  " if v is None else f"{v:.3f}" for v in vals)
         lines.append(f"    {m:<18} {shown}")
     return lines

@@ -44,7 +44,7 @@ from vilam_viz.evaluate.episode import (
     write_json,
 )
 from vilam_viz.executors import ExecutorSpec, WorkerDied, die_with_parent, ray_map, ray_session
-from vilam_viz.rundirs import write_config
+from vilam_viz.rundirs import pid_alive, write_config
 
 __all__ = [
     "EvalSummary",
@@ -238,16 +238,6 @@ def remote_expert(cfg: EvaluateConfig, sc: int, trial: int, seed: int) -> dict[s
         return _scratch_files(Path(d))
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process
-        return True
-    return True
-
-
 def remove_dead_scratch(root: Path | None = None) -> list[Path]:
     """Scratch folders of episodes whose worker died mid-episode (its marker names a pid that
     is gone: a killed worker cannot remove its own), from this node's temporary folder."""
@@ -255,7 +245,7 @@ def remove_dead_scratch(root: Path | None = None) -> list[Path]:
     for d in Path(root or tempfile.gettempdir()).glob("vilam-episode-*"):
         for marker in d.glob("episodes/*.started"):
             pid = (load_record(marker) or {}).get("pid")
-            if isinstance(pid, int) and not _pid_alive(pid):
+            if isinstance(pid, int) and not pid_alive(pid):
                 shutil.rmtree(d, ignore_errors=True)
                 gone.append(d)
                 break

@@ -25,6 +25,7 @@ from vilam_viz.metrics.attention import resize_map
 __all__ = [
     "ELSEWHERE",
     "PEOPLE",
+    "PROBE_CLASSES",
     "STATIC",
     "AttentionProbe",
     "ProbeLabels",
@@ -45,7 +46,10 @@ class AttentionProbe(NamedTuple):
 
     def as_dict(self) -> dict[str, float]:
         """The three class means by name (people, static, elsewhere)."""
-        return {"people": self.people, "static": self.static, "elsewhere": self.elsewhere}
+        return dict(self._asdict())
+
+
+PROBE_CLASSES: tuple[str, ...] = AttentionProbe._fields  # the class names, in column order
 
 
 def attention_probe(attention: np.ndarray, labels: np.ndarray) -> AttentionProbe:

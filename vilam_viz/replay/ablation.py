@@ -13,7 +13,9 @@ import yaml
 
 from vilam_viz.config import resolve_path
 from vilam_viz.figures.tables import MetricColumn
-from vilam_viz.metrics.attention import attention_cosine
+from vilam_viz.metrics.attention import attention_cosine, pair_key
+from vilam_viz.metrics.probe import PROBE_CLASSES
+from vilam_viz.replay.config import VLM_MAP
 from vilam_viz.replay.results import keyframe_indices, read_keyframe
 from vilam_viz.rundirs import CONFIG_NAME
 
@@ -135,11 +137,8 @@ def run_ablation_rows(
                     "method": method,
                     "row": f"{method} ({what})",
                     **{k: _summary_mean(s, f"{method}/{k}") for k in ("frechet", "dv", "dw")},
-                    "cos_vlm": _summary_mean(s, f"agreement/{key}_vs_vlm/cosine"),
-                    **{
-                        f"probe_{c}": _summary_mean(s, f"probe/{key}/{c}")
-                        for c in ("people", "static", "elsewhere")
-                    },
+                    "cos_vlm": _summary_mean(s, f"agreement/{pair_key(key, VLM_MAP)}/cosine"),
+                    **{f"probe_{c}": _summary_mean(s, f"probe/{key}/{c}") for c in PROBE_CLASSES},
                 }
             )
     return out

@@ -17,28 +17,34 @@ import time
 from pathlib import Path
 
 from vilam_viz.errors import ReplayError
-from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, INCOMPLETE_RRD_NAME, REPLAY_RUN_FILES
+from vilam_viz.rundirs import (
+    CONFIG_NAME,
+    FAILED_NAME,
+    INCOMPLETE_RRD_NAME,
+    REPLAY_RUN_FILES,
+    pid_alive,
+)
 
 log = logging.getLogger(__name__)
 
 OWNER_NAME = ".owner"  # the staging replay's process id
-# what a replay writes into its run folder: replaced as a set by the next complete run (other
-# files a user keeps in the folder are left alone)
-RUN_FILES = REPLAY_RUN_FILES
 # what a failed run keeps: its resolved config, the frames logged before the failure, the error
 KEPT_ON_FAILURE = (CONFIG_NAME, INCOMPLETE_RRD_NAME, FAILED_NAME)
 
 
+def _beside(out: Path, suffix: str) -> Path:
+    out = Path(os.path.abspath(out))
+    return out.with_name(f"{out.name}{suffix}")
+
+
 def staging_dir(out: Path) -> Path:
     """Where a replay into `out` writes until it ends: `<out>.partial/`."""
-    out = Path(os.path.abspath(out))
-    return out.with_name(f"{out.name}.partial")
+    return _beside(out, ".partial")
 
 
 def failed_dir(out: Path) -> Path:
     """Where a replay into `out` that failed after its first frame is kept: `<out>.failed/`."""
-    out = Path(os.path.abspath(out))
-    return out.with_name(f"{out.name}.failed")
+    return _beside(out, ".failed")
 
 
 def _remove(p: Path) -> None:
@@ -46,16 +52,6 @@ def _remove(p: Path) -> None:
         shutil.rmtree(p)
     elif p.exists() or p.is_symlink():
         p.unlink()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
 
 
 class StagedRun:
@@ -82,7 +78,7 @@ class StagedRun:
                 pid = int((self.stage / OWNER_NAME).read_text().strip())
             except (OSError, ValueError):
                 pid = 0
-            if pid and pid != os.getpid() and _alive(pid):
+            if pid and pid != os.getpid() and pid_alive(pid):
                 raise ReplayError(
                     f"{self.out}: another replay (pid {pid}) is writing into it ({self.stage}); "
                     "wait for it, stop it, or choose another --out"
@@ -103,7 +99,7 @@ class StagedRun:
     def commit(self) -> None:
         """Move the staged run into `out`, replacing an earlier run's files (and only those)."""
         self.out.mkdir(parents=True, exist_ok=True)
-        for name in RUN_FILES:
+        for name in REPLAY_RUN_FILES:
             _remove(self.out / name)
         for entry in self.stage.iterdir():
             if entry.name != OWNER_NAME:
@@ -121,7 +117,7 @@ class StagedRun:
             if entry.name not in KEPT_ON_FAILURE:
                 _remove(entry)
         when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
-        rrd = self.stage / "replay.incomplete.rrd"
+        rrd = self.stage / INCOMPLETE_RRD_NAME
         kept = (
             f"replay.incomplete.rrd holds the {frames} frames logged before the failure "
             "(open it with `rerun`); config.yaml is the run's resolved config."

@@ -9,6 +9,7 @@ import numpy as np
 
 from vilam_viz.geometry import to_world_frame
 from vilam_viz.metrics import Bookmark, pair_key
+from vilam_viz.metrics.probe import PROBE_CLASSES
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.sinks import ResultSink, ThreadedSink
@@ -21,7 +22,6 @@ from vilam_viz.viz.rerun_sink import (
     COST_TERMS,
     LATENCY_STAGES,
     MEASURES,
-    PROBE_CLASSES,
     DrawOptions,
     RerunSink,
     Variant,

@@ -46,7 +46,6 @@ __all__ = [
     "COST_TERMS",
     "LATENCY_STAGES",
     "MEASURES",
-    "PROBE_CLASSES",
     "DrawOptions",
     "RerunSink",
     "ScalarColumns",
@@ -65,7 +64,6 @@ COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
 MEASURES = ("cosine", "ssim", "missed")
 LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "step", "frame")
 # the attention probe's classes, `probe/<map>/<class>` columns (metrics.probe; replay only)
-PROBE_CLASSES = ("people", "static", "elsewhere")
 
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
