@@ -303,15 +303,34 @@ def test_planner_with_memory_resets_and_without_it_is_unchanged() -> None:
     with_memory = load_planner_config("social", ["social.memory_s=3.0"])
     plain = DwaPlanner(base)
     assert plain.memory is None
-    a = plain.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
-    b = DwaPlanner(base).plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
-    np.testing.assert_array_equal(a.costs["soc"], b.costs["soc"])
+    plain.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
+    cold = np.zeros_like(A)
+    a = plain.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
+    b = DwaPlanner(base).plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
+    np.testing.assert_array_equal(a.costs["soc"], b.costs["soc"])  # no state kept from A
     remembering = DwaPlanner(with_memory)
     first = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=A, camera=CAM)
-    cold = np.zeros_like(A)
     later = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
     assert later.costs["soc"].max() > 0.3  # the hot frontiers are remembered
     remembering.reset()
     fresh = remembering.plan((6.0, 0.5), Twist2D(0.8, 0.0), attention=cold, camera=CAM)
     assert np.all(fresh.costs["soc"] == 0.0)
     assert first.command.w < 0.0
+
+
+def test_the_ground_memory_fades_by_the_time_between_plans() -> None:
+    """A recording's frames need not come at the control period: `elapsed_s` is what passed."""
+    A, cold = _centre_and_left_hot(), np.zeros_like(_centre_and_left_hot())
+    cfg = load_planner_config("social", ["social.memory_s=3.0"])
+
+    def soc_later(elapsed: float | None) -> np.ndarray:
+        p = DwaPlanner(cfg)  # standing still: the memory only fades, it does not move
+        p.plan((6.0, 0.5), Twist2D(0.0, 0.0), attention=A, camera=CAM)
+        out = p.plan((6.0, 0.5), Twist2D(0.0, 0.0), attention=cold, camera=CAM, elapsed_s=elapsed)
+        return out.costs["soc"]
+
+    default = soc_later(None)
+    np.testing.assert_array_equal(default, soc_later(cfg.control_period_s))
+    assert default.max() > 0.1
+    fade = np.exp(-(1.5 - cfg.control_period_s) / 3.0)
+    np.testing.assert_allclose(soc_later(1.5), default * fade, rtol=1e-4, atol=1e-6)

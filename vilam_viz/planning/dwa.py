@@ -260,12 +260,15 @@ class DwaPlanner:
         attention: npt.ArrayLike | None = None,
         camera: CameraModel | None = None,
         scan: LaserScan2D | npt.ArrayLike | None = None,
+        elapsed_s: float | None = None,
     ) -> PlanResult:
         """Choose (v, ω) toward `goal` (robot frame, m) from the current `velocity`.
 
         `attention` is an h×w map in [0, 1] at any resolution of `camera`'s image; `scan` gives
         obstacles (a LaserScan2D in the robot frame, or (M, 2) points). Raises PlanningError for
         inputs the configured weights cannot use (e.g. a soc weight without a map or camera).
+        `elapsed_s`: the time since the previous plan, which moves the ground memory of the map
+        (default `control_period_s`, right when plans come at that period).
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -357,7 +360,8 @@ class DwaPlanner:
                 )
             else:  # the remembered ground map; ground never seen: this frame's look-up
                 amap = np.asarray(attention)
-                self.memory.update(amap, camera, current.v, current.w, cfg.control_period_s)
+                dt = cfg.control_period_s if elapsed_s is None else elapsed_s
+                self.memory.update(amap, camera, current.v, current.w, dt)
                 values, use = lookup_social(amap, *look, (camera.width, camera.height), cfg.social)
                 remembered, known = self.memory.lookup(*ground)
                 values = np.where(known, remembered, values)

@@ -83,6 +83,7 @@ class MethodStack:
         self.map_kinds = dict(map_kinds or {})
         self.vlm = vlm
         self.notes = list(notes)
+        self._last_stamp_ns: int | None = None  # the previous plan's frame: the time between plans
         for method, (_, key) in planners.items():
             if key is not None and key != VLM_MAP and key not in self.map_kinds:
                 raise ReplayError(f"method {method!r} needs map {key!r}, which no model gives")
@@ -179,6 +180,7 @@ class MethodStack:
             self.attention.reset()
         if self.vlm is not None:
             self.vlm.reset()
+        self._last_stamp_ns = None
         for planner, _ in self.planners.values():
             planner.reset()
 
@@ -247,6 +249,10 @@ class MethodStack:
             t_start = t_plan - sum(seen.latency_ms.values()) * 1e-3
         lat = dict(seen.latency_ms)
         maps, target = dict(seen.maps), seen.vlm
+        # the time since the previous frame moves the planners' ground memory (a recording's
+        # frames need not come at the planners' control period); the first frame: the period
+        last, self._last_stamp_ns = self._last_stamp_ns, obs.stamp_ns
+        elapsed = None if last is None or obs.stamp_ns <= last else (obs.stamp_ns - last) / 1e9
         plans: dict[str, PlanResult | None] = {}
         for method, (planner, key) in self.planners.items():
             t0 = time.perf_counter()
@@ -262,7 +268,12 @@ class MethodStack:
                     None
                     if amap is None
                     else planner.plan(
-                        obs.goal, obs.velocity, attention=amap, camera=obs.camera, scan=obs.scan
+                        obs.goal,
+                        obs.velocity,
+                        attention=amap,
+                        camera=obs.camera,
+                        scan=obs.scan,
+                        elapsed_s=elapsed,
                     )
                 )
             lat[f"plan/{method}"] = (time.perf_counter() - t0) * 1e3
