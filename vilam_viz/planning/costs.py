@@ -15,19 +15,6 @@ from vilam_viz.planning.config import SocialCostConfig
 MIN_DEPTH_M = 1e-2
 
 
-def goal_costs(
-    ends: np.ndarray, goal: np.ndarray, reach_m: float, heading_weight: float
-) -> dict[str, np.ndarray]:
-    """Progress to `goal` (robot frame) from (N, 3) end poses: distance, heading and their mix.
-
-    goal_distance = (d_end − d_now + reach) / (2·reach), so 0 is the most progress any sample could
-    make in the horizon and 1 the most regress (reach = fastest speed × horizon, fixed by config so
-    the scale does not drift with the window). goal_heading = |bearing to goal − yaw| / π at the
-    end pose (0 once the end pose is on the goal). goal = (1 − h)·distance + h·heading.
-    """
-    return end_goal_costs(ends[:, 0], ends[:, 1], ends[:, 2], goal, reach_m, heading_weight)
-
-
 def end_goal_costs(
     x_end: np.ndarray,
     y_end: np.ndarray,
@@ -36,7 +23,13 @@ def end_goal_costs(
     reach_m: float,
     heading_weight: float,
 ) -> dict[str, np.ndarray]:
-    """`goal_costs` from the end poses' (N,) x, y and yaw given apart."""
+    """Progress to `goal` (robot frame) from the (N,) end poses: distance, heading and their mix.
+
+    goal_distance = (d_end − d_now + reach) / (2·reach), so 0 is the most progress any sample could
+    make in the horizon and 1 the most regress (reach = fastest speed × horizon, fixed by config so
+    the scale does not drift with the window). goal_heading = |bearing to goal − yaw| / π at the
+    end pose (0 once the end pose is on the goal). goal = (1 − h)·distance + h·heading.
+    """
     gx, gy = float(goal[0]), float(goal[1])
     d_now = float(np.hypot(gx, gy))
     dx, dy = gx - x_end, gy - y_end

@@ -309,7 +309,7 @@ class DwaPlanner:
             hit = np.full(n, t)
             clearance = np.full(n, reach)
             collides = np.zeros(n, dtype=bool)
-            can_stop = (speed**2 <= self._brake[0] * np.inf) & (turn**2 <= self._brake[1] * np.inf)
+            can_stop = np.ones(n, dtype=bool)
             admissible = can_stop
 
         # Cost terms.
