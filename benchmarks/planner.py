@@ -260,19 +260,21 @@ def main() -> None:
 def replay_frame_section(
     cam: CameraModel, scan: LaserScan2D, attention: np.ndarray, goal: tuple[float, float]
 ) -> None:
-    """A replay frame's planning as `MethodStack` does it (dwa_lidar, then one `social` planner
-    for three maps), a new velocity each frame, with and without sharing the LiDAR work."""
+    """A replay frame's planning as `MethodStack` does it (dwa_lidar, then a `social` planner of
+    its own for each of three maps), a new velocity each frame, with and without sharing the
+    LiDAR work."""
     maps = [attention, attention[::-1].copy(), attention[:, ::-1].copy()]
     out = {}
     for share in (False, True):
-        dwa, social = make_planner("dwa_lidar"), make_planner("social")
-        dwa.share_lidar = social.share_lidar = share
+        dwa, socials = make_planner("dwa_lidar"), [make_planner("social") for _ in maps]
+        for p in (dwa, *socials):
+            p.share_lidar = share
         vels = iter([Twist2D(0.6 + 1e-4 * i, 0.1) for i in range(10**4)])
 
-        def frame(dwa: Any = dwa, social: Any = social, vels: Any = vels) -> None:
+        def frame(dwa: Any = dwa, socials: Any = socials, vels: Any = vels) -> None:
             vel = next(vels)
             dwa.plan(goal, vel, camera=cam, scan=scan)
-            for amap in maps:
+            for social, amap in zip(socials, maps, strict=True):
                 social.plan(goal, vel, attention=amap, camera=cam, scan=scan)
 
         out[share] = timed(frame, 100)
