@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from pydantic import Field
@@ -105,6 +106,12 @@ class CameraModel:
         xy = np.asarray(xy, dtype=np.float64)
         pts = np.concatenate([xy, np.zeros((*xy.shape[:-1], 1))], axis=-1)
         return self.project(pts)
+
+    @cached_property
+    def cache_key(self) -> bytes:
+        """Bytes naming what projections depend on (ground homography, image size): the key of
+        per-camera caches (planner rollout pixels, the ground memory's grid)."""
+        return self.ground_homography.tobytes() + f"{self.width}x{self.height}".encode()
 
     @property
     def ground_homography(self) -> np.ndarray:

@@ -46,10 +46,6 @@ _LIDAR_LOCK = threading.Lock()
 _LIDAR_KEEP = 8
 
 
-def _camera_key(camera: CameraModel) -> bytes:
-    return camera.ground_homography.tobytes() + f"{camera.width}x{camera.height}".encode()
-
-
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
@@ -152,7 +148,7 @@ class _Candidates:
         """Each candidate's arc (same curvature) stretched to at least `lookahead_m`: (N, T)
         x, y, the (N,) stretched speeds and the arc's u, v, in_front, in_image in `camera`'s
         image (read-only; kept per look-ahead and camera)."""
-        key = (lookahead_m, horizon_s, _camera_key(camera))
+        key = (lookahead_m, horizon_s, camera.cache_key)
         hit = self._arcs.get(key)
         if hit is None:
             speeds = self.samples[:, 0]
@@ -176,7 +172,7 @@ class _Candidates:
     def projected(self, camera: CameraModel) -> tuple[np.ndarray, ...]:
         """Read-only u, v, in_front, in_image (N, T) and pixels (N, T, 2; NaN behind the
         camera) of the rollouts in `camera`'s image, kept per camera."""
-        key = _camera_key(camera)
+        key = camera.cache_key
         hit = self._views.get(key)
         if hit is None:
             u, v, in_front, in_image = project_rollouts(self.xyz[0], self.xyz[1], camera)

@@ -33,14 +33,10 @@ X_MIN, X_MAX, Y_HALF, RES_M = -3.0, 9.0, 6.0, 0.1
 _PIXELS: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _camera_key(camera: CameraModel) -> bytes:
-    return camera.ground_homography.tobytes() + bytes(f"{camera.width}x{camera.height}", "ascii")
-
-
 def _grid_pixels(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Image pixels (u, v) of every grid cell centre and whether the camera sees that ground
     (cached per camera model)."""
-    key = _camera_key(camera)
+    key = camera.cache_key
     hit = _PIXELS.get(key)
     if hit is None:
         if len(_PIXELS) >= 8:
@@ -58,7 +54,7 @@ def _seen_weights(
     """Flat indices of the grid cells the camera sees and the bilinear weights that read an
     (h, w) map of the camera's image at them (a map with one row or column is read edge-padded
     to two, as `sample_bilinear` does); cached per camera and shape."""
-    key = (_camera_key(camera), tuple(shape))
+    key = (camera.cache_key, tuple(shape))
     hit = _WEIGHTS.get(key)
     if hit is None:
         u, v_px, seen = _grid_pixels(camera)
