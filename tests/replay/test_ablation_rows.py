@@ -86,7 +86,8 @@ def test_ablation_rows_name_each_students_target_and_history_and_carry_the_run_m
         assert r["dv"] == s[f"{m}/dv"]["mean"]
         assert r["cos_vlm"] == s[f"agreement/{m}_vs_vlm/cosine"]["mean"]
         for c in ("people", "static", "elsewhere"):
-            assert r[f"probe_{c}"] == (s.get(f"probe/{m}/{c}") or {}).get("mean")
+            assert f"probe/{m}/{c}" in s  # the replay logged the probe, so None cannot pass
+            assert r[f"probe_{c}"] == s[f"probe/{m}/{c}"]["mean"]
     # the scene students' maps differ: the people-only student is a different model
     assert rows[0]["cos_vlm"] != rows[1]["cos_vlm"]
 
