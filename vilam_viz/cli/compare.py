@@ -25,16 +25,7 @@ def compare_cmd(
     """Print each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share), attention
     agreement and the ablation rows (ViLAM vs its people-only target, vs no image history, with
     the history-dependence figures), best value per group in bold."""
-    from vilam_viz.figures.tables import MetricColumn, MetricsTable
-    from vilam_viz.replay.compare import (
-        ABLATION_COLUMNS,
-        HISTORY_COLUMNS,
-        ablation_rows,
-        agreement_rows,
-        history_rows,
-        run_rows,
-    )
-    from vilam_viz.replay.export import TABLE_COLUMNS
+    from vilam_viz.replay.compare import COMPARE_TITLES, compare_tables
     from vilam_viz.replay.staging import require_finished
 
     if fmt not in FORMATS:
@@ -43,42 +34,9 @@ def compare_cmd(
         raise ConfigError("compare reads finished runs; --config/--set do not apply")
     for d in run_dirs:
         require_finished(d, "compare reads finished runs")
-    rows = run_rows(run_dirs)
-    cols = [MetricColumn(k, label, hib, f) for k, label, hib, f in TABLE_COLUMNS]
-    table = MetricsTable(rows, cols, group_key="run", group_header="Run")
-    agree = agreement_rows(run_dirs)
-    acols = [
-        MetricColumn("cosine", "cosine ↑", True, "{:.3f}"),
-        MetricColumn("ssim", "SSIM ↑", True, "{:.3f}"),
-        MetricColumn("missed", "missed mass ↓", False, "{:.3f}"),
-    ]
-    atable = MetricsTable(
-        agree, acols, row_key="pair", group_key="run", row_header="Maps", group_header="Run"
-    )
-    ablation = MetricsTable(
-        ablation_rows(run_dirs),
-        ABLATION_COLUMNS,
-        row_key="row",
-        group_key="group",
-        row_header="Method",
-        group_header="Run · ablation",
-    )
-    history = MetricsTable(
-        history_rows(run_dirs),
-        HISTORY_COLUMNS,
-        row_key="row",
-        group_key="run",
-        row_header="Student",
-        group_header="Run",
-    )
-    titles = [
-        "Open-loop errors against the human (means per frame)",
-        "Attention agreement (means per frame)",
-        "Ablations: ViLAM vs its people-only target and vs no image history (means per frame)",
-        "History dependence of ViLAM's map",
-    ]
-    shown = [(t, x) for t, x in zip(titles, (table, atable, ablation, history), strict=True)]
-    shown = [(t, x) for i, (t, x) in enumerate(shown) if i == 0 or x.rows]
+    tables = compare_tables(run_dirs)
+    # the means always; the other tables where the runs have rows for them
+    shown = [(COMPARE_TITLES[k], x) for k, x in tables.items() if k == "means" or x.rows]
     if fmt == "markdown":
         for _, x in shown:
             typer.echo(x.to_markdown())

@@ -28,7 +28,7 @@ from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.run import MakeSinks
 
-__all__ = ["BatchSummary", "batch_replay", "compare_tables", "replay_task", "run_names"]
+__all__ = ["BatchSummary", "batch_replay", "replay_task", "run_names"]
 
 log = logging.getLogger(__name__)
 
@@ -134,30 +134,6 @@ class BatchSummary:
         return [n for n, r in self.runs.items() if r.get("status") not in ("complete",)]
 
 
-def compare_tables(run_dirs: Sequence[Path]) -> tuple[Any, Any]:
-    """The `vilam-viz compare` tables of `run_dirs`: per-method means, attention agreement."""
-    from vilam_viz.figures.tables import MetricColumn, MetricsTable
-    from vilam_viz.replay.compare import agreement_rows, run_rows
-    from vilam_viz.replay.export import TABLE_COLUMNS
-
-    cols = [MetricColumn(k, label, hib, f) for k, label, hib, f in TABLE_COLUMNS]
-    table = MetricsTable(run_rows(run_dirs), cols, group_key="run", group_header="Run")
-    acols = [
-        MetricColumn("cosine", "cosine ↑", True, "{:.3f}"),
-        MetricColumn("ssim", "SSIM ↑", True, "{:.3f}"),
-        MetricColumn("missed", "missed mass ↓", False, "{:.3f}"),
-    ]
-    agree = MetricsTable(
-        agreement_rows(run_dirs),
-        acols,
-        row_key="pair",
-        group_key="run",
-        row_header="Maps",
-        group_header="Run",
-    )
-    return table, agree
-
-
 def batch_replay(
     recordings: Sequence[Path],
     cfg: ReplayConfig,
@@ -202,7 +178,10 @@ def _write_outputs(out: Path, summary: BatchSummary) -> dict[str, str]:
     paths = {"batch": str(out / BATCH_NAME)}
     done = [out / n for n, r in runs.items() if r.get("status") == "complete"]
     if done:
-        table, agree = compare_tables(done)
+        from vilam_viz.replay.compare import compare_tables
+
+        tables = compare_tables(done)
+        table, agree = tables["means"], tables["agreement"]
         md = table.to_markdown() + ("\n" + agree.to_markdown() if agree.rows else "")
         atomic_write_text(out / "compare.md", md)
         atomic_write_text(out / "compare.csv", table.to_csv())

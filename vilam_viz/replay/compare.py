@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from vilam_viz.figures.tables import MetricColumn, MetricsTable
 from vilam_viz.replay.ablation import (
     ABLATION_COLUMNS,
     ABLATIONS,
@@ -14,19 +15,19 @@ from vilam_viz.replay.ablation import (
     run_ablation_rows,
     run_history_rows,
 )
-from vilam_viz.replay.export import load_metrics, metrics_rows
+from vilam_viz.replay.export import TABLE_COLUMNS, load_metrics, metrics_rows
 
 if TYPE_CHECKING:
     from rich.table import Table
 
-    from vilam_viz.figures.tables import MetricsTable
-
 __all__ = [
     "ABLATIONS",
     "ABLATION_COLUMNS",
+    "COMPARE_TITLES",
     "HISTORY_COLUMNS",
     "ablation_rows",
     "agreement_rows",
+    "compare_tables",
     "history_rows",
     "rich_table",
     "run_label",
@@ -84,6 +85,53 @@ def history_rows(run_dirs: Sequence[Path]) -> list[dict[str, Any]]:
         m = load_metrics(d)
         out += [{"run": run_label(d, m), **r} for r in run_history_rows(d, m)]
     return out
+
+
+# the `compare` tables by key, with their titles, in the order they are shown
+COMPARE_TITLES = {
+    "means": "Open-loop errors against the human (means per frame)",
+    "agreement": "Attention agreement (means per frame)",
+    "ablation": "Ablations: ViLAM vs its people-only target and vs no image history (means per frame)",
+    "history": "History dependence of ViLAM's map",
+}
+AGREEMENT_COLUMNS = (
+    MetricColumn("cosine", "cosine ↑", True, "{:.3f}"),
+    MetricColumn("ssim", "SSIM ↑", True, "{:.3f}"),
+    MetricColumn("missed", "missed mass ↓", False, "{:.3f}"),
+)
+
+
+def compare_tables(run_dirs: Sequence[Path]) -> dict[str, MetricsTable]:
+    """The `vilam-viz compare` tables of `run_dirs` by `COMPARE_TITLES` key: per-method means,
+    attention agreement, ablation rows and history dependence."""
+    cols = [MetricColumn(k, label, hib, f) for k, label, hib, f in TABLE_COLUMNS]
+    return {
+        "means": MetricsTable(run_rows(run_dirs), cols, group_key="run", group_header="Run"),
+        "agreement": MetricsTable(
+            agreement_rows(run_dirs),
+            AGREEMENT_COLUMNS,
+            row_key="pair",
+            group_key="run",
+            row_header="Maps",
+            group_header="Run",
+        ),
+        "ablation": MetricsTable(
+            ablation_rows(run_dirs),
+            ABLATION_COLUMNS,
+            row_key="row",
+            group_key="group",
+            row_header="Method",
+            group_header="Run · ablation",
+        ),
+        "history": MetricsTable(
+            history_rows(run_dirs),
+            HISTORY_COLUMNS,
+            row_key="row",
+            group_key="run",
+            row_header="Student",
+            group_header="Run",
+        ),
+    }
 
 
 def rich_table(table: MetricsTable, title: str) -> Table:
