@@ -7,7 +7,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import rerun as rr
@@ -256,6 +256,9 @@ class RerunSink:
         self.contents: RunContents | None = None
         self.info: RunInfo | None = None
         self.trail = PathTrail(self.opts.trail_step_m)
+        # what one record draws the same in every variant (a computed method's thinned and
+        # continued candidates, the human's projected future), made once per record
+        self._drawn: dict[tuple[str, str], Any] = {}
 
     @property
     def rec(self) -> rr.RecordingStream:
@@ -299,6 +302,7 @@ class RerunSink:
         self.sink.set_time(r.index, r.stamp_ns)
         self.series.time(r.index, r.stamp_ns)
         self._world(r)
+        self._drawn.clear()
         if r.step is not None:
             image = (
                 self._image(r)
@@ -377,23 +381,28 @@ class RerunSink:
                     max_side=o.map_display_side,
                 )
             if panel.method is not None:
-                plan = step.plans.get(var.computed(panel.method))
-                log_candidates_2d(
-                    rec,
-                    p.camera_plan(panel.method),
+                comp = var.computed(panel.method)
+                if ("camera", comp) not in self._drawn:
+                    plan = step.plans.get(comp)
                     # slow rollouts continued into view, for display only (issue 13)
-                    visible_candidates(
+                    self._drawn["camera", comp] = visible_candidates(
                         None if plan is None else thin_plan(plan, o.max_candidates),
                         r.camera,
                         o.candidates_reach_m,
                         drawn_points=o.candidate_points,
-                    ),
+                    )
+                log_candidates_2d(
+                    rec,
+                    p.camera_plan(panel.method),
+                    self._drawn["camera", comp],
                     max_points=o.candidate_points,
                 )
         if o.human_future:
-            uv = valid = None
-            if len(r.human_future):
-                uv, valid = r.camera.project_ground(r.human_future)
+            if ("human", "") not in self._drawn:
+                self._drawn["human", ""] = (
+                    r.camera.project_ground(r.human_future) if len(r.human_future) else (None, None)
+                )
+            uv, valid = self._drawn["human", ""]
             log_polyline_2d(rec, p.camera_human_future, uv, valid)
 
     def _plans(self, var: Variant, r: FrameResult) -> None:
@@ -408,10 +417,12 @@ class RerunSink:
             if plan is None or mf is None:
                 log_candidates_3d(rec, base, None)
                 continue
+            if ("world", comp) not in self._drawn:
+                self._drawn["world", comp] = thin_plan(plan, o.world_max_candidates)
             log_candidates_3d(
                 rec,
                 base,
-                thin_plan(plan, o.world_max_candidates),
+                self._drawn["world", comp],
                 max_points=o.candidate_points,
                 show_all=shown == o.world_candidates_method,
             )
