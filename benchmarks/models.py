@@ -166,6 +166,20 @@ def bench_config(
     print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
 
 
+def backbone_flops(stream: StreamingAttention) -> int:
+    """FLOPs of one frame's backbone pass of a stream's models (shared units counted once)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from vilam_viz.models.runtime import BackbonePass
+
+    models = list(stream.models.values())
+    module = BackbonePass(models, stream.shared_units)
+    counter = FlopCounterMode(display=False)
+    with counter, torch.no_grad():
+        module(torch.rand(1, 3, *stream.cfg.image_size))
+    return int(counter.get_total_flops())
+
+
 def bench_runtimes(
     name: str,
     preset: VanpPreset,
@@ -216,6 +230,11 @@ def bench_runtimes(
         t0 = time.perf_counter()
         variants.append((label, [StreamingAttention(pair, inference=inf)]))
         print(f"  built {label} in {time.perf_counter() - t0:.1f} s")
+    flops = backbone_flops(variants[0][1][0])
+    print(
+        f"  the pair's backbone pass: {flops / 1e9:.2f} GFLOP a frame (torch's FLOP counter); "
+        f"100 frames/s needs {flops * 100 / 1e9:.0f} GFLOP/s"
+    )
     times = run_interleaved(variants, frames, warmup)
     ref = variants[0][1][0].step(frames[-1], 10**12, "cmp")
     base = float(np.median(times[variants[0][0]][0]))
