@@ -107,7 +107,7 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
     cand = rows(rrd, "/camera/plan/vanp/candidates")
     chosen = rows(rrd, "/camera/plan/vanp/chosen")
     cfg = tiny_config(single_run.out.parent)
-    checked = checked_chosen = continued = 0
+    checked = checked_chosen = checked_planned = continued = 0
     for f in (10, 25, 40):
         res = single_run.results[f]
         plan = res.step.plans["vanp"]
@@ -128,6 +128,16 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
             np.testing.assert_allclose(
                 np.concatenate(strips), shown.pixels[c][shown.valid[c]], atol=1e-3
             )
+            # its planned poses in view come first, at the camera model's own projection of the
+            # rollout (not through the display path the sink shares with `shown`)
+            uv, front = cam.project_ground(thin.trajectories[c][:, :2])
+            seen = front & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width)
+            seen &= (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+            if seen.any():
+                np.testing.assert_allclose(
+                    np.concatenate(strips)[: int(seen.sum())], uv[seen], atol=1e-3
+                )
+                checked_planned += 1
             checked_chosen += 1
         # the admissible fan: each drawn point is a projected pose of the shown candidates
         idx = decimate_indices(shown.pixels.shape[1], cfg.rerun.candidate_points)
@@ -140,7 +150,7 @@ def test_candidates_appear_at_the_camera_models_pixels(single_run: Run) -> None:
         assert d.max() < 1e-3
         assert ((drawn >= 0) & (drawn <= [cam.width - 1, cam.height - 1])).all()
         checked += 1
-    assert checked == 3 and checked_chosen >= 1
+    assert checked == 3 and checked_chosen >= 1 and checked_planned >= 1
     assert continued >= 1  # some candidate is drawn only thanks to its continuation
 
 
