@@ -197,8 +197,8 @@ def main() -> None:
             print(
                 f"round {i}: torch {a['fps_wall']:.1f} frames/s ({a['fps_cpu']:.1f}/CPU-s), "
                 f"models.runtime={args.compare_runtime} {b['fps_wall']:.1f} ({b['fps_cpu']:.1f}/CPU-s)"
-                f", {b['fps_wall'] / a['fps_wall']:.2f}x; goal 60 frames/s: "
-                f"{'met' if b['fps_wall'] >= 60 else 'NOT met'}; stages (ms) {b['stages_ms']}"
+                f", {b['fps_wall'] / a['fps_wall']:.2f}x; goal {GOAL_FPS:g} frames/s: "
+                f"{'met' if b['fps_wall'] >= GOAL_FPS else 'NOT met'}; stages (ms) {b['stages_ms']}"
             )
         print(f"# load average {_load()}")
         return

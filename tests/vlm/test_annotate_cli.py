@@ -186,7 +186,7 @@ def test_oracle_on_a_generated_crossing_ranks_the_entered_frontier_highest(
     from vilam_viz.sim import generate_recording
     from vilam_viz.vlm.config import VlmConfig
     from vilam_viz.vlm.frontiers import FRONTIER_NAMES, frontiers
-    from vilam_viz.vlm.oracle import people_in_robot_frame
+    from vilam_viz.vlm.people_oracle import people_in_robot_frame
 
     bag = generate_recording(1, 0, tmp_path / "s1.bag", duration_s=10.0)
     out = tmp_path / "ann.jsonl"

@@ -9,7 +9,8 @@ import pytest
 
 from vilam_viz.groundtruth import GroundTruth, PersonGT
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig
-from vilam_viz.vlm.oracle import oracle_scores, people_in_robot_frame
+from vilam_viz.vlm.oracle import oracle_scores
+from vilam_viz.vlm.people_oracle import people_in_robot_frame
 
 FR = FrontierConfig(near=1.5, far=5.0, center_width=1.2, side_width=2.0, horizon_s=3.0)
 OR = OracleConfig()

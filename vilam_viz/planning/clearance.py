@@ -114,7 +114,7 @@ def _outline_below(
 
     `ceiling` is per pose, or per group when `group_of` (P,) names each pose's group: then the
     ceiling of a group is lowered to the smallest value seen at any pose of the group first (a
-    candidate only needs its poses' minimum). Group heads (every third outline point) are read
+    candidate only needs its poses' minimum). Group heads (every `_EVERY`-th outline point) are read
     at every pose; the rest of a head's group only where the head's value, less the group's
     spread and the grid's error, falls below the ceiling: no skipped point can be lower.
     """

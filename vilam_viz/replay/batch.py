@@ -131,7 +131,7 @@ class BatchSummary:
     @property
     def failed(self) -> list[str]:
         """The runs that did not complete, by name."""
-        return [n for n, r in self.runs.items() if r.get("status") not in ("complete",)]
+        return [n for n, r in self.runs.items() if r.get("status") != "complete"]
 
 
 def batch_replay(

@@ -17,8 +17,6 @@ if TYPE_CHECKING:
 __all__ = [
     "ORACLE_PROMPT_VERSION",
     "oracle_scores",
-    "oracle_scores_people",
-    "people_in_robot_frame",
 ]
 
 ORACLE_PROMPT_VERSION = (
