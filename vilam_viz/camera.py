@@ -113,6 +113,14 @@ class CameraModel:
         per-camera caches (planner rollout pixels, the ground memory's grid)."""
         return self.ground_homography.tobytes() + f"{self.width}x{self.height}".encode()
 
+    @cached_property
+    def first_visible_ground_m(self) -> float:
+        """Distance ahead (robot x, m) of the nearest ground point the image shows, at its centre
+        column; inf when the bottom row sees no ground."""
+        uv = np.array([[self.width / 2.0, self.height - 1.0]])
+        xy, below = self.pixels_to_ground(uv)
+        return float(xy[0, 0]) if bool(below[0]) else float("inf")
+
     @property
     def ground_homography(self) -> np.ndarray:
         """3×3 H mapping homogeneous ground points (x, y, 1) in the robot frame to pixels."""

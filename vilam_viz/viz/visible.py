@@ -32,25 +32,8 @@ class DisplayRollouts:
 
 def first_visible_ground(camera: CameraModel) -> float:
     """Distance ahead (robot x, m) of the nearest ground point the image shows, at its centre
-    column; inf when the bottom row sees no ground."""
-    uv = np.array([[camera.width / 2.0, camera.height - 1.0]])
-    xy, below = camera.pixels_to_ground(uv)
-    return float(xy[0, 0]) if bool(below[0]) else float("inf")
-
-
-_FIRST_VISIBLE: dict[int, tuple[CameraModel, float]] = {}  # id -> (camera, distance), a few
-
-
-def _first_visible_cached(camera: CameraModel) -> float:
-    """`first_visible_ground`, computed once per camera object (a replay has one or two)."""
-    hit = _FIRST_VISIBLE.get(id(camera))
-    if hit is not None and hit[0] is camera:
-        return hit[1]
-    if len(_FIRST_VISIBLE) > 16:
-        _FIRST_VISIBLE.clear()
-    d = first_visible_ground(camera)
-    _FIRST_VISIBLE[id(camera)] = (camera, d)
-    return d
+    column; inf when the bottom row sees no ground (`CameraModel.first_visible_ground_m`)."""
+    return camera.first_visible_ground_m
 
 
 def _project(
@@ -86,7 +69,7 @@ def extend_to_visible(
     if n == 0 or t < 3:
         uv, ok = _project(camera, traj[..., :2], max_points, full_row)
         return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
-    target = _first_visible_cached(camera) + reach_m
+    target = first_visible_ground(camera) + reach_m
     step = np.linalg.norm(np.diff(traj[:, :, :2], axis=1), axis=2)  # (N, T-1)
     length = np.linalg.norm(traj[:, 0, :2], axis=1) + step.sum(axis=1)  # from the robot
     ds = step[:, -1]
