@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -14,6 +15,9 @@ import rerun as rr
 from vilam_viz.figures.style import jet_rgba
 from vilam_viz.geometry import Size, fit_long_side, resize_map
 from vilam_viz.viz.inputs import CandidateSet
+
+if TYPE_CHECKING:
+    from vilam_viz.viz.columns import Logs
 
 __all__ = [
     "DRAW_ORDER",
@@ -59,7 +63,7 @@ def _media_type(data: bytes) -> str:
 
 
 def log_camera_image(
-    rec: rr.RecordingStream, entity: str, image: bytes | np.ndarray, *, jpeg_quality: int = 85
+    rec: Logs, entity: str, image: bytes | np.ndarray, *, jpeg_quality: int = 85
 ) -> None:
     """Log the camera frame: recorded JPEG/PNG bytes as they are, or RGB (H×W×3) as a JPEG."""
     data = image if isinstance(image, bytes | bytearray) else encode_jpeg(image, jpeg_quality)
@@ -74,7 +78,7 @@ def log_camera_image(
 
 
 def log_attention_overlay(
-    rec: rr.RecordingStream,
+    rec: Logs,
     entity: str,
     amap: np.ndarray | None,
     image_size: Size,
@@ -207,7 +211,7 @@ def strips_2d(
 
 
 def log_candidates_2d(
-    rec: rr.RecordingStream,
+    rec: Logs,
     base: str,
     candidates: CandidateSet | None,
     *,
@@ -254,7 +258,7 @@ def log_candidates_2d(
 
 
 def log_polyline_2d(
-    rec: rr.RecordingStream,
+    rec: Logs,
     entity: str,
     pixels: np.ndarray | None,
     valid: np.ndarray | None = None,

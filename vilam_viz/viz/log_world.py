@@ -4,6 +4,7 @@ scan, candidates and human future under it in the robot frame (x forward, y left
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
@@ -18,6 +19,9 @@ from vilam_viz.viz.log_camera import (
     candidate_colors,
     decimate_indices,
 )
+
+if TYPE_CHECKING:
+    from vilam_viz.viz.columns import Logs
 
 __all__ = [
     "OBSTACLE_COLORS",
@@ -69,7 +73,7 @@ def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
     rec.log(entity, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
 
-def log_robot_pose(rec: rr.RecordingStream, entity: str, pose: Pose2D | Sequence[float]) -> None:
+def log_robot_pose(rec: Logs, entity: str, pose: Pose2D | Sequence[float]) -> None:
     """The robot's pose as the Transform3D of `entity` (its children are in the robot frame)."""
     x, y, yaw = (float(v) for v in pose)
     rec.log(
@@ -95,7 +99,7 @@ def log_robot_body(rec: rr.RecordingStream, entity: str, length: float, width: f
 
 
 def log_scan(
-    rec: rr.RecordingStream,
+    rec: Logs,
     entity: str,
     points_xy: np.ndarray | None,
     *,
@@ -122,7 +126,7 @@ def thin_candidates(n: int, max_candidates: int | None, keep: int | None = None)
 
 
 def log_candidates_3d(
-    rec: rr.RecordingStream,
+    rec: Logs,
     base: str,
     candidates: CandidateSet | None,
     *,
@@ -168,7 +172,7 @@ def log_candidates_3d(
 
 
 def log_polyline_3d(
-    rec: rr.RecordingStream,
+    rec: Logs,
     entity: str,
     xy: np.ndarray | None,
     *,
@@ -183,7 +187,7 @@ def log_polyline_3d(
     rec.log(entity, rr.LineStrips3D([_xyz(xy)], colors=color, radii=radius), static=static)
 
 
-def log_people(rec: rr.RecordingStream, entity: str, people: Sequence[PersonGT]) -> None:
+def log_people(rec: Logs, entity: str, people: Sequence[PersonGT]) -> None:
     """Ground-truth people as discs of their radius, with velocity arrows at `entity/velocity`."""
     if not people:
         rec.log(entity, rr.Clear(recursive=True))

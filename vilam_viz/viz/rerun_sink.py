@@ -17,6 +17,7 @@ from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
+from vilam_viz.viz.columns import FrameColumns
 from vilam_viz.viz.inputs import CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     HUMAN_RGBA,
@@ -194,6 +195,9 @@ class DrawOptions:
     trail_every: int = 1
     trail_color: tuple[int, ...] = HUMAN_RGBA
     series_every: int = 100  # plots sent every n records
+    # the other per-record entities kept and sent as columns every n records (0: one `rr.log`
+    # per entity and record, the reference path); the same rows either way
+    rows_every: int = 100
 
 
 class Variant:
@@ -253,6 +257,7 @@ class RerunSink:
         self.opts = part.options
         self.sink: RrdSink | None = None
         self.series: ScalarColumns | None = None
+        self.rows: FrameColumns | None = None
         self.contents: RunContents | None = None
         self.info: RunInfo | None = None
         self.trail = PathTrail(self.opts.trail_step_m)
@@ -285,6 +290,7 @@ class RerunSink:
         self.sink.open()
         rec, o = self.sink.rec, self.opts
         self.series = ScalarColumns(rec, every=o.series_every)
+        self.rows = FrameColumns(rec, every=o.rows_every)
         log_world_axes(rec)
         length, width = self.part.robot_size
         for var in self.variants:
@@ -298,9 +304,10 @@ class RerunSink:
     # per record ----------------------------------------------------------------------------
     def write(self, r: FrameResult) -> None:
         """Log one record in every variant (a closed loop's held or final state: world only)."""
-        assert self.sink is not None and self.series is not None
+        assert self.sink is not None and self.series is not None and self.rows is not None
         self.sink.set_time(r.index, r.stamp_ns)
         self.series.time(r.index, r.stamp_ns)
+        self.rows.time(r.index, r.stamp_ns)
         self._world(r)
         self._drawn.clear()
         if r.step is not None:
@@ -323,7 +330,8 @@ class RerunSink:
 
     def _world(self, r: FrameResult) -> None:
         """Every variant's robot pose; the scene once (the first variant's)."""
-        rec, o = self.rec, self.opts
+        assert self.rows is not None
+        rec, o = self.rows, self.opts
         if r.pose is not None:
             for var in self.variants:
                 log_robot_pose(rec, var.paths.robot, r.pose)
@@ -343,12 +351,14 @@ class RerunSink:
     def log_trail(self) -> None:
         """The driven path so far (world/path/<trail>)."""
         p, o = self.variants[0].paths, self.opts
-        log_polyline_3d(self.rec, p.world_path(o.trail), self.trail.points, color=o.trail_color)
+        rec = self.rows if self.rows is not None else self.rec
+        log_polyline_3d(rec, p.world_path(o.trail), self.trail.points, color=o.trail_color)
 
     def _camera(self, var: Variant, r: FrameResult, image: bytes) -> None:
         """The image, each panel's map and candidates, the human's future path."""
         assert r.step is not None and self.sink is not None and self.contents is not None
-        rec, o, p, step = self.rec, self.opts, var.paths, r.step
+        assert self.rows is not None
+        rec, o, p, step = self.rows, self.opts, var.paths, r.step
         log_camera_image(rec, p.camera_image, image)
         size = r.image_size
         for panel in self.contents.panels:
@@ -408,7 +418,8 @@ class RerunSink:
     def _plans(self, var: Variant, r: FrameResult) -> None:
         """Every shown method's top-down candidates, command, cost terms and errors; latency."""
         assert r.step is not None and self.series is not None and self.contents is not None
-        rec, o, p, series = self.rec, self.opts, var.paths, self.series
+        assert self.rows is not None
+        rec, o, p, series = self.rows, self.opts, var.paths, self.series
         for shown in self.contents.methods:
             comp = var.computed(shown)
             plan = r.step.plans.get(comp)
@@ -440,11 +451,14 @@ class RerunSink:
 
     # end -----------------------------------------------------------------------------------
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
-        """Flush the plots, the part's end (blueprint, bookmarks, summary); finalise the file."""
+        """Flush the plots and rows, the part's end (blueprint, bookmarks, summary); finalise
+        the file."""
         if self.sink is None:
             return
         if self.series is not None:
             self.series.flush()
+        if self.rows is not None:
+            self.rows.flush()
         final = self.sink.close(self.part.close(self, status, summary))
         if summary is not None:
             summary.paths["rrd"] = str(final)

@@ -1,0 +1,62 @@
+"""The per-frame rows sent as columns (`FrameColumns`) read back the same as one `rr.log` per row:
+every entity's rows, static and temporal, on both timelines, for a single run and two variants."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.replay.fixtures import tiny_config
+from tests.viz.rrd import entity_paths, rows, timelines, verify
+from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.run import replay_recording
+from vilam_viz.replay.sinks import ResultSink
+from vilam_viz.viz.replay_view import ReplayPart
+from vilam_viz.viz.rerun_sink import RerunSink
+
+
+def _sinks(every: int) -> Callable[[Path, ReplayConfig], list[ResultSink]]:
+    def make(out_dir: Path, cfg: ReplayConfig) -> list[ResultSink]:
+        part = ReplayPart(cfg)
+        part.options = dataclasses.replace(part.options, rows_every=every)
+        return [RerunSink(Path(out_dir) / "replay.rrd", part)]
+
+    return make
+
+
+def _contents(path: Path) -> dict[str, Any]:
+    """Every entity's rows (temporal and static) and the file's timelines; of the latencies and
+    the summary (wall-clock figures) only their times."""
+    out: dict[str, Any] = {"timelines": timelines(path)}
+    for entity in sorted(entity_paths(path)):
+        got = [rows(path, entity), rows(path, entity, static=True)]
+        if "/plots/latency/" in entity or entity.endswith("/summary"):
+            got = [{k: v for k, v in r.items() if k in ("frame", "ros_time")} for r in got]
+        out[entity] = got
+    return out
+
+
+@pytest.mark.parametrize("variants", [[], ["full", "no_history"]], ids=["single", "variants"])
+def test_columns_read_back_as_one_log_per_row(
+    recording: Path, tmp_path: Path, variants: list[str]
+) -> None:
+    files = {}
+    for every in (0, 1, 7):  # 0: `rr.log` per row; 7: several flushes, a partial one at close
+        out = tmp_path / f"every{every}"
+        cfg = tiny_config(tmp_path, run_variants=variants, max_frames=19)
+        summary = replay_recording(recording, cfg, out, make_sinks=_sinks(every))
+        assert summary.status == "complete" and summary.frames == 19
+        files[every] = out / "replay.rrd"
+        assert verify(files[every]).returncode == 0
+    reference = _contents(files[0])
+    robot = "/runs/full/world/robot" if variants else "/world/robot"
+    assert reference[robot][0]["frame"] == list(range(19))
+    for every in (1, 7):
+        got = _contents(files[every])
+        assert got.keys() == reference.keys()
+        for key, value in reference.items():
+            assert got[key] == value, f"rows_every={every}: {key} differs"
