@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 import pyarrow as pa
 import rerun as rr
 
@@ -20,6 +21,8 @@ if TYPE_CHECKING:
     from vilam_viz.viz.columns import Logs
 
 __all__ = [
+    "CLEAR",
+    "CLEAR_TREE",
     "DRAW_ORDER",
     "candidate_colors",
     "decimate_indices",
@@ -29,6 +32,7 @@ __all__ = [
     "log_camera_image",
     "log_candidates_2d",
     "log_polyline_2d",
+    "packed_rgba",
     "split_valid_runs",
     "strips_2d",
     "valid_run_arrays",
@@ -38,6 +42,23 @@ DRAW_ORDER = {"image": 0.0, "attention": 1.0, "candidates": 10.0, "human": 12.0,
 INADMISSIBLE_RGBA = (130, 130, 130, 70)
 CHOSEN_RGBA = (255, 40, 220, 255)
 HUMAN_RGBA = (0, 230, 255, 255)
+
+
+def packed_rgba(colors: npt.ArrayLike) -> np.ndarray:
+    """(N, 3|4) uint8 colours (or one) as (N,) uint32 0xRRGGBBAA, the packing Rerun stores."""
+    # Rerun packs a uint8 array on every call (a vstack and a copy per colour batch); packed
+    # values pass through its converter as they are: the same component values, less work.
+    c = np.asarray(colors, dtype=np.uint32)
+    c = c.reshape(-1, c.shape[-1])
+    alpha = c[:, 3] if c.shape[1] == 4 else np.uint32(0xFF)
+    out: np.ndarray = (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | alpha
+    return out
+
+
+_CHOSEN = packed_rgba(CHOSEN_RGBA)
+# one Clear of each kind, logged as often as an entity is absent (built once: the same rows)
+CLEAR = rr.Clear(recursive=False)
+CLEAR_TREE = rr.Clear(recursive=True)
 _STRIP2D = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[2]>
 _VEC2 = _STRIP2D.value_type
 
@@ -95,7 +116,7 @@ def log_attention_overlay(
     # first. A stale map (a VLM target held between annotations) is drawn at half the alpha. None
     # clears the entity.
     if amap is None:
-        rec.log(entity, rr.Clear(recursive=False))
+        rec.log(entity, CLEAR)
         return
     a = np.asarray(amap, dtype=np.float32)
     if a.ndim == 2 and max(a.shape) > max_side:
@@ -225,11 +246,11 @@ def log_candidates_2d(
     # `max_points` thins each rollout for display (None: every point). None clears all three; no
     # chosen candidate clears `base/chosen`.
     if candidates is None:
-        rec.log(base, rr.Clear(recursive=True))
+        rec.log(base, CLEAR_TREE)
         return
     idx = decimate_indices(candidates.pixels.shape[1], max_points)
     pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
-    colors = candidate_colors(candidates.cost, candidates.admissible)[owners]
+    colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))[owners]
     adm = candidates.admissible[owners]
     for name, sel, order in (
         ("candidates", adm, DRAW_ORDER["candidates"]),
@@ -242,7 +263,7 @@ def log_candidates_2d(
             ),
         )
     if candidates.chosen is None:
-        rec.log(f"{base}/chosen", rr.Clear(recursive=False))
+        rec.log(f"{base}/chosen", CLEAR)
         return
     c = candidates.chosen
     chosen = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
@@ -250,7 +271,7 @@ def log_candidates_2d(
         f"{base}/chosen",
         rr.LineStrips2D(
             strips_2d(*chosen[:2]),
-            colors=CHOSEN_RGBA,
+            colors=_CHOSEN,
             radii=chosen_radius,
             draw_order=DRAW_ORDER["chosen"],
         ),
@@ -269,12 +290,14 @@ def log_polyline_2d(
 ) -> None:
     """A projected path (M, 2) such as the human's future path; invalid points split the line."""
     if pixels is None or len(pixels) == 0:
-        rec.log(entity, rr.Clear(recursive=False))
+        rec.log(entity, CLEAR)
         return
     px = np.asarray(pixels, dtype=np.float32)[None]
     ok = np.ones(px.shape[:2], dtype=bool) if valid is None else np.asarray(valid, dtype=bool)[None]
     pts, offsets, _ = valid_run_arrays(px, ok)
     rec.log(
         entity,
-        rr.LineStrips2D(strips_2d(pts, offsets), colors=color, radii=radius, draw_order=draw_order),
+        rr.LineStrips2D(
+            strips_2d(pts, offsets), colors=packed_rgba(color), radii=radius, draw_order=draw_order
+        ),
     )

@@ -15,9 +15,12 @@ from vilam_viz.types import Pose2D
 from vilam_viz.viz.inputs import CandidateSet
 from vilam_viz.viz.log_camera import (
     CHOSEN_RGBA,
+    CLEAR,
+    CLEAR_TREE,
     HUMAN_RGBA,
     candidate_colors,
     decimate_indices,
+    packed_rgba,
 )
 
 if TYPE_CHECKING:
@@ -46,6 +49,8 @@ OBSTACLE_COLORS: dict[str, tuple[int, int, int]] = {
 }
 _STRIP3D = rr.components.LineStrip3DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[3]>
 _VEC3 = _STRIP3D.value_type
+_SCAN = packed_rgba((255, 255, 120, 255))
+_PERSON_ARROW = packed_rgba((255, 80, 80))
 PERSON_COLORS: dict[str, tuple[int, int, int]] = {
     "walking": (255, 80, 80),
     "standing": (255, 140, 100),
@@ -107,12 +112,12 @@ def log_scan(
 ) -> None:
     """LiDAR returns (M, 2) in the robot frame; `max_points` keeps every k-th for size."""
     if points_xy is None:
-        rec.log(entity, rr.Clear(recursive=False))
+        rec.log(entity, CLEAR)
         return
     pts = np.asarray(points_xy, dtype=np.float32).reshape(-1, 2)
     if max_points is not None and len(pts) > max_points:
         pts = pts[:: int(np.ceil(len(pts) / max_points))]
-    rec.log(entity, rr.Points3D(_xyz(pts, 0.15), radii=0.04, colors=[(255, 255, 120, 255)]))
+    rec.log(entity, rr.Points3D(_xyz(pts, 0.15), radii=0.04, colors=_SCAN))
 
 
 def thin_candidates(n: int, max_candidates: int | None, keep: int | None = None) -> np.ndarray:
@@ -143,13 +148,13 @@ def log_candidates_3d(
     # each rollout, `max_candidates` keeps evenly spaced candidates, `show_all=False` logs only the
     # chosen one (e.g. for all methods but one). Clears when there is nothing to draw.
     if candidates is None or candidates.trajectories is None:
-        rec.log(base, rr.Clear(recursive=True))
+        rec.log(base, CLEAR_TREE)
         return
     traj = candidates.trajectories
     if show_all:
         idx = decimate_indices(traj.shape[1], max_points)
         keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
-        colors = candidate_colors(candidates.cost, candidates.admissible)
+        colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))
         rec.log(
             f"{base}/candidates",
             rr.LineStrips3D(
@@ -157,15 +162,15 @@ def log_candidates_3d(
             ),
         )
     else:
-        rec.log(f"{base}/candidates", rr.Clear(recursive=False))
+        rec.log(f"{base}/candidates", CLEAR)
     if candidates.chosen is None:
-        rec.log(f"{base}/chosen", rr.Clear(recursive=False))
+        rec.log(f"{base}/chosen", CLEAR)
     else:
         rec.log(
             f"{base}/chosen",
             rr.LineStrips3D(
                 _strips_3d(_xyz(traj[candidates.chosen])[None]),
-                colors=chosen_color,
+                colors=packed_rgba(chosen_color),
                 radii=chosen_radius,
             ),
         )
@@ -182,15 +187,17 @@ def log_polyline_3d(
 ) -> None:
     """A path (M, 2) on the ground plane (world frame, or robot frame under /world/robot)."""
     if xy is None or len(xy) < 2:
-        rec.log(entity, rr.Clear(recursive=False), static=static)
+        rec.log(entity, CLEAR, static=static)
         return
-    rec.log(entity, rr.LineStrips3D([_xyz(xy)], colors=color, radii=radius), static=static)
+    rec.log(
+        entity, rr.LineStrips3D([_xyz(xy)], colors=packed_rgba(color), radii=radius), static=static
+    )
 
 
 def log_people(rec: Logs, entity: str, people: Sequence[PersonGT]) -> None:
     """Ground-truth people as discs of their radius, with velocity arrows at `entity/velocity`."""
     if not people:
-        rec.log(entity, rr.Clear(recursive=True))
+        rec.log(entity, CLEAR_TREE)
         return
     xy = np.array([(p.x, p.y) for p in people], dtype=np.float32)
     vel = np.array([(p.vx, p.vy, 0.0) for p in people], dtype=np.float32)
@@ -199,14 +206,14 @@ def log_people(rec: Logs, entity: str, people: Sequence[PersonGT]) -> None:
         rr.Points3D(
             _xyz(xy, 0.9),
             radii=[p.radius for p in people],
-            colors=[PERSON_COLORS.get(p.state, (255, 80, 80)) for p in people],
+            colors=packed_rgba([PERSON_COLORS.get(p.state, (255, 80, 80)) for p in people]),
             labels=[f"{p.id} {p.state}" for p in people],
             show_labels=False,
         ),
     )
     rec.log(
         f"{entity}/velocity",
-        rr.Arrows3D(origins=_xyz(xy, 0.9), vectors=vel, radii=0.03, colors=[(255, 80, 80)]),
+        rr.Arrows3D(origins=_xyz(xy, 0.9), vectors=vel, radii=0.03, colors=_PERSON_ARROW),
     )
 
 
@@ -215,7 +222,7 @@ def log_obstacles(
 ) -> None:
     """Ground-truth obstacle footprints as closed outlines, coloured by kind (curbs stand out)."""
     if not obstacles:
-        rec.log(entity, rr.Clear(recursive=False), static=static)
+        rec.log(entity, CLEAR, static=static)
         return
     strips = [_xyz(np.array([*o.polygon, o.polygon[0]], dtype=np.float32), 0.05) for o in obstacles]
     rec.log(
@@ -236,7 +243,7 @@ def log_goal(
 ) -> None:
     """The goal as a marked point in the world frame."""
     if goal_xy is None:
-        rec.log(entity, rr.Clear(recursive=False), static=static)
+        rec.log(entity, CLEAR, static=static)
         return
     rec.log(
         entity,

@@ -23,6 +23,7 @@ all under an optional `/runs/<variant>` prefix so ablations share one timeline."
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -39,6 +40,13 @@ def check_name(name: str) -> str:
     if not _NAME.match(name):
         raise ValueError(f"{name!r} is not a valid entity name (use letters, digits, _ . -)")
     return name
+
+
+@functools.lru_cache(maxsize=4096)
+def _join(prefix: str, parts: tuple[str, ...]) -> str:
+    # a sink asks for the same ~90 paths every record: checked and joined once (a bad name
+    # raises every time, exceptions are not cached)
+    return "/".join([prefix, *(check_name(p) for p in parts)])
 
 
 def variant_prefix(variant: str) -> str:
@@ -66,7 +74,7 @@ class EntityPaths:
         return cls(variant_prefix(variant) if variant else "")
 
     def _p(self, *parts: str) -> str:
-        return "/".join([self.prefix, *(check_name(p) for p in parts)])
+        return _join(self.prefix, parts)
 
     # camera
     @property
