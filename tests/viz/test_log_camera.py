@@ -187,6 +187,15 @@ def test_jet_rgba_alpha_follows_attention() -> None:
         jet_rgba(np.zeros((2, 2, 2)))
 
 
+@pytest.mark.parametrize("shape", [(4, 4), (36, 48), (64, 64), (65, 64), (480, 640)])
+def test_jet_rgba_is_opencvs_jet_at_every_size(shape: tuple[int, int]) -> None:
+    """Small maps are coloured through a lookup table, large ones by OpenCV: the same colours."""
+    a = np.random.default_rng(0).random(shape).astype(np.float32)
+    u8 = np.round(a * 255).astype(np.uint8)
+    want = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
+    np.testing.assert_array_equal(jet_rgba(a)[..., :3], want)
+
+
 def test_rgb_images_are_encoded_and_missing_maps_cleared(tmp_path: Path) -> None:
     out = tmp_path / "x.rrd"
     rgb = np.zeros((48, 64, 3), np.uint8)

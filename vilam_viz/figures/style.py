@@ -3,6 +3,7 @@ either library here, so both stages can use it)."""
 
 from __future__ import annotations
 
+import functools
 import zlib
 
 import cv2
@@ -70,6 +71,18 @@ def map_label(key: str) -> str:
     return MAP_LABELS.get(key, key)
 
 
+_LUT_MAX_PIXELS = 64 * 64
+
+
+@functools.cache
+def _jet_lut() -> np.ndarray:
+    """(256, 3) uint8 RGB: OpenCV's Jet of every level (the values `applyColorMap` gives)."""
+    lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_JET)
+    out = np.ascontiguousarray(lut[:, 0, ::-1])
+    out.setflags(write=False)
+    return out
+
+
 def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) -> np.ndarray:
     """Jet colours with per-pixel alpha = alpha_max · a^gamma, so cold regions stay see-through.
 
@@ -80,7 +93,10 @@ def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) ->
     if a.ndim != 2:
         raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
     u8 = np.round(a * 255).astype(np.uint8)
-    rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
+    if u8.size <= _LUT_MAX_PIXELS:  # a model's map: OpenCV's fixed cost (~0.4 ms) dominates
+        rgb = _jet_lut()[u8]
+    else:
+        rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
     alpha = np.round(255 * alpha_max * np.power(a, gamma)).astype(np.uint8)
     return np.dstack([rgb, alpha])
 
