@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
+from vilam_viz.models.attention import normalize_maps
 from vilam_viz.models.checkpoint import load_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig
-from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.models.modeling_vanp import MotionHead, VanpModel, map_size, native_map_size
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
 from vilam_viz.models.preprocess import prepare
 from vilam_viz.models.streaming import StreamingAttention
@@ -107,3 +109,61 @@ def test_motion_student_saves_and_merges(tmp_path, tiny_config) -> None:
         merged = plain.attention_maps(frames).motion
     assert merged is not None
     torch.testing.assert_close(merged, want, rtol=1e-4, atol=1e-5)
+
+
+def test_finer_motion_map_starts_as_the_upsampled_history_map(tiny_config) -> None:
+    student = _student(tiny_config, motion_upscale=2)
+    h, w = native_map_size(tiny_config)
+    assert map_size(student.cfg) == (2 * h, 2 * w) and map_size(student.cfg, "vanp") == (h, w)
+    with torch.no_grad():
+        maps = student.attention_maps(_frames(tiny_config))
+    assert maps.motion is not None and maps.motion.shape[1:] == (2 * h, 2 * w)
+    assert maps.history.shape[1:] == (h, w)
+    # zero read-out: the history map's raw channel mean upsampled by half-pixel bilinear, then
+    # min-max normalised; min-max commutes with an affine map, so upsampling the normalised
+    # history map gives the same (bilinear weights sum to 1)
+    up = F.interpolate(maps.history[:, None], scale_factor=2, mode="bilinear", align_corners=False)
+    torch.testing.assert_close(maps.motion, normalize_maps(up[:, 0]), rtol=1e-5, atol=1e-6)
+
+
+def test_finer_motion_head_lays_each_location_out_as_a_block(tiny_config) -> None:
+    head = MotionHead(channels=4, obs_len=2, locations=6, dim=8, upscale=3)
+    last = head.out[2]
+    assert isinstance(last, torch.nn.Linear)
+    with torch.no_grad():  # output k of every location = k (row-major within its 3×3 block)
+        last.weight.zero_()
+        last.bias.copy_(torch.arange(9, dtype=torch.float32))
+    r = head(torch.randn(1, 2, 4, 2, 3))  # (B, n, C, h=2, w=3)
+    assert r.shape == (1, 6, 9)
+    block = torch.arange(9, dtype=torch.float32).view(3, 3)
+    for i in range(2):
+        for j in range(3):
+            torch.testing.assert_close(r[0, 3 * i : 3 * i + 3, 3 * j : 3 * j + 3], block)
+
+
+def test_finer_motion_student_streams_saves_and_merges(tmp_path, tiny_config) -> None:
+    student = _student(tiny_config, motion_upscale=2)
+    _perturb(student, seed=6)
+    frames = _frames(tiny_config, seed=7)
+    with torch.no_grad():
+        want = student.attention_maps(frames).motion
+    assert want is not None
+    again = load_student(_teacher(tiny_config), student.save_adapters(tmp_path / "a")).eval()
+    with torch.no_grad():
+        got = again.attention_maps(frames).motion
+    assert got is not None and torch.equal(got, want)
+    plain, _ = load_checkpoint(student.save_merged(tmp_path / "m"))
+    assert plain.cfg.motion_upscale == 2
+    with torch.no_grad():
+        merged = plain.attention_maps(frames).motion
+    assert merged is not None
+    torch.testing.assert_close(merged, want, rtol=1e-4, atol=1e-5)
+    rng = np.random.default_rng(1)
+    images = [rng.integers(0, 256, (120, 160, 3), dtype=np.uint8) for _ in range(12)]
+    stamps = [10**9 + round(i * 1e9 / 15) for i in range(12)]
+    stream = StreamingAttention(student)
+    batched = StreamingAttention(student).step_many(images, stamps, "r")
+    for img, t, b in zip(images, stamps, batched, strict=True):
+        a = stream.step(img, t, "r")["model"]
+        np.testing.assert_allclose(a.map, b["model"].map, rtol=1e-5, atol=1e-5)
+    assert a.map.shape == want.shape[1:] and a.vanp_map.shape == native_map_size(tiny_config)

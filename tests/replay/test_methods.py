@@ -194,3 +194,36 @@ def test_partial_overrides_keep_the_presets() -> None:
     assert set(cfg.variants) == {"full", "no_history", "extra"}
     with pytest.raises(Exception, match="variant 'nope'"):
         load_config(ReplayConfig, None, ["run_variants=[nope]"])
+
+
+def test_a_finer_student_map_sets_the_native_grid_of_the_step(tmp_path: Path) -> None:
+    """A motion student with motion_upscale 2 beside the layer4-grid teacher: each map keeps its
+    own grid, the step's native size (and A_vlm resampled to it) is the finer one, and the
+    student's method plans on its own map."""
+    from vilam_viz.models import VanpModel
+    from vilam_viz.models.configuration_vanp import StudentConfig, VanpPreset
+    from vilam_viz.models.modeling_vilam import VilamStudent
+
+    cfg = tiny_config(tmp_path)
+    preset = load_config(VanpPreset, Path(cfg.models.teacher.preset), [])
+    teacher = VanpModel(preset.model).eval()
+    student = VilamStudent(teacher, StudentConfig(attention="motion", motion_upscale=2))
+    with torch.no_grad():
+        for p in student.trainable_parameters().values():
+            p.add_(torch.randn(p.shape, generator=torch.Generator().manual_seed(0)) * 0.1)
+    cfg.models.students["vilam"].checkpoint = student.save_merged(tmp_path / "fine")
+    stack = MethodStack.from_config(
+        cfg.models, cfg.vlm, cfg.methods, ["vanp", "vilam"], extra_maps=["vlm"], vlm_source="oracle"
+    )
+    rng = np.random.default_rng(2)
+    out = None
+    for k in range(3):
+        obs = _obs(k * S // 4, _gt(k * S // 4))
+        obs = Observation(**{**obs.__dict__, "rgb": rng.integers(0, 255, obs.rgb.shape, np.uint8)})
+        out = stack.step(obs)
+    assert out is not None
+    h, w = out.maps["teacher"].shape
+    assert out.maps["vilam"].shape == (2 * h, 2 * w)
+    assert out.map_size.hw == (2 * h, 2 * w)
+    assert out.maps["vlm"].shape == (2 * h, 2 * w)
+    assert out.plans["vilam"] is not None and out.plans["vanp"] is not None

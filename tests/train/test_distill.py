@@ -3,6 +3,7 @@ training path, a short run that learns, frozen base weights, resume, the ablatio
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Iterator
 from pathlib import Path
@@ -12,16 +13,18 @@ import pytest
 import torch
 
 from vilam_viz.config import dump_config
+from vilam_viz.errors import TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, save_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig, VanpPreset
-from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
-from vilam_viz.models.modeling_vilam import VilamStudent, load_student
+from vilam_viz.models.modeling_vanp import VanpModel, map_size, native_map_size
+from vilam_viz.models.modeling_vilam import VilamStudent, load_student, student_model_config
 from vilam_viz.models.preprocess import resize_rgb
 from vilam_viz.models.streaming import StreamingAttention
 from vilam_viz.train.distill import (
     distill,
     first_adapted_stage,
     maps_from_stage,
+    prepare,
     stage_inputs,
 )
 from vilam_viz.train.distill_config import DistillConfig, DistillPreset
@@ -305,6 +308,46 @@ def test_short_run_moves_toward_the_vlm_and_keeps_the_base_frozen(
     assert [r["epoch"] for r in rows] == list(range(7))
     assert (tmp_path / "run" / "checkpoints" / "epoch-0006" / "optimizer.pt").is_file()
     assert not (tmp_path / "run" / "checkpoints" / "epoch-0004").exists()  # keep 2
+
+
+def test_a_finer_motion_student_distils_at_its_own_grid(
+    data: dict[str, object], teacher: VanpModel, tmp_path: Path
+) -> None:
+    """motion_upscale 2: A_vlm is made at the student's 2× grid, the teacher's A_pretrained is
+    upsampled to it, the student starts equal to that (cos 1) and moves toward A_vlm."""
+    student_cfg = StudentConfig(
+        rank=4, alpha=8.0, dropout=0.0, attention="motion", motion_upscale=2
+    )
+    h, w = native_map_size(teacher.cfg)
+    fine = map_size(student_model_config(teacher.cfg, student_cfg))
+    assert fine == (2 * h, 2 * w)
+    store = AnnotationStore.load(data["ann"])  # type: ignore[arg-type]
+    cfg = teacher.cfg
+    samples = DistillSamples.join(
+        [
+            load_distill_recording(
+                p,
+                store,
+                image_size=cfg.image_size,
+                map_size=fine,
+                obs_len=cfg.obs_len,
+                history_rate_hz=cfg.history_rate_hz,
+                vlm=data["vlm"],  # type: ignore[arg-type]
+            )
+            for p in data["paths"]  # type: ignore[attr-defined]
+        ]
+    )
+    assert tuple(samples.a_vlm.shape[1:]) == fine
+    p = preset(epochs=3).model_copy(update={"student": student_cfg})
+    result = distill(p, teacher, samples, tmp_path / "run", progress=False)
+    first, best = result.history[0], result.history[result.best_epoch]
+    assert first["cos_vilam_pretrained"] == pytest.approx(1.0, abs=1e-5)
+    assert best["cos_vilam_vlm"] > first["cos_vilam_vlm"]
+    student = load_student(teacher, result.best_dir)
+    assert student.cfg.motion_upscale == 2 and student.cfg.attention == "motion"
+    coarse = dataclasses.replace(samples, a_vlm=torch.zeros(len(samples), h, w))
+    with pytest.raises(TrainError, match="A_vlm maps are"):  # layer4's grid no longer fits
+        prepare(teacher, student, coarse)
 
 
 def test_resume_continues_with_the_same_optimizer_state(

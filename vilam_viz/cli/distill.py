@@ -77,7 +77,8 @@ def distill_cmd(
     from vilam_viz.cli.progress import load_each_with_progress
     from vilam_viz.config import load_config
     from vilam_viz.models.factory import load_teacher
-    from vilam_viz.models.modeling_vanp import native_map_size
+    from vilam_viz.models.modeling_vanp import map_size
+    from vilam_viz.models.modeling_vilam import student_model_config
     from vilam_viz.recording.options import take_recording
     from vilam_viz.train.distill import distill, export_student, write_merged
     from vilam_viz.train.distill_config import PAPER_PRESET, DistillPreset
@@ -112,7 +113,7 @@ def distill_cmd(
             path,
             store,
             image_size=cfg.image_size,
-            map_size=native_map_size(cfg),
+            map_size=map_size(student_model_config(cfg, preset.student)),
             obs_len=cfg.obs_len,
             history_rate_hz=cfg.history_rate_hz,
             vlm=vlm_cfg,

@@ -115,6 +115,12 @@ class VanpConfig(StrictModel):
         "vanp",
         description="Default map: 'vanp' = channel mean of layer4's output for the newest frame; 'history' = the same features weighted by channels from the history CLS; 'motion' = 'history' plus a residual from the newest frame's locations attending to all history frames' locations (students).",
     )
+    motion_upscale: int = Field(
+        1,
+        ge=1,
+        le=8,
+        description="The 'motion' map's grid is layer4's times this (2: 8×8 at 98×126): the MotionHead reads each layer4 location out as an s×s block over the history map upsampled bilinearly (1 = layer4's grid).",
+    )
     inference: InferenceConfig = Field(default_factory=InferenceConfig)
     use_history: bool = Field(
         True,
@@ -170,6 +176,12 @@ class StudentConfig(StrictModel):
     use_history: bool | None = Field(
         None,
         description="model.use_history of the student (False = current frame only, the 'without image sequence' ablation); None = the teacher's.",
+    )
+    motion_upscale: int | None = Field(
+        None,
+        ge=1,
+        le=8,
+        description="model.motion_upscale of a 'motion' student (its map's grid = layer4's times this); None = the teacher's.",
     )
 
 

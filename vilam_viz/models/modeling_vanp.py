@@ -164,26 +164,35 @@ class Projector(nn.Module):
 class MotionHead(nn.Module):
     """The student's spatial history path: each layer4 location of the newest frame attends to
     every location of the n history frames (learned frame and location embeddings), and a
-    zero-initialised linear read-out adds one value per location to the history map, so motion
-    between frames can shape the map (the pooled CLS alone could not: cos 0.9999 between maps
-    from the real history and from the current frame repeated)."""
+    zero-initialised linear read-out adds `upscale`² values per location (a sub-grid, as a pixel
+    shuffle lays them out) to the history map upsampled to that finer grid; see `motion_map`."""
 
-    def __init__(self, channels: int, obs_len: int, locations: int, dim: int = 32) -> None:
+    # Why: the pooled CLS alone could not make the map depend on the history (cos 0.9999 between
+    # maps from the real history and from the current frame repeated), and a 4×4 layer4 grid at
+    # 98×126 is too coarse to mark a curb apart from the way round it (docs/distillation.md).
+
+    def __init__(
+        self, channels: int, obs_len: int, locations: int, dim: int = 32, upscale: int = 1
+    ) -> None:
         super().__init__()
         self.dim = dim
+        self.upscale = upscale
         self.q = nn.Linear(channels, dim)
         self.k = nn.Linear(channels, dim)
         self.v = nn.Linear(channels, dim)
         self.frame_pos = nn.Parameter(0.02 * torch.randn(obs_len, dim))
         self.loc_pos = nn.Parameter(0.02 * torch.randn(locations, dim))
-        self.out = nn.Sequential(nn.Linear(2 * dim, dim), nn.GELU(), nn.Linear(dim, 1))
+        self.out = nn.Sequential(
+            nn.Linear(2 * dim, dim), nn.GELU(), nn.Linear(dim, upscale * upscale)
+        )
         last = self.out[2]
         assert isinstance(last, nn.Linear)
         nn.init.zeros_(last.weight)  # the map starts equal to the history map
         nn.init.zeros_(last.bias)
 
     def forward(self, feats: torch.Tensor) -> torch.Tensor:
-        """(B, n, C, h, w) layer4 features of the history, oldest first -> (B, h, w) residual."""
+        """(B, n, C, h, w) layer4 features of the history, oldest first -> (B, h·s, w·s) residual
+        (s = `upscale`; location (i, j)'s s×s values fill the finer grid's block (i, j))."""
         b, h, w = feats.shape[0], feats.shape[3], feats.shape[4]
         tok = feats.flatten(3).transpose(2, 3)  # (B, n, hw, C)
         pos = self.frame_pos[None, :, None] + self.loc_pos[None, None]  # (1, n, hw, d)
@@ -192,7 +201,9 @@ class MotionHead(nn.Module):
         q = self.q(tok[:, -1]) + self.loc_pos[None]  # (B, hw, d) the newest frame
         att = torch.softmax(q @ k.transpose(1, 2) / self.dim**0.5, dim=-1)  # (B, hw, n*hw)
         ctx = att @ v  # (B, hw, d)
-        return self.out(torch.cat([ctx, ctx - v[:, -h * w :]], dim=-1)).view(b, h, w)
+        r = self.out(torch.cat([ctx, ctx - v[:, -h * w :]], dim=-1))  # (B, hw, s*s)
+        s = self.upscale
+        return r.view(b, h, w, s, s).permute(0, 1, 3, 2, 4).reshape(b, h * s, w * s)
 
 
 @dataclass(frozen=True)
@@ -238,6 +249,14 @@ def native_map_size(config: VanpConfig) -> tuple[int, int]:
     for _ in range(3):  # layer2..layer4 start with a stride-2 convolution
         h, w = down(h, 3, 2, 1), down(w, 3, 2, 1)
     return h, w
+
+
+def map_size(config: VanpConfig, kind: str | None = None) -> tuple[int, int]:
+    """(h, w) of the `kind` map (default: the configured one): layer4's grid, times
+    `motion_upscale` for the 'motion' map."""
+    h, w = native_map_size(config)
+    s = config.motion_upscale if (kind or config.attention) == "motion" else 1
+    return h * s, w * s
 
 
 class VanpModel(nn.Module):
@@ -334,19 +353,27 @@ class VanpModel(nn.Module):
         gen_state = torch.random.get_rng_state()
         torch.manual_seed(self.cfg.seed + 1)
         try:
-            self.motion_head = MotionHead(self.feature_channels, self.cfg.obs_len, h * w, dim)
+            self.motion_head = MotionHead(
+                self.feature_channels, self.cfg.obs_len, h * w, dim, self.cfg.motion_upscale
+            )
         finally:
             torch.random.set_rng_state(gen_state)
         return self.motion_head
 
     def motion_map(self, history_feats: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
-        """History map of the newest frame plus the MotionHead's residual over all n frames'
-        features (B, n, C, h, w), min-max normalised: (B, h, w) float32."""
+        """History map of the newest frame (bilinearly upsampled to the head's finer grid when
+        `motion_upscale` > 1) plus the MotionHead's residual over all n frames' features
+        (B, n, C, h, w), min-max normalised: (B, h·s, w·s) float32."""
         if self.motion_head is None:
             raise ModelError("this model has no motion head (attention: motion students only)")
         newest = history_feats[:, -1]
         base = channel_mean_map(newest, self.channel_weights(cls)).float()
-        return normalize_maps(base + self.motion_head(history_feats))
+        s = self.motion_head.upscale
+        if s > 1:  # half-pixel centres, as the planner's lookup and resize_map align them
+            base = F.interpolate(
+                base[:, None], scale_factor=s, mode="bilinear", align_corners=False
+            )[:, 0]
+        return normalize_maps(base + self.motion_head(history_feats).float())
 
     def maps_from_features(self, feats: torch.Tensor) -> AttentionMaps:
         """Maps from layer4 features (B, m, C, h, w) of the history (m = obs_len) or of the newest

@@ -81,6 +81,21 @@ def fingerprint(model: nn.Module) -> str:
     return h.hexdigest()
 
 
+def student_model_config(teacher: VanpConfig, student: StudentConfig) -> VanpConfig:
+    """The student's model config: the teacher's with the student's overrides (map kind,
+    history mode, motion map grid) where it sets them."""
+    overrides = {
+        k: v
+        for k, v in (
+            ("attention", student.attention),
+            ("use_history", student.use_history),
+            ("motion_upscale", student.motion_upscale),
+        )
+        if v is not None
+    }
+    return teacher.model_copy(update=overrides) if overrides else teacher
+
+
 class VilamStudent(nn.Module):
     """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, and the
     `motion_head` of an `attention: motion` student) train."""
@@ -93,14 +108,8 @@ class VilamStudent(nn.Module):
         self.base_fingerprint = fingerprint(teacher)
         base = copy.deepcopy(teacher)
         base.requires_grad_(False)
-        sc = self.student_config
-        overrides = {
-            k: v
-            for k, v in (("attention", sc.attention), ("use_history", sc.use_history))
-            if v is not None
-        }
-        if overrides:  # the student's own map kind / history mode (its weights stay the teacher's)
-            base.cfg = base.cfg.model_copy(update=overrides)
+        # the student's own map kind / history mode / map grid (its weights stay the teacher's)
+        base.cfg = student_model_config(base.cfg, self.student_config)
         new_heads = ["map_head"] if self.student_config.train_map_head else []
         if base.cfg.attention == "motion":  # the spatial history path: a new head, trained whole
             if base.motion_head is None:

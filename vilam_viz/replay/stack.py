@@ -47,7 +47,7 @@ def _pick(result: StreamResult, kind: MapKind) -> np.ndarray:
 class Perception:
     """What an observation gives before planning: every map, the held VLM target, latencies."""
 
-    maps: dict[str, np.ndarray]  # map key -> float32 (h, w) native; 'vlm' resampled to it
+    maps: dict[str, np.ndarray]  # map key -> float32 (h, w) native; 'vlm' resampled to the finest
     vlm: VlmTarget | None
     map_size: Size
     latency_ms: dict[str, float]  # 'models', 'vlm'
@@ -225,7 +225,8 @@ class MethodStack:
             size = Size(width=0, height=0)
             if out is not None:
                 maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
-                size = Size.of(next(iter(maps.values())))
+                # the finest map's grid (a student's motion map may be finer than layer4's)
+                size = max((Size.of(m) for m in maps.values()), key=lambda z: z.width * z.height)
                 lat["models"] = model_ms
             target = None
             if self.vlm is not None:

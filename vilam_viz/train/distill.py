@@ -23,10 +23,11 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from vilam_viz.config import atomic_folder, atomic_write_text
 from vilam_viz.errors import ModelError, TrainError
-from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, native_map_size
+from vilam_viz.models.modeling_vanp import AttentionMaps, VanpModel, map_size
 from vilam_viz.models.modeling_vilam import VilamStudent, load_student
 from vilam_viz.models.streaming import STAGES, run_stages
 from vilam_viz.rundirs import write_config
@@ -152,8 +153,13 @@ def prepare(
         for i in range(0, len(samples), batch):
             x = inputs[samples.history[i : i + batch]]
             a_pre.append(maps_from_stage(teacher, x, start).select(teacher.cfg.attention))
-    h, w = native_map_size(teacher.cfg)
+    h, w = map_size(student.cfg)
     a_pretrained = torch.cat(a_pre) if a_pre else torch.zeros(0, h, w)
+    if tuple(a_pretrained.shape[1:]) != (h, w):  # a finer student map: the teacher's upsampled
+        # bilinearly, half-pixel centres (as the student's own base map is)
+        a_pretrained = F.interpolate(
+            a_pretrained[:, None], size=(h, w), mode="bilinear", align_corners=False
+        )[:, 0]
     if tuple(samples.a_vlm.shape[1:]) != (h, w) and len(samples):
         raise TrainError(
             f"A_vlm maps are {tuple(samples.a_vlm.shape[1:])}, the model's maps {(h, w)}"
