@@ -55,6 +55,36 @@ def test_recording_reads_back_with_husky_topics(tmp_path: Path) -> None:
     assert frames[5].scan is not None and np.isfinite(frames[5].scan.ranges).any()
 
 
+def test_a_planner_driven_recording_records_the_planners_commands(tmp_path: Path) -> None:
+    """--driver dwa_lidar: the recorded command at each frame is what the dwa_lidar preset plans
+    on that frame's scan and goal (re-planned here on the read-back frames), not the expert's."""
+    from vilam_viz.planning import DwaPlanner, load_planner_config
+    from vilam_viz.replay.observation import recorded_goal
+    from vilam_viz.types import Twist2D
+
+    path = generate_recording(2, 3, tmp_path / "d.bag", duration_s=2.0, driver="dwa_lidar")
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+    assert len(frames) == 21
+    planner = DwaPlanner(load_planner_config("dwa_lidar"))
+    expert = SimEnv(2, 3, render=False, scan=False)
+    differs = 0
+    for fr in frames:
+        goal = recorded_goal(fr)
+        assert goal is not None and fr.command is not None and fr.scan is not None
+        want = planner.plan(goal, fr.velocity or Twist2D(0.0, 0.0), scan=fr.scan).command
+        assert fr.command.v == pytest.approx(want.v, abs=1e-6)
+        assert fr.command.w == pytest.approx(want.w, abs=1e-6)
+        e = expert.expert_command()
+        differs += abs(e.v - fr.command.v) + abs(e.w - fr.command.w) > 1e-3
+        expert.step(e)
+    assert differs > 0
+    with pytest.raises(SimError, match="driver"):
+        generate_recording(2, 3, tmp_path / "x.bag", duration_s=1.0, driver="teleport")
+    with pytest.raises(SimError, match="attention map"):
+        generate_recording(2, 3, tmp_path / "y.bag", duration_s=1.0, driver="social")
+
+
 def test_mcap_and_duration(tmp_path: Path) -> None:
     path = generate_recording(4, 0, tmp_path / "s4.mcap", "ros2-mcap", duration_s=0.5)
     with open_recording(path) as rec:

@@ -51,10 +51,18 @@ def simulate_cmd(
             "--preview", help="Also write a PNG contact sheet: one frame of each scenario."
         ),
     ] = None,
+    driver: Annotated[
+        str,
+        typer.Option(
+            "--driver",
+            help="Who drives: expert (the human stand-in) or a LiDAR-only planner preset such as "
+            "dwa_lidar (frames of the states a planner reaches, for training data).",
+        ),
+    ] = "expert",
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Drive a synthetic scenario trial with the expert driver (standing in for the human teleoperator)."""
+    """Drive a synthetic scenario trial with the expert driver (standing in for the human teleoperator), or with a planner."""
     from vilam_viz.sim.config import load_scenario
     from vilam_viz.sim.generate import (
         generate_recording,
@@ -69,14 +77,16 @@ def simulate_cmd(
     if out is not None:
         cfg = load_scenario(scenario, sets, config)
         wfmt = resolve_format(fmt, out)
-        path = generate_recording(cfg, seed, out, wfmt, duration, progress=True)
+        path = generate_recording(cfg, seed, out, wfmt, duration, progress=True, driver=driver)
         resolved = path.with_name(path.name + ".scenario.yaml")
-        write_resolved(
-            resolved, cfg, seed, {"format": wfmt, "duration_s": duration, "recording": path.name}
+        extra = {"format": wfmt, "duration_s": duration, "recording": path.name, "driver": driver}
+        write_resolved(resolved, cfg, seed, extra)
+        who = (
+            "expert driver as the human"
+            if driver == "expert"
+            else f"driven by the {driver} planner, NOT the expert"
         )
-        typer.echo(
-            f"wrote {path} (synthetic {cfg.name}, seed {seed}, expert driver as the human) and {resolved.name}"
-        )
+        typer.echo(f"wrote {path} (synthetic {cfg.name}, seed {seed}, {who}) and {resolved.name}")
     if preview is not None:
         sheet = preview_sheet(preview, seed=seed, sets=sets)
         typer.echo(f"wrote {sheet} (synthetic scenarios 1-4, seed {seed})")

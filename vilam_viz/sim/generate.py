@@ -59,10 +59,15 @@ def generate_recording(
     sets: list[str] | tuple[str, ...] = (),
     config: Path | None = None,
     progress: bool = False,
+    driver: str = "expert",
 ) -> Path:
-    """Drive trial `seed` of `scenario` with the expert and write it to `out`; returns the path.
+    """Drive trial `seed` of `scenario` with `driver` and write it to `out`; returns the path.
 
-    Stops at the goal (or collision, freezing, time-out), or after `duration_s` seconds.
+    `driver`: 'expert' (the default; the recording's teleop command is the expert's), or a
+    LiDAR-only planner preset (e.g. 'dwa_lidar', configs/planner/) that drives instead, so the
+    frames show the states a learned planner reaches (into a curb, up to a fence) rather than
+    only the expert's; its command is then the recorded one. Stops at the goal (or collision,
+    freezing, time-out), or after `duration_s` seconds.
     """
     out = Path(out)
     wfmt = resolve_format(fmt, out)
@@ -74,6 +79,7 @@ def generate_recording(
     if limit <= 0:
         raise SimError(f"{out}: duration must be > 0 s (got {duration_s})")
     n_frames = math.floor(limit * cfg.rates.camera_hz + 1e-9) + 1
+    command = _driver(driver, env)
     obs = env.reset()
     info: StepInfo | None = None
     bar: Any = None
@@ -87,7 +93,7 @@ def generate_recording(
         with RecordingWriter(out, wfmt, jpeg_quality=cfg.rates.jpeg_quality) as w:
             w.write_imu(obs.stamp_ns, 0.0, 0.0, obs.pose.yaw if obs.pose else 0.0)
             for k in range(n_frames):
-                cmd = env.expert_command()
+                cmd = command(obs)
                 w.write_frame(dataclasses.replace(obs, command=cmd, command_stale=False))
                 if bar is not None:
                     bar.advance(task)
@@ -111,6 +117,32 @@ def generate_recording(
         outcome,
     )
     return out
+
+
+def _driver(name: str, env: SimEnv) -> Any:
+    """frame -> command: the expert's, or a LiDAR-only planner preset's on the frame's scan."""
+    if name == "expert":
+        return lambda frame: env.expert_command()
+    from vilam_viz.errors import PlanningError
+    from vilam_viz.planning import DwaPlanner, load_planner_config
+    from vilam_viz.replay.observation import recorded_goal
+    from vilam_viz.types import Twist2D
+
+    try:
+        planner = DwaPlanner(load_planner_config(name))
+    except PlanningError as err:
+        raise SimError(f"unknown driver {name!r}: 'expert' or a planner preset ({err})") from err
+    if "soc" in planner.config.weights.active():
+        raise SimError(f"driver {name!r} needs an attention map; give a LiDAR-only preset")
+
+    def command(frame: Any) -> Twist2D:
+        goal = recorded_goal(frame)
+        stop = Twist2D(0.0, 0.0)
+        if goal is None:
+            return stop
+        return planner.plan(goal, frame.velocity or stop, scan=frame.scan).command
+
+    return command
 
 
 def write_resolved(path: Path, cfg: ScenarioConfig, seed: int, extra: dict[str, Any]) -> None:
