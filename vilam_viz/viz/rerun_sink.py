@@ -3,8 +3,9 @@ terms, latency stages), defined once; a driver's own entities are a small `SinkP
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -17,7 +18,7 @@ from vilam_viz.planning import PlanResult
 from vilam_viz.replay.config import VLM_MAP
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
-from vilam_viz.viz.columns import FrameColumns
+from vilam_viz.viz.columns import FrameColumns, Logs
 from vilam_viz.viz.inputs import CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     HUMAN_RGBA,
@@ -244,6 +245,24 @@ class SinkPart(Protocol):
         ...
 
 
+class _KeptRows:
+    """A `Logs` that keeps the rows logged under `base`, to log them under other bases."""
+
+    def __init__(self, base: str) -> None:
+        self.base = base
+        self.rows: list[tuple[str, tuple[Any, ...]]] = []
+
+    def log(self, entity_path: str, entity: Any, *extra: Any, static: bool = False) -> None:
+        """Keep one row (a temporal row of `base` or an entity under it)."""
+        assert not static and entity_path.startswith(self.base), entity_path
+        self.rows.append((entity_path[len(self.base) :], (entity, *extra)))
+
+    def log_under(self, rec: Logs, base: str) -> None:
+        """Log the kept rows under `base` instead, in the same order."""
+        for suffix, parts in self.rows:
+            rec.log(base + suffix, *parts)
+
+
 class RerunSink:
     """Logs every FrameResult of a run to one `.rrd` (embedded blueprint, atomic, Ctrl-C safe)."""
 
@@ -261,9 +280,10 @@ class RerunSink:
         self.contents: RunContents | None = None
         self.info: RunInfo | None = None
         self.trail = PathTrail(self.opts.trail_step_m)
-        # what one record draws the same in every variant (a computed method's thinned and
-        # continued candidates, the human's projected future), made once per record
-        self._drawn: dict[tuple[str, str], Any] = {}
+        # what one record draws the same in every variant (the image, a computed map, a computed
+        # method's thinned and continued candidates, the human's projected future): its rows,
+        # made once per record and logged under each variant's entity
+        self._drawn: dict[tuple[str, ...], _KeptRows] = {}
 
     @property
     def rec(self) -> rr.RecordingStream:
@@ -354,66 +374,81 @@ class RerunSink:
         rec = self.rows if self.rows is not None else self.rec
         log_polyline_3d(rec, p.world_path(o.trail), self.trail.points, color=o.trail_color)
 
+    def _once(self, key: tuple[str, ...], base: str, draw: Callable[[Logs, str], None]) -> None:
+        """What `draw` logs under `base`, drawn once per record under `key` and logged again
+        under `base` of every other variant that shows the same thing."""
+        assert self.rows is not None
+        rows = self._drawn.get(key)
+        if rows is None:
+            rows = self._drawn[key] = _KeptRows(base)
+            draw(rows, base)
+        rows.log_under(self.rows, base)
+
     def _camera(self, var: Variant, r: FrameResult, image: bytes) -> None:
         """The image, each panel's map and candidates, the human's future path."""
         assert r.step is not None and self.sink is not None and self.contents is not None
-        assert self.rows is not None
-        rec, o, p, step = self.rows, self.opts, var.paths, r.step
-        log_camera_image(rec, p.camera_image, image)
-        size = r.image_size
+        o, p, step = self.opts, var.paths, r.step
+        self._once(("image",), p.camera_image, lambda rec, e: log_camera_image(rec, e, image))
+        size, vlm = r.image_size, step.vlm
         for panel in self.contents.panels:
             key = var.computed(panel.map_key)
-            vlm = step.vlm
             if panel.map_key in var.no_map:
                 pass
             elif key == VLM_MAP:
                 held = None if vlm is None else (vlm.scores, vlm.stale)
                 if self.sink.changed(p.attention(key), held):
-                    log_attention_overlay(
-                        rec,
+                    self._once(
+                        ("map", key),
                         p.attention(panel.map_key),
-                        None if vlm is None else vlm.map,
-                        size,
-                        alpha_max=o.alpha_max,
-                        max_side=o.map_display_side,
-                        stale=bool(vlm is not None and vlm.stale),
+                        lambda rec, e: log_attention_overlay(
+                            rec,
+                            e,
+                            None if vlm is None else vlm.map,
+                            size,
+                            alpha_max=o.alpha_max,
+                            max_side=o.map_display_side,
+                            stale=bool(vlm is not None and vlm.stale),
+                        ),
                     )
             else:
-                amap = step.maps.get(key)
-                if o.upsample_maps:
-                    amap = display_map(amap, size, o.map_display_side)
-                log_attention_overlay(
-                    rec,
-                    p.attention(panel.map_key),
-                    amap,
-                    size,
-                    alpha_max=o.alpha_max,
-                    max_side=o.map_display_side,
-                )
+
+                def overlay(rec: Logs, entity: str, key: str = key) -> None:
+                    amap = step.maps.get(key)
+                    if o.upsample_maps:
+                        amap = display_map(amap, size, o.map_display_side)
+                    log_attention_overlay(
+                        rec, entity, amap, size, alpha_max=o.alpha_max, max_side=o.map_display_side
+                    )
+
+                self._once(("map", key), p.attention(panel.map_key), overlay)
             if panel.method is not None:
-                comp = var.computed(panel.method)
-                if ("camera", comp) not in self._drawn:
+
+                def candidates(rec: Logs, base: str, comp: str) -> None:
                     plan = step.plans.get(comp)
                     # slow rollouts continued into view, for display only (issue 13)
-                    self._drawn["camera", comp] = visible_candidates(
+                    shown = visible_candidates(
                         None if plan is None else thin_plan(plan, o.max_candidates),
                         r.camera,
                         o.candidates_reach_m,
                         drawn_points=o.candidate_points,
                     )
-                log_candidates_2d(
-                    rec,
+                    log_candidates_2d(rec, base, shown, max_points=o.candidate_points)
+
+                comp = var.computed(panel.method)
+                self._once(
+                    ("camera", comp),
                     p.camera_plan(panel.method),
-                    self._drawn["camera", comp],
-                    max_points=o.candidate_points,
+                    functools.partial(candidates, comp=comp),
                 )
         if o.human_future:
-            if ("human", "") not in self._drawn:
-                self._drawn["human", ""] = (
+
+            def human(rec: Logs, entity: str) -> None:
+                uv, valid = (
                     r.camera.project_ground(r.human_future) if len(r.human_future) else (None, None)
                 )
-            uv, valid = self._drawn["human", ""]
-            log_polyline_2d(rec, p.camera_human_future, uv, valid)
+                log_polyline_2d(rec, entity, uv, valid)
+
+            self._once(("human",), p.camera_human_future, human)
 
     def _plans(self, var: Variant, r: FrameResult) -> None:
         """Every shown method's top-down candidates, command, cost terms and errors; latency."""
@@ -428,15 +463,17 @@ class RerunSink:
             if plan is None or mf is None:
                 log_candidates_3d(rec, base, None)
                 continue
-            if ("world", comp) not in self._drawn:
-                self._drawn["world", comp] = thin_plan(plan, o.world_max_candidates)
-            log_candidates_3d(
-                rec,
-                base,
-                self._drawn["world", comp],
-                max_points=o.candidate_points,
-                show_all=shown == o.world_candidates_method,
-            )
+            show_all = shown == o.world_candidates_method
+
+            def fan(
+                rec: Logs, base: str, plan: PlanResult = plan, show_all: bool = show_all
+            ) -> None:
+                thinned = thin_plan(plan, o.world_max_candidates)
+                log_candidates_3d(
+                    rec, base, thinned, max_points=o.candidate_points, show_all=show_all
+                )
+
+            self._once(("world", comp, str(show_all)), base, fan)
             if o.commands == "planned":
                 series.add(p.plot_v(shown), mf.command.v)
                 series.add(p.plot_w(shown), mf.command.w)
