@@ -97,7 +97,10 @@ sample-recording: install
 		--set rates.jpeg_quality=60 --set rates.odom_hz=30
 
 # The sample students (train): synthetic recordings of the four scenarios (trials 200-209, apart
-# from the teacher's 100-107 and the low trial numbers the demo and evaluation use), annotated by
+# from the teacher's 100-107 and the low trial numbers the demo and evaluation use), driven by the
+# expert, plus the training trials 200-207 driven once more by the dwa_lidar planner
+# (`simulate --driver dwa_lidar`: the states a learned planner reaches, into the curb and up to the
+# fence, which the expert never shows; chosen on training seeds, docs/distillation.md), annotated by
 # the scene-aware ORACLE oracle-scene-v1 (people, curbs, obstacles, dead ends; a stand-in for the
 # VLM) and, for the ablation, the people-only oracle-gt-v1; then `vilam-viz distill` from the
 # committed sample teacher: with image history (motion map), without it, and with history toward
@@ -106,6 +109,7 @@ sample-recording: install
 # Recordings and annotations already made are reused (delete SAMPLE_STUDENT_DIR to redo them).
 SAMPLE_STUDENT_DIR ?= runs/sample-student
 SAMPLE_STUDENT_TRIALS ?= 200 201 202 203 204 205 206 207 208 209
+SAMPLE_STUDENT_DRIVEN ?= 200 201 202 203 204 205 206 207
 SAMPLE_STUDENT_VAL ?= [scenario1-trial208,scenario2-trial208,scenario3-trial208,scenario4-trial208,scenario1-trial209,scenario2-trial209,scenario3-trial209,scenario4-trial209]
 SAMPLE_STUDENT_TEACHER ?= recordings/models/sample_teacher
 SAMPLE_STUDENT_EXPORT ?= recordings/models
@@ -119,9 +123,17 @@ sample-student-data: install
 	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
 	    --out $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
 	done; done
-	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag --vlm oracle --every 0.25s \
+	mkdir -p $(SAMPLE_STUDENT_DIR)/recordings-dwa
+	for s in 1 2 3 4; do for t in $(SAMPLE_STUDENT_DRIVEN); do \
+	  test -s $(SAMPLE_STUDENT_DIR)/recordings-dwa/scenario$$s-trial$$t-dwa.bag.scenario.yaml || \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t --driver dwa_lidar \
+	    --out $(SAMPLE_STUDENT_DIR)/recordings-dwa/scenario$$s-trial$$t-dwa.bag || exit 1; \
+	done; done
+	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag $(SAMPLE_STUDENT_DIR)/recordings-dwa/*.bag \
+	  --vlm oracle --every 0.25s \
 	  --set oracle.model=oracle-scene-v1 --out $(SAMPLE_STUDENT_DIR)/annotations-scene.jsonl
-	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag --vlm oracle --every 0.25s \
+	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag $(SAMPLE_STUDENT_DIR)/recordings-dwa/*.bag \
+	  --vlm oracle --every 0.25s \
 	  --set oracle.model=oracle-gt-v1 --out $(SAMPLE_STUDENT_DIR)/annotations-people.jsonl
 	@echo "sample-student: data after $$(( $$(date +%s) - $$(cat $(SAMPLE_STUDENT_DIR)/started) )) s"
 sample-student: sample-student-data
@@ -130,7 +142,8 @@ sample-student: sample-student-data
 	  rm -rf $(SAMPLE_STUDENT_DIR)/$$name; \
 	  $(BIN)/vilam-viz distill --config configs/models/vilam_$$preset.yaml --no-resume --no-merged \
 	    --teacher $(SAMPLE_STUDENT_TEACHER) \
-	    --annotations $(SAMPLE_STUDENT_DIR)/annotations-$$target.jsonl $(SAMPLE_STUDENT_DIR)/recordings/*.bag \
+	    --annotations $(SAMPLE_STUDENT_DIR)/annotations-$$target.jsonl \
+	    $(SAMPLE_STUDENT_DIR)/recordings/*.bag $(SAMPLE_STUDENT_DIR)/recordings-dwa/*.bag \
 	    --set 'distill.val_recordings=$(SAMPLE_STUDENT_VAL)' \
 	    --out $(SAMPLE_STUDENT_DIR)/$$name --export $(SAMPLE_STUDENT_EXPORT)/$$name || exit 1; \
 	done

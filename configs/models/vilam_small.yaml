@@ -11,9 +11,11 @@ student:
   train_map_head: true                  # the history-conditioned channel weights (new head)
   attention: motion                     # A_vilam = the history map + the newest frame's locations
                                         # attending to every history frame's locations (MotionHead)
+  motion_upscale: 2                     # the motion map on a 2x finer grid than layer4's (8x8 at
+                                        # 98x126): chosen on training seeds (docs/distillation.md)
   use_history: true                     # n = 6 past frames at 4 Hz (the teacher's)
 distill:
-  lambda_vlm: 0.5
+  lambda_vlm: 0.8                       # chosen on training seeds with the map grid and data (docs/distillation.md)
   similarity: cosine                    # L_s = 1 - cos (the paper's definition); or ssim
   epochs: 12
   batch_size: 32

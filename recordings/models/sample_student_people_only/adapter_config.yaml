@@ -11,6 +11,7 @@ student:
   train_map_head: true
   attention: motion
   use_history: true
+  motion_upscale: 2
 model:
   type: vanp
   image_height: 98
@@ -49,9 +50,11 @@ model:
     hidden_dim: 256
     out_dim: 256
   attention: motion
+  motion_upscale: 2
   inference:
     precision: float32
     channels_last: false
+    runtime: torch
   use_history: true
   seed: 0
 base_fingerprint: a435dc683b15a5116961b60f6474ab555501ebbae977f3cb8ed6b7f97a9c4c04

@@ -12,8 +12,9 @@ student:
   train_map_head: true
   attention: motion
   use_history: true
+  motion_upscale: 2
 distill:
-  lambda_vlm: 0.5
+  lambda_vlm: 0.8
   similarity: cosine
   ssim_sigma: 1.5
   epochs: 12
