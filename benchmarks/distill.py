@@ -20,6 +20,7 @@ import os
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
@@ -29,7 +30,8 @@ import torch
 
 from vilam_viz.config import load_config
 from vilam_viz.models import SMALL_PRESET, build_model, load_checkpoint, load_preset
-from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
+from vilam_viz.models.modeling_vanp import VanpModel, map_size, native_map_size
+from vilam_viz.models.modeling_vilam import student_model_config
 from vilam_viz.train.distill import distill
 from vilam_viz.train.distill_config import NO_HISTORY_PRESET, DistillPreset
 from vilam_viz.train.distill_config import SMALL_PRESET as VILAM_SMALL
@@ -81,6 +83,12 @@ def run(
             *sets,
         ],
     )
+    size = map_size(student_model_config(teacher.cfg, preset.student))
+    if (
+        tuple(samples.a_vlm.shape[1:]) != size
+    ):  # a finer student map (motion_upscale) needs A_vlm there
+        g = torch.Generator().manual_seed(0)
+        samples = dataclasses.replace(samples, a_vlm=torch.rand(len(samples), *size, generator=g))
     stamps: list[float] = []
     t0 = time.perf_counter()
 

@@ -4,9 +4,11 @@ on motion, streams like the batch path, saves and merges."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 
+from vilam_viz.errors import ModelError
 from vilam_viz.models.attention import normalize_maps
 from vilam_viz.models.checkpoint import load_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig
@@ -167,3 +169,12 @@ def test_finer_motion_student_streams_saves_and_merges(tmp_path, tiny_config) ->
         a = stream.step(img, t, "r")["model"]
         np.testing.assert_allclose(a.map, b["model"].map, rtol=1e-5, atol=1e-5)
     assert a.map.shape == want.shape[1:] and a.vanp_map.shape == native_map_size(tiny_config)
+
+
+def test_a_student_cannot_change_the_grid_of_a_teachers_motion_head(tiny_config) -> None:
+    """A merged motion model on layer4's grid as the teacher of a 2x student: a clear error, not
+    a config that says 2x over a head that reads out 1x."""
+    merged = VanpModel(tiny_config.model_copy(update={"attention": "motion", "seed": 5})).eval()
+    assert merged.motion_head is not None and merged.motion_head.upscale == 1
+    with pytest.raises(ModelError, match="motion_upscale=2"):
+        VilamStudent(merged, StudentConfig(attention="motion", motion_upscale=2))

@@ -43,6 +43,7 @@ def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
         (["--scenario", "1", "--format", "tar"], "unknown recording format"),
         (["--scenario", "1", "--set", "lighting.gama=2"], "unknown key"),
         (["--scenario", "1", "--duration", "-1"], "duration"),
+        (["--scenario", "1", "--driver", "teleport", "--duration", "1"], "unknown driver"),
     ],
 )
 def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], needle: str) -> None:
@@ -54,9 +55,13 @@ def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], need
     assert not out.exists()
 
 
-def test_simulate_needs_an_output(cli) -> None:
+def test_simulate_needs_an_output(cli, tmp_path: Path) -> None:
     res = cli("simulate", "--scenario", "1")
     assert res.returncode == 2 and "--out" in res.stderr
+    sheet = tmp_path / "p.png"
+    res = cli("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
+    assert res.returncode == 2 and "--driver applies to a recording" in res.stderr
+    assert not sheet.exists()
 
 
 @pytest.mark.slow

@@ -314,7 +314,7 @@ def test_a_finer_motion_student_distils_at_its_own_grid(
     data: dict[str, object], teacher: VanpModel, tmp_path: Path
 ) -> None:
     """motion_upscale 2: A_vlm is made at the student's 2× grid, the teacher's A_pretrained is
-    upsampled to it, the student starts equal to that (cos 1) and moves toward A_vlm."""
+    upsampled to it, the student starts at that (cos ≥ 0.999) and moves toward A_vlm."""
     student_cfg = StudentConfig(
         rank=4, alpha=8.0, dropout=0.0, attention="motion", motion_upscale=2
     )
@@ -341,7 +341,9 @@ def test_a_finer_motion_student_distils_at_its_own_grid(
     p = preset(epochs=3).model_copy(update={"student": student_cfg})
     result = distill(p, teacher, samples, tmp_path / "run", progress=False)
     first, best = result.history[0], result.history[result.best_epoch]
-    assert first["cos_vilam_pretrained"] == pytest.approx(1.0, abs=1e-5)
+    # A_pretrained is the teacher's (min-max normalised) map upsampled; the new student's map is
+    # the raw map upsampled, then normalised: the same up to that last rescaling
+    assert first["cos_vilam_pretrained"] >= 0.999
     assert best["cos_vilam_vlm"] > first["cos_vilam_vlm"]
     student = load_student(teacher, result.best_dir)
     assert student.cfg.motion_upscale == 2 and student.cfg.attention == "motion"

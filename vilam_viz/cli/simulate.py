@@ -73,6 +73,8 @@ def simulate_cmd(
 
     if out is None and preview is None:
         raise SimError("simulate: give --out PATH (a recording) and/or --preview PNG")
+    if out is None and driver != "expert":
+        raise SimError("simulate: --driver applies to a recording; give --out PATH")
     sets = list(set_ or [])
     if out is not None:
         cfg = load_scenario(scenario, sets, config)

@@ -114,6 +114,11 @@ class VilamStudent(nn.Module):
         if base.cfg.attention == "motion":  # the spatial history path: a new head, trained whole
             if base.motion_head is None:
                 base.add_motion_head()
+            elif base.motion_head.upscale != base.cfg.motion_upscale:
+                raise ModelError(
+                    f"the teacher's motion head is on a {base.motion_head.upscale}x grid, the "
+                    f"student asks for motion_upscale={base.cfg.motion_upscale}"
+                )
             new_heads.append("motion_head")
         targets = lora_target_names(base, self.student_config)
         lora = LoraConfig(

@@ -1,9 +1,11 @@
-"""Expert-driven synthetic recordings (through the shared `RecordingWriter`) and the preview contact
-sheet."""
+"""Expert-driven (or planner-driven) synthetic recordings through the shared `RecordingWriter`,
+and the preview contact sheet."""
 
 # A recording holds what a real Husky run holds (compressed colour image + CameraInfo at the camera
 # rate, odometry and IMU at the odometry rate, the teleop command, LaserScan, the goal) plus the
-# simulator's ground truth per frame. The "human" command is the expert driver's. Everything is a
+# simulator's ground truth per frame. The "human" command is the expert driver's, or, with
+# `driver=<planner preset>`, that planner's (training frames only: such a recording's command is
+# not a human stand-in, and its sidecar says who drove). Everything is a
 # function of (scenario config, seed), so the same inputs give byte-identical files.
 
 from __future__ import annotations
