@@ -37,6 +37,10 @@ methods:
     vilam_paper_soc: {planner: social_paper, map: vilam}   # ViLAM with the paper's soc = max
   planners:
     social_paper: {}              # layered over configs/planner/social_paper.yaml
+    # layered over configs/planner/social.yaml: the closed loop prices speed (1 - v/v_max), chosen
+    # in round 4 on training seeds (docs/planner.md); waiting cost nothing before (v1-v3 tables).
+    # Open-loop replay keeps social.yaml as it is (no speed term)
+    social: {weights: {velocity: 0.3}}
 metrics:
   failed_time: duration           # the paper's caption: averages include failed trials
 rerun:

@@ -1,4 +1,4 @@
-# The ViLAM planner as used for the table: J = β1·goal + β2·soc + β_v·(1 − v/v_max), where soc is the MEAN of the
+# The ViLAM planner as used for the table: J = β1·goal + β2·soc, where soc is the MEAN of the
 # attention map along each candidate's path, read out to at least `lookahead_m`, from a short
 # ground memory of the map (`memory_s`: a hazard seen stays marked after it leaves the view or the
 # robot-relative frontiers). The paper's soc (the max along the rollout, no memory) is
@@ -11,8 +11,7 @@ weights:
   goal: 1.0
   soc: 1.0
   clearance: 0.0
-  velocity: 0.3                 # 1 - v/v_max: waiting costs something (round 4 on training seeds,
-                                # docs/planner.md); 0 until the third table
+  velocity: 0.0
 social:
   reduce: mean
   lookahead_m: 4.0
