@@ -126,8 +126,7 @@ def _driver(name: str, env: SimEnv) -> Any:
     if name == "expert":
         return lambda frame: env.expert_command()
     from vilam_viz.errors import PlanningError
-    from vilam_viz.planning import DwaPlanner, load_planner_config
-    from vilam_viz.replay.observation import recorded_goal
+    from vilam_viz.planning import DwaPlanner, goal_in_robot_frame, load_planner_config
     from vilam_viz.types import Twist2D
 
     try:
@@ -138,10 +137,10 @@ def _driver(name: str, env: SimEnv) -> Any:
         raise SimError(f"driver {name!r} needs an attention map; give a LiDAR-only preset")
 
     def command(frame: Any) -> Twist2D:
-        goal = recorded_goal(frame)
         stop = Twist2D(0.0, 0.0)
-        if goal is None:
+        if frame.goal is None or frame.pose is None:
             return stop
+        goal = goal_in_robot_frame((frame.goal.x, frame.goal.y), frame.pose)
         return planner.plan(goal, frame.velocity or stop, scan=frame.scan).command
 
     return command
