@@ -84,9 +84,8 @@ def run(
         ],
     )
     size = map_size(student_model_config(teacher.cfg, preset.student))
-    if (
-        tuple(samples.a_vlm.shape[1:]) != size
-    ):  # a finer student map (motion_upscale) needs A_vlm there
+    # a finer student map (motion_upscale) needs A_vlm at its grid
+    if tuple(samples.a_vlm.shape[1:]) != size:
         g = torch.Generator().manual_seed(0)
         samples = dataclasses.replace(samples, a_vlm=torch.rand(len(samples), *size, generator=g))
     stamps: list[float] = []

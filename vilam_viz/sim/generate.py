@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +23,12 @@ import yaml
 
 from vilam_viz.config import atomic_write_bytes, atomic_write_text
 from vilam_viz.errors import SimError
+from vilam_viz.recording.frame import Frame
 from vilam_viz.recording.writer import FORMATS, RecordingWriter, WriteFormat
 from vilam_viz.sim.config import ScenarioConfig
 from vilam_viz.sim.env import SimEnv, StepInfo
 from vilam_viz.sim.render import SceneState
+from vilam_viz.types import Twist2D
 
 log = logging.getLogger(__name__)
 
@@ -121,13 +124,12 @@ def generate_recording(
     return out
 
 
-def _driver(name: str, env: SimEnv) -> Any:
+def _driver(name: str, env: SimEnv) -> Callable[[Frame], Twist2D]:
     """frame -> command: the expert's, or a LiDAR-only planner preset's on the frame's scan."""
     if name == "expert":
         return lambda frame: env.expert_command()
     from vilam_viz.errors import PlanningError
     from vilam_viz.planning import DwaPlanner, goal_in_robot_frame, load_planner_config
-    from vilam_viz.types import Twist2D
 
     try:
         planner = DwaPlanner(load_planner_config(name))
@@ -136,7 +138,7 @@ def _driver(name: str, env: SimEnv) -> Any:
     if "soc" in planner.config.weights.active():
         raise SimError(f"driver {name!r} needs an attention map; give a LiDAR-only preset")
 
-    def command(frame: Any) -> Twist2D:
+    def command(frame: Frame) -> Twist2D:
         stop = Twist2D(0.0, 0.0)
         if frame.goal is None or frame.pose is None:
             return stop
