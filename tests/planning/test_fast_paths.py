@@ -184,3 +184,21 @@ def test_social_preset_with_reuse_equals_recomputing_every_step() -> None:
             np.testing.assert_array_equal(a.pixels, b.pixels)
             assert a.chosen == b.chosen
     assert len(reused._grids) == 4  # four distinct velocities over the five steps
+
+
+def test_stamped_grid_equals_the_transform(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A few points' grid (stamped squared offsets) is the rounded OpenCV transform's, cell for
+    cell, on grids of several shapes and with points outside the box."""
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        n = int(rng.integers(1, 21))
+        pts = rng.uniform(-3.0, 3.0, (n, 2))
+        lo = rng.uniform(-2.5, -0.5, 2)
+        hi = lo + rng.uniform(0.2, 5.0, 2)
+        res = float(rng.choice([0.02, 0.05, 0.1]))
+        monkeypatch.setattr(collision_mod, "_STAMP_POINTS", 20)
+        stamped = DistanceGrid.build(pts, lo, hi, res)
+        monkeypatch.setattr(collision_mod, "_STAMP_POINTS", 0)
+        transform = DistanceGrid.build(pts, lo, hi, res)
+        np.testing.assert_array_equal(stamped.distance, transform.distance)
+        assert stamped.distance.dtype == transform.distance.dtype == np.float32

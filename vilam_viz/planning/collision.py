@@ -3,11 +3,12 @@
 # The exact test (point inside the footprint rectangle at a pose) costs poses × points, about 5 M
 # pairs for 231 candidates × 30 steps × 720 beams, far too slow for a 2 ms plan. A Euclidean
 # distance grid of the scan (OpenCV's exact distance transform; rewriting an EDT would repeat its
-# job) decides almost every pose from one look-up with rigorous error bounds: the pose centre (open
-# space, deep contact). Only the thin band in between, and only before a candidate's first certain
-# hit, gets the exact test, so the answer is exactly the rectangle test's at any grid resolution
-# while the cost stays near the grid's. (The footprint's covering discs set how far the grid
-# reaches, `Footprint.extent`.)
+# job; for a handful of points, a table of squared cell offsets stamped per point gives the same
+# grid several times cheaper) decides almost every pose from one look-up with rigorous error
+# bounds: the pose centre (open space, deep contact). Only the thin band in between, and only
+# before a candidate's first certain hit, gets the exact test, so the answer is exactly the
+# rectangle test's at any grid resolution while the cost stays near the grid's. (The footprint's
+# covering discs set how far the grid reaches, `Footprint.extent`.)
 
 from __future__ import annotations
 
@@ -25,6 +26,12 @@ _HALF_DIAG = float(np.sqrt(0.5))  # a point's snap to its cell centre, in cells
 _F32_SLACK = 1e-6  # relative rounding of the float32 distance transform (far above float32 eps)
 _EXACT_CHUNK = 256  # consecutive poses per exact-test chunk (nearby, so few points each)
 _DENSE_PAIRS = 8192  # up to this many pose × point pairs the exact test takes them in one block
+# Up to this many occupied cells the grid is the minimum of each cell's squared-offset table
+# instead of OpenCV's transform (about 7 us a point against ~200 us on a 125 × 107 grid, whatever
+# the points; the two cross near 28 points).
+_STAMP_POINTS = 20
+_STAMP_SIDE = 512  # largest grid side stamped (a table of 1023² int32, 4 MB; exact in float32)
+_OFFSETS: list[np.ndarray] = [np.zeros((1, 1), dtype=np.int32)]  # the table, grown on demand
 
 
 @dataclass(frozen=True)
@@ -45,7 +52,8 @@ class DistanceGrid:
     def build(
         cls, points: np.ndarray, lo: np.ndarray, hi: np.ndarray, resolution: float
     ) -> DistanceGrid:
-        """Rasterise (M, 2) points into the box [lo, hi] and take the exact Euclidean transform."""
+        """Rasterise (M, 2) points into the box [lo, hi] and take the exact Euclidean transform
+        (stamped from a squared-offset table when few cells are occupied: the same values)."""
         lo = np.asarray(lo, dtype=np.float64)
         n_cells = np.maximum(np.ceil((np.asarray(hi) - lo) / resolution).astype(int) + 1, 2)
         cols, rows = int(n_cells[0]), int(n_cells[1])
@@ -60,8 +68,11 @@ class DistanceGrid:
         if not keep.any():
             dist = np.full((rows, cols), np.inf, dtype=np.float32)
             return cls(dist, lo, float(resolution))
+        cells = idx[keep]
+        if len(cells) <= _STAMP_POINTS and max(rows, cols) <= _STAMP_SIDE:  # few points
+            return cls(_stamped(cells, rows, cols, resolution), lo, float(resolution))
         free = np.full((rows, cols), 255, dtype=np.uint8)
-        free[idx[keep, 1], idx[keep, 0]] = 0
+        free[cells[:, 1], cells[:, 0]] = 0
         pixels = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # float32
         # OpenCV's float32 result is a few ulps off sqrt(integer), and not the same ulps from one
         # call to the next on the same input: square, round to the integer squared cell distance
@@ -90,20 +101,62 @@ class DistanceGrid:
         The true distance to the nearest point differs by at most the query's own snap to
         the cell centre plus half a cell diagonal (the points' snap).
         """
+        flat, slack = self.cells(x, y)
+        return self.distance.ravel()[flat], slack
+
+    def cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`lookup`'s flat cell indices and error bounds, which depend on the box alone (not on
+        the points): positions looked up on several grids of one box can keep them."""
         cols = self.distance.shape[1]
         fx = (x - self.origin[0]) / self.resolution
         fy = (y - self.origin[1]) / self.resolution
         cx, cy = np.rint(fx), np.rint(fy)
-        d = self.distance.ravel()[(cy * cols + cx).astype(np.int64)]
+        flat = (cy * cols + cx).astype(np.int64)
         ex, ey = fx - cx, fy - cy
         snap = np.sqrt(ex * ex + ey * ey)  # np.hypot is several times slower here
-        return d, self.resolution * (snap + _HALF_DIAG) + self._rounding
+        return flat, self.resolution * (snap + _HALF_DIAG) + self._rounding
+
+    @property
+    def box_key(self) -> tuple[bytes, float, tuple[int, ...]]:
+        """What `cells` depends on: origin, resolution and shape."""
+        return self.origin.tobytes(), self.resolution, self.distance.shape
 
     def bounds(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds on the true distance from positions (inside the box) to the
         nearest point."""
         d, slack = self.lookup(x, y)
         return d - slack, d + slack
+
+
+def _offset_table(rows: int, cols: int) -> np.ndarray:
+    """(2·rows − 1, 2·cols − 1) int32 squared cell offsets dr² + dc², centre at
+    (rows − 1, cols − 1), or a larger table with the same centre convention's slices (kept)."""
+    tbl = _OFFSETS[0]
+    have_r, have_c = (tbl.shape[0] + 1) // 2, (tbl.shape[1] + 1) // 2
+    if rows > have_r or cols > have_c:
+        have_r, have_c = max(rows, have_r), max(cols, have_c)
+        dr = np.arange(-(have_r - 1), have_r, dtype=np.int32)[:, None]
+        dc = np.arange(-(have_c - 1), have_c, dtype=np.int32)[None, :]
+        tbl = dr * dr + dc * dc
+        tbl.setflags(write=False)
+        _OFFSETS[0] = tbl
+    return tbl
+
+
+def _stamped(cells: np.ndarray, rows: int, cols: int, resolution: float) -> np.ndarray:
+    """The exact distance grid of a few occupied (col, row) `cells`: each cell's window of the
+    squared-offset table, minimum over cells, then the root as `build` takes it (the same
+    float32 values as the rounded transform: both are sqrt(float32(integer)) · resolution)."""
+    tbl = _offset_table(rows, cols)
+    cr, cc = (tbl.shape[0] - 1) // 2, (tbl.shape[1] - 1) // 2
+    top, left = cr - cells[:, 1], cc - cells[:, 0]
+    acc = tbl[top[0] : top[0] + rows, left[0] : left[0] + cols].copy()
+    for r0, c0 in zip(top[1:].tolist(), left[1:].tolist(), strict=True):  # a few points
+        np.minimum(acc, tbl[r0 : r0 + rows, c0 : c0 + cols], out=acc)
+    out = acc.astype(np.float32)
+    np.sqrt(out, out=out)
+    np.multiply(out, np.float32(resolution), out=out)
+    return out
 
 
 @dataclass(frozen=True)

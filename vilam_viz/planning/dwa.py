@@ -102,7 +102,10 @@ def scan_points(scan: LaserScan2D | npt.ArrayLike | None) -> np.ndarray:
         return np.zeros((0, 2))
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise PlanningError(f"scan points must have shape (M, 2), got {pts.shape}")
-    return pts[np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])]
+    finite = np.isfinite(pts)
+    if finite.all():  # the usual case: the points as given (the planner only reads them)
+        return pts
+    return pts[finite[:, 0] & finite[:, 1]]
 
 
 def goal_in_robot_frame(goal_xy: Sequence[float] | np.ndarray, pose: Sequence[float]) -> np.ndarray:
@@ -138,6 +141,7 @@ class _Candidates:
     sin_yaw: np.ndarray | None = None
     _views: dict[bytes, tuple[np.ndarray, ...]] = field(default_factory=dict)
     _extent: tuple[np.ndarray, np.ndarray] | None = None
+    _centre: tuple[object, np.ndarray, np.ndarray] | None = None
     _arcs: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]] = field(
         default_factory=dict
     )
@@ -161,6 +165,15 @@ class _Candidates:
                 self._arcs.pop(next(iter(self._arcs)))
             hit = self._arcs[key] = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
         return hit
+
+    def centre_cells(self, grid: DistanceGrid) -> tuple[np.ndarray, np.ndarray]:
+        """`grid.cells` of the rollout poses (flat), kept for the last grid box: a repeated
+        velocity builds its grid over the same box, so only the distances are read anew."""
+        key = grid.box_key
+        if self._centre is None or self._centre[0] != key:
+            flat, slack = grid.cells(self.xyz[0].ravel(), self.xyz[1].ravel())
+            self._centre = (key, _frozen(flat), _frozen(slack))
+        return self._centre[1], self._centre[2]
 
     def box(self, pad: float) -> tuple[np.ndarray, np.ndarray]:
         """`grid_box` of the rollouts widened by `pad` (their extent kept)."""
@@ -223,6 +236,7 @@ class DwaPlanner:
         self._t_free = np.concatenate([[0.0], self.times])
         self._brake = (2.0 * r.a_max, 2.0 * r.alpha_max)
         self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._nothing: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
         # reuse the LiDAR results of an identical (geometry, velocity, scan) planned just before
         # by any planner of this process (False: always compute; benchmarks time the work)
@@ -288,7 +302,6 @@ class DwaPlanner:
 
         # V_r: the LiDAR footprint test and the classical braking test.
         by_footprint = self._by_footprint
-        reach = self._clearance_reach
         pose_clearance = None
         if len(points):
             hit, clearance, pose_clearance = self._lidar(grid_of, points)
@@ -301,11 +314,9 @@ class DwaPlanner:
             a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
             can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
             admissible = ~collides & can_stop
-        else:  # nothing to meet: every candidate is free and can stop
-            hit = np.full(n, t)
-            clearance = np.full(n, reach)
-            collides = np.zeros(n, dtype=bool)
-            can_stop = np.ones(n, dtype=bool)
+            hit_step = _frozen(np.where(hit < t, hit, -1))
+        else:  # nothing to meet: every candidate is free and can stop (shared read-only)
+            hit, clearance, collides, can_stop, hit_step, zero = self._free(n, t)
             admissible = can_stop
 
         # Cost terms.
@@ -316,7 +327,7 @@ class DwaPlanner:
         if by_footprint:
             cc = cfg.clearance
             if not len(points):  # no scan: nothing within the inflation radius
-                costs["clearance"] = np.zeros(n)
+                costs["clearance"] = zero
             elif pose_clearance is None:  # the worst pose: the cost of the smallest clearance
                 costs["clearance"] = inflation_cost(
                     clearance, cc.inflation_radius_m, cc.cost_scaling
@@ -374,7 +385,8 @@ class DwaPlanner:
             total = total + beta * costs[name]
 
         if admissible.any():
-            chosen = int(np.argmin(np.where(admissible, total, np.inf)))  # ties: first index
+            # ties: first index (without points every candidate is admissible)
+            chosen = int(np.argmin(np.where(admissible, total, np.inf) if len(points) else total))
             command = Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1]))
             reason = ""
         else:
@@ -396,7 +408,7 @@ class DwaPlanner:
             weights=weights,
             total=_frozen(total),
             admissible=_frozen(admissible),
-            hit_step=_frozen(np.where(hit < t, hit, -1)),
+            hit_step=hit_step,
             clearance_m=_frozen(clearance),
             chosen=chosen,
             command=command,
@@ -426,7 +438,8 @@ class DwaPlanner:
         assert cos_yaw is not None and sin_yaw is not None
         lo, hi = grid_of.box(self._grid_pad)
         grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
-        centre = grid.lookup(x.ravel(), y.ravel())  # shared by both tests
+        flat, slack = grid_of.centre_cells(grid)
+        centre = (grid.distance.ravel()[flat], slack)  # grid.lookup, shared by both tests
         hit, centre_dist = first_hits(
             x, y, cos_yaw, sin_yaw, self.footprint, grid, points, centre=centre
         )
@@ -475,6 +488,22 @@ class DwaPlanner:
         elif trig and hit.cos_yaw is None:
             cos_yaw, sin_yaw = rollout_trig(hit.v_axis, hit.w_axis, self.times)
             hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
+        return hit
+
+    def _free(self, n: int, t: int) -> tuple[np.ndarray, ...]:
+        """Read-only per-candidate results of a step without LiDAR points, shared by every such
+        step of this shape: first hit T, clearance at its reach, nothing collides, every
+        candidate can stop, hit_step -1, and a zero cost."""
+        hit = self._nothing.get((n, t))
+        if hit is None:
+            hit = self._nothing[(n, t)] = (
+                _frozen(np.full(n, t)),
+                _frozen(np.full(n, self._clearance_reach)),
+                _frozen(np.zeros(n, dtype=bool)),
+                _frozen(np.ones(n, dtype=bool)),
+                _frozen(np.full(n, -1)),
+                _frozen(np.zeros(n)),
+            )
         return hit
 
     def _blanks(self, n: int, t: int) -> tuple[np.ndarray, np.ndarray]:
