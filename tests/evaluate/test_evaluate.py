@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.conftest import ROOT
@@ -293,3 +294,47 @@ def test_a_record_whose_model_files_changed_runs_again(tmp_path: Path) -> None:
     time.sleep(0.01)
     ckpt.write_bytes(b"weights v2, retrained")
     assert set(finished_records(cfg, tmp_path, specs)) == {"s2_t00_dwa_lidar"}
+
+
+def test_record_frames_writes_the_episode_states_and_commands_as_a_recording(
+    tmp_path: Path,
+) -> None:
+    """`record_frames`: the episode's states (DAgger's training frames) as a ROS 1 bag beside the
+    `.rrd`: one frame per state with the simulator's pose and ground truth, each frame's command
+    the one the method applied there (the planner's own plan on that frame)."""
+    from vilam_viz.planning import DwaPlanner, goal_in_robot_frame
+    from vilam_viz.recording import open_recording
+
+    cfg = _tiny(
+        record_frames=True,
+        rerun={"enabled": True},
+        time_limit_s=30.0,
+        scenario_sets=["start.y=1.0", "start.yaw=0.0", "goal.x=9.0", "goal.y=1.0", "people=[]"],
+    )
+    rec = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path)
+    assert rec["status"] == "ok", rec.get("error")
+    assert rec["recording"] == "recordings/s2_t00_dwa_lidar.bag"
+    assert (tmp_path / rec["rrd"]).is_file()  # the .rrd is written beside it (both sinks)
+    with open_recording(tmp_path / rec["recording"]) as r:
+        frames = list(r.frames())
+    assert len(frames) == rec["steps"] + 1  # every state, the final one included
+    xy = np.array([[f.pose.x, f.pose.y] for f in frames])
+    np.testing.assert_allclose(xy, np.asarray(rec["path"]), atol=6e-4)  # the record rounds to mm
+    assert all(f.ground_truth is not None and f.scan is not None for f in frames)
+    planner = DwaPlanner(cfg.methods.planners["dwa_lidar"])
+    for f in frames[:-1]:
+        assert f.command is not None and f.goal is not None and f.pose is not None
+        goal = goal_in_robot_frame((f.goal.x, f.goal.y), f.pose)
+        want = planner.plan(goal, f.velocity, scan=f.scan).command
+        assert (f.command.v, f.command.w) == pytest.approx((want.v, want.w), abs=1e-6)
+    assert max(f.command.v for f in frames[:-1]) > 0.5  # it drove (into the curb)
+
+
+def test_record_frames_does_not_change_the_episode_or_its_hash(tmp_path: Path) -> None:
+    plain = _tiny()
+    recorded = _tiny(record_frames=True)
+    assert plain.episode_hash() == recorded.episode_hash()
+    a = run_episode(plain, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "a")
+    b = run_episode(recorded, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
+    assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
+    assert a["recording"] is None and (tmp_path / "b" / b["recording"]).is_file()

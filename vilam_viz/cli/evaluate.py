@@ -35,6 +35,7 @@ def apply_options(
     workers: int | None = None,
     time_limit: float | None = None,
     no_rrd: bool = False,
+    record_frames: bool = False,
 ) -> EvaluateConfig:
     """Command-line options over the loaded config (validated like `--set`)."""
     from vilam_viz.config import validate_config
@@ -53,6 +54,8 @@ def apply_options(
         data["time_limit_s"] = time_limit
     if no_rrd:
         data["rerun"]["enabled"] = False
+    if record_frames:
+        data["record_frames"] = True
     return validate_config(EvaluateConfig, data, "command-line options")
 
 
@@ -178,6 +181,14 @@ def evaluate_cmd(
     no_rrd: Annotated[
         bool, typer.Option("--no-rrd", help="Skip the per-episode .rrd files.")
     ] = False,
+    record_frames: Annotated[
+        bool,
+        typer.Option(
+            "--record-frames",
+            help="Also write each episode's frames and commands to recordings/<episode>.bag "
+            "(training data from the states a method reaches: DAgger).",
+        ),
+    ] = False,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -198,6 +209,7 @@ def evaluate_cmd(
         workers=workers,
         time_limit=time_limit,
         no_rrd=no_rrd,
+        record_frames=record_frames,
     )
     spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
     summary = run_with_progress(cfg, out, spec)

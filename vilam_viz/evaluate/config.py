@@ -34,7 +34,7 @@ PAPER_METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
 
 # Fields that only choose which episodes run or how the table is drawn; every other field can
 # change an episode's result, so it goes into the hash that guards resuming.
-_SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures")
+_SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures", "record_frames")
 
 
 class VlmOnlineConfig(StrictModel):
@@ -130,6 +130,12 @@ class EvaluateConfig(StrictModel):
         default_factory=list,
         description="--set overrides applied to every scenario (e.g. 'goal.x=9.0'), for "
         "constructed situations",
+    )
+    record_frames: bool = Field(
+        False,
+        description="also write each episode's frames (image, odometry, scan, ground truth, the "
+        "method's commands) to recordings/<episode>.bag: the states a method reaches, as "
+        "training data (DAgger); an episode reused from an earlier run is not recorded again",
     )
     models: ModelsConfig = Field(default_factory=ModelsConfig)
     vlm: VlmTargetConfig = Field(

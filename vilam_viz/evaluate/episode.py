@@ -71,6 +71,11 @@ def record_file(out: Path, spec: EpisodeSpec) -> Path:
     return Path(out) / "episodes" / f"{spec.id}.json"
 
 
+def recording_file(out: Path, spec: EpisodeSpec) -> Path:
+    """Where `record_frames` writes an episode's frames (a ROS 1 bag)."""
+    return Path(out) / "recordings" / f"{spec.id}.bag"
+
+
 def started_file(out: Path, spec: EpisodeSpec) -> Path:
     """Marker written when an episode starts and removed when its record is written: one left
     behind means the process running it was killed."""
@@ -288,6 +293,7 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
 def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
     from vilam_viz.replay.closed_loop import run_closed_loop
     from vilam_viz.replay.records import RunInfo, RunSummary
+    from vilam_viz.replay.sinks import RecordingSink, TeeSink
     from vilam_viz.replay.step import StepSettings
     from vilam_viz.sim import SimEnv
 
@@ -301,8 +307,10 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             f"control_hz={cfg.control_hz} must divide the camera rate {env.cfg.rates.camera_hz} Hz"
         )
     map_key = cfg.methods.specs[spec.method].map
-    sink = None
+    sinks: list[Any] = []
     info = None
+    if cfg.record_frames:
+        sinks.append(RecordingSink(recording_file(out, spec)))
     if cfg.rerun.enabled:
         from vilam_viz.viz import EpisodePart, RerunSink
 
@@ -318,7 +326,8 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             obstacles=env.world.obstacles_gt(),
             images=stack.needs_image or cfg.rerun.render_blind,
         )
-        sink = RerunSink(Path(out) / "rrd" / f"{spec.id}.rrd", part)
+        sinks.append(RerunSink(Path(out) / "rrd" / f"{spec.id}.rrd", part))
+    if sinks:
         info = RunInfo(
             name=spec.id,
             recording=f"simulated scenario {spec.scenario}, seed {spec.seed}",
@@ -331,6 +340,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             has_ground_truth=True,
             config=cfg,
         )
+    sink = None if not sinks else sinks[0] if len(sinks) == 1 else TeeSink(sinks)
     run = run_closed_loop(
         env,
         stack,
@@ -352,7 +362,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         m = dataclasses.replace(m, outcome="frozen" if end.outcome == "frozen" else "timeout")
     wall = time.perf_counter() - t_start
     k, n_plans = run.steps, run.plans
-    rrd = None
+    rrd = recorded = None
     if sink is not None:
         summary = RunSummary(
             status="complete",
@@ -364,6 +374,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         )
         sink.close("complete", summary)
         rrd = summary.paths.get("rrd")
+        recorded = summary.paths.get("recording")
     return {
         "status": STATUS_OK,
         "sim_outcome": end.outcome,
@@ -377,6 +388,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         "expert_outcome": expert["outcome"],
         "final_distance_to_goal": _finite(end.distance_to_goal),
         "rrd": None if rrd is None else os.path.relpath(rrd, out),
+        "recording": None if recorded is None else os.path.relpath(recorded, out),
         "notes": list(stack.notes),
         "path": _xy(trace.poses),
     }

@@ -15,7 +15,14 @@ from typing import Any, Protocol
 from vilam_viz.errors import ReplayError
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 
-__all__ = ["ProcessSink", "ResultSink", "SinkFactory", "ThreadedSink"]
+__all__ = [
+    "ProcessSink",
+    "RecordingSink",
+    "ResultSink",
+    "SinkFactory",
+    "TeeSink",
+    "ThreadedSink",
+]
 
 
 class ResultSink(Protocol):
@@ -29,6 +36,85 @@ class ResultSink(Protocol):
 
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
         """End the run (summary None: it failed before one was made)."""
+
+
+class TeeSink:
+    """Hands every call to several sinks in order (a closed loop's `.rrd` and its recording)."""
+
+    def __init__(self, sinks: Sequence[ResultSink]) -> None:
+        self.sinks = list(sinks)
+
+    def open(self, info: RunInfo) -> None:
+        """Open every sink."""
+        for s in self.sinks:
+            s.open(info)
+
+    def write(self, result: FrameResult) -> None:
+        """Give the record to every sink."""
+        for s in self.sinks:
+            s.write(result)
+
+    def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Close every sink (all of them, even when one fails; the first error is re-raised)."""
+        first: BaseException | None = None
+        for s in self.sinks:
+            try:
+                s.close(status, summary)
+            except BaseException as err:
+                first = first or err
+        if first is not None:
+            raise first
+
+
+class RecordingSink:
+    """Writes a run's frames back out as a recording (ROS 1 bag by default): image, camera
+    info, odometry, scan, goal and ground truth as the frame holds them, and as its command the
+    one applied in closed loop. A closed loop's own states become training data (DAgger: the
+    states the learner reaches, labelled afterwards by `vilam-viz annotate`)."""
+
+    # Written to a temporary name and moved into place at a 'complete' close; a failed or
+    # interrupted run leaves no recording (an existing file is kept).
+
+    def __init__(self, path: Path, fmt: str = "ros1", jpeg_quality: int = 80) -> None:
+        self.path = Path(path)
+        self.fmt = fmt
+        self.jpeg_quality = jpeg_quality
+        self._writer: Any = None
+
+    def open(self, info: RunInfo) -> None:
+        """Start the recording."""
+        from vilam_viz.recording.writer import RecordingWriter
+
+        self._writer = RecordingWriter(
+            self.path,
+            self.fmt,  # type: ignore[arg-type]
+            jpeg_quality=self.jpeg_quality,
+        ).open()
+
+    def write(self, result: FrameResult) -> None:
+        """Write the record's frame, its command the applied one (None at the final state)."""
+        import dataclasses
+
+        if self._writer is None:
+            raise ReplayError(f"{self.path}: recording sink written before open")
+        cmd = result.applied
+        self._writer.write_frame(
+            dataclasses.replace(result.frame, command=cmd, command_stale=False)
+            if cmd is not None
+            else result.frame
+        )
+
+    def close(self, status: RunStatus, summary: RunSummary | None) -> None:
+        """Finish the file on a complete run (its path goes into the summary), else drop it."""
+        w, self._writer = self._writer, None
+        if w is None:
+            return
+        if status != "complete":
+            w.abort()
+            return
+        path = w.close()
+        if summary is not None:
+            summary.paths["recording"] = str(path)
 
 
 class ThreadedSink:
