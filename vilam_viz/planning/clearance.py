@@ -49,7 +49,8 @@ def _outline_groups(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """The outline split into groups around every `every`-th point of each side (corners
     included): (S, 2) group heads, (S, m) indices into `outline_points` of each group's
-    members (padded by repeating the head), and the farthest a member lies from its head, m."""
+    members (padded by repeating the head), and the farthest a member lies from its head, m.
+    `_member_offsets` has the members' coordinates."""
     ol = outline_points(half_length, half_width, spacing)
     nx = max(int(np.ceil(2.0 * half_length / spacing)), 1)
     ny = max(int(np.ceil(2.0 * half_width / spacing)), 1)
@@ -69,6 +70,21 @@ def _outline_groups(
     for a in (sub, table):
         a.setflags(write=False)
     return sub, table, gap
+
+
+@lru_cache(maxsize=8)
+def _member_offsets(
+    half_length: float, half_width: float, spacing: float, every: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(m, S) body-frame x and y of each group's members (`_outline_groups`' table, transposed
+    and C-contiguous: gathering groups along the second axis keeps the member axis outer, so
+    the minimum over members is an elementwise one, not a reduction over a short inner axis)."""
+    ol = outline_points(half_length, half_width, spacing)
+    table = _outline_groups(half_length, half_width, spacing, every)[1]
+    mx, my = np.ascontiguousarray(ol[table, 0].T), np.ascontiguousarray(ol[table, 1].T)
+    for a in (mx, my):
+        a.setflags(write=False)
+    return mx, my
 
 
 def _cell_values(
@@ -118,7 +134,7 @@ def _outline_below(
     at every pose; the rest of a head's group only where the head's value, less the group's
     spread and the grid's error, falls below the ceiling: no skipped point can be lower.
     """
-    sub, table, gap = _outline_groups(body.half_length, body.half_width, grid.resolution, _EVERY)
+    sub, _, gap = _outline_groups(body.half_length, body.half_width, grid.resolution, _EVERY)
     # (S, P) layouts: reductions over the short outline axis run as elementwise minima.
     x, y, c, s = xf[idx], yf[idx], cf[idx], sf[idx]
     heads = _cell_values(x, y, c, s, sub[:, 0:1], sub[:, 1:2], grid)  # (S, P)
@@ -135,9 +151,9 @@ def _outline_below(
     pair = np.flatnonzero(heads < per_pose + slack)  # (head, pose) pairs that may go lower
     if pair.size:
         s_i, p_i = np.divmod(pair, len(idx))
-        ol = outline_points(body.half_length, body.half_width, grid.resolution)
-        pts = table[s_i].T  # (m, pairs) outline indices of each pair's group
-        vals = _cell_values(x[p_i], y[p_i], c[p_i], s[p_i], ol[pts, 0], ol[pts, 1], grid)
+        mx, my = _member_offsets(body.half_length, body.half_width, grid.resolution, _EVERY)
+        ox, oy = np.take(mx, s_i, axis=1), np.take(my, s_i, axis=1)  # (m, pairs), C order
+        vals = _cell_values(x[p_i], y[p_i], c[p_i], s[p_i], ox, oy, grid)
         np.minimum.at(top, p_i, vals.min(axis=0).astype(np.float64))
     return top
 
