@@ -295,8 +295,7 @@ def first_hits(
     dist, slack = grid.lookup(xf, yf) if centre is None else centre
     sure_hit = dist + slack < r_in
     sure_free = dist - slack > fp.half_diagonal
-    hit2 = sure_hit.reshape(n, t)
-    first_sure = np.where(hit2.any(axis=1), hit2.argmax(axis=1), t)  # (N,)
+    first_sure = first_true(sure_hit.reshape(n, t))  # (N,)
     # Undecided poses need the exact test, but only before the candidate's first certain hit.
     before = (np.arange(t)[None, :] < first_sure[:, None]).ravel()
     need = ~sure_hit & ~sure_free & before
@@ -305,8 +304,17 @@ def first_hits(
         return first_sure, dist.reshape(n, t)
     hit = sure_hit.copy()
     hit[idx] = _exact_hits(xf[idx], yf[idx], cf[idx], sf[idx], points, fp)
-    hit2 = hit.reshape(n, t)
-    return np.where(hit2.any(axis=1), hit2.argmax(axis=1), t), dist.reshape(n, t)
+    return first_true(hit.reshape(n, t)), dist.reshape(n, t)
+
+
+def first_true(mask: np.ndarray) -> np.ndarray:
+    """(N,) index of the first True in each row of an (N, T) mask, T where a row has none.
+
+    `argmax` finds the first True (0 for none) and one gather tells the two apart: `any` over
+    the short rows (a reduction over the inner axis) cost as much again as both."""
+    first = mask.argmax(axis=1)
+    out: np.ndarray = np.where(mask[np.arange(len(mask)), first], first, mask.shape[1])
+    return out
 
 
 def grid_box(x: np.ndarray, y: np.ndarray, pad: float) -> tuple[np.ndarray, np.ndarray]:

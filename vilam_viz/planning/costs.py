@@ -44,7 +44,7 @@ def end_goal_costs(
     err -= np.pi
     np.abs(err, out=err)
     err /= np.pi
-    heading = np.where(d_end > 1e-9, err, 0.0)
+    heading = err if d_end.min() > 1e-9 else np.where(d_end > 1e-9, err, 0.0)  # 0 on the goal
     goal_cost = (1.0 - heading_weight) * dist + heading_weight * heading
     return {"goal": goal_cost, "goal_distance": dist, "goal_heading": heading}
 
