@@ -121,11 +121,14 @@ class CameraModel:
         xy, below = self.pixels_to_ground(uv)
         return float(xy[0, 0]) if bool(below[0]) else float("inf")
 
-    @property
+    @cached_property
     def ground_homography(self) -> np.ndarray:
-        """3×3 H mapping homogeneous ground points (x, y, 1) in the robot frame to pixels."""
+        """3×3 H mapping homogeneous ground points (x, y, 1) in the robot frame to pixels
+        (read-only, computed once: every planning step's projection reads it)."""
         Rt = self.R.T
-        return self.K @ np.column_stack([Rt[:, 0], Rt[:, 1], -Rt @ self.t])
+        h = self.K @ np.column_stack([Rt[:, 0], Rt[:, 1], -Rt @ self.t])
+        h.setflags(write=False)
+        return h
 
     def pixels_to_ground(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Back-project (..., 2) pixels to ground points; mask is False above the horizon."""
