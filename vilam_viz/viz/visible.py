@@ -18,6 +18,11 @@ from vilam_viz.camera import CameraModel
 from vilam_viz.viz.inputs import CandidateSet
 from vilam_viz.viz.log_camera import decimate_indices
 
+# Long continuations (a slow candidate needs hundreds of steps, most need few or none) are
+# computed per group of similar need, and only the drawn points projected; short ones in one block.
+_ONE_BLOCK = 12_000  # candidates × steps up to which one block is cheaper
+_MERGE_ELEMENTS = 4000  # continuation steps a group of candidates may compute in vain
+
 
 @dataclass(frozen=True)
 class DisplayRollouts:
@@ -89,20 +94,101 @@ def extend_to_visible(
     if k == 0:
         uv, ok = _project(camera, traj[..., :2], max_points, full_row)
         return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
-    j = np.arange(1, k + 1)[None, :]  # (1, K)
-    heading = yaw[:, -1:] + dyaw[:, None] * j  # (N, K) heading after each extra step
-    # mid-point heading of each step integrates the arc exactly for constant v and ω
-    mid = heading - dyaw[:, None] / 2
-    x = traj[:, -1:, 0] + np.cumsum(ds[:, None] * np.cos(mid), axis=1)
-    y = traj[:, -1:, 1] + np.cumsum(ds[:, None] * np.sin(mid), axis=1)
-    keep = j <= need[:, None]  # (N, K) only as far as each candidate needs
-    ext = np.stack([x, y], axis=-1)
-    xy = np.concatenate([traj[:, :, :2], ext], axis=1)
-    uv, ok = _project(camera, xy, max_points, full_row)
-    ok[:, t:] &= keep
-    planned = np.zeros(ok.shape, bool)
+    total = t + k
+    planned = np.zeros((n, total), bool)
     planned[:, :t] = True
-    return DisplayRollouts(uv, ok, planned, int((need > 0).sum()))
+    extended = int((need > 0).sum())
+    if n * k <= _ONE_BLOCK:  # short continuations: one (N, K) block, the fewest numpy calls
+        j = np.arange(1, k + 1)[None, :]  # (1, K)
+        heading = yaw[:, -1:] + dyaw[:, None] * j  # (N, K) heading after each extra step
+        # mid-point heading of each step integrates the arc exactly for constant v and ω
+        mid = heading - dyaw[:, None] / 2
+        x = traj[:, -1:, 0] + np.cumsum(ds[:, None] * np.cos(mid), axis=1)
+        y = traj[:, -1:, 1] + np.cumsum(ds[:, None] * np.sin(mid), axis=1)
+        keep = j <= need[:, None]  # (N, K) only as far as each candidate needs
+        xy = np.concatenate([traj[:, :, :2], np.stack([x, y], axis=-1)], axis=1)
+        uv, ok = _project(camera, xy, max_points, full_row)
+        ok[:, t:] &= keep
+        return DisplayRollouts(uv, ok, planned, extended)
+    if max_points is None or total <= max_points:  # everything is projected
+        xy = np.zeros((n, total, 2))
+        xy[:, :t] = traj[:, :, :2]
+        for rows, steps in _continued(traj, yaw, dyaw, ds, need, k):
+            xy[rows, t : t + steps.shape[1]] = steps
+        uv, ok = camera.project_ground(xy)
+        ok[:, t:] &= np.arange(1, k + 1)[None, :] <= need[:, None]
+        return DisplayRollouts(uv, ok, planned, extended)
+    # Only what is drawn: the thinned columns of every candidate and the chosen one in full,
+    # projected as `_project` does (the same arrays, so the same pixels); past a candidate's
+    # need the points stay 0 and are never valid.
+    cols = decimate_indices(total, max_points)
+    later = cols >= t
+    at = np.zeros((n, len(cols), 2))
+    at[:, ~later] = traj[:, cols[~later], :2]
+    ext_cols = cols[later] - t  # column of each later thinned point in the continuation
+    later_at = np.flatnonzero(later)
+    row = None
+    if full_row is not None:
+        row = np.zeros((total, 2))
+        row[:t] = traj[full_row, :, :2]
+    for rows, steps in _continued(traj, yaw, dyaw, ds, need, k):
+        reached = ext_cols < steps.shape[1]
+        at[rows[:, None], later_at[reached][None, :]] = steps[:, ext_cols[reached]]
+        if row is not None and full_row in rows:
+            row[t : t + steps.shape[1]] = steps[int(np.flatnonzero(rows == full_row)[0])]
+    uv = np.zeros((n, total, 2))
+    ok = np.zeros((n, total), bool)
+    uv[:, cols], ok[:, cols] = camera.project_ground(at)
+    ok[:, cols[later]] &= (ext_cols + 1)[None, :] <= need[:, None]
+    if row is not None and full_row is not None:
+        uv[full_row], ok[full_row] = camera.project_ground(row)
+        ok[full_row, t:] &= np.arange(1, k + 1) <= need[full_row]
+    return DisplayRollouts(uv, ok, planned, extended)
+
+
+def _continued(
+    traj: np.ndarray,
+    yaw: np.ndarray,
+    dyaw: np.ndarray,
+    ds: np.ndarray,
+    need: np.ndarray,
+    k: int,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each continued candidate's extra (x, y) steps, only as far as it needs (at most `k`):
+    (rows, (len(rows), K_g, 2)) for groups of candidates whose needs share a power of two, each
+    computed over its own longest need (about a fifth of the full (N, K) block on the sample
+    replay). Every value is the one the full block gives: the same element-wise operations, and
+    a running sum's first terms do not depend on the later ones."""
+    go = np.flatnonzero(need > 0)
+    go = go[np.argsort(need[go], kind="stable")]
+    reach = np.minimum(need[go], k).astype(np.int64)
+    # groups of needs within a power of two, then merged from the top while computing a lower
+    # group over the higher one's need wastes fewer than _MERGE_ELEMENTS (a group's own numpy
+    # calls cost about that much): one group when the needs are short, as most are
+    cut = (np.flatnonzero(np.diff(np.floor(np.log2(reach)))) + 1).tolist()
+    starts, ends = [0, *cut], [*cut, len(go)]
+    g = len(starts) - 1
+    while g > 0:  # merge group g - 1 into g (the higher need) while that is cheap
+        lo_start, lo_end = starts[g - 1], ends[g - 1]
+        waste = (lo_end - lo_start) * (int(reach[ends[g] - 1]) - int(reach[lo_end - 1]))
+        if waste < _MERGE_ELEMENTS:
+            starts[g] = lo_start
+            del starts[g - 1], ends[g - 1]
+        g -= 1
+    out = []
+    for a, b in zip(starts, ends, strict=True):  # at most ~11 groups, not per candidate
+        rows = go[a:b]
+        kg = int(reach[b - 1])
+        j = np.arange(1, kg + 1)[None, :]  # (1, K_g)
+        dy = dyaw[rows, None]
+        heading = yaw[rows, -1:] + dy * j  # (n_g, K_g) heading after each extra step
+        # mid-point heading of each step integrates the arc exactly for constant v and ω
+        mid = heading - dy / 2
+        steps = np.empty((len(rows), kg, 2))
+        steps[..., 0] = traj[rows, -1:, 0] + np.cumsum(ds[rows, None] * np.cos(mid), axis=1)
+        steps[..., 1] = traj[rows, -1:, 1] + np.cumsum(ds[rows, None] * np.sin(mid), axis=1)
+        out.append((rows, steps))
+    return out
 
 
 def visible_candidates(
