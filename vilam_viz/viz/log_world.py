@@ -3,6 +3,7 @@ scan, candidates and human future under it in the robot frame (x forward, y left
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -121,13 +122,22 @@ def log_scan(
 
 
 def thin_candidates(n: int, max_candidates: int | None, keep: int | None = None) -> np.ndarray:
-    """Evenly spaced indices of at most `max_candidates` of n candidates, `keep` always included."""
+    """Evenly spaced indices of at most `max_candidates` of n candidates, `keep` always included
+    (read-only: the same few arrays every frame, computed once)."""
+    return _thin_candidates(int(n), max_candidates, None if keep is None else int(keep))
+
+
+@functools.lru_cache(maxsize=1024)
+def _thin_candidates(n: int, max_candidates: int | None, keep: int | None) -> np.ndarray:
     if max_candidates is None or n <= max_candidates:
-        return np.arange(n)
-    idx = np.round(np.linspace(0, n - 1, max_candidates)).astype(np.int64)
-    if keep is not None:
-        idx = np.append(idx, keep)
-    return np.unique(idx)
+        idx = np.arange(n)
+    else:
+        idx = np.round(np.linspace(0, n - 1, max_candidates)).astype(np.int64)
+        if keep is not None:
+            idx = np.append(idx, keep)
+        idx = np.unique(idx)
+    idx.setflags(write=False)
+    return idx
 
 
 def log_candidates_3d(

@@ -20,8 +20,8 @@ from vilam_viz.viz.log_camera import decimate_indices
 
 # Long continuations (a slow candidate needs hundreds of steps, most need few or none) are
 # computed per group of similar need, and only the drawn points projected; short ones in one block.
-_ONE_BLOCK = 12_000  # candidates × steps up to which one block is cheaper
-_MERGE_ELEMENTS = 4000  # continuation steps a group of candidates may compute in vain
+_ONE_BLOCK = 3000  # candidates × steps up to which one block is cheaper
+_MERGE_ELEMENTS = 1000  # continuation steps a group of candidates may compute in vain
 
 
 @dataclass(frozen=True)
