@@ -202,3 +202,32 @@ def test_stamped_grid_equals_the_transform(monkeypatch: pytest.MonkeyPatch) -> N
         transform = DistanceGrid.build(pts, lo, hi, res)
         np.testing.assert_array_equal(stamped.distance, transform.distance)
         assert stamped.distance.dtype == transform.distance.dtype == np.float32
+
+
+def test_planners_of_one_geometry_share_the_candidate_grid() -> None:
+    """A replay frame's planners (dwa_lidar, then social for three maps) plan from one velocity:
+    the later ones take the first's candidate grid (rollouts, pixels, look-ahead arcs) and get
+    what each computes alone."""
+    rng = np.random.default_rng(9)
+    ang = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    scan = np.stack([2.5 * np.cos(ang), 1.4 * np.sin(ang)], 1)
+    maps = [rng.random((24, 32)).astype(np.float32) for _ in range(3)]
+    names = ("dwa_lidar", "social", "social", "social")
+    shared = [make_planner(n) for n in names]
+    alone = [make_planner(n) for n in names]
+    for p in alone:
+        p.share_lidar = False
+    for k in range(3):
+        vel = Twist2D(0.4 + 0.1 * k, 0.2 - 0.15 * k)
+        for i, (a_p, b_p) in enumerate(zip(shared, alone, strict=True)):
+            kw = {} if i == 0 else {"attention": maps[i - 1], "camera": CAM}
+            a = a_p.plan((4.0, 0.5), vel, scan=scan, **kw)
+            b = b_p.plan((4.0, 0.5), vel, scan=scan, **kw)
+            for name in ("trajectories", "pixels", "admissible", "hit_step", "total"):
+                np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+            for name in b.costs:
+                np.testing.assert_array_equal(a.costs[name], b.costs[name], err_msg=name)
+            assert a.chosen == b.chosen and a.command == b.command
+        key = next(reversed(shared[0]._grids))
+        assert all(p._grids[key] is shared[0]._grids[key] for p in shared)
+        assert alone[1]._grids[key] is not alone[2]._grids[key]

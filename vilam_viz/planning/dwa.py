@@ -44,6 +44,11 @@ from vilam_viz.types import LaserScan2D, Twist2D
 _LIDAR: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
 _LIDAR_LOCK = threading.Lock()
 _LIDAR_KEEP = 8
+# candidate grids (window, samples, rollouts and what is kept with them) of recent (geometry,
+# velocity) pairs, shared the same way: a replay frame's planners plan from one velocity
+_GRIDS: dict[tuple[str, tuple[float, float, float, float]], _Candidates] = {}
+_GRIDS_LOCK = threading.Lock()
+_GRIDS_KEEP = 16
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -162,7 +167,7 @@ class _Candidates:
             pu, pv, front, inside = project_rollouts(lx, ly, camera)
             look = (_frozen(pu), _frozen(pv), _frozen(front), _frozen(inside))
             if len(self._arcs) >= 2:
-                self._arcs.pop(next(iter(self._arcs)))
+                self._arcs.pop(next(iter(self._arcs)), None)
             hit = self._arcs[key] = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
         return hit
 
@@ -197,7 +202,7 @@ class _Candidates:
             )
             hit = tuple(_frozen(a) for a in (u, v, in_front, in_image, pixels))
             if len(self._views) >= 2:
-                self._views.pop(next(iter(self._views)))
+                self._views.pop(next(iter(self._views)), None)
             self._views[key] = hit
         return hit
 
@@ -238,9 +243,14 @@ class DwaPlanner:
         self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._nothing: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
         self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
-        # reuse the LiDAR results of an identical (geometry, velocity, scan) planned just before
-        # by any planner of this process (False: always compute; benchmarks time the work)
+        # reuse the candidate grid of an identical (geometry, velocity) and the LiDAR results of
+        # an identical (geometry, velocity, scan) planned just before by any planner of this
+        # process (False: always compute; benchmarks time the work)
         self.share_lidar = True
+        # what the candidate grid depends on besides the velocity
+        self._grid_sig = cfg.model_dump_json(
+            include={"robot", "control_period_s", "v_samples", "w_samples", "horizon_s", "steps"}
+        )
         # what the candidates' rollouts and LiDAR results depend on besides velocity and scan
         self._lidar_sig = cfg.model_dump_json(
             include={
@@ -470,6 +480,10 @@ class DwaPlanner:
         key = (current.v, current.w, math.copysign(1.0, current.v), math.copysign(1.0, current.w))
         hit = self._grids.get(key)
         cfg = self.config
+        if hit is None and self.share_lidar:  # another planner of this geometry made it
+            hit = _GRIDS.get((self._grid_sig, key))
+            if hit is not None:
+                self._keep_grid(key, hit)
         if hit is None:
             window = dynamic_window(current, cfg.robot, cfg.control_period_s)
             v_axis, w_axis = window_axes(window, current, cfg.v_samples, cfg.w_samples)
@@ -481,14 +495,24 @@ class DwaPlanner:
                 key, window, v_axis, w_axis, samples, xyz, _frozen(xyz.transpose(1, 2, 0))
             )
             if cos_yaw is not None and sin_yaw is not None:
-                hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
-            if len(self._grids) >= 8:
-                self._grids.pop(next(iter(self._grids)))
-            self._grids[key] = hit
+                hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+            self._keep_grid(key, hit)
+            if self.share_lidar:
+                with _GRIDS_LOCK:
+                    if len(_GRIDS) >= _GRIDS_KEEP:
+                        _GRIDS.pop(next(iter(_GRIDS)), None)
+                    _GRIDS[(self._grid_sig, key)] = hit
         elif trig and hit.cos_yaw is None:
             cos_yaw, sin_yaw = rollout_trig(hit.v_axis, hit.w_axis, self.times)
-            hit.cos_yaw, hit.sin_yaw = _frozen(cos_yaw), _frozen(sin_yaw)
+            # sine first: a planner sharing the grid reads both once it sees the cosine
+            hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
         return hit
+
+    def _keep_grid(self, key: tuple[float, float, float, float], grid: _Candidates) -> None:
+        """Keep `grid` as this planner's for the velocity `key` (the last 8)."""
+        if len(self._grids) >= 8:
+            self._grids.pop(next(iter(self._grids)), None)
+        self._grids[key] = grid
 
     def _free(self, n: int, t: int) -> tuple[np.ndarray, ...]:
         """Read-only per-candidate results of a step without LiDAR points, shared by every such
