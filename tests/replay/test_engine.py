@@ -1,4 +1,4 @@
-"""The engine's parts on their own: the look-ahead window and the threaded sink."""
+"""The engine's parts on their own: the look-ahead window, the threaded sink and the recording sink."""
 
 from __future__ import annotations
 
@@ -87,3 +87,52 @@ def test_threaded_sink_reraises_a_worker_error() -> None:
             s.write(i)  # type: ignore[arg-type]
         s.close("complete", None)  # type: ignore[arg-type]
     assert inner.seen == [0, 1, 2]
+
+
+def _sim_records(n: int) -> list:
+    """`n` closed-loop state records of a real SimEnv, each with the command applied there."""
+    from vilam_viz.replay.closed_loop import _state_record
+    from vilam_viz.sim import SimEnv
+    from vilam_viz.types import Twist2D
+
+    env = SimEnv(2, 0, render=True, scan=True)
+    frame = env.reset()
+    out = []
+    for k in range(n):
+        cmd = Twist2D(0.5, 0.1 * k)
+        out.append(_state_record(k, frame, env.camera, 0, applied=cmd))
+        frame, _, _ = env.step(cmd)
+    return out
+
+
+def test_recording_sink_keeps_a_complete_run_and_drops_a_failed_one(tmp_path) -> None:
+    """A complete run's frames read back with their applied commands; a failed run writes no
+    file and leaves an existing one as it was."""
+    from vilam_viz.recording import open_recording
+    from vilam_viz.replay.records import RunSummary
+    from vilam_viz.replay.sinks import RecordingSink
+
+    records = _sim_records(4)
+    path = tmp_path / "run.bag"
+    sink = RecordingSink(path)
+    sink.open(None)  # type: ignore[arg-type]  # the recording needs nothing from the run's info
+    for r in records:
+        sink.write(r)
+    summary = RunSummary(
+        status="complete", frames=4, duration_s=0.3, wall_s=0.1, summary={}, bookmarks=[]
+    )
+    sink.close("complete", summary)
+    assert summary.paths["recording"] == str(path)
+    with open_recording(path) as rec:
+        frames = list(rec.frames())
+    assert [f.stamp_ns for f in frames] == [r.frame.stamp_ns for r in records]
+    got = np.array([(f.command.v, f.command.w) for f in frames])
+    np.testing.assert_allclose(got, [(r.applied.v, r.applied.w) for r in records], atol=1e-9)
+    assert all(f.ground_truth is not None for f in frames)
+    before = path.read_bytes()
+    failed = RecordingSink(path)
+    failed.open(None)  # type: ignore[arg-type]
+    failed.write(records[0])
+    failed.close("failed", None)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.bag"]  # no temporary left
