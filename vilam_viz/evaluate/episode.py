@@ -293,7 +293,7 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
 def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
     from vilam_viz.replay.closed_loop import run_closed_loop
     from vilam_viz.replay.records import RunInfo, RunSummary
-    from vilam_viz.replay.sinks import RecordingSink, TeeSink
+    from vilam_viz.replay.sinks import RecordingSink, ResultSink, TeeSink
     from vilam_viz.replay.step import StepSettings
     from vilam_viz.sim import SimEnv
 
@@ -307,10 +307,11 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             f"control_hz={cfg.control_hz} must divide the camera rate {env.cfg.rates.camera_hz} Hz"
         )
     map_key = cfg.methods.specs[spec.method].map
-    sinks: list[Any] = []
+    sinks: list[ResultSink] = []
     info = None
     if cfg.record_frames:
-        sinks.append(RecordingSink(recording_file(out, spec)))
+        jpeg = env.cfg.rates.jpeg_quality  # as `vilam-viz simulate` writes its recordings
+        sinks.append(RecordingSink(recording_file(out, spec), jpeg_quality=jpeg))
     if cfg.rerun.enabled:
         from vilam_viz.viz import EpisodePart, RerunSink
 

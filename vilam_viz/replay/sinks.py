@@ -4,16 +4,20 @@ or in a child process."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import pickle
 import signal
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from vilam_viz.errors import ReplayError
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
+
+if TYPE_CHECKING:
+    from vilam_viz.recording.writer import WriteFormat
 
 __all__ = [
     "ProcessSink",
@@ -75,7 +79,7 @@ class RecordingSink:
     # Written to a temporary name and moved into place at a 'complete' close; a failed or
     # interrupted run leaves no recording (an existing file is kept).
 
-    def __init__(self, path: Path, fmt: str = "ros1", jpeg_quality: int = 80) -> None:
+    def __init__(self, path: Path, fmt: WriteFormat = "ros1", jpeg_quality: int = 80) -> None:
         self.path = Path(path)
         self.fmt = fmt
         self.jpeg_quality = jpeg_quality
@@ -85,16 +89,10 @@ class RecordingSink:
         """Start the recording."""
         from vilam_viz.recording.writer import RecordingWriter
 
-        self._writer = RecordingWriter(
-            self.path,
-            self.fmt,  # type: ignore[arg-type]
-            jpeg_quality=self.jpeg_quality,
-        ).open()
+        self._writer = RecordingWriter(self.path, self.fmt, jpeg_quality=self.jpeg_quality).open()
 
     def write(self, result: FrameResult) -> None:
         """Write the record's frame, its command the applied one (None at the final state)."""
-        import dataclasses
-
         if self._writer is None:
             raise ReplayError(f"{self.path}: recording sink written before open")
         cmd = result.applied

@@ -99,16 +99,10 @@ def extend_to_visible(
     planned[:, :t] = True
     extended = int((need > 0).sum())
     if n * k <= _ONE_BLOCK:  # short continuations: one (N, K) block, the fewest numpy calls
-        j = np.arange(1, k + 1)[None, :]  # (1, K)
-        heading = yaw[:, -1:] + dyaw[:, None] * j  # (N, K) heading after each extra step
-        # mid-point heading of each step integrates the arc exactly for constant v and ω
-        mid = heading - dyaw[:, None] / 2
-        x = traj[:, -1:, 0] + np.cumsum(ds[:, None] * np.cos(mid), axis=1)
-        y = traj[:, -1:, 1] + np.cumsum(ds[:, None] * np.sin(mid), axis=1)
-        keep = j <= need[:, None]  # (N, K) only as far as each candidate needs
-        xy = np.concatenate([traj[:, :, :2], np.stack([x, y], axis=-1)], axis=1)
+        steps = _arc_steps(traj, yaw, dyaw, ds, slice(None), k)
+        xy = np.concatenate([traj[:, :, :2], steps], axis=1)
         uv, ok = _project(camera, xy, max_points, full_row)
-        ok[:, t:] &= keep
+        ok[:, t:] &= np.arange(1, k + 1)[None, :] <= need[:, None]  # only as far as each needs
         return DisplayRollouts(uv, ok, planned, extended)
     if max_points is None or total <= max_points:  # everything is projected
         xy = np.zeros((n, total, 2))
@@ -175,20 +169,32 @@ def _continued(
             starts[g] = lo_start
             del starts[g - 1], ends[g - 1]
         g -= 1
-    out = []
-    for a, b in zip(starts, ends, strict=True):  # at most ~11 groups, not per candidate
-        rows = go[a:b]
-        kg = int(reach[b - 1])
-        j = np.arange(1, kg + 1)[None, :]  # (1, K_g)
-        dy = dyaw[rows, None]
-        heading = yaw[rows, -1:] + dy * j  # (n_g, K_g) heading after each extra step
-        # mid-point heading of each step integrates the arc exactly for constant v and ω
-        mid = heading - dy / 2
-        steps = np.empty((len(rows), kg, 2))
-        steps[..., 0] = traj[rows, -1:, 0] + np.cumsum(ds[rows, None] * np.cos(mid), axis=1)
-        steps[..., 1] = traj[rows, -1:, 1] + np.cumsum(ds[rows, None] * np.sin(mid), axis=1)
-        out.append((rows, steps))
-    return out
+    return [  # at most ~11 groups, not per candidate
+        (go[a:b], _arc_steps(traj, yaw, dyaw, ds, go[a:b], int(reach[b - 1])))
+        for a, b in zip(starts, ends, strict=True)
+    ]
+
+
+def _arc_steps(
+    traj: np.ndarray,
+    yaw: np.ndarray,
+    dyaw: np.ndarray,
+    ds: np.ndarray,
+    rows: np.ndarray | slice,
+    kg: int,
+) -> np.ndarray:
+    """(len(rows), kg, 2) the first `kg` extra (x, y) steps of candidates `rows` along their
+    last step's arc (constant step length `ds` and turn `dyaw`)."""
+    j = np.arange(1, kg + 1)[None, :]  # (1, K_g)
+    dy = dyaw[rows, None]
+    heading = yaw[rows, -1:] + dy * j  # (n_g, K_g) heading after each extra step
+    # mid-point heading of each step integrates the arc exactly for constant v and ω
+    mid = heading - dy / 2
+    step = ds[rows, None]
+    steps = np.empty((*mid.shape, 2))
+    steps[..., 0] = traj[rows, -1:, 0] + np.cumsum(step * np.cos(mid), axis=1)
+    steps[..., 1] = traj[rows, -1:, 1] + np.cumsum(step * np.sin(mid), axis=1)
+    return steps
 
 
 def visible_candidates(
