@@ -20,6 +20,7 @@ STAGES = (
     "train",
     "planning",
     "metrics",
+    "core",
     "replay",
     "evaluate",
     "viz",
@@ -35,8 +36,10 @@ FORBIDDEN: dict[str, set[str]] = {
     # planning: numpy-level helpers only (the shared top-level modules), no other stage
     "planning": {s for s in STAGES if s != "planning"} | {"rerun"},
     "metrics": {"models", "viz", "rerun"},
-    "replay": {"viz", "rerun", "evaluate", "cli"},
-    "evaluate": {"rerun", "viz-internals", "cli"},
+    # the shared step of both drivers: below replay (open loop) and evaluate (closed loop)
+    "core": {"replay", "evaluate", "viz", "figures", "rerun", "cli"},
+    "replay": {"viz", "rerun", "evaluate", "figures", "cli"},
+    "evaluate": {"replay", "rerun", "viz-internals", "cli"},
     "viz": {"planning-internals", "cli"},
     "figures": {"rerun", "viz", "cli"},
     # the shared top-level modules (config, geometry, camera, types, ...) sit below every stage

@@ -92,8 +92,8 @@ def test_auto_prefers_the_first_installed(monkeypatch) -> None:
 
 
 def test_models_runtime_reaches_the_stream() -> None:
+    from vilam_viz.core.config import ModelsConfig
     from vilam_viz.models.factory import build_attention
-    from vilam_viz.replay.config import ModelsConfig
 
     plain, _, _ = build_attention(ModelsConfig(students={}), [])
     assert plain.runtime == "torch"  # the sample teacher's own setting

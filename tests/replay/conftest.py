@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from tests.replay.fixtures import short_recording, tiny_config
-from vilam_viz.replay.records import FrameResult, RunSummary
+from vilam_viz.core.records import FrameResult, RunSummary
 from vilam_viz.replay.run import replay_recording
 from vilam_viz.viz import replay_sinks
 

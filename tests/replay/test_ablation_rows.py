@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from tests.conftest import ROOT
+from vilam_viz.figures.compare import ablation_rows, history_rows
 from vilam_viz.metrics.attention import attention_cosine
-from vilam_viz.replay.compare import ablation_rows, history_rows
 
 SAMPLE = ROOT / "recordings/sample/scenario2_seed0.bag"
 MODELS = ROOT / "recordings/models"
@@ -130,7 +130,7 @@ def test_a_run_without_the_ablated_methods_has_no_ablation_rows(ablation_run: Pa
     assert cfg["variants"]["people_only"] == {"vilam": "vilam_people_only"}
     metrics = json.loads((ablation_run / "metrics.json").read_text())
     # the same run seen as if only the default methods had run: no ablation, no history row
-    from vilam_viz.replay.ablation import run_ablation_rows, run_history_rows
+    from vilam_viz.figures.ablation import run_ablation_rows, run_history_rows
 
     plain = {**metrics, "methods": ["dwa_lidar", "vlm_online", "vanp", "vilam"]}
     assert run_ablation_rows(ablation_run, plain) == []

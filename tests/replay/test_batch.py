@@ -15,6 +15,7 @@ from tests.raylocal import LocalRay, local_ray
 from tests.replay.fixtures import short_recording, tiny_config
 from tests.viz.rrd import entity_paths, verify
 from vilam_viz.executors import ExecutorSpec
+from vilam_viz.figures.compare import write_compare_tables
 from vilam_viz.replay.batch import batch_replay
 from vilam_viz.viz import replay_sinks
 
@@ -46,8 +47,17 @@ def _run_files(d: Path) -> set[str]:
 def test_two_recordings_on_ray_equal_the_local_batch(tmp_path: Path, ray_local: LocalRay) -> None:
     recs = [short_recording(tmp_path), SAMPLE]
     cfg = tiny_config(tmp_path, max_frames=12)
-    a = batch_replay(recs, cfg, tmp_path / "local", make_sinks=replay_sinks)
-    b = batch_replay(recs, cfg, tmp_path / "ray", ExecutorSpec("ray", 2), make_sinks=replay_sinks)
+    a = batch_replay(
+        recs, cfg, tmp_path / "local", make_sinks=replay_sinks, summarise=write_compare_tables
+    )
+    b = batch_replay(
+        recs,
+        cfg,
+        tmp_path / "ray",
+        ExecutorSpec("ray", 2),
+        make_sinks=replay_sinks,
+        summarise=write_compare_tables,
+    )
     assert list(a.runs) == list(b.runs) == ["replay_crossing", "scenario2_seed0"]
     assert not a.failed and not b.failed
     for name in a.runs:
@@ -76,7 +86,9 @@ def test_a_bad_recording_is_reported_and_the_others_run(tmp_path: Path) -> None:
     bad = tmp_path / "broken.bag"
     bad.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 64)
     cfg = tiny_config(tmp_path, max_frames=3, rerun={"enabled": False})
-    s = batch_replay([bad, short_recording(tmp_path)], cfg, tmp_path / "out")
+    s = batch_replay(
+        [bad, short_recording(tmp_path)], cfg, tmp_path / "out", summarise=write_compare_tables
+    )
     assert s.failed == ["broken"]
     assert s.runs["broken"]["status"] == "failed" and "broken.bag" in s.runs["broken"]["error"]
     assert s.runs["replay_crossing"]["status"] == "complete"

@@ -7,9 +7,9 @@ import threading
 import numpy as np
 import pytest
 
+from vilam_viz.core.sinks import ThreadedSink
 from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.replay.engine import Lookahead
-from vilam_viz.replay.sinks import ThreadedSink
 from vilam_viz.types import Pose2D
 
 
@@ -91,7 +91,7 @@ def test_threaded_sink_reraises_a_worker_error() -> None:
 
 def _sim_records(n: int) -> list:
     """`n` closed-loop state records of a real SimEnv, each with the command applied there."""
-    from vilam_viz.replay.closed_loop import _state_record
+    from vilam_viz.evaluate.closed_loop import _state_record
     from vilam_viz.sim import SimEnv
     from vilam_viz.types import Twist2D
 
@@ -108,9 +108,9 @@ def _sim_records(n: int) -> list:
 def test_recording_sink_keeps_a_complete_run_and_drops_a_failed_one(tmp_path) -> None:
     """A complete run's frames read back with their applied commands; a failed run writes no
     file and leaves an existing one as it was."""
+    from vilam_viz.core.records import RunSummary
+    from vilam_viz.core.sinks import RecordingSink
     from vilam_viz.recording import open_recording
-    from vilam_viz.replay.records import RunSummary
-    from vilam_viz.replay.sinks import RecordingSink
 
     records = _sim_records(4)
     path = tmp_path / "run.bag"

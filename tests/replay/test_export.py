@@ -12,8 +12,8 @@ import pytest
 
 from tests.replay.conftest import Run
 from vilam_viz.errors import ReplayError
-from vilam_viz.replay.compare import agreement_rows, run_rows
-from vilam_viz.replay.export import export_run, metrics_rows, pick_frames
+from vilam_viz.figures.compare import agreement_rows, run_rows
+from vilam_viz.figures.export import export_run, metrics_rows, pick_frames
 
 
 def test_export_writes_every_figure_and_table(single_run: Run, tmp_path: Path) -> None:

@@ -17,11 +17,11 @@ from tests.recording.synth import make_frames
 from tests.replay.fixtures import run_cli, tiny_config, tiny_config_file
 from tests.viz.rrd import rows
 from vilam_viz.config import load_config
+from vilam_viz.core.records import FrameResult
 from vilam_viz.errors import RecordingError
+from vilam_viz.figures.export import load_metrics, metrics_rows
 from vilam_viz.recording import write_frames
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.export import load_metrics, metrics_rows
-from vilam_viz.replay.records import FrameResult
 from vilam_viz.replay.run import replay_recording
 from vilam_viz.viz import replay_sinks
 

@@ -11,13 +11,14 @@ import torch
 from tests.replay.fixtures import tiny_config
 from vilam_viz.camera import CameraConfig, CameraModel
 from vilam_viz.config import load_config
+from vilam_viz.core.config import VlmTargetConfig
+from vilam_viz.core.observation import Observation
+from vilam_viz.core.stack import MethodStack
+from vilam_viz.core.vlm_target import VlmTargetProvider
 from vilam_viz.errors import ReplayError, VlmError
 from vilam_viz.groundtruth import GroundTruth, PersonGT
 from vilam_viz.planning import load_planner_config
-from vilam_viz.replay.config import ReplayConfig, VlmTargetConfig
-from vilam_viz.replay.observation import Observation
-from vilam_viz.replay.stack import MethodStack
-from vilam_viz.replay.vlm_target import VlmTargetProvider
+from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.types import Twist2D
 from vilam_viz.vlm.cache import Annotation, AnnotationCache, AnnotationStore
 from vilam_viz.vlm.frontiers import FrontierScores

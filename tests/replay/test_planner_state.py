@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from vilam_viz.config import load_config
+from vilam_viz.core.records import FrameResult
 from vilam_viz.replay.config import PROJECT_ROOT, ReplayConfig
-from vilam_viz.replay.records import FrameResult
 from vilam_viz.replay.run import replay_recording
 
 SAMPLE = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag"

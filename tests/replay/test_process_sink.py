@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 
 from tests.replay.fixtures import tiny_config
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.core.sinks import ProcessSink
 from vilam_viz.errors import ReplayError
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.run import replay_recording
-from vilam_viz.replay.sinks import ProcessSink
 
 
 class _Tally:

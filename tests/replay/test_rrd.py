@@ -313,10 +313,10 @@ def _boxed_in_frames(n: int) -> list:
 
 
 def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) -> None:
+    from vilam_viz.core.records import RunInfo
+    from vilam_viz.core.stack import MethodStack
     from vilam_viz.replay.engine import ReplayEngine, run_replay
-    from vilam_viz.replay.records import RunInfo
     from vilam_viz.replay.results import RunRecorder
-    from vilam_viz.replay.stack import MethodStack
     from vilam_viz.viz.replay_view import replay_sink
 
     cfg = tiny_config(tmp_path, vlm={"source": "none"}, methods={"run": ["dwa_lidar", "vanp"]})

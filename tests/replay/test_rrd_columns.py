@@ -12,9 +12,9 @@ import pytest
 
 from tests.replay.fixtures import tiny_config
 from tests.viz.rrd import entity_paths, rows, timelines, verify
+from vilam_viz.core.sinks import ResultSink
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.run import replay_recording
-from vilam_viz.replay.sinks import ResultSink
 from vilam_viz.viz.replay_view import ReplayPart
 from vilam_viz.viz.rerun_sink import RerunSink
 

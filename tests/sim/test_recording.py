@@ -58,8 +58,8 @@ def test_recording_reads_back_with_husky_topics(tmp_path: Path) -> None:
 def test_a_planner_driven_recording_records_the_planners_commands(tmp_path: Path) -> None:
     """--driver dwa_lidar: the recorded command at each frame is what the dwa_lidar preset plans
     on that frame's scan and goal (re-planned here on the read-back frames), not the expert's."""
+    from vilam_viz.core.observation import recorded_goal
     from vilam_viz.planning import DwaPlanner, load_planner_config
-    from vilam_viz.replay.observation import recorded_goal
     from vilam_viz.types import Twist2D
 
     path = generate_recording(2, 3, tmp_path / "d.bag", duration_s=2.0, driver="dwa_lidar")

@@ -25,7 +25,7 @@ def compare_cmd(
     """Print each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share), attention
     agreement and the ablation rows (ViLAM vs its people-only target, vs no image history, with
     the history-dependence figures), best value per group in bold."""
-    from vilam_viz.replay.compare import COMPARE_TITLES, compare_tables
+    from vilam_viz.figures.compare import COMPARE_TITLES, compare_tables
     from vilam_viz.replay.staging import require_finished
 
     if fmt not in FORMATS:
@@ -49,7 +49,7 @@ def compare_cmd(
     else:
         from rich.console import Console
 
-        from vilam_viz.replay.compare import rich_table
+        from vilam_viz.figures.compare import rich_table
 
         console = Console()
         for t, x in shown:

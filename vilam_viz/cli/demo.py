@@ -11,8 +11,8 @@ import typer
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app
 
 if TYPE_CHECKING:
+    from vilam_viz.core.records import RunSummary
     from vilam_viz.replay.config import ReplayConfig
-    from vilam_viz.replay.records import RunSummary
 
 SAMPLE_RECORDING = Path("recordings/sample/scenario2_seed0.bag")
 
@@ -73,8 +73,8 @@ def demo_cmd(
     from vilam_viz.cli.replay import report, run_with_progress
     from vilam_viz.config import load_config
     from vilam_viz.errors import ReplayError
+    from vilam_viz.figures.export import export_run
     from vilam_viz.replay.config import DEMO_PRESET, ReplayConfig, resolve_path
-    from vilam_viz.replay.export import export_run
 
     rec = resolve_path(recording or SAMPLE_RECORDING)
     assert rec is not None

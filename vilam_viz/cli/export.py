@@ -47,7 +47,7 @@ def export_cmd(
     """Attention grid (image, teacher, VLM target, students), trajectories vs the human, v/ω over
     time (PNG + PDF), and the metrics table (Markdown, CSV, LaTeX), from the stored run data."""
     from vilam_viz.config import load_config
-    from vilam_viz.replay.export import FigureConfig, export_run
+    from vilam_viz.figures.export import FigureConfig, export_run
     from vilam_viz.replay.staging import require_finished
 
     require_finished(run_dir, "nothing exported")

@@ -12,9 +12,9 @@ from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
+    from vilam_viz.core.records import RunSummary
     from vilam_viz.metrics import Bookmark
     from vilam_viz.replay.config import ReplayConfig
-    from vilam_viz.replay.records import RunSummary
 
 VLM_CHOICES = ("auto", "oracle", "cache", "none")
 
@@ -64,7 +64,7 @@ def run_with_progress(recording: Path | list[Path], cfg: ReplayConfig, out: Path
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from vilam_viz.replay.records import FrameResult
+    from vilam_viz.core.records import FrameResult
     from vilam_viz.replay.run import ReplayStart, replay_recording
     from vilam_viz.viz import replay_sinks
 
@@ -144,6 +144,7 @@ def batch(
     """`replay --each`: one run per recording where the executor says, a line as each ends,
     then the combined compare table; exit 1 when a recording failed."""
     from vilam_viz.executors import ExecutorSpec
+    from vilam_viz.figures.compare import write_compare_tables
     from vilam_viz.replay.batch import batch_replay, run_names
     from vilam_viz.viz import replay_sinks
 
@@ -163,7 +164,15 @@ def batch(
         else:
             typer.echo(f"  {name:{width}s}  {str(r.get('status')).upper()}: {r.get('error', '')}")
 
-    summary = batch_replay(recordings, cfg, out, spec, on_run=line, make_sinks=replay_sinks)
+    summary = batch_replay(
+        recordings,
+        cfg,
+        out,
+        spec,
+        on_run=line,
+        make_sinks=replay_sinks,
+        summarise=write_compare_tables,
+    )
     typer.echo(
         f"{len(summary.runs) - len(summary.failed)} of {len(recordings)} recordings replayed in "
         f"{summary.wall_s:.1f} s; runs in {out}/<name>/, status of each in {out}/batch.json"

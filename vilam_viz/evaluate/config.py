@@ -17,8 +17,8 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from vilam_viz.config import CONFIGS_DIR, StrictModel
+from vilam_viz.core.config import MethodsConfig, ModelsConfig, VlmTargetConfig
 from vilam_viz.metrics.config import EpisodeMetricsConfig
-from vilam_viz.replay.config import MethodsConfig, ModelsConfig, VlmTargetConfig
 
 __all__ = [
     "EVALUATE_PRESET",

@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from vilam_viz.config import atomic_write_text
+from vilam_viz.core.config import VLM_MAP
 from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics import EpisodeMetrics, EpisodeTrace, episode_metrics
-from vilam_viz.replay.config import VLM_MAP
 
 __all__ = [
     "EpisodeSpec",
@@ -209,7 +209,8 @@ def models_digest(cfg: EvaluateConfig, method: str) -> str:
     """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods)."""
     # The episode hash covers config values (checkpoint paths), not the files behind them; a record
     # whose models changed since (a retrained student at the same path) is run again.
-    from vilam_viz.replay.config import TEACHER_MAP, resolve_path
+    from vilam_viz.config import resolve_path
+    from vilam_viz.core.config import TEACHER_MAP
 
     spec = cfg.methods.specs.get(method)
     if spec is None or spec.map is None or spec.map == VLM_MAP:
@@ -234,7 +235,7 @@ _STACKS: dict[tuple[str, str], Any] = {}
 
 def method_stack(cfg: EvaluateConfig, method: str) -> Any:
     """The `replay.stack.MethodStack` of one method (models loaded once per process)."""
-    from vilam_viz.replay.stack import MethodStack
+    from vilam_viz.core.stack import MethodStack
 
     key = (cfg.episode_hash(), method)
     stack = _STACKS.get(key)
@@ -291,10 +292,10 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
 
 
 def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
-    from vilam_viz.replay.closed_loop import run_closed_loop
-    from vilam_viz.replay.records import RunInfo, RunSummary
-    from vilam_viz.replay.sinks import RecordingSink, ResultSink, TeeSink
-    from vilam_viz.replay.step import StepSettings
+    from vilam_viz.core.records import RunInfo, RunSummary
+    from vilam_viz.core.sinks import RecordingSink, ResultSink, TeeSink
+    from vilam_viz.core.step import StepSettings
+    from vilam_viz.evaluate.closed_loop import run_closed_loop
     from vilam_viz.sim import SimEnv
 
     t_start = time.perf_counter()

@@ -1,5 +1,5 @@
-"""Batch replay: many recordings, one run folder each, run where an executor says, then one combined
-`compare` table and `batch.json`."""
+"""Batch replay: many recordings, one run folder each, run where an executor says, then `batch.json` and
+what the caller makes of the complete runs (the CLI: one combined `compare` table)."""
 
 # Batch replay: many recordings, one run folder each (`<out>/<recording name>/`, as `vilam-viz
 # replay` writes it), run where an executor says (this process, local processes, Ray), then one
@@ -33,6 +33,8 @@ __all__ = ["BatchSummary", "batch_replay", "replay_task", "run_names"]
 log = logging.getLogger(__name__)
 
 BATCH_NAME = "batch.json"
+# What the caller does with the complete runs at the end (out, run folders) -> {name: path written}.
+Summarise = Callable[[Path, Sequence[Path]], dict[str, str]]
 _STACKS: dict[str, Any] = {}
 
 
@@ -141,9 +143,11 @@ def batch_replay(
     executor: ExecutorSpec | None = None,
     on_run: Callable[[str, dict[str, Any]], None] | None = None,
     make_sinks: MakeSinks | None = None,
+    summarise: Summarise | None = None,
 ) -> BatchSummary:
-    """Replay each recording into `out/<name>/`, then write the combined compare table;
-    `make_sinks` adds the Rerun recording (`vilam_viz.viz.replay_sinks`, as the CLI passes)."""
+    """Replay each recording into `out/<name>/`, then hand the complete runs to `summarise`;
+    `make_sinks` adds the Rerun recording (`vilam_viz.viz.replay_sinks`) and `summarise` the
+    combined compare table (`vilam_viz.figures.compare.write_compare_tables`), as the CLI passes."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     executor = executor or ExecutorSpec()
@@ -168,22 +172,15 @@ def batch_replay(
     finally:
         summary.wall_s = time.perf_counter() - t0
         summary.runs = {n: summary.runs[n] for n in names if n in summary.runs}  # given order
-        summary.paths = _write_outputs(out, summary)
+        summary.paths = _write_outputs(out, summary, summarise)
     return summary
 
 
-def _write_outputs(out: Path, summary: BatchSummary) -> dict[str, str]:
+def _write_outputs(out: Path, summary: BatchSummary, summarise: Summarise | None) -> dict[str, str]:
     runs = summary.runs
     atomic_write_text(out / BATCH_NAME, json.dumps({"runs": runs}, indent=1) + "\n")
     paths = {"batch": str(out / BATCH_NAME)}
     done = [out / n for n, r in runs.items() if r.get("status") == "complete"]
-    if done:
-        from vilam_viz.replay.compare import compare_tables
-
-        tables = compare_tables(done)
-        table, agree = tables["means"], tables["agreement"]
-        md = table.to_markdown() + ("\n" + agree.to_markdown() if agree.rows else "")
-        atomic_write_text(out / "compare.md", md)
-        atomic_write_text(out / "compare.csv", table.to_csv())
-        paths["compare"] = str(out / "compare.md")
+    if done and summarise is not None:
+        paths.update(summarise(out, done))
     return paths

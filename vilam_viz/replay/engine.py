@@ -16,18 +16,18 @@ from pathlib import Path
 
 import numpy as np
 
+from vilam_viz.core.observation import Observation, recorded_goal
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.core.sinks import ResultSink
+from vilam_viz.core.stack import MethodStack, Perception
+from vilam_viz.core.step import StepSettings, probe_labels, step_frame
 from vilam_viz.errors import ReplayError
 from vilam_viz.metrics import human_future_path
 from vilam_viz.metrics.probe import ProbeLabels
 from vilam_viz.planning import goal_in_robot_frame
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.observation import Observation, recorded_goal
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.results import RunRecorder
-from vilam_viz.replay.sinks import ResultSink
-from vilam_viz.replay.stack import MethodStack, Perception
-from vilam_viz.replay.step import StepSettings, probe_labels, step_frame
 from vilam_viz.types import Pose2D
 
 __all__ = [

@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from vilam_viz.config import atomic_target, atomic_write_bytes, atomic_write_text
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.rundirs import FRAMES_NAME, KEYFRAMES_DIR, METRICS_NAME, WORLD_NAME
 
 __all__ = [

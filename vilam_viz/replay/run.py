@@ -10,18 +10,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vilam_viz.config import atomic_write_text
+from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.core.records import FrameResult, RunInfo, RunSummary
+from vilam_viz.core.sinks import ProcessSink, ResultSink
+from vilam_viz.core.stack import MethodStack
+from vilam_viz.core.vlm_target import VlmSource, resolve_vlm_source
 from vilam_viz.errors import ReplayError, VilamError
 from vilam_viz.recording import Recording, open_recording
 from vilam_viz.recording.frame import Frame
-from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
+from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
 from vilam_viz.replay.inputs import config_header, human_note, run_inputs
-from vilam_viz.replay.records import FrameResult, RunInfo, RunSummary
 from vilam_viz.replay.results import RunRecorder
-from vilam_viz.replay.sinks import ProcessSink, ResultSink
-from vilam_viz.replay.stack import MethodStack
 from vilam_viz.replay.staging import StagedRun
-from vilam_viz.replay.vlm_target import VlmSource, resolve_vlm_source
 from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, METRICS_NAME, write_config
 
 __all__ = [

@@ -11,10 +11,16 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from vilam_viz.config import atomic_target
+from vilam_viz.core.records import (
+    END_FAILED,
+    END_GOAL,
+    FrameResult,
+    RunInfo,
+    RunStatus,
+    RunSummary,
+)
 from vilam_viz.figures.style import method_label
 from vilam_viz.groundtruth import ObstacleGT
-from vilam_viz.replay.closed_loop import END_FAILED, END_GOAL
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_summary

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
+from vilam_viz.core.sinks import ResultSink, ThreadedSink
 from vilam_viz.geometry import to_world_frame
 from vilam_viz.metrics import Bookmark, pair_key
 from vilam_viz.metrics.probe import PROBE_CLASSES
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
-from vilam_viz.replay.sinks import ResultSink, ThreadedSink
 from vilam_viz.rundirs import RRD_NAME
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, RunContents

@@ -13,10 +13,10 @@ from typing import Any, Literal, Protocol
 import numpy as np
 import rerun as rr
 
+from vilam_viz.core.config import VLM_MAP
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.geometry import Size, fit_long_side, resize_map
 from vilam_viz.planning import PlanResult
-from vilam_viz.replay.config import VLM_MAP
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.columns import FrameColumns, Logs
 from vilam_viz.viz.inputs import CandidateSet, RunContents

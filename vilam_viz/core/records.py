@@ -10,15 +10,27 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.config import StrictModel
+from vilam_viz.core.stack import StepResult
 from vilam_viz.geometry import Size
 from vilam_viz.metrics import Bookmark
 from vilam_viz.recording.frame import Frame
-from vilam_viz.replay.stack import StepResult
 from vilam_viz.types import Pose2D, Twist2D
 
-__all__ = ["FrameResult", "MethodFrame", "RunInfo", "RunStatus", "RunSummary"]
+__all__ = [
+    "END_FAILED",
+    "END_GOAL",
+    "FrameResult",
+    "MethodFrame",
+    "RunInfo",
+    "RunStatus",
+    "RunSummary",
+]
 
 RunStatus = Literal["complete", "interrupted", "failed"]
+
+# A closed-loop run's final record event kinds: (kind, "<method>: episode ended: <outcome> at t = … s").
+END_GOAL = "goal_reached"
+END_FAILED = "episode_failed"
 
 
 @dataclass(frozen=True)

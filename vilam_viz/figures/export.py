@@ -14,9 +14,9 @@ import numpy as np
 from pydantic import Field
 
 from vilam_viz.config import StrictModel
+from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.errors import ReplayError
 from vilam_viz.groundtruth import ObstacleGT
-from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.replay.results import keyframe_indices, read_frames, read_keyframe
 from vilam_viz.rundirs import FIGURES_DIR, METRICS_NAME, WORLD_NAME
 
@@ -293,7 +293,7 @@ def export_run(
     res.paths += write_tables(table, out / "metrics_table", caption=caption)
 
     # the ablation rows: ViLAM vs its people-only target and vs no image history -----------
-    from vilam_viz.replay.ablation import (
+    from vilam_viz.figures.ablation import (
         ABLATION_COLUMNS,
         HISTORY_COLUMNS,
         run_ablation_rows,

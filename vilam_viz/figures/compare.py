@@ -7,15 +7,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from vilam_viz.figures.tables import MetricColumn, MetricsTable
-from vilam_viz.replay.ablation import (
+from vilam_viz.config import atomic_write_text
+from vilam_viz.figures.ablation import (
     ABLATION_COLUMNS,
     ABLATIONS,
     HISTORY_COLUMNS,
     run_ablation_rows,
     run_history_rows,
 )
-from vilam_viz.replay.export import TABLE_COLUMNS, load_metrics, metrics_rows
+from vilam_viz.figures.export import TABLE_COLUMNS, load_metrics, metrics_rows
+from vilam_viz.figures.tables import MetricColumn, MetricsTable
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -158,3 +159,13 @@ def rich_table(table: MetricsTable, title: str) -> Table:
             cells.append(f"[bold]{text}[/bold]" if (i, c.key) in best else text)
         t.add_row(*cells)
     return t
+
+
+def write_compare_tables(out: Path, runs: Sequence[Path]) -> dict[str, str]:
+    """Write the compare tables of `runs` as `out/compare.md` and `.csv` (a batch's summary)."""
+    tables = compare_tables(list(runs))
+    table, agree = tables["means"], tables["agreement"]
+    md = table.to_markdown() + ("\n" + agree.to_markdown() if agree.rows else "")
+    atomic_write_text(out / "compare.md", md)
+    atomic_write_text(out / "compare.csv", table.to_csv())
+    return {"compare": str(out / "compare.md")}

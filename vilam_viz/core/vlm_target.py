@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.core.config import VlmTargetConfig
+from vilam_viz.core.observation import Observation
 from vilam_viz.errors import VlmError
 from vilam_viz.geometry import Size
-from vilam_viz.replay.config import VlmTargetConfig
-from vilam_viz.replay.observation import Observation
 from vilam_viz.vlm.frontiers import FrontierScores
 from vilam_viz.vlm.maps import resample_map, vlm_map
 

@@ -11,19 +11,13 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from vilam_viz.config import resolve_path
+from vilam_viz.core.config import TEACHER_MAP, VLM_MAP, MethodsConfig, ModelsConfig, VlmTargetConfig
+from vilam_viz.core.observation import Observation
+from vilam_viz.core.vlm_target import VlmTarget, VlmTargetProvider
 from vilam_viz.errors import ReplayError
 from vilam_viz.geometry import Size, fit_long_side
 from vilam_viz.planning import DwaPlanner, PlanResult
-from vilam_viz.replay.config import (
-    TEACHER_MAP,
-    VLM_MAP,
-    MethodsConfig,
-    ModelsConfig,
-    VlmTargetConfig,
-    resolve_path,
-)
-from vilam_viz.replay.observation import Observation
-from vilam_viz.replay.vlm_target import VlmTarget, VlmTargetProvider
 
 if TYPE_CHECKING:
     from vilam_viz.models import StreamingAttention, StreamResult

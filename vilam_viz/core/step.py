@@ -8,14 +8,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.core.observation import Observation
+from vilam_viz.core.records import FrameResult, MethodFrame
+from vilam_viz.core.stack import MethodStack, Perception
 from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechet
 from vilam_viz.metrics.probe import ProbeLabels, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
-from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
-from vilam_viz.replay.observation import Observation
-from vilam_viz.replay.records import FrameResult, MethodFrame
-from vilam_viz.replay.stack import MethodStack, Perception
 from vilam_viz.types import Twist2D
 
 __all__ = [

@@ -13,8 +13,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.errors import ReplayError
-from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 
 if TYPE_CHECKING:
     from vilam_viz.recording.writer import WriteFormat

@@ -9,13 +9,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vilam_viz.core.observation import Observation, recorded_goal
+from vilam_viz.core.records import END_FAILED, END_GOAL, FrameResult, RunInfo
+from vilam_viz.core.sinks import ResultSink
+from vilam_viz.core.stack import MethodStack
+from vilam_viz.core.step import StepSettings, step_frame
 from vilam_viz.errors import ReplayError
 from vilam_viz.groundtruth import GroundTruth
-from vilam_viz.replay.observation import Observation, recorded_goal
-from vilam_viz.replay.records import FrameResult, RunInfo
-from vilam_viz.replay.sinks import ResultSink
-from vilam_viz.replay.stack import MethodStack
-from vilam_viz.replay.step import StepSettings, step_frame
 from vilam_viz.types import Twist2D
 
 if TYPE_CHECKING:
@@ -23,11 +23,8 @@ if TYPE_CHECKING:
     from vilam_viz.recording.frame import Frame
     from vilam_viz.sim.env import SimEnv, StepInfo
 
-__all__ = ["END_FAILED", "END_GOAL", "ClosedLoopRun", "run_closed_loop"]
+__all__ = ["ClosedLoopRun", "run_closed_loop"]
 
-# The final record's event kinds: (kind, "<method>: episode ended: <outcome> at t = … s").
-END_GOAL = "goal_reached"
-END_FAILED = "episode_failed"
 
 # The models' maps are the only input that needs pixels; the oracle reads ground truth.
 _EMPTY_RGB = np.zeros((0, 0, 3), dtype=np.uint8)

@@ -12,10 +12,10 @@ import numpy as np
 import yaml
 
 from vilam_viz.config import resolve_path
+from vilam_viz.core.config import VLM_MAP
 from vilam_viz.figures.tables import MetricColumn
 from vilam_viz.metrics.attention import attention_cosine, pair_key
 from vilam_viz.metrics.probe import PROBE_CLASSES
-from vilam_viz.replay.config import VLM_MAP
 from vilam_viz.replay.results import keyframe_indices, read_keyframe
 from vilam_viz.rundirs import CONFIG_NAME
 
