@@ -20,8 +20,10 @@ install: $(STAMP)
 demo: install
 	$(BIN)/vilam-viz demo
 
+# The whole suite, in parallel on the available cores (pytest-xdist; TEST_WORKERS=0 runs it serially).
+TEST_WORKERS ?= auto
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 lint: install
 	$(BIN)/ruff check vilam_viz tests benchmarks docs/hooks

@@ -332,7 +332,7 @@ def scene_terms(
     for f in frontiers(frontier_cfg):
         r, c = rows(f), (ys >= f.y0) & (ys < f.y1)
         for vis, acc in ((hazard_vis, hazard), (obstacle_vis, obstacle)):
-            blocked_cols = vis[np.ix_(r, c)].any(axis=0)
+            blocked_cols = np.asarray(vis[np.ix_(r, c)].any(axis=0))
             acc.append(_passage_term(_lane_gap(blocked_cols, grid.cell), sc))
     dead = _dead_end(grid, hazard_vis | obstacle_vis, frontier_cfg, sc)
     terms = np.array([people, hazard, obstacle, dead], dtype=np.float64)  # (4, 3)
