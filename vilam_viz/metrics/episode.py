@@ -34,6 +34,7 @@ __all__ = [
     "episode_metrics",
     "person_clearance",
     "resample_polyline",
+    "time_to_goal_samples",
 ]
 
 Outcome = Literal["success", "collision", "frozen", "timeout"]
@@ -280,6 +281,22 @@ def _mean(values: Sequence[float | None]) -> float | None:
     return float(np.mean(vals)) if vals else None
 
 
+def time_to_goal_samples(
+    episodes: Sequence[EpisodeMetrics],
+    *,
+    failed_time: Literal["duration", "time_limit", "exclude"] = "duration",
+) -> list[float | None]:
+    """Each trial's contribution to the table's time to goal under `failed_time` (see the module
+    docstring): the values `aggregate_episodes` averages, and the sample its interval resamples."""
+    if failed_time == "duration":
+        return [e.duration_s for e in episodes]
+    if failed_time == "time_limit":
+        if any(not e.success and e.time_limit_s is None for e in episodes):
+            raise ValueError("failed_time='time_limit' needs every failed episode's time_limit_s")
+        return [e.duration_s if e.success else e.time_limit_s for e in episodes]
+    return [e.time_to_goal_s for e in episodes if e.success]
+
+
 def aggregate_episodes(
     episodes: Sequence[EpisodeMetrics],
     *,
@@ -293,14 +310,7 @@ def aggregate_episodes(
     """
     if not episodes:
         raise ValueError("no episodes to aggregate")
-    if failed_time == "duration":
-        ttg = _mean([e.duration_s for e in episodes])
-    elif failed_time == "time_limit":
-        if any(not e.success and e.time_limit_s is None for e in episodes):
-            raise ValueError("failed_time='time_limit' needs every failed episode's time_limit_s")
-        ttg = _mean([e.duration_s if e.success else e.time_limit_s for e in episodes])
-    else:
-        ttg = _mean([e.time_to_goal_s for e in episodes if e.success])
+    ttg = _mean(time_to_goal_samples(episodes, failed_time=failed_time))
     collisions: dict[str, int] = dict.fromkeys(COLLISION_KINDS, 0)
     outcomes: dict[str, int] = dict.fromkeys(("success", "collision", "frozen", "timeout"), 0)
     for e in episodes:
