@@ -138,3 +138,58 @@ def test_formats_with_units(fmt: str) -> None:
         group_key=None,
     )
     assert "| a | **1.0 m** |" in t.to_markdown()
+
+
+def _ci_rows() -> list[dict]:
+    return [
+        {"scenario": "S", "method": "vilam", "sr": 90.0, "lo": 59.6, "hi": 98.2, "m": ""},
+        {"scenario": "S", "method": "dwa_lidar", "sr": 20.0, "lo": 5.7, "hi": 51.0, "m": "†"},
+        {"scenario": "S", "method": "vanp", "sr": None, "lo": None, "hi": None, "m": "†"},
+        {"scenario": "S", "method": "x", "sr": 50.0, "lo": None, "hi": None, "m": ""},
+    ]
+
+
+CI_COLUMN = MetricColumn("sr", "SR ↑", True, "{:.0f}", interval=("lo", "hi"), mark="m")
+
+
+def test_intervals_and_marks_follow_the_value_and_only_the_value_is_bold() -> None:
+    t = MetricsTable(_ci_rows(), [CI_COLUMN])
+    md = t.to_markdown().splitlines()
+    assert md[2] == "| S | ViLAM | **90** [60, 98] |"
+    assert md[3] == "|  | DWA (LiDAR) | 20 [6, 51]† |"
+    assert md[4] == "|  | VANP | – |"  # no value: no interval, no mark
+    assert md[5] == "|  | x | 50 |"  # no interval without both bounds
+    tex = t.to_latex()
+    assert r"ViLAM & \textbf{90} [60, 98] \\" in tex
+    assert r"DWA (LiDAR) & 20 [6, 51]$^{\dagger}$ \\" in tex
+    rows = list(csv.DictReader(io.StringIO(t.to_csv())))
+    assert list(rows[0]) == ["scenario", "method", "sr", "lo", "hi", "m", "best"]
+    assert rows[1] == {
+        "scenario": "S",
+        "method": "dwa_lidar",
+        "sr": "20.0",
+        "lo": "5.7",
+        "hi": "51.0",
+        "m": "†",
+        "best": "",
+    }
+    assert rows[0]["best"] == "sr"
+
+
+def test_a_column_not_judged_is_never_bold() -> None:
+    col = MetricColumn("n", "pairs", True, "{:.0f}", judged=False)
+    t = MetricsTable([{"method": "a", "n": 3}, {"method": "b", "n": 5}], [col], group_key=None)
+    assert t.best() == set()
+    assert "**" not in t.to_markdown() and r"\textbf{5}" not in t.to_latex()
+
+
+def test_the_terminal_table_shows_intervals_and_marks_too() -> None:
+    from rich.console import Console
+
+    from vilam_viz.replay.compare import rich_table
+
+    console = Console(width=200, record=True, color_system=None)
+    console.print(rich_table(MetricsTable(_ci_rows(), [CI_COLUMN]), "t"))
+    text = console.export_text()
+    assert "90 [60, 98]" in text and "20 [6, 51]†" in text
+    assert "[bold]" not in text  # markup, not literal text

@@ -6,13 +6,18 @@ and LaTeX."""
 #
 # "Best" is judged on the values as printed (rounded to the column's format), so two entries that
 # read the same are both bold; missing values (None/NaN) print as a dash and are never best.
+#
+# A column may carry an interval and a mark from the same row: `interval` names the row keys of
+# the bounds, printed after the value as "[low, high]" in the column's format, and `mark` names a
+# row key holding a short text printed last (a significance mark such as † or ‡). Only the value
+# is bold; the CSV gets the bounds and the mark as columns of their own.
 
 from __future__ import annotations
 
 import csv
 import io
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +34,9 @@ class MetricColumn:
     label: str  # header; ↑ / ↓ are turned into LaTeX arrows
     higher_is_better: bool
     fmt: str = "{:.3f}"
+    interval: tuple[str, str] | None = None  # row keys of the bounds, shown "[low, high]"
+    mark: str | None = None  # row key of a text shown after the cell (e.g. "†")
+    judged: bool = True  # False: never bold (counts, p-values)
 
 
 PAPER_COLUMNS: tuple[MetricColumn, ...] = (
@@ -53,7 +61,8 @@ _LATEX_ESCAPES = {
 
 def _latex(text: str) -> str:
     out = "".join(_LATEX_ESCAPES.get(c, c) for c in text)
-    return out.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$")
+    out = out.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$")
+    return out.replace("†", r"$^{\dagger}$").replace("‡", r"$^{\ddagger}$")
 
 
 def _number(v: Any) -> float | None:
@@ -102,15 +111,34 @@ class MetricsTable:
         return self.labels.get(name, method_label(name))
 
     def text(self, row: Mapping[str, Any], col: MetricColumn) -> str:
-        """A cell as text: the value of `col` in `row`, formatted."""
+        """The value of `col` in `row`, formatted (what "best" is judged on)."""
         v = _number(row.get(col.key))
         return "–" if v is None else col.fmt.format(v)
+
+    def cell(
+        self, row: Mapping[str, Any], col: MetricColumn, bold: Callable[[str], str] | None = None
+    ) -> str:
+        """A cell as shown: the value (through `bold` when given), its interval "[low, high]"
+        where the row has both bounds, and its mark."""
+        value = self.text(row, col)
+        out = bold(value) if bold is not None else value
+        if value == "–":
+            return out
+        if col.interval is not None:
+            low, high = (_number(row.get(k)) for k in col.interval)
+            if low is not None and high is not None:
+                out += f" [{col.fmt.format(low)}, {col.fmt.format(high)}]"
+        if col.mark is not None and row.get(col.mark):
+            out += str(row[col.mark])
+        return out
 
     def best(self) -> set[tuple[int, str]]:
         """(row index, column key) of every best entry within its group."""
         out: set[tuple[int, str]] = set()
         for idx in self._groups.values():
             for col in self.columns:
+                if not col.judged:
+                    continue
                 shown = {
                     i: self.text(self.rows[i], col)
                     for i in idx
@@ -143,24 +171,36 @@ class MetricsTable:
                 cells = [str(group) if n == 0 else ""] if self.group_key else []
                 cells.append(self.label(r))
                 for c in self.columns:
-                    t = self.text(r, c)
-                    cells.append(f"**{t}**" if (i, c.key) in best else t)
+                    cells.append(self.cell(r, c, _md_bold if (i, c.key) in best else None))
                 lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
     def to_csv(self) -> str:
-        """Plain numbers at full precision (no bold); a `best` column lists the row's best keys."""
+        """Plain numbers at full precision (no bold), each column followed by its interval's
+        bounds and its mark where it has them; a `best` column lists the row's best keys."""
         best = self.best()
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         keys = ([self.group_key] if self.group_key else []) + [self.row_key]
-        w.writerow([*keys, *(c.key for c in self.columns), "best"])
+        numeric: list[str] = []
+        text: set[str] = set()
+        for c in self.columns:
+            for k in (c.key, *(c.interval or ())):
+                if k not in numeric:
+                    numeric.append(k)
+            if c.mark is not None and c.mark not in numeric:
+                numeric.append(c.mark)
+                text.add(c.mark)
+        w.writerow([*keys, *numeric, "best"])
         for i, r in enumerate(self.rows):
-            vals = [_number(r.get(c.key)) for c in self.columns]
+            vals = [
+                str(r.get(k) or "") if k in text else _csv_number(_number(r.get(k)))
+                for k in numeric
+            ]
             w.writerow(
                 [
                     *(r.get(k, "") for k in keys),
-                    *("" if v is None else repr(v) for v in vals),
+                    *vals,
                     ";".join(c.key for c in self.columns if (i, c.key) in best),
                 ]
             )
@@ -193,8 +233,8 @@ class MetricsTable:
                     )
                 cells.append(_latex(self.label(r)))
                 for c in self.columns:
-                    t = _latex(self.text(r, c))
-                    cells.append(rf"\textbf{{{t}}}" if (i, c.key) in best else t)
+                    t = _latex(self.cell(r, c, _tex_bold if (i, c.key) in best else None))
+                    cells.append(t.replace("\x00", r"\textbf{").replace("\x01", "}"))
                 lines.append(" & ".join(cells) + r" \\")
             lines.append(r"\hline")
         lines.append(r"\end{tabular}")
@@ -206,6 +246,19 @@ class MetricsTable:
             out.append(rf"\label{{{label}}}")
         out.append(r"\end{table}")
         return "\n".join(out) + "\n"
+
+
+def _md_bold(text: str) -> str:
+    return f"**{text}**"
+
+
+def _tex_bold(text: str) -> str:
+    # placeholders that survive `_latex`'s escaping; `to_latex` turns them into \textbf{...}
+    return f"\x00{text}\x01"
+
+
+def _csv_number(v: float | None) -> str:
+    return "" if v is None else repr(v)
 
 
 def write_tables(table: MetricsTable, out_base: Path, *, caption: str | None = None) -> list[Path]:

@@ -134,6 +134,10 @@ def compare_tables(run_dirs: Sequence[Path]) -> dict[str, MetricsTable]:
     }
 
 
+def _rich_bold(text: str) -> str:
+    return f"[bold]{text}[/bold]"
+
+
 def rich_table(table: MetricsTable, title: str) -> Table:
     """A MetricsTable as a rich Table for the terminal (best values bold)."""
     from rich.table import Table
@@ -153,8 +157,7 @@ def rich_table(table: MetricsTable, title: str) -> Table:
             cells.append(g if g != last else "")
             last = g
         cells.append(table.label(r))
-        for c in table.columns:
-            text = table.text(r, c)
-            cells.append(f"[bold]{text}[/bold]" if (i, c.key) in best else text)
+        for c in table.columns:  # value, interval and mark as in the Markdown; the value bold
+            cells.append(table.cell(r, c, _rich_bold if (i, c.key) in best else None))
         t.add_row(*cells)
     return t
