@@ -137,7 +137,10 @@ def report(summary: EvalSummary, cfg: EvaluateConfig | None = None) -> None:
         typer.echo(f"  CRASHED: {', '.join(summary.crashed)} (error in episodes/<id>.json)")
     if summary.killed:
         typer.echo(f"  KILLED: {', '.join(summary.killed)} (re-run to retry)")
-    typer.echo(f"  table:    {out / 'table.md'} (.csv, .tex; details.md: collisions, proxemics)")
+    typer.echo(
+        f"  table:    {out / 'table.md'} (.csv, .tex; with 95 % intervals; details.md: "
+        "collisions, proxemics, ViLAM paired with each method)"
+    )
     typer.echo(f"  episodes: {out / 'episodes.jsonl'}")
     if "figures" in summary.paths:
         typer.echo(f"  figures:  {out / 'figures'}/scenario<N>.png")
