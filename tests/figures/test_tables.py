@@ -186,7 +186,7 @@ def test_a_column_not_judged_is_never_bold() -> None:
 def test_the_terminal_table_shows_intervals_and_marks_too() -> None:
     from rich.console import Console
 
-    from vilam_viz.replay.compare import rich_table
+    from vilam_viz.figures.compare import rich_table
 
     console = Console(width=200, record=True, color_system=None)
     console.print(rich_table(MetricsTable(_ci_rows(), [CI_COLUMN]), "t"))
