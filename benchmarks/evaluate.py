@@ -57,15 +57,16 @@ def child_steps(sets: list[str]) -> None:
     from vilam_viz.config import load_config
     from vilam_viz.evaluate import EpisodeSpec, run_episode
     from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
-    from vilam_viz.evaluate.episode import method_stack, run_expert
+    from vilam_viz.evaluate.episode import MethodStacks, run_expert
 
     cfg = load_config(EvaluateConfig, None, [*sets, "time_limit_s=10.0"], preset=EVALUATE_PRESET)
     out = Path(tempfile.mkdtemp(prefix="bench-eval-"))
     run_expert(cfg, 2, 0, 0, out)
     res = {}
+    stacks = MethodStacks()
     for m in METHODS:
-        method_stack(cfg, m)  # load the models first
-        rec = run_episode(cfg, EpisodeSpec(2, 0, m, 0), out)
+        stacks.get(cfg, m)  # load the models first
+        rec = run_episode(cfg, EpisodeSpec(2, 0, m, 0), out, stacks)
         size = (out / rec["rrd"]).stat().st_size if rec.get("rrd") else 0
         res[m] = {
             "steps": rec["steps"],

@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraConfig, CameraModel
-from vilam_viz.planning import make_planner
+from vilam_viz.planning import RolloutCache, make_planner
 from vilam_viz.types import LaserScan2D, Twist2D
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -220,8 +220,7 @@ def main() -> None:
     )
 
     for name in ("social", "dwa_lidar"):
-        planner = make_planner(name)
-        planner.share_lidar = False  # time the work, not a reuse of the last identical scan
+        planner = make_planner(name)  # no cache: time the work, not a reuse of the last scan
         cfg = planner.config
         kw = {"attention": attention} if name == "social" else {}
         res = planner.plan(goal, velocity, camera=cam, scan=scan, **kw)
@@ -266,9 +265,9 @@ def replay_frame_section(
     maps = [attention, attention[::-1].copy(), attention[:, ::-1].copy()]
     out = {}
     for share in (False, True):
-        dwa, socials = make_planner("dwa_lidar"), [make_planner("social") for _ in maps]
-        for p in (dwa, *socials):
-            p.share_lidar = share
+        cache = RolloutCache() if share else None
+        dwa = make_planner("dwa_lidar", cache=cache)
+        socials = [make_planner("social", cache=cache) for _ in maps]
         vels = iter([Twist2D(0.6 + 1e-4 * i, 0.1) for i in range(10**4)])
 
         def frame(dwa: Any = dwa, socials: Any = socials, vels: Any = vels) -> None:
@@ -287,8 +286,7 @@ def replay_frame_section(
 
 def pythonrobotics_section(rounds: int, inner: int) -> None:
     """Our dwa_lidar step against PythonRobotics' dwa_control on the same samples and points."""
-    planner = make_planner("dwa_lidar")
-    planner.share_lidar = False  # time the work, not a reuse of the last identical scan
+    planner = make_planner("dwa_lidar")  # no cache: time the work, not a reuse of the last scan
     velocity = Twist2D(0.6, 0.1)
     c, s = np.cos(PR_START_YAW), np.sin(PR_START_YAW)
     to_robot = np.array([[c, s], [-s, c]])  # world -> robot frame at its start pose

@@ -4,8 +4,9 @@
 # only decides where they run and turns a worker that died into `WorkerDied`, so each caller keeps
 # its own resume and kill reports. Ray is an optional extra (`pip install 'vilam-viz[ray]'`):
 # `--executor ray` connects to `--ray-address` (or `RAY_ADDRESS`), or starts a local instance with
-# `--workers` CPUs. Worker processes are reused between tasks, so a per-process model cache
-# (`evaluate.episode.method_stack`, the annotators here) loads each model once per worker.
+# `--workers` CPUs. Worker processes are reused between tasks, so what a worker builds for one
+# task (`this_worker().get(evaluate.episode.MethodStacks)`, the annotators here) is kept for the
+# next: each model is loaded once per worker.
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from vilam_viz.errors import ConfigError
 
@@ -29,11 +30,13 @@ __all__ = [
     "EXECUTORS",
     "ExecutorSpec",
     "WorkerDied",
+    "WorkerState",
     "die_with_parent",
     "import_ray",
     "ray_map",
     "ray_session",
     "run_tasks",
+    "this_worker",
 ]
 
 log = logging.getLogger(__name__)
@@ -42,6 +45,7 @@ EXECUTORS = ("local", "processes", "ray")
 ExecutorKind = Literal["local", "processes", "ray"]
 RAY_HINT = "pip install 'vilam-viz[ray]'"
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+T = TypeVar("T")
 
 
 class WorkerDied(Exception):
@@ -87,6 +91,34 @@ class ExecutorSpec:
             where = self.ray_address or f"a local instance with {self.workers} CPUs"
             return f"Ray ({where})"
         return "this process" if self.kind == "local" else f"{self.workers} processes"
+
+
+class WorkerState:
+    """What one worker process keeps between the tasks it runs: one object per kind, made on
+    first use (e.g. `evaluate.episode.MethodStacks`: models loaded once per worker)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._owned: dict[type, Any] = {}
+
+    def get(self, kind: type[T]) -> T:
+        """This worker's `kind()` (made now if it has none yet)."""
+        with self._lock:
+            obj = self._owned.get(kind)
+            if obj is None:
+                obj = self._owned[kind] = kind()
+            return obj
+
+
+# A process pool or Ray worker reaches what it keeps only through its process (a task's
+# arguments are pickled anew for each task), so the worker's state is this one object per
+# process, owned by the worker and read by the task functions that run there.
+_THIS_WORKER = WorkerState()
+
+
+def this_worker() -> WorkerState:
+    """The state of the worker process running this task (pool or Ray worker, or this command)."""
+    return _THIS_WORKER
 
 
 def import_ray() -> Any:

@@ -338,3 +338,30 @@ def test_record_frames_does_not_change_the_episode_or_its_hash(tmp_path: Path) -
     b = run_episode(recorded, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
     assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
     assert a["recording"] is None and (tmp_path / "b" / b["recording"]).is_file()
+
+
+def test_a_workers_stacks_are_its_own_and_reused(tmp_path: Path) -> None:
+    """`MethodStacks` is the worker's: a method's stack is built once per worker and its
+    planners share the worker's cache; another worker's stacks share nothing with it; an
+    episode stepped with the worker's stacks equals one that builds its own."""
+    from vilam_viz.evaluate import MethodStacks
+    from vilam_viz.executors import this_worker
+
+    cfg = _tiny()
+    mine, theirs = MethodStacks(), MethodStacks()
+    stack = mine.get(cfg, "dwa_lidar")
+    assert mine.get(cfg, "dwa_lidar") is stack
+    assert theirs.get(cfg, "dwa_lidar") is not stack
+    (planner, _), (other, _) = (
+        stack.planners["dwa_lidar"],
+        theirs.get(cfg, "dwa_lidar").planners["dwa_lidar"],
+    )
+    assert planner.cache is mine.plan_cache and other.cache is theirs.plan_cache
+    assert mine.plan_cache is not theirs.plan_cache
+    assert this_worker().get(MethodStacks) is this_worker().get(MethodStacks)
+    with pytest.raises(EvalError, match="unknown method"):
+        mine.get(cfg, "no_such_method")
+    a = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "a", mine)
+    b = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
+    assert a["status"] == b["status"] == "ok"
+    assert a["path"] == b["path"] and a["metrics"] == b["metrics"]

@@ -3,11 +3,13 @@ exact-test layouts, reused candidate grids and LiDAR results shared between plan
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
 from vilam_viz.camera import CameraConfig, CameraModel
-from vilam_viz.planning import DwaPlanner, PlannerConfig, make_planner
+from vilam_viz.planning import DwaPlanner, PlannerConfig, PlanResult, RolloutCache, make_planner
 from vilam_viz.planning import collision as collision_mod
 from vilam_viz.planning.clearance import (
     footprint_clearance,
@@ -116,8 +118,7 @@ def test_a_repeated_velocity_reuses_the_grid_and_changes_nothing() -> None:
     for vel in (Twist2D(0.0, 0.0), Twist2D(0.5, 0.2), Twist2D(0.0, 0.0), Twist2D(-0.0, 0.0)):
         for scan in (None, pts, None, pts):  # the trigonometry is added when a scan first needs it
             a = reused.plan((3.0, 1.0), vel, scan=scan)
-            fresh = DwaPlanner(cfg)
-            fresh.share_lidar = False  # computes everything itself
+            fresh = DwaPlanner(cfg)  # no cache: computes everything itself
             b = fresh.plan((3.0, 1.0), vel, scan=scan)
             for name in (
                 "samples",
@@ -143,10 +144,9 @@ def test_planners_sharing_a_scan_equal_planners_that_do_not(reduce: str) -> None
     scan = np.stack([2.0 * np.cos(ang), 1.2 * np.sin(ang)], 1)
     sets = [f"clearance.reduce={reduce}"]
     names = ("dwa_lidar", "social_paper", "dwa_lidar")  # the last reuses the first's results
-    shared = [make_planner(n, sets) for n in names]
+    cache = RolloutCache()
+    shared = [make_planner(n, sets, cache=cache) for n in names]
     alone = [make_planner(n, sets) for n in names]
-    for p in alone:
-        p.share_lidar = False
     for k in range(4):
         vel = Twist2D(0.1 * k, 0.3 - 0.1 * k)
         for a_p, b_p in zip(shared, alone, strict=True):
@@ -171,8 +171,7 @@ def test_social_preset_with_reuse_equals_recomputing_every_step() -> None:
     ang = np.linspace(-np.pi, np.pi, 360, endpoint=False)
     scan = np.stack([3.0 * np.cos(ang), 1.5 * np.sin(ang)], 1)
     maps = [rng.random((24, 32)).astype(np.float32) for _ in range(3)]
-    reused, rebuilt = make_planner("social"), make_planner("social")
-    rebuilt.share_lidar = False
+    reused, rebuilt = make_planner("social", cache=RolloutCache()), make_planner("social")
     for k in range(5):
         vel = Twist2D(0.5, 0.1) if k % 2 else Twist2D(0.3 + 0.05 * k, -0.2)
         for amap in maps:
@@ -213,10 +212,9 @@ def test_planners_of_one_geometry_share_the_candidate_grid() -> None:
     scan = np.stack([2.5 * np.cos(ang), 1.4 * np.sin(ang)], 1)
     maps = [rng.random((24, 32)).astype(np.float32) for _ in range(3)]
     names = ("dwa_lidar", "social", "social", "social")
-    shared = [make_planner(n) for n in names]
+    cache = RolloutCache()
+    shared = [make_planner(n, cache=cache) for n in names]
     alone = [make_planner(n) for n in names]
-    for p in alone:
-        p.share_lidar = False
     for k in range(3):
         vel = Twist2D(0.4 + 0.1 * k, 0.2 - 0.15 * k)
         for i, (a_p, b_p) in enumerate(zip(shared, alone, strict=True)):
@@ -231,3 +229,67 @@ def test_planners_of_one_geometry_share_the_candidate_grid() -> None:
         key = next(reversed(shared[0]._grids))
         assert all(p._grids[key] is shared[0]._grids[key] for p in shared)
         assert alone[1]._grids[key] is not alone[2]._grids[key]
+
+
+def test_two_caches_do_not_share_and_a_planner_without_one_keeps_its_own() -> None:
+    """A cache is shared only by the planners given it: another cache's planners, and planners
+    without one, build their own grids and LiDAR results (equal to the shared ones)."""
+    ang = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    scan = np.stack([2.5 * np.cos(ang), 1.4 * np.sin(ang)], 1)
+    one, two = RolloutCache(), RolloutCache()
+    a, b = make_planner("dwa_lidar", cache=one), make_planner("dwa_lidar", cache=one)
+    c, alone = make_planner("dwa_lidar", cache=two), make_planner("dwa_lidar")
+    vel = Twist2D(0.5, 0.1)
+    plans = [p.plan((4.0, 0.5), vel, scan=scan) for p in (a, b, c, alone)]
+    grids = [next(iter(p._grids.values())) for p in (a, b, c, alone)]
+    assert grids[0] is grids[1]  # one cache: one grid
+    assert grids[2] is not grids[0] and grids[3] is not grids[0] and grids[3] is not grids[2]
+    assert plans[0].clearance_m is plans[1].clearance_m  # the LiDAR results too
+    assert plans[2].clearance_m is not plans[0].clearance_m
+    for p in plans[1:]:
+        np.testing.assert_array_equal(p.hit_step, plans[0].hit_step)
+        np.testing.assert_array_equal(p.total, plans[0].total)
+        assert p.chosen == plans[0].chosen
+
+
+def test_planners_on_threads_sharing_a_cache_plan_as_alone() -> None:
+    """Four threads, each with its planners (dwa_lidar, social) on one shared cache, plan
+    overlapping velocities and scans at once: every plan equals that of a planner without a
+    cache, and the cache keeps no more than its limits."""
+    rng = np.random.default_rng(3)
+    ang = np.linspace(-np.pi, np.pi, 240, endpoint=False)
+    scans = [np.stack([r * np.cos(ang), 0.7 * r * np.sin(ang)], 1) for r in (2.0, 2.6, 3.2)]
+    amap = rng.random((24, 32)).astype(np.float32)
+    vels = [Twist2D(0.2 + 0.1 * (k % 5), 0.1 * ((k % 3) - 1)) for k in range(12)]
+    cache = RolloutCache(grids=4, lidar=3)  # small: evictions happen while others read
+    errors: list[BaseException] = []
+    results: dict[tuple[int, int, str], object] = {}
+
+    def work(i: int) -> None:
+        try:
+            planners = {n: make_planner(n, cache=cache) for n in ("dwa_lidar", "social")}
+            for k in range(len(vels)):
+                vel, scan = vels[(k + i) % len(vels)], scans[(k + i) % len(scans)]
+                for n, p in planners.items():
+                    kw = {"attention": amap, "camera": CAM} if n == "social" else {}
+                    p.reset()  # the ground memory: each plan as if alone
+                    results[(i, k, n)] = p.plan((4.0, 0.5), vel, scan=scan, **kw)
+        except BaseException as err:  # reported below
+            errors.append(err)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors, errors
+    assert len(results) == 4 * len(vels) * 2
+    for (i, k, n), got in results.items():
+        vel, scan = vels[(k + i) % len(vels)], scans[(k + i) % len(scans)]
+        kw = {"attention": amap, "camera": CAM} if n == "social" else {}
+        want = make_planner(n).plan((4.0, 0.5), vel, scan=scan, **kw)
+        assert isinstance(got, PlanResult)
+        for name in ("trajectories", "admissible", "hit_step", "clearance_m", "total"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+        assert got.chosen == want.chosen and got.command == want.command
+    assert len(cache._grids) <= 4 and len(cache._lidar) <= 3

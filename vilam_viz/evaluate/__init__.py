@@ -7,13 +7,14 @@
 # this stage writes `.rrd` files (only `evaluate.rrd` imports Rerun).
 
 from vilam_viz.evaluate.config import EvaluateConfig
-from vilam_viz.evaluate.episode import EpisodeSpec, run_episode
+from vilam_viz.evaluate.episode import EpisodeSpec, MethodStacks, run_episode
 from vilam_viz.evaluate.schedule import EvalSummary, plan_episodes, run_evaluation
 
 __all__ = [
     "EpisodeSpec",
     "EvalSummary",
     "EvaluateConfig",
+    "MethodStacks",
     "plan_episodes",
     "run_episode",
     "run_evaluation",

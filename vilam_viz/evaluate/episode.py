@@ -26,6 +26,7 @@ from vilam_viz.replay.config import VLM_MAP
 
 __all__ = [
     "EpisodeSpec",
+    "MethodStacks",
     "expert_file",
     "load_record",
     "models_digest",
@@ -227,40 +228,57 @@ def models_digest(cfg: EvaluateConfig, method: str) -> str:
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
 
-# -- the stacks (one per method, cached per process) -------------------------------------------
-
-_STACKS: dict[tuple[str, str], Any] = {}
+# -- the stacks (one per method, kept by the worker that runs the episodes) ---------------------
 
 
-def method_stack(cfg: EvaluateConfig, method: str) -> Any:
-    """The `replay.stack.MethodStack` of one method (models loaded once per process)."""
-    from vilam_viz.replay.stack import MethodStack
+class MethodStacks:
+    """The `replay.stack.MethodStack` of each (config, method) one worker runs: models loaded
+    once per worker, every stack's planners sharing the worker's `RolloutCache`.
 
-    key = (cfg.episode_hash(), method)
-    stack = _STACKS.get(key)
-    if stack is None:
-        if method not in cfg.methods.specs:
-            raise EvalError(f"unknown method {method!r}; choose from {sorted(cfg.methods.specs)}")
-        uses_vlm = cfg.methods.specs[method].map == VLM_MAP
-        vlm = cfg.vlm.model_copy(update={"every_s": cfg.vlm_online.query_period_s})
-        stack = MethodStack.from_config(
-            cfg.models,
-            vlm,
-            cfg.methods,
-            [method],
-            vlm_source="oracle" if uses_vlm else "none",
-            vlm_latency_s=cfg.vlm_online.latency_s if uses_vlm else 0.0,
-            needed_maps_only=True,
-        )
-        _STACKS[key] = stack
-    return stack
+    A run that steps its episodes in this process makes one; pool and Ray workers keep theirs
+    in `executors.this_worker()` for the episodes they run after."""
+
+    def __init__(self) -> None:
+        from vilam_viz.planning import RolloutCache
+
+        self.plan_cache = RolloutCache()
+        self._stacks: dict[tuple[str, str], Any] = {}
+
+    def get(self, cfg: EvaluateConfig, method: str) -> Any:
+        """The stack of `method` under `cfg` (built on first use)."""
+        from vilam_viz.replay.stack import MethodStack
+
+        key = (cfg.episode_hash(), method)
+        stack = self._stacks.get(key)
+        if stack is None:
+            if method not in cfg.methods.specs:
+                raise EvalError(
+                    f"unknown method {method!r}; choose from {sorted(cfg.methods.specs)}"
+                )
+            uses_vlm = cfg.methods.specs[method].map == VLM_MAP
+            vlm = cfg.vlm.model_copy(update={"every_s": cfg.vlm_online.query_period_s})
+            stack = MethodStack.from_config(
+                cfg.models,
+                vlm,
+                cfg.methods,
+                [method],
+                vlm_source="oracle" if uses_vlm else "none",
+                vlm_latency_s=cfg.vlm_online.latency_s if uses_vlm else 0.0,
+                needed_maps_only=True,
+                plan_cache=self.plan_cache,
+            )
+            self._stacks[key] = stack
+        return stack
 
 
 # -- one episode ---------------------------------------------------------------------------------
 
 
-def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
-    """Run one episode and write its record (status 'ok', or 'crashed' with the error)."""
+def run_episode(
+    cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stacks: MethodStacks | None = None
+) -> dict[str, Any]:
+    """Run one episode and write its record (status 'ok', or 'crashed' with the error);
+    `stacks`: the worker's (None: this episode builds its own)."""
     out = Path(out)
     marker = started_file(out, spec)
     marker.parent.mkdir(parents=True, exist_ok=True)
@@ -273,7 +291,7 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
         "models_digest": models_digest(cfg, spec.method),
     }
     try:
-        rec = {**base, **_closed_loop(cfg, spec, out)}
+        rec = {**base, **_closed_loop(cfg, spec, out, stacks or MethodStacks())}
     except KeyboardInterrupt:
         raise
     except Exception as err:  # reported per episode; the evaluation goes on with the others
@@ -290,7 +308,9 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
     return rec
 
 
-def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+def _closed_loop(
+    cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stacks: MethodStacks
+) -> dict[str, Any]:
     from vilam_viz.replay.closed_loop import run_closed_loop
     from vilam_viz.replay.records import RunInfo, RunSummary
     from vilam_viz.replay.sinks import RecordingSink, ResultSink, TeeSink
@@ -299,7 +319,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
 
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
-    stack = method_stack(cfg, spec.method)
+    stack = stacks.get(cfg, spec.method)
     env = SimEnv(spec.scenario, spec.seed, render=True, sets=scenario_sets(cfg))
     every = env.cfg.rates.camera_hz / cfg.control_hz
     if abs(every - round(every)) > 1e-6 or round(every) < 1:

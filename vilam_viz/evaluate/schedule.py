@@ -34,6 +34,7 @@ from vilam_viz.evaluate.episode import (
     STATUS_KILLED,
     STATUS_OK,
     EpisodeSpec,
+    MethodStacks,
     expert_file,
     load_record,
     models_digest,
@@ -43,7 +44,14 @@ from vilam_viz.evaluate.episode import (
     started_file,
     write_json,
 )
-from vilam_viz.executors import ExecutorSpec, WorkerDied, die_with_parent, ray_map, ray_session
+from vilam_viz.executors import (
+    ExecutorSpec,
+    WorkerDied,
+    die_with_parent,
+    ray_map,
+    ray_session,
+    this_worker,
+)
 from vilam_viz.rundirs import pid_alive, write_config
 
 __all__ = [
@@ -144,6 +152,11 @@ def _expert_job(cfg: EvaluateConfig, sc: int, trial: int, seed: int, out: Path) 
     run_expert(cfg, sc, trial, seed, out)
 
 
+def _episode_job(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+    """`run_episode` with the stacks this worker process keeps between its episodes."""
+    return run_episode(cfg, spec, out, this_worker().get(MethodStacks))
+
+
 def _run_pool(
     cfg: EvaluateConfig,
     out: Path,
@@ -174,7 +187,7 @@ def _run_pool(
                 experts_done = True
             futs: dict[Future[dict[str, Any]], EpisodeSpec] = {}
             if not broken:
-                futs = {pool.submit(run_episode, cfg, s, out): s for s in remaining}
+                futs = {pool.submit(_episode_job, cfg, s, out): s for s in remaining}
             procs: dict[int, Any] = {}
             try:
                 for fut in as_completed(futs):
@@ -263,7 +276,7 @@ def remote_episode(
         scratch = Path(d)
         if expert is not None:
             atomic_write_bytes(expert_file(scratch, spec.scenario, spec.trial), expert)
-        rec = run_episode(cfg, spec, scratch)
+        rec = run_episode(cfg, spec, scratch, this_worker().get(MethodStacks))
         files = _scratch_files(scratch)
         files.pop(expert_file(Path("."), spec.scenario, spec.trial).as_posix(), None)
         return rec, files
@@ -403,8 +416,9 @@ def _run_locked(
         if executor.kind == "ray" and todo:
             _run_ray(cfg, out, todo, summary, on_episode, executor)
         elif executor.kind == "local" or executor.workers == 1 or len(todo) <= 1:
+            stacks = MethodStacks()  # this run's: its models go when it ends
             for s in todo:
-                rec = run_episode(cfg, s, out)
+                rec = run_episode(cfg, s, out, stacks)
                 _count(summary, rec)
                 if on_episode is not None:
                     on_episode(rec)

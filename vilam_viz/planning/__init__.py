@@ -17,7 +17,7 @@ from vilam_viz.planning.config import (
     load_planner_config,
     planner_presets,
 )
-from vilam_viz.planning.dwa import DwaPlanner, PlanResult, goal_in_robot_frame
+from vilam_viz.planning.dwa import DwaPlanner, PlanResult, RolloutCache, goal_in_robot_frame
 
 __all__ = [
     "ClearanceConfig",
@@ -25,6 +25,7 @@ __all__ = [
     "DwaPlanner",
     "PlanResult",
     "PlannerConfig",
+    "RolloutCache",
     "SocialCostConfig",
     "goal_in_robot_frame",
     "load_planner_config",
@@ -34,12 +35,16 @@ __all__ = [
 
 
 def make_planner(
-    method: str | Path | PlannerConfig, sets: tuple[str, ...] | list[str] = ()
+    method: str | Path | PlannerConfig,
+    sets: tuple[str, ...] | list[str] = (),
+    *,
+    cache: RolloutCache | None = None,
 ) -> DwaPlanner:
     """A planner from a config object, or from a preset name (`dwa_lidar`, `social`,
-    `social_paper`) or YAML file read through `load_planner_config`."""
+    `social_paper`) or YAML file read through `load_planner_config`; `cache` is shared with
+    the other planners given it (None: the planner computes its own)."""
     if isinstance(method, PlannerConfig):
         if sets:
             raise PlanningError("make_planner: --set overrides need a preset name or a YAML path")
-        return DwaPlanner(method)
-    return DwaPlanner(load_planner_config(method, sets))
+        return DwaPlanner(method, cache=cache)
+    return DwaPlanner(load_planner_config(method, sets), cache=cache)

@@ -40,15 +40,8 @@ from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
-# LiDAR results of recent (geometry, velocity, scan) triples, shared by the planners of a process
-_LIDAR: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
-_LIDAR_LOCK = threading.Lock()
-_LIDAR_KEEP = 8
-# candidate grids (window, samples, rollouts and what is kept with them) of recent (geometry,
-# velocity) pairs, shared the same way: a replay frame's planners plan from one velocity
-_GRIDS: dict[tuple[str, tuple[float, float, float, float]], _Candidates] = {}
-_GRIDS_LOCK = threading.Lock()
-_GRIDS_KEEP = 16
+_Lidar = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # first hits, clearance, per pose
+_VelocityKey = tuple[float, float, float, float]  # v, ω and their signs (-0.0 apart from 0.0)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -135,7 +128,7 @@ _Pixels = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # u, v, in_fron
 class _Candidates:
     """The candidate grid of one current velocity: window, axes, samples and rollouts."""
 
-    key: tuple[float, float, float, float]  # the current velocity (v, ω and their signs)
+    key: _VelocityKey  # the current velocity
     window: tuple[float, float, float, float]
     v_axis: np.ndarray
     w_axis: np.ndarray
@@ -150,6 +143,11 @@ class _Candidates:
     _arcs: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]] = field(
         default_factory=dict
     )
+    # A grid can be shared by planners on several threads (`RolloutCache`). What it keeps is
+    # deterministic and read-only, so two threads computing the same entry store equal values;
+    # a look-up is one dict `get` or attribute read, and every insert and eviction of the small
+    # per-camera tables (and the trigonometry's fill) holds this lock.
+    _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def lookahead(
         self, lookahead_m: float, horizon_s: float, times: np.ndarray, camera: CameraModel
@@ -166,9 +164,11 @@ class _Candidates:
             lx, ly = rollout_xy(self.samples * grow[:, None], times)
             pu, pv, front, inside = project_rollouts(lx, ly, camera)
             look = (_frozen(pu), _frozen(pv), _frozen(front), _frozen(inside))
-            if len(self._arcs) >= 2:
-                self._arcs.pop(next(iter(self._arcs)), None)
-            hit = self._arcs[key] = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
+            hit = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
+            with self._lock:
+                if len(self._arcs) >= 2:
+                    self._arcs.pop(next(iter(self._arcs)), None)
+                self._arcs[key] = hit
         return hit
 
     def centre_cells(self, grid: DistanceGrid) -> tuple[np.ndarray, np.ndarray]:
@@ -201,16 +201,77 @@ class _Candidates:
                 1, 2, 0
             )
             hit = tuple(_frozen(a) for a in (u, v, in_front, in_image, pixels))
-            if len(self._views) >= 2:
-                self._views.pop(next(iter(self._views)), None)
-            self._views[key] = hit
+            with self._lock:
+                if len(self._views) >= 2:
+                    self._views.pop(next(iter(self._views)), None)
+                self._views[key] = hit
         return hit
+
+    def add_trig(self, times: np.ndarray) -> None:
+        """Add the rollouts' cos/sin of yaw (read-only) if not there yet."""
+        if self.cos_yaw is not None:
+            return
+        cos_yaw, sin_yaw = rollout_trig(self.v_axis, self.w_axis, times)
+        with self._lock:
+            # sine first: a planner sharing the grid reads both once it sees the cosine
+            if self.cos_yaw is None:
+                self.sin_yaw, self.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+
+
+class RolloutCache:
+    """The candidate grids (window, samples, rollouts, their pixels) and their LiDAR results
+    (first hits, clearance), shared by the planners a driver hands it to.
+
+    Planners of one robot geometry on one frame (a replay's methods) plan from one velocity and
+    one scan: the first builds, the others reuse. Keys hold everything a result depends on (the
+    planner's geometry signature, the velocity, the scan's bytes) and results are deterministic
+    and read-only, so a reuse returns exactly what a fresh computation would. Keeps the last
+    `grids` grids and `lidar` LiDAR results; safe under threads (every read and write of its
+    tables holds its lock). Planners without a cache compute their own.
+    """
+
+    def __init__(self, grids: int = 16, lidar: int = 8) -> None:
+        self._lock = threading.Lock()
+        self._keep_grids, self._keep_lidar = grids, lidar
+        self._grids: dict[tuple[str, _VelocityKey], _Candidates] = {}
+        self._lidar: dict[tuple[object, ...], _Lidar] = {}
+
+    def grid(self, key: tuple[str, _VelocityKey]) -> _Candidates | None:
+        """The kept grid of (geometry signature, velocity), or None."""
+        with self._lock:
+            return self._grids.get(key)
+
+    def keep_grid(self, key: tuple[str, _VelocityKey], grid: _Candidates) -> _Candidates:
+        """Keep `grid` (the oldest goes beyond the limit); returns the one kept for `key`
+        (another thread's, when it kept one first)."""
+        with self._lock:
+            kept = self._grids.get(key)
+            if kept is not None:
+                return kept
+            if len(self._grids) >= self._keep_grids:
+                self._grids.pop(next(iter(self._grids)), None)
+            self._grids[key] = grid
+            return grid
+
+    def lidar(self, key: tuple[object, ...]) -> _Lidar | None:
+        """The kept LiDAR results of (geometry signature, velocity, scan), or None."""
+        with self._lock:
+            return self._lidar.get(key)
+
+    def keep_lidar(self, key: tuple[object, ...], result: _Lidar) -> None:
+        """Keep `result` (the oldest goes beyond the limit)."""
+        with self._lock:
+            if key not in self._lidar and len(self._lidar) >= self._keep_lidar:
+                self._lidar.pop(next(iter(self._lidar)), None)
+            self._lidar[key] = result
 
 
 class DwaPlanner:
     """Vectorised DWA over a (v, ω) grid; configured once, called once per frame with `plan`."""
 
-    def __init__(self, config: PlannerConfig | None = None) -> None:
+    def __init__(
+        self, config: PlannerConfig | None = None, *, cache: RolloutCache | None = None
+    ) -> None:
         self.config = config or PlannerConfig()
         self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
         self.body = Footprint.from_robot(self.config.robot, 0.0)  # clearance is from the body
@@ -242,11 +303,10 @@ class DwaPlanner:
         self._brake = (2.0 * r.a_max, 2.0 * r.alpha_max)
         self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._nothing: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
-        self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
-        # reuse the candidate grid of an identical (geometry, velocity) and the LiDAR results of
-        # an identical (geometry, velocity, scan) planned just before by any planner of this
-        # process (False: always compute; benchmarks time the work)
-        self.share_lidar = True
+        self._grids: dict[_VelocityKey, _Candidates] = {}
+        # the candidate grids and LiDAR results shared with the other planners of the driver
+        # that made the cache (None: this planner computes its own; benchmarks time the work)
+        self.cache = cache
         # what the candidate grid depends on besides the velocity
         self._grid_sig = cfg.model_dump_json(
             include={"robot", "control_period_s", "v_samples", "w_samples", "horizon_s", "steps"}
@@ -433,13 +493,12 @@ class DwaPlanner:
         """First hits (N,), clearance (N,) and, for clearance.reduce=mean, the (N, T) pose
         clearances of the candidates against `points`.
 
-        Kept (read-only) for the last few (geometry, velocity, scan) triples in this process:
-        planners of one robot on one frame (a replay's methods) share the work. The key holds
-        everything the result depends on, and the result is deterministic, so a reuse returns
-        exactly what a fresh computation would.
+        Kept (read-only) in the planner's `RolloutCache`, when it has one: planners of one robot
+        on one frame (a replay's methods) share the work.
         """
+        cache = self.cache
         key = (self._lidar_sig, grid_of.key, points.shape, points.tobytes())
-        hit_ = _LIDAR.get(key) if self.share_lidar else None
+        hit_ = None if cache is None else cache.lidar(key)
         if hit_ is not None:
             return hit_
         cfg = self.config
@@ -466,12 +525,8 @@ class DwaPlanner:
         else:
             clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
         out = (_frozen(hit), _frozen(clearance), pose_clearance)
-        if not self.share_lidar:
-            return out
-        with _LIDAR_LOCK:
-            if len(_LIDAR) >= _LIDAR_KEEP:
-                _LIDAR.pop(next(iter(_LIDAR)), None)
-            _LIDAR[key] = out
+        if cache is not None:
+            cache.keep_lidar(key, out)
         return out
 
     def _candidates(self, current: Twist2D, trig: bool) -> _Candidates:
@@ -479,9 +534,9 @@ class DwaPlanner:
         distinct velocities: a robot at rest or holding a limit sees the same window again."""
         key = (current.v, current.w, math.copysign(1.0, current.v), math.copysign(1.0, current.w))
         hit = self._grids.get(key)
-        cfg = self.config
-        if hit is None and self.share_lidar:  # another planner of this geometry made it
-            hit = _GRIDS.get((self._grid_sig, key))
+        cfg, cache = self.config, self.cache
+        if hit is None and cache is not None:  # another planner of this geometry made it
+            hit = cache.grid((self._grid_sig, key))
             if hit is not None:
                 self._keep_grid(key, hit)
         if hit is None:
@@ -496,19 +551,14 @@ class DwaPlanner:
             )
             if cos_yaw is not None and sin_yaw is not None:
                 hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+            if cache is not None:
+                hit = cache.keep_grid((self._grid_sig, key), hit)
             self._keep_grid(key, hit)
-            if self.share_lidar:
-                with _GRIDS_LOCK:
-                    if len(_GRIDS) >= _GRIDS_KEEP:
-                        _GRIDS.pop(next(iter(_GRIDS)), None)
-                    _GRIDS[(self._grid_sig, key)] = hit
-        elif trig and hit.cos_yaw is None:
-            cos_yaw, sin_yaw = rollout_trig(hit.v_axis, hit.w_axis, self.times)
-            # sine first: a planner sharing the grid reads both once it sees the cosine
-            hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+        if trig:
+            hit.add_trig(self.times)
         return hit
 
-    def _keep_grid(self, key: tuple[float, float, float, float], grid: _Candidates) -> None:
+    def _keep_grid(self, key: _VelocityKey, grid: _Candidates) -> None:
         """Keep `grid` as this planner's for the velocity `key` (the last 8)."""
         if len(self._grids) >= 8:
             self._grids.pop(next(iter(self._grids)), None)

@@ -5,10 +5,10 @@
 # replay` writes it), run where an executor says (this process, local processes, Ray), then one
 # combined `compare` table of all of them (`<out>/compare.md`, `.csv`) and `<out>/batch.json`.
 #
-# One recording is the unit of work: `replay_task` replays it with the models of a per-process cache
-# (loaded once per worker). On Ray it runs in a scratch folder on the worker's node and the run
-# folder comes back as files, installed here whole (no shared file system needed). A recording that
-# fails is reported in batch.json and the others go on.
+# One recording is the unit of work: `replay_task` replays it with the models its worker keeps
+# (`ReplayStacks`, loaded once per worker). On Ray it runs in a scratch folder on the worker's
+# node and the run folder comes back as files, installed here whole (no shared file system
+# needed). A recording that fails is reported in batch.json and the others go on.
 
 from __future__ import annotations
 
@@ -24,16 +24,23 @@ from typing import Any
 
 from vilam_viz.config import atomic_folder, atomic_write_bytes, atomic_write_text
 from vilam_viz.errors import VilamError
-from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
+from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks, this_worker
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.run import MakeSinks
 
-__all__ = ["BatchSummary", "batch_replay", "replay_task", "run_names"]
+__all__ = ["BatchSummary", "ReplayStacks", "batch_replay", "replay_task", "run_names"]
 
 log = logging.getLogger(__name__)
 
 BATCH_NAME = "batch.json"
-_STACKS: dict[str, Any] = {}
+
+
+class ReplayStacks:
+    """The MethodStacks one worker built, by (config, VLM source, methods): models loaded once
+    per worker (kept in `executors.this_worker()` between the recordings it replays)."""
+
+    def __init__(self) -> None:
+        self.stacks: dict[str, Any] = {}
 
 
 def run_names(recordings: Sequence[Path]) -> list[str]:
@@ -50,8 +57,9 @@ def run_names(recordings: Sequence[Path]) -> list[str]:
 
 
 def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
-    """The recording's MethodStack from this process's cache (built as `replay_recording`
-    would: the VLM source depends on whether the recording has ground truth), reset."""
+    """The recording's MethodStack from this worker's `ReplayStacks` (built as
+    `replay_recording` would: the VLM source depends on whether the recording has ground
+    truth), reset."""
     from vilam_viz.recording import open_recording
     from vilam_viz.replay.run import build_stack, run_methods
 
@@ -61,10 +69,11 @@ def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
         return None  # replay_recording says why
     source, methods, _ = run_methods(cfg, first.ground_truth is not None)
     key = f"{cfg.model_dump_json()}|{source}|{','.join(methods)}"
-    stack = _STACKS.get(key)
+    kept = this_worker().get(ReplayStacks).stacks
+    stack = kept.get(key)
     if stack is None:
         stack = build_stack(cfg, source, methods)
-        _STACKS[key] = stack
+        kept[key] = stack
     stack.reset()
     return stack
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from vilam_viz.config import atomic_write_text
 from vilam_viz.errors import ReplayError, VilamError
+from vilam_viz.planning import RolloutCache
 from vilam_viz.recording import Recording, open_recording
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP, ReplayConfig
@@ -74,7 +75,8 @@ def run_methods(
 
 
 def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
-    """The maps and planners of a replay computing `methods` with VLM source `source`."""
+    """The maps and planners of a replay computing `methods` with VLM source `source`; the
+    planners share one `RolloutCache` (a frame's methods plan from one velocity and scan)."""
     return MethodStack.from_config(
         cfg.models,
         cfg.vlm,
@@ -82,6 +84,7 @@ def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) ->
         list(methods),
         extra_maps=needed_maps(cfg),
         vlm_source=source,
+        plan_cache=RolloutCache(),
     )
 
 

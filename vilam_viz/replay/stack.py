@@ -13,7 +13,7 @@ import numpy as np
 
 from vilam_viz.errors import ReplayError
 from vilam_viz.geometry import Size, fit_long_side
-from vilam_viz.planning import DwaPlanner, PlanResult
+from vilam_viz.planning import DwaPlanner, PlanResult, RolloutCache
 from vilam_viz.replay.config import (
     TEACHER_MAP,
     VLM_MAP,
@@ -102,9 +102,11 @@ class MethodStack:
         vlm_source: Literal["oracle", "cache", "none"] | None = None,
         vlm_latency_s: float = 0.0,
         needed_maps_only: bool = False,
+        plan_cache: RolloutCache | None = None,
     ) -> MethodStack:
         """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
-        the teacher and students shown in the viewer even without a planner)."""
+        the teacher and students shown in the viewer even without a planner); its planners
+        share `plan_cache` (the driver's; None: each computes its own)."""
         # `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
         # whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs only
         # the models whose maps the methods use (closed-loop evaluation: a student's episode does
@@ -151,8 +153,12 @@ class MethodStack:
             provider = VlmTargetProvider(vlm, source, store, latency_s=vlm_latency_s)
         # one planner per method, never shared: a planner keeps state (the ground memory of the
         # map), and methods sharing a preset would otherwise fuse each other's maps into it
+        # (they share the driver's cache of candidate grids and LiDAR results: read-only values)
         planners = {
-            m: (DwaPlanner(methods.planners[methods.specs[m].planner]), methods.specs[m].map)
+            m: (
+                DwaPlanner(methods.planners[methods.specs[m].planner], cache=plan_cache),
+                methods.specs[m].map,
+            )
             for m in run
         }
         return cls(planners, attention=attention, map_kinds=kinds, vlm=provider, notes=notes)
