@@ -18,15 +18,20 @@ from vilam_viz.planning.config import (
     planner_presets,
 )
 from vilam_viz.planning.dwa import DwaPlanner, PlanResult, RolloutCache, goal_in_robot_frame
+from vilam_viz.planning.terms import COST_TERMS, CostTerm, TermInputs, cost_term
 
 __all__ = [
+    "COST_TERMS",
     "ClearanceConfig",
+    "CostTerm",
     "CostWeights",
     "DwaPlanner",
     "PlanResult",
     "PlannerConfig",
     "RolloutCache",
     "SocialCostConfig",
+    "TermInputs",
+    "cost_term",
     "goal_in_robot_frame",
     "load_planner_config",
     "make_planner",

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from vilam_viz.config import CONFIGS_DIR, StrictModel, load_config
 from vilam_viz.errors import PlanningError
@@ -20,7 +20,11 @@ SocialReduce = Literal["max", "discounted_max", "mean", "path_integral", "first_
 
 
 class CostWeights(StrictModel):
-    """β weights of J = Σ β·cost; every cost is normalised to roughly [0, 1], lower is better."""
+    """β weights of J = Σ β·cost by term name; every cost is normalised to roughly [0, 1], lower
+    is better. Besides the built-in terms below, any registered term (`terms.COST_TERMS`) takes
+    a weight under its name (the planner rejects a name no term has)."""
+
+    model_config = ConfigDict(extra="allow", validate_assignment=True)
 
     goal: float = Field(
         1.0, ge=0, description="β for progress toward the goal (distance + heading)"
@@ -30,6 +34,17 @@ class CostWeights(StrictModel):
     )
     clearance: float = Field(0.0, ge=0, description="β for the classical LiDAR clearance term")
     velocity: float = Field(0.0, ge=0, description="β for the classical speed term (1 - v/v_max)")
+
+    @model_validator(mode="after")
+    def _check_other_weights(self) -> CostWeights:
+        extra = self.model_extra or {}
+        for name, value in extra.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"weight {name!r} must be a number, got {value!r}")
+            if not value >= 0:
+                raise ValueError(f"weight {name!r} must be >= 0, got {value!r}")
+            extra[name] = float(value)
+        return self
 
     def active(self) -> dict[str, float]:
         """The non-zero weights by cost name."""

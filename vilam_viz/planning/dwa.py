@@ -1,9 +1,15 @@
 """The socially aware Dynamic Window Approach: every candidate as arrays, every term kept."""
 
-# Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = β·costs over V_r, where V_r is
-# the dynamic window minus candidates whose footprint meets a LiDAR point, or that could not stop
-# before doing so, and soc(v, ω) is the maximum of the attention map along the rollout projected
-# into the image through the ground homography. Returns a `PlanResult`; logs nothing.
+# Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = Σ β·cost over the registered
+# cost terms with a non-zero weight (`terms.py`), minimised over V_r, the dynamic window minus
+# candidates whose footprint meets a LiDAR point, or that could not stop before doing so. soc(v, ω)
+# reads the attention map at each path's poses projected into the image through the ground
+# homography and reduces them per `social.reduce`: the maximum along the rollout in the paper's
+# preset (`social_paper`); the `social` preset takes the mean along each candidate's arc out to
+# 4 m (`lookahead_m`), read through a ground memory of the map fading with a 2 s time constant
+# (`memory_s`).
+# A plan is the steps of `DwaPlanner.plan`: check the inputs, the candidate grid, V_r, the pixels,
+# the cost terms, J, the choice. Returns a `PlanResult`; logs nothing.
 
 from __future__ import annotations
 
@@ -19,24 +25,13 @@ import numpy.typing as npt
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
 from vilam_viz.geometry import to_robot_frame
-from vilam_viz.planning.clearance import (
-    footprint_clearance,
-    footprint_clearance_min,
-    inflation_cost,
-)
+from vilam_viz.planning.clearance import footprint_clearance, footprint_clearance_min
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
-from vilam_viz.planning.costs import (
-    clearance_cost,
-    end_goal_costs,
-    lookup_social,
-    project_rollouts,
-    reduce_social,
-    social_cost,
-    velocity_cost,
-)
+from vilam_viz.planning.costs import project_rollouts
 from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig, rollout_xy
+from vilam_viz.planning.terms import COST_TERMS, TermInputs
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
@@ -63,8 +58,8 @@ class PlanResult:
     pixels: np.ndarray  # (N, T, 2) image pixels (u, v); NaN behind the camera or without camera
     pixels_valid: np.ndarray  # (N, T) in front of the camera and inside the image
     pixels_in_front: np.ndarray  # (N, T) in front of the camera (outside the image possible)
-    costs: dict[str, np.ndarray]  # name -> (N,): goal, goal_distance, goal_heading, velocity,
-    #                                clearance, and soc when an attention map was given
+    costs: dict[str, np.ndarray]  # name -> (N,): every term of `terms` and its parts (goal,
+    #   goal_distance, goal_heading, clearance, velocity, and soc when a map was given)
     weights: dict[str, float]  # the β of every term in `total`
     total: np.ndarray  # (N,) J = Σ β·cost (also for inadmissible candidates)
     admissible: np.ndarray  # (N,) bool, the set V_r
@@ -77,6 +72,8 @@ class PlanResult:
     reason: str  # why no candidate was admissible; "" when one was chosen
     window: tuple[float, float, float, float]  # (v_lo, v_hi, w_lo, w_hi)
     plan_time_s: float = field(default=0.0)
+    terms: tuple[str, ...] = ()  # the cost terms computed (`terms.COST_TERMS` order); the other
+    #                              keys of `costs` are their parts (goal_distance, goal_heading)
 
     @property
     def ok(self) -> bool:
@@ -266,6 +263,19 @@ class RolloutCache:
             self._lidar[key] = result
 
 
+@dataclass(frozen=True)
+class _Admissible:
+    """The LiDAR and braking tests of one step's candidates (read-only)."""
+
+    clearance: np.ndarray  # (N,) m
+    pose_clearance: np.ndarray | None  # (N, T) for clearance.reduce=mean
+    collides: np.ndarray  # (N,) a hit within the collision horizon
+    can_stop: np.ndarray  # (N,) room to brake before the first hit
+    admissible: np.ndarray  # (N,) the set V_r
+    hit_step: np.ndarray  # (N,) first hit pose, -1 for none
+    zero: np.ndarray  # (N,) zeros
+
+
 class DwaPlanner:
     """Vectorised DWA over a (v, ω) grid; configured once, called once per frame with `plan`."""
 
@@ -287,6 +297,13 @@ class DwaPlanner:
         # Per-config values a step would otherwise recompute (the config is fixed once built).
         cfg = self.config
         self._weights = cfg.weights.active()
+        unknown = [k for k in self._weights if k not in COST_TERMS]
+        if unknown:
+            raise PlanningError(
+                f"planner {cfg.name!r}: weights {', '.join(unknown)} name no cost term; registered: "
+                + ", ".join(COST_TERMS.names())
+            )
+        self._weighted = [t for t in COST_TERMS.terms() if t.name in self._weights]
         self._by_footprint = cfg.clearance.measure == "footprint"
         self._clearance_reach = (
             cfg.clearance.inflation_radius_m if self._by_footprint else cfg.clearance_cap_m
@@ -351,141 +368,180 @@ class DwaPlanner:
         (default `control_period_s`, right when plans come at that period).
         """
         t0 = time.perf_counter()
+        goal_xy, current = self._check_inputs(goal, velocity, attention, camera)
+        points = scan_points(scan)
+        grid_of = self._candidates(current, trig=len(points) > 0)
+        free = self._admissible(grid_of, points)
+        look, pixels = self._pixels(grid_of, camera)
+        inputs = self._term_inputs(
+            grid_of, goal_xy, current, points, free, look, attention, camera, elapsed_s
+        )
+        costs, terms = self._costs(inputs)
+        total = self._total(costs, len(grid_of.samples))
+        chosen, command, reason = self._choose(current, points, free, total, grid_of.samples)
+        for a in costs.values():
+            a.setflags(write=False)
+        return PlanResult(
+            method=self.config.name,
+            samples=grid_of.samples,
+            times=self.times,
+            trajectories=grid_of.trajectories,
+            pixels=pixels,
+            pixels_valid=look[3],
+            pixels_in_front=look[2],
+            costs=costs,
+            weights=dict(self._weights),
+            total=_frozen(total),
+            admissible=_frozen(free.admissible),
+            hit_step=free.hit_step,
+            clearance_m=_frozen(free.clearance),
+            chosen=chosen,
+            command=command,
+            reason=reason,
+            window=grid_of.window,
+            plan_time_s=time.perf_counter() - t0,
+            terms=terms,
+        )
+
+    def _check_inputs(
+        self,
+        goal: npt.ArrayLike,
+        velocity: Twist2D,
+        attention: npt.ArrayLike | None,
+        camera: CameraModel | None,
+    ) -> tuple[np.ndarray, Twist2D]:
+        """The goal as a finite (2,) array and the current velocity, or a PlanningError for
+        inputs the weighted terms cannot use."""
         cfg = self.config
         goal_xy = np.asarray(goal, dtype=np.float64).reshape(-1)
         if goal_xy.shape != (2,) or not (math.isfinite(goal_xy[0]) and math.isfinite(goal_xy[1])):
             raise PlanningError(f"goal must be a finite robot-frame (x, y), got {goal!r}")
-        weights = dict(self._weights)
-        if "soc" in weights and (attention is None or camera is None):
-            missing = "attention map" if attention is None else "camera model"
-            raise PlanningError(f"planner {cfg.name!r} weights soc but no {missing} was given")
-
+        given = {"attention": attention, "camera": camera}
+        for term in self._weighted:
+            missing = term.missing(given)
+            if missing is not None:
+                raise PlanningError(
+                    f"planner {cfg.name!r} weights {term.name} but no {missing} was given"
+                )
         current = Twist2D(float(velocity.v), float(velocity.w))
         if not (math.isfinite(current.v) and math.isfinite(current.w)):
             raise PlanningError(f"current velocity must be finite, got {velocity!r}")
-        points = scan_points(scan)
-        grid_of = self._candidates(current, trig=len(points) > 0)
-        window, samples, xyz = grid_of.window, grid_of.samples, grid_of.xyz
-        x, y, yaw = xyz
-        n, t = x.shape
-        speed, turn = samples[:, 0], samples[:, 1]
+        if attention is not None and camera is None:
+            raise PlanningError("an attention map needs a camera model to be looked up")
+        return goal_xy, current
 
-        # V_r: the LiDAR footprint test and the classical braking test.
-        by_footprint = self._by_footprint
-        pose_clearance = None
-        if len(points):
-            hit, clearance, pose_clearance = self._lidar(grid_of, points)
-            collides = hit < self._collision_steps
-            # Room to brake: arc length and turn to the last pose before the hit (t = 0 for
-            # the first); no hit: room without end.
-            t_free = self._t_free[hit]
-            no_hit = hit >= t
-            s_free = np.where(no_hit, np.inf, np.abs(speed) * t_free)
-            a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
-            can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
-            admissible = ~collides & can_stop
-            hit_step = _frozen(np.where(hit < t, hit, -1))
-        else:  # nothing to meet: every candidate is free and can stop (shared read-only)
+    def _admissible(self, grid_of: _Candidates, points: np.ndarray) -> _Admissible:
+        """V_r: the LiDAR footprint test and the classical braking test of every candidate."""
+        n, t = grid_of.xyz[0].shape
+        if not len(points):  # nothing to meet: every candidate is free and can stop (shared)
             hit, clearance, collides, can_stop, hit_step, zero = self._free(n, t)
-            admissible = can_stop
-
-        # Cost terms.
-        costs = end_goal_costs(
-            x[:, -1], y[:, -1], yaw[:, -1], goal_xy, self._reach_m, cfg.goal_heading_weight
+            return _Admissible(clearance, None, collides, can_stop, can_stop, hit_step, zero)
+        speed, turn = grid_of.samples[:, 0], grid_of.samples[:, 1]
+        hit, clearance, pose_clearance = self._lidar(grid_of, points)
+        collides = hit < self._collision_steps
+        # Room to brake: arc length and turn to the last pose before the hit (t = 0 for the
+        # first); no hit: room without end.
+        t_free = self._t_free[hit]
+        no_hit = hit >= t
+        s_free = np.where(no_hit, np.inf, np.abs(speed) * t_free)
+        a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
+        can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
+        hit_step = _frozen(np.where(hit < t, hit, -1))
+        zero = self._free(n, t)[5]
+        return _Admissible(
+            clearance, pose_clearance, collides, can_stop, ~collides & can_stop, hit_step, zero
         )
-        costs["velocity"] = velocity_cost(samples, cfg.robot.v_max)
-        if by_footprint:
-            cc = cfg.clearance
-            if not len(points):  # no scan: nothing within the inflation radius
-                costs["clearance"] = zero
-            elif pose_clearance is None:  # the worst pose: the cost of the smallest clearance
-                costs["clearance"] = inflation_cost(
-                    clearance, cc.inflation_radius_m, cc.cost_scaling
-                )
-            else:  # mean over the poses: moving away from an obstacle lowers it
-                pose_cost = inflation_cost(pose_clearance, cc.inflation_radius_m, cc.cost_scaling)
-                costs["clearance"] = pose_cost.mean(axis=1)
-        else:
-            costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
+
+    def _pixels(
+        self, grid_of: _Candidates, camera: CameraModel | None
+    ) -> tuple[_Pixels, np.ndarray]:
+        """The rollouts' u, v, in_front, in_image (N, T) in `camera`'s image and their (N, T, 2)
+        pixels; without a camera, zeros and all-False masks (shared read-only blanks)."""
         if camera is not None:
             u, v, in_front, in_image, pixels = grid_of.projected(camera)
-        else:  # unused: every mask is False (shared read-only blanks)
-            u = v = np.zeros((n, t))
-            in_front, pixels = self._blanks(n, t)
-            in_image = in_front
-        if attention is not None:
-            if camera is None:
-                raise PlanningError("an attention map needs a camera model to be looked up")
-            look = (u, v, in_front, in_image)
-            ground = (x, y)  # where the map is read: the rollout, or its arc to the look-ahead
-            speeds = speed
-            if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
-                lx, ly, speeds, look = grid_of.lookahead(
-                    cfg.social.lookahead_m, cfg.horizon_s, self.times, camera
-                )
-                ground = (lx, ly)
-            reach_m = max(self._reach_m, cfg.social.lookahead_m or 0.0)
-            if self.memory is None:
-                costs["soc"] = social_cost(
-                    np.asarray(attention),
-                    *look,
-                    (camera.width, camera.height),
-                    cfg.social,
-                    times=self.times,
-                    speeds=speeds,
-                    reach_m=reach_m,
-                )
-            else:  # the remembered ground map; ground never seen: this frame's look-up
-                amap = np.asarray(attention)
-                dt = cfg.control_period_s if elapsed_s is None else elapsed_s
-                self.memory.update(amap, camera, current.v, current.w, dt)
-                values, use = lookup_social(amap, *look, (camera.width, camera.height), cfg.social)
-                remembered, known = self.memory.lookup(*ground)
-                values = np.where(known, remembered, values)
-                costs["soc"] = reduce_social(
-                    values,
-                    use | known,
-                    cfg.social,
-                    times=self.times,
-                    speeds=speeds,
-                    reach_m=reach_m,
-                )
-        total = np.zeros(n)
-        for name, beta in weights.items():
-            total = total + beta * costs[name]
+            return (u, v, in_front, in_image), pixels
+        n, t = grid_of.xyz[0].shape
+        in_front, pixels = self._blanks(n, t)
+        u = np.zeros((n, t))
+        return (u, u, in_front, in_front), pixels
 
-        if admissible.any():
-            # ties: first index (without points every candidate is admissible)
-            chosen = int(np.argmin(np.where(admissible, total, np.inf) if len(points) else total))
-            command = Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1]))
-            reason = ""
-        else:
-            chosen = -1
-            command = braking_stop(current, cfg)
-            reason = self._reason(points, collides, can_stop)
+    def _term_inputs(
+        self,
+        grid_of: _Candidates,
+        goal_xy: np.ndarray,
+        current: Twist2D,
+        points: np.ndarray,
+        free: _Admissible,
+        look: _Pixels,
+        attention: npt.ArrayLike | None,
+        camera: CameraModel | None,
+        elapsed_s: float | None,
+    ) -> TermInputs:
+        """What this step gives the cost terms."""
+        x, y, yaw = grid_of.xyz
+        lookahead = None
+        if camera is not None:
+            horizon, times = self.config.horizon_s, self.times
 
-        for a in costs.values():
-            a.setflags(write=False)
-        return PlanResult(
-            method=cfg.name,
-            samples=samples,
+            def lookahead(m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]:
+                return grid_of.lookahead(m, horizon, times, camera)
+
+        return TermInputs(
+            config=self.config,
+            samples=grid_of.samples,
+            x=x,
+            y=y,
+            yaw=yaw,
             times=self.times,
-            trajectories=grid_of.trajectories,
-            pixels=pixels,
-            pixels_valid=in_image,
-            pixels_in_front=in_front,
-            costs=costs,
-            weights=weights,
-            total=_frozen(total),
-            admissible=_frozen(admissible),
-            hit_step=hit_step,
-            clearance_m=_frozen(clearance),
-            chosen=chosen,
-            command=command,
-            reason=reason,
-            window=window,
-            plan_time_s=time.perf_counter() - t0,
+            goal=goal_xy,
+            reach_m=self._reach_m,
+            current=current,
+            points=points,
+            clearance=free.clearance,
+            pose_clearance=free.pose_clearance,
+            zero=free.zero,
+            look=look,
+            lookahead=lookahead,
+            memory=self.memory,
+            attention=None if attention is None else np.asarray(attention),
+            camera=camera,
+            elapsed_s=elapsed_s,
         )
+
+    def _costs(self, inputs: TermInputs) -> tuple[dict[str, np.ndarray], tuple[str, ...]]:
+        """Every registered term whose inputs are there, with its parts, and the terms' names."""
+        given = {"attention": inputs.attention, "camera": inputs.camera}
+        costs: dict[str, np.ndarray] = {}
+        names = []
+        for term in COST_TERMS.terms():
+            if term.missing(given) is None:
+                costs.update(term.compute(inputs))
+                names.append(term.name)
+        return costs, tuple(names)
+
+    def _total(self, costs: dict[str, np.ndarray], n: int) -> np.ndarray:
+        """J = Σ β·cost over the terms with a non-zero weight (in the weights' order)."""
+        total = np.zeros(n)
+        for name, beta in self._weights.items():
+            total = total + beta * costs[name]
+        return total
+
+    def _choose(
+        self,
+        current: Twist2D,
+        points: np.ndarray,
+        free: _Admissible,
+        total: np.ndarray,
+        samples: np.ndarray,
+    ) -> tuple[int, Twist2D, str]:
+        """The admissible candidate of least J (ties: the first), or a braking stop and why."""
+        if free.admissible.any():
+            # without points every candidate is admissible
+            masked = np.where(free.admissible, total, np.inf) if len(points) else total
+            chosen = int(np.argmin(masked))
+            return chosen, Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1])), ""
+        reason = self._reason(points, free.collides, free.can_stop)
+        return -1, braking_stop(current, self.config), reason
 
     def _lidar(
         self, grid_of: _Candidates, points: np.ndarray

@@ -19,7 +19,7 @@ from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_summary
 from vilam_viz.viz.log_world import log_goal, log_obstacles, log_polyline_3d
-from vilam_viz.viz.rerun_sink import COST_TERMS, LATENCY_STAGES, DrawOptions, RerunSink, Variant
+from vilam_viz.viz.rerun_sink import LATENCY_STAGES, DrawOptions, RerunSink, Variant, cost_terms
 from vilam_viz.viz.sink import APPLICATION_ID
 
 if TYPE_CHECKING:
@@ -64,7 +64,7 @@ def _contents(
         panels=[CameraPanel(MAP_ENTITY, PLAN_ENTITY, "map · candidates")] if images else [],
         methods=[PLAN_ENTITY],
         has_human=True,
-        cost_terms=COST_TERMS,
+        cost_terms=cost_terms(),
         agreement_pairs=(),
         agreement_measures=(),
         error_metrics=("distance_to_goal", "person_clearance"),

@@ -19,12 +19,12 @@ from vilam_viz.viz.inputs import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_bookmarks, log_summary, summary_markdown
 from vilam_viz.viz.log_world import log_goal, log_obstacles
 from vilam_viz.viz.rerun_sink import (
-    COST_TERMS,
     LATENCY_STAGES,
     MEASURES,
     DrawOptions,
     RerunSink,
     Variant,
+    cost_terms,
 )
 
 __all__ = ["RRD_NAME", "ReplayPart", "replay_sink", "replay_sinks"]
@@ -87,7 +87,7 @@ class ReplayPart:
             panels=panels,
             methods=shown,
             has_human=True,
-            cost_terms=COST_TERMS,
+            cost_terms=cost_terms(),
             agreement_pairs=list(self._pair_maps),
             agreement_measures=MEASURES,
             error_metrics=("dv", "dw", "frechet"),

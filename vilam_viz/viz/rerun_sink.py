@@ -14,7 +14,7 @@ import numpy as np
 import rerun as rr
 
 from vilam_viz.geometry import Size, fit_long_side, resize_map
-from vilam_viz.planning import PlanResult
+from vilam_viz.planning import COST_TERMS, PlanResult
 from vilam_viz.replay.config import VLM_MAP
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
@@ -45,7 +45,6 @@ from vilam_viz.viz.sink import RrdSink
 from vilam_viz.viz.visible import visible_candidates
 
 __all__ = [
-    "COST_TERMS",
     "LATENCY_STAGES",
     "MEASURES",
     "DrawOptions",
@@ -54,18 +53,24 @@ __all__ = [
     "SinkPart",
     "Variant",
     "chosen_costs",
+    "cost_terms",
     "display_map",
     "log_image_scale",
     "scaled_jpeg",
     "thin_plan",
 ]
 
-# What every file plots, defined once: the cost terms of the chosen candidate, the agreement
-# measures, and the latency stages (`latency/<stage>` in a FrameResult's columns).
-COST_TERMS = ("goal", "soc", "clearance", "velocity", "total")
+# What every file plots, defined once: the cost terms of the chosen candidate (`cost_terms`), the
+# agreement measures, and the latency stages (`latency/<stage>` in a FrameResult's columns).
 MEASURES = ("cosine", "ssim", "missed")
 LATENCY_STAGES = ("decode", "models", "vlm", "plan", "metrics", "step", "frame")
 # the attention probe's classes, `probe/<map>/<class>` columns (metrics.probe; replay only)
+
+
+def cost_terms() -> tuple[str, ...]:
+    """The cost terms a file styles up front: every registered term and the total (a plan's
+    own terms are plotted as it carries them)."""
+    return (*COST_TERMS.names(), "total")
 
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
@@ -478,7 +483,7 @@ class RerunSink:
                 series.add(p.plot_v(shown), mf.command.v)
                 series.add(p.plot_w(shown), mf.command.w)
             terms = mf.terms if o.cost_terms == "weighted" else chosen_costs(plan)
-            for t in COST_TERMS:
+            for t in (*plan.terms, "total"):
                 series.add(p.plot_cost(shown, t), terms.get(t))
             series.add(p.plot_error(shown, "dv"), mf.dv)
             series.add(p.plot_error(shown, "dw"), mf.dw)
