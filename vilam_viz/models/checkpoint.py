@@ -10,7 +10,6 @@ config.yaml."""
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -309,8 +308,3 @@ def load_model(path: Path, config: VanpConfig | None = None) -> tuple[VanpModel,
         f"{path}: unknown checkpoint kind; expected a VANP .pth/.pt, a .safetensors file or a "
         "checkpoint directory"
     )
-
-
-def metadata_json(values: Mapping[str, Any]) -> dict[str, str]:
-    """Encode metadata values for safetensors (strings only)."""
-    return {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}

@@ -476,11 +476,6 @@ class McapSource(Source):
         except LIBRARY_ERRORS as err:
             raise to_recording_error(self.path, err, "while reading messages:") from err
 
-    def publish_times(self, topics: Collection[str]) -> Iterator[tuple[str, int, int]]:
-        """(topic, log time, publish time): MCAP keeps the sender's time, AnyReader does not."""
-        for _schema, channel, message in self._iter(topics):
-            yield channel.topic, message.log_time, message.publish_time
-
     def decoder(self, topic: str) -> Decoder:
         """The function that deserializes `topic`'s raw messages."""
         meta = self.topics[topic]

@@ -28,7 +28,6 @@ from vilam_viz.replay.vlm_target import VlmTarget, VlmTargetProvider
 if TYPE_CHECKING:
     from vilam_viz.models import StreamingAttention, StreamResult
     from vilam_viz.models.factory import MapKind
-    from vilam_viz.recording.frame import Frame
 
 __all__ = ["MethodStack", "Perception", "StepResult"]
 
@@ -189,10 +188,6 @@ class MethodStack:
         self._last_stamp_ns = None
         for planner, _ in self.planners.values():
             planner.reset()
-
-    def step_frame(self, frame: Frame, goal: np.ndarray | None = None) -> StepResult:
-        """`step` for a Frame (decodes its image once); `goal` defaults to the recorded one."""
-        return self.step(Observation.from_frame(frame, goal))
 
     def step(self, obs: Observation) -> StepResult:
         """Maps of every model, the VLM target, and a plan per method for one observation."""

@@ -24,11 +24,6 @@ def _axes(poly: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
-def convex_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test for two convex polygons (touching counts as overlap)."""
-    return not (_separated(a, b, _axes(a)) or _separated(a, b, _axes(b)))
-
-
 def rect_circle_distance(
     pose: Pose2D, length: float, width: float, centres: np.ndarray
 ) -> np.ndarray:

@@ -151,11 +151,6 @@ class Obstacle:
     height: float
     parts: list[Part] = field(default_factory=list)
 
-    @property
-    def collision_kind(self) -> str:
-        """'curb' for a curb, else 'obstacle' (how a collision with it is counted)."""
-        return "curb" if self.kind == "curb" else "obstacle"
-
 
 def lidar_segments(parts: list[Part], height: float) -> np.ndarray:
     """(S, 4) x0 y0 x1 y1 segments where the solid parts cross the scan plane at `height`."""
