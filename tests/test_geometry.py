@@ -83,3 +83,20 @@ def test_atomic_folder_replaces_the_folder_whole_or_not_at_all(tmp_path: Path) -
     # the failed write left the previous folder as it was and no temporary folder beside it
     assert sorted(p.name for p in dest.iterdir()) == ["b.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["export"]
+
+
+def test_clip_polygon_keeps_the_part_of_a_half_space() -> None:
+    """A unit square cut at x >= 0.25 is the rectangle from 0.25 to 1; all in: unchanged; all
+    out: empty with the vertices' dimension; a 3-D face cut at z >= 0.5 along its edge."""
+    from vilam_viz.geometry import clip_polygon
+
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    cut = clip_polygon(sq, sq[:, 0], 0.25)
+    np.testing.assert_allclose(cut, [[0.25, 0.0], [1.0, 0.0], [1.0, 1.0], [0.25, 1.0]])
+    np.testing.assert_array_equal(clip_polygon(sq, sq[:, 0], -1.0), sq)
+    assert clip_polygon(sq, sq[:, 0], 2.0).shape == (0, 2)
+    diag = clip_polygon(sq, sq @ np.array([1.0, 1.0]) - 1.5, 0.0)  # x + y >= 1.5: a triangle
+    np.testing.assert_allclose(diag, [[1.0, 0.5], [1.0, 1.0], [0.5, 1.0]])
+    face = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]])
+    near = clip_polygon(face, face[:, 2], 0.5)
+    assert near.shape == (4, 3) and np.all(near[:, 2] >= 0.5)

@@ -13,6 +13,7 @@ __all__ = [
     "PoseLike",
     "ResizeMethod",
     "Size",
+    "clip_polygon",
     "fit_long_side",
     "pose_xyyaw",
     "resize_map",
@@ -115,3 +116,23 @@ def to_world_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarr
     p = np.asarray(xy, dtype=np.float64)
     c, s = np.cos(yaw), np.sin(yaw)
     return np.stack([x + c * p[..., 0] - s * p[..., 1], y + s * p[..., 0] + c * p[..., 1]], axis=-1)
+
+
+def clip_polygon(poly: np.ndarray, level: np.ndarray, at: float) -> np.ndarray:
+    """Sutherland-Hodgman clip of a polygon (K, D) to the half-space where a per-vertex level
+    that is linear in position (`level`, (K,): a coordinate, or normal·p − offset) is >= `at`.
+
+    Returns the clipped vertices (K', D), empty (0, D) when nothing is left. One half-space of a
+    few vertices: a plain loop (a polygon library's call costs more than the clip itself).
+    """
+    out = []
+    k = len(poly)
+    for i in range(k):
+        j = (i + 1) % k
+        inside_i, inside_j = level[i] >= at, level[j] >= at
+        if inside_i:
+            out.append(poly[i])
+        if inside_i != inside_j:
+            t = (at - level[i]) / (level[j] - level[i])
+            out.append(poly[i] + t * (poly[j] - poly[i]))
+    return np.array(out) if out else np.zeros((0, poly.shape[1]))

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
-from vilam_viz.geometry import to_robot_frame
+from vilam_viz.geometry import clip_polygon, to_robot_frame
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics.attention import resize_map
 
@@ -111,21 +111,6 @@ class ProbeLabels:
         return AttentionProbe(*means)
 
 
-def _clip_ahead(poly: np.ndarray, x_min: float) -> np.ndarray:
-    """Sutherland-Hodgman clip of a 2-D polygon (K, 2) to the half-plane x >= x_min."""
-    out: list[np.ndarray] = []
-    k = len(poly)
-    for i in range(k):
-        p, q = poly[i], poly[(i + 1) % k]
-        pin, qin = p[0] >= x_min, q[0] >= x_min
-        if pin:
-            out.append(p)
-        if pin != qin:
-            t = (x_min - p[0]) / (q[0] - p[0])
-            out.append(p + t * (q - p))
-    return np.array(out).reshape(-1, 2)
-
-
 def scene_labels(
     gt: GroundTruth,
     camera: CameraModel,
@@ -154,7 +139,7 @@ def scene_labels(
     for _, foot, height, label in solids:
         if len(foot) < 2:
             continue
-        ahead = _clip_ahead(foot, x_min)
+        ahead = clip_polygon(foot, foot[:, 0], x_min)  # the part at x >= x_min
         if len(ahead) < 2:
             continue
         dist = float(np.min(np.hypot(ahead[:, 0] - camera.t[0], ahead[:, 1] - camera.t[1])))

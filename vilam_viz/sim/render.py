@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.geometry import clip_polygon
 from vilam_viz.sim.figures import Appearance, Head, figure_parts
 from vilam_viz.sim.ground import GroundTexture, ground_texture
 from vilam_viz.sim.shapes import Part
@@ -152,36 +153,6 @@ def compile_faces(parts: list[Part], sun: np.ndarray, ambient: float) -> Faces:
         colour = cols[owner] * shade[:, None].astype(np.float32)
         out.append(Faces(polys, n, dbl, colour.astype(np.float32), cen[owner]))
     return Faces.concat(out)
-
-
-def _clip_near(poly: np.ndarray) -> np.ndarray:
-    """Sutherland-Hodgman clip of a camera-frame polygon (k, 3) against z >= NEAR."""
-    out = []
-    k = len(poly)
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
-        ina, inb = a[2] >= NEAR, b[2] >= NEAR
-        if ina:
-            out.append(a)
-        if ina != inb:
-            t = (NEAR - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
-    return np.array(out) if out else np.zeros((0, 3))
-
-
-def _clip_halfplane(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
-    """Clip a 2D polygon (k, 2) to the half-plane normal·p >= offset."""
-    out = []
-    k = len(poly)
-    d = poly @ normal - offset
-    for i in range(k):
-        j = (i + 1) % k
-        if d[i] >= 0:
-            out.append(poly[i])
-        if (d[i] >= 0) != (d[j] >= 0):
-            t = d[i] / (d[i] - d[j])
-            out.append(poly[i] + t * (poly[j] - poly[i]))
-    return np.array(out) if out else np.zeros((0, 2))
 
 
 def _shadow_polygon(verts: np.ndarray, sun: np.ndarray) -> np.ndarray:
@@ -417,7 +388,8 @@ class Renderer:
             if dmin[k] >= off:
                 poly_i = ipts[a : a + n]
             else:
-                clipped = _clip_halfplane(pts[a : a + n], fwd, off)
+                ring = pts[a : a + n]  # its part where fwd·p >= off
+                clipped = clip_polygon(ring, ring @ fwd - off, 0.0)
                 if len(clipped) < 3:
                     continue
                 qc = np.column_stack([clipped, np.ones(len(clipped))]) @ shift.T
@@ -510,7 +482,8 @@ class Renderer:
             if inside[fi]:
                 pts = pts_all[fi]
             else:
-                poly = _clip_near(pc[fi])
+                face = pc[fi]
+                poly = clip_polygon(face, face[:, 2], NEAR)  # its part at z >= NEAR
                 if len(poly) < 3:
                     continue
                 uv = np.stack(
