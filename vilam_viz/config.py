@@ -47,11 +47,13 @@ def read_yaml(path: Path) -> dict[str, Any]:
     return data
 
 
-def _deep_merge(base: dict[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """`base` with `update` layered over it: nested mappings merged key by key, any other value
+    replaced (the inputs are not changed)."""
     out = dict(base)
     for key, value in update.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), dict):
-            out[key] = _deep_merge(out[key], value)
+            out[key] = deep_merge(out[key], value)
         else:
             out[key] = value
     return out
@@ -114,12 +116,12 @@ def load_config(
         if layer is None:
             continue
         layer_data = read_yaml(layer)
-        validate_config(cls, _deep_merge(data, layer_data), str(layer))
-        data = _deep_merge(data, layer_data)
+        validate_config(cls, deep_merge(data, layer_data), str(layer))
+        data = deep_merge(data, layer_data)
     if sets:
         over = parse_overrides(sets)
-        validate_config(cls, _deep_merge(data, over), "--set " + " ".join(sets))
-        data = _deep_merge(data, over)
+        validate_config(cls, deep_merge(data, over), "--set " + " ".join(sets))
+        data = deep_merge(data, over)
     return validate_config(cls, data, str(config or preset or "<defaults>"))
 
 
@@ -146,7 +148,7 @@ def layer_entries(data: Any, key: str, defaults: Mapping[str, Any]) -> Any:
     for name, entry in data[key].items():
         entry = dump(entry)
         if isinstance(entry, Mapping) and isinstance(merged.get(name), dict):
-            merged[name] = _deep_merge(merged[name], entry)
+            merged[name] = deep_merge(merged[name], entry)
         else:
             merged[name] = entry
     return {**data, key: merged}

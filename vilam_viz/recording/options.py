@@ -17,7 +17,14 @@ from typing import Any, TypeVar
 
 from pydantic import BaseModel, Field
 
-from vilam_viz.config import CONFIGS_DIR, StrictModel, parse_overrides, read_yaml, validate_config
+from vilam_viz.config import (
+    CONFIGS_DIR,
+    StrictModel,
+    deep_merge,
+    parse_overrides,
+    read_yaml,
+    validate_config,
+)
 from vilam_viz.errors import ConfigError
 from vilam_viz.recording.config import RecordingConfig
 
@@ -31,16 +38,6 @@ class RecordingRoot(StrictModel):
     """The config of commands that only read recordings (`inspect`, `config recording`)."""
 
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
-
-
-def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in update.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
 
 
 def is_recording_file(data: Mapping[str, Any]) -> bool:
@@ -106,12 +103,12 @@ def load_with_recording(
         layers.append((read_layer(config), str(config)))
     layers += [({"recording": recording_file(f)}, str(f)) for f in files]
     for layer, source in layers:
-        validate_config(cls, _merge(data, layer), source)
-        data = _merge(data, layer)
+        validate_config(cls, deep_merge(data, layer), source)
+        data = deep_merge(data, layer)
     if rest:
         over = parse_overrides(rest)
-        validate_config(cls, _merge(data, over), "--set " + " ".join(rest))
-        data = _merge(data, over)
+        validate_config(cls, deep_merge(data, over), "--set " + " ".join(rest))
+        data = deep_merge(data, over)
     return validate_config(cls, data, str(config or preset or "<defaults>"))
 
 
@@ -140,10 +137,10 @@ def take_recording(
             )
     layers += [(recording_file(f), str(f)) for f in files]
     for layer, source in layers:
-        validate_config(RecordingConfig, _merge(data, layer), source)
-        data = _merge(data, layer)
+        validate_config(RecordingConfig, deep_merge(data, layer), source)
+        data = deep_merge(data, layer)
     if rec_sets:
         over = parse_overrides(rec_sets)["recording"]
-        validate_config(RecordingConfig, _merge(data, over), "--set " + " ".join(rec_sets))
-        data = _merge(data, over)
+        validate_config(RecordingConfig, deep_merge(data, over), "--set " + " ".join(rec_sets))
+        data = deep_merge(data, over)
     return validate_config(RecordingConfig, data, "recording config"), own, rest
