@@ -1,5 +1,5 @@
-"""STYLE.md's docstrings, read from the source by ast: modules say what they are for in one or two
-lines, and every public function and method has a docstring."""
+"""The project's docstrings (docs/architecture.md), read from the source by ast: modules say
+what they are for in one or two lines, and every public function and method has a docstring."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def _sources() -> Iterator[tuple[str, str]]:
 
 def test_module_docstrings_fit_in_two_lines() -> None:
     bad = [f"{p}: {why}" for p, src in _sources() if (why := module_problem(src))]
-    assert not bad, "STYLE.md: a module docstring in one or two lines:\n" + "\n".join(bad)
+    assert not bad, "a module docstring in one or two lines:\n" + "\n".join(bad)
 
 
 def test_public_functions_have_a_docstring() -> None:

@@ -10,7 +10,8 @@ import pytest
 
 PKG = Path(__file__).resolve().parent.parent / "vilam_viz"
 
-# stage -> what it must not import (DESIGN.md's table; "viz internals" = anything below vilam_viz.viz).
+# stage -> what it must not import (docs/architecture.md's table; "viz internals" = anything below
+# vilam_viz.viz).
 # A name is a stage folder, a top-level module, or "rerun".
 STAGES = (
     "recording",

@@ -1,7 +1,7 @@
 """Metrics stage: trajectory, attention-agreement and episode metrics on plain arrays."""
 
-# No rerun, no torch: every function takes numpy arrays or small records and returns numbers (see
-# DESIGN.md). `viz/` logs what these return; `figures/` draws it.
+# No rerun, no torch: every function takes numpy arrays or small records and returns numbers (the
+# layer table in docs/architecture.md). `viz/` logs what these return; `figures/` draws it.
 
 from vilam_viz.metrics.attention import (
     AttentionAgreement,

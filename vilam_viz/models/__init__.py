@@ -1,6 +1,6 @@
 """Attention models: the VANP teacher (ResNet + history Transformer), the LoRA student, their maps."""
 
-# Returns plain tensors/arrays; never imports recording, planning or viz (see DESIGN.md).
+# Returns plain tensors/arrays; never imports recording, planning or viz (docs/architecture.md).
 
 from vilam_viz.models.attention import normalize_maps, upsample_map
 from vilam_viz.models.checkpoint import (

@@ -1,1 +1,2 @@
-"""train stage (see DESIGN.md data flow)."""
+"""Train stage: datasets from recordings and annotations, VANP pretext training and ViLAM
+distillation, with run folders, checkpoints and resume (see docs/architecture.md)."""
