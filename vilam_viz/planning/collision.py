@@ -31,7 +31,10 @@ _DENSE_PAIRS = 8192  # up to this many pose × point pairs the exact test takes 
 # the points; the two cross near 28 points).
 _STAMP_POINTS = 20
 _STAMP_SIDE = 512  # largest grid side stamped (a table of 1023² int32, 4 MB; exact in float32)
-_OFFSETS: list[np.ndarray] = [np.zeros((1, 1), dtype=np.int32)]  # the table, grown on demand
+# The squared-offset table, grown on demand: a read-only memo of a pure function (any table at
+# least as large gives the same slices). It is replaced whole, never changed in place, so a
+# thread reads either the old table or the new one, both right; no lock is needed.
+_OFFSETS: list[np.ndarray] = [np.zeros((1, 1), dtype=np.int32)]
 
 
 @dataclass(frozen=True)

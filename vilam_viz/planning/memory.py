@@ -30,46 +30,6 @@ from vilam_viz.planning.costs import (
 X_MIN, X_MAX, Y_HALF, RES_M = -3.0, 9.0, 6.0, 0.1
 
 
-_PIXELS: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-
-
-def _grid_pixels(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Image pixels (u, v) of every grid cell centre and whether the camera sees that ground
-    (cached per camera model)."""
-    key = camera.cache_key
-    hit = _PIXELS.get(key)
-    if hit is None:
-        if len(_PIXELS) >= 8:
-            _PIXELS.pop(next(iter(_PIXELS)))
-        hit = _PIXELS[key] = _project_grid(camera)
-    return hit
-
-
-_WEIGHTS: dict[tuple[bytes, tuple[int, ...]], tuple[np.ndarray, BilinearWeights]] = {}
-
-
-def _seen_weights(
-    camera: CameraModel, shape: tuple[int, ...]
-) -> tuple[np.ndarray, BilinearWeights]:
-    """Flat indices of the grid cells the camera sees and the bilinear weights that read an
-    (h, w) map of the camera's image at them (a map with one row or column is read edge-padded
-    to two, as `sample_bilinear` does); cached per camera and shape."""
-    key = (camera.cache_key, tuple(shape))
-    hit = _WEIGHTS.get(key)
-    if hit is None:
-        u, v_px, seen = _grid_pixels(camera)
-        h, w = shape
-        sx, sy = w / camera.width, h / camera.height
-        us, vs = u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
-        if len(_WEIGHTS) >= 8:
-            _WEIGHTS.pop(next(iter(_WEIGHTS)))
-        weights = bilinear_weights((max(h, 2), max(w, 2)), us, vs)
-        for a in weights:
-            a.setflags(write=False)
-        hit = _WEIGHTS[key] = (np.flatnonzero(seen), weights)
-    return hit
-
-
 def _project_grid(camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     xs = X_MIN + RES_M * np.arange(round((X_MAX - X_MIN) / RES_M) + 1)
     ys = -Y_HALF + RES_M * np.arange(round(2 * Y_HALF / RES_M) + 1)
@@ -89,6 +49,9 @@ class GroundMemory:
         cols = round((X_MAX - X_MIN) / RES_M) + 1
         self.values: np.ndarray = np.zeros((rows, cols), dtype=np.float32)
         self.seen = np.zeros((rows, cols), dtype=np.float32)  # 1 where the camera has seen it
+        # per camera (and map shape): the grid's pixels and the weights that read a map there
+        self._pixels: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._weights: dict[tuple[bytes, tuple[int, ...]], tuple[np.ndarray, BilinearWeights]] = {}
 
     def reset(self) -> None:
         """Forget everything (a new episode or recording)."""
@@ -132,7 +95,7 @@ class GroundMemory:
             self.values *= np.float32(np.exp(-period_s / self.tau_s))
         if not np.issubdtype(attention.dtype, np.floating):
             attention = attention.astype(np.float32)
-        cells, weights = _seen_weights(camera, attention.shape)
+        cells, weights = self._seen_weights(camera, attention.shape)
         if min(attention.shape) < 2:  # as sample_bilinear: replicate a single row or column
             pad = ((0, attention.shape[0] < 2), (0, attention.shape[1] < 2))
             attention = np.pad(attention, pad, mode="edge")
@@ -140,6 +103,38 @@ class GroundMemory:
         values, seen = self.values.reshape(-1), self.seen.reshape(-1)  # views
         values[cells] = np.maximum(values[cells], now.astype(np.float32))
         seen[cells] = 1.0
+
+    def _grid_pixels(self, camera: CameraModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Image pixels (u, v) of every grid cell centre and whether the camera sees that ground
+        (kept for the last 8 camera models)."""
+        key = camera.cache_key
+        hit = self._pixels.get(key)
+        if hit is None:
+            if len(self._pixels) >= 8:
+                self._pixels.pop(next(iter(self._pixels)))
+            hit = self._pixels[key] = _project_grid(camera)
+        return hit
+
+    def _seen_weights(
+        self, camera: CameraModel, shape: tuple[int, ...]
+    ) -> tuple[np.ndarray, BilinearWeights]:
+        """Flat indices of the grid cells the camera sees and the bilinear weights that read an
+        (h, w) map of the camera's image at them (a map with one row or column is read
+        edge-padded to two, as `sample_bilinear` does); kept per camera and shape."""
+        key = (camera.cache_key, tuple(shape))
+        hit = self._weights.get(key)
+        if hit is None:
+            u, v_px, seen = self._grid_pixels(camera)
+            h, w = shape
+            sx, sy = w / camera.width, h / camera.height
+            us, vs = u[seen] * sx + (0.5 * sx - 0.5), v_px[seen] * sy + (0.5 * sy - 0.5)
+            if len(self._weights) >= 8:
+                self._weights.pop(next(iter(self._weights)))
+            weights = bilinear_weights((max(h, 2), max(w, 2)), us, vs)
+            for a in weights:
+                a.setflags(write=False)
+            hit = self._weights[key] = (np.flatnonzero(seen), weights)
+        return hit
 
     def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Remembered values at robot-frame ground points, and whether each point lies on ground
