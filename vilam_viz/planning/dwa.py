@@ -1,9 +1,15 @@
 """The socially aware Dynamic Window Approach: every candidate as arrays, every term kept."""
 
-# Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = β·costs over V_r, where V_r is
-# the dynamic window minus candidates whose footprint meets a LiDAR point, or that could not stop
-# before doing so, and soc(v, ω) is the maximum of the attention map along the rollout projected
-# into the image through the ground homography. Returns a `PlanResult`; logs nothing.
+# Fox, Burgard and Thrun (1997) with the ViLAM social term: J(v, ω) = Σ β·cost over the registered
+# cost terms with a non-zero weight (`terms.py`), minimised over V_r, the dynamic window minus
+# candidates whose footprint meets a LiDAR point, or that could not stop before doing so. soc(v, ω)
+# reads the attention map at each path's poses projected into the image through the ground
+# homography and reduces them per `social.reduce`: the maximum along the rollout in the paper's
+# preset (`social_paper`); the `social` preset takes the mean along each candidate's arc out to
+# 4 m (`lookahead_m`), read through a ground memory of the map fading with a 2 s time constant
+# (`memory_s`).
+# A plan is the steps of `DwaPlanner.plan`: check the inputs, the candidate grid, V_r, the pixels,
+# the cost terms, J, the choice. Returns a `PlanResult`; logs nothing.
 
 from __future__ import annotations
 
@@ -19,36 +25,18 @@ import numpy.typing as npt
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
 from vilam_viz.geometry import to_robot_frame
-from vilam_viz.planning.clearance import (
-    footprint_clearance,
-    footprint_clearance_min,
-    inflation_cost,
-)
+from vilam_viz.planning.clearance import footprint_clearance, footprint_clearance_min
 from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
 from vilam_viz.planning.config import PlannerConfig
-from vilam_viz.planning.costs import (
-    clearance_cost,
-    end_goal_costs,
-    lookup_social,
-    project_rollouts,
-    reduce_social,
-    social_cost,
-    velocity_cost,
-)
+from vilam_viz.planning.costs import project_rollouts
 from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig, rollout_xy
+from vilam_viz.planning.terms import COST_TERMS, TermInputs
 from vilam_viz.planning.window import dynamic_window, grid_samples, window_axes
 from vilam_viz.types import LaserScan2D, Twist2D
 
-# LiDAR results of recent (geometry, velocity, scan) triples, shared by the planners of a process
-_LIDAR: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
-_LIDAR_LOCK = threading.Lock()
-_LIDAR_KEEP = 8
-# candidate grids (window, samples, rollouts and what is kept with them) of recent (geometry,
-# velocity) pairs, shared the same way: a replay frame's planners plan from one velocity
-_GRIDS: dict[tuple[str, tuple[float, float, float, float]], _Candidates] = {}
-_GRIDS_LOCK = threading.Lock()
-_GRIDS_KEEP = 16
+_Lidar = tuple[np.ndarray, np.ndarray, np.ndarray | None]  # first hits, clearance, per pose
+_VelocityKey = tuple[float, float, float, float]  # v, ω and their signs (-0.0 apart from 0.0)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -70,8 +58,8 @@ class PlanResult:
     pixels: np.ndarray  # (N, T, 2) image pixels (u, v); NaN behind the camera or without camera
     pixels_valid: np.ndarray  # (N, T) in front of the camera and inside the image
     pixels_in_front: np.ndarray  # (N, T) in front of the camera (outside the image possible)
-    costs: dict[str, np.ndarray]  # name -> (N,): goal, goal_distance, goal_heading, velocity,
-    #                                clearance, and soc when an attention map was given
+    costs: dict[str, np.ndarray]  # name -> (N,): every term of `terms` and its parts (goal,
+    #   goal_distance, goal_heading, clearance, velocity, and soc when a map was given)
     weights: dict[str, float]  # the β of every term in `total`
     total: np.ndarray  # (N,) J = Σ β·cost (also for inadmissible candidates)
     admissible: np.ndarray  # (N,) bool, the set V_r
@@ -84,6 +72,8 @@ class PlanResult:
     reason: str  # why no candidate was admissible; "" when one was chosen
     window: tuple[float, float, float, float]  # (v_lo, v_hi, w_lo, w_hi)
     plan_time_s: float = field(default=0.0)
+    terms: tuple[str, ...] = ()  # the cost terms computed (`terms.COST_TERMS` order); the other
+    #                              keys of `costs` are their parts (goal_distance, goal_heading)
 
     @property
     def ok(self) -> bool:
@@ -135,7 +125,7 @@ _Pixels = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # u, v, in_fron
 class _Candidates:
     """The candidate grid of one current velocity: window, axes, samples and rollouts."""
 
-    key: tuple[float, float, float, float]  # the current velocity (v, ω and their signs)
+    key: _VelocityKey  # the current velocity
     window: tuple[float, float, float, float]
     v_axis: np.ndarray
     w_axis: np.ndarray
@@ -150,6 +140,11 @@ class _Candidates:
     _arcs: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]] = field(
         default_factory=dict
     )
+    # A grid can be shared by planners on several threads (`RolloutCache`). What it keeps is
+    # deterministic and read-only, so two threads computing the same entry store equal values;
+    # a look-up is one dict `get` or attribute read, and every insert and eviction of the small
+    # per-camera tables (and the trigonometry's fill) holds this lock.
+    _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def lookahead(
         self, lookahead_m: float, horizon_s: float, times: np.ndarray, camera: CameraModel
@@ -166,9 +161,11 @@ class _Candidates:
             lx, ly = rollout_xy(self.samples * grow[:, None], times)
             pu, pv, front, inside = project_rollouts(lx, ly, camera)
             look = (_frozen(pu), _frozen(pv), _frozen(front), _frozen(inside))
-            if len(self._arcs) >= 2:
-                self._arcs.pop(next(iter(self._arcs)), None)
-            hit = self._arcs[key] = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
+            hit = (_frozen(lx), _frozen(ly), _frozen(speeds * grow), look)
+            with self._lock:
+                if len(self._arcs) >= 2:
+                    self._arcs.pop(next(iter(self._arcs)), None)
+                self._arcs[key] = hit
         return hit
 
     def centre_cells(self, grid: DistanceGrid) -> tuple[np.ndarray, np.ndarray]:
@@ -201,16 +198,90 @@ class _Candidates:
                 1, 2, 0
             )
             hit = tuple(_frozen(a) for a in (u, v, in_front, in_image, pixels))
-            if len(self._views) >= 2:
-                self._views.pop(next(iter(self._views)), None)
-            self._views[key] = hit
+            with self._lock:
+                if len(self._views) >= 2:
+                    self._views.pop(next(iter(self._views)), None)
+                self._views[key] = hit
         return hit
+
+    def add_trig(self, times: np.ndarray) -> None:
+        """Add the rollouts' cos/sin of yaw (read-only) if not there yet."""
+        if self.cos_yaw is not None:
+            return
+        cos_yaw, sin_yaw = rollout_trig(self.v_axis, self.w_axis, times)
+        with self._lock:
+            # sine first: a planner sharing the grid reads both once it sees the cosine
+            if self.cos_yaw is None:
+                self.sin_yaw, self.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+
+
+class RolloutCache:
+    """The candidate grids (window, samples, rollouts, their pixels) and their LiDAR results
+    (first hits, clearance), shared by the planners a driver hands it to.
+
+    Planners of one robot geometry on one frame (a replay's methods) plan from one velocity and
+    one scan: the first builds, the others reuse. Keys hold everything a result depends on (the
+    planner's geometry signature, the velocity, the scan's bytes) and results are deterministic
+    and read-only, so a reuse returns exactly what a fresh computation would. Keeps the last
+    `grids` grids and `lidar` LiDAR results; safe under threads (every read and write of its
+    tables holds its lock). Planners without a cache compute their own.
+    """
+
+    def __init__(self, grids: int = 16, lidar: int = 8) -> None:
+        self._lock = threading.Lock()
+        self._keep_grids, self._keep_lidar = grids, lidar
+        self._grids: dict[tuple[str, _VelocityKey], _Candidates] = {}
+        self._lidar: dict[tuple[object, ...], _Lidar] = {}
+
+    def grid(self, key: tuple[str, _VelocityKey]) -> _Candidates | None:
+        """The kept grid of (geometry signature, velocity), or None."""
+        with self._lock:
+            return self._grids.get(key)
+
+    def keep_grid(self, key: tuple[str, _VelocityKey], grid: _Candidates) -> _Candidates:
+        """Keep `grid` (the oldest goes beyond the limit); returns the one kept for `key`
+        (another thread's, when it kept one first)."""
+        with self._lock:
+            kept = self._grids.get(key)
+            if kept is not None:
+                return kept
+            if len(self._grids) >= self._keep_grids:
+                self._grids.pop(next(iter(self._grids)), None)
+            self._grids[key] = grid
+            return grid
+
+    def lidar(self, key: tuple[object, ...]) -> _Lidar | None:
+        """The kept LiDAR results of (geometry signature, velocity, scan), or None."""
+        with self._lock:
+            return self._lidar.get(key)
+
+    def keep_lidar(self, key: tuple[object, ...], result: _Lidar) -> None:
+        """Keep `result` (the oldest goes beyond the limit)."""
+        with self._lock:
+            if key not in self._lidar and len(self._lidar) >= self._keep_lidar:
+                self._lidar.pop(next(iter(self._lidar)), None)
+            self._lidar[key] = result
+
+
+@dataclass(frozen=True)
+class _Admissible:
+    """The LiDAR and braking tests of one step's candidates (read-only)."""
+
+    clearance: np.ndarray  # (N,) m
+    pose_clearance: np.ndarray | None  # (N, T) for clearance.reduce=mean
+    collides: np.ndarray  # (N,) a hit within the collision horizon
+    can_stop: np.ndarray  # (N,) room to brake before the first hit
+    admissible: np.ndarray  # (N,) the set V_r
+    hit_step: np.ndarray  # (N,) first hit pose, -1 for none
+    zero: np.ndarray  # (N,) zeros
 
 
 class DwaPlanner:
     """Vectorised DWA over a (v, ω) grid; configured once, called once per frame with `plan`."""
 
-    def __init__(self, config: PlannerConfig | None = None) -> None:
+    def __init__(
+        self, config: PlannerConfig | None = None, *, cache: RolloutCache | None = None
+    ) -> None:
         self.config = config or PlannerConfig()
         self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
         self.body = Footprint.from_robot(self.config.robot, 0.0)  # clearance is from the body
@@ -226,6 +297,13 @@ class DwaPlanner:
         # Per-config values a step would otherwise recompute (the config is fixed once built).
         cfg = self.config
         self._weights = cfg.weights.active()
+        unknown = [k for k in self._weights if k not in COST_TERMS]
+        if unknown:
+            raise PlanningError(
+                f"planner {cfg.name!r}: weights {', '.join(unknown)} name no cost term; registered: "
+                + ", ".join(COST_TERMS.names())
+            )
+        self._weighted = [t for t in COST_TERMS.terms() if t.name in self._weights]
         self._by_footprint = cfg.clearance.measure == "footprint"
         self._clearance_reach = (
             cfg.clearance.inflation_radius_m if self._by_footprint else cfg.clearance_cap_m
@@ -242,11 +320,10 @@ class DwaPlanner:
         self._brake = (2.0 * r.a_max, 2.0 * r.alpha_max)
         self._blank: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._nothing: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
-        self._grids: dict[tuple[float, float, float, float], _Candidates] = {}
-        # reuse the candidate grid of an identical (geometry, velocity) and the LiDAR results of
-        # an identical (geometry, velocity, scan) planned just before by any planner of this
-        # process (False: always compute; benchmarks time the work)
-        self.share_lidar = True
+        self._grids: dict[_VelocityKey, _Candidates] = {}
+        # the candidate grids and LiDAR results shared with the other planners of the driver
+        # that made the cache (None: this planner computes its own; benchmarks time the work)
+        self.cache = cache
         # what the candidate grid depends on besides the velocity
         self._grid_sig = cfg.model_dump_json(
             include={"robot", "control_period_s", "v_samples", "w_samples", "horizon_s", "steps"}
@@ -291,141 +368,180 @@ class DwaPlanner:
         (default `control_period_s`, right when plans come at that period).
         """
         t0 = time.perf_counter()
+        goal_xy, current = self._check_inputs(goal, velocity, attention, camera)
+        points = scan_points(scan)
+        grid_of = self._candidates(current, trig=len(points) > 0)
+        free = self._admissible(grid_of, points)
+        look, pixels = self._pixels(grid_of, camera)
+        inputs = self._term_inputs(
+            grid_of, goal_xy, current, points, free, look, attention, camera, elapsed_s
+        )
+        costs, terms = self._costs(inputs)
+        total = self._total(costs, len(grid_of.samples))
+        chosen, command, reason = self._choose(current, points, free, total, grid_of.samples)
+        for a in costs.values():
+            a.setflags(write=False)
+        return PlanResult(
+            method=self.config.name,
+            samples=grid_of.samples,
+            times=self.times,
+            trajectories=grid_of.trajectories,
+            pixels=pixels,
+            pixels_valid=look[3],
+            pixels_in_front=look[2],
+            costs=costs,
+            weights=dict(self._weights),
+            total=_frozen(total),
+            admissible=_frozen(free.admissible),
+            hit_step=free.hit_step,
+            clearance_m=_frozen(free.clearance),
+            chosen=chosen,
+            command=command,
+            reason=reason,
+            window=grid_of.window,
+            plan_time_s=time.perf_counter() - t0,
+            terms=terms,
+        )
+
+    def _check_inputs(
+        self,
+        goal: npt.ArrayLike,
+        velocity: Twist2D,
+        attention: npt.ArrayLike | None,
+        camera: CameraModel | None,
+    ) -> tuple[np.ndarray, Twist2D]:
+        """The goal as a finite (2,) array and the current velocity, or a PlanningError for
+        inputs the weighted terms cannot use."""
         cfg = self.config
         goal_xy = np.asarray(goal, dtype=np.float64).reshape(-1)
         if goal_xy.shape != (2,) or not (math.isfinite(goal_xy[0]) and math.isfinite(goal_xy[1])):
             raise PlanningError(f"goal must be a finite robot-frame (x, y), got {goal!r}")
-        weights = dict(self._weights)
-        if "soc" in weights and (attention is None or camera is None):
-            missing = "attention map" if attention is None else "camera model"
-            raise PlanningError(f"planner {cfg.name!r} weights soc but no {missing} was given")
-
+        given = {"attention": attention, "camera": camera}
+        for term in self._weighted:
+            missing = term.missing(given)
+            if missing is not None:
+                raise PlanningError(
+                    f"planner {cfg.name!r} weights {term.name} but no {missing} was given"
+                )
         current = Twist2D(float(velocity.v), float(velocity.w))
         if not (math.isfinite(current.v) and math.isfinite(current.w)):
             raise PlanningError(f"current velocity must be finite, got {velocity!r}")
-        points = scan_points(scan)
-        grid_of = self._candidates(current, trig=len(points) > 0)
-        window, samples, xyz = grid_of.window, grid_of.samples, grid_of.xyz
-        x, y, yaw = xyz
-        n, t = x.shape
-        speed, turn = samples[:, 0], samples[:, 1]
+        if attention is not None and camera is None:
+            raise PlanningError("an attention map needs a camera model to be looked up")
+        return goal_xy, current
 
-        # V_r: the LiDAR footprint test and the classical braking test.
-        by_footprint = self._by_footprint
-        pose_clearance = None
-        if len(points):
-            hit, clearance, pose_clearance = self._lidar(grid_of, points)
-            collides = hit < self._collision_steps
-            # Room to brake: arc length and turn to the last pose before the hit (t = 0 for
-            # the first); no hit: room without end.
-            t_free = self._t_free[hit]
-            no_hit = hit >= t
-            s_free = np.where(no_hit, np.inf, np.abs(speed) * t_free)
-            a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
-            can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
-            admissible = ~collides & can_stop
-            hit_step = _frozen(np.where(hit < t, hit, -1))
-        else:  # nothing to meet: every candidate is free and can stop (shared read-only)
+    def _admissible(self, grid_of: _Candidates, points: np.ndarray) -> _Admissible:
+        """V_r: the LiDAR footprint test and the classical braking test of every candidate."""
+        n, t = grid_of.xyz[0].shape
+        if not len(points):  # nothing to meet: every candidate is free and can stop (shared)
             hit, clearance, collides, can_stop, hit_step, zero = self._free(n, t)
-            admissible = can_stop
-
-        # Cost terms.
-        costs = end_goal_costs(
-            x[:, -1], y[:, -1], yaw[:, -1], goal_xy, self._reach_m, cfg.goal_heading_weight
+            return _Admissible(clearance, None, collides, can_stop, can_stop, hit_step, zero)
+        speed, turn = grid_of.samples[:, 0], grid_of.samples[:, 1]
+        hit, clearance, pose_clearance = self._lidar(grid_of, points)
+        collides = hit < self._collision_steps
+        # Room to brake: arc length and turn to the last pose before the hit (t = 0 for the
+        # first); no hit: room without end.
+        t_free = self._t_free[hit]
+        no_hit = hit >= t
+        s_free = np.where(no_hit, np.inf, np.abs(speed) * t_free)
+        a_free = np.where(no_hit, np.inf, np.abs(turn) * t_free)
+        can_stop = (speed**2 <= self._brake[0] * s_free) & (turn**2 <= self._brake[1] * a_free)
+        hit_step = _frozen(np.where(hit < t, hit, -1))
+        zero = self._free(n, t)[5]
+        return _Admissible(
+            clearance, pose_clearance, collides, can_stop, ~collides & can_stop, hit_step, zero
         )
-        costs["velocity"] = velocity_cost(samples, cfg.robot.v_max)
-        if by_footprint:
-            cc = cfg.clearance
-            if not len(points):  # no scan: nothing within the inflation radius
-                costs["clearance"] = zero
-            elif pose_clearance is None:  # the worst pose: the cost of the smallest clearance
-                costs["clearance"] = inflation_cost(
-                    clearance, cc.inflation_radius_m, cc.cost_scaling
-                )
-            else:  # mean over the poses: moving away from an obstacle lowers it
-                pose_cost = inflation_cost(pose_clearance, cc.inflation_radius_m, cc.cost_scaling)
-                costs["clearance"] = pose_cost.mean(axis=1)
-        else:
-            costs["clearance"] = clearance_cost(clearance, cfg.clearance_cap_m)
+
+    def _pixels(
+        self, grid_of: _Candidates, camera: CameraModel | None
+    ) -> tuple[_Pixels, np.ndarray]:
+        """The rollouts' u, v, in_front, in_image (N, T) in `camera`'s image and their (N, T, 2)
+        pixels; without a camera, zeros and all-False masks (shared read-only blanks)."""
         if camera is not None:
             u, v, in_front, in_image, pixels = grid_of.projected(camera)
-        else:  # unused: every mask is False (shared read-only blanks)
-            u = v = np.zeros((n, t))
-            in_front, pixels = self._blanks(n, t)
-            in_image = in_front
-        if attention is not None:
-            if camera is None:
-                raise PlanningError("an attention map needs a camera model to be looked up")
-            look = (u, v, in_front, in_image)
-            ground = (x, y)  # where the map is read: the rollout, or its arc to the look-ahead
-            speeds = speed
-            if cfg.social.lookahead_m is not None:  # soc along each path out to the look-ahead
-                lx, ly, speeds, look = grid_of.lookahead(
-                    cfg.social.lookahead_m, cfg.horizon_s, self.times, camera
-                )
-                ground = (lx, ly)
-            reach_m = max(self._reach_m, cfg.social.lookahead_m or 0.0)
-            if self.memory is None:
-                costs["soc"] = social_cost(
-                    np.asarray(attention),
-                    *look,
-                    (camera.width, camera.height),
-                    cfg.social,
-                    times=self.times,
-                    speeds=speeds,
-                    reach_m=reach_m,
-                )
-            else:  # the remembered ground map; ground never seen: this frame's look-up
-                amap = np.asarray(attention)
-                dt = cfg.control_period_s if elapsed_s is None else elapsed_s
-                self.memory.update(amap, camera, current.v, current.w, dt)
-                values, use = lookup_social(amap, *look, (camera.width, camera.height), cfg.social)
-                remembered, known = self.memory.lookup(*ground)
-                values = np.where(known, remembered, values)
-                costs["soc"] = reduce_social(
-                    values,
-                    use | known,
-                    cfg.social,
-                    times=self.times,
-                    speeds=speeds,
-                    reach_m=reach_m,
-                )
-        total = np.zeros(n)
-        for name, beta in weights.items():
-            total = total + beta * costs[name]
+            return (u, v, in_front, in_image), pixels
+        n, t = grid_of.xyz[0].shape
+        in_front, pixels = self._blanks(n, t)
+        u = np.zeros((n, t))
+        return (u, u, in_front, in_front), pixels
 
-        if admissible.any():
-            # ties: first index (without points every candidate is admissible)
-            chosen = int(np.argmin(np.where(admissible, total, np.inf) if len(points) else total))
-            command = Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1]))
-            reason = ""
-        else:
-            chosen = -1
-            command = braking_stop(current, cfg)
-            reason = self._reason(points, collides, can_stop)
+    def _term_inputs(
+        self,
+        grid_of: _Candidates,
+        goal_xy: np.ndarray,
+        current: Twist2D,
+        points: np.ndarray,
+        free: _Admissible,
+        look: _Pixels,
+        attention: npt.ArrayLike | None,
+        camera: CameraModel | None,
+        elapsed_s: float | None,
+    ) -> TermInputs:
+        """What this step gives the cost terms."""
+        x, y, yaw = grid_of.xyz
+        lookahead = None
+        if camera is not None:
+            horizon, times = self.config.horizon_s, self.times
 
-        for a in costs.values():
-            a.setflags(write=False)
-        return PlanResult(
-            method=cfg.name,
-            samples=samples,
+            def lookahead(m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]:
+                return grid_of.lookahead(m, horizon, times, camera)
+
+        return TermInputs(
+            config=self.config,
+            samples=grid_of.samples,
+            x=x,
+            y=y,
+            yaw=yaw,
             times=self.times,
-            trajectories=grid_of.trajectories,
-            pixels=pixels,
-            pixels_valid=in_image,
-            pixels_in_front=in_front,
-            costs=costs,
-            weights=weights,
-            total=_frozen(total),
-            admissible=_frozen(admissible),
-            hit_step=hit_step,
-            clearance_m=_frozen(clearance),
-            chosen=chosen,
-            command=command,
-            reason=reason,
-            window=window,
-            plan_time_s=time.perf_counter() - t0,
+            goal=goal_xy,
+            reach_m=self._reach_m,
+            current=current,
+            points=points,
+            clearance=free.clearance,
+            pose_clearance=free.pose_clearance,
+            zero=free.zero,
+            look=look,
+            lookahead=lookahead,
+            memory=self.memory,
+            attention=None if attention is None else np.asarray(attention),
+            camera=camera,
+            elapsed_s=elapsed_s,
         )
+
+    def _costs(self, inputs: TermInputs) -> tuple[dict[str, np.ndarray], tuple[str, ...]]:
+        """Every registered term whose inputs are there, with its parts, and the terms' names."""
+        given = {"attention": inputs.attention, "camera": inputs.camera}
+        costs: dict[str, np.ndarray] = {}
+        names = []
+        for term in COST_TERMS.terms():
+            if term.missing(given) is None:
+                costs.update(term.compute(inputs))
+                names.append(term.name)
+        return costs, tuple(names)
+
+    def _total(self, costs: dict[str, np.ndarray], n: int) -> np.ndarray:
+        """J = Σ β·cost over the terms with a non-zero weight (in the weights' order)."""
+        total = np.zeros(n)
+        for name, beta in self._weights.items():
+            total = total + beta * costs[name]
+        return total
+
+    def _choose(
+        self,
+        current: Twist2D,
+        points: np.ndarray,
+        free: _Admissible,
+        total: np.ndarray,
+        samples: np.ndarray,
+    ) -> tuple[int, Twist2D, str]:
+        """The admissible candidate of least J (ties: the first), or a braking stop and why."""
+        if free.admissible.any():
+            # without points every candidate is admissible
+            masked = np.where(free.admissible, total, np.inf) if len(points) else total
+            chosen = int(np.argmin(masked))
+            return chosen, Twist2D(float(samples[chosen, 0]), float(samples[chosen, 1])), ""
+        reason = self._reason(points, free.collides, free.can_stop)
+        return -1, braking_stop(current, self.config), reason
 
     def _lidar(
         self, grid_of: _Candidates, points: np.ndarray
@@ -433,13 +549,12 @@ class DwaPlanner:
         """First hits (N,), clearance (N,) and, for clearance.reduce=mean, the (N, T) pose
         clearances of the candidates against `points`.
 
-        Kept (read-only) for the last few (geometry, velocity, scan) triples in this process:
-        planners of one robot on one frame (a replay's methods) share the work. The key holds
-        everything the result depends on, and the result is deterministic, so a reuse returns
-        exactly what a fresh computation would.
+        Kept (read-only) in the planner's `RolloutCache`, when it has one: planners of one robot
+        on one frame (a replay's methods) share the work.
         """
+        cache = self.cache
         key = (self._lidar_sig, grid_of.key, points.shape, points.tobytes())
-        hit_ = _LIDAR.get(key) if self.share_lidar else None
+        hit_ = None if cache is None else cache.lidar(key)
         if hit_ is not None:
             return hit_
         cfg = self.config
@@ -466,12 +581,8 @@ class DwaPlanner:
         else:
             clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)
         out = (_frozen(hit), _frozen(clearance), pose_clearance)
-        if not self.share_lidar:
-            return out
-        with _LIDAR_LOCK:
-            if len(_LIDAR) >= _LIDAR_KEEP:
-                _LIDAR.pop(next(iter(_LIDAR)), None)
-            _LIDAR[key] = out
+        if cache is not None:
+            cache.keep_lidar(key, out)
         return out
 
     def _candidates(self, current: Twist2D, trig: bool) -> _Candidates:
@@ -479,9 +590,9 @@ class DwaPlanner:
         distinct velocities: a robot at rest or holding a limit sees the same window again."""
         key = (current.v, current.w, math.copysign(1.0, current.v), math.copysign(1.0, current.w))
         hit = self._grids.get(key)
-        cfg = self.config
-        if hit is None and self.share_lidar:  # another planner of this geometry made it
-            hit = _GRIDS.get((self._grid_sig, key))
+        cfg, cache = self.config, self.cache
+        if hit is None and cache is not None:  # another planner of this geometry made it
+            hit = cache.grid((self._grid_sig, key))
             if hit is not None:
                 self._keep_grid(key, hit)
         if hit is None:
@@ -496,19 +607,14 @@ class DwaPlanner:
             )
             if cos_yaw is not None and sin_yaw is not None:
                 hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+            if cache is not None:
+                hit = cache.keep_grid((self._grid_sig, key), hit)
             self._keep_grid(key, hit)
-            if self.share_lidar:
-                with _GRIDS_LOCK:
-                    if len(_GRIDS) >= _GRIDS_KEEP:
-                        _GRIDS.pop(next(iter(_GRIDS)), None)
-                    _GRIDS[(self._grid_sig, key)] = hit
-        elif trig and hit.cos_yaw is None:
-            cos_yaw, sin_yaw = rollout_trig(hit.v_axis, hit.w_axis, self.times)
-            # sine first: a planner sharing the grid reads both once it sees the cosine
-            hit.sin_yaw, hit.cos_yaw = _frozen(sin_yaw), _frozen(cos_yaw)
+        if trig:
+            hit.add_trig(self.times)
         return hit
 
-    def _keep_grid(self, key: tuple[float, float, float, float], grid: _Candidates) -> None:
+    def _keep_grid(self, key: _VelocityKey, grid: _Candidates) -> None:
         """Keep `grid` as this planner's for the velocity `key` (the last 8)."""
         if len(self._grids) >= 8:
             self._grids.pop(next(iter(self._grids)), None)

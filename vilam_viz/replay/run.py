@@ -16,6 +16,7 @@ from vilam_viz.core.sinks import ProcessSink, ResultSink
 from vilam_viz.core.stack import MethodStack
 from vilam_viz.core.vlm_target import VlmSource, resolve_vlm_source
 from vilam_viz.errors import ReplayError, VilamError
+from vilam_viz.planning import RolloutCache
 from vilam_viz.recording import Recording, open_recording
 from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
@@ -75,7 +76,8 @@ def run_methods(
 
 
 def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
-    """The maps and planners of a replay computing `methods` with VLM source `source`."""
+    """The maps and planners of a replay computing `methods` with VLM source `source`; the
+    planners share one `RolloutCache` (a frame's methods plan from one velocity and scan)."""
     return MethodStack.from_config(
         cfg.models,
         cfg.vlm,
@@ -83,6 +85,7 @@ def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) ->
         list(methods),
         extra_maps=needed_maps(cfg),
         vlm_source=source,
+        plan_cache=RolloutCache(),
     )
 
 
