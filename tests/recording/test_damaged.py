@@ -67,11 +67,12 @@ DAMAGE = [
     ("garbage.mcap", b"\x00\x13garbage" * 500, "not a mcap file"),
     ("garbage.db3", b"\x00\x13garbage" * 500, "not a db3 file"),
     ("notes.txt", b"hello", "unrecognised recording format"),
-    (
+    (  # V1.2 as ROS wrote it is read (issue 27); these records are damaged
         "old.bag",
-        b"#ROSBAG V1.2\n" + b"\0" * 100,
-        "ROS 1 bag format V1.2 (written by ROS before 2010); only format V2.0 is read",
+        b"#ROSRECORD V1.2\n" + b"\0" * 100,
+        "truncated or damaged file (ROS 1 format V1.2: unrecognised record (op 0) at byte 24",
     ),
+    ("made_up.bag", b"#ROSBAG V1.2\n" + b"\0" * 100, "version line '#ROSBAG V1.2' is not read"),
     ("packed.db3.zstd", b"\x28\xb5\x2f\xfd" + b"\0" * 64, "zstd-compressed storage file"),
 ]
 

@@ -1,5 +1,5 @@
-"""Inputs real bags have (issue 13), written here byte by byte or with rosbags: ROS 1 format 1.2
-(refused in words, converted by --salvage), shallow message definitions (a recorder that leaves
+"""Inputs real bags have (issues 13, 27), written here byte by byte or with rosbags: ROS 1 format
+V1.2 as ROS's recorder laid it out (read, indexed and unindexed; converted by --salvage), shallow message definitions (a recorder that leaves
 out the `MSG:` sections), a broken index whose salvaged copy must open, connection records only
 in the index, and rosbag2 service-event topics (skipped with a note, the bag still read)."""
 
@@ -22,6 +22,7 @@ from vilam_viz.errors import RecordingError
 from vilam_viz.recording import RecordingConfig, open_recording
 from vilam_viz.recording.report import format_report, inspect_recording
 from vilam_viz.recording.salvage import salvage
+from vilam_viz.recording.topics import normalize_msgtype
 
 IMAGE_TOPIC = "/camera/color/image_raw/compressed"
 CIMG = "sensor_msgs/msg/CompressedImage"
@@ -49,41 +50,180 @@ def _record(fields: dict[str, bytes], data: bytes) -> bytes:
     return struct.pack("<I", len(head)) + head + struct.pack("<I", len(data)) + data
 
 
-def _v12_bag(path: Path, n: int = 4) -> list[bytes]:
-    """A ROS 1 format 1.2 bag as pre-2010 rosbag wrote it: file header, then per topic a
-    definition record before its first message, then plain message records."""
-    msgdef, md5 = TS1.generate_msgdef(CIMG)
-    out = [b"#ROSBAG V1.2\n", _record({"op": b"\x03", "index_pos": struct.pack("<Q", 0)}, b"")]
-    common = {
-        "topic": IMAGE_TOPIC.encode(),
-        "md5": md5.encode(),
-        "type": b"sensor_msgs/CompressedImage",
-    }
-    out.append(_record({"op": b"\x01", **common, "def": msgdef.encode()}, b""))
-    payloads = [_jpeg_msg(k) for k in range(n)]
-    for k, payload in enumerate(payloads):
-        t = struct.pack("<II", T0 // 10**9 + k, 0)
-        out.append(_record({"op": b"\x02", **common, "time": t}, payload))
-    path.write_bytes(b"".join(out))
-    return payloads
+V12_TYPES = {  # topic -> ROS 1 type, in the order the recorder first saw them
+    IMAGE_TOPIC: "sensor_msgs/CompressedImage",
+    "/husky_velocity_controller/odom": "nav_msgs/Odometry",
+    "/cmd_vel": "geometry_msgs/Twist",
+    "/joy_teleop/cmd_vel": "geometry_msgs/Twist",  # no definition record of its own
+}
+SHARED_DEF = "/joy_teleop/cmd_vel"
+ODOM, TWIST = "nav_msgs/msg/Odometry", "geometry_msgs/msg/Twist"
+MS = 10**6
 
 
-def test_ros1_v12_is_refused_in_words_and_converted_by_salvage(tmp_path: Path, cli) -> None:  # type: ignore[no-untyped-def]
+def _v12_messages() -> list[tuple[str, int, bytes]]:
+    """(topic, log time, serialized ROS 1 message) in arrival order: a camera at 5 Hz, odometry
+    at 20 Hz and two Twist topics at 10 Hz, over 1.2 s."""
+    from tests.recording.direct import Msgs
+
+    m = Msgs(ros1=True)
+    T = m.T
+    out: list[tuple[str, int, bytes]] = []
+    for k in range(24):  # every 50 ms
+        t = T0 + k * 50 * MS
+        odom = m.odom(t, 0.05 * k, 0.01 * k, 0.02 * k, 1.0, 0.4)
+        out.append(("/husky_velocity_controller/odom", t + 3 * MS, m.ser(odom, ODOM)))
+        if k % 2 == 0:
+            out.append(("/cmd_vel", t + 5 * MS, m.ser(m.twist(0.5, 0.01 * k), TWIST)))
+            out.append((SHARED_DEF, t + 6 * MS, m.ser(m.twist(0.4, -0.02 * k), TWIST)))
+        if k % 4 == 0:
+            img = np.zeros((48, 64, 3), np.uint8)
+            img[:, :, 2], img[:, :, 0] = 200, 8 * k
+            stamp = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+            msg = T[CIMG](
+                header=T["std_msgs/msg/Header"](seq=k, stamp=stamp, frame_id="c"),
+                format="jpeg",
+                data=cv2.imencode(".jpg", img)[1].reshape(-1),
+            )
+            out.append((IMAGE_TOPIC, t + 9 * MS, m.ser(msg, CIMG)))
+    return out
+
+
+def _header(fields: dict[str, bytes]) -> bytes:
+    return b"".join(
+        struct.pack("<I", len(k) + 1 + len(v)) + k.encode() + b"=" + v for k, v in fields.items()
+    )
+
+
+def _file_header(index_pos: int) -> bytes:
+    """The V1.2 file header record: op 0x03 and index_pos, its data padded with spaces so the
+    header and data make 4096 bytes (ROS's FILE_HEADER_LENGTH)."""
+    head = _header({"index_pos": struct.pack("<Q", index_pos), "op": b"\x03"})
+    pad = 4096 - len(head)
+    return struct.pack("<I", len(head)) + head + struct.pack("<I", pad) + b" " * pad
+
+
+def _v12_bag(path: Path, indexed: bool = True) -> list[tuple[str, int, bytes]]:
+    """A ROS 1 format V1.2 bag laid out as ROS's recorder (rosbag/rosrecord, 2009-10) wrote it:
+    the line `#ROSRECORD V1.2`, the file header record (indexed bags; an unindexed one starts
+    straight with a definition), per topic a definition record (op 0x01) before its first
+    message, message records (op 0x02) with `sec`/`nsec`, and an index record (op 0x04) per
+    topic pointing at each message's first record. Header fields in std::map (name) order.
+    One topic has no definition record: it shares another topic's definition of its type."""
+    msgs = _v12_messages()
+    out = bytearray(b"#ROSRECORD V1.2\n")
+    if indexed:
+        out += _file_header(0)  # rewritten with index_pos on close, as the recorder did
+    index: dict[str, list[bytes]] = {}
+    for topic, t, payload in msgs:
+        typ = V12_TYPES[topic]
+        msgdef, md5 = TS1.generate_msgdef(normalize_msgtype(typ))
+        sec, nsec = struct.pack("<I", t // 10**9), struct.pack("<I", t % 10**9)
+        index.setdefault(topic, []).append(sec + nsec + struct.pack("<Q", len(out)))
+        if len(index[topic]) == 1 and topic != SHARED_DEF:
+            fields = {"def": msgdef.encode(), "md5": md5.encode(), "op": b"\x01"}
+            out += _record({**fields, "topic": topic.encode(), "type": typ.encode()}, b"")
+        fields = {"md5": md5.encode(), "nsec": nsec, "op": b"\x02", "sec": sec}
+        out += _record({**fields, "topic": topic.encode(), "type": typ.encode()}, payload)
+    if indexed:
+        index_pos = len(out)
+        for topic in sorted(index):
+            fields = {"count": struct.pack("<I", len(index[topic])), "op": b"\x04"}
+            fields |= {"topic": topic.encode(), "type": V12_TYPES[topic].encode()}
+            out += _record({**fields, "ver": struct.pack("<I", 0)}, b"".join(index[topic]))
+        at = len(b"#ROSRECORD V1.2\n")
+        out[at : at + 4104] = _file_header(index_pos)
+    path.write_bytes(bytes(out))
+    return msgs
+
+
+@pytest.mark.parametrize("indexed", [True, False], ids=["indexed", "unindexed"])
+def test_ros1_v12_as_ros_wrote_it_is_read(tmp_path: Path, indexed: bool, cli) -> None:  # type: ignore[no-untyped-def]
     old = tmp_path / "old.bag"
-    payloads = _v12_bag(old)
-    with pytest.raises(RecordingError) as err:
-        open_recording(old)
-    text = str(err.value)
-    assert text.startswith(f"{old}: ROS 1 bag format V1.2 (written by ROS before 2010)")
-    assert "only format V2.0 is read" in text and "--salvage NEW.bag" in text and "\n" not in text
+    written = _v12_bag(old, indexed)
+    data = old.read_bytes()
+    assert data[:16] == b"#ROSRECORD V1.2\n"
+    (hlen,) = struct.unpack_from("<I", data, 16)
+    assert (b"op=\x03" in data[20 : 20 + hlen]) is indexed  # the first record: the file header?
+    with open_recording(old, CFG) as rec:
+        src = rec.source
+        assert rec.info.format.startswith("ros1 bag format V1.2")
+        assert rec.info.path == old and src.paths == [old]
+        assert {t: m.msgtype for t, m in src.topics.items()} == {
+            t: normalize_msgtype(v) for t, v in V12_TYPES.items()
+        }
+        assert all(m.decodable for m in src.topics.values())
+        kind = "indexed" if indexed else "unindexed"
+        assert rec.info.notes[0].startswith(f"ROS 1 format V1.2 ({kind}): read through")
+        assert not rec.info.problems, rec.info.problems
+        for topic in V12_TYPES:  # every message, byte for byte, at its log time
+            want = [(t, p) for tp, t, p in written if tp == topic]
+            assert [(t, bytes(raw)) for _, t, raw in src.messages([topic])] == want
+        shared = [src.decoder(SHARED_DEF)(raw) for _, _, raw in src.messages([SHARED_DEF])]
+        assert [(x.linear.x, x.angular.z) for x in shared] == [
+            (0.4, -0.02 * k) for k in range(0, 24, 2)
+        ]
+        frames = list(rec.frames())
+        copy_dir = src._tmpdir
+        assert copy_dir is not None and copy_dir.is_dir()
+    assert not copy_dir.exists()  # the 2.0 copy is removed on close
+    images = [t for tp, t, _ in written if tp == IMAGE_TOPIC]
+    assert [f.stamp_ns for f in frames] == [t - 9 * MS for t in images]  # header stamps
+    poses = [(round(f.pose.x, 6), round(f.pose.yaw, 6)) for f in frames if f.pose is not None]
+    assert poses == [(round(0.05 * k, 6), round(0.02 * k, 6)) for k in range(0, 24, 4)]
+    for i, f in enumerate(frames):  # the pixels written (BGR red 200, blue 8k), within JPEG's loss
+        r, _g, b = (int(x) for x in f.image.rgb()[24, 32])
+        assert abs(r - 200) <= 6 and abs(b - 32 * i) <= 6, (i, r, b)
+    cam = ("--set", "recording.camera.width=64", "--set", "recording.camera.height=48")
+    r = cli("inspect", str(old), "--verify", *cam)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "format:    ros1 bag format V1.2" in r.stdout and "problems: none found" in r.stdout
+    assert "verify: OK" in r.stdout
     r = cli("inspect", str(old), "--salvage", str(tmp_path / "new.bag"))
     assert r.returncode == 0, r.stderr
-    assert "recovered 4 messages" in r.stdout and IMAGE_TOPIC in r.stdout
+    (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("salvage:")]
+    claim = f"its index lists {len(written)}" if indexed else "unindexed"
+    assert line == (
+        f"salvage: converted ROS 1 format V1.2 to 2.0: recovered {len(written)} messages into "
+        f"{tmp_path / 'new.bag'} ({claim})"
+    )
     with Reader1(tmp_path / "new.bag") as rd:
-        assert [bytes(raw) for _, _, raw in rd.messages()] == payloads  # byte for byte
-    with open_recording(tmp_path / "new.bag", CFG) as rec:
-        frames = list(rec.frames())
-    assert [f.stamp_ns for f in frames] == [T0 + k * 10**9 for k in range(4)]
+        got = sorted((c.topic, t, bytes(raw)) for c, t, raw in rd.messages())
+    assert got == sorted(written)
+
+
+def test_ros1_v12_cut_or_with_a_wrong_index_is_named(tmp_path: Path) -> None:
+    old = tmp_path / "old.bag"
+    written = _v12_bag(old, indexed=True)
+    data = old.read_bytes()
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[: len(data) // 2])
+    with pytest.raises(RecordingError) as err:
+        open_recording(cut)
+    text = str(err.value)
+    assert text.startswith(f"{cut}: truncated or damaged file (ROS 1 format V1.2: the file ends")
+    assert f"vilam-viz inspect {cut} --salvage OUT" in text and "\n" not in text
+    result = salvage(cut, tmp_path / "cut_fixed.bag")
+    assert 0 < result.recovered < len(written) and result.claimed is None
+    # an index whose count disagrees with the records: listed as a problem, the bag still read
+    at = data.rindex(b"count=")
+    n = struct.unpack_from("<I", data, at + 6)[0]
+    wrong = tmp_path / "wrong.bag"
+    wrong.write_bytes(data[: at + 6] + struct.pack("<I", n + 2) + data[at + 10 :])
+    with open_recording(wrong, CFG) as rec:
+        (p,) = rec.info.problems
+    assert p == f"{SHARED_DEF}: the V1.2 index lists {n + 2} messages, the file holds {n}"
+
+
+def test_ros1_v11_and_unknown_versions_are_refused_in_words(tmp_path: Path) -> None:
+    for line in (b"#ROSRECORD V1.1", b"#ROSBAG V1.2", b"#ROSBAG V1.3"):  # V1.2 is #ROSRECORD
+        p = tmp_path / "x.bag"
+        p.write_bytes(line + b"\n" + b"\0" * 64)
+        with pytest.raises(RecordingError) as err:
+            open_recording(p)
+        text = str(err.value)
+        assert text.startswith(f"{p}: ROS 1 bag version line {line.decode()!r} is not read")
+        assert "'#ROSRECORD V1.2', as ROS wrote them" in text and "\n" not in text
 
 
 def _shallow_bag(path: Path, n: int = 5) -> None:

@@ -32,6 +32,7 @@ from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.inputs import InputLine, recording_inputs
 from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
+from vilam_viz.recording.salvage import Ros1V12Source
 from vilam_viz.recording.sources import Source, open_source
 from vilam_viz.recording.topics import COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
 from vilam_viz.types import Pose2D, Twist2D
@@ -187,7 +188,7 @@ class Recording:
         self, path: Path | str | Sequence[Path | str], config: RecordingConfig | None = None
     ):
         self.config = config or RecordingConfig()
-        self.source: Source = open_source(path)
+        self.source: Source = open_source(path, ros1_v12=Ros1V12Source)
         try:
             self.info = self._describe()
         except BaseException:
@@ -210,7 +211,7 @@ class Recording:
                 t, meta.msgtype, meta.count, None if rate is None else round(rate, 3)
             )
         problems: list[str] = []
-        notes = [f"{t}: {why}" for t, why in src.skipped.items()]
+        notes = [*src.notes, *(f"{t}: {why}" for t, why in src.skipped.items())]
         problems += src.warnings
         for t, meta in src.topics.items():
             if not meta.decodable and t not in src.skipped:

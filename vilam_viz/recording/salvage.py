@@ -1,4 +1,5 @@
-"""Recover the readable prefix of a truncated or unindexed ROS 1 bag or MCAP into a new file."""
+"""Recover the readable prefix of a truncated or unindexed ROS 1 bag or MCAP into a new file, and
+read ROS 1 format V1.2 bags through a format 2.0 copy."""
 
 # rosbags has no reindex (bags.md §4), so ROS 1 bags are scanned record by record here: chunks are
 # decompressed (none/bz2/lz4, a cut last chunk incrementally) and every complete message is
@@ -13,6 +14,7 @@ import contextlib
 import io
 import logging
 import os
+import shutil
 import struct
 import tempfile
 import zlib
@@ -22,15 +24,20 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording.damage import LIBRARY_ERRORS
-from vilam_viz.recording.sources import MCAP_MAGIC, ROS1_MAGIC, sniff
+from vilam_viz.recording.damage import LIBRARY_ERRORS, SALVAGE_HINT, to_recording_error
+from vilam_viz.recording.sources import (
+    MCAP_MAGIC,
+    ROS1_MAGIC,
+    ROS1_V12_MAGIC,
+    AnySource,
+    sniff,
+)
 from vilam_viz.recording.topics import normalize_msgtype
 
 log = logging.getLogger(__name__)
 
 OP_MSGDATA, OP_BAGHEADER, OP_IDXDATA, OP_CHUNK, OP_CHUNK_INFO, OP_CONNECTION = 2, 3, 4, 5, 6, 7
 OP_V12_MSGDEF = 1  # format 1.2: the definition record before a topic's first message
-ROS1_V12_MAGIC = b"#ROSBAG V1.2\n"
 
 
 @dataclass
@@ -44,6 +51,7 @@ class SalvageResult:
     claimed: int | None
     per_topic: dict[str, int] = field(default_factory=dict)
     stopped: str = ""  # why reading stopped before the end, if it did
+    claimed_topics: dict[str, int] | None = None  # per topic, where the index says (format 1.2)
 
     def summary(self) -> str:
         """What was recovered, in one line."""
@@ -53,6 +61,12 @@ class SalvageResult:
             else (f"the file claims {self.claimed}")
         )
         stop = f"; stopped at: {self.stopped}" if self.stopped else ""
+        if self.format.startswith("ros1 bag format 1.2"):
+            claim = "unindexed" if self.claimed is None else f"its index lists {self.claimed}"
+            return (
+                f"converted ROS 1 format V1.2 to 2.0: recovered {self.recovered} messages into "
+                f"{self.output} ({claim}){stop}"
+            )
         return f"recovered {self.recovered} messages into {self.output} ({claim}){stop}"
 
 
@@ -67,7 +81,7 @@ def salvage(path: Path | str, out: Path | str) -> SalvageResult:
     if head.startswith(ROS1_V12_MAGIC):
         if dst.suffix != ".bag":
             raise RecordingError(f"{dst}: converting a ROS 1 bag writes a .bag file")
-        return _atomic(dst, lambda tmp: _convert_ros1_v12(src, tmp, dst))
+        return _atomic(dst, lambda tmp: convert_ros1_v12(src, tmp, dst))
     if head.startswith(ROS1_MAGIC):
         if dst.suffix != ".bag":
             raise RecordingError(f"{dst}: salvage of a ROS 1 bag writes a .bag file")
@@ -376,12 +390,32 @@ def _salvage_ros1(src: Path, tmp: Path, dst: Path) -> SalvageResult:
     )
 
 
-def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
-    """Rewrite a format 1.2 bag (pre-2010 ROS: plain records, a definition record before each
-    topic's first message, no chunks) as a format 2.0 bag; a cut or damaged tail stops it."""
+def convert_ros1_v12(src: Path, tmp: Path, dst: Path | None = None) -> SalvageResult:
+    """Rewrite a format 1.2 bag (`#ROSRECORD V1.2`, ROS before 2010) at `src` as format 2.0 at
+    `tmp` (reported as `dst`); a cut or damaged tail stops the copy (`stopped` says where).
+
+    The layout is the one ROS's own recorder wrote and `rosbag`'s `_BagReader102_*` read: after
+    the version line, an optional file header record (op 0x03, `index_pos`, padded to 4096
+    bytes; a bag without it is "unindexed"), then in arrival order a definition record (op 0x01:
+    `topic`, `type`, `md5`, `def`, no data) before each topic's first message and the message
+    records (op 0x02: `topic`, `type`, `md5`, `sec`, `nsec`, optional `latching`/`callerid`),
+    and, when the recorder closed the file, one index record per topic at `index_pos` (op 0x04:
+    `ver`=0, `topic`, `type`, `count`; data `count` x (sec, nsec, position)). A topic without
+    its own definition record takes the definition of another topic with the same md5 or type
+    (as `rosbag` does). The index only gives `claimed` (messages per topic it lists); the
+    records themselves are copied, so an unindexed bag converts the same way."""
+    dst = tmp if dst is None else dst
     defs: dict[str, tuple[str, str, str]] = {}  # topic -> (type, md5, definition)
+    by_md5: dict[str, tuple[str, str, str]] = {}
+    by_type: dict[str, tuple[str, str, str]] = {}
     out_conns: dict[str, Any] = {}
+    claimed_topics: dict[str, int] = {}
+    indexed = False
     size = src.stat().st_size
+
+    def text(fields: dict[str, bytes], key: str) -> str:
+        return fields.get(key, b"").decode("utf-8", "replace")
+
     with src.open("rb") as fh:
         fh.seek(len(ROS1_V12_MAGIC))
         with _copying(tmp) as w:
@@ -391,38 +425,109 @@ def _convert_ros1_v12(src: Path, tmp: Path, dst: Path) -> SalvageResult:
                     w.stopped = f"the file ends inside a record (size {size} bytes)"
                     break
                 op = _op(fields)
-                topic = fields.get("topic", b"").decode("utf-8", "replace")
+                topic = text(fields, "topic")
                 if op == OP_V12_MSGDEF:
-                    defs[topic] = (
-                        fields.get("type", b"").decode("utf-8", "replace"),
-                        fields.get("md5", b"").decode("ascii", "replace"),
-                        fields.get("def", b"").decode("utf-8", "replace"),
-                    )
+                    new = (text(fields, "type"), text(fields, "md5"), text(fields, "def"))
+                    defs.setdefault(topic, new)
+                    by_md5.setdefault(new[1], new)
+                    by_type.setdefault(new[0], new)
                 elif op == OP_MSGDATA:
                     if topic not in out_conns:
-                        typ, md5, msgdef = defs.get(topic) or (
-                            fields.get("type", b"").decode("utf-8", "replace"),
-                            fields.get("md5", b"").decode("ascii", "replace"),
-                            "",
-                        )
-                        if not typ:
-                            w.stopped = f"a message on {topic} without its definition record"
+                        typ, md5 = text(fields, "type"), text(fields, "md5")
+                        entry = defs.get(topic) or by_md5.get(md5) or by_type.get(typ)
+                        if entry is None:
+                            w.stopped = (
+                                f"a message on {topic} ({typ or 'no type'}) before any "
+                                f"definition of its type, at byte {fh.tell()}"
+                            )
                             break
-                        msgtype = normalize_msgtype(typ)
-                        msgdef, md5 = _complete_msgdef(msgtype, msgdef, md5)
+                        msgtype = normalize_msgtype(entry[0])
+                        msgdef, md5 = _complete_msgdef(msgtype, entry[2], entry[1])
+                        latching = fields.get("latching")
                         out_conns[topic] = writer.add_connection(
-                            topic, msgtype, msgdef=msgdef, md5sum=md5
+                            topic,
+                            msgtype,
+                            msgdef=msgdef,
+                            md5sum=md5,
+                            callerid=text(fields, "callerid") or None,
+                            latching=1 if latching and latching != b"0" else None,
                         )
-                    writer.write(out_conns[topic], _time_ns(fields["time"]), data)
+                    sec, nsec = _u32(fields["sec"]), _u32(fields["nsec"])
+                    writer.write(out_conns[topic], sec * 1_000_000_000 + nsec, data)
                     w.count(topic)
-                elif op in (OP_BAGHEADER, OP_IDXDATA):
-                    continue  # the file header and the 1.2 index: not needed for a copy
+                elif op == OP_BAGHEADER:
+                    continue  # the file header: only its padding follows
+                elif op == OP_IDXDATA:
+                    indexed = True
+                    claimed_topics[topic] = claimed_topics.get(topic, 0) + _u32(fields["count"])
                 else:
                     w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
                     break
     return SalvageResult(
-        src, dst, "ros1 bag format 1.2, converted to 2.0", w.recovered, None, w.per_topic, w.stopped
+        src,
+        dst,
+        "ros1 bag format 1.2, converted to 2.0",
+        w.recovered,
+        sum(claimed_topics.values()) if indexed else None,
+        w.per_topic,
+        w.stopped,
+        claimed_topics if indexed else None,
     )
+
+
+class Ros1V12Source(AnySource):
+    """A ROS 1 format V1.2 bag (`#ROSRECORD V1.2`), read through a format 2.0 copy.
+
+    rosbags reads format 2.0 only, so at open the records are rewritten (salvage's
+    `convert_ros1_v12`, byte for byte per message) into a temporary 2.0 bag that AnyReader then
+    reads; the copy is removed on close. Everything the user sees names the original file, and
+    the recording id is the original's. A cut or damaged V1.2 file is refused with the salvage
+    hint, like a cut 2.0 bag; an index that disagrees with the records is listed in `warnings`.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._tmpdir: Path | None = Path(tempfile.mkdtemp(prefix="vilam-ros1-v12-"))
+        try:
+            copy = self._tmpdir / f"{path.stem}.v2.bag"
+            try:
+                result = convert_ros1_v12(path, copy, path)
+            except LIBRARY_ERRORS as err:
+                raise to_recording_error(path, err, "reading format V1.2:") from err
+            if result.stopped:
+                raise RecordingError(
+                    f"{path}: truncated or damaged file (ROS 1 format V1.2: {result.stopped}; "
+                    f"{result.recovered} messages before it); " + SALVAGE_HINT.format(path=path)
+                )
+            super().__init__([copy], path, "ros1 bag format V1.2 (read through a 2.0 copy)")
+        except BaseException:
+            self._remove_copy()
+            raise
+        self.paths = [path]
+        kind = "indexed" if result.claimed_topics is not None else "unindexed"
+        self.notes = [
+            f"ROS 1 format V1.2 ({kind}): read through a format 2.0 copy made at open "
+            f"({result.recovered} messages); `vilam-viz inspect {path} --salvage NEW.bag` "
+            "keeps such a copy"
+        ]
+        for topic, n in sorted((result.claimed_topics or {}).items()):
+            got = result.per_topic.get(topic, 0)
+            if got != n:
+                self.warnings = [
+                    *self.warnings,
+                    f"{topic}: the V1.2 index lists {n} messages, the file holds {got}",
+                ]
+
+    def _remove_copy(self) -> None:
+        if self._tmpdir is not None:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._tmpdir = None
+
+    def close(self) -> None:
+        """Close the reader and remove the format 2.0 copy."""
+        try:
+            super().close()
+        finally:
+            self._remove_copy()
 
 
 # -- MCAP --------------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from vilam_viz.recording.topics import normalize_msgtype
 log = logging.getLogger(__name__)
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
+ROS1_V12_MAGIC = b"#ROSRECORD V1.2\n"  # what ROS's recorder wrote before format 2.0 (2010)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
@@ -109,6 +110,7 @@ class Source:
     end_ns: int  # last log time (inclusive)
     skipped: dict[str, str] = {}  # noqa: RUF012 - topics left undecodable on purpose, and why
     warnings: list[str] = []  # noqa: RUF012 - definition problems that do not stop reading
+    notes: list[str] = []  # noqa: RUF012 - how the file was read, when that is worth saying
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
         """The raw messages of `topics`, in log-time order."""
@@ -522,20 +524,30 @@ def mcap_profile(path: Path) -> str:
     return head[21 : 21 + n].decode("utf-8", errors="replace")
 
 
-def open_source(path: Path | str | Sequence[Path | str]) -> Source:
-    """Open whatever the user pointed at; a RecordingError names the file and the problem."""
+def open_source(
+    path: Path | str | Sequence[Path | str], ros1_v12: Callable[[Path], Source] | None = None
+) -> Source:
+    """Open whatever the user pointed at; a RecordingError names the file and the problem.
+
+    `ros1_v12` opens a ROS 1 format V1.2 bag (the reader passes salvage's `Ros1V12Source`,
+    which converts it; salvage builds on this module, hence the argument); without it such a
+    bag is refused with the way to convert it."""
     if isinstance(path, str | Path):
-        return _open_one(Path(path))
+        return _open_one(Path(path), ros1_v12)
     paths = [Path(p) for p in path]
     if not paths:
         raise RecordingError("no recording given (empty list of paths)")
     if len(paths) == 1:
-        return _open_one(paths[0])
+        return _open_one(paths[0], ros1_v12)
     for p in paths:
         _check_exists(p)
         if p.suffix != ".bag" or p.is_dir():
             raise RecordingError(f"{p}: only ROS 1 .bag files can be opened together as one run")
-        _check_ros1(p)
+        if _check_ros1(p) != ROS1_MAGIC:
+            raise RecordingError(
+                f"{p}: ROS 1 format V1.2 bags are opened one at a time; convert each with "
+                f"`vilam-viz inspect {p} --salvage NEW.bag` to merge them"
+            )
     return AnySource(paths, paths[0], f"ros1 bag ({len(paths)} files merged by time)")
 
 
@@ -546,28 +558,25 @@ def _check_exists(p: Path) -> None:
         raise RecordingError(f"{p}: empty file")
 
 
-def _check_ros1(p: Path) -> None:
+def _check_ros1(p: Path) -> bytes:
+    """The magic of a ROS 1 bag this reader opens (format 2.0 or 1.2); else one clear error."""
     head = sniff(p)
-    if head.startswith(b"#ROSBAG V"):
-        if not head.startswith(ROS1_MAGIC):
-            version = head[9:12].decode(errors="replace")
-            how = (
-                f"convert it with `vilam-viz inspect {p} --salvage NEW.bag` (rewrites its "
-                "records as format 2.0) or ROS 1's `rosbag filter IN OUT True`"
-                if version == "1.2"
-                else "convert it with ROS 1's `rosbag filter IN OUT True` (writes format 2.0)"
-            )
-            raise RecordingError(
-                f"{p}: ROS 1 bag format V{version} (written by ROS before 2010); only format "
-                f"V2.0 is read; {how}"
-            )
-        return
+    if head.startswith(ROS1_MAGIC):
+        return ROS1_MAGIC
+    if head.startswith(ROS1_V12_MAGIC):
+        return ROS1_V12_MAGIC
+    if head.startswith((b"#ROSBAG V", b"#ROSRECORD V")):
+        line = head.split(b"\n", 1)[0].decode(errors="replace")
+        raise RecordingError(
+            f"{p}: ROS 1 bag version line {line!r} is not read (only '#ROSBAG V2.0' and "
+            "'#ROSRECORD V1.2', as ROS wrote them); convert it to format V2.0 with ROS 1's tools"
+        )
     raise RecordingError(
         f"{p}: not a ROS 1 bag (unrecognised content: garbage or another file type)"
     )
 
 
-def _open_one(p: Path) -> Source:
+def _open_one(p: Path, ros1_v12: Callable[[Path], Source] | None = None) -> Source:
     _check_exists(p)
     if p.is_dir():
         meta = p / "metadata.yaml"
@@ -597,10 +606,17 @@ def _open_one(p: Path) -> Source:
         if profile == "ros2" and suffix == ".mcap":
             return AnySource([p], p, "mcap (ros2 profile)")
         return McapSource(p, profile)
-    if suffix == ".bag" or head.startswith(b"#ROSBAG"):
-        _check_ros1(p)
+    if suffix == ".bag" or head.startswith((b"#ROSBAG", b"#ROSRECORD")):
+        magic = _check_ros1(p)
         if suffix != ".bag":
             raise RecordingError(f"{p}: this is a ROS 1 bag; give it a .bag suffix to open it")
+        if magic == ROS1_V12_MAGIC:
+            if ros1_v12 is None:
+                raise RecordingError(
+                    f"{p}: ROS 1 format V1.2; convert it with "
+                    f"`vilam-viz inspect {p} --salvage NEW.bag` (rewrites it as format 2.0)"
+                )
+            return ros1_v12(p)
         return AnySource([p], p, "ros1 bag")
     if head.startswith(SQLITE_MAGIC):
         if suffix != ".db3":
