@@ -62,17 +62,19 @@ BYTE_CASES: dict[str, tuple[str, Bytes]] = {
     "bag_huge_chunk_length": ("bag", lambda d, r: m.huge_length(d, 1)),
     "bag_huge_message_length": ("bag", lambda d, r: m.huge_message_length(d, 2)),
     "bag_chunk_after_index": ("bag", lambda d, r: m.append_chunk_after_index(d, 1)),
+    "bag_chunk_size_field": ("bag", lambda d, r: m.chunk_size_field(d, 1)),
     "mcap_truncate_50": ("mcap", _truncate(0.5)),
     "mcap_data_flip": ("mcap", _data_flips(16)),
     "mcap_appended_bytes": ("mcap", lambda d, r: d + d[8:4000]),
 }
 
-MESSAGE_CASES: dict[str, m.Edit] = {
-    "empty_first_image": m.empty_image_at(0),
-    "empty_image_mid_stream": m.empty_image_at(15),
-    "gt_flipped_key_first": m.flip_gt_key_at(0, '"people"'),
-    "gt_flipped_key_mid_stream": m.flip_gt_key_at(20, '"radius"'),
-    "odom_5s_back": m.odom_back_in_time(18, 5.0),
+MESSAGE_CASES: dict[str, Callable[[], m.Edit]] = {  # a fresh edit each time (they count messages)
+    "empty_first_image": lambda: m.empty_image_at(0),
+    "empty_image_mid_stream": lambda: m.empty_image_at(15),
+    "gt_flipped_key_first": lambda: m.flip_gt_key_at(0, '"people"'),
+    "gt_flipped_key_mid_stream": lambda: m.flip_gt_key_at(20, '"radius"'),
+    "odom_5s_back": lambda: m.odom_back_in_time(18, 5.0),
+    "odom_clock_5s_back": lambda: m.odom_clock_back(18, 5.0),
 }
 
 CASES = [*BYTE_CASES, *MESSAGE_CASES]
@@ -80,7 +82,7 @@ CASES = [*BYTE_CASES, *MESSAGE_CASES]
 
 def _mutated(name: str, base: dict[str, Path], d: Path) -> Path:
     if name in MESSAGE_CASES:
-        return m.rewrite_bag(base["bag"], d / f"{name}.bag", MESSAGE_CASES[name])
+        return m.rewrite_bag(base["bag"], d / f"{name}.bag", MESSAGE_CASES[name]())
     kind, fn = BYTE_CASES[name]
     rng = random.Random(f"issue17-{name}")  # seeded per case: a failure replays exactly
     path = d / f"{name}.{kind}"
@@ -137,3 +139,24 @@ def check_run_folder(out: Path, r: Result) -> None:
         if failed.exists():
             assert {p.name for p in failed.iterdir()} <= set(KEPT_ON_FAILURE)
             assert (failed / FAILED_NAME).is_file()
+
+
+@pytest.mark.parametrize("name", ["bag_chunk_size_field", "odom_clock_5s_back"])
+def test_inspect_no_longer_calls_these_fine(
+    name: str, base: dict[str, Path], tmp_path: Path
+) -> None:
+    """Issue 27: a chunk size field of 0xFFFFFFFF and odometry whose clock jumps 5 s back
+    (header stamp and log time) were "problems: none found"; now each is named, with the
+    file, the topic(s) and where."""
+    path = _mutated(name, base, tmp_path)
+    for extra in ((), ("--verify",)):
+        r = run("inspect", str(path), *extra)
+        # --verify fails on the damaged chunk; the clock jump is a problem of the content, the
+        # messages all read and decode (verify: OK), and it is listed under problems:
+        assert r.rc == (1 if extra and name.startswith("bag") else 0), r
+        assert "problems: none found" not in r.out and "Traceback" not in r.err + r.out
+        problems = r.out.split("\nproblems:\n", 1)[1].split("\nnotes:", 1)[0]
+        want = "uncompressed but holds" if name.startswith("bag") else "log time goes back 4.90 s"
+        (line,) = [ln for ln in problems.splitlines() if want in ln]
+        assert line.strip().startswith(f"{path.name}: "), line
+        assert m.ODOM_TOPIC in line if name.startswith("odom") else m.IMAGE_TOPIC in line

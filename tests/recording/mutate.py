@@ -90,6 +90,24 @@ def odom_back_in_time(start: int, seconds: float = 5.0) -> Edit:
     return edit
 
 
+def odom_clock_back(start: int, seconds: float = 5.0) -> Edit:
+    """From the `start`-th odometry message on, header stamp and log time both `seconds` back
+    (the recorder's clock reset)."""
+    stamps = odom_back_in_time(start, seconds)
+    seen = [0]
+    back = round(seconds * 1e9)
+
+    def edit(topic: str, t: int, msg: Any) -> tuple[int, Any]:
+        if topic == ODOM_TOPIC:
+            late = seen[0] >= start
+            seen[0] += 1
+            _t, msg = stamps(topic, t, msg) or (t, msg)
+            return (t - back if late else t), msg
+        return t, msg
+
+    return edit
+
+
 # -- byte-level: the file's records ---------------------------------------------------------
 
 
@@ -158,3 +176,10 @@ def huge_message_length(data: bytes, which: int = 1) -> bytes:
     (ih,) = struct.unpack_from("<I", data, inner)
     at = inner + 4 + ih
     return data[:at] + b"\xff\xff\xff\xff" + data[at + 4 :]
+
+
+def chunk_size_field(data: bytes, which: int = 1, value: int = 0xFFFFFFFF) -> bytes:
+    """The uncompressed-size field (`size=`) in the header of chunk `which` set to `value`."""
+    p, _, h, _ = [r for r in ros1_records(data) if r[1] == 0x05][which]
+    at = data.index(b"size=", p + 4, p + 4 + h) + 5
+    return data[:at] + struct.pack("<I", value) + data[at + 4 :]

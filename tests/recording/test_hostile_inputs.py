@@ -10,6 +10,7 @@ import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.recording.mutate import (
@@ -17,6 +18,7 @@ from tests.recording.mutate import (
     IMAGE_TOPIC,
     ODOM_TOPIC,
     append_chunk_after_index,
+    chunk_size_field,
     empty_image_at,
     flip_gt_key_at,
     huge_length,
@@ -169,3 +171,78 @@ def test_mcap_structure_walk(tmp_path: Path) -> None:
     assert structure_problems(tail) == [
         "data past the end: 8 bytes after the closing magic; readers skip them"
     ]
+
+
+# -- what inspect and --verify called fine (issue 27) ------------------------------------------
+
+
+@pytest.mark.parametrize("compression", ["none", "lz4"])
+def test_a_wrong_chunk_size_field_is_a_problem(tmp_path: Path, compression: str) -> None:
+    """A chunk whose uncompressed-size field is 0xFFFFFFFF: rosbags reads on (it ignores the
+    field), so inspect said "problems: none found"; ROS's own reader trusts it."""
+    frames = list(make_frames(30))
+    good = write_frames(tmp_path / "good.bag", frames, compression=compression, chunk_bytes=20_000)
+    bad = tmp_path / "size.bag"
+    bad.write_bytes(chunk_size_field(good.read_bytes(), 1))
+    with Recording(good) as rec:
+        assert inspect_recording(rec, do_verify=True).problems == []
+    for deep in (False, True):
+        with Recording(bad) as rec:
+            report = inspect_recording(rec, do_verify=deep)
+            text = format_report(report)
+        found = [p for p in report.problems if "uncompressed" in p]
+        if compression != "none" and not deep:  # compressed: checked by --verify (decompresses)
+            assert found == [] and "problems: none found" in text
+            continue
+        (p,) = found
+        assert p.startswith("size.bag: the chunk at byte ") and f"({compression}) claims" in p
+        assert "claims 4,294,967,295 bytes uncompressed but holds " in p
+        assert re.search(r"it carries messages on /\S+.* from t = \d+\.\d\d s to \d+\.\d\d s", p)
+        assert IMAGE_TOPIC in p and "problems: none found" not in text
+        if deep:
+            assert report.verify_ok is False and "verify: PROBLEMS" in text
+
+
+def _odom_jump_bag(path: Path, kind: str, jump_after: int = 200, n: int = 300) -> None:
+    """Odometry at 50 Hz whose recorder clock jumps 5 s back after message `jump_after`: header
+    stamp and log time both, as a clock reset does (images at 10 Hz beside it)."""
+    from rosbags.rosbag2 import StoragePlugin
+
+    from tests.recording.direct import Msgs, _Out
+
+    ros1 = kind == "ros1"
+    m = Msgs(ros1=ros1)
+    storage = None if ros1 else StoragePlugin[kind.upper()]
+    t0 = 1_650_000_000 * 10**9
+    with _Out(path, m, storage) as w:
+        for k in range(n):
+            t = t0 + k * 20_000_000 - (5 * 10**9 if k >= jump_after else 0)
+            w.put(ODOM_TOPIC, "nav_msgs/msg/Odometry", t + 10**6, m.odom(t, 0.01 * k, 0, 0, 0.5, 0))
+            if k % 5 == 0:
+                w.put(IMAGE_TOPIC, "sensor_msgs/msg/CompressedImage", t + 10**6, m.jpeg(t, k % 200))
+                info = m.camera_info(t, np.array([50.0, 0, 32, 0, 50.0, 24, 0, 0, 1]))
+                w.put("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo", t + 10**6, info)
+
+
+@pytest.mark.parametrize("kind", ["ros1", "sqlite3", "mcap"])
+def test_odometry_whose_clock_jumps_back_is_a_problem(tmp_path: Path, kind: str) -> None:
+    """Header stamp and log time both 5 s back after message 200: sorted by log time (what the
+    readers yield) nothing goes back, so inspect said "problems: none found"."""
+    path = tmp_path / ("jump.bag" if kind == "ros1" else "jump")
+    _odom_jump_bag(path, kind)
+    for deep in (False, True):
+        with Recording(path) as rec:
+            report = inspect_recording(rec, do_verify=deep)
+        back = [p for p in report.problems if ODOM_TOPIC in p and "goes back" in p]
+        (p,) = back
+        name = "jump.bag" if kind == "ros1" else f"jump.{'db3' if kind == 'sqlite3' else 'mcap'}"
+        # message 200 (1-based) at 3.98 s, the next one 5 s earlier than 4.00 s: the recording's
+        # first time, t = 0
+        assert p.startswith(f"{name}: {ODOM_TOPIC} (odometry): log time goes back 4.98 s"), p
+        assert "after message 200 of 300 in recording order" in p
+        assert "from t = 4.98 s to 0.00 s" in p and "1 time(s)" in p, p
+        assert "problems: none found" not in format_report(report)
+    clean = tmp_path / ("clean.bag" if kind == "ros1" else "clean")
+    _odom_jump_bag(clean, kind, jump_after=10**6)
+    with Recording(clean) as rec:
+        assert inspect_recording(rec, do_verify=True).problems == []

@@ -115,19 +115,24 @@ def to_recording_error(path: Path | str, err: BaseException, when: str = "") -> 
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_ROS1_CHUNK, _ROS1_CHUNK_INFO, _ROS1_BAG_HEADER = 0x05, 0x06, 0x03
+_ROS1_CHUNK, _ROS1_CHUNK_INFO, _ROS1_BAG_HEADER, _ROS1_CONNECTION = 0x05, 0x06, 0x03, 0x07
 _MCAP_FOOTER, _MCAP_CHUNK, _MCAP_CHUNK_INDEX = 0x02, 0x06, 0x08
 _MAX_LISTED = 3  # problems of one kind listed one by one; the rest are counted
 
 
-def structure_problems(path: Path) -> list[str]:
+def structure_problems(path: Path, deep: bool = False) -> list[str]:
     """Impossible record lengths, chunks the index does not list (data appended after the
-    index) and trailing bytes, from a walk over every top-level record of a .bag or .mcap."""
+    index), chunks whose uncompressed-size field is wrong, and trailing bytes, from a walk over
+    every top-level record of a .bag or .mcap.
+
+    An uncompressed ROS 1 chunk's size field must equal its data length (checked always); a
+    compressed chunk's is checked by decompressing it, only when `deep` (`inspect --verify`,
+    which reads every message anyway)."""
     try:
         with path.open("rb") as f:
             head = f.read(len(ROS1_MAGIC))
             if head == ROS1_MAGIC:
-                return _ros1_structure(path, f)
+                return _ros1_structure(path, f, deep)
             if head[: len(MCAP_MAGIC)] == MCAP_MAGIC:
                 return _mcap_structure(path, f)
     except OSError as err:
@@ -156,11 +161,14 @@ def _ros1_fields(header: bytes) -> dict[str, bytes] | None:
     return fields
 
 
-def _ros1_structure(path: Path, f: BinaryIO) -> list[str]:
+def _ros1_structure(path: Path, f: BinaryIO, deep: bool = False) -> list[str]:
     size = path.stat().st_size
     problems: list[str] = []
     chunks: list[tuple[int, int]] = []  # (position, data length)
     listed: set[int] = set()
+    sizes: list[tuple[int, str, int, int]] = []  # wrong size fields: (pos, codec, claimed, real)
+    infos: dict[int, tuple[int, int, list[int]]] = {}  # chunk pos -> (start, end, connections)
+    topics: dict[int, str] = {}
     index_pos = 0
     pos = len(ROS1_MAGIC)
     while pos < size:
@@ -192,11 +200,31 @@ def _ros1_structure(path: Path, f: BinaryIO) -> list[str]:
             (index_pos,) = struct.unpack("<Q", fields["index_pos"])
         elif op == bytes([_ROS1_CHUNK]):
             chunks.append((pos, dlen))
-            if fields.get("compression") == b"none" and len(problems) < 2 * _MAX_LISTED:
+            codec = fields.get("compression", b"none").decode("latin-1")
+            claimed = fields.get("size", b"")
+            claimed_n = struct.unpack("<I", claimed)[0] if len(claimed) == 4 else None
+            if codec == "none" and claimed_n is not None and claimed_n != dlen:
+                sizes.append((pos, codec, claimed_n, dlen))
+            elif deep and claimed_n is not None and codec in ("bz2", "lz4"):
+                real = _decompressed_size(codec, f.read(dlen))
+                if real is not None and real != claimed_n:
+                    sizes.append((pos, codec, claimed_n, real))
+                f.seek(pos + 8 + hlen)
+            if codec == "none" and len(problems) < 2 * _MAX_LISTED:
                 problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
         elif op == bytes([_ROS1_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
-            listed.add(struct.unpack("<Q", fields["chunk_pos"])[0])
+            (cpos,) = struct.unpack("<Q", fields["chunk_pos"])
+            listed.add(cpos)
+            span = [_ros1_time(fields.get(k, b"")) for k in ("start_time", "end_time")]
+            data = f.read(dlen)
+            conns = [struct.unpack_from("<I", data, i)[0] for i in range(0, len(data) - 7, 8)]
+            infos[cpos] = (span[0], span[1], conns)
+        elif op == bytes([_ROS1_CONNECTION]) and len(fields.get("conn", b"")) == 4:
+            topics[struct.unpack("<I", fields["conn"])[0]] = fields.get("topic", b"?").decode(
+                "utf-8", "replace"
+            )
         pos += 8 + hlen + dlen
+    problems += _size_problems(path, sizes, infos, topics)
     if index_pos == 0:  # unindexed: the reader says so and salvage recovers it
         return problems
     if index_pos > size:
@@ -217,6 +245,56 @@ def _ros1_structure(path: Path, f: BinaryIO) -> list[str]:
             f"(first at byte {missing[0]:,})"
         )
     return problems
+
+
+def _ros1_time(b: bytes) -> int:
+    if len(b) != 8:
+        return 0
+    sec, nsec = struct.unpack("<II", b)
+    return int(sec) * 1_000_000_000 + int(nsec)
+
+
+def _decompressed_size(codec: str, data: bytes) -> int | None:
+    """Length of a compressed chunk's data once decompressed (None: it does not decompress;
+    the readers report that themselves)."""
+    import bz2
+
+    import lz4.frame
+
+    try:
+        return len(bz2.decompress(data) if codec == "bz2" else lz4.frame.decompress(data))
+    except (OSError, ValueError, EOFError, RuntimeError):
+        return None
+
+
+def _size_problems(
+    path: Path,
+    sizes: list[tuple[int, str, int, int]],
+    infos: dict[int, tuple[int, int, list[int]]],
+    topics: dict[int, str],
+) -> list[str]:
+    """One line per chunk whose uncompressed-size field is wrong: file, byte, topics, times."""
+    t0 = min((a for a, _b, _c in infos.values() if a), default=0)
+    out = []
+    for pos, codec, claimed, real in sizes[:_MAX_LISTED]:
+        info = infos.get(pos)
+        if info is None:
+            what = "messages the index does not describe"
+        else:
+            a, b, conns = info
+            names = sorted({topics.get(c, f"connection {c}") for c in conns})
+            what = (
+                f"messages on {', '.join(names)} from t = {(a - t0) / 1e9:.2f} s to "
+                f"{(b - t0) / 1e9:.2f} s"
+            )
+        out.append(
+            f"{path.name}: the chunk at byte {pos:,} ({codec}) claims {claimed:,} bytes "
+            f"uncompressed but holds {real:,}; it carries {what}; rosbags ignores this size "
+            "field, readers that trust it (ROS's own rosbag) fail or over-allocate on this chunk"
+        )
+    if len(sizes) > _MAX_LISTED:
+        out.append(f"{len(sizes) - _MAX_LISTED} more chunks have a wrong uncompressed size")
+    return out
 
 
 def _ros1_chunk_records(data: bytes, base: int) -> list[str]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sqlite3
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -116,20 +117,88 @@ def _gaps(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
     return out
 
 
+def _recording_order(rec: Recording, topic: str) -> list[tuple[str, np.ndarray]] | None:
+    """Per storage file, the log times of `topic` in the order they were recorded (file order).
+
+    The readers yield messages sorted by log time, so a recorder clock that jumped back (NTP,
+    a reset) is invisible in what they yield; the storage order shows it. ROS 1: the index's
+    (chunk, offset) order; rosbag2 sqlite3: the messages' row ids; MCAP: a non-seeking read.
+    None where the order cannot be had (the reading order is used then)."""
+    src = rec.source
+    out: list[tuple[str, np.ndarray]] = []
+    if isinstance(src, McapSource):
+        files = [src.path]
+    elif isinstance(src, AnySource):
+        conns = [c for c in src.reader.connections if c.topic == topic]
+        owners: list[Any] = [getattr(c, "owner", None) for c in conns]
+        if conns and all(hasattr(o, "indexes") for o in owners):  # ROS 1 bags
+            for c, o in zip(conns, owners, strict=True):
+                entries = sorted(o.indexes[c.id], key=lambda e: (e.chunk_pos, e.offset))
+                name = Path(o.path).name if len(src.paths) > 1 else src.path.name
+                out.append((name, np.array([e.time for e in entries], dtype=np.int64)))
+            return out
+        files = [f for f in src.paths if f.suffix in (".db3", ".mcap")]
+    else:
+        return None
+    for f in files:
+        if f.suffix == ".db3":
+            con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
+            try:
+                rows = con.execute(
+                    "SELECT messages.timestamp FROM messages JOIN topics ON "
+                    "messages.topic_id = topics.id WHERE topics.name = ? ORDER BY messages.id",
+                    (topic,),
+                ).fetchall()
+            finally:
+                con.close()
+            out.append((f.name, np.array([r[0] for r in rows], dtype=np.int64)))
+        else:
+            from mcap.reader import NonSeekingReader
+
+            with f.open("rb") as fh:
+                ts = [
+                    m.log_time
+                    for _s, _c, m in NonSeekingReader(fh).iter_messages(
+                        topics=[topic], log_time_order=False
+                    )
+                ]
+            out.append((f.name, np.array(ts, dtype=np.int64)))
+    return out
+
+
 def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
-    """Per role topic: log time or header time stepping back more than BACKWARDS_S."""
+    """Per role topic: log time (in recording order) or header time stepping back more than
+    BACKWARDS_S, named with the file, the topic, the message and the time."""
     roles = {c.topic: r for r, c in rec.info.roles.items()}
     out: list[str] = []
     t0 = rec.info.start_ns
     limit = int(BACKWARDS_S * 1e9)
     for topic, tt in times.items():
         log = np.asarray(tt.log, dtype=np.int64)
-        series = [("log time", log, log)]
+        try:
+            ordered = _recording_order(rec, topic)
+        except LIBRARY_ERRORS:  # a damaged file: its other problems are reported
+            ordered = None
+        for name, rec_log in ordered or [("", log)]:
+            if len(rec_log) < 2:
+                continue
+            d = np.diff(rec_log)
+            back = np.nonzero(d < -limit)[0]
+            if not len(back):
+                continue
+            i = int(back[np.argmin(d[back])])
+            where = f"{name}: " if name else ""
+            out.append(
+                f"{where}{topic} ({roles.get(topic, '?')}): log time goes back "
+                f"{-d[i] / 1e9:.2f} s after message {i + 1} of {len(rec_log)} in recording "
+                f"order (from t = {(rec_log[i] - t0) / 1e9:.2f} s to "
+                f"{(rec_log[i + 1] - t0) / 1e9:.2f} s; {len(back)} time(s); not monotonic: the "
+                "recorder's clock jumped, and readers sort these messages by log time)"
+            )
         if tt.stamp and roles.get(topic) != "camera_info":
             stamp = np.asarray(tt.stamp, dtype=np.int64)
             keep = stamp != 0
-            series.append(("header time", stamp[keep], log[keep]))
-        for what, ts, at in series:
+            ts, at = stamp[keep], log[keep]
             if len(ts) < 2:
                 continue
             d = np.diff(ts)
@@ -138,8 +207,9 @@ def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
                 continue
             i = int(back[np.argmin(d[back])])
             out.append(
-                f"{topic} ({roles.get(topic, '?')}): {what} goes back {-d[i] / 1e9:.2f} s "
-                f"at t = {(at[i + 1] - t0) / 1e9:.2f} s ({len(back)} time(s); not monotonic)"
+                f"{topic} ({roles.get(topic, '?')}): header time goes back {-d[i] / 1e9:.2f} s "
+                f"at t = {(at[i + 1] - t0) / 1e9:.2f} s (message {i + 2} by log time; "
+                f"{len(back)} time(s); not monotonic)"
             )
     return out
 
@@ -265,7 +335,11 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
     else:
         report.gaps = _gaps(rec, times)
         report.problems += _backwards(rec, times)
-    structure = [p for path in getattr(rec.source, "paths", []) for p in structure_problems(path)]
+    structure = [
+        p
+        for path in getattr(rec.source, "paths", [])
+        for p in structure_problems(path, deep=do_verify)
+    ]
     report.problems += structure
     if do_verify:
         report.verify, found = verify(rec)
