@@ -364,3 +364,94 @@ def test_a_contradictory_index_gives_the_salvage_hint_and_the_copy_opens(tmp_pat
     assert result.recovered == result.claimed
     with open_recording(tmp_path / "fixed.bag") as rec:
         assert len(list(rec.frames())) == len(w.image_times)
+
+
+# -- /tf from before tf2: tf/tfMessage and tf2_msgs/TFMessage on one topic (issue 27) ------------
+
+TF2, TF1 = "tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"
+
+
+def _mixed_tf_bag(path: Path) -> list[tuple[int, str, float]]:
+    """A ROS 1 bag whose /tf carries both the old tf/tfMessage (a node built before tf2) and
+    tf2_msgs/TFMessage connections, each with its own definition, plus a topic mixing two
+    types of different layouts. Returns (log time, child frame, x) of every /tf message."""
+    from vilam_viz.recording.sources import default_typestore
+
+    ts = default_typestore(True)
+    T = ts.types
+    msgdef, md5 = ts.generate_msgdef(TF2)  # the same text and md5 for tf/tfMessage
+    written = []
+    with Writer1(path) as w:
+        new = w.add_connection("/tf", TF2, msgdef=msgdef, md5sum=md5, callerid="/robot_state")
+        old = w.add_connection("/tf", TF1, msgdef=msgdef, md5sum=md5, callerid="/old_driver")
+        s1 = w.add_connection("/status", "std_msgs/msg/String", typestore=TS1)
+        s2 = w.add_connection("/status", "std_msgs/msg/Float64", typestore=TS1)
+        for k in range(10):
+            t = T0 + k * 10**8
+            child = "base_link" if k % 2 else "laser"
+            tf = T["geometry_msgs/msg/TransformStamped"](
+                header=T["std_msgs/msg/Header"](
+                    seq=k,
+                    stamp=T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9),
+                    frame_id="odom",
+                ),
+                child_frame_id=child,
+                transform=T["geometry_msgs/msg/Transform"](
+                    translation=T["geometry_msgs/msg/Vector3"](x=0.1 * k, y=0.0, z=0.0),
+                    rotation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+            )
+            raw = bytes(ts.serialize_ros1(T[TF2](transforms=[tf]), TF2))
+            w.write(old if k % 2 else new, t, raw)
+            written.append((t, child, 0.1 * k))
+            w.write(
+                s1,
+                t,
+                bytes(
+                    TS1.serialize_ros1(
+                        TS1.types["std_msgs/msg/String"](data="ok"), "std_msgs/msg/String"
+                    )
+                ),
+            )
+            w.write(
+                s2,
+                t,
+                bytes(
+                    TS1.serialize_ros1(
+                        TS1.types["std_msgs/msg/Float64"](data=1.5), "std_msgs/msg/Float64"
+                    )
+                ),
+            )
+    return written
+
+
+@pytest.mark.parametrize("container", ["bag", "ros1-mcap"])
+def test_tf_mixing_tf_and_tf2_connections_is_read(tmp_path: Path, container: str) -> None:
+    from tests.recording.direct import bag_to_ros1_mcap
+
+    path = tmp_path / "old_tf.bag"
+    written = _mixed_tf_bag(path)
+    if container == "ros1-mcap":
+        bag_to_ros1_mcap(path, tmp_path / "old_tf.mcap")
+        path = tmp_path / "old_tf.mcap"
+    with open_recording(path) as rec:
+        src = rec.source
+        meta = src.topics["/tf"]
+        assert meta.decodable and meta.msgtype == TF2 and meta.count == 10
+        dec = src.decoder("/tf")
+        got = []
+        for _, t, raw in src.messages(["/tf"]):
+            (tf,) = dec(raw).transforms
+            got.append((t, tf.child_frame_id, round(tf.transform.translation.x, 9)))
+        assert got == [(t, c, round(x, 9)) for t, c, x in written]
+        report = inspect_recording(rec, do_verify=True)
+    word = "connections" if container == "bag" else "channels"
+    assert f"/tf: {word} of {TF1} (5) and {TF2} (5), one wire layout: all read as {TF2}" in (
+        report.notes
+    )
+    assert not [p for p in report.problems if p.startswith("/tf")], report.problems
+    # a topic mixing two different layouts is still named, now with why
+    (status,) = [p for p in report.problems if p.startswith("/status")]
+    assert status.startswith("/status: no usable message definition for mixed:")
+    if container == "bag":
+        assert status.endswith("(its connections carry types of different layouts)")

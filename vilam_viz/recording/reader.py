@@ -215,7 +215,15 @@ class Recording:
         problems += src.warnings
         for t, meta in src.topics.items():
             if not meta.decodable and t not in src.skipped:
-                problems.append(f"{t}: no usable message definition for {meta.msgtype}")
+                why = (
+                    "its connections carry types of different layouts"
+                    if meta.msgtype.startswith("mixed:")
+                    else ""
+                )
+                problems.append(
+                    f"{t}: no usable message definition for {meta.msgtype}"
+                    + (f" ({why})" if why else "")
+                )
         clocks = self._choose_clocks(roles, problems)
         camera = None
         if "image" in roles:

@@ -507,7 +507,8 @@ class Ros1V12Source(AnySource):
         self.notes = [
             f"ROS 1 format V1.2 ({kind}): read through a format 2.0 copy made at open "
             f"({result.recovered} messages); `vilam-viz inspect {path} --salvage NEW.bag` "
-            "keeps such a copy"
+            "keeps such a copy",
+            *self.notes,
         ]
         for topic, n in sorted((result.claimed_topics or {}).items()):
             got = result.per_topic.get(topic, 0)

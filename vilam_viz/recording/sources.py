@@ -90,6 +90,38 @@ def _referenced(kind: int, sub: Any) -> list[str]:
     return []
 
 
+def _layout(ts: Typestore, name: str, seen: frozenset[str] = frozenset()) -> Any:
+    """A type's wire layout, with type names left out: field names and kinds, nested types
+    expanded (what decides how its bytes deserialize)."""
+    if name in seen or name not in ts.fielddefs:
+        return ("?", name)
+
+    def field(kind: int, sub: Any) -> Any:
+        if kind == 2:  # NAME
+            return _layout(ts, sub, seen | {name})
+        if kind in (3, 4):  # ARRAY, SEQUENCE: ((kind, sub), length)
+            (ekind, esub), n = sub
+            return (kind, field(ekind, esub), n)
+        return (kind, sub)
+
+    return tuple((fname, field(kind, sub)) for fname, (kind, sub) in ts.fielddefs[name][1])
+
+
+def common_msgtype(ts: Typestore, types: Collection[str], counts: dict[str, int]) -> str | None:
+    """For a topic whose connections carry several types: the one to decode them all with when
+    every type has the same wire layout (ROS 1 bags from before tf2 mix `tf/tfMessage` and
+    `tf2_msgs/TFMessage` on /tf, both `geometry_msgs/TransformStamped[] transforms`); the type
+    with the most messages, a tie going to the name that sorts last (`tf2_msgs/…` over `tf/…`).
+    None when the layouts differ or a type is unknown."""
+    names = sorted(types)
+    if any(t not in ts.fielddefs for t in names):
+        return None
+    first = _layout(ts, names[0])
+    if any(_layout(ts, t) != first for t in names[1:]):
+        return None
+    return max(names, key=lambda t: (counts.get(t, 0), t))
+
+
 def _decompress_if_zstd(raw: bytes | memoryview) -> bytes | memoryview:
     # rosbag2 per-message compression without metadata.yaml: CDR starts 00 01/00 00, never zstd's magic
     if bytes(raw[:4]) == ZSTD_MAGIC:
@@ -268,9 +300,23 @@ class AnySource(Source):
             for c in self.reader.connections:
                 self._conns.setdefault(c.topic, []).append(c)
             self.topics = {}
+            notes: list[str] = []
             for name, info in self.reader.topics.items():
-                types = {normalize_msgtype(c.msgtype) for c in info.connections}
-                msgtype = types.pop() if len(types) == 1 else "mixed:" + ",".join(sorted(types))
+                counts: dict[str, int] = {}
+                for c in info.connections:
+                    t = normalize_msgtype(c.msgtype)
+                    counts[t] = counts.get(t, 0) + int(c.msgcount)
+                msgtype = (
+                    next(iter(counts)) if len(counts) == 1 else "mixed:" + ",".join(sorted(counts))
+                )
+                if len(counts) > 1:
+                    common = common_msgtype(ts, counts, counts)
+                    if common is not None:
+                        mix = " and ".join(f"{t} ({n})" for t, n in sorted(counts.items()))
+                        notes.append(
+                            f"{name}: connections of {mix}, one wire layout: all read as {common}"
+                        )
+                        msgtype = common
                 self.topics[name] = TopicMeta(
                     name,
                     msgtype,
@@ -278,6 +324,7 @@ class AnySource(Source):
                     "ros1" if self._ros1 else "cdr",
                     msgtype in ts.fielddefs and name not in self.reader.skipped,
                 )
+            self.notes = notes
             self.skipped = dict(self.reader.skipped)
             self.warnings = list(self.reader.mismatched)
             count = self.reader.message_count
@@ -397,13 +444,37 @@ class McapSource(Source):
         for cid, ch in self._channels.items():
             self._msgtypes[cid] = self._register(ch)
         self.topics = {}
+        mixed: dict[str, dict[tuple[str, str], int]] = {}  # topic -> (type, encoding) -> count
         for cid, ch in sorted(self._channels.items()):
             msgtype, enc, ok = self._msgtypes[cid]
             prev = self.topics.get(ch.topic)
             n = counts.get(cid, 0)
+            kinds = mixed.setdefault(ch.topic, {})
+            kinds[(msgtype, enc)] = kinds.get((msgtype, enc), 0) + n
             if prev is not None:
                 n += prev.count or 0
+                ok = ok and prev.decodable
             self.topics[ch.topic] = TopicMeta(ch.topic, msgtype, n, enc, ok)
+        notes = []
+        for topic, kinds in mixed.items():
+            if len(kinds) < 2:
+                continue
+            meta = self.topics[topic]
+            encs = {e for _t, e in kinds}
+            by_type = {t: n for (t, _e), n in kinds.items()}
+            common = (
+                common_msgtype(self._typestores[meta.encoding == "ros1"], by_type, by_type)
+                if len(encs) == 1 and meta.decodable
+                else None
+            )
+            if common is None:  # different layouts: no one type decodes them all
+                name = "mixed:" + ",".join(sorted(by_type))
+                self.topics[topic] = TopicMeta(topic, name, meta.count, meta.encoding, False)
+            else:
+                mix = " and ".join(f"{t} ({n})" for t, n in sorted(by_type.items()))
+                notes.append(f"{topic}: channels of {mix}, one wire layout: all read as {common}")
+                self.topics[topic] = TopicMeta(topic, common, meta.count, meta.encoding, True)
+        self.notes = notes
 
     def _check_seekable_iteration(self) -> None:
         """Try the seeking reader on one message; fall back to non-seeking if it trips."""
