@@ -23,6 +23,22 @@ recording:
   # Mount always comes from here; intrinsics only when the recording has no CameraInfo AND its
   # image has this size (else frames are refused: set this camera's intrinsics, or a camera YAML
   # with `camera: FILE.yaml`). CameraInfo calibrated at another size is rescaled to the image.
+  # Without a LaserScan, the 2D scan is derived from a 3D LiDAR's PointCloud2 (/velodyne_points,
+  # /ouster/points) the way ROS's pointcloud_to_laserscan does; inspect's inputs say so.
+  cloud_scan:
+    enabled: true
+    target_frame: base_link     # points moved into this frame by /tf_static or /tf, else `mount`
+    min_height: 0.1             # height band kept, m above target_frame
+    max_height: 1.5
+    angle_min: -3.141592653589793
+    angle_max: 3.141592653589793
+    angle_increment: 0.017453292519943295   # 1 degree: 360 beams
+    range_min: 0.3              # nearer points (the robot's own body) left out, m
+    range_max: 30.0
+    use_inf: true               # a beam without a point: inf (else range_max + inf_epsilon)
+    inf_epsilon: 1.0
+    use_tf: true
+    mount: [0.0, 0.0, 0.6, 0.0, 0.0, 0.0]   # x y z roll pitch yaw of the LiDAR when tf has none
   require_camera: true
   camera:
     width: 640

@@ -20,7 +20,9 @@ class TopicOverrides(StrictModel):
     camera_info: str | None = Field(None, description="CameraInfo of that camera")
     odometry: str | None = Field(None, description="Odometry topic for pose and velocity")
     command: str | None = Field(None, description="human command: Twist, TwistStamped or Joy")
-    scan: str | None = Field(None, description="2D LiDAR LaserScan topic")
+    scan: str | None = Field(
+        None, description="2D LiDAR LaserScan topic, or a PointCloud2 to derive the scan from"
+    )
     imu: str | None = Field(None, description="Imu topic")
     goal: str | None = Field(None, description="goal PoseStamped topic")
     ground_truth: str | None = Field(
@@ -37,6 +39,45 @@ class JoyMapping(StrictModel):
     w_scale: float = Field(-math.pi / 2, description="rad/s per unit of the turn axis")
     deadman_button: int | None = Field(
         None, ge=0, description="button that must be held for a non-zero command (None: none)"
+    )
+
+
+class CloudScanConfig(StrictModel):
+    """A 2D scan derived from a 3D LiDAR's PointCloud2 when the recording has no LaserScan, as
+    ROS's `pointcloud_to_laserscan` does: points into `target_frame`, a height band, the
+    nearest point per beam. Defaults: pointcloud_to_laserscan's angles and 1° beams, a band and
+    range limits for a Husky-sized robot (documented in docs/recordings.md)."""
+
+    enabled: bool = Field(
+        True, description="derive a scan from a PointCloud2 topic when there is no LaserScan"
+    )
+    target_frame: str = Field(
+        "base_link", description="the robot frame the points are moved into (tf, else mount)"
+    )
+    min_height: float = Field(
+        0.1, description="lowest point kept, m above target_frame (leaves out the ground)"
+    )
+    max_height: float = Field(1.5, description="highest point kept, m above target_frame")
+    angle_min: float = Field(-math.pi, ge=-math.pi, le=math.pi, description="first beam, rad")
+    angle_max: float = Field(math.pi, ge=-math.pi, le=math.pi, description="last beam, rad")
+    angle_increment: float = Field(math.pi / 180, gt=0, description="beam spacing, rad")
+    range_min: float = Field(
+        0.3, ge=0, description="nearer points are left out (hits on the robot's own body), m"
+    )
+    range_max: float = Field(30.0, gt=0, description="farther points are left out, m")
+    use_inf: bool = Field(
+        True, description="a beam without a point is inf (else range_max + inf_epsilon)"
+    )
+    inf_epsilon: float = Field(1.0, ge=0, description="see use_inf, m")
+    use_tf: bool = Field(
+        True, description="take the LiDAR's pose from the recording's /tf_static or /tf first"
+    )
+    mount: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0, 0.6, 0.0, 0.0, 0.0],
+        min_length=6,
+        max_length=6,
+        description="the LiDAR's pose in target_frame when tf has none: x, y, z (m), roll, "
+        "pitch, yaw (rad)",
     )
 
 
@@ -84,6 +125,10 @@ class RecordingConfig(StrictModel):
         True,
         description="without a command topic, take the human command from the odometry twist "
         "(what the teleoperated robot did); every run says so in its inputs statement",
+    )
+    cloud_scan: CloudScanConfig = Field(
+        default_factory=CloudScanConfig,
+        description="deriving the 2D scan from a 3D LiDAR (PointCloud2) when there is no LaserScan",
     )
     require_camera: bool = Field(
         True,

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
+    from vilam_viz.recording.cloud import CloudScan
     from vilam_viz.recording.config import RecordingConfig
     from vilam_viz.recording.images import ImageProbe
     from vilam_viz.recording.probe import CameraChoice
@@ -73,8 +74,10 @@ def recording_inputs(
     images: Mapping[str, ImageProbe],
     camera: CameraChoice | None,
     cfg: RecordingConfig,
+    cloud: CloudScan | None = None,
 ) -> list[InputLine]:
-    """The statement for what the recording gives (its roles, image probes and camera source)."""
+    """The statement for what the recording gives (its roles, image probes and camera source;
+    `cloud`: the scan is derived from this PointCloud2)."""
     out: list[InputLine] = []
     image = roles.get("image")
     if image is None:
@@ -113,7 +116,11 @@ def recording_inputs(
         out.append(InputLine("command", "absent", "", "", COSTS["command"]))
     for role in ("scan", "goal", "imu"):
         c = roles.get(role)
-        if c is not None:
+        if role == "scan" and c is not None and cloud is not None:
+            out.append(
+                InputLine("scan", "derived", f"from the PointCloud2 {cloud.topic}", cloud.text())
+            )
+        elif c is not None:
             out.append(InputLine(role, "found", c.topic))
         else:
             out.append(InputLine(role, "absent", "", "", COSTS[role]))

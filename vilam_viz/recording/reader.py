@@ -25,6 +25,7 @@ import vilam_viz.recording.convert as convert
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.recording.cloud import CloudScan, chain, frame_name, mount_matrix
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
@@ -34,7 +35,15 @@ from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_cam
 from vilam_viz.recording.roles import RoleChoice, detect_roles
 from vilam_viz.recording.salvage import Ros1V12Source
 from vilam_viz.recording.sources import Source, open_source
-from vilam_viz.recording.topics import COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
+from vilam_viz.recording.topics import (
+    COMPRESSED_IMAGE,
+    IMAGE,
+    POINT_CLOUD2,
+    ROLES,
+    TF_TYPES,
+    TWIST,
+    Role,
+)
 from vilam_viz.types import Pose2D, Twist2D
 
 log = logging.getLogger(__name__)
@@ -79,6 +88,7 @@ class RecordingInfo:
     camera: CameraChoice | None = None  # where the intrinsics come from (None: no image role)
     notes: list[str] = field(default_factory=list)  # topics skipped on purpose (service events)
     inputs: list[InputLine] = field(default_factory=list)  # found / derived / absent per role
+    cloud_scan: CloudScan | None = None  # the scan role is a PointCloud2: how it is flattened
 
     @property
     def duration_s(self) -> float:
@@ -260,8 +270,47 @@ class Recording:
             camera=camera,
             notes=notes,
         )
-        info.inputs = recording_inputs(info.roles, info.images, info.camera, self.config)
+        scan = roles.get("scan")
+        if scan is not None and scan.msgtype == POINT_CLOUD2:
+            info.cloud_scan = self._cloud_scan(scan.topic, problems)
+        info.inputs = recording_inputs(
+            info.roles, info.images, info.camera, self.config, info.cloud_scan
+        )
         return info
+
+    def _cloud_scan(self, topic: str, problems: list[str]) -> CloudScan:
+        """How the PointCloud2 `topic` becomes the scan: its frame (first message) moved into
+        `cloud_scan.target_frame` by the recording's tf (every /tf_static message, the first
+        500 of /tf; the transform is taken as fixed, a LiDAR mount) or the configured mount."""
+        cfg = self.config.cloud_scan
+        first = self._first(topic, 1)
+        frame = frame_name(first[0][1].header.frame_id) if first else ""
+        found = None
+        if cfg.use_tf and frame:
+            tf_topics = sorted(
+                (t for t, m in self.source.topics.items() if m.msgtype in TF_TYPES and m.decodable),
+                key=lambda t: (not t.endswith("tf_static"), t),
+            )
+            pairs = [
+                (t, tf)
+                for t in tf_topics
+                for _, msg in self._first(t, 10_000 if t.endswith("tf_static") else 500)
+                for tf in msg.transforms
+            ]
+            found = chain(pairs, frame, cfg.target_frame)
+        if found is not None:
+            matrix, used = found
+            source = f"tf ({used})" if used else "tf (the same frame)"
+        else:
+            matrix = mount_matrix(cfg.mount)
+            source = "the configured mount (recording.cloud_scan.mount)"
+            if cfg.use_tf and frame:
+                problems.append(
+                    f"{topic}: no tf from {frame} to {cfg.target_frame} in the recording; the "
+                    f"scan is derived with the configured mount {list(cfg.mount)} "
+                    "(recording.cloud_scan.mount)"
+                )
+        return CloudScan(topic, frame, matrix, source, cfg)
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:
         """The first n messages of a topic, deserialized (for judging content and clocks)."""
@@ -511,7 +560,11 @@ class Recording:
                     else:
                         series[role].add(t, c)
                 elif role == "scan":
-                    series[role].add(t, convert.scan(msg, t))
+                    if info.cloud_scan is not None:  # a 3D LiDAR: flattened as configured
+                        where = f"{src.path} {topic} at log time {log_t}"
+                        series[role].add(t, info.cloud_scan.scan(msg, t, where))
+                    else:
+                        series[role].add(t, convert.scan(msg, t))
                 elif role == "goal":
                     series[role].add(t, convert.pose_stamped(msg))
                 elif role == "ground_truth":

@@ -12,7 +12,7 @@ from vilam_viz.errors import RecordingError
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.sources import TopicMeta
-from vilam_viz.recording.topics import GROUND_TRUTH_TOPIC, ROLE_TYPES, ROLES, Role
+from vilam_viz.recording.topics import GROUND_TRUTH_TOPIC, POINT_CLOUD2, ROLE_TYPES, ROLES, Role
 
 NS = r"(?:/[A-Za-z0-9_]+)?"  # an optional robot namespace, e.g. Clearpath's /a200_0000
 
@@ -67,6 +67,10 @@ KNOWN: dict[Role, list[tuple[str, int, str]]] = {
         (rf"{NS}/scan", 90, "conventional /scan"),
         (r"/velodyne_2dscan", 85, "SCAND Jackal 2D scan from the Velodyne"),
         (r".*scan.*", 50, "name says scan"),
+        (rf"{NS}/velodyne_points", 100, "Velodyne 3D LiDAR"),
+        (rf"{NS}/ouster/points", 100, "Ouster 3D LiDAR"),
+        (rf"{NS}/sensors/lidar3d_\d+/points", 100, "Clearpath ROS 2 3D LiDAR"),
+        (r".*(points|lidar|velodyne|ouster).*", 40, "name says 3D LiDAR"),
         (r".*", 10, "matched by type only"),
     ],
     "imu": [
@@ -147,15 +151,19 @@ def detect_roles(
                     f"{source_name}: configured {role} topic {want} is {meta.msgtype}, "
                     f"expected one of {list(ROLE_TYPES[role])}"
                 )
-            chosen[role] = RoleChoice(
-                role, want, meta.msgtype, f"set in config (recording.topics.{role})"
-            )
+            why = f"set in config (recording.topics.{role})"
+            if role == "scan" and meta.msgtype == POINT_CLOUD2:
+                why += " (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
+            chosen[role] = RoleChoice(role, want, meta.msgtype, why)
             continue
         cands: list[tuple[tuple[int, int, int, int, str], str, str]] = []
         for name, meta in topics.items():
             if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
                 continue
-            area = 0
+            cloud = role == "scan" and meta.msgtype == POINT_CLOUD2
+            if cloud and not cfg.cloud_scan.enabled:
+                continue
+            area = 1 if role == "scan" and not cloud else 0  # a LaserScan before any cloud
             if role == "image":
                 probe = images.get(name)
                 if NOT_COLOUR.search(name):
@@ -186,6 +194,8 @@ def detect_roles(
                     if shared
                     else "the recording's only CameraInfo, at the top level (no namespace)"
                 )
+            if cloud:
+                why = f"{why} (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
             if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
                 score = 5  # an unknown Joy is less likely the command than an unknown Twist
             key = (area, score, bonus, meta.count or 0, name)

@@ -39,6 +39,8 @@ TWIST: Final = "geometry_msgs/msg/Twist"
 TWIST_STAMPED: Final = "geometry_msgs/msg/TwistStamped"
 JOY: Final = "sensor_msgs/msg/Joy"
 LASER_SCAN: Final = "sensor_msgs/msg/LaserScan"
+POINT_CLOUD2: Final = "sensor_msgs/msg/PointCloud2"  # a 3D LiDAR: the scan is derived from it
+TF_TYPES: Final = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
 IMU: Final = "sensor_msgs/msg/Imu"
 POSE_STAMPED: Final = "geometry_msgs/msg/PoseStamped"
 STRING: Final = GROUND_TRUTH_MSGTYPE
@@ -49,7 +51,7 @@ ROLE_TYPES: Final[dict[Role, tuple[str, ...]]] = {
     "camera_info": (CAMERA_INFO,),
     "odometry": (ODOMETRY,),
     "command": (TWIST, TWIST_STAMPED, JOY),
-    "scan": (LASER_SCAN,),
+    "scan": (LASER_SCAN, POINT_CLOUD2),
     "imu": (IMU,),
     "goal": (POSE_STAMPED,),
     "ground_truth": (STRING,),
