@@ -246,3 +246,50 @@ def test_odometry_whose_clock_jumps_back_is_a_problem(tmp_path: Path, kind: str)
     _odom_jump_bag(clean, kind, jump_after=10**6)
     with Recording(clean) as rec:
         assert inspect_recording(rec, do_verify=True).problems == []
+
+
+def test_duration_text_picks_a_fitting_unit() -> None:
+    from vilam_viz.recording.reader import duration_text
+
+    assert duration_text(25_000_000) == "25.0 ms"
+    assert duration_text(-999_000_000) == "-999.0 ms"
+    assert duration_text(3_500_000_000) == "3.50 s"
+    assert duration_text(600 * 10**9) == "10.0 min"
+    assert duration_text(5 * 3600 * 10**9) == "5.0 h"
+    assert duration_text(24794032646.9 * 10**6) == "287.0 days"  # issue 28's Spot bag
+
+
+@pytest.mark.parametrize("offset_s", [24794032.6469, -300.0])
+def test_a_large_stamp_offset_is_shown_in_its_unit_and_called_out(
+    tmp_path: Path, offset_s: float
+) -> None:
+    """Header stamps consistently far from log time: inspect said "header stamps sane (log −
+    stamp ≈ 24794032646.9 ms)" and listed no problem."""
+    from tests.recording.direct import Msgs, _Out
+
+    m = Msgs(ros1=True)
+    path = tmp_path / "offset.bag"
+    t0 = 1_700_000_000 * 10**9
+    lag = round(offset_s * 1e9)
+    with _Out(path, m) as w:
+        for k in range(40):
+            t = t0 + k * 10**8
+            w.put(IMAGE_TOPIC, "sensor_msgs/msg/CompressedImage", t, m.jpeg(t - lag, 10))
+            w.put(ODOM_TOPIC, "nav_msgs/msg/Odometry", t + 10**6, m.odom(t, 0.1 * k, 0, 0, 1, 0))
+    with Recording(path) as rec:
+        clock = rec.info.clocks[IMAGE_TOPIC]
+        report = inspect_recording(rec)
+    text = format_report(report)
+    unit = "287.0 days" if offset_s > 0 else "-5.0 min"
+    assert clock.clock == "header" and clock.reason == (
+        f"header stamps consistent but far from log time (log − stamp ≈ {unit})"
+    )
+    (p,) = [p for p in report.problems if p.startswith(IMAGE_TOPIC)]
+    side = "behind" if offset_s > 0 else "ahead of"
+    assert p.startswith(f"{IMAGE_TOPIC}: header stamps are {unit.lstrip('-')} {side} log time")
+    assert "more than 1 s" in p and "not synchronised" in p
+    assert (
+        f"header time (header stamps consistent but far from log time (log − stamp ≈ {unit}))]"
+        in text
+    )
+    assert "header stamps sane (log − stamp ≈ 1.0 ms)" in text  # odometry: 1 ms, as before

@@ -50,6 +50,25 @@ log = logging.getLogger(__name__)
 
 HEADERLESS = {TWIST, "std_msgs/msg/String"}
 PRESCAN = 30  # messages per role topic used to judge its header stamps
+# log − stamp beyond this is called out: a driver's latency is milliseconds to a few hundred;
+# seconds and more mean the sensor's clock (or the recorder's) is not synchronised
+STAMP_OFFSET_WARN_S = 1.0
+
+
+def duration_text(ns: int | float) -> str:
+    """A signed duration in its unit: ms below 1 s, s below 2 min, min below 2 h, h below
+    2 days, else days (`24794032646.9 ms` reads `287.0 days`)."""
+    s = float(ns) / 1e9
+    a = abs(s)
+    if a < 1.0:
+        return f"{s * 1e3:.1f} ms"
+    if a < 120.0:
+        return f"{s:.2f} s"
+    if a < 7200.0:
+        return f"{s / 60:.1f} min"
+    if a < 172800.0:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} days"
 
 
 @dataclass(frozen=True)
@@ -377,9 +396,24 @@ class Recording:
                 why = (
                     f"header stamps stray more than {self.config.stamp_tolerance_s} s from log time"
                 )
+            elif abs(med) > STAMP_OFFSET_WARN_S * 1e9:
+                clocks[topic] = ClockChoice(
+                    "header",
+                    f"header stamps consistent but far from log time (log − stamp ≈ "
+                    f"{duration_text(med)})",
+                    med,
+                )
+                side = "behind" if med > 0 else "ahead of"
+                problems.append(
+                    f"{topic}: header stamps are {duration_text(abs(med))} {side} log time "
+                    f"(log − stamp ≈ {duration_text(med)}, more than {STAMP_OFFSET_WARN_S:g} s): "
+                    "the sensor's or the recorder's clock is not synchronised; aligned on "
+                    "header time, so topics on other clocks may not line up"
+                )
+                continue
             else:
                 clocks[topic] = ClockChoice(
-                    "header", f"header stamps sane (log − stamp ≈ {med / 1e6:.1f} ms)", med
+                    "header", f"header stamps sane (log − stamp ≈ {duration_text(med)})", med
                 )
                 continue
             clocks[topic] = ClockChoice("log", why, med)
