@@ -117,25 +117,27 @@ def _gaps(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
     return out
 
 
-def _recording_order(rec: Recording, topic: str) -> list[tuple[str, np.ndarray]] | None:
-    """Per storage file, the log times of `topic` in the order they were recorded (file order).
+def _recording_order(
+    rec: Recording, topics: list[str]
+) -> dict[str, list[tuple[str, np.ndarray]]] | None:
+    """Per topic and storage file, the log times in the order they were recorded (file order).
 
     The readers yield messages sorted by log time, so a recorder clock that jumped back (NTP,
     a reset) is invisible in what they yield; the storage order shows it. ROS 1: the index's
-    (chunk, offset) order; rosbag2 sqlite3: the messages' row ids; MCAP: a non-seeking read.
-    None where the order cannot be had (the reading order is used then)."""
+    (chunk, offset) order; rosbag2 sqlite3: the messages' row ids; MCAP: one non-seeking read
+    per file. None where the order cannot be had (the reading order is used then)."""
     src = rec.source
-    out: list[tuple[str, np.ndarray]] = []
+    out: dict[str, list[tuple[str, np.ndarray]]] = {t: [] for t in topics}
     if isinstance(src, McapSource):
         files = [src.path]
     elif isinstance(src, AnySource):
-        conns = [c for c in src.reader.connections if c.topic == topic]
+        conns = [c for c in src.reader.connections if c.topic in out]
         owners: list[Any] = [getattr(c, "owner", None) for c in conns]
         if conns and all(hasattr(o, "indexes") for o in owners):  # ROS 1 bags
             for c, o in zip(conns, owners, strict=True):
                 entries = sorted(o.indexes[c.id], key=lambda e: (e.chunk_pos, e.offset))
                 name = Path(o.path).name if len(src.paths) > 1 else src.path.name
-                out.append((name, np.array([e.time for e in entries], dtype=np.int64)))
+                out[c.topic].append((name, np.array([e.time for e in entries], dtype=np.int64)))
             return out
         files = [f for f in src.paths if f.suffix in (".db3", ".mcap")]
     else:
@@ -144,25 +146,27 @@ def _recording_order(rec: Recording, topic: str) -> list[tuple[str, np.ndarray]]
         if f.suffix == ".db3":
             con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
             try:
-                rows = con.execute(
-                    "SELECT messages.timestamp FROM messages JOIN topics ON "
-                    "messages.topic_id = topics.id WHERE topics.name = ? ORDER BY messages.id",
-                    (topic,),
-                ).fetchall()
+                for topic in topics:
+                    rows = con.execute(
+                        "SELECT messages.timestamp FROM messages JOIN topics ON "
+                        "messages.topic_id = topics.id WHERE topics.name = ? "
+                        "ORDER BY messages.id",
+                        (topic,),
+                    ).fetchall()
+                    out[topic].append((f.name, np.array([r[0] for r in rows], dtype=np.int64)))
             finally:
                 con.close()
-            out.append((f.name, np.array([r[0] for r in rows], dtype=np.int64)))
         else:
             from mcap.reader import NonSeekingReader
 
+            got: dict[str, list[int]] = {t: [] for t in topics}
             with f.open("rb") as fh:
-                ts = [
-                    m.log_time
-                    for _s, _c, m in NonSeekingReader(fh).iter_messages(
-                        topics=[topic], log_time_order=False
-                    )
-                ]
-            out.append((f.name, np.array(ts, dtype=np.int64)))
+                for _s, channel, m in NonSeekingReader(fh).iter_messages(
+                    topics=topics, log_time_order=False
+                ):
+                    got[channel.topic].append(m.log_time)
+            for topic, ts in got.items():
+                out[topic].append((f.name, np.array(ts, dtype=np.int64)))
     return out
 
 
@@ -173,13 +177,13 @@ def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
     out: list[str] = []
     t0 = rec.info.start_ns
     limit = int(BACKWARDS_S * 1e9)
+    try:
+        ordered = _recording_order(rec, list(times))
+    except LIBRARY_ERRORS:  # a damaged file: its other problems are reported
+        ordered = None
     for topic, tt in times.items():
         log = np.asarray(tt.log, dtype=np.int64)
-        try:
-            ordered = _recording_order(rec, topic)
-        except LIBRARY_ERRORS:  # a damaged file: its other problems are reported
-            ordered = None
-        for name, rec_log in ordered or [("", log)]:
+        for name, rec_log in [("", log)] if ordered is None else ordered[topic]:
             if len(rec_log) < 2:
                 continue
             d = np.diff(rec_log)
