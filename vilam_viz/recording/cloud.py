@@ -89,7 +89,11 @@ def cloud_points(msg: Any, names: Iterable[str] = ("x", "y", "z")) -> np.ndarray
 def cloud_xyz(msg: Any) -> np.ndarray:
     """(N, 3) float64 x, y, z of every point in the cloud's frame (NaN points kept)."""
     pts = cloud_points(msg).reshape(-1)
-    return np.stack([pts[n].astype(np.float64).reshape(len(pts), -1)[:, 0] for n in "xyz"], -1)
+    out = np.empty((len(pts), 3), dtype=np.float64)
+    for i, name in enumerate("xyz"):
+        col = pts[name]
+        out[:, i] = col if col.ndim == 1 else col[:, 0]  # a field with count > 1: its first
+    return out
 
 
 def cloud_to_scan(xyz: np.ndarray, stamp_ns: int, cfg: CloudScanConfig) -> LaserScan2D:
@@ -97,19 +101,14 @@ def cloud_to_scan(xyz: np.ndarray, stamp_ns: int, cfg: CloudScanConfig) -> Laser
     n = math.ceil((cfg.angle_max - cfg.angle_min) / cfg.angle_increment)
     fill = math.inf if cfg.use_inf else cfg.range_max + cfg.inf_epsilon
     ranges = np.full(n, fill, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    with np.errstate(invalid="ignore"):  # NaN compares False: NaN points drop out
+        z = xyz[:, 2]
+        band = (z >= cfg.min_height) & (z <= cfg.max_height)  # first: most points go here
+        x, y = xyz[band, 0], xyz[band, 1]
         r = np.hypot(x, y)
         a = np.arctan2(y, x)
-        ok = (
-            np.isfinite(xyz).all(axis=1)
-            & (z >= cfg.min_height)
-            & (z <= cfg.max_height)
-            & (r >= cfg.range_min)
-            & (r <= cfg.range_max)
-            & (a >= cfg.angle_min)
-            & (a <= cfg.angle_max)
-        )
+        ok = (r >= cfg.range_min) & (r <= cfg.range_max) & (a >= cfg.angle_min)
+        ok &= a <= cfg.angle_max
         idx = ((a[ok] - cfg.angle_min) / cfg.angle_increment).astype(np.int64)
     r = r[ok]
     inside = idx < n
