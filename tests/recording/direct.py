@@ -189,6 +189,9 @@ class _Out:
         self.w.write(self.conns[topic], t_log, self.m.ser(msg, typ))
 
 
+Out = _Out  # for tests that write their own topic mix with the same helpers
+
+
 def _odom_at(t: int) -> tuple[float, float, float, float, float]:
     s = (t - T0) / 1e9
     return (0.8 * s, 0.1 * s * s, 0.3 * s, 0.8, 0.3)

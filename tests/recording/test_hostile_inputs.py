@@ -208,13 +208,13 @@ def _odom_jump_bag(path: Path, kind: str, jump_after: int = 200, n: int = 300) -
     stamp and log time both, as a clock reset does (images at 10 Hz beside it)."""
     from rosbags.rosbag2 import StoragePlugin
 
-    from tests.recording.direct import Msgs, _Out
+    from tests.recording.direct import Msgs, Out
 
     ros1 = kind == "ros1"
     m = Msgs(ros1=ros1)
     storage = None if ros1 else StoragePlugin[kind.upper()]
     t0 = 1_650_000_000 * 10**9
-    with _Out(path, m, storage) as w:
+    with Out(path, m, storage) as w:
         for k in range(n):
             t = t0 + k * 20_000_000 - (5 * 10**9 if k >= jump_after else 0)
             w.put(ODOM_TOPIC, "nav_msgs/msg/Odometry", t + 10**6, m.odom(t, 0.01 * k, 0, 0, 0.5, 0))
@@ -265,13 +265,13 @@ def test_a_large_stamp_offset_is_shown_in_its_unit_and_called_out(
 ) -> None:
     """Header stamps consistently far from log time: inspect said "header stamps sane (log −
     stamp ≈ 24794032646.9 ms)" and listed no problem."""
-    from tests.recording.direct import Msgs, _Out
+    from tests.recording.direct import Msgs, Out
 
     m = Msgs(ros1=True)
     path = tmp_path / "offset.bag"
     t0 = 1_700_000_000 * 10**9
     lag = round(offset_s * 1e9)
-    with _Out(path, m) as w:
+    with Out(path, m) as w:
         for k in range(40):
             t = t0 + k * 10**8
             w.put(IMAGE_TOPIC, "sensor_msgs/msg/CompressedImage", t, m.jpeg(t - lag, 10))
