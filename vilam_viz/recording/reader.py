@@ -25,6 +25,7 @@ import vilam_viz.recording.convert as convert
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.recording.cloud import CloudScan, chain, frame_name, mount_matrix
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
@@ -32,14 +33,42 @@ from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.inputs import InputLine, recording_inputs
 from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
+from vilam_viz.recording.salvage import Ros1V12Source
 from vilam_viz.recording.sources import Source, open_source
-from vilam_viz.recording.topics import COMPRESSED_IMAGE, IMAGE, ROLES, TWIST, Role
+from vilam_viz.recording.topics import (
+    COMPRESSED_IMAGE,
+    IMAGE,
+    POINT_CLOUD2,
+    ROLES,
+    TF_TYPES,
+    TWIST,
+    Role,
+)
 from vilam_viz.types import Pose2D, Twist2D
 
 log = logging.getLogger(__name__)
 
 HEADERLESS = {TWIST, "std_msgs/msg/String"}
 PRESCAN = 30  # messages per role topic used to judge its header stamps
+# log − stamp beyond this is called out: a driver's latency is milliseconds to a few hundred;
+# seconds and more mean the sensor's clock (or the recorder's) is not synchronised
+STAMP_OFFSET_WARN_S = 1.0
+
+
+def duration_text(ns: int | float) -> str:
+    """A signed duration in its unit: ms below 1 s, s below 2 min, min below 2 h, h below
+    2 days, else days (`24794032646.9 ms` reads `287.0 days`)."""
+    s = float(ns) / 1e9
+    a = abs(s)
+    if a < 1.0:
+        return f"{s * 1e3:.1f} ms"
+    if a < 120.0:
+        return f"{s:.2f} s"
+    if a < 7200.0:
+        return f"{s / 60:.1f} min"
+    if a < 172800.0:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} days"
 
 
 @dataclass(frozen=True)
@@ -78,6 +107,7 @@ class RecordingInfo:
     camera: CameraChoice | None = None  # where the intrinsics come from (None: no image role)
     notes: list[str] = field(default_factory=list)  # topics skipped on purpose (service events)
     inputs: list[InputLine] = field(default_factory=list)  # found / derived / absent per role
+    cloud_scan: CloudScan | None = None  # the scan role is a PointCloud2: how it is flattened
 
     @property
     def duration_s(self) -> float:
@@ -187,7 +217,7 @@ class Recording:
         self, path: Path | str | Sequence[Path | str], config: RecordingConfig | None = None
     ):
         self.config = config or RecordingConfig()
-        self.source: Source = open_source(path)
+        self.source: Source = open_source(path, ros1_v12=Ros1V12Source)
         try:
             self.info = self._describe()
         except BaseException:
@@ -210,11 +240,19 @@ class Recording:
                 t, meta.msgtype, meta.count, None if rate is None else round(rate, 3)
             )
         problems: list[str] = []
-        notes = [f"{t}: {why}" for t, why in src.skipped.items()]
+        notes = [*src.notes, *(f"{t}: {why}" for t, why in src.skipped.items())]
         problems += src.warnings
         for t, meta in src.topics.items():
             if not meta.decodable and t not in src.skipped:
-                problems.append(f"{t}: no usable message definition for {meta.msgtype}")
+                why = (
+                    "its connections carry types of different layouts"
+                    if meta.msgtype.startswith("mixed:")
+                    else ""
+                )
+                problems.append(
+                    f"{t}: no usable message definition for {meta.msgtype}"
+                    + (f" ({why})" if why else "")
+                )
         clocks = self._choose_clocks(roles, problems)
         camera = None
         if "image" in roles:
@@ -251,8 +289,47 @@ class Recording:
             camera=camera,
             notes=notes,
         )
-        info.inputs = recording_inputs(info.roles, info.images, info.camera, self.config)
+        scan = roles.get("scan")
+        if scan is not None and scan.msgtype == POINT_CLOUD2:
+            info.cloud_scan = self._cloud_scan(scan.topic, problems)
+        info.inputs = recording_inputs(
+            info.roles, info.images, info.camera, self.config, info.cloud_scan
+        )
         return info
+
+    def _cloud_scan(self, topic: str, problems: list[str]) -> CloudScan:
+        """How the PointCloud2 `topic` becomes the scan: its frame (first message) moved into
+        `cloud_scan.target_frame` by the recording's tf (every /tf_static message, the first
+        500 of /tf; the transform is taken as fixed, a LiDAR mount) or the configured mount."""
+        cfg = self.config.cloud_scan
+        first = self._first(topic, 1)
+        frame = frame_name(first[0][1].header.frame_id) if first else ""
+        found = None
+        if cfg.use_tf and frame:
+            tf_topics = sorted(
+                (t for t, m in self.source.topics.items() if m.msgtype in TF_TYPES and m.decodable),
+                key=lambda t: (not t.endswith("tf_static"), t),
+            )
+            pairs = [
+                (t, tf)
+                for t in tf_topics
+                for _, msg in self._first(t, 10_000 if t.endswith("tf_static") else 500)
+                for tf in msg.transforms
+            ]
+            found = chain(pairs, frame, cfg.target_frame)
+        if found is not None:
+            matrix, used = found
+            source = f"tf ({used})" if used else "tf (the same frame)"
+        else:
+            matrix = mount_matrix(cfg.mount)
+            source = "the configured mount (recording.cloud_scan.mount)"
+            if cfg.use_tf and frame:
+                problems.append(
+                    f"{topic}: no tf from {frame} to {cfg.target_frame} in the recording; the "
+                    f"scan is derived with the configured mount {list(cfg.mount)} "
+                    "(recording.cloud_scan.mount)"
+                )
+        return CloudScan(topic, frame, matrix, source, cfg)
 
     def _first(self, topic: str, n: int) -> list[tuple[int, Any]]:
         """The first n messages of a topic, deserialized (for judging content and clocks)."""
@@ -319,9 +396,24 @@ class Recording:
                 why = (
                     f"header stamps stray more than {self.config.stamp_tolerance_s} s from log time"
                 )
+            elif abs(med) > STAMP_OFFSET_WARN_S * 1e9:
+                clocks[topic] = ClockChoice(
+                    "header",
+                    f"header stamps consistent but far from log time (log − stamp ≈ "
+                    f"{duration_text(med)})",
+                    med,
+                )
+                side = "behind" if med > 0 else "ahead of"
+                problems.append(
+                    f"{topic}: header stamps are {duration_text(abs(med))} {side} log time "
+                    f"(log − stamp ≈ {duration_text(med)}, more than {STAMP_OFFSET_WARN_S:g} s): "
+                    "the sensor's or the recorder's clock is not synchronised; aligned on "
+                    "header time, so topics on other clocks may not line up"
+                )
+                continue
             else:
                 clocks[topic] = ClockChoice(
-                    "header", f"header stamps sane (log − stamp ≈ {med / 1e6:.1f} ms)", med
+                    "header", f"header stamps sane (log − stamp ≈ {duration_text(med)})", med
                 )
                 continue
             clocks[topic] = ClockChoice("log", why, med)
@@ -502,7 +594,11 @@ class Recording:
                     else:
                         series[role].add(t, c)
                 elif role == "scan":
-                    series[role].add(t, convert.scan(msg, t))
+                    if info.cloud_scan is not None:  # a 3D LiDAR: flattened as configured
+                        where = f"{src.path} {topic} at log time {log_t}"
+                        series[role].add(t, info.cloud_scan.scan(msg, t, where))
+                    else:
+                        series[role].add(t, convert.scan(msg, t))
                 elif role == "goal":
                     series[role].add(t, convert.pose_stamped(msg))
                 elif role == "ground_truth":

@@ -28,6 +28,7 @@ from vilam_viz.recording.topics import normalize_msgtype
 log = logging.getLogger(__name__)
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
+ROS1_V12_MAGIC = b"#ROSRECORD V1.2\n"  # what ROS's recorder wrote before format 2.0 (2010)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
@@ -89,6 +90,38 @@ def _referenced(kind: int, sub: Any) -> list[str]:
     return []
 
 
+def _layout(ts: Typestore, name: str, seen: frozenset[str] = frozenset()) -> Any:
+    """A type's wire layout, with type names left out: field names and kinds, nested types
+    expanded (what decides how its bytes deserialize)."""
+    if name in seen or name not in ts.fielddefs:
+        return ("?", name)
+
+    def field(kind: int, sub: Any) -> Any:
+        if kind == 2:  # NAME
+            return _layout(ts, sub, seen | {name})
+        if kind in (3, 4):  # ARRAY, SEQUENCE: ((kind, sub), length)
+            (ekind, esub), n = sub
+            return (kind, field(ekind, esub), n)
+        return (kind, sub)
+
+    return tuple((fname, field(kind, sub)) for fname, (kind, sub) in ts.fielddefs[name][1])
+
+
+def common_msgtype(ts: Typestore, types: Collection[str], counts: dict[str, int]) -> str | None:
+    """For a topic whose connections carry several types: the one to decode them all with when
+    every type has the same wire layout (ROS 1 bags from before tf2 mix `tf/tfMessage` and
+    `tf2_msgs/TFMessage` on /tf, both `geometry_msgs/TransformStamped[] transforms`); the type
+    with the most messages, a tie going to the name that sorts last (`tf2_msgs/…` over `tf/…`).
+    None when the layouts differ or a type is unknown."""
+    names = sorted(types)
+    if any(t not in ts.fielddefs for t in names):
+        return None
+    first = _layout(ts, names[0])
+    if any(_layout(ts, t) != first for t in names[1:]):
+        return None
+    return max(names, key=lambda t: (counts.get(t, 0), t))
+
+
 def _decompress_if_zstd(raw: bytes | memoryview) -> bytes | memoryview:
     # rosbag2 per-message compression without metadata.yaml: CDR starts 00 01/00 00, never zstd's magic
     if bytes(raw[:4]) == ZSTD_MAGIC:
@@ -109,6 +142,7 @@ class Source:
     end_ns: int  # last log time (inclusive)
     skipped: dict[str, str] = {}  # noqa: RUF012 - topics left undecodable on purpose, and why
     warnings: list[str] = []  # noqa: RUF012 - definition problems that do not stop reading
+    notes: list[str] = []  # noqa: RUF012 - how the file was read, when that is worth saying
 
     def messages(self, topics: Collection[str]) -> Generator[RawMessage, None, None]:
         """The raw messages of `topics`, in log-time order."""
@@ -266,9 +300,23 @@ class AnySource(Source):
             for c in self.reader.connections:
                 self._conns.setdefault(c.topic, []).append(c)
             self.topics = {}
+            notes: list[str] = []
             for name, info in self.reader.topics.items():
-                types = {normalize_msgtype(c.msgtype) for c in info.connections}
-                msgtype = types.pop() if len(types) == 1 else "mixed:" + ",".join(sorted(types))
+                counts: dict[str, int] = {}
+                for c in info.connections:
+                    t = normalize_msgtype(c.msgtype)
+                    counts[t] = counts.get(t, 0) + int(c.msgcount)
+                msgtype = (
+                    next(iter(counts)) if len(counts) == 1 else "mixed:" + ",".join(sorted(counts))
+                )
+                if len(counts) > 1:
+                    common = common_msgtype(ts, counts, counts)
+                    if common is not None:
+                        mix = " and ".join(f"{t} ({n})" for t, n in sorted(counts.items()))
+                        notes.append(
+                            f"{name}: connections of {mix}, one wire layout: all read as {common}"
+                        )
+                        msgtype = common
                 self.topics[name] = TopicMeta(
                     name,
                     msgtype,
@@ -276,6 +324,7 @@ class AnySource(Source):
                     "ros1" if self._ros1 else "cdr",
                     msgtype in ts.fielddefs and name not in self.reader.skipped,
                 )
+            self.notes = notes
             self.skipped = dict(self.reader.skipped)
             self.warnings = list(self.reader.mismatched)
             count = self.reader.message_count
@@ -395,13 +444,37 @@ class McapSource(Source):
         for cid, ch in self._channels.items():
             self._msgtypes[cid] = self._register(ch)
         self.topics = {}
+        mixed: dict[str, dict[tuple[str, str], int]] = {}  # topic -> (type, encoding) -> count
         for cid, ch in sorted(self._channels.items()):
             msgtype, enc, ok = self._msgtypes[cid]
             prev = self.topics.get(ch.topic)
             n = counts.get(cid, 0)
+            kinds = mixed.setdefault(ch.topic, {})
+            kinds[(msgtype, enc)] = kinds.get((msgtype, enc), 0) + n
             if prev is not None:
                 n += prev.count or 0
+                ok = ok and prev.decodable
             self.topics[ch.topic] = TopicMeta(ch.topic, msgtype, n, enc, ok)
+        notes = []
+        for topic, kinds in mixed.items():
+            if len(kinds) < 2:
+                continue
+            meta = self.topics[topic]
+            encs = {e for _t, e in kinds}
+            by_type = {t: n for (t, _e), n in kinds.items()}
+            common = (
+                common_msgtype(self._typestores[meta.encoding == "ros1"], by_type, by_type)
+                if len(encs) == 1 and meta.decodable
+                else None
+            )
+            if common is None:  # different layouts: no one type decodes them all
+                name = "mixed:" + ",".join(sorted(by_type))
+                self.topics[topic] = TopicMeta(topic, name, meta.count, meta.encoding, False)
+            else:
+                mix = " and ".join(f"{t} ({n})" for t, n in sorted(by_type.items()))
+                notes.append(f"{topic}: channels of {mix}, one wire layout: all read as {common}")
+                self.topics[topic] = TopicMeta(topic, common, meta.count, meta.encoding, True)
+        self.notes = notes
 
     def _check_seekable_iteration(self) -> None:
         """Try the seeking reader on one message; fall back to non-seeking if it trips."""
@@ -517,20 +590,30 @@ def mcap_profile(path: Path) -> str:
     return head[21 : 21 + n].decode("utf-8", errors="replace")
 
 
-def open_source(path: Path | str | Sequence[Path | str]) -> Source:
-    """Open whatever the user pointed at; a RecordingError names the file and the problem."""
+def open_source(
+    path: Path | str | Sequence[Path | str], ros1_v12: Callable[[Path], Source] | None = None
+) -> Source:
+    """Open whatever the user pointed at; a RecordingError names the file and the problem.
+
+    `ros1_v12` opens a ROS 1 format V1.2 bag (the reader passes salvage's `Ros1V12Source`,
+    which converts it; salvage builds on this module, hence the argument); without it such a
+    bag is refused with the way to convert it."""
     if isinstance(path, str | Path):
-        return _open_one(Path(path))
+        return _open_one(Path(path), ros1_v12)
     paths = [Path(p) for p in path]
     if not paths:
         raise RecordingError("no recording given (empty list of paths)")
     if len(paths) == 1:
-        return _open_one(paths[0])
+        return _open_one(paths[0], ros1_v12)
     for p in paths:
         _check_exists(p)
         if p.suffix != ".bag" or p.is_dir():
             raise RecordingError(f"{p}: only ROS 1 .bag files can be opened together as one run")
-        _check_ros1(p)
+        if _check_ros1(p) != ROS1_MAGIC:
+            raise RecordingError(
+                f"{p}: ROS 1 format V1.2 bags are opened one at a time; convert each with "
+                f"`vilam-viz inspect {p} --salvage NEW.bag` to merge them"
+            )
     return AnySource(paths, paths[0], f"ros1 bag ({len(paths)} files merged by time)")
 
 
@@ -541,28 +624,25 @@ def _check_exists(p: Path) -> None:
         raise RecordingError(f"{p}: empty file")
 
 
-def _check_ros1(p: Path) -> None:
+def _check_ros1(p: Path) -> bytes:
+    """The magic of a ROS 1 bag this reader opens (format 2.0 or 1.2); else one clear error."""
     head = sniff(p)
-    if head.startswith(b"#ROSBAG V"):
-        if not head.startswith(ROS1_MAGIC):
-            version = head[9:12].decode(errors="replace")
-            how = (
-                f"convert it with `vilam-viz inspect {p} --salvage NEW.bag` (rewrites its "
-                "records as format 2.0) or ROS 1's `rosbag filter IN OUT True`"
-                if version == "1.2"
-                else "convert it with ROS 1's `rosbag filter IN OUT True` (writes format 2.0)"
-            )
-            raise RecordingError(
-                f"{p}: ROS 1 bag format V{version} (written by ROS before 2010); only format "
-                f"V2.0 is read; {how}"
-            )
-        return
+    if head.startswith(ROS1_MAGIC):
+        return ROS1_MAGIC
+    if head.startswith(ROS1_V12_MAGIC):
+        return ROS1_V12_MAGIC
+    if head.startswith((b"#ROSBAG V", b"#ROSRECORD V")):
+        line = head.split(b"\n", 1)[0].decode(errors="replace")
+        raise RecordingError(
+            f"{p}: ROS 1 bag version line {line!r} is not read (only '#ROSBAG V2.0' and "
+            "'#ROSRECORD V1.2', as ROS wrote them); convert it to format V2.0 with ROS 1's tools"
+        )
     raise RecordingError(
         f"{p}: not a ROS 1 bag (unrecognised content: garbage or another file type)"
     )
 
 
-def _open_one(p: Path) -> Source:
+def _open_one(p: Path, ros1_v12: Callable[[Path], Source] | None = None) -> Source:
     _check_exists(p)
     if p.is_dir():
         meta = p / "metadata.yaml"
@@ -592,10 +672,17 @@ def _open_one(p: Path) -> Source:
         if profile == "ros2" and suffix == ".mcap":
             return AnySource([p], p, "mcap (ros2 profile)")
         return McapSource(p, profile)
-    if suffix == ".bag" or head.startswith(b"#ROSBAG"):
-        _check_ros1(p)
+    if suffix == ".bag" or head.startswith((b"#ROSBAG", b"#ROSRECORD")):
+        magic = _check_ros1(p)
         if suffix != ".bag":
             raise RecordingError(f"{p}: this is a ROS 1 bag; give it a .bag suffix to open it")
+        if magic == ROS1_V12_MAGIC:
+            if ros1_v12 is None:
+                raise RecordingError(
+                    f"{p}: ROS 1 format V1.2; convert it with "
+                    f"`vilam-viz inspect {p} --salvage NEW.bag` (rewrites it as format 2.0)"
+                )
+            return ros1_v12(p)
         return AnySource([p], p, "ros1 bag")
     if head.startswith(SQLITE_MAGIC):
         if suffix != ".db3":
