@@ -161,11 +161,14 @@ sample-probe: install
 
 # The closed-loop table (docs/evaluation.md): 4 simulated scenarios × 10 trials × 5 methods plus
 # two ViLAM rows (people-only target; the paper's soc = max), with the sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
+# EVAL_WORLD=v2 runs it in the calibrated worlds (configs/scenarios/scenario<N>_v2.yaml); empty
+# (the default): the v1-v4 tables' scenario<N>.yaml.
 EVAL_OUT ?= runs/eval_full
 EVAL_WORKERS ?= 2
+EVAL_WORLD ?=
 .PHONY: eval-table
 eval-table: install
 	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials 10 \
 	  --methods dwa_lidar,vlm_online,vanp,vilam_no_history,vilam,vilam_people_only,vilam_paper_soc \
-	  --workers $(EVAL_WORKERS) \
+	  --workers $(EVAL_WORKERS) $(if $(EVAL_WORLD),--world $(EVAL_WORLD)) \
 	  --out $(EVAL_OUT)

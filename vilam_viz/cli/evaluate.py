@@ -36,6 +36,7 @@ def apply_options(
     time_limit: float | None = None,
     no_rrd: bool = False,
     record_frames: bool = False,
+    world: str | None = None,
 ) -> EvaluateConfig:
     """Command-line options over the loaded config (validated like `--set`)."""
     from vilam_viz.config import validate_config
@@ -56,6 +57,8 @@ def apply_options(
         data["rerun"]["enabled"] = False
     if record_frames:
         data["record_frames"] = True
+    if world is not None:
+        data["world"] = world
     return validate_config(EvaluateConfig, data, "command-line options")
 
 
@@ -189,6 +192,15 @@ def evaluate_cmd(
             "(training data from the states a method reaches: DAgger).",
         ),
     ] = False,
+    world: Annotated[
+        str | None,
+        typer.Option(
+            "--world",
+            help="Which presets the scenario numbers name: a version such as v2 "
+            "(configs/scenarios/scenario<N>_v2.yaml, the calibrated worlds) or a folder of "
+            "scenario<N>.yaml; default: scenario<N>.yaml (the v1-v4 tables' worlds).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -210,6 +222,7 @@ def evaluate_cmd(
         time_limit=time_limit,
         no_rrd=no_rrd,
         record_frames=record_frames,
+        world=world,
     )
     spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
     summary = run_with_progress(cfg, out, spec)

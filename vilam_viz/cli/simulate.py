@@ -59,11 +59,19 @@ def simulate_cmd(
             "dwa_lidar (frames of the states a planner reaches, for training data).",
         ),
     ] = "expert",
+    world: Annotated[
+        str | None,
+        typer.Option(
+            "--world",
+            help="With a scenario number: a version such as v2 (scenario<N>_v2.yaml, the "
+            "calibrated worlds) or a folder of scenario<N>.yaml; also for --preview.",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
     """Drive a synthetic scenario trial with the expert driver (standing in for the human teleoperator), or with a planner."""
-    from vilam_viz.sim.config import load_scenario
+    from vilam_viz.sim.config import load_scenario, world_preset
     from vilam_viz.sim.generate import (
         generate_recording,
         preview_sheet,
@@ -76,8 +84,11 @@ def simulate_cmd(
     if out is None and driver != "expert":
         raise SimError("simulate: --driver applies to a recording; give --out PATH")
     sets = list(set_ or [])
+    if world is not None and not scenario.isdigit():
+        raise SimError(f"simulate: --world {world} takes a scenario number, not {scenario!r}")
+    preset = world_preset(int(scenario), world) if world is not None else scenario
     if out is not None:
-        cfg = load_scenario(scenario, sets, config)
+        cfg = load_scenario(preset, sets, config)
         wfmt = resolve_format(fmt, out)
         path = generate_recording(cfg, seed, out, wfmt, duration, progress=True, driver=driver)
         resolved = path.with_name(path.name + ".scenario.yaml")
@@ -90,5 +101,6 @@ def simulate_cmd(
         )
         typer.echo(f"wrote {path} (synthetic {cfg.name}, seed {seed}, {who}) and {resolved.name}")
     if preview is not None:
-        sheet = preview_sheet(preview, seed=seed, sets=sets)
+        worlds = tuple(world_preset(sc, world) for sc in (1, 2, 3, 4))
+        sheet = preview_sheet(preview, worlds, seed=seed, sets=sets)
         typer.echo(f"wrote {sheet} (synthetic scenarios 1-4, seed {seed})")

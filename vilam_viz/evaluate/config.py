@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
 from vilam_viz.config import CONFIGS_DIR, StrictModel
+from vilam_viz.errors import ConfigError
 from vilam_viz.metrics.config import EpisodeMetricsConfig
 from vilam_viz.replay.config import MethodsConfig, ModelsConfig, VlmTargetConfig
+from vilam_viz.sim.config import world_preset
 
 __all__ = [
     "EVALUATE_PRESET",
@@ -109,6 +112,12 @@ class EvaluateConfig(StrictModel):
         default_factory=lambda: [1, 2, 3, 4],
         description="scenario numbers (configs/scenarios/scenario<N>.yaml)",
     )
+    world: str | None = Field(
+        None,
+        description="which presets the scenario numbers name: null = scenario<N>.yaml (the "
+        "worlds of the v1-v4 tables), a version such as v2 = scenario<N>_v2.yaml (the "
+        "calibrated worlds, docs/simulator.md), a folder = <folder>/scenario<N>.yaml",
+    )
     trials: int = Field(10, ge=1, description="trials per scenario (the paper runs 10)")
     first_seed: int = Field(
         0,
@@ -176,7 +185,28 @@ class EvaluateConfig(StrictModel):
                 self.methods.planners[name] = p.model_copy(update={"control_period_s": period})
         if len(set(self.scenarios)) != len(self.scenarios):
             raise ValueError(f"scenarios {self.scenarios} repeat a scenario")
+        if self.world is not None:
+            for sc in self.scenarios:
+                world_preset(sc, self.world)  # a missing preset is a ConfigError now, not later
         return self
+
+    def scenario_preset(self, scenario: int) -> Path:
+        """The preset file scenario `scenario` runs in this config's world."""
+        return world_preset(scenario, self.world)
+
+    def world_digest(self) -> str:
+        """A digest of the world's presets (every scenario<N>.yaml of 1-4 that it has), so a
+        record names the exact world it ran in; '' for the default world."""
+        if self.world is None:
+            return ""
+        h = hashlib.sha256()
+        for sc in (1, 2, 3, 4):
+            try:
+                path = world_preset(sc, self.world)
+            except ConfigError:
+                continue
+            h.update(f"{sc}:".encode() + path.read_bytes() + b";")
+        return h.hexdigest()[:16]
 
     def episode_config(self) -> dict[str, Any]:
         """The part of the config an episode's result depends on (JSON-ready)."""
@@ -184,6 +214,13 @@ class EvaluateConfig(StrictModel):
         for k in _SELECTION_FIELDS:
             data.pop(k, None)
         data["methods"].pop("run", None)
+        # The default world leaves the dict as it was before worlds had versions (so records of
+        # the v1-v4 tables still resume); any other world adds its name and its presets' digest,
+        # so episodes of two worlds (or of an edited preset) never share a folder or a table.
+        if self.world is None:
+            data.pop("world")
+        else:
+            data["world_digest"] = self.world_digest()
         return data
 
     def episode_hash(self) -> str:

@@ -101,6 +101,14 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n")
 
 
+def world_fields(cfg: EvaluateConfig) -> dict[str, Any]:
+    """What a record says of its world: nothing for the default one (records as before worlds had
+    versions), else the world's name and its presets' digest."""
+    if cfg.world is None:
+        return {}
+    return {"world": cfg.world, "world_digest": cfg.world_digest()}
+
+
 def scenario_sets(cfg: EvaluateConfig) -> list[str]:
     """The scenario overrides an episode runs with (the config's, plus the time limit)."""
     sets = list(cfg.scenario_sets)
@@ -138,7 +146,9 @@ def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: P
     from vilam_viz.sim import SimEnv
 
     t0 = time.perf_counter()
-    env = SimEnv(scenario, seed, render=False, scan=False, sets=scenario_sets(cfg))
+    env = SimEnv(
+        cfg.scenario_preset(scenario), seed, render=False, scan=False, sets=scenario_sets(cfg)
+    )
     frame = env.reset()
     gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
     done = False
@@ -159,6 +169,7 @@ def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: P
         "scenario": scenario,
         "trial": trial,
         "seed": seed,
+        **world_fields(cfg),
         "config_hash": cfg.episode_hash(),
         "outcome": info.outcome,
         "metrics": _metrics_dict(m),
@@ -269,6 +280,7 @@ def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, 
     base = {
         **spec.to_dict(),
         "id": spec.id,
+        **world_fields(cfg),
         "config_hash": cfg.episode_hash(),
         "models_digest": models_digest(cfg, spec.method),
     }
@@ -300,7 +312,9 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
     stack = method_stack(cfg, spec.method)
-    env = SimEnv(spec.scenario, spec.seed, render=True, sets=scenario_sets(cfg))
+    env = SimEnv(
+        cfg.scenario_preset(spec.scenario), spec.seed, render=True, sets=scenario_sets(cfg)
+    )
     every = env.cfg.rates.camera_hz / cfg.control_hz
     if abs(every - round(every)) > 1e-6 or round(every) < 1:
         raise EvalError(

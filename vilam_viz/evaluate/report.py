@@ -141,6 +141,11 @@ def _notes(cfg: EvaluateConfig, rows: list[dict[str, Any]]) -> list[str]:
         f"vlm_online: the VLM target from the ground-truth ORACLE (not a VLM), queried every "
         f"{cfg.vlm_online.query_period_s:g} s with {cfg.vlm_online.latency_s:g} s latency.",
     ]
+    if cfg.world is not None:
+        notes.append(
+            f"world: {cfg.world} (presets {', '.join(cfg.scenario_preset(sc).name for sc in cfg.scenarios)}, "
+            f"digest {cfg.world_digest()}), not the v1-v4 tables' scenario<N>.yaml"
+        )
     for r in rows:
         if r["trials"] < cfg.trials:
             notes.append(
@@ -257,10 +262,12 @@ def write_report(cfg: EvaluateConfig, out: Path, specs: list[EpisodeSpec]) -> di
     paths: dict[str, str] = {"episodes": str(out / "episodes.jsonl")}
     for p in _write_table(rows, PAPER_COLUMNS, out / "table", caption, notes):
         paths[f"table.{p.suffix[1:]}"] = str(p)
-    for p in _write_table(rows, DETAIL_COLUMNS, out / "details", caption, notes[:2]):
+    head = notes[: 3 if cfg.world is not None else 2]  # the grid, vlm_online, the world
+    for p in _write_table(rows, DETAIL_COLUMNS, out / "details", caption, head):
         paths[f"details.{p.suffix[1:]}"] = str(p)
     summary = {
         "name": cfg.name,
+        "world": cfg.world,
         "grid": cfg.run_label(),
         "scenarios": cfg.scenarios,
         "trials": cfg.trials,

@@ -41,6 +41,7 @@ from vilam_viz.evaluate.episode import (
     run_episode,
     run_expert,
     started_file,
+    world_fields,
     write_json,
 )
 from vilam_viz.executors import ExecutorSpec, WorkerDied, die_with_parent, ray_map, ray_session
@@ -126,6 +127,7 @@ def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict
     rec = {
         **spec.to_dict(),
         "id": spec.id,
+        **world_fields(cfg),
         "config_hash": cfg.episode_hash(),
         "status": STATUS_KILLED,
         "error": why,

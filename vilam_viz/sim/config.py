@@ -3,7 +3,10 @@ presets."""
 
 # A value written as `[lo, hi]` is drawn uniformly per seed (trial), so one preset gives the paper's
 # ten trials of a scenario with varied start, goal, timing and people; a plain number is fixed.
-# Presets live in `configs/scenarios/scenario{1,2,3,4}.yaml`.
+# Presets live in `configs/scenarios/scenario{1,2,3,4}.yaml`: the worlds of the v1-v4 tables. A
+# versioned world (`world_preset(N, "v2")` -> `scenario<N>_v2.yaml`) is another set of presets
+# with its own name, so its trials are drawn from their own generator and the old ones stay as
+# they were.
 
 from __future__ import annotations
 
@@ -96,6 +99,11 @@ class PersonSpec(StrictModel):
         description="chance the path is walked backwards (crossing from the other side)",
     )
     chair: bool = Field(True, description="a sitting person gets a chair under them")
+    trigger_x: Num | None = Field(
+        None,
+        description="a walker's start delay counts from the moment the robot's world x first "
+        "reaches this value (m), so it crosses when the robot is near; None: from t = 0",
+    )
 
 
 class CrowdConfig(StrictModel):
@@ -143,7 +151,9 @@ class LightingConfig(StrictModel):
     gamma: Num = Field(1.0, description="display gamma (>1 darkens mid-tones)")
     colour_cast: tuple[float, float, float] = Field((1.0, 1.0, 1.0), description="RGB gains")
     noise_std: float = Field(0.0, ge=0, description="sensor noise std (grey levels), low light")
-    brightness_amplitude: float = Field(0.0, ge=0, description="brightness swing (scenario 4)")
+    brightness_amplitude: Num = Field(
+        0.0, description="brightness swing, a fraction of the brightness (scenario 4; or [lo, hi])"
+    )
     brightness_period_s: Num = Field(12.0, description="period of the brightness swing, s")
     sun_azimuth: Num = Field(2.2, description="sun direction in the world frame, rad")
     sun_elevation: float = Field(0.8, gt=0, lt=1.57, description="sun elevation, rad")
@@ -158,6 +168,10 @@ class LightingConfig(StrictModel):
             value = getattr(self, name)
             if min(value if isinstance(value, tuple) else (value,)) <= 0:
                 raise ValueError(f"{name} must be > 0 (got {value!r})")
+        amp = self.brightness_amplitude
+        amps = amp if isinstance(amp, tuple) else (amp,)
+        if min(amps) < 0 or max(amps) > 1:
+            raise ValueError(f"brightness_amplitude must be in [0, 1] (got {amp!r})")
         return self
 
 
@@ -273,6 +287,26 @@ def scenario_preset(scenario: int | str | Path) -> Path:
         known = sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
         raise ConfigError(f"{path}: no such scenario preset; known: {known}")
     return path
+
+
+def world_preset(scenario: int, world: str | None = None) -> Path:
+    """Scenario N's preset in a world: None -> `scenario<N>.yaml` (the worlds of the v1-v4
+    tables), a version such as 'v2' -> `scenario<N>_v2.yaml`, a folder -> `<folder>/scenario<N>.yaml`."""
+    if world is None:
+        return scenario_preset(int(scenario))
+    if _is_folder(world):
+        path = Path(world) / f"scenario{int(scenario)}.yaml"
+        if not path.exists():
+            raise ConfigError(f"{path}: no such scenario preset in world folder {world}")
+        return path
+    if not world.replace("_", "").isalnum():
+        raise ConfigError(f"world {world!r}: expected a version such as v2, or a folder")
+    return scenario_preset(f"scenario{int(scenario)}_{world}")
+
+
+def _is_folder(world: str) -> bool:
+    # a path names a folder (it has a separator); a bare word is a version
+    return "/" in world or "\\" in world
 
 
 def load_scenario(

@@ -189,7 +189,7 @@ def preview_scene(
 
 def preview_sheet(
     out: Path,
-    scenarios: tuple[int, ...] = (1, 2, 3, 4),
+    scenarios: tuple[int | str | Path, ...] = (1, 2, 3, 4),
     seed: int = 0,
     sets: list[str] | tuple[str, ...] = (),
 ) -> Path:

@@ -78,6 +78,11 @@ class Crowd:
         )
         self.v0 = np.array([p.speed for p in people], dtype=np.float64)
         self.delay = np.array([p.start_delay_s for p in people], dtype=np.float64)
+        # a walker with a trigger waits for the robot's x to reach it; its delay counts from then
+        self.trigger_x = np.array(
+            [math.inf if p.trigger_x is None else p.trigger_x for p in people], dtype=np.float64
+        )
+        self._triggered = np.array([p.trigger_x is None for p in people], dtype=bool)
         self.radius = np.full(n, cfg.radius)
         self.at_goal = [p.at_goal for p in people]
         self.pos = self.paths[:, 0].copy()
@@ -96,9 +101,8 @@ class Crowd:
         self._detour_until = np.full(n, -1.0)
         self._detour_sign = np.zeros(n)
         self._waiting = (self.kind == WALKING) & (self.path_len > 1)
-        self._next_start = (
-            float(self.delay[self._waiting].min()) if self._waiting.any() else math.inf
-        )
+        self._next_start = self._first_start()
+        self._all_triggered = bool(self._triggered.all())
         fields = self._route_fields(
             obstacle_polygons, bounds, {} if field_cache is None else field_cache
         )
@@ -114,6 +118,19 @@ class Crowd:
             self._gx = np.stack([f.gx for f in uniq])
             self._gy = np.stack([f.gy for f in uniq])
             self._grid = (uniq[0].x0, uniq[0].y0, uniq[0].cell)
+
+    def _first_start(self) -> float:
+        """The earliest time a waiting walker whose trigger has fired may start (inf: none)."""
+        ready = self._waiting & self._triggered
+        return float(self.delay[ready].min()) if ready.any() else math.inf
+
+    def _trigger(self, robot_xy: np.ndarray) -> None:
+        """Fire the triggers the robot's x has reached: those walkers' delays count from now."""
+        fire = ~self._triggered & (float(robot_xy[0]) >= self.trigger_x)
+        if fire.any():
+            self._triggered |= fire
+            self.delay[fire] += self.t
+            self._next_start = self._first_start()
 
     def _detour(
         self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, robot_xy: np.ndarray, dt: float
@@ -214,6 +231,8 @@ class Crowd:
             "heading",
             "phase",
             "_waiting",
+            "_triggered",
+            "delay",
             "_slow",
             "_detour_until",
             "_detour_sign",
@@ -230,12 +249,14 @@ class Crowd:
         """Advance dt seconds with the robot at robot_xy moving at robot_vel (world m/s)."""
         self.t += dt
         c = self.cfg
+        if not self._all_triggered:
+            self._trigger(robot_xy)
+            self._all_triggered = bool(self._triggered.all())
         if self.t >= self._next_start:  # someone's start delay ran out
-            start = self._waiting & (self.t >= self.delay)
+            start = self._waiting & self._triggered & (self.t >= self.delay)
             self.mode[start] = WALKING
             self._waiting &= ~start
-            later = self.delay[self._waiting]
-            self._next_start = float(later.min()) if len(later) else math.inf
+            self._next_start = self._first_start()
         wi = np.flatnonzero(self.mode == WALKING)
         if not len(wi):
             self.vel[:] = 0.0

@@ -38,6 +38,7 @@ class PersonInit:
     yaw: float
     height: float
     look: Appearance
+    trigger_x: float | None = None  # the start delay counts from the robot's x reaching this
 
 
 @dataclass(frozen=True)
@@ -148,6 +149,8 @@ def build_world(cfg: ScenarioConfig, seed: int) -> World:
         height = _draw(rng, ps.height)
         look = random_appearance(rng)
         present = rng.random() < ps.probability
+        # (drawn after the older fields: a preset without it draws exactly what it drew before)
+        trigger = None if ps.trigger_x is None else _draw(rng, ps.trigger_x)
         if not present:
             continue
         if ps.state == "sitting" and ps.chair:
@@ -164,7 +167,9 @@ def build_world(cfg: ScenarioConfig, seed: int) -> World:
             )
             next_id += 1
         people.append(
-            PersonInit(len(people), ps.state, path, speed, delay, ps.at_goal, yaw, height, look)
+            PersonInit(
+                len(people), ps.state, path, speed, delay, ps.at_goal, yaw, height, look, trigger
+            )
         )
     lc = cfg.lighting
     az = _draw(rng, lc.sun_azimuth)
@@ -175,7 +180,7 @@ def build_world(cfg: ScenarioConfig, seed: int) -> World:
         gamma=_draw(rng, lc.gamma),
         cast=tuple(float(c) for c in lc.colour_cast),  # type: ignore[arg-type]
         noise_std=lc.noise_std,
-        amplitude=lc.brightness_amplitude,
+        amplitude=_draw(rng, lc.brightness_amplitude),
         period_s=_draw(rng, lc.brightness_period_s),
         phase=float(rng.uniform(0, 2 * math.pi)),
         sun=sun,
