@@ -173,7 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.emit:
         sc, name = args.emit.split(":")
         edits = spec["scenarios"][int(sc)][name] or {}
-        sys.stdout.write(yaml.safe_dump(candidate_preset(int(sc), edits), sort_keys=False))
+        text = yaml.safe_dump(
+            candidate_preset(int(sc), edits), sort_keys=False, default_flow_style=None
+        )
+        sys.stdout.write(text)
         return 0
     only = {x for x in args.only.split(",") if x}
     prefix = args.results or args.candidates.with_suffix("")
@@ -183,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, edits in cands.items():
             if only and f"{sc}:{name}" not in only:
                 continue
-            s, rows = run_candidate(int(sc), name, edits or {}, args.out, spec["seeds"], args.workers)
+            s, rows = run_candidate(
+                int(sc), name, edits or {}, args.out, spec["seeds"], args.workers
+            )
             summaries.append(s)
             episodes += rows
             print(
