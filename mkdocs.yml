@@ -29,6 +29,7 @@ validation:
 
 exclude_docs: |
   /hooks/
+  /sweeps/
 
 hooks:
   - docs/hooks/generate.py

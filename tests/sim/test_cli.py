@@ -44,6 +44,8 @@ def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
         (["--scenario", "1", "--set", "lighting.gama=2"], "unknown key"),
         (["--scenario", "1", "--duration", "-1"], "duration"),
         (["--scenario", "1", "--driver", "teleport", "--duration", "1"], "unknown driver"),
+        (["--scenario", "1", "--world", "v99"], "scenario1_v99.yaml: no such scenario preset"),
+        (["--scenario", "scenario2", "--world", "v2"], "takes a scenario number"),
     ],
 )
 def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], needle: str) -> None:
@@ -53,6 +55,19 @@ def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], need
     assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert "Traceback" not in res.stderr
     assert not out.exists()
+
+
+def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
+    out = tmp_path / "s2v2.bag"
+    res = cli("simulate", "--scenario", "2", "--world", "v2", "--trial", "400", "--out", str(out),
+              "--duration", "0.5")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    resolved = yaml.safe_load((tmp_path / "s2v2.bag.scenario.yaml").read_text())
+    assert resolved["scenario"]["name"] == "scenario2_v2" and resolved["seed"] == 400
+    curb = resolved["scenario"]["obstacles"][1]
+    assert curb["kind"] == "curb" and curb["length"] == 2.1
+    with open_recording(out) as rec:
+        assert len(list(rec.frames())) == 6
 
 
 def test_simulate_needs_an_output(cli, tmp_path: Path) -> None:
