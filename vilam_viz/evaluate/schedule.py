@@ -42,6 +42,7 @@ from vilam_viz.evaluate.episode import (
     run_episode,
     run_expert,
     started_file,
+    world_fields,
     write_json,
 )
 from vilam_viz.executors import (
@@ -134,6 +135,7 @@ def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict
     rec = {
         **spec.to_dict(),
         "id": spec.id,
+        **world_fields(cfg),
         "config_hash": cfg.episode_hash(),
         "status": STATUS_KILLED,
         "error": why,
