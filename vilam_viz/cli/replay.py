@@ -144,13 +144,16 @@ def batch(
     """`replay --each`: one run per recording where the executor says, a line as each ends,
     then the combined compare table; exit 1 when a recording failed."""
     from vilam_viz.executors import ExecutorSpec
+    from vilam_viz.models.factory import check_named_models
     from vilam_viz.replay.batch import batch_replay, run_names
+    from vilam_viz.replay.run import named_students
     from vilam_viz.viz import replay_sinks
 
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
     spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
+    check_named_models(cfg.models, named_students(cfg))  # before any run starts
     typer.echo(f"replay --each: {len(recordings)} recordings on {spec.describe()} -> {out}/")
     width = max(len(n) for n in run_names(recordings))
 
@@ -214,7 +217,11 @@ def replay_cmd(
     ] = None,
     student: Annotated[
         Path | None,
-        typer.Option("--student", help="ViLAM student (adapter dir or merged checkpoint)."),
+        typer.Option(
+            "--student",
+            help="ViLAM student: a `vilam-viz distill --out` folder (its best/), an adapter "
+            "folder or a merged checkpoint.",
+        ),
     ] = None,
     max_frames: Annotated[
         int | None, typer.Option("--max-frames", help="Stop after this many frames.")

@@ -3,39 +3,64 @@
 from __future__ import annotations
 
 import copy
+import json
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Protocol
 
-from vilam_viz.config import load_config, resolve_path
+from vilam_viz.config import PROJECT_ROOT, load_config, resolve_path
 from vilam_viz.errors import ModelError
 from vilam_viz.models.checkpoint import LoadReport, load_model
 from vilam_viz.models.configuration_vanp import PAPER_PRESET, StudentConfig, VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel
-from vilam_viz.models.modeling_vilam import VilamStudent, load_student
+from vilam_viz.models.modeling_vilam import (
+    ADAPTER_CONFIG_NAME,
+    TeacherMismatchError,
+    VilamStudent,
+    load_student,
+)
 
 if TYPE_CHECKING:
     from vilam_viz.models.streaming import StreamingAttention
 
 __all__ = [
+    "SAMPLE_MODELS_DIR",
     "TEACHER_MAP",
     "MapKind",
+    "MissingModelError",
     "ModelsSource",
     "StudentSource",
     "TeacherSource",
     "build_attention",
     "build_model",
+    "check_named_models",
+    "is_sample_model",
     "load_preset",
     "load_student_spec",
     "load_teacher",
     "load_teacher_spec",
     "make_student",
+    "student_adapters",
 ]
 
 MODEL_TYPES: dict[str, type[VanpModel]] = {"vanp": VanpModel}
 TEACHER_MAP = "teacher"  # the teacher's map key (students are keyed by their names)
 
 MapKind = Literal["default", "vanp", "history"]
+
+
+class MissingModelError(ModelError):
+    """A model file or folder a run names does not exist."""
+
+
+# The presets' default models (the project's small sample teacher and students). Only these may be
+# absent or unfit and be left out with a note: a model the user names elsewhere must load.
+SAMPLE_MODELS_DIR = PROJECT_ROOT / "recordings" / "models"
+STUDENT_FIX = (
+    "give a `vilam-viz distill --out` folder (its best/ is used), a best/ or --export folder, or a "
+    "merged checkpoint folder (--student DIR, or models.students.NAME.adapters/checkpoint)"
+)
 
 
 def load_preset(
@@ -163,7 +188,15 @@ def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
             f"teacher: RANDOM weights ({preset_path.name}, seed {preset.model.seed}) - a stand-in"
         )
     if not ckpt.exists():
-        raise ModelError(f"{ckpt}: teacher checkpoint not found")
+        if is_sample_model(ckpt):
+            raise ModelError(
+                f"{ckpt}: the sample teacher is absent from this checkout (make sample-teacher), "
+                "or give one with --teacher CHECKPOINT (a VANP .pth or a project checkpoint)"
+            )
+        raise ModelError(
+            f"{ckpt}: teacher checkpoint not found (--teacher / models.teacher.checkpoint): give "
+            "a VANP .pth, a project checkpoint folder or a .safetensors file"
+        )
     foreign = ckpt.suffix in (".pth", ".pt", ".ckpt")
     arch = ""
     if foreign:
@@ -177,17 +210,63 @@ def load_teacher_spec(spec: TeacherSource) -> tuple[VanpModel, str]:
     return model, f"teacher: {ckpt} ({report.kind}{', ' + epoch if epoch else ''})"
 
 
+def is_sample_model(path: Path | None) -> bool:
+    """Whether `path` is one of the project's sample models (under `recordings/models/`), which the
+    presets name by default; relative paths are taken as `resolve_path` takes them."""
+    if path is None:
+        return False
+    root = os.path.abspath(SAMPLE_MODELS_DIR)
+    p = resolve_path(Path(path))
+    assert p is not None
+    # an existing path is the one resolve_path found; a missing relative one may mean either
+    candidates = [p] if p.is_absolute() or p.exists() else [Path.cwd() / p, PROJECT_ROOT / p]
+    return any(
+        os.path.abspath(c) == root or os.path.abspath(c).startswith(root + os.sep)
+        for c in candidates
+    )
+
+
+def student_adapters(path: Path) -> tuple[Path, str]:
+    """The adapter folder `path` names and a note on how it was found: `path` itself when it holds
+    adapter_config.yaml (distill's best/, an --export folder), or a `vilam-viz distill --out`
+    folder's best/ (the note says which epoch). A ModelError names what else `path` is."""
+    path = Path(path)
+    if (path / ADAPTER_CONFIG_NAME).is_file():
+        return path, ""
+    best = path / "best"
+    if (best / ADAPTER_CONFIG_NAME).is_file():
+        epoch = ""
+        try:
+            summary = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+            epoch = f" (epoch {int(summary['best_epoch'])})"
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
+        return best, f", the best student{epoch} of the distill run {path}"
+    if (path / "checkpoints").is_dir() or (path / "summary.json").is_file():
+        raise ModelError(
+            f"{path}: a distill run folder without best/{ADAPTER_CONFIG_NAME} (no epoch finished "
+            "yet?): resume it with `vilam-viz distill ... --out` until it saves best/"
+        )
+    if (path / "model.safetensors").is_file():
+        raise ModelError(
+            f"{path}: a merged checkpoint, not adapters: name it as "
+            "models.students.NAME.checkpoint (--student finds it by itself)"
+        )
+    raise ModelError(f"{path}: not a ViLAM student (no {ADAPTER_CONFIG_NAME}, no best/)")
+
+
 def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tuple[VanpModel, str]:
     """Student `name` (merged, ready for inference) over `teacher`, and a note saying what it is."""
     adapters, ckpt = resolve_path(spec.adapters), resolve_path(spec.checkpoint)
     if adapters is not None:
         if not adapters.exists():
-            raise ModelError(f"{adapters}: adapters of student {name!r} not found")
-        student = make_student(teacher, adapters=adapters)
-        return student.merged(), f"{name}: LoRA adapters {adapters}"
+            raise MissingModelError(f"{adapters}: adapters of student {name!r} not found")
+        folder, how = student_adapters(adapters)
+        student = make_student(teacher, adapters=folder)
+        return student.merged(), f"{name}: LoRA adapters {folder}{how}"
     if ckpt is not None:
         if not ckpt.exists():
-            raise ModelError(f"{ckpt}: checkpoint of student {name!r} not found")
+            raise MissingModelError(f"{ckpt}: checkpoint of student {name!r} not found")
         model, report = load_teacher(ckpt)
         return model, f"{name}: merged checkpoint {report.summary()}"
     # An untrained student's LoRA B matrices are zero, so its merged weights ARE the teacher's;
@@ -197,6 +276,62 @@ def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tup
         model.cfg = model.cfg.model_copy(update={"use_history": spec.use_history})
     history = "current frame only" if not model.cfg.use_history else "with history"
     return model, f"{name}: UNTRAINED stand-in (the teacher's weights, {history})"
+
+
+def _student_failure(name: str, spec: StudentSource, err: Exception) -> str:
+    """What a student that did not load gets: a note (a sample model: left out) or a ModelError
+    (a model the user named), with the cause it really has."""
+    source = spec.adapters if spec.adapters is not None else spec.checkpoint
+    why = str(err).splitlines()[0][:300] if str(err) else type(err).__name__
+    # adapters made for another teacher, or a network over it that their config cannot build
+    unfit = isinstance(err, TeacherMismatchError) or not isinstance(err, ModelError)
+    if is_sample_model(source):
+        if isinstance(err, MissingModelError):
+            return f"{name}: LEFT OUT, the sample student {source} is absent (make sample-student)"
+        if unfit:
+            return f"{name}: LEFT OUT, it does not fit this teacher ({why})"
+        return f"{name}: LEFT OUT, the sample student cannot be read ({why})"
+    if unfit:
+        raise ModelError(
+            f"student {name!r} ({source}) does not fit this teacher ({why}): use the teacher it "
+            f"was distilled from{_distilled_from(source)} (--teacher / models.teacher.checkpoint)"
+        ) from err
+    raise ModelError(f"{why}: {STUDENT_FIX}") from err
+
+
+def _distilled_from(source: Path | None) -> str:
+    """', TEACHER' from the distill run's summary.json beside (or above) the adapters, if any."""
+    p = resolve_path(source)
+    if p is None:
+        return ""
+    for folder in (p, p.parent):
+        try:
+            teacher = json.loads((folder / "summary.json").read_text(encoding="utf-8"))["teacher"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        return f", {teacher}"
+    return ""
+
+
+def check_named_models(cfg: ModelsSource, students: Sequence[str]) -> None:
+    """Load the teacher and each of `students` that is not a sample model, once, so a named
+    model that cannot be used stops a run before it starts (a ModelError saying why and the
+    fix). Nothing is loaded when every one of them is a sample model or an untrained stand-in."""
+    named = [
+        n
+        for n in students
+        if n in cfg.students
+        and not is_sample_model(cfg.students[n].adapters or cfg.students[n].checkpoint)
+        and (cfg.students[n].adapters or cfg.students[n].checkpoint) is not None
+    ]
+    if not named:
+        return
+    teacher, _ = load_teacher_spec(cfg.teacher)
+    for name in named:
+        try:
+            load_student_spec(name, cfg.students[name], teacher)
+        except (ModelError, RuntimeError, ValueError, KeyError) as err:
+            _student_failure(name, cfg.students[name], err)
 
 
 def build_attention(
@@ -222,10 +357,10 @@ def build_attention(
         try:
             models[name], note = load_student_spec(name, cfg.students[name], teacher)
         except (ModelError, RuntimeError, ValueError, KeyError) as err:
-            # a student made for another teacher (e.g. the small sample ones beside a real VANP
-            # .pth): left out with a note, and so are the methods using its map
-            why = str(err).splitlines()[0][:200] if str(err) else type(err).__name__
-            notes.append(f"{name}: LEFT OUT, it does not fit this teacher ({why})")
+            # a sample student that is absent or made for another teacher (the small sample ones
+            # beside a real VANP .pth) is left out with a note, and so are the methods using its
+            # map; a student the user named stops the run
+            notes.append(_student_failure(name, cfg.students[name], err))
             continue
         kinds[name] = cfg.students[name].map
         notes.append(note)

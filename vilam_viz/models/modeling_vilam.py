@@ -35,6 +35,10 @@ ADAPTERS_NAME = "adapters.safetensors"
 ADAPTER_CONFIG_NAME = "adapter_config.yaml"
 
 
+class TeacherMismatchError(ModelError):
+    """A student's adapters were trained over another teacher (its base fingerprint differs)."""
+
+
 def lora_target_names(model: VanpModel, config: StudentConfig) -> list[str]:
     """Full module names that get adapters: backbone Conv2d and history-Transformer
     MultiheadAttention/Linear matching the config's fnmatch patterns (never the action encoder)."""
@@ -233,7 +237,7 @@ def load_student(
     student = VilamStudent(teacher, student_cfg)
     stored = meta.get("base_fingerprint", "")
     if stored != student.base_fingerprint and not allow_base_mismatch:
-        raise ModelError(
+        raise TeacherMismatchError(
             f"{adapters}: adapters were trained on base {stored[:12]}, this teacher is "
             f"{student.base_fingerprint[:12]}"
         )

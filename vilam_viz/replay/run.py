@@ -29,6 +29,8 @@ __all__ = [
     "MakeSinks",
     "ReplayStart",
     "build_stack",
+    "check_annotations",
+    "named_students",
     "needed_maps",
     "replay_recording",
     "run_methods",
@@ -71,6 +73,31 @@ def run_methods(
         dropped = [m for m in methods if cfg.methods.specs[m].map == VLM_MAP]
         methods = [m for m in methods if m not in dropped]
     return source, methods, dropped
+
+
+def named_students(cfg: ReplayConfig) -> list[str]:
+    """The students a replay of `cfg` loads: those of its methods and of the maps it shows."""
+    keys = {cfg.methods.specs[m].map for m in cfg.computed_methods()} | set(needed_maps(cfg))
+    return sorted(k for k in keys if k in cfg.models.students)
+
+
+def check_annotations(stack: MethodStack, cfg: ReplayConfig, recording_id: str) -> None:
+    """A ReplayError when the annotation file the run names holds nothing for this recording
+    (made for another one, or of another model or prompt than `vlm.model`/`vlm.prompt_version`)."""
+    store = None if stack.vlm is None else stack.vlm.store
+    if store is None or store.annotations(recording_id, cfg.vlm.model, cfg.vlm.prompt_version):
+        return
+    held = store.sources(recording_id)
+    what = (
+        f"only {', '.join(f'{m}/{p}' for m, p in held)} (not vlm.model={cfg.vlm.model}, "
+        f"vlm.prompt_version={cfg.vlm.prompt_version})"
+        if held
+        else f"no annotation of this recording (id {recording_id})"
+    )
+    raise ReplayError(
+        f"{cfg.vlm.annotations}: {what}; annotate it with `vilam-viz annotate RECORDING --out "
+        "FILE`, or give the annotation file of this recording"
+    )
 
 
 def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
@@ -187,6 +214,7 @@ def _replay_into(
         )
     if stack is None:
         stack = build_stack(cfg, source, methods)
+    check_annotations(stack, cfg, rec.info.recording_id)
     # the inputs statement: what the recording had, what was derived, what cannot be computed
     final = rec.final_pose() if cfg.goal.source == "final" else None
     final_pose = None if final is None else final[1]

@@ -277,7 +277,10 @@ class AnnotationStore:
         """Read an annotation file (tolerating a truncated last line; the file is not touched)."""
         records, _, _ = read_annotations(path)
         if not records and not Path(path).exists():
-            raise VlmError(f"{path}: no such annotation file")
+            raise VlmError(
+                f"{path}: no such annotation file (write it with `vilam-viz annotate RECORDING "
+                "--out FILE`)"
+            )
         return cls(records)
 
     def sources(self, recording_id: str) -> list[tuple[str, str]]:
