@@ -1,7 +1,9 @@
 # A real VLM behind an OpenAI-compatible chat-completions endpoint (the paper used GPT-4o).
 # The key is read from the environment variable named by openai.api_key_env and never written.
-# For a local server: --set openai.base_url=http://localhost:8000/v1 --set openai.model=NAME
-# (vLLM, Ollama at :11434/v1, llama.cpp server); such servers need no key.
+# For a local server: export OPENAI_BASE_URL=http://localhost:8000/v1 (the openai client's own
+# variable; it overrides base_url below, --config and --set override it) or --set
+# openai.base_url=…, and --set openai.model=NAME (vLLM, Ollama at :11434/v1, llama.cpp server);
+# such servers need no key.
 backend: openai
 every_s: 0.25
 frontiers:

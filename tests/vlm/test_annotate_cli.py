@@ -169,6 +169,7 @@ def test_openai_without_a_key_says_which_variable(
     bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.delenv("OPENAI_BASE_URL", raising=False)  # the preset's api.openai.com
     args = ["annotate", str(bag), "--vlm", "openai", "--out", str(tmp_path / "a.jsonl")]
     rc, _, err = _main(capsys, *args)
     assert rc == 2 and "set the OPENAI_API_KEY environment variable" in err

@@ -63,7 +63,13 @@ def annotate_cmd(
 
     from vilam_viz.executors import ExecutorSpec
     from vilam_viz.vlm.annotate import AnnotateStats, annotate_recordings, make_annotator
-    from vilam_viz.vlm.config import VlmConfig
+    from vilam_viz.vlm.config import (
+        BASE_URL_ENV,
+        VlmConfig,
+        base_url_origin,
+        endpoint_host,
+        environment_layer,
+    )
 
     spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
 
@@ -71,10 +77,11 @@ def annotate_cmd(
         raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(BACKENDS)}")
     from vilam_viz.recording.options import load_with_recording
 
-    # one recording config: a configs/recording/X.yaml --config is read as the recording section
-    cfg = load_with_recording(
-        VlmConfig, config, set_ or [], preset=CONFIGS_DIR / "vlm" / f"{vlm}.yaml"
-    )
+    # one recording config: a configs/recording/X.yaml --config is read as the recording section;
+    # for a real VLM the endpoint follows the openai client's OPENAI_BASE_URL over the preset
+    preset = CONFIGS_DIR / "vlm" / f"{vlm}.yaml"
+    env = (environment_layer(), f"the environment ({BASE_URL_ENV})") if vlm == "openai" else None
+    cfg = load_with_recording(VlmConfig, config, set_ or [], preset=preset, environment=env)
     if every is not None:
         cfg.every_s = parse_duration(every)
     for p in recordings:
@@ -89,6 +96,20 @@ def annotate_cmd(
     dump_config(cfg, out.with_name(out.stem + ".config.yaml"))
 
     console = Console(stderr=True)
+    if vlm == "openai":  # where the images (and the key) go, before the first request
+        from vilam_viz.config import read_yaml
+
+        origin = base_url_origin(
+            None if config is None else read_yaml(config), config, set_ or [], preset
+        )
+        key = cfg.openai.api_key_env
+        has_key = getattr(getattr(annotator, "client", None), "has_key", True)
+        console.print(
+            f"VLM endpoint: {endpoint_host(cfg.openai.base_url)} ({cfg.openai.base_url}, from "
+            f"{origin}); key: {'from ' + key if has_key else key + ' unset, none sent'}",
+            soft_wrap=True,
+            highlight=False,
+        )
     columns = (
         TextColumn("[bold]annotate"),
         BarColumn(),

@@ -92,16 +92,23 @@ def _split_file_sets(sets: Sequence[str]) -> tuple[list[Path], list[str]]:
 
 
 def load_with_recording(
-    cls: type[M], config: Path | None, sets: Sequence[str], preset: Path | None = None
+    cls: type[M],
+    config: Path | None,
+    sets: Sequence[str],
+    preset: Path | None = None,
+    environment: tuple[Mapping[str, Any], str] | None = None,
 ) -> M:
-    """`load_config` for a root model with a `recording` field: defaults < preset < --config
-    (a flat recording YAML nested) < `--set recording=FILE` < the other `--set` items."""
+    """`load_config` for a root model with a `recording` field: defaults < preset <
+    `environment` (a layer and its name, e.g. from OPENAI_BASE_URL) < --config (a flat recording
+    YAML nested) < `--set recording=FILE` < the other `--set` items."""
     check_sets(sets, list(cls.model_fields))
     files, rest = _split_file_sets(sets)
     data: dict[str, Any] = {}
     layers: list[tuple[dict[str, Any], str]] = []
     if preset is not None and preset.exists():
         layers.append((read_layer(preset), str(preset)))
+    if environment is not None and environment[0]:
+        layers.append((dict(environment[0]), environment[1]))
     if config is not None:
         layers.append((read_layer(config), str(config)))
     layers += [({"recording": recording_file(f)}, str(f)) for f in files]

@@ -5,8 +5,11 @@
 # cause and delay, the number of requests is recorded with the annotation, and the tests and the
 # "endpoint down" breaker can count them. Retried: 408, 409, 429, 5xx, timeouts and connection
 # errors (exponential backoff with jitter, honouring Retry-After up to `backoff_max_s`). Fatal for
-# the run: 401, 403, 404 (a wrong key, model or URL would fail every frame). Other 4xx are a failure
-# of this frame only.
+# the run: 401, 403, 404 (a wrong key, model or URL would fail every frame), and, until the endpoint
+# has answered once, a host name that does not resolve or a refused connection (a wrong URL or a
+# server not started: retrying 5 times a frame only delays the same answer by a minute). Once it
+# has answered, those are retried like any connection error (a server restarting). Other 4xx are a
+# failure of this frame only.
 #
 # Every answer is untrusted. `timeout_s` is a deadline for the whole HTTP exchange (connect to the
 # last body byte: each socket read is clamped to the time left, so a trickled body cannot hold a
@@ -21,6 +24,7 @@ import logging
 import os
 import random
 import re
+import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -32,7 +36,7 @@ import httpx2
 import openai
 
 from vilam_viz.errors import VlmError
-from vilam_viz.vlm.config import OpenAIConfig
+from vilam_viz.vlm.config import BASE_URL_ENV, OpenAIConfig, endpoint_host
 from vilam_viz.vlm.prompt import AnswerError, answer_text, excerpt
 
 log = logging.getLogger(__name__)
@@ -322,6 +326,22 @@ def _retry_after(err: openai.APIStatusError) -> float | None:
         return None
 
 
+def unreachable(err: BaseException, base_url: str) -> str | None:
+    """Why `err` (a connection error) says the endpoint is not there: its host name does not
+    resolve, or nothing listens at its port; None for other connection errors."""
+    host = endpoint_host(base_url)
+    seen: set[int] = set()
+    e: BaseException | None = err
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, socket.gaierror):
+            return f"the host name in {host} does not resolve ({e.strerror or e})"
+        if isinstance(e, ConnectionRefusedError):
+            return f"connection refused: nothing listens at {host}"
+        e = e.__cause__ or e.__context__
+    return None
+
+
 class ChatClient:
     """Thread-safe chat-completions caller with rate limit, timeout and visible retries."""
 
@@ -334,6 +354,9 @@ class ChatClient:
         self.cfg = cfg
         self._sleep = sleep
         self.limiter = RateLimiter(cfg.rate_limit_per_s)
+        # whether a key was found: without one a placeholder is sent (local servers need none)
+        self.has_key = api_key is not None or bool(os.environ.get(cfg.api_key_env))
+        self.answered = False  # set once the endpoint has sent any HTTP response
         key = api_key if api_key is not None else resolve_api_key(cfg)
         self._secrets = (key,)
         self._client = openai.OpenAI(
@@ -375,21 +398,34 @@ class ChatClient:
                     temperature=cfg.temperature,
                     **extra,
                 )
+                self.answered = True
                 content, refusal, finish = parse_completion(raw.http_response.content)
             except openai.APITimeoutError:
                 last = f"timeout after {cfg.timeout_s:g} s (deadline for the whole request)"
             except openai.APIConnectionError as err:
                 cause = err.__cause__
+                gone = None if self.answered else unreachable(err, cfg.base_url)
+                if gone is not None:
+                    raise VlmError(
+                        f"{cfg.base_url}: {gone}; start the server or give its URL "
+                        f"({BASE_URL_ENV}=URL, or --set openai.base_url=URL)"
+                    ) from err
                 if isinstance(cause, BodyTooLarge | CompressedBody):
                     last = f"bad response: {cause}"
                 else:
                     last = f"connection error: {err}" + (f" ({cause})" if cause else "")
             except openai.APIStatusError as err:
+                self.answered = True
                 status = err.status_code
                 if status in FATAL_STATUS:
+                    no_key = (
+                        f"{cfg.api_key_env} is unset, so no key was sent: export "
+                        f"{cfg.api_key_env}=KEY (openai.api_key_env names the variable)"
+                    )
                     hint = {
-                        401: "check the API key",
-                        403: "check the key's access",
+                        401: no_key if not self.has_key else f"check the key in {cfg.api_key_env}",
+                        403: "check the key's access"
+                        + ("" if self.has_key else f"; {cfg.api_key_env} is unset"),
                         404: "check openai.model and openai.base_url",
                     }[status]
                     raise VlmError(

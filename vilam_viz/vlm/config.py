@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import Literal
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import urlsplit
 
 from pydantic import Field, model_validator
 
@@ -13,6 +17,10 @@ from vilam_viz.config import StrictModel
 from vilam_viz.recording.config import RecordingConfig
 
 Backend = Literal["oracle", "openai"]
+
+# The `openai` client's own convention for the endpoint; honoured over the preset, under
+# --config and --set (a vLLM or llama.cpp user who set it must not send their key elsewhere).
+BASE_URL_ENV = "OPENAI_BASE_URL"
 
 
 class FrontierConfig(StrictModel):
@@ -181,6 +189,38 @@ class VlmConfig(StrictModel):
         default_factory=RecordingConfig,
         description="how recordings are read (topics, and the camera used when there is no CameraInfo)",
     )
+
+
+def environment_layer(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The config layer the environment gives: `openai.base_url` from OPENAI_BASE_URL, if set."""
+    env = os.environ if environ is None else environ
+    url = env.get(BASE_URL_ENV, "").strip()
+    return {"openai": {"base_url": url}} if url else {}
+
+
+def base_url_origin(
+    config_layer: Mapping[str, Any] | None,
+    config: Path | None,
+    sets: Sequence[str],
+    preset: Path | None,
+    environ: Mapping[str, str] | None = None,
+) -> str:
+    """Which layer set `openai.base_url`: `--set`, the --config file, OPENAI_BASE_URL or the
+    preset (the order they override each other in)."""
+    if any(s.partition("=")[0].strip() == "openai.base_url" for s in sets):
+        return "--set openai.base_url"
+    openai = (config_layer or {}).get("openai")
+    if isinstance(openai, Mapping) and "base_url" in openai:
+        return f"--config {config}"
+    if environment_layer(environ):
+        return f"the environment variable {BASE_URL_ENV}"
+    return f"the preset {preset}" if preset is not None else "the default"
+
+
+def endpoint_host(base_url: str) -> str:
+    """HOST[:PORT] of an endpoint URL (what is printed before the first request)."""
+    parts = urlsplit(base_url)
+    return parts.netloc or base_url
 
 
 def settings_id(*sections: StrictModel, extra: str = "") -> str:
