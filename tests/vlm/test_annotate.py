@@ -60,4 +60,4 @@ def test_oracle_needs_ground_truth(frames: Frames, tmp_path: Path) -> None:
         pytest.raises(VlmError, match="no ground truth"),
     ):
         annotate_frames(fs, "rec-a", OracleAnnotator(VlmConfig()), cache, 0.1)
-    assert (tmp_path / "a.jsonl").read_bytes() == b""
+    assert not (tmp_path / "a.jsonl").exists()  # refused before any line: no file left

@@ -173,7 +173,7 @@ def test_fatal_status_stops_the_run_without_leaking_the_key(
     with pytest.raises(VlmError, match=f"HTTP {status}") as info:
         run(chat_server, tmp_path / "a.jsonl", n=4)
     assert KEY not in str(info.value)
-    assert _lines(tmp_path / "a.jsonl") == []
+    assert not (tmp_path / "a.jsonl").exists()  # refused before any line: no file left
 
 
 def test_bad_request_fails_only_that_frame(

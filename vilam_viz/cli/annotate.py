@@ -25,6 +25,27 @@ def parse_duration(text: str) -> float:
     return value / 1000.0 if m.group(2) == "ms" else value
 
 
+def names_camera(config: Path | None, sets: list[str]) -> bool:
+    """Whether the user gave the camera: a `--set recording.camera…` (or `--set recording=FILE`
+    with a camera), or a --config whose recording section has one."""
+    from vilam_viz.config import read_yaml
+    from vilam_viz.recording.options import read_layer
+
+    for item in sets:
+        key, _, value = item.partition("=")
+        key = key.strip()
+        if key == "recording.camera" or key.startswith("recording.camera."):
+            return True
+        if key == "recording" and value.strip():
+            data = read_yaml(Path(value.strip()))
+            if "camera" in data or "camera" in (data.get("recording") or {}):
+                return True
+    if config is not None:
+        section = read_layer(config).get("recording")
+        return isinstance(section, dict) and "camera" in section
+    return False
+
+
 @app.command("annotate")
 def annotate_cmd(
     recordings: Annotated[
@@ -44,6 +65,14 @@ def annotate_cmd(
             "openai: a real OpenAI-compatible endpoint (preset configs/vlm/openai.yaml).",
         ),
     ] = "oracle",
+    preview: Annotated[
+        Path | None,
+        typer.Option(
+            "--preview",
+            help="Write the marked image the VLM would receive for each frame on the --every "
+            "grid into this folder (JPEG), and ask nothing.",
+        ),
+    ] = None,
     executor: Annotated[
         str | None, executor_opt("Where the recordings are annotated, one task each: ")
     ] = None,
@@ -62,7 +91,13 @@ def annotate_cmd(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from vilam_viz.executors import ExecutorSpec
-    from vilam_viz.vlm.annotate import AnnotateStats, annotate_recordings, make_annotator
+    from vilam_viz.recording.inputs import InputLine
+    from vilam_viz.vlm.annotate import (
+        AnnotateStats,
+        annotate_recordings,
+        make_annotator,
+        preview_recordings,
+    )
     from vilam_viz.vlm.config import (
         BASE_URL_ENV,
         VlmConfig,
@@ -87,15 +122,35 @@ def annotate_cmd(
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
+    console = Console(stderr=True)
+    camera_given = names_camera(config, set_ or [])
+
+    def inputs(path: Path, lines: list[InputLine]) -> None:
+        if len(recordings) > 1:
+            console.print(f"recording: {path}", soft_wrap=True, highlight=False, markup=False)
+        for x in lines:  # the replay's inputs statement, for what annotating uses
+            console.print(f"inputs: {x.text()}", soft_wrap=True, highlight=False, markup=False)
+
+    if preview is not None:  # what the VLM would see; no key, no request, no cache
+        written, notes = preview_recordings(
+            recordings, cfg, preview, camera_given=camera_given, on_inputs=inputs
+        )
+        for note in notes:
+            console.print(f"note: {note}", soft_wrap=True, highlight=False, markup=False)
+        typer.echo(
+            f"preview: {len(written)} marked images (what the VLM receives: frontiers drawn, "
+            f"{cfg.openai.image_width} px wide at most, JPEG quality {cfg.openai.jpeg_quality}) "
+            f"-> {preview}/"
+        )
+        return
     annotator = make_annotator(cfg)
     what = (
         f"ground-truth oracle {annotator.model} (a stand-in for the VLM, not a VLM)"
         if annotator.source == "oracle"
         else f"VLM {annotator.model} at {cfg.openai.base_url}, prompt {annotator.prompt_version}"
     )
-    dump_config(cfg, out.with_name(out.stem + ".config.yaml"))
+    config_file = out.with_name(out.stem + ".config.yaml")
 
-    console = Console(stderr=True)
     if vlm == "openai":  # where the images (and the key) go, before the first request
         from vilam_viz.config import read_yaml
 
@@ -139,7 +194,16 @@ def annotate_cmd(
 
     try:
         stats = annotate_recordings(
-            recordings, cfg, out, on_progress=show, annotator=annotator, executor=spec
+            recordings,
+            cfg,
+            out,
+            on_progress=show,
+            annotator=annotator,
+            executor=spec,
+            camera_given=camera_given,
+            on_inputs=inputs,
+            # the config beside the cache, once there is a cache (a refused run writes nothing)
+            on_first_write=lambda: dump_config(cfg, config_file),
         )
         stats.expected = stats.cached + stats.done + stats.failed  # the estimate, now exact
         show(stats)

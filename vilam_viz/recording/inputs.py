@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from vilam_viz.recording.roles import RoleChoice
     from vilam_viz.recording.topics import Role
 
-Status = Literal["found", "derived", "assumed", "absent"]
+Status = Literal["found", "derived", "assumed", "given", "absent"]  # given: by the user's config
 
 # What each missing role costs a replay (stated next to the role, and in the docs).
 COSTS: dict[str, tuple[str, ...]] = {

@@ -26,13 +26,16 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
+from vilam_viz.config import atomic_write_bytes
 from vilam_viz.errors import VilamError, VlmError
 from vilam_viz.executors import ExecutorSpec, WorkerDied, run_tasks
 from vilam_viz.recording.frame import Frame
+from vilam_viz.recording.inputs import InputLine
+from vilam_viz.recording.reader import RecordingInfo
 from vilam_viz.vlm.cache import TRANSPORT_KINDS, Annotation, AnnotationCache, AnnotationKey
 from vilam_viz.vlm.client import ChatClient, RequestRejected, TransportFailure
 from vilam_viz.vlm.config import VlmConfig, settings_id
-from vilam_viz.vlm.frontiers import draw_frontiers
+from vilam_viz.vlm.frontiers import draw_frontiers, frontier_view
 from vilam_viz.vlm.oracle import ORACLE_PROMPT_VERSION, oracle_scores
 from vilam_viz.vlm.prompt import AnswerError, Prompt, build_messages, excerpt, parse_answer
 from vilam_viz.vlm.scene_oracle import scene_terms
@@ -160,31 +163,14 @@ class OpenAIAnnotator:
 
     def camera_for(self, frame: Frame, rgb: np.ndarray) -> CameraModel:
         """The frame's camera (recordings always set one), scaled to the image if it differs."""
-        h, w = rgb.shape[:2]
-        cam = frame.camera
-        if cam is None:
-            if not self._warned_camera:
-                log.warning("frame without a camera model; using recording.camera from config")
-                self._warned_camera = True
-            cam = CameraModel.from_config(self.cfg.recording.camera)
-        return cam if (cam.width, cam.height) == (w, h) else cam.scaled(w, h)
+        if frame.camera is None and not self._warned_camera:
+            log.warning("frame without a camera model; using recording.camera from config")
+            self._warned_camera = True
+        return frame_camera(frame, rgb, self.cfg)
 
     def marked_jpeg(self, frame: Frame) -> bytes:
         """The image with the frontiers drawn, downscaled to `openai.image_width`, as JPEG."""
-        rgb = frame.image.rgb()
-        marked = draw_frontiers(rgb, self.camera_for(frame, rgb), self.cfg.frontiers)
-        w_max = self.cfg.openai.image_width
-        if marked.shape[1] > w_max:
-            h = round(marked.shape[0] * w_max / marked.shape[1])
-            marked = cv2.resize(marked, (w_max, h), interpolation=cv2.INTER_AREA)
-        ok, buf = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(marked, cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, self.cfg.openai.jpeg_quality],
-        )
-        if not ok:
-            raise VlmError(f"cannot encode frame {frame.stamp_ns} as JPEG")
-        return buf.tobytes()
+        return marked_jpeg(frame, self.cfg)
 
     def attempt(self, frame: Frame, recording_id: str, attempt: int) -> Annotation:
         """Ask the VLM about `frame`; the answer, or the failure, as a record."""
@@ -229,6 +215,107 @@ class OpenAIAnnotator:
             kind = "truncated" if reply.finish_reason == "length" else err.kind
             return rec(ok=False, error_kind=kind, error=str(err), text=reply.text, **timing)
         return rec(ok=True, scores=parsed.scores, reasoning=parsed.reasoning, **timing)
+
+
+def frame_camera(frame: Frame, rgb: np.ndarray, cfg: VlmConfig) -> CameraModel:
+    """The frame's camera (else `recording.camera`), scaled to the image if it differs."""
+    h, w = rgb.shape[:2]
+    cam = (
+        frame.camera if frame.camera is not None else CameraModel.from_config(cfg.recording.camera)
+    )
+    return cam if (cam.width, cam.height) == (w, h) else cam.scaled(w, h)
+
+
+def marked_jpeg(frame: Frame, cfg: VlmConfig) -> bytes:
+    """What a VLM receives of `frame`: the frontiers drawn, downscaled to `openai.image_width`,
+    JPEG at `openai.jpeg_quality` (the bytes `annotate --preview` writes)."""
+    rgb = frame.image.rgb()
+    marked = draw_frontiers(rgb, frame_camera(frame, rgb, cfg), cfg.frontiers)
+    w_max = cfg.openai.image_width
+    if marked.shape[1] > w_max:
+        h = round(marked.shape[0] * w_max / marked.shape[1])
+        marked = cv2.resize(marked, (w_max, h), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(
+        ".jpg",
+        cv2.cvtColor(marked, cv2.COLOR_RGB2BGR),
+        [cv2.IMWRITE_JPEG_QUALITY, cfg.openai.jpeg_quality],
+    )
+    if not ok:
+        raise VlmError(f"cannot encode frame {frame.stamp_ns} as JPEG")
+    return buf.tobytes()
+
+
+# -- what a recording gives the annotation: the inputs statement and the frontier check ----------
+
+CAMERA_ASSUMED_COST = (
+    "intrinsics assumed: the frontier regions sit where this focal length and principal point "
+    "put them"
+)
+MOUNT_ASSUMED_COST = (
+    "the mount is not in the recording: the regions mark the ground {near:g}-{far:g} m ahead only "
+    "for a camera mounted like this; on another robot they mark other ground and the VLM scores "
+    "that; give the camera with --set recording.camera=FILE (fields as in "
+    "configs/camera/realsense_d435i.yaml)"
+)
+
+
+def annotate_inputs(
+    info: RecordingInfo, cfg: VlmConfig, camera_given: bool = False
+) -> tuple[list[InputLine], str | None]:
+    """The inputs statement of annotating a recording (the replay's lines for the image, the
+    camera and ground truth, and a `frontiers` line: the mount they are drawn with and what they
+    cover), and why the regions are (nearly) outside the image, or None."""
+    lines: list[InputLine] = []
+    for x in info.inputs:
+        if x.role not in ("image", "camera", "ground_truth"):
+            continue
+        if x.role == "camera" and x.status == "assumed":
+            if camera_given:
+                x = InputLine("camera", "given", x.source, x.detail)
+            else:
+                x = InputLine("camera", "assumed", x.source, x.detail, (CAMERA_ASSUMED_COST,))
+        lines.append(x)
+    model = None if info.camera is None else info.camera.model
+    if model is None:
+        return lines, None
+    f, c = cfg.frontiers, cfg.recording.camera
+    view = frontier_view(model, f)
+    problem = view.problem()
+    if camera_given:  # the user's camera is not refused; the statement says what it shows
+        costs = () if problem is None else (given_camera_warning(problem),)
+    else:
+        costs = (MOUNT_ASSUMED_COST.format(near=f.near, far=f.far),)
+    mount = (
+        f"{f.near:g}-{f.far:g} m ahead, for a camera {c.z:.2f} m high, pitched {c.pitch:.2f} rad "
+        f"down, {c.x:.2f} m ahead of the robot origin"
+    )
+    lines.append(
+        InputLine(
+            "frontiers",
+            "given" if camera_given else "assumed",
+            "recording.camera",
+            f"{mount}; the regions cover {view.text()}",
+            costs,
+        )
+    )
+    return lines, problem
+
+
+def frontier_refusal(path: Path, problem: str) -> VlmError:
+    """The one-line error for regions outside the image with a camera nobody gave."""
+    return VlmError(
+        f"{path}: the frontier regions fall outside the image with the assumed camera "
+        f"({problem}); give the camera's mount and intrinsics with --set recording.camera=FILE "
+        "(or frontiers.near/far), and see them first with --preview DIR"
+    )
+
+
+def given_camera_warning(problem: str) -> str:
+    """The warning for regions outside the image with the camera the user gave (not refused)."""
+    return (
+        f"with the camera you gave, the frontier regions are (nearly) outside the image "
+        f"({problem}): the VLM sees little of the ground it scores"
+    )
 
 
 def make_annotator(cfg: VlmConfig) -> Annotator:
@@ -409,9 +496,18 @@ def annotate_recordings(
     on_progress: ProgressFn | None = None,
     annotator: Annotator | None = None,
     executor: ExecutorSpec | None = None,
+    *,
+    camera_given: bool = False,
+    on_inputs: Callable[[Path, list[InputLine]], None] | None = None,
+    on_first_write: Callable[[], None] | None = None,
 ) -> AnnotateStats:
     """Annotate each recording into the cache at `out` with the configured backend; `executor`
-    runs the recordings elsewhere (default: one after another in this process)."""
+    runs the recordings elsewhere (default: one after another in this process).
+
+    Each recording's inputs statement goes to `on_inputs` first; one whose frontier regions fall
+    (nearly) outside the image is refused unless `camera_given` (the user gave the camera).
+    `on_first_write` runs before the first line is written (nothing is written by a run refused
+    before it asks anything: no cache file, no config beside it)."""
     from vilam_viz.recording import open_recording
 
     annotator = annotator or make_annotator(cfg)
@@ -424,10 +520,16 @@ def annotate_recordings(
                         f"{rec.info.path}: no ground-truth topic; the oracle (a stand-in for the "
                         "VLM) works only on synthetic recordings, use --vlm openai for real ones"
                     )
+        for rec in recordings:
+            lines, problem = annotate_inputs(rec.info, cfg, camera_given)
+            if on_inputs is not None:
+                on_inputs(rec.info.path, lines)
+            if problem is not None and not camera_given:
+                raise frontier_refusal(rec.info.path, problem)
         stats = AnnotateStats(
             expected=sum(expected_frames(r.info.duration_s, cfg.every_s) for r in recordings)
         )
-        with AnnotationCache(out) as cache:
+        with AnnotationCache(out, on_first_append=on_first_write) as cache:
             check_settings(cache, annotator)
             if executor is not None and executor.kind != "local" and len(recordings) > 1:
                 ids = [r.info.recording_id for r in recordings]  # (workers open them again)
@@ -447,6 +549,43 @@ def annotate_recordings(
         for rec in recordings:
             rec.close()
     return stats
+
+
+def preview_recordings(
+    paths: Sequence[Path],
+    cfg: VlmConfig,
+    out_dir: Path,
+    *,
+    camera_given: bool = False,
+    on_inputs: Callable[[Path, list[InputLine]], None] | None = None,
+) -> tuple[list[Path], list[str]]:
+    """Write the marked image a VLM would receive for each frame on the `every_s` grid to
+    `out_dir` (RECORDING-STAMP_NS.jpg, the bytes `marked_jpeg` sends); asks nothing and writes no
+    cache. Returns the files and a note per recording whose regions annotating would refuse."""
+    from vilam_viz.recording import open_recording
+
+    written: list[Path] = []
+    notes: list[str] = []
+    out_dir = Path(out_dir)
+    for p in paths:
+        with open_recording(Path(p), cfg.recording) as rec:
+            lines, problem = annotate_inputs(rec.info, cfg, camera_given)
+            if on_inputs is not None:
+                on_inputs(rec.info.path, lines)
+            if problem is not None and not camera_given:
+                notes.append(f"annotating would be refused: {frontier_refusal(Path(p), problem)}")
+            stem = Path(p).name.split(".")[0]
+            for frame in select_frames(rec.frames(), cfg.every_s):
+                try:
+                    data = marked_jpeg(frame, cfg)
+                except ValueError as err:  # an undecodable image: annotating fails it too
+                    notes.append(f"{p}: frame at {frame.stamp_ns} ns not written ({err})")
+                    continue
+                out_dir.mkdir(parents=True, exist_ok=True)
+                target = out_dir / f"{stem}-{frame.stamp_ns}.jpg"
+                atomic_write_bytes(target, data)
+                written.append(target)
+    return written, notes
 
 
 # -- one recording as a task (processes, Ray) ----------------------------------------------------

@@ -19,6 +19,7 @@ import os
 import threading
 import time
 from collections import Counter, defaultdict
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -136,11 +137,21 @@ class AnnotationCache:
     line left by a killed run. Thread-safe: workers append concurrently.
     """
 
-    def __init__(self, path: Path, fsync_every_s: float | None = 1.0) -> None:
+    def __init__(
+        self,
+        path: Path,
+        fsync_every_s: float | None = 1.0,
+        on_first_append: Callable[[], None] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.fsync_every_s = fsync_every_s  # None: never fsync (the OS flushes eventually)
         self._last_sync = time.monotonic()
         self._lock = threading.Lock()
+        # called once, before the first line this run writes (the config beside the cache), so
+        # a run refused before it asks anything leaves no file behind
+        self._on_first_append = on_first_append
+        self.appended = 0
+        self._created = not self.path.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
@@ -183,6 +194,10 @@ class AnnotationCache:
         """Write one complete line (a single os.write on O_APPEND) and index it."""
         line = rec.to_line()
         with self._lock:
+            if self._on_first_append is not None:
+                first, self._on_first_append = self._on_first_append, None
+                first()
+            self.appended += 1
             view = memoryview(line)
             while view:  # a regular file writes it all at once; loop only for a short write
                 n = os.write(self._fd, view)
@@ -220,9 +235,11 @@ class AnnotationCache:
         return ok, failed
 
     def close(self) -> None:
-        """Release the cache file."""
+        """Release the cache file (removed again when this run created it and wrote nothing)."""
         if self._fd >= 0:
-            if self.fsync_every_s is not None:
+            if self._created and self.appended == 0 and os.fstat(self._fd).st_size == 0:
+                self.path.unlink(missing_ok=True)  # still holding the lock: no one else has it
+            elif self.fsync_every_s is not None:
                 os.fsync(self._fd)
             os.close(self._fd)  # releases the lock
             self._fd = -1

@@ -176,3 +176,64 @@ def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) ->
             out, text, (cu, cv_), cv2.FONT_HERSHEY_SIMPLEX, scale, FRONTIER_COLORS[name], thick
         )
     return out
+
+
+# A frontier the VLM is to judge must be in the picture: each region covers at least this share of
+# the image, and the centre one (the robot's own path) shows at least this share of its ground.
+MIN_IMAGE_SHARE = 0.01
+MIN_CENTER_IN_VIEW = 0.5
+
+
+@dataclass(frozen=True)
+class FrontierView:
+    """How much of each frontier one camera shows: the share of the image each region covers and
+    the share of each region's projected area inside the image (left, centre, right)."""
+
+    image_share: tuple[float, float, float]
+    in_view: tuple[float, float, float]
+    behind: str = ""  # why the regions cannot be projected at all (a corner behind the camera)
+
+    def text(self) -> str:
+        """'left 9.6 %, centre 27.8 %, right 9.5 % of the image'."""
+        if self.behind:
+            return self.behind
+        parts = [
+            f"{n} {100 * s:.1f} %" for n, s in zip(FRONTIER_NAMES, self.image_share, strict=True)
+        ]
+        return f"{', '.join(parts)} of the image"
+
+    def problem(self) -> str | None:
+        """Why the regions are (nearly) outside the image, or None when they are in it: a region
+        below MIN_IMAGE_SHARE of the image, or the centre one below MIN_CENTER_IN_VIEW in view."""
+        if self.behind:
+            return self.behind
+        small = [
+            n for n, s in zip(FRONTIER_NAMES, self.image_share, strict=True) if s < MIN_IMAGE_SHARE
+        ]
+        if small:
+            return (
+                f"{' and '.join(small)} cover{'s' if len(small) == 1 else ''} less than "
+                f"{100 * MIN_IMAGE_SHARE:g} % of the image ({self.text()})"
+            )
+        if self.in_view[1] < MIN_CENTER_IN_VIEW:
+            return (
+                f"only {100 * self.in_view[1]:.0f} % of the centre frontier's ground is in the "
+                f"image (at least {100 * MIN_CENTER_IN_VIEW:g} % is needed)"
+            )
+        return None
+
+
+def frontier_view(camera: CameraModel, cfg: FrontierConfig) -> FrontierView:
+    """What `camera` shows of the three frontiers (see `FrontierView`)."""
+    try:
+        masks = frontier_masks(camera, cfg)
+        quads = project_frontiers(camera, cfg)
+    except VlmError as err:
+        return FrontierView((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), behind=str(err))
+    n = float(camera.width * camera.height)
+    share = tuple(float(m.sum()) / n for m in masks)
+    inside = []
+    for name, m in zip(FRONTIER_NAMES, masks, strict=True):
+        area = abs(float(cv2.contourArea(quads[name].astype(np.float32))))
+        inside.append(min(1.0, float(m.sum()) / area) if area > 0 else 0.0)
+    return FrontierView((share[0], share[1], share[2]), (inside[0], inside[1], inside[2]))
