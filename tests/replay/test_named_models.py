@@ -153,6 +153,15 @@ def test_evaluate_and_replay_each_stop_before_writing_on_a_named_student(
     with pytest.raises(ModelError, match="not a ViLAM student"):
         run_evaluation(cfg, out)
     assert not out.exists()
+    teacher = load_config(
+        EvaluateConfig,
+        None,
+        [f"models.teacher.checkpoint={tmp_path / 'no.pth'}", "methods.run=[vanp]", "trials=1"],
+        preset=EVALUATE_PRESET,
+    )
+    with pytest.raises(ModelError, match=r"no\.pth: teacher checkpoint not found"):
+        run_evaluation(teacher, out)
+    assert not out.exists()
     batch = tmp_path / "batch"
     rec = tmp_path / "copy.bag"
     shutil.copy(SAMPLE, rec)

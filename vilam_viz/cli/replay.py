@@ -153,7 +153,7 @@ def batch(
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
     spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
-    check_named_models(cfg.models, named_students(cfg))  # before any run starts
+    check_named_models(cfg.models, named_students(cfg))  # before any run starts (teacher too)
     typer.echo(f"replay --each: {len(recordings)} recordings on {spec.describe()} -> {out}/")
     width = max(len(n) for n in run_names(recordings))
 

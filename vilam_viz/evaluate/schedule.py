@@ -367,13 +367,17 @@ def run_evaluation(
     pool of that many processes); `on_start(total, already_done)` and `on_episode(record)`
     report progress.
     """
-    from vilam_viz.models.factory import check_named_models
+    from vilam_viz.models.factory import TEACHER_MAP, check_named_models
 
     out = Path(out)
     executor = executor or ExecutorSpec.resolve(None, cfg.workers)
     # a model the user named that cannot be used stops here, not in every episode
     maps = {cfg.methods.specs[m].map for m in cfg.methods.run if m in cfg.methods.specs}
-    check_named_models(cfg.models, sorted(k for k in maps if k in cfg.models.students))
+    check_named_models(
+        cfg.models,
+        sorted(k for k in maps if k in cfg.models.students),
+        needs_teacher=TEACHER_MAP in maps,
+    )
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
     try:

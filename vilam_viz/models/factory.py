@@ -313,10 +313,17 @@ def _distilled_from(source: Path | None) -> str:
     return ""
 
 
-def check_named_models(cfg: ModelsSource, students: Sequence[str]) -> None:
+def check_named_models(
+    cfg: ModelsSource, students: Sequence[str], *, needs_teacher: bool = True
+) -> None:
     """Load the teacher and each of `students` that is not a sample model, once, so a named
     model that cannot be used stops a run before it starts (a ModelError saying why and the
-    fix). Nothing is loaded when every one of them is a sample model or an untrained stand-in."""
+    fix). Nothing is loaded when every one of them is a sample model or an untrained stand-in;
+    a teacher checkpoint that does not exist is refused whenever the run needs a teacher
+    (`needs_teacher`, or any student)."""
+    ckpt = resolve_path(cfg.teacher.checkpoint)
+    if (needs_teacher or students) and ckpt is not None and not ckpt.exists():
+        load_teacher_spec(cfg.teacher)  # raises its one-line error (absent sample, or not found)
     named = [
         n
         for n in students
