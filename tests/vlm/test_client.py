@@ -191,12 +191,14 @@ def test_unparseable_body_is_retried(run: Run, chat_server: ChatServer, tmp_path
 
 
 def test_concurrency_overlaps_requests(run: Run, tmp_path: Path) -> None:
-    with ChatServer(delay_s=0.2) as srv:
-        t0 = time.perf_counter()
+    # counted on the server, not timed: a wall-clock bound failed on a loaded 2-core machine
+    with ChatServer(delay_s=0.2) as srv:  # under the tests' 0.5 s client timeout
         lines = run(srv, tmp_path / "a.jsonl", n=8, concurrency=8)
-        elapsed = time.perf_counter() - t0
     assert sum(r["ok"] for r in lines) == 8
-    assert elapsed < 8 * 0.2 * 0.6  # far less than one request after another
+    assert srv.max_in_flight >= 4  # several requests answered at once, not one after another
+    with ChatServer(delay_s=0.05) as srv:
+        run(srv, tmp_path / "b.jsonl", n=4, concurrency=1)
+    assert srv.max_in_flight == 1  # and concurrency 1 sends them one at a time
 
 
 def test_rate_limiter_spaces_requests() -> None:

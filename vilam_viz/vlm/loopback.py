@@ -65,6 +65,8 @@ class ChatServer:
         self.record = record
         self.requests: list[SeenRequest] = []
         self.count = 0
+        self.in_flight = 0  # requests being answered now
+        self.max_in_flight = 0  # the most answered at once (how far a client overlaps them)
         self._lock = threading.Lock()
         server = self
 
@@ -78,7 +80,14 @@ class ChatServer:
                 pass
 
             def do_POST(self) -> None:
-                server._handle(self)
+                with server._lock:
+                    server.in_flight += 1
+                    server.max_in_flight = max(server.max_in_flight, server.in_flight)
+                try:
+                    server._handle(self)
+                finally:
+                    with server._lock:
+                        server.in_flight -= 1
 
         self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self._httpd.daemon_threads = True
