@@ -17,7 +17,10 @@ from vilam_viz.replay.export import export_run, metrics_rows, pick_frames
 
 
 def test_export_writes_every_figure_and_table(single_run: Run, tmp_path: Path) -> None:
-    res = export_run(single_run.out, [7, 10], out_dir=tmp_path)
+    keys = json.loads((single_run.out / "metrics.json").read_text())["keyframes"]
+    lone = next(f for f in range(6, 10) if f not in keys)  # neither every 0.5 s nor bookmarked
+    near = min(keys, key=lambda k: (abs(k - lone), k))
+    res = export_run(single_run.out, [lone, 10], out_dir=tmp_path)
     names = sorted(p.name for p in res.paths)
     figures = [
         f"{b}.{e}" for b in ("attention_grid", "trajectories", "velocities") for e in ("png", "pdf")
@@ -29,8 +32,8 @@ def test_export_writes_every_figure_and_table(single_run: Run, tmp_path: Path) -
             assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
         if p.suffix == ".pdf":
             assert data[:5] == b"%PDF-"
-    assert res.frames == [5, 10]  # 7 has no keyframe: the nearest stored one
-    assert any("frame 7" in n and "frame 5" in n for n in res.notes)
+    assert res.frames == [near, 10]  # `lone` has no keyframe: the nearest stored one
+    assert any(f"frame {lone}:" in n and f"frame {near}" in n for n in res.notes)
 
 
 def test_table_values_are_the_run_means(single_run: Run, tmp_path: Path) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -12,6 +13,7 @@ from vilam_viz.config import load_config
 from vilam_viz.metrics import command_error, discrete_frechet, human_future_path
 from vilam_viz.planning import load_planner_config
 from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.export import FigureConfig, export_run
 from vilam_viz.replay.results import read_frames, read_keyframe
 
 
@@ -97,8 +99,10 @@ def test_resolved_config_beside_the_metrics(single_run: Run) -> None:
 
 def test_keyframes_keep_image_and_maps(single_run: Run) -> None:
     metrics = json.loads((single_run.out / "metrics.json").read_text())
+    marks = {b["frame"] for b in metrics["bookmarks"]}
     keys = metrics["keyframes"]
-    assert keys[:3] == [0, 5, 10]  # every 0.5 s at 10 Hz
+    every = set(range(0, metrics["frames"], 5))  # every 0.5 s at 10 Hz
+    assert every <= set(keys) <= every | marks  # and the bookmarked frames
     img, maps, _ = read_keyframe(single_run.out, 10)
     assert img.shape == (480, 640, 3)
     r = single_run.results[10]
@@ -107,3 +111,24 @@ def test_keyframes_keep_image_and_maps(single_run: Run) -> None:
         np.testing.assert_array_equal(maps[k], r.step.maps[k])
     assert r.step.vlm is not None
     np.testing.assert_allclose(maps["vlm"], r.step.vlm.map)
+
+
+def test_every_bookmarked_frame_keeps_its_keyframe(single_run: Run, tmp_path: Path) -> None:
+    """Bookmarks are chosen when the run ends; their frames are kept as keyframes anyway, so
+    `export --frames F` of a bookmarked frame draws that frame (not the nearest 0.5 s one)."""
+    metrics = json.loads((single_run.out / "metrics.json").read_text())
+    marks = {b["frame"] for b in metrics["bookmarks"]}
+    off_schedule = sorted(f for f in marks if f % 5)
+    assert off_schedule, "the fixture run should bookmark a frame between the 0.5 s keyframes"
+    keys = metrics["keyframes"]
+    assert keys == sorted(keys) and marks <= set(keys)
+    on_disk = sorted(int(p.stem) for p in (single_run.out / "keyframes").glob("*.npz"))
+    assert on_disk == keys  # nothing held back, nothing extra (no unbookmarked candidates)
+    assert set(keys) == marks | set(range(0, metrics["frames"], 5))  # every 0.5 s + bookmarks
+    f = off_schedule[0]
+    img, maps, _ = read_keyframe(single_run.out, f)
+    assert img.shape == (480, 640, 3)
+    r = single_run.results[f]
+    np.testing.assert_array_equal(maps["vilam"], r.step.maps["vilam"])
+    res = export_run(single_run.out, [f], out_dir=tmp_path, cfg=FigureConfig(formats=["png"]))
+    assert res.frames == [f] and not any("no keyframe stored" in n for n in res.notes)

@@ -115,13 +115,15 @@ def pick_frames(
     requested: Sequence[int] | None, keyframes: Sequence[int], n_default: int = 4
 ) -> tuple[list[int], list[str]]:
     """Keyframes for the attention grid: the nearest stored one to each requested frame (said
-    so when it differs), or `n_default` evenly spaced ones."""
+    so when it differs), or the ones nearest `n_default` frames evenly spaced over the run (by
+    frame number: the bookmarked frames are keyframes too, and cluster)."""
     if not keyframes:
         return [], ["no keyframes stored in this run; attention grid skipped"]
     keys = np.asarray(sorted(keyframes))
     notes: list[str] = []
     if not requested:
-        idx = np.unique(np.round(np.linspace(0, len(keys) - 1, min(n_default, len(keys)))))
+        spots = np.linspace(keys[0], keys[-1], min(n_default, len(keys)))
+        idx = np.unique([int(np.argmin(np.abs(keys - f))) for f in spots])
         return [int(keys[int(i)]) for i in idx], notes
     out = []
     for f in requested:
@@ -186,9 +188,8 @@ def export_run(
             key=lambda b: -(b.get("value") or 0.0),
         )
         want: list[int] = []
-        spread = max(1, len(stored) // (2 * cfg.grid_frames)) * (
-            stored[1] - stored[0] if len(stored) > 1 else 1
-        )
+        # frames apart in the grid (the bookmarked frames are keyframes too, so not a count)
+        spread = max(1, (stored[-1] - stored[0]) // (2 * cfg.grid_frames))
         for k in pick_frames([int(b["frame"]) for b in missed], stored)[0]:
             if len(want) < cfg.grid_frames // 2 and all(abs(k - w) >= spread for w in want):
                 want.append(k)

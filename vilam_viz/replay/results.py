@@ -3,9 +3,11 @@ metrics.json, each written under a temporary name and renamed), and reading it b
 
 from __future__ import annotations
 
+import bisect
 import io
 import json
 import logging
+import math
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -15,6 +17,7 @@ import numpy as np
 
 from vilam_viz.config import atomic_target, atomic_write_bytes, atomic_write_text
 from vilam_viz.metrics import Bookmark, FrameTable, json_safe, to_world_frame
+from vilam_viz.metrics.summary import worse_direction
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.rundirs import FRAMES_NAME, KEYFRAMES_DIR, METRICS_NAME, WORLD_NAME
@@ -64,6 +67,11 @@ class RunRecorder:
         self._first_ns: int | None = None
         self._last_ns: int | None = None
         self.keyframes: list[int] = []
+        # frames that may end up bookmarked: per bookmarked column its current k worst frames
+        # (sort key, frame), and each such frame's keyframe held until `finish` decides
+        self._worst: dict[str, list[tuple[float, int, int]]] = {}
+        self._held: dict[int, tuple[bytes, bytes]] = {}
+        self._kept: set[int] = set()  # the frames in `keyframes`
 
     def open(self, info: RunInfo) -> None:
         """Start the run directory's record (frames.jsonl under a temporary name, keyframes/)."""
@@ -83,7 +91,6 @@ class RunRecorder:
             self._first_ns = r.stamp_ns
         self._last_ns = r.stamp_ns
         self.table.add(r.index, r.stamp_ns, r.columns)
-        self._track_inadmissible(r)
         if not self._world_written:
             self._write_world(r)
         if self._last_key_ns is None or r.stamp_ns - self._last_key_ns >= round(
@@ -91,6 +98,8 @@ class RunRecorder:
         ):
             self._write_keyframe(r)
             self._last_key_ns = r.stamp_ns
+        self._track_inadmissible(r)
+        self._hold_if_worst(r)
         self._fh.write(json.dumps(self._line(r), separators=(",", ":")) + "\n")
 
     def _line(self, r: FrameResult) -> dict[str, Any]:
@@ -136,6 +145,8 @@ class RunRecorder:
             none = mf is not None and mf.chosen < 0
             if none and m not in self._inadmissible_since:
                 self._inadmissible_since[m] = (r.index, r.stamp_ns)
+                if r.index not in self._kept:  # a bookmark's frame: always kept
+                    self._write_keyframe(r)
             elif not none and m in self._inadmissible_since:
                 self._close_inadmissible(m, r.index - 1)
         self._last_index = r.index
@@ -183,9 +194,59 @@ class RunRecorder:
         atomic_write_text(self.out_dir / WORLD_NAME, json.dumps(json_safe(world), indent=1))
         self._world_written = True
 
+    def _bookmark_specs(self) -> list[tuple[str, str, float | None]]:
+        """(column, kind, threshold) of every bookmarked column seen so far."""
+        cfg = self.cfg.bookmarks
+        specs: list[tuple[str, str, float | None]] = []
+        for name in self.table.names:
+            if name.endswith("/cmd_error"):
+                specs.append((name, "command_disagreement", cfg.command_threshold))
+            elif name.endswith("/missed_vlm"):
+                specs.append((name, "student_missed_target", cfg.missed_threshold))
+        return specs
+
+    def _hold_if_worst(self, r: FrameResult) -> None:
+        """Keep this frame's keyframe in memory while it is among the k worst of a bookmarked
+        column (beyond its threshold): the bookmarks are chosen when the run ends, and a frame
+        that is bookmarked then was among the k worst when it was seen, so `finish` can write
+        every bookmarked frame's keyframe. At most k frames per column are held."""
+        k = self.cfg.bookmarks.per_kind
+        if k == 0:
+            return
+        entered = False
+        for name, _, threshold in self._bookmark_specs():
+            value = r.columns.get(name)
+            if value is None or not math.isfinite(value):
+                continue
+            high = worse_direction(name) == "high"
+            if threshold is not None and (value <= threshold if high else value >= threshold):
+                continue
+            worst = self._worst.setdefault(name, [])
+            # the order `summarize_series` ranks by: worst value first, earlier frame on a tie
+            key = (-value if high else value, len(self.table), r.index)
+            if len(worst) < k or key < worst[-1]:
+                bisect.insort(worst, key)
+                del worst[k:]
+                entered = True
+        if entered and r.index not in self._kept:
+            self._held[r.index] = self._keyframe_payload(r)
+        held_now = {f for worst in self._worst.values() for *_, f in worst}
+        for f in [f for f in self._held if f not in held_now]:
+            del self._held[f]
+
     def _write_keyframe(self, r: FrameResult) -> None:
         """The recorded image (its own bytes, or a JPEG of the pixels) and every map."""
-        base = self.out_dir / KEYFRAMES_DIR / keyframe_name(r.index)
+        self._store_keyframe(r.index, self._keyframe_payload(r))
+
+    def _store_keyframe(self, index: int, payload: tuple[bytes, bytes]) -> None:
+        base = self.out_dir / KEYFRAMES_DIR / keyframe_name(index)
+        atomic_write_bytes(base.with_suffix(".jpg"), payload[0])
+        atomic_write_bytes(base.with_suffix(".npz"), payload[1])
+        bisect.insort(self.keyframes, index)
+        self._kept.add(index)
+
+    def _keyframe_payload(self, r: FrameResult) -> tuple[bytes, bytes]:
+        """A keyframe's two files' bytes: the image as JPEG and the maps as .npz."""
         assert r.step is not None
         img = r.frame.image
         data = img.encoded if img.encoded is not None and img.format == "jpeg" else None
@@ -194,7 +255,6 @@ class RunRecorder:
 
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img.rgb(), cv2.COLOR_RGB2BGR))
             data = bytes(buf) if ok else b""
-        atomic_write_bytes(base.with_suffix(".jpg"), bytes(data))
         arrays: dict[str, np.ndarray] = {
             "frame": np.array(r.index),
             "stamp_ns": np.array(r.stamp_ns),
@@ -205,21 +265,13 @@ class RunRecorder:
             arrays["vlm_stale"] = np.array(r.step.vlm.stale)
         buf_np = io.BytesIO()
         np.savez_compressed(buf_np, **arrays)  # type: ignore[arg-type]
-        atomic_write_bytes(base.with_suffix(".npz"), buf_np.getvalue())
-        self.keyframes.append(r.index)
+        return bytes(data), buf_np.getvalue()
 
     # end ------------------------------------------------------------------------------------
     def bookmarks(self) -> list[Bookmark]:
         """Worst frames per method and kind (command disagreement, student missed the VLM
         target) plus the starts of all-inadmissible runs, in frame order."""
-        cfg = self.cfg.bookmarks
-        specs: list[tuple[str, str, float | None]] = []
-        for name in self.table.names:
-            if name.endswith("/cmd_error"):
-                specs.append((name, "command_disagreement", cfg.command_threshold))
-            elif name.endswith("/missed_vlm"):
-                specs.append((name, "student_missed_target", cfg.missed_threshold))
-        marks = self.table.bookmarks(specs, k=cfg.per_kind)
+        marks = self.table.bookmarks(self._bookmark_specs(), k=self.cfg.bookmarks.per_kind)
         return sorted([*marks, *self.inadmissible_runs], key=lambda b: (b.frame, b.kind))
 
     def finish(self, status: RunStatus) -> RunSummary:
@@ -236,6 +288,11 @@ class RunRecorder:
             worse={n: "low" for n in self.table.names if n.endswith("/admissible")},
         )
         marks = self.bookmarks()
+        for b in marks:  # every bookmarked frame keeps its keyframe (export --frames finds it)
+            payload = self._held.pop(b.frame, None)
+            if payload is not None and b.frame not in self._kept:
+                self._store_keyframe(b.frame, payload)
+        self._held.clear()
         duration = (
             0.0
             if self._first_ns is None or self._last_ns is None
