@@ -3,17 +3,27 @@
 from __future__ import annotations
 
 import csv
+import html
 import io
 import json
+import os
+import subprocess
+import sys
+import warnings
 from pathlib import Path
 
+import cv2
+import matplotlib
 import numpy as np
 import pytest
+import yaml
 
 from tests.replay.conftest import Run
+from tests.replay.fixtures import run_cli
 from vilam_viz.errors import ReplayError
+from vilam_viz.figures.style import method_color
 from vilam_viz.replay.compare import agreement_rows, run_rows
-from vilam_viz.replay.export import export_run, metrics_rows, pick_frames
+from vilam_viz.replay.export import FigureConfig, export_run, metrics_rows, pick_frames
 
 
 def test_export_writes_every_figure_and_table(single_run: Run, tmp_path: Path) -> None:
@@ -104,3 +114,68 @@ def test_screenshot_of_a_missing_file_is_a_clear_error(tmp_path: Path) -> None:
 
     with pytest.raises(ReplayError, match="no such recording"):
         viewer_screenshot(tmp_path / "none.rrd", tmp_path / "x.png", 0)
+
+
+def _svg_text(path: Path) -> str:
+    return html.unescape(path.read_text(encoding="utf-8"))
+
+
+def _pixels(png: Path, rgb: tuple[int, int, int], tol: int) -> int:
+    img = cv2.imread(str(png))
+    assert img is not None
+    return int((np.abs(img[..., ::-1].astype(int) - np.asarray(rgb)).max(axis=-1) <= tol).sum())
+
+
+def test_synthetic_figures_name_the_expert_and_the_oracle(single_run: Run, tmp_path: Path) -> None:
+    """A synthetic run's human is the simulator's expert, its VLM target the oracle: the figures
+    say so, draw the expert's path (black) and raise no library warning."""
+    with warnings.catch_warnings(), matplotlib.rc_context({"svg.fonttype": "none"}):
+        warnings.simplefilter("error")
+        export_run(single_run.out, out_dir=tmp_path, cfg=FigureConfig(formats=["png", "svg"]))
+    traj = _svg_text(tmp_path / "trajectories.svg")
+    assert "expert's path (the simulator's driver)" in traj and "human (recorded)" not in traj
+    assert "vs the expert's path" in traj and "(chosen rollouts)" in traj
+    assert "expert's command (the simulator's driver)" in _svg_text(tmp_path / "velocities.svg")
+    grid = _svg_text(tmp_path / "attention_grid.svg")
+    oracle = yaml.safe_load((single_run.out / "config.yaml").read_text())["vlm"]["oracle"]["model"]
+    assert f"{oracle} (oracle)" in grid and "attention 0-1" in grid
+    assert _pixels(tmp_path / "trajectories.png", (0, 0, 0), 40) > 500  # the expert's line
+
+
+def test_spot_bag_figures_draw_goal_and_rollouts_and_say_what_is_missing(
+    realbags: Path, tmp_path: Path
+) -> None:
+    """The real Spot bag (one image, no odometry, no scan): replay then export as a user does.
+    The trajectory figure draws the made-up goal and the planned rollouts from the robot's
+    assumed pose, says there is no human path, and the console has no library warning."""
+    bag = realbags / "cv_image_transport/test/data/compressed.bag"
+    run = tmp_path / "spot"
+    r = run_cli("replay", str(bag), "--out", str(run), "--no-rrd")
+    assert r.returncode == 0, r.stderr
+    rc = tmp_path / "mplrc"
+    rc.mkdir()
+    (rc / "matplotlibrc").write_text("svg.fonttype: none\n")  # text stays text in the SVG
+    r = subprocess.run(
+        [sys.executable, "-m", "vilam_viz", "export", str(run), "--set", "formats=[png,svg]"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "MPLBACKEND": "Agg", "MATPLOTLIBRC": str(rc)},
+    )
+    assert r.returncode == 0, r.stderr
+    assert "Warning" not in r.stderr and "No artists" not in r.stderr, r.stderr
+    figs = run / "figures"
+    text = _svg_text(figs / "trajectories.svg")
+    for want in (
+        "no human path in this recording (no odometry)",
+        "goal (made up: 3 m straight ahead)",
+        "robot (assumed still: no odometry)",
+        "DWA (LiDAR) (chosen rollouts)",
+        "ViLAM (chosen rollouts)",
+        "a real recording has no ground truth",
+    ):
+        assert want in text, want
+    assert "human (recorded)" not in text
+    png = figs / "trajectories.png"
+    assert _pixels(png, (255, 215, 0), 10) > 30  # the goal's gold star
+    assert _pixels(png, method_color("dwa_lidar"), 12) > 30  # DWA's rollout, 0.9 m ahead

@@ -75,7 +75,7 @@ _LUT_MAX_PIXELS = 64 * 64
 
 
 @functools.cache
-def _jet_lut() -> np.ndarray:
+def jet_lut() -> np.ndarray:
     """(256, 3) uint8 RGB: OpenCV's Jet of every level (the values `applyColorMap` gives)."""
     lut = cv2.applyColorMap(np.arange(256, dtype=np.uint8)[:, None], cv2.COLORMAP_JET)
     out = np.ascontiguousarray(lut[:, 0, ::-1])
@@ -94,7 +94,7 @@ def jet_rgba(amap: np.ndarray, *, alpha_max: float = 0.6, gamma: float = 1.0) ->
         raise ValueError(f"attention maps must be 2-D (h, w); got shape {a.shape}")
     u8 = np.round(a * 255).astype(np.uint8)
     if u8.size <= _LUT_MAX_PIXELS:  # a model's map: OpenCV's fixed cost (~0.4 ms) dominates
-        rgb = _jet_lut()[u8]
+        rgb = jet_lut()[u8]
     else:
         rgb = cv2.applyColorMap(u8, cv2.COLORMAP_JET)[..., ::-1]
     alpha = np.round(255 * alpha_max * np.power(a, gamma)).astype(np.uint8)

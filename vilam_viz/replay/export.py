@@ -17,6 +17,13 @@ from vilam_viz.config import StrictModel
 from vilam_viz.errors import ReplayError
 from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.replay.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.replay.describe import (
+    human_command_label,
+    human_kind,
+    human_path_label,
+    read_run_config,
+    vlm_target_source,
+)
 from vilam_viz.replay.results import keyframe_indices, read_frames, read_keyframe
 from vilam_viz.rundirs import FIGURES_DIR, METRICS_NAME, WORLD_NAME
 
@@ -169,6 +176,8 @@ def export_run(
     metrics = load_metrics(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / FIGURES_DIR
     res = ExportResult()
+    run_cfg = read_run_config(run_dir)
+    kind = human_kind(metrics)
     name = metrics.get("name", run_dir.name)
     methods: list[str] = list(metrics.get("methods", []))
 
@@ -212,8 +221,14 @@ def export_run(
         keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
         keys = [k for k in keys if any(k in m for m in rows)]
         grid = {k: [m.get(k) for m in rows] for k in keys}
+        source = vlm_target_source(metrics, run_cfg)
         res.paths += attention_grid(
-            images, grid, out / "attention_grid", row_titles=titles, formats=formats
+            images,
+            grid,
+            out / "attention_grid",
+            row_titles=titles,
+            formats=formats,
+            titles={VLM_MAP: f"VLM target\n{source}"} if source else None,
         )
         res.frames = picked
 
@@ -253,14 +268,26 @@ def export_run(
         for ln in lines:
             for pid, x, y in ln.get("people") or []:
                 people.setdefault(str(pid), []).append((x, y))
+        goal, goal_label, robot, lacks = _trajectory_context(lines, world, len(human) > 0)
+        if not paths:
+            lacks.append("no planned rollouts in this run")
+        who = {"expert": "the expert's", "teleoperator": "the teleoperator's"}.get(
+            kind if kind != "derived" else "teleoperator", "the human's"
+        )
         res.paths += trajectory_figure(
             paths,
             out / "trajectories",
             human=human if len(human) else None,
+            human_label=human_path_label(kind),
             obstacles=obstacles,
             people={k: np.asarray(v) for k, v in people.items()} or None,
-            goal=world.get("goal_world"),
-            title=f"{name}: chosen rollouts every {rollout_every_s:g} s vs the human's path",
+            goal=goal,
+            goal_label=goal_label,
+            robot=robot,
+            robot_label="robot (assumed still: no odometry)",
+            notes=lacks,
+            title=f"{name}: chosen rollouts every {rollout_every_s:g} s"
+            + (f" vs {who} path" if len(human) else ""),
             formats=formats,
         )
         times = np.array([ln["time_s"] - t0 for ln in lines])
@@ -280,7 +307,8 @@ def export_run(
             commands,
             out / "velocities",
             human=hum if np.isfinite(hum).any() else None,
-            title=f"{name}: commands of each method vs the human's",
+            human_label=human_command_label(kind),
+            title=f"{name}: commands of each method vs {who}",
             formats=formats,
         )
 
@@ -325,6 +353,35 @@ def export_run(
             "cosine of its map with the no-history ablation's over the keyframes",
         )
     return res
+
+
+def _trajectory_context(
+    lines: list[dict[str, Any]], world: dict[str, Any], has_path: bool
+) -> tuple[list[float] | None, str, list[float] | None, list[str]]:
+    """(goal, its legend entry, the robot's assumed position or None, what the figure lacks)
+    for the trajectories of a run: the recorded goal from world.json; without one and without
+    odometry the frames' goal (robot frame = world frame, the robot assumed still at the
+    origin); a goal that moves with the human ('future') is said, not drawn."""
+    lacks: list[str] = []
+    goal, label, robot = world.get("goal_world"), "goal (recorded)", None
+    sources = {str(ln["goal_source"]) for ln in lines if ln.get("goal_source")}
+    if not has_path:
+        lacks.append("no human path in this recording (no odometry)")
+        robot = [0.0, 0.0]
+        if goal is None and lines and lines[0].get("goal") is not None:
+            goal = list(lines[0]["goal"])[:2]
+            label = {
+                "ahead": f"goal (made up: {float(np.hypot(*goal)):g} m straight ahead)",
+            }.get(next(iter(sources), ""), f"goal ({', '.join(sorted(sources))})")
+    elif goal is None:
+        lacks.append(
+            f"goal per frame ({', '.join(sorted(sources)) or 'none'}): not drawn"
+            if sources
+            else "no goal in this recording"
+        )
+    if world.get("scenario") is None:
+        lacks.append("no obstacles or people drawn: a real recording has no ground truth")
+    return goal, label, robot, lacks
 
 
 def _period(lines: list[dict[str, Any]]) -> float:

@@ -110,9 +110,11 @@ class RunRecorder:
                 methods[m] = None
                 continue
             world = None
-            if mf.rollout is not None and r.pose is not None:
+            if mf.rollout is not None:
                 idx = np.unique(np.round(np.linspace(0, len(mf.rollout) - 1, k)).astype(int))
-                world = _round(to_world_frame(mf.rollout[idx, :2], r.pose))
+                # without odometry the robot is assumed still at the origin (inputs statement)
+                pose = r.pose if r.pose is not None else (0.0, 0.0, 0.0)
+                world = _round(to_world_frame(mf.rollout[idx, :2], pose))
             methods[m] = {"command": _round(mf.command, 4), "chosen": mf.chosen, "rollout": world}
         gt = r.frame.ground_truth
         assert r.step is not None
