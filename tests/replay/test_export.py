@@ -22,7 +22,7 @@ from tests.replay.conftest import Run
 from tests.replay.fixtures import run_cli
 from vilam_viz.errors import ReplayError
 from vilam_viz.figures.style import method_color
-from vilam_viz.replay.compare import agreement_rows, run_rows
+from vilam_viz.replay.compare import agreement_rows, run_rows, short_labels
 from vilam_viz.replay.export import FigureConfig, export_run, metrics_rows, pick_frames
 
 
@@ -80,7 +80,8 @@ def test_export_of_a_non_run_is_a_clear_error(tmp_path: Path) -> None:
 
 def test_compare_rows_per_run_and_method(single_run: Run, variant_run: Run) -> None:
     rows = run_rows([single_run.out, variant_run.out])
-    single = [r for r in rows if r["run"].startswith("run (41 frames")]
+    label = short_labels([single_run.out, variant_run.out])[0]  # the runs table says which
+    single = [r for r in rows if r["run"] == label]
     assert [r["method"] for r in single] == json.loads(
         (single_run.out / "metrics.json").read_text()
     )["methods"]

@@ -22,7 +22,8 @@ def compare_cmd(
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
-    """Print each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share), attention
+    """Print which run each label is and what differs between the runs (teacher, students,
+    VLM target, planners, other settings), each run's per-method means (|Δv|, |Δω|, Fréchet, admissible share), attention
     agreement and the ablation rows (ViLAM vs its people-only target, vs no image history, with
     the history-dependence figures), best value per group in bold."""
     from vilam_viz.replay.compare import COMPARE_TITLES, compare_tables
@@ -35,8 +36,8 @@ def compare_cmd(
     for d in run_dirs:
         require_finished(d, "compare reads finished runs")
     tables = compare_tables(run_dirs)
-    # the means always; the other tables where the runs have rows for them
-    shown = [(COMPARE_TITLES[k], x) for k, x in tables.items() if k == "means" or x.rows]
+    # the runs and the means always; the other tables where the runs have rows for them
+    shown = [(COMPARE_TITLES[k], x) for k, x in tables.items() if k in ("runs", "means") or x.rows]
     if fmt == "markdown":
         for _, x in shown:
             typer.echo(x.to_markdown())

@@ -20,7 +20,7 @@ from typing import Any
 from vilam_viz.figures.io import atomic_write_text
 from vilam_viz.figures.style import method_label
 
-__all__ = ["PAPER_COLUMNS", "MetricColumn", "MetricsTable", "write_tables"]
+__all__ = ["PAPER_COLUMNS", "MetricColumn", "MetricsTable", "latex_escape", "write_tables"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,11 @@ _LATEX_ESCAPES = {
 def _latex(text: str) -> str:
     out = "".join(_LATEX_ESCAPES.get(c, c) for c in text)
     return out.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$")
+
+
+def latex_escape(text: str) -> str:
+    """Text for a LaTeX table cell: special characters escaped, ↑ / ↓ as math arrows."""
+    return _latex(text)
 
 
 def _number(v: Any) -> float | None:

@@ -181,8 +181,9 @@ def _write_outputs(out: Path, summary: BatchSummary) -> dict[str, str]:
         from vilam_viz.replay.compare import compare_tables
 
         tables = compare_tables(done)
-        table, agree = tables["means"], tables["agreement"]
-        md = table.to_markdown() + ("\n" + agree.to_markdown() if agree.rows else "")
+        legend, table, agree = tables["runs"], tables["means"], tables["agreement"]
+        md = legend.to_markdown() + "\n" + table.to_markdown()
+        md += "\n" + agree.to_markdown() if agree.rows else ""
         atomic_write_text(out / "compare.md", md)
         atomic_write_text(out / "compare.csv", table.to_csv())
         paths["compare"] = str(out / "compare.md")

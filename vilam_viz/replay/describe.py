@@ -134,7 +134,7 @@ def _model_note(metrics: Mapping[str, Any], name: str) -> str | None:
 def run_facets(metrics: Mapping[str, Any], cfg: Mapping[str, Any]) -> dict[str, str]:
     """The settings of a run that `compare` may show, by column name: recording, human, teacher,
     each student (its note: adapters, checkpoint or stand-in), VLM target, methods, variants and
-    each method's planner settings (the resolved preset, flattened to `key=value`)."""
+    the settings of each planner preset its methods use (resolved, flattened to `key=value`)."""
     out: dict[str, str] = {}
     rec = metrics.get("recording")
     out["recording"] = Path(str(rec)).name if rec else "?"
@@ -152,12 +152,10 @@ def run_facets(metrics: Mapping[str, Any], cfg: Mapping[str, Any]) -> dict[str, 
     out["variants"] = ",".join(variants) if variants else "-"
     specs = _get(cfg, "methods.specs") or {}
     planners = _get(cfg, "methods.planners") or {}
-    for m in metrics.get("methods") or []:
-        preset = (specs.get(m) or {}).get("planner")
-        if preset is None:
-            continue
+    used = [(specs.get(m) or {}).get("planner") for m in metrics.get("methods") or []]
+    for preset in dict.fromkeys(p for p in used if p is not None):  # each preset once
         flat = _flatten(planners.get(preset) or {})
-        out[f"planner {m}"] = " ".join(f"{k}={v}" for k, v in flat.items())
+        out[f"planner {preset}"] = " ".join(f"{k}={v}" for k, v in flat.items())
     return out
 
 
