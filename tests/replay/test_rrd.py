@@ -11,8 +11,8 @@ import pytest
 from rerun.chunk import RrdReader
 
 from tests.replay.conftest import Run
-from tests.replay.fixtures import DURATION_S, tiny_config
-from tests.viz.rrd import entity_paths, rows, verify
+from tests.replay.fixtures import DURATION_S, run_cli, tiny_config
+from tests.viz.rrd import blueprint_views, entity_paths, rows, verify
 from vilam_viz.replay.run import replay_recording
 from vilam_viz.viz import replay_sinks
 from vilam_viz.viz.log_camera import decimate_indices
@@ -348,3 +348,49 @@ def test_all_inadmissible_frames_are_bookmarked_live_and_listed(tmp_path: Path) 
     assert any("LiDAR" in t for _, t in live)  # the planner's reason is kept
     # no VLM target: vlm_online is not in the methods; the image panel for it has no map
     assert "/camera/attention/vlm" not in entity_paths(out / "replay.rrd")
+
+
+def _final_top_down(rrd: Path) -> dict:
+    """The top-down view of the blueprint the run sent last (at its end, centred)."""
+    tops = [v for views in blueprint_views(rrd) for v in views.values() if v["name"] == "top-down"]
+    assert tops and all(v["class"] == "3D" for v in tops)
+    (final,) = [v for v in tops if v["EyeControls3D:position"][2] != 25.0]  # the default height
+    return final
+
+
+def _frames(rrd: Path, x: float, y: float, top: dict) -> bool:
+    """Whether (x, y) lies at least 4 m inside the square the top-down eye frames."""
+    cx, cy, height = top["EyeControls3D:position"]
+    assert top["EyeControls3D:look_target"] == [cx, cy, 0.0]
+    half = height / 1.2 / 2  # height = 1.2 × (the drawn extent + 8 m)
+    return max(abs(x - cx), abs(y - cy)) + 4.0 <= half + 1e-6
+
+
+def test_many_point_series_are_lines_and_the_goal_is_framed(single_run: Run) -> None:
+    rrd = single_run.out / "replay.rrd"
+    static = rows(rrd, "/plots/v/vilam", static=True)
+    assert "SeriesLines:colors" in static and "SeriesPoints:markers" not in static  # 41 values
+    goal = json.loads((single_run.out / "world.json").read_text())["goal_world"]
+    assert _frames(rrd, goal[0], goal[1], _final_top_down(rrd))  # the goal's label in view
+
+
+def test_spot_bag_viewer_shows_single_samples_top_down(realbags: Path, tmp_path: Path) -> None:
+    """The real Spot bag has one frame and no odometry: each series is one value (a marker, a
+    line alone draws nothing), the top-down view stays a straight-down eye on the robot's
+    assumed spot and the goal it steered to, which is logged at 3 m ahead."""
+    bag = realbags / "cv_image_transport/test/data/compressed.bag"
+    r = run_cli("replay", str(bag), "--out", str(tmp_path / "spot"))
+    assert r.returncode == 0, r.stderr
+    rrd = tmp_path / "spot" / "replay.rrd"
+    assert verify(rrd).returncode == 0
+    for m in ("dwa_lidar", "vanp", "vilam"):
+        assert len(rows(rrd, f"/plots/v/{m}")["frame"]) == 1
+        static = rows(rrd, f"/plots/v/{m}", static=True)  # the lines' row, then the markers'
+        logged = {k: [x for x in v if x is not None] for k, v in static.items()}
+        assert logged["SeriesPoints:markers"] and logged["SeriesPoints:marker_sizes"][0][0] > 0
+        assert logged["SeriesPoints:colors"] == logged["SeriesLines:colors"]
+    goal = rows(rrd, "/world/goal")["Points3D:positions"][-1][0]
+    assert goal[:2] == pytest.approx([3.0, 0.0])
+    top = _final_top_down(rrd)
+    assert top["EyeControls3D:eye_up"] == [1.0, 0.0, 0.0]
+    assert _frames(rrd, 0.0, 0.0, top) and _frames(rrd, goal[0], goal[1], top)

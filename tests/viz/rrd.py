@@ -49,3 +49,34 @@ def entity_paths(path: Path) -> set[str]:
 
 def timelines(path: Path) -> set[str]:
     return {c.name for c in RrdReader(str(path)).store().schema().index_columns()}
+
+
+def blueprint_views(path: Path) -> list[dict[str, dict[str, Any]]]:
+    """The views of every blueprint embedded in `path` (in the order the reader lists them), each
+    {view id: {'class': ..., 'name': ..., 'origin': ..., '<Archetype>:<field>': value, ...}},
+    from the `/view/<id>` entities (ViewBlueprint) and their property entities
+    (`/view/<id>/EyeControls3D`, `/PlotLegend`, `/ScalarAxis`, `/ViewContents`, ...)."""
+    reader = RrdReader(str(path))
+    out = []
+    for entry in reader.blueprints():
+        views: dict[str, dict[str, Any]] = {}
+        for chunk in reader.store(store=entry).stream().to_chunks():
+            rb = chunk.to_record_batch()
+            parts = rb.schema.metadata[b"rerun:entity_path"].decode().strip("/").split("/")
+            if len(parts) < 2 or parts[0] != "view":
+                continue
+            view = views.setdefault(parts[1], {})
+            for name in rb.schema.names:
+                if ":" not in name or name.startswith("rerun."):
+                    continue
+                values = rb.column(name).to_pylist()
+                value = values[-1] if values else None
+                if isinstance(value, list) and len(value) == 1:
+                    value = value[0]
+                view[name] = value
+        for view in views.values():
+            view["class"] = view.get("ViewBlueprint:class_identifier")
+            view["name"] = view.get("ViewBlueprint:display_name")
+            view["origin"] = view.get("ViewBlueprint:space_origin")
+        out.append(views)
+    return out

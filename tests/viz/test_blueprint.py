@@ -5,11 +5,13 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+import pytest
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
-from tests.viz.rrd import RERUN, entity_paths, rows, verify
+from tests.viz.rrd import RERUN, blueprint_views, entity_paths, rows, verify
 from vilam_viz.viz import CameraPanel, RrdSink, RunContents, build_blueprint, log_scalar
+from vilam_viz.viz.blueprint import LEGEND_HEADROOM
 
 
 def _views(bp: rrb.Blueprint) -> list:
@@ -87,3 +89,49 @@ def test_more_than_two_variants_use_tabs_and_blueprint_can_be_sent_late(tmp_path
         log_scalar(sink.rec, "/plots/v/human", 1.0)
         sink.send_blueprint(bp)
     assert len(RrdReader(str(f)).blueprints()) == 1
+
+
+def _written(tmp_path: Path, contents: RunContents) -> list[dict]:
+    """The blueprint of `contents` embedded in a real .rrd, read back view by view."""
+    f = tmp_path / "layout.rrd"
+    with RrdSink(f, blueprint=build_blueprint(contents)) as sink:
+        sink.set_time(0, 0)
+        log_scalar(sink.rec, "/plots/v/human", 1.0)
+    (views,) = blueprint_views(f)
+    return list(views.values())
+
+
+def _straight_down(view: dict) -> tuple[float, float, float]:
+    """(x, y, height) of a top-down eye, checking it looks straight down with x up the screen."""
+    x, y, z = view["EyeControls3D:position"]
+    assert view["EyeControls3D:look_target"] == [x, y, 0.0] and z > 0
+    assert view["EyeControls3D:eye_up"] == [1.0, 0.0, 0.0]
+    assert view["EyeControls3D:spin_speed"] == 0.0
+    return x, y, z
+
+
+def test_top_down_always_has_a_fixed_eye_looking_down(tmp_path: Path) -> None:
+    """Without a centre (a run that has not moved yet, or has no odometry) the top-down view
+    still looks straight down, on the origin, instead of the viewer's perspective guess."""
+    (top,) = [v for v in _written(tmp_path, RunContents()) if v["class"] == "3D"]
+    assert top["name"] == "top-down"
+    assert _straight_down(top) == (0.0, 0.0, 25.0)
+    (top,) = [
+        v
+        for v in _written(tmp_path, RunContents(world_center=(5.0, -2.0), world_height=12.0))
+        if v["class"] == "3D"
+    ]
+    assert _straight_down(top) == (5.0, -2.0, 12.0)
+
+
+def test_plot_legends_sit_off_the_data(tmp_path: Path) -> None:
+    """The v plot keeps its legend in the top-right corner above a headroom over the robot's top
+    speed (no command reaches it); ω and the errors, whose lines would sit under it, hide it."""
+    views = {v["name"]: v for v in _written(tmp_path, RunContents(v_range=(0.0, 1.2)))}
+    v = views["v (m/s)"]
+    assert v["PlotLegend:visible"] is True and v["PlotLegend:corner"] == 2  # RightTop
+    lo, hi = v["ScalarAxis:range"]
+    assert lo < 0.0 and hi == pytest.approx(1.2 + LEGEND_HEADROOM * 1.2)
+    assert views["ω (rad/s) · colours as in v"]["PlotLegend:visible"] is False
+    errors = next(x for n, x in views.items() if n.startswith("error vs human"))
+    assert errors["PlotLegend:visible"] is False

@@ -9,7 +9,7 @@ from vilam_viz.figures.style import map_label, method_label
 from vilam_viz.viz.inputs import CameraPanel, RunContents
 from vilam_viz.viz.paths import FRAME_TIMELINE, EntityPaths
 
-__all__ = ["build_blueprint", "camera_view"]
+__all__ = ["LEGEND_HEADROOM", "build_blueprint", "camera_view", "top_down_eye"]
 
 
 def camera_view(
@@ -37,8 +37,42 @@ def panel_title(panel: CameraPanel) -> str:
     return f"{map_label(panel.map_key)} map (no candidates)"
 
 
-def _series(name: str, plots: list[str]) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ {p}/**" for p in plots])
+def _series(
+    name: str,
+    plots: list[str],
+    *,
+    legend: bool = True,
+    y_range: tuple[float, float] | None = None,
+) -> rrb.TimeSeriesView:
+    """A time-series view of `plots`; its legend in the top-right corner, or hidden (then a
+    line's name shows when the pointer is on it)."""
+    return rrb.TimeSeriesView(
+        name=name,
+        origin="/",
+        contents=[f"+ {p}/**" for p in plots],
+        plot_legend=rrb.PlotLegend(corner="RightTop", visible=legend),
+        axis_y=None if y_range is None else rrb.ScalarAxis(range=y_range),
+    )
+
+
+# the v plot's headroom above the robot's top speed, as a share of its speed range: the legend
+# (one line per method and the human) sits there, above every command
+LEGEND_HEADROOM = 0.75
+
+
+def top_down_eye(contents: RunContents) -> rrb.EyeControls3D:
+    """Looking straight down (x up the screen) on the run's area from `world_height`: on the
+    driven path at the end of a run, on the origin (where a run without odometry assumes the
+    robot) before. Rerun 0.41 draws the world's 3D archetypes only in a 3D view, so the
+    top-down view is a 3D view with this fixed eye, never the viewer's own perspective guess."""
+    cx, cy = contents.world_center or (0.0, 0.0)
+    return rrb.EyeControls3D(
+        kind="Orbital",
+        position=[cx, cy, contents.world_height],
+        look_target=[cx, cy, 0.0],
+        eye_up=[1.0, 0.0, 0.0],
+        spin_speed=0.0,
+    )
 
 
 def build_blueprint(contents: RunContents) -> rrb.Blueprint:
@@ -66,32 +100,34 @@ def build_blueprint(contents: RunContents) -> rrb.Blueprint:
 
     lower: list[rrb.Container | rrb.View] = []
     if contents.has_world:
-        eye = None
-        if contents.world_center is not None:
-            cx, cy = contents.world_center
-            eye = rrb.EyeControls3D(
-                position=[cx, cy, contents.world_height],
-                look_target=[cx, cy, 0.0],
-                eye_up=[1.0, 0.0, 0.0],
-            )
         lower.append(
             rrb.Spatial3DView(
                 name="top-down",
                 origin="/",
                 contents=[f"+ {p.world}/**" for _, p in all_paths],
-                eye_controls=eye,
+                eye_controls=top_down_eye(contents),
             )
         )
     plots = [p.plots for _, p in all_paths]
+    v_lo, v_hi = contents.v_range
+    span = max(v_hi - v_lo, 1e-3)
     lower.append(
         rrb.Vertical(
-            _series("v (m/s)", [f"{p}/v" for p in plots]),
-            _series("ω (rad/s)", [f"{p}/w" for p in plots]),
+            _series(
+                "v (m/s)",
+                [f"{p}/v" for p in plots],
+                y_range=(v_lo - 0.05 * span, v_hi + LEGEND_HEADROOM * span),
+            ),
+            _series("ω (rad/s) · colours as in v", [f"{p}/w" for p in plots], legend=False),
         )
     )
     lower.append(
         rrb.Tabs(
-            _series("error vs human", [f"{p}/error" for p in plots]),
+            _series(
+                "error vs human · point at a line for its name",
+                [f"{p}/error" for p in plots],
+                legend=False,
+            ),
             _series("attention agreement", [f"{p}/agreement" for p in plots]),
             _series("cost of chosen", [f"{p}/cost" for p in plots]),
             _series("latency (ms)", [f"{p}/latency" for p in plots]),

@@ -138,8 +138,9 @@ class RunContents:
     latency_stages: Sequence[str] = ("teacher", "student", "vlm", "planner", "total")
     has_world: bool = True
     variants: Sequence[str] = field(default_factory=tuple)
-    world_center: tuple[float, float] | None = None  # top-down eye target (x, y); None: auto
+    world_center: tuple[float, float] | None = None  # top-down eye target (x, y); None: origin
     world_height: float = 25.0  # top-down eye height, m
+    v_range: tuple[float, float] = (0.0, 1.0)  # the robot's speed limits, m/s (the v plot's axis)
 
     def __post_init__(self) -> None:
         for name in [*self.methods, *self.cost_terms, *self.agreement_pairs, *self.variants]:

@@ -14,13 +14,17 @@ from vilam_viz.viz.inputs import RunContents
 from vilam_viz.viz.paths import EntityPaths
 
 __all__ = [
+    "FEW_POINTS",
+    "SeriesStyle",
     "log_agreement",
     "log_commands",
     "log_cost_terms",
     "log_errors",
     "log_latency",
     "log_scalar",
+    "log_series_markers",
     "log_series_styles",
+    "series_styles",
 ]
 
 _TERM_COLORS = [(90, 200, 255), (255, 120, 80), (170, 230, 90), (230, 200, 60), (200, 140, 255)]
@@ -94,39 +98,60 @@ def log_latency(
         log_scalar(rec, paths.plot_latency(stage), value)
 
 
-def _style(
-    rec: rr.RecordingStream, entity: str, name: str, color: tuple[int, int, int], width: float = 1.5
-) -> None:
-    rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+SeriesStyle = tuple[str, tuple[int, int, int], float]  # name, colour, line width
+
+# a series with at most this many values also gets a marker at each value: a line needs two
+# points, so a one-frame run's values were invisible, and a few points read better as dots
+FEW_POINTS = 20
 
 
-def log_series_styles(rec: rr.RecordingStream, paths: EntityPaths, contents: RunContents) -> None:
-    """Static names and colours for every series the run will log (call once at the start)."""
+def series_styles(paths: EntityPaths, contents: RunContents) -> dict[str, SeriesStyle]:
+    """Name, colour and width of every series the run will log, by entity."""
+    out: dict[str, SeriesStyle] = {}
     series = [*contents.methods, *(["human"] if contents.has_human else [])]
     for name in series:
         width = 2.5 if name == "human" else 1.5
-        _style(rec, paths.plot_v(name), method_label(name), method_color(name), width)
-        _style(rec, paths.plot_w(name), method_label(name), method_color(name), width)
+        out[paths.plot_v(name)] = (method_label(name), method_color(name), width)
+        out[paths.plot_w(name)] = (method_label(name), method_color(name), width)
     for method in contents.methods:
         for i, term in enumerate(contents.cost_terms):
-            _style(
-                rec,
-                paths.plot_cost(method, term),
-                f"{method} {term}",
-                _TERM_COLORS[i % len(_TERM_COLORS)],
-            )
+            color = _TERM_COLORS[i % len(_TERM_COLORS)]
+            out[paths.plot_cost(method, term)] = (f"{method} {term}", color, 1.5)
         for metric in contents.error_metrics:
-            _style(
-                rec,
-                paths.plot_error(method, metric),
+            out[paths.plot_error(method, metric)] = (
                 f"{method_label(method)} {metric}",
                 method_color(method),
+                1.5,
             )
     k = 0
     for pair in contents.agreement_pairs:
         for measure in contents.agreement_measures:
             color = _PAIR_COLORS[k % len(_PAIR_COLORS)]
-            _style(rec, paths.plot_agreement(pair, measure), f"{pair} {measure}", color)
+            out[paths.plot_agreement(pair, measure)] = (f"{pair} {measure}", color, 1.5)
             k += 1
     for i, stage in enumerate(contents.latency_stages):
-        _style(rec, paths.plot_latency(stage), f"{stage} ms", _TERM_COLORS[i % len(_TERM_COLORS)])
+        color = _TERM_COLORS[i % len(_TERM_COLORS)]
+        out[paths.plot_latency(stage)] = (f"{stage} ms", color, 1.5)
+    return out
+
+
+def log_series_styles(rec: rr.RecordingStream, paths: EntityPaths, contents: RunContents) -> None:
+    """Static names and colours for every series the run will log (call once at the start)."""
+    for entity, (name, color, width) in series_styles(paths, contents).items():
+        rec.log(entity, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+
+
+def log_series_markers(
+    rec: rr.RecordingStream, entity: str, style: SeriesStyle | None = None
+) -> None:
+    """A marker at each value of a series (beside its line), in its colour: for a series with
+    few values (`FEW_POINTS`), where a line alone shows little or, for one value, nothing."""
+    if style is None:
+        rec.log(entity, rr.SeriesPoints(markers="circle", marker_sizes=3.0), static=True)
+        return
+    name, color, _ = style
+    rec.log(
+        entity,
+        rr.SeriesPoints(names=name, colors=[color], markers="circle", marker_sizes=3.0),
+        static=True,
+    )

@@ -54,6 +54,7 @@ class ReplayPart:
         self.variants = [Variant(v, cfg.variants[v] if v else {}) for v in names]
         robot = cfg.methods.planners[next(iter(cfg.methods.planners))].robot
         self.robot_size = (robot.length, robot.width)
+        self.v_range = (robot.v_min, robot.v_max)
         self._pair_maps: dict[str, tuple[str, str]] = {}  # 'a_vs_b' -> (a, b)
         self._obstacles_logged = False
         self._xy_min = np.full(2, np.inf)
@@ -67,9 +68,10 @@ class ReplayPart:
         return rec_id, f"{self.cfg.name}: {Path(info.recording).name}"
 
     def contents(self, info: RunInfo, final: RerunSink | None) -> RunContents:
-        """The configured panels and methods the run has; at the end the eye on the driven path."""
+        """The configured panels and methods the run has; at the end the eye on what was drawn
+        (the driven path, or the robot's assumed spot without odometry, and the goals)."""
         center, height = None, 25.0
-        if final is not None:
+        if final is not None and np.all(np.isfinite(self._xy_min)):
             c = (self._xy_min + self._xy_max) / 2
             extent = float(np.max(self._xy_max - self._xy_min)) + 8.0
             center, height = (float(c[0]), float(c[1])), max(10.0, 1.2 * extent)
@@ -96,7 +98,14 @@ class ReplayPart:
             variants=list(self.cfg.run_variants),
             world_center=center,
             world_height=height,
+            v_range=self.v_range,
         )
+
+    def _extend(self, xy: object) -> None:
+        """Widen the area the top-down eye frames to include the point `xy`."""
+        p = np.asarray(xy, dtype=np.float64)[:2]
+        self._xy_min = np.minimum(self._xy_min, p)
+        self._xy_max = np.maximum(self._xy_max, p)
 
     def open(self, sink: RerunSink) -> None:
         """A first summary per variant."""
@@ -112,19 +121,19 @@ class ReplayPart:
         assert r.step is not None
         rec, series, contents = sink.rec, sink.series, sink.contents
         first = self.variants[0].paths
-        if r.pose is not None:
-            self._xy_min = np.minimum(self._xy_min, r.pose[:2])
-            self._xy_max = np.maximum(self._xy_max, r.pose[:2])
+        # without odometry the robot is assumed still at the origin (the inputs statement says so)
+        pose = r.pose if r.pose is not None else (0.0, 0.0, 0.0)
+        self._extend(pose)
         gt = r.frame.ground_truth
         if gt is not None and gt.obstacles and not self._obstacles_logged:
             log_obstacles(rec, first.obstacles, gt.obstacles)
             self._obstacles_logged = True
-        world_goal = None
         if r.frame.goal is not None:
             world_goal = (r.frame.goal.x, r.frame.goal.y)
-        elif r.pose is not None:
-            world_goal = tuple(to_world_frame(r.goal, r.pose))
-        if world_goal is not None and sink.sink.changed(first.goal, np.round(world_goal, 2)):
+        else:
+            world_goal = tuple(to_world_frame(r.goal, pose))
+        self._extend(world_goal)  # the goal and its label stay inside the top-down view
+        if sink.sink.changed(first.goal, np.round(world_goal, 2)):
             log_goal(rec, first.goal, world_goal)
         for var in self.variants:
             p = var.paths

@@ -28,7 +28,12 @@ from vilam_viz.viz.log_camera import (
     log_candidates_2d,
     log_polyline_2d,
 )
-from vilam_viz.viz.log_plots import log_series_styles
+from vilam_viz.viz.log_plots import (
+    FEW_POINTS,
+    log_series_markers,
+    log_series_styles,
+    series_styles,
+)
 from vilam_viz.viz.log_world import (
     PathTrail,
     log_candidates_3d,
@@ -110,6 +115,7 @@ class ScalarColumns:
         self._frames: list[int] = []
         self._stamps: list[int] = []
         self._values: dict[str, list[tuple[int, float]]] = {}
+        self.counts: dict[str, int] = {}  # values sent or held per series, over the whole run
 
     def time(self, frame: int, stamp_ns: int) -> None:
         """Start a row: values added next belong to this frame."""
@@ -123,6 +129,7 @@ class ScalarColumns:
         if value is None or not math.isfinite(value):
             return
         self._values.setdefault(entity, []).append((len(self._frames) - 1, float(value)))
+        self.counts[entity] = self.counts.get(entity, 0) + 1
 
     def flush(self) -> None:
         """Send what was collected, one `send_columns` per series."""
@@ -487,6 +494,16 @@ class RerunSink:
             series.add(p.plot_latency(stage), r.columns.get(f"latency/{stage}"))
 
     # end -----------------------------------------------------------------------------------
+    def _mark_short_series(self, counts: dict[str, int]) -> None:
+        """Markers on every series with at most `FEW_POINTS` values (e.g. a one-frame run)."""
+        assert self.contents is not None
+        styles = {}
+        for var in self.variants:
+            styles.update(series_styles(var.paths, self.contents))
+        for entity, n in counts.items():
+            if 0 < n <= FEW_POINTS:
+                log_series_markers(self.rec, entity, styles.get(entity))
+
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
         """Flush the plots and rows, the part's end (blueprint, bookmarks, summary); finalise
         the file."""
@@ -494,6 +511,7 @@ class RerunSink:
             return
         if self.series is not None:
             self.series.flush()
+            self._mark_short_series(self.series.counts)
         if self.rows is not None:
             self.rows.flush()
         final = self.sink.close(self.part.close(self, status, summary))
