@@ -105,9 +105,7 @@ def attention_grid(
     if len(cols) > 1:
         scale = ScalarMappable(Normalize(0.0, 1.0), ListedColormap(jet_lut() / 255.0))
         bar = fig.colorbar(scale, ax=axes.ravel().tolist(), fraction=0.025, pad=0.01)
-        bar.set_label(
-            f"attention 0-1 (overlay opacity 0-{alpha_max:g}, growing with it)", fontsize=8
-        )
+        bar.set_label("attention 0-1", fontsize=8)  # the overlay's opacity grows with it
         bar.ax.tick_params(labelsize=7)
     return save_figure(fig, out_base, formats)
 
