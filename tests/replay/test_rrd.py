@@ -370,6 +370,8 @@ def test_many_point_series_are_lines_and_the_goal_is_framed(single_run: Run) -> 
     rrd = single_run.out / "replay.rrd"
     static = rows(rrd, "/plots/v/vilam", static=True)
     assert "SeriesLines:colors" in static and "SeriesPoints:markers" not in static  # 41 values
+    human = rows(rrd, "/plots/v/human", static=True)["SeriesLines:names"]
+    assert human == [["expert's command (the simulator's driver)"]]  # a synthetic run's human
     goal = json.loads((single_run.out / "world.json").read_text())["goal_world"]
     assert _frames(rrd, goal[0], goal[1], _final_top_down(rrd))  # the goal's label in view
 

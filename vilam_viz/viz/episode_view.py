@@ -14,6 +14,7 @@ from vilam_viz.config import atomic_target
 from vilam_viz.figures.style import method_label
 from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.replay.closed_loop import END_FAILED, END_GOAL
+from vilam_viz.replay.describe import human_command_label
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, RunContents
@@ -73,6 +74,7 @@ def _contents(
         variants=list(methods),
         world_center=center,
         world_height=height,
+        human_label=human_command_label("expert"),  # the closed loop's reference is the expert
     )
 
 

@@ -141,6 +141,7 @@ class RunContents:
     world_center: tuple[float, float] | None = None  # top-down eye target (x, y); None: origin
     world_height: float = 25.0  # top-down eye height, m
     v_range: tuple[float, float] = (0.0, 1.0)  # the robot's speed limits, m/s (the v plot's axis)
+    human_label: str | None = None  # the human's series name (None: `method_label("human")`)
 
     def __post_init__(self) -> None:
         for name in [*self.methods, *self.cost_terms, *self.agreement_pairs, *self.variants]:

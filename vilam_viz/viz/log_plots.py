@@ -111,8 +111,10 @@ def series_styles(paths: EntityPaths, contents: RunContents) -> dict[str, Series
     series = [*contents.methods, *(["human"] if contents.has_human else [])]
     for name in series:
         width = 2.5 if name == "human" else 1.5
-        out[paths.plot_v(name)] = (method_label(name), method_color(name), width)
-        out[paths.plot_w(name)] = (method_label(name), method_color(name), width)
+        label = contents.human_label if name == "human" and contents.human_label else None
+        label = label or method_label(name)
+        out[paths.plot_v(name)] = (label, method_color(name), width)
+        out[paths.plot_w(name)] = (label, method_color(name), width)
     for method in contents.methods:
         for i, term in enumerate(contents.cost_terms):
             color = _TERM_COLORS[i % len(_TERM_COLORS)]

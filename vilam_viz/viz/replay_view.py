@@ -11,6 +11,7 @@ from vilam_viz.geometry import to_world_frame
 from vilam_viz.metrics import Bookmark, pair_key
 from vilam_viz.metrics.probe import PROBE_CLASSES
 from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.describe import human_command_label, human_kind
 from vilam_viz.replay.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.replay.sinks import ResultSink, ThreadedSink
 from vilam_viz.rundirs import RRD_NAME
@@ -99,6 +100,7 @@ class ReplayPart:
             world_center=center,
             world_height=height,
             v_range=self.v_range,
+            human_label=human_command_label(human_kind({"notes": info.notes})),
         )
 
     def _extend(self, xy: object) -> None:
