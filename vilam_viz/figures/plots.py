@@ -300,7 +300,13 @@ def velocity_figure(
     for ax in (ax_v, ax_w):
         ax.grid(True, lw=0.3)
     if series or human is not None:
-        ax_v.legend(fontsize=7, ncol=3, loc="best")
+        ax_v.legend(  # beside the plots, like the trajectories: no line runs under it
+            fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            borderaxespad=0.0,
+            frameon=False,
+        )
     if title:
         ax_v.set_title(title, fontsize=10)
     return save_figure(fig, out_base, formats)
