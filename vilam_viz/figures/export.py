@@ -17,6 +17,13 @@ from vilam_viz.config import StrictModel
 from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.errors import ReplayError
 from vilam_viz.groundtruth import ObstacleGT
+from vilam_viz.replay.describe import (
+    human_command_label,
+    human_kind,
+    human_path_label,
+    read_run_config,
+    vlm_target_source,
+)
 from vilam_viz.replay.results import keyframe_indices, read_frames, read_keyframe
 from vilam_viz.rundirs import FIGURES_DIR, METRICS_NAME, WORLD_NAME
 
@@ -115,13 +122,15 @@ def pick_frames(
     requested: Sequence[int] | None, keyframes: Sequence[int], n_default: int = 4
 ) -> tuple[list[int], list[str]]:
     """Keyframes for the attention grid: the nearest stored one to each requested frame (said
-    so when it differs), or `n_default` evenly spaced ones."""
+    so when it differs), or the ones nearest `n_default` frames evenly spaced over the run (by
+    frame number: the bookmarked frames are keyframes too, and cluster)."""
     if not keyframes:
         return [], ["no keyframes stored in this run; attention grid skipped"]
     keys = np.asarray(sorted(keyframes))
     notes: list[str] = []
     if not requested:
-        idx = np.unique(np.round(np.linspace(0, len(keys) - 1, min(n_default, len(keys)))))
+        spots = np.linspace(keys[0], keys[-1], min(n_default, len(keys)))
+        idx = np.unique([int(np.argmin(np.abs(keys - f))) for f in spots])
         return [int(keys[int(i)]) for i in idx], notes
     out = []
     for f in requested:
@@ -167,6 +176,8 @@ def export_run(
     metrics = load_metrics(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / FIGURES_DIR
     res = ExportResult()
+    run_cfg = read_run_config(run_dir)
+    kind = human_kind(metrics)
     name = metrics.get("name", run_dir.name)
     methods: list[str] = list(metrics.get("methods", []))
 
@@ -186,9 +197,8 @@ def export_run(
             key=lambda b: -(b.get("value") or 0.0),
         )
         want: list[int] = []
-        spread = max(1, len(stored) // (2 * cfg.grid_frames)) * (
-            stored[1] - stored[0] if len(stored) > 1 else 1
-        )
+        # frames apart in the grid (the bookmarked frames are keyframes too, so not a count)
+        spread = max(1, (stored[-1] - stored[0]) // (2 * cfg.grid_frames))
         for k in pick_frames([int(b["frame"]) for b in missed], stored)[0]:
             if len(want) < cfg.grid_frames // 2 and all(abs(k - w) >= spread for w in want):
                 want.append(k)
@@ -211,8 +221,14 @@ def export_run(
         keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
         keys = [k for k in keys if any(k in m for m in rows)]
         grid = {k: [m.get(k) for m in rows] for k in keys}
+        source = vlm_target_source(metrics, run_cfg)
         res.paths += attention_grid(
-            images, grid, out / "attention_grid", row_titles=titles, formats=formats
+            images,
+            grid,
+            out / "attention_grid",
+            row_titles=titles,
+            formats=formats,
+            titles={VLM_MAP: f"VLM target\n{source}"} if source else None,
         )
         res.frames = picked
 
@@ -252,14 +268,26 @@ def export_run(
         for ln in lines:
             for pid, x, y in ln.get("people") or []:
                 people.setdefault(str(pid), []).append((x, y))
+        goal, goal_label, robot, lacks = _trajectory_context(lines, world, len(human) > 0)
+        if not paths:
+            lacks.append("no planned rollouts in this run")
+        who = {"expert": "the expert's", "teleoperator": "the teleoperator's"}.get(
+            kind if kind != "derived" else "teleoperator", "the human's"
+        )
         res.paths += trajectory_figure(
             paths,
             out / "trajectories",
             human=human if len(human) else None,
+            human_label=human_path_label(kind),
             obstacles=obstacles,
             people={k: np.asarray(v) for k, v in people.items()} or None,
-            goal=world.get("goal_world"),
-            title=f"{name}: chosen rollouts every {rollout_every_s:g} s vs the human's path",
+            goal=goal,
+            goal_label=goal_label,
+            robot=robot,
+            robot_label="robot (assumed still: no odometry)",
+            notes=lacks,
+            title=f"{name}: chosen rollouts every {rollout_every_s:g} s"
+            + (f" vs {who} path" if len(human) else ""),
             formats=formats,
         )
         times = np.array([ln["time_s"] - t0 for ln in lines])
@@ -279,7 +307,8 @@ def export_run(
             commands,
             out / "velocities",
             human=hum if np.isfinite(hum).any() else None,
-            title=f"{name}: commands of each method vs the human's",
+            human_label=human_command_label(kind),
+            title=f"{name}: commands of each method vs {who}",
             formats=formats,
         )
 
@@ -324,6 +353,35 @@ def export_run(
             "cosine of its map with the no-history ablation's over the keyframes",
         )
     return res
+
+
+def _trajectory_context(
+    lines: list[dict[str, Any]], world: dict[str, Any], has_path: bool
+) -> tuple[list[float] | None, str, list[float] | None, list[str]]:
+    """(goal, its legend entry, the robot's assumed position or None, what the figure lacks)
+    for the trajectories of a run: the recorded goal from world.json; without one and without
+    odometry the frames' goal (robot frame = world frame, the robot assumed still at the
+    origin); a goal that moves with the human ('future') is said, not drawn."""
+    lacks: list[str] = []
+    goal, label, robot = world.get("goal_world"), "goal (recorded)", None
+    sources = {str(ln["goal_source"]) for ln in lines if ln.get("goal_source")}
+    if not has_path:
+        lacks.append("no human path in this recording (no odometry)")
+        robot = [0.0, 0.0]
+        if goal is None and lines and lines[0].get("goal") is not None:
+            goal = list(lines[0]["goal"])[:2]
+            label = {
+                "ahead": f"goal (made up: {float(np.hypot(*goal)):g} m straight ahead)",
+            }.get(next(iter(sources), ""), f"goal ({', '.join(sorted(sources))})")
+    elif goal is None:
+        lacks.append(
+            f"goal per frame ({', '.join(sorted(sources)) or 'none'}): not drawn"
+            if sources
+            else "no goal in this recording"
+        )
+    if world.get("scenario") is None:
+        lacks.append("no obstacles or people drawn: a real recording has no ground truth")
+    return goal, label, robot, lacks
 
 
 def _period(lines: list[dict[str, Any]]) -> float:

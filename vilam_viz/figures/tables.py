@@ -25,7 +25,7 @@ from typing import Any
 from vilam_viz.figures.io import atomic_write_text
 from vilam_viz.figures.style import method_label
 
-__all__ = ["PAPER_COLUMNS", "MetricColumn", "MetricsTable", "write_tables"]
+__all__ = ["PAPER_COLUMNS", "MetricColumn", "MetricsTable", "latex_escape", "write_tables"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,11 @@ def _latex(text: str) -> str:
     out = "".join(_LATEX_ESCAPES.get(c, c) for c in text)
     out = out.replace("↑", r"$\uparrow$").replace("↓", r"$\downarrow$")
     return out.replace("†", r"$^{\dagger}$").replace("‡", r"$^{\ddagger}$")
+
+
+def latex_escape(text: str) -> str:
+    """Text for a LaTeX table cell: special characters escaped, ↑ / ↓ as math arrows."""
+    return _latex(text)
 
 
 def _number(v: Any) -> float | None:

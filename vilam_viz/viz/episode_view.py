@@ -21,6 +21,7 @@ from vilam_viz.core.records import (
 )
 from vilam_viz.figures.style import method_label
 from vilam_viz.groundtruth import ObstacleGT
+from vilam_viz.replay.describe import human_command_label
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.inputs import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_summary
@@ -79,6 +80,7 @@ def _contents(
         variants=list(methods),
         world_center=center,
         world_height=height,
+        human_label=human_command_label("expert"),  # the closed loop's reference is the expert
     )
 
 
