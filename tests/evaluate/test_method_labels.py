@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from vilam_viz.config import load_config
 from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
-from vilam_viz.evaluate.report import METHOD_LABELS
+from vilam_viz.figures.style import TABLE_ROW_LABELS
 from vilam_viz.figures.tables import MetricsTable
 
 
@@ -12,10 +12,10 @@ def test_every_preset_method_is_labelled_in_the_table() -> None:
     cfg = load_config(EvaluateConfig, preset=EVALUATE_PRESET)
     assert {"vilam_people_only", "vilam_paper_soc"} <= set(cfg.methods.run)
     rows = [{"scenario": "Scen. 1", "method": m, "success_rate": 100.0} for m in cfg.methods.run]
-    md = MetricsTable(rows, labels=METHOD_LABELS).to_markdown()
+    md = MetricsTable(rows, labels=TABLE_ROW_LABELS).to_markdown()
     for m in cfg.methods.run:
-        assert f"| {METHOD_LABELS[m]} |" in md
-    assert len(set(METHOD_LABELS.values())) == len(METHOD_LABELS)  # no two rows read the same
+        assert f"| {TABLE_ROW_LABELS[m]} |" in md
+    assert len(set(TABLE_ROW_LABELS.values())) == len(TABLE_ROW_LABELS)  # no two rows read the same
 
 
 def test_every_preset_method_and_map_has_a_figure_label() -> None:

@@ -32,6 +32,7 @@ from vilam_viz.evaluate.episode import (
     load_record,
     record_file,
 )
+from vilam_viz.figures.style import TABLE_ROW_LABELS
 from vilam_viz.figures.tables import MetricColumn, MetricsTable
 from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.metrics import EpisodeMetrics, aggregate_episodes
@@ -54,7 +55,6 @@ __all__ = [
     "DETAIL_COLUMNS",
     "MARK_OTHER_BETTER",
     "MARK_REFERENCE_BETTER",
-    "METHOD_LABELS",
     "REFERENCE",
     "TABLE_COLUMNS",
     "comparison_rows",
@@ -67,16 +67,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-# Labels in the tables say what each method is here (the oracle is not a VLM).
-METHOD_LABELS = {
-    "dwa_lidar": "DWA (LiDAR only)",
-    "vlm_online": "VLM online (GT oracle, CoNVOI stand-in)",
-    "vanp": "VANP (teacher map)",
-    "vilam_no_history": "ViLAM w/o image history",
-    "vilam": "ViLAM",
-    "vilam_people_only": "ViLAM, people-only target (ablation)",
-    "vilam_paper_soc": "ViLAM, paper's soc = max (ablation)",
-}
 
 # The method every other one is tested against, and the families Holm corrects within (each over
 # scenarios × its methods): the baselines are the pre-registered comparisons (docs/evaluation.md,
@@ -292,7 +282,7 @@ def _write_table(
 ) -> list[Path]:
     """`base`.md/.csv/.tex; with `paired`, the paired comparisons follow in the .md (their own
     `<base>_paired.csv` and `.tex` beside it)."""
-    table = MetricsTable(rows, columns, labels=METHOD_LABELS)
+    table = MetricsTable(rows, columns, labels=TABLE_ROW_LABELS)
     md = table.to_markdown()
     if paired is not None:
         md += (
@@ -312,7 +302,7 @@ def _write_table(
     return out
 
 
-REFERENCE_LABEL = METHOD_LABELS[REFERENCE]
+REFERENCE_LABEL = TABLE_ROW_LABELS[REFERENCE]
 _PAIRED_CAPTION = (
     "ViLAM against each method, paired by trial seed: trials both finished, both / only ViLAM / "
     "only the other / neither succeeded, the exact McNemar p-value and the Holm-adjusted one."
@@ -320,7 +310,7 @@ _PAIRED_CAPTION = (
 
 
 def _paired_table(paired: list[dict[str, Any]]) -> MetricsTable:
-    return MetricsTable(paired, COMPARISON_COLUMNS, labels=METHOD_LABELS)
+    return MetricsTable(paired, COMPARISON_COLUMNS, labels=TABLE_ROW_LABELS)
 
 
 def _legend(cfg: EvaluateConfig, paired: list[dict[str, Any]]) -> str:

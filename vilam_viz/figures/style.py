@@ -34,6 +34,17 @@ METHOD_LABELS: dict[str, str] = {
     "vilam_people_only": "ViLAM, people-only target",
     "vilam_paper_soc": "ViLAM, paper's soc = max",
 }
+# A method's row in the closed-loop tables: longer than its figure label, it says what the row is
+# here (the online VLM is the ground-truth oracle, the ablations are marked).
+TABLE_ROW_LABELS: dict[str, str] = {
+    "dwa_lidar": "DWA (LiDAR only)",
+    "vlm_online": "VLM online (GT oracle, CoNVOI stand-in)",
+    "vanp": "VANP (teacher map)",
+    "vilam_no_history": "ViLAM w/o image history",
+    "vilam": "ViLAM",
+    "vilam_people_only": "ViLAM, people-only target (ablation)",
+    "vilam_paper_soc": "ViLAM, paper's soc = max (ablation)",
+}
 # Attention-map keys and their panel titles.
 MAP_LABELS: dict[str, str] = {
     "teacher": "teacher (VANP)",
