@@ -155,7 +155,7 @@ sample-student: sample-student-data
 # value on people / curbs+obstacles / elsewhere from ground truth, per model and for both oracles.
 .PHONY: sample-probe
 sample-probe: install
-	$(BIN)/python -m vilam_viz.train.probe --teacher $(SAMPLE_STUDENT_TEACHER) \
+	$(BIN)/python -m vilam_viz.train.probe_models --teacher $(SAMPLE_STUDENT_TEACHER) \
 	  --student vilam=$(SAMPLE_STUDENT_EXPORT)/sample_student \
 	  --student vilam_no_history=$(SAMPLE_STUDENT_EXPORT)/sample_student_no_history \
 	  --student vilam_people_only=$(SAMPLE_STUDENT_EXPORT)/sample_student_people_only \

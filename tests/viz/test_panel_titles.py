@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from vilam_viz.figures.style import map_label, method_label
 from vilam_viz.viz.blueprint import panel_title
-from vilam_viz.viz.inputs import CameraPanel
+from vilam_viz.viz.contents import CameraPanel
 
 
 def test_titles_name_the_map_and_the_planner() -> None:

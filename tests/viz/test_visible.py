@@ -79,7 +79,7 @@ def test_reach_is_measured_from_the_first_visible_ground(pitch: float) -> None:
 
 
 def test_candidate_sets_drawn_from_the_continued_rollouts() -> None:
-    from vilam_viz.viz.inputs import CandidateSet
+    from vilam_viz.viz.contents import CandidateSet
     from vilam_viz.viz.visible import visible_candidates
 
     traj = _arcs([0.2, 0.3], 0.05)
@@ -94,7 +94,7 @@ def test_candidate_sets_drawn_from_the_continued_rollouts() -> None:
 def test_drawn_points_project_only_what_is_drawn_and_draw_the_same(tmp_path: Path) -> None:
     """`drawn_points` (the sink's): the same strips as projecting every continued pose."""
     from tests.viz.rrd import rows
-    from vilam_viz.viz.inputs import CandidateSet
+    from vilam_viz.viz.contents import CandidateSet
     from vilam_viz.viz.log_camera import decimate_indices, log_candidates_2d
     from vilam_viz.viz.sink import RrdSink
     from vilam_viz.viz.visible import visible_candidates

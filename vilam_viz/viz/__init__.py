@@ -2,8 +2,8 @@
 the blueprint, entity paths (`paths.EntityPaths`), one `log_<kind>()` per kind of data."""
 
 from vilam_viz.viz.blueprint import build_blueprint, camera_view
+from vilam_viz.viz.contents import CameraPanel, CandidateSet, RunContents
 from vilam_viz.viz.episode_view import EpisodePart, trial_blueprint
-from vilam_viz.viz.inputs import CameraPanel, CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     encode_jpeg,
     jet_rgba,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import rerun.blueprint as rrb
 
 from vilam_viz.figures.style import map_label, method_label
-from vilam_viz.viz.inputs import CameraPanel, RunContents
+from vilam_viz.viz.contents import CameraPanel, RunContents
 from vilam_viz.viz.paths import FRAME_TIMELINE, EntityPaths
 
 __all__ = ["LEGEND_HEADROOM", "build_blueprint", "camera_view", "top_down_eye"]

@@ -23,7 +23,7 @@ from vilam_viz.figures.style import method_label
 from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.replay.describe import human_command_label
 from vilam_viz.viz.blueprint import build_blueprint
-from vilam_viz.viz.inputs import CameraPanel, RunContents
+from vilam_viz.viz.contents import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_summary
 from vilam_viz.viz.log_world import log_goal, log_obstacles, log_polyline_3d
 from vilam_viz.viz.rerun_sink import LATENCY_STAGES, DrawOptions, RerunSink, Variant, cost_terms

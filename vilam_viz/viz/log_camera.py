@@ -15,7 +15,7 @@ import rerun as rr
 
 from vilam_viz.figures.style import jet_rgba
 from vilam_viz.geometry import Size, fit_long_side, resize_map
-from vilam_viz.viz.inputs import CandidateSet
+from vilam_viz.viz.contents import CandidateSet
 
 if TYPE_CHECKING:
     from vilam_viz.viz.columns import Logs

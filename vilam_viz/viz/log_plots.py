@@ -10,7 +10,7 @@ import rerun as rr
 
 from vilam_viz.figures.style import method_color, method_label
 from vilam_viz.types import Twist2D
-from vilam_viz.viz.inputs import RunContents
+from vilam_viz.viz.contents import RunContents
 from vilam_viz.viz.paths import EntityPaths
 
 __all__ = [

@@ -13,7 +13,7 @@ import rerun as rr
 
 from vilam_viz.groundtruth import ObstacleGT, PersonGT
 from vilam_viz.types import Pose2D
-from vilam_viz.viz.inputs import CandidateSet
+from vilam_viz.viz.contents import CandidateSet
 from vilam_viz.viz.log_camera import (
     CHOSEN_RGBA,
     CLEAR,

@@ -16,7 +16,7 @@ from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.describe import human_command_label, human_kind
 from vilam_viz.rundirs import RRD_NAME
 from vilam_viz.viz.blueprint import build_blueprint
-from vilam_viz.viz.inputs import CameraPanel, RunContents
+from vilam_viz.viz.contents import CameraPanel, RunContents
 from vilam_viz.viz.log_text import log_bookmark, log_bookmarks, log_summary, summary_markdown
 from vilam_viz.viz.log_world import log_goal, log_obstacles
 from vilam_viz.viz.rerun_sink import (

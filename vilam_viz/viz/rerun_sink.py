@@ -19,7 +19,7 @@ from vilam_viz.geometry import Size, fit_long_side, resize_map
 from vilam_viz.planning import COST_TERMS, PlanResult
 from vilam_viz.viz.blueprint import build_blueprint
 from vilam_viz.viz.columns import FrameColumns, Logs
-from vilam_viz.viz.inputs import CandidateSet, RunContents
+from vilam_viz.viz.contents import CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     HUMAN_RGBA,
     encode_jpeg,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vilam_viz.camera import CameraModel
-from vilam_viz.viz.inputs import CandidateSet
+from vilam_viz.viz.contents import CandidateSet
 from vilam_viz.viz.log_camera import decimate_indices
 
 # Long continuations (a slow candidate needs hundreds of steps, most need few or none) are

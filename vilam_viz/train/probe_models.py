@@ -6,7 +6,7 @@ curbs/obstacles at all?"""
 # does) and scores every `every_s` the mean map value on people / curbs+obstacles / elsewhere
 # (`metrics.probe`), for each model's map and for the oracle targets' A_vlm.
 #
-#     python -m vilam_viz.train.probe --teacher DIR --student NAME=DIR ... --out probe.json REC...
+#     python -m vilam_viz.train.probe_models --teacher DIR --student NAME=DIR ... --out probe.json REC...
 
 from __future__ import annotations
 
