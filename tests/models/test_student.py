@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
@@ -90,6 +92,49 @@ def test_training_step_moves_only_adapters_and_keeps_bn_statistics(
     moved = {k for k in before if not torch.equal(before[k], after[k])}
     assert moved, "nothing trained"
     assert all(("lora_" in k) or ("modules_to_save" in k) for k in moved), sorted(moved)[:5]
+
+
+def test_frozen_attention_weights_stay_exact_through_training_and_eval(
+    tiny_config, tiny_student_config
+) -> None:
+    """peft merges LoRA into MultiheadAttention's frozen weights for each call and subtracts it
+    after; (W + dW) - dW rounds, and the base drifted by an ulp per call (so a run resumed from
+    its adapters, on the exact base, left the uninterrupted one). The base must stay the
+    teacher's bit for bit, and the gradients must be the ones of the exact base."""
+    teacher = _teacher(tiny_config)
+    student = VilamStudent(teacher, tiny_student_config)
+    _perturb(student)  # dW well above an ulp of W, as after some training
+    exact = {k: v.clone() for k, v in teacher.state_dict().items()}
+    twin = copy.deepcopy(student)  # its first call sees the same exact base
+    opt = torch.optim.AdamW(student.trainable_parameters().values(), lr=1e-2)
+    student.train()
+    for seed in range(3):
+        loss = student.attention_maps(_frames(tiny_config, seed=seed)).history.square().mean()
+        opt.zero_grad()
+        loss.backward()
+        if seed == 0:  # the hook changes no gradient
+            twin.train()
+            twin.attention_maps(_frames(tiny_config, seed=0)).history.square().mean().backward()
+            mine, theirs = student.trainable_parameters(), twin.trainable_parameters()
+            assert all(torch.equal(mine[n].grad, theirs[n].grad) for n in mine)
+        opt.step()
+    student.eval()
+    with torch.no_grad():
+        student.attention_maps(_frames(tiny_config, seed=5))
+    with torch.inference_mode():
+        student.attention_maps(_frames(tiny_config, seed=6))
+    student.train()
+    student.attention_maps(_frames(tiny_config, seed=7)).history.sum().backward()
+    base = {k: v for k, v in student.model.state_dict().items() if "lora_" not in k}
+    base = {
+        k.replace(".base_layer", "").replace(".original_module", ""): v
+        for k, v in base.items()
+        if "modules_to_save" not in k
+    }
+    attention = [k for k in exact if "self_attn" in k and k.endswith("weight")]
+    assert attention and all(k in base for k in attention)
+    changed = [k for k in exact if not torch.equal(exact[k], base[k])]
+    assert not changed, changed
 
 
 def test_unmerged_student_matches_merged_in_eval_and_inference_mode(

@@ -3,7 +3,12 @@
 # peft (0.22) wraps plain `nn.Conv2d`, `nn.Linear` and `nn.MultiheadAttention` cleanly, merges and
 # unmerges, and starts with B = 0, so the student's maps equal the teacher's until trained. Its one
 # trap, torch's fused Transformer fast path bypassing adapters in eval mode, is avoided by
-# `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s).
+# `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s). Its
+# LoRA on `nn.MultiheadAttention` merges the adapter into the frozen weights for every forward and
+# subtracts it again afterwards, which in float32 is not exact: (W + ΔW) − ΔW moved the frozen
+# weights by about an ulp per call, so they drifted during training and a run resumed from its
+# adapters (on the exact base) left the uninterrupted one. `_pin_frozen_attention` puts the exact
+# base back after each call.
 #
 # Adapters are saved apart from the base (`adapters.safetensors` + `adapter_config.yaml`, bound to
 # the base by a fingerprint) or merged into a plain VanpModel checkpoint.
@@ -96,6 +101,41 @@ def student_model_config(teacher: VanpConfig, student: StudentConfig) -> VanpCon
     return teacher.model_copy(update=overrides) if overrides else teacher
 
 
+PINNED_IN = "_vilam_frozen_in_proj"
+PINNED_OUT = "_vilam_frozen_out_proj"
+
+
+def _restore_frozen(module: Any, _args: Any, _output: Any) -> None:
+    """Forward hook: the exact frozen weights back into a LoRA attention layer after its call
+    (the autograd graph keeps the merged copy it used, so gradients are unchanged)."""
+    base = module.get_base_layer()
+    with torch.no_grad():
+        base.in_proj_weight.copy_(getattr(module, PINNED_IN))
+        base.out_proj.get_base_layer().weight.copy_(getattr(module, PINNED_OUT))
+
+
+def _pin_frozen_attention(model: nn.Module) -> None:
+    """Keep the frozen weights of every peft LoRA `MultiheadAttention` bit-exact.
+
+    peft's layer merges ΔW into `in_proj_weight` / `out_proj.weight` for each forward and
+    unmerges after it; `(W + ΔW) − ΔW` rounds, so without this the frozen base drifts by about
+    an ulp per call (measured: 1.5e-8 after one epoch of the tests' tiny run). The exact
+    weights are kept as non-persistent buffers (they follow `.to()`, stay out of state dicts)
+    and copied back by a forward hook that runs even when the call raises."""
+    from peft.tuners.lora.layer import MultiheadAttention as LoraAttention
+
+    for m in model.modules():
+        if isinstance(m, LoraAttention):
+            base: Any = m.get_base_layer()
+            m.register_buffer(PINNED_IN, base.in_proj_weight.detach().clone(), persistent=False)
+            m.register_buffer(
+                PINNED_OUT,
+                base.out_proj.get_base_layer().weight.detach().clone(),
+                persistent=False,
+            )
+            m.register_forward_hook(_restore_frozen, always_call=True)
+
+
 class VilamStudent(nn.Module):
     """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, and the
     `motion_head` of an `attention: motion` student) train."""
@@ -131,6 +171,7 @@ class VilamStudent(nn.Module):
             init_lora_weights=True,
         )
         self.peft: PeftModel = get_peft_model(base, lora)
+        _pin_frozen_attention(self.peft)
         self.target_names = targets
 
     @property
