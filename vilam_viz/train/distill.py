@@ -8,7 +8,8 @@
 # `metrics.csv`/`metrics.json` (per epoch, epoch 0 = before training), `steps.csv`,
 # `checkpoints/epoch-NNNN/` (adapters, optimizer, scheduler, state; the last few kept), `best/` (the
 # adapters of the best validation loss) and `summary.json`. Sample order and dropout are seeded per
-# epoch, so a resumed run continues as an uninterrupted one would.
+# epoch and a checkpoint also holds the random streams and the sampler (`train/runs.py`), so a
+# resumed run equals an uninterrupted one bit for bit (tests/train/test_resume.py).
 
 from __future__ import annotations
 
@@ -37,10 +38,15 @@ from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.losses import cosine_similarity, distillation_loss, ssim
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
+    TRAIN_STATE_NAME,
     atomic_torch_save,
     check_resumable,
+    epoch_order,
+    load_train_state,
     read_rows,
     refuse_fresh_over,
+    sampler_state,
+    train_state,
     write_csv,
     write_epoch,
 )
@@ -356,6 +362,13 @@ class _Run:
     best_epoch: int
     history: list[dict[str, float]]
     step_rows: list[dict[str, float]]
+    order: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    position: int = 0  # samples of `order` consumed (all of them at an epoch's end)
+
+
+def _order(seed: int, epoch: int, train_idx: np.ndarray) -> np.ndarray:
+    """The training samples of `epoch` in the order they are drawn."""
+    return train_idx[epoch_order(seed, epoch, len(train_idx))]
 
 
 def _start(
@@ -365,9 +378,11 @@ def _start(
     run_dir: Path,
     last: tuple[int, Path] | None,
     total_steps: int,
+    train_idx: np.ndarray,
     dd: Dist,
 ) -> _Run:
-    """A fresh run, or the one in the newest complete checkpoint (optimizer and schedule too)."""
+    """A fresh run, or the one in the newest complete checkpoint (optimizer, schedule, random
+    streams and sampler too)."""
     if last is None:
         student = fresh.to(dd.device)
         optimizer, scheduler = _optimizer(student, preset, total_steps)
@@ -387,6 +402,7 @@ def _start(
     scheduler.load_state_dict(
         torch.load(ckpt / "scheduler.pt", map_location=dd.device, weights_only=True)
     )
+    load_train_state(ckpt, _order(preset.distill.seed, start_epoch, train_idx))
     log.info("resuming %s after epoch %d", run_dir, start_epoch)
     history = read_rows(run_dir / "metrics.csv")[: start_epoch + 1]
     step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
@@ -443,7 +459,7 @@ def _distill(
         run_dir.mkdir(parents=True, exist_ok=True)
         write_config(preset, run_dir)
     prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen).to(dd.device)
-    run = _start(preset, teacher, fresh, run_dir, last, total_steps, dd)
+    run = _start(preset, teacher, fresh, run_dir, last, total_steps, split.train_idx, dd)
     counts = {"train": len(split.train_idx), "validation": len(split.val_idx)}
     summary_base = {
         "teacher_fingerprint": fresh.base_fingerprint,
@@ -540,7 +556,8 @@ def _train_epoch(
     d = preset.distill
     # dropout: rank 0 draws what one process would; the others their own streams
     torch.manual_seed(d.seed * 1000 + epoch + 7919 * dd.rank)
-    order = train_idx[np.random.default_rng(d.seed * 1000 + epoch).permutation(len(train_idx))]
+    order = _order(d.seed, epoch, train_idx)
+    run.order, run.position = order, 0
     steps = math.ceil(len(train_idx) / batch)
     trainable = list(run.student.trainable_parameters().values())
     run.student.train()
@@ -579,6 +596,7 @@ def _train_epoch(
         run.optimizer.step()
         run.scheduler.step()
         run.step += 1
+        run.position = min(len(order), (b + 1) * batch)
         parts = [loss.total.item(), loss.teacher.item(), loss.vlm.item()]
         if forward is not None:  # the whole batch's means
             parts = dd.sum([v * weight / dd.world for v in parts])
@@ -657,8 +675,9 @@ def _write_history(
 
 
 def _save_epoch(run_dir: Path, run: _Run, preset: DistillPreset, epoch: int) -> None:
-    """Write the epoch checkpoint (adapters, optimizer, scheduler, state) and the curves; the
-    epoch directory appears complete or not at all; old checkpoints are pruned."""
+    """Write the epoch checkpoint (adapters, optimizer, scheduler, random streams and sampler,
+    state) and the curves; the epoch directory appears complete or not at all; old checkpoints
+    are pruned."""
     _write_history(run_dir, run.history, run.step_rows)
     best = run.best if math.isfinite(run.best) else None
     state = {"epoch": epoch, "step": run.step, "best": best, "best_epoch": run.best_epoch}
@@ -667,6 +686,8 @@ def _save_epoch(run_dir: Path, run: _Run, preset: DistillPreset, epoch: int) -> 
         run.student.save_adapters(tmp / "adapters")
         atomic_torch_save(run.optimizer.state_dict(), tmp / "optimizer.pt")
         atomic_torch_save(run.scheduler.state_dict(), tmp / "scheduler.pt")
+        sampler = sampler_state(preset.distill.seed, epoch, run.order, run.position)
+        atomic_torch_save(train_state(sampler, step=run.step), tmp / TRAIN_STATE_NAME)
         atomic_write_text(tmp / "state.json", json.dumps(state))
 
     write_epoch(run_dir, epoch, fill, preset.distill.keep_checkpoints)

@@ -4,8 +4,9 @@
 # one shared projector P, AdamW and gradient clipping (VANP train_pretext.py). A run directory holds
 # the resolved `config.yaml`, `metrics.csv` / `metrics.json` (per epoch) and `steps.csv` (per step),
 # `checkpoints/epoch-NNNN/` (model, optimizer, state; the last few kept) and `model/` (the latest
-# model). Sample order, augmentation and dropout are seeded per epoch, so a resumed run continues
-# exactly as an uninterrupted one would.
+# model). Sample order, augmentation and dropout are seeded per epoch and a checkpoint also holds
+# the random streams and the sampler (`train/runs.py`), so a resumed run equals an uninterrupted
+# one bit for bit (tests/train/test_resume.py).
 
 from __future__ import annotations
 
@@ -15,8 +16,8 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-import numpy as np
 import torch
 import yaml
 
@@ -31,10 +32,15 @@ from vilam_viz.train.datasets import PretextBatch, PretextSamples, RecordingFram
 from vilam_viz.train.distributed import Dist, distributed
 from vilam_viz.train.progress import epoch_progress
 from vilam_viz.train.runs import (
+    TRAIN_STATE_NAME,
     atomic_torch_save,
     check_resumable,
+    epoch_order,
+    load_train_state,
     read_rows,
     refuse_fresh_over,
+    sampler_state,
+    train_state,
     write_csv,
     write_epoch,
 )
@@ -204,6 +210,7 @@ def _pretrain(
         optimizer.load_state_dict(
             torch.load(ckpt / "optimizer.pt", map_location=dd.device, weights_only=True)
         )
+        load_train_state(ckpt, epoch_order(p.seed, start_epoch, n))
         log.info("resuming %s after epoch %d", run_dir, start_epoch)
     else:
         start_epoch, step = 0, 0
@@ -214,8 +221,9 @@ def _pretrain(
             model = build_model(mcfg)
         model = model.to(dd.device)
         optimizer = _make_optimizer(model, preset)
-    history = read_rows(run_dir / "metrics.csv")[:start_epoch]
-    step_rows = [r for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
+    # the counters back as ints, so a resumed run's curves are the uninterrupted run's byte for byte
+    history = [_counters(r) for r in read_rows(run_dir / "metrics.csv")[:start_epoch]]
+    step_rows = [_counters(r) for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
     trainable = [q for q in model.parameters() if q.requires_grad]
     warned = False
     forward: torch.nn.Module = _Pretext(model)
@@ -236,7 +244,7 @@ def _pretrain(
             # dropout and augmentation: rank 0 draws what one process would, the others their own
             torch.manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
             gen = torch.Generator().manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
-            order = np.random.default_rng(p.seed * 1000 + epoch).permutation(n)
+            order = epoch_order(p.seed, epoch, n)
             model.train()
             sums = dict.fromkeys(METRIC_KEYS, 0.0)
             for b in range(steps_per_epoch):
@@ -259,7 +267,11 @@ def _pretrain(
             means = {k: v / steps_per_epoch for k, v in sums.items()}
             history.append({"epoch": epoch, "step": step, **means})
             if dd.main:
-                _save_epoch(run_dir, model, optimizer, preset, epoch, step, history, step_rows)
+                # the epoch's order, all of it drawn (the remainder below a batch is dropped)
+                sampler = sampler_state(p.seed, epoch, order, len(order))
+                _save_epoch(
+                    run_dir, model, optimizer, preset, epoch, step, history, step_rows, sampler
+                )
             dd.barrier()  # every rank sees the checkpoint complete before it goes on
             log.info(
                 "epoch %d/%d: %s",
@@ -281,6 +293,11 @@ def _pretrain(
             model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
         )
     return PretrainResult(run_dir, model_dir, n, max(p.epochs, start_epoch), start_epoch, history)
+
+
+def _counters(row: dict[str, float]) -> dict[str, float]:
+    """A curve row read back from CSV with its epoch and step as ints (as they were written)."""
+    return {**row, "epoch": int(row["epoch"]), "step": int(row["step"])}
 
 
 def _step(
@@ -336,8 +353,10 @@ def _save_epoch(
     step: int,
     history: list[dict[str, float]],
     step_rows: list[dict[str, float]],
+    sampler: dict[str, Any],
 ) -> None:
-    """Write the epoch checkpoint, curves and latest model; prune old checkpoints."""
+    """Write the epoch checkpoint (model, optimizer, random streams and sampler, state), curves
+    and latest model; prune old checkpoints."""
     keys = ("epoch", "step", *METRIC_KEYS)
     write_csv(run_dir / "metrics.csv", history, keys)
     write_csv(run_dir / "steps.csv", step_rows, keys)
@@ -347,6 +366,7 @@ def _save_epoch(
     def fill(tmp: Path) -> None:
         save_checkpoint(model, tmp, preset=preset, metadata=meta)
         atomic_torch_save(optimizer.state_dict(), tmp / "optimizer.pt")
+        atomic_torch_save(train_state(sampler, step=step), tmp / TRAIN_STATE_NAME)
         atomic_write_text(tmp / "state.json", json.dumps({"epoch": epoch, "step": step}))
 
     write_epoch(run_dir, epoch, fill, preset.pretrain.keep_checkpoints)
