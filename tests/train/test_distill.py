@@ -439,6 +439,36 @@ def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: P
     assert len(summary["validation_recordings"]) == 1
 
 
+def test_cli_without_held_out_data_says_so(data: dict[str, object], tmp_path: Path, cli) -> None:
+    """One recording: nothing to hold out (whole recordings only), so no NaN "held-out" line but
+    a sentence saying there is no validation data and how the best epoch was chosen."""
+    out = tmp_path / "run"
+    r = cli(
+        "distill",
+        "--config",
+        "configs/models/vilam_small.yaml",
+        "--teacher",
+        str(data["teacher"]),
+        "--annotations",
+        str(data["ann"]),
+        str(data["paths"][0]),  # type: ignore[index]
+        "--out",
+        str(out),
+        "--no-merged",
+        "--set",
+        "distill.epochs=1",
+        "--set",
+        "distill.batch_size=64",
+    )
+    assert r.returncode == 0, r.stderr
+    err = " ".join(r.stderr.split())
+    assert "nan" not in err.lower() and "held-out cosine" not in err
+    assert "no validation data (one recording): best epoch " in err
+    assert "by the training loss, no held-out figures" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["validation_recordings"] == [] and summary["samples"]["validation"] == 0
+
+
 def test_cli_missing_annotations_is_one_line(data: dict[str, object], tmp_path: Path, cli) -> None:
     r = cli(
         "distill",

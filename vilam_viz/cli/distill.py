@@ -153,14 +153,30 @@ def distill_cmd(
     best = result.history[result.best_epoch]
     ref = result.history[0]
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
-    console.print(
-        f"distilled {result.epochs_done} epochs ({where}) on {result.samples['train']} samples, "
-        f"validated on {result.samples['validation']}; best epoch {result.best_epoch}"
+    trained = (
+        f"distilled {result.epochs_done} epochs ({where}) on {result.samples['train']} samples"
     )
-    console.print(
-        f"held-out cosine: student↔A_vlm {best['cos_vilam_vlm']:.3f} (teacher↔A_vlm "
-        f"{ref['cos_pretrained_vlm']:.3f}), student↔teacher {best['cos_vilam_pretrained']:.3f}"
-    )
+    if result.samples["validation"]:
+        console.print(
+            f"{trained}, validated on {result.samples['validation']}; best epoch "
+            f"{result.best_epoch}"
+        )
+        console.print(
+            f"held-out cosine: student↔A_vlm {best['cos_vilam_vlm']:.3f} (teacher↔A_vlm "
+            f"{ref['cos_pretrained_vlm']:.3f}), student↔teacher "
+            f"{best['cos_vilam_pretrained']:.3f}"
+        )
+    else:  # whole recordings are held out, never parts of one (docs/distillation.md)
+        why = (
+            "one recording"
+            if len(recordings) == 1
+            else f"distill.val_fraction={preset.distill.val_fraction:g}"
+        )
+        console.print(
+            f"{trained}; no validation data ({why}): best epoch {result.best_epoch} by the "
+            "training loss, no held-out figures (pass a second recording, or name one in "
+            "distill.val_recordings, to hold it out)"
+        )
     console.print(f"student adapters: {result.best_dir}  curves: {out / 'metrics.csv'}")
     if merged:
         console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
