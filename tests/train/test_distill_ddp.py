@@ -81,11 +81,11 @@ def test_two_gloo_ranks_equal_one_process_and_resume_exactly(tmp_path: Path) -> 
     resumed = _run(part, 2)
     assert resumed.returncode == 0, resumed.stderr
     _close(_adapters(part, 1), _adapters(two, 1), atol=0)  # the checkpoint it resumed from
-    # (one process resumes bit for bit, tests/train/test_distill.py; two ranks agree to ~1e-8
-    # here, not bit for bit: the first step after resuming already rounds differently)
-    _close(_adapters(part, 2), _adapters(two, 2), atol=1e-6)
+    # bit for bit, as one process (tests/train/test_resume.py); before the student's frozen
+    # attention weights were pinned (peft's merge/unmerge moved them) it was ~1e-8 off
+    _close(_adapters(part, 2), _adapters(two, 2), atol=0)
     for a, b in zip(_steps(part), s2, strict=True):
-        assert a["step"] == b["step"] and a["loss"] == pytest.approx(b["loss"], rel=1e-6)
+        assert a["step"] == b["step"] and a["loss"] == b["loss"]
 
 
 @pytest.mark.slow
@@ -115,6 +115,6 @@ def test_pretraining_on_two_gloo_ranks_writes_once_and_resumes(tmp_path: Path) -
     assert p.returncode == 0, p.stderr
     a = load_file(str(whole / "model" / "model.safetensors"))
     b = load_file(str(part / "model" / "model.safetensors"))
-    _close(a, b, atol=1e-5)
+    _close(a, b, atol=0)
     for x, y in zip(_steps(part), steps, strict=True):
-        assert x["step"] == y["step"] and x["loss"] == pytest.approx(y["loss"], rel=1e-5)
+        assert x["step"] == y["step"] and x["loss"] == y["loss"]

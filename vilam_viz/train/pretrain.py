@@ -267,8 +267,8 @@ def _pretrain(
             means = {k: v / steps_per_epoch for k, v in sums.items()}
             history.append({"epoch": epoch, "step": step, **means})
             if dd.main:
-                # the epoch's order, all of it drawn (the remainder below a batch is dropped)
-                sampler = sampler_state(p.seed, epoch, order, len(order))
+                # the samples drawn: whole batches (the remainder below a batch is dropped)
+                sampler = sampler_state(p.seed, epoch, order, steps_per_epoch * batch)
                 _save_epoch(
                     run_dir, model, optimizer, preset, epoch, step, history, step_rows, sampler
                 )
