@@ -5,14 +5,14 @@ curves as CSV."""
 # or not at all, the newest complete one found for resume, the last few kept, and the per-epoch and
 # per-step curves as CSV. Under torchrun only rank 0 calls the writers.
 #
-# Resume is bit-exact (docs/reliability.md#resume): a checkpoint holds the weights (safetensors),
-# the optimizer and scheduler states, and `train_state.pt` with the random streams (torch CPU and
-# CUDA, numpy's global, Python's `random`) and the sampler (the finished epoch's seed, order and
-# position); `torch.save` of tensors, ints, floats, lists and dicts only, so it loads with
-# `weights_only=True`. Training itself draws its sample order, dropout and augmentation from
-# streams seeded by (seed, epoch, rank) at each epoch's start, so what runs between epochs
-# (validation, checkpointing, a resume) cannot shift them; the saved streams restore everything
-# else that draws from the global generators.
+# Resume is bit-exact (docs/reliability.md, "Resume after a kill"): a checkpoint holds the weights
+# (safetensors), the optimizer and scheduler states, and `train_state.pt` with the random streams
+# (torch CPU and CUDA, numpy's global, Python's `random`) and the sampler (the finished epoch's
+# seed, order and position); `torch.save` of tensors, ints, floats, lists and dicts only, so it
+# loads with `weights_only=True`. Training itself draws its sample order, dropout and augmentation
+# from streams seeded by (seed, epoch, rank) at each epoch's start, so what runs between epochs
+# (validation, checkpointing, a resume) cannot shift them; the saved streams restore everything else
+# that draws from the global generators.
 
 from __future__ import annotations
 
