@@ -173,5 +173,6 @@ EVAL_WORLD ?=
 .PHONY: eval-table
 eval-table: install
 	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials $(EVAL_TRIALS) \
-	  --workers $(EVAL_WORKERS) $(if $(EVAL_WORLD),--world $(EVAL_WORLD)) \
+	  --workers $(EVAL_WORKERS) \
+	  $(if $(EVAL_WORLD),--world $(EVAL_WORLD) --set rerun.candidates_reach_m=1.0) \
 	  --out $(EVAL_OUT)

@@ -365,3 +365,33 @@ def test_a_workers_stacks_are_its_own_and_reused(tmp_path: Path) -> None:
     b = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
     assert a["status"] == b["status"] == "ok"
     assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
+
+
+def test_episode_rrd_continues_slow_candidates_into_view_only_when_asked(tmp_path: Path) -> None:
+    """rerun.candidates_reach_m draws slow candidates continued until the camera sees them, as
+    replay does (display only: the same episode); unset, the hash is the v1-v4 tables' one."""
+    kw: dict[str, object] = {"time_limit_s": 3.0}
+    plain = _tiny(**kw, rerun={"render_blind": True})
+    reach = _tiny(**kw, rerun={"render_blind": True, "candidates_reach_m": 1.0})
+    assert "candidates_reach_m" not in plain.episode_config()["rerun"]
+    assert plain.episode_hash() != reach.episode_hash()
+    a = run_episode(plain, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "a")
+    b = run_episode(reach, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
+    assert a["status"] == b["status"] == "ok"
+    assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
+
+    def strips(out: Path) -> list[int]:
+        """Candidates drawn in the camera at each logged frame."""
+        (rrd,) = (out / "rrd").glob("*.rrd")
+        verify(rrd)
+        (entity,) = [e for e in entity_paths(rrd) if e.endswith("/candidates") and "camera" in e]
+        got = rows(rrd, entity)
+        key = next(k for k in got if k.endswith("LineStrips2D:strips"))
+        return [len(v or []) for v in got[key]]
+
+    shown, continued = strips(tmp_path / "a"), strips(tmp_path / "b")
+    assert len(shown) == len(continued) > 0
+    # standing still at the start, every candidate ends before the ground in view: nothing is
+    # drawn unless continued; once moving, both draw the candidates
+    assert shown[0] == 0 < continued[0]
+    assert min(shown[1:]) > 0 and min(continued[1:]) > 0

@@ -86,6 +86,14 @@ class EvalRerunConfig(StrictModel):
         description="the method's map is logged at this long side (native maps upsampled "
         "bilinearly, as the planner looks them up; A_vlm area-averaged down)",
     )
+    candidates_reach_m: float | None = Field(
+        None,
+        gt=0,
+        description="display only, as replay's rerun.candidates_reach_m: a slow candidate is "
+        "continued on its own arc until its path is this far past the first ground the camera "
+        "sees (None: only the planned rollouts, as the v1-v4 tables drew them; make eval-table "
+        "sets 1.0 for a versioned world)",
+    )
 
 
 class EvalFiguresConfig(StrictModel):
@@ -221,6 +229,9 @@ class EvaluateConfig(StrictModel):
             data.pop("world")
         else:
             data["world_digest"] = self.world_digest()
+        # likewise the display-only continuation of candidates, off in the v1-v4 tables
+        if data["rerun"].get("candidates_reach_m") is None:
+            data["rerun"].pop("candidates_reach_m", None)
         return data
 
     def episode_hash(self) -> str:

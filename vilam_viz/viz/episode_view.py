@@ -57,6 +57,7 @@ class EpisodeRrdConfig(Protocol):
     scan_points: int
     trail_every: int
     map_display_side: int
+    candidates_reach_m: float | None
 
 
 def trial_recording_id(trial_id: str) -> str:
@@ -139,6 +140,7 @@ class EpisodePart:
             world_max_candidates=cfg.max_candidates,
             world_candidates_method=PLAN_ENTITY,
             candidate_points=cfg.candidate_points,
+            candidates_reach_m=cfg.candidates_reach_m,
             scan_points=cfg.scan_points,
             commands="applied",
             cost_terms="computed",
