@@ -12,7 +12,7 @@ from vilam_viz.errors import ModelError
 from vilam_viz.models.checkpoint import LoadReport, load_model
 from vilam_viz.models.configuration_vanp import PAPER_PRESET, StudentConfig, VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel
-from vilam_viz.models.modeling_vilam import VilamStudent, load_student
+from vilam_viz.models.modeling_vilam import VilamStudent, load_student, merged_student
 
 if TYPE_CHECKING:
     from vilam_viz.models.streaming import StreamingAttention
@@ -183,8 +183,8 @@ def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tup
     if adapters is not None:
         if not adapters.exists():
             raise ModelError(f"{adapters}: adapters of student {name!r} not found")
-        student = make_student(teacher, adapters=adapters)
-        return student.merged(), f"{name}: LoRA adapters {adapters}"
+        # merged in plain torch: inference never imports peft (nor transformers behind it)
+        return merged_student(teacher, adapters), f"{name}: LoRA adapters {adapters}"
     if ckpt is not None:
         if not ckpt.exists():
             raise ModelError(f"{ckpt}: checkpoint of student {name!r} not found")

@@ -1,9 +1,13 @@
-"""ViLAM's student: a frozen copy of the VANP teacher with LoRA adapters (via peft)."""
+"""ViLAM's student: a frozen copy of the VANP teacher with LoRA adapters (via peft for training;
+merged into plain weights without peft for inference, `merged_student`)."""
 
 # peft (0.22) wraps plain `nn.Conv2d`, `nn.Linear` and `nn.MultiheadAttention` cleanly, merges and
 # unmerges, and starts with B = 0, so the student's maps equal the teacher's until trained. Its one
 # trap, torch's fused Transformer fast path bypassing adapters in eval mode, is avoided by
-# `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s).
+# `modeling_vanp.EncoderLayer`. peft is imported lazily (it pulls in transformers, ~2-4 s), and
+# inference does not import it at all: `merged_student` reads saved adapters and folds them into
+# the weights in plain torch with peft's own formulas (W + (alpha / r) * B @ A per adapted layer;
+# see `lora_delta`), so a worker's stack is ready without that import.
 #
 # Adapters are saved apart from the base (`adapters.safetensors` + `adapter_config.yaml`, bound to
 # the base by a fingerprint) or merged into a plain VanpModel checkpoint.
@@ -18,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
+import torch.nn.functional as F
 import yaml
 from torch import nn
 
@@ -96,6 +101,26 @@ def student_model_config(teacher: VanpConfig, student: StudentConfig) -> VanpCon
     return teacher.model_copy(update=overrides) if overrides else teacher
 
 
+def student_base(teacher: VanpModel, config: StudentConfig) -> tuple[VanpModel, list[str]]:
+    """The student's frozen base before adapters (a copy of `teacher` with the student's map kind,
+    history mode and motion head) and the heads it trains whole (peft's `modules_to_save`)."""
+    base = copy.deepcopy(teacher)
+    base.requires_grad_(False)
+    # the student's own map kind / history mode / map grid (its weights stay the teacher's)
+    base.cfg = student_model_config(base.cfg, config)
+    new_heads = ["map_head"] if config.train_map_head else []
+    if base.cfg.attention == "motion":  # the spatial history path: a new head, trained whole
+        if base.motion_head is None:
+            base.add_motion_head()
+        elif base.motion_head.upscale != base.cfg.motion_upscale:
+            raise ModelError(
+                f"the teacher's motion head is on a {base.motion_head.upscale}x grid, the "
+                f"student asks for motion_upscale={base.cfg.motion_upscale}"
+            )
+        new_heads.append("motion_head")
+    return base, new_heads
+
+
 class VilamStudent(nn.Module):
     """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, and the
     `motion_head` of an `attention: motion` student) train."""
@@ -106,20 +131,7 @@ class VilamStudent(nn.Module):
 
         self.student_config = config or StudentConfig()
         self.base_fingerprint = fingerprint(teacher)
-        base = copy.deepcopy(teacher)
-        base.requires_grad_(False)
-        # the student's own map kind / history mode / map grid (its weights stay the teacher's)
-        base.cfg = student_model_config(base.cfg, self.student_config)
-        new_heads = ["map_head"] if self.student_config.train_map_head else []
-        if base.cfg.attention == "motion":  # the spatial history path: a new head, trained whole
-            if base.motion_head is None:
-                base.add_motion_head()
-            elif base.motion_head.upscale != base.cfg.motion_upscale:
-                raise ModelError(
-                    f"the teacher's motion head is on a {base.motion_head.upscale}x grid, the "
-                    f"student asks for motion_upscale={base.cfg.motion_upscale}"
-                )
-            new_heads.append("motion_head")
+        base, new_heads = student_base(teacher, self.student_config)
         targets = lora_target_names(base, self.student_config)
         lora = LoraConfig(
             r=self.student_config.rank,
@@ -211,10 +223,11 @@ class VilamStudent(nn.Module):
         )
 
 
-def load_student(
-    teacher: VanpModel, adapters: Path, *, allow_base_mismatch: bool = False
-) -> VilamStudent:
-    """Rebuild a student from `teacher` and a directory written by `save_adapters`."""
+def read_adapters(
+    adapters: Path,
+) -> tuple[StudentConfig, dict[str, torch.Tensor], dict[str, str]]:
+    """The student config, tensors (keyed as peft saves them) and metadata of a directory written
+    by `save_adapters`; ModelError naming the file for anything unreadable or foreign."""
     adapters = Path(adapters)
     cfg_path = adapters / ADAPTER_CONFIG_NAME
     try:
@@ -230,15 +243,107 @@ def load_student(
     tensors, meta = read_safetensors(adapters / ADAPTERS_NAME)
     if meta.get("format") != ADAPTER_FORMAT:
         raise ModelError(f"{adapters / ADAPTERS_NAME}: not a {ADAPTER_FORMAT} file")
-    student = VilamStudent(teacher, student_cfg)
+    return student_cfg, tensors, meta
+
+
+def _check_base(adapters: Path, meta: dict[str, str], base_fingerprint: str) -> None:
     stored = meta.get("base_fingerprint", "")
-    if stored != student.base_fingerprint and not allow_base_mismatch:
+    if stored != base_fingerprint:
         raise ModelError(
             f"{adapters}: adapters were trained on base {stored[:12]}, this teacher is "
-            f"{student.base_fingerprint[:12]}"
+            f"{base_fingerprint[:12]}"
         )
+
+
+def load_student(
+    teacher: VanpModel, adapters: Path, *, allow_base_mismatch: bool = False
+) -> VilamStudent:
+    """Rebuild a student from `teacher` and a directory written by `save_adapters` (with peft:
+    for training; `merged_student` gives the same merged model for inference without it)."""
+    adapters = Path(adapters)
+    student_cfg, tensors, meta = read_adapters(adapters)
+    student = VilamStudent(teacher, student_cfg)
+    if not allow_base_mismatch:
+        _check_base(adapters, meta, student.base_fingerprint)
     from peft import set_peft_model_state_dict
 
     check_state_dict(student.adapter_state_dict(), tensors, str(adapters / ADAPTERS_NAME))
     set_peft_model_state_dict(student.peft, tensors)
     return student
+
+
+# -- inference without peft --------------------------------------------------------------------
+
+PEFT_PREFIX = "base_model.model."  # peft's key prefix in a saved adapter state dict
+
+
+def lora_delta(
+    weight: torch.Tensor, a: torch.Tensor, b: torch.Tensor, scale: float
+) -> torch.Tensor:
+    """The weight change of one LoRA adapter, `scale * B @ A`, shaped like `weight`: peft 0.22's
+    `get_delta_weight` for Linear (and MultiheadAttention's in_proj) and groups-1 Conv2d, the
+    same operations in the same order, so the merged weights are peft's to the bit."""
+    if weight.dim() == 2:
+        delta = b @ a
+    elif weight.shape[2:] == (1, 1):
+        delta = (b.squeeze(3).squeeze(2) @ a.squeeze(3).squeeze(2)).unsqueeze(2).unsqueeze(3)
+    else:
+        delta = F.conv2d(a.transpose(0, 1), b).transpose(0, 1)
+    return delta.mul_(scale)
+
+
+def _adapted_weights(base: VanpModel, name: str) -> list[tuple[str, torch.Tensor]]:
+    """(peft key stem, weight) of each adapter of the module `name`: one for Conv2d and Linear,
+    two for MultiheadAttention (its in_proj, and its out_proj nested as peft wraps it)."""
+    module = base.get_submodule(name)
+    if isinstance(module, nn.MultiheadAttention):
+        if module.in_proj_weight is None:
+            raise ModelError(f"{name}: LoRA on a MultiheadAttention with separate q/k/v weights")
+        return [
+            (f"{PEFT_PREFIX}{name}", module.in_proj_weight),
+            (f"{PEFT_PREFIX}{name}.base_layer.out_proj", module.out_proj.weight),
+        ]
+    if isinstance(module, nn.Conv2d) and module.groups != 1:
+        raise ModelError(f"{name}: LoRA on a grouped convolution is not supported")
+    assert isinstance(module, nn.Conv2d | nn.Linear)
+    return [(f"{PEFT_PREFIX}{name}", module.weight)]
+
+
+def merged_student(
+    teacher: VanpModel, adapters: Path, *, allow_base_mismatch: bool = False
+) -> VanpModel:
+    """The student saved in `adapters` merged into a plain VanpModel (eval mode, frozen), equal to
+    `load_student(teacher, adapters).merged()` without importing peft or transformers."""
+    # peft's merge is one formula per adapted layer (`lora_delta`); importing peft costs 3-5 s
+    # of a worker's start-up (it pulls in transformers), so inference does the formula itself.
+    adapters = Path(adapters)
+    student_cfg, tensors, meta = read_adapters(adapters)
+    if not allow_base_mismatch:
+        _check_base(adapters, meta, fingerprint(teacher))
+    base, new_heads = student_base(teacher, student_cfg)
+    r = student_cfg.rank
+    weights: dict[str, torch.Tensor] = {}
+    expected: dict[str, torch.Tensor] = {}
+    for name in lora_target_names(base, student_cfg):
+        for stem, w in _adapted_weights(base, name):
+            weights[stem] = w
+            kernel = tuple(w.shape[2:])
+            expected[f"{stem}.lora_A.weight"] = torch.empty((r, w.shape[1], *kernel), device="meta")
+            expected[f"{stem}.lora_B.weight"] = torch.empty(
+                (w.shape[0], r, *(1,) * len(kernel)), device="meta"
+            )
+    for head in new_heads:
+        for key, value in base.get_submodule(head).state_dict().items():
+            expected[f"{PEFT_PREFIX}{head}.{key}"] = value
+    check_state_dict(expected, tensors, str(adapters / ADAPTERS_NAME))
+    scale = student_cfg.alpha / r  # peft's scaling without rsLoRA (LoraConfig's default)
+    with torch.no_grad():
+        for stem, w in weights.items():
+            a, b = tensors[f"{stem}.lora_A.weight"], tensors[f"{stem}.lora_B.weight"]
+            w.add_(lora_delta(w, a.to(w.dtype), b.to(w.dtype), scale))
+        for head in new_heads:
+            prefix = f"{PEFT_PREFIX}{head}."
+            state = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+            base.get_submodule(head).load_state_dict(state, strict=True)
+    base.requires_grad_(False)
+    return base.eval()
