@@ -35,6 +35,9 @@ PAPER_METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
 # Fields that only choose which episodes run or how the table is drawn; every other field can
 # change an episode's result, so it goes into the hash that guards resuming.
 _SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures", "record_frames")
+# Options added after tables were made: at their default (today's behaviour) they are left out of
+# the hash, so records made before they existed are still reused.
+_OPT_IN_FIELDS: dict[str, Any] = {"render_model_size": False}
 
 
 class VlmOnlineConfig(StrictModel):
@@ -137,6 +140,13 @@ class EvaluateConfig(StrictModel):
         "method's commands) to recordings/<episode>.bag: the states a method reaches, as "
         "training data (DAgger); an episode reused from an earlier run is not recorded again",
     )
+    render_model_size: bool = Field(
+        False,
+        description="when an episode writes no .rrd and no recording, render its camera at the "
+        "models' input size (twice it, area-averaged down) instead of the camera's 640x480 "
+        "resized: rendering about 2x cheaper, the maps close to but not equal to the full-size "
+        "path's (docs/evaluation.md), so episodes can end differently; off by default",
+    )
     models: ModelsConfig = Field(default_factory=ModelsConfig)
     vlm: VlmTargetConfig = Field(
         default_factory=lambda: VlmTargetConfig(source="oracle"),
@@ -183,6 +193,9 @@ class EvaluateConfig(StrictModel):
         data = self.model_dump(mode="json")
         for k in _SELECTION_FIELDS:
             data.pop(k, None)
+        for k, default in _OPT_IN_FIELDS.items():  # at their defaults: the hash stays as before
+            if data.get(k) == default:
+                data.pop(k, None)
         data["methods"].pop("run", None)
         return data
 

@@ -256,6 +256,16 @@ def method_stack(cfg: EvaluateConfig, method: str) -> Any:
     return stack
 
 
+def render_size(cfg: EvaluateConfig, stack: Any) -> tuple[int, int] | None:
+    """(w, h) an episode's camera renders at: the models' input size with `render_model_size`
+    when nothing else reads the pixels (no `.rrd`, no recording), else None (the camera's)."""
+    attention = getattr(stack, "attention", None)
+    if not cfg.render_model_size or cfg.rerun.enabled or cfg.record_frames or attention is None:
+        return None
+    h, w = attention.cfg.image_size
+    return (int(w), int(h))
+
+
 # -- one episode ---------------------------------------------------------------------------------
 
 
@@ -300,7 +310,13 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
     stack = method_stack(cfg, spec.method)
-    env = SimEnv(spec.scenario, spec.seed, render=True, sets=scenario_sets(cfg))
+    env = SimEnv(
+        spec.scenario,
+        spec.seed,
+        render=True,
+        sets=scenario_sets(cfg),
+        render_size=render_size(cfg, stack),
+    )
     every = env.cfg.rates.camera_hz / cfg.control_hz
     if abs(every - round(every)) > 1e-6 or round(every) < 1:
         raise EvalError(

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -32,6 +33,10 @@ from vilam_viz.sim.world import World, build_world
 from vilam_viz.types import Pose2D, Twist2D
 
 T0_NS = 1_700_000_000 * 1_000_000_000  # recordings start at a fixed, plausible ROS time
+# A `render_size` image is rendered at this many times its size and area-averaged down: closer to
+# the camera image resized than rendering at the size itself (mean |map difference| about half,
+# measured on the sample models) for about the same time (the per-object work dominates).
+RENDER_SUPERSAMPLE = 2
 
 
 @dataclass
@@ -110,6 +115,9 @@ class SimEnv:
 
     `SimEnv(2, seed=3)` loads `configs/scenarios/scenario2.yaml` and draws trial 3. `render=False`
     gives frames without images; `scan=False` skips the LiDAR (the expert needs neither).
+    `render_size=(w, h)` gives images of that size instead of the camera's (the models' input,
+    when nothing else reads the pixels): rendered at twice that size and area-averaged down
+    (`RENDER_SUPERSAMPLE`), while `camera` and the frames' camera model stay the full camera's.
     """
 
     def __init__(
@@ -121,9 +129,11 @@ class SimEnv:
         scan: bool = True,
         sets: list[str] | tuple[str, ...] = (),
         config: Path | None = None,
+        render_size: tuple[int, int] | None = None,
     ) -> None:
         self.cfg = load_scenario(scenario, sets, config)
         self.render_enabled = render
+        self.render_size = render_size
         self.scan_enabled = scan
         rates = self.cfg.rates
         self.step_ns = round(1e9 / rates.camera_hz)
@@ -192,14 +202,31 @@ class SimEnv:
     def renderer(self) -> Renderer:
         """The camera renderer (made on first use)."""
         if self._renderer is None:
-            self._renderer = Renderer(self.world, self.camera)
+            self._renderer = self._make_renderer(self.world)
         return self._renderer
+
+    def _make_renderer(self, world: World) -> Renderer:
+        size = None
+        if self.render_size is not None:
+            w, h = self.render_size
+            size = (
+                min(RENDER_SUPERSAMPLE * w, self.camera.width),
+                min(RENDER_SUPERSAMPLE * h, self.camera.height),
+            )
+        return Renderer(world, self.camera, size=size)
 
     def _renderer_for(self, world: World) -> Renderer:
         """The renderer of `world` (built on first use; a frame kept past a reset still renders its own trial)."""
         if world is self.world:
             return self.renderer
-        return Renderer(world, self.camera)
+        return self._make_renderer(world)
+
+    def _render(self, world: World, scene: SceneState) -> np.ndarray:
+        """The image of `scene`: the camera's, or at `render_size` (rendered larger, area-averaged)."""
+        rgb = self._renderer_for(world).render(scene)
+        if self.render_size is not None and (rgb.shape[1], rgb.shape[0]) != self.render_size:
+            rgb = cv2.resize(rgb, self.render_size, interpolation=cv2.INTER_AREA)
+        return rgb
 
     @property
     def expert(self) -> Expert:
@@ -328,7 +355,7 @@ class SimEnv:
         image = RenderedImage(format="raw")
         if self.render_enabled:
             world, scene = self.world, self.scene_state()
-            image.source = lambda: self._renderer_for(world).render(scene)
+            image.source = lambda: self._render(world, scene)
         scan = None
         if self.scan_enabled:
             present = self.crowd.present

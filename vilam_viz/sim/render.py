@@ -203,15 +203,33 @@ def _periodic_noise(rng: np.random.Generator, size: int, cell: float) -> np.ndar
     return out
 
 
+def render_size_noise(camera: CameraModel, rendered: CameraModel) -> float:
+    """The factor on per-pixel sensor noise for rendering `camera`'s view at `rendered`'s smaller
+    size: area-averaging n independent pixels into one divides their noise by sqrt(n)."""
+    ratio = (rendered.width * rendered.height) / (camera.width * camera.height)
+    return float(np.sqrt(ratio)) if ratio < 1.0 else 1.0
+
+
 class Renderer:
     """Renders `SceneState`s of one world through one camera; set-up work is done once here."""
 
     def __init__(
-        self, world: World, camera: CameraModel | None = None, texture: GroundTexture | None = None
+        self,
+        world: World,
+        camera: CameraModel | None = None,
+        texture: GroundTexture | None = None,
+        *,
+        size: tuple[int, int] | None = None,
     ) -> None:
         cfg = world.config
         self.world = world
-        self.cam = camera or CameraModel.from_config(cfg.camera)
+        full = camera or CameraModel.from_config(cfg.camera)
+        # `size` (w, h): render the same view at another resolution (the camera's intrinsics
+        # scaled, `CameraModel.scaled`), as the camera image resized would show it; the sensor
+        # noise is scaled by the pixel-area ratio's square root, as area-averaging a resize
+        # would shrink it (`render_size_noise`)
+        self.cam = full if size is None else full.scaled(*size)
+        self.noise_scale = render_size_noise(full, self.cam)
         self.rcfg = cfg.render
         light = world.lighting
         self.light = light
@@ -232,8 +250,9 @@ class Renderer:
         self._noise: tuple[np.ndarray, np.ndarray] | None = None
         if light.noise_std > 0:
             rng = np.random.default_rng([world.seed, 99])
-            n = rng.normal(0.0, light.noise_std, (h + 32, w + 32, 1)) + rng.normal(
-                0.0, 0.4 * light.noise_std, (h + 32, w + 32, 3)
+            std = light.noise_std * self.noise_scale
+            n = rng.normal(0.0, std, (h + 32, w + 32, 1)) + rng.normal(
+                0.0, 0.4 * std, (h + 32, w + 32, 3)
             )
             n = np.clip(np.round(n), -127, 127)
             self._noise = (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
