@@ -36,6 +36,7 @@ def apply_options(
     time_limit: float | None = None,
     no_rrd: bool = False,
     record_frames: bool = False,
+    lockstep: int | None = None,
 ) -> EvaluateConfig:
     """Command-line options over the loaded config (validated like `--set`)."""
     from vilam_viz.config import validate_config
@@ -56,6 +57,8 @@ def apply_options(
         data["rerun"]["enabled"] = False
     if record_frames:
         data["record_frames"] = True
+    if lockstep is not None:
+        data["lockstep"] = lockstep
     return validate_config(EvaluateConfig, data, "command-line options")
 
 
@@ -189,6 +192,14 @@ def evaluate_cmd(
             "(training data from the states a method reaches: DAgger).",
         ),
     ] = False,
+    lockstep: Annotated[
+        int | None,
+        typer.Option(
+            "--lockstep",
+            help="Step K episodes together per worker, one batched model call per step "
+            "(lockstep=K; 0 = one at a time, the default; docs/evaluation.md).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -210,6 +221,7 @@ def evaluate_cmd(
         time_limit=time_limit,
         no_rrd=no_rrd,
         record_frames=record_frames,
+        lockstep=lockstep,
     )
     spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
     summary = run_with_progress(cfg, out, spec)

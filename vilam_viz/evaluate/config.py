@@ -147,6 +147,20 @@ class EvaluateConfig(StrictModel):
         "resized: rendering about 2x cheaper, the maps close to but not equal to the full-size "
         "path's (docs/evaluation.md), so episodes can end differently; off by default",
     )
+    lockstep: int = Field(
+        0,
+        ge=0,
+        description="0: each worker runs one episode at a time (the reference loop); K >= 1: a "
+        "worker steps K episodes together, one batched model call per control step at batch "
+        "lockstep_batch (a record does not depend on K, on which episodes share a batch or on "
+        "--workers, but differs from the reference loop's by float rounding)",
+    )
+    lockstep_batch: int = Field(
+        8,
+        ge=1,
+        description="rows of every lockstep model call (padded): a fixed shape, so results "
+        "cannot depend on K; lockstep must not exceed it",
+    )
     models: ModelsConfig = Field(default_factory=ModelsConfig)
     vlm: VlmTargetConfig = Field(
         default_factory=lambda: VlmTargetConfig(source="oracle"),
@@ -184,6 +198,11 @@ class EvaluateConfig(StrictModel):
         for name, p in self.methods.planners.items():
             if abs(p.control_period_s - period) > 1e-9:
                 self.methods.planners[name] = p.model_copy(update={"control_period_s": period})
+        if self.lockstep > self.lockstep_batch:
+            raise ValueError(
+                f"lockstep={self.lockstep} episodes do not fit a model batch of "
+                f"lockstep_batch={self.lockstep_batch}"
+            )
         if len(set(self.scenarios)) != len(self.scenarios):
             raise ValueError(f"scenarios {self.scenarios} repeat a scenario")
         return self
@@ -196,6 +215,11 @@ class EvaluateConfig(StrictModel):
         for k, default in _OPT_IN_FIELDS.items():  # at their defaults: the hash stays as before
             if data.get(k) == default:
                 data.pop(k, None)
+        # the lockstep loop's results depend on its batch shape, not on K; the reference loop's
+        # on neither
+        data.pop("lockstep", None)
+        if self.lockstep == 0:
+            data.pop("lockstep_batch", None)
         data["methods"].pop("run", None)
         return data
 

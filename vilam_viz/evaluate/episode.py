@@ -11,6 +11,7 @@ import math
 import os
 import time
 import traceback
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ __all__ = [
     "models_digest",
     "record_file",
     "run_episode",
+    "run_episodes_lockstep",
     "run_expert",
     "started_file",
 ]
@@ -269,47 +271,86 @@ def render_size(cfg: EvaluateConfig, stack: Any) -> tuple[int, int] | None:
 # -- one episode ---------------------------------------------------------------------------------
 
 
-def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
-    """Run one episode and write its record (status 'ok', or 'crashed' with the error)."""
-    out = Path(out)
+def _start(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+    """Write the episode's started marker; the fields every record of it holds."""
     marker = started_file(out, spec)
     marker.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(marker, json.dumps({"pid": os.getpid(), "started": time.time()}) + "\n")
-    t0 = time.perf_counter()
-    base = {
+    return {
         **spec.to_dict(),
         "id": spec.id,
         "config_hash": cfg.episode_hash(),
         "models_digest": models_digest(cfg, spec.method),
     }
-    try:
-        rec = {**base, **_closed_loop(cfg, spec, out)}
-    except KeyboardInterrupt:
-        raise
-    except Exception as err:  # reported per episode; the evaluation goes on with the others
-        log.error("episode %s crashed: %s", spec.id, err)
-        rec = {
-            **base,
-            "status": STATUS_CRASHED,
-            "error": f"{type(err).__name__}: {err}",
-            "traceback": traceback.format_exc(limit=8)[-4000:],
-            "wall_s": round(time.perf_counter() - t0, 3),
-        }
+
+
+def _crashed(base: dict[str, Any], spec: EpisodeSpec, err: Exception, t0: float) -> dict[str, Any]:
+    log.error("episode %s crashed: %s", spec.id, err)
+    return {
+        **base,
+        "status": STATUS_CRASHED,
+        "error": f"{type(err).__name__}: {err}",
+        "traceback": traceback.format_exc(limit=8)[-4000:],
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+
+
+def _finish(out: Path, spec: EpisodeSpec, rec: dict[str, Any]) -> dict[str, Any]:
+    """Write the record and remove the started marker."""
     write_json(record_file(out, spec), rec)
-    marker.unlink(missing_ok=True)
+    started_file(out, spec).unlink(missing_ok=True)
     return rec
 
 
-def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
-    from vilam_viz.replay.closed_loop import run_closed_loop
-    from vilam_viz.replay.records import RunInfo, RunSummary
+def run_episode(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+    """Run one episode and write its record (status 'ok', or 'crashed' with the error)."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    base = _start(cfg, spec, out)
+    try:
+        setup = _setup(cfg, spec, out, method_stack(cfg, spec.method))
+        from vilam_viz.replay.closed_loop import run_closed_loop
+
+        run = run_closed_loop(
+            setup.env,
+            setup.stack,
+            spec.method,
+            setup.settings,
+            every_n=setup.every_n,
+            recording_id=spec.id,
+            sink=setup.sink,
+            info=setup.info,
+        )
+        rec = {**base, **_judge(cfg, spec, out, setup, run)}
+    except KeyboardInterrupt:
+        raise
+    except Exception as err:  # reported per episode; the evaluation goes on with the others
+        rec = _crashed(base, spec, err, t0)
+    return _finish(out, spec, rec)
+
+
+@dataclass
+class _Setup:
+    """An episode ready to run: its world, stack, sink and what judging it needs."""
+
+    env: Any  # sim.SimEnv
+    stack: Any  # replay.stack.MethodStack
+    settings: Any  # replay.step.StepSettings
+    every_n: int
+    sink: Any  # replay.sinks.ResultSink | None
+    info: Any  # replay.records.RunInfo | None
+    expert: dict[str, Any]
+    t_start: float
+
+
+def _setup(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stack: Any) -> _Setup:
+    from vilam_viz.replay.records import RunInfo
     from vilam_viz.replay.sinks import RecordingSink, ResultSink, TeeSink
     from vilam_viz.replay.step import StepSettings
     from vilam_viz.sim import SimEnv
 
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
-    stack = method_stack(cfg, spec.method)
     env = SimEnv(
         spec.scenario,
         spec.seed,
@@ -358,16 +399,18 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
             config=cfg,
         )
     sink = None if not sinks else sinks[0] if len(sinks) == 1 else TeeSink(sinks)
-    run = run_closed_loop(
-        env,
-        stack,
-        spec.method,
-        StepSettings.for_stack(stack),
-        every_n=round(every),
-        recording_id=spec.id,
-        sink=sink,
-        info=info,
+    return _Setup(
+        env, stack, StepSettings.for_stack(stack), round(every), sink, info, expert, t_start
     )
+
+
+def _judge(
+    cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, setup: _Setup, run: Any
+) -> dict[str, Any]:
+    """The record of a finished closed-loop run (`replay.closed_loop.ClosedLoopRun`)."""
+    from vilam_viz.replay.records import RunSummary
+
+    env, sink, stack, expert = setup.env, setup.sink, setup.stack, setup.expert
     end = run.info
     trace = EpisodeTrace.from_ground_truth(
         run.ground_truth, time_limit_s=env.cfg.timeout_s, reached_goal=end.goal_reached
@@ -377,7 +420,7 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
     # its window) can label the same failure 'timeout', so the simulator's word is kept.
     if not m.success and m.outcome != "collision" and end.outcome in ("frozen", "timeout"):
         m = dataclasses.replace(m, outcome="frozen" if end.outcome == "frozen" else "timeout")
-    wall = time.perf_counter() - t_start
+    wall = time.perf_counter() - setup.t_start
     k, n_plans = run.steps, run.plans
     rrd = recorded = None
     if sink is not None:
@@ -409,3 +452,93 @@ def _closed_loop(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str,
         "notes": list(stack.notes),
         "path": _xy(trace.poses),
     }
+
+
+# -- several episodes stepped together -----------------------------------------------------------
+
+
+@dataclass
+class _Running:
+    spec: EpisodeSpec
+    base: dict[str, Any]
+    setup: _Setup
+    episode: Any  # replay.closed_loop.ClosedLoopEpisode
+    t0: float
+
+
+def run_episodes_lockstep(
+    cfg: EvaluateConfig, specs: Sequence[EpisodeSpec], out: Path, slots: int
+) -> Iterator[dict[str, Any]]:
+    """Run `specs` `slots` at a time in lockstep and yield each record once written: per control
+    step one batched model call (padded to `cfg.lockstep_batch` rows) for the episodes of a
+    method that plan then, each with its own planners, world and sink; a finished episode's slot
+    takes the next one. A crashed episode is recorded as such and the others go on."""
+    # Every model row always runs at the batch shape `lockstep_batch`, and rows of a fixed-shape
+    # batch do not depend on each other (`StreamingAttention.step_streams`), so a record does not
+    # depend on which episodes share its batch, on `slots` or on how episodes are split over
+    # workers. It does differ from the one-at-a-time loop's (batch 1) by float rounding.
+    from vilam_viz.replay.closed_loop import ClosedLoopEpisode, perceive_together
+
+    out = Path(out)
+    queue = list(specs)
+    running: list[_Running] = []
+    batch = cfg.lockstep_batch
+    while queue or running:
+        while queue and len(running) < slots:
+            spec = queue.pop(0)
+            t0 = time.perf_counter()
+            base = _start(cfg, spec, out)
+            try:
+                setup = _setup(cfg, spec, out, method_stack(cfg, spec.method).fork())
+                episode = ClosedLoopEpisode(
+                    setup.env,
+                    setup.stack,
+                    spec.method,
+                    setup.settings,
+                    every_n=setup.every_n,
+                    recording_id=spec.id,
+                    sink=setup.sink,
+                    info=setup.info,
+                    shared_models=True,
+                )
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:
+                yield _finish(out, spec, _crashed(base, spec, err, t0))
+                continue
+            running.append(_Running(spec, base, setup, episode, t0))
+        # this control step: the observations to plan on, grouped by the models they need
+        pending = [(r, r.episode.pending()) for r in running]
+        groups: dict[int, list[tuple[_Running, Any]]] = {}
+        for r, obs in pending:
+            if obs is not None and r.setup.stack.attention is not None:
+                groups.setdefault(id(r.setup.stack.attention), []).append((r, obs))
+        seen: dict[int, Any] = {}
+        failed: dict[int, Exception] = {}
+        for members in groups.values():
+            try:
+                views = perceive_together([(r.setup.stack, o) for r, o in members], batch)
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:  # the batch's episodes crash together
+                for r, _ in members:
+                    failed[id(r)] = err
+                continue
+            for (r, _), view in zip(members, views, strict=True):
+                seen[id(r)] = view
+        for r, obs in pending:
+            try:
+                if id(r) in failed:
+                    raise failed[id(r)]
+                r.episode.advance(obs, seen.get(id(r)))
+                if not r.episode.done:
+                    continue
+                rec = {**r.base, **_judge(cfg, r.spec, out, r.setup, r.episode.result())}
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:
+                r.episode.fail()
+                rec = _crashed(r.base, r.spec, err, r.t0)
+            running.remove(r)
+            r.setup.stack.reset(r.spec.id)  # its image history is not needed any more
+            yield _finish(out, r.spec, rec)

@@ -39,6 +39,7 @@ from vilam_viz.evaluate.episode import (
     models_digest,
     record_file,
     run_episode,
+    run_episodes_lockstep,
     run_expert,
     started_file,
     write_json,
@@ -49,6 +50,7 @@ from vilam_viz.rundirs import pid_alive, write_config
 __all__ = [
     "EvalSummary",
     "finished_records",
+    "lockstep_order",
     "plan_episodes",
     "remote_episode",
     "remote_expert",
@@ -144,6 +146,33 @@ def _expert_job(cfg: EvaluateConfig, sc: int, trial: int, seed: int, out: Path) 
     run_expert(cfg, sc, trial, seed, out)
 
 
+def _episodes_job(cfg: EvaluateConfig, specs: list[EpisodeSpec], out: Path) -> list[dict]:
+    """A pool job: `specs` one at a time, or in lockstep with `cfg.lockstep` slots."""
+    if cfg.lockstep:
+        return list(run_episodes_lockstep(cfg, specs, out, cfg.lockstep))
+    return [run_episode(cfg, s, out) for s in specs]
+
+
+def lockstep_order(specs: list[EpisodeSpec]) -> list[EpisodeSpec]:
+    """Episodes grouped by method (stable), so the slots of a lockstep worker hold one method's
+    episodes, whose observations share one model call."""
+    methods = list(dict.fromkeys(s.method for s in specs))
+    return sorted(specs, key=lambda s: methods.index(s.method))
+
+
+def _chunks(cfg: EvaluateConfig, specs: list[EpisodeSpec], workers: int) -> list[list[EpisodeSpec]]:
+    """The pool's jobs: one episode each, or for lockstep each method's episodes split evenly
+    over the workers (each job fills its slots from its own list)."""
+    if not cfg.lockstep:
+        return [[s] for s in specs]
+    jobs: list[list[EpisodeSpec]] = []
+    for method in dict.fromkeys(s.method for s in specs):
+        mine = [s for s in specs if s.method == method]
+        size = max(cfg.lockstep, -(-len(mine) // workers))
+        jobs += [mine[i : i + size] for i in range(0, len(mine), size)]
+    return jobs
+
+
 def _run_pool(
     cfg: EvaluateConfig,
     out: Path,
@@ -172,24 +201,28 @@ def _run_pool(
                 except BrokenProcessPool:
                     broken = True
                 experts_done = True
-            futs: dict[Future[dict[str, Any]], EpisodeSpec] = {}
+            futs: dict[Future[list[dict[str, Any]]], list[EpisodeSpec]] = {}
             if not broken:
-                futs = {pool.submit(run_episode, cfg, s, out): s for s in remaining}
+                futs = {
+                    pool.submit(_episodes_job, cfg, chunk, out): chunk
+                    for chunk in _chunks(cfg, remaining, cfg.workers)
+                }
             procs: dict[int, Any] = {}
             try:
                 for fut in as_completed(futs):
-                    spec = futs[fut]
                     try:
-                        rec = fut.result()
+                        recs = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         # (private, read-only: which worker died, which the pool then stopped)
                         procs = dict(getattr(pool, "_processes", None) or {})
                         break
-                    remaining.remove(spec)
-                    _count(summary, rec)
-                    if on_episode is not None:
-                        on_episode(rec)
+                    by_id = {s.id: s for s in futs[fut]}
+                    for rec in recs:
+                        remaining.remove(by_id[rec["id"]])
+                        _count(summary, rec)
+                        if on_episode is not None:
+                            on_episode(rec)
             except BaseException:
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
@@ -399,12 +432,20 @@ def _run_locked(
             log.warning("episode %s was killed in an earlier run; running it again", s.id)
     if on_start is not None:
         on_start(len(specs), len(done))
+    if cfg.lockstep:
+        if executor.kind == "ray":
+            raise EvalError("lockstep runs on this machine's processes, not on Ray (lockstep=0)")
+        todo = lockstep_order(todo)
     try:
         if executor.kind == "ray" and todo:
             _run_ray(cfg, out, todo, summary, on_episode, executor)
         elif executor.kind == "local" or executor.workers == 1 or len(todo) <= 1:
-            for s in todo:
-                rec = run_episode(cfg, s, out)
+            records = (
+                run_episodes_lockstep(cfg, todo, out, cfg.lockstep)
+                if cfg.lockstep
+                else (run_episode(cfg, s, out) for s in todo)
+            )
+            for rec in records:
                 _count(summary, rec)
                 if on_episode is not None:
                     on_episode(rec)

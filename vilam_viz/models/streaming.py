@@ -102,6 +102,13 @@ def _run_units(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.
     return x
 
 
+def _pad_rows(x: torch.Tensor, rows: int) -> torch.Tensor:
+    """`x` with zero rows appended up to `rows` (a fixed batch shape)."""
+    if x.shape[0] >= rows:
+        return x
+    return torch.cat([x, x.new_zeros((rows - x.shape[0], *x.shape[1:]))])
+
+
 def run_stages(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
     """Run ResNet stages STAGES[start:stop] (0 = stem ... 4 = layer4) on `x`."""
     for stage in STAGES[start:stop]:
@@ -300,22 +307,60 @@ class StreamingAttention:
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats = self._features(batch)
-            return self._advance_many(feats, [int(t) for t in stamps_ns], recording_id)
+            stamps = [int(t) for t in stamps_ns]
+            return self._advance_many(feats, stamps, [recording_id] * len(stamps))
+
+    def step_streams(
+        self,
+        rgbs: Sequence[np.ndarray],
+        stamps_ns: Sequence[int],
+        recording_ids: Sequence[str],
+        *,
+        batch_size: int,
+    ) -> list[dict[str, StreamResult]]:
+        """One new frame of each of several recordings (episodes stepped in lockstep) in one
+        batched pass, backbone and heads padded to `batch_size` rows, whatever the count."""
+        # Every row always runs at the same batch shape: on CPU, float32 rows of a fixed-size
+        # batch came out bitwise the same whatever the other rows held and wherever the row sat
+        # (tests/models/test_streaming_lockstep.py), so a frame's maps do not depend on which
+        # frames share its batch. They differ from batch 1's by float rounding (about 1e-6).
+        n = len(rgbs)
+        if not (n == len(stamps_ns) == len(recording_ids)):
+            raise ModelError(f"step_streams: {n} images, {len(stamps_ns)} stamps, ids differ")
+        if n > batch_size:
+            raise ModelError(f"step_streams: {n} frames do not fit a batch of {batch_size}")
+        if len(set(recording_ids)) != n:
+            raise ModelError("step_streams: one frame per recording")
+        if not self.use_cache:
+            raise ModelError("step_streams needs the feature cache (use_cache=True)")
+        if n == 0:
+            return []
+        self.max_recordings = max(self.max_recordings, batch_size + 1)  # never evict a stream
+        xs = [self._input(r) for r in rgbs]
+        with torch.inference_mode():
+            batch = torch.cat([*xs, *[torch.zeros_like(xs[0])] * (batch_size - n)])
+            if self.inference.channels_last:
+                batch = batch.contiguous(memory_format=torch.channels_last)
+            feats = self._features(batch)
+            return self._advance_many(feats, [int(t) for t in stamps_ns], list(recording_ids))
 
     def _advance_many(
-        self, feats: dict[str, torch.Tensor], stamps: list[int], recording_id: str
+        self, feats: dict[str, torch.Tensor], stamps: list[int], recording_ids: list[str]
     ) -> list[dict[str, StreamResult]]:
-        """`_advance` for B consecutive frames with batched heads: the cache is updated and each
+        """`_advance` for the first len(stamps) rows of a batch (one recording's consecutive
+        frames, or one frame each of several) with batched heads: the caches are updated and each
         frame's history selected in order, then the history Transformer and the map heads run
-        once on the B histories (equal to frame by frame to float rounding)."""
+        once on all the batch's rows (rows past the frames padded with zeros; equal to frame by
+        frame to float rounding)."""
         cfg = self.cfg
         names = list(self.models)
         embs = {n: self.models[n].embed(f) for n, f in feats.items()}  # (B, d)
+        rows = next(iter(feats.values())).shape[0]
         hists: dict[str, list[torch.Tensor]] = {n: [] for n in names}
         spatials: dict[str, list[torch.Tensor]] = {n: [] for n in names}
         chosen: list[tuple[int, ...]] = []
         for i, now in enumerate(stamps):
-            cache = self._cache_for(recording_id, now)
+            cache = self._cache_for(recording_ids[i], now)
             cache.stamps.append(now)
             for n in names:
                 cache.embeddings[n].append(embs[n][i])
@@ -331,7 +376,7 @@ class StreamingAttention:
         out: list[dict[str, StreamResult]] = [{} for _ in stamps]
         for n, model in self.models.items():
             f = feats[n]
-            hist = torch.stack(hists[n])  # (B, n, d)
+            hist = _pad_rows(torch.stack(hists[n]), rows)  # (B, n, d)
             if not model.cfg.use_history:  # the ablation: the newest frame n times
                 hist = hist[:, -1:].expand_as(hist)
             cls = model.encode_history(hist)
@@ -342,7 +387,7 @@ class StreamingAttention:
                 if not model.cfg.use_history:
                     spatial = f[:, None].expand(f.shape[0], cfg.obs_len, *f.shape[1:])
                 else:
-                    spatial = torch.stack(spatials[n])  # (B, n, C, h, w)
+                    spatial = _pad_rows(torch.stack(spatials[n]), rows)  # (B, n, C, h, w)
                 motion = model.motion_map(spatial, cls).numpy()
                 if model.cfg.attention == "motion":
                     main = motion

@@ -173,11 +173,25 @@ class MethodStack:
         """Every map a step returns (the VLM target as 'vlm')."""
         return [*self.map_kinds, *([VLM_MAP] if self.vlm is not None else [])]
 
-    def reset(self) -> None:
+    def fork(self) -> MethodStack:
+        """A stack for another episode run beside this one (lockstep): the same models (one
+        `StreamingAttention`, shared), its own planners and VLM target, freshly made."""
+        planners = {m: (DwaPlanner(p.config), key) for m, (p, key) in self.planners.items()}
+        vlm = None
+        if self.vlm is not None:
+            vlm = VlmTargetProvider(
+                self.vlm.cfg, self.vlm.source, self.vlm.store, latency_s=self.vlm.latency_ns / 1e9
+            )
+        return MethodStack(
+            planners, attention=self.attention, map_kinds=self.map_kinds, vlm=vlm, notes=self.notes
+        )
+
+    def reset(self, recording_id: str | None = None) -> None:
         """Forget image history, the held VLM target and the planners' ground memory of the map
-        (start of a new episode)."""
+        (start of a new episode); with `recording_id`, only that recording's image history (the
+        models shared by stacks of episodes run together)."""
         if self.attention is not None:
-            self.attention.reset()
+            self.attention.reset(recording_id)
         if self.vlm is not None:
             self.vlm.reset()
         self._last_stamp_ns = None
@@ -218,27 +232,34 @@ class MethodStack:
                     self.attention.step(o.rgb, o.stamp_ns, o.recording_id) for o in observations
                 ]
             model_ms = (time.perf_counter() - t0) * 1e3 / len(observations)
-        result: list[Perception] = []
-        for obs, out in zip(observations, outs, strict=True):
-            lat: dict[str, float] = {}
-            maps: dict[str, np.ndarray] = {}
-            size = Size(width=0, height=0)
-            if out is not None:
-                maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
-                # the finest map's grid (a student's motion map may be finer than layer4's)
-                size = max((Size.of(m) for m in maps.values()), key=lambda z: z.width * z.height)
-                lat["models"] = model_ms
-            target = None
-            if self.vlm is not None:
-                t0 = time.perf_counter()
-                target = self.vlm.at(obs)
-                if target is not None:
-                    if size.width == 0:
-                        size = fit_long_side(Size.of(target.map), self.vlm.cfg.native_side)
-                    maps[VLM_MAP] = target.at(size)
-                lat["vlm"] = (time.perf_counter() - t0) * 1e3
-            result.append(Perception(maps, target, size, lat))
-        return result
+        return [
+            self.perception_from(obs, out, model_ms)
+            for obs, out in zip(observations, outs, strict=True)
+        ]
+
+    def perception_from(
+        self, obs: Observation, out: dict[str, StreamResult] | None, model_ms: float = 0.0
+    ) -> Perception:
+        """The perception of `obs` from the models' results for it (`out`, None without
+        models, computed by the caller: `perceive_many`, or a lockstep batch) and the VLM target."""
+        lat: dict[str, float] = {}
+        maps: dict[str, np.ndarray] = {}
+        size = Size(width=0, height=0)
+        if out is not None:
+            maps = {k: _pick(out[k], kind) for k, kind in self.map_kinds.items()}
+            # the finest map's grid (a student's motion map may be finer than layer4's)
+            size = max((Size.of(m) for m in maps.values()), key=lambda z: z.width * z.height)
+            lat["models"] = model_ms
+        target = None
+        if self.vlm is not None:
+            t0 = time.perf_counter()
+            target = self.vlm.at(obs)
+            if target is not None:
+                if size.width == 0:
+                    size = fit_long_side(Size.of(target.map), self.vlm.cfg.native_side)
+                maps[VLM_MAP] = target.at(size)
+            lat["vlm"] = (time.perf_counter() - t0) * 1e3
+        return Perception(maps, target, size, lat)
 
     def plan(
         self, obs: Observation, seen: Perception, *, t_start: float | None = None
