@@ -8,6 +8,16 @@ in fresh processes, plus an estimate for the full paper grid.
     .venv/bin/python benchmarks/evaluate.py --episodes runs/eval_full/episodes.jsonl
         # also: the full grid's wall time estimated from that run's episode lengths
 
+    .venv/bin/python benchmarks/evaluate.py --only-lockstep --lockstep 8 --rounds 2
+        # only the lockstep comparison below
+
+Lockstep (issue 25): one small grid (default scenarios 1,2 × 2 trials × 5 methods, 10 s limit,
+no .rrd, one worker) run with today's loop (lockstep=0) and with `--lockstep K`, alternately
+for `--rounds` rounds, each a fresh `vilam-viz evaluate` command into a fresh folder (start-up
+included): the wall-time ratio and how many episodes end the same (outcome, and the same path).
+It prints the CPU model, its vector extensions, the measured float32 matmul peak and the load
+average first. `--render-model-size` also sets render_model_size=true in the lockstep arm.
+
 Steps/s: one episode per method (scenario 2, trial 0, 10 s limit = 100 control steps at 10 Hz),
 .rrd logging on, models loaded beforehand (loading is not loop speed). Small table: scenario 2 ×
 2 trials × 5 methods, 10 s limit (20 episodes), fresh output folder each time. Models: the
@@ -20,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -98,6 +109,110 @@ def table_wall(sets: list[str], workers: int, executor: str = "auto") -> float:
         return wall
 
 
+def cpu_line() -> str:
+    """The CPU model, its vector extensions and the float32 matmul peak measured here."""
+    model, flags = "unknown CPU", set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith("model name") and model == "unknown CPU":
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags") and not flags:
+                flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    ext = [f for f in ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_bf16") if f in flags]
+    import torch
+
+    a, b = torch.rand(1024, 1024), torch.rand(1024, 1024)
+    best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(4):
+            a @ b
+        best = min(best, (time.perf_counter() - t0) / 4)
+    gflops = 2 * 1024**3 / best / 1e9
+    return (
+        f"CPU: {model}; {', '.join(ext) or 'no AVX2'}; float32 matmul peak {gflops:.0f} GFLOP/s "
+        f"({torch.get_num_threads()} threads, 1024x1024)"
+    )
+
+
+def grid_run(
+    out: Path, args: argparse.Namespace, sets: list[str], lockstep: int
+) -> tuple[float, float]:
+    """Wall and CPU time (s) of one fresh `vilam-viz evaluate` of the comparison grid."""
+    cmd = [
+        sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", args.scenarios,
+        "--trials", str(args.trials), "--methods", args.methods, "--time-limit",
+        str(args.time_limit), "--no-rrd", "--workers", "1", "--lockstep", str(lockstep),
+        "--out", str(out), "--set", "figures.formats=[png]", "--set", "figures.all_trials=false",
+    ]  # fmt: skip
+    if lockstep and args.render_model_size:
+        cmd += ["--set", "render_model_size=true"]
+    for s in sets:
+        cmd += ["--set", s]
+    t0 = time.perf_counter()
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise SystemExit(f"evaluate failed: {proc.stderr[-2000:]}")
+    return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+
+
+def _episodes(out: Path) -> dict[str, dict]:
+    """Every episode record of a run folder (with its driven path), by id."""
+    recs = (json.loads(p.read_text(encoding="utf-8")) for p in (out / "episodes").glob("*.json"))
+    return {r["id"]: r for r in recs}
+
+
+def compare_lockstep(args: argparse.Namespace, sets: list[str]) -> None:
+    """Today's loop against the lockstep loop on one grid, interleaved: ratio and agreement."""
+    print(cpu_line())
+    print(
+        f"\nlockstep comparison: scenarios {args.scenarios} × {args.trials} trials × "
+        f"{args.methods}, {args.time_limit} s limit, no .rrd, 1 worker; today's loop vs "
+        f"--lockstep {args.lockstep}{' + render_model_size' if args.render_model_size else ''}, "
+        f"{args.rounds} round(s), alternating"
+    )
+    walls: dict[int, list[float]] = {0: [], args.lockstep: []}
+    cpus: dict[int, list[float]] = {0: [], args.lockstep: []}
+    with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as d:
+        for r in range(args.rounds):
+            order = (0, args.lockstep) if r % 2 == 0 else (args.lockstep, 0)
+            for k in order:
+                before = os.getloadavg()[0]
+                wall, cpu = grid_run(Path(d) / f"k{k}_r{r}", args, sets, k)
+                walls[k].append(wall)
+                cpus[k].append(cpu)
+                label = "today's loop" if k == 0 else f"lockstep {k}"
+                print(
+                    f"  round {r + 1} {label:14s} {wall:7.1f} s wall {cpu:7.1f} s CPU  (load "
+                    f"average {before:.2f} before, {os.getloadavg()[0]:.2f} after)"
+                )
+        base, lock = _episodes(Path(d) / "k0_r0"), _episodes(Path(d) / f"k{args.lockstep}_r0")
+    same_outcome = sum(base[i]["sim_outcome"] == lock[i]["sim_outcome"] for i in base)
+    same_path = sum(base[i]["path"] == lock[i]["path"] for i in base)
+    steps = sum(r["steps"] for r in base.values())
+    b, k = min(walls[0]), min(walls[args.lockstep])
+    print(
+        f"  best of {args.rounds}: today's loop {b:.1f} s ({steps / b:.1f} steps/s), lockstep "
+        f"{k:.1f} s ({steps / k:.1f} steps/s): {b / k:.2f}x (goal of issue 25: >= 4x)"
+    )
+    print(
+        f"  CPU time, best of {args.rounds}: {min(cpus[0]):.1f} s -> {min(cpus[args.lockstep]):.1f}"
+        f" s: {min(cpus[0]) / min(cpus[args.lockstep]):.2f}x"
+    )
+    print(
+        f"  outcome agreement: {same_outcome}/{len(base)} episodes end the same "
+        f"(sim outcome), {same_path}/{len(base)} drive the same path"
+    )
+    for i in sorted(base):
+        if base[i]["sim_outcome"] != lock[i]["sim_outcome"]:
+            print(f"    {i}: {base[i]['sim_outcome']} -> {lock[i]['sim_outcome']}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -109,6 +224,19 @@ def main() -> None:
         default="local,processes,ray",
         help="small table with these, comma-separated: local (1 process), processes (2), ray (2)",
     )
+    ap.add_argument("--lockstep", type=int, default=8, help="K of the lockstep comparison")
+    ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep comparison")
+    ap.add_argument("--only-lockstep", action="store_true", help="only the lockstep comparison")
+    ap.add_argument("--rounds", type=int, default=2, help="rounds of the lockstep comparison")
+    ap.add_argument("--scenarios", default="1,2", help="scenarios of the lockstep comparison")
+    ap.add_argument("--trials", type=int, default=2, help="trials of the lockstep comparison")
+    ap.add_argument("--methods", default=",".join(METHODS), help="lockstep comparison methods")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="lockstep comparison limit")
+    ap.add_argument(
+        "--render-model-size",
+        action="store_true",
+        help="the lockstep arm also renders at the models' input size",
+    )
     args, rest = ap.parse_known_args()
     if args.child:
         child_steps(rest)
@@ -117,6 +245,9 @@ def main() -> None:
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
     for n in notes:
         print(f"  NOTE: {n}")
+    if args.only_lockstep:
+        compare_lockstep(args, sets)
+        return
     if not args.no_steps:
         _steps_table(sets, args.episodes)
     if args.no_table:
@@ -139,6 +270,8 @@ def main() -> None:
             f"{first / wall:4.2f}x  (load average {before:.2f} before, "
             f"{os.getloadavg()[0]:.2f} after)"
         )
+    if not args.no_lockstep:
+        compare_lockstep(args, sets)
 
 
 def _steps_table(sets: list[str], episodes: Path | None) -> None:
