@@ -237,5 +237,6 @@ def build_attention(
         inference = next(iter(models.values())).cfg.inference.model_copy(
             update={"runtime": runtime}
         )
-    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference)
+    # the models were loaded for this stream alone: it uses them in place (no copy of each)
+    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference, owned=True)
     return stream, kinds, notes

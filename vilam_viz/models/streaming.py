@@ -153,7 +153,8 @@ class StreamingAttention:
 
     `models` maps a name to a VanpModel or VilamStudent (a student is merged for inference).
     `use_cache=False` recomputes every history frame's features each step (the baseline the
-    cache is measured against in benchmarks/models.py).
+    cache is measured against in benchmarks/models.py). `owned=True`: the models are the
+    stream's own (cast in place, not copied).
     """
 
     def __init__(
@@ -163,6 +164,7 @@ class StreamingAttention:
         use_cache: bool = True,
         inference: InferenceConfig | None = None,
         max_recordings: int = 4,
+        owned: bool = False,
     ) -> None:
         if isinstance(models, VanpModel | VilamStudent):
             models = {"model": models}
@@ -191,8 +193,12 @@ class StreamingAttention:
         self.precision = resolve_precision(self.inference.precision)
         self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
         self.models: dict[str, VanpModel] = {}
+        # `owned`: the caller made the models for this stream alone (`build_attention`), so in
+        # float32 they are used as they are instead of copied (a copy per model at start-up);
+        # a cast or a layout change still works on a copy (the float32 originals feed `runtime`)
+        in_place = owned and self._dtype == torch.float32 and not self.inference.channels_last
         for name, m in plain.items():
-            run = copy.deepcopy(m).eval().to(self._dtype)
+            run = (m if in_place else copy.deepcopy(m)).eval().to(self._dtype)
             if self.inference.channels_last:
                 run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
             run.requires_grad_(False)
