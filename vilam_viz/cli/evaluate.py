@@ -37,6 +37,7 @@ def apply_options(
     no_rrd: bool = False,
     record_frames: bool = False,
     world: str | None = None,
+    lockstep: int | None = None,
 ) -> EvaluateConfig:
     """Command-line options over the loaded config (validated like `--set`)."""
     from vilam_viz.config import validate_config
@@ -59,6 +60,8 @@ def apply_options(
         data["record_frames"] = True
     if world is not None:
         data["world"] = world
+    if lockstep is not None:
+        data["lockstep"] = lockstep
     return validate_config(EvaluateConfig, data, "command-line options")
 
 
@@ -204,6 +207,14 @@ def evaluate_cmd(
             "scenario<N>.yaml; default: scenario<N>.yaml (the v1-v4 tables' worlds).",
         ),
     ] = None,
+    lockstep: Annotated[
+        int | None,
+        typer.Option(
+            "--lockstep",
+            help="Step K episodes together per worker, one batched model call per step "
+            "(lockstep=K; 0 = one at a time, the default; docs/evaluation.md).",
+        ),
+    ] = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -226,6 +237,7 @@ def evaluate_cmd(
         no_rrd=no_rrd,
         record_frames=record_frames,
         world=world,
+        lockstep=lockstep,
     )
     spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
     summary = run_with_progress(cfg, out, spec)

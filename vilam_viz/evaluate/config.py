@@ -38,6 +38,9 @@ PAPER_METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
 # Fields that only choose which episodes run or how the table is drawn; every other field can
 # change an episode's result, so it goes into the hash that guards resuming.
 _SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures", "record_frames")
+# Options added after tables were made: at their default (today's behaviour) they are left out of
+# the hash, so records made before they existed are still reused.
+_OPT_IN_FIELDS: dict[str, Any] = {"render_model_size": False}
 
 
 class VlmOnlineConfig(StrictModel):
@@ -154,6 +157,27 @@ class EvaluateConfig(StrictModel):
         "method's commands) to recordings/<episode>.bag: the states a method reaches, as "
         "training data (DAgger); an episode reused from an earlier run is not recorded again",
     )
+    render_model_size: bool = Field(
+        False,
+        description="when an episode writes no .rrd and no recording, render its camera at the "
+        "models' input size (twice it, area-averaged down) instead of the camera's 640x480 "
+        "resized: rendering about 2x cheaper, the maps close to but not equal to the full-size "
+        "path's (docs/evaluation.md), so episodes can end differently; off by default",
+    )
+    lockstep: int = Field(
+        0,
+        ge=0,
+        description="0: each worker runs one episode at a time (the reference loop); K >= 1: a "
+        "worker steps K episodes together, one batched model call per control step at batch "
+        "lockstep_batch (a record does not depend on K, on which episodes share a batch or on "
+        "--workers, but differs from the reference loop's by float rounding)",
+    )
+    lockstep_batch: int = Field(
+        8,
+        ge=1,
+        description="rows of every lockstep model call (padded): a fixed shape, so results "
+        "cannot depend on K; lockstep must not exceed it",
+    )
     models: ModelsConfig = Field(default_factory=ModelsConfig)
     vlm: VlmTargetConfig = Field(
         default_factory=lambda: VlmTargetConfig(source="oracle"),
@@ -191,6 +215,11 @@ class EvaluateConfig(StrictModel):
         for name, p in self.methods.planners.items():
             if abs(p.control_period_s - period) > 1e-9:
                 self.methods.planners[name] = p.model_copy(update={"control_period_s": period})
+        if self.lockstep > self.lockstep_batch:
+            raise ValueError(
+                f"lockstep={self.lockstep} episodes do not fit a model batch of "
+                f"lockstep_batch={self.lockstep_batch}"
+            )
         if len(set(self.scenarios)) != len(self.scenarios):
             raise ValueError(f"scenarios {self.scenarios} repeat a scenario")
         if self.world is not None:
@@ -221,6 +250,14 @@ class EvaluateConfig(StrictModel):
         data = self.model_dump(mode="json")
         for k in _SELECTION_FIELDS:
             data.pop(k, None)
+        for k, default in _OPT_IN_FIELDS.items():  # at their defaults: the hash stays as before
+            if data.get(k) == default:
+                data.pop(k, None)
+        # the lockstep loop's results depend on its batch shape, not on K; the reference loop's
+        # on neither
+        data.pop("lockstep", None)
+        if self.lockstep == 0:
+            data.pop("lockstep_batch", None)
         data["methods"].pop("run", None)
         # The default world leaves the dict as it was before worlds had versions (so records of
         # the v1-v4 tables still resume); any other world adds its name and its presets' digest,

@@ -19,6 +19,7 @@ from vilam_viz.models.modeling_vilam import (
     TeacherMismatchError,
     VilamStudent,
     load_student,
+    merged_student,
 )
 
 if TYPE_CHECKING:
@@ -262,8 +263,8 @@ def load_student_spec(name: str, spec: StudentSource, teacher: VanpModel) -> tup
         if not adapters.exists():
             raise MissingModelError(f"{adapters}: adapters of student {name!r} not found")
         folder, how = student_adapters(adapters)
-        student = make_student(teacher, adapters=folder)
-        return student.merged(), f"{name}: LoRA adapters {folder}{how}"
+        # merged in plain torch: inference never imports peft (nor transformers behind it)
+        return merged_student(teacher, folder), f"{name}: LoRA adapters {folder}{how}"
     if ckpt is not None:
         if not ckpt.exists():
             raise MissingModelError(f"{ckpt}: checkpoint of student {name!r} not found")
@@ -379,5 +380,6 @@ def build_attention(
         inference = next(iter(models.values())).cfg.inference.model_copy(
             update={"runtime": runtime}
         )
-    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference)
+    # the models were loaded for this stream alone: it uses them in place (no copy of each)
+    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference, owned=True)
     return stream, kinds, notes
