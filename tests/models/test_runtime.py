@@ -104,3 +104,140 @@ def test_models_runtime_reaches_the_stream() -> None:
     for img, t in _frames(3, seed=5):
         a, b = plain.step(img, t), fast.step(img, t)
     assert max(float(np.abs(a[k].map - b[k].map).max()) for k in a) < 1e-4
+
+
+needs_ort = pytest.mark.skipif(
+    not runtime_mod.runtime_available("onnxruntime"), reason="onnxruntime not installed"
+)
+
+
+def _sample_frames(n: int, every: int = 5) -> list[np.ndarray]:
+    """Real camera frames of the committed sample recording, read the way the replay reads them."""
+    from vilam_viz.config import PROJECT_ROOT
+    from vilam_viz.recording import open_recording
+
+    rec = open_recording(PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag")
+    out = []
+    for i, frame in enumerate(rec.frames()):
+        if i % every == 0:
+            out.append(frame.image.rgb())
+        if len(out) == n:
+            break
+    assert len(out) == n
+    return out
+
+
+@needs_ort
+def test_int8_model_holds_int8_ops_and_ort_runs_them(
+    tmp_path, tiny_config, tiny_student_config
+) -> None:
+    import onnx
+
+    pair = _pair(tiny_config, tiny_student_config)
+    models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
+    module = BackbonePass(models, shared_unit_count(models))
+    calib = torch.rand(4, 3, 64, 80)
+    q = runtime_mod.quantize_backbone(module, calib[:1], calib)
+    graph = onnx.load_from_string(q).graph
+    ops = {n.op_type for n in graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops
+    int8_weights = [t for t in graph.initializer if t.data_type == onnx.TensorProto.INT8]
+    n_conv = sum(n.op_type == "Conv" for n in graph.node)
+    assert len(int8_weights) >= n_conv > 0  # every convolution's weights stored as int8
+    # ONNX Runtime fuses the QDQ pairs: the graph it runs computes the convolutions in int8
+    optimized = tmp_path / "optimized.onnx"
+    runtime_mod.ort_session(q, 1, {"optimized_model_filepath": optimized})
+    run_ops = {n.op_type for n in onnx.load(str(optimized)).graph.node}
+    assert "QLinearConv" in run_ops
+    assert "Conv" not in run_ops and "FusedConv" not in run_ops  # none left in float32
+
+
+@needs_ort
+def test_int8_on_the_sample_models_is_measured_and_chosen_only_within_tolerance() -> None:
+    from vilam_viz.config import PROJECT_ROOT
+    from vilam_viz.models import streaming as streaming_mod
+    from vilam_viz.models.factory import build_attention
+    from vilam_viz.replay.config import ModelsConfig, StudentSpec, TeacherSpec
+
+    trained = PROJECT_ROOT / "recordings" / "models"
+    cfg = ModelsConfig(
+        teacher=TeacherSpec(checkpoint=trained / "sample_teacher"),
+        students={"vilam": StudentSpec(adapters=trained / "sample_student")},
+    )
+    exact, _, notes = build_attention(cfg, ["vilam"])
+    assert not any("RANDOM" in n for n in notes)  # the trained sample teacher and student
+    models = exact.models
+    frames = _sample_frames(16)
+    int8 = exact.inference.model_copy(update={"precision": "int8", "runtime": "onnxruntime"})
+    stream = StreamingAttention(models, inference=int8, calibration=frames[:12])
+    check = stream.int8_check
+    # 6 held-out images; vanp and history maps per model, a motion map where it has one
+    per_image = sum(2 + (m.motion_head is not None) for m in models.values())
+    assert check is not None and check.maps == 6 * per_image
+    assert 0.0 < check.max_abs < 1.0 and 0.9 < check.min_cosine < 1.0  # int8 really differs
+    assert stream.precision == ("int8" if check.within() else "float32")
+    # on frames the check never saw, the stream's maps are within int8's tolerance of float32
+    # (exactly float32's, to 1e-4, where int8 fell back)
+    ref = StreamingAttention(
+        models, inference=exact.inference.model_copy(update={"runtime": "onnxruntime"})
+    )
+    a_maps, b_maps = [], []
+    for i, img in enumerate(frames[12:]):
+        t = 10**9 + round(i * 1e9 / CAMERA_HZ)
+        a, b = ref.step(img, t), stream.step(img, t)
+        for k in a:
+            a_maps += [a[k].vanp_map, a[k].history_map]
+            b_maps += [b[k].vanp_map, b[k].history_map]
+    diff = streaming_mod.map_difference(a_maps, b_maps)
+    if stream.precision == "int8":
+        assert diff.max_abs > 0.0 and diff.within()
+    else:
+        assert diff.max_abs < 1e-4
+
+
+@needs_ort
+def test_int8_choice_follows_the_tolerance(monkeypatch, tiny_config, tiny_student_config) -> None:
+    from vilam_viz.models import streaming as streaming_mod
+
+    pair = _pair(tiny_config, tiny_student_config)
+    frames = [img for img, _ in _frames(6, seed=7)]
+    int8 = tiny_config.inference.model_copy(update={"precision": "int8", "runtime": "auto"})
+    monkeypatch.setattr(streaming_mod, "INT8_MAX_ABS", 1.0)
+    monkeypatch.setattr(streaming_mod, "INT8_MIN_COSINE", 0.0)
+    loose = StreamingAttention(pair, inference=int8, calibration=frames)
+    assert loose.precision == "int8" and loose.runtime in runtime_mod.INT8_ORDER
+    monkeypatch.setattr(streaming_mod, "INT8_MAX_ABS", 0.0)
+    tight = StreamingAttention(pair, inference=int8, calibration=frames)
+    assert tight.precision == "float32"
+    assert tight.int8_check is not None and tight.int8_check.max_abs > 0.0
+    exact = StreamingAttention(pair)
+    worst_loose = worst_tight = 0.0
+    for img, t in _frames(4, seed=8):
+        a, b, c = exact.step(img, t), loose.step(img, t), tight.step(img, t)
+        for k in a:
+            worst_loose = max(worst_loose, float(np.abs(a[k].map - b[k].map).max()))
+            worst_tight = max(worst_tight, float(np.abs(a[k].map - c[k].map).max()))
+    assert worst_loose > 1e-4  # int8 really ran
+    assert worst_tight < 1e-4  # the fallback is float32
+
+
+def test_int8_needs_calibration_and_an_int8_runtime(tiny_config, tiny_student_config) -> None:
+    pair = _pair(tiny_config, tiny_student_config)
+    with pytest.raises(ModelError, match="calibration"):
+        StreamingAttention(
+            pair,
+            inference=tiny_config.inference.model_copy(
+                update={"precision": "int8", "runtime": "auto"}
+            ),
+        )
+    with pytest.raises(ModelError, match="int8 runs in"):
+        resolve_runtime("torch", "int8")
+    assert resolve_runtime("torch") == "torch"  # float32 never needs an extra
+    if runtime_mod.runtime_available("onnxruntime"):
+        assert resolve_runtime("auto", "int8") == runtime_mod.INT8_ORDER[0]
+    # the evaluation default and `auto` precision never mean int8
+    from vilam_viz.models.configuration_vanp import InferenceConfig
+    from vilam_viz.models.streaming import resolve_precision
+
+    assert InferenceConfig().precision == "float32"
+    assert resolve_precision("auto") in ("float32", "bfloat16")

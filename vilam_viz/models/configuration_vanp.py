@@ -73,9 +73,9 @@ class ProjectorConfig(StrictModel):
 class InferenceConfig(StrictModel):
     """How the model runs when producing maps (does not change the weights)."""
 
-    precision: Literal["float32", "bfloat16", "auto"] = Field(
+    precision: Literal["float32", "bfloat16", "int8", "auto"] = Field(
         "float32",
-        description="Arithmetic for streaming inference: bfloat16 is faster on CPUs with native bf16 (AMX/AVX512-BF16) and changes maps by ~1e-2; auto = bfloat16 on such CPUs, else float32.",
+        description="Arithmetic for streaming inference: bfloat16 is faster on CPUs with native bf16 (AMX/AVX512-BF16) and changes maps by ~1e-2; auto = bfloat16 on such CPUs, else float32 (never int8); int8 = the backbone quantized on calibration images (ONNX Runtime or OpenVINO), used only where its maps are within 0.02 / cosine 0.999 of float32, else float32.",
     )
     channels_last: bool = Field(
         True, description="Run convolutions in channels-last memory format."

@@ -1,4 +1,5 @@
-"""Runtimes for the per-frame backbone pass: torch, torch.compile, ONNX Runtime or OpenVINO."""
+"""Runtimes for the per-frame backbone pass: torch, torch.compile, ONNX Runtime or OpenVINO, in
+float32, bfloat16 or int8 (ONNX Runtime's static post-training quantizer, run in either runtime)."""
 
 # Streaming spends almost all of a frame in the ResNet convolutions (the history Transformer and the
 # maps are small). `BackbonePass` is that work for one or more models as one module (the shared
@@ -8,6 +9,11 @@
 # install 'vilam-viz[onnx]'`, `'vilam-viz[openvino]'`); `auto` takes the fastest one that is
 # installed, in the order measured by benchmarks/models.py (docs/models.md says why), and falls back
 # to torch when neither is.
+# int8: `quantize_backbone` exports the float32 pass to ONNX and quantizes it with ONNX Runtime's
+# static quantizer (QDQ, per-channel int8 weights, uint8 activations, MinMax ranges from calibration
+# images); ONNX Runtime fuses the QDQ pairs into QLinearConv, OpenVINO reads the same model and
+# runs its int8 kernels. Why not NNCF: it needs scikit-learn, scipy, networkx and more beside
+# OpenVINO, while the quantizer ships with onnxruntime, and one quantized model serves both.
 
 from __future__ import annotations
 
@@ -32,6 +38,8 @@ Runtime = Literal["auto", "torch", "torch_compile", "onnxruntime", "openvino"]
 # 2-core dev machine, benchmarks/models.py; torch.compile is never picked by `auto`: it needs a
 # C compiler and minutes of warm-up, and was not faster there).
 AUTO_ORDER: tuple[str, ...] = ("openvino", "onnxruntime", "torch")
+# the runtimes that run the int8 model, `auto`'s order for precision int8 (benchmarks/models.py)
+INT8_ORDER: tuple[str, ...] = ("onnxruntime", "openvino")
 _NEEDS = {"onnxruntime": ("onnxruntime", "onnx"), "openvino": ("openvino",)}
 _EXTRA = {"onnxruntime": "onnx", "openvino": "openvino"}
 
@@ -43,8 +51,28 @@ def runtime_available(name: str) -> bool:
     return all(importlib.util.find_spec(mod) is not None for mod in _NEEDS.get(name, ()))
 
 
-def resolve_runtime(name: str) -> str:
-    """`auto` -> the first installed of AUTO_ORDER; an explicit runtime must be installed."""
+def resolve_runtime(name: str, precision: str = "float32") -> str:
+    """`auto` -> the first installed of AUTO_ORDER (INT8_ORDER for int8); an explicit runtime
+    must be installed, and for int8 be one that runs the quantized model."""
+    if precision == "int8":
+        if name == "auto":
+            found = next((r for r in INT8_ORDER if runtime_available(r)), None)
+            if found is None:
+                raise ModelError(
+                    "precision int8 needs ONNX Runtime (it quantizes the backbone): "
+                    "pip install 'vilam-viz[onnx]'"
+                )
+            return found
+        if name not in INT8_ORDER:
+            raise ModelError(
+                f"precision int8 runs in {' or '.join(INT8_ORDER)}, not {name!r}: "
+                "set inference.runtime to one of them or auto"
+            )
+        if not runtime_available("onnxruntime"):
+            raise ModelError(
+                "precision int8 needs ONNX Runtime (it quantizes the backbone): "
+                "pip install 'vilam-viz[onnx]'"
+            )
     if name == "auto":
         return next(r for r in AUTO_ORDER if runtime_available(r))
     if name not in ("torch", "torch_compile", "onnxruntime", "openvino"):
@@ -132,6 +160,140 @@ def _onnx_bytes(module: nn.Module, example: torch.Tensor, n_out: int) -> bytes:
     return buf.getvalue()
 
 
+def export_onnx(module: BackbonePass, example: torch.Tensor) -> bytes:
+    """`module` (float32, eval) as an ONNX model (opset 17, batch axis dynamic; BatchNorm folded
+    into the convolutions by the exporter)."""
+    module = module.eval().requires_grad_(False)
+    return _onnx_bytes(module, example.float(), len(module.heads))
+
+
+class _Calibration:
+    """ONNX Runtime's CalibrationDataReader over a (B, 3, H, W) batch, one image at a time."""
+
+    def __init__(self, images: torch.Tensor) -> None:
+        self._items = [{"images": x[None].float().numpy()} for x in images]
+        self._next = 0
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        """The next calibration input, None when all were given."""
+        if self._next >= len(self._items):
+            return None
+        self._next += 1
+        return self._items[self._next - 1]
+
+    def rewind(self) -> None:
+        """Start again from the first image."""
+        self._next = 0
+
+
+def quantize_onnx(
+    model: bytes,
+    calibration: torch.Tensor,
+    *,
+    op_types: Sequence[str] | None = ("Conv",),
+    method: str = "MinMax",
+    exclude: Sequence[str] = (),
+) -> bytes:
+    """The float32 ONNX `model` quantized to int8 by ONNX Runtime's static quantizer.
+
+    QDQ format, per-channel symmetric int8 weights with a reduced (7-bit) range, asymmetric uint8
+    activations with MinMax ranges over the calibration images (B, 3, H, W) in [0, 1]. The
+    reduced weight range keeps AVX2's u8×s8 pair sums (`vpmaddubsw`) from saturating, so CPUs with
+    and without VNNI compute the same integers.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    if calibration.ndim != 4 or len(calibration) == 0:
+        raise ModelError(
+            f"int8 calibration needs a (B, 3, H, W) batch of images, got {tuple(calibration.shape)}"
+        )
+    with tempfile.TemporaryDirectory(prefix="vilam-int8-") as tmp:
+        raw, src, dst = (Path(tmp) / f"{n}.onnx" for n in ("float32", "prepared", "int8"))
+        raw.write_bytes(model)
+        # ORT's recommended pre-processing: shape inference and graph optimisation (folds the
+        # exporter's Identity nodes, so every bias is an initializer the quantizer can fold)
+        quant_pre_process(raw, src, skip_symbolic_shape=True)
+        quantize_static(
+            src,
+            dst,
+            _Calibration(calibration),  # duck-typed CalibrationDataReader
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            reduce_range=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            op_types_to_quantize=list(op_types) if op_types is not None else None,
+            nodes_to_exclude=_matching_nodes(src, exclude),
+            calibrate_method=getattr(CalibrationMethod, method),
+            extra_options={"WeightSymmetric": True, "ActivationSymmetric": False},
+        )
+        return dst.read_bytes()
+
+
+def _matching_nodes(path: Any, patterns: Sequence[str]) -> list[str]:
+    """Names of the graph's nodes matching any fnmatch pattern (e.g. `/head*`: layer4)."""
+    if not patterns:
+        return []
+    import fnmatch
+
+    import onnx
+
+    names = [n.name for n in onnx.load(str(path)).graph.node]
+    return [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns)]
+
+
+def quantize_backbone(
+    module: BackbonePass, example: torch.Tensor, calibration: torch.Tensor
+) -> bytes:
+    """`module` exported to ONNX and quantized to int8 (`quantize_onnx`): the QDQ model bytes."""
+    return quantize_onnx(export_onnx(module, example), calibration)
+
+
+def ort_session(
+    model: bytes, threads: int, options: dict[str, Any] | None = None
+) -> Any:  # onnxruntime.InferenceSession (optional extra)
+    """An ONNX Runtime CPU session for `model`. `options`: `graph_optimization_level`
+    (`disable`, `basic`, `extended`, `all`; default all), `allow_spinning` (bool; ORT's default
+    spins), `execution_mode` (`sequential`, `parallel`), `optimized_model_filepath`
+    (where ORT writes the graph it runs, for inspection)."""
+    import onnxruntime as ort
+
+    options = dict(options or {})
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    levels = {
+        "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
+        "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+    }
+    opts.graph_optimization_level = levels[options.pop("graph_optimization_level", "all")]
+    if "allow_spinning" in options:
+        spin = "1" if options.pop("allow_spinning") else "0"
+        opts.add_session_config_entry("session.intra_op.allow_spinning", spin)
+    if "execution_mode" in options:
+        mode = options.pop("execution_mode")
+        opts.execution_mode = (
+            ort.ExecutionMode.ORT_PARALLEL
+            if mode == "parallel"
+            else ort.ExecutionMode.ORT_SEQUENTIAL
+        )
+    if "optimized_model_filepath" in options:
+        opts.optimized_model_filepath = str(options.pop("optimized_model_filepath"))
+    if "enable_profiling" in options:
+        opts.enable_profiling = bool(options.pop("enable_profiling"))
+        opts.profile_file_prefix = str(options.pop("profile_file_prefix", "ort_profile"))
+    if options:
+        raise ModelError(f"unknown ONNX Runtime options {sorted(options)}")
+    return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+
+
 def compile_backbone(
     module: BackbonePass,
     runtime: str,
@@ -140,15 +302,26 @@ def compile_backbone(
     threads: int | None = None,
     precision: str = "float32",
     channels_last: bool = True,
+    calibration: torch.Tensor | None = None,
+    onnx_model: bytes | None = None,
+    options: dict[str, Any] | None = None,
 ) -> BackboneFn:
     """A function running `module` (float32 weights) in `runtime`; features come back float32
     torch tensors (bfloat16 from torch in bfloat16). `precision` bfloat16 applies to torch and
     to OpenVINO where the CPU has native bf16 (OpenVINO falls back to f32 elsewhere); ONNX
-    Runtime's CPU provider always runs float32."""
-    runtime = resolve_runtime(runtime)
+    Runtime's CPU provider runs it in float32. `precision` int8 (ONNX Runtime or OpenVINO)
+    quantizes the pass on `calibration` images (`quantize_backbone`), unless `onnx_model`
+    already holds the model to run (float32 or quantized ONNX bytes, e.g. made once and shared
+    by several sessions). `options`: ONNX Runtime session options (`ort_session`) or OpenVINO
+    compile properties (e.g. `PERFORMANCE_HINT`, `NUM_STREAMS`), over the defaults."""
+    runtime = resolve_runtime(runtime, precision)
     threads = threads or torch.get_num_threads()
     module = module.eval().requires_grad_(False)
     n_out = len(module.heads)
+    if precision == "int8" and onnx_model is None:
+        if calibration is None:
+            raise ModelError("precision int8 needs calibration images to quantize the backbone")
+        onnx_model = quantize_backbone(module, example, calibration)
     if runtime in ("torch", "torch_compile"):
         dtype = torch.bfloat16 if precision == "bfloat16" else torch.float32
         module = module.to(dtype)
@@ -167,14 +340,10 @@ def compile_backbone(
 
         return torch_fn
     if runtime == "onnxruntime":
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
-        session = ort.InferenceSession(
-            _onnx_bytes(module, example.float(), n_out), opts, providers=["CPUExecutionProvider"]
+        session = ort_session(
+            onnx_model if onnx_model is not None else export_onnx(module, example),
+            threads,
+            options,
         )
 
         def ort_fn(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -184,19 +353,21 @@ def compile_backbone(
         return ort_fn
     import openvino as ov
 
-    shape = ov.PartialShape([-1, *example.shape[1:]])
-    with torch.no_grad():
-        model = ov.convert_model(module, example_input=example.float(), input=[shape])
-    hint = "bf16" if precision == "bfloat16" else "f32"
-    compiled = ov.Core().compile_model(
-        model,
-        "CPU",
-        {
-            "INFERENCE_NUM_THREADS": threads,
-            "INFERENCE_PRECISION_HINT": hint,
-            "PERFORMANCE_HINT": "LATENCY",
-        },
-    )
+    core = ov.Core()
+    if onnx_model is not None:  # the QDQ int8 model (or a float32 export): OpenVINO's ONNX reader
+        model = core.read_model(onnx_model)
+    else:
+        shape = ov.PartialShape([-1, *example.shape[1:]])
+        with torch.no_grad():
+            model = ov.convert_model(module, example_input=example.float(), input=[shape])
+    hint = "bf16" if precision == "bfloat16" else "f32"  # int8 comes from the QDQ nodes
+    props: dict[str, Any] = {
+        "INFERENCE_NUM_THREADS": threads,
+        "INFERENCE_PRECISION_HINT": hint,
+        "PERFORMANCE_HINT": "LATENCY",
+    }
+    props.update(options or {})
+    compiled = core.compile_model(model, "CPU", props)
     request = compiled.create_infer_request()
     log.info("OpenVINO runs the backbone in %s", compiled.get_property("INFERENCE_PRECISION_HINT"))
 

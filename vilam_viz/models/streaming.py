@@ -26,11 +26,22 @@ from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.preprocess import prepare
 from vilam_viz.models.resnet import ResNet
-from vilam_viz.models.runtime import BackboneFn, BackbonePass, compile_backbone, resolve_runtime
+from vilam_viz.models.runtime import (
+    BackboneFn,
+    BackbonePass,
+    compile_backbone,
+    quantize_backbone,
+    resolve_runtime,
+)
 
 log = logging.getLogger(__name__)
 
 STAGES = ("stem", "layer1", "layer2", "layer3", "layer4")
+
+# int8's map tolerance against float32 (maps in [0, 1]; docs/models.md says why): precision int8
+# is used only where every map of the held-out calibration images is within both bounds.
+INT8_MAX_ABS = 0.02
+INT8_MIN_COSINE = 0.999
 
 
 class _ImageLike(Protocol):
@@ -130,6 +141,32 @@ def resolve_precision(precision: str) -> str:
     return precision
 
 
+@dataclass(frozen=True)
+class MapDifference:
+    """How far one backbone's maps are from another's on the same images (maps in [0, 1])."""
+
+    max_abs: float  # worst |a - b| over every pixel of every map
+    min_cosine: float  # worst cosine similarity of a pair of maps (flattened)
+    maps: int  # how many pairs of maps were compared
+
+    def within(self, max_abs: float | None = None, min_cosine: float | None = None) -> bool:
+        """Whether both bounds hold (default: int8's, INT8_MAX_ABS and INT8_MIN_COSINE)."""
+        max_abs = INT8_MAX_ABS if max_abs is None else max_abs
+        min_cosine = INT8_MIN_COSINE if min_cosine is None else min_cosine
+        return self.max_abs <= max_abs and self.min_cosine >= min_cosine
+
+
+def map_difference(a: Sequence[np.ndarray], b: Sequence[np.ndarray]) -> MapDifference:
+    """Max abs difference and min cosine similarity between paired maps (any shapes)."""
+    worst, cos = 0.0, 1.0
+    for x, y in zip(a, b, strict=True):
+        u, v = np.asarray(x, np.float64).ravel(), np.asarray(y, np.float64).ravel()
+        worst = max(worst, float(np.abs(u - v).max()))
+        den = float(np.linalg.norm(u) * np.linalg.norm(v))
+        cos = min(cos, float(u @ v) / den if den > 0 else float(np.array_equal(u, v)))
+    return MapDifference(worst, cos, len(a))
+
+
 def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> np.ndarray:
     """Indices into `stamps` (ascending, all <= now) nearest to now - k/rate, k = n-1..0.
 
@@ -146,7 +183,10 @@ class StreamingAttention:
 
     `models` maps a name to a VanpModel or VilamStudent (a student is merged for inference).
     `use_cache=False` recomputes every history frame's features each step (the baseline the
-    cache is measured against in benchmarks/models.py).
+    cache is measured against in benchmarks/models.py). `calibration`: RGB camera images for
+    precision int8 (at least 2): the even-indexed ones calibrate the quantizer, the others check
+    the int8 maps against float32 (`int8_check`); outside INT8_MAX_ABS / INT8_MIN_COSINE the
+    stream runs float32 instead (`precision` says which it runs).
     """
 
     def __init__(
@@ -156,6 +196,7 @@ class StreamingAttention:
         use_cache: bool = True,
         inference: InferenceConfig | None = None,
         max_recordings: int = 4,
+        calibration: Sequence[np.ndarray] | None = None,
     ) -> None:
         if isinstance(models, VanpModel | VilamStudent):
             models = {"model": models}
@@ -182,6 +223,12 @@ class StreamingAttention:
         self.shared_units = shared_unit_count(list(plain.values()))  # stem = 1, then blocks
         n_units = len(_units(next(iter(plain.values())).visual_encoder))
         self.precision = resolve_precision(self.inference.precision)
+        self.int8_check: MapDifference | None = None
+        if self.precision == "int8" and (calibration is None or len(calibration) < 2):
+            raise ModelError(
+                "precision int8 needs at least 2 calibration images (StreamingAttention("
+                "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
+            )
         self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
         self.models: dict[str, VanpModel] = {}
         for name, m in plain.items():
@@ -192,9 +239,12 @@ class StreamingAttention:
             self.models[name] = run
         self.n_units = n_units
         # the per-frame backbone pass in another runtime (float32 weights exported once)
-        self.runtime = resolve_runtime(self.inference.runtime)
+        self.runtime = resolve_runtime(self.inference.runtime, self.precision)
         self._backbone: BackboneFn | None = None
-        if self.runtime != "torch":
+        if self.precision == "int8":
+            assert calibration is not None
+            self._backbone = self._int8_backbone(plain, calibration)
+        elif self.runtime != "torch":
             own = [copy.deepcopy(m).float() for m in plain.values()]
             self._backbone = compile_backbone(
                 BackbonePass(own, self.shared_units),
@@ -213,6 +263,64 @@ class StreamingAttention:
             self.precision,
             self.runtime,
         )
+
+    def _int8_backbone(
+        self, plain: Mapping[str, VanpModel], calibration: Sequence[np.ndarray]
+    ) -> BackboneFn:
+        """The int8 backbone when its maps on the held-out calibration images are within
+        tolerance of float32 (torch), else the float32 backbone in the same runtime."""
+        own = [copy.deepcopy(m).float() for m in plain.values()]
+        module = BackbonePass(own, self.shared_units)
+        images = torch.cat([prepare(r, self.cfg.image_size) for r in calibration])
+        example = images[:1]
+        fn = compile_backbone(
+            module,
+            self.runtime,
+            example,
+            precision="int8",
+            onnx_model=quantize_backbone(module, example, images[0::2]),
+        )
+        check = images[1::2]
+        with torch.inference_mode():
+            names = list(self.models)
+            ref = self._maps_of(dict(zip(names, module(check), strict=True)))
+            got = self._maps_of(dict(zip(names, fn(check), strict=True)))
+        self.int8_check = map_difference(ref, got)
+        if self.int8_check.within():
+            log.info(
+                "int8 backbone (%s): maps within %.3g (max abs %.2e, min cosine %.6f) of float32",
+                self.runtime,
+                INT8_MAX_ABS,
+                self.int8_check.max_abs,
+                self.int8_check.min_cosine,
+            )
+            return fn
+        log.warning(
+            "int8 maps outside tolerance of float32 (max abs %.3g > %.3g or min cosine %.6f < "
+            "%.6f): the backbone runs float32 in %s",
+            self.int8_check.max_abs,
+            INT8_MAX_ABS,
+            self.int8_check.min_cosine,
+            INT8_MIN_COSINE,
+            self.runtime,
+        )
+        self.precision = "float32"
+        return compile_backbone(module, self.runtime, example)
+
+    def _maps_of(self, feats: dict[str, torch.Tensor]) -> list[np.ndarray]:
+        """Every map each model draws from a batch of layer4 features, the history being the
+        newest frame repeated (what the backbone decides; the heads run float32 torch)."""
+        maps: list[np.ndarray] = []
+        for n, model in self.models.items():
+            f = feats[n].float()
+            emb = model.embed(f)
+            cls = model.encode_history(emb[:, None].expand(-1, self.cfg.obs_len, -1))
+            maps.extend(model.vanp_map(f).numpy())
+            maps.extend(model.history_map(f, cls).numpy())
+            if model.motion_head is not None:
+                spatial = f[:, None].expand(f.shape[0], self.cfg.obs_len, *f.shape[1:])
+                maps.extend(model.motion_map(spatial, cls).numpy())
+        return maps
 
     def reset(self, recording_id: str | None = None) -> None:
         """Forget the cached history of one recording (or of all)."""
