@@ -19,7 +19,14 @@ Goal (issue 4): >= 20 Hz teacher + student, paper configuration, on 2 CPU cores 
 default spin-waiting is fastest when both cores are free and far slower when another process
 wants them; OMP_WAIT_POLICY=PASSIVE trades the one for the other (see docs/benchmarks.md).
 
+`--runtimes` compares backbone runtimes and precisions (float32, bfloat16, int8) for the paper
+pair on frames of the sample recording; `--profile` shows where a frame's backbone time goes
+per ResNet stage (torch and ONNX Runtime's profiler, time against FLOPs) and times runtime
+options (ORT graph level, spinning; OpenVINO hints). Every run first prints the CPU model, its
+vector extensions and torch's float32 matmul peak on the same threads.
+
     .venv/bin/python benchmarks/models.py [--frames 40] [--warmup 8] [--threads 2]
+        [--runtimes] [--profile]
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import argparse
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -42,12 +50,55 @@ from vilam_viz.models import (
     load_checkpoint,
     load_preset,
 )
+from vilam_viz.models import streaming as streaming_mod
 from vilam_viz.models.configuration_vanp import InferenceConfig, VanpPreset
-from vilam_viz.models.streaming import resolve_precision
+from vilam_viz.models.streaming import map_difference, resolve_precision
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_TEACHER = ROOT / "recordings" / "models" / "sample_teacher"
 CAMERA_HZ = 15.0
+
+
+SAMPLE_BAG = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
+FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_tile", "amx_int8")
+
+
+def cpu_model() -> tuple[str, list[str]]:
+    """The CPU's model name and which of FLAGS it has (/proc/cpuinfo, as lscpu reads it)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return "unknown", []
+    lines = info.splitlines()
+    name = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")), "?")
+    flags = next((ln.split(":", 1)[1].split() for ln in lines if ln.startswith("flags")), [])
+    return name, [f for f in FLAGS if f in flags]
+
+
+def matmul_peak(n: int = 2048, repeats: int = 10) -> float:
+    """torch's float32 matmul GFLOP/s on the current threads (best of `repeats`, n×n)."""
+    a, b = torch.rand(n, n), torch.rand(n, n)
+    for _ in range(3):
+        a @ b
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def sample_frames(n: int, every: int = 3, offset: int = 0) -> list[np.ndarray]:
+    """RGB camera frames of the sample recording through the project's frame reading."""
+    from vilam_viz.recording import open_recording
+
+    out: list[np.ndarray] = []
+    for i, frame in enumerate(open_recording(SAMPLE_BAG).frames()):
+        if i >= offset and (i - offset) % every == 0:
+            out.append(frame.image.rgb())
+        if len(out) == n:
+            break
+    return out
 
 
 def camera_frames(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -187,19 +238,18 @@ def bench_runtimes(
     frames: list[np.ndarray],
     warmup: int,
     compile_too: bool,
+    peak: float,
 ) -> None:
-    """Teacher + student (shared trunk) streamed with each backbone runtime, side by side."""
-    from vilam_viz.models.runtime import AUTO_ORDER, resolve_runtime, runtime_available
+    """Teacher + student (shared trunk) streamed with each backbone runtime and precision, side by
+    side: frames/s, GFLOP/s, fraction of the float32 matmul peak, map difference vs torch fp32."""
+    from vilam_viz.models.runtime import AUTO_ORDER, INT8_ORDER, resolve_runtime, runtime_available
 
     student = student_of(teacher, preset)
     pair = {"teacher": teacher, "student": student}
     fp32 = InferenceConfig(precision="float32", channels_last=True)
     options: list[tuple[str, InferenceConfig]] = [
         ("torch float32, channels-last", fp32),
-        (
-            "torch bfloat16 autocast-free, channels-last",
-            fp32.model_copy(update={"precision": "bfloat16"}),
-        ),
+        ("torch bfloat16, channels-last", fp32.model_copy(update={"precision": "bfloat16"})),
     ]
     if compile_too:
         options.append(
@@ -209,9 +259,8 @@ def bench_runtimes(
         if runtime_available(rt):
             options.append((f"{rt} float32", fp32.model_copy(update={"runtime": rt})))
         else:
-            print(
-                f"  ({rt} not installed: pip install 'vilam-viz[{'onnx' if rt == 'onnxruntime' else 'openvino'}]')"
-            )
+            extra = "onnx" if rt == "onnxruntime" else "openvino"
+            print(f"  ({rt} not installed: pip install 'vilam-viz[{extra}]')")
     if runtime_available("openvino"):
         options.append(
             (
@@ -219,43 +268,254 @@ def bench_runtimes(
                 fp32.model_copy(update={"runtime": "openvino", "precision": "bfloat16"}),
             )
         )
+    if runtime_available("onnxruntime"):
+        for rt in INT8_ORDER:
+            if runtime_available(rt):
+                options.append(
+                    (f"{rt} int8", fp32.model_copy(update={"runtime": rt, "precision": "int8"}))
+                )
+    calib = sample_frames(24, every=5, offset=1)  # not the frames timed and compared
     print(
         f"\n{name}: teacher + student (LoRA on {preset.student.backbone_targets}), shared trunk, "
         f"one backbone pass per frame, batch 1; {torch.get_num_threads()} threads; "
-        f"auto = {resolve_runtime('auto')} (order {AUTO_ORDER}); load average "
+        f"auto = {resolve_runtime('auto')} (order {AUTO_ORDER}; int8 {INT8_ORDER}); int8 "
+        f"calibrated on {len(calib) // 2 + len(calib) % 2} and checked on {len(calib) // 2} "
+        f"frames of {SAMPLE_BAG.relative_to(ROOT)}; load average "
         + " ".join(f"{x:.2f}" for x in os.getloadavg())
     )
     variants = []
     for label, inf in options:
         t0 = time.perf_counter()
-        variants.append((label, [StreamingAttention(pair, inference=inf)]))
+        if inf.precision == "int8":
+            # timed whatever the load-time check says, so int8 is measured beside float32;
+            # the check's verdict is printed (a stream outside it would run float32)
+            saved = streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE
+            streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE = float("inf"), -1.0
+            try:
+                stream = StreamingAttention(pair, inference=inf, calibration=calib)
+            finally:
+                streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE = saved
+            chk = stream.int8_check
+            assert chk is not None
+            label += (
+                f" (load check: max abs {chk.max_abs:.3f}, cos {chk.min_cosine:.5f}: "
+                f"{'within' if chk.within() else 'OUTSIDE'} tolerance, auto would "
+                f"{'use int8' if chk.within() else 'run float32'})"
+            )
+        else:
+            stream = StreamingAttention(pair, inference=inf)
+        variants.append((label, [stream]))
         print(f"  built {label} in {time.perf_counter() - t0:.1f} s")
     flops = backbone_flops(variants[0][1][0])
     print(
         f"  the pair's backbone pass: {flops / 1e9:.2f} GFLOP a frame (torch's FLOP counter); "
-        f"100 frames/s needs {flops * 100 / 1e9:.0f} GFLOP/s"
+        f"20 frames/s needs {flops * 20 / 1e9:.0f} GFLOP/s, 40 % of the peak is "
+        f"{0.4 * peak:.0f} GFLOP/s"
     )
     times = run_interleaved(variants, frames, warmup)
-    ref = variants[0][1][0].step(frames[-1], 10**12, "cmp")
-    base = float(np.median(times[variants[0][0]][0]))
+    compare = sample_frames(8, every=5, offset=3)  # disjoint from calib
+
+    def maps_of(stream: StreamingAttention) -> list[np.ndarray]:
+        out = []
+        for i, img in enumerate(compare):
+            res = stream.step(img, 10**12 + round(i * 1e9 / CAMERA_HZ), "cmp")
+            out += [m for k in sorted(res) for m in (res[k].vanp_map, res[k].history_map)]
+        return out
+
+    ref = maps_of(variants[0][1][0])
+    fps_of: dict[str, float] = {}
     for label, streams in variants:
-        out = streams[0].step(frames[-1], 10**12, "cmp")
-        diff = max(
-            max(
-                float(np.abs(ref[k].map - out[k].map).max()),
-                float(np.abs(ref[k].vanp_map - out[k].vanp_map).max()),
-            )
-            for k in ref
-        )
-        tol = 1e-2 if "bf16" in label or "bfloat16" in label else 1e-4
+        diff = map_difference(ref, maps_of(streams[0]))
+        if "int8" in label:
+            tol, tol_text = diff.within(), "int8 tol 0.02 / cos 0.999"
+        elif "bf16" in label or "bfloat16" in label:
+            tol, tol_text = diff.max_abs <= 1e-2, "tol 1e-2"
+        else:
+            tol, tol_text = diff.max_abs <= 1e-5, "tol 1e-5"
         fps = 1.0 / float(np.median(times[label][0]))
+        fps_of[label] = fps
         print(
-            fmt(label, times[label])
-            + f"  {base / np.median(times[label][0]):.2f}x vs torch fp32; maps max|diff| {diff:.1e} "
-            f"(tol {tol:g}: {'ok' if diff <= tol else 'FAIL'}); goal >= 100 frames/s: "
-            f"{'met' if fps >= 100 else 'NOT met'}"
+            fmt(label.split(" (load check")[0], times[label])
+            + f" | {flops * fps / 1e9:6.1f} GFLOP/s = {flops * fps / 1e9 / peak:5.1%} of peak"
+            + f" | maps vs torch fp32 on {len(compare)} sample frames: max|diff| "
+            f"{diff.max_abs:.1e}, cos {diff.min_cosine:.6f} ({tol_text}: "
+            f"{'ok' if tol else 'FAIL'})"
         )
+    best32 = max((v, k) for k, v in fps_of.items() if "float32" in k)
+    frac = flops * best32[0] / 1e9 / peak
+    print(
+        f"  goal (paper configuration, float32, batch 1): >= 40 % of peak: {frac:.1%} "
+        f"({'met' if frac >= 0.4 else 'NOT met'}); >= 20 frames/s: {best32[0]:.1f} "
+        f"({'met' if best32[0] >= 20 else 'NOT met'}), best float32 = {best32[1]}"
+    )
+    for k, v in fps_of.items():
+        if "int8" in k:
+            print(f"  beside it, {k.split(' (load')[0]}: {v:.1f} frames/s ({v / best32[0]:.2f}×)")
     print("  load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+
+
+def stage_of(units: list[int]) -> list[str]:
+    """Stage name (stem, layer1..4) of each ResNet unit index, from the blocks per stage."""
+    names = ["stem"]
+    for stage, count in enumerate(units, start=1):
+        names += [f"layer{stage}"] * count
+    return names
+
+
+def bench_profile(preset: VanpPreset, teacher: VanpModel, repeats: int, peak: float) -> None:
+    """Where the paper pair's backbone time goes, per ResNet stage (torch and ONNX Runtime), and
+    what runtime options do to it, batch 1, interleaved."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from vilam_viz.models.runtime import (
+        BackbonePass,
+        compile_backbone,
+        export_onnx,
+        ort_session,
+        runtime_available,
+    )
+
+    student = student_of(teacher, preset).merged()
+    models = [teacher, student]
+    shared = streaming_mod.shared_unit_count(models)
+    module = BackbonePass(models, shared).eval()
+    resnet = teacher.visual_encoder
+    blocks = [len(getattr(resnet, f"layer{i}")) for i in range(1, 5)]
+    stages = stage_of(blocks)
+    x = torch.rand(1, 3, *teacher.cfg.image_size)
+    # torch, per unit: FLOPs and median time (channels-last float32, the shipped torch path)
+    cl = torch.channels_last
+    units = [*module.trunk, *[u for head in module.heads for u in head]]
+    owner = [f"trunk.{i}" for i in range(len(module.trunk))] + [
+        f"head{j}.{k}" for j, head in enumerate(module.heads) for k in range(len(head))
+    ]
+    ucl = [u.to(memory_format=cl) for u in units]  # type: ignore[call-overload]
+    per: dict[str, list[Any]] = {}
+    with torch.inference_mode():
+        y = ((x - module.mean) / module.std).contiguous(memory_format=cl)
+        inputs = []
+        trunk_out = y
+        for i, u in enumerate(ucl):
+            if owner[i] == "head0.0" or (owner[i].startswith("head") and owner[i].endswith(".0")):
+                y = trunk_out
+            inputs.append(y)
+            y = u(y)
+            if i == len(module.trunk) - 1:
+                trunk_out = y
+        flops, shapes = [], []
+        for u, inp in zip(ucl, inputs, strict=True):
+            c = FlopCounterMode(display=False)
+            with c:
+                u(inp)
+            flops.append(c.get_total_flops())
+            shapes.append(tuple(inp.shape[2:]))
+        times = [[] for _ in ucl]
+        for _ in range(repeats):
+            for i, (u, inp) in enumerate(zip(ucl, inputs, strict=True)):
+                t0 = time.perf_counter()
+                u(inp)
+                times[i].append(time.perf_counter() - t0)
+    for i, o in enumerate(owner):
+        idx = int(o.split(".")[1]) + (0 if o.startswith("trunk") else shared)
+        key = stages[idx] + ("" if o.startswith("trunk") else f" (model {o[4]})")
+        per.setdefault(key, [0.0, 0.0, ()])
+        per[key][0] += float(np.median(times[i]))
+        per[key][1] += flops[i]
+        if not per[key][2]:
+            per[key][2] = shapes[i]  # the stage's input grid
+    total_t = sum(v[0] for v in per.values())
+    print(
+        f"\nprofile, paper pair's backbone, batch 1, {torch.get_num_threads()} threads, "
+        f"{repeats} runs, median per unit (load average {os.getloadavg()[0]:.2f}); "
+        f"peak {peak:.0f} GFLOP/s"
+    )
+    print("  torch float32 channels-last, per stage (input grid h×w):")
+    for key, (t, f, hw) in per.items():
+        print(
+            f"    {key:<18} {t * 1e3:7.2f} ms {t / total_t:6.1%} of time  {f / 1e9:5.3f} GFLOP "
+            f"{f / sum(v[1] for v in per.values()):6.1%} of FLOPs  {f / t / 1e9:6.1f} GFLOP/s "
+            f"({f / t / 1e9 / peak:5.1%} of peak)  input {hw[0]}×{hw[1]}"
+        )
+    if not runtime_available("onnxruntime"):
+        print("  (onnxruntime not installed: no ORT profile or options)")
+        return
+    import json
+    import re
+    import tempfile
+
+    model = export_onnx(module, x)
+    arr = x.numpy()
+    with tempfile.TemporaryDirectory() as tmp:
+        sess = ort_session(
+            model,
+            torch.get_num_threads(),
+            {"enable_profiling": True, "profile_file_prefix": f"{tmp}/ort"},
+        )
+        for _ in range(repeats):
+            sess.run(None, {"images": arr})
+        events = json.loads(Path(sess.end_profiling()).read_text())
+    pat = re.compile(r"/(?:trunk\.(\d+)|head(\d+)\.(\d+))/")
+    ort_t: dict[str, float] = {}
+    for ev in events:
+        if ev.get("cat") != "Node" or not ev["name"].endswith("_kernel_time"):
+            continue
+        m = pat.search(ev["name"])
+        if m is None:
+            key = "other (normalise)"
+        elif m.group(1) is not None:
+            key = stages[int(m.group(1))]
+        else:
+            key = stages[shared + int(m.group(3))] + f" (model {m.group(2)})"
+        ort_t[key] = ort_t.get(key, 0.0) + ev["dur"] * 1e-6 / repeats
+    total = sum(ort_t.values())
+    print("  ONNX Runtime float32 (its profiler, kernel time per run):")
+    for key, t in ort_t.items():
+        f = per.get(key, [0.0, 0.0])[1]
+        rate = f"{f / t / 1e9:6.1f} GFLOP/s ({f / t / 1e9 / peak:5.1%} of peak)" if f else ""
+        print(f"    {key:<18} {t * 1e3:7.2f} ms {t / total:6.1%} of time  {rate}")
+    # runtime options on the same exported model, interleaved
+    threads = torch.get_num_threads()
+    opts: list[tuple[str, Any]] = [
+        ("ORT all, spinning (default)", ("onnxruntime", {})),
+        ("ORT all, no spinning", ("onnxruntime", {"allow_spinning": False})),
+        ("ORT extended", ("onnxruntime", {"graph_optimization_level": "extended"})),
+        ("ORT basic", ("onnxruntime", {"graph_optimization_level": "basic"})),
+        ("ORT parallel execution", ("onnxruntime", {"execution_mode": "parallel"})),
+        ("ORT 1 thread", ("onnxruntime", {}, 1)),
+    ]
+    if runtime_available("openvino"):
+        opts += [
+            ("OpenVINO LATENCY (default)", ("openvino", {})),
+            ("OpenVINO THROUGHPUT", ("openvino", {"PERFORMANCE_HINT": "THROUGHPUT"})),
+            ("OpenVINO LATENCY, NUM_STREAMS 1", ("openvino", {"NUM_STREAMS": 1})),
+            ("OpenVINO 1 thread", ("openvino", {}, 1)),
+        ]
+    fns = []
+    for label, spec in opts:
+        rt, o = spec[0], spec[1]
+        th = spec[2] if len(spec) > 2 else threads
+        fns.append(
+            (label, compile_backbone(module, rt, x, threads=th, onnx_model=model, options=o))
+        )
+    with torch.inference_mode():
+        want = module(x)
+    ts: dict[str, list[float]] = {k: [] for k, _ in fns}
+    for r in range(repeats + 3):
+        for label, fn in fns:
+            t0 = time.perf_counter()
+            out = fn(x)
+            if r >= 3:
+                ts[label].append(time.perf_counter() - t0)
+    print("  runtime options, the pair's backbone pass alone, batch 1, interleaved:")
+    fl = sum(v[1] for v in per.values())
+    for label, fn in fns:
+        out = fn(x)
+        d = max(float((a - b).abs().max() / b.abs().max()) for a, b in zip(out, want, strict=True))
+        t = float(np.median(ts[label]))
+        print(
+            f"    {label:<34} {t * 1e3:7.2f} ms  {fl / t / 1e9:6.1f} GFLOP/s "
+            f"({fl / t / 1e9 / peak:5.1%} of peak)  features max rel diff vs torch {d:.1e}"
+        )
 
 
 def main() -> None:
@@ -273,8 +533,20 @@ def main() -> None:
         "--runtimes", action="store_true", help="Only the runtime comparison (paper config)."
     )
     ap.add_argument("--compile", action="store_true", help="Include torch.compile (slow to build).")
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="Per-stage backbone profile (torch, ONNX Runtime) and runtime options, paper config.",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    name, flags = cpu_model()
+    peak = matmul_peak()
+    print(
+        f"CPU {name}; vector extensions {', '.join(flags) or 'none of ' + str(FLAGS)}; "
+        f"torch float32 matmul peak {peak:.0f} GFLOP/s on {torch.get_num_threads()} threads "
+        f"(2048×2048, best of 10)"
+    )
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} threads "
         f"(OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}), "
@@ -282,12 +554,19 @@ def main() -> None:
         f"load average {os.getloadavg()[0]:.2f} (a shared machine depresses these figures); "
         f"inference precision 'auto' means {resolve_precision('auto')} on this CPU"
     )
-    frames = camera_frames(args.frames + args.warmup)
+    if args.profile:
+        paper = load_preset(preset=PAPER_PRESET)
+        bench_profile(paper, build_model(paper.model).eval(), args.frames, peak)
+        return
     if args.runtimes:
         paper = load_preset(preset=PAPER_PRESET)
         teacher = build_model(paper.model).eval()
-        bench_runtimes("paper configuration", paper, teacher, frames, args.warmup, args.compile)
+        frames = sample_frames(args.frames + args.warmup, every=2)
+        bench_runtimes(
+            "paper configuration", paper, teacher, frames, args.warmup, args.compile, peak
+        )
         return
+    frames = camera_frames(args.frames + args.warmup)
 
     if args.which in ("both", "paper"):
         paper = load_preset(preset=PAPER_PRESET)
