@@ -497,6 +497,13 @@ def bench_profile(preset: VanpPreset, teacher: VanpModel, repeats: int, peak: fl
         fns.append(
             (label, compile_backbone(module, rt, x, threads=th, onnx_model=model, options=o))
         )
+    # the two models' layer4 as one chain of grouped convolutions (BackbonePass(fuse_heads=True))
+    fused = BackbonePass(models, shared, fuse_heads=True).eval()
+    fused_model = export_onnx(fused, x)
+    for rt in ("onnxruntime", "openvino"):
+        if runtime_available(rt):
+            fn = compile_backbone(fused, rt, x, onnx_model=fused_model)
+            fns.append((f"{'ORT' if rt == 'onnxruntime' else 'OpenVINO'} fused layer4 heads", fn))
     with torch.inference_mode():
         want = module(x)
     ts: dict[str, list[float]] = {k: [] for k, _ in fns}

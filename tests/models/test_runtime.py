@@ -50,6 +50,29 @@ def test_backbone_pass_equals_each_models_own_features(tiny_config, tiny_student
         assert torch.equal(g, w)
 
 
+def test_fused_heads_equal_each_models_own_features(tiny_config, tiny_student_config) -> None:
+    pair = _pair(tiny_config, tiny_student_config)
+    models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
+    with torch.no_grad():  # BatchNorm statistics away from identity, so the folding matters;
+        for m in models:  # the same in both models, so the trunk stays shared
+            g = torch.Generator().manual_seed(3)
+            for bn in m.modules():
+                if isinstance(bn, torch.nn.BatchNorm2d):
+                    bn.running_mean.normal_(0, 0.2, generator=g)
+                    bn.running_var.uniform_(0.5, 2.0, generator=g)
+                    bn.weight.data.uniform_(0.5, 1.5, generator=g)
+    assert 0 < shared_unit_count(models) < 9
+    fused = BackbonePass(models, shared_unit_count(models), fuse_heads=True).eval()
+    assert fused.fused is not None
+    x = torch.rand(3, 3, 64, 80)
+    with torch.inference_mode():
+        want = [m.frame_features(x) for m in models]
+        got = fused(x)
+    for g_, w in zip(got, want, strict=True):
+        assert g_.shape == w.shape
+        assert float((g_ - w).abs().max()) <= 1e-5 * float(w.abs().max())
+
+
 @pytest.mark.parametrize("name", ["onnxruntime", "openvino"])
 def test_other_runtimes_give_the_same_maps(name, tiny_config, tiny_student_config) -> None:
     if not runtime_mod.runtime_available(name):

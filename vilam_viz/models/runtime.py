@@ -108,6 +108,75 @@ def _unit_modules(resnet: ResNet) -> list[nn.Module]:
     return units
 
 
+def _folded(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> tuple[torch.Tensor, torch.Tensor]:
+    """`bn(conv(x))` as one convolution's (weight, bias) (eval-mode BatchNorm statistics)."""
+    assert bn.running_var is not None and bn.running_mean is not None
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    bias = conv.bias if conv.bias is not None else torch.zeros_like(bn.running_mean)
+    return conv.weight * scale[:, None, None, None], bn.bias + (bias - bn.running_mean) * scale
+
+
+def _fused_conv(pairs: Sequence[tuple[nn.Conv2d, nn.BatchNorm2d]], grouped: bool) -> nn.Conv2d:
+    """Several models' conv + BatchNorm as one convolution: their outputs side by side in the
+    channels; `grouped`: each model reads its own block of input channels (groups = models)."""
+    folded = [_folded(c, b) for c, b in pairs]
+    first = pairs[0][0]
+    n = len(pairs)
+    groups = n * first.groups if grouped else first.groups
+    conv = nn.Conv2d(
+        first.in_channels * (n if grouped else 1),
+        first.out_channels * n,
+        first.kernel_size,  # type: ignore[arg-type]
+        stride=first.stride,  # type: ignore[arg-type]
+        padding=first.padding,  # type: ignore[arg-type]
+        dilation=first.dilation,  # type: ignore[arg-type]
+        groups=groups,
+        bias=True,
+    )
+    with torch.no_grad():
+        conv.weight.copy_(torch.cat([w for w, _ in folded]))
+        conv.bias.copy_(torch.cat([b for _, b in folded]))
+    return conv
+
+
+class _FusedBlock(nn.Module):
+    """One residual block of every model at once (BatchNorm folded): the models' channels side by
+    side, their convolutions grouped, so the small late-stage grids run as one wider convolution
+    instead of one per model. `shared_input`: all models read the same input (the trunk's)."""
+
+    def __init__(self, blocks: Sequence[nn.Module], shared_input: bool) -> None:
+        super().__init__()
+        b0 = blocks[0]
+        self.n = len(blocks)
+        self.shared_input = shared_input
+        names = ["conv1", "conv2", "conv3"] if hasattr(b0, "conv3") else ["conv1", "conv2"]
+        self.convs = nn.ModuleList(
+            _fused_conv(
+                [(getattr(b, c), getattr(b, "bn" + c[-1])) for b in blocks],
+                grouped=not (shared_input and i == 0),
+            )
+            for i, c in enumerate(names)
+        )
+        self.down: nn.Conv2d | None = None
+        if b0.downsample is not None:
+            self.down = _fused_conv(
+                [(b.downsample[0], b.downsample[1]) for b in blocks], grouped=not shared_input
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C or n·C, h, w) -> (B, n·C', h', w'), the models' outputs side by side."""
+        if self.down is not None:
+            identity = self.down(x)
+        else:
+            identity = x.repeat(1, self.n, 1, 1) if self.shared_input else x
+        out = x
+        for i, conv in enumerate(self.convs):
+            out = conv(out)
+            if i < len(self.convs) - 1:
+                out = torch.relu(out)
+        return torch.relu(out + identity)
+
+
 class BackbonePass(nn.Module):
     """(B, 3, H, W) in [0, 1] -> each model's layer4 output, the first `shared` units run once.
 
@@ -115,7 +184,9 @@ class BackbonePass(nn.Module):
     same operations as running each model's `frame_features` on its own.
     """
 
-    def __init__(self, models: Sequence[VanpModel], shared: int) -> None:
+    def __init__(
+        self, models: Sequence[VanpModel], shared: int, *, fuse_heads: bool = False
+    ) -> None:
         super().__init__()
         first = models[0]
         self.mean: torch.Tensor
@@ -128,12 +199,25 @@ class BackbonePass(nn.Module):
         self.heads: list[nn.ModuleList] = [nn.ModuleList(c[shared:]) for c in chains]
         for i, head in enumerate(self.heads):
             self.add_module(f"head{i}", head)
+        # fuse_heads: the models' own units as one chain of grouped convolutions (BatchNorm
+        # folded; the same maps to float rounding), for runtimes where one wider convolution on
+        # layer4's small grid beats one per model (benchmarks/models.py --profile measures it)
+        self.fused: nn.ModuleList | None = None
+        if fuse_heads and len(models) > 1 and self.heads[0] and shared > 0:
+            self.fused = nn.ModuleList(
+                _FusedBlock([h[k] for h in self.heads], shared_input=k == 0)
+                for k in range(len(self.heads[0]))
+            )
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Normalised (B, 3, H, W) images through the backbone: the tensors the maps need."""
         x = (x - self.mean.to(x.dtype)) / self.std.to(x.dtype)
         for unit in self.trunk:
             x = unit(x)
+        if self.fused is not None:
+            for block in self.fused:
+                x = block(x)
+            return tuple(x.chunk(len(self.heads), dim=1))
         outs = []
         for head in self.heads:
             y = x
