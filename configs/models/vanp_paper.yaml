@@ -17,6 +17,8 @@ model:
   # precision auto: bfloat16 on CPUs with native bf16 (AMX / AVX512-BF16), float32 elsewhere;
   # set float32 for bit-exact maps. runtime auto: the backbone pass in OpenVINO, else ONNX
   # Runtime, else torch (whichever extra is installed; docs/models.md has the measurements).
+  # precision int8 is opt-in only (a quantized backbone checked against float32 at load on
+  # calibration frames; docs/models.md): `auto` never picks it.
   inference: {precision: auto, channels_last: true, runtime: auto}
   seed: 0
 student:

@@ -135,6 +135,7 @@ def _fused_conv(pairs: Sequence[tuple[nn.Conv2d, nn.BatchNorm2d]], grouped: bool
     )
     with torch.no_grad():
         conv.weight.copy_(torch.cat([w for w, _ in folded]))
+        assert conv.bias is not None
         conv.bias.copy_(torch.cat([b for _, b in folded]))
     return conv
 
@@ -159,9 +160,8 @@ class _FusedBlock(nn.Module):
         )
         self.down: nn.Conv2d | None = None
         if b0.downsample is not None:
-            self.down = _fused_conv(
-                [(b.downsample[0], b.downsample[1]) for b in blocks], grouped=not shared_input
-            )
+            downs: list[Any] = [b.downsample for b in blocks]  # Sequential(conv, BatchNorm)
+            self.down = _fused_conv([(d[0], d[1]) for d in downs], grouped=not shared_input)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, C or n·C, h, w) -> (B, n·C', h', w'), the models' outputs side by side."""
