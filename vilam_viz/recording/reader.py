@@ -33,7 +33,6 @@ from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.inputs import InputLine, recording_inputs
 from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
-from vilam_viz.recording.salvage import Ros1V12Source
 from vilam_viz.recording.sources import Source, open_source
 from vilam_viz.recording.topics import (
     COMPRESSED_IMAGE,
@@ -217,7 +216,7 @@ class Recording:
         self, path: Path | str | Sequence[Path | str], config: RecordingConfig | None = None
     ):
         self.config = config or RecordingConfig()
-        self.source: Source = open_source(path, ros1_v12=Ros1V12Source)
+        self.source: Source = open_source(path)
         try:
             self.info = self._describe()
         except BaseException:

@@ -4,15 +4,12 @@
 # What `vilam-viz inspect` reports: the recording's description, time gaps on role topics, and
 # `--verify`: every message read and decoded, compared with what the index or metadata claims.
 #
-# For rosbag2 folders the storage files are also counted directly (sqlite3 tables, MCAP records),
-# because a metadata.yaml that disagrees with its storage (renamed topic, wrong type) makes rosbags
-# yield nothing for those messages without an error.
+# What differs per format (the storage order of messages, storage counts of rosbag2 folders, the
+# walk over a file's records) the source answers itself (formats/base.py's Source).
 
 from __future__ import annotations
 
-import sqlite3
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,10 +17,8 @@ import numpy as np
 import vilam_viz.recording.convert as convert
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
-from vilam_viz.recording.damage import LIBRARY_ERRORS, structure_problems
+from vilam_viz.recording.damage import LIBRARY_ERRORS
 from vilam_viz.recording.reader import HEADERLESS, Recording, RecordingInfo
-from vilam_viz.recording.sources import AnySource, McapSource
-from vilam_viz.recording.topics import normalize_msgtype
 
 
 @dataclass
@@ -126,48 +121,7 @@ def _recording_order(
     a reset) is invisible in what they yield; the storage order shows it. ROS 1: the index's
     (chunk, offset) order; rosbag2 sqlite3: the messages' row ids; MCAP: one non-seeking read
     per file. None where the order cannot be had (the reading order is used then)."""
-    src = rec.source
-    out: dict[str, list[tuple[str, np.ndarray]]] = {t: [] for t in topics}
-    if isinstance(src, McapSource):
-        files = [src.path]
-    elif isinstance(src, AnySource):
-        conns = [c for c in src.reader.connections if c.topic in out]
-        owners: list[Any] = [getattr(c, "owner", None) for c in conns]
-        if conns and all(hasattr(o, "indexes") for o in owners):  # ROS 1 bags
-            for c, o in zip(conns, owners, strict=True):
-                entries = sorted(o.indexes[c.id], key=lambda e: (e.chunk_pos, e.offset))
-                name = Path(o.path).name if len(src.paths) > 1 else src.path.name
-                out[c.topic].append((name, np.array([e.time for e in entries], dtype=np.int64)))
-            return out
-        files = [f for f in src.paths if f.suffix in (".db3", ".mcap")]
-    else:
-        return None
-    for f in files:
-        if f.suffix == ".db3":
-            con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
-            try:
-                for topic in topics:
-                    rows = con.execute(
-                        "SELECT messages.timestamp FROM messages JOIN topics ON "
-                        "messages.topic_id = topics.id WHERE topics.name = ? "
-                        "ORDER BY messages.id",
-                        (topic,),
-                    ).fetchall()
-                    out[topic].append((f.name, np.array([r[0] for r in rows], dtype=np.int64)))
-            finally:
-                con.close()
-        else:
-            from mcap.reader import NonSeekingReader
-
-            got: dict[str, list[int]] = {t: [] for t in topics}
-            with f.open("rb") as fh:
-                for _s, channel, m in NonSeekingReader(fh).iter_messages(
-                    topics=topics, log_time_order=False
-                ):
-                    got[channel.topic].append(m.log_time)
-            for topic, ts in got.items():
-                out[topic].append((f.name, np.array(ts, dtype=np.int64)))
-    return out
+    return rec.source.recording_order(topics)
 
 
 def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
@@ -220,34 +174,7 @@ def _backwards(rec: Recording, times: dict[str, _TopicTimes]) -> list[str]:
 
 def _storage_counts(rec: Recording) -> dict[str, tuple[int, str]] | None:
     """Per-topic (count, type) read straight from a rosbag2 folder's storage files."""
-    src = rec.source
-    if not isinstance(src, AnySource) or not src.path.is_dir():
-        return None
-    counts: dict[str, tuple[int, str]] = {}
-    for f in src.paths:
-        if f.suffix == ".db3":
-            con = sqlite3.connect(f"file:{f}?mode=ro", uri=True)
-            try:
-                rows = con.execute(
-                    "SELECT topics.name, topics.type, COUNT(messages.id) FROM topics "
-                    "LEFT JOIN messages ON messages.topic_id = topics.id GROUP BY topics.id"
-                ).fetchall()
-            finally:
-                con.close()
-            for name, typ, n in rows:
-                prev = counts.get(name, (0, ""))
-                counts[name] = (prev[0] + int(n), normalize_msgtype(typ))
-        elif f.suffix == ".mcap":
-            from mcap.reader import NonSeekingReader
-
-            with f.open("rb") as fh:
-                for schema, channel, _msg in NonSeekingReader(fh).iter_messages(
-                    log_time_order=False
-                ):
-                    prev = counts.get(channel.topic, (0, ""))
-                    typ = normalize_msgtype(schema.name) if schema is not None else ""
-                    counts[channel.topic] = (prev[0] + 1, typ)
-    return counts
+    return rec.source.storage_counts()
 
 
 def verify(rec: Recording) -> tuple[list[TopicVerify], list[str]]:
@@ -330,8 +257,7 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
     report = InspectReport(rec.info, problems=list(rec.info.problems), notes=list(rec.info.notes))
     if not rec.info.roles.get("image"):
         report.notes.append("no colour camera topic: this recording gives no Frames")
-    if isinstance(rec.source, McapSource) and not rec.source.claimed:
-        report.notes.append("the MCAP has no usable statistics; counts were taken by scanning it")
+    report.notes += rec.source.report_notes()
     try:
         times = _role_times(rec)
     except RecordingError as err:
@@ -339,11 +265,7 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
     else:
         report.gaps = _gaps(rec, times)
         report.problems += _backwards(rec, times)
-    structure = [
-        p
-        for path in getattr(rec.source, "paths", [])
-        for p in structure_problems(path, deep=do_verify)
-    ]
+    structure = rec.source.structure_problems(deep=do_verify)
     report.problems += structure
     if do_verify:
         report.verify, found = verify(rec)

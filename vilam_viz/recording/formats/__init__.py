@@ -1,0 +1,24 @@
+"""One module per recording format behind a small registry; `sources`, `damage` and `salvage` are
+the fronts that dispatch through it (adding a format: a module here and one line below)."""
+
+from vilam_viz.recording.formats import mcap, ros1, rosbag2
+from vilam_viz.recording.formats.base import RecordingFormat
+
+# In the order `open_source` asks them whether they claim a file; their claims do not overlap,
+# except that rosbag2 must come before mcap (it takes ROS 2 profile .mcap files).
+REGISTRY: tuple[RecordingFormat, ...] = (
+    ros1.FORMAT,
+    rosbag2.FORMAT,
+    mcap.FORMAT,
+)
+
+
+def by_name(name: str) -> RecordingFormat:
+    """The registered format called `name` (KeyError when there is none)."""
+    for fmt in REGISTRY:
+        if fmt.name == name:
+            return fmt
+    raise KeyError(name)
+
+
+__all__ = ["REGISTRY", "RecordingFormat", "by_name"]

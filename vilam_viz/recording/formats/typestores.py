@@ -1,0 +1,88 @@
+"""rosbags typestores every format decodes with: the stock stores, filling what a file's own
+definitions lack, and telling whether differently named types share one wire layout."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Collection
+from typing import Any
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from vilam_viz.recording.topics import normalize_msgtype
+
+SERVICE_EVENT = re.compile(r"^[^/]+/srv/[^/]+_Event$")  # rosbag2 service-event topics
+
+
+def default_typestore(ros1: bool) -> Typestore:
+    """Stock types for filling definitions a file lacks; Noetic has no tf2_msgs, so add TFMessage."""
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(
+        get_types_from_msg(
+            "geometry_msgs/TransformStamped[] transforms\n", "tf2_msgs/msg/TFMessage"
+        )
+    )
+    return ts
+
+
+def fill_missing(ts: Typestore, default: Typestore, msgtypes: Collection[str]) -> None:
+    """Register, from `default`, the types in `msgtypes` (and what they use) that `ts` lacks.
+
+    File definitions win; only what is needed is registered (registering a whole store costs
+    about 0.2 s of class generation)."""
+    missing: dict[str, Any] = {}
+    todo = [normalize_msgtype(t) for t in msgtypes]
+    while todo:
+        name = todo.pop()
+        if name in missing or name in ts.fielddefs or name not in default.fielddefs:
+            continue
+        missing[name] = default.fielddefs[name]
+        for _field, (kind, sub) in missing[name][1]:
+            todo += referenced(kind, sub)
+    if missing:
+        ts.register(missing)
+
+
+def referenced(kind: int, sub: Any) -> list[str]:
+    """Type names a field refers to (NAME, or ARRAY/SEQUENCE of NAME)."""
+    if kind == 2:  # Nodetype.NAME
+        return [sub]
+    if kind in (3, 4):  # ARRAY, SEQUENCE: ((kind, sub), length)
+        (ekind, esub), _n = sub
+        return referenced(ekind, esub)
+    return []
+
+
+def layout(ts: Typestore, name: str, seen: frozenset[str] = frozenset()) -> Any:
+    """A type's wire layout, with type names left out: field names and kinds, nested types
+    expanded (what decides how its bytes deserialize)."""
+    if name in seen or name not in ts.fielddefs:
+        return ("?", name)
+
+    def field(kind: int, sub: Any) -> Any:
+        if kind == 2:  # NAME
+            return layout(ts, sub, seen | {name})
+        if kind in (3, 4):  # ARRAY, SEQUENCE: ((kind, sub), length)
+            (ekind, esub), n = sub
+            return (kind, field(ekind, esub), n)
+        return (kind, sub)
+
+    return tuple((fname, field(kind, sub)) for fname, (kind, sub) in ts.fielddefs[name][1])
+
+
+def common_msgtype(ts: Typestore, types: Collection[str], counts: dict[str, int]) -> str | None:
+    """For a topic whose connections carry several types: the one to decode them all with when
+    every type has the same wire layout (ROS 1 bags from before tf2 mix `tf/tfMessage` and
+    `tf2_msgs/TFMessage` on /tf, both `geometry_msgs/TransformStamped[] transforms`); the type
+    with the most messages, a tie going to the name that sorts last (`tf2_msgs/…` over `tf/…`).
+    None when the layouts differ or a type is unknown."""
+    names = sorted(types)
+    if any(t not in ts.fielddefs for t in names):
+        return None
+    first = layout(ts, names[0])
+    if any(layout(ts, t) != first for t in names[1:]):
+        return None
+    return max(names, key=lambda t: (counts.get(t, 0), t))
