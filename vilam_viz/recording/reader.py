@@ -13,7 +13,7 @@ import bisect
 import hashlib
 import logging
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -207,6 +207,265 @@ class _RoleSamples:
         a = (self.times[i - 1], self.values[i - 1]) if i > 0 else None
         b = (self.times[i], self.values[i]) if i < len(self.times) else None
         return a, b
+
+
+@dataclass(frozen=True)
+class _Windows:
+    """The stream's time windows in ns, from the config (and the scan topic's rate)."""
+
+    tol: int  # header stamp vs log time, beyond the topic's usual offset
+    scan: int  # nearest scan to an image
+    ground_truth: int  # nearest ground truth to an image
+    gap: int  # the longest odometry gap interpolated over
+    near: int  # nearest odometry, past a gap
+    stale: int  # a command older than this is stale
+    horizon: int  # an image waits until messages this far past it have been seen
+    keep: int  # history kept per role behind the oldest waiting image
+
+    @classmethod
+    def of(
+        cls, info: RecordingInfo, cfg: RecordingConfig, roles: Mapping[Any, RoleChoice]
+    ) -> _Windows:
+        """The windows for one recording."""
+        s = 1_000_000_000
+        scan_win = cfg.scan_window_s
+        if scan_win is None and "scan" in roles:
+            rate = info.topics[roles["scan"].topic].rate_hz
+            scan_win = 1.0 / rate if rate else 0.1
+        scan = int((scan_win or 0.0) * s)
+        gt = int(cfg.ground_truth_window_s * s)
+        gap = int(cfg.odom_max_gap_s * s)
+        stale = int(cfg.command_stale_s * s)
+        return cls(
+            tol=int(cfg.stamp_tolerance_s * 1e9),
+            scan=scan,
+            ground_truth=gt,
+            gap=gap,
+            near=int(cfg.odom_nearest_s * s),
+            stale=stale,
+            horizon=int(cfg.reorder_slack_s * s) + max(gap, scan, gt),
+            keep=max(gap, scan, gt, stale),
+        )
+
+
+class _FrameStream:
+    """One pass of `Recording.frames()`: each role message decoded and put on the camera's
+    clock, images held until the roles around them have arrived, then a Frame per image with
+    the other roles aligned to it; what went wrong on the way is kept for `problems`."""
+
+    def __init__(self, info: RecordingInfo, cfg: RecordingConfig, src: Source) -> None:
+        self.info, self.cfg, self.src = info, cfg, src
+        self.roles = roles = {r: c for r, c in info.roles.items() if r != "imu"}
+        self.topic_role = {c.topic: r for r, c in roles.items()}
+        self.decoders = {t: src.decoder(t) for t in self.topic_role}
+        self.types = {t: roles[r].msgtype for t, r in self.topic_role.items()}
+        image_topic = roles["image"].topic
+        clock = info.clocks[image_topic]
+        self.cam_offset = clock.offset_ns if clock.clock == "header" else 0
+        self.use_header = {t: info.clocks[t].clock == "header" for t in self.topic_role}
+        self.offsets = {t: info.clocks[t].offset_ns for t in self.topic_role}
+        self.win = _Windows.of(info, cfg, roles)
+        self.series: dict[Role, _RoleSamples] = {r: _RoleSamples() for r in roles if r != "image"}
+        self.derive = cfg.derive_command and "command" not in roles
+        self.pending: list[tuple[int, LazyImage]] = []
+        self.camera: CameraModel | None = None if info.camera is None else info.camera.model
+        probe = info.images.get(image_topic)
+        self.image_size = (probe.width, probe.height) if probe is not None and probe.width else None
+        self.last_ci: bytes | None = None
+        self.stamp_fallbacks: dict[str, int] = {}
+        self.bad_commands = 0
+        self.index = 0
+
+    def run(self) -> Iterator[Frame]:
+        """The Frames, in time order, as the role messages are read."""
+        for topic, log_t, raw in self.src.messages(list(self.topic_role)):
+            if self._repeated_camera_info(topic, raw):
+                continue
+            self._take(topic, log_t, raw)
+            now = log_t - self.cam_offset
+            while self.pending and now - self.pending[0][0] >= self.win.horizon:
+                yield from self._release_one()
+            self._prune((self.pending[0][0] if self.pending else now) - self.win.keep)
+        while self.pending:
+            yield from self._release_one()
+
+    def problems(self) -> list[str]:
+        """What the pass had to work around (unusable header stamps, short Joy messages)."""
+        out = [
+            f"{topic}: {n} messages had unusable header stamps; used log time"
+            for topic, n in self.stamp_fallbacks.items()
+        ]
+        if self.bad_commands:
+            out.append(
+                f"{self.roles['command'].topic}: {self.bad_commands} Joy messages had too few "
+                "axes for joy.*"
+            )
+        return out
+
+    # -- reading ---------------------------------------------------------------------------
+
+    def _repeated_camera_info(self, topic: str, raw: bytes | memoryview) -> bool:
+        """CameraInfo repeats: bytes after seq/stamp (12 bytes in ROS 1 and CDR) unchanged
+        mean the same calibration, so it is not decoded again."""
+        if self.topic_role[topic] != "camera_info":
+            return False
+        key = bytes(raw[12:])
+        if key == self.last_ci:
+            return True
+        self.last_ci = key
+        return False
+
+    def _take(self, topic: str, log_t: int, raw: bytes | memoryview) -> None:
+        """Decode one role message and add it to its role's samples (an image: to the queue)."""
+        try:
+            msg = self.decoders[topic](raw)
+            self._add(self.topic_role[topic], topic, log_t, self._when(topic, log_t, msg), msg)
+        except RecordingError:
+            raise  # already one line naming file, topic and time (images)
+        except LIBRARY_ERRORS as err:
+            raise to_recording_error(
+                self.src.path, err, f"cannot decode {topic} at log time {log_t}:"
+            ) from err
+
+    def _when(self, topic: str, log_t: int, msg: Any) -> int:
+        """The message's time on the camera's clock: its header stamp where the topic uses
+        header time and the stamp is usable, else its log time moved onto that clock."""
+        if self.use_header[topic]:
+            st = convert.header_stamp_ns(msg)
+            if st and abs((log_t - st) - self.offsets[topic]) <= self.win.tol:
+                return st
+            self.stamp_fallbacks[topic] = self.stamp_fallbacks.get(topic, 0) + 1
+        return log_t - self.cam_offset  # log time, moved onto the camera's header clock
+
+    def _add(self, role: Role, topic: str, log_t: int, t: int, msg: Any) -> None:
+        """Convert a decoded message of `role` and keep it at time `t`."""
+        cfg, series = self.cfg, self.series
+        if role == "image":
+            origin = f"{self.src.path} {topic} at log time {log_t}"
+            img = (
+                convert.compressed_image(msg, origin)
+                if self.types[topic] == COMPRESSED_IMAGE
+                else convert.raw_image(msg, origin)
+            )
+            self.pending.append((t, img))
+        elif role == "odometry":
+            series[role].add(t, convert.odometry(msg))
+        elif role == "command":
+            c = convert.command(msg, self.types[topic], cfg.joy)
+            if c is None:
+                self.bad_commands += 1
+            else:
+                series[role].add(t, c)
+        elif role == "scan":
+            if self.info.cloud_scan is not None:  # a 3D LiDAR: flattened as configured
+                where = f"{self.src.path} {topic} at log time {log_t}"
+                series[role].add(t, self.info.cloud_scan.scan(msg, t, where))
+            else:
+                series[role].add(t, convert.scan(msg, t))
+        elif role == "goal":
+            series[role].add(t, convert.pose_stamped(msg))
+        elif role == "ground_truth":
+            series[role].add(t, GroundTruth.from_json(msg.data))
+        elif role == "camera_info":
+            new_cam = convert.camera_info(msg, cfg.camera)
+            if new_cam is not None:  # a recalibration: keep it at the image's size
+                size = self.image_size
+                self.camera = camera_for_image(new_cam, *size) if size else new_cam
+
+    def _prune(self, t_min: int) -> None:
+        """Drop role history no waiting image can need any more."""
+        for ser in self.series.values():
+            if len(ser.times) > 2:
+                ser.prune(t_min)
+
+    # -- emitting --------------------------------------------------------------------------
+
+    def _release_one(self) -> Iterator[Frame]:
+        """The Frame of the oldest waiting image."""
+        t0, img0 = self.pending.pop(0)
+        yield self._emit(t0, img0)
+        self.index += 1
+
+    def _emit(self, t: int, image: LazyImage) -> Frame:
+        """The Frame at `t`: pose interpolated, command held, scan, goal and ground truth
+        attached, camera at the image's size."""
+        pose, vel = self._odometry_at(t)
+        cmd, stale, cmd_source = self._command_at(t, vel)
+        return Frame(
+            index=self.index,
+            stamp_ns=t,
+            image=image,
+            camera=self._frame_camera(image),
+            pose=pose,
+            velocity=vel,
+            command=cmd,
+            command_stale=stale,
+            command_source=cmd_source,
+            scan=self._nearest("scan", t, self.win.scan),
+            goal=self._held("goal", t),
+            ground_truth=self._nearest("ground_truth", t, self.win.ground_truth),
+            recording_id=self.info.recording_id,
+        )
+
+    def _odometry_at(self, t: int) -> tuple[Pose2D | None, Twist2D | None]:
+        """Pose and velocity at `t`: exact, interpolated across a short gap, or the nearest."""
+        if "odometry" not in self.series:
+            return None, None
+        odom = self.series["odometry"]
+        a, b = odom.bracket(t)
+        if a is not None and a[0] == t:
+            pose, vel = a[1]
+            return pose, vel
+        if a is not None and b is not None and b[0] - a[0] <= self.win.gap:
+            f = (t - a[0]) / (b[0] - a[0])
+            (pa, va), (pb, vb) = a[1], b[1]
+            pose = Pose2D(
+                pa.x + f * (pb.x - pa.x),
+                pa.y + f * (pb.y - pa.y),
+                _interp_angle(pa.yaw, pb.yaw, f),
+            )
+            return pose, Twist2D(va.v + f * (vb.v - va.v), va.w + f * (vb.w - va.w))
+        near = odom.nearest(t, self.win.near)
+        if near is None:
+            return None, None
+        pose, vel = near[1]
+        return pose, vel
+
+    def _command_at(
+        self, t: int, vel: Twist2D | None
+    ) -> tuple[Twist2D | None, bool, Literal["recorded", "odometry", "none"]]:
+        """(command, stale, source): the recorded command held at `t`, or with no command
+        topic and `derive_command`, what the robot did."""
+        if "command" in self.series:
+            held = self.series["command"].at_or_before(t)
+            if held is None:
+                return None, True, "recorded"
+            return held[1], (t - held[0]) > self.win.stale, "recorded"
+        if self.derive and vel is not None:
+            return vel, False, "odometry"
+        return None, True, "none"
+
+    def _nearest(self, role: Role, t: int, window_ns: int) -> Any:
+        """The sample of `role` nearest `t` within the window (None: none, or no such role)."""
+        if role not in self.series:
+            return None
+        hit = self.series[role].nearest(t, window_ns)
+        return None if hit is None else hit[1]
+
+    def _held(self, role: Role, t: int) -> Any:
+        """The last sample of `role` at or before `t` (None: none, or no such role)."""
+        if role not in self.series:
+            return None
+        held = self.series[role].at_or_before(t)
+        return None if held is None else held[1]
+
+    def _frame_camera(self, image: LazyImage) -> CameraModel | None:
+        """The camera at this image's size (raw images are decoded already; compressed ones
+        keep the probed size)."""
+        rgb = image._rgb
+        if self.camera is None or rgb is None:
+            return self.camera
+        return camera_for_image(self.camera, rgb.shape[1], rgb.shape[0])
 
 
 class Recording:
@@ -456,185 +715,13 @@ class Recording:
         return self._stream()
 
     def _stream(self) -> Iterator[Frame]:
-        info, cfg, src = self.info, self.config, self.source
-        roles = {r: c for r, c in info.roles.items() if r != "imu"}
-        topic_role = {c.topic: r for r, c in roles.items()}
-        decoders = {t: src.decoder(t) for t in topic_role}
-        types = {t: roles[r].msgtype for t, r in topic_role.items()}
-        image_topic = roles["image"].topic
-        cam_offset = (
-            info.clocks[image_topic].offset_ns if info.clocks[image_topic].clock == "header" else 0
-        )
-        tol = int(cfg.stamp_tolerance_s * 1e9)
-        use_header = {t: info.clocks[t].clock == "header" for t in topic_role}
-        offsets = {t: info.clocks[t].offset_ns for t in topic_role}
-        s = 1_000_000_000
-
-        scan_win = cfg.scan_window_s
-        if scan_win is None and "scan" in roles:
-            rate = info.topics[roles["scan"].topic].rate_hz
-            scan_win = 1.0 / rate if rate else 0.1
-        scan_win_ns = int((scan_win or 0.0) * s)
-        gt_win_ns = int(cfg.ground_truth_window_s * s)
-        gap_ns = int(cfg.odom_max_gap_s * s)
-        near_ns = int(cfg.odom_nearest_s * s)
-        stale_ns = int(cfg.command_stale_s * s)
-        horizon = int(cfg.reorder_slack_s * s) + max(gap_ns, scan_win_ns, gt_win_ns)
-        keep = max(gap_ns, scan_win_ns, gt_win_ns, stale_ns)
-
-        series: dict[Role, _RoleSamples] = {r: _RoleSamples() for r in roles if r != "image"}
-        derive = cfg.derive_command and "command" not in roles
-        pending: list[tuple[int, LazyImage]] = []
-        camera: CameraModel | None = None if info.camera is None else info.camera.model
-        probe = info.images.get(image_topic)
-        image_size = (probe.width, probe.height) if probe is not None and probe.width else None
-        last_ci: bytes | None = None
-        stamp_fallbacks: dict[str, int] = {}
-        bad_commands = 0
-        index = 0
-
-        def when(topic: str, log_t: int, msg: Any) -> int:
-            if use_header[topic]:
-                st = convert.header_stamp_ns(msg)
-                if st and abs((log_t - st) - offsets[topic]) <= tol:
-                    return st
-                stamp_fallbacks[topic] = stamp_fallbacks.get(topic, 0) + 1
-            return log_t - cam_offset  # log time, moved onto the camera's header clock
-
-        def frame_camera(image: LazyImage) -> CameraModel | None:
-            rgb = image._rgb  # raw images are decoded already; compressed keep the probed size
-            if camera is None or rgb is None:
-                return camera
-            return camera_for_image(camera, rgb.shape[1], rgb.shape[0])
-
-        def emit(t: int, image: LazyImage) -> Frame:
-            pose = vel = None
-            if "odometry" in series:
-                a, b = series["odometry"].bracket(t)
-                if a is not None and a[0] == t:
-                    pose, vel = a[1]
-                elif a is not None and b is not None and b[0] - a[0] <= gap_ns:
-                    f = (t - a[0]) / (b[0] - a[0])
-                    (pa, va), (pb, vb) = a[1], b[1]
-                    pose = Pose2D(
-                        pa.x + f * (pb.x - pa.x),
-                        pa.y + f * (pb.y - pa.y),
-                        _interp_angle(pa.yaw, pb.yaw, f),
-                    )
-                    vel = Twist2D(va.v + f * (vb.v - va.v), va.w + f * (vb.w - va.w))
-                else:
-                    near = series["odometry"].nearest(t, near_ns)
-                    if near is not None:
-                        pose, vel = near[1]
-            cmd, stale = None, True
-            cmd_source: Literal["recorded", "odometry", "none"] = "none"
-            if "command" in series:
-                cmd_source = "recorded"
-                held = series["command"].at_or_before(t)
-                if held is not None:
-                    cmd, stale = held[1], (t - held[0]) > stale_ns
-            elif derive and vel is not None:  # no command topic: what the robot did
-                cmd, stale, cmd_source = vel, False, "odometry"
-            scan_v = None
-            if "scan" in series:
-                hit = series["scan"].nearest(t, scan_win_ns)
-                scan_v = None if hit is None else hit[1]
-            goal = None
-            if "goal" in series:
-                g = series["goal"].at_or_before(t)
-                goal = None if g is None else g[1]
-            gt = None
-            if "ground_truth" in series:
-                hit = series["ground_truth"].nearest(t, gt_win_ns)
-                gt = None if hit is None else hit[1]
-            return Frame(
-                index=index,
-                stamp_ns=t,
-                image=image,
-                camera=frame_camera(image),
-                pose=pose,
-                velocity=vel,
-                command=cmd,
-                command_stale=stale,
-                command_source=cmd_source,
-                scan=scan_v,
-                goal=goal,
-                ground_truth=gt,
-                recording_id=info.recording_id,
-            )
-
-        role_topics = list(topic_role)
-        for topic, log_t, raw in src.messages(role_topics):
-            role = topic_role[topic]
-            if role == "camera_info":
-                # CameraInfo repeats: bytes after seq/stamp (12 bytes in ROS 1 and CDR) unchanged
-                # means the same calibration, so skip decoding it again
-                key = bytes(raw[12:])
-                if key == last_ci:
-                    continue
-                last_ci = key
-            try:
-                msg = decoders[topic](raw)
-                t = when(topic, log_t, msg)
-                if role == "image":
-                    origin = f"{src.path} {topic} at log time {log_t}"
-                    img = (
-                        convert.compressed_image(msg, origin)
-                        if types[topic] == COMPRESSED_IMAGE
-                        else convert.raw_image(msg, origin)
-                    )
-                    pending.append((t, img))
-                elif role == "odometry":
-                    series[role].add(t, convert.odometry(msg))
-                elif role == "command":
-                    c = convert.command(msg, types[topic], cfg.joy)
-                    if c is None:
-                        bad_commands += 1
-                    else:
-                        series[role].add(t, c)
-                elif role == "scan":
-                    if info.cloud_scan is not None:  # a 3D LiDAR: flattened as configured
-                        where = f"{src.path} {topic} at log time {log_t}"
-                        series[role].add(t, info.cloud_scan.scan(msg, t, where))
-                    else:
-                        series[role].add(t, convert.scan(msg, t))
-                elif role == "goal":
-                    series[role].add(t, convert.pose_stamped(msg))
-                elif role == "ground_truth":
-                    series[role].add(t, GroundTruth.from_json(msg.data))
-                elif role == "camera_info":
-                    new_cam = convert.camera_info(msg, cfg.camera)
-                    if new_cam is not None:  # a recalibration: keep it at the image's size
-                        camera = camera_for_image(new_cam, *image_size) if image_size else new_cam
-            except RecordingError:
-                raise  # already one line naming file, topic and time (images)
-            except LIBRARY_ERRORS as err:
-                raise to_recording_error(
-                    src.path, err, f"cannot decode {topic} at log time {log_t}:"
-                ) from err
-            now = log_t - cam_offset
-            while pending and now - pending[0][0] >= horizon:
-                t0, img0 = pending.pop(0)
-                yield emit(t0, img0)
-                index += 1
-            t_min = (pending[0][0] if pending else now) - keep
-            for ser in series.values():
-                if len(ser.times) > 2:
-                    ser.prune(t_min)
-        while pending:
-            t0, img0 = pending.pop(0)
-            yield emit(t0, img0)
-            index += 1
-        for topic, n in stamp_fallbacks.items():
-            self.stream_problems.append(
-                f"{topic}: {n} messages had unusable header stamps; used log time"
-            )
-        if bad_commands:
-            self.stream_problems.append(
-                f"{roles['command'].topic}: {bad_commands} Joy messages had too few axes for joy.*"
-            )
+        """The Frames of one pass (see `_FrameStream`); what it worked around goes to
+        `stream_problems` and the log."""
+        stream = _FrameStream(self.info, self.config, self.source)
+        yield from stream.run()
+        self.stream_problems += stream.problems()
         for p in self.stream_problems:
-            log.warning("%s: %s", info.path, p)
+            log.warning("%s: %s", self.info.path, p)
 
     def final_pose(self) -> tuple[int, Pose2D] | None:
         """(time, pose) of the recording's last odometry message, for a goal at the run's end."""
