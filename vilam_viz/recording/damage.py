@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import vilam_viz.recording.formats as formats
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording.formats import REGISTRY, base
+from vilam_viz.recording.formats import base
 from vilam_viz.recording.formats.base import LIBRARY_ERRORS, SALVAGE_HINT, classify
 
 
@@ -18,7 +19,7 @@ def structure_problems(path: Path, deep: bool = False) -> list[str]:
     index), chunks whose uncompressed-size field is wrong, and trailing bytes, from the walk of
     the format whose file this is (.bag or .mcap; [] for others). `deep` (`inspect --verify`)
     also decompresses chunks to check their size fields."""
-    for fmt in REGISTRY:
+    for fmt in formats.REGISTRY:
         if fmt.structure_problems is not None:
             found = fmt.structure_problems(path, deep)
             if found:

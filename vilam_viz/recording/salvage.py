@@ -11,8 +11,8 @@ import os
 import tempfile
 from pathlib import Path
 
+import vilam_viz.recording.formats as formats
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording.formats import REGISTRY
 from vilam_viz.recording.formats.base import SalvageResult, SalvageWork, sniff
 from vilam_viz.recording.formats.ros1 import Ros1V12Source, convert_ros1_v12
 
@@ -25,7 +25,7 @@ def salvage(path: Path | str, out: Path | str) -> SalvageResult:
     if dst.exists():  # also refuses writing over the original
         raise RecordingError(f"{dst}: salvage output exists already; choose a new file name")
     head = sniff(src)
-    for fmt in REGISTRY:
+    for fmt in formats.REGISTRY:
         work = fmt.salvage(src, dst, head) if fmt.salvage is not None else None
         if work is not None:
             return _atomic(dst, work)

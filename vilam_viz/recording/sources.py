@@ -6,8 +6,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import vilam_viz.recording.formats as formats
 from vilam_viz.errors import RecordingError
-from vilam_viz.recording.formats import REGISTRY, ros1
+from vilam_viz.recording.formats import ros1
 from vilam_viz.recording.formats.anyreader import ZSTD_MAGIC, AnySource
 from vilam_viz.recording.formats.base import (
     Decoder,
@@ -39,7 +40,7 @@ def open_source(path: Path | str | Sequence[Path | str]) -> Source:
 def _open_one(p: Path) -> Source:
     check_exists(p)
     head = b"" if p.is_dir() else sniff(p)
-    for fmt in REGISTRY:
+    for fmt in formats.REGISTRY:
         if fmt.claims(p, head):
             return fmt.open(p)
     suffix = p.suffix.lower()

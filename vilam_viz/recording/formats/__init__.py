@@ -4,8 +4,8 @@ the fronts that dispatch through it (adding a format: a module here and one line
 from vilam_viz.recording.formats import mcap, ros1, rosbag2
 from vilam_viz.recording.formats.base import RecordingFormat
 
-# In the order `open_source` asks them whether they claim a file; their claims do not overlap,
-# except that rosbag2 must come before mcap (it takes ROS 2 profile .mcap files).
+# `open_source` asks them in this order whether they claim a file; their claims do not overlap
+# (tests/recording/test_formats.py), so a new format's line can go anywhere.
 REGISTRY: tuple[RecordingFormat, ...] = (
     ros1.FORMAT,
     rosbag2.FORMAT,

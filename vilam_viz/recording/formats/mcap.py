@@ -57,9 +57,16 @@ def mcap_profile(path: Path) -> str:
     return head[21 : 21 + n].decode("utf-8", errors="replace")
 
 
+def is_ros2_mcap(path: Path, head: bytes) -> bool:
+    """A ROS 2 profile .mcap: rosbags reads it, so it is the rosbag2 format's."""
+    return (
+        head.startswith(MAGIC) and path.suffix.lower() == ".mcap" and mcap_profile(path) == "ros2"
+    )
+
+
 def claims(path: Path, head: bytes) -> bool:
-    """Any MCAP file the rosbag2 format (ROS 2 profile .mcap) has not taken."""
-    return head.startswith(MAGIC)
+    """Any other MCAP file (ROS 1 profile, profile '', or a ROS 2 one not named .mcap)."""
+    return head.startswith(MAGIC) and not is_ros2_mcap(path, head)
 
 
 def log_times(path: Path, topics: list[str]) -> dict[str, np.ndarray]:

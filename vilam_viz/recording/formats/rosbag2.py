@@ -75,12 +75,12 @@ class Rosbag2Source(AnySource):
 
 
 def claims(path: Path, head: bytes) -> bool:
-    """A folder, a ROS 2 profile .mcap (rosbags reads it) or a sqlite3 file."""
+    """A folder, a ROS 2 profile .mcap (rosbags reads it) or a sqlite3 file not named .bag."""
     if path.is_dir():
         return True
-    if head.startswith(mcap.MAGIC):
-        return path.suffix.lower() == ".mcap" and mcap.mcap_profile(path) == "ros2"
-    return head.startswith(SQLITE_MAGIC)
+    # a sqlite3 file named .bag is the ROS 1 format's, which says it is not a ROS 1 bag
+    sqlite = head.startswith(SQLITE_MAGIC) and path.suffix.lower() != ".bag"
+    return mcap.is_ros2_mcap(path, head) or sqlite
 
 
 def open_rosbag2(p: Path) -> Source:
