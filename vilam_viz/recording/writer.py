@@ -22,12 +22,10 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 from rosbags.interfaces import Connection, Nodetype
-from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
-from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
 
+import vilam_viz.recording.formats as formats
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.recording.frame import Frame
@@ -67,10 +65,6 @@ _NUMPY_DTYPES = {
     "float32": np.float32,
     "float64": np.float64,
 }
-
-
-def _typestore(fmt: WriteFormat) -> Typestore:
-    return get_typestore(Stores.ROS1_NOETIC if fmt == "ros1" else Stores.ROS2_HUMBLE)
 
 
 def build_message(ts: Typestore, msgtype: str, values: Mapping[str, Any] | None = None) -> Any:
@@ -166,17 +160,10 @@ class RecordingWriter:
             "imu": "imu_link",
             **dict(frame_ids or {}),
         }
-        suffix = self.path.suffix.lower()
-        if fmt == "ros1" and suffix != ".bag":
-            raise RecordingError(f"{self.path}: a ros1 recording must be a .bag file")
-        if fmt == "ros2-mcap" and suffix in {".bag", ".db3"}:
-            raise RecordingError(f"{self.path}: a ros2-mcap recording is a folder or a .mcap file")
-        if fmt == "ros2-sqlite3" and suffix in {".bag", ".mcap"}:
-            raise RecordingError(
-                f"{self.path}: a ros2-sqlite3 recording is a folder or a .db3 file"
-            )
-        self._bare = fmt != "ros1" and suffix in {".mcap", ".db3"}
-        allowed = {"none", "lz4", "bz2"} if fmt == "ros1" else {"none", "zstd"}
+        target = next(t for t in formats.WRITE_TARGETS if t.name == fmt)
+        target.check_path(self.path)
+        self._bare = self.path.suffix.lower() == target.bare_suffix
+        allowed = set(target.compressions)
         if compression not in allowed:
             raise RecordingError(
                 f"{self.path}: compression {compression!r} is not available for {fmt}; "
@@ -184,9 +171,10 @@ class RecordingWriter:
             )
         self.compression = compression
         self.chunk_bytes = chunk_bytes
-        self.ts = _typestore(fmt)
-        self._ros1 = fmt == "ros1"
-        self._writer: Writer1 | Writer2 | None = None
+        self._target = target
+        self._ros1 = target.ros1
+        self.ts = get_typestore(Stores.ROS1_NOETIC if self._ros1 else Stores.ROS2_HUMBLE)
+        self._writer: Any = None
         self._tmpdir: Path | None = None
         self._conns: dict[str, Connection] = {}
         self._seq: dict[str, int] = {}
@@ -210,24 +198,7 @@ class RecordingWriter:
                 f"{self.path}: cannot create output ({err.strerror or err})"
             ) from err
         inner = self._tmpdir / (self.path.stem if self._bare else self.path.name)
-        if self._ros1:
-            w1 = Writer1(inner)
-            if self.compression != "none":
-                w1.set_compression(Writer1.CompressionFormat[self.compression.upper()])
-            if self.chunk_bytes:
-                w1.chunk_threshold = int(self.chunk_bytes)
-            self._writer = w1
-        else:
-            plugin = StoragePlugin.MCAP if self.fmt == "ros2-mcap" else StoragePlugin.SQLITE3
-            w2 = Writer2(inner, version=9, storage_plugin=plugin)
-            if self.compression == "zstd":
-                mode = (
-                    CompressionMode.STORAGE
-                    if plugin == StoragePlugin.MCAP
-                    else CompressionMode.MESSAGE
-                )
-                w2.set_compression(mode, CompressionFormat.ZSTD)
-            self._writer = w2
+        self._writer = self._target.open(inner, self.compression, self.chunk_bytes)
         self._inner = inner
         self._writer.open()
         return self
@@ -239,8 +210,7 @@ class RecordingWriter:
         try:
             self._writer.close()
             if self._bare:
-                ext = ".mcap" if self.fmt == "ros2-mcap" else ".db3"
-                produced = self._inner / f"{self._inner.name}{ext}"
+                produced = self._inner / f"{self._inner.name}{self._target.bare_suffix}"
             else:
                 produced = self._inner
             self._replace(produced)

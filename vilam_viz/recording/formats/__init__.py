@@ -2,7 +2,7 @@
 the fronts that dispatch through it (adding a format: a module here and one line below)."""
 
 from vilam_viz.recording.formats import mcap, ros1, rosbag2
-from vilam_viz.recording.formats.base import RecordingFormat
+from vilam_viz.recording.formats.base import RecordingFormat, WriteTarget
 
 # `open_source` asks them in this order whether they claim a file; their claims do not overlap
 # (tests/recording/test_formats.py), so a new format's line can go anywhere.
@@ -10,6 +10,13 @@ REGISTRY: tuple[RecordingFormat, ...] = (
     ros1.FORMAT,
     rosbag2.FORMAT,
     mcap.FORMAT,
+)
+
+# What `RecordingWriter` writes, by the name its `fmt` argument takes.
+WRITE_TARGETS: tuple[WriteTarget, ...] = (
+    ros1.WRITE,
+    rosbag2.WRITE_MCAP,
+    rosbag2.WRITE_SQLITE3,
 )
 
 
@@ -21,4 +28,4 @@ def by_name(name: str) -> RecordingFormat:
     raise KeyError(name)
 
 
-__all__ = ["REGISTRY", "RecordingFormat", "by_name"]
+__all__ = ["REGISTRY", "WRITE_TARGETS", "RecordingFormat", "WriteTarget", "by_name"]

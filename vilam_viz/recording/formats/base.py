@@ -291,3 +291,21 @@ class RecordingFormat:
     open: Callable[[Path], Source]
     structure_problems: Walk | None = None
     salvage: Callable[[Path, Path, bytes], SalvageWork | None] | None = None
+
+
+@dataclass(frozen=True)
+class WriteTarget:
+    """One format `RecordingWriter` writes (`formats/__init__.py`'s WRITE_TARGETS holds them).
+
+    `ros1`: ROS 1 serialization and the Noetic typestore (else CDR and Humble); `check_path`
+    refuses, in one line, a path this format cannot be written to; `bare_suffix`: the suffix of a
+    bare storage file (rosbags writes a folder around it, which is unwrapped on close; None:
+    the output is the path itself); `open(inner, compression, chunk_bytes)` gives the rosbags
+    writer (not yet opened)."""
+
+    name: str
+    ros1: bool
+    compressions: tuple[str, ...]
+    check_path: Callable[[Path], None]
+    bare_suffix: str | None
+    open: Callable[[Path, str, int | None], Any]

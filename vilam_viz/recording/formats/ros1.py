@@ -31,6 +31,7 @@ from vilam_viz.recording.formats.base import (
     SalvageResult,
     SalvageWork,
     Source,
+    WriteTarget,
     check_exists,
     lz4_partial,
     sniff,
@@ -725,3 +726,22 @@ def open_bags(paths: Sequence[Path]) -> Source:
 
 
 FORMAT = RecordingFormat("ros1", claims, open_bag, structure_problems, salvage_work)
+
+
+def _check_write_path(path: Path) -> None:
+    if path.suffix.lower() != ".bag":
+        raise RecordingError(f"{path}: a ros1 recording must be a .bag file")
+
+
+def _open_writer(inner: Path, compression: str, chunk_bytes: int | None) -> Any:
+    from rosbags.rosbag1 import Writer
+
+    writer = Writer(inner)
+    if compression != "none":
+        writer.set_compression(Writer.CompressionFormat[compression.upper()])
+    if chunk_bytes:
+        writer.chunk_threshold = int(chunk_bytes)
+    return writer
+
+
+WRITE = WriteTarget("ros1", True, ("none", "lz4", "bz2"), _check_write_path, None, _open_writer)

@@ -10,13 +10,20 @@ from __future__ import annotations
 
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import vilam_viz.recording.formats.mcap as mcap
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording.formats.anyreader import STORAGE_SUFFIXES, AnySource
-from vilam_viz.recording.formats.base import RecordingFormat, RecordingOrder, Source, sniff
+from vilam_viz.recording.formats.base import (
+    RecordingFormat,
+    RecordingOrder,
+    Source,
+    WriteTarget,
+    sniff,
+)
 from vilam_viz.recording.topics import normalize_msgtype
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -133,3 +140,42 @@ def read_metadata(meta: Path) -> tuple[str, list[str]]:
 
 
 FORMAT = RecordingFormat("rosbag2", claims, open_rosbag2)
+
+
+def _check_mcap_path(path: Path) -> None:
+    if path.suffix.lower() in {".bag", ".db3"}:
+        raise RecordingError(f"{path}: a ros2-mcap recording is a folder or a .mcap file")
+
+
+def _check_sqlite3_path(path: Path) -> None:
+    if path.suffix.lower() in {".bag", ".mcap"}:
+        raise RecordingError(f"{path}: a ros2-sqlite3 recording is a folder or a .db3 file")
+
+
+def _open_writer(mcap_storage: bool, inner: Path, compression: str) -> Any:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    plugin = StoragePlugin.MCAP if mcap_storage else StoragePlugin.SQLITE3
+    writer = Writer(inner, version=9, storage_plugin=plugin)
+    if compression == "zstd":  # MCAP compresses its chunks, sqlite3 each message
+        mode = CompressionMode.STORAGE if mcap_storage else CompressionMode.MESSAGE
+        writer.set_compression(mode, CompressionFormat.ZSTD)
+    return writer
+
+
+WRITE_MCAP = WriteTarget(
+    "ros2-mcap",
+    False,
+    ("none", "zstd"),
+    _check_mcap_path,
+    ".mcap",
+    lambda inner, compression, _chunk: _open_writer(True, inner, compression),
+)
+WRITE_SQLITE3 = WriteTarget(
+    "ros2-sqlite3",
+    False,
+    ("none", "zstd"),
+    _check_sqlite3_path,
+    ".db3",
+    lambda inner, compression, _chunk: _open_writer(False, inner, compression),
+)
