@@ -163,156 +163,230 @@ def export_run(
 ) -> ExportResult:
     """Write `figures/` in `run_dir` (or `out_dir`): attention_grid, trajectories, velocities
     (PNG + PDF) and metrics_table (.md, .csv, .tex)."""
-    from vilam_viz.figures.plots import attention_grid, trajectory_figure, velocity_figure
-    from vilam_viz.figures.tables import MetricColumn, MetricsTable, write_tables
-
     cfg = cfg or FigureConfig()
-    formats, rollout_every_s, obstacle_margin_m = (
-        cfg.formats,
-        cfg.rollout_every_s,
-        cfg.obstacle_margin_m,
-    )
     run_dir = Path(run_dir)
     metrics = load_metrics(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir / FIGURES_DIR
     res = ExportResult()
     run_cfg = read_run_config(run_dir)
-    kind = human_kind(metrics)
-    name = metrics.get("name", run_dir.name)
-    methods: list[str] = list(metrics.get("methods", []))
-
     try:
         lines = read_frames(run_dir)
     except FileNotFoundError:
         lines = []
         res.notes.append("no frames.jsonl: trajectory and velocity figures skipped")
-    times_of = {ln["frame"]: ln["time_s"] for ln in lines}
+    _export_attention_grid(run_dir, frames, lines, metrics, run_cfg, cfg, out, res)
+    if lines:
+        _export_trajectories(run_dir, lines, metrics, cfg, out, res)
+        _export_velocities(run_dir, lines, metrics, cfg, out, res)
+    _export_tables(run_dir, metrics, out, res)
+    return res
 
-    # attention grid ---------------------------------------------------------------------
+
+def _default_grid_frames(
+    stored: list[int], metrics: dict[str, Any], cfg: FigureConfig
+) -> list[int]:
+    """The attention grid's frames without --frames: up to half where the VLM target saw most
+    that the student missed (bookmarks), the rest spread over the run, all kept apart."""
+    missed = sorted(
+        (b for b in metrics.get("bookmarks", []) if b.get("kind") == "student_missed_target"),
+        key=lambda b: -(b.get("value") or 0.0),
+    )
+    want: list[int] = []
+    # frames apart in the grid (the bookmarked frames are keyframes too, so not a count)
+    spread = max(1, (stored[-1] - stored[0]) // (2 * cfg.grid_frames))
+    for k in pick_frames([int(b["frame"]) for b in missed], stored)[0]:
+        if len(want) < cfg.grid_frames // 2 and all(abs(k - w) >= spread for w in want):
+            want.append(k)
+    for k in pick_frames(None, stored, cfg.grid_frames + len(want))[0]:
+        if len(want) < cfg.grid_frames and all(abs(k - w) >= spread for w in want):
+            want.append(k)
+    return sorted(want)
+
+
+def _export_attention_grid(
+    run_dir: Path,
+    frames: Sequence[int] | None,
+    lines: list[dict[str, Any]],
+    metrics: dict[str, Any],
+    run_cfg: dict[str, Any],
+    cfg: FigureConfig,
+    out: Path,
+    res: ExportResult,
+) -> None:
+    """The attention grid of the picked keyframes (teacher, VLM target, then the students,
+    ViLAM first), one row per frame; its frames and notes go into `res`."""
+    from vilam_viz.figures.plots import attention_grid
+
     stored = keyframe_indices(run_dir)
     if not frames and stored:
-        # by default, frames where the VLM target saw most that the student missed, then spread
-        missed = sorted(
-            (b for b in metrics.get("bookmarks", []) if b.get("kind") == "student_missed_target"),
-            key=lambda b: -(b.get("value") or 0.0),
-        )
-        want: list[int] = []
-        # frames apart in the grid (the bookmarked frames are keyframes too, so not a count)
-        spread = max(1, (stored[-1] - stored[0]) // (2 * cfg.grid_frames))
-        for k in pick_frames([int(b["frame"]) for b in missed], stored)[0]:
-            if len(want) < cfg.grid_frames // 2 and all(abs(k - w) >= spread for w in want):
-                want.append(k)
-        for k in pick_frames(None, stored, cfg.grid_frames + len(want))[0]:
-            if len(want) < cfg.grid_frames and all(abs(k - w) >= spread for w in want):
-                want.append(k)
-        frames = sorted(want)
+        frames = _default_grid_frames(stored, metrics, cfg)
     picked, notes = pick_frames(frames, stored, cfg.grid_frames)
     res.notes += notes
-    if picked:
-        images, rows, titles = [], [], []
-        for f in picked:
-            img, maps, stale = read_keyframe(run_dir, f)
-            images.append(img)
-            rows.append(maps)
-            t = times_of.get(f)
-            when = f"t = {t:.1f} s" if t is not None else ""
-            titles.append(f"frame {f} · {when}" + (" (VLM stale)" if stale else ""))
-        students = {k for m in rows for k in m} - {TEACHER_MAP, VLM_MAP}
-        keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
-        keys = [k for k in keys if any(k in m for m in rows)]
-        grid = {k: [m.get(k) for m in rows] for k in keys}
-        source = vlm_target_source(metrics, run_cfg)
-        res.paths += attention_grid(
-            images,
-            grid,
-            out / "attention_grid",
-            row_titles=titles,
-            formats=formats,
-            titles={VLM_MAP: f"VLM target\n{source}"} if source else None,
-        )
-        res.frames = picked
+    if not picked:
+        return
+    times_of = {ln["frame"]: ln["time_s"] for ln in lines}
+    images, rows, titles = [], [], []
+    for f in picked:
+        img, maps, stale = read_keyframe(run_dir, f)
+        images.append(img)
+        rows.append(maps)
+        t = times_of.get(f)
+        when = f"t = {t:.1f} s" if t is not None else ""
+        titles.append(f"frame {f} · {when}" + (" (VLM stale)" if stale else ""))
+    students = {k for m in rows for k in m} - {TEACHER_MAP, VLM_MAP}
+    keys = [TEACHER_MAP, VLM_MAP, *sorted(students, key=lambda k: (k != "vilam", k))]
+    keys = [k for k in keys if any(k in m for m in rows)]
+    grid = {k: [m.get(k) for m in rows] for k in keys}
+    source = vlm_target_source(metrics, run_cfg)
+    res.paths += attention_grid(
+        images,
+        grid,
+        out / "attention_grid",
+        row_titles=titles,
+        formats=cfg.formats,
+        titles={VLM_MAP: f"VLM target\n{source}"} if source else None,
+    )
+    res.frames = picked
 
-    # trajectories and commands ------------------------------------------------------------
-    if lines:
-        world = _world(run_dir)
-        obstacles = [
-            ObstacleGT(o["id"], o["kind"], [tuple(p) for p in o["polygon"]], 0.0)
-            for o in world.get("obstacles", [])
-        ]
-        human = np.array([ln["pose"][:2] for ln in lines if ln.get("pose")], dtype=np.float64)
-        paths: dict[str, np.ndarray] = {}
-        t0 = lines[0]["time_s"]
-        every = max(1, round(rollout_every_s / max(_period(lines), 1e-6)))
-        for m in methods:
-            segs = []
-            for ln in lines[::every]:
-                mm = (ln.get("methods") or {}).get(m)
-                if mm and mm.get("rollout"):
-                    segs.append(np.asarray(mm["rollout"], dtype=np.float64))
-                    segs.append(np.full((1, 2), np.nan))
-            if segs:
-                paths[m] = np.concatenate(segs)
-        drawn = [p for p in [human, *paths.values()] if len(p)]
-        if drawn:  # only the obstacles near what was driven (scenery far away shrinks the plot)
-            pts = np.concatenate(drawn)
-            pts = pts[np.isfinite(pts).all(axis=1)]
-            lo, hi = pts.min(axis=0) - obstacle_margin_m, pts.max(axis=0) + obstacle_margin_m
-            obstacles = [
-                o
-                for o in obstacles
-                if np.any(
-                    np.all((np.asarray(o.polygon) >= lo) & (np.asarray(o.polygon) <= hi), axis=1)
-                )
-            ]
-        people: dict[str, list[tuple[float, float]]] = {}
-        for ln in lines:
-            for pid, x, y in ln.get("people") or []:
-                people.setdefault(str(pid), []).append((x, y))
-        goal, goal_label, robot, lacks = _trajectory_context(lines, world, len(human) > 0)
-        if not paths:
-            lacks.append("no planned rollouts in this run")
-        who = {"expert": "the expert's", "teleoperator": "the teleoperator's"}.get(
-            kind if kind != "derived" else "teleoperator", "the human's"
-        )
-        res.paths += trajectory_figure(
-            paths,
-            out / "trajectories",
-            human=human if len(human) else None,
-            human_label=human_path_label(kind),
-            obstacles=obstacles,
-            people={k: np.asarray(v) for k, v in people.items()} or None,
-            goal=goal,
-            goal_label=goal_label,
-            robot=robot,
-            robot_label="robot (assumed still: no odometry)",
-            notes=lacks,
-            title=f"{name}: chosen rollouts every {rollout_every_s:g} s"
-            + (f" vs {who} path" if len(human) else ""),
-            formats=formats,
-        )
-        times = np.array([ln["time_s"] - t0 for ln in lines])
-        commands = {}
-        for m in methods:
-            c = np.full((len(lines), 2), np.nan)
-            for i, ln in enumerate(lines):
-                mm = (ln.get("methods") or {}).get(m)
-                if mm:
-                    c[i] = mm["command"]
-            commands[m] = c
-        hum = np.array(
-            [ln["human"] if ln.get("human") else [np.nan, np.nan] for ln in lines], dtype=np.float64
-        )
-        res.paths += velocity_figure(
-            times,
-            commands,
-            out / "velocities",
-            human=hum if np.isfinite(hum).any() else None,
-            human_label=human_command_label(kind),
-            title=f"{name}: commands of each method vs {who}",
-            formats=formats,
-        )
 
-    # table ------------------------------------------------------------------------------
+def _whose(kind: str) -> str:
+    """The human's role in a figure title ("the expert's", "the teleoperator's", ...)."""
+    return {"expert": "the expert's", "teleoperator": "the teleoperator's"}.get(
+        kind if kind != "derived" else "teleoperator", "the human's"
+    )
+
+
+def _rollout_paths(
+    lines: list[dict[str, Any]], methods: list[str], rollout_every_s: float
+) -> dict[str, np.ndarray]:
+    """Each method's chosen rollouts, one per `rollout_every_s`, as one NaN-separated polyline."""
+    paths: dict[str, np.ndarray] = {}
+    every = max(1, round(rollout_every_s / max(_period(lines), 1e-6)))
+    for m in methods:
+        segs = []
+        for ln in lines[::every]:
+            mm = (ln.get("methods") or {}).get(m)
+            if mm and mm.get("rollout"):
+                segs.append(np.asarray(mm["rollout"], dtype=np.float64))
+                segs.append(np.full((1, 2), np.nan))
+        if segs:
+            paths[m] = np.concatenate(segs)
+    return paths
+
+
+def _obstacles_near(
+    world: dict[str, Any], drawn: list[np.ndarray], margin_m: float
+) -> list[ObstacleGT]:
+    """world.json's obstacles, only those within `margin_m` of what was driven when anything
+    was (scenery far away shrinks the plot)."""
+    obstacles = [
+        ObstacleGT(o["id"], o["kind"], [tuple(p) for p in o["polygon"]], 0.0)
+        for o in world.get("obstacles", [])
+    ]
+    if not drawn:
+        return obstacles
+    pts = np.concatenate(drawn)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+    return [
+        o
+        for o in obstacles
+        if np.any(np.all((np.asarray(o.polygon) >= lo) & (np.asarray(o.polygon) <= hi), axis=1))
+    ]
+
+
+def _export_trajectories(
+    run_dir: Path,
+    lines: list[dict[str, Any]],
+    metrics: dict[str, Any],
+    cfg: FigureConfig,
+    out: Path,
+    res: ExportResult,
+) -> None:
+    """The top-down figure: each method's chosen rollouts vs the human's path, with the
+    obstacles near them, the people, the goal and what the figure lacks."""
+    from vilam_viz.figures.plots import trajectory_figure
+
+    kind = human_kind(metrics)
+    name = metrics.get("name", run_dir.name)
+    world = _world(run_dir)
+    human = np.array([ln["pose"][:2] for ln in lines if ln.get("pose")], dtype=np.float64)
+    paths = _rollout_paths(lines, list(metrics.get("methods", [])), cfg.rollout_every_s)
+    drawn = [p for p in [human, *paths.values()] if len(p)]
+    obstacles = _obstacles_near(world, drawn, cfg.obstacle_margin_m)
+    people: dict[str, list[tuple[float, float]]] = {}
+    for ln in lines:
+        for pid, x, y in ln.get("people") or []:
+            people.setdefault(str(pid), []).append((x, y))
+    goal, goal_label, robot, lacks = _trajectory_context(lines, world, len(human) > 0)
+    if not paths:
+        lacks.append("no planned rollouts in this run")
+    res.paths += trajectory_figure(
+        paths,
+        out / "trajectories",
+        human=human if len(human) else None,
+        human_label=human_path_label(kind),
+        obstacles=obstacles,
+        people={k: np.asarray(v) for k, v in people.items()} or None,
+        goal=goal,
+        goal_label=goal_label,
+        robot=robot,
+        robot_label="robot (assumed still: no odometry)",
+        notes=lacks,
+        title=f"{name}: chosen rollouts every {cfg.rollout_every_s:g} s"
+        + (f" vs {_whose(kind)} path" if len(human) else ""),
+        formats=cfg.formats,
+    )
+
+
+def _export_velocities(
+    run_dir: Path,
+    lines: list[dict[str, Any]],
+    metrics: dict[str, Any],
+    cfg: FigureConfig,
+    out: Path,
+    res: ExportResult,
+) -> None:
+    """(v, ω) over time of each method's command and of the human's, where recorded."""
+    from vilam_viz.figures.plots import velocity_figure
+
+    kind = human_kind(metrics)
+    name = metrics.get("name", run_dir.name)
+    t0 = lines[0]["time_s"]
+    times = np.array([ln["time_s"] - t0 for ln in lines])
+    commands = {}
+    for m in metrics.get("methods", []):
+        c = np.full((len(lines), 2), np.nan)
+        for i, ln in enumerate(lines):
+            mm = (ln.get("methods") or {}).get(m)
+            if mm:
+                c[i] = mm["command"]
+        commands[m] = c
+    hum = np.array(
+        [ln["human"] if ln.get("human") else [np.nan, np.nan] for ln in lines], dtype=np.float64
+    )
+    res.paths += velocity_figure(
+        times,
+        commands,
+        out / "velocities",
+        human=hum if np.isfinite(hum).any() else None,
+        human_label=human_command_label(kind),
+        title=f"{name}: commands of each method vs {_whose(kind)}",
+        formats=cfg.formats,
+    )
+
+
+def _export_tables(run_dir: Path, metrics: dict[str, Any], out: Path, res: ExportResult) -> None:
+    """The metrics table, and where the run has them the ablation rows (ViLAM vs its
+    people-only target) and the history rows (vs no image history)."""
+    from vilam_viz.figures.ablation import (
+        ABLATION_COLUMNS,
+        HISTORY_COLUMNS,
+        run_ablation_rows,
+        run_history_rows,
+    )
+    from vilam_viz.figures.tables import MetricColumn, MetricsTable, write_tables
+
     cols = [MetricColumn(k, label, hib, fmt) for k, label, hib, fmt in TABLE_COLUMNS]
     table = MetricsTable(metrics_rows(metrics), cols, group_key=None)
     caption = (
@@ -320,15 +394,6 @@ def export_run(
         "errors of each method's command and chosen rollout against the human's"
     )
     res.paths += write_tables(table, out / "metrics_table", caption=caption)
-
-    # the ablation rows: ViLAM vs its people-only target and vs no image history -----------
-    from vilam_viz.figures.ablation import (
-        ABLATION_COLUMNS,
-        HISTORY_COLUMNS,
-        run_ablation_rows,
-        run_history_rows,
-    )
-
     ablations = run_ablation_rows(run_dir, metrics)
     if ablations:
         res.paths += write_tables(
@@ -352,7 +417,6 @@ def export_run(
             "map from the current frame repeated) from its distillation, and on this replay the "
             "cosine of its map with the no-history ablation's over the keyframes",
         )
-    return res
 
 
 def _trajectory_context(

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from matplotlib import patheffects
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
@@ -136,6 +137,33 @@ def trajectory_figure(
     fig = _figure(6.0, 5.0)
     ax = fig.add_subplot(1, 1, 1)
     handles: list[Any] = []
+    handles += _draw_obstacles(ax, obstacles)
+    handles += _draw_people(ax, people)
+    handles += _draw_rollouts(ax, paths)
+    if human is not None and len(human):
+        handles += _draw_human_path(ax, human, human_label)
+    if robot is not None:
+        handles += ax.plot(
+            [robot[0]], [robot[1]], "^", color="0.2", ms=9, zorder=2.5, ls="none", label=robot_label
+        )
+    if goal is not None:
+        handles += ax.plot(
+            [goal[0]],
+            [goal[1]],
+            "*",
+            color="gold",
+            mec="k",
+            ms=14,
+            zorder=7,
+            ls="none",
+            label=goal_label,
+        )
+    _finish_top_down(ax, title, notes, handles)
+    return save_figure(fig, out_base, formats)
+
+
+def _draw_obstacles(ax: Axes, obstacles: Sequence[ObstacleGT]) -> list[Any]:
+    """Obstacle footprints filled by kind; one legend patch per kind drawn."""
     kinds = sorted({o.kind for o in obstacles})
     for o in obstacles:
         ax.add_patch(
@@ -149,10 +177,14 @@ def trajectory_figure(
                 zorder=1,
             )
         )
-    handles += [
+    return [
         Patch(facecolor=_OBSTACLE_FACE.get(k, _OBSTACLE_OTHER), edgecolor="0.3", alpha=0.8, label=k)
         for k in kinds
     ]
+
+
+def _draw_people(ax: Axes, people: Mapping[str, np.ndarray] | None) -> list[Any]:
+    """People's tracks (dotted), a dot and their id where last seen; one legend entry."""
     tracks = {pid: np.asarray(t) for pid, t in (people or {}).items() if len(t)}
     for pid, t in tracks.items():
         ax.plot(t[:, 0], t[:, 1], ":", color=PEOPLE_COLOR, lw=1.2, zorder=4)
@@ -168,19 +200,26 @@ def trajectory_figure(
             color=PEOPLE_COLOR,
             zorder=4,
         )
-    if tracks:
-        handles.append(
-            Line2D(
-                [],
-                [],
-                ls=":",
-                color=PEOPLE_COLOR,
-                marker="o",
-                ms=6,
-                alpha=0.8,
-                label="people (tracks; dot: last seen)",
-            )
+    if not tracks:
+        return []
+    return [
+        Line2D(
+            [],
+            [],
+            ls=":",
+            color=PEOPLE_COLOR,
+            marker="o",
+            ms=6,
+            alpha=0.8,
+            label="people (tracks; dot: last seen)",
         )
+    ]
+
+
+def _draw_rollouts(ax: Axes, paths: Mapping[str, np.ndarray]) -> list[Any]:
+    """Each method's chosen rollouts in its colour, a dot at each one's end; a legend line for
+    each method with a finite point."""
+    handles: list[Any] = []
     for name, xy in paths.items():
         pts = np.asarray(xy, dtype=np.float64)
         if not len(pts) or not np.isfinite(pts).all(axis=1).any():
@@ -198,37 +237,29 @@ def trajectory_figure(
         ends = _segment_ends(pts)
         ax.plot(ends[:, 0], ends[:, 1], "o", color=_rgb(name), ms=3, zorder=3)
         handles.append(line)
-    if human is not None and len(human):
-        h = np.asarray(human, dtype=np.float64)
-        halo = [patheffects.withStroke(linewidth=HUMAN_LW + 2.5, foreground="white")]
-        (line,) = ax.plot(
-            h[:, 0],
-            h[:, 1],
-            "-",
-            color=HUMAN_COLOR,
-            lw=HUMAN_LW,
-            zorder=6,
-            path_effects=halo,
-            label=human_label or method_label("human"),
-        )
-        ax.plot(h[-1, 0], h[-1, 1], "s", color=HUMAN_COLOR, ms=5, zorder=6)
-        handles.append(line)
-    if robot is not None:
-        handles += ax.plot(
-            [robot[0]], [robot[1]], "^", color="0.2", ms=9, zorder=2.5, ls="none", label=robot_label
-        )
-    if goal is not None:
-        handles += ax.plot(
-            [goal[0]],
-            [goal[1]],
-            "*",
-            color="gold",
-            mec="k",
-            ms=14,
-            zorder=7,
-            ls="none",
-            label=goal_label,
-        )
+    return handles
+
+
+def _draw_human_path(ax: Axes, human: np.ndarray, human_label: str | None) -> list[Any]:
+    """The human's path on top of the rollouts (white halo), a square where it ends."""
+    h = np.asarray(human, dtype=np.float64)
+    halo = [patheffects.withStroke(linewidth=HUMAN_LW + 2.5, foreground="white")]
+    (line,) = ax.plot(
+        h[:, 0],
+        h[:, 1],
+        "-",
+        color=HUMAN_COLOR,
+        lw=HUMAN_LW,
+        zorder=6,
+        path_effects=halo,
+        label=human_label or method_label("human"),
+    )
+    ax.plot(h[-1, 0], h[-1, 1], "s", color=HUMAN_COLOR, ms=5, zorder=6)
+    return [line]
+
+
+def _finish_top_down(ax: Axes, title: str, notes: Sequence[str], handles: list[Any]) -> None:
+    """Equal-aspect metric axes, the title, the notes box and the legend beside the axes."""
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -256,7 +287,6 @@ def trajectory_figure(
             borderaxespad=0.0,
             frameon=False,
         )
-    return save_figure(fig, out_base, formats)
 
 
 def _segment_ends(pts: np.ndarray) -> np.ndarray:
