@@ -4,14 +4,24 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_opt, workers_opt
 from vilam_viz.config import CONFIGS_DIR, dump_config
 from vilam_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from vilam_viz.executors import ExecutorSpec
+    from vilam_viz.recording.inputs import InputLine
+    from vilam_viz.vlm.annotate import AnnotateStats, Annotator
+    from vilam_viz.vlm.config import VlmConfig
 
 BACKENDS = ("oracle", "openai")
 
@@ -88,83 +98,167 @@ def annotate_cmd(
     --executor processes|ray each recording is a task; this process writes the cache.
     """
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from vilam_viz.executors import ExecutorSpec
-    from vilam_viz.recording.inputs import InputLine
-    from vilam_viz.vlm.annotate import (
-        AnnotateStats,
-        annotate_recordings,
-        make_annotator,
-        preview_recordings,
-    )
-    from vilam_viz.vlm.config import (
-        BASE_URL_ENV,
-        VlmConfig,
-        base_url_origin,
-        endpoint_host,
-        environment_layer,
-    )
 
     spec = ExecutorSpec.resolve(executor, workers, ray_address, default="local")
+    cfg, preset = _annotate_config(recordings, vlm, every, config, set_ or [])
+    console = Console(stderr=True)
+    camera_given = names_camera(config, set_ or [])
+    inputs = _inputs_printer(console, many=len(recordings) > 1)
+    if preview is not None:  # what the VLM would see; no key, no request, no cache
+        _write_previews(recordings, cfg, preview, camera_given, inputs, console)
+        return
+    from vilam_viz.vlm.annotate import make_annotator
+
+    annotator = make_annotator(cfg)
+    if vlm == "openai":  # where the images (and the key) go, before the first request
+        _print_endpoint(console, cfg, annotator, config, set_ or [], preset)
+    stats = _annotate_with_progress(
+        recordings, cfg, out, annotator, spec, camera_given, inputs, console
+    )
+    what = _annotator_summary(annotator, cfg)
+    typer.echo(
+        f"{what}: {stats.done} annotated, {stats.failed} failed ({stats.failed_attempts} failed "
+        f"attempts), {stats.cached} already cached, {stats.requests} requests in "
+        f"{stats.elapsed_s:.1f} s -> {out}"
+    )
+
+
+def _annotator_summary(annotator: Annotator, cfg: VlmConfig) -> str:
+    """What answered, for the closing line: the oracle said to be a stand-in, or the VLM with
+    its endpoint and prompt version."""
+    if annotator.source == "oracle":
+        return f"ground-truth oracle {annotator.model} (a stand-in for the VLM, not a VLM)"
+    return f"VLM {annotator.model} at {cfg.openai.base_url}, prompt {annotator.prompt_version}"
+
+
+def _annotate_config(
+    recordings: list[Path], vlm: str, every: str | None, config: Path | None, sets: list[str]
+) -> tuple[VlmConfig, Path]:
+    """The resolved VLM config (and the backend's preset file it layers over), after checking
+    --vlm and that every recording exists.
+
+    One recording config: a configs/recording/X.yaml --config is read as the recording section;
+    for a real VLM the endpoint follows the openai client's OPENAI_BASE_URL over the preset."""
+    from vilam_viz.recording.options import load_with_recording
+    from vilam_viz.vlm.config import BASE_URL_ENV, VlmConfig, environment_layer
 
     if vlm not in BACKENDS:
         raise ConfigError(f"--vlm {vlm!r}: choose one of {', '.join(BACKENDS)}")
-    from vilam_viz.recording.options import load_with_recording
-
-    # one recording config: a configs/recording/X.yaml --config is read as the recording section;
-    # for a real VLM the endpoint follows the openai client's OPENAI_BASE_URL over the preset
     preset = CONFIGS_DIR / "vlm" / f"{vlm}.yaml"
     env = (environment_layer(), f"the environment ({BASE_URL_ENV})") if vlm == "openai" else None
-    cfg = load_with_recording(VlmConfig, config, set_ or [], preset=preset, environment=env)
+    cfg = load_with_recording(VlmConfig, config, sets, preset=preset, environment=env)
     if every is not None:
         cfg.every_s = parse_duration(every)
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
-    console = Console(stderr=True)
-    camera_given = names_camera(config, set_ or [])
+    return cfg, preset
+
+
+def _inputs_printer(console: Console, *, many: bool) -> Callable[[Path, list[InputLine]], None]:
+    """The `on_inputs` callback: the replay's inputs statement for what annotating uses, each
+    under its recording's name when there are several."""
 
     def inputs(path: Path, lines: list[InputLine]) -> None:
-        if len(recordings) > 1:
+        if many:
             console.print(f"recording: {path}", soft_wrap=True, highlight=False, markup=False)
-        for x in lines:  # the replay's inputs statement, for what annotating uses
+        for x in lines:
             console.print(f"inputs: {x.text()}", soft_wrap=True, highlight=False, markup=False)
 
-    if preview is not None:  # what the VLM would see; no key, no request, no cache
-        written, notes = preview_recordings(
-            recordings, cfg, preview, camera_given=camera_given, on_inputs=inputs
-        )
-        for note in notes:
-            console.print(f"note: {note}", soft_wrap=True, highlight=False, markup=False)
-        typer.echo(
-            f"preview: {len(written)} marked images (what the VLM receives: frontiers drawn, "
-            f"{cfg.openai.image_width} px wide at most, JPEG quality {cfg.openai.jpeg_quality}) "
-            f"-> {preview}/"
-        )
-        return
-    annotator = make_annotator(cfg)
-    what = (
-        f"ground-truth oracle {annotator.model} (a stand-in for the VLM, not a VLM)"
-        if annotator.source == "oracle"
-        else f"VLM {annotator.model} at {cfg.openai.base_url}, prompt {annotator.prompt_version}"
+    return inputs
+
+
+def _write_previews(
+    recordings: list[Path],
+    cfg: VlmConfig,
+    preview: Path,
+    camera_given: bool,
+    inputs: Callable[[Path, list[InputLine]], None],
+    console: Console,
+) -> None:
+    """--preview: write the marked images the VLM would receive and say how many; no key, no
+    request, no cache."""
+    from vilam_viz.vlm.annotate import preview_recordings
+
+    written, notes = preview_recordings(
+        recordings, cfg, preview, camera_given=camera_given, on_inputs=inputs
     )
+    for note in notes:
+        console.print(f"note: {note}", soft_wrap=True, highlight=False, markup=False)
+    typer.echo(
+        f"preview: {len(written)} marked images (what the VLM receives: frontiers drawn, "
+        f"{cfg.openai.image_width} px wide at most, JPEG quality {cfg.openai.jpeg_quality}) "
+        f"-> {preview}/"
+    )
+
+
+def _print_endpoint(
+    console: Console,
+    cfg: VlmConfig,
+    annotator: object,
+    config: Path | None,
+    sets: list[str],
+    preset: Path,
+) -> None:
+    """Where the images (and the key) go, and where that setting came from."""
+    from vilam_viz.config import read_yaml
+    from vilam_viz.vlm.config import base_url_origin, endpoint_host
+
+    origin = base_url_origin(None if config is None else read_yaml(config), config, sets, preset)
+    key = cfg.openai.api_key_env
+    has_key = getattr(getattr(annotator, "client", None), "has_key", True)
+    console.print(
+        f"VLM endpoint: {endpoint_host(cfg.openai.base_url)} ({cfg.openai.base_url}, from "
+        f"{origin}); key: {'from ' + key if has_key else key + ' unset, none sent'}",
+        soft_wrap=True,
+        highlight=False,
+    )
+
+
+def _annotate_with_progress(
+    recordings: list[Path],
+    cfg: VlmConfig,
+    out: Path,
+    annotator: Annotator,
+    spec: ExecutorSpec,
+    camera_given: bool,
+    inputs: Callable[[Path, list[InputLine]], None],
+    console: Console,
+) -> AnnotateStats:
+    """Annotate the recordings into the cache `out` under a progress bar; the resolved config
+    is written beside the cache once there is one (a refused run writes nothing)."""
+    from vilam_viz.vlm.annotate import annotate_recordings
+
     config_file = out.with_name(out.stem + ".config.yaml")
-
-    if vlm == "openai":  # where the images (and the key) go, before the first request
-        from vilam_viz.config import read_yaml
-
-        origin = base_url_origin(
-            None if config is None else read_yaml(config), config, set_ or [], preset
+    # started on the first update, so an error found while opening the recordings is one line
+    progress, show = _progress_bar(console)
+    try:
+        stats = annotate_recordings(
+            recordings,
+            cfg,
+            out,
+            on_progress=show,
+            annotator=annotator,
+            executor=spec,
+            camera_given=camera_given,
+            on_inputs=inputs,
+            on_first_write=lambda: dump_config(cfg, config_file),
         )
-        key = cfg.openai.api_key_env
-        has_key = getattr(getattr(annotator, "client", None), "has_key", True)
-        console.print(
-            f"VLM endpoint: {endpoint_host(cfg.openai.base_url)} ({cfg.openai.base_url}, from "
-            f"{origin}); key: {'from ' + key if has_key else key + ' unset, none sent'}",
-            soft_wrap=True,
-            highlight=False,
-        )
+        stats.expected = stats.cached + stats.done + stats.failed  # the estimate, now exact
+        show(stats)
+    finally:
+        if progress.live.is_started:
+            progress.stop()
+    return stats
+
+
+def _progress_bar(console: Console) -> tuple[Progress, Callable[[AnnotateStats], None]]:
+    """The progress bar (done, failed, cached, remaining; rates) and its `on_progress`
+    callback, which starts it on the first update."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     columns = (
         TextColumn("[bold]annotate"),
         BarColumn(),
@@ -172,7 +266,6 @@ def annotate_cmd(
         TextColumn("{task.fields[rate]}"),
         TimeElapsedColumn(),
     )
-    # started on the first update, so an error found while opening the recordings is one line
     progress = Progress(*columns, console=console)
     task = progress.add_task("annotate", total=None, counts="", rate="")
 
@@ -192,26 +285,4 @@ def annotate_cmd(
             rate=f"{asked / dt:.1f} ann/s · {s.requests / dt:.1f} req/s",
         )
 
-    try:
-        stats = annotate_recordings(
-            recordings,
-            cfg,
-            out,
-            on_progress=show,
-            annotator=annotator,
-            executor=spec,
-            camera_given=camera_given,
-            on_inputs=inputs,
-            # the config beside the cache, once there is a cache (a refused run writes nothing)
-            on_first_write=lambda: dump_config(cfg, config_file),
-        )
-        stats.expected = stats.cached + stats.done + stats.failed  # the estimate, now exact
-        show(stats)
-    finally:
-        if progress.live.is_started:
-            progress.stop()
-    typer.echo(
-        f"{what}: {stats.done} annotated, {stats.failed} failed ({stats.failed_attempts} failed "
-        f"attempts), {stats.cached} already cached, {stats.requests} requests in "
-        f"{stats.elapsed_s:.1f} s -> {out}"
-    )
+    return progress, show
