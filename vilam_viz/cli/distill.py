@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app
 from vilam_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from vilam_viz.models.configuration_vanp import VanpConfig
+    from vilam_viz.train.distill import DistillResult
+    from vilam_viz.train.distill_config import DistillPreset
+    from vilam_viz.train.distill_data import DistillSamples
+    from vilam_viz.vlm.config import VlmConfig
 
 
 def _describe_sources(sources: list[tuple[str, str]]) -> str:
@@ -74,38 +83,90 @@ def distill_cmd(
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from rich.console import Console
 
-    from vilam_viz.cli.progress import load_each_with_progress
-    from vilam_viz.config import load_config
     from vilam_viz.models.factory import load_teacher
-    from vilam_viz.models.modeling_vanp import map_size
-    from vilam_viz.models.modeling_vilam import student_model_config
-    from vilam_viz.recording.options import take_recording
     from vilam_viz.train.distill import distill, export_student, write_merged
-    from vilam_viz.train.distill_config import PAPER_PRESET, DistillPreset
-    from vilam_viz.train.distill_data import (
-        DistillSamples,
-        load_distill_recording,
-        vlm_config_for,
-    )
-    from vilam_viz.vlm.cache import AnnotationStore
 
-    # the one recording config (--config configs/recording/X.yaml, --set recording.…) over the
-    # one the annotations were made with
-    _, own_config, own_sets = take_recording(config, set_ or [])
+    preset = _distill_preset(recordings, annotations, config, set_ or [])
+    console = Console(stderr=True)
+    model, report = load_teacher(teacher, preset.model)
+    console.print(f"teacher: {report.summary()}")
+    vlm_cfg, vlm_src = _frontier_config(annotations, preset, config, set_ or [])
+    samples = _read_samples(recordings, annotations, model.cfg, preset, vlm_cfg, console)
+    sources = _describe_sources(samples.annotation_sources)
+    console.print(f"A_vlm from: {sources}; frontiers from {vlm_src}")
+    result = distill(
+        preset,
+        model,
+        samples,
+        out,
+        sources=[str(p) for p in recordings],
+        resume=resume,
+        provenance={
+            "teacher": str(teacher),
+            "annotations": str(annotations),
+            "vlm_config": str(vlm_src),
+            "recordings": [str(p) for p in recordings],
+        },
+    )
+    if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
+        return
+    _print_result(result, out, console)
+    if merged:
+        console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
+    if export is not None:
+        console.print(f"exported: {export_student(out, export)}")
+
+
+def _frontier_config(
+    annotations: Path, preset: DistillPreset, config: Path | None, sets: list[str]
+) -> tuple[VlmConfig, Path]:
+    """The VLM config the annotations were made with (where the frontiers are), with the one
+    recording config of this run (--config configs/recording/X.yaml, --set recording.…) over
+    its recording section; and the file it came from."""
+    from vilam_viz.recording.options import take_recording
+    from vilam_viz.train.distill_data import vlm_config_for
+
+    vlm_cfg, vlm_src = vlm_config_for(annotations, preset.distill.vlm_config)
+    rcfg, _, _ = take_recording(config, sets, base=vlm_cfg.recording)
+    return vlm_cfg.model_copy(update={"recording": rcfg}), vlm_src
+
+
+def _distill_preset(
+    recordings: list[Path], annotations: Path, config: Path | None, sets: list[str]
+) -> DistillPreset:
+    """The distillation preset from --config/--set less their recording section (which goes
+    over the one the annotations were made with), after checking the input files exist."""
+    from vilam_viz.config import load_config
+    from vilam_viz.recording.options import take_recording
+    from vilam_viz.train.distill_config import PAPER_PRESET, DistillPreset
+
+    _, own_config, own_sets = take_recording(config, sets)
     preset = load_config(DistillPreset, own_config, own_sets, preset=PAPER_PRESET)
     for p in recordings:
         if not p.exists():
             raise ConfigError(f"{p}: no such recording")
     if not annotations.is_file():
         raise ConfigError(f"{annotations}: no such annotation file")
-    console = Console(stderr=True)
-    model, report = load_teacher(teacher, preset.model)
-    console.print(f"teacher: {report.summary()}")
-    vlm_cfg, vlm_src = vlm_config_for(annotations, preset.distill.vlm_config)
-    rcfg, _, _ = take_recording(config, set_ or [], base=vlm_cfg.recording)
-    vlm_cfg = vlm_cfg.model_copy(update={"recording": rcfg})
+    return preset
+
+
+def _read_samples(
+    recordings: list[Path],
+    annotations: Path,
+    cfg: VanpConfig,
+    preset: DistillPreset,
+    vlm_cfg: VlmConfig,
+    console: Console,
+) -> DistillSamples:
+    """The distillation samples of every recording (frames at an annotation's stamp), read
+    under a progress bar; says how many were kept and why the others were skipped."""
+    from vilam_viz.cli.progress import load_each_with_progress
+    from vilam_viz.models.modeling_vanp import map_size
+    from vilam_viz.models.modeling_vilam import student_model_config
+    from vilam_viz.train.distill_data import DistillSamples, load_distill_recording
+    from vilam_viz.vlm.cache import AnnotationStore
+
     store = AnnotationStore.load(annotations)
-    cfg = model.cfg
     loaded = load_each_with_progress(
         recordings,
         "read",
@@ -131,25 +192,12 @@ def distill_cmd(
         f"stamp), {c['skipped_bad_image']} skipped (undecodable image), "
         f"{c['unmatched_annotations']} annotations matched no frame"
     )
-    console.print(
-        f"A_vlm from: {_describe_sources(samples.annotation_sources)}; frontiers from {vlm_src}"
-    )
-    result = distill(
-        preset,
-        model,
-        samples,
-        out,
-        sources=[str(p) for p in recordings],
-        resume=resume,
-        provenance={
-            "teacher": str(teacher),
-            "annotations": str(annotations),
-            "vlm_config": str(vlm_src),
-            "recordings": [str(p) for p in recordings],
-        },
-    )
-    if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
-        return
+    return samples
+
+
+def _print_result(result: DistillResult, out: Path, console: Console) -> None:
+    """The epochs run, the best epoch's held-out cosines (against the teacher's at epoch 0)
+    and where the student and the curves are."""
     best = result.history[result.best_epoch]
     ref = result.history[0]
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
@@ -162,7 +210,3 @@ def distill_cmd(
         f"{ref['cos_pretrained_vlm']:.3f}), student↔teacher {best['cos_vilam_pretrained']:.3f}"
     )
     console.print(f"student adapters: {result.best_dir}  curves: {out / 'metrics.csv'}")
-    if merged:
-        console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
-    if export is not None:
-        console.print(f"exported: {export_student(out, export)}")
