@@ -257,13 +257,8 @@ def replay_cmd(
 
     Ctrl-C stops early and keeps everything replayed so far (valid .rrd, metrics.json).
     """
-    from vilam_viz.recording.options import load_with_recording
-    from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
-
-    # a recording YAML (configs/recording/X.yaml) is read as the `recording:` section
-    cfg = load_with_recording(ReplayConfig, config, set_ or [], preset=REPLAY_PRESET)
     cfg = apply_options(
-        cfg,
+        _load_replay_config(config, set_ or []),
         variants=variants,
         vlm=vlm,
         annotations=annotations,
@@ -277,6 +272,21 @@ def replay_cmd(
         return
     if executor is not None or ray_address is not None or workers != 1:
         raise ConfigError("--executor, --workers and --ray-address go with --each (a batch)")
+    _replay_one(recordings, cfg, out)
+
+
+def _load_replay_config(config: Path | None, sets: list[str]) -> ReplayConfig:
+    """The replay config from the preset, --config and --set; a recording YAML
+    (configs/recording/X.yaml) is read as the `recording:` section."""
+    from vilam_viz.recording.options import load_with_recording
+    from vilam_viz.replay.config import REPLAY_PRESET, ReplayConfig
+
+    return load_with_recording(ReplayConfig, config, sets, preset=REPLAY_PRESET)
+
+
+def _replay_one(recordings: list[Path], cfg: ReplayConfig, out: Path | None) -> None:
+    """One run of RECORDING (or the parts of a split one) into --out (default
+    runs/<recording name>/), reported; exit 130 when Ctrl-C stopped it."""
     recording: Path | list[Path] = recordings[0] if len(recordings) == 1 else list(recordings)
     out = out or Path("runs") / recordings[0].name.split(".")[0]
     summary = run_with_progress(recording, cfg, out)

@@ -71,13 +71,7 @@ def simulate_cmd(
     set_: SetOpt = None,
 ) -> None:
     """Drive a synthetic scenario trial with the expert driver (standing in for the human teleoperator), or with a planner."""
-    from vilam_viz.sim.config import load_scenario, world_preset
-    from vilam_viz.sim.generate import (
-        generate_recording,
-        preview_sheet,
-        resolve_format,
-        write_resolved,
-    )
+    from vilam_viz.sim.config import world_preset
 
     if out is None and preview is None:
         raise SimError("simulate: give --out PATH (a recording) and/or --preview PNG")
@@ -88,19 +82,44 @@ def simulate_cmd(
         raise SimError(f"simulate: --world {world} takes a scenario number, not {scenario!r}")
     preset = world_preset(int(scenario), world) if world is not None else scenario
     if out is not None:
-        cfg = load_scenario(preset, sets, config)
-        wfmt = resolve_format(fmt, out)
-        path = generate_recording(cfg, seed, out, wfmt, duration, progress=True, driver=driver)
-        resolved = path.with_name(path.name + ".scenario.yaml")
-        extra = {"format": wfmt, "duration_s": duration, "recording": path.name, "driver": driver}
-        write_resolved(resolved, cfg, seed, extra)
-        who = (
-            "expert driver as the human"
-            if driver == "expert"
-            else f"driven by the {driver} planner, NOT the expert"
-        )
-        typer.echo(f"wrote {path} (synthetic {cfg.name}, seed {seed}, {who}) and {resolved.name}")
+        _write_recording(preset, sets, config, seed, out, fmt, duration, driver)
     if preview is not None:
-        worlds = tuple(world_preset(sc, world) for sc in (1, 2, 3, 4))
-        sheet = preview_sheet(preview, worlds, seed=seed, sets=sets)
-        typer.echo(f"wrote {sheet} (synthetic scenarios 1-4, seed {seed})")
+        _write_preview(preview, world, seed, sets)
+
+
+def _write_recording(
+    preset: str | Path,
+    sets: list[str],
+    config: Path | None,
+    seed: int,
+    out: Path,
+    fmt: str | None,
+    duration: float | None,
+    driver: str,
+) -> None:
+    """Drive the trial into the recording `out`, with its resolved scenario beside it."""
+    from vilam_viz.sim.config import load_scenario
+    from vilam_viz.sim.generate import generate_recording, resolve_format, write_resolved
+
+    cfg = load_scenario(preset, sets, config)
+    wfmt = resolve_format(fmt, out)
+    path = generate_recording(cfg, seed, out, wfmt, duration, progress=True, driver=driver)
+    resolved = path.with_name(path.name + ".scenario.yaml")
+    extra = {"format": wfmt, "duration_s": duration, "recording": path.name, "driver": driver}
+    write_resolved(resolved, cfg, seed, extra)
+    who = (
+        "expert driver as the human"
+        if driver == "expert"
+        else f"driven by the {driver} planner, NOT the expert"
+    )
+    typer.echo(f"wrote {path} (synthetic {cfg.name}, seed {seed}, {who}) and {resolved.name}")
+
+
+def _write_preview(preview: Path, world: str | None, seed: int, sets: list[str]) -> None:
+    """The PNG contact sheet: one frame of each of scenarios 1-4 (in --world's version)."""
+    from vilam_viz.sim.config import world_preset
+    from vilam_viz.sim.generate import preview_sheet
+
+    worlds = tuple(world_preset(sc, world) for sc in (1, 2, 3, 4))
+    sheet = preview_sheet(preview, worlds, seed=seed, sets=sets)
+    typer.echo(f"wrote {sheet} (synthetic scenarios 1-4, seed {seed})")
