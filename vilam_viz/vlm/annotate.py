@@ -391,90 +391,125 @@ def annotate_frames(
     """Annotate the frames of one recording on the `every_s` grid that the cache lacks."""
     stats = stats or AnnotateStats()
     check_settings(cache, annotator)
-    consecutive_transport = 0
-    last_transport = ""
+    run = _FramesRun(recording_id, annotator, cache, stats, on_progress)
+    todo = run.pending(frames, every_s)
+    if annotator.concurrency <= 1:
+        run.serially(todo)
+    else:
+        run.in_threads(todo)
+    return stats
 
-    def key_of(frame: Frame) -> AnnotationKey:
-        return AnnotationKey(
-            recording_id, frame.stamp_ns, annotator.prompt_version, annotator.model
-        )
 
-    def work(frame: Frame) -> list[Annotation]:
+class _FramesRun:
+    """One recording's annotation: the attempts per frame, the counts, and the breaker that
+    stops after `abort_after` frames in a row could not reach the endpoint. The counters are
+    touched only on the calling thread, so they need no lock."""
+
+    def __init__(
+        self,
+        recording_id: str,
+        annotator: Annotator,
+        cache: CacheView,
+        stats: AnnotateStats,
+        on_progress: ProgressFn | None,
+    ) -> None:
+        self.recording_id = recording_id
+        self.annotator = annotator
+        self.cache = cache
+        self.stats = stats
+        self.on_progress = on_progress
+        self.consecutive_transport = 0
+        self.last_transport = ""
+
+    def key_of(self, frame: Frame) -> AnnotationKey:
+        """The frame's cache key (recording, stamp, prompt version, model)."""
+        a = self.annotator
+        return AnnotationKey(self.recording_id, frame.stamp_ns, a.prompt_version, a.model)
+
+    def work(self, frame: Frame) -> list[Annotation]:
         """Up to the remaining attempts for one frame; each attempt's line is appended."""
         recs: list[Annotation] = []
-        for attempt in range(cache.failures(key_of(frame)) + 1, annotator.max_attempts + 1):
-            rec = annotator.attempt(frame, recording_id, attempt)
-            cache.append(rec)
+        first = self.cache.failures(self.key_of(frame)) + 1
+        for attempt in range(first, self.annotator.max_attempts + 1):
+            rec = self.annotator.attempt(frame, self.recording_id, attempt)
+            self.cache.append(rec)
             recs.append(rec)
             if rec.ok or rec.error_kind in TRANSPORT_KINDS:
                 break
         return recs
 
-    def settle(recs: list[Annotation]) -> None:
-        """Count one frame's outcome (main thread only, so the counters need no lock)."""
-        nonlocal consecutive_transport, last_transport
+    def settle(self, recs: list[Annotation]) -> None:
+        """Count one frame's outcome (calling thread only)."""
+        stats = self.stats
         stats.requests += sum(r.requests for r in recs)
         stats.failed_attempts += sum(not r.ok for r in recs)
         rec = recs[-1]
         if rec.ok:
             stats.done += 1
-            consecutive_transport = 0
+            self.consecutive_transport = 0
         else:
             stats.failed += 1
             if rec.error_kind in TRANSPORT_KINDS:
-                consecutive_transport += 1
-                last_transport = rec.error or ""
+                self.consecutive_transport += 1
+                self.last_transport = rec.error or ""
             else:
-                consecutive_transport = 0
-        if on_progress:
-            on_progress(stats)
+                self.consecutive_transport = 0
+        if self.on_progress:
+            self.on_progress(stats)
 
-    def pending() -> Iterator[Frame]:
+    def pending(self, frames: Iterable[Frame], every_s: float) -> Iterator[Frame]:
+        """The frames on the `every_s` grid still to ask (not cached, attempts left)."""
         for frame in select_frames(frames, every_s):
-            stats.selected += 1
-            key = key_of(frame)
-            if cache.get(key) is not None or cache.failures(key) >= annotator.max_attempts:
-                stats.cached += 1
-                if on_progress:
-                    on_progress(stats)
+            self.stats.selected += 1
+            key = self.key_of(frame)
+            if (
+                self.cache.get(key) is not None
+                or self.cache.failures(key) >= self.annotator.max_attempts
+            ):
+                self.stats.cached += 1
+                if self.on_progress:
+                    self.on_progress(self.stats)
                 continue
             yield frame
 
-    def breaker() -> None:
-        if consecutive_transport >= annotator.abort_after:
+    def breaker(self) -> None:
+        """VlmError once `abort_after` frames in a row failed to reach the endpoint."""
+        if self.consecutive_transport >= self.annotator.abort_after:
             raise VlmError(
-                f"{consecutive_transport} frames in a row failed to reach the endpoint "
-                f"(last: {last_transport}); {cache.n_ok} annotations are kept in {cache.path}, "
-                "run again to resume"
+                f"{self.consecutive_transport} frames in a row failed to reach the endpoint "
+                f"(last: {self.last_transport}); {self.cache.n_ok} annotations are kept in "
+                f"{self.cache.path}, run again to resume"
             )
 
-    if annotator.concurrency <= 1:
-        for frame in pending():
-            settle(work(frame))
-            breaker()
-        return stats
+    def serially(self, todo: Iterator[Frame]) -> None:
+        """One frame at a time, checking the breaker after each."""
+        for frame in todo:
+            self.settle(self.work(frame))
+            self.breaker()
 
-    window = 2 * annotator.concurrency
-    pool = ThreadPoolExecutor(annotator.concurrency, thread_name_prefix="vlm")
-    in_flight: set[Future[list[Annotation]]] = set()
-    try:
-        for frame in pending():
-            while len(in_flight) >= window:
+    def in_threads(self, todo: Iterator[Frame]) -> None:
+        """`concurrency` frames at once, at most twice that in flight; outcomes are counted
+        here as they finish, and whatever is still queued is cancelled on the way out."""
+        window = 2 * self.annotator.concurrency
+        pool = ThreadPoolExecutor(self.annotator.concurrency, thread_name_prefix="vlm")
+        in_flight: set[Future[list[Annotation]]] = set()
+        try:
+            for frame in todo:
+                while len(in_flight) >= window:
+                    finished, in_flight = _drain(in_flight, FIRST_COMPLETED)
+                    for fut in finished:
+                        self.settle(fut.result())
+                    self.breaker()
+                in_flight.add(pool.submit(self.work, frame))
+            while in_flight:
                 finished, in_flight = _drain(in_flight, FIRST_COMPLETED)
                 for fut in finished:
-                    settle(fut.result())
-                breaker()
-            in_flight.add(pool.submit(work, frame))
-        while in_flight:
-            finished, in_flight = _drain(in_flight, FIRST_COMPLETED)
-            for fut in finished:
-                settle(fut.result())
-        breaker()
-    finally:
-        for fut in in_flight:
-            fut.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
-    return stats
+                    self.settle(fut.result())
+            self.breaker()
+        finally:
+            for fut in in_flight:
+                fut.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _drain(

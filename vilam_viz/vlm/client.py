@@ -403,36 +403,12 @@ class ChatClient:
             except openai.APITimeoutError:
                 last = f"timeout after {cfg.timeout_s:g} s (deadline for the whole request)"
             except openai.APIConnectionError as err:
-                cause = err.__cause__
-                gone = None if self.answered else unreachable(err, cfg.base_url)
-                if gone is not None:
-                    raise VlmError(
-                        f"{cfg.base_url}: {gone}; start the server or give its URL "
-                        f"({BASE_URL_ENV}=URL, or --set openai.base_url=URL)"
-                    ) from err
-                if isinstance(cause, BodyTooLarge | CompressedBody):
-                    last = f"bad response: {cause}"
-                else:
-                    last = f"connection error: {err}" + (f" ({cause})" if cause else "")
+                last = self._connection_failure(err)
             except openai.APIStatusError as err:
                 self.answered = True
                 status = err.status_code
                 if status in FATAL_STATUS:
-                    no_key = (
-                        f"{cfg.api_key_env} is unset, so no key was sent: export "
-                        f"{cfg.api_key_env}=KEY (openai.api_key_env names the variable)"
-                    )
-                    hint = {
-                        401: no_key if not self.has_key else f"check the key in {cfg.api_key_env}",
-                        403: "check the key's access"
-                        + ("" if self.has_key else f"; {cfg.api_key_env} is unset"),
-                        404: "check openai.model and openai.base_url",
-                    }[status]
-                    raise VlmError(
-                        self.redact(
-                            f"{cfg.base_url}: {_status_text(err)} for model {cfg.model!r} ({hint})"
-                        )
-                    ) from err
+                    raise self._fatal_status(err) from err
                 if status not in RETRY_STATUS and status < 500:
                     raise RequestRejected(
                         self.redact(_status_text(err)), attempt + 1, time.perf_counter() - t0
@@ -455,21 +431,58 @@ class ChatClient:
                 _DEADLINE.t = None
             last = self.redact(last)
             if attempt < cfg.max_retries:
-                delay = self._delay(attempt, retry_after)
-                log.warning(
-                    "%s: %s; retry %d/%d in %.2f s",
-                    cfg.base_url,
-                    last,
-                    attempt + 1,
-                    cfg.max_retries,
-                    delay,
-                )
-                self._sleep(delay)
+                self._wait_to_retry(attempt, last, retry_after)
         raise TransportFailure(
             f"{last} (gave up after {cfg.max_retries + 1} requests)",
             cfg.max_retries + 1,
             time.perf_counter() - t0,
         )
+
+    def _connection_failure(self, err: openai.APIConnectionError) -> str:
+        """The retry reason for a connection error; VlmError (fatal) when the endpoint has
+        never answered and its host does not resolve or refuses the connection."""
+        cfg = self.cfg
+        cause = err.__cause__
+        gone = None if self.answered else unreachable(err, cfg.base_url)
+        if gone is not None:
+            raise VlmError(
+                f"{cfg.base_url}: {gone}; start the server or give its URL "
+                f"({BASE_URL_ENV}=URL, or --set openai.base_url=URL)"
+            ) from err
+        if isinstance(cause, BodyTooLarge | CompressedBody):
+            return f"bad response: {cause}"
+        return f"connection error: {err}" + (f" ({cause})" if cause else "")
+
+    def _fatal_status(self, err: openai.APIStatusError) -> VlmError:
+        """The run-stopping error for a 401, 403 or 404, with what to check (redacted)."""
+        cfg = self.cfg
+        no_key = (
+            f"{cfg.api_key_env} is unset, so no key was sent: export "
+            f"{cfg.api_key_env}=KEY (openai.api_key_env names the variable)"
+        )
+        hint = {
+            401: no_key if not self.has_key else f"check the key in {cfg.api_key_env}",
+            403: "check the key's access"
+            + ("" if self.has_key else f"; {cfg.api_key_env} is unset"),
+            404: "check openai.model and openai.base_url",
+        }[err.status_code]
+        return VlmError(
+            self.redact(f"{cfg.base_url}: {_status_text(err)} for model {cfg.model!r} ({hint})")
+        )
+
+    def _wait_to_retry(self, attempt: int, last: str, retry_after: float | None) -> None:
+        """Log the failed attempt's reason and sleep the backoff before the next one."""
+        cfg = self.cfg
+        delay = self._delay(attempt, retry_after)
+        log.warning(
+            "%s: %s; retry %d/%d in %.2f s",
+            cfg.base_url,
+            last,
+            attempt + 1,
+            cfg.max_retries,
+            delay,
+        )
+        self._sleep(delay)
 
     def close(self) -> None:
         """Close the HTTP client."""
