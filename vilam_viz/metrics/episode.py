@@ -210,27 +210,8 @@ def episode_metrics(
             f"trace needs matching non-empty times and poses; got {k_total} and {len(poses)}"
         )
     kinds = list(trace.collisions) if trace.collisions is not None else [None] * k_total
-    goal_dist = np.linalg.norm(poses[:, :2] - np.asarray(trace.goal_xy, dtype=np.float64), axis=1)
-    at_goal = np.flatnonzero(goal_dist <= cfg.goal_tolerance)
-    goal_idx = int(at_goal[0]) if len(at_goal) else None
-    if trace.reached_goal is True and goal_idx is None:
-        goal_idx = k_total - 1
-    if trace.reached_goal is False:
-        goal_idx = None
     col_idx = next((i for i, k in enumerate(kinds) if k is not None), None)
-
-    outcome: Outcome
-    if col_idx is not None and (goal_idx is None or col_idx <= goal_idx):
-        outcome, end = "collision", col_idx
-    elif goal_idx is not None:
-        outcome, end = "success", goal_idx
-    else:
-        end = k_total - 1
-        recent = t >= t[end] - cfg.freeze_window_s
-        moved = np.max(np.linalg.norm(poses[recent, :2] - poses[end, :2], axis=1))
-        long_enough = t[end] - t[0] >= cfg.freeze_window_s
-        outcome = "frozen" if long_enough and moved < cfg.freeze_distance else "timeout"
-
+    outcome, end = _outcome(trace, t, poses, col_idx, cfg)
     sl = slice(0, end + 1)
     tt, pp = t[sl], poses[sl]
     duration = float(tt[-1] - t[0])
@@ -240,17 +221,7 @@ def episode_metrics(
             resample_polyline(pp[:, :2], cfg.frechet_resample),
             resample_polyline(np.asarray(expert_xy)[:, :2], cfg.frechet_resample),
         )
-
-    min_person: float | None = None
-    personal = intimate = 0.0
-    if trace.people is not None and np.asarray(trace.people).size:
-        clearance = person_clearance(pp, np.asarray(trace.people)[sl], cfg)
-        if np.isfinite(clearance).any():
-            min_person = float(np.min(clearance))
-        dt = np.append(np.diff(tt), 0.0)  # each step's state holds until the next step
-        personal = float(np.sum(dt[clearance < cfg.personal_space]))
-        intimate = float(np.sum(dt[clearance < cfg.intimate_space]))
-
+    min_person, personal, intimate = _person_exposure(trace, sl, tt, pp, cfg)
     if trace.twists is not None:
         tw = np.asarray(trace.twists, dtype=np.float64)[sl]
         v, w = tw[:, 0], tw[:, 1]
@@ -274,6 +245,51 @@ def episode_metrics(
         n_steps=end + 1,
         time_limit_s=trace.time_limit_s,
     )
+
+
+def _outcome(
+    trace: EpisodeTrace,
+    t: np.ndarray,
+    poses: np.ndarray,
+    col_idx: int | None,
+    cfg: EpisodeMetricsConfig,
+) -> tuple[Outcome, int]:
+    """The episode's outcome and the index of its last step: the first collision unless the
+    goal came first (within `goal_tolerance`, or as the trace says), else frozen or timeout."""
+    k_total = len(t)
+    goal_dist = np.linalg.norm(poses[:, :2] - np.asarray(trace.goal_xy, dtype=np.float64), axis=1)
+    at_goal = np.flatnonzero(goal_dist <= cfg.goal_tolerance)
+    goal_idx = int(at_goal[0]) if len(at_goal) else None
+    if trace.reached_goal is True and goal_idx is None:
+        goal_idx = k_total - 1
+    if trace.reached_goal is False:
+        goal_idx = None
+    if col_idx is not None and (goal_idx is None or col_idx <= goal_idx):
+        return "collision", col_idx
+    if goal_idx is not None:
+        return "success", goal_idx
+    end = k_total - 1
+    recent = t >= t[end] - cfg.freeze_window_s
+    moved = np.max(np.linalg.norm(poses[recent, :2] - poses[end, :2], axis=1))
+    long_enough = t[end] - t[0] >= cfg.freeze_window_s
+    return ("frozen" if long_enough and moved < cfg.freeze_distance else "timeout"), end
+
+
+def _person_exposure(
+    trace: EpisodeTrace, sl: slice, tt: np.ndarray, pp: np.ndarray, cfg: EpisodeMetricsConfig
+) -> tuple[float | None, float, float]:
+    """(closest clearance to a person or None, seconds within personal space, seconds within
+    intimate space) over the episode's steps `sl`; each step's state holds until the next."""
+    min_person: float | None = None
+    personal = intimate = 0.0
+    if trace.people is not None and np.asarray(trace.people).size:
+        clearance = person_clearance(pp, np.asarray(trace.people)[sl], cfg)
+        if np.isfinite(clearance).any():
+            min_person = float(np.min(clearance))
+        dt = np.append(np.diff(tt), 0.0)  # each step's state holds until the next step
+        personal = float(np.sum(dt[clearance < cfg.personal_space]))
+        intimate = float(np.sum(dt[clearance < cfg.intimate_space]))
+    return min_person, personal, intimate
 
 
 def _mean(values: Sequence[float | None]) -> float | None:

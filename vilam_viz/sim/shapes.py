@@ -208,41 +208,13 @@ def build_obstacle(
             )
         ]
     if kind == "fence_pillar":
-        pil = build_obstacle(
-            oid, "pillar", x, y, yaw, width, width, height, default_colour("pillar")
-        )
-        out = list(pil)
-        fc = default_colour("fence")
-        half = 0.5 * length
-        c, s = math.cos(yaw), math.sin(yaw)
-        for i, (ox, oy, fy) in enumerate(
-            [(0, -half, 0.0), (half, 0, 0.5 * math.pi), (0, half, 0.0), (-half, 0, 0.5 * math.pi)]
-        ):
-            fx, fyy = x + c * ox - s * oy, y + s * ox + c * oy
-            poly = rect(fx, fyy, yaw + fy, length + 0.05, 0.05)
-            parts = _fence(fx, fyy, yaw + fy, length, 1.0, fc)
-            out.append(Obstacle(oid + 1 + i, "fence", poly, 1.0, parts))
-        return out
+        return _fence_pillar(oid, x, y, yaw, length, width, height)
     if kind in _FURNITURE:
         gt_kind, build = _FURNITURE[kind]
         parts = build(x, y, yaw, length, width, height, col)
         return [Obstacle(oid, gt_kind, rect(x, y, yaw, length, width), height, parts)]
     if kind == "tree":
-        r = 0.5 * length
-        poly = ngon(x, y, r, 8)
-        leaf = (62.0, 112.0, 48.0)
-        parts = [
-            prism(poly, 0.0, 0.62 * height, col),
-            Part(
-                np.stack([_ring3(x, y, 1.1, 0.45 * height, 9), _ring3(x, y, 1.5, 0.7 * height, 9)]),
-                leaf,
-            ),
-            Part(
-                np.stack([_ring3(x, y, 1.5, 0.7 * height, 9), _ring3(x, y, 0.55, height, 9)]),
-                _shade((62, 112, 48), 1.08),
-            ),
-        ]
-        return [Obstacle(oid, "pillar", poly, height, parts)]
+        return [_tree(oid, x, y, length, height, col)]
     if kind == "lamp":
         poly = ngon(x, y, 0.5 * length, 8)
         c, s = math.cos(yaw), math.sin(yaw)
@@ -250,6 +222,47 @@ def build_obstacle(
         parts = [prism(poly, 0.0, height, col), *head]
         return [Obstacle(oid, "post", poly, height, parts)]
     raise ValueError(f"unknown obstacle kind {kind!r}")
+
+
+def _fence_pillar(
+    oid: int, x: float, y: float, yaw: float, length: float, width: float, height: float
+) -> list[Obstacle]:
+    """A pillar `width` across and the four 1 m fences of a `length` square around it (ids
+    `oid`, then `oid` + 1 to + 4), in the kinds' default colours."""
+    pil = build_obstacle(oid, "pillar", x, y, yaw, width, width, height, default_colour("pillar"))
+    out = list(pil)
+    fc = default_colour("fence")
+    half = 0.5 * length
+    c, s = math.cos(yaw), math.sin(yaw)
+    for i, (ox, oy, fy) in enumerate(
+        [(0, -half, 0.0), (half, 0, 0.5 * math.pi), (0, half, 0.0), (-half, 0, 0.5 * math.pi)]
+    ):
+        fx, fyy = x + c * ox - s * oy, y + s * ox + c * oy
+        poly = rect(fx, fyy, yaw + fy, length + 0.05, 0.05)
+        parts = _fence(fx, fyy, yaw + fy, length, 1.0, fc)
+        out.append(Obstacle(oid + 1 + i, "fence", poly, 1.0, parts))
+    return out
+
+
+def _tree(
+    oid: int, x: float, y: float, length: float, height: float, col: tuple[int, int, int]
+) -> Obstacle:
+    """A trunk `length` across (a pillar to the ground truth) under a two-cone crown."""
+    r = 0.5 * length
+    poly = ngon(x, y, r, 8)
+    leaf = (62.0, 112.0, 48.0)
+    parts = [
+        prism(poly, 0.0, 0.62 * height, col),
+        Part(
+            np.stack([_ring3(x, y, 1.1, 0.45 * height, 9), _ring3(x, y, 1.5, 0.7 * height, 9)]),
+            leaf,
+        ),
+        Part(
+            np.stack([_ring3(x, y, 1.5, 0.7 * height, 9), _ring3(x, y, 0.55, height, 9)]),
+            _shade((62, 112, 48), 1.08),
+        ),
+    ]
+    return Obstacle(oid, "pillar", poly, height, parts)
 
 
 def _ring3(x: float, y: float, r: float, z: float, k: int) -> np.ndarray:
