@@ -74,22 +74,7 @@ def extend_to_visible(
     if n == 0 or t < 3:
         uv, ok = _project(camera, traj[..., :2], max_points, full_row)
         return DisplayRollouts(uv, ok, np.ones((n, t), bool), 0)
-    target = first_visible_ground(camera) + reach_m
-    step = np.linalg.norm(np.diff(traj[:, :, :2], axis=1), axis=2)  # (N, T-1)
-    length = np.linalg.norm(traj[:, 0, :2], axis=1) + step.sum(axis=1)  # from the robot
-    ds = step[:, -1]
-    if traj.shape[2] > 2:
-        yaw = traj[:, :, 2]
-    else:  # heading of each step (x, y only)
-        d = np.diff(traj[:, :, :2], axis=1)
-        yaw = np.arctan2(d[..., 1], d[..., 0])
-    dyaw = np.angle(np.exp(1j * (yaw[:, -1] - yaw[:, -2])))  # turn per step, wrapped
-    # forward progress only: a candidate that stops or turns on the spot is not continued
-    need = np.where(
-        (ds > 1e-6) & np.isfinite(target) & (length < target),
-        np.ceil((target - length) / np.maximum(ds, 1e-9)),
-        0,
-    )
+    yaw, dyaw, ds, need = _continuation_need(traj, first_visible_ground(camera) + reach_m)
     k = int(min(max_steps, need.max(initial=0)))
     if k == 0:
         uv, ok = _project(camera, traj[..., :2], max_points, full_row)
@@ -112,9 +97,49 @@ def extend_to_visible(
         uv, ok = camera.project_ground(xy)
         ok[:, t:] &= np.arange(1, k + 1)[None, :] <= need[:, None]
         return DisplayRollouts(uv, ok, planned, extended)
-    # Only what is drawn: the thinned columns of every candidate and the chosen one in full,
-    # projected as `_project` does (the same arrays, so the same pixels); past a candidate's
-    # need the points stay 0 and are never valid.
+    uv, ok = _project_drawn(camera, traj, yaw, dyaw, ds, need, k, max_points, full_row)
+    return DisplayRollouts(uv, ok, planned, extended)
+
+
+def _continuation_need(
+    traj: np.ndarray, target: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(yaw (N, T'), turn per step (N,), last step length (N,), steps each rollout needs (N,))
+    for its path from the robot to reach `target` m; forward progress only: a candidate that
+    stops or turns on the spot needs none."""
+    step = np.linalg.norm(np.diff(traj[:, :, :2], axis=1), axis=2)  # (N, T-1)
+    length = np.linalg.norm(traj[:, 0, :2], axis=1) + step.sum(axis=1)  # from the robot
+    ds = step[:, -1]
+    if traj.shape[2] > 2:
+        yaw = traj[:, :, 2]
+    else:  # heading of each step (x, y only)
+        d = np.diff(traj[:, :, :2], axis=1)
+        yaw = np.arctan2(d[..., 1], d[..., 0])
+    dyaw = np.angle(np.exp(1j * (yaw[:, -1] - yaw[:, -2])))  # turn per step, wrapped
+    need = np.where(
+        (ds > 1e-6) & np.isfinite(target) & (length < target),
+        np.ceil((target - length) / np.maximum(ds, 1e-9)),
+        0,
+    )
+    return yaw, dyaw, ds, need
+
+
+def _project_drawn(
+    camera: CameraModel,
+    traj: np.ndarray,
+    yaw: np.ndarray,
+    dyaw: np.ndarray,
+    ds: np.ndarray,
+    need: np.ndarray,
+    k: int,
+    max_points: int,
+    full_row: int | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels and validity (N, T + k) of only what is drawn: the thinned columns of every
+    candidate and the chosen one in full, projected as `_project` does (the same arrays, so the
+    same pixels); past a candidate's need the points stay 0 and are never valid."""
+    n, t = traj.shape[:2]
+    total = t + k
     cols = decimate_indices(total, max_points)
     later = cols >= t
     at = np.zeros((n, len(cols), 2))
@@ -137,7 +162,7 @@ def extend_to_visible(
     if row is not None and full_row is not None:
         uv[full_row], ok[full_row] = camera.project_ground(row)
         ok[full_row, t:] &= np.arange(1, k + 1) <= need[full_row]
-    return DisplayRollouts(uv, ok, planned, extended)
+    return uv, ok
 
 
 def _continued(
