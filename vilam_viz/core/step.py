@@ -11,7 +11,7 @@ import numpy as np
 from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.core.observation import Observation
 from vilam_viz.core.records import FrameResult, MethodFrame
-from vilam_viz.core.stack import MethodStack, Perception
+from vilam_viz.core.stack import MethodStack, Perception, StepResult
 from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechet
 from vilam_viz.metrics.probe import ProbeLabels, scene_labels
 from vilam_viz.planning import PlanResult
@@ -135,46 +135,19 @@ def step_frame(
         step = stack.plan(obs, perception)
         ahead_ms = sum(perception.latency_ms.values())
     t_metrics = time.perf_counter()
-    futures: dict[bytes, np.ndarray] = {}
-
-    def cached_future(times: np.ndarray) -> np.ndarray:
-        key = times.tobytes()
-        if key not in futures:
-            futures[key] = future(times)
-        return futures[key]
-
+    cached_future = _once_per_times(future)
     methods: dict[str, MethodFrame | None] = {}
     cols: dict[str, float | None] = {}
     for m, plan in step.plans.items():
         mf = None if plan is None else method_frame(plan, human, cached_future)
         methods[m] = mf
-        if mf is None:
-            continue
-        cols[f"{m}/dv"] = mf.dv
-        cols[f"{m}/dw"] = mf.dw
-        cols[f"{m}/cmd_error"] = None if mf.dv is None or mf.dw is None else mf.dv + mf.dw
-        cols[f"{m}/frechet"] = mf.frechet
-        cols[f"{m}/admissible"] = mf.admissible
-        for term, cost in mf.terms.items():
-            cols[f"{m}/cost/{term}"] = cost
-    for key, value in pairwise_agreement(step.maps, list(settings.pairs)).items():
-        cols[f"agreement/{key}"] = value
-    vlm_native = step.maps.get(VLM_MAP)
-    target_ok = vlm_native is not None and float(np.max(vlm_native)) >= settings.min_target_mass
-    for s in settings.students:
-        missed = cols.get(f"agreement/{pair_key(s, VLM_MAP)}/missed")
-        cols[f"{s}/missed_vlm"] = missed if target_ok else None
-    if step.vlm is not None:
-        cols["vlm/age_s"] = step.vlm.age_s
+        if mf is not None:
+            cols.update(_method_columns(m, mf))
+    cols.update(_map_columns(step, settings))
     if labels is None and step.maps:
         labels = probe_labels(frame, obs, settings)
     if labels is not None and step.maps:
-        # does a map mark people and curbs/obstacles at all (metrics.probe; NaN: none in view)
-        for name, a in step.maps.items():
-            if a is None:
-                continue
-            for cls_name, v in labels.probe(a).as_dict().items():
-                cols[f"probe/{name}/{cls_name}"] = v if np.isfinite(v) else None
+        cols.update(_probe_columns(step, labels))
     human_future = cached_future(settings.display_times)
     cols.update({f"latency/{k}": v for k, v in step.latency_ms.items()})
     cols.update({f"latency/{k}": v for k, v in (latency_ms or {}).items()})
@@ -205,3 +178,58 @@ def step_frame(
         events=events,
         applied=applied,
     )
+
+
+def _once_per_times(future: HumanFuture) -> HumanFuture:
+    """`future`, asked once per distinct array of times (the methods share horizons)."""
+    futures: dict[bytes, np.ndarray] = {}
+
+    def cached_future(times: np.ndarray) -> np.ndarray:
+        key = times.tobytes()
+        if key not in futures:
+            futures[key] = future(times)
+        return futures[key]
+
+    return cached_future
+
+
+def _method_columns(m: str, mf: MethodFrame) -> dict[str, float | None]:
+    """A method's metric columns: |Δv|, |Δω|, their sum, Fréchet, admissible, each cost term."""
+    cols: dict[str, float | None] = {
+        f"{m}/dv": mf.dv,
+        f"{m}/dw": mf.dw,
+        f"{m}/cmd_error": None if mf.dv is None or mf.dw is None else mf.dv + mf.dw,
+        f"{m}/frechet": mf.frechet,
+        f"{m}/admissible": mf.admissible,
+    }
+    for term, cost in mf.terms.items():
+        cols[f"{m}/cost/{term}"] = cost
+    return cols
+
+
+def _map_columns(step: StepResult, settings: StepSettings) -> dict[str, float | None]:
+    """The maps' agreement columns, each student's share of the VLM target it missed (None
+    when the target is too faint to miss) and the VLM answer's age."""
+    cols: dict[str, float | None] = {}
+    for key, value in pairwise_agreement(step.maps, list(settings.pairs)).items():
+        cols[f"agreement/{key}"] = value
+    vlm_native = step.maps.get(VLM_MAP)
+    target_ok = vlm_native is not None and float(np.max(vlm_native)) >= settings.min_target_mass
+    for s in settings.students:
+        missed = cols.get(f"agreement/{pair_key(s, VLM_MAP)}/missed")
+        cols[f"{s}/missed_vlm"] = missed if target_ok else None
+    if step.vlm is not None:
+        cols["vlm/age_s"] = step.vlm.age_s
+    return cols
+
+
+def _probe_columns(step: StepResult, labels: ProbeLabels) -> dict[str, float | None]:
+    """Whether each map marks people and curbs/obstacles at all (metrics.probe; None where the
+    class is not in view)."""
+    cols: dict[str, float | None] = {}
+    for name, a in step.maps.items():
+        if a is None:
+            continue
+        for cls_name, v in labels.probe(a).as_dict().items():
+            cols[f"probe/{name}/{cls_name}"] = v if np.isfinite(v) else None
+    return cols
