@@ -101,12 +101,7 @@ def distill_cmd(
         out,
         sources=[str(p) for p in recordings],
         resume=resume,
-        provenance={
-            "teacher": str(teacher),
-            "annotations": str(annotations),
-            "vlm_config": str(vlm_src),
-            "recordings": [str(p) for p in recordings],
-        },
+        provenance=_provenance(teacher, annotations, vlm_src, recordings),
     )
     if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
         return
@@ -115,6 +110,19 @@ def distill_cmd(
         console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
     if export is not None:
         console.print(f"exported: {export_student(out, export)}")
+
+
+def _provenance(
+    teacher: Path, annotations: Path, vlm_src: Path, recordings: list[Path]
+) -> dict[str, object]:
+    """What the run records it was distilled from (teacher, annotations, VLM config,
+    recordings), as given."""
+    return {
+        "teacher": str(teacher),
+        "annotations": str(annotations),
+        "vlm_config": str(vlm_src),
+        "recordings": [str(p) for p in recordings],
+    }
 
 
 def _frontier_config(
