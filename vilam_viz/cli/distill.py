@@ -105,7 +105,7 @@ def distill_cmd(
     )
     if os.environ.get("RANK", "0") != "0":  # under torchrun: rank 0 reports and exports
         return
-    _print_result(result, out, console)
+    _print_result(result, out, console, len(recordings), preset.distill.val_fraction)
     if merged:
         console.print(f"merged student: {write_merged(model, result.best_dir, out / 'merged')}")
     if export is not None:
@@ -203,9 +203,11 @@ def _read_samples(
     return samples
 
 
-def _print_result(result: DistillResult, out: Path, console: Console) -> None:
-    """The epochs run, the best epoch's held-out cosines (against the teacher's at epoch 0)
-    and where the student and the curves are."""
+def _print_result(
+    result: DistillResult, out: Path, console: Console, n_recordings: int, val_fraction: float
+) -> None:
+    """The epochs run, the best epoch's held-out cosines (against the teacher's at epoch 0), or
+    why there are none, and where the student and the curves are."""
     best = result.history[result.best_epoch]
     ref = result.history[0]
     where = f"after epoch {result.resumed_from}" if result.resumed_from else "from scratch"
@@ -223,11 +225,7 @@ def _print_result(result: DistillResult, out: Path, console: Console) -> None:
             f"{best['cos_vilam_pretrained']:.3f}"
         )
     else:  # whole recordings are held out, never parts of one (docs/distillation.md)
-        why = (
-            "one recording"
-            if len(recordings) == 1
-            else f"distill.val_fraction={preset.distill.val_fraction:g}"
-        )
+        why = "one recording" if n_recordings == 1 else f"distill.val_fraction={val_fraction:g}"
         console.print(
             f"{trained}; no validation data ({why}): best epoch {result.best_epoch} by the "
             "training loss, no held-out figures (pass a second recording, or name one in "
