@@ -208,29 +208,10 @@ class ClosedLoopEpisode:
         )
 
 
-def run_closed_loop(
-    env: SimEnv,
-    stack: MethodStack,
-    method: str,
-    settings: StepSettings,
-    *,
-    every_n: int = 1,
-    recording_id: str = "",
-    sink: ResultSink | None = None,
-    info: RunInfo | None = None,
-) -> ClosedLoopRun:
-    """Drive `env` with `method`'s plan every `every_n` steps (held between) until it ends; every
-    state goes to `sink` (opened here; closed by the caller once judged, here on an exception)."""
-    episode = ClosedLoopEpisode(
-        env,
-        stack,
-        method,
-        settings,
-        every_n=every_n,
-        recording_id=recording_id,
-        sink=sink,
-        info=info,
-    )
+def run_closed_loop(episode: ClosedLoopEpisode) -> ClosedLoopRun:
+    """Drive `episode` (its method's plan every `every_n` steps, held between) until it ends;
+    every state goes to its sink (opened here; closed by the caller once judged, here on an
+    exception)."""
     try:
         while not episode.done:
             episode.advance()

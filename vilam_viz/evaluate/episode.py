@@ -342,16 +342,7 @@ def run_episode(
         setup = _setup(cfg, spec, out, (stacks or MethodStacks()).get(cfg, spec.method))
         from vilam_viz.evaluate.closed_loop import run_closed_loop
 
-        run = run_closed_loop(
-            setup.env,
-            setup.stack,
-            spec.method,
-            setup.settings,
-            every_n=setup.every_n,
-            recording_id=spec.id,
-            sink=setup.sink,
-            info=setup.info,
-        )
+        run = run_closed_loop(setup.episode(spec))
         rec = {**base, **_judge(cfg, spec, out, setup, run)}
     except KeyboardInterrupt:
         raise
@@ -372,6 +363,23 @@ class _Setup:
     info: Any  # core.records.RunInfo | None
     expert: dict[str, Any]
     t_start: float
+
+    def episode(self, spec: EpisodeSpec, shared_models: bool = False) -> Any:
+        """The closed-loop episode of `spec` over this world and stack (`shared_models`: the
+        stack's models also serve other episodes, as in lockstep)."""
+        from vilam_viz.evaluate.closed_loop import ClosedLoopEpisode
+
+        return ClosedLoopEpisode(
+            self.env,
+            self.stack,
+            spec.method,
+            self.settings,
+            every_n=self.every_n,
+            recording_id=spec.id,
+            sink=self.sink,
+            info=self.info,
+            shared_models=shared_models,
+        )
 
 
 def _setup(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stack: Any) -> _Setup:
@@ -514,7 +522,7 @@ def run_episodes_lockstep(
     # batch do not depend on each other (`StreamingAttention.step_streams`), so a record does not
     # depend on which episodes share its batch, on `slots` or on how episodes are split over
     # workers. It does differ from the one-at-a-time loop's (batch 1) by float rounding.
-    from vilam_viz.evaluate.closed_loop import ClosedLoopEpisode, perceive_together
+    from vilam_viz.evaluate.closed_loop import perceive_together
 
     out = Path(out)
     stacks = stacks or MethodStacks()
@@ -528,17 +536,7 @@ def run_episodes_lockstep(
             base = _start(cfg, spec, out)
             try:
                 setup = _setup(cfg, spec, out, stacks.get(cfg, spec.method).fork())
-                episode = ClosedLoopEpisode(
-                    setup.env,
-                    setup.stack,
-                    spec.method,
-                    setup.settings,
-                    every_n=setup.every_n,
-                    recording_id=spec.id,
-                    sink=setup.sink,
-                    info=setup.info,
-                    shared_models=True,
-                )
+                episode = setup.episode(spec, shared_models=True)
             except KeyboardInterrupt:
                 raise
             except Exception as err:
