@@ -49,7 +49,7 @@ class _ImageLike(Protocol):
 
 
 class FrameLike(Protocol):
-    """What `step_frame` needs from a `vilam_viz.recording.Frame` (models never import recording)."""
+    """What `maps_of_frame` needs from a `vilam_viz.recording.Frame` (models never import recording)."""
 
     @property
     def stamp_ns(self) -> int:
@@ -574,6 +574,6 @@ class StreamingAttention:
             )
         return out
 
-    def step_frame(self, frame: FrameLike) -> dict[str, StreamResult]:
+    def maps_of_frame(self, frame: FrameLike) -> dict[str, StreamResult]:
         """`step` for a recording Frame (decodes its image once)."""
         return self.step(frame.image.rgb(), frame.stamp_ns, frame.recording_id)

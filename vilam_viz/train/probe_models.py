@@ -54,7 +54,7 @@ def probe_recordings(
         last = -math.inf
         with open_recording(path) as rec:
             for frame in rec.frames():
-                res = stream.step_frame(frame)
+                res = stream.maps_of_frame(frame)
                 t = frame.stamp_ns * 1e-9
                 if t - last < every_s - 1e-9 or frame.ground_truth is None:
                     continue
