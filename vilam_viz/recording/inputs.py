@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
+    from vilam_viz.recording.camera_probe import CameraChoice
     from vilam_viz.recording.cloud import CloudScan
     from vilam_viz.recording.config import RecordingConfig
     from vilam_viz.recording.images import ImageProbe
-    from vilam_viz.recording.probe import CameraChoice
     from vilam_viz.recording.roles import RoleChoice
     from vilam_viz.recording.topics import Role
 

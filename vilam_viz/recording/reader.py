@@ -25,13 +25,18 @@ import vilam_viz.recording.convert as convert
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import RecordingError
 from vilam_viz.groundtruth import GroundTruth
+from vilam_viz.recording.camera_probe import (
+    CameraChoice,
+    camera_for_image,
+    choose_camera,
+    probe_image,
+)
 from vilam_viz.recording.cloud import CloudScan, chain, frame_name, mount_matrix
 from vilam_viz.recording.config import RecordingConfig
 from vilam_viz.recording.damage import LIBRARY_ERRORS, to_recording_error
 from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.recording.images import ImageProbe
 from vilam_viz.recording.inputs import InputLine, recording_inputs
-from vilam_viz.recording.probe import CameraChoice, camera_for_image, choose_camera, probe_image
 from vilam_viz.recording.roles import RoleChoice, detect_roles
 from vilam_viz.recording.sources import Source, open_source
 from vilam_viz.recording.topics import (

@@ -271,7 +271,7 @@ def inspect_recording(rec: Recording, do_verify: bool = False) -> InspectReport:
         report.verify, found = verify(rec)
         image = rec.info.roles.get("image")
         if image is not None:  # the pixels too: first image and a sample (issue 13)
-            from vilam_viz.recording.probe import check_images
+            from vilam_viz.recording.camera_probe import check_images
 
             report.images = check_images(rec.source, image.topic, image.msgtype)
             found += report.images.problems
