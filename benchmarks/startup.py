@@ -31,9 +31,13 @@ import json, sys, time
 t0 = time.perf_counter()
 from vilam_viz.config import load_config
 from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
-from vilam_viz.evaluate.episode import MethodStacks
+try:
+    from vilam_viz.evaluate.episode import MethodStacks
+    stack_of = MethodStacks().get
+except ImportError:  # a baseline before the worker-owned stacks (8be69cb)
+    from vilam_viz.evaluate.episode import method_stack as stack_of
 cfg = load_config(EvaluateConfig, None, [], preset=EVALUATE_PRESET)
-MethodStacks().get(cfg, "vilam")
+stack_of(cfg, "vilam")
 print(json.dumps({"in_process_s": time.perf_counter() - t0,
                   "peft": "peft" in sys.modules, "transformers": "transformers" in sys.modules}))
 """
