@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: an unpinned torch pulls a multi-GB CUDA build on this machine class
 	$(BIN)/python -m pip install -q torch==$(TORCH_VERSION)
-	$(BIN)/python -m pip install -q -e '.[dev,docs,ray,onnx,openvino]'
+	$(BIN)/python -m pip install -q -e '.[dev,docs,ray,onnx,openvino,fast]'
 	touch $@
 
 install: $(STAMP)

@@ -108,3 +108,26 @@ def test_block_sizes_agree(p: np.ndarray, q: np.ndarray) -> None:
     ref = similaritymeasures.frechet_dist(p, q)
     assert one_by_one == whole == ref
     assert batched.tolist() == [ref, ref]
+
+
+def test_long_curves_take_the_compiled_dp_and_keep_the_bits() -> None:
+    """Two long curves (>= COMPILED_MIN_CELLS cells) run the numba DP (installed by `make`),
+    with the same bits as similaritymeasures and as the numpy anti-diagonal DP."""
+    from vilam_viz.metrics.frechet_compiled import compiled_kernel
+
+    kernel = compiled_kernel()
+    assert kernel is not None, "numba missing: make install adds the 'fast' extra"
+    rng = np.random.default_rng(25)
+    for n, m, d in ((300, 250, 2), (200, 420, 3), (1, 500, 2)):
+        p = np.cumsum(rng.normal(size=(n, d)), axis=0)
+        q = np.cumsum(rng.normal(size=(m, d)), axis=0)
+        ref = similaritymeasures.frechet_dist(p, q)
+        assert n * m < frechet_module.COMPILED_MIN_CELLS or n == 1
+        numpy_dp = discrete_frechet(p, q)  # below the threshold: the numpy path
+        compiled = float(np.sqrt(kernel(p, q) if n <= m else kernel(q, p)))
+        assert numpy_dp == ref == compiled
+    p = np.cumsum(rng.normal(size=(500, 2)), axis=0)
+    q = np.cumsum(rng.normal(size=(600, 2)), axis=0)
+    assert frechet_module.COMPILED_MIN_CELLS <= 500 * 600
+    assert discrete_frechet(p, q) == similaritymeasures.frechet_dist(p, q)
+    assert discrete_frechet(q, p) == similaritymeasures.frechet_dist(q, p)

@@ -19,10 +19,12 @@
 # - distances are computed for blocks of diagonals at once (sliding windows over the reversed,
 #   inf-padded reference), few numpy calls on a block that stays in cache.
 #
-# Plain numpy was chosen over a compiled kernel (numba, Cython): it is well above the 100× goal at
-# 1,000-2,000 points (benchmarks/frechet.py), needs no compiler or LLVM wheel at install and no JIT
-# warm-up on a CLI's first call. A batch axis scores many curves against one reference in one call
-# (every candidate rollout against the human's path).
+# Plain numpy needs no compiler or LLVM wheel at install and no JIT warm-up on a CLI's first
+# call, and its batch axis scores many curves against one reference in one call (every candidate
+# rollout against the human's path). For two long curves (at least COMPILED_MIN_CELLS cells) and
+# when numba is installed, `discrete_frechet` runs the same DP compiled (`frechet_compiled`): the
+# numpy DP measured 85x similaritymeasures at 1,000 points on one AMD EPYC host, under the 100x
+# goal (benchmarks/frechet.py). Both give the same bits.
 
 from __future__ import annotations
 
@@ -31,10 +33,14 @@ import math
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from vilam_viz.metrics.frechet_compiled import compiled_kernel
+
 __all__ = ["discrete_frechet", "discrete_frechet_batch"]
 
 # Distances are computed for about this many cells (problems × diagonals × points) at a time.
 CHUNK_CELLS = 1 << 16
+# Two curves with at least this many DP cells (n × m) use the compiled DP when numba is installed.
+COMPILED_MIN_CELLS = 100_000
 
 
 def _as_curves(p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -164,4 +170,7 @@ def discrete_frechet(p: np.ndarray, q: np.ndarray) -> float:
     pb, qb = _as_curves(p[None], q[None])
     if pb.shape[1] > qb.shape[1]:
         pb, qb = qb, pb
+    kernel = compiled_kernel() if pb.shape[1] * qb.shape[1] >= COMPILED_MIN_CELLS else None
+    if kernel is not None:
+        return math.sqrt(kernel(np.ascontiguousarray(pb[0]), np.ascontiguousarray(qb[0])))
     return math.sqrt(float(_squared_frechet(pb, qb)[0]))
