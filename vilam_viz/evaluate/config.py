@@ -40,7 +40,9 @@ PAPER_METHODS = ("dwa_lidar", "vlm_online", "vanp", "vilam_no_history", "vilam")
 _SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures", "record_frames")
 # Options added after tables were made: at their default (today's behaviour) they are left out of
 # the hash, so records made before they existed are still reused.
-_OPT_IN_FIELDS: dict[str, Any] = {"render_model_size": False}
+# Fields added after the v1-v4 tables, left out of the episode config at their defaults so its
+# hash stays as before ("a.b" names a nested field).
+_OPT_IN_FIELDS: dict[str, Any] = {"render_model_size": False, "rerun.candidates_reach_m": None}
 
 
 class VlmOnlineConfig(StrictModel):
@@ -250,9 +252,13 @@ class EvaluateConfig(StrictModel):
         data = self.model_dump(mode="json")
         for k in _SELECTION_FIELDS:
             data.pop(k, None)
-        for k, default in _OPT_IN_FIELDS.items():  # at their defaults: the hash stays as before
-            if data.get(k) == default:
-                data.pop(k, None)
+        for path, default in _OPT_IN_FIELDS.items():  # at their defaults: the hash stays as before
+            *parents, key = path.split(".")
+            node = data
+            for name in parents:
+                node = node[name]
+            if node.get(key) == default:
+                node.pop(key, None)
         # the lockstep loop's results depend on its batch shape, not on K; the reference loop's
         # on neither
         data.pop("lockstep", None)
@@ -266,9 +272,6 @@ class EvaluateConfig(StrictModel):
             data.pop("world")
         else:
             data["world_digest"] = self.world_digest()
-        # likewise the display-only continuation of candidates, off in the v1-v4 tables
-        if data["rerun"].get("candidates_reach_m") is None:
-            data["rerun"].pop("candidates_reach_m", None)
         return data
 
     def episode_hash(self) -> str:
