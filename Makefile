@@ -71,6 +71,10 @@ docs-figures: install
 # reused (delete SAMPLE_TEACHER_DIR to regenerate them). Prints its wall time: about 41 min on the
 # shared 2-core machine under load 9-17 (32 recordings, then 5 epochs of 73 steps; no LR schedule).
 SAMPLE_TEACHER_DIR ?= runs/sample-teacher
+# Which worlds the sample models' training recordings come from: v2 (the calibrated worlds,
+# configs/scenarios/scenario<N>_v2.yaml; issue 24) or empty for the v1-v4 tables' scenario<N>.yaml.
+SAMPLE_WORLD ?= v2
+SAMPLE_WORLD_FLAG = $(if $(SAMPLE_WORLD),--world $(SAMPLE_WORLD))
 SAMPLE_TEACHER_TRIALS ?= 100 101 102 103 104 105 106 107
 SAMPLE_TEACHER_EPOCHS ?= 5
 SAMPLE_TEACHER_EXPORT ?= recordings/models/sample_teacher
@@ -80,7 +84,7 @@ sample-teacher: install
 	date +%s > $(SAMPLE_TEACHER_DIR)/started
 	for s in 1 2 3 4; do for t in $(SAMPLE_TEACHER_TRIALS); do \
 	  test -s $(SAMPLE_TEACHER_DIR)/recordings/scenario$$s-trial$$t.bag.scenario.yaml || \
-	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t $(SAMPLE_WORLD_FLAG) \
 	    --out $(SAMPLE_TEACHER_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
 	done; done
 	@echo "sample-teacher: recordings after $$(( $$(date +%s) - $$(cat $(SAMPLE_TEACHER_DIR)/started) )) s"
@@ -122,13 +126,13 @@ sample-student-data: install
 	date +%s > $(SAMPLE_STUDENT_DIR)/started
 	for s in 1 2 3 4; do for t in $(SAMPLE_STUDENT_TRIALS); do \
 	  test -s $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag.scenario.yaml || \
-	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t $(SAMPLE_WORLD_FLAG) \
 	    --out $(SAMPLE_STUDENT_DIR)/recordings/scenario$$s-trial$$t.bag || exit 1; \
 	done; done
 	mkdir -p $(SAMPLE_STUDENT_DIR)/recordings-dwa
 	for s in 1 2 3 4; do for t in $(SAMPLE_STUDENT_DRIVEN); do \
 	  test -s $(SAMPLE_STUDENT_DIR)/recordings-dwa/scenario$$s-trial$$t-dwa.bag.scenario.yaml || \
-	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t --driver dwa_lidar \
+	  $(BIN)/vilam-viz simulate --scenario $$s --seed $$t --driver dwa_lidar $(SAMPLE_WORLD_FLAG) \
 	    --out $(SAMPLE_STUDENT_DIR)/recordings-dwa/scenario$$s-trial$$t-dwa.bag || exit 1; \
 	done; done
 	$(BIN)/vilam-viz annotate $(SAMPLE_STUDENT_DIR)/recordings/*.bag $(SAMPLE_STUDENT_DIR)/recordings-dwa/*.bag \

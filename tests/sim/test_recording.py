@@ -114,3 +114,38 @@ def test_committed_sample_recording() -> None:
     assert (
         made["synthetic"] is True and made["seed"] == 0 and made["scenario"]["name"] == "scenario2"
     )
+
+
+def test_dart_noise_perturbs_the_driven_turn_rate_reproducibly(tmp_path: Path) -> None:
+    """--driver-noise (DART): the recorded command is the expert's on the noisy run's own states
+    plus a held, seeded turn-rate offset; the same seed gives the same bytes, and the path
+    leaves the noise-free one."""
+    from vilam_viz.sim.generate import NOISE_HOLD_S
+
+    a = generate_recording(1, 3, tmp_path / "a.bag", duration_s=3.0, driver_noise=0.4)
+    b = generate_recording(1, 3, tmp_path / "b.bag", duration_s=3.0, driver_noise=0.4)
+    clean = generate_recording(1, 3, tmp_path / "c.bag", duration_s=3.0)
+    assert a.read_bytes() == b.read_bytes() != clean.read_bytes()
+    with open_recording(a) as rec:
+        frames = list(rec.frames())
+    with open_recording(clean) as rec:
+        clean_frames = list(rec.frames())
+    env = SimEnv(1, 3, render=False, scan=False)
+    hold = round(NOISE_HOLD_S * 10)  # frames at the 10 Hz camera rate
+    windows: dict[int, set[float]] = {}
+    for k, fr in enumerate(frames[:25]):
+        e = env.expert_command()
+        assert fr.command is not None and fr.command.v == pytest.approx(e.v)
+        if e.v != 0.0:
+            windows.setdefault(k // hold, set()).add(round(fr.command.w - e.w, 9))
+        else:
+            assert fr.command.w == pytest.approx(e.w)  # standing still: no noise
+        env.step(fr.command)
+    assert len(windows) >= 2 and all(len(w) == 1 for w in windows.values())  # held per window
+    drawn = [next(iter(w)) for w in windows.values()]
+    assert len(set(drawn)) == len(drawn) and any(abs(o) > 0.05 for o in drawn)  # redrawn
+    last, last_clean = frames[-1].pose, clean_frames[-1].pose
+    assert last is not None and last_clean is not None
+    assert abs(last.y - last_clean.y) + abs(last.yaw - last_clean.yaw) > 0.02
+    with pytest.raises(SimError, match="driver-noise"):
+        generate_recording(1, 3, tmp_path / "n.bag", duration_s=1.0, driver_noise=-1.0)

@@ -59,6 +59,14 @@ def simulate_cmd(
             "dwa_lidar (frames of the states a planner reaches, for training data).",
         ),
     ] = "expert",
+    driver_noise: Annotated[
+        float,
+        typer.Option(
+            "--driver-noise",
+            help="DART: a seeded Gaussian offset of this many rad/s (std) on the driver's turn "
+            "rate, redrawn every second (frames of recoveries from drift, for training data).",
+        ),
+    ] = 0.0,
     world: Annotated[
         str | None,
         typer.Option(
@@ -77,12 +85,16 @@ def simulate_cmd(
         raise SimError("simulate: give --out PATH (a recording) and/or --preview PNG")
     if out is None and driver != "expert":
         raise SimError("simulate: --driver applies to a recording; give --out PATH")
+    if out is None and driver_noise:
+        raise SimError("simulate: --driver-noise applies to a recording; give --out PATH")
+    if driver_noise < 0:
+        raise SimError(f"simulate: --driver-noise must be >= 0 rad/s (got {driver_noise})")
     sets = list(set_ or [])
     if world is not None and not scenario.isdigit():
         raise SimError(f"simulate: --world {world} takes a scenario number, not {scenario!r}")
     preset = world_preset(int(scenario), world) if world is not None else scenario
     if out is not None:
-        _write_recording(preset, sets, config, seed, out, fmt, duration, driver)
+        _write_recording(preset, sets, config, seed, out, fmt, duration, driver, driver_noise)
     if preview is not None:
         _write_preview(preview, world, seed, sets)
 
@@ -96,6 +108,7 @@ def _write_recording(
     fmt: str | None,
     duration: float | None,
     driver: str,
+    driver_noise: float = 0.0,
 ) -> None:
     """Drive the trial into the recording `out`, with its resolved scenario beside it."""
     from vilam_viz.sim.config import load_scenario
@@ -103,15 +116,26 @@ def _write_recording(
 
     cfg = load_scenario(preset, sets, config)
     wfmt = resolve_format(fmt, out)
-    path = generate_recording(cfg, seed, out, wfmt, duration, progress=True, driver=driver)
+    path = generate_recording(
+        cfg, seed, out, wfmt, duration, progress=True, driver=driver, driver_noise=driver_noise
+    )
     resolved = path.with_name(path.name + ".scenario.yaml")
-    extra = {"format": wfmt, "duration_s": duration, "recording": path.name, "driver": driver}
+    extra: dict[str, object] = {
+        "format": wfmt,
+        "duration_s": duration,
+        "recording": path.name,
+        "driver": driver,
+    }
+    if driver_noise:
+        extra["driver_noise_rad_s"] = driver_noise
     write_resolved(resolved, cfg, seed, extra)
     who = (
         "expert driver as the human"
         if driver == "expert"
         else f"driven by the {driver} planner, NOT the expert"
     )
+    if driver_noise:
+        who = f"{who.replace(' as the human', '')} with DART noise {driver_noise:g} rad/s, NOT a human stand-in"
     typer.echo(f"wrote {path} (synthetic {cfg.name}, seed {seed}, {who}) and {resolved.name}")
 
 

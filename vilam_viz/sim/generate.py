@@ -65,6 +65,7 @@ def generate_recording(
     config: Path | None = None,
     progress: bool = False,
     driver: str = "expert",
+    driver_noise: float = 0.0,
 ) -> Path:
     """Drive trial `seed` of `scenario` with `driver` and write it to `out`; returns the path.
 
@@ -73,6 +74,10 @@ def generate_recording(
     frames show the states a learned planner reaches (into a curb, up to a fence) rather than
     only the expert's; its command is then the recorded one. Stops at the goal (or collision,
     freezing, time-out), or after `duration_s` seconds.
+
+    `driver_noise` > 0 (rad/s) injects noise into the driver's turn rate, DART-style (Laskey et
+    al. 2017: perturb the data-collecting supervisor so its frames show the states a learner's
+    errors lead to, and how it recovers): see `noisy_driver`.
     """
     out = Path(out)
     wfmt = resolve_format(fmt, out)
@@ -85,6 +90,10 @@ def generate_recording(
         raise SimError(f"{out}: duration must be > 0 s (got {duration_s})")
     n_frames = math.floor(limit * cfg.rates.camera_hz + 1e-9) + 1
     command = _driver(driver, env)
+    if driver_noise < 0:
+        raise SimError(f"{out}: driver-noise must be >= 0 rad/s (got {driver_noise})")
+    if driver_noise > 0:
+        command = noisy_driver(command, driver_noise, seed, cfg.rates.camera_hz)
     obs = env.reset()
     info: StepInfo | None = None
     bar: Any = None
@@ -146,6 +155,35 @@ def _driver(name: str, env: SimEnv) -> Callable[[Frame], Twist2D]:
         return planner.plan(goal, frame.velocity or stop, scan=frame.scan).command
 
     return command
+
+
+NOISE_HOLD_S = 1.0
+"""How long one draw of `noisy_driver`'s offset is held: white noise at the 10 Hz control rate
+averages out in the robot's dynamics before it moves the robot off the driver's line; a held
+offset is the persistent drift a learner's error is (the offset is piecewise constant)."""
+
+
+def noisy_driver(
+    command: Callable[[Frame], Twist2D], sigma_w: float, seed: int, rate_hz: float
+) -> Callable[[Frame], Twist2D]:
+    """`command` with a seeded N(0, `sigma_w`) rad/s offset on its turn rate, redrawn every
+    `NOISE_HOLD_S` (DART's noise on the supervisor). The linear speed stays the driver's, so a
+    stop stays a stop; the offset is off while the driver stands still (v = 0), so a freeze is
+    the driver's, not the noise's. The recording's command is the executed, noisy one."""
+    rng = np.random.default_rng([int(seed), 0xDA27])
+    hold = max(1, round(NOISE_HOLD_S * rate_hz))
+    state = {"k": 0, "offset": 0.0}
+
+    def noisy(frame: Frame) -> Twist2D:
+        if state["k"] % hold == 0:
+            state["offset"] = float(rng.normal(0.0, sigma_w))
+        state["k"] += 1
+        cmd = command(frame)
+        if cmd.v == 0.0:
+            return cmd
+        return Twist2D(cmd.v, cmd.w + state["offset"])
+
+    return noisy
 
 
 def write_resolved(path: Path, cfg: ScenarioConfig, seed: int, extra: dict[str, Any]) -> None:
