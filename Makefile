@@ -174,9 +174,11 @@ EVAL_WORKERS ?= 2
 # The rows are configs/evaluate.yaml's methods.run (the one list of the table's methods).
 EVAL_TRIALS ?= 10
 EVAL_WORLD ?=
+# Extra evaluate options, e.g. EVAL_FLAGS='--no-rrd --set first_seed=5000'.
+EVAL_FLAGS ?=
 .PHONY: eval-table
 eval-table: install
 	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials $(EVAL_TRIALS) \
 	  --workers $(EVAL_WORKERS) \
 	  $(if $(EVAL_WORLD),--world $(EVAL_WORLD) --set rerun.candidates_reach_m=1.0) \
-	  --out $(EVAL_OUT)
+	  $(EVAL_FLAGS) --out $(EVAL_OUT)
