@@ -7,9 +7,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, SerializerFunctionWrapHandler, model_serializer, model_validator
 
 from vilam_viz.config import CONFIGS_DIR, StrictModel
 
@@ -18,6 +18,20 @@ SMALL_PRESET = CONFIGS_DIR / "models" / "vanp_small.yaml"
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+
+DETAIL_LAYER_HELP = (
+    "The 'motion' map also reads this ResNet stage of the newest frame (layer3: 7×8 at 98×126) "
+    "through a zero-initialised DetailHead, resampled bilinearly onto the motion map's grid and "
+    "added before normalisation; opt-in, 'motion' students only (None = layer4 only)."
+)
+
+
+def _omit_unset_detail(data: dict[str, Any], detail_layer: str | None) -> dict[str, Any]:
+    """A dump without `detail_layer` while it is unset: configs, saved files and everything
+    compared or hashed from them stay as they were before the field existed."""
+    if detail_layer is None:
+        data.pop("detail_layer", None)
+    return data
 
 
 class BackboneConfig(StrictModel):
@@ -121,6 +135,7 @@ class VanpConfig(StrictModel):
         le=8,
         description="The 'motion' map's grid is layer4's times this (2: 8×8 at 98×126): the MotionHead reads each layer4 location out as an s×s block over the history map upsampled bilinearly (1 = layer4's grid).",
     )
+    detail_layer: Literal["layer3"] | None = Field(None, description=DETAIL_LAYER_HELP)
     inference: InferenceConfig = Field(default_factory=InferenceConfig)
     use_history: bool = Field(
         True,
@@ -141,7 +156,15 @@ class VanpConfig(StrictModel):
             raise ValueError(
                 f"action.d_model {self.action.d_model} is not divisible by action.nhead {self.action.nhead}"
             )
+        if self.detail_layer is not None and self.attention != "motion":
+            raise ValueError(
+                f"detail_layer {self.detail_layer!r} needs attention 'motion' (got {self.attention!r})"
+            )
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _omit_unset_detail(handler(self), self.detail_layer)
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -183,6 +206,22 @@ class StudentConfig(StrictModel):
         le=8,
         description="model.motion_upscale of a 'motion' student (its map's grid = layer4's times this); None = the teacher's.",
     )
+    detail_layer: Literal["layer3"] | None = Field(
+        None,
+        description="model.detail_layer of a 'motion' student: layer3 adds a zero-initialised DetailHead on the newest frame's layer3 output (7×8 at 98×126) to the motion map, trained whole; None = the teacher's (none).",
+    )
+
+    @model_validator(mode="after")
+    def _detail_needs_motion(self) -> StudentConfig:
+        if self.detail_layer is not None and self.attention not in (None, "motion"):
+            raise ValueError(
+                f"detail_layer {self.detail_layer!r} needs attention 'motion' (got {self.attention!r})"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        return _omit_unset_detail(handler(self), self.detail_layer)
 
 
 class AugmentConfig(StrictModel):

@@ -5,7 +5,8 @@
 # `transformer_encoder`, `action_encoder`, `action_compressor`) so its `.pth` state dicts load
 # unchanged. Additions: `map_head` (history-conditioned channel weights, zero-initialised so the
 # history map starts equal to VANP's map), `motion_head` (the student's spatial history path, only
-# for `attention: motion`) and normalisation buffers.
+# for `attention: motion`), `detail_head` (the opt-in layer3 read-out of a motion student,
+# `detail_layer: layer3`) and normalisation buffers.
 #
 # Inputs are RGB float images in [0, 1], (B, 3, H, W) at `config.image_size`; the model applies the
 # ImageNet normalisation VANP's dataloader applies.
@@ -206,6 +207,30 @@ class MotionHead(nn.Module):
         return r.view(b, h, w, s, s).permute(0, 1, 3, 2, 4).reshape(b, h * s, w * s)
 
 
+class DetailHead(nn.Module):
+    """The opt-in finer read-out of a 'motion' student (`detail_layer: layer3`): a 3×3 conv
+    C3 -> `hidden`, ReLU, 1×1 conv -> 1 over the newest frame's layer3 output (7×8 at 98×126),
+    its last layer zero-initialised so the map starts as it would be without the head."""
+
+    # Why: layer4's 4×4 grid (8×8 with motion_upscale 2) cannot mark a curb across the path apart
+    # from the way round it; layer3 has about twice its resolution and is already computed.
+
+    def __init__(self, channels: int, hidden: int = 16) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(channels, hidden, kernel_size=3, padding=1)
+        self.relu = nn.ReLU()
+        self.out = nn.Conv2d(hidden, 1, kernel_size=1)
+        nn.init.zeros_(self.out.weight)  # the map starts equal to the head-less one
+        assert self.out.bias is not None
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, layer3: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """(B, C3, h3, w3) layer3 output of the newest frame -> (B, H, W) residual, resampled
+        bilinearly with half-pixel centres (align_corners=False) onto the `size` = (H, W) grid."""
+        r = self.out(self.relu(self.conv(layer3)))  # (B, 1, h3, w3)
+        return F.interpolate(r.float(), size=size, mode="bilinear", align_corners=False)[:, 0]
+
+
 @dataclass(frozen=True)
 class AttentionMaps:
     """Maps for the newest frame of each sequence, float32 (B, h, w) in [0, 1], and the CLS."""
@@ -292,8 +317,11 @@ class VanpModel(nn.Module):
             )  # 2·sigmoid(0) = 1: every channel weight starts at 1
             nn.init.zeros_(self.map_head.bias)
             self.motion_head: MotionHead | None = None
+            self.detail_head: DetailHead | None = None
             if config.attention == "motion":  # a saved motion student (merged) carries its head
                 self.add_motion_head()
+            if config.detail_layer is not None:  # ... and its layer3 read-out
+                self.add_detail_head()
         finally:
             torch.random.set_rng_state(gen_state)
         mean = torch.tensor(config.mean, dtype=torch.float32).view(1, 3, 1, 1)
@@ -360,10 +388,29 @@ class VanpModel(nn.Module):
             torch.random.set_rng_state(gen_state)
         return self.motion_head
 
-    def motion_map(self, history_feats: torch.Tensor, cls: torch.Tensor) -> torch.Tensor:
+    def add_detail_head(self, hidden: int = 16) -> DetailHead:
+        """Attach a (zero-output) DetailHead on layer3, seeded by `cfg.seed`, to the motion map."""
+        if self.cfg.attention != "motion":
+            raise ModelError(
+                f"detail_layer {self.cfg.detail_layer!r} needs attention 'motion' "
+                f"(got {self.cfg.attention!r})"
+            )
+        gen_state = torch.random.get_rng_state()
+        torch.manual_seed(self.cfg.seed + 2)
+        try:
+            self.detail_head = DetailHead(self.visual_encoder.layer3_channels, hidden)
+        finally:
+            torch.random.set_rng_state(gen_state)
+        return self.detail_head
+
+    def motion_map(
+        self, history_feats: torch.Tensor, cls: torch.Tensor, detail: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """History map of the newest frame (bilinearly upsampled to the head's finer grid when
         `motion_upscale` > 1) plus the MotionHead's residual over all n frames' features
-        (B, n, C, h, w), min-max normalised: (B, h·s, w·s) float32."""
+        (B, n, C, h, w) [plus the DetailHead's residual from the newest frame's layer3 output
+        `detail` (B, C3, h3, w3), needed exactly when the model has one], min-max normalised:
+        (B, h·s, w·s) float32."""
         if self.motion_head is None:
             raise ModelError("this model has no motion head (attention: motion students only)")
         newest = history_feats[:, -1]
@@ -373,11 +420,19 @@ class VanpModel(nn.Module):
             base = F.interpolate(
                 base[:, None], scale_factor=s, mode="bilinear", align_corners=False
             )[:, 0]
-        return normalize_maps(base + self.motion_head(history_feats).float())
+        raw = base + self.motion_head(history_feats).float()
+        if self.detail_head is not None:
+            if detail is None:
+                raise ModelError("this model's detail head needs the newest frame's layer3 output")
+            raw = raw + self.detail_head(detail, (raw.shape[1], raw.shape[2]))
+        return normalize_maps(raw)
 
-    def maps_from_features(self, feats: torch.Tensor) -> AttentionMaps:
+    def maps_from_features(
+        self, feats: torch.Tensor, detail: torch.Tensor | None = None
+    ) -> AttentionMaps:
         """Maps from layer4 features (B, m, C, h, w) of the history (m = obs_len) or of the newest
-        frame only (m = 1, the ablation: its embedding and features repeated n times)."""
+        frame only (m = 1, the ablation: its embedding and features repeated n times); `detail`:
+        the newest frame's layer3 output (B, C3, h3, w3), for a model with a DetailHead."""
         b, m = feats.shape[:2]
         n = self.cfg.obs_len
         emb = self.embed(feats.flatten(0, 1)).view(b, m, -1).expand(b, n, -1)  # (B, n, d)
@@ -385,7 +440,7 @@ class VanpModel(nn.Module):
         newest = feats[:, -1]  # (B, C, h, w)
         motion = None
         if self.motion_head is not None:
-            motion = self.motion_map(feats.expand(b, n, *feats.shape[2:]), cls)
+            motion = self.motion_map(feats.expand(b, n, *feats.shape[2:]), cls, detail)
         return AttentionMaps(self.vanp_map(newest), self.history_map(newest, cls), cls, motion)
 
     def attention_maps(self, frames: torch.Tensor) -> AttentionMaps:
@@ -393,8 +448,13 @@ class VanpModel(nn.Module):
         b = frames.shape[0]
         if not self.cfg.use_history:  # the ablation: only the newest frame, repeated n times
             frames = frames[:, -1:]
-        feats = self.frame_features(frames.flatten(0, 1))  # (B*m, C, h, w)
-        return self.maps_from_features(feats.view(b, frames.shape[1], *feats.shape[1:]))
+        m = frames.shape[1]
+        if self.detail_head is None:
+            feats = self.frame_features(frames.flatten(0, 1))  # (B*m, C, h, w)
+            return self.maps_from_features(feats.view(b, m, *feats.shape[1:]))
+        l3, feats = self.visual_encoder.forward_layers34(self.normalize(frames.flatten(0, 1)))
+        newest3 = l3.view(b, m, *l3.shape[1:])[:, -1]  # (B, C3, h3, w3)
+        return self.maps_from_features(feats.view(b, m, *feats.shape[1:]), newest3)
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         """(B, n, 3, H, W) -> the configured default map (B, h, w)."""

@@ -97,13 +97,14 @@ def fingerprint(model: nn.Module) -> str:
 
 def student_model_config(teacher: VanpConfig, student: StudentConfig) -> VanpConfig:
     """The student's model config: the teacher's with the student's overrides (map kind,
-    history mode, motion map grid) where it sets them."""
+    history mode, motion map grid, detail layer) where it sets them."""
     overrides = {
         k: v
         for k, v in (
             ("attention", student.attention),
             ("use_history", student.use_history),
             ("motion_upscale", student.motion_upscale),
+            ("detail_layer", student.detail_layer),
         )
         if v is not None
     }
@@ -147,7 +148,8 @@ def _pin_frozen_attention(model: nn.Module) -> None:
 
 def student_base(teacher: VanpModel, config: StudentConfig) -> tuple[VanpModel, list[str]]:
     """The student's frozen base before adapters (a copy of `teacher` with the student's map kind,
-    history mode and motion head) and the heads it trains whole (peft's `modules_to_save`)."""
+    history mode, motion head and detail head) and the heads it trains whole (peft's
+    `modules_to_save`)."""
     base = copy.deepcopy(teacher)
     base.requires_grad_(False)
     # the student's own map kind / history mode / map grid (its weights stay the teacher's)
@@ -162,12 +164,21 @@ def student_base(teacher: VanpModel, config: StudentConfig) -> tuple[VanpModel, 
                 f"student asks for motion_upscale={base.cfg.motion_upscale}"
             )
         new_heads.append("motion_head")
+    if base.cfg.detail_layer is not None:  # the opt-in layer3 read-out: a new head, trained whole
+        if base.cfg.attention != "motion":
+            raise ModelError(
+                f"student detail_layer {base.cfg.detail_layer!r} needs attention 'motion' (the "
+                f"student's map is {base.cfg.attention!r}; set student.attention=motion)"
+            )
+        if base.detail_head is None:
+            base.add_detail_head()
+        new_heads.append("detail_head")
     return base, new_heads
 
 
 class VilamStudent(nn.Module):
-    """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, and the
-    `motion_head` of an `attention: motion` student) train."""
+    """LoRA-adapted copy of a VanpModel; only adapters (and `map_head` if configured, the
+    `motion_head` of an `attention: motion` student and its `detail_head` if it has one) train."""
 
     def __init__(self, teacher: VanpModel, config: StudentConfig | None = None) -> None:
         super().__init__()

@@ -123,6 +123,7 @@ class ResNet(nn.Module):
         self.layer4 = self._make_layer(block, width * 8, layers[3], stride=2)
         self.avgpool = nn.AdaptiveAvgPool2d((1, 1))
         self.out_channels = width * 8 * block.expansion
+        self.layer3_channels = width * 4 * block.expansion
         self.fc: nn.Module = (
             nn.Identity() if num_classes is None else nn.Linear(self.out_channels, num_classes)
         )
@@ -168,6 +169,12 @@ class ResNet(nn.Module):
         x = self.layer2(x)
         x = self.layer3(x)
         return self.layer4(x)
+
+    def forward_layers34(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """`forward_features` that also hands out layer3's output (for a detail head):
+        (B, 3, H, W) -> (layer3 (B, C/2, ~H/16, ~W/16), layer4 (B, C, ~H/32, ~W/32))."""
+        l3 = self.layer3(self.layer2(self.layer1(self.stem(x))))
+        return l3, self.layer4(l3)
 
     def forward_stages(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """Every stage's output by name (stem, layer1..layer4, pool), for layer-by-layer checks."""

@@ -4,7 +4,8 @@
 # at `history_rate_hz` from a camera stream of any rate) cost nothing to rebuild. Several models
 # (teacher and merged student) can share one stream: the leading ResNet units (the stem, then each
 # residual block) whose weights are identical in all of them run once (the student adapts only
-# layer4 by default, so stem to layer3 are shared).
+# layer4 by default, so stem to layer3 are shared). A motion student with a detail head
+# (`detail_layer: layer3`) also reads the newest frame's layer3 output, taken from the same pass.
 
 from __future__ import annotations
 
@@ -105,6 +106,11 @@ def shared_unit_count(models: list[VanpModel]) -> int:
             if a.keys() != b.keys() or not all(torch.equal(a[k], b[k]) for k in a):
                 return count
     return len(units)
+
+
+def layer3_end(resnet: ResNet) -> int:
+    """How many leading units (stem, then blocks) end with layer3's output."""
+    return 1 + len(resnet.layer1) + len(resnet.layer2) + len(resnet.layer3)
 
 
 def _run_units(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.Tensor:
@@ -239,6 +245,23 @@ class StreamingAttention:
                 "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
             )
         self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
+        # models whose motion map also reads layer3 (a DetailHead): the torch pass hands it out
+        self._detail = [n for n, m in plain.items() if m.detail_head is not None]
+        runtime = self.inference.runtime
+        if self._detail and (runtime != "torch" or self.precision == "int8"):
+            if runtime != "auto" or self.precision == "int8":
+                how = "precision int8" if self.precision == "int8" else f"runtime {runtime!r}"
+                raise ModelError(
+                    f"model {self._detail[0]!r} has a layer3 detail head, which the compiled "
+                    f"backbone pass of {how} does not hand out (layer4 only): use "
+                    "inference.runtime torch or auto, precision float32 or bfloat16"
+                )
+            log.info(
+                "runtime auto -> torch: %s has a layer3 detail head, which the compiled "
+                "backbone runtimes do not hand out",
+                ", ".join(self._detail),
+            )
+            runtime = "torch"
         self.models: dict[str, VanpModel] = {}
         # `owned`: the caller made the models for this stream alone (`build_attention`), so in
         # float32 they are used as they are instead of copied (a copy per model at start-up);
@@ -252,7 +275,8 @@ class StreamingAttention:
             self.models[name] = run
         self.n_units = n_units
         # the per-frame backbone pass in another runtime (float32 weights exported once)
-        self.runtime = resolve_runtime(self.inference.runtime, self.precision)
+        self.runtime = resolve_runtime(runtime, self.precision)
+        self._layer3_end = layer3_end(next(iter(plain.values())).visual_encoder)
         self._backbone: BackboneFn | None = None
         if self.precision == "int8":
             assert calibration is not None
@@ -370,23 +394,47 @@ class StreamingAttention:
             for embs in [*cache.embeddings.values(), *cache.features.values()]:
                 del embs[:drop]
 
-    def _features(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """layer4 features per model for a batch, running the shared stages once."""
+    def _features(self, x: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """layer4 features per model for a batch, running the shared stages once, and layer3's
+        output per model with a detail head (taken from the same pass)."""
         names = list(self.models)
-        if self._backbone is not None:
-            return {n: f.to(self._dtype) for n, f in zip(names, self._backbone(x), strict=True)}
+        if self._backbone is not None:  # never for detail models (the runtime is torch then)
+            out = self._backbone(x)
+            return {n: f.to(self._dtype) for n, f in zip(names, out, strict=True)}, {}
         first = self.models[names[0]]
         k = self.shared_units
-        shared = _run_units(first.visual_encoder, first.normalize(x), 0, k)
-        return {
-            n: _run_units(
-                self.models[n].visual_encoder,
-                shared if k else self.models[n].normalize(x),
-                k,
-                self.n_units,
-            )
-            for n in names
-        }
+        if not self._detail:
+            shared = _run_units(first.visual_encoder, first.normalize(x), 0, k)
+            return {
+                n: _run_units(
+                    self.models[n].visual_encoder,
+                    shared if k else self.models[n].normalize(x),
+                    k,
+                    self.n_units,
+                )
+                for n in names
+            }, {}
+        tap = self._layer3_end
+        shared3: torch.Tensor | None = None
+        if k >= tap:  # layer3 is in the shared trunk: take it on the way
+            shared3 = _run_units(first.visual_encoder, first.normalize(x), 0, tap)
+            shared = _run_units(first.visual_encoder, shared3, tap, k)
+        else:
+            shared = _run_units(first.visual_encoder, first.normalize(x), 0, k)
+        feats: dict[str, torch.Tensor] = {}
+        layer3: dict[str, torch.Tensor] = {}
+        for n in names:
+            enc = self.models[n].visual_encoder
+            h = shared if k else self.models[n].normalize(x)
+            if n not in self._detail:
+                feats[n] = _run_units(enc, h, k, self.n_units)
+            elif shared3 is not None:
+                layer3[n] = shared3
+                feats[n] = _run_units(enc, h, k, self.n_units)
+            else:
+                layer3[n] = _run_units(enc, h, k, tap)
+                feats[n] = _run_units(enc, layer3[n], tap, self.n_units)
+        return feats, layer3
 
     def _input(self, rgb: np.ndarray) -> torch.Tensor:
         """One image as the models' (1, 3, h, w) input (resized, scaled, dtype, layout)."""
@@ -401,8 +449,8 @@ class StreamingAttention:
         """Maps for a new frame (RGB uint8 H×W×3 at any size) of `recording_id` at `stamp_ns`."""
         x = self._input(rgb)
         with torch.inference_mode():
-            feats = self._features(x) if self.use_cache else None
-            return self._advance(x, feats, int(stamp_ns), recording_id)
+            passed = self._features(x) if self.use_cache else None
+            return self._advance(x, passed, int(stamp_ns), recording_id)
 
     def step_many(
         self, rgbs: Sequence[np.ndarray], stamps_ns: Sequence[int], recording_id: str = ""
@@ -420,9 +468,9 @@ class StreamingAttention:
             batch = torch.cat(xs)
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
-            feats = self._features(batch)
+            feats, layer3 = self._features(batch)
             stamps = [int(t) for t in stamps_ns]
-            return self._advance_many(feats, stamps, [recording_id] * len(stamps))
+            return self._advance_many(feats, layer3, stamps, [recording_id] * len(stamps))
 
     def step_streams(
         self,
@@ -455,11 +503,17 @@ class StreamingAttention:
             batch = torch.cat([*xs, *[torch.zeros_like(xs[0])] * (batch_size - n)])
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
-            feats = self._features(batch)
-            return self._advance_many(feats, [int(t) for t in stamps_ns], list(recording_ids))
+            feats, layer3 = self._features(batch)
+            return self._advance_many(
+                feats, layer3, [int(t) for t in stamps_ns], list(recording_ids)
+            )
 
     def _advance_many(
-        self, feats: dict[str, torch.Tensor], stamps: list[int], recording_ids: list[str]
+        self,
+        feats: dict[str, torch.Tensor],
+        layer3: dict[str, torch.Tensor],
+        stamps: list[int],
+        recording_ids: list[str],
     ) -> list[dict[str, StreamResult]]:
         """`_advance` for the first len(stamps) rows of a batch (one recording's consecutive
         frames, or one frame each of several) with batched heads: the caches are updated and each
@@ -502,7 +556,7 @@ class StreamingAttention:
                     spatial = f[:, None].expand(f.shape[0], cfg.obs_len, *f.shape[1:])
                 else:
                     spatial = _pad_rows(torch.stack(spatials[n]), rows)  # (B, n, C, h, w)
-                motion = model.motion_map(spatial, cls).numpy()
+                motion = model.motion_map(spatial, cls, layer3.get(n)).numpy()
                 if model.cfg.attention == "motion":
                     main = motion
             for i in range(len(stamps)):
@@ -518,14 +572,16 @@ class StreamingAttention:
     def _advance(
         self,
         x: torch.Tensor,
-        feats: dict[str, torch.Tensor] | None,
+        passed: tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]] | None,
         now: int,
         recording_id: str,
     ) -> dict[str, StreamResult]:
-        """Add one frame (its input `x`, its layer4 `feats` with the cache) and compute its maps."""
+        """Add one frame (its input `x`; with the cache, its layer4 features and the layer3
+        output detail heads read, `passed`) and compute its maps."""
         cfg = self.cfg
         cache = self._cache_for(recording_id, now)
         cache.stamps.append(now)
+        feats, layer3 = passed if passed is not None else (None, {})
         if self.use_cache:
             assert feats is not None
             for n, f in feats.items():
@@ -540,8 +596,9 @@ class StreamingAttention:
             stacked = torch.stack([cache.images[i] for i in sel])
             if self.inference.channels_last:
                 stacked = stacked.contiguous(memory_format=torch.channels_last)
-            hist_feats = self._features(stacked)
+            hist_feats, hist3 = self._features(stacked)
             feats = {n: f[-1:] for n, f in hist_feats.items()}  # sel ends with the newest
+            layer3 = {n: f[-1:] for n, f in hist3.items()}
         assert feats is not None
         out: dict[str, StreamResult] = {}
         for n, model in self.models.items():
@@ -562,7 +619,7 @@ class StreamingAttention:
                     spatial = torch.stack([cache.features[n][i] for i in sel])[None]
                 else:
                     spatial = hist_feats[n][None]  # (1, n, C, h, w)
-                motion = model.motion_map(spatial, cls)[0].numpy()
+                motion = model.motion_map(spatial, cls, layer3.get(n))[0].numpy()
                 if model.cfg.attention == "motion":
                     main = motion
             out[n] = StreamResult(

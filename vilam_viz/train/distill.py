@@ -70,6 +70,7 @@ EPOCH_KEYS = ("epoch", "step", *TRAIN_KEYS, *VAL_KEYS)
 STEP_KEYS = ("epoch", "step", "lr", "loss", "teacher", "vlm")
 
 EpochCallback = Callable[[int, dict[str, float]], None]
+LAYER3_END = STAGES.index("layer3") + 1  # stage-LAYER3_END inputs are layer3's output
 
 
 def first_adapted_stage(student: VilamStudent) -> int:
@@ -109,13 +110,22 @@ def maps_from_stage(model: VanpModel, x: torch.Tensor, start: int) -> AttentionM
 
     The same computation as `VanpModel.attention_maps` (tests check it), entered after the
     frozen stages; m = 1 is the current-frame-only ablation (its embedding repeated n times).
+    A model with a detail head needs `start` <= LAYER3_END (at LAYER3_END the cached input is
+    layer3's output itself, which the head reads for the newest frame).
     """
     b, m = x.shape[:2]
     flat = x.flatten(0, 1)
     if start == 0:
         flat = model.normalize(_to_float(flat))
-    feats = run_stages(model.visual_encoder, flat, start, len(STAGES))  # (B*m, C, h, w)
-    return model.maps_from_features(feats.view(b, m, *feats.shape[1:]))
+    if model.detail_head is None:
+        feats = run_stages(model.visual_encoder, flat, start, len(STAGES))  # (B*m, C, h, w)
+        return model.maps_from_features(feats.view(b, m, *feats.shape[1:]))
+    if start > LAYER3_END:
+        raise ModelError(f"a detail head reads layer3's output; stage-{start} inputs come after it")
+    l3 = run_stages(model.visual_encoder, flat, start, LAYER3_END)  # the input itself at 4
+    feats = run_stages(model.visual_encoder, l3, LAYER3_END, len(STAGES))
+    newest3 = l3.view(b, m, *l3.shape[1:])[:, -1]  # (B, C3, h3, w3)
+    return model.maps_from_features(feats.view(b, m, *feats.shape[1:]), newest3)
 
 
 @dataclass
@@ -151,6 +161,8 @@ def prepare(
 ) -> FrozenTargets:
     """Compute the teacher's map of every sample and the student's frozen-stage inputs."""
     start = first_adapted_stage(student) if cache_frozen else 0
+    if student.model.detail_head is not None or teacher.detail_head is not None:
+        start = min(start, LAYER3_END)  # a detail head reads layer3's output: cache no later
     student.eval()
     inputs = stage_inputs(student.model, samples.images, start)
     # the teacher's stages before `start` are the student's (frozen copies): share the inputs
