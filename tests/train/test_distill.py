@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from vilam_viz.config import dump_config
-from vilam_viz.errors import TrainError
+from vilam_viz.config import dump_config, read_yaml
+from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, save_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel, map_size, native_map_size
@@ -237,6 +237,59 @@ def test_cached_stages_give_the_models_own_maps(teacher: VanpModel, use_history:
     assert not torch.allclose(want.history, teacher_maps.history, atol=1e-3)
 
 
+@pytest.mark.parametrize("targets", [["layer4.*"], []], ids=["layer4", "no-backbone-adapter"])
+def test_cached_stages_give_a_detail_students_own_maps(
+    teacher: VanpModel, targets: list[str]
+) -> None:
+    """A motion student with a layer3 detail head: with `cache_frozen` the cached tensor is
+    layer3's output (also when no backbone stage is adapted: the cache stops there), and the
+    head reads it for the newest frame; the maps are the student's attention_maps."""
+    cfg = StudentConfig(
+        rank=4,
+        alpha=8.0,
+        dropout=0.0,
+        attention="motion",
+        motion_upscale=2,
+        detail_layer="layer3",
+        backbone_targets=targets,
+    )
+    student = perturbed_student(teacher, cfg, seed=2)
+    assert student.model.detail_head is not None
+    n, (h, w) = teacher.cfg.obs_len, teacher.cfg.image_size
+    images = torch.randint(0, 256, (3 * n, h, w, 3), dtype=torch.uint8)
+    frames_u8 = images.view(3, n, h, w, 3).movedim(-1, -3).float() / 255
+    with torch.no_grad():
+        want = student.attention_maps(frames_u8)
+    assert want.motion is not None
+    hist = torch.arange(3 * n).view(3, -1)
+    samples = DistillSamples(
+        ["r"], images, hist, torch.zeros(3, *map_size(student.cfg)), np.zeros(3, int), np.zeros(3)
+    )
+    prep = prepare(teacher, student, samples)
+    assert prep.start == 4  # stage-4 inputs = layer3's output
+    with torch.no_grad():
+        layer3 = student.model.visual_encoder.forward_stages(
+            student.model.normalize(frames_u8.flatten(0, 1))
+        )["layer3"]
+        torch.testing.assert_close(prep.inputs, layer3, rtol=0, atol=1e-6)
+    for s in (0, 4):
+        x = stage_inputs(student.model, images, s)[hist]
+        with torch.no_grad():
+            got = maps_from_stage(student.model, x, s)
+        assert got.motion is not None
+        assert torch.allclose(got.motion, want.motion, atol=1e-5)
+        assert torch.allclose(got.history, want.history, atol=1e-5)
+    # the head's read-out matters: without it the same student's map is another
+    head = student.model.detail_head
+    student.model.detail_head = None
+    with torch.no_grad():
+        headless = maps_from_stage(student.model, prep.inputs[hist], 4).motion
+    student.model.detail_head = head
+    assert headless is not None and not torch.allclose(headless, want.motion, atol=1e-3)
+    with pytest.raises(ModelError, match="layer3"):  # layer4 inputs come after layer3
+        maps_from_stage(student.model, torch.zeros(3, n, 64, 4, 4), 5)
+
+
 def test_no_history_student_sees_only_the_current_frame(teacher: VanpModel, tmp_path: Path) -> None:
     """The ablation, merged and streamed: different pasts, same current frame -> the same map;
     the history student's map depends on the past."""
@@ -352,6 +405,44 @@ def test_a_finer_motion_student_distils_at_its_own_grid(
         prepare(teacher, student, coarse)
 
 
+def test_a_detail_student_trains_its_head_and_saves_it(
+    data: dict[str, object], teacher: VanpModel, tmp_path: Path
+) -> None:
+    """`student.detail_layer: layer3` on a 2× motion student: epoch 0 is the head-less map
+    (zero read-out), training moves the head, and the best adapters reload with it."""
+    student_cfg = StudentConfig(
+        rank=4, alpha=8.0, dropout=0.0, attention="motion", motion_upscale=2, detail_layer="layer3"
+    )
+    fine = map_size(student_model_config(teacher.cfg, student_cfg))
+    store = AnnotationStore.load(data["ann"])  # type: ignore[arg-type]
+    cfg = teacher.cfg
+    samples = DistillSamples.join(
+        [
+            load_distill_recording(
+                p,
+                store,
+                image_size=cfg.image_size,
+                map_size=fine,
+                obs_len=cfg.obs_len,
+                history_rate_hz=cfg.history_rate_hz,
+                vlm=data["vlm"],  # type: ignore[arg-type]
+            )
+            for p in data["paths"][:2]  # type: ignore[index]
+        ]
+    )
+    p = preset(epochs=2).model_copy(update={"student": student_cfg})
+    result = distill(p, teacher, samples, tmp_path / "run", progress=False)
+    first, last = result.history[0], result.history[-1]
+    assert first["cos_vilam_pretrained"] >= 0.999  # the upsampled teacher map, as without it
+    assert last["cos_vilam_pretrained"] < first["cos_vilam_pretrained"]  # it moved
+    student = load_student(teacher, tmp_path / "run" / "checkpoints" / "epoch-0002" / "adapters")
+    assert student.cfg.detail_layer == "layer3"
+    head = {n: v for n, v in student.trainable_parameters().items() if "detail_head" in n}
+    out = next(v for n, v in head.items() if n.endswith("out.weight"))
+    assert float(out.detach().abs().max()) > 0  # the zero-initialised read-out trained
+    assert read_yaml(tmp_path / "run" / "config.yaml")["student"]["detail_layer"] == "layer3"
+
+
 def test_resume_continues_with_the_same_optimizer_state(
     teacher: VanpModel, samples: DistillSamples, tmp_path: Path
 ) -> None:
@@ -437,6 +528,54 @@ def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: P
     rows = json.loads((tmp_path / "export" / "metrics.json").read_text())["epochs"]
     assert [r["cos_history_vs_current"] for r in rows] == [1.0, 1.0]  # current frame only
     assert len(summary["validation_recordings"]) == 1
+
+
+def test_cli_trains_a_detail_student(data: dict[str, object], tmp_path: Path, cli) -> None:
+    """`--set student.detail_layer=layer3` over the small motion preset: the run trains, the
+    merged checkpoint and the exported adapters (loaded without peft) carry the head; over a
+    student whose map is not 'motion' it is one line, exit 2."""
+    from vilam_viz.models.modeling_vilam import merged_student
+
+    out = tmp_path / "run"
+    paths = [str(p) for p in data["paths"]]  # type: ignore[attr-defined]
+    common = ["--teacher", str(data["teacher"]), "--annotations", str(data["ann"]), *paths]
+    r = cli(
+        "distill",
+        "--config",
+        "configs/models/vilam_small.yaml",
+        *common,
+        "--out",
+        str(out),
+        "--export",
+        str(tmp_path / "export"),
+        "--set",
+        "student.detail_layer=layer3",
+        "--set",
+        "distill.epochs=1",
+        "--set",
+        "distill.batch_size=64",
+    )
+    assert r.returncode == 0, r.stderr
+    merged = load_checkpoint(out / "merged")[0]
+    assert merged.cfg.detail_layer == "layer3" and merged.detail_head is not None
+    teacher = load_checkpoint(data["teacher"])[0]  # type: ignore[arg-type]
+    plain = merged_student(teacher, tmp_path / "export")
+    frames = torch.rand(2, teacher.cfg.obs_len, 3, *teacher.cfg.image_size)
+    with torch.no_grad():
+        a, b = merged.attention_maps(frames).motion, plain.attention_maps(frames).motion
+    assert a is not None and b is not None and torch.equal(a, b)
+    bad = cli(
+        "distill",
+        *common,
+        "--out",
+        str(tmp_path / "bad"),
+        "--set",
+        "student.attention=history",
+        "--set",
+        "student.detail_layer=layer3",
+    )
+    assert bad.returncode == 2 and "needs attention 'motion'" in bad.stderr
+    assert "Traceback" not in bad.stderr and not (tmp_path / "bad").exists()
 
 
 def test_cli_without_held_out_data_says_so(data: dict[str, object], tmp_path: Path, cli) -> None:
