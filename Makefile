@@ -167,18 +167,23 @@ sample-probe: install
 
 # The closed-loop table (docs/evaluation.md): 4 simulated scenarios × 10 trials × 5 methods plus
 # two ViLAM rows (people-only target; the paper's soc = max), with the sample models; episodes in EVAL_WORKERS processes; re-running resumes the missing episodes.
-# EVAL_WORLD=v2 runs it in the calibrated worlds (configs/scenarios/scenario<N>_v2.yaml); empty
-# (the default): the v1-v4 tables' scenario<N>.yaml.
+# EVAL_WORLD=v2 runs it in the calibrated worlds (configs/scenarios/scenario<N>_v2.yaml) with the
+# models rebuilt on them (configs/evaluate_v2.yaml); empty (the default): the v1-v4 tables'
+# scenario<N>.yaml and models.
 EVAL_OUT ?= runs/eval_full
 EVAL_WORKERS ?= 2
 # The rows are configs/evaluate.yaml's methods.run (the one list of the table's methods).
 EVAL_TRIALS ?= 10
 EVAL_WORLD ?=
+# A world with its own evaluate config (configs/evaluate_v2.yaml: the v2 worlds and the models
+# rebuilt on them) uses it; another world runs the default models in it.
+EVAL_CONFIG ?= $(if $(EVAL_WORLD),$(wildcard configs/evaluate_$(EVAL_WORLD).yaml))
 # Extra evaluate options, e.g. EVAL_FLAGS='--no-rrd --set first_seed=5000'.
 EVAL_FLAGS ?=
 .PHONY: eval-table
 eval-table: install
 	$(BIN)/vilam-viz evaluate --scenarios 1,2,3,4 --trials $(EVAL_TRIALS) \
 	  --workers $(EVAL_WORKERS) \
-	  $(if $(EVAL_WORLD),--world $(EVAL_WORLD) --set rerun.candidates_reach_m=1.0) \
+	  $(if $(EVAL_CONFIG),--config $(EVAL_CONFIG),$(if $(EVAL_WORLD),--world $(EVAL_WORLD) \
+	    --set rerun.candidates_reach_m=1.0)) \
 	  $(EVAL_FLAGS) --out $(EVAL_OUT)
