@@ -120,6 +120,10 @@ def _shared_prefix(a: str, b: str) -> int:
     return n
 
 
+# A candidate topic for a role: (sort key: area, score, bonus, message count, name), name, why.
+_Candidate = tuple[tuple[int, int, int, int, str], str, str]
+
+
 def detect_roles(
     topics: Mapping[str, TopicMeta],
     cfg: RecordingConfig,
@@ -135,87 +139,140 @@ def detect_roles(
     chosen: dict[Role, RoleChoice] = {}
     rejected: dict[str, str] = {}
     overrides = cfg.topics.model_dump()
-    for role in ROLES:
+    for role in ROLES:  # in this order: camera_info is chosen beside the image chosen before it
         if role in cfg.disabled_roles:
             continue
         want = overrides.get(role)
         if want:
-            meta = topics.get(want)
-            if meta is None:
-                raise RecordingError(
-                    f"{source_name}: configured topic for {role}, {want!r}, is not in the recording; "
-                    f"topics are {sorted(topics)}"
-                )
-            if meta.msgtype not in ROLE_TYPES[role]:
-                raise RecordingError(
-                    f"{source_name}: configured {role} topic {want} is {meta.msgtype}, "
-                    f"expected one of {list(ROLE_TYPES[role])}"
-                )
-            why = f"set in config (recording.topics.{role})"
-            if role == "scan" and meta.msgtype == POINT_CLOUD2:
-                why += " (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
-            chosen[role] = RoleChoice(role, want, meta.msgtype, why)
+            chosen[role] = _configured(role, want, topics, source_name)
             continue
-        cands: list[tuple[tuple[int, int, int, int, str], str, str]] = []
-        for name, meta in topics.items():
-            if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
-                continue
-            cloud = role == "scan" and meta.msgtype == POINT_CLOUD2
-            if cloud and not cfg.cloud_scan.enabled:
-                continue
-            area = 1 if role == "scan" and not cloud else 0  # a LaserScan before any cloud
-            if role == "image":
-                probe = images.get(name)
-                if NOT_COLOUR.search(name):
-                    rejected[name] = "name says depth/infrared/mono/fisheye"
-                    continue
-                if probe is not None and probe.why_not:
-                    rejected[name] = f"content: {probe.why_not}"
-                    continue
-                area = probe.width * probe.height if probe is not None else 0
-            hit = _match(role, name)
-            if hit is None:
-                continue
-            score, why = hit
-            bonus = 0
-            if role == "image":
-                if probe is not None and probe.width:
-                    why = f"{probe.size_text} {probe.kind}; {why}"
-                if meta.msgtype.endswith("CompressedImage"):
-                    bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
-            if role == "camera_info" and "image" in chosen:
-                shared = _shared_prefix(name, chosen["image"].topic)
-                infos = [t for t, m in topics.items() if m.msgtype in ROLE_TYPES["camera_info"]]
-                if shared == 0 and not (infos == [name] and name.count("/") == 1):
-                    continue  # a CameraInfo of another camera
-                score = 10 + shared
-                why = (
-                    f"beside the image topic ({shared} shared name levels)"
-                    if shared
-                    else "the recording's only CameraInfo, at the top level (no namespace)"
-                )
-            if cloud:
-                why = f"{why} (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
-            if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
-                score = 5  # an unknown Joy is less likely the command than an unknown Twist
-            key = (area, score, bonus, meta.count or 0, name)
-            cands.append((key, name, why))
-        if not cands:
-            continue
-        cands.sort(reverse=True)
-        key, name, why = cands[0]
-        others = cands[1:]
-        reason = why
-        if role == "image" and others:
-            lost = ", ".join(
-                f"{n} ({images[n].size_text})" if n in images else n for _, n, _ in others[:3]
-            )
-            more = f" and {len(others) - 3} more" if len(others) > 3 else ""
-            if all(k[0] < key[0] for k, _, _ in others):
-                reason = f"largest colour stream ({why}); preferred over {lost}{more}"
-            else:
-                reason = f"{why}; preferred over {lost}{more} (as large: compressed or better name)"
-        elif others:
-            reason = why + f"; preferred over {len(others)} other candidate(s)"
-        chosen[role] = RoleChoice(role, name, topics[name].msgtype, reason)
+        cands = _candidates(role, topics, cfg, images, chosen, rejected)
+        if cands:
+            chosen[role] = _best(role, cands, topics, images)
     return chosen, rejected
+
+
+def _configured(
+    role: Role, want: str, topics: Mapping[str, TopicMeta], source_name: str
+) -> RoleChoice:
+    """The topic the config names for `role` (recording.topics.<role>), checked to exist and to
+    carry a type the role reads: a wrong override is an error, never silently replaced."""
+    meta = topics.get(want)
+    if meta is None:
+        raise RecordingError(
+            f"{source_name}: configured topic for {role}, {want!r}, is not in the recording; "
+            f"topics are {sorted(topics)}"
+        )
+    if meta.msgtype not in ROLE_TYPES[role]:
+        raise RecordingError(
+            f"{source_name}: configured {role} topic {want} is {meta.msgtype}, "
+            f"expected one of {list(ROLE_TYPES[role])}"
+        )
+    why = f"set in config (recording.topics.{role})"
+    if role == "scan" and meta.msgtype == POINT_CLOUD2:
+        why += " (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
+    return RoleChoice(role, want, meta.msgtype, why)
+
+
+def _candidates(
+    role: Role,
+    topics: Mapping[str, TopicMeta],
+    cfg: RecordingConfig,
+    images: Mapping[str, ImageProbe],
+    chosen: Mapping[Role, RoleChoice],
+    rejected: dict[str, str],
+) -> list[_Candidate]:
+    """Every decodable topic of a type `role` reads, scored; image topics that are not the
+    colour camera go to `rejected` with why, so the inputs statement can say what was passed
+    over. A LaserScan sorts before any PointCloud2 (area 1), an image by its pixel count."""
+    cands: list[_Candidate] = []
+    for name, meta in topics.items():
+        if meta.msgtype not in ROLE_TYPES[role] or not meta.decodable:
+            continue
+        cloud = role == "scan" and meta.msgtype == POINT_CLOUD2
+        if cloud and not cfg.cloud_scan.enabled:
+            continue
+        area = 1 if role == "scan" and not cloud else 0  # a LaserScan before any cloud
+        probe: ImageProbe | None = None
+        if role == "image":
+            probe = images.get(name)
+            if NOT_COLOUR.search(name):
+                rejected[name] = "name says depth/infrared/mono/fisheye"
+                continue
+            if probe is not None and probe.why_not:
+                rejected[name] = f"content: {probe.why_not}"
+                continue
+            area = probe.width * probe.height if probe is not None else 0
+        scored = _score(role, name, meta, probe, topics, chosen)
+        if scored is None:
+            continue
+        score, bonus, why = scored
+        if cloud:
+            why = f"{why} (PointCloud2: a 2D scan is derived from it, recording.cloud_scan)"
+        key = (area, score, bonus, meta.count or 0, name)
+        cands.append((key, name, why))
+    return cands
+
+
+def _score(
+    role: Role,
+    name: str,
+    meta: TopicMeta,
+    probe: ImageProbe | None,
+    topics: Mapping[str, TopicMeta],
+    chosen: Mapping[Role, RoleChoice],
+) -> tuple[int, int, str] | None:
+    """(score, bonus, why) of one topic for `role` from its name (KNOWN), None when it does not
+    fit: a CameraInfo is scored by how many name levels it shares with the chosen image topic
+    (another camera's is dropped), a compressed image gets a tie-break bonus, an unknown Joy
+    scores below an unknown Twist as the command."""
+    hit = _match(role, name)
+    if hit is None:
+        return None
+    score, why = hit
+    bonus = 0
+    if role == "image":
+        if probe is not None and probe.width:
+            why = f"{probe.size_text} {probe.kind}; {why}"
+        if meta.msgtype.endswith("CompressedImage"):
+            bonus = 1  # prefer the compressed twin: its JPEG bytes are logged as they are
+    if role == "camera_info" and "image" in chosen:
+        shared = _shared_prefix(name, chosen["image"].topic)
+        infos = [t for t, m in topics.items() if m.msgtype in ROLE_TYPES["camera_info"]]
+        if shared == 0 and not (infos == [name] and name.count("/") == 1):
+            return None  # a CameraInfo of another camera
+        score = 10 + shared
+        why = (
+            f"beside the image topic ({shared} shared name levels)"
+            if shared
+            else "the recording's only CameraInfo, at the top level (no namespace)"
+        )
+    if role == "command" and meta.msgtype.endswith("Joy") and score == 10:
+        score = 5  # an unknown Joy is less likely the command than an unknown Twist
+    return score, bonus, why
+
+
+def _best(
+    role: Role,
+    cands: list[_Candidate],
+    topics: Mapping[str, TopicMeta],
+    images: Mapping[str, ImageProbe],
+) -> RoleChoice:
+    """The highest-sorting candidate, its reason naming what it was preferred over (for the
+    image: the first three losers with their sizes, and whether it won on size or on name)."""
+    cands.sort(reverse=True)
+    key, name, why = cands[0]
+    others = cands[1:]
+    reason = why
+    if role == "image" and others:
+        lost = ", ".join(
+            f"{n} ({images[n].size_text})" if n in images else n for _, n, _ in others[:3]
+        )
+        more = f" and {len(others) - 3} more" if len(others) > 3 else ""
+        if all(k[0] < key[0] for k, _, _ in others):
+            reason = f"largest colour stream ({why}); preferred over {lost}{more}"
+        else:
+            reason = f"{why}; preferred over {lost}{more} (as large: compressed or better name)"
+    elif others:
+        reason = why + f"; preferred over {len(others)} other candidate(s)"
+    return RoleChoice(role, name, topics[name].msgtype, reason)
