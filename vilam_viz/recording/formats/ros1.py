@@ -82,75 +82,132 @@ def _ros1_fields(header: bytes) -> dict[str, bytes] | None:
     return fields
 
 
+@dataclass
+class _Walked:
+    """What the walk over a bag's top-level records has met so far."""
+
+    problems: list[str] = field(default_factory=list)
+    chunks: list[tuple[int, int]] = field(default_factory=list)  # (position, data length)
+    listed: set[int] = field(default_factory=set)  # chunk positions the chunk infos give
+    # wrong size fields: (pos, codec, claimed, real)
+    sizes: list[tuple[int, str, int, int]] = field(default_factory=list)
+    # chunk pos -> (start, end, connections)
+    infos: dict[int, tuple[int, int, list[int]]] = field(default_factory=dict)
+    topics: dict[int, str] = field(default_factory=dict)  # connection id -> topic
+    index_pos: int = 0
+
+
 def _walk(path: Path, f: BinaryIO, deep: bool = False) -> list[str]:
+    """Every top-level record from the version line to the end (or to the first impossible
+    length), then what the records say against each other: wrong chunk sizes, chunks the
+    index does not list, index entries without a chunk."""
     size = path.stat().st_size
-    problems: list[str] = []
-    chunks: list[tuple[int, int]] = []  # (position, data length)
-    listed: set[int] = set()
-    sizes: list[tuple[int, str, int, int]] = []  # wrong size fields: (pos, codec, claimed, real)
-    infos: dict[int, tuple[int, int, list[int]]] = {}  # chunk pos -> (start, end, connections)
-    topics: dict[int, str] = {}
-    index_pos = 0
+    seen = _Walked()
     pos = len(MAGIC)
     while pos < size:
-        f.seek(pos)
-        raw = f.read(4)
-        if len(raw) < 4:
-            problems.append(f"{size - pos} stray bytes at the end of the file (byte {pos})")
+        record = _record_at(f, pos, size)
+        if isinstance(record, str):
+            seen.problems.append(record)
             break
-        (hlen,) = struct.unpack("<I", raw)
-        if hlen > size - pos - 8:
-            problems.append(
-                f"impossible length: the record at byte {pos} claims a {hlen:,}-byte header, "
-                f"{size - pos - 4:,} bytes remain (the file is damaged from there)"
-            )
-            break
-        fields = _ros1_fields(f.read(hlen))
-        (dlen,) = struct.unpack("<I", f.read(4))
-        if fields is None or "op" not in fields:
-            problems.append(f"the record at byte {pos} has a damaged header")
-            break
-        if dlen > size - pos - 8 - hlen:
-            problems.append(
-                f"impossible length: the record at byte {pos} claims {dlen:,} bytes of data, "
-                f"{size - pos - 8 - hlen:,} bytes remain (the file is damaged from there)"
-            )
-            break
-        op = fields["op"][:1]
-        if op == bytes([OP_BAGHEADER]) and len(fields.get("index_pos", b"")) == 8:
-            (index_pos,) = struct.unpack("<Q", fields["index_pos"])
-        elif op == bytes([OP_CHUNK]):
-            chunks.append((pos, dlen))
-            codec = fields.get("compression", b"none").decode("latin-1")
-            claimed = fields.get("size", b"")
-            claimed_n = struct.unpack("<I", claimed)[0] if len(claimed) == 4 else None
-            if codec == "none" and claimed_n is not None and claimed_n != dlen:
-                sizes.append((pos, codec, claimed_n, dlen))
-            elif deep and claimed_n is not None and codec in ("bz2", "lz4"):
-                real = _decompressed_size(codec, f.read(dlen))
-                if real is not None and real != claimed_n:
-                    sizes.append((pos, codec, claimed_n, real))
-                f.seek(pos + 8 + hlen)
-            if codec == "none" and len(problems) < 2 * MAX_LISTED:
-                problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
-        elif op == bytes([OP_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
-            (cpos,) = struct.unpack("<Q", fields["chunk_pos"])
-            listed.add(cpos)
-            span = [_ros1_time(fields.get(k, b"")) for k in ("start_time", "end_time")]
-            data = f.read(dlen)
-            conns = [struct.unpack_from("<I", data, i)[0] for i in range(0, len(data) - 7, 8)]
-            infos[cpos] = (span[0], span[1], conns)
-        elif op == bytes([OP_CONNECTION]) and len(fields.get("conn", b"")) == 4:
-            topics[struct.unpack("<I", fields["conn"])[0]] = fields.get("topic", b"?").decode(
-                "utf-8", "replace"
-            )
+        fields, hlen, dlen = record
+        _take_record(f, seen, pos, fields, hlen, dlen, deep)
         pos += 8 + hlen + dlen
-    problems += _size_problems(path, sizes, infos, topics)
-    if index_pos == 0:  # unindexed: the reader says so and salvage recovers it
-        return problems
+    seen.problems += _size_problems(path, seen.sizes, seen.infos, seen.topics)
+    if seen.index_pos == 0:  # unindexed: the reader says so and salvage recovers it
+        return seen.problems
+    return seen.problems + _index_problems(seen, size)
+
+
+def _record_at(f: BinaryIO, pos: int, size: int) -> tuple[dict[str, bytes], int, int] | str:
+    """(header fields, header length, data length) of the record at `pos`, the file left at
+    its data; or the one problem that ends the walk there (stray bytes, an impossible length,
+    a damaged header), as nothing after it can be located."""
+    f.seek(pos)
+    raw = f.read(4)
+    if len(raw) < 4:
+        return f"{size - pos} stray bytes at the end of the file (byte {pos})"
+    (hlen,) = struct.unpack("<I", raw)
+    if hlen > size - pos - 8:
+        return (
+            f"impossible length: the record at byte {pos} claims a {hlen:,}-byte header, "
+            f"{size - pos - 4:,} bytes remain (the file is damaged from there)"
+        )
+    fields = _ros1_fields(f.read(hlen))
+    (dlen,) = struct.unpack("<I", f.read(4))
+    if fields is None or "op" not in fields:
+        return f"the record at byte {pos} has a damaged header"
+    if dlen > size - pos - 8 - hlen:
+        return (
+            f"impossible length: the record at byte {pos} claims {dlen:,} bytes of data, "
+            f"{size - pos - 8 - hlen:,} bytes remain (the file is damaged from there)"
+        )
+    return fields, hlen, dlen
+
+
+def _take_record(
+    f: BinaryIO,
+    seen: _Walked,
+    pos: int,
+    fields: dict[str, bytes],
+    hlen: int,
+    dlen: int,
+    deep: bool,
+) -> None:
+    """Note what one record says into `seen`: the bag header's index position, a chunk (and
+    its size field), a chunk info's chunk, times and connections, a connection's topic."""
+    op = fields["op"][:1]
+    if op == bytes([OP_BAGHEADER]) and len(fields.get("index_pos", b"")) == 8:
+        (seen.index_pos,) = struct.unpack("<Q", fields["index_pos"])
+    elif op == bytes([OP_CHUNK]):
+        _take_chunk(f, seen, pos, fields, hlen, dlen, deep)
+    elif op == bytes([OP_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
+        (cpos,) = struct.unpack("<Q", fields["chunk_pos"])
+        seen.listed.add(cpos)
+        span = [_ros1_time(fields.get(k, b"")) for k in ("start_time", "end_time")]
+        data = f.read(dlen)
+        conns = [struct.unpack_from("<I", data, i)[0] for i in range(0, len(data) - 7, 8)]
+        seen.infos[cpos] = (span[0], span[1], conns)
+    elif op == bytes([OP_CONNECTION]) and len(fields.get("conn", b"")) == 4:
+        seen.topics[struct.unpack("<I", fields["conn"])[0]] = fields.get("topic", b"?").decode(
+            "utf-8", "replace"
+        )
+
+
+def _take_chunk(
+    f: BinaryIO,
+    seen: _Walked,
+    pos: int,
+    fields: dict[str, bytes],
+    hlen: int,
+    dlen: int,
+    deep: bool,
+) -> None:
+    """A chunk record: its place, a wrong uncompressed-size field (an uncompressed chunk's
+    always, a compressed one's only when `deep` decompresses it), and the records inside an
+    uncompressed chunk (until enough problems are listed)."""
+    seen.chunks.append((pos, dlen))
+    codec = fields.get("compression", b"none").decode("latin-1")
+    claimed = fields.get("size", b"")
+    claimed_n = struct.unpack("<I", claimed)[0] if len(claimed) == 4 else None
+    if codec == "none" and claimed_n is not None and claimed_n != dlen:
+        seen.sizes.append((pos, codec, claimed_n, dlen))
+    elif deep and claimed_n is not None and codec in ("bz2", "lz4"):
+        real = _decompressed_size(codec, f.read(dlen))
+        if real is not None and real != claimed_n:
+            seen.sizes.append((pos, codec, claimed_n, real))
+        f.seek(pos + 8 + hlen)
+    if codec == "none" and len(seen.problems) < 2 * MAX_LISTED:
+        seen.problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
+
+
+def _index_problems(seen: _Walked, size: int) -> list[str]:
+    """The index against the chunks found: an index past the end, chunks it does not list
+    (data appended after it: readers skip their messages), entries where there is no chunk."""
+    problems: list[str] = []
+    index_pos = seen.index_pos
     if index_pos > size:
         problems.append(f"the bag header puts the index at byte {index_pos:,}, past the end")
-    unlisted = [(p, n) for p, n in chunks if p not in listed]
+    unlisted = [(p, n) for p, n in seen.chunks if p not in seen.listed]
     for p, n in unlisted[:MAX_LISTED]:
         where = "after the index" if p > index_pos else "not in the index"
         problems.append(
@@ -159,7 +216,7 @@ def _walk(path: Path, f: BinaryIO, deep: bool = False) -> list[str]:
         )
     if len(unlisted) > MAX_LISTED:
         problems.append(f"{len(unlisted) - MAX_LISTED} more chunks are not in the index")
-    missing = sorted(listed - {p for p, _ in chunks})
+    missing = sorted(seen.listed - {p for p, _ in seen.chunks})
     if missing:
         problems.append(
             f"the index lists {len(missing)} chunk(s) where there is none "
