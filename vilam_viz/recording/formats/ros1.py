@@ -586,73 +586,99 @@ def convert_ros1_v12(src: Path, tmp: Path, dst: Path | None = None) -> SalvageRe
     (as `rosbag` does). The index only gives `claimed` (messages per topic it lists); the
     records themselves are copied, so an unindexed bag converts the same way."""
     dst = tmp if dst is None else dst
-    defs: dict[str, tuple[str, str, str]] = {}  # topic -> (type, md5, definition)
-    by_md5: dict[str, tuple[str, str, str]] = {}
-    by_type: dict[str, tuple[str, str, str]] = {}
-    out_conns: dict[str, Any] = {}
-    claimed_topics: dict[str, int] = {}
-    indexed = False
+    seen = _V12Seen()
     size = src.stat().st_size
-
-    def text(fields: dict[str, bytes], key: str) -> str:
-        return fields.get(key, b"").decode("utf-8", "replace")
-
     with src.open("rb") as fh:
         fh.seek(len(V12_MAGIC))
         with _copying(tmp) as w:
-            writer = w.writer
-            for fields, data, complete in _records(fh):
-                if not complete:
-                    w.stopped = f"the file ends inside a record (size {size} bytes)"
-                    break
-                op = _op(fields)
-                topic = text(fields, "topic")
-                if op == OP_V12_MSGDEF:
-                    new = (text(fields, "type"), text(fields, "md5"), text(fields, "def"))
-                    defs.setdefault(topic, new)
-                    by_md5.setdefault(new[1], new)
-                    by_type.setdefault(new[0], new)
-                elif op == OP_MSGDATA:
-                    if topic not in out_conns:
-                        typ, md5 = text(fields, "type"), text(fields, "md5")
-                        entry = defs.get(topic) or by_md5.get(md5) or by_type.get(typ)
-                        if entry is None:
-                            w.stopped = (
-                                f"a message on {topic} ({typ or 'no type'}) before any "
-                                f"definition of its type, at byte {fh.tell()}"
-                            )
-                            break
-                        msgtype = normalize_msgtype(entry[0])
-                        msgdef, md5 = _complete_msgdef(msgtype, entry[2], entry[1])
-                        latching = fields.get("latching")
-                        out_conns[topic] = writer.add_connection(
-                            topic,
-                            msgtype,
-                            msgdef=msgdef,
-                            md5sum=md5,
-                            callerid=text(fields, "callerid") or None,
-                            latching=1 if latching and latching != b"0" else None,
-                        )
-                    sec, nsec = _u32(fields["sec"]), _u32(fields["nsec"])
-                    writer.write(out_conns[topic], sec * 1_000_000_000 + nsec, data)
-                    w.count(topic)
-                elif op == OP_BAGHEADER:
-                    continue  # the file header: only its padding follows
-                elif op == OP_IDXDATA:
-                    indexed = True
-                    claimed_topics[topic] = claimed_topics.get(topic, 0) + _u32(fields["count"])
-                else:
-                    w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
-                    break
+            _copy_v12_records(fh, w, seen, size)
     return SalvageResult(
         src,
         dst,
         "ros1 bag format 1.2, converted to 2.0",
         w.recovered,
-        sum(claimed_topics.values()) if indexed else None,
+        sum(seen.claimed_topics.values()) if seen.indexed else None,
         w.per_topic,
         w.stopped,
-        claimed_topics if indexed else None,
+        seen.claimed_topics if seen.indexed else None,
+    )
+
+
+# A V1.2 message definition: (type, md5, definition text).
+_V12Def = tuple[str, str, str]
+
+
+@dataclass
+class _V12Seen:
+    """What a V1.2 conversion has read so far; kept outside the record walk so that a damaged
+    record, which ends the walk with an exception `_copying` turns into `stopped`, loses
+    nothing already counted."""
+
+    defs: dict[str, _V12Def] = field(default_factory=dict)  # by topic
+    by_md5: dict[str, _V12Def] = field(default_factory=dict)
+    by_type: dict[str, _V12Def] = field(default_factory=dict)
+    out_conns: dict[str, Any] = field(default_factory=dict)  # topic -> the copy's connection
+    claimed_topics: dict[str, int] = field(default_factory=dict)  # what the index lists
+    indexed: bool = False
+
+
+def _text(fields: dict[str, bytes], key: str) -> str:
+    """A V1.2 header field as text (absent: empty; undecodable bytes replaced)."""
+    return fields.get(key, b"").decode("utf-8", "replace")
+
+
+def _copy_v12_records(fh: BinaryIO, w: _Copy, seen: _V12Seen, size: int) -> None:
+    """Walk the records after the version line into the copy: definitions are remembered,
+    messages written (their connection added at the first), index records counted; a cut
+    record, a message with no definition or an unknown op sets `w.stopped` and ends the walk."""
+    for fields, data, complete in _records(fh):
+        if not complete:
+            w.stopped = f"the file ends inside a record (size {size} bytes)"
+            break
+        op = _op(fields)
+        topic = _text(fields, "topic")
+        if op == OP_V12_MSGDEF:
+            new = (_text(fields, "type"), _text(fields, "md5"), _text(fields, "def"))
+            seen.defs.setdefault(topic, new)
+            seen.by_md5.setdefault(new[1], new)
+            seen.by_type.setdefault(new[0], new)
+        elif op == OP_MSGDATA:
+            if topic not in seen.out_conns:
+                typ, md5 = _text(fields, "type"), _text(fields, "md5")
+                entry = seen.defs.get(topic) or seen.by_md5.get(md5) or seen.by_type.get(typ)
+                if entry is None:
+                    w.stopped = (
+                        f"a message on {topic} ({typ or 'no type'}) before any "
+                        f"definition of its type, at byte {fh.tell()}"
+                    )
+                    break
+                seen.out_conns[topic] = _v12_connection(w.writer, topic, entry, fields)
+            sec, nsec = _u32(fields["sec"]), _u32(fields["nsec"])
+            w.writer.write(seen.out_conns[topic], sec * 1_000_000_000 + nsec, data)
+            w.count(topic)
+        elif op == OP_BAGHEADER:
+            continue  # the file header: only its padding follows
+        elif op == OP_IDXDATA:
+            seen.indexed = True
+            seen.claimed_topics[topic] = seen.claimed_topics.get(topic, 0) + _u32(fields["count"])
+        else:
+            w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
+            break
+
+
+def _v12_connection(writer: Any, topic: str, entry: _V12Def, fields: dict[str, bytes]) -> Any:
+    """The copy's connection for `topic`, from the definition it takes (completed so the copy
+    opens anywhere) and its first message's `callerid` and `latching`."""
+    msgtype = normalize_msgtype(entry[0])
+    msgdef, md5 = _complete_msgdef(msgtype, entry[2], entry[1])
+    latching = fields.get("latching")
+    return writer.add_connection(
+        topic,
+        msgtype,
+        msgdef=msgdef,
+        md5sum=md5,
+        callerid=_text(fields, "callerid") or None,
+        latching=1 if latching and latching != b"0" else None,
     )
 
 
