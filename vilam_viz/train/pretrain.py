@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import yaml
 
@@ -154,6 +155,18 @@ def _gathered(z: torch.Tensor, dd: Dist) -> torch.Tensor:
         return torch.cat(all_gather(z))
 
 
+@dataclass
+class _Run:
+    """The training state that a checkpoint holds and an epoch advances."""
+
+    model: VanpModel
+    optimizer: torch.optim.AdamW
+    start_epoch: int  # the epoch the run continues after (0 = fresh)
+    step: int
+    history: list[dict[str, float]]  # per-epoch means
+    step_rows: list[dict[str, float]]  # per-step terms
+
+
 def _pretrain(
     preset: VanpPreset,
     recordings: Sequence[RecordingFrames],
@@ -165,6 +178,62 @@ def _pretrain(
     on_epoch: EpochCallback | None,
     dd: Dist,
 ) -> PretrainResult:
+    """`pretrain` in this process of the (maybe distributed) group: the samples, the run
+    directory, the model to start from, the remaining epochs, then the final model."""
+    p = preset.pretrain
+    samples, batch = _pretext_samples(preset, recordings, dd)
+    n = len(samples)
+    steps_per_epoch = n // batch
+    last = _open_run_dir(run_dir, resume, preset, dd)
+    run = _start(preset, run_dir, last, init, n, dd)
+    start_epoch = run.start_epoch
+    trainable = [q for q in run.model.parameters() if q.requires_grad]
+    forward = _forward_module(run.model, dd)
+
+    with epoch_progress("pretrain", progress) as bar:
+        task = bar.add_task(
+            "pretrain",
+            total=(p.epochs - start_epoch) * steps_per_epoch,
+            epoch=f"{start_epoch + 1}/{p.epochs}",
+            terms="",
+        )
+
+        def show(epoch: int, terms: dict[str, float]) -> None:
+            bar.update(
+                task,
+                advance=1,
+                epoch=f"{epoch}/{p.epochs}",
+                terms=f"loss {terms['loss']:.2f} goal {terms['goal_vicreg']:.2f} "
+                f"action {terms['action_vicreg']:.2f}",
+            )
+
+        warned = False
+        for epoch in range(start_epoch + 1, p.epochs + 1):
+            means, order = _train_epoch(
+                run, preset, samples, batch, epoch, forward, trainable, dd, on_step, show
+            )
+            drawn = steps_per_epoch * batch  # whole batches: the remainder below a batch is dropped
+            warned = _end_epoch(run, preset, run_dir, epoch, means, order, drawn, dd, warned)
+            if on_epoch is not None:
+                on_epoch(epoch, means)
+    if last is not None and start_epoch >= p.epochs:
+        log.info("%s: already trained for %d epochs", run_dir, start_epoch)
+    model_dir = run_dir / "model"
+    if dd.main and not (model_dir / "model.safetensors").is_file():  # completed before this call
+        save_checkpoint(
+            run.model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
+        )
+    return PretrainResult(
+        run_dir, model_dir, n, max(p.epochs, start_epoch), start_epoch, run.history
+    )
+
+
+def _pretext_samples(
+    preset: VanpPreset, recordings: Sequence[RecordingFrames], dd: Dist
+) -> tuple[PretextSamples, int]:
+    """The pretext samples of `recordings` and the batch size (at most the sample count); a
+    TrainError before anything is written when there are too few samples to train on, or the
+    batch does not split evenly over the torchrun processes."""
     p, mcfg = preset.pretrain, preset.model
     samples = PretextSamples(
         recordings,
@@ -183,12 +252,18 @@ def _pretrain(
             "consecutive frames with odometry"
         )
     batch = min(p.batch_size, n)
-    steps_per_epoch = n // batch
     if batch % dd.world:
         raise TrainError(
             f"pretrain.batch_size={batch} must be a multiple of the {dd.world} torchrun processes"
         )
+    return samples, batch
 
+
+def _open_run_dir(
+    run_dir: Path, resume: bool, preset: VanpPreset, dd: Dist
+) -> tuple[int, Path] | None:
+    """The checkpoint to resume from (None: a fresh run), checked to be of the same model; rank
+    0 creates the run directory and writes the resolved config while the others wait."""
     last = refuse_fresh_over(run_dir, resume)
     if last is not None:
         check_resumable(run_dir, "model", preset.model, missing_ok=True)
@@ -196,7 +271,20 @@ def _pretrain(
         run_dir.mkdir(parents=True, exist_ok=True)
         write_config(preset, run_dir)
     dd.barrier()
+    return last
 
+
+def _start(
+    preset: VanpPreset,
+    run_dir: Path,
+    last: tuple[int, Path] | None,
+    init: Path | None,
+    n: int,
+    dd: Dist,
+) -> _Run:
+    """The run in the newest complete checkpoint (model, optimizer, random streams), or a fresh
+    one (from `init` when given), with the curves written so far."""
+    mcfg = preset.model
     if last is not None:
         start_epoch, ckpt = last
         try:
@@ -210,7 +298,7 @@ def _pretrain(
         optimizer.load_state_dict(
             torch.load(ckpt / "optimizer.pt", map_location=dd.device, weights_only=True)
         )
-        load_train_state(ckpt, epoch_order(p.seed, start_epoch, n))
+        load_train_state(ckpt, epoch_order(preset.pretrain.seed, start_epoch, n))
         log.info("resuming %s after epoch %d", run_dir, start_epoch)
     else:
         start_epoch, step = 0, 0
@@ -224,75 +312,98 @@ def _pretrain(
     # the counters back as ints, so a resumed run's curves are the uninterrupted run's byte for byte
     history = [_counters(r) for r in read_rows(run_dir / "metrics.csv")[:start_epoch]]
     step_rows = [_counters(r) for r in read_rows(run_dir / "steps.csv") if r.get("step", 0) <= step]
-    trainable = [q for q in model.parameters() if q.requires_grad]
-    warned = False
+    return _Run(model, optimizer, start_epoch, step, history, step_rows)
+
+
+def _forward_module(model: VanpModel, dd: Dist) -> torch.nn.Module:
+    """The pretext forward as a module, wrapped in DistributedDataParallel under torchrun."""
     forward: torch.nn.Module = _Pretext(model)
     if dd.enabled:
         from torch.nn.parallel import DistributedDataParallel
 
         ids = [dd.device.index] if dd.device.type == "cuda" else None
         forward = DistributedDataParallel(forward, device_ids=ids, find_unused_parameters=True)
+    return forward
 
-    with epoch_progress("pretrain", progress) as bar:
-        task = bar.add_task(
-            "pretrain",
-            total=(p.epochs - start_epoch) * steps_per_epoch,
-            epoch=f"{start_epoch + 1}/{p.epochs}",
-            terms="",
+
+def _train_epoch(
+    run: _Run,
+    preset: VanpPreset,
+    samples: PretextSamples,
+    batch: int,
+    epoch: int,
+    forward: torch.nn.Module,
+    trainable: list[torch.nn.Parameter],
+    dd: Dist,
+    on_step: StepCallback | None,
+    show: Callable[[int, dict[str, float]], None],
+) -> tuple[dict[str, float], np.ndarray]:
+    """One epoch of whole batches (each rank its share of every batch), the step rows appended
+    to `run`; the epoch's mean loss terms and its sample order."""
+    p = preset.pretrain
+    n = len(samples)
+    steps_per_epoch = n // batch
+    # dropout and augmentation: rank 0 draws what one process would, the others their own
+    torch.manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
+    gen = torch.Generator().manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
+    order = epoch_order(p.seed, epoch, n)
+    run.model.train()
+    sums = dict.fromkeys(METRIC_KEYS, 0.0)
+    for b in range(steps_per_epoch):
+        data = samples.batch(dd.shard(order[b * batch : (b + 1) * batch]))
+        where = f"epoch {epoch}, step {run.step + 1}"
+        terms = _step(forward, data, preset, gen, run.optimizer, trainable, dd, where)
+        run.step += 1
+        for k, v in terms.items():
+            sums[k] += v
+        run.step_rows.append({"epoch": epoch, "step": run.step, **terms})
+        if on_step is not None:
+            on_step(run.step, terms)
+        show(epoch, terms)
+    return {k: v / steps_per_epoch for k, v in sums.items()}, order
+
+
+def _end_epoch(
+    run: _Run,
+    preset: VanpPreset,
+    run_dir: Path,
+    epoch: int,
+    means: dict[str, float],
+    order: np.ndarray,
+    drawn: int,
+    dd: Dist,
+    warned: bool,
+) -> bool:
+    """The epoch's row in the curves, its checkpoint (rank 0; every rank waits for it), its log
+    line and, the first time only, the collapse warning; whether that warning has been given.
+    `drawn`: how many samples of `order` the epoch consumed (kept in the checkpoint's sampler)."""
+    p = preset.pretrain
+    run.history.append({"epoch": epoch, "step": run.step, **means})
+    if dd.main:
+        sampler = sampler_state(p.seed, epoch, order, drawn)  # the samples drawn
+        _save_epoch(
+            run_dir,
+            run.model,
+            run.optimizer,
+            preset,
+            epoch,
+            run.step,
+            run.history,
+            run.step_rows,
+            sampler,
         )
-        for epoch in range(start_epoch + 1, p.epochs + 1):
-            # dropout and augmentation: rank 0 draws what one process would, the others their own
-            torch.manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
-            gen = torch.Generator().manual_seed(p.seed * 1000 + epoch + 7919 * dd.rank)
-            order = epoch_order(p.seed, epoch, n)
-            model.train()
-            sums = dict.fromkeys(METRIC_KEYS, 0.0)
-            for b in range(steps_per_epoch):
-                data = samples.batch(dd.shard(order[b * batch : (b + 1) * batch]))
-                where = f"epoch {epoch}, step {step + 1}"
-                terms = _step(forward, data, preset, gen, optimizer, trainable, dd, where)
-                step += 1
-                for k, v in terms.items():
-                    sums[k] += v
-                step_rows.append({"epoch": epoch, "step": step, **terms})
-                if on_step is not None:
-                    on_step(step, terms)
-                bar.update(
-                    task,
-                    advance=1,
-                    epoch=f"{epoch}/{p.epochs}",
-                    terms=f"loss {terms['loss']:.2f} goal {terms['goal_vicreg']:.2f} "
-                    f"action {terms['action_vicreg']:.2f}",
-                )
-            means = {k: v / steps_per_epoch for k, v in sums.items()}
-            history.append({"epoch": epoch, "step": step, **means})
-            if dd.main:
-                # the samples drawn: whole batches (the remainder below a batch is dropped)
-                sampler = sampler_state(p.seed, epoch, order, steps_per_epoch * batch)
-                _save_epoch(
-                    run_dir, model, optimizer, preset, epoch, step, history, step_rows, sampler
-                )
-            dd.barrier()  # every rank sees the checkpoint complete before it goes on
-            log.info(
-                "epoch %d/%d: %s",
-                epoch,
-                p.epochs,
-                " ".join(f"{k}={v:.4g}" for k, v in means.items()),
-            )
-            warning = collapse_message(means, p.std_coeff)
-            if warning is not None and not warned:
-                log.warning("%s: epoch %d: %s", run_dir, epoch, warning)
-                warned = True
-            if on_epoch is not None:
-                on_epoch(epoch, means)
-    if last is not None and start_epoch >= p.epochs:
-        log.info("%s: already trained for %d epochs", run_dir, start_epoch)
-    model_dir = run_dir / "model"
-    if dd.main and not (model_dir / "model.safetensors").is_file():  # completed before this call
-        save_checkpoint(
-            model.eval(), model_dir, preset=preset, metadata={"epoch": str(start_epoch)}
-        )
-    return PretrainResult(run_dir, model_dir, n, max(p.epochs, start_epoch), start_epoch, history)
+    dd.barrier()  # every rank sees the checkpoint complete before it goes on
+    log.info(
+        "epoch %d/%d: %s",
+        epoch,
+        p.epochs,
+        " ".join(f"{k}={v:.4g}" for k, v in means.items()),
+    )
+    warning = collapse_message(means, p.std_coeff)
+    if warning is not None and not warned:
+        log.warning("%s: epoch %d: %s", run_dir, epoch, warning)
+        warned = True
+    return warned
 
 
 def _counters(row: dict[str, float]) -> dict[str, float]:
