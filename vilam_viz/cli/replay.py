@@ -188,65 +188,81 @@ def batch(
         raise typer.Exit(1)
 
 
+# The options of `replay`, one alias each, so the command's signature reads as a list.
+RecordingsArg = Annotated[
+    list[Path],
+    typer.Argument(
+        help="Recording (.bag, rosbag2 folder, .mcap, .db3); several .bag files are the "
+        "parts of one split recording, merged by time into one run."
+    ),
+]
+OutOpt = Annotated[
+    Path | None,
+    typer.Option("--out", "-o", help="Run directory (default: runs/<recording name>/)."),
+]
+VariantsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--variants",
+        help="Ablations on one shared timeline under /runs/<variant>/, e.g. full,no_history.",
+    ),
+]
+VlmOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--vlm",
+        help="VLM target: oracle (ground truth, synthetic recordings only: a stand-in, not a "
+        "VLM), cache (--annotations FILE), none, or auto.",
+    ),
+]
+AnnotationsOpt = Annotated[
+    Path | None,
+    typer.Option("--annotations", help="Annotation cache from `vilam-viz annotate`."),
+]
+TeacherOpt = Annotated[
+    Path | None,
+    typer.Option("--teacher", help="Teacher checkpoint (VANP .pth or project dir)."),
+]
+StudentOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--student",
+        help="ViLAM student: a `vilam-viz distill --out` folder (its best/), an adapter "
+        "folder or a merged checkpoint.",
+    ),
+]
+MaxFramesOpt = Annotated[
+    int | None, typer.Option("--max-frames", help="Stop after this many frames.")
+]
+NoRrdOpt = Annotated[bool, typer.Option("--no-rrd", help="Skip the Rerun recording.")]
+EachOpt = Annotated[
+    bool,
+    typer.Option(
+        "--each",
+        help="Batch: every RECORDING is its own run, in --out/<name>/ (default --out "
+        "runs/batch/), plus one combined compare table (compare.md, .csv) and batch.json.",
+    ),
+]
+EachExecutorOpt = Annotated[str | None, executor_opt("With --each: ")]
+EachWorkersOpt = Annotated[int, workers_opt("With --each: processes (or a local Ray's CPUs).")]
+EachRayAddressOpt = Annotated[str | None, ray_address_opt("With --each: ")]
+
+
 @app.command("replay")
 def replay_cmd(
-    recordings: Annotated[
-        list[Path],
-        typer.Argument(
-            help="Recording (.bag, rosbag2 folder, .mcap, .db3); several .bag files are the "
-            "parts of one split recording, merged by time into one run."
-        ),
-    ],
-    out: Annotated[
-        Path | None,
-        typer.Option("--out", "-o", help="Run directory (default: runs/<recording name>/)."),
-    ] = None,
-    variants: Annotated[
-        str | None,
-        typer.Option(
-            "--variants",
-            help="Ablations on one shared timeline under /runs/<variant>/, e.g. full,no_history.",
-        ),
-    ] = None,
-    vlm: Annotated[
-        str | None,
-        typer.Option(
-            "--vlm",
-            help="VLM target: oracle (ground truth, synthetic recordings only: a stand-in, not a "
-            "VLM), cache (--annotations FILE), none, or auto.",
-        ),
-    ] = None,
-    annotations: Annotated[
-        Path | None,
-        typer.Option("--annotations", help="Annotation cache from `vilam-viz annotate`."),
-    ] = None,
-    teacher: Annotated[
-        Path | None,
-        typer.Option("--teacher", help="Teacher checkpoint (VANP .pth or project dir)."),
-    ] = None,
-    student: Annotated[
-        Path | None,
-        typer.Option(
-            "--student",
-            help="ViLAM student: a `vilam-viz distill --out` folder (its best/), an adapter "
-            "folder or a merged checkpoint.",
-        ),
-    ] = None,
-    max_frames: Annotated[
-        int | None, typer.Option("--max-frames", help="Stop after this many frames.")
-    ] = None,
-    no_rrd: Annotated[bool, typer.Option("--no-rrd", help="Skip the Rerun recording.")] = False,
-    each: Annotated[
-        bool,
-        typer.Option(
-            "--each",
-            help="Batch: every RECORDING is its own run, in --out/<name>/ (default --out "
-            "runs/batch/), plus one combined compare table (compare.md, .csv) and batch.json.",
-        ),
-    ] = False,
-    executor: Annotated[str | None, executor_opt("With --each: ")] = None,
-    workers: Annotated[int, workers_opt("With --each: processes (or a local Ray's CPUs).")] = 1,
-    ray_address: Annotated[str | None, ray_address_opt("With --each: ")] = None,
+    recordings: RecordingsArg,
+    out: OutOpt = None,
+    variants: VariantsOpt = None,
+    vlm: VlmOpt = None,
+    annotations: AnnotationsOpt = None,
+    teacher: TeacherOpt = None,
+    student: StudentOpt = None,
+    max_frames: MaxFramesOpt = None,
+    no_rrd: NoRrdOpt = False,
+    each: EachOpt = False,
+    executor: EachExecutorOpt = None,
+    workers: EachWorkersOpt = 1,
+    ray_address: EachRayAddressOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
