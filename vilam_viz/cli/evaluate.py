@@ -159,62 +159,71 @@ def report(summary: EvalSummary, cfg: EvaluateConfig | None = None) -> None:
         typer.echo(md.read_text(encoding="utf-8"))
 
 
+# The options of `evaluate`, one alias each, so the command's signature reads as a list.
+OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder (re-running it resumes).")]
+ScenariosOpt = Annotated[
+    str | None, typer.Option("--scenarios", help="Scenario numbers, e.g. 1,2,3,4.")
+]
+TrialsOpt = Annotated[int | None, typer.Option("--trials", help="Trials per scenario.")]
+MethodsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--methods",
+        help="Methods, e.g. dwa_lidar,vlm_online,vanp,vilam_no_history,vilam (vlm_online: "
+        "the ground-truth oracle standing in for an online VLM such as CoNVOI).",
+    ),
+]
+WorkersOpt = Annotated[
+    int | None, workers_opt("Episodes in parallel (processes, or a local Ray's CPUs).")
+]
+ExecutorOpt = Annotated[str | None, executor_opt(default="local for 1 worker, else processes")]
+RayAddressOpt = Annotated[str | None, ray_address_opt()]
+TimeLimitOpt = Annotated[
+    float | None,
+    typer.Option("--time-limit", help="Episode time limit, s (default: the scenario's)."),
+]
+NoRrdOpt = Annotated[bool, typer.Option("--no-rrd", help="Skip the per-episode .rrd files.")]
+RecordFramesOpt = Annotated[
+    bool,
+    typer.Option(
+        "--record-frames",
+        help="Also write each episode's frames and commands to recordings/<episode>.bag "
+        "(training data from the states a method reaches: DAgger).",
+    ),
+]
+WorldOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--world",
+        help="Which presets the scenario numbers name: a version such as v2 "
+        "(configs/scenarios/scenario<N>_v2.yaml, the calibrated worlds) or a folder of "
+        "scenario<N>.yaml; default: scenario<N>.yaml (the v1-v4 tables' worlds).",
+    ),
+]
+LockstepOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--lockstep",
+        help="Step K episodes together per worker, one batched model call per step "
+        "(lockstep=K; 0 = one at a time, the default; docs/evaluation.md).",
+    ),
+]
+
+
 @app.command("evaluate")
 def evaluate_cmd(
-    out: Annotated[
-        Path, typer.Option("--out", "-o", help="Output folder (re-running it resumes).")
-    ] = Path("runs/eval"),
-    scenarios: Annotated[
-        str | None, typer.Option("--scenarios", help="Scenario numbers, e.g. 1,2,3,4.")
-    ] = None,
-    trials: Annotated[int | None, typer.Option("--trials", help="Trials per scenario.")] = None,
-    methods: Annotated[
-        str | None,
-        typer.Option(
-            "--methods",
-            help="Methods, e.g. dwa_lidar,vlm_online,vanp,vilam_no_history,vilam (vlm_online: "
-            "the ground-truth oracle standing in for an online VLM such as CoNVOI).",
-        ),
-    ] = None,
-    workers: Annotated[
-        int | None, workers_opt("Episodes in parallel (processes, or a local Ray's CPUs).")
-    ] = None,
-    executor: Annotated[
-        str | None, executor_opt(default="local for 1 worker, else processes")
-    ] = None,
-    ray_address: Annotated[str | None, ray_address_opt()] = None,
-    time_limit: Annotated[
-        float | None,
-        typer.Option("--time-limit", help="Episode time limit, s (default: the scenario's)."),
-    ] = None,
-    no_rrd: Annotated[
-        bool, typer.Option("--no-rrd", help="Skip the per-episode .rrd files.")
-    ] = False,
-    record_frames: Annotated[
-        bool,
-        typer.Option(
-            "--record-frames",
-            help="Also write each episode's frames and commands to recordings/<episode>.bag "
-            "(training data from the states a method reaches: DAgger).",
-        ),
-    ] = False,
-    world: Annotated[
-        str | None,
-        typer.Option(
-            "--world",
-            help="Which presets the scenario numbers name: a version such as v2 "
-            "(configs/scenarios/scenario<N>_v2.yaml, the calibrated worlds) or a folder of "
-            "scenario<N>.yaml; default: scenario<N>.yaml (the v1-v4 tables' worlds).",
-        ),
-    ] = None,
-    lockstep: Annotated[
-        int | None,
-        typer.Option(
-            "--lockstep",
-            help="Step K episodes together per worker, one batched model call per step "
-            "(lockstep=K; 0 = one at a time, the default; docs/evaluation.md).",
-        ),
-    ] = None,
+    out: OutOpt = Path("runs/eval"),
+    scenarios: ScenariosOpt = None,
+    trials: TrialsOpt = None,
+    methods: MethodsOpt = None,
+    workers: WorkersOpt = None,
+    executor: ExecutorOpt = None,
+    ray_address: RayAddressOpt = None,
+    time_limit: TimeLimitOpt = None,
+    no_rrd: NoRrdOpt = False,
+    record_frames: RecordFramesOpt = False,
+    world: WorldOpt = None,
+    lockstep: LockstepOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:
@@ -222,13 +231,10 @@ def evaluate_cmd(
     SimEnv until goal, collision, freezing or the time limit; writes table.md/.csv/.tex (the
     paper's layout), episodes.jsonl, figures/ and rrd/. Re-running resumes missing episodes.
     """
-    from vilam_viz.config import load_config
-    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
     from vilam_viz.executors import ExecutorSpec
 
-    cfg = load_config(EvaluateConfig, config, set_ or [], preset=EVALUATE_PRESET)
     cfg = apply_options(
-        cfg,
+        _load_evaluate_config(config, set_ or []),
         scenarios=scenarios,
         trials=trials,
         methods=methods,
@@ -244,3 +250,11 @@ def evaluate_cmd(
     report(summary, cfg)
     if summary.crashed or summary.killed:
         raise typer.Exit(1)
+
+
+def _load_evaluate_config(config: Path | None, sets: list[str]) -> EvaluateConfig:
+    """The evaluate config from its preset, --config and --set (before the other options)."""
+    from vilam_viz.config import load_config
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+
+    return load_config(EvaluateConfig, config, sets, preset=EVALUATE_PRESET)
