@@ -82,75 +82,132 @@ def _ros1_fields(header: bytes) -> dict[str, bytes] | None:
     return fields
 
 
+@dataclass
+class _Walked:
+    """What the walk over a bag's top-level records has met so far."""
+
+    problems: list[str] = field(default_factory=list)
+    chunks: list[tuple[int, int]] = field(default_factory=list)  # (position, data length)
+    listed: set[int] = field(default_factory=set)  # chunk positions the chunk infos give
+    # wrong size fields: (pos, codec, claimed, real)
+    sizes: list[tuple[int, str, int, int]] = field(default_factory=list)
+    # chunk pos -> (start, end, connections)
+    infos: dict[int, tuple[int, int, list[int]]] = field(default_factory=dict)
+    topics: dict[int, str] = field(default_factory=dict)  # connection id -> topic
+    index_pos: int = 0
+
+
 def _walk(path: Path, f: BinaryIO, deep: bool = False) -> list[str]:
+    """Every top-level record from the version line to the end (or to the first impossible
+    length), then what the records say against each other: wrong chunk sizes, chunks the
+    index does not list, index entries without a chunk."""
     size = path.stat().st_size
-    problems: list[str] = []
-    chunks: list[tuple[int, int]] = []  # (position, data length)
-    listed: set[int] = set()
-    sizes: list[tuple[int, str, int, int]] = []  # wrong size fields: (pos, codec, claimed, real)
-    infos: dict[int, tuple[int, int, list[int]]] = {}  # chunk pos -> (start, end, connections)
-    topics: dict[int, str] = {}
-    index_pos = 0
+    seen = _Walked()
     pos = len(MAGIC)
     while pos < size:
-        f.seek(pos)
-        raw = f.read(4)
-        if len(raw) < 4:
-            problems.append(f"{size - pos} stray bytes at the end of the file (byte {pos})")
+        record = _record_at(f, pos, size)
+        if isinstance(record, str):
+            seen.problems.append(record)
             break
-        (hlen,) = struct.unpack("<I", raw)
-        if hlen > size - pos - 8:
-            problems.append(
-                f"impossible length: the record at byte {pos} claims a {hlen:,}-byte header, "
-                f"{size - pos - 4:,} bytes remain (the file is damaged from there)"
-            )
-            break
-        fields = _ros1_fields(f.read(hlen))
-        (dlen,) = struct.unpack("<I", f.read(4))
-        if fields is None or "op" not in fields:
-            problems.append(f"the record at byte {pos} has a damaged header")
-            break
-        if dlen > size - pos - 8 - hlen:
-            problems.append(
-                f"impossible length: the record at byte {pos} claims {dlen:,} bytes of data, "
-                f"{size - pos - 8 - hlen:,} bytes remain (the file is damaged from there)"
-            )
-            break
-        op = fields["op"][:1]
-        if op == bytes([OP_BAGHEADER]) and len(fields.get("index_pos", b"")) == 8:
-            (index_pos,) = struct.unpack("<Q", fields["index_pos"])
-        elif op == bytes([OP_CHUNK]):
-            chunks.append((pos, dlen))
-            codec = fields.get("compression", b"none").decode("latin-1")
-            claimed = fields.get("size", b"")
-            claimed_n = struct.unpack("<I", claimed)[0] if len(claimed) == 4 else None
-            if codec == "none" and claimed_n is not None and claimed_n != dlen:
-                sizes.append((pos, codec, claimed_n, dlen))
-            elif deep and claimed_n is not None and codec in ("bz2", "lz4"):
-                real = _decompressed_size(codec, f.read(dlen))
-                if real is not None and real != claimed_n:
-                    sizes.append((pos, codec, claimed_n, real))
-                f.seek(pos + 8 + hlen)
-            if codec == "none" and len(problems) < 2 * MAX_LISTED:
-                problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
-        elif op == bytes([OP_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
-            (cpos,) = struct.unpack("<Q", fields["chunk_pos"])
-            listed.add(cpos)
-            span = [_ros1_time(fields.get(k, b"")) for k in ("start_time", "end_time")]
-            data = f.read(dlen)
-            conns = [struct.unpack_from("<I", data, i)[0] for i in range(0, len(data) - 7, 8)]
-            infos[cpos] = (span[0], span[1], conns)
-        elif op == bytes([OP_CONNECTION]) and len(fields.get("conn", b"")) == 4:
-            topics[struct.unpack("<I", fields["conn"])[0]] = fields.get("topic", b"?").decode(
-                "utf-8", "replace"
-            )
+        fields, hlen, dlen = record
+        _take_record(f, seen, pos, fields, hlen, dlen, deep)
         pos += 8 + hlen + dlen
-    problems += _size_problems(path, sizes, infos, topics)
-    if index_pos == 0:  # unindexed: the reader says so and salvage recovers it
-        return problems
+    seen.problems += _size_problems(path, seen.sizes, seen.infos, seen.topics)
+    if seen.index_pos == 0:  # unindexed: the reader says so and salvage recovers it
+        return seen.problems
+    return seen.problems + _index_problems(seen, size)
+
+
+def _record_at(f: BinaryIO, pos: int, size: int) -> tuple[dict[str, bytes], int, int] | str:
+    """(header fields, header length, data length) of the record at `pos`, the file left at
+    its data; or the one problem that ends the walk there (stray bytes, an impossible length,
+    a damaged header), as nothing after it can be located."""
+    f.seek(pos)
+    raw = f.read(4)
+    if len(raw) < 4:
+        return f"{size - pos} stray bytes at the end of the file (byte {pos})"
+    (hlen,) = struct.unpack("<I", raw)
+    if hlen > size - pos - 8:
+        return (
+            f"impossible length: the record at byte {pos} claims a {hlen:,}-byte header, "
+            f"{size - pos - 4:,} bytes remain (the file is damaged from there)"
+        )
+    fields = _ros1_fields(f.read(hlen))
+    (dlen,) = struct.unpack("<I", f.read(4))
+    if fields is None or "op" not in fields:
+        return f"the record at byte {pos} has a damaged header"
+    if dlen > size - pos - 8 - hlen:
+        return (
+            f"impossible length: the record at byte {pos} claims {dlen:,} bytes of data, "
+            f"{size - pos - 8 - hlen:,} bytes remain (the file is damaged from there)"
+        )
+    return fields, hlen, dlen
+
+
+def _take_record(
+    f: BinaryIO,
+    seen: _Walked,
+    pos: int,
+    fields: dict[str, bytes],
+    hlen: int,
+    dlen: int,
+    deep: bool,
+) -> None:
+    """Note what one record says into `seen`: the bag header's index position, a chunk (and
+    its size field), a chunk info's chunk, times and connections, a connection's topic."""
+    op = fields["op"][:1]
+    if op == bytes([OP_BAGHEADER]) and len(fields.get("index_pos", b"")) == 8:
+        (seen.index_pos,) = struct.unpack("<Q", fields["index_pos"])
+    elif op == bytes([OP_CHUNK]):
+        _take_chunk(f, seen, pos, fields, hlen, dlen, deep)
+    elif op == bytes([OP_CHUNK_INFO]) and len(fields.get("chunk_pos", b"")) == 8:
+        (cpos,) = struct.unpack("<Q", fields["chunk_pos"])
+        seen.listed.add(cpos)
+        span = [_ros1_time(fields.get(k, b"")) for k in ("start_time", "end_time")]
+        data = f.read(dlen)
+        conns = [struct.unpack_from("<I", data, i)[0] for i in range(0, len(data) - 7, 8)]
+        seen.infos[cpos] = (span[0], span[1], conns)
+    elif op == bytes([OP_CONNECTION]) and len(fields.get("conn", b"")) == 4:
+        seen.topics[struct.unpack("<I", fields["conn"])[0]] = fields.get("topic", b"?").decode(
+            "utf-8", "replace"
+        )
+
+
+def _take_chunk(
+    f: BinaryIO,
+    seen: _Walked,
+    pos: int,
+    fields: dict[str, bytes],
+    hlen: int,
+    dlen: int,
+    deep: bool,
+) -> None:
+    """A chunk record: its place, a wrong uncompressed-size field (an uncompressed chunk's
+    always, a compressed one's only when `deep` decompresses it), and the records inside an
+    uncompressed chunk (until enough problems are listed)."""
+    seen.chunks.append((pos, dlen))
+    codec = fields.get("compression", b"none").decode("latin-1")
+    claimed = fields.get("size", b"")
+    claimed_n = struct.unpack("<I", claimed)[0] if len(claimed) == 4 else None
+    if codec == "none" and claimed_n is not None and claimed_n != dlen:
+        seen.sizes.append((pos, codec, claimed_n, dlen))
+    elif deep and claimed_n is not None and codec in ("bz2", "lz4"):
+        real = _decompressed_size(codec, f.read(dlen))
+        if real is not None and real != claimed_n:
+            seen.sizes.append((pos, codec, claimed_n, real))
+        f.seek(pos + 8 + hlen)
+    if codec == "none" and len(seen.problems) < 2 * MAX_LISTED:
+        seen.problems += _ros1_chunk_records(f.read(dlen), pos + 8 + hlen)
+
+
+def _index_problems(seen: _Walked, size: int) -> list[str]:
+    """The index against the chunks found: an index past the end, chunks it does not list
+    (data appended after it: readers skip their messages), entries where there is no chunk."""
+    problems: list[str] = []
+    index_pos = seen.index_pos
     if index_pos > size:
         problems.append(f"the bag header puts the index at byte {index_pos:,}, past the end")
-    unlisted = [(p, n) for p, n in chunks if p not in listed]
+    unlisted = [(p, n) for p, n in seen.chunks if p not in seen.listed]
     for p, n in unlisted[:MAX_LISTED]:
         where = "after the index" if p > index_pos else "not in the index"
         problems.append(
@@ -159,7 +216,7 @@ def _walk(path: Path, f: BinaryIO, deep: bool = False) -> list[str]:
         )
     if len(unlisted) > MAX_LISTED:
         problems.append(f"{len(unlisted) - MAX_LISTED} more chunks are not in the index")
-    missing = sorted(listed - {p for p, _ in chunks})
+    missing = sorted(seen.listed - {p for p, _ in seen.chunks})
     if missing:
         problems.append(
             f"the index lists {len(missing)} chunk(s) where there is none "
@@ -529,73 +586,99 @@ def convert_ros1_v12(src: Path, tmp: Path, dst: Path | None = None) -> SalvageRe
     (as `rosbag` does). The index only gives `claimed` (messages per topic it lists); the
     records themselves are copied, so an unindexed bag converts the same way."""
     dst = tmp if dst is None else dst
-    defs: dict[str, tuple[str, str, str]] = {}  # topic -> (type, md5, definition)
-    by_md5: dict[str, tuple[str, str, str]] = {}
-    by_type: dict[str, tuple[str, str, str]] = {}
-    out_conns: dict[str, Any] = {}
-    claimed_topics: dict[str, int] = {}
-    indexed = False
+    seen = _V12Seen()
     size = src.stat().st_size
-
-    def text(fields: dict[str, bytes], key: str) -> str:
-        return fields.get(key, b"").decode("utf-8", "replace")
-
     with src.open("rb") as fh:
         fh.seek(len(V12_MAGIC))
         with _copying(tmp) as w:
-            writer = w.writer
-            for fields, data, complete in _records(fh):
-                if not complete:
-                    w.stopped = f"the file ends inside a record (size {size} bytes)"
-                    break
-                op = _op(fields)
-                topic = text(fields, "topic")
-                if op == OP_V12_MSGDEF:
-                    new = (text(fields, "type"), text(fields, "md5"), text(fields, "def"))
-                    defs.setdefault(topic, new)
-                    by_md5.setdefault(new[1], new)
-                    by_type.setdefault(new[0], new)
-                elif op == OP_MSGDATA:
-                    if topic not in out_conns:
-                        typ, md5 = text(fields, "type"), text(fields, "md5")
-                        entry = defs.get(topic) or by_md5.get(md5) or by_type.get(typ)
-                        if entry is None:
-                            w.stopped = (
-                                f"a message on {topic} ({typ or 'no type'}) before any "
-                                f"definition of its type, at byte {fh.tell()}"
-                            )
-                            break
-                        msgtype = normalize_msgtype(entry[0])
-                        msgdef, md5 = _complete_msgdef(msgtype, entry[2], entry[1])
-                        latching = fields.get("latching")
-                        out_conns[topic] = writer.add_connection(
-                            topic,
-                            msgtype,
-                            msgdef=msgdef,
-                            md5sum=md5,
-                            callerid=text(fields, "callerid") or None,
-                            latching=1 if latching and latching != b"0" else None,
-                        )
-                    sec, nsec = _u32(fields["sec"]), _u32(fields["nsec"])
-                    writer.write(out_conns[topic], sec * 1_000_000_000 + nsec, data)
-                    w.count(topic)
-                elif op == OP_BAGHEADER:
-                    continue  # the file header: only its padding follows
-                elif op == OP_IDXDATA:
-                    indexed = True
-                    claimed_topics[topic] = claimed_topics.get(topic, 0) + _u32(fields["count"])
-                else:
-                    w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
-                    break
+            _copy_v12_records(fh, w, seen, size)
     return SalvageResult(
         src,
         dst,
         "ros1 bag format 1.2, converted to 2.0",
         w.recovered,
-        sum(claimed_topics.values()) if indexed else None,
+        sum(seen.claimed_topics.values()) if seen.indexed else None,
         w.per_topic,
         w.stopped,
-        claimed_topics if indexed else None,
+        seen.claimed_topics if seen.indexed else None,
+    )
+
+
+# A V1.2 message definition: (type, md5, definition text).
+_V12Def = tuple[str, str, str]
+
+
+@dataclass
+class _V12Seen:
+    """What a V1.2 conversion has read so far; kept outside the record walk so that a damaged
+    record, which ends the walk with an exception `_copying` turns into `stopped`, loses
+    nothing already counted."""
+
+    defs: dict[str, _V12Def] = field(default_factory=dict)  # by topic
+    by_md5: dict[str, _V12Def] = field(default_factory=dict)
+    by_type: dict[str, _V12Def] = field(default_factory=dict)
+    out_conns: dict[str, Any] = field(default_factory=dict)  # topic -> the copy's connection
+    claimed_topics: dict[str, int] = field(default_factory=dict)  # what the index lists
+    indexed: bool = False
+
+
+def _text(fields: dict[str, bytes], key: str) -> str:
+    """A V1.2 header field as text (absent: empty; undecodable bytes replaced)."""
+    return fields.get(key, b"").decode("utf-8", "replace")
+
+
+def _copy_v12_records(fh: BinaryIO, w: _Copy, seen: _V12Seen, size: int) -> None:
+    """Walk the records after the version line into the copy: definitions are remembered,
+    messages written (their connection added at the first), index records counted; a cut
+    record, a message with no definition or an unknown op sets `w.stopped` and ends the walk."""
+    for fields, data, complete in _records(fh):
+        if not complete:
+            w.stopped = f"the file ends inside a record (size {size} bytes)"
+            break
+        op = _op(fields)
+        topic = _text(fields, "topic")
+        if op == OP_V12_MSGDEF:
+            new = (_text(fields, "type"), _text(fields, "md5"), _text(fields, "def"))
+            seen.defs.setdefault(topic, new)
+            seen.by_md5.setdefault(new[1], new)
+            seen.by_type.setdefault(new[0], new)
+        elif op == OP_MSGDATA:
+            if topic not in seen.out_conns:
+                typ, md5 = _text(fields, "type"), _text(fields, "md5")
+                entry = seen.defs.get(topic) or seen.by_md5.get(md5) or seen.by_type.get(typ)
+                if entry is None:
+                    w.stopped = (
+                        f"a message on {topic} ({typ or 'no type'}) before any "
+                        f"definition of its type, at byte {fh.tell()}"
+                    )
+                    break
+                seen.out_conns[topic] = _v12_connection(w.writer, topic, entry, fields)
+            sec, nsec = _u32(fields["sec"]), _u32(fields["nsec"])
+            w.writer.write(seen.out_conns[topic], sec * 1_000_000_000 + nsec, data)
+            w.count(topic)
+        elif op == OP_BAGHEADER:
+            continue  # the file header: only its padding follows
+        elif op == OP_IDXDATA:
+            seen.indexed = True
+            seen.claimed_topics[topic] = seen.claimed_topics.get(topic, 0) + _u32(fields["count"])
+        else:
+            w.stopped = f"unrecognised record (op {op}) at byte {fh.tell()}: damaged data"
+            break
+
+
+def _v12_connection(writer: Any, topic: str, entry: _V12Def, fields: dict[str, bytes]) -> Any:
+    """The copy's connection for `topic`, from the definition it takes (completed so the copy
+    opens anywhere) and its first message's `callerid` and `latching`."""
+    msgtype = normalize_msgtype(entry[0])
+    msgdef, md5 = _complete_msgdef(msgtype, entry[2], entry[1])
+    latching = fields.get("latching")
+    return writer.add_connection(
+        topic,
+        msgtype,
+        msgdef=msgdef,
+        md5sum=md5,
+        callerid=_text(fields, "callerid") or None,
+        latching=1 if latching and latching != b"0" else None,
     )
 
 
