@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -20,12 +21,24 @@ def verify(path: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _cached_store(path: str, _identity: tuple[int, int, int, int]) -> Any:
+    return RrdReader(path).store()
+
+
+def store(path: Path) -> Any:
+    """The recording store of `path`, read once per file version: a test reads one file back
+    per entity, and decoding the whole file each time was most of such a test's time. Keyed on
+    the file's inode, size and modification time, so a rewritten file is read again."""
+    st = Path(path).stat()
+    return _cached_store(str(path), (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns))
+
+
 def rows(path: Path, entity: str, *, static: bool = False) -> dict[str, list[Any]]:
     """Every row logged to `entity` (temporal, or static), sorted by frame: {'frame': [...],
     'ros_time': [...] (int ns), '<Archetype:field>': [...]}."""
-    store = RrdReader(str(path)).store()
     records: list[dict[str, Any]] = []
-    for chunk in store.stream().filter(content=entity, is_static=static).to_chunks():
+    for chunk in store(path).stream().filter(content=entity, is_static=static).to_chunks():
         rb = chunk.to_record_batch()
         if rb.schema.metadata[b"rerun:entity_path"].decode() != entity:
             continue
@@ -44,11 +57,11 @@ def rows(path: Path, entity: str, *, static: bool = False) -> dict[str, list[Any
 
 
 def entity_paths(path: Path) -> set[str]:
-    return set(RrdReader(str(path)).store().schema().entity_paths())
+    return set(store(path).schema().entity_paths())
 
 
 def timelines(path: Path) -> set[str]:
-    return {c.name for c in RrdReader(str(path)).store().schema().index_columns()}
+    return {c.name for c in store(path).schema().index_columns()}
 
 
 def blueprint_views(path: Path) -> list[dict[str, dict[str, Any]]]:
