@@ -21,9 +21,11 @@ demo: install
 	$(BIN)/vilam-viz demo
 
 # The whole suite, in parallel on the available cores (pytest-xdist; TEST_WORKERS=0 runs it serially).
+# loadgroup: one test at a time to whichever worker is free, the Ray tests on one worker
+# (tests/conftest.py orders the slow modules first and names that group).
 TEST_WORKERS ?= auto
 test: install
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: install
 	$(BIN)/ruff check vilam_viz tests benchmarks docs/hooks

@@ -44,3 +44,20 @@ def run_cli(
 @pytest.fixture
 def cli():
     return run_cli
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Order and group the suite for `make test` (pytest-xdist, `--dist loadgroup`); no test is
+    added, dropped or changed.
+
+    The modules that hold `slow` tests run first, each module's tests in their own order, so
+    the long tests start while every worker is busy and the run ends on many short tests the
+    workers share out (before, the training tests came near the end and one worker finished
+    them alone). The tests on the session's local Ray instance (fixture `ray_local`) form one
+    xdist group, so one worker starts Ray once instead of each worker starting its own
+    2-CPU instance on the same two cores. Serially (`-n 0`) only the order changes."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow)  # stable: modules stay in one piece
+    for item in items:
+        if "ray_local" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group("ray"))
