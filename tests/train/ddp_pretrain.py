@@ -74,5 +74,6 @@ if __name__ == "__main__":
         if epoch == stop_after:
             raise SystemExit(3)
 
-    recs = [recording(60, s) for s in (1, 2)]
+    # 41 frames: 16 windows of obs_len 6 + pred_len 20 each, 32 samples, 4 steps of 8 an epoch
+    recs = [recording(41, s) for s in (1, 2)]
     pretrain(preset(), recs, Path(sys.argv[1]), progress=False, on_epoch=stop)

@@ -105,7 +105,7 @@ def test_pretraining_on_two_gloo_ranks_writes_once_and_resumes(tmp_path: Path) -
     p = run(whole)
     assert p.returncode == 0, p.stderr
     steps = _steps(whole)
-    assert [int(r["epoch"]) for r in steps] == [1] * 8 + [2] * 8  # 64 samples, batches of 8
+    assert [int(r["epoch"]) for r in steps] == [1] * 4 + [2] * 4  # 32 samples, batches of 8
     assert all(torch.isfinite(torch.tensor(r["loss"])) for r in steps)
     assert sorted(q.name for q in (whole / "checkpoints").iterdir()) == ["epoch-0001", "epoch-0002"]
     assert (whole / "model" / "model.safetensors").is_file() and not list(whole.rglob("*.tmp"))
