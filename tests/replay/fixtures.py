@@ -1,15 +1,18 @@
 """Inputs shared by the replay and CLI tests: a short synthetic recording and tiny models.
 
-The recording is written once per test session (under pytest's session base folder) by the
-project's own simulator and RecordingWriter; the models are a tiny VANP (random weights) with
+The recording is generated once per test process (pytest worker) by the project's own simulator
+and RecordingWriter, and copied byte for byte into each folder that asks for it; the models are a tiny VANP (random weights) with
 untrained students, so a replay of the whole recording takes a few seconds.
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -58,11 +61,24 @@ def crossing_world() -> ScenarioConfig:
     )
 
 
+_PRISTINE: list[Path] = []  # this process's generated recording, which no test is handed
+
+
 def short_recording(base: Path) -> Path:
-    """The 4 s crossing recording (ROS 1 bag), generated once into `base`."""
+    """The 4 s crossing recording (ROS 1 bag) as `base`/replay_crossing.bag. It is generated
+    once per process into a private folder and copied from there (the simulator is seeded, so
+    a second generation writes the same bytes; a copy saves its 0.6 s of CPU)."""
     path = Path(base) / "replay_crossing.bag"
     if not path.exists():
-        generate_recording(crossing_world(), 0, path, "ros1", duration_s=DURATION_S)
+        if not _PRISTINE:
+            folder = Path(tempfile.mkdtemp(prefix="vilam-crossing-"))
+            atexit.register(shutil.rmtree, folder, ignore_errors=True)
+            _PRISTINE.append(
+                generate_recording(
+                    crossing_world(), 0, folder / path.name, "ros1", duration_s=DURATION_S
+                )
+            )
+        shutil.copyfile(_PRISTINE[0], path)
     return path
 
 
