@@ -73,9 +73,10 @@ docs-figures: install
 # reused (delete SAMPLE_TEACHER_DIR to regenerate them). Prints its wall time: about 41 min on the
 # shared 2-core machine under load 9-17 (32 recordings, then 5 epochs of 73 steps; no LR schedule).
 SAMPLE_TEACHER_DIR ?= runs/sample-teacher
-# Which worlds the sample models' training recordings come from: v2 (the calibrated worlds,
-# configs/scenarios/scenario<N>_v2.yaml; issue 24) or empty for the v1-v4 tables' scenario<N>.yaml.
-SAMPLE_WORLD ?= v2
+# Which worlds the sample models' training recordings come from: empty for the v1-v4 tables'
+# scenario<N>.yaml (the committed recordings/models/sample_*), or v2 (the calibrated worlds,
+# configs/scenarios/scenario<N>_v2.yaml; `make sample-models-v2` sets it).
+SAMPLE_WORLD ?=
 SAMPLE_WORLD_FLAG = $(if $(SAMPLE_WORLD),--world $(SAMPLE_WORLD))
 SAMPLE_TEACHER_TRIALS ?= 100 101 102 103 104 105 106 107
 SAMPLE_TEACHER_EPOCHS ?= 5
@@ -156,6 +157,20 @@ sample-student: sample-student-data
 	    --out $(SAMPLE_STUDENT_DIR)/$$name --export $(SAMPLE_STUDENT_EXPORT)/$$name || exit 1; \
 	done
 	@echo "sample-student: took $$(( $$(date +%s) - $$(cat $(SAMPLE_STUDENT_DIR)/started) )) s wall"
+
+# The v2 sample models (issue 24; configs/evaluate_v2.yaml; recordings/models/v2/): the teacher
+# and the students' data as above on the v2 worlds (the same trials), then the students by the
+# recipe round 7 kept on training seeds (docs/distillation.md): one DAgger iteration, the
+# committed recipe's student driving trials 200-207 in closed loop, its states annotated and
+# added. About 75 min of wall time on the 2-core machine.
+SAMPLE_V2_EXPORT ?= recordings/models/v2
+.PHONY: sample-models-v2
+sample-models-v2: install
+	$(MAKE) sample-teacher SAMPLE_WORLD=v2 SAMPLE_TEACHER_DIR=runs/v2/sample-teacher \
+	  SAMPLE_TEACHER_EXPORT=runs/v2/models/sample_teacher
+	$(MAKE) sample-student-data SAMPLE_WORLD=v2 SAMPLE_STUDENT_DIR=runs/v2/sample-student
+	docs/sweeps/issue24-curb/build-students.sh $(SAMPLE_V2_EXPORT)
+	rm -rf $(SAMPLE_V2_EXPORT)/sample_teacher && cp -r runs/v2/models/sample_teacher $(SAMPLE_V2_EXPORT)/
 
 # The attention probe of the sample models on the students' held-out trials (208-209): mean map
 # value on people / curbs+obstacles / elsewhere from ground truth, per model and for both oracles.
