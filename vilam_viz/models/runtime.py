@@ -401,42 +401,72 @@ def compile_backbone(
     runtime = resolve_runtime(runtime, precision)
     threads = threads or torch.get_num_threads()
     module = module.eval().requires_grad_(False)
-    n_out = len(module.heads)
     if precision == "int8" and onnx_model is None:
         if calibration is None:
             raise ModelError("precision int8 needs calibration images to quantize the backbone")
         onnx_model = quantize_backbone(module, example, calibration)
     if runtime in ("torch", "torch_compile"):
-        dtype = torch.bfloat16 if precision == "bfloat16" else torch.float32
-        module = module.to(dtype)
-        if channels_last:
-            module = module.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-        run: Callable[[torch.Tensor], tuple[torch.Tensor, ...]] = module
-        if runtime == "torch_compile":
-            run = torch.compile(module, dynamic=False)
-
-        def torch_fn(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-            x = x.to(dtype)
-            if channels_last:
-                x = x.contiguous(memory_format=torch.channels_last)
-            with torch.inference_mode():
-                return tuple(run(x))
-
-        return torch_fn
+        return _torch_backbone(module, runtime, precision, channels_last)
     if runtime == "onnxruntime":
-        session = ort_session(
-            onnx_model if onnx_model is not None else export_onnx(module, example),
-            threads,
-            options,
-        )
+        return _ort_backbone(module, example, threads, onnx_model, options)
+    return _openvino_backbone(module, example, threads, precision, onnx_model, options)
 
-        def ort_fn(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-            arr = np.ascontiguousarray(x.detach().float().numpy())
-            return tuple(torch.from_numpy(o) for o in session.run(None, {"images": arr}))
 
-        return ort_fn
+def _torch_backbone(
+    module: BackbonePass, runtime: str, precision: str, channels_last: bool
+) -> BackboneFn:
+    """The torch (or torch.compile) runner: weights and inputs in `precision`'s dtype/layout."""
+    dtype = torch.bfloat16 if precision == "bfloat16" else torch.float32
+    module = module.to(dtype)
+    if channels_last:
+        module = module.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    run: Callable[[torch.Tensor], tuple[torch.Tensor, ...]] = module
+    if runtime == "torch_compile":
+        run = torch.compile(module, dynamic=False)
+
+    def torch_fn(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        x = x.to(dtype)
+        if channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            return tuple(run(x))
+
+    return torch_fn
+
+
+def _ort_backbone(
+    module: BackbonePass,
+    example: torch.Tensor,
+    threads: int,
+    onnx_model: bytes | None,
+    options: dict[str, Any] | None,
+) -> BackboneFn:
+    """The ONNX Runtime runner: `onnx_model`, else a float32 export of `module`, in a session."""
+    session = ort_session(
+        onnx_model if onnx_model is not None else export_onnx(module, example),
+        threads,
+        options,
+    )
+
+    def ort_fn(x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        arr = np.ascontiguousarray(x.detach().float().numpy())
+        return tuple(torch.from_numpy(o) for o in session.run(None, {"images": arr}))
+
+    return ort_fn
+
+
+def _openvino_backbone(
+    module: BackbonePass,
+    example: torch.Tensor,
+    threads: int,
+    precision: str,
+    onnx_model: bytes | None,
+    options: dict[str, Any] | None,
+) -> BackboneFn:
+    """The OpenVINO runner: `onnx_model` or `module` converted, compiled for the CPU."""
     import openvino as ov
 
+    n_out = len(module.heads)
     core = ov.Core()
     if onnx_model is not None:  # the QDQ int8 model (or a float32 export): OpenVINO's ONNX reader
         model = core.read_model(onnx_model)
