@@ -23,7 +23,7 @@ from vilam_viz.errors import RecordingError, TrainError, VlmError
 from vilam_viz.models.preprocess import resize_rgb
 from vilam_viz.models.streaming import select_history
 from vilam_viz.recording.frame import LazyImage
-from vilam_viz.vlm.cache import AnnotationStore
+from vilam_viz.vlm.cache import Annotation, AnnotationStore
 from vilam_viz.vlm.config import VlmConfig
 from vilam_viz.vlm.frontiers import FrontierScores
 from vilam_viz.vlm.maps import vlm_map_at
@@ -103,48 +103,16 @@ def load_distill_recording(
     on_frame: Callable[[], None] | None = None,
 ) -> DistillRecording:
     """Read a recording (any supported format) and build its distillation samples."""
-    from vilam_viz.recording import open_recording
-
-    stamps: list[int] = []
-    lazy: list[LazyImage] = []
-    annotated: list[tuple[int, CameraModel | None, FrontierScores]] = []  # (frame, camera, P)
-    with open_recording(Path(path), vlm.recording) as rec:
-        rec_id = rec.info.recording_id
-        try:
-            by_stamp = {a.stamp_ns: a for a in store.annotations(rec_id, model, prompt_version)}
-        except VlmError as err:  # several annotation sources for this recording
-            raise TrainError(f"{path}: {err}") from err
-        for frame in rec.frames():
-            if on_frame is not None:
-                on_frame()
-            ann = by_stamp.get(frame.stamp_ns)
-            if ann is not None and ann.scores is not None:
-                annotated.append((len(stamps), frame.camera, ann.scores))
-            stamps.append(frame.stamp_ns)
-            lazy.append(frame.image)
-    st = np.asarray(stamps, dtype=np.int64)
-    if len(st) > 1 and np.any(np.diff(st) < 0):
-        raise RecordingError(f"{path}: camera stamps go back in time; cannot build histories")
+    scan = _scan_recording(path, store, vlm, model, prompt_version, on_frame)
+    rec_id, st, annotated, by_stamp = scan.recording_id, scan.stamps, scan.annotated, scan.by_stamp
     matched = {int(st[i]) for i, _, _ in annotated}
     unmatched = sum(1 for s in by_stamp if s not in matched)
     hist = np.array(
         [history_indices(st, i, obs_len, history_rate_hz) for i, _, _ in annotated],
         dtype=np.int64,
     ).reshape(-1, obs_len)
-    needed = np.unique(hist)
-    decoded: dict[int, np.ndarray] = {}
-    shapes: dict[int, tuple[int, ...]] = {}
-    bad: set[int] = set()
-    for j in needed.tolist():
-        try:
-            rgb = lazy[j].rgb()
-        except ValueError as err:  # ImageDecodeError: the frame's bytes are damaged
-            log.warning("%s: frame %d not decodable (%s); its samples are skipped", path, j, err)
-            bad.add(j)
-            continue
-        shapes[j] = rgb.shape
-        decoded[j] = resize_rgb(rgb, image_size)
-    del lazy
+    decoded, shapes, bad = _decode_needed(path, scan.lazy, np.unique(hist), image_size)
+    del scan
     keep = np.array([not (set(h.tolist()) & bad) for h in hist], dtype=bool)
     hist = hist[keep]
     kept = [a for a, k in zip(annotated, keep, strict=True) if k]
@@ -172,6 +140,70 @@ def load_distill_recording(
         unmatched_annotations=unmatched,
         annotation_sources=sorted({(a.source, a.model) for a in by_stamp.values()}),
     )
+
+
+@dataclass
+class _Scan:
+    """One pass over a recording's frames: stamps, lazy images and the annotated frames."""
+
+    recording_id: str
+    by_stamp: dict[int, Annotation]
+    stamps: np.ndarray  # (F,) int64, never decreasing
+    lazy: list[LazyImage]
+    annotated: list[tuple[int, CameraModel | None, FrontierScores]]  # (frame, camera, P)
+
+
+def _scan_recording(
+    path: Path,
+    store: AnnotationStore,
+    vlm: VlmConfig,
+    model: str | None,
+    prompt_version: str | None,
+    on_frame: Callable[[], None] | None,
+) -> _Scan:
+    """Walk the frames once without decoding, joining annotations by stamp; refuse unordered."""
+    from vilam_viz.recording import open_recording
+
+    stamps: list[int] = []
+    lazy: list[LazyImage] = []
+    annotated: list[tuple[int, CameraModel | None, FrontierScores]] = []  # (frame, camera, P)
+    with open_recording(Path(path), vlm.recording) as rec:
+        rec_id = rec.info.recording_id
+        try:
+            by_stamp = {a.stamp_ns: a for a in store.annotations(rec_id, model, prompt_version)}
+        except VlmError as err:  # several annotation sources for this recording
+            raise TrainError(f"{path}: {err}") from err
+        for frame in rec.frames():
+            if on_frame is not None:
+                on_frame()
+            ann = by_stamp.get(frame.stamp_ns)
+            if ann is not None and ann.scores is not None:
+                annotated.append((len(stamps), frame.camera, ann.scores))
+            stamps.append(frame.stamp_ns)
+            lazy.append(frame.image)
+    st = np.asarray(stamps, dtype=np.int64)
+    if len(st) > 1 and np.any(np.diff(st) < 0):
+        raise RecordingError(f"{path}: camera stamps go back in time; cannot build histories")
+    return _Scan(rec_id, by_stamp, st, lazy, annotated)
+
+
+def _decode_needed(
+    path: Path, lazy: list[LazyImage], needed: np.ndarray, image_size: tuple[int, int]
+) -> tuple[dict[int, np.ndarray], dict[int, tuple[int, ...]], set[int]]:
+    """Decode only the frames some history needs, resized; damaged ones are named, not fatal."""
+    decoded: dict[int, np.ndarray] = {}
+    shapes: dict[int, tuple[int, ...]] = {}
+    bad: set[int] = set()
+    for j in needed.tolist():
+        try:
+            rgb = lazy[j].rgb()
+        except ValueError as err:  # ImageDecodeError: the frame's bytes are damaged
+            log.warning("%s: frame %d not decodable (%s); its samples are skipped", path, j, err)
+            bad.add(j)
+            continue
+        shapes[j] = rgb.shape
+        decoded[j] = resize_rgb(rgb, image_size)
+    return decoded, shapes, bad
 
 
 @dataclass
