@@ -20,7 +20,7 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -50,6 +50,9 @@ from vilam_viz.train.runs import (
     write_csv,
     write_epoch,
 )
+
+if TYPE_CHECKING:
+    from rich.progress import Progress, TaskID
 
 log = logging.getLogger(__name__)
 
@@ -455,6 +458,7 @@ def _distill(
     provenance: dict[str, Any] | None,
     dd: Dist,
 ) -> DistillResult:
+    """The run on this rank: set it up, score epoch 0, train the epochs, write the summary."""
     d = preset.distill
     split = _split(preset, samples, sources)
     teacher = teacher.eval().requires_grad_(False)
@@ -464,44 +468,14 @@ def _distill(
     steps_per_epoch = math.ceil(len(split.train_idx) / batch)
     total_steps = d.epochs * steps_per_epoch
 
-    last = refuse_fresh_over(run_dir, resume)
-    if last is not None:
-        _check_resumable(run_dir, preset, fresh.base_fingerprint)
-    if dd.main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        write_config(preset, run_dir)
+    last = _open_run_dir(run_dir, preset, fresh, resume, dd)
     prep = prepare(teacher, fresh, samples, cache_frozen=d.cache_frozen).to(dd.device)
     run = _start(preset, teacher, fresh, run_dir, last, total_steps, split.train_idx, dd)
     counts = {"train": len(split.train_idx), "validation": len(split.val_idx)}
-    summary_base = {
-        "teacher_fingerprint": fresh.base_fingerprint,
-        "train_recordings": [samples.recording_ids[k] for k in split.train_rec],
-        "validation_recordings": [samples.recording_ids[k] for k in split.val_rec],
-        "samples": counts,
-        "data": samples.counts,
-        "annotation_sources": [list(s) for s in samples.annotation_sources],
-        **(provenance or {}),
-    }
+    summary_base = _summary_base(fresh, samples, split, counts, provenance)
     if run.start_epoch == 0:  # epoch 0: the untrained student (equal to the teacher's map)
-        row = _full_row(
-            {"epoch": 0.0, "step": 0.0, **_validate_everywhere(run, prep, split, preset, dd)}
-        )
-        run.history = [row]
-        if split.val_rec:
-            run.best, run.best_epoch = row["val_loss"], 0
-        if dd.main:
-            run.student.save_adapters(run_dir / "best")
-    forward: torch.nn.Module | None = None
-    if dd.enabled:
-        from torch.nn.parallel import DistributedDataParallel
-
-        ids = [dd.device.index] if dd.device.type == "cuda" else None
-        forward = DistributedDataParallel(
-            _StudentMaps(run.student, prep.start),
-            device_ids=ids,
-            find_unused_parameters=True,  # a map kind that leaves the new head unused
-            broadcast_buffers=False,  # BatchNorm is frozen: nothing to keep in step
-        )
+        _epoch_zero(run_dir, run, prep, split, preset, dd)
+    forward = _ddp_forward(run, prep, dd)
 
     with epoch_progress("distill", progress) as bar:
         task = bar.add_task(
@@ -513,43 +487,127 @@ def _distill(
             terms="",
         )
         for epoch in range(run.start_epoch + 1, d.epochs + 1):
-
-            def show(terms: dict[str, float], epoch: int = epoch) -> None:
-                bar.update(
-                    task,
-                    advance=1,
-                    epoch=f"{epoch}/{d.epochs}",
-                    terms=f"loss {terms['loss']:.3f} = {1 - d.lambda_vlm:g}·teacher "
-                    f"{terms['teacher']:.3f} + {d.lambda_vlm:g}·vlm {terms['vlm']:.3f}",
-                )
-
+            show = _step_display(bar, task, epoch, preset)
             means = _train_epoch(
                 run, preset, prep, split.train_idx, batch, epoch, forward, dd, show
             )
-            row = _full_row(
-                {
-                    "epoch": float(epoch),
-                    "step": float(run.step),
-                    "lr": run.optimizer.param_groups[0]["lr"],
-                    **means,
-                    **_validate_everywhere(run, prep, split, preset, dd),
-                }
-            )
-            run.history.append(row)
-            score = row["val_loss"] if split.val_rec else row["train_loss"]
-            if score < run.best:
-                run.best, run.best_epoch = score, epoch
-                if dd.main:
-                    run.student.save_adapters(run_dir / "best")
-            if dd.main:
-                _save_epoch(run_dir, run, preset, epoch)
-            dd.barrier()  # every rank sees the checkpoint complete before it goes on
-            log.info(
-                "epoch %d/%d: %s", epoch, d.epochs, " ".join(f"{k}={v:.4g}" for k, v in row.items())
-            )
-            if on_epoch is not None:
-                on_epoch(epoch, row)
+            _end_epoch(run_dir, run, preset, prep, split, epoch, means, dd, on_epoch)
     return _finish(run_dir, run, preset, summary_base, counts, dd)
+
+
+def _open_run_dir(
+    run_dir: Path, preset: DistillPreset, fresh: VilamStudent, resume: bool, dd: Dist
+) -> tuple[int, Path] | None:
+    """The checkpoint to resume (checked to fit), else None; rank 0 writes the run's config."""
+    last = refuse_fresh_over(run_dir, resume)
+    if last is not None:
+        _check_resumable(run_dir, preset, fresh.base_fingerprint)
+    if dd.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_config(preset, run_dir)
+    return last
+
+
+def _summary_base(
+    fresh: VilamStudent,
+    samples: DistillSamples,
+    split: _Split,
+    counts: dict[str, int],
+    provenance: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """What `summary.json` says about the inputs: teacher, recordings, samples, provenance."""
+    return {
+        "teacher_fingerprint": fresh.base_fingerprint,
+        "train_recordings": [samples.recording_ids[k] for k in split.train_rec],
+        "validation_recordings": [samples.recording_ids[k] for k in split.val_rec],
+        "samples": counts,
+        "data": samples.counts,
+        "annotation_sources": [list(s) for s in samples.annotation_sources],
+        **(provenance or {}),
+    }
+
+
+def _epoch_zero(
+    run_dir: Path, run: _Run, prep: FrozenTargets, split: _Split, preset: DistillPreset, dd: Dist
+) -> None:
+    """Score the untrained student as epoch 0, the first best (on validation) and its adapters."""
+    row = _full_row(
+        {"epoch": 0.0, "step": 0.0, **_validate_everywhere(run, prep, split, preset, dd)}
+    )
+    run.history = [row]
+    if split.val_rec:
+        run.best, run.best_epoch = row["val_loss"], 0
+    if dd.main:
+        run.student.save_adapters(run_dir / "best")
+
+
+def _ddp_forward(run: _Run, prep: FrozenTargets, dd: Dist) -> torch.nn.Module | None:
+    """The student's map wrapped in DistributedDataParallel under torchrun, else None."""
+    if not dd.enabled:
+        return None
+    from torch.nn.parallel import DistributedDataParallel
+
+    ids = [dd.device.index] if dd.device.type == "cuda" else None
+    return DistributedDataParallel(
+        _StudentMaps(run.student, prep.start),
+        device_ids=ids,
+        find_unused_parameters=True,  # a map kind that leaves the new head unused
+        broadcast_buffers=False,  # BatchNorm is frozen: nothing to keep in step
+    )
+
+
+def _step_display(
+    bar: Progress, task: TaskID, epoch: int, preset: DistillPreset
+) -> Callable[[dict[str, float]], None]:
+    """The bar update after each step of `epoch`: one step on, the loss and its two terms."""
+    d = preset.distill
+
+    def show(terms: dict[str, float]) -> None:
+        bar.update(
+            task,
+            advance=1,
+            epoch=f"{epoch}/{d.epochs}",
+            terms=f"loss {terms['loss']:.3f} = {1 - d.lambda_vlm:g}·teacher "
+            f"{terms['teacher']:.3f} + {d.lambda_vlm:g}·vlm {terms['vlm']:.3f}",
+        )
+
+    return show
+
+
+def _end_epoch(
+    run_dir: Path,
+    run: _Run,
+    preset: DistillPreset,
+    prep: FrozenTargets,
+    split: _Split,
+    epoch: int,
+    means: dict[str, float],
+    dd: Dist,
+    on_epoch: EpochCallback | None,
+) -> None:
+    """Score a trained epoch, keep the best adapters, checkpoint, then log and report its row."""
+    d = preset.distill
+    row = _full_row(
+        {
+            "epoch": float(epoch),
+            "step": float(run.step),
+            "lr": run.optimizer.param_groups[0]["lr"],
+            **means,
+            **_validate_everywhere(run, prep, split, preset, dd),
+        }
+    )
+    run.history.append(row)
+    score = row["val_loss"] if split.val_rec else row["train_loss"]
+    if score < run.best:
+        run.best, run.best_epoch = score, epoch
+        if dd.main:
+            run.student.save_adapters(run_dir / "best")
+    if dd.main:
+        _save_epoch(run_dir, run, preset, epoch)
+    dd.barrier()  # every rank sees the checkpoint complete before it goes on
+    log.info("epoch %d/%d: %s", epoch, d.epochs, " ".join(f"{k}={v:.4g}" for k, v in row.items()))
+    if on_epoch is not None:
+        on_epoch(epoch, row)
 
 
 def _train_epoch(
