@@ -10,14 +10,9 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parent.parent / "vilam_viz"
 MAX_LINES = 80
 
-# Functions still being split by another change. This list is to shrink to empty: remove an entry
-# as soon as its function fits in MAX_LINES (test_allowed_are_still_too_long fails until then),
-# and never add one.
-ALLOWED = {
-    ("vilam_viz/train/distill.py", "_distill"),
-    ("vilam_viz/train/distill_data.py", "load_distill_recording"),
-    ("vilam_viz/models/runtime.py", "compile_backbone"),
-}
+# Functions allowed over MAX_LINES while a change splits them: none now. Keep it empty; an entry
+# must go as soon as its function fits (test_allowed_are_still_too_long fails until then).
+ALLOWED: set[tuple[str, str]] = set()
 
 
 def long_functions(source: str, limit: int = MAX_LINES) -> Iterator[tuple[str, int]]:

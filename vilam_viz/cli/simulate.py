@@ -10,6 +10,31 @@ import typer
 from vilam_viz.cli.app import ConfigOpt, SetOpt, app
 from vilam_viz.errors import SimError
 
+DriverOpt = Annotated[
+    str,
+    typer.Option(
+        "--driver",
+        help="Who drives: expert (the human stand-in) or a LiDAR-only planner preset such as "
+        "dwa_lidar (frames of the states a planner reaches, for training data).",
+    ),
+]
+DriverNoiseOpt = Annotated[
+    float,
+    typer.Option(
+        "--driver-noise",
+        help="DART: a seeded Gaussian offset of this many rad/s (std) on the driver's turn "
+        "rate, redrawn every second (frames of recoveries from drift, for training data).",
+    ),
+]
+WorldOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--world",
+        help="With a scenario number: a version such as v2 (scenario<N>_v2.yaml, the "
+        "calibrated worlds) or a folder of scenario<N>.yaml; also for --preview.",
+    ),
+]
+
 
 @app.command("simulate")
 def simulate_cmd(
@@ -51,30 +76,9 @@ def simulate_cmd(
             "--preview", help="Also write a PNG contact sheet: one frame of each scenario."
         ),
     ] = None,
-    driver: Annotated[
-        str,
-        typer.Option(
-            "--driver",
-            help="Who drives: expert (the human stand-in) or a LiDAR-only planner preset such as "
-            "dwa_lidar (frames of the states a planner reaches, for training data).",
-        ),
-    ] = "expert",
-    driver_noise: Annotated[
-        float,
-        typer.Option(
-            "--driver-noise",
-            help="DART: a seeded Gaussian offset of this many rad/s (std) on the driver's turn "
-            "rate, redrawn every second (frames of recoveries from drift, for training data).",
-        ),
-    ] = 0.0,
-    world: Annotated[
-        str | None,
-        typer.Option(
-            "--world",
-            help="With a scenario number: a version such as v2 (scenario<N>_v2.yaml, the "
-            "calibrated worlds) or a folder of scenario<N>.yaml; also for --preview.",
-        ),
-    ] = None,
+    driver: DriverOpt = "expert",
+    driver_noise: DriverNoiseOpt = 0.0,
+    world: WorldOpt = None,
     config: ConfigOpt = None,
     set_: SetOpt = None,
 ) -> None:

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from vilam_viz.errors import ModelError
-from vilam_viz.models.configuration_vanp import InferenceConfig
+from vilam_viz.models.configuration_vanp import InferenceConfig, VanpConfig
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.preprocess import prepare
@@ -191,6 +191,23 @@ def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> n
     return np.abs(stamps[None, :].astype(np.float64) - targets[:, None]).argmin(axis=1)
 
 
+def _common_config(plain: Mapping[str, VanpModel]) -> VanpConfig:
+    """The first model's config, after checking every model reads the same frames (image size,
+    history length and rate): one stream feeds them all."""
+    first = next(iter(plain.values())).cfg
+    for name, m in plain.items():
+        c = m.cfg
+        if (c.image_size, c.obs_len, c.history_rate_hz) != (
+            first.image_size,
+            first.obs_len,
+            first.history_rate_hz,
+        ):
+            raise ModelError(
+                f"model {name!r} differs from the first in image size, obs_len or history rate"
+            )
+    return first
+
+
 class StreamingAttention:
     """Feeds camera frames one at a time to one or more models and returns their maps.
 
@@ -220,17 +237,7 @@ class StreamingAttention:
         plain = {
             name: m.merged() if isinstance(m, VilamStudent) else m for name, m in models.items()
         }
-        first = next(iter(plain.values())).cfg
-        for name, m in plain.items():
-            c = m.cfg
-            if (c.image_size, c.obs_len, c.history_rate_hz) != (
-                first.image_size,
-                first.obs_len,
-                first.history_rate_hz,
-            ):
-                raise ModelError(
-                    f"model {name!r} differs from the first in image size, obs_len or history rate"
-                )
+        first = _common_config(plain)
         self.cfg = first
         self.inference = inference or first.inference
         self.use_cache = use_cache
@@ -247,32 +254,8 @@ class StreamingAttention:
         self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
         # models whose motion map also reads layer3 (a DetailHead): the torch pass hands it out
         self._detail = [n for n, m in plain.items() if m.detail_head is not None]
-        runtime = self.inference.runtime
-        if self._detail and (runtime != "torch" or self.precision == "int8"):
-            if runtime != "auto" or self.precision == "int8":
-                how = "precision int8" if self.precision == "int8" else f"runtime {runtime!r}"
-                raise ModelError(
-                    f"model {self._detail[0]!r} has a layer3 detail head, which the compiled "
-                    f"backbone pass of {how} does not hand out (layer4 only): use "
-                    "inference.runtime torch or auto, precision float32 or bfloat16"
-                )
-            log.info(
-                "runtime auto -> torch: %s has a layer3 detail head, which the compiled "
-                "backbone runtimes do not hand out",
-                ", ".join(self._detail),
-            )
-            runtime = "torch"
-        self.models: dict[str, VanpModel] = {}
-        # `owned`: the caller made the models for this stream alone (`build_attention`), so in
-        # float32 they are used as they are instead of copied (a copy per model at start-up);
-        # a cast or a layout change still works on a copy (the float32 originals feed `runtime`)
-        in_place = owned and self._dtype == torch.float32 and not self.inference.channels_last
-        for name, m in plain.items():
-            run = (m if in_place else copy.deepcopy(m)).eval().to(self._dtype)
-            if self.inference.channels_last:
-                run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
-            run.requires_grad_(False)
-            self.models[name] = run
+        runtime = self._detail_runtime(self.inference.runtime)
+        self.models: dict[str, VanpModel] = self._run_copies(plain, owned)
         self.n_units = n_units
         # the per-frame backbone pass in another runtime (float32 weights exported once)
         self.runtime = resolve_runtime(runtime, self.precision)
@@ -300,6 +283,42 @@ class StreamingAttention:
             self.precision,
             self.runtime,
         )
+
+    def _detail_runtime(self, runtime: str) -> str:
+        """The runtime to run: `runtime`, or torch under `auto` when a model has a layer3 detail
+        head (the compiled backbone passes hand out layer4 only); an explicit compiled runtime
+        or int8 with such a model is a ModelError."""
+        if not self._detail or (runtime == "torch" and self.precision != "int8"):
+            return runtime
+        if runtime != "auto" or self.precision == "int8":
+            how = "precision int8" if self.precision == "int8" else f"runtime {runtime!r}"
+            raise ModelError(
+                f"model {self._detail[0]!r} has a layer3 detail head, which the compiled "
+                f"backbone pass of {how} does not hand out (layer4 only): use "
+                "inference.runtime torch or auto, precision float32 or bfloat16"
+            )
+        log.info(
+            "runtime auto -> torch: %s has a layer3 detail head, which the compiled "
+            "backbone runtimes do not hand out",
+            ", ".join(self._detail),
+        )
+        return "torch"
+
+    def _run_copies(self, plain: Mapping[str, VanpModel], owned: bool) -> dict[str, VanpModel]:
+        """The models the torch pass runs, in eval mode, cast and laid out for this stream.
+
+        `owned`: the caller made the models for this stream alone (`build_attention`), so in
+        float32 they are used as they are instead of copied (a copy per model at start-up); a
+        cast or a layout change still works on a copy (the float32 originals feed `runtime`)."""
+        in_place = owned and self._dtype == torch.float32 and not self.inference.channels_last
+        runs: dict[str, VanpModel] = {}
+        for name, m in plain.items():
+            run = (m if in_place else copy.deepcopy(m)).eval().to(self._dtype)
+            if self.inference.channels_last:
+                run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            run.requires_grad_(False)
+            runs[name] = run
+        return runs
 
     def _int8_backbone(
         self, plain: Mapping[str, VanpModel], calibration: Sequence[np.ndarray]
