@@ -152,6 +152,40 @@ class Obstacle:
     parts: list[Part] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class Footprint:
+    """Where an obstacle stands: centre (x, y), yaw (rad, `length` along it), its length, width
+    and height (m).
+
+    The obstacle builders take one of these instead of six loose floats. `local` and `rect` do
+    the body-frame arithmetic they did inline, with the same expressions in the same order, so
+    the worlds built from a footprint are bit-identical to those built from the loose values.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    height: float
+
+    def local(self, lx: float, ly: float) -> tuple[float, float]:
+        """The world (x, y) of body-frame point (lx, ly): `lx` along yaw, `ly` to its left."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return self.x + c * lx - s * ly, self.y + s * lx + c * ly
+
+    def rect(self) -> np.ndarray:
+        """(4, 2) counter-clockwise corners of the footprint's length x width rectangle."""
+        return rect(self.x, self.y, self.yaw, self.length, self.width)
+
+    def box(
+        self, z0: float, z1: float, colour: tuple[float, float, float], split: float = 0.0
+    ) -> list[Part]:
+        """The footprint's rectangle extruded from z0 to z1, as `box` (split into <= `split` m
+        pieces when > 0)."""
+        return box(self.x, self.y, self.yaw, self.length, self.width, z0, z1, colour, split)
+
+
 def lidar_segments(parts: list[Part], height: float) -> np.ndarray:
     """(S, 4) x0 y0 x1 y1 segments where the solid parts cross the scan plane at `height`."""
     segs = []
@@ -169,27 +203,20 @@ def lidar_segments(parts: list[Part], height: float) -> np.ndarray:
 
 
 def build_obstacle(
-    oid: int,
-    kind: str,
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    height: float,
-    colour: tuple[int, int, int],
+    oid: int, kind: str, footprint: Footprint, colour: tuple[int, int, int]
 ) -> list[Obstacle]:
-    """The obstacle(s) of a spec kind; `fence_pillar` yields a pillar and the four fences around it."""
+    """The obstacle(s) of a spec kind standing on `footprint`, in `colour`; `fence_pillar` yields
+    a pillar and the four fences around it."""
+    fp = footprint
+    x, y, yaw, length, width, height = fp.x, fp.y, fp.yaw, fp.length, fp.width, fp.height
     col = colour
     if kind == "box":
-        parts = box(x, y, yaw, length, width, 0.0, height, col)
-        return [Obstacle(oid, "box", rect(x, y, yaw, length, width), height, parts)]
+        return [Obstacle(oid, "box", fp.rect(), height, fp.box(0.0, height, col))]
     if kind == "curb":
-        parts = box(x, y, yaw, length, width, 0.0, height, col, split=1.0)
-        return [Obstacle(oid, "curb", rect(x, y, yaw, length, width), height, parts)]
+        parts = fp.box(0.0, height, col, split=1.0)
+        return [Obstacle(oid, "curb", fp.rect(), height, parts)]
     if kind == "wall":
-        parts = _building(x, y, yaw, length, width, height, col)
-        return [Obstacle(oid, "wall", rect(x, y, yaw, length, width), height, parts)]
+        return [Obstacle(oid, "wall", fp.rect(), height, _building(fp, col))]
     if kind == "pillar":
         poly = ngon(x, y, 0.5 * length, 12)
         parts = [
@@ -198,23 +225,15 @@ def build_obstacle(
         ]
         return [Obstacle(oid, "pillar", poly, height, parts)]
     if kind == "fence":
-        return [
-            Obstacle(
-                oid,
-                "fence",
-                rect(x, y, yaw, length, max(width, 0.05)),
-                height,
-                _fence(x, y, yaw, length, height, col),
-            )
-        ]
+        poly = rect(x, y, yaw, length, max(width, 0.05))
+        return [Obstacle(oid, "fence", poly, height, _fence(fp, col))]
     if kind == "fence_pillar":
-        return _fence_pillar(oid, x, y, yaw, length, width, height)
+        return _fence_pillar(oid, fp)
     if kind in _FURNITURE:
         gt_kind, build = _FURNITURE[kind]
-        parts = build(x, y, yaw, length, width, height, col)
-        return [Obstacle(oid, gt_kind, rect(x, y, yaw, length, width), height, parts)]
+        return [Obstacle(oid, gt_kind, fp.rect(), height, build(fp, col))]
     if kind == "tree":
-        return [_tree(oid, x, y, length, height, col)]
+        return [_tree(oid, fp, col)]
     if kind == "lamp":
         poly = ngon(x, y, 0.5 * length, 8)
         c, s = math.cos(yaw), math.sin(yaw)
@@ -224,13 +243,12 @@ def build_obstacle(
     raise ValueError(f"unknown obstacle kind {kind!r}")
 
 
-def _fence_pillar(
-    oid: int, x: float, y: float, yaw: float, length: float, width: float, height: float
-) -> list[Obstacle]:
-    """A pillar `width` across and the four 1 m fences of a `length` square around it (ids
+def _fence_pillar(oid: int, fp: Footprint) -> list[Obstacle]:
+    """A pillar `fp.width` across and the four 1 m fences of a `fp.length` square around it (ids
     `oid`, then `oid` + 1 to + 4), in the kinds' default colours."""
-    pil = build_obstacle(oid, "pillar", x, y, yaw, width, width, height, default_colour("pillar"))
-    out = list(pil)
+    x, y, yaw, length, width, height = fp.x, fp.y, fp.yaw, fp.length, fp.width, fp.height
+    pillar = Footprint(x, y, yaw, width, width, height)
+    out = list(build_obstacle(oid, "pillar", pillar, default_colour("pillar")))
     fc = default_colour("fence")
     half = 0.5 * length
     c, s = math.cos(yaw), math.sin(yaw)
@@ -239,15 +257,15 @@ def _fence_pillar(
     ):
         fx, fyy = x + c * ox - s * oy, y + s * ox + c * oy
         poly = rect(fx, fyy, yaw + fy, length + 0.05, 0.05)
-        parts = _fence(fx, fyy, yaw + fy, length, 1.0, fc)
+        parts = _fence(Footprint(fx, fyy, yaw + fy, length, 0.05, 1.0), fc)
         out.append(Obstacle(oid + 1 + i, "fence", poly, 1.0, parts))
     return out
 
 
-def _tree(
-    oid: int, x: float, y: float, length: float, height: float, col: tuple[int, int, int]
-) -> Obstacle:
-    """A trunk `length` across (a pillar to the ground truth) under a two-cone crown."""
+def _tree(oid: int, fp: Footprint, col: tuple[int, int, int]) -> Obstacle:
+    """A trunk `fp.length` across (a pillar to the ground truth) under a two-cone crown; the
+    crown is round, so the footprint's yaw and width are not used."""
+    x, y, length, height = fp.x, fp.y, fp.length, fp.height
     r = 0.5 * length
     poly = ngon(x, y, r, 8)
     leaf = (62.0, 112.0, 48.0)
@@ -269,115 +287,77 @@ def _ring3(x: float, y: float, r: float, z: float, k: int) -> np.ndarray:
     return np.column_stack([ngon(x, y, r, k), np.full(k, z)])
 
 
-def _local(x: float, y: float, yaw: float, lx: float, ly: float) -> tuple[float, float]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return x + c * lx - s * ly, y + s * lx + c * ly
-
-
-def _fence(
-    x: float, y: float, yaw: float, length: float, height: float, col: tuple[int, int, int]
-) -> list[Part]:
-    """Posts every <= 2 m, three rails (one in the LiDAR plane) and thin pickets between them."""
+def _fence(fp: Footprint, col: tuple[int, int, int]) -> list[Part]:
+    """Posts every <= 2 m, three rails (one in the LiDAR plane) and thin pickets between them,
+    along `fp.length` and `fp.height` tall (a fence is drawn thin whatever `fp.width` says)."""
+    x, y, yaw, length, height = fp.x, fp.y, fp.yaw, fp.length, fp.height
     parts: list[Part] = []
     n_posts = max(2, math.ceil(length / 2.0) + 1)
     post_col = _shade(col, 0.8)
     for i in range(n_posts):
         lx = -0.5 * length + i * length / (n_posts - 1)
-        px, py = _local(x, y, yaw, lx, 0.0)
+        px, py = fp.local(lx, 0.0)
         parts += box(px, py, yaw, 0.07, 0.07, 0.0, height + 0.05, post_col)
     for z0, z1 in ((0.06, 0.12), (0.30, 0.40), (height - 0.06, height)):
         parts += box(x, y, yaw, length, 0.04, z0, z1, col, split=1.2)
     n_pick = max(1, int(length / 0.13))
     for i in range(n_pick):
         lx = -0.5 * length + (i + 0.5) * length / n_pick
-        a = _local(x, y, yaw, lx - 0.012, 0.0)
-        b = _local(x, y, yaw, lx + 0.012, 0.0)
+        a = fp.local(lx - 0.012, 0.0)
+        b = fp.local(lx + 0.012, 0.0)
         parts.append(panel(a, b, 0.12, height - 0.06, _shade(col, 0.92)))
     return parts
 
 
-def _legs(
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    z1: float,
-    t: float,
-    col: tuple[float, float, float],
-) -> list[Part]:
+def _legs(fp: Footprint, z1: float, t: float, col: tuple[float, float, float]) -> list[Part]:
+    """Four `t` x `t` legs up to `z1`, inset `t` from the corners of the footprint."""
+    yaw, length, width = fp.yaw, fp.length, fp.width
     out: list[Part] = []
     for sx in (-1, 1):
         for sy in (-1, 1):
             lx, ly = sx * (0.5 * length - t), sy * (0.5 * width - t)
-            px, py = _local(x, y, yaw, lx, ly)
+            px, py = fp.local(lx, ly)
             out += box(px, py, yaw, t, t, 0.0, z1, col)
     return out
 
 
-def _chair(
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    height: float,
-    col: tuple[int, int, int],
-) -> list[Part]:
+def _chair(fp: Footprint, col: tuple[int, int, int]) -> list[Part]:
     """A chair facing +yaw: four legs, a seat at 0.45 m and a backrest at the rear edge."""
+    yaw, length, width, height = fp.yaw, fp.length, fp.width, fp.height
     seat = 0.45
-    parts = _legs(x, y, yaw, length, width, seat - 0.04, 0.04, _shade(col, 0.7))
-    parts += box(x, y, yaw, length, width, seat - 0.04, seat, col)
-    bx, by = _local(x, y, yaw, -0.5 * length + 0.025, 0.0)
+    parts = _legs(fp, seat - 0.04, 0.04, _shade(col, 0.7))
+    parts += fp.box(seat - 0.04, seat, col)
+    bx, by = fp.local(-0.5 * length + 0.025, 0.0)
     parts += box(bx, by, yaw, 0.05, width, seat, height, col)
     return parts
 
 
-def _table(
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    height: float,
-    col: tuple[int, int, int],
-) -> list[Part]:
-    parts = _legs(x, y, yaw, length, width, height - 0.04, 0.05, (90.0, 90.0, 95.0))
-    parts += box(x, y, yaw, length, width, height - 0.04, height, col)
+def _table(fp: Footprint, col: tuple[int, int, int]) -> list[Part]:
+    """A table: four grey legs and a 4 cm top at `fp.height`."""
+    height = fp.height
+    parts = _legs(fp, height - 0.04, 0.05, (90.0, 90.0, 95.0))
+    parts += fp.box(height - 0.04, height, col)
     return parts
 
 
-def _bench(
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    height: float,
-    col: tuple[int, int, int],
-) -> list[Part]:
+def _bench(fp: Footprint, col: tuple[int, int, int]) -> list[Part]:
+    """A bench facing +width: two grey supports, a seat at 0.42-0.47 m and a backrest."""
+    yaw, length, width, height = fp.yaw, fp.length, fp.width, fp.height
     parts: list[Part] = []
     for sx in (-1, 1):
-        px, py = _local(x, y, yaw, sx * (0.5 * length - 0.1), 0.0)
+        px, py = fp.local(sx * (0.5 * length - 0.1), 0.0)
         parts += box(px, py, yaw, 0.06, width * 0.9, 0.0, 0.42, (70.0, 70.0, 74.0))
-    parts += box(x, y, yaw, length, width, 0.42, 0.47, col)
-    bx, by = _local(x, y, yaw, 0.0, -0.5 * width + 0.03)
+    parts += fp.box(0.42, 0.47, col)
+    bx, by = fp.local(0.0, -0.5 * width + 0.03)
     parts += box(bx, by, yaw, length, 0.05, 0.55, height, col)
     return parts
 
 
-def _building(
-    x: float,
-    y: float,
-    yaw: float,
-    length: float,
-    width: float,
-    height: float,
-    col: tuple[int, int, int],
-) -> list[Part]:
+def _building(fp: Footprint, col: tuple[int, int, int]) -> list[Part]:
     """A facade block with a darker ground floor and rows of windows on its four sides."""
-    parts = box(x, y, yaw, length, width, 0.0, 3.2, _shade(col, 0.75), split=3.0)
-    parts += box(x, y, yaw, length, width, 3.2, height, col, split=3.0)
+    length, width, height = fp.length, fp.width, fp.height
+    parts = fp.box(0.0, 3.2, _shade(col, 0.75), split=3.0)
+    parts += fp.box(3.2, height, col, split=3.0)
     glass = (70.0, 88.0, 108.0)
     for side in range(4):
         along = length if side % 2 == 0 else width
@@ -394,13 +374,15 @@ def _building(
                     a, b = (off, la - 0.55), (off, la + 0.55)
                 else:
                     a, b = (-off, la + 0.55), (-off, la - 0.55)
-                pa, pb = _local(x, y, yaw, *a), _local(x, y, yaw, *b)
+                pa, pb = fp.local(*a), fp.local(*b)
                 parts.append(panel(pa, pb, float(z0), float(z0) + 1.4, glass))
     return parts
 
 
 # Furniture built from a footprint box: requested kind -> (ground-truth kind, part builder).
-_FURNITURE: dict[str, tuple[ObstacleKind, Callable[..., list[Part]]]] = {
+_FURNITURE: dict[
+    str, tuple[ObstacleKind, Callable[[Footprint, tuple[int, int, int]], list[Part]]]
+] = {
     "chair": ("chair", _chair),
     "table": ("table", _table),
     "bench": ("box", _bench),

@@ -16,6 +16,7 @@ from vilam_viz.groundtruth import ObstacleGT
 from vilam_viz.sim.config import GroundBand, Num, ObstacleSpec, ScenarioConfig
 from vilam_viz.sim.figures import Appearance, random_appearance
 from vilam_viz.sim.shapes import (
+    Footprint,
     Obstacle,
     build_obstacle,
     default_colour,
@@ -120,7 +121,7 @@ def _obstacle(rng: np.random.Generator, spec: ObstacleSpec, oid: int) -> list[Ob
     if not present:
         return []
     colour = spec.colour or default_colour(spec.kind)
-    return build_obstacle(oid, spec.kind, x, y, yaw, length, width, height, colour)
+    return build_obstacle(oid, spec.kind, Footprint(x, y, yaw, length, width, height), colour)
 
 
 def build_world(cfg: ScenarioConfig, seed: int) -> World:
@@ -154,17 +155,8 @@ def build_world(cfg: ScenarioConfig, seed: int) -> World:
         if not present:
             continue
         if ps.state == "sitting" and ps.chair:
-            obstacles += build_obstacle(
-                next_id,
-                "chair",
-                path[0, 0],
-                path[0, 1],
-                yaw,
-                0.46,
-                0.46,
-                0.9,
-                default_colour("chair"),
-            )
+            seat = Footprint(path[0, 0], path[0, 1], yaw, 0.46, 0.46, 0.9)
+            obstacles += build_obstacle(next_id, "chair", seat, default_colour("chair"))
             next_id += 1
         people.append(
             PersonInit(
