@@ -26,6 +26,15 @@ DETAIL_LAYER_HELP = (
 )
 
 
+def _require_motion(detail_layer: str | None, attention: str | None) -> None:
+    """A layer3 detail head adds to the motion map, so it needs attention 'motion' (None: a
+    student that keeps its teacher's attention, checked when the two are combined)."""
+    if detail_layer is not None and attention not in (None, "motion"):
+        raise ValueError(
+            f"detail_layer {detail_layer!r} needs attention 'motion' (got {attention!r})"
+        )
+
+
 def _omit_unset_detail(data: dict[str, Any], detail_layer: str | None) -> dict[str, Any]:
     """A dump without `detail_layer` while it is unset: configs, saved files and everything
     compared or hashed from them stay as they were before the field existed."""
@@ -156,10 +165,7 @@ class VanpConfig(StrictModel):
             raise ValueError(
                 f"action.d_model {self.action.d_model} is not divisible by action.nhead {self.action.nhead}"
             )
-        if self.detail_layer is not None and self.attention != "motion":
-            raise ValueError(
-                f"detail_layer {self.detail_layer!r} needs attention 'motion' (got {self.attention!r})"
-            )
+        _require_motion(self.detail_layer, self.attention)
         return self
 
     @model_serializer(mode="wrap")
@@ -213,10 +219,7 @@ class StudentConfig(StrictModel):
 
     @model_validator(mode="after")
     def _detail_needs_motion(self) -> StudentConfig:
-        if self.detail_layer is not None and self.attention not in (None, "motion"):
-            raise ValueError(
-                f"detail_layer {self.detail_layer!r} needs attention 'motion' (got {self.attention!r})"
-            )
+        _require_motion(self.detail_layer, self.attention)
         return self
 
     @model_serializer(mode="wrap")
