@@ -374,22 +374,7 @@ def test_a_finer_motion_student_distils_at_its_own_grid(
     h, w = native_map_size(teacher.cfg)
     fine = map_size(student_model_config(teacher.cfg, student_cfg))
     assert fine == (2 * h, 2 * w)
-    store = AnnotationStore.load(data["ann"])  # type: ignore[arg-type]
-    cfg = teacher.cfg
-    samples = DistillSamples.join(
-        [
-            load_distill_recording(
-                p,
-                store,
-                image_size=cfg.image_size,
-                map_size=fine,
-                obs_len=cfg.obs_len,
-                history_rate_hz=cfg.history_rate_hz,
-                vlm=data["vlm"],  # type: ignore[arg-type]
-            )
-            for p in data["paths"]  # type: ignore[attr-defined]
-        ]
-    )
+    samples = _samples_at(data, teacher, fine, data["paths"])  # type: ignore[arg-type]
     assert tuple(samples.a_vlm.shape[1:]) == fine
     p = preset(epochs=3).model_copy(update={"student": student_cfg})
     result = distill(p, teacher, samples, tmp_path / "run", progress=False)
@@ -414,22 +399,7 @@ def test_a_detail_student_trains_its_head_and_saves_it(
         rank=4, alpha=8.0, dropout=0.0, attention="motion", motion_upscale=2, detail_layer="layer3"
     )
     fine = map_size(student_model_config(teacher.cfg, student_cfg))
-    store = AnnotationStore.load(data["ann"])  # type: ignore[arg-type]
-    cfg = teacher.cfg
-    samples = DistillSamples.join(
-        [
-            load_distill_recording(
-                p,
-                store,
-                image_size=cfg.image_size,
-                map_size=fine,
-                obs_len=cfg.obs_len,
-                history_rate_hz=cfg.history_rate_hz,
-                vlm=data["vlm"],  # type: ignore[arg-type]
-            )
-            for p in data["paths"][:2]  # type: ignore[index]
-        ]
-    )
+    samples = _samples_at(data, teacher, fine, data["paths"][:2])  # type: ignore[index]
     p = preset(epochs=2).model_copy(update={"student": student_cfg})
     result = distill(p, teacher, samples, tmp_path / "run", progress=False)
     first, last = result.history[0], result.history[-1]
@@ -636,3 +606,25 @@ def test_presets_load_and_build_their_student(name: str) -> None:
     assert student.cfg.use_history is (name != "vilam_no_history")
     assert first_adapted_stage(student) == 4
     assert any(n.startswith("transformer_encoder.") for n in student.target_names)
+
+
+def _samples_at(
+    data: dict[str, object], teacher: VanpModel, fine: tuple[int, int], paths: list[Path]
+) -> DistillSamples:
+    """The fixture's recordings as distillation samples with A_vlm on the `fine` map grid."""
+    store = AnnotationStore.load(data["ann"])  # type: ignore[arg-type]
+    cfg = teacher.cfg
+    return DistillSamples.join(
+        [
+            load_distill_recording(
+                p,
+                store,
+                image_size=cfg.image_size,
+                map_size=fine,
+                obs_len=cfg.obs_len,
+                history_rate_hz=cfg.history_rate_hz,
+                vlm=data["vlm"],  # type: ignore[arg-type]
+            )
+            for p in paths
+        ]
+    )
