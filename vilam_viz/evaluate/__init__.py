@@ -6,9 +6,14 @@
 # scenario, trial, method, seed), over a process pool with resume. `replay/` must not import viz;
 # this stage writes `.rrd` files (only `evaluate.rrd` imports Rerun).
 
-from vilam_viz.evaluate.config import EvaluateConfig
-from vilam_viz.evaluate.episode import EpisodeSpec, MethodStacks, run_episode
-from vilam_viz.evaluate.schedule import EvalSummary, plan_episodes, run_evaluation
+from typing import TYPE_CHECKING
+
+from vilam_viz.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from vilam_viz.evaluate.config import EvaluateConfig
+    from vilam_viz.evaluate.episode import EpisodeSpec, MethodStacks, run_episode
+    from vilam_viz.evaluate.schedule import EvalSummary, plan_episodes, run_evaluation
 
 __all__ = [
     "EpisodeSpec",
@@ -19,3 +24,12 @@ __all__ = [
     "run_episode",
     "run_evaluation",
 ]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        **dict.fromkeys(("EvaluateConfig",), f"{__name__}.config"),
+        **dict.fromkeys(("EpisodeSpec", "MethodStacks", "run_episode"), f"{__name__}.episode"),
+        **dict.fromkeys(("EvalSummary", "plan_episodes", "run_evaluation"), f"{__name__}.schedule"),
+    },
+)
