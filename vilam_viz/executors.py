@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing.context import BaseContext
 from typing import Any, Literal, TypeVar
 
 from vilam_viz.errors import ConfigError
@@ -37,6 +38,8 @@ __all__ = [
     "ray_session",
     "run_tasks",
     "this_worker",
+    "worker_context",
+    "worker_environment",
 ]
 
 log = logging.getLogger(__name__)
@@ -195,24 +198,62 @@ def ray_map(
                 ray.cancel(ref, force=True)
 
 
-def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
-    """Make this worker process exit when `parent_pid` dies (a kill -9 of the command).
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
 
-    On Linux the kernel sends SIGKILL (prctl PR_SET_PDEATHSIG); a watchdog thread polling the
-    parent pid backs it up everywhere (and covers a parent that died before the prctl call)."""
+
+def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Make this worker process exit when the command `parent_pid` dies (a kill -9 of it).
+
+    On Linux the kernel sends SIGKILL when the process that forked this one dies (prctl
+    PR_SET_PDEATHSIG): the command for a spawned worker, the forkserver (which exits with the
+    command) for a forked one; a watchdog thread polling both backs it up everywhere (and covers
+    a parent that died before the prctl call)."""
+    forked_by = os.getppid()  # the command itself, or its forkserver
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    if os.getppid() != parent_pid:
+    if forked_by != parent_pid and not _alive(parent_pid):
         os._exit(1)
 
     def watch() -> None:
         while True:
             time.sleep(poll_s)
-            if os.getppid() != parent_pid:
+            if os.getppid() != forked_by or not _alive(parent_pid):
                 os._exit(1)
 
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def worker_context(preload: Sequence[str] = ()) -> BaseContext:
+    """The multiprocessing context of a local pool: a forkserver that imports `preload` once, so
+    each worker it forks starts with those modules loaded instead of importing them again (spawn
+    where the platform has no forkserver).
+
+    The server is one per command, started by the first pool with the preload it names; it
+    imports modules only (creating no torch thread pool before it forks) and its workers run
+    `multiprocessing`'s usual preparation (the command's working directory and `sys.path`). It
+    was started with the command's environment as it was then: a worker that must see the
+    current one takes it with `worker_environment`."""
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(preload))
+    return ctx
+
+
+def worker_environment(env: dict[str, str]) -> None:
+    """Make this worker's `os.environ` the command's `env` (a forkserver's worker inherits the
+    environment the server started with, not the command's at the time of the pool)."""
+    for name in set(os.environ) - set(env):
+        del os.environ[name]
+    os.environ.update(env)
 
 
 def run_tasks(

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import fcntl
 import logging
-import multiprocessing as mp
 import os
 import shutil
 import signal
@@ -53,6 +52,8 @@ from vilam_viz.executors import (
     ray_map,
     ray_session,
     this_worker,
+    worker_context,
+    worker_environment,
 )
 from vilam_viz.rundirs import pid_alive, write_config
 
@@ -147,8 +148,24 @@ def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict
     return rec
 
 
-def _init_worker(parent_pid: int) -> None:
+# What a pool worker imports to run episodes, loaded once by the forkserver that forks the workers
+# (`executors.worker_context`): a worker starts with them loaded instead of importing them (torch
+# included) again, so N workers on a few cores do not each pay the imports.
+WORKER_PRELOAD = (
+    "vilam_viz.evaluate.schedule",
+    "vilam_viz.evaluate.closed_loop",
+    "vilam_viz.core.stack",
+    "vilam_viz.core.step",
+    "vilam_viz.models.factory",
+    "vilam_viz.models.streaming",
+    "vilam_viz.sim.env",
+    "vilam_viz.metrics",
+)
+
+
+def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
     die_with_parent(parent_pid)  # a kill -9 of the command must not leave workers running
+    worker_environment(env)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
 
@@ -192,14 +209,18 @@ def _run_pool(
     summary: EvalSummary,
     on_episode: ProgressFn | None,
 ) -> None:
-    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch/rerun/rich state
+    # forked from a server that only imported modules: no torch/rerun/rich state is inherited
+    ctx = worker_context(WORKER_PRELOAD + (("vilam_viz.viz",) if cfg.rerun.enabled else ()))
     remaining = list(todo)
     experts_done = False
     while remaining:
         started_at = time.time()
         broken = False
         with ProcessPoolExecutor(
-            cfg.workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
+            cfg.workers,
+            mp_context=ctx,
+            initializer=_init_worker,
+            initargs=(os.getpid(), dict(os.environ)),
         ) as pool:
             if not experts_done:  # each trial's expert once, before the episodes that use it
                 jobs = {
