@@ -160,6 +160,7 @@ WORKER_PRELOAD = (
     "vilam_viz.models.streaming",
     "vilam_viz.sim.env",
     "vilam_viz.metrics",
+    "safetensors.torch",  # what the model loading imports lazily
 )
 
 
