@@ -18,14 +18,16 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: install
-	$(BIN)/vilam-viz demo
+	PYTHONDONTWRITEBYTECODE= $(BIN)/vilam-viz demo
 
 # The whole suite, in parallel on the available cores (pytest-xdist; TEST_WORKERS=0 runs it serially).
 # loadgroup: one test at a time to whichever worker is free, the Ray tests on one worker
 # (tests/conftest.py orders the slow modules first and names that group).
+# PYTHONDONTWRITEBYTECODE emptied: where the environment sets it, every test's `vilam-viz` child
+# process would compile the package's sources again (0.1-0.4 s each, measured on the sample replay).
 TEST_WORKERS ?= auto
 test: install
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadgroup
 
 lint: install
 	$(BIN)/ruff check vilam_viz tests benchmarks docs/hooks
