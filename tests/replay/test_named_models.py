@@ -20,6 +20,10 @@ from vilam_viz.models.factory import build_attention, is_sample_model
 SAMPLE = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
 
 
+# the tests on `distilled` share one xdist worker, so `make test` builds it once, not once per worker
+NAMED_MODELS_DISTILLED = pytest.mark.xdist_group("named_models_distilled")
+
+
 @pytest.fixture(scope="module")
 def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(the oracle annotations of the sample, a `vilam-viz distill --out` folder over the sample
@@ -49,6 +53,7 @@ def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return ann, out
 
 
+@NAMED_MODELS_DISTILLED
 @pytest.mark.slow
 def test_a_distill_out_folder_replays_its_best_student(
     distilled: tuple[Path, Path], tmp_path: Path
@@ -75,6 +80,7 @@ def test_a_distill_out_folder_replays_its_best_student(
     assert "the best student (epoch 1)" in " ".join(r.stderr.split())  # said on the console
 
 
+@NAMED_MODELS_DISTILLED
 @pytest.mark.slow
 def test_a_named_student_that_cannot_be_used_exits_2_with_its_cause(
     distilled: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -108,6 +114,7 @@ def test_a_named_student_that_cannot_be_used_exits_2_with_its_cause(
     assert "recordings/models/sample_teacher" in err
 
 
+@NAMED_MODELS_DISTILLED
 @pytest.mark.slow
 def test_annotations_of_another_recording_exit_2(
     distilled: tuple[Path, Path], tmp_path: Path
