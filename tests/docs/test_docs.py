@@ -32,6 +32,10 @@ def mkdocs_build(config: Path, site: Path) -> subprocess.CompletedProcess[str]:
 # --- the site --------------------------------------------------------------------------------
 
 
+# the tests on `site` share one xdist worker, so `make test` builds it once, not once per worker
+DOCS_SITE = pytest.mark.xdist_group("docs_site")
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The manual built strictly from this checkout (warnings, broken links and anchors fail)."""
@@ -62,6 +66,7 @@ def _option_names(cmd: object) -> list[str]:
     return names
 
 
+@DOCS_SITE
 def test_site_builds_with_every_page(site: Path) -> None:
     for page in [p.stem for p in DOCS.glob("*.md") if p.stem != "index"]:
         assert (site / page / "index.html").exists(), page
@@ -69,6 +74,7 @@ def test_site_builds_with_every_page(site: Path) -> None:
     assert not (site / "hooks").exists(), "build helpers must not be published"
 
 
+@DOCS_SITE
 def test_cli_reference_is_every_commands_own_help(site: Path) -> None:
     html = (site / "cli" / "index.html").read_text(encoding="utf-8")
     for name, options in cli_commands().items():
@@ -78,6 +84,7 @@ def test_cli_reference_is_every_commands_own_help(site: Path) -> None:
             assert opt in html, f"cli.md lacks {opt} of `vilam-viz {name}`"
 
 
+@DOCS_SITE
 def test_api_reference_is_built_from_docstrings(site: Path) -> None:
     from vilam_viz.recording import open_recording
 
