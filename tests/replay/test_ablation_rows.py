@@ -34,6 +34,10 @@ def _cli(*args: str) -> str:
     return res.stdout
 
 
+# the tests on `ablation_run` share one xdist worker, so `make test` builds it once, not once per worker
+ABLATION_RUN = pytest.mark.xdist_group("ablation_run")
+
+
 @pytest.fixture(scope="module")
 def ablation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """30 frames (3 s) of the sample bag, replayed with the committed sample models and all three
@@ -57,6 +61,7 @@ def _student_summary(name: str) -> dict:
     return json.loads((MODELS / name / "summary.json").read_text())
 
 
+@ABLATION_RUN
 def test_ablation_rows_name_each_students_target_and_history_and_carry_the_run_means(
     ablation_run: Path,
 ) -> None:
@@ -92,6 +97,7 @@ def test_ablation_rows_name_each_students_target_and_history_and_carry_the_run_m
     assert rows[0]["cos_vlm"] != rows[1]["cos_vlm"]
 
 
+@ABLATION_RUN
 def test_history_figures_are_the_students_held_out_one_and_this_replays_keyframes(
     ablation_run: Path,
 ) -> None:
@@ -107,6 +113,7 @@ def test_history_figures_are_the_students_held_out_one_and_this_replays_keyframe
     assert 0.0 < row["replay_map_cos"] < 1.0  # two trained students: close, not equal
 
 
+@ABLATION_RUN
 def test_compare_and_export_show_the_ablation_rows(ablation_run: Path, tmp_path: Path) -> None:
     md = _cli("compare", str(ablation_run), "--format", "markdown")
     assert "| Run · ablation | Method |" in md
@@ -125,6 +132,7 @@ def test_compare_and_export_show_the_ablation_rows(ablation_run: Path, tmp_path:
         assert float(got["frechet"]) == pytest.approx(want["frechet"], rel=1e-12)
 
 
+@ABLATION_RUN
 def test_a_run_without_the_ablated_methods_has_no_ablation_rows(ablation_run: Path) -> None:
     cfg = yaml.safe_load((ablation_run / "config.yaml").read_text())
     assert cfg["variants"]["people_only"] == {"vilam": "vilam_people_only"}
