@@ -13,6 +13,9 @@ from tests.replay.fixtures import run_cli, short_recording, tiny_config_file
 from tests.viz.rrd import rows, verify
 from vilam_viz.cli import main
 
+# the tests on `replayed` share one xdist worker, so `make test` builds it once, not once per worker
+REPLAY_CLI_REPLAYED = pytest.mark.xdist_group("replay_cli_replayed")
+
 
 @pytest.fixture(scope="module")
 def replayed(
@@ -26,6 +29,7 @@ def replayed(
     return out, res
 
 
+@REPLAY_CLI_REPLAYED
 @pytest.mark.slow
 def test_replay_command(replayed) -> None:  # type: ignore[no-untyped-def]
     out, res = replayed
@@ -42,6 +46,7 @@ def test_replay_command(replayed) -> None:  # type: ignore[no-untyped-def]
     assert metrics["frames"] == 15 and metrics["vlm_source"] == "oracle"
 
 
+@REPLAY_CLI_REPLAYED
 @pytest.mark.slow
 def test_compare_and_export_commands(replayed) -> None:  # type: ignore[no-untyped-def]
     out, _ = replayed
