@@ -1,7 +1,7 @@
 """`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview.
 
 Runs that write a recording or the preview are real subprocesses; the bad-input checks call the
-same entry point in-process (`vilam_viz.cli.main`: its one line and exit code 2), sparing a
+same entry point in-process (fixture `cli_main`: its one line and exit code 2), sparing a
 process start-up (~1.3 s of imports) per case."""
 
 from __future__ import annotations
@@ -12,16 +12,7 @@ import cv2
 import pytest
 import yaml
 
-from vilam_viz.cli import main
 from vilam_viz.recording import open_recording
-
-
-def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
-    """`vilam-viz ARGS` in this process: (exit code, stderr)."""
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as exc:
-        main(args)
-    return int(exc.value.code or 0), capsys.readouterr().err
 
 
 def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
@@ -62,13 +53,13 @@ def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
     ],
 )
 def test_simulate_errors_are_one_line(
-    tmp_path: Path, args: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+    cli_main, tmp_path: Path, args: list[str], needle: str
 ) -> None:
     out = tmp_path / "x.bag"
-    rc, err = _run(["simulate", *args, "--out", str(out)], capsys)
-    assert rc == 2
-    assert needle in err and len(err.strip().splitlines()) == 1
-    assert "Traceback" not in err
+    res = cli_main("simulate", *args, "--out", str(out))
+    assert res.returncode == 2
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in res.stderr
     assert not out.exists()
 
 
@@ -85,12 +76,12 @@ def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
         assert len(list(rec.frames())) == 6
 
 
-def test_simulate_needs_an_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    rc, err = _run(["simulate", "--scenario", "1"], capsys)
-    assert rc == 2 and "--out" in err
+def test_simulate_needs_an_output(cli_main, tmp_path: Path) -> None:
+    res = cli_main("simulate", "--scenario", "1")
+    assert res.returncode == 2 and "--out" in res.stderr
     sheet = tmp_path / "p.png"
-    rc, err = _run(["simulate", "--driver", "dwa_lidar", "--preview", str(sheet)], capsys)
-    assert rc == 2 and "--driver applies to a recording" in err
+    res = cli_main("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
+    assert res.returncode == 2 and "--driver applies to a recording" in res.stderr
     assert not sheet.exists()
 
 
