@@ -46,27 +46,6 @@ def cli():
     return run_cli
 
 
-@pytest.fixture
-def cli_main(capsys: pytest.CaptureFixture[str]):
-    """`vilam-viz ARGS` in this process, through the console entry point `vilam_viz.cli.main`
-    (its one error line and exit code), returned as `run_cli` returns a subprocess: for tests of
-    messages and exit codes, which need no process start-up (~1-3 s of imports) of their own."""
-
-    def run(*args: str) -> subprocess.CompletedProcess[str]:
-        from vilam_viz.cli import main
-
-        capsys.readouterr()
-        try:
-            main(list(args))
-            code = 0  # main always exits; kept for a future return
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
-        got = capsys.readouterr()
-        return subprocess.CompletedProcess(["vilam-viz", *args], code, got.out, got.err)
-
-    return run
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Order and group the suite for `make test` (pytest-xdist, `--dist loadgroup`); no test is
     added, dropped or changed.

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from tests.cli.inproc import run
 from vilam_viz.config import CONFIGS_DIR
 from vilam_viz.errors import ConfigError
 from vilam_viz.recording.options import (
@@ -82,18 +83,18 @@ def test_config_recording_prints_what_every_command_reads(cli) -> None:  # type:
         ["pretrain", "--out", "{tmp}/pt"],
     ],
 )
-def test_every_bag_reading_command_takes_the_same_spelling(  # type: ignore[no-untyped-def]
-    tmp_path: Path, cli_main, command: list[str]
+def test_every_bag_reading_command_takes_the_same_spelling(
+    tmp_path: Path, command: list[str]
 ) -> None:
-    """In-process (`cli_main`): the exit code and message are the point, not the process; each
-    command has real-subprocess tests elsewhere."""
+    """In-process (`tests.cli.inproc.run`): the exit code and message are the point, not the
+    process; each command has real-subprocess tests elsewhere."""
     from tests.recording.synth import make_frames
     from vilam_viz.recording import write_frames
 
     bag = write_frames(tmp_path / "run.bag", list(make_frames(3)))
     args = [a.format(tmp=tmp_path) for a in command]
-    r = cli_main(args[0], str(bag), *args[1:], "--set", "recording.topics.image=/no/such/topic")
-    assert r.returncode == 2, r.stderr
-    assert "configured topic for image, '/no/such/topic', is not in the recording" in r.stderr
-    r = cli_main(args[0], str(bag), *args[1:], "--set", "topics.image=/x")
-    assert r.returncode == 2 and "recording keys are spelled recording.topics.image=" in r.stderr
+    r = run(args[0], str(bag), *args[1:], "--set", "recording.topics.image=/no/such/topic")
+    assert r.rc == 2, r.err
+    assert "configured topic for image, '/no/such/topic', is not in the recording" in r.err
+    r = run(args[0], str(bag), *args[1:], "--set", "topics.image=/x")
+    assert r.rc == 2 and "recording keys are spelled recording.topics.image=" in r.err

@@ -1,7 +1,7 @@
 """`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview.
 
 Runs that write a recording or the preview are real subprocesses; the bad-input checks call the
-same entry point in-process (fixture `cli_main`: its one line and exit code 2), sparing a
+same entry point in-process (`tests.cli.inproc.run`: its one line and exit code 2), sparing a
 process start-up (~1.3 s of imports) per case."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import cv2
 import pytest
 import yaml
 
+from tests.cli.inproc import run
 from vilam_viz.recording import open_recording
 
 
@@ -52,14 +53,12 @@ def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
         (["--scenario", "scenario2", "--world", "v2"], "takes a scenario number"),
     ],
 )
-def test_simulate_errors_are_one_line(
-    cli_main, tmp_path: Path, args: list[str], needle: str
-) -> None:
+def test_simulate_errors_are_one_line(tmp_path: Path, args: list[str], needle: str) -> None:
     out = tmp_path / "x.bag"
-    res = cli_main("simulate", *args, "--out", str(out))
-    assert res.returncode == 2
-    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
-    assert "Traceback" not in res.stderr
+    res = run("simulate", *args, "--out", str(out))
+    assert res.rc == 2
+    assert needle in res.err and len(res.err.strip().splitlines()) == 1
+    assert "Traceback" not in res.err
     assert not out.exists()
 
 
@@ -76,12 +75,12 @@ def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
         assert len(list(rec.frames())) == 6
 
 
-def test_simulate_needs_an_output(cli_main, tmp_path: Path) -> None:
-    res = cli_main("simulate", "--scenario", "1")
-    assert res.returncode == 2 and "--out" in res.stderr
+def test_simulate_needs_an_output(tmp_path: Path) -> None:
+    res = run("simulate", "--scenario", "1")
+    assert res.rc == 2 and "--out" in res.err
     sheet = tmp_path / "p.png"
-    res = cli_main("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
-    assert res.returncode == 2 and "--driver applies to a recording" in res.stderr
+    res = run("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
+    assert res.rc == 2 and "--driver applies to a recording" in res.err
     assert not sheet.exists()
 
 
