@@ -57,6 +57,10 @@ def _evaluate(out: Path, *args: str) -> subprocess.Popen[str]:
     )
 
 
+# the tests on `small_run` share one xdist worker, so `make test` builds it once, not once per worker
+EVALUATE_SMALL_RUN = pytest.mark.xdist_group("evaluate_small_run")
+
+
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
     """`vilam-viz evaluate` on scenario 2: two trials × dwa_lidar and vilam, 8 s episodes."""
@@ -88,6 +92,7 @@ def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subproces
     return out, proc
 
 
+@EVALUATE_SMALL_RUN
 @pytest.mark.slow
 def test_two_trials_two_methods_write_every_output(small_run) -> None:
     out, proc = small_run
@@ -141,6 +146,7 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     assert (out / "table.csv").read_text() == before
 
 
+@EVALUATE_SMALL_RUN
 @pytest.mark.slow
 def test_table_recomputes_from_episodes_jsonl(small_run) -> None:
     out, proc = small_run
@@ -330,17 +336,33 @@ def test_record_frames_writes_the_episode_states_and_commands_as_a_recording(
     assert max(f.command.v for f in frames[:-1]) > 0.5  # it drove (into the curb)
 
 
-def test_record_frames_does_not_change_the_episode_or_its_hash(tmp_path: Path) -> None:
+# the tests on `plain_episode` share one xdist worker, so `make test` runs it once, not per worker
+PLAIN_EPISODE = pytest.mark.xdist_group("evaluate_plain_episode")
+
+
+@pytest.fixture(scope="module")
+def plain_episode(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """The record of `_tiny()`'s episode s2_t00_dwa_lidar, run as `run_episode` runs it alone (it
+    builds its own stacks): the reference two tests compare their own runs of it with."""
+    out = tmp_path_factory.mktemp("plain")
+    return run_episode(_tiny(), EpisodeSpec(2, 0, "dwa_lidar", 0), out)
+
+
+@PLAIN_EPISODE
+def test_record_frames_does_not_change_the_episode_or_its_hash(
+    tmp_path: Path, plain_episode: dict
+) -> None:
     plain = _tiny()
     recorded = _tiny(record_frames=True)
     assert plain.episode_hash() == recorded.episode_hash()
-    a = run_episode(plain, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "a")
+    a = plain_episode
     b = run_episode(recorded, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
     assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
     assert a["recording"] is None and (tmp_path / "b" / b["recording"]).is_file()
 
 
-def test_a_workers_stacks_are_its_own_and_reused(tmp_path: Path) -> None:
+@PLAIN_EPISODE
+def test_a_workers_stacks_are_its_own_and_reused(tmp_path: Path, plain_episode: dict) -> None:
     """`MethodStacks` is the worker's: a method's stack is built once per worker and its
     planners share the worker's cache; another worker's stacks share nothing with it; an
     episode stepped with the worker's stacks equals one that builds its own."""
@@ -362,7 +384,7 @@ def test_a_workers_stacks_are_its_own_and_reused(tmp_path: Path) -> None:
     with pytest.raises(EvalError, match="unknown method"):
         mine.get(cfg, "no_such_method")
     a = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "a", mine)
-    b = run_episode(cfg, EpisodeSpec(2, 0, "dwa_lidar", 0), tmp_path / "b")
+    b = plain_episode  # the same episode, built its own stacks
     assert a["status"] == b["status"] == "ok"
     assert a["path"] == b["path"] and a["metrics"] == b["metrics"]
 
