@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli import inproc
 from tests.conftest import ROOT
 from tests.raylocal import LocalRay, local_ray
 from tests.viz.rrd import entity_paths, verify
@@ -169,6 +170,9 @@ def test_kill_9_of_evaluate_leaves_no_process_of_the_run(tmp_path: Path) -> None
 
 
 def test_leftover_temporary_files_go_and_the_hint_names_files_that_exist(tmp_path: Path) -> None:
+    """`vilam-viz evaluate` in-process (`tests.cli.inproc.run`): the files left and the hint are
+    the point, not the process (the kill tests above and tests/evaluate/test_evaluate.py run
+    the command as a subprocess)."""
     out = tmp_path / "run"
     (out / "episodes").mkdir(parents=True)
     (out / "rrd").mkdir()
@@ -179,20 +183,16 @@ def test_leftover_temporary_files_go_and_the_hint_names_files_that_exist(tmp_pat
     ]
     for p in stale:
         p.write_bytes(b"half a file")
-    proc = subprocess.run(
-        [sys.executable, "-m", "vilam_viz", "evaluate", "--out", str(out), "--scenarios", "1",
-         "--trials", "1", "--methods", "dwa_lidar", "--time-limit", "2"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "MPLBACKEND": "Agg"},
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    res = inproc.run("evaluate", "--out", str(out), "--scenarios", "1", "--trials", "1",
+                     "--methods", "dwa_lidar", "--time-limit", "2")  # fmt: skip
+    assert res.rc == 0, res.err
     assert not any(p.exists() for p in stale)
     assert not list(out.rglob("*.tmp"))
-    hint = next(line for line in proc.stdout.splitlines() if "watch one" in line)
+    hint = next(line for line in res.out.splitlines() if "watch one" in line)
     named = [w for w in hint.split() if w.endswith((".rrd", ".rbl")) and "*" not in w]
     assert named == [str(out / "rrd" / "s1_t00_dwa_lidar.rrd"), str(out / "rrd" / "s1_t00.rbl")]
     assert all(Path(p).is_file() for p in named)
-    assert "s2_t00" not in proc.stdout
+    assert "s2_t00" not in res.out
 
 
 def test_a_folder_another_run_is_writing_is_refused(tmp_path: Path) -> None:
