@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli import inproc
 from tests.replay.fixtures import run_cli, short_recording
 from vilam_viz.cli import main
 from vilam_viz.config import PROJECT_ROOT, load_config
@@ -119,13 +120,15 @@ def test_a_named_student_that_cannot_be_used_exits_2_with_its_cause(
 def test_annotations_of_another_recording_exit_2(
     distilled: tuple[Path, Path], tmp_path: Path
 ) -> None:
+    """In-process (`tests.cli.inproc.run`): the exit code and the line are the point, not the
+    process (the replay above runs as a subprocess)."""
     ann, _ = distilled
     rec = short_recording(tmp_path)
     out = tmp_path / "run"
-    r = run_cli("replay", str(rec), "--annotations", str(ann), "--out", str(out), "--no-rrd")
-    assert r.returncode == 2, r.stderr
-    assert "no annotation of this recording" in r.stderr and "vilam-viz annotate" in r.stderr
-    assert r.stderr.strip().count("\n") == 0 and not out.exists()
+    r = inproc.run("replay", str(rec), "--annotations", str(ann), "--out", str(out), "--no-rrd")
+    assert r.rc == 2, r.err
+    assert "no annotation of this recording" in r.err and "vilam-viz annotate" in r.err
+    assert r.err.strip().count("\n") == 0 and not out.exists()
 
 
 def test_absent_sample_students_are_left_out_with_a_note_that_says_so(tmp_path: Path) -> None:
