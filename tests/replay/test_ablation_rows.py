@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
+from tests.cli import inproc
 from tests.conftest import ROOT
 from vilam_viz.figures.compare import ablation_rows, history_rows
 from vilam_viz.metrics.attention import attention_cosine
@@ -115,11 +116,19 @@ def test_history_figures_are_the_students_held_out_one_and_this_replays_keyframe
 
 @ABLATION_RUN
 def test_compare_and_export_show_the_ablation_rows(ablation_run: Path, tmp_path: Path) -> None:
-    md = _cli("compare", str(ablation_run), "--format", "markdown")
+    """`compare` and `export` in-process (`tests.cli.inproc.run`): what they print and write is
+    the point, not the process (tests/cli/test_replay_cli.py runs both as subprocesses)."""
+
+    def here(*args: str) -> str:
+        res = inproc.run(*args)
+        assert res.rc == 0, res.err[-2000:]
+        return res.out
+
+    md = here("compare", str(ablation_run), "--format", "markdown")
     assert "| Run · ablation | Method |" in md
     assert "vilam_people_only (target " in md and "vilam_no_history (current frame only)" in md
     assert "held-out cos(history, current frame)" in md
-    printed = _cli("export", str(ablation_run), "--out", str(tmp_path), "--frames", "0")
+    printed = here("export", str(ablation_run), "--out", str(tmp_path), "--frames", "0")
     for base in ("ablation_table", "history_table"):
         for ext in ("md", "csv", "tex"):
             assert str(tmp_path / f"{base}.{ext}") in printed
