@@ -1,8 +1,8 @@
 """`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview.
 
-Runs that write a recording or the preview are real subprocesses; the bad-input checks call the
-same entry point in-process (`tests.cli.inproc.run`: its one line and exit code 2), sparing a
-process start-up (~1.3 s of imports) per case."""
+A recording and the preview are written by real subprocesses; the versioned world and the
+bad-input checks call the same entry point in-process (`tests.cli.inproc.run`: its output, one
+error line and exit code), sparing a process start-up (~1.3 s of imports) per case."""
 
 from __future__ import annotations
 
@@ -62,11 +62,13 @@ def test_simulate_errors_are_one_line(tmp_path: Path, args: list[str], needle: s
     assert not out.exists()
 
 
-def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
+def test_simulate_in_a_versioned_world(tmp_path: Path) -> None:
+    """In-process: the world the recording and its resolved config name is the point (the
+    recording and preview tests run the command as a subprocess)."""
     out = tmp_path / "s2v2.bag"
-    res = cli("simulate", "--scenario", "2", "--world", "v2", "--trial", "400", "--out", str(out),
+    res = run("simulate", "--scenario", "2", "--world", "v2", "--trial", "400", "--out", str(out),
               "--duration", "0.5")  # fmt: skip
-    assert res.returncode == 0, res.stderr
+    assert res.rc == 0, res.err
     resolved = yaml.safe_load((tmp_path / "s2v2.bag.scenario.yaml").read_text())
     assert resolved["scenario"]["name"] == "scenario2_v2" and resolved["seed"] == 400
     curb = resolved["scenario"]["obstacles"][1]
