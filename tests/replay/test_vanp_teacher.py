@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.replay.fixtures import run_cli, short_recording
+from tests.cli import inproc
+from tests.replay.fixtures import short_recording
 from vilam_viz.config import CONFIGS_DIR
 from vilam_viz.errors import ModelError
 from vilam_viz.models.factory import infer_vanp_preset, load_preset
@@ -60,9 +61,11 @@ def test_architecture_inferred_from_the_shapes(paper_pth: Path, tmp_path: Path) 
 
 @pytest.mark.slow
 def test_replay_with_a_vanp_pth_in_one_flag(paper_pth: Path, tmp_path: Path) -> None:
+    """In-process (`tests.cli.inproc.run`): the run's notes and methods are the point, not the
+    process (tests/cli/test_replay_cli.py runs replay as a subprocess)."""
     rec = short_recording(tmp_path)
     out = tmp_path / "run"
-    r = run_cli(
+    r = inproc.run(
         "replay",
         str(rec),
         "--teacher",
@@ -73,7 +76,7 @@ def test_replay_with_a_vanp_pth_in_one_flag(paper_pth: Path, tmp_path: Path) -> 
         "3",
         "--no-rrd",
     )
-    assert r.returncode == 0, r.stderr
+    assert r.rc == 0, r.err
     metrics = json.loads((out / "metrics.json").read_text())
     notes = " | ".join(metrics["notes"])
     assert "architecture vanp_paper.yaml, inferred from the checkpoint's shapes" in notes
