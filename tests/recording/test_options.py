@@ -70,8 +70,8 @@ def test_config_recording_prints_what_every_command_reads(cli) -> None:  # type:
         "command": "/bluetooth_teleop/joy",
         "scan": "/s",
     }
-    r = cli("inspect", "nothing.bag", "--set", "topics.image=/x")
-    assert r.returncode == 2 and "recording.topics.image=" in r.stderr
+    bad = run("inspect", "nothing.bag", "--set", "topics.image=/x")  # in-process: a message
+    assert bad.rc == 2 and "recording.topics.image=" in bad.err
 
 
 @pytest.mark.parametrize(
