@@ -55,7 +55,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     workers share out (before, the training tests came near the end and one worker finished
     them alone). The tests on the session's local Ray instance (fixture `ray_local`) form one
     xdist group, so one worker starts Ray once instead of each worker starting its own
-    2-CPU instance on the same two cores. Serially (`-n 0`) only the order changes."""
+    2-CPU instance on the same two cores. (Tests sharing an expensive module-scoped fixture
+    carry their own xdist_group, set in their module, for the same reason: one build, not one
+    per worker.) Serially (`-n 0`) only the order changes."""
     slow = {item.path for item in items if item.get_closest_marker("slow")}
     items.sort(key=lambda item: item.path not in slow)  # stable: modules stay in one piece
     for item in items:
