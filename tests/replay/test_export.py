@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import yaml
 
+from tests.cli import inproc
 from tests.replay.conftest import Run
-from tests.replay.fixtures import run_cli
 from vilam_viz.errors import ReplayError
 from vilam_viz.figures.compare import agreement_rows, run_rows, short_labels
 from vilam_viz.figures.export import FigureConfig, export_run, metrics_rows, pick_frames
@@ -148,11 +148,13 @@ def test_spot_bag_figures_draw_goal_and_rollouts_and_say_what_is_missing(
 ) -> None:
     """The real Spot bag (one image, no odometry, no scan): replay then export as a user does.
     The trajectory figure draws the made-up goal and the planned rollouts from the robot's
-    assumed pose, says there is no human path, and the console has no library warning."""
+    assumed pose, says there is no human path, and the console has no library warning. The
+    replay that makes the run runs in-process (`tests.cli.inproc.run`); the export, whose
+    console is checked for warnings, is a process of its own as a user's would be."""
     bag = realbags / "cv_image_transport/test/data/compressed.bag"
     run = tmp_path / "spot"
-    r = run_cli("replay", str(bag), "--out", str(run), "--no-rrd")
-    assert r.returncode == 0, r.stderr
+    made = inproc.run("replay", str(bag), "--out", str(run), "--no-rrd")
+    assert made.rc == 0, made.err
     rc = tmp_path / "mplrc"
     rc.mkdir()
     (rc / "matplotlibrc").write_text("svg.fonttype: none\n")  # text stays text in the SVG
