@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
+from tests.cli import inproc
 from tests.conftest import ROOT
 from vilam_viz.figures.compare import ablation_rows, history_rows
 from vilam_viz.metrics.attention import attention_cosine
@@ -32,6 +33,10 @@ def _cli(*args: str) -> str:
     )
     assert res.returncode == 0, res.stderr[-2000:]
     return res.stdout
+
+
+# the tests on `ablation_run` share one xdist worker, so `make test` builds it once, not once per worker
+ABLATION_RUN = pytest.mark.xdist_group("ablation_run")
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +62,7 @@ def _student_summary(name: str) -> dict:
     return json.loads((MODELS / name / "summary.json").read_text())
 
 
+@ABLATION_RUN
 def test_ablation_rows_name_each_students_target_and_history_and_carry_the_run_means(
     ablation_run: Path,
 ) -> None:
@@ -92,6 +98,7 @@ def test_ablation_rows_name_each_students_target_and_history_and_carry_the_run_m
     assert rows[0]["cos_vlm"] != rows[1]["cos_vlm"]
 
 
+@ABLATION_RUN
 def test_history_figures_are_the_students_held_out_one_and_this_replays_keyframes(
     ablation_run: Path,
 ) -> None:
@@ -107,12 +114,21 @@ def test_history_figures_are_the_students_held_out_one_and_this_replays_keyframe
     assert 0.0 < row["replay_map_cos"] < 1.0  # two trained students: close, not equal
 
 
+@ABLATION_RUN
 def test_compare_and_export_show_the_ablation_rows(ablation_run: Path, tmp_path: Path) -> None:
-    md = _cli("compare", str(ablation_run), "--format", "markdown")
+    """`compare` and `export` in-process (`tests.cli.inproc.run`): what they print and write is
+    the point, not the process (tests/cli/test_replay_cli.py runs both as subprocesses)."""
+
+    def here(*args: str) -> str:
+        res = inproc.run(*args)
+        assert res.rc == 0, res.err[-2000:]
+        return res.out
+
+    md = here("compare", str(ablation_run), "--format", "markdown")
     assert "| Run · ablation | Method |" in md
     assert "vilam_people_only (target " in md and "vilam_no_history (current frame only)" in md
     assert "held-out cos(history, current frame)" in md
-    printed = _cli("export", str(ablation_run), "--out", str(tmp_path), "--frames", "0")
+    printed = here("export", str(ablation_run), "--out", str(tmp_path), "--frames", "0")
     for base in ("ablation_table", "history_table"):
         for ext in ("md", "csv", "tex"):
             assert str(tmp_path / f"{base}.{ext}") in printed
@@ -125,6 +141,7 @@ def test_compare_and_export_show_the_ablation_rows(ablation_run: Path, tmp_path:
         assert float(got["frechet"]) == pytest.approx(want["frechet"], rel=1e-12)
 
 
+@ABLATION_RUN
 def test_a_run_without_the_ablated_methods_has_no_ablation_rows(ablation_run: Path) -> None:
     cfg = yaml.safe_load((ablation_run / "config.yaml").read_text())
     assert cfg["variants"]["people_only"] == {"vilam": "vilam_people_only"}

@@ -1,4 +1,8 @@
-"""`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview."""
+"""`vilam-viz simulate` as a user runs it: a recording, the resolved config beside it, clean errors, the preview.
+
+A recording and the preview are written by real subprocesses; the versioned world and the
+bad-input checks call the same entry point in-process (`tests.cli.inproc.run`: its output, one
+error line and exit code), sparing a process start-up (~1.3 s of imports) per case."""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import cv2
 import pytest
 import yaml
 
+from tests.cli.inproc import run
 from vilam_viz.recording import open_recording
 
 
@@ -48,20 +53,22 @@ def test_simulate_writes_a_recording(cli, tmp_path: Path) -> None:
         (["--scenario", "scenario2", "--world", "v2"], "takes a scenario number"),
     ],
 )
-def test_simulate_errors_are_one_line(cli, tmp_path: Path, args: list[str], needle: str) -> None:
+def test_simulate_errors_are_one_line(tmp_path: Path, args: list[str], needle: str) -> None:
     out = tmp_path / "x.bag"
-    res = cli("simulate", *args, "--out", str(out))
-    assert res.returncode == 2
-    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
-    assert "Traceback" not in res.stderr
+    res = run("simulate", *args, "--out", str(out))
+    assert res.rc == 2
+    assert needle in res.err and len(res.err.strip().splitlines()) == 1
+    assert "Traceback" not in res.err
     assert not out.exists()
 
 
-def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
+def test_simulate_in_a_versioned_world(tmp_path: Path) -> None:
+    """In-process: the world the recording and its resolved config name is the point (the
+    recording and preview tests run the command as a subprocess)."""
     out = tmp_path / "s2v2.bag"
-    res = cli("simulate", "--scenario", "2", "--world", "v2", "--trial", "400", "--out", str(out),
+    res = run("simulate", "--scenario", "2", "--world", "v2", "--trial", "400", "--out", str(out),
               "--duration", "0.5")  # fmt: skip
-    assert res.returncode == 0, res.stderr
+    assert res.rc == 0, res.err
     resolved = yaml.safe_load((tmp_path / "s2v2.bag.scenario.yaml").read_text())
     assert resolved["scenario"]["name"] == "scenario2_v2" and resolved["seed"] == 400
     curb = resolved["scenario"]["obstacles"][1]
@@ -70,12 +77,12 @@ def test_simulate_in_a_versioned_world(cli, tmp_path: Path) -> None:
         assert len(list(rec.frames())) == 6
 
 
-def test_simulate_needs_an_output(cli, tmp_path: Path) -> None:
-    res = cli("simulate", "--scenario", "1")
-    assert res.returncode == 2 and "--out" in res.stderr
+def test_simulate_needs_an_output(tmp_path: Path) -> None:
+    res = run("simulate", "--scenario", "1")
+    assert res.rc == 2 and "--out" in res.err
     sheet = tmp_path / "p.png"
-    res = cli("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
-    assert res.returncode == 2 and "--driver applies to a recording" in res.stderr
+    res = run("simulate", "--driver", "dwa_lidar", "--preview", str(sheet))
+    assert res.rc == 2 and "--driver applies to a recording" in res.err
     assert not sheet.exists()
 
 
