@@ -123,8 +123,13 @@ def clip_polygon(poly: np.ndarray, level: np.ndarray, at: float) -> np.ndarray:
     that is linear in position (`level`, (K,): a coordinate, or normal·p − offset) is >= `at`.
 
     Returns the clipped vertices (K', D), empty (0, D) when nothing is left. One half-space of a
-    few vertices: a plain loop (a polygon library's call costs more than the clip itself).
+    few vertices: a plain loop (a polygon library's call costs more than the clip itself), over
+    Python floats when both are float64 (the same IEEE operations, several times faster than on
+    numpy scalars; the result is bit for bit the same).
     """
+    level = np.asarray(level)
+    if poly.dtype == np.float64 and level.dtype == np.float64:
+        return _clip_floats(poly.tolist(), level.tolist(), float(at), poly.shape[1])
     out = []
     k = len(poly)
     for i in range(k):
@@ -136,3 +141,21 @@ def clip_polygon(poly: np.ndarray, level: np.ndarray, at: float) -> np.ndarray:
             t = (at - level[i]) / (level[j] - level[i])
             out.append(poly[i] + t * (poly[j] - poly[i]))
     return np.array(out) if out else np.zeros((0, poly.shape[1]))
+
+
+def _clip_floats(poly: list[list[float]], level: list[float], at: float, dim: int) -> np.ndarray:
+    """`clip_polygon` over lists of Python floats (float64 in, float64 out)."""
+    out: list[list[float]] = []
+    k = len(poly)
+    for i in range(k):
+        j = (i + 1) % k
+        li, lj = level[i], level[j]
+        inside_i, inside_j = li >= at, lj >= at
+        pi = poly[i]
+        if inside_i:
+            out.append(pi)
+        if inside_i != inside_j:
+            t = (at - li) / (lj - li)
+            pj = poly[j]
+            out.append([a + t * (b - a) for a, b in zip(pi, pj, strict=True)])
+    return np.array(out, dtype=np.float64) if out else np.zeros((0, dim))

@@ -42,13 +42,15 @@ def cast_rays(
         near = np.hypot(ax + tt * ex, ay + tt * ey) <= max_range
         ax, ay, ex, ey = ax[near], ay[near], ex[near], ey[near]
         if len(ax):
-            denom = _cross(dx, dy, ex[None, :], ey[None, :])  # (R, S)
+            ray, seg = _candidate_pairs(angles, ax, ay, ex, ey)
+            rx, ry, sx, sy = dx[ray, 0], dy[ray, 0], ex[seg], ey[seg]
+            denom = _cross(rx, ry, sx, sy)
             ok = np.abs(denom) > 1e-12
             den = np.where(ok, denom, 1.0)
-            t = _cross(ax[None, :], ay[None, :], ex[None, :], ey[None, :]) / den
-            s = _cross(ax[None, :], ay[None, :], dx, dy) / den
+            t = _cross(ax, ay, ex, ey)[seg] / den
+            s = _cross(ax[seg], ay[seg], rx, ry) / den
             hit = ok & (t > 1e-6) & (s >= 0) & (s <= 1)
-            best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
+            np.minimum.at(best, ray[hit], t[hit])
     if len(circles):
         fx, fy = origin[0] - circles[:, 0], origin[1] - circles[:, 1]
         b = dx * fx[None, :] + dy * fy[None, :]  # (R, C)
@@ -61,6 +63,49 @@ def cast_rays(
         best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
     best[best > max_range] = np.inf
     return best
+
+
+# A ray from the origin can only hit a segment whose endpoints' bearings enclose the ray's angle
+# on the short arc between them (the arc a segment not through the origin subtends is < pi), so
+# each segment is tested against the rays inside that arc, with a margin far above rounding.
+# Each (ray, segment) pair is computed with the same operations as testing every pair, and the
+# minimum over a ray's hits does not depend on their order: the ranges are the same bit for bit.
+_ARC_MARGIN = 1e-6  # rad
+_THROUGH_ORIGIN = math.pi - 1e-3  # a segment subtending more is tested against every ray
+
+
+def _candidate_pairs(
+    angles: np.ndarray, ax: np.ndarray, ay: np.ndarray, ex: np.ndarray, ey: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(ray index, segment index) of every pair whose ray lies within the segment's arc."""
+    wrapped = (angles + math.pi) % (2 * math.pi) - math.pi
+    order = np.argsort(wrapped, kind="stable")
+    sorted_w = wrapped[order]
+    bx, by = ax + ex, ay + ey  # the segments' second endpoints
+    start = np.arctan2(ay, ax)
+    sweep = np.arctan2(ax * by - ay * bx, ax * bx + ay * by)  # signed, (-pi, pi]
+    lo = start + np.minimum(sweep, 0.0) - _ARC_MARGIN
+    hi = start + np.maximum(sweep, 0.0) + _ARC_MARGIN
+    every = (
+        (np.abs(sweep) > _THROUGH_ORIGIN) | (np.hypot(ax, ay) < 1e-9) | (np.hypot(bx, by) < 1e-9)
+    )
+    n, rays, segs = len(angles), [], []
+    for shift in (-2 * math.pi, 0.0, 2 * math.pi):
+        i0 = np.searchsorted(sorted_w, lo + shift, side="left")
+        i1 = np.searchsorted(sorted_w, hi + shift, side="right")
+        i0 = np.where(every, 0 if shift == 0.0 else n, i0)
+        i1 = np.where(every, n, i1)
+        counts = np.maximum(i1 - i0, 0)
+        total = int(counts.sum())
+        if not total:
+            continue
+        seg = np.repeat(np.arange(len(ax)), counts)
+        first = np.repeat(i0 - (np.cumsum(counts) - counts), counts)
+        rays.append(order[np.arange(total) + first])
+        segs.append(seg)
+    if not rays:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(rays), np.concatenate(segs)
 
 
 class Lidar:

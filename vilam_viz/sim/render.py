@@ -181,6 +181,31 @@ def render_size_noise(camera: CameraModel, rendered: CameraModel) -> float:
     return float(np.sqrt(ratio)) if ratio < 1.0 else 1.0
 
 
+def _clip_near(faces: np.ndarray, k: np.ndarray, w: int) -> list[np.ndarray]:
+    """The fixed-point pixels of the part at z >= NEAR of each camera-frame face (N, KMAX, 3):
+    `geometry.clip_polygon` (Sutherland-Hodgman against one plane) for all faces at once, with the
+    same operations per vertex, so the same vertices bit for bit; then projected through `k`."""
+    if not len(faces):
+        return []
+    z = faces[..., 2]
+    nxt, zn = np.roll(faces, -1, axis=1), np.roll(z, -1, axis=1)
+    ins = z >= NEAR
+    cross = ins != (zn >= NEAR)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (NEAR - z) / (zn - z)
+        inter = faces + t[..., None] * (nxt - faces)
+        # per edge: its first vertex when in front, then the crossing point when it crosses
+        cand = np.stack([faces, inter], axis=2).reshape(len(faces), -1, 3)
+        valid = np.stack([ins, cross], axis=2).reshape(len(faces), -1)
+        fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+        uv = np.stack(
+            [fx * cand[..., 0] / cand[..., 2] + cx, fy * cand[..., 1] / cand[..., 2] + cy], axis=-1
+        )
+    uv = np.where(valid[..., None], uv, 0.0)
+    pts = np.round(np.clip(uv, -4 * w, 5 * w) * _SCALE).astype(np.int32)
+    return [p[v] for p, v in zip(pts, valid, strict=True)]
+
+
 class Renderer:
     """Renders `SceneState`s of one world through one camera; set-up work is done once here."""
 
@@ -402,9 +427,10 @@ class Renderer:
         front = q[:, 2] > 1e-9
         uv = q[:, :2] / np.where(front, q[:, 2], 1.0)[:, None]
         ipts = np.round(np.clip(uv, -8 * w, 8 * w) * _SCALE).astype(np.int32)
-        for k in keep:
-            a, n = starts[k], cnt[k]
-            if dmin[k] >= off:
+        starts_l, cnt_l, dmin_l = starts.tolist(), cnt.tolist(), dmin.tolist()
+        for k in keep.tolist():
+            a, n = starts_l[k], cnt_l[k]
+            if dmin_l[k] >= off:
                 poly_i = ipts[a : a + n]
             else:
                 ring = pts[a : a + n]  # its part where fwd·p >= off
@@ -455,17 +481,28 @@ class Renderer:
     def _draw_objects(self, img: np.ndarray, scene: SceneState) -> None:
         m, c = self.camera_pose(scene.pose)
         dyn, heads = self._people_faces(scene)
-        faces = Faces.concat([self.static, dyn])
+        # The static faces beyond max_distance_m are dropped before the per-vertex work (the test
+        # below drops them anyway); the others keep their order, so the image is the same.
+        maxd = self.rcfg.max_distance_m
+        st = self.static
+        sdist = np.linalg.norm(st.centroid - c, axis=1)
+        near = np.flatnonzero(sdist < maxd)
+        if len(near) < len(sdist):
+            st = Faces(
+                st.verts[near], st.normal[near], st.double[near], st.colour[near], st.centroid[near]
+            )
+            sdist = sdist[near]
+        faces = Faces.concat([st, dyn])
         if not len(faces.verts) and not heads:
             return
         k = self.cam.K
         fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
         w, h = self.size
-        dist = np.linalg.norm(faces.centroid - c, axis=1)
+        dist = np.concatenate([sdist, np.linalg.norm(dyn.centroid - c, axis=1)])
         facing = np.einsum("fk,fk->f", faces.normal, c - faces.verts[:, 0, :]) > 0
         pc = (faces.verts - c) @ m  # (F, KMAX, 3) camera frame
         z = pc[..., 2]
-        keep = (faces.double | facing) & (dist < self.rcfg.max_distance_m) & (z.max(axis=1) > NEAR)
+        keep = (faces.double | facing) & (dist < maxd) & (z.max(axis=1) > NEAR)
         inside = z.min(axis=1) > NEAR
         zs = np.where(z > NEAR, z, 1.0)
         u = fx * pc[..., 0] / zs + cx
@@ -493,22 +530,20 @@ class Renderer:
         lt = cv2.LINE_AA if self.rcfg.antialias else cv2.LINE_8
         nf = len(idx)
         cols = col.tolist()
-        for o in order:
+        idx_l, inside_l = idx.tolist(), inside.tolist()
+        crossing = idx[~inside[idx]]  # faces partly behind the near plane: their part in front
+        clipped = dict(zip(crossing.tolist(), _clip_near(pc[crossing], k, w), strict=True))
+        for o in order.tolist():
             if o >= nf:
                 self._draw_head(img, heads[o - nf], m, c, float(hd[o - nf]), scene)
                 continue
-            fi = idx[o]
-            if inside[fi]:
+            fi = idx_l[o]
+            if inside_l[fi]:
                 pts = pts_all[fi]
             else:
-                face = pc[fi]
-                poly = clip_polygon(face, face[:, 2], NEAR)  # its part at z >= NEAR
-                if len(poly) < 3:
+                pts = clipped[fi]
+                if len(pts) < 3:
                     continue
-                uv = np.stack(
-                    [fx * poly[:, 0] / poly[:, 2] + cx, fy * poly[:, 1] / poly[:, 2] + cy], axis=-1
-                )
-                pts = np.round(np.clip(uv, -4 * w, 5 * w) * _SCALE).astype(np.int32)
             cv2.fillConvexPoly(img, pts, cols[o], lt, _SHIFT)
 
     def _draw_head(
