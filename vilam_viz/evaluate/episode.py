@@ -120,6 +120,27 @@ def scenario_sets(cfg: EvaluateConfig) -> list[str]:
     return sets
 
 
+_SCENARIOS: dict[tuple[Any, ...], Any] = {}
+
+
+def scenario_config(cfg: EvaluateConfig, scenario: int) -> Any:
+    """The `sim.config.ScenarioConfig` episodes of `scenario` run in under `cfg`, loaded once per
+    process for a preset file's state (path, size, mtime) and overrides: the episodes of a trial
+    share it, and with it their world, routes and renderer (`sim.env`)."""
+    from vilam_viz.sim.config import load_scenario
+
+    path = Path(cfg.scenario_preset(scenario))
+    st = path.stat()
+    sets = tuple(scenario_sets(cfg))
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, sets)
+    hit = _SCENARIOS.get(key)
+    if hit is None:
+        if len(_SCENARIOS) >= 16:
+            _SCENARIOS.clear()
+        hit = _SCENARIOS[key] = load_scenario(path, list(sets))
+    return hit
+
+
 def _xy(poses: np.ndarray) -> list[list[float]]:
     return np.round(np.asarray(poses)[:, :2], 3).tolist()
 
@@ -149,9 +170,7 @@ def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: P
     from vilam_viz.sim import SimEnv
 
     t0 = time.perf_counter()
-    env = SimEnv(
-        cfg.scenario_preset(scenario), seed, render=False, scan=False, sets=scenario_sets(cfg)
-    )
+    env = SimEnv(scenario_config(cfg, scenario), seed, render=False, scan=False)
     frame = env.reset()
     gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
     done = False
@@ -391,10 +410,9 @@ def _setup(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stack: Any) -> _Se
     t_start = time.perf_counter()
     expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
     env = SimEnv(
-        cfg.scenario_preset(spec.scenario),
+        scenario_config(cfg, spec.scenario),
         spec.seed,
         render=True,
-        sets=scenario_sets(cfg),
         render_size=render_size(cfg, stack),
     )
     every = env.cfg.rates.camera_hz / cfg.control_hz

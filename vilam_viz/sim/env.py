@@ -40,6 +40,36 @@ RENDER_SUPERSAMPLE = 2
 
 
 @dataclass
+class _Trial:
+    """What one (scenario config, seed) builds, shared by every SimEnv of it in this process: the
+    world, the people's route fields and the renderers (by size); none changes once built."""
+
+    cfg: ScenarioConfig  # held, so its id is not reused while the entry lives
+    world: World
+    routes: dict[Any, NavField] = field(default_factory=dict)
+    renderers: dict[tuple[int, int] | None, Renderer] = field(default_factory=dict)
+
+
+# The last few trials built, by (id of the scenario config object, seed): environments made from
+# one config object (evaluation loads each scenario's once per process) share their trial, so the
+# five methods of a trial build its world, routes and renderer once. A new config object, even an
+# equal one, builds its own (no content hashing on every reset).
+_TRIALS: dict[tuple[int, int], _Trial] = {}
+_TRIALS_KEPT = 8
+
+
+def _trial(cfg: ScenarioConfig, seed: int) -> _Trial:
+    key = (id(cfg), seed)
+    hit = _TRIALS.get(key)
+    if hit is None or hit.cfg is not cfg:
+        hit = _Trial(cfg, build_world(cfg, seed))
+        _TRIALS[key] = hit
+        while len(_TRIALS) > _TRIALS_KEPT:
+            del _TRIALS[next(iter(_TRIALS))]
+    return hit
+
+
+@dataclass
 class RenderedImage(LazyImage):
     """A LazyImage whose pixels come from the renderer on first use (format "raw")."""
 
@@ -150,12 +180,13 @@ class SimEnv:
         """Start the trial `seed` (the same one again when None) and return the first observation."""
         if seed is not None:
             self.seed = int(seed)
-            self.world: World = build_world(self.cfg, self.seed)
+            self._trial = _trial(self.cfg, self.seed)
+            self.world: World = self._trial.world
             self._renderer = None
             self._expert = None
             walls = [o.polygon for o in self.world.obstacles if o.kind != "curb"]
             self._walls = walls
-            self._route_cache: dict[Any, NavField] = {}
+            self._route_cache: dict[Any, NavField] = self._trial.routes
             self.collider = StaticCollider(
                 [o.polygon for o in self.world.obstacles], [o.kind for o in self.world.obstacles]
             )
@@ -202,7 +233,10 @@ class SimEnv:
     def renderer(self) -> Renderer:
         """The camera renderer (made on first use)."""
         if self._renderer is None:
-            self._renderer = self._make_renderer(self.world)
+            made = self._trial.renderers
+            if self.render_size not in made:
+                made[self.render_size] = self._make_renderer(self.world)
+            self._renderer = made[self.render_size]
         return self._renderer
 
     def _make_renderer(self, world: World) -> Renderer:
