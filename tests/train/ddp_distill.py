@@ -1,14 +1,23 @@
 """A tiny distillation run for the torchrun test: `python ddp_distill.py OUT` trains in one
 process, `torchrun --nproc-per-node 2 ddp_distill.py OUT` on two ranks (gloo, CPU). The data are
-made here from a seed (smooth random images, painted A_vlm maps), so every rank sees the same."""
+made here from a seed (smooth random images, painted A_vlm maps), so every rank sees the same.
+
+One launch may train several runs from scratch, one after another (each process starts a
+training once, ~7 s of imports, so the test launches fewer): `alone=OUT` is trained by rank 0
+by itself as a one-process run (the group is not used: `WORLD_SIZE` reads 1 for it), `OUT@K`
+stops every rank after epoch K's checkpoint (a kill: the launch ends there, exit code 3)."""
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import torch
+import torch.distributed as dist
 
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig
 from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
@@ -91,5 +100,40 @@ def main(out: Path, stop_after: int | None) -> None:
     distill(preset(), teacher, samples(teacher), out, progress=False, on_epoch=stop)
 
 
+@contextlib.contextmanager
+def _one_process() -> Iterator[None]:
+    """The block sees a world of one (`distill` then trains without the process group)."""
+    world = os.environ.get("WORLD_SIZE")
+    os.environ["WORLD_SIZE"] = "1"
+    try:
+        yield
+    finally:
+        if world is not None:
+            os.environ["WORLD_SIZE"] = world
+
+
+def main_many(specs: list[str]) -> None:
+    """Train the runs `specs` names (`OUT`, `OUT@K`, `alone=OUT`) in order, in this launch."""
+    # joined here once for several runs; a single run leaves it to `distill` (joins, leaves)
+    group = int(os.environ.get("WORLD_SIZE", "1")) > 1 and len(specs) > 1
+    if group:
+        dist.init_process_group("gloo")
+    try:
+        for spec in specs:
+            alone = spec.startswith("alone=")
+            out, _, k = spec.removeprefix("alone=").partition("@")
+            if not alone:
+                main(Path(out), int(k) if k else None)
+                continue
+            if os.environ.get("RANK", "0") == "0":
+                with _one_process():
+                    main(Path(out), None)
+            if group:
+                dist.barrier()  # the other ranks wait for rank 0's run
+    finally:
+        if group:
+            dist.destroy_process_group()
+
+
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else None)
+    main_many(sys.argv[1:])

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -22,12 +23,13 @@ SCRIPT = Path(__file__).with_name("ddp_distill.py")
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
 
 
-def _run(out: Path, nproc: int, *extra: str) -> subprocess.CompletedProcess[str]:
-    launcher = [sys.executable] if nproc == 1 else [
-        sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={nproc}",
+def _run(*runs: str | Path) -> subprocess.CompletedProcess[str]:
+    """One `torchrun` launch of two ranks training `runs` (see tests/train/ddp_distill.py)."""
+    launcher = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
     ]  # fmt: skip
     return subprocess.run(
-        [*launcher, str(SCRIPT), str(out), *extra],
+        [*launcher, str(SCRIPT), *map(str, runs)],
         cwd=ROOT, capture_output=True, text=True, timeout=300, env=ENV,
     )  # fmt: skip
 
@@ -51,11 +53,14 @@ def _close(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], atol: float) 
 
 @pytest.mark.slow
 def test_two_gloo_ranks_equal_one_process_and_resume_exactly(tmp_path: Path) -> None:
-    one, two = tmp_path / "one", tmp_path / "two"
-    p1 = _run(one, 1)
-    assert p1.returncode == 0, p1.stderr
-    p2 = _run(two, 2)
-    assert p2.returncode == 0, p2.stderr
+    """Three runs from scratch in one launch (a launch's processes cost ~7 s of imports each):
+    `one` trained by rank 0 alone as a one-process run, `two` on both ranks, `part` on both
+    ranks stopped after epoch 1 (which ends the launch); then a fresh launch resumes `part`."""
+    one, two, part = tmp_path / "one", tmp_path / "two", tmp_path / "part"
+    stopped = _run(f"alone={one}", two, f"{part}@1")
+    assert stopped.returncode != 0 and re.search(r"exitcode\s*:\s*3\b", stopped.stderr), (
+        stopped.stderr  # ended by the stop (exit code 3), not by an error before it
+    )
     s1, s2 = _steps(one), _steps(two)
     assert len(s1) == len(s2) == 6  # 2 epochs of batches 5, 5, 3 (ranks: 3+2, 3+2, 2+1)
     for a, b in zip(s1, s2, strict=True):  # the whole batch's loss terms, step by step
@@ -74,11 +79,8 @@ def test_two_gloo_ranks_equal_one_process_and_resume_exactly(tmp_path: Path) -> 
     assert sorted(p.name for p in (two / "checkpoints").iterdir()) == ["epoch-0001", "epoch-0002"]
     assert not list(two.rglob("*.tmp"))
     # stopped on both ranks after epoch 1's checkpoint, then run again: resumes to the same run
-    part = tmp_path / "part"
-    stopped = _run(part, 2, "1")
-    assert stopped.returncode != 0
     assert not (part / "checkpoints" / "epoch-0002").exists()
-    resumed = _run(part, 2)
+    resumed = _run(part)
     assert resumed.returncode == 0, resumed.stderr
     _close(_adapters(part, 1), _adapters(two, 1), atol=0)  # the checkpoint it resumed from
     # bit for bit, as one process (tests/train/test_resume.py); before the student's frozen
@@ -95,21 +97,22 @@ def test_pretraining_on_two_gloo_ranks_writes_once_and_resumes(tmp_path: Path) -
     script = SCRIPT.with_name("ddp_pretrain.py")
     launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2"]
 
-    def run(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    def run(*runs: str | Path) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            [*launcher, str(script), str(out), *extra],
+            [*launcher, str(script), *map(str, runs)],
             cwd=ROOT, capture_output=True, text=True, timeout=300, env=ENV,
         )  # fmt: skip
 
     whole, part = tmp_path / "whole", tmp_path / "part"
-    p = run(whole)
-    assert p.returncode == 0, p.stderr
+    # both from scratch in one launch (its processes cost seconds of imports each); `part`
+    # stops every rank after epoch 1, which ends the launch
+    p = run(whole, f"{part}@1")
+    assert p.returncode != 0 and re.search(r"exitcode\s*:\s*3\b", p.stderr), p.stderr
     steps = _steps(whole)
     assert [int(r["epoch"]) for r in steps] == [1] * 4 + [2] * 4  # 32 samples, batches of 8
     assert all(torch.isfinite(torch.tensor(r["loss"])) for r in steps)
     assert sorted(q.name for q in (whole / "checkpoints").iterdir()) == ["epoch-0001", "epoch-0002"]
     assert (whole / "model" / "model.safetensors").is_file() and not list(whole.rglob("*.tmp"))
-    assert run(part, "1").returncode != 0
     assert not (part / "checkpoints" / "epoch-0002").exists()
     p = run(part)
     assert p.returncode == 0, p.stderr

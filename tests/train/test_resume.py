@@ -53,6 +53,16 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "vilam_viz", *args]
 
 
+def _in_one_process(*commands: list[str]) -> list[str]:
+    """The `vilam-viz` commands `commands` (each as `_cli` builds it) run one after another in
+    one process (tests/train/cli_runs.py): a process pays seconds of imports before it trains."""
+    args: list[str] = []
+    for cmd in commands:
+        assert cmd[:3] == _cli()
+        args += [*(["--then"] if args else []), *cmd[3:]]
+    return [sys.executable, str(Path(__file__).with_name("cli_runs.py")), *args]
+
+
 def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
 
@@ -163,13 +173,15 @@ def _adapters(run: Path, where: str) -> dict[str, torch.Tensor]:
 def test_distill_killed_after_epoch_1_resumes_to_the_uninterrupted_run(
     distill_data: dict[str, Path | list[Path]], tmp_path: Path
 ) -> None:
+    """`a` and `b` from scratch, then `c` killed after epoch 1, in one process (cli_runs.py);
+    `c` resumed in a fresh process ends equal to `a`, and `a` to `b`."""
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    for run in (a, b):
-        r = _run(_distill_cmd(distill_data, run))
-        assert r.returncode == 0, r.stderr
+    runs = [_distill_cmd(distill_data, run) for run in (a, b, c)]
+    _killed_after_epoch_1(_in_one_process(*runs), c)
     last = f"checkpoints/epoch-{EPOCHS:04d}"
+    for run in (a, b):  # finished before `c` started
+        assert (run / last / "state.json").is_file() and (run / "summary.json").is_file()
     _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(b, f"{last}/adapters"))
-    _killed_after_epoch_1(_distill_cmd(distill_data, c), c)
     _resumed(_distill_cmd(distill_data, c))
     # (before the frozen attention weights were pinned, these were 2.2e-5 apart)
     _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(c, f"{last}/adapters"))
@@ -225,11 +237,12 @@ def test_pretrain_killed_after_epoch_1_resumes_to_the_uninterrupted_run(tmp_path
         f"model:\n  image_height: 56\n  image_width: 72\n{TINY_MODEL}"
         f"pretrain: {{epochs: {EPOCHS}, batch_size: 4}}\n"
     )
+    # `a` and `b` from scratch, then `c` killed after epoch 1, in one process (cli_runs.py);
+    # `c` resumed in a fresh process
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    for run in (a, b):
-        r = _run(_pretrain_cmd(bag, cfg, run))
-        assert r.returncode == 0, r.stderr
-        assert "on 15 samples" in r.stderr
+    first = _run(_in_one_process(*(_pretrain_cmd(bag, cfg, run) for run in (a, b))))
+    assert first.returncode == 0, first.stderr
+    assert first.stderr.count("from scratch) on 15 samples") == 2, first.stderr
     weights = "model/model.safetensors"
     _equal_tensors(load_file(str(a / weights)), load_file(str(b / weights)))
     _killed_after_epoch_1(_pretrain_cmd(bag, cfg, c), c)
