@@ -1,12 +1,19 @@
-"""`python tests/train/cli_runs.py ARGS [--then ARGS ...]`: several `vilam-viz` commands one after
-another in one process, each through the CLI's own entry point (`vilam_viz.cli.main`, as
-`python -m vilam_viz ARGS` runs it). A fresh process pays seconds of imports (torch, peft) before
-it trains, so the training tests run the uninterrupted runs they compare in one process; kills
-and resumes stay processes of their own. Stops at the first command that fails, with its code."""
+"""`python tests/train/cli_runs.py [--each DIR] ARGS [--then ARGS ...]`: several `vilam-viz`
+commands one after another in one process, each through the CLI's own entry point
+(`vilam_viz.cli.main`, as `python -m vilam_viz ARGS` runs it). A fresh process pays seconds of
+imports (torch; peft, transformers behind it) before it trains, so the training tests run the
+independent runs they check in one process; kills and resumes stay processes of their own.
+
+Without `--each` it stops at the first command that fails, with its exit code. With `--each DIR`
+every command runs whatever the others did: command k's stderr goes to DIR/k.stderr (file
+descriptor 2 itself, so every writer's lines land there) and its exit code to DIR/k.rc."""
 
 from __future__ import annotations
 
+import os
 import sys
+import traceback
+from pathlib import Path
 
 from vilam_viz.cli import main
 
@@ -24,17 +31,46 @@ def commands(argv: list[str]) -> list[list[str]]:
     return out
 
 
+def run_one(args: list[str]) -> int:
+    """`vilam-viz ARGS` in this process; its exit code."""
+    try:
+        main(args)
+    except SystemExit as stop:
+        return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    return 0
+
+
+def run_each(argv: list[str], out: Path) -> None:
+    """Every command of `argv`, its stderr and exit code written under `out` (0.stderr, 0.rc...)."""
+    saved = os.dup(2)
+    try:
+        for k, args in enumerate(commands(argv)):
+            sys.stderr.flush()
+            with (out / f"{k}.stderr").open("wb") as err:
+                os.dup2(err.fileno(), 2)
+                try:
+                    code = run_one(args)
+                except Exception:  # as the interpreter reports it, and on to the next
+                    traceback.print_exc()
+                    code = 1
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            (out / f"{k}.rc").write_text(str(code))
+    finally:
+        os.dup2(saved, 2)
+
+
 def run_all(argv: list[str]) -> int:
-    """Run each command; the first non-zero exit code, or 0."""
+    """Run each command up to the first that fails; its exit code, or 0."""
     for args in commands(argv):
-        try:
-            main(args)
-        except SystemExit as stop:
-            code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-            if code:
-                return code
+        code = run_one(args)
+        if code:
+            return code
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(run_all(sys.argv[1:]))
+    if sys.argv[1:2] == ["--each"]:
+        run_each(sys.argv[3:], Path(sys.argv[2]))
+    else:
+        sys.exit(run_all(sys.argv[1:]))

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.conftest import ROOT
 from vilam_viz.config import dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, save_checkpoint
@@ -37,6 +41,10 @@ from vilam_viz.train.distill_data import (
 from vilam_viz.vlm.cache import AnnotationStore
 from vilam_viz.vlm.config import VlmConfig
 from vilam_viz.vlm.maps import vlm_map_at
+
+# one xdist worker runs the whole module, so its module fixtures (three simulated and annotated
+# recordings, the CLI's trainings) are built once, not once on each worker
+pytestmark = pytest.mark.xdist_group("train-distill")
 
 SMALL_CAMERA = [
     "camera.width=160",
@@ -464,28 +472,73 @@ def test_resume_continues_with_the_same_optimizer_state(
 # --- CLI ----------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: Path, cli) -> None:
-    out = tmp_path / "run"
+@dataclasses.dataclass(frozen=True)
+class CliRun:
+    """One `vilam-viz distill` command of `cli_runs`: its folder, exit code and stderr."""
+
+    dir: Path
+    returncode: int
+    stderr: str
+
+
+@pytest.fixture(scope="module")
+def cli_runs(
+    data: dict[str, object], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, CliRun]:
+    """The module's `vilam-viz distill` commands, each in its own folder, one after another in
+    one process through the CLI's entry point (tests/train/cli_runs.py: a process pays ~7 s of
+    imports before it trains), each with its own stderr and exit code; by test."""
     paths = [str(p) for p in data["paths"]]  # type: ignore[attr-defined]
-    r = cli(
-        "distill",
-        "--config",
-        "configs/models/vilam_no_history.yaml",
-        "--teacher",
-        str(data["teacher"]),
-        "--annotations",
-        str(data["ann"]),
-        *paths,
-        "--out",
-        str(out),
-        "--export",
-        str(tmp_path / "export"),
-        "--set",
-        "distill.epochs=1",
-        "--set",
-        "distill.batch_size=64",
-    )
+    teacher, ann = ["--teacher", str(data["teacher"])], ["--annotations", str(data["ann"])]
+    short = ["--set", "distill.epochs=1", "--set", "distill.batch_size=64"]
+    dirs = {n: tmp_path_factory.mktemp(n) for n in ("no_history", "detail", "bad", "one", "nope")}
+    commands = {
+        "no_history": [
+            "distill", "--config", "configs/models/vilam_no_history.yaml", *teacher, *ann,
+            *paths, "--out", str(dirs["no_history"] / "run"),
+            "--export", str(dirs["no_history"] / "export"), *short,
+        ],
+        "detail": [
+            "distill", "--config", "configs/models/vilam_small.yaml", *teacher, *ann, *paths,
+            "--out", str(dirs["detail"] / "run"), "--export", str(dirs["detail"] / "export"),
+            "--set", "student.detail_layer=layer3", *short,
+        ],
+        "bad": [  # a detail head over a student whose map is not 'motion'
+            "distill", *teacher, *ann, *paths, "--out", str(dirs["bad"] / "bad"),
+            "--set", "student.attention=history", "--set", "student.detail_layer=layer3",
+        ],
+        "one": [  # one recording: nothing to hold out
+            "distill", "--config", "configs/models/vilam_small.yaml", *teacher, *ann, paths[0],
+            "--out", str(dirs["one"] / "run"), "--no-merged", *short,
+        ],
+        "nope": [
+            "distill", *teacher, "--annotations", str(dirs["nope"] / "nope.jsonl"), paths[0],
+            "--out", str(dirs["nope"] / "run"),
+        ],
+    }  # fmt: skip
+    argv: list[str] = []
+    for cmd in commands.values():
+        argv += [*(["--then"] if argv else []), *cmd]
+    out = tmp_path_factory.mktemp("cli_runs")
+    script = Path(__file__).with_name("cli_runs.py")
+    r = subprocess.run(
+        [sys.executable, str(script), "--each", str(out), *argv],
+        capture_output=True, text=True, cwd=ROOT, timeout=900,
+        env={**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return {
+        name: CliRun(
+            dirs[name], int((out / f"{k}.rc").read_text()), (out / f"{k}.stderr").read_text()
+        )
+        for k, name in enumerate(commands)
+    }
+
+
+@pytest.mark.slow
+def test_cli_trains_the_no_history_ablation(cli_runs: dict[str, CliRun]) -> None:
+    r = cli_runs["no_history"]
+    out, tmp_path = r.dir / "run", r.dir
     assert r.returncode == 0, r.stderr
     err = " ".join(r.stderr.split())
     assert "frames skipped (no annotation at their stamp)" in err
@@ -500,31 +553,14 @@ def test_cli_trains_the_no_history_ablation(data: dict[str, object], tmp_path: P
     assert len(summary["validation_recordings"]) == 1
 
 
-def test_cli_trains_a_detail_student(data: dict[str, object], tmp_path: Path, cli) -> None:
+def test_cli_trains_a_detail_student(data: dict[str, object], cli_runs: dict[str, CliRun]) -> None:
     """`--set student.detail_layer=layer3` over the small motion preset: the run trains, the
     merged checkpoint and the exported adapters (loaded without peft) carry the head; over a
     student whose map is not 'motion' it is one line, exit 2."""
     from vilam_viz.models.modeling_vilam import merged_student
 
-    out = tmp_path / "run"
-    paths = [str(p) for p in data["paths"]]  # type: ignore[attr-defined]
-    common = ["--teacher", str(data["teacher"]), "--annotations", str(data["ann"]), *paths]
-    r = cli(
-        "distill",
-        "--config",
-        "configs/models/vilam_small.yaml",
-        *common,
-        "--out",
-        str(out),
-        "--export",
-        str(tmp_path / "export"),
-        "--set",
-        "student.detail_layer=layer3",
-        "--set",
-        "distill.epochs=1",
-        "--set",
-        "distill.batch_size=64",
-    )
+    r = cli_runs["detail"]
+    out, tmp_path = r.dir / "run", r.dir
     assert r.returncode == 0, r.stderr
     merged = load_checkpoint(out / "merged")[0]
     assert merged.cfg.detail_layer == "layer3" and merged.detail_head is not None
@@ -534,41 +570,16 @@ def test_cli_trains_a_detail_student(data: dict[str, object], tmp_path: Path, cl
     with torch.no_grad():
         a, b = merged.attention_maps(frames).motion, plain.attention_maps(frames).motion
     assert a is not None and b is not None and torch.equal(a, b)
-    bad = cli(
-        "distill",
-        *common,
-        "--out",
-        str(tmp_path / "bad"),
-        "--set",
-        "student.attention=history",
-        "--set",
-        "student.detail_layer=layer3",
-    )
+    bad = cli_runs["bad"]
     assert bad.returncode == 2 and "needs attention 'motion'" in bad.stderr
-    assert "Traceback" not in bad.stderr and not (tmp_path / "bad").exists()
+    assert "Traceback" not in bad.stderr and not (bad.dir / "bad").exists()
 
 
-def test_cli_without_held_out_data_says_so(data: dict[str, object], tmp_path: Path, cli) -> None:
+def test_cli_without_held_out_data_says_so(cli_runs: dict[str, CliRun]) -> None:
     """One recording: nothing to hold out (whole recordings only), so no NaN "held-out" line but
     a sentence saying there is no validation data and how the best epoch was chosen."""
-    out = tmp_path / "run"
-    r = cli(
-        "distill",
-        "--config",
-        "configs/models/vilam_small.yaml",
-        "--teacher",
-        str(data["teacher"]),
-        "--annotations",
-        str(data["ann"]),
-        str(data["paths"][0]),  # type: ignore[index]
-        "--out",
-        str(out),
-        "--no-merged",
-        "--set",
-        "distill.epochs=1",
-        "--set",
-        "distill.batch_size=64",
-    )
+    r = cli_runs["one"]
+    out = r.dir / "run"
     assert r.returncode == 0, r.stderr
     err = " ".join(r.stderr.split())
     assert "nan" not in err.lower() and "held-out cosine" not in err
@@ -578,20 +589,11 @@ def test_cli_without_held_out_data_says_so(data: dict[str, object], tmp_path: Pa
     assert summary["validation_recordings"] == [] and summary["samples"]["validation"] == 0
 
 
-def test_cli_missing_annotations_is_one_line(data: dict[str, object], tmp_path: Path, cli) -> None:
-    r = cli(
-        "distill",
-        "--teacher",
-        str(data["teacher"]),
-        "--annotations",
-        str(tmp_path / "nope.jsonl"),
-        str(data["paths"][0]),  # type: ignore[index]
-        "--out",
-        str(tmp_path / "run"),
-    )
+def test_cli_missing_annotations_is_one_line(cli_runs: dict[str, CliRun]) -> None:
+    r = cli_runs["nope"]
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "nope.jsonl: no such annotation file" in r.stderr
-    assert not (tmp_path / "run").exists()
+    assert not (r.dir / "run").exists()
 
 
 @pytest.mark.parametrize("name", ["vilam_paper", "vilam_small", "vilam_no_history"])

@@ -67,25 +67,26 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
 
 
-def _killed_after_epoch_1(cmd: list[str], run: Path) -> None:
+def _killed_after_epoch_1(cmd: list[str], run: Path) -> str:
     """Start `cmd`, SIGKILL it as soon as its epoch-1 checkpoint is complete (state.json is
-    written last, inside a folder renamed into place whole)."""
+    written last, inside a folder renamed into place whole); its stderr."""
     marker = run / "checkpoints" / "epoch-0001" / "state.json"
-    proc = subprocess.Popen(
-        cmd, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-    )
-    deadline = time.monotonic() + 600
-    while not marker.is_file():
-        if proc.poll() is not None:
-            pytest.fail(f"ended before its epoch-1 checkpoint: {proc.stderr.read()}")  # type: ignore[union-attr]
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail("no epoch-1 checkpoint within 600 s")
-        time.sleep(0.005)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.communicate()
+    err_file = run.with_name(f"{run.name}.stderr")  # a file: a full pipe would block it
+    with err_file.open("w") as err:
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=err)
+        deadline = time.monotonic() + 600
+        while not marker.is_file():
+            if proc.poll() is not None:
+                pytest.fail(f"ended before its epoch-1 checkpoint: {err_file.read_text()}")
+            if time.monotonic() > deadline:
+                proc.kill()
+                pytest.fail("no epoch-1 checkpoint within 600 s")
+            time.sleep(0.005)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
     assert proc.returncode == -signal.SIGKILL
     assert not (run / "checkpoints" / f"epoch-{EPOCHS:04d}").exists()  # it did not finish
+    return err_file.read_text()
 
 
 def _resumed(cmd: list[str]) -> str:
@@ -240,12 +241,11 @@ def test_pretrain_killed_after_epoch_1_resumes_to_the_uninterrupted_run(tmp_path
     # `a` and `b` from scratch, then `c` killed after epoch 1, in one process (cli_runs.py);
     # `c` resumed in a fresh process
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    first = _run(_in_one_process(*(_pretrain_cmd(bag, cfg, run) for run in (a, b))))
-    assert first.returncode == 0, first.stderr
-    assert first.stderr.count("from scratch) on 15 samples") == 2, first.stderr
+    runs = [_pretrain_cmd(bag, cfg, run) for run in (a, b, c)]
+    err = _killed_after_epoch_1(_in_one_process(*runs), c)
+    assert err.count("(from scratch) on 15 samples") == 2, err  # `a` and `b` ended
     weights = "model/model.safetensors"
     _equal_tensors(load_file(str(a / weights)), load_file(str(b / weights)))
-    _killed_after_epoch_1(_pretrain_cmd(bag, cfg, c), c)
     _resumed(_pretrain_cmd(bag, cfg, c))
     last = f"checkpoints/epoch-{EPOCHS:04d}"
     _equal_tensors(load_file(str(a / weights)), load_file(str(c / weights)))
