@@ -11,13 +11,37 @@ descriptor 2 itself, so every writer's lines land there) and its exit code to DI
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import traceback
 from pathlib import Path
 
-from vilam_viz.cli import main
-
 THEN = "--then"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def each_in_one_process(
+    out: Path, *commands: list[str], timeout: float = 900
+) -> list[subprocess.CompletedProcess[str]]:
+    """Run the `vilam-viz` commands `commands` (the words after `vilam-viz`) with `--each out`
+    in one subprocess, as `run_cli` runs one (cwd the repository, MPLBACKEND=Agg); per command
+    its exit code and stderr (stdout stays empty)."""
+    argv: list[str] = []
+    for cmd in commands:
+        argv += [*([THEN] if argv else []), *cmd]
+    out.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(
+        [sys.executable, str(Path(__file__)), "--each", str(out), *argv],
+        capture_output=True, text=True, cwd=ROOT, timeout=timeout,
+        env={**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return [
+        subprocess.CompletedProcess(
+            cmd, int((out / f"{k}.rc").read_text()), "", (out / f"{k}.stderr").read_text()
+        )
+        for k, cmd in enumerate(commands)
+    ]
 
 
 def commands(argv: list[str]) -> list[list[str]]:
@@ -33,6 +57,8 @@ def commands(argv: list[str]) -> list[list[str]]:
 
 def run_one(args: list[str]) -> int:
     """`vilam-viz ARGS` in this process; its exit code."""
+    from vilam_viz.cli import main
+
     try:
         main(args)
     except SystemExit as stop:

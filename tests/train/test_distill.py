@@ -5,9 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ROOT
+from tests.train.cli_runs import each_in_one_process
 from vilam_viz.config import dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, save_checkpoint
@@ -516,22 +513,10 @@ def cli_runs(
             "--out", str(dirs["nope"] / "run"),
         ],
     }  # fmt: skip
-    argv: list[str] = []
-    for cmd in commands.values():
-        argv += [*(["--then"] if argv else []), *cmd]
-    out = tmp_path_factory.mktemp("cli_runs")
-    script = Path(__file__).with_name("cli_runs.py")
-    r = subprocess.run(
-        [sys.executable, str(script), "--each", str(out), *argv],
-        capture_output=True, text=True, cwd=ROOT, timeout=900,
-        env={**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)},
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    done = each_in_one_process(tmp_path_factory.mktemp("cli_runs"), *commands.values())
     return {
-        name: CliRun(
-            dirs[name], int((out / f"{k}.rc").read_text()), (out / f"{k}.stderr").read_text()
-        )
-        for k, name in enumerate(commands)
+        name: CliRun(dirs[name], r.returncode, r.stderr)
+        for name, r in zip(commands, done, strict=True)
     }
 
 
