@@ -1,0 +1,102 @@
+"""`python tests/train/cli_runs.py [--each DIR] ARGS [--then ARGS ...]`: several `vilam-viz`
+commands one after another in one process, each through the CLI's own entry point
+(`vilam_viz.cli.main`, as `python -m vilam_viz ARGS` runs it). A fresh process pays seconds of
+imports (torch; peft, transformers behind it) before it trains, so the training tests run the
+independent runs they check in one process; kills and resumes stay processes of their own.
+
+Without `--each` it stops at the first command that fails, with its exit code. With `--each DIR`
+every command runs whatever the others did: command k's stderr goes to DIR/k.stderr (file
+descriptor 2 itself, so every writer's lines land there) and its exit code to DIR/k.rc."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import traceback
+from pathlib import Path
+
+THEN = "--then"
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def each_in_one_process(
+    out: Path, *commands: list[str], timeout: float = 900
+) -> list[subprocess.CompletedProcess[str]]:
+    """Run the `vilam-viz` commands `commands` (the words after `vilam-viz`) with `--each out`
+    in one subprocess, as `run_cli` runs one (cwd the repository, MPLBACKEND=Agg); per command
+    its exit code and stderr (stdout stays empty)."""
+    argv: list[str] = []
+    for cmd in commands:
+        argv += [*([THEN] if argv else []), *cmd]
+    out.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(
+        [sys.executable, str(Path(__file__)), "--each", str(out), *argv],
+        capture_output=True, text=True, cwd=ROOT, timeout=timeout,
+        env={**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return [
+        subprocess.CompletedProcess(
+            cmd, int((out / f"{k}.rc").read_text()), "", (out / f"{k}.stderr").read_text()
+        )
+        for k, cmd in enumerate(commands)
+    ]
+
+
+def commands(argv: list[str]) -> list[list[str]]:
+    """`argv` split at each `--then`."""
+    out: list[list[str]] = [[]]
+    for arg in argv:
+        if arg == THEN:
+            out.append([])
+        else:
+            out[-1].append(arg)
+    return out
+
+
+def run_one(args: list[str]) -> int:
+    """`vilam-viz ARGS` in this process; its exit code."""
+    from vilam_viz.cli import main
+
+    try:
+        main(args)
+    except SystemExit as stop:
+        return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    return 0
+
+
+def run_each(argv: list[str], out: Path) -> None:
+    """Every command of `argv`, its stderr and exit code written under `out` (0.stderr, 0.rc...)."""
+    saved = os.dup(2)
+    try:
+        for k, args in enumerate(commands(argv)):
+            sys.stderr.flush()
+            with (out / f"{k}.stderr").open("wb") as err:
+                os.dup2(err.fileno(), 2)
+                try:
+                    code = run_one(args)
+                except Exception:  # as the interpreter reports it, and on to the next
+                    traceback.print_exc()
+                    code = 1
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            (out / f"{k}.rc").write_text(str(code))
+    finally:
+        os.dup2(saved, 2)
+
+
+def run_all(argv: list[str]) -> int:
+    """Run each command up to the first that fails; its exit code, or 0."""
+    for args in commands(argv):
+        code = run_one(args)
+        if code:
+            return code
+    return 0
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["--each"]:
+        run_each(sys.argv[3:], Path(sys.argv[2]))
+    else:
+        sys.exit(run_all(sys.argv[1:]))
