@@ -17,6 +17,8 @@ for `--rounds` rounds, each a fresh `vilam-viz evaluate` command into a fresh fo
 included): the wall-time ratio and how many episodes end the same (outcome, and the same path).
 It prints the CPU model, its vector extensions, the measured float32 matmul peak and the load
 average first. `--render-model-size` also sets render_model_size=true in the lockstep arm.
+`--baseline CHECKOUT` adds a third arm, that checkout's loop (e.g. `git worktree add ../base
+8be69cb`, the issue's reference), in the same rotation, and prints both loops' ratios against it.
 
 Steps/s: one episode per method (scenario 2, trial 0, 10 s limit = 100 control steps at 10 Hz),
 .rrd logging on, models loaded beforehand (loading is not loop speed). Small table: scenario 2 ×
@@ -139,22 +141,26 @@ def cpu_line() -> str:
 
 
 def grid_run(
-    out: Path, args: argparse.Namespace, sets: list[str], lockstep: int
+    out: Path, args: argparse.Namespace, sets: list[str], lockstep: int, tree: Path = ROOT
 ) -> tuple[float, float]:
-    """Wall and CPU time (s) of one fresh `vilam-viz evaluate` of the comparison grid."""
+    """Wall and CPU time (s) of one fresh `vilam-viz evaluate` of the comparison grid, with the
+    package of `tree` (another checkout: its code, presets and sample models)."""
     cmd = [
         sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", args.scenarios,
         "--trials", str(args.trials), "--methods", args.methods, "--time-limit",
-        str(args.time_limit), "--no-rrd", "--workers", "1", "--lockstep", str(lockstep),
+        str(args.time_limit), "--no-rrd", "--workers", "1",
         "--out", str(out), "--set", "figures.formats=[png]", "--set", "figures.all_trials=false",
     ]  # fmt: skip
+    if lockstep:  # (a checkout from before lockstep has no such option)
+        cmd += ["--lockstep", str(lockstep)]
     if lockstep and args.render_model_size:
         cmd += ["--set", "render_model_size=true"]
     for s in sets:
         cmd += ["--set", s]
     t0 = time.perf_counter()
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
@@ -169,49 +175,69 @@ def _episodes(out: Path) -> dict[str, dict]:
 
 
 def compare_lockstep(args: argparse.Namespace, sets: list[str]) -> None:
-    """Today's loop against the lockstep loop on one grid, interleaved: ratio and agreement."""
+    """Today's loop against the lockstep loop (and, with `--baseline`, another checkout's loop)
+    on one grid, interleaved: ratios and agreement."""
     print(cpu_line())
+    arms: list[tuple[str, int, Path]] = [
+        ("today's loop", 0, ROOT),
+        (f"lockstep {args.lockstep}", args.lockstep, ROOT),
+    ]
+    if args.baseline is not None:
+        arms.append((f"baseline {args.baseline.name}", 0, args.baseline.resolve()))
     print(
         f"\nlockstep comparison: scenarios {args.scenarios} × {args.trials} trials × "
-        f"{args.methods}, {args.time_limit} s limit, no .rrd, 1 worker; today's loop vs "
-        f"--lockstep {args.lockstep}{' + render_model_size' if args.render_model_size else ''}, "
-        f"{args.rounds} round(s), alternating"
+        f"{args.methods}, {args.time_limit} s limit, no .rrd, 1 worker; "
+        f"{', '.join(a[0] for a in arms)}"
+        f"{' (lockstep + render_model_size)' if args.render_model_size else ''}, "
+        f"{args.rounds} round(s), order rotating"
     )
-    walls: dict[int, list[float]] = {0: [], args.lockstep: []}
-    cpus: dict[int, list[float]] = {0: [], args.lockstep: []}
+    walls: dict[str, list[float]] = {a[0]: [] for a in arms}
+    cpus: dict[str, list[float]] = {a[0]: [] for a in arms}
     with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as d:
         for r in range(args.rounds):
-            order = (0, args.lockstep) if r % 2 == 0 else (args.lockstep, 0)
-            for k in order:
+            for j in range(len(arms)):
+                label, k, tree = arms[(j + r) % len(arms)]
                 before = os.getloadavg()[0]
-                wall, cpu = grid_run(Path(d) / f"k{k}_r{r}", args, sets, k)
-                walls[k].append(wall)
-                cpus[k].append(cpu)
-                label = "today's loop" if k == 0 else f"lockstep {k}"
+                wall, cpu = grid_run(Path(d) / f"a{arms.index((label, k, tree))}_r{r}", args,
+                                     sets, k, tree)  # fmt: skip
+                walls[label].append(wall)
+                cpus[label].append(cpu)
                 print(
-                    f"  round {r + 1} {label:14s} {wall:7.1f} s wall {cpu:7.1f} s CPU  (load "
+                    f"  round {r + 1} {label:16s} {wall:7.1f} s wall {cpu:7.1f} s CPU  (load "
                     f"average {before:.2f} before, {os.getloadavg()[0]:.2f} after)"
                 )
-        base, lock = _episodes(Path(d) / "k0_r0"), _episodes(Path(d) / f"k{args.lockstep}_r0")
-    same_outcome = sum(base[i]["sim_outcome"] == lock[i]["sim_outcome"] for i in base)
-    same_path = sum(base[i]["path"] == lock[i]["path"] for i in base)
+        runs = [_episodes(Path(d) / f"a{i}_r0") for i in range(len(arms))]
+    base = runs[0]
     steps = sum(r["steps"] for r in base.values())
-    b, k = min(walls[0]), min(walls[args.lockstep])
+    b = min(walls[arms[0][0]])
+    for (label, _, _), run in zip(arms[1:], runs[1:], strict=True):
+        w, c = min(walls[label]), min(cpus[label])
+        print(
+            f"  best of {args.rounds}: today's loop {b:.1f} s ({steps / b:.1f} steps/s), {label} "
+            f"{w:.1f} s: today's loop is {w / b:.2f}x as fast as {label} in wall time, "
+            f"{c / min(cpus[arms[0][0]]):.2f}x in CPU time"
+        )
+        same_outcome = sum(base[i]["sim_outcome"] == run[i]["sim_outcome"] for i in base)
+        same_path = sum(base[i]["path"] == run[i]["path"] for i in base)
+        print(
+            f"  outcome agreement with {label}: {same_outcome}/{len(base)} episodes end the same "
+            f"(sim outcome), {same_path}/{len(base)} drive the same path"
+        )
+        for i in sorted(base):
+            if base[i]["sim_outcome"] != run[i]["sim_outcome"]:
+                print(f"    {i}: {base[i]['sim_outcome']} -> {run[i]['sim_outcome']}")
+    lock = arms[1][0]
     print(
-        f"  best of {args.rounds}: today's loop {b:.1f} s ({steps / b:.1f} steps/s), lockstep "
-        f"{k:.1f} s ({steps / k:.1f} steps/s): {b / k:.2f}x (goal of issue 25: >= 4x)"
+        f"  lockstep against today's loop: {b / min(walls[lock]):.2f}x wall, "
+        f"{min(cpus[arms[0][0]]) / min(cpus[lock]):.2f}x CPU"
     )
-    print(
-        f"  CPU time, best of {args.rounds}: {min(cpus[0]):.1f} s -> {min(cpus[args.lockstep]):.1f}"
-        f" s: {min(cpus[0]) / min(cpus[args.lockstep]):.2f}x"
-    )
-    print(
-        f"  outcome agreement: {same_outcome}/{len(base)} episodes end the same "
-        f"(sim outcome), {same_path}/{len(base)} drive the same path"
-    )
-    for i in sorted(base):
-        if base[i]["sim_outcome"] != lock[i]["sim_outcome"]:
-            print(f"    {i}: {base[i]['sim_outcome']} -> {lock[i]['sim_outcome']}")
+    if args.baseline is not None:
+        bl = arms[2][0]
+        for label in (arms[0][0], lock):
+            print(
+                f"  {label} against {bl}: {min(walls[bl]) / min(walls[label]):.2f}x wall, "
+                f"{min(cpus[bl]) / min(cpus[label]):.2f}x CPU (goal of issue 25: >= 4x)"
+            )
 
 
 def main() -> None:
@@ -229,6 +255,11 @@ def main() -> None:
     ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep comparison")
     ap.add_argument("--only-lockstep", action="store_true", help="only the lockstep comparison")
     ap.add_argument("--rounds", type=int, default=2, help="rounds of the lockstep comparison")
+    ap.add_argument(
+        "--baseline",
+        type=Path,
+        help="another checkout (e.g. of 8be69cb) whose loop joins the lockstep comparison",
+    )
     ap.add_argument("--scenarios", default="1,2", help="scenarios of the lockstep comparison")
     ap.add_argument("--trials", type=int, default=2, help="trials of the lockstep comparison")
     ap.add_argument("--methods", default=",".join(METHODS), help="lockstep comparison methods")
