@@ -262,29 +262,40 @@ def _run_pool(
                 raise
         if not broken:
             break
-        # A worker died (killed, out of memory, crashed). The episodes in flight left markers;
-        # the one whose worker died is reported killed, the others (their workers stopped by the
-        # broken pool: SIGTERM) run again in a new pool.
-        in_flight = [
-            s
-            for s in remaining
-            if started_file(out, s).exists()
-            and started_file(out, s).stat().st_mtime >= started_at - 1
-        ]
-        stopped = {pid for pid, p in procs.items() if p.exitcode == -signal.SIGTERM}
-        hit = [s for s in in_flight if _marker_pid(out, s) not in stopped]
-        for s in in_flight:
-            if s not in hit:
-                started_file(out, s).unlink(missing_ok=True)
-        for s in hit:
-            rec = _killed(cfg, out, s, "the worker process running it died (killed)")
-            remaining.remove(s)
-            summary.killed.append(s.id)
-            log.error("episode %s: worker process died; reported as killed", s.id)
-            if on_episode is not None:
-                on_episode(rec)
-        if not in_flight:
-            raise EvalError(f"{out}: the worker pool broke and no episode was in progress")
+        _after_broken_pool(cfg, out, remaining, summary, procs, started_at, on_episode)
+
+
+def _after_broken_pool(
+    cfg: EvaluateConfig,
+    out: Path,
+    remaining: list[EpisodeSpec],
+    summary: EvalSummary,
+    procs: dict[int, Any],
+    started_at: float,
+    on_episode: ProgressFn | None,
+) -> None:
+    """A worker died (killed, out of memory, crashed). The episodes in flight left markers; the
+    one whose worker died is reported killed (and leaves `remaining`), the others (their workers
+    stopped by the broken pool: SIGTERM) stay in `remaining` to run again in a new pool."""
+    in_flight = [
+        s
+        for s in remaining
+        if started_file(out, s).exists() and started_file(out, s).stat().st_mtime >= started_at - 1
+    ]
+    stopped = {pid for pid, p in procs.items() if p.exitcode == -signal.SIGTERM}
+    hit = [s for s in in_flight if _marker_pid(out, s) not in stopped]
+    for s in in_flight:
+        if s not in hit:
+            started_file(out, s).unlink(missing_ok=True)
+    for s in hit:
+        rec = _killed(cfg, out, s, "the worker process running it died (killed)")
+        remaining.remove(s)
+        summary.killed.append(s.id)
+        log.error("episode %s: worker process died; reported as killed", s.id)
+        if on_episode is not None:
+            on_episode(rec)
+    if not in_flight:
+        raise EvalError(f"{out}: the worker pool broke and no episode was in progress")
 
 
 # -- Ray: the unit runs in a scratch folder on the worker's node; its files come back ----------
