@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.cli import inproc
 from tests.conftest import ROOT
 from tests.viz.rrd import entity_paths, rows, verify
 from vilam_viz.errors import EvalError
@@ -134,15 +135,14 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     # the LiDAR-only method looks at no image, so none is rendered or logged
     assert "/runs/dwa_lidar/camera/image" not in entity_paths(out / "rrd" / "s2_t00_dwa_lidar.rrd")
     assert (out / "rrd" / "s2_t00.rbl").exists()
-    # a second run resumes: nothing to do, the same table
+    # a second run resumes: nothing to do, the same table (in-process, `tests.cli.inproc.run`:
+    # what it reuses and writes is the point, the process is not; the first run above and the
+    # kill/resume tests below start `vilam-viz evaluate` as a real subprocess)
     before = (out / "table.csv").read_text()
-    again = subprocess.run(
-        [sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", "2", "--trials", "2",
-         "--methods", "dwa_lidar,vilam", "--time-limit", "8", "--out", str(out), *TINY_MODELS],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert again.returncode == 0, again.stderr
-    assert "4 reused, 0 run" in again.stdout
+    again = inproc.run("evaluate", "--scenarios", "2", "--trials", "2", "--methods",
+                       "dwa_lidar,vilam", "--time-limit", "8", "--out", str(out), *TINY_MODELS)  # fmt: skip
+    assert again.rc == 0, again.err
+    assert "4 reused, 0 run" in again.out
     assert (out / "table.csv").read_text() == before
 
 
