@@ -64,7 +64,9 @@ EVALUATE_SMALL_RUN = pytest.mark.xdist_group("evaluate_small_run")
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
-    """`vilam-viz evaluate` on scenario 2: two trials × dwa_lidar and vilam, 8 s episodes."""
+    """`vilam-viz evaluate` on scenario 2: two trials × dwa_lidar and vilam, 6 s episodes (three
+    of the four end in a collision before 6 s, the fourth at the limit, as they did with 8 s:
+    the outputs asserted below do not need the two further seconds of that one vilam episode)."""
     out = tmp_path_factory.mktemp("eval") / "run"
     proc = subprocess.run(
         [
@@ -79,7 +81,7 @@ def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subproces
             "--methods",
             "dwa_lidar,vilam",
             "--time-limit",
-            "8",
+            "6",
             "--out",
             str(out),
             *TINY_MODELS,
@@ -112,7 +114,7 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
         assert r["sim_outcome"] in ("goal", "frozen", "timeout") or r["sim_outcome"].startswith(
             "collision:"
         )
-        assert r["metrics"]["duration_s"] <= 8.0 + 1e-6
+        assert r["metrics"]["duration_s"] <= 6.0 + 1e-6
         assert r["metrics"]["frechet_to_expert"] is not None
     md = (out / "table.md").read_text()
     assert "Scen. 2" in md and "DWA (LiDAR only)" in md and "ViLAM" in md
@@ -140,7 +142,7 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     # kill/resume tests below start `vilam-viz evaluate` as a real subprocess)
     before = (out / "table.csv").read_text()
     again = inproc.run("evaluate", "--scenarios", "2", "--trials", "2", "--methods",
-                       "dwa_lidar,vilam", "--time-limit", "8", "--out", str(out), *TINY_MODELS)  # fmt: skip
+                       "dwa_lidar,vilam", "--time-limit", "6", "--out", str(out), *TINY_MODELS)  # fmt: skip
     assert again.rc == 0, again.err
     assert "4 reused, 0 run" in again.out
     assert (out / "table.csv").read_text() == before
