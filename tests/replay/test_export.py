@@ -47,7 +47,14 @@ def test_export_writes_every_figure_and_table(single_run: Run, tmp_path: Path) -
 
 
 def test_table_values_are_the_run_means(single_run: Run, tmp_path: Path) -> None:
-    export_run(single_run.out, out_dir=tmp_path)
+    """The tables only: no figure file is written (`formats=[]`), since the test above checks
+    the figures of the same run and the table values do not depend on them."""
+    res = export_run(single_run.out, out_dir=tmp_path, cfg=FigureConfig(formats=[]))
+    assert sorted(p.name for p in res.paths) == [
+        "metrics_table.csv",
+        "metrics_table.md",
+        "metrics_table.tex",
+    ]
     metrics = json.loads((single_run.out / "metrics.json").read_text())
     rows = list(csv.DictReader(io.StringIO((tmp_path / "metrics_table.csv").read_text())))
     assert [r["method"] for r in rows] == metrics["methods"]
