@@ -13,6 +13,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Reader1
 
+from tests.cli import inproc
 from tests.recording.synth import make_frames
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording import open_recording, write_frames
@@ -311,12 +312,15 @@ def test_cli_inspect_damaged_and_salvage(tmp_path: Path, good: dict[str, Path], 
     assert r.returncode == 2 and "exists already" in r.stderr
 
 
-def test_cli_verify_exit_code(tmp_path: Path, cli) -> None:  # type: ignore[no-untyped-def]
+def test_cli_verify_exit_code(tmp_path: Path) -> None:
+    """`vilam-viz inspect --verify` in-process (`tests.cli.inproc.run`): the exit codes and what
+    they say are the point, not the process (the test above and tests/recording/test_real_inputs.py
+    run `inspect` as a subprocess)."""
     folder = write_frames(tmp_path / "run", make_frames(4), "ros2-mcap")
-    r = cli("inspect", str(folder), "--verify")
-    assert r.returncode == 0 and "verify: OK" in r.stdout
+    r = inproc.run("inspect", str(folder), "--verify")
+    assert r.rc == 0 and "verify: OK" in r.out
     _edit_metadata(folder, "/front/scan", "/rear/scan")
-    r = cli("inspect", str(folder), "--verify")
-    assert r.returncode == 1 and "does not list the topic" in r.stdout
-    r = cli("inspect", str(folder), "--set", "command_stale_s=-1")
-    assert r.returncode == 2 and "command_stale_s" in r.stderr
+    r = inproc.run("inspect", str(folder), "--verify")
+    assert r.rc == 1 and "does not list the topic" in r.out
+    r = inproc.run("inspect", str(folder), "--set", "command_stale_s=-1")
+    assert r.rc == 2 and "command_stale_s" in r.err
