@@ -19,11 +19,17 @@ from vilam_viz.viz.replay_view import ReplayPart
 from vilam_viz.viz.rerun_sink import RerunSink
 
 
-def _sinks(every: int) -> Callable[[Path, ReplayConfig], list[ResultSink]]:
+def _sinks(files: dict[int, Path]) -> Callable[[Path, ReplayConfig], list[ResultSink]]:
+    """One Rerun sink per `rows_every` value, each writing its own file, all fed by one replay
+    (the models run once, not once per value: the same frames reach every sink)."""
+
     def make(out_dir: Path, cfg: ReplayConfig) -> list[ResultSink]:
-        part = ReplayPart(cfg)
-        part.options = dataclasses.replace(part.options, rows_every=every)
-        return [RerunSink(Path(out_dir) / "replay.rrd", part)]
+        sinks: list[ResultSink] = []
+        for every, path in files.items():
+            part = ReplayPart(cfg)
+            part.options = dataclasses.replace(part.options, rows_every=every)
+            sinks.append(RerunSink(path, part))
+        return sinks
 
     return make
 
@@ -44,14 +50,13 @@ def _contents(path: Path) -> dict[str, Any]:
 def test_columns_read_back_as_one_log_per_row(
     recording: Path, tmp_path: Path, variants: list[str]
 ) -> None:
-    files = {}
-    for every in (0, 1, 7):  # 0: `rr.log` per row; 7: several flushes, a partial one at close
-        out = tmp_path / f"every{every}"
-        cfg = tiny_config(tmp_path, run_variants=variants, max_frames=19)
-        summary = replay_recording(recording, cfg, out, make_sinks=_sinks(every))
-        assert summary.status == "complete" and summary.frames == 19
-        files[every] = out / "replay.rrd"
-        assert verify(files[every]).returncode == 0
+    # 0: `rr.log` per row; 7: several flushes, a partial one at close
+    files = {every: tmp_path / f"every{every}.rrd" for every in (0, 1, 7)}
+    cfg = tiny_config(tmp_path, run_variants=variants, max_frames=19)
+    summary = replay_recording(recording, cfg, tmp_path / "run", make_sinks=_sinks(files))
+    assert summary.status == "complete" and summary.frames == 19
+    for path in files.values():
+        assert verify(path).returncode == 0
     reference = _contents(files[0])
     robot = "/runs/full/world/robot" if variants else "/world/robot"
     assert reference[robot][0]["frame"] == list(range(19))
