@@ -56,15 +56,14 @@ def bag(tmp_path: Path, frames: Callable[..., list[Frame]]) -> Path:
 
 
 def test_oracle_annotates_a_recording_and_resumes(
-    bag: Path,
-    tmp_path: Path,
-    cli: Callable[..., subprocess.CompletedProcess[str]],
-    capsys: pytest.CaptureFixture[str],
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """Both runs in-process: what is annotated, cached and said is the point, not the process
+    (the kill/resume test below runs `vilam-viz annotate` as a subprocess)."""
     out = tmp_path / "ann.jsonl"
-    r = cli("annotate", str(bag), "--out", str(out), "--every", "0.25s")
-    assert r.returncode == 0, r.stderr
-    assert "oracle" in r.stdout and "not a VLM" in r.stdout
+    rc, stdout, err = _main(capsys, "annotate", str(bag), "--out", str(out), "--every", "0.25s")
+    assert rc == 0, err
+    assert "oracle" in stdout and "not a VLM" in stdout
     lines = _lines(out)
     with open_recording(bag) as rec:
         rid = rec.info.recording_id
