@@ -62,6 +62,15 @@ class Crowd:
             smin, smax = np.minimum(segs[:, :2], segs[:, 2:]), np.maximum(segs[:, :2], segs[:, 2:])
             segs = segs[np.all((smax >= lo) & (smin <= hi), axis=1)]
         self.segments = segs
+        # nearest_on_segments' per-segment terms, computed once (same values, same operations)
+        self._seg_ax, self._seg_ay = segs[None, :, 0], segs[None, :, 1]
+        self._seg_ex, self._seg_ey = (
+            segs[None, :, 2] - self._seg_ax,
+            segs[None, :, 3] - self._seg_ay,
+        )
+        self._seg_den = np.maximum(self._seg_ex * self._seg_ex + self._seg_ey * self._seg_ey, 1e-12)
+        self._mode_key: bytes | None = None
+        self._mode_cache: tuple[Any, ...] = ()
         nmax = max([len(p.path) for p in people] or [1])
         self.paths = np.zeros((n, nmax, 2))
         self.path_len = np.zeros(n, dtype=np.int64)
@@ -133,31 +142,39 @@ class Crowd:
             self._next_start = self._first_start()
 
     def _detour(
-        self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, robot_xy: np.ndarray, dt: float
+        self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, rx: float, ry: float, dt: float
     ) -> np.ndarray:
         """Break the social-force deadlock with a robot in the way: a walker held up for over
         `stuck_s` turns its desired direction away from the robot for `detour_s`."""
         c = self.cfg
-        speed = np.sqrt(self.vel[wi, 0] ** 2 + self.vel[wi, 1] ** 2)
-        slow = speed < 0.15
-        self._slow[wi] = np.where(slow, self._slow[wi] + dt, 0.0)
-        start = (self._slow[wi] > c.stuck_s) & (self._detour_until[wi] < self.t)
+        vw = self.vel[wi]
+        speed = np.sqrt(vw[:, 0] ** 2 + vw[:, 1] ** 2)
+        slow_w = self._slow[wi]
+        slow_w += dt
+        slow_w[~(speed < 0.15)] = 0.0
+        self._slow[wi] = slow_w
+        until = self._detour_until[wi]
+        start = (slow_w > c.stuck_s) & (until < self.t)
         if start.any():
-            rel = np.asarray(robot_xy)[None, :] - pos[start]
-            cross = e[start, 0] * rel[:, 1] - e[start, 1] * rel[:, 0]  # > 0: robot on the left
+            rel_x = rx - pos[start, 0]
+            rel_y = ry - pos[start, 1]
+            cross = e[start, 0] * rel_y - e[start, 1] * rel_x  # > 0: robot on the left
             idx = wi[start]
-            self._detour_sign[idx] = np.where(
-                cross > 0, -1.0, 1.0
-            )  # turn right / left, away from it
+            # turn right / left, away from it
+            self._detour_sign[idx] = np.where(cross > 0, -1.0, 1.0)
             self._detour_until[idx] = self.t + c.detour_s
             self._slow[idx] = 0.0
-        on = self._detour_until[wi] >= self.t
+            until = self._detour_until[wi]
+        on = until >= self.t
         if on.any():
             a = self._detour_sign[wi[on]] * math.radians(70.0)
             ca, sa = np.cos(a), np.sin(a)
             ex, ey = e[on, 0], e[on, 1]
             e = e.copy()
-            e[on] = np.column_stack([ca * ex - sa * ey, sa * ex + ca * ey])
+            rot = np.empty((len(a), 2))
+            rot[:, 0] = ca * ex - sa * ey
+            rot[:, 1] = sa * ex + ca * ey
+            e[on] = rot
         return e
 
     def _route_fields(
@@ -202,16 +219,24 @@ class Crowd:
         goal = self.paths[wi, self.target[wi]]
         gx, gy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
         dist_goal = np.maximum(np.sqrt(gx * gx + gy * gy), 1e-9)
-        e = np.column_stack([gx / dist_goal, gy / dist_goal])
+        e = np.empty((len(wi), 2))
+        e[:, 0] = gx / dist_goal
+        e[:, 1] = gy / dist_goal
         fi = self._field_of[wi, self.target[wi]]
         use = (fi >= 0) & (dist_goal > 1.0)
         if use.any():
             x0, y0, cell = self._grid
             f = fi[use]
             h, w = self._gx.shape[1:]
-            j = np.clip(np.round((pos[use, 0] - x0) / cell).astype(np.int64), 0, w - 1)
-            i = np.clip(np.round((pos[use, 1] - y0) / cell).astype(np.int64), 0, h - 1)
-            d = np.column_stack([self._gx[f, i, j], self._gy[f, i, j]])
+            j = np.minimum(
+                np.maximum(np.round((pos[use, 0] - x0) / cell).astype(np.int64), 0), w - 1
+            )
+            i = np.minimum(
+                np.maximum(np.round((pos[use, 1] - y0) / cell).astype(np.int64), 0), h - 1
+            )
+            d = np.empty((len(f), 2), dtype=np.result_type(self._gx, self._gy))
+            d[:, 0] = self._gx[f, i, j]
+            d[:, 1] = self._gy[f, i, j]
             norm = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
             ok = norm > 0.5
             sub = e[use]
@@ -245,8 +270,40 @@ class Crowd:
         """(N,) bool: the people still in the world."""
         return self.mode != GONE
 
+    def _walker_terms(self) -> tuple[Any, ...]:
+        """What the step needs that changes only when someone starts, stops or vanishes: the
+        walkers' and the present people's indices and their radius, speed and cap terms. Cached
+        on the modes (a copy shares it until its own modes change)."""
+        key = self.mode.tobytes()
+        if key != self._mode_key:
+            c = self.cfg
+            wi = np.flatnonzero(self.mode == WALKING)
+            others = np.flatnonzero(self.mode != GONE)
+            r = self.radius[wi]
+            self_pair = wi[:, None] == others[None, :]
+            r_pair = r[:, None] + self.radius[None, others]
+            self._mode_cache = (
+                wi,
+                others,
+                r,
+                self_pair,
+                r_pair,
+                self.v0[wi, None],
+                c.max_speed_factor * self.v0[wi],
+                r + c.robot_radius,
+            )
+            self._mode_key = key
+        return self._mode_cache
+
     def step(self, dt: float, robot_xy: np.ndarray, robot_vel: np.ndarray) -> None:
         """Advance dt seconds with the robot at robot_xy moving at robot_vel (world m/s)."""
+        self._step(dt, robot_xy, float(robot_xy[0]), float(robot_xy[1]), robot_vel)
+
+    def _step(
+        self, dt: float, robot_xy: np.ndarray, rx0: float, ry0: float, robot_vel: Any
+    ) -> None:
+        # The arithmetic is the model's, operation for operation (bit-identical to the plain
+        # array version); what is cheaper is the bookkeeping around it.
         self.t += dt
         c = self.cfg
         if not self._all_triggered:
@@ -257,54 +314,63 @@ class Crowd:
             self.mode[start] = WALKING
             self._waiting &= ~start
             self._next_start = self._first_start()
-        wi = np.flatnonzero(self.mode == WALKING)
+        wi, others, r, self_pair, r_pair, v0w, cap, r_robot = self._walker_terms()
         if not len(wi):
             self.vel[:] = 0.0
             return
         pos = self.pos[wi]
         vel = self.vel[wi]
-        r = self.radius[wi]
         e = self._desired_directions(wi, pos)
-        e = self._detour(wi, pos, e, robot_xy, dt)
-        force = (self.v0[wi, None] * e - vel) / c.tau
+        e = self._detour(wi, pos, e, rx0, ry0, dt)
+        force = (v0w * e - vel) / c.tau
         lam = c.anisotropy
+        aniso = (1 - lam) * 0.5
         # other people: anisotropic exponential repulsion
-        others = np.flatnonzero(self.present)
         if len(others) > 1:
             d = pos[:, None, :] - self.pos[None, others, :]  # (W, O, 2)
             dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-            dist = np.where(wi[:, None] == others[None, :], np.inf, dist)
+            dist[self_pair] = np.inf
             n_ij = d / np.maximum(dist, 1e-9)[..., None]
             cos_phi = -(n_ij[..., 0] * e[:, None, 0] + n_ij[..., 1] * e[:, None, 1])
-            mag = c.a_person * np.exp((r[:, None] + self.radius[None, others] - dist) / c.b_person)
-            mag *= lam + (1 - lam) * 0.5 * (1 + cos_phi)
+            mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
+            mag *= lam + aniso * (1 + cos_phi)
             force += (mag[..., None] * n_ij).sum(axis=1)
             # keep right: someone ahead also pushes the walker towards its own right
             side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
             force[:, 0] += side * e[:, 1]
             force[:, 1] -= side * e[:, 0]
-        # static obstacles (only segments within reach)
+        # static obstacles (only segments within reach): nearest_on_segments, its constants hoisted
         if len(self.segments):
-            q, dq = nearest_on_segments(pos, self.segments)
-            nq = (pos[:, None, :] - q) / np.maximum(dq, 1e-9)[..., None]
+            px, py = pos[:, 0, None], pos[:, 1, None]
+            ax, ay, ex, ey = self._seg_ax, self._seg_ay, self._seg_ex, self._seg_ey
+            t = np.minimum(np.maximum(((px - ax) * ex + (py - ay) * ey) / self._seg_den, 0.0), 1.0)
+            nq = np.empty((*t.shape, 2))
+            qx = nq[..., 0]
+            qy = nq[..., 1]
+            np.subtract(px, ax + t * ex, out=qx)
+            np.subtract(py, ay + t * ey, out=qy)
+            dq = np.sqrt(qx**2 + qy**2)
+            nq /= np.maximum(dq, 1e-9)[..., None]
             mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
             force += (mag_o[..., None] * nq).sum(axis=1)
         # the robot, now and where it will be in a second
+        pos_x, pos_y = pos[:, 0], pos[:, 1]
+        e_x, e_y = e[:, 0], e[:, 1]
+        vx, vy = robot_vel[0], robot_vel[1]
         for lead, wgt in ((0.0, 1.0), (1.0, 0.6)):
-            rx = robot_xy[0] + lead * robot_vel[0]
-            ry = robot_xy[1] + lead * robot_vel[1]
-            dx, dy = pos[:, 0] - rx, pos[:, 1] - ry
+            rx = rx0 + lead * vx
+            ry = ry0 + lead * vy
+            dx, dy = pos_x - rx, pos_y - ry
             distr = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9)
             nx, ny = dx / distr, dy / distr
-            cos_r = -(nx * e[:, 0] + ny * e[:, 1])
-            mag_r = wgt * c.a_robot * np.exp((r + c.robot_radius - distr) / c.b_robot)
-            mag_r *= lam + (1 - lam) * 0.5 * (1 + cos_r)
+            cos_r = -(nx * e_x + ny * e_y)
+            mag_r = wgt * c.a_robot * np.exp((r_robot - distr) / c.b_robot)
+            mag_r *= lam + aniso * (1 + cos_r)
             side_r = mag_r * np.maximum(cos_r, 0.0) * c.keep_right
-            force[:, 0] += mag_r * nx + side_r * e[:, 1]
-            force[:, 1] += mag_r * ny - side_r * e[:, 0]
+            force[:, 0] += mag_r * nx + side_r * e_y
+            force[:, 1] += mag_r * ny - side_r * e_x
         vel = vel + dt * force
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
-        cap = c.max_speed_factor * self.v0[wi]
         vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
         speed = np.minimum(speed, cap)
         self.vel[:] = 0.0
@@ -314,7 +380,10 @@ class Crowd:
         want = np.arctan2(vel[:, 1], vel[:, 0])
         head = self.heading[wi]
         diff = (want - head + math.pi) % (2 * math.pi) - math.pi
-        self.heading[wi] = np.where(speed > 0.08, head + diff * min(1.0, dt / 0.3), head)
+        turned = head + diff * min(1.0, dt / 0.3)
+        keep = ~(speed > 0.08)
+        turned[keep] = head[keep]
+        self.heading[wi] = turned
         self._advance_waypoints(wi)
 
     def _advance_waypoints(self, wi: np.ndarray) -> None:
@@ -346,11 +415,19 @@ class Crowd:
         """
         sim = self.copy()
         out = np.empty((len(robot_path), self.n, 2))
-        prev = robot_path[0]
-        for k, rp in enumerate(robot_path):
-            rv = (rp - prev) / dt
-            sim.step(dt, rp, rv)
-            prev = rp
+        if robot_path.dtype != np.float64:  # other precisions: the array arithmetic as is
+            prev = robot_path[0]
+            for k, rp in enumerate(robot_path):
+                sim.step(dt, rp, (rp - prev) / dt)
+                prev = rp
+                out[k] = sim.pos
+            return out
+        pts = robot_path.tolist()
+        px, py = pts[0]
+        for k, (x, y) in enumerate(pts):
+            # (rp - prev) / dt per coordinate on Python floats: the same IEEE operations
+            sim._step(dt, robot_path[k], x, y, ((x - px) / dt, (y - py) / dt))
+            px, py = x, y
             out[k] = sim.pos
         return out
 
