@@ -100,15 +100,21 @@ class Expert:
         th = np.full(c, pose.yaw)
         v = np.full(c, v0)
         w = np.full(c, w0)
-        for k in range(n):
-            v = v + np.clip(self.cand[:, 0] - v, -self.a * dt, self.a * dt)
-            w = w + np.clip(self.cand[:, 1] - w, -self.alpha * dt, self.alpha * dt)
+        cv, cw = self.cand[:, 0], self.cand[:, 1]
+        lo_v, hi_v = -self.a * dt, self.a * dt
+        lo_w, hi_w = -self.alpha * dt, self.alpha * dt
+        for k in range(n):  # np.clip as np.minimum(np.maximum(...)): the same values, cheaper
+            v = v + np.minimum(np.maximum(cv - v, lo_v), hi_v)
+            w = w + np.minimum(np.maximum(cw - w, lo_w), hi_w)
             mid = th + 0.5 * w * dt
             x = x + v * dt * np.cos(mid)
             y = y + v * dt * np.sin(mid)
             th = th + w * dt
-            poses[:, k] = np.stack([x, y, th], axis=-1)
-            vels[:, k] = np.stack([v, w], axis=-1)
+            poses[:, k, 0] = x
+            poses[:, k, 1] = y
+            poses[:, k, 2] = th
+            vels[:, k, 0] = v
+            vels[:, k, 1] = w
         return poses, vels
 
     def command(self, pose: Pose2D, twist: Twist2D, crowd: Crowd) -> Twist2D:
