@@ -116,8 +116,11 @@ class Crowd:
             obstacle_polygons, bounds, {} if field_cache is None else field_cache
         )
         self.fields = fields
-        # all route fields share one grid: stack them so every walker is looked up at once
-        self._field_of = np.full((n, max(nmax, 1)), -1, dtype=np.int64)
+        self._stack_fields(fields, nmax)
+
+    def _stack_fields(self, fields: dict[tuple[int, int], NavField], nmax: int) -> None:
+        """All route fields share one grid: stack them so every walker is looked up at once."""
+        self._field_of = np.full((self.n, max(nmax, 1)), -1, dtype=np.int64)
         uniq: list[NavField] = []
         for (i, k), f in fields.items():
             if not any(f is u for u in uniq):
@@ -339,20 +342,8 @@ class Crowd:
             side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
             force[:, 0] += side * e[:, 1]
             force[:, 1] -= side * e[:, 0]
-        # static obstacles (only segments within reach): nearest_on_segments, its constants hoisted
-        if len(self.segments):
-            px, py = pos[:, 0, None], pos[:, 1, None]
-            ax, ay, ex, ey = self._seg_ax, self._seg_ay, self._seg_ex, self._seg_ey
-            t = np.minimum(np.maximum(((px - ax) * ex + (py - ay) * ey) / self._seg_den, 0.0), 1.0)
-            nq = np.empty((*t.shape, 2))
-            qx = nq[..., 0]
-            qy = nq[..., 1]
-            np.subtract(px, ax + t * ex, out=qx)
-            np.subtract(py, ay + t * ey, out=qy)
-            dq = np.sqrt(qx**2 + qy**2)
-            nq /= np.maximum(dq, 1e-9)[..., None]
-            mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
-            force += (mag_o[..., None] * nq).sum(axis=1)
+        if len(self.segments):  # static obstacles (only segments within reach)
+            force += self._obstacle_force(pos, r)
         # the robot, now and where it will be in a second
         pos_x, pos_y = pos[:, 0], pos[:, 1]
         e_x, e_y = e[:, 0], e[:, 1]
@@ -369,7 +360,31 @@ class Crowd:
             side_r = mag_r * np.maximum(cos_r, 0.0) * c.keep_right
             force[:, 0] += mag_r * nx + side_r * e_y
             force[:, 1] += mag_r * ny - side_r * e_x
-        vel = vel + dt * force
+        self._integrate(wi, pos, vel + dt * force, cap, dt)
+        self._advance_waypoints(wi)
+
+    def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(W, 2) repulsion of the static segments on the walkers at `pos`:
+        `nearest_on_segments` with its per-segment constants hoisted, summed over segments."""
+        c = self.cfg
+        px, py = pos[:, 0, None], pos[:, 1, None]
+        ax, ay, ex, ey = self._seg_ax, self._seg_ay, self._seg_ex, self._seg_ey
+        t = np.minimum(np.maximum(((px - ax) * ex + (py - ay) * ey) / self._seg_den, 0.0), 1.0)
+        nq = np.empty((*t.shape, 2))
+        qx = nq[..., 0]
+        qy = nq[..., 1]
+        np.subtract(px, ax + t * ex, out=qx)
+        np.subtract(py, ay + t * ey, out=qy)
+        dq = np.sqrt(qx**2 + qy**2)
+        nq /= np.maximum(dq, 1e-9)[..., None]
+        mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
+        return (mag_o[..., None] * nq).sum(axis=1)
+
+    def _integrate(
+        self, wi: np.ndarray, pos: np.ndarray, vel: np.ndarray, cap: np.ndarray, dt: float
+    ) -> None:
+        """Cap the walkers' new velocities `vel`, move them, advance their gait and turn their
+        heading towards where they walk."""
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
         vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
         speed = np.minimum(speed, cap)
@@ -384,7 +399,6 @@ class Crowd:
         keep = ~(speed > 0.08)
         turned[keep] = head[keep]
         self.heading[wi] = turned
-        self._advance_waypoints(wi)
 
     def _advance_waypoints(self, wi: np.ndarray) -> None:
         d = self.paths[wi, self.target[wi]] - self.pos[wi]
