@@ -26,6 +26,7 @@ from multiprocessing.context import BaseContext
 from typing import Any, Literal, TypeVar
 
 from vilam_viz.errors import ConfigError
+from vilam_viz.rundirs import pid_alive
 
 __all__ = [
     "EXECUTORS",
@@ -198,16 +199,6 @@ def ray_map(
                 ray.cancel(ref, force=True)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
-
-
 def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     """Make this worker process exit when the command `parent_pid` dies (a kill -9 of it).
 
@@ -219,13 +210,13 @@ def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    if forked_by != parent_pid and not _alive(parent_pid):
+    if forked_by != parent_pid and not pid_alive(parent_pid):
         os._exit(1)
 
     def watch() -> None:
         while True:
             time.sleep(poll_s)
-            if os.getppid() != forked_by or not _alive(parent_pid):
+            if os.getppid() != forked_by or not pid_alive(parent_pid):
                 os._exit(1)
 
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
