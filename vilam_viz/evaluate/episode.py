@@ -14,7 +14,7 @@ import traceback
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.metrics import EpisodeMetrics, EpisodeTrace, episode_metrics
+
+if TYPE_CHECKING:
+    from vilam_viz.sim.env import SimEnv, TrialCache
 
 __all__ = [
     "EpisodeSpec",
@@ -120,27 +123,6 @@ def scenario_sets(cfg: EvaluateConfig) -> list[str]:
     return sets
 
 
-_SCENARIOS: dict[tuple[Any, ...], Any] = {}
-
-
-def scenario_config(cfg: EvaluateConfig, scenario: int) -> Any:
-    """The `sim.config.ScenarioConfig` episodes of `scenario` run in under `cfg`, loaded once per
-    process for a preset file's state (path, size, mtime) and overrides: the episodes of a trial
-    share it, and with it their world, routes and renderer (`sim.env`)."""
-    from vilam_viz.sim.config import load_scenario
-
-    path = Path(cfg.scenario_preset(scenario))
-    st = path.stat()
-    sets = tuple(scenario_sets(cfg))
-    key = (str(path.resolve()), st.st_mtime_ns, st.st_size, sets)
-    hit = _SCENARIOS.get(key)
-    if hit is None:
-        if len(_SCENARIOS) >= 16:
-            _SCENARIOS.clear()
-        hit = _SCENARIOS[key] = load_scenario(path, list(sets))
-    return hit
-
-
 def _xy(poses: np.ndarray) -> list[list[float]]:
     return np.round(np.asarray(poses)[:, :2], 3).tolist()
 
@@ -160,17 +142,23 @@ def _metrics_dict(m: EpisodeMetrics) -> dict[str, Any]:
 # -- the expert reference ---------------------------------------------------------------------
 
 
-def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: Path) -> dict:
+def run_expert(
+    cfg: EvaluateConfig,
+    scenario: int,
+    trial: int,
+    seed: int,
+    out: Path,
+    stacks: MethodStacks | None = None,
+) -> dict:
     """The expert's ("human") episode of a trial, cached in `expert/`: path, outcome, the world's
-    obstacles and goal (for figures) and people tracks; computed when missing."""
+    obstacles and goal (for figures) and people tracks; computed when missing. `stacks`: the
+    worker's, whose trials the episodes of this trial then share (None: its own)."""
     path = expert_file(out, scenario, trial)
     cached = load_record(path)
     if cached is not None and cached.get("config_hash") == cfg.episode_hash():
         return cached
-    from vilam_viz.sim import SimEnv
-
     t0 = time.perf_counter()
-    env = SimEnv(scenario_config(cfg, scenario), seed, render=False, scan=False)
+    env = (stacks or MethodStacks()).sim_env(cfg, scenario, seed, render=False, scan=False)
     frame = env.reset()
     gts: list[GroundTruth] = [frame.ground_truth]  # type: ignore[list-item]
     done = False
@@ -211,18 +199,18 @@ def run_expert(cfg: EvaluateConfig, scenario: int, trial: int, seed: int, out: P
 
 _WEIGHT_SUFFIXES = (".safetensors", ".pth", ".pt", ".ckpt", ".yaml", ".json")
 _SKIP_NAMES = ("metrics.json", "summary.json")  # training logs beside the weights
-_DIGESTS: dict[tuple[str, int, int], str] = {}
+FileDigests = dict[tuple[str, int, int], str]  # (path, mtime, size) -> sha256, a worker's memo
 
 
-def _one_file(p: Path) -> str:
+def _one_file(p: Path, memo: FileDigests) -> str:
     st = p.stat()
     key = (str(p.resolve()), st.st_mtime_ns, st.st_size)  # a rewritten file is hashed again
-    if key not in _DIGESTS:
-        _DIGESTS[key] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return _DIGESTS[key]
+    if key not in memo:
+        memo[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return memo[key]
 
 
-def _file_digest(path: Path) -> str:
+def _file_digest(path: Path, memo: FileDigests) -> str:
     """sha256 of a checkpoint file, or of a checkpoint folder's weight and config files."""
     if path.is_file():
         files = [path]
@@ -234,12 +222,13 @@ def _file_digest(path: Path) -> str:
         )
     h = hashlib.sha256()
     for p in files:
-        h.update(f"{p.name}:{_one_file(p)};".encode())
+        h.update(f"{p.name}:{_one_file(p, memo)};".encode())
     return h.hexdigest()[:16]
 
 
-def models_digest(cfg: EvaluateConfig, method: str) -> str:
-    """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods)."""
+def models_digest(cfg: EvaluateConfig, method: str, memo: FileDigests | None = None) -> str:
+    """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods);
+    `memo`: the caller's file digests, kept between calls (None: every file hashed)."""
     # The episode hash covers config values (checkpoint paths), not the files behind them; a record
     # whose models changed since (a retrained student at the same path) is run again.
     from vilam_viz.config import resolve_path
@@ -252,11 +241,14 @@ def models_digest(cfg: EvaluateConfig, method: str) -> str:
     if spec.map != TEACHER_MAP and spec.map in cfg.models.students:
         st = cfg.models.students[spec.map]
         paths += [st.adapters, st.checkpoint]
+    memo = {} if memo is None else memo
     parts = []
     for p in paths:
         q = resolve_path(p)
         parts.append(
-            "random-or-stand-in" if q is None else (_file_digest(q) if q.exists() else "missing")
+            "random-or-stand-in"
+            if q is None
+            else (_file_digest(q, memo) if q.exists() else "missing")
         )
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
@@ -265,8 +257,9 @@ def models_digest(cfg: EvaluateConfig, method: str) -> str:
 
 
 class MethodStacks:
-    """The `core.stack.MethodStack` of each (config, method) one worker runs: models loaded
-    once per worker, every stack's planners sharing the worker's `RolloutCache`.
+    """What one worker keeps between the episodes it runs: the `core.stack.MethodStack` of each
+    (config, method), models loaded once per worker, every stack's planners sharing the worker's
+    `RolloutCache`; the scenario configs and their trials (`sim.env.TrialCache`).
 
     A run that steps its episodes in this process makes one; pool and Ray workers keep theirs
     in `executors.this_worker()` for the episodes they run after."""
@@ -275,7 +268,35 @@ class MethodStacks:
         from vilam_viz.planning import RolloutCache
 
         self.plan_cache = RolloutCache()
+        self._trials: TrialCache | None = None  # made with the first environment
         self._stacks: dict[tuple[str, str], Any] = {}
+        self._scenarios: dict[tuple[Any, ...], Any] = {}
+        self.digests: FileDigests = {}  # the model files' sha256, hashed once per worker
+
+    def scenario_config(self, cfg: EvaluateConfig, scenario: int) -> Any:
+        """The `sim.config.ScenarioConfig` episodes of `scenario` run in under `cfg`, loaded once
+        per worker for a preset file's state (path, size, mtime) and overrides: the episodes of a
+        trial share it, and with it their world, routes and renderer (`sim.env.TrialCache`)."""
+        from vilam_viz.sim.config import load_scenario
+
+        path = Path(cfg.scenario_preset(scenario))
+        st = path.stat()
+        sets = tuple(scenario_sets(cfg))
+        key = (str(path.resolve()), st.st_mtime_ns, st.st_size, sets)
+        hit = self._scenarios.get(key)
+        if hit is None:
+            if len(self._scenarios) >= 16:
+                self._scenarios.clear()
+            hit = self._scenarios[key] = load_scenario(path, list(sets))
+        return hit
+
+    def sim_env(self, cfg: EvaluateConfig, scenario: int, seed: int, **kw: Any) -> SimEnv:
+        """A `sim.SimEnv` of (`scenario`, `seed`) under `cfg` sharing this worker's trials."""
+        from vilam_viz.sim.env import SimEnv, TrialCache
+
+        if self._trials is None:  # the worlds, routes and renderers of this worker's trials
+            self._trials = TrialCache()
+        return SimEnv(self.scenario_config(cfg, scenario), seed, trials=self._trials, **kw)
 
     def get(self, cfg: EvaluateConfig, method: str) -> Any:
         """The stack of `method` under `cfg` (built on first use)."""
@@ -317,7 +338,9 @@ def render_size(cfg: EvaluateConfig, stack: Any) -> tuple[int, int] | None:
 # -- one episode ---------------------------------------------------------------------------------
 
 
-def _start(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
+def _start(
+    cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stacks: MethodStacks
+) -> dict[str, Any]:
     """Write the episode's started marker; the fields every record of it holds."""
     marker = started_file(out, spec)
     marker.parent.mkdir(parents=True, exist_ok=True)
@@ -327,7 +350,7 @@ def _start(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path) -> dict[str, Any]:
         "id": spec.id,
         **world_fields(cfg),
         "config_hash": cfg.episode_hash(),
-        "models_digest": models_digest(cfg, spec.method),
+        "models_digest": models_digest(cfg, spec.method, stacks.digests),
     }
 
 
@@ -356,9 +379,10 @@ def run_episode(
     `stacks`: the worker's (None: this episode builds its own)."""
     out = Path(out)
     t0 = time.perf_counter()
-    base = _start(cfg, spec, out)
+    stacks = stacks or MethodStacks()
+    base = _start(cfg, spec, out, stacks)
     try:
-        setup = _setup(cfg, spec, out, (stacks or MethodStacks()).get(cfg, spec.method))
+        setup = _setup(cfg, spec, out, stacks.get(cfg, spec.method), stacks)
         from vilam_viz.evaluate.closed_loop import run_closed_loop
 
         run = run_closed_loop(setup.episode(spec))
@@ -401,19 +425,17 @@ class _Setup:
         )
 
 
-def _setup(cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stack: Any) -> _Setup:
+def _setup(
+    cfg: EvaluateConfig, spec: EpisodeSpec, out: Path, stack: Any, stacks: MethodStacks
+) -> _Setup:
     from vilam_viz.core.records import RunInfo
     from vilam_viz.core.sinks import RecordingSink, ResultSink, TeeSink
     from vilam_viz.core.step import StepSettings
-    from vilam_viz.sim import SimEnv
 
     t_start = time.perf_counter()
-    expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out)
-    env = SimEnv(
-        scenario_config(cfg, spec.scenario),
-        spec.seed,
-        render=True,
-        render_size=render_size(cfg, stack),
+    expert = run_expert(cfg, spec.scenario, spec.trial, spec.seed, out, stacks)
+    env = stacks.sim_env(
+        cfg, spec.scenario, spec.seed, render=True, render_size=render_size(cfg, stack)
     )
     every = env.cfg.rates.camera_hz / cfg.control_hz
     if abs(every - round(every)) > 1e-6 or round(every) < 1:
@@ -551,9 +573,9 @@ def run_episodes_lockstep(
         while queue and len(running) < slots:
             spec = queue.pop(0)
             t0 = time.perf_counter()
-            base = _start(cfg, spec, out)
+            base = _start(cfg, spec, out, stacks)
             try:
-                setup = _setup(cfg, spec, out, stacks.get(cfg, spec.method).fork())
+                setup = _setup(cfg, spec, out, stacks.get(cfg, spec.method).fork(), stacks)
                 episode = setup.episode(spec, shared_models=True)
             except KeyboardInterrupt:
                 raise

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from scipy import stats
@@ -103,7 +102,6 @@ def connor_trials(p10: float, p01: float, alpha: float = ALPHA, power: float = 0
     return math.ceil((za * math.sqrt(psi) + zb * math.sqrt(psi - delta**2)) ** 2 / delta**2)
 
 
-@lru_cache(maxsize=4)
 def mcnemar_p_table(n_max: int) -> np.ndarray:
     """(n_max + 1, n_max + 1): [d, b] the two-sided exact McNemar p-value of b wins of d discordant
     pairs (NaN for b > d; 1 for d = 0); see the module comment for why a table."""
@@ -117,13 +115,17 @@ def mcnemar_p_table(n_max: int) -> np.ndarray:
     return p
 
 
-def exact_power(n: int, p10: float, p01: float, alpha: float = ALPHA) -> float:
+def exact_power(
+    n: int, p10: float, p01: float, alpha: float = ALPHA, table: np.ndarray | None = None
+) -> float:
     """The exact power of the two-sided exact McNemar test at level `alpha` with `n` pairs:
-    the sum over every (discordant d, ViLAM's wins b) of its probability where p < alpha."""
+    the sum over every (discordant d, ViLAM's wins b) of its probability where p < alpha.
+    `table`: a `mcnemar_p_table` of at least `n` (the caller's, reused over many n)."""
     psi = p10 + p01
     if psi <= 0:
         return 0.0
-    table = mcnemar_p_table(-(-n // 100) * 100)  # a size the cache holds for many n
+    if table is None or len(table) <= n:
+        table = mcnemar_p_table(n)
     d = np.arange(n + 1)
     p_d = stats.binom.pmf(d, n, psi)  # (n+1,)
     b = np.arange(n + 1)
@@ -208,11 +210,12 @@ def power_table(
 ) -> list[PowerRow]:
     """A `PowerRow` per design (the docs' "How many trials" table comes from this)."""
     rows = []
+    table = mcnemar_p_table(n_max)  # every n of every design reads its corner
     for d in designs:
         d.check()
-        curve = np.array([exact_power(n, d.p10, d.p01, alpha) for n in range(1, n_max + 1)])
+        curve = np.array([exact_power(n, d.p10, d.p01, alpha, table) for n in range(1, n_max + 1)])
         bonf = np.array(
-            [exact_power(n, d.p10, d.p01, alpha / comparisons) for n in range(1, n_max + 1)]
+            [exact_power(n, d.p10, d.p01, alpha / comparisons, table) for n in range(1, n_max + 1)]
         )
         below = np.flatnonzero(curve < power)
         stays = int(below[-1]) + 2 if len(below) else 1

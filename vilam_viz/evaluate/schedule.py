@@ -171,7 +171,7 @@ def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
 
 
 def _expert_job(cfg: EvaluateConfig, sc: int, trial: int, seed: int, out: Path) -> None:
-    run_expert(cfg, sc, trial, seed, out)
+    run_expert(cfg, sc, trial, seed, out, this_worker().get(MethodStacks))
 
 
 def _episodes_job(cfg: EvaluateConfig, specs: list[EpisodeSpec], out: Path) -> list[dict]:
@@ -312,7 +312,7 @@ def _scratch_files(scratch: Path) -> dict[str, bytes]:
 def remote_expert(cfg: EvaluateConfig, sc: int, trial: int, seed: int) -> dict[str, bytes]:
     """`run_expert` in a scratch folder; returns its files (relative path -> bytes)."""
     with tempfile.TemporaryDirectory(prefix="vilam-expert-") as d:
-        run_expert(cfg, sc, trial, seed, Path(d))
+        run_expert(cfg, sc, trial, seed, Path(d), this_worker().get(MethodStacks))
         return _scratch_files(Path(d))
 
 

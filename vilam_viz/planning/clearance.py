@@ -14,7 +14,7 @@ nav2-like comfort cost of it."""
 
 from __future__ import annotations
 
-from functools import lru_cache
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,7 +23,6 @@ from vilam_viz.planning.collision import DistanceGrid, Footprint
 _EVERY = 5  # outline points per group head (5 measured fastest on the benchmark scenes)
 
 
-@lru_cache(maxsize=8)
 def outline_points(half_length: float, half_width: float, spacing: float) -> np.ndarray:
     """(K, 2) body-frame points around the rectangle's outline, at most `spacing` apart
     (the four corners included)."""
@@ -43,48 +42,43 @@ def outline_points(half_length: float, half_width: float, spacing: float) -> np.
     return pts
 
 
-@lru_cache(maxsize=8)
-def _outline_groups(
-    half_length: float, half_width: float, spacing: float, every: int
-) -> tuple[np.ndarray, np.ndarray, float]:
-    """The outline split into groups around every `every`-th point of each side (corners
-    included): (S, 2) group heads, (S, m) indices into `outline_points` of each group's
-    members (padded by repeating the head), and the farthest a member lies from its head, m.
-    `_member_offsets` has the members' coordinates."""
-    ol = outline_points(half_length, half_width, spacing)
-    nx = max(int(np.ceil(2.0 * half_length / spacing)), 1)
-    ny = max(int(np.ceil(2.0 * half_width / spacing)), 1)
-    side, inner = np.arange(nx + 1), np.arange(ny - 1)
-    keep = (side % every == 0) | (side == nx)
-    keep_in = (inner + 1) % every == 0
-    heads = np.flatnonzero(np.concatenate([keep, keep, keep_in, keep_in]))
-    d = np.hypot(*(ol[:, None, :] - ol[heads][None, :, :]).transpose(2, 0, 1))  # (K, S)
-    owner = d.argmin(axis=1)
-    gap = float(d[np.arange(len(ol)), owner].max())
-    members = [np.flatnonzero(owner == j) for j in range(len(heads))]
-    m = max(len(g) for g in members)
-    table = np.array(
-        [np.pad(g, (0, m - len(g)), constant_values=heads[j]) for j, g in enumerate(members)]
-    )
-    sub = ol[heads]
-    for a in (sub, table):
-        a.setflags(write=False)
-    return sub, table, gap
+@dataclass(frozen=True)
+class BodyOutline:
+    """The body outline's points at one spacing, split into groups around every `every`-th point
+    of each side (corners included), for `_outline_below`; read-only. A planner builds its own
+    once (its body and grid resolution are fixed), so no step recomputes it."""
 
+    heads: np.ndarray  # (S, 2) group heads, body frame
+    member_x: np.ndarray  # (m, S) body-frame x of each group's members (padded with the head)
+    member_y: np.ndarray  # (m, S) body-frame y
+    gap: float  # the farthest a member lies from its head, m
 
-@lru_cache(maxsize=8)
-def _member_offsets(
-    half_length: float, half_width: float, spacing: float, every: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """(m, S) body-frame x and y of each group's members (`_outline_groups`' table, transposed
-    and C-contiguous: gathering groups along the second axis keeps the member axis outer, so
-    the minimum over members is an elementwise one, not a reduction over a short inner axis)."""
-    ol = outline_points(half_length, half_width, spacing)
-    table = _outline_groups(half_length, half_width, spacing, every)[1]
-    mx, my = np.ascontiguousarray(ol[table, 0].T), np.ascontiguousarray(ol[table, 1].T)
-    for a in (mx, my):
-        a.setflags(write=False)
-    return mx, my
+    @classmethod
+    def of(cls, body: Footprint, spacing: float, every: int = _EVERY) -> BodyOutline:
+        """The outline of `body` at `spacing` (m) in groups of `every` points."""
+        hl, hw = body.half_length, body.half_width
+        ol = outline_points(hl, hw, spacing)
+        nx = max(int(np.ceil(2.0 * hl / spacing)), 1)
+        ny = max(int(np.ceil(2.0 * hw / spacing)), 1)
+        side, inner = np.arange(nx + 1), np.arange(ny - 1)
+        keep = (side % every == 0) | (side == nx)
+        keep_in = (inner + 1) % every == 0
+        heads = np.flatnonzero(np.concatenate([keep, keep, keep_in, keep_in]))
+        d = np.hypot(*(ol[:, None, :] - ol[heads][None, :, :]).transpose(2, 0, 1))  # (K, S)
+        owner = d.argmin(axis=1)
+        gap = float(d[np.arange(len(ol)), owner].max())
+        members = [np.flatnonzero(owner == j) for j in range(len(heads))]
+        m = max(len(g) for g in members)
+        table = np.array(
+            [np.pad(g, (0, m - len(g)), constant_values=heads[j]) for j, g in enumerate(members)]
+        )
+        # (m, S), C-contiguous: gathering groups along the second axis keeps the member axis
+        # outer, so the minimum over members is an elementwise one, not a short-axis reduction.
+        mx, my = np.ascontiguousarray(ol[table, 0].T), np.ascontiguousarray(ol[table, 1].T)
+        sub = ol[heads]
+        for a in (sub, mx, my):
+            a.setflags(write=False)
+        return cls(sub, mx, my, gap)
 
 
 def _cell_values(
@@ -125,6 +119,7 @@ def _outline_below(
     grid: DistanceGrid,
     ceiling: np.ndarray | float,
     group_of: np.ndarray | None = None,
+    outline: BodyOutline | None = None,
 ) -> np.ndarray:
     """(P,) min(ceiling, the grid's smallest value on the body outline) at the flat poses `idx`.
 
@@ -134,7 +129,9 @@ def _outline_below(
     at every pose; the rest of a head's group only where the head's value, less the group's
     spread and the grid's error, falls below the ceiling: no skipped point can be lower.
     """
-    sub, _, gap = _outline_groups(body.half_length, body.half_width, grid.resolution, _EVERY)
+    if outline is None:  # a planner passes its own (built at this grid's resolution)
+        outline = BodyOutline.of(body, grid.resolution)
+    sub, gap = outline.heads, outline.gap
     # (S, P) layouts: reductions over the short outline axis run as elementwise minima.
     x, y, c, s = xf[idx], yf[idx], cf[idx], sf[idx]
     heads = _cell_values(x, y, c, s, sub[:, 0:1], sub[:, 1:2], grid)  # (S, P)
@@ -151,7 +148,7 @@ def _outline_below(
     pair = np.flatnonzero(heads < per_pose + slack)  # (head, pose) pairs that may go lower
     if pair.size:
         s_i, p_i = np.divmod(pair, len(idx))
-        mx, my = _member_offsets(body.half_length, body.half_width, grid.resolution, _EVERY)
+        mx, my = outline.member_x, outline.member_y
         ox, oy = np.take(mx, s_i, axis=1), np.take(my, s_i, axis=1)  # (m, pairs), C order
         vals = _cell_values(x[p_i], y[p_i], c[p_i], s[p_i], ox, oy, grid)
         np.minimum.at(top, p_i, vals.min(axis=0).astype(np.float64))
@@ -168,6 +165,7 @@ def footprint_clearance(
     hit_step: np.ndarray,
     reach: float,
     centre_lo: np.ndarray | None = None,
+    outline: BodyOutline | None = None,
 ) -> np.ndarray:
     """(N, T) distance from the `body` rectangle to the nearest return at each rollout pose,
     capped at `reach`, m; 0 from each candidate's `hit_step` on (N,; T = no hit).
@@ -176,7 +174,8 @@ def footprint_clearance(
     outline points one cell apart, so it is within the grid's error bound plus half a cell.
     Poses that the grid places farther than `reach` plus the half-diagonal from every return
     are `reach`; the others read only what can lie below the cap (`_outline_below`).
-    `centre_lo` may pass in the flat lower bounds `grid.bounds(x, y)[0]` when already taken.
+    `centre_lo` may pass in the flat lower bounds `grid.bounds(x, y)[0]` when already taken;
+    `outline` the body's `BodyOutline` at the grid's resolution (None: built here).
     """
     n, t = x.shape
     before = (np.arange(t)[None, :] < hit_step[:, None]).ravel()  # poses before the first hit
@@ -185,7 +184,7 @@ def footprint_clearance(
     d = np.where(before, reach, 0.0)
     near = np.flatnonzero((lo < body.half_diagonal + reach) & before)
     if near.size:
-        d[near] = _outline_below(xf, yf, cf, sf, near, body, grid, float(reach))
+        d[near] = _outline_below(xf, yf, cf, sf, near, body, grid, float(reach), outline=outline)
     out: np.ndarray = d.reshape(n, t)
     return out
 
@@ -200,6 +199,7 @@ def footprint_clearance_min(
     hit_step: np.ndarray,
     reach: float,
     centre_lo: np.ndarray | None = None,
+    outline: BodyOutline | None = None,
 ) -> np.ndarray:
     """(N,) `footprint_clearance(...).min(axis=1)`, reading only what can hold each
     candidate's minimum; candidates that touch a return (`hit_step` < T) are 0."""
@@ -211,7 +211,7 @@ def footprint_clearance_min(
     near = np.flatnonzero((lo < body.half_diagonal + reach) & np.repeat(free, t))
     if near.size:
         cand = near // t
-        vals = _outline_below(xf, yf, cf, sf, near, body, grid, out, group_of=cand)
+        vals = _outline_below(xf, yf, cf, sf, near, body, grid, out, group_of=cand, outline=outline)
         np.minimum.at(out, cand, vals)
     return out
 

@@ -31,10 +31,6 @@ _DENSE_PAIRS = 8192  # up to this many pose × point pairs the exact test takes 
 # the points; the two cross near 28 points).
 _STAMP_POINTS = 20
 _STAMP_SIDE = 512  # largest grid side stamped (a table of 1023² int32, 4 MB; exact in float32)
-# The squared-offset table, grown on demand: a read-only memo of a pure function (any table at
-# least as large gives the same slices). It is replaced whole, never changed in place, so a
-# thread reads either the old table or the new one, both right; no lock is needed.
-_OFFSETS: list[np.ndarray] = [np.zeros((1, 1), dtype=np.int32)]
 
 
 @dataclass(frozen=True)
@@ -53,10 +49,16 @@ class DistanceGrid:
 
     @classmethod
     def build(
-        cls, points: np.ndarray, lo: np.ndarray, hi: np.ndarray, resolution: float
+        cls,
+        points: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        resolution: float,
+        offsets: OffsetTable | None = None,
     ) -> DistanceGrid:
         """Rasterise (M, 2) points into the box [lo, hi] and take the exact Euclidean transform
-        (stamped from a squared-offset table when few cells are occupied: the same values)."""
+        (stamped from a squared-offset table when few cells are occupied: the same values;
+        `offsets`: the caller's kept table, None computes one of this grid's size)."""
         lo = np.asarray(lo, dtype=np.float64)
         n_cells = np.maximum(np.ceil((np.asarray(hi) - lo) / resolution).astype(int) + 1, 2)
         cols, rows = int(n_cells[0]), int(n_cells[1])
@@ -73,7 +75,7 @@ class DistanceGrid:
             return cls(dist, lo, float(resolution))
         cells = idx[keep]
         if len(cells) <= _STAMP_POINTS and max(rows, cols) <= _STAMP_SIDE:  # few points
-            return cls(_stamped(cells, rows, cols, resolution), lo, float(resolution))
+            return cls(_stamped(cells, rows, cols, resolution, offsets), lo, float(resolution))
         free = np.full((rows, cols), 255, dtype=np.uint8)
         free[cells[:, 1], cells[:, 0]] = 0
         pixels = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # float32
@@ -131,26 +133,42 @@ class DistanceGrid:
         return d - slack, d + slack
 
 
+class OffsetTable:
+    """The squared-offset table `DistanceGrid.build` stamps few-point grids from, grown on demand
+    and kept by its owner (a planner): a read-only memo of a pure function (any table at least
+    as large gives the same slices). It is replaced whole, never changed in place, so a thread
+    reads either the old table or the new one, both right; no lock is needed."""
+
+    def __init__(self) -> None:
+        self._table = np.zeros((1, 1), dtype=np.int32)
+
+    def get(self, rows: int, cols: int) -> np.ndarray:
+        """(2·rows − 1, 2·cols − 1) int32 squared cell offsets dr² + dc², centre at
+        (rows − 1, cols − 1), or a larger table with the same centre convention's slices."""
+        tbl = self._table
+        have_r, have_c = (tbl.shape[0] + 1) // 2, (tbl.shape[1] + 1) // 2
+        if rows > have_r or cols > have_c:
+            tbl = _offset_table(max(rows, have_r), max(cols, have_c))
+            self._table = tbl
+        return tbl
+
+
 def _offset_table(rows: int, cols: int) -> np.ndarray:
-    """(2·rows − 1, 2·cols − 1) int32 squared cell offsets dr² + dc², centre at
-    (rows − 1, cols − 1), or a larger table with the same centre convention's slices (kept)."""
-    tbl = _OFFSETS[0]
-    have_r, have_c = (tbl.shape[0] + 1) // 2, (tbl.shape[1] + 1) // 2
-    if rows > have_r or cols > have_c:
-        have_r, have_c = max(rows, have_r), max(cols, have_c)
-        dr = np.arange(-(have_r - 1), have_r, dtype=np.int32)[:, None]
-        dc = np.arange(-(have_c - 1), have_c, dtype=np.int32)[None, :]
-        tbl = dr * dr + dc * dc
-        tbl.setflags(write=False)
-        _OFFSETS[0] = tbl
+    """(2·rows − 1, 2·cols − 1) read-only int32 squared cell offsets, centre (rows − 1, cols − 1)."""
+    dr = np.arange(-(rows - 1), rows, dtype=np.int32)[:, None]
+    dc = np.arange(-(cols - 1), cols, dtype=np.int32)[None, :]
+    tbl = dr * dr + dc * dc
+    tbl.setflags(write=False)
     return tbl
 
 
-def _stamped(cells: np.ndarray, rows: int, cols: int, resolution: float) -> np.ndarray:
+def _stamped(
+    cells: np.ndarray, rows: int, cols: int, resolution: float, offsets: OffsetTable | None
+) -> np.ndarray:
     """The exact distance grid of a few occupied (col, row) `cells`: each cell's window of the
     squared-offset table, minimum over cells, then the root as `build` takes it (the same
     float32 values as the rounded transform: both are sqrt(float32(integer)) · resolution)."""
-    tbl = _offset_table(rows, cols)
+    tbl = _offset_table(rows, cols) if offsets is None else offsets.get(rows, cols)
     cr, cc = (tbl.shape[0] - 1) // 2, (tbl.shape[1] - 1) // 2
     top, left = cr - cells[:, 1], cc - cells[:, 0]
     acc = tbl[top[0] : top[0] + rows, left[0] : left[0] + cols].copy()

@@ -25,8 +25,18 @@ import numpy.typing as npt
 from vilam_viz.camera import CameraModel
 from vilam_viz.errors import PlanningError
 from vilam_viz.geometry import to_robot_frame
-from vilam_viz.planning.clearance import footprint_clearance, footprint_clearance_min
-from vilam_viz.planning.collision import DistanceGrid, Footprint, first_hits, grid_box
+from vilam_viz.planning.clearance import (
+    BodyOutline,
+    footprint_clearance,
+    footprint_clearance_min,
+)
+from vilam_viz.planning.collision import (
+    DistanceGrid,
+    Footprint,
+    OffsetTable,
+    first_hits,
+    grid_box,
+)
 from vilam_viz.planning.config import PlannerConfig
 from vilam_viz.planning.costs import project_rollouts
 from vilam_viz.planning.memory import GroundMemory
@@ -285,6 +295,8 @@ class DwaPlanner:
         self.config = config or PlannerConfig()
         self.footprint = Footprint.from_robot(self.config.robot, self.config.footprint_margin_m)
         self.body = Footprint.from_robot(self.config.robot, 0.0)  # clearance is from the body
+        self._offsets = OffsetTable()  # the few-point distance grids' stamp table, grown once
+        self._outline = BodyOutline.of(self.body, self.config.grid_resolution_m)
         tau = self.config.social.memory_s
         self.memory = GroundMemory(tau) if tau is not None else None
         self.times = _frozen(rollout_times(self.config.horizon_s, self.config.steps))
@@ -562,7 +574,7 @@ class DwaPlanner:
         cos_yaw, sin_yaw = grid_of.cos_yaw, grid_of.sin_yaw
         assert cos_yaw is not None and sin_yaw is not None
         lo, hi = grid_of.box(self._grid_pad)
-        grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m)
+        grid = DistanceGrid.build(points, lo, hi, cfg.grid_resolution_m, self._offsets)
         flat, slack = grid_of.centre_cells(grid)
         centre = (grid.distance.ravel()[flat], slack)  # grid.lookup, shared by both tests
         hit, centre_dist = first_hits(
@@ -574,9 +586,9 @@ class DwaPlanner:
             centre_lo = centre[0] - centre[1]
             args = (x, y, cos_yaw, sin_yaw, self.body, grid, hit, reach, centre_lo)
             if cfg.clearance.reduce == "max":  # only each candidate's smallest is needed
-                clearance = footprint_clearance_min(*args)
+                clearance = footprint_clearance_min(*args, outline=self._outline)
             else:
-                pose_clearance = _frozen(footprint_clearance(*args))
+                pose_clearance = _frozen(footprint_clearance(*args, outline=self._outline))
                 clearance = pose_clearance.min(axis=1)
         else:
             clearance = np.minimum(centre_dist.min(axis=1), cfg.clearance_cap_m)

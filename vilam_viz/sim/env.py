@@ -9,6 +9,7 @@ it on."""
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,10 +26,11 @@ from vilam_viz.recording.frame import Frame, LazyImage
 from vilam_viz.sim.collision import StaticCollider, rect_circle_distance
 from vilam_viz.sim.config import ScenarioConfig, load_scenario
 from vilam_viz.sim.expert import Expert
+from vilam_viz.sim.ground import GroundTexture
 from vilam_viz.sim.lidar import Lidar
 from vilam_viz.sim.navgrid import NavField
 from vilam_viz.sim.pedestrians import GONE, SITTING, Crowd
-from vilam_viz.sim.render import PersonPose, Renderer, SceneState
+from vilam_viz.sim.render import PersonPose, Renderer, SceneState, world_ground
 from vilam_viz.sim.world import World, build_world
 from vilam_viz.types import Pose2D, Twist2D
 
@@ -50,23 +52,56 @@ class _Trial:
     renderers: dict[tuple[int, int] | None, Renderer] = field(default_factory=dict)
 
 
-# The last few trials built, by (id of the scenario config object, seed): environments made from
-# one config object (evaluation loads each scenario's once per process) share their trial, so the
-# five methods of a trial build its world, routes and renderer once. A new config object, even an
-# equal one, builds its own (no content hashing on every reset).
-_TRIALS: dict[tuple[int, int], _Trial] = {}
-_TRIALS_KEPT = 8
+class TrialCache:
+    """The last few trials built, by (scenario config object, seed), shared by the `SimEnv`s a
+    driver hands it to: environments made from one config object (evaluation loads each
+    scenario's once per worker) share their trial, so the five methods of a trial build its
+    world, routes and renderer once. A new config object, even an equal one, builds its own (no
+    content hashing on every reset). Safe under threads: lookups and inserts hold its lock, and
+    what a trial holds is deterministic, so two threads building one route keep equal fields."""
 
+    def __init__(self, keep: int = 8) -> None:
+        self._lock = threading.Lock()
+        self._keep = keep
+        self._trials: dict[tuple[int, int], _Trial] = {}
+        self._grounds: dict[tuple[object, ...], GroundTexture] = {}
 
-def _trial(cfg: ScenarioConfig, seed: int) -> _Trial:
-    key = (id(cfg), seed)
-    hit = _TRIALS.get(key)
-    if hit is None or hit.cfg is not cfg:
-        hit = _Trial(cfg, build_world(cfg, seed))
-        _TRIALS[key] = hit
-        while len(_TRIALS) > _TRIALS_KEPT:
-            del _TRIALS[next(iter(_TRIALS))]
-    return hit
+    def get(self, cfg: ScenarioConfig, seed: int) -> _Trial:
+        """The trial of (`cfg`, `seed`), built on first use (the oldest goes beyond the limit)."""
+        key = (id(cfg), seed)
+        with self._lock:
+            hit = self._trials.get(key)
+        if hit is not None and hit.cfg is cfg:
+            return hit
+        made = _Trial(cfg, build_world(cfg, seed))
+        with self._lock:
+            hit = self._trials.get(key)
+            if hit is not None and hit.cfg is cfg:
+                return hit
+            self._trials[key] = made
+            while len(self._trials) > self._keep:
+                del self._trials[next(iter(self._trials))]
+        return made
+
+    def ground(self, world: World) -> GroundTexture:
+        """The ground texture of `world`'s renderers, shared by every trial of its bands and
+        bounds (a scenario's trials differ in people, not ground); the last few kept."""
+        cfg = world.config
+        key = (
+            tuple((b.kind, b.y_min, b.y_max) for b in world.bands),
+            cfg.ground_default,
+            tuple(cfg.bounds),
+            cfg.render.texture_m_per_px,
+        )
+        with self._lock:
+            hit = self._grounds.get(key)
+        if hit is None:
+            hit = world_ground(world)
+            with self._lock:
+                if len(self._grounds) >= 6:
+                    self._grounds.pop(next(iter(self._grounds)))
+                hit = self._grounds.setdefault(key, hit)
+        return hit
 
 
 @dataclass
@@ -148,6 +183,8 @@ class SimEnv:
     `render_size=(w, h)` gives images of that size instead of the camera's (the models' input,
     when nothing else reads the pixels): rendered at twice that size and area-averaged down
     (`RENDER_SUPERSAMPLE`), while `camera` and the frames' camera model stay the full camera's.
+    `trials`: a `TrialCache` shared with other environments of the same config object (the
+    driver's); None keeps this environment's trial to itself.
     """
 
     def __init__(
@@ -160,8 +197,10 @@ class SimEnv:
         sets: list[str] | tuple[str, ...] = (),
         config: Path | None = None,
         render_size: tuple[int, int] | None = None,
+        trials: TrialCache | None = None,
     ) -> None:
         self.cfg = load_scenario(scenario, sets, config)
+        self._trials = trials if trials is not None else TrialCache(keep=1)
         self.render_enabled = render
         self.render_size = render_size
         self.scan_enabled = scan
@@ -180,7 +219,7 @@ class SimEnv:
         """Start the trial `seed` (the same one again when None) and return the first observation."""
         if seed is not None:
             self.seed = int(seed)
-            self._trial = _trial(self.cfg, self.seed)
+            self._trial = self._trials.get(self.cfg, self.seed)
             self.world: World = self._trial.world
             self._renderer = None
             self._expert = None
@@ -247,7 +286,7 @@ class SimEnv:
                 min(RENDER_SUPERSAMPLE * w, self.camera.width),
                 min(RENDER_SUPERSAMPLE * h, self.camera.height),
             )
-        return Renderer(world, self.camera, size=size)
+        return Renderer(world, self.camera, self._trials.ground(world), size=size)
 
     def _renderer_for(self, world: World) -> Renderer:
         """The renderer of `world` (built on first use; a frame kept past a reset still renders its own trial)."""

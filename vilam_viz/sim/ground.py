@@ -2,13 +2,12 @@
 mip levels."""
 
 # The texture is a top-down image of the ground; the renderer maps it into the camera by the
-# ground-plane homography. Textures depend only on the bands and extent (fixed noise seed), so they
-# are cached and shared between environments of the same scenario.
+# ground-plane homography. Textures depend only on the bands and extent (fixed noise seed), so a
+# driver's `sim.env.TrialCache` keeps them for the environments of the same scenario.
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -119,8 +118,7 @@ def _pattern(
     return img
 
 
-@lru_cache(maxsize=6)
-def _cached(
+def _texture(
     bands: tuple[tuple[str, float, float], ...],
     default: str,
     extent: tuple[float, float, float, float],
@@ -155,7 +153,8 @@ def _cached(
 def ground_texture(
     bands: list[GroundBand], default: str, extent: tuple[float, float, float, float], res: float
 ) -> GroundTexture:
-    """The (cached) texture for these bands over extent (x0, x1, y0, y1) at `res` m per texel."""
+    """The texture for these bands over extent (x0, x1, y0, y1) at `res` m per texel (computed:
+    keep it where it is reused, as `sim.env.TrialCache.ground` does)."""
     key = tuple((b.kind, float(b.y_min), float(b.y_max)) for b in bands)
     ext = (round(extent[0], 3), round(extent[1], 3), round(extent[2], 3), round(extent[3], 3))
-    return _cached(key, default, ext, float(res))
+    return _texture(key, default, ext, float(res))

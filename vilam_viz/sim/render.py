@@ -206,6 +206,15 @@ def _clip_near(faces: np.ndarray, k: np.ndarray, w: int) -> list[np.ndarray]:
     return [p[v] for p, v in zip(pts, valid, strict=True)]
 
 
+def world_ground(world: World) -> GroundTexture:
+    """The ground texture a `Renderer` of `world` draws: its bands over the scenario's bounds with
+    margins (20 m behind, 45 m ahead, 30 m to each side), at the render config's texel size."""
+    cfg = world.config
+    bx0, bx1, by0, by1 = cfg.bounds
+    extent = (bx0 - 20.0, bx1 + 45.0, by0 - 30.0, by1 + 30.0)
+    return ground_texture(world.bands, cfg.ground_default, extent, cfg.render.texture_m_per_px)
+
+
 class Renderer:
     """Renders `SceneState`s of one world through one camera; set-up work is done once here."""
 
@@ -231,11 +240,7 @@ class Renderer:
         self.light = light
         w, h = self.cam.width, self.cam.height
         self.size = (w, h)
-        bx0, bx1, by0, by1 = cfg.bounds
-        extent = (bx0 - 20.0, bx1 + 45.0, by0 - 30.0, by1 + 30.0)
-        self.texture = texture or ground_texture(
-            world.bands, cfg.ground_default, extent, cfg.render.texture_m_per_px
-        )
+        self.texture = texture or world_ground(world)
         self._setup_rows()
         self._setup_sky()
         self.static = compile_faces(
