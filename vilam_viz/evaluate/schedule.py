@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from vilam_viz.config import atomic_write_bytes
+from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import (
@@ -151,17 +152,28 @@ def _killed(cfg: EvaluateConfig, out: Path, spec: EpisodeSpec, why: str) -> dict
 # What a pool worker imports to run episodes, loaded once by the forkserver that forks the workers
 # (`executors.worker_context`): a worker starts with them loaded instead of importing them (torch
 # included) again, so N workers on a few cores do not each pay the imports.
+# The model modules (torch) only where a method of the run plans on a model's map: a LiDAR-only
+# or oracle-only run's workers never import torch.
 WORKER_PRELOAD = (
     "vilam_viz.evaluate.schedule",
     "vilam_viz.evaluate.closed_loop",
     "vilam_viz.core.stack",
     "vilam_viz.core.step",
-    "vilam_viz.models.factory",
-    "vilam_viz.models.streaming",
     "vilam_viz.sim.env",
     "vilam_viz.metrics",
+)
+MODEL_PRELOAD = (
+    "vilam_viz.models.factory",
+    "vilam_viz.models.streaming",
     "safetensors.torch",  # what the model loading imports lazily
 )
+
+
+def _model_maps(cfg: EvaluateConfig) -> set[str]:
+    """The maps the run's methods plan on that a model makes (the teacher's, students'), not
+    the VLM oracle's; empty for a LiDAR-only run."""
+    maps = {cfg.methods.specs[m].map for m in cfg.methods.run if m in cfg.methods.specs}
+    return {k for k in maps if k is not None and k != VLM_MAP}
 
 
 def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
@@ -211,7 +223,8 @@ def _run_pool(
     on_episode: ProgressFn | None,
 ) -> None:
     # forked from a server that only imported modules: no torch/rerun/rich state is inherited
-    ctx = worker_context(WORKER_PRELOAD + (("vilam_viz.viz",) if cfg.rerun.enabled else ()))
+    preload = WORKER_PRELOAD + (MODEL_PRELOAD if _model_maps(cfg) else ())
+    ctx = worker_context(preload + (("vilam_viz.viz",) if cfg.rerun.enabled else ()))
     remaining = list(todo)
     experts_done = False
     while remaining:
@@ -445,17 +458,19 @@ def run_evaluation(
     pool of that many processes); `on_start(total, already_done)` and `on_episode(record)`
     report progress.
     """
-    from vilam_viz.models.factory import TEACHER_MAP, check_named_models
-
     out = Path(out)
     executor = executor or ExecutorSpec.resolve(None, cfg.workers)
-    # a model the user named that cannot be used stops here, not in every episode
-    maps = {cfg.methods.specs[m].map for m in cfg.methods.run if m in cfg.methods.specs}
-    check_named_models(
-        cfg.models,
-        sorted(k for k in maps if k in cfg.models.students),
-        needs_teacher=TEACHER_MAP in maps,
-    )
+    # a model the user named that cannot be used stops here, not in every episode (a run of
+    # LiDAR-only and oracle methods has none to check, and does not import torch for it)
+    maps = _model_maps(cfg)
+    if maps:
+        from vilam_viz.models.factory import check_named_models
+
+        check_named_models(
+            cfg.models,
+            sorted(k for k in maps if k in cfg.models.students),
+            needs_teacher=TEACHER_MAP in maps,
+        )
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
     try:
