@@ -122,6 +122,16 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     tex = (out / "table.tex").read_text()
     assert r"\multirow{2}{*}{Scen. 2}" in tex and r"\textbf{" in tex
     assert (out / "figures" / "scenario2.png").stat().st_size > 10_000
+    # every trial's figure; the shown trial's is the scenario's figure, byte for byte
+    trials = out / "figures" / "trials"
+    assert sorted(p.name for p in trials.iterdir()) == [
+        "scenario2_trial00.png",
+        "scenario2_trial01.png",
+    ]
+    assert (trials / "scenario2_trial00.png").read_bytes() == (
+        out / "figures" / "scenario2.png"
+    ).read_bytes()
+    assert (trials / "scenario2_trial01.png").stat().st_size > 10_000
     assert (out / "config.yaml").exists()
     # one .rrd per episode, valid, holding its method under /runs/<method>/ on the frame timeline
     for r in recs:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from vilam_viz.config import atomic_write_text
+from vilam_viz.config import atomic_write_bytes, atomic_write_text
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import (
     STATUS_OK,
@@ -409,17 +409,23 @@ def _figures(
                 "run)\n" + outcome,
                 "human_label": "human (sim expert driver)",
             }
+            shown_png = None
             if t == shown:
-                written += trajectory_figure(
+                shown_figs = trajectory_figure(
                     paths, out / "figures" / f"scenario{sc}", formats=cfg.figures.formats, **kw
                 )
+                written += shown_figs
+                shown_png = next((p for p in shown_figs if p.suffix == ".png"), None)
             if cfg.figures.all_trials:
-                written += trajectory_figure(
-                    paths,
-                    out / "figures" / "trials" / f"scenario{sc}_trial{t:02d}",
-                    formats=["png"],
-                    **kw,
-                )
+                base = out / "figures" / "trials" / f"scenario{sc}_trial{t:02d}"
+                if shown_png is not None:
+                    # the shown trial's figure is the scenario's, drawn just above from the same
+                    # data: its bytes, not a second drawing of the same figure
+                    trial_png = base.with_name(f"{base.name}.png")
+                    atomic_write_bytes(trial_png, shown_png.read_bytes())
+                    written.append(trial_png)
+                else:
+                    written += trajectory_figure(paths, base, formats=["png"], **kw)
     return written
 
 
