@@ -62,44 +62,29 @@ def _evaluate(out: Path, *args: str) -> subprocess.Popen[str]:
 EVALUATE_SMALL_RUN = pytest.mark.xdist_group("evaluate_small_run")
 
 
+SMALL_RUN_ARGS = ["--scenarios", "2", "--trials", "2", "--methods", "dwa_lidar,vilam",
+                  "--time-limit", "6", *TINY_MODELS]  # fmt: skip
+
+
 @pytest.fixture(scope="module")
-def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess]:
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, inproc.Result]:
     """`vilam-viz evaluate` on scenario 2: two trials × dwa_lidar and vilam, 6 s episodes (three
     of the four end in a collision before 6 s, the fourth at the limit, as they did with 8 s:
-    the outputs asserted below do not need the two further seconds of that one vilam episode)."""
+    the outputs asserted below do not need the two further seconds of that one vilam episode).
+
+    Run in this process (`tests.cli.inproc.run`: the command's own entry point, exit code and
+    output; what it writes is the point, not the process, and this process has the evaluation
+    imported already); the kill/resume tests below start `vilam-viz evaluate` as a real
+    subprocess, and kill it."""
     out = tmp_path_factory.mktemp("eval") / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "vilam_viz",
-            "evaluate",
-            "--scenarios",
-            "2",
-            "--trials",
-            "2",
-            "--methods",
-            "dwa_lidar,vilam",
-            "--time-limit",
-            "6",
-            "--out",
-            str(out),
-            *TINY_MODELS,
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={**os.environ, "MPLBACKEND": "Agg"},
-    )
-    return out, proc
+    return out, inproc.run("evaluate", *SMALL_RUN_ARGS, "--out", str(out))
 
 
 @EVALUATE_SMALL_RUN
 @pytest.mark.slow
 def test_two_trials_two_methods_write_every_output(small_run) -> None:
-    out, proc = small_run
-    assert proc.returncode == 0, proc.stderr
+    out, res = small_run
+    assert res.rc == 0, res.err
     for name in ("table.md", "table.csv", "table.tex", "details.md", "episodes.jsonl"):
         assert (out / name).stat().st_size > 0, name
     recs = read_jsonl(out / "episodes.jsonl")
@@ -147,12 +132,11 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     # the LiDAR-only method looks at no image, so none is rendered or logged
     assert "/runs/dwa_lidar/camera/image" not in entity_paths(out / "rrd" / "s2_t00_dwa_lidar.rrd")
     assert (out / "rrd" / "s2_t00.rbl").exists()
-    # a second run resumes: nothing to do, the same table (in-process, `tests.cli.inproc.run`:
-    # what it reuses and writes is the point, the process is not; the first run above and the
-    # kill/resume tests below start `vilam-viz evaluate` as a real subprocess)
+    # a second run resumes: nothing to do, the same table (in-process too, `tests.cli.inproc.run`:
+    # what it reuses and writes is the point, the process is not; the kill/resume tests below
+    # start `vilam-viz evaluate` as a real subprocess)
     before = (out / "table.csv").read_text()
-    again = inproc.run("evaluate", "--scenarios", "2", "--trials", "2", "--methods",
-                       "dwa_lidar,vilam", "--time-limit", "6", "--out", str(out), *TINY_MODELS)  # fmt: skip
+    again = inproc.run("evaluate", *SMALL_RUN_ARGS, "--out", str(out))
     assert again.rc == 0, again.err
     assert "4 reused, 0 run" in again.out
     assert (out / "table.csv").read_text() == before
@@ -161,8 +145,8 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
 @EVALUATE_SMALL_RUN
 @pytest.mark.slow
 def test_table_recomputes_from_episodes_jsonl(small_run) -> None:
-    out, proc = small_run
-    assert proc.returncode == 0, proc.stderr
+    out, res = small_run
+    assert res.rc == 0, res.err
     recs = read_jsonl(out / "episodes.jsonl")
     with open(out / "table.csv", newline="") as fh:
         table = {(r["scenario"], r["method"]): r for r in csv.DictReader(fh)}
