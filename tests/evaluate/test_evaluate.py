@@ -136,9 +136,14 @@ def test_two_trials_two_methods_write_every_output(small_run) -> None:
     # what it reuses and writes is the point, the process is not; the kill/resume tests below
     # start `vilam-viz evaluate` as a real subprocess)
     before = (out / "table.csv").read_text()
+    # and a marker a kill left between an episode's record and the marker's removal goes: the
+    # episode is finished, not killed
+    stale = out / "episodes" / "s2_t01_vilam.started"
+    stale.write_text(json.dumps({"pid": 1, "started": 0.0}) + "\n")
     again = inproc.run("evaluate", *SMALL_RUN_ARGS, "--out", str(out))
     assert again.rc == 0, again.err
     assert "4 reused, 0 run" in again.out
+    assert not stale.exists() and "killed in an earlier run" not in again.out
     assert (out / "table.csv").read_text() == before
 
 
@@ -231,11 +236,19 @@ def test_resume_after_sigkill_does_not_repeat_finished_episodes(tmp_path: Path) 
             "--no-rrd"]  # fmt: skip
     proc = _evaluate(out, *args)
     episodes = out / "episodes"
-    _wait_for(lambda: len(list(episodes.glob("*.json"))) >= 2, proc)
+
+    def running() -> list[str]:
+        """Episodes started and not finished: a marker and no record."""
+        return [p.stem for p in episodes.glob("*.started") if not p.with_suffix(".json").exists()]
+
+    # two finished and the next one running, so the kill lands inside an episode
+    _wait_for(lambda: len(list(episodes.glob("*.json"))) >= 2 and bool(running()), proc)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
     finished = {p.name: p.read_bytes() for p in episodes.glob("*.json")}
-    markers = [p.stem for p in episodes.glob("*.started")]
+    # (the kill may also land between an episode's record and the removal of its marker: that
+    # episode is finished, reused, and its marker removed by the next run)
+    markers = running()
     assert 2 <= len(finished) < 4
     again = _evaluate(out, *args)
     stdout, stderr = again.communicate(timeout=300)

@@ -494,6 +494,9 @@ def _run_locked(
     specs = plan_episodes(cfg)
     done = finished_records(cfg, out, specs)
     todo = [s for s in specs if s.id not in done]
+    for s in specs:  # a kill between writing a record and removing its marker leaves the marker
+        if s.id in done:
+            started_file(out, s).unlink(missing_ok=True)
     summary = EvalSummary(out=out, planned=len(specs), reused=len(done), label=cfg.run_label())
     for s in todo:
         if started_file(out, s).exists():
