@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import os
+import select
 import subprocess
 import sys
 import tempfile
@@ -57,19 +58,96 @@ def compact(value: Any, sig: int = 7) -> Any:
     return value
 
 
+Runner = Callable[..., None]
+
+# One torch thread, headless plots: the environment every capture's interpreter runs in.
+_ENV = {"MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+_TIMEOUT_S = 900
+
+
 def _cli(*args: str, cwd: Path = ROOT) -> None:
     """Run `vilam-viz ARGS` in a subprocess (one torch thread, headless plots)."""
-    env = {**os.environ, "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
         [sys.executable, "-m", "vilam_viz", *args],
         cwd=cwd,
         capture_output=True,
         text=True,
-        env=env,
-        timeout=900,
+        env={**os.environ, **_ENV},
+        timeout=_TIMEOUT_S,
     )
     if proc.returncode != 0:
         raise RuntimeError(f"vilam-viz {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+
+
+# The session's interpreter: one JSON line of arguments in, the command run through the CLI's
+# entry point (what `python -m vilam_viz` runs), one JSON line {rc, err} out.
+_SESSION_LOOP = """
+import contextlib, io, json, sys, traceback
+from vilam_viz.cli import main
+reply = sys.stdout
+for line in sys.stdin:
+    out, err, rc = io.StringIO(), io.StringIO(), 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main(json.loads(line))
+        except SystemExit as e:
+            rc = e.code if isinstance(e.code, int) else int(e.code is not None)
+        except BaseException:
+            traceback.print_exc()
+            rc = 1
+    reply.write(json.dumps({"rc": rc, "err": err.getvalue()[-8000:]}) + "\\n")
+    reply.flush()
+"""
+
+
+class CliSession:
+    """`vilam-viz` commands run one after another in one fresh interpreter of their own (the
+    environment `_cli` gives, not the tests' process), so the captures pay the imports (torch,
+    matplotlib, scipy, rerun) once, not once per command; each command runs through the CLI's
+    entry point as `python -m vilam_viz` runs it. Call it like `_cli`; `close()` ends it."""
+
+    def __init__(self, cwd: Path = ROOT) -> None:
+        # the interpreter's own stderr (not a command's), kept while the session lives
+        self._log = tempfile.TemporaryFile("w+")  # noqa: SIM115
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", _SESSION_LOOP],
+            cwd=cwd,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+            env={**os.environ, **_ENV},
+        )
+
+    def __call__(self, *args: str) -> None:
+        """Run `vilam-viz ARGS`; a non-zero exit raises with the command's stderr."""
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._proc.stdin.write(json.dumps(list(args)) + "\n")
+        self._proc.stdin.flush()
+        ready, _, _ = select.select([self._proc.stdout], [], [], _TIMEOUT_S)
+        line = self._proc.stdout.readline() if ready else ""
+        if not line:
+            self._log.seek(0)
+            raise RuntimeError(
+                f"vilam-viz {' '.join(args)}: the session's interpreter "
+                f"{'timed out' if not ready else 'ended'}:\n{self._log.read()[-8000:]}"
+            )
+        reply = json.loads(line)
+        if reply["rc"] != 0:
+            raise RuntimeError(
+                f"vilam-viz {' '.join(args)} failed ({reply['rc']}):\n{reply['err']}"
+            )
+
+    def close(self) -> None:
+        """End the interpreter (its input closed; killed if it does not end)."""
+        assert self._proc.stdin is not None
+        self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        self._log.close()
 
 
 def _rrd_entities(path: Path) -> list[str]:
@@ -78,10 +156,10 @@ def _rrd_entities(path: Path) -> list[str]:
     return sorted(RrdReader(str(path)).store().schema().entity_paths())
 
 
-def capture_demo(tmp: Path) -> dict[str, Any]:
+def capture_demo(tmp: Path, cli: Runner = _cli) -> dict[str, Any]:
     """`vilam-viz demo`'s metrics.json (less timings and paths) and the .rrd's entity paths."""
     out = tmp / "demo"
-    _cli(*DEMO_ARGS, "--out", str(out))
+    cli(*DEMO_ARGS, "--out", str(out))
     doc = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     return {
         "command": ["vilam-viz", *DEMO_ARGS],
@@ -90,10 +168,10 @@ def capture_demo(tmp: Path) -> dict[str, Any]:
     }
 
 
-def capture_replay(tmp: Path) -> dict[str, Any]:
+def capture_replay(tmp: Path, cli: Runner = _cli) -> dict[str, Any]:
     """Every per-frame record (frames.jsonl, less timings) of a 40-frame replay of the sample."""
     out = tmp / "replay"
-    _cli(*REPLAY_ARGS, "--out", str(out))
+    cli(*REPLAY_ARGS, "--out", str(out))
     lines = (out / "frames.jsonl").read_text(encoding="utf-8").splitlines()
     doc = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
     return {
@@ -104,10 +182,10 @@ def capture_replay(tmp: Path) -> dict[str, Any]:
     }
 
 
-def capture_evaluate(tmp: Path) -> dict[str, Any]:
+def capture_evaluate(tmp: Path, cli: Runner = _cli) -> dict[str, Any]:
     """The episode records (less timings, hashes) of a small closed-loop evaluation."""
     out = tmp / "evaluate"
-    _cli(*EVALUATE_ARGS, "--out", str(out))
+    cli(*EVALUATE_ARGS, "--out", str(out))
     recs = [
         json.loads(x)
         for x in (out / "episodes.jsonl").read_text(encoding="utf-8").splitlines()
@@ -125,7 +203,7 @@ def capture_evaluate(tmp: Path) -> dict[str, Any]:
     }
 
 
-CAPTURES: dict[str, Callable[[Path], dict[str, Any]]] = {
+CAPTURES: dict[str, Callable[[Path, Runner], dict[str, Any]]] = {
     "demo": capture_demo,
     "replay": capture_replay,
     "evaluate": capture_evaluate,
@@ -221,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = 0
     with tempfile.TemporaryDirectory(prefix="vilam-expect-") as tmp:
         for name in args.which:
-            got = CAPTURES[name](Path(tmp))
+            got = CAPTURES[name](Path(tmp), _cli)
             if args.write:
                 (HERE / FILES[name]).write_text(to_text(got), encoding="utf-8")
                 print(f"wrote {HERE / FILES[name]}")

@@ -6,11 +6,13 @@ After a deliberate change of behaviour (defaults, sample models) regenerate them
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from tests.expectations.capture import (
+    CliSession,
     capture_demo,
     capture_evaluate,
     capture_replay,
@@ -20,24 +22,40 @@ from tests.expectations.capture import (
 
 HOW = "regenerate deliberately: .venv/bin/python -m tests.expectations.capture --write"
 
+# the captures share one interpreter (`cli`): one xdist worker runs them, so it starts once
+CAPTURES = pytest.mark.xdist_group("expectations_cli")
+
+
+@pytest.fixture(scope="module")
+def cli() -> Iterator[CliSession]:
+    """One fresh interpreter of their own for the module's `vilam-viz` commands, run one after
+    another (`capture.CliSession`: the environment of a `python -m vilam_viz` subprocess each,
+    the imports paid once instead of once per capture)."""
+    session = CliSession()
+    yield session
+    session.close()
+
 
 def _check(name: str, got: dict) -> None:
     diff = differences(load_expected(name), got)
     assert not diff, f"{name} changed ({HOW}):\n" + "\n".join(diff)
 
 
-def test_replay_per_frame_records_unchanged(tmp_path: Path) -> None:
-    _check("replay", capture_replay(tmp_path))
+@CAPTURES
+def test_replay_per_frame_records_unchanged(tmp_path: Path, cli: CliSession) -> None:
+    _check("replay", capture_replay(tmp_path, cli))
 
 
+@CAPTURES
 @pytest.mark.slow
-def test_demo_metrics_unchanged(tmp_path: Path) -> None:
-    _check("demo", capture_demo(tmp_path))
+def test_demo_metrics_unchanged(tmp_path: Path, cli: CliSession) -> None:
+    _check("demo", capture_demo(tmp_path, cli))
 
 
+@CAPTURES
 @pytest.mark.slow
-def test_small_evaluation_unchanged(tmp_path: Path) -> None:
-    _check("evaluate", capture_evaluate(tmp_path))
+def test_small_evaluation_unchanged(tmp_path: Path, cli: CliSession) -> None:
+    _check("evaluate", capture_evaluate(tmp_path, cli))
 
 
 def test_comparison_sees_a_changed_choice() -> None:
