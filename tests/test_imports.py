@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -77,6 +78,13 @@ def _imports(module: str, path: Path) -> Iterator[tuple[str, list[str]]]:
             yield base, [a.name for a in node.names]
 
 
+@functools.cache
+def _package_imports() -> tuple[tuple[str, Path, tuple[tuple[str, list[str]], ...]], ...]:
+    """(module, path, its imports) for every module of the package, each file parsed once per test
+    process (the checks below all read the same files; before, each parsed all of them again)."""
+    return tuple((m, path, tuple(_imports(m, path))) for m, path in _modules())
+
+
 def _stage(module: str) -> str | None:
     parts = module.split(".")
     if len(parts) < 2 or parts[0] != "vilam_viz" or parts[1] == "__main__":
@@ -98,10 +106,10 @@ def _kinds(imported: str) -> set[str]:
 
 
 def _graph() -> dict[str, set[str]]:
-    mods = dict(_modules())
+    mods = {m: imports for m, _, imports in _package_imports()}
     graph: dict[str, set[str]] = {m: set() for m in mods}
-    for m, path in mods.items():
-        for imported, names in _imports(m, path):
+    for m, imports in mods.items():
+        for imported, names in imports:
             for target in [imported, *(f"{imported}.{n}" for n in names)]:
                 if target in mods and target != m:
                     graph[m].add(target)
@@ -111,11 +119,11 @@ def _graph() -> dict[str, set[str]]:
 def layer_violations() -> set[tuple[str, str]]:
     """(module, imported) pairs that break the table."""
     bad = set()
-    for m, path in _modules():
+    for m, _, imports in _package_imports():
         stage = _stage(m)
         if stage is None:
             continue
-        for imported, _ in _imports(m, path):
+        for imported, _ in imports:
             if _kinds(imported) & FORBIDDEN.get(stage, set()):
                 bad.add((m, imported))
     return bad
@@ -124,8 +132,8 @@ def layer_violations() -> set[tuple[str, str]]:
 def private_imports() -> set[tuple[str, str]]:
     """(module, 'other.module._name'): a private name taken from another module."""
     bad = set()
-    for m, path in _modules():
-        for imported, names in _imports(m, path):
+    for m, _, imports in _package_imports():
+        for imported, names in imports:
             if imported.startswith("vilam_viz") and imported != m:
                 for n in names:
                     if n.startswith("_") and not n.startswith("__"):
