@@ -4,14 +4,17 @@ only the presets' sample models may be absent or unfit and be left out with a no
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import torch
 
 from tests.cli import inproc
-from tests.replay.fixtures import run_cli, short_recording
+from tests.replay.fixtures import short_recording
 from vilam_viz.cli import main
 from vilam_viz.config import PROJECT_ROOT, load_config
 from vilam_viz.core.config import ModelsConfig
@@ -25,31 +28,49 @@ SAMPLE = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
 NAMED_MODELS_DISTILLED = pytest.mark.xdist_group("named_models_distilled")
 
 
+@contextlib.contextmanager
+def _as_the_cli_runs() -> Iterator[None]:
+    """What `run_cli` gives its subprocess, for a command run in this process: the project root
+    as the working folder (the relative paths below) and one torch thread."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(PROJECT_ROOT)
+            yield
+    finally:
+        torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(the oracle annotations of the sample, a `vilam-viz distill --out` folder over the sample
-    teacher): one epoch, as a user makes them."""
+    teacher): one epoch, as a user makes them. Both commands run in-process
+    (`tests.cli.inproc.run`, the CLI's entry point; their folders are the point here, and
+    tests/vlm/test_annotate_cli.py and tests/train run them as subprocesses), sparing two
+    interpreter start-ups."""
     base = tmp_path_factory.mktemp("distilled")
     ann = base / "sample.jsonl"
-    r = run_cli("annotate", str(SAMPLE), "--out", str(ann), "--every", "1s")
-    assert r.returncode == 0, r.stderr
     out = base / "run"
-    r = run_cli(
-        "distill",
-        str(SAMPLE),
-        "--teacher",
-        "recordings/models/sample_teacher",
-        "--annotations",
-        str(ann),
-        "--out",
-        str(out),
-        "--config",
-        "configs/models/vilam_small.yaml",
-        "--set",
-        "distill.epochs=1",
-        "--no-merged",
-    )
-    assert r.returncode == 0, r.stderr
+    with _as_the_cli_runs():
+        r = inproc.run("annotate", str(SAMPLE), "--out", str(ann), "--every", "1s")
+        assert r.rc == 0, r.err
+        r = inproc.run(
+            "distill",
+            str(SAMPLE),
+            "--teacher",
+            "recordings/models/sample_teacher",
+            "--annotations",
+            str(ann),
+            "--out",
+            str(out),
+            "--config",
+            "configs/models/vilam_small.yaml",
+            "--set",
+            "distill.epochs=1",
+            "--no-merged",
+        )
+    assert r.rc == 0, r.err
     assert (out / "best" / "adapter_config.yaml").is_file()
     return ann, out
 
@@ -59,26 +80,29 @@ def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_a_distill_out_folder_replays_its_best_student(
     distilled: tuple[Path, Path], tmp_path: Path
 ) -> None:
+    """In-process (`tests.cli.inproc.run`): the run's notes and the console's line are the point
+    (tests/cli/test_replay_cli.py runs replay as a subprocess)."""
     _, run = distilled
     out = tmp_path / "replay"
-    r = run_cli(
-        "replay",
-        str(SAMPLE),
-        "--max-frames",
-        "3",
-        "--no-rrd",
-        "--student",
-        str(run),
-        "--out",
-        str(out),
-    )
-    assert r.returncode == 0, r.stderr
+    with _as_the_cli_runs():
+        r = inproc.run(
+            "replay",
+            str(SAMPLE),
+            "--max-frames",
+            "3",
+            "--no-rrd",
+            "--student",
+            str(run),
+            "--out",
+            str(out),
+        )
+    assert r.rc == 0, r.err
     metrics = json.loads((out / "metrics.json").read_text())
     line = f"vilam: LoRA adapters {run}/best, the best student (epoch 1) of the distill run {run}"
     assert line in metrics["notes"]
     assert "vilam" in metrics["methods"] and "vilam" in metrics["maps"]
     assert not any("LEFT OUT" in n for n in metrics["notes"])
-    assert "the best student (epoch 1)" in " ".join(r.stderr.split())  # said on the console
+    assert "the best student (epoch 1)" in " ".join(r.err.split())  # said on the console
 
 
 @NAMED_MODELS_DISTILLED
