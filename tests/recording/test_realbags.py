@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cli.inproc import run
 from tests.conftest import realbags_dir
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording import open_recording
@@ -122,19 +123,23 @@ def test_what_the_real_robots_hold(realbags: Path) -> None:
         assert rec.info.message_count == 6074
 
 
-def test_cli_on_real_recordings(realbags: Path, cli) -> None:  # type: ignore[no-untyped-def]
-    r = cli("inspect", str(realbags / "cv_image_transport/test/data/compressed.bag"))
-    assert r.returncode == 0 and "/spot/camera/hand_color/image/cv" in r.stdout
-    r = cli("inspect", "--json", str(realbags / "evo/test/data/nav2_turtlebot.mcap"))
-    assert r.returncode == 0, r.stderr
-    data = json.loads(r.stdout)
+def test_cli_on_real_recordings(realbags: Path) -> None:
+    """`vilam-viz inspect` on real recordings: what it prints, its JSON, one error line and exit
+    code 2 for a bad one. In-process (`tests.cli.inproc.run`, the CLI's entry point: the output
+    and exit code are the point; tests/recording/test_damaged.py runs inspect as a subprocess),
+    sparing four interpreter start-ups."""
+    r = run("inspect", str(realbags / "cv_image_transport/test/data/compressed.bag"))
+    assert r.rc == 0 and "/spot/camera/hand_color/image/cv" in r.out
+    r = run("inspect", "--json", str(realbags / "evo/test/data/nav2_turtlebot.mcap"))
+    assert r.rc == 0, r.err
+    data = json.loads(r.out)
     assert data["roles"]["odometry"]["topic"] == "/odom"
     assert {t["name"]: t["count"] for t in data["topics"]}["/odom"] == 2639
     for bad in (
         "rosbag.js/fixtures/empty-file.bag",
         "rosbag2/rosbag2_tests/resources/mcap/wrong_rmw_test",
     ):
-        r = cli("inspect", str(realbags / bad))
-        assert r.returncode == 2 and "Traceback" not in r.stderr
-        lines = r.stderr.strip().splitlines()
+        r = run("inspect", str(realbags / bad))
+        assert r.rc == 2 and "Traceback" not in r.err
+        lines = r.err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(f"vilam-viz: error: {realbags / bad}")

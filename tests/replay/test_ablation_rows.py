@@ -6,8 +6,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,18 +21,6 @@ SAMPLE = ROOT / "recordings/sample/scenario2_seed0.bag"
 MODELS = ROOT / "recordings/models"
 
 
-def _cli(*args: str) -> str:
-    res = subprocess.run(
-        [sys.executable, "-m", "vilam_viz", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert res.returncode == 0, res.stderr[-2000:]
-    return res.stdout
-
-
 # the tests on `ablation_run` share one xdist worker, so `make test` builds it once, not once per worker
 ABLATION_RUN = pytest.mark.xdist_group("ablation_run")
 
@@ -42,19 +28,23 @@ ABLATION_RUN = pytest.mark.xdist_group("ablation_run")
 @pytest.fixture(scope="module")
 def ablation_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """30 frames (3 s) of the sample bag, replayed with the committed sample models and all three
-    variants (full, no_history, people_only) on one timeline (A_vlm is empty at first)."""
+    variants (full, no_history, people_only) on one timeline (A_vlm is empty at first). The
+    replay runs in-process (`tests.cli.inproc.run`: the run folder is the point; replay keeps its
+    subprocess test in tests/cli/test_replay_cli.py), sparing an interpreter start-up."""
     out = tmp_path_factory.mktemp("ablation") / "run"
-    _cli(
-        "replay",
-        str(SAMPLE),
-        "--variants",
-        "full,no_history,people_only",
-        "--max-frames",
-        "30",
-        "--no-rrd",
-        "--out",
-        str(out),
-    )
+    with inproc.like_run_cli():
+        res = inproc.run(
+            "replay",
+            str(SAMPLE),
+            "--variants",
+            "full,no_history,people_only",
+            "--max-frames",
+            "30",
+            "--no-rrd",
+            "--out",
+            str(out),
+        )
+    assert res.rc == 0, res.err[-2000:]
     return out
 
 

@@ -12,9 +12,10 @@ from typing import Any
 import pytest
 import yaml
 
+from tests.cli import inproc
 from tests.recording.direct import MS, T0, Msgs, _Out
 from tests.recording.synth import make_frames
-from tests.replay.fixtures import run_cli, tiny_config, tiny_config_file
+from tests.replay.fixtures import tiny_config, tiny_config_file
 from tests.viz.rrd import rows
 from vilam_viz.config import load_config
 from vilam_viz.core.records import FrameResult
@@ -111,13 +112,19 @@ def test_no_camera_is_refused_before_a_run_folder_exists(tmp_path: Path) -> None
 
 @pytest.mark.slow
 def test_split_bags_on_the_command_line(tmp_path: Path) -> None:
+    """Two parts of one recording named on the command line replay as one, merged by time. The
+    CLI runs in-process (`tests.cli.inproc.run`: the run folder is the point;
+    tests/cli/test_replay_cli.py runs replay as a subprocess)."""
     frames = list(make_frames(20, size=(48, 64)))
     a = write_frames(tmp_path / "part_0.bag", frames[:12])
     b = write_frames(tmp_path / "part_1.bag", frames[12:])
     cfg = tiny_config_file(tmp_path, vlm={"source": "oracle"})
     out = tmp_path / "run"
-    r = run_cli("replay", str(a), str(b), "--config", str(cfg), "--out", str(out), "--no-rrd")
-    assert r.returncode == 0, r.stderr
+    with inproc.like_run_cli():
+        r = inproc.run(
+            "replay", str(a), str(b), "--config", str(cfg), "--out", str(out), "--no-rrd"
+        )
+    assert r.rc == 0, r.err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["frames"] == 20  # both parts, merged by time
     head = yaml.safe_load((out / "config.yaml").read_text())

@@ -4,14 +4,11 @@ only the presets' sample models may be absent or unfit and be left out with a no
 
 from __future__ import annotations
 
-import contextlib
 import json
 import shutil
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import torch
 
 from tests.cli import inproc
 from tests.replay.fixtures import short_recording
@@ -28,20 +25,6 @@ SAMPLE = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
 NAMED_MODELS_DISTILLED = pytest.mark.xdist_group("named_models_distilled")
 
 
-@contextlib.contextmanager
-def _as_the_cli_runs() -> Iterator[None]:
-    """What `run_cli` gives its subprocess, for a command run in this process: the project root
-    as the working folder (the relative paths below) and one torch thread."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        with pytest.MonkeyPatch.context() as mp:
-            mp.chdir(PROJECT_ROOT)
-            yield
-    finally:
-        torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """(the oracle annotations of the sample, a `vilam-viz distill --out` folder over the sample
@@ -52,7 +35,7 @@ def distilled(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     base = tmp_path_factory.mktemp("distilled")
     ann = base / "sample.jsonl"
     out = base / "run"
-    with _as_the_cli_runs():
+    with inproc.like_run_cli():
         r = inproc.run("annotate", str(SAMPLE), "--out", str(ann), "--every", "1s")
         assert r.rc == 0, r.err
         r = inproc.run(
@@ -84,7 +67,7 @@ def test_a_distill_out_folder_replays_its_best_student(
     (tests/cli/test_replay_cli.py runs replay as a subprocess)."""
     _, run = distilled
     out = tmp_path / "replay"
-    with _as_the_cli_runs():
+    with inproc.like_run_cli():
         r = inproc.run(
             "replay",
             str(SAMPLE),

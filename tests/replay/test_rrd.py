@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from tests.cli import inproc
 from tests.replay.conftest import Run
-from tests.replay.fixtures import DURATION_S, run_cli, tiny_config
+from tests.replay.fixtures import DURATION_S, tiny_config
 from tests.viz.rrd import blueprint_views, entity_paths, rows, verify
 from vilam_viz.replay.run import replay_recording
 from vilam_viz.viz import replay_sinks
@@ -379,10 +380,13 @@ def test_many_point_series_are_lines_and_the_goal_is_framed(single_run: Run) -> 
 def test_spot_bag_viewer_shows_single_samples_top_down(realbags: Path, tmp_path: Path) -> None:
     """The real Spot bag has one frame and no odometry: each series is one value (a marker, a
     line alone draws nothing), the top-down view stays a straight-down eye on the robot's
-    assumed spot and the goal it steered to, which is logged at 3 m ahead."""
+    assumed spot and the goal it steered to, which is logged at 3 m ahead. The replay runs
+    in-process (`tests.cli.inproc.run`: the .rrd is the point; tests/cli/test_replay_cli.py runs
+    replay as a subprocess)."""
     bag = realbags / "cv_image_transport/test/data/compressed.bag"
-    r = run_cli("replay", str(bag), "--out", str(tmp_path / "spot"))
-    assert r.returncode == 0, r.stderr
+    with inproc.like_run_cli():
+        r = inproc.run("replay", str(bag), "--out", str(tmp_path / "spot"))
+    assert r.rc == 0, r.err
     rrd = tmp_path / "spot" / "replay.rrd"
     assert verify(rrd).returncode == 0
     for m in ("dwa_lidar", "vanp", "vilam"):
