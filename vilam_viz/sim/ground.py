@@ -81,41 +81,62 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: flo
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
 
 
+_SHADE = {  # kind -> weights of the big, mid and grain noise in the shade
+    "asphalt": (6, 5, 3),
+    "grass": (14, 12, 7),
+    "gravel": (6, None, 12),
+}
+_SHADE_DEFAULT = (5, 4, 1.5)
+_JOINT_STEP = {"paving": 0.6, "tiles": 0.5, "concrete": 3.0}
+
+
 def _pattern(
     kind: str, xs: np.ndarray, ys: np.ndarray, rng: np.random.Generator, res: float
 ) -> np.ndarray:
-    """(h, w, 3) float32 RGB of one surface kind over world coordinates xs (1, w), ys (h, 1)."""
+    """(3, h, w) float32 RGB planes of one surface kind over world coordinates xs (1, w), ys (h, 1)."""
+    # Written for speed, in planes (numpy is slow on a last axis of 3) and with the plain
+    # formula's float32 operations in its order, so the texels are bit for bit those of
+    # `base + shade (+ 8·mid on green) - 22·checker + cell tint, joints - 38` over (h, w, 3).
     h, w = ys.shape[0], xs.shape[1]
     base = np.array(_BASE[kind], dtype=np.float32)
-    img = np.broadcast_to(base, (h, w, 3)).copy()
     big = _smooth_noise(rng, (h, w), 2.0 / res)
     mid = _smooth_noise(rng, (h, w), 0.35 / res)
-    grain = rng.standard_normal((h, w)).astype(np.float32)
+    # the grain's draws in float64, rounded to float32 before they are scaled (as astype would)
+    grain = rng.standard_normal((h, w))
     # fine grain is kept low: it is what JPEG pays most for, and the camera blurs it anyway
-    if kind == "asphalt":
-        shade = 6 * big + 5 * mid + 3 * grain
-    elif kind == "grass":
-        shade = 14 * big + 12 * mid + 7 * grain
-        img[..., 1] += 8 * mid
-    elif kind == "gravel":
-        shade = 6 * big + 12 * grain
-    else:
-        shade = 5 * big + 4 * mid + 1.5 * grain
-    img += shade[..., None]
-    if kind in ("paving", "tiles", "concrete"):
-        step = {"paving": 0.6, "tiles": 0.5, "concrete": 3.0}[kind]
-        gx, gy = np.mod(xs, step), np.mod(ys, step)
-        joint = (np.minimum(gx, step - gx) < 0.012) | (np.minimum(gy, step - gy) < 0.012)
-        cell = (
-            np.floor(xs / step).astype(np.int64) * 7919
-            + np.floor(ys / step).astype(np.int64) * 104729
-        ) % 97
-        if kind == "tiles":
-            checker = ((np.floor(xs / step) + np.floor(ys / step)) % 2).astype(np.float32)
-            img -= 22 * checker[..., None]
-        img += ((cell.astype(np.float32) / 97.0 - 0.5) * 12)[..., None]
-        img[joint] -= 38
+    wb, wm, wg = _SHADE.get(kind, _SHADE_DEFAULT)
+    green = np.multiply(mid, 8) if kind == "grass" else None
+    shade = np.multiply(big, wb, out=big)
+    if wm is not None:
+        shade += np.multiply(mid, wm, out=mid)
+    shade += np.multiply(grain, wg, dtype=np.float32, casting="unsafe")
+    img = np.empty((3, h, w), dtype=np.float32)
+    for c in range(3):
+        if c == 1 and green is not None:
+            np.add(np.add(green, base[1], out=green), shade, out=img[1])
+        else:
+            np.add(shade, base[c], out=img[c])
+    if kind in _JOINT_STEP:
+        _joints_and_cells(img, kind, xs, ys)
     return img
+
+
+def _joints_and_cells(img: np.ndarray, kind: str, xs: np.ndarray, ys: np.ndarray) -> None:
+    """Darken the checker (tiles), tint each slab and darken the joints of `img`'s planes, in place."""
+    step = _JOINT_STEP[kind]
+    fx, fy = np.floor(xs / step), np.floor(ys / step)
+    if kind == "tiles":
+        img -= 22 * ((fx + fy) % 2).astype(np.float32)
+    # the cell tint takes 97 values: looked up by the cell's index, not computed per texel
+    tint = (np.arange(97, dtype=np.int64).astype(np.float32) / 97.0 - 0.5) * 12
+    cx = (fx.astype(np.int64) * 7919) % 97  # (a + b) % 97 == (a % 97 + b % 97) % 97
+    cy = (fy.astype(np.int64) * 104729) % 97
+    img += tint[np.tile(np.arange(97), 2)][cx.astype(np.uint8) + cy.astype(np.uint8)]
+    gx, gy = np.mod(xs[0], step), np.mod(ys[:, 0], step)
+    jx = np.minimum(gx, step - gx) < 0.012
+    jy = np.minimum(gy, step - gy) < 0.012
+    img[:, jy] -= 38  # joint rows, then the joint columns of the other rows: each texel once
+    img[:, np.flatnonzero(~jy)[:, None], np.flatnonzero(jx)] -= 38
 
 
 def _texture(
@@ -140,7 +161,8 @@ def _texture(
         e = r
         while e < h and kind_of_row[e] == k:
             e += 1
-        img[r:e] = np.clip(_pattern(str(k), xs, ys[r:e], rng, res), 0, 255).astype(np.uint8)
+        planes = np.clip(_pattern(str(k), xs, ys[r:e], rng, res), 0, 255).astype(np.uint8)
+        img[r:e] = cv2.merge(list(planes))
         r = e
     # a thin darker seam where surfaces meet
     edges = np.flatnonzero(kind_of_row[1:] != kind_of_row[:-1])
