@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording.formats.base import (
@@ -28,7 +27,10 @@ from vilam_viz.recording.formats.typestores import (
     common_msgtype,
     default_typestore,
     fill_missing,
+    parsed_idl,
+    parsed_msg,
     referenced,
+    typestore_of,
 )
 from vilam_viz.recording.topics import normalize_msgtype
 
@@ -76,17 +78,15 @@ class TolerantAnyReader(AnyReader):
                 continue
             try:
                 if c.msgdef.format == MessageDefinitionFormat.MSG:
-                    found = get_types_from_msg(c.msgdef.data, c.msgtype)
+                    found = parsed_msg(c.msgdef.data, c.msgtype)
                 else:
                     sep = "=" * 80 + "\n"
-                    found = {}
+                    found = {}  # a new dict: the parsed ones are shared
                     data = c.msgdef.data
                     parts = data.split(sep)[1:] if data.startswith(f"{sep}IDL: ") else [data]
                     for part in parts:
                         found.update(
-                            get_types_from_idl(
-                                part.split("\n", 1)[1] if part.startswith("IDL: ") else part
-                            )
+                            parsed_idl(part.split("\n", 1)[1] if part.startswith("IDL: ") else part)
                         )
             except Exception as err:  # rosbags raises several kinds on definitions it cannot parse
                 self.skipped[c.topic] = (
@@ -114,8 +114,11 @@ class TolerantAnyReader(AnyReader):
                 self.skipped[c.topic] = (
                     f"{c.msgtype} uses types the bag does not define: {unknown[c.msgtype]}"
                 )
-        typestore = get_typestore(Stores.EMPTY)
-        typestore.register({k: v for k, v in typs.items() if k not in unknown})
+        typestore = typestore_of(
+            {k: v for k, v in typs.items() if k not in unknown},
+            [c.msgtype for c in connections],
+            default,
+        )
         gen = typestore.hash_rihs01 if self.is2 else (lambda x: typestore.generate_msgdef(x)[1])
         for msgtype, digest in digests.items():
             if msgtype in unknown or msgtype not in typestore.fielddefs:

@@ -3,11 +3,13 @@ definitions lack, and telling whether differently named types share one wire lay
 
 from __future__ import annotations
 
+import functools
 import re
+import threading
 from collections.abc import Collection
 from typing import Any
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from vilam_viz.recording.topics import normalize_msgtype
@@ -26,6 +28,53 @@ def default_typestore(ros1: bool) -> Typestore:
         )
     )
     return ts
+
+
+@functools.lru_cache(maxsize=512)
+def parsed_msg(text: str, msgtype: str) -> dict[str, Any]:
+    """`get_types_from_msg(text, msgtype)`, parsed once per process (rosbags' PEG parse of each
+    connection's definition was about a third of opening a small bag, on every open). The
+    result is shared: read it, do not change it."""
+    return get_types_from_msg(text, msgtype)
+
+
+@functools.lru_cache(maxsize=512)
+def parsed_idl(text: str) -> dict[str, Any]:
+    """`get_types_from_idl(text)`, parsed once per process (shared: read it, do not change it)."""
+    return get_types_from_idl(text)
+
+
+_STORES: dict[tuple[object, ...], Typestore] = {}
+_STORES_LOCK = threading.Lock()
+_STORES_KEPT = 32
+
+
+def typestore_of(
+    types: dict[str, Any], msgtypes: Collection[str], default: Typestore | None
+) -> Typestore:
+    """A typestore holding `types`, filled from `default` with what `msgtypes` use and it lacks
+    (`fill_missing`): shared by every file whose definitions are the same, so rosbags generates
+    its classes and compiles its deserializers once per process, not on every open. The key is
+    everything the store is made of (the definitions, the message types, the default store's
+    definitions: ~1 ms to spell out), so a shared store equals a fresh one; it is complete
+    before another thread can see it."""
+    key = (
+        repr(sorted(types.items())),
+        tuple(sorted(set(msgtypes))),
+        None if default is None else repr(sorted(default.fielddefs.items())),
+    )
+    with _STORES_LOCK:
+        hit = _STORES.get(key)
+    if hit is not None:
+        return hit
+    made = get_typestore(Stores.EMPTY)
+    made.register(types)
+    if default is not None:
+        fill_missing(made, default, msgtypes)
+    with _STORES_LOCK:
+        while len(_STORES) >= _STORES_KEPT:
+            del _STORES[next(iter(_STORES))]
+        return _STORES.setdefault(key, made)
 
 
 def fill_missing(ts: Typestore, default: Typestore, msgtypes: Collection[str]) -> None:
