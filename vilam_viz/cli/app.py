@@ -87,13 +87,28 @@ def _root(
     )
 
 
+_COMMAND: dict[tuple[int, ...], Any] = {}
+
+
+def _command() -> Any:
+    """The click command typer builds from `app`, built once per set of registered commands:
+    building it costs ~15 ms, which every in-process call of `main` (tests, a driver calling
+    the CLI) paid again. Calling it is what `app(...)` does, less typer's pretty-traceback hook,
+    which `pretty_exceptions_enable=False` leaves printing Python's own traceback anyway."""
+    key = (len(app.registered_commands), len(app.registered_groups), id(app.registered_callback))
+    if key not in _COMMAND:
+        _COMMAND.clear()
+        _COMMAND[key] = typer.main.get_command(app)
+    return _COMMAND[key]
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: one line and exit code 2 for any VilamError (traceback with --debug)."""
     args = sys.argv[1:] if argv is None else argv
     if "--debug" in args:
         _state["debug"] = True
     try:
-        rc = app(args=args, standalone_mode=False, prog_name="vilam-viz")
+        rc = _command()(args=args, standalone_mode=False, prog_name="vilam-viz")
     except VilamError as err:
         if _state["debug"]:
             traceback.print_exc()
