@@ -2,10 +2,12 @@
 process, `torchrun --nproc-per-node 2 ddp_distill.py OUT` on two ranks (gloo, CPU). The data are
 made here from a seed (smooth random images, painted A_vlm maps), so every rank sees the same.
 
-One launch may train several runs from scratch, one after another (each process starts a
-training once, ~7 s of imports, so the test launches fewer): `alone=OUT` is trained by rank 0
-by itself as a one-process run (the group is not used: `WORLD_SIZE` reads 1 for it), `OUT@K`
-stops every rank after epoch K's checkpoint (a kill: the launch ends there, exit code 3)."""
+One launch may train several runs from scratch, one after another (each process pays ~7 s of
+imports before it trains, so the tests launch fewer): `alone=OUT` is trained by rank 0 by itself
+as a one-process run (the group is not used: `WORLD_SIZE` reads 1 for it), `pretrain=OUT` is the
+pretraining run of tests/train/ddp_pretrain.py, and `...@K` stops every rank after epoch K's
+checkpoint (as a kill would leave the run; the launch goes on to its next run). The launch exits
+0 when every run finished or stopped where it was told to."""
 
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from tests.train import ddp_pretrain
+from tests.train.ddp_pretrain import Stopped
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig
 from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
 from vilam_viz.train.distill import distill
@@ -90,11 +94,12 @@ def preset() -> DistillPreset:
 
 
 def main(out: Path, stop_after: int | None) -> None:
-    """Train into `out`; `stop_after` = k: every rank stops after epoch k's checkpoint (a kill)."""
+    """Train into `out`; `stop_after` = k: every rank stops after epoch k's checkpoint (raises
+    `Stopped`)."""
 
     def stop(epoch: int, _row: dict[str, float]) -> None:
         if epoch == stop_after:
-            raise SystemExit(3)
+            raise Stopped(epoch)
 
     teacher = tiny_teacher()
     distill(preset(), teacher, samples(teacher), out, progress=False, on_epoch=stop)
@@ -113,23 +118,30 @@ def _one_process() -> Iterator[None]:
 
 
 def main_many(specs: list[str]) -> None:
-    """Train the runs `specs` names (`OUT`, `OUT@K`, `alone=OUT`) in order, in this launch."""
+    """Train the runs `specs` names (`OUT`, `alone=OUT`, `pretrain=OUT`, each maybe `@K`) in
+    order, in this launch."""
+    torch.set_num_threads(1)  # the distillation preset's `threads`; pretraining's too
     # joined here once for several runs; a single run leaves it to `distill` (joins, leaves)
     group = int(os.environ.get("WORLD_SIZE", "1")) > 1 and len(specs) > 1
     if group:
         dist.init_process_group("gloo")
     try:
         for spec in specs:
-            alone = spec.startswith("alone=")
-            out, _, k = spec.removeprefix("alone=").partition("@")
-            if not alone:
-                main(Path(out), int(k) if k else None)
-                continue
-            if os.environ.get("RANK", "0") == "0":
-                with _one_process():
-                    main(Path(out), None)
+            kind, _, rest = spec.rpartition("=")
+            out, _, k = rest.partition("@")
+            stop_after = int(k) if k else None
+            try:
+                if kind == "pretrain":
+                    ddp_pretrain.main(Path(out), stop_after)
+                elif kind != "alone":
+                    main(Path(out), stop_after)
+                elif os.environ.get("RANK", "0") == "0":
+                    with _one_process():
+                        main(Path(out), stop_after)
+            except Stopped:
+                pass  # every rank stopped after the same epoch's checkpoint: on to the next run
             if group:
-                dist.barrier()  # the other ranks wait for rank 0's run
+                dist.barrier()  # e.g. the other ranks wait for rank 0's run `alone=`
     finally:
         if group:
             dist.destroy_process_group()

@@ -1,18 +1,15 @@
-"""A tiny pretraining run for the torchrun test: `torchrun --nproc-per-node 2 ddp_pretrain.py
-OUT` (gloo, CPU). Smooth synthetic views along seeded trajectories, made here on every rank.
-One launch may train several runs from scratch, one after another (`OUT@K` stops every rank
-after epoch K's checkpoint: a kill, the launch ends there with exit code 3)."""
+"""A tiny pretraining run for the torchrun test, trained through ddp_distill.py's
+`pretrain=OUT` spec (gloo, CPU, the same launch as the distillation runs: a launch's processes
+cost seconds of imports each). Smooth synthetic views along seeded trajectories, made here on
+every rank. `main(OUT, K)` stops every rank after epoch K's checkpoint (`Stopped`)."""
 
 from __future__ import annotations
 
 import math
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
 
 from vilam_viz.models.configuration_vanp import (
     ActionEncoderConfig,
@@ -27,6 +24,10 @@ from vilam_viz.train.datasets import RecordingFrames
 from vilam_viz.train.pretrain import pretrain
 
 H, W = 56, 72
+
+
+class Stopped(Exception):
+    """A run stopped on every rank after an epoch's checkpoint, as a kill would leave it."""
 
 
 def recording(n: int, seed: int) -> RecordingFrames:
@@ -71,28 +72,13 @@ def preset() -> VanpPreset:
 
 
 def main(out: Path, stop_after: int | None) -> None:
-    """Pretrain into `out`; `stop_after` = k: every rank stops after epoch k's checkpoint."""
+    """Pretrain into `out`; `stop_after` = k: every rank stops after epoch k's checkpoint
+    (raises `Stopped`)."""
 
     def stop(epoch: int, _means: dict[str, float]) -> None:
         if epoch == stop_after:
-            raise SystemExit(3)
+            raise Stopped(epoch)
 
     # 41 frames: 16 windows of obs_len 6 + pred_len 20 each, 32 samples, 4 steps of 8 an epoch
     recs = [recording(41, s) for s in (1, 2)]
     pretrain(preset(), recs, out, progress=False, on_epoch=stop)
-
-
-if __name__ == "__main__":
-    torch.set_num_threads(1)
-    specs = sys.argv[1:]
-    # joined here once for several runs; a single run leaves it to `pretrain` (joins, leaves)
-    group = int(os.environ.get("WORLD_SIZE", "1")) > 1 and len(specs) > 1
-    if group:
-        dist.init_process_group("gloo")
-    try:
-        for spec in specs:
-            out, _, k = spec.partition("@")
-            main(Path(out), int(k) if k else None)
-    finally:
-        if group:
-            dist.destroy_process_group()
