@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.train.cli_runs import each_in_one_process
+from tests.cli import inproc
 from vilam_viz.config import dump_config, read_yaml
 from vilam_viz.errors import ModelError, TrainError
 from vilam_viz.models.checkpoint import load_checkpoint, save_checkpoint
@@ -482,9 +482,10 @@ class CliRun:
 def cli_runs(
     data: dict[str, object], tmp_path_factory: pytest.TempPathFactory
 ) -> dict[str, CliRun]:
-    """The module's `vilam-viz distill` commands, each in its own folder, one after another in
-    one process through the CLI's entry point (tests/train/cli_runs.py: a process pays ~7 s of
-    imports before it trains), each with its own stderr and exit code; by test."""
+    """The module's `vilam-viz distill` commands, each in its own folder, run in this process
+    through the CLI's entry point (tests/cli/inproc.py: a fresh process pays ~7 s of imports
+    before it trains; `python -m vilam_viz distill` runs as a real process, killed and resumed,
+    in tests/train/test_resume.py), each with its own stderr and exit code; by test."""
     paths = [str(p) for p in data["paths"]]  # type: ignore[attr-defined]
     teacher, ann = ["--teacher", str(data["teacher"])], ["--annotations", str(data["ann"])]
     short = ["--set", "distill.epochs=1", "--set", "distill.batch_size=64"]
@@ -513,11 +514,8 @@ def cli_runs(
             "--out", str(dirs["nope"] / "run"),
         ],
     }  # fmt: skip
-    done = each_in_one_process(tmp_path_factory.mktemp("cli_runs"), *commands.values())
-    return {
-        name: CliRun(dirs[name], r.returncode, r.stderr)
-        for name, r in zip(commands, done, strict=True)
-    }
+    done = {name: inproc.run(*cmd) for name, cmd in commands.items()}
+    return {name: CliRun(dirs[name], r.rc, r.err) for name, r in done.items()}
 
 
 @pytest.mark.slow
