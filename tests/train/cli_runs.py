@@ -2,7 +2,8 @@
 commands one after another in one process, each through the CLI's own entry point
 (`vilam_viz.cli.main`, as `python -m vilam_viz ARGS` runs it). A fresh process pays seconds of
 imports (torch; peft, transformers behind it) before it trains, so the training tests run the
-independent runs they check in one process; kills and resumes stay processes of their own.
+independent runs they check in one process; a resumed run is a fresh process's first command,
+a killed one its process's last (SIGKILLed for real).
 
 Without `--each` it stops at the first command that fails, with its exit code. With `--each DIR`
 every command runs whatever the others did: command k's stderr goes to DIR/k.stderr (file
@@ -11,37 +12,11 @@ descriptor 2 itself, so every writer's lines land there) and its exit code to DI
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import traceback
 from pathlib import Path
 
 THEN = "--then"
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def each_in_one_process(
-    out: Path, *commands: list[str], timeout: float = 900
-) -> list[subprocess.CompletedProcess[str]]:
-    """Run the `vilam-viz` commands `commands` (the words after `vilam-viz`) with `--each out`
-    in one subprocess, as `run_cli` runs one (cwd the repository, MPLBACKEND=Agg); per command
-    its exit code and stderr (stdout stays empty)."""
-    argv: list[str] = []
-    for cmd in commands:
-        argv += [*([THEN] if argv else []), *cmd]
-    out.mkdir(parents=True, exist_ok=True)
-    r = subprocess.run(
-        [sys.executable, str(Path(__file__)), "--each", str(out), *argv],
-        capture_output=True, text=True, cwd=ROOT, timeout=timeout,
-        env={**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)},
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr
-    return [
-        subprocess.CompletedProcess(
-            cmd, int((out / f"{k}.rc").read_text()), "", (out / f"{k}.stderr").read_text()
-        )
-        for k, cmd in enumerate(commands)
-    ]
 
 
 def commands(argv: list[str]) -> list[list[str]]:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.train.cli_runs import each_in_one_process
+from tests.cli import inproc
 from vilam_viz.errors import TrainError
 from vilam_viz.geometry import to_robot_frames
 from vilam_viz.models.checkpoint import load_checkpoint
@@ -306,16 +306,14 @@ pretrain: {{epochs: 1, batch_size: 8}}
     run = tmp_path / "run"
     bad = tmp_path / "broken.bag"
     bad.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 100)
-    # the first run and the damaged bag one after another in one process (cli_runs.py: a
-    # process pays seconds of imports before it trains), each its own stderr and exit code;
-    # the resume is a fresh process
-    first, fail = each_in_one_process(
-        tmp_path / "each",
-        ["pretrain", "--config", str(cfg), str(bag), "--out", str(run)],
-        ["pretrain", "--config", str(cfg), str(bad), "--out", str(tmp_path / "r2")],
-    )
-    assert first.returncode == 0, first.stderr
-    assert "pretrained 1 epochs (from scratch) on 15 samples from 1 recording(s)" in first.stderr
+    # the first run and the damaged bag in this process through the CLI's entry point
+    # (tests/cli/inproc.py: a fresh process pays seconds of imports before it trains; one
+    # torch thread, as this module's autouse fixture sets), each its own stderr and exit code;
+    # the resume is a fresh `python -m vilam_viz` process
+    first = inproc.run("pretrain", "--config", str(cfg), str(bag), "--out", str(run))
+    fail = inproc.run("pretrain", "--config", str(cfg), str(bad), "--out", str(tmp_path / "r2"))
+    assert first.rc == 0, first.err
+    assert "pretrained 1 epochs (from scratch) on 15 samples from 1 recording(s)" in first.err
     assert (run / "model" / "model.safetensors").is_file() and (run / "config.yaml").is_file()
     assert len((run / "metrics.csv").read_text().splitlines()) == 2
     again = cli(
@@ -335,6 +333,6 @@ pretrain: {{epochs: 1, batch_size: 8}}
     assert "pretrained 2 epochs (after epoch 1)" in again.stderr
     exported, _ = load_checkpoint(tmp_path / "export")
     assert exported.cfg.image_size == TRAIN_HW
-    assert fail.returncode == 2
-    lines = fail.stderr.strip().splitlines()
+    assert fail.rc == 2
+    lines = fail.err.strip().splitlines()
     assert lines[-1].startswith("vilam-viz: error: ") and "broken.bag" in lines[-1]
