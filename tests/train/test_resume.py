@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,10 @@ from vilam_viz.train.runs import (
 )
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT)}
+
+# one xdist worker runs the module: both kill/resume tests read the processes of `runs`
+pytestmark = pytest.mark.xdist_group("train-resume")
+
 EPOCHS = 3  # killed after epoch 1; the third epoch leaves the kill an epoch of margin
 SMALL_CAMERA = [
     "camera.width=160",
@@ -53,14 +58,29 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "vilam_viz", *args]
 
 
-def _in_one_process(*commands: list[str]) -> list[str]:
+def _in_one_process(each: Path, *commands: list[str]) -> list[str]:
     """The `vilam-viz` commands `commands` (each as `_cli` builds it) run one after another in
-    one process (tests/train/cli_runs.py): a process pays seconds of imports before it trains."""
+    one process (tests/train/cli_runs.py: a process pays seconds of imports before it trains),
+    command k's stderr in `each`/k.stderr and its exit code in `each`/k.rc."""
     args: list[str] = []
     for cmd in commands:
         assert cmd[:3] == _cli()
         args += [*(["--then"] if args else []), *cmd[3:]]
-    return [sys.executable, str(Path(__file__).with_name("cli_runs.py")), *args]
+    each.mkdir(parents=True, exist_ok=True)
+    return [
+        sys.executable,
+        str(Path(__file__).with_name("cli_runs.py")),
+        "--each",
+        str(each),
+        *args,
+    ]
+
+
+def _ended(each: Path, k: int) -> str:
+    """Command k of an `_in_one_process` process ended with exit code 0; its stderr."""
+    err = (each / f"{k}.stderr").read_text()
+    assert (each / f"{k}.rc").read_text() == "0", err
+    return err
 
 
 def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
@@ -68,8 +88,8 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
 
 
 def _killed_after_epoch_1(cmd: list[str], run: Path) -> str:
-    """Start `cmd`, SIGKILL it as soon as its epoch-1 checkpoint is complete (state.json is
-    written last, inside a folder renamed into place whole); its stderr."""
+    """Start `cmd`, SIGKILL it as soon as the epoch-1 checkpoint of `run` is complete (state.json
+    is written last, inside a folder renamed into place whole); its stderr."""
     marker = run / "checkpoints" / "epoch-0001" / "state.json"
     err_file = run.with_name(f"{run.name}.stderr")  # a file: a full pipe would block it
     with err_file.open("w") as err:
@@ -92,7 +112,11 @@ def _killed_after_epoch_1(cmd: list[str], run: Path) -> str:
 def _resumed(cmd: list[str]) -> str:
     r = _run(cmd)
     assert r.returncode == 0, r.stderr
-    err = " ".join(r.stderr.split())
+    return _says_resumed(r.stderr)
+
+
+def _says_resumed(stderr: str) -> str:
+    err = " ".join(stderr.split())
     assert "(after epoch 1)" in err or "(after epoch 2)" in err, err
     return err
 
@@ -170,30 +194,6 @@ def _adapters(run: Path, where: str) -> dict[str, torch.Tensor]:
     return load_file(str(run / where / "adapters.safetensors"))
 
 
-@pytest.mark.slow
-def test_distill_killed_after_epoch_1_resumes_to_the_uninterrupted_run(
-    distill_data: dict[str, Path | list[Path]], tmp_path: Path
-) -> None:
-    """`a` and `b` from scratch, then `c` killed after epoch 1, in one process (cli_runs.py);
-    `c` resumed in a fresh process ends equal to `a`, and `a` to `b`."""
-    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    runs = [_distill_cmd(distill_data, run) for run in (a, b, c)]
-    _killed_after_epoch_1(_in_one_process(*runs), c)
-    last = f"checkpoints/epoch-{EPOCHS:04d}"
-    for run in (a, b):  # finished before `c` started
-        assert (run / last / "state.json").is_file() and (run / "summary.json").is_file()
-    _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(b, f"{last}/adapters"))
-    _resumed(_distill_cmd(distill_data, c))
-    # (before the frozen attention weights were pinned, these were 2.2e-5 apart)
-    _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(c, f"{last}/adapters"))
-    _equal_tensors(_adapters(a, "best"), _adapters(c, "best"))
-    _equal_optimizers(a / last / "optimizer.pt", c / last / "optimizer.pt")
-    for name in ("steps.csv", "metrics.csv"):
-        assert (a / name).read_text() == (c / name).read_text(), name
-    state = torch.load(c / last / TRAIN_STATE_NAME, weights_only=True)
-    assert state["sampler"]["epoch"] == EPOCHS and state["sampler"]["position"] == 27
-
-
 # --- pretrain -----------------------------------------------------------------------------
 
 
@@ -229,24 +229,89 @@ def _pretrain_cmd(bag: Path, cfg: Path, out: Path) -> list[str]:
     return _cli("pretrain", "--config", str(cfg), str(bag), "--out", str(out))
 
 
-@pytest.mark.slow
-def test_pretrain_killed_after_epoch_1_resumes_to_the_uninterrupted_run(tmp_path: Path) -> None:
-    bag = _pretrain_bag(tmp_path / "drive.bag")
-    cfg = tmp_path / "tiny.yaml"
+def _pretrain_config(path: Path) -> Path:
     # 15 samples in batches of 4: 3 steps an epoch, with augmentation and dropout 0.1
-    cfg.write_text(
+    path.write_text(
         f"model:\n  image_height: 56\n  image_width: 72\n{TINY_MODEL}"
         f"pretrain: {{epochs: {EPOCHS}, batch_size: 4}}\n"
     )
-    # `a` and `b` from scratch, then `c` killed after epoch 1, in one process (cli_runs.py);
-    # `c` resumed in a fresh process
-    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    runs = [_pretrain_cmd(bag, cfg, run) for run in (a, b, c)]
-    err = _killed_after_epoch_1(_in_one_process(*runs), c)
-    assert err.count("(from scratch) on 15 samples") == 2, err  # `a` and `b` ended
+    return path
+
+
+# --- the runs both kill/resume tests check ------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Runs:
+    """The runs of `runs`: distill and pretrain `a`, `b` (uninterrupted) and `c` (killed,
+    resumed), the pretraining inputs, and the two processes' per-command stderr folders."""
+
+    distill: dict[str, Path]
+    pretrain: dict[str, Path]
+    bag: Path
+    cfg: Path
+    first: Path
+    second: Path
+
+
+@pytest.fixture(scope="module")
+def runs(
+    distill_data: dict[str, Path | list[Path]], tmp_path_factory: pytest.TempPathFactory
+) -> Runs:
+    """Two processes of several commands each (tests/train/cli_runs.py: a process pays seconds
+    of imports before it trains). The first trains distill `a`, `b` and pretrain `a`, `b` from
+    scratch, then distill `c`, SIGKILLed after its epoch-1 checkpoint. The second, a fresh
+    process, resumes distill `c` (its first command), then trains pretrain `c` from scratch,
+    SIGKILLed after its epoch-1 checkpoint; the pretrain test resumes that in a third."""
+    root = tmp_path_factory.mktemp("resume-runs")
+    d = {n: root / f"distill-{n}" for n in "abc"}
+    p = {n: root / f"pretrain-{n}" for n in "abc"}
+    bag = _pretrain_bag(root / "drive.bag")
+    cfg = _pretrain_config(root / "tiny.yaml")
+    out = Runs(d, p, bag, cfg, root / "first", root / "second")
+    first = [
+        *(_distill_cmd(distill_data, d[n]) for n in "ab"),
+        *(_pretrain_cmd(bag, cfg, p[n]) for n in "ab"),
+        _distill_cmd(distill_data, d["c"]),
+    ]
+    _killed_after_epoch_1(_in_one_process(out.first, *first), d["c"])
+    second = [_distill_cmd(distill_data, d["c"]), _pretrain_cmd(bag, cfg, p["c"])]
+    _killed_after_epoch_1(_in_one_process(out.second, *second), p["c"])
+    return out
+
+
+@pytest.mark.slow
+def test_distill_killed_after_epoch_1_resumes_to_the_uninterrupted_run(runs: Runs) -> None:
+    """`a` and `b` from scratch, then `c` killed after epoch 1, in one process; `c` resumed in a
+    fresh process (the first command of `runs`' second) ends equal to `a`, and `a` to `b`."""
+    a, b, c = (runs.distill[n] for n in "abc")
+    last = f"checkpoints/epoch-{EPOCHS:04d}"
+    for k, run in enumerate((a, b)):  # finished before `c` started
+        _ended(runs.first, k)
+        assert (run / last / "state.json").is_file() and (run / "summary.json").is_file()
+    _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(b, f"{last}/adapters"))
+    _says_resumed(_ended(runs.second, 0))
+    # (before the frozen attention weights were pinned, these were 2.2e-5 apart)
+    _equal_tensors(_adapters(a, f"{last}/adapters"), _adapters(c, f"{last}/adapters"))
+    _equal_tensors(_adapters(a, "best"), _adapters(c, "best"))
+    _equal_optimizers(a / last / "optimizer.pt", c / last / "optimizer.pt")
+    for name in ("steps.csv", "metrics.csv"):
+        assert (a / name).read_text() == (c / name).read_text(), name
+    state = torch.load(c / last / TRAIN_STATE_NAME, weights_only=True)
+    assert state["sampler"]["epoch"] == EPOCHS and state["sampler"]["position"] == 27
+
+
+@pytest.mark.slow
+def test_pretrain_killed_after_epoch_1_resumes_to_the_uninterrupted_run(runs: Runs) -> None:
+    """`a` and `b` from scratch in one process (after the distill runs), `c` from scratch in
+    another, killed after epoch 1 (`runs`); `c` resumed in a fresh process here ends equal to
+    `a`, and `a` to `b`."""
+    a, b, c = (runs.pretrain[n] for n in "abc")
+    for k in (2, 3):  # `a` and `b` ended
+        assert "(from scratch) on 15 samples" in " ".join(_ended(runs.first, k).split())
     weights = "model/model.safetensors"
     _equal_tensors(load_file(str(a / weights)), load_file(str(b / weights)))
-    _resumed(_pretrain_cmd(bag, cfg, c))
+    _resumed(_pretrain_cmd(runs.bag, runs.cfg, c))
     last = f"checkpoints/epoch-{EPOCHS:04d}"
     _equal_tensors(load_file(str(a / weights)), load_file(str(c / weights)))
     _equal_tensors(
