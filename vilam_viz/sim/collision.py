@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 
-from vilam_viz.geometry import to_robot_frame
 from vilam_viz.types import Pose2D
+
+_FREE_PAD = 0.5  # how far beyond the robot a remembered obstacle-free square reaches, m
 
 
 def footprint(pose: Pose2D, length: float, width: float) -> np.ndarray:
@@ -27,9 +28,16 @@ def _axes(poly: np.ndarray) -> np.ndarray:
 def rect_circle_distance(
     pose: Pose2D, length: float, width: float, centres: np.ndarray
 ) -> np.ndarray:
-    """Distance from each centre (N, 2) to the robot rectangle (0 inside)."""
-    local = to_robot_frame(np.asarray(centres, dtype=np.float64).reshape(-1, 2), pose)
-    lx, ly = local[:, 0], local[:, 1]
+    """Distance from each centre (N, 2) to the robot rectangle (0 inside).
+
+    `to_robot_frame`'s arithmetic, inlined (the same operations, without building the stacked
+    array): it runs after every odometry substep."""
+    x, y, yaw = pose
+    d = np.asarray(centres, dtype=np.float64).reshape(-1, 2) - (float(x), float(y))
+    c, s = np.cos(float(yaw)), np.sin(float(yaw))
+    dx, dy = d[:, 0], d[:, 1]
+    lx = c * dx + s * dy
+    ly = -s * dx + c * dy
     ex = np.maximum(np.abs(lx) - 0.5 * length, 0.0)
     ey = np.maximum(np.abs(ly) - 0.5 * width, 0.0)
     return np.hypot(ex, ey)
@@ -44,15 +52,29 @@ class StaticCollider:
         self.axes = [_axes(p) for p in self.polygons]
         self.lo = np.array([p.min(axis=0) for p in self.polygons]).reshape(-1, 2)
         self.hi = np.array([p.max(axis=0) for p in self.polygons]).reshape(-1, 2)
+        self._free: tuple[float, float, float] | None = None  # (x, y, half size) of an empty box
 
     def hit(self, pose: Pose2D, length: float, width: float) -> str | None:
-        """The kind of the first footprint the robot overlaps ("curb" or "obstacle"), or None."""
+        """The kind of the first footprint the robot overlaps ("curb" or "obstacle"), or None.
+
+        A square that no footprint's box touches is remembered: while the robot's circumscribed
+        square (plus 1 µm) stays inside it, no footprint's box meets the robot's either, which is
+        the answer the broad phase would give (None), found without it."""
         if not len(self.polygons):
+            return None
+        reach = 0.5 * math.hypot(length, width) + 1e-6
+        free = self._free
+        if (
+            free is not None
+            and abs(pose.x - free[0]) <= free[2] - reach
+            and abs(pose.y - free[1]) <= free[2] - reach
+        ):
             return None
         fp = footprint(pose, length, width)
         flo, fhi = fp.min(axis=0), fp.max(axis=0)
         near = np.all((self.lo <= fhi) & (self.hi >= flo), axis=1)
         if not near.any():
+            self._remember_free(pose.x, pose.y, reach + _FREE_PAD)
             return None
         fax = _axes(fp)
         found: str | None = None
@@ -64,6 +86,13 @@ class StaticCollider:
                 return "obstacle"
             found = "curb"
         return found
+
+    def _remember_free(self, x: float, y: float, half: float) -> None:
+        """Keep the square of half size `half` round (x, y) if no footprint's box touches it."""
+        lo = np.array([x - half, y - half])
+        hi = np.array([x + half, y + half])
+        touch = np.all((self.lo <= hi) & (self.hi >= lo), axis=1)
+        self._free = None if touch.any() else (x, y, half)
 
 
 def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> bool:

@@ -331,7 +331,14 @@ class SimEnv:
             [self.twist.v * math.cos(self.pose.yaw), self.twist.v * math.sin(self.pose.yaw)]
         )
         self.crowd.step(self.dt, np.array([self.pose.x, self.pose.y]), vel0)
-        p_after = self.crowd.pos
+        present = self.crowd.present
+        # the present people's positions and radii: what every substep's test reads
+        if np.count_nonzero(present) == len(present):
+            p_after, radius = self.crowd.pos, self.crowd.radius
+        else:
+            p_before = p_before[present]
+            p_after, radius = self.crowd.pos[present], self.crowd.radius[present]
+        delta = p_after - p_before
         for k in range(self.substeps):
             v0 = self.twist.v
             v = v0 + _clip(v_cmd - v0, r.a_max * sub_dt)
@@ -341,7 +348,7 @@ class SimEnv:
             self.stamp_ns = step_start + (k + 1) * self.step_ns // self.substeps
             odom.append(OdomSample(self.stamp_ns, self.pose, self.twist, (v - v0) / sub_dt))
             f = (k + 1) / self.substeps
-            hit, dmin = self._collision(p_before + f * (p_after - p_before))
+            hit, dmin = self._collision(p_before + f * delta, radius)
             min_person = min(min_person, dmin)
             if hit is not None:
                 self.collision = hit
@@ -364,15 +371,13 @@ class SimEnv:
         self.done = info.done
         return self.observation(), self.done, info
 
-    def _collision(self, people_xy: np.ndarray) -> tuple[str | None, float]:
+    def _collision(self, people_xy: np.ndarray, radius: np.ndarray) -> tuple[str | None, float]:
+        """What the robot touches now ("person", "obstacle", "curb" or None), and its smallest
+        distance to the people present, at `people_xy` with `radius` ((P, 2) and (P,))."""
         r = self.cfg.robot
-        present = self.crowd.present
         dmin = math.inf
-        if present.any():
-            d = (
-                rect_circle_distance(self.pose, r.length, r.width, people_xy[present])
-                - self.crowd.radius[present]
-            )
+        if len(people_xy):
+            d = rect_circle_distance(self.pose, r.length, r.width, people_xy) - radius
             dmin = float(d.min())
             if dmin <= 0.0:
                 return "person", dmin

@@ -22,6 +22,7 @@ from vilam_viz.sim.world import PersonInit
 WALKING, STANDING, SITTING, GONE = 0, 1, 2, 3
 _STATE_NAMES = {WALKING: "walking", STANDING: "standing", SITTING: "sitting"}
 STRIDE_M = 1.3  # distance per full gait cycle
+_FLIP_Y = np.array([1.0, -1.0])
 
 
 def _segments_from_polygons(polys: list[np.ndarray]) -> np.ndarray:
@@ -127,9 +128,13 @@ class Crowd:
                 uniq.append(f)
             self._field_of[i, k] = next(j for j, u in enumerate(uniq) if u is f)
         if uniq:
-            self._gx = np.stack([f.gx for f in uniq])
-            self._gy = np.stack([f.gy for f in uniq])
-            self._grid = (uniq[0].x0, uniq[0].y0, uniq[0].cell)
+            # (F, H, W, 2): x and y of a cell's descent direction side by side, one lookup for both
+            self._gxy = np.stack(
+                [np.stack([f.gx for f in uniq]), np.stack([f.gy for f in uniq])], axis=-1
+            )
+            self._grid_origin = np.array([uniq[0].x0, uniq[0].y0])
+            self._grid_cell = uniq[0].cell
+            self._grid_last = np.array([self._gxy.shape[2] - 1, self._gxy.shape[1] - 1])
 
     def _first_start(self) -> float:
         """The earliest time a waiting walker whose trigger has fired may start (inf: none)."""
@@ -145,20 +150,25 @@ class Crowd:
             self._next_start = self._first_start()
 
     def _detour(
-        self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, rx: float, ry: float, dt: float
+        self,
+        wi: np.ndarray,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        e: np.ndarray,
+        rx: float,
+        ry: float,
+        dt: float,
     ) -> np.ndarray:
         """Break the social-force deadlock with a robot in the way: a walker held up for over
         `stuck_s` turns its desired direction away from the robot for `detour_s`."""
         c = self.cfg
-        vw = self.vel[wi]
-        speed = np.sqrt(vw[:, 0] ** 2 + vw[:, 1] ** 2)
-        slow_w = self._slow[wi]
-        slow_w += dt
-        slow_w[~(speed < 0.15)] = 0.0
+        sq = vel * vel
+        speed = np.sqrt(sq[:, 0] + sq[:, 1])
+        slow_w = np.where(speed < 0.15, self._slow[wi] + dt, 0.0)
         self._slow[wi] = slow_w
         until = self._detour_until[wi]
         start = (slow_w > c.stuck_s) & (until < self.t)
-        if start.any():
+        if np.count_nonzero(start):
             rel_x = rx - pos[start, 0]
             rel_y = ry - pos[start, 1]
             cross = e[start, 0] * rel_y - e[start, 1] * rel_x  # > 0: robot on the left
@@ -169,7 +179,7 @@ class Crowd:
             self._slow[idx] = 0.0
             until = self._detour_until[wi]
         on = until >= self.t
-        if on.any():
+        if np.count_nonzero(on):
             a = self._detour_sign[wi[on]] * math.radians(70.0)
             ca, sa = np.cos(a), np.sin(a)
             ex, ey = e[on, 0], e[on, 1]
@@ -217,35 +227,37 @@ class Crowd:
                 out[(i, k)] = cache[key]
         return out
 
-    def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Unit directions towards each walker's next waypoint, along its route field when far."""
-        goal = self.paths[wi, self.target[wi]]
-        gx, gy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
-        dist_goal = np.maximum(np.sqrt(gx * gx + gy * gy), 1e-9)
-        e = np.empty((len(wi), 2))
-        e[:, 0] = gx / dist_goal
-        e[:, 1] = gy / dist_goal
-        fi = self._field_of[wi, self.target[wi]]
+    def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit directions towards each walker's next waypoint, along its route field when far,
+        and those waypoints ((W, 2) each). x and y go through one (W, 2) operation where the
+        model applies the same one to each."""
+        tgt = self.target[wi]
+        goal = self.paths[wi, tgt]
+        g = goal - pos
+        sq = g * g
+        dist_goal = np.maximum(np.sqrt(sq[:, 0] + sq[:, 1]), 1e-9)
+        e = g / dist_goal[:, None]
+        fi = self._field_of[wi, tgt]
         use = (fi >= 0) & (dist_goal > 1.0)
-        if use.any():
-            x0, y0, cell = self._grid
-            f = fi[use]
-            h, w = self._gx.shape[1:]
-            j = np.minimum(
-                np.maximum(np.round((pos[use, 0] - x0) / cell).astype(np.int64), 0), w - 1
-            )
-            i = np.minimum(
-                np.maximum(np.round((pos[use, 1] - y0) / cell).astype(np.int64), 0), h - 1
-            )
-            d = np.empty((len(f), 2), dtype=np.result_type(self._gx, self._gy))
-            d[:, 0] = self._gx[f, i, j]
-            d[:, 1] = self._gy[f, i, j]
-            norm = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        n_use = np.count_nonzero(use)
+        if n_use:
+            every = n_use == len(wi)
+            pu = pos if every else pos[use]
+            ji = np.round((pu - self._grid_origin) / self._grid_cell).astype(np.int64)
+            ji = np.minimum(np.maximum(ji, 0), self._grid_last)
+            d = self._gxy[fi if every else fi[use], ji[:, 1], ji[:, 0]]
+            dd = d * d
+            norm = np.sqrt(dd[:, 0] + dd[:, 1])
             ok = norm > 0.5
-            sub = e[use]
-            sub[ok] = d[ok] / norm[ok, None]
-            e[use] = sub
-        return e
+            # where ok, norm > 0.5 is its own maximum with 0.5: the same quotient, no 0 / 0
+            sub = d / np.maximum(norm, 0.5)[:, None]
+            if np.count_nonzero(ok) < len(ok):
+                sub = np.where(ok[:, None], sub, e if every else e[use])
+            if every:
+                e = sub.astype(np.float64, copy=False)
+            else:
+                e[use] = sub
+        return e, goal
 
     def copy(self) -> Crowd:
         """An independent copy of the crowd's state."""
@@ -287,13 +299,15 @@ class Crowd:
             r_pair = r[:, None] + self.radius[None, others]
             self._mode_cache = (
                 wi,
-                others,
+                None if len(others) == self.n else others,  # None: everyone is present
+                len(others),
                 r,
-                self_pair,
+                np.where(self_pair, np.inf, 0.0),  # + inf: a walker's distance to itself
                 r_pair,
                 self.v0[wi, None],
                 c.max_speed_factor * self.v0[wi],
                 r + c.robot_radius,
+                len(wi) == self.n,
             )
             self._mode_key = key
         return self._mode_cache
@@ -306,7 +320,9 @@ class Crowd:
         self, dt: float, robot_xy: np.ndarray, rx0: float, ry0: float, robot_vel: Any
     ) -> None:
         # The arithmetic is the model's, operation for operation (bit-identical to the plain
-        # array version); what is cheaper is the bookkeeping around it.
+        # array version); what is cheaper is the bookkeeping around it: x and y in one (W, 2)
+        # operation where both get the same one, and the robot's terms computed once when it
+        # stands still (where it is now and in a second are then the same point).
         self.t += dt
         c = self.cfg
         if not self._all_triggered:
@@ -317,51 +333,71 @@ class Crowd:
             self.mode[start] = WALKING
             self._waiting &= ~start
             self._next_start = self._first_start()
-        wi, others, r, self_pair, r_pair, v0w, cap, r_robot = self._walker_terms()
+        wi, others, n_others, r, self_inf, r_pair, v0w, cap, r_robot, all_walk = (
+            self._walker_terms()
+        )
         if not len(wi):
             self.vel[:] = 0.0
             return
         pos = self.pos[wi]
         vel = self.vel[wi]
-        e = self._desired_directions(wi, pos)
-        e = self._detour(wi, pos, e, rx0, ry0, dt)
+        e, goal = self._desired_directions(wi, pos)
+        e = self._detour(wi, pos, vel, e, rx0, ry0, dt)
+        # (e_y, -e_x): a walker's right times a push, the keep-right terms' (x, y) in one
+        e_rot = e[:, ::-1] * _FLIP_Y
         force = (v0w * e - vel) / c.tau
         lam = c.anisotropy
         aniso = (1 - lam) * 0.5
         # other people: anisotropic exponential repulsion
-        if len(others) > 1:
-            d = pos[:, None, :] - self.pos[None, others, :]  # (W, O, 2)
-            dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-            dist[self_pair] = np.inf
+        if n_others > 1:
+            d = pos[:, None, :] - (self.pos if others is None else self.pos[others])[None]
+            sq = d * d
+            dist = np.sqrt(sq[..., 0] + sq[..., 1]) + self_inf
             n_ij = d / np.maximum(dist, 1e-9)[..., None]
-            cos_phi = -(n_ij[..., 0] * e[:, None, 0] + n_ij[..., 1] * e[:, None, 1])
+            ne = n_ij * e[:, None, :]
+            cos_phi = -(ne[..., 0] + ne[..., 1])
             mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
             mag *= lam + aniso * (1 + cos_phi)
             force += (mag[..., None] * n_ij).sum(axis=1)
             # keep right: someone ahead also pushes the walker towards its own right
             side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
-            force[:, 0] += side * e[:, 1]
-            force[:, 1] -= side * e[:, 0]
+            force += side[:, None] * e_rot
         if len(self.segments):  # static obstacles (only segments within reach)
             force += self._obstacle_force(pos, r)
         # the robot, now and where it will be in a second
-        pos_x, pos_y = pos[:, 0], pos[:, 1]
-        e_x, e_y = e[:, 0], e[:, 1]
         vx, vy = robot_vel[0], robot_vel[1]
+        terms: tuple[np.ndarray, ...] = ()
+        at: tuple[Any, Any] | None = None
         for lead, wgt in ((0.0, 1.0), (1.0, 0.6)):
             rx = rx0 + lead * vx
             ry = ry0 + lead * vy
-            dx, dy = pos_x - rx, pos_y - ry
-            distr = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9)
-            nx, ny = dx / distr, dy / distr
-            cos_r = -(nx * e_x + ny * e_y)
-            mag_r = wgt * c.a_robot * np.exp((r_robot - distr) / c.b_robot)
-            mag_r *= lam + aniso * (1 + cos_r)
-            side_r = mag_r * np.maximum(cos_r, 0.0) * c.keep_right
-            force[:, 0] += mag_r * nx + side_r * e_y
-            force[:, 1] += mag_r * ny - side_r * e_x
-        self._integrate(wi, pos, vel + dt * force, cap, dt)
-        self._advance_waypoints(wi)
+            # the same nonzero point: the same terms (a zero could be -0.0 against 0.0)
+            if at is None or not (rx == at[0] and ry == at[1] and rx != 0.0 and ry != 0.0):
+                terms = self._robot_terms(pos, e, rx, ry, r_robot)
+                at = (rx, ry)
+            nr, ex, an, cpos = terms
+            mag_r = wgt * c.a_robot * ex
+            mag_r *= an
+            side_r = mag_r * cpos * c.keep_right
+            force += mag_r[:, None] * nr + side_r[:, None] * e_rot
+        self._integrate(wi, pos, vel + dt * force, cap, dt, goal, all_walk)
+
+    def _robot_terms(
+        self, pos: np.ndarray, e: np.ndarray, rx: Any, ry: Any, r_robot: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The robot at (rx, ry) on the walkers: (W, 2) unit vectors from it, the exponential
+        falloff, the anisotropy factor and max(cos, 0) of the angle it is ahead at."""
+        c = self.cfg
+        dxy = pos - np.array((rx, ry))
+        sq = dxy * dxy
+        distr = np.maximum(np.sqrt(sq[:, 0] + sq[:, 1]), 1e-9)
+        nr = dxy / distr[:, None]
+        ne = nr * e
+        cos_r = -(ne[:, 0] + ne[:, 1])
+        ex = np.exp((r_robot - distr) / c.b_robot)
+        lam = c.anisotropy
+        aniso = (1 - lam) * 0.5
+        return nr, ex, lam + aniso * (1 + cos_r), np.maximum(cos_r, 0.0)
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(W, 2) repulsion of the static segments on the walkers at `pos`:
@@ -381,28 +417,46 @@ class Crowd:
         return (mag_o[..., None] * nq).sum(axis=1)
 
     def _integrate(
-        self, wi: np.ndarray, pos: np.ndarray, vel: np.ndarray, cap: np.ndarray, dt: float
+        self,
+        wi: np.ndarray,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        cap: np.ndarray,
+        dt: float,
+        goal: np.ndarray,
+        all_walk: bool,
     ) -> None:
-        """Cap the walkers' new velocities `vel`, move them, advance their gait and turn their
-        heading towards where they walk."""
-        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
+        """Cap the walkers' new velocities `vel`, move them, advance their gait, turn their
+        heading towards where they walk and move on those who reached their waypoint `goal`."""
+        sq = vel * vel
+        speed = np.sqrt(sq[:, 0] + sq[:, 1])
         vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
         speed = np.minimum(speed, cap)
-        self.vel[:] = 0.0
-        self.vel[wi] = vel
-        self.pos[wi] = pos + dt * vel
-        self.phase[wi] += 2 * math.pi * speed * dt / STRIDE_M
+        new_pos = pos + dt * vel
+        step = 2 * math.pi * speed * dt / STRIDE_M
         want = np.arctan2(vel[:, 1], vel[:, 0])
-        head = self.heading[wi]
+        head = self.heading if all_walk else self.heading[wi]
         diff = (want - head + math.pi) % (2 * math.pi) - math.pi
-        turned = head + diff * min(1.0, dt / 0.3)
-        keep = ~(speed > 0.08)
-        turned[keep] = head[keep]
-        self.heading[wi] = turned
+        turned = np.where(speed > 0.08, head + diff * min(1.0, dt / 0.3), head)
+        if all_walk:
+            self.vel[...] = vel
+            self.pos[...] = new_pos
+            self.phase += step
+            self.heading[...] = turned
+        else:
+            self.vel[:] = 0.0
+            self.vel[wi] = vel
+            self.pos[wi] = new_pos
+            self.phase[wi] += step
+            self.heading[wi] = turned
+        d = goal - new_pos
+        sq = d * d
+        reached = sq[:, 0] + sq[:, 1] < self.cfg.waypoint_tolerance**2
+        if np.count_nonzero(reached):
+            self._advance_waypoints(wi[reached])
 
-    def _advance_waypoints(self, wi: np.ndarray) -> None:
-        d = self.paths[wi, self.target[wi]] - self.pos[wi]
-        reached = wi[d[:, 0] ** 2 + d[:, 1] ** 2 < self.cfg.waypoint_tolerance**2]
+    def _advance_waypoints(self, reached: np.ndarray) -> None:
+        """Move the walkers `reached` on to their next waypoint, or apply their at-goal policy."""
         for i in reached:
             last = self.target[i] == (self.path_len[i] - 1 if self.direction[i] > 0 else 0)
             if not last:
