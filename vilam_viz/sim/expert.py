@@ -60,6 +60,7 @@ class Expert:
         self.plan_xy: np.ndarray | None = None
         self._pred: tuple[float, np.ndarray] | None = None
         self.replan_every = max(1, round(cfg.replan_s / control_dt))
+        self._disc = 0.93 ** np.arange(self.steps)  # the look-ahead's discount per step
         self._since_plan = 0
 
     def reset(self) -> None:
@@ -163,13 +164,13 @@ class Expert:
             if near.any():
                 radius = crowd.radius[present][near]
                 cost += self._people_cost(
-                    poses, circ, fut[:, near], fvel[:, near], radius, r_disc, n
+                    poses, circ, fut[:, near], fvel[:, near], radius, r_disc, n, ct, st
                 )
         # goal: remaining path and heading along it
         end = poses[:, -1]
-        remaining = self.nav.sample(self.nav.dist, end[:, :2])
-        gx = self.nav.sample(self.nav.gx, end[:, :2])
-        gy = self.nav.sample(self.nav.gy, end[:, :2])
+        remaining, gx, gy = self.nav.sample_many(
+            (self.nav.dist, self.nav.gx, self.nav.gy), end[:, :2]
+        )
         head_err = 1.0 - (np.cos(end[:, 2]) * gx + np.sin(end[:, 2]) * gy) / np.maximum(
             np.hypot(gx, gy), 1e-6
         )
@@ -206,40 +207,51 @@ class Expert:
         radius: np.ndarray,
         r_disc: float,
         n: int,
+        ct: np.ndarray,
+        st: np.ndarray,
     ) -> np.ndarray:
+        """(C,) cost of each candidate's poses (C, T, 3) and discs `circ` (C, T, 3, 2) against
+        the people's futures `fut` and velocities `fvel` (T, P, 2): touching, intrusion and
+        personal space (the robot's footprint is its three discs along x). Norms of (x, y) pairs
+        are sqrt(x * x + y * y) on the two coordinate arrays: np.linalg.norm's operations (the
+        sum of two squares needs no reduction), and `ct`, `st` are `command`'s cos and sin of
+        the poses' headings."""
         cfg = self.cfg
-        # (C, T, 3, P) gap between the robot's discs and each person
-        d = circ[:, :, :, None, :] - fut[None, :, None, :, :]
-        dist = np.linalg.norm(d, axis=-1)
-        gap = (dist - r_disc - radius).min(axis=2)  # (C, T, P)
+        # (C, T, P) gap between the robot's nearest disc and each person: the nearest disc
+        # first, as x -> sqrt(x) - r_disc - radius never decreases (correctly rounded steps),
+        # so its smallest value is the one at the smallest squared distance
+        dx = circ[..., 0, None] - fut[None, :, None, :, 0]
+        dy = circ[..., 1, None] - fut[None, :, None, :, 1]
+        sq = dx * dx + dy * dy  # (C, T, 3, P)
+        nearest = np.minimum(np.minimum(sq[:, :, 0], sq[:, :, 1]), sq[:, :, 2])
+        gap = np.sqrt(nearest) - r_disc - radius
         cost = np.zeros(len(poses))
         hit = (gap < 0.02).any(axis=2)
         first = np.where(hit.any(axis=1), hit.argmax(axis=1), n)
         cost += np.where(first < n, 3 * _BIG * (1.0 + (n - first) / n), 0.0)
         intr = np.maximum(cfg.person_clearance - gap, 0.0)
-        disc = 0.93 ** np.arange(n)
+        disc = self._disc
         cost += 300.0 * (intr.max(axis=2) * disc).max(axis=1)
         # asymmetric personal space around each person (centre of the robot)
         rel = poses[:, :, None, :2] - fut[None]  # (C, T, P, 2)
-        speed = np.linalg.norm(fvel, axis=-1)  # (T, P)
+        speed = np.sqrt(fvel[..., 0] * fvel[..., 0] + fvel[..., 1] * fvel[..., 1])  # (T, P)
         e = fvel / np.maximum(speed, 1e-6)[..., None]
         moving = speed > 0.2
         along = np.where(moving, np.einsum("ctpk,tpk->ctp", rel, e), 0.0)
+        rel_x, rel_y = rel[..., 0], rel[..., 1]
         lat = np.where(
-            moving, rel[..., 1] * e[..., 0] - rel[..., 0] * e[..., 1], np.linalg.norm(rel, axis=-1)
+            moving, rel_y * e[..., 0] - rel_x * e[..., 1], np.sqrt(rel_x * rel_x + rel_y * rel_y)
         )
         sig = cfg.personal_space
         sig_a = np.where(along > 0, sig + cfg.front_space * speed, 0.8 * sig)
         sig_l = 0.8 * sig
         ps = np.exp(-0.5 * ((along / sig_a) ** 2 + (lat / sig_l) ** 2))
         # oncoming people should end up on the robot's left (the robot keeps right)
-        hx, hy = np.cos(poses[..., 2]), np.sin(poses[..., 2])  # (C, T)
+        hx, hy = ct, st  # (C, T)
         oncoming = moving[None] & (
             (hx[..., None] * e[None, ..., 0] + hy[..., None] * e[None, ..., 1]) < -0.5
         )
-        side = hx[..., None] * (-rel[..., 1]) - hy[..., None] * (
-            -rel[..., 0]
-        )  # person left (+) of robot
+        side = hx[..., None] * (-rel_y) - hy[..., None] * (-rel_x)  # person left (+) of robot
         wrong = oncoming & (side < 0)
         ps = ps * (1.0 + cfg.w_right * wrong)
         cost += cfg.w_people * (ps.sum(axis=2) * disc).sum(axis=1) * cfg.dt

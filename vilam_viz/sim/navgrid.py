@@ -40,6 +40,15 @@ class NavField:
         out = ndimage.map_coordinates(grid, self._coords(flat), order=1, mode="nearest")
         return out.reshape(xy.shape[:-1])
 
+    def sample_many(self, grids: tuple[np.ndarray, ...], xy: np.ndarray) -> list[np.ndarray]:
+        """`sample` of each of `grids` at the same points, their grid coordinates found once."""
+        flat = xy.reshape(-1, 2)
+        coords = self._coords(flat)
+        return [
+            ndimage.map_coordinates(g, coords, order=1, mode="nearest").reshape(xy.shape[:-1])
+            for g in grids
+        ]
+
     def direction(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) descent directions at world points (N, 2), nearest cell (cheap, for people)."""
         h, w = self.dist.shape

@@ -70,8 +70,11 @@ class Crowd:
             segs[None, :, 3] - self._seg_ay,
         )
         self._seg_den = np.maximum(self._seg_ex * self._seg_ex + self._seg_ey * self._seg_ey, 1e-12)
+        self._seg_a = np.stack([self._seg_ax, self._seg_ay], axis=-1)  # (1, S, 2)
+        self._seg_e = np.stack([self._seg_ex, self._seg_ey], axis=-1)
         self._mode_key: bytes | None = None
         self._mode_cache: tuple[Any, ...] = ()
+        self._waypoint_cache: tuple[Any, ...] = (None, None)
         nmax = max([len(p.path) for p in people] or [1])
         self.paths = np.zeros((n, nmax, 2))
         self.path_len = np.zeros(n, dtype=np.int64)
@@ -231,19 +234,17 @@ class Crowd:
         """Unit directions towards each walker's next waypoint, along its route field when far,
         and those waypoints ((W, 2) each). x and y go through one (W, 2) operation where the
         model applies the same one to each."""
-        tgt = self.target[wi]
-        goal = self.paths[wi, tgt]
+        goal, fi, has_field = self._waypoint_terms(wi)
         g = goal - pos
         sq = g * g
         dist_goal = np.maximum(np.sqrt(sq[:, 0] + sq[:, 1]), 1e-9)
         e = g / dist_goal[:, None]
-        fi = self._field_of[wi, tgt]
-        use = (fi >= 0) & (dist_goal > 1.0)
+        use = has_field & (dist_goal > 1.0)
         n_use = np.count_nonzero(use)
         if n_use:
             every = n_use == len(wi)
             pu = pos if every else pos[use]
-            ji = np.round((pu - self._grid_origin) / self._grid_cell).astype(np.int64)
+            ji = np.rint((pu - self._grid_origin) / self._grid_cell).astype(np.int64)
             ji = np.minimum(np.maximum(ji, 0), self._grid_last)
             d = self._gxy[fi if every else fi[use], ji[:, 1], ji[:, 0]]
             dd = d * d
@@ -258,6 +259,19 @@ class Crowd:
             else:
                 e[use] = sub
         return e, goal
+
+    def _waypoint_terms(self, wi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The walkers' next waypoints (W, 2), their route fields' indices (W,) and whether
+        they have one: cached on the targets and modes (they change when a waypoint is reached
+        or someone starts or stops; the arrays are shared and never written)."""
+        key = self.target.tobytes()
+        hit = self._waypoint_cache
+        if hit[0] != key or hit[1] is not self._mode_key:
+            tgt = self.target[wi]
+            fi = self._field_of[wi, tgt]
+            hit = (key, self._mode_key, self.paths[wi, tgt], fi, fi >= 0)
+            self._waypoint_cache = hit
+        return hit[2], hit[3], hit[4]
 
     def copy(self) -> Crowd:
         """An independent copy of the crowd's state."""
@@ -358,9 +372,9 @@ class Crowd:
             cos_phi = -(ne[..., 0] + ne[..., 1])
             mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
             mag *= lam + aniso * (1 + cos_phi)
-            force += (mag[..., None] * n_ij).sum(axis=1)
+            force += np.add.reduce(mag[..., None] * n_ij, axis=1)
             # keep right: someone ahead also pushes the walker towards its own right
-            side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
+            side = np.add.reduce(mag * np.maximum(cos_phi, 0.0), axis=1) * c.keep_right
             force += side[:, None] * e_rot
         if len(self.segments):  # static obstacles (only segments within reach)
             force += self._obstacle_force(pos, r)
@@ -401,20 +415,18 @@ class Crowd:
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(W, 2) repulsion of the static segments on the walkers at `pos`:
-        `nearest_on_segments` with its per-segment constants hoisted, summed over segments."""
+        `nearest_on_segments` with its per-segment constants hoisted, summed over segments
+        (x and y in one (W, S, 2) operation where both get the same one)."""
         c = self.cfg
-        px, py = pos[:, 0, None], pos[:, 1, None]
-        ax, ay, ex, ey = self._seg_ax, self._seg_ay, self._seg_ex, self._seg_ey
-        t = np.minimum(np.maximum(((px - ax) * ex + (py - ay) * ey) / self._seg_den, 0.0), 1.0)
-        nq = np.empty((*t.shape, 2))
-        qx = nq[..., 0]
-        qy = nq[..., 1]
-        np.subtract(px, ax + t * ex, out=qx)
-        np.subtract(py, ay + t * ey, out=qy)
-        dq = np.sqrt(qx**2 + qy**2)
-        nq /= np.maximum(dq, 1e-9)[..., None]
+        p = pos[:, None, :]
+        pr = (p - self._seg_a) * self._seg_e
+        t = np.minimum(np.maximum((pr[..., 0] + pr[..., 1]) / self._seg_den, 0.0), 1.0)
+        q = p - (self._seg_a + t[..., None] * self._seg_e)
+        qq = q * q
+        dq = np.sqrt(qq[..., 0] + qq[..., 1])
+        nq = q / np.maximum(dq, 1e-9)[..., None]
         mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
-        return (mag_o[..., None] * nq).sum(axis=1)
+        return np.add.reduce(mag_o[..., None] * nq, axis=1)
 
     def _integrate(
         self,
