@@ -91,14 +91,13 @@ class Expert:
         return fut
 
     def _rollout(self, pose: Pose2D, v0: float, w0: float) -> tuple[np.ndarray, np.ndarray]:
-        """(C, T, 3) poses and (C, T, 2) velocities for every candidate with acceleration limits."""
+        """(C, T, 3) poses and (C, T, 2) velocities for every candidate with acceleration limits.
+
+        The speeds ramp step by step; the headings and positions are then running sums along
+        the look-ahead (np.add.accumulate adds in order: the same sums as a loop)."""
         dt, n = self.cfg.dt, self.steps
         c = len(self.cand)
-        poses = np.empty((c, n, 3))
         vels = np.empty((c, n, 2))
-        x = np.full(c, pose.x)
-        y = np.full(c, pose.y)
-        th = np.full(c, pose.yaw)
         v = np.full(c, v0)
         w = np.full(c, w0)
         cv, cw = self.cand[:, 0], self.cand[:, 1]
@@ -107,15 +106,20 @@ class Expert:
         for k in range(n):  # np.clip as np.minimum(np.maximum(...)): the same values, cheaper
             v = v + np.minimum(np.maximum(cv - v, lo_v), hi_v)
             w = w + np.minimum(np.maximum(cw - w, lo_w), hi_w)
-            mid = th + 0.5 * w * dt
-            x = x + v * dt * np.cos(mid)
-            y = y + v * dt * np.sin(mid)
-            th = th + w * dt
-            poses[:, k, 0] = x
-            poses[:, k, 1] = y
-            poses[:, k, 2] = th
             vels[:, k, 0] = v
             vels[:, k, 1] = w
+        vs, ws = vels[..., 0], vels[..., 1]
+        steps = np.empty((c, n + 1))
+        steps[:, 0] = pose.yaw
+        steps[:, 1:] = ws * dt
+        th = np.add.accumulate(steps, axis=1)  # (C, T + 1): the heading before and after each
+        mid = th[:, :-1] + 0.5 * ws * dt
+        poses = np.empty((c, n, 3))
+        for axis, start, trig in ((0, pose.x, np.cos), (1, pose.y, np.sin)):
+            steps[:, 0] = start
+            steps[:, 1:] = vs * dt * trig(mid)
+            poses[:, :, axis] = np.add.accumulate(steps, axis=1)[:, 1:]
+        poses[:, :, 2] = th[:, 1:]
         return poses, vels
 
     def command(self, pose: Pose2D, twist: Twist2D, crowd: Crowd) -> Twist2D:

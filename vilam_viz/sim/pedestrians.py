@@ -63,15 +63,12 @@ class Crowd:
             smin, smax = np.minimum(segs[:, :2], segs[:, 2:]), np.maximum(segs[:, :2], segs[:, 2:])
             segs = segs[np.all((smax >= lo) & (smin <= hi), axis=1)]
         self.segments = segs
-        # nearest_on_segments' per-segment terms, computed once (same values, same operations)
-        self._seg_ax, self._seg_ay = segs[None, :, 0], segs[None, :, 1]
-        self._seg_ex, self._seg_ey = (
-            segs[None, :, 2] - self._seg_ax,
-            segs[None, :, 3] - self._seg_ay,
-        )
-        self._seg_den = np.maximum(self._seg_ex * self._seg_ex + self._seg_ey * self._seg_ey, 1e-12)
-        self._seg_a = np.stack([self._seg_ax, self._seg_ay], axis=-1)  # (1, S, 2)
-        self._seg_e = np.stack([self._seg_ex, self._seg_ey], axis=-1)
+        # nearest_on_segments' per-segment terms, computed once (same values, same operations),
+        # laid out (S, 1, 2) and (S, 1) for _obstacle_force
+        self._seg_a = segs[:, None, :2]
+        self._seg_e = segs[:, None, 2:] - self._seg_a
+        ee = self._seg_e * self._seg_e
+        self._seg_den = np.maximum(ee[..., 0] + ee[..., 1], 1e-12)
         self._mode_key: bytes | None = None
         self._mode_cache: tuple[Any, ...] = ()
         self._waypoint_cache: tuple[Any, ...] = (None, None)
@@ -415,18 +412,21 @@ class Crowd:
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(W, 2) repulsion of the static segments on the walkers at `pos`:
-        `nearest_on_segments` with its per-segment constants hoisted, summed over segments
-        (x and y in one (W, S, 2) operation where both get the same one)."""
+        `nearest_on_segments` with its per-segment constants hoisted, summed over segments.
+
+        Laid out (S, W, 2), x and y in one operation where both get the same one: numpy adds
+        along the first axis in order, as it does along the middle one of (W, S, 2), so the
+        sums are the same, with longer inner loops."""
         c = self.cfg
-        p = pos[:, None, :]
+        p = pos[None]
         pr = (p - self._seg_a) * self._seg_e
         t = np.minimum(np.maximum((pr[..., 0] + pr[..., 1]) / self._seg_den, 0.0), 1.0)
         q = p - (self._seg_a + t[..., None] * self._seg_e)
         qq = q * q
-        dq = np.sqrt(qq[..., 0] + qq[..., 1])
+        dq = np.sqrt(qq[..., 0] + qq[..., 1])  # (S, W)
         nq = q / np.maximum(dq, 1e-9)[..., None]
-        mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
-        return np.add.reduce(mag_o[..., None] * nq, axis=1)
+        mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r - dq) / c.b_obstacle), 0.0)
+        return np.add.reduce(mag_o[..., None] * nq, axis=0)
 
     def _integrate(
         self,
@@ -439,32 +439,47 @@ class Crowd:
         all_walk: bool,
     ) -> None:
         """Cap the walkers' new velocities `vel`, move them, advance their gait, turn their
-        heading towards where they walk and move on those who reached their waypoint `goal`."""
-        sq = vel * vel
-        speed = np.sqrt(sq[:, 0] + sq[:, 1])
-        vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
-        speed = np.minimum(speed, cap)
-        new_pos = pos + dt * vel
-        step = 2 * math.pi * speed * dt / STRIDE_M
-        want = np.arctan2(vel[:, 1], vel[:, 0])
-        head = self.heading if all_walk else self.heading[wi]
-        diff = (want - head + math.pi) % (2 * math.pi) - math.pi
-        turned = np.where(speed > 0.08, head + diff * min(1.0, dt / 0.3), head)
+        heading towards where they walk and move on those who reached their waypoint `goal`.
+
+        Per walker on Python floats: + - * / sqrt min max and % are the same IEEE operations
+        as numpy's, in the same order (np.arctan2 stays numpy's, on the same arrays)."""
+        k = min(1.0, dt / 0.3)
+        tol2 = self.cfg.waypoint_tolerance**2
+        capped, speeds = [], []
+        for (vx, vy), cm in zip(vel.tolist(), cap.tolist(), strict=True):
+            speed = math.sqrt(vx * vx + vy * vy)
+            f = min(1.0, cm / max(speed, 1e-9))
+            capped.append((vx * f, vy * f))
+            speeds.append(min(speed, cm))
+        vel = np.array(capped)
+        want = np.arctan2(vel[:, 1], vel[:, 0]).tolist()
+        heads = (self.heading if all_walk else self.heading[wi]).tolist()
+        phases = (self.phase if all_walk else self.phase[wi]).tolist()
+        new_pos, turned, reached = [], [], []
+        for m, ((px, py), (vx, vy), (gx, gy)) in enumerate(
+            zip(pos.tolist(), capped, goal.tolist(), strict=True)
+        ):
+            x, y = px + dt * vx, py + dt * vy
+            new_pos.append((x, y))
+            speed, head = speeds[m], heads[m]
+            phases[m] = phases[m] + 2 * math.pi * speed * dt / STRIDE_M
+            diff = (want[m] - head + math.pi) % (2 * math.pi) - math.pi
+            turned.append(head + diff * k if speed > 0.08 else head)
+            dx, dy = gx - x, gy - y
+            if dx * dx + dy * dy < tol2:
+                reached.append(m)
         if all_walk:
             self.vel[...] = vel
             self.pos[...] = new_pos
-            self.phase += step
+            self.phase[...] = phases
             self.heading[...] = turned
         else:
             self.vel[:] = 0.0
             self.vel[wi] = vel
             self.pos[wi] = new_pos
-            self.phase[wi] += step
+            self.phase[wi] = phases
             self.heading[wi] = turned
-        d = goal - new_pos
-        sq = d * d
-        reached = sq[:, 0] + sq[:, 1] < self.cfg.waypoint_tolerance**2
-        if np.count_nonzero(reached):
+        if reached:
             self._advance_waypoints(wi[reached])
 
     def _advance_waypoints(self, reached: np.ndarray) -> None:
