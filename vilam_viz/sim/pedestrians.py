@@ -132,9 +132,8 @@ class Crowd:
             self._gxy = np.stack(
                 [np.stack([f.gx for f in uniq]), np.stack([f.gy for f in uniq])], axis=-1
             )
-            self._grid_origin = np.array([uniq[0].x0, uniq[0].y0])
-            self._grid_cell = uniq[0].cell
-            self._grid_last = np.array([self._gxy.shape[2] - 1, self._gxy.shape[1] - 1])
+            h, w = self._gxy.shape[1:3]
+            self._grid_index = (uniq[0].x0, uniq[0].y0, uniq[0].cell, w - 1, h - 1)
 
     def _first_start(self) -> float:
         """The earliest time a waiting walker whose trigger has fired may start (inf: none)."""
@@ -229,44 +228,44 @@ class Crowd:
 
     def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unit directions towards each walker's next waypoint, along its route field when far,
-        and those waypoints ((W, 2) each). x and y go through one (W, 2) operation where the
-        model applies the same one to each."""
-        goal, fi, has_field = self._waypoint_terms(wi)
-        g = goal - pos
-        sq = g * g
-        dist_goal = np.maximum(np.sqrt(sq[:, 0] + sq[:, 1]), 1e-9)
-        e = g / dist_goal[:, None]
-        use = has_field & (dist_goal > 1.0)
-        n_use = np.count_nonzero(use)
-        if n_use:
-            every = n_use == len(wi)
-            pu = pos if every else pos[use]
-            ji = np.rint((pu - self._grid_origin) / self._grid_cell).astype(np.int64)
-            ji = np.minimum(np.maximum(ji, 0), self._grid_last)
-            d = self._gxy[fi if every else fi[use], ji[:, 1], ji[:, 0]]
-            dd = d * d
-            norm = np.sqrt(dd[:, 0] + dd[:, 1])
-            ok = norm > 0.5
-            # where ok, norm > 0.5 is its own maximum with 0.5: the same quotient, no 0 / 0
-            sub = d / np.maximum(norm, 0.5)[:, None]
-            if np.count_nonzero(ok) < len(ok):
-                sub = np.where(ok[:, None], sub, e if every else e[use])
-            if every:
-                e = sub.astype(np.float64, copy=False)
-            else:
-                e[use] = sub
-        return e, goal
+        and those waypoints ((W, 2) each).
 
-    def _waypoint_terms(self, wi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The walkers' next waypoints (W, 2), their route fields' indices (W,) and whether
-        they have one: cached on the targets and modes (they change when a waypoint is reached
-        or someone starts or stops; the arrays are shared and never written)."""
+        Per walker on Python floats (+ - * / sqrt max and round half to even are numpy's
+        operations); a route field's direction is read and normalised in the fields'
+        precision with numpy, as before."""
+        goal, goal_xy, fields = self._waypoint_terms(wi)
+        out = []
+        if fields:
+            x0, y0, cell, j_max, i_max = self._grid_index
+            gxy = self._gxy
+        for (px, py), (gx, gy), f in zip(
+            pos.tolist(), goal_xy, fields or [-1] * len(wi), strict=True
+        ):
+            dx, dy = gx - px, gy - py
+            dist = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+            ex, ey = dx / dist, dy / dist
+            if f >= 0 and dist > 1.0:
+                j = min(max(round((px - x0) / cell), 0), j_max)
+                i = min(max(round((py - y0) / cell), 0), i_max)
+                d = gxy[f, i, j]
+                dd = d * d
+                norm = np.sqrt(dd[0] + dd[1])
+                if norm > 0.5:
+                    ex, ey = (d / norm).tolist()
+            out.append((ex, ey))
+        return np.array(out), goal
+
+    def _waypoint_terms(self, wi: np.ndarray) -> tuple[np.ndarray, list[Any], list[int]]:
+        """The walkers' next waypoints ((W, 2) and as a list of pairs) and their route fields'
+        indices (-1: none; an empty list when nobody has one): cached on the targets and modes
+        (they change when a waypoint is reached or someone starts or stops; never written)."""
         key = self.target.tobytes()
         hit = self._waypoint_cache
         if hit[0] != key or hit[1] is not self._mode_key:
             tgt = self.target[wi]
-            fi = self._field_of[wi, tgt]
-            hit = (key, self._mode_key, self.paths[wi, tgt], fi, fi >= 0)
+            goal = self.paths[wi, tgt]
+            fi = self._field_of[wi, tgt].tolist()
+            hit = (key, self._mode_key, goal, goal.tolist(), fi if max(fi, default=-1) >= 0 else [])
             self._waypoint_cache = hit
         return hit[2], hit[3], hit[4]
 
