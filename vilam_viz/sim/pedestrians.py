@@ -374,40 +374,69 @@ class Crowd:
             force += side[:, None] * e_rot
         if len(self.segments):  # static obstacles (only segments within reach)
             force += self._obstacle_force(pos, r)
-        # the robot, now and where it will be in a second
+        # the robot, now and where it will be in a second; then the new velocities
+        forces = self._robot_force(force.tolist(), pos, e, rx0, ry0, robot_vel, r_robot)
+        new_vel = [
+            (vx + dt * fx, vy + dt * fy)
+            for (vx, vy), (fx, fy) in zip(vel.tolist(), forces, strict=True)
+        ]
+        self._integrate(wi, pos, new_vel, cap, dt, goal, all_walk)
+
+    def _robot_force(
+        self,
+        force: list[list[float]],
+        pos: np.ndarray,
+        e: np.ndarray,
+        rx0: float,
+        ry0: float,
+        robot_vel: Any,
+        r_robot: np.ndarray,
+    ) -> list[list[float]]:
+        """`force` (W lists [x, y]) plus the robot's push where it is and where it will be in a
+        second, on Python floats (the same operations as numpy's, in the same order; the
+        robot's terms once when both points are the same nonzero point)."""
+        c = self.cfg
         vx, vy = robot_vel[0], robot_vel[1]
-        terms: tuple[np.ndarray, ...] = ()
-        at: tuple[Any, Any] | None = None
+        pos_l, e_l, rr = pos.tolist(), e.tolist(), r_robot.tolist()
+        terms: tuple[list[Any], ...] = ()
+        at: tuple[float, float] | None = None
         for lead, wgt in ((0.0, 1.0), (1.0, 0.6)):
-            rx = rx0 + lead * vx
-            ry = ry0 + lead * vy
+            # in the arithmetic of robot_vel's type, then exactly as a float64 point
+            rx = float(rx0 + lead * vx)
+            ry = float(ry0 + lead * vy)
             # the same nonzero point: the same terms (a zero could be -0.0 against 0.0)
             if at is None or not (rx == at[0] and ry == at[1] and rx != 0.0 and ry != 0.0):
-                terms = self._robot_terms(pos, e, rx, ry, r_robot)
+                terms = self._robot_terms(pos_l, e_l, rx, ry, rr)
                 at = (rx, ry)
-            nr, ex, an, cpos = terms
-            mag_r = wgt * c.a_robot * ex
-            mag_r *= an
-            side_r = mag_r * cpos * c.keep_right
-            force += mag_r[:, None] * nr + side_r[:, None] * e_rot
-        self._integrate(wi, pos, vel + dt * force, cap, dt, goal, all_walk)
+            aw = wgt * c.a_robot
+            for f, (nx, ny), ex, an, cpos, (e_x, e_y) in zip(force, *terms, e_l, strict=True):
+                mag_r = aw * ex
+                mag_r *= an
+                side_r = mag_r * cpos * c.keep_right
+                f[0] += mag_r * nx + side_r * e_y
+                f[1] += mag_r * ny - side_r * e_x
+        return force
 
     def _robot_terms(
-        self, pos: np.ndarray, e: np.ndarray, rx: Any, ry: Any, r_robot: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The robot at (rx, ry) on the walkers: (W, 2) unit vectors from it, the exponential
-        falloff, the anisotropy factor and max(cos, 0) of the angle it is ahead at."""
+        self, pos: list[Any], e: list[Any], rx: float, ry: float, r_robot: list[float]
+    ) -> tuple[list[Any], ...]:
+        """The robot at (rx, ry) on the walkers: unit vectors from it, the exponential falloff
+        (np.exp on the (W,) array of its arguments, as before), the anisotropy factor and
+        max(cos, 0) of the angle it is ahead at, one entry per walker."""
         c = self.cfg
-        dxy = pos - np.array((rx, ry))
-        sq = dxy * dxy
-        distr = np.maximum(np.sqrt(sq[:, 0] + sq[:, 1]), 1e-9)
-        nr = dxy / distr[:, None]
-        ne = nr * e
-        cos_r = -(ne[:, 0] + ne[:, 1])
-        ex = np.exp((r_robot - distr) / c.b_robot)
         lam = c.anisotropy
         aniso = (1 - lam) * 0.5
-        return nr, ex, lam + aniso * (1 + cos_r), np.maximum(cos_r, 0.0)
+        units, args, anis, cpos = [], [], [], []
+        for (px, py), (e_x, e_y), r in zip(pos, e, r_robot, strict=True):
+            dx, dy = px - rx, py - ry
+            distr = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+            nx, ny = dx / distr, dy / distr
+            cos_r = -(nx * e_x + ny * e_y)
+            units.append((nx, ny))
+            args.append((r - distr) / c.b_robot)
+            anis.append(lam + aniso * (1 + cos_r))
+            cpos.append(max(cos_r, 0.0))
+        return units, np.exp(np.array(args)).tolist(), anis, cpos
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(W, 2) repulsion of the static segments on the walkers at `pos`:
@@ -431,7 +460,7 @@ class Crowd:
         self,
         wi: np.ndarray,
         pos: np.ndarray,
-        vel: np.ndarray,
+        vel: list[tuple[float, float]],
         cap: np.ndarray,
         dt: float,
         goal: np.ndarray,
@@ -445,7 +474,7 @@ class Crowd:
         k = min(1.0, dt / 0.3)
         tol2 = self.cfg.waypoint_tolerance**2
         capped, speeds = [], []
-        for (vx, vy), cm in zip(vel.tolist(), cap.tolist(), strict=True):
+        for (vx, vy), cm in zip(vel, cap.tolist(), strict=True):
             speed = math.sqrt(vx * vx + vy * vy)
             f = min(1.0, cm / max(speed, 1e-9))
             capped.append((vx * f, vy * f))
