@@ -318,6 +318,7 @@ class Crowd:
                 c.max_speed_factor * self.v0[wi],
                 r + c.robot_radius,
                 len(wi) == self.n,
+                np.argmax(self_pair, axis=1).tolist(),  # each walker's own column in others
             )
             self._mode_key = key
         return self._mode_cache
@@ -343,7 +344,7 @@ class Crowd:
             self.mode[start] = WALKING
             self._waiting &= ~start
             self._next_start = self._first_start()
-        wi, others, n_others, r, self_inf, r_pair, v0w, cap, r_robot, all_walk = (
+        wi, others, n_others, r, self_inf, r_pair, v0w, cap, r_robot, all_walk, self_col = (
             self._walker_terms()
         )
         if not len(wi):
@@ -359,28 +360,80 @@ class Crowd:
         lam = c.anisotropy
         aniso = (1 - lam) * 0.5
         # other people: anisotropic exponential repulsion
-        if n_others > 1:
-            d = pos[:, None, :] - (self.pos if others is None else self.pos[others])[None]
-            sq = d * d
-            dist = np.sqrt(sq[..., 0] + sq[..., 1]) + self_inf
-            n_ij = d / np.maximum(dist, 1e-9)[..., None]
-            ne = n_ij * e[:, None, :]
-            cos_phi = -(ne[..., 0] + ne[..., 1])
-            mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
-            mag *= lam + aniso * (1 + cos_phi)
-            force += np.add.reduce(mag[..., None] * n_ij, axis=1)
-            # keep right: someone ahead also pushes the walker towards its own right
-            side = np.add.reduce(mag * np.maximum(cos_phi, 0.0), axis=1) * c.keep_right
-            force += side[:, None] * e_rot
+        if 1 < n_others < 8:  # on Python floats (numpy adds fewer than 8 terms in order too)
+            fl = self._pair_force(force.tolist(), pos, e, others, r_pair, self_col)
+        else:
+            if n_others > 1:
+                d = pos[:, None, :] - (self.pos if others is None else self.pos[others])[None]
+                sq = d * d
+                dist = np.sqrt(sq[..., 0] + sq[..., 1]) + self_inf
+                n_ij = d / np.maximum(dist, 1e-9)[..., None]
+                ne = n_ij * e[:, None, :]
+                cos_phi = -(ne[..., 0] + ne[..., 1])
+                mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
+                mag *= lam + aniso * (1 + cos_phi)
+                force += np.add.reduce(mag[..., None] * n_ij, axis=1)
+                # keep right: someone ahead also pushes the walker towards its own right
+                side = np.add.reduce(mag * np.maximum(cos_phi, 0.0), axis=1) * c.keep_right
+                force += side[:, None] * e_rot
+            fl = force.tolist()
         if len(self.segments):  # static obstacles (only segments within reach)
-            force += self._obstacle_force(pos, r)
+            for f, (ox, oy) in zip(fl, self._obstacle_force(pos, r).tolist(), strict=True):
+                f[0] += ox
+                f[1] += oy
         # the robot, now and where it will be in a second; then the new velocities
-        forces = self._robot_force(force.tolist(), pos, e, rx0, ry0, robot_vel, r_robot)
+        forces = self._robot_force(fl, pos, e, rx0, ry0, robot_vel, r_robot)
         new_vel = [
             (vx + dt * fx, vy + dt * fy)
             for (vx, vy), (fx, fy) in zip(vel.tolist(), forces, strict=True)
         ]
         self._integrate(wi, pos, new_vel, cap, dt, goal, all_walk)
+
+    def _pair_force(
+        self,
+        force: list[list[float]],
+        pos: np.ndarray,
+        e: np.ndarray,
+        others: np.ndarray | None,
+        r_pair: np.ndarray,
+        self_col: list[int],
+    ) -> list[list[float]]:
+        """`force` (W lists [x, y]) plus the other people's anisotropic push and keep-right
+        push, on Python floats: the array version's operations in the same order, its sums
+        over the others in order from 0.0 (a walker's own term, exactly zero, left out), and
+        np.exp on one array of the arguments."""
+        c = self.cfg
+        lam = c.anisotropy
+        aniso = (1 - lam) * 0.5
+        opos = (self.pos if others is None else self.pos[others]).tolist()
+        pairs, args = [], []
+        for w, ((px, py), (e_x, e_y), rp) in enumerate(
+            zip(pos.tolist(), e.tolist(), r_pair.tolist(), strict=True)
+        ):
+            for o, (qx, qy) in enumerate(opos):
+                if o == self_col[w]:
+                    continue
+                dx, dy = px - qx, py - qy
+                dist = math.sqrt(dx * dx + dy * dy)
+                m = max(dist, 1e-9)
+                nx, ny = dx / m, dy / m
+                cos_phi = -(nx * e_x + ny * e_y)
+                args.append((rp[o] - dist) / c.b_person)
+                pairs.append((w, nx, ny, cos_phi))
+        sums = [[0.0, 0.0, 0.0] for _ in force]
+        for (w, nx, ny, cos_phi), ex in zip(pairs, np.exp(np.array(args)).tolist(), strict=True):
+            mag = c.a_person * ex
+            mag *= lam + aniso * (1 + cos_phi)
+            acc = sums[w]
+            acc[0] += mag * nx
+            acc[1] += mag * ny
+            acc[2] += mag * max(cos_phi, 0.0)
+        # keep right: someone ahead also pushes the walker towards its own right
+        for f, (sx, sy, side), (e_x, e_y) in zip(force, sums, e.tolist(), strict=True):
+            side = side * c.keep_right
+            f[0] = f[0] + sx + side * e_y
+            f[1] = f[1] + sy - side * e_x
+        return force
 
     def _robot_force(
         self,
