@@ -532,8 +532,8 @@ class Crowd:
             f = min(1.0, cm / max(speed, 1e-9))
             capped.append((vx * f, vy * f))
             speeds.append(min(speed, cm))
-        vel = np.array(capped)
-        want = np.arctan2(vel[:, 1], vel[:, 0]).tolist()
+        vel_a = np.array(capped)
+        want = np.arctan2(vel_a[:, 1], vel_a[:, 0]).tolist()
         heads = (self.heading if all_walk else self.heading[wi]).tolist()
         phases = (self.phase if all_walk else self.phase[wi]).tolist()
         new_pos, turned, reached = [], [], []
@@ -550,13 +550,13 @@ class Crowd:
             if dx * dx + dy * dy < tol2:
                 reached.append(m)
         if all_walk:
-            self.vel[...] = vel
+            self.vel[...] = vel_a
             self.pos[...] = new_pos
             self.phase[...] = phases
             self.heading[...] = turned
         else:
             self.vel[:] = 0.0
-            self.vel[wi] = vel
+            self.vel[wi] = vel_a
             self.pos[wi] = new_pos
             self.phase[wi] = phases
             self.heading[wi] = turned
