@@ -318,7 +318,7 @@ class Crowd:
                 c.max_speed_factor * self.v0[wi],
                 r + c.robot_radius,
                 len(wi) == self.n,
-                np.argmax(self_pair, axis=1).tolist(),  # each walker's own column in others
+                np.searchsorted(others, wi).tolist(),  # each walker's own column in others
             )
             self._mode_key = key
         return self._mode_cache
