@@ -161,13 +161,16 @@ class Crowd:
         """Break the social-force deadlock with a robot in the way: a walker held up for over
         `stuck_s` turns its desired direction away from the robot for `detour_s`."""
         c = self.cfg
-        sq = vel * vel
-        speed = np.sqrt(sq[:, 0] + sq[:, 1])
-        slow_w = np.where(speed < 0.15, self._slow[wi] + dt, 0.0)
-        self._slow[wi] = slow_w
+        t = self.t
+        slow = [  # per walker on Python floats: numpy's operations
+            s + dt if math.sqrt(vx * vx + vy * vy) < 0.15 else 0.0
+            for (vx, vy), s in zip(vel.tolist(), self._slow[wi].tolist(), strict=True)
+        ]
+        self._slow[wi] = slow
         until = self._detour_until[wi]
-        start = (slow_w > c.stuck_s) & (until < self.t)
-        if np.count_nonzero(start):
+        held = [u < t and s > c.stuck_s for s, u in zip(slow, until.tolist(), strict=True)]
+        if any(held):
+            start = np.array(held)
             rel_x = rx - pos[start, 0]
             rel_y = ry - pos[start, 1]
             cross = e[start, 0] * rel_y - e[start, 1] * rel_x  # > 0: robot on the left
@@ -177,8 +180,8 @@ class Crowd:
             self._detour_until[idx] = self.t + c.detour_s
             self._slow[idx] = 0.0
             until = self._detour_until[wi]
-        on = until >= self.t
-        if np.count_nonzero(on):
+        if until.max() >= t:
+            on = until >= t
             a = self._detour_sign[wi[on]] * math.radians(70.0)
             ca, sa = np.cos(a), np.sin(a)
             ex, ey = e[on, 0], e[on, 1]
@@ -242,7 +245,8 @@ class Crowd:
             pos.tolist(), goal_xy, fields or [-1] * len(wi), strict=True
         ):
             dx, dy = gx - px, gy - py
-            dist = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+            dist = math.sqrt(dx * dx + dy * dy)
+            dist = 1e-9 if dist < 1e-9 else dist  # max(dist, 1e-9)
             ex, ey = dx / dist, dy / dist
             if f >= 0 and dist > 1.0:
                 j = min(max(round((px - x0) / cell), 0), j_max)
@@ -415,7 +419,7 @@ class Crowd:
                     continue
                 dx, dy = px - qx, py - qy
                 dist = math.sqrt(dx * dx + dy * dy)
-                m = max(dist, 1e-9)
+                m = 1e-9 if dist < 1e-9 else dist  # max(dist, 1e-9)
                 nx, ny = dx / m, dy / m
                 cos_phi = -(nx * e_x + ny * e_y)
                 args.append((rp[o] - dist) / c.b_person)
@@ -427,7 +431,7 @@ class Crowd:
             acc = sums[w]
             acc[0] += mag * nx
             acc[1] += mag * ny
-            acc[2] += mag * max(cos_phi, 0.0)
+            acc[2] += mag * (0.0 if cos_phi < 0.0 else cos_phi)  # max(cos_phi, 0.0)
         # keep right: someone ahead also pushes the walker towards its own right
         for f, (sx, sy, side), (e_x, e_y) in zip(force, sums, e.tolist(), strict=True):
             side = side * c.keep_right
@@ -482,13 +486,14 @@ class Crowd:
         units, args, anis, cpos = [], [], [], []
         for (px, py), (e_x, e_y), r in zip(pos, e, r_robot, strict=True):
             dx, dy = px - rx, py - ry
-            distr = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+            distr = math.sqrt(dx * dx + dy * dy)
+            distr = 1e-9 if distr < 1e-9 else distr  # max(distr, 1e-9)
             nx, ny = dx / distr, dy / distr
             cos_r = -(nx * e_x + ny * e_y)
             units.append((nx, ny))
             args.append((r - distr) / c.b_robot)
             anis.append(lam + aniso * (1 + cos_r))
-            cpos.append(max(cos_r, 0.0))
+            cpos.append(0.0 if cos_r < 0.0 else cos_r)  # max(cos_r, 0.0)
         return units, np.exp(np.array(args)).tolist(), anis, cpos
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
