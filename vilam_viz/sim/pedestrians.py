@@ -22,6 +22,7 @@ from vilam_viz.sim.world import PersonInit
 WALKING, STANDING, SITTING, GONE = 0, 1, 2, 3
 _STATE_NAMES = {WALKING: "walking", STANDING: "standing", SITTING: "sitting"}
 STRIDE_M = 1.3  # distance per full gait cycle
+_FLIP_Y = np.array([1.0, -1.0])
 
 
 def _segments_from_polygons(polys: list[np.ndarray]) -> np.ndarray:
@@ -62,15 +63,15 @@ class Crowd:
             smin, smax = np.minimum(segs[:, :2], segs[:, 2:]), np.maximum(segs[:, :2], segs[:, 2:])
             segs = segs[np.all((smax >= lo) & (smin <= hi), axis=1)]
         self.segments = segs
-        # nearest_on_segments' per-segment terms, computed once (same values, same operations)
-        self._seg_ax, self._seg_ay = segs[None, :, 0], segs[None, :, 1]
-        self._seg_ex, self._seg_ey = (
-            segs[None, :, 2] - self._seg_ax,
-            segs[None, :, 3] - self._seg_ay,
-        )
-        self._seg_den = np.maximum(self._seg_ex * self._seg_ex + self._seg_ey * self._seg_ey, 1e-12)
+        # nearest_on_segments' per-segment terms, computed once (same values, same operations),
+        # laid out (S, 1, 2) and (S, 1) for _obstacle_force
+        self._seg_a = segs[:, None, :2]
+        self._seg_e = segs[:, None, 2:] - self._seg_a
+        ee = self._seg_e * self._seg_e
+        self._seg_den = np.maximum(ee[..., 0] + ee[..., 1], 1e-12)
         self._mode_key: bytes | None = None
         self._mode_cache: tuple[Any, ...] = ()
+        self._waypoint_cache: tuple[Any, ...] = (None, None)
         nmax = max([len(p.path) for p in people] or [1])
         self.paths = np.zeros((n, nmax, 2))
         self.path_len = np.zeros(n, dtype=np.int64)
@@ -127,9 +128,12 @@ class Crowd:
                 uniq.append(f)
             self._field_of[i, k] = next(j for j, u in enumerate(uniq) if u is f)
         if uniq:
-            self._gx = np.stack([f.gx for f in uniq])
-            self._gy = np.stack([f.gy for f in uniq])
-            self._grid = (uniq[0].x0, uniq[0].y0, uniq[0].cell)
+            # (F, H, W, 2): x and y of a cell's descent direction side by side, one lookup for both
+            self._gxy = np.stack(
+                [np.stack([f.gx for f in uniq]), np.stack([f.gy for f in uniq])], axis=-1
+            )
+            h, w = self._gxy.shape[1:3]
+            self._grid_index = (uniq[0].x0, uniq[0].y0, uniq[0].cell, w - 1, h - 1)
 
     def _first_start(self) -> float:
         """The earliest time a waiting walker whose trigger has fired may start (inf: none)."""
@@ -145,20 +149,28 @@ class Crowd:
             self._next_start = self._first_start()
 
     def _detour(
-        self, wi: np.ndarray, pos: np.ndarray, e: np.ndarray, rx: float, ry: float, dt: float
+        self,
+        wi: np.ndarray,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        e: np.ndarray,
+        rx: float,
+        ry: float,
+        dt: float,
     ) -> np.ndarray:
         """Break the social-force deadlock with a robot in the way: a walker held up for over
         `stuck_s` turns its desired direction away from the robot for `detour_s`."""
         c = self.cfg
-        vw = self.vel[wi]
-        speed = np.sqrt(vw[:, 0] ** 2 + vw[:, 1] ** 2)
-        slow_w = self._slow[wi]
-        slow_w += dt
-        slow_w[~(speed < 0.15)] = 0.0
-        self._slow[wi] = slow_w
+        t = self.t
+        slow = [  # per walker on Python floats: numpy's operations
+            s + dt if math.sqrt(vx * vx + vy * vy) < 0.15 else 0.0
+            for (vx, vy), s in zip(vel.tolist(), self._slow[wi].tolist(), strict=True)
+        ]
+        self._slow[wi] = slow
         until = self._detour_until[wi]
-        start = (slow_w > c.stuck_s) & (until < self.t)
-        if start.any():
+        held = [u < t and s > c.stuck_s for s, u in zip(slow, until.tolist(), strict=True)]
+        if any(held):
+            start = np.array(held)
             rel_x = rx - pos[start, 0]
             rel_y = ry - pos[start, 1]
             cross = e[start, 0] * rel_y - e[start, 1] * rel_x  # > 0: robot on the left
@@ -168,8 +180,8 @@ class Crowd:
             self._detour_until[idx] = self.t + c.detour_s
             self._slow[idx] = 0.0
             until = self._detour_until[wi]
-        on = until >= self.t
-        if on.any():
+        if until.max() >= t:
+            on = until >= t
             a = self._detour_sign[wi[on]] * math.radians(70.0)
             ca, sa = np.cos(a), np.sin(a)
             ex, ey = e[on, 0], e[on, 1]
@@ -217,35 +229,49 @@ class Crowd:
                 out[(i, k)] = cache[key]
         return out
 
-    def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Unit directions towards each walker's next waypoint, along its route field when far."""
-        goal = self.paths[wi, self.target[wi]]
-        gx, gy = goal[:, 0] - pos[:, 0], goal[:, 1] - pos[:, 1]
-        dist_goal = np.maximum(np.sqrt(gx * gx + gy * gy), 1e-9)
-        e = np.empty((len(wi), 2))
-        e[:, 0] = gx / dist_goal
-        e[:, 1] = gy / dist_goal
-        fi = self._field_of[wi, self.target[wi]]
-        use = (fi >= 0) & (dist_goal > 1.0)
-        if use.any():
-            x0, y0, cell = self._grid
-            f = fi[use]
-            h, w = self._gx.shape[1:]
-            j = np.minimum(
-                np.maximum(np.round((pos[use, 0] - x0) / cell).astype(np.int64), 0), w - 1
-            )
-            i = np.minimum(
-                np.maximum(np.round((pos[use, 1] - y0) / cell).astype(np.int64), 0), h - 1
-            )
-            d = np.empty((len(f), 2), dtype=np.result_type(self._gx, self._gy))
-            d[:, 0] = self._gx[f, i, j]
-            d[:, 1] = self._gy[f, i, j]
-            norm = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-            ok = norm > 0.5
-            sub = e[use]
-            sub[ok] = d[ok] / norm[ok, None]
-            e[use] = sub
-        return e
+    def _desired_directions(self, wi: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unit directions towards each walker's next waypoint, along its route field when far,
+        and those waypoints ((W, 2) each).
+
+        Per walker on Python floats (+ - * / sqrt max and round half to even are numpy's
+        operations); a route field's direction is read and normalised in the fields'
+        precision with numpy, as before."""
+        goal, goal_xy, fields = self._waypoint_terms(wi)
+        out = []
+        if fields:
+            x0, y0, cell, j_max, i_max = self._grid_index
+            gxy = self._gxy
+        for (px, py), (gx, gy), f in zip(
+            pos.tolist(), goal_xy, fields or [-1] * len(wi), strict=True
+        ):
+            dx, dy = gx - px, gy - py
+            dist = math.sqrt(dx * dx + dy * dy)
+            dist = 1e-9 if dist < 1e-9 else dist  # max(dist, 1e-9)
+            ex, ey = dx / dist, dy / dist
+            if f >= 0 and dist > 1.0:
+                j = min(max(round((px - x0) / cell), 0), j_max)
+                i = min(max(round((py - y0) / cell), 0), i_max)
+                d = gxy[f, i, j]
+                dd = d * d
+                norm = np.sqrt(dd[0] + dd[1])
+                if norm > 0.5:
+                    ex, ey = (d / norm).tolist()
+            out.append((ex, ey))
+        return np.array(out), goal
+
+    def _waypoint_terms(self, wi: np.ndarray) -> tuple[np.ndarray, list[Any], list[int]]:
+        """The walkers' next waypoints ((W, 2) and as a list of pairs) and their route fields'
+        indices (-1: none; an empty list when nobody has one): cached on the targets and modes
+        (they change when a waypoint is reached or someone starts or stops; never written)."""
+        key = self.target.tobytes()
+        hit = self._waypoint_cache
+        if hit[0] != key or hit[1] is not self._mode_key:
+            tgt = self.target[wi]
+            goal = self.paths[wi, tgt]
+            fi = self._field_of[wi, tgt].tolist()
+            hit = (key, self._mode_key, goal, goal.tolist(), fi if max(fi, default=-1) >= 0 else [])
+            self._waypoint_cache = hit
+        return hit[2], hit[3], hit[4]
 
     def copy(self) -> Crowd:
         """An independent copy of the crowd's state."""
@@ -287,13 +313,16 @@ class Crowd:
             r_pair = r[:, None] + self.radius[None, others]
             self._mode_cache = (
                 wi,
-                others,
+                None if len(others) == self.n else others,  # None: everyone is present
+                len(others),
                 r,
-                self_pair,
+                np.where(self_pair, np.inf, 0.0),  # + inf: a walker's distance to itself
                 r_pair,
                 self.v0[wi, None],
                 c.max_speed_factor * self.v0[wi],
                 r + c.robot_radius,
+                len(wi) == self.n,
+                np.searchsorted(others, wi).tolist(),  # each walker's own column in others
             )
             self._mode_key = key
         return self._mode_cache
@@ -306,7 +335,9 @@ class Crowd:
         self, dt: float, robot_xy: np.ndarray, rx0: float, ry0: float, robot_vel: Any
     ) -> None:
         # The arithmetic is the model's, operation for operation (bit-identical to the plain
-        # array version); what is cheaper is the bookkeeping around it.
+        # array version); what is cheaper is the bookkeeping around it: x and y in one (W, 2)
+        # operation where both get the same one, and the robot's terms computed once when it
+        # stands still (where it is now and in a second are then the same point).
         self.t += dt
         c = self.cfg
         if not self._all_triggered:
@@ -317,92 +348,228 @@ class Crowd:
             self.mode[start] = WALKING
             self._waiting &= ~start
             self._next_start = self._first_start()
-        wi, others, r, self_pair, r_pair, v0w, cap, r_robot = self._walker_terms()
+        wi, others, n_others, r, self_inf, r_pair, v0w, cap, r_robot, all_walk, self_col = (
+            self._walker_terms()
+        )
         if not len(wi):
             self.vel[:] = 0.0
             return
         pos = self.pos[wi]
         vel = self.vel[wi]
-        e = self._desired_directions(wi, pos)
-        e = self._detour(wi, pos, e, rx0, ry0, dt)
+        e, goal = self._desired_directions(wi, pos)
+        e = self._detour(wi, pos, vel, e, rx0, ry0, dt)
+        # (e_y, -e_x): a walker's right times a push, the keep-right terms' (x, y) in one
+        e_rot = e[:, ::-1] * _FLIP_Y
         force = (v0w * e - vel) / c.tau
         lam = c.anisotropy
         aniso = (1 - lam) * 0.5
         # other people: anisotropic exponential repulsion
-        if len(others) > 1:
-            d = pos[:, None, :] - self.pos[None, others, :]  # (W, O, 2)
-            dist = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-            dist[self_pair] = np.inf
-            n_ij = d / np.maximum(dist, 1e-9)[..., None]
-            cos_phi = -(n_ij[..., 0] * e[:, None, 0] + n_ij[..., 1] * e[:, None, 1])
-            mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
-            mag *= lam + aniso * (1 + cos_phi)
-            force += (mag[..., None] * n_ij).sum(axis=1)
-            # keep right: someone ahead also pushes the walker towards its own right
-            side = (mag * np.maximum(cos_phi, 0.0)).sum(axis=1) * c.keep_right
-            force[:, 0] += side * e[:, 1]
-            force[:, 1] -= side * e[:, 0]
+        if 1 < n_others < 8:  # on Python floats (numpy adds fewer than 8 terms in order too)
+            fl = self._pair_force(force.tolist(), pos, e, others, r_pair, self_col)
+        else:
+            if n_others > 1:
+                d = pos[:, None, :] - (self.pos if others is None else self.pos[others])[None]
+                sq = d * d
+                dist = np.sqrt(sq[..., 0] + sq[..., 1]) + self_inf
+                n_ij = d / np.maximum(dist, 1e-9)[..., None]
+                ne = n_ij * e[:, None, :]
+                cos_phi = -(ne[..., 0] + ne[..., 1])
+                mag = c.a_person * np.exp((r_pair - dist) / c.b_person)
+                mag *= lam + aniso * (1 + cos_phi)
+                force += np.add.reduce(mag[..., None] * n_ij, axis=1)
+                # keep right: someone ahead also pushes the walker towards its own right
+                side = np.add.reduce(mag * np.maximum(cos_phi, 0.0), axis=1) * c.keep_right
+                force += side[:, None] * e_rot
+            fl = force.tolist()
         if len(self.segments):  # static obstacles (only segments within reach)
-            force += self._obstacle_force(pos, r)
-        # the robot, now and where it will be in a second
-        pos_x, pos_y = pos[:, 0], pos[:, 1]
-        e_x, e_y = e[:, 0], e[:, 1]
+            for f, (ox, oy) in zip(fl, self._obstacle_force(pos, r).tolist(), strict=True):
+                f[0] += ox
+                f[1] += oy
+        # the robot, now and where it will be in a second; then the new velocities
+        forces = self._robot_force(fl, pos, e, rx0, ry0, robot_vel, r_robot)
+        new_vel = [
+            (vx + dt * fx, vy + dt * fy)
+            for (vx, vy), (fx, fy) in zip(vel.tolist(), forces, strict=True)
+        ]
+        self._integrate(wi, pos, new_vel, cap, dt, goal, all_walk)
+
+    def _pair_force(
+        self,
+        force: list[list[float]],
+        pos: np.ndarray,
+        e: np.ndarray,
+        others: np.ndarray | None,
+        r_pair: np.ndarray,
+        self_col: list[int],
+    ) -> list[list[float]]:
+        """`force` (W lists [x, y]) plus the other people's anisotropic push and keep-right
+        push, on Python floats: the array version's operations in the same order, its sums
+        over the others in order from 0.0 (a walker's own term, exactly zero, left out), and
+        np.exp on one array of the arguments."""
+        c = self.cfg
+        lam = c.anisotropy
+        aniso = (1 - lam) * 0.5
+        opos = (self.pos if others is None else self.pos[others]).tolist()
+        pairs, args = [], []
+        for w, ((px, py), (e_x, e_y), rp) in enumerate(
+            zip(pos.tolist(), e.tolist(), r_pair.tolist(), strict=True)
+        ):
+            for o, (qx, qy) in enumerate(opos):
+                if o == self_col[w]:
+                    continue
+                dx, dy = px - qx, py - qy
+                dist = math.sqrt(dx * dx + dy * dy)
+                m = 1e-9 if dist < 1e-9 else dist  # max(dist, 1e-9)
+                nx, ny = dx / m, dy / m
+                cos_phi = -(nx * e_x + ny * e_y)
+                args.append((rp[o] - dist) / c.b_person)
+                pairs.append((w, nx, ny, cos_phi))
+        sums = [[0.0, 0.0, 0.0] for _ in force]
+        for (w, nx, ny, cos_phi), ex in zip(pairs, np.exp(np.array(args)).tolist(), strict=True):
+            mag = c.a_person * ex
+            mag *= lam + aniso * (1 + cos_phi)
+            acc = sums[w]
+            acc[0] += mag * nx
+            acc[1] += mag * ny
+            acc[2] += mag * (0.0 if cos_phi < 0.0 else cos_phi)  # max(cos_phi, 0.0)
+        # keep right: someone ahead also pushes the walker towards its own right
+        for f, (sx, sy, side), (e_x, e_y) in zip(force, sums, e.tolist(), strict=True):
+            side = side * c.keep_right
+            f[0] = f[0] + sx + side * e_y
+            f[1] = f[1] + sy - side * e_x
+        return force
+
+    def _robot_force(
+        self,
+        force: list[list[float]],
+        pos: np.ndarray,
+        e: np.ndarray,
+        rx0: float,
+        ry0: float,
+        robot_vel: Any,
+        r_robot: np.ndarray,
+    ) -> list[list[float]]:
+        """`force` (W lists [x, y]) plus the robot's push where it is and where it will be in a
+        second, on Python floats (the same operations as numpy's, in the same order; the
+        robot's terms once when both points are the same nonzero point)."""
+        c = self.cfg
         vx, vy = robot_vel[0], robot_vel[1]
+        pos_l, e_l, rr = pos.tolist(), e.tolist(), r_robot.tolist()
+        terms: tuple[list[Any], ...] = ()
+        at: tuple[float, float] | None = None
         for lead, wgt in ((0.0, 1.0), (1.0, 0.6)):
-            rx = rx0 + lead * vx
-            ry = ry0 + lead * vy
-            dx, dy = pos_x - rx, pos_y - ry
-            distr = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9)
+            # in the arithmetic of robot_vel's type, then exactly as a float64 point
+            rx = float(rx0 + lead * vx)
+            ry = float(ry0 + lead * vy)
+            # the same nonzero point: the same terms (a zero could be -0.0 against 0.0)
+            if at is None or not (rx == at[0] and ry == at[1] and rx != 0.0 and ry != 0.0):
+                terms = self._robot_terms(pos_l, e_l, rx, ry, rr)
+                at = (rx, ry)
+            aw = wgt * c.a_robot
+            for f, (nx, ny), ex, an, cpos, (e_x, e_y) in zip(force, *terms, e_l, strict=True):
+                mag_r = aw * ex
+                mag_r *= an
+                side_r = mag_r * cpos * c.keep_right
+                f[0] += mag_r * nx + side_r * e_y
+                f[1] += mag_r * ny - side_r * e_x
+        return force
+
+    def _robot_terms(
+        self, pos: list[Any], e: list[Any], rx: float, ry: float, r_robot: list[float]
+    ) -> tuple[list[Any], ...]:
+        """The robot at (rx, ry) on the walkers: unit vectors from it, the exponential falloff
+        (np.exp on the (W,) array of its arguments, as before), the anisotropy factor and
+        max(cos, 0) of the angle it is ahead at, one entry per walker."""
+        c = self.cfg
+        lam = c.anisotropy
+        aniso = (1 - lam) * 0.5
+        units, args, anis, cpos = [], [], [], []
+        for (px, py), (e_x, e_y), r in zip(pos, e, r_robot, strict=True):
+            dx, dy = px - rx, py - ry
+            distr = math.sqrt(dx * dx + dy * dy)
+            distr = 1e-9 if distr < 1e-9 else distr  # max(distr, 1e-9)
             nx, ny = dx / distr, dy / distr
             cos_r = -(nx * e_x + ny * e_y)
-            mag_r = wgt * c.a_robot * np.exp((r_robot - distr) / c.b_robot)
-            mag_r *= lam + aniso * (1 + cos_r)
-            side_r = mag_r * np.maximum(cos_r, 0.0) * c.keep_right
-            force[:, 0] += mag_r * nx + side_r * e_y
-            force[:, 1] += mag_r * ny - side_r * e_x
-        self._integrate(wi, pos, vel + dt * force, cap, dt)
-        self._advance_waypoints(wi)
+            units.append((nx, ny))
+            args.append((r - distr) / c.b_robot)
+            anis.append(lam + aniso * (1 + cos_r))
+            cpos.append(0.0 if cos_r < 0.0 else cos_r)  # max(cos_r, 0.0)
+        return units, np.exp(np.array(args)).tolist(), anis, cpos
 
     def _obstacle_force(self, pos: np.ndarray, r: np.ndarray) -> np.ndarray:
         """(W, 2) repulsion of the static segments on the walkers at `pos`:
-        `nearest_on_segments` with its per-segment constants hoisted, summed over segments."""
+        `nearest_on_segments` with its per-segment constants hoisted, summed over segments.
+
+        Laid out (S, W, 2), x and y in one operation where both get the same one: numpy adds
+        along the first axis in order, as it does along the middle one of (W, S, 2), so the
+        sums are the same, with longer inner loops."""
         c = self.cfg
-        px, py = pos[:, 0, None], pos[:, 1, None]
-        ax, ay, ex, ey = self._seg_ax, self._seg_ay, self._seg_ex, self._seg_ey
-        t = np.minimum(np.maximum(((px - ax) * ex + (py - ay) * ey) / self._seg_den, 0.0), 1.0)
-        nq = np.empty((*t.shape, 2))
-        qx = nq[..., 0]
-        qy = nq[..., 1]
-        np.subtract(px, ax + t * ex, out=qx)
-        np.subtract(py, ay + t * ey, out=qy)
-        dq = np.sqrt(qx**2 + qy**2)
-        nq /= np.maximum(dq, 1e-9)[..., None]
-        mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r[:, None] - dq) / c.b_obstacle), 0.0)
-        return (mag_o[..., None] * nq).sum(axis=1)
+        p = pos[None]
+        pr = (p - self._seg_a) * self._seg_e
+        t = np.minimum(np.maximum((pr[..., 0] + pr[..., 1]) / self._seg_den, 0.0), 1.0)
+        q = p - (self._seg_a + t[..., None] * self._seg_e)
+        qq = q * q
+        dq = np.sqrt(qq[..., 0] + qq[..., 1])  # (S, W)
+        nq = q / np.maximum(dq, 1e-9)[..., None]
+        mag_o = np.where(dq < 2.5, c.a_obstacle * np.exp((r - dq) / c.b_obstacle), 0.0)
+        return np.add.reduce(mag_o[..., None] * nq, axis=0)
 
     def _integrate(
-        self, wi: np.ndarray, pos: np.ndarray, vel: np.ndarray, cap: np.ndarray, dt: float
+        self,
+        wi: np.ndarray,
+        pos: np.ndarray,
+        vel: list[tuple[float, float]],
+        cap: np.ndarray,
+        dt: float,
+        goal: np.ndarray,
+        all_walk: bool,
     ) -> None:
-        """Cap the walkers' new velocities `vel`, move them, advance their gait and turn their
-        heading towards where they walk."""
-        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
-        vel *= np.minimum(1.0, cap / np.maximum(speed, 1e-9))[:, None]
-        speed = np.minimum(speed, cap)
-        self.vel[:] = 0.0
-        self.vel[wi] = vel
-        self.pos[wi] = pos + dt * vel
-        self.phase[wi] += 2 * math.pi * speed * dt / STRIDE_M
-        want = np.arctan2(vel[:, 1], vel[:, 0])
-        head = self.heading[wi]
-        diff = (want - head + math.pi) % (2 * math.pi) - math.pi
-        turned = head + diff * min(1.0, dt / 0.3)
-        keep = ~(speed > 0.08)
-        turned[keep] = head[keep]
-        self.heading[wi] = turned
+        """Cap the walkers' new velocities `vel`, move them, advance their gait, turn their
+        heading towards where they walk and move on those who reached their waypoint `goal`.
 
-    def _advance_waypoints(self, wi: np.ndarray) -> None:
-        d = self.paths[wi, self.target[wi]] - self.pos[wi]
-        reached = wi[d[:, 0] ** 2 + d[:, 1] ** 2 < self.cfg.waypoint_tolerance**2]
+        Per walker on Python floats: + - * / sqrt min max and % are the same IEEE operations
+        as numpy's, in the same order (np.arctan2 stays numpy's, on the same arrays)."""
+        k = min(1.0, dt / 0.3)
+        tol2 = self.cfg.waypoint_tolerance**2
+        capped, speeds = [], []
+        for (vx, vy), cm in zip(vel, cap.tolist(), strict=True):
+            speed = math.sqrt(vx * vx + vy * vy)
+            f = min(1.0, cm / max(speed, 1e-9))
+            capped.append((vx * f, vy * f))
+            speeds.append(min(speed, cm))
+        vel_a = np.array(capped)
+        want = np.arctan2(vel_a[:, 1], vel_a[:, 0]).tolist()
+        heads = (self.heading if all_walk else self.heading[wi]).tolist()
+        phases = (self.phase if all_walk else self.phase[wi]).tolist()
+        new_pos, turned, reached = [], [], []
+        for m, ((px, py), (vx, vy), (gx, gy)) in enumerate(
+            zip(pos.tolist(), capped, goal.tolist(), strict=True)
+        ):
+            x, y = px + dt * vx, py + dt * vy
+            new_pos.append((x, y))
+            speed, head = speeds[m], heads[m]
+            phases[m] = phases[m] + 2 * math.pi * speed * dt / STRIDE_M
+            diff = (want[m] - head + math.pi) % (2 * math.pi) - math.pi
+            turned.append(head + diff * k if speed > 0.08 else head)
+            dx, dy = gx - x, gy - y
+            if dx * dx + dy * dy < tol2:
+                reached.append(m)
+        if all_walk:
+            self.vel[...] = vel_a
+            self.pos[...] = new_pos
+            self.phase[...] = phases
+            self.heading[...] = turned
+        else:
+            self.vel[:] = 0.0
+            self.vel[wi] = vel_a
+            self.pos[wi] = new_pos
+            self.phase[wi] = phases
+            self.heading[wi] = turned
+        if reached:
+            self._advance_waypoints(wi[reached])
+
+    def _advance_waypoints(self, reached: np.ndarray) -> None:
+        """Move the walkers `reached` on to their next waypoint, or apply their at-goal policy."""
         for i in reached:
             last = self.target[i] == (self.path_len[i] - 1 if self.direction[i] > 0 else 0)
             if not last:
