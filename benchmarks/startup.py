@@ -53,7 +53,7 @@ print(json.dumps({"in_process_s": time.perf_counter() - t0,
 _FORKED = """
 import json, os, resource, sys, time
 from concurrent.futures import ProcessPoolExecutor
-from vilam_viz.evaluate.schedule import WORKER_PRELOAD
+from vilam_viz.evaluate.schedule import MODEL_PRELOAD, WORKER_PRELOAD
 from vilam_viz.executors import worker_context
 
 def ready(parent):
@@ -68,7 +68,7 @@ def ready(parent):
     return time.monotonic(), ru.ru_utime + ru.ru_stime, os.getppid() != parent, server
 
 if __name__ == "__main__":
-    ctx = worker_context(WORKER_PRELOAD)
+    ctx = worker_context(WORKER_PRELOAD + MODEL_PRELOAD)  # what a run with model methods preloads
     out = {}
     for name in ("cold", "warm"):
         with ProcessPoolExecutor(1, mp_context=ctx) as pool:
