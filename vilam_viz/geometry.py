@@ -9,6 +9,8 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from vilam_viz.types import Pose2D
+
 __all__ = [
     "PoseLike",
     "ResizeMethod",
@@ -17,6 +19,7 @@ __all__ = [
     "fit_long_side",
     "pose_xyyaw",
     "resize_map",
+    "robot_frame_xy",
     "rotate_to_robot",
     "to_robot_frame",
     "to_robot_frames",
@@ -80,14 +83,23 @@ def resize_map(
 
 def pose_xyyaw(pose: PoseLike) -> tuple[float, float, float]:
     """(x, y, yaw) as floats from a Pose2D, a sequence or a (3,) array."""
+    if isinstance(pose, Pose2D):  # its fields as floats, without an array round trip
+        return float(pose.x), float(pose.y), float(pose.yaw)
     x, y, yaw = (float(v) for v in np.asarray(pose, dtype=np.float64).reshape(3))
     return x, y, yaw
 
 
+def robot_frame_xy(
+    xy: np.ndarray | Sequence[float], pose: PoseLike
+) -> tuple[np.ndarray, np.ndarray]:
+    """`to_robot_frame`'s x and y as two arrays (...,), for callers that use them apart."""
+    x, y, yaw = pose_xyyaw(pose)
+    return _rotated(np.asarray(xy, dtype=np.float64) - (x, y), yaw)
+
+
 def to_robot_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarray:
     """World-frame points (..., 2) in the frame of a robot at `pose` (REP-103: x fwd, y left)."""
-    x, y, yaw = pose_xyyaw(pose)
-    return rotate_to_robot(np.asarray(xy, dtype=np.float64) - (x, y), yaw)
+    return np.stack(robot_frame_xy(xy, pose), axis=-1)
 
 
 def to_robot_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -103,11 +115,14 @@ def to_robot_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
     )
 
 
+def _rotated(d: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
+
+
 def rotate_to_robot(v: np.ndarray, yaw: float) -> np.ndarray:
     """World-frame vectors (..., 2) (velocities, directions) in a robot frame of heading `yaw`."""
-    d = np.asarray(v, dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+    return np.stack(_rotated(np.asarray(v, dtype=np.float64), yaw), axis=-1)
 
 
 def to_world_frame(xy: np.ndarray | Sequence[float], pose: PoseLike) -> np.ndarray:

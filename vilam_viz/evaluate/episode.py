@@ -33,6 +33,7 @@ __all__ = [
     "MethodStacks",
     "expert_file",
     "load_record",
+    "model_map",
     "models_digest",
     "record_file",
     "run_episode",
@@ -226,6 +227,13 @@ def _file_digest(path: Path, memo: FileDigests) -> str:
     return h.hexdigest()[:16]
 
 
+def model_map(cfg: EvaluateConfig, method: str) -> str | None:
+    """The map `method` plans on when a model makes it (the teacher's or a student's), else None
+    (LiDAR-only, the VLM oracle, or a method the config does not define)."""
+    spec = cfg.methods.specs.get(method)
+    return None if spec is None or spec.map is None or spec.map == VLM_MAP else spec.map
+
+
 def models_digest(cfg: EvaluateConfig, method: str, memo: FileDigests | None = None) -> str:
     """A digest of the model files `method` loads ('' for LiDAR-only and oracle methods);
     `memo`: the caller's file digests, kept between calls (None: every file hashed)."""
@@ -234,12 +242,12 @@ def models_digest(cfg: EvaluateConfig, method: str, memo: FileDigests | None = N
     from vilam_viz.config import resolve_path
     from vilam_viz.core.config import TEACHER_MAP
 
-    spec = cfg.methods.specs.get(method)
-    if spec is None or spec.map is None or spec.map == VLM_MAP:
+    key = model_map(cfg, method)
+    if key is None:
         return ""
     paths = [cfg.models.teacher.checkpoint]
-    if spec.map != TEACHER_MAP and spec.map in cfg.models.students:
-        st = cfg.models.students[spec.map]
+    if key != TEACHER_MAP and key in cfg.models.students:
+        st = cfg.models.students[key]
         paths += [st.adapters, st.checkpoint]
     memo = {} if memo is None else memo
     parts = []

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from vilam_viz.config import atomic_write_bytes
-from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
+from vilam_viz.core.config import TEACHER_MAP
 from vilam_viz.errors import EvalError
 from vilam_viz.evaluate.config import EvaluateConfig
 from vilam_viz.evaluate.episode import (
@@ -37,6 +37,7 @@ from vilam_viz.evaluate.episode import (
     MethodStacks,
     expert_file,
     load_record,
+    model_map,
     models_digest,
     record_file,
     run_episode,
@@ -172,8 +173,7 @@ MODEL_PRELOAD = (
 def _model_maps(cfg: EvaluateConfig) -> set[str]:
     """The maps the run's methods plan on that a model makes (the teacher's, students'), not
     the VLM oracle's; empty for a LiDAR-only run."""
-    maps = {cfg.methods.specs[m].map for m in cfg.methods.run if m in cfg.methods.specs}
-    return {k for k in maps if k is not None and k != VLM_MAP}
+    return {k for m in cfg.methods.run if (k := model_map(cfg, m)) is not None}
 
 
 def _init_worker(parent_pid: int, env: dict[str, str]) -> None:

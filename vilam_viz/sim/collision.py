@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from vilam_viz.geometry import robot_frame_xy
 from vilam_viz.types import Pose2D
 
 _FREE_PAD = 0.5  # how far beyond the robot a remembered obstacle-free square reaches, m
@@ -28,16 +29,8 @@ def _axes(poly: np.ndarray) -> np.ndarray:
 def rect_circle_distance(
     pose: Pose2D, length: float, width: float, centres: np.ndarray
 ) -> np.ndarray:
-    """Distance from each centre (N, 2) to the robot rectangle (0 inside).
-
-    `to_robot_frame`'s arithmetic, inlined (the same operations, without building the stacked
-    array): it runs after every odometry substep."""
-    x, y, yaw = pose
-    d = np.asarray(centres, dtype=np.float64).reshape(-1, 2) - (float(x), float(y))
-    c, s = np.cos(float(yaw)), np.sin(float(yaw))
-    dx, dy = d[:, 0], d[:, 1]
-    lx = c * dx + s * dy
-    ly = -s * dx + c * dy
+    """Distance from each centre (N, 2) to the robot rectangle (0 inside)."""
+    lx, ly = robot_frame_xy(np.asarray(centres, dtype=np.float64).reshape(-1, 2), pose)
     ex = np.maximum(np.abs(lx) - 0.5 * length, 0.0)
     ey = np.maximum(np.abs(ly) - 0.5 * width, 0.0)
     return np.hypot(ex, ey)

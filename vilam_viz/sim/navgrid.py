@@ -36,9 +36,7 @@ class NavField:
 
     def sample(self, grid: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Bilinear lookup of `grid` (one of this field's arrays) at world points (..., 2)."""
-        flat = xy.reshape(-1, 2)
-        out = ndimage.map_coordinates(grid, self._coords(flat), order=1, mode="nearest")
-        return out.reshape(xy.shape[:-1])
+        return self.sample_many((grid,), xy)[0]
 
     def sample_many(self, grids: tuple[np.ndarray, ...], xy: np.ndarray) -> list[np.ndarray]:
         """`sample` of each of `grids` at the same points, their grid coordinates found once."""
