@@ -1,5 +1,5 @@
-"""Lazy re-exports for a package's `__init__` (PEP 562): a name is imported from its submodule on
-first use, so importing one submodule (say a config) does not import its siblings' dependencies."""
+"""Cheaper imports: a package's lazy re-exports (`lazy_exports`, PEP 562: a name imported on first
+use), and a big library imported without the collector ever walking it (`import_frozen`)."""
 
 # Stdlib only, a dozen lines: scientific-python's `lazy_loader` does the same, but it is not a
 # dependency here and a package keeps its exports under `if TYPE_CHECKING:` too, for mypy and for
@@ -7,12 +7,14 @@ first use, so importing one submodule (say a config) does not import its sibling
 
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 from collections.abc import Callable, Mapping
+from types import ModuleType
 from typing import Any
 
-__all__ = ["lazy_exports"]
+__all__ = ["import_frozen", "lazy_exports"]
 
 
 def lazy_exports(
@@ -33,3 +35,29 @@ def lazy_exports(
         return sorted({*vars(sys.modules[package]), *exports})
 
     return __getattr__, __dir__
+
+
+def import_frozen(name: str) -> ModuleType:
+    """Import module `name` with the cyclic garbage collector paused, then freeze (`gc.freeze`)
+    every object alive, so no later collection walks them again; a module already imported is
+    returned as it is, nothing frozen."""
+    # `import torch` makes ~165,000 objects that live as long as the process; the collector's
+    # automatic runs walked them 3 times (twice during the import, once more building a model
+    # stack: ~0.2 s CPU of a worker's 2-2.5 s start-up on the 2-core AMD, measured with
+    # `gc.callbacks`), and the interpreter's exit once more. Paused and frozen, none of that
+    # happens. The cost: cycles that became garbage during the import (about 7,000 objects for
+    # torch 2.13) and whatever else was alive then, the caller's objects included, are never
+    # collected; a pool's forkserver that imports torch this way also leaves its workers' copies of
+    # those pages untouched by the collector (the reason CPython added `gc.freeze`).
+    module = sys.modules.get(name)
+    if module is not None:
+        return module
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        module = importlib.import_module(name)
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
+    return module

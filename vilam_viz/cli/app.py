@@ -5,8 +5,6 @@
 
 from __future__ import annotations
 
-import atexit
-import gc
 import logging
 import os
 import sys
@@ -32,12 +30,6 @@ app = typer.Typer(
 )
 
 _state = {"debug": bool(os.environ.get("VILAM_DEBUG"))}
-
-# Registered when the CLI is imported, before torch or Rerun, so it runs last at exit (after Rerun's
-# own flush): the interpreter's final collection then skips every object alive by then, torch's
-# included, instead of walking them all for memory the process gives back anyway (~0.7 s CPU of a
-# one-frame replay's 5.5 s, measured).
-atexit.register(gc.freeze)
 
 ConfigOpt = Annotated[
     Path | None,

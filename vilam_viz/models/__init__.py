@@ -2,6 +2,8 @@
 
 # Returns plain tensors/arrays; never imports recording, planning or viz (docs/architecture.md).
 
+# First (the sorted imports keep it first): torch without the collector walking it, `frozen_torch`.
+from vilam_viz.models import frozen_torch  # noqa: F401
 from vilam_viz.models.attention import normalize_maps, upsample_map
 from vilam_viz.models.checkpoint import (
     LoadReport,
