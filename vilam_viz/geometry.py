@@ -6,7 +6,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from vilam_viz.types import Pose2D
@@ -77,6 +76,8 @@ def resize_map(
         return m
     if method == "auto":
         method = "area" if size.height <= m.shape[0] and size.width <= m.shape[1] else "linear"
+    import cv2  # here: a worker builds its model stack without importing OpenCV
+
     interp = cv2.INTER_AREA if method == "area" else cv2.INTER_LINEAR
     return np.asarray(cv2.resize(m, size.wh, interpolation=interp), dtype=dtype)
 

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import torch
 
@@ -20,6 +19,8 @@ def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     h, w = size
     if rgb.shape[:2] == (h, w):
         return np.ascontiguousarray(rgb, dtype=np.uint8)
+    import cv2  # here: a worker builds its model stack without importing OpenCV
+
     shrink = rgb.shape[0] >= h and rgb.shape[1] >= w
     interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
     return cv2.resize(np.ascontiguousarray(rgb, dtype=np.uint8), (w, h), interpolation=interp)

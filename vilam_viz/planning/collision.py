@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import cv2
 import numpy as np
 
 from vilam_viz.errors import PlanningError
@@ -76,6 +75,8 @@ class DistanceGrid:
         cells = idx[keep]
         if len(cells) <= _STAMP_POINTS and max(rows, cols) <= _STAMP_SIDE:  # few points
             return cls(_stamped(cells, rows, cols, resolution, offsets), lo, float(resolution))
+        import cv2  # here: a worker builds its model stack without importing OpenCV
+
         free = np.full((rows, cols), 255, dtype=np.uint8)
         free[cells[:, 1], cells[:, 0]] = 0
         pixels = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)  # float32

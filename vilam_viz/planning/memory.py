@@ -14,7 +14,6 @@ leaves the camera's view."""
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -68,6 +67,8 @@ class GroundMemory:
     ) -> None:
         """Move the grid by the motion (v, ω) over `period_s`, fade it, and fuse today's map in."""
         if v != 0.0 or w != 0.0:
+            import cv2  # here: a worker builds its model stack without importing OpenCV
+
             # The robot moved by (dx, dy, dθ); a remembered ground point p (old frame) is at
             # R(−dθ)·(p − d) in the new frame. As an affine map of grid indices:
             th = w * period_s

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -150,6 +149,8 @@ def draw_frontiers(rgb: np.ndarray, camera: CameraModel, cfg: FrontierConfig) ->
             f"image is {rgb.shape[1]}x{rgb.shape[0]} but the camera model is "
             f"{camera.width}x{camera.height}"
         )
+    import cv2  # here: a worker builds its model stack without importing OpenCV
+
     quads = project_frontiers(camera, cfg)
     anchors = _regions(camera, cfg).anchors
     base = np.ascontiguousarray(rgb, dtype=np.uint8)
@@ -230,6 +231,8 @@ def frontier_view(camera: CameraModel, cfg: FrontierConfig) -> FrontierView:
         quads = project_frontiers(camera, cfg)
     except VlmError as err:
         return FrontierView((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), behind=str(err))
+    import cv2  # here: a worker builds its model stack without importing OpenCV
+
     n = float(camera.width * camera.height)
     share = tuple(float(m.sum()) / n for m in masks)
     inside = []

@@ -3,7 +3,6 @@ into their image regions, smoothed, in [0, 1] (absolute: divided by max(1, max A
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -29,6 +28,8 @@ def frontier_basis(
     )
     basis = _BASES.get(key)
     if basis is None:
+        import cv2  # here: a worker builds its model stack without importing OpenCV
+
         masks = frontier_masks(camera, frontier_cfg).astype(np.float32)  # (3, H, W)
         sigma = map_cfg.sigma_frac * camera.width
         if sigma > 0:
