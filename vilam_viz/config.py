@@ -33,6 +33,11 @@ class StrictModel(BaseModel):
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+def safe_load(text: str) -> Any:
+    """`yaml.safe_load` of `text` with the C loader where the wheel has it (the same documents)."""
+    return yaml.load(text, Loader=_SAFE_LOADER)
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
     """Read a YAML mapping, translating I/O and syntax errors into a one-line ConfigError."""
     try:
@@ -40,7 +45,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read config ({err.strerror or err})") from err
     try:
-        data = yaml.load(text, Loader=_SAFE_LOADER)
+        data = safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

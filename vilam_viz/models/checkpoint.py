@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import yaml
 
-from vilam_viz.config import atomic_write_files, validate_config
+from vilam_viz.config import atomic_write_files, safe_load, validate_config
 from vilam_viz.errors import ConfigError, ModelError
 from vilam_viz.models.configuration_vanp import VanpConfig, VanpPreset
 from vilam_viz.models.modeling_vanp import VanpModel
@@ -248,7 +248,7 @@ def read_checkpoint_preset(path: Path) -> VanpPreset:
     if not cfg_path.is_file():
         raise ModelError(f"{cfg_path}: checkpoint config not found")
     try:
-        data = yaml.safe_load(cfg_path.read_text(encoding="utf-8")) or {}
+        data = safe_load(cfg_path.read_text(encoding="utf-8")) or {}
     except (OSError, yaml.YAMLError) as err:
         raise ModelError(f"{cfg_path}: unreadable checkpoint config ({_short(err)})") from err
     if not isinstance(data, dict):

@@ -31,7 +31,7 @@ import torch.nn.functional as F
 import yaml
 from torch import nn
 
-from vilam_viz.config import atomic_write_files, validate_config
+from vilam_viz.config import atomic_write_files, safe_load, validate_config
 from vilam_viz.errors import ConfigError, ModelError
 from vilam_viz.models.checkpoint import check_state_dict, read_safetensors, save_checkpoint
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig, VanpPreset
@@ -287,7 +287,7 @@ def read_adapters(
     adapters = Path(adapters)
     cfg_path = adapters / ADAPTER_CONFIG_NAME
     try:
-        raw: Any = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+        raw: Any = safe_load(cfg_path.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as err:
         raise ModelError(f"{cfg_path}: unreadable adapter config ({err})") from err
     if not isinstance(raw, dict) or "student" not in raw:
