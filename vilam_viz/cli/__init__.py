@@ -1,6 +1,9 @@
 """The `vilam-viz` command: importing this package registers every subcommand on `app`."""
 # ruff: noqa: I001  (one import line per subcommand, kept apart so parallel edits do not collide)
 
+# First: typer (click, rich) imported with the collector paused and frozen (`lazy.import_frozen`).
+from vilam_viz.cli import frozen_typer  # noqa: F401
+
 # One module per subcommand; each registers itself on `app` when imported.
 from vilam_viz.cli import annotate  # noqa: F401  (vilam-viz annotate)
 from vilam_viz.cli import compare  # noqa: F401  (vilam-viz compare)

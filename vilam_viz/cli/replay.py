@@ -65,7 +65,10 @@ def run_with_progress(recording: Path | list[Path], cfg: ReplayConfig, out: Path
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from vilam_viz.core.records import FrameResult
+    from vilam_viz.lazy import import_frozen
     from vilam_viz.replay.run import ReplayStart, replay_recording
+
+    import_frozen("rerun")  # its ~700 modules (pyarrow too): no collection walks them again
     from vilam_viz.viz import replay_sinks
 
     console = Console(stderr=True)
@@ -145,9 +148,12 @@ def batch(
     then the combined compare table; exit 1 when a recording failed."""
     from vilam_viz.executors import ExecutorSpec
     from vilam_viz.figures.compare import write_compare_tables
+    from vilam_viz.lazy import import_frozen
     from vilam_viz.models.factory import check_named_models
     from vilam_viz.replay.batch import batch_replay, run_names
     from vilam_viz.replay.run import named_students
+
+    import_frozen("rerun")  # as `run_with_progress` does
     from vilam_viz.viz import replay_sinks
 
     for p in recordings:
