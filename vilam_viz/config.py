@@ -119,20 +119,20 @@ def load_config(
     preset: Path | None = None,
 ) -> M:
     """Build a config: model defaults < `preset` < `config` file < `--set` overrides."""
-    # Errors name the file (or `--set`) that introduced the bad key, so each layer is validated on
-    # its own before the merge.
+    # Errors name the file (or `--set`) that introduced the bad key, so each layer is validated as
+    # it is merged in; the last layer's config is the result (the merged data validated once more
+    # gave the same config, and read the planner presets the methods name again).
     data: dict[str, Any] = {}
+    cfg: M | None = None
     for layer in (preset, config):
         if layer is None:
             continue
-        layer_data = read_yaml(layer)
-        validate_config(cls, deep_merge(data, layer_data), str(layer))
-        data = deep_merge(data, layer_data)
+        data = deep_merge(data, read_yaml(layer))
+        cfg = validate_config(cls, data, str(layer))
     if sets:
-        over = parse_overrides(sets)
-        validate_config(cls, deep_merge(data, over), "--set " + " ".join(sets))
-        data = deep_merge(data, over)
-    return validate_config(cls, data, str(config or preset or "<defaults>"))
+        data = deep_merge(data, parse_overrides(sets))
+        cfg = validate_config(cls, data, "--set " + " ".join(sets))
+    return cfg if cfg is not None else validate_config(cls, data, "<defaults>")
 
 
 def resolve_path(path: Path | None) -> Path | None:
