@@ -120,3 +120,52 @@ def test_a_format_added_to_the_registry_is_read_inspected_and_refused_like_the_o
     assert not copy.exists()  # the decompressed copy goes with the recording
     with pytest.raises(RecordingError, match="salvage works on ROS 1 bags and MCAP files only"):
         salvage(gz, tmp_path / "out.bag")
+
+
+def test_the_empty_store_answers_what_the_stock_ros1_store_would() -> None:
+    """`StockTypes` answers `builtin_interfaces` Time and Duration from rosbags' empty store
+    without making the Noetic store: the definitions are the same as the Noetic store's, and any
+    other name (or listing them all) makes the stock store and answers from it."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from vilam_viz.recording.formats.typestores import StockTypes, default_typestore
+
+    stock = default_typestore(True).fielddefs
+    empty = get_typestore(Stores.EMPTY).fielddefs
+    assert set(empty) == {"builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration"}
+    assert all(empty[name] == stock[name] for name in empty)
+    lazy = StockTypes(True).fielddefs
+    assert lazy["builtin_interfaces/msg/Time"] == stock["builtin_interfaces/msg/Time"]
+    assert (
+        "std_msgs/msg/Header" in lazy
+        and lazy["std_msgs/msg/Header"] == stock["std_msgs/msg/Header"]
+    )
+    assert dict(lazy) == stock and "tf2_msgs/msg/TFMessage" in lazy
+
+
+_OPEN_SAMPLE = """
+import sys
+from vilam_viz.recording.sources import open_source
+src = open_source(sys.argv[1])
+print(len(src.topics), "rosbags.typesys.stores.ros1_noetic" in sys.modules)
+"""
+
+
+def test_a_bag_with_complete_definitions_opens_without_the_stock_store() -> None:
+    """The sample bag (its definitions complete, its headers' `time` a base type) opens in a fresh
+    interpreter without importing rosbags' Noetic store module."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    bag = root / "recordings" / "sample" / "scenario2_seed0.bag"
+    proc = subprocess.run(
+        [sys.executable, "-c", _OPEN_SAMPLE, str(bag)],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    topics, noetic = proc.stdout.split()
+    assert int(topics) >= 5 and noetic == "False"

@@ -24,8 +24,8 @@ from vilam_viz.recording.formats.base import (
 )
 from vilam_viz.recording.formats.typestores import (
     SERVICE_EVENT,
+    StockTypes,
     common_msgtype,
-    default_typestore,
     fill_missing,
     parsed_idl,
     parsed_msg,
@@ -57,6 +57,7 @@ class TolerantAnyReader(AnyReader):
 
     skipped: dict[str, str]
     mismatched: list[str]
+    stock: StockTypes | None = None  # set before `open`: made into a store only if a file needs it
 
     def _open(self) -> None:
         from rosbags.interfaces import MessageDefinitionFormat
@@ -66,7 +67,7 @@ class TolerantAnyReader(AnyReader):
             self.stack.enter_context(reader)
         self.skipped, self.mismatched = {}, []
         connections = [c for r in self.readers for c in r.connections]
-        default = self.default_typestore
+        default = self.stock
         defined = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
         typs: dict[str, Any] = {}
         digests: dict[str, str] = {}
@@ -160,9 +161,10 @@ class AnySource(Source):
         self.path = display
         self.format = fmt
         self._ros1 = all(p.suffix == ".bag" for p in paths)
-        default = default_typestore(self._ros1)
+        default = StockTypes(self._ros1)
         try:
-            self.reader = TolerantAnyReader(list(paths), default_typestore=default)
+            self.reader = TolerantAnyReader(list(paths))
+            self.reader.stock = default
             self.reader.open()
         except LIBRARY_ERRORS as err:
             raise to_recording_error(display, err, walk=self.walk) from err

@@ -6,7 +6,7 @@ from __future__ import annotations
 import functools
 import re
 import threading
-from collections.abc import Collection
+from collections.abc import Collection, Iterator, Mapping
 from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
@@ -30,6 +30,49 @@ def default_typestore(ros1: bool) -> Typestore:
     return ts
 
 
+class _StockDefs(Mapping[str, Any]):
+    """The stock store's definitions, the store made on the first name the empty store (rosbags'
+    base, always loaded) does not answer: `builtin_interfaces` Time and Duration, which every
+    ROS 1 header refers to, are the same in both (checked in tests/recording/test_formats.py)."""
+
+    def __init__(self, ros1: bool) -> None:
+        self.ros1 = ros1
+        self.base = get_typestore(Stores.EMPTY).fielddefs
+        self.store: Typestore | None = None
+
+    def _all(self) -> dict[str, Any]:
+        if self.store is None:
+            self.store = default_typestore(self.ros1)
+        return self.store.fielddefs
+
+    def __getitem__(self, name: str) -> Any:
+        if self.store is None and name in self.base:
+            return self.base[name]
+        return self._all()[name]
+
+    def __contains__(self, name: object) -> bool:
+        if self.store is None and name in self.base:
+            return True
+        return name in self._all()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
+class StockTypes:
+    """The stock types of `default_typestore(ros1)` for filling what a file's definitions lack,
+    the store made only when a name outside the empty store is asked for: rosbags' ROS 1 Noetic
+    store is a module of 164 message classes, ~75 ms CPU to import, and a bag with complete
+    definitions (the sample) asks only for `builtin_interfaces/msg/Time`."""
+
+    def __init__(self, ros1: bool) -> None:
+        self.ros1 = ros1
+        self.fielddefs: Mapping[str, Any] = _StockDefs(ros1)
+
+
 @functools.lru_cache(maxsize=512)
 def parsed_msg(text: str, msgtype: str) -> dict[str, Any]:
     """`get_types_from_msg(text, msgtype)`, parsed once per process (rosbags' PEG parse of each
@@ -50,19 +93,20 @@ _STORES_KEPT = 32
 
 
 def typestore_of(
-    types: dict[str, Any], msgtypes: Collection[str], default: Typestore | None
+    types: dict[str, Any], msgtypes: Collection[str], default: Typestore | StockTypes | None
 ) -> Typestore:
     """A typestore holding `types`, filled from `default` with what `msgtypes` use and it lacks
     (`fill_missing`): shared by every file whose definitions are the same, so rosbags generates
     its classes and compiles its deserializers once per process, not on every open. The key is
     everything the store is made of (the definitions, the message types, the default store's
-    definitions: ~1 ms to spell out), so a shared store equals a fresh one; it is complete
-    before another thread can see it."""
-    key = (
-        repr(sorted(types.items())),
-        tuple(sorted(set(msgtypes))),
-        None if default is None else repr(sorted(default.fielddefs.items())),
-    )
+    definitions: ~1 ms to spell out; for `StockTypes`, which stock store: the same in every call
+    of a process, and naming it does not make it), so a shared store equals a fresh one; it is
+    complete before another thread can see it."""
+    if isinstance(default, StockTypes):
+        stock: str | None = f"stock types, ros1={default.ros1}"
+    else:
+        stock = None if default is None else repr(sorted(default.fielddefs.items()))
+    key = (repr(sorted(types.items())), tuple(sorted(set(msgtypes))), stock)
     with _STORES_LOCK:
         hit = _STORES.get(key)
     if hit is not None:
@@ -77,7 +121,7 @@ def typestore_of(
         return _STORES.setdefault(key, made)
 
 
-def fill_missing(ts: Typestore, default: Typestore, msgtypes: Collection[str]) -> None:
+def fill_missing(ts: Typestore, default: Typestore | StockTypes, msgtypes: Collection[str]) -> None:
     """Register, from `default`, the types in `msgtypes` (and what they use) that `ts` lacks.
 
     File definitions win; only what is needed is registered (registering a whole store costs
