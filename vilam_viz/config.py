@@ -33,6 +33,11 @@ class StrictModel(BaseModel):
 _SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+def safe_load(text: str) -> Any:
+    """`yaml.safe_load` of `text` with the C loader where the wheel has it (the same documents)."""
+    return yaml.load(text, Loader=_SAFE_LOADER)
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
     """Read a YAML mapping, translating I/O and syntax errors into a one-line ConfigError."""
     try:
@@ -40,7 +45,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read config ({err.strerror or err})") from err
     try:
-        data = yaml.load(text, Loader=_SAFE_LOADER)
+        data = safe_load(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -114,20 +119,20 @@ def load_config(
     preset: Path | None = None,
 ) -> M:
     """Build a config: model defaults < `preset` < `config` file < `--set` overrides."""
-    # Errors name the file (or `--set`) that introduced the bad key, so each layer is validated on
-    # its own before the merge.
+    # Errors name the file (or `--set`) that introduced the bad key, so each layer is validated as
+    # it is merged in; the last layer's config is the result (the merged data validated once more
+    # gave the same config, and read the planner presets the methods name again).
     data: dict[str, Any] = {}
+    cfg: M | None = None
     for layer in (preset, config):
         if layer is None:
             continue
-        layer_data = read_yaml(layer)
-        validate_config(cls, deep_merge(data, layer_data), str(layer))
-        data = deep_merge(data, layer_data)
+        data = deep_merge(data, read_yaml(layer))
+        cfg = validate_config(cls, data, str(layer))
     if sets:
-        over = parse_overrides(sets)
-        validate_config(cls, deep_merge(data, over), "--set " + " ".join(sets))
-        data = deep_merge(data, over)
-    return validate_config(cls, data, str(config or preset or "<defaults>"))
+        data = deep_merge(data, parse_overrides(sets))
+        cfg = validate_config(cls, data, "--set " + " ".join(sets))
+    return cfg if cfg is not None else validate_config(cls, data, "<defaults>")
 
 
 def resolve_path(path: Path | None) -> Path | None:
