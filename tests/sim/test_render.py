@@ -7,9 +7,11 @@ import math
 
 import numpy as np
 
+from vilam_viz.sim.config import load_scenario
 from vilam_viz.sim.env import SimEnv
+from vilam_viz.sim.figures import figure_limbs, figure_parts, random_appearance
 from vilam_viz.sim.ground import ground_texture
-from vilam_viz.sim.render import Renderer, SceneState
+from vilam_viz.sim.render import PersonPose, Renderer, SceneState, compile_faces
 from vilam_viz.sim.world import build_world
 from vilam_viz.types import Pose2D
 
@@ -143,3 +145,56 @@ def test_lighting_variations_change_the_image() -> None:
         SceneState(state.t + 3.0, state.pose, state.people, state.frame_index)
     )
     assert np.abs(later[300:].astype(int) - a[300:].astype(int)).mean() > 3
+
+
+def _crowd(rng: np.random.Generator, n: int) -> tuple[PersonPose, ...]:
+    """n people in random poses, states and sizes; some headings on the axes (zero components)."""
+    out = []
+    for i in range(n):
+        heading = float(rng.uniform(-4, 4)) if i % 3 else float(i % 4) * math.pi / 2
+        out.append(
+            PersonPose(
+                float(rng.uniform(-20, 20)),
+                float(rng.uniform(-10, 10)),
+                heading,
+                float(rng.uniform(0, 20)),
+                float(rng.uniform(0, 2)),
+                ("walking", "standing", "sitting")[int(rng.integers(3))],
+                float(rng.uniform(1.4, 2.0)),
+                random_appearance(rng),
+            )
+        )
+    return tuple(out)
+
+
+def test_batched_figures_are_figure_parts_bit_for_bit() -> None:
+    # the renderer builds every person's limbs at once (`figure_limbs`); the image stays the one
+    # of `figure_parts` compiled part by part only if every float is the same, signed zeros too
+    world = build_world(load_scenario(3), 0)
+    renderer = Renderer(world, size=(252, 196))
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        people = _crowd(rng, int(rng.integers(1, 8)))
+        rings, colours, heads = figure_limbs(people)
+        ref = [
+            figure_parts(p.x, p.y, p.heading, p.height, p.state, p.phase, p.speed, p.look)
+            for p in people
+        ]
+        parts = [part for ps, _ in ref for part in ps]
+        assert rings.tobytes() == np.stack([p.rings for p in parts]).tobytes()
+        assert colours == [p.colour for p in parts]
+        for (_, want), got in zip(ref, heads, strict=True):
+            assert want.centre.tobytes() == got.centre.tobytes()
+            assert (want.radius, want.heading, want.skin, want.hair) == (
+                got.radius,
+                got.heading,
+                got.skin,
+                got.hair,
+            )
+        faces, _ = renderer._people_faces(SceneState(0.0, Pose2D(0.0, 0.0, 0.0), people))
+        want_faces = compile_faces(parts, renderer.light.sun, renderer.light.ambient)
+        for key in ("verts", "normal", "double", "colour", "centroid"):
+            a, b = getattr(faces, key), getattr(want_faces, key)
+            assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), key
+    empty, no_heads = renderer._people_faces(SceneState(0.0, Pose2D(0.0, 0.0, 0.0), ()))
+    assert len(empty.verts) == 0 and no_heads == []

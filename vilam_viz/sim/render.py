@@ -19,7 +19,7 @@ import numpy as np
 
 from vilam_viz.camera import CameraModel
 from vilam_viz.geometry import clip_polygon
-from vilam_viz.sim.figures import Appearance, Head, figure_parts
+from vilam_viz.sim.figures import Head, PersonPose, figure_limbs
 from vilam_viz.sim.ground import GroundTexture, ground_texture
 from vilam_viz.sim.shapes import Part
 from vilam_viz.sim.world import World
@@ -32,20 +32,6 @@ _SCALE = float(1 << _SHIFT)
 _CIRCLE6 = np.stack(
     [np.cos(np.arange(6) * math.pi / 3), np.sin(np.arange(6) * math.pi / 3)], axis=-1
 )
-
-
-@dataclass(frozen=True)
-class PersonPose:
-    """What the renderer needs of one person at one instant."""
-
-    x: float
-    y: float
-    heading: float
-    phase: float
-    speed: float
-    state: str
-    height: float
-    look: Appearance
 
 
 @dataclass(frozen=True)
@@ -116,43 +102,53 @@ def compile_faces(parts: list[Part], sun: np.ndarray, ambient: float) -> Faces:
     for (k, is_panel), ps in groups.items():
         rings = np.stack([p.rings for p in ps])  # (N, 2, k, 3)
         cols = np.array([p.colour for p in ps], dtype=np.float32)  # (N, 3)
-        cen = rings.reshape(len(ps), -1, 3).mean(axis=1)  # (N, 3)
-        if is_panel:
-            quads = np.stack(
-                [rings[:, 0, 0], rings[:, 0, 1], rings[:, 1, 1], rings[:, 1, 0]], axis=1
-            )
-            polys, owner, dbl = quads, np.arange(len(ps)), np.ones(len(ps), bool)
-        else:
-            i = np.arange(k)
-            j = (i + 1) % k
-            sides = np.stack(
-                [rings[:, 0, i], rings[:, 0, j], rings[:, 1, j], rings[:, 1, i]], axis=2
-            )  # (N, k, 4, 3)
-            keep_side = np.array(
-                [p.sides if p.sides is not None else (True,) * k for p in ps], dtype=bool
-            )
-            caps = np.array([p.caps for p in ps], dtype=bool)  # (N, 2)
-            side_polys = _pad(sides.reshape(-1, 4, 3))
-            cap_polys = _pad(rings.reshape(-1, k, 3)) if k <= KMAX else None
-            assert cap_polys is not None, "rings larger than KMAX"
-            polys = np.concatenate([side_polys, cap_polys])
-            owner = np.concatenate(
-                [np.repeat(np.arange(len(ps)), k), np.repeat(np.arange(len(ps)), 2)]
-            )
-            keep = np.concatenate([keep_side.ravel(), caps.ravel()])
-            polys, owner = polys[keep], owner[keep]
-            dbl = np.zeros(len(polys), bool)
-        polys = _pad(polys)
-        n = _newell(polys)
-        fc = polys.mean(axis=1)
-        flip = np.einsum("fk,fk->f", n, fc - cen[owner]) < 0
-        n = np.where(flip[:, None], -n, n)
-        lam = n @ sun
-        lam = np.where(dbl, np.abs(lam), np.maximum(lam, 0.0))
-        shade = ambient + (1 - ambient) * lam - 0.06 * (np.abs(n[:, 2]) < 0.5)
-        colour = cols[owner] * shade[:, None].astype(np.float32)
-        out.append(Faces(polys, n, dbl, colour.astype(np.float32), cen[owner]))
+        keep_side = np.array(
+            [p.sides if p.sides is not None else (True,) * k for p in ps], dtype=bool
+        )
+        caps = np.array([p.caps for p in ps], dtype=bool)  # (N, 2)
+        out.append(_compile_group(rings, cols, is_panel, keep_side, caps, sun, ambient))
     return Faces.concat(out)
+
+
+def _compile_group(
+    rings: np.ndarray,
+    cols: np.ndarray,
+    is_panel: bool,
+    keep_side: np.ndarray,
+    caps: np.ndarray,
+    sun: np.ndarray,
+    ambient: float,
+) -> Faces:
+    """The faces of parts of one ring size (N, 2, k, 3) and kind: `compile_faces`' work per group."""
+    n_parts, _, k, _ = rings.shape
+    cen = rings.reshape(n_parts, -1, 3).mean(axis=1)  # (N, 3)
+    if is_panel:
+        quads = np.stack([rings[:, 0, 0], rings[:, 0, 1], rings[:, 1, 1], rings[:, 1, 0]], axis=1)
+        polys, owner, dbl = quads, np.arange(n_parts), np.ones(n_parts, bool)
+    else:
+        i = np.arange(k)
+        j = (i + 1) % k
+        sides = np.stack(
+            [rings[:, 0, i], rings[:, 0, j], rings[:, 1, j], rings[:, 1, i]], axis=2
+        )  # (N, k, 4, 3)
+        side_polys = _pad(sides.reshape(-1, 4, 3))
+        cap_polys = _pad(rings.reshape(-1, k, 3)) if k <= KMAX else None
+        assert cap_polys is not None, "rings larger than KMAX"
+        polys = np.concatenate([side_polys, cap_polys])
+        owner = np.concatenate([np.repeat(np.arange(n_parts), k), np.repeat(np.arange(n_parts), 2)])
+        keep = np.concatenate([keep_side.ravel(), caps.ravel()])
+        polys, owner = polys[keep], owner[keep]
+        dbl = np.zeros(len(polys), bool)
+    polys = _pad(polys)
+    n = _newell(polys)
+    fc = polys.mean(axis=1)
+    flip = np.einsum("fk,fk->f", n, fc - cen[owner]) < 0
+    n = np.where(flip[:, None], -n, n)
+    lam = n @ sun
+    lam = np.where(dbl, np.abs(lam), np.maximum(lam, 0.0))
+    shade = ambient + (1 - ambient) * lam - 0.06 * (np.abs(n[:, 2]) < 0.5)
+    colour = cols[owner] * shade[:, None].astype(np.float32)
+    return Faces(polys, n, dbl, colour.astype(np.float32), cen[owner])
 
 
 def _shadow_polygon(verts: np.ndarray, sun: np.ndarray) -> np.ndarray:
@@ -409,15 +405,22 @@ class Renderer:
         sun = self.light.sun
         polys = [self._static_shadow_pts]
         counts = [self._static_shadow_counts]
-        for p in scene.people:
-            ring = np.column_stack(
-                [p.x + 0.2 * _CIRCLE6[:, 0], p.y + 0.2 * _CIRCLE6[:, 1], np.zeros(6)]
+        if scene.people:
+            # each person's shadow: `_shadow_polygon` of a 0.2 m hexagonal prism up to 0.85 of
+            # their height, its projection done for all people at once (the same float ops)
+            people = np.array([(p.x, p.y, 0.85 * p.height) for p in scene.people])
+            verts = np.zeros((len(people), 12, 3))
+            verts[:, :6, 0] = people[:, 0:1] + 0.2 * _CIRCLE6[:, 0]
+            verts[:, :6, 1] = people[:, 1:2] + 0.2 * _CIRCLE6[:, 1]
+            verts[:, 6:, :2] = verts[:, :6, :2]
+            verts[:, 6:, 2] = people[:, 2:3]
+            proj = (verts[..., :2] - verts[..., 2:3] * (sun[:2] / max(sun[2], 0.05))).astype(
+                np.float32
             )
-            top = ring.copy()
-            top[:, 2] = 0.85 * p.height
-            hull = _shadow_polygon(np.concatenate([ring, top]), sun)
-            polys.append(hull)
-            counts.append(np.array([len(hull)]))
+            for one in proj:
+                hull = cv2.convexHull(one).reshape(-1, 2).astype(np.float64)
+                polys.append(hull)
+                counts.append(np.array([len(hull)]))
         pts = np.concatenate(polys)
         cnt = np.concatenate(counts).astype(np.int64)
         if not len(cnt):
@@ -432,10 +435,24 @@ class Renderer:
         front = q[:, 2] > 1e-9
         uv = q[:, :2] / np.where(front, q[:, 2], 1.0)[:, None]
         ipts = np.round(np.clip(uv, -8 * w, 8 * w) * _SCALE).astype(np.int32)
+        # Polygons wholly in front whose vertices all lie 2 px or more beyond the mask's left,
+        # right, top or bottom edge draw nothing in it (an anti-aliased edge reaches one pixel
+        # out; `np.clip` keeps such a vertex beyond that edge): they are not drawn.
+        x, y = ipts[:, 0], ipts[:, 1]
+        lo = -2 * int(_SCALE)
+        beyond = (
+            (np.maximum.reduceat(x, starts) < lo)
+            | (np.minimum.reduceat(x, starts) > (w + 2) * int(_SCALE))
+            | (np.maximum.reduceat(y, starts) < lo)
+            | (np.minimum.reduceat(y, starts) > (h - r0 + 2) * int(_SCALE))
+        )
         starts_l, cnt_l, dmin_l = starts.tolist(), cnt.tolist(), dmin.tolist()
+        beyond_l = beyond.tolist()
         for k in keep.tolist():
             a, n = starts_l[k], cnt_l[k]
             if dmin_l[k] >= off:
+                if beyond_l[k]:
+                    continue
                 poly_i = ipts[a : a + n]
             else:
                 ring = pts[a : a + n]  # its part where fwd·p >= off
@@ -447,6 +464,7 @@ class Renderer:
                     np.int32
                 )
             cv2.fillConvexPoly(mask, poly_i, self.shadow_value, cv2.LINE_AA, _SHIFT)
+        ground = img[r0:]
         if self.moving is not None:
             tex, _ = self.moving
             hs = shift @ np.linalg.inv(self._moving_shadow_homography(scene))
@@ -458,8 +476,14 @@ class Renderer:
                 borderMode=cv2.BORDER_WRAP,
             )
             mask = np.minimum(mask, cloud)
-        ground = img[r0:]
-        cv2.multiply(ground, cv2.merge([mask, mask, mask]), dst=ground, scale=1.0 / 255.0)
+        else:
+            # only the box of the shadowed pixels: a pixel times 255 / 255 is itself
+            bx, by, bw, bh = cv2.boundingRect(cv2.bitwise_not(mask))
+            if not bw:
+                return
+            mask = mask[by : by + bh, bx : bx + bw]
+            ground = ground[by : by + bh, bx : bx + bw]
+        ground[...] = cv2.multiply(ground, cv2.merge([mask, mask, mask]), scale=1.0 / 255.0)
 
     def _cloud_factor(self, pts: np.ndarray, scene: SceneState) -> np.ndarray:
         """Light factor in [0, 1] of the drifting shadows at world points (N, 2)."""
@@ -473,41 +497,41 @@ class Renderer:
         return tex[j, i].astype(np.float32) / 255.0
 
     def _people_faces(self, scene: SceneState) -> tuple[Faces, list[Head]]:
-        parts: list[Part] = []
-        heads: list[Head] = []
-        for p in scene.people:
-            ps, head = figure_parts(
-                p.x, p.y, p.heading, p.height, p.state, p.phase, p.speed, p.look
-            )
-            parts += ps
-            heads.append(head)
-        return compile_faces(parts, self.light.sun, self.light.ambient), heads
+        """The people's faces and heads: `compile_faces` of their `figure_parts`, built at once
+        (`figure_limbs`, `_compile_group`: every limb is a 4-ring box with all its faces)."""
+        rings, colours, heads = figure_limbs(scene.people)
+        if not len(rings):
+            return Faces.empty(), heads
+        n = len(rings)
+        cols = np.array(colours, dtype=np.float32)
+        every = np.ones((n, 4), bool), np.ones((n, 2), bool)
+        faces = _compile_group(rings, cols, False, *every, self.light.sun, self.light.ambient)
+        return faces, heads
 
     def _draw_objects(self, img: np.ndarray, scene: SceneState) -> None:
         m, c = self.camera_pose(scene.pose)
         dyn, heads = self._people_faces(scene)
-        # The static faces beyond max_distance_m are dropped before the per-vertex work (the test
-        # below drops them anyway); the others keep their order, so the image is the same.
+        # Faces beyond max_distance_m and back faces are dropped before the per-vertex work (the
+        # test below dropped them after it); the others keep their order and every per-face
+        # value is computed by the same operations, so the image is the same.
         maxd = self.rcfg.max_distance_m
-        st = self.static
-        sdist = np.linalg.norm(st.centroid - c, axis=1)
-        near = np.flatnonzero(sdist < maxd)
-        if len(near) < len(sdist):
-            st = Faces(
-                st.verts[near], st.normal[near], st.double[near], st.colour[near], st.centroid[near]
-            )
-            sdist = sdist[near]
-        faces = Faces.concat([st, dyn])
-        if not len(faces.verts) and not heads:
+        parts = []
+        for f in (self.static, dyn):
+            d = np.linalg.norm(f.centroid - c, axis=1)
+            facing = np.einsum("fk,fk->f", f.normal, c - f.verts[:, 0, :]) > 0
+            sel = np.flatnonzero((f.double | facing) & (d < maxd))
+            parts.append((f.verts[sel], f.colour[sel], f.centroid[sel], d[sel]))
+        if not len(parts[0][0]) + len(parts[1][0]) and not heads:
             return
+        verts, colour, centroid, dist = (
+            np.concatenate([parts[0][i], parts[1][i]]) for i in range(4)
+        )
         k = self.cam.K
         fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
         w, h = self.size
-        dist = np.concatenate([sdist, np.linalg.norm(dyn.centroid - c, axis=1)])
-        facing = np.einsum("fk,fk->f", faces.normal, c - faces.verts[:, 0, :]) > 0
-        pc = (faces.verts - c) @ m  # (F, KMAX, 3) camera frame
+        pc = (verts - c) @ m  # (F, KMAX, 3) camera frame
         z = pc[..., 2]
-        keep = (faces.double | facing) & (dist < maxd) & (z.max(axis=1) > NEAR)
+        keep = z.max(axis=1) > NEAR
         inside = z.min(axis=1) > NEAR
         zs = np.where(z > NEAR, z, 1.0)
         u = fx * pc[..., 0] / zs + cx
@@ -524,32 +548,31 @@ class Renderer:
             )
             ** 0.7
         )
-        light = self._cloud_factor(faces.centroid[idx, :2], scene)
-        col = faces.colour[idx] * light[:, None]
+        light = self._cloud_factor(centroid[idx, :2], scene)
+        col = colour[idx] * light[:, None]
         col = col * (1 - fog[:, None]) + self.haze * fog[:, None]
         col = np.clip(col, 0, 255)
         hd = np.array([np.linalg.norm(hh.centre - c) for hh in heads]) if heads else np.zeros(0)
         keys = np.concatenate([dist[idx], hd])
         order = np.argsort(-keys, kind="stable")
-        pts_all = np.round(np.stack([u, v], axis=-1) * _SCALE).astype(np.int32)
         lt = cv2.LINE_AA if self.rcfg.antialias else cv2.LINE_8
         nf = len(idx)
         cols = col.tolist()
-        idx_l, inside_l = idx.tolist(), inside.tolist()
-        crossing = idx[~inside[idx]]  # faces partly behind the near plane: their part in front
-        clipped = dict(zip(crossing.tolist(), _clip_near(pc[crossing], k, w), strict=True))
+        # the fixed-point polygon of each drawn face: all of it, or for faces partly behind the
+        # near plane their part in front (None when less than a triangle is left)
+        polys: list[np.ndarray | None] = list(
+            np.round(np.stack([u[idx], v[idx]], axis=-1) * _SCALE).astype(np.int32)
+        )
+        cross = np.flatnonzero(~inside[idx])
+        for j, pts in zip(cross.tolist(), _clip_near(pc[idx[cross]], k, w), strict=True):
+            polys[j] = pts if len(pts) >= 3 else None
         for o in order.tolist():
             if o >= nf:
                 self._draw_head(img, heads[o - nf], m, c, float(hd[o - nf]), scene)
                 continue
-            fi = idx_l[o]
-            if inside_l[fi]:
-                pts = pts_all[fi]
-            else:
-                pts = clipped[fi]
-                if len(pts) < 3:
-                    continue
-            cv2.fillConvexPoly(img, pts, cols[o], lt, _SHIFT)
+            poly = polys[o]
+            if poly is not None:
+                cv2.fillConvexPoly(img, poly, cols[o], lt, _SHIFT)
 
     def _draw_head(
         self,
