@@ -285,6 +285,15 @@ class Renderer:
                 e += 1
             self.bands.append((r, e, int(level[r])))
             r = e
+        # per band, what `render` multiplies the ground homography by: the row shift before it
+        # and the texel -> world map of its mip level after it (the same matrices every frame)
+        self._band_maps = [
+            (
+                np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]]),
+                np.linalg.inv(self.texture.tex_from_world(lvl)),
+            )
+            for r0, _r1, lvl in self.bands
+        ]
         rc = self.rcfg
         fog = (
             np.clip((d - rc.fog_start_m) / max(rc.fog_end_m - rc.fog_start_m, 1e-6), 0.0, 1.0)
@@ -363,9 +372,8 @@ class Renderer:
         img = np.empty((h, w, 3), dtype=np.uint8)
         img[: self.ground_row] = self.sky[: self.ground_row]
         hw = self.ground_homography(scene.pose)
-        for r0, r1, lvl in self.bands:
-            band = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -r0], [0.0, 0.0, 1.0]])
-            hb = band @ hw @ np.linalg.inv(self.texture.tex_from_world(lvl))
+        for (r0, r1, lvl), (band, world_from_tex) in zip(self.bands, self._band_maps, strict=True):
+            hb = band @ hw @ world_from_tex
             cv2.warpPerspective(
                 self.texture.levels[lvl],
                 hb,
@@ -446,13 +454,14 @@ class Renderer:
             | (np.maximum.reduceat(y, starts) < lo)
             | (np.minimum.reduceat(y, starts) > (h - r0 + 2) * int(_SCALE))
         )
+        beyond |= self._beside_view(pts, starts, m, c)
         starts_l, cnt_l, dmin_l = starts.tolist(), cnt.tolist(), dmin.tolist()
         beyond_l = beyond.tolist()
         for k in keep.tolist():
             a, n = starts_l[k], cnt_l[k]
+            if beyond_l[k]:
+                continue
             if dmin_l[k] >= off:
-                if beyond_l[k]:
-                    continue
                 poly_i = ipts[a : a + n]
             else:
                 ring = pts[a : a + n]  # its part where fwd·p >= off
@@ -484,6 +493,33 @@ class Renderer:
             mask = mask[by : by + bh, bx : bx + bw]
             ground = ground[by : by + bh, bx : bx + bw]
         ground[...] = cv2.multiply(ground, cv2.merge([mask, mask, mask]), scale=1.0 / 255.0)
+
+    def _beside_view(
+        self, pts: np.ndarray, starts: np.ndarray, m: np.ndarray, c: np.ndarray
+    ) -> np.ndarray:
+        """Per ground polygon (its vertices `pts` from `starts`): whether all of it lies 3 px or
+        more left of, right of or below the image wherever it is in front of the camera."""
+        # For a ground point in front of the camera (z_c > 0), u < -3 holds iff
+        # fx·x_c + (cx + 3)·z_c < 0, a linear function of the point: true at every vertex, it is
+        # true on all of the polygon and on any part of it clipped to where it is in front. So
+        # a shadow polygon crossing the near line need not be clipped to know it draws nothing
+        # (3 px: the AA reach, 2 px, and room for rounding). Only when the camera looks level or
+        # down: then every point 0.3 m ahead along `fwd` is in front (z_c > 0).
+        if m[2, 2] > 0 or not len(pts):
+            return np.zeros(len(starts), bool)
+        k = self.cam.K
+        fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+        w, h = self.size
+        normals = np.stack(
+            [
+                fx * m[:, 0] + (cx + 3.0) * m[:, 2],  # < 0: left of u = -3
+                -(fx * m[:, 0] + (cx - w - 3.0) * m[:, 2]),  # < 0: right of u = w + 3
+                -(fy * m[:, 1] + (cy - h - 3.0) * m[:, 2]),  # < 0: below v = h + 3
+            ],
+            axis=1,
+        )
+        level = (pts - c[:2]) @ normals[:2] - c[2] * normals[2]
+        return (np.maximum.reduceat(level, starts, axis=0) < 0).any(axis=1)
 
     def _cloud_factor(self, pts: np.ndarray, scene: SceneState) -> np.ndarray:
         """Light factor in [0, 1] of the drifting shadows at world points (N, 2)."""
