@@ -242,6 +242,12 @@ class Renderer:
         self.static = compile_faces(
             [p for o in world.obstacles for p in o.parts], light.sun, light.ambient
         )
+        # each static face's bounding sphere (its vertices' box centre, radius with a little
+        # slack), for `_out_of_view`
+        lo, hi = self.static.verts.min(axis=1), self.static.verts.max(axis=1)
+        centre = 0.5 * (lo + hi)
+        radius = np.linalg.norm(self.static.verts - centre[:, None, :], axis=2).max(axis=1)
+        self._static_spheres = (centre, radius * (1 + 1e-9) + 1e-9)
         self._setup_shadows()
         self.noise_rng_seed = (world.seed, 7)
         self._noise: tuple[np.ndarray, np.ndarray] | None = None
@@ -555,7 +561,10 @@ class Renderer:
         for f in (self.static, dyn):
             d = np.linalg.norm(f.centroid - c, axis=1)
             facing = np.einsum("fk,fk->f", f.normal, c - f.verts[:, 0, :]) > 0
-            sel = np.flatnonzero((f.double | facing) & (d < maxd))
+            near = (f.double | facing) & (d < maxd)
+            if f is self.static:
+                near &= ~self._out_of_view(m, c)
+            sel = np.flatnonzero(near)
             parts.append((f.verts[sel], f.colour[sel], f.centroid[sel], d[sel]))
         if not len(parts[0][0]) + len(parts[1][0]) and not heads:
             return
@@ -609,6 +618,27 @@ class Renderer:
             poly = polys[o]
             if poly is not None:
                 cv2.fillConvexPoly(img, poly, cols[o], lt, _SHIFT)
+
+    def _out_of_view(self, m: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Per static face: whether its bounding sphere is wholly in front of the near plane and
+        wholly beyond one side of the image, so the per-vertex test would drop it too."""
+        # u < 0 at a point in front iff fx·x + cx·z < 0, linear in the point: below zero over
+        # the whole sphere when fx·x0 + cx·z0 + r·|(fx, cx)| is. The planes are put 0.01 px
+        # outside the image, far beyond the rounding of either test, so a face is dropped here
+        # only when every vertex's computed u (v) is beyond the edge: `_draw_objects` dropped
+        # exactly those after projecting all twelve vertices.
+        centre, r = self._static_spheres
+        k = self.cam.K
+        fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+        w, h = self.size
+        x, y, z = ((centre - c) @ m).T
+        e = 0.01
+        return (z - r > NEAR + 1e-6) & (
+            (fx * x + (cx + e) * z + r * math.hypot(fx, cx + e) < 0)
+            | (fx * x + (cx - w - e) * z - r * math.hypot(fx, cx - w - e) > 0)
+            | (fy * y + (cy + e) * z + r * math.hypot(fy, cy + e) < 0)
+            | (fy * y + (cy - h - e) * z - r * math.hypot(fy, cy - h - e) > 0)
+        )
 
     def _draw_head(
         self,
