@@ -525,7 +525,7 @@ class Renderer:
             axis=1,
         )
         level = (pts - c[:2]) @ normals[:2] - c[2] * normals[2]
-        return (np.maximum.reduceat(level, starts, axis=0) < 0).any(axis=1)
+        return np.asarray((np.maximum.reduceat(level, starts, axis=0) < 0).any(axis=1))
 
     def _cloud_factor(self, pts: np.ndarray, scene: SceneState) -> np.ndarray:
         """Light factor in [0, 1] of the drifting shadows at world points (N, 2)."""
