@@ -3,6 +3,30 @@ and peak memory for a recording twice as long (each run in a fresh process).
 
     .venv/bin/python benchmarks/replay.py            # the sample recording + sample models
     .venv/bin/python benchmarks/replay.py --profile  # cProfile of one run (top functions)
+    .venv/bin/python benchmarks/replay.py --minute --baseline ../base --repeats 3
+        # the goal of issue 25: the 60 s scenario-1 recording, this tree against a checkout
+    .venv/bin/python benchmarks/replay.py --recording PATH   # any recording instead
+
+What frames/s measures: wall (and CPU) time from the first frame's record (the `on_frame`
+callback, once that frame is decoded, perceived, planned, handed to the sinks and written to
+frames.jsonl) to the end of `replay_recording` (sinks closed: the `.rrd` flushed, metrics.json
+written), over the frames after the first. Interpreter start-up, imports, model loading and the
+first frame are not in it ("wall time after start-up"); with the pipeline the prefetch thread has
+perceived the first batch (8 frames) by then, a small head start. CPU time is the process's
+(every thread) plus its joined children's (a sink process).
+
+`--minute`: the issue's 60 s recording of scenario 1 (trial 0, the expert driving), generated once
+with this tree's simulator into `<temp dir>/vilam-replay-bench/` and reused (delete it to make it
+again). Scenario 1's expert reaches its goal after 23 s (231 frames), so the goal is moved 32 m
+further along the same street (`goal.x=[46,47]`, `bounds` widened, `timeout_s=80`): 60.0 s, 601
+camera frames at 10 Hz, the scene's first 23 s the scenario's own.
+
+`--baseline CHECKOUT`: only the goal setting (3 maps, 4 planners, `.rrd`, the default pipeline),
+run `--repeats` times with this tree's package and with CHECKOUT's package first on PYTHONPATH
+(the same child code, the process started in that tree so its sample models are found),
+alternating which goes first; prints every run with the load average, the best and the median
+of each, the ratio (median and best) and each against 60 frames/s (issue 25: >= 2x the code of
+8be69cb and >= 60 frames/s, wall time after start-up, on a 60 s recording).
 
 Models: the committed sample teacher and students when present, else stand-ins (printed).
 The configuration is the default replay: three maps (teacher, VLM target, student) and four
@@ -45,9 +69,10 @@ def child(
     profile: bool,
     runtime: str = "",
     extra: list[str] | None = None,
+    tree: Path = ROOT,
 ) -> None:
-    """One replay in this process; prints a JSON line of its figures."""
-    sys.path.insert(0, str(ROOT))
+    """One replay in this process with `tree`'s package; prints a JSON line of its figures."""
+    sys.path.insert(0, str(tree))
     from vilam_viz.cli.demo import fall_back_to_standins
     from vilam_viz.config import load_config
     from vilam_viz.replay.config import DEMO_PRESET, ReplayConfig
@@ -114,20 +139,30 @@ def run_child(
     profile: bool = False,
     runtime: str = "",
     sets: list[str] | None = None,
+    tree: Path = ROOT,
 ) -> dict[str, Any]:
+    """One replay in a fresh process (with `tree`'s package first on the path)."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, __file__, "--child", str(recording), str(Path(tmp) / "run")]
+        cmd += ["--tree", str(tree)]
         cmd += ["--rerun" if rerun else "--no-rerun"]
         cmd += ["--variants"] if variants else []
         cmd += ["--profile"] if profile else []
         cmd += ["--runtime", runtime] if runtime else []
         cmd += [f"--set={x}" for x in sets or []]
-        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), *_pythonpath()])}
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=tree, env=env)
         if res.returncode != 0:
             raise SystemExit(f"child failed:\n{res.stderr[-3000:]}")
         if profile:
             print(res.stderr[-6000:])
         return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _pythonpath() -> list[str]:
+    """PYTHONPATH entries other than this tree (kept behind the tree a child runs)."""
+    parts = os.environ.get("PYTHONPATH", "").split(os.pathsep)
+    return [p for p in parts if p and Path(p).resolve() != ROOT]
 
 
 def _fps(r: dict[str, Any]) -> float:
@@ -154,6 +189,87 @@ def long_recording(tmp: Path, duration_s: float) -> Path:
     return generate_recording(2, 0, path, "ros1", duration_s=duration_s, sets=sets)
 
 
+MINUTE_SETS = ["goal.x=[46.0,47.0]", "bounds=[-4.0,52.0,-6.5,6.5]", "timeout_s=80"]
+
+
+def minute_recording() -> Path:
+    """Scenario 1, trial 0, 60 s (the goal moved further: see the module docstring), cached."""
+    path = Path(tempfile.gettempdir()) / "vilam-replay-bench" / "scenario1_seed0_60s.bag"
+    if not path.exists():
+        sys.path.insert(0, str(ROOT))
+        from vilam_viz.sim import generate_recording
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name("partial_" + path.name)
+        generate_recording(1, 0, tmp, "ros1", duration_s=60.0, sets=MINUTE_SETS)
+        tmp.replace(path)
+    return path
+
+
+def cpu_line() -> str:
+    """The CPU model, vector extensions and float32 matmul peak (benchmarks/evaluate.py's)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_evaluate", ROOT / "benchmarks" / "evaluate.py"
+    )
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return str(mod.cpu_line())
+
+
+def _median(xs: list[float]) -> float:
+    ys = sorted(xs)
+    n = len(ys)
+    return ys[n // 2] if n % 2 else (ys[n // 2 - 1] + ys[n // 2]) / 2
+
+
+def compare_baseline(recording: Path, baseline: Path, repeats: int) -> None:
+    """The goal setting with this tree and `baseline`, alternating; ratios and the goal."""
+    arms = [("this tree", ROOT), (f"baseline {baseline.name}", baseline.resolve())]
+    runs: dict[str, list[dict[str, Any]]] = {a: [] for a, _ in arms}
+    print(
+        f"goal setting: 3 maps, 4 planners, .rrd, default pipeline; {repeats} run(s) each, "
+        "alternating which tree goes first"
+    )
+    for r in range(repeats):
+        for j in range(len(arms)):
+            label, tree = arms[(j + r) % len(arms)]
+            before = _load()
+            res = run_child(recording, True, tree=tree)
+            runs[label].append(res)
+            print(
+                f"  run {r + 1} {label:18s} {res['fps_wall']:6.1f} frames/s wall "
+                f"{res['fps_cpu']:6.1f} frames/CPU-s ({1e3 / res['fps_cpu']:5.1f} ms CPU a "
+                f"frame), {res['frames']} frames; load {before[0]} before, {_load()[0]} after",
+                flush=True,
+            )
+    for note in runs[arms[0][0]][0]["standins"]:
+        print(f"# stand-in: {note}")
+    (new, _), (old, _) = arms
+    fig = {
+        k: (
+            _median([x["fps_wall"] for x in runs[k]]),
+            max(x["fps_wall"] for x in runs[k]),
+            _median([x["fps_cpu"] for x in runs[k]]),
+        )
+        for k in runs
+    }
+    for k, (med, best, cpu) in fig.items():
+        print(f"{k}: median {med:.1f} frames/s wall (best {best:.1f}), {cpu:.1f} frames/CPU-s")
+    (nm, nb, nc), (om, ob, oc) = fig[new], fig[old]
+    print(
+        f"this tree / {old}: {nm / om:.2f}x wall (median; best {nb / ob:.2f}x), "
+        f"{nc / oc:.2f}x per CPU-second; goal >= 2x: {'met' if nm / om >= 2 else 'NOT met'}"
+    )
+    print(
+        f"against {GOAL_FPS:g} frames/s: this tree {nm / GOAL_FPS:.2f}x (median wall; "
+        f"{nc / GOAL_FPS:.2f}x per CPU-second), {old} {om / GOAL_FPS:.2f}x; goal: "
+        f"{'met' if nm >= GOAL_FPS else 'NOT met'}"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--child", nargs=2, metavar=("RECORDING", "OUT"))
@@ -164,6 +280,16 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="runs per setting (best is printed)")
     ap.add_argument("--runtime", default="", help="models.runtime for every run (default: none)")
     ap.add_argument("--set", action="append", default=[], help="a config override for the run")
+    ap.add_argument("--tree", type=Path, default=ROOT, help=argparse.SUPPRESS)  # (children)
+    ap.add_argument("--recording", type=Path, help="replay this recording instead of the sample")
+    ap.add_argument(
+        "--minute", action="store_true", help="the 60 s scenario-1 recording (generated once)"
+    )
+    ap.add_argument(
+        "--baseline",
+        type=Path,
+        help="only the goal setting, this tree against CHECKOUT's package, interleaved",
+    )
     ap.add_argument(
         "--sink-process",
         action="store_true",
@@ -185,12 +311,24 @@ def main() -> None:
             args.profile,
             args.runtime,
             args.set,
+            args.tree,
         )
         return
-    if args.compare_runtime:
+    recording = (args.recording or (minute_recording() if args.minute else SAMPLE)).resolve()
+    if not recording.exists():
+        raise SystemExit(f"{recording}: no such recording")
+    print(f"# {cpu_line()}; {os.cpu_count()} CPUs; load average {_load()}")
+    print(f"# recording: {recording}")
+    if args.baseline is not None:
+        compare_baseline(recording, args.baseline, args.repeats)
         print(f"# load average {_load()}")
+        return
+    if args.compare_runtime:
         pairs = [
-            (run_child(SAMPLE, True), run_child(SAMPLE, True, runtime=args.compare_runtime))
+            (
+                run_child(recording, True),
+                run_child(recording, True, runtime=args.compare_runtime),
+            )
             for _ in range(args.repeats)
         ]
         for i, (a, b) in enumerate(pairs):
@@ -203,11 +341,8 @@ def main() -> None:
         print(f"# load average {_load()}")
         return
     if args.profile:
-        run_child(SAMPLE, True, profile=True)
+        run_child(recording, True, profile=True)
         return
-
-    print(f"# replay benchmark on {os.cpu_count()} CPUs; load average {_load()}")
-    print(f"# recording: {SAMPLE.relative_to(ROOT)} (synthetic, 15 s at 10 Hz)")
 
     def modes(rerun: bool) -> list[tuple[str, list[str]]]:
         out = [("sequential", SEQUENTIAL), ("pipeline", [])]
@@ -220,7 +355,7 @@ def main() -> None:
         runs: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in modes(rerun)}
         for _ in range(args.repeats):
             for label, sets in modes(rerun):
-                runs[label].append(run_child(SAMPLE, rerun, variants, sets=sets))
+                runs[label].append(run_child(recording, rerun, variants, sets=sets))
         return {k: sorted(v, key=_fps, reverse=True) for k, v in runs.items()}
 
     rows = []
