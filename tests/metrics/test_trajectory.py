@@ -12,6 +12,7 @@ from vilam_viz.metrics.trajectory import (
     interpolate_poses,
     path_length,
     rollout_frechet,
+    rollout_frechets,
     to_robot_frame,
     to_world_frame,
 )
@@ -72,6 +73,25 @@ def test_future_is_cut_at_the_end_of_the_recording() -> None:
     assert len(human) == 5
     assert np.isnan(rollout_frechet(unicycle_rollout(times, V, W), human[:1]))
     assert len(human_future_path(stamps, poses, stamps[-1], times)) == 0
+
+
+def test_rollout_frechets_are_the_one_at_a_time_bits() -> None:
+    """Several rollouts against one human path in one batched DP: each the same float as
+    `rollout_frechet` alone, rollouts of other lengths cut as it cuts them, NaN below 2 samples."""
+    rng = np.random.default_rng(3)
+    times = np.arange(1, 31) * 0.1
+    human = unicycle_rollout(times, V, W)[:27]  # cut by the end of a recording
+    rollouts = [
+        np.column_stack([unicycle_rollout(times, v, w), rng.normal(size=30)])  # (T, 3): x, y, yaw
+        for v, w in ((0.8, 0.4), (0.5, -0.3), (1.1, 0.05), (0.2, 0.9))
+    ]
+    rollouts += [rng.normal(size=(12, 3)).cumsum(axis=0), rng.normal(size=(1, 3))]
+    got = rollout_frechets(rollouts, human)
+    want = [rollout_frechet(r, human) for r in rollouts]
+    assert got[:-1] == want[:-1]  # exactly, not approximately
+    assert np.isnan(got[-1]) and np.isnan(want[-1])
+    assert got[0] < 2e-3 and got[1] > 0.1
+    assert rollout_frechets([], human) == []
 
 
 def test_command_error_and_path_length() -> None:

@@ -12,7 +12,13 @@ from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.core.observation import Observation
 from vilam_viz.core.records import FrameResult, MethodFrame
 from vilam_viz.core.stack import MethodStack, Perception, StepResult
-from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechet
+from vilam_viz.metrics import (
+    command_error,
+    pair_key,
+    pairwise_agreement,
+    rollout_frechet,
+    rollout_frechets,
+)
 from vilam_viz.metrics.probe import ProbeLabels, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
@@ -21,6 +27,7 @@ from vilam_viz.types import Twist2D
 __all__ = [
     "HumanFuture",
     "StepSettings",
+    "chosen_frechets",
     "method_frame",
     "no_future",
     "probe_labels",
@@ -67,6 +74,41 @@ class StepSettings:
 
 def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -> MethodFrame:
     """One method's record at a frame: command, chosen rollout, cost terms, error to the human."""
+    f = None
+    if plan.chosen >= 0:
+        human_xy = future(plan.times)
+        f = rollout_frechet(plan.trajectories[plan.chosen], human_xy) if len(human_xy) else np.nan
+    return _method_frame(plan, human, f)
+
+
+def chosen_frechets(
+    plans: Mapping[str, PlanResult | None], future: HumanFuture
+) -> dict[str, float]:
+    """`rollout_frechet` of each plan's chosen rollout (those with one), the plans of one
+    horizon against their human path in one batched DP; NaN without a human path."""
+    groups: dict[bytes, list[str]] = {}
+    for m, plan in plans.items():
+        if plan is not None and plan.chosen >= 0:
+            groups.setdefault(plan.times.tobytes(), []).append(m)
+    out: dict[str, float] = {}
+    for names in groups.values():
+        first = plans[names[0]]
+        assert first is not None
+        human_xy = future(first.times)
+        if not len(human_xy):
+            out.update(dict.fromkeys(names, float("nan")))
+            continue
+        rollouts = []
+        for m in names:
+            p = plans[m]
+            assert p is not None
+            rollouts.append(p.trajectories[p.chosen])
+        out.update(zip(names, rollout_frechets(rollouts, human_xy), strict=True))
+    return out
+
+
+def _method_frame(plan: PlanResult, human: Twist2D | None, f: float | None) -> MethodFrame:
+    """`method_frame` with the chosen rollout's Fréchet `f` already computed (None: no choice)."""
     ok = plan.chosen >= 0
     terms = {k: float(plan.costs[k][plan.chosen]) for k in plan.weights} if ok else {}
     if ok:
@@ -74,11 +116,7 @@ def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -
     dv = dw = None
     if human is not None:
         dv, dw = command_error(plan.command, human)
-    fr = None
-    if ok:
-        human_xy = future(plan.times)
-        f = rollout_frechet(plan.trajectories[plan.chosen], human_xy) if len(human_xy) else np.nan
-        fr = None if not np.isfinite(f) else float(f)
+    fr = None if f is None or not np.isfinite(f) else float(f)
     return MethodFrame(
         command=plan.command,
         chosen=plan.chosen,
@@ -138,8 +176,9 @@ def step_frame(
     cached_future = _once_per_times(future)
     methods: dict[str, MethodFrame | None] = {}
     cols: dict[str, float | None] = {}
+    frechets = chosen_frechets(step.plans, cached_future)
     for m, plan in step.plans.items():
-        mf = None if plan is None else method_frame(plan, human, cached_future)
+        mf = None if plan is None else _method_frame(plan, human, frechets.get(m))
         methods[m] = mf
         if mf is not None:
             cols.update(_method_columns(m, mf))

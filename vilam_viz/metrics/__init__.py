@@ -29,6 +29,7 @@ from vilam_viz.metrics.trajectory import (
     human_future_path,
     path_length,
     rollout_frechet,
+    rollout_frechets,
     to_robot_frame,
     to_world_frame,
 )
@@ -58,6 +59,7 @@ __all__ = [
     "pairwise_agreement",
     "path_length",
     "rollout_frechet",
+    "rollout_frechets",
     "ssim",
     "summarize_series",
     "to_robot_frame",

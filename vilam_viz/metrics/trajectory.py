@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vilam_viz.geometry import pose_xyyaw, to_robot_frame, to_world_frame
-from vilam_viz.metrics.frechet import discrete_frechet
+from vilam_viz.metrics.frechet import discrete_frechet, discrete_frechet_batch
 from vilam_viz.types import Pose2D, Twist2D
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "interpolate_poses",
     "path_length",
     "rollout_frechet",
+    "rollout_frechets",
     "to_robot_frame",
     "to_world_frame",
 ]
@@ -82,6 +83,23 @@ def rollout_frechet(rollout_xy: np.ndarray, human_xy: np.ndarray) -> float:
     if m < 2:
         return float("nan")
     return discrete_frechet(r[:m], h[:m])
+
+
+def rollout_frechets(rollouts: Sequence[np.ndarray], human_xy: np.ndarray) -> list[float]:
+    """`rollout_frechet` of each rollout (T_i, 2+) against one human path, those of one length
+    scored in one batched DP (`discrete_frechet_batch`: the same bits as one at a time)."""
+    h = np.asarray(human_xy, dtype=np.float64)[:, :2]
+    out = [float("nan")] * len(rollouts)
+    by_len: dict[int, list[int]] = {}
+    for i, r in enumerate(rollouts):
+        m = min(len(r), len(h))
+        if m >= 2:
+            by_len.setdefault(m, []).append(i)
+    for m, idx in by_len.items():
+        curves = np.stack([np.asarray(rollouts[i], dtype=np.float64)[:m, :2] for i in idx])
+        for i, d in zip(idx, discrete_frechet_batch(curves, h[:m]), strict=True):
+            out[i] = float(d)
+    return out
 
 
 def command_error(
