@@ -73,6 +73,14 @@ def test_empty_and_json_safe() -> None:
         "b": [0, 1],
         "c": True,
     }
+    # plain types take the fast path: the same values as numpy's and the generic path's
+    plain = {"f": 0.25, "nan": float("nan"), "inf": -float("inf"), "i": 3, "s": "x", "n": None}
+    got = json_safe({**plain, "l": [1.5, float("nan"), [2, None]], "t": (0.5, np.float64(2.0))})
+    assert got == {
+        "f": 0.25, "nan": None, "inf": None, "i": 3, "s": "x", "n": None,
+        "l": [1.5, None, [2, None]], "t": [0.5, 2.0],
+    }  # fmt: skip
+    assert json_safe(True) is True and type(json_safe(np.float64(0.5))) is float
     assert worse_direction("x/cosine") == "low" and worse_direction("x/dv") == "high"
     assert worse_direction("x/dv", {"x/dv": "low"}) == "low"
 

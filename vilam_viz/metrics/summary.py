@@ -38,6 +38,15 @@ def worse_direction(name: str, overrides: Mapping[str, Worse] | None = None) -> 
 
 def json_safe(obj: Any) -> Any:
     """Plain JSON types: numpy scalars/arrays to Python, NaN/inf to None, dataclasses to dicts."""
+    t = type(obj)  # the common plain types first (a frame's columns: ~100 floats a line)
+    if t is float:
+        return obj if math.isfinite(obj) else None
+    if t is int or t is str or obj is None:
+        return obj
+    if t is dict:
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if t is list:
+        return [json_safe(v) for v in obj]
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return json_safe(dataclasses.asdict(obj))
     if isinstance(obj, Mapping):
