@@ -48,6 +48,44 @@ def keyframe_name(index: int) -> str:
     return f"{index:06d}"
 
 
+# A keyframe's contents before encoding: (frame index, stamp, the recorded JPEG bytes or None,
+# the image (for a JPEG of its pixels), maps by key, the VLM target's image-size map and staleness
+# or None). References only: a frame held while it may be bookmarked is encoded only if it is.
+_KeyframeParts = tuple[
+    int, int, bytes | None, Any, dict[str, np.ndarray], tuple[np.ndarray, bool] | None
+]
+
+
+def _keyframe_parts(r: FrameResult) -> _KeyframeParts:
+    """What a keyframe of `r` holds, not yet encoded."""
+    assert r.step is not None
+    img = r.frame.image
+    data = img.encoded if img.encoded is not None and img.format == "jpeg" else None
+    vlm = None if r.step.vlm is None else (r.step.vlm.map, bool(r.step.vlm.stale))
+    return r.index, r.stamp_ns, data, img if data is None else None, dict(r.step.maps), vlm
+
+
+def _keyframe_payload(parts: _KeyframeParts) -> tuple[bytes, bytes]:
+    """A keyframe's two files' bytes: the image as JPEG and the maps as .npz."""
+    index, stamp_ns, data, img, maps, vlm = parts
+    if data is None:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img.rgb(), cv2.COLOR_RGB2BGR))
+        data = bytes(buf) if ok else b""
+    arrays: dict[str, np.ndarray] = {
+        "frame": np.array(index),
+        "stamp_ns": np.array(stamp_ns),
+    }
+    arrays.update({f"map_{k}": np.asarray(v, dtype=np.float32) for k, v in maps.items()})
+    if vlm is not None:
+        arrays["vlm_image"] = np.asarray(vlm[0], dtype=np.float32)
+        arrays["vlm_stale"] = np.array(vlm[1])
+    buf_np = io.BytesIO()
+    np.savez_compressed(buf_np, **arrays)  # type: ignore[arg-type]
+    return bytes(data), buf_np.getvalue()
+
+
 class RunRecorder:
     """Writes the run directory's per-frame record and, at `finish`, `metrics.json`."""
 
@@ -70,7 +108,7 @@ class RunRecorder:
         # frames that may end up bookmarked: per bookmarked column its current k worst frames
         # (sort key, frame), and each such frame's keyframe held until `finish` decides
         self._worst: dict[str, list[tuple[float, int, int]]] = {}
-        self._held: dict[int, tuple[bytes, bytes]] = {}
+        self._held: dict[int, _KeyframeParts] = {}
         self._kept: set[int] = set()  # the frames in `keyframes`
 
     def open(self, info: RunInfo) -> None:
@@ -231,43 +269,22 @@ class RunRecorder:
                 del worst[k:]
                 entered = True
         if entered and r.index not in self._kept:
-            self._held[r.index] = self._keyframe_payload(r)
+            self._held[r.index] = _keyframe_parts(r)  # encoded only if bookmarked at `finish`
         held_now = {f for worst in self._worst.values() for *_, f in worst}
         for f in [f for f in self._held if f not in held_now]:
             del self._held[f]
 
     def _write_keyframe(self, r: FrameResult) -> None:
         """The recorded image (its own bytes, or a JPEG of the pixels) and every map."""
-        self._store_keyframe(r.index, self._keyframe_payload(r))
+        self._store_keyframe(r.index, _keyframe_parts(r))
 
-    def _store_keyframe(self, index: int, payload: tuple[bytes, bytes]) -> None:
+    def _store_keyframe(self, index: int, parts: _KeyframeParts) -> None:
+        image, maps = _keyframe_payload(parts)
         base = self.out_dir / KEYFRAMES_DIR / keyframe_name(index)
-        atomic_write_bytes(base.with_suffix(".jpg"), payload[0])
-        atomic_write_bytes(base.with_suffix(".npz"), payload[1])
+        atomic_write_bytes(base.with_suffix(".jpg"), image)
+        atomic_write_bytes(base.with_suffix(".npz"), maps)
         bisect.insort(self.keyframes, index)
         self._kept.add(index)
-
-    def _keyframe_payload(self, r: FrameResult) -> tuple[bytes, bytes]:
-        """A keyframe's two files' bytes: the image as JPEG and the maps as .npz."""
-        assert r.step is not None
-        img = r.frame.image
-        data = img.encoded if img.encoded is not None and img.format == "jpeg" else None
-        if data is None:
-            import cv2
-
-            ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img.rgb(), cv2.COLOR_RGB2BGR))
-            data = bytes(buf) if ok else b""
-        arrays: dict[str, np.ndarray] = {
-            "frame": np.array(r.index),
-            "stamp_ns": np.array(r.stamp_ns),
-        }
-        arrays.update({f"map_{k}": np.asarray(v, dtype=np.float32) for k, v in r.step.maps.items()})
-        if r.step.vlm is not None:
-            arrays["vlm_image"] = np.asarray(r.step.vlm.map, dtype=np.float32)
-            arrays["vlm_stale"] = np.array(r.step.vlm.stale)
-        buf_np = io.BytesIO()
-        np.savez_compressed(buf_np, **arrays)  # type: ignore[arg-type]
-        return bytes(data), buf_np.getvalue()
 
     # end ------------------------------------------------------------------------------------
     def bookmarks(self) -> list[Bookmark]:
@@ -291,9 +308,9 @@ class RunRecorder:
         )
         marks = self.bookmarks()
         for b in marks:  # every bookmarked frame keeps its keyframe (export --frames finds it)
-            payload = self._held.pop(b.frame, None)
-            if payload is not None and b.frame not in self._kept:
-                self._store_keyframe(b.frame, payload)
+            parts = self._held.pop(b.frame, None)
+            if parts is not None and b.frame not in self._kept:
+                self._store_keyframe(b.frame, parts)
         self._held.clear()
         duration = (
             0.0
