@@ -341,7 +341,7 @@ def main() -> None:
         print(f"# load average {_load()}")
         return
     if args.profile:
-        run_child(recording, True, profile=True)
+        run_child(recording, True, profile=True, sets=args.set)
         return
 
     def modes(rerun: bool) -> list[tuple[str, list[str]]]:
