@@ -40,8 +40,14 @@ class LaserScan2D:
         return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
 
     def points(self) -> np.ndarray:
-        """(M, 2) xy of valid returns (range_min <= r <= range_max)."""
-        r = np.asarray(self.ranges, dtype=np.float64)
-        ok = np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max)
-        a = self.angles[ok]
-        return np.stack([r[ok] * np.cos(a), r[ok] * np.sin(a)], axis=-1)
+        """(M, 2) xy of valid returns (range_min <= r <= range_max), read-only: computed once per
+        scan (a replay frame's four planners and its Rerun sink each ask for them)."""
+        pts: np.ndarray | None = self.__dict__.get("_points")
+        if pts is None:
+            r = np.asarray(self.ranges, dtype=np.float64)
+            ok = np.isfinite(r) & (r >= self.range_min) & (r <= self.range_max)
+            a = self.angles[ok]
+            pts = np.stack([r[ok] * np.cos(a), r[ok] * np.sin(a)], axis=-1)
+            pts.setflags(write=False)
+            object.__setattr__(self, "_points", pts)  # a cache, not a field (eq, repr unchanged)
+        return pts
