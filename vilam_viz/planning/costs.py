@@ -5,6 +5,9 @@
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable, Hashable
+
 import numpy as np
 
 from vilam_viz.camera import CameraModel
@@ -115,6 +118,47 @@ def bilinear_weights(shape: tuple[int, ...], u: np.ndarray, v: np.ndarray) -> Bi
     return k, k + 1, kw, kw + 1, au, av
 
 
+class SharedWeights:
+    """`bilinear_weights` (and what else `make` returns) for read-only coordinate arrays, kept
+    while the same array objects come again. A candidate grid holds one (`dwa._Candidates`): a
+    replay frame's social planners share the grid (`RolloutCache`) and read their maps and
+    ground memories along its rollouts, so the index and weight arithmetic is done once for all
+    of them instead of once per planner."""
+
+    # Keyed by the arrays' identity; each entry holds the arrays themselves, so an id cannot be
+    # reused while it is kept, and read-only arrays cannot change: a hit is the same values.
+    # Writeable arrays are never kept. Safe under threads (one lock around the small table).
+
+    def __init__(self, size: int = 4) -> None:
+        self.size = size  # a grid's entries: its arcs' ground points, its pixels per map shape
+        self._kept: dict[Hashable, tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]] = {}
+        self._lock = threading.Lock()
+
+    def get(
+        self,
+        u: np.ndarray,
+        v: np.ndarray,
+        key: Hashable,
+        make: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]],
+    ) -> tuple[np.ndarray, ...]:
+        """`make(u, v)`, from the table when these very arrays were given with `key` before."""
+        if u.flags.writeable or v.flags.writeable:
+            return make(u, v)
+        k = (id(u), id(v), key)
+        with self._lock:
+            hit = self._kept.get(k)
+        if hit is not None and hit[0] is u and hit[1] is v:
+            return hit[2]
+        out = make(u, v)
+        for a in out:
+            a.setflags(write=False)
+        with self._lock:
+            if len(self._kept) >= self.size:
+                self._kept.pop(next(iter(self._kept)))
+            self._kept[k] = (u, v, out)
+        return out
+
+
 def sample_with(image: np.ndarray, weights: BilinearWeights) -> np.ndarray:
     """`sample_bilinear` of `image` with precomputed `bilinear_weights`."""
     k, k1, kw, kw1, au, av = weights
@@ -163,9 +207,12 @@ def lookup_social(
     in_image: np.ndarray,
     image_size: tuple[int, int],
     cfg: SocialCostConfig,
+    *,
+    shared: SharedWeights | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, T) map values at the projected points and which of them count, per `cfg`'s
-    outside-image and behind-camera policies (see `social_cost`)."""
+    outside-image and behind-camera policies (see `social_cost`). `shared`: where the bilinear
+    weights of read-only u, v are kept for other maps of the same shape (the same values)."""
     if attention.ndim != 2 or attention.size == 0:
         raise PlanningError(
             f"attention map must be a non-empty 2-D array, got shape {attention.shape}"
@@ -175,7 +222,15 @@ def lookup_social(
     h, w = attention.shape
     width, height = image_size
     sx, sy = w / width, h / height
-    values = sample_bilinear(attention, u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
+    if shared is not None and h >= 2 and w >= 2:  # weights shared by maps of one shape
+
+        def make(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
+            return bilinear_weights((h, w), u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
+
+        weights = shared.get(u, v, (h, w, width, height), make)
+        values = sample_with(attention, weights)  # type: ignore[arg-type]
+    else:
+        values = sample_bilinear(attention, u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
     use = in_front & in_image
     outside = in_front & ~in_image
     if cfg.outside_image == "clamp":

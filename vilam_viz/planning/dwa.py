@@ -38,7 +38,7 @@ from vilam_viz.planning.collision import (
     grid_box,
 )
 from vilam_viz.planning.config import PlannerConfig
-from vilam_viz.planning.costs import project_rollouts
+from vilam_viz.planning.costs import SharedWeights, project_rollouts
 from vilam_viz.planning.memory import GroundMemory
 from vilam_viz.planning.rollout import rollout_grid, rollout_times, rollout_trig, rollout_xy
 from vilam_viz.planning.terms import COST_TERMS, TermInputs
@@ -150,6 +150,8 @@ class _Candidates:
     _arcs: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray, _Pixels]] = field(
         default_factory=dict
     )
+    # the social term's bilinear weights along these rollouts (every planner of the grid's)
+    weights: SharedWeights = field(default_factory=SharedWeights)
     # A grid can be shared by planners on several threads (`RolloutCache`). What it keeps is
     # deterministic and read-only, so two threads computing the same entry store equal values;
     # a look-up is one dict `get` or attribute read, and every insert and eviction of the small
@@ -518,6 +520,7 @@ class DwaPlanner:
             attention=None if attention is None else np.asarray(attention),
             camera=camera,
             elapsed_s=elapsed_s,
+            weights=grid_of.weights,
         )
 
     def _costs(self, inputs: TermInputs) -> tuple[dict[str, np.ndarray], tuple[str, ...]]:

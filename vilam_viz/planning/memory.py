@@ -20,9 +20,9 @@ import numpy as np
 from vilam_viz.camera import CameraModel
 from vilam_viz.planning.costs import (
     BilinearWeights,
+    SharedWeights,
     bilinear_weights,
     project_rollouts,
-    sample_bilinear_many,
     sample_with,
 )
 
@@ -136,13 +136,23 @@ class GroundMemory:
             hit = self._weights[key] = (np.flatnonzero(seen), weights)
         return hit
 
-    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def lookup(
+        self, x: np.ndarray, y: np.ndarray, shared: SharedWeights | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Remembered values at robot-frame ground points, and whether each point lies on ground
-        the camera has seen (off the grid or never seen: False)."""
-        col = (x - X_MIN) / RES_M
-        row = (y + Y_HALF) / RES_M
-        rows, cols = self.values.shape
-        inside = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
-        vals, seen = sample_bilinear_many((self.values, self.seen), col, row)
+        the camera has seen (off the grid or never seen: False). `shared`: where the cells and
+        weights of read-only x, y are kept for the other planners' memories (the same values)."""
+        shape = self.values.shape
+
+        def make(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+            col = (x - X_MIN) / RES_M
+            row = (y + Y_HALF) / RES_M
+            rows, cols = shape
+            inside = (col >= 0) & (col <= cols - 1) & (row >= 0) & (row <= rows - 1)
+            return (inside, *bilinear_weights(shape, col, row))
+
+        inside, *weights = make(x, y) if shared is None else shared.get(x, y, shape, make)
+        w: BilinearWeights = tuple(weights)  # type: ignore[assignment]
+        vals, seen = sample_with(self.values, w), sample_with(self.seen, w)
         known = inside & (seen >= 0.5)
         return vals, known

@@ -25,6 +25,7 @@ from vilam_viz.errors import PlanningError
 from vilam_viz.planning.clearance import inflation_cost
 from vilam_viz.planning.config import PlannerConfig
 from vilam_viz.planning.costs import (
+    SharedWeights,
     clearance_cost,
     end_goal_costs,
     lookup_social,
@@ -53,8 +54,11 @@ class MapMemory(Protocol):
     ) -> None:
         """Move, fade and fuse in this frame's map."""
 
-    def lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Remembered values at ground points and whether each was seen."""
+    def lookup(
+        self, x: np.ndarray, y: np.ndarray, shared: SharedWeights | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Remembered values at ground points and whether each was seen (`shared`: where the
+        look-up weights of read-only points are kept, `costs.SharedWeights`)."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,8 @@ class TermInputs:
     attention: np.ndarray | None = None  # h×w map in [0, 1]
     camera: CameraModel | None = None
     elapsed_s: float | None = None  # time since the previous plan
+    # bilinear weights along this grid's rollouts, kept for every planner that shares the grid
+    weights: SharedWeights | None = None
 
 
 TermFn = Callable[[TermInputs], "np.ndarray | Mapping[str, np.ndarray]"]
@@ -203,8 +209,8 @@ def social_term(t: TermInputs) -> np.ndarray:
         )
     dt = cfg.control_period_s if t.elapsed_s is None else t.elapsed_s
     t.memory.update(amap, camera, t.current.v, t.current.w, dt)
-    values, use = lookup_social(amap, *look, size, cfg.social)
-    remembered, known = t.memory.lookup(*ground)
+    values, use = lookup_social(amap, *look, size, cfg.social, shared=t.weights)
+    remembered, known = t.memory.lookup(*ground, shared=t.weights)
     values = np.where(known, remembered, values)
     return reduce_social(
         values, use | known, cfg.social, times=t.times, speeds=speeds, reach_m=reach_m
