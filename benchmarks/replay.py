@@ -21,8 +21,8 @@ again). Scenario 1's expert reaches its goal after 23 s (231 frames), so the goa
 further along the same street (`goal.x=[46,47]`, `bounds` widened, `timeout_s=80`): 60.0 s, 601
 camera frames at 10 Hz, the scene's first 23 s the scenario's own.
 
-`--baseline CHECKOUT`: only the goal setting (3 maps, 4 planners, `.rrd`, the default pipeline),
-run `--repeats` times with this tree's package and with CHECKOUT's package first on PYTHONPATH
+`--baseline CHECKOUT`: only the goal setting (3 maps, 4 planners, `.rrd`, the default pipeline;
+`--set` overrides apply to both trees), run `--repeats` times with this tree's package and with CHECKOUT's package first on PYTHONPATH
 (the same child code, the process started in that tree so its sample models are found),
 alternating which goes first; prints every run with the load average, the best and the median
 of each, the ratio (median and best) and each against 60 frames/s (issue 25: >= 2x the code of
@@ -225,8 +225,11 @@ def _median(xs: list[float]) -> float:
     return ys[n // 2] if n % 2 else (ys[n // 2 - 1] + ys[n // 2]) / 2
 
 
-def compare_baseline(recording: Path, baseline: Path, repeats: int) -> None:
-    """The goal setting with this tree and `baseline`, alternating; ratios and the goal."""
+def compare_baseline(
+    recording: Path, baseline: Path, repeats: int, sets: list[str] | None = None
+) -> None:
+    """The goal setting with this tree and `baseline`, alternating; ratios and the goal
+    (`sets`: config overrides for both trees' runs, e.g. pipeline.sink_process=true)."""
     arms = [("this tree", ROOT), (f"baseline {baseline.name}", baseline.resolve())]
     runs: dict[str, list[dict[str, Any]]] = {a: [] for a, _ in arms}
     print(
@@ -237,7 +240,7 @@ def compare_baseline(recording: Path, baseline: Path, repeats: int) -> None:
         for j in range(len(arms)):
             label, tree = arms[(j + r) % len(arms)]
             before = _load()
-            res = run_child(recording, True, tree=tree)
+            res = run_child(recording, True, sets=sets, tree=tree)
             runs[label].append(res)
             print(
                 f"  run {r + 1} {label:18s} {res['fps_wall']:6.1f} frames/s wall "
@@ -320,7 +323,7 @@ def main() -> None:
     print(f"# {cpu_line()}; {os.cpu_count()} CPUs; load average {_load()}")
     print(f"# recording: {recording}")
     if args.baseline is not None:
-        compare_baseline(recording, args.baseline, args.repeats)
+        compare_baseline(recording, args.baseline, args.repeats, args.set)
         print(f"# load average {_load()}")
         return
     if args.compare_runtime:
