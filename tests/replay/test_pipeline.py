@@ -134,3 +134,33 @@ def test_a_read_failure_keeps_the_frames_the_sequential_path_keeps(tmp_path: Pat
         kept[name] = [r.index for r in kept[name]]
     assert 0 < len(kept["seq"]) < 100
     assert kept["pipe"] == kept["seq"] == list(range(len(kept["seq"])))
+
+
+def test_startup_objects_are_frozen_during_the_frames_only(tmp_path: Path) -> None:
+    """The objects alive before the frames (models, imports) are out of the collector's passes
+    while the frames run (gc.freeze), and collectable again once the run ends; a caller that
+    froze objects itself keeps its own freeze."""
+    import gc
+
+    if not SAMPLE.exists():
+        pytest.skip("the sample recording is not in this checkout")
+    cfg = load_config(ReplayConfig, None, ["max_frames=3"], preset=DEMO_PRESET)
+    gc.unfreeze()  # (harmless: whatever an earlier test froze becomes collectable again)
+    during: list[int] = []
+    replay_recording(
+        SAMPLE, cfg, tmp_path / "a", on_frame=lambda r: during.append(gc.get_freeze_count())
+    )
+    assert len(during) == 3 and min(during) > 0
+    assert gc.get_freeze_count() == 0  # handed back to the collector
+    gc.freeze()  # a caller's own freeze stays as it is
+    try:
+        mine = gc.get_freeze_count()
+        seen: list[int] = []
+        replay_recording(
+            SAMPLE, cfg, tmp_path / "b", on_frame=lambda r: seen.append(gc.get_freeze_count())
+        )
+        # not unfrozen, not frozen again (the count only shrinks as frozen objects are freed)
+        assert len(seen) == 3 and all(0 < c <= mine for c in seen)
+        assert 0 < gc.get_freeze_count() <= mine
+    finally:
+        gc.unfreeze()

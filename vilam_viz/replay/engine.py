@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import logging
 import queue
 import threading
@@ -350,7 +351,7 @@ def run_replay(
             s.open(info)
             opened.append(s)
         results = contextlib.closing(engine.results(frames, max_frames))
-        with results as stream:
+        with results as stream, _startup_frozen():
             for result in stream:
                 t0 = time.perf_counter()
                 for s in opened:
@@ -381,6 +382,26 @@ def run_replay(
         s.close(status, summary)
     recorder.write_metrics(summary)  # with the files the sinks reported
     return summary
+
+
+@contextlib.contextmanager
+def _startup_frozen() -> Iterator[None]:
+    """The objects alive before the frames (imports, models, config) kept out of the cyclic
+    garbage collector's passes while the frames run, and handed back to it after."""
+    # A collection stops every thread (it holds the GIL); the older generations' passes
+    # traverse every tracked object, most of them torch's and the models', which the replay
+    # never frees. gc.freeze moves what is alive now into the permanent generation (no
+    # collection, O(1)); gc.unfreeze at the end makes it collectable again, so a caller that
+    # replays many times (tests, a notebook) keeps no garbage for good. Only when collections
+    # are on and nothing is frozen yet: a caller's own gc settings are left alone.
+    if not gc.isenabled() or gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def require_frames(path: Path, frames: Iterator[Frame]) -> tuple[Frame, Iterator[Frame]]:
