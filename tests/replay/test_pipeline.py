@@ -139,7 +139,8 @@ def test_a_read_failure_keeps_the_frames_the_sequential_path_keeps(tmp_path: Pat
 def test_startup_objects_are_frozen_during_the_frames_only(tmp_path: Path) -> None:
     """The objects alive before the frames (models, imports) are out of the collector's passes
     while the frames run (gc.freeze), and collectable again once the run ends; a caller that
-    froze objects itself keeps its own freeze."""
+    froze objects itself (as importing torch through the models package does) keeps its freeze,
+    and the frames' start-up objects are frozen on top of it."""
     import gc
 
     if not SAMPLE.exists():
@@ -152,6 +153,7 @@ def test_startup_objects_are_frozen_during_the_frames_only(tmp_path: Path) -> No
     )
     assert len(during) == 3 and min(during) > 0
     assert gc.get_freeze_count() == 0  # handed back to the collector
+    keep = [[] for _ in range(1000)]  # objects of the caller's, alive through its own freeze
     gc.freeze()  # a caller's own freeze stays as it is
     try:
         mine = gc.get_freeze_count()
@@ -159,8 +161,8 @@ def test_startup_objects_are_frozen_during_the_frames_only(tmp_path: Path) -> No
         replay_recording(
             SAMPLE, cfg, tmp_path / "b", on_frame=lambda r: seen.append(gc.get_freeze_count())
         )
-        # not unfrozen, not frozen again (the count only shrinks as frozen objects are freed)
-        assert len(seen) == 3 and all(0 < c <= mine for c in seen)
-        assert 0 < gc.get_freeze_count() <= mine
+        # frozen on top (the replay's start-up objects too), never unfrozen under the caller
+        assert len(seen) == 3 and all(c > mine for c in seen)
+        assert gc.get_freeze_count() >= len(keep)
     finally:
         gc.unfreeze()

@@ -392,16 +392,20 @@ def _startup_frozen() -> Iterator[None]:
     # traverse every tracked object, most of them torch's and the models', which the replay
     # never frees. gc.freeze moves what is alive now into the permanent generation (no
     # collection, O(1)); gc.unfreeze at the end makes it collectable again, so a caller that
-    # replays many times (tests, a notebook) keeps no garbage for good. Only when collections
-    # are on and nothing is frozen yet: a caller's own gc settings are left alone.
-    if not gc.isenabled() or gc.get_freeze_count():
+    # replays many times (tests, a notebook) keeps no garbage for good. Where something is
+    # frozen already (the models package imports torch frozen: `lazy.import_frozen`), the
+    # frames' start-up objects are frozen on top and left frozen after (gc cannot unfreeze a
+    # part), so only cycles of them that die later stay uncollected. Collections off: left so.
+    if not gc.isenabled():
         yield
         return
+    before = gc.get_freeze_count()
     gc.freeze()
     try:
         yield
     finally:
-        gc.unfreeze()
+        if not before:
+            gc.unfreeze()
 
 
 def require_frames(path: Path, frames: Iterator[Frame]) -> tuple[Frame, Iterator[Frame]]:
