@@ -98,6 +98,53 @@ def test_other_runtimes_give_the_same_maps(name, tiny_config, tiny_student_confi
     assert worst < 1e-4
 
 
+@pytest.mark.parametrize("name", ["onnxruntime", "openvino"])
+def test_whole_frame_graph_gives_torchs_maps_and_history(
+    name, tiny_config, tiny_student_config
+) -> None:
+    """`step` through the one-call frame graph (backbone, history Transformer, maps) against the
+    torch stream over 10 frames: from the first (the history all the newest frame) through a
+    full history window, with a no-history student, and batched steps after it (which build the
+    backbone-alone pass on first use) feeding the same cache."""
+    if not runtime_mod.runtime_available(name):
+        pytest.skip(f"{name} not installed (optional extra)")
+    teacher = VanpModel(tiny_config).eval()
+    no_hist = VanpModel(tiny_config.model_copy(update={"use_history": False})).eval()
+    with torch.no_grad():  # map_head away from zero: the history map depends on the history
+        for m in (teacher, no_hist):
+            for p in m.map_head.parameters():
+                p.normal_(0, 0.5, generator=torch.Generator().manual_seed(2))
+    pair = {"teacher": teacher, "student": VilamStudent(teacher, tiny_student_config).eval()}
+    models = {**pair, "no_history": VilamStudent(no_hist, tiny_student_config).eval()}
+    exact = StreamingAttention(models)
+    inf = tiny_config.inference.model_copy(update={"runtime": name})
+    graph = StreamingAttention(models, inference=inf)
+    assert graph.frame_graph and graph._frame is not None and graph._backbone is None
+    assert not StreamingAttention(
+        models, inference=inf.model_copy(update={"frame_graph": False})
+    ).frame_graph
+    frames = _frames(14, seed=9)
+    worst = 0.0
+    for img, t in frames[:10]:
+        a, b = exact.step(img, t), graph.step(img, t)
+        for k in a:
+            assert a[k].history_stamps_ns == b[k].history_stamps_ns
+            assert b[k].vanp_map.dtype == np.float32 and b[k].map.shape == a[k].map.shape
+            for x, y in ((a[k].vanp_map, b[k].vanp_map), (a[k].history_map, b[k].history_map)):
+                worst = max(worst, float(np.abs(x - y).max()))
+    assert worst < 1e-4
+    assert float(np.abs(b["teacher"].history_map - b["teacher"].vanp_map).max()) > 1e-3
+    imgs, stamps = [f[0] for f in frames[10:]], [f[1] for f in frames[10:]]
+    many_a, many_b = exact.step_many(imgs, stamps), graph.step_many(imgs, stamps)
+    assert graph._backbone is not None  # built for the batch
+    for a, b in zip(many_a, many_b, strict=True):
+        for k in a:
+            assert float(np.abs(a[k].history_map - b[k].history_map).max()) < 1e-4
+    img, t = _frames(1, seed=10)[0]
+    a, b = exact.step(img, stamps[-1] + 70_000_000), graph.step(img, stamps[-1] + 70_000_000)
+    assert all(float(np.abs(a[k].history_map - b[k].history_map).max()) < 1e-4 for k in a)
+
+
 def test_auto_falls_back_to_torch_without_the_extras(monkeypatch) -> None:
     monkeypatch.setattr(runtime_mod.importlib.util, "find_spec", lambda name: None)
     assert resolve_runtime("auto") == "torch"
@@ -160,7 +207,7 @@ def test_int8_model_holds_int8_ops_and_ort_runs_them(
     models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
     module = BackbonePass(models, shared_unit_count(models))
     calib = torch.rand(4, 3, 64, 80)
-    q = runtime_mod.quantize_backbone(module, calib[:1], calib)
+    q = runtime_mod.quantize_backbone(module, calib[:1], calib, float_stem=False)
     graph = onnx.load_from_string(q).graph
     ops = {n.op_type for n in graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops
@@ -173,6 +220,13 @@ def test_int8_model_holds_int8_ops_and_ort_runs_them(
     run_ops = {n.op_type for n in onnx.load(str(optimized)).graph.node}
     assert "QLinearConv" in run_ops
     assert "Conv" not in run_ops and "FusedConv" not in run_ops  # none left in float32
+    # the default keeps the stem's convolution float32, and only it
+    q = runtime_mod.quantize_backbone(module, calib[:1], calib)
+    runtime_mod.ort_session(q, 1, {"optimized_model_filepath": optimized})
+    nodes = onnx.load(str(optimized)).graph.node
+    floats = [n.name for n in nodes if n.op_type in ("Conv", "FusedConv")]
+    assert len(floats) == 1 and "trunk.0/" in floats[0]
+    assert sum(n.op_type == "QLinearConv" for n in nodes) == n_conv - 1
 
 
 @needs_ort

@@ -20,6 +20,7 @@ from __future__ import annotations
 import importlib.util
 import io
 import logging
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any, Literal, get_args
 
@@ -227,6 +228,39 @@ class BackbonePass(nn.Module):
         return tuple(outs)
 
 
+class FramePass(nn.Module):
+    """One streamed frame of every model as one graph: the backbone pass (`BackbonePass`), then
+    each model's frame embedding, history Transformer and both maps (VANP's, the history map).
+
+    Inputs: `images` (1, 3, H, W) in [0, 1], then per model `history` (1, n, d), its cached
+    embeddings of the selected history frames, oldest first, and `newest` (1, n, 1), 1.0 where
+    that history slot is the frame being added (its embedding is computed here, so the caller
+    cannot supply it; those rows of `history` are ignored). Outputs, per model in turn: the new
+    frame's embedding (1, d), the VANP map (1, h, w) and the history map (1, h, w). Models with a
+    motion head are not covered (their map needs every history frame's layer4 output).
+    """
+
+    def __init__(self, models: Sequence[VanpModel], shared: int) -> None:
+        super().__init__()
+        if any(m.motion_head is not None for m in models):
+            raise ModelError("FramePass: a model with a motion head needs the backbone pass")
+        self.backbone = BackbonePass(models, shared)
+        self.models = nn.ModuleList(models)
+        self._typed: list[VanpModel] = list(models)  # the same modules, for the type checker
+
+    def forward(self, images: torch.Tensor, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """images, (history, newest) per model -> (embedding, vanp map, history map) per model."""
+        feats = self.backbone(images)
+        out: list[torch.Tensor] = []
+        for i, (model, f) in enumerate(zip(self._typed, feats, strict=True)):
+            history, newest = inputs[2 * i], inputs[2 * i + 1]
+            emb = model.embed(f)  # (1, d)
+            hist = history * (1.0 - newest) + emb[:, None, :] * newest
+            cls = model.encode_history(hist)
+            out += [emb, model.vanp_map(f), model.history_map(f, cls)]
+        return tuple(out)
+
+
 def _onnx_bytes(module: nn.Module, example: torch.Tensor, n_out: int) -> bytes:
     buf = io.BytesIO()
     outputs = [f"features{i}" for i in range(n_out)]
@@ -244,6 +278,116 @@ def _onnx_bytes(module: nn.Module, example: torch.Tensor, n_out: int) -> bytes:
     return buf.getvalue()
 
 
+def frame_example(module: FramePass, size: tuple[int, int]) -> tuple[torch.Tensor, ...]:
+    """Example inputs of `module` for one frame of `size` (H, W): the image, then per model a
+    history of random embeddings and a `newest` mask taking the new frame in the last slot."""
+    g = torch.Generator().manual_seed(0)
+    out: list[torch.Tensor] = [torch.rand(1, 3, *size, generator=g)]
+    for m in module._typed:
+        n, d = m.cfg.obs_len, int(m.ctx_token_emb.shape[-1])
+        newest = torch.zeros(1, n, 1)
+        newest[0, -1] = 1.0
+        out += [torch.randn(1, n, d, generator=g), newest]
+    return tuple(out)
+
+
+def _frame_names(n_models: int) -> tuple[list[str], list[str]]:
+    ins = ["images"] + [f"{k}{i}" for i in range(n_models) for k in ("history", "newest")]
+    outs = [f"{k}{i}" for i in range(n_models) for k in ("embedding", "vanp_map", "history_map")]
+    return ins, outs
+
+
+def export_frame_onnx(module: FramePass, example: Sequence[torch.Tensor]) -> bytes:
+    """`module` (float32, eval) as an ONNX model with static batch-1 shapes (opset 17)."""
+    module = module.eval().requires_grad_(False)
+    ins, outs = _frame_names(len(module.models))
+    buf = io.BytesIO()
+    target: Any = buf
+    fastpath = torch.backends.mha.get_fastpath_enabled()
+    # the exporter has no ONNX form for nn.MultiheadAttention's fused eval-mode kernel: the
+    # plain attention ops are traced instead (the same function)
+    torch.backends.mha.set_fastpath_enabled(False)
+    try:
+        with warnings.catch_warnings():  # the history length check is constant under tracing
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            torch.onnx.export(
+                module,
+                tuple(t.float() for t in example),
+                target,
+                opset_version=17,
+                dynamo=False,
+                input_names=ins,
+                output_names=outs,
+            )
+    finally:
+        torch.backends.mha.set_fastpath_enabled(fastpath)
+    return buf.getvalue()
+
+
+FrameFn = Callable[[Sequence[np.ndarray]], list[np.ndarray]]
+
+
+def compile_frame(
+    module: FramePass,
+    runtime: str,
+    example: Sequence[torch.Tensor],
+    *,
+    threads: int | None = None,
+    onnx_model: bytes | None = None,
+    options: dict[str, Any] | None = None,
+) -> FrameFn:
+    """A function running `module` (float32 weights) in ONNX Runtime or OpenVINO in one call:
+    float32 numpy inputs in `FramePass`'s order -> its outputs as float32 numpy arrays (copies).
+    Shapes are static (batch 1). `onnx_model`: the model to run instead of a float32 export
+    (e.g. the int8 one from `quantize_onnx`); `options` as in `compile_backbone`."""
+    if runtime not in ("onnxruntime", "openvino"):
+        raise ModelError(f"the whole-frame graph runs in ONNX Runtime or OpenVINO, not {runtime!r}")
+    threads = threads or torch.get_num_threads()
+    module = module.eval().requires_grad_(False)
+    n_out = 3 * len(module.models)
+    if runtime == "onnxruntime":
+        session = ort_session(
+            onnx_model if onnx_model is not None else export_frame_onnx(module, example),
+            threads,
+            options,
+        )
+        names = [i.name for i in session.get_inputs()]
+
+        def ort_frame(inputs: Sequence[np.ndarray]) -> list[np.ndarray]:
+            return list(session.run(None, dict(zip(names, inputs, strict=True))))
+
+        return ort_frame
+    import openvino as ov
+
+    core = ov.Core()
+    if onnx_model is not None:
+        model = core.read_model(onnx_model)
+    else:
+        shapes = [ov.PartialShape(list(t.shape)) for t in example]
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            model = ov.convert_model(
+                module, example_input=tuple(t.float() for t in example), input=shapes
+            )
+    props: dict[str, Any] = {
+        "INFERENCE_NUM_THREADS": threads,
+        "INFERENCE_PRECISION_HINT": "f32",
+        "PERFORMANCE_HINT": "LATENCY",
+    }
+    props.update(options or {})
+    compiled = core.compile_model(model, "CPU", props)
+    request = compiled.create_infer_request()
+    outputs = [compiled.output(i) for i in range(n_out)]
+
+    def ov_frame(inputs: Sequence[np.ndarray]) -> list[np.ndarray]:
+        # the inputs are read in place (contiguous float32); the outputs are copied, as the
+        # request reuses its buffers for the next frame
+        res = request.infer(list(inputs), share_inputs=True)
+        return [np.array(res[o]) for o in outputs]
+
+    return ov_frame
+
+
 def export_onnx(module: BackbonePass, example: torch.Tensor) -> bytes:
     """`module` (float32, eval) as an ONNX model (opset 17, batch axis dynamic; BatchNorm folded
     into the convolutions by the exporter)."""
@@ -254,8 +398,11 @@ def export_onnx(module: BackbonePass, example: torch.Tensor) -> bytes:
 class _Calibration:
     """ONNX Runtime's CalibrationDataReader over a (B, 3, H, W) batch, one image at a time."""
 
-    def __init__(self, images: torch.Tensor) -> None:
-        self._items = [{"images": x[None].float().numpy()} for x in images]
+    def __init__(self, images: torch.Tensor, extra: Sequence[torch.Tensor] = ()) -> None:
+        # `extra`: a whole-frame graph's history inputs (`FramePass`), the same for every image
+        names, _ = _frame_names(len(extra) // 2)
+        fixed = {n: t.float().numpy() for n, t in zip(names[1:], extra, strict=False)}
+        self._items = [{"images": x[None].float().numpy(), **fixed} for x in images]
         self._next = 0
 
     def get_next(self) -> dict[str, np.ndarray] | None:
@@ -277,6 +424,7 @@ def quantize_onnx(
     op_types: Sequence[str] | None = ("Conv",),
     method: str = "MinMax",
     exclude: Sequence[str] = (),
+    extra_inputs: Sequence[torch.Tensor] = (),
 ) -> bytes:
     """The float32 ONNX `model` quantized to int8 by ONNX Runtime's static quantizer.
 
@@ -304,7 +452,7 @@ def quantize_onnx(
         quantize_static(
             src,
             dst,
-            _Calibration(calibration),  # duck-typed CalibrationDataReader
+            _Calibration(calibration, extra_inputs),  # duck-typed CalibrationDataReader
             quant_format=QuantFormat.QDQ,
             per_channel=True,
             reduce_range=True,
@@ -330,11 +478,40 @@ def _matching_nodes(path: Any, patterns: Sequence[str]) -> list[str]:
     return [n for n in names if any(fnmatch.fnmatchcase(n, p) for p in patterns)]
 
 
+def stem_patterns(shared: int) -> list[str]:
+    """fnmatch patterns of the stem's nodes in an exported pass (`BackbonePass` or `FramePass`):
+    in the shared trunk's first unit, or in each model's first when nothing is shared."""
+    return ["*/trunk.0/*"] if shared > 0 else ["*/head*.0/*"]
+
+
 def quantize_backbone(
-    module: BackbonePass, example: torch.Tensor, calibration: torch.Tensor
+    module: BackbonePass,
+    example: torch.Tensor,
+    calibration: torch.Tensor,
+    *,
+    float_stem: bool = True,
 ) -> bytes:
-    """`module` exported to ONNX and quantized to int8 (`quantize_onnx`): the QDQ model bytes."""
-    return quantize_onnx(export_onnx(module, example), calibration)
+    """`module` exported to ONNX and quantized to int8 (`quantize_onnx`): the QDQ model bytes.
+    `float_stem`: the stem's 7×7 convolution stays float32 (docs/models.md: it halved the paper
+    pair's map difference for 1.3 % of the FLOPs)."""
+    exclude = stem_patterns(module.shared) if float_stem else []
+    return quantize_onnx(export_onnx(module, example), calibration, exclude=exclude)
+
+
+def quantize_frame(
+    module: FramePass,
+    example: Sequence[torch.Tensor],
+    calibration: torch.Tensor,
+    *,
+    float_stem: bool = True,
+) -> bytes:
+    """`module`'s whole-frame graph quantized as `quantize_backbone` does (the convolutions; the
+    heads stay float32), calibrated on the images (B, 3, H, W); the history inputs, which never
+    reach a convolution, are the example's."""
+    model = export_frame_onnx(module, example)
+    extra = [t for i in range(len(module.models)) for t in example[1 + 2 * i : 3 + 2 * i]]
+    exclude = stem_patterns(module.backbone.shared) if float_stem else []
+    return quantize_onnx(model, calibration, exclude=exclude, extra_inputs=extra)
 
 
 def ort_session(

@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import logging
 from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -30,8 +30,13 @@ from vilam_viz.models.resnet import ResNet
 from vilam_viz.models.runtime import (
     BackboneFn,
     BackbonePass,
+    FrameFn,
+    FramePass,
     compile_backbone,
+    compile_frame,
+    frame_example,
     quantize_backbone,
+    quantize_frame,
     resolve_runtime,
 )
 
@@ -261,18 +266,40 @@ class StreamingAttention:
         self.runtime = resolve_runtime(runtime, self.precision)
         self._layer3_end = layer3_end(next(iter(plain.values())).visual_encoder)
         self._backbone: BackboneFn | None = None
+        # the whole frame (backbone, history Transformer, maps) as one graph for `step`; the
+        # batched paths then build the backbone-alone pass on first use (`_lazy_backbone`)
+        self._frame: FrameFn | None = None
+        self._lazy_backbone: Callable[[], BackboneFn] | None = None
+        self.frame_graph = (
+            self.inference.frame_graph
+            and use_cache
+            and self.runtime in ("onnxruntime", "openvino")
+            and self.precision in ("float32", "int8")
+            and all(m.motion_head is None for m in plain.values())
+        )
         if self.precision == "int8":
             assert calibration is not None
-            self._backbone = self._int8_backbone(plain, calibration)
+            self._int8_backbone(plain, calibration)
         elif self.runtime != "torch":
             own = [copy.deepcopy(m).float() for m in plain.values()]
-            self._backbone = compile_backbone(
-                BackbonePass(own, self.shared_units),
-                self.runtime,
-                torch.rand(1, 3, *first.image_size),
-                precision=self.precision,
-                channels_last=self.inference.channels_last,
-            )
+            example = torch.rand(1, 3, *first.image_size)
+            backbone = BackbonePass(own, self.shared_units)
+
+            def build() -> BackboneFn:
+                return compile_backbone(
+                    backbone,
+                    self.runtime,
+                    example,
+                    precision=self.precision,
+                    channels_last=self.inference.channels_last,
+                )
+
+            if self.frame_graph:
+                fp = FramePass(own, self.shared_units)
+                self._frame = compile_frame(fp, self.runtime, frame_example(fp, first.image_size))
+                self._lazy_backbone = build
+            else:
+                self._backbone = build()
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
         log.info(
             "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s, %s",
@@ -322,35 +349,60 @@ class StreamingAttention:
 
     def _int8_backbone(
         self, plain: Mapping[str, VanpModel], calibration: Sequence[np.ndarray]
-    ) -> BackboneFn:
-        """The int8 backbone when its maps on the held-out calibration images are within
-        tolerance of float32 (torch), else the float32 backbone in the same runtime."""
+    ) -> None:
+        """The int8 pass (the whole-frame graph or the backbone alone) where its maps on the
+        held-out calibration images are within tolerance of float32 (torch), else the float32
+        pass in the same runtime. With the frame graph, the batched paths' backbone is quantized
+        on first use from the same calibration images (the same convolution ranges)."""
         own = [copy.deepcopy(m).float() for m in plain.values()]
         module = BackbonePass(own, self.shared_units)
         images = torch.cat([prepare(r, self.cfg.image_size) for r in calibration])
-        example = images[:1]
-        fn = compile_backbone(
-            module,
-            self.runtime,
-            example,
-            precision="int8",
-            onnx_model=quantize_backbone(module, example, images[0::2]),
-        )
-        check = images[1::2]
+        example, calib, check = images[:1], images[0::2], images[1::2]
+        names = list(self.models)
         with torch.inference_mode():
-            names = list(self.models)
             ref = self._maps_of(dict(zip(names, module(check), strict=True)))
-            got = self._maps_of(dict(zip(names, fn(check), strict=True)))
+        if self.frame_graph:
+            fp = FramePass(own, self.shared_units)
+            fex = frame_example(fp, self.cfg.image_size)
+            frame = compile_frame(fp, self.runtime, fex, onnx_model=quantize_frame(fp, fex, calib))
+            # the check's history is the newest frame repeated, as `_maps_of`'s
+            ones = [t.numpy() for t in fex[1:]]
+            for k in range(1, len(ones), 2):
+                ones[k] = np.ones_like(ones[k])
+            outs = [frame([check[i : i + 1].numpy(), *ones]) for i in range(len(check))]
+            got = self._frame_check_order(outs, len(names))
+        else:
+            fn = compile_backbone(
+                module,
+                self.runtime,
+                example,
+                precision="int8",
+                onnx_model=quantize_backbone(module, example, calib),
+            )
+            with torch.inference_mode():
+                got = self._maps_of(dict(zip(names, fn(check), strict=True)))
         self.int8_check = map_difference(ref, got)
         if self.int8_check.within():
             log.info(
-                "int8 backbone (%s): maps within %.3g (max abs %.2e, min cosine %.6f) of float32",
+                "int8 %s (%s): maps within %.3g (max abs %.2e, min cosine %.6f) of float32",
+                "frame graph" if self.frame_graph else "backbone",
                 self.runtime,
                 INT8_MAX_ABS,
                 self.int8_check.max_abs,
                 self.int8_check.min_cosine,
             )
-            return fn
+            if self.frame_graph:
+                self._frame = frame
+                self._lazy_backbone = lambda: compile_backbone(
+                    module,
+                    self.runtime,
+                    example,
+                    precision="int8",
+                    onnx_model=quantize_backbone(module, example, calib),
+                )
+            else:
+                self._backbone = fn
+            return
         log.warning(
             "int8 maps outside tolerance of float32 (max abs %.3g > %.3g or min cosine %.6f < "
             "%.6f): the backbone runs float32 in %s",
@@ -361,7 +413,17 @@ class StreamingAttention:
             self.runtime,
         )
         self.precision = "float32"
-        return compile_backbone(module, self.runtime, example)
+        if self.frame_graph:
+            self._frame = compile_frame(fp, self.runtime, fex)
+            self._lazy_backbone = lambda: compile_backbone(module, self.runtime, example)
+        else:
+            self._backbone = compile_backbone(module, self.runtime, example)
+
+    @staticmethod
+    def _frame_check_order(outs: list[list[np.ndarray]], n_models: int) -> list[np.ndarray]:
+        """Frame-graph outputs of several images in `_maps_of`'s order: per model, every
+        image's VANP map, then every image's history map."""
+        return [out[3 * j + r][0] for j in range(n_models) for r in (1, 2) for out in outs]
 
     def _maps_of(self, feats: dict[str, torch.Tensor]) -> list[np.ndarray]:
         """Every map each model draws from a batch of layer4 features, the history being the
@@ -417,6 +479,8 @@ class StreamingAttention:
         """layer4 features per model for a batch, running the shared stages once, and layer3's
         output per model with a detail head (taken from the same pass)."""
         names = list(self.models)
+        if self._backbone is None and self._lazy_backbone is not None:
+            self._backbone, self._lazy_backbone = self._lazy_backbone(), None
         if self._backbone is not None:  # never for detail models (the runtime is torch then)
             out = self._backbone(x)
             return {n: f.to(self._dtype) for n, f in zip(names, out, strict=True)}, {}
@@ -466,10 +530,55 @@ class StreamingAttention:
         self, rgb: np.ndarray, stamp_ns: int, recording_id: str = ""
     ) -> dict[str, StreamResult]:
         """Maps for a new frame (RGB uint8 H×W×3 at any size) of `recording_id` at `stamp_ns`."""
+        if self._frame is not None:
+            return self._step_frame(self._frame, rgb, int(stamp_ns), recording_id)
         x = self._input(rgb)
         with torch.inference_mode():
             passed = self._features(x) if self.use_cache else None
             return self._advance(x, passed, int(stamp_ns), recording_id)
+
+    def _step_frame(
+        self, frame: FrameFn, rgb: np.ndarray, now: int, recording_id: str
+    ) -> dict[str, StreamResult]:
+        """`step` through the whole-frame graph: the history is gathered from the cache first
+        (the new frame's slots marked, its embedding comes out of the same call), then the
+        cache takes the new embedding; the same as `_advance` to float rounding."""
+        cfg = self.cfg
+        x = prepare(rgb, cfg.image_size).numpy()  # (1, 3, H, W) float32, contiguous
+        cache = self._cache_for(recording_id, now)
+        cache.stamps.append(now)
+        try:
+            self._prune(cache, now)
+            sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+            newest = len(cache.stamps) - 1
+            inputs: list[np.ndarray] = [x]
+            for n, model in self.models.items():
+                idx = sel if model.cfg.use_history else np.full_like(sel, newest)
+                embs = cache.embeddings[n]
+                d = int(model.ctx_token_emb.shape[-1])
+                hist = np.zeros((1, cfg.obs_len, d), np.float32)
+                for k, j in enumerate(idx):
+                    if j != newest:
+                        hist[0, k] = embs[j].numpy()
+                mask = (idx == newest).astype(np.float32)[None, :, None]
+                inputs += [hist, mask]
+            outs = frame(inputs)
+        except BaseException:
+            cache.stamps.pop()  # the frame never entered the history
+            raise
+        out: dict[str, StreamResult] = {}
+        stamps = tuple(cache.stamps[j] for j in sel)
+        for i, (n, model) in enumerate(self.models.items()):
+            emb, vanp, hmap = outs[3 * i : 3 * i + 3]
+            cache.embeddings[n].append(torch.from_numpy(emb[0]))
+            out[n] = StreamResult(
+                map=hmap[0] if model.cfg.attention == "history" else vanp[0],
+                vanp_map=vanp[0],
+                history_map=hmap[0],
+                history_stamps_ns=stamps,
+                backbone_passes=1,
+            )
+        return out
 
     def step_many(
         self, rgbs: Sequence[np.ndarray], stamps_ns: Sequence[int], recording_id: str = ""
