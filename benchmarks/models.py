@@ -258,6 +258,13 @@ def bench_runtimes(
     for rt in ("onnxruntime", "openvino"):
         if runtime_available(rt):
             options.append((f"{rt} float32", fp32.model_copy(update={"runtime": rt})))
+            # before the whole-frame graph: the backbone in the runtime, the heads in torch
+            options.append(
+                (
+                    f"{rt} float32, backbone only (frame_graph off)",
+                    fp32.model_copy(update={"runtime": rt, "frame_graph": False}),
+                )
+            )
         else:
             extra = "onnx" if rt == "onnxruntime" else "openvino"
             print(f"  ({rt} not installed: pip install 'vilam-viz[{extra}]')")
@@ -307,11 +314,16 @@ def bench_runtimes(
         variants.append((label, [stream]))
         print(f"  built {label} in {time.perf_counter() - t0:.1f} s")
     flops = backbone_flops(variants[0][1][0])
+    whole = frame_flops(variants[0][1][0])
     print(
-        f"  the pair's backbone pass: {flops / 1e9:.2f} GFLOP a frame (torch's FLOP counter); "
-        f"20 frames/s needs {flops * 20 / 1e9:.0f} GFLOP/s, 40 % of the peak is "
-        f"{0.4 * peak:.0f} GFLOP/s"
+        f"  the pair's backbone pass: {flops / 1e9:.2f} GFLOP a frame, the whole frame "
+        f"(+ embeddings, history Transformers, maps) {whole / 1e9:.2f} (torch's FLOP counter); "
+        f"GFLOP/s below count the backbone's only; 20 frames/s needs {flops * 20 / 1e9:.0f} "
+        f"GFLOP/s, 40 % of the peak is {0.4 * peak:.0f} GFLOP/s"
     )
+    for label, (stream,) in variants:
+        how = "one call a frame" if stream.frame_graph else "backbone call + torch heads"
+        print(f"  {label.split(' (load check')[0]}: {how}")
     times = run_interleaved(variants, frames, warmup)
     compare = sample_frames(8, every=5, offset=3)  # disjoint from calib
 
@@ -354,12 +366,96 @@ def bench_runtimes(
     print("  load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 
+def frame_flops(stream: StreamingAttention) -> int:
+    """FLOPs of one streamed frame of a stream's models: the backbone pass (shared units once),
+    each model's embedding, history Transformer and maps (`FramePass`)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from vilam_viz.models.runtime import FramePass, frame_example
+
+    module = FramePass(list(stream.models.values()), stream.shared_units).eval()
+    counter = FlopCounterMode(display=False)
+    with counter, torch.no_grad():
+        module(*frame_example(module, stream.cfg.image_size))
+    return int(counter.get_total_flops())
+
+
 def stage_of(units: list[int]) -> list[str]:
     """Stage name (stem, layer1..4) of each ResNet unit index, from the blocks per stage."""
     names = ["stem"]
     for stage, count in enumerate(units, start=1):
         names += [f"layer{stage}"] * count
     return names
+
+
+def bench_frame_parts(preset: VanpPreset, teacher: VanpModel, repeats: int) -> None:
+    """Where a streamed frame's time goes, not only the backbone's: the paper pair in the auto
+    runtime with the backbone alone compiled (heads in torch) against the whole-frame graph;
+    preprocessing, the backbone call, the heads at torch's threads and at one, the frame graph's
+    call and the full `step` of each, interleaved, wall and process CPU time (median)."""
+    from vilam_viz.models.preprocess import prepare
+    from vilam_viz.models.runtime import resolve_runtime
+
+    rt = resolve_runtime("auto")
+    if rt == "torch":
+        print("\n(no compiled runtime installed: no frame breakdown)")
+        return
+    student = student_of(teacher, preset)
+    pair = {"teacher": teacher, "student": student}
+    inf = InferenceConfig(precision="float32", channels_last=True, runtime=rt)
+    split = StreamingAttention(pair, inference=inf.model_copy(update={"frame_graph": False}))
+    whole = StreamingAttention(pair, inference=inf)
+    frames = sample_frames(16, every=3)
+    size = teacher.cfg.image_size
+    for i, img in enumerate(frames[:6]):
+        split.step(img, 10**9 + round(i * 1e9 / CAMERA_HZ), "w")
+        whole.step(img, 10**9 + round(i * 1e9 / CAMERA_HZ), "w")
+    x = split._input(frames[0])
+    with torch.inference_mode():
+        feats, _ = split._features(x)
+    threads = torch.get_num_threads()
+
+    def heads(i: int, th: int) -> None:
+        torch.set_num_threads(th)
+        try:
+            with torch.inference_mode():
+                split._advance(x, (feats, {}), 10**11 + round(i * 1e9 / CAMERA_HZ), f"h{th}")
+        finally:
+            torch.set_num_threads(threads)
+
+    parts: list[tuple[str, Any]] = [
+        ("preprocess (resize, scale, layout)", lambda i: split._input(frames[i % 16])),
+        ("backbone call alone", lambda i: split._features(x)),
+        (f"heads in torch, {threads} threads", lambda i: heads(i, threads)),
+        ("heads in torch, 1 thread", lambda i: heads(i, 1)),
+        (
+            "step, backbone + torch heads",
+            lambda i: split.step(frames[i % 16], 10**10 + round(i * 1e9 / CAMERA_HZ), "a"),
+        ),
+        ("prepare for the frame graph", lambda i: prepare(frames[i % 16], size).numpy()),
+        (
+            "step, whole-frame graph",
+            lambda i: whole.step(frames[i % 16], 10**10 + round(i * 1e9 / CAMERA_HZ), "a"),
+        ),
+    ]
+    wall: dict[str, list[float]] = {k: [] for k, _ in parts}
+    cpu: dict[str, list[float]] = {k: [] for k, _ in parts}
+    for i in range(repeats + 3):
+        for label, fn in parts:
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn(i)
+            if i >= 3:
+                wall[label].append(time.perf_counter() - t0)
+                cpu[label].append(time.process_time() - c0)
+    print(
+        f"\na streamed frame of the paper pair, {rt}, {threads} threads, batch 1, {repeats} runs "
+        f"interleaved, median wall / process CPU (load average {os.getloadavg()[0]:.2f}):"
+    )
+    for label, _ in parts:
+        print(
+            f"    {label:<36} {np.median(wall[label]) * 1e3:8.2f} ms wall "
+            f"{np.median(cpu[label]) * 1e3:8.2f} ms CPU"
+        )
 
 
 def bench_profile(preset: VanpPreset, teacher: VanpModel, repeats: int, peak: float) -> None:
@@ -563,7 +659,9 @@ def main() -> None:
     )
     if args.profile:
         paper = load_preset(preset=PAPER_PRESET)
-        bench_profile(paper, build_model(paper.model).eval(), args.frames, peak)
+        teacher = build_model(paper.model).eval()
+        bench_frame_parts(paper, teacher, args.frames)
+        bench_profile(paper, teacher, args.frames, peak)
         return
     if args.runtimes:
         paper = load_preset(preset=PAPER_PRESET)
