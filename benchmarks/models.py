@@ -258,6 +258,13 @@ def bench_runtimes(
     for rt in ("onnxruntime", "openvino"):
         if runtime_available(rt):
             options.append((f"{rt} float32", fp32.model_copy(update={"runtime": rt})))
+            if rt == "onnxruntime":  # its own default, off in the project's (docs/models.md)
+                options.append(
+                    (
+                        f"{rt} float32, spinning",
+                        fp32.model_copy(update={"runtime": rt, "spinning": True}),
+                    )
+                )
             # before the whole-frame graph: the backbone in the runtime, the heads in torch
             options.append(
                 (

@@ -145,6 +145,40 @@ def test_whole_frame_graph_gives_torchs_maps_and_history(
     assert all(float(np.abs(a[k].history_map - b[k].history_map).max()) < 1e-4 for k in a)
 
 
+@pytest.mark.skipif(
+    not runtime_mod.runtime_available("onnxruntime"), reason="onnxruntime not installed"
+)
+def test_onnxruntime_threads_spin_only_where_asked(
+    monkeypatch, tiny_config, tiny_student_config
+) -> None:
+    """Every ONNX Runtime session a stream makes (frame graph, and the batched backbone built
+    on first use) carries `inference.spinning` as ORT's allow_spinning entry (default off)."""
+    sessions: list[object] = []
+    real = runtime_mod.ort_session
+
+    def spy(model: bytes, threads: int, options: dict | None = None) -> object:
+        sessions.append(real(model, threads, options))
+        return sessions[-1]
+
+    monkeypatch.setattr(runtime_mod, "ort_session", spy)
+    pair = _pair(tiny_config, tiny_student_config)
+    frames = _frames(3, seed=11)
+    for spinning, want in ((False, "0"), (True, "1")):
+        sessions.clear()
+        inf = tiny_config.inference.model_copy(
+            update={"runtime": "onnxruntime", "spinning": spinning}
+        )
+        stream = StreamingAttention(pair, inference=inf)
+        stream.step(*frames[0])
+        stream.step_many([f[0] for f in frames[1:]], [f[1] for f in frames[1:]])
+        assert len(sessions) == 2  # the frame graph, then the batched backbone
+        for sess in sessions:
+            entry = sess.get_session_options().get_session_config_entry(  # type: ignore[attr-defined]
+                "session.intra_op.allow_spinning"
+            )
+            assert entry == want
+
+
 def test_auto_falls_back_to_torch_without_the_extras(monkeypatch) -> None:
     monkeypatch.setattr(runtime_mod.importlib.util, "find_spec", lambda name: None)
     assert resolve_runtime("auto") == "torch"

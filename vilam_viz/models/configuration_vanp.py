@@ -107,6 +107,10 @@ class InferenceConfig(StrictModel):
         "torch",
         description="Runtime of the per-frame backbone pass: torch; torch_compile (needs a C compiler); onnxruntime or openvino (optional extras vilam-viz[onnx] / [openvino]); auto = the fastest installed (OpenVINO, then ONNX Runtime, then torch; docs/models.md).",
     )
+    spinning: bool = Field(
+        False,
+        description="Let ONNX Runtime's threads spin-wait between operations (its own default); off, they sleep: on the shared 2-core machine spinning made the paper pair's frame 274 ms instead of 63 ms and starved whatever ran next (docs/models.md).",
+    )
     frame_graph: bool = Field(
         True,
         description="With runtime onnxruntime or openvino (float32 or int8): a streamed frame (step) runs as one graph, backbone, history Transformer and maps in one call, instead of the backbone there and the heads in torch (docs/models.md); batched steps still run the backbone alone.",

@@ -266,6 +266,10 @@ class StreamingAttention:
         self.runtime = resolve_runtime(runtime, self.precision)
         self._layer3_end = layer3_end(next(iter(plain.values())).visual_encoder)
         self._backbone: BackboneFn | None = None
+        # ONNX Runtime's threads spin-wait between operations only where asked (docs/models.md)
+        self._options = (
+            {"allow_spinning": self.inference.spinning} if self.runtime == "onnxruntime" else None
+        )
         # the whole frame (backbone, history Transformer, maps) as one graph for `step`; the
         # batched paths then build the backbone-alone pass on first use (`_lazy_backbone`)
         self._frame: FrameFn | None = None
@@ -292,11 +296,14 @@ class StreamingAttention:
                     example,
                     precision=self.precision,
                     channels_last=self.inference.channels_last,
+                    options=self._options,
                 )
 
             if self.frame_graph:
                 fp = FramePass(own, self.shared_units)
-                self._frame = compile_frame(fp, self.runtime, frame_example(fp, first.image_size))
+                self._frame = compile_frame(
+                    fp, self.runtime, frame_example(fp, first.image_size), options=self._options
+                )
                 self._lazy_backbone = build
             else:
                 self._backbone = build()
@@ -364,7 +371,13 @@ class StreamingAttention:
         if self.frame_graph:
             fp = FramePass(own, self.shared_units)
             fex = frame_example(fp, self.cfg.image_size)
-            frame = compile_frame(fp, self.runtime, fex, onnx_model=quantize_frame(fp, fex, calib))
+            frame = compile_frame(
+                fp,
+                self.runtime,
+                fex,
+                onnx_model=quantize_frame(fp, fex, calib),
+                options=self._options,
+            )
             # the check's history is the newest frame repeated, as `_maps_of`'s
             ones = [t.numpy() for t in fex[1:]]
             for k in range(1, len(ones), 2):
@@ -378,6 +391,7 @@ class StreamingAttention:
                 example,
                 precision="int8",
                 onnx_model=quantize_backbone(module, example, calib),
+                options=self._options,
             )
             with torch.inference_mode():
                 got = self._maps_of(dict(zip(names, fn(check), strict=True)))
@@ -399,6 +413,7 @@ class StreamingAttention:
                     example,
                     precision="int8",
                     onnx_model=quantize_backbone(module, example, calib),
+                    options=self._options,
                 )
             else:
                 self._backbone = fn
@@ -414,10 +429,12 @@ class StreamingAttention:
         )
         self.precision = "float32"
         if self.frame_graph:
-            self._frame = compile_frame(fp, self.runtime, fex)
-            self._lazy_backbone = lambda: compile_backbone(module, self.runtime, example)
+            self._frame = compile_frame(fp, self.runtime, fex, options=self._options)
+            self._lazy_backbone = lambda: compile_backbone(
+                module, self.runtime, example, options=self._options
+            )
         else:
-            self._backbone = compile_backbone(module, self.runtime, example)
+            self._backbone = compile_backbone(module, self.runtime, example, options=self._options)
 
     @staticmethod
     def _frame_check_order(outs: list[list[np.ndarray]], n_models: int) -> list[np.ndarray]:
