@@ -332,6 +332,14 @@ def bench_runtimes(
         how = "one call a frame" if stream.frame_graph else "backbone call + torch heads"
         print(f"  {label.split(' (load check')[0]}: {how}")
     times = run_interleaved(variants, frames, warmup)
+    # the peak again after the timing: on a shared machine either measurement may be depressed,
+    # and the higher one makes the fraction the stricter
+    after = matmul_peak()
+    print(
+        f"  matmul peak before {peak:.0f}, after {after:.0f} GFLOP/s: fractions below use "
+        f"{max(peak, after):.0f}"
+    )
+    peak = max(peak, after)
     compare = sample_frames(8, every=5, offset=3)  # disjoint from calib
 
     def maps_of(stream: StreamingAttention) -> list[np.ndarray]:
