@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from vilam_viz.errors import ModelError
 from vilam_viz.models.attention import normalize_maps, upsample_map
 from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
 from vilam_viz.models.modeling_vilam import VilamStudent
@@ -186,3 +187,21 @@ def test_auto_precision_follows_the_cpu_flags() -> None:
     assert cpu_has_native_bf16("flags\t\t: fpu avx512_bf16\n")
     assert not cpu_has_native_bf16("flags : fpu sse avx2 avx512f\n")
     assert not cpu_has_native_bf16("")
+
+
+def test_numpy_images_become_the_same_input_as_tensors() -> None:
+    """`to_input`'s numpy path (no torch ops) gives torch's quotients bit for bit, for one image
+    and a batch, and refuses what is not RGB."""
+    from vilam_viz.models.preprocess import to_input
+
+    rng = np.random.default_rng(3)
+    for shape in ((98, 126, 3), (4, 98, 126, 3)):
+        img = rng.integers(0, 256, shape, dtype=np.uint8)
+        img[..., 0, 0, :] = (0, 255, 1)  # the ends of the range
+        got, want = to_input(img), to_input(torch.from_numpy(img))
+        assert got.dtype == torch.float32 and got.is_contiguous()
+        assert got.shape == (1 if img.ndim == 3 else 4, 3, 98, 126)
+        assert torch.equal(got, want)
+        assert float(got.max()) == 1.0 and float(got.min()) == 0.0
+    with pytest.raises(ModelError, match="RGB"):
+        to_input(np.zeros((98, 126, 4), np.uint8))
