@@ -326,7 +326,7 @@ def bench_runtimes(
         f"  the pair's backbone pass: {flops / 1e9:.2f} GFLOP a frame, the whole frame "
         f"(+ embeddings, history Transformers, maps) {whole / 1e9:.2f} (torch's FLOP counter); "
         f"GFLOP/s below count the backbone's only; 20 frames/s needs {flops * 20 / 1e9:.0f} "
-        f"GFLOP/s, 40 % of the peak is {0.4 * peak:.0f} GFLOP/s"
+        "GFLOP/s"
     )
     for label, (stream,) in variants:
         how = "one call a frame" if stream.frame_graph else "backbone call + torch heads"
@@ -371,7 +371,8 @@ def bench_runtimes(
     best32 = max((v, k) for k, v in fps_of.items() if "float32" in k)
     frac = flops * best32[0] / 1e9 / peak
     print(
-        f"  goal (paper configuration, float32, batch 1): >= 40 % of peak: {frac:.1%} "
+        f"  goal (paper configuration, float32, batch 1): >= 40 % of peak "
+        f"({0.4 * peak:.0f} GFLOP/s of {peak:.0f}): {frac:.1%} "
         f"({'met' if frac >= 0.4 else 'NOT met'}); >= 20 frames/s: {best32[0]:.1f} "
         f"({'met' if best32[0] >= 20 else 'NOT met'}), best float32 = {best32[1]}"
     )
