@@ -190,7 +190,8 @@ def test_auto_precision_follows_the_cpu_flags() -> None:
 
 
 def test_numpy_images_become_the_same_input_as_tensors() -> None:
-    """`to_input`'s numpy path (no torch ops) gives torch's quotients bit for bit, for one image
+    """`to_input`'s numpy path (no torch ops) gives torch's quotients bit for bit, in torch's
+    memory layout (channels-last strides, which pick the convolutions' kernels), for one image
     and a batch, and refuses what is not RGB."""
     from vilam_viz.models.preprocess import to_input
 
@@ -199,7 +200,8 @@ def test_numpy_images_become_the_same_input_as_tensors() -> None:
         img = rng.integers(0, 256, shape, dtype=np.uint8)
         img[..., 0, 0, :] = (0, 255, 1)  # the ends of the range
         got, want = to_input(img), to_input(torch.from_numpy(img))
-        assert got.dtype == torch.float32 and got.is_contiguous()
+        assert got.dtype == torch.float32 and got.stride() == want.stride()
+        assert got.is_contiguous(memory_format=torch.channels_last)
         assert got.shape == (1 if img.ndim == 3 else 4, 3, 98, 126)
         assert torch.equal(got, want)
         assert float(got.max()) == 1.0 and float(got.min()) == 0.0

@@ -29,17 +29,19 @@ def resize_rgb(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 def to_input(rgb: np.ndarray | torch.Tensor) -> torch.Tensor:
     """uint8 (H, W, 3) or (N, H, W, 3) -> float32 (N, 3, H, W) in [0, 1].
 
-    numpy images are converted in numpy (one division into a fresh contiguous array, the same
-    IEEE float32 quotients as torch's): torch's two small parallel ops cost 5.6 ms wall / 7.2
-    ms CPU a frame against 1.5 / 2.5 right after OpenCV's threads on the loaded 2-core machine
-    (resize included, 640×480 -> 98×126, 2026-12-24)."""
+    numpy images are converted in numpy (one division, the same IEEE float32 quotients as
+    torch's): torch's two small parallel ops cost 5.6 ms wall / 7.2 ms CPU a frame against
+    1.5 / 2.5 right after OpenCV's threads on the loaded 2-core machine (resize included,
+    640×480 -> 98×126, 2026-12-24). Either way the result is a permuted view of (N, H, W, 3)
+    data, i.e. channels-last strides: the convolutions pick their kernels by the input's
+    layout, so an NCHW-contiguous input would round differently (and ran max-pooling 6× slower)."""
     if isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim in (3, 4):
         a = rgb[None] if rgb.ndim == 3 else rgb
         if a.shape[-1] != 3:
             raise ModelError(f"expected RGB images (N,)H×W×3, got shape {tuple(rgb.shape)}")
-        out = np.empty((a.shape[0], 3, *a.shape[1:3]), np.float32)
-        np.divide(a.transpose(0, 3, 1, 2), np.float32(255.0), out=out, dtype=np.float32)
-        return torch.from_numpy(out)
+        out = np.empty(a.shape, np.float32)
+        np.divide(a, np.float32(255.0), out=out, dtype=np.float32)
+        return torch.from_numpy(out).permute(0, 3, 1, 2)
     t = torch.as_tensor(rgb)
     if t.ndim == 3:
         t = t[None]

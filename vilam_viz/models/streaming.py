@@ -561,7 +561,7 @@ class StreamingAttention:
         (the new frame's slots marked, its embedding comes out of the same call), then the
         cache takes the new embedding; the same as `_advance` to float rounding."""
         cfg = self.cfg
-        x = prepare(rgb, cfg.image_size).numpy()  # (1, 3, H, W) float32, contiguous
+        x = np.ascontiguousarray(prepare(rgb, cfg.image_size).numpy())  # (1, 3, H, W) float32
         cache = self._cache_for(recording_id, now)
         cache.stamps.append(now)
         try:
