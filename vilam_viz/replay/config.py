@@ -166,8 +166,10 @@ class PipelineConfig(StrictModel):
     sink_process: bool = Field(
         False,
         description="run the Rerun sink (`make_sinks`) in a child process beside the replay, "
-        "so logging does not share the replay's GIL; costs ~0.5 GB and a start-up, and gained "
-        "nothing measurable on the shared 2-core machine (docs/benchmarks.md), so off",
+        "so logging does not share the replay's GIL: a 60 s replay 38.9 -> 50.4 frames/s on an "
+        "idle 2-core machine, but ~0.5 GB, more CPU a frame (pickling) and the child's start-up "
+        "(a one-frame replay 2.8 -> 4.2 s), so off: for long replays on free cores "
+        "(docs/benchmarks.md)",
     )
 
 
