@@ -313,8 +313,8 @@ def bench_runtimes(
             assert chk is not None
             label += (
                 f" (load check: max abs {chk.max_abs:.3f}, cos {chk.min_cosine:.5f}: "
-                f"{'within' if chk.within() else 'OUTSIDE'} tolerance, auto would "
-                f"{'use int8' if chk.within() else 'run float32'})"
+                f"{'within' if chk.within() else 'OUTSIDE'} tolerance: a stream asking for "
+                f"int8 {'runs int8' if chk.within() else 'falls back to float32'})"
             )
         else:
             stream = StreamingAttention(pair, inference=inf)
