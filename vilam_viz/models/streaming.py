@@ -285,28 +285,7 @@ class StreamingAttention:
             assert calibration is not None
             self._int8_backbone(plain, calibration)
         elif self.runtime != "torch":
-            own = [copy.deepcopy(m).float() for m in plain.values()]
-            example = torch.rand(1, 3, *first.image_size)
-            backbone = BackbonePass(own, self.shared_units)
-
-            def build() -> BackboneFn:
-                return compile_backbone(
-                    backbone,
-                    self.runtime,
-                    example,
-                    precision=self.precision,
-                    channels_last=self.inference.channels_last,
-                    options=self._options,
-                )
-
-            if self.frame_graph:
-                fp = FramePass(own, self.shared_units)
-                self._frame = compile_frame(
-                    fp, self.runtime, frame_example(fp, first.image_size), options=self._options
-                )
-                self._lazy_backbone = build
-            else:
-                self._backbone = build()
+            self._compiled_passes(plain)
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
         log.info(
             "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s, %s",
@@ -317,6 +296,32 @@ class StreamingAttention:
             self.precision,
             self.runtime,
         )
+
+    def _compiled_passes(self, plain: Mapping[str, VanpModel]) -> None:
+        """The float32 (or bfloat16) passes in a compiled runtime: the whole-frame graph for
+        `step` with the backbone alone built on first batched use, or the backbone alone."""
+        own = [copy.deepcopy(m).float() for m in plain.values()]
+        example = torch.rand(1, 3, *self.cfg.image_size)
+        backbone = BackbonePass(own, self.shared_units)
+
+        def build() -> BackboneFn:
+            return compile_backbone(
+                backbone,
+                self.runtime,
+                example,
+                precision=self.precision,
+                channels_last=self.inference.channels_last,
+                options=self._options,
+            )
+
+        if self.frame_graph:
+            fp = FramePass(own, self.shared_units)
+            self._frame = compile_frame(
+                fp, self.runtime, frame_example(fp, self.cfg.image_size), options=self._options
+            )
+            self._lazy_backbone = build
+        else:
+            self._backbone = build()
 
     def _detail_runtime(self, runtime: str) -> str:
         """The runtime to run: `runtime`, or torch under `auto` when a model has a layer3 detail
@@ -371,19 +376,7 @@ class StreamingAttention:
         if self.frame_graph:
             fp = FramePass(own, self.shared_units)
             fex = frame_example(fp, self.cfg.image_size)
-            frame = compile_frame(
-                fp,
-                self.runtime,
-                fex,
-                onnx_model=quantize_frame(fp, fex, calib),
-                options=self._options,
-            )
-            # the check's history is the newest frame repeated, as `_maps_of`'s
-            ones = [t.numpy() for t in fex[1:]]
-            for k in range(1, len(ones), 2):
-                ones[k] = np.ones_like(ones[k])
-            outs = [frame([check[i : i + 1].numpy(), *ones]) for i in range(len(check))]
-            got = self._frame_check_order(outs, len(names))
+            frame, got = self._int8_frame(fp, fex, calib, check, len(names))
         else:
             fn = compile_backbone(
                 module,
@@ -435,6 +428,29 @@ class StreamingAttention:
             )
         else:
             self._backbone = compile_backbone(module, self.runtime, example, options=self._options)
+
+    def _int8_frame(
+        self,
+        fp: FramePass,
+        fex: tuple[torch.Tensor, ...],
+        calib: torch.Tensor,
+        check: torch.Tensor,
+        n_models: int,
+    ) -> tuple[FrameFn, list[np.ndarray]]:
+        """The whole-frame graph quantized on `calib`, and its maps of the `check` images in
+        `_maps_of`'s order (each image's history the image itself repeated, as there)."""
+        frame = compile_frame(
+            fp,
+            self.runtime,
+            fex,
+            onnx_model=quantize_frame(fp, fex, calib),
+            options=self._options,
+        )
+        ones = [t.numpy() for t in fex[1:]]
+        for k in range(1, len(ones), 2):
+            ones[k] = np.ones_like(ones[k])
+        outs = [frame([check[i : i + 1].numpy(), *ones]) for i in range(len(check))]
+        return frame, self._frame_check_order(outs, n_models)
 
     @staticmethod
     def _frame_check_order(outs: list[list[np.ndarray]], n_models: int) -> list[np.ndarray]:

@@ -417,24 +417,8 @@ class Renderer:
         fwd = m[:2, 2] / max(float(np.linalg.norm(m[:2, 2])), 1e-9)
         off = float(fwd @ c[:2]) + 0.3
         sun = self.light.sun
-        polys = [self._static_shadow_pts]
-        counts = [self._static_shadow_counts]
-        if scene.people:
-            # each person's shadow: `_shadow_polygon` of a 0.2 m hexagonal prism up to 0.85 of
-            # their height, its projection done for all people at once (the same float ops)
-            people = np.array([(p.x, p.y, 0.85 * p.height) for p in scene.people])
-            verts = np.zeros((len(people), 12, 3))
-            verts[:, :6, 0] = people[:, 0:1] + 0.2 * _CIRCLE6[:, 0]
-            verts[:, :6, 1] = people[:, 1:2] + 0.2 * _CIRCLE6[:, 1]
-            verts[:, 6:, :2] = verts[:, :6, :2]
-            verts[:, 6:, 2] = people[:, 2:3]
-            proj = (verts[..., :2] - verts[..., 2:3] * (sun[:2] / max(sun[2], 0.05))).astype(
-                np.float32
-            )
-            for one in proj:
-                hull = cv2.convexHull(one).reshape(-1, 2).astype(np.float64)
-                polys.append(hull)
-                counts.append(np.array([len(hull)]))
+        polys = [self._static_shadow_pts, *_people_shadows(scene, sun)]
+        counts = [self._static_shadow_counts, *(np.array([len(hull)]) for hull in polys[1:])]
         pts = np.concatenate(polys)
         cnt = np.concatenate(counts).astype(np.int64)
         if not len(cnt):
@@ -479,6 +463,15 @@ class Renderer:
                     np.int32
                 )
             cv2.fillConvexPoly(mask, poly_i, self.shadow_value, cv2.LINE_AA, _SHIFT)
+        self._apply_shadows(img, scene, mask, shift)
+
+    def _apply_shadows(
+        self, img: np.ndarray, scene: SceneState, mask: np.ndarray, shift: np.ndarray
+    ) -> None:
+        """Multiply the ground rows of `img` by the shadow `mask` (255 = lit), the drifting
+        cloud shadows' texture folded in where the light has them."""
+        w, h = self.size
+        r0 = self.ground_row
         ground = img[r0:]
         if self.moving is not None:
             tex, _ = self.moving
@@ -724,3 +717,18 @@ class Renderer:
                 cv2.add(img, pos[oy : oy + h, ox : ox + w]), neg[oy : oy + h, ox : ox + w]
             )
         return img
+
+
+def _people_shadows(scene: SceneState, sun: np.ndarray) -> list[np.ndarray]:
+    """Each person's shadow polygon on the ground: `_shadow_polygon` of a 0.2 m hexagonal prism
+    up to 0.85 of their height, its projection done for all people at once (the same float ops)."""
+    if not scene.people:
+        return []
+    people = np.array([(p.x, p.y, 0.85 * p.height) for p in scene.people])
+    verts = np.zeros((len(people), 12, 3))
+    verts[:, :6, 0] = people[:, 0:1] + 0.2 * _CIRCLE6[:, 0]
+    verts[:, :6, 1] = people[:, 1:2] + 0.2 * _CIRCLE6[:, 1]
+    verts[:, 6:, :2] = verts[:, :6, :2]
+    verts[:, 6:, 2] = people[:, 2:3]
+    proj = (verts[..., :2] - verts[..., 2:3] * (sun[:2] / max(sun[2], 0.05))).astype(np.float32)
+    return [cv2.convexHull(one).reshape(-1, 2).astype(np.float64) for one in proj]
