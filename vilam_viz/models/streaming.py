@@ -373,12 +373,9 @@ class StreamingAttention:
         names = list(self.models)
         with torch.inference_mode():
             ref = self._maps_of(dict(zip(names, module(check), strict=True)))
-        if self.frame_graph:
-            fp = FramePass(own, self.shared_units)
-            fex = frame_example(fp, self.cfg.image_size)
-            frame, got = self._int8_frame(fp, fex, calib, check, len(names))
-        else:
-            fn = compile_backbone(
+
+        def int8_backbone() -> BackboneFn:
+            return compile_backbone(
                 module,
                 self.runtime,
                 example,
@@ -386,6 +383,13 @@ class StreamingAttention:
                 onnx_model=quantize_backbone(module, example, calib),
                 options=self._options,
             )
+
+        if self.frame_graph:
+            fp = FramePass(own, self.shared_units)
+            fex = frame_example(fp, self.cfg.image_size)
+            frame, got = self._int8_frame(fp, fex, calib, check, len(names))
+        else:
+            fn = int8_backbone()
             with torch.inference_mode():
                 got = self._maps_of(dict(zip(names, fn(check), strict=True)))
         self.int8_check = map_difference(ref, got)
@@ -400,14 +404,7 @@ class StreamingAttention:
             )
             if self.frame_graph:
                 self._frame = frame
-                self._lazy_backbone = lambda: compile_backbone(
-                    module,
-                    self.runtime,
-                    example,
-                    precision="int8",
-                    onnx_model=quantize_backbone(module, example, calib),
-                    options=self._options,
-                )
+                self._lazy_backbone = int8_backbone
             else:
                 self._backbone = fn
             return
