@@ -12,13 +12,7 @@ from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.core.observation import Observation
 from vilam_viz.core.records import FrameResult, MethodFrame
 from vilam_viz.core.stack import MethodStack, Perception, StepResult
-from vilam_viz.metrics import (
-    command_error,
-    pair_key,
-    pairwise_agreement,
-    rollout_frechet,
-    rollout_frechets,
-)
+from vilam_viz.metrics import command_error, pair_key, pairwise_agreement, rollout_frechets
 from vilam_viz.metrics.probe import ProbeLabels, scene_labels
 from vilam_viz.planning import PlanResult
 from vilam_viz.recording.frame import Frame
@@ -74,11 +68,7 @@ class StepSettings:
 
 def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -> MethodFrame:
     """One method's record at a frame: command, chosen rollout, cost terms, error to the human."""
-    f = None
-    if plan.chosen >= 0:
-        human_xy = future(plan.times)
-        f = rollout_frechet(plan.trajectories[plan.chosen], human_xy) if len(human_xy) else np.nan
-    return _method_frame(plan, human, f)
+    return _method_frame(plan, human, chosen_frechets({"": plan}, future).get(""))
 
 
 def chosen_frechets(

@@ -303,7 +303,7 @@ def export_frame_onnx(module: FramePass, example: Sequence[torch.Tensor]) -> byt
     module = module.eval().requires_grad_(False)
     ins, outs = _frame_names(len(module.models))
     buf = io.BytesIO()
-    target: Any = buf
+    target: Any = buf  # torch's stubs name paths only; the exporter takes a file object too
     with _plain_attention():
         torch.onnx.export(
             module,
@@ -517,9 +517,8 @@ def quantize_frame(
     heads stay float32), calibrated on the images (B, 3, H, W); the history inputs, which never
     reach a convolution, are the example's."""
     model = export_frame_onnx(module, example)
-    extra = [t for i in range(len(module.models)) for t in example[1 + 2 * i : 3 + 2 * i]]
     exclude = stem_patterns(module.backbone.shared) if float_stem else []
-    return quantize_onnx(model, calibration, exclude=exclude, extra_inputs=extra)
+    return quantize_onnx(model, calibration, exclude=exclude, extra_inputs=example[1:])
 
 
 def ort_session(

@@ -418,13 +418,7 @@ class StreamingAttention:
             self.runtime,
         )
         self.precision = "float32"
-        if self.frame_graph:
-            self._frame = compile_frame(fp, self.runtime, fex, options=self._options)
-            self._lazy_backbone = lambda: compile_backbone(
-                module, self.runtime, example, options=self._options
-            )
-        else:
-            self._backbone = compile_backbone(module, self.runtime, example, options=self._options)
+        self._compiled_passes(plain)
 
     def _int8_frame(
         self,
