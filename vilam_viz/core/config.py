@@ -108,6 +108,14 @@ class ModelsConfig(StrictModel):
         "inference.runtime, torch for the samples); auto = OpenVINO, else ONNX Runtime, else "
         "torch, whichever optional extra is installed (maps within 1e-6 of torch float32)",
     )
+    precision: Literal["float32", "bfloat16", "int8", "auto"] | None = Field(
+        None,
+        description="precision of every model's stream (None: each model's own "
+        "inference.precision, float32 for the samples); auto = int8 where the runtime runs it "
+        "(onnxruntime, openvino) and its maps are within 0.02 / cosine 0.999 of float32 on "
+        "calibration frames (a replay's first frames; else the sample recording's), else "
+        "bfloat16 on CPUs with native bf16, else float32",
+    )
 
     @model_validator(mode="before")
     @classmethod

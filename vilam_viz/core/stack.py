@@ -22,6 +22,7 @@ from vilam_viz.planning import DwaPlanner, PlanResult, RolloutCache
 if TYPE_CHECKING:
     from vilam_viz.models import StreamingAttention, StreamResult
     from vilam_viz.models.factory import MapKind
+    from vilam_viz.models.streaming import CalibrationFrames
 
 __all__ = ["MethodStack", "Perception", "StepResult"]
 
@@ -96,10 +97,13 @@ class MethodStack:
         vlm_latency_s: float = 0.0,
         needed_maps_only: bool = False,
         plan_cache: RolloutCache | None = None,
+        calibration: CalibrationFrames | None = None,
     ) -> MethodStack:
         """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
         the teacher and students shown in the viewer even without a planner); its planners
-        share `plan_cache` (the driver's; None: each computes its own)."""
+        share `plan_cache` (the driver's; None: each computes its own). `calibration`: the
+        frames an int8 stream calibrates on (a replay's: its recording's first frames; None:
+        the shipped sample recording's, `core.calibration`), read only if a stream quantizes."""
         # `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
         # whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs only
         # the models whose maps the methods use (closed-loop evaluation: a student's episode does
@@ -115,10 +119,14 @@ class MethodStack:
         attention: StreamingAttention | None = None
         kinds: dict[str, MapKind] = {}
         if students or TEACHER_MAP in keys:
+            from vilam_viz.core.calibration import sample_calibration
             from vilam_viz.models.factory import build_attention
 
             attention, kinds, notes = build_attention(
-                models, students, include_teacher=not needed_maps_only or TEACHER_MAP in keys
+                models,
+                students,
+                include_teacher=not needed_maps_only or TEACHER_MAP in keys,
+                calibration=calibration if calibration is not None else sample_calibration(),
             )
             left = [m for m in run if methods.specs[m].map in set(students) - set(kinds)]
             if left:  # their student was left out (made for another teacher): so are they

@@ -42,7 +42,11 @@ _SELECTION_FIELDS = ("name", "scenarios", "trials", "workers", "figures", "recor
 # the hash, so records made before they existed are still reused.
 # Fields added after the v1-v4 tables, left out of the episode config at their defaults so its
 # hash stays as before ("a.b" names a nested field).
-_OPT_IN_FIELDS: dict[str, Any] = {"render_model_size": False, "rerun.candidates_reach_m": None}
+_OPT_IN_FIELDS: dict[str, Any] = {
+    "render_model_size": False,
+    "rerun.candidates_reach_m": None,
+    "models.precision": None,
+}
 
 
 class VlmOnlineConfig(StrictModel):

@@ -23,7 +23,7 @@ from vilam_viz.models.modeling_vilam import (
 )
 
 if TYPE_CHECKING:
-    from vilam_viz.models.streaming import StreamingAttention
+    from vilam_viz.models.streaming import CalibrationFrames, StreamingAttention
 
 __all__ = [
     "SAMPLE_MODELS_DIR",
@@ -343,10 +343,15 @@ def check_named_models(
 
 
 def build_attention(
-    cfg: ModelsSource, students: Sequence[str], *, include_teacher: bool = True
+    cfg: ModelsSource,
+    students: Sequence[str],
+    *,
+    include_teacher: bool = True,
+    calibration: CalibrationFrames | None = None,
 ) -> tuple[StreamingAttention, dict[str, MapKind], list[str]]:
     """The teacher and `students` in one streaming wrapper, each one's map kind, a note per
-    model."""
+    model (and one saying which precision runs and why, where the runtime is not torch).
+    `calibration`: frames for precision int8 or auto (`StreamingAttention`)."""
     # Shared ResNet stages run once per frame; `include_teacher=False` (students only; the teacher
     # is still loaded as their base) leaves the teacher out, so a student's episode runs one model.
     import torch
@@ -375,11 +380,20 @@ def build_attention(
     if not include_teacher and students:
         del models[TEACHER_MAP], kinds[TEACHER_MAP]
     inference = None
-    runtime = getattr(cfg, "runtime", None)  # models.runtime overrides every model's own
-    if runtime is not None:
-        inference = next(iter(models.values())).cfg.inference.model_copy(
-            update={"runtime": runtime}
-        )
+    # models.runtime and models.precision override every model's own
+    over = {
+        k: v for k in ("runtime", "precision") if (v := getattr(cfg, k, None)) is not None
+    }
+    if over:
+        inference = next(iter(models.values())).cfg.inference.model_copy(update=over)
     # the models were loaded for this stream alone: it uses them in place (no copy of each)
-    stream = StreamingAttention(models, use_cache=cfg.use_cache, inference=inference, owned=True)
+    stream = StreamingAttention(
+        models,
+        use_cache=cfg.use_cache,
+        inference=inference,
+        owned=True,
+        calibration=calibration,
+    )
+    if stream.precision_note is not None:
+        notes.append(stream.precision_note)
     return stream, kinds, notes

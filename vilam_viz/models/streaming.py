@@ -21,13 +21,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from vilam_viz.errors import ModelError
+from vilam_viz.errors import ModelError, VilamError
 from vilam_viz.models.configuration_vanp import InferenceConfig, VanpConfig
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.preprocess import prepare
 from vilam_viz.models.resnet import ResNet
 from vilam_viz.models.runtime import (
+    INT8_ORDER,
     BackboneFn,
     BackbonePass,
     FrameFn,
@@ -38,6 +39,7 @@ from vilam_viz.models.runtime import (
     quantize_backbone,
     quantize_frame,
     resolve_runtime,
+    runtime_available,
 )
 
 log = logging.getLogger(__name__)
@@ -153,10 +155,28 @@ def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool:
 
 
 def resolve_precision(precision: str) -> str:
-    """`auto` -> bfloat16 on CPUs with native bf16, else float32; others unchanged."""
+    """`auto` without int8 -> bfloat16 on CPUs with native bf16, else float32; others
+    unchanged. (A stream with precision `auto` tries int8 first where its runtime runs int8 and
+    it has calibration images: `StreamingAttention`.)"""
     if precision == "auto":
         return "bfloat16" if cpu_has_native_bf16() else "float32"
     return precision
+
+
+@dataclass(frozen=True)
+class CalibrationFrames:
+    """Camera images a stream may calibrate int8 on, read only if it does (`load`, called at
+    most once), and what they are (`source`, for the run's notes)."""
+
+    source: str
+    load: Callable[[], Sequence[np.ndarray]]
+    _images: list[Sequence[np.ndarray]] = field(default_factory=list, compare=False, repr=False)
+
+    def images(self) -> Sequence[np.ndarray]:
+        """The images (loaded on first call, then kept: every stream of a run shares them)."""
+        if not self._images:
+            self._images.append(list(self.load()))
+        return self._images[0]
 
 
 @dataclass(frozen=True)
@@ -196,6 +216,15 @@ def select_history(stamps: np.ndarray, now_ns: int, n: int, rate_hz: float) -> n
     return np.abs(stamps[None, :].astype(np.float64) - targets[:, None]).argmin(axis=1)
 
 
+def _images_of(
+    calibration: Sequence[np.ndarray] | CalibrationFrames | None,
+) -> Sequence[np.ndarray] | None:
+    """The images of `calibration` (a `CalibrationFrames` is read now)."""
+    if isinstance(calibration, CalibrationFrames):
+        return calibration.images()
+    return calibration
+
+
 def _common_config(plain: Mapping[str, VanpModel]) -> VanpConfig:
     """The first model's config, after checking every model reads the same frames (image size,
     history length and rate): one stream feeds them all."""
@@ -219,10 +248,15 @@ class StreamingAttention:
     `models` maps a name to a VanpModel or VilamStudent (a student is merged for inference).
     `use_cache=False` recomputes every history frame's features each step (the baseline the
     cache is measured against in benchmarks/models.py). `owned=True`: the models are the
-    stream's own (cast in place, not copied). `calibration`: RGB camera images for
-    precision int8 (at least 2): the even-indexed ones calibrate the quantizer, the others check
-    the int8 maps against float32 (`int8_check`); outside INT8_MAX_ABS / INT8_MIN_COSINE the
-    stream runs float32 instead (`precision` says which it runs).
+    stream's own (cast in place, not copied). `calibration`: RGB camera images (or a
+    `CalibrationFrames`, read only if used) for precision int8 (at least 2): the even-indexed
+    ones calibrate the quantizer, the others check the int8 maps against float32 (`int8_check`);
+    outside the tolerance (`int8_tolerance` = (max abs, min cosine), default INT8_MAX_ABS /
+    INT8_MIN_COSINE) the stream runs float32 instead (`precision` says which it runs).
+    Precision `auto` runs int8 where the runtime runs it (ONNX Runtime or OpenVINO, not torch),
+    calibration images are given and the check is within the tolerance; otherwise what
+    `resolve_precision('auto')` says (bfloat16 on CPUs with native bf16, else float32).
+    `precision_note` says which ran and why, where the runtime is not torch.
     """
 
     def __init__(
@@ -233,7 +267,8 @@ class StreamingAttention:
         inference: InferenceConfig | None = None,
         max_recordings: int = 4,
         owned: bool = False,
-        calibration: Sequence[np.ndarray] | None = None,
+        calibration: Sequence[np.ndarray] | CalibrationFrames | None = None,
+        int8_tolerance: tuple[float, float] | None = None,
     ) -> None:
         if isinstance(models, VanpModel | VilamStudent):
             models = {"model": models}
@@ -249,21 +284,34 @@ class StreamingAttention:
         self.max_recordings = max_recordings
         self.shared_units = shared_unit_count(list(plain.values()))  # stem = 1, then blocks
         n_units = len(_units(next(iter(plain.values())).visual_encoder))
-        self.precision = resolve_precision(self.inference.precision)
+        requested = self.inference.precision
+        self.precision = resolve_precision(requested)
         self.int8_check: MapDifference | None = None
-        if self.precision == "int8" and (calibration is None or len(calibration) < 2):
-            raise ModelError(
-                "precision int8 needs at least 2 calibration images (StreamingAttention("
-                "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
-            )
-        self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
+        # what ran and why where it is not plain torch: a line for the run's notes (None: torch)
+        self.precision_note: str | None = None
+        self._int8_bounds = int8_tolerance
         # models whose motion map also reads layer3 (a DetailHead): the torch pass hands it out
         self._detail = [n for n, m in plain.items() if m.detail_head is not None]
         runtime = self._detail_runtime(self.inference.runtime)
-        self.models: dict[str, VanpModel] = self._run_copies(plain, owned)
-        self.n_units = n_units
         # the per-frame backbone pass in another runtime (float32 weights exported once)
         self.runtime = resolve_runtime(runtime, self.precision)
+        images: Sequence[np.ndarray] | None = None
+        self._calibration_source = (
+            calibration.source if isinstance(calibration, CalibrationFrames) else None
+        )
+        if self.precision == "int8":
+            images = _images_of(calibration)
+            if images is None or len(images) < 2:
+                raise ModelError(
+                    "precision int8 needs at least 2 calibration images (StreamingAttention("
+                    "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
+                )
+        elif requested == "auto":
+            images = self._auto_int8(calibration)
+        self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
+        self.models: dict[str, VanpModel] = self._run_copies(plain, owned)
+        self.n_units = n_units
+        self._owned = owned
         self._layer3_end = layer3_end(next(iter(plain.values())).visual_encoder)
         self._backbone: BackboneFn | None = None
         # ONNX Runtime's threads spin-wait between operations only where asked (docs/models.md)
@@ -274,16 +322,12 @@ class StreamingAttention:
         # batched paths then build the backbone-alone pass on first use (`_lazy_backbone`)
         self._frame: FrameFn | None = None
         self._lazy_backbone: Callable[[], BackboneFn] | None = None
-        self.frame_graph = (
-            self.inference.frame_graph
-            and use_cache
-            and self.runtime in ("onnxruntime", "openvino")
-            and self.precision in ("float32", "int8")
-            and all(m.motion_head is None for m in plain.values())
-        )
+        self._no_motion = all(m.motion_head is None for m in plain.values())
+        self.frame_graph = self._frame_graph_applies()
         if self.precision == "int8":
-            assert calibration is not None
-            self._int8_backbone(plain, calibration)
+            assert images is not None
+            fallback = resolve_precision(requested) if requested == "auto" else "float32"
+            self._int8_backbone(plain, images, fallback)
         elif self.runtime != "torch":
             self._compiled_passes(plain)
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
@@ -359,13 +403,54 @@ class StreamingAttention:
             runs[name] = run
         return runs
 
+    def _auto_int8(
+        self, calibration: Sequence[np.ndarray] | CalibrationFrames | None
+    ) -> Sequence[np.ndarray] | None:
+        """Precision `auto`: the calibration images where this stream tries int8 (its runtime
+        runs int8, the quantizer is installed, there are at least 2 images; `precision` becomes
+        int8), else None with `precision` as `resolve_precision` left it. Torch: untouched."""
+        if self.runtime not in INT8_ORDER:
+            return None  # torch runs no int8: what `auto` always meant, bit for bit
+        why = ""
+        images: Sequence[np.ndarray] | None = None
+        if not runtime_available("onnxruntime"):
+            why = "int8 not tried: ONNX Runtime, which quantizes, is not installed"
+        else:
+            try:
+                images = _images_of(calibration)
+            except VilamError as err:  # a recording that does not read: the run says so later
+                why = f"int8 not tried: the calibration frames did not read ({err})"
+            if not why and (images is None or len(images) < 2):
+                why = "int8 not tried: no calibration frames"
+        if why:
+            self.precision_note = (
+                f"maps: {self.precision} in {self.runtime} (precision auto; {why})"
+            )
+            log.info("%s", self.precision_note)
+            return None
+        self.precision = "int8"
+        return images
+
+    def _frame_graph_applies(self) -> bool:
+        """Whether `step` runs the whole-frame graph (`inference.frame_graph`, the feature cache
+        on, a compiled runtime, float32 or int8, no motion head)."""
+        return bool(
+            self.inference.frame_graph
+            and self.use_cache
+            and self.runtime in ("onnxruntime", "openvino")
+            and self.precision in ("float32", "int8")
+            and self._no_motion
+        )
+
     def _int8_backbone(
-        self, plain: Mapping[str, VanpModel], calibration: Sequence[np.ndarray]
+        self, plain: Mapping[str, VanpModel], calibration: Sequence[np.ndarray], fallback: str
     ) -> None:
         """The int8 pass (the whole-frame graph or the backbone alone) where its maps on the
-        held-out calibration images are within tolerance of float32 (torch), else the float32
-        pass in the same runtime. With the frame graph, the batched paths' backbone is quantized
-        on first use from the same calibration images (the same convolution ranges)."""
+        held-out calibration images are within tolerance of float32 (torch), else the
+        `fallback` precision's pass (float32; for `auto`, bfloat16 on CPUs with native bf16) in
+        the same runtime. With the frame graph, the batched paths' backbone is quantized on
+        first use from the same calibration images (the same convolution ranges)."""
+        requested = self.inference.precision
         own = [copy.deepcopy(m).float() for m in plain.values()]
         module = BackbonePass(own, self.shared_units)
         images = torch.cat([prepare(r, self.cfg.image_size) for r in calibration])
@@ -392,32 +477,35 @@ class StreamingAttention:
             fn = int8_backbone()
             with torch.inference_mode():
                 got = self._maps_of(dict(zip(names, fn(check), strict=True)))
-        self.int8_check = map_difference(ref, got)
-        if self.int8_check.within():
-            log.info(
-                "int8 %s (%s): maps within %.3g (max abs %.2e, min cosine %.6f) of float32",
-                "frame graph" if self.frame_graph else "backbone",
-                self.runtime,
-                INT8_MAX_ABS,
-                self.int8_check.max_abs,
-                self.int8_check.min_cosine,
+        max_abs, min_cos = self._int8_bounds or (INT8_MAX_ABS, INT8_MIN_COSINE)
+        chk = self.int8_check = map_difference(ref, got)
+        measured = (
+            f"on {len(check)} held-out of {len(calibration)} calibration frames"
+            f"{' (' + self._calibration_source + ')' if self._calibration_source else ''}: "
+            f"max abs {chk.max_abs:.3g}, min cosine {chk.min_cosine:.6f}"
+        )
+        if chk.within(max_abs, min_cos):
+            self.precision_note = (
+                f"maps: int8 in {self.runtime} (precision {requested}), within {max_abs:g} / "
+                f"cosine {min_cos:g} of float32 {measured}"
             )
+            log.info("%s", self.precision_note)
             if self.frame_graph:
                 self._frame = frame
                 self._lazy_backbone = int8_backbone
             else:
                 self._backbone = fn
             return
-        log.warning(
-            "int8 maps outside tolerance of float32 (max abs %.3g > %.3g or min cosine %.6f < "
-            "%.6f): the backbone runs float32 in %s",
-            self.int8_check.max_abs,
-            INT8_MAX_ABS,
-            self.int8_check.min_cosine,
-            INT8_MIN_COSINE,
-            self.runtime,
+        self.precision_note = (
+            f"maps: {fallback} in {self.runtime} (precision {requested}): int8 outside "
+            f"{max_abs:g} / cosine {min_cos:g} of float32 {measured}"
         )
-        self.precision = "float32"
+        log.warning("%s", self.precision_note)
+        self.precision = fallback
+        if fallback == "bfloat16":
+            self._dtype = torch.bfloat16
+            self.models = self._run_copies(plain, self._owned)
+        self.frame_graph = self._frame_graph_applies()
         self._compiled_passes(plain)
 
     def _int8_frame(

@@ -72,10 +72,14 @@ def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
     source, methods, _ = run_methods(cfg, first.ground_truth is not None)
     key = f"{cfg.model_dump_json()}|{source}|{','.join(methods)}"
     kept = this_worker().get(ReplayStacks).stacks
-    stack = kept.get(key)
+    # a stack whose stream calibrated int8 on a recording's first frames serves that recording
+    # only (each recording's run calibrates on its own frames, whichever worker replays it)
+    own = f"{key}|{Path(recording).resolve()}"
+    stack = kept.get(key) or kept.get(own)
     if stack is None:
-        stack = build_stack(cfg, source, methods)
-        kept[key] = stack
+        stack = build_stack(cfg, source, methods, recording)
+        calibrated = stack.attention is not None and stack.attention.int8_check is not None
+        kept[own if calibrated else key] = stack
     stack.reset()
     return stack
 

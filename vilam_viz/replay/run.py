@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vilam_viz.config import atomic_write_text
+from vilam_viz.core.calibration import recording_calibration
 from vilam_viz.core.config import TEACHER_MAP, VLM_MAP
 from vilam_viz.core.records import FrameResult, RunInfo, RunSummary
 from vilam_viz.core.sinks import ProcessSink, ResultSink
@@ -102,9 +103,17 @@ def check_annotations(stack: MethodStack, cfg: ReplayConfig, recording_id: str) 
     )
 
 
-def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
+def build_stack(
+    cfg: ReplayConfig,
+    source: VlmSource,
+    methods: Sequence[str],
+    recording: Path | Sequence[Path] | None = None,
+) -> MethodStack:
     """The maps and planners of a replay computing `methods` with VLM source `source`; the
-    planners share one `RolloutCache` (a frame's methods plan from one velocity and scan)."""
+    planners share one `RolloutCache` (a frame's methods plan from one velocity and scan).
+    An int8 stream (precision int8 or auto) calibrates on the first frames of `recording`
+    (`core.calibration`; None: the shipped sample recording's)."""
+    calibration = None if recording is None else recording_calibration(recording, cfg.recording)
     return MethodStack.from_config(
         cfg.models,
         cfg.vlm,
@@ -113,6 +122,7 @@ def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) ->
         extra_maps=needed_maps(cfg),
         vlm_source=source,
         plan_cache=RolloutCache(),
+        calibration=calibration,
     )
 
 
@@ -153,7 +163,7 @@ def replay_recording(
 
         try:
             summary = _replay_into(
-                first_path,
+                paths if len(paths) > 1 else first_path,
                 rec,
                 cfg,
                 out_dir,
@@ -195,7 +205,7 @@ def _rewrite_files(metrics: Path, paths: dict[str, str]) -> None:
 
 
 def _replay_into(
-    recording: Path,
+    recording: Path | Sequence[Path],
     rec: Recording,
     cfg: ReplayConfig,
     out_dir: Path,
@@ -207,7 +217,10 @@ def _replay_into(
     on_frame: Callable[[FrameResult], None],
     wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
 ) -> RunSummary:
-    """The run itself, written into `out_dir` (the staging folder)."""
+    """The run itself, written into `out_dir` (the staging folder); `recording`: its path
+    (the parts of a split recording: the first names the run)."""
+    parts = recording
+    recording = recording if isinstance(recording, Path) else Path(recording[0])
     write_config(cfg, out_dir)
     has_gt = first.ground_truth is not None
     source, methods, dropped = run_methods(cfg, has_gt)
@@ -217,7 +230,7 @@ def _replay_into(
             f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
         )
     if stack is None:
-        stack = build_stack(cfg, source, methods)
+        stack = build_stack(cfg, source, methods, parts)
     check_annotations(stack, cfg, rec.info.recording_id)
     # the inputs statement: what the recording had, what was derived, what cannot be computed
     final = rec.final_pose() if cfg.goal.source == "final" else None
