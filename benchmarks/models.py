@@ -52,7 +52,7 @@ from vilam_viz.models import (
 )
 from vilam_viz.models import streaming as streaming_mod
 from vilam_viz.models.configuration_vanp import InferenceConfig, VanpPreset
-from vilam_viz.models.streaming import map_difference, resolve_precision
+from vilam_viz.models.streaming import CalibrationFrames, map_difference, resolve_precision
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_TEACHER = ROOT / "recordings" / "models" / "sample_teacher"
@@ -289,6 +289,9 @@ def bench_runtimes(
                     (f"{rt} int8", fp32.model_copy(update={"runtime": rt, "precision": "int8"}))
                 )
     calib = sample_frames(24, every=5, offset=1)  # not the frames timed and compared
+    # what precision auto + runtime auto (the paper preset's) runs on this CPU, decided by the
+    # same load check a run makes, on these calibration frames
+    options.append(("auto", fp32.model_copy(update={"precision": "auto", "runtime": "auto"})))
     print(
         f"\n{name}: teacher + student (LoRA on {preset.student.backbone_targets}), shared trunk, "
         f"one backbone pass per frame, batch 1; {torch.get_num_threads()} threads; "
@@ -298,17 +301,15 @@ def bench_runtimes(
         + " ".join(f"{x:.2f}" for x in os.getloadavg())
     )
     variants = []
+    auto_note = ""
     for label, inf in options:
         t0 = time.perf_counter()
         if inf.precision == "int8":
-            # timed whatever the load-time check says, so int8 is measured beside float32;
-            # the check's verdict is printed (a stream outside it would run float32)
-            saved = streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE
-            streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE = float("inf"), -1.0
-            try:
-                stream = StreamingAttention(pair, inference=inf, calibration=calib)
-            finally:
-                streaming_mod.INT8_MAX_ABS, streaming_mod.INT8_MIN_COSINE = saved
+            # timed whatever the load-time check says (no bound), so int8 is measured beside
+            # float32; the check's verdict is printed (a stream outside it would run float32)
+            stream = StreamingAttention(
+                pair, inference=inf, calibration=calib, int8_tolerance=(float("inf"), -1.0)
+            )
             chk = stream.int8_check
             assert chk is not None
             label += (
@@ -316,6 +317,14 @@ def bench_runtimes(
                 f"{'within' if chk.within() else 'OUTSIDE'} tolerance: a stream asking for "
                 f"int8 {'runs int8' if chk.within() else 'falls back to float32'})"
             )
+        elif label == "auto":
+            stream = StreamingAttention(
+                pair,
+                inference=inf,
+                calibration=CalibrationFrames("the benchmark's calibration frames", lambda: calib),
+            )
+            label = f"auto: {stream.precision} in {stream.runtime}"
+            auto_note = stream.precision_note or "torch: no int8 tried"
         else:
             stream = StreamingAttention(pair, inference=inf)
         variants.append((label, [stream]))
@@ -353,6 +362,8 @@ def bench_runtimes(
     fps_of: dict[str, float] = {}
     for label, streams in variants:
         diff = map_difference(ref, maps_of(streams[0]))
+        if label.startswith("auto"):
+            auto_diff = diff
         if "int8" in label:
             tol, tol_text = diff.within(), "int8 tol 0.02 / cos 0.999"
         elif "bf16" in label or "bfloat16" in label:
@@ -368,7 +379,7 @@ def bench_runtimes(
             f"{diff.max_abs:.1e}, cos {diff.min_cosine:.6f} ({tol_text}: "
             f"{'ok' if tol else 'FAIL'})"
         )
-    best32 = max((v, k) for k, v in fps_of.items() if "float32" in k)
+    best32 = max((v, k) for k, v in fps_of.items() if "float32" in k and not k.startswith("auto"))
     frac = flops * best32[0] / 1e9 / peak
     print(
         f"  goal (paper configuration, float32, batch 1): >= 40 % of peak "
@@ -377,8 +388,15 @@ def bench_runtimes(
         f"({'met' if best32[0] >= 20 else 'NOT met'}), best float32 = {best32[1]}"
     )
     for k, v in fps_of.items():
-        if "int8" in k:
+        if "int8" in k and not k.startswith("auto"):
             print(f"  beside it, {k.split(' (load')[0]}: {v:.1f} frames/s ({v / best32[0]:.2f}×)")
+    auto = next(k for k in fps_of if k.startswith("auto"))
+    print(
+        f"  precision auto + runtime auto (the paper preset) on this CPU runs {auto[6:]}: "
+        f"{fps_of[auto]:.1f} frames/s ({fps_of[auto] / best32[0]:.2f}× the best float32), maps "
+        f"vs torch fp32 max|diff| {auto_diff.max_abs:.1e}, cos {auto_diff.min_cosine:.6f}; "
+        f"its load check: {auto_note}"
+    )
     print("  load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
 
 

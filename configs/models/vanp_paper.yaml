@@ -14,11 +14,12 @@ model:
            n_registers: 4, pred_len: 20, action_size: 2}
   projector: {hidden_dim: 1024, out_dim: 1024}
   attention: vanp
-  # precision auto: bfloat16 on CPUs with native bf16 (AMX / AVX512-BF16), float32 elsewhere;
-  # set float32 for bit-exact maps. runtime auto: the backbone pass in OpenVINO, else ONNX
-  # Runtime, else torch (whichever extra is installed; docs/models.md has the measurements).
-  # precision int8 is opt-in only (a quantized backbone checked against float32 at load on
-  # calibration frames; docs/models.md): `auto` never picks it.
+  # runtime auto: the backbone pass in OpenVINO, else ONNX Runtime, else torch (whichever extra
+  # is installed; docs/models.md has the measurements). precision auto: int8 where that runtime
+  # runs it (not torch) and the quantized maps are within 0.02 / cosine 0.999 of float32 on
+  # calibration frames at load (a replay's first frames; else the sample recording's), else
+  # bfloat16 on CPUs with native bf16 (AMX / AVX512-BF16), float32 elsewhere; the run's notes
+  # say which ran. Set float32 for bit-exact maps.
   inference: {precision: auto, channels_last: true, runtime: auto}
   seed: 0
 student:

@@ -346,7 +346,8 @@ def test_int8_needs_calibration_and_an_int8_runtime(tiny_config, tiny_student_co
     assert resolve_runtime("torch") == "torch"  # float32 never needs an extra
     if runtime_mod.runtime_available("onnxruntime"):
         assert resolve_runtime("auto", "int8") == runtime_mod.INT8_ORDER[0]
-    # the evaluation default and `auto` precision never mean int8
+    # the config default is float32; `auto` without a stream's int8 check is never int8
+    # (a stream with `auto` tries int8 only in a compiled runtime: test_int8_auto.py)
     from vilam_viz.models.configuration_vanp import InferenceConfig
     from vilam_viz.models.streaming import resolve_precision
 

@@ -98,7 +98,7 @@ class InferenceConfig(StrictModel):
 
     precision: Literal["float32", "bfloat16", "int8", "auto"] = Field(
         "float32",
-        description="Arithmetic for streaming inference: bfloat16 is faster on CPUs with native bf16 (AMX/AVX512-BF16) and changes maps by ~1e-2; auto = bfloat16 on such CPUs, else float32 (never int8); int8 = the backbone quantized on calibration images (ONNX Runtime or OpenVINO), used only where its maps are within 0.02 / cosine 0.999 of float32, else float32.",
+        description="Arithmetic for streaming inference: bfloat16 is faster on CPUs with native bf16 (AMX/AVX512-BF16) and changes maps by ~1e-2; int8 = the backbone quantized on calibration images (ONNX Runtime or OpenVINO), used only where its maps are within 0.02 / cosine 0.999 of float32, else float32; auto = int8 where the runtime runs it (onnxruntime or openvino, never torch), calibration frames are given (a replay: its recording's first 24 frames 0.25 s apart; an evaluation: the sample recording's) and that check passes, else bfloat16 on CPUs with native bf16, else float32 (the run's notes say which ran and the measured map difference; docs/models.md).",
     )
     channels_last: bool = Field(
         True, description="Run convolutions in channels-last memory format."

@@ -381,9 +381,7 @@ def build_attention(
         del models[TEACHER_MAP], kinds[TEACHER_MAP]
     inference = None
     # models.runtime and models.precision override every model's own
-    over = {
-        k: v for k in ("runtime", "precision") if (v := getattr(cfg, k, None)) is not None
-    }
+    over = {k: v for k in ("runtime", "precision") if (v := getattr(cfg, k, None)) is not None}
     if over:
         inference = next(iter(models.values())).cfg.inference.model_copy(update=over)
     # the models were loaded for this stream alone: it uses them in place (no copy of each)
