@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -44,6 +45,20 @@ def run_cli(
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _int8_cache_in_tmp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """The int8 models the tests quantize are cached in the session's tmp folder (subprocesses
+    inherit it), never in the user's cache (`models.runtime.int8_cache_dir`)."""
+    key = "VILAM_INT8_CACHE"
+    before = os.environ.get(key)
+    os.environ[key] = str(tmp_path_factory.mktemp("int8-cache"))
+    yield
+    if before is None:
+        os.environ.pop(key, None)
+    else:
+        os.environ[key] = before
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -160,3 +160,52 @@ def test_auto_on_torch_is_unchanged_and_reads_no_calibration(
     frames = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(5)]
     for a, b in zip(_maps(stream, frames), _maps(plain, frames), strict=True):
         assert np.array_equal(a, b)  # bit for bit
+
+
+@needs_ort
+def test_int8_models_are_cached_by_what_makes_them_and_rebuilt_when_corrupt(
+    tmp_path, monkeypatch, caplog, tiny_config, tiny_student_config
+) -> None:
+    import logging
+
+    from vilam_viz.config import PROJECT_ROOT
+
+    folder = tmp_path / "cache"
+    monkeypatch.setenv(runtime_mod.INT8_CACHE_ENV, str(folder))
+    pair = _pair(tiny_config, tiny_student_config)
+    int8 = tiny_config.inference.model_copy(update={"precision": "int8", "runtime": "onnxruntime"})
+    rng = np.random.default_rng(11)
+    images = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(6)]
+    frames = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(3)]
+
+    def build(calib: list[np.ndarray]) -> StreamingAttention:
+        return StreamingAttention(pair, inference=int8, calibration=calib, int8_tolerance=(1, 0))
+
+    first = build(images)
+    assert first.precision == "int8"
+    entries = sorted(folder.glob("*.onnx"))
+    assert len(entries) == 1  # the frame graph; the batched backbone is quantized on first use
+    entry = entries[0].read_bytes()
+    want = _maps(first, frames)
+    with caplog.at_level(logging.INFO, logger="vilam_viz.models.runtime"):
+        second = build(images)
+    assert "read from the cache" in caplog.text
+    assert sorted(folder.glob("*.onnx")) == entries and entries[0].read_bytes() == entry
+    assert all(np.array_equal(a, b) for a, b in zip(want, _maps(second, frames), strict=True))
+    # an entry cut short is found out, rebuilt (the same bytes) and replaced
+    entries[0].write_bytes(entry[: len(entry) // 2])
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="vilam_viz.models.runtime"):
+        third = build(images)
+    assert "corrupt" in caplog.text and entries[0].read_bytes() == entry
+    assert all(np.array_equal(a, b) for a, b in zip(want, _maps(third, frames), strict=True))
+    # other calibration frames make another model, under another key
+    build(images[::-1])
+    assert len(list(folder.glob("*.onnx"))) == 2
+    assert not list(folder.glob("*.tmp*"))  # written atomically, nothing half-written left
+    # the default folder is the user's cache, never the project; "off" keeps nothing
+    monkeypatch.delenv(runtime_mod.INT8_CACHE_ENV)
+    default = runtime_mod.int8_cache_dir()
+    assert default is not None and not default.resolve().is_relative_to(PROJECT_ROOT.resolve())
+    monkeypatch.setenv(runtime_mod.INT8_CACHE_ENV, "off")
+    assert runtime_mod.int8_cache_dir() is None

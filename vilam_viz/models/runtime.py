@@ -18,11 +18,15 @@ float32, bfloat16 or int8 (ONNX Runtime's static post-training quantizer, run in
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import importlib.util
 import io
+import json
 import logging
+import os
 import warnings
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any, Literal, get_args
 
 import numpy as np
@@ -425,6 +429,70 @@ class _Calibration:
         self._next = 0
 
 
+# The quantized models kept on disk (`quantize_onnx`): VILAM_INT8_CACHE names the folder ("" or
+# "off": no cache); by default $XDG_CACHE_HOME/vilam-viz/int8 (~/.cache/...), never the project.
+INT8_CACHE_ENV = "VILAM_INT8_CACHE"
+_CACHE_MAGIC = b"vilam-int8-cache 1\n"
+
+
+def int8_cache_dir() -> Path | None:
+    """The folder of cached int8 models (None: caching off, VILAM_INT8_CACHE set to "" or off)."""
+    raw = os.environ.get(INT8_CACHE_ENV)
+    if raw is not None:
+        return None if raw.strip().lower() in ("", "off", "0", "none") else Path(raw).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "vilam-viz" / "int8"
+
+
+def _cache_key(model: bytes, inputs: Sequence[torch.Tensor], settings: dict[str, Any]) -> str:
+    """sha256 of everything that determines a quantized model: the float32 ONNX model (its
+    weights, shapes and graph), the calibration inputs, the quantizer's settings and the
+    versions of the packages that export and quantize it."""
+    import onnx
+    import onnxruntime
+
+    h = hashlib.sha256()
+    versions = (
+        f"onnxruntime {onnxruntime.__version__} onnx {onnx.__version__} torch {torch.__version__}"
+    )
+    for text in (_CACHE_MAGIC.decode(), versions, json.dumps(settings, sort_keys=True)):
+        h.update(text.encode() + b"\0")
+    h.update(hashlib.sha256(model).digest())
+    for t in inputs:
+        arr = np.ascontiguousarray(t.detach().float().numpy())
+        h.update(f"{arr.shape}".encode() + b"\0" + hashlib.sha256(arr.tobytes()).digest())
+    return h.hexdigest()
+
+
+def _read_cached(path: Path) -> bytes | None:
+    """The model in cache entry `path`; None if there is none; a corrupt one (cut short, bytes
+    changed) is reported and None returned, so it is rebuilt."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as err:
+        log.warning("int8 cache entry %s unreadable (%s): quantizing again", path, err)
+        return None
+    n = len(_CACHE_MAGIC)
+    payload = data[n + 32 :]
+    if data[:n] != _CACHE_MAGIC or hashlib.sha256(payload).digest() != data[n : n + 32]:
+        log.warning("int8 cache entry %s is corrupt: quantizing again and replacing it", path)
+        return None
+    return payload
+
+
+def _write_cached(path: Path, model: bytes) -> None:
+    """Keep `model` as cache entry `path` (written under a temporary name, then renamed)."""
+    from vilam_viz.config import atomic_write_bytes
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, _CACHE_MAGIC + hashlib.sha256(model).digest() + model)
+    except OSError as err:
+        log.warning("int8 cache entry %s not written (%s)", path, err)
+
+
 def quantize_onnx(
     model: bytes,
     calibration: torch.Tensor,
@@ -439,18 +507,46 @@ def quantize_onnx(
     QDQ format, per-channel symmetric int8 weights with a reduced (7-bit) range, asymmetric uint8
     activations with MinMax ranges over the calibration images (B, 3, H, W) in [0, 1]. The
     reduced weight range keeps AVX2's u8×s8 pair sums (`vpmaddubsw`) from saturating, so CPUs with
-    and without VNNI compute the same integers.
+    and without VNNI compute the same integers. The result is kept in `int8_cache_dir()` under a
+    digest of everything that determines it (`_cache_key`) and read from there next time.
     """
-    import tempfile
-    from pathlib import Path
-
-    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
-    from onnxruntime.quantization.shape_inference import quant_pre_process
-
     if calibration.ndim != 4 or len(calibration) == 0:
         raise ModelError(
             f"int8 calibration needs a (B, 3, H, W) batch of images, got {tuple(calibration.shape)}"
         )
+    settings = {
+        "op_types": None if op_types is None else list(op_types),
+        "method": method,
+        "exclude": list(exclude),
+    }
+    folder = int8_cache_dir()
+    path = None
+    if folder is not None:
+        path = folder / f"{_cache_key(model, [calibration, *extra_inputs], settings)}.onnx"
+        hit = _read_cached(path)
+        if hit is not None:
+            log.info("int8 model read from the cache: %s", path)
+            return hit
+    quantized = _quantize(model, calibration, op_types, method, exclude, extra_inputs)
+    if path is not None:
+        _write_cached(path, quantized)
+    return quantized
+
+
+def _quantize(
+    model: bytes,
+    calibration: torch.Tensor,
+    op_types: Sequence[str] | None,
+    method: str,
+    exclude: Sequence[str],
+    extra_inputs: Sequence[torch.Tensor],
+) -> bytes:
+    """ONNX Runtime's static quantizer on `model` (`quantize_onnx`'s work, uncached)."""
+    import tempfile
+
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
     with tempfile.TemporaryDirectory(prefix="vilam-int8-") as tmp:
         raw, src, dst = (Path(tmp) / f"{n}.onnx" for n in ("float32", "prepared", "int8"))
         raw.write_bytes(model)
