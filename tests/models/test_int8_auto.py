@@ -203,6 +203,11 @@ def test_int8_models_are_cached_by_what_makes_them_and_rebuilt_when_corrupt(
     build(images[::-1])
     assert len(list(folder.glob("*.onnx"))) == 2
     assert not list(folder.glob("*.tmp*"))  # written atomically, nothing half-written left
+    # only the most recently used entries are kept
+    monkeypatch.setattr(runtime_mod, "INT8_CACHE_KEEP", 1)
+    build(images[1:])
+    kept = list(folder.glob("*.onnx"))
+    assert len(kept) == 1 and kept[0] not in entries
     # the default folder is the user's cache, never the project; "off" keeps nothing
     monkeypatch.delenv(runtime_mod.INT8_CACHE_ENV)
     default = runtime_mod.int8_cache_dir()

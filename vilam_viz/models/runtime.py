@@ -432,6 +432,8 @@ class _Calibration:
 # The quantized models kept on disk (`quantize_onnx`): VILAM_INT8_CACHE names the folder ("" or
 # "off": no cache); by default $XDG_CACHE_HOME/vilam-viz/int8 (~/.cache/...), never the project.
 INT8_CACHE_ENV = "VILAM_INT8_CACHE"
+# entries kept, the most recently used (a paper-pair frame graph is about 108 MB)
+INT8_CACHE_KEEP = 8
 _CACHE_MAGIC = b"vilam-int8-cache 1\n"
 
 
@@ -479,7 +481,20 @@ def _read_cached(path: Path) -> bytes | None:
     if data[:n] != _CACHE_MAGIC or hashlib.sha256(payload).digest() != data[n : n + 32]:
         log.warning("int8 cache entry %s is corrupt: quantizing again and replacing it", path)
         return None
+    with contextlib.suppress(OSError):
+        os.utime(path)  # recently used: kept by `_prune_cache`
     return payload
+
+
+def _prune_cache(folder: Path, keep: int) -> None:
+    """Remove all but the `keep` most recently used entries of `folder`."""
+    entries = []
+    for p in folder.glob("*.onnx"):
+        with contextlib.suppress(OSError):
+            entries.append((p.stat().st_mtime_ns, p))
+    for _, p in sorted(entries, reverse=True)[keep:]:
+        with contextlib.suppress(OSError):
+            p.unlink()
 
 
 def _write_cached(path: Path, model: bytes) -> None:
@@ -491,6 +506,8 @@ def _write_cached(path: Path, model: bytes) -> None:
         atomic_write_bytes(path, _CACHE_MAGIC + hashlib.sha256(model).digest() + model)
     except OSError as err:
         log.warning("int8 cache entry %s not written (%s)", path, err)
+        return
+    _prune_cache(path.parent, INT8_CACHE_KEEP)
 
 
 def quantize_onnx(

@@ -295,19 +295,10 @@ class StreamingAttention:
         runtime = self._detail_runtime(self.inference.runtime)
         # the per-frame backbone pass in another runtime (float32 weights exported once)
         self.runtime = resolve_runtime(runtime, self.precision)
-        images: Sequence[np.ndarray] | None = None
         self._calibration_source = (
             calibration.source if isinstance(calibration, CalibrationFrames) else None
         )
-        if self.precision == "int8":
-            images = _images_of(calibration)
-            if images is None or len(images) < 2:
-                raise ModelError(
-                    "precision int8 needs at least 2 calibration images (StreamingAttention("
-                    "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
-                )
-        elif requested == "auto":
-            images = self._auto_int8(calibration)
+        images = self._int8_images(requested, calibration)
         self._dtype = torch.bfloat16 if self.precision == "bfloat16" else torch.float32
         self.models: dict[str, VanpModel] = self._run_copies(plain, owned)
         self.n_units = n_units
@@ -402,6 +393,21 @@ class StreamingAttention:
             run.requires_grad_(False)
             runs[name] = run
         return runs
+
+    def _int8_images(
+        self, requested: str, calibration: Sequence[np.ndarray] | CalibrationFrames | None
+    ) -> Sequence[np.ndarray] | None:
+        """The calibration images where the stream runs int8 (asked for, or `auto` where it
+        applies: `_auto_int8`), else None; int8 without 2 images is a ModelError."""
+        if self.precision == "int8":
+            images = _images_of(calibration)
+            if images is None or len(images) < 2:
+                raise ModelError(
+                    "precision int8 needs at least 2 calibration images (StreamingAttention("
+                    "calibration=...), e.g. frames of recordings/sample/scenario2_seed0.bag)"
+                )
+            return images
+        return self._auto_int8(calibration) if requested == "auto" else None
 
     def _auto_int8(
         self, calibration: Sequence[np.ndarray] | CalibrationFrames | None
