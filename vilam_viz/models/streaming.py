@@ -506,7 +506,8 @@ class StreamingAttention:
             f"maps: {fallback} in {self.runtime} (precision {requested}): int8 outside "
             f"{max_abs:g} / cosine {min_cos:g} of float32 {measured}"
         )
-        log.warning("%s", self.precision_note)
+        # asked for int8: a warning; `auto` falling back is what it is for (the note says it)
+        log.log(logging.WARNING if requested == "int8" else logging.INFO, "%s", self.precision_note)
         self.precision = fallback
         if fallback == "bfloat16":
             self._dtype = torch.bfloat16
