@@ -42,3 +42,23 @@ def test_replay_calibrates_on_its_recording_and_states_the_precision(tmp_path: P
     # the default (torch) replay says nothing new and reads no calibration frames
     replay_recording(bag, tiny_config(tmp_path, **common), tmp_path / "torch")
     assert not [n for n in _notes(tmp_path / "torch") if n.startswith("maps: ")]
+
+
+@pytest.mark.skipif(
+    not runtime_mod.runtime_available("onnxruntime"), reason="onnxruntime not installed"
+)
+def test_a_batch_calibrates_each_recording_on_its_own_frames(tmp_path: Path) -> None:
+    from tests.conftest import ROOT
+    from vilam_viz.replay.batch import batch_replay
+
+    sample = ROOT / "recordings" / "sample" / "scenario2_seed0.bag"
+    if not sample.exists():
+        pytest.skip("the sample recording is not in this checkout")
+    models = {**tiny_config(tmp_path).models.model_dump(mode="json")}
+    models.update(precision="auto", runtime="onnxruntime")
+    cfg = tiny_config(tmp_path, models=models, max_frames=3, rerun={"enabled": False})
+    s = batch_replay([short_recording(tmp_path), sample], cfg, tmp_path / "out")
+    assert not s.failed
+    for run, name in (("replay_crossing", "replay_crossing.bag"), ("scenario2_seed0", sample.name)):
+        said = [n for n in _notes(tmp_path / "out" / run) if n.startswith("maps: ")]
+        assert len(said) == 1 and name in said[0], said  # its own frames, not the first run's
