@@ -9,10 +9,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 from collections import OrderedDict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -87,6 +88,15 @@ class _RecordingCache:
     embeddings: dict[str, list[torch.Tensor]] = field(default_factory=dict)
     features: dict[str, list[torch.Tensor]] = field(default_factory=dict)  # motion models only
     images: list[torch.Tensor] = field(default_factory=list)  # only without the feature cache
+
+    def copy(self) -> _RecordingCache:
+        """The same history in new lists (the tensors shared): a step that fails restores it."""
+        return _RecordingCache(
+            list(self.stamps),
+            {n: list(v) for n, v in self.embeddings.items()},
+            {n: list(v) for n, v in self.features.items()},
+            list(self.images),
+        )
 
 
 def _units(resnet: ResNet) -> list[tuple[tuple[str, ...], nn.Module | None]]:
@@ -471,6 +481,18 @@ class StreamingAttention:
         else:
             self._caches.pop(recording_id, None)
 
+    @contextlib.contextmanager
+    def _all_or_nothing(self) -> Iterator[None]:
+        """Every cache as it was before the block if the block raises: a frame whose maps never
+        came out never joins the history (nor do the other frames of its batch), and a reset or
+        eviction it caused is undone."""
+        saved = OrderedDict((k, c.copy()) for k, c in self._caches.items())
+        try:
+            yield
+        except BaseException:
+            self._caches = saved
+            raise
+
     def _cache_for(self, recording_id: str, stamp_ns: int) -> _RecordingCache:
         cache = self._caches.get(recording_id)
         if cache is not None and cache.stamps and stamp_ns < cache.stamps[-1]:
@@ -559,7 +581,8 @@ class StreamingAttention:
         x = self._input(rgb)
         with torch.inference_mode():
             passed = self._features(x) if self.use_cache else None
-            return self._advance(x, passed, int(stamp_ns), recording_id)
+            with self._all_or_nothing():
+                return self._advance(x, passed, int(stamp_ns), recording_id)
 
     def _step_frame(
         self, frame: FrameFn, rgb: np.ndarray, now: int, recording_id: str
@@ -569,9 +592,9 @@ class StreamingAttention:
         cache takes the new embedding; the same as `_advance` to float rounding."""
         cfg = self.cfg
         x = np.ascontiguousarray(prepare(rgb, cfg.image_size).numpy())  # (1, 3, H, W) float32
-        cache = self._cache_for(recording_id, now)
-        cache.stamps.append(now)
-        try:
+        with self._all_or_nothing():
+            cache = self._cache_for(recording_id, now)
+            cache.stamps.append(now)
             self._prune(cache, now)
             sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
             newest = len(cache.stamps) - 1
@@ -587,34 +610,36 @@ class StreamingAttention:
                 mask = (idx == newest).astype(np.float32)[None, :, None]
                 inputs += [hist, mask]
             outs = frame(inputs)
-        except BaseException:
-            cache.stamps.pop()  # the frame never entered the history
-            raise
-        out: dict[str, StreamResult] = {}
-        stamps = tuple(cache.stamps[j] for j in sel)
-        for i, (n, model) in enumerate(self.models.items()):
-            emb, vanp, hmap = outs[3 * i : 3 * i + 3]
-            cache.embeddings[n].append(torch.from_numpy(emb[0]))
-            out[n] = StreamResult(
-                map=hmap[0] if model.cfg.attention == "history" else vanp[0],
-                vanp_map=vanp[0],
-                history_map=hmap[0],
-                history_stamps_ns=stamps,
-                backbone_passes=1,
-            )
-        return out
+            out: dict[str, StreamResult] = {}
+            stamps = tuple(cache.stamps[j] for j in sel)
+            for i, (n, model) in enumerate(self.models.items()):
+                emb, vanp, hmap = outs[3 * i : 3 * i + 3]
+                cache.embeddings[n].append(torch.from_numpy(emb[0]))
+                out[n] = StreamResult(
+                    map=hmap[0] if model.cfg.attention == "history" else vanp[0],
+                    vanp_map=vanp[0],
+                    history_map=hmap[0],
+                    history_stamps_ns=stamps,
+                    backbone_passes=1,
+                )
+            return out
 
     def step_many(
         self, rgbs: Sequence[np.ndarray], stamps_ns: Sequence[int], recording_id: str = ""
     ) -> list[dict[str, StreamResult]]:
-        """`step` for several consecutive frames: one batched backbone pass for all of them, then
-        each frame's history and map heads in order, as `step` would run them."""
-        # The heads see exactly what `step` gives them; the backbone's batched convolutions may
-        # round differently from batch-1 ones in oneDNN (about 1e-6; tests/replay compares).
+        """`step` for several consecutive frames, batched: one backbone pass and one embedding
+        call for all of them, each frame's history picked in order as `step` picks it (from the
+        cache and the batch's earlier frames), then the history Transformer and the map heads
+        once on all the batch's rows. The cache ends as after one `step` per frame; if anything
+        raises, as before the call (none of the batch's frames joins it)."""
+        # Each frame's history holds the same frames as `step`'s, but the batched convolutions
+        # and matrix products round differently from batch-1 ones (about 1e-6 in the maps;
+        # tests/models/test_streaming_batch.py, tests/replay/test_pipeline.py compare them).
         if len(rgbs) != len(stamps_ns):
             raise ModelError(f"step_many: {len(rgbs)} images but {len(stamps_ns)} stamps")
         if len(rgbs) <= 1 or not self.use_cache:
-            return [self.step(r, t, recording_id) for r, t in zip(rgbs, stamps_ns, strict=True)]
+            with self._all_or_nothing():
+                return [self.step(r, t, recording_id) for r, t in zip(rgbs, stamps_ns, strict=True)]
         xs = [self._input(r) for r in rgbs]
         with torch.inference_mode():
             batch = torch.cat(xs)
@@ -622,7 +647,8 @@ class StreamingAttention:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats, layer3 = self._features(batch)
             stamps = [int(t) for t in stamps_ns]
-            return self._advance_many(feats, layer3, stamps, [recording_id] * len(stamps))
+            with self._all_or_nothing():
+                return self._advance_many(feats, layer3, stamps, [recording_id] * len(stamps))
 
     def step_streams(
         self,
@@ -656,9 +682,10 @@ class StreamingAttention:
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats, layer3 = self._features(batch)
-            return self._advance_many(
-                feats, layer3, [int(t) for t in stamps_ns], list(recording_ids)
-            )
+            with self._all_or_nothing():
+                return self._advance_many(
+                    feats, layer3, [int(t) for t in stamps_ns], list(recording_ids)
+                )
 
     def _advance_many(
         self,
