@@ -3,10 +3,13 @@ at once gives `step`'s maps, histories and cache, and a failure leaves the cache
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import torch
 
+from vilam_viz.errors import ModelError
 from vilam_viz.models.configuration_vanp import StudentConfig, VanpConfig
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
@@ -199,3 +202,50 @@ def test_a_failure_in_the_heads_leaves_the_cache_as_it_was(
             assert a[n].history_stamps_ns == b[n].history_stamps_ns
             assert np.array_equal(a[n].map, b[n].map), n
     _assert_same_cache(clean, stream)
+
+
+@pytest.mark.parametrize("batched", [True, False])
+def test_only_the_wanted_maps_and_their_heads_run(tiny_config: VanpConfig, batched: bool) -> None:
+    """`only_maps`: the teacher's VANP map alone skips its history Transformer; the maps computed
+    are bitwise those of a stream computing every map, the others None."""
+    models = _models(tiny_config)
+    full, lean = StreamingAttention(models), StreamingAttention(models)
+    wanted = {"teacher": {"vanp_map"}, "motion": {"map"}, "history": {"history_map", "map"}}
+    lean.only_maps(wanted)
+    runs = {n: 0 for n in models}
+
+    def counter(n: str) -> Callable[..., None]:
+        def hook(*_: object) -> None:
+            runs[n] += 1
+
+        return hook
+
+    for n, m in lean.models.items():
+        m.transformer_encoder.register_forward_hook(counter(n))
+    images, stamps = _images(16, seed=7), _stamps(16, 15.0)
+    if batched:
+        a = full.step_many(images[:8], stamps[:8]) + full.step_many(images[8:], stamps[8:])
+        b = lean.step_many(images[:8], stamps[:8]) + lean.step_many(images[8:], stamps[8:])
+    else:
+        a = [full.step(r, t) for r, t in zip(images, stamps, strict=True)]
+        b = [lean.step(r, t) for r, t in zip(images, stamps, strict=True)]
+    calls = 2 if batched else 16
+    assert runs == {"teacher": 0, "motion": calls, "motion_no_history": calls, "history": calls}
+    for x, y in zip(a, b, strict=True):
+        for n in models:
+            kept = wanted.get(n, {"map", "vanp_map", "history_map"})
+            for name in ("map", "vanp_map", "history_map"):
+                got = getattr(y[n], name)
+                if name in kept:
+                    assert got is not None and np.array_equal(got, getattr(x[n], name)), (n, name)
+            assert y[n].history_stamps_ns == x[n].history_stamps_ns
+    last = b[-1]
+    assert last["motion"].vanp_map is None and last["motion"].history_map is None
+    assert last["teacher"].history_map is None
+    assert np.array_equal(last["teacher"].get("map"), a[-1]["teacher"].get("vanp_map"))
+    with pytest.raises(ModelError, match="did not compute 'history_map'"):
+        last["teacher"].get("history_map")
+    with pytest.raises(ModelError, match="no model 'nope'"):
+        lean.only_maps({"nope": {"map"}})
+    with pytest.raises(ModelError, match="unknown maps"):
+        lean.only_maps({"teacher": {"motion_map"}})

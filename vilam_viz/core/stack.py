@@ -28,12 +28,13 @@ __all__ = ["MethodStack", "Perception", "StepResult"]
 log = logging.getLogger(__name__)
 
 
+# the StreamResult field of each map kind: the stack asks its models for these alone
+# (`StreamingAttention.only_maps`: the teacher's VANP map needs no history Transformer)
+_FIELDS: dict[str, str] = {"default": "map", "vanp": "vanp_map", "history": "history_map"}
+
+
 def _pick(result: StreamResult, kind: MapKind) -> np.ndarray:
-    if kind == "vanp":
-        return result.vanp_map
-    if kind == "history":
-        return result.history_map
-    return result.map
+    return result.get(_FIELDS[kind])
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,7 @@ class MethodStack:
             attention, kinds, notes = build_attention(
                 models, students, include_teacher=not needed_maps_only or TEACHER_MAP in keys
             )
+            attention.only_maps({k: {_FIELDS[kind]} for k, kind in kinds.items()})
             left = [m for m in run if methods.specs[m].map in set(students) - set(kinds)]
             if left:  # their student was left out (made for another teacher): so are they
                 run = [m for m in run if m not in left]

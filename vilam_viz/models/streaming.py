@@ -13,7 +13,7 @@ import contextlib
 import copy
 import logging
 from collections import OrderedDict
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -73,13 +73,61 @@ class FrameLike(Protocol):
 
 @dataclass(frozen=True)
 class StreamResult:
-    """One model's maps for the newest frame, float32 h×w in [0, 1] at native resolution."""
+    """One model's maps for the newest frame, float32 h×w in [0, 1] at native resolution; a map
+    the stream was told it need not compute (`StreamingAttention.only_maps`) is None."""
 
-    map: np.ndarray  # the model's configured default (`attention`: vanp or history)
-    vanp_map: np.ndarray
-    history_map: np.ndarray
+    map: np.ndarray | None  # the model's configured default (`attention`: vanp, history, motion)
+    vanp_map: np.ndarray | None
+    history_map: np.ndarray | None
     history_stamps_ns: tuple[int, ...]  # the frames the history encoder saw, oldest first
     backbone_passes: int  # full-backbone image passes this step cost this model
+
+    def get(self, field: str) -> np.ndarray:
+        """The map `field` ('map', 'vanp_map' or 'history_map'); a ModelError if not computed."""
+        value = getattr(self, field) if field in MAP_FIELDS else None
+        if value is None:
+            raise ModelError(f"the stream did not compute {field!r} (StreamingAttention.only_maps)")
+        return value
+
+
+MAP_FIELDS = ("map", "vanp_map", "history_map")  # StreamResult's maps
+
+
+@dataclass(frozen=True)
+class _HeadPlan:
+    """Which heads a model runs for each frame, from the maps its results carry."""
+
+    main: str  # the model's default map: 'vanp', 'history' or 'motion'
+    vanp: bool
+    history: bool
+    motion: bool
+
+    @property
+    def cls(self) -> bool:
+        """Whether the history Transformer runs (the history and motion maps read its CLS)."""
+        return self.history or self.motion
+
+
+def _head_plan(model: VanpModel, wanted: Collection[str]) -> _HeadPlan:
+    attention = model.cfg.attention
+    main = (
+        "motion"
+        if attention == "motion" and model.motion_head is not None
+        else "history"
+        if attention == "history"
+        else "vanp"
+    )
+    default = "map" in wanted
+    return _HeadPlan(
+        main,
+        vanp="vanp_map" in wanted or (default and main == "vanp"),
+        history="history_map" in wanted or (default and main == "history"),
+        motion=default and main == "motion",
+    )
+
+
+def _row(maps: np.ndarray | None, i: int) -> np.ndarray | None:
+    return None if maps is None else maps[i]
 
 
 @dataclass
@@ -297,6 +345,7 @@ class StreamingAttention:
         elif self.runtime != "torch":
             self._compiled_passes(plain)
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
+        self._plans = {n: _head_plan(m, MAP_FIELDS) for n, m in self.models.items()}
         log.info(
             "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s, %s",
             ", ".join(self.models),
@@ -473,6 +522,19 @@ class StreamingAttention:
                 spatial = f[:, None].expand(f.shape[0], self.cfg.obs_len, *f.shape[1:])
                 maps.extend(model.motion_map(spatial, cls).numpy())
         return maps
+
+    def only_maps(self, wanted: Mapping[str, Collection[str]]) -> None:
+        """From now on compute only the `wanted` maps of each named model (StreamResult fields:
+        'map', 'vanp_map', 'history_map'; a model not named keeps all three); the others come
+        back None and the heads that only they need do not run (a model whose VANP map alone is
+        wanted skips its history Transformer). The whole-frame graph still returns all three."""
+        for n, fields in wanted.items():
+            if n not in self.models:
+                raise ModelError(f"only_maps: no model {n!r} in this stream ({list(self.models)})")
+            unknown = set(fields) - set(MAP_FIELDS)
+            if unknown:
+                raise ModelError(f"only_maps: unknown maps {sorted(unknown)}; choose {MAP_FIELDS}")
+            self._plans[n] = _head_plan(self.models[n], fields)
 
     def reset(self, recording_id: str | None = None) -> None:
         """Forget the cached history of one recording (or of all)."""
@@ -717,36 +779,60 @@ class StreamingAttention:
             sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
             chosen.append(tuple(cache.stamps[j] for j in sel))
             for n in names:
-                hists[n].append(torch.stack([cache.embeddings[n][j] for j in sel]))
-                if n in cache.features and self.models[n].cfg.use_history:
+                plan = self._plans[n]
+                if plan.cls and self.models[n].cfg.use_history:
+                    hists[n].append(torch.stack([cache.embeddings[n][j] for j in sel]))
+                if plan.motion and self.models[n].cfg.use_history:
                     spatials[n].append(torch.stack([cache.features[n][j] for j in sel]))
         out: list[dict[str, StreamResult]] = [{} for _ in stamps]
-        for n, model in self.models.items():
-            f = feats[n]
-            hist = _pad_rows(torch.stack(hists[n]), rows)  # (B, n, d)
-            if not model.cfg.use_history:  # the ablation: the newest frame n times
-                hist = hist[:, -1:].expand_as(hist)
-            cls = model.encode_history(hist)
-            vanp = model.vanp_map(f).numpy()
-            hmap = model.history_map(f, cls).numpy()
-            main = hmap if model.cfg.attention == "history" else vanp
-            if model.motion_head is not None:
-                if not model.cfg.use_history:
-                    spatial = f[:, None].expand(f.shape[0], cfg.obs_len, *f.shape[1:])
-                else:
-                    spatial = _pad_rows(torch.stack(spatials[n]), rows)  # (B, n, C, h, w)
-                motion = model.motion_map(spatial, cls, layer3.get(n)).numpy()
-                if model.cfg.attention == "motion":
-                    main = motion
+        for n in names:
+
+            def history(n: str = n) -> torch.Tensor:
+                return _pad_rows(torch.stack(hists[n]), rows)
+
+            def spatial(n: str = n) -> torch.Tensor:
+                return _pad_rows(torch.stack(spatials[n]), rows)
+
+            main, vanp, hmap = self._heads(n, feats[n], history, spatial, embs[n], layer3.get(n))
             for i in range(len(stamps)):
                 out[i][n] = StreamResult(
-                    map=main[i],
-                    vanp_map=vanp[i],
-                    history_map=hmap[i],
+                    map=_row(main, i),
+                    vanp_map=_row(vanp, i),
+                    history_map=_row(hmap, i),
                     history_stamps_ns=chosen[i],
                     backbone_passes=1,
                 )
         return out
+
+    def _heads(
+        self,
+        n: str,
+        f: torch.Tensor,
+        history: Callable[[], torch.Tensor],
+        spatial: Callable[[], torch.Tensor],
+        newest: torch.Tensor,
+        detail: torch.Tensor | None,
+    ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+        """Model `n`'s maps (its default, VANP's, the history map; None where not wanted) of a
+        batch: layer4 features `f` (B, C, h, w), the history's embeddings `history()` (B, n, d)
+        and features `spatial()` (B, n, C, h, w), built only where a wanted map needs them,
+        `newest` the rows' own embeddings (B, d) and `detail` their layer3 output (detail heads)."""
+        model, plan = self.models[n], self._plans[n]
+        k = self.cfg.obs_len
+        vanp = model.vanp_map(f).numpy() if plan.vanp else None
+        hmap = motion = None
+        if plan.cls:  # the ablation (use_history false): the newest frame n times
+            hist = history() if model.cfg.use_history else newest[:, None].expand(-1, k, -1)
+            cls = model.encode_history(hist)
+            if plan.history:
+                hmap = model.history_map(f, cls).numpy()
+            if plan.motion:
+                past = (
+                    spatial() if model.cfg.use_history else f[:, None].expand(-1, k, *f.shape[1:])
+                )
+                motion = model.motion_map(past, cls, detail).numpy()
+        main = {"vanp": vanp, "history": hmap, "motion": motion}[plan.main]
+        return main, vanp, hmap
 
     def _advance(
         self,
@@ -771,6 +857,7 @@ class StreamingAttention:
             cache.images.append(x[0])
         self._prune(cache, now)
         sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+        hist_feats: dict[str, torch.Tensor] = {}
         if not self.use_cache:  # the baseline: every history frame through the backbone again
             stacked = torch.stack([cache.images[i] for i in sel])
             if self.inference.channels_last:
@@ -782,29 +869,24 @@ class StreamingAttention:
         out: dict[str, StreamResult] = {}
         for n, model in self.models.items():
             if self.use_cache:
-                hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
-            else:
-                hist = model.embed(hist_feats[n])[None]
-            if not model.cfg.use_history:  # the ablation: the newest frame n times
-                hist = hist[:, -1:].expand_as(hist)
-            cls = model.encode_history(hist)
-            vanp = model.vanp_map(feats[n])[0].numpy()
-            hmap = model.history_map(feats[n], cls)[0].numpy()
-            main = hmap if model.cfg.attention == "history" else vanp
-            if model.motion_head is not None:
-                if not model.cfg.use_history:
-                    spatial = feats[n][:, None].expand(1, cfg.obs_len, *feats[n].shape[1:])
-                elif self.use_cache:
-                    spatial = torch.stack([cache.features[n][i] for i in sel])[None]
-                else:
-                    spatial = hist_feats[n][None]  # (1, n, C, h, w)
-                motion = model.motion_map(spatial, cls, layer3.get(n))[0].numpy()
-                if model.cfg.attention == "motion":
-                    main = motion
+                embs, past, idx = cache.embeddings[n], cache.features.get(n, []), sel
+            else:  # the history's (n, d) and (n, C, h, w), the newest last
+                embs, past = list(model.embed(hist_feats[n])), list(hist_feats[n])
+                idx = np.arange(len(embs))
+
+            def history(embs: list[torch.Tensor] = embs, idx: np.ndarray = idx) -> torch.Tensor:
+                return torch.stack([embs[i] for i in idx])[None]
+
+            def spatial(past: list[torch.Tensor] = past, idx: np.ndarray = idx) -> torch.Tensor:
+                return torch.stack([past[i] for i in idx])[None]
+
+            main, vanp, hmap = self._heads(
+                n, feats[n], history, spatial, embs[-1][None], layer3.get(n)
+            )
             out[n] = StreamResult(
-                map=main,
-                vanp_map=vanp,
-                history_map=hmap,
+                map=_row(main, 0),
+                vanp_map=_row(vanp, 0),
+                history_map=_row(hmap, 0),
                 history_stamps_ns=tuple(cache.stamps[i] for i in sel),
                 backbone_passes=1 if self.use_cache else cfg.obs_len,
             )

@@ -63,7 +63,7 @@ def probe_recordings(
                 if cam is None:
                     continue
                 labels = scene_labels(frame.ground_truth, cam, LABEL_SIZE)
-                maps = {n: r.map for n, r in res.items()}
+                maps = {n: r.get("map") for n, r in res.items()}
                 small = cam.scaled(LABEL_SIZE[1], LABEL_SIZE[0])
                 for oracle in ORACLES:
                     cfg = OracleConfig(model=oracle)
