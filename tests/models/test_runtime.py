@@ -8,6 +8,7 @@ import torch
 
 from vilam_viz.errors import ModelError
 from vilam_viz.models import runtime as runtime_mod
+from vilam_viz.models.configuration_vanp import StudentConfig
 from vilam_viz.models.modeling_vanp import VanpModel
 from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.runtime import BackbonePass, compile_backbone, resolve_runtime
@@ -143,6 +144,70 @@ def test_whole_frame_graph_gives_torchs_maps_and_history(
     img, t = _frames(1, seed=10)[0]
     a, b = exact.step(img, stamps[-1] + 70_000_000), graph.step(img, stamps[-1] + 70_000_000)
     assert all(float(np.abs(a[k].history_map - b[k].history_map).max()) < 1e-4 for k in a)
+
+
+def _motion_models(tiny_config) -> dict[str, VanpModel | VilamStudent]:
+    """A teacher, a 2x motion student (the sample student's kind) and its no-history ablation,
+    their heads perturbed so every map depends on the history."""
+    torch.manual_seed(0)
+    teacher = VanpModel(tiny_config.model_copy(update={"seed": 5})).eval()
+    with torch.no_grad():
+        teacher.map_head.weight.normal_(0, 0.5, generator=torch.Generator().manual_seed(2))
+    out: dict[str, VanpModel | VilamStudent] = {"teacher": teacher}
+    for name, over in (("motion", {}), ("no_history", {"use_history": False})):
+        sc = StudentConfig(
+            rank=2,
+            alpha=4.0,
+            dropout=0.0,
+            backbone_targets=["layer4.*"],
+            attention="motion",
+            motion_upscale=2,
+            **over,
+        )
+        student = VilamStudent(teacher, sc).eval()
+        g = torch.Generator().manual_seed(len(out))
+        with torch.no_grad():
+            for p in student.trainable_parameters().values():
+                p.add_(torch.randn(p.shape, generator=g) * 0.05)
+        out[name] = student
+    return out
+
+
+@pytest.mark.parametrize("name", ["onnxruntime", "openvino"])
+def test_whole_frame_graph_runs_motion_students(name, tiny_config) -> None:
+    """A motion student's frame in one call: `step` through the frame graph (the history's
+    layer4 outputs an input, the new frame's an output the cache keeps) gives torch's maps,
+    motion map included, and cache; batched steps after it feed the same cache."""
+    if not runtime_mod.runtime_available(name):
+        pytest.skip(f"{name} not installed (optional extra)")
+    models = _motion_models(tiny_config)
+    exact = StreamingAttention(models)
+    inf = tiny_config.inference.model_copy(update={"runtime": name})
+    graph = StreamingAttention(models, inference=inf)
+    assert graph.frame_graph and graph._frame is not None and graph._backbone is None
+    frames = _frames(24, seed=12)
+    worst = 0.0
+    for img, t in frames[:16]:  # past the 1.5 s window
+        a, b = exact.step(img, t), graph.step(img, t)
+        for k in a:
+            assert a[k].history_stamps_ns == b[k].history_stamps_ns
+            for field in ("map", "vanp_map", "history_map"):
+                x, y = a[k].get(field), b[k].get(field)
+                assert x.shape == y.shape and y.dtype == np.float32
+                worst = max(worst, float(np.abs(x - y).max()))
+    assert worst < 1e-4
+    assert b["motion"].get("map").shape == tuple(2 * s for s in a["teacher"].get("map").shape)
+    lone = StreamingAttention(models).step(*frames[15])["motion"].get("map")
+    assert float(np.abs(b["motion"].get("map") - lone).max()) > 1e-3  # the history matters
+    for n in ("motion", "no_history"):
+        ca, cb = exact._caches[""], graph._caches[""]
+        assert ca.stamps == cb.stamps and len(cb.features[n]) == len(ca.stamps)
+        fa, fb = torch.stack(ca.features[n]), torch.stack(cb.features[n])
+        torch.testing.assert_close(fb, fa, rtol=0, atol=1e-5 * float(fa.abs().max()))
+    imgs, stamps = [f[0] for f in frames[16:]], [f[1] for f in frames[16:]]
+    for a, b in zip(exact.step_many(imgs, stamps), graph.step_many(imgs, stamps), strict=True):
+        for k in a:
+            assert float(np.abs(a[k].get("map") - b[k].get("map")).max()) < 1e-4
 
 
 @pytest.mark.skipif(

@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from vilam_viz.errors import ModelError
-from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.models.modeling_vanp import VanpModel, native_map_size
 from vilam_viz.models.resnet import ResNet
 
 log = logging.getLogger(__name__)
@@ -231,34 +231,52 @@ class BackbonePass(nn.Module):
 
 class FramePass(nn.Module):
     """One streamed frame of every model as one graph: the backbone pass (`BackbonePass`), then
-    each model's frame embedding, history Transformer and both maps (VANP's, the history map).
+    each model's frame embedding, history Transformer and maps (VANP's, the history map, and a
+    motion student's motion map).
 
     Inputs: `images` (1, 3, H, W) in [0, 1], then per model `history` (1, n, d), its cached
     embeddings of the selected history frames, oldest first, and `newest` (1, n, 1), 1.0 where
     that history slot is the frame being added (its embedding is computed here, so the caller
-    cannot supply it; those rows of `history` are ignored). Outputs, per model in turn: the new
-    frame's embedding (1, d), the VANP map (1, h, w) and the history map (1, h, w). Models with a
-    motion head are not covered (their map needs every history frame's layer4 output).
+    cannot supply it; those rows of `history` are ignored), and for a model with a motion head
+    `past` (1, n, C, h, w), the cached layer4 outputs of the same frames (the `newest` rows
+    ignored likewise). Outputs, per model in turn: the new frame's embedding (1, d), the VANP map
+    (1, h, w) and the history map (1, h, w), and for a motion head the new frame's layer4 output
+    (1, C, h, w), which the caller caches, and the motion map (1, h·s, w·s). A DetailHead (it
+    reads layer3) is not covered.
     """
 
     def __init__(self, models: Sequence[VanpModel], shared: int) -> None:
         super().__init__()
-        if any(m.motion_head is not None for m in models):
-            raise ModelError("FramePass: a model with a motion head needs the backbone pass")
+        if any(m.detail_head is not None for m in models):
+            raise ModelError("FramePass: a model with a layer3 detail head needs the torch pass")
         self.backbone = BackbonePass(models, shared)
         self.models = nn.ModuleList(models)
         self._typed: list[VanpModel] = list(models)  # the same modules, for the type checker
+        self.motion = [m.motion_head is not None for m in models]
+
+    @property
+    def n_outputs(self) -> int:
+        """How many arrays a call returns (3 a model, 5 with a motion head)."""
+        return sum(5 if m else 3 for m in self.motion)
 
     def forward(self, images: torch.Tensor, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """images, (history, newest) per model -> (embedding, vanp map, history map) per model."""
+        """images, (history, newest[, past]) per model -> (embedding, vanp map, history map[,
+        layer4 output, motion map]) per model."""
         feats = self.backbone(images)
         out: list[torch.Tensor] = []
-        for i, (model, f) in enumerate(zip(self._typed, feats, strict=True)):
-            history, newest = inputs[2 * i], inputs[2 * i + 1]
+        pos = 0
+        for model, f, motion in zip(self._typed, feats, self.motion, strict=True):
+            history, newest = inputs[pos], inputs[pos + 1]
+            pos += 2
             emb = model.embed(f)  # (1, d)
             hist = history * (1.0 - newest) + emb[:, None, :] * newest
             cls = model.encode_history(hist)
             out += [emb, model.vanp_map(f), model.history_map(f, cls)]
+            if motion:
+                mask = newest[:, :, :, None, None]  # (1, n, 1, 1, 1)
+                past = inputs[pos] * (1.0 - mask) + f[:, None] * mask
+                pos += 1
+                out += [f, model.motion_map(past, cls)]
         return tuple(out)
 
 
@@ -284,24 +302,35 @@ def frame_example(module: FramePass, size: tuple[int, int]) -> tuple[torch.Tenso
     history of random embeddings and a `newest` mask taking the new frame in the last slot."""
     g = torch.Generator().manual_seed(0)
     out: list[torch.Tensor] = [torch.rand(1, 3, *size, generator=g)]
-    for m in module._typed:
+    for m, motion in zip(module._typed, module.motion, strict=True):
         n, d = m.cfg.obs_len, int(m.ctx_token_emb.shape[-1])
         newest = torch.zeros(1, n, 1)
         newest[0, -1] = 1.0
         out += [torch.randn(1, n, d, generator=g), newest]
+        if motion:
+            out.append(torch.randn(1, n, *past_shape(m), generator=g))
     return tuple(out)
 
 
-def _frame_names(n_models: int) -> tuple[list[str], list[str]]:
-    ins = ["images"] + [f"{k}{i}" for i in range(n_models) for k in ("history", "newest")]
-    outs = [f"{k}{i}" for i in range(n_models) for k in ("embedding", "vanp_map", "history_map")]
+def past_shape(model: VanpModel) -> tuple[int, int, int]:
+    """(C, h, w) of one cached layer4 output of `model` (a `FramePass` `past` row)."""
+    return (model.feature_channels, *native_map_size(model.cfg))
+
+
+def _frame_names(motion: Sequence[bool]) -> tuple[list[str], list[str]]:
+    """A `FramePass`'s input and output names, given which models have a motion head."""
+    ins, outs = ["images"], []
+    for i, m in enumerate(motion):
+        ins += [f"history{i}", f"newest{i}", *([f"past{i}"] if m else [])]
+        outs += [f"embedding{i}", f"vanp_map{i}", f"history_map{i}"]
+        outs += [f"features{i}", f"motion_map{i}"] if m else []
     return ins, outs
 
 
 def export_frame_onnx(module: FramePass, example: Sequence[torch.Tensor]) -> bytes:
     """`module` (float32, eval) as an ONNX model with static batch-1 shapes (opset 17)."""
     module = module.eval().requires_grad_(False)
-    ins, outs = _frame_names(len(module.models))
+    ins, outs = _frame_names(module.motion)
     buf = io.BytesIO()
     target: Any = buf  # torch's stubs name paths only; the exporter takes a file object too
     with _plain_attention():
@@ -353,7 +382,7 @@ def compile_frame(
         raise ModelError(f"the whole-frame graph runs in ONNX Runtime or OpenVINO, not {runtime!r}")
     threads = threads or torch.get_num_threads()
     module = module.eval().requires_grad_(False)
-    n_out = 3 * len(module.models)
+    n_out = module.n_outputs
     if runtime == "onnxruntime":
         session = ort_session(
             onnx_model if onnx_model is not None else export_frame_onnx(module, example),
@@ -382,6 +411,10 @@ def compile_frame(
         "INFERENCE_PRECISION_HINT": "f32",
         "PERFORMANCE_HINT": "LATENCY",
     }
+    if any(module.motion):
+        # OpenVINO 2026.5's CPU plugin crashed (SIGSEGV in compile_model) on the MotionHead's
+        # read-out with its subgraph JIT ("snippets") on, from torch or from ONNX alike
+        props["SNIPPETS_MODE"] = "DISABLE"
     props.update(options or {})
     compiled = core.compile_model(model, "CPU", props)
     request = compiled.create_infer_request()
@@ -408,7 +441,7 @@ class _Calibration:
 
     def __init__(self, images: torch.Tensor, extra: Sequence[torch.Tensor] = ()) -> None:
         # `extra`: a whole-frame graph's history inputs (`FramePass`), the same for every image
-        names, _ = _frame_names(len(extra) // 2)
+        names, _ = _frame_names([False] * (len(extra) // 2))  # (int8: no motion heads)
         fixed = {n: t.float().numpy() for n, t in zip(names[1:], extra, strict=False)}
         self._items = [{"images": x[None].float().numpy(), **fixed} for x in images]
         self._next = 0

@@ -36,6 +36,7 @@ from vilam_viz.models.runtime import (
     compile_backbone,
     compile_frame,
     frame_example,
+    past_shape,
     quantize_backbone,
     quantize_frame,
     resolve_runtime,
@@ -337,7 +338,9 @@ class StreamingAttention:
             and use_cache
             and self.runtime in ("onnxruntime", "openvino")
             and self.precision in ("float32", "int8")
-            and all(m.motion_head is None for m in plain.values())
+            # motion heads: float32 (int8's calibration check covers VANP and history maps)
+            and (self.precision == "float32" or all(m.motion_head is None for m in plain.values()))
+            and not self._detail
         )
         if self.precision == "int8":
             assert calibration is not None
@@ -650,8 +653,8 @@ class StreamingAttention:
         self, frame: FrameFn, rgb: np.ndarray, now: int, recording_id: str
     ) -> dict[str, StreamResult]:
         """`step` through the whole-frame graph: the history is gathered from the cache first
-        (the new frame's slots marked, its embedding comes out of the same call), then the
-        cache takes the new embedding; the same as `_advance` to float rounding."""
+        (the new frame's slots marked, its embedding and layer4 output come out of the same
+        call), then the cache takes them; the same as `_advance` to float rounding."""
         cfg = self.cfg
         x = np.ascontiguousarray(prepare(rgb, cfg.image_size).numpy())  # (1, 3, H, W) float32
         with self._all_or_nothing():
@@ -671,14 +674,26 @@ class StreamingAttention:
                         hist[0, k] = embs[j].numpy()
                 mask = (idx == newest).astype(np.float32)[None, :, None]
                 inputs += [hist, mask]
-            outs = frame(inputs)
+                if model.motion_head is not None:  # the history frames' layer4 outputs
+                    past = np.zeros((1, cfg.obs_len, *past_shape(model)), np.float32)
+                    for k, j in enumerate(idx):
+                        if j != newest:
+                            past[0, k] = cache.features[n][j].numpy()
+                    inputs.append(past)
+            outs = iter(frame(inputs))
             out: dict[str, StreamResult] = {}
             stamps = tuple(cache.stamps[j] for j in sel)
-            for i, (n, model) in enumerate(self.models.items()):
-                emb, vanp, hmap = outs[3 * i : 3 * i + 3]
+            for n, model in self.models.items():
+                emb, vanp, hmap = next(outs), next(outs), next(outs)
                 cache.embeddings[n].append(torch.from_numpy(emb[0]))
+                main = hmap if model.cfg.attention == "history" else vanp
+                if model.motion_head is not None:
+                    feat, motion = next(outs), next(outs)
+                    cache.features[n].append(torch.from_numpy(feat[0]))
+                    if model.cfg.attention == "motion":
+                        main = motion
                 out[n] = StreamResult(
-                    map=hmap[0] if model.cfg.attention == "history" else vanp[0],
+                    map=main[0],
                     vanp_map=vanp[0],
                     history_map=hmap[0],
                     history_stamps_ns=stamps,
