@@ -9,10 +9,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 from collections import OrderedDict
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -36,6 +37,7 @@ from vilam_viz.models.runtime import (
     compile_backbone,
     compile_frame,
     frame_example,
+    past_shape,
     quantize_backbone,
     quantize_frame,
     resolve_runtime,
@@ -74,13 +76,61 @@ class FrameLike(Protocol):
 
 @dataclass(frozen=True)
 class StreamResult:
-    """One model's maps for the newest frame, float32 h×w in [0, 1] at native resolution."""
+    """One model's maps for the newest frame, float32 h×w in [0, 1] at native resolution; a map
+    the stream was told it need not compute (`StreamingAttention.only_maps`) is None."""
 
-    map: np.ndarray  # the model's configured default (`attention`: vanp or history)
-    vanp_map: np.ndarray
-    history_map: np.ndarray
+    map: np.ndarray | None  # the model's configured default (`attention`: vanp, history, motion)
+    vanp_map: np.ndarray | None
+    history_map: np.ndarray | None
     history_stamps_ns: tuple[int, ...]  # the frames the history encoder saw, oldest first
     backbone_passes: int  # full-backbone image passes this step cost this model
+
+    def get(self, field: str) -> np.ndarray:
+        """The map `field` ('map', 'vanp_map' or 'history_map'); a ModelError if not computed."""
+        value = getattr(self, field) if field in MAP_FIELDS else None
+        if value is None:
+            raise ModelError(f"the stream did not compute {field!r} (StreamingAttention.only_maps)")
+        return value
+
+
+MAP_FIELDS = ("map", "vanp_map", "history_map")  # StreamResult's maps
+
+
+@dataclass(frozen=True)
+class _HeadPlan:
+    """Which heads a model runs for each frame, from the maps its results carry."""
+
+    main: str  # the model's default map: 'vanp', 'history' or 'motion'
+    vanp: bool
+    history: bool
+    motion: bool
+
+    @property
+    def cls(self) -> bool:
+        """Whether the history Transformer runs (the history and motion maps read its CLS)."""
+        return self.history or self.motion
+
+
+def _head_plan(model: VanpModel, wanted: Collection[str]) -> _HeadPlan:
+    attention = model.cfg.attention
+    main = (
+        "motion"
+        if attention == "motion" and model.motion_head is not None
+        else "history"
+        if attention == "history"
+        else "vanp"
+    )
+    default = "map" in wanted
+    return _HeadPlan(
+        main,
+        vanp="vanp_map" in wanted or (default and main == "vanp"),
+        history="history_map" in wanted or (default and main == "history"),
+        motion=default and main == "motion",
+    )
+
+
+def _row(maps: np.ndarray | None, i: int) -> np.ndarray | None:
+    return None if maps is None else maps[i]
 
 
 @dataclass
@@ -89,6 +139,15 @@ class _RecordingCache:
     embeddings: dict[str, list[torch.Tensor]] = field(default_factory=dict)
     features: dict[str, list[torch.Tensor]] = field(default_factory=dict)  # motion models only
     images: list[torch.Tensor] = field(default_factory=list)  # only without the feature cache
+
+    def copy(self) -> _RecordingCache:
+        """The same history in new lists (the tensors shared): a step that fails restores it."""
+        return _RecordingCache(
+            list(self.stamps),
+            {n: list(v) for n, v in self.embeddings.items()},
+            {n: list(v) for n, v in self.features.items()},
+            list(self.images),
+        )
 
 
 def _units(resnet: ResNet) -> list[tuple[tuple[str, ...], nn.Module | None]]:
@@ -322,6 +381,7 @@ class StreamingAttention:
         elif self.runtime != "torch":
             self._compiled_passes(plain)
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
+        self._plans = {n: _head_plan(m, MAP_FIELDS) for n, m in self.models.items()}
         log.info(
             "streaming %s: %d of %d ResNet units (stem, blocks) shared, cache %s, %s, %s",
             ", ".join(self.models),
@@ -439,13 +499,15 @@ class StreamingAttention:
 
     def _frame_graph_applies(self) -> bool:
         """Whether `step` runs the whole-frame graph (`inference.frame_graph`, the feature cache
-        on, a compiled runtime, float32 or int8, no motion head)."""
+        on, a compiled runtime, float32 or int8, no detail head; a motion head in float32 only,
+        as int8's calibration check covers the VANP and history maps)."""
         return bool(
             self.inference.frame_graph
             and self.use_cache
             and self.runtime in ("onnxruntime", "openvino")
             and self.precision in ("float32", "int8")
-            and self._no_motion
+            and (self.precision == "float32" or self._no_motion)
+            and not self._detail
         )
 
     def _int8_backbone(
@@ -559,12 +621,37 @@ class StreamingAttention:
                 maps.extend(model.motion_map(spatial, cls).numpy())
         return maps
 
+    def only_maps(self, wanted: Mapping[str, Collection[str]]) -> None:
+        """From now on compute only the `wanted` maps of each named model (StreamResult fields:
+        'map', 'vanp_map', 'history_map'; a model not named keeps all three); the others come
+        back None and the heads that only they need do not run (a model whose VANP map alone is
+        wanted skips its history Transformer). The whole-frame graph still returns all three."""
+        for n, fields in wanted.items():
+            if n not in self.models:
+                raise ModelError(f"only_maps: no model {n!r} in this stream ({list(self.models)})")
+            unknown = set(fields) - set(MAP_FIELDS)
+            if unknown:
+                raise ModelError(f"only_maps: unknown maps {sorted(unknown)}; choose {MAP_FIELDS}")
+            self._plans[n] = _head_plan(self.models[n], fields)
+
     def reset(self, recording_id: str | None = None) -> None:
         """Forget the cached history of one recording (or of all)."""
         if recording_id is None:
             self._caches.clear()
         else:
             self._caches.pop(recording_id, None)
+
+    @contextlib.contextmanager
+    def _all_or_nothing(self) -> Iterator[None]:
+        """Every cache as it was before the block if the block raises: a frame whose maps never
+        came out never joins the history (nor do the other frames of its batch), and a reset or
+        eviction it caused is undone."""
+        saved = OrderedDict((k, c.copy()) for k, c in self._caches.items())
+        try:
+            yield
+        except BaseException:
+            self._caches = saved
+            raise
 
     def _cache_for(self, recording_id: str, stamp_ns: int) -> _RecordingCache:
         cache = self._caches.get(recording_id)
@@ -654,19 +741,20 @@ class StreamingAttention:
         x = self._input(rgb)
         with torch.inference_mode():
             passed = self._features(x) if self.use_cache else None
-            return self._advance(x, passed, int(stamp_ns), recording_id)
+            with self._all_or_nothing():
+                return self._advance(x, passed, int(stamp_ns), recording_id)
 
     def _step_frame(
         self, frame: FrameFn, rgb: np.ndarray, now: int, recording_id: str
     ) -> dict[str, StreamResult]:
         """`step` through the whole-frame graph: the history is gathered from the cache first
-        (the new frame's slots marked, its embedding comes out of the same call), then the
-        cache takes the new embedding; the same as `_advance` to float rounding."""
+        (the new frame's slots marked, its embedding and layer4 output come out of the same
+        call), then the cache takes them; the same as `_advance` to float rounding."""
         cfg = self.cfg
         x = np.ascontiguousarray(prepare(rgb, cfg.image_size).numpy())  # (1, 3, H, W) float32
-        cache = self._cache_for(recording_id, now)
-        cache.stamps.append(now)
-        try:
+        with self._all_or_nothing():
+            cache = self._cache_for(recording_id, now)
+            cache.stamps.append(now)
             self._prune(cache, now)
             sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
             newest = len(cache.stamps) - 1
@@ -681,35 +769,49 @@ class StreamingAttention:
                         hist[0, k] = embs[j].numpy()
                 mask = (idx == newest).astype(np.float32)[None, :, None]
                 inputs += [hist, mask]
-            outs = frame(inputs)
-        except BaseException:
-            cache.stamps.pop()  # the frame never entered the history
-            raise
-        out: dict[str, StreamResult] = {}
-        stamps = tuple(cache.stamps[j] for j in sel)
-        for i, (n, model) in enumerate(self.models.items()):
-            emb, vanp, hmap = outs[3 * i : 3 * i + 3]
-            cache.embeddings[n].append(torch.from_numpy(emb[0]))
-            out[n] = StreamResult(
-                map=hmap[0] if model.cfg.attention == "history" else vanp[0],
-                vanp_map=vanp[0],
-                history_map=hmap[0],
-                history_stamps_ns=stamps,
-                backbone_passes=1,
-            )
-        return out
+                if model.motion_head is not None:  # the history frames' layer4 outputs
+                    past = np.zeros((1, cfg.obs_len, *past_shape(model)), np.float32)
+                    for k, j in enumerate(idx):
+                        if j != newest:
+                            past[0, k] = cache.features[n][j].numpy()
+                    inputs.append(past)
+            outs = iter(frame(inputs))
+            out: dict[str, StreamResult] = {}
+            stamps = tuple(cache.stamps[j] for j in sel)
+            for n, model in self.models.items():
+                emb, vanp, hmap = next(outs), next(outs), next(outs)
+                cache.embeddings[n].append(torch.from_numpy(emb[0]))
+                main = hmap if model.cfg.attention == "history" else vanp
+                if model.motion_head is not None:
+                    feat, motion = next(outs), next(outs)
+                    cache.features[n].append(torch.from_numpy(feat[0]))
+                    if model.cfg.attention == "motion":
+                        main = motion
+                out[n] = StreamResult(
+                    map=main[0],
+                    vanp_map=vanp[0],
+                    history_map=hmap[0],
+                    history_stamps_ns=stamps,
+                    backbone_passes=1,
+                )
+            return out
 
     def step_many(
         self, rgbs: Sequence[np.ndarray], stamps_ns: Sequence[int], recording_id: str = ""
     ) -> list[dict[str, StreamResult]]:
-        """`step` for several consecutive frames: one batched backbone pass for all of them, then
-        each frame's history and map heads in order, as `step` would run them."""
-        # The heads see exactly what `step` gives them; the backbone's batched convolutions may
-        # round differently from batch-1 ones in oneDNN (about 1e-6; tests/replay compares).
+        """`step` for several consecutive frames, batched: one backbone pass and one embedding
+        call for all of them, each frame's history picked in order as `step` picks it (from the
+        cache and the batch's earlier frames), then the history Transformer and the map heads
+        once on all the batch's rows. The cache ends as after one `step` per frame; if anything
+        raises, as before the call (none of the batch's frames joins it)."""
+        # Each frame's history holds the same frames as `step`'s, but the batched convolutions
+        # and matrix products round differently from batch-1 ones (about 1e-6 in the maps;
+        # tests/models/test_streaming_batch.py, tests/replay/test_pipeline.py compare them).
         if len(rgbs) != len(stamps_ns):
             raise ModelError(f"step_many: {len(rgbs)} images but {len(stamps_ns)} stamps")
         if len(rgbs) <= 1 or not self.use_cache:
-            return [self.step(r, t, recording_id) for r, t in zip(rgbs, stamps_ns, strict=True)]
+            with self._all_or_nothing():
+                return [self.step(r, t, recording_id) for r, t in zip(rgbs, stamps_ns, strict=True)]
         xs = [self._input(r) for r in rgbs]
         with torch.inference_mode():
             batch = torch.cat(xs)
@@ -717,7 +819,8 @@ class StreamingAttention:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats, layer3 = self._features(batch)
             stamps = [int(t) for t in stamps_ns]
-            return self._advance_many(feats, layer3, stamps, [recording_id] * len(stamps))
+            with self._all_or_nothing():
+                return self._advance_many(feats, layer3, stamps, [recording_id] * len(stamps))
 
     def step_streams(
         self,
@@ -751,9 +854,10 @@ class StreamingAttention:
             if self.inference.channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             feats, layer3 = self._features(batch)
-            return self._advance_many(
-                feats, layer3, [int(t) for t in stamps_ns], list(recording_ids)
-            )
+            with self._all_or_nothing():
+                return self._advance_many(
+                    feats, layer3, [int(t) for t in stamps_ns], list(recording_ids)
+                )
 
     def _advance_many(
         self,
@@ -785,36 +889,60 @@ class StreamingAttention:
             sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
             chosen.append(tuple(cache.stamps[j] for j in sel))
             for n in names:
-                hists[n].append(torch.stack([cache.embeddings[n][j] for j in sel]))
-                if n in cache.features and self.models[n].cfg.use_history:
+                plan = self._plans[n]
+                if plan.cls and self.models[n].cfg.use_history:
+                    hists[n].append(torch.stack([cache.embeddings[n][j] for j in sel]))
+                if plan.motion and self.models[n].cfg.use_history:
                     spatials[n].append(torch.stack([cache.features[n][j] for j in sel]))
         out: list[dict[str, StreamResult]] = [{} for _ in stamps]
-        for n, model in self.models.items():
-            f = feats[n]
-            hist = _pad_rows(torch.stack(hists[n]), rows)  # (B, n, d)
-            if not model.cfg.use_history:  # the ablation: the newest frame n times
-                hist = hist[:, -1:].expand_as(hist)
-            cls = model.encode_history(hist)
-            vanp = model.vanp_map(f).numpy()
-            hmap = model.history_map(f, cls).numpy()
-            main = hmap if model.cfg.attention == "history" else vanp
-            if model.motion_head is not None:
-                if not model.cfg.use_history:
-                    spatial = f[:, None].expand(f.shape[0], cfg.obs_len, *f.shape[1:])
-                else:
-                    spatial = _pad_rows(torch.stack(spatials[n]), rows)  # (B, n, C, h, w)
-                motion = model.motion_map(spatial, cls, layer3.get(n)).numpy()
-                if model.cfg.attention == "motion":
-                    main = motion
+        for n in names:
+
+            def history(n: str = n) -> torch.Tensor:
+                return _pad_rows(torch.stack(hists[n]), rows)
+
+            def spatial(n: str = n) -> torch.Tensor:
+                return _pad_rows(torch.stack(spatials[n]), rows)
+
+            main, vanp, hmap = self._heads(n, feats[n], history, spatial, embs[n], layer3.get(n))
             for i in range(len(stamps)):
                 out[i][n] = StreamResult(
-                    map=main[i],
-                    vanp_map=vanp[i],
-                    history_map=hmap[i],
+                    map=_row(main, i),
+                    vanp_map=_row(vanp, i),
+                    history_map=_row(hmap, i),
                     history_stamps_ns=chosen[i],
                     backbone_passes=1,
                 )
         return out
+
+    def _heads(
+        self,
+        n: str,
+        f: torch.Tensor,
+        history: Callable[[], torch.Tensor],
+        spatial: Callable[[], torch.Tensor],
+        newest: torch.Tensor,
+        detail: torch.Tensor | None,
+    ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+        """Model `n`'s maps (its default, VANP's, the history map; None where not wanted) of a
+        batch: layer4 features `f` (B, C, h, w), the history's embeddings `history()` (B, n, d)
+        and features `spatial()` (B, n, C, h, w), built only where a wanted map needs them,
+        `newest` the rows' own embeddings (B, d) and `detail` their layer3 output (detail heads)."""
+        model, plan = self.models[n], self._plans[n]
+        k = self.cfg.obs_len
+        vanp = model.vanp_map(f).numpy() if plan.vanp else None
+        hmap = motion = None
+        if plan.cls:  # the ablation (use_history false): the newest frame n times
+            hist = history() if model.cfg.use_history else newest[:, None].expand(-1, k, -1)
+            cls = model.encode_history(hist)
+            if plan.history:
+                hmap = model.history_map(f, cls).numpy()
+            if plan.motion:
+                past = (
+                    spatial() if model.cfg.use_history else f[:, None].expand(-1, k, *f.shape[1:])
+                )
+                motion = model.motion_map(past, cls, detail).numpy()
+        main = {"vanp": vanp, "history": hmap, "motion": motion}[plan.main]
+        return main, vanp, hmap
 
     def _advance(
         self,
@@ -839,6 +967,7 @@ class StreamingAttention:
             cache.images.append(x[0])
         self._prune(cache, now)
         sel = select_history(np.asarray(cache.stamps), now, cfg.obs_len, cfg.history_rate_hz)
+        hist_feats: dict[str, torch.Tensor] = {}
         if not self.use_cache:  # the baseline: every history frame through the backbone again
             stacked = torch.stack([cache.images[i] for i in sel])
             if self.inference.channels_last:
@@ -850,29 +979,24 @@ class StreamingAttention:
         out: dict[str, StreamResult] = {}
         for n, model in self.models.items():
             if self.use_cache:
-                hist = torch.stack([cache.embeddings[n][i] for i in sel])[None]  # (1, n, d)
-            else:
-                hist = model.embed(hist_feats[n])[None]
-            if not model.cfg.use_history:  # the ablation: the newest frame n times
-                hist = hist[:, -1:].expand_as(hist)
-            cls = model.encode_history(hist)
-            vanp = model.vanp_map(feats[n])[0].numpy()
-            hmap = model.history_map(feats[n], cls)[0].numpy()
-            main = hmap if model.cfg.attention == "history" else vanp
-            if model.motion_head is not None:
-                if not model.cfg.use_history:
-                    spatial = feats[n][:, None].expand(1, cfg.obs_len, *feats[n].shape[1:])
-                elif self.use_cache:
-                    spatial = torch.stack([cache.features[n][i] for i in sel])[None]
-                else:
-                    spatial = hist_feats[n][None]  # (1, n, C, h, w)
-                motion = model.motion_map(spatial, cls, layer3.get(n))[0].numpy()
-                if model.cfg.attention == "motion":
-                    main = motion
+                embs, past, idx = cache.embeddings[n], cache.features.get(n, []), sel
+            else:  # the history's (n, d) and (n, C, h, w), the newest last
+                embs, past = list(model.embed(hist_feats[n])), list(hist_feats[n])
+                idx = np.arange(len(embs))
+
+            def history(embs: list[torch.Tensor] = embs, idx: np.ndarray = idx) -> torch.Tensor:
+                return torch.stack([embs[i] for i in idx])[None]
+
+            def spatial(past: list[torch.Tensor] = past, idx: np.ndarray = idx) -> torch.Tensor:
+                return torch.stack([past[i] for i in idx])[None]
+
+            main, vanp, hmap = self._heads(
+                n, feats[n], history, spatial, embs[-1][None], layer3.get(n)
+            )
             out[n] = StreamResult(
-                map=main,
-                vanp_map=vanp,
-                history_map=hmap,
+                map=_row(main, 0),
+                vanp_map=_row(vanp, 0),
+                history_map=_row(hmap, 0),
                 history_stamps_ns=tuple(cache.stamps[i] for i in sel),
                 backbone_passes=1 if self.use_cache else cfg.obs_len,
             )
