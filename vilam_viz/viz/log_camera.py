@@ -16,6 +16,7 @@ import rerun as rr
 from vilam_viz.figures.style import jet_rgba
 from vilam_viz.geometry import Size, fit_long_side, resize_map
 from vilam_viz.viz.contents import CandidateSet
+from vilam_viz.viz.rows import Row, colors_u32, constant
 
 if TYPE_CHECKING:
     from vilam_viz.viz.columns import Logs
@@ -61,6 +62,26 @@ CLEAR = rr.Clear(recursive=False)
 CLEAR_TREE = rr.Clear(recursive=True)
 _STRIP2D = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[2]>
 _VEC2 = _STRIP2D.value_type
+_BLOB = rr.components.BlobBatch._ARROW_DATATYPE  # list<uint8>
+
+
+def blob(data: bytes | np.ndarray) -> pa.Array:
+    """Bytes as one Rerun blob (an encoded image's or an image buffer's component value)."""
+    values = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes) else data.reshape(-1)
+    offsets = pa.array(np.array([0, len(values)], dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, pa.array(values, pa.uint8()), type=_BLOB)
+
+
+@functools.lru_cache(maxsize=64)
+def _rgba_format(width: int, height: int) -> pa.Array:
+    """The ImageFormat of an RGBA uint8 image of this size (converted by rr.Image, once)."""
+    fmt = rr.Image(np.zeros((height, width, 4), np.uint8), color_model="RGBA")
+    (array,) = (
+        b.as_arrow_array()
+        for b in fmt.as_component_batches()
+        if b.component_descriptor() == rr.Image.descriptor_format()
+    )
+    return array
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = 85) -> bytes:
@@ -87,13 +108,16 @@ def log_camera_image(
     rec: Logs, entity: str, image: bytes | np.ndarray, *, jpeg_quality: int = 85
 ) -> None:
     """Log the camera frame: recorded JPEG/PNG bytes as they are, or RGB (H×W×3) as a JPEG."""
-    data = image if isinstance(image, bytes | bytearray) else encode_jpeg(image, jpeg_quality)
+    data = (
+        bytes(image) if isinstance(image, bytes | bytearray) else encode_jpeg(image, jpeg_quality)
+    )
     rec.log(
         entity,
-        rr.EncodedImage(
-            contents=bytes(data),
-            media_type=_media_type(bytes(data)),
-            draw_order=DRAW_ORDER["image"],
+        Row(
+            rr.EncodedImage,
+            blob=blob(data),
+            media_type=constant(rr.EncodedImage, "media_type", _media_type(data)),
+            draw_order=constant(rr.EncodedImage, "draw_order", DRAW_ORDER["image"]),
         ),
     )
 
@@ -126,14 +150,15 @@ def log_attention_overlay(
     width, height = image_size.width, image_size.height
     rec.log(
         entity,
-        rr.Image(
-            rgba,
-            color_model="RGBA",
-            opacity=0.99,
-            draw_order=DRAW_ORDER["attention"],
-            magnification_filter="Linear",
+        Row(
+            rr.Image,
+            buffer=blob(np.ascontiguousarray(rgba, dtype=np.uint8)),
+            format=_rgba_format(w, h),
+            opacity=constant(rr.Image, "opacity", 0.99),
+            draw_order=constant(rr.Image, "draw_order", DRAW_ORDER["attention"]),
+            magnification_filter=constant(rr.Image, "magnification_filter", "Linear"),
         ),
-        rr.Transform3D(scale=[width / w, height / h, 1.0]),
+        Row(rr.Transform3D, scale=constant(rr.Transform3D, "scale", (width / w, height / h, 1.0))),
     )
 
 
@@ -258,8 +283,12 @@ def log_candidates_2d(
     ):
         rec.log(
             f"{base}/{name}",
-            rr.LineStrips2D(
-                strips_2d(pts, offsets, sel), colors=colors[sel], radii=radius, draw_order=order
+            Row(
+                rr.LineStrips2D,
+                strips=strips_2d(pts, offsets, sel),
+                colors=colors_u32(colors[sel]),
+                radii=constant(rr.LineStrips2D, "radii", radius),
+                draw_order=constant(rr.LineStrips2D, "draw_order", order),
             ),
         )
     if candidates.chosen is None:
@@ -269,11 +298,12 @@ def log_candidates_2d(
     chosen = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
     rec.log(
         f"{base}/chosen",
-        rr.LineStrips2D(
-            strips_2d(*chosen[:2]),
-            colors=_CHOSEN,
-            radii=chosen_radius,
-            draw_order=DRAW_ORDER["chosen"],
+        Row(
+            rr.LineStrips2D,
+            strips=strips_2d(*chosen[:2]),
+            colors=colors_u32(_CHOSEN),
+            radii=constant(rr.LineStrips2D, "radii", chosen_radius),
+            draw_order=constant(rr.LineStrips2D, "draw_order", DRAW_ORDER["chosen"]),
         ),
     )
 
@@ -297,7 +327,11 @@ def log_polyline_2d(
     pts, offsets, _ = valid_run_arrays(px, ok)
     rec.log(
         entity,
-        rr.LineStrips2D(
-            strips_2d(pts, offsets), colors=packed_rgba(color), radii=radius, draw_order=draw_order
+        Row(
+            rr.LineStrips2D,
+            strips=strips_2d(pts, offsets),
+            colors=colors_u32(packed_rgba(color)),
+            radii=constant(rr.LineStrips2D, "radii", radius),
+            draw_order=constant(rr.LineStrips2D, "draw_order", draw_order),
         ),
     )

@@ -23,6 +23,7 @@ from vilam_viz.viz.log_camera import (
     decimate_indices,
     packed_rgba,
 )
+from vilam_viz.viz.rows import Row, colors_u32, constant, floats, vec3s
 
 if TYPE_CHECKING:
     from vilam_viz.viz.columns import Logs
@@ -50,6 +51,8 @@ OBSTACLE_COLORS: dict[str, tuple[int, int, int]] = {
 }
 _STRIP3D = rr.components.LineStrip3DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[3]>
 _VEC3 = _STRIP3D.value_type
+_AXIS_ANGLE = rr.components.RotationAxisAngleBatch._ARROW_DATATYPE  # struct<axis, angle>
+_Z_AXIS = pa.array(np.array([0.0, 0.0, 1.0], dtype=np.float32), pa.float32())
 _SCAN = packed_rgba((255, 255, 120, 255))
 _PERSON_ARROW = packed_rgba((255, 80, 80))
 PERSON_COLORS: dict[str, tuple[int, int, int]] = {
@@ -82,11 +85,14 @@ def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
 def log_robot_pose(rec: Logs, entity: str, pose: Pose2D | Sequence[float]) -> None:
     """The robot's pose as the Transform3D of `entity` (its children are in the robot frame)."""
     x, y, yaw = (float(v) for v in pose)
+    axis = pa.FixedSizeListArray.from_arrays(_Z_AXIS, type=_AXIS_ANGLE.field("axis").type)
+    angle = pa.array(np.array([yaw], dtype=np.float32), pa.float32())
     rec.log(
         entity,
-        rr.Transform3D(
-            translation=[x, y, 0.0],
-            rotation=rr.RotationAxisAngle(axis=[0.0, 0.0, 1.0], radians=yaw),
+        Row(
+            rr.Transform3D,
+            translation=vec3s([x, y, 0.0]),
+            rotation_axis_angle=pa.StructArray.from_arrays([axis, angle], fields=list(_AXIS_ANGLE)),
         ),
     )
 
@@ -118,7 +124,15 @@ def log_scan(
     pts = np.asarray(points_xy, dtype=np.float32).reshape(-1, 2)
     if max_points is not None and len(pts) > max_points:
         pts = pts[:: int(np.ceil(len(pts) / max_points))]
-    rec.log(entity, rr.Points3D(_xyz(pts, 0.15), radii=0.04, colors=_SCAN))
+    rec.log(
+        entity,
+        Row(
+            rr.Points3D,
+            positions=vec3s(_xyz(pts, 0.15)),
+            radii=constant(rr.Points3D, "radii", 0.04),
+            colors=colors_u32(_SCAN),
+        ),
+    )
 
 
 def thin_candidates(n: int, max_candidates: int | None, keep: int | None = None) -> np.ndarray:
@@ -167,8 +181,11 @@ def log_candidates_3d(
         colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))
         rec.log(
             f"{base}/candidates",
-            rr.LineStrips3D(
-                _strips_3d(_xyz(traj[keep][:, idx])), colors=colors[keep], radii=radius
+            Row(
+                rr.LineStrips3D,
+                strips=_strips_3d(_xyz(traj[keep][:, idx])),
+                colors=colors_u32(colors[keep]),
+                radii=constant(rr.LineStrips3D, "radii", radius),
             ),
         )
     else:
@@ -178,10 +195,11 @@ def log_candidates_3d(
     else:
         rec.log(
             f"{base}/chosen",
-            rr.LineStrips3D(
-                _strips_3d(_xyz(traj[candidates.chosen])[None]),
-                colors=packed_rgba(chosen_color),
-                radii=chosen_radius,
+            Row(
+                rr.LineStrips3D,
+                strips=_strips_3d(_xyz(traj[candidates.chosen])[None]),
+                colors=colors_u32(packed_rgba(chosen_color)),
+                radii=constant(rr.LineStrips3D, "radii", chosen_radius),
             ),
         )
 
@@ -200,7 +218,14 @@ def log_polyline_3d(
         rec.log(entity, CLEAR, static=static)
         return
     rec.log(
-        entity, rr.LineStrips3D([_xyz(xy)], colors=packed_rgba(color), radii=radius), static=static
+        entity,
+        Row(
+            rr.LineStrips3D,
+            strips=_strips_3d(_xyz(xy)[None]),
+            colors=colors_u32(packed_rgba(color)),
+            radii=constant(rr.LineStrips3D, "radii", radius),
+        ),
+        static=static,
     )
 
 
@@ -211,19 +236,29 @@ def log_people(rec: Logs, entity: str, people: Sequence[PersonGT]) -> None:
         return
     xy = np.array([(p.x, p.y) for p in people], dtype=np.float32)
     vel = np.array([(p.vx, p.vy, 0.0) for p in people], dtype=np.float32)
+    at = vec3s(_xyz(xy, 0.9))
     rec.log(
         entity,
-        rr.Points3D(
-            _xyz(xy, 0.9),
-            radii=[p.radius for p in people],
-            colors=packed_rgba([PERSON_COLORS.get(p.state, (255, 80, 80)) for p in people]),
-            labels=[f"{p.id} {p.state}" for p in people],
-            show_labels=False,
+        Row(
+            rr.Points3D,
+            positions=at,
+            radii=floats([p.radius for p in people]),
+            colors=colors_u32(
+                packed_rgba([PERSON_COLORS.get(p.state, (255, 80, 80)) for p in people])
+            ),
+            labels=pa.array([f"{p.id} {p.state}" for p in people], pa.utf8()),
+            show_labels=constant(rr.Points3D, "show_labels", False),
         ),
     )
     rec.log(
         f"{entity}/velocity",
-        rr.Arrows3D(origins=_xyz(xy, 0.9), vectors=vel, radii=0.03, colors=_PERSON_ARROW),
+        Row(
+            rr.Arrows3D,
+            vectors=vec3s(vel),
+            origins=at,
+            radii=constant(rr.Arrows3D, "radii", 0.03),
+            colors=colors_u32(_PERSON_ARROW),
+        ),
     )
 
 
