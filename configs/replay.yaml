@@ -47,4 +47,5 @@ export:
 pipeline:                         # how the offline replay overlaps its stages (docs/replay.md)
   prefetch: true                  # decode, goal, models, VLM target ahead in a thread; false = sequential
   batch_frames: 8                 # frames per batched backbone pass; 1 = bit-exact to sequential
-  sink_process: false             # true: the Rerun sink in a child process (free cores only)
+  sink_process: auto              # the Rerun sink in a child process: true, false, auto (long replays)
+  sink_process_frames: 300        # auto: the child from this many frames on

@@ -2,17 +2,26 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
-from tests.replay.fixtures import tiny_config
+from tests.replay.fixtures import tiny_config, tiny_config_file
+from tests.viz.rrd import contents, verify
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.core.sinks import ProcessSink
 from vilam_viz.errors import ReplayError
+from vilam_viz.recording import open_recording
 from vilam_viz.replay.config import ReplayConfig
-from vilam_viz.replay.run import replay_recording
+from vilam_viz.replay.run import ReplayStart, replay_recording, sink_in_child, usable_cores
+from vilam_viz.replay.staging import staging_dir
+from vilam_viz.viz import replay_sinks
 
 
 class _Tally:
@@ -62,3 +71,129 @@ def test_an_error_in_the_child_fails_the_replay(recording: Path, tmp_path: Path)
         replay_recording(recording, cfg, tmp_path / "run", make_sinks=failing_sinks)
     assert not (tmp_path / "run").exists()
     assert (tmp_path / "run.failed").is_dir()
+
+
+def _tally_pid(run: Path) -> int:
+    return int((run / "frames.txt").read_text(encoding="utf-8").splitlines()[0].split()[1])
+
+
+def test_auto_logs_in_the_child_from_sink_process_frames_on(
+    recording: Path, tmp_path: Path
+) -> None:
+    auto = {"sink_process": "auto", "sink_process_frames": 5}
+    long_run = replay_recording(
+        recording,
+        tiny_config(tmp_path, max_frames=5, pipeline=auto),
+        tmp_path / "long",
+        make_sinks=tally_sinks,
+    )
+    short_run = replay_recording(
+        recording,
+        tiny_config(tmp_path, max_frames=4, pipeline=auto),
+        tmp_path / "short",
+        make_sinks=tally_sinks,
+    )
+    assert long_run.frames == 5 and short_run.frames == 4
+    child = _tally_pid(tmp_path / "long") != os.getpid()
+    assert child == (usable_cores() >= 2)  # one core: the thread always
+    assert _tally_pid(tmp_path / "short") == os.getpid()  # below the frame count: in process
+    # the frame count comes from the recording's index when max_frames does not cap it
+    cfg = tiny_config(tmp_path, pipeline=auto)
+    with open_recording(recording, cfg.recording) as rec:
+        frames = sum(1 for _ in rec.frames())
+    assert sink_in_child(cfg, tally_sinks, frames) == (usable_cores() >= 2)
+    assert not sink_in_child(cfg, tally_sinks, 4)
+    assert not sink_in_child(cfg.model_copy(update={"max_frames": 4}), tally_sinks, frames)
+    assert not sink_in_child(cfg, lambda o, c: [], frames)  # not picklable: the thread
+
+
+def test_the_child_starts_before_the_models_and_ends_with_a_failure_before_its_sinks(
+    recording: Path, tmp_path: Path
+) -> None:
+    cfg = tiny_config(tmp_path, max_frames=6, pipeline={"sink_process": True})
+    seen: list[list[str]] = []
+
+    def start(_: ReplayStart) -> None:  # after the models loaded, before any sink opened
+        seen.append([p.name for p in multiprocessing.active_children() if p.is_alive()])
+        raise ReplayError("stopped before the first frame")
+
+    with pytest.raises(ReplayError, match="stopped before the first frame"):
+        replay_recording(recording, cfg, tmp_path / "run", make_sinks=tally_sinks, on_start=start)
+    assert seen == [["replay-sink"]]  # already running while the models loaded
+    assert multiprocessing.active_children() == []  # ended with the run
+    assert not (tmp_path / "run").exists() and not (tmp_path / "run.failed").exists()
+
+
+def test_the_rrd_is_the_same_from_the_child_and_the_thread(recording: Path, tmp_path: Path) -> None:
+    files = {}
+    for mode in (False, True):
+        cfg = tiny_config(tmp_path, max_frames=12, pipeline={"sink_process": mode})
+        out = tmp_path / f"process_{mode}"
+        summary = replay_recording(recording, cfg, out, make_sinks=replay_sinks)
+        assert summary.status == "complete" and summary.paths["rrd"] == str(out / "replay.rrd")
+        files[mode] = out / "replay.rrd"
+        assert verify(files[mode]).returncode == 0
+    thread, child = contents(files[False]), contents(files[True])
+    assert thread.keys() == child.keys() and len(thread) > 50
+    for key, value in thread.items():
+        assert child[key] == value, f"{key} differs"
+
+
+def _children(pid: int) -> list[int]:
+    """The process ids of `pid`'s children (Linux: /proc/PID/task/*/children)."""
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(x) for x in (task / "children").read_text().split()]
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc")
+def test_a_killed_replay_takes_its_sink_process_with_it(recording: Path, tmp_path: Path) -> None:
+    cfg = tiny_config_file(tmp_path, pipeline={"sink_process": True})
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "vilam_viz", "replay", str(recording), "--config", str(cfg)]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"},
+        cwd=Path(__file__).resolve().parents[2],
+    )
+    stage = staging_dir(out)
+    try:
+        deadline = time.monotonic() + 240
+        while not any((stage / "keyframes").glob("*.jpg")):  # it is replaying frames
+            assert proc.poll() is None and time.monotonic() < deadline, "replay did not start"
+            time.sleep(0.2)
+        kids = [k for k in _children(proc.pid) if _spawned(k)]
+        assert kids, "no sink process"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    deadline = time.monotonic() + 30
+    while any(_alive(k) for k in kids):  # the child watches its parent (1 s) and exits
+        assert time.monotonic() < deadline, "the sink process outlived the replay"
+        time.sleep(0.2)
+    assert not out.exists()
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except FileNotFoundError:
+        return ""
+
+
+def _spawned(pid: int) -> bool:
+    """A multiprocessing spawn child (not its resource tracker)."""
+    cmd = _cmdline(pid)
+    return "multiprocessing.spawn" in cmd and "resource_tracker" not in cmd

@@ -6,12 +6,11 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from tests.replay.fixtures import tiny_config
-from tests.viz.rrd import entity_paths, rows, timelines, verify
+from tests.viz.rrd import contents, verify
 from vilam_viz.core.sinks import ResultSink
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.run import replay_recording
@@ -34,18 +33,6 @@ def _sinks(files: dict[int, Path]) -> Callable[[Path, ReplayConfig], list[Result
     return make
 
 
-def _contents(path: Path) -> dict[str, Any]:
-    """Every entity's rows (temporal and static) and the file's timelines; of the latencies and
-    the summary (wall-clock figures) only their times."""
-    out: dict[str, Any] = {"timelines": timelines(path)}
-    for entity in sorted(entity_paths(path)):
-        got = [rows(path, entity), rows(path, entity, static=True)]
-        if "/plots/latency/" in entity or entity.endswith("/summary"):
-            got = [{k: v for k, v in r.items() if k in ("frame", "ros_time")} for r in got]
-        out[entity] = got
-    return out
-
-
 @pytest.mark.parametrize("variants", [[], ["full", "no_history"]], ids=["single", "variants"])
 def test_columns_read_back_as_one_log_per_row(
     recording: Path, tmp_path: Path, variants: list[str]
@@ -57,11 +44,11 @@ def test_columns_read_back_as_one_log_per_row(
     assert summary.status == "complete" and summary.frames == 19
     for path in files.values():
         assert verify(path).returncode == 0
-    reference = _contents(files[0])
+    reference = contents(files[0])
     robot = "/runs/full/world/robot" if variants else "/world/robot"
     assert reference[robot][0]["frame"] == list(range(19))
     for every in (1, 7):
-        got = _contents(files[every])
+        got = contents(files[every])
         assert got.keys() == reference.keys()
         for key, value in reference.items():
             assert got[key] == value, f"rows_every={every}: {key} differs"

@@ -56,6 +56,18 @@ def rows(path: Path, entity: str, *, static: bool = False) -> dict[str, list[Any
     return {k: [r.get(k) for r in records] for k in names}
 
 
+def contents(path: Path) -> dict[str, Any]:
+    """Every entity's rows (temporal and static) and the file's timelines, to compare two files;
+    of the latency plots and the summary (wall-clock figures) only their times."""
+    out: dict[str, Any] = {"timelines": timelines(path)}
+    for entity in sorted(entity_paths(path)):
+        got = [rows(path, entity), rows(path, entity, static=True)]
+        if "/plots/latency/" in entity or entity.endswith("/summary"):
+            got = [{k: v for k, v in r.items() if k in ("frame", "ros_time")} for r in got]
+        out[entity] = got
+    return out
+
+
 def entity_paths(path: Path) -> set[str]:
     return set(store(path).schema().entity_paths())
 

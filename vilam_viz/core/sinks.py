@@ -185,7 +185,9 @@ class ProcessSink:
     # group): the replay closes it with 'interrupted' like any sink. It exits by itself when the
     # replay is killed. `close` waits for it and copies the paths its sinks put in the summary
     # (the `.rrd`); an exception in the child is re-raised in the caller at the next `write` or
-    # at `close`.
+    # at `close`. The replay starts it before loading its models, so the child's imports and
+    # sink set-up overlap them; `cancel` ends one whose run failed before opening it. A record
+    # travels with its image in the recorded encoding only (`_as_recorded`).
 
     def __init__(self, make_sinks: SinkFactory, out_dir: Path, cfg: Any, maxsize: int = 32) -> None:
         import multiprocessing
@@ -202,6 +204,7 @@ class ProcessSink:
             )
             self._proc.start()
         self._q.cancel_join_thread()  # never hang at exit on a child that is gone
+        self._opened = False
         self._closed = False
 
     @staticmethod
@@ -239,12 +242,13 @@ class ProcessSink:
 
     def open(self, info: RunInfo) -> None:
         """Open the child's sinks (their errors come back at the next `write` or `close`)."""
+        self._opened = True
         self._put(("open", info, None))
 
     def write(self, result: FrameResult) -> None:
-        """Queue a record for the child (re-raises its error, if any)."""
+        """Queue a record for the child (re-raises its error, if any), its image as recorded."""
         self._poll()
-        self._put(("write", result, None))
+        self._put(("write", _as_recorded(result), None))
 
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
         """Close the child's sinks, wait for it, and take back the paths they reported."""
@@ -273,6 +277,28 @@ class ProcessSink:
         self._proc.join(30)
         if error is not None:
             raise error
+
+    def cancel(self) -> None:
+        """End the child of a run that failed before its sinks opened (it has written nothing:
+        it is terminated); opened, it is closed as 'failed'; closed already, nothing."""
+        if self._closed:
+            return
+        if self._opened:
+            self.close("failed", None)
+            return
+        self._closed = True
+        self._proc.terminate()
+        self._proc.join(30)
+
+
+def _as_recorded(result: FrameResult) -> FrameResult:
+    """`result` whose image travels in its recorded encoding only: the decoded pixels (a
+    640x480 image: 0.9 of the record's 1.4 MB pickled) are left for the child to decode again
+    if it needs them (`LazyImage.rgb`: the same pixels); a raw image is kept as it is."""
+    lean = result.frame.image.encoded_only()
+    if lean is result.frame.image:
+        return result
+    return dataclasses.replace(result, frame=dataclasses.replace(result.frame, image=lean))
 
 
 @contextlib.contextmanager

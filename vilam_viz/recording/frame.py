@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -42,6 +42,13 @@ class LazyImage:
                 raise ImageDecodeError(f"{where}LazyImage has neither bytes nor pixels")
             self._rgb = decode_compressed(self.encoded, self.format, self.origin, self.offset)
         return self._rgb
+
+    def encoded_only(self) -> LazyImage:
+        """This image without its decoded pixels where its bytes can decode them again (`rgb`:
+        the same pixels); itself when it has none or is raw (to pickle it small)."""
+        if self._rgb is None or self.encoded is None or self.format == "raw":
+            return self
+        return replace(self, _rgb=None)
 
 
 @dataclass(frozen=True)

@@ -163,13 +163,19 @@ class PipelineConfig(StrictModel):
         description="frames per batched backbone pass (with prefetch; 1 = one pass per frame, "
         "bit-exact to the sequential path; more: equal to float rounding, docs/replay.md)",
     )
-    sink_process: bool = Field(
-        False,
-        description="run the Rerun sink (`make_sinks`) in a child process beside the replay, "
-        "so logging does not share the replay's GIL: a 60 s replay 38.9 -> 50.4 frames/s on an "
-        "idle 2-core machine, but ~0.5 GB, more CPU a frame (pickling) and the child's start-up "
-        "(a one-frame replay 2.8 -> 4.2 s), so off: for long replays on free cores "
-        "(docs/benchmarks.md)",
+    sink_process: bool | Literal["auto"] = Field(
+        "auto",
+        description="run the Rerun sink (`make_sinks`) in a child process beside the replay, so "
+        "logging does not share the replay's GIL (a 60 s replay 38.9 -> 50.4 frames/s on an idle "
+        "2-core machine; the child ~230 MB), started before the models load so its start-up "
+        "overlaps theirs; auto: the child when the replay has at least `sink_process_frames` "
+        "frames (the recording's index, capped by `max_frames`) and 2 or more cores, else the "
+        "thread (a one-frame replay keeps its start-up); docs/replay.md",
+    )
+    sink_process_frames: int = Field(
+        300,
+        ge=1,
+        description="with sink_process: auto, the frame count from which the child is used",
     )
 
 

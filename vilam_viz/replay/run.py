@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +37,8 @@ __all__ = [
     "needed_maps",
     "replay_recording",
     "run_methods",
+    "sink_in_child",
+    "usable_cores",
 ]
 
 # Builds a run's sinks once its directory exists: (run directory, config) -> sinks.
@@ -100,6 +103,30 @@ def check_annotations(stack: MethodStack, cfg: ReplayConfig, recording_id: str) 
         f"{cfg.vlm.annotations}: {what}; annotate it with `vilam-viz annotate RECORDING --out "
         "FILE`, or give the annotation file of this recording"
     )
+
+
+def sink_in_child(cfg: ReplayConfig, make_sinks: MakeSinks, expected: int | None) -> bool:
+    """Whether a replay of `cfg` logs in a child process (`pipeline.sink_process`): true, or
+    auto with at least `sink_process_frames` frames to replay (`expected`, the recording's
+    image count, capped by `max_frames`) and two or more usable cores; only with Rerun on and
+    `make_sinks` picklable."""
+    mode = cfg.pipeline.sink_process
+    if not mode or not cfg.rerun.enabled or not ProcessSink.usable(make_sinks):
+        return False
+    if mode != "auto":
+        return True
+    if expected is None:
+        return False
+    frames = expected if cfg.max_frames is None else min(expected, cfg.max_frames)
+    return frames >= cfg.pipeline.sink_process_frames and usable_cores() >= 2
+
+
+def usable_cores() -> int:
+    """The CPU cores this process may run on (its affinity where the OS tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def build_stack(cfg: ReplayConfig, source: VlmSource, methods: Sequence[str]) -> MethodStack:
@@ -209,6 +236,52 @@ def _replay_into(
 ) -> RunSummary:
     """The run itself, written into `out_dir` (the staging folder)."""
     write_config(cfg, out_dir)
+    image_topic = rec.info.roles["image"].topic
+    expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
+    # the sink's child process started first, so its start-up overlaps the models' loading
+    child = (
+        ProcessSink(make_sinks, out_dir, cfg)
+        if make_sinks is not None and sink_in_child(cfg, make_sinks, expected)
+        else None
+    )
+    try:
+        return _run_into(
+            recording,
+            rec,
+            cfg,
+            out_dir,
+            first,
+            frames,
+            stack,
+            make_sinks,
+            child,
+            expected,
+            on_start,
+            on_frame,
+            wrap_frames,
+        )
+    except BaseException:
+        if child is not None:
+            child.cancel()  # a run that failed before its sinks opened: the child is ended
+        raise
+
+
+def _run_into(
+    recording: Path,
+    rec: Recording,
+    cfg: ReplayConfig,
+    out_dir: Path,
+    first: Frame,
+    frames: Iterator[Frame],
+    stack: MethodStack | None,
+    make_sinks: MakeSinks | None,
+    child: ProcessSink | None,
+    expected: int | None,
+    on_start: Callable[[ReplayStart], None] | None,
+    on_frame: Callable[[FrameResult], None],
+    wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
+) -> RunSummary:
+    """The models, the run's statement and the frames (`child`: the sink process, started)."""
     has_gt = first.ground_truth is not None
     source, methods, dropped = run_methods(cfg, has_gt)
     notes: list[str] = []
@@ -244,16 +317,13 @@ def _replay_into(
         config=cfg,
         inputs=[x.to_dict() for x in inputs],
     )
-    image_topic = rec.info.roles["image"].topic
-    expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
     if on_start is not None:
         on_start(ReplayStart(info, expected))
     sinks: list[ResultSink] = []
-    if make_sinks is not None:
-        if cfg.pipeline.sink_process and cfg.rerun.enabled and ProcessSink.usable(make_sinks):
-            sinks = [ProcessSink(make_sinks, out_dir, cfg)]  # logging on its own core
-        else:
-            sinks = list(make_sinks(out_dir, cfg))
+    if child is not None:
+        sinks = [child]  # logging on its own core
+    elif make_sinks is not None:
+        sinks = list(make_sinks(out_dir, cfg))
     engine = ReplayEngine(cfg, stack, final_pose=final_pose)
     recorder = RunRecorder(out_dir, cfg)
     stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
