@@ -296,6 +296,8 @@ class RerunSink:
         # method's thinned and continued candidates, the human's projected future): its rows,
         # made once per record and logged under each variant's entity
         self._drawn: dict[tuple[str, ...], _KeptRows] = {}
+        # the candidates' drawn geometry of this record, per shared grid and chosen candidate
+        self._shown: dict[tuple[int, int, int, Any], tuple[np.ndarray, np.ndarray, Any]] = {}
 
     @property
     def rec(self) -> rr.RecordingStream:
@@ -342,6 +344,7 @@ class RerunSink:
         self.rows.time(r.index, r.stamp_ns)
         self._world(r)
         self._drawn.clear()
+        self._shown.clear()
         if r.step is not None:
             image = (
                 self._image(r)
@@ -437,13 +440,7 @@ class RerunSink:
 
                 def candidates(rec: Logs, base: str, comp: str) -> None:
                     plan = step.plans.get(comp)
-                    # slow rollouts continued into view, for display only (issue 13)
-                    shown = visible_candidates(
-                        None if plan is None else thin_plan(plan, o.max_candidates),
-                        r.camera,
-                        o.candidates_reach_m,
-                        drawn_points=o.candidate_points,
-                    )
+                    shown = None if plan is None else self._in_view(plan, r)
                     log_candidates_2d(rec, base, shown, max_points=o.candidate_points)
 
                 comp = var.computed(panel.method)
@@ -461,6 +458,35 @@ class RerunSink:
                 log_polyline_2d(rec, entity, uv, valid)
 
             self._once(("human",), p.camera_human_future, human)
+
+    def _in_view(self, plan: PlanResult, r: FrameResult) -> CandidateSet:
+        """A plan's thinned candidates with slow rollouts continued into view, for display only
+        (issue 13); their drawn geometry computed once per record for the plans that share it."""
+        # The planners plan on one shared candidate grid (`RolloutCache`): their rollouts and
+        # pixels are the same arrays, so the continuation (`visible_candidates`, about a quarter
+        # of the sink's time) depends only on which candidates are kept (the chosen one among
+        # them, whose row is projected in full); plans that chose the same reuse it (~1 of 3
+        # camera panels on the 60 s recording). Costs and colours stay each plan's own.
+        o = self.opts
+        thinned = thin_plan(plan, o.max_candidates)
+        key = (id(plan.trajectories), id(plan.pixels), id(plan.pixels_valid), plan.chosen)
+        held = self._shown.get(key)
+        if held is None:
+            shown = visible_candidates(
+                thinned, r.camera, o.candidates_reach_m, drawn_points=o.candidate_points
+            )
+            assert shown is not None
+            # the arrays the key names are kept alive with it, so their ids stay theirs
+            self._shown[key] = (shown.pixels, shown.valid, plan)
+            return shown
+        return CandidateSet(
+            pixels=held[0],
+            valid=held[1],
+            cost=thinned.cost,
+            admissible=thinned.admissible,
+            chosen=thinned.chosen,
+            trajectories=thinned.trajectories,
+        )
 
     def _plans(self, var: Variant, r: FrameResult) -> None:
         """Every shown method's top-down candidates, command, cost terms and errors; latency."""
