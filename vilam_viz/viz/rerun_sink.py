@@ -79,12 +79,16 @@ def cost_terms() -> tuple[str, ...]:
 
 
 def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
-    """A plan's candidates, at most `max_candidates` evenly spaced ones (the chosen one kept)."""
+    """A plan's candidates, at most `max_candidates` evenly spaced ones (the chosen one kept;
+    0: the chosen one alone, where there is one)."""
     # the plan's arrays are indexed before the CandidateSet converts them (float32 pixels and
     # rollouts of the kept candidates only; the values are those of converting all, then indexing)
     n = len(plan.total)
     chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
-    idx = thin_candidates(n, max_candidates, chosen)
+    if max_candidates == 0 and chosen is not None:
+        idx = np.array([chosen])
+    else:
+        idx = thin_candidates(n, max_candidates, chosen)
     if len(idx) == n:
         return CandidateSet.from_plan(plan)
     return CandidateSet(
@@ -506,7 +510,8 @@ class RerunSink:
             def fan(
                 rec: Logs, base: str, plan: PlanResult = plan, show_all: bool = show_all
             ) -> None:
-                thinned = thin_plan(plan, o.world_max_candidates)
+                # only the chosen rollout is drawn without show_all: the rest is not indexed
+                thinned = thin_plan(plan, o.world_max_candidates if show_all else 0)
                 log_candidates_3d(
                     rec, base, thinned, max_points=o.candidate_points, show_all=show_all
                 )
