@@ -32,8 +32,10 @@ Models: the committed sample teacher and students when present, else stand-ins (
 The configuration is the default replay: three maps (teacher, VLM target, student) and four
 planners (DWA-LiDAR, VLM online, VANP, ViLAM), plus the demo's two-variant setting. Each setting
 runs the sequential path (`pipeline.prefetch=false`) and the default pipeline (prefetch thread,
-batched backbone) interleaved, so both see the same machine; `--sink-process` adds the pipeline
-with the Rerun sink in a child process (`pipeline.sink_process=true`). Goals (issue 15): at least 60
+batched backbone; the Rerun sink in a child process for a recording of 300 frames or more,
+`pipeline.sink_process: auto`, so on `--minute` but not on the sample) interleaved, so both see
+the same machine; `--sink-process` adds the pipeline with the Rerun sink in a child process
+whatever the length (`pipeline.sink_process=true`). Goals (issue 15): at least 60
 frames/s with `.rrd` and 40 for the demo's two variants on 2 cores, under 40 KB per frame, flat
 memory. The machine may be shared: the load average is printed, and frames per CPU-second
 beside frames per wall-second.
