@@ -136,7 +136,20 @@ def test_the_rrd_is_the_same_from_the_child_and_the_thread(recording: Path, tmp_
     thread, child = contents(files[False]), contents(files[True])
     assert thread.keys() == child.keys() and len(thread) > 50
     for key, value in thread.items():
-        assert child[key] == value, f"{key} differs"
+        if key == "timelines":
+            assert child[key] == value
+            continue
+        temporal, static = value
+        assert child[key][0] == temporal, f"{key} differs"
+        # static rows have no time: the order the reader lists their chunks in is the SDK's
+        # batching (another process flushes at other moments), not data
+        assert _row_set(child[key][1]) == _row_set(static), f"{key}'s static rows differ"
+
+
+def _row_set(columns: dict[str, list[object]]) -> list[str]:
+    """Rows of `rows()`'s columns as sorted reprs (compared without their order)."""
+    n = len(next(iter(columns.values()), []))
+    return sorted(repr({k: v[i] for k, v in sorted(columns.items())}) for i in range(n))
 
 
 def _children(pid: int) -> list[int]:
