@@ -210,3 +210,35 @@ def _spawned(pid: int) -> bool:
     """A multiprocessing spawn child (not its resource tracker)."""
     cmd = _cmdline(pid)
     return "multiprocessing.spawn" in cmd and "resource_tracker" not in cmd
+
+
+def test_a_script_without_a_main_guard_replays_once_with_the_child(
+    recording: Path, tmp_path: Path
+) -> None:
+    # spawn would run the parent's script again in the child: a researcher's script without an
+    # `if __name__ == "__main__"` guard then replayed twice, the child failing
+    script = tmp_path / "replay_once.py"
+    cfg = tiny_config_file(tmp_path, max_frames=4, pipeline={"sink_process": True})
+    script.write_text(
+        "from pathlib import Path\n"
+        "from vilam_viz.config import load_config\n"
+        "from vilam_viz.replay.config import ReplayConfig\n"
+        "from vilam_viz.replay.run import replay_recording\n"
+        "from vilam_viz.viz import replay_sinks\n"
+        f"cfg = load_config(ReplayConfig, Path({str(cfg)!r}), [])\n"
+        f"s = replay_recording(Path({str(recording)!r}), cfg, Path({str(tmp_path / 'run')!r}),"
+        " make_sinks=replay_sinks)\n"
+        "print('replayed', s.frames, s.paths['rrd'])\n",
+        encoding="utf-8",
+    )
+    res = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"},
+        cwd=Path(__file__).resolve().parents[2],
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.splitlines() == [f"replayed 4 {tmp_path / 'run' / 'replay.rrd'}"]
+    assert verify(tmp_path / "run" / "replay.rrd").returncode == 0

@@ -8,7 +8,9 @@ import dataclasses
 import os
 import pickle
 import signal
+import sys
 import time
+import types
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
@@ -193,7 +195,11 @@ class ProcessSink:
         import multiprocessing
 
         ctx = multiprocessing.get_context("spawn")
-        with _sigint_ignored():  # inherited through exec by the child (and the resource tracker)
+        # the child finds `make_sinks` by its module's name; the parent's script is not run again
+        # there unless `make_sinks` lives in it
+        main_free = getattr(make_sinks, "__module__", "__main__") != "__main__"
+        hidden = _main_hidden() if main_free else contextlib.nullcontext()
+        with _sigint_ignored(), hidden:  # SIGINT's disposition passes to the child through exec
             self._q: Any = ctx.Queue(maxsize)
             self._back: Any = ctx.Queue()
             self._proc = ctx.Process(
@@ -299,6 +305,23 @@ def _as_recorded(result: FrameResult) -> FrameResult:
     if lean is result.frame.image:
         return result
     return dataclasses.replace(result, frame=dataclasses.replace(result.frame, image=lean))
+
+
+@contextlib.contextmanager
+def _main_hidden() -> Iterator[None]:
+    """The parent's `__main__` out of sight of a spawned child's start: multiprocessing's spawn
+    runs the parent's script again in the child (as `__mp_main__`), which replays the recording
+    a second time in a script without an `if __name__ == "__main__"` guard (a researcher's
+    script) and imports the CLI for the `vilam-viz` command; the child needs neither."""
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if main is None:
+            del sys.modules["__main__"]
+        else:
+            sys.modules["__main__"] = main
 
 
 @contextlib.contextmanager
