@@ -23,6 +23,8 @@ from vilam_viz.models.configuration_vanp import (
     StudentConfig,
     VanpConfig,
 )
+from vilam_viz.models.modeling_vanp import VanpModel
+from vilam_viz.models.modeling_vilam import VilamStudent
 
 # torchvision's resnet builders: depth -> (bottleneck?, blocks per stage)
 ARCH = {18: (False, (2, 2, 2, 2)), 50: (True, (3, 4, 6, 3))}
@@ -206,3 +208,22 @@ def helpers() -> SimpleNamespace:
         reference=reference_resnet,
         tiny_config=tiny_vanp_config,
     )
+
+
+@pytest.fixture
+def noisy_pair(
+    tiny_config: VanpConfig, tiny_student_config: StudentConfig
+) -> Callable[[], dict[str, VanpModel | VilamStudent]]:
+    """A maker of {"teacher", "student"}: a tiny teacher and a student whose LoRA B weights are
+    drawn N(0, 0.3), so the merged student differs from its teacher (a new pair each call)."""
+
+    def make() -> dict[str, VanpModel | VilamStudent]:
+        teacher = VanpModel(tiny_config).eval()
+        student = VilamStudent(teacher, tiny_student_config).eval()
+        with torch.no_grad():
+            for n, p in student.trainable_parameters().items():
+                if "lora_B" in n:
+                    p.normal_(0, 0.3)
+        return {"teacher": teacher, "student": student}
+
+    return make

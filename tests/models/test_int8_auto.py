@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from vilam_viz.core.calibration import (
     CALIBRATION_FRAMES,
@@ -16,8 +15,6 @@ from vilam_viz.core.calibration import (
     sample_calibration,
 )
 from vilam_viz.models import runtime as runtime_mod
-from vilam_viz.models.modeling_vanp import VanpModel
-from vilam_viz.models.modeling_vilam import VilamStudent
 from vilam_viz.models.streaming import (
     CalibrationFrames,
     StreamingAttention,
@@ -33,16 +30,6 @@ needs_ort = pytest.mark.skipif(
 needs_sample = pytest.mark.skipif(
     not SAMPLE_RECORDING.exists(), reason="the sample recording is not in this checkout"
 )
-
-
-def _pair(tiny_config, tiny_student_config) -> dict[str, VanpModel | VilamStudent]:
-    teacher = VanpModel(tiny_config).eval()
-    student = VilamStudent(teacher, tiny_student_config).eval()
-    with torch.no_grad():
-        for n, p in student.trainable_parameters().items():
-            if "lora_B" in n:
-                p.normal_(0, 0.3)
-    return {"teacher": teacher, "student": student}
 
 
 def _later_frames(n: int) -> list[np.ndarray]:
@@ -94,9 +81,9 @@ def test_calibration_frames_are_the_recordings_first_frames_spaced() -> None:
 @needs_ort
 @needs_sample
 def test_auto_runs_int8_within_the_tolerance_and_falls_back_outside(
-    tiny_config, tiny_student_config
+    noisy_pair, tiny_config
 ) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     auto = tiny_config.inference.model_copy(update={"precision": "auto", "runtime": "onnxruntime"})
     calib = sample_calibration()
     # a tolerance the tiny random models meet (the default 0.02 they miss narrowly: 0.02-0.03)
@@ -128,9 +115,9 @@ def test_auto_runs_int8_within_the_tolerance_and_falls_back_outside(
 
 @needs_ort
 def test_auto_without_calibration_frames_says_so_and_runs_as_before(
-    tiny_config, tiny_student_config
+    noisy_pair, tiny_config
 ) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     auto = tiny_config.inference.model_copy(update={"precision": "auto", "runtime": "onnxruntime"})
     stream = StreamingAttention(pair, inference=auto)
     assert stream.precision == resolve_precision("auto") and stream.int8_check is None
@@ -139,10 +126,8 @@ def test_auto_without_calibration_frames_says_so_and_runs_as_before(
     assert StreamingAttention(pair, inference=auto, calibration=empty).int8_check is None
 
 
-def test_auto_on_torch_is_unchanged_and_reads_no_calibration(
-    tiny_config, tiny_student_config
-) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+def test_auto_on_torch_is_unchanged_and_reads_no_calibration(noisy_pair, tiny_config) -> None:
+    pair = noisy_pair()
     reads: list[int] = []
 
     def load() -> list[np.ndarray]:
@@ -164,7 +149,7 @@ def test_auto_on_torch_is_unchanged_and_reads_no_calibration(
 
 @needs_ort
 def test_int8_models_are_cached_by_what_makes_them_and_rebuilt_when_corrupt(
-    tmp_path, monkeypatch, caplog, tiny_config, tiny_student_config
+    noisy_pair, tmp_path, monkeypatch, caplog, tiny_config
 ) -> None:
     import logging
 
@@ -172,7 +157,7 @@ def test_int8_models_are_cached_by_what_makes_them_and_rebuilt_when_corrupt(
 
     folder = tmp_path / "cache"
     monkeypatch.setenv(runtime_mod.INT8_CACHE_ENV, str(folder))
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     int8 = tiny_config.inference.model_copy(update={"precision": "int8", "runtime": "onnxruntime"})
     rng = np.random.default_rng(11)
     images = [rng.integers(0, 256, (96, 128, 3), dtype=np.uint8) for _ in range(6)]

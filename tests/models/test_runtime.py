@@ -25,18 +25,8 @@ def _frames(n: int, seed: int = 0) -> list[tuple[np.ndarray, int]]:
     ]
 
 
-def _pair(tiny_config, tiny_student_config) -> dict[str, VanpModel | VilamStudent]:
-    teacher = VanpModel(tiny_config).eval()
-    student = VilamStudent(teacher, tiny_student_config).eval()
-    with torch.no_grad():
-        for n, p in student.trainable_parameters().items():
-            if "lora_B" in n:
-                p.normal_(0, 0.3)
-    return {"teacher": teacher, "student": student}
-
-
-def test_backbone_pass_equals_each_models_own_features(tiny_config, tiny_student_config) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+def test_backbone_pass_equals_each_models_own_features(noisy_pair) -> None:
+    pair = noisy_pair()
     models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
     shared = shared_unit_count(models)
     assert 0 < shared < 9  # the stem and blocks up to layer3 are shared, layer4 is not
@@ -51,8 +41,8 @@ def test_backbone_pass_equals_each_models_own_features(tiny_config, tiny_student
         assert torch.equal(g, w)
 
 
-def test_fused_heads_equal_each_models_own_features(tiny_config, tiny_student_config) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+def test_fused_heads_equal_each_models_own_features(noisy_pair) -> None:
+    pair = noisy_pair()
     models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
     with torch.no_grad():  # BatchNorm statistics away from identity, so the folding matters;
         for m in models:  # the same in both models, so the trunk stays shared
@@ -75,10 +65,10 @@ def test_fused_heads_equal_each_models_own_features(tiny_config, tiny_student_co
 
 
 @pytest.mark.parametrize("name", ["onnxruntime", "openvino"])
-def test_other_runtimes_give_the_same_maps(name, tiny_config, tiny_student_config) -> None:
+def test_other_runtimes_give_the_same_maps(noisy_pair, name, tiny_config) -> None:
     if not runtime_mod.runtime_available(name):
         pytest.skip(f"{name} not installed (optional extra)")
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     exact = StreamingAttention(pair)
     other = StreamingAttention(
         pair, inference=tiny_config.inference.model_copy(update={"runtime": name})
@@ -213,9 +203,7 @@ def test_whole_frame_graph_runs_motion_students(name, tiny_config) -> None:
 @pytest.mark.skipif(
     not runtime_mod.runtime_available("onnxruntime"), reason="onnxruntime not installed"
 )
-def test_onnxruntime_threads_spin_only_where_asked(
-    monkeypatch, tiny_config, tiny_student_config
-) -> None:
+def test_onnxruntime_threads_spin_only_where_asked(noisy_pair, monkeypatch, tiny_config) -> None:
     """Every ONNX Runtime session a stream makes (frame graph, and the batched backbone built
     on first use) carries `inference.spinning` as ORT's allow_spinning entry (default off)."""
     sessions: list[object] = []
@@ -226,7 +214,7 @@ def test_onnxruntime_threads_spin_only_where_asked(
         return sessions[-1]
 
     monkeypatch.setattr(runtime_mod, "ort_session", spy)
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     frames = _frames(3, seed=11)
     for spinning, want in ((False, "0"), (True, "1")):
         sessions.clear()
@@ -297,12 +285,10 @@ def _sample_frames(n: int, every: int = 5) -> list[np.ndarray]:
 
 
 @needs_ort
-def test_int8_model_holds_int8_ops_and_ort_runs_them(
-    tmp_path, tiny_config, tiny_student_config
-) -> None:
+def test_int8_model_holds_int8_ops_and_ort_runs_them(noisy_pair, tmp_path) -> None:
     import onnx
 
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
     module = BackbonePass(models, shared_unit_count(models))
     calib = torch.rand(4, 3, 64, 80)
@@ -372,10 +358,10 @@ def test_int8_on_the_sample_models_is_measured_and_chosen_only_within_tolerance(
 
 
 @needs_ort
-def test_int8_choice_follows_the_tolerance(monkeypatch, tiny_config, tiny_student_config) -> None:
+def test_int8_choice_follows_the_tolerance(noisy_pair, monkeypatch, tiny_config) -> None:
     from vilam_viz.models import streaming as streaming_mod
 
-    pair = _pair(tiny_config, tiny_student_config)
+    pair = noisy_pair()
     frames = [img for img, _ in _frames(6, seed=7)]
     int8 = tiny_config.inference.model_copy(update={"precision": "int8", "runtime": "auto"})
     monkeypatch.setattr(streaming_mod, "INT8_MAX_ABS", 1.0)
@@ -397,8 +383,8 @@ def test_int8_choice_follows_the_tolerance(monkeypatch, tiny_config, tiny_studen
     assert worst_tight < 1e-4  # the fallback is float32
 
 
-def test_int8_needs_calibration_and_an_int8_runtime(tiny_config, tiny_student_config) -> None:
-    pair = _pair(tiny_config, tiny_student_config)
+def test_int8_needs_calibration_and_an_int8_runtime(noisy_pair, tiny_config) -> None:
+    pair = noisy_pair()
     with pytest.raises(ModelError, match="calibration"):
         StreamingAttention(
             pair,

@@ -91,16 +91,11 @@ def test_caches_are_per_recording_and_reset_on_seek(tiny_config) -> None:
     assert back.history_stamps_ns == (stamps[0],) * tiny_config.obs_len
 
 
-def test_teacher_and_merged_student_share_the_unadapted_trunk(
-    tiny_config, tiny_student_config
-) -> None:
-    teacher = VanpModel(tiny_config).eval()
-    student = VilamStudent(teacher, tiny_student_config).eval()
-    with torch.no_grad():
-        for n, p in student.trainable_parameters().items():
-            if "lora_B" in n:
-                p.normal_(0, 0.3)
-    pair = StreamingAttention({"teacher": teacher, "student": student})
+def test_teacher_and_merged_student_share_the_unadapted_trunk(noisy_pair) -> None:
+    models = noisy_pair()
+    teacher, student = models["teacher"], models["student"]
+    assert isinstance(student, VilamStudent)
+    pair = StreamingAttention(models)
     assert pair.shared_units == 1 + 2 + 2 + 2  # stem..layer3 (2 blocks each); layer4 adapted
     alone_t, alone_s = StreamingAttention(teacher), StreamingAttention(student.merged())
     for img, t in zip(_images(8, seed=2), _stamps(8), strict=True):
