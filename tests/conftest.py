@@ -51,14 +51,9 @@ def cli():
 def _int8_cache_in_tmp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
     """The int8 models the tests quantize are cached in the session's tmp folder (subprocesses
     inherit it), never in the user's cache (`models.runtime.int8_cache_dir`)."""
-    key = "VILAM_INT8_CACHE"
-    before = os.environ.get(key)
-    os.environ[key] = str(tmp_path_factory.mktemp("int8-cache"))
-    yield
-    if before is None:
-        os.environ.pop(key, None)
-    else:
-        os.environ[key] = before
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("VILAM_INT8_CACHE", str(tmp_path_factory.mktemp("int8-cache")))
+        yield
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -41,10 +41,10 @@ def import_frozen(name: str) -> ModuleType:
     """Import module `name` with the cyclic garbage collector paused, then freeze (`gc.freeze`)
     every object alive, so no later collection walks them again; a module already imported is
     returned as it is, nothing frozen."""
-    # `import torch` makes ~165,000 objects that live as long as the process; the collector's
+    # `import torch` makes ~188,000 objects that live as long as the process; the collector's
     # automatic runs walked them 3 times (twice during the import, once more building a model
-    # stack: ~0.2 s CPU of a worker's 2-2.5 s start-up on the 2-core AMD, measured with
-    # `gc.callbacks`), and the interpreter's exit once more. Paused and frozen, none of that
+    # stack: 231 ms CPU of a worker's 2-2.5 s start-up on the 2-core AMD, measured with
+    # `gc.callbacks`), and the interpreter's exit once more (80 ms). Paused and frozen, none of that
     # happens. The cost: cycles that became garbage during the import (about 7,000 objects for
     # torch 2.13) and whatever else was alive then, the caller's objects included, are never
     # collected; a pool's forkserver that imports torch this way also leaves its workers' copies of

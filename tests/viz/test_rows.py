@@ -26,7 +26,6 @@ from vilam_viz.viz.log_camera import (
     log_candidates_2d,
     log_polyline_2d,
     packed_rgba,
-    strips_2d,
     valid_run_arrays,
 )
 from vilam_viz.viz.log_world import (
@@ -127,6 +126,18 @@ def test_attention_overlay_rows(stale: bool) -> None:
     assert_same(cap.rows, want)
 
 
+def _runs(
+    points: np.ndarray, offsets: np.ndarray, select: np.ndarray | None = None
+) -> list[np.ndarray]:
+    """The (selected) runs as a list of per-strip float32 point arrays: the archetype's own
+    conversion of them is the reference, not `strips_2d`'s one-step Arrow array."""
+    out = []
+    for r in range(len(offsets) - 1):
+        if select is None or select[r]:
+            out.append(np.asarray(points[offsets[r] : offsets[r + 1]], dtype=np.float32))
+    return out
+
+
 def test_candidates_2d_and_polyline_rows() -> None:
     rng = np.random.default_rng(2)
     cs = candidates(rng)
@@ -143,19 +154,19 @@ def test_candidates_2d_and_polyline_rows() -> None:
         (
             "/camera/plan/m/candidates",
             rr.LineStrips2D(
-                strips_2d(pts, offsets, adm), colors=colors[adm], radii=1.0, draw_order=10.0
+                _runs(pts, offsets, adm), colors=colors[adm], radii=1.0, draw_order=10.0
             ),
         ),
         (
             "/camera/plan/m/inadmissible",
             rr.LineStrips2D(
-                strips_2d(pts, offsets, ~adm), colors=colors[~adm], radii=1.0, draw_order=9.0
+                _runs(pts, offsets, ~adm), colors=colors[~adm], radii=1.0, draw_order=9.0
             ),
         ),
         (
             "/camera/plan/m/chosen",
             rr.LineStrips2D(
-                strips_2d(*chosen[:2]),
+                _runs(*chosen[:2]),
                 colors=packed_rgba(CHOSEN_RGBA),
                 radii=3.0,
                 draw_order=DRAW_ORDER["chosen"],
@@ -173,7 +184,7 @@ def test_candidates_2d_and_polyline_rows() -> None:
         (
             "/camera/human",
             rr.LineStrips2D(
-                strips_2d(p, o),
+                _runs(p, o),
                 colors=packed_rgba(HUMAN_RGBA),
                 radii=2.5,
                 draw_order=DRAW_ORDER["human"],

@@ -28,27 +28,22 @@ SAMPLE_RECORDING = PROJECT_ROOT / "recordings" / "sample" / "scenario2_seed0.bag
 
 
 def first_frames(
-    path: Path | Sequence[Path],
-    config: RecordingConfig | None = None,
-    *,
-    count: int = CALIBRATION_FRAMES,
-    spacing_s: float = CALIBRATION_SPACING_S,
+    path: Path | Sequence[Path], config: RecordingConfig | None = None
 ) -> list[np.ndarray]:
-    """The RGB images of the first `count` camera frames of `path` at least `spacing_s` apart
-    (fewer where the recording is shorter)."""
+    """The RGB images of the first CALIBRATION_FRAMES camera frames of `path` at least
+    CALIBRATION_SPACING_S apart (fewer where the recording is shorter)."""
     from vilam_viz.recording import open_recording
 
     out: list[np.ndarray] = []
     last: int | None = None
-    spacing_ns = round(spacing_s * 1e9)
-    src = list(path) if isinstance(path, Sequence) and not isinstance(path, str) else path
-    with open_recording(src, config) as rec:
+    spacing_ns = round(CALIBRATION_SPACING_S * 1e9)
+    with open_recording(path, config) as rec:
         for frame in rec.frames():
             if last is not None and frame.stamp_ns - last < spacing_ns:
                 continue
             out.append(frame.image.rgb())
             last = frame.stamp_ns
-            if len(out) >= count:
+            if len(out) >= CALIBRATION_FRAMES:
                 break
     return out
 

@@ -196,8 +196,9 @@ class ProcessSink:
 
         ctx = multiprocessing.get_context("spawn")
         # the child finds `make_sinks` by its module's name; the parent's script is not run again
-        # there unless `make_sinks` lives in it
-        main_free = getattr(make_sinks, "__module__", "__main__") != "__main__"
+        # there unless `make_sinks` (or what it wraps, e.g. a functools.partial's function)
+        # refers to it: its pickle names `__main__`
+        main_free = b"__main__" not in pickle.dumps(make_sinks)
         hidden = _main_hidden() if main_free else contextlib.nullcontext()
         with _sigint_ignored(), hidden:  # SIGINT's disposition passes to the child through exec
             self._q: Any = ctx.Queue(maxsize)

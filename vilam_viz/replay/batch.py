@@ -39,7 +39,8 @@ Summarise = Callable[[Path, Sequence[Path]], dict[str, str]]
 
 class ReplayStacks:
     """The MethodStacks one worker built, by (config, VLM source, methods): models loaded once
-    per worker (kept in `executors.this_worker()` between the recordings it replays)."""
+    per worker (kept in `executors.this_worker()` between the recordings it replays; a stack
+    that calibrated int8 on its recording is not kept)."""
 
     def __init__(self) -> None:
         self.stacks: dict[str, Any] = {}
@@ -72,14 +73,13 @@ def _stack_for(recording: Path, cfg: ReplayConfig) -> Any:
     source, methods, _ = run_methods(cfg, first.ground_truth is not None)
     key = f"{cfg.model_dump_json()}|{source}|{','.join(methods)}"
     kept = this_worker().get(ReplayStacks).stacks
-    # a stack whose stream calibrated int8 on a recording's first frames serves that recording
-    # only (each recording's run calibrates on its own frames, whichever worker replays it)
-    own = f"{key}|{Path(recording).resolve()}"
-    stack = kept.get(key) or kept.get(own)
+    stack = kept.get(key)
     if stack is None:
         stack = build_stack(cfg, source, methods, recording)
-        calibrated = stack.attention is not None and stack.attention.int8_check is not None
-        kept[own if calibrated else key] = stack
+        # a stack whose stream calibrated int8 on this recording's first frames serves this
+        # recording only (each run calibrates on its own frames): not kept for the others
+        if stack.attention is None or stack.attention.int8_check is None:
+            kept[key] = stack
     stack.reset()
     return stack
 

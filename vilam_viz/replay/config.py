@@ -166,8 +166,8 @@ class PipelineConfig(StrictModel):
     sink_process: bool | Literal["auto"] = Field(
         "auto",
         description="run the Rerun sink (`make_sinks`) in a child process beside the replay, so "
-        "logging does not share the replay's GIL (a 60 s replay 38.9 -> 50.4 frames/s on an idle "
-        "2-core machine; the child ~230 MB), started before the models load so its start-up "
+        "logging does not share the replay's GIL (measured in docs/benchmarks.md; the child "
+        "~230 MB beside the replay), started before the models load so its start-up "
         "overlaps theirs; auto: the child when the replay has at least `sink_process_frames` "
         "frames (the recording's index, capped by `max_frames`) and 2 or more cores, else the "
         "thread (a one-frame replay keeps its start-up); docs/replay.md",

@@ -3,6 +3,7 @@ gives the sinks (the CLI wires the viz stage's Rerun sink: `viz.replay_sinks`)."
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -176,8 +177,9 @@ def replay_recording(
         if not p.exists():
             raise ReplayError(f"{p}: no such recording")
     first_path = paths[0]  # names the run; the parts of a split recording are read as one
+    parts = paths if len(paths) > 1 else first_path
     staged = StagedRun(Path(out_dir))
-    with open_recording(paths if len(paths) > 1 else paths[0], cfg.recording) as rec:
+    with open_recording(parts, cfg.recording) as rec:
         first, frames = require_frames(first_path, rec.frames())
         out_dir = staged.open()  # only once the recording reads
         done = 0
@@ -189,19 +191,25 @@ def replay_recording(
                 on_frame(r)
 
         try:
-            summary = _replay_into(
-                paths if len(paths) > 1 else first_path,
-                rec,
-                cfg,
-                out_dir,
-                first,
-                frames,
-                stack,
-                make_sinks,
-                on_start,
-                counted,
-                wrap_frames,
-            )
+            write_config(cfg, out_dir)
+            expected = _image_count(rec)
+            with _sink_child(make_sinks, out_dir, cfg, expected) as child:
+                summary = _replay_into(
+                    first_path,
+                    parts,
+                    rec,
+                    cfg,
+                    out_dir,
+                    first,
+                    frames,
+                    stack,
+                    make_sinks,
+                    child,
+                    expected,
+                    on_start,
+                    counted,
+                    wrap_frames,
+                )
             summary.paths.setdefault("config", str(out_dir / CONFIG_NAME))
             for k, v in list(summary.paths.items()):
                 summary.paths[k] = staged.path_in_out(v)
@@ -231,54 +239,34 @@ def _rewrite_files(metrics: Path, paths: dict[str, str]) -> None:
         atomic_write_text(metrics, json.dumps(doc, indent=1, allow_nan=False))
 
 
-def _replay_into(
-    recording: Path | Sequence[Path],
-    rec: Recording,
-    cfg: ReplayConfig,
-    out_dir: Path,
-    first: Frame,
-    frames: Iterator[Frame],
-    stack: MethodStack | None,
-    make_sinks: MakeSinks | None,
-    on_start: Callable[[ReplayStart], None] | None,
-    on_frame: Callable[[FrameResult], None],
-    wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
-) -> RunSummary:
-    """The run itself, written into `out_dir` (the staging folder); `recording`: its path
-    (the parts of a split recording: the first names the run)."""
-    write_config(cfg, out_dir)
-    image_topic = rec.info.roles["image"].topic
-    expected = rec.info.topics[image_topic].count if image_topic in rec.info.topics else None
-    # the sink's child process started first, so its start-up overlaps the models' loading
+def _image_count(rec: Recording) -> int | None:
+    """How many camera images the recording's index lists (None: it does not say)."""
+    topic = rec.info.roles["image"].topic
+    return rec.info.topics[topic].count if topic in rec.info.topics else None
+
+
+@contextlib.contextmanager
+def _sink_child(
+    make_sinks: MakeSinks | None, out_dir: Path, cfg: ReplayConfig, expected: int | None
+) -> Iterator[ProcessSink | None]:
+    """The sink's child process where the run logs in one (`sink_in_child`), started now, so its
+    start-up overlaps the models' loading; ended if the run fails before its sinks open."""
     child = (
         ProcessSink(make_sinks, out_dir, cfg)
         if make_sinks is not None and sink_in_child(cfg, make_sinks, expected)
         else None
     )
     try:
-        return _run_into(
-            recording,
-            rec,
-            cfg,
-            out_dir,
-            first,
-            frames,
-            stack,
-            make_sinks,
-            child,
-            expected,
-            on_start,
-            on_frame,
-            wrap_frames,
-        )
+        yield child
     except BaseException:
         if child is not None:
-            child.cancel()  # a run that failed before its sinks opened: the child is ended
+            child.cancel()  # (a child whose sinks opened is closed by `run_replay` itself)
         raise
 
 
-def _run_into(
-    recording: Path | Sequence[Path],
+def _replay_into(
+    recording: Path,
+    parts: Path | Sequence[Path],
     rec: Recording,
     cfg: ReplayConfig,
     out_dir: Path,
@@ -292,10 +280,9 @@ def _run_into(
     on_frame: Callable[[FrameResult], None],
     wrap_frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
 ) -> RunSummary:
-    """The models, the run's statement and the frames (`child`: the sink process, started;
-    `recording`: its path, or the parts of a split recording, the first naming the run)."""
-    parts = recording
-    recording = recording if isinstance(recording, Path) else Path(recording[0])
+    """The run itself, written into `out_dir` (the staging folder): the models, the run's
+    statement and the frames. `recording` names the run, `parts` is what was read (the parts of
+    a split recording); `child`: the sink process, started (`_sink_child`)."""
     has_gt = first.ground_truth is not None
     source, methods, dropped = run_methods(cfg, has_gt)
     notes: list[str] = []

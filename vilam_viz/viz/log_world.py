@@ -50,9 +50,11 @@ OBSTACLE_COLORS: dict[str, tuple[int, int, int]] = {
     "wall": (170, 170, 170),
 }
 _STRIP3D = rr.components.LineStrip3DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[3]>
-_VEC3 = _STRIP3D.value_type
 _AXIS_ANGLE = rr.components.RotationAxisAngleBatch._ARROW_DATATYPE  # struct<axis, angle>
-_Z_AXIS = pa.array(np.array([0.0, 0.0, 1.0], dtype=np.float32), pa.float32())
+_Z_AXIS = pa.FixedSizeListArray.from_arrays(  # the rotation axis of every robot pose
+    pa.array(np.array([0.0, 0.0, 1.0], dtype=np.float32), pa.float32()),
+    type=_AXIS_ANGLE.field("axis").type,
+)
 _SCAN = packed_rgba((255, 255, 120, 255))
 _PERSON_ARROW = packed_rgba((255, 80, 80))
 PERSON_COLORS: dict[str, tuple[int, int, int]] = {
@@ -70,9 +72,7 @@ def _xyz(xy: np.ndarray, z: float = Z_GROUND) -> np.ndarray:
 def _strips_3d(xyz: np.ndarray) -> pa.Array:
     """(N, T, 3) float32 as one Arrow LineStrip3D array (N strips of T points) in one step."""
     n, t = xyz.shape[:2]
-    inner = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(xyz, dtype=np.float32).ravel(), pa.float32()), type=_VEC3
-    )
+    inner = vec3s(xyz)  # (LineStrip3D's points are Rerun's 3D vector type)
     offsets = pa.array(np.arange(0, n * t + 1, t, dtype=np.int32))
     return pa.ListArray.from_arrays(offsets, inner, type=_STRIP3D)
 
@@ -85,14 +85,15 @@ def log_world_axes(rec: rr.RecordingStream, entity: str = "/") -> None:
 def log_robot_pose(rec: Logs, entity: str, pose: Pose2D | Sequence[float]) -> None:
     """The robot's pose as the Transform3D of `entity` (its children are in the robot frame)."""
     x, y, yaw = (float(v) for v in pose)
-    axis = pa.FixedSizeListArray.from_arrays(_Z_AXIS, type=_AXIS_ANGLE.field("axis").type)
     angle = pa.array(np.array([yaw], dtype=np.float32), pa.float32())
     rec.log(
         entity,
         Row(
             rr.Transform3D,
             translation=vec3s([x, y, 0.0]),
-            rotation_axis_angle=pa.StructArray.from_arrays([axis, angle], fields=list(_AXIS_ANGLE)),
+            rotation_axis_angle=pa.StructArray.from_arrays(
+                [_Z_AXIS, angle], fields=list(_AXIS_ANGLE)
+            ),
         ),
     )
 

@@ -85,10 +85,7 @@ def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
     # rollouts of the kept candidates only; the values are those of converting all, then indexing)
     n = len(plan.total)
     chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
-    if max_candidates == 0 and chosen is not None:
-        idx = np.array([chosen])
-    else:
-        idx = thin_candidates(n, max_candidates, chosen)
+    idx = thin_candidates(n, max_candidates, chosen)  # 0: [chosen], where there is one
     if len(idx) == n:
         return CandidateSet.from_plan(plan)
     return CandidateSet(

@@ -65,8 +65,9 @@ class _StockDefs(Mapping[str, Any]):
 class StockTypes:
     """The stock types of `default_typestore(ros1)` for filling what a file's definitions lack,
     the store made only when a name outside the empty store is asked for: rosbags' ROS 1 Noetic
-    store is a module of 164 message classes, ~75 ms CPU to import, and a bag with complete
-    definitions (the sample) asks only for `builtin_interfaces/msg/Time`."""
+    store is a module of 164 message classes (without it, opening the sample bag took a median
+    42 ms of CPU instead of 168 ms), and a bag with complete definitions (the sample) asks only
+    for `builtin_interfaces/msg/Time`."""
 
     def __init__(self, ros1: bool) -> None:
         self.ros1 = ros1
