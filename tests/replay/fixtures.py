@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ import yaml
 
 from vilam_viz.config import validate_config
 from vilam_viz.replay.config import ReplayConfig
+from vilam_viz.replay.staging import staging_dir
 from vilam_viz.sim import generate_recording
 from vilam_viz.sim.config import ScenarioConfig
 
@@ -121,3 +123,26 @@ def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str
         env=env,
         cwd=Path(__file__).resolve().parents[2],
     )
+
+
+def replaying(out: Path, *args: str, env: dict[str, str]) -> subprocess.Popen[bytes]:
+    """`vilam-viz replay ARGS --out OUT` started in a child process, returned once it is
+    replaying frames (a keyframe in its staging folder; killed if it never gets there)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vilam_viz", "replay", *args, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+        cwd=Path(__file__).resolve().parents[2],
+    )
+    stage = staging_dir(out)
+    try:
+        deadline = time.monotonic() + 240
+        while not any((stage / "keyframes").glob("*.jpg")):
+            assert proc.poll() is None and time.monotonic() < deadline, "replay did not start"
+            time.sleep(0.2)
+    except BaseException:
+        proc.kill()
+        proc.wait(30)
+        raise
+    return proc

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.replay.fixtures import tiny_config, tiny_config_file
+from tests.replay.fixtures import replaying, tiny_config, tiny_config_file
 from tests.viz.rrd import contents, verify
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.core.sinks import ProcessSink
@@ -20,7 +20,6 @@ from vilam_viz.errors import ReplayError
 from vilam_viz.recording import open_recording
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.run import ReplayStart, replay_recording, sink_in_child, usable_cores
-from vilam_viz.replay.staging import staging_dir
 from vilam_viz.viz import replay_sinks
 
 
@@ -172,20 +171,9 @@ def _alive(pid: int) -> bool:
 def test_a_killed_replay_takes_its_sink_process_with_it(recording: Path, tmp_path: Path) -> None:
     cfg = tiny_config_file(tmp_path, pipeline={"sink_process": True})
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "vilam_viz", "replay", str(recording), "--config", str(cfg)]
-    proc = subprocess.Popen(
-        [*cmd, "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env={**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"},
-        cwd=Path(__file__).resolve().parents[2],
-    )
-    stage = staging_dir(out)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    proc = replaying(out, str(recording), "--config", str(cfg), env=env)
     try:
-        deadline = time.monotonic() + 240
-        while not any((stage / "keyframes").glob("*.jpg")):  # it is replaying frames
-            assert proc.poll() is None and time.monotonic() < deadline, "replay did not start"
-            time.sleep(0.2)
         kids = [k for k in _children(proc.pid) if _spawned(k)]
         assert kids, "no sink process"
         proc.send_signal(signal.SIGKILL)

@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -19,6 +18,7 @@ import pytest
 from tests.cli.inproc import run
 from tests.recording import mutate as m
 from tests.recording.synth import make_frames
+from tests.replay.fixtures import replaying
 from tests.viz.rrd import rows, verify
 from vilam_viz.errors import ReplayError
 from vilam_viz.recording import write_frames
@@ -128,18 +128,9 @@ def test_a_killed_replay_leaves_the_earlier_run_and_its_leftovers_are_cleaned(
     out = tmp_path / "run"
     assert run("replay", str(bags["good"]), "--out", str(out), "--max-frames", "5", *FAST).rc == 0
     before = _tree(out)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "vilam_viz", "replay", str(bags["good"]), "--out", str(out), *FAST],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
-    )
+    proc = replaying(out, str(bags["good"]), *FAST, env={**os.environ, "OMP_NUM_THREADS": "1"})
     stage = staging_dir(out)
     try:
-        deadline = time.monotonic() + 240
-        while not any((stage / "keyframes").glob("*.jpg")):  # it is replaying frames
-            assert proc.poll() is None and time.monotonic() < deadline, "replay did not start"
-            time.sleep(0.2)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.kill()

@@ -151,12 +151,20 @@ def _compile_group(
     return Faces(polys, n, dbl, colour.astype(np.float32), cen[owner])
 
 
+def _shadow_points(verts: np.ndarray, sun: np.ndarray) -> np.ndarray:
+    """Where 3D points (..., 3) lit by a sun direction cast their shadow on the ground, float32."""
+    off = sun[:2] / max(sun[2], 0.05)
+    return (verts[..., :2] - verts[..., 2:3] * off).astype(np.float32)
+
+
+def _hull(points: np.ndarray) -> np.ndarray:
+    """The convex hull of float32 (P, 2) points as a float64 polygon."""
+    return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
+
+
 def _shadow_polygon(verts: np.ndarray, sun: np.ndarray) -> np.ndarray:
     """Ground shadow (convex hull) of a set of 3D points lit by a sun direction."""
-    off = sun[:2] / max(sun[2], 0.05)
-    pts = verts[:, :2] - verts[:, 2:3] * off
-    hull = cv2.convexHull(pts.astype(np.float32))
-    return hull.reshape(-1, 2).astype(np.float64)
+    return _hull(_shadow_points(verts, sun))
 
 
 def _periodic_noise(rng: np.random.Generator, size: int, cell: float) -> np.ndarray:
@@ -730,5 +738,4 @@ def _people_shadows(scene: SceneState, sun: np.ndarray) -> list[np.ndarray]:
     verts[:, :6, 1] = people[:, 1:2] + 0.2 * _CIRCLE6[:, 1]
     verts[:, 6:, :2] = verts[:, :6, :2]
     verts[:, 6:, 2] = people[:, 2:3]
-    proj = (verts[..., :2] - verts[..., 2:3] * (sun[:2] / max(sun[2], 0.05))).astype(np.float32)
-    return [cv2.convexHull(one).reshape(-1, 2).astype(np.float64) for one in proj]
+    return [_hull(one) for one in _shadow_points(verts, sun)]
