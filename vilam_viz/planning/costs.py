@@ -222,15 +222,19 @@ def lookup_social(
     h, w = attention.shape
     width, height = image_size
     sx, sy = w / width, h / height
+
+    def on_map(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5)  # image px -> map px
+
     if shared is not None and h >= 2 and w >= 2:  # weights shared by maps of one shape
 
         def make(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
-            return bilinear_weights((h, w), u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
+            return bilinear_weights((h, w), *on_map(u, v))
 
         weights = shared.get(u, v, (h, w, width, height), make)
         values = sample_with(attention, weights)  # type: ignore[arg-type]
     else:
-        values = sample_bilinear(attention, u * sx + (0.5 * sx - 0.5), v * sy + (0.5 * sy - 0.5))
+        values = sample_bilinear(attention, *on_map(u, v))
     use = in_front & in_image
     outside = in_front & ~in_image
     if cfg.outside_image == "clamp":

@@ -73,6 +73,9 @@ def _unit(a: tuple[float, float, float]) -> tuple[float, float, float]:
     return (a[0] / n, a[1] / n, a[2] / n)
 
 
+_UP = np.array([0.0, 0.0, 1.0])
+
+
 def _limb(
     p0: np.ndarray,
     p1: np.ndarray,
@@ -103,53 +106,30 @@ def figure_parts(
     speed: float,
     look: Appearance,
 ) -> tuple[list[Part], Head]:
-    """The parts and head of one person (origin at the feet, or the seat centre when sitting)."""
-    s = height / 1.75
+    """The parts and head of one person (origin at the feet, or the seat centre when sitting):
+    `_limb_rows`' limbs built one at a time (`figure_limbs` builds everyone's at once)."""
+    rows, head = _limb_rows(PersonPose(x, y, heading, phase, speed, state, height, look))
     c, sn = math.cos(heading), math.sin(heading)
     fwd = np.array([c, sn, 0.0])
     left = np.array([-sn, c, 0.0])
-    up = np.array([0.0, 0.0, 1.0])
     o = np.array([x, y, 0.0])
 
     def at(f: float, lft: float, z: float) -> np.ndarray:
-        return o + f * fwd + lft * left + z * up
+        return o + f * fwd + lft * left + z * _UP
 
-    parts: list[Part] = []
-    if state == "sitting":
-        seat = 0.47
-        for side in (-1, 1):
-            hip, knee, foot = (
-                at(-0.02, side * 0.1 * s, seat + 0.05),
-                at(0.4 * s, side * 0.1 * s, seat + 0.05),
-                at(0.44 * s, side * 0.1 * s, 0.0),
-            )
-            parts.append(_limb(hip, knee, 0.15 * s, 0.12 * s, left, look.pants))
-            parts.append(_limb(knee, foot, 0.11 * s, 0.1 * s, left, look.pants))
-        pelvis, chest = at(-0.06 * s, 0.0, seat), at(-0.1 * s, 0.0, seat + 0.56 * s)
-        parts.append(_limb(pelvis, chest, 0.34 * s, 0.4 * s, left, look.shirt, depth=0.6))
-        for side in (-1, 1):
-            sh, hand = (
-                at(-0.1 * s, side * 0.24 * s, seat + 0.52 * s),
-                at(0.28 * s, side * 0.16 * s, seat + 0.12),
-            )
-            parts.append(_limb(sh, hand, 0.09 * s, 0.08 * s, fwd, look.shirt))
-        head = at(-0.1 * s, 0.0, seat + 0.72 * s)
-    else:
-        amp = 0.28 * s * min(1.0, speed / 1.1) if state == "walking" else 0.0
-        sw = math.sin(phase)
-        hip_z = 0.9 * s
-        for side in (-1, 1):
-            foot_f = side * amp * sw
-            hip, foot = at(0.0, side * 0.09 * s, hip_z), at(foot_f, side * 0.1 * s, 0.0)
-            parts.append(_limb(foot, hip, 0.11 * s, 0.15 * s, left, look.pants))
-        pelvis, chest = at(0.0, 0.0, hip_z - 0.04), at(0.0, 0.0, 1.46 * s)
-        parts.append(_limb(pelvis, chest, 0.34 * s, 0.44 * s, left, look.shirt, depth=0.55))
-        for side in (-1, 1):
-            hand_f = -side * 0.7 * amp * sw
-            sh, hand = at(0.0, side * 0.26 * s, 1.42 * s), at(hand_f, side * 0.29 * s, 0.8 * s)
-            parts.append(_limb(sh, hand, 0.09 * s, 0.08 * s, fwd, look.shirt))
-        head = at(0.0, 0.0, 1.6 * s)
-    return parts, Head(head, 0.115 * s, heading, look.skin, look.hair)
+    parts = [
+        _limb(
+            at(*r[0:3]),
+            at(*r[3:6]),
+            r[6],
+            r[7],
+            fwd if r[8] else left,
+            look.shirt if r[10] else look.pants,
+            depth=r[9],
+        )
+        for r in rows
+    ]
+    return parts, head
 
 
 @dataclass(frozen=True)
@@ -166,13 +146,10 @@ class PersonPose:
     look: Appearance
 
 
-_UP = np.array([0.0, 0.0, 1.0])
-
-
 def _limb_rows(p: PersonPose) -> tuple[list[tuple[float, ...]], Head]:
-    """`figure_parts`' limbs of one person as rows (f0, l0, z0, f1, l1, z1, w0, w1, side is
-    forward, depth, shirt) of `at` coordinates, and its head; the same scalar arithmetic as
-    `figure_parts`, so the same floats."""
+    """One person's limbs as rows (f0, l0, z0, f1, l1, z1, w0, w1, side is forward, depth,
+    shirt) of (forward, left, up) coordinates from their feet, and their head: the figure's
+    geometry, which `figure_parts` and `figure_limbs` both build from."""
     look, height, heading = p.look, p.height, p.heading
     s = height / 1.75
     c, sn = math.cos(heading), math.sin(heading)
