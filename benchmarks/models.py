@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,7 +53,13 @@ from vilam_viz.models import (
 )
 from vilam_viz.models import streaming as streaming_mod
 from vilam_viz.models.configuration_vanp import InferenceConfig, VanpPreset
-from vilam_viz.models.streaming import CalibrationFrames, map_difference, resolve_precision
+from vilam_viz.models.streaming import (
+    INT8_MAX_ABS,
+    INT8_MIN_COSINE,
+    CalibrationFrames,
+    map_difference,
+    resolve_precision,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_TEACHER = ROOT / "recordings" / "models" / "sample_teacher"
@@ -217,18 +224,22 @@ def bench_config(
     print(f"  bf16 vs fp32 map difference (max abs, maps in [0, 1]): {diff:.3f}")
 
 
-def backbone_flops(stream: StreamingAttention) -> int:
-    """FLOPs of one frame's backbone pass of a stream's models (shared units counted once)."""
+def _flops(module: torch.nn.Module, inputs: Sequence[torch.Tensor]) -> int:
+    """FLOPs of one call of `module` on `inputs` (torch's FLOP counter)."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from vilam_viz.models.runtime import BackbonePass
-
-    models = list(stream.models.values())
-    module = BackbonePass(models, stream.shared_units)
     counter = FlopCounterMode(display=False)
     with counter, torch.no_grad():
-        module(torch.rand(1, 3, *stream.cfg.image_size))
+        module(*inputs)
     return int(counter.get_total_flops())
+
+
+def backbone_flops(stream: StreamingAttention) -> int:
+    """FLOPs of one frame's backbone pass of a stream's models (shared units counted once)."""
+    from vilam_viz.models.runtime import BackbonePass
+
+    module = BackbonePass(list(stream.models.values()), stream.shared_units)
+    return _flops(module, [torch.rand(1, 3, *stream.cfg.image_size)])
 
 
 def bench_runtimes(
@@ -365,7 +376,7 @@ def bench_runtimes(
         if label.startswith("auto"):
             auto_diff = diff
         if "int8" in label:
-            tol, tol_text = diff.within(), "int8 tol 0.02 / cos 0.999"
+            tol, tol_text = diff.within(), f"int8 tol {INT8_MAX_ABS:g} / cos {INT8_MIN_COSINE:g}"
         elif "bf16" in label or "bfloat16" in label:
             tol, tol_text = diff.max_abs <= 1e-2, "tol 1e-2"
         else:
@@ -403,15 +414,10 @@ def bench_runtimes(
 def frame_flops(stream: StreamingAttention) -> int:
     """FLOPs of one streamed frame of a stream's models: the backbone pass (shared units once),
     each model's embedding, history Transformer and maps (`FramePass`)."""
-    from torch.utils.flop_counter import FlopCounterMode
-
     from vilam_viz.models.runtime import FramePass, frame_example
 
     module = FramePass(list(stream.models.values()), stream.shared_units).eval()
-    counter = FlopCounterMode(display=False)
-    with counter, torch.no_grad():
-        module(*frame_example(module, stream.cfg.image_size))
-    return int(counter.get_total_flops())
+    return _flops(module, frame_example(module, stream.cfg.image_size))
 
 
 def stage_of(units: list[int]) -> list[str]:

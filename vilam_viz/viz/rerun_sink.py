@@ -3,6 +3,7 @@ terms, latency stages), defined once; a driver's own entities are a small `SinkP
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -480,14 +481,7 @@ class RerunSink:
             # the arrays the key names are kept alive with it, so their ids stay theirs
             self._shown[key] = (shown.pixels, shown.valid, plan)
             return shown
-        return CandidateSet(
-            pixels=held[0],
-            valid=held[1],
-            cost=thinned.cost,
-            admissible=thinned.admissible,
-            chosen=thinned.chosen,
-            trajectories=thinned.trajectories,
-        )
+        return dataclasses.replace(thinned, pixels=held[0], valid=held[1])
 
     def _plans(self, var: Variant, r: FrameResult) -> None:
         """Every shown method's top-down candidates, command, cost terms and errors; latency."""
