@@ -101,7 +101,9 @@ def sample_bilinear_many(
     return [sample_with(im, weights) for im in images]
 
 
-BilinearWeights = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+# (4, ...) flat indices of the four neighbours (top-left, top-right, bottom-left, bottom-right)
+# and the fractional offsets along u and v
+BilinearWeights = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def bilinear_weights(shape: tuple[int, ...], u: np.ndarray, v: np.ndarray) -> BilinearWeights:
@@ -113,9 +115,13 @@ def bilinear_weights(shape: tuple[int, ...], u: np.ndarray, v: np.ndarray) -> Bi
     j0 = np.minimum(u.astype(np.int64), w - 2)  # floor, as u >= 0; keep a right neighbour
     i0 = np.minimum(v.astype(np.int64), h - 2)
     au, av = u - j0, v - i0
-    k = i0 * w + j0
-    kw = k + w
-    return k, k + 1, kw, kw + 1, au, av
+    k4 = np.empty((4, *np.shape(j0)), dtype=np.int64)  # one gather reads all four neighbours
+    np.multiply(i0, w, out=k4[0])
+    k4[0] += j0
+    np.add(k4[0], 1, out=k4[1])
+    np.add(k4[0], w, out=k4[2])
+    np.add(k4[2], 1, out=k4[3])
+    return k4, au, av
 
 
 class SharedWeights:
@@ -161,12 +167,12 @@ class SharedWeights:
 
 def sample_with(image: np.ndarray, weights: BilinearWeights) -> np.ndarray:
     """`sample_bilinear` of `image` with precomputed `bilinear_weights`."""
-    k, k1, kw, kw1, au, av = weights
-    flat = image.ravel()
-    v00, v01, v10, v11 = flat[k], flat[k1], flat[kw], flat[kw1]
-    top = v00 + au * (v01 - v00)  # lerp: equal neighbours give their value exactly
-    bottom = v10 + au * (v11 - v10)
-    out: np.ndarray = top + av * (bottom - top)
+    # the top and bottom lerps as one (2, ...) operation: the same arithmetic, element for
+    # element, in fewer numpy calls (each a GIL hand-over beside the replay's other threads)
+    k4, au, av = weights
+    g = image.ravel()[k4]  # (4, ...): v00, v01, v10, v11
+    tb = g[::2] + au * (g[1::2] - g[::2])  # lerp: equal neighbours give their value exactly
+    out: np.ndarray = tb[0] + av * (tb[1] - tb[0])
     return out
 
 

@@ -4,6 +4,7 @@ metrics.json, each written under a temporary name and renamed), and reading it b
 from __future__ import annotations
 
 import bisect
+import functools
 import io
 import json
 import logging
@@ -41,6 +42,15 @@ FORMAT_VERSION = 1
 
 def _round(a: Any, nd: int = 3) -> Any:
     return json_safe(np.round(np.asarray(a, dtype=np.float64), nd))
+
+
+@functools.lru_cache(maxsize=64)
+def _rollout_points(n: int, k: int) -> np.ndarray:
+    """The indices of the `k` (or fewer) evenly spaced poses of an n-pose rollout that a frame's
+    line keeps (the same few lengths come every frame: kept, read-only)."""
+    idx = np.unique(np.round(np.linspace(0, n - 1, k)).astype(int))
+    idx.setflags(write=False)
+    return idx
 
 
 def keyframe_name(index: int) -> str:
@@ -149,7 +159,7 @@ class RunRecorder:
                 continue
             world = None
             if mf.rollout is not None:
-                idx = np.unique(np.round(np.linspace(0, len(mf.rollout) - 1, k)).astype(int))
+                idx = _rollout_points(len(mf.rollout), k)
                 # without odometry the robot is assumed still at the origin (inputs statement)
                 pose = r.pose if r.pose is not None else (0.0, 0.0, 0.0)
                 world = _round(to_world_frame(mf.rollout[idx, :2], pose))
