@@ -49,3 +49,5 @@ pipeline:                         # how the offline replay overlaps its stages (
   batch_frames: 8                 # frames per batched backbone pass; 1 = bit-exact to sequential
   sink_process: auto              # the Rerun sink in a child process: true, false, auto (long replays)
   sink_process_frames: 300        # auto: the child from this many frames on
+  perception_process: auto        # decode, models, VLM target in a child process: true, false, auto
+  perception_process_frames: 300  # auto: the child from this many frames on

@@ -61,6 +61,26 @@ class StepResult:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
+def _attention(
+    models: ModelsConfig,
+    students: list[str],
+    include_teacher: bool,
+    calibration: CalibrationFrames | None,
+) -> tuple[StreamingAttention, dict[str, MapKind], list[str]]:
+    """The models' stream asked for the maps the stack reads, their kinds and notes."""
+    from vilam_viz.core.calibration import sample_calibration
+    from vilam_viz.models.factory import build_attention
+
+    attention, kinds, notes = build_attention(
+        models,
+        students,
+        include_teacher=include_teacher,
+        calibration=calibration if calibration is not None else sample_calibration(),
+    )
+    attention.only_maps({k: {_FIELDS[kind]} for k, kind in kinds.items()})
+    return attention, kinds, notes
+
+
 class MethodStack:
     """Maps (teacher, students, VLM target) and a planner per method, stepped once per frame."""
 
@@ -99,12 +119,15 @@ class MethodStack:
         needed_maps_only: bool = False,
         plan_cache: RolloutCache | None = None,
         calibration: CalibrationFrames | None = None,
+        map_kinds: dict[str, MapKind] | None = None,
     ) -> MethodStack:
         """Build the stack for `run` methods (default `methods.run`) and any `extra_maps` (e.g.
         the teacher and students shown in the viewer even without a planner); its planners
         share `plan_cache` (the driver's; None: each computes its own). `calibration`: the
         frames an int8 stream calibrates on (a replay's: its recording's first frames; None:
-        the shipped sample recording's, `core.calibration`), read only if a stream quantizes."""
+        the shipped sample recording's, `core.calibration`), read only if a stream quantizes.
+        `map_kinds`: the models' maps and kinds where the models run in another process (a
+        replay's `perceiver`): none is loaded here, and the stack plans on the maps it is given."""
         # `vlm_source` overrides `vlm.source` ('auto' must be resolved by the caller, who knows
         # whether the frames carry ground truth: `resolve_vlm_source`). `needed_maps_only` runs only
         # the models whose maps the methods use (closed-loop evaluation: a student's episode does
@@ -119,17 +142,11 @@ class MethodStack:
         notes: list[str] = []
         attention: StreamingAttention | None = None
         kinds: dict[str, MapKind] = {}
-        if students or TEACHER_MAP in keys:
-            from vilam_viz.core.calibration import sample_calibration
-            from vilam_viz.models.factory import build_attention
-
-            attention, kinds, notes = build_attention(
-                models,
-                students,
-                include_teacher=not needed_maps_only or TEACHER_MAP in keys,
-                calibration=calibration if calibration is not None else sample_calibration(),
-            )
-            attention.only_maps({k: {_FIELDS[kind]} for k, kind in kinds.items()})
+        if map_kinds is not None:
+            kinds = dict(map_kinds)
+        elif students or TEACHER_MAP in keys:
+            include_teacher = not needed_maps_only or TEACHER_MAP in keys
+            attention, kinds, notes = _attention(models, students, include_teacher, calibration)
             left = [m for m in run if methods.specs[m].map in set(students) - set(kinds)]
             if left:  # their student was left out (made for another teacher): so are they
                 run = [m for m in run if m not in left]

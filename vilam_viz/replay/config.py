@@ -177,6 +177,20 @@ class PipelineConfig(StrictModel):
         ge=1,
         description="with sink_process: auto, the frame count from which the child is used",
     )
+    perception_process: bool | Literal["auto"] = Field(
+        "auto",
+        description="with prefetch: decode, models, VLM target and probe labels in a child "
+        "process instead of the look-ahead thread, so perception and the planners do not share "
+        "one GIL (the same records; the child loads the models, the replay's process does not; "
+        "about 0.13 MB a frame travels); auto: the child when the replay has at least "
+        "`perception_process_frames` frames and 2 or more cores, else the thread; a caller's "
+        "own stack always runs in the thread; docs/replay.md",
+    )
+    perception_process_frames: int = Field(
+        300,
+        ge=1,
+        description="with perception_process: auto, the frame count from which the child is used",
+    )
 
 
 def _default_variants() -> dict[str, dict[str, str]]:

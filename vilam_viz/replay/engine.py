@@ -218,12 +218,23 @@ class ReplayEngine:
         return self.finish(self.observe(ahead))
 
     def results(
-        self, frames: Iterable[Frame], limit: int | None = None
+        self,
+        frames: Iterable[Frame],
+        limit: int | None = None,
+        perceived: Iterable[InFlightFrame] | None = None,
     ) -> Generator[FrameResult, None, None]:
         """Each frame's record, in order (looking ahead as far as `horizon_ns`; at most `limit`).
 
         With `pipeline.prefetch` a thread decodes and perceives the frames ahead of the one being
-        planned (`pipeline.batch_frames` at a time); close the iterator to stop it."""
+        planned (`pipeline.batch_frames` at a time); close the iterator to stop it. `perceived`:
+        the frames observed and perceived elsewhere (a `perceiver.PerceptionProcess`, which
+        applies the limit), planned here in their order; `frames` is then not read."""
+        if perceived is not None:
+            for p in perceived:
+                if self._t0 is None:
+                    self._t0 = p.window.frame.stamp_ns
+                yield self.finish(p)
+            return
         windows = Lookahead(frames, self.horizon_ns)
         if not self.cfg.pipeline.prefetch:
             for n, ahead in enumerate(windows, start=1):
@@ -339,8 +350,10 @@ def run_replay(
     *,
     max_frames: int | None = None,
     on_frame: Callable[[FrameResult], None] | None = None,
+    perceived: Iterable[InFlightFrame] | None = None,
 ) -> RunSummary:
-    """Replay `frames` into the recorder and sinks; Ctrl-C ends it cleanly ('interrupted')."""
+    """Replay `frames` into the recorder and sinks; Ctrl-C ends it cleanly ('interrupted').
+    `perceived`: the frames perceived in another process instead (`ReplayEngine.results`)."""
     # Any other exception closes every sink as 'failed' (the Rerun sink keeps what it logged as
     # `*.incomplete.rrd`) and is re-raised.
     recorder.open(info)
@@ -350,7 +363,7 @@ def run_replay(
         for s in sinks:
             s.open(info)
             opened.append(s)
-        results = contextlib.closing(engine.results(frames, max_frames))
+        results = contextlib.closing(engine.results(frames, max_frames, perceived))
         with results as stream, _startup_frozen():
             for result in stream:
                 t0 = time.perf_counter()

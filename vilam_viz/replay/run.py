@@ -25,6 +25,7 @@ from vilam_viz.recording.frame import Frame
 from vilam_viz.replay.config import ReplayConfig
 from vilam_viz.replay.engine import ReplayEngine, require_frames, run_replay
 from vilam_viz.replay.inputs import config_header, human_note, run_inputs
+from vilam_viz.replay.perceiver import PerceptionProcess, StackOutline
 from vilam_viz.replay.results import RunRecorder
 from vilam_viz.replay.staging import StagedRun
 from vilam_viz.rundirs import CONFIG_NAME, FAILED_NAME, METRICS_NAME, write_config
@@ -37,6 +38,8 @@ __all__ = [
     "check_annotations",
     "named_students",
     "needed_maps",
+    "perception_in_child",
+    "planning_stack",
     "replay_recording",
     "run_methods",
     "sink_in_child",
@@ -123,6 +126,21 @@ def sink_in_child(cfg: ReplayConfig, make_sinks: MakeSinks, expected: int | None
     return frames >= cfg.pipeline.sink_process_frames and usable_cores() >= 2
 
 
+def perception_in_child(cfg: ReplayConfig, expected: int | None, own_stack: bool) -> bool:
+    """Whether a replay of `cfg` perceives in a child process (`pipeline.perception_process`):
+    only with prefetch and a stack the replay builds itself (`own_stack`); true, or auto with at
+    least `perception_process_frames` frames to replay and two or more usable cores."""
+    mode = cfg.pipeline.perception_process
+    if not mode or not cfg.pipeline.prefetch or not own_stack:
+        return False
+    if mode != "auto":
+        return True
+    if expected is None:
+        return False
+    frames = expected if cfg.max_frames is None else min(expected, cfg.max_frames)
+    return frames >= cfg.pipeline.perception_process_frames and usable_cores() >= 2
+
+
 def usable_cores() -> int:
     """The CPU cores this process may run on (its affinity where the OS tells it)."""
     try:
@@ -152,6 +170,22 @@ def build_stack(
         plan_cache=RolloutCache(),
         calibration=calibration,
     )
+
+
+def planning_stack(cfg: ReplayConfig, source: VlmSource, outline: StackOutline) -> MethodStack:
+    """The planners and VLM target of a replay whose models run in a `PerceptionProcess`
+    (nothing loaded here): the methods, map kinds and notes of the child's stack."""
+    stack = MethodStack.from_config(
+        cfg.models,
+        cfg.vlm,
+        cfg.methods,
+        outline.methods,
+        vlm_source=source,
+        plan_cache=RolloutCache(),
+        map_kinds=outline.map_kinds,
+    )
+    stack.notes = list(outline.notes)
+    return stack
 
 
 def replay_recording(
@@ -193,7 +227,11 @@ def replay_recording(
         try:
             write_config(cfg, out_dir)
             expected = _image_count(rec)
-            with _sink_child(make_sinks, out_dir, cfg, expected) as child:
+            own = stack is None and wrap_frames is None
+            with (
+                _sink_child(make_sinks, out_dir, cfg, expected) as child,
+                _perception_child(parts, cfg, first, expected, own) as perceiver,
+            ):
                 summary = _replay_into(
                     first_path,
                     parts,
@@ -205,6 +243,7 @@ def replay_recording(
                     stack,
                     make_sinks,
                     child,
+                    perceiver,
                     expected,
                     on_start,
                     counted,
@@ -264,6 +303,27 @@ def _sink_child(
         raise
 
 
+@contextlib.contextmanager
+def _perception_child(
+    parts: Path | Sequence[Path],
+    cfg: ReplayConfig,
+    first: Frame,
+    expected: int | None,
+    own_stack: bool,
+) -> Iterator[PerceptionProcess | None]:
+    """The perception's child process where the run perceives in one (`perception_in_child`),
+    started now, so its model loading overlaps the run's start-up; ended when the run ends."""
+    if not perception_in_child(cfg, expected, own_stack):
+        yield None
+        return
+    source, methods, _ = run_methods(cfg, first.ground_truth is not None)
+    perceiver = PerceptionProcess(parts, cfg, source, methods, build_stack)
+    try:
+        yield perceiver
+    finally:
+        perceiver.close()
+
+
 def _replay_into(
     recording: Path,
     parts: Path | Sequence[Path],
@@ -275,6 +335,7 @@ def _replay_into(
     stack: MethodStack | None,
     make_sinks: MakeSinks | None,
     child: ProcessSink | None,
+    perceiver: PerceptionProcess | None,
     expected: int | None,
     on_start: Callable[[ReplayStart], None] | None,
     on_frame: Callable[[FrameResult], None],
@@ -282,7 +343,8 @@ def _replay_into(
 ) -> RunSummary:
     """The run itself, written into `out_dir` (the staging folder): the models, the run's
     statement and the frames. `recording` names the run, `parts` is what was read (the parts of
-    a split recording); `child`: the sink process, started (`_sink_child`)."""
+    a split recording); `child`: the sink process, started (`_sink_child`); `perceiver`: the
+    perception's process, started (`_perception_child`), which loads the models instead."""
     has_gt = first.ground_truth is not None
     source, methods, dropped = run_methods(cfg, has_gt)
     notes: list[str] = []
@@ -290,7 +352,9 @@ def _replay_into(
         notes.append(
             f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
         )
-    if stack is None:
+    if stack is None and perceiver is not None:
+        stack = planning_stack(cfg, source, perceiver.outline())
+    elif stack is None:
         stack = build_stack(cfg, source, methods, parts)
     check_annotations(stack, cfg, rec.info.recording_id)
     # the inputs statement: what the recording had, what was derived, what cannot be computed
@@ -329,5 +393,12 @@ def _replay_into(
     recorder = RunRecorder(out_dir, cfg)
     stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
     return run_replay(
-        stream, engine, recorder, info, sinks, max_frames=cfg.max_frames, on_frame=on_frame
+        stream,
+        engine,
+        recorder,
+        info,
+        sinks,
+        max_frames=cfg.max_frames,
+        on_frame=on_frame,
+        perceived=None if perceiver is None else perceiver.frames(),
     )
