@@ -123,10 +123,13 @@ def scene_labels(
     labels = np.zeros((cam.height, cam.width), dtype=np.uint8)
     x_min = float(camera.t[0]) + 0.1  # in front of the camera
     solids: list[tuple[float, np.ndarray, float, int]] = []  # (distance, footprint, height, label)
-    for ob in gt.obstacles:
-        solids.append(
-            (0.0, to_robot_frame(np.asarray(ob.polygon), gt.robot), float(ob.height), STATIC)
-        )
+    # every footprint moved into the robot frame in one call (the same values as one at a time)
+    if gt.obstacles:
+        sizes = [len(ob.polygon) for ob in gt.obstacles]
+        corners = np.asarray([c for ob in gt.obstacles for c in ob.polygon], dtype=np.float64)
+        moved = to_robot_frame(corners.reshape(-1, 2), gt.robot)
+        for ob, foot in zip(gt.obstacles, np.split(moved, np.cumsum(sizes)[:-1]), strict=True):
+            solids.append((0.0, foot, float(ob.height), STATIC))
     for p in gt.people:
         centre = to_robot_frame(np.array([p.x, p.y]), gt.robot)
         ray = centre - camera.t[:2]
