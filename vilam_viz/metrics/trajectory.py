@@ -64,11 +64,12 @@ def human_future_path(
     rel = np.asarray(times_s, dtype=np.float64).reshape(-1)
     q = int(t_ns) + np.round(rel * 1e9).astype(np.int64)
     q = q[q <= stamps[-1]]
-    here = interpolate_poses(stamps, poses, np.array([t_ns]))[0]
     if len(q) == 0:
+        interpolate_poses(stamps, poses, np.array([t_ns]))  # (its checks of the poses)
         return np.zeros((0, 2))
-    future = interpolate_poses(stamps, poses, q)
-    return to_robot_frame(future[:, :2], here)
+    # the robot's pose at t and at the future times in one pass (each sample on its own)
+    at = interpolate_poses(stamps, poses, np.concatenate([np.array([t_ns], dtype=np.int64), q]))
+    return to_robot_frame(at[1:, :2], at[0])
 
 
 def rollout_frechet(rollout_xy: np.ndarray, human_xy: np.ndarray) -> float:
