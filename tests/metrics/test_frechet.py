@@ -131,3 +131,24 @@ def test_long_curves_take_the_compiled_dp_and_keep_the_bits() -> None:
     assert frechet_module.COMPILED_MIN_CELLS <= 500 * 600
     assert discrete_frechet(p, q) == similaritymeasures.frechet_dist(p, q)
     assert discrete_frechet(q, p) == similaritymeasures.frechet_dist(q, p)
+
+
+def test_a_compiled_batch_scores_each_curve_with_the_same_bits() -> None:
+    """`discrete_frechet_batch(..., compiled=True)` (a long replay's chosen rollouts): numba's DP
+    per curve, equal to the numpy batch and to similaritymeasures, references shared or not."""
+    from vilam_viz.metrics.frechet_compiled import compiled_kernel
+
+    assert compiled_kernel() is not None, "numba missing: make install adds the 'fast' extra"
+    rng = np.random.default_rng(7)
+    for b, n, m in ((4, 31, 31), (3, 40, 12), (2, 2, 2), (1, 1, 9)):
+        curves = np.cumsum(rng.normal(size=(b, n, 2)), axis=1)
+        shared = np.cumsum(rng.normal(size=(m, 2)), axis=0)
+        own = np.cumsum(rng.normal(size=(b, m, 2)), axis=1)
+        for ref in (shared, own):
+            got = discrete_frechet_batch(curves, ref, compiled=True)
+            assert got.dtype == np.float64 and got.shape == (b,)
+            assert got.tolist() == discrete_frechet_batch(curves, ref).tolist()
+            refs = np.broadcast_to(ref, (b, m, 2))
+            assert got.tolist() == [
+                similaritymeasures.frechet_dist(c, r) for c, r in zip(curves, refs, strict=True)
+            ]

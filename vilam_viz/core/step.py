@@ -49,6 +49,9 @@ class StepSettings:
     min_target_mass: float = 0.0
     display_times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (M,) s, for display
     probe: bool = False  # the attention probe per map from ground truth (replay; ~3 ms a frame)
+    # score the chosen rollouts with the compiled Fréchet DP where numba is installed (the same
+    # bits; a long replay, which pays numba's import and first call once)
+    compiled_frechet: bool = False
 
     @classmethod
     def for_stack(
@@ -59,11 +62,12 @@ class StepSettings:
         min_target_mass: float = 0.0,
         display_times: np.ndarray | None = None,
         probe: bool = False,
+        compiled_frechet: bool = False,
     ) -> StepSettings:
         """Settings for `stack`'s maps (students are its map keys other than teacher and VLM)."""
         students = tuple(k for k in stack.map_keys if k not in (TEACHER_MAP, VLM_MAP))
         times = np.zeros(0) if display_times is None else np.asarray(display_times)
-        return cls(tuple(pairs), students, min_target_mass, times, probe)
+        return cls(tuple(pairs), students, min_target_mass, times, probe, compiled_frechet)
 
 
 def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -> MethodFrame:
@@ -72,10 +76,11 @@ def method_frame(plan: PlanResult, human: Twist2D | None, future: HumanFuture) -
 
 
 def chosen_frechets(
-    plans: Mapping[str, PlanResult | None], future: HumanFuture
+    plans: Mapping[str, PlanResult | None], future: HumanFuture, compiled: bool = False
 ) -> dict[str, float]:
     """`rollout_frechet` of each plan's chosen rollout (those with one), the plans of one
-    horizon against their human path in one batched DP; NaN without a human path."""
+    horizon against their human path in one batched DP (`compiled`: numba's where installed);
+    NaN without a human path."""
     groups: dict[bytes, list[str]] = {}
     for m, plan in plans.items():
         if plan is not None and plan.chosen >= 0:
@@ -93,7 +98,7 @@ def chosen_frechets(
             p = plans[m]
             assert p is not None
             rollouts.append(p.trajectories[p.chosen])
-        out.update(zip(names, rollout_frechets(rollouts, human_xy), strict=True))
+        out.update(zip(names, rollout_frechets(rollouts, human_xy, compiled), strict=True))
     return out
 
 
@@ -166,7 +171,7 @@ def step_frame(
     cached_future = _once_per_times(future)
     methods: dict[str, MethodFrame | None] = {}
     cols: dict[str, float | None] = {}
-    frechets = chosen_frechets(step.plans, cached_future)
+    frechets = chosen_frechets(step.plans, cached_future, settings.compiled_frechet)
     for m, plan in step.plans.items():
         mf = None if plan is None else _method_frame(plan, human, frechets.get(m))
         methods[m] = mf

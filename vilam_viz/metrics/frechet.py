@@ -35,7 +35,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from vilam_viz.metrics.frechet_compiled import compiled_kernel
 
-__all__ = ["discrete_frechet", "discrete_frechet_batch"]
+__all__ = ["discrete_frechet", "discrete_frechet_batch", "warm_compiled"]
 
 # Distances are computed for about this many cells (problems × diagonals × points) at a time.
 CHUNK_CELLS = 1 << 16
@@ -150,15 +150,40 @@ def _squared_frechet(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return np.minimum(visit, jump)
 
 
-def discrete_frechet_batch(curves: np.ndarray, reference: np.ndarray) -> np.ndarray:
+def discrete_frechet_batch(
+    curves: np.ndarray, reference: np.ndarray, compiled: bool = False
+) -> np.ndarray:
     """Discrete Fréchet distance (Euclidean) of each curve in `curves` (B, n, d) to `reference`.
 
     `reference` is (m, d), shared by all curves, or (B, m, d), one per curve. Returns (B,) float64.
-    """
+    `compiled`: each curve through numba's DP where numba is installed (the same bits; for a
+    caller that pays its import and first call once, as a long replay scoring a few short
+    rollouts a frame, where the numpy DP's calls per diagonal dominate)."""
     p, q = _as_curves(curves, reference)
     if p.shape[1] > q.shape[1]:  # the DP is symmetric; the shorter curve spans the diagonals
         p, q = q, p
+    kernel = compiled_kernel() if compiled else None
+    if kernel is not None:
+        return np.sqrt(
+            np.array(
+                [
+                    kernel(np.ascontiguousarray(a), np.ascontiguousarray(b))
+                    for a, b in zip(p, q, strict=True)
+                ],
+                dtype=np.float64,
+            )
+        )
     return np.sqrt(_squared_frechet(p, q))
+
+
+def warm_compiled() -> bool:
+    """Import numba and load (or compile) its DP now, while the caller waits anyway (a long
+    replay waiting for its models): whether the compiled DP is available."""
+    kernel = compiled_kernel()
+    if kernel is None:
+        return False
+    kernel(np.zeros((1, 2)), np.zeros((1, 2)))
+    return True
 
 
 def discrete_frechet(p: np.ndarray, q: np.ndarray) -> float:

@@ -86,9 +86,12 @@ def rollout_frechet(rollout_xy: np.ndarray, human_xy: np.ndarray) -> float:
     return discrete_frechet(r[:m], h[:m])
 
 
-def rollout_frechets(rollouts: Sequence[np.ndarray], human_xy: np.ndarray) -> list[float]:
+def rollout_frechets(
+    rollouts: Sequence[np.ndarray], human_xy: np.ndarray, compiled: bool = False
+) -> list[float]:
     """`rollout_frechet` of each rollout (T_i, 2+) against one human path, those of one length
-    scored in one batched DP (`discrete_frechet_batch`: the same bits as one at a time)."""
+    scored in one batched DP (`discrete_frechet_batch`: the same bits as one at a time;
+    `compiled`: numba's DP where installed, the same bits again)."""
     h = np.asarray(human_xy, dtype=np.float64)[:, :2]
     out = [float("nan")] * len(rollouts)
     by_len: dict[int, list[int]] = {}
@@ -98,7 +101,7 @@ def rollout_frechets(rollouts: Sequence[np.ndarray], human_xy: np.ndarray) -> li
             by_len.setdefault(m, []).append(i)
     for m, idx in by_len.items():
         curves = np.stack([np.asarray(rollouts[i], dtype=np.float64)[:m, :2] for i in idx])
-        for i, d in zip(idx, discrete_frechet_batch(curves, h[:m]), strict=True):
+        for i, d in zip(idx, discrete_frechet_batch(curves, h[:m], compiled), strict=True):
             out[i] = float(d)
     return out
 

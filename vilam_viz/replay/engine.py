@@ -110,7 +110,12 @@ class ReplayEngine:
     """Turns a Frame stream into FrameResults: goal, maps, plans and per-frame metrics."""
 
     def __init__(
-        self, cfg: ReplayConfig, stack: MethodStack, final_pose: Pose2D | None = None
+        self,
+        cfg: ReplayConfig,
+        stack: MethodStack,
+        final_pose: Pose2D | None = None,
+        *,
+        compiled_frechet: bool = False,
     ) -> None:
         self.cfg = cfg
         self.stack = stack
@@ -130,6 +135,7 @@ class ReplayEngine:
             min_target_mass=cfg.bookmarks.min_target_mass,
             display_times=self.display_times,
             probe=True,
+            compiled_frechet=compiled_frechet,
         )
         self._t0: int | None = None
         self._warned_goal = False

@@ -324,6 +324,23 @@ def _perception_child(
         perceiver.close()
 
 
+def _own_stack(
+    cfg: ReplayConfig,
+    source: VlmSource,
+    methods: Sequence[str],
+    parts: Path | Sequence[Path],
+    perceiver: PerceptionProcess | None,
+) -> MethodStack:
+    """The run's stack: built here (`build_stack`), or its planners only once the perception's
+    child has built the models (`planning_stack`)."""
+    if perceiver is None:
+        return build_stack(cfg, source, methods, parts)
+    from vilam_viz.metrics.frechet import warm_compiled
+
+    warm_compiled()  # (numba's import and first call, while the child loads the models)
+    return planning_stack(cfg, source, perceiver.outline())
+
+
 def _replay_into(
     recording: Path,
     parts: Path | Sequence[Path],
@@ -352,10 +369,8 @@ def _replay_into(
         notes.append(
             f"no VLM target (no annotations, no ground truth): {', '.join(dropped)} not run"
         )
-    if stack is None and perceiver is not None:
-        stack = planning_stack(cfg, source, perceiver.outline())
-    elif stack is None:
-        stack = build_stack(cfg, source, methods, parts)
+    if stack is None:
+        stack = _own_stack(cfg, source, methods, parts, perceiver)
     check_annotations(stack, cfg, rec.info.recording_id)
     # the inputs statement: what the recording had, what was derived, what cannot be computed
     final = rec.final_pose() if cfg.goal.source == "final" else None
@@ -389,7 +404,9 @@ def _replay_into(
         sinks = [child]  # logging on its own core
     elif make_sinks is not None:
         sinks = list(make_sinks(out_dir, cfg))
-    engine = ReplayEngine(cfg, stack, final_pose=final_pose)
+    # a long replay (its perception in a child) pays numba's first call once: the chosen
+    # rollouts' Fréchet through the compiled DP where it is installed (the same bits)
+    engine = ReplayEngine(cfg, stack, final_pose=final_pose, compiled_frechet=perceiver is not None)
     recorder = RunRecorder(out_dir, cfg)
     stream: Iterable[Frame] = frames if wrap_frames is None else wrap_frames(frames)
     return run_replay(
