@@ -68,9 +68,7 @@ class GroundTruth:
             robot_twist=_numbers(d["robot_twist"], 2, "robot_twist"),  # type: ignore[arg-type]
             goal=None if goal is None else _numbers(goal, 2, "goal"),  # type: ignore[arg-type]
             people=[_person(p, i) for i, p in enumerate(_list(d.get("people", []), "people"))],
-            obstacles=[
-                _obstacle(o, i) for i, o in enumerate(_list(d.get("obstacles", []), "obstacles"))
-            ],
+            obstacles=_obstacles(_list(d.get("obstacles", []), "obstacles")),
             collision=_opt_str(d.get("collision"), "collision"),
         )
 
@@ -144,6 +142,22 @@ def _person(p: object, i: int) -> PersonGT:
         raise GroundTruthError(f"ground truth {what}.state is {state!r:.40}")
     x, y, vx, vy, radius = (_num(d[k], f"{what}.{k}") for k in ("x", "y", "vx", "vy", "radius"))
     return PersonGT(_int(d["id"], f"{what}.id"), x, y, vx, vy, radius, state=state)
+
+
+# The last record's obstacles, as parsed and as read: a recording's static obstacles repeat in
+# every frame's record, so an equal list (compared as parsed JSON, before any check) reuses the
+# frozen ObstacleGTs instead of checking every corner again (~0.2 ms a frame of 16 obstacles).
+_last_obstacles: tuple[list[Any], list[ObstacleGT]] = ([], [])
+
+
+def _obstacles(raw: list[Any]) -> list[ObstacleGT]:
+    global _last_obstacles
+    seen, parsed = _last_obstacles  # (one read: another thread may replace the pair)
+    if raw and raw == seen:
+        return list(parsed)
+    parsed = [_obstacle(o, i) for i, o in enumerate(raw)]
+    _last_obstacles = (raw, parsed)
+    return list(parsed)
 
 
 def _obstacle(o: object, i: int) -> ObstacleGT:

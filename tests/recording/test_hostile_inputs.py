@@ -28,7 +28,7 @@ from tests.recording.mutate import (
 )
 from tests.recording.synth import make_frames
 from vilam_viz.errors import RecordingError
-from vilam_viz.groundtruth import GroundTruth, GroundTruthError, PersonGT
+from vilam_viz.groundtruth import GroundTruth, GroundTruthError, ObstacleGT, PersonGT
 from vilam_viz.recording import open_recording, write_frames
 from vilam_viz.recording.damage import structure_problems
 from vilam_viz.recording.reader import Recording
@@ -104,6 +104,33 @@ def test_ground_truth_any_flipped_byte_parses_or_raises_ground_truth_error() -> 
             flipped = raw[:i] + bytes([raw[i] ^ (1 << bit)]) + raw[i + 1 :]
             with contextlib.suppress(GroundTruthError):
                 GroundTruth.from_json(flipped.decode("utf-8", "replace"))
+
+
+def test_repeated_obstacles_are_checked_again_once_they_change() -> None:
+    """A recording's obstacles repeat in every record and an equal list reuses the last parse;
+    a record whose obstacles differ (a damaged corner, key or kind) is checked in full, also
+    right after an intact one."""
+    fence = ObstacleGT(3, "fence", [(0.0, 0.0), (4.0, 0.0), (4.0, 0.1)], 1.2)
+    curb = ObstacleGT(4, "curb", [(1.0, -1.0), (2.0, -1.0), (2.0, -0.9), (1.0, -0.9)], 0.1)
+    gt = GroundTruth(5, "s", (0.0, 1.0, 0.5), (1.0, 0.0), None, [], [fence, curb])
+    text = gt.to_json()
+    first, again = GroundTruth.from_json(text), GroundTruth.from_json(text)
+    assert first == again == gt and first.obstacles is not again.obstacles
+    again.obstacles.pop()  # each record owns its list
+    assert GroundTruth.from_json(text).obstacles == [fence, curb]
+    damaged = {
+        '"height":1.2': '"height":"x"',
+        '"kind":"curb"': '"kind":"cub"',
+        '"polygon"': '"polygoN"',
+        "[4.0,0.1]": "[4.0]",
+    }
+    for old, new in damaged.items():
+        assert old in text
+        GroundTruth.from_json(text)  # the intact record parsed last
+        with pytest.raises(GroundTruthError, match="obstacles"):
+            GroundTruth.from_json(text.replace(old, new))
+    moved = GroundTruth.from_json(text.replace("[4.0,0.1]", "[4.0,0.2]"))
+    assert moved.obstacles[0].polygon[2] == (4.0, 0.2)
 
 
 def test_inspect_reports_odometry_going_back_in_time(bag: Path, tmp_path: Path) -> None:
