@@ -36,10 +36,10 @@ import cv2
 import numpy as np
 
 from vilam_viz.camera import CameraConfig, CameraModel
-from vilam_viz.geometry import to_robot_frame
+from vilam_viz.geometry import robot_frame_xy
 from vilam_viz.groundtruth import GroundTruth
 from vilam_viz.vlm.config import FrontierConfig, OracleConfig, SceneOracleConfig
-from vilam_viz.vlm.frontiers import FrontierScores, frontiers
+from vilam_viz.vlm.frontiers import Frontier, FrontierScores, frontiers
 from vilam_viz.vlm.people_oracle import oracle_scores_people, people_in_robot_frame
 
 SCENE_ORACLE_MODEL = "oracle-scene-v1"
@@ -138,16 +138,23 @@ def _rasterise(grid: _Grid, poly_xy: np.ndarray) -> np.ndarray:
     return mask.astype(bool)
 
 
-class _Occlusion:
-    """What the camera cannot see past the static obstacles, as a polar z-buffer: per azimuth and
-    range bin, the highest elevation angle that obstacle cells up to that range reach, and the
-    highest from any other obstacle than that one (so an obstacle never hides itself: the inner
-    face of a long fence seen at a grazing angle stays visible)."""
+class _Setup:
+    """What a call depends on only through the configs and the camera, computed once per
+    (frontier config, scene config, camera) and cached: the grid, every cell's polar geometry
+    seen from the camera, the band and frontier masks, the dead-end boxes."""
 
-    def __init__(
-        self, camera: CameraModel, grid: _Grid, cells: list[np.ndarray], heights: list[float]
-    ) -> None:
+    # Every array here is what the per-call code computed for each obstacle cell, computed once for
+    # every cell of the grid by the same numpy operations on the same contiguous (n,) layouts, so
+    # a call's results are bitwise those of computing it per cell.
+
+    def __init__(self, fr: FrontierConfig, sc: SceneOracleConfig, camera: CameraModel) -> None:
+        self.fr = fr.model_copy(deep=True)
+        self.sc = sc.model_copy(deep=True)
         self.cam = camera
+        grid = self.grid = _grid(fr, sc)
+        ii, jj = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
+        self.cell_x, self.cell_y = grid.xs[ii], grid.ys[jj]  # (n,) robot-frame cell centres
+        # the polar z-buffer's layout (see `_Occlusion`)
         self.hc = float(camera.t[2])
         self.dr = grid.cell
         self.daz = float(np.deg2rad(0.4))
@@ -159,76 +166,216 @@ class _Occlusion:
         self.n_az = int(np.ceil(2 * (half_fov + pad) / self.daz)) + 1
         r_max = float(np.hypot(grid.x0 + grid.rows * grid.cell, abs(grid.y0)) + 1.0)
         self.n_r = int(np.ceil(r_max / self.dr)) + 2
-        n_bins = self.n_az * self.n_r
-        bins, elevs, owners = [], [], []
+        x, y = self.cell_x - camera.t[0], self.cell_y - camera.t[1]
+        r, az = np.hypot(x, y), np.arctan2(y, x)
         half = grid.cell / np.sqrt(2)  # half the cell diagonal
-        for k, (ij, h) in enumerate(zip(cells, heights, strict=True)):
-            x, y = grid.xs[ij[:, 0]] - camera.t[0], grid.ys[ij[:, 1]] - camera.t[1]
-            r, az = np.hypot(x, y), np.arctan2(y, x)
-            # a cell's highest elevation seen from the camera: its near edge if taller than the
-            # camera, its far edge if lower; it hides what lies beyond its far edge
-            elev = np.maximum(
-                np.arctan2(h - self.hc, np.maximum(r - half, 1e-3)),
-                np.arctan2(h - self.hc, r + half),
-            )
-            span = np.arctan2(half, np.maximum(r, 1e-3))  # angular half-width of the cell
-            # only cells ahead of the camera whose azimuth reaches the image's can hide anything
-            # in it (a ray keeps its azimuth)
-            keep = (x > 0) & (np.abs(az - yaw) <= half_fov + pad + span)
-            r, az, elev, span = r[keep], az[keep], elev[keep], span[keep]
-            kr = np.clip(((r + half) / self.dr).astype(np.int64), 0, self.n_r - 1)
-            ka = np.round((az - self.az0) / self.daz).astype(np.int64)
-            kmax = min(int(np.ceil(float(span.max(initial=0.0)) / self.daz)), self.n_az)
-            for o in range(-kmax, kmax + 1):
-                m = (
-                    (np.abs(o * self.daz) <= span + self.daz / 2)
-                    & (ka + o >= 0)
-                    & (ka + o < self.n_az)
-                )
-                bins.append((ka[m] + o) * self.n_r + kr[m])
-                elevs.append(elev[m])
-                owners.append(np.full(int(m.sum()), k))
+        # a cell's highest elevation seen from the camera: its near edge if taller than the
+        # camera, its far edge if lower (`_Occlusion` takes the arctangents per height)
+        self.r_near, self.r_far = np.maximum(r - half, 1e-3), r + half
+        self.span = np.arctan2(half, np.maximum(r, 1e-3))  # angular half-width of the cell
+        # only cells ahead of the camera whose azimuth reaches the image's can hide anything
+        # in it (a ray keeps its azimuth)
+        self.keep = (x > 0) & (np.abs(az - yaw) <= half_fov + pad + self.span)
+        self.kr = np.clip(((r + half) / self.dr).astype(np.int64), 0, self.n_r - 1)
+        self.ka = np.round((az - self.az0) / self.daz).astype(np.int64)
+        # azimuth bins a cell covers: offsets o with |o| * daz <= span + daz / 2; o * daz grows
+        # with o, so they are -m..m with m the last o that passes
+        # (the code this replaced capped m per obstacle at ceil(max span / daz), at most n_az:
+        # never below a cell's own m, so no cap is needed)
+        offsets = np.arange(self.n_az + 1) * self.daz
+        m = np.searchsorted(offsets, self.span + self.daz / 2, side="right") - 1
+        self.a_first, self.n_cover = self.ka - m, 2 * m + 1  # first bin, bins covered
+        self.a_last = self.ka + m
+        # an obstacle cell's own visibility: hidden by what ends `exclude` before it
+        self.exclude = grid.cell * 0.75 * np.sqrt(2)
+        self.r = r
+        kr_vis = np.floor((r - self.exclude) / self.dr).astype(np.int64) - 1
+        self.vis_ok = (kr_vis >= 0) & (self.ka >= 0) & (self.ka < self.n_az)
+        self.vis_j = np.minimum(kr_vis, self.n_r - 1)
+        self._in_image: dict[float, np.ndarray] = {}
+
+        xs, ys = grid.xs, grid.ys
+        band = np.zeros((grid.rows, grid.cols), dtype=bool)
+        half_band = fr.center_width / 2 + fr.side_width + sc.lookahead_side_m
+        band[(xs >= fr.near) & (xs < fr.far + sc.lookahead_m)] = True
+        band[:, np.abs(ys) > half_band] = False
+        self.band = band.reshape(-1)
+        # each frontier's rows and columns (xs and ys grow, so each is one run: a slice)
+        self.lanes = [
+            (_run((xs >= f.x0) & (xs < f.x1)), _run((ys >= f.y0) & (ys < f.y1)))
+            for f in frontiers(fr)
+        ]
+        self.disc = _disc(sc.robot_width_m / 2 / grid.cell)
+        self.dead = [_DeadEndBox(grid, f, sc) for f in frontiers(fr)]
+
+    def in_image(self, z: float) -> np.ndarray:
+        """(n,) bool: the cell centres raised to height z project into the image."""
+        hit = self._in_image.get(z)
+        if hit is None:
+            pts = np.stack([self.cell_x, self.cell_y, np.full(len(self.cell_x), z)], axis=-1)
+            hit = self.cam.project(pts)[1]
+            if len(self._in_image) >= 64:
+                self._in_image.clear()
+            self._in_image[z] = hit
+        return hit
+
+
+def _run(mask: np.ndarray) -> slice:
+    """The slice of a mask's True entries, which are one run."""
+    idx = np.flatnonzero(mask)
+    return slice(int(idx[0]), int(idx[-1]) + 1) if len(idx) else slice(0, 0)
+
+
+_SETUPS: dict[tuple[object, ...], _Setup] = {}
+
+
+def _setup(fr: FrontierConfig, sc: SceneOracleConfig, camera: CameraModel) -> _Setup:
+    key = (
+        fr.model_dump_json(),
+        sc.model_dump_json(),
+        camera.width,
+        camera.height,
+        camera.K.tobytes(),
+        camera.R.tobytes(),
+        camera.t.tobytes(),
+    )
+    hit = _SETUPS.get(key)
+    if hit is None:
+        hit = _Setup(fr, sc, camera)
+        if len(_SETUPS) >= 8:
+            _SETUPS.clear()
+        _SETUPS[key] = hit
+    return hit
+
+
+class _Occlusion:
+    """What the camera cannot see past the static obstacles, as a polar z-buffer: per azimuth and
+    range bin, the highest elevation angle that obstacle cells up to that range reach, and the
+    highest from any other obstacle than that one (so an obstacle never hides itself: the inner
+    face of a long fence seen at a grazing angle stays visible)."""
+
+    # Per bin: e1 the highest elevation of any cell reaching it, o1 that cell's obstacle (the
+    # lowest index on a tie; -1: none), e2 the highest of any other obstacle. A cell reaches the
+    # azimuth bins its angular width covers, at its far edge's range bin. Built one obstacle at a
+    # time: its own per-bin maxima (np.maximum.at into a scratch buffer), merged into the running
+    # (e1, o1, e2) on the bins it touched; the same as the lexsort over every (bin, elevation,
+    # obstacle) entry it replaced (3x cheaper; tests/vlm/test_scene_oracle_reference.py pins it
+    # to a per-bin loop). The arrays cover only the bounding box of the reachable bins (azimuth
+    # rows a0.., range columns j0..j1); everything outside it is -inf.
+
+    def __init__(self, setup: _Setup, cells: list[np.ndarray], heights: list[float]) -> None:
+        s = self.setup = setup
+        self.cam = s.cam
+        kept = [flat[s.keep[flat]] for flat in cells]
+        some = [c for c in kept if len(c)]
+        a0 = max(0, min((int(s.a_first[c].min()) for c in some), default=0))
+        a1 = min(s.n_az, max((int(s.a_last[c].max()) + 1 for c in some), default=0))
+        j0 = min((int(s.kr[c].min()) for c in some), default=0)
+        j1 = max((int(s.kr[c].max()) + 1 for c in some), default=0)
+        shape = (max(0, a1 - a0), max(0, j1 - j0))
+        self._box = (a0, j0, j1)
+        w, n_bins = shape[1], shape[0] * shape[1]
         e1 = np.full(n_bins, -np.inf)
         o1 = np.full(n_bins, -1, dtype=np.int64)
         e2 = np.full(n_bins, -np.inf)
-        b = np.concatenate(bins) if bins else np.zeros(0, dtype=np.int64)
-        if len(b):
-            e, ow = np.concatenate(elevs), np.concatenate(owners)
-            order = np.lexsort((-e, b))
-            b, e, ow = b[order], e[order], ow[order]
-            first = np.r_[True, b[1:] != b[:-1]]
-            e1[b[first]], o1[b[first]] = e[first], ow[first]
-            other = ow != o1[b]
-            bo, eo = b[other], e[other]
-            first_o = np.r_[True, bo[1:] != bo[:-1]] if len(bo) else np.zeros(0, dtype=bool)
-            e2[bo[first_o]] = eo[first_o]
-        self.e1, self.o1, self.e2 = (a.reshape(self.n_az, self.n_r) for a in (e1, o1, e2))
+        own = np.full(n_bins, -np.inf)  # scratch: one obstacle's per-bin maxima
+        for k, (c, h) in enumerate(zip(kept, heights, strict=True)):
+            if len(c) == 0 or n_bins == 0:
+                continue
+            # a cell's highest elevation seen from the camera: its near edge if taller than the
+            # camera, its far edge if lower (the larger of the two arctangents: atan2(dh, .)
+            # falls with the distance for dh >= 0, rises for dh < 0)
+            dh = h - s.hc
+            elev = np.arctan2(dh, s.r_near[c]) if dh >= 0 else np.arctan2(dh, s.r_far[c])
+            n = s.n_cover[c]
+            base = (s.a_first[c] - a0) * w + (s.kr[c] - j0) - (np.cumsum(n) - n) * w
+            b = np.repeat(base, n) + np.arange(int(n.sum())) * w
+            ev = np.repeat(elev, n)
+            inside = (b >= 0) & (b < n_bins)  # azimuth bins outside the buffer's
+            if not inside.all():
+                b, ev = b[inside], ev[inside]
+            np.maximum.at(own, b, ev)
+            t = np.flatnonzero(own > -np.inf)
+            ek, cur = own[t], e1[t]
+            own[t] = -np.inf
+            up = ek > cur  # strictly: on a tie the lower obstacle index keeps the bin
+            e2[t] = np.where(up, cur, np.maximum(e2[t], ek))
+            o1[t] = np.where(up, k, o1[t])
+            e1[t] = np.where(up, ek, cur)
+        self.e1, self.o1, self.e2 = (v.reshape(shape) for v in (e1, o1, e2))
         self._cum: dict[int, np.ndarray] = {}
 
-    def _blocking(self, owner: int) -> np.ndarray:
-        """(A, R): per bin, the highest elevation of any obstacle but `owner` up to that range."""
+    def buffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(e1, o1, e2) over every (azimuth, range) bin, (A, R) each (for tests)."""
+        s = self.setup
+        a0, j0, j1 = self._box
+        full = (
+            np.full((s.n_az, s.n_r), -np.inf),
+            np.full((s.n_az, s.n_r), -1, dtype=np.int64),
+            np.full((s.n_az, s.n_r), -np.inf),
+        )
+        for dst, src in zip(full, (self.e1, self.o1, self.e2), strict=True):
+            dst[a0 : a0 + src.shape[0], j0:j1] = src
+        return full
+
+    def _block(self, owner: int) -> np.ndarray:
+        """Per bin of the buffer, the highest elevation of any obstacle but `owner` up to that
+        range."""
         cum = self._cum.get(owner)
         if cum is None:
-            per_bin = np.where(self.o1 == owner, self.e2, self.e1) if owner >= 0 else self.e1
+            per_bin = self.e1
+            if owner >= 0:
+                per_bin = np.where(self.o1 == owner, self.e2, self.e1)
             cum = self._cum[owner] = np.maximum.accumulate(per_bin, axis=1)
         return cum
+
+    def blocking_at(self, owner: int, a: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """(N,) per azimuth bin a and range bin j: the highest elevation of any obstacle but
+        `owner` up to that range (-inf where none)."""
+        out = np.full(len(a), -np.inf)
+        if self.e1.size == 0:
+            return out
+        a0, j0, j1 = self._box
+        ab, jb = a - a0, j - j0
+        inb = (ab >= 0) & (ab < self.e1.shape[0]) & (jb >= 0)
+        # beyond the buffer's last range column the maxima up to j stay those up to it
+        out[inb] = self._block(owner)[ab[inb], np.minimum(jb[inb], j1 - j0 - 1)]
+        return out
 
     def visible(self, pts: np.ndarray, exclude_m: float, owner: int = -1) -> np.ndarray:
         """(N,) bool: robot-frame points (N, 3) inside the image and not hidden by an obstacle
         (other than `owner`) ending more than `exclude_m` before them."""
         if len(pts) == 0:
             return np.zeros(0, dtype=bool)
+        s = self.setup
         _, in_image = self.cam.project(pts)
         d = pts[:, :2] - self.cam.t[:2]
         r = np.hypot(d[:, 0], d[:, 1])
-        elev = np.arctan2(pts[:, 2] - self.hc, r)
-        kr = np.floor((r - exclude_m) / self.dr).astype(np.int64) - 1
-        ka = np.round((np.arctan2(d[:, 1], d[:, 0]) - self.az0) / self.daz).astype(np.int64)
-        ok = (kr >= 0) & (ka >= 0) & (ka < self.n_az)
-        a, j = ka[ok], np.minimum(kr[ok], self.n_r - 1)
+        elev = np.arctan2(pts[:, 2] - s.hc, r)
+        kr = np.floor((r - exclude_m) / s.dr).astype(np.int64) - 1
+        ka = np.round((np.arctan2(d[:, 1], d[:, 0]) - s.az0) / s.daz).astype(np.int64)
+        ok = (kr >= 0) & (ka >= 0) & (ka < s.n_az)
         hidden = np.zeros(len(pts), dtype=bool)
-        hidden[ok] = self._blocking(owner)[a, j] > elev[ok]
+        a, j = ka[ok], np.minimum(kr[ok], s.n_r - 1)
+        hidden[ok] = self.blocking_at(owner, a, j) > elev[ok]
         return in_image & ~hidden
+
+    def cells_visible(self, c: np.ndarray, zs: np.ndarray, owner: int) -> np.ndarray:
+        """(len(c),) bool: `visible` of obstacle `owner`'s cells (flat grid indices) at their
+        centres raised to any height of zs, with the grid's `exclude`, from the cached
+        per-cell geometry (the same numbers `visible` computes from the points)."""
+        s = self.setup
+        ok = np.flatnonzero(s.vis_ok[c])
+        b = self.blocking_at(owner, s.ka[c[ok]], s.vis_j[c[ok]])
+        some = b > -np.inf  # only these can be hidden
+        at, b = ok[some], b[some]
+        r = s.r[c[at]]
+        seen = np.zeros(len(c), dtype=bool)
+        for z in zs:
+            hidden = np.zeros(len(c), dtype=bool)
+            hidden[at] = b > np.arctan2(np.full(len(r), z) - s.hc, r)
+            seen |= s.in_image(float(z))[c] & ~hidden
+        return seen
 
 
 def _lane_gap(blocked_cols: np.ndarray, cell: float) -> float:
@@ -255,32 +402,84 @@ def _disc(radius_cells: float) -> np.ndarray:
     return (np.hypot(yy, xx) <= radius_cells + 1e-9).astype(np.uint8)
 
 
-def _dead_end(
-    grid: _Grid, occupied: np.ndarray, fr: FrontierConfig, sc: SceneOracleConfig
-) -> tuple[float, float, float]:
-    """1 per frontier with no robot-sized route from its near edge out of the look-ahead box."""
-    inflated = cv2.dilate(occupied.astype(np.uint8), _disc(sc.robot_width_m / 2 / grid.cell)) > 0
-    xs, ys = grid.xs[:, None], grid.ys[None, :]
-    out: list[float] = []
-    for f in frontiers(fr):
+class _DeadEndBox:
+    """One frontier's dead-end region (the frontier and its look-ahead box), cropped to its
+    bounding box: the free mask is False outside the region, so the components inside the crop
+    are those of the whole grid."""
+
+    def __init__(self, grid: _Grid, f: Frontier, sc: SceneOracleConfig) -> None:
+        xs, ys = grid.xs[:, None], grid.ys[None, :]
         in_frontier = (xs >= f.x0) & (xs < f.x1) & (ys >= f.y0) & (ys < f.y1)
         y_lo, y_hi = f.y0 - sc.lookahead_side_m, f.y1 + sc.lookahead_side_m
         x_end = f.x1 + sc.lookahead_m
         in_ahead = (xs >= f.x1) & (xs < x_end) & (ys >= y_lo) & (ys < y_hi)
-        free = (in_frontier | in_ahead) & ~inflated
-        _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+        region = in_frontier | in_ahead
         first_row = int(np.argmax(in_frontier.any(axis=1)))
-        seeds = set(np.unique(labels[first_row][free[first_row]]).tolist())
         rows_ahead = np.flatnonzero(in_ahead.any(axis=1))
         cols_ahead = np.flatnonzero(in_ahead.any(axis=0))
-        exits = np.zeros_like(free)
+        exits = np.zeros_like(region)
         if len(rows_ahead) and len(cols_ahead):
             exits[rows_ahead[-1], cols_ahead] = True  # the far side of the look-ahead box
             exits[rows_ahead, cols_ahead[0]] = True  # its two lateral sides
             exits[rows_ahead, cols_ahead[-1]] = True
-        exit_labels = set(np.unique(labels[exits & free]).tolist())
-        out.append(0.0 if seeds & exit_labels else 1.0)
+        self.rows, self.cols = _run(region.any(axis=1)), _run(region.any(axis=0))
+        self.region = region[self.rows, self.cols]
+        self.exits = exits[self.rows, self.cols]
+        inside = self.rows.start <= first_row < self.rows.stop
+        self.first = first_row - self.rows.start if inside else None  # the near edge's row
+        self.open = self.test(np.zeros_like(self.region))  # the answer with nothing in the way
+
+    def test(self, inflated: np.ndarray) -> float:
+        """1 when no free route leads from the near edge to an exit, given the crop of the
+        inflated obstacles."""
+        if self.first is None or self.region.size == 0:
+            return 1.0  # no free cell on the near edge's row: no route starts
+        free = self.region & ~inflated
+        _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+        seeds = set(np.unique(labels[self.first][free[self.first]]).tolist())
+        exit_labels = set(np.unique(labels[self.exits & free]).tolist())
+        return 0.0 if seeds & exit_labels else 1.0
+
+
+def _dead_end(setup: _Setup, occupied: np.ndarray) -> tuple[float, float, float]:
+    """1 per frontier with no robot-sized route from its near edge out of the look-ahead box."""
+    if not occupied.any():
+        return setup.dead[0].open, setup.dead[1].open, setup.dead[2].open
+    inflated = cv2.dilate(occupied.astype(np.uint8), setup.disc) > 0
+    out: list[float] = []
+    for d in setup.dead:
+        crop = inflated[d.rows, d.cols]
+        out.append(d.test(crop) if (crop & d.region).any() else d.open)
     return out[0], out[1], out[2]
+
+
+def _obstacle_cells(gt: GroundTruth, grid: _Grid) -> tuple[list[np.ndarray], list[float]]:
+    """Flat grid indices of the cells each static obstacle covers, with its height (obstacles
+    covering none left out); every footprint is taken to the robot frame in one call."""
+    obs = [ob for ob in gt.obstacles if len(ob.polygon) >= 2]
+    if not obs:
+        return [], []
+    counts = np.array([len(ob.polygon) for ob in obs])
+    x, y = robot_frame_xy(
+        np.array([v for ob in obs for v in ob.polygon], dtype=np.float64), gt.robot
+    )
+    starts = np.cumsum(counts) - counts
+    # `_rasterise`'s own test of a footprint's bounding box against the grid, for all at once
+    near = (
+        (np.maximum.reduceat(x, starts) >= grid.x0)
+        & (np.minimum.reduceat(x, starts) <= grid.x0 + grid.rows * grid.cell)
+        & (np.maximum.reduceat(y, starts) >= grid.y0)
+        & (np.minimum.reduceat(y, starts) <= grid.y0 + grid.cols * grid.cell)
+    )
+    cells: list[np.ndarray] = []
+    heights: list[float] = []
+    for i in np.flatnonzero(near):
+        s, e = starts[i], starts[i] + counts[i]
+        m = _rasterise(grid, np.stack([x[s:e], y[s:e]], axis=-1))
+        if m.any():
+            cells.append(np.flatnonzero(m))
+            heights.append(float(obs[i].height))
+    return cells, heights
 
 
 def scene_terms(
@@ -292,49 +491,32 @@ def scene_terms(
     """The four terms and P(f) of `oracle-scene-v1` for one frame (camera: the frame's; default the simulator's)."""
     cam = camera if camera is not None else default_camera()
     sc = cfg.scene
-    grid = _grid(frontier_cfg, sc)
-    masks: list[np.ndarray] = []
-    heights: list[float] = []
-    for ob in gt.obstacles:
-        poly = to_robot_frame(np.asarray(ob.polygon, dtype=np.float64), gt.robot)
-        if poly.shape[0] < 2:
-            continue
-        m = _rasterise(grid, poly)
-        if m.any():
-            masks.append(m)
-            heights.append(float(ob.height))
-    occlusion = _Occlusion(cam, grid, [np.argwhere(m) for m in masks], heights)
+    setup = _setup(frontier_cfg, sc, cam)
+    grid = setup.grid
+    cells, heights = _obstacle_cells(gt, grid)
+    occlusion = _Occlusion(setup, cells, heights)
 
-    xs, ys = grid.xs, grid.ys
-    band = np.zeros((grid.rows, grid.cols), dtype=bool)
-    half = frontier_cfg.center_width / 2 + frontier_cfg.side_width + sc.lookahead_side_m
-    band[(xs >= frontier_cfg.near) & (xs < frontier_cfg.far + sc.lookahead_m)] = True
-    band[:, np.abs(ys) > half] = False
-    exclude = grid.cell * 0.75 * np.sqrt(2)
-    hazard_vis = np.zeros_like(band)
-    obstacle_vis = np.zeros_like(band)
-    for k, (m, h) in enumerate(zip(masks, heights, strict=True)):
-        ii, jj = np.nonzero(m & band)
-        if len(ii) == 0:
+    hazard_vis = np.zeros(grid.rows * grid.cols, dtype=bool)
+    obstacle_vis = np.zeros_like(hazard_vis)
+    for k, (flat, h) in enumerate(zip(cells, heights, strict=True)):
+        c = flat[setup.band[flat]]
+        if len(c) == 0:
             continue
         zs = np.unique(np.array([min(0.02, h), h / 2, h]))
-        pts = np.concatenate(
-            [np.stack([xs[ii], ys[jj], np.full(len(ii), z)], axis=-1) for z in zs]
-        )  # (Z * K, 3)
-        vis = occlusion.visible(pts, exclude, owner=k).reshape(len(zs), len(ii)).any(axis=0)
+        vis = occlusion.cells_visible(c, zs, owner=k)
         target = hazard_vis if h < sc.hazard_height_m else obstacle_vis
-        target[ii[vis], jj[vis]] = True
+        target[c[vis]] = True
+    hazard_vis = hazard_vis.reshape(grid.rows, grid.cols)
+    obstacle_vis = obstacle_vis.reshape(grid.rows, grid.cols)
 
     people = _visible_people_scores(gt, frontier_cfg, cfg, cam, occlusion)
     hazard: list[float] = []
     obstacle: list[float] = []
-    rows = lambda f: (xs >= f.x0) & (xs < f.x1)  # noqa: E731
-    for f in frontiers(frontier_cfg):
-        r, c = rows(f), (ys >= f.y0) & (ys < f.y1)
-        for vis, acc in ((hazard_vis, hazard), (obstacle_vis, obstacle)):
-            blocked_cols = np.asarray(vis[np.ix_(r, c)].any(axis=0))
+    for rows, cols in setup.lanes:
+        for vis_mask, acc in ((hazard_vis, hazard), (obstacle_vis, obstacle)):
+            blocked_cols = vis_mask[rows, cols].any(axis=0)
             acc.append(_passage_term(_lane_gap(blocked_cols, grid.cell), sc))
-    dead = _dead_end(grid, hazard_vis | obstacle_vis, frontier_cfg, sc)
+    dead = _dead_end(setup, hazard_vis | obstacle_vis)
     terms = np.array([people, hazard, obstacle, dead], dtype=np.float64)  # (4, 3)
     w = np.array([sc.w_people, sc.w_hazard, sc.w_obstacle, sc.w_dead_end])[:, None]
     p = 1.0 - np.prod(1.0 - np.clip(w * terms, 0.0, 1.0), axis=0)
