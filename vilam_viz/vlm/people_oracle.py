@@ -19,6 +19,8 @@ recordings."""
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from vilam_viz.geometry import rotate_to_robot, to_robot_frame
@@ -32,10 +34,32 @@ def people_in_robot_frame(gt: GroundTruth) -> tuple[np.ndarray, np.ndarray, np.n
     if not gt.people:
         z = np.zeros((0, 2))
         return z, z, np.zeros(0)
-    p = np.array([[q.x, q.y] for q in gt.people], dtype=np.float64)
-    v = np.array([[q.vx, q.vy] for q in gt.people], dtype=np.float64)
-    r = np.array([q.radius for q in gt.people], dtype=np.float64)
-    return to_robot_frame(p, gt.robot), rotate_to_robot(v, float(gt.robot[2])), r
+    a = np.array([(q.x, q.y, q.vx, q.vy, q.radius) for q in gt.people], dtype=np.float64)
+    r = np.ascontiguousarray(a[:, 4])
+    return to_robot_frame(a[:, :2], gt.robot), rotate_to_robot(a[:, 2:4], float(gt.robot[2])), r
+
+
+@lru_cache(maxsize=16)
+def _horizon(
+    near: float,
+    far: float,
+    center_width: float,
+    side_width: float,
+    horizon: float,
+    dt_s: float,
+    discount: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T,) sample times, (T,) their weights and (F, 4) frontier rectangles, per config (cached:
+    they depend on the config only)."""
+    fr = FrontierConfig(
+        near=near, far=far, center_width=center_width, side_width=side_width, horizon_s=horizon
+    )
+    tau = np.linspace(0.0, horizon, max(2, round(horizon / dt_s) + 1))  # (T,)
+    weight = 1.0 - (1.0 - discount) * tau / horizon  # (T,)
+    rects = np.array([[f.x0, f.x1, f.y0, f.y1] for f in frontiers(fr)])  # (F, 4)
+    for a in (tau, weight, rects):
+        a.setflags(write=False)
+    return tau, weight, rects
 
 
 def oracle_scores_people(
@@ -48,10 +72,11 @@ def oracle_scores_people(
     """`oracle-gt-v1`'s P(f) for robot-frame people (vectorised over people × times × frontiers)."""
     if len(pos) == 0:
         return FrontierScores(0.0, 0.0, 0.0)
-    horizon = frontier_cfg.horizon_s
-    tau = np.linspace(0.0, horizon, max(2, round(horizon / cfg.dt_s) + 1))  # (T,)
+    f = frontier_cfg
+    tau, weight, rects = _horizon(
+        f.near, f.far, f.center_width, f.side_width, f.horizon_s, cfg.dt_s, cfg.discount_at_horizon
+    )
     future = pos[:, None, :] + vel[:, None, :] * tau[None, :, None]  # (N, T, 2)
-    rects = np.array([[f.x0, f.x1, f.y0, f.y1] for f in frontiers(frontier_cfg)])  # (F, 4)
     px, py = future[..., 0, None], future[..., 1, None]  # (N, T, 1)
     dx = np.maximum(np.maximum(rects[:, 0] - px, px - rects[:, 1]), 0.0)  # (N, T, F)
     dy = np.maximum(np.maximum(rects[:, 2] - py, py - rects[:, 3]), 0.0)
@@ -60,7 +85,6 @@ def oracle_scores_people(
         occ = np.clip(1.0 - gap / cfg.margin, 0.0, 1.0)
     else:
         occ = (gap <= 0).astype(np.float64)
-    weight = 1.0 - (1.0 - cfg.discount_at_horizon) * tau / horizon  # (T,)
     p_person = (occ * weight[None, :, None]).max(axis=1)  # (N, F)
     p = 1.0 - np.prod(1.0 - p_person, axis=0)  # (F,) noisy-OR over people
     return FrontierScores(*(float(x) for x in np.clip(p, 0.0, 1.0)))

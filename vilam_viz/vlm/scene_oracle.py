@@ -205,6 +205,11 @@ class _Setup:
             (_run((xs >= f.x0) & (xs < f.x1)), _run((ys >= f.y0) & (ys < f.y1)))
             for f in frontiers(fr)
         ]
+        # each lane term when no visible cell blocks any column of the frontier
+        self.open_lane = [
+            _passage_term(_lane_gap(np.zeros(cols.stop - cols.start, dtype=bool), grid.cell), sc)
+            for _, cols in self.lanes
+        ]
         self.disc = _disc(sc.robot_width_m / 2 / grid.cell)
         self.dead = [_DeadEndBox(grid, f, sc) for f in frontiers(fr)]
 
@@ -512,10 +517,15 @@ def scene_terms(
     people = _visible_people_scores(gt, frontier_cfg, cfg, cam, occlusion)
     hazard: list[float] = []
     obstacle: list[float] = []
-    for rows, cols in setup.lanes:
-        for vis_mask, acc in ((hazard_vis, hazard), (obstacle_vis, obstacle)):
-            blocked_cols = vis_mask[rows, cols].any(axis=0)
-            acc.append(_passage_term(_lane_gap(blocked_cols, grid.cell), sc))
+    classes = ((hazard_vis, hazard), (obstacle_vis, obstacle))
+    seen = [bool(m.any()) for m, _ in classes]  # most frames see neither class at all
+    for (rows, cols), open_lane in zip(setup.lanes, setup.open_lane, strict=True):
+        for (vis_mask, acc), any_seen in zip(classes, seen, strict=True):
+            blocked_cols = vis_mask[rows, cols].any(axis=0) if any_seen else None
+            if blocked_cols is None or not blocked_cols.any():
+                acc.append(open_lane)
+            else:
+                acc.append(_passage_term(_lane_gap(blocked_cols, grid.cell), sc))
     dead = _dead_end(setup, hazard_vis | obstacle_vis)
     terms = np.array([people, hazard, obstacle, dead], dtype=np.float64)  # (4, 3)
     w = np.array([sc.w_people, sc.w_hazard, sc.w_obstacle, sc.w_dead_end])[:, None]
