@@ -69,6 +69,29 @@ def test_oracle_is_held_between_queries_and_marked_stale() -> None:
     assert out[0].source == "oracle" and "not a VLM" in out[0].reasoning
 
 
+def test_a_held_annotation_keeps_its_read_only_map() -> None:
+    cfg = VlmTargetConfig(every_s=0.25)
+    p = VlmTargetProvider(cfg, "oracle")
+    cam = p.map_camera(CAM)
+    # queries at 0, 0.3 and 0.5 s; the person steps into the centre frontier at 0.5 s
+    out = [p.at(_obs(k * S // 10, _gt(k * S // 10, y=0.0 if k >= 5 else 4.0))) for k in range(6)]
+    assert all(o is not None for o in out)
+    for o in out:
+        assert np.array_equal(o.map, vlm_map(cam, o.scores, cfg.frontiers, cfg.map))
+        assert not o.map.flags.writeable
+        with pytest.raises(ValueError):
+            o.map[0, 0] = 1.0
+    assert out[1].map is out[0].map  # held: the same scores, the same map
+    assert out[3].fresh and out[3].scores == out[0].scores and out[3].map is out[0].map
+    assert out[5].scores != out[0].scores and not np.array_equal(out[5].map, out[0].map)
+    # a config changed in place makes a new map even for the same scores
+    cfg.map.sigma_frac = 0.1
+    again = p.at(_obs(6 * S // 10, _gt(6 * S // 10, y=0.0)))
+    assert again is not None and again.scores == out[5].scores
+    assert np.array_equal(again.map, vlm_map(cam, again.scores, cfg.frontiers, cfg.map))
+    assert not np.array_equal(again.map, out[5].map)
+
+
 def test_oracle_latency_delays_the_answer() -> None:
     p = VlmTargetProvider(VlmTargetConfig(every_s=0.5), "oracle", latency_s=0.2)
     got = [p.at(_obs(k * S // 10, _gt(k * S // 10))) for k in range(5)]

@@ -75,6 +75,9 @@ class VlmTargetProvider:
         self._held: tuple[int, FrontierScores, str] | None = None
         self._cam_src: CameraModel | None = None
         self._cam: CameraModel | None = None
+        # the last A_vlm and what it was made from: an annotation is held over several frames,
+        # and the map (read-only) is the same while camera, scores and config are
+        self._last_map: tuple[CameraModel, FrontierScores, str, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the held annotation and the query grid (a new episode or recording)."""
@@ -88,7 +91,13 @@ class VlmTargetProvider:
         return camera.scaled(max(1, round(camera.width * s)), max(1, round(camera.height * s)))
 
     def _map(self, camera: CameraModel, scores: FrontierScores) -> np.ndarray:
-        return vlm_map(camera, scores, self.cfg.frontiers, self.cfg.map)
+        cfg = self.cfg.frontiers.model_dump_json() + self.cfg.map.model_dump_json()
+        last = self._last_map
+        if last is not None and last[0] is camera and last[1] == scores and last[2] == cfg:
+            return last[3]
+        a = vlm_map(camera, scores, self.cfg.frontiers, self.cfg.map)
+        self._last_map = (camera, scores, cfg, a)
+        return a
 
     def _camera(self, camera: CameraModel) -> CameraModel:
         if self._cam_src is not camera:
