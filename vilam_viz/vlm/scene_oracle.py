@@ -26,6 +26,12 @@ recordings."""
 # unsafe to drive into treats each of these cues as sufficient on its own, hence an OR of
 # independent cues with a weight w_k for how surely the cue alone makes the region bad. The dead end
 # weighs less by default (0.7): it is inferred about ground beyond the frontier.
+#
+# Cost: the replay asks it every 0.25 s, so what depends only on the settings and the camera (the
+# grid's per-cell polar geometry, masks, boxes) is computed once per (settings, camera) in
+# `_Setup`, and every number a call computes comes from the same operations on the same values as
+# the first, plain implementation did (bitwise the same results; tests/vlm/
+# test_scene_oracle_reference.py pins the restructured parts to plain references).
 
 from __future__ import annotations
 
@@ -148,8 +154,10 @@ class _Setup:
     # a call's results are bitwise those of computing it per cell.
 
     def __init__(self, fr: FrontierConfig, sc: SceneOracleConfig, camera: CameraModel) -> None:
-        self.fr = fr.model_copy(deep=True)
-        self.sc = sc.model_copy(deep=True)
+        # a copy: the cache is keyed on the camera's values at the call that built it
+        camera = CameraModel(
+            camera.width, camera.height, camera.K.copy(), camera.R.copy(), camera.t.copy()
+        )
         self.cam = camera
         grid = self.grid = _grid(fr, sc)
         ii, jj = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
@@ -235,6 +243,8 @@ _SETUPS: dict[tuple[object, ...], _Setup] = {}
 
 
 def _setup(fr: FrontierConfig, sc: SceneOracleConfig, camera: CameraModel) -> _Setup:
+    """The cached `_Setup` of these settings and this camera (keyed on their values: a config
+    changed in place gets its own)."""
     key = (
         fr.model_dump_json(),
         sc.model_dump_json(),
@@ -427,7 +437,8 @@ class _DeadEndBox:
             exits[rows_ahead[-1], cols_ahead] = True  # the far side of the look-ahead box
             exits[rows_ahead, cols_ahead[0]] = True  # its two lateral sides
             exits[rows_ahead, cols_ahead[-1]] = True
-        self.rows, self.cols = _run(region.any(axis=1)), _run(region.any(axis=0))
+        self.rows = _run(np.asarray(region.any(axis=1)))
+        self.cols = _run(np.asarray(region.any(axis=0)))
         self.region = region[self.rows, self.cols]
         self.exits = exits[self.rows, self.cols]
         inside = self.rows.start <= first_row < self.rows.stop
@@ -501,18 +512,18 @@ def scene_terms(
     cells, heights = _obstacle_cells(gt, grid)
     occlusion = _Occlusion(setup, cells, heights)
 
-    hazard_vis = np.zeros(grid.rows * grid.cols, dtype=bool)
-    obstacle_vis = np.zeros_like(hazard_vis)
+    hazard_seen = np.zeros(grid.rows * grid.cols, dtype=bool)  # per cell (flat)
+    obstacle_seen = np.zeros_like(hazard_seen)
     for k, (flat, h) in enumerate(zip(cells, heights, strict=True)):
         c = flat[setup.band[flat]]
         if len(c) == 0:
             continue
         zs = np.unique(np.array([min(0.02, h), h / 2, h]))
         vis = occlusion.cells_visible(c, zs, owner=k)
-        target = hazard_vis if h < sc.hazard_height_m else obstacle_vis
+        target = hazard_seen if h < sc.hazard_height_m else obstacle_seen
         target[c[vis]] = True
-    hazard_vis = hazard_vis.reshape(grid.rows, grid.cols)
-    obstacle_vis = obstacle_vis.reshape(grid.rows, grid.cols)
+    hazard_vis = hazard_seen.reshape(grid.rows, grid.cols)
+    obstacle_vis = obstacle_seen.reshape(grid.rows, grid.cols)
 
     people = _visible_people_scores(gt, frontier_cfg, cfg, cam, occlusion)
     hazard: list[float] = []
@@ -521,7 +532,7 @@ def scene_terms(
     seen = [bool(m.any()) for m, _ in classes]  # most frames see neither class at all
     for (rows, cols), open_lane in zip(setup.lanes, setup.open_lane, strict=True):
         for (vis_mask, acc), any_seen in zip(classes, seen, strict=True):
-            blocked_cols = vis_mask[rows, cols].any(axis=0) if any_seen else None
+            blocked_cols = np.asarray(vis_mask[rows, cols].any(axis=0)) if any_seen else None
             if blocked_cols is None or not blocked_cols.any():
                 acc.append(open_lane)
             else:
