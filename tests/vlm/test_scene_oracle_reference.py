@@ -108,6 +108,27 @@ def _reference_visible(
     return out
 
 
+def _reference_rasterise(grid: _Grid, poly_xy: np.ndarray) -> np.ndarray:
+    """Cells whose centre the polygon covers, and for one thinner than two cells every cell its
+    outline crosses (as first written, with np.roll)."""
+    mask = np.zeros((grid.rows, grid.cols), dtype=np.uint8)
+    lo, hi = poly_xy.min(axis=0), poly_xy.max(axis=0)
+    x1, y1 = grid.x0 + grid.rows * grid.cell, grid.y0 + grid.cols * grid.cell
+    if hi[0] < grid.x0 or lo[0] > x1 or hi[1] < grid.y0 or lo[1] > y1:
+        return mask.astype(bool)
+    u = (poly_xy[:, 1] - grid.y0) / grid.cell - 0.5
+    v = (poly_xy[:, 0] - grid.x0) / grid.cell - 0.5
+    lim = 4 * max(grid.rows, grid.cols)
+    pts = np.round(np.clip(np.stack([u, v], axis=-1), -lim, lim) * 16).astype(np.int32)
+    cv2.fillPoly(mask, [pts], 1, lineType=cv2.LINE_8, shift=4)
+    x, y = poly_xy[:, 0], poly_xy[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    perimeter = float(np.linalg.norm(poly_xy - np.roll(poly_xy, -1, axis=0), axis=1).sum())
+    if 2 * area < 2 * grid.cell * perimeter:
+        cv2.polylines(mask, [pts], True, 1, 1, lineType=cv2.LINE_8, shift=4)
+    return mask.astype(bool)
+
+
 def _reference_dead_end(grid: _Grid, occupied: np.ndarray) -> tuple[float, ...]:
     """The dead-end term with connected components over the whole grid."""
     sc = SCENE.scene
@@ -220,7 +241,9 @@ def test_obstacle_cells_are_each_footprints_raster() -> None:
     for gt in _scenes():
         want = []
         for ob in gt.obstacles:
-            m = _rasterise(grid, to_robot_frame(np.asarray(ob.polygon, dtype=np.float64), gt.robot))
+            poly = to_robot_frame(np.asarray(ob.polygon, dtype=np.float64), gt.robot)
+            m = _reference_rasterise(grid, poly)
+            assert np.array_equal(_rasterise(grid, poly), m)
             if m.any():
                 want.append((np.flatnonzero(m), float(ob.height)))
         cells, heights = _obstacle_cells(gt, grid)

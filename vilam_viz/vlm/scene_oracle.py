@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from itertools import chain
 
 import cv2
 import numpy as np
@@ -126,7 +127,7 @@ def _rasterise(grid: _Grid, poly_xy: np.ndarray) -> np.ndarray:
         or hi[1] < grid.y0
         or lo[1] > grid.y0 + grid.cols * grid.cell
     ):
-        return mask.astype(bool)
+        return mask.view(bool)
     shift = 4
     # cv2 pixel (u, v) = (column, row); pixel centres sit at integer coordinates
     uv = np.stack(
@@ -137,11 +138,14 @@ def _rasterise(grid: _Grid, poly_xy: np.ndarray) -> np.ndarray:
     pts = np.round(np.clip(uv, -lim, lim) * (1 << shift)).astype(np.int32)
     cv2.fillPoly(mask, [pts], 1, lineType=cv2.LINE_8, shift=shift)
     x, y = poly_xy[:, 0], poly_xy[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    perimeter = float(np.linalg.norm(poly_xy - np.roll(poly_xy, -1, axis=0), axis=1).sum())
+    # (the next vertex: np.roll(., -1), the same contiguous copy without its overhead)
+    x_next, y_next = np.concatenate((x[1:], x[:1])), np.concatenate((y[1:], y[:1]))
+    area = 0.5 * abs(float(np.dot(x, y_next) - np.dot(y, x_next)))
+    edges = poly_xy - np.concatenate((poly_xy[1:], poly_xy[:1]))
+    perimeter = float(np.linalg.norm(edges, axis=1).sum())
     if 2 * area < 2 * grid.cell * perimeter:  # thinner than two cells (a fence): keep it unbroken
         cv2.polylines(mask, [pts], True, 1, 1, lineType=cv2.LINE_8, shift=shift)
-    return mask.astype(bool)
+    return mask.view(bool)  # 0 or 1
 
 
 class _Setup:
@@ -201,6 +205,7 @@ class _Setup:
         self.vis_ok = (kr_vis >= 0) & (self.ka >= 0) & (self.ka < self.n_az)
         self.vis_j = np.minimum(kr_vis, self.n_r - 1)
         self._in_image: dict[float, np.ndarray] = {}
+        self._in_image_any: dict[tuple[float, ...], np.ndarray] = {}
 
         xs, ys = grid.xs, grid.ys
         band = np.zeros((grid.rows, grid.cols), dtype=bool)
@@ -220,6 +225,16 @@ class _Setup:
         ]
         self.disc = _disc(sc.robot_width_m / 2 / grid.cell)
         self.dead = [_DeadEndBox(grid, f, sc) for f in frontiers(fr)]
+
+    def in_image_any(self, zs: tuple[float, ...]) -> np.ndarray:
+        """(n,) bool: the cell centres raised to any of the heights zs project into the image."""
+        hit = self._in_image_any.get(zs)
+        if hit is None:
+            hit = np.logical_or.reduce([self.in_image(z) for z in zs])
+            if len(self._in_image_any) >= 64:
+                self._in_image_any.clear()
+            self._in_image_any[zs] = hit
+        return hit
 
     def in_image(self, z: float) -> np.ndarray:
         """(n,) bool: the cell centres raised to height z project into the image."""
@@ -276,25 +291,38 @@ class _Occlusion:
     # (e1, o1, e2) on the bins it touched; the same as the lexsort over every (bin, elevation,
     # obstacle) entry it replaced (3x cheaper; tests/vlm/test_scene_oracle_reference.py pins it
     # to a per-bin loop). The arrays cover only the bounding box of the reachable bins (azimuth
-    # rows a0.., range columns j0..j1); everything outside it is -inf.
+    # rows a0.., range columns j0..j1); everything outside it is -inf. They are built when a
+    # query first needs them: not at all when no query point lies in the box, or when the only
+    # obstacle in it is the one asking.
 
     def __init__(self, setup: _Setup, cells: list[np.ndarray], heights: list[float]) -> None:
         s = self.setup = setup
         self.cam = s.cam
-        kept = [flat[s.keep[flat]] for flat in cells]
-        some = [c for c in kept if len(c)]
+        self._kept = [flat[s.keep[flat]] for flat in cells]
+        self._heights = heights
+        some = [c for c in self._kept if len(c)]
+        self._owners = {k for k, c in enumerate(self._kept) if len(c)}
         a0 = max(0, min((int(s.a_first[c].min()) for c in some), default=0))
         a1 = min(s.n_az, max((int(s.a_last[c].max()) + 1 for c in some), default=0))
         j0 = min((int(s.kr[c].min()) for c in some), default=0)
         j1 = max((int(s.kr[c].max()) + 1 for c in some), default=0)
-        shape = (max(0, a1 - a0), max(0, j1 - j0))
+        self._shape = (max(0, a1 - a0), max(0, j1 - j0))
         self._box = (a0, j0, j1)
-        w, n_bins = shape[1], shape[0] * shape[1]
+        self._bins: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # built when asked
+        self._cum: dict[int, np.ndarray] = {}
+
+    def _build(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(e1, o1, e2) over the box, (A, W) each."""
+        if self._bins is not None:
+            return self._bins
+        s = self.setup
+        a0, j0, _ = self._box
+        w, n_bins = self._shape[1], self._shape[0] * self._shape[1]
         e1 = np.full(n_bins, -np.inf)
         o1 = np.full(n_bins, -1, dtype=np.int64)
         e2 = np.full(n_bins, -np.inf)
         own = np.full(n_bins, -np.inf)  # scratch: one obstacle's per-bin maxima
-        for k, (c, h) in enumerate(zip(kept, heights, strict=True)):
+        for k, (c, h) in enumerate(zip(self._kept, self._heights, strict=True)):
             if len(c) == 0 or n_bins == 0:
                 continue
             # a cell's highest elevation seen from the camera: its near edge if taller than the
@@ -317,8 +345,8 @@ class _Occlusion:
             e2[t] = np.where(up, cur, np.maximum(e2[t], ek))
             o1[t] = np.where(up, k, o1[t])
             e1[t] = np.where(up, ek, cur)
-        self.e1, self.o1, self.e2 = (v.reshape(shape) for v in (e1, o1, e2))
-        self._cum: dict[int, np.ndarray] = {}
+        self._bins = (e1.reshape(self._shape), o1.reshape(self._shape), e2.reshape(self._shape))
+        return self._bins
 
     def buffer(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(e1, o1, e2) over every (azimuth, range) bin, (A, R) each (for tests)."""
@@ -329,7 +357,7 @@ class _Occlusion:
             np.full((s.n_az, s.n_r), -1, dtype=np.int64),
             np.full((s.n_az, s.n_r), -np.inf),
         )
-        for dst, src in zip(full, (self.e1, self.o1, self.e2), strict=True):
+        for dst, src in zip(full, self._build(), strict=True):
             dst[a0 : a0 + src.shape[0], j0:j1] = src
         return full
 
@@ -338,9 +366,8 @@ class _Occlusion:
         range."""
         cum = self._cum.get(owner)
         if cum is None:
-            per_bin = self.e1
-            if owner >= 0:
-                per_bin = np.where(self.o1 == owner, self.e2, self.e1)
+            e1, o1, e2 = self._build()
+            per_bin = np.where(o1 == owner, e2, e1) if owner >= 0 else e1
             cum = self._cum[owner] = np.maximum.accumulate(per_bin, axis=1)
         return cum
 
@@ -348,13 +375,14 @@ class _Occlusion:
         """(N,) per azimuth bin a and range bin j: the highest elevation of any obstacle but
         `owner` up to that range (-inf where none)."""
         out = np.full(len(a), -np.inf)
-        if self.e1.size == 0:
-            return out
+        if self._shape[0] * self._shape[1] == 0 or self._owners <= {owner}:
+            return out  # no other obstacle reaches any bin
         a0, j0, j1 = self._box
         ab, jb = a - a0, j - j0
-        inb = (ab >= 0) & (ab < self.e1.shape[0]) & (jb >= 0)
-        # beyond the buffer's last range column the maxima up to j stay those up to it
-        out[inb] = self._block(owner)[ab[inb], np.minimum(jb[inb], j1 - j0 - 1)]
+        inb = (ab >= 0) & (ab < self._shape[0]) & (jb >= 0)
+        if inb.any():
+            # beyond the buffer's last range column the maxima up to j stay those up to it
+            out[inb] = self._block(owner)[ab[inb], np.minimum(jb[inb], j1 - j0 - 1)]
         return out
 
     def visible(self, pts: np.ndarray, exclude_m: float, owner: int = -1) -> np.ndarray:
@@ -380,16 +408,21 @@ class _Occlusion:
         centres raised to any height of zs, with the grid's `exclude`, from the cached
         per-cell geometry (the same numbers `visible` computes from the points)."""
         s = self.setup
+        heights = tuple(float(z) for z in zs)
+        if self._owners <= {owner}:  # nothing else can hide them
+            return s.in_image_any(heights)[c]
         ok = np.flatnonzero(s.vis_ok[c])
         b = self.blocking_at(owner, s.ka[c[ok]], s.vis_j[c[ok]])
         some = b > -np.inf  # only these can be hidden
+        if not some.any():
+            return s.in_image_any(heights)[c]
         at, b = ok[some], b[some]
         r = s.r[c[at]]
         seen = np.zeros(len(c), dtype=bool)
-        for z in zs:
+        for z in heights:
             hidden = np.zeros(len(c), dtype=bool)
             hidden[at] = b > np.arctan2(np.full(len(r), z) - s.hc, r)
-            seen |= s.in_image(float(z))[c] & ~hidden
+            seen |= s.in_image(z)[c] & ~hidden
         return seen
 
 
@@ -476,9 +509,9 @@ def _obstacle_cells(gt: GroundTruth, grid: _Grid) -> tuple[list[np.ndarray], lis
     if not obs:
         return [], []
     counts = np.array([len(ob.polygon) for ob in obs])
-    x, y = robot_frame_xy(
-        np.array([v for ob in obs for v in ob.polygon], dtype=np.float64), gt.robot
-    )
+    coords = chain.from_iterable(chain.from_iterable(ob.polygon for ob in obs))
+    xy = np.fromiter(coords, dtype=np.float64, count=2 * int(counts.sum())).reshape(-1, 2)
+    x, y = robot_frame_xy(xy, gt.robot)
     starts = np.cumsum(counts) - counts
     # `_rasterise`'s own test of a footprint's bounding box against the grid, for all at once
     near = (
@@ -491,9 +524,9 @@ def _obstacle_cells(gt: GroundTruth, grid: _Grid) -> tuple[list[np.ndarray], lis
     heights: list[float] = []
     for i in np.flatnonzero(near):
         s, e = starts[i], starts[i] + counts[i]
-        m = _rasterise(grid, np.stack([x[s:e], y[s:e]], axis=-1))
-        if m.any():
-            cells.append(np.flatnonzero(m))
+        flat = np.flatnonzero(_rasterise(grid, np.stack([x[s:e], y[s:e]], axis=-1)))
+        if len(flat):
+            cells.append(flat)
             heights.append(float(obs[i].height))
     return cells, heights
 
