@@ -163,3 +163,30 @@ def test_a_killed_replay_takes_its_perception_process_with_it(
         assert time.monotonic() < deadline, "the perception process outlived the replay"
         time.sleep(0.2)
     assert not out.exists()
+
+
+def test_ctrl_c_ends_the_run_after_the_frame_with_both_children(
+    recording: Path, tmp_path: Path
+) -> None:
+    """A real SIGINT during the frames: the frame being written completes, the run ends as
+    'interrupted' with every file whole, and both children end (no queue left locked)."""
+    from tests.viz.rrd import verify
+    from vilam_viz.viz import replay_sinks
+
+    pipeline = {"perception_process": True, "sink_process": True}
+    cfg = tiny_config(tmp_path, pipeline=pipeline)
+    seen: list[int] = []
+
+    def frame(r: FrameResult) -> None:
+        seen.append(r.index)
+        if r.index == 5:
+            os.kill(os.getpid(), signal.SIGINT)  # as a terminal's Ctrl-C
+
+    out = tmp_path / "run"
+    summary = replay_recording(recording, cfg, out, on_frame=frame, make_sinks=replay_sinks)
+    assert summary.status == "interrupted" and seen == list(range(6)) and summary.frames == 6
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert metrics["status"] == "interrupted" and metrics["frames"] == 6
+    assert len(_lines(out)) == 6 and verify(out / "replay.rrd").returncode == 0
+    assert multiprocessing.active_children() == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handed back

@@ -8,6 +8,7 @@ import dataclasses
 import gc
 import logging
 import queue
+import signal
 import threading
 import time
 from collections import deque
@@ -370,7 +371,7 @@ def run_replay(
             s.open(info)
             opened.append(s)
         results = contextlib.closing(engine.results(frames, max_frames, perceived))
-        with results as stream, _startup_frozen():
+        with results as stream, _startup_frozen(), _ctrl_c_between_frames() as asked:
             for result in stream:
                 t0 = time.perf_counter()
                 for s in opened:
@@ -385,6 +386,8 @@ def run_replay(
                 recorder.write(result)
                 if on_frame is not None:
                     on_frame(result)
+                if asked():
+                    raise KeyboardInterrupt  # (here: between two frames, nothing half-sent)
     except KeyboardInterrupt:
         status = "interrupted"
         log.warning("interrupted: finishing the outputs with what was replayed")
@@ -401,6 +404,37 @@ def run_replay(
         s.close(status, summary)
     recorder.write_metrics(summary)  # with the files the sinks reported
     return summary
+
+
+@contextlib.contextmanager
+def _ctrl_c_between_frames() -> Iterator[Callable[[], bool]]:
+    """Ctrl-C during the frames ends the run after the frame being written (the yielded
+    function says whether it was pressed); a second Ctrl-C interrupts at once."""
+    # A KeyboardInterrupt raised inside a multiprocessing queue's put (the sink's or the
+    # perception's child) can leave the queue's lock taken, and closing the sink then waits for
+    # ever on it (seen: a replay hung after Ctrl-C). So the signal only asks; the loop stops
+    # where nothing is half-sent. Off the main thread, or where SIGINT is ignored (a background
+    # job), nothing changes.
+    asked: list[bool] = []
+
+    def on_sigint(signum: int, frame: object) -> None:
+        if asked:
+            raise KeyboardInterrupt
+        asked.append(True)
+        log.warning("Ctrl-C: stopping after this frame (again to stop at once)")
+
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN or old is None:
+        yield lambda: False
+        return
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield lambda: bool(asked)
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 @contextlib.contextmanager
