@@ -106,7 +106,8 @@ def child(
     summary = replay_recording(recording, cfg, out, on_frame=first, make_sinks=replay_sinks)
     wall = time.perf_counter() - state["t0"]
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the sink process (joined at close)
-    cpu = time.process_time() - state["c0"] + kids.ru_utime + kids.ru_stime
+    own = time.process_time() - state["c0"]
+    cpu = own + kids.ru_utime + kids.ru_stime
     if prof is not None:
         import pstats
 
@@ -120,6 +121,13 @@ def child(
                 "frames": summary.frames,
                 "fps_wall": n / wall,
                 "fps_cpu": n / cpu,
+                # CPU a frame: this process's (from the first frame), its children's (a sink
+                # process, from its start; its user and system time)
+                "cpu_ms": {
+                    "replay": 1e3 * own / n,
+                    "children_user": 1e3 * kids.ru_utime / n,
+                    "children_sys": 1e3 * kids.ru_stime / n,
+                },
                 "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0,
                 "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                 "rss_children_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,

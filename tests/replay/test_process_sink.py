@@ -10,12 +10,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.replay.fixtures import replaying, tiny_config, tiny_config_file
 from tests.viz.rrd import contents, verify
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
-from vilam_viz.core.sinks import ProcessSink
+from vilam_viz.core.sinks import HELD_MIN_BYTES, ProcessSink, RecordPacker, RecordUnpacker
 from vilam_viz.errors import ReplayError
 from vilam_viz.recording import open_recording
 from vilam_viz.replay.config import ReplayConfig
@@ -230,3 +231,56 @@ def test_a_script_without_a_main_guard_replays_once_with_the_child(
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.splitlines() == [f"replayed 4 {tmp_path / 'run' / 'replay.rrd'}"]
     assert verify(tmp_path / "run" / "replay.rrd").returncode == 0
+
+
+def _bits(a: np.ndarray) -> bytes:
+    return a.dtype.str.encode() + repr(a.shape).encode() + a.tobytes()
+
+
+def test_arrays_the_record_before_carried_travel_as_references() -> None:
+    rng = np.random.default_rng(0)
+    grid = rng.normal(size=(231, 30, 3)).transpose(1, 0, 2)  # a view, neither C nor F order
+    grid.setflags(write=False)
+    small = np.arange(10.0)  # below HELD_MIN_BYTES: always sent
+    packer, unpacker = RecordPacker(), RecordUnpacker()
+
+    def send(record: dict) -> tuple[dict, int]:
+        data = packer.dumps(record)
+        return unpacker.loads(data), len(data)
+
+    vlm = rng.random((120, 160), dtype=np.float32)
+    first, n1 = send({"grid": grid, "again": grid, "map": vlm, "small": small})
+    assert n1 > grid.nbytes + vlm.nbytes
+    assert _bits(first["grid"]) == _bits(grid) and _bits(first["map"]) == _bits(vlm)
+    assert first["again"] is first["grid"] and not first["grid"].flags.writeable
+    # the same grid object and a new map of the same values: references, the child's arrays
+    second, n2 = send({"grid": grid, "again": grid, "map": vlm.copy(), "small": small + 1})
+    assert n2 < n1 - grid.nbytes - vlm.nbytes + 1000
+    assert second["grid"] is first["grid"] and second["again"] is first["grid"]
+    assert second["map"] is first["map"] and _bits(second["small"]) == _bits(small + 1)
+    # two distinct arrays of the same values stay two in the child
+    third, _ = send({"a": vlm.copy(), "b": vlm.copy()})
+    assert third["a"] is not third["b"] and _bits(third["a"]) == _bits(third["b"]) == _bits(vlm)
+    # only the record before's arrays are held: the grid, left out of the third, travels again
+    fourth, n4 = send({"grid": grid})
+    assert n4 > grid.nbytes and _bits(fourth["grid"]) == _bits(grid)
+    assert fourth["grid"] is not first["grid"]
+
+
+def test_an_array_changed_in_place_travels_again() -> None:
+    a = np.zeros(HELD_MIN_BYTES // 8 * 4)
+    packer, unpacker = RecordPacker(), RecordUnpacker()
+    first = unpacker.loads(packer.dumps([a]))[0]
+    a[7] = 2.5
+    second = unpacker.loads(packer.dumps([a]))[0]
+    assert second[7] == 2.5 and first[7] == 0.0
+    a[3] = -0.0  # equal to 0.0, another bit pattern
+    third = unpacker.loads(packer.dumps([a]))[0]
+    assert np.signbit(third[3]) and _bits(third) == _bits(a)
+    # the same bits again, whatever the order they are kept in: the Fortran copy travels anew
+    f = np.asfortranarray(np.arange(HELD_MIN_BYTES, dtype=np.float64).reshape(16, -1))
+    c = np.ascontiguousarray(f)
+    got_c = unpacker.loads(packer.dumps([c]))[0]
+    got_f = unpacker.loads(packer.dumps([f]))[0]
+    assert got_f is not got_c and got_f.flags.f_contiguous and not got_f.flags.c_contiguous
+    assert _bits(got_f) == _bits(f)

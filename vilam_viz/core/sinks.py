@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import os
 import pickle
 import signal
@@ -13,7 +14,9 @@ import time
 import types
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+
+import numpy as np
 
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.errors import ReplayError
@@ -22,7 +25,11 @@ if TYPE_CHECKING:
     from vilam_viz.recording.writer import WriteFormat
 
 __all__ = [
+    "HELD_MIN_BYTES",
+    "MATCH_MIN_BYTES",
     "ProcessSink",
+    "RecordPacker",
+    "RecordUnpacker",
     "RecordingSink",
     "ResultSink",
     "SinkFactory",
@@ -189,7 +196,10 @@ class ProcessSink:
     # (the `.rrd`); an exception in the child is re-raised in the caller at the next `write` or
     # at `close`. The replay starts it before loading its models, so the child's imports and
     # sink set-up overlap them; `cancel` ends one whose run failed before opening it. A record
-    # travels with its image in the recorded encoding only (`_as_recorded`).
+    # travels with its image in the recorded encoding only (`_as_recorded`), and its large arrays
+    # that the record before carried too, bitwise the same (the planners' shared rollout grid
+    # while the velocity window holds, the VLM target between annotations), as references to the
+    # child's copy (`RecordPacker`): 0.47 -> ~0.16 MB pickled a record on the 60 s recording.
 
     def __init__(self, make_sinks: SinkFactory, out_dir: Path, cfg: Any, maxsize: int = 32) -> None:
         import multiprocessing
@@ -211,6 +221,7 @@ class ProcessSink:
             )
             self._proc.start()
         self._q.cancel_join_thread()  # never hang at exit on a child that is gone
+        self._packer = RecordPacker()
         self._opened = False
         self._closed = False
 
@@ -255,7 +266,7 @@ class ProcessSink:
     def write(self, result: FrameResult) -> None:
         """Queue a record for the child (re-raises its error, if any), its image as recorded."""
         self._poll()
-        self._put(("write", _as_recorded(result), None))
+        self._put(("write", self._packer.dumps(_as_recorded(result)), None))
 
     def close(self, status: RunStatus, summary: RunSummary | None) -> None:
         """Close the child's sinks, wait for it, and take back the paths they reported."""
@@ -296,6 +307,141 @@ class ProcessSink:
         self._closed = True
         self._proc.terminate()
         self._proc.join(30)
+
+
+# Arrays smaller than this travel as they are (a reference saves less than its look-up costs);
+# this large, an array is also matched by content, not only as the same object (the VLM target's
+# map is a new array of the same values at every frame between annotations).
+HELD_MIN_BYTES = 4096
+MATCH_MIN_BYTES = 16384
+
+
+class _Held(NamedTuple):
+    array: np.ndarray  # the parent's array (kept alive: its id stays its own)
+    bits: np.ndarray  # a copy of its values when sent (what the child holds)
+    fortran: bool  # pickled in Fortran order (numpy's pickle: F- but not C-contiguous)
+
+
+def _held_array(key: int) -> np.ndarray:
+    """Stands for an array the sink process already holds (resolved by `RecordUnpacker`)."""
+    raise ReplayError(f"held array {key} read outside the sink process's unpickler")
+
+
+def _heldable(a: np.ndarray) -> bool:
+    return a.nbytes >= HELD_MIN_BYTES and a.dtype.kind in "biuf" and a.itemsize in (1, 2, 4, 8)
+
+
+def _same_bits(a: np.ndarray, held: _Held) -> bool:
+    """Whether `a` pickles to what `held` was sent as: shape, dtype, order and every bit
+    (compared as unsigned integers: -0.0 is not 0.0, a NaN is equal to the same NaN)."""
+    b = held.bits
+    if a.shape != b.shape or a.dtype != b.dtype or bool(a.flags.fnc) != held.fortran:
+        return False
+    u = np.dtype(f"u{a.itemsize}")
+    return bool(np.array_equal(a.view(u), b.view(u)))
+
+
+class _PackPickler(pickle.Pickler):
+    """Pickles a record, its arrays held by the child as references (`RecordPacker`)."""
+
+    # `reducer_override` is called back for the ~130 objects of non-builtin types of a record
+    # (`persistent_id` would be for each of its ~2000 objects: about 0.5 ms more; a dispatch
+    # table entry for arrays measured slower than this)
+
+    def __init__(self, file: io.BytesIO, packer: RecordPacker) -> None:
+        super().__init__(file, pickle.DEFAULT_PROTOCOL)  # multiprocessing's
+        self.packer = packer
+
+    def reducer_override(self, obj: Any) -> Any:
+        """A held array as `_held_array(key)`; everything else as pickle does."""
+        # once per object: the memo comes first
+        if type(obj) is not np.ndarray or not _heldable(obj):
+            return NotImplemented
+        key = self.packer.match(obj)
+        if key is None:
+            return NotImplemented  # pickled here in full; the child keeps it
+        return _held_array, (key,)
+
+
+class RecordPacker:
+    """Pickles the records a `ProcessSink` sends: an array of at least `HELD_MIN_BYTES` that
+    the record before carried too (the same object, or at `MATCH_MIN_BYTES` and more the same
+    values), bitwise the same, travels as a reference to the child's copy (`RecordUnpacker`)."""
+
+    # What a record sends is pickled as multiprocessing would (the same protocol; the arrays it
+    # sends in full are pickled where they stand), then, with the same pickler (its memo: the
+    # arrays themselves by reference), the keys of the arrays the child holds from now on: the
+    # new ones and those referred to. Both sides then drop the rest, so at most one record's
+    # arrays are held. The values of a held array are compared with a copy taken when it was
+    # sent, so one changed in place travels again. Within a record two distinct arrays stay two
+    # distinct arrays in the child, one array referred to twice stays one (pickle's memo).
+
+    def __init__(self) -> None:
+        self._held: dict[int, _Held] = {}  # by key: the arrays the child holds
+        self._by_id: dict[int, int] = {}  # id of a held array -> its key
+        self._next = 0
+        self._used: dict[int, _Held] = {}  # the record being pickled: what the child will hold
+        self._new: list[tuple[int, np.ndarray]] = []
+
+    def match(self, a: np.ndarray) -> int | None:
+        """The key of the held array `a` travels as (None: it travels in full, kept from now)."""
+        key = self._by_id.get(id(a))
+        if key is not None and key not in self._used:
+            held = self._held[key]
+            if held.array is a and _same_bits(a, held):
+                self._used[key] = held
+                return key
+        if a.nbytes >= MATCH_MIN_BYTES:
+            for key, held in self._held.items():
+                if key not in self._used and _same_bits(a, held):
+                    self._used[key] = _Held(a, held.bits, held.fortran)
+                    return key
+        key, self._next = self._next, self._next + 1
+        self._used[key] = _Held(a, a.copy(order="K"), bool(a.flags.fnc))
+        self._new.append((key, a))
+        return None
+
+    def dumps(self, obj: object) -> bytes:
+        """`obj` pickled for the child, its held arrays as references."""
+        self._used, self._new = {}, []
+        buf = io.BytesIO()
+        pickler = _PackPickler(buf, self)
+        pickler.dump(obj)
+        pickler.dump((self._new, sorted(self._used)))
+        self._held, self._used, self._new = self._used, {}, []
+        self._by_id = {id(h.array): k for k, h in self._held.items()}
+        return buf.getvalue()
+
+
+class _HeldUnpickler(pickle.Unpickler):
+    def __init__(self, file: io.BytesIO, held: dict[int, np.ndarray]) -> None:
+        super().__init__(file)
+        self.held = held
+
+    def find_class(self, module: str, name: str) -> Any:
+        """`_held_array` resolved to the held arrays; every other name as pickle does."""
+        if module == __name__ and name == "_held_array":
+            return self.held.__getitem__
+        return super().find_class(module, name)
+
+
+class RecordUnpacker:
+    """The child's side of `RecordPacker`: the records back, their held arrays shared between
+    records (read-only: one array may be seen by several records' sinks)."""
+
+    def __init__(self) -> None:
+        self._held: dict[int, np.ndarray] = {}
+
+    def loads(self, data: bytes) -> Any:
+        """The object `RecordPacker.dumps` pickled."""
+        unpickler = _HeldUnpickler(io.BytesIO(data), self._held)
+        obj = unpickler.load()
+        new, keys = unpickler.load()
+        for _, a in new:
+            a.setflags(write=False)
+        held = {**self._held, **dict(new)}
+        self._held = {k: held[k] for k in keys}
+        return obj
 
 
 def _as_recorded(result: FrameResult) -> FrameResult:
@@ -365,6 +511,7 @@ def _sink_process(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     opened: list[ResultSink] = []
+    unpacker = RecordUnpacker()
     failed = False
     try:
         sinks = list(make_sinks(Path(out_dir), cfg))
@@ -384,8 +531,9 @@ def _sink_process(
                     s.open(a)
                     opened.append(s)
             elif kind == "write" and not failed:
+                record = unpacker.loads(a)
                 for s in opened:
-                    s.write(a)
+                    s.write(record)
             elif kind == "close":
                 for s in opened:
                     s.close(a, b)
