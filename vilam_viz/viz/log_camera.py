@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import cv2
@@ -25,12 +26,15 @@ __all__ = [
     "CLEAR",
     "CLEAR_TREE",
     "DRAW_ORDER",
+    "CandidateRuns",
     "candidate_colors",
+    "candidate_runs_2d",
     "decimate_indices",
     "encode_jpeg",
     "jet_rgba",
     "log_attention_overlay",
     "log_camera_image",
+    "log_candidate_runs_2d",
     "log_candidates_2d",
     "log_polyline_2d",
     "packed_rgba",
@@ -256,6 +260,31 @@ def strips_2d(
     return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), inner, type=_STRIP2D)
 
 
+@dataclass(frozen=True)
+class CandidateRuns:
+    """What `log_candidates_2d` draws of a candidate set, before its colours: the valid runs
+    (`valid_run_arrays`) of every candidate's thinned points, and the chosen one's in full."""
+
+    points: np.ndarray  # (P, 2) the runs' points, in order
+    offsets: np.ndarray  # (R + 1,) run r is points[offsets[r]:offsets[r + 1]]
+    owners: np.ndarray  # (R,) the candidate each run belongs to
+    chosen: tuple[np.ndarray, np.ndarray] | None  # the chosen one's points and offsets
+
+
+def candidate_runs_2d(candidates: CandidateSet, max_points: int | None = None) -> CandidateRuns:
+    """The runs `log_candidates_2d` draws of `candidates` (its rollouts thinned to
+    `max_points`; the chosen one not thinned): they depend on the pixels alone, so a caller
+    drawing the same candidates with other costs computes them once."""
+    idx = decimate_indices(candidates.pixels.shape[1], max_points)
+    pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
+    chosen = None
+    if candidates.chosen is not None:
+        c = candidates.chosen
+        cp, co, _ = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
+        chosen = (cp, co)
+    return CandidateRuns(pts, offsets, owners, chosen)
+
+
 def log_candidates_2d(
     rec: Logs,
     base: str,
@@ -273,10 +302,31 @@ def log_candidates_2d(
     if candidates is None:
         rec.log(base, CLEAR_TREE)
         return
-    idx = decimate_indices(candidates.pixels.shape[1], max_points)
-    pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
-    colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))[owners]
-    adm = candidates.admissible[owners]
+    log_candidate_runs_2d(
+        rec,
+        base,
+        candidate_runs_2d(candidates, max_points),
+        candidates.cost,
+        candidates.admissible,
+        radius=radius,
+        chosen_radius=chosen_radius,
+    )
+
+
+def log_candidate_runs_2d(
+    rec: Logs,
+    base: str,
+    runs: CandidateRuns,
+    cost: np.ndarray,
+    admissible: np.ndarray,
+    *,
+    radius: float = 1.0,
+    chosen_radius: float = 3.0,
+) -> None:
+    """`log_candidates_2d` of runs made already (`candidate_runs_2d`), coloured by the
+    candidates' `cost` (N,) float64 and `admissible` (N,) bool."""
+    colors = packed_rgba(candidate_colors(cost, admissible))[runs.owners]
+    adm = admissible[runs.owners]
     for name, sel, order in (
         ("candidates", adm, DRAW_ORDER["candidates"]),
         ("inadmissible", ~adm, DRAW_ORDER["candidates"] - 1.0),
@@ -285,22 +335,20 @@ def log_candidates_2d(
             f"{base}/{name}",
             Row(
                 rr.LineStrips2D,
-                strips=strips_2d(pts, offsets, sel),
+                strips=strips_2d(runs.points, runs.offsets, sel),
                 colors=colors_u32(colors[sel]),
                 radii=constant(rr.LineStrips2D, "radii", radius),
                 draw_order=constant(rr.LineStrips2D, "draw_order", order),
             ),
         )
-    if candidates.chosen is None:
+    if runs.chosen is None:
         rec.log(f"{base}/chosen", CLEAR)
         return
-    c = candidates.chosen
-    chosen = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
     rec.log(
         f"{base}/chosen",
         Row(
             rr.LineStrips2D,
-            strips=strips_2d(*chosen[:2]),
+            strips=strips_2d(*runs.chosen),
             colors=colors_u32(_CHOSEN),
             radii=constant(rr.LineStrips2D, "radii", chosen_radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", DRAW_ORDER["chosen"]),

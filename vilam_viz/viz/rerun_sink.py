@@ -3,7 +3,6 @@ terms, latency stages), defined once; a driver's own entities are a small `SinkP
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -23,9 +22,12 @@ from vilam_viz.viz.columns import FrameColumns, Logs
 from vilam_viz.viz.contents import CandidateSet, RunContents
 from vilam_viz.viz.log_camera import (
     HUMAN_RGBA,
+    CandidateRuns,
+    candidate_runs_2d,
     encode_jpeg,
     log_attention_overlay,
     log_camera_image,
+    log_candidate_runs_2d,
     log_candidates_2d,
     log_polyline_2d,
 )
@@ -277,6 +279,41 @@ class _KeptRows:
             rec.log(base + suffix, *parts)
 
 
+def _read_only(a: object) -> bool:
+    """Whether `a` is an array that nothing can change: it and every array it views read-only."""
+    while isinstance(a, np.ndarray):
+        if a.flags.writeable:
+            return False
+        a = a.base
+    return True
+
+
+class _GridRuns:
+    """The camera panels' drawn runs (`CandidateRuns`) per candidate grid and chosen candidate,
+    for the last `keep` grids a record drew: a grid is its rollouts, pixels and their validity,
+    the same read-only objects (kept alive here, so their ids stay theirs), and the camera."""
+
+    def __init__(self, keep: int = 8) -> None:
+        self.keep = keep
+        self._grids: dict[tuple[object, ...], tuple[tuple[object, ...], dict[Any, Any]]] = {}
+
+    def get(self, plan: PlanResult, camera: Any) -> dict[int | None, CandidateRuns] | None:
+        """The runs kept for `plan`'s grid in `camera` (by chosen candidate), None where the
+        plan's arrays could change (writeable: nothing is kept)."""
+        arrays = (plan.trajectories, plan.pixels, plan.pixels_valid)
+        if not all(_read_only(a) for a in arrays):
+            return None
+        lens = (camera.K, camera.R, camera.t)
+        key = (*map(id, arrays), camera.width, camera.height, *(a.tobytes() for a in lens))
+        held = self._grids.pop(key, None)
+        if held is None:
+            held = (arrays, {})
+            while len(self._grids) >= self.keep:
+                self._grids.pop(next(iter(self._grids)))
+        self._grids[key] = held  # the most recent last
+        return held[1]
+
+
 class RerunSink:
     """Logs every FrameResult of a run to one `.rrd` (embedded blueprint, atomic, Ctrl-C safe)."""
 
@@ -298,8 +335,8 @@ class RerunSink:
         # method's thinned and continued candidates, the human's projected future): its rows,
         # made once per record and logged under each variant's entity
         self._drawn: dict[tuple[str, ...], _KeptRows] = {}
-        # the candidates' drawn geometry of this record, per shared grid and chosen candidate
-        self._shown: dict[tuple[int, int, int, Any], tuple[np.ndarray, np.ndarray, Any]] = {}
+        # the candidates' drawn runs per shared grid (and camera) and chosen candidate
+        self._grids = _GridRuns()
 
     @property
     def rec(self) -> rr.RecordingStream:
@@ -346,7 +383,6 @@ class RerunSink:
         self.rows.time(r.index, r.stamp_ns)
         self._world(r)
         self._drawn.clear()
-        self._shown.clear()
         if r.step is not None:
             image = (
                 self._image(r)
@@ -442,8 +478,11 @@ class RerunSink:
 
                 def candidates(rec: Logs, base: str, comp: str) -> None:
                     plan = step.plans.get(comp)
-                    shown = None if plan is None else self._in_view(plan, r)
-                    log_candidates_2d(rec, base, shown, max_points=o.candidate_points)
+                    if plan is None:
+                        log_candidates_2d(rec, base, None)
+                        return
+                    runs, cost, admissible = self._in_view(plan, r)
+                    log_candidate_runs_2d(rec, base, runs, cost, admissible)
 
                 comp = var.computed(panel.method)
                 self._once(
@@ -461,27 +500,41 @@ class RerunSink:
 
             self._once(("human",), p.camera_human_future, human)
 
-    def _in_view(self, plan: PlanResult, r: FrameResult) -> CandidateSet:
-        """A plan's thinned candidates with slow rollouts continued into view, for display only
-        (issue 13); their drawn geometry computed once per record for the plans that share it."""
+    def _in_view(
+        self, plan: PlanResult, r: FrameResult
+    ) -> tuple[CandidateRuns, np.ndarray, np.ndarray]:
+        """What a plan's camera panel draws: the runs of its thinned candidates with slow
+        rollouts continued into view, for display only (issue 13), and their costs and
+        admissibility; the runs computed once for the plans and records that share them."""
         # The planners plan on one shared candidate grid (`RolloutCache`): their rollouts and
-        # pixels are the same arrays, so the continuation (`visible_candidates`, about a quarter
-        # of the sink's time) depends only on which candidates are kept (the chosen one among
-        # them, whose row is projected in full); plans that chose the same reuse it (~1 of 3
-        # camera panels on the 60 s recording). Costs and colours stay each plan's own.
+        # pixels are the same read-only arrays, in a record and from one record to the next while
+        # the velocity window holds (in a sink process too: `core.sinks.RecordPacker`), so the
+        # continuation (`visible_candidates`) and its runs depend only on the grid, the camera and
+        # which candidates are kept (the chosen one among them, whose row is projected in full):
+        # kept per grid and chosen candidate (on the 60 s recording 87 % of the camera panels
+        # find theirs, 21 % within a record alone). Costs and colours stay each plan's own.
         o = self.opts
-        thinned = thin_plan(plan, o.max_candidates)
-        key = (id(plan.trajectories), id(plan.pixels), id(plan.pixels_valid), plan.chosen)
-        held = self._shown.get(key)
-        if held is None:
+        n = len(plan.total)
+        chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
+        idx = thin_candidates(n, o.max_candidates, chosen)
+        whole = len(idx) == n  # thin_plan's CandidateSet.from_plan: the arrays as they are
+        cost = np.asarray(plan.total if whole else np.asarray(plan.total)[idx], dtype=np.float64)
+        admissible = np.asarray(
+            plan.admissible if whole else np.asarray(plan.admissible)[idx], dtype=bool
+        )
+        cost, admissible = cost.reshape(-1), admissible.reshape(-1)
+        grid = self._grids.get(plan, r.camera)
+        runs = None if grid is None else grid.get(chosen)
+        if runs is None:
+            thinned = thin_plan(plan, o.max_candidates)
             shown = visible_candidates(
                 thinned, r.camera, o.candidates_reach_m, drawn_points=o.candidate_points
             )
             assert shown is not None
-            # the arrays the key names are kept alive with it, so their ids stay theirs
-            self._shown[key] = (shown.pixels, shown.valid, plan)
-            return shown
-        return dataclasses.replace(thinned, pixels=held[0], valid=held[1])
+            runs = candidate_runs_2d(shown, o.candidate_points)
+            if grid is not None:
+                grid[chosen] = runs
+        return runs, cost, admissible
 
     def _plans(self, var: Variant, r: FrameResult) -> None:
         """Every shown method's top-down candidates, command, cost terms and errors; latency."""
