@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import functools
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import cv2
@@ -269,6 +269,22 @@ class CandidateRuns:
     offsets: np.ndarray  # (R + 1,) run r is points[offsets[r]:offsets[r + 1]]
     owners: np.ndarray  # (R,) the candidate each run belongs to
     chosen: tuple[np.ndarray, np.ndarray] | None  # the chosen one's points and offsets
+    # their Arrow strips, made once per selection of runs (Arrow arrays are immutable): the
+    # plans that share these runs mostly agree on which candidates are admissible
+    _strips: dict[object, pa.Array] = field(default_factory=dict, compare=False, repr=False)
+
+    def strips(self, select: np.ndarray | None = None) -> pa.Array:
+        """`strips_2d` of the runs `select`ed (a bool mask over runs; None: the chosen one's)."""
+        key = None if select is None else select.tobytes()
+        held = self._strips.get(key)
+        if held is None:
+            if select is None:
+                assert self.chosen is not None
+                held = strips_2d(*self.chosen)
+            else:
+                held = strips_2d(self.points, self.offsets, select)
+            self._strips[key] = held
+        return held
 
 
 def candidate_runs_2d(candidates: CandidateSet, max_points: int | None = None) -> CandidateRuns:
@@ -335,7 +351,7 @@ def log_candidate_runs_2d(
             f"{base}/{name}",
             Row(
                 rr.LineStrips2D,
-                strips=strips_2d(runs.points, runs.offsets, sel),
+                strips=runs.strips(sel),
                 colors=colors_u32(colors[sel]),
                 radii=constant(rr.LineStrips2D, "radii", radius),
                 draw_order=constant(rr.LineStrips2D, "draw_order", order),
@@ -348,7 +364,7 @@ def log_candidate_runs_2d(
         f"{base}/chosen",
         Row(
             rr.LineStrips2D,
-            strips=strips_2d(*runs.chosen),
+            strips=runs.strips(),
             colors=colors_u32(_CHOSEN),
             radii=constant(rr.LineStrips2D, "radii", chosen_radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", DRAW_ORDER["chosen"]),

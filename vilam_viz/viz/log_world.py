@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,7 +31,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "OBSTACLE_COLORS",
+    "CandidateStrips3D",
     "PathTrail",
+    "candidate_strips_3d",
+    "log_candidate_strips_3d",
     "log_candidates_3d",
     "log_goal",
     "log_obstacles",
@@ -155,6 +159,38 @@ def _thin_candidates(n: int, max_candidates: int | None, keep: int | None) -> np
     return idx
 
 
+@dataclass(frozen=True)
+class CandidateStrips3D:
+    """What `log_candidates_3d` draws of a candidate set, before its colours: the fan's
+    strips (None: not drawn) with the candidates they show, and the chosen one's strip."""
+
+    fan: pa.Array | None
+    keep: np.ndarray | None  # the candidates of the fan's strips, in order
+    chosen: pa.Array | None  # None: no chosen candidate
+
+
+def candidate_strips_3d(
+    candidates: CandidateSet,
+    *,
+    max_points: int | None = None,
+    max_candidates: int | None = None,
+    show_all: bool = True,
+) -> CandidateStrips3D:
+    """The strips `log_candidates_3d` draws of `candidates` (with trajectories): they depend on
+    the rollouts alone, so a caller drawing the same rollouts with other costs makes them once."""
+    traj = candidates.trajectories
+    assert traj is not None
+    fan = keep = None
+    if show_all:
+        idx = decimate_indices(traj.shape[1], max_points)
+        keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
+        fan = _strips_3d(_xyz(traj[keep][:, idx]))
+    chosen = None
+    if candidates.chosen is not None:
+        chosen = _strips_3d(_xyz(traj[candidates.chosen])[None])
+    return CandidateStrips3D(fan, keep, chosen)
+
+
 def log_candidates_3d(
     rec: Logs,
     base: str,
@@ -175,30 +211,56 @@ def log_candidates_3d(
     if candidates is None or candidates.trajectories is None:
         rec.log(base, CLEAR_TREE)
         return
-    traj = candidates.trajectories
-    if show_all:
-        idx = decimate_indices(traj.shape[1], max_points)
-        keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
-        colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))
+    strips = candidate_strips_3d(
+        candidates, max_points=max_points, max_candidates=max_candidates, show_all=show_all
+    )
+    log_candidate_strips_3d(
+        rec,
+        base,
+        strips,
+        candidates.cost,
+        candidates.admissible,
+        radius=radius,
+        chosen_radius=chosen_radius,
+        chosen_color=chosen_color,
+    )
+
+
+def log_candidate_strips_3d(
+    rec: Logs,
+    base: str,
+    strips: CandidateStrips3D,
+    cost: np.ndarray | None,
+    admissible: np.ndarray | None,
+    *,
+    radius: float = 0.01,
+    chosen_radius: float = 0.04,
+    chosen_color: tuple[int, ...] = CHOSEN_RGBA,
+) -> None:
+    """`log_candidates_3d` of strips made already (`candidate_strips_3d`), the fan coloured by
+    the candidates' `cost` (N,) float64 and `admissible` (N,) bool (read only with a fan)."""
+    if strips.fan is not None and strips.keep is not None:
+        assert cost is not None and admissible is not None
+        colors = packed_rgba(candidate_colors(cost, admissible))
         rec.log(
             f"{base}/candidates",
             Row(
                 rr.LineStrips3D,
-                strips=_strips_3d(_xyz(traj[keep][:, idx])),
-                colors=colors_u32(colors[keep]),
+                strips=strips.fan,
+                colors=colors_u32(colors[strips.keep]),
                 radii=constant(rr.LineStrips3D, "radii", radius),
             ),
         )
     else:
         rec.log(f"{base}/candidates", CLEAR)
-    if candidates.chosen is None:
+    if strips.chosen is None:
         rec.log(f"{base}/chosen", CLEAR)
     else:
         rec.log(
             f"{base}/chosen",
             Row(
                 rr.LineStrips3D,
-                strips=_strips_3d(_xyz(traj[candidates.chosen])[None]),
+                strips=strips.chosen,
                 colors=colors_u32(packed_rgba(chosen_color)),
                 radii=constant(rr.LineStrips3D, "radii", chosen_radius),
             ),

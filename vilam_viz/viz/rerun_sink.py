@@ -39,6 +39,8 @@ from vilam_viz.viz.log_plots import (
 )
 from vilam_viz.viz.log_world import (
     PathTrail,
+    candidate_strips_3d,
+    log_candidate_strips_3d,
     log_candidates_3d,
     log_people,
     log_polyline_3d,
@@ -279,6 +281,24 @@ class _KeptRows:
             rec.log(base + suffix, *parts)
 
 
+def _chosen(plan: PlanResult) -> int | None:
+    """The plan's chosen candidate (None: none admissible)."""
+    return None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
+
+
+def _thinned_costs(plan: PlanResult, max_candidates: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """`thin_plan(plan, max_candidates)`'s costs and admissibility, as its CandidateSet holds
+    them (without converting its pixels and rollouts)."""
+    n = len(plan.total)
+    idx = thin_candidates(n, max_candidates, _chosen(plan))
+    whole = len(idx) == n  # CandidateSet.from_plan: the arrays as they are
+    cost = np.asarray(plan.total if whole else np.asarray(plan.total)[idx], dtype=np.float64)
+    admissible = np.asarray(
+        plan.admissible if whole else np.asarray(plan.admissible)[idx], dtype=bool
+    )
+    return cost.reshape(-1), admissible.reshape(-1)
+
+
 def _read_only(a: object) -> bool:
     """Whether `a` is an array that nothing can change: it and every array it views read-only."""
     while isinstance(a, np.ndarray):
@@ -297,7 +317,7 @@ class _GridRuns:
         self.keep = keep
         self._grids: dict[tuple[object, ...], tuple[tuple[object, ...], dict[Any, Any]]] = {}
 
-    def get(self, plan: PlanResult, camera: Any) -> dict[int | None, CandidateRuns] | None:
+    def get(self, plan: PlanResult, camera: Any) -> dict[Any, Any] | None:
         """The runs kept for `plan`'s grid in `camera` (by chosen candidate), None where the
         plan's arrays could change (writeable: nothing is kept)."""
         arrays = (plan.trajectories, plan.pixels, plan.pixels_valid)
@@ -514,16 +534,9 @@ class RerunSink:
         # kept per grid and chosen candidate (on the 60 s recording 87 % of the camera panels
         # find theirs, 21 % within a record alone). Costs and colours stay each plan's own.
         o = self.opts
-        n = len(plan.total)
-        chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
-        idx = thin_candidates(n, o.max_candidates, chosen)
-        whole = len(idx) == n  # thin_plan's CandidateSet.from_plan: the arrays as they are
-        cost = np.asarray(plan.total if whole else np.asarray(plan.total)[idx], dtype=np.float64)
-        admissible = np.asarray(
-            plan.admissible if whole else np.asarray(plan.admissible)[idx], dtype=bool
-        )
-        cost, admissible = cost.reshape(-1), admissible.reshape(-1)
+        cost, admissible = _thinned_costs(plan, o.max_candidates)
         grid = self._grids.get(plan, r.camera)
+        chosen = _chosen(plan)
         runs = None if grid is None else grid.get(chosen)
         if runs is None:
             thinned = thin_plan(plan, o.max_candidates)
@@ -555,10 +568,23 @@ class RerunSink:
                 rec: Logs, base: str, plan: PlanResult = plan, show_all: bool = show_all
             ) -> None:
                 # only the chosen rollout is drawn without show_all: the rest is not indexed
-                thinned = thin_plan(plan, o.world_max_candidates if show_all else 0)
-                log_candidates_3d(
-                    rec, base, thinned, max_points=o.candidate_points, show_all=show_all
-                )
+                most = o.world_max_candidates if show_all else 0
+                if plan.trajectories is None:
+                    log_candidates_3d(rec, base, None)
+                    return
+                # the strips depend on the rollouts and the chosen one: kept like the camera's
+                grid = self._grids.get(plan, r.camera)
+                key = ("world", _chosen(plan), show_all)
+                strips = None if grid is None else grid.get(key)
+                if strips is None:
+                    thinned = thin_plan(plan, most)
+                    strips = candidate_strips_3d(
+                        thinned, max_points=o.candidate_points, show_all=show_all
+                    )
+                    if grid is not None:
+                        grid[key] = strips
+                cost, admissible = _thinned_costs(plan, most) if show_all else (None, None)
+                log_candidate_strips_3d(rec, base, strips, cost, admissible)
 
             self._once(("world", comp, str(show_all)), base, fan)
             if o.commands == "planned":
