@@ -23,7 +23,14 @@ from vilam_viz.viz import (
     log_candidates_2d,
     log_polyline_2d,
 )
-from vilam_viz.viz.log_camera import candidate_colors, decimate_indices, split_valid_runs
+from vilam_viz.viz.log_camera import (
+    candidate_colors,
+    decimate_indices,
+    packed_candidate_colors,
+    packed_rgba,
+    solid_color,
+    split_valid_runs,
+)
 
 W, H = 640, 480
 
@@ -215,3 +222,23 @@ def test_rgb_images_are_encoded_and_missing_maps_cleared(tmp_path: Path) -> None
         pytest.raises(ValueError, match="neither JPEG nor PNG"),
     ):
         log_camera_image(sink.rec, "/x", b"GIF89a")
+
+
+def test_packed_candidate_colors_are_the_packed_candidate_colors() -> None:
+    rng = np.random.default_rng(1)
+    for trial in range(400):
+        n = int(rng.integers(1, 60))
+        cost = rng.normal(size=n) * 10 ** rng.uniform(-3, 3)
+        if trial % 3 == 0:
+            cost[rng.integers(0, n, 3)] = np.inf  # never admissible
+        if trial % 5 == 0:
+            cost[:] = cost[0]  # no spread: all green
+        adm = rng.random(n) < 0.7
+        alpha = int(rng.integers(0, 256))
+        expected = packed_rgba(candidate_colors(cost, adm, alpha=alpha))
+        got = packed_candidate_colors(cost, adm, alpha=alpha)
+        assert got.dtype == np.uint32 and got.tobytes() == expected.tobytes()
+    assert packed_candidate_colors(np.zeros(0), np.zeros(0, bool)).shape == (0,)
+    one = solid_color((255, 40, 220, 255))
+    assert one is solid_color((255, 40, 220, 255))  # made once
+    assert one.to_pylist() == [0xFF28DCFF]

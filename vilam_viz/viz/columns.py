@@ -11,6 +11,7 @@ import pyarrow as pa
 import rerun as rr
 
 from vilam_viz.viz.paths import FRAME_TIMELINE, ROS_TIME_TIMELINE
+from vilam_viz.viz.rows import Row
 
 __all__ = ["FrameColumns", "Logs"]
 
@@ -66,22 +67,27 @@ class FrameColumns:
         if static or self.every <= 0 or not self._frames:
             self.rec.log(entity_path, entity, *extra, static=static)
             return
-        descriptors: list[Any] = []
-        arrays: list[pa.Array] = []
-        for e in (entity, *extra):
-            batches = e.as_component_batches() if hasattr(e, "as_component_batches") else e
-            for batch in batches:
-                descr = batch.component_descriptor()
-                array = batch.as_arrow_array()
-                # as `rr.log`: a batch that failed to convert is left out, a repeated one ignored
-                if array is None or descr in descriptors:
-                    continue
-                descriptors.append(descr)
-                arrays.append(array)
-        key = (entity_path, tuple(descriptors))
+        if type(entity) is Row and not extra:  # (distinct components, none left out)
+            key = (entity_path, entity.descriptors)
+            arrays = entity.arrays
+        else:
+            descriptors: list[Any] = []
+            arrays = []
+            for e in (entity, *extra):
+                batches = e.as_component_batches() if hasattr(e, "as_component_batches") else e
+                for batch in batches:
+                    descr = batch.component_descriptor()
+                    array = batch.as_arrow_array()
+                    # as `rr.log`: a batch that failed to convert is left out, a repeated one
+                    # ignored
+                    if array is None or descr in descriptors:
+                        continue
+                    descriptors.append(descr)
+                    arrays.append(array)
+            key = (entity_path, tuple(descriptors))
         group = self._groups.get(key)
         if group is None:
-            group = self._groups[key] = ([], [[] for _ in descriptors])
+            group = self._groups[key] = ([], [[] for _ in key[1]])
         group[0].append(len(self._frames) - 1)
         for kept, array in zip(group[1], arrays, strict=True):
             kept.append(array)

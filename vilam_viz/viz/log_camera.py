@@ -37,7 +37,9 @@ __all__ = [
     "log_candidate_runs_2d",
     "log_candidates_2d",
     "log_polyline_2d",
+    "packed_candidate_colors",
     "packed_rgba",
+    "solid_color",
     "split_valid_runs",
     "strips_2d",
     "valid_run_arrays",
@@ -60,7 +62,7 @@ def packed_rgba(colors: npt.ArrayLike) -> np.ndarray:
     return out
 
 
-_CHOSEN = packed_rgba(CHOSEN_RGBA)
+_INADMISSIBLE = int(packed_rgba(INADMISSIBLE_RGBA)[0])
 # one Clear of each kind, logged as often as an entity is absent (built once: the same rows)
 CLEAR = rr.Clear(recursive=False)
 CLEAR_TREE = rr.Clear(recursive=True)
@@ -183,6 +185,34 @@ def candidate_colors(cost: np.ndarray, admissible: np.ndarray, alpha: int = 210)
         out[adm, 2] = 40
         out[adm, 3] = alpha
     return out
+
+
+def packed_candidate_colors(
+    cost: np.ndarray, admissible: np.ndarray, alpha: int = 210
+) -> np.ndarray:
+    """`packed_rgba(candidate_colors(cost, admissible, alpha))` in one step (N,) uint32: the
+    same values without the (N, 4) array between."""
+    cost = np.asarray(cost, dtype=np.float64)
+    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
+    out = np.full(len(cost), _INADMISSIBLE, dtype=np.uint32)
+    if adm.any():
+        c = cost[adm]
+        span = float(c.max() - c.min())
+        u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
+        r = np.clip(2.0 * u, 0.0, 1.0)
+        g = np.clip(2.0 * (1.0 - u), 0.0, 1.0)
+        # through uint8 as `candidate_colors` stores them
+        red = np.round(255 * r).astype(np.uint8).astype(np.uint32)
+        green = np.round(220 * g).astype(np.uint8).astype(np.uint32)
+        out[adm] = (red << 24) | (green << 16) | np.uint32((40 << 8) | (int(alpha) & 0xFF))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def solid_color(rgba: tuple[int, ...]) -> pa.Array:
+    """One colour as Rerun's colour component array (`colors_u32(packed_rgba(rgba))`), made
+    once per colour (Arrow arrays are immutable)."""
+    return colors_u32(packed_rgba(rgba))
 
 
 def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
@@ -341,7 +371,7 @@ def log_candidate_runs_2d(
 ) -> None:
     """`log_candidates_2d` of runs made already (`candidate_runs_2d`), coloured by the
     candidates' `cost` (N,) float64 and `admissible` (N,) bool."""
-    colors = packed_rgba(candidate_colors(cost, admissible))[runs.owners]
+    colors = packed_candidate_colors(cost, admissible)[runs.owners]
     adm = admissible[runs.owners]
     for name, sel, order in (
         ("candidates", adm, DRAW_ORDER["candidates"]),
@@ -365,7 +395,7 @@ def log_candidate_runs_2d(
         Row(
             rr.LineStrips2D,
             strips=runs.strips(),
-            colors=colors_u32(_CHOSEN),
+            colors=solid_color(CHOSEN_RGBA),
             radii=constant(rr.LineStrips2D, "radii", chosen_radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", DRAW_ORDER["chosen"]),
         ),
@@ -394,7 +424,7 @@ def log_polyline_2d(
         Row(
             rr.LineStrips2D,
             strips=strips_2d(pts, offsets),
-            colors=colors_u32(packed_rgba(color)),
+            colors=solid_color(tuple(color)),
             radii=constant(rr.LineStrips2D, "radii", radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", draw_order),
         ),

@@ -20,9 +20,10 @@ from vilam_viz.viz.log_camera import (
     CLEAR,
     CLEAR_TREE,
     HUMAN_RGBA,
-    candidate_colors,
     decimate_indices,
+    packed_candidate_colors,
     packed_rgba,
+    solid_color,
 )
 from vilam_viz.viz.rows import Row, colors_u32, constant, floats, vec3s
 
@@ -241,7 +242,7 @@ def log_candidate_strips_3d(
     the candidates' `cost` (N,) float64 and `admissible` (N,) bool (read only with a fan)."""
     if strips.fan is not None and strips.keep is not None:
         assert cost is not None and admissible is not None
-        colors = packed_rgba(candidate_colors(cost, admissible))
+        colors = packed_candidate_colors(cost, admissible)
         rec.log(
             f"{base}/candidates",
             Row(
@@ -261,7 +262,7 @@ def log_candidate_strips_3d(
             Row(
                 rr.LineStrips3D,
                 strips=strips.chosen,
-                colors=colors_u32(packed_rgba(chosen_color)),
+                colors=solid_color(tuple(chosen_color)),
                 radii=constant(rr.LineStrips3D, "radii", chosen_radius),
             ),
         )
@@ -285,7 +286,7 @@ def log_polyline_3d(
         Row(
             rr.LineStrips3D,
             strips=_strips_3d(_xyz(xy)[None]),
-            colors=colors_u32(packed_rgba(color)),
+            colors=solid_color(tuple(color)),
             radii=constant(rr.LineStrips3D, "radii", radius),
         ),
         static=static,

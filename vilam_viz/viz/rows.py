@@ -53,23 +53,38 @@ def _descriptor(archetype: type, field: str) -> rr.ComponentDescriptor:
     return getattr(archetype, f"descriptor_{field}")()
 
 
+@functools.cache
+def _layout(
+    archetype: type, names: tuple[str, ...]
+) -> tuple[tuple[str, ...], tuple[rr.ComponentDescriptor, ...]]:
+    """`names` in the archetype's field order, and their descriptors (the same few every row)."""
+    order = _field_order(archetype)
+    ordered = tuple(sorted(names, key=order.__getitem__))
+    return ordered, tuple(_descriptor(archetype, name) for name in ordered)
+
+
 class Row:
     """One row of `archetype` from its fields' Arrow arrays (None: the field left out, as an
     archetype leaves out a field not given); logged wherever the archetype would be."""
 
-    __slots__ = ("batches",)
+    # `descriptors` and `arrays` in the archetype's field order (what `FrameColumns` keeps);
+    # the component batches are made only for `rr.log`
+
+    __slots__ = ("arrays", "descriptors")
 
     def __init__(self, archetype: type, **arrays: pa.Array | None) -> None:
-        order = _field_order(archetype)
-        self.batches = [
-            Described(_descriptor(archetype, name), arrays[name])
-            for name in sorted(arrays, key=order.__getitem__)
-            if arrays[name] is not None
-        ]
+        names, descriptors = _layout(archetype, tuple(arrays))
+        values = [arrays[name] for name in names]
+        if any(v is None for v in values):
+            kept = [(d, v) for d, v in zip(descriptors, values, strict=True) if v is not None]
+            descriptors = tuple(d for d, _ in kept)
+            values = [v for _, v in kept]
+        self.descriptors: tuple[rr.ComponentDescriptor, ...] = descriptors
+        self.arrays: list[pa.Array] = values
 
     def as_component_batches(self) -> list[Described]:
         """The row's component batches (`rr.log`'s protocol for an archetype)."""
-        return self.batches
+        return [Described(d, a) for d, a in zip(self.descriptors, self.arrays, strict=True)]
 
 
 @functools.lru_cache(maxsize=1024)
