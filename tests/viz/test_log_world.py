@@ -101,3 +101,26 @@ def test_path_trail_spacing() -> None:
     assert pts[:, 0].tolist() == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
     trail.add(5.5, 0.0)
     assert trail.points[-1].tolist() == [5.5, 0.0] and len(trail) == 7
+    assert PathTrail().points.shape == (0, 2) and len(PathTrail()) == 0
+
+
+def test_path_trail_keeps_every_kept_point_over_a_long_drive() -> None:
+    """Hundreds of kept points (past its first buffer), each the pose as added, the newest
+    last; a returned array is the caller's (a later add does not change it)."""
+    rng = np.random.default_rng(3)
+    xy = np.cumsum(rng.normal(0.0, 0.04, (3000, 2)), axis=0)
+    trail = PathTrail(min_step=0.1)
+    kept: list[tuple[float, float]] = []
+    for x, y in xy:
+        trail.add(x, y)
+        head = (float(x), float(y))
+        if not kept or np.hypot(x - kept[-1][0], y - kept[-1][1]) >= 0.1:
+            kept.append(head)
+        pts = trail.points
+        expected = kept if kept[-1] == head else [*kept, head]
+        assert pts.dtype == np.float64 and pts.tolist() == [list(p) for p in expected]
+    assert len(kept) > 300
+    before = trail.points.copy()
+    held = trail.points
+    trail.add(1e3, 1e3)
+    assert np.array_equal(held, before)

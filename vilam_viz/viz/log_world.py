@@ -374,17 +374,23 @@ class PathTrail:
 
     def __init__(self, min_step: float = 0.1) -> None:
         self.min_step = float(min_step)
-        self._kept: list[tuple[float, float]] = []
+        # the kept points in a growing float64 buffer (a sink asks for them every record: no
+        # list of hundreds of tuples converted each time; the same values)
+        self._buf = np.empty((64, 2), dtype=np.float64)
+        self._n = 0
+        self._last: tuple[float, float] | None = None
         self._head: tuple[float, float] | None = None
 
     def add(self, x: float, y: float) -> None:
         """Add the newest point (kept when at least `min_step` from the last kept one)."""
         p = (float(x), float(y))
-        if (
-            not self._kept
-            or np.hypot(p[0] - self._kept[-1][0], p[1] - self._kept[-1][1]) >= self.min_step
-        ):
-            self._kept.append(p)
+        last = self._last
+        if last is None or np.hypot(p[0] - last[0], p[1] - last[1]) >= self.min_step:
+            if self._n == len(self._buf):
+                self._buf = np.concatenate([self._buf, np.empty_like(self._buf)])
+            self._buf[self._n] = p
+            self._n += 1
+            self._last = p
             self._head = None
         else:
             self._head = p
@@ -392,8 +398,12 @@ class PathTrail:
     @property
     def points(self) -> np.ndarray:
         """(K, 2) the kept points, the newest included."""
-        pts = self._kept + ([self._head] if self._head is not None else [])
-        return np.array(pts, dtype=np.float64).reshape(-1, 2)
+        head = self._head
+        out = np.empty((self._n + (head is not None), 2), dtype=np.float64)
+        out[: self._n] = self._buf[: self._n]
+        if head is not None:
+            out[self._n] = head
+        return out
 
     def __len__(self) -> int:
-        return len(self._kept) + (self._head is not None)
+        return self._n + (self._head is not None)
