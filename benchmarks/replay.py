@@ -13,7 +13,9 @@ frames.jsonl) to the end of `replay_recording` (sinks closed: the `.rrd` flushed
 written), over the frames after the first. Interpreter start-up, imports, model loading and the
 first frame are not in it ("wall time after start-up"); with the pipeline the prefetch thread has
 perceived the first batch (8 frames) by then, a small head start. CPU time is the process's
-(every thread) plus its joined children's (a sink process).
+(every thread) plus its joined children's (a sink process). A child run's JSON line (`--child`)
+also gives the CPU a frame apart (`cpu_ms`): the replay process's from the first frame, and its
+children's user and system time (a sink process's from its start, its ~1 s of imports included).
 
 `--minute`: the issue's 60 s recording of scenario 1 (trial 0, the expert driving), generated once
 with this tree's simulator into `<temp dir>/vilam-replay-bench/` and reused (delete it to make it
