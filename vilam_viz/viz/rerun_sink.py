@@ -451,6 +451,9 @@ class RerunSink:
         """What `draw` logs under `base`, drawn once per record under `key` and logged again
         under `base` of every other variant that shows the same thing."""
         assert self.rows is not None
+        if len(self.variants) == 1:  # nobody to share with: drawn straight into the rows
+            draw(self.rows, base)  # (the same rows, in the same order, as kept and logged)
+            return
         rows = self._drawn.get(key)
         if rows is None:
             rows = self._drawn[key] = _KeptRows(base)
