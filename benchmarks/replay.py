@@ -13,7 +13,9 @@ frames.jsonl) to the end of `replay_recording` (sinks closed: the `.rrd` flushed
 written), over the frames after the first. Interpreter start-up, imports, model loading and the
 first frame are not in it ("wall time after start-up"); with the pipeline the prefetch thread has
 perceived the first batch (8 frames) by then, a small head start. CPU time is the process's
-(every thread) plus its joined children's (a sink process).
+(every thread) plus its joined children's (a sink process). A child run's JSON line (`--child`)
+also gives the CPU a frame apart (`cpu_ms`): the replay process's from the first frame, and its
+children's user and system time (a sink process's from its start, its ~1 s of imports included).
 
 `--minute`: the issue's 60 s recording of scenario 1 (trial 0, the expert driving), generated once
 with this tree's simulator into `<temp dir>/vilam-replay-bench/` and reused (delete it to make it
@@ -106,7 +108,8 @@ def child(
     summary = replay_recording(recording, cfg, out, on_frame=first, make_sinks=replay_sinks)
     wall = time.perf_counter() - state["t0"]
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the sink process (joined at close)
-    cpu = time.process_time() - state["c0"] + kids.ru_utime + kids.ru_stime
+    own = time.process_time() - state["c0"]
+    cpu = own + kids.ru_utime + kids.ru_stime
     if prof is not None:
         import pstats
 
@@ -120,6 +123,13 @@ def child(
                 "frames": summary.frames,
                 "fps_wall": n / wall,
                 "fps_cpu": n / cpu,
+                # CPU a frame: this process's (from the first frame), its children's (a sink
+                # process, from its start; its user and system time)
+                "cpu_ms": {
+                    "replay": 1e3 * own / n,
+                    "children_user": 1e3 * kids.ru_utime / n,
+                    "children_sys": 1e3 * kids.ru_stime / n,
+                },
                 "rrd_bytes": rrd.stat().st_size if rrd.exists() else 0,
                 "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                 "rss_children_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,

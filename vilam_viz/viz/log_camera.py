@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import cv2
@@ -25,15 +26,20 @@ __all__ = [
     "CLEAR",
     "CLEAR_TREE",
     "DRAW_ORDER",
+    "CandidateRuns",
     "candidate_colors",
+    "candidate_runs_2d",
     "decimate_indices",
     "encode_jpeg",
     "jet_rgba",
     "log_attention_overlay",
     "log_camera_image",
+    "log_candidate_runs_2d",
     "log_candidates_2d",
     "log_polyline_2d",
+    "packed_candidate_colors",
     "packed_rgba",
+    "solid_color",
     "split_valid_runs",
     "strips_2d",
     "valid_run_arrays",
@@ -56,7 +62,7 @@ def packed_rgba(colors: npt.ArrayLike) -> np.ndarray:
     return out
 
 
-_CHOSEN = packed_rgba(CHOSEN_RGBA)
+_INADMISSIBLE = int(packed_rgba(INADMISSIBLE_RGBA)[0])
 # one Clear of each kind, logged as often as an entity is absent (built once: the same rows)
 CLEAR = rr.Clear(recursive=False)
 CLEAR_TREE = rr.Clear(recursive=True)
@@ -181,6 +187,34 @@ def candidate_colors(cost: np.ndarray, admissible: np.ndarray, alpha: int = 210)
     return out
 
 
+def packed_candidate_colors(
+    cost: np.ndarray, admissible: np.ndarray, alpha: int = 210
+) -> np.ndarray:
+    """`packed_rgba(candidate_colors(cost, admissible, alpha))` in one step (N,) uint32: the
+    same values without the (N, 4) array between."""
+    cost = np.asarray(cost, dtype=np.float64)
+    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
+    out = np.full(len(cost), _INADMISSIBLE, dtype=np.uint32)
+    if adm.any():
+        c = cost[adm]
+        span = float(c.max() - c.min())
+        u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
+        r = np.clip(2.0 * u, 0.0, 1.0)
+        g = np.clip(2.0 * (1.0 - u), 0.0, 1.0)
+        # through uint8 as `candidate_colors` stores them
+        red = np.round(255 * r).astype(np.uint8).astype(np.uint32)
+        green = np.round(220 * g).astype(np.uint8).astype(np.uint32)
+        out[adm] = (red << 24) | (green << 16) | np.uint32((40 << 8) | (int(alpha) & 0xFF))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def solid_color(rgba: tuple[int, ...]) -> pa.Array:
+    """One colour as Rerun's colour component array (`colors_u32(packed_rgba(rgba))`), made
+    once per colour (Arrow arrays are immutable)."""
+    return colors_u32(packed_rgba(rgba))
+
+
 def decimate_indices(t: int, max_points: int | None) -> np.ndarray:
     """Indices of at most `max_points` samples along a T-point rollout, first and last kept."""
     if max_points is not None and t > max_points and max_points < 2:
@@ -256,6 +290,47 @@ def strips_2d(
     return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), inner, type=_STRIP2D)
 
 
+@dataclass(frozen=True)
+class CandidateRuns:
+    """What `log_candidates_2d` draws of a candidate set, before its colours: the valid runs
+    (`valid_run_arrays`) of every candidate's thinned points, and the chosen one's in full."""
+
+    points: np.ndarray  # (P, 2) the runs' points, in order
+    offsets: np.ndarray  # (R + 1,) run r is points[offsets[r]:offsets[r + 1]]
+    owners: np.ndarray  # (R,) the candidate each run belongs to
+    chosen: tuple[np.ndarray, np.ndarray] | None  # the chosen one's points and offsets
+    # their Arrow strips, made once per selection of runs (Arrow arrays are immutable): the
+    # plans that share these runs mostly agree on which candidates are admissible
+    _strips: dict[object, pa.Array] = field(default_factory=dict, compare=False, repr=False)
+
+    def strips(self, select: np.ndarray | None = None) -> pa.Array:
+        """`strips_2d` of the runs `select`ed (a bool mask over runs; None: the chosen one's)."""
+        key = None if select is None else select.tobytes()
+        held = self._strips.get(key)
+        if held is None:
+            if select is None:
+                assert self.chosen is not None
+                held = strips_2d(*self.chosen)
+            else:
+                held = strips_2d(self.points, self.offsets, select)
+            self._strips[key] = held
+        return held
+
+
+def candidate_runs_2d(candidates: CandidateSet, max_points: int | None = None) -> CandidateRuns:
+    """The runs `log_candidates_2d` draws of `candidates` (its rollouts thinned to
+    `max_points`; the chosen one not thinned): they depend on the pixels alone, so a caller
+    drawing the same candidates with other costs computes them once."""
+    idx = decimate_indices(candidates.pixels.shape[1], max_points)
+    pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
+    chosen = None
+    if candidates.chosen is not None:
+        c = candidates.chosen
+        cp, co, _ = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
+        chosen = (cp, co)
+    return CandidateRuns(pts, offsets, owners, chosen)
+
+
 def log_candidates_2d(
     rec: Logs,
     base: str,
@@ -273,10 +348,31 @@ def log_candidates_2d(
     if candidates is None:
         rec.log(base, CLEAR_TREE)
         return
-    idx = decimate_indices(candidates.pixels.shape[1], max_points)
-    pts, offsets, owners = valid_run_arrays(candidates.pixels[:, idx], candidates.valid[:, idx])
-    colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))[owners]
-    adm = candidates.admissible[owners]
+    log_candidate_runs_2d(
+        rec,
+        base,
+        candidate_runs_2d(candidates, max_points),
+        candidates.cost,
+        candidates.admissible,
+        radius=radius,
+        chosen_radius=chosen_radius,
+    )
+
+
+def log_candidate_runs_2d(
+    rec: Logs,
+    base: str,
+    runs: CandidateRuns,
+    cost: np.ndarray,
+    admissible: np.ndarray,
+    *,
+    radius: float = 1.0,
+    chosen_radius: float = 3.0,
+) -> None:
+    """`log_candidates_2d` of runs made already (`candidate_runs_2d`), coloured by the
+    candidates' `cost` (N,) float64 and `admissible` (N,) bool."""
+    colors = packed_candidate_colors(cost, admissible)[runs.owners]
+    adm = admissible[runs.owners]
     for name, sel, order in (
         ("candidates", adm, DRAW_ORDER["candidates"]),
         ("inadmissible", ~adm, DRAW_ORDER["candidates"] - 1.0),
@@ -285,23 +381,21 @@ def log_candidates_2d(
             f"{base}/{name}",
             Row(
                 rr.LineStrips2D,
-                strips=strips_2d(pts, offsets, sel),
+                strips=runs.strips(sel),
                 colors=colors_u32(colors[sel]),
                 radii=constant(rr.LineStrips2D, "radii", radius),
                 draw_order=constant(rr.LineStrips2D, "draw_order", order),
             ),
         )
-    if candidates.chosen is None:
+    if runs.chosen is None:
         rec.log(f"{base}/chosen", CLEAR)
         return
-    c = candidates.chosen
-    chosen = valid_run_arrays(candidates.pixels[c : c + 1], candidates.valid[c : c + 1])
     rec.log(
         f"{base}/chosen",
         Row(
             rr.LineStrips2D,
-            strips=strips_2d(*chosen[:2]),
-            colors=colors_u32(_CHOSEN),
+            strips=runs.strips(),
+            colors=solid_color(CHOSEN_RGBA),
             radii=constant(rr.LineStrips2D, "radii", chosen_radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", DRAW_ORDER["chosen"]),
         ),
@@ -330,7 +424,7 @@ def log_polyline_2d(
         Row(
             rr.LineStrips2D,
             strips=strips_2d(pts, offsets),
-            colors=colors_u32(packed_rgba(color)),
+            colors=solid_color(tuple(color)),
             radii=constant(rr.LineStrips2D, "radii", radius),
             draw_order=constant(rr.LineStrips2D, "draw_order", draw_order),
         ),

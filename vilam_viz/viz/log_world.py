@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,9 +20,10 @@ from vilam_viz.viz.log_camera import (
     CLEAR,
     CLEAR_TREE,
     HUMAN_RGBA,
-    candidate_colors,
     decimate_indices,
+    packed_candidate_colors,
     packed_rgba,
+    solid_color,
 )
 from vilam_viz.viz.rows import Row, colors_u32, constant, floats, vec3s
 
@@ -30,7 +32,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "OBSTACLE_COLORS",
+    "CandidateStrips3D",
     "PathTrail",
+    "candidate_strips_3d",
+    "log_candidate_strips_3d",
     "log_candidates_3d",
     "log_goal",
     "log_obstacles",
@@ -155,6 +160,38 @@ def _thin_candidates(n: int, max_candidates: int | None, keep: int | None) -> np
     return idx
 
 
+@dataclass(frozen=True)
+class CandidateStrips3D:
+    """What `log_candidates_3d` draws of a candidate set, before its colours: the fan's
+    strips (None: not drawn) with the candidates they show, and the chosen one's strip."""
+
+    fan: pa.Array | None
+    keep: np.ndarray | None  # the candidates of the fan's strips, in order
+    chosen: pa.Array | None  # None: no chosen candidate
+
+
+def candidate_strips_3d(
+    candidates: CandidateSet,
+    *,
+    max_points: int | None = None,
+    max_candidates: int | None = None,
+    show_all: bool = True,
+) -> CandidateStrips3D:
+    """The strips `log_candidates_3d` draws of `candidates` (with trajectories): they depend on
+    the rollouts alone, so a caller drawing the same rollouts with other costs makes them once."""
+    traj = candidates.trajectories
+    assert traj is not None
+    fan = keep = None
+    if show_all:
+        idx = decimate_indices(traj.shape[1], max_points)
+        keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
+        fan = _strips_3d(_xyz(traj[keep][:, idx]))
+    chosen = None
+    if candidates.chosen is not None:
+        chosen = _strips_3d(_xyz(traj[candidates.chosen])[None])
+    return CandidateStrips3D(fan, keep, chosen)
+
+
 def log_candidates_3d(
     rec: Logs,
     base: str,
@@ -175,31 +212,57 @@ def log_candidates_3d(
     if candidates is None or candidates.trajectories is None:
         rec.log(base, CLEAR_TREE)
         return
-    traj = candidates.trajectories
-    if show_all:
-        idx = decimate_indices(traj.shape[1], max_points)
-        keep = thin_candidates(len(candidates), max_candidates, candidates.chosen)
-        colors = packed_rgba(candidate_colors(candidates.cost, candidates.admissible))
+    strips = candidate_strips_3d(
+        candidates, max_points=max_points, max_candidates=max_candidates, show_all=show_all
+    )
+    log_candidate_strips_3d(
+        rec,
+        base,
+        strips,
+        candidates.cost,
+        candidates.admissible,
+        radius=radius,
+        chosen_radius=chosen_radius,
+        chosen_color=chosen_color,
+    )
+
+
+def log_candidate_strips_3d(
+    rec: Logs,
+    base: str,
+    strips: CandidateStrips3D,
+    cost: np.ndarray | None,
+    admissible: np.ndarray | None,
+    *,
+    radius: float = 0.01,
+    chosen_radius: float = 0.04,
+    chosen_color: tuple[int, ...] = CHOSEN_RGBA,
+) -> None:
+    """`log_candidates_3d` of strips made already (`candidate_strips_3d`), the fan coloured by
+    the candidates' `cost` (N,) float64 and `admissible` (N,) bool (read only with a fan)."""
+    if strips.fan is not None and strips.keep is not None:
+        assert cost is not None and admissible is not None
+        colors = packed_candidate_colors(cost, admissible)
         rec.log(
             f"{base}/candidates",
             Row(
                 rr.LineStrips3D,
-                strips=_strips_3d(_xyz(traj[keep][:, idx])),
-                colors=colors_u32(colors[keep]),
+                strips=strips.fan,
+                colors=colors_u32(colors[strips.keep]),
                 radii=constant(rr.LineStrips3D, "radii", radius),
             ),
         )
     else:
         rec.log(f"{base}/candidates", CLEAR)
-    if candidates.chosen is None:
+    if strips.chosen is None:
         rec.log(f"{base}/chosen", CLEAR)
     else:
         rec.log(
             f"{base}/chosen",
             Row(
                 rr.LineStrips3D,
-                strips=_strips_3d(_xyz(traj[candidates.chosen])[None]),
-                colors=colors_u32(packed_rgba(chosen_color)),
+                strips=strips.chosen,
+                colors=solid_color(tuple(chosen_color)),
                 radii=constant(rr.LineStrips3D, "radii", chosen_radius),
             ),
         )
@@ -223,7 +286,7 @@ def log_polyline_3d(
         Row(
             rr.LineStrips3D,
             strips=_strips_3d(_xyz(xy)[None]),
-            colors=colors_u32(packed_rgba(color)),
+            colors=solid_color(tuple(color)),
             radii=constant(rr.LineStrips3D, "radii", radius),
         ),
         static=static,
@@ -311,17 +374,23 @@ class PathTrail:
 
     def __init__(self, min_step: float = 0.1) -> None:
         self.min_step = float(min_step)
-        self._kept: list[tuple[float, float]] = []
+        # the kept points in a growing float64 buffer (a sink asks for them every record: no
+        # list of hundreds of tuples converted each time; the same values)
+        self._buf = np.empty((64, 2), dtype=np.float64)
+        self._n = 0
+        self._last: tuple[float, float] | None = None
         self._head: tuple[float, float] | None = None
 
     def add(self, x: float, y: float) -> None:
         """Add the newest point (kept when at least `min_step` from the last kept one)."""
         p = (float(x), float(y))
-        if (
-            not self._kept
-            or np.hypot(p[0] - self._kept[-1][0], p[1] - self._kept[-1][1]) >= self.min_step
-        ):
-            self._kept.append(p)
+        last = self._last
+        if last is None or np.hypot(p[0] - last[0], p[1] - last[1]) >= self.min_step:
+            if self._n == len(self._buf):
+                self._buf = np.concatenate([self._buf, np.empty_like(self._buf)])
+            self._buf[self._n] = p
+            self._n += 1
+            self._last = p
             self._head = None
         else:
             self._head = p
@@ -329,8 +398,12 @@ class PathTrail:
     @property
     def points(self) -> np.ndarray:
         """(K, 2) the kept points, the newest included."""
-        pts = self._kept + ([self._head] if self._head is not None else [])
-        return np.array(pts, dtype=np.float64).reshape(-1, 2)
+        head = self._head
+        out = np.empty((self._n + (head is not None), 2), dtype=np.float64)
+        out[: self._n] = self._buf[: self._n]
+        if head is not None:
+            out[self._n] = head
+        return out
 
     def __len__(self) -> int:
-        return len(self._kept) + (self._head is not None)
+        return self._n + (self._head is not None)
