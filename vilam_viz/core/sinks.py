@@ -8,16 +8,13 @@ import dataclasses
 import io
 import os
 import pickle
-import signal
-import sys
-import time
-import types
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
+from vilam_viz.core.child import child_started, main_hidden, portable_error, sigint_ignored
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.errors import ReplayError
 
@@ -209,8 +206,8 @@ class ProcessSink:
         # there unless `make_sinks` (or what it wraps, e.g. a functools.partial's function)
         # refers to it: its pickle names `__main__`
         main_free = b"__main__" not in pickle.dumps(make_sinks)
-        hidden = _main_hidden() if main_free else contextlib.nullcontext()
-        with _sigint_ignored(), hidden:  # SIGINT's disposition passes to the child through exec
+        hidden = main_hidden() if main_free else contextlib.nullcontext()
+        with sigint_ignored(), hidden:  # SIGINT's disposition passes to the child through exec
             self._q: Any = ctx.Queue(maxsize)
             self._back: Any = ctx.Queue()
             self._proc = ctx.Process(
@@ -454,69 +451,20 @@ def _as_recorded(result: FrameResult) -> FrameResult:
     return dataclasses.replace(result, frame=dataclasses.replace(result.frame, image=lean))
 
 
-@contextlib.contextmanager
-def _main_hidden() -> Iterator[None]:
-    """The parent's `__main__` out of sight of a spawned child's start: multiprocessing's spawn
-    runs the parent's script again in the child (as `__mp_main__`), which replays the recording
-    a second time in a script without an `if __name__ == "__main__"` guard (a researcher's
-    script) and imports the CLI for the `vilam-viz` command; the child needs neither."""
-    main = sys.modules.get("__main__")
-    sys.modules["__main__"] = types.ModuleType("__main__")
-    try:
-        yield
-    finally:
-        if main is None:
-            del sys.modules["__main__"]
-        else:
-            sys.modules["__main__"] = main
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """SIGINT ignored while the block runs (in the main thread; elsewhere unchanged)."""
-    try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not the main thread: signals are not ours to change
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-
-
-def _watch_parent(parent: int) -> None:
-    """Exit the child when the replay that started it is gone (killed: nobody will close it)."""
-    while os.getppid() == parent:
-        time.sleep(1.0)
-    os._exit(3)
-
-
-def _portable(err: BaseException) -> BaseException:
-    """`err` if it pickles, else a ReplayError that says what it was."""
-    try:
-        pickle.loads(pickle.dumps(err))
-    except Exception:
-        return ReplayError(f"sink process: {type(err).__name__}: {err}")
-    return err
-
-
 def _sink_process(
     make_sinks: SinkFactory, out_dir: str, cfg: Any, q: Any, back: Any, parent: int
 ) -> None:
     """The child: build the sinks, then open / write / close them as the parent asks."""
     import queue
-    import threading
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    child_started(parent)
     opened: list[ResultSink] = []
     unpacker = RecordUnpacker()
     failed = False
     try:
         sinks = list(make_sinks(Path(out_dir), cfg))
     except BaseException as err:
-        back.put(("error", _portable(err)))
+        back.put(("error", portable_error(err, "sink process")))
         sinks, failed = [], True
     while True:
         try:
@@ -541,7 +489,7 @@ def _sink_process(
                 return
         except BaseException as err:
             failed = True
-            back.put(("error", _portable(err)))
+            back.put(("error", portable_error(err, "sink process")))
             if kind == "close":
                 back.put(("closed", dict(b.paths) if b is not None else {}))
                 return
