@@ -146,3 +146,50 @@ def replaying(out: Path, *args: str, env: dict[str, str]) -> subprocess.Popen[by
         proc.wait(30)
         raise
     return proc
+
+
+def children_of(pid: int) -> list[int]:
+    """The process ids of `pid`'s children (Linux: /proc/PID/task/*/children)."""
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(x) for x in (task / "children").read_text().split()]
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Whether process `pid` exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def spawned(pid: int) -> bool:
+    """A multiprocessing spawn child (not its resource tracker)."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except FileNotFoundError:
+        return False
+    return "multiprocessing.spawn" in cmd and "resource_tracker" not in cmd
+
+
+def kill_replay_and_outlive_children(out: Path, recording: Path, config: Path, what: str) -> None:
+    """`vilam-viz replay` with `config` killed (SIGKILL) once replaying: its spawned children
+    (`what`, for the messages) end within 30 s and `out` is never made."""
+    import signal
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+    proc = replaying(out, str(recording), "--config", str(config), env=env)
+    try:
+        kids = [k for k in children_of(proc.pid) if spawned(k)]
+        assert kids, f"no {what}"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    deadline = time.monotonic() + 30
+    while any(alive(k) for k in kids):  # a child watches its parent (1 s) and exits
+        assert time.monotonic() < deadline, f"the {what} outlived the replay"
+        time.sleep(0.2)
+    assert not out.exists()

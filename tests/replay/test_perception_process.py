@@ -7,14 +7,12 @@ import json
 import multiprocessing
 import os
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.replay.fixtures import replaying, tiny_config, tiny_config_file
-from tests.replay.test_process_sink import _alive, _children, _spawned
+from tests.replay.fixtures import kill_replay_and_outlive_children, tiny_config, tiny_config_file
 from vilam_viz.core.records import FrameResult
 from vilam_viz.errors import RecordingError
 from vilam_viz.recording import open_recording
@@ -148,21 +146,7 @@ def test_a_killed_replay_takes_its_perception_process_with_it(
     recording: Path, tmp_path: Path
 ) -> None:
     cfg = tiny_config_file(tmp_path, pipeline={"perception_process": True})
-    out = tmp_path / "run"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = replaying(out, str(recording), "--config", str(cfg), env=env)
-    try:
-        kids = [k for k in _children(proc.pid) if _spawned(k)]
-        assert kids, "no perception process"
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait(30)
-    deadline = time.monotonic() + 30
-    while any(_alive(k) for k in kids):  # the child watches its parent (1 s) and exits
-        assert time.monotonic() < deadline, "the perception process outlived the replay"
-        time.sleep(0.2)
-    assert not out.exists()
+    kill_replay_and_outlive_children(tmp_path / "run", recording, cfg, "perception process")
 
 
 def test_ctrl_c_ends_the_run_after_the_frame_with_both_children(

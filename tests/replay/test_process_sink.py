@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.replay.fixtures import replaying, tiny_config, tiny_config_file
+from tests.replay.fixtures import (
+    kill_replay_and_outlive_children,
+    tiny_config,
+    tiny_config_file,
+)
 from tests.viz.rrd import contents, verify
 from vilam_viz.core.records import FrameResult, RunInfo, RunStatus, RunSummary
 from vilam_viz.core.sinks import HELD_MIN_BYTES, ProcessSink, RecordPacker, RecordUnpacker
@@ -152,53 +154,10 @@ def _row_set(columns: dict[str, list[object]]) -> list[str]:
     return sorted(repr({k: v[i] for k, v in sorted(columns.items())}) for i in range(n))
 
 
-def _children(pid: int) -> list[int]:
-    """The process ids of `pid`'s children (Linux: /proc/PID/task/*/children)."""
-    found: list[int] = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        found += [int(x) for x in (task / "children").read_text().split()]
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc")
 def test_a_killed_replay_takes_its_sink_process_with_it(recording: Path, tmp_path: Path) -> None:
     cfg = tiny_config_file(tmp_path, pipeline={"sink_process": True})
-    out = tmp_path / "run"
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-    proc = replaying(out, str(recording), "--config", str(cfg), env=env)
-    try:
-        kids = [k for k in _children(proc.pid) if _spawned(k)]
-        assert kids, "no sink process"
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait(30)
-    deadline = time.monotonic() + 30
-    while any(_alive(k) for k in kids):  # the child watches its parent (1 s) and exits
-        assert time.monotonic() < deadline, "the sink process outlived the replay"
-        time.sleep(0.2)
-    assert not out.exists()
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except FileNotFoundError:
-        return ""
-
-
-def _spawned(pid: int) -> bool:
-    """A multiprocessing spawn child (not its resource tracker)."""
-    cmd = _cmdline(pid)
-    return "multiprocessing.spawn" in cmd and "resource_tracker" not in cmd
+    kill_replay_and_outlive_children(tmp_path / "run", recording, cfg, "sink process")
 
 
 def test_a_script_without_a_main_guard_replays_once_with_the_child(

@@ -118,12 +118,7 @@ def sink_in_child(cfg: ReplayConfig, make_sinks: MakeSinks, expected: int | None
     mode = cfg.pipeline.sink_process
     if not mode or not cfg.rerun.enabled or not ProcessSink.usable(make_sinks):
         return False
-    if mode != "auto":
-        return True
-    if expected is None:
-        return False
-    frames = expected if cfg.max_frames is None else min(expected, cfg.max_frames)
-    return frames >= cfg.pipeline.sink_process_frames and usable_cores() >= 2
+    return _child_wanted(mode, cfg, expected, cfg.pipeline.sink_process_frames)
 
 
 def perception_in_child(cfg: ReplayConfig, expected: int | None, own_stack: bool) -> bool:
@@ -133,12 +128,20 @@ def perception_in_child(cfg: ReplayConfig, expected: int | None, own_stack: bool
     mode = cfg.pipeline.perception_process
     if not mode or not cfg.pipeline.prefetch or not own_stack:
         return False
+    return _child_wanted(mode, cfg, expected, cfg.pipeline.perception_process_frames)
+
+
+def _child_wanted(
+    mode: bool | str, cfg: ReplayConfig, expected: int | None, from_frames: int
+) -> bool:
+    """A child process's `mode` (true, or auto) decided: auto wants at least `from_frames`
+    frames to replay (`expected`, capped by `max_frames`) and two or more usable cores."""
     if mode != "auto":
         return True
     if expected is None:
         return False
     frames = expected if cfg.max_frames is None else min(expected, cfg.max_frames)
-    return frames >= cfg.pipeline.perception_process_frames and usable_cores() >= 2
+    return frames >= from_frames and usable_cores() >= 2
 
 
 def usable_cores() -> int:

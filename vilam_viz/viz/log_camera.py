@@ -168,18 +168,27 @@ def log_attention_overlay(
     )
 
 
+def _cost_gradient(
+    cost: np.ndarray, admissible: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(which candidates are admissible, their red and green in [0, 1]): green at the lowest
+    total cost through yellow to red at the highest."""
+    cost = np.asarray(cost, dtype=np.float64)
+    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
+    c = cost[adm]
+    if len(c) == 0:
+        return adm, c, c
+    span = float(c.max() - c.min())
+    u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
+    return adm, np.clip(2.0 * u, 0.0, 1.0), np.clip(2.0 * (1.0 - u), 0.0, 1.0)
+
+
 def candidate_colors(cost: np.ndarray, admissible: np.ndarray, alpha: int = 210) -> np.ndarray:
     """(N, 4) uint8: admissible candidates from green (lowest total cost) through yellow to red
     (highest); inadmissible ones a faint grey."""
-    cost = np.asarray(cost, dtype=np.float64)
-    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
-    out = np.tile(np.array(INADMISSIBLE_RGBA, dtype=np.uint8), (len(cost), 1))
+    adm, r, g = _cost_gradient(cost, admissible)
+    out = np.tile(np.array(INADMISSIBLE_RGBA, dtype=np.uint8), (len(adm), 1))
     if adm.any():
-        c = cost[adm]
-        span = float(c.max() - c.min())
-        u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
-        r = np.clip(2.0 * u, 0.0, 1.0)
-        g = np.clip(2.0 * (1.0 - u), 0.0, 1.0)
         out[adm, 0] = np.round(255 * r)
         out[adm, 1] = np.round(220 * g)
         out[adm, 2] = 40
@@ -192,15 +201,9 @@ def packed_candidate_colors(
 ) -> np.ndarray:
     """`packed_rgba(candidate_colors(cost, admissible, alpha))` in one step (N,) uint32: the
     same values without the (N, 4) array between."""
-    cost = np.asarray(cost, dtype=np.float64)
-    adm = np.asarray(admissible, dtype=bool) & np.isfinite(cost)
-    out = np.full(len(cost), _INADMISSIBLE, dtype=np.uint32)
+    adm, r, g = _cost_gradient(cost, admissible)
+    out = np.full(len(adm), _INADMISSIBLE, dtype=np.uint32)
     if adm.any():
-        c = cost[adm]
-        span = float(c.max() - c.min())
-        u = (c - c.min()) / span if span > 0 else np.zeros_like(c)
-        r = np.clip(2.0 * u, 0.0, 1.0)
-        g = np.clip(2.0 * (1.0 - u), 0.0, 1.0)
         # through uint8 as `candidate_colors` stores them
         red = np.round(255 * r).astype(np.uint8).astype(np.uint32)
         green = np.round(220 * g).astype(np.uint8).astype(np.uint32)
