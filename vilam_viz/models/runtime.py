@@ -534,8 +534,7 @@ def _write_cached(path: Path, model: bytes) -> None:
     """Keep `model` as cache entry `path` (written under a temporary name, then renamed)."""
     from vilam_viz.config import atomic_write_bytes
 
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+    try:  # (atomic_write_bytes makes the folder)
         atomic_write_bytes(path, _CACHE_MAGIC + hashlib.sha256(model).digest() + model)
     except OSError as err:
         log.warning("int8 cache entry %s not written (%s)", path, err)

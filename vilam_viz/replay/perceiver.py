@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from vilam_viz.replay.config import ReplayConfig
     from vilam_viz.replay.engine import InFlightFrame
 
-__all__ = ["PerceptionProcess", "StackBuilder", "StackOutline", "lean"]
+__all__ = ["PerceptionProcess", "StackBuilder", "StackOutline"]
 
 # Builds the child's stack, `run.build_stack` (a module-level function: it travels by name):
 # (config, VLM source, methods, the recording's parts) -> the stack
@@ -142,7 +142,7 @@ class PerceptionProcess:
         self._q.cancel_join_thread()
 
 
-def lean(p: InFlightFrame) -> InFlightFrame:
+def _lean(p: InFlightFrame) -> InFlightFrame:
     """`p` as it travels to the replay's process: its image in the recorded encoding only and
     its observation without pixels (planning reads neither; a sink decodes the frame's bytes
     again if it needs the pixels, `LazyImage.rgb`: the same pixels)."""
@@ -196,17 +196,17 @@ def _perceive(
                 pending.append(engine.observe(ahead))
                 if len(pending) >= batch:
                     done, pending = engine.perceive(pending), []
-                    if not put(("frames", [lean(p) for p in done])):
+                    if not put(("frames", [_lean(p) for p in done])):
                         return
                 if limit is not None and n >= limit:
                     break
             if pending:
                 done, pending = engine.perceive(pending), []
-                if not put(("frames", [lean(p) for p in done])):
+                if not put(("frames", [_lean(p) for p in done])):
                     return
         put(("end", None))
     except BaseException as err:
         with contextlib.suppress(BaseException):  # the frames observed before a read error first
             if pending and engine is not None:
-                put(("frames", [lean(p) for p in engine.perceive(pending)]))
+                put(("frames", [_lean(p) for p in engine.perceive(pending)]))
         put(("error", portable_error(err, "perception process")))

@@ -209,12 +209,7 @@ def replay_recording(
     The run is staged beside `out_dir` and moved in when it ends (`staging.StagedRun`): a
     failure before the first frame leaves nothing, a later one only `<out_dir>.failed/`
     (config.yaml, replay.incomplete.rrd, FAILED.txt); `out_dir` never mixes two runs."""
-    paths = [Path(recording)] if isinstance(recording, str | Path) else [Path(p) for p in recording]
-    for p in paths:
-        if not p.exists():
-            raise ReplayError(f"{p}: no such recording")
-    first_path = paths[0]  # names the run; the parts of a split recording are read as one
-    parts = paths if len(paths) > 1 else first_path
+    first_path, parts = _recording_parts(recording)
     staged = StagedRun(Path(out_dir))
     with open_recording(parts, cfg.recording) as rec:
         first, frames = require_frames(first_path, rec.frames())
@@ -230,10 +225,11 @@ def replay_recording(
         try:
             write_config(cfg, out_dir)
             expected = _image_count(rec)
-            own = stack is None and wrap_frames is None
+            chosen = run_methods(cfg, first.ground_truth is not None)
+            own = stack is None and wrap_frames is None  # (a caller's stack: the thread)
             with (
                 _sink_child(make_sinks, out_dir, cfg, expected) as child,
-                _perception_child(parts, cfg, first, expected, own) as perceiver,
+                _perception_child(parts, cfg, chosen, expected, own) as perceiver,
             ):
                 summary = _replay_into(
                     first_path,
@@ -243,6 +239,7 @@ def replay_recording(
                     out_dir,
                     first,
                     frames,
+                    chosen,
                     stack,
                     make_sinks,
                     child,
@@ -271,6 +268,16 @@ def replay_recording(
             raise
     staged.commit()
     return summary
+
+
+def _recording_parts(recording: Path | Sequence[Path]) -> tuple[Path, Path | list[Path]]:
+    """(the path that names the run, what is read: it, or the parts of a split recording read
+    as one); a ReplayError for a part that does not exist."""
+    paths = [Path(recording)] if isinstance(recording, str | Path) else [Path(p) for p in recording]
+    for p in paths:
+        if not p.exists():
+            raise ReplayError(f"{p}: no such recording")
+    return paths[0], paths if len(paths) > 1 else paths[0]
 
 
 def _rewrite_files(metrics: Path, paths: dict[str, str]) -> None:
@@ -310,7 +317,7 @@ def _sink_child(
 def _perception_child(
     parts: Path | Sequence[Path],
     cfg: ReplayConfig,
-    first: Frame,
+    chosen: tuple[VlmSource, list[str], list[str]],
     expected: int | None,
     own_stack: bool,
 ) -> Iterator[PerceptionProcess | None]:
@@ -319,7 +326,7 @@ def _perception_child(
     if not perception_in_child(cfg, expected, own_stack):
         yield None
         return
-    source, methods, _ = run_methods(cfg, first.ground_truth is not None)
+    source, methods, _ = chosen
     perceiver = PerceptionProcess(parts, cfg, source, methods, build_stack)
     try:
         yield perceiver
@@ -352,6 +359,7 @@ def _replay_into(
     out_dir: Path,
     first: Frame,
     frames: Iterator[Frame],
+    chosen: tuple[VlmSource, list[str], list[str]],
     stack: MethodStack | None,
     make_sinks: MakeSinks | None,
     child: ProcessSink | None,
@@ -363,10 +371,10 @@ def _replay_into(
 ) -> RunSummary:
     """The run itself, written into `out_dir` (the staging folder): the models, the run's
     statement and the frames. `recording` names the run, `parts` is what was read (the parts of
-    a split recording); `child`: the sink process, started (`_sink_child`); `perceiver`: the
+    a split recording); `chosen`: `run_methods`' answer; `child`: the sink process, started (`_sink_child`); `perceiver`: the
     perception's process, started (`_perception_child`), which loads the models instead."""
     has_gt = first.ground_truth is not None
-    source, methods, dropped = run_methods(cfg, has_gt)
+    source, methods, dropped = chosen
     notes: list[str] = []
     if dropped:
         notes.append(

@@ -60,8 +60,6 @@ _Z_AXIS = pa.FixedSizeListArray.from_arrays(  # the rotation axis of every robot
     pa.array(np.array([0.0, 0.0, 1.0], dtype=np.float32), pa.float32()),
     type=_AXIS_ANGLE.field("axis").type,
 )
-_SCAN = packed_rgba((255, 255, 120, 255))
-_PERSON_ARROW = packed_rgba((255, 80, 80))
 PERSON_COLORS: dict[str, tuple[int, int, int]] = {
     "walking": (255, 80, 80),
     "standing": (255, 140, 100),
@@ -136,7 +134,7 @@ def log_scan(
             rr.Points3D,
             positions=vec3s(_xyz(pts, 0.15)),
             radii=constant(rr.Points3D, "radii", 0.04),
-            colors=colors_u32(_SCAN),
+            colors=solid_color((255, 255, 120, 255)),
         ),
     )
 
@@ -321,7 +319,7 @@ def log_people(rec: Logs, entity: str, people: Sequence[PersonGT]) -> None:
             vectors=vec3s(vel),
             origins=at,
             radii=constant(rr.Arrows3D, "radii", 0.03),
-            colors=colors_u32(_PERSON_ARROW),
+            colors=solid_color((255, 80, 80)),
         ),
     )
 

@@ -88,8 +88,7 @@ def thin_plan(plan: PlanResult, max_candidates: int | None) -> CandidateSet:
     0: the chosen one alone, where there is one)."""
     # the plan's arrays are indexed before the CandidateSet converts them (float32 pixels and
     # rollouts of the kept candidates only; the values are those of converting all, then indexing)
-    n = len(plan.total)
-    chosen = None if plan.chosen is None or int(plan.chosen) < 0 else int(plan.chosen)
+    n, chosen = len(plan.total), _chosen(plan)
     idx = thin_candidates(n, max_candidates, chosen)  # 0: [chosen], where there is one
     if len(idx) == n:
         return CandidateSet.from_plan(plan)
@@ -289,8 +288,8 @@ def _chosen(plan: PlanResult) -> int | None:
 def _thinned_costs(plan: PlanResult, max_candidates: int | None) -> tuple[np.ndarray, np.ndarray]:
     """`thin_plan(plan, max_candidates)`'s costs and admissibility, as its CandidateSet holds
     them (without converting its pixels and rollouts)."""
-    n = len(plan.total)
-    idx = thin_candidates(n, max_candidates, _chosen(plan))
+    n, chosen = len(plan.total), _chosen(plan)
+    idx = thin_candidates(n, max_candidates, chosen)
     whole = len(idx) == n  # CandidateSet.from_plan: the arrays as they are
     cost = np.asarray(plan.total if whole else np.asarray(plan.total)[idx], dtype=np.float64)
     admissible = np.asarray(

@@ -88,16 +88,12 @@ class Row:
 
 
 @functools.lru_cache(maxsize=1024)
-def _constant(archetype: type, field: str, value: Any) -> pa.Array:
-    (batch,) = archetype.from_fields(**{field: value}).as_component_batches()  # type: ignore[attr-defined]
-    array: pa.Array = batch.as_arrow_array()
-    return array
-
-
 def constant(archetype: type, field: str, value: Any) -> pa.Array:
     """`archetype`'s `field` for `value` (hashable: numbers, strings, tuples), converted once by
     the archetype itself and reused (Arrow arrays are immutable)."""
-    return _constant(archetype, field, value)
+    (batch,) = archetype.from_fields(**{field: value}).as_component_batches()  # type: ignore[attr-defined]
+    array: pa.Array = batch.as_arrow_array()
+    return array
 
 
 def floats(values: npt.ArrayLike) -> pa.Array:
