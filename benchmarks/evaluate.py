@@ -17,8 +17,13 @@ for `--rounds` rounds, each a fresh `vilam-viz evaluate` command into a fresh fo
 included): the wall-time ratio and how many episodes end the same (outcome, and the same path).
 It prints the CPU model, its vector extensions, the measured float32 matmul peak and the load
 average first. `--render-model-size` also sets render_model_size=true in the lockstep arm.
-`--baseline CHECKOUT` adds a third arm, that checkout's loop (e.g. `git worktree add ../base
-8be69cb`, the issue's reference), in the same rotation, and prints both loops' ratios against it.
+`--baseline CHECKOUT` adds an arm, that checkout's loop (e.g. `git worktree add ../base
+8be69cb`, the issue's reference), in the same rotation, and prints the other loops' ratios against
+it. `--runtime onnxruntime` adds today's loop with `models.runtime=onnxruntime` (opt-in for a
+table: docs/evaluation.md). `--floor` adds today's loop on the grid's methods that run no model
+(start-up, experts and report included): with `--baseline`, the share of the 4x goal's time budget
+(the baseline's wall / 4) that the floor alone takes: what is spent even if every model
+episode took no time.
 
 Steps/s: one episode per method (scenario 2, trial 0, 10 s limit = 100 control steps at 10 Hz),
 .rrd logging on, models loaded beforehand (loading is not loop speed). Small table: scenario 2 ×
@@ -37,6 +42,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -140,32 +146,55 @@ def cpu_line() -> str:
     )
 
 
-def grid_run(
-    out: Path, args: argparse.Namespace, sets: list[str], lockstep: int, tree: Path = ROOT
-) -> tuple[float, float]:
-    """Wall and CPU time (s) of one fresh `vilam-viz evaluate` of the comparison grid, with the
-    package of `tree` (another checkout: its code, presets and sample models)."""
+@dataclass(frozen=True)
+class Arm:
+    """One arm of the lockstep comparison: a loop (lockstep K, 0 = one at a time) of a checkout,
+    with extra `--set` overrides and, for the floor arm, only some of the grid's methods."""
+
+    label: str
+    lockstep: int
+    tree: Path = ROOT
+    sets: tuple[str, ...] = ()
+    methods: str | None = None  # None: the comparison's methods
+
+
+def grid_run(out: Path, args: argparse.Namespace, sets: list[str], arm: Arm) -> tuple[float, float]:
+    """Wall and CPU time (s) of one fresh `vilam-viz evaluate` of the comparison grid under
+    `arm`, with the package of its tree (another checkout: its code, presets and sample models)."""
     cmd = [
         sys.executable, "-m", "vilam_viz", "evaluate", "--scenarios", args.scenarios,
-        "--trials", str(args.trials), "--methods", args.methods, "--time-limit",
+        "--trials", str(args.trials), "--methods", arm.methods or args.methods, "--time-limit",
         str(args.time_limit), "--no-rrd", "--workers", "1",
         "--out", str(out), "--set", "figures.formats=[png]", "--set", "figures.all_trials=false",
     ]  # fmt: skip
-    if lockstep:  # (a checkout from before lockstep has no such option)
-        cmd += ["--lockstep", str(lockstep)]
-    if lockstep and args.render_model_size:
-        cmd += ["--set", "render_model_size=true"]
-    for s in sets:
+    if arm.lockstep:  # (a checkout from before lockstep has no such option)
+        cmd += ["--lockstep", str(arm.lockstep)]
+    for s in [*sets, *arm.sets]:
         cmd += ["--set", s]
     t0 = time.perf_counter()
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, env=env)
+    env = {**os.environ, "PYTHONPATH": str(arm.tree)}
+    proc = subprocess.run(cmd, cwd=arm.tree, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"evaluate failed: {proc.stderr[-2000:]}")
     return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+
+
+def modelless_methods(methods: str) -> str:
+    """Those of `methods` (comma-separated) whose map comes from no model: the lidar-only DWA
+    and the online VLM (the ground-truth oracle stand-in), in the preset's definitions."""
+    sys.path.insert(0, str(ROOT))
+    from vilam_viz.config import load_config
+    from vilam_viz.core.config import VLM_MAP
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+
+    specs = load_config(EvaluateConfig, None, [], preset=EVALUATE_PRESET).methods.specs
+    keep = [m for m in methods.split(",") if specs[m].map in (None, VLM_MAP)]
+    if not keep:
+        raise SystemExit(f"--floor: every one of {methods} runs a model")
+    return ",".join(keep)
 
 
 def _episodes(out: Path) -> dict[str, dict]:
@@ -174,70 +203,102 @@ def _episodes(out: Path) -> dict[str, dict]:
     return {r["id"]: r for r in recs}
 
 
-def compare_lockstep(args: argparse.Namespace, sets: list[str]) -> None:
-    """Today's loop against the lockstep loop (and, with `--baseline`, another checkout's loop)
-    on one grid, interleaved: ratios and agreement."""
-    print(cpu_line())
-    arms: list[tuple[str, int, Path]] = [
-        ("today's loop", 0, ROOT),
-        (f"lockstep {args.lockstep}", args.lockstep, ROOT),
-    ]
+def _arms(args: argparse.Namespace) -> list[Arm]:
+    """Today's loop and the lockstep loop; then, as asked, today's loop under another runtime,
+    the baseline checkout's loop and the floor (the methods that run no model, today's loop)."""
+    lock_sets = ("render_model_size=true",) if args.render_model_size else ()
+    arms = [Arm("today's loop", 0), Arm(f"lockstep {args.lockstep}", args.lockstep, sets=lock_sets)]
+    if args.runtime:
+        arms.append(
+            Arm(f"today's loop, {args.runtime}", 0, sets=(f"models.runtime={args.runtime}",))
+        )
     if args.baseline is not None:
-        arms.append((f"baseline {args.baseline.name}", 0, args.baseline.resolve()))
+        arms.append(Arm(f"baseline {args.baseline.name}", 0, args.baseline.resolve()))
+    if args.floor:
+        arms.append(Arm("floor (no model)", 0, methods=modelless_methods(args.methods)))
+    return arms
+
+
+def compare_lockstep(args: argparse.Namespace, sets: list[str]) -> None:
+    """Today's loop against the lockstep loop (and, as asked, another runtime, another
+    checkout's loop and the floor) on one grid, interleaved: ratios and agreement."""
+    print(cpu_line())
+    arms = _arms(args)
     print(
         f"\nlockstep comparison: scenarios {args.scenarios} × {args.trials} trials × "
         f"{args.methods}, {args.time_limit} s limit, no .rrd, 1 worker; "
-        f"{', '.join(a[0] for a in arms)}"
+        f"{', '.join(a.label for a in arms)}"
         f"{' (lockstep + render_model_size)' if args.render_model_size else ''}, "
         f"{args.rounds} round(s), order rotating"
     )
-    walls: dict[str, list[float]] = {a[0]: [] for a in arms}
-    cpus: dict[str, list[float]] = {a[0]: [] for a in arms}
+    walls: dict[str, list[float]] = {a.label: [] for a in arms}
+    cpus: dict[str, list[float]] = {a.label: [] for a in arms}
     with tempfile.TemporaryDirectory(prefix="bench-lockstep-") as d:
         for r in range(args.rounds):
             for j in range(len(arms)):
-                label, k, tree = arms[(j + r) % len(arms)]
+                arm = arms[(j + r) % len(arms)]
                 before = os.getloadavg()[0]
-                wall, cpu = grid_run(Path(d) / f"a{arms.index((label, k, tree))}_r{r}", args,
-                                     sets, k, tree)  # fmt: skip
-                walls[label].append(wall)
-                cpus[label].append(cpu)
+                wall, cpu = grid_run(Path(d) / f"a{arms.index(arm)}_r{r}", args, sets, arm)
+                walls[arm.label].append(wall)
+                cpus[arm.label].append(cpu)
                 print(
-                    f"  round {r + 1} {label:16s} {wall:7.1f} s wall {cpu:7.1f} s CPU  (load "
+                    f"  round {r + 1} {arm.label:24s} {wall:7.1f} s wall {cpu:7.1f} s CPU  (load "
                     f"average {before:.2f} before, {os.getloadavg()[0]:.2f} after)"
                 )
         runs = [_episodes(Path(d) / f"a{i}_r0") for i in range(len(arms))]
+    _report(args, arms, runs, walls, cpus)
+
+
+def _report(
+    args: argparse.Namespace,
+    arms: list[Arm],
+    runs: list[dict[str, dict]],
+    walls: dict[str, list[float]],
+    cpus: dict[str, list[float]],
+) -> None:
+    """Best-of-rounds ratios against today's loop, the agreement of each arm's episodes with
+    its, the ratios against the baseline and how much of the 4× budget the floor takes."""
+    today = arms[0].label
     base = runs[0]
     steps = sum(r["steps"] for r in base.values())
-    b = min(walls[arms[0][0]])
-    for (label, _, _), run in zip(arms[1:], runs[1:], strict=True):
-        w, c = min(walls[label]), min(cpus[label])
+    b, bc = min(walls[today]), min(cpus[today])
+    for arm, run in zip(arms[1:], runs[1:], strict=True):
+        w, c = min(walls[arm.label]), min(cpus[arm.label])
         print(
-            f"  best of {args.rounds}: today's loop {b:.1f} s ({steps / b:.1f} steps/s), {label} "
-            f"{w:.1f} s: today's loop is {w / b:.2f}x as fast as {label} in wall time, "
-            f"{c / min(cpus[arms[0][0]]):.2f}x in CPU time"
+            f"  best of {args.rounds}: today's loop {b:.1f} s ({steps / b:.1f} steps/s), "
+            f"{arm.label} {w:.1f} s: {b / w:.2f}x today's loop in wall time, {bc / c:.2f}x in "
+            "CPU time"
         )
-        same_outcome = sum(base[i]["sim_outcome"] == run[i]["sim_outcome"] for i in base)
-        same_path = sum(base[i]["path"] == run[i]["path"] for i in base)
+        ids = sorted(set(base) & set(run))
+        same_outcome = sum(base[i]["sim_outcome"] == run[i]["sim_outcome"] for i in ids)
+        same_path = sum(base[i]["path"] == run[i]["path"] for i in ids)
         print(
-            f"  outcome agreement with {label}: {same_outcome}/{len(base)} episodes end the same "
-            f"(sim outcome), {same_path}/{len(base)} drive the same path"
+            f"  outcome agreement with {arm.label}: {same_outcome}/{len(ids)} episodes end the "
+            f"same (sim outcome), {same_path}/{len(ids)} drive the same path"
         )
-        for i in sorted(base):
+        for i in ids:
             if base[i]["sim_outcome"] != run[i]["sim_outcome"]:
                 print(f"    {i}: {base[i]['sim_outcome']} -> {run[i]['sim_outcome']}")
-    lock = arms[1][0]
-    print(
-        f"  lockstep against today's loop: {b / min(walls[lock]):.2f}x wall, "
-        f"{min(cpus[arms[0][0]]) / min(cpus[lock]):.2f}x CPU"
-    )
-    if args.baseline is not None:
-        bl = arms[2][0]
-        for label in (arms[0][0], lock):
-            print(
-                f"  {label} against {bl}: {min(walls[bl]) / min(walls[label]):.2f}x wall, "
-                f"{min(cpus[bl]) / min(cpus[label]):.2f}x CPU (goal of issue 25: >= 4x)"
-            )
+    if args.baseline is None:
+        return
+    bl = next(a.label for a in arms if a.tree != ROOT)
+    wb, cb = min(walls[bl]), min(cpus[bl])
+    for arm in arms:
+        if arm.label == bl or arm.methods is not None:
+            continue
+        w, c = min(walls[arm.label]), min(cpus[arm.label])
+        print(
+            f"  {arm.label} against {bl}: {wb / w:.2f}x wall, {cb / c:.2f}x CPU "
+            "(goal of issue 25: >= 4x)"
+        )
+    floor = next((a for a in arms if a.methods is not None), None)
+    if floor is not None:
+        w = min(walls[floor.label])
+        print(
+            f"  floor: the grid without its model methods ({floor.methods}; start-up, experts "
+            f"and report included) takes {w:.1f} s of today's loop, {w / (wb / 4):.0%} of the "
+            f"{wb / 4:.1f} s a 4x grid would take in all"
+        )
 
 
 def main() -> None:
@@ -268,6 +329,17 @@ def main() -> None:
         "--render-model-size",
         action="store_true",
         help="the lockstep arm also renders at the models' input size",
+    )
+    ap.add_argument(
+        "--runtime",
+        choices=("onnxruntime", "openvino", "torch_compile"),
+        help="add an arm: today's loop with models.runtime=RUNTIME",
+    )
+    ap.add_argument(
+        "--floor",
+        action="store_true",
+        help="add an arm: today's loop on the grid's methods that run no model (what is left "
+        "of the wall time with the models' episodes free)",
     )
     args, rest = ap.parse_known_args()
     if args.child:

@@ -426,3 +426,64 @@ def test_episode_rrd_continues_slow_candidates_into_view_only_when_asked(tmp_pat
     # drawn unless continued; once moving, both draw the candidates
     assert shown[0] == 0 < continued[0]
     assert min(shown[1:]) > 0 and min(continued[1:]) > 0
+
+
+_HASHES = """
+from vilam_viz.config import load_config
+from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+cfg = load_config(EvaluateConfig, None, ["world=v2"], preset=EVALUATE_PRESET)
+print(cfg.models.teacher.preset)
+print(*cfg.episode_hashes())
+"""
+
+
+def test_another_clone_computes_the_same_episode_hash(tmp_path: Path) -> None:
+    """A copy of the package and its presets at another path (another clone) hashes the same
+    config the same, though the default models preset it resolves is another absolute path;
+    the legacy hash, which held that path, is the one that differs."""
+    import shutil
+
+    clone = tmp_path / "elsewhere" / "vilam-viz"
+    skip = shutil.ignore_patterns("__pycache__")
+    for part in ("vilam_viz", "configs"):
+        shutil.copytree(ROOT / part, clone / part, ignore=skip)
+    env = {**os.environ, "PYTHONPATH": str(clone)}
+
+    def hashes(cwd: Path, env: dict[str, str]) -> list[str]:
+        proc = subprocess.run(
+            [sys.executable, "-c", _HASHES], cwd=cwd, env=env, capture_output=True, text=True
+        )
+        assert proc.returncode == 0, proc.stderr
+        return proc.stdout.split()
+
+    here = hashes(ROOT, {**os.environ, "PYTHONPATH": str(ROOT)})
+    there = hashes(tmp_path, env)
+    assert here[0] == str(ROOT / "configs/models/vanp_small.yaml")
+    assert there[0] == str(clone / "configs/models/vanp_small.yaml")
+    assert here[1] == there[1]  # the portable hash
+    assert here[2] != there[2]  # the legacy one depended on where the checkout is
+
+
+def test_records_with_the_legacy_hash_still_resume(tmp_path: Path) -> None:
+    """Records an earlier table wrote in this checkout carry the hash made with its absolute
+    paths: they are reused and share the folder with new ones; another config's are refused."""
+    import hashlib
+
+    from vilam_viz.evaluate.schedule import _check_out, finished_records, plan_episodes
+
+    cfg = _tiny(methods={"run": ["dwa_lidar", "vanp"]})
+    new, legacy = cfg.episode_hashes()
+    text = json.dumps(cfg.episode_config(), sort_keys=True, separators=(",", ":"))
+    assert legacy == hashlib.sha256(text.encode()).hexdigest()[:12]  # what it was before
+    assert new == cfg.episode_hash() != legacy
+    specs = plan_episodes(cfg)
+    (tmp_path / "episodes").mkdir()
+    for s, h in zip(specs, (new, legacy), strict=True):
+        rec = {**s.to_dict(), "id": s.id, "status": "ok", "config_hash": h}
+        (tmp_path / "episodes" / f"{s.id}.json").write_text(json.dumps(rec))
+    _check_out(cfg, tmp_path)
+    assert set(finished_records(cfg, tmp_path, specs)) == {s.id for s in specs}
+    other = _tiny(methods={"run": ["dwa_lidar", "vanp"]}, time_limit_s=3.0)
+    assert not finished_records(other, tmp_path, specs)
+    with pytest.raises(EvalError, match="made under another episode config"):
+        _check_out(other, tmp_path)

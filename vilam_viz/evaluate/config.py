@@ -17,7 +17,7 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
-from vilam_viz.config import CONFIGS_DIR, StrictModel
+from vilam_viz.config import CONFIGS_DIR, PROJECT_ROOT, StrictModel
 from vilam_viz.core.config import MethodsConfig, ModelsConfig, VlmTargetConfig
 from vilam_viz.errors import ConfigError
 from vilam_viz.metrics.config import EpisodeMetricsConfig
@@ -279,9 +279,16 @@ class EvaluateConfig(StrictModel):
         return data
 
     def episode_hash(self) -> str:
-        """Short digest of `episode_config`: records made under another config are not reused."""
-        text = json.dumps(self.episode_config(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(text.encode()).hexdigest()[:12]
+        """Short digest of `episode_config`, with the paths inside this checkout (the default
+        models preset) relative to it, so every clone of the project computes the same one:
+        records made under another config are not reused, those of another clone are."""
+        return _digest(_portable(self.episode_config()))
+
+    def episode_hashes(self) -> tuple[str, str]:
+        """The hashes a record of this config may carry: `episode_hash`, and the one made before
+        hashes were portable (this checkout's absolute paths in it), so the records that earlier
+        tables wrote here (runs/eval_v2) still resume and still share a folder with new ones."""
+        return self.episode_hash(), _digest(self.episode_config())
 
     def run_label(self) -> Literal["full", "reduced"]:
         """'full' for the paper's grid (4 scenarios × 10 trials × 5 methods), else 'reduced'."""
@@ -291,3 +298,23 @@ class EvaluateConfig(StrictModel):
             and set(PAPER_METHODS) <= set(self.methods.run)
         )
         return "full" if full else "reduced"
+
+
+def _digest(data: dict[str, Any]) -> str:
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _portable(node: Any) -> Any:
+    """`node` (JSON-ready) with every absolute path inside the project's checkout made relative
+    to it (POSIX form); other paths, such as a `--world` folder elsewhere, stay as they are."""
+    if isinstance(node, dict):
+        return {k: _portable(v) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_portable(v) for v in node]
+    if isinstance(node, str) and Path(node).is_absolute():
+        try:
+            return Path(node).relative_to(PROJECT_ROOT).as_posix()
+        except ValueError:
+            return node
+    return node

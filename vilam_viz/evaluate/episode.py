@@ -156,7 +156,7 @@ def run_expert(
     worker's, whose trials the episodes of this trial then share (None: its own)."""
     path = expert_file(out, scenario, trial)
     cached = load_record(path)
-    if cached is not None and cached.get("config_hash") == cfg.episode_hash():
+    if cached is not None and cached.get("config_hash") in cfg.episode_hashes():
         return cached
     t0 = time.perf_counter()
     env = (stacks or MethodStacks()).sim_env(cfg, scenario, seed, render=False, scan=False)

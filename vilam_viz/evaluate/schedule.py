@@ -106,12 +106,12 @@ def finished_records(
     cfg: EvaluateConfig, out: Path, specs: list[EpisodeSpec]
 ) -> dict[str, dict[str, Any]]:
     """Records of `specs` that are done under this config (status ok), by episode id."""
-    h = cfg.episode_hash()
+    hashes = cfg.episode_hashes()
     digests = {m: models_digest(cfg, m) for m in {s.method for s in specs}}
     done = {}
     for s in specs:
         r = load_record(record_file(out, s))
-        if r is None or r.get("status") != STATUS_OK or r.get("config_hash") != h:
+        if r is None or r.get("status") != STATUS_OK or r.get("config_hash") not in hashes:
             continue
         # (a record from before model digests were recorded has none: it is kept)
         if r.get("models_digest", digests[s.method]) != digests[s.method]:
@@ -123,15 +123,16 @@ def finished_records(
 
 def _check_out(cfg: EvaluateConfig, out: Path) -> None:
     """Refuse a folder holding episodes of another episode config (they would mix in the table)."""
-    h = cfg.episode_hash()
+    hashes = cfg.episode_hashes()
     folder = out / "episodes"
     if not folder.is_dir():
         return
     for p in sorted(folder.glob("*.json")):
         r = load_record(p)
-        if r is not None and r.get("config_hash") not in (None, h):
+        if r is not None and r.get("config_hash") not in (None, *hashes):
             raise EvalError(
-                f"{p}: made under another episode config (hash {r.get('config_hash')}, now {h}); "
+                f"{p}: made under another episode config (hash {r.get('config_hash')}, now "
+                f"{hashes[0]}); "
                 "use a new --out, or remove that folder's episodes/ to start over"
             )
 
