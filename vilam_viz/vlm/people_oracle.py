@@ -41,25 +41,19 @@ def people_in_robot_frame(gt: GroundTruth) -> tuple[np.ndarray, np.ndarray, np.n
 
 @lru_cache(maxsize=16)
 def _horizon(
-    near: float,
-    far: float,
-    center_width: float,
-    side_width: float,
+    rects: tuple[tuple[float, float, float, float], ...],
     horizon: float,
     dt_s: float,
     discount: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(T,) sample times, (T,) their weights and (F, 4) frontier rectangles, per config (cached:
-    they depend on the config only)."""
-    fr = FrontierConfig(
-        near=near, far=far, center_width=center_width, side_width=side_width, horizon_s=horizon
-    )
+    """(T,) sample times, (T,) their weights and (F, 4) frontier rectangles (cached: keyed on
+    the rectangles `frontiers` makes of the config, so no field of it can be left out)."""
     tau = np.linspace(0.0, horizon, max(2, round(horizon / dt_s) + 1))  # (T,)
     weight = 1.0 - (1.0 - discount) * tau / horizon  # (T,)
-    rects = np.array([[f.x0, f.x1, f.y0, f.y1] for f in frontiers(fr)])  # (F, 4)
-    for a in (tau, weight, rects):
+    out = np.array(rects, dtype=np.float64)  # (F, 4)
+    for a in (tau, weight, out):
         a.setflags(write=False)
-    return tau, weight, rects
+    return tau, weight, out
 
 
 def oracle_scores_people(
@@ -72,10 +66,8 @@ def oracle_scores_people(
     """`oracle-gt-v1`'s P(f) for robot-frame people (vectorised over people × times × frontiers)."""
     if len(pos) == 0:
         return FrontierScores(0.0, 0.0, 0.0)
-    f = frontier_cfg
-    tau, weight, rects = _horizon(
-        f.near, f.far, f.center_width, f.side_width, f.horizon_s, cfg.dt_s, cfg.discount_at_horizon
-    )
+    boxes = tuple((f.x0, f.x1, f.y0, f.y1) for f in frontiers(frontier_cfg))
+    tau, weight, rects = _horizon(boxes, frontier_cfg.horizon_s, cfg.dt_s, cfg.discount_at_horizon)
     future = pos[:, None, :] + vel[:, None, :] * tau[None, :, None]  # (N, T, 2)
     px, py = future[..., 0, None], future[..., 1, None]  # (N, T, 1)
     dx = np.maximum(np.maximum(rects[:, 0] - px, px - rects[:, 1]), 0.0)  # (N, T, F)
