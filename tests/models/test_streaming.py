@@ -202,3 +202,51 @@ def test_numpy_images_become_the_same_input_as_tensors() -> None:
         assert float(got.max()) == 1.0 and float(got.min()) == 0.0
     with pytest.raises(ModelError, match="RGB"):
         to_input(np.zeros((98, 126, 4), np.uint8))
+
+
+def _weight_copies(stream: StreamingAttention, image: np.ndarray, stamp: int) -> int:
+    """How many convolution weights one `step` copied (aten::clone of a 4-D weight shape)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    shapes = {
+        list(m.weight.shape).__repr__()
+        for model in stream.models.values()
+        for m in model.modules()
+        if isinstance(m, torch.nn.Conv2d)
+    }
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        stream.step(image, stamp, "rec")
+    return sum(
+        1
+        for e in prof.events()
+        if e.name == "aten::clone" and e.input_shapes and repr(e.input_shapes[0]) in shapes
+    )
+
+
+def test_conv_weights_laid_out_as_read_give_the_same_maps_without_copies(noisy_pair) -> None:
+    """The torch pass stores each convolution weight channels-last, as the permuted camera
+    image makes every convolution read it: no weight is copied on a call any more, and the maps
+    (teacher and merged student, batch 1 and a padded batch) are bitwise those of the weights
+    as they were."""
+    models = noisy_pair()
+    new = StreamingAttention(models)
+    old = StreamingAttention(models)
+    for model in old.models.values():  # the layout before: contiguous weights
+        for m in model.modules():
+            if isinstance(m, torch.nn.Conv2d):
+                m.weight.data = m.weight.data.contiguous()
+    images, stamps = _images(12, seed=5), _stamps(12)
+    for img, t in zip(images[:-1], stamps[:-1], strict=True):
+        a, b = new.step(img, t, "rec"), old.step(img, t, "rec")
+        for name in a:
+            for field in ("map", "vanp_map", "history_map"):
+                assert np.array_equal(getattr(a[name], field), getattr(b[name], field))
+    rows = [img[::-1].copy() for img in images[:3]]
+    for a, b in zip(
+        new.step_streams(rows, stamps[:3], ["x", "y", "z"], batch_size=4),
+        old.step_streams(rows, stamps[:3], ["x", "y", "z"], batch_size=4),
+        strict=True,
+    ):
+        assert all(np.array_equal(a[n].map, b[n].map) for n in a)
+    assert _weight_copies(old, images[-1], stamps[-1]) > 0  # what the layout saves
+    assert _weight_copies(new, images[-1], stamps[-1]) == 0

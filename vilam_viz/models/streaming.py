@@ -185,6 +185,17 @@ def _run_units(resnet: ResNet, x: torch.Tensor, start: int, stop: int) -> torch.
     return x
 
 
+def _conv_weights_channels_last(model: nn.Module) -> None:
+    """Lay out every Conv2d weight of `model` channels-last, in place. A stream's input is the
+    camera image's HWC array permuted (`preprocess.to_input` keeps those strides), so torch runs
+    every convolution channels-last and, with contiguous weights, converted each weight again
+    on every call: for the sample student about 1 ms a frame of copies. The values and the
+    kernels are the same, so the maps are bitwise the same (tests/models/test_streaming.py)."""
+    for mod in model.modules():
+        if isinstance(mod, nn.Conv2d) and mod.weight.dim() == 4:
+            mod.weight.data = mod.weight.data.contiguous(memory_format=torch.channels_last)
+
+
 def _pad_rows(x: torch.Tensor, rows: int) -> torch.Tensor:
     """`x` with zero rows appended up to `rows` (a fixed batch shape)."""
     if x.shape[0] >= rows:
@@ -445,11 +456,16 @@ class StreamingAttention:
         float32 they are used as they are instead of copied (a copy per model at start-up); a
         cast or a layout change still works on a copy (the float32 originals feed `runtime`)."""
         in_place = owned and self._dtype == torch.float32 and not self.inference.channels_last
+        # float32 in torch with the input as `_input` makes it: the weights as the convolutions
+        # read them (`_conv_weights_channels_last`), on a copy unless the models are the stream's
+        relaid = self.runtime == "torch" and self._dtype == torch.float32
         runs: dict[str, VanpModel] = {}
         for name, m in plain.items():
             run = (m if in_place else copy.deepcopy(m)).eval().to(self._dtype)
             if self.inference.channels_last:
                 run = run.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            elif relaid:
+                _conv_weights_channels_last(run)
             run.requires_grad_(False)
             runs[name] = run
         return runs
