@@ -227,6 +227,7 @@ def cpu_line() -> str:
     )
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # registered first, as dataclasses there look their module up
     spec.loader.exec_module(mod)
     return str(mod.cpu_line())
 
