@@ -75,7 +75,29 @@ def test_calibration_frames_are_the_recordings_first_frames_spaced() -> None:
     calib = recording_calibration(SAMPLE_RECORDING)
     assert calib.images() is calib.images()
     assert "scenario2_seed0.bag" in calib.source and str(CALIBRATION_FRAMES) in calib.source
-    assert sample_calibration() is sample_calibration()
+
+
+@needs_sample
+def test_a_process_decodes_the_sample_calibration_frames_once(monkeypatch) -> None:
+    """Every stack of a worker that asks for the sample's calibration frames gets them from
+    one decoding of the recording (`sample_calibration`: one object per process)."""
+    import vilam_viz.core.calibration as calibration_mod
+
+    decoded: list[int] = []
+    real = calibration_mod.first_frames
+
+    def counting(*args, **kw):
+        decoded.append(1)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(calibration_mod, "first_frames", counting)
+    sample_calibration.cache_clear()
+    try:
+        frames = [sample_calibration().images() for _ in range(3)]
+    finally:
+        sample_calibration.cache_clear()  # later tests get an object without the counter
+    assert len(decoded) == 1
+    assert all(f is frames[0] for f in frames) and len(frames[0]) == CALIBRATION_FRAMES
 
 
 @needs_ort

@@ -124,3 +124,6 @@ def test_path_trail_keeps_every_kept_point_over_a_long_drive() -> None:
     held = trail.points
     trail.add(1e3, 1e3)
     assert np.array_equal(held, before)
+    held[:] = -1.0  # and writing into it leaves the trail as it was (no view of its buffer)
+    assert np.array_equal(trail.points[: len(before) - 1], before[:-1])
+    assert trail.points[-1].tolist() == [1e3, 1e3]
