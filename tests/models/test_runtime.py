@@ -252,12 +252,14 @@ def test_models_runtime_reaches_the_stream() -> None:
     from vilam_viz.core.config import ModelsConfig
     from vilam_viz.models.factory import build_attention
 
-    plain, _, _ = build_attention(ModelsConfig(students={}), [])
+    plain, _, plain_notes = build_attention(ModelsConfig(students={}), [])
     assert plain.runtime == "torch"  # the sample teacher's own setting
+    assert not any(n.startswith("maps:") for n in plain_notes)
     if not runtime_mod.runtime_available("onnxruntime"):
         pytest.skip("onnxruntime not installed (optional extra)")
-    fast, _, _ = build_attention(ModelsConfig(students={}, runtime="onnxruntime"), [])
+    fast, _, notes = build_attention(ModelsConfig(students={}, runtime="onnxruntime"), [])
     assert fast.runtime == "onnxruntime"
+    assert "maps: float32 in onnxruntime" in notes  # the run says it left torch
     for img, t in _frames(3, seed=5):
         a, b = plain.step(img, t), fast.step(img, t)
     assert max(float(np.abs(a[k].map - b[k].map).max()) for k in a) < 1e-4

@@ -391,6 +391,9 @@ class StreamingAttention:
             self._int8_backbone(plain, images, fallback)
         elif self.runtime != "torch":
             self._compiled_passes(plain)
+        if self.precision_note is None and self.runtime != "torch":
+            # a compiled runtime rounds differently from torch: the run's notes say which ran
+            self.precision_note = f"maps: {self.precision} in {self.runtime}"
         self._caches: OrderedDict[str, _RecordingCache] = OrderedDict()
         self._plans = {n: _head_plan(m, MAP_FIELDS) for n, m in self.models.items()}
         log.info(
