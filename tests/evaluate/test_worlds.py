@@ -89,3 +89,37 @@ def test_a_world_without_the_scenario_is_a_clear_error(tmp_path: Path) -> None:
         _cfg(world="v99")
     with pytest.raises(ConfigError, match=r"scenario2\.yaml: no such scenario preset in world"):
         _cfg(world=str(tmp_path))
+
+
+def test_a_named_world_without_its_models_says_which_run(tmp_path: Path) -> None:
+    """`--world v2` alone keeps the v1-v4 sample models: the command says so and names the
+    config with the models rebuilt on that world; with that config (or another setting only,
+    a runtime) or in the default world it says nothing."""
+    from tests.cli import inproc
+    from vilam_viz.cli.evaluate import _load_evaluate_config, world_models_hint
+    from vilam_viz.config import CONFIGS_DIR
+
+    own = CONFIGS_DIR / "evaluate_v2.yaml"
+    hint = world_models_hint(_load_evaluate_config(None, ["world=v2"]))
+    assert hint is not None and "--config configs/evaluate_v2.yaml" in hint
+    assert "(teacher recordings/models/sample_teacher)" in hint
+    random = world_models_hint(_cfg(world="v2"))  # no checkpoint at all: random weights
+    assert random is not None and "(teacher none: random weights)" in random
+    v2 = _load_evaluate_config(own, [])
+    assert v2.world == "v2" and world_models_hint(v2) is None
+    runtime = _load_evaluate_config(own, ["models.runtime=onnxruntime"])
+    assert world_models_hint(runtime) is None and world_models_hint(_cfg()) is None
+    res = inproc.run(
+        "evaluate", "--world", "v2", "--scenarios", "2", "--trials", "1", "--methods",
+        "dwa_lidar", "--time-limit", "0.5", "--no-rrd", "--out", str(tmp_path / "run"),
+        "--set", "figures.formats=[]",
+    )  # fmt: skip
+    assert res.rc == 0, res.err
+    assert "note: world v2 runs here with the models of this config" in res.err
+    res = inproc.run(
+        "evaluate", "--config", str(own), "--scenarios", "2", "--trials", "1", "--methods",
+        "dwa_lidar", "--time-limit", "0.5", "--no-rrd", "--out", str(tmp_path / "run2"),
+        "--set", "figures.formats=[]",
+    )  # fmt: skip
+    assert res.rc == 0, res.err
+    assert "note: world" not in res.err

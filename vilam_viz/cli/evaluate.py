@@ -12,6 +12,7 @@ from vilam_viz.cli.app import ConfigOpt, SetOpt, app, executor_opt, ray_address_
 from vilam_viz.errors import ConfigError
 
 if TYPE_CHECKING:
+    from vilam_viz.core.config import ModelsConfig
     from vilam_viz.evaluate.config import EvaluateConfig
     from vilam_viz.evaluate.schedule import EvalSummary
     from vilam_viz.executors import ExecutorSpec
@@ -246,10 +247,43 @@ def evaluate_cmd(
         lockstep=lockstep,
     )
     spec = ExecutorSpec.resolve(executor, cfg.workers, ray_address)
+    hint = world_models_hint(cfg)
+    if hint is not None:
+        from rich.console import Console
+
+        Console(stderr=True).print(f"[yellow]{hint}[/yellow]", highlight=False)
     summary = run_with_progress(cfg, out, spec)
     report(summary, cfg)
     if summary.crashed or summary.killed:
         raise typer.Exit(1)
+
+
+def world_models_hint(cfg: EvaluateConfig) -> str | None:
+    """A line for a run in a named world whose own config (configs/evaluate_<world>.yaml) sets
+    other model files than the run's: e.g. `--world v2` alone runs the v1-v4 sample models in
+    the v2 worlds, where the v2 table ran the models rebuilt on them. None when they agree, for
+    the default world and for a world folder."""
+    from vilam_viz.config import CONFIGS_DIR, load_config
+    from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+
+    if cfg.world is None or "/" in cfg.world:
+        return None
+    own = CONFIGS_DIR / f"evaluate_{cfg.world}.yaml"
+    if not own.is_file():
+        return None
+    theirs = load_config(EvaluateConfig, own, [], preset=EVALUATE_PRESET).models
+
+    def files(m: ModelsConfig) -> list[str]:
+        students = sorted((k, str(v.adapters), str(v.checkpoint)) for k, v in m.students.items())
+        return [str(m.teacher.checkpoint), *map(str, students)]
+
+    if files(cfg.models) == files(theirs):
+        return None
+    teacher = cfg.models.teacher.checkpoint or "none: random weights"
+    return (
+        f"note: world {cfg.world} runs here with the models of this config (teacher {teacher}); "
+        f"the sample models rebuilt on it are in configs/{own.name}: --config configs/{own.name}"
+    )
 
 
 def _load_evaluate_config(config: Path | None, sets: list[str]) -> EvaluateConfig:
