@@ -226,8 +226,8 @@ def _weight_copies(stream: StreamingAttention, image: np.ndarray, stamp: int) ->
 def test_conv_weights_laid_out_as_read_give_the_same_maps_without_copies(noisy_pair) -> None:
     """The torch pass stores each convolution weight channels-last, as the permuted camera
     image makes every convolution read it: no weight is copied on a call any more, and the maps
-    (teacher and merged student, batch 1 and a padded batch) are bitwise those of the weights
-    as they were."""
+    (teacher and merged student; batch 1, a padded batch of recordings and a batch of one
+    recording's frames) are bitwise those of the weights as they were."""
     models = noisy_pair()
     new = StreamingAttention(models)
     old = StreamingAttention(models)
@@ -248,5 +248,12 @@ def test_conv_weights_laid_out_as_read_give_the_same_maps_without_copies(noisy_p
         strict=True,
     ):
         assert all(np.array_equal(a[n].map, b[n].map) for n in a)
-    assert _weight_copies(old, images[-1], stamps[-1]) > 0  # what the layout saves
-    assert _weight_copies(new, images[-1], stamps[-1]) == 0
+    later = [t + 10**9 for t in stamps[:4]]  # consecutive frames of one recording, batched
+    for a, b in zip(
+        new.step_many(images[:4], later, "rec"),
+        old.step_many(images[:4], later, "rec"),
+        strict=True,
+    ):
+        assert all(np.array_equal(a[n].history_map, b[n].history_map) for n in a)
+    assert _weight_copies(old, images[-1], stamps[-1] + 10**10) > 0  # what the layout saves
+    assert _weight_copies(new, images[-1], stamps[-1] + 10**10) == 0
