@@ -49,10 +49,12 @@ def cli():
 
 @pytest.fixture(autouse=True, scope="session")
 def _int8_cache_in_tmp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
-    """The int8 models the tests quantize are cached in the session's tmp folder (subprocesses
-    inherit it), never in the user's cache (`models.runtime.int8_cache_dir`)."""
+    """The int8 models the tests quantize and the ONNX models they export are cached in the
+    session's tmp folder (subprocesses inherit it), never in the user's cache
+    (`models.runtime.int8_cache_dir`, `onnx_cache_dir`)."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("VILAM_INT8_CACHE", str(tmp_path_factory.mktemp("int8-cache")))
+        mp.setenv("VILAM_ONNX_CACHE", str(tmp_path_factory.mktemp("onnx-cache")))
         yield
 
 

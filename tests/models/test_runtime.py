@@ -406,3 +406,61 @@ def test_int8_needs_calibration_and_an_int8_runtime(noisy_pair, tiny_config) -> 
 
     assert InferenceConfig().precision == "float32"
     assert resolve_precision("auto") in ("float32", "bfloat16")
+
+
+def test_exports_are_kept_and_keyed_on_everything_they_trace(
+    noisy_pair, monkeypatch, tmp_path, caplog
+) -> None:
+    """An export of the same module, weights and inputs is read from the ONNX cache (the same
+    bytes, no second trace); a weight outside the shared trunk (the student's layer4), any
+    weight of a one-model pass, or other inputs make another entry; a corrupt entry is exported
+    again and replaced; with the cache off every call exports."""
+    import logging
+
+    from vilam_viz.models.runtime import FramePass, export_frame_onnx, export_onnx, frame_example
+
+    traces: list[int] = []
+    real = torch.onnx.export
+
+    def counting(*args, **kw):
+        traces.append(1)
+        return real(*args, **kw)
+
+    monkeypatch.setattr(torch.onnx, "export", counting)
+    folder = tmp_path / "onnx"
+    monkeypatch.setenv(runtime_mod.ONNX_CACHE_ENV, str(folder))
+    pair = noisy_pair()
+    models = [pair["teacher"], pair["student"].merged()]  # type: ignore[union-attr]
+    shared = shared_unit_count(models)
+    backbone = BackbonePass(models, shared)
+    x = torch.rand(1, 3, 64, 80)
+    first = export_onnx(backbone, x)
+    assert export_onnx(BackbonePass(models, shared), x.clone()) == first and len(traces) == 1
+    assert len(list(folder.glob("*.onnx"))) == 1
+    frame = FramePass(models, shared)
+    example = frame_example(frame, (64, 80))
+    graph = export_frame_onnx(frame, example)
+    assert export_frame_onnx(FramePass(models, shared), example) == graph and len(traces) == 2
+    with torch.no_grad():  # a weight outside the shared trunk
+        models[1].visual_encoder.layer4[-1].conv2.weight.mul_(1.5)
+    changed = export_onnx(BackbonePass(models, shared), x)
+    assert len(traces) == 3 and changed != first
+    y = torch.rand(1, 3, 64, 80)
+    other = export_onnx(BackbonePass(models, shared), y)  # other example values
+    assert len(traces) == 4 and len(list(folder.glob("*.onnx"))) == 4
+    entry = max(folder.glob("*.onnx"), key=lambda p: p.stat().st_mtime_ns)
+    whole = entry.read_bytes()
+    entry.write_bytes(whole[:100])
+    with caplog.at_level(logging.WARNING, logger="vilam_viz.models.runtime"):
+        again = export_onnx(BackbonePass(models, shared), y)
+    assert "ONNX export cache entry" in caplog.text and "corrupt" in caplog.text
+    assert len(traces) == 5 and again == other and entry.read_bytes() == whole
+    # one model alone: every unit is its head (no trunk); a change to any weight misses the cache
+    alone = export_onnx(BackbonePass(models[:1], 0), x)
+    with torch.no_grad():
+        models[0].visual_encoder.conv1.weight.add_(0.1)
+    assert export_onnx(BackbonePass(models[:1], 0), x) != alone and len(traces) == 7
+    monkeypatch.setenv(runtime_mod.ONNX_CACHE_ENV, "off")
+    export_onnx(BackbonePass(models, shared), x)
+    export_onnx(BackbonePass(models, shared), x)
+    assert len(traces) == 9

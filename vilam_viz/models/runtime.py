@@ -335,19 +335,23 @@ def export_frame_onnx(module: FramePass, example: Sequence[torch.Tensor]) -> byt
     """`module` (float32, eval) as an ONNX model with static batch-1 shapes (opset 17)."""
     module = module.eval().requires_grad_(False)
     ins, outs = _frame_names(module.motion)
-    buf = io.BytesIO()
-    target: Any = buf  # torch's stubs name paths only; the exporter takes a file object too
-    with _plain_attention():
-        torch.onnx.export(
-            module,
-            tuple(t.float() for t in example),
-            target,
-            opset_version=17,
-            dynamo=False,
-            input_names=ins,
-            output_names=outs,
-        )
-    return buf.getvalue()
+
+    def build() -> bytes:
+        buf = io.BytesIO()
+        target: Any = buf  # torch's stubs name paths only; the exporter takes a file object too
+        with _plain_attention():
+            torch.onnx.export(
+                module,
+                tuple(t.float() for t in example),
+                target,
+                opset_version=17,
+                dynamo=False,
+                input_names=ins,
+                output_names=outs,
+            )
+        return buf.getvalue()
+
+    return exported("frame", module, example, build)
 
 
 @contextlib.contextmanager
@@ -437,7 +441,8 @@ def export_onnx(module: BackbonePass, example: torch.Tensor) -> bytes:
     """`module` (float32, eval) as an ONNX model (opset 17, batch axis dynamic; BatchNorm folded
     into the convolutions by the exporter)."""
     module = module.eval().requires_grad_(False)
-    return _onnx_bytes(module, example.float(), len(module.heads))
+    x = example.float()
+    return exported("backbone", module, [x], lambda: _onnx_bytes(module, x, len(module.heads)))
 
 
 class _Calibration:
@@ -499,7 +504,7 @@ def _cache_key(model: bytes, inputs: Sequence[torch.Tensor], settings: dict[str,
     return h.hexdigest()
 
 
-def _read_cached(path: Path) -> bytes | None:
+def _read_cached(path: Path, what: str = "int8", redo: str = "quantizing") -> bytes | None:
     """The model in cache entry `path`; None if there is none; a corrupt one (cut short, bytes
     changed) is reported and None returned, so it is rebuilt."""
     try:
@@ -507,12 +512,12 @@ def _read_cached(path: Path) -> bytes | None:
     except FileNotFoundError:
         return None
     except OSError as err:
-        log.warning("int8 cache entry %s unreadable (%s): quantizing again", path, err)
+        log.warning("%s cache entry %s unreadable (%s): %s again", what, path, err, redo)
         return None
     n = len(_CACHE_MAGIC)
     payload = data[n + 32 :]
     if data[:n] != _CACHE_MAGIC or hashlib.sha256(payload).digest() != data[n : n + 32]:
-        log.warning("int8 cache entry %s is corrupt: quantizing again and replacing it", path)
+        log.warning("%s cache entry %s is corrupt: %s again and replacing it", what, path, redo)
         return None
     with contextlib.suppress(OSError):
         os.utime(path)  # recently used: kept by `_prune_cache`
@@ -530,16 +535,115 @@ def _prune_cache(folder: Path, keep: int) -> None:
             p.unlink()
 
 
-def _write_cached(path: Path, model: bytes) -> None:
-    """Keep `model` as cache entry `path` (written under a temporary name, then renamed)."""
+def _write_cached(path: Path, model: bytes, what: str = "int8", keep: int | None = None) -> None:
+    """Keep `model` as cache entry `path` (written under a temporary name, then renamed), and
+    the `keep` most recently used entries of its folder (default INT8_CACHE_KEEP)."""
     from vilam_viz.config import atomic_write_bytes
 
     try:  # (atomic_write_bytes makes the folder)
         atomic_write_bytes(path, _CACHE_MAGIC + hashlib.sha256(model).digest() + model)
     except OSError as err:
-        log.warning("int8 cache entry %s not written (%s)", path, err)
+        log.warning("%s cache entry %s not written (%s)", what, path, err)
         return
-    _prune_cache(path.parent, INT8_CACHE_KEEP)
+    _prune_cache(path.parent, INT8_CACHE_KEEP if keep is None else keep)
+
+
+# The float32 ONNX models exported from torch, kept on disk the same way (`exported`):
+# VILAM_ONNX_CACHE names the folder ("" or "off": none), by default $XDG_CACHE_HOME/vilam-viz/onnx.
+# torch.onnx.export takes seconds (1.8 s for the sample pair's frame graph, with the onnx import);
+# a later run, or another worker, of the same models reads the same bytes instead.
+ONNX_CACHE_ENV = "VILAM_ONNX_CACHE"
+ONNX_CACHE_KEEP = 8
+_MODELS_DIR = Path(__file__).resolve().parent
+
+
+def onnx_cache_dir() -> Path | None:
+    """The folder of cached float32 exports (None: caching off, VILAM_ONNX_CACHE "" or off)."""
+    raw = os.environ.get(ONNX_CACHE_ENV)
+    if raw is not None:
+        return None if raw.strip().lower() in ("", "off", "0", "none") else Path(raw).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "vilam-viz" / "onnx"
+
+
+def _export_key(kind: str, module: nn.Module, inputs: Sequence[torch.Tensor]) -> str:
+    """sha256 of everything an export depends on: the torch version (its exporter), the source
+    of every module of this package's models (the forward code traced), the module's layout
+    (its repr) and every parameter and buffer, and the example inputs (shapes and values).
+    Deliberately wide: a change to any models source file misses the cache."""
+    h = hashlib.sha256()
+    for text in (_CACHE_MAGIC.decode(), f"torch {torch.__version__}", kind):
+        h.update(text.encode() + b"\0")
+    for src in sorted(_MODELS_DIR.glob("*.py")):
+        h.update(src.name.encode() + b"\0" + hashlib.sha256(src.read_bytes()).digest())
+    for name, item in _module_contents(module):
+        if isinstance(item, torch.Tensor):
+            arr = np.ascontiguousarray(item.detach().cpu().numpy())
+            head = f"{name} {arr.dtype} {arr.shape}".encode()
+            h.update(head + b"\0" + hashlib.sha256(arr.tobytes()).digest())
+        else:
+            h.update(f"{name} {item}".encode() + b"\0")
+    for t in inputs:
+        arr = np.ascontiguousarray(t.detach().float().cpu().numpy())
+        h.update(f"{arr.shape}".encode() + b"\0" + hashlib.sha256(arr.tobytes()).digest())
+    return h.hexdigest()
+
+
+def _module_contents(module: nn.Module) -> Iterator[tuple[str, object]]:
+    """What a traced `module` can depend on, in a fixed order with its path: each module's class
+    and settings (`extra_repr`), its parameters, buffers, plain tensors and plain values (ints,
+    floats, bools, strings), through its registered submodules and through modules or tensors
+    kept in plain lists or tuples, where `state_dict` would not look (FramePass keeps its models
+    in one as well as registered: each module is visited once)."""
+    seen: set[int] = set()
+    todo: list[tuple[str, object]] = [("", module)]
+    while todo:
+        path, obj = todo.pop(0)
+        if isinstance(obj, list | tuple):
+            for i, v in enumerate(obj):
+                if isinstance(v, torch.Tensor):
+                    yield f"{path}[{i}]", v
+                elif isinstance(v, nn.Module | list | tuple):
+                    todo.append((f"{path}[{i}]", v))
+            continue
+        if not isinstance(obj, nn.Module) or id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        yield f"{path}:class", f"{type(obj).__qualname__}({obj.extra_repr()})"
+        for name, value in vars(obj).items():
+            where = f"{path}.{name}"
+            if name in ("_parameters", "_buffers"):
+                yield from ((f"{path}.{k}", t) for k, t in value.items() if t is not None)
+            elif name == "_modules":
+                todo += [(f"{path}.{k}", m) for k, m in value.items() if m is not None]
+            elif isinstance(value, torch.Tensor):
+                yield where, value
+            elif isinstance(value, bool | int | float | str) or value is None:
+                yield where, repr(value)
+            elif isinstance(value, list | tuple):
+                if all(isinstance(v, bool | int | float | str) for v in value):
+                    yield where, repr(value)
+                else:
+                    todo.append((where, value))
+
+
+def exported(
+    kind: str, module: nn.Module, inputs: Sequence[torch.Tensor], build: Callable[[], bytes]
+) -> bytes:
+    """`build()`'s ONNX bytes for `module` on `inputs`, read from `onnx_cache_dir()` when an
+    export of the same module, weights, inputs, code and torch was kept there (`_export_key`);
+    else built and kept. The bytes are the same either way, so is everything built on them."""
+    folder = onnx_cache_dir()
+    if folder is None:
+        return build()
+    path = folder / f"{_export_key(kind, module, inputs)}.onnx"
+    hit = _read_cached(path, "ONNX export", "exporting")
+    if hit is not None:
+        log.info("ONNX export read from the cache: %s", path)
+        return hit
+    model = build()
+    _write_cached(path, model, "ONNX export", ONNX_CACHE_KEEP)
+    return model
 
 
 def quantize_onnx(
