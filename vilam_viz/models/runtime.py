@@ -475,13 +475,19 @@ INT8_CACHE_KEEP = 8
 _CACHE_MAGIC = b"vilam-int8-cache 1\n"
 
 
-def int8_cache_dir() -> Path | None:
-    """The folder of cached int8 models (None: caching off, VILAM_INT8_CACHE set to "" or off)."""
-    raw = os.environ.get(INT8_CACHE_ENV)
+def _cache_dir(env: str, name: str) -> Path | None:
+    """The folder `env` names ("", "off", "0" or "none": no cache), else
+    $XDG_CACHE_HOME/vilam-viz/`name` (~/.cache/vilam-viz/`name`), never the project."""
+    raw = os.environ.get(env)
     if raw is not None:
         return None if raw.strip().lower() in ("", "off", "0", "none") else Path(raw).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "vilam-viz" / "int8"
+    return Path(base) / "vilam-viz" / name
+
+
+def int8_cache_dir() -> Path | None:
+    """The folder of cached int8 models (None: caching off, VILAM_INT8_CACHE set to "" or off)."""
+    return _cache_dir(INT8_CACHE_ENV, "int8")
 
 
 def _cache_key(model: bytes, inputs: Sequence[torch.Tensor], settings: dict[str, Any]) -> str:
@@ -559,11 +565,7 @@ _MODELS_DIR = Path(__file__).resolve().parent
 
 def onnx_cache_dir() -> Path | None:
     """The folder of cached float32 exports (None: caching off, VILAM_ONNX_CACHE "" or off)."""
-    raw = os.environ.get(ONNX_CACHE_ENV)
-    if raw is not None:
-        return None if raw.strip().lower() in ("", "off", "0", "none") else Path(raw).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "vilam-viz" / "onnx"
+    return _cache_dir(ONNX_CACHE_ENV, "onnx")
 
 
 def _export_key(kind: str, module: nn.Module, inputs: Sequence[torch.Tensor]) -> str:
