@@ -265,17 +265,18 @@ def world_models_hint(cfg: EvaluateConfig) -> str | None:
     the default world and for a world folder."""
     from vilam_viz.config import CONFIGS_DIR, load_config
     from vilam_viz.evaluate.config import EVALUATE_PRESET, EvaluateConfig
+    from vilam_viz.sim.config import is_world_folder
 
-    if cfg.world is None or "/" in cfg.world:
+    if cfg.world is None or is_world_folder(cfg.world):
         return None
     own = CONFIGS_DIR / f"evaluate_{cfg.world}.yaml"
     if not own.is_file():
         return None
     theirs = load_config(EvaluateConfig, own, [], preset=EVALUATE_PRESET).models
 
-    def files(m: ModelsConfig) -> list[str]:
+    def files(m: ModelsConfig) -> tuple[object, ...]:
         students = sorted((k, str(v.adapters), str(v.checkpoint)) for k, v in m.students.items())
-        return [str(m.teacher.checkpoint), *map(str, students)]
+        return (m.teacher.checkpoint, *students)
 
     if files(cfg.models) == files(theirs):
         return None

@@ -288,7 +288,8 @@ class EvaluateConfig(StrictModel):
         """The hashes a record of this config may carry: `episode_hash`, and the one made before
         hashes were portable (this checkout's absolute paths in it), so the records that earlier
         tables wrote here (runs/eval_v2) still resume and still share a folder with new ones."""
-        return self.episode_hash(), _digest(self.episode_config())
+        data = self.episode_config()
+        return _digest(_portable(data)), _digest(data)
 
     def run_label(self) -> Literal["full", "reduced"]:
         """'full' for the paper's grid (4 scenarios × 10 trials × 5 methods), else 'reduced'."""

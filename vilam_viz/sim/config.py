@@ -294,7 +294,7 @@ def world_preset(scenario: int, world: str | None = None) -> Path:
     tables), a version such as 'v2' -> `scenario<N>_v2.yaml`, a folder -> `<folder>/scenario<N>.yaml`."""
     if world is None:
         return scenario_preset(int(scenario))
-    if _is_folder(world):
+    if is_world_folder(world):
         path = Path(world) / f"scenario{int(scenario)}.yaml"
         if not path.exists():
             raise ConfigError(f"{path}: no such scenario preset in world folder {world}")
@@ -304,8 +304,8 @@ def world_preset(scenario: int, world: str | None = None) -> Path:
     return scenario_preset(f"scenario{int(scenario)}_{world}")
 
 
-def _is_folder(world: str) -> bool:
-    # a path names a folder (it has a separator); a bare word is a version
+def is_world_folder(world: str) -> bool:
+    """Whether `world` names a folder (it has a path separator); a bare word is a version."""
     return "/" in world or "\\" in world
 
 
